@@ -1,0 +1,255 @@
+"""sitstand importer for delimited text files.
+
+Two layouts are read (see the README, "CSV layout"):
+
+*Generic*: one header line of column names, then one row per sample. A column named ``time``
+(also ``Time``, ``time_s``, ``t``, ``Time (s)``) gives the sample times in seconds; without one,
+the rate must be given (option ``rate_hz``, from the subject file) and samples start at 0. Every
+other column is a channel. A unit may follow a name in brackets (``Seat_Fz [N]`` or
+``Seat_Fz (N)``) or be given by the option ``units`` (label → unit). The delimiter (comma,
+semicolon, tab) and a decimal comma are detected. The rate is measured from the time column;
+when the intervals vary by more than ``jitter_tolerance`` (relative, default 1 %) the file is
+refused with the figure, unless ``resample=True`` (then channels are interpolated linearly onto
+a regular grid at the median rate, and the recording says so).
+
+*Vicon export*: sections headed ``Trajectories`` (markers, mm) or ``Devices`` (analog), each
+with a rate line, a name line, a column line (``Frame, Sub Frame, …``) and a unit line. Time is
+(Frame − 1) / frame rate + Sub Frame / rate, so it agrees with the C3D of the same trial.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+from collections.abc import Mapping
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from sitstand_cli.errors import SitstandError
+from sitstand_cli.plugins import Importer
+from sitstand_cli.recording import MarkerStream, Recording, Stream, unique_labels
+
+try:
+    __version__ = version("sitstand-csv")
+except PackageNotFoundError:  # pragma: no cover
+    __version__ = "0.0.0+unknown"
+
+_TIME_NAMES = {"time", "time_s", "t", "time (s)", "time [s]", "times"}
+_UNIT_RE = re.compile(r"^(.*?)\s*[\[(]([^\])]*)[\])]\s*$")
+_LENGTH_TO_M = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
+
+
+def _split_unit(name: str) -> tuple[str, str]:
+    m = _UNIT_RE.match(name)
+    if m and m.group(1).strip():
+        return m.group(1).strip(), m.group(2).strip()
+    return name.strip(), ""
+
+
+def _sniff(sample: str) -> tuple[str, str]:
+    """Delimiter and decimal mark of a text sample."""
+    lines = [ln for ln in sample.splitlines() if ln.strip()][:20]
+    counts = {d: min((ln.count(d) for ln in lines), default=0) for d in (",", ";", "\t")}
+    delimiter = max(counts, key=lambda d: counts[d]) if any(counts.values()) else ","
+    decimal = "."
+    if delimiter != ",":
+        body = "\n".join(lines[1:])
+        if re.search(r"\d,\d", body) and not re.search(r"\d\.\d", body):
+            decimal = ","
+    return delimiter, decimal
+
+
+class CSVImporter(Importer):
+    """Channels from delimited text: generic time-series CSV or Vicon's CSV export."""
+
+    name = "csv"
+    kinds = ("csv", "tsv", "txt")
+
+    def read(self, path: Path, options: Mapping[str, Any] | None = None) -> Recording:
+        options = dict(options or {})
+        path = Path(path)
+        if not path.is_file():
+            raise SitstandError(f"{path}: file not found")
+        try:
+            text = path.read_text(encoding="utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise SitstandError(f"{path}: not a text file ({exc.reason} at byte {exc.start})") from None
+        if not text.strip():
+            raise SitstandError(f"{path}: the file is empty")
+        first = text.split("\n", 1)[0].split(",")[0].strip().strip('"')
+        if first in ("Trajectories", "Devices", "Model Outputs", "Joints", "Segments"):
+            return self._read_vicon(path, text)
+        return self._read_generic(path, text, options)
+
+    # -- generic layout ------------------------------------------------------------------
+    def _read_generic(self, path: Path, text: str, options: dict[str, Any]) -> Recording:
+        delimiter, decimal = _sniff(text[:20000])
+        try:
+            frame = pd.read_csv(io.StringIO(text), sep=delimiter, decimal=decimal, engine="c")
+        except (pd.errors.ParserError, ValueError) as exc:
+            raise SitstandError(f"{path}: cannot parse as delimited text ({exc})") from None
+        if frame.empty:
+            raise SitstandError(f"{path}: no data rows")
+        raw_names = [str(c) for c in frame.columns]
+        names_units = [_split_unit(c) for c in raw_names]
+        time_col = options.get("time_column")
+        if time_col is None:
+            time_col = next((raw for raw, (n, _) in zip(raw_names, names_units)
+                             if raw.strip().lower() in _TIME_NAMES or n.lower() in _TIME_NAMES), None)
+        elif time_col not in raw_names:
+            raise SitstandError(f"{path}: time column {time_col!r} not found (columns: {', '.join(raw_names)})")
+        given_units: Mapping[str, str] = options.get("units") or {}
+        labels, units, columns = [], [], []
+        for raw, (label, unit) in zip(raw_names, names_units):
+            if raw == time_col:
+                continue
+            series = frame[raw]
+            if not pd.api.types.is_numeric_dtype(series):
+                bad = series[pd.to_numeric(series, errors="coerce").isna() & series.notna()]
+                row = int(bad.index[0]) + 2 if len(bad) else "?"
+                raise SitstandError(
+                    f"{path}: column {raw!r} line {row}: expected a number, found {bad.iloc[0]!r}"
+                    if len(bad) else f"{path}: column {raw!r} is not numeric"
+                )
+            labels.append(label)
+            units.append(given_units.get(label, unit))
+            columns.append(series.to_numpy(dtype=np.float64))
+        if not labels:
+            raise SitstandError(f"{path}: no channel columns besides the time column")
+        labels, notes = unique_labels(labels, "column_")
+        rec = Recording(path=path, warnings=[f"{path.name}: {n}" for n in notes])
+        data = np.column_stack(columns)
+        rate_opt = options.get("rate_hz")
+        if time_col is not None:
+            time = frame[time_col].to_numpy(dtype=np.float64)
+            rate, time, data, note = _regularise(path, time, data, options)
+            if note:
+                rec.warnings.append(note)
+            if rate_opt is not None and abs(float(rate_opt) - rate) > 1e-3 * rate:
+                raise SitstandError(
+                    f"{path}: the time column gives {rate:.6g} Hz but the subject file says "
+                    f"rate_hz = {rate_opt}"
+                )
+        elif rate_opt is not None:
+            rate = float(rate_opt)
+            if not rate > 0:
+                raise SitstandError(f"{path}: rate_hz must be positive, got {rate_opt}")
+            time = np.arange(data.shape[0]) / rate
+        else:
+            raise SitstandError(
+                f"{path}: no time column (expected one named 'time') and no rate_hz given"
+            )
+        rec.analogs = Stream(rate, time, data, labels, units)
+        rec.metadata = {"format": "csv", "delimiter": delimiter, "decimal": decimal,
+                        "time_column": time_col}
+        return rec
+
+    # -- Vicon export ----------------------------------------------------------------------
+    def _read_vicon(self, path: Path, text: str) -> Recording:
+        lines = text.splitlines()
+        rec = Recording(path=path, metadata={"format": "vicon-csv"})
+        i = 0
+        while i < len(lines):
+            title = lines[i].split(",")[0].strip()
+            if not title:
+                i += 1
+                continue
+            if i + 4 >= len(lines):
+                raise SitstandError(f"{path}: line {i + 1}: section {title!r} has no header lines")
+            try:
+                rate = float(lines[i + 1].split(",")[0])
+            except ValueError:
+                raise SitstandError(
+                    f"{path}: line {i + 2}: expected the rate of section {title!r}, "
+                    f"found {lines[i + 1][:40]!r}"
+                ) from None
+            names = next(csv.reader([lines[i + 2]]))
+            columns = next(csv.reader([lines[i + 3]]))
+            units = next(csv.reader([lines[i + 4]]))
+            j = i + 5
+            while j < len(lines) and lines[j].strip(", \t"):
+                j += 1
+            body = "\n".join(lines[i + 5:j])
+            try:
+                values = pd.read_csv(io.StringIO(body), header=None, names=range(len(columns)),
+                                     engine="c").to_numpy(dtype=np.float64)
+            except (pd.errors.ParserError, ValueError) as exc:
+                raise SitstandError(f"{path}: section {title!r}: cannot parse the data ({exc})") from None
+            self._vicon_section(path, rec, title, rate, names, columns, units, values)
+            i = j
+        if rec.markers is None and rec.analogs is None:
+            raise SitstandError(f"{path}: no Trajectories or Devices section found")
+        return rec
+
+    def _vicon_section(self, path: Path, rec: Recording, title: str, rate: float,
+                       names: list[str], columns: list[str], units: list[str],
+                       values: np.ndarray) -> None:
+        if values.shape[0] == 0:
+            raise SitstandError(f"{path}: section {title!r} has no data rows")
+        frame, sub = values[:, 0], values[:, 1]
+        data = values[:, 2:]
+        if title == "Trajectories":
+            n = data.shape[1] // 3
+            labels = [(names[2 + 3 * k] if 2 + 3 * k < len(names) else "").strip()
+                      for k in range(n)]
+            labels, notes = unique_labels(labels, "marker_")
+            rec.warnings += [f"{path.name}: {x}" for x in notes]
+            unit = (units[2] if len(units) > 2 else "mm").strip() or "mm"
+            if unit not in _LENGTH_TO_M:
+                raise SitstandError(f"{path}: Trajectories unit {unit!r}: expected mm, cm or m")
+            xyz = data[:, : 3 * n].reshape(-1, n, 3) * _LENGTH_TO_M[unit]
+            time = (frame - 1) / rate
+            rec.markers = MarkerStream(rate, time, xyz, labels)
+        elif title == "Devices":
+            per_frame = int(sub.max()) + 1
+            chan = [c.strip() for c in columns[2:2 + data.shape[1]]]
+            labels, notes = unique_labels(chan, "analog_")
+            rec.warnings += [f"{path.name}: {x}" for x in notes]
+            unit_list = [(units[2 + k] if 2 + k < len(units) else "").strip() for k in range(len(labels))]
+            time = (frame - 1) / (rate / per_frame) + sub / rate if per_frame > 1 else (frame - 1) / rate
+            rec.analogs = Stream(rate, time, data, labels, unit_list)
+            rec.metadata["devices"] = sorted({n for n in names[2:] if n.strip()})
+        else:
+            rec.warnings.append(f"{path.name}: section {title!r} skipped (not read by sitstand)")
+
+
+def _regularise(path: Path, time: np.ndarray, data: np.ndarray,
+                options: Mapping[str, Any]) -> tuple[float, np.ndarray, np.ndarray, str]:
+    """Measure the rate from a time column; refuse or resample irregular sampling."""
+    if time.size < 2:
+        raise SitstandError(f"{path}: need at least two samples, found {time.size}")
+    if not np.all(np.isfinite(time)):
+        row = int(np.flatnonzero(~np.isfinite(time))[0]) + 2
+        raise SitstandError(f"{path}: time column line {row}: not a number")
+    dt = np.diff(time)
+    if np.any(dt <= 0):
+        k = int(np.flatnonzero(dt <= 0)[0])
+        kind = "repeated" if dt[k] == 0 else "decreasing"
+        raise SitstandError(
+            f"{path}: time column line {k + 3}: {kind} time ({time[k]!r} then {time[k + 1]!r}); "
+            f"expected strictly increasing times"
+        )
+    step = float(np.median(dt))
+    jitter = float(np.max(np.abs(dt - step)) / step)
+    tolerance = float(options.get("jitter_tolerance", 0.01))
+    rate = 1.0 / step
+    if jitter <= tolerance:
+        # A regular file: keep its times, report the rate the intervals give.
+        rate = (time.size - 1) / (time[-1] - time[0])
+        return rate, time, data, ""
+    if not options.get("resample", False):
+        raise SitstandError(
+            f"{path}: irregular sampling: intervals vary by up to {100 * jitter:.1f} % of the median "
+            f"{1e3 * step:.4g} ms (tolerance {100 * tolerance:g} %); pass resample=true to interpolate"
+        )
+    n = int(np.floor((time[-1] - time[0]) / step)) + 1
+    grid = time[0] + np.arange(n) * step
+    out = np.column_stack([np.interp(grid, time, data[:, c]) for c in range(data.shape[1])])
+    note = (f"{path.name}: irregular sampling (intervals vary by {100 * jitter:.1f} %) resampled "
+            f"linearly to {rate:.6g} Hz")
+    return rate, grid, out, note

@@ -1,0 +1,30 @@
+"""Errors and warnings that a person can act on.
+
+Every user-facing failure is a :class:`SitstandError` whose message is one line naming the file,
+channel, key or option and what was expected. The CLI prints it on stderr and exits non-zero.
+Warnings that must travel with the results (clipped EMG, gaps, dropped repetitions) are
+:class:`SitstandWarning` and are also collected by the step that raised them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+
+class SitstandError(Exception):
+    """A problem with the user's input or options; the message is the whole story."""
+
+
+class SitstandWarning(UserWarning):
+    """A condition worth knowing about that does not stop the step."""
+
+
+def check_option(name: str, value: object, allowed: Iterable[object]) -> None:
+    """Raise a uniform error when ``value`` is not one of ``allowed``.
+
+    >>> check_option("source", "emg", ["emg", "invdyn"])
+    """
+    allowed = list(allowed)
+    if value not in allowed:
+        choices = ", ".join(repr(a) for a in allowed)
+        raise SitstandError(f"invalid value {value!r} for {name}: expected one of {choices}")

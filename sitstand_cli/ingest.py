@@ -1,0 +1,360 @@
+"""``ingest``: a subject folder (or one bare file) to a Parquet dataset with provenance.
+
+For a subject folder, every recording named in ``subject.toml`` is read by its importer plugin
+and split into the three streams of SPEC §1 at their native rates:
+
+* ``emg``: the mapped muscle channels, columns named by muscle (TA, GAS, …);
+* ``markers``: every marker, columns ``<label>_x/_y/_z`` in metres (NaN where invalid);
+* ``force``: seat and foot Fx/Fz in newtons, from the recording or from a separate force file
+  whose times are shifted by ``force_time_offset_s`` onto the recording's clock.
+
+All recordings are read and checked before anything is written; files are written into a
+staging folder and moved into place, and the manifest is written last, so a failure leaves the
+dataset as it was. Inputs are only read. Re-running on unchanged inputs does nothing.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .constants import FORCE_CHANNELS, MUSCLES
+from .errors import SitstandError, SitstandWarning
+from .plugins import Importer, choose_importer
+from .recording import Recording, Stream
+from .store import (load_manifest, record_step, save_manifest, sha256_file, step_is_current,
+                    write_table)
+from .subject import RecordingSpec, Subject, load_subject
+
+STEP = "ingest"
+VOLT_UNITS = {"v", "mv", "uv", "µv", "μv"}
+
+
+@dataclass
+class IngestResult:
+    """What ingest did."""
+
+    dataset: Path
+    status: str  # "written" or "up to date"
+    recordings: list[str] = field(default_factory=list)
+    outputs: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def _warn(bucket: list[str], message: str) -> None:
+    bucket.append(message)
+    warnings.warn(message, SitstandWarning, stacklevel=3)
+
+
+def _importer_version(importer: Importer) -> str:
+    module = type(importer).__module__.split(".")[0]
+    try:
+        return version(module.replace("_", "-"))
+    except PackageNotFoundError:
+        return getattr(__import__(module), "__version__", "unknown")
+
+
+def detect_clipping(data: np.ndarray, min_fraction: float = 1e-3, min_run: int = 3) -> list[tuple[int, float, list[float]]]:
+    """Channels that sit at their extreme values: (column, fraction of samples, levels).
+
+    A channel is clipped at its maximum (or minimum) when at least ``min_fraction`` of its
+    samples lie within 1e-6 of the range from that extreme and some of them form a run of
+    ``min_run`` consecutive samples: a recorder's saturation, not a signal's peak.
+    """
+    found = []
+    for col in range(data.shape[1]):
+        x = data[:, col]
+        x = x[np.isfinite(x)]
+        if x.size < min_run:
+            continue
+        hi, lo = float(x.max()), float(x.min())
+        span = hi - lo
+        if span <= 0:
+            continue
+        levels, count = [], 0
+        for level, mask in ((hi, x >= hi - 1e-6 * span), (lo, x <= lo + 1e-6 * span)):
+            n = int(mask.sum())
+            if n < max(min_run, min_fraction * x.size):
+                continue
+            run = np.convolve(mask.astype(np.int8), np.ones(min_run, np.int8), "valid")
+            if run.max() >= min_run:
+                levels.append(level)
+                count += n
+        if levels:
+            found.append((col, count / x.size, levels))
+    return found
+
+
+def _clip_warnings(path: str, stream: Stream, names: list[str], bucket: list[str]) -> None:
+    for col, fraction, levels in detect_clipping(stream.data):
+        at = " and ".join(f"{level:.6g}" for level in levels)
+        _warn(bucket, f"{path}: channel {names[col]!r} looks clipped: {100 * fraction:.1f} % of "
+                      f"samples at {at} {stream.units[col]} (saturated amplifier?)")
+
+
+def _read(importer_name: str | None, path: Path, options: Mapping[str, Any], what: str) -> tuple[Recording, Importer]:
+    if not path.is_file():
+        raise SitstandError(f"{path}: {what} not found")
+    importer = choose_importer(path, importer_name)
+    rec = importer.read(path, dict(options))
+    return rec, importer
+
+
+def _pick(stream: Stream | None, path: str, mapping: Mapping[str, str], kind: str) -> tuple[np.ndarray, list[str], list[str]]:
+    """Columns of ``stream`` named by ``mapping`` (our name -> source label)."""
+    if stream is None:
+        raise SitstandError(f"{path}: has no analog channels, but the subject file maps {kind} channels to it")
+    cols, names, units = [], [], []
+    for ours, label in mapping.items():
+        if label not in stream.labels:
+            shown = ", ".join(stream.labels[:12]) + (" …" if len(stream.labels) > 12 else "")
+            raise SitstandError(f"{path}: {kind} channel {label!r} ({ours}) not found; the file has: {shown}")
+        j = stream.labels.index(label)
+        column = stream.data[:, j]
+        if not np.isfinite(column).any():
+            raise SitstandError(f"{path}: {kind} channel {label!r} ({ours}) is all NaN")
+        cols.append(column)
+        names.append(ours)
+        units.append(stream.units[j])
+    return np.column_stack(cols), names, units
+
+
+@dataclass
+class _Planned:
+    rel: str
+    columns: dict[str, np.ndarray]
+    meta: dict[str, Any]
+
+
+def _source(subject_rel: str, digest: str, importer: Importer) -> dict[str, Any]:
+    return {"source": {"path": subject_rel, "sha256": digest},
+            "importer": {"name": importer.name, "version": _importer_version(importer)}}
+
+
+def _marker_columns(rec: Recording) -> tuple[dict[str, np.ndarray], list[str]]:
+    m = rec.markers
+    assert m is not None
+    cols: dict[str, np.ndarray] = {"time": m.time_s}
+    for k, label in enumerate(m.labels):
+        for a, axis in enumerate("xyz"):
+            cols[f"{label}_{axis}"] = m.positions_m[:, k, a]
+    return cols, list(m.labels)
+
+
+def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str],
+                    importer_override: str | None, bucket: list[str]) -> list[_Planned]:
+    rel = subject.relative(spec.file)
+    rec, importer = _read(importer_override or spec.importer, spec.file, spec.options,
+                          f"recording file (subject.toml recording {spec.name!r})")
+    for note in rec.warnings:
+        _warn(bucket, note)
+    digest = hashes[rel]
+    common = {"subject_id": subject.id, "recording": spec.name, "role": spec.role,
+              "sitstand_version": __version__, "step": STEP}
+    planned: list[_Planned] = []
+    base = f"recordings/{spec.name}"
+
+    if subject.emg:
+        data, names, units = _pick(rec.analogs, rel, subject.emg, "EMG")
+        stream = rec.analogs
+        assert stream is not None
+        emg = Stream(stream.rate_hz, stream.time_s, data, names, units)
+        _clip_warnings(rel, emg, [f"{subject.emg[n]} ({n})" for n in names], bucket)
+        nan = np.isnan(data).sum(axis=0)
+        for name, count in zip(names, nan):
+            if count:
+                _warn(bucket, f"{rel}: EMG channel {subject.emg[name]!r} ({name}) has {int(count)} missing samples")
+        cols = {"time": emg.time_s} | {n: data[:, j] for j, n in enumerate(names)}
+        meta = common | _source(rel, digest, importer) | {
+            "stream": "emg", "rate_hz": emg.rate_hz,
+            "units": {"time": "s"} | dict(zip(names, units)),
+            "channel_map": {n: subject.emg[n] for n in names},
+            "mvc": {n: subject.mvc[n] for n in names if n in subject.mvc},
+        }
+        planned.append(_Planned(f"{base}/emg.parquet", cols, meta))
+    elif spec.role == "mvc":
+        raise SitstandError(f"{subject.path}: [emg]: an MVC recording ({spec.name}) needs the EMG channel map")
+
+    if spec.role == "mvc":
+        return planned
+
+    if rec.markers is not None:
+        cols, labels = _marker_columns(rec)
+        missing_landmarks = [lm for lm, labs in subject.markers.items()
+                             if not any(lab in labels for lab in labs)]
+        for lm in missing_landmarks:
+            _warn(bucket, f"{rel}: none of the markers for landmark {lm!r} ({', '.join(subject.markers[lm])}) is in the file")
+        empty = [lab for k, lab in enumerate(labels) if not np.isfinite(rec.markers.positions_m[:, k]).any()]
+        mapped = {lab for labs in subject.markers.values() for lab in labs}
+        for lab in empty:
+            if lab in mapped:
+                raise SitstandError(f"{rel}: marker {lab!r} (named in subject.toml [markers]) is all NaN")
+            _warn(bucket, f"{rel}: marker {lab!r} is all NaN")
+        meta = common | _source(rel, digest, importer) | {
+            "stream": "markers", "rate_hz": rec.markers.rate_hz, "markers": labels,
+            "units": {"time": "s"} | {c: "m" for c in cols if c != "time"},
+            "landmark_map": subject.markers,
+        }
+        planned.append(_Planned(f"{base}/markers.parquet", cols, meta))
+
+    if subject.force:
+        if spec.force_file is not None:
+            frel = subject.relative(spec.force_file)
+            frec, fimp = _read(spec.force_importer, spec.force_file, spec.force_options,
+                               f"force file (subject.toml recording {spec.name!r})")
+            for note in frec.warnings:
+                _warn(bucket, note)
+            fdigest = hashes[frel]
+        else:
+            frel, frec, fimp, fdigest = rel, rec, importer, digest
+        data, names, units = _pick(frec.analogs, frel, subject.force, "force")
+        assert frec.analogs is not None
+        for j, n in enumerate(names):
+            if n in subject.force_offset or n in subject.force_scale:
+                data[:, j] = (data[:, j] - subject.force_offset.get(n, 0.0)) * subject.force_scale.get(n, 1.0)
+                units[j] = "N"
+            elif units[j] and units[j] != "N":
+                _warn(bucket, f"{frel}: force channel {subject.force[n]!r} ({n}) is in {units[j]!r}, not N; "
+                              f"give [force.scale] in subject.toml to convert it")
+        time = frec.analogs.time_s + spec.force_time_offset_s
+        cols = {"time": time} | {n: data[:, j] for j, n in enumerate(names)}
+        meta = common | _source(frel, fdigest, fimp) | {
+            "stream": "force", "rate_hz": frec.analogs.rate_hz,
+            "units": {"time": "s"} | dict(zip(names, units)),
+            "channel_map": {n: subject.force[n] for n in names},
+            "time_offset_s": spec.force_time_offset_s,
+            "scale": {n: subject.force_scale[n] for n in names if n in subject.force_scale},
+            "offset": {n: subject.force_offset[n] for n in names if n in subject.force_offset},
+        }
+        planned.append(_Planned(f"{base}/force.parquet", cols, meta))
+    return planned
+
+
+def _commit(dataset: Path, planned: list[_Planned], bucket: list[str]) -> list[str]:
+    """Write every planned file into a staging folder, then move them all into place."""
+    dataset.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=dataset))
+    try:
+        for p in planned:
+            meta = dict(p.meta)
+            meta["warnings"] = [w for w in bucket if w.startswith(meta["source"]["path"] + ":")]
+            write_table(staging / p.rel, p.columns, meta)
+        for p in planned:
+            target = dataset / p.rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            (staging / p.rel).replace(target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return [p.rel for p in planned]
+
+
+def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: str | None = None) -> IngestResult:
+    """Ingest every recording of a subject folder into the dataset ``out``."""
+    subject = load_subject(folder)
+    files: list[Path] = [subject.path]
+    for spec in subject.recordings:
+        for f, key in ((spec.file, "file"), (spec.force_file, "force_file")):
+            if f is None:
+                continue
+            if not f.is_file():
+                raise SitstandError(f"{subject.path}: recording {spec.name!r} {key}: {subject.relative(f)!r} not found")
+            files.append(f)
+    hashes = {subject.relative(f): sha256_file(f) for f in files}
+    params = {"importer": importer, "format": 1}
+    out = Path(out)
+    manifest = load_manifest(out, required=False)
+    if not force and step_is_current(out, manifest, STEP, params, hashes):
+        return IngestResult(out, "up to date", [s.name for s in subject.recordings])
+
+    bucket: list[str] = []
+    missing = [m for m in MUSCLES if m not in subject.emg]
+    if subject.emg and missing:
+        _warn(bucket, f"{subject.path}: [emg] maps {len(subject.emg)} of 13 muscles; missing: {', '.join(missing)}")
+    planned: list[_Planned] = []
+    for spec in subject.recordings:
+        planned += _plan_recording(subject, spec, hashes, importer, bucket)
+    outputs = _commit(out, planned, bucket)
+    manifest["subject"] = {
+        "id": subject.id, "body_mass_kg": subject.body_mass_kg, "height_m": subject.height_m,
+        "sex": subject.sex, "chair_height_m": subject.chair_height_m,
+        "source_folder": str(Path(folder).resolve()), "mvc": subject.mvc,
+        "landmark_map": subject.markers, "emg_map": subject.emg, "force_map": subject.force,
+    }
+    manifest["recordings"] = {
+        spec.name: {"role": spec.role, "source": subject.relative(spec.file),
+                    "streams": sorted(p.meta["stream"] for p in planned if p.meta["recording"] == spec.name)}
+        for spec in subject.recordings
+    }
+    manifest["steps"] = []  # a new ingest invalidates every later step
+    save_manifest(out, manifest)
+    record_step(out, manifest, STEP, params, hashes, outputs, bucket,
+                summary={"recordings": len(subject.recordings)})
+    return IngestResult(out, "written", [s.name for s in subject.recordings], outputs, bucket)
+
+
+def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | None = None,
+                options: Mapping[str, Any] | None = None) -> IngestResult:
+    """Ingest one bare file: markers and analog channels under their source labels."""
+    path = Path(path)
+    if not path.is_file():
+        raise SitstandError(f"{path}: file not found")
+    name = path.stem
+    if not name or name.startswith("."):
+        raise SitstandError(f"{path}: cannot name a recording after this file")
+    rel = path.name
+    hashes = {rel: sha256_file(path)}
+    params = {"importer": importer, "options": dict(options or {}), "format": 1, "bare": True}
+    out = Path(out)
+    manifest = load_manifest(out, required=False)
+    if not force and step_is_current(out, manifest, STEP, params, hashes):
+        return IngestResult(out, "up to date", [name])
+    bucket: list[str] = []
+    rec, imp = _read(importer, path, options or {}, "file")
+    for note in rec.warnings:
+        _warn(bucket, note)
+    common = {"recording": name, "sitstand_version": __version__, "step": STEP} | _source(rel, hashes[rel], imp)
+    planned: list[_Planned] = []
+    if rec.markers is not None:
+        cols, labels = _marker_columns(rec)
+        planned.append(_Planned(f"recordings/{name}/markers.parquet", cols, common | {
+            "stream": "markers", "rate_hz": rec.markers.rate_hz, "markers": labels,
+            "units": {"time": "s"} | {c: "m" for c in cols if c != "time"}}))
+    if rec.analogs is not None:
+        a = rec.analogs
+        for j, label in enumerate(a.labels):
+            if not np.isfinite(a.data[:, j]).any():
+                _warn(bucket, f"{rel}: channel {label!r} is all NaN")
+        volts = [j for j, u in enumerate(a.units) if u.strip().lower() in VOLT_UNITS]
+        if volts:
+            sub = Stream(a.rate_hz, a.time_s, a.data[:, volts], [a.labels[j] for j in volts], [a.units[j] for j in volts])
+            _clip_warnings(rel, sub, sub.labels, bucket)
+        cols = {"time": a.time_s} | {label: a.data[:, j] for j, label in enumerate(a.labels)}
+        planned.append(_Planned(f"recordings/{name}/analogs.parquet", cols, common | {
+            "stream": "analogs", "rate_hz": a.rate_hz,
+            "units": {"time": "s"} | dict(zip(a.labels, a.units))}))
+    if not planned:
+        raise SitstandError(f"{path}: the file holds neither markers nor analog channels")
+    outputs = _commit(out, planned, bucket)
+    manifest.setdefault("recordings", {})[name] = {
+        "role": "bare", "source": str(path.resolve()),
+        "streams": sorted(p.meta["stream"] for p in planned)}
+    manifest["steps"] = [s for s in manifest.get("steps", []) if s.get("step") != STEP]
+    record_step(out, manifest, STEP, params, hashes, outputs, bucket, summary={"recordings": 1})
+    return IngestResult(out, "written", [name], outputs, bucket)
+
+
+def ingest(path: Path, out: Path, **kwargs: Any) -> IngestResult:
+    """Ingest a subject folder or a bare file."""
+    path = Path(path)
+    if path.is_dir():
+        return ingest_subject(path, out, **kwargs)
+    return ingest_file(path, out, **kwargs)

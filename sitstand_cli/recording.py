@@ -1,0 +1,103 @@
+"""The in-memory recording an importer returns: streams of samples with their own time base.
+
+An importer turns one file into a :class:`Recording`. Markers are a :class:`MarkerStream`
+(positions in metres, NaN where a marker is invalid or missing); analog channels (EMG, force
+plates, anything else) are a :class:`Stream`. Each stream carries its own rate and a float64
+time column in seconds from the recording start, with the file's first-frame offset honoured.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class Stream:
+    """Channels sampled together: ``data`` is (T, C), ``time_s`` is (T,)."""
+
+    rate_hz: float
+    time_s: np.ndarray
+    data: np.ndarray
+    labels: list[str]
+    units: list[str]
+
+    def __post_init__(self) -> None:
+        self.time_s = np.asarray(self.time_s, dtype=np.float64)
+        self.data = np.asarray(self.data, dtype=np.float64)
+        if self.data.ndim != 2 or self.data.shape != (self.time_s.size, len(self.labels)):
+            raise ValueError(
+                f"stream data shape {self.data.shape} does not match {self.time_s.size} samples "
+                f"× {len(self.labels)} labels"
+            )
+        if len(self.units) != len(self.labels):
+            raise ValueError("one unit per label is required")
+
+    def channel(self, label: str) -> np.ndarray:
+        """The samples of one channel."""
+        return self.data[:, self.labels.index(label)]
+
+
+@dataclass
+class MarkerStream:
+    """3-D marker trajectories: ``positions_m`` is (T, M, 3) in metres, NaN where invalid."""
+
+    rate_hz: float
+    time_s: np.ndarray
+    positions_m: np.ndarray
+    labels: list[str]
+
+    def __post_init__(self) -> None:
+        self.time_s = np.asarray(self.time_s, dtype=np.float64)
+        self.positions_m = np.asarray(self.positions_m, dtype=np.float64)
+        if self.positions_m.shape != (self.time_s.size, len(self.labels), 3):
+            raise ValueError(
+                f"marker array shape {self.positions_m.shape} does not match "
+                f"({self.time_s.size}, {len(self.labels)}, 3)"
+            )
+
+
+@dataclass
+class Recording:
+    """What an importer read from one file."""
+
+    path: Path
+    markers: MarkerStream | None = None
+    analogs: Stream | None = None
+    #: Human-readable warnings raised while reading (duplicate labels, gaps, …).
+    warnings: list[str] = field(default_factory=list)
+    #: Format details worth keeping (manufacturer, first frame, force-plate parameters…).
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+
+def unique_labels(labels: list[str], prefix: str) -> tuple[list[str], list[str]]:
+    """Make blank and duplicate labels unique; return the labels and one warning per change.
+
+    Blank labels become ``{prefix}{index}`` (1-based); the second and later copies of a label get
+    ``_2``, ``_3``, … appended.
+    """
+    out: list[str] = []
+    notes: list[str] = []
+    seen: dict[str, int] = {}
+    taken = {lab.strip() for lab in labels}
+    for i, raw in enumerate(labels, start=1):
+        lab = raw.strip()
+        if not lab:
+            lab = f"{prefix}{i}"
+            notes.append(f"blank {prefix.rstrip('_')} label at position {i} named {lab!r}")
+        if lab in seen:
+            seen[lab] += 1
+            new = f"{lab}_{seen[lab]}"
+            while new in taken:
+                seen[lab] += 1
+                new = f"{lab}_{seen[lab]}"
+            notes.append(f"duplicate label {lab!r} at position {i} renamed {new!r}")
+            lab = new
+        else:
+            seen[lab] = 1
+        taken.add(lab)
+        out.append(lab)
+    return out, notes

@@ -1,0 +1,242 @@
+"""The dataset on disk: Parquet streams with provenance, and the manifest of steps.
+
+Layout of a dataset folder (every later step adds its own sub-folder)::
+
+    manifest.json                      recordings and every step run, with parameters and hashes
+    recordings/<name>/emg.parquet      one file per stream at its native rate, float64 ``time``
+    recordings/<name>/markers.parquet  (seconds) first, then the channels
+    recordings/<name>/force.parquet
+
+Each Parquet file carries a JSON document under the schema-metadata key ``sitstand`` (see
+:data:`META_KEY`): stream, rate, units per column, channel mapping, source file and its sha256,
+importer, parameters of the step that wrote it, sitstand version and warnings. pandas' ``attrs``
+are not relied on. Every write goes to a temporary file in the same folder and is renamed into
+place, so a failed step leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator, Mapping
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from . import __version__
+from .errors import SitstandError
+
+META_KEY = b"sitstand"
+MANIFEST = "manifest.json"
+FORMAT_VERSION = 1
+
+
+def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
+    """Hex sha256 of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def sha256_json(obj: Any) -> str:
+    """Hex sha256 of a JSON-serialisable object in canonical form."""
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=_json_default).encode()).hexdigest()
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def dumps(obj: Any) -> str:
+    """JSON text with numpy scalars and paths converted."""
+    return json.dumps(obj, indent=2, sort_keys=False, default=_json_default, allow_nan=True)
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` only on success."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write a text file atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Write a JSON file atomically."""
+    write_text(path, dumps(obj) + "\n")
+
+
+def provenance(step: str, parameters: Mapping[str, Any] | None = None, **extra: Any) -> dict[str, Any]:
+    """The common part of every output's metadata."""
+    meta: dict[str, Any] = {
+        "step": step,
+        "sitstand_version": __version__,
+        "parameters": dict(parameters or {}),
+    }
+    meta.update(extra)
+    return meta
+
+
+def write_table(path: Path, columns: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> None:
+    """Write columns (name -> 1-D array, equal lengths) to Parquet with ``meta`` in the schema."""
+    arrays = []
+    names = []
+    for name, values in columns.items():
+        arr = np.asarray(values)
+        arrays.append(pa.array(arr) if arr.dtype.kind in "fiub" else pa.array(list(arr)))
+        names.append(name)
+    table = pa.Table.from_arrays(arrays, names=names)
+    table = table.replace_schema_metadata({META_KEY: dumps(dict(meta)).encode()})
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
+
+
+def write_frame(path: Path, frame: Any, meta: Mapping[str, Any]) -> None:
+    """Write a pandas DataFrame to Parquet with ``meta`` in the schema (atomically)."""
+    table = pa.Table.from_pandas(frame, preserve_index=False)
+    existing = dict(table.schema.metadata or {})
+    existing[META_KEY] = dumps(dict(meta)).encode()
+    table = table.replace_schema_metadata(existing)
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
+
+
+def read_meta(path: Path) -> dict[str, Any]:
+    """The sitstand metadata of a Parquet file."""
+    try:
+        schema = pq.read_schema(path)
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise SitstandError(f"{path}: not a readable Parquet file ({exc})") from None
+    raw = (schema.metadata or {}).get(META_KEY)
+    if raw is None:
+        raise SitstandError(f"{path}: no sitstand metadata (was it written by sitstand?)")
+    return json.loads(raw)
+
+
+def read_table(path: Path) -> tuple[Any, dict[str, Any]]:
+    """A Parquet file as (pandas DataFrame, sitstand metadata)."""
+    path = Path(path)
+    if not path.is_file():
+        raise SitstandError(f"{path}: file not found")
+    try:
+        table = pq.read_table(path)
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise SitstandError(f"{path}: not a readable Parquet file ({exc})") from None
+    raw = (table.schema.metadata or {}).get(META_KEY)
+    meta = json.loads(raw) if raw is not None else {}
+    return table.to_pandas(), meta
+
+
+def read_arrays(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """A Parquet file as (column name -> numpy array, sitstand metadata), without pandas."""
+    path = Path(path)
+    if not path.is_file():
+        raise SitstandError(f"{path}: file not found")
+    table = pq.read_table(path)
+    raw = (table.schema.metadata or {}).get(META_KEY)
+    meta = json.loads(raw) if raw is not None else {}
+    return {n: table.column(n).to_numpy() for n in table.column_names}, meta
+
+
+# -- manifest -------------------------------------------------------------------------------
+
+def now_iso() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def load_manifest(dataset: Path, *, required: bool = True) -> dict[str, Any]:
+    """The dataset's manifest (a fresh one when absent and not ``required``)."""
+    path = Path(dataset) / MANIFEST
+    if not path.is_file():
+        if required:
+            raise SitstandError(f"{dataset}: not a sitstand dataset ({MANIFEST} not found; run 'sitstand ingest' first)")
+        return {"format": FORMAT_VERSION, "sitstand_version": __version__, "recordings": {}, "steps": []}
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise SitstandError(f"{path}: corrupt manifest ({exc})") from None
+    if manifest.get("format") != FORMAT_VERSION:
+        raise SitstandError(f"{path}: manifest format {manifest.get('format')!r}, expected {FORMAT_VERSION}")
+    return manifest
+
+
+def save_manifest(dataset: Path, manifest: Mapping[str, Any]) -> None:
+    write_json(Path(dataset) / MANIFEST, manifest)
+
+
+def hash_outputs(dataset: Path, outputs: list[str]) -> dict[str, str]:
+    """sha256 of output files given relative to the dataset folder."""
+    return {rel: sha256_file(Path(dataset) / rel) for rel in outputs}
+
+
+def record_step(dataset: Path, manifest: dict[str, Any], step: str, parameters: Mapping[str, Any],
+                inputs: Mapping[str, str], outputs: list[str], warnings: list[str],
+                summary: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Append a step entry (replacing an earlier one of the same step) and save the manifest."""
+    entry = {
+        "step": step,
+        "time": now_iso(),
+        "sitstand_version": __version__,
+        "parameters": dict(parameters),
+        "inputs": dict(inputs),
+        "outputs": hash_outputs(dataset, outputs),
+        "warnings": list(warnings),
+        "summary": dict(summary or {}),
+    }
+    manifest["steps"] = [s for s in manifest.get("steps", []) if s.get("step") != step] + [entry]
+    save_manifest(dataset, manifest)
+    return entry
+
+
+def step_entry(manifest: Mapping[str, Any], step: str) -> dict[str, Any] | None:
+    """The manifest's entry of ``step``, if it ran."""
+    for entry in manifest.get("steps", []):
+        if entry.get("step") == step:
+            return entry
+    return None
+
+
+def step_is_current(dataset: Path, manifest: Mapping[str, Any], step: str,
+                    parameters: Mapping[str, Any], inputs: Mapping[str, str]) -> bool:
+    """True when ``step`` ran with these parameters on inputs with these hashes, and its outputs
+    are still on disk unchanged."""
+    entry = step_entry(manifest, step)
+    if entry is None:
+        return False
+    if sha256_json(entry.get("parameters")) != sha256_json(dict(parameters)):
+        return False
+    if entry.get("inputs") != dict(inputs):
+        return False
+    for rel, digest in entry.get("outputs", {}).items():
+        path = Path(dataset) / rel
+        if not path.is_file() or sha256_file(path) != digest:
+            return False
+    return True

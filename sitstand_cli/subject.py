@@ -1,0 +1,243 @@
+"""The subject file (``subject.toml``): who was recorded, which files, which channel is what.
+
+See the README ("The subject file") for a full example. Every problem is reported as one line
+naming the file and the key. Paths in the file are relative to the subject folder and must stay
+inside it.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .constants import FORCE_CHANNELS, MUSCLES
+from .errors import SitstandError
+
+SUBJECT_FILE = "subject.toml"
+LANDMARK_KEYS = ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder", "lumbar")
+ROLES = ("sts", "mvc")
+
+_TOP_KEYS = {"format", "subject", "recording", "emg", "markers", "force"}
+_SUBJECT_KEYS = {"id", "body_mass_kg", "height_m", "sex", "chair_height_m"}
+_RECORDING_KEYS = {"name", "file", "importer", "options", "force_file", "force_importer",
+                   "force_options", "force_time_offset_s", "role"}
+
+
+@dataclass(frozen=True)
+class RecordingSpec:
+    """One recording named in the subject file."""
+
+    name: str
+    file: Path  # absolute, inside the subject folder
+    role: str = "sts"
+    importer: str | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+    force_file: Path | None = None
+    force_importer: str | None = None
+    force_options: dict[str, Any] = field(default_factory=dict)
+    force_time_offset_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Subject:
+    """The parsed subject file."""
+
+    folder: Path
+    path: Path
+    id: str
+    body_mass_kg: float
+    height_m: float
+    sex: str | None
+    chair_height_m: float | None
+    recordings: tuple[RecordingSpec, ...]
+    emg: dict[str, str]            # muscle -> channel label
+    mvc: dict[str, float]          # muscle -> MVC value in the channel's units
+    markers: dict[str, list[str]]  # landmark -> candidate labels
+    force: dict[str, str]          # seat_Fx… -> channel label
+    force_scale: dict[str, float]  # channel -> factor to newtons
+    force_offset: dict[str, float]  # channel -> offset subtracted before scaling
+
+    def relative(self, path: Path) -> str:
+        """A path inside the subject folder, as written in the outputs (POSIX, relative)."""
+        return Path(path).resolve().relative_to(self.folder.resolve()).as_posix()
+
+
+class _Checker:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def fail(self, key: str, message: str) -> SitstandError:
+        return SitstandError(f"{self.path}: {key}: {message}")
+
+    def table(self, data: dict[str, Any], key: str, required: bool = False) -> dict[str, Any]:
+        value = data.get(key.split(".")[-1])
+        if value is None:
+            if required:
+                raise self.fail(f"[{key}]", "missing table")
+            return {}
+        if not isinstance(value, dict):
+            raise self.fail(key, f"expected a table, found {type(value).__name__}")
+        return value
+
+    def unknown(self, data: dict[str, Any], allowed: set[str], where: str) -> None:
+        for key in data:
+            if key not in allowed:
+                raise self.fail(f"{where}{key}", f"unknown key (expected one of {', '.join(sorted(allowed))})")
+
+    def number(self, data: dict[str, Any], key: str, where: str, *, required: bool = True,
+               positive: bool = True, default: float | None = None) -> float | None:
+        if key not in data:
+            if required:
+                raise self.fail(f"{where}{key}", "missing (a number is required)")
+            return default
+        value = data[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.fail(f"{where}{key}", f"expected a number, found {value!r}")
+        if positive and value <= 0:
+            raise self.fail(f"{where}{key}", f"expected a positive number, found {value!r}")
+        return float(value)
+
+    def string(self, data: dict[str, Any], key: str, where: str, required: bool = True) -> str | None:
+        if key not in data:
+            if required:
+                raise self.fail(f"{where}{key}", "missing (a string is required)")
+            return None
+        value = data[key]
+        if not isinstance(value, str) or not value.strip():
+            raise self.fail(f"{where}{key}", f"expected a non-empty string, found {value!r}")
+        return value
+
+    def inside(self, folder: Path, value: str, key: str) -> Path:
+        rel = Path(value)
+        if rel.is_absolute():
+            raise self.fail(key, f"{value!r} is an absolute path; paths must be relative to the subject folder")
+        resolved = (folder / rel).resolve()
+        try:
+            resolved.relative_to(folder.resolve())
+        except ValueError:
+            raise self.fail(key, f"{value!r} leaves the subject folder") from None
+        return resolved
+
+
+def load_subject(folder: Path) -> Subject:
+    """Parse and check ``folder/subject.toml``."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise SitstandError(f"{folder}: subject folder not found")
+    path = folder / SUBJECT_FILE
+    if not path.is_file():
+        raise SitstandError(f"{folder}: no {SUBJECT_FILE} in the subject folder (see the README for its format)")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise SitstandError(f"{path}: not valid TOML ({exc})") from None
+    c = _Checker(path)
+    c.unknown(data, _TOP_KEYS, "")
+    fmt = data.get("format", 1)
+    if fmt != 1:
+        raise c.fail("format", f"unsupported format {fmt!r} (this sitstand reads format 1)")
+
+    subj = c.table(data, "subject", required=True)
+    c.unknown(subj, _SUBJECT_KEYS, "subject.")
+    sid = c.string(subj, "id", "subject.")
+    mass = c.number(subj, "body_mass_kg", "subject.")
+    height = c.number(subj, "height_m", "subject.")
+    sex = c.string(subj, "sex", "subject.", required=False)
+    if sex is not None and sex not in ("male", "female"):
+        raise c.fail("subject.sex", f"expected 'male' or 'female', found {sex!r}")
+    chair = c.number(subj, "chair_height_m", "subject.", required=False)
+
+    emg_table = c.table(data, "emg")
+    mvc_table = emg_table.get("mvc", {})
+    emg: dict[str, str] = {}
+    for muscle, label in emg_table.items():
+        if muscle == "mvc":
+            continue
+        if muscle not in MUSCLES:
+            raise c.fail(f"emg.{muscle}", f"unknown muscle (expected one of {', '.join(MUSCLES)})")
+        if not isinstance(label, str) or not label.strip():
+            raise c.fail(f"emg.{muscle}", f"expected a channel label, found {label!r}")
+        emg[muscle] = label
+    if not isinstance(mvc_table, dict):
+        raise c.fail("emg.mvc", "expected a table of muscle = value")
+    mvc: dict[str, float] = {}
+    for muscle in mvc_table:
+        if muscle not in MUSCLES:
+            raise c.fail(f"emg.mvc.{muscle}", f"unknown muscle (expected one of {', '.join(MUSCLES)})")
+        mvc[muscle] = c.number(mvc_table, muscle, "emg.mvc.")  # type: ignore[assignment]
+
+    markers: dict[str, list[str]] = {}
+    for landmark, labels in c.table(data, "markers").items():
+        if landmark not in LANDMARK_KEYS:
+            raise c.fail(f"markers.{landmark}", f"unknown landmark (expected one of {', '.join(LANDMARK_KEYS)})")
+        if isinstance(labels, str):
+            labels = [labels]
+        if not isinstance(labels, list) or not labels or not all(isinstance(x, str) and x for x in labels):
+            raise c.fail(f"markers.{landmark}", f"expected a list of marker labels, found {labels!r}")
+        markers[landmark] = list(labels)
+
+    force_table = c.table(data, "force")
+    force: dict[str, str] = {}
+    scale: dict[str, float] = {}
+    offset: dict[str, float] = {}
+    for key, value in force_table.items():
+        if key in ("scale", "offset"):
+            if not isinstance(value, dict):
+                raise c.fail(f"force.{key}", "expected a table of channel = number")
+            for chan in value:
+                if chan not in FORCE_CHANNELS:
+                    raise c.fail(f"force.{key}.{chan}", f"unknown force channel (expected one of {', '.join(FORCE_CHANNELS)})")
+                num = c.number(value, chan, f"force.{key}.", positive=False)
+                (scale if key == "scale" else offset)[chan] = num  # type: ignore[assignment]
+            continue
+        if key not in FORCE_CHANNELS:
+            raise c.fail(f"force.{key}", f"unknown force channel (expected one of {', '.join(FORCE_CHANNELS)})")
+        if not isinstance(value, str) or not value.strip():
+            raise c.fail(f"force.{key}", f"expected a channel label, found {value!r}")
+        force[key] = value
+
+    raw_recs = data.get("recording")
+    if not raw_recs:
+        raise c.fail("[[recording]]", "no recordings listed")
+    if not isinstance(raw_recs, list):
+        raise c.fail("recording", "expected an array of tables [[recording]]")
+    recordings: list[RecordingSpec] = []
+    names: set[str] = set()
+    for i, rec in enumerate(raw_recs, start=1):
+        where = f"recording[{i}]."
+        if not isinstance(rec, dict):
+            raise c.fail(f"recording[{i}]", "expected a table")
+        c.unknown(rec, _RECORDING_KEYS, where)
+        file_value = c.string(rec, "file", where)
+        file = c.inside(folder, file_value, where + "file")  # type: ignore[arg-type]
+        name = c.string(rec, "name", where, required=False) or Path(file_value).stem  # type: ignore[arg-type]
+        if not all(ch.isalnum() or ch in "-_." for ch in name) or name.startswith("."):
+            raise c.fail(where + "name", f"{name!r}: use letters, digits, '-', '_' and '.' only")
+        if name in names:
+            raise c.fail(where + "name", f"duplicate recording name {name!r}")
+        names.add(name)
+        role = rec.get("role", "sts")
+        if role not in ROLES:
+            raise c.fail(where + "role", f"expected one of {', '.join(ROLES)}, found {role!r}")
+        force_file = None
+        if "force_file" in rec:
+            force_file = c.inside(folder, c.string(rec, "force_file", where), where + "force_file")  # type: ignore[arg-type]
+        for opt in ("options", "force_options"):
+            if opt in rec and not isinstance(rec[opt], dict):
+                raise c.fail(where + opt, "expected a table")
+        recordings.append(RecordingSpec(
+            name=name, file=file, role=role,
+            importer=c.string(rec, "importer", where, required=False),
+            options=dict(rec.get("options", {})),
+            force_file=force_file,
+            force_importer=c.string(rec, "force_importer", where, required=False),
+            force_options=dict(rec.get("force_options", {})),
+            force_time_offset_s=c.number(rec, "force_time_offset_s", where, required=False,
+                                         positive=False, default=0.0),  # type: ignore[arg-type]
+        ))
+    return Subject(folder=folder, path=path, id=sid, body_mass_kg=mass, height_m=height,  # type: ignore[arg-type]
+                   sex=sex, chair_height_m=chair, recordings=tuple(recordings), emg=emg, mvc=mvc,
+                   markers=markers, force=force, force_scale=scale, force_offset=offset)
