@@ -24,6 +24,7 @@ from typing import Any, Optional, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from . import __version__
@@ -61,6 +62,12 @@ def main(
     _state["debug"] = debug
 
 
+def _error(message: str, code: int = 1) -> None:
+    """One line on stderr, never wrapped, then exit non-zero."""
+    err.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
+    raise typer.Exit(code)
+
+
 def _call(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
     """Run a core function: show its warnings, turn its errors into one line and exit 1."""
     with warnings.catch_warnings(record=True) as caught:
@@ -71,8 +78,7 @@ def _call(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
             _show(caught)
             if _state["debug"]:
                 raise
-            err.print(f"[bold red]error:[/] {exc}", highlight=False, markup=True, soft_wrap=True)
-            raise typer.Exit(1) from None
+            _error(str(exc))
     _show(caught)
     return result
 
@@ -80,15 +86,13 @@ def _call(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
 def _show(caught: list[warnings.WarningMessage]) -> None:
     for w in caught:
         if issubclass(w.category, SitstandWarning):
-            err.print(f"[yellow]warning:[/] {w.message}", highlight=False, soft_wrap=True)
+            err.print(f"[yellow]warning:[/] {escape(str(w.message))}", highlight=False, soft_wrap=True)
         else:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
 
 
 def _not_built(command: str, issue: int) -> None:
-    err.print(f"[bold red]error:[/] 'sitstand {command}' is not built yet (planned in issue {issue}); "
-              f"nothing was done", highlight=False)
-    raise typer.Exit(2)
+    _error(f"'sitstand {command}' is not built yet (planned in issue {issue}); nothing was done", 2)
 
 
 @app.command()
@@ -102,8 +106,8 @@ def importers() -> None:
         table.add_column(col)
     for info in infos:
         style = "green" if info.loaded else "red"
-        table.add_row(info.name, info.distribution, info.version, ", ".join(info.kinds),
-                      f"[{style}]{info.status}[/]")
+        table.add_row(escape(info.name), escape(info.distribution), escape(info.version),
+                      escape(", ".join(info.kinds)), f"[{style}]{escape(info.status)}[/]")
     out.print(table)
     if not infos:
         out.print("no importer plugins are installed (pip install plugins/sitstand-c3d plugins/sitstand-csv)")
@@ -121,8 +125,7 @@ def ingest(
     from .ingest import ingest as run_ingest
 
     if not source.exists():
-        err.print(f"[bold red]error:[/] {source}: no such file or folder", highlight=False)
-        raise typer.Exit(1)
+        _error(f"{source}: no such file or folder")
     result = _call(run_ingest, source, out_dir, force=force, importer=importer)
     if result.status == "up to date":
         out.print(f"{out_dir}: up to date (inputs unchanged); nothing to do — use --force to redo")

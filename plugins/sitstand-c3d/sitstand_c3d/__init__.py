@@ -119,7 +119,7 @@ class C3DImporter(Importer):
         if n_points:
             if point_rate <= 0:
                 raise SitstandError(f"{path}: POINT:RATE is {point_rate}, expected a positive rate")
-            unit = str((_param(params, "POINT", "UNITS", ["mm"]) or ["mm"])[0]).strip().lower()
+            unit = str((_param(params, "POINT", "UNITS", ["mm"]) or ["mm"])[0]).strip("\x00 ").lower()
             if unit not in _LENGTH_TO_M:
                 raise SitstandError(f"{path}: POINT:UNITS is {unit!r}, expected mm, cm or m")
             labels, notes = unique_labels(_labels(params, "POINT", n_points), "marker_")

@@ -1,0 +1,128 @@
+"""The C3D importer against an independent reader (the pure-Python ``c3d`` package)."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import EXTERNAL, write_c3d
+from sitstand_cli.errors import SitstandError
+from sitstand_c3d import C3DImporter
+
+C3D_FILES = sorted(EXTERNAL.glob("*/*.c3d")) if EXTERNAL.is_dir() else []
+UNIT_TO_M = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
+
+
+def _independent(path: Path):
+    """Points (m, NaN where invalid), analogs (samples × channels), rates and first frame via c3d."""
+    c3d = pytest.importorskip("c3d", reason="the independent reader 'c3d' is a test dependency")
+    with path.open("rb") as fh, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # c3d warns about parameters it does not know
+        reader = c3d.Reader(fh)
+        frames = list(reader.read_frames(copy=True, analog_transform=True, check_nan=True))
+        unit = (reader.get("POINT:UNITS").string_value.strip("\x00 ").lower()
+                if reader.get("POINT:UNITS") is not None else "mm") or "mm"
+        info = (reader.point_rate, reader.analog_rate, reader.first_frame, reader.point_used)
+    points = np.array([p for _, p, _ in frames], dtype=np.float64)
+    analogs = np.array([a for _, _, a in frames], dtype=np.float64)
+    xyz = points[:, :, :3] * UNIT_TO_M[unit] if points.size else points
+    if points.size:
+        xyz[points[:, :, 3] < 0] = np.nan
+    analogs = analogs.transpose(0, 2, 1).reshape(-1, analogs.shape[1]) if analogs.size else analogs
+    return xyz, analogs, info
+
+
+@pytest.mark.skipif(not C3D_FILES, reason="shared data not available: ../shared/data/external has no C3D files")
+@pytest.mark.parametrize("path", C3D_FILES, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_agrees_with_independent_reader(path: Path) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rec = C3DImporter().read(path, {})
+    xyz, analogs, (point_rate, analog_rate, first_frame, n_points) = _independent(path)
+    if n_points:
+        assert rec.markers is not None
+        assert rec.markers.rate_hz == pytest.approx(point_rate)
+        assert rec.markers.positions_m.shape == xyz.shape
+        # invalid samples agree exactly; valid ones to 1e-6 m
+        np.testing.assert_array_equal(np.isnan(rec.markers.positions_m), np.isnan(xyz))
+        assert np.nanmax(np.abs(rec.markers.positions_m - xyz), initial=0.0) < 1e-6
+        # c3d's first_frame is 1-based, as in the file header: sample 0 is at (first - 1) / rate
+        assert rec.markers.time_s[0] == pytest.approx((first_frame - 1) / point_rate)
+        assert np.allclose(np.diff(rec.markers.time_s), 1 / point_rate)
+    if analogs.size:
+        assert rec.analogs is not None
+        assert rec.analogs.rate_hz == pytest.approx(analog_rate)
+        assert rec.analogs.data.shape == analogs.shape
+        scale = np.maximum(np.abs(analogs), 1e-30)
+        assert np.max(np.abs(rec.analogs.data - analogs) / scale) <= 1e-9
+        assert rec.analogs.time_s[0] == pytest.approx((first_frame - 1) / point_rate)
+
+
+def test_first_frame_offset_in_time(external: Path) -> None:
+    # Qualisys.c3d starts at frame 705 (1-based) at 200 Hz: 3.52 s after the recording start.
+    rec = C3DImporter().read(external / "kineticstoolkit" / "Qualisys.c3d", {})
+    assert rec.markers.time_s[0] == pytest.approx(704 / 200)
+    assert rec.analogs.time_s[0] == pytest.approx(704 / 200)
+    assert rec.analogs.time_s[1] - rec.analogs.time_s[0] == pytest.approx(1 / 2000)
+
+
+def test_duplicate_labels_made_unique(external: Path) -> None:
+    rec = C3DImporter().read(external / "btk_testing" / "Gait.c3d", {})
+    labels = rec.markers.labels
+    assert len(set(labels)) == len(labels)
+    assert "RKNE" in labels and "RKNE_2" in labels
+    assert any("duplicate label 'RKNE'" in w for w in rec.warnings)
+
+
+def test_analog_only_file(external: Path) -> None:
+    rec = C3DImporter().read(external / "btk_testing" / "1123x01EMG.c3d", {})
+    assert rec.markers is None
+    assert rec.analogs.data.shape == (4564, 8)
+    assert rec.analogs.rate_hz == 1000.0
+
+
+def test_force_plate_channels_kept(external: Path) -> None:
+    rec = C3DImporter().read(external / "btk_testing" / "Gait.c3d", {})
+    assert {"F1X", "F1Y", "F1Z", "M1X"} <= set(rec.analogs.labels)
+    assert rec.metadata["force_platform"]["TYPE"] == [4, 4]
+
+
+def test_written_file_round_trip(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    markers = rng.normal(size=(50, 2, 3))
+    markers[10, 1] = np.nan
+    analogs = rng.normal(size=(250, 3)) * 1e-3
+    path = write_c3d(tmp_path / "t.c3d", markers_m=markers, marker_labels=["A", ""], analogs=analogs,
+                     analog_labels=["E1", "E1", "E3"], analog_units=["V", "V", "V"], first_frame=21)
+    rec = C3DImporter().read(path, {})
+    assert np.nanmax(np.abs(rec.markers.positions_m - markers)) < 1e-6  # float32 storage
+    assert np.isnan(rec.markers.positions_m[10, 1]).all()
+    assert rec.markers.labels == ["A", "marker_2"]
+    assert rec.analogs.labels == ["E1", "E1_2", "E3"]
+    assert rec.markers.time_s[0] == pytest.approx(20 / 200)
+    np.testing.assert_allclose(rec.analogs.data, analogs, rtol=1e-6, atol=1e-12)
+
+
+@pytest.mark.parametrize("fraction", [0.02, 0.5, 0.95])
+def test_truncated_file_refused(tmp_path: Path, fraction: float) -> None:
+    src = EXTERNAL / "pyomeca" / "markers_analogs.c3d"
+    if not src.is_file():
+        pytest.skip(f"shared data not available: {src}")
+    data = src.read_bytes()
+    bad = tmp_path / "cut.c3d"
+    bad.write_bytes(data[: int(len(data) * fraction)])
+    with pytest.raises(SitstandError, match=r"cut\.c3d: (truncated C3D|not a)"):
+        C3DImporter().read(bad, {})
+
+
+def test_corrupt_and_missing(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.c3d"
+    bad.write_bytes(b"this is not a c3d file at all" * 40)
+    assert not C3DImporter().can_read(bad)
+    with pytest.raises(SitstandError, match="bad.c3d"):
+        C3DImporter().read(bad, {})
+    with pytest.raises(SitstandError, match="file not found"):
+        C3DImporter().read(tmp_path / "missing.c3d", {})
