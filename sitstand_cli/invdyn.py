@@ -1,0 +1,158 @@
+"""Inverse dynamics of the 4-segment body and the activation decomposition (SPEC §8).
+
+From kinematics θ, θ̇, θ̈ (T, 4) and the measured seat force on the hip (T, 2):
+
+    T_JNT = I(θ) θ̈ + h(θ, θ̇) + g(θ) − J_hipᵀ F_seat
+
+The muscles must supply T_JNT − T_VIS = T_JNT + B θ̇ (the passive joint viscosity of §9, B = 0
+gives the paper's). Per sample the activations m' ∈ [0, 1]^13 closest to the measured m with
+A F(l̃, ṽ, m') = T_JNT + B θ̇ are found by the batched QP of :mod:`sitstand_cli.qp`; where that
+equality cannot be met, the smallest reserve torque that makes it possible is reported (the QP's
+lexicographic rule: a reserve is zero whenever the torques are attainable).
+
+The ankle reaction the chain needs is compared with the measured foot force: with static feet,
+the plate measures the chain's ankle reaction plus the feet's weight (``feet_mass_kg`` · g).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .constants import GRAVITY_M_S2, JOINTS, MUSCLES
+from .errors import SitstandError, SitstandWarning
+from .model import skeleton as sk
+from .model.muscles import MuscleParams, force_affine
+from .model.segments import SegmentParams
+from .qp import solve_activations
+
+#: de Leva (1996) foot mass fraction (male 1.37 %, female 1.29 %) × 2 feet.
+FOOT_MASS_FRACTION = {"male": 2 * 0.0137, "female": 2 * 0.0129}
+
+
+@dataclass
+class InvdynResult:
+    """Torques, activations and the consistency check of one kinematic series (T samples)."""
+
+    time_s: np.ndarray
+    valid: np.ndarray            # (T,) samples with finite kinematics and force
+    torque_joint: np.ndarray     # (T, 4) T_JNT, N·m
+    torque_viscous: np.ndarray   # (T, 4) T_VIS = −B θ̇, N·m
+    torque_muscle: np.ndarray    # (T, 4) the torque asked of the muscles, T_JNT − T_VIS, N·m
+    activation: np.ndarray       # (T, 13) m'
+    reserve: np.ndarray          # (T, 4) reserve torques, N·m
+    ankle_predicted: np.ndarray  # (T, 2) predicted foot force (chain ankle reaction + feet weight), N
+    summary: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+
+def _warn(bucket: list[str], message: str) -> None:
+    bucket.append(message)
+    warnings.warn(message, SitstandWarning, stacklevel=3)
+
+
+def check_segment_lengths(seg: SegmentParams, measured_m: np.ndarray, tolerance: float = 0.10) -> list[str]:
+    """Warnings for segments whose model length differs from the measured one by more than
+    ``tolerance`` (relative)."""
+    out = []
+    measured_m = np.asarray(measured_m, float)
+    for k, name in enumerate(("shank", "thigh", "pelvis", "HAT")):
+        if not np.isfinite(measured_m[k]) or measured_m[k] <= 0:
+            continue
+        rel = seg.length_m[k] / measured_m[k] - 1.0
+        if abs(rel) > tolerance:
+            out.append(f"segment {name}: model length {seg.length_m[k]:.3f} m vs measured {measured_m[k]:.3f} m "
+                       f"({100 * rel:+.0f} %, tolerance {100 * tolerance:.0f} %) — are the segment parameters this subject's?")
+    return out
+
+
+def inverse_dynamics(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray,
+                     seat_force: np.ndarray | None, emg: np.ndarray, seg: SegmentParams, mp: MuscleParams, *,
+                     viscosity: np.ndarray | float = 10.0, body_mass_kg: float | None = None,
+                     sex: str = "male", foot_force: np.ndarray | None = None,
+                     reserve_weight: float = math.inf) -> InvdynResult:
+    """Joint torques, activations and reserves for one kinematic series (see module doc).
+
+    ``emg`` is the measured activation m (T, 13), MVC-normalised, in ``MUSCLES`` order.
+    ``viscosity`` is B, N·m·s/rad (scalar or per joint). ``foot_force`` (T, 2) is optional.
+    """
+    bucket: list[str] = []
+    if seat_force is None:
+        raise SitstandError("invdyn needs the seat force (seat_Fx, seat_Fz): map it in subject.toml [force]")
+    theta, dtheta, ddtheta = (np.asarray(a, float) for a in (theta, dtheta, ddtheta))
+    seat_force = np.asarray(seat_force, float)
+    emg = np.asarray(emg, float)
+    T = theta.shape[0]
+    for name, arr, width in (("dtheta", dtheta, 4), ("ddtheta", ddtheta, 4), ("seat_force", seat_force, 2), ("emg", emg, 13)):
+        if arr.shape != (T, width):
+            raise SitstandError(f"invdyn: {name} has shape {arr.shape}, expected ({T}, {width})")
+    valid = (np.isfinite(theta).all(1) & np.isfinite(dtheta).all(1) & np.isfinite(ddtheta).all(1)
+             & np.isfinite(seat_force).all(1))
+    if not valid.any():
+        raise SitstandError("invdyn: every sample has NaN kinematics or seat force: nothing to compute")
+    if not valid.all():
+        _warn(bucket, f"invdyn: {int((~valid).sum())} of {T} samples skipped (NaN kinematics or seat force)")
+    m = np.where(np.isfinite(emg), emg, 0.0)
+    if not np.isfinite(emg[valid]).all():
+        _warn(bucket, f"invdyn: {int((~np.isfinite(emg[valid])).sum())} NaN EMG values treated as 0 activation")
+    B = np.broadcast_to(np.asarray(viscosity, float), (4,))
+    th, dth, ddth, fs = theta[valid], dtheta[valid], ddtheta[valid], seat_force[valid]
+
+    tau_joint = np.full((T, 4), np.nan)
+    tau_joint[valid] = sk.inverse_dynamics(th, dth, ddth, seg, hip_force=fs)
+    tau_vis = np.full((T, 4), np.nan)
+    tau_vis[valid] = -B * dth
+    tau_mus = tau_joint - tau_vis
+
+    a, b = force_affine(th, dth, mp)
+    E = mp.moment_arm_m[None, :, :] * a[:, None, :]
+    d = tau_mus[valid] - b @ mp.moment_arm_m.T
+    qp = solve_activations(E, d, m[valid], reserve_weight=reserve_weight)
+    activation = np.full((T, 13), np.nan)
+    activation[valid] = qp.activation
+    reserve = np.full((T, 4), np.nan)
+    reserve[valid] = qp.reserve
+
+    feet = (body_mass_kg or seg.mass_kg.sum()) * FOOT_MASS_FRACTION.get(sex, FOOT_MASS_FRACTION["male"])
+    ankle = np.full((T, 2), np.nan)
+    ankle[valid] = sk.ankle_reaction(th, dth, ddth, seg, hip_force=fs)
+    ankle[valid, 1] += feet * GRAVITY_M_S2
+
+    weight_n = (body_mass_kg or (seg.mass_kg.sum() + feet)) * GRAVITY_M_S2
+    summary: dict = {
+        "samples": T, "samples_skipped": int((~valid).sum()),
+        "peak_torque_nm": dict(zip(JOINTS, np.nanmax(np.abs(tau_joint), axis=0).round(3).tolist())),
+        "reserve": {
+            "samples_with_reserve": int((~qp.feasible).sum()),
+            "share_of_samples": float((~qp.feasible).mean()),
+            "peak_nm": dict(zip(JOINTS, np.nanmax(np.abs(reserve), axis=0).round(4).tolist())),
+            "rms_nm": dict(zip(JOINTS, np.sqrt(np.nanmean(reserve**2, axis=0)).round(4).tolist())),
+            "peak_time_s": dict(zip(JOINTS, [float(time_s[np.nanargmax(np.abs(reserve[:, k]))]) for k in range(4)])),
+        },
+        "tracking_rmse": dict(zip(MUSCLES, np.sqrt(np.nanmean((activation - m) ** 2, axis=0)).round(5).tolist())),
+        "qp_max_kkt_residual": float(np.max(qp.kkt_residual, initial=0.0)),
+        "feet_mass_kg": float(feet),
+    }
+    if foot_force is not None:
+        foot_force = np.asarray(foot_force, float)
+        diff = ankle - foot_force
+        ok = valid & np.isfinite(foot_force).all(1)
+        rms = np.sqrt(np.mean(diff[ok] ** 2, axis=0))
+        peak = np.max(np.abs(diff[ok]), axis=0)
+        summary["foot_force_check"] = {
+            "rms_n": {"Fx": float(rms[0]), "Fz": float(rms[1])},
+            "peak_n": {"Fx": float(peak[0]), "Fz": float(peak[1])},
+            "rms_share_of_body_weight": {"Fx": float(rms[0] / weight_n), "Fz": float(rms[1] / weight_n)},
+            "peak_share_of_body_weight": {"Fx": float(peak[0] / weight_n), "Fz": float(peak[1] / weight_n)},
+        }
+    if (~qp.feasible).any():
+        worst = max(summary["reserve"]["peak_nm"], key=lambda j: summary["reserve"]["peak_nm"][j])
+        _warn(bucket, f"invdyn: reserve torques needed in {int((~qp.feasible).sum())} of {int(valid.sum())} samples; "
+                      f"largest {summary['reserve']['peak_nm'][worst]:.1f} N·m at the {worst} "
+                      f"(t = {summary['reserve']['peak_time_s'][worst]:.3f} s)")
+    bucket.extend(w for w in qp.warnings if w not in bucket)
+    return InvdynResult(np.asarray(time_s, float), valid, tau_joint, tau_vis, tau_mus, activation, reserve,
+                        ankle, summary, bucket)
