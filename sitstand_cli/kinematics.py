@@ -1,0 +1,391 @@
+"""Sagittal kinematics from 3-D markers (SPEC §3).
+
+Chain: marker labels → landmarks (:data:`DEFAULT_LANDMARK_MAP`, left/right averaged) → forward
+axis (from the data, or given) → the 5 sagittal points (ankle, knee, hip, lumbar, shoulder) in
+(x forward, z up) → segment angles q (atan2 of each segment vector, unwrapped in time) → joint
+angles θ (θ1 = q1, θk = qk − q(k−1)) → first and second time derivatives.
+
+Derivatives are Savitzky–Golay derivatives (``scipy.signal.savgol_filter``, degree 5, window
+``derivative_window_s`` = 0.05 s by default, 11 samples at 200 Hz) of the already low-passed
+signals — a local least-squares polynomial that adds almost no smoothing of its own below
+10 Hz (relative error of a 2 Hz sine's 1st/2nd derivative ≈ 2e-8 / 1.5e-5 at 200 Hz);
+``derivative="gradient"`` uses second-order central differences (``numpy.gradient``) instead
+(7e-4 / 1.3e-3). Both assume
+the marker filter already removed the noise (see ``docs/filtering_and_phases.md``).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from sitstand_cli import landmarks
+from sitstand_cli.constants import LANDMARKS, SEGMENTS
+from sitstand_cli.errors import SitstandError, SitstandWarning, check_option
+
+__all__ = [
+    "DEFAULT_LANDMARK_MAP",
+    "Kinematics",
+    "sagittal_kinematics",
+    "find_forward",
+    "landmark_positions",
+    "segment_angles",
+    "joint_angles",
+    "time_derivative",
+    "sagittal_points_from_angles",
+]
+
+#: Marker labels of each landmark (Helen Hayes / Plug-in Gait). Every label of a list that is
+#: present is averaged (left/right); "trochanter" is optional (hip from the pelvis otherwise);
+#: "posterior" is SACR and/or the PSIS pair (mid-PSIS ≈ SACR).
+DEFAULT_LANDMARK_MAP: dict[str, list[str]] = {
+    "ankle": ["LANK", "RANK"],
+    "knee": ["LKNE", "RKNE"],
+    "trochanter": ["LTRO", "RTRO", "LGT", "RGT"],
+    "asis": ["LASI", "RASI"],
+    "posterior": ["SACR", "LPSI", "RPSI"],
+    "shoulder": ["LSHO", "RSHO"],
+}
+OPTIONAL_LANDMARKS = ("trochanter",)
+#: Foot markers used for the forward direction when present (toe − heel).
+TOE_LABELS = ("LTOE", "RTOE")
+HEEL_LABELS = ("LHEE", "RHEE")
+
+VERTICAL = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass
+class Kinematics:
+    """Sagittal kinematics of one recording (SI units, time first).
+
+    Attributes
+    ----------
+    time_s : (T,) time, s.
+    forward : (3,) unit forward axis in the lab frame (horizontal); ``vertical`` is lab +z.
+    forward_method : how ``forward`` was found ("given", "toe-heel", "motion", "pelvis").
+    points : (T, 5, 2) ankle, knee, hip, lumbar, shoulder in (x forward, z up), m.
+    points_velocity : (T, 5, 2) their time derivatives, m/s.
+    segment_length_m : (4,) median over time of shank, thigh, pelvis, HAT lengths, m.
+    segment_length_sd_m : (4,) their SD over time, m.
+    q, dq, ddq : (T, 4) absolute segment angles (rad, from the forward horizontal, CCW) and
+        derivatives (rad/s, rad/s²).
+    theta, dtheta, ddtheta : (T, 4) joint angles θ and derivatives.
+    labels_used : landmark → marker labels found and averaged.
+    hip_method : "trochanter" or "pelvis template".
+    warnings : non-fatal conditions (also issued as SitstandWarning).
+    """
+
+    time_s: np.ndarray
+    forward: np.ndarray
+    forward_method: str
+    points: np.ndarray
+    points_velocity: np.ndarray
+    segment_length_m: np.ndarray
+    segment_length_sd_m: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    theta: np.ndarray
+    dtheta: np.ndarray
+    ddtheta: np.ndarray
+    labels_used: dict[str, list[str]]
+    hip_method: str
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def shoulder_vx_m_s(self) -> np.ndarray:
+        """(T,) forward velocity of the shoulder, m/s (phase 1)."""
+        return self.points_velocity[:, LANDMARKS.index("shoulder"), 0]
+
+    @property
+    def shoulder_vz_m_s(self) -> np.ndarray:
+        """(T,) vertical velocity of the shoulder, m/s (phase 4)."""
+        return self.points_velocity[:, LANDMARKS.index("shoulder"), 1]
+
+    @property
+    def knee_x_m(self) -> np.ndarray:
+        """(T,) forward position of the knee, m (phase 3)."""
+        return self.points[:, LANDMARKS.index("knee"), 0]
+
+
+# ------------------------------------------------------------------------------ landmark lookup
+
+
+def _group_mean(positions: np.ndarray, idx: Sequence[int]) -> np.ndarray:
+    """Mean over the markers ``idx`` (T, 3); at samples where some are missing, the present ones
+    are shifted by their median offset from the mean (measured where all are present), so the
+    average does not jump when one side drops out."""
+    p = positions[:, list(idx), :]  # (T, k, 3)
+    if len(idx) == 1:
+        return p[:, 0, :].copy()
+    ok = np.all(np.isfinite(p), axis=2)  # (T, k)
+    if ok.all():
+        return p.mean(axis=1)
+    full = np.all(ok, axis=1)
+    mean = np.full(p.shape[::2], np.nan)
+    if full.any():
+        mean_full = p[full].mean(axis=1)  # (Tf, 3)
+        offset = np.median(p[full] - mean_full[:, None, :], axis=0)  # (k, 3)
+    else:
+        offset = np.zeros((len(idx), 3))
+    shifted = np.where(ok[..., None], p - offset[None], np.nan)
+    n_ok = ok.sum(axis=1)
+    some = n_ok > 0
+    mean[some] = np.nansum(shifted[some], axis=1) / n_ok[some, None]
+    return mean
+
+
+def landmark_positions(
+    positions: np.ndarray, labels: Sequence[str], landmark_map: Mapping[str, Sequence[str]] | None = None,
+) -> tuple[dict[str, np.ndarray], dict[str, list[str]]]:
+    """3-D positions (T, 3) of each landmark of the map, averaging the labels present.
+
+    A required landmark none of whose labels is in ``labels`` (or whose markers are all NaN)
+    raises SitstandError naming the landmark and the labels tried. Optional ones (trochanter)
+    are left out.
+    """
+    lmap = dict(DEFAULT_LANDMARK_MAP)
+    if landmark_map:
+        unknown = sorted(set(landmark_map) - set(DEFAULT_LANDMARK_MAP))
+        if unknown:
+            raise SitstandError(
+                f"landmark map: unknown landmark(s) {unknown}: expected some of {sorted(DEFAULT_LANDMARK_MAP)}"
+            )
+        lmap.update({k: list(v) for k, v in landmark_map.items()})
+    index = {lab: i for i, lab in enumerate(labels)}
+    out, used = {}, {}
+    for name, tried in lmap.items():
+        idx = [index[lab] for lab in tried if lab in index and np.any(np.isfinite(positions[:, index[lab], 0]))]
+        if not idx:
+            if name in OPTIONAL_LANDMARKS:
+                continue
+            raise SitstandError(
+                f"landmark {name!r}: none of the marker labels {list(tried)} found with data in the recording "
+                f"(give a landmark map entry {name}=LABEL,... to use other labels)"
+            )
+        out[name] = _group_mean(positions, idx)
+        used[name] = [labels[i] for i in idx]
+    return out, used
+
+
+# ------------------------------------------------------------------------------------ forward
+
+
+def find_forward(
+    lm: Mapping[str, np.ndarray], positions: np.ndarray | None = None, labels: Sequence[str] | None = None,
+) -> tuple[np.ndarray, str]:
+    """Horizontal unit forward axis (3,) and the method used.
+
+    1. "toe-heel": median horizontal direction of toe − heel when LTOE/RTOE and LHEE/RHEE exist;
+    2. "motion": the principal horizontal direction of the shoulder and hip-region (ASIS)
+       excursion when the motion is clearly one-dimensional (SD along the major axis ≥ 5 cm and
+       ≥ 2× the SD across it) — standing up moves the trunk forward and back;
+    3. "pelvis": otherwise the median horizontal direction from the posterior pelvis to the ASIS.
+    The sign of 1 and 2 is taken from the pelvis direction (ASIS are in front of the sacrum).
+    """
+    def horiz(v: np.ndarray) -> np.ndarray:
+        h = np.array(v, float)
+        h[..., 2] = 0.0
+        return h
+
+    pelvis = np.nanmedian(horiz(lm["asis"] - lm["posterior"]), axis=0)
+    n_pelvis = np.linalg.norm(pelvis)
+    if not np.isfinite(n_pelvis) or n_pelvis == 0:
+        raise SitstandError("forward direction: the pelvis markers (ASIS, posterior) give no horizontal direction; give forward")
+    pelvis = pelvis / n_pelvis
+
+    if positions is not None and labels is not None:
+        index = {lab: i for i, lab in enumerate(labels)}
+        toes = [index[x] for x in TOE_LABELS if x in index]
+        heels = [index[x] for x in HEEL_LABELS if x in index]
+        if toes and heels:
+            d = np.nanmedian(horiz(np.nanmean(positions[:, toes], axis=1) - np.nanmean(positions[:, heels], axis=1)), axis=0)
+            nd = np.linalg.norm(d)
+            if np.isfinite(nd) and nd > 0:
+                d = d / nd
+                return (d if d @ pelvis >= 0 else -d), "toe-heel"
+
+    pts = np.concatenate([horiz(lm["shoulder"]), horiz(lm["asis"])], axis=0)[:, :2]
+    n_sh = lm["shoulder"].shape[0]
+    centred = np.concatenate([pts[:n_sh] - np.nanmean(pts[:n_sh], axis=0), pts[n_sh:] - np.nanmean(pts[n_sh:], axis=0)])
+    centred = centred[np.all(np.isfinite(centred), axis=1)]
+    if centred.shape[0] > 2:
+        cov = centred.T @ centred / centred.shape[0]
+        evals, evecs = np.linalg.eigh(cov)
+        sd_major, sd_minor = np.sqrt(max(evals[1], 0)), np.sqrt(max(evals[0], 0))
+        if sd_major >= 0.05 and sd_major >= 2.0 * sd_minor:
+            d = np.array([evecs[0, 1], evecs[1, 1], 0.0])
+            return (d if d @ pelvis >= 0 else -d), "motion"
+    return pelvis, "pelvis"
+
+
+# ------------------------------------------------------------------------------------ angles
+
+
+def segment_angles(points: np.ndarray) -> np.ndarray:
+    """Absolute segment angles q (T, 4), rad, of the 4 segments between the 5 sagittal points
+    (T, 5, 2): atan2(dz, dx), unwrapped in time, each series shifted by a multiple of 2π so its
+    median lies in [−90°, 270°) (upright = 90°; a thigh pointing backwards ≈ 180°, not −180°)."""
+    seg = np.diff(np.asarray(points, float), axis=1)  # (T, 4, 2)
+    q = np.arctan2(seg[..., 1], seg[..., 0])
+    return _unwrap_nan(q, centre=np.pi / 2)
+
+
+def joint_angles(q: np.ndarray) -> np.ndarray:
+    """Joint angles θ (T, 4): θ1 = q1, θk = qk − q(k−1) (SPEC §3), each series shifted by a
+    multiple of 2π so that its median lies in [−180°, 180°) (θ1 in [−90°, 270°))."""
+    q = np.asarray(q, float)
+    th = np.concatenate([q[:, :1], np.diff(q, axis=1)], axis=1)
+    med = np.nanmedian(th, axis=0)
+    centre = np.array([np.pi / 2, 0.0, 0.0, 0.0])
+    shift = -2 * np.pi * np.round((med - centre) / (2 * np.pi))
+    return th + shift
+
+
+def _unwrap_nan(a: np.ndarray, centre: float) -> np.ndarray:
+    """np.unwrap along time of each column, across NaN gaps (the gap is bridged by the
+    smallest jump), then shifted so each column's median is within ±π of ``centre``."""
+    out = np.full_like(a, np.nan)
+    for k in range(a.shape[1]):
+        ok = np.isfinite(a[:, k])
+        if not ok.any():
+            continue
+        u = np.unwrap(a[ok, k])
+        med = np.median(u)
+        u = u - 2 * np.pi * np.round((med - centre) / (2 * np.pi))
+        out[ok, k] = u
+    return out
+
+
+def time_derivative(
+    x: np.ndarray, time_s: np.ndarray, deriv: int, method: str = "savgol", window_s: float = 0.05, polyorder: int = 5,
+) -> np.ndarray:
+    """``deriv``-th time derivative (1 or 2) along axis 0 of (T, ...) samples.
+
+    ``"savgol"``: Savitzky–Golay of degree ``polyorder`` over ``window_s`` (rounded to an odd
+    number of samples ≥ polyorder + 2; uniform sampling required). ``"gradient"``: central
+    differences, applied ``deriv`` times (non-uniform time allowed). NaN spreads to the
+    samples whose window (savgol) or neighbours (gradient) include it.
+    """
+    check_option("derivative", method, ["savgol", "gradient"])
+    t = np.asarray(time_s, float)
+    x = np.asarray(x, float)
+    if method == "gradient":
+        y = x
+        for _ in range(deriv):
+            y = np.gradient(y, t, axis=0)
+        return y
+    dt = np.diff(t)
+    h = float(np.mean(dt))
+    if np.max(np.abs(dt - h)) > 1e-6 * h:
+        raise SitstandError("derivative='savgol' needs uniformly sampled markers; use derivative='gradient'")
+    n = int(round(window_s / h))
+    n_min = polyorder + 2 + (polyorder % 2 == 1)  # smallest odd window > polyorder + 1
+    n = max(n + (n % 2 == 0), n_min)
+    if n > x.shape[0]:
+        raise SitstandError(f"derivative_window_s = {window_s} s is longer than the recording ({x.shape[0]} samples)")
+    return savgol_filter(x, n, polyorder, deriv=deriv, delta=h, axis=0, mode="interp")
+
+
+def sagittal_points_from_angles(q: np.ndarray, lengths_m: np.ndarray, ankle_xz: np.ndarray | None = None) -> np.ndarray:
+    """Forward kinematics: the 5 sagittal points (T, 5, 2) of segment angles q (T, 4), rad, and
+    lengths (4,), m, from the ankle (default at the origin) — the inverse of
+    :func:`segment_angles` (used for tests, synthetic subjects and stick figures)."""
+    q = np.atleast_2d(np.asarray(q, float))
+    L = np.asarray(lengths_m, float)
+    seg = L[None, :, None] * np.stack([np.cos(q), np.sin(q)], axis=-1)  # (T, 4, 2)
+    base = np.zeros((q.shape[0], 1, 2)) if ankle_xz is None else np.broadcast_to(np.asarray(ankle_xz, float), (q.shape[0], 2))[:, None, :]
+    return np.concatenate([base, base + np.cumsum(seg, axis=1)], axis=1)
+
+
+# -------------------------------------------------------------------------------------- main
+
+
+def sagittal_kinematics(
+    time_s: np.ndarray,
+    positions: np.ndarray,
+    labels: Sequence[str],
+    landmark_map: Mapping[str, Sequence[str]] | None = None,
+    forward: np.ndarray | None = None,
+    derivative: str = "savgol",
+    derivative_window_s: float = 0.05,
+    derivative_polyorder: int = 5,
+    max_length_cv: float = 0.10,
+) -> Kinematics:
+    """Sagittal kinematics of (already filtered) markers.
+
+    Parameters
+    ----------
+    time_s : (T,) marker time, s.
+    positions : (T, M, 3) marker positions in the lab frame, m (z up).
+    labels : (M,) marker labels.
+    landmark_map : landmark → labels, overriding entries of :data:`DEFAULT_LANDMARK_MAP`.
+    forward : (3,) forward direction in the lab frame (its vertical part is dropped); found from
+        the data when None (:func:`find_forward`).
+    derivative : "savgol" (default) or "gradient"; see :func:`time_derivative`.
+    derivative_window_s : Savitzky–Golay window, s (default 0.05).
+    derivative_polyorder : Savitzky–Golay degree (default 5).
+    max_length_cv : a segment whose length varies by more than this fraction (SD / median) over
+        time is reported in a warning (marker swap, skin motion, bad projection). Default 0.10.
+    """
+    t = np.asarray(time_s, float)
+    x = np.asarray(positions, float)
+    if x.ndim != 3 or x.shape[2] != 3:
+        raise SitstandError(f"marker positions must be (time, marker, 3), got shape {x.shape}")
+    if len(labels) != x.shape[1]:
+        raise SitstandError(f"marker labels: {len(labels)} labels for {x.shape[1]} markers")
+    if t.shape[0] != x.shape[0]:
+        raise SitstandError(f"marker time: {t.shape[0]} time stamps for {x.shape[0]} samples")
+    labels = list(labels)
+    lm, used = landmark_positions(x, labels, landmark_map)
+
+    if forward is not None:
+        f = np.asarray(forward, float).reshape(3).copy()
+        f[2] = 0.0
+        nf = np.linalg.norm(f)
+        if not np.isfinite(nf) or nf == 0:
+            raise SitstandError(f"invalid forward = {forward!r}: expected a 3-D vector with a horizontal part")
+        f, method = f / nf, "given"
+    else:
+        f, method = find_forward(lm, x, labels)
+
+    def proj(p: np.ndarray) -> np.ndarray:
+        return np.stack([p @ f, p @ VERTICAL], axis=-1)
+
+    sag = {k: proj(v) for k, v in lm.items()}
+    lumbar = landmarks.lumbar_from_pelvis(sag["asis"], sag["posterior"])
+    if "trochanter" in sag:
+        hip, hip_method = sag["trochanter"], "trochanter"
+    else:
+        hip, hip_method = landmarks.hip_from_pelvis(sag["asis"], sag["posterior"]), "pelvis template"
+    points = np.stack([sag["ankle"], sag["knee"], hip, lumbar, sag["shoulder"]], axis=1)  # (T, 5, 2)
+
+    lengths = np.linalg.norm(np.diff(points, axis=1), axis=2)  # (T, 4)
+    seg_len = np.nanmedian(lengths, axis=0)
+    seg_sd = np.nanstd(lengths, axis=0)
+    msgs: list[str] = []
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cv = seg_sd / seg_len
+    for k in np.nonzero(cv > max_length_cv)[0].tolist():
+        msgs.append(f"segment {SEGMENTS[k]}: length varies by {100 * cv[k]:.0f}% (SD {seg_sd[k]:.3f} m of "
+                    f"{seg_len[k]:.3f} m) over the recording: check the markers {used}")
+    for m in msgs:
+        warnings.warn(m, SitstandWarning, stacklevel=2)
+
+    q = segment_angles(points)
+    theta = joint_angles(q)
+    kw = dict(method=derivative, window_s=derivative_window_s, polyorder=derivative_polyorder)
+    dq = time_derivative(q, t, 1, **kw)
+    ddq = time_derivative(q, t, 2, **kw)
+    dth = np.concatenate([dq[:, :1], np.diff(dq, axis=1)], axis=1)
+    ddth = np.concatenate([ddq[:, :1], np.diff(ddq, axis=1)], axis=1)
+    vel = time_derivative(points, t, 1, **kw)
+    return Kinematics(
+        time_s=t, forward=f, forward_method=method, points=points, points_velocity=vel,
+        segment_length_m=seg_len, segment_length_sd_m=seg_sd, q=q, dq=dq, ddq=ddq,
+        theta=theta, dtheta=dth, ddtheta=ddth, labels_used=used, hip_method=hip_method, warnings=msgs,
+    )

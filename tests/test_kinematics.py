@@ -1,0 +1,205 @@
+"""Tests of sitstand_cli.kinematics on analytic postures and trajectories."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sitstand_cli import landmarks
+from sitstand_cli.errors import SitstandError, SitstandWarning
+from sitstand_cli.kinematics import (
+    DEFAULT_LANDMARK_MAP,
+    joint_angles,
+    sagittal_kinematics,
+    sagittal_points_from_angles,
+    segment_angles,
+)
+
+LENGTHS = np.array([0.45, 0.42, 0.10, 0.55])
+DEG = np.pi / 180
+
+
+def pelvis_markers(hip: np.ndarray, lumbar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """ASIS mid-point and SACR (T, 2) that the landmarks template maps back to hip and lumbar."""
+    c = np.subtract(landmarks.HIP_TEMPLATE, landmarks.LUMBAR_TEMPLATE)  # hip − lumbar in (u, w) / D
+    v = hip - lumbar
+    depth = float(np.median(np.linalg.norm(v, axis=-1))) / np.hypot(*c)
+    ang = np.arctan2(v[..., 1], v[..., 0]) - np.arctan2(c[1], c[0])
+    u = np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    return landmarks.pelvis_markers_for(lumbar, u, depth)
+
+
+def markers_from_points(points: np.ndarray, forward=(1.0, 0.0, 0.0), half_width_m=0.1, trochanter=False,
+                        origin=(0.3, -0.2, 0.05)):
+    """3-D Helen-Hayes-like markers (T, M, 3) and labels from sagittal points (T, 5, 2)."""
+    f = np.asarray(forward, float)
+    f = f / np.linalg.norm(f)
+    z = np.array([0.0, 0.0, 1.0])
+    lat = np.cross(z, f)  # to the subject's left
+    o = np.asarray(origin, float)
+
+    def to3d(p2, side=0.0):
+        return o + p2[..., :1] * f + p2[..., 1:2] * z + side * half_width_m * lat
+
+    ankle, knee, hip, lumbar, shoulder = (points[:, k] for k in range(5))
+    asis, sacr = pelvis_markers(hip, lumbar)
+    m = {
+        "LANK": to3d(ankle, 1), "RANK": to3d(ankle, -1),
+        "LKNE": to3d(knee, 1), "RKNE": to3d(knee, -1),
+        "LASI": to3d(asis, 1.2), "RASI": to3d(asis, -1.2), "SACR": to3d(sacr),
+        "LSHO": to3d(shoulder, 1.8), "RSHO": to3d(shoulder, -1.8),
+        "LTOE": to3d(ankle + [0.15, -0.05], 1), "RTOE": to3d(ankle + [0.15, -0.05], -1),
+        "LHEE": to3d(ankle + [-0.05, -0.05], 1), "RHEE": to3d(ankle + [-0.05, -0.05], -1),
+    }
+    if trochanter:
+        m["LTRO"], m["RTRO"] = to3d(hip, 1.5), to3d(hip, -1.5)
+    labels = list(m)
+    return np.stack([m[k] for k in labels], axis=1), labels
+
+
+def posture(q_deg, n=50, rate=200.0, **kw):
+    q = np.broadcast_to(np.asarray(q_deg, float) * DEG, (n, 4))
+    pts = sagittal_points_from_angles(q, LENGTHS)
+    x, labels = markers_from_points(pts, **kw)
+    return np.arange(n) / rate, x, labels
+
+
+def test_upright_standing():
+    t, x, labels = posture([90, 90, 90, 90])
+    k = sagittal_kinematics(t, x, labels, forward=[1, 0, 0])
+    np.testing.assert_allclose(k.q / DEG, 90.0, atol=1e-9)
+    np.testing.assert_allclose(k.theta / DEG, np.broadcast_to([90, 0, 0, 0], k.theta.shape), atol=1e-9)
+    np.testing.assert_allclose(k.segment_length_m, LENGTHS, atol=1e-12)
+    np.testing.assert_allclose(k.segment_length_sd_m, 0.0, atol=1e-12)
+    np.testing.assert_allclose(k.dtheta, 0.0, atol=1e-9)
+    assert k.hip_method == "pelvis template"
+
+
+def test_seated_example_of_the_spec():
+    # shank vertical, thigh horizontal with the hip behind the knee, pelvis and trunk upright
+    t, x, labels = posture([90, 180, 90, 90], trochanter=True)
+    k = sagittal_kinematics(t, x, labels)
+    np.testing.assert_allclose(k.q / DEG, np.broadcast_to([90, 180, 90, 90], k.q.shape), atol=1e-9)
+    np.testing.assert_allclose(k.theta / DEG, np.broadcast_to([90, 90, -90, 0], k.theta.shape), atol=1e-9)
+    assert k.hip_method == "trochanter"
+    # thigh at exactly ±180°: noise across the atan2 branch cut still gives 180°, never −180°
+    t, x, labels = posture([90, 180, 90, 90], n=200)
+    x = x + np.random.default_rng(0).normal(0, 1e-4, x.shape)
+    k = sagittal_kinematics(t, x, labels, forward=[1, 0, 0])
+    assert np.all(np.abs(k.q[:, 1] / DEG - 180.0) < 1.0)
+
+
+def test_forward_found_when_facing_minus_y():
+    t, x, labels = posture([80, 150, 70, 60], forward=(0.0, -1.0, 0.0))
+    k = sagittal_kinematics(t, x, labels)
+    np.testing.assert_allclose(k.forward, [0, -1, 0], atol=1e-12)
+    assert k.forward_method == "toe-heel"
+    np.testing.assert_allclose(k.q / DEG, np.broadcast_to([80, 150, 70, 60], k.q.shape), atol=1e-9)
+    # without foot markers: from the motion, with the sign from the pelvis
+    n = 400
+    tt = np.arange(n) / 200.0
+    q = np.stack([np.full(n, 90.0), 180 - 90 * np.sin(np.pi * tt / tt[-1]) ** 2, np.full(n, 80.0),
+                  90 - 40 * np.sin(np.pi * tt / tt[-1])], axis=1) * DEG
+    xx, labs = markers_from_points(sagittal_points_from_angles(q, LENGTHS), forward=(0.0, -1.0, 0.0))
+    keep = [i for i, lab in enumerate(labs) if not lab.endswith(("TOE", "HEE"))]
+    k = sagittal_kinematics(tt, xx[:, keep], [labs[i] for i in keep])
+    assert k.forward_method == "motion"
+    np.testing.assert_allclose(k.forward, [0, -1, 0], atol=1e-6)
+    # a static trial without foot markers: the pelvis direction
+    k = sagittal_kinematics(t, x[:, keep], [labels[i] for i in keep])
+    assert k.forward_method == "pelvis"
+    np.testing.assert_allclose(k.forward, [0, -1, 0], atol=1e-9)
+
+
+def test_oblique_forward_and_given_forward():
+    f = np.array([np.cos(0.7), np.sin(0.7), 0.0])
+    t, x, labels = posture([85, 120, 75, 70], forward=f)
+    k = sagittal_kinematics(t, x, labels)
+    np.testing.assert_allclose(k.forward, f, atol=1e-12)
+    np.testing.assert_allclose(k.theta[0] / DEG, [85, 35, -45, -5], atol=1e-9)
+    k2 = sagittal_kinematics(t, x, labels, forward=f + [0, 0, 0.3])  # vertical part dropped
+    np.testing.assert_allclose(k2.theta, k.theta, atol=1e-12)
+
+
+def test_left_right_averaging_and_one_side_missing():
+    t, x, labels = posture([90, 90, 90, 90], n=100)
+    # make the knees asymmetric in the sagittal plane: left 2 cm ahead, right 2 cm behind
+    il, ir = labels.index("LKNE"), labels.index("RKNE")
+    x[:, il, 0] += 0.02
+    x[:, ir, 0] -= 0.02
+    k = sagittal_kinematics(t, x, labels, forward=[1, 0, 0])
+    knee_ref = k.points[:, 1].copy()
+    np.testing.assert_allclose(k.points[:, 1, 0], k.points[:, 0, 0], atol=1e-12)  # the mean is on the line
+    assert k.labels_used["knee"] == ["LKNE", "RKNE"]
+    # right knee lost for a while: the left one, shifted by its median offset, fills in (no jump)
+    x[40:60, ir] = np.nan
+    k = sagittal_kinematics(t, x, labels, forward=[1, 0, 0])
+    np.testing.assert_allclose(k.points[:, 1], knee_ref, atol=1e-12)
+    # only one side present at all: used as is
+    keep = [i for i, lab in enumerate(labels) if lab != "RKNE"]
+    k = sagittal_kinematics(t, x[:, keep], [labels[i] for i in keep], forward=[1, 0, 0])
+    assert k.labels_used["knee"] == ["LKNE"]
+
+
+def test_missing_landmark_names_it_and_the_labels():
+    t, x, labels = posture([90, 90, 90, 90])
+    keep = [i for i, lab in enumerate(labels) if not lab.endswith("SHO")]
+    with pytest.raises(SitstandError, match=r"landmark 'shoulder'.*LSHO.*RSHO"):
+        sagittal_kinematics(t, x[:, keep], [labels[i] for i in keep])
+    # a user map renames a landmark
+    renamed = ["L_ACR" if lab == "LSHO" else "R_ACR" if lab == "RSHO" else lab for lab in labels]
+    k = sagittal_kinematics(t, x, renamed, landmark_map={"shoulder": ["L_ACR", "R_ACR"]}, forward=[1, 0, 0])
+    np.testing.assert_allclose(k.theta[:, 3], 0.0, atol=1e-9)
+    with pytest.raises(SitstandError, match="unknown landmark"):
+        sagittal_kinematics(t, x, labels, landmark_map={"elbow": ["LELB"]})
+    assert set(DEFAULT_LANDMARK_MAP) == {"ankle", "knee", "trochanter", "asis", "posterior", "shoulder"}
+
+
+def test_unwrap_in_time():
+    # the thigh rotating through 180° and on to 200° must not jump by 360°
+    q_th = np.linspace(150, 200, 101) * DEG
+    q = np.stack([np.full(101, np.pi / 2), q_th, np.full(101, np.pi / 2), np.full(101, np.pi / 2)], axis=1)
+    pts = sagittal_points_from_angles(q, LENGTHS)
+    np.testing.assert_allclose(segment_angles(pts), q, atol=1e-12)
+    th = joint_angles(q)
+    np.testing.assert_allclose(th[:, 1], q_th - np.pi / 2, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["savgol", "gradient"])
+def test_derivatives_of_analytic_trajectories(method):
+    rate = 200.0
+    t = np.arange(int(4 * rate)) / rate
+    f = np.array([0.5, 1.0, 1.5, 2.0])  # Hz; sit-to-stand content is below ~2 Hz
+    amp = np.array([10.0, 40.0, 20.0, 25.0]) * DEG
+    q0 = np.array([85.0, 135.0, 80.0, 70.0]) * DEG
+    w = 2 * np.pi * f
+    q = q0 + amp * np.sin(w * t[:, None])
+    dq = amp * w * np.cos(w * t[:, None])
+    ddq = -amp * w**2 * np.sin(w * t[:, None])
+    x, labels = markers_from_points(sagittal_points_from_angles(q, LENGTHS))
+    k = sagittal_kinematics(t, x, labels, forward=[1, 0, 0], derivative=method)
+    np.testing.assert_allclose(k.q, q, atol=1e-9)
+    # stated tolerances (up to 2 Hz at 200 Hz; peak |dq| 5.5 rad/s, |ddq| 69 rad/s²):
+    # savgol (0.05 s, degree 5) everywhere including the edges; central differences inside
+    if method == "savgol":
+        inner, tol1, tol2 = slice(None), 1e-4, 1e-2
+    else:
+        inner, tol1, tol2 = slice(2, -2), 5e-3, 0.1
+    assert np.max(np.abs(k.dq[inner] - dq[inner])) < tol1            # rad/s (peak |dq| 3.1 rad/s)
+    assert np.max(np.abs(k.ddq[inner] - ddq[inner])) < tol2          # rad/s² (peak 34 rad/s²)
+    dth = np.concatenate([dq[:, :1], np.diff(dq, axis=1)], axis=1)
+    assert np.max(np.abs(k.dtheta[inner] - dth[inner])) < 2 * tol1
+    # point velocity of the shoulder against the analytic chain rule
+    seg = np.stack([-np.sin(q), np.cos(q)], axis=-1) * (LENGTHS[None, :, None] * dq[..., None])
+    v_sh = seg.sum(axis=1)
+    assert np.max(np.abs(k.shoulder_vx_m_s[inner] - v_sh[inner, 0])) < 5 * tol1
+    assert np.max(np.abs(k.shoulder_vz_m_s[inner] - v_sh[inner, 1])) < 5 * tol1
+
+
+def test_segment_length_warning():
+    t, x, labels = posture([90, 90, 90, 90], n=100)
+    il = [labels.index("LSHO"), labels.index("RSHO")]
+    x[50:, il, 2] += 0.2  # a marker swap / jump of 20 cm
+    with pytest.warns(SitstandWarning, match="segment HAT: length varies"):
+        k = sagittal_kinematics(t, x, labels, forward=[1, 0, 0])
+    assert len(k.warnings) == 1
