@@ -134,16 +134,101 @@ def ingest(
               f"{len(result.outputs)} file(s), {len(result.warnings)} warning(s)")
 
 
-@app.command("filter", context_settings=_PENDING)
-def filter_cmd() -> None:
-    """Filter EMG, markers and forces (SPEC §2)."""
-    _not_built("filter", 4)
+def _overrides(**values: Any) -> dict[str, Any]:
+    """The options the user gave (not None)."""
+    return {k: v for k, v in values.items() if v is not None}
 
 
-@app.command("segment-phases", context_settings=_PENDING)
-def segment_phases() -> None:
-    """Find the sit-to-stand repetitions and their four phases (SPEC §4)."""
-    _not_built("segment-phases", 4)
+def _optional_hz(value: Optional[str], option: str) -> Any:
+    """'none' or a number, for cut-offs that can be switched off."""
+    if value is None:
+        return None
+    if value.strip().lower() == "none":
+        return "none"
+    try:
+        return float(value)
+    except ValueError:
+        _error(f"invalid value {value!r} for {option}: expected a frequency in Hz or 'none'")
+
+
+def _done(result: Any, dataset: Path) -> bool:
+    if result.status == "up to date":
+        out.print(f"{result.step}: up to date (inputs and parameters unchanged); nothing to do — use --force to redo")
+        return False
+    out.print(f"{result.step}: wrote {len(result.outputs)} file(s) in {dataset}, {len(result.warnings)} warning(s)")
+    return True
+
+
+@app.command("filter")
+def filter_cmd(
+    dataset: Path = typer.Argument(..., help="Dataset folder written by 'sitstand ingest'."),
+    preset: str = typer.Option("default", "--preset", help="'default' (10 Hz EMG envelope) or 'paper' (no envelope, the paper's exact chain)."),
+    envelope_hz: Optional[str] = typer.Option(None, "--envelope-hz", help="EMG linear-envelope low-pass after rectification, Hz, or 'none'."),
+    emg_highpass_hz: Optional[float] = typer.Option(None, "--emg-highpass-hz", help="EMG high-pass cut-off, Hz (default 10)."),
+    emg_lowpass_hz: Optional[float] = typer.Option(None, "--emg-lowpass-hz", help="EMG low-pass cut-off, Hz (default 200)."),
+    emg_order: Optional[int] = typer.Option(None, "--emg-order", help="Butterworth order per pass of the EMG filters (default 2)."),
+    marker_cutoff_hz: Optional[float] = typer.Option(None, "--marker-cutoff-hz", help="Marker low-pass cut-off, Hz (default 10)."),
+    max_gap_s: Optional[float] = typer.Option(None, "--max-gap-s", help="Longest marker gap interpolated, s (default 0.1)."),
+    force_cutoff_hz: Optional[float] = typer.Option(None, "--force-cutoff-hz", help="Force low-pass cut-off, Hz (default 20)."),
+    correct_cutoff: Optional[bool] = typer.Option(None, "--correct-cutoff/--no-correct-cutoff", help="Apply the double-pass cut-off correction (default: no, as the paper)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [filter] table sets any parameter."),
+    force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
+) -> None:
+    """Filter EMG (band-pass, rectify, envelope, MVC), markers (gaps, low-pass) and force (SPEC §2)."""
+    from .steps import FilterParams, load_config, run_filter
+
+    params = _call(FilterParams.preset, preset)
+    params = _call(params.with_overrides, _call(load_config, config, "filter"), str(config))
+    params = _call(params.with_overrides, _overrides(
+        emg_envelope_hz=_optional_hz(envelope_hz, "--envelope-hz"), emg_highpass_hz=emg_highpass_hz,
+        emg_lowpass_hz=emg_lowpass_hz, emg_order=emg_order, marker_cutoff_hz=marker_cutoff_hz,
+        max_gap_s=max_gap_s, force_cutoff_hz=force_cutoff_hz, correct_cutoff=correct_cutoff), "options")
+    result = _call(run_filter, dataset, params, force=force)
+    if _done(result, dataset):
+        sources = sorted(set(result.summary.get("mvc_source", {}).values()))
+        out.print(f"EMG normalised by MVC from: {', '.join(sources) or 'n/a'}; envelope: "
+                  f"{'none (paper)' if params.emg_envelope_hz is None else f'{params.emg_envelope_hz:g} Hz'}")
+
+
+@app.command("segment-phases")
+def segment_phases(
+    dataset: Path = typer.Argument(..., help="Dataset folder (after 'sitstand filter')."),
+    p1_m_s: Optional[float] = typer.Option(None, "--p1", help="Phase 1: forward shoulder velocity threshold, m/s (default 0.2)."),
+    p2_n: Optional[float] = typer.Option(None, "--p2", help="Seat-off: seat vertical force threshold above the unloaded seat, N (default 5)."),
+    p4_m_s: Optional[float] = typer.Option(None, "--p4", help="Phase 4: vertical shoulder velocity threshold, m/s (default 0)."),
+    window_before_s: Optional[float] = typer.Option(None, "--window-before-s", help="Window start before seat-off, s (default 1)."),
+    window_after_s: Optional[float] = typer.Option(None, "--window-after-s", help="Window end after seat-off, s (default 1)."),
+    min_loaded_s: Optional[float] = typer.Option(None, "--min-loaded-s", help="Least time the seat must carry load before a seat-off counts, s (default 0.5)."),
+    tare: Optional[str] = typer.Option(None, "--tare", help="Unloaded seat level: 'auto' (from the recording), 'none', or a value in the seat force's unit."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [segment-phases] table sets any parameter."),
+    force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
+) -> None:
+    """Find every sit-to-stand, its seat-off and four phase starts, and cut the windows (SPEC §4)."""
+    from .steps import PhaseParams, load_config, run_segment_phases
+
+    tare_value: Any = tare
+    if tare is not None and tare not in ("auto", "none"):
+        try:
+            tare_value = float(tare)
+        except ValueError:
+            _error(f"invalid value {tare!r} for --tare: expected 'auto', 'none' or a number")
+    params = _call(PhaseParams().with_overrides, _call(load_config, config, "segment-phases"), str(config))
+    params = _call(params.with_overrides, _overrides(
+        p1_m_s=p1_m_s, p2_n=p2_n, p4_m_s=p4_m_s, window_before_s=window_before_s,
+        window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare_value), "options")
+    result = _call(run_segment_phases, dataset, params, force=force)
+    if not _done(result, dataset):
+        return
+    s = result.summary
+    table = Table(title=f"{s['n']} repetitions ({s['n_dropped']} dropped) — paper: {s['paper_n']}")
+    for col in ("phase start (window time)", "this subject", "paper"):
+        table.add_column(col)
+    for k in (1, 2, 3, 4):
+        p = s[f"phase{k}_s"]
+        mine = f"{p['mean']:.2f} ± {p['sd']:.2f} s (n={p['n']})" if p["n"] else "missing"
+        paper = f"{p['paper_mean']:.2f}" + (f" ± {p['paper_sd']:.2f}" if p["paper_sd"] is not None else "") + " s"
+        table.add_row(f"phase {k}", mine, paper)
+    out.print(table)
 
 
 @app.command("extract-synergies", context_settings=_PENDING)

@@ -263,3 +263,175 @@ def _mvc(manifest: dict[str, Any], recordings: dict[str, Any], filtered: dict[st
         if not v > 0:
             raise SitstandError(f"MVC of {m} is {v}: expected a positive value (is the channel flat?)")
     return values, source
+
+
+# -- segment-phases ------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PhaseParams:
+    """Every parameter of segment-phases (SPEC §4); units in the names.
+
+    ``tare`` is "auto" (the unloaded seat level estimated from the recording), "none", or a
+    number (the unloaded level in the seat force's unit). ``synergy_points`` is the size of the
+    coarse window grid used for synergies; the fine grid has ``fine_rate_hz``.
+    """
+
+    p1_m_s: float = 0.2
+    p2_n: float = 5.0
+    p4_m_s: float = 0.0
+    window_before_s: float = 1.0
+    window_after_s: float = 1.0
+    min_loaded_s: float = 0.5
+    min_load_n: float = 20.0
+    tare: str | float = "auto"
+    fine_rate_hz: float = 1000.0
+    synergy_points: int = 200
+
+    def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
+        names = {f.name for f in fields(self)}
+        for key in values:
+            if key not in names:
+                raise SitstandError(f"{source}: unknown segment-phases parameter {key!r} (expected one of {', '.join(sorted(names))})")
+        return replace(self, **values)
+
+    def grids(self) -> dict[str, np.ndarray]:
+        length = self.window_before_s + self.window_after_s
+        if not length > 0:
+            raise SitstandError(f"window_before_s + window_after_s must be positive, got {length}")
+        n_fine = int(round(length * self.fine_rate_hz)) + 1
+        return {"fine": np.round(np.linspace(0.0, length, n_fine), 12),
+                "synergy": np.linspace(0.0, length, int(self.synergy_points))}
+
+
+KIN_BLOCKS = ("theta", "dtheta", "ddtheta", "q", "dq")
+
+
+def _read_markers(dataset: Path, name: str) -> tuple[np.ndarray, np.ndarray, list[str], dict[str, Any]]:
+    cols, meta = read_arrays(dataset / _stream_path(name, "markers", "filtered"))
+    labels = meta["markers"]
+    pos = np.stack([np.column_stack([cols[f"{lab}_{a}"] for a in "xyz"]) for lab in labels], axis=1)
+    return cols["time"], pos, labels, meta
+
+
+def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, force: bool = False) -> StepResult:
+    """Seat-offs, phase starts and per-repetition windows of every sit-to-stand recording."""
+    import pandas as pd
+
+    from .kinematics import sagittal_kinematics
+    from .phases import segment_recording, summarise
+
+    dataset = Path(dataset)
+    params = params or PhaseParams()
+    manifest = load_manifest(dataset)
+    _require(manifest, dataset, "segment-phases", "filter")
+    recordings = {n: r for n, r in manifest.get("recordings", {}).items() if r.get("role") in ("sts", "bare")}
+    inputs = [_stream_path(n, s, "filtered") for n, r in recordings.items() for s in r.get("streams", [])
+              if s in ("emg", "markers", "force")]
+    hashes = _hashes(dataset, inputs)
+    param_dict = asdict(params)
+    if not force and step_is_current(dataset, manifest, "segment-phases", param_dict, hashes):
+        return StepResult("segment-phases", "up to date")
+    bucket: list[str] = []
+    landmark_map = manifest.get("subject", {}).get("landmark_map") or None
+    grids = params.grids()
+    tables, windows, lengths, tares = [], {g: [] for g in grids}, {}, {}
+    for name, rec in recordings.items():
+        streams_present = rec.get("streams", [])
+        if "force" not in streams_present:
+            raise SitstandError(f"{name}: no force stream: segment-phases needs the seat vertical force (map seat_Fz in subject.toml [force])")
+        fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+        if "seat_Fz" not in fcols:
+            raise SitstandError(f"{name}: no seat_Fz channel: segment-phases needs the seat vertical force")
+        streams: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        kin_kwargs: dict[str, Any] = {}
+        if "markers" in streams_present:
+            t_m, pos, labels, _ = _read_markers(dataset, name)
+            kin = sagittal_kinematics(t_m, pos, labels, landmark_map=landmark_map)
+            bucket.extend(f"{name}: {w}" for w in kin.warnings)
+            lengths[name] = kin.segment_length_m.tolist()
+            kin_kwargs = {"kin_time_s": t_m, "shoulder_vx_m_s": kin.shoulder_vx_m_s,
+                          "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m}
+            for block in KIN_BLOCKS:
+                streams[block] = (t_m, getattr(kin, block))
+            streams["points"] = (t_m, kin.points.reshape(len(t_m), -1))
+        else:
+            _warn(bucket, f"{name}: no markers: seat-off and windows from the force alone; phases 1, 3, 4 missing")
+        if "emg" in streams_present:
+            ecols, _ = read_arrays(dataset / _stream_path(name, "emg", "filtered"))
+            streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan) for m in MUSCLES]))
+        fchans = [c for c in FORCE_CHANNELS if c in fcols]
+        seg = segment_recording(
+            name, fcols["time"], fcols["seat_Fz"], streams=streams | {"force": (fcols["time"], np.column_stack([fcols[c] for c in fchans]))},
+            grids=grids, tare=params.tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,
+            min_loaded_s=params.min_loaded_s, min_load_n=params.min_load_n,
+            window_before_s=params.window_before_s, window_after_s=params.window_after_s, **kin_kwargs)
+        bucket.extend(seg.warnings)
+        tares[name] = float(seg.tare_level)
+        seg.repetitions["tare_level"] = seg.tare_level
+        tables.append(seg.repetitions)
+        for g in grids:
+            w = dict(seg.windows[g])
+            if "force" in w:  # the seat vertical force as the chain sees it: above the unloaded level
+                k = fchans.index("seat_Fz")
+                w["force"] = w["force"].copy()
+                w["force"][..., k] -= seg.tare_level
+            windows[g].append((name, seg.repetitions, w, fchans))
+    reps = pd.concat(tables, ignore_index=True)
+    kept = reps[~reps["dropped"].astype(bool)].reset_index(drop=True)
+    if kept.empty:
+        raise SitstandError(f"{dataset}: every repetition was dropped: " + "; ".join(reps["reason"].astype(str)))
+    reps["rep_id"] = -1
+    reps.loc[~reps["dropped"].astype(bool), "rep_id"] = np.arange(len(kept))
+    summary = summarise(reps)
+    summary["tare_level"] = tares
+    summary["segment_length_m"] = lengths
+
+    from . import __version__
+    meta = {"step": "segment-phases", "parameters": param_dict, "sitstand_version": __version__,
+            "inputs": hashes, "warnings": bucket}
+    with _Staging(dataset) as stage:
+        cols = {c: reps[c].to_numpy() for c in reps.columns}
+        cols["reason"] = reps["reason"].fillna("").astype(str).to_numpy()
+        cols["recording"] = reps["recording"].astype(str).to_numpy()
+        stage.table("phases/repetitions.parquet", cols, meta | {"units": {c: "s" for c in reps.columns if c.endswith("_s")}})
+        for g, grid in grids.items():
+            stage.table(f"phases/windows_{g}.parquet", _window_columns(grid, windows[g]),
+                        meta | {"grid": g, "grid_s": [float(grid[0]), float(grid[-1]), int(grid.size)],
+                                "units": _WINDOW_UNITS})
+        outputs = stage.commit()
+    record_step(dataset, manifest, "segment-phases", param_dict, hashes, outputs, bucket, summary=summary)
+    return StepResult("segment-phases", "written", outputs, bucket, summary)
+
+
+_WINDOW_UNITS = {"time": "s (window time)", "emg_*": "MVC", "theta_*": "rad", "dtheta_*": "rad/s",
+                 "ddtheta_*": "rad/s^2", "q_*": "rad", "dq_*": "rad/s", "<landmark>_x/_z": "m", "seat_*/foot_*": "N"}
+
+
+def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.ndarray], list[str]]]) -> dict[str, np.ndarray]:
+    """Long table: one row per (kept repetition, grid point)."""
+    from .constants import LANDMARKS
+
+    blocks: dict[str, list[np.ndarray]] = {}
+    rep_id = 0
+    for name, table, w, fchans in parts:
+        kept = table[~table["dropped"].astype(bool)]
+        n = len(kept)
+        if n == 0:
+            continue
+        G = grid.size
+        add = blocks.setdefault
+        add("rep_id", []).append(np.repeat(np.arange(rep_id, rep_id + n), G))
+        add("recording", []).append(np.repeat(np.array([name] * n, dtype=object), G))
+        add("repetition", []).append(np.repeat(kept["repetition"].to_numpy(), G))
+        add("time", []).append(np.tile(grid, n))
+        rep_id += n
+        names: dict[str, list[str]] = {
+            "emg": [f"emg_{m}" for m in MUSCLES],
+            "points": [f"{lm}_{a}" for lm in LANDMARKS for a in "xz"],
+            "force": list(FORCE_CHANNELS) if "force" not in w else list(fchans),
+        } | {b: [f"{b}_{k}" for k in range(1, 5)] for b in KIN_BLOCKS}
+        for stream, colnames in names.items():
+            arr = w[stream].reshape(n * G, -1) if stream in w else np.full((n * G, len(colnames)), np.nan)
+            for j, col in enumerate(colnames):
+                add(col, []).append(arr[:, j])
+    return {k: np.concatenate(v) for k, v in blocks.items()}
