@@ -1,0 +1,112 @@
+"""The batched HALS engine (sitstand_cli.nmf): exactness, batching without cross-talk, sklearn."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from sitstand_cli.errors import SitstandError
+from sitstand_cli.nmf import hals, nmf_best, nndsvd_start, random_start
+
+
+def _sparse_factors(rng, m=13, k=4, t=200):
+    """Identifiable non-negative factors: sparse weights, bump-shaped coefficients."""
+    W = rng.random((m, k)) * (rng.random((m, k)) < 0.6)
+    W[np.arange(k), np.arange(k)] = 1.0          # every synergy has a muscle of its own
+    tt = np.linspace(0, 1, t)
+    centres = np.linspace(0.15, 0.85, k)
+    C = np.clip(1 - np.abs(tt[None] - centres[:, None]) / 0.2, 0, None) ** 1.5
+    return W, C
+
+
+def test_rank1_svd_start_is_exact():
+    rng = np.random.default_rng(3)
+    M = np.outer(rng.random(13) + 0.1, rng.random(200) + 0.1)[None]
+    W, C = nndsvd_start(M, 1)
+    np.testing.assert_allclose(W[0] @ C[0], M[0], rtol=1e-12)
+
+
+def test_exact_factorisation_is_recovered():
+    rng = np.random.default_rng(0)
+    W, C = _sparse_factors(rng)
+    fit = nmf_best((W @ C)[None], 4, restarts=4, rng=1, tol=1e-12, max_iter=3000)
+    M = W @ C
+    vaf = 1 - fit.sse[0] / np.sum(M * M)
+    assert vaf > 0.9999
+    # columns of unit length, product kept
+    np.testing.assert_allclose(np.linalg.norm(fit.W[0], axis=0), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.sum((M - fit.W[0] @ fit.C[0]) ** 2), fit.sse[0], rtol=1e-9, atol=1e-20)
+
+
+def test_batch_has_no_cross_talk():
+    """A problem gives the same answer alone as inside a batch of others."""
+    rng = np.random.default_rng(5)
+    M = rng.random((6, 13, 120))
+    W0, C0 = random_start(M, 3, 1, rng)
+    W0, C0 = W0[:, 0], C0[:, 0]
+    together = hals(M, W0, C0, tol=1e-7, max_iter=300)
+    alone = hals(M[2:3], W0[2:3], C0[2:3], tol=1e-7, max_iter=300)
+    np.testing.assert_allclose(together.sse[2], alone.sse[0], rtol=1e-8)
+    assert together.n_iter[2] == alone.n_iter[0]
+
+
+@pytest.mark.parametrize("extrapolate", [True, False])
+def test_stopping_and_monotone_restarts(extrapolate):
+    rng = np.random.default_rng(7)
+    M = rng.random((4, 13, 100))
+    W0, C0 = random_start(M, 5, 1, rng)
+    short = hals(M, W0[:, 0], C0[:, 0], tol=-1.0, max_iter=20, extrapolate=extrapolate)
+    long = hals(M, W0[:, 0], C0[:, 0], tol=-1.0, max_iter=200, extrapolate=extrapolate)
+    assert np.all(long.sse <= short.sse * (1 + 1e-12))
+    assert not short.converged.any() and np.all(short.n_iter == 20)
+    loose = hals(M, W0[:, 0], C0[:, 0], tol=1e-3, max_iter=1000, extrapolate=extrapolate)
+    assert loose.converged.all() and np.all(loose.n_iter < 1000)
+
+
+def test_seed_reproducible_and_shapes():
+    rng = np.random.default_rng(2)
+    M = rng.random((3, 13, 50))
+    a = nmf_best(M, 3, restarts=3, rng=11)
+    b = nmf_best(M, 3, restarts=3, rng=11)
+    np.testing.assert_array_equal(a.W, b.W)
+    assert a.W.shape == (3, 13, 3) and a.C.shape == (3, 3, 50) and a.start.shape == (3,)
+    assert np.all(a.W >= 0) and np.all(a.C >= 0)
+
+
+def test_rank_checked():
+    with pytest.raises(SitstandError, match="rank"):
+        nmf_best(np.ones((1, 4, 10)), 5)
+
+
+def test_not_worse_than_sklearn_cd():
+    from sklearn.decomposition import NMF
+
+    rng = np.random.default_rng(4)
+    W, C = _sparse_factors(rng, k=4)
+    M = W @ C + 0.05 * np.abs(rng.standard_normal((13, 200)))
+    ss = np.sum((M - M.mean(axis=1, keepdims=True)) ** 2)
+    for k in (3, 6):
+        ours = nmf_best(M[None], k, restarts=5, rng=0)
+        best_sk = np.inf
+        for seed in range(5):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # sklearn's ConvergenceWarning at max_iter
+                model = NMF(k, solver="cd", init="random", tol=1e-6, max_iter=1000, random_state=seed)
+                Ct = model.fit_transform(M.T)
+            best_sk = min(best_sk, np.sum((M.T - Ct @ model.components_) ** 2))
+        r2_ours, r2_sk = 1 - ours.sse[0] / ss, 1 - best_sk / ss
+        assert r2_ours >= r2_sk - 1e-4, (k, r2_ours, r2_sk)
+
+
+def test_single_precision_close_to_double():
+    rng = np.random.default_rng(8)
+    W, C = _sparse_factors(rng, k=4)
+    M = (W @ C + 0.03 * np.abs(rng.standard_normal((13, 200))))[None]
+    d = nmf_best(M, 5, restarts=4, rng=0, precision="double")
+    s = nmf_best(M, 5, restarts=4, rng=0, precision="single")
+    assert s.W.dtype == np.float64 and s.C.dtype == np.float64
+    assert abs(1 - s.sse[0] / d.sse[0]) * np.sum(d.sse) / np.sum(M * M) < 1e-4
+    with pytest.raises(SitstandError, match="precision"):
+        nmf_best(M, 2, precision="half")

@@ -1,0 +1,305 @@
+"""Synergy step (SPEC §5): fit measures, count selection, matching, trapezoids, bad input, and
+agreement with the published musclesyneRgies results."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import shared_file
+from sitstand_cli.constants import MUSCLES
+from sitstand_cli.errors import SitstandError, SitstandWarning
+from sitstand_cli.synergies import (
+    check_matrices,
+    cosine_similarity,
+    extract_synergies,
+    factorise_repetitions,
+    fit_measures,
+    fit_trapezoids,
+    linear_fit_count,
+    match_synergies,
+    matrices_from_table,
+    select_count,
+    trapezoid,
+)
+
+
+def _factors(rng, m=13, k=4, t=200):
+    """Identifiable non-negative factors: sparse weights, bump-shaped coefficients."""
+    W = rng.random((m, k)) * (rng.random((m, k)) < 0.6)
+    W[np.arange(k), np.arange(k)] = 1.0
+    tt = np.linspace(0, 1, t)
+    centres = np.linspace(0.15, 0.85, k)
+    C = np.clip(1 - np.abs(tt[None] - centres[:, None]) / 0.2, 0, None) ** 1.5
+    return W, C
+
+
+def _planted_set(n_rep=20, seed=0):
+    """4 planted synergies, per-repetition jitter and noise of varying level."""
+    rng = np.random.default_rng(seed)
+    W, C = _factors(rng)
+    mats = []
+    for _ in range(n_rep):
+        Wr = np.abs(W + 0.05 * rng.standard_normal(W.shape))
+        Cr = C * (1 + 0.1 * rng.standard_normal((4, 1)))
+        mats.append(Wr @ Cr + rng.uniform(0.01, 0.06) * np.abs(rng.standard_normal((13, 200))))
+    return W, C, mats
+
+
+@pytest.fixture(scope="module")
+def planted():
+    W, C, mats = _planted_set()
+    return W, C, mats, factorise_repetitions(mats, 7, muscles=MUSCLES, restarts=3)
+
+
+# ---------------------------------------------------------------- fit measures
+def test_fit_measures_hand_example():
+    M = np.array([[1.0, 2.0], [3.0, 5.0]])
+    rec = np.array([[1.0, 1.0], [3.0, 4.0]])
+    fm = fit_measures(M, rec)
+    # SSE = 2; ‖M‖² = 39; row means 1.5, 4 → Σ(m − row mean)² = 0.5 + 2; grand mean 2.75 → 8.75
+    assert fm.vaf == pytest.approx(1 - 2 / 39, abs=1e-15)
+    assert fm.r2 == pytest.approx(1 - 2 / 2.5, abs=1e-15)
+    assert fm.r2_grand == pytest.approx(1 - 2 / 8.75, abs=1e-15)
+    np.testing.assert_allclose(fm.muscle_r2, [1 - 1 / 0.5, 1 - 1 / 2], atol=1e-15)
+    np.testing.assert_allclose(fm.muscle_vaf, [1 - 1 / 5, 1 - 1 / 34], atol=1e-15)
+
+
+# ---------------------------------------------------------------- analytic recovery
+def test_planted_factors_recovered_up_to_order_and_scale():
+    rng = np.random.default_rng(0)
+    W, C = _factors(rng)
+    M = W @ C
+    fac = factorise_repetitions([M], 4, restarts=4, tol=1e-12, max_iter=3000, seed=1)
+    row = fac.fits.loc[fac.fits["n"] == 4].iloc[0]
+    assert row["vaf"] > 0.9999 and row["r2"] > 0.9999 and row["r2_grand"] > 0.9999
+    sim = cosine_similarity(W, fac.W[3][0])
+    from scipy.optimize import linear_sum_assignment
+
+    rows, cols = linear_sum_assignment(-sim)
+    assert sim[rows, cols].min() >= 0.999
+    # scale: unit W columns, C carries the amplitude
+    Wn = W / np.linalg.norm(W, axis=0)
+    Cn = C * np.linalg.norm(W, axis=0)[:, None]
+    np.testing.assert_allclose(fac.C[3][0][cols], Cn[rows], atol=2e-2 * Cn.max())
+    np.testing.assert_allclose(fac.W[3][0][:, cols], Wn[:, rows], atol=2e-2)
+
+
+# ---------------------------------------------------------------- selection
+def test_planted_count_is_chosen(planted):
+    _, _, _, fac = planted
+    sel = select_count(fac)  # default: r2, 0.95, anova
+    assert sel.n == 4
+    assert sel.rule == "anova" and sel.anova["p"] < 0.05
+    step = sel.tukey.set_index("n")
+    assert step.loc[3, "p"] < 0.05 and step.loc[4, "p"] >= 0.05
+    assert step.loc[3, "ci_low"] <= step.loc[3, "mean_difference"] <= step.loc[3, "ci_high"]
+    assert "4→5 not significant" in sel.reason
+    assert set(fac.fits.columns) >= {"repetition", "n", "vaf", "r2", "r2_grand"}
+    assert len(fac.fits) == 20 * 7
+
+
+def test_anova_rule_differs_from_threshold_rule(planted):
+    _, _, _, fac = planted
+    # at threshold 0.85 N = 3 already qualifies by value, but its step to 4 is significant
+    assert select_count(fac, threshold=0.85, rule="threshold").n == 3
+    assert select_count(fac, threshold=0.85).n == 4
+
+
+def test_fallbacks_are_stated(planted):
+    _, _, _, fac = planted
+    with pytest.warns(SitstandWarning, match="no N reaches"):
+        sel = select_count(fac, threshold=0.9999)
+    assert sel.n == 7 and "no N reaches" in sel.reason
+    # up to N = 4 every step is significant and N = 4 (= N_max) has no step to test
+    with pytest.warns(SitstandWarning, match="fell back"):
+        sel = select_count(fac.fits[fac.fits["n"] <= 4], threshold=0.5)
+    assert sel.n == 2 and "fell back" in sel.reason
+
+
+def test_linear_fit_rule_by_hand():
+    # a knee at 3, exactly linear after it
+    curve = [0.5, 0.8, 0.9, 0.91, 0.92, 0.93]
+    n, mse = linear_fit_count(curve)
+    assert n == 3 and mse[2] < 1e-12 and mse[1] > 1e-4
+    # second difference 0.05 at the end: MSE = 0.05²/18 > 1e-4 everywhere → n_max − 1
+    assert linear_fit_count([0.1, 0.5, 0.7, 0.8, 0.9, 0.95])[0] == 5
+
+
+def test_single_repetition_falls_back_to_threshold(planted):
+    _, _, mats, _ = planted
+    fac = factorise_repetitions(mats[:1], 5, restarts=2)
+    with pytest.warns(SitstandWarning, match="one repetition"):
+        sel = select_count(fac)
+    assert sel.rule == "threshold" and sel.anova is None and sel.n == 4
+    assert "one repetition" in sel.reason and sel.warnings
+
+
+# ---------------------------------------------------------------- matching and averaging
+def test_matching_undoes_permutations():
+    rng = np.random.default_rng(1)
+    W, C = _factors(rng)
+    R = 5
+    perms = [rng.permutation(4) for _ in range(R)]
+    Ws = np.stack([W[:, p] * (1 + 0.02 * rng.random((13, 4))) for p in perms])
+    Cs = [C[p] for p in perms]
+    for ref in ("mean", "best", 0):
+        mt = match_synergies(Ws, Cs, reference=ref, fit=[0.9, 0.95, 0.9, 0.9, 0.9])
+        ref_rep = 1 if ref in ("mean", "best") else 0
+        for r in range(R):  # synergy j of every repetition is the same planted synergy
+            np.testing.assert_array_equal(perms[r][mt.order[r]], perms[ref_rep])
+        assert mt.similarity.min() > 0.999 and mt.similarity.shape == (R, 4)
+        np.testing.assert_allclose(mt.C_mean, C[perms[ref_rep]], atol=1e-12)
+        assert mt.C_sd.max() < 1e-12 and mt.W_sd.shape == (13, 4)
+
+
+# ---------------------------------------------------------------- trapezoids
+def test_trapezoid_evaluation():
+    t = np.array([0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 0.8, 0.9])
+    y = trapezoid(t, 0.1, 0.3, 0.5, 0.9, 2.0)
+    np.testing.assert_allclose(y, [0, 0, 1.0, 2.0, 2.0, 1.0, 0.5, 0.0], atol=1e-12)
+    step = trapezoid(t, 0.2, 0.2, 0.7, 0.7, 1.0)  # zero-length ramps are steps
+    np.testing.assert_allclose(step, [0, 0, 1, 1, 1, 1, 0, 0])
+    many = trapezoid(t, [0.1, 0.2], [0.3, 0.2], [0.5, 0.7], [0.9, 0.7], [2.0, 1.0])
+    np.testing.assert_allclose(many, np.stack([y, step]))
+
+
+def test_trapezoid_fit_recovers_parameters():
+    t = np.linspace(0.0, 2.0, 401)  # s
+    true = np.array([[0.3, 0.6, 1.1, 1.5, 0.8], [0.0, 0.2, 0.4, 1.0, 1.5]])
+    rng = np.random.default_rng(0)
+    C = trapezoid(t, *true.T) + 0.005 * rng.standard_normal((2, t.size))
+    fit = fit_trapezoids(np.clip(C, 0, None), t)
+    got = fit.table()[["onset", "plateau_start", "plateau_end", "offset", "height"]].to_numpy()
+    np.testing.assert_allclose(got, true, atol=0.02)
+    assert np.all(fit.r2 > 0.999) and np.all(fit.rms < 0.01)
+    np.testing.assert_allclose(fit.evaluate(t), trapezoid(t, *got.T))
+
+
+def test_trapezoid_fit_respects_ordering_on_a_bump():
+    t = np.linspace(0, 1, 200)
+    C = np.exp(-0.5 * ((t - 0.4) / 0.1) ** 2)[None]
+    fit = fit_trapezoids(C, t)
+    a, b, c, d = fit.onset[0], fit.plateau_start[0], fit.plateau_end[0], fit.offset[0]
+    assert 0 <= a <= b <= c <= d <= 1
+    assert fit.r2[0] > 0.95
+
+
+# ---------------------------------------------------------------- bad input
+def test_negative_values_are_an_error_or_clipped():
+    M = np.ones((13, 50))
+    M[2, :3] = -0.25
+    with pytest.raises(SitstandError, match=r"repetition 1: 3 negative value\(s\) \(most negative -0.25\)"):
+        check_matrices([np.ones((13, 50)), M])
+    with pytest.warns(SitstandWarning, match=r"clipped 3 negative"):
+        checked = check_matrices([M], clip_negative=True)
+    assert checked.matrices[0].min() == 0 and checked.warnings
+
+
+def test_nan_names_repetition_and_muscle():
+    M = np.ones((13, 50))
+    M[4, 7] = np.nan
+    with pytest.raises(SitstandError, match=r"repetition 2: 1 NaN.*muscle\(s\) VAS"):
+        check_matrices([np.ones((13, 50))] * 2 + [M], muscles=MUSCLES)
+
+
+def test_zero_muscle_is_warned_and_handled(planted):
+    _, _, mats, _ = planted
+    mats = [m.copy() for m in mats[:3]]
+    for m in mats:
+        m[5] = 0.0
+    with pytest.warns(SitstandWarning, match="muscle BFL is zero"):
+        fac = factorise_repetitions(mats, 4, muscles=MUSCLES, restarts=2)
+    mf = fac.muscle_fits
+    assert mf.loc[mf["muscle"] == "BFL", "r2"].isna().all()
+    assert mf.loc[mf["muscle"] != "BFL", "r2"].notna().all()
+    assert fac.fits.loc[fac.fits["n"] == 4, "r2"].min() > 0.95
+    np.testing.assert_allclose(fac.W[3][:, 5, :], 0.0, atol=1e-8)
+
+
+def test_n_max_larger_than_muscles():
+    with pytest.raises(SitstandError, match="n_max.*number of muscles"):
+        factorise_repetitions([np.ones((4, 30))], 5)
+
+
+def test_options_are_checked(planted):
+    _, _, _, fac = planted
+    with pytest.raises(SitstandError, match="measure"):
+        select_count(fac, measure="R2")
+    with pytest.raises(SitstandError, match="rule"):
+        select_count(fac, rule="elbow")
+
+
+# ---------------------------------------------------------------- table helper, whole step
+def test_matrices_from_table_groups_and_sorts():
+    rng = np.random.default_rng(0)
+    rows = []
+    for rep in ("a", "b"):
+        for i in range(5):
+            rows.append({"repetition": rep, "time": 0.01 * i, "TA": rng.random(), "GAS": rng.random()})
+    df = pd.DataFrame(rows).sample(frac=1.0, random_state=1)
+    out = matrices_from_table(df)
+    assert out.repetitions == list(df["repetition"].unique()) and out.muscles == ("TA", "GAS")
+    for label, mat, tt in zip(out.repetitions, out.matrices, out.times):
+        sub = df[df["repetition"] == label].sort_values("time")
+        np.testing.assert_array_equal(mat, sub[["TA", "GAS"]].to_numpy().T)
+        np.testing.assert_array_equal(tt, sub["time"].to_numpy())
+    single = matrices_from_table(df.drop(columns=["repetition", "time"]), muscles=["GAS"])
+    assert len(single.matrices) == 1 and single.matrices[0].shape == (1, 10) and single.times is None
+    with pytest.raises(SitstandError, match="missing muscle column"):
+        matrices_from_table(df, muscles=["SOL"])
+
+
+def test_extract_synergies_whole_step(planted):
+    W, C, mats, _ = planted
+    res = extract_synergies(mats[:8], n_max=6, muscles=MUSCLES, restarts=3,
+                            time=np.linspace(0, 1.6, 200))
+    assert res.n == 4
+    sim = cosine_similarity(W, res.matched.W_mean)
+    assert np.sort(sim.max(axis=0)).min() > 0.99
+    assert res.matched.similarity.min() > 0.95
+    assert res.trapezoids is not None and res.trapezoids.height.shape == (4,)
+    assert np.all(res.trapezoids.offset <= 1.6)
+
+
+# ---------------------------------------------------------------- published results
+def test_agrees_with_musclesynergies_package():
+    """SYNS.npz: musclesyneRgies' NMF of 15 walking trials (grand-mean R², linear-fit rule).
+
+    Like for like: their V is used as stored (already amplitude-normalised, no zero left); their
+    R² is the grand-mean one (= our r2_grand, checked here on their own M P); N = 1..10
+    (= 13 − round(13/4), their default); the linear-fit rule with MSE ≤ 1e-4 on each trial's curve.
+    """
+    npz = np.load(shared_file("external/musclesyneRgies/SYNS.npz"))
+    summary = pd.read_csv(shared_file("external/musclesyneRgies/SYNS_summary.csv"))
+    V = [npz[f"{trial}__V"] for trial in summary["trial"]]
+    for trial, v, r2 in zip(summary["trial"], V, summary["R2"]):
+        assert fit_measures(v, npz[f"{trial}__M"] @ npz[f"{trial}__P"]).r2_grand == pytest.approx(r2, abs=1e-12)
+    fac = factorise_repetitions(V, 10, restarts=10)
+    matched, diffs = 0, []
+    for r, (syns, r2) in enumerate(zip(summary["syns"], summary["R2"])):
+        table = fac.fits[fac.fits["repetition"] == r]
+        sel = select_count(table, measure="r2_grand", rule="linear-fit")
+        matched += sel.n == syns
+        diffs.append(table.set_index("n").loc[syns, "r2_grand"] - r2)
+    assert matched >= 13, matched
+    assert min(diffs) >= -0.005, diffs
+
+
+def test_not_worse_than_sklearn_on_published_matrix():
+    """The same walking matrix (ID0012), N = 5: our best r2_grand ≥ sklearn cd's best − 1e-4."""
+    import warnings
+
+    from sklearn.decomposition import NMF
+
+    V = np.load(shared_file("external/musclesyneRgies/SYNS.npz"))["ID0012_TW_01__V"]
+    ours = factorise_repetitions([V], 5, restarts=5).fits.set_index("n").loc[5, "r2_grand"]
+    best = -np.inf
+    for seed in range(5):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # ConvergenceWarning at max_iter
+            model = NMF(5, solver="cd", init="random", tol=1e-6, max_iter=1000, random_state=seed)
+            Ct = model.fit_transform(V.T)
+        best = max(best, fit_measures(V, (Ct @ model.components_).T).r2_grand)
+    assert ours >= best - 1e-4, (ours, best)
