@@ -231,10 +231,49 @@ def segment_phases(
     out.print(table)
 
 
-@app.command("extract-synergies", context_settings=_PENDING)
-def extract_synergies() -> None:
-    """Extract muscle synergies by NMF and choose their number (SPEC §5)."""
-    _not_built("extract-synergies", 5)
+@app.command("extract-synergies")
+def extract_synergies(
+    dataset: Optional[Path] = typer.Argument(None, help="Dataset folder (after 'segment-phases', or 'invdyn' with --source invdyn)."),
+    source: Optional[str] = typer.Option(None, "--source", help="'emg' (filtered EMG windows, default) or 'invdyn' (activations m', as the paper)."),
+    table: Optional[Path] = typer.Option(None, "--table", help="Factorise an activation table instead (CSV or Parquet: one column per muscle, optional repetition and time columns)."),
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder for --table."),
+    measure: Optional[str] = typer.Option(None, "--measure", help="Fit measure: r2 (default), vaf or r2_grand."),
+    threshold: Optional[float] = typer.Option(None, "--threshold", help="Fit threshold for the count (default 0.95)."),
+    rule: Optional[str] = typer.Option(None, "--rule", help="Count rule: anova (default: ANOVA + Tukey-Kramer), threshold, or linear-fit (musclesyneRgies)."),
+    n_max: Optional[int] = typer.Option(None, "--n-max", help="Largest number of synergies tried (default: number of muscles)."),
+    restarts: Optional[int] = typer.Option(None, "--restarts", help="Random restarts per fit, besides the SVD start (default 10)."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Random seed (default 0)."),
+    clip_negative: Optional[bool] = typer.Option(None, "--clip-negative/--no-clip-negative", help="Clip negative activations to 0 (with a warning) instead of refusing them."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [extract-synergies] table sets any parameter."),
+    force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
+) -> None:
+    """Muscle synergies by NMF, the count chosen by R² + ANOVA + Tukey-Kramer, matched across repetitions (SPEC §5)."""
+    from .steps import SynergyParams, load_config, run_extract_synergies, run_synergies_table
+
+    params = _call(SynergyParams().with_overrides, _call(load_config, config, "extract-synergies"), str(config))
+    params = _call(params.with_overrides, _overrides(
+        source=source, measure=measure, threshold=threshold, rule=rule, n_max=n_max, restarts=restarts,
+        seed=seed, clip_negative=clip_negative), "options")
+    if table is not None:
+        if out_dir is None:
+            _error("--table needs --out: the folder to write the synergies into")
+        result = _call(run_synergies_table, table, out_dir, params)
+        where = out_dir
+    else:
+        if dataset is None:
+            _error("give a DATASET_DIR, or --table FILE --out DIR")
+        result = _call(run_extract_synergies, dataset, params, force=force)
+        where = dataset
+    if not _done(result, where):
+        return
+    s = result.summary
+    out.print(f"chosen number of synergies: [bold]{s['n']}[/] ({s['rule']} rule on {s['measure']}) — {escape(s['reason'])}")
+    table_out = Table(title="synergies (mean over repetitions)")
+    for col in ("synergy", "dominant muscles", "mean cosine similarity to reference"):
+        table_out.add_column(col)
+    for j, (muscles, sim) in enumerate(zip(s["dominant_muscles"], s["mean_similarity"]), start=1):
+        table_out.add_row(str(j), escape(", ".join(muscles)), f"{sim:.3f}")
+    out.print(table_out)
 
 
 @app.command(context_settings=_PENDING)

@@ -22,7 +22,7 @@ from .constants import FORCE_CHANNELS, MUSCLES
 from .errors import SitstandError, SitstandWarning
 from .filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
 from .store import (load_manifest, read_arrays, record_step, sha256_file, step_entry,
-                    step_is_current, write_table)
+                    step_is_current, write_json, write_table)
 
 
 @dataclass
@@ -60,6 +60,10 @@ class _Staging:
 
     def table(self, rel: str, columns: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
         write_table(self.root / rel, columns, meta)
+        self.outputs.append(rel)
+
+    def json(self, rel: str, obj: Any) -> None:
+        write_json(self.root / rel, obj)
         self.outputs.append(rel)
 
     def commit(self) -> list[str]:
@@ -435,3 +439,169 @@ def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.n
             for j, col in enumerate(colnames):
                 add(col, []).append(arr[:, j])
     return {k: np.concatenate(v) for k, v in blocks.items()}
+
+
+# -- extract-synergies ---------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SynergyParams:
+    """Parameters of extract-synergies (SPEC §5)."""
+
+    source: str = "emg"          # "emg" (filtered EMG windows) or "invdyn" (activations m')
+    measure: str = "r2"          # "r2", "vaf", "r2_grand"
+    threshold: float = 0.95
+    rule: str = "anova"          # "anova", "threshold", "linear-fit"
+    n_max: int | None = None     # default: the number of muscles
+    restarts: int = 10
+    seed: int = 0
+    tol: float = 1e-6
+    max_iter: int = 1000
+    clip_negative: bool = False
+
+    def with_overrides(self, values: dict[str, Any], source: str) -> "SynergyParams":
+        names = {f.name for f in fields(self)}
+        for key in values:
+            if key not in names:
+                raise SitstandError(f"{source}: unknown extract-synergies parameter {key!r} (expected one of {', '.join(sorted(names))})")
+        return replace(self, **values)
+
+
+def _synergy_outputs(stage: _Staging, res: Any, time: np.ndarray | None, muscles: tuple[str, ...],
+                     repetitions: list[Any], meta: dict[str, Any]) -> dict[str, Any]:
+    """Write the tables of a SynergyResult; return the summary."""
+    fac, sel, matched, traps = res.factorisation, res.selection, res.matched, res.trapezoids
+    n = sel.n
+    fits = fac.fits.copy()
+    fits["repetition_label"] = [str(repetitions[i]) for i in fits["repetition"]]
+    stage.table("synergies/fits.parquet", {c: fits[c].to_numpy() for c in fits.columns}, meta)
+    mf = fac.muscle_fits
+    stage.table("synergies/muscle_fits.parquet", {c: mf[c].to_numpy() for c in mf.columns}, meta)
+    w_cols: dict[str, np.ndarray] = {"muscle": np.array(muscles, dtype=object)}
+    for j in range(n):
+        w_cols[f"W{j + 1}_mean"] = matched.W_mean[:, j]
+        w_cols[f"W{j + 1}_sd"] = matched.W_sd[:, j]
+    stage.table("synergies/W.parquet", w_cols, meta)
+    sim = {"repetition": np.arange(matched.similarity.shape[0])} | {
+        f"synergy_{j + 1}": matched.similarity[:, j] for j in range(n)}
+    stage.table("synergies/similarity.parquet", sim, meta)
+    if matched.C_mean is not None and time is not None:
+        c_cols = {"time": np.asarray(time, float)}
+        for j in range(n):
+            c_cols[f"C{j + 1}_mean"] = matched.C_mean[j]
+            c_cols[f"C{j + 1}_sd"] = matched.C_sd[j]
+        stage.table("synergies/C.parquet", c_cols, meta)
+    if traps is not None:
+        tt = traps.table()
+        tt.insert(0, "synergy", np.arange(1, n + 1))
+        stage.table("synergies/trapezoids.parquet", {c: tt[c].to_numpy() for c in tt.columns}, meta)
+    sel_summary = sel.summary
+    tukey = sel.tukey
+    selection = {
+        "n": int(n), "rule": sel.rule, "measure": sel.measure, "threshold": sel.threshold,
+        "reason": sel.reason, "anova": sel.anova,
+        "summary": sel_summary.to_dict(orient="records"),
+        "tukey": tukey.to_dict(orient="records") if len(tukey) else [],
+        "linear_fit_mse": sel.linear_fit_mse.to_dict(orient="records") if len(sel.linear_fit_mse) else [],
+    }
+    stage.json("synergies/selection.json", meta | {"selection": selection})
+    dominant = []
+    for j in range(n):
+        w = matched.W_mean[:, j]
+        order = np.argsort(w)[::-1]
+        top = [muscles[i] for i in order[:4] if w[i] >= 0.5 * w[order[0]]]
+        dominant.append(top)
+    return {"n": int(n), "reason": sel.reason, "rule": sel.rule, "measure": sel.measure,
+            "dominant_muscles": dominant, "repetitions": len(repetitions),
+            "mean_similarity": [float(np.mean(matched.similarity[:, j])) for j in range(n)],
+            "trapezoids": traps.table().to_dict(orient="records") if traps is not None else None}
+
+
+def _run_synergies(matrices: list[np.ndarray], muscles: tuple[str, ...], time: np.ndarray | None,
+                   params: SynergyParams, bucket: list[str]) -> Any:
+    from .synergies import extract_synergies
+
+    res = extract_synergies(matrices, n_max=params.n_max, measure=params.measure, threshold=params.threshold,
+                            rule=params.rule, muscles=muscles, time=time, restarts=params.restarts,
+                            seed=params.seed, tol=params.tol, max_iter=params.max_iter,
+                            clip_negative=params.clip_negative)
+    bucket.extend(w for w in res.warnings if w not in bucket)
+    return res
+
+
+def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *, force: bool = False) -> StepResult:
+    """Synergies of the per-repetition windows (EMG) or of invdyn's activations m'."""
+    dataset = Path(dataset)
+    params = params or SynergyParams()
+    manifest = load_manifest(dataset)
+    if params.source == "emg":
+        _require(manifest, dataset, "extract-synergies", "segment-phases")
+        rel = "phases/windows_synergy.parquet"
+        prefix = "emg_"
+    elif params.source == "invdyn":
+        _require(manifest, dataset, "extract-synergies --source invdyn", "invdyn")
+        rel = "invdyn/activations_synergy.parquet"
+        prefix = "act_"
+    else:
+        raise SitstandError(f"invalid value {params.source!r} for --source: expected 'emg' or 'invdyn'")
+    hashes = _hashes(dataset, [rel])
+    param_dict = asdict(params)
+    step = "extract-synergies"
+    if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
+        return StepResult(step, "up to date")
+    cols, _ = read_arrays(dataset / rel)
+    muscles = tuple(m for m in MUSCLES if f"{prefix}{m}" in cols and np.isfinite(cols[f"{prefix}{m}"]).any())
+    if not muscles:
+        raise SitstandError(f"{dataset / rel}: no muscle activity to factorise")
+    rep = cols["rep_id"]
+    ids = np.unique(rep)
+    data = np.column_stack([cols[f"{prefix}{m}"] for m in muscles])
+    matrices = [data[rep == i].T for i in ids]
+    time = cols["time"][rep == ids[0]]
+    bucket: list[str] = []
+    res = _run_synergies(matrices, muscles, time, params, bucket)
+    from . import __version__
+    meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
+            "warnings": bucket, "source": params.source}
+    with _Staging(dataset) as stage:
+        summary = _synergy_outputs(stage, res, time, muscles, list(ids), meta)
+        outputs = stage.commit()
+    record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
+    return StepResult(step, "written", outputs, bucket, summary)
+
+
+def run_synergies_table(table: Path, out: Path, params: SynergyParams | None = None) -> StepResult:
+    """Synergies of an activation table a user brings (CSV or Parquet; one column per muscle,
+    optional ``repetition`` and ``time`` columns), written into the folder ``out``."""
+    import pandas as pd
+
+    from .store import load_manifest as _load, save_manifest
+    from .synergies import matrices_from_table
+
+    table, out = Path(table), Path(out)
+    if not table.is_file():
+        raise SitstandError(f"{table}: activation table not found")
+    params = params or SynergyParams(source="table")
+    if table.suffix.lower() == ".parquet":
+        frame = pd.read_parquet(table)
+    elif table.suffix.lower() in (".csv", ".txt", ".tsv"):
+        frame = pd.read_csv(table, sep=None, engine="python")
+    else:
+        raise SitstandError(f"{table}: expected a .csv or .parquet activation table")
+    mats = matrices_from_table(frame)
+    time = mats.times[0] if mats.times and all(len(t) == len(mats.times[0]) for t in mats.times) else None
+    bucket: list[str] = []
+    res = _run_synergies(mats.matrices, mats.muscles, time, params, bucket)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = _load(out, required=False)
+    hashes = {table.name: sha256_file(table)}
+    param_dict = asdict(params)
+    from . import __version__
+    meta = {"step": "extract-synergies", "parameters": param_dict, "sitstand_version": __version__,
+            "inputs": hashes, "warnings": bucket, "source": str(table.resolve())}
+    with _Staging(out) as stage:
+        summary = _synergy_outputs(stage, res, time, mats.muscles, list(mats.repetitions), meta)
+        outputs = stage.commit()
+    manifest.setdefault("recordings", {})
+    save_manifest(out, manifest)
+    record_step(out, manifest, "extract-synergies", param_dict, hashes, outputs, bucket, summary=summary)
+    return StepResult("extract-synergies", "written", outputs, bucket, summary)
