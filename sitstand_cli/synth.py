@@ -1,0 +1,1033 @@
+"""A synthetic sit-to-stand subject whose every hidden quantity is known (``sitstand synth``).
+
+:func:`make_subject` writes a complete subject folder that ``sitstand ingest`` reads like a real
+one — ``subject.toml``, one C3D (17 markers at 200 Hz, 13 raw EMG channels at 1000 Hz) and one
+force CSV (seat and foot forces at 64 Hz) per recording — plus the ground truth
+(``truth.npz`` and a readable ``truth.json``). ``docs/synth.md`` explains every choice.
+
+The motion is a smooth analytic function of time: the shank angle q1, the hip height z_hip and
+the absolute pelvis and HAT angles q3, q4 are sums of quintic smooth-steps (C², so θ, θ̇, θ̈ are
+exact everywhere); the thigh angle follows from z_hip. Each repetition's ramps are anchored to
+four times that are shifted until SPEC §4's phase definitions, applied to the noise-free
+signals, give the drawn phase starts. Forces come from the body model
+(:mod:`sitstand_cli.model.skeleton`): the seat force is the chair model at the true state, the
+joint torques are inverse dynamics with that force, the foot force is the ankle reaction.
+Plausibility (centre of mass and centre of pressure over the feet, muscle capacity through a
+bounded least-squares fit of the 13 muscles of :mod:`sitstand_cli.model.muscles`) is measured
+and returned, never assumed. EMG is band-limited noise modulated by envelopes built from planted
+synergies W (13 × N) and their activation coefficients C on each repetition's window.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import optimize, signal
+
+from sitstand_cli.constants import GRAVITY_M_S2, MUSCLES
+from sitstand_cli.errors import SitstandError, SitstandWarning, check_option
+from sitstand_cli.landmarks import pelvis_markers_for
+from sitstand_cli.model import skeleton as sk
+from sitstand_cli.model.segments import SegmentParams, de_leva
+
+__all__ = [
+    "SynthResult",
+    "make_subject",
+    "default_lengths",
+    "PAPER_PHASES_S",
+    "MARKER_LABELS",
+    "EMG_RATE_HZ",
+    "MARKER_RATE_HZ",
+    "FORCE_RATE_HZ",
+    "WINDOW_HALF_S",
+    "planted_synergies",
+    "paper_chain_gain",
+    "measure_events",
+    "muscle_capacity",
+]
+
+#: Native rates of the streams, Hz (SPEC §1).
+EMG_RATE_HZ = 1000
+MARKER_RATE_HZ = 200
+FORCE_RATE_HZ = 64
+
+#: Half width of the analysis window around seat-off, s (SPEC §4).
+WINDOW_HALF_S = 1.0
+
+#: Paper §3.1 phase starts in window time, (mean, SD) s: phases 1–4 (phase 2 is seat-off).
+PAPER_PHASES_S = ((0.29, 0.07), (1.00, 0.0), (1.42, 0.10), (1.70, 0.25))
+
+#: SPEC §4 thresholds: p1 (shoulder forward velocity, m/s), p2 (seat Fz, N), p4 (m/s).
+P1_M_S, P2_N, P4_M_S = 0.2, 5.0, 0.0
+
+#: The 17 markers written to the C3D (Helen Hayes style, + C7 and CLAV on the trunk).
+MARKER_LABELS: tuple[str, ...] = (
+    "LASI", "RASI", "SACR", "LTRO", "RTRO", "LKNE", "RKNE", "LANK", "RANK",
+    "LHEE", "RHEE", "LTOE", "RTOE", "LSHO", "RSHO", "C7", "CLAV",
+)
+
+#: Landmark → marker labels map written to subject.toml (the ingest's [markers] table).
+MARKER_MAP: dict[str, list[str]] = {
+    "ankle": ["LANK", "RANK"],
+    "knee": ["LKNE", "RKNE"],
+    "trochanter": ["LTRO", "RTRO"],
+    "asis": ["LASI", "RASI"],
+    "posterior": ["SACR"],
+    "shoulder": ["LSHO", "RSHO"],
+}
+
+#: Force channel → column label (subject.toml [force]); the CSV header adds " [N]".
+FORCE_COLUMNS: dict[str, str] = {
+    "seat_Fx": "Seat_Fx", "seat_Fz": "Seat_Fz", "foot_Fx": "Foot_Fx", "foot_Fz": "Foot_Fz",
+}
+
+_DEG = math.pi / 180.0
+
+
+# ============================================================================================
+# smooth building blocks
+
+
+def _smoothstep(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quintic smooth-step s(u) = 10u³ − 15u⁴ + 6u⁵ on [0, 1] (0 before, 1 after), s', s''."""
+    u = np.clip(u, 0.0, 1.0)
+    s = u**3 * (10.0 + u * (-15.0 + 6.0 * u))
+    ds = 30.0 * u**2 * (1.0 - u) ** 2
+    dds = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
+    return s, ds, dds
+
+
+@dataclass
+class _Channel:
+    """base + Σ delta·s((t − t0)/(t1 − t0)) + Σ amp·sin(2π f t + φ), with exact derivatives."""
+
+    base: float
+    ramps: list[tuple[float, float, float]] = field(default_factory=list)  # (t0, t1, delta)
+    sines: list[tuple[float, float, float]] = field(default_factory=list)  # (amp, f_hz, phase)
+
+    def ramp(self, t0: float, t1: float, delta: float) -> None:
+        if not t1 > t0:
+            raise SitstandError(f"internal trajectory ramp needs t1 > t0, got {t0} .. {t1}")
+        self.ramps.append((float(t0), float(t1), float(delta)))
+
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.asarray(t, dtype=float)
+        v = np.full(t.shape, self.base)
+        dv = np.zeros(t.shape)
+        ddv = np.zeros(t.shape)
+        for t0, t1, d in self.ramps:
+            w = t1 - t0
+            lo, hi = np.searchsorted(t, [t0, t1]) if t.ndim == 1 and _sorted(t) else (None, None)
+            if lo is not None:
+                v[hi:] += d
+                sl = slice(lo, hi)
+                s, ds, dds = _smoothstep((t[sl] - t0) / w)
+                v[sl] += d * s
+                dv[sl] += d * ds / w
+                ddv[sl] += d * dds / w**2
+            else:
+                s, ds, dds = _smoothstep((t - t0) / w)
+                v += d * s
+                dv += d * ds / w
+                ddv += d * dds / w**2
+        for amp, f, ph in self.sines:
+            om = 2.0 * math.pi * f
+            v += amp * np.sin(om * t + ph)
+            dv += amp * om * np.cos(om * t + ph)
+            ddv -= amp * om**2 * np.sin(om * t + ph)
+        return v, dv, ddv
+
+
+def _sorted(t: np.ndarray) -> bool:
+    return t.size < 2 or bool(np.all(np.diff(t) >= 0))
+
+
+# ============================================================================================
+# body geometry
+
+
+def default_lengths(height_m: float, sex: str = "male") -> np.ndarray:
+    """Segment lengths (shank, thigh, pelvis, HAT), m, for a subject of ``height_m``.
+
+    Shank (lateral malleolus → knee) and thigh (knee → hip joint centre) are de Leva's (1996)
+    mean lengths scaled by height / de Leva's mean stature (1.741 m male, 1.735 m female);
+    pelvis (hip → L5/S1) is 0.10 m and HAT (L5/S1 → acromion) 0.40 m for 1.74 m, scaled by
+    height (shoulder ≈ 0.818 × height above the floor, hip ≈ 0.53 × height: Winter 2009).
+    """
+    check_option("sex", sex, ("male", "female"))
+    if sex == "male":
+        base, h0 = (0.4340, 0.4222), 1.741
+    else:
+        base, h0 = (0.4323, 0.3685), 1.735
+    s = height_m / h0
+    return np.array([base[0] * s, base[1] * s, 0.100 * height_m / 1.74, 0.400 * height_m / 1.74])
+
+
+def _thigh_from_hip_height(q1, dq1, ddq1, z, dz, ddz, seg: SegmentParams):
+    """Thigh angle q2 (and derivatives) that puts the hip at height z: sin q2 = (z − L1 sin q1)/L2,
+    on the branch q2 ∈ (90°, 270°) (hip behind the knee)."""
+    l1, l2 = seg.length_m[0], seg.length_m[1]
+    r = (z - l1 * np.sin(q1)) / l2
+    if np.any(np.abs(r) >= 1.0):
+        raise SitstandError("synthetic trajectory puts the hip out of reach of the knee (|sin q2| ≥ 1)")
+    dr = (dz - l1 * np.cos(q1) * dq1) / l2
+    ddr = (ddz - l1 * (np.cos(q1) * ddq1 - np.sin(q1) * dq1**2)) / l2
+    c = np.sqrt(1.0 - r * r)
+    q2 = math.pi - np.arcsin(r)
+    dq2 = -dr / c
+    ddq2 = -ddr / c - r * dr**2 / c**3
+    return q2, dq2, ddq2
+
+
+def _ideal_hip_height(q1, q3, q4, seg: SegmentParams, chair: sk.ChairParams, cop_x_m: float) -> np.ndarray:
+    """Hip height at which the chair's spring carries the seat load that, at rest, puts the
+    centre of pressure under the feet at ``cop_x_m``: F = W (x_cop − x_com)/(x_cop − x_hip),
+    z = H − F / k_z (fixed point over the thigh angle, which depends on z)."""
+    W = seg.total_mass_kg * GRAVITY_M_S2
+    L = seg.length_m
+    z = np.full(np.shape(q1), chair.height_m - 0.05)
+    for _ in range(8):
+        r = np.clip((z - L[0] * np.sin(q1)) / L[1], -1.0, 1.0)
+        q2 = math.pi - np.arcsin(r)
+        q = np.stack([q1, q2, q3, q4], axis=-1)
+        theta = sk.joint_angles(q).reshape(-1, 4)
+        x_com = sk.body_com(theta, seg)[:, 0].reshape(np.shape(q1))
+        x_hip = (L[0] * np.cos(q1) + L[1] * np.cos(q2))
+        f = W * (cop_x_m - x_com) / (cop_x_m - x_hip)
+        z = chair.height_m - f / chair.k_z_n_per_m
+    return z
+
+
+@dataclass
+class _Motion:
+    """The designed motion of one recording.
+
+    Channels of time: the absolute shank, pelvis and HAT angles q1, q3, q4 (rad); the thigh
+    angle is q2 = (1 − w) q2_rest + w q2_move, where q2_rest puts the hip at the height at
+    which the chair carries the static share of the weight (:func:`_ideal_hip_height`),
+    q2_move is the designed rise and descent and w a smooth 0 → 1 (rising) / 1 → 0 (sitting
+    down) weight.
+    """
+
+    q1: _Channel
+    q3: _Channel
+    q4: _Channel
+    q2_move: _Channel
+    w: _Channel
+    seg: SegmentParams
+    chair: sk.ChairParams
+    cop_x_m: float
+    h_s: float = 1e-4  # step of the central differences of the rest height, s
+
+    def _z_static(self, t) -> np.ndarray:
+        return _ideal_hip_height(self.q1(t)[0], self.q3(t)[0], self.q4(t)[0], self.seg, self.chair, self.cop_x_m)
+
+    def z_rest(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rest height and its derivatives (central differences, step h_s), m, m/s, m/s²."""
+        t = np.asarray(t, float)
+        h = self.h_s
+        z = self._z_static(np.stack([t - h, t, t + h]))
+        return z[1], (z[2] - z[0]) / (2 * h), (z[2] - 2 * z[1] + z[0]) / h**2
+
+    def q2_rest(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return _thigh_from_hip_height(*self.q1(t), *self.z_rest(t), self.seg)
+
+    def q2(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        w, dw, ddw = self.w(t)
+        if not np.any(w < 1.0):
+            return self.q2_move(t)
+        m, dm, ddm = self.q2_move(t)
+        r, dr, ddr = self.q2_rest(t)
+        d, dd = m - r, dm - dr
+        return r + w * d, dr + dw * d + w * dd, ddr + ddw * d + 2 * dw * dd + w * (ddm - ddr)
+
+    def state(self, t, seg: SegmentParams | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """θ, θ̇, θ̈ (T, 4), rad, rad/s, rad/s², at times t (s)."""
+        q, dq, ddq = (np.stack(x, axis=-1) for x in zip(self.q1(t), self.q2(t), self.q3(t), self.q4(t)))
+        return sk.joint_angles(q), sk.joint_angles(dq), sk.joint_angles(ddq)
+
+
+# ============================================================================================
+# the repetitions: poses, ramps anchored to events
+
+
+@dataclass
+class _Rep:
+    """One sit-to-stand (STS) and the stand-to-sit (STD) that follows it."""
+
+    seat_off_s: float  # planned absolute seat-off time
+    drawn: np.ndarray  # (4,) drawn window-relative phase starts
+    seated: dict  # pose before the STS: q1, q3, q4 (rad)
+    lean: dict  # q1_so, q1_min, q3, q4 (rad) at the lean; ov4 (rad) trunk overshoot
+    std_start_s: float  # absolute start of the following stand-to-sit
+    next_seated: dict | None  # pose after the stand-to-sit (None: the recording ends standing)
+    anchors: np.ndarray = field(default_factory=lambda: np.zeros(4))  # a1..a4 absolute, s
+
+
+#: Ramp start/end offsets of the sit-to-stand, s, relative to the anchors (see _sts_ramps).
+_STS_TIMING: dict[str, tuple[float, float]] = {
+    "q4_flex": (0.00, 0.15), "q4_ext": (0.00, 0.10), "settle": (-0.05, 0.90),
+    "q3_flex": (0.05, 0.15), "q3_ext": (0.00, 0.10),
+    "q1_fwd": (-0.10, 0.10), "q1_fwd2": (-0.10, 0.08), "q1_back": (-0.10, 0.05),
+    "rise": (-0.35, 0.05), "blend": (-0.35, 0.05),
+}
+
+
+def _sts_ramps(rep: _Rep, stand: dict, ch: _Motion) -> None:
+    """Ramps of one sit-to-stand, anchored to a1 (trunk flexion → phase 1), a2 (hip rise →
+    seat-off), a3 (knee most forward → phase 3) and a4 (end of the rise → phase 4)."""
+    a1, a2, a3, a4 = rep.anchors
+    s, ln = rep.seated, rep.lean
+    T = _STS_TIMING
+    ch.q4.ramp(a1 + T["q4_flex"][0], a2 + T["q4_flex"][1], ln["q4"] - s["q4"])
+    ch.q4.ramp(a2 + T["q4_ext"][0], a4 + T["q4_ext"][1], stand["q4"] + ln["ov4"] - ln["q4"])
+    ch.q4.ramp(a4 + T["settle"][0], a4 + T["settle"][1], -ln["ov4"])
+    ch.q3.ramp(a1 + T["q3_flex"][0], a2 + T["q3_flex"][1], ln["q3"] - s["q3"])
+    ch.q3.ramp(a2 + T["q3_ext"][0], a4 + T["q3_ext"][1], stand["q3"] - ln["q3"])
+    ch.q1.ramp(a1 + T["q1_fwd"][0], a2 + T["q1_fwd"][1], ln["q1_so"] - s["q1"])
+    ch.q1.ramp(a2 + T["q1_fwd2"][0], a3 + T["q1_fwd2"][1], ln["q1_min"] - ln["q1_so"])
+    ch.q1.ramp(a3 + T["q1_back"][0], a4 + T["q1_back"][1], stand["q1"] - ln["q1_min"])
+    t0 = a2 + T["rise"][0]
+    q2_0 = float(ch.q2_rest(np.array([t0]))[0][0])
+    # while w = 0 the moving channel is not used: bring it to the rest value before blending
+    q2_prev = float(ch.q2_move(np.array([t0 - 0.5]))[0][0])
+    ch.q2_move.ramp(t0 - 0.5, t0 - 0.05, q2_0 - q2_prev)
+    ch.q2_move.ramp(t0, a4 + T["rise"][1], stand["q2"] - q2_0)
+    ch.w.ramp(a2 + T["blend"][0], a2 + T["blend"][1], 1.0)
+
+
+def _std_ramps(rep: _Rep, stand: dict, ch: _Motion) -> None:
+    """Ramps of the stand-to-sit that follows ``rep`` (from rep.std_start_s): trunk flexion,
+    the hip lowered to just above the seat, touch-down handed over to the chair, upright."""
+    b = rep.std_start_s
+    n = rep.next_seated
+    lean4, lean3, q1min = stand["std_q4"], stand["std_q3"], stand["std_q1"]
+    ch.q4.ramp(b, b + 1.10, lean4 - stand["q4"])
+    ch.q4.ramp(b + 1.20, b + 2.00, n["q4"] - lean4)
+    ch.q3.ramp(b + 0.05, b + 1.10, lean3 - stand["q3"])
+    ch.q3.ramp(b + 1.20, b + 2.00, n["q3"] - lean3)
+    ch.q1.ramp(b + 0.10, b + 0.90, q1min - stand["q1"])
+    ch.q1.ramp(b + 1.00, b + 1.90, n["q1"] - q1min)
+    t_touch = b + 1.30
+    q1_t = float(ch.q1(np.array([t_touch]))[0][0])
+    r = (stand["chair_height_m"] - 0.01 - ch.seg.length_m[0] * math.sin(q1_t)) / ch.seg.length_m[1]
+    ch.q2_move.ramp(b + 0.05, t_touch, math.pi - math.asin(r) - stand["q2"])
+    ch.w.ramp(b + 1.00, b + 1.50, -1.0)
+
+
+#: Duration of the stand-to-sit, s (its last ramp ends here).
+_STD_DURATION_S = 2.0
+
+
+def _build_motion(reps: list[_Rep], first_seated: dict, stand: dict, seg: SegmentParams,
+                  chair: sk.ChairParams, cop_x_m: float,
+                  sway: list[list[tuple[float, float, float]]] | None = None) -> _Motion:
+    ch = _Motion(q1=_Channel(first_seated["q1"]), q3=_Channel(first_seated["q3"]),
+                 q4=_Channel(first_seated["q4"]), q2_move=_Channel(0.0), w=_Channel(0.0),
+                 seg=seg, chair=chair, cop_x_m=cop_x_m)
+    for c, sines in zip((ch.q3, ch.q4), sway or []):
+        c.sines.extend(sines)
+    for rep in reps:
+        _sts_ramps(rep, stand, ch)
+        if rep.next_seated is not None:
+            _std_ramps(rep, stand, ch)
+    return ch
+
+
+# ============================================================================================
+# SPEC §4 events on the noise-free signals
+
+
+def _signals(motion: _Motion, t: np.ndarray, seg: SegmentParams, chair: sk.ChairParams) -> dict:
+    th, dth, _ = motion.state(t)
+    v = sk.joint_velocities(th, dth, seg)
+    return {
+        "shoulder_vx": v[:, 4, 0],
+        "shoulder_vz": v[:, 4, 1],
+        "knee_x": sk.joint_positions(th, seg)[:, 1, 0],
+        "seat_fz": sk.chair_force(th, dth, seg, chair)[:, 1],
+    }
+
+
+def _scalar(motion, seg, chair, key):
+    return lambda tt: float(_signals(motion, np.array([tt]), seg, chair)[key][0])
+
+
+def _refine_crossing(f, t_lo: float, t_hi: float) -> float:
+    """Root of f in [t_lo, t_hi] (sign change), to 1e-10 s."""
+    return float(optimize.brentq(f, t_lo, t_hi, xtol=1e-12, rtol=1e-12))
+
+
+def measure_events(motion: _Motion, seg: SegmentParams, chair: sk.ChairParams, t_guess: float,
+                   dt: float = 1e-3) -> np.ndarray | None:
+    """Absolute times of the phase 1–4 starts of the sit-to-stand whose seat-off is near
+    ``t_guess``, by SPEC §4's definitions on the noise-free signals (None when not found)."""
+    t = np.arange(t_guess - 2.0, t_guess + 2.0 + dt / 2, dt)
+    sig = _signals(motion, t, seg, chair)
+    fz = sig["seat_fz"]
+    # seat-off: the seat force falls below p2 after having carried load (first, near t_guess)
+    near = np.abs(t - t_guess) <= 0.8
+    down = np.flatnonzero((fz[:-1] >= P2_N) & (fz[1:] < P2_N) & near[1:])
+    if down.size == 0:
+        return None
+    i = down[np.argmin(np.abs(t[down] - t_guess))]
+    ts = _refine_crossing(lambda x: _scalar(motion, seg, chair, "seat_fz")(x) - P2_N, t[i], t[i + 1])
+    # phase 1: last rise of the forward shoulder velocity above p1 before seat-off
+    vx = sig["shoulder_vx"]
+    up = np.flatnonzero((vx[:-1] <= P1_M_S) & (vx[1:] > P1_M_S) & (t[1:] <= ts))
+    if up.size == 0:
+        return None
+    j = up[-1]
+    t1 = _refine_crossing(lambda x: _scalar(motion, seg, chair, "shoulder_vx")(x) - P1_M_S, t[j], t[j + 1])
+    # phase 3: the knee's forward position is largest after seat-off (within the window)
+    win = (t >= ts) & (t <= ts + WINDOW_HALF_S)
+    k = np.flatnonzero(win)[np.argmax(sig["knee_x"][win])]
+    if k in (np.flatnonzero(win)[0], np.flatnonzero(win)[-1]):
+        return None
+    res = optimize.minimize_scalar(lambda x: -_scalar(motion, seg, chair, "knee_x")(x),
+                                   bounds=(t[k - 1], t[k + 1]), method="bounded",
+                                   options={"xatol": 1e-10})
+    t3 = float(res.x)
+    # phase 4: the vertical shoulder velocity falls to p4 after phase 3
+    vz = sig["shoulder_vz"]
+    dn = np.flatnonzero((vz[:-1] > P4_M_S) & (vz[1:] <= P4_M_S) & (t[:-1] >= t3))
+    if dn.size == 0:
+        return None
+    m = dn[0]
+    t4 = _refine_crossing(lambda x: _scalar(motion, seg, chair, "shoulder_vz")(x) - P4_M_S, t[m], t[m + 1])
+    return np.array([t1, ts, t3, t4])
+
+
+# ============================================================================================
+# poses
+
+
+def _seated_pose(q1: float, q3: float, seg: SegmentParams, chair: sk.ChairParams, cop_x_m: float) -> dict:
+    """Seated pose at rest for shank angle q1 and pelvis angle q3 (rad): the HAT angle q4 that
+    puts the centre of mass of pelvis + HAT over the hip (no hip torque from gravity), and the
+    hip height of :func:`_ideal_hip_height`."""
+    L, m, c = seg.length_m, seg.mass_kg, seg.com_m
+
+    def hip_moment(q4):  # x of the pelvis+HAT CoM relative to the hip, times mass
+        return m[2] * c[2] * math.cos(q3) + m[3] * (L[2] * math.cos(q3) + c[3] * math.cos(q4))
+
+    q4 = optimize.brentq(hip_moment, 20 * _DEG, 160 * _DEG, xtol=1e-13)
+    z = float(_ideal_hip_height(np.array(q1), np.array(q3), np.array(q4), seg, chair, cop_x_m))
+    return {"q1": q1, "q3": q3, "q4": q4, "z": z}
+
+
+# ============================================================================================
+# plausibility
+
+
+def muscle_capacity(theta, dtheta, tau, mp, step: int = 1) -> dict:
+    """How hard the default muscles must work to produce the joint torques ``tau`` (T, 4).
+
+    Per sample (every ``step``-th): an LP finds the activations m ∈ [0, 1]^13 with A F(m) = τ
+    (F = a m + b, :func:`sitstand_cli.model.muscles.force_affine`) whose largest element is
+    smallest (``peak`` (T',), the activation the motion needs at least; ``inf`` when
+    infeasible), and a bounded least-squares fit (scipy.optimize.lsq_linear, 0 ≤ m ≤ 1) gives
+    the residual torque that no activation pattern can remove (``residual_nm`` (T', 4)).
+    ``joint_fraction`` (T', 4) is |τ_k| over the joint's isometric+velocity capacity in the
+    torque's direction with the other joints free (all agonists fully active, passive forces
+    included).
+    """
+    from sitstand_cli.model.muscles import force_affine
+
+    th, dth, tq = (np.asarray(x, float)[::step] for x in (theta, dtheta, tau))
+    a, b = force_affine(th, dth, mp)
+    R = mp.moment_arm_m  # (4, 13)
+    n = R.shape[1]
+    peak = np.empty(th.shape[0])
+    resid = np.empty((th.shape[0], 4))
+    frac = np.empty((th.shape[0], 4))
+    c = np.zeros(n + 1)
+    c[-1] = 1.0
+    A_ub = np.hstack([np.eye(n), -np.ones((n, 1))])
+    for t in range(th.shape[0]):
+        G = R * a[t]  # torque per unit activation (4, 13)
+        rhs = tq[t] - R @ b[t]
+        fit = optimize.lsq_linear(G, rhs, bounds=(0.0, 1.0), method="bvls")
+        resid[t] = G @ fit.x - rhs
+        lp = optimize.linprog(c, A_ub=A_ub, b_ub=np.zeros(n), A_eq=np.hstack([G, np.zeros((4, 1))]),
+                              b_eq=rhs, bounds=[(0.0, 1.0)] * n + [(0.0, None)], method="highs")
+        peak[t] = lp.x[-1] if lp.status == 0 else np.inf
+        up = np.clip(G, 0, None).sum(axis=1)
+        down = np.clip(G, None, 0).sum(axis=1)
+        frac[t] = np.where(rhs >= 0, rhs / np.maximum(up, 1e-9), rhs / np.minimum(down, -1e-9))
+    return {"peak": peak, "residual_nm": resid, "joint_fraction": frac}
+
+
+def _place_events(rep: _Rep, build, seg: SegmentParams, chair: sk.ChairParams,
+                  tol_s: float = 1e-6, max_iter: int = 30) -> np.ndarray:
+    """Shift the anchors of ``rep`` until SPEC §4's events on the noise-free motion
+    ``build()`` fall on the drawn times (damped Newton, finite-difference Jacobian, steps
+    limited to 50 ms). Returns the measured absolute event times."""
+    target = rep.seat_off_s - WINDOW_HALF_S + rep.drawn
+    rep.anchors = target.copy()
+
+    def events(anchors):
+        rep.anchors = anchors
+        return measure_events(build(), seg, chair, anchors[1])
+
+    anc = target.copy()
+    ev = events(anc.copy())
+    for _ in range(max_iter):
+        if ev is None:
+            raise SitstandError("synthetic repetition: SPEC §4 events not found on the designed motion")
+        err = target - ev
+        if np.max(np.abs(err)) < tol_s:
+            break
+        J = np.empty((4, 4))
+        for k in range(4):
+            d = np.zeros(4)
+            d[k] = 1e-4
+            e = events(anc + d)
+            J[:, k] = (e - ev) / 1e-4 if e is not None else np.eye(4)[:, k]
+        try:
+            step = np.linalg.solve(J, err)
+        except np.linalg.LinAlgError:
+            step = err
+        step *= min(1.0, 0.05 / max(np.max(np.abs(step)), 1e-12))
+        anc = anc + step
+        ev = events(anc.copy())
+    else:
+        raise SitstandError(f"synthetic repetition: phase times did not converge (error {np.max(np.abs(err)):.2g} s)")
+    rep.anchors = anc
+    return ev
+
+
+# ============================================================================================
+# planted synergies and EMG
+
+
+#: Planted synergy weights before normalisation (paper §3.2, §4): rows MUSCLES, columns
+#: 1 trunk flexion (RA, IL, TA), 2 seat-off (TA, RF, VAS onset), 3 extension (VAS, GMA, ES,
+#: BFL), 4 deceleration / standing balance (SOL, GAS).
+_W0 = {
+    #        syn1  syn2  syn3  syn4
+    "TA":  (0.45, 1.00, 0.10, 0.15),
+    "GAS": (0.00, 0.05, 0.15, 0.70),
+    "SOL": (0.00, 0.00, 0.20, 1.00),
+    "RF":  (0.25, 0.55, 0.35, 0.00),
+    "VAS": (0.05, 0.45, 1.00, 0.10),
+    "BFL": (0.00, 0.05, 0.55, 0.15),
+    "BFS": (0.00, 0.05, 0.30, 0.10),
+    "GMA": (0.00, 0.10, 0.80, 0.05),
+    "SAR": (0.20, 0.20, 0.10, 0.00),
+    "RA":  (1.00, 0.15, 0.00, 0.00),
+    "ES":  (0.05, 0.15, 0.75, 0.30),
+    "LD":  (0.10, 0.05, 0.20, 0.10),
+    "IL":  (0.60, 0.25, 0.05, 0.00),
+}
+
+
+def planted_synergies(n_synergies: int = 4, rng: np.random.Generator | None = None, jitter: float = 0.1) -> np.ndarray:
+    """W (13 × n_synergies), non-negative, unit-length columns: the first ``n_synergies`` of the
+    paper-like set above, each non-zero weight scaled by (1 + jitter·N(0, 1)) (clipped ≥ 0)."""
+    if n_synergies not in range(1, 5):
+        raise SitstandError(f"n_synergies must be 1..4 (the planted paper-like set), got {n_synergies!r}")
+    W = np.array([_W0[m] for m in MUSCLES])[:, :n_synergies]
+    if rng is not None and jitter > 0:
+        W = W * np.clip(1.0 + jitter * rng.standard_normal(W.shape), 0.2, None)
+    return W / np.linalg.norm(W, axis=0)
+
+
+def _trapezoid(t: np.ndarray, onset: float, p0: float, p1: float, offset: float, height: float) -> np.ndarray:
+    """Smooth trapezoid: 0 before onset, smooth-step up to ``height`` at p0, plateau to p1,
+    smooth-step down to 0 at offset."""
+    up = _smoothstep((t - onset) / max(p0 - onset, 1e-6))[0]
+    down = _smoothstep((t - p1) / max(offset - p1, 1e-6))[0]
+    return height * (up - down)
+
+
+def _synergy_coefficients(tw: np.ndarray, phases: np.ndarray, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """C (n × len(tw)) on the window grid ``tw`` (s from the window start) for window-relative
+    phase starts ``phases`` (4,), and the trapezoid parameters (n × 5: onset, plateau start,
+    plateau end, offset, height) — each tied to the repetition's phases."""
+    p1, p2, p3, p4 = phases
+    j = lambda sd: float(rng.normal(0.0, sd))  # noqa: E731
+    rows = [
+        (p1 - 0.20 + j(0.02), p1 + 0.05, p1 + 0.35 + j(0.03), p2 - 0.05, 0.40),  # trunk flexion
+        (p2 - 0.35 + j(0.02), p2 - 0.10, p2 + 0.08 + j(0.02), p3 - 0.05, 0.45),  # seat-off
+        (p2 - 0.05 + j(0.02), p2 + 0.15, p3 + 0.12 + j(0.02), p4 + 0.05, 0.45),  # extension
+        (p3 + 0.02 + j(0.02), p4 - 0.05, p4 + 0.10, min(p4 + 0.25, 2.0 * WINDOW_HALF_S - 0.01), 0.35),  # balance
+    ][:n]
+    pars = []
+    for on, a, b, off, hgt in rows:
+        on = max(on, 0.0)
+        a, b = max(a, on + 0.03), max(b, a + 0.02)
+        off = min(max(off, b + 0.05), 2.0 * WINDOW_HALF_S)
+        pars.append((on, a, b, off, hgt * (1.0 + 0.15 * rng.standard_normal())))
+    pars = np.array(pars)
+    C = np.stack([_trapezoid(tw, *p) for p in pars])
+    return np.clip(C, 0.0, None), pars
+
+
+def _bandlimited_noise(rng: np.random.Generator, n: int, fs: float, lo_hz: float, hi_hz: float, channels: int) -> np.ndarray:
+    """Unit-variance Gaussian noise band-limited to [lo, hi] Hz (4th-order Butterworth, zero
+    phase), (channels, n)."""
+    sos = signal.butter(4, [lo_hz, hi_hz], btype="bandpass", fs=fs, output="sos")
+    x = signal.sosfiltfilt(sos, rng.standard_normal((channels, n + 2000)), axis=1)[:, 1000:-1000]
+    return x / x.std(axis=1, keepdims=True)
+
+
+def paper_chain_gain(fs: float = EMG_RATE_HZ, carrier_hz: tuple[float, float] = (20.0, 450.0)) -> float:
+    """Standard deviation of the SPEC §2 band-pass (2nd-order Butterworth 10–200 Hz, zero
+    phase) output for a unit-variance carrier band-limited to ``carrier_hz`` — computed from the
+    filters' frequency responses (so mean |filtered| = gain·√(2/π) per unit carrier SD)."""
+    f = np.linspace(0.0, fs / 2, 200001)
+    sos_c = signal.butter(4, list(carrier_hz), btype="bandpass", fs=fs, output="sos")
+    hp = signal.butter(2, 10.0, btype="highpass", fs=fs, output="sos")
+    lp = signal.butter(2, 200.0, btype="lowpass", fs=fs, output="sos")
+    hc = np.abs(signal.sosfreqz(sos_c, worN=f, fs=fs)[1]) ** 4  # zero phase: |H|² in amplitude
+    hs = (np.abs(signal.sosfreqz(hp, worN=f, fs=fs)[1]) * np.abs(signal.sosfreqz(lp, worN=f, fs=fs)[1])) ** 4
+    return float(np.sqrt(np.trapezoid(hc * hs, f) / np.trapezoid(hc, f)))
+
+
+# ============================================================================================
+# markers
+
+
+def _rot2(u: np.ndarray, ang: float) -> np.ndarray:
+    c, s = math.cos(ang), math.sin(ang)
+    return np.stack([c * u[..., 0] - s * u[..., 1], s * u[..., 0] + c * u[..., 1]], axis=-1)
+
+
+#: Half distances between left and right markers (lateral offsets ±y), m.
+_LATERAL_M = {"ASI": 0.12, "TRO": 0.17, "KNE": 0.14, "ANK": 0.13, "HEE": 0.11, "TOE": 0.12, "SHO": 0.19}
+#: Pelvis depth (ASIS mid-point to SACR), m, and the forward axis tilt below the perpendicular
+#: of the hip→L5/S1 segment (anterior pelvic tilt), rad.
+PELVIS_DEPTH_M = 0.16
+PELVIS_TILT_RAD = 10.0 * _DEG
+
+
+def _sagittal_markers(theta: np.ndarray, seg: SegmentParams, foot: dict) -> dict[str, np.ndarray]:
+    """Sagittal (x, z) positions (T, 2) of every marker, ankle joint at the origin."""
+    jp = sk.joint_positions(theta, seg)
+    q = sk.absolute_angles(theta)
+    T = theta.shape[0]
+    e3 = np.stack([np.cos(q[:, 2]), np.sin(q[:, 2])], axis=-1)
+    e4 = np.stack([np.cos(q[:, 3]), np.sin(q[:, 3])], axis=-1)
+    u = _rot2(e3, -math.pi / 2 - PELVIS_TILT_RAD)  # pelvis forward axis (SACR → ASIS)
+    asis, sacr = pelvis_markers_for(jp[:, 3], u, PELVIS_DEPTH_M)
+    n4 = _rot2(e4, -math.pi / 2)  # forward normal of the HAT
+    ones = np.ones((T, 1))
+    floor = -foot["ankle_height_m"]
+    return {
+        "ASI": asis, "SACR": sacr, "TRO": jp[:, 2], "KNE": jp[:, 1], "ANK": jp[:, 0],
+        "HEE": ones * np.array([foot["heel_x_m"], floor + 0.035]),
+        "TOE": ones * np.array([foot["toe_x_m"] - 0.03, floor + 0.025]),
+        "SHO": jp[:, 4],
+        "C7": jp[:, 4] + 0.05 * e4 - 0.07 * n4,
+        "CLAV": jp[:, 4] - 0.04 * e4 + 0.07 * n4,
+    }
+
+
+def _lab_markers(sag: dict[str, np.ndarray], origin_m, facing_rad: float, ankle_height_m: float) -> np.ndarray:
+    """(3, 17, T) lab positions in m: sagittal x → lab direction ``facing``, left = +y of the
+    subject, z up; the ankle joint at ``origin_m`` (x, y) and ``ankle_height_m`` above the floor."""
+    T = next(iter(sag.values())).shape[0]
+    out = np.empty((3, len(MARKER_LABELS), T))
+    c, s = math.cos(facing_rad), math.sin(facing_rad)
+    for i, label in enumerate(MARKER_LABELS):
+        key = label if label in ("SACR", "C7", "CLAV") else label[1:]
+        side = 0.0 if key in ("SACR", "C7", "CLAV") else (1.0 if label[0] == "L" else -1.0)
+        p = sag[key]
+        y = side * _LATERAL_M.get(key, 0.0)
+        out[0, i] = origin_m[0] + c * p[:, 0] - s * y
+        out[1, i] = origin_m[1] + s * p[:, 0] + c * y
+        out[2, i] = ankle_height_m + p[:, 1]
+    return out
+
+
+# ============================================================================================
+# the subject
+
+
+@dataclass(frozen=True)
+class SynthResult:
+    """What :func:`make_subject` wrote and measured.
+
+    out_dir : the subject folder.
+    subject_file : ``subject.toml``.
+    recordings : per recording, (name, c3d path, force csv path).
+    truth_npz, truth_json : the ground truth files.
+    summary : the scalars of truth.json (plausibility figures, phase-time errors, seed …).
+    warnings : non-fatal conditions (also issued as SitstandWarning).
+    """
+
+    out_dir: Path
+    subject_file: Path
+    recordings: tuple[tuple[str, Path, Path], ...]
+    truth_npz: Path
+    truth_json: Path
+    summary: dict
+    warnings: tuple[str, ...] = ()
+
+
+#: Default mean poses (degrees) and their per-repetition SDs.
+_POSES = {
+    "seated_q1": (90.0, 1.0), "seated_q3": (95.0, 2.0),
+    "lean_q1_so": (72.0, 1.0), "lean_dq1_min": (4.0, 0.5), "lean_q3": (48.0, 2.0), "lean_q4": (40.0, 2.0),
+    "ov4": (2.0, 0.0),
+}
+_STAND_DEG = {"q1": 84.0, "theta2": 8.0, "q3": 91.0, "q4": 91.0}
+_STD_DEG = {"q4": 50.0, "q3": 55.0, "q1": 74.0}
+#: Margins around each repetition in the schedule, s: first seat-off, after the seat-off to
+#: the stand-to-sit, the stand-to-sit, quiet sitting after it before the next window.
+_SCHEDULE = {"first_seat_off_s": 3.0, "stand_min_s": 1.0, "sit_min_s": 1.0, "tail_s": 0.5}
+
+
+def _draw_phases(rng: np.random.Generator) -> np.ndarray:
+    (m1, s1), _, (m3, s3), (m4, s4) = PAPER_PHASES_S
+    t1 = float(np.clip(rng.normal(m1, s1), 0.15, 0.45))
+    t3 = float(np.clip(rng.normal(m3, s3), 1.32, 1.55))
+    t4 = float(np.clip(rng.normal(m4, s4), max(t3 + 0.25, 1.62), 1.95))
+    return np.array([t1, 1.0, t3, t4])
+
+
+def _schedule(rng, n: int, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Planned seat-off times and stand-to-sit starts (absolute, s)."""
+    S = _SCHEDULE
+    per_rep_min = WINDOW_HALF_S + 0.2 + S["stand_min_s"] + _STD_DURATION_S + S["sit_min_s"] + WINDOW_HALF_S
+    last = WINDOW_HALF_S + 0.2 + S["stand_min_s"] + _STD_DURATION_S + S["tail_s"]
+    need = S["first_seat_off_s"] + (n - 1) * per_rep_min + last
+    if duration_s < need:
+        raise SitstandError(f"duration_s = {duration_s:g} s is too short for {n} repetitions: needs at least {need:.1f} s")
+    slack = duration_s - need
+    period = per_rep_min + slack / max(n, 1)
+    seat_off = S["first_seat_off_s"] + slack / (2 * max(n, 1)) + period * np.arange(n)
+    jitter = rng.uniform(-0.25, 0.25, n) * min(1.0, slack / max(n, 1))
+    seat_off = seat_off + jitter
+    stand = np.minimum(
+        S["stand_min_s"] + 0.5 * (period - per_rep_min),
+        np.r_[seat_off[1:] - WINDOW_HALF_S - S["sit_min_s"] - _STD_DURATION_S, duration_s - S["tail_s"] - _STD_DURATION_S]
+        - seat_off - WINDOW_HALF_S - 0.2,
+    )
+    std_start = seat_off + WINDOW_HALF_S + 0.2 + np.maximum(stand, S["stand_min_s"])
+    return seat_off, std_start
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, float):
+        return repr(float(v))
+    return str(v)
+
+
+def _subject_toml(sid, body_mass_kg, height_m, sex, chair_h, recs, mvc) -> str:
+    lines = ["# Synthetic subject written by sitstand synth (sitstand_cli/synth.py); see docs/synth.md.",
+             "format = 1", "", "[subject]"]
+    for k, v in (("id", sid), ("body_mass_kg", float(body_mass_kg)), ("height_m", float(height_m)),
+                 ("sex", sex), ("chair_height_m", float(chair_h))):
+        lines.append(f"{k} = {_toml_value(v)}")
+    for name, c3d_name, csv_name in recs:
+        lines += ["", "[[recording]]", f"name = {_toml_value(name)}", f"file = {_toml_value(c3d_name)}",
+                  f"force_file = {_toml_value(csv_name)}", "force_time_offset_s = 0.0"]
+    lines += ["", "[emg]"] + [f'{m} = "EMG_{m}"' for m in MUSCLES]
+    lines += ["", "[emg.mvc]"] + [f"{m} = {float(v):.6g}" for m, v in zip(MUSCLES, mvc)]
+    lines += ["", "[markers]"] + [f"{k} = {_toml_value(v)}" for k, v in MARKER_MAP.items()]
+    lines += ["", "[force]"] + [f'{k} = "{v}"' for k, v in FORCE_COLUMNS.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _write_c3d(path: Path, points_m: np.ndarray, emg_v: np.ndarray) -> None:
+    import ezc3d
+
+    c = ezc3d.c3d()
+    c["parameters"]["POINT"]["RATE"]["value"] = [float(MARKER_RATE_HZ)]
+    c["parameters"]["POINT"]["LABELS"]["value"] = list(MARKER_LABELS)
+    c["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
+    c["parameters"]["ANALOG"]["RATE"]["value"] = [float(EMG_RATE_HZ)]
+    c["parameters"]["ANALOG"]["LABELS"]["value"] = [f"EMG_{m}" for m in MUSCLES]
+    c["parameters"]["ANALOG"]["UNITS"]["value"] = ["V"] * len(MUSCLES)
+    pts = np.ones((4,) + points_m.shape[1:])
+    pts[:3] = points_m * 1000.0
+    c["data"]["points"] = pts
+    c["data"]["analogs"] = emg_v[None, :, :]
+    c.write(str(path))
+
+
+def _write_force_csv(path: Path, t: np.ndarray, seat: np.ndarray, foot: np.ndarray) -> None:
+    cols = [f"{FORCE_COLUMNS[k]} [N]" for k in ("seat_Fx", "seat_Fz", "foot_Fx", "foot_Fz")]
+    rows = ["time," + ",".join(cols)]
+    data = np.column_stack([t, seat, foot])
+    rows += [f"{r[0]:.6f},{r[1]:.4f},{r[2]:.4f},{r[3]:.4f},{r[4]:.4f}" for r in data]
+    path.write_text("\n".join(rows) + "\n", encoding="utf-8")
+
+
+def make_subject(
+    out_dir: str | Path,
+    *,
+    seed: int = 0,
+    subject_id: str = "synth01",
+    recordings: int = 2,
+    repetitions: int = 6,
+    duration_s: float = 40.0,
+    body_mass_kg: float = 72.0,
+    height_m: float = 1.74,
+    sex: str = "male",
+    chair: sk.ChairParams | None = None,
+    n_synergies: int = 4,
+    marker_noise_m: float = 0.001,
+    force_noise_n: float = 0.5,
+    emg_noise_v: float = 3e-6,
+    marker_gaps: bool = True,
+    facing_deg: float = 0.0,
+    lab_origin_m: tuple[float, float] = (0.6, 0.9),
+    ankle_height_m: float = 0.08,
+    heel_x_m: float = -0.06,
+    toe_x_m: float = 0.19,
+    check_muscles: bool = True,
+    overwrite: bool = False,
+) -> SynthResult:
+    """Write a synthetic subject folder to ``out_dir`` and return what was written and measured.
+
+    Parameters (units in the names): ``seed`` fixes every random draw (same seed → same bytes);
+    ``recordings`` × ``repetitions`` sit-to-stands of ``duration_s`` each; the subject
+    (``body_mass_kg``, ``height_m``, ``sex`` → de Leva segments on :func:`default_lengths`);
+    ``chair`` (SPEC §6 defaults); ``n_synergies`` planted (1–4); noise: markers
+    ``marker_noise_m`` (Gaussian SD per coordinate), forces ``force_noise_n`` (SD, N), EMG
+    electrode noise ``emg_noise_v`` (SD, V); ``marker_gaps`` puts two short NaN gaps in RKNE per
+    recording; lab placement: ``facing_deg`` (direction of x_sagittal in the lab, CCW from lab
+    +x), ``lab_origin_m`` (ankle joint x, y), ``ankle_height_m`` above the floor; the foot
+    spans ``heel_x_m`` … ``toe_x_m`` along x from the ankle; ``check_muscles`` runs the muscle
+    capacity check (an LP per 20 ms sample). ``out_dir`` must be empty or absent unless
+    ``overwrite``.
+    """
+    from sitstand_cli import __version__
+    from sitstand_cli.model.muscles import load_muscle_params
+
+    check_option("sex", sex, ("male", "female"))
+    for name, v, lo in (("recordings", recordings, 1), ("repetitions", repetitions, 1)):
+        if not isinstance(v, (int, np.integer)) or v < lo:
+            raise SitstandError(f"{name} must be an integer ≥ {lo}, got {v!r}")
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise SitstandError(f"output folder {out} is not empty (use overwrite)")
+    out.mkdir(parents=True, exist_ok=True)
+    chair = chair or sk.ChairParams()
+    rng = np.random.default_rng(seed)
+    lengths = default_lengths(height_m, sex)
+    seg = de_leva(body_mass_kg, lengths, sex)
+    mp = load_muscle_params() if check_muscles else None
+    foot = {"ankle_height_m": ankle_height_m, "heel_x_m": heel_x_m, "toe_x_m": toe_x_m}
+    cop_x = 0.06
+    D = _DEG
+    q1st = _STAND_DEG["q1"] * D
+    stand = {"q1": q1st, "q2": q1st + _STAND_DEG["theta2"] * D, "q3": _STAND_DEG["q3"] * D,
+             "q4": _STAND_DEG["q4"] * D, "chair_height_m": chair.height_m,
+             "std_q4": _STD_DEG["q4"] * D, "std_q3": _STD_DEG["q3"] * D, "std_q1": _STD_DEG["q1"] * D}
+
+    # subject-level EMG parameters
+    W = planted_synergies(n_synergies, rng)
+    mvc = np.round(rng.uniform(0.2e-3, 0.6e-3, len(MUSCLES)), 6)  # V, paper-chain rectified at MVC
+    baseline = rng.uniform(0.01, 0.03, len(MUSCLES))  # normalised tonic activity
+    tone = np.zeros(len(MUSCLES))  # extra tone while standing (× the standing weight w)
+    tone[MUSCLES.index("SOL")], tone[MUSCLES.index("GAS")], tone[MUSCLES.index("ES")] = 0.04, 0.02, 0.01
+    gain = paper_chain_gain()
+    warn: list[str] = []
+
+    npz: dict[str, np.ndarray] = {"W": W, "mvc_v": mvc, "emg_baseline": baseline, "emg_standing_tone": tone,
+                                  "segment_length_m": seg.length_m, "segment_mass_kg": seg.mass_kg,
+                                  "segment_com_m": seg.com_m, "segment_inertia_kgm2": seg.inertia_kgm2}
+    tw = np.arange(int(round(2 * WINDOW_HALF_S * EMG_RATE_HZ)) + 1) / EMG_RATE_HZ
+    npz["window_grid_s"] = tw
+    summary_recs = []
+    rec_files = []
+
+    for r_i in range(recordings):
+        name = f"sts{r_i + 1:02d}"
+        seat_off_plan, std_start = _schedule(rng, repetitions, duration_s)
+        seated = []
+        for _ in range(repetitions + 1):
+            seated.append(_seated_pose(rng.normal(*_POSES["seated_q1"]) * D, rng.normal(*_POSES["seated_q3"]) * D,
+                                       seg, chair, cop_x))
+        reps = []
+        for k in range(repetitions):
+            q1_so = rng.normal(*_POSES["lean_q1_so"])
+            lean = {"q1_so": q1_so * D, "q1_min": (q1_so - rng.normal(*_POSES["lean_dq1_min"])) * D,
+                    "q3": rng.normal(*_POSES["lean_q3"]) * D, "q4": rng.normal(*_POSES["lean_q4"]) * D,
+                    "ov4": _POSES["ov4"][0] * D}
+            reps.append(_Rep(seat_off_s=float(seat_off_plan[k]), drawn=_draw_phases(rng), seated=seated[k],
+                             lean=lean, std_start_s=float(std_start[k]), next_seated=seated[k + 1]))
+        sway = [[(0.3 * D, f, ph) for f, ph in zip(rng.uniform(0.1, 0.6, 2), rng.uniform(0, 2 * math.pi, 2))]
+                for _ in range(2)]
+        for rep in reps:  # place each repetition's events on a motion holding only it
+            _place_events(rep, lambda rep=rep: _build_motion([rep], rep.seated, stand, seg, chair, cop_x, sway),
+                          seg, chair)
+        motion = _build_motion(reps, seated[0], stand, seg, chair, cop_x, sway)
+        events = np.array([measure_events(motion, seg, chair, rep.anchors[1]) for rep in reps])
+        seat_off = events[:, 1]
+        phase_win = events - (seat_off[:, None] - WINDOW_HALF_S)
+        drawn = np.array([rep.drawn for rep in reps])
+
+        # --- states and forces on the three clocks
+        n_emg = int(round(duration_s * EMG_RATE_HZ))
+        t_emg = np.arange(n_emg) / EMG_RATE_HZ
+        n_mk = n_emg // (EMG_RATE_HZ // MARKER_RATE_HZ)
+        t_mk = np.arange(n_mk) / MARKER_RATE_HZ
+        n_f = int(math.floor(duration_s * FORCE_RATE_HZ - 1e-9)) + 1
+        t_f = np.arange(n_f) / FORCE_RATE_HZ
+
+        def dyn(t):
+            th, dth, ddth = motion.state(t)
+            f_seat = sk.chair_force(th, dth, seg, chair)
+            tau = sk.inverse_dynamics(th, dth, ddth, seg, hip_force=f_seat)
+            f_foot = sk.ankle_reaction(th, dth, ddth, seg, hip_force=f_seat)
+            return th, dth, ddth, f_seat, tau, f_foot
+
+        th_f, dth_f, ddth_f, seat_f, tau_f, foot_f = dyn(t_f)
+        noise_f = rng.normal(0.0, force_noise_n, (n_f, 4)) if force_noise_n > 0 else np.zeros((n_f, 4))
+        th_mk = motion.state(t_mk)[0]
+
+        # windows on the 1 kHz grid
+        win = {k: [] for k in ("theta", "dtheta", "ddtheta", "seat", "tau", "foot")}
+        for so in seat_off:
+            out_w = dyn(so - WINDOW_HALF_S + tw)
+            for key, arr in zip(("theta", "dtheta", "ddtheta", "seat", "tau", "foot"), out_w):
+                win[key].append(arr)
+        win = {k: np.stack(v) for k, v in win.items()}
+
+        # --- plausibility
+        com_w = np.stack([sk.body_com(th, seg)[:, 0] for th in win["theta"]])
+        after = tw >= WINDOW_HALF_S
+        com_after = com_w[:, after]
+        cop_w = (win["tau"][..., 0] - ankle_height_m * win["foot"][..., 0]) / win["foot"][..., 1]
+        quiet = []
+        for k, so in enumerate(seat_off):
+            t_q = np.arange(so - WINDOW_HALF_S - 0.5, so - WINDOW_HALF_S, 0.01)
+            quiet.append(dyn(t_q)[3][:, 1].mean())
+        weight = seg.total_mass_kg * GRAVITY_M_S2
+        plaus = {
+            "com_after_seat_off_min_x_m": float(com_after.min()),
+            "com_after_seat_off_max_x_m": float(com_after.max()),
+            "com_margin_heel_m": float(com_after.min() - heel_x_m),
+            "com_margin_toe_m": float(toe_x_m - com_after.max()),
+            "cop_after_seat_off_min_x_m": float(cop_w[:, after].min()),
+            "cop_after_seat_off_max_x_m": float(cop_w[:, after].max()),
+            "seated_chair_fz_n": [float(x) for x in quiet],
+            "seated_chair_share_of_weight": float(np.mean(quiet) / weight),
+        }
+        if mp is not None:
+            step = 20
+            th_a, dth_a, ddth_a, _, tau_a, _ = dyn(t_emg[::step])
+            cap = muscle_capacity(th_a, dth_a, tau_a, mp)
+            cw = muscle_capacity(win["theta"].reshape(-1, 4)[::10], win["dtheta"].reshape(-1, 4)[::10],
+                                 win["tau"].reshape(-1, 4)[::10], mp)
+            finite = np.isfinite(cap["peak"])
+            plaus.update({
+                "max_activation_needed": float(np.max(cap["peak"])),
+                "max_activation_needed_windows": float(np.max(cw["peak"])),
+                "infeasible_fraction_of_samples": float(1.0 - finite.mean()),
+                "max_residual_torque_nm": [float(x) for x in np.abs(cap["residual_nm"]).max(axis=0)],
+                "max_joint_capacity_fraction": [float(x) for x in cap["joint_fraction"].max(axis=0)],
+                "max_joint_capacity_fraction_windows": [float(x) for x in cw["joint_fraction"].max(axis=0)],
+            })
+            if np.max(cap["peak"]) >= 1.0:
+                msg = (f"{name}: the designed motion needs more than the default muscles can produce "
+                       f"(joint capacity fractions {np.round(cap['joint_fraction'].max(axis=0), 2).tolist()})")
+                warn.append(msg)
+                warnings.warn(msg, SitstandWarning, stacklevel=2)
+
+        # --- markers
+        sag = _sagittal_markers(th_mk, seg, foot)
+        pts = _lab_markers(sag, lab_origin_m, facing_deg * D, ankle_height_m)
+        pts = pts + rng.normal(0.0, marker_noise_m, pts.shape)
+        gaps = []
+        if marker_gaps:
+            i_mk = MARKER_LABELS.index("RKNE")
+            for _ in range(2):
+                length = int(rng.integers(6, 17))  # 30–80 ms
+                start = int(rng.integers(MARKER_RATE_HZ, n_mk - MARKER_RATE_HZ - length))
+                pts[:, i_mk, start:start + length] = np.nan
+                gaps.append((i_mk, start, start + length))
+
+        # --- EMG
+        env = np.tile(baseline[:, None], (1, n_emg))
+        C_all, trap_all = [], []
+        for k, so in enumerate(seat_off):
+            C, trap = _synergy_coefficients(tw, phase_win[k], rng, n_synergies)
+            i0 = int(round((so - WINDOW_HALF_S) * EMG_RATE_HZ))
+            seg_len = min(len(tw), n_emg - i0)
+            env[:, i0:i0 + seg_len] += (W @ C)[:, :seg_len]
+            C_all.append(C)
+            trap_all.append(trap)
+        for b in std_start[: len(reps) - (0 if reps[-1].next_seated is not None else 1)]:
+            # eccentric stand-to-sit: low-level VAS, GMA, ES, TA, not a synergy of the analysis
+            bump = _trapezoid(t_emg, b + 0.1, b + 0.5, b + 1.2, b + 1.7, 1.0)
+            for m, a in (("VAS", 0.15), ("GMA", 0.08), ("ES", 0.10), ("TA", 0.08), ("RF", 0.05)):
+                env[MUSCLES.index(m)] += a * bump
+        env += tone[:, None] * motion.w(t_emg)[0]  # quiet-standing postural tone
+        carrier = _bandlimited_noise(rng, n_emg, EMG_RATE_HZ, 20.0, 450.0, len(MUSCLES))
+        electrode = _bandlimited_noise(rng, n_emg, EMG_RATE_HZ, 20.0, 450.0, len(MUSCLES)) * emg_noise_v
+        sd = env * mvc[:, None] * math.sqrt(math.pi / 2.0) / gain
+        emg = (sd * carrier + electrode).astype(np.float32).astype(float)
+
+        # --- files
+        c3d_path = out / f"{name}.c3d"
+        csv_path = out / f"{name}_force.csv"
+        _write_c3d(c3d_path, pts, emg)
+        _write_force_csv(csv_path, t_f, seat_f + noise_f[:, :2], foot_f + noise_f[:, 2:])
+        rec_files.append((name, c3d_path, csv_path))
+
+        pre = f"{name}_"
+        f32 = lambda a: np.asarray(a, dtype=np.float32)  # noqa: E731  (window arrays: size budget)
+        npz.update({
+            pre + "seat_off_s": seat_off, pre + "phase_window_s": phase_win, pre + "phase_drawn_s": drawn,
+            pre + "phase_abs_s": events,
+            pre + "theta": f32(win["theta"]), pre + "dtheta": f32(win["dtheta"]), pre + "ddtheta": f32(win["ddtheta"]),
+            pre + "torque_nm": f32(win["tau"]), pre + "seat_force_n": f32(win["seat"]),
+            pre + "foot_force_n": f32(win["foot"]),
+            pre + "C": f32(np.stack(C_all)), pre + "C_trapezoids": np.stack(trap_all),
+            pre + "force_t_s": t_f, pre + "force_theta": th_f, pre + "force_dtheta": dth_f,
+            pre + "force_ddtheta": ddth_f, pre + "force_seat_n": seat_f, pre + "force_foot_n": foot_f,
+            pre + "force_noise_n": noise_f,
+            pre + "marker_t_s": t_mk, pre + "marker_theta": f32(th_mk),
+            pre + "marker_gaps": np.array(gaps, dtype=np.int64).reshape(-1, 3),
+            pre + "std_start_s": std_start,
+            pre + "standing_weight": f32(np.stack([motion.w(so - WINDOW_HALF_S + tw)[0] for so in seat_off])),
+        })
+        err = np.abs(phase_win - drawn)
+        summary_recs.append({
+            "name": name, "file": c3d_path.name, "force_file": csv_path.name,
+            "duration_s": duration_s, "seat_off_s": seat_off.tolist(),
+            "phase_window_s": phase_win.tolist(), "phase_drawn_s": drawn.tolist(),
+            "max_phase_error_s": float(err.max()),
+            "marker_gaps": [{"marker": MARKER_LABELS[i], "start_frame": s0, "end_frame": s1} for i, s0, s1 in gaps],
+            "plausibility": plaus,
+        })
+
+    toml_text = _subject_toml(subject_id, body_mass_kg, height_m, sex, chair.height_m,
+                              [(n, c.name, f.name) for n, c, f in rec_files], mvc)
+    subject_file = out / "subject.toml"
+    subject_file.write_text(toml_text, encoding="utf-8")
+    truth_npz = out / "truth.npz"
+    np.savez_compressed(truth_npz, **npz)
+    summary = {
+        "format": 1, "sitstand_version": __version__, "seed": int(seed), "subject_id": subject_id,
+        "body_mass_kg": body_mass_kg, "height_m": height_m, "sex": sex,
+        "segments": seg.as_dict(), "chair": {"height_m": chair.height_m, "k_z_n_per_m": chair.k_z_n_per_m,
+                                             "c_x_ns_per_m": chair.c_x_ns_per_m, "c_z_ns_per_m": chair.c_z_ns_per_m},
+        "foot": foot, "cop_target_x_m": cop_x, "n_synergies": n_synergies,
+        "W": W.tolist(), "muscles": list(MUSCLES), "mvc_v": mvc.tolist(), "emg_baseline": baseline.tolist(),
+        "emg_standing_tone": tone.tolist(),
+        "emg_paper_chain_gain": gain,
+        "noise": {"marker_m": marker_noise_m, "force_n": force_noise_n, "emg_v": emg_noise_v},
+        "window_grid": "window_grid_s: 0 … 2 s at 1 kHz from seat-off − 1 s",
+        "recordings": summary_recs, "warnings": warn,
+    }
+    truth_json = out / "truth.json"
+    truth_json.write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    return SynthResult(out, subject_file, tuple(rec_files), truth_npz, truth_json, summary, tuple(warn))

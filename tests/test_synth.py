@@ -1,0 +1,276 @@
+"""The synthetic subject: files readable by two C3D readers, forces equal to the body model at
+the true state, SPEC §4 phase times on the noise-free signals, planted synergies, determinism."""
+
+from __future__ import annotations
+
+import hashlib
+import tomllib
+import warnings
+
+import numpy as np
+import pytest
+
+from sitstand_cli import synth
+from sitstand_cli.constants import GRAVITY_M_S2, MUSCLES
+from sitstand_cli.errors import SitstandError, SitstandWarning
+from sitstand_cli.landmarks import lumbar_from_pelvis
+from sitstand_cli.model import skeleton as sk
+from sitstand_cli.model.segments import SegmentParams
+
+SEED = 7
+KW = dict(seed=SEED, recordings=1, repetitions=2, duration_s=18.0)
+
+
+def _make(path, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SitstandWarning)  # capacity warning: see test_muscle_capacity
+        return synth.make_subject(path, **{**KW, **kw})
+
+
+@pytest.fixture(scope="module")
+def subject(tmp_path_factory):
+    out = tmp_path_factory.mktemp("synth") / "s"
+    res = _make(out)
+    truth = dict(np.load(res.truth_npz))
+    return res, truth
+
+
+def _seg(truth) -> SegmentParams:
+    return SegmentParams(truth["segment_length_m"], truth["segment_mass_kg"], truth["segment_com_m"],
+                         truth["segment_inertia_kgm2"], name="truth")
+
+
+def test_subject_toml_has_the_ingest_keys(subject):
+    res, _ = subject
+    doc = tomllib.loads(res.subject_file.read_text())
+    assert doc["format"] == 1
+    assert set(doc["subject"]) == {"id", "body_mass_kg", "height_m", "sex", "chair_height_m"}
+    rec = doc["recording"][0]
+    assert set(rec) == {"name", "file", "force_file", "force_time_offset_s"}
+    assert (res.out_dir / rec["file"]).is_file() and (res.out_dir / rec["force_file"]).is_file()
+    assert list(doc["emg"]) == list(MUSCLES) + ["mvc"]
+    assert all(doc["emg"][m] == f"EMG_{m}" for m in MUSCLES)
+    assert set(doc["emg"]["mvc"]) == set(MUSCLES) and all(1e-5 < v < 1e-2 for v in doc["emg"]["mvc"].values())
+    assert set(doc["markers"]) == {"ankle", "knee", "trochanter", "asis", "posterior", "shoulder"}
+    assert doc["force"] == {"seat_Fx": "Seat_Fx", "seat_Fz": "Seat_Fz", "foot_Fx": "Foot_Fx", "foot_Fz": "Foot_Fz"}
+
+
+def test_c3d_read_by_ezc3d_and_c3d_alike(subject):
+    import c3d
+    import ezc3d
+
+    res, truth = subject
+    path = res.recordings[0][1]
+    e = ezc3d.c3d(str(path))
+    assert e["parameters"]["POINT"]["RATE"]["value"][0] == 200
+    assert e["parameters"]["ANALOG"]["RATE"]["value"][0] == 1000
+    assert list(e["parameters"]["POINT"]["LABELS"]["value"]) == list(synth.MARKER_LABELS)
+    assert list(e["parameters"]["ANALOG"]["LABELS"]["value"]) == [f"EMG_{m}" for m in MUSCLES]
+    assert set(e["parameters"]["ANALOG"]["UNITS"]["value"]) == {"V"}
+    pts_e = e["data"]["points"][:3]
+    an_e = e["data"]["analogs"][0]
+    with open(path, "rb") as fh:
+        r = c3d.Reader(fh)
+        assert r.point_rate == 200 and r.analog_rate == 1000
+        frames = list(r.read_frames())
+    pts_c = np.stack([f[1][:, :3].T for f in frames], axis=-1)
+    resid_c = np.stack([f[1][:, 3] for f in frames], axis=-1)
+    an_c = np.concatenate([f[2] for f in frames], axis=1)
+    valid = np.all(np.isfinite(pts_e), axis=0)
+    assert np.array_equal(valid, resid_c >= 0)  # gaps: NaN in ezc3d, residual −1 in c3d
+    np.testing.assert_allclose(pts_c[:, valid], pts_e[:, valid], atol=1e-6, rtol=0)
+    np.testing.assert_allclose(an_c, an_e, atol=1e-12, rtol=1e-6)
+    # the gaps recorded in truth are exactly the NaN frames
+    gaps = truth["sts01_marker_gaps"]
+    assert len(gaps) == 2
+    for i, a, b in gaps:
+        assert np.all(~valid[i, a:b]) and valid[i, a - 1] and valid[i, b]
+    assert (~valid).sum() == sum(b - a for _, a, b in gaps)
+
+
+def test_force_csv_layout_rate_and_model_consistency(subject):
+    res, truth = subject
+    csv = res.recordings[0][2]
+    header = csv.read_text().splitlines()[0]
+    assert header == "time,Seat_Fx [N],Seat_Fz [N],Foot_Fx [N],Foot_Fz [N]"
+    data = np.loadtxt(csv, delimiter=",", skiprows=1)
+    t = data[:, 0]
+    assert t[0] == 0.0
+    np.testing.assert_allclose(np.diff(t), 1 / 64, atol=1e-9)
+    seg = _seg(truth)
+    chair = sk.ChairParams()
+    th, dth, ddth = truth["sts01_force_theta"], truth["sts01_force_dtheta"], truth["sts01_force_ddtheta"]
+    seat = sk.chair_force(th, dth, seg, chair)
+    foot = sk.ankle_reaction(th, dth, ddth, seg, hip_force=seat)
+    np.testing.assert_allclose(truth["sts01_force_seat_n"], seat, atol=1e-6)
+    np.testing.assert_allclose(truth["sts01_force_foot_n"], foot, atol=1e-6)
+    # window torques (float32) are inverse dynamics with the chair force at the window states
+    k = 0
+    thw, dthw, ddthw = (truth[f"sts01_{x}"][k].astype(float) for x in ("theta", "dtheta", "ddtheta"))
+    seat_w = sk.chair_force(thw, dthw, seg, chair)
+    np.testing.assert_allclose(truth["sts01_seat_force_n"][k], seat_w, atol=2e-2)
+    tau_w = sk.inverse_dynamics(thw, dthw, ddthw, seg, hip_force=seat_w)
+    np.testing.assert_allclose(truth["sts01_torque_nm"][k], tau_w, atol=2e-2)
+    # the file = clean forces + the recorded noise (rounded to 1e-4 N in the CSV)
+    clean = np.column_stack([seat, foot]) + truth["sts01_force_noise_n"]
+    np.testing.assert_allclose(data[:, 1:], clean, atol=6e-5)
+    assert 0.2 < truth["sts01_force_noise_n"].std() < 1.0
+
+
+def test_seated_the_chair_carries_the_load(subject):
+    res, truth = subject
+    seg = _seg(truth)
+    weight = seg.total_mass_kg * GRAVITY_M_S2
+    th = truth["sts01_force_theta"]
+    t = truth["sts01_force_t_s"]
+    seat = truth["sts01_force_seat_n"]
+    so = truth["sts01_seat_off_s"]
+    quiet = (t > so[0] - 2.0) & (t < so[0] - 1.0)
+    z_hip = sk.joint_positions(th[quiet], seg)[:, 2, 1]
+    # at rest the spring alone carries the seat load: k (H − z) within the viscous term
+    np.testing.assert_allclose(seat[quiet, 1], 1e4 * (0.555 - z_hip), atol=15.0)
+    assert np.all(z_hip < 0.555) and np.all(z_hip > 0.45)
+    assert 0.6 * weight < seat[quiet, 1].mean() < 0.95 * weight
+    standing = (t > so[0] + 1.0) & (t < so[0] + 1.5)
+    assert np.all(seat[standing] == 0.0)
+    np.testing.assert_allclose(truth["sts01_force_foot_n"][standing, 1], weight, rtol=0.05)
+    assert res.summary["recordings"][0]["plausibility"]["seated_chair_share_of_weight"] > 0.6
+
+
+def test_phase_times_follow_spec_definitions_and_draws(subject):
+    res, truth = subject
+    seg = _seg(truth)
+    chair = sk.ChairParams()
+    tw = truth["window_grid_s"]
+    drawn = truth["sts01_phase_drawn_s"]
+    phases = truth["sts01_phase_window_s"]
+    np.testing.assert_allclose(phases, drawn, atol=1e-5)
+    np.testing.assert_allclose(phases[:, 1], 1.0, atol=1e-5)
+    for k in range(len(phases)):
+        th, dth = truth["sts01_theta"][k].astype(float), truth["sts01_dtheta"][k].astype(float)
+        v = sk.joint_velocities(th, dth, seg)
+        fz = sk.chair_force(th, dth, seg, chair)[:, 1]
+        knee_x = sk.joint_positions(th, seg)[:, 1, 0]
+        p1, p2, p3, p4 = phases[k]
+        i2 = np.searchsorted(tw, p2)
+        assert fz[i2 - 1] >= 5.0 > fz[i2 + 1] and fz[: i2 - 1].min() > 5.0  # seat-off
+        i1 = np.searchsorted(tw, p1)
+        assert v[i1 - 1, 4, 0] <= 0.2 < v[i1 + 1, 4, 0] and np.all(v[i1 + 1:i2, 4, 0] > 0.2)  # phase 1
+        after = tw >= p2
+        assert abs(tw[after][np.argmax(knee_x[after])] - p3) <= 1e-3  # phase 3
+        i3, i4 = np.searchsorted(tw, p3), np.searchsorted(tw, p4)
+        assert np.all(v[i3:i4 - 1, 4, 1] > 0) and v[i4 + 1, 4, 1] <= 0  # phase 4
+
+
+def test_window_kinematics_are_consistent(subject):
+    _, truth = subject
+    th, dth, ddth = (truth[f"sts01_{x}"][0].astype(float) for x in ("theta", "dtheta", "ddtheta"))
+    dt = 1e-3
+    # θ̇ and θ̈ are the exact derivatives: their trapezoid integrals give θ and θ̇ back
+    from scipy.integrate import cumulative_trapezoid
+
+    np.testing.assert_allclose(cumulative_trapezoid(dth, dx=dt, axis=0), th[1:] - th[0], atol=1e-5)
+    np.testing.assert_allclose(cumulative_trapezoid(ddth, dx=dt, axis=0), dth[1:] - dth[0], atol=1e-3)
+    # seated ~ (90°, 80°, −75°, small); standing ~ (84°, 8°, −1°, 0°)
+    deg = np.degrees(th)
+    assert 85 < deg[0, 0] < 95 and 70 < deg[0, 1] < 95 and -100 < deg[0, 2] < -60
+    assert np.all(np.abs(deg[-1] - [84, 8, -1, 1]) < 4)
+
+
+def test_plausibility_figures_are_recorded(subject):
+    res, _ = subject
+    p = res.summary["recordings"][0]["plausibility"]
+    for key in ("com_after_seat_off_min_x_m", "com_after_seat_off_max_x_m", "com_margin_heel_m",
+                "com_margin_toe_m", "max_activation_needed", "max_joint_capacity_fraction",
+                "seated_chair_share_of_weight"):
+        assert key in p
+    assert -0.15 < p["com_after_seat_off_min_x_m"] < p["com_after_seat_off_max_x_m"] < 0.25
+    frac = p["max_joint_capacity_fraction"]
+    assert frac[2] < 1.0  # the hip is within the muscles' capacity
+
+
+@pytest.mark.xfail(strict=True, reason="known shortfall: with the paper's phase timing the designed motion "
+                   "needs more ankle dorsiflexion torque than TA alone (~76 N·m) gives and the CoM leaves "
+                   "the foot by a few cm; figures in truth.json, see docs/synth.md")
+def test_motion_is_within_muscle_capacity_and_over_the_feet(subject):
+    res, _ = subject
+    p = res.summary["recordings"][0]["plausibility"]
+    assert p["com_margin_heel_m"] > 0 and p["com_margin_toe_m"] > 0
+    assert p["max_activation_needed"] < 1.0
+
+
+def test_markers_recover_the_skeleton(subject):
+    import ezc3d
+
+    res, truth = subject
+    seg = _seg(truth)
+    e = ezc3d.c3d(str(res.recordings[0][1]))
+    pts = e["data"]["points"][:3] / 1000.0
+    lab = {name: pts[:, i] for i, name in enumerate(synth.MARKER_LABELS)}
+    jp = sk.joint_positions(truth["sts01_marker_theta"].astype(float), seg)
+    ox, oy = 0.6, 0.9
+
+    def sag(p):  # facing +x: x_sag = x − ox, z = z − ankle height
+        return np.stack([p[0] - ox, p[2] - 0.08], axis=-1)
+
+    mid = lambda a, b: 0.5 * (sag(lab[a]) + sag(lab[b]))  # noqa: E731
+    for name, idx in (("ANK", 0), ("TRO", 2), ("SHO", 4)):
+        np.testing.assert_allclose(mid("L" + name, "R" + name), jp[:, idx], atol=6e-3)
+    lumbar = lumbar_from_pelvis(mid("LASI", "RASI"), sag(lab["SACR"]))
+    assert np.nanmax(np.abs(lumbar - jp[:, 3])) < 0.02  # 1 mm noise amplified by the template
+    np.testing.assert_allclose(np.nanmedian(lab["LKNE"][1] - lab["RKNE"][1]), 0.28, atol=0.01)
+
+
+def test_planted_synergies_and_emg(subject):
+    res, truth = subject
+    W = truth["W"]
+    assert W.shape == (13, 4) and np.all(W >= 0)
+    np.testing.assert_allclose(np.linalg.norm(W, axis=0), 1.0, atol=1e-12)
+    top = [MUSCLES[i] for i in np.argmax(W, axis=0)]
+    assert top[0] == "RA" and top[1] == "TA" and top[2] == "VAS" and top[3] == "SOL"
+    C = truth["sts01_C"]
+    assert C.shape == (2, 4, truth["window_grid_s"].size) and np.all(C >= 0)
+    tone = truth["emg_standing_tone"][:, None] * truth["sts01_standing_weight"][0]
+    envelope = W @ C[0] + truth["emg_baseline"][:, None] + tone
+    assert envelope.max() < 1.0
+    # the SPEC §2 chain (band-pass, rectify, / MVC) recovers the planted envelope on average
+    import ezc3d
+    from scipy import signal
+
+    emg = ezc3d.c3d(str(res.recordings[0][1]))["data"]["analogs"][0]
+    hp = signal.butter(2, 10, "highpass", fs=1000, output="sos")
+    lp = signal.butter(2, 200, "lowpass", fs=1000, output="sos")
+    x = np.abs(signal.sosfiltfilt(lp, signal.sosfiltfilt(hp, emg, axis=1), axis=1)) / truth["mvc_v"][:, None]
+    i0 = int(round((truth["sts01_seat_off_s"][0] - 1.0) * 1000))
+    seg_x = x[:, i0:i0 + envelope.shape[1]]
+    smooth = signal.sosfiltfilt(signal.butter(2, 3, fs=1000, output="sos"), seg_x, axis=1)
+    env_s = signal.sosfiltfilt(signal.butter(2, 3, fs=1000, output="sos"), envelope, axis=1)
+    for i in range(13):
+        np.testing.assert_allclose(smooth[i].mean(), env_s[i].mean(), rtol=0.15, atol=0.01)
+    assert np.mean(x > 1.0) < 0.01
+
+
+def test_deterministic(tmp_path, subject):
+    res, _ = subject
+    again = _make(tmp_path / "again")
+    for name in ("subject.toml", "truth.json", "sts01.c3d", "sts01_force.csv"):
+        a = hashlib.sha256((res.out_dir / name).read_bytes()).hexdigest()
+        b = hashlib.sha256((again.out_dir / name).read_bytes()).hexdigest()
+        assert a == b, name
+    t1, t2 = np.load(res.truth_npz), np.load(again.truth_npz)
+    assert set(t1.files) == set(t2.files)
+    for k in t1.files:
+        assert np.array_equal(t1[k], t2[k]), k
+    other = _make(tmp_path / "other", seed=SEED + 1)
+    assert (other.out_dir / "sts01_force.csv").read_bytes() != (res.out_dir / "sts01_force.csv").read_bytes()
+
+
+def test_errors_name_the_option(tmp_path):
+    with pytest.raises(SitstandError, match="duration_s"):
+        synth.make_subject(tmp_path / "a", repetitions=6, duration_s=20.0, check_muscles=False)
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "x").write_text("x")
+    with pytest.raises(SitstandError, match="not empty"):
+        synth.make_subject(tmp_path / "b", repetitions=1, duration_s=12.0, check_muscles=False)
+    with pytest.raises(SitstandError, match="n_synergies"):
+        synth.planted_synergies(5)
