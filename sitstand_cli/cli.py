@@ -276,16 +276,100 @@ def extract_synergies(
     out.print(table_out)
 
 
-@app.command(context_settings=_PENDING)
-def invdyn() -> None:
-    """Joint torques and the muscle activations that produce them (SPEC §8)."""
-    _not_built("invdyn", 6)
+@app.command()
+def invdyn(
+    dataset: Path = typer.Argument(..., help="Dataset folder (after 'segment-phases')."),
+    per_repetition: bool = typer.Option(False, "--per-repetition/--average", help="Also every repetition (default: the repetitions' average only, as the paper)."),
+    segments: Optional[str] = typer.Option(None, "--segments", help="Segment parameters: 'subject' (de Leva scaled to the subject, default), 'table1' (the paper's), 'de_leva_male', 'de_leva_female'."),
+    muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file (TOML; default: the packaged one)."),
+    viscosity: Optional[float] = typer.Option(None, "--viscosity", help="Joint viscosity B included in the muscles' torque, N·m·s/rad (default 10; 0 = the paper's)."),
+    force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
+) -> None:
+    """Joint torques from markers and seat force, and the muscle activations that produce them (SPEC §8)."""
+    from .steps import InvdynParams, run_invdyn
+
+    params = InvdynParams(per_repetition=per_repetition, **_overrides(
+        segments=segments, muscles=str(muscles) if muscles else None, viscosity_nms_per_rad=viscosity))
+    result = _call(run_invdyn, dataset, params, force=force)
+    if not _done(result, dataset):
+        return
+    s = result.summary["average"]
+    table = Table(title="inverse dynamics of the repetitions' average")
+    for col in ("joint", "peak torque N·m", "reserve: samples", "reserve: peak N·m", "reserve: RMS N·m"):
+        table.add_column(col)
+    for j in ("ankle", "knee", "hip", "lumbar"):
+        table.add_row(j, f"{s['peak_torque_nm'][j]:.1f}", str(s["reserve"]["samples_with_reserve"]),
+                      f"{s['reserve']['peak_nm'][j]:.2f}", f"{s['reserve']['rms_nm'][j]:.2f}")
+    out.print(table)
+    check = s.get("foot_force_check")
+    if check:
+        out.print(f"foot force vs predicted ankle reaction: RMS Fx {check['rms_n']['Fx']:.1f} N, Fz {check['rms_n']['Fz']:.1f} N "
+                  f"({100 * check['rms_share_of_body_weight']['Fz']:.1f} % of body weight)")
 
 
-@app.command(context_settings=_PENDING)
-def simulate() -> None:
-    """Forward simulation driven by the synergies (SPEC §9)."""
-    _not_built("simulate", 7)
+@app.command()
+def simulate(
+    dataset: Path = typer.Argument(..., help="Dataset folder (after 'invdyn' and 'extract-synergies --source invdyn')."),
+    preset: Optional[str] = typer.Option(None, "--preset", help="'stable' (default: B = 10, Kd^q̇ = 0) or 'paper' (Table 1 literally, B = 0)."),
+    chair_height_m: Optional[float] = typer.Option(None, "--chair-height-m", help="Chair height H above the ankle, m (default: subject file, else 0.555)."),
+    delay_s: Optional[float] = typer.Option(None, "--delay-s", help="Posture-controller delay λ, s (default 0.1)."),
+    dt_s: Optional[float] = typer.Option(None, "--dt-s", help="RK4 step, s (default 0.001); must divide the delay."),
+    viscosity: Optional[float] = typer.Option(None, "--viscosity", help="Joint viscosity B, N·m·s/rad (default: the preset's)."),
+    kp_scale: Optional[float] = typer.Option(None, "--kp-scale", help="Factor on the proportional gains."),
+    kd_scale: Optional[float] = typer.Option(None, "--kd-scale", help="Factor on the derivative gains."),
+    synergy_scale: Optional[float] = typer.Option(None, "--synergy-scale", help="Factor on every synergy's activation."),
+    drop_synergy: list[int] = typer.Option([], "--drop-synergy", help="Switch synergy K off (1-based; repeatable)."),
+    activation_source: Optional[str] = typer.Option(None, "--activation-source", help="'trapezoid' (the paper) or 'mean' (the raw mean C)."),
+    synergies: Optional[str] = typer.Option(None, "--synergies", help="Which synergies drive the muscles: 'invdyn' (of m', the paper; default) or 'emg'."),
+    pos_mode: Optional[str] = typer.Option(None, "--pos-mode", help="'joint' (T_POS,k at joint k) or 'generalised' (on q_k)."),
+    sweep: list[str] = typer.Option([], "--sweep", help="NAME=START:STOP:STEP (repeatable): chair_height_m, delay_s, activation_scale, kp_scale, kd_scale, viscosity, synergy_scale_K."),
+    muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file (default: the packaged one)."),
+    force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
+) -> None:
+    """Forward simulation of standing up driven by the synergies, with a delayed PID and the chair (SPEC §9)."""
+    from .steps import SimulateParams, run_simulate
+
+    params = SimulateParams(drop_synergies=tuple(drop_synergy), sweep=tuple(sweep), **_overrides(
+        preset=preset, chair_height_m=chair_height_m, delay_s=delay_s, dt_s=dt_s, viscosity_nms_per_rad=viscosity,
+        kp_scale=kp_scale, kd_scale=kd_scale, synergy_scale=synergy_scale, activation_source=activation_source, synergy_source=synergies,
+        pos_mode=pos_mode, muscles=str(muscles) if muscles else None))
+    result = _call(run_simulate, dataset, params, force=force)
+    if not _done(result, dataset):
+        return
+    s = result.summary
+    table = Table(title="simulation against the measured average")
+    for col in ("", "stood up", "RMS error ankle/knee/hip/lumbar (deg)", "posture-controller share", "muscle share"):
+        table.add_column(col)
+    for label, key in (("as configured", "configured"), ("all synergies off", "all_synergies_off")):
+        r = s[key]
+        rms = " / ".join(f"{v:.1f}" for v in r["errors"]["theta_rms_deg"].values())
+        verdict = "yes" if r["stood_up"]["verdict"] else f"no ({r['stood_up']['reason']})"
+        table.add_row(label, escape(verdict), rms, f"{100 * r['torque_shares']['all']['posture']:.0f} %",
+                      f"{100 * r['torque_shares']['all']['muscle']:.0f} %")
+    out.print(table)
+    if "sweep" in s:
+        out.print(f"sweep: {s['sweep']['stood_up']} of {s['sweep']['conditions']} conditions stand up (simulate/sweep.parquet)")
+
+
+@app.command()
+def synth(
+    out_dir: Path = typer.Option(..., "--out", "-o", help="Subject folder to create (must be new or empty)."),
+    seed: int = typer.Option(0, "--seed", help="Random seed: the same seed gives the same files."),
+    recordings: int = typer.Option(2, "--recordings", help="Number of recordings."),
+    repetitions: int = typer.Option(6, "--repetitions", help="Sit-to-stand repetitions per recording."),
+    duration_s: Optional[float] = typer.Option(None, "--duration-s", help="Length of each recording, s."),
+    body_mass_kg: Optional[float] = typer.Option(None, "--body-mass-kg", help="Body mass, kg."),
+    height_m: Optional[float] = typer.Option(None, "--height-m", help="Body height, m."),
+    n_synergies: Optional[int] = typer.Option(None, "--synergies", help="Number of planted synergies (default 4)."),
+) -> None:
+    """Write a synthetic subject folder whose every hidden quantity is known (ground truth included)."""
+    from .synth import make_subject
+
+    result = _call(make_subject, out_dir, seed=seed, recordings=recordings, repetitions=repetitions,
+                   **_overrides(duration_s=duration_s, body_mass_kg=body_mass_kg, height_m=height_m,
+                                n_synergies=n_synergies))
+    out.print(f"wrote synthetic subject {escape(str(result.subject_file))} ({len(result.recordings)} recording(s)); "
+              f"ground truth in {escape(str(result.truth_json))}")
 
 
 @app.command(context_settings=_PENDING)

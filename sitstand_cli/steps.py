@@ -467,33 +467,33 @@ class SynergyParams:
 
 
 def _synergy_outputs(stage: _Staging, res: Any, time: np.ndarray | None, muscles: tuple[str, ...],
-                     repetitions: list[Any], meta: dict[str, Any]) -> dict[str, Any]:
-    """Write the tables of a SynergyResult; return the summary."""
+                     repetitions: list[Any], meta: dict[str, Any], base: str) -> dict[str, Any]:
+    """Write the tables of a SynergyResult under the folder ``base``; return the summary."""
     fac, sel, matched, traps = res.factorisation, res.selection, res.matched, res.trapezoids
     n = sel.n
     fits = fac.fits.copy()
     fits["repetition_label"] = [str(repetitions[i]) for i in fits["repetition"]]
-    stage.table("synergies/fits.parquet", {c: fits[c].to_numpy() for c in fits.columns}, meta)
+    stage.table(f"{base}/fits.parquet", {c: fits[c].to_numpy() for c in fits.columns}, meta)
     mf = fac.muscle_fits
-    stage.table("synergies/muscle_fits.parquet", {c: mf[c].to_numpy() for c in mf.columns}, meta)
+    stage.table(f"{base}/muscle_fits.parquet", {c: mf[c].to_numpy() for c in mf.columns}, meta)
     w_cols: dict[str, np.ndarray] = {"muscle": np.array(muscles, dtype=object)}
     for j in range(n):
         w_cols[f"W{j + 1}_mean"] = matched.W_mean[:, j]
         w_cols[f"W{j + 1}_sd"] = matched.W_sd[:, j]
-    stage.table("synergies/W.parquet", w_cols, meta)
+    stage.table(f"{base}/W.parquet", w_cols, meta)
     sim = {"repetition": np.arange(matched.similarity.shape[0])} | {
         f"synergy_{j + 1}": matched.similarity[:, j] for j in range(n)}
-    stage.table("synergies/similarity.parquet", sim, meta)
+    stage.table(f"{base}/similarity.parquet", sim, meta)
     if matched.C_mean is not None and time is not None:
         c_cols = {"time": np.asarray(time, float)}
         for j in range(n):
             c_cols[f"C{j + 1}_mean"] = matched.C_mean[j]
             c_cols[f"C{j + 1}_sd"] = matched.C_sd[j]
-        stage.table("synergies/C.parquet", c_cols, meta)
+        stage.table(f"{base}/C.parquet", c_cols, meta)
     if traps is not None:
         tt = traps.table()
         tt.insert(0, "synergy", np.arange(1, n + 1))
-        stage.table("synergies/trapezoids.parquet", {c: tt[c].to_numpy() for c in tt.columns}, meta)
+        stage.table(f"{base}/trapezoids.parquet", {c: tt[c].to_numpy() for c in tt.columns}, meta)
     sel_summary = sel.summary
     tukey = sel.tukey
     selection = {
@@ -503,7 +503,7 @@ def _synergy_outputs(stage: _Staging, res: Any, time: np.ndarray | None, muscles
         "tukey": tukey.to_dict(orient="records") if len(tukey) else [],
         "linear_fit_mse": sel.linear_fit_mse.to_dict(orient="records") if len(sel.linear_fit_mse) else [],
     }
-    stage.json("synergies/selection.json", meta | {"selection": selection})
+    stage.json(f"{base}/selection.json", meta | {"selection": selection})
     dominant = []
     for j in range(n):
         w = matched.W_mean[:, j]
@@ -514,6 +514,11 @@ def _synergy_outputs(stage: _Staging, res: Any, time: np.ndarray | None, muscles
             "dominant_muscles": dominant, "repetitions": len(repetitions),
             "mean_similarity": [float(np.mean(matched.similarity[:, j])) for j in range(n)],
             "trapezoids": traps.table().to_dict(orient="records") if traps is not None else None}
+
+
+def synergy_step(source: str) -> str:
+    """Manifest name of the synergy step for one source: each source keeps its own outputs."""
+    return f"extract-synergies:{source}"
 
 
 def _run_synergies(matrices: list[np.ndarray], muscles: tuple[str, ...], time: np.ndarray | None,
@@ -545,7 +550,7 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
         raise SitstandError(f"invalid value {params.source!r} for --source: expected 'emg' or 'invdyn'")
     hashes = _hashes(dataset, [rel])
     param_dict = asdict(params)
-    step = "extract-synergies"
+    step = synergy_step(params.source)
     if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
         return StepResult(step, "up to date")
     cols, _ = read_arrays(dataset / rel)
@@ -553,6 +558,10 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     if not muscles:
         raise SitstandError(f"{dataset / rel}: no muscle activity to factorise")
     rep = cols["rep_id"]
+    if params.source == "invdyn" and (rep >= 0).any():
+        keep = rep >= 0  # per-repetition activations; the average (rep_id -1) is not a repetition
+        cols = {k: v[keep] for k, v in cols.items()}
+        rep = cols["rep_id"]
     ids = np.unique(rep)
     data = np.column_stack([cols[f"{prefix}{m}"] for m in muscles])
     matrices = [data[rep == i].T for i in ids]
@@ -563,7 +572,7 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
             "warnings": bucket, "source": params.source}
     with _Staging(dataset) as stage:
-        summary = _synergy_outputs(stage, res, time, muscles, list(ids), meta)
+        summary = _synergy_outputs(stage, res, time, muscles, list(ids), meta, f"synergies/{params.source}")
         outputs = stage.commit()
     record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
     return StepResult(step, "written", outputs, bucket, summary)
@@ -599,9 +608,360 @@ def run_synergies_table(table: Path, out: Path, params: SynergyParams | None = N
     meta = {"step": "extract-synergies", "parameters": param_dict, "sitstand_version": __version__,
             "inputs": hashes, "warnings": bucket, "source": str(table.resolve())}
     with _Staging(out) as stage:
-        summary = _synergy_outputs(stage, res, time, mats.muscles, list(mats.repetitions), meta)
+        summary = _synergy_outputs(stage, res, time, mats.muscles, list(mats.repetitions), meta, "synergies/table")
         outputs = stage.commit()
     manifest.setdefault("recordings", {})
     save_manifest(out, manifest)
-    record_step(out, manifest, "extract-synergies", param_dict, hashes, outputs, bucket, summary=summary)
+    record_step(out, manifest, synergy_step("table"), param_dict, hashes, outputs, bucket, summary=summary)
     return StepResult("extract-synergies", "written", outputs, bucket, summary)
+
+
+# -- shared model parameters -----------------------------------------------------------------
+
+def _segments(manifest: dict[str, Any], preset: str, bucket: list[str]) -> tuple[Any, np.ndarray | None]:
+    """Segment parameters: 'subject' (de Leva scaled by the subject's mass and measured lengths),
+    'table1' (the paper's Table 1) or 'de_leva_male'/'de_leva_female' (explicit sex)."""
+    from .model.segments import segment_params
+
+    subject = manifest.get("subject", {})
+    entry = step_entry(manifest, "segment-phases") or {}
+    per_rec = (entry.get("summary") or {}).get("segment_length_m") or {}
+    measured = np.nanmedian(np.array(list(per_rec.values()), float), axis=0) if per_rec else None
+    if preset == "table1":
+        return segment_params("table1"), measured
+    if preset not in ("subject", "de_leva_male", "de_leva_female"):
+        raise SitstandError(f"invalid value {preset!r} for --segments: expected 'subject', 'table1', 'de_leva_male' or 'de_leva_female'")
+    if measured is None or not np.all(np.isfinite(measured)):
+        raise SitstandError("--segments subject needs measured segment lengths (markers) and the body mass; use --segments table1")
+    sex = subject.get("sex") or "male"
+    name = f"de_leva_{sex}" if preset == "subject" else preset
+    return segment_params(name, body_mass_kg=float(subject["body_mass_kg"]), lengths_m=measured), measured
+
+
+def _muscles(path: Path | None) -> Any:
+    from .model.muscles import load_muscle_params
+
+    return load_muscle_params(path)
+
+
+# -- invdyn -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class InvdynParams:
+    """Parameters of invdyn (SPEC §8)."""
+
+    per_repetition: bool = False        # also every repetition (needed for per-repetition synergies of m')
+    segments: str = "subject"           # 'subject', 'table1', 'de_leva_male', 'de_leva_female'
+    muscles: str | None = None          # muscle parameter file (None = packaged default)
+    viscosity_nms_per_rad: float = 10.0  # B of SPEC §9, included in the torque asked of the muscles
+    length_tolerance: float = 0.10      # relative: warn when segment lengths differ more
+
+
+def _window_arrays(cols: dict[str, np.ndarray], rep: np.ndarray, prefix: str, names: list[str]) -> np.ndarray:
+    return np.stack([np.column_stack([cols[f"{prefix}{n}"][rep == r] for n in names]) for r in np.unique(rep)])
+
+
+def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool = False) -> StepResult:
+    """Joint torques of the averaged (and, on request, every) repetition and the activations m'."""
+    from .invdyn import check_segment_lengths, inverse_dynamics
+
+    dataset = Path(dataset)
+    params = params or InvdynParams()
+    manifest = load_manifest(dataset)
+    _require(manifest, dataset, "invdyn", "segment-phases")
+    fine, coarse = "phases/windows_fine.parquet", "phases/windows_synergy.parquet"
+    hashes = _hashes(dataset, [fine]) | ({str(params.muscles): sha256_file(Path(params.muscles))} if params.muscles else {})
+    param_dict = asdict(params)
+    step = "invdyn"
+    if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
+        return StepResult(step, "up to date")
+    bucket: list[str] = []
+    cols, _ = read_arrays(dataset / fine)
+    if "theta_1" not in cols or not np.isfinite(cols["theta_1"]).any():
+        raise SitstandError(f"{dataset / fine}: no kinematics in the windows: invdyn needs markers")
+    if "seat_Fz" not in cols or not np.isfinite(cols["seat_Fz"]).any():
+        raise SitstandError(f"{dataset / fine}: no seat force in the windows: invdyn needs seat_Fx and seat_Fz")
+    seg, measured = _segments(manifest, params.segments, bucket)
+    mp = _muscles(Path(params.muscles) if params.muscles else None)
+    if measured is not None:
+        for note in check_segment_lengths(seg, measured, params.length_tolerance):
+            _warn(bucket, f"invdyn: {note}")
+    rep = cols["rep_id"]
+    ids = np.unique(rep)
+    time = cols["time"][rep == ids[0]]
+    k4 = ["1", "2", "3", "4"]
+    blocks = {b: _window_arrays(cols, rep, f"{b}_", k4) for b in ("theta", "dtheta", "ddtheta")}
+    seat = _window_arrays(cols, rep, "", ["seat_Fx", "seat_Fz"])
+    foot = _window_arrays(cols, rep, "", ["foot_Fx", "foot_Fz"]) if "foot_Fz" in cols else None
+    emg = _window_arrays(cols, rep, "emg_", list(MUSCLES))
+    subject = manifest.get("subject", {})
+    series: list[tuple[int, int]] = [(-1, -1)] + ([(int(r), j) for j, r in enumerate(ids)] if params.per_repetition else [])
+    results = {}
+    for rid, j in series:
+        pick = (lambda a: np.nanmean(a, axis=0)) if rid == -1 else (lambda a, j=j: a[j])
+        results[rid] = inverse_dynamics(
+            time, pick(blocks["theta"]), pick(blocks["dtheta"]), pick(blocks["ddtheta"]), pick(seat), pick(emg),
+            seg, mp, viscosity=params.viscosity_nms_per_rad, body_mass_kg=subject.get("body_mass_kg"),
+            sex=subject.get("sex") or "male", foot_force=None if foot is None else pick(foot))
+        label = "average" if rid == -1 else f"repetition {rid}"
+        bucket.extend(f"{label}: {w}" for w in results[rid].warnings)
+    from . import __version__
+    meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
+            "warnings": bucket, "segment_params": seg.as_dict()}
+    tor: dict[str, list[np.ndarray]] = {}
+    act: dict[str, list[np.ndarray]] = {}
+    act_coarse: dict[str, list[np.ndarray]] = {}
+    ccols, _ = read_arrays(dataset / coarse)
+    grid = ccols["time"][ccols["rep_id"] == ccols["rep_id"][0]]
+    for rid, j in series:
+        r = results[rid]
+        pick = (lambda a: np.nanmean(a, axis=0)) if rid == -1 else (lambda a, j=j: a[j])
+        n = time.size
+        add = tor.setdefault
+        add("rep_id", []).append(np.full(n, rid))
+        add("time", []).append(time)
+        th = pick(blocks["theta"])
+        for k in range(4):
+            add(f"theta_{k + 1}", []).append(th[:, k])
+            add(f"T_JNT_{k + 1}", []).append(r.torque_joint[:, k])
+            add(f"T_VIS_{k + 1}", []).append(r.torque_viscous[:, k])
+            add(f"T_MUS_{k + 1}", []).append(r.torque_muscle[:, k])
+            add(f"reserve_{k + 1}", []).append(r.reserve[:, k])
+        s = pick(seat)
+        add("seat_Fx", []).append(s[:, 0])
+        add("seat_Fz", []).append(s[:, 1])
+        f = pick(foot) if foot is not None else np.full((n, 2), np.nan)
+        add("foot_Fx", []).append(f[:, 0])
+        add("foot_Fz", []).append(f[:, 1])
+        add("ankle_pred_Fx", []).append(r.ankle_predicted[:, 0])
+        add("ankle_pred_Fz", []).append(r.ankle_predicted[:, 1])
+        e = pick(emg)
+        act.setdefault("rep_id", []).append(np.full(n, rid))
+        act.setdefault("time", []).append(time)
+        act_coarse.setdefault("rep_id", []).append(np.full(grid.size, rid))
+        act_coarse.setdefault("time", []).append(grid)
+        for i, m in enumerate(MUSCLES):
+            act.setdefault(f"act_{m}", []).append(r.activation[:, i])
+            act.setdefault(f"emg_{m}", []).append(e[:, i])
+            ok = np.isfinite(r.activation[:, i])
+            act_coarse.setdefault(f"act_{m}", []).append(np.interp(grid, time[ok], r.activation[ok, i]))
+    if not params.per_repetition:
+        _warn(bucket, "invdyn: activations m' of the repetitions' average only; "
+                      "'extract-synergies --source invdyn' then has one repetition (use --per-repetition for the ANOVA)")
+    summary = {"average": results[-1].summary, "segment_params": seg.as_dict(),
+               "segments_preset": params.segments,
+               "measured_segment_length_m": None if measured is None else measured.tolist(),
+               "repetitions": int(len(ids))}
+    if params.per_repetition:
+        summary["per_repetition_reserve_samples"] = {str(r): results[r].summary["reserve"]["samples_with_reserve"]
+                                                     for r, _ in series if r >= 0}
+    with _Staging(dataset) as stage:
+        stage.table("invdyn/torques.parquet", {k: np.concatenate(v) for k, v in tor.items()}, meta)
+        stage.table("invdyn/activations.parquet", {k: np.concatenate(v) for k, v in act.items()}, meta)
+        stage.table("invdyn/activations_synergy.parquet",
+                    {k: np.concatenate(v) for k, v in act_coarse.items()}, meta)
+        stage.json("invdyn/summary.json", meta | {"summary": summary})
+        outputs = stage.commit()
+    record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
+    return StepResult(step, "written", outputs, bucket, summary)
+
+
+# -- simulate ---------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SimulateParams:
+    """Parameters of simulate (SPEC §9) a user would vary."""
+
+    preset: str = "stable"                 # 'stable' (B = 10, Kd^q̇ = 0) or 'paper' (B = 0, Table 1)
+    chair_height_m: float | None = None    # default: the subject file's, else 0.555 m
+    delay_s: float = 0.1
+    dt_s: float = 1e-3
+    viscosity_nms_per_rad: float | None = None  # default: the preset's
+    kp_scale: float = 1.0
+    kd_scale: float = 1.0
+    synergy_scale: float = 1.0             # all synergies
+    drop_synergies: tuple[int, ...] = ()   # 1-based synergies switched off
+    activation_source: str = "trapezoid"   # 'trapezoid' (paper) or 'mean' (the raw mean C)
+    synergy_source: str = "invdyn"         # synergies of invdyn's m' (paper) or of the 'emg' windows
+    pos_mode: str = "joint"
+    muscles: str | None = None
+    sweep: tuple[str, ...] = ()            # 'name=start:stop:step' specs
+
+
+def _segment_params_from(d: dict[str, Any]) -> Any:
+    from .model.segments import SegmentParams
+
+    return SegmentParams(length_m=np.asarray(d["length_m"], float), mass_kg=np.asarray(d["mass_kg"], float),
+                         com_m=np.asarray(d["com_m"], float), inertia_kgm2=np.asarray(d["inertia_kgm2"], float),
+                         name=str(d.get("name", "from invdyn")))
+
+
+def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: bool = False) -> StepResult:
+    """Forward simulation driven by the synergies, its errors, verdict and torque shares."""
+    import json
+
+    from .simulate import (simulate, stood_up, sweep_arguments, sweep_grid, synergy_scales, torque_shares,
+                           tracking_errors)
+
+    dataset = Path(dataset)
+    params = params or SimulateParams()
+    manifest = load_manifest(dataset)
+    _require(manifest, dataset, "simulate", "invdyn")
+    if params.synergy_source not in ("invdyn", "emg"):
+        raise SitstandError(f"invalid value {params.synergy_source!r} for --synergies: expected 'invdyn' or 'emg'")
+    if step_entry(manifest, synergy_step(params.synergy_source)) is None:
+        flag = " --source invdyn" if params.synergy_source == "invdyn" else ""
+        raise SitstandError(f"{dataset}: 'simulate' needs synergies of {params.synergy_source!r}; run 'sitstand extract-synergies{flag}' first")
+    syn = f"synergies/{params.synergy_source}"
+    files = ["invdyn/torques.parquet", "invdyn/summary.json", "phases/windows_fine.parquet",
+             f"{syn}/W.parquet", f"{syn}/trapezoids.parquet", f"{syn}/C.parquet", f"{syn}/selection.json"]
+    hashes = _hashes(dataset, [f for f in files if (dataset / f).is_file()])
+    param_dict = asdict(params)
+    step = "simulate"
+    if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
+        return StepResult(step, "up to date")
+    bucket: list[str] = []
+    sel = json.loads((dataset / f"{syn}/selection.json").read_text())
+    if params.synergy_source != "invdyn":
+        _warn(bucket, "simulate: driven by the synergies of the EMG windows, not of invdyn's m' as in the paper")
+    inv = json.loads((dataset / "invdyn/summary.json").read_text())
+    seg = _segment_params_from(inv["segment_params"])
+    mp = _muscles(Path(params.muscles) if params.muscles else None)
+    tor, _ = read_arrays(dataset / "invdyn/torques.parquet")
+    avg = tor["rep_id"] == -1
+    time = tor["time"][avg]
+    theta = np.column_stack([tor[f"theta_{k}"][avg] for k in range(1, 5)])
+    seat = np.column_stack([tor["seat_Fx"][avg], tor["seat_Fz"][avg]])
+    win, _ = read_arrays(dataset / "phases/windows_fine.parquet")
+    rep = win["rep_id"]
+    dtheta = np.nanmean(_window_arrays(win, rep, "dtheta_", ["1", "2", "3", "4"]), axis=0)
+    step_s = float(np.median(np.diff(time)))
+    if abs(step_s - params.dt_s) > 1e-9:
+        grid = np.arange(time[0], time[-1] + 0.5 * params.dt_s, params.dt_s)
+        theta = np.column_stack([np.interp(grid, time, theta[:, k]) for k in range(4)])
+        dtheta = np.column_stack([np.interp(grid, time, dtheta[:, k]) for k in range(4)])
+        seat = np.column_stack([np.interp(grid, time, seat[:, k]) for k in range(2)])
+        time = grid
+    q_target, dq_target = np.cumsum(theta, axis=1), np.cumsum(dtheta, axis=1)
+
+    W_tab, _ = read_arrays(dataset / f"{syn}/W.parquet")
+    muscles = [str(m) for m in W_tab["muscle"]]
+    n = sum(1 for c in W_tab if c.startswith("W") and c.endswith("_mean"))
+    for k in params.drop_synergies:
+        if not 1 <= k <= n:
+            raise SitstandError(f"invalid value {k} for --drop-synergy: the stored synergies are 1..{n}")
+    W = np.zeros((13, n))
+    for i, m in enumerate(muscles):
+        W[MUSCLES.index(m)] = [W_tab[f"W{j + 1}_mean"][i] for j in range(n)]
+    t_win = time - time[0]
+    if params.activation_source == "trapezoid":
+        from .synergies import trapezoid
+
+        tz, _ = read_arrays(dataset / f"{syn}/trapezoids.parquet")
+        if len(tz["synergy"]) != n:
+            raise SitstandError(f"{syn}/trapezoids.parquet has {len(tz['synergy'])} trapezoids for {n} synergies: re-run extract-synergies")
+        C = np.stack([trapezoid(t_win, tz["onset"][j], tz["plateau_start"][j], tz["plateau_end"][j], tz["offset"][j], tz["height"][j]) for j in range(n)])
+    elif params.activation_source == "mean":
+        cm, _ = read_arrays(dataset / f"{syn}/C.parquet")
+        C = np.stack([np.interp(t_win, cm["time"], cm[f"C{j + 1}_mean"]) for j in range(n)])
+    else:
+        raise SitstandError(f"invalid value {params.activation_source!r} for --activation-source: expected 'trapezoid' or 'mean'")
+    base_scale = np.full(n, params.synergy_scale)
+    base_scale[[k - 1 for k in params.drop_synergies]] = 0.0
+
+    conditions = sweep_grid(list(params.sweep)) if params.sweep else []
+    chair_h = params.chair_height_m or manifest.get("subject", {}).get("chair_height_m") or 0.555
+    # simulation 0: as configured; 1: every synergy off (is it the synergies that stand the body up?);
+    # 2…: the sweep's conditions, all in one batch
+    scales = [base_scale, np.zeros(n)]
+    kwargs: dict[str, Any] = {}
+    S = 2 + len(conditions)
+    if conditions:
+        from .simulate import PRESETS
+
+        viscosity = (params.viscosity_nms_per_rad if params.viscosity_nms_per_rad is not None
+                     else float(np.asarray(PRESETS[params.preset].viscosity)[0]))
+        base = {"chair_height_m": chair_h, "delay_s": params.delay_s, "activation_scale": 1.0,
+                "kp_scale": params.kp_scale, "kd_scale": params.kd_scale, "viscosity": viscosity}
+        scales += list(base_scale * synergy_scales(conditions, n))
+        for name, values in sweep_arguments(conditions).items():
+            values = np.asarray(values, float)
+            head = np.full((2,) + values.shape[1:], base[name])
+            kwargs[name] = np.concatenate([head, values])
+    activation = np.einsum("mn,snt->stm", W, np.asarray(scales)[:, :, None] * C[None])
+    call = dict(q_target=q_target, dq_target=dq_target, activation=activation, n_samples=time.size, dt_s=params.dt_s,
+                t0_s=float(time[0]), seg=seg, muscles=mp, chair_height_m=chair_h, preset=params.preset,
+                viscosity=params.viscosity_nms_per_rad, delay_s=params.delay_s, pos_mode=params.pos_mode,
+                kp_scale=params.kp_scale, kd_scale=params.kd_scale, warn=False)
+    call.update(kwargs)
+    res = simulate(np.broadcast_to(theta[0], (S, 4)), np.broadcast_to(dtheta[0], (S, 4)), **call)
+    err = tracking_errors(res, theta, seat)
+    verdict = stood_up(res)
+    shares = torque_shares(res)
+    for s_i in np.flatnonzero(res.diverged):
+        label = "configured" if s_i == 0 else ("all synergies off" if s_i == 1 else f"sweep condition {conditions[s_i - 2]}")
+        msg = (f"simulate ({label}): diverged at t = {res.diverged_time_s[s_i]:.3f} s "
+               f"({res.diverged_reason[s_i]}, joint {res.diverged_joint[s_i]})")
+        if s_i < 2:
+            _warn(bucket, msg)
+        else:
+            bucket.append(msg)
+
+    def one(s_i: int) -> dict[str, Any]:
+        return {
+            "errors": {"theta_rms_deg": dict(zip(["ankle", "knee", "hip", "lumbar"], err.theta_rms_deg[s_i].tolist())),
+                       "theta_peak_deg": dict(zip(["ankle", "knee", "hip", "lumbar"], err.theta_peak_deg[s_i].tolist())),
+                       "chair_force_rms_n": dict(zip(["Fx", "Fz"], err.chair_force_rms_n[s_i].tolist())),
+                       "chair_force_peak_n": dict(zip(["Fx", "Fz"], err.chair_force_peak_n[s_i].tolist())),
+                       "complete": bool(err.complete[s_i])},
+            "stood_up": {"verdict": bool(verdict.stood_up[s_i]), "reason": verdict.reason[s_i],
+                         "hip_height_ratio": float(verdict.hip_height_ratio[s_i]),
+                         "trunk_angle_deg": float(verdict.trunk_angle_deg[s_i]), "criteria": verdict.criteria},
+            "torque_shares": {j: {"muscle": float(shares.muscle[s_i, k]), "posture": float(shares.posture[s_i, k]),
+                                  "viscosity": float(shares.viscosity[s_i, k])}
+                              for k, j in enumerate(["ankle", "knee", "hip", "lumbar"])}
+                             | {"all": {"muscle": float(shares.muscle_all[s_i]), "posture": float(shares.posture_all[s_i]),
+                                        "viscosity": float(shares.viscosity_all[s_i])}},
+            "diverged": {"flag": bool(res.diverged[s_i]), "time_s": float(res.diverged_time_s[s_i]) if res.diverged[s_i] else None,
+                         "joint": res.diverged_joint[s_i] if res.diverged[s_i] else None},
+        }
+
+    summary = {"configured": one(0), "all_synergies_off": one(1), "synergies": n,
+               "synergy_source": sel.get("source"), "activation_source": params.activation_source,
+               "config": {"preset": params.preset, "chair_height_m": chair_h, "delay_s": params.delay_s,
+                          "dt_s": params.dt_s, "segment_params": seg.as_dict()}}
+    from . import __version__
+    meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes, "warnings": bucket}
+    cols: dict[str, np.ndarray] = {"time": time}
+    for k in range(4):
+        cols[f"theta_{k + 1}"] = res.theta[0, :, k]
+        cols[f"theta_target_{k + 1}"] = theta[:, k]
+        cols[f"dtheta_{k + 1}"] = res.dtheta[0, :, k]
+    cols |= {"chair_Fx": res.chair_force_n[0, :, 0], "chair_Fz": res.chair_force_n[0, :, 1],
+             "seat_Fx": seat[:, 0], "seat_Fz": seat[:, 1],
+             "hip_x": res.hip_xz_m[0, :, 0], "hip_z": res.hip_xz_m[0, :, 1],
+             "shoulder_x": res.shoulder_xz_m[0, :, 0], "shoulder_z": res.shoulder_xz_m[0, :, 1]}
+    for name, arr in (("T_MUS", res.t_mus), ("T_POS", res.t_pos), ("T_VIS", res.t_vis), ("T_CHAIR", res.t_chair)):
+        for k in range(4):
+            cols[f"{name}_{k + 1}"] = arr[0, :, k]
+    cols["valid"] = res.valid[0]
+    with _Staging(dataset) as stage:
+        stage.table("simulate/trajectory.parquet", cols, meta)
+        if conditions:
+            rows: dict[str, list[Any]] = {}
+            for i, cond in enumerate(conditions):
+                s_i = i + 2
+                for key, val in cond.items():
+                    rows.setdefault(key, []).append(val)
+                rows.setdefault("stood_up", []).append(bool(verdict.stood_up[s_i]))
+                rows.setdefault("diverged", []).append(bool(res.diverged[s_i]))
+                rows.setdefault("diverged_time_s", []).append(float(res.diverged_time_s[s_i]) if res.diverged[s_i] else np.nan)
+                for k, j in enumerate(["ankle", "knee", "hip", "lumbar"]):
+                    rows.setdefault(f"rms_{j}_deg", []).append(float(err.theta_rms_deg[s_i, k]))
+                rows.setdefault("posture_share", []).append(float(shares.posture_all[s_i]))
+            stage.table("simulate/sweep.parquet", {k: np.asarray(v) for k, v in rows.items()}, meta)
+            summary["sweep"] = {"conditions": len(conditions), "stood_up": int(sum(rows["stood_up"]))}
+        stage.json("simulate/summary.json", meta | {"summary": summary})
+        outputs = stage.commit()
+    record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
+    return StepResult(step, "written", outputs, bucket, summary)
