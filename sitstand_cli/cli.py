@@ -42,8 +42,6 @@ out = Console()
 err = Console(stderr=True)
 _state = {"debug": False}
 T = TypeVar("T")
-#: Commands not built yet accept any arguments, so they can say so plainly.
-_PENDING = {"allow_extra_args": True, "ignore_unknown_options": True}
 
 
 def _version(value: bool) -> None:
@@ -89,10 +87,6 @@ def _show(caught: list[warnings.WarningMessage]) -> None:
             err.print(f"[yellow]warning:[/] {escape(str(w.message))}", highlight=False, soft_wrap=True)
         else:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-
-
-def _not_built(command: str, issue: int) -> None:
-    _error(f"'sitstand {command}' is not built yet (planned in issue {issue}); nothing was done", 2)
 
 
 @app.command()
@@ -372,16 +366,86 @@ def synth(
               f"ground truth in {escape(str(result.truth_json))}")
 
 
-@app.command(context_settings=_PENDING)
-def report() -> None:
-    """The paper's figures and tables as a self-contained HTML page (SPEC §10)."""
-    _not_built("report", 8)
+@app.command()
+def report(
+    dataset: Path = typer.Argument(..., help="Dataset folder (after any of the steps)."),
+    out_html: Optional[Path] = typer.Option(None, "--out", "-o", help="HTML file to write (default: DATASET/report/report.html); figures and summary.json go beside it."),
+    force: bool = typer.Option(False, "--force", help="Redo even when nothing changed."),
+) -> None:
+    """The paper's figures and tables as a self-contained HTML page, with provenance and every warning (SPEC §10)."""
+    from .steps import run_report
+
+    result = _call(run_report, dataset, out_html, force=force)
+    if result.status == "up to date":
+        out.print(f"report: up to date: {escape(result.outputs[0])}")
+    else:
+        out.print(f"report written: {escape(result.outputs[0])}")
 
 
-@app.command(context_settings=_PENDING)
-def run() -> None:
-    """The whole chain for one subject or a batch of subject folders."""
-    _not_built("run", 8)
+@app.command()
+def run(
+    subjects: list[Path] = typer.Argument(..., help="Subject folders, or folders of subject folders (a batch)."),
+    out_dir: Path = typer.Option(..., "--out", "-o", help="Folder for the datasets (one sub-folder per subject)."),
+    workers: int = typer.Option(1, "--workers", help="Subjects run in parallel processes."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Run the subjects on a Dask distributed cluster at this address (tcp://host:port)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file with [filter], [segment-phases], [invdyn], [extract-synergies], [simulate] tables."),
+    no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML report."),
+    force: bool = typer.Option(False, "--force", help="Redo every step."),
+) -> None:
+    """The whole chain for one subject or a batch; unchanged steps are skipped."""
+    import time as _time
+
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .chain import STEPS, ChainOptions, find_subjects, run_batch
+    from .steps import load_config
+
+    if workers < 1:
+        _error(f"invalid value {workers} for --workers: expected 1 or more")
+    folders = _call(find_subjects, subjects)
+    raw = {}
+    if config is not None:
+        import tomllib
+        try:
+            raw = tomllib.loads(config.read_text(encoding="utf-8"))
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            _error(f"{config}: cannot read the config file ({exc})")
+    options = _call(ChainOptions.from_config, raw, str(config))
+    options.report = not no_report
+    options.force = force
+    steps_total = len(STEPS) - (1 if no_report else 0)
+    started = _time.perf_counter()
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
+                  TimeElapsedColumn(), console=err, transient=False) as progress:
+        tasks = {f.name: progress.add_task(f"{escape(f.name)}: waiting", total=steps_total) for f in folders}
+
+        def event(subject: str, step: str, status: str, elapsed: float) -> None:
+            task = tasks[subject]
+            if status == "running":
+                progress.update(task, description=f"{escape(subject)}: {step} …")
+            else:
+                progress.update(task, advance=1 if status != "failed" else 0,
+                                description=f"{escape(subject)}: {step} {status} ({elapsed:.1f} s)")
+
+        outcomes = _call(run_batch, folders, out_dir, options, workers=workers, scheduler=scheduler, event=event)
+    table = Table(title=f"sitstand run: {len(outcomes)} subject(s) in {_time.perf_counter() - started:.1f} s")
+    for col in ("subject", "steps", "repetitions", "N (EMG / m')", "stood up", "result"):
+        table.add_column(col)
+    for o in outcomes:
+        done = sum(v == "done" for v in o.steps.values())
+        skipped = sum(v == "up to date" for v in o.steps.values())
+        r = o.results
+        n = f"{r.get('n_synergies_emg', '–')} / {r.get('n_synergies_invdyn', '–')}" if o.ok else "–"
+        stood = {True: "yes", False: "no", None: "–"}[r.get("stood_up")] if o.ok else "–"
+        table.add_row(escape(o.subject), f"{done} run, {skipped} up to date", str(r.get("repetitions", "–")) if o.ok else "–",
+                      n, stood, "[green]ok[/]" if o.ok else f"[red]failed[/] {escape(o.error.splitlines()[0])}")
+    out.print(table)
+    failed = [o for o in outcomes if not o.ok]
+    for o in outcomes:
+        if o.ok and o.steps.get("report") in ("done", "up to date"):
+            out.print(f"report: {escape(str(Path(o.dataset) / 'report' / 'report.html'))}")
+    if failed:
+        raise typer.Exit(1)
 
 
 def entry() -> None:  # pragma: no cover - console script shim

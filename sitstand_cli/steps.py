@@ -965,3 +965,31 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         outputs = stage.commit()
     record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
     return StepResult(step, "written", outputs, bucket, summary)
+
+
+# -- report -----------------------------------------------------------------------------------
+
+def run_report(dataset: Path, out_html: Path | None = None, *, force: bool = False) -> StepResult:
+    """The HTML report of a dataset (default ``DATASET/report/report.html``), with its figures
+    and summary JSON; skipped when no output of the chain changed since the last report."""
+    from .report import build_report
+
+    dataset = Path(dataset)
+    manifest = load_manifest(dataset)
+    out_html = Path(out_html) if out_html is not None else dataset / "report" / "report.html"
+    # the report depends on every other step's outputs: their hashes are its inputs
+    hashes = {rel: digest for s in manifest.get("steps", []) if s.get("step") != "report"
+              for rel, digest in s.get("outputs", {}).items()}
+    params = {"out": str(out_html.resolve())}
+    if not force and out_html.is_file() and step_is_current(dataset, manifest, "report", params, hashes):
+        return StepResult("report", "up to date", [str(out_html)])
+    result = build_report(dataset, out_html)
+    outputs = []
+    for p in [Path(result.html), Path(result.summary), *map(Path, result.figures)]:
+        try:
+            outputs.append(p.resolve().relative_to(dataset.resolve()).as_posix())
+        except ValueError:
+            pass  # a report written outside the dataset is not tracked by its manifest
+    record_step(dataset, manifest, "report", params, hashes, outputs, list(result.warnings),
+                summary={"html": str(out_html)})
+    return StepResult("report", "written", [str(out_html)], list(result.warnings), {"html": str(out_html)})

@@ -1,0 +1,231 @@
+"""The whole chain for one subject, and batches of subjects (``sitstand run``).
+
+Per subject: ingest → filter → segment-phases → invdyn (average and every repetition) →
+extract-synergies of the EMG windows and of invdyn's m' → simulate (driven by the m'
+synergies, as the paper) → report. Each step skips itself when its parameters and input hashes
+are those of its last run (see :mod:`sitstand_cli.steps`), so changing one parameter redoes
+that step and whatever depends on its outputs, nothing else.
+
+Subjects are independent: a batch runs them one at a time per worker (memory does not grow with
+the number of subjects), in this process, in a pool of processes (``workers``), or as tasks on
+a Dask distributed cluster (``scheduler``). A failing subject is reported and the others go on.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+import warnings
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import SitstandError, SitstandWarning
+from .subject import SUBJECT_FILE
+
+#: The steps in order (names as shown in progress and in the manifest).
+STEPS: tuple[str, ...] = ("ingest", "filter", "segment-phases", "invdyn", "extract-synergies:emg",
+                          "extract-synergies:invdyn", "simulate", "report")
+
+Event = Callable[[str, str, str, float], None]  # (subject, step, status, elapsed_s)
+
+
+@dataclass
+class ChainOptions:
+    """Step parameters for a run: one mapping per step (the keys of that step's parameters)."""
+
+    filter: dict[str, Any] = field(default_factory=dict)
+    phases: dict[str, Any] = field(default_factory=dict)
+    invdyn: dict[str, Any] = field(default_factory=dict)
+    synergies: dict[str, Any] = field(default_factory=dict)
+    simulate: dict[str, Any] = field(default_factory=dict)
+    report: bool = True
+    force: bool = False
+
+    @classmethod
+    def from_config(cls, config: dict[str, Any], source: str) -> "ChainOptions":
+        known = {"filter": "filter", "segment-phases": "phases", "invdyn": "invdyn",
+                 "extract-synergies": "synergies", "simulate": "simulate"}
+        for key in config:
+            if key not in known:
+                raise SitstandError(f"{source}: unknown section [{key}] (expected one of {', '.join(known)})")
+        return cls(**{known[k]: dict(v) for k, v in config.items()})
+
+
+@dataclass
+class SubjectOutcome:
+    """What happened to one subject."""
+
+    subject: str
+    dataset: str
+    ok: bool
+    steps: dict[str, str] = field(default_factory=dict)     # step -> "done" / "up to date" / "failed"
+    elapsed_s: dict[str, float] = field(default_factory=dict)
+    results: dict[str, Any] = field(default_factory=dict)    # chosen N, repetitions, verdict…
+    error: str = ""
+    warnings: list[str] = field(default_factory=list)
+
+
+def find_subjects(paths: list[Path]) -> list[Path]:
+    """Subject folders among ``paths``: a folder with a subject file, or a folder of such folders."""
+    found: list[Path] = []
+    for p in map(Path, paths):
+        if (p / SUBJECT_FILE).is_file():
+            found.append(p)
+        elif p.is_dir():
+            subs = sorted(d for d in p.iterdir() if (d / SUBJECT_FILE).is_file())
+            if not subs:
+                raise SitstandError(f"{p}: neither a subject folder (no {SUBJECT_FILE}) nor a folder of subject folders")
+            found.extend(subs)
+        else:
+            raise SitstandError(f"{p}: subject folder not found")
+    names = [f.name for f in found]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise SitstandError(f"two subject folders share the name {dup[0]!r}: their datasets would collide")
+    return found
+
+
+def run_subject(subject_dir: Path, out_dir: Path, options: ChainOptions | None = None,
+                event: Event | None = None) -> SubjectOutcome:
+    """Run the chain for one subject into ``out_dir/<subject folder name>``; never raises for a
+    problem with the subject (the outcome says what failed)."""
+    from . import steps
+    from .ingest import ingest_subject
+
+    options = options or ChainOptions()
+    subject_dir, out_dir = Path(subject_dir), Path(out_dir)
+    name = subject_dir.name
+    dataset = out_dir / name
+    outcome = SubjectOutcome(subject=name, dataset=str(dataset), ok=False)
+    notify = event or (lambda *a: None)
+    f = options.force
+
+    def syn(source: str):
+        params = steps.SynergyParams(source=source).with_overrides(options.synergies, "[extract-synergies]")
+        return steps.run_extract_synergies(dataset, params, force=f)
+
+    plan: list[tuple[str, Callable[[], Any]]] = [
+        ("ingest", lambda: ingest_subject(subject_dir, dataset, force=f)),
+        ("filter", lambda: steps.run_filter(dataset, steps.FilterParams().with_overrides(options.filter, "[filter]"), force=f)),
+        ("segment-phases", lambda: steps.run_segment_phases(dataset, steps.PhaseParams().with_overrides(options.phases, "[segment-phases]"), force=f)),
+        ("invdyn", lambda: steps.run_invdyn(dataset, steps.InvdynParams(**({"per_repetition": True} | options.invdyn)), force=f)),
+        ("extract-synergies:emg", lambda: syn("emg")),
+        ("extract-synergies:invdyn", lambda: syn("invdyn")),
+        ("simulate", lambda: steps.run_simulate(dataset, steps.SimulateParams(**_tuples(options.simulate)), force=f)),
+    ]
+    if options.report:
+        plan.append(("report", lambda: steps.run_report(dataset, force=f)))
+    for step, call in plan:
+        notify(name, step, "running", 0.0)
+        t0 = time.perf_counter()
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", SitstandWarning)
+                result = call()
+            outcome.warnings += [f"{step}: {w.message}" for w in caught if issubclass(w.category, SitstandWarning)]
+        except SitstandError as exc:
+            outcome.steps[step] = "failed"
+            outcome.elapsed_s[step] = time.perf_counter() - t0
+            outcome.error = f"{step}: {exc}"
+            notify(name, step, "failed", outcome.elapsed_s[step])
+            return outcome
+        except Exception as exc:  # a bug must not stop the batch either; keep the traceback
+            outcome.steps[step] = "failed"
+            outcome.elapsed_s[step] = time.perf_counter() - t0
+            outcome.error = f"{step}: internal error {type(exc).__name__}: {exc}\n{traceback.format_exc()}"
+            notify(name, step, "failed", outcome.elapsed_s[step])
+            return outcome
+        status = "up to date" if getattr(result, "status", "") == "up to date" else "done"
+        outcome.steps[step] = status
+        outcome.elapsed_s[step] = time.perf_counter() - t0
+        notify(name, step, status, outcome.elapsed_s[step])
+    outcome.results = _results(dataset)
+    outcome.ok = True
+    return outcome
+
+
+def _tuples(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+def _results(dataset: Path) -> dict[str, Any]:
+    """Headline results from the manifest: repetitions, chosen N, simulation verdict."""
+    from .store import load_manifest, step_entry
+
+    m = load_manifest(dataset)
+    out: dict[str, Any] = {}
+    ph = (step_entry(m, "segment-phases") or {}).get("summary", {})
+    out["repetitions"] = ph.get("n")
+    for source in ("emg", "invdyn"):
+        out[f"n_synergies_{source}"] = (step_entry(m, f"extract-synergies:{source}") or {}).get("summary", {}).get("n")
+    sim = (step_entry(m, "simulate") or {}).get("summary", {}).get("configured", {})
+    out["stood_up"] = sim.get("stood_up", {}).get("verdict")
+    out["rms_deg"] = sim.get("errors", {}).get("theta_rms_deg")
+    return out
+
+
+def _subject_task(args: tuple[str, str, dict[str, Any], Any]) -> dict[str, Any]:
+    """Picklable worker entry point: returns the outcome as a dict."""
+    subject, out, opts, queue = args
+    event = None
+    if queue is not None:
+        event = lambda s, st, status, el: queue.put((s, st, status, el))  # noqa: E731
+    options = ChainOptions(**opts)
+    return asdict(run_subject(Path(subject), Path(out), options, event))
+
+
+def run_batch(subjects: list[Path], out_dir: Path, options: ChainOptions | None = None, *,
+              workers: int = 1, scheduler: str | None = None, event: Event | None = None,
+              poll: Callable[[], None] | None = None) -> list[SubjectOutcome]:
+    """Run every subject; ``workers`` > 1 uses a process pool, ``scheduler`` a Dask cluster
+    (address ``tcp://…``, or a ``distributed.Client``). Outcomes are in the subjects' order."""
+    options = options or ChainOptions()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    opts = asdict(options)
+    if scheduler is not None:
+        return _run_dask(subjects, out_dir, opts, scheduler, event)
+    if workers <= 1 or len(subjects) == 1:
+        return [run_subject(s, out_dir, options, event) for s in subjects]
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")  # no fork of a process that may hold threads (numba, BLAS)
+    with ctx.Manager() as manager:
+        queue = manager.Queue() if event is not None else None
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, max_tasks_per_child=1) as pool:
+            futures = [pool.submit(_subject_task, (str(s), str(out_dir), opts, queue)) for s in subjects]
+            pending = set(futures)
+            while pending:
+                done, pending = cf.wait(pending, timeout=0.2)
+                while queue is not None and not queue.empty():
+                    event(*queue.get())
+                if poll is not None:
+                    poll()
+            while queue is not None and not queue.empty():
+                event(*queue.get())
+        return [SubjectOutcome(**fut.result()) for fut in futures]
+
+
+def _run_dask(subjects: list[Path], out_dir: Path, opts: dict[str, Any], scheduler: Any,
+              event: Event | None) -> list[SubjectOutcome]:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise SitstandError("--scheduler needs dask.distributed: pip install 'sitstand[dask]'") from None
+    client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+    try:
+        futures = {client.submit(_subject_task, (str(s), str(out_dir), opts, None), pure=False): s for s in subjects}
+        results: dict[str, SubjectOutcome] = {}
+        for fut in as_completed(futures):
+            outcome = SubjectOutcome(**fut.result())
+            results[str(futures[fut])] = outcome
+            if event is not None:
+                for step, status in outcome.steps.items():
+                    event(outcome.subject, step, status, outcome.elapsed_s.get(step, 0.0))
+        return [results[str(s)] for s in subjects]
+    finally:
+        if not isinstance(scheduler, Client):
+            client.close()
