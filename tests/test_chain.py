@@ -1,0 +1,169 @@
+"""The chain as a user runs it: every step on a small synthetic subject, re-runs that skip,
+a parameter change that redoes only what depends on it, batches (processes and Dask), and
+failures that do not stop the others."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from sitstand_cli.chain import ChainOptions, find_subjects, run_batch, run_subject
+from sitstand_cli.cli import app
+from sitstand_cli.errors import SitstandError
+from sitstand_cli.store import load_manifest, step_entry
+
+runner = CliRunner()
+FAST = {"synergies": {"restarts": 2, "n_max": 6}}
+
+
+@pytest.fixture(scope="session")
+def small_subject(tmp_path_factory) -> Path:
+    """One recording with two sit-to-stands (made once per test session)."""
+    from sitstand_cli.synth import make_subject
+
+    folder = tmp_path_factory.mktemp("subjects") / "small"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        make_subject(folder, seed=1, recordings=1, repetitions=2, duration_s=16.0, check_muscles=False)
+    return folder
+
+
+@pytest.fixture(scope="session")
+def chain_run(small_subject: Path, tmp_path_factory) -> Path:
+    """The whole chain (without the report) on the small subject."""
+    out = tmp_path_factory.mktemp("runs")
+    outcome = run_subject(small_subject, out, ChainOptions(**FAST, report=False))
+    assert outcome.ok, outcome.error
+    return Path(outcome.dataset)
+
+
+def test_every_step_recorded_with_provenance(chain_run: Path) -> None:
+    manifest = load_manifest(chain_run)
+    steps = [s["step"] for s in manifest["steps"]]
+    assert steps == ["ingest", "filter", "segment-phases", "invdyn", "extract-synergies:emg",
+                     "extract-synergies:invdyn", "simulate"]
+    for entry in manifest["steps"]:
+        assert entry["inputs"] and entry["outputs"] and entry["sitstand_version"]
+        for rel, digest in entry["outputs"].items():
+            assert (chain_run / rel).is_file() and len(digest) == 64
+    reps = pd.read_parquet(chain_run / "phases" / "repetitions.parquet")
+    assert len(reps) == 2 and not reps["dropped"].any()
+    summary = json.loads((chain_run / "simulate" / "summary.json").read_text())
+    assert {"configured", "all_synergies_off"} <= set(summary["summary"])
+    assert summary["parameters"]["preset"] == "stable"
+
+
+def test_windows_are_on_the_stated_grids(chain_run: Path) -> None:
+    fine = pd.read_parquet(chain_run / "phases" / "windows_fine.parquet")
+    one = fine[fine["rep_id"] == 0]
+    assert len(one) == 2001 and one["time"].iloc[-1] == pytest.approx(2.0)
+    coarse = pd.read_parquet(chain_run / "phases" / "windows_synergy.parquet")
+    assert (coarse["rep_id"] == 0).sum() == 200
+
+
+def test_rerun_skips_and_a_parameter_change_redoes_only_dependants(small_subject: Path, chain_run: Path) -> None:
+    out = chain_run.parent
+    again = run_subject(small_subject, out, ChainOptions(**FAST, report=False))
+    assert set(again.steps.values()) == {"up to date"}
+    changed = run_subject(small_subject, out, ChainOptions(**FAST, report=False, simulate={"delay_s": 0.05}))
+    assert changed.steps["simulate"] == "done"
+    assert all(v == "up to date" for k, v in changed.steps.items() if k != "simulate")
+    # a filter change redoes the filter and everything after it
+    refilter = run_subject(small_subject, out, ChainOptions(**FAST, report=False, filter={"emg_envelope_hz": 6.0},
+                                                            simulate={"delay_s": 0.05}))
+    assert refilter.steps["ingest"] == "up to date"
+    assert refilter.steps["filter"] == "done" and refilter.steps["segment-phases"] == "done"
+
+
+def test_synergies_from_a_user_table(chain_run: Path, tmp_path: Path) -> None:
+    act = pd.read_parquet(chain_run / "invdyn" / "activations.parquet")
+    table = act[act["rep_id"] >= 0][["rep_id", "time"] + [c for c in act.columns if c.startswith("act_")]]
+    table = table.rename(columns=lambda c: c.removeprefix("act_")).rename(columns={"rep_id": "repetition"})
+    path = tmp_path / "acts.csv"
+    table.to_csv(path, index=False)
+    result = runner.invoke(app, ["extract-synergies", "--table", str(path), "--out", str(tmp_path / "syn"),
+                                 "--restarts", "2", "--n-max", "5"])
+    assert result.exit_code == 0, result.output
+    assert "chosen number of synergies" in result.stdout
+    assert (tmp_path / "syn" / "synergies" / "table" / "W.parquet").is_file()
+
+
+def test_simulate_sweep_is_one_batch_and_tabulated(chain_run: Path) -> None:
+    result = runner.invoke(app, ["simulate", str(chain_run), "--sweep", "chair_height_m=0.50:0.60:0.05",
+                                 "--sweep", "synergy_scale_1=0,1"])
+    assert result.exit_code == 0, result.output
+    sweep = pd.read_parquet(chain_run / "simulate" / "sweep.parquet")
+    assert len(sweep) == 6
+    np.testing.assert_allclose(sorted(set(sweep["chair_height_m"])), [0.50, 0.55, 0.60])
+    assert {"stood_up", "diverged", "rms_knee_deg", "posture_share"} <= set(sweep.columns)
+
+
+def test_bad_simulate_options(chain_run: Path) -> None:
+    r = runner.invoke(app, ["simulate", str(chain_run), "--drop-synergy", "99", "--force"])
+    assert r.exit_code == 1 and "--drop-synergy" in r.stderr
+    r = runner.invoke(app, ["simulate", str(chain_run), "--dt-s", "0.003", "--force"])
+    assert r.exit_code == 1 and "delay" in r.stderr
+    r = runner.invoke(app, ["simulate", str(chain_run), "--sweep", "gravity=1:2:1", "--force"])
+    assert r.exit_code == 1 and "gravity" in r.stderr
+
+
+def test_steps_need_their_inputs(tmp_path: Path, small_subject: Path) -> None:
+    from sitstand_cli.ingest import ingest_subject
+    from sitstand_cli.steps import run_invdyn
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ingest_subject(small_subject, tmp_path / "ds")
+    with pytest.raises(SitstandError, match="'invdyn' needs the outputs of 'segment-phases'"):
+        run_invdyn(tmp_path / "ds")
+
+
+def test_batch_with_a_failing_subject(small_subject: Path, tmp_path: Path) -> None:
+    batch = tmp_path / "batch"
+    shutil.copytree(small_subject, batch / "good")
+    shutil.copytree(small_subject, batch / "broken")
+    (batch / "broken" / "sts01.c3d").write_bytes(b"not a c3d")
+    subjects = find_subjects([batch])
+    assert [s.name for s in subjects] == ["broken", "good"]
+    result = runner.invoke(app, ["run", str(batch), "--out", str(tmp_path / "out"), "--no-report",
+                                 "--config", str(_config(tmp_path))])
+    assert result.exit_code == 1
+    assert "broken" in result.stdout and "failed" in result.stdout and "ingest" in result.stdout
+    assert step_entry(load_manifest(tmp_path / "out" / "good"), "simulate") is not None
+
+
+def _config(tmp_path: Path) -> Path:
+    path = tmp_path / "fast.toml"
+    path.write_text("[extract-synergies]\nrestarts = 2\nn_max = 6\n")
+    return path
+
+
+def _compare(a: Path, b: Path) -> None:
+    for rel in ("phases/repetitions.parquet", "invdyn/torques.parquet", "synergies/invdyn/W.parquet",
+                "simulate/trajectory.parquet"):
+        pd.testing.assert_frame_equal(pd.read_parquet(a / rel), pd.read_parquet(b / rel))
+
+
+def test_process_pool_and_dask_give_identical_outputs(small_subject: Path, tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed", reason="dask.distributed is an optional extra")
+    batch = tmp_path / "batch"
+    for name in ("a", "b"):
+        shutil.copytree(small_subject, batch / name)
+    subjects = find_subjects([batch])
+    options = ChainOptions(**FAST, report=False)
+    serial = run_batch(subjects, tmp_path / "serial", options)
+    pooled = run_batch(subjects, tmp_path / "pool", options, workers=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        dask = run_batch(subjects, tmp_path / "dask", options, scheduler=client)
+    assert all(o.ok for o in serial + pooled + dask), [o.error for o in serial + pooled + dask]
+    for name in ("a", "b"):
+        _compare(tmp_path / "serial" / name, tmp_path / "pool" / name)
+        _compare(tmp_path / "serial" / name, tmp_path / "dask" / name)
