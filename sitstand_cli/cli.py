@@ -350,7 +350,7 @@ def synth(
     out_dir: Path = typer.Option(..., "--out", "-o", help="Subject folder to create (must be new or empty)."),
     seed: int = typer.Option(0, "--seed", help="Random seed: the same seed gives the same files."),
     recordings: int = typer.Option(2, "--recordings", help="Number of recordings."),
-    repetitions: int = typer.Option(6, "--repetitions", help="Sit-to-stand repetitions per recording."),
+    repetitions: int = typer.Option(5, "--repetitions", help="Sit-to-stand repetitions per recording."),
     duration_s: Optional[float] = typer.Option(None, "--duration-s", help="Length of each recording, s."),
     body_mass_kg: Optional[float] = typer.Option(None, "--body-mass-kg", help="Body mass, kg."),
     height_m: Optional[float] = typer.Option(None, "--height-m", help="Body height, m."),

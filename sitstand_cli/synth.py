@@ -5,16 +5,20 @@ one — ``subject.toml``, one C3D (17 markers at 200 Hz, 13 raw EMG channels at 
 force CSV (seat and foot forces at 64 Hz) per recording — plus the ground truth
 (``truth.npz`` and a readable ``truth.json``). ``docs/synth.md`` explains every choice.
 
-The motion is a smooth analytic function of time: the shank angle q1, the hip height z_hip and
-the absolute pelvis and HAT angles q3, q4 are sums of quintic smooth-steps (C², so θ, θ̇, θ̈ are
-exact everywhere); the thigh angle follows from z_hip. Each repetition's ramps are anchored to
-four times that are shifted until SPEC §4's phase definitions, applied to the noise-free
-signals, give the drawn phase starts. Forces come from the body model
-(:mod:`sitstand_cli.model.skeleton`): the seat force is the chair model at the true state, the
-joint torques are inverse dynamics with that force, the foot force is the ankle reaction.
-Plausibility (centre of mass and centre of pressure over the feet, muscle capacity through a
-bounded least-squares fit of the 13 muscles of :mod:`sitstand_cli.model.muscles`) is measured
-and returned, never assumed. EMG is band-limited noise modulated by envelopes built from planted
+The motion is a smooth analytic function of time (C², so θ, θ̇, θ̈ are exact everywhere): the
+absolute pelvis and HAT angles are sums of quintic smooth-steps, and the shank and thigh angles
+solve two designed targets — the hip height and the whole-body centre of mass's forward
+position (quintic Hermite pieces; seated: the hip on the chair's spring at the height that
+carries the static seat load, CoM given by the trunk). Designing the CoM path keeps the ankle
+torque within what the muscles (one weak dorsiflexor) can give and the CoM over the feet after
+seat-off. Each repetition's pieces are anchored to four times that are shifted until SPEC §4's
+phase definitions, applied to the noise-free signals, give the drawn phase starts. Forces come
+from the body model (:mod:`sitstand_cli.model.skeleton`): the seat force is the chair model at
+the true state, the joint torques are inverse dynamics with that force, the foot force is the
+ankle reaction. Plausibility (centre of mass and centre of pressure over the feet, muscle
+capacity through an LP and a bounded least-squares fit of the 13 muscles of
+:mod:`sitstand_cli.model.muscles`) is measured and returned, never assumed; a warning names any
+shortfall. EMG is band-limited noise modulated by envelopes built from planted
 synergies W (13 × N) and their activation coefficients C on each repetition's window.
 """
 
@@ -49,6 +53,8 @@ __all__ = [
     "paper_chain_gain",
     "measure_events",
     "muscle_capacity",
+    "default_duration_s",
+    "CAPACITY_STEP",
 ]
 
 #: Native rates of the streams, Hz (SPEC §1).
@@ -168,87 +174,192 @@ def default_lengths(height_m: float, sex: str = "male") -> np.ndarray:
     return np.array([base[0] * s, base[1] * s, 0.100 * height_m / 1.74, 0.400 * height_m / 1.74])
 
 
-def _thigh_from_hip_height(q1, dq1, ddq1, z, dz, ddz, seg: SegmentParams):
-    """Thigh angle q2 (and derivatives) that puts the hip at height z: sin q2 = (z − L1 sin q1)/L2,
-    on the branch q2 ∈ (90°, 270°) (hip behind the knee)."""
+def _com_coefficients(seg: SegmentParams) -> np.ndarray:
+    """β (4,), m: the whole-chain CoM is x = Σ β_i cos q_i, z = Σ β_i sin q_i."""
+    L, Lg, m = seg.length_m, seg.com_m, seg.mass_kg
+    C = np.tril(np.broadcast_to(L, (4, 4)), -1) + np.diag(Lg)
+    return (m @ C) / m.sum()
+
+
+def _two_link_ik(x, z, seg: SegmentParams) -> tuple[np.ndarray, np.ndarray]:
+    """Shank and thigh angles (q1, q2), rad, that put the hip at (x, z), knee in front of the
+    ankle–hip line."""
     l1, l2 = seg.length_m[0], seg.length_m[1]
-    r = (z - l1 * np.sin(q1)) / l2
-    if np.any(np.abs(r) >= 1.0):
-        raise SitstandError("synthetic trajectory puts the hip out of reach of the knee (|sin q2| ≥ 1)")
-    dr = (dz - l1 * np.cos(q1) * dq1) / l2
-    ddr = (ddz - l1 * (np.cos(q1) * ddq1 - np.sin(q1) * dq1**2)) / l2
-    c = np.sqrt(1.0 - r * r)
-    q2 = math.pi - np.arcsin(r)
-    dq2 = -dr / c
-    ddq2 = -ddr / c - r * dr**2 / c**3
-    return q2, dq2, ddq2
+    d = np.hypot(x, z)
+    ca = (l1 * l1 + d * d - l2 * l2) / (2.0 * l1 * d)
+    if np.any(np.abs(ca) >= 1.0):
+        raise SitstandError("synthetic pose puts the hip out of reach of the legs")
+    q1 = np.arctan2(z, x) - np.arccos(ca)
+    q2 = np.arctan2(z - l1 * np.sin(q1), x - l1 * np.cos(q1))
+    return q1, q2
 
 
-def _ideal_hip_height(q1, q3, q4, seg: SegmentParams, chair: sk.ChairParams, cop_x_m: float) -> np.ndarray:
-    """Hip height at which the chair's spring carries the seat load that, at rest, puts the
-    centre of pressure under the feet at ``cop_x_m``: F = W (x_cop − x_com)/(x_cop − x_hip),
-    z = H − F / k_z (fixed point over the thigh angle, which depends on z)."""
-    W = seg.total_mass_kg * GRAVITY_M_S2
-    L = seg.length_m
-    z = np.full(np.shape(q1), chair.height_m - 0.05)
-    for _ in range(8):
-        r = np.clip((z - L[0] * np.sin(q1)) / L[1], -1.0, 1.0)
-        q2 = math.pi - np.arcsin(r)
-        q = np.stack([q1, q2, q3, q4], axis=-1)
-        theta = sk.joint_angles(q).reshape(-1, 4)
-        x_com = sk.body_com(theta, seg)[:, 0].reshape(np.shape(q1))
-        x_hip = (L[0] * np.cos(q1) + L[1] * np.cos(q2))
-        f = W * (cop_x_m - x_com) / (cop_x_m - x_hip)
-        z = chair.height_m - f / chair.k_z_n_per_m
-    return z
+def _hermite5(T: float, s0, s1) -> np.ndarray:
+    """Coefficients c0..c5 (in τ = t − t0) of the quintic on [0, T] that starts with
+    (value, velocity, acceleration) ``s0`` and ends with ``s1``."""
+    (p0, v0, a0), (p1, v1, a1) = s0, s1
+    return np.array([
+        p0, v0, a0 / 2.0,
+        (20 * (p1 - p0) - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T**2) / (2 * T**3),
+        (30 * (p0 - p1) + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T**2) / (2 * T**4),
+        (12 * (p1 - p0) - 6 * (v1 + v0) * T - (a0 - a1) * T**2) / (2 * T**5),
+    ])
+
+
+@dataclass
+class _Path:
+    """A C² target made of pieces from breakpoints on: ``seat`` pieces follow the seated
+    reference function, the others are quintics (Hermite joins, so value, velocity and
+    acceleration are continuous at every breakpoint)."""
+
+    starts: list[float] = field(default_factory=lambda: [-math.inf])
+    pieces: list[np.ndarray | None] = field(default_factory=lambda: [None])  # None = seated
+
+    def add(self, t0: float, coef: np.ndarray | None) -> None:
+        """A piece from ``t0`` on (replacing the piece that starts at ``t0``, if any)."""
+        if t0 == self.starts[-1]:
+            self.pieces[-1] = coef
+        elif t0 > self.starts[-1]:
+            self.starts.append(float(t0))
+            self.pieces.append(coef)
+        else:
+            raise SitstandError(f"internal trajectory pieces out of order at {t0:.3f} s")
+
+    def hermite(self, t0: float, t1: float, s0, s1, then: str = "hold") -> None:
+        """Quintic from state ``s0`` at t0 to ``s1`` at t1, followed by a constant (``hold``,
+        s1 must be at rest) or by the seated reference (``seat``, s1 must be its state)."""
+        if not t1 > t0:
+            raise SitstandError(f"internal trajectory piece needs t1 > t0, got {t0} .. {t1}")
+        self.add(t0, _hermite5(t1 - t0, s0, s1))
+        self.add(t1, np.array([s1[0], 0.0, 0.0, 0.0, 0.0, 0.0]) if then == "hold" else None)
+
+    def __call__(self, t: np.ndarray, seat) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        v, dv, ddv = (np.array(x, dtype=float, copy=True) for x in seat)
+        idx = np.searchsorted(np.array(self.starts), t, side="right") - 1
+        for k in np.unique(idx):
+            c = self.pieces[k]
+            if c is None:
+                continue
+            m = idx == k
+            tau = t[m] - self.starts[k]
+            v[m] = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+            dv[m] = c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))
+            ddv[m] = 2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))
+        return v, dv, ddv
 
 
 @dataclass
 class _Motion:
     """The designed motion of one recording.
 
-    Channels of time: the absolute shank, pelvis and HAT angles q1, q3, q4 (rad); the thigh
-    angle is q2 = (1 − w) q2_rest + w q2_move, where q2_rest puts the hip at the height at
-    which the chair carries the static share of the weight (:func:`_ideal_hip_height`),
-    q2_move is the designed rise and descent and w a smooth 0 → 1 (rising) / 1 → 0 (sitting
-    down) weight.
+    Prescribed (C² everywhere): the absolute pelvis and HAT angles q3, q4 (sums of quintic
+    smooth-steps) and two targets for the legs — the hip height Z(t) and the whole-chain
+    CoM's forward position X(t). The shank and thigh angles q1, q2 solve
+    z_hip(q1, q2) = Z, x_CoM(q1, q2, q3, q4) = X (Newton, 2 × 2); their derivatives follow
+    exactly from the differentiated constraints (linear 2 × 2 systems), so θ, θ̇, θ̈ are exact.
+
+    Seated, Z is the height at which the chair's spring carries the static share of the weight
+    that leaves the centre of pressure at ``cop_x_m`` (:meth:`z_seat`, for the seated leg pose
+    ``kleg``/``xh0``), and X is the CoM of that seated leg pose with the current trunk
+    (:meth:`x_seat`): the hip stays on the seat (it moves by well under a millimetre) and the
+    seat unloads as the trunk leans. Rising, standing and sitting down, Z and X are quintic
+    Hermite pieces (:class:`_Path`) joined to the seated reference with matched value,
+    velocity and acceleration. ``w`` (0 seated … 1 standing) only weights the standing EMG tone.
     """
 
-    q1: _Channel
     q3: _Channel
     q4: _Channel
-    q2_move: _Channel
-    w: _Channel
+    kleg: _Channel  # β1 cos q1 + β2 cos q2 of the seated leg pose, m
+    xh0: _Channel  # seated hip x, m
+    w: _Channel  # standing weight (EMG postural tone), 0 … 1
     seg: SegmentParams
     chair: sk.ChairParams
     cop_x_m: float
-    h_s: float = 1e-4  # step of the central differences of the rest height, s
+    zp: _Path = field(default_factory=_Path)
+    xp: _Path = field(default_factory=_Path)
 
-    def _z_static(self, t) -> np.ndarray:
-        return _ideal_hip_height(self.q1(t)[0], self.q3(t)[0], self.q4(t)[0], self.seg, self.chair, self.cop_x_m)
+    def __post_init__(self) -> None:
+        self.beta = _com_coefficients(self.seg)
 
-    def z_rest(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Rest height and its derivatives (central differences, step h_s), m, m/s, m/s²."""
-        t = np.asarray(t, float)
-        h = self.h_s
-        z = self._z_static(np.stack([t - h, t, t + h]))
-        return z[1], (z[2] - z[0]) / (2 * h), (z[2] - 2 * z[1] + z[0]) / h**2
+    def trunk(self, t):
+        return self.q3(t), self.q4(t)
 
-    def q2_rest(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return _thigh_from_hip_height(*self.q1(t), *self.z_rest(t), self.seg)
+    def x_seat(self, t, trunk=None):
+        """CoM x of the seated leg pose with the current trunk, with derivatives."""
+        (q3, d3, dd3), (q4, d4, dd4) = trunk or self.trunk(t)
+        k, dk, ddk = self.kleg(t)
+        b = self.beta
+        x = k + b[2] * np.cos(q3) + b[3] * np.cos(q4)
+        dx = dk - b[2] * np.sin(q3) * d3 - b[3] * np.sin(q4) * d4
+        ddx = (ddk - b[2] * (np.cos(q3) * d3**2 + np.sin(q3) * dd3)
+               - b[3] * (np.cos(q4) * d4**2 + np.sin(q4) * dd4))
+        return x, dx, ddx
 
-    def q2(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        w, dw, ddw = self.w(t)
-        if not np.any(w < 1.0):
-            return self.q2_move(t)
-        m, dm, ddm = self.q2_move(t)
-        r, dr, ddr = self.q2_rest(t)
-        d, dd = m - r, dm - dr
-        return r + w * d, dr + dw * d + w * dd, ddr + ddw * d + 2 * dw * dd + w * (ddm - ddr)
+    def z_seat(self, t, trunk=None, xs=None):
+        """Seated hip height H − F/k_z with F = W (x_cop − x_CoM) / (x_cop − x_hip)."""
+        xs = xs or self.x_seat(t, trunk)
+        h, dh, ddh = self.xh0(t)
+        n, dn, ddn = self.cop_x_m - xs[0], -xs[1], -xs[2]
+        d, dd, ddd = self.cop_x_m - h, -dh, -ddh
+        r = n / d
+        dr = (dn * d - n * dd) / d**2
+        ddr = (ddn * d - n * ddd) / d**2 - 2.0 * dd * dr / d
+        c = self.seg.total_mass_kg * GRAVITY_M_S2 / self.chair.k_z_n_per_m
+        return self.chair.height_m - c * r, -c * dr, -c * ddr
 
-    def state(self, t, seg: SegmentParams | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def targets(self, t):
+        t = np.atleast_1d(np.asarray(t, float))
+        trunk = self.trunk(t)
+        xs = self.x_seat(t, trunk)
+        return self.zp(t, self.z_seat(t, trunk, xs)), self.xp(t, xs), trunk
+
+    def seat_state(self, t0: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """(z, ż, z̈) and (x, ẋ, ẍ) of the seated references at time t0."""
+        t = np.array([t0])
+        trunk = self.trunk(t)
+        xs = self.x_seat(t, trunk)
+        zs = self.z_seat(t, trunk, xs)
+        return tuple(float(a[0]) for a in zs), tuple(float(a[0]) for a in xs)
+
+    def state(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """θ, θ̇, θ̈ (T, 4), rad, rad/s, rad/s², at times t (s)."""
-        q, dq, ddq = (np.stack(x, axis=-1) for x in zip(self.q1(t), self.q2(t), self.q3(t), self.q4(t)))
+        t = np.atleast_1d(np.asarray(t, float))
+        (Z, dZ, ddZ), (X, dX, ddX), ((q3, d3, dd3), (q4, d4, dd4)) = self.targets(t)
+        l1, l2 = self.seg.length_m[0], self.seg.length_m[1]
+        b = self.beta
+        R = X - b[2] * np.cos(q3) - b[3] * np.cos(q4)
+        q1 = np.full(t.shape, 80.0 * _DEG)
+        q2 = math.pi - np.arcsin(np.clip((Z - l1 * np.sin(q1)) / l2, -0.99, 0.99))
+        for _ in range(50):
+            s1, c1, s2, c2 = np.sin(q1), np.cos(q1), np.sin(q2), np.cos(q2)
+            f1 = l1 * s1 + l2 * s2 - Z
+            f2 = b[0] * c1 + b[1] * c2 - R
+            if max(np.max(np.abs(f1)), np.max(np.abs(f2))) < 1e-13:
+                break
+            j11, j12, j21, j22 = l1 * c1, l2 * c2, -b[0] * s1, -b[1] * s2
+            det = j11 * j22 - j12 * j21
+            dq1 = (j22 * f1 - j12 * f2) / det
+            dq2 = (-j21 * f1 + j11 * f2) / det
+            scale = np.minimum(1.0, 0.2 / np.maximum(np.abs(dq1) + np.abs(dq2), 1e-300))
+            q1, q2 = q1 - scale * dq1, q2 - scale * dq2
+        else:
+            raise SitstandError("synthetic motion: the leg angles did not converge (internal)")
+        if np.any(q2 - q1 < 0.0):
+            raise SitstandError("synthetic motion: the designed targets hyperextend the knee (internal)")
+        s1, c1, s2, c2 = np.sin(q1), np.cos(q1), np.sin(q2), np.cos(q2)
+        j11, j12, j21, j22 = l1 * c1, l2 * c2, -b[0] * s1, -b[1] * s2
+        det = j11 * j22 - j12 * j21
+
+        def solve(r1, r2):
+            return (j22 * r1 - j12 * r2) / det, (-j21 * r1 + j11 * r2) / det
+
+        s3, c3, s4, c4 = np.sin(q3), np.cos(q3), np.sin(q4), np.cos(q4)
+        d1, d2 = solve(dZ, dX + b[2] * s3 * d3 + b[3] * s4 * d4)
+        ddR = ddX + b[2] * (c3 * d3**2 + s3 * dd3) + b[3] * (c4 * d4**2 + s4 * dd4)
+        dd1, dd2 = solve(ddZ + l1 * s1 * d1**2 + l2 * s2 * d2**2, ddR + b[0] * c1 * d1**2 + b[1] * c2 * d2**2)
+        q = np.stack([q1, q2, q3, q4], axis=-1)
+        dq = np.stack([d1, d2, d3, d4], axis=-1)
+        ddq = np.stack([dd1, dd2, dd3, dd4], axis=-1)
         return sk.joint_angles(q), sk.joint_angles(dq), sk.joint_angles(ddq)
 
 
@@ -262,74 +373,83 @@ class _Rep:
 
     seat_off_s: float  # planned absolute seat-off time
     drawn: np.ndarray  # (4,) drawn window-relative phase starts
-    seated: dict  # pose before the STS: q1, q3, q4 (rad)
-    lean: dict  # q1_so, q1_min, q3, q4 (rad) at the lean; ov4 (rad) trunk overshoot
+    seated: dict  # seated pose before the STS: xh0, kleg (m), q3, q4 (rad)
+    lean: dict  # q3, q4 (rad): the trunk's deepest flexion, just after seat-off
     std_start_s: float  # absolute start of the following stand-to-sit
     next_seated: dict | None  # pose after the stand-to-sit (None: the recording ends standing)
     anchors: np.ndarray = field(default_factory=lambda: np.zeros(4))  # a1..a4 absolute, s
 
 
-#: Ramp start/end offsets of the sit-to-stand, s, relative to the anchors (see _sts_ramps).
-_STS_TIMING: dict[str, tuple[float, float]] = {
-    "q4_flex": (0.00, 0.15), "q4_ext": (0.00, 0.10), "settle": (-0.05, 0.90),
-    "q3_flex": (0.05, 0.15), "q3_ext": (0.00, 0.10),
-    "q1_fwd": (-0.10, 0.10), "q1_fwd2": (-0.10, 0.08), "q1_back": (-0.10, 0.05),
-    "rise": (-0.35, 0.05), "blend": (-0.35, 0.05),
+#: Sit-to-stand timing, s relative to the anchors a1..a4 (see _sts_ramps).
+_STS_TIMING: dict = {
+    "q4_flex": (-0.25, 0.25), "q4_ext": (0.10, 0.05),
+    "q3_flex": (-0.20, 0.15), "q3_ext": (0.10, 0.00),
+    "lift": (-0.30, 0.05), "knee": 0.0, "rise_end": 0.00, "settle": 0.60, "com": (-0.05, 0.40),
 }
 
 
 def _sts_ramps(rep: _Rep, stand: dict, ch: _Motion) -> None:
-    """Ramps of one sit-to-stand, anchored to a1 (trunk flexion → phase 1), a2 (hip rise →
-    seat-off), a3 (knee most forward → phase 3) and a4 (end of the rise → phase 4)."""
+    """One sit-to-stand, anchored to a1 (trunk flexion → phase 1), a2 (hip lift → seat-off),
+    a3 (the hip's forward-to-upward change → knee most forward, phase 3) and a4 (end of the
+    rise → phase 4)."""
     a1, a2, a3, a4 = rep.anchors
     s, ln = rep.seated, rep.lean
-    T = _STS_TIMING
+    T, R = _STS_TIMING, _RISE
     ch.q4.ramp(a1 + T["q4_flex"][0], a2 + T["q4_flex"][1], ln["q4"] - s["q4"])
-    ch.q4.ramp(a2 + T["q4_ext"][0], a4 + T["q4_ext"][1], stand["q4"] + ln["ov4"] - ln["q4"])
-    ch.q4.ramp(a4 + T["settle"][0], a4 + T["settle"][1], -ln["ov4"])
+    ch.q4.ramp(a2 + T["q4_ext"][0], a4 + T["q4_ext"][1], stand["q4"] - ln["q4"])
     ch.q3.ramp(a1 + T["q3_flex"][0], a2 + T["q3_flex"][1], ln["q3"] - s["q3"])
     ch.q3.ramp(a2 + T["q3_ext"][0], a4 + T["q3_ext"][1], stand["q3"] - ln["q3"])
-    ch.q1.ramp(a1 + T["q1_fwd"][0], a2 + T["q1_fwd"][1], ln["q1_so"] - s["q1"])
-    ch.q1.ramp(a2 + T["q1_fwd2"][0], a3 + T["q1_fwd2"][1], ln["q1_min"] - ln["q1_so"])
-    ch.q1.ramp(a3 + T["q1_back"][0], a4 + T["q1_back"][1], stand["q1"] - ln["q1_min"])
-    t0 = a2 + T["rise"][0]
-    q2_0 = float(ch.q2_rest(np.array([t0]))[0][0])
-    # while w = 0 the moving channel is not used: bring it to the rest value before blending
-    q2_prev = float(ch.q2_move(np.array([t0 - 0.5]))[0][0])
-    ch.q2_move.ramp(t0 - 0.5, t0 - 0.05, q2_0 - q2_prev)
-    ch.q2_move.ramp(t0, a4 + T["rise"][1], stand["q2"] - q2_0)
-    ch.w.ramp(a2 + T["blend"][0], a2 + T["blend"][1], 1.0)
+    tz = a2 + T["lift"][0]
+    zs, _ = ch.seat_state(tz)
+    H = stand["chair_height_m"]
+    k_lift = (H + R["lift_dz_m"], R["lift_vz_m_s"], 0.0)
+    k3 = (H + R["knee_dz_m"], R["knee_vz_m_s"], 0.0)
+    ch.zp.hermite(tz, a2 + T["lift"][1], zs, k_lift)
+    ch.zp.hermite(a2 + T["lift"][1], a3 + T["knee"], k_lift, k3)
+    k4 = (stand["z"] + R["peak_dz_m"], 0.0, -R["peak_acc_m_s2"])  # a true maximum: phase 4 is a clean crossing
+    ch.zp.hermite(a3 + T["knee"], a4 + T["rise_end"], k3, k4)
+    ch.zp.hermite(a4 + T["rise_end"], a4 + T["settle"], k4, (stand["z"], 0.0, 0.0))
+    tx = a2 + T["com"][0]
+    _, xs = ch.seat_state(tx)
+    ch.xp.hermite(tx, a3 + T["com"][1], xs, (stand["x"], 0.0, 0.0))
+    ch.w.ramp(a2 - 0.2, a2 + 0.2, 1.0)
+
+
+#: Stand-to-sit timing, s from its start.
+_STD_TIMING = {"lean_end": 1.10, "back0": 1.25, "back1": 2.50, "descent0": 0.10, "touch": 1.30, "seat": 1.70}
+#: Duration of the stand-to-sit, s (its last ramp ends here).
+_STD_DURATION_S = 2.5
 
 
 def _std_ramps(rep: _Rep, stand: dict, ch: _Motion) -> None:
-    """Ramps of the stand-to-sit that follows ``rep`` (from rep.std_start_s): trunk flexion,
-    the hip lowered to just above the seat, touch-down handed over to the chair, upright."""
+    """The stand-to-sit that follows ``rep`` (from rep.std_start_s): the seated reference is
+    switched to the next seated pose while standing, the trunk flexes, the hip is lowered onto
+    the seat with the CoM over the feet until touch-down, the chair takes the load, the trunk
+    returns to the seated posture."""
     b = rep.std_start_s
-    n = rep.next_seated
-    lean4, lean3, q1min = stand["std_q4"], stand["std_q3"], stand["std_q1"]
-    ch.q4.ramp(b, b + 1.10, lean4 - stand["q4"])
-    ch.q4.ramp(b + 1.20, b + 2.00, n["q4"] - lean4)
-    ch.q3.ramp(b + 0.05, b + 1.10, lean3 - stand["q3"])
-    ch.q3.ramp(b + 1.20, b + 2.00, n["q3"] - lean3)
-    ch.q1.ramp(b + 0.10, b + 0.90, q1min - stand["q1"])
-    ch.q1.ramp(b + 1.00, b + 1.90, n["q1"] - q1min)
-    t_touch = b + 1.30
-    q1_t = float(ch.q1(np.array([t_touch]))[0][0])
-    r = (stand["chair_height_m"] - 0.01 - ch.seg.length_m[0] * math.sin(q1_t)) / ch.seg.length_m[1]
-    ch.q2_move.ramp(b + 0.05, t_touch, math.pi - math.asin(r) - stand["q2"])
-    ch.w.ramp(b + 1.00, b + 1.50, -1.0)
-
-
-#: Duration of the stand-to-sit, s (its last ramp ends here).
-_STD_DURATION_S = 2.0
+    n, s = rep.next_seated, rep.seated
+    T = _STD_TIMING
+    ch.kleg.ramp(b - 0.6, b - 0.3, n["kleg"] - s["kleg"])  # not used while standing
+    ch.xh0.ramp(b - 0.6, b - 0.3, n["xh0"] - s["xh0"])
+    ch.q4.ramp(b, b + T["lean_end"], stand["std_q4"] - stand["q4"])
+    ch.q4.ramp(b + T["back0"], b + T["back1"], n["q4"] - stand["std_q4"])
+    ch.q3.ramp(b + 0.05, b + T["lean_end"], stand["std_q3"] - stand["q3"])
+    ch.q3.ramp(b + T["back0"], b + T["back1"], n["q3"] - stand["std_q3"])
+    tt, ts = b + T["touch"], b + T["seat"]
+    zs, xs = ch.seat_state(ts)
+    z_t = (stand["chair_height_m"] - 0.004, -0.02, 0.0)
+    ch.zp.hermite(b + T["descent0"], tt, (stand["z"], 0.0, 0.0), z_t, then="seat")
+    ch.zp.hermite(tt, ts, z_t, zs, then="seat")
+    ch.xp.hermite(b + T["descent0"], ts, (stand["x"], 0.0, 0.0), xs, then="seat")
+    ch.w.ramp(tt - 0.2, tt + 0.2, -1.0)
 
 
 def _build_motion(reps: list[_Rep], first_seated: dict, stand: dict, seg: SegmentParams,
                   chair: sk.ChairParams, cop_x_m: float,
                   sway: list[list[tuple[float, float, float]]] | None = None) -> _Motion:
-    ch = _Motion(q1=_Channel(first_seated["q1"]), q3=_Channel(first_seated["q3"]),
-                 q4=_Channel(first_seated["q4"]), q2_move=_Channel(0.0), w=_Channel(0.0),
-                 seg=seg, chair=chair, cop_x_m=cop_x_m)
+    s = first_seated
+    ch = _Motion(q3=_Channel(s["q3"]), q4=_Channel(s["q4"]), kleg=_Channel(s["kleg"]), xh0=_Channel(s["xh0"]),
+                 w=_Channel(0.0), seg=seg, chair=chair, cop_x_m=cop_x_m)
     for c, sines in zip((ch.q3, ch.q4), sway or []):
         c.sines.extend(sines)
     for rep in reps:
@@ -407,18 +527,14 @@ def measure_events(motion: _Motion, seg: SegmentParams, chair: sk.ChairParams, t
 # poses
 
 
-def _seated_pose(q1: float, q3: float, seg: SegmentParams, chair: sk.ChairParams, cop_x_m: float) -> dict:
-    """Seated pose at rest for shank angle q1 and pelvis angle q3 (rad): the HAT angle q4 that
-    puts the centre of mass of pelvis + HAT over the hip (no hip torque from gravity), and the
-    hip height of :func:`_ideal_hip_height`."""
-    L, m, c = seg.length_m, seg.mass_kg, seg.com_m
-
-    def hip_moment(q4):  # x of the pelvis+HAT CoM relative to the hip, times mass
-        return m[2] * c[2] * math.cos(q3) + m[3] * (L[2] * math.cos(q3) + c[3] * math.cos(q4))
-
-    q4 = optimize.brentq(hip_moment, 20 * _DEG, 160 * _DEG, xtol=1e-13)
-    z = float(_ideal_hip_height(np.array(q1), np.array(q3), np.array(q4), seg, chair, cop_x_m))
-    return {"q1": q1, "q3": q3, "q4": q4, "z": z}
+def _seated_pose(xh0: float, q3: float, q4: float, seg: SegmentParams, chair: sk.ChairParams) -> dict:
+    """Seated leg pose: hip at x = ``xh0`` (m) and 4.5 cm below the seat height (about where the
+    spring carries the seated load); ``kleg`` is its legs' term of the CoM x (β1 cos q1 + β2 cos q2)."""
+    z = chair.height_m - 0.045
+    q1, q2 = _two_link_ik(np.array(xh0), np.array(z), seg)
+    b = _com_coefficients(seg)
+    return {"xh0": float(xh0), "z": float(z), "q1": float(q1), "q2": float(q2), "q3": float(q3), "q4": float(q4),
+            "kleg": float(b[0] * math.cos(q1) + b[1] * math.cos(q2))}
 
 
 # ============================================================================================
@@ -435,7 +551,7 @@ def muscle_capacity(theta, dtheta, tau, mp, step: int = 1) -> dict:
     the residual torque that no activation pattern can remove (``residual_nm`` (T', 4)).
     ``joint_fraction`` (T', 4) is |τ_k| over the joint's isometric+velocity capacity in the
     torque's direction with the other joints free (all agonists fully active, passive forces
-    included).
+    included). ``activation`` (T', 13) is the LP's activation pattern.
     """
     from sitstand_cli.model.muscles import force_affine
 
@@ -444,6 +560,7 @@ def muscle_capacity(theta, dtheta, tau, mp, step: int = 1) -> dict:
     R = mp.moment_arm_m  # (4, 13)
     n = R.shape[1]
     peak = np.empty(th.shape[0])
+    act = np.full((th.shape[0], n), np.nan)
     resid = np.empty((th.shape[0], 4))
     frac = np.empty((th.shape[0], 4))
     c = np.zeros(n + 1)
@@ -457,10 +574,64 @@ def muscle_capacity(theta, dtheta, tau, mp, step: int = 1) -> dict:
         lp = optimize.linprog(c, A_ub=A_ub, b_ub=np.zeros(n), A_eq=np.hstack([G, np.zeros((4, 1))]),
                               b_eq=rhs, bounds=[(0.0, 1.0)] * n + [(0.0, None)], method="highs")
         peak[t] = lp.x[-1] if lp.status == 0 else np.inf
+        if lp.status == 0:
+            act[t] = lp.x[:-1]
         up = np.clip(G, 0, None).sum(axis=1)
         down = np.clip(G, None, 0).sum(axis=1)
         frac[t] = np.where(rhs >= 0, rhs / np.maximum(up, 1e-9), rhs / np.minimum(down, -1e-9))
-    return {"peak": peak, "residual_nm": resid, "joint_fraction": frac}
+    return {"peak": peak, "residual_nm": resid, "joint_fraction": frac, "activation": act}
+
+
+#: Sampling of the muscle-capacity check: every n-th sample of the 1 kHz windows, and the whole
+#: recording (quiet sitting, standing, stand-to-sit) every n-th EMG sample.
+CAPACITY_STEP = {"window": 2, "recording": 10}
+
+
+def _capacity_figures(dyn, t_emg, win, tw, seat_off, std_start, mp) -> dict:
+    """Muscle-capacity figures of one recording (:func:`muscle_capacity`) on every
+    ``CAPACITY_STEP['window']``-th sample of each window and every
+    ``CAPACITY_STEP['recording']``-th millisecond of the whole recording, with where the largest
+    activation is needed."""
+    sw, sr = CAPACITY_STEP["window"], CAPACITY_STEP["recording"]
+    cw = muscle_capacity(win["theta"][:, ::sw].reshape(-1, 4), win["dtheta"][:, ::sw].reshape(-1, 4),
+                         win["tau"][:, ::sw].reshape(-1, 4), mp)
+    t_r = t_emg[::sr]
+    th, dth, _, _, tau, _ = dyn(t_r)
+    cr = muscle_capacity(th, dth, tau, mp)
+    pk_w = cw["peak"].reshape(len(seat_off), -1)
+    t_w = tw[::sw]
+    parts = {}
+    k, i = np.unravel_index(np.argmax(pk_w), pk_w.shape)
+    parts["window"] = (float(pk_w[k, i]), f"repetition {k + 1}, window time {t_w[i]:.3f} s")
+    rel = t_r[:, None] - seat_off[None, :]
+    in_win = np.any(np.abs(rel) <= WINDOW_HALF_S, axis=1)
+    std = np.zeros(t_r.shape, bool)
+    for b in std_start:
+        std |= (t_r >= b) & (t_r <= b + _STD_DURATION_S)
+    for label, m in (("stand-to-sit", std), ("rest of the recording", ~std & ~in_win)):
+        if np.any(m):
+            j = np.flatnonzero(m)[np.argmax(cr["peak"][m])]
+            parts[label] = (float(cr["peak"][j]), f"t = {t_r[j]:.2f} s")
+    label, (peak, where) = max(parts.items(), key=lambda kv: kv[1][0])
+    after = np.broadcast_to(t_w >= WINDOW_HALF_S, pk_w.shape)
+    res = np.concatenate([cw["residual_nm"], cr["residual_nm"]])
+    return {
+        "max_activation_needed": peak,
+        "max_activation_where": f"{label}: {where}",
+        "max_activation_needed_by_part": {k: v[0] for k, v in parts.items()},
+        "max_activation_needed_after_seat_off": float(pk_w[after].max()),
+        "max_activation_needed_before_seat_off": float(pk_w[~after].max()),
+        "infeasible_fraction_of_samples": float(np.mean(~np.isfinite(np.r_[cw["peak"], cr["peak"]]))),
+        "max_residual_torque_nm": float(np.abs(res).max()),
+        "max_residual_torque_per_joint_nm": [float(x) for x in np.abs(res).max(axis=0)],
+        "max_joint_capacity_fraction": [float(x) for x in np.maximum(cw["joint_fraction"].max(axis=0),
+                                                                      cr["joint_fraction"].max(axis=0))],
+        "capacity_samples": int(res.shape[0]),
+    }
+
+
+#: Starting offsets of the anchors from the drawn event times, s (typical converged values).
+_ANCHOR_START_S = np.array([0.04, 0.025, -0.05, 0.0])
 
 
 def _place_events(rep: _Rep, build, seg: SegmentParams, chair: sk.ChairParams,
@@ -475,7 +646,7 @@ def _place_events(rep: _Rep, build, seg: SegmentParams, chair: sk.ChairParams,
         rep.anchors = anchors
         return measure_events(build(), seg, chair, anchors[1])
 
-    anc = target.copy()
+    anc = target + _ANCHOR_START_S
     ev = events(anc.copy())
     for _ in range(max_iter):
         if ev is None:
@@ -494,8 +665,13 @@ def _place_events(rep: _Rep, build, seg: SegmentParams, chair: sk.ChairParams,
         except np.linalg.LinAlgError:
             step = err
         step *= min(1.0, 0.05 / max(np.max(np.abs(step)), 1e-12))
+        for _ in range(8):  # backtrack where an event disappears (e.g. no knee excursion)
+            ev_new = events((anc + step).copy())
+            if ev_new is not None:
+                break
+            step *= 0.5
         anc = anc + step
-        ev = events(anc.copy())
+        ev = ev_new
     else:
         raise SitstandError(f"synthetic repetition: phase times did not converge (error {np.max(np.abs(err)):.2g} s)")
     rep.anchors = anc
@@ -671,33 +847,65 @@ class SynthResult:
     warnings: tuple[str, ...] = ()
 
 
-#: Default mean poses (degrees) and their per-repetition SDs.
+#: Default mean poses and their per-repetition SDs: seated hip x (m, from the ankle), seated
+#: pelvis / HAT angles (deg), the lean at seat-off (deg) and the CoM's most forward x (m).
 _POSES = {
-    "seated_q1": (90.0, 1.0), "seated_q3": (95.0, 2.0),
-    "lean_q1_so": (72.0, 1.0), "lean_dq1_min": (4.0, 0.5), "lean_q3": (48.0, 2.0), "lean_q4": (40.0, 2.0),
-    "ov4": (2.0, 0.0),
+    "seated_xh0": (-0.24, 0.004), "seated_q3": (88.0, 2.0), "seated_q4": (84.0, 1.5),
+    "lean_q3": (48.0, 1.5), "lean_q4": (36.0, 1.5),
 }
-_STAND_DEG = {"q1": 84.0, "theta2": 8.0, "q3": 91.0, "q4": 91.0}
-_STD_DEG = {"q4": 50.0, "q3": 55.0, "q1": 74.0}
+#: Standing pose θ1 (deg), knee flexion θ2 (deg), absolute pelvis / HAT angles (deg).
+_STAND_DEG = {"q1": 84.0, "theta2": 10.0, "q3": 88.0, "q4": 86.0}
+#: Hip path of the rise: at phase 3 (knee most forward) the hip has risen this fraction of the
+#: way from the seat to standing and rises at this speed, m/s.
+_RISE = {"lift_dz_m": 0.01, "lift_vz_m_s": 0.25, "knee_dz_m": 0.07, "knee_vz_m_s": 0.45,
+         "peak_dz_m": 0.002, "peak_acc_m_s2": 0.15}
+#: Trunk lean of the stand-to-sit (absolute pelvis / HAT angles, deg).
+_STD_DEG = {"q4": 45.0, "q3": 55.0}
+#: Seated centre of pressure under the feet that sets the seat load (m from the ankle): the chair
+#: carries W (x_cop − x_CoM)/(x_cop − x_hip). 3 cm: the feet carry enough of the weight for the
+#: knee-extension moment that the passive vasti need (seated knee flexors ~0.85 active instead
+#: of ~0.98 at 10 cm) while the ankle keeps a small plantarflexion moment.
+_SEATED_COP_X_M = 0.03
+#: Clipping of the drawn phase starts (window time, s), see _draw_phases.
+_PHASE_CLIP = {"p1": (0.15, 0.45), "p3": (1.40, 1.55), "p4_after_p3": 0.40, "p4_max": 1.95}
 #: Margins around each repetition in the schedule, s: first seat-off, after the seat-off to
 #: the stand-to-sit, the stand-to-sit, quiet sitting after it before the next window.
-_SCHEDULE = {"first_seat_off_s": 3.0, "stand_min_s": 1.0, "sit_min_s": 1.0, "tail_s": 0.5}
+_SCHEDULE = {"first_seat_off_s": 3.0, "stand_min_s": 1.0, "sit_min_s": 0.6, "tail_s": 0.5}
 
 
 def _draw_phases(rng: np.random.Generator) -> np.ndarray:
+    """Window-relative phase starts drawn from the paper (PAPER_PHASES_S), clipped to what the
+    designed motion can do within the default muscles (docs/synth.md): phase 1 to
+    [0.15, 0.45] s, phase 3 to [1.40, 1.55] s (the knee's forward excursion after seat-off
+    needs ≥ 0.4 s), phase 4 to [t3 + 0.40, 1.95] s (the extension after the knee's most
+    forward point needs ≥ 0.4 s; the paper's 0.28 s mean would need several times the knee
+    and ankle capacity)."""
     (m1, s1), _, (m3, s3), (m4, s4) = PAPER_PHASES_S
-    t1 = float(np.clip(rng.normal(m1, s1), 0.15, 0.45))
-    t3 = float(np.clip(rng.normal(m3, s3), 1.32, 1.55))
-    t4 = float(np.clip(rng.normal(m4, s4), max(t3 + 0.25, 1.62), 1.95))
+    t1 = float(np.clip(rng.normal(m1, s1), *_PHASE_CLIP["p1"]))
+    t3 = float(np.clip(rng.normal(m3, s3), *_PHASE_CLIP["p3"]))
+    t4 = float(np.clip(rng.normal(m4, s4), t3 + _PHASE_CLIP["p4_after_p3"], _PHASE_CLIP["p4_max"]))
     return np.array([t1, 1.0, t3, t4])
+
+
+def _min_duration_s(n: int) -> float:
+    """Shortest recording that holds ``n`` repetitions with the schedule margins, s."""
+    S = _SCHEDULE
+    per_rep_min = WINDOW_HALF_S + 0.2 + S["stand_min_s"] + _STD_DURATION_S + S["sit_min_s"] + WINDOW_HALF_S
+    last = WINDOW_HALF_S + 0.2 + S["stand_min_s"] + _STD_DURATION_S + S["tail_s"]
+    return S["first_seat_off_s"] + (n - 1) * per_rep_min + last
+
+
+def default_duration_s(repetitions: int) -> float:
+    """The recording length :func:`make_subject` uses when ``duration_s`` is None: the shortest
+    schedule plus 0.6 s, rounded up to 0.5 s (34 s for 5 repetitions)."""
+    return math.ceil((_min_duration_s(repetitions) + 0.6) * 2.0) / 2.0
 
 
 def _schedule(rng, n: int, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Planned seat-off times and stand-to-sit starts (absolute, s)."""
     S = _SCHEDULE
     per_rep_min = WINDOW_HALF_S + 0.2 + S["stand_min_s"] + _STD_DURATION_S + S["sit_min_s"] + WINDOW_HALF_S
-    last = WINDOW_HALF_S + 0.2 + S["stand_min_s"] + _STD_DURATION_S + S["tail_s"]
-    need = S["first_seat_off_s"] + (n - 1) * per_rep_min + last
+    need = _min_duration_s(n)
     if duration_s < need:
         raise SitstandError(f"duration_s = {duration_s:g} s is too short for {n} repetitions: needs at least {need:.1f} s")
     slack = duration_s - need
@@ -773,8 +981,8 @@ def make_subject(
     seed: int = 0,
     subject_id: str = "synth01",
     recordings: int = 2,
-    repetitions: int = 6,
-    duration_s: float = 40.0,
+    repetitions: int = 5,
+    duration_s: float | None = None,
     body_mass_kg: float = 72.0,
     height_m: float = 1.74,
     sex: str = "male",
@@ -803,8 +1011,10 @@ def make_subject(
     recording; lab placement: ``facing_deg`` (direction of x_sagittal in the lab, CCW from lab
     +x), ``lab_origin_m`` (ankle joint x, y), ``ankle_height_m`` above the floor; the foot
     spans ``heel_x_m`` … ``toe_x_m`` along x from the ankle; ``check_muscles`` runs the muscle
-    capacity check (an LP per 20 ms sample). ``out_dir`` must be empty or absent unless
-    ``overwrite``.
+    capacity check (an LP and a bounded least-squares fit on every 2nd sample of each 1 kHz
+    window and every 10 ms of the whole recording, :data:`CAPACITY_STEP`). ``duration_s`` None
+    → :func:`default_duration_s` (34 s for 5 repetitions). ``out_dir`` must be empty or absent
+    unless ``overwrite``.
     """
     from sitstand_cli import __version__
     from sitstand_cli.model.muscles import load_muscle_params
@@ -813,6 +1023,8 @@ def make_subject(
     for name, v, lo in (("recordings", recordings, 1), ("repetitions", repetitions, 1)):
         if not isinstance(v, (int, np.integer)) or v < lo:
             raise SitstandError(f"{name} must be an integer ≥ {lo}, got {v!r}")
+    if duration_s is None:
+        duration_s = default_duration_s(int(repetitions))
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise SitstandError(f"output folder {out} is not empty (use overwrite)")
@@ -823,12 +1035,14 @@ def make_subject(
     seg = de_leva(body_mass_kg, lengths, sex)
     mp = load_muscle_params() if check_muscles else None
     foot = {"ankle_height_m": ankle_height_m, "heel_x_m": heel_x_m, "toe_x_m": toe_x_m}
-    cop_x = 0.06
+    cop_x = _SEATED_COP_X_M
     D = _DEG
-    q1st = _STAND_DEG["q1"] * D
-    stand = {"q1": q1st, "q2": q1st + _STAND_DEG["theta2"] * D, "q3": _STAND_DEG["q3"] * D,
-             "q4": _STAND_DEG["q4"] * D, "chair_height_m": chair.height_m,
-             "std_q4": _STD_DEG["q4"] * D, "std_q3": _STD_DEG["q3"] * D, "std_q1": _STD_DEG["q1"] * D}
+    q_st = np.array([_STAND_DEG["q1"], _STAND_DEG["q1"] + _STAND_DEG["theta2"], _STAND_DEG["q3"], _STAND_DEG["q4"]]) * D
+    th_st = sk.joint_angles(q_st)
+    stand = {"q1": q_st[0], "q2": q_st[1], "q3": q_st[2], "q4": q_st[3], "chair_height_m": chair.height_m,
+             "z": float(sk.joint_positions(th_st, seg)[0, sk.HIP, 1]), "x": float(sk.body_com(th_st, seg)[0, 0]),
+             "std_q4": _STD_DEG["q4"] * D, "std_q3": _STD_DEG["q3"] * D,
+             }
 
     # subject-level EMG parameters
     W = planted_synergies(n_synergies, rng)
@@ -850,16 +1064,11 @@ def make_subject(
     for r_i in range(recordings):
         name = f"sts{r_i + 1:02d}"
         seat_off_plan, std_start = _schedule(rng, repetitions, duration_s)
-        seated = []
-        for _ in range(repetitions + 1):
-            seated.append(_seated_pose(rng.normal(*_POSES["seated_q1"]) * D, rng.normal(*_POSES["seated_q3"]) * D,
-                                       seg, chair, cop_x))
+        seated = [_seated_pose(rng.normal(*_POSES["seated_xh0"]), rng.normal(*_POSES["seated_q3"]) * D,
+                               rng.normal(*_POSES["seated_q4"]) * D, seg, chair) for _ in range(repetitions + 1)]
         reps = []
         for k in range(repetitions):
-            q1_so = rng.normal(*_POSES["lean_q1_so"])
-            lean = {"q1_so": q1_so * D, "q1_min": (q1_so - rng.normal(*_POSES["lean_dq1_min"])) * D,
-                    "q3": rng.normal(*_POSES["lean_q3"]) * D, "q4": rng.normal(*_POSES["lean_q4"]) * D,
-                    "ov4": _POSES["ov4"][0] * D}
+            lean = {"q3": rng.normal(*_POSES["lean_q3"]) * D, "q4": rng.normal(*_POSES["lean_q4"]) * D}
             reps.append(_Rep(seat_off_s=float(seat_off_plan[k]), drawn=_draw_phases(rng), seated=seated[k],
                              lean=lean, std_start_s=float(std_start[k]), next_seated=seated[k + 1]))
         sway = [[(0.3 * D, f, ph) for f, ph in zip(rng.uniform(0.1, 0.6, 2), rng.uniform(0, 2 * math.pi, 2))]
@@ -921,23 +1130,16 @@ def make_subject(
             "seated_chair_share_of_weight": float(np.mean(quiet) / weight),
         }
         if mp is not None:
-            step = 20
-            th_a, dth_a, ddth_a, _, tau_a, _ = dyn(t_emg[::step])
-            cap = muscle_capacity(th_a, dth_a, tau_a, mp)
-            cw = muscle_capacity(win["theta"].reshape(-1, 4)[::10], win["dtheta"].reshape(-1, 4)[::10],
-                                 win["tau"].reshape(-1, 4)[::10], mp)
-            finite = np.isfinite(cap["peak"])
-            plaus.update({
-                "max_activation_needed": float(np.max(cap["peak"])),
-                "max_activation_needed_windows": float(np.max(cw["peak"])),
-                "infeasible_fraction_of_samples": float(1.0 - finite.mean()),
-                "max_residual_torque_nm": [float(x) for x in np.abs(cap["residual_nm"]).max(axis=0)],
-                "max_joint_capacity_fraction": [float(x) for x in cap["joint_fraction"].max(axis=0)],
-                "max_joint_capacity_fraction_windows": [float(x) for x in cw["joint_fraction"].max(axis=0)],
-            })
-            if np.max(cap["peak"]) >= 1.0:
-                msg = (f"{name}: the designed motion needs more than the default muscles can produce "
-                       f"(joint capacity fractions {np.round(cap['joint_fraction'].max(axis=0), 2).tolist()})")
+            plaus.update(_capacity_figures(dyn, t_emg, win, tw, seat_off, std_start, mp))
+            bad = []
+            if not plaus["max_activation_needed"] < 1.0:
+                bad.append(f"needs activation {plaus['max_activation_needed']:.3g} (at {plaus['max_activation_where']})")
+            if plaus["max_residual_torque_nm"] > 1e-6:
+                bad.append(f"leaves {plaus['max_residual_torque_nm']:.3g} N·m no activation can produce")
+            if plaus["com_margin_heel_m"] <= 0 or plaus["com_margin_toe_m"] <= 0:
+                bad.append("puts the CoM outside the feet after seat-off")
+            if bad:
+                msg = f"{name}: the designed motion " + "; ".join(bad) + " (default muscles)"
                 warn.append(msg)
                 warnings.warn(msg, SitstandWarning, stacklevel=2)
 

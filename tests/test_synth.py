@@ -23,7 +23,7 @@ KW = dict(seed=SEED, recordings=1, repetitions=2, duration_s=18.0)
 
 def _make(path, **kw):
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", SitstandWarning)  # capacity warning: see test_muscle_capacity
+        warnings.simplefilter("error", SitstandWarning)  # the motion must be plausible: no warning
         return synth.make_subject(path, **{**KW, **kw})
 
 
@@ -130,7 +130,7 @@ def test_seated_the_chair_carries_the_load(subject):
     # at rest the spring alone carries the seat load: k (H − z) within the viscous term
     np.testing.assert_allclose(seat[quiet, 1], 1e4 * (0.555 - z_hip), atol=15.0)
     assert np.all(z_hip < 0.555) and np.all(z_hip > 0.45)
-    assert 0.6 * weight < seat[quiet, 1].mean() < 0.95 * weight
+    assert 0.6 * weight < seat[quiet, 1].mean() < 0.95 * weight  # ≈ 0.65 W (CoP rule, x_cop = 3 cm)
     standing = (t > so[0] + 1.0) & (t < so[0] + 1.5)
     assert np.all(seat[standing] == 0.0)
     np.testing.assert_allclose(truth["sts01_force_foot_n"][standing, 1], weight, rtol=0.05)
@@ -155,7 +155,9 @@ def test_phase_times_follow_spec_definitions_and_draws(subject):
         i2 = np.searchsorted(tw, p2)
         assert fz[i2 - 1] >= 5.0 > fz[i2 + 1] and fz[: i2 - 1].min() > 5.0  # seat-off
         i1 = np.searchsorted(tw, p1)
-        assert v[i1 - 1, 4, 0] <= 0.2 < v[i1 + 1, 4, 0] and np.all(v[i1 + 1:i2, 4, 0] > 0.2)  # phase 1
+        vx = v[:, 4, 0]
+        assert vx[i1 - 1] <= 0.2 < vx[i1 + 1]  # phase 1: a rise above p1 ...
+        assert not np.any((vx[i1 + 1:i2 - 1] <= 0.2) & (vx[i1 + 2:i2] > 0.2))  # ... the last before seat-off
         after = tw >= p2
         assert abs(tw[after][np.argmax(knee_x[after])] - p3) <= 1e-3  # phase 3
         i3, i4 = np.searchsorted(tw, p3), np.searchsorted(tw, p4)
@@ -171,10 +173,12 @@ def test_window_kinematics_are_consistent(subject):
 
     np.testing.assert_allclose(cumulative_trapezoid(dth, dx=dt, axis=0), th[1:] - th[0], atol=1e-5)
     np.testing.assert_allclose(cumulative_trapezoid(ddth, dx=dt, axis=0), dth[1:] - dth[0], atol=1e-3)
-    # seated ~ (90°, 80°, −75°, small); standing ~ (84°, 8°, −1°, 0°)
+    # seated with the feet pulled back ~ (67°, 98°, −77°, −4°); standing (84°, 10°, −6°, −2°)
     deg = np.degrees(th)
-    assert 85 < deg[0, 0] < 95 and 70 < deg[0, 1] < 95 and -100 < deg[0, 2] < -60
-    assert np.all(np.abs(deg[-1] - [84, 8, -1, 1]) < 4)
+    assert 62 < deg[0, 0] < 72 and 92 < deg[0, 1] < 103 and -85 < deg[0, 2] < -70 and -10 < deg[0, 3] < 2
+    assert np.all(np.abs(deg[-1] - [84, 10, -6, -2]) < 4)  # window end: may still be settling
+    # smooth: no spikes in the accelerations (quintic pieces, C²)
+    assert np.abs(ddth).max() < 40.0 and np.abs(np.diff(ddth, axis=0)).max() < 2.0  # no jump > 2 rad/s² per ms
 
 
 def test_plausibility_figures_are_recorded(subject):
@@ -186,17 +190,42 @@ def test_plausibility_figures_are_recorded(subject):
         assert key in p
     assert -0.15 < p["com_after_seat_off_min_x_m"] < p["com_after_seat_off_max_x_m"] < 0.25
     frac = p["max_joint_capacity_fraction"]
-    assert frac[2] < 1.0  # the hip is within the muscles' capacity
+    assert max(frac) < 1.0  # every joint within its capacity (all agonists, passive forces included)
 
 
-@pytest.mark.xfail(strict=True, reason="known shortfall: with the paper's phase timing the designed motion "
-                   "needs more ankle dorsiflexion torque than TA alone (~76 N·m) gives and the CoM leaves "
-                   "the foot by a few cm; figures in truth.json, see docs/synth.md")
 def test_motion_is_within_muscle_capacity_and_over_the_feet(subject):
-    res, _ = subject
+    """The issue's plausibility conditions, measured on the written truth: after seat-off the
+    CoM stays between heel (−0.06 m) and toe (+0.19 m); the joint torques are produced by the 13
+    default muscles without residual (bounded least squares) and with activations < 1 (LP,
+    every 2nd window sample and every 10 ms of the whole recording incl. quiet sitting,
+    standing and stand-to-sit). Measured for this subject (seed 7): CoM −0.039 … +0.030 m
+    (margins 2.1 cm heel, 16 cm toe), largest activation needed 0.87 (quiet sitting: knee
+    flexors against the passive vasti), 0.54 after seat-off, residual 2e-13 N·m."""
+    res, truth = subject
     p = res.summary["recordings"][0]["plausibility"]
-    assert p["com_margin_heel_m"] > 0 and p["com_margin_toe_m"] > 0
-    assert p["max_activation_needed"] < 1.0
+    assert not res.warnings
+    assert p["com_margin_heel_m"] > 0.01 and p["com_margin_toe_m"] > 0.1
+    assert p["max_activation_needed"] < 0.95
+    assert p["max_activation_needed_after_seat_off"] < 0.75
+    assert p["max_residual_torque_nm"] < 1e-6 and p["infeasible_fraction_of_samples"] == 0.0
+    assert p["capacity_samples"] > 2000
+    # independent check on the stored window truth (every 5th sample): bounded least squares
+    from scipy.optimize import lsq_linear
+
+    from sitstand_cli.model.muscles import force_affine, load_muscle_params
+
+    mp = load_muscle_params()
+    th = truth["sts01_theta"].reshape(-1, 4)[::5].astype(float)
+    dth = truth["sts01_dtheta"].reshape(-1, 4)[::5].astype(float)
+    tau = truth["sts01_torque_nm"].reshape(-1, 4)[::5].astype(float)
+    a, b = force_affine(th, dth, mp)
+    R = mp.moment_arm_m
+    worst = max(np.abs((R * a[i]) @ lsq_linear(R * a[i], tau[i] - R @ b[i], bounds=(0, 1), method="bvls").x
+                       - (tau[i] - R @ b[i])).max() for i in range(len(th)))
+    assert worst < 0.05  # float32 storage of the window arrays
+    com = np.stack([sk.body_com(x.astype(float), _seg(truth))[:, 0] for x in truth["sts01_theta"]])
+    after = truth["window_grid_s"] >= 1.0
+    assert com[:, after].min() > -0.06 + 0.01 and com[:, after].max() < 0.19 - 0.1
 
 
 def test_markers_recover_the_skeleton(subject):
