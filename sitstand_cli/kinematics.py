@@ -6,9 +6,13 @@ axis (from the data, or given) → the 5 sagittal points (ankle, knee, hip, lumb
 angles θ (θ1 = q1, θk = qk − q(k−1)) → first and second time derivatives.
 
 Derivatives are Savitzky–Golay derivatives (``scipy.signal.savgol_filter``, degree 5, window
-``derivative_window_s`` = 0.05 s by default, 11 samples at 200 Hz) of the already low-passed
-signals — a local least-squares polynomial that adds almost no smoothing of its own below
-10 Hz (relative error of a 2 Hz sine's 1st/2nd derivative ≈ 2e-8 / 1.5e-5 at 200 Hz);
+``derivative_window_s`` = 0.25 s by default, 51 samples at 200 Hz) of the already low-passed
+signals. The window is chosen for the second derivative: the 10 Hz marker filter leaves
+millimetre noise whose second derivative, (2π·10 Hz)² × 1 mm ≈ 4 m/s², swamps the joint
+accelerations (on the synthetic subject a 0.05 s window gave ankle-torque errors of 45 % of
+peak); 0.25 s / degree 5 has an effective cut-off near 6 Hz and a flat passband below it
+(relative error of the second derivative 0.8 % at 2 Hz, 3.6 % at 3 Hz, 21 % at 5 Hz —
+sit-to-stand kinematics lie below ~3 Hz);
 ``derivative="gradient"`` uses second-order central differences (``numpy.gradient``) instead
 (7e-4 / 1.3e-3). Both assume
 the marker filter already removed the noise (see ``docs/filtering_and_phases.md``).
@@ -262,12 +266,13 @@ def _unwrap_nan(a: np.ndarray, centre: float) -> np.ndarray:
 
 
 def time_derivative(
-    x: np.ndarray, time_s: np.ndarray, deriv: int, method: str = "savgol", window_s: float = 0.05, polyorder: int = 5,
+    x: np.ndarray, time_s: np.ndarray, deriv: int, method: str = "savgol", window_s: float = 0.25, polyorder: int = 5,
 ) -> np.ndarray:
     """``deriv``-th time derivative (1 or 2) along axis 0 of (T, ...) samples.
 
     ``"savgol"``: Savitzky–Golay of degree ``polyorder`` over ``window_s`` (rounded to an odd
-    number of samples ≥ polyorder + 2; uniform sampling required). ``"gradient"``: central
+    number of samples ≥ polyorder + 2, shortened to the recording when it is longer; uniform
+    sampling required). ``"gradient"``: central
     differences, applied ``deriv`` times (non-uniform time allowed). NaN spreads to the
     samples whose window (savgol) or neighbours (gradient) include it.
     """
@@ -286,8 +291,11 @@ def time_derivative(
     n = int(round(window_s / h))
     n_min = polyorder + 2 + (polyorder % 2 == 1)  # smallest odd window > polyorder + 1
     n = max(n + (n % 2 == 0), n_min)
-    if n > x.shape[0]:
-        raise SitstandError(f"derivative_window_s = {window_s} s is longer than the recording ({x.shape[0]} samples)")
+    if n > x.shape[0]:  # a recording shorter than the window: the longest odd window that fits
+        n = x.shape[0] - (x.shape[0] % 2 == 0)
+        if n < n_min:
+            raise SitstandError(f"the recording has {x.shape[0]} samples: too short for a degree-{polyorder} "
+                                f"Savitzky–Golay derivative (at least {n_min} needed)")
     return savgol_filter(x, n, polyorder, deriv=deriv, delta=h, axis=0, mode="interp")
 
 
@@ -312,7 +320,7 @@ def sagittal_kinematics(
     landmark_map: Mapping[str, Sequence[str]] | None = None,
     forward: np.ndarray | None = None,
     derivative: str = "savgol",
-    derivative_window_s: float = 0.05,
+    derivative_window_s: float = 0.25,
     derivative_polyorder: int = 5,
     max_length_cv: float = 0.10,
 ) -> Kinematics:
@@ -327,7 +335,7 @@ def sagittal_kinematics(
     forward : (3,) forward direction in the lab frame (its vertical part is dropped); found from
         the data when None (:func:`find_forward`).
     derivative : "savgol" (default) or "gradient"; see :func:`time_derivative`.
-    derivative_window_s : Savitzky–Golay window, s (default 0.05).
+    derivative_window_s : Savitzky–Golay window, s (default 0.25; see the module docstring).
     derivative_polyorder : Savitzky–Golay degree (default 5).
     max_length_cv : a segment whose length varies by more than this fraction (SD / median) over
         time is reported in a warning (marker swap, skin motion, bad projection). Default 0.10.
