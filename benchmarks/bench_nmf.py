@@ -1,22 +1,33 @@
-"""Speed of the batched HALS engine against a loop over scikit-learn's NMF (solver="cd").
+"""Speed of the NMF engines against a loop over scikit-learn's NMF (solver="cd").
 
 Data: 28 repetitions × 13 muscles × 200 samples, 4 planted synergies with per-repetition jitter
-and noise (seeded). Both engines get the same random starts count and max_iter = 1000; scikit-learn
-uses tol = 1e-6 on its own criterion (projected-gradient ratio), ours tol = 1e-6 on the relative
-change of the fit over 10 iterations (docs/synergies.md).
+and noise (seeded). Every engine gets the same matrices, the same number of random starts (10)
+and max_iter = 1000. scikit-learn: ``NMF(solver="cd", init="random", tol=1e-6, max_iter=1000)``,
+stopping on its own criterion; ours: tol = 1e-6 on the relative change of the fit over 10
+iterations (docs/synergies.md).
 
-1. Like-for-like subset: SUBSET_REPS repetitions × N = 1..13 × 10 random starts, both engines,
-   the same fits compared (best start per repetition and N, fit measure r2).
+0. numba compile time of the ANLS kernel: a fresh process with an empty NUMBA_CACHE_DIR (the
+   cost once per installation), and a fresh process loading the cache (once per process).
+   Everything below runs after a warm-up call, which is what the goals measure.
+1. Like-for-like subset: SUBSET_REPS repetitions × N = 1..13 × 10 random starts (no SVD
+   start) with every engine; the fits compared are the best start per (repetition, N), measure
+   r2. Times are best of --repeats runs (sklearn included). Ours solves N = 13 = number of
+   muscles exactly (W = I, C = M) without iterating, so the ratio is also given for N = 1..12.
 2. The full selection with our engine: 28 repetitions × N = 1..13 × (10 random + 1 SVD start),
-   including the fit table. The scikit-learn time for it is ESTIMATED by scaling the measured
-   subset time by 28 / SUBSET_REPS (pass --full-sklearn to measure it instead, ~2-4 minutes).
+   fit table and ANOVA/Tukey (``factorise_repetitions`` + ``select_count``), best of --repeats.
+   The scikit-learn time for it is ESTIMATED by scaling the measured subset time by
+   28 / SUBSET_REPS (pass --full-sklearn to measure it once instead, ~1.5-3 minutes).
 
-Run: /work/venv/bin/python benchmarks/bench_nmf.py [--full-sklearn] [--subset-reps K]
+Run: /work/venv/bin/python benchmarks/bench_nmf.py [--full-sklearn] [--subset-reps K] [--repeats R]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
+import tempfile
 import time
 import warnings
 
@@ -42,93 +53,149 @@ def planted_data(seed: int = 0) -> np.ndarray:
     return np.stack(out)
 
 
-def sklearn_loop(X: np.ndarray, ns, restarts: int) -> tuple[float, np.ndarray]:
-    """Best-of-restarts SSE per (repetition, N) by a Python loop over sklearn fits."""
+def sklearn_loop(X: np.ndarray, ns, restarts: int) -> tuple[float, np.ndarray, np.ndarray]:
+    """Best-of-restarts SSE per (repetition, N) by a Python loop over sklearn fits; per-N times."""
     from sklearn.decomposition import NMF
 
     sse = np.empty((X.shape[0], len(ns)))
+    t_n = np.zeros(len(ns))
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # ConvergenceWarning at max_iter
         for r, M in enumerate(X):
             for i, n in enumerate(ns):
+                t1 = time.perf_counter()
                 best = np.inf
                 for s in range(restarts):
                     model = NMF(n, solver="cd", init="random", tol=1e-6, max_iter=MAX_ITER, random_state=s)
                     Ct = model.fit_transform(M.T)
                     best = min(best, float(np.sum((M.T - Ct @ model.components_) ** 2)))
                 sse[r, i] = best
-    return time.perf_counter() - t0, sse
+                t_n[i] += time.perf_counter() - t1
+    return time.perf_counter() - t0, sse, t_n
 
 
-def ours_loop(X: np.ndarray, ns, restarts: int, svd_start: bool, precision: str
-              ) -> tuple[float, np.ndarray, np.ndarray]:
+def ours_loop(X: np.ndarray, ns, restarts: int, svd_start: bool, engine: str
+              ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     sse = np.empty((X.shape[0], len(ns)))
     iters = np.empty((X.shape[0], len(ns)))
+    t_n = np.zeros(len(ns))
     t0 = time.perf_counter()
     for i, n in enumerate(ns):
+        t1 = time.perf_counter()
         fit = nmf_best(X, n, restarts=restarts, svd_start=svd_start, rng=0, tol=1e-6, max_iter=MAX_ITER,
-                       precision=precision)
+                       engine=engine)
+        t_n[i] = time.perf_counter() - t1
         sse[:, i], iters[:, i] = fit.sse, fit.n_iter
-    return time.perf_counter() - t0, sse, iters
+    return time.perf_counter() - t0, sse, iters, t_n
+
+
+def best_of(runs: int, fn):
+    """Run fn() `runs` times; keep the result of the fastest (element 0 is the time)."""
+    out = None
+    for _ in range(runs):
+        res = fn()
+        if out is None or res[0] < out[0]:
+            out = res
+    return out
+
+
+_COMPILE_SNIPPET = (
+    "import time, numpy as np; t0 = time.perf_counter(); from sitstand_cli.nmf import nmf_best; "
+    "t1 = time.perf_counter(); nmf_best(np.random.default_rng(0).random((1, 13, 50)), 3, restarts=1); "
+    "t2 = time.perf_counter(); print(t1 - t0, t2 - t1)"
+)
+
+
+def compile_times() -> tuple[tuple[float, float], tuple[float, float]]:
+    """(import s, first call s) with an empty numba cache, and with the normal (warm) cache."""
+    def run(env):
+        out = subprocess.run([sys.executable, "-c", _COMPILE_SNIPPET], env=env, capture_output=True,
+                             text=True, check=True)
+        a, b = out.stdout.split()
+        return float(a), float(b)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cold = run({**os.environ, "NUMBA_CACHE_DIR": tmp})
+    warm = run(dict(os.environ))
+    return cold, warm
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--full-sklearn", action="store_true", help="time sklearn on all 28 repetitions")
+    ap.add_argument("--full-sklearn", action="store_true", help="time sklearn on all 28 repetitions (once)")
     ap.add_argument("--subset-reps", type=int, default=2, help="repetitions in the like-for-like subset")
+    ap.add_argument("--repeats", type=int, default=3, help="timed runs per measurement (best kept)")
     args = ap.parse_args()
 
     X = planted_data()
     ns = list(range(1, N_MUSCLE + 1))
     ss = ((X - X.mean(axis=2, keepdims=True)) ** 2).sum(axis=(1, 2))[:, None]
-    k = args.subset_reps if not args.full_sklearn else N_REP
+    k = N_REP if args.full_sklearn else args.subset_reps
     sub = X[:k]
+    print(f"data: {N_REP} repetitions × {N_MUSCLE} muscles × {N_SAMPLE} samples, {N_PLANTED} planted synergies + noise; "
+          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
 
-    print(f"data: {N_REP} repetitions × {N_MUSCLE} muscles × {N_SAMPLE} samples, {N_PLANTED} planted synergies + noise")
+    (c_imp, c_call), (w_imp, w_call) = compile_times()
+    print("\n0. numba ANLS kernel, first call in a fresh process:")
+    print(f"   empty cache (compiles, once per installation): import {c_imp:5.2f} s + first call {c_call:6.2f} s")
+    print(f"   warm cache  (loads the compiled kernel):        import {w_imp:5.2f} s + first call {w_call:6.2f} s")
+
     print(f"\n1. like-for-like: {k} repetitions × N = 1..{N_MUSCLE} × {RESTARTS} random starts "
-          f"({k * N_MUSCLE * RESTARTS} fits per engine)")
-    t_sk, sse_sk = sklearn_loop(sub, ns, RESTARTS)
-    nmf_best(sub, 2, restarts=2, rng=0)  # warm-up (imports, BLAS threads)
-    res = {p: ours_loop(sub, ns, RESTARTS, False, p) for p in ("double", "single")}
+          f"({k * N_MUSCLE * RESTARTS} fits per engine), best of {args.repeats if not args.full_sklearn else 1} runs")
+    nmf_best(sub, 2, restarts=2, rng=0)  # warm-up (kernel load, threads)
+    nmf_best(sub, 2, restarts=2, rng=0, engine="hals")
+    t_sk, sse_sk, tn_sk = best_of(1 if args.full_sklearn else args.repeats, lambda: sklearn_loop(sub, ns, RESTARTS))
+    t_an, sse_an, it_an, tn_an = best_of(args.repeats, lambda: ours_loop(sub, ns, RESTARTS, False, "anls"))
+    t_ha, sse_ha, it_ha, tn_ha = ours_loop(sub, ns, RESTARTS, False, "hals")
     r2_sk = 1 - sse_sk / ss[:k]
-    r2 = {p: 1 - v[1] / ss[:k] for p, v in res.items()}
-    d = {p: r2[p] - r2_sk for p in res}
-    print(f"   {'N':>3} {'r2 sklearn':>11} {'r2 ours':>11} {'ours−sk min':>12} {'iters':>6} "
-          f"{'r2 single':>11} {'single−sk min':>14}")
+    r2_an = 1 - sse_an / ss[:k]
+    r2_ha = 1 - sse_ha / ss[:k]
+    d_an, d_ha = r2_an - r2_sk, r2_ha - r2_sk
+    print(f"   {'N':>3} {'r2 sklearn':>11} {'r2 anls':>11} {'anls−sk min':>12} {'iters':>6} {'t sk':>7} {'t anls':>7} "
+          f"{'ratio':>6} | {'r2 hals':>11} {'hals−sk min':>12} {'iters':>6}")
     for i, n in enumerate(ns):
-        print(f"   {n:>3} {r2_sk[:, i].mean():11.6f} {r2['double'][:, i].mean():11.6f} "
-              f"{d['double'][:, i].min():+12.2e} {res['double'][2][:, i].mean():6.0f} "
-              f"{r2['single'][:, i].mean():11.6f} {d['single'][:, i].min():+14.2e}")
-    print(f"   time sklearn loop:            {t_sk:8.2f} s")
-    for p in res:
-        t = res[p][0]
-        print(f"   time ours ({p:6}, batched): {t:8.2f} s   → {t_sk / t:5.1f}× faster; fit ours − sklearn "
-              f"(r2): mean {d[p].mean():+.2e}, worst {d[p].min():+.2e} (goal ≥ −1e-4)")
+        print(f"   {n:>3} {r2_sk[:, i].mean():11.6f} {r2_an[:, i].mean():11.6f} {d_an[:, i].min():+12.2e} "
+              f"{it_an[:, i].mean():6.0f} {tn_sk[i]:7.3f} {tn_an[i]:7.3f} {tn_sk[i] / tn_an[i]:5.0f}× | "
+              f"{r2_ha[:, i].mean():11.6f} {d_ha[:, i].min():+12.2e} {it_ha[:, i].mean():6.0f}")
+    t_sk12, t_an12 = tn_sk[:-1].sum(), tn_an[:-1].sum()
+    print(f"   time sklearn loop:            {t_sk:8.2f} s   (N = 1..12: {t_sk12:.2f} s)")
+    print(f"   time ours, anls (numba):      {t_an:8.2f} s   → {t_sk / t_an:5.1f}× faster "
+          f"(N = 1..12: {t_an12:.2f} s, {t_sk12 / t_an12:.1f}×)")
+    print(f"   time ours, hals (NumPy, 1 run): {t_ha:6.2f} s   → {t_sk / t_ha:5.1f}× faster")
+    for name, d in (("anls", d_an), ("hals", d_ha)):
+        print(f"   fit {name} − sklearn (r2, best start per repetition and N): mean {d.mean():+.2e}, "
+              f"worst {d.min():+.2e}  → {'OK' if d.min() >= -1e-4 else 'WORSE THAN'} (goal ≥ −1e-4)")
+    print(f"   final fits (mean r2 over the subset at N = 4 / 8 / 12): sklearn "
+          f"{r2_sk[:, 3].mean():.6f} / {r2_sk[:, 7].mean():.6f} / {r2_sk[:, 11].mean():.6f}; anls "
+          f"{r2_an[:, 3].mean():.6f} / {r2_an[:, 7].mean():.6f} / {r2_an[:, 11].mean():.6f}")
 
     print(f"\n2. full selection with our engine: {N_REP} repetitions × N = 1..{N_MUSCLE} × "
-          f"({RESTARTS} random + 1 SVD start) + fit table + ANOVA/Tukey  (goal < 5 s)")
-    est = t_sk * N_REP / k
-    full = {}
-    for p in ("double", "single"):
+          f"({RESTARTS} random + 1 SVD start) + fit table + ANOVA/Tukey (goal < 5 s), best of {args.repeats}")
+
+    def full(engine: str):
         t0 = time.perf_counter()
         fac = factorise_repetitions(list(X), N_MUSCLE, restarts=RESTARTS, svd_start=True, seed=0, tol=1e-6,
-                                    max_iter=MAX_ITER, precision=p)
+                                    max_iter=MAX_ITER, engine=engine)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             sel = select_count(fac)
-        full[p] = time.perf_counter() - t0
-        print(f"   time ours ({p:6}): {full[p]:6.2f} s; chosen N = {sel.n}; mean r2 at N = 4, 13: "
-              f"{fac.fits.loc[fac.fits.n == 4, 'r2'].mean():.6f}, {fac.fits.loc[fac.fits.n == 13, 'r2'].mean():.6f}")
-    label = "measured" if args.full_sklearn else f"ESTIMATED = {t_sk:.1f} s × {N_REP}/{k} repetitions"
-    print(f"   time sklearn loop (10 random starts, no SVD start): {est:.1f} s ({label})")
+        return time.perf_counter() - t0, fac, sel
+
+    t_full, fac, sel = best_of(args.repeats, lambda: full("anls"))
+    print(f"   time ours (anls): {t_full:6.2f} s; chosen N = {sel.n}; mean r2 at N = 4, 8, 12: "
+          + ", ".join(f"{fac.fits.loc[fac.fits.n == n, 'r2'].mean():.6f}" for n in (4, 8, 12))
+          + f"; mean iterations of the kept fits {fac.fits.n_iter.mean():.0f}")
+    est = t_sk * N_REP / k
+    label = "measured" if args.full_sklearn else f"ESTIMATED = {t_sk:.2f} s × {N_REP}/{k} repetitions, 10 starts, no SVD start"
+    print(f"   time sklearn loop: {est:.1f} s ({label})")
     print("\n   summary")
-    print(f"   {'':34} {'sklearn loop':>14} {'ours':>10} {'ratio':>7}")
-    for p in res:
-        print(f"   {'like-for-like subset, ' + p:34} {t_sk:12.2f} s {res[p][0]:8.2f} s {t_sk / res[p][0]:6.1f}×")
-    for p in full:
-        print(f"   {'full selection, ' + p:34} {est:12.1f} s {full[p]:8.2f} s {est / full[p]:6.1f}×"
-              + ("" if args.full_sklearn else "   (sklearn estimated)"))
+    print(f"   {'':36} {'sklearn loop':>14} {'ours (anls)':>12} {'ratio':>7}")
+    print(f"   {'like-for-like subset, N = 1..13':36} {t_sk:12.2f} s {t_an:10.2f} s {t_sk / t_an:6.1f}×")
+    print(f"   {'like-for-like subset, N = 1..12':36} {t_sk12:12.2f} s {t_an12:10.2f} s {t_sk12 / t_an12:6.1f}×")
+    print(f"   {'full selection (goal < 5 s)':36} {est:12.1f} s {t_full:10.2f} s {est / t_full:6.1f}×"
+          + ("" if args.full_sklearn else "   (sklearn estimated)"))
+    print(f"   load average at the end: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":

@@ -1,31 +1,38 @@
-"""Batched non-negative matrix factorisation M ≈ W C by HALS (SPEC §5).
+"""Batched non-negative matrix factorisation M ≈ W C (SPEC §5): compiled ANLS, NumPy HALS.
 
-Every function here works on a *batch* of independent problems at once: the factorisations of
-all repetitions and all restarts for one rank ``k`` are stacked on a leading axis and updated
-together with ``matmul``; each problem has its own convergence flag and leaves the working set
-when it has converged. There is no Python loop over fits — the only Python loops are over the
-``k`` rows of a HALS sweep, over blocks of problems (sized to stay in cache) and over ranks.
+Every function here works on a *batch* of independent problems: the factorisations of all
+repetitions and all restarts for one rank ``k`` are solved in one call.
 
-Algorithm (docs/synergies.md has the reasoning):
+Two engines (docs/synergies.md has the reasoning and the measurements):
 
-* HALS (hierarchical alternating least squares, Cichocki & Phan 2009; Gillis & Glineur 2012):
-  one exact coordinate step per row of C, then per column of W, using the small Gram products
-  WᵀM, WᵀW, MCᵀ, CCᵀ computed once per half-iteration.
-* Extrapolation with restarts (after Ang & Gillis 2019): after each half-step the factor is
-  pushed along its last change by a factor β; a step that does not lower the residual is
-  thrown away, the iterate restarts from the best pair and β shrinks. The residual therefore
-  never increases between accepted iterates, as in plain HALS.
+* ``"anls"`` (the default through ``engine="auto"``): alternating non-negative least squares
+  with *exact* sub-problem solves, compiled with numba (:mod:`sitstand_cli._nmfkernel`). Each
+  half-step solves all t (resp. m) NNLS problems of C (resp. W) exactly by block principal
+  pivoting (Kim & Park 2011), warm-started from the previous passive sets and grouped by passive
+  set so that one small factorisation serves many columns; the Gram matrices WᵀW, CCᵀ and the
+  cross products WᵀM, MCᵀ are computed once per half-step. Extrapolation with restarts (Ang &
+  Gillis 2019) on top. The problems of a batch run in parallel on all cores (``prange``).
+  Exact half-steps reach a stationary point in ~20–80 outer iterations where HALS needs
+  ~50–600, at a comparable cost per iteration. Dead components (a zero W column) are revived on
+  the worst-fitted muscle.
+* ``"hals"``: the NumPy reference engine — HALS (hierarchical alternating least squares,
+  Cichocki & Phan 2009; Gillis & Glineur 2012), one exact coordinate step per row of C then per
+  column of W, batched with ``matmul`` over the problems (each problem leaves the working set
+  when it has converged), the same extrapolation with restarts, blocks of problems on up to 4
+  threads; ``precision="single"`` runs it in float32.
+
+Common to both:
+
 * The residual ‖M − WC‖² comes from the Gram products (no m × t residual matrix per
   iteration); the final value of every kept fit is recomputed directly.
-* Stopping rule, on the relative change of the fit: every ``check_every`` (10) iterations a
+* Stopping rule, on the relative change of the fit over ``check_every`` (10) iterations: a
   problem stops when its VAF rose by less than ``tol`` relative over those iterations, i.e.
   (e_before − e_now) ≤ tol · (‖M‖² − e_now) with e the residual sum of squares; or at
-  ``max_iter``.
+  ``max_iter``. ANLS tests it after every iteration (sliding window), HALS every 10th.
 * At the end the columns of W are scaled to unit length and C rescaled to keep the product
-  (HALS is invariant to that scaling, so it is not needed inside the iterations).
-* Problems are processed in blocks of a few dozen (working set ~8 MB) on up to 4 threads; the
-  iterations run in float64 by default (``precision="single"`` for float32 arithmetic; the
-  residuals and the returned factors are float64 either way).
+  (both algorithms are invariant to that scaling, so it is not done inside the iterations).
+* :func:`nmf_best` solves a rank k ≥ min(m, t) exactly (k = m: W = I, C = M), without
+  iterations: the fit is 1 and no start can do better.
 
 Shapes: ``M`` (B, m, t); ``W`` (B, m, k); ``C`` (B, k, t).
 """
@@ -49,13 +56,17 @@ _BETA0, _ETA, _GAMMA, _GAMMA_BAR = 0.5, 1.5, 1.05, 1.01
 #: Working-set size of one block of problems, bytes (fits the L2/L3 cache of a small machine).
 _BLOCK_BYTES = 8e6
 
-#: Arithmetic of the iterations ("single" is ~1.5× faster; residuals are always float64).
+#: Arithmetic of the iterations ("single" only for the HALS engine; residuals are always float64).
 PRECISIONS: tuple[str, ...] = ("double", "single")
+
+#: Engines of :func:`nmf_best`: "auto" = "anls" (compiled) unless precision="single" or the rank
+#: exceeds what the kernel supports, then "hals" (NumPy).
+ENGINES: tuple[str, ...] = ("auto", "anls", "hals")
 
 
 @dataclass(frozen=True)
 class HALSResult:
-    """Outcome of :func:`hals` for a batch of B problems.
+    """Outcome of :func:`hals` or :func:`anls` for a batch of B problems.
 
     Attributes:
         W: (B, m, k) non-negative, columns of unit Euclidean length (zero columns stay zero).
@@ -229,18 +240,7 @@ def hals(
     Returns:
         :class:`HALSResult` with W columns of unit length.
     """
-    M = np.asarray(M, dtype=float)
-    W0 = np.asarray(W0, dtype=float)
-    C0 = np.asarray(C0, dtype=float)
-    if M.ndim != 3 or W0.shape[:2] != M.shape[:2] or C0.shape[0] != M.shape[0] or C0.shape[2] != M.shape[2]:
-        raise SitstandError(
-            f"hals: shapes do not match: M {M.shape}, W0 {W0.shape}, C0 {C0.shape}; "
-            "expected (B, m, t), (B, m, k), (B, k, t)"
-        )
-    if W0.shape[2] != C0.shape[1]:
-        raise SitstandError(f"hals: W0 has {W0.shape[2]} columns but C0 has {C0.shape[1]} rows")
-    if max_iter < 1:
-        raise SitstandError(f"invalid value {max_iter!r} for max_iter: expected an integer ≥ 1")
+    M, W0, C0 = _check_batch("hals", M, W0, C0, max_iter, check_every)
     B, m, t = M.shape
     k = W0.shape[2]
     threads = _default_threads() if threads is None else max(1, int(threads))
@@ -248,7 +248,6 @@ def hals(
     dtype = np.float64 if precision == "double" else np.float32
     W = np.empty((B, m, k))
     C = np.empty((B, k, t))
-    sse = np.empty(B)
     n_iter = np.empty(B, dtype=np.int64)
     conv = np.empty(B, dtype=bool)
     step = _block_size(m, t, k)
@@ -274,15 +273,88 @@ def hals(
     else:
         for sl in slices:
             run(sl)
-    # unit-length columns of W, C rescaled to keep the product
+    return _finish(M, W, C, n_iter, conv)
+
+
+def _check_batch(name, M, W0, C0, max_iter, check_every):
+    M = np.asarray(M, dtype=float)
+    W0 = np.asarray(W0, dtype=float)
+    C0 = np.asarray(C0, dtype=float)
+    if M.ndim != 3 or W0.shape[:2] != M.shape[:2] or C0.shape[0] != M.shape[0] or C0.shape[2] != M.shape[2]:
+        raise SitstandError(
+            f"{name}: shapes do not match: M {M.shape}, W0 {W0.shape}, C0 {C0.shape}; "
+            "expected (B, m, t), (B, m, k), (B, k, t)"
+        )
+    if W0.shape[2] != C0.shape[1]:
+        raise SitstandError(f"{name}: W0 has {W0.shape[2]} columns but C0 has {C0.shape[1]} rows")
+    if max_iter < 1:
+        raise SitstandError(f"invalid value {max_iter!r} for max_iter: expected an integer ≥ 1")
+    if check_every < 1:
+        raise SitstandError(f"invalid value {check_every!r} for check_every: expected an integer ≥ 1")
+    return M, W0, C0
+
+
+def _finish(M, W, C, n_iter, conv) -> HALSResult:
+    """Unit-length W columns (C rescaled to keep the product) and the exact residuals."""
     norms = np.linalg.norm(W, axis=1)
     norms[norms == 0] = 1.0
     W /= norms[:, None, :]
     C *= norms[:, :, None]
     # exact residual of the kept factors (the Gram identity loses digits when the fit is good)
     R = M - W @ C
-    sse[:] = np.einsum("bmt,bmt->b", R, R)
+    sse = np.einsum("bmt,bmt->b", R, R)
     return HALSResult(W=W, C=C, sse=sse, n_iter=n_iter, converged=conv)
+
+
+def anls(
+    M: np.ndarray,
+    W0: np.ndarray,
+    C0: np.ndarray,
+    *,
+    tol: float = 1e-6,
+    max_iter: int = 1000,
+    check_every: int = 10,
+    extrapolate: bool = True,
+    threads: int | None = None,
+) -> HALSResult:
+    """Factorise a batch of non-negative matrices from given starts by compiled exact ANLS.
+
+    Same arguments and result as :func:`hals` (float64 only). The stopping rule is the same
+    relative change of the fit, tested after every iteration over the last ``check_every``
+    iterations. The problems run in parallel on ``threads`` numba threads (default: all).
+    The rank must not exceed ``_nmfkernel.MAX_RANK`` (62).
+    """
+    from numba import get_num_threads, parallel_chunksize, set_num_threads
+
+    from sitstand_cli import _nmfkernel
+
+    M, W0, C0 = _check_batch("anls", M, W0, C0, max_iter, check_every)
+    B, m, t = M.shape
+    k = W0.shape[2]
+    if k > _nmfkernel.MAX_RANK:
+        raise SitstandError(f"anls: rank {k} too large: expected ≤ {_nmfkernel.MAX_RANK} (use engine='hals')")
+    Mc = np.ascontiguousarray(M)
+    Wt = np.array(W0.transpose(0, 2, 1), order="C")  # a copy: the kernel works in place
+    C = np.array(C0, dtype=np.float64, order="C")
+    sse = np.empty(B)
+    n_iter = np.empty(B, dtype=np.int64)
+    conv = np.empty(B, dtype=bool)
+    if B:
+        before = get_num_threads()
+        try:
+            if threads is not None:
+                from numba import config
+
+                set_num_threads(max(1, min(int(threads), config.NUMBA_NUM_THREADS)))
+            # dynamic scheduling in chunks of 2 problems: the cost per problem varies (20–200
+            # iterations) and the machine may be shared, so a static split can leave a core idle
+            with parallel_chunksize(2):
+                _nmfkernel.anls_batch(Mc, Wt, C, float(tol), int(max_iter), int(check_every), bool(extrapolate),
+                                      sse, n_iter, conv)
+        finally:
+            set_num_threads(before)
+    W = np.ascontiguousarray(Wt.transpose(0, 2, 1))
+    return _finish(Mc, W, C, n_iter, conv)
 
 
 def nndsvd_start(M: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -370,10 +442,14 @@ def nmf_best(
     extrapolate: bool = True,
     threads: int | None = None,
     precision: str = "double",
+    engine: str = "auto",
 ) -> NMFFit:
     """Factorise each of R same-shaped matrices at rank k from several starts; keep the best.
 
-    All R × (restarts + svd_start) problems are solved in one batch by :func:`hals`.
+    All R × (restarts + svd_start) problems are solved in one batch by :func:`anls` (compiled,
+    default) or :func:`hals` (NumPy). A rank k ≥ min(m, t) has an exact factorisation, which is
+    returned without iterating (k = m: W = I, C = M; k = t: W = M with unit columns, C diagonal);
+    the random generator is still advanced as if the starts had been drawn.
 
     Args:
         M: (R, m, t) non-negative matrices.
@@ -381,14 +457,25 @@ def nmf_best(
         restarts: number of random starts per matrix (default 10).
         svd_start: add the deterministic NNDSVD start (default True).
         rng: numpy Generator or seed (default 0) for the random starts.
-        tol, max_iter, extrapolate, threads, precision: passed to :func:`hals`.
+        tol, max_iter, extrapolate, threads: passed to the engine.
+        precision: ``"double"`` (default) or ``"single"`` (HALS engine only).
+        engine: ``"auto"`` (default: ``"anls"``, or ``"hals"`` when precision is ``"single"`` or
+            k > 62), ``"anls"`` or ``"hals"``.
     """
+    from sitstand_cli._nmfkernel import MAX_RANK
+
     M = np.asarray(M, dtype=float)
     R, m, t = M.shape
     if not 1 <= k <= min(m, t):
         raise SitstandError(f"invalid rank {k}: expected 1 ≤ k ≤ min(muscles, samples) = {min(m, t)}")
     if restarts < 0 or (restarts == 0 and not svd_start):
         raise SitstandError(f"invalid value {restarts!r} for restarts: expected ≥ 1 (or ≥ 0 with svd_start)")
+    check_option("precision", precision, PRECISIONS)
+    check_option("engine", engine, ENGINES)
+    if engine == "auto":
+        engine = "anls" if precision == "double" and k <= MAX_RANK else "hals"
+    elif engine == "anls" and precision != "double":
+        raise SitstandError(f"invalid value {precision!r} for precision: engine 'anls' is double only")
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     Ws, Cs = [], []
     if svd_start:
@@ -399,12 +486,18 @@ def nmf_best(
         w, c = random_start(M, k, restarts, gen)
         Ws.append(w)
         Cs.append(c)
+    if k == min(m, t):
+        return _exact_fit(M, k)
     W0 = np.concatenate(Ws, axis=1)
     C0 = np.concatenate(Cs, axis=1)
     S = W0.shape[1]
     Mb = np.broadcast_to(M[:, None], (R, S, m, t)).reshape(R * S, m, t)
-    res = hals(Mb, W0.reshape(R * S, m, k), C0.reshape(R * S, k, t), tol=tol, max_iter=max_iter,
-               extrapolate=extrapolate, threads=threads, precision=precision)
+    if engine == "anls":
+        res = anls(Mb, W0.reshape(R * S, m, k), C0.reshape(R * S, k, t), tol=tol, max_iter=max_iter,
+                   extrapolate=extrapolate, threads=threads)
+    else:
+        res = hals(Mb, W0.reshape(R * S, m, k), C0.reshape(R * S, k, t), tol=tol, max_iter=max_iter,
+                   extrapolate=extrapolate, threads=threads, precision=precision)
     sse = res.sse.reshape(R, S)
     best = np.argmin(sse, axis=1)
     rows = np.arange(R) * S + best
@@ -412,3 +505,18 @@ def nmf_best(
         W=res.W[rows], C=res.C[rows], sse=sse[np.arange(R), best], n_iter=res.n_iter[rows],
         converged=res.converged[rows], start=best,
     )
+
+
+def _exact_fit(M: np.ndarray, k: int) -> NMFFit:
+    """The exact rank-min(m, t) factorisation: W = I, C = M (m ≤ t) or W = M, C = I (t < m)."""
+    R, m, t = M.shape
+    if k == m:
+        W = np.broadcast_to(np.eye(m), (R, m, m)).copy()
+        C = M.copy()
+    else:
+        norms = np.linalg.norm(M, axis=1)                      # (R, t)
+        W = M / np.where(norms == 0, 1.0, norms)[:, None, :]
+        C = norms[:, :, None] * np.eye(t)[None]
+    R_ = M - W @ C
+    return NMFFit(W=W, C=C, sse=np.einsum("bmt,bmt->b", R_, R_), n_iter=np.zeros(R, dtype=np.int64),
+                  converged=np.ones(R, dtype=bool), start=np.zeros(R, dtype=np.int64))

@@ -260,6 +260,7 @@ def factorise_repetitions(
     clip_negative: bool = False,
     precision: str = "double",
     threads: int | None = None,
+    engine: str = "auto",
 ) -> Factorisation:
     """Factorise every repetition M_r ≈ W C for N = 1..n_max; keep the best start of each.
 
@@ -274,8 +275,10 @@ def factorise_repetitions(
         tol: stopping tolerance on the relative change of the fit (VAF) over 10 iterations
             (default 1e-6). max_iter: iteration cap per start (default 1000).
         clip_negative: clip negative values to 0 with a warning instead of failing.
-        precision: ``"double"`` (default) or ``"single"`` arithmetic in the iterations (faster;
-            fits typically 1e-5 lower). threads: worker threads (default: CPUs, at most 4).
+        precision: ``"double"`` (default) or ``"single"`` arithmetic in the iterations (HALS
+            engine only; fits typically 1e-5 lower). threads: worker threads (default: all CPUs).
+        engine: ``"auto"`` (default: the compiled ANLS engine; the NumPy HALS one for single
+            precision), ``"anls"`` or ``"hals"`` — see :func:`sitstand_cli.nmf.nmf_best`.
     """
     checked = check_matrices(matrices, muscles=muscles, clip_negative=clip_negative)
     mats, names = checked.matrices, checked.muscles
@@ -305,7 +308,7 @@ def factorise_repetitions(
         for _, reps in sorted(by_length.items()):
             stack = np.stack([mats[r] for r in reps])
             fit = nmf_best(stack, n, restarts=restarts, svd_start=svd_start, rng=rng, tol=tol,
-                           max_iter=max_iter, threads=threads, precision=precision)
+                           max_iter=max_iter, threads=threads, precision=precision, engine=engine)
             for i, r in enumerate(reps):
                 W_n[r] = fit.W[i]
                 C_n[r] = fit.C[i]
@@ -329,7 +332,7 @@ def factorise_repetitions(
         _warn(f"{len(not_conv)} of {len(fits)} kept fits reached max_iter={max_iter} before tol={tol:g}", notes)
     settings = dict(n_max=int(n_max), restarts=restarts, svd_start=svd_start,
                     seed=seed if isinstance(seed, int) else None, tol=tol, max_iter=max_iter,
-                    clip_negative=clip_negative, precision=precision)
+                    clip_negative=clip_negative, precision=precision, engine=engine)
     return Factorisation(W=W_all, C=C_all, fits=fits, muscle_fits=pd.DataFrame(mrows),
                          muscles=names, settings=settings, warnings=notes)
 

@@ -1,4 +1,4 @@
-"""The batched HALS engine (sitstand_cli.nmf): exactness, batching without cross-talk, sklearn."""
+"""The NMF engines (sitstand_cli.nmf): exactness, batching without cross-talk, sklearn, kernel."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.nmf import hals, nmf_best, nndsvd_start, random_start
+from sitstand_cli.nmf import anls, hals, nmf_best, nndsvd_start, random_start
 
 
 def _sparse_factors(rng, m=13, k=4, t=200):
@@ -110,3 +110,133 @@ def test_single_precision_close_to_double():
     assert abs(1 - s.sse[0] / d.sse[0]) * np.sum(d.sse) / np.sum(M * M) < 1e-4
     with pytest.raises(SitstandError, match="precision"):
         nmf_best(M, 2, precision="half")
+
+
+# ---------------------------------------------------------------- compiled ANLS engine (numba)
+def test_nnls_kernel_matches_scipy():
+    """The grouped block-principal-pivoting NNLS equals scipy's active-set NNLS, any warm start."""
+    from scipy.optimize import nnls
+
+    from sitstand_cli._nmfkernel import nnls_cols
+
+    rng = np.random.default_rng(12)
+    for k in (1, 3, 7, 13):
+        A = rng.random((13, k))
+        A[:, k // 2] = 0.0                                  # a dead variable: singular Gram matrix
+        Bt = rng.standard_normal((13, 60)) + 0.3
+        ref = np.array([nnls(A, Bt[:, j])[0] for j in range(60)]).T
+        G, B = A.T @ A, A.T @ Bt
+        for start in (0, (1 << k) - 1, None):
+            masks = (rng.integers(0, 1 << k, 60) if start is None else np.full(60, start)).astype(np.int64)
+            X = np.empty((k, 60))
+            nnls_cols(G, B, X, masks, np.arange(60), np.empty(4 * 60 + 2 * k, np.int64), np.empty((2 + 2 * k, k)))
+            np.testing.assert_allclose(X, ref, atol=1e-10)
+            free = (masks[None, :] >> np.arange(k)[:, None]) & 1     # returned passive sets
+            assert np.all(X[free == 0] == 0) and np.all(free[X > 0] == 1) and np.all(free[k // 2] == 0)
+
+
+def test_anls_agrees_with_numpy_hals_reference():
+    """From the same starts both engines reach the same optimum of an identifiable problem."""
+    rng = np.random.default_rng(9)
+    W, C = _sparse_factors(rng, k=4)
+    M = np.stack([W @ C + 0.02 * np.abs(rng.standard_normal((13, 200))) for _ in range(3)])
+    W0, C0 = random_start(M, 4, 1, rng)
+    a = anls(M, W0[:, 0], C0[:, 0], tol=1e-12, max_iter=3000)
+    h = hals(M, W0[:, 0], C0[:, 0], tol=1e-12, max_iter=3000)
+    np.testing.assert_allclose(a.sse, h.sse, rtol=1e-6)
+    np.testing.assert_allclose(a.W @ a.C, h.W @ h.C, atol=1e-5)
+    assert np.all(a.n_iter < h.n_iter)                       # exact half-steps: fewer iterations
+    np.testing.assert_allclose(np.linalg.norm(a.W, axis=1), 1.0, atol=1e-12)
+    R = M - a.W @ a.C
+    np.testing.assert_allclose(a.sse, np.sum(R * R, axis=(1, 2)), rtol=1e-12)
+
+
+def test_anls_deterministic_and_no_cross_talk():
+    rng = np.random.default_rng(5)
+    M = rng.random((6, 13, 120))
+    W0, C0 = random_start(M, 5, 1, rng)
+    W0, C0 = W0[:, 0], C0[:, 0]
+    a = anls(M, W0, C0, tol=1e-7, max_iter=300)
+    b = anls(M, W0, C0, tol=1e-7, max_iter=300, threads=1)
+    alone = anls(M[2:3], W0[2:3], C0[2:3], tol=1e-7, max_iter=300)
+    np.testing.assert_array_equal(a.W, b.W)                  # bit-identical whatever the threads
+    np.testing.assert_array_equal(a.C, b.C)
+    np.testing.assert_array_equal(a.W[2], alone.W[0])
+    assert a.n_iter[2] == alone.n_iter[0]
+    f1 = nmf_best(M, 4, restarts=3, rng=21)
+    f2 = nmf_best(M, 4, restarts=3, rng=21)
+    np.testing.assert_array_equal(f1.W, f2.W)
+    np.testing.assert_array_equal(f1.start, f2.start)
+
+
+@pytest.mark.parametrize("extrapolate", [True, False])
+def test_anls_stopping_and_monotone(extrapolate):
+    rng = np.random.default_rng(7)
+    M = rng.random((4, 13, 100))
+    W0, C0 = random_start(M, 5, 1, rng)
+    short = anls(M, W0[:, 0], C0[:, 0], tol=-1.0, max_iter=20, extrapolate=extrapolate)
+    long = anls(M, W0[:, 0], C0[:, 0], tol=-1.0, max_iter=200, extrapolate=extrapolate)
+    assert np.all(long.sse <= short.sse * (1 + 1e-12))
+    assert not short.converged.any() and np.all(short.n_iter == 20)
+    loose = anls(M, W0[:, 0], C0[:, 0], tol=1e-3, max_iter=1000, extrapolate=extrapolate)
+    assert loose.converged.all() and np.all(loose.n_iter < 1000)
+    # the rule: VAF rose by less than tol over the last 10 iterations
+    assert np.all(loose.n_iter > 10)
+
+
+def test_anls_dead_component_and_zero_matrix():
+    rng = np.random.default_rng(3)
+    M = np.stack([np.outer(rng.random(13), rng.random(50)), np.zeros((13, 50))])
+    W0, C0 = random_start(M + 1e-3, 3, 1, rng)
+    res = anls(M, W0[:, 0], C0[:, 0], tol=1e-10, max_iter=500)
+    assert np.all(np.isfinite(res.W)) and np.all(np.isfinite(res.C))
+    assert res.sse[0] < 1e-20 * np.sum(M[0] ** 2) + 1e-25 and res.sse[1] == 0.0
+
+
+def test_full_rank_is_exact():
+    rng = np.random.default_rng(1)
+    M = rng.random((2, 5, 40))
+    fit = nmf_best(M, 5, restarts=2)
+    np.testing.assert_allclose(fit.W @ fit.C, M, atol=1e-14)
+    assert np.all(fit.sse < 1e-25) and np.all(fit.n_iter == 0)
+    tall = rng.random((1, 9, 4))                             # k = t < m: W = M, C diagonal
+    fit = nmf_best(tall, 4, restarts=1)
+    np.testing.assert_allclose(fit.W @ fit.C, tall, atol=1e-14)
+    np.testing.assert_allclose(np.linalg.norm(fit.W, axis=1), 1.0)
+
+
+def test_engine_option_checked():
+    M = np.random.default_rng(0).random((1, 6, 30))
+    with pytest.raises(SitstandError, match="engine"):
+        nmf_best(M, 2, engine="magic")
+    with pytest.raises(SitstandError, match="precision"):
+        nmf_best(M, 2, engine="anls", precision="single")
+    h = nmf_best(M, 2, restarts=3, engine="hals", tol=1e-10, max_iter=3000)
+    a = nmf_best(M, 2, restarts=3, engine="anls", tol=1e-10, max_iter=3000)
+    assert abs(h.sse[0] - a.sse[0]) <= 1e-6 * np.sum(M * M)
+
+
+def test_anls_leaves_the_starts_alone():
+    rng = np.random.default_rng(4)
+    M = rng.random((2, 7, 30))
+    for k in (1, 3):
+        W0, C0 = random_start(M, k, 1, rng)
+        W0, C0 = W0[:, 0].copy(), C0[:, 0].copy()
+        W1, C1 = W0.copy(), C0.copy()
+        anls(M, W0, C0, max_iter=50)
+        np.testing.assert_array_equal(W0, W1)
+        np.testing.assert_array_equal(C0, C1)
+
+
+def test_anls_revives_dead_components():
+    """Rank 12 of 13 muscles: without revival the best start often keeps a zero W column."""
+    rng = np.random.default_rng(0)
+    W, C = _sparse_factors(rng, k=4)
+    M = (W @ C + 0.03 * np.abs(rng.standard_normal((13, 200))))[None]
+    fit = nmf_best(M, 12, restarts=4, rng=3)
+    assert np.all(np.linalg.norm(fit.W[0], axis=0) > 0.5)   # every column alive (unit length)
+    assert np.all(fit.C[0].max(axis=1) > 0)
+    rank1 = np.outer(rng.random(13), rng.random(50))[None]   # collinear components: still exact
+    W0, C0 = random_start(rank1, 3, 1, rng)
+    res = anls(rank1, W0[:, 0], C0[:, 0], tol=1e-12, max_iter=500)
+    assert res.sse[0] < 1e-20 * np.sum(rank1 ** 2)

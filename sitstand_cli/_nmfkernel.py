@@ -1,0 +1,514 @@
+"""Compiled NMF kernel of :mod:`sitstand_cli.nmf` (numba): ANLS with exact NNLS sub-problems.
+
+One problem M ≈ W C (M m × t, W m × k, C k × t, all ≥ 0) is solved by alternating non-negative
+least squares — every half-step solves its sub-problem *exactly*:
+
+    C ← argmin_{C ≥ 0} ‖M − W C‖²   (t NNLS problems sharing the Gram matrix WᵀW, right-hand
+                                     sides the columns of WᵀM)
+    W ← argmin_{W ≥ 0} ‖M − W C‖²   (m NNLS problems sharing CCᵀ, right-hand sides rows of MCᵀ)
+
+Each NNLS family is solved by block principal pivoting (Kim & Park 2011, with the backup rule)
+warm-started from the previous passive sets, and the columns are *grouped by passive set*: one
+factorisation of G[P, P] per distinct set per round (Gauss–Jordan inverse for a group of several
+columns, a Cholesky solve for a single one). Near convergence the passive sets stop changing, a
+half-step then costs the products (2mkt + k²t flops) plus one small inverse per distinct set.
+
+Extrapolation with restarts (Ang & Gillis 2019) as in the NumPy engine: each half-step is pushed
+along its last change by β; a step that does not lower the residual is discarded and β shrinks,
+so the accepted residual never increases. The residual comes from the Gram identity
+‖M‖² − 2⟨W, MCᵀ⟩ + ⟨WᵀW, CCᵀ⟩.
+
+Dead components (a W column that an exact half-step zeroed: it would never come back) are
+restarted on the worst-fitted muscle (:func:`_revive`); collinear variables of a singular Gram
+matrix are dropped from the solve (pivot < 1e-11 of its diagonal).
+
+Stopping: the relative change of the fit over the last ``window`` iterations, tested after every
+iteration: stop when e_(i−window) − e_i ≤ tol·(‖M‖² − e_i), e the residual sum of squares.
+
+Problems are independent; :func:`anls_batch` runs them in parallel (``prange``). Bit masks of the
+passive sets are int64, so k ≤ 62 (the caller falls back to the NumPy engine above that).
+Nothing here raises, prints or warns.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+#: fast-math flags that keep inf/NaN semantics (no "nnan"/"ninf"): reassociation lets the
+#: reductions vectorise.
+_FM = {"reassoc", "contract", "nsz", "arcp"}
+
+#: Largest rank the bit-mask passive sets support.
+MAX_RANK = 62
+
+#: Extrapolation parameters (β₀, growth γ, growth of the cap γ̄, shrink η) — as the NumPy engine.
+_BETA0, _GAMMA, _GAMMA_BAR, _ETA = 0.5, 1.05, 1.01, 1.5
+
+#: A variable whose Gram diagonal is below this fraction of the largest one is fixed at zero
+#: (a dead component: its column/row is zero and its sub-problem is singular).
+_DEAD = 1e-14
+
+_TINY = 1e-30
+
+#: Relative pivot below which a variable of an NNLS sub-problem counts as collinear (dropped).
+_SING = 1e-11
+
+
+# ----------------------------------------------------------------------------------------------
+# NNLS with many right-hand sides: block principal pivoting, columns grouped by passive set
+# ----------------------------------------------------------------------------------------------
+@njit(cache=True, nogil=True)
+def _subsets(mask, k, P, F):
+    """Index lists of the passive (bit set) and active variables of ``mask``."""
+    npas = 0
+    nf = 0
+    for a in range(k):
+        if (mask >> a) & 1:
+            P[npas] = a
+            npas += 1
+        else:
+            F[nf] = a
+            nf += 1
+    return npas, nf
+
+
+@njit(cache=True, nogil=True, fastmath=_FM)
+def _gj_inverse(G, P, npas, A):
+    """A[:npas, :npas] = inverse of G[P, P] by Gauss–Jordan (no pivoting: G is SPD).
+
+    A pivot below _SING of its diagonal means that variable is (numerically) a combination of
+    the earlier ones (collinear components): it is dropped — its row and column of A are zero,
+    so it gets x = 0 and the others solve the remaining, regular system.
+    """
+    for a in range(npas):
+        for c in range(npas):
+            A[a, c] = G[P[a], P[c]]
+    for p in range(npas):
+        d = A[p, p]
+        if d <= _SING * G[P[p], P[p]] or d <= 1e-300:
+            for c in range(npas):
+                A[p, c] = 0.0
+                A[c, p] = 0.0
+            continue
+        piv = 1.0 / d
+        A[p, p] = 1.0
+        for c in range(npas):
+            A[p, c] *= piv
+        for r in range(npas):
+            if r != p:
+                f = A[r, p]
+                A[r, p] = 0.0
+                for c in range(npas):
+                    A[r, c] -= f * A[p, c]
+
+
+@njit(cache=True, nogil=True, fastmath=_FM)
+def _chol_solve(G, P, npas, b, L, z):
+    """z[:npas] = G[P, P]⁻¹ b[P] by Cholesky, for one right-hand side (L: scratch)."""
+    for a in range(npas):
+        pa = P[a]
+        s = b[pa]
+        for c in range(a + 1):
+            v = G[pa, P[c]]
+            for d in range(c):
+                v -= L[a, d] * L[c, d]
+            if a == c:  # reciprocal of the diagonal; 0 drops a collinear variable (as _gj_inverse)
+                L[a, a] = 1.0 / math.sqrt(v) if v > _SING * G[pa, pa] and v > 1e-300 else 0.0
+            else:
+                L[a, c] = v * L[c, c]
+        for d in range(a):
+            s -= L[a, d] * z[d]
+        z[a] = s * L[a, a]
+    for a in range(npas - 1, -1, -1):
+        s = z[a]
+        for d in range(a + 1, npas):
+            s -= L[d, a] * z[d]
+        z[a] = s * L[a, a]
+
+
+@njit(cache=True, nogil=True)
+def _isort(idx, cnt, keys):
+    """Insertion sort of idx[:cnt] by keys[idx] (linear when nearly sorted, as across iterations)."""
+    for i in range(1, cnt):
+        j = idx[i]
+        key = keys[j]
+        p = i - 1
+        while p >= 0 and keys[idx[p]] > key:
+            idx[p + 1] = idx[p]
+            p -= 1
+        idx[p + 1] = j
+
+
+@njit(cache=True, nogil=True, fastmath=_FM)
+def nnls_cols(G, B, X, masks, order, iw, ws):
+    """X[:, j] = argmin_{x ≥ 0} ½ xᵀ G x − B[:, j]ᵀ x for every column j.
+
+    Args:
+        G: (k, k) symmetric positive (semi-)definite.
+        B: (k, n) right-hand sides. X: (k, n) output.
+        masks: (n,) int64 passive set of each column (bit a set = variable a free): the warm
+            start on entry, the optimal sets on return.
+        order: (n,) int64 permutation of the columns, kept sorted by mask (nearly sorted already
+            when it comes from the previous call).
+        iw: int64 workspace ≥ 4n + 2k. ws: float64 workspace (≥ 2 + 2k, k).
+    """
+    k, n = B.shape
+    todo = iw[0:n]
+    nxt = iw[n:2 * n]
+    ninf_best = iw[2 * n:3 * n]
+    p_back = iw[3 * n:4 * n]
+    P = iw[4 * n:4 * n + k]
+    F = iw[4 * n + k:4 * n + 2 * k]
+    bp = ws[0]
+    xp = ws[1]
+    L = ws[2:2 + k]
+    Ginv = ws[2 + k:2 + 2 * k]
+    gmax = 0.0
+    for a in range(k):
+        gmax = max(gmax, G[a, a])
+    dead = 0
+    for a in range(k):
+        if G[a, a] <= _DEAD * gmax:
+            dead |= 1 << a
+    alive = ~dead
+    for i in range(n):
+        masks[i] &= alive
+    _isort(order, n, masks)
+    for i in range(n):
+        todo[i] = order[i]
+        ninf_best[order[i]] = k + 1
+        p_back[order[i]] = 3
+    cnt = n
+    max_rounds = 5 * k + 10
+    for rnd in range(max_rounds):
+        if cnt == 0:
+            break
+        if rnd > 0:
+            _isort(todo, cnt, masks)
+        cur = -1
+        npas = 0
+        nf = 0
+        ncnt = 0
+        single = False
+        last_round = rnd == max_rounds - 1
+        for ii in range(cnt):
+            j = todo[ii]
+            mk = masks[j]
+            if mk != cur:  # a new group: factorise G[P, P] once for all its columns
+                cur = mk
+                npas, nf = _subsets(mk, k, P, F)
+                single = ii + 1 >= cnt or masks[todo[ii + 1]] != mk
+                if not single:
+                    _gj_inverse(G, P, npas, Ginv)
+            if single:
+                for c in range(k):
+                    bp[c] = B[c, j]
+                _chol_solve(G, P, npas, bp, L, xp)
+            else:
+                for c in range(npas):
+                    bp[c] = B[P[c], j]
+                for a in range(npas):
+                    s = 0.0
+                    for c in range(npas):
+                        s += Ginv[a, c] * bp[c]
+                    xp[a] = s
+            # infeasible variables: x_P < 0, or gradient y_F = G_FP x_P − b_F < 0
+            ninf = 0
+            lastbad = -1
+            flip = 0
+            for a in range(npas):
+                if xp[a] < 0.0:
+                    ninf += 1
+                    flip |= 1 << P[a]
+                    if P[a] > lastbad:
+                        lastbad = P[a]
+            for f in range(nf):
+                fa = F[f]
+                if (dead >> fa) & 1:
+                    continue
+                s = -B[fa, j]
+                for c in range(npas):
+                    s += G[fa, P[c]] * xp[c]
+                if s < 0.0:
+                    ninf += 1
+                    flip |= 1 << fa
+                    if fa > lastbad:
+                        lastbad = fa
+            if ninf == 0 or last_round:
+                for f in range(nf):
+                    X[F[f], j] = 0.0
+                for c in range(npas):
+                    v = xp[c]
+                    X[P[c], j] = v if v > 0.0 else 0.0
+                continue
+            # exchange rule with the backup rule (Kim & Park 2011)
+            if ninf < ninf_best[j]:
+                ninf_best[j] = ninf
+                p_back[j] = 3
+                masks[j] = mk ^ flip
+            elif p_back[j] > 0:
+                p_back[j] -= 1
+                masks[j] = mk ^ flip
+            else:
+                masks[j] = mk ^ (1 << lastbad)
+            nxt[ncnt] = j
+            ncnt += 1
+        for ii in range(ncnt):
+            todo[ii] = nxt[ii]
+        cnt = ncnt
+
+
+# ----------------------------------------------------------------------------------------------
+# products (rows contiguous: the reductions over t vectorise)
+# ----------------------------------------------------------------------------------------------
+@njit(cache=True, nogil=True, fastmath=_FM)
+def _gram_rows(A, G):
+    """G = A Aᵀ for A (k, n), plus a 1e-15 relative ridge on the diagonal."""
+    k, n = A.shape
+    for a in range(k):
+        for c in range(a + 1):
+            s = 0.0
+            for j in range(n):
+                s += A[a, j] * A[c, j]
+            G[a, c] = s
+            G[c, a] = s
+    for a in range(k):
+        G[a, a] += 1e-15 * G[a, a]
+
+
+@njit(cache=True, nogil=True, fastmath=_FM)
+def _prod_wtm(Wt, M, out):
+    """out = Wᵀ M, (k, t), from Wt (k, m) and M (m, t)."""
+    k, m = Wt.shape
+    t = M.shape[1]
+    for a in range(k):
+        for j in range(t):
+            out[a, j] = 0.0
+        for i in range(m):
+            w = Wt[a, i]
+            if w != 0.0:
+                for j in range(t):
+                    out[a, j] += w * M[i, j]
+
+
+@njit(cache=True, nogil=True, fastmath=_FM)
+def _prod_cmt(C, M, out):
+    """out = C Mᵀ = (M Cᵀ)ᵀ, (k, m)."""
+    k, t = C.shape
+    m = M.shape[0]
+    for a in range(k):
+        for i in range(m):
+            s = 0.0
+            for j in range(t):
+                s += C[a, j] * M[i, j]
+            out[a, i] = s
+
+
+@njit(cache=True, nogil=True, fastmath=_FM)
+def _residual(norm2, Wt, CMt, CCt):
+    """‖M‖² − 2⟨W, MCᵀ⟩ + ⟨WᵀW, CCᵀ⟩ (clipped at 0)."""
+    k, m = Wt.shape
+    s1 = 0.0
+    for a in range(k):
+        for i in range(m):
+            s1 += Wt[a, i] * CMt[a, i]
+    s2 = 0.0
+    for a in range(k):
+        for c in range(k):
+            g = 0.0
+            for i in range(m):
+                g += Wt[a, i] * Wt[c, i]
+            s2 += g * CCt[a, c]
+    e = norm2 - 2.0 * s1 + s2
+    return e if e > 0.0 else 0.0
+
+
+@njit(cache=True, nogil=True)
+def _revive(Wb, Wh, CMt, CCt, row2, resid):
+    """Restart dead components (zero W column) on the worst-fitted muscles; True if any.
+
+    An exact half-step can zero a whole column of W (or row of C) and such a component never
+    comes back (its sub-problem has a zero Gram diagonal). The best pair (Wb, C) then is in
+    fact a rank-(k−1) fit. Each dead column is set to the unit vector of the muscle with the
+    largest residual ‖M_i − W_i C‖² (per-muscle Gram identity; distinct muscles) in Wh, the start
+    of the next C half-step. Wh = Wb elsewhere, so the next exact C half-step can only lower the
+    residual (C with that row at zero reproduces the current fit).
+    """
+    k, m = Wb.shape
+    ndead = 0
+    scale = 0.0
+    for a in range(k):
+        s = 0.0
+        for i in range(m):
+            s += Wb[a, i]
+            scale = max(scale, Wb[a, i])
+        if s == 0.0:
+            ndead += 1
+    if ndead == 0 or scale == 0.0:
+        return False
+    for i in range(m):
+        r = row2[i]
+        for a in range(k):
+            r -= 2.0 * Wb[a, i] * CMt[a, i]
+            for c in range(k):
+                r += Wb[a, i] * Wb[c, i] * CCt[a, c]
+        resid[i] = r
+    for a in range(k):
+        for i in range(m):
+            Wh[a, i] = Wb[a, i]
+    for a in range(k):
+        s = 0.0
+        for i in range(m):
+            s += Wb[a, i]
+        if s != 0.0:
+            continue
+        best = 0
+        for i in range(1, m):
+            if resid[i] > resid[best]:
+                best = i
+        Wh[a, best] = scale
+        resid[best] = -np.inf
+    return True
+
+
+# ----------------------------------------------------------------------------------------------
+# one problem, and the parallel batch
+# ----------------------------------------------------------------------------------------------
+@njit(cache=True, nogil=True)
+def anls_one(M, Wt, C, tol, max_iter, window, extrapolate):
+    """ANLS from (Wt, C); on return Wt (k, m) and C (k, t) hold the best pair.
+
+    Returns (residual by the Gram identity, iterations, converged).
+    """
+    m, t = M.shape
+    k = Wt.shape[0]
+    WtW = np.empty((k, k))
+    WtM = np.empty((k, t))
+    CCt = np.empty((k, k))
+    CMt = np.empty((k, m))
+    maskC = np.zeros(t, dtype=np.int64)
+    maskW = np.zeros(m, dtype=np.int64)
+    for j in range(t):
+        for a in range(k):
+            if C[a, j] > 0.0:
+                maskC[j] |= 1 << a
+    for i in range(m):
+        for a in range(k):
+            if Wt[a, i] > 0.0:
+                maskW[i] |= 1 << a
+    orderC = np.arange(t)
+    orderW = np.arange(m)
+    iw = np.empty(4 * max(m, t) + 2 * k, dtype=np.int64)
+    ws = np.empty((2 + 2 * k, k))
+    Wh = Wt.copy()   # where the next C half-step starts (extrapolated W)
+    Wn = Wt.copy()   # W half-step output
+    Wb = Wt.copy()   # best (= last accepted) W
+    Cn = C.copy()    # C half-step output
+    Ch = C.copy()    # extrapolated C
+    Ca = C.copy()    # last accepted C half-step output
+    Cb = C.copy()    # best C (the extrapolated one the best W was fitted to)
+    beta = _BETA0
+    beta_bar = 1.0
+    norm2 = 0.0
+    for i in range(m):
+        for j in range(t):
+            norm2 += M[i, j] * M[i, j]
+    row2 = np.zeros(m)
+    for i in range(m):
+        for j in range(t):
+            row2[i] += M[i, j] * M[i, j]
+    resid = np.empty(m)
+    revivals = 0
+    revived = False
+    e_revival = np.inf
+    hist = np.full(window + 1, np.inf)
+    e = np.inf
+    conv = False
+    it = 0
+    for it in range(1, max_iter + 1):
+        # C half-step from Wh
+        _gram_rows(Wh, WtW)
+        _prod_wtm(Wh, M, WtM)
+        nnls_cols(WtW, WtM, Cn, maskC, orderC, iw, ws)
+        if revived:  # no extrapolation right after a revival (keeps the step monotone)
+            for a in range(k):
+                for j in range(t):
+                    Ch[a, j] = Cn[a, j]
+        elif extrapolate:
+            for a in range(k):
+                for j in range(t):
+                    v = Cn[a, j] + beta * (Cn[a, j] - Ca[a, j])
+                    Ch[a, j] = v if v > 0.0 else 0.0
+        else:
+            Ch, Cn = Cn, Ch
+        # W half-step given Ch
+        _gram_rows(Ch, CCt)
+        _prod_cmt(Ch, M, CMt)
+        nnls_cols(CCt, CMt, Wn, maskW, orderW, iw, ws)
+        en = _residual(norm2, Wn, CMt, CCt)
+        accepted = en <= e or not extrapolate
+        revived = False
+        if not extrapolate:
+            Wb, Wn = Wn, Wb
+            Cb, Ch = Ch, Cb
+            for a in range(k):
+                for i in range(m):
+                    Wh[a, i] = Wb[a, i]
+            e = en
+        elif en <= e:  # accept (Wn, Ch); extrapolate W
+            for a in range(k):
+                for i in range(m):
+                    v = Wn[a, i] + beta * (Wn[a, i] - Wb[a, i])
+                    Wh[a, i] = v if v > 0.0 else 0.0
+            Wb, Wn = Wn, Wb
+            Cb, Ch = Ch, Cb
+            Ca, Cn = Cn, Ca
+            e = en
+            nb = beta * _GAMMA
+            beta = nb if nb < beta_bar else beta_bar
+            beta_bar = min(1.0, _GAMMA_BAR * beta_bar)
+        else:  # reject: restart from the best pair, shrink β
+            for a in range(k):
+                for i in range(m):
+                    Wh[a, i] = Wb[a, i]
+                for j in range(t):
+                    Ca[a, j] = Cb[a, j]
+            beta_bar = beta
+            beta = beta / _ETA
+        # revive dead components — at most 2k times, and again only if the fit improved (by more
+        # than the stopping tolerance) since the last revival: a component that dies again at once
+        # must not stall the iterations
+        if (accepted and revivals < 2 * k and k < m
+                and e_revival - e > tol * max(norm2 - e, _TINY)):
+            revived = _revive(Wb, Wh, CMt, CCt, row2, resid)
+            if revived:
+                revivals += 1
+                e_revival = e
+                for a in range(k):
+                    for j in range(t):
+                        Ca[a, j] = Cb[a, j]
+        # stopping rule: relative change of the fit over the last `window` iterations
+        hist[it % (window + 1)] = e
+        if it > window:
+            if hist[(it - window) % (window + 1)] - e <= tol * max(norm2 - e, _TINY):
+                conv = True
+                break
+    for a in range(k):
+        for i in range(m):
+            Wt[a, i] = Wb[a, i]
+        for j in range(t):
+            C[a, j] = Cb[a, j]
+    return e, it, conv
+
+
+@njit(parallel=True, cache=True)
+def anls_batch(M, Wt, C, tol, max_iter, window, extrapolate, sse, n_iter, converged):
+    """Run :func:`anls_one` on every problem b (M (B, m, t), Wt (B, k, m), C (B, k, t) in/out)."""
+    for b in prange(M.shape[0]):
+        e, it, cv = anls_one(M[b], Wt[b], C[b], tol, max_iter, window, extrapolate)
+        sse[b] = e
+        n_iter[b] = it
+        converged[b] = cv
