@@ -5,18 +5,20 @@ one — ``subject.toml``, one C3D (17 markers at 200 Hz, 13 raw EMG channels at 
 force CSV (seat and foot forces at 64 Hz) per recording — plus the ground truth
 (``truth.npz`` and a readable ``truth.json``). ``docs/synth.md`` explains every choice.
 
-The motion is a smooth analytic function of time (C², so θ, θ̇, θ̈ are exact everywhere): the
-absolute pelvis and HAT angles are sums of quintic smooth-steps, and the shank and thigh angles
-solve two designed targets — the hip height and the whole-body centre of mass's forward
-position (quintic Hermite pieces; seated: the hip on the chair's spring at the height that
-carries the static seat load, CoM given by the trunk). Designing the CoM path keeps the ankle
-torque within what the muscles (one weak dorsiflexor) can give and the CoM over the feet after
-seat-off. Each repetition's pieces are anchored to four times that are shifted until SPEC §4's
-phase definitions, applied to the noise-free signals, give the drawn phase starts. Forces come
-from the body model (:mod:`sitstand_cli.model.skeleton`): the seat force is the chair model at
-the true state, the joint torques are inverse dynamics with that force, the foot force is the
-ankle reaction. Plausibility (centre of mass and centre of pressure over the feet, muscle
-capacity through an LP and a bounded least-squares fit of the 13 muscles of
+The motion is designed as a C² function of time — the absolute pelvis and HAT angles are sums
+of quintic smooth-steps, and the shank and thigh angles solve two designed targets, the hip
+height and the whole-body centre of mass's forward position (quintic Hermite pieces; seated: the
+hip on the chair's spring at the height that carries the static seat load, CoM given by the
+trunk) — and then smoothed: the final joint angles are a Gaussian sum (σ = 40 ms, −3 dB at
+3.3 Hz) over the designed ones, C^∞, with exact derivatives at any time, so the true
+accelerations carry nothing a 10 Hz marker chain cannot recover. Designing the CoM path keeps
+the ankle torque within what the muscles (one weak dorsiflexor) can give and the CoM over the
+feet after seat-off. Each repetition's pieces are anchored to four times that are shifted until
+SPEC §4's phase definitions, applied to the noise-free smoothed signals, give the drawn phase
+starts. Forces come from the body model (:mod:`sitstand_cli.model.skeleton`): the seat force
+is the chair model at the true state, the joint torques are inverse dynamics with that force,
+the foot force is the ankle reaction. Plausibility (centre of mass and centre of pressure over
+the feet, muscle capacity through an LP and a bounded least-squares fit of the 13 muscles of
 :mod:`sitstand_cli.model.muscles`) is measured and returned, never assumed; a warning names any
 shortfall. EMG is band-limited noise modulated by envelopes built from planted
 synergies W (13 × N) and their activation coefficients C on each repetition's window.
@@ -55,6 +57,7 @@ __all__ = [
     "muscle_capacity",
     "default_duration_s",
     "CAPACITY_STEP",
+    "SMOOTH_SIGMA_S",
 ]
 
 #: Native rates of the streams, Hz (SPEC §1).
@@ -257,6 +260,7 @@ class _Motion:
     CoM's forward position X(t). The shank and thigh angles q1, q2 solve
     z_hip(q1, q2) = Z, x_CoM(q1, q2, q3, q4) = X (Newton, 2 × 2); their derivatives follow
     exactly from the differentiated constraints (linear 2 × 2 systems), so θ, θ̇, θ̈ are exact.
+    This is the *designed* motion; the written one is :class:`_Smoothed` over it.
 
     Seated, Z is the height at which the chair's spring carries the static share of the weight
     that leaves the centre of pressure at ``cop_x_m`` (:meth:`z_seat`, for the seated leg pose
@@ -363,6 +367,96 @@ class _Motion:
         return sk.joint_angles(q), sk.joint_angles(dq), sk.joint_angles(ddq)
 
 
+#: Standard deviation σ of the Gaussian that smooths the designed joint angles, s. Its power
+#: response exp(−(2πfσ)²) is −3 dB at 0.1325/σ ≈ 3.3 Hz, 0.13 at 6 Hz and 0.02 at 8 Hz, so the
+#: true θ̈ keeps ≥ 99 % of its power below 6 Hz (sit-to-stand has essentially nothing above
+#: ~5 Hz, and the SPEC chain low-passes markers at 10 Hz).
+SMOOTH_SIGMA_S = 0.040
+#: Sampling of the designed (unsmoothed) angles that the Gaussian sum runs over, s, and the
+#: kernel support in σ (exp(−8²/2) ≈ 1e-14: truncation far below float precision).
+_SMOOTH_DT_S = 1e-3
+_SMOOTH_SUPPORT = 8.0
+
+
+class _Smoothed:
+    """The final motion: the designed joint angles θ_d (a :class:`_Motion`, C²) sampled every
+    ``dt`` = 1 ms and smoothed by a Gaussian of SD σ = :data:`SMOOTH_SIGMA_S`,
+
+        θ(t) = dt Σ_j θ_d(t_j) g_σ(t − t_j),   t_j = j·dt,
+
+    a sum of Gaussian bumps: C^∞ in t, and its derivatives (θ̇, θ̈, the jerk) are the same sums
+    with g_σ', g_σ'', g_σ''' — exact at any t, not finite differences. (dt Σ_j g_σ(t − t_j) = 1
+    to rounding for σ/dt = 40 — Poisson summation, error 2 exp(−2π²σ²/dt²) — so rest poses
+    are kept.) Everything downstream (chair
+    force, inverse dynamics, events, markers) is computed from this θ, so it stays consistent.
+    The designed samples are computed once per span and extended on demand.
+    """
+
+    def __init__(self, raw: _Motion, t_lo: float, t_hi: float, sigma_s: float = SMOOTH_SIGMA_S,
+                 dt_s: float = _SMOOTH_DT_S) -> None:
+        self.raw, self.seg, self.w = raw, raw.seg, raw.w
+        self.sigma, self.dt = float(sigma_s), float(dt_s)
+        self.K = int(math.ceil(_SMOOTH_SUPPORT * self.sigma / self.dt))
+        self._j0, self._th = 0, np.zeros((0, 4))
+        self._cover(t_lo, t_hi)
+
+    def _cover(self, t_lo: float, t_hi: float) -> None:
+        j_lo = int(math.floor(t_lo / self.dt)) - self.K - 1
+        j_hi = int(math.ceil(t_hi / self.dt)) + self.K + 1
+        if self._th.shape[0] and j_lo >= self._j0 and j_hi < self._j0 + self._th.shape[0]:
+            return
+        if self._th.shape[0]:
+            j_lo, j_hi = min(j_lo, self._j0), max(j_hi, self._j0 + self._th.shape[0] - 1)
+        self._j0 = j_lo
+        self._th = self.raw.state(np.arange(j_lo, j_hi + 1) * self.dt)[0]
+
+    def _kernels(self, x: np.ndarray, order: int) -> list[np.ndarray]:
+        """dt·g_σ^(k)(x σ) for k = 0..order at x = (t − t_j)/σ."""
+        sig = self.sigma
+        g = np.exp(-0.5 * x * x) * (self.dt / (sig * math.sqrt(2.0 * math.pi)))
+        ker = [g, -x * g / sig, (x * x - 1.0) * g / sig**2, -(x**3 - 3.0 * x) * g / sig**3]
+        return ker[:order + 1]
+
+    def derivatives(self, t, order: int = 2) -> tuple[np.ndarray, ...]:
+        """θ and its first ``order`` (≤ 3) time derivatives (T, 4) at times t (s).
+
+        Times on a uniform grid whose step is a whole number of ``dt`` share one set of kernel
+        weights: the sums are then one correlation per derivative (the same values to rounding).
+        """
+        t = np.atleast_1d(np.asarray(t, float))
+        if t.size == 0:
+            return tuple(np.zeros((0, 4)) for _ in range(order + 1))
+        self._cover(float(t.min()), float(t.max()))
+        m = np.arange(-self.K, self.K + 2)
+        dt = self.dt
+        if t.size > 64:
+            h = (t[-1] - t[0]) / (t.size - 1)
+            n = int(round(h / dt))
+            if n >= 1 and abs(h / dt - n) < 1e-9 and np.all(np.abs(np.diff(t) - h) < 1e-9):
+                f0 = math.floor(t[0] / dt)
+                ker = self._kernels((t[0] / dt - f0 - m) * dt / self.sigma, order)
+                a = f0 - self.K - self._j0
+                raw = self._th[a:a + (t.size - 1) * n + 2 * self.K + 2]
+                out = []
+                for w in ker:
+                    full = signal.oaconvolve(raw, w[::-1, None], mode="valid", axes=0)
+                    out.append(full[::n][:t.size])
+                return tuple(out)
+        out = [np.empty((t.size, 4)) for _ in range(order + 1)]
+        for a in range(0, t.size, 512):
+            tt = t[a:a + 512]
+            j = np.floor(tt / dt).astype(np.int64)[:, None] + m[None, :]  # (n, 2K+2)
+            ker = self._kernels((tt[:, None] - j * dt) / self.sigma, order)
+            th = self._th[j - self._j0]  # (n, 2K+2, 4)
+            for k in range(order + 1):
+                out[k][a:a + 512] = np.einsum("nm,nmc->nc", ker[k], th)
+        return tuple(out)
+
+    def state(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """θ, θ̇, θ̈ (T, 4), rad, rad/s, rad/s², at times t (s)."""
+        return self.derivatives(t, 2)
+
+
 # ============================================================================================
 # the repetitions: poses, ramps anchored to events
 
@@ -384,7 +478,7 @@ class _Rep:
 _STS_TIMING: dict = {
     "q4_flex": (-0.25, 0.25), "q4_ext": (0.10, 0.05),
     "q3_flex": (-0.20, 0.15), "q3_ext": (0.10, 0.00),
-    "lift": (-0.30, 0.05), "knee": 0.0, "rise_end": 0.00, "settle": 0.60, "com": (-0.05, 0.40),
+    "lift": (-0.30, 0.05), "knee": 0.0, "rise_end": 0.00, "settle": 0.30, "com": (-0.05, 0.40),
 }
 
 
@@ -858,7 +952,7 @@ _STAND_DEG = {"q1": 84.0, "theta2": 10.0, "q3": 88.0, "q4": 86.0}
 #: Hip path of the rise: at phase 3 (knee most forward) the hip has risen this fraction of the
 #: way from the seat to standing and rises at this speed, m/s.
 _RISE = {"lift_dz_m": 0.01, "lift_vz_m_s": 0.25, "knee_dz_m": 0.07, "knee_vz_m_s": 0.45,
-         "peak_dz_m": 0.002, "peak_acc_m_s2": 0.15}
+         "peak_dz_m": 0.002, "peak_acc_m_s2": 0.6}
 #: Trunk lean of the stand-to-sit (absolute pelvis / HAT angles, deg).
 _STD_DEG = {"q4": 45.0, "q3": 55.0}
 #: Seated centre of pressure under the feet that sets the seat load (m from the ankle): the chair
@@ -1033,6 +1127,7 @@ def make_subject(
     rng = np.random.default_rng(seed)
     lengths = default_lengths(height_m, sex)
     seg = de_leva(body_mass_kg, lengths, sex)
+    feet_mass_kg = float(body_mass_kg - seg.mass_kg.sum())  # de Leva's feet: the rest of the body
     mp = load_muscle_params() if check_muscles else None
     foot = {"ankle_height_m": ankle_height_m, "heel_x_m": heel_x_m, "toe_x_m": toe_x_m}
     cop_x = _SEATED_COP_X_M
@@ -1074,9 +1169,10 @@ def make_subject(
         sway = [[(0.3 * D, f, ph) for f, ph in zip(rng.uniform(0.1, 0.6, 2), rng.uniform(0, 2 * math.pi, 2))]
                 for _ in range(2)]
         for rep in reps:  # place each repetition's events on a motion holding only it
-            _place_events(rep, lambda rep=rep: _build_motion([rep], rep.seated, stand, seg, chair, cop_x, sway),
-                          seg, chair)
-        motion = _build_motion(reps, seated[0], stand, seg, chair, cop_x, sway)
+            span = (rep.seat_off_s - 3.0, rep.seat_off_s + 3.0)
+            _place_events(rep, lambda rep=rep, span=span: _Smoothed(
+                _build_motion([rep], rep.seated, stand, seg, chair, cop_x, sway), *span), seg, chair)
+        motion = _Smoothed(_build_motion(reps, seated[0], stand, seg, chair, cop_x, sway), 0.0, duration_s)
         events = np.array([measure_events(motion, seg, chair, rep.anchors[1]) for rep in reps])
         seat_off = events[:, 1]
         phase_win = events - (seat_off[:, None] - WINDOW_HALF_S)
@@ -1095,6 +1191,8 @@ def make_subject(
             f_seat = sk.chair_force(th, dth, seg, chair)
             tau = sk.inverse_dynamics(th, dth, ddth, seg, hip_force=f_seat)
             f_foot = sk.ankle_reaction(th, dth, ddth, seg, hip_force=f_seat)
+            # the plate under the static feet also carries the feet's own weight (not in the chain)
+            f_foot[:, 1] += feet_mass_kg * GRAVITY_M_S2
             return th, dth, ddth, f_seat, tau, f_foot
 
         th_f, dth_f, ddth_f, seat_f, tau_f, foot_f = dyn(t_f)

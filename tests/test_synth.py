@@ -102,6 +102,8 @@ def test_force_csv_layout_rate_and_model_consistency(subject):
     th, dth, ddth = truth["sts01_force_theta"], truth["sts01_force_dtheta"], truth["sts01_force_ddtheta"]
     seat = sk.chair_force(th, dth, seg, chair)
     foot = sk.ankle_reaction(th, dth, ddth, seg, hip_force=seat)
+    # the plate also carries the static feet: the body mass beyond the 4-segment chain
+    foot[:, 1] += (72.0 - seg.mass_kg.sum()) * GRAVITY_M_S2  # the test subject is 72 kg
     np.testing.assert_allclose(truth["sts01_force_seat_n"], seat, atol=1e-6)
     np.testing.assert_allclose(truth["sts01_force_foot_n"], foot, atol=1e-6)
     # window torques (float32) are inverse dynamics with the chair force at the window states
@@ -162,6 +164,10 @@ def test_phase_times_follow_spec_definitions_and_draws(subject):
         assert abs(tw[after][np.argmax(knee_x[after])] - p3) <= 1e-3  # phase 3
         i3, i4 = np.searchsorted(tw, p3), np.searchsorted(tw, p4)
         assert np.all(v[i3:i4 - 1, 4, 1] > 0) and v[i4 + 1, 4, 1] <= 0  # phase 4
+        # ... a clean crossing: the shoulder decelerates at > 0.3 m/s² there (measured 0.42–0.51),
+        # so 3–4 mm/s of velocity error (1 mm marker noise through the chain) moves it < 15 ms
+        az = (v[i4 + 5, 4, 1] - v[i4 - 5, 4, 1]) / 0.01
+        assert az < -0.3
 
 
 def test_window_kinematics_are_consistent(subject):
@@ -177,8 +183,44 @@ def test_window_kinematics_are_consistent(subject):
     deg = np.degrees(th)
     assert 62 < deg[0, 0] < 72 and 92 < deg[0, 1] < 103 and -85 < deg[0, 2] < -70 and -10 < deg[0, 3] < 2
     assert np.all(np.abs(deg[-1] - [84, 10, -6, -2]) < 4)  # window end: may still be settling
-    # smooth: no spikes in the accelerations (quintic pieces, C²)
-    assert np.abs(ddth).max() < 40.0 and np.abs(np.diff(ddth, axis=0)).max() < 2.0  # no jump > 2 rad/s² per ms
+    # smooth: no spikes in the accelerations (Gaussian-smoothed design, C^∞)
+    assert np.abs(ddth).max() < 45.0 and np.abs(np.diff(ddth, axis=0)).max() < 0.7  # no jump > 0.7 rad/s² per ms
+
+
+def test_true_accelerations_are_slow_and_jerk_bounded(subject):
+    """Sit-to-stand has essentially nothing above ~5 Hz and the SPEC chain low-passes markers at
+    10 Hz: per joint and repetition ≥ 99 % of the power of the true θ̈ (window, mean removed)
+    lies below 6 Hz (measured 99.46 … 99.86 %, seed 7), the jerk stays below 700 rad/s³
+    (measured ≤ 501, knee) and is itself continuous (the change of θ̈ per ms changes by at most
+    0.02 rad/s² from one ms to the next: snap ≤ 2·10⁴ rad/s⁴, measured ≤ 1.6·10⁴)."""
+    _, truth = subject
+    dd = truth["sts01_ddtheta"].astype(float)  # (R, 2001, 4)
+    x = dd - dd.mean(axis=1, keepdims=True)
+    power = np.abs(np.fft.rfft(x, axis=1)) ** 2
+    f = np.fft.rfftfreq(dd.shape[1], 1e-3)
+    share = power[:, f <= 6.0].sum(axis=1) / power.sum(axis=1)  # (R, 4)
+    assert share.min() >= 0.99, share
+    jerk = np.diff(dd, axis=1) / 1e-3
+    assert np.abs(jerk).max() < 700.0
+    assert np.abs(np.diff(jerk, axis=1)).max() * 1e3 < 2e4
+    # the smoothing is exact: a Gaussian sum reproduces a sine's damped value and derivatives
+    motion = synth._Smoothed(_SineMotion(), 0.0, 2.0)
+    tt = np.linspace(0.5, 1.5, 257)
+    damp = np.exp(-0.5 * (3.0 * synth.SMOOTH_SIGMA_S) ** 2)
+    for k, ref in enumerate((np.sin(3 * tt), 3 * np.cos(3 * tt), -9 * np.sin(3 * tt), -27 * np.cos(3 * tt))):
+        np.testing.assert_allclose(motion.derivatives(tt, 3)[k][:, 0], damp * ref, atol=1e-9)
+        np.testing.assert_allclose(motion.derivatives(tt[:40], 3)[k][:, 0], damp * ref[:40], atol=1e-9)
+
+
+class _SineMotion:
+    """A stand-in designed motion θ_d = (sin 3t, 0, 0, 0) for the smoothing test."""
+
+    seg = w = None
+
+    def state(self, t):
+        th = np.zeros((t.size, 4))
+        th[:, 0] = np.sin(3.0 * t)
+        return th, None, None
 
 
 def test_plausibility_figures_are_recorded(subject):
@@ -200,7 +242,7 @@ def test_motion_is_within_muscle_capacity_and_over_the_feet(subject):
     every 2nd window sample and every 10 ms of the whole recording incl. quiet sitting,
     standing and stand-to-sit). Measured for this subject (seed 7): CoM −0.039 … +0.030 m
     (margins 2.1 cm heel, 16 cm toe), largest activation needed 0.87 (quiet sitting: knee
-    flexors against the passive vasti), 0.54 after seat-off, residual 2e-13 N·m."""
+    flexors against the passive vasti), 0.50 after seat-off, residual 2e-13 N·m."""
     res, truth = subject
     p = res.summary["recordings"][0]["plausibility"]
     assert not res.warnings
