@@ -63,3 +63,18 @@ def write_c3d(path: Path, *, markers_m=None, marker_labels=(), point_rate=200.0,
     c3d["header"]["points"]["first_frame"] = first_frame - 1
     c3d.write(str(path))
     return path
+
+
+@pytest.fixture(scope="session")
+def sample_chain(tmp_path_factory) -> Path:
+    """The whole chain (default parameters, no report) on sample_data/synth01, run once."""
+    import warnings
+
+    from sitstand_cli.chain import ChainOptions, run_subject
+
+    out = tmp_path_factory.mktemp("sample_chain")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        outcome = run_subject(SAMPLE_DATA / "synth01", out, ChainOptions(report=False))
+    assert outcome.ok, outcome.error
+    return Path(outcome.dataset)
