@@ -398,7 +398,6 @@ def run(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from .chain import STEPS, ChainOptions, find_subjects, run_batch
-    from .steps import load_config
 
     if workers < 1:
         _error(f"invalid value {workers} for --workers: expected 1 or more")

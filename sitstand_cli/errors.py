@@ -8,6 +8,7 @@ Warnings that must travel with the results (clipped EMG, gaps, dropped repetitio
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable
 
 
@@ -28,3 +29,9 @@ def check_option(name: str, value: object, allowed: Iterable[object]) -> None:
     if value not in allowed:
         choices = ", ".join(repr(a) for a in allowed)
         raise SitstandError(f"invalid value {value!r} for {name}: expected one of {choices}")
+
+
+def warn(bucket: list[str], message: str) -> None:
+    """Issue a :class:`SitstandWarning` and record it in ``bucket`` (stored with the results)."""
+    bucket.append(message)
+    warnings.warn(message, SitstandWarning, stacklevel=3)

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
@@ -27,8 +26,8 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .constants import FORCE_CHANNELS, MUSCLES
-from .errors import SitstandError, SitstandWarning
+from .constants import MUSCLES
+from .errors import SitstandError, warn
 from .plugins import Importer, choose_importer
 from .recording import Recording, Stream
 from .store import (load_manifest, record_step, save_manifest, sha256_file, step_is_current,
@@ -49,10 +48,6 @@ class IngestResult:
     outputs: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
 
-
-def _warn(bucket: list[str], message: str) -> None:
-    bucket.append(message)
-    warnings.warn(message, SitstandWarning, stacklevel=3)
 
 
 def _importer_version(importer: Importer) -> str:
@@ -97,7 +92,7 @@ def detect_clipping(data: np.ndarray, min_fraction: float = 1e-3, min_run: int =
 def _clip_warnings(path: str, stream: Stream, names: list[str], bucket: list[str]) -> None:
     for col, fraction, levels in detect_clipping(stream.data):
         at = " and ".join(f"{level:.6g}" for level in levels)
-        _warn(bucket, f"{path}: channel {names[col]!r} looks clipped: {100 * fraction:.1f} % of "
+        warn(bucket, f"{path}: channel {names[col]!r} looks clipped: {100 * fraction:.1f} % of "
                       f"samples at {at} {stream.units[col]} (saturated amplifier?)")
 
 
@@ -156,7 +151,7 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
     rec, importer = _read(importer_override or spec.importer, spec.file, spec.options,
                           f"recording file (subject.toml recording {spec.name!r})")
     for note in rec.warnings:
-        _warn(bucket, note)
+        warn(bucket, note)
     digest = hashes[rel]
     common = {"subject_id": subject.id, "recording": spec.name, "role": spec.role,
               "sitstand_version": __version__, "step": STEP}
@@ -172,7 +167,7 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
         nan = np.isnan(data).sum(axis=0)
         for name, count in zip(names, nan):
             if count:
-                _warn(bucket, f"{rel}: EMG channel {subject.emg[name]!r} ({name}) has {int(count)} missing samples")
+                warn(bucket, f"{rel}: EMG channel {subject.emg[name]!r} ({name}) has {int(count)} missing samples")
         cols = {"time": emg.time_s} | {n: data[:, j] for j, n in enumerate(names)}
         meta = common | _source(rel, digest, importer) | {
             "stream": "emg", "rate_hz": emg.rate_hz,
@@ -192,13 +187,13 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
         missing_landmarks = [lm for lm, labs in subject.markers.items()
                              if not any(lab in labels for lab in labs)]
         for lm in missing_landmarks:
-            _warn(bucket, f"{rel}: none of the markers for landmark {lm!r} ({', '.join(subject.markers[lm])}) is in the file")
+            warn(bucket, f"{rel}: none of the markers for landmark {lm!r} ({', '.join(subject.markers[lm])}) is in the file")
         empty = [lab for k, lab in enumerate(labels) if not np.isfinite(rec.markers.positions_m[:, k]).any()]
         mapped = {lab for labs in subject.markers.values() for lab in labs}
         for lab in empty:
             if lab in mapped:
                 raise SitstandError(f"{rel}: marker {lab!r} (named in subject.toml [markers]) is all NaN")
-            _warn(bucket, f"{rel}: marker {lab!r} is all NaN")
+            warn(bucket, f"{rel}: marker {lab!r} is all NaN")
         meta = common | _source(rel, digest, importer) | {
             "stream": "markers", "rate_hz": rec.markers.rate_hz, "markers": labels,
             "units": {"time": "s"} | {c: "m" for c in cols if c != "time"},
@@ -212,7 +207,7 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
             frec, fimp = _read(spec.force_importer, spec.force_file, spec.force_options,
                                f"force file (subject.toml recording {spec.name!r})")
             for note in frec.warnings:
-                _warn(bucket, note)
+                warn(bucket, note)
             fdigest = hashes[frel]
         else:
             frel, frec, fimp, fdigest = rel, rec, importer, digest
@@ -223,7 +218,7 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
                 data[:, j] = (data[:, j] - subject.force_offset.get(n, 0.0)) * subject.force_scale.get(n, 1.0)
                 units[j] = "N"
             elif units[j] and units[j] != "N":
-                _warn(bucket, f"{frel}: force channel {subject.force[n]!r} ({n}) is in {units[j]!r}, not N; "
+                warn(bucket, f"{frel}: force channel {subject.force[n]!r} ({n}) is in {units[j]!r}, not N; "
                               f"give [force.scale] in subject.toml to convert it")
         time = frec.analogs.time_s + spec.force_time_offset_s
         cols = {"time": time} | {n: data[:, j] for j, n in enumerate(names)}
@@ -278,7 +273,7 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
     bucket: list[str] = []
     missing = [m for m in MUSCLES if m not in subject.emg]
     if subject.emg and missing:
-        _warn(bucket, f"{subject.path}: [emg] maps {len(subject.emg)} of 13 muscles; missing: {', '.join(missing)}")
+        warn(bucket, f"{subject.path}: [emg] maps {len(subject.emg)} of 13 muscles; missing: {', '.join(missing)}")
     planned: list[_Planned] = []
     for spec in subject.recordings:
         planned += _plan_recording(subject, spec, hashes, importer, bucket)
@@ -320,7 +315,7 @@ def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | N
     bucket: list[str] = []
     rec, imp = _read(importer, path, options or {}, "file")
     for note in rec.warnings:
-        _warn(bucket, note)
+        warn(bucket, note)
     common = {"recording": name, "sitstand_version": __version__, "step": STEP} | _source(rel, hashes[rel], imp)
     planned: list[_Planned] = []
     if rec.markers is not None:
@@ -332,7 +327,7 @@ def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | N
         a = rec.analogs
         for j, label in enumerate(a.labels):
             if not np.isfinite(a.data[:, j]).any():
-                _warn(bucket, f"{rel}: channel {label!r} is all NaN")
+                warn(bucket, f"{rel}: channel {label!r} is all NaN")
         volts = [j for j, u in enumerate(a.units) if u.strip().lower() in VOLT_UNITS]
         if volts:
             sub = Stream(a.rate_hz, a.time_s, a.data[:, volts], [a.labels[j] for j in volts], [a.units[j] for j in volts])

@@ -17,13 +17,12 @@ the plate measures the chain's ankle reaction plus the feet's weight (``feet_mas
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .constants import GRAVITY_M_S2, JOINTS, MUSCLES
-from .errors import SitstandError, SitstandWarning
+from .errors import SitstandError, warn
 from .model import skeleton as sk
 from .model.muscles import MuscleParams, force_affine
 from .model.segments import SegmentParams
@@ -48,10 +47,6 @@ class InvdynResult:
     summary: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
 
-
-def _warn(bucket: list[str], message: str) -> None:
-    bucket.append(message)
-    warnings.warn(message, SitstandWarning, stacklevel=3)
 
 
 def check_segment_lengths(seg: SegmentParams, measured_m: np.ndarray, tolerance: float = 0.10) -> list[str]:
@@ -94,10 +89,10 @@ def inverse_dynamics(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, 
     if not valid.any():
         raise SitstandError("invdyn: every sample has NaN kinematics or seat force: nothing to compute")
     if not valid.all():
-        _warn(bucket, f"invdyn: {int((~valid).sum())} of {T} samples skipped (NaN kinematics or seat force)")
+        warn(bucket, f"invdyn: {int((~valid).sum())} of {T} samples skipped (NaN kinematics or seat force)")
     m = np.where(np.isfinite(emg), emg, 0.0)
     if not np.isfinite(emg[valid]).all():
-        _warn(bucket, f"invdyn: {int((~np.isfinite(emg[valid])).sum())} NaN EMG values treated as 0 activation")
+        warn(bucket, f"invdyn: {int((~np.isfinite(emg[valid])).sum())} NaN EMG values treated as 0 activation")
     B = np.broadcast_to(np.asarray(viscosity, float), (4,))
     th, dth, ddth, fs = theta[valid], dtheta[valid], ddtheta[valid], seat_force[valid]
 
@@ -150,7 +145,7 @@ def inverse_dynamics(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, 
         }
     if (~qp.feasible).any():
         worst = max(summary["reserve"]["peak_nm"], key=lambda j: summary["reserve"]["peak_nm"][j])
-        _warn(bucket, f"invdyn: reserve torques needed in {int((~qp.feasible).sum())} of {int(valid.sum())} samples; "
+        warn(bucket, f"invdyn: reserve torques needed in {int((~qp.feasible).sum())} of {int(valid.sum())} samples; "
                       f"largest {summary['reserve']['peak_nm'][worst]:.1f} N·m at the {worst} "
                       f"(t = {summary['reserve']['peak_time_s'][worst]:.3f} s)")
     bucket.extend(w for w in qp.warnings if w not in bucket)

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from .constants import FORCE_CHANNELS, MUSCLES
-from .errors import SitstandError, SitstandWarning
+from .errors import SitstandError, SitstandWarning, warn
 from .filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
 from .store import (load_manifest, read_arrays, record_step, sha256_file, step_entry,
                     step_is_current, write_json, write_table)
@@ -35,10 +35,6 @@ class StepResult:
     warnings: list[str] = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
 
-
-def _warn(bucket: list[str], message: str) -> None:
-    bucket.append(message)
-    warnings.warn(message, SitstandWarning, stacklevel=3)
 
 
 def _hashes(dataset: Path, rels: list[str]) -> dict[str, str]:
@@ -78,6 +74,17 @@ class _Staging:
 
     def __exit__(self, *exc: object) -> None:
         shutil.rmtree(self.root, ignore_errors=True)
+
+
+def _override(params: Any, values: dict[str, Any], source: str, step: str) -> Any:
+    """A copy of the parameter dataclass ``params`` with ``values`` set; unknown names are an
+    error naming them; the string "none" means None (a filter switched off)."""
+    names = {f.name for f in fields(params)}
+    for key in values:
+        if key not in names:
+            raise SitstandError(f"{source}: unknown {step} parameter {key!r} (expected one of {', '.join(sorted(names))})")
+    clean = {k: (None if isinstance(v, str) and v.lower() == "none" else v) for k, v in values.items()}
+    return replace(params, **clean)
 
 
 def load_config(path: Path | None, section: str) -> dict[str, Any]:
@@ -128,12 +135,7 @@ class FilterParams:
         raise SitstandError(f"invalid value {name!r} for --preset: expected 'default' or 'paper'")
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "FilterParams":
-        names = {f.name for f in fields(self)}
-        for key in values:
-            if key not in names:
-                raise SitstandError(f"{source}: unknown filter parameter {key!r} (expected one of {', '.join(sorted(names))})")
-        clean = {k: (None if isinstance(v, str) and v.lower() == "none" else v) for k, v in values.items()}
-        return replace(self, **clean)
+        return _override(self, values, source, "filter")
 
     def emg(self) -> EmgFilterParams:
         return EmgFilterParams(highpass_hz=self.emg_highpass_hz, lowpass_hz=self.emg_lowpass_hz,
@@ -182,7 +184,7 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
             above = (norm > 1.0).mean(axis=0)
             for m, share in zip(muscles, above):
                 if recordings[name].get("role") != "mvc" and share > 0.01 and mvc_source[m] != "maximum over the subject's recordings":
-                    _warn(bucket, f"{name}: EMG {m} exceeds its MVC in {100 * share:.1f} % of samples")
+                    warn(bucket, f"{name}: EMG {m} exceeds its MVC in {100 * share:.1f} % of samples")
             stage.table(_stream_path(name, "emg", "filtered"), {"time": time} | {m: norm[:, j] for j, m in enumerate(muscles)},
                         _meta(meta, "filter", param_dict, {"units": {"time": "s"} | {m: "MVC" for m in muscles},
                                                            "mvc": {m: mvc_values[m] for m in muscles},
@@ -203,7 +205,7 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
                 for lab in sorted({g["marker"] for g in gap_rows if not g["filled"]}):
                     left = [g for g in gap_rows if g["marker"] == lab and not g["filled"]]
                     total = sum(g["duration_s"] for g in left)
-                    _warn(bucket, f"{name}: marker {lab!r}: {len(left)} gap(s), {total:.3f} s in all, left as NaN "
+                    warn(bucket, f"{name}: marker {lab!r}: {len(left)} gap(s), {total:.3f} s in all, left as NaN "
                                   f"({left[0]['note']}; max_gap_s = {params.max_gap_s})")
                 filled = sum(g["filled"] for g in gap_rows)
                 columns = {"time": cols["time"]}
@@ -261,7 +263,7 @@ def _mvc(manifest: dict[str, Any], recordings: dict[str, Any], filtered: dict[st
         if label.startswith("maximum"):
             used = [m for m in todo if m in values]
             if used:
-                _warn(bucket, f"no MVC value or MVC recording for {', '.join(used)}: EMG normalised by the "
+                warn(bucket, f"no MVC value or MVC recording for {', '.join(used)}: EMG normalised by the "
                               f"maximum over the subject's recordings (the paper used MVC trials)")
     for m, v in values.items():
         if not v > 0:
@@ -292,11 +294,7 @@ class PhaseParams:
     synergy_points: int = 200
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
-        names = {f.name for f in fields(self)}
-        for key in values:
-            if key not in names:
-                raise SitstandError(f"{source}: unknown segment-phases parameter {key!r} (expected one of {', '.join(sorted(names))})")
-        return replace(self, **values)
+        return _override(self, values, source, "segment-phases")
 
     def grids(self) -> dict[str, np.ndarray]:
         length = self.window_before_s + self.window_after_s
@@ -359,7 +357,7 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
                 streams[block] = (t_m, getattr(kin, block))
             streams["points"] = (t_m, kin.points.reshape(len(t_m), -1))
         else:
-            _warn(bucket, f"{name}: no markers: seat-off and windows from the force alone; phases 1, 3, 4 missing")
+            warn(bucket, f"{name}: no markers: seat-off and windows from the force alone; phases 1, 3, 4 missing")
         if "emg" in streams_present:
             ecols, _ = read_arrays(dataset / _stream_path(name, "emg", "filtered"))
             streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan) for m in MUSCLES]))
@@ -459,11 +457,7 @@ class SynergyParams:
     clip_negative: bool = False
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "SynergyParams":
-        names = {f.name for f in fields(self)}
-        for key in values:
-            if key not in names:
-                raise SitstandError(f"{source}: unknown extract-synergies parameter {key!r} (expected one of {', '.join(sorted(names))})")
-        return replace(self, **values)
+        return _override(self, values, source, "extract-synergies")
 
 
 def _synergy_outputs(stage: _Staging, res: Any, time: np.ndarray | None, muscles: tuple[str, ...],
@@ -685,7 +679,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     mp = _muscles(Path(params.muscles) if params.muscles else None)
     if measured is not None:
         for note in check_segment_lengths(seg, measured, params.length_tolerance):
-            _warn(bucket, f"invdyn: {note}")
+            warn(bucket, f"invdyn: {note}")
     rep = cols["rep_id"]
     ids = np.unique(rep)
     time = cols["time"][rep == ids[0]]
@@ -746,7 +740,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
             ok = np.isfinite(r.activation[:, i])
             act_coarse.setdefault(f"act_{m}", []).append(np.interp(grid, time[ok], r.activation[ok, i]))
     if not params.per_repetition:
-        _warn(bucket, "invdyn: activations m' of the repetitions' average only; "
+        warn(bucket, "invdyn: activations m' of the repetitions' average only; "
                       "'extract-synergies --source invdyn' then has one repetition (use --per-repetition for the ANOVA)")
     summary = {"average": results[-1].summary, "segment_params": seg.as_dict(),
                "segments_preset": params.segments,
@@ -823,7 +817,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     bucket: list[str] = []
     sel = json.loads((dataset / f"{syn}/selection.json").read_text())
     if params.synergy_source != "invdyn":
-        _warn(bucket, "simulate: driven by the synergies of the EMG windows, not of invdyn's m' as in the paper")
+        warn(bucket, "simulate: driven by the synergies of the EMG windows, not of invdyn's m' as in the paper")
     inv = json.loads((dataset / "invdyn/summary.json").read_text())
     seg = _segment_params_from(inv["segment_params"])
     mp = _muscles(Path(params.muscles) if params.muscles else None)
@@ -903,7 +897,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         msg = (f"simulate ({label}): diverged at t = {res.diverged_time_s[s_i]:.3f} s "
                f"({res.diverged_reason[s_i]}, joint {res.diverged_joint[s_i]})")
         if s_i < 2:
-            _warn(bucket, msg)
+            warn(bucket, msg)
         else:
             bucket.append(msg)
 
