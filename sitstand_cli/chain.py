@@ -166,6 +166,24 @@ def _results(dataset: Path) -> dict[str, Any]:
     return out
 
 
+def _worker_init(threads: int) -> None:
+    """Pool-worker initializer: ``threads`` compute threads (numba ``prange``, BLAS) per worker,
+    so that ``workers`` processes together use the machine's cores instead of ``workers`` ×
+    cores threads competing for them."""
+    try:
+        from numba import config, set_num_threads
+
+        set_num_threads(max(1, min(threads, config.NUMBA_NUM_THREADS)))
+    except Exception:  # numba missing or odd: the chain still runs, only maybe oversubscribed
+        pass
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=threads)
+    except Exception:
+        pass
+
+
 def _subject_task(args: tuple[str, str, dict[str, Any], Any]) -> dict[str, Any]:
     """Picklable worker entry point: returns the outcome as a dict."""
     subject, out, opts, queue = args
@@ -192,10 +210,20 @@ def run_batch(subjects: list[Path], out_dir: Path, options: ChainOptions | None 
     import concurrent.futures as cf
     import multiprocessing as mp
 
+    import contextlib
+    import os
+
     ctx = mp.get_context("spawn")  # no fork of a process that may hold threads (numba, BLAS)
-    with ctx.Manager() as manager:
+    # Workers are reused for several subjects: each pays the interpreter start, the imports and
+    # loading the numba cache once, not once per subject (a subject's memory is released when its
+    # chain returns: the peak RSS of a worker stays that of one subject). The cores are shared
+    # out between the workers (see _worker_init).
+    workers = min(workers, len(subjects))
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    with (ctx.Manager() if event is not None else contextlib.nullcontext()) as manager:
         queue = manager.Queue() if event is not None else None
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, max_tasks_per_child=1) as pool:
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                                    initargs=(threads,)) as pool:
             futures = [pool.submit(_subject_task, (str(s), str(out_dir), opts, queue)) for s in subjects]
             pending = set(futures)
             while pending:

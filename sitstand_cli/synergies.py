@@ -406,6 +406,28 @@ def linear_fit_count(curve: Sequence[float], mse_min: float = 1e-4) -> tuple[int
     return n_max - 1, mse
 
 
+def tukey_kramer_neighbours(groups: Sequence[np.ndarray], alpha: float = 0.05) -> pd.DataFrame:
+    """Tukey–Kramer tests of each group against the next (group i+1 vs i), the comparisons the
+    count rule needs, with the studentized range distribution over all k groups — the same
+    statistic, p-value and interval as ``scipy.stats.tukey_hsd`` gives for those pairs, without
+    its other k(k−1)/2 − (k−1) p-values (the slow part: ~1.3 s for 13 groups).
+
+    Returns ``mean_difference`` (mean of i+1 minus mean of i), ``p``, ``ci_low``, ``ci_high``.
+    """
+    k = len(groups)
+    n = np.array([len(g) for g in groups], dtype=float)
+    means = np.array([np.mean(g) for g in groups])
+    dof = n.sum() - k
+    mse = sum(float(((np.asarray(g) - m) ** 2).sum()) for g, m in zip(groups, means)) / dof
+    diff = means[1:] - means[:-1]
+    se = np.sqrt(mse / 2.0 * (1.0 / n[1:] + 1.0 / n[:-1]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.abs(diff) / se
+    pvals = np.where(np.isfinite(q), stats.studentized_range.sf(np.where(np.isfinite(q), q, 0.0), k, dof), np.nan)
+    half = stats.studentized_range.ppf(1 - alpha, k, dof) * se
+    return pd.DataFrame({"mean_difference": diff, "p": pvals, "ci_low": diff - half, "ci_high": diff + half})
+
+
 def select_count(
     fits: pd.DataFrame | Factorisation,
     *,
@@ -471,17 +493,11 @@ def select_count(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # constant groups (e.g. N = muscles, fit 1) are handled below
         F, p = stats.f_oneway(*groups)
-        hsd = stats.tukey_hsd(*groups)
-        ci = hsd.confidence_interval(1 - alpha)
+        tukey = tukey_kramer_neighbours(groups, alpha)
+    tukey.insert(0, "n", ns[:-1])
+    tukey.insert(1, "n_next", ns[1:])
     anova = {"F": float(F), "p": float(p)}
-    step_p = np.array([hsd.pvalue[i + 1, i] for i in range(len(ns) - 1)], dtype=float)
-    tukey = pd.DataFrame({
-        "n": ns[:-1], "n_next": ns[1:],
-        "mean_difference": [hsd.statistic[i + 1, i] for i in range(len(ns) - 1)],
-        "p": step_p,
-        "ci_low": [ci.low[i + 1, i] for i in range(len(ns) - 1)],
-        "ci_high": [ci.high[i + 1, i] for i in range(len(ns) - 1)],
-    })
+    step_p = tukey["p"].to_numpy(dtype=float)
     means = summary["mean"].to_numpy()
     if not np.isfinite(p):
         # every group constant and equal: no effect of N at all

@@ -303,3 +303,21 @@ def test_not_worse_than_sklearn_on_published_matrix():
             Ct = model.fit_transform(V.T)
         best = max(best, fit_measures(V, (Ct @ model.components_).T).r2_grand)
     assert ours >= best - 1e-4, (ours, best)
+
+
+def test_neighbour_tukey_kramer_equals_scipy_tukey_hsd() -> None:
+    """The count rule's Tukey–Kramer tests against SciPy's tukey_hsd on unequal group sizes."""
+    from scipy import stats
+
+    from sitstand_cli.synergies import tukey_kramer_neighbours
+
+    rng = np.random.default_rng(5)
+    groups = [rng.normal(0.02 * i ** 0.5, 0.01 + 0.002 * i, 20 + (i % 3)) for i in range(7)]
+    ours = tukey_kramer_neighbours(groups, 0.05)
+    ref = stats.tukey_hsd(*groups)
+    ci = ref.confidence_interval(0.95)
+    for i in range(len(groups) - 1):
+        assert ours["mean_difference"][i] == pytest.approx(ref.statistic[i + 1, i], abs=1e-12)
+        assert ours["p"][i] == pytest.approx(ref.pvalue[i + 1, i], rel=1e-6, abs=1e-12)
+        assert ours["ci_low"][i] == pytest.approx(ci.low[i + 1, i], rel=1e-6)
+        assert ours["ci_high"][i] == pytest.approx(ci.high[i + 1, i], rel=1e-6)
