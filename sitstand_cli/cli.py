@@ -298,7 +298,7 @@ def invdyn(
     check = s.get("foot_force_check")
     if check:
         out.print(f"foot force vs predicted ankle reaction: RMS Fx {check['rms_n']['Fx']:.1f} N, Fz {check['rms_n']['Fz']:.1f} N "
-                  f"({100 * check['rms_share_of_body_weight']['Fz']:.1f} % of body weight)")
+                  f"({check['rms_share_of_body_weight']['Fz']:.1%} of body weight)")
 
 
 @app.command()
@@ -338,8 +338,8 @@ def simulate(
         r = s[key]
         rms = " / ".join(f"{v:.1f}" for v in r["errors"]["theta_rms_deg"].values())
         verdict = "yes" if r["stood_up"]["verdict"] else f"no ({r['stood_up']['reason']})"
-        table.add_row(label, escape(verdict), rms, f"{100 * r['torque_shares']['all']['posture']:.0f} %",
-                      f"{100 * r['torque_shares']['all']['muscle']:.0f} %")
+        table.add_row(label, escape(verdict), rms, f"{r['torque_shares']['all']['posture']:.0%}",
+                      f"{r['torque_shares']['all']['muscle']:.0%}")
     out.print(table)
     if "sweep" in s:
         out.print(f"sweep: {s['sweep']['stood_up']} of {s['sweep']['conditions']} conditions stand up (simulate/sweep.parquet)")
