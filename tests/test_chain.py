@@ -167,3 +167,42 @@ def test_process_pool_and_dask_give_identical_outputs(small_subject: Path, tmp_p
     for name in ("a", "b"):
         _compare(tmp_path / "serial" / name, tmp_path / "pool" / name)
         _compare(tmp_path / "serial" / name, tmp_path / "dask" / name)
+
+
+def test_force_only_recording_through_the_cli(tmp_path: Path) -> None:
+    """A real chair recording with no markers and no EMG (Eurobench, load cells in volts):
+    seat-offs and windows from the force alone, the marker phases marked missing."""
+    from conftest import shared_file
+
+    src = shared_file("external/eurobench_pi_bench/subject_01_5sts_chair_raw_01.csv")
+    subj = tmp_path / "eb01"
+    subj.mkdir()
+    shutil.copy(src, subj / "trial.csv")  # the subject folder must hold its files
+    (subj / "subject.toml").write_text("""format = 1
+[subject]
+id = "eb01"
+body_mass_kg = 70.0
+height_m = 1.70
+[[recording]]
+name = "5sts"
+file = "trial.csv"
+force_file = "trial.csv"
+[force]
+seat_Fx = "Fx_seat"
+seat_Fz = "Fz_seat"
+[force.scale]
+seat_Fx = 40.0
+seat_Fz = 40.0
+""")
+    ds = tmp_path / "ds"
+    for args in (["ingest", str(subj), "--out", str(ds)], ["filter", str(ds)], ["segment-phases", str(ds)]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 0, result.output
+    assert "no markers" in result.stderr and "5 repetitions" in result.stdout
+    reps = pd.read_parquet(ds / "phases" / "repetitions.parquet")
+    assert len(reps) == 5 and not reps["dropped"].any()
+    assert reps[["phase1_s", "phase3_s", "phase4_s"]].isna().all().all()
+    assert (reps["phase2_s"] == 1.0).all()
+    # invdyn needs the markers: one clear line, non-zero exit
+    result = runner.invoke(app, ["invdyn", str(ds)])
+    assert result.exit_code == 1 and "invdyn needs markers" in result.stderr
