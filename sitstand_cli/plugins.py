@@ -18,6 +18,7 @@ found exactly like a third party's. Loading follows xarray's backends:
 from __future__ import annotations
 
 import os
+from abc import ABC, abstractmethod
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -39,7 +40,7 @@ KNOWN_IMPORTERS: dict[str, tuple[str, tuple[str, ...]]] = {
 }
 
 
-class Importer:
+class Importer(ABC):
     """Base class of importer plugins.
 
     Subclasses set :attr:`name` and :attr:`kinds` and implement :meth:`read`. They may refine
@@ -55,9 +56,9 @@ class Importer:
         """Whether this importer can read ``path`` (cheap: extension, maybe a magic number)."""
         return Path(path).suffix.lower().lstrip(".") in self.kinds
 
-    def read(self, path: Path, options: Mapping[str, Any]) -> Recording:  # pragma: no cover
+    @abstractmethod
+    def read(self, path: Path, options: Mapping[str, Any]) -> Recording:
         """Read ``path`` into a :class:`Recording`. ``options`` are importer-specific."""
-        raise NotImplementedError(f"importer {self.name!r} does not implement read()")
 
 
 @dataclass

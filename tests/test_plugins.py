@@ -153,3 +153,13 @@ def test_throwaway_plugin_package_installed_and_used(tmp_path: Path) -> None:
                              capture_output=True, text=True, env=env)
     assert blocked.returncode == 1
     assert "no importer can read this file" in blocked.stderr
+
+
+def test_plugin_without_read_fails_to_load(fake_entry_points, tmp_path, monkeypatch) -> None:
+    mod = tmp_path / "halfdone_importer.py"
+    mod.write_text("from sitstand_cli.plugins import Importer\n"
+                   "class Half(Importer):\n    name = 'half'\n    kinds = ('half',)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.warns(SitstandWarning, match="importer plugin 'half'.*abstract method"):
+        fake_entry_points([EntryPoint("half", "halfdone_importer:Half", GROUP)])
+    assert {i.name: i for i in plugins.list_importers()}["half"].status.startswith("failed: TypeError")
