@@ -114,13 +114,28 @@ def ingest(
     out_dir: Path = typer.Option(..., "--out", "-o", help="Dataset folder to write."),
     force: bool = typer.Option(False, "--force", help="Redo even when the inputs are unchanged."),
     importer: Optional[str] = typer.Option(None, "--importer", help="Use this importer instead of choosing by file."),
+    option: list[str] = typer.Option([], "--option", help="Importer option for a bare file, KEY=VALUE (repeatable), e.g. resample=true or rate_hz=1000."),
 ) -> None:
     """Read raw recordings into a Parquet dataset (one file per stream, with provenance)."""
+    import tomllib
+
     from .ingest import ingest as run_ingest
 
     if not source.exists():
         _error(f"{source}: no such file or folder")
-    result = _call(run_ingest, source, out_dir, force=force, importer=importer)
+    options: dict[str, Any] = {}
+    for item in option:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            _error(f"invalid value {item!r} for --option: expected KEY=VALUE")
+        try:  # TOML's value syntax: true, 1000, 0.5, "text"
+            options[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            options[key.strip()] = value.strip()
+    if options and source.is_dir():
+        _error("--option is for a bare file; for a subject folder set options in subject.toml [[recording]] options")
+    kwargs: dict[str, Any] = {"options": options} if options else {}
+    result = _call(run_ingest, source, out_dir, force=force, importer=importer, **kwargs)
     if result.status == "up to date":
         out.print(f"{out_dir}: up to date (inputs unchanged); nothing to do — use --force to redo")
         return

@@ -72,3 +72,16 @@ def test_bracketed_text_in_errors_is_shown(tmp_path: Path) -> None:
     result = runner.invoke(app, ["ingest", str(subj), "--out", str(tmp_path / "ds")])
     assert result.exit_code == 1
     assert "[[recording]]: no recordings listed" in result.stderr
+
+
+def test_bare_file_importer_options(tmp_path: Path) -> None:
+    rows = "\n".join(f"{t:.6f},{t * 2:.3f}" for t in (0.0, 0.001, 0.0021, 0.003, 0.0041, 0.005))
+    path = tmp_path / "irregular.csv"
+    path.write_text("time,EMG1\n" + rows + "\n")
+    refused = runner.invoke(app, ["ingest", str(path), "--out", str(tmp_path / "a")])
+    assert refused.exit_code == 1 and "--option resample=true" in refused.stderr
+    ok = runner.invoke(app, ["ingest", str(path), "--out", str(tmp_path / "b"), "--option", "resample=true"])
+    assert ok.exit_code == 0, ok.output
+    assert "resampled" in ok.stderr
+    bad = runner.invoke(app, ["ingest", str(path), "--out", str(tmp_path / "c"), "--option", "resample"])
+    assert bad.exit_code == 1 and "expected KEY=VALUE" in bad.stderr

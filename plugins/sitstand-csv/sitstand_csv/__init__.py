@@ -245,7 +245,8 @@ def _regularise(path: Path, time: np.ndarray, data: np.ndarray,
     if not options.get("resample", False):
         raise SitstandError(
             f"{path}: irregular sampling: intervals vary by up to {100 * jitter:.1f} % of the median "
-            f"{1e3 * step:.4g} ms (tolerance {100 * tolerance:g} %); pass resample=true to interpolate"
+            f"{1e3 * step:.4g} ms (tolerance {100 * tolerance:g} %); to interpolate, set resample = true "
+            f"(subject.toml recording options, or 'sitstand ingest FILE --option resample=true')"
         )
     n = int(np.floor((time[-1] - time[0]) / step)) + 1
     grid = time[0] + np.arange(n) * step
