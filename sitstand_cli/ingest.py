@@ -158,7 +158,7 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
     planned: list[_Planned] = []
     base = f"recordings/{spec.name}"
 
-    if subject.emg:
+    if subject.emg and spec.role != "empty_chair":
         data, names, units = _pick(rec.analogs, rel, subject.emg, "EMG")
         stream = rec.analogs
         assert stream is not None
@@ -182,7 +182,7 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
     if spec.role == "mvc":
         return planned
 
-    if rec.markers is not None:
+    if rec.markers is not None and spec.role != "empty_chair":
         cols, labels = _marker_columns(rec)
         missing_landmarks = [lm for lm, labs in subject.markers.items()
                              if not any(lab in labels for lab in labs)]
@@ -327,7 +327,7 @@ def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | N
         a = rec.analogs
         for j, label in enumerate(a.labels):
             if not np.isfinite(a.data[:, j]).any():
-                warn(bucket, f"{rel}: channel {label!r} is all NaN")
+                raise SitstandError(f"{rel}: channel {label!r} is all NaN: expected samples")
         volts = [j for j, u in enumerate(a.units) if u.strip().lower() in VOLT_UNITS]
         if volts:
             sub = Stream(a.rate_hz, a.time_s, a.data[:, volts], [a.labels[j] for j in volts], [a.units[j] for j in volts])

@@ -51,6 +51,22 @@ class Importer(ABC):
     name: ClassVar[str] = ""
     #: File kinds (extensions without the dot) the importer reads.
     kinds: ClassVar[tuple[str, ...]] = ()
+    #: The options ``read`` accepts: name -> accepted type(s) (checked by :meth:`check_options`).
+    option_types: ClassVar[dict[str, type | tuple[type, ...]]] = {}
+
+    def check_options(self, path: Path, options: Mapping[str, Any] | None) -> dict[str, Any]:
+        """The options as a dict, or one line naming the file and the bad option."""
+        options = dict(options or {})
+        for key, value in options.items():
+            if key not in self.option_types:
+                allowed = ", ".join(sorted(self.option_types)) or "none"
+                raise SitstandError(f"{path}: unknown option {key!r} for the {self.name!r} importer (options: {allowed})")
+            kind = self.option_types[key]
+            kinds = kind if isinstance(kind, tuple) else (kind,)
+            if isinstance(value, bool) and bool not in kinds or not isinstance(value, kinds):
+                names = " or ".join(k.__name__ for k in kinds)
+                raise SitstandError(f"{path}: option {key!r} = {value!r}: expected {names}")
+        return options
 
     def can_read(self, path: Path) -> bool:
         """Whether this importer can read ``path`` (cheap: extension, maybe a magic number)."""
@@ -190,6 +206,9 @@ def choose_importer(path: Path, name: str | None = None) -> Importer:
         if importer.can_read(path):
             return importer
     kind = path.suffix.lower().lstrip(".")
+    for importer in loaded_importers().values():
+        if kind in importer.kinds:  # the file has the kind's name but not its content: let the
+            return importer          # importer that reads the kind say what is wrong with it
     for known, (dist, kinds) in KNOWN_IMPORTERS.items():
         if kind in kinds:
             state = next((i.status for i in list_importers() if i.name == known), None)

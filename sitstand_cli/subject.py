@@ -17,8 +17,8 @@ from .constants import FORCE_CHANNELS, MUSCLES
 from .errors import SitstandError
 
 SUBJECT_FILE = "subject.toml"
-LANDMARK_KEYS = ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder", "lumbar")
-ROLES = ("sts", "mvc")
+LANDMARK_KEYS = ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder")
+ROLES = ("sts", "mvc", "empty_chair")
 
 _TOP_KEYS = {"format", "subject", "recording", "emg", "markers", "force"}
 _SUBJECT_KEYS = {"id", "body_mass_kg", "height_m", "sex", "chair_height_m"}
@@ -169,6 +169,10 @@ def load_subject(folder: Path) -> Subject:
             raise c.fail(f"emg.mvc.{muscle}", f"unknown muscle (expected one of {', '.join(MUSCLES)})")
         mvc[muscle] = c.number(mvc_table, muscle, "emg.mvc.")  # type: ignore[assignment]
 
+    for muscle in mvc:
+        if muscle not in emg:
+            raise c.fail(f"emg.mvc.{muscle}", f"an MVC value for a muscle not mapped in [emg] (add {muscle} = \"<channel>\" to [emg])")
+
     markers: dict[str, list[str]] = {}
     for landmark, labels in c.table(data, "markers").items():
         if landmark not in LANDMARK_KEYS:
@@ -191,6 +195,8 @@ def load_subject(folder: Path) -> Subject:
                 if chan not in FORCE_CHANNELS:
                     raise c.fail(f"force.{key}.{chan}", f"unknown force channel (expected one of {', '.join(FORCE_CHANNELS)})")
                 num = c.number(value, chan, f"force.{key}.", positive=False)
+                if key == "scale" and num == 0:
+                    raise c.fail(f"force.scale.{chan}", "expected a non-zero factor (negative flips the sign)")
                 (scale if key == "scale" else offset)[chan] = num  # type: ignore[assignment]
             continue
         if key not in FORCE_CHANNELS:

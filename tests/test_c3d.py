@@ -126,3 +126,13 @@ def test_corrupt_and_missing(tmp_path: Path) -> None:
         C3DImporter().read(bad, {})
     with pytest.raises(SitstandError, match="file not found"):
         C3DImporter().read(tmp_path / "missing.c3d", {})
+
+
+def test_corrupt_c3d_through_ingest_says_what_is_wrong(tmp_path: Path) -> None:
+    from sitstand_cli.ingest import ingest_file
+
+    for name, data in (("text.c3d", b"hello, not a c3d\n" * 10), ("empty.c3d", b"")):
+        bad = tmp_path / name
+        bad.write_bytes(data)
+        with pytest.raises(SitstandError, match=rf"{name}: not a (readable )?C3D file"):
+            ingest_file(bad, tmp_path / "ds")

@@ -114,3 +114,21 @@ def test_empty_and_binary(tmp_path: Path) -> None:
     (tmp_path / "b.csv").write_bytes(b"\xff\xfe\x00\x81garbage")
     with pytest.raises(SitstandError, match="b.csv"):
         CSVImporter().read(tmp_path / "b.csv", {})
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"rate_hz": "abc"}, r"option 'rate_hz' = 'abc': expected int or float"),
+    ({"units": 5}, r"option 'units' = 5: expected dict"),
+    ({"resample": "false"}, r"option 'resample' = 'false': expected bool"),
+    ({"foo": 1}, r"unknown option 'foo' for the 'csv' importer"),
+    ({"rate_hz": -3}, r"option 'rate_hz' = -3: expected a positive number"),
+])
+def test_bad_options_named(tmp_path: Path, options: dict, message: str) -> None:
+    path = _write(tmp_path / "f.csv", "time,a\n0,1\n0.01,2\n")
+    with pytest.raises(SitstandError, match=message):
+        CSVImporter().read(path, options)
+
+
+def test_c3d_importer_takes_no_options(tmp_path: Path) -> None:
+    with pytest.raises(SitstandError, match=r"unknown option 'rate_hz' for the 'c3d' importer \(options: none\)"):
+        C3DImporter().read(tmp_path / "x.c3d", {"rate_hz": 5})

@@ -237,3 +237,17 @@ def test_no_subject_file(tmp_path: Path) -> None:
     (tmp_path / "empty").mkdir()
     with pytest.raises(SitstandError, match="no subject.toml"):
         ingest_subject(tmp_path / "empty", tmp_path / "ds")
+
+
+def test_all_nan_channel_in_a_bare_file(tmp_path: Path) -> None:
+    path = tmp_path / "nan.csv"
+    path.write_text("time,a,b\n0,1,\n0.01,2,\n0.02,3,\n")
+    with pytest.raises(SitstandError, match=r"nan\.csv: channel 'b' is all NaN"):
+        ingest_file(path, tmp_path / "ds")
+    assert not (tmp_path / "ds" / "recordings").exists()
+
+
+def test_mvc_for_an_unmapped_muscle_refused(tmp_path: Path) -> None:
+    subj = make_subject(tmp_path / "subj", emg_map={"SOL": "EMG_SOL"})
+    with pytest.raises(SitstandError, match=r"emg\.mvc\.TA: an MVC value for a muscle not mapped"):
+        ingest_subject(subj, tmp_path / "ds")

@@ -98,6 +98,7 @@ class C3DImporter(Importer):
         import ezc3d
 
         path = Path(path)
+        self.check_options(path, options)  # the C3D importer takes no options
         if not path.is_file():
             raise SitstandError(f"{path}: file not found")
         size = path.stat().st_size

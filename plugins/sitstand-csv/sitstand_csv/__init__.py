@@ -69,10 +69,15 @@ class CSVImporter(Importer):
 
     name = "csv"
     kinds = ("csv", "tsv", "txt")
+    option_types = {"rate_hz": (int, float), "units": dict, "time_column": str, "resample": bool,
+                    "jitter_tolerance": (int, float)}
 
     def read(self, path: Path, options: Mapping[str, Any] | None = None) -> Recording:
-        options = dict(options or {})
         path = Path(path)
+        options = self.check_options(path, options)
+        for key in ("rate_hz", "jitter_tolerance"):
+            if key in options and not (options[key] > 0 if key == "rate_hz" else options[key] >= 0):
+                raise SitstandError(f"{path}: option {key!r} = {options[key]!r}: expected a positive number")
         if not path.is_file():
             raise SitstandError(f"{path}: file not found")
         try:
@@ -231,7 +236,7 @@ def _regularise(path: Path, time: np.ndarray, data: np.ndarray,
         k = int(np.flatnonzero(dt <= 0)[0])
         kind = "repeated" if dt[k] == 0 else "decreasing"
         raise SitstandError(
-            f"{path}: time column line {k + 3}: {kind} time ({time[k]!r} then {time[k + 1]!r}); "
+            f"{path}: time column line {k + 3}: {kind} time ({float(time[k]):.9g} s then {float(time[k + 1]):.9g} s); "
             f"expected strictly increasing times"
         )
     step = float(np.median(dt))
