@@ -19,15 +19,20 @@ starts. Forces come from the body model (:mod:`sitstand_cli.model.skeleton`): th
 is the chair model at the true state, the joint torques are inverse dynamics with that force,
 the foot force is the ankle reaction. Plausibility (centre of mass and centre of pressure over
 the feet, muscle capacity through an LP and a bounded least-squares fit of the 13 muscles of
-:mod:`sitstand_cli.model.muscles`) is measured and returned, never assumed; a warning names any
-shortfall. EMG is band-limited noise modulated by envelopes built from planted
+:mod:`sitstand_cli.model.muscles`) is measured and returned, never assumed; a shortfall is a
+:class:`SitstandError` (nothing written) unless ``allow_implausible`` makes it a warning. Output
+is atomic (a staging folder beside ``out_dir``, renamed into place at the end). EMG is band-limited noise modulated by envelopes built from planted
 synergies W (13 × N) and their activation coefficients C on each repetition's window.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
+import shutil
+import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +44,7 @@ from sitstand_cli.constants import GRAVITY_M_S2, MUSCLES
 from sitstand_cli.errors import SitstandError, SitstandWarning, check_option
 from sitstand_cli.landmarks import pelvis_markers_for
 from sitstand_cli.model import skeleton as sk
+from sitstand_cli.model.muscles import MuscleParams
 from sitstand_cli.model.segments import SegmentParams, de_leva
 
 __all__ = [
@@ -58,6 +64,7 @@ __all__ = [
     "default_duration_s",
     "CAPACITY_STEP",
     "SMOOTH_SIGMA_S",
+    "HEIGHT_RANGE_M",
 ]
 
 #: Native rates of the streams, Hz (SPEC §1).
@@ -1092,43 +1099,219 @@ def make_subject(
     heel_x_m: float = -0.06,
     toe_x_m: float = 0.19,
     check_muscles: bool = True,
+    muscles: str | Path | MuscleParams | None = None,
+    allow_implausible: bool = False,
     overwrite: bool = False,
 ) -> SynthResult:
     """Write a synthetic subject folder to ``out_dir`` and return what was written and measured.
 
-    Parameters (units in the names): ``seed`` fixes every random draw (same seed → same bytes);
-    ``recordings`` × ``repetitions`` sit-to-stands of ``duration_s`` each; the subject
-    (``body_mass_kg``, ``height_m``, ``sex`` → de Leva segments on :func:`default_lengths`);
-    ``chair`` (SPEC §6 defaults); ``n_synergies`` planted (1–4); noise: markers
+    Parameters (units in the names): ``seed`` (integer ≥ 0) fixes every random draw (same seed →
+    same bytes); ``recordings`` × ``repetitions`` (integers ≥ 1) sit-to-stands of ``duration_s``
+    (> 0, at least the schedule's minimum) each; the subject (``body_mass_kg`` > 0, ``height_m``
+    in :data:`HEIGHT_RANGE_M`, ``sex`` → de Leva segments on :func:`default_lengths`); ``chair``
+    (SPEC §6 defaults); ``n_synergies`` planted (1–4, the paper-like set); noise (≥ 0): markers
     ``marker_noise_m`` (Gaussian SD per coordinate), forces ``force_noise_n`` (SD, N), EMG
     electrode noise ``emg_noise_v`` (SD, V); ``marker_gaps`` puts two short NaN gaps in RKNE per
     recording; lab placement: ``facing_deg`` (direction of x_sagittal in the lab, CCW from lab
     +x), ``lab_origin_m`` (ankle joint x, y), ``ankle_height_m`` above the floor; the foot
-    spans ``heel_x_m`` … ``toe_x_m`` along x from the ankle; ``check_muscles`` runs the muscle
-    capacity check (an LP and a bounded least-squares fit on every 2nd sample of each 1 kHz
-    window and every 10 ms of the whole recording, :data:`CAPACITY_STEP`). ``duration_s`` None
-    → :func:`default_duration_s` (34 s for 5 repetitions). ``out_dir`` must be empty or absent
-    unless ``overwrite``.
+    spans ``heel_x_m`` … ``toe_x_m`` along x from the ankle. ``duration_s`` None →
+    :func:`default_duration_s` (34 s for 5 repetitions).
+
+    Plausibility: ``check_muscles`` runs the check — CoM over the feet after seat-off and the
+    muscle capacity (an LP and a bounded least-squares fit on every 2nd sample of each 1 kHz
+    window and every 10 ms of the whole recording, :data:`CAPACITY_STEP`) with the muscle
+    parameters ``muscles`` (a TOML file for :func:`~sitstand_cli.model.muscles.load_muscle_params`,
+    a :class:`~sitstand_cli.model.muscles.MuscleParams`, or None = the packaged default; file and
+    sha256 recorded in truth.json → ``muscles``). A motion that needs activation ≥ 1, leaves
+    residual torque or puts the CoM outside the feet raises :class:`SitstandError` and nothing
+    is written — unless ``allow_implausible``, which writes it with a :class:`SitstandWarning`
+    (also in truth.json → ``warnings``). ``check_muscles=False`` skips the whole check (no
+    figures, nothing enforced; for fast tests).
+
+    Output is atomic: everything is written to a staging folder ``.<name>.staging-XXXX`` beside
+    ``out_dir`` and moved into place at the end; on any error (options included — all are
+    checked before anything is created) neither ``out_dir`` nor the staging folder is left.
+    ``out_dir`` must be absent or empty unless ``overwrite`` (then the old folder is replaced
+    only once the new one is complete).
     """
-    from sitstand_cli import __version__
+    opts = dict(
+        seed=seed, subject_id=subject_id, recordings=recordings, repetitions=repetitions,
+        duration_s=duration_s, body_mass_kg=body_mass_kg, height_m=height_m, sex=sex, chair=chair,
+        n_synergies=n_synergies, marker_noise_m=marker_noise_m, force_noise_n=force_noise_n,
+        emg_noise_v=emg_noise_v, marker_gaps=marker_gaps, facing_deg=facing_deg,
+        lab_origin_m=lab_origin_m, ankle_height_m=ankle_height_m, heel_x_m=heel_x_m, toe_x_m=toe_x_m,
+        check_muscles=check_muscles, allow_implausible=allow_implausible,
+    )
+    _validate_options(opts)
+    if opts["duration_s"] is None:
+        opts["duration_s"] = default_duration_s(int(repetitions))
+    mp, muscle_info = _resolve_muscles(muscles)
+    if not check_muscles:
+        mp = None
+    muscle_info["checked"] = bool(check_muscles)
+    out = Path(out_dir)
+    target = Path(os.path.abspath(out))
+    if target.exists() or target.is_symlink():
+        if not target.is_dir():
+            raise SitstandError(f"output folder {out} exists and is not a folder")
+        if any(target.iterdir()) and not overwrite:
+            raise SitstandError(f"output folder {out} is not empty (use overwrite)")
+    parent = target.parent
+    created = []  # parent folders this call creates (removed again on failure)
+    p = parent
+    while not p.exists():
+        created.append(p)
+        p = p.parent
+    staging: Path | None = None
+    done = False
+    try:
+        for d in reversed(created):
+            d.mkdir()
+        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.staging-", dir=parent))
+        os.chmod(staging, 0o777 & ~_umask())  # mkdtemp makes 0o700; give it a normal folder's mode
+        res = _write_subject(staging, mp, muscle_info, **opts)
+        _move_into_place(staging, target)
+        done = True
+    finally:
+        if not done:
+            if staging is not None:
+                shutil.rmtree(staging, ignore_errors=True)
+            for d in created:  # deepest first
+                try:
+                    d.rmdir()
+                except OSError:
+                    break
+    moved = lambda f: out / Path(f).relative_to(staging)  # noqa: E731
+    return SynthResult(out, moved(res.subject_file), tuple((n, moved(c), moved(f)) for n, c, f in res.recordings),
+                       moved(res.truth_npz), moved(res.truth_json), res.summary, res.warnings)
+
+
+#: Accepted body height, m (the segment model and the designed motion are meant for adults).
+HEIGHT_RANGE_M = (1.2, 2.2)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _move_into_place(staging: Path, target: Path) -> None:
+    """Rename the finished staging folder onto ``target`` (absent, empty, or — overwrite — full:
+    then the old one is moved aside first and removed only after the rename)."""
+    if not target.exists():
+        os.replace(staging, target)
+        return
+    if not any(target.iterdir()):
+        target.rmdir()
+        os.replace(staging, target)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+    os.rmdir(old)
+    os.replace(target, old)
+    try:
+        os.replace(staging, target)
+    except BaseException:
+        os.replace(old, target)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) \
+        and math.isfinite(float(v))
+
+
+def _validate_options(o: dict) -> None:
+    """Every option of :func:`make_subject`, checked before anything is created; one
+    :class:`SitstandError` line naming the first bad option."""
+    def need_int(name, lo, hi=None):
+        v = o[name]
+        if not _is_int(v) or v < lo or (hi is not None and v > hi):
+            what = f"≥ {lo}" if hi is None else f"in {lo}..{hi}"
+            raise SitstandError(f"{name} must be an integer {what}, got {v!r}")
+
+    def need_real(name, what, ok):
+        v = o[name]
+        if not _is_real(v) or not ok(float(v)):
+            raise SitstandError(f"{name} must be {what}, got {v!r}")
+
+    need_int("seed", 0)
+    need_int("recordings", 1)
+    need_int("repetitions", 1)
+    need_int("n_synergies", 1, 4)
+    if not isinstance(o["subject_id"], str) or not o["subject_id"].strip():
+        raise SitstandError(f"subject_id must be a non-empty string, got {o['subject_id']!r}")
+    check_option("sex", o["sex"], ("male", "female"))
+    if o["duration_s"] is not None:
+        need_real("duration_s", "a number > 0 (s)", lambda v: v > 0)
+        need = _min_duration_s(int(o["repetitions"]))
+        if o["duration_s"] < need:
+            raise SitstandError(f"duration_s = {o['duration_s']:g} s is too short for {o['repetitions']} "
+                                f"repetitions: needs at least {need:.1f} s")
+    need_real("body_mass_kg", "a number > 0 (kg)", lambda v: v > 0)
+    lo, hi = HEIGHT_RANGE_M
+    need_real("height_m", f"a number in {lo:g}..{hi:g} (m)", lambda v: lo <= v <= hi)
+    for name in ("marker_noise_m", "force_noise_n", "emg_noise_v"):
+        need_real(name, "a number ≥ 0", lambda v: v >= 0)
+    for name in ("facing_deg", "ankle_height_m", "heel_x_m", "toe_x_m"):
+        need_real(name, "a finite number", lambda v: True)
+    if not o["heel_x_m"] < o["toe_x_m"]:
+        raise SitstandError(f"heel_x_m must be < toe_x_m, got {o['heel_x_m']!r} and {o['toe_x_m']!r}")
+    lab = o["lab_origin_m"]
+    if not (isinstance(lab, (tuple, list)) and len(lab) == 2 and all(_is_real(v) for v in lab)):
+        raise SitstandError(f"lab_origin_m must be two finite numbers (x, y in m), got {lab!r}")
+    if o["chair"] is not None and not isinstance(o["chair"], sk.ChairParams):
+        raise SitstandError(f"chair must be a ChairParams or None, got {type(o['chair']).__name__}")
+
+
+def _resolve_muscles(muscles) -> tuple[MuscleParams, dict]:
+    """The muscle parameters for the capacity check and what truth.json records of them: the
+    file, its sha256 (None when the numbers are not the file's) and a sha256 of the numbers."""
     from sitstand_cli.model.muscles import load_muscle_params
 
-    check_option("sex", sex, ("male", "female"))
-    for name, v, lo in (("recordings", recordings, 1), ("repetitions", repetitions, 1)):
-        if not isinstance(v, (int, np.integer)) or v < lo:
-            raise SitstandError(f"{name} must be an integer ≥ {lo}, got {v!r}")
-    if duration_s is None:
-        duration_s = default_duration_s(int(repetitions))
-    out = Path(out_dir)
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise SitstandError(f"output folder {out} is not empty (use overwrite)")
-    out.mkdir(parents=True, exist_ok=True)
+    if isinstance(muscles, MuscleParams):
+        mp = muscles
+    elif muscles is None or isinstance(muscles, (str, os.PathLike)):
+        mp = load_muscle_params(muscles)
+    else:
+        raise SitstandError(f"muscles must be a muscle parameter file or MuscleParams, got {type(muscles).__name__}")
+    numbers = json.dumps({"names": list(mp.names), "fmax_n": mp.fmax_n.tolist(), "length_m": mp.length_m.tolist(),
+                          "moment_arm_m": mp.moment_arm_m.tolist()}, sort_keys=True)
+    src = Path(mp.source)
+    sha = None
+    if src.is_file():
+        same = not isinstance(muscles, MuscleParams)
+        if not same:
+            try:
+                f = load_muscle_params(src)
+                same = all(np.array_equal(getattr(f, a), getattr(mp, a)) for a in ("fmax_n", "length_m", "moment_arm_m"))
+            except SitstandError:
+                same = False
+        if same:
+            sha = hashlib.sha256(src.read_bytes()).hexdigest()
+    info = {"file": mp.source, "sha256": sha,
+            "params_sha256": hashlib.sha256(numbers.encode("utf-8")).hexdigest()}
+    return mp, info
+
+
+def _write_subject(out: Path, mp: MuscleParams | None, muscle_info: dict, *, seed, subject_id, recordings,
+                   repetitions, duration_s, body_mass_kg, height_m, sex, chair, n_synergies, marker_noise_m,
+                   force_noise_n, emg_noise_v, marker_gaps, facing_deg, lab_origin_m, ankle_height_m, heel_x_m,
+                   toe_x_m, check_muscles, allow_implausible) -> SynthResult:
+    """The body of :func:`make_subject`: everything written into ``out`` (the staging folder);
+    options already validated, ``mp`` None = no plausibility check."""
+    from sitstand_cli import __version__
+
     chair = chair or sk.ChairParams()
     rng = np.random.default_rng(seed)
     lengths = default_lengths(height_m, sex)
     seg = de_leva(body_mass_kg, lengths, sex)
     feet_mass_kg = float(body_mass_kg - seg.mass_kg.sum())  # de Leva's feet: the rest of the body
-    mp = load_muscle_params() if check_muscles else None
     foot = {"ankle_height_m": ankle_height_m, "heel_x_m": heel_x_m, "toe_x_m": toe_x_m}
     cop_x = _SEATED_COP_X_M
     D = _DEG
@@ -1235,11 +1418,15 @@ def make_subject(
             if plaus["max_residual_torque_nm"] > 1e-6:
                 bad.append(f"leaves {plaus['max_residual_torque_nm']:.3g} N·m no activation can produce")
             if plaus["com_margin_heel_m"] <= 0 or plaus["com_margin_toe_m"] <= 0:
-                bad.append("puts the CoM outside the feet after seat-off")
+                bad.append(f"puts the CoM outside the feet after seat-off (CoM x "
+                           f"{plaus['com_after_seat_off_min_x_m']:.3f} … {plaus['com_after_seat_off_max_x_m']:.3f} m, "
+                           f"feet {heel_x_m:g} … {toe_x_m:g} m)")
             if bad:
-                msg = f"{name}: the designed motion " + "; ".join(bad) + " (default muscles)"
+                msg = f"{name}: the designed motion " + "; ".join(bad) + f" (muscles {muscle_info['file']})"
+                if not allow_implausible:
+                    raise SitstandError(msg + "; nothing written (allow_implausible writes it anyway)")
                 warn.append(msg)
-                warnings.warn(msg, SitstandWarning, stacklevel=2)
+                warnings.warn(msg, SitstandWarning, stacklevel=3)
 
         # --- markers
         sag = _sagittal_markers(th_mk, seg, foot)
@@ -1327,6 +1514,7 @@ def make_subject(
         "noise": {"marker_m": marker_noise_m, "force_n": force_noise_n, "emg_v": emg_noise_v},
         "window_grid": "window_grid_s: 0 … 2 s at 1 kHz from seat-off − 1 s",
         "recordings": summary_recs, "warnings": warn,
+        "muscle_params": muscle_info, "allow_implausible": bool(allow_implausible),
     }
     truth_json = out / "truth.json"
     truth_json.write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n", encoding="utf-8")

@@ -345,3 +345,123 @@ def test_errors_name_the_option(tmp_path):
         synth.make_subject(tmp_path / "b", repetitions=1, duration_s=12.0, check_muscles=False)
     with pytest.raises(SitstandError, match="n_synergies"):
         synth.planted_synergies(5)
+
+
+# --- options, atomic output, enforced plausibility, muscle file -----------------------------
+
+FAST = dict(seed=SEED, recordings=1, repetitions=1, duration_s=12.0, check_muscles=False)
+
+
+def _leftovers(parent):
+    return sorted(p.name for p in parent.iterdir())
+
+
+@pytest.mark.parametrize("bad, name", [
+    (dict(seed=-1), "seed"), (dict(seed=1.5), "seed"), (dict(recordings=0), "recordings"),
+    (dict(repetitions=0), "repetitions"), (dict(duration_s=-3.0), "duration_s"),
+    (dict(duration_s=float("nan")), "duration_s"), (dict(body_mass_kg=0.0), "body_mass_kg"),
+    (dict(height_m=3.0), "height_m"), (dict(height_m=0.9), "height_m"), (dict(n_synergies=0), "n_synergies"),
+    (dict(n_synergies=14), "n_synergies"), (dict(marker_noise_m=-1e-3), "marker_noise_m"),
+    (dict(muscles=42), "muscles"),
+])
+def test_rejected_option_names_it_and_leaves_nothing(tmp_path, bad, name):
+    parent = tmp_path / "deep" / "er"
+    with pytest.raises(SitstandError, match=name) as exc:
+        synth.make_subject(parent / "s", **{**FAST, **bad})
+    assert "\n" not in str(exc.value)
+    assert _leftovers(tmp_path) == []  # not even the missing parents
+
+
+def test_missing_muscle_file_is_an_error_before_anything(tmp_path):
+    with pytest.raises(SitstandError, match="muscle parameter file not found"):
+        synth.make_subject(tmp_path / "s", **FAST, muscles=tmp_path / "nope.toml")
+    assert _leftovers(tmp_path) == []
+
+
+def test_failure_mid_way_leaves_neither_out_dir_nor_staging(tmp_path, monkeypatch):
+    calls = []
+
+    def boom(path, *a, **k):
+        calls.append(path)
+        assert path.parent.name.startswith(".s.staging-") and path.parent.parent == tmp_path
+        assert (path.parent / "sts01.c3d").is_file()  # the C3D was already staged
+        raise OSError("disk full (injected)")
+
+    monkeypatch.setattr(synth, "_write_force_csv", boom)
+    with pytest.raises(OSError, match="injected"):
+        synth.make_subject(tmp_path / "s", **FAST)
+    assert calls
+    assert _leftovers(tmp_path) == []
+    # an existing empty out_dir stays as it was
+    (tmp_path / "s").mkdir()
+    with pytest.raises(OSError, match="injected"):
+        synth.make_subject(tmp_path / "s", **FAST)
+    assert _leftovers(tmp_path) == ["s"] and _leftovers(tmp_path / "s") == []
+
+
+def test_atomic_output_into_empty_and_overwritten_folders(tmp_path):
+    (tmp_path / "s").mkdir()
+    res = synth.make_subject(tmp_path / "s", **FAST)
+    assert _leftovers(tmp_path) == ["s"]
+    assert res.out_dir == tmp_path / "s" and res.truth_json.parent == tmp_path / "s"
+    assert res.recordings[0][1].is_file() and res.subject_file.is_file()
+    assert {"subject.toml", "truth.json", "truth.npz", "sts01.c3d", "sts01_force.csv"} == set(_leftovers(tmp_path / "s"))
+    before = res.truth_json.read_bytes()
+    res2 = synth.make_subject(tmp_path / "s", **{**FAST, "seed": SEED + 1}, overwrite=True)
+    assert _leftovers(tmp_path) == ["s"] and res2.truth_json.read_bytes() != before
+
+
+def _fake_capacity(activation):
+    def fake(dyn, t_emg, win, tw, seat_off, std_start, mp):
+        return {"max_activation_needed": activation, "max_activation_where": "window: repetition 1, window time 1.2 s",
+                "max_residual_torque_nm": 0.0, "infeasible_fraction_of_samples": 0.0}
+    return fake
+
+
+def test_implausible_motion_is_refused_unless_allowed(tmp_path, monkeypatch):
+    monkeypatch.setattr(synth, "_capacity_figures", _fake_capacity(1.3))
+    kw = {**FAST, "check_muscles": True}
+    with pytest.raises(SitstandError, match=r"activation 1\.3 .*repetition 1") as exc:
+        synth.make_subject(tmp_path / "s", **kw)
+    assert "\n" not in str(exc.value) and "allow_implausible" in str(exc.value)
+    assert _leftovers(tmp_path) == []
+    with pytest.warns(SitstandWarning, match="activation 1.3"):
+        res = synth.make_subject(tmp_path / "s", **kw, allow_implausible=True)
+    truth = res.summary
+    assert res.warnings and truth["warnings"] == list(res.warnings) and truth["allow_implausible"] is True
+    assert "activation 1.3" in res.truth_json.read_text()
+    # the CoM check is enforced too (real figures: a foot whose heel is at the ankle)
+    monkeypatch.setattr(synth, "_capacity_figures", _fake_capacity(0.5))
+    with pytest.raises(SitstandError, match=r"CoM outside the feet .*CoM x -0\.\d+ … .*feet 0 … 0\.19 m"):
+        synth.make_subject(tmp_path / "t", **kw, heel_x_m=0.0)
+    assert _leftovers(tmp_path) == ["s"]
+    # check_muscles=False skips the whole check
+    res = synth.make_subject(tmp_path / "t", **FAST, heel_x_m=0.0)
+    assert not res.warnings and "max_activation_needed" not in res.summary["recordings"][0]["plausibility"]
+    assert res.summary["muscle_params"]["checked"] is False
+
+
+def test_muscle_file_and_params_recorded(tmp_path, monkeypatch):
+    import dataclasses
+
+    from sitstand_cli.model.muscles import default_muscle_file, load_muscle_params
+
+    seen = []
+    monkeypatch.setattr(synth, "_capacity_figures",
+                        lambda *a: seen.append(a[-1]) or _fake_capacity(0.5)(*a))
+    src = default_muscle_file()
+    copy = tmp_path / "my_muscles.toml"
+    copy.write_bytes(src.read_bytes())
+    res = synth.make_subject(tmp_path / "a", **{**FAST, "check_muscles": True}, muscles=str(copy))
+    info = res.summary["muscle_params"]
+    assert info["file"] == str(copy) and info["checked"] is True
+    assert info["sha256"] == hashlib.sha256(copy.read_bytes()).hexdigest()
+    assert seen[-1].source == str(copy)
+    # a MuscleParams whose numbers differ from its file: no file hash, the numbers' hash differs
+    weak = dataclasses.replace(load_muscle_params(), fmax_n=load_muscle_params().fmax_n * 0.5)
+    res2 = synth.make_subject(tmp_path / "b", **{**FAST, "check_muscles": True}, muscles=weak)
+    info2 = res2.summary["muscle_params"]
+    assert info2["sha256"] is None and info2["params_sha256"] != info["params_sha256"]
+    assert seen[-1] is weak
+    # default: the packaged file
+    assert synth.make_subject(tmp_path / "c", **FAST).summary["muscle_params"]["file"] == str(src)
