@@ -2,9 +2,10 @@
 
 Data: 28 repetitions × 13 muscles × 200 samples, 4 planted synergies with per-repetition jitter
 and noise (seeded). Every engine gets the same matrices, the same number of random starts (10)
-and max_iter = 1000. scikit-learn: ``NMF(solver="cd", init="random", tol=1e-6, max_iter=1000)``,
-stopping on its own criterion; ours: tol = 1e-6 on the relative change of the fit over 10
-iterations (docs/synergies.md).
+and max_iter = 1000, but each engine stops on its own rule (printed in the header):
+scikit-learn ``NMF(solver="cd", init="random", tol=1e-6, max_iter=1000)`` uses sklearn's own
+tol-based criterion (projected-gradient sum relative to the first iteration's ≤ tol); ours stops
+when the relative change of the fit is < 1e-6 over 10 iterations (docs/synergies.md).
 
 0. numba compile time of the ANLS kernel: a fresh process with an empty NUMBA_CACHE_DIR (the
    cost once per installation), and a fresh process loading the cache (once per process).
@@ -135,6 +136,16 @@ def main() -> None:
     sub = X[:k]
     print(f"data: {N_REP} repetitions × {N_MUSCLE} muscles × {N_SAMPLE} samples, {N_PLANTED} planted synergies + noise; "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
+    print("stopping rules (each engine stops on its OWN criterion; the same max_iter and starts for all):")
+    print(f"   sklearn: NMF(solver='cd', init='random', tol=1e-6, max_iter={MAX_ITER}) — sklearn's own tol-based "
+          "criterion (sum of |projected gradient| ÷ the same sum at iteration 1 ≤ tol)")
+    print(f"   ours (anls, hals): relative change of the fit < 1e-6 — (e[-10] − e) ≤ 1e-6·(‖M‖² − e) over the last "
+          f"10 iterations, e = ‖M − WC‖²; max_iter={MAX_ITER}")
+    if args.full_sklearn:
+        print(f"   full-selection sklearn time: MEASURED on all {N_REP} repetitions (--full-sklearn)")
+    else:
+        print(f"   full-selection sklearn time: ESTIMATED from the measured {k}-repetition subset (× {N_REP}/{k}); "
+              "pass --full-sklearn to measure it")
 
     (c_imp, c_call), (w_imp, w_call) = compile_times()
     print("\n0. numba ANLS kernel, first call in a fresh process:")

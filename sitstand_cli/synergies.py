@@ -12,8 +12,9 @@ The chain, top to bottom:
 5. :func:`fit_trapezoids` — a least-squares trapezoid per mean C row; :func:`trapezoid`
    evaluates one on any time grid (the forward simulation uses it).
 
-:func:`extract_synergies` runs 1–5. :func:`matrices_from_table` turns an activation table (one
-column per muscle, optional ``repetition`` and ``time`` columns) into the list of matrices.
+:func:`extract_synergies` runs 1–5. :func:`read_activation_table` reads a user's activation table
+(CSV/TSV/TXT or Parquet) and :func:`matrices_from_table` turns it (one column per muscle, optional
+``repetition`` and ``time`` columns) into the list of matrices.
 
 Fit measures (names fixed by SPEC §5): ``vaf`` = 1 − ‖M − WC‖²/‖M‖²; ``r2`` = 1 − ‖M − WC‖² /
 Σ_i,t (m_i(t) − mean_t m_i)²; ``r2_grand`` = 1 − ‖M − WC‖²/Σ (m − mean(M))². Each is also
@@ -22,9 +23,13 @@ reported per muscle (``r2`` and ``vaf`` of the muscle's row).
 
 from __future__ import annotations
 
+import io
+import numbers
+import re
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -41,6 +46,30 @@ REFERENCES: tuple[str, ...] = ("mean", "best")
 def _warn(message: str, notes: list[str]) -> None:
     warnings.warn(message, SitstandWarning, stacklevel=3)
     notes.append(message)
+
+
+def _prefix(source: str | None) -> str:
+    """``"acts.csv: "`` for a source label, ``""`` without one."""
+    return f"{source}: " if source else ""
+
+
+def _one_line(exc: BaseException) -> str:
+    """An exception's message on one line (parsers like to put newlines in theirs)."""
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
+def check_threshold(threshold: object) -> float:
+    """The fit threshold as a float; SitstandError unless 0 < threshold ≤ 1."""
+    ok = isinstance(threshold, numbers.Real) and not isinstance(threshold, bool)
+    if not ok or not 0 < float(threshold) <= 1:  # NaN fails the comparison too
+        raise SitstandError(f"invalid value {threshold!r} for threshold: expected a number with 0 < threshold ≤ 1")
+    return float(threshold)
+
+
+def _muscle_list(names: Sequence[str], rows: np.ndarray) -> str:
+    which = ", ".join(str(names[i]) for i in rows)
+    return f"muscle {which}" if len(rows) == 1 else f"muscles {which}"
 
 
 # --------------------------------------------------------------------------------------------
@@ -69,52 +98,62 @@ def check_matrices(
     *,
     muscles: Sequence[str] | None = None,
     clip_negative: bool = False,
+    source: str | None = None,
 ) -> CheckedMatrices:
     """Validate a list of repetitions, each muscles × time.
 
     Raises SitstandError for: no repetition, a matrix that is not 2-D, different muscle counts,
-    NaN or infinite values (naming the repetition and muscle), and negative values (how many and
-    the most negative) unless ``clip_negative`` — then they are set to 0 with a warning. A muscle
-    whose row is all zero is warned about (its per-muscle r2 is undefined); the factorisation
-    still works.
+    NaN or infinite values (naming the repetition and muscle), and negative values (naming the
+    repetition and muscle, how many and the most negative) unless ``clip_negative`` — then they
+    are set to 0 with a warning. A muscle whose row is all zero is warned about (its per-muscle
+    r2 is undefined); the factorisation still works. ``source`` (e.g. the file name) is put in
+    front of every message: ``"acts.csv: repetition 2, muscle TA: …"``.
     """
+    pre = _prefix(source)
     if isinstance(matrices, np.ndarray) and matrices.ndim == 2:
         matrices = [matrices]
     mats = [np.array(m_, dtype=float) for m_ in matrices]
     if not mats:
-        raise SitstandError("synergies: no repetition given (expected at least one muscles × time matrix)")
+        raise SitstandError(f"{pre}synergies: no repetition given (expected at least one muscles × time matrix)")
     for r, mat in enumerate(mats):
         if mat.ndim != 2:
-            raise SitstandError(f"repetition {r}: expected a 2-D muscles × time matrix, got shape {mat.shape}")
+            raise SitstandError(f"{pre}repetition {r}: expected a 2-D muscles × time matrix, got shape {mat.shape}")
     m = mats[0].shape[0]
-    names = _muscle_names(m, muscles)
+    try:
+        names = _muscle_names(m, muscles)
+    except SitstandError as exc:
+        raise SitstandError(f"{pre}{exc}") from None
     notes: list[str] = []
     for r, mat in enumerate(mats):
         if mat.shape[0] != m:
-            raise SitstandError(f"repetition {r}: has {mat.shape[0]} muscles, repetition 0 has {m}")
+            raise SitstandError(f"{pre}repetition {r}: has {mat.shape[0]} muscles, repetition 0 has {m}")
         if mat.shape[1] < 2:
-            raise SitstandError(f"repetition {r}: has {mat.shape[1]} samples, expected at least 2")
+            raise SitstandError(f"{pre}repetition {r}: has {mat.shape[1]} samples, expected at least 2")
         bad = ~np.isfinite(mat)
         if bad.any():
             rows = np.flatnonzero(bad.any(axis=1))
-            which = ", ".join(names[i] for i in rows)
+            first = int(np.flatnonzero(bad[rows[0]])[0])
             raise SitstandError(
-                f"repetition {r}: {int(bad.sum())} NaN/infinite value(s) in muscle(s) {which}; "
-                "fill or drop them before the synergy analysis"
+                f"{pre}repetition {r}, {_muscle_list(names, rows)}: {int(bad.sum())} NaN/infinite value(s) "
+                f"(first at sample {first}); fill or drop them before the synergy analysis "
+                "(--clip-negative / clip_negative only clips negative values, it does not replace NaN)"
             )
         neg = mat < 0
         if neg.any():
             count, worst = int(neg.sum()), float(mat.min())
+            rows = np.flatnonzero(neg.any(axis=1))
+            where = f"repetition {r}, {_muscle_list(names, rows)}"
             if not clip_negative:
                 raise SitstandError(
-                    f"repetition {r}: {count} negative value(s) (most negative {worst:.4g}); NMF needs "
-                    "non-negative activations (use clip_negative to set them to 0)"
+                    f"{pre}{where}: {count} negative value(s) (most negative {worst:.4g}); NMF needs "
+                    "non-negative activations (use --clip-negative / clip_negative=True to set them to 0)"
                 )
             mat[neg] = 0.0
-            _warn(f"repetition {r}: clipped {count} negative value(s) to 0 (most negative {worst:.4g})", notes)
+            _warn(f"{pre}{where}: clipped {count} negative value(s) to 0 (most negative {worst:.4g}; "
+                  "--clip-negative / clip_negative)", notes)
         zero = np.flatnonzero(~mat.any(axis=1))
         for i in zero:
-            _warn(f"repetition {r}: muscle {names[i]} is zero throughout; its per-muscle r2 is undefined", notes)
+            _warn(f"{pre}repetition {r}, muscle {names[i]}: zero throughout; its per-muscle r2 is undefined", notes)
     return CheckedMatrices(matrices=mats, muscles=names, warnings=notes)
 
 
@@ -128,8 +167,82 @@ class ActivationMatrices:
     times: list[np.ndarray] | None      #: each repetition's time column, s (None without one)
 
 
+TEXT_SUFFIXES: tuple[str, ...] = (".csv", ".tsv", ".txt")
+PARQUET_SUFFIXES: tuple[str, ...] = (".parquet", ".pq")
+
+
+def _sniff_text(sample: str) -> tuple[str, str]:
+    """Delimiter (comma, semicolon or tab) and decimal mark of a delimited-text sample.
+
+    The delimiter is the one found most often on every one of the first 20 non-blank lines
+    (comma when none is); a decimal comma is assumed for semicolon- or tab-delimited text whose
+    data lines have digits like ``0,5`` and none like ``0.5``. Same rule as the CSV importer
+    plugin.
+    """
+    lines = [ln for ln in sample.splitlines() if ln.strip()][:20]
+    counts = {d: min((ln.count(d) for ln in lines), default=0) for d in (",", ";", "\t")}
+    delimiter = max(counts, key=lambda d: counts[d]) if any(counts.values()) else ","
+    decimal = "."
+    if delimiter != ",":
+        body = "\n".join(lines[1:])
+        if re.search(r"\d,\d", body) and not re.search(r"\d\.\d", body):
+            decimal = ","
+    return delimiter, decimal
+
+
+def read_activation_table(path: str | Path) -> pd.DataFrame:
+    """Read a user's activation table: one column per muscle, optional ``repetition`` and
+    ``time`` columns (see :func:`matrices_from_table`).
+
+    ``.csv``, ``.tsv`` and ``.txt`` are delimited text (UTF-8, optional BOM) whose delimiter —
+    comma, semicolon or tab — and decimal mark (a decimal comma in semicolon- or tab-delimited
+    text) are detected; ``.parquet``/``.pq`` are read with pyarrow. The file name is stored in
+    ``frame.attrs["source"]``, which :func:`matrices_from_table` uses to label its messages.
+
+    Every failure is a one-line SitstandError naming the file: missing file, unknown extension,
+    not UTF-8 text, empty file or no data rows, unparsable text, corrupt Parquet.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise SitstandError(f"{path}: activation table not found")
+    if not path.is_file():
+        raise SitstandError(f"{path}: activation table is not a file")
+    suffix = path.suffix.lower()
+    if suffix not in TEXT_SUFFIXES + PARQUET_SUFFIXES:
+        known = ", ".join(TEXT_SUFFIXES + PARQUET_SUFFIXES)
+        raise SitstandError(f"{path}: unknown activation table extension {path.suffix or '(none)'!r}; "
+                            f"expected one of {known}")
+    if path.stat().st_size == 0:
+        raise SitstandError(f"{path}: the file is empty")
+    if suffix in PARQUET_SUFFIXES:
+        import pyarrow as pa
+
+        try:
+            frame = pd.read_parquet(path)
+        except (pa.ArrowException, OSError, ValueError) as exc:  # ArrowInvalid is both of the first
+            raise SitstandError(f"{path}: cannot read as Parquet ({_one_line(exc)})") from None
+        meta = {}
+    else:
+        try:
+            text = path.read_text(encoding="utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise SitstandError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
+        if not text.strip():
+            raise SitstandError(f"{path}: the file is empty")
+        delimiter, decimal = _sniff_text(text[:20000])
+        try:
+            frame = pd.read_csv(io.StringIO(text), sep=delimiter, decimal=decimal, engine="c")
+        except (pd.errors.ParserError, ValueError) as exc:  # EmptyDataError is a ValueError
+            raise SitstandError(f"{path}: cannot parse as delimited text ({_one_line(exc)})") from None
+        meta = {"delimiter": delimiter, "decimal": decimal}
+    if frame.empty:
+        raise SitstandError(f"{path}: no data rows (expected one column per muscle and one row per sample)")
+    frame.attrs.update({"source": str(path), **meta})
+    return frame
+
+
 def matrices_from_table(
-    table: pd.DataFrame, *, muscles: Sequence[str] | None = None
+    table: pd.DataFrame, *, muscles: Sequence[str] | None = None, source: str | None = None
 ) -> ActivationMatrices:
     """Split an activation table into muscles × time matrices, one per repetition.
 
@@ -139,19 +252,28 @@ def matrices_from_table(
             is one repetition) and optional ``time`` column (s; rows are sorted by it).
         muscles: the muscle columns to use, in this order (default: every column except
             ``repetition`` and ``time``, in table order).
+        source: label for the messages (default: ``table.attrs["source"]``, set by
+            :func:`read_activation_table`, else "activation table").
     """
     if not isinstance(table, pd.DataFrame):
         raise SitstandError(f"activation table: expected a pandas DataFrame, got {type(table).__name__}")
+    label = source or table.attrs.get("source") or "activation table"
     meta = {"repetition", "time"}
     cols = [c for c in table.columns if c not in meta] if muscles is None else list(muscles)
     missing = [c for c in cols if c not in table.columns]
     if missing:
-        raise SitstandError(f"activation table: missing muscle column(s) {', '.join(map(str, missing))}")
+        raise SitstandError(f"{label}: missing muscle column(s) {', '.join(map(str, missing))}")
     if not cols:
-        raise SitstandError("activation table: no muscle column (expected one column per muscle)")
+        raise SitstandError(f"{label}: no muscle column (expected one column per muscle)")
     nonnum = [c for c in cols if not pd.api.types.is_numeric_dtype(table[c])]
+    if "time" in table.columns and not pd.api.types.is_numeric_dtype(table["time"]):
+        nonnum.append("time")
     if nonnum:
-        raise SitstandError(f"activation table: column(s) {', '.join(map(str, nonnum))} are not numeric")
+        col = nonnum[0]
+        bad = pd.to_numeric(table[col], errors="coerce").isna() & table[col].notna()
+        first = (f" (first non-number {table[col][bad].iloc[0]!r} in data row {int(np.flatnonzero(bad.to_numpy())[0]) + 1})"
+                 if bad.any() else "")
+        raise SitstandError(f"{label}: column(s) {', '.join(map(str, nonnum))} are not numeric{first}")
     if "repetition" in table.columns:
         groups = [(k, g) for k, g in table.groupby("repetition", sort=False)]
     else:
@@ -261,6 +383,7 @@ def factorise_repetitions(
     precision: str = "double",
     threads: int | None = None,
     engine: str = "auto",
+    source: str | None = None,
 ) -> Factorisation:
     """Factorise every repetition M_r ≈ W C for N = 1..n_max; keep the best start of each.
 
@@ -279,19 +402,21 @@ def factorise_repetitions(
             engine only; fits typically 1e-5 lower). threads: worker threads (default: all CPUs).
         engine: ``"auto"`` (default: the compiled ANLS engine; the NumPy HALS one for single
             precision), ``"anls"`` or ``"hals"`` — see :func:`sitstand_cli.nmf.nmf_best`.
+        source: a label (e.g. the file name) put in front of the messages about the data.
     """
-    checked = check_matrices(matrices, muscles=muscles, clip_negative=clip_negative)
+    pre = _prefix(source)
+    checked = check_matrices(matrices, muscles=muscles, clip_negative=clip_negative, source=source)
     mats, names = checked.matrices, checked.muscles
     notes = list(checked.warnings)
     m = mats[0].shape[0]
     n_max = m if n_max is None else n_max
     if not isinstance(n_max, (int, np.integer)) or n_max < 1:
-        raise SitstandError(f"invalid value {n_max!r} for n_max: expected an integer ≥ 1")
+        raise SitstandError(f"{pre}invalid value {n_max!r} for n_max: expected an integer ≥ 1")
     if n_max > m:
-        raise SitstandError(f"invalid value {n_max} for n_max: larger than the number of muscles ({m})")
+        raise SitstandError(f"{pre}invalid value {n_max} for n_max: larger than the number of muscles ({m})")
     shortest = min(mat.shape[1] for mat in mats)
     if n_max > shortest:
-        raise SitstandError(f"invalid value {n_max} for n_max: larger than the shortest repetition ({shortest} samples)")
+        raise SitstandError(f"{pre}invalid value {n_max} for n_max: larger than the shortest repetition ({shortest} samples)")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     R = len(mats)
     # repetitions of equal length are batched together
@@ -442,7 +567,7 @@ def select_count(
     Args:
         fits: the ``fits`` table of :func:`factorise_repetitions` (or the Factorisation).
         measure: ``vaf``, ``r2`` (default) or ``r2_grand``.
-        threshold: the mean fit a count must exceed (default 0.95).
+        threshold: the mean fit a count must exceed (default 0.95; 0 < threshold ≤ 1).
         rule: ``anova`` (default) — one-way ANOVA of the measure over N across repetitions, then
             Tukey–Kramer between neighbouring N: the smallest N whose mean exceeds the threshold
             and whose step to N+1 is not significant (p ≥ alpha); if none, the smallest N over
@@ -455,6 +580,7 @@ def select_count(
     """
     check_option("measure", measure, MEASURES)
     check_option("rule", rule, RULES)
+    threshold = check_threshold(threshold)
     if not 0 < alpha < 1:
         raise SitstandError(f"invalid value {alpha!r} for alpha: expected 0 < alpha < 1")
     table = fits.fits if isinstance(fits, Factorisation) else fits
@@ -790,17 +916,22 @@ def extract_synergies(
     tol: float = 1e-6,
     max_iter: int = 1000,
     clip_negative: bool = False,
+    source: str | None = None,
 ) -> SynergyResult:
     """Factorise, choose N, match the repetitions at that N and fit trapezoids to the mean C.
 
     Options are those of :func:`factorise_repetitions`, :func:`select_count` and
     :func:`match_synergies`; ``time`` (s, shared grid) is used for the trapezoids, which are only
-    fitted when all repetitions share one time grid (otherwise None, with a warning).
+    fitted when all repetitions share one time grid (otherwise None, with a warning). ``source``
+    (e.g. the file name) is put in front of the messages about the data. ``threshold`` must be
+    0 < threshold ≤ 1 (checked before anything is factorised).
     """
     check_option("measure", measure, MEASURES)
     check_option("rule", rule, RULES)
+    threshold = check_threshold(threshold)
     fac = factorise_repetitions(matrices, n_max, muscles=muscles, restarts=restarts, svd_start=svd_start,
-                                seed=seed, tol=tol, max_iter=max_iter, clip_negative=clip_negative)
+                                seed=seed, tol=tol, max_iter=max_iter, clip_negative=clip_negative,
+                                source=source)
     sel = select_count(fac, measure=measure, threshold=threshold, rule=rule)
     n = sel.n
     fit_n = fac.fits.loc[fac.fits["n"] == n].sort_values("repetition")[measure].to_numpy()

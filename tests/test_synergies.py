@@ -20,6 +20,7 @@ from sitstand_cli.synergies import (
     linear_fit_count,
     match_synergies,
     matrices_from_table,
+    read_activation_table,
     select_count,
     trapezoid,
 )
@@ -190,18 +191,39 @@ def test_trapezoid_fit_respects_ordering_on_a_bump():
 def test_negative_values_are_an_error_or_clipped():
     M = np.ones((13, 50))
     M[2, :3] = -0.25
-    with pytest.raises(SitstandError, match=r"repetition 1: 3 negative value\(s\) \(most negative -0.25\)"):
+    with pytest.raises(SitstandError, match=r"repetition 1, muscle muscle2: 3 negative value\(s\) "
+                                            r"\(most negative -0.25\)") as err:
         check_matrices([np.ones((13, 50)), M])
+    assert "--clip-negative" in str(err.value) and "clip_negative" in str(err.value)
     with pytest.warns(SitstandWarning, match=r"clipped 3 negative"):
         checked = check_matrices([M], clip_negative=True)
     assert checked.matrices[0].min() == 0 and checked.warnings
 
 
+def test_source_label_prefixes_the_messages():
+    M = np.ones((13, 50))
+    M[0, 3] = -1.0
+    with pytest.raises(SitstandError, match=r"^acts\.csv: repetition 2, muscle TA: 1 negative value") as err:
+        check_matrices([np.ones((13, 50))] * 2 + [M], muscles=MUSCLES, source="acts.csv")
+    assert "\n" not in str(err.value)
+    with pytest.raises(SitstandError, match=r"^acts\.csv: repetition 0, muscle TA: .*--clip-negative"):
+        factorise_repetitions([M], 2, muscles=MUSCLES, source="acts.csv")
+    with pytest.raises(SitstandError, match=r"^acts\.csv: repetition 0, muscle TA: .*clip_negative"):
+        extract_synergies([M], n_max=2, muscles=MUSCLES, restarts=1, source="acts.csv")
+    with pytest.warns(SitstandWarning, match=r"^acts\.csv: repetition 0, muscle TA: clipped 1"):
+        check_matrices([M], muscles=MUSCLES, clip_negative=True, source="acts.csv")
+
+
 def test_nan_names_repetition_and_muscle():
     M = np.ones((13, 50))
     M[4, 7] = np.nan
-    with pytest.raises(SitstandError, match=r"repetition 2: 1 NaN.*muscle\(s\) VAS"):
+    with pytest.raises(SitstandError, match=r"repetition 2, muscle VAS: 1 NaN/infinite value\(s\) "
+                                            r"\(first at sample 7\)") as err:
         check_matrices([np.ones((13, 50))] * 2 + [M], muscles=MUSCLES)
+    assert "--clip-negative" in str(err.value) and "clip_negative" in str(err.value)
+    M[6, 0] = np.inf
+    with pytest.raises(SitstandError, match=r"^a\.parquet: repetition 0, muscles VAS, BFS: 2 NaN"):
+        check_matrices([M], muscles=MUSCLES, source="a.parquet")
 
 
 def test_zero_muscle_is_warned_and_handled(planted):
@@ -209,7 +231,7 @@ def test_zero_muscle_is_warned_and_handled(planted):
     mats = [m.copy() for m in mats[:3]]
     for m in mats:
         m[5] = 0.0
-    with pytest.warns(SitstandWarning, match="muscle BFL is zero"):
+    with pytest.warns(SitstandWarning, match="muscle BFL: zero throughout"):
         fac = factorise_repetitions(mats, 4, muscles=MUSCLES, restarts=2)
     mf = fac.muscle_fits
     assert mf.loc[mf["muscle"] == "BFL", "r2"].isna().all()
@@ -229,6 +251,13 @@ def test_options_are_checked(planted):
         select_count(fac, measure="R2")
     with pytest.raises(SitstandError, match="rule"):
         select_count(fac, rule="elbow")
+    for bad in (0, 0.0, -0.5, 1.01, float("nan"), "0.9", None):
+        with pytest.raises(SitstandError, match=r"^invalid value .* for threshold: expected .*0 < threshold ≤ 1$"):
+            select_count(fac, threshold=bad)
+    with pytest.warns(SitstandWarning, match="no N reaches"):
+        assert select_count(fac, threshold=1.0).n == 7  # 1 is allowed (nothing exceeds it: N_max)
+    with pytest.raises(SitstandError, match="for threshold"):
+        extract_synergies([np.ones((3, 20))], threshold=1.5)
 
 
 # ---------------------------------------------------------------- table helper, whole step
@@ -249,6 +278,82 @@ def test_matrices_from_table_groups_and_sorts():
     assert len(single.matrices) == 1 and single.matrices[0].shape == (1, 10) and single.times is None
     with pytest.raises(SitstandError, match="missing muscle column"):
         matrices_from_table(df, muscles=["SOL"])
+
+
+def _activation_frame():
+    rng = np.random.default_rng(3)
+    return pd.DataFrame({"repetition": np.repeat([1, 2], 6), "time": np.tile(np.arange(6) * 0.01, 2),
+                         "TA": rng.random(12).round(4), "GAS": rng.random(12).round(4)})
+
+
+def _same_table(got, want):
+    pd.testing.assert_frame_equal(got.reset_index(drop=True), want, check_dtype=False, atol=1e-12)
+
+
+def test_read_activation_table_csv_tsv_parquet(tmp_path):
+    df = _activation_frame()
+    csv = tmp_path / "acts.csv"
+    df.to_csv(csv, index=False)
+    got = read_activation_table(csv)
+    _same_table(got, df)
+    assert got.attrs["source"] == str(csv) and got.attrs["delimiter"] == ","
+    tsv = tmp_path / "acts.tsv"
+    df.to_csv(tsv, index=False, sep="\t")
+    got = read_activation_table(tsv)
+    _same_table(got, df)
+    assert got.attrs["delimiter"] == "\t" and got.attrs["decimal"] == "."
+    pq = tmp_path / "acts.parquet"
+    df.to_parquet(pq, index=False)
+    _same_table(read_activation_table(pq), df)
+    mats = matrices_from_table(read_activation_table(pq))
+    assert mats.muscles == ("TA", "GAS") and mats.repetitions == [1, 2] and mats.matrices[0].shape == (2, 6)
+
+
+def test_read_activation_table_semicolon_and_decimal_comma(tmp_path):
+    df = _activation_frame()
+    path = tmp_path / "acts_de.csv"
+    df.to_csv(path, index=False, sep=";", decimal=",")
+    assert "0,0" in path.read_text() and ";" in path.read_text()
+    got = read_activation_table(path)
+    assert got.attrs["delimiter"] == ";" and got.attrs["decimal"] == ","
+    _same_table(got, df)
+    tab = tmp_path / "acts_de.txt"
+    df.to_csv(tab, index=False, sep="\t", decimal=",")
+    got = read_activation_table(tab)
+    assert got.attrs["delimiter"] == "\t" and got.attrs["decimal"] == ","
+    _same_table(got, df)
+
+
+@pytest.mark.parametrize("name, content, message", [
+    ("missing.csv", None, "not found"),
+    ("acts.xlsx", b"TA,GAS\n1,2\n", "unknown activation table extension '.xlsx'"),
+    ("acts.parquet", b"PAR1 this is not parquet", "cannot read as Parquet"),
+    ("empty.parquet", b"", "the file is empty"),
+    ("empty.csv", b"", "the file is empty"),
+    ("blank.csv", b"\n  \n", "the file is empty"),
+    ("header.csv", b"TA,GAS\n", "no data rows"),
+    ("ragged.csv", b"TA,GAS\n1,2\n1,2,3,4\n", "cannot parse as delimited text"),
+    ("binary.txt", b"\xff\xfe\x00\x81", "not a UTF-8 text file"),
+])
+def test_read_activation_table_errors_are_one_line_naming_the_file(tmp_path, name, content, message):
+    path = tmp_path / name
+    if content is not None:
+        path.write_bytes(content)
+    with pytest.raises(SitstandError) as err:
+        read_activation_table(path)
+    text = str(err.value)
+    assert text.startswith(f"{path}: ") and message in text and "\n" not in text
+
+
+def test_table_messages_name_the_file(tmp_path):
+    path = tmp_path / "acts.csv"
+    path.write_text("TA,GAS\n0.1,x\n0.2,0.3\n")
+    with pytest.raises(SitstandError, match=r"acts\.csv: column\(s\) GAS are not numeric \(first non-number 'x'"):
+        matrices_from_table(read_activation_table(path))
+    path.write_text("TA,GAS\n0.1,-0.2\n0.2,0.3\n")
+    mats = matrices_from_table(read_activation_table(path))
+    with pytest.raises(SitstandError, match=r"^acts\.csv: repetition 0, muscle GAS: 1 negative .*--clip-negative"):
+        check_matrices(mats.matrices, muscles=mats.muscles, source=path.name)
 
 
 def test_extract_synergies_whole_step(planted):
