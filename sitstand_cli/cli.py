@@ -179,6 +179,9 @@ def filter_cmd(
     marker_cutoff_hz: Optional[float] = typer.Option(None, "--marker-cutoff-hz", help="Marker low-pass cut-off, Hz (default 10)."),
     max_gap_s: Optional[float] = typer.Option(None, "--max-gap-s", help="Longest marker gap interpolated, s (default 0.1)."),
     force_cutoff_hz: Optional[float] = typer.Option(None, "--force-cutoff-hz", help="Force low-pass cut-off, Hz (default 20)."),
+    envelope_order: Optional[int] = typer.Option(None, "--envelope-order", help="Butterworth order per pass of the EMG envelope (default 2)."),
+    marker_order: Optional[int] = typer.Option(None, "--marker-order", help="Butterworth order per pass of the marker filter (default 2)."),
+    force_order: Optional[int] = typer.Option(None, "--force-order", help="Butterworth order per pass of the force filter (default 2)."),
     correct_cutoff: Optional[bool] = typer.Option(None, "--correct-cutoff/--no-correct-cutoff", help="Apply the double-pass cut-off correction (default: no, as the paper)."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [filter] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
@@ -191,7 +194,8 @@ def filter_cmd(
     params = _call(params.with_overrides, _overrides(
         emg_envelope_hz=_optional_hz(envelope_hz, "--envelope-hz"), emg_highpass_hz=emg_highpass_hz,
         emg_lowpass_hz=emg_lowpass_hz, emg_order=emg_order, marker_cutoff_hz=marker_cutoff_hz,
-        max_gap_s=max_gap_s, force_cutoff_hz=force_cutoff_hz, correct_cutoff=correct_cutoff), "options")
+        max_gap_s=max_gap_s, force_cutoff_hz=force_cutoff_hz, correct_cutoff=correct_cutoff,
+        emg_envelope_order=envelope_order, marker_order=marker_order, force_order=force_order), "options")
     result = _call(run_filter, dataset, params, force=force)
     if _done(result, dataset):
         sources = sorted(set(result.summary.get("mvc_source", {}).values()))
@@ -208,7 +212,10 @@ def segment_phases(
     window_before_s: Optional[float] = typer.Option(None, "--window-before-s", help="Window start before seat-off, s (default 1)."),
     window_after_s: Optional[float] = typer.Option(None, "--window-after-s", help="Window end after seat-off, s (default 1)."),
     min_loaded_s: Optional[float] = typer.Option(None, "--min-loaded-s", help="Least time the seat must carry load before a seat-off counts, s (default 0.5)."),
-    tare: Optional[str] = typer.Option(None, "--tare", help="Unloaded seat level: 'auto' (from the recording), 'none', or a value in the seat force's unit."),
+    min_load_n: Optional[float] = typer.Option(None, "--min-load-n", help="Least seat load that counts as sitting, N (default 20)."),
+    fine_rate_hz: Optional[float] = typer.Option(None, "--fine-rate-hz", help="Rate of the fine window grid (invdyn, simulate), Hz (default 1000)."),
+    synergy_points: Optional[int] = typer.Option(None, "--synergy-points", help="Points of the synergy window grid (default 200)."),
+    tare: Optional[str] = typer.Option(None, "--tare", help="Unloaded seat level: 'auto' (from the recording), 'none', 'empty-chair' (the subject's empty_chair recordings), or a value in the seat force's unit."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [segment-phases] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
@@ -216,15 +223,16 @@ def segment_phases(
     from .steps import PhaseParams, load_config, run_segment_phases
 
     tare_value: Any = tare
-    if tare is not None and tare not in ("auto", "none"):
+    if tare is not None and tare not in ("auto", "none", "empty-chair"):
         try:
             tare_value = float(tare)
         except ValueError:
-            _error(f"invalid value {tare!r} for --tare: expected 'auto', 'none' or a number")
+            _error(f"invalid value {tare!r} for --tare: expected 'auto', 'none', 'empty-chair' or a number")
     params = _call(PhaseParams().with_overrides, _call(load_config, config, "segment-phases"), str(config))
     params = _call(params.with_overrides, _overrides(
         p1_m_s=p1_m_s, p2_n=p2_n, p4_m_s=p4_m_s, window_before_s=window_before_s,
-        window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare_value), "options")
+        window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare_value, min_load_n=min_load_n,
+        fine_rate_hz=fine_rate_hz, synergy_points=synergy_points), "options")
     result = _call(run_segment_phases, dataset, params, force=force)
     if not _done(result, dataset):
         return
@@ -234,10 +242,15 @@ def segment_phases(
         table.add_column(col)
     for k in (1, 2, 3, 4):
         p = s[f"phase{k}_s"]
-        mine = f"{p['mean']:.2f} ± {p['sd']:.2f} s (n={p['n']})" if p["n"] else "missing"
+        mine = ("missing" if not p["n"] else f"{p['mean']:.2f} s (n=1)" if p["n"] == 1
+                else f"{p['mean']:.2f} ± {p['sd']:.2f} s (n={p['n']})")
         paper = f"{p['paper_mean']:.2f}" + (f" ± {p['paper_sd']:.2f}" if p["paper_sd"] is not None else "") + " s"
         table.add_row(f"phase {k}", mine, paper)
     out.print(table)
+    levels = ", ".join(f"{escape(n)} {v:.4g}" for n, v in s.get("tare_level", {}).items())
+    out.print(f"seat tare ({s.get('tare', 'auto')}): unloaded level subtracted, in the seat force's unit (N): {levels}")
+    for n, why in s.get("recordings_left_out", {}).items():
+        out.print(f"[yellow]left out[/] {escape(n)}: {escape(why)}")
 
 
 @app.command("extract-synergies")
@@ -266,6 +279,8 @@ def extract_synergies(
     if table is not None:
         if out_dir is None:
             _error("--table needs --out: the folder to write the synergies into")
+        if source is not None or dataset is not None:
+            _error("--table factorises the given table: give neither DATASET_DIR nor --source with it")
         result = _call(run_synergies_table, table, out_dir, params)
         where = out_dir
     else:
@@ -369,14 +384,17 @@ def synth(
     duration_s: Optional[float] = typer.Option(None, "--duration-s", help="Length of each recording, s."),
     body_mass_kg: Optional[float] = typer.Option(None, "--body-mass-kg", help="Body mass, kg."),
     height_m: Optional[float] = typer.Option(None, "--height-m", help="Body height, m."),
-    n_synergies: Optional[int] = typer.Option(None, "--synergies", help="Number of planted synergies (default 4)."),
+    n_synergies: Optional[int] = typer.Option(None, "--synergies", help="Number of planted synergies, 1-4 (default 4)."),
+    muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file for the plausibility check (default: the packaged one)."),
+    allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Write the subject even if the muscles cannot produce its motion (a warning instead of an error)."),
 ) -> None:
     """Write a synthetic subject folder whose every hidden quantity is known (ground truth included)."""
     from .synth import make_subject
 
     result = _call(make_subject, out_dir, seed=seed, recordings=recordings, repetitions=repetitions,
+                   allow_implausible=allow_implausible,
                    **_overrides(duration_s=duration_s, body_mass_kg=body_mass_kg, height_m=height_m,
-                                n_synergies=n_synergies))
+                                n_synergies=n_synergies, muscles=muscles))
     out.print(f"wrote synthetic subject {escape(str(result.subject_file))} ({len(result.recordings)} recording(s)); "
               f"ground truth in {escape(str(result.truth_json))}")
 

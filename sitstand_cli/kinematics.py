@@ -169,7 +169,7 @@ def landmark_positions(
                 continue
             raise SitstandError(
                 f"landmark {name!r}: none of the marker labels {list(tried)} found with data in the recording "
-                f"(give a landmark map entry {name}=LABEL,... to use other labels)"
+                f"(map other labels in subject.toml [markers]: {name} = [\"LABEL\", ...])"
             )
         out[name] = _group_mean(positions, idx)
         used[name] = [labels[i] for i in idx]

@@ -277,8 +277,9 @@ def _mvc(manifest: dict[str, Any], recordings: dict[str, Any], filtered: dict[st
 class PhaseParams:
     """Every parameter of segment-phases (SPEC §4); units in the names.
 
-    ``tare`` is "auto" (the unloaded seat level estimated from the recording), "none", or a
-    number (the unloaded level in the seat force's unit). ``synergy_points`` is the size of the
+    ``tare`` is "auto" (the unloaded seat level estimated from the recording), "none",
+    "empty-chair" (the mean seat force of the subject's ``role = "empty_chair"`` recordings), or
+    a number (the unloaded level in the seat force's unit). ``synergy_points`` is the size of the
     coarse window grid used for synergies; the fine grid has ``fine_rate_hz``.
     """
 
@@ -295,6 +296,13 @@ class PhaseParams:
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
         return _override(self, values, source, "segment-phases")
+
+    def check(self) -> None:
+        for name in ("p1_m_s", "p2_n", "window_before_s", "window_after_s", "fine_rate_hz"):
+            if not getattr(self, name) > 0:
+                raise SitstandError(f"invalid value {getattr(self, name)!r} for {name}: expected a positive number")
+        if isinstance(self.tare, str) and self.tare not in ("auto", "none", "empty-chair"):
+            raise SitstandError(f"invalid value {self.tare!r} for tare: expected 'auto', 'none', 'empty-chair' or a number")
 
     def grids(self) -> dict[str, np.ndarray]:
         length = self.window_before_s + self.window_after_s
@@ -316,19 +324,18 @@ def _read_markers(dataset: Path, name: str) -> tuple[np.ndarray, np.ndarray, lis
 
 
 def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, force: bool = False) -> StepResult:
-    """Seat-offs, phase starts and per-repetition windows of every sit-to-stand recording."""
-    import pandas as pd
-
-    from .kinematics import sagittal_kinematics
-    from .phases import segment_recording, summarise
-
+    """Seat-offs, phase starts and per-repetition windows of every sit-to-stand recording; a
+    recording that cannot be segmented is left out with a warning (an error when all are)."""
     dataset = Path(dataset)
     params = params or PhaseParams()
+    params.check()
     manifest = load_manifest(dataset)
     _require(manifest, dataset, "segment-phases", "filter")
-    recordings = {n: r for n, r in manifest.get("recordings", {}).items() if r.get("role") in ("sts", "bare")}
+    all_recs = manifest.get("recordings", {})
+    recordings = {n: r for n, r in all_recs.items() if r.get("role") in ("sts", "bare")}
+    empty = [n for n, r in all_recs.items() if r.get("role") == "empty_chair" and "force" in r.get("streams", [])]
     inputs = [_stream_path(n, s, "filtered") for n, r in recordings.items() for s in r.get("streams", [])
-              if s in ("emg", "markers", "force")]
+              if s in ("emg", "markers", "force")] + [_stream_path(n, "force", "filtered") for n in empty]
     hashes = _hashes(dataset, inputs)
     param_dict = asdict(params)
     if not force and step_is_current(dataset, manifest, "segment-phases", param_dict, hashes):
@@ -336,38 +343,24 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
     bucket: list[str] = []
     landmark_map = manifest.get("subject", {}).get("landmark_map") or None
     grids = params.grids()
+    tare: Any = params.tare
+    if tare == "empty-chair":
+        if not empty:
+            raise SitstandError(f"{dataset}: --tare empty-chair needs a recording with role = \"empty_chair\" in subject.toml")
+        levels = [np.nanmean(read_arrays(dataset / _stream_path(n, "force", "filtered"))[0]["seat_Fz"]) for n in empty]
+        tare = float(np.mean(levels))
+    failed: dict[str, str] = {}
     tables, windows, lengths, tares = [], {g: [] for g in grids}, {}, {}
     for name, rec in recordings.items():
-        streams_present = rec.get("streams", [])
-        if "force" not in streams_present:
-            raise SitstandError(f"{name}: no force stream: segment-phases needs the seat vertical force (map seat_Fz in subject.toml [force])")
-        fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
-        if "seat_Fz" not in fcols:
-            raise SitstandError(f"{name}: no seat_Fz channel: segment-phases needs the seat vertical force")
-        streams: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        kin_kwargs: dict[str, Any] = {}
-        if "markers" in streams_present:
-            t_m, pos, labels, _ = _read_markers(dataset, name)
-            kin = sagittal_kinematics(t_m, pos, labels, landmark_map=landmark_map)
-            bucket.extend(f"{name}: {w}" for w in kin.warnings)
-            lengths[name] = kin.segment_length_m.tolist()
-            kin_kwargs = {"kin_time_s": t_m, "shoulder_vx_m_s": kin.shoulder_vx_m_s,
-                          "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m}
-            for block in KIN_BLOCKS:
-                streams[block] = (t_m, getattr(kin, block))
-            streams["points"] = (t_m, kin.points.reshape(len(t_m), -1))
-        else:
-            warn(bucket, f"{name}: no markers: seat-off and windows from the force alone; phases 1, 3, 4 missing")
-        if "emg" in streams_present:
-            ecols, _ = read_arrays(dataset / _stream_path(name, "emg", "filtered"))
-            streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan) for m in MUSCLES]))
-        fchans = [c for c in FORCE_CHANNELS if c in fcols]
-        seg = segment_recording(
-            name, fcols["time"], fcols["seat_Fz"], streams=streams | {"force": (fcols["time"], np.column_stack([fcols[c] for c in fchans]))},
-            grids=grids, tare=params.tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,
-            min_loaded_s=params.min_loaded_s, min_load_n=params.min_load_n,
-            window_before_s=params.window_before_s, window_after_s=params.window_after_s, **kin_kwargs)
-        bucket.extend(seg.warnings)
+        try:
+            part = _segment_one(dataset, name, rec, params, tare, grids, landmark_map, bucket)
+        except SitstandError as exc:
+            failed[name] = str(exc)
+            warn(bucket, f"segment-phases: recording {name!r} left out: {exc}")
+            continue
+        seg, fchans, length = part
+        if length is not None:
+            lengths[name] = length
         tares[name] = float(seg.tare_level)
         seg.repetitions["tare_level"] = seg.tare_level
         tables.append(seg.repetitions)
@@ -378,6 +371,62 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
                 w["force"] = w["force"].copy()
                 w["force"][..., k] -= seg.tare_level
             windows[g].append((name, seg.repetitions, w, fchans))
+    if not tables:
+        raise SitstandError(f"{dataset}: no recording could be segmented: " + "; ".join(f"{n}: {m}" for n, m in failed.items()))
+    return _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths, tares, failed)
+
+
+def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any,
+                 grids: dict[str, np.ndarray], landmark_map: Any, bucket: list[str]) -> tuple[Any, list[str], Any]:
+    """Seat-offs, phases and windows of one recording."""
+    from .kinematics import sagittal_kinematics
+    from .phases import segment_recording
+
+    length = None
+    streams_present = rec.get("streams", [])
+    if "force" not in streams_present:
+        raise SitstandError(f"{name}: no force stream: segment-phases needs the seat vertical force (map seat_Fz in subject.toml [force])")
+    fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+    if "seat_Fz" not in fcols:
+        raise SitstandError(f"{name}: no seat_Fz channel: segment-phases needs the seat vertical force")
+    streams: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    kin_kwargs: dict[str, Any] = {}
+    if "markers" in streams_present:
+        t_m, pos, labels, _ = _read_markers(dataset, name)
+        try:
+            kin = sagittal_kinematics(t_m, pos, labels, landmark_map=landmark_map)
+        except SitstandError as exc:
+            raise SitstandError(f"recording {name!r} ({rec.get('source', name)}): {exc}") from None
+        bucket.extend(f"{name}: {w}" for w in kin.warnings)
+        length = kin.segment_length_m.tolist()
+        kin_kwargs = {"kin_time_s": t_m, "shoulder_vx_m_s": kin.shoulder_vx_m_s,
+                      "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m}
+        for block in KIN_BLOCKS:
+            streams[block] = (t_m, getattr(kin, block))
+        streams["points"] = (t_m, kin.points.reshape(len(t_m), -1))
+    else:
+        warn(bucket, f"{name}: no markers: seat-off and windows from the force alone; phases 1, 3, 4 missing")
+    if "emg" in streams_present:
+        ecols, _ = read_arrays(dataset / _stream_path(name, "emg", "filtered"))
+        streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan) for m in MUSCLES]))
+    fchans = [c for c in FORCE_CHANNELS if c in fcols]
+    seg = segment_recording(
+        name, fcols["time"], fcols["seat_Fz"], streams=streams | {"force": (fcols["time"], np.column_stack([fcols[c] for c in fchans]))},
+        grids=grids, tare=tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,
+        min_loaded_s=params.min_loaded_s, min_load_n=params.min_load_n,
+        window_before_s=params.window_before_s, window_after_s=params.window_after_s, **kin_kwargs)
+    bucket.extend(seg.warnings)
+    return seg, fchans, length
+
+
+def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams, param_dict: dict[str, Any],
+                   hashes: dict[str, str], bucket: list[str], grids: dict[str, np.ndarray], tables: list[Any],
+                   windows: dict[str, list[Any]], lengths: dict[str, Any], tares: dict[str, float],
+                   failed: dict[str, str]) -> StepResult:
+    import pandas as pd
+
+    from .phases import summarise
+
     reps = pd.concat(tables, ignore_index=True)
     kept = reps[~reps["dropped"].astype(bool)].reset_index(drop=True)
     if kept.empty:
@@ -386,7 +435,9 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
     reps.loc[~reps["dropped"].astype(bool), "rep_id"] = np.arange(len(kept))
     summary = summarise(reps)
     summary["tare_level"] = tares
+    summary["tare"] = params.tare if isinstance(params.tare, str) else "fixed"
     summary["segment_length_m"] = lengths
+    summary["recordings_left_out"] = failed
 
     from . import __version__
     meta = {"step": "segment-phases", "parameters": param_dict, "sitstand_version": __version__,
@@ -516,13 +567,13 @@ def synergy_step(source: str) -> str:
 
 
 def _run_synergies(matrices: list[np.ndarray], muscles: tuple[str, ...], time: np.ndarray | None,
-                   params: SynergyParams, bucket: list[str]) -> Any:
+                   params: SynergyParams, bucket: list[str], source: str | None = None) -> Any:
     from .synergies import extract_synergies
 
     res = extract_synergies(matrices, n_max=params.n_max, measure=params.measure, threshold=params.threshold,
                             rule=params.rule, muscles=muscles, time=time, restarts=params.restarts,
                             seed=params.seed, tol=params.tol, max_iter=params.max_iter,
-                            clip_negative=params.clip_negative)
+                            clip_negative=params.clip_negative, source=source)
     bucket.extend(w for w in res.warnings if w not in bucket)
     return res
 
@@ -575,25 +626,16 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
 def run_synergies_table(table: Path, out: Path, params: SynergyParams | None = None) -> StepResult:
     """Synergies of an activation table a user brings (CSV or Parquet; one column per muscle,
     optional ``repetition`` and ``time`` columns), written into the folder ``out``."""
-    import pandas as pd
-
     from .store import load_manifest as _load, save_manifest
-    from .synergies import matrices_from_table
+    from .synergies import matrices_from_table, read_activation_table
 
     table, out = Path(table), Path(out)
-    if not table.is_file():
-        raise SitstandError(f"{table}: activation table not found")
     params = params or SynergyParams(source="table")
-    if table.suffix.lower() == ".parquet":
-        frame = pd.read_parquet(table)
-    elif table.suffix.lower() in (".csv", ".txt", ".tsv"):
-        frame = pd.read_csv(table, sep=None, engine="python")
-    else:
-        raise SitstandError(f"{table}: expected a .csv or .parquet activation table")
-    mats = matrices_from_table(frame)
+    frame = read_activation_table(table)
+    mats = matrices_from_table(frame, source=table.name)
     time = mats.times[0] if mats.times and all(len(t) == len(mats.times[0]) for t in mats.times) else None
     bucket: list[str] = []
-    res = _run_synergies(mats.matrices, mats.muscles, time, params, bucket)
+    res = _run_synergies(mats.matrices, mats.muscles, time, params, bucket, source=table.name)
     out.mkdir(parents=True, exist_ok=True)
     manifest = _load(out, required=False)
     hashes = {table.name: sha256_file(table)}

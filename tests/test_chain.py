@@ -206,3 +206,24 @@ seat_Fz = 40.0
     # invdyn needs the markers: one clear line, non-zero exit
     result = runner.invoke(app, ["invdyn", str(ds)])
     assert result.exit_code == 1 and "invdyn needs markers" in result.stderr
+
+
+def test_empty_chair_recording_sets_the_tare(small_subject: Path, tmp_path: Path) -> None:
+    subj = tmp_path / "subj"
+    shutil.copytree(small_subject, subj)
+    t = np.arange(0, 5, 1 / 64)
+    rows = "\n".join(f"{x:.6f},0.0,12.5,0.0,0.0" for x in t)
+    (subj / "empty.csv").write_text("time,Seat_Fx [N],Seat_Fz [N],Foot_Fx [N],Foot_Fz [N]\n" + rows + "\n")
+    text = (subj / "subject.toml").read_text()
+    text = text.replace("[emg]", '[[recording]]\nname = "empty"\nfile = "empty.csv"\nforce_file = "empty.csv"\n'
+                                   'role = "empty_chair"\n\n[emg]', 1)
+    (subj / "subject.toml").write_text(text)
+    ds = tmp_path / "ds"
+    for args in (["ingest", str(subj), "--out", str(ds)], ["filter", str(ds)],
+                 ["segment-phases", str(ds), "--tare", "empty-chair"]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 0, result.output
+    assert "seat tare (empty-chair)" in result.stdout
+    reps = pd.read_parquet(ds / "phases" / "repetitions.parquet")
+    np.testing.assert_allclose(reps["tare_level"], 12.5, atol=1e-6)
+    assert len(reps) == 2 and not reps["dropped"].any()
