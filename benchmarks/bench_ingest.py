@@ -65,20 +65,21 @@ foot_Fz = "Foot_Fz"
     return force
 
 
-def floor(folder: Path, out: Path, force: np.ndarray) -> float:
-    """ezc3d's bare read of the C3D plus a plain pyarrow write of the same arrays (the force
-    arrays are written from memory: the floor does not parse the CSV)."""
+def floor(folder: Path, out: Path, force: np.ndarray) -> tuple[float, float]:
+    """ezc3d's bare read of the C3D, and a plain pyarrow write of the same arrays (the force
+    arrays are written from memory: the floor does not parse the CSV). Returns both times."""
     import ezc3d
 
     t0 = time.perf_counter()
     c3d = ezc3d.c3d(str(folder / "sts01.c3d"))
     points = c3d["data"]["points"][:3].transpose(2, 1, 0).reshape(-1, 3 * len(MARKERS)) / 1000.0
     analogs = c3d["data"]["analogs"][0].T
+    t1 = time.perf_counter()
     for name, arr in (("markers", points), ("emg", analogs), ("force", force)):
         table = pa.Table.from_arrays([pa.array(np.ascontiguousarray(arr[:, j])) for j in range(arr.shape[1])],
                                      names=[f"c{j}" for j in range(arr.shape[1])])
         pq.write_table(table, out / f"{name}.parquet")
-    return time.perf_counter() - t0
+    return t1 - t0, time.perf_counter() - t1
 
 
 def main(repeats: int = 5) -> None:
@@ -95,9 +96,12 @@ def main(repeats: int = 5) -> None:
             t0 = time.perf_counter()
             ingest_subject(subj, tmp / f"ds{k}")
             ingests.append(time.perf_counter() - t0)
-        f, i = min(floors), min(ingests)
+        read, write = min(r for r, _ in floors), min(w for _, w in floors)
+        f, i = min(r + w for r, w in floors), min(ingests)
         print(f"recording: {DURATION_S:.0f} s, 13 EMG @ 1 kHz + 17 markers @ 200 Hz (C3D) + force @ 64 Hz (CSV), {size_mb:.1f} MB")
-        print(f"floor  (ezc3d read + pyarrow write of the same arrays): {f:.3f} s (best of {repeats})")
+        print(f"ezc3d bare read of the C3D:                 {read:.3f} s (best of {repeats})")
+        print(f"pyarrow write of the same arrays:           {write:.3f} s (best of {repeats})")
+        print(f"floor  (ezc3d read + pyarrow write):        {f:.3f} s (best of {repeats}, same run)")
         print(f"ingest (sitstand, plugins + checks + hashes + provenance): {i:.3f} s (best of {repeats})")
         print(f"ratio ingest / floor: {i / f:.2f}  (goal <= 1.5)")
 
