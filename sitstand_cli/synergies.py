@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import io
 import numbers
-import re
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -35,6 +34,7 @@ import numpy as np
 import pandas as pd
 from scipy import optimize, stats
 
+from sitstand_cli.textformat import sniff_delimited
 from sitstand_cli.errors import SitstandError, SitstandWarning, check_option
 from sitstand_cli.nmf import nmf_best
 
@@ -171,25 +171,6 @@ TEXT_SUFFIXES: tuple[str, ...] = (".csv", ".tsv", ".txt")
 PARQUET_SUFFIXES: tuple[str, ...] = (".parquet", ".pq")
 
 
-def _sniff_text(sample: str) -> tuple[str, str]:
-    """Delimiter (comma, semicolon or tab) and decimal mark of a delimited-text sample.
-
-    The delimiter is the one found most often on every one of the first 20 non-blank lines
-    (comma when none is); a decimal comma is assumed for semicolon- or tab-delimited text whose
-    data lines have digits like ``0,5`` and none like ``0.5``. Same rule as the CSV importer
-    plugin.
-    """
-    lines = [ln for ln in sample.splitlines() if ln.strip()][:20]
-    counts = {d: min((ln.count(d) for ln in lines), default=0) for d in (",", ";", "\t")}
-    delimiter = max(counts, key=lambda d: counts[d]) if any(counts.values()) else ","
-    decimal = "."
-    if delimiter != ",":
-        body = "\n".join(lines[1:])
-        if re.search(r"\d,\d", body) and not re.search(r"\d\.\d", body):
-            decimal = ","
-    return delimiter, decimal
-
-
 def read_activation_table(path: str | Path) -> pd.DataFrame:
     """Read a user's activation table: one column per muscle, optional ``repetition`` and
     ``time`` columns (see :func:`matrices_from_table`).
@@ -229,7 +210,7 @@ def read_activation_table(path: str | Path) -> pd.DataFrame:
             raise SitstandError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
         if not text.strip():
             raise SitstandError(f"{path}: the file is empty")
-        delimiter, decimal = _sniff_text(text[:20000])
+        delimiter, decimal = sniff_delimited(text[:20000])
         try:
             frame = pd.read_csv(io.StringIO(text), sep=delimiter, decimal=decimal, engine="c")
         except (pd.errors.ParserError, ValueError) as exc:  # EmptyDataError is a ValueError

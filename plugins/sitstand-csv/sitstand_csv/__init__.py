@@ -33,6 +33,7 @@ import pandas as pd
 from sitstand_cli.errors import SitstandError
 from sitstand_cli.plugins import Importer
 from sitstand_cli.recording import MarkerStream, Recording, Stream, unique_labels
+from sitstand_cli.textformat import sniff_delimited
 
 try:
     __version__ = version("sitstand-csv")
@@ -49,19 +50,6 @@ def _split_unit(name: str) -> tuple[str, str]:
     if m and m.group(1).strip():
         return m.group(1).strip(), m.group(2).strip()
     return name.strip(), ""
-
-
-def _sniff(sample: str) -> tuple[str, str]:
-    """Delimiter and decimal mark of a text sample."""
-    lines = [ln for ln in sample.splitlines() if ln.strip()][:20]
-    counts = {d: min((ln.count(d) for ln in lines), default=0) for d in (",", ";", "\t")}
-    delimiter = max(counts, key=lambda d: counts[d]) if any(counts.values()) else ","
-    decimal = "."
-    if delimiter != ",":
-        body = "\n".join(lines[1:])
-        if re.search(r"\d,\d", body) and not re.search(r"\d\.\d", body):
-            decimal = ","
-    return delimiter, decimal
 
 
 class CSVImporter(Importer):
@@ -93,7 +81,7 @@ class CSVImporter(Importer):
 
     # -- generic layout ------------------------------------------------------------------
     def _read_generic(self, path: Path, text: str, options: dict[str, Any]) -> Recording:
-        delimiter, decimal = _sniff(text[:20000])
+        delimiter, decimal = sniff_delimited(text[:20000])
         try:
             frame = pd.read_csv(io.StringIO(text), sep=delimiter, decimal=decimal, engine="c")
         except (pd.errors.ParserError, ValueError) as exc:
