@@ -480,9 +480,5 @@ def run(
         raise typer.Exit(1)
 
 
-def entry() -> None:  # pragma: no cover - console script shim
-    app()
-
-
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(app())

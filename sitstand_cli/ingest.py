@@ -15,8 +15,6 @@ dataset as it was. Inputs are only read. Re-running on unchanged inputs does not
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
@@ -30,8 +28,7 @@ from .constants import MUSCLES
 from .errors import SitstandError, warn
 from .plugins import Importer, choose_importer
 from .recording import Recording, Stream
-from .store import (load_manifest, record_step, save_manifest, sha256_file, step_is_current,
-                    write_table)
+from .store import Staging, load_manifest, record_step, save_manifest, sha256_file, step_is_current
 from .subject import RecordingSpec, Subject, load_subject
 
 STEP = "ingest"
@@ -236,20 +233,12 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
 
 def _commit(dataset: Path, planned: list[_Planned], bucket: list[str]) -> list[str]:
     """Write every planned file into a staging folder, then move them all into place."""
-    dataset.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=dataset))
-    try:
+    with Staging(dataset) as stage:
         for p in planned:
             meta = dict(p.meta)
             meta["warnings"] = [w for w in bucket if w.startswith(meta["source"]["path"] + ":")]
-            write_table(staging / p.rel, p.columns, meta)
-        for p in planned:
-            target = dataset / p.rel
-            target.parent.mkdir(parents=True, exist_ok=True)
-            (staging / p.rel).replace(target)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-    return [p.rel for p in planned]
+            stage.table(p.rel, p.columns, meta)
+        return stage.commit()
 
 
 def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: str | None = None) -> IngestResult:

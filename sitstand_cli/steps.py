@@ -8,8 +8,6 @@ and says so; ``force=True`` redoes it. Outputs are written atomically, the manif
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 import tomllib
 import warnings
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -21,8 +19,7 @@ import numpy as np
 from .constants import FORCE_CHANNELS, MUSCLES
 from .errors import SitstandError, SitstandWarning, warn
 from .filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
-from .store import (load_manifest, read_arrays, record_step, sha256_file, step_entry,
-                    step_is_current, write_json, write_table)
+from .store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
 
 
 @dataclass
@@ -44,36 +41,6 @@ def _hashes(dataset: Path, rels: list[str]) -> dict[str, str]:
 def _require(manifest: dict[str, Any], dataset: Path, step: str, needs: str) -> None:
     if step_entry(manifest, needs) is None:
         raise SitstandError(f"{dataset}: '{step}' needs the outputs of '{needs}'; run 'sitstand {needs}' first")
-
-
-class _Staging:
-    """Write outputs into a staging folder inside the dataset; move them into place on success."""
-
-    def __init__(self, dataset: Path):
-        self.dataset = dataset
-        self.root = Path(tempfile.mkdtemp(prefix=".staging-", dir=dataset))
-        self.outputs: list[str] = []
-
-    def table(self, rel: str, columns: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
-        write_table(self.root / rel, columns, meta)
-        self.outputs.append(rel)
-
-    def json(self, rel: str, obj: Any) -> None:
-        write_json(self.root / rel, obj)
-        self.outputs.append(rel)
-
-    def commit(self) -> list[str]:
-        for rel in self.outputs:
-            target = self.dataset / rel
-            target.parent.mkdir(parents=True, exist_ok=True)
-            (self.root / rel).replace(target)
-        return list(self.outputs)
-
-    def __enter__(self) -> "_Staging":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        shutil.rmtree(self.root, ignore_errors=True)
 
 
 def _override(params: Any, values: dict[str, Any], source: str, step: str) -> Any:
@@ -177,7 +144,7 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
         filtered[name] = (cols["time"], filter_emg(raw, meta["rate_hz"], emg_params), muscles, meta)
     mvc_values, mvc_source = _mvc(manifest, recordings, filtered, bucket)
 
-    with _Staging(dataset) as stage:
+    with Staging(dataset) as stage:
         for name, (time, emg, muscles, meta) in filtered.items():
             mvc = np.array([mvc_values[m] for m in muscles])
             norm = normalise_mvc(emg, mvc)
@@ -442,7 +409,7 @@ def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams,
     from . import __version__
     meta = {"step": "segment-phases", "parameters": param_dict, "sitstand_version": __version__,
             "inputs": hashes, "warnings": bucket}
-    with _Staging(dataset) as stage:
+    with Staging(dataset) as stage:
         cols = {c: reps[c].to_numpy() for c in reps.columns}
         cols["reason"] = reps["reason"].fillna("").astype(str).to_numpy()
         cols["recording"] = reps["recording"].astype(str).to_numpy()
@@ -511,7 +478,7 @@ class SynergyParams:
         return _override(self, values, source, "extract-synergies")
 
 
-def _synergy_outputs(stage: _Staging, res: Any, time: np.ndarray | None, muscles: tuple[str, ...],
+def _synergy_outputs(stage: Staging, res: Any, time: np.ndarray | None, muscles: tuple[str, ...],
                      repetitions: list[Any], meta: dict[str, Any], base: str) -> dict[str, Any]:
     """Write the tables of a SynergyResult under the folder ``base``; return the summary."""
     fac, sel, matched, traps = res.factorisation, res.selection, res.matched, res.trapezoids
@@ -616,7 +583,7 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     from . import __version__
     meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
             "warnings": bucket, "source": params.source}
-    with _Staging(dataset) as stage:
+    with Staging(dataset) as stage:
         summary = _synergy_outputs(stage, res, time, muscles, list(ids), meta, f"synergies/{params.source}")
         outputs = stage.commit()
     record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
@@ -643,7 +610,7 @@ def run_synergies_table(table: Path, out: Path, params: SynergyParams | None = N
     from . import __version__
     meta = {"step": "extract-synergies", "parameters": param_dict, "sitstand_version": __version__,
             "inputs": hashes, "warnings": bucket, "source": str(table.resolve())}
-    with _Staging(out) as stage:
+    with Staging(out) as stage:
         summary = _synergy_outputs(stage, res, time, mats.muscles, list(mats.repetitions), meta, "synergies/table")
         outputs = stage.commit()
     manifest.setdefault("recordings", {})
@@ -791,7 +758,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     if params.per_repetition:
         summary["per_repetition_reserve_samples"] = {str(r): results[r].summary["reserve"]["samples_with_reserve"]
                                                      for r, _ in series if r >= 0}
-    with _Staging(dataset) as stage:
+    with Staging(dataset) as stage:
         stage.table("invdyn/torques.parquet", {k: np.concatenate(v) for k, v in tor.items()}, meta)
         stage.table("invdyn/activations.parquet", {k: np.concatenate(v) for k, v in act.items()}, meta)
         stage.table("invdyn/activations_synergy.parquet",
@@ -981,7 +948,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         for k in range(4):
             cols[f"{name}_{k + 1}"] = arr[0, :, k]
     cols["valid"] = res.valid[0]
-    with _Staging(dataset) as stage:
+    with Staging(dataset) as stage:
         stage.table("simulate/trajectory.parquet", cols, meta)
         if conditions:
             rows: dict[str, list[Any]] = {}

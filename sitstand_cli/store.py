@@ -17,6 +17,7 @@ place, so a failed step leaves nothing half-written.
 from __future__ import annotations
 
 import contextlib
+import shutil
 import hashlib
 import json
 import os
@@ -119,16 +120,6 @@ def write_table(path: Path, columns: Mapping[str, np.ndarray], meta: Mapping[str
         pq.write_table(table, tmp)
 
 
-def write_frame(path: Path, frame: Any, meta: Mapping[str, Any]) -> None:
-    """Write a pandas DataFrame to Parquet with ``meta`` in the schema (atomically)."""
-    table = pa.Table.from_pandas(frame, preserve_index=False)
-    existing = dict(table.schema.metadata or {})
-    existing[META_KEY] = dumps(dict(meta)).encode()
-    table = table.replace_schema_metadata(existing)
-    with atomic_path(path) as tmp:
-        pq.write_table(table, tmp)
-
-
 def read_meta(path: Path) -> dict[str, Any]:
     """The sitstand metadata of a Parquet file."""
     try:
@@ -164,6 +155,37 @@ def read_arrays(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     raw = (table.schema.metadata or {}).get(META_KEY)
     meta = json.loads(raw) if raw is not None else {}
     return {n: table.column(n).to_numpy() for n in table.column_names}, meta
+
+
+class Staging:
+    """Write outputs into a staging folder inside the dataset; move them into place on success."""
+
+    def __init__(self, dataset: Path):
+        self.dataset = Path(dataset)
+        self.dataset.mkdir(parents=True, exist_ok=True)
+        self.root = Path(tempfile.mkdtemp(prefix=".staging-", dir=dataset))
+        self.outputs: list[str] = []
+
+    def table(self, rel: str, columns: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        write_table(self.root / rel, columns, meta)
+        self.outputs.append(rel)
+
+    def json(self, rel: str, obj: Any) -> None:
+        write_json(self.root / rel, obj)
+        self.outputs.append(rel)
+
+    def commit(self) -> list[str]:
+        for rel in self.outputs:
+            target = self.dataset / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            (self.root / rel).replace(target)
+        return list(self.outputs)
+
+    def __enter__(self) -> "Staging":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        shutil.rmtree(self.root, ignore_errors=True)
 
 
 # -- manifest -------------------------------------------------------------------------------
