@@ -7,16 +7,19 @@ are those of its last run (see :mod:`sitstand_cli.steps`), so changing one param
 that step and whatever depends on its outputs, nothing else.
 
 Subjects are independent: a batch runs them one at a time per worker (memory does not grow with
-the number of subjects), in this process, in a pool of processes (``workers``), or as tasks on
-a Dask distributed cluster (``scheduler``). A failing subject is reported and the others go on.
+the number of subjects), in this process or in a pool of processes, or as tasks on a Dask
+distributed cluster (``scheduler``). ``workers`` is the number of cores the run may use
+(:func:`plan_workers`). A failing subject is reported and the others go on.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import time
 import traceback
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -166,10 +169,28 @@ def _results(dataset: Path) -> dict[str, Any]:
     return out
 
 
+def plan_workers(workers: int | None, n_subjects: int, cpus: int | None = None) -> tuple[int, int]:
+    """How a run spends its CPU budget: ``(processes, threads per process)``.
+
+    ``workers`` is the number of cores the run may use (default: all of them). Subjects are spread
+    over ``min(workers, n_subjects)`` processes; the cores left over when there are fewer subjects
+    than workers go to compute threads inside each process (numba ``prange``, BLAS). So
+    ``workers=1`` is one core (one subject at a time, single-threaded), one subject with
+    ``workers=2`` is one process with two threads, and eight subjects with ``workers=2`` are two
+    single-threaded processes.
+    """
+    cpus = cpus or os.cpu_count() or 1
+    workers = cpus if workers is None else int(workers)
+    if workers < 1:
+        raise SitstandError(f"invalid value {workers} for --workers: expected 1 or more")
+    procs = max(1, min(workers, n_subjects))
+    return procs, max(1, min(workers, cpus) // procs)
+
+
 def _worker_init(threads: int) -> None:
-    """Pool-worker initializer: ``threads`` compute threads (numba ``prange``, BLAS) per worker,
-    so that ``workers`` processes together use the machine's cores instead of ``workers`` ×
-    cores threads competing for them."""
+    """Limit this process to ``threads`` compute threads (numba ``prange``, BLAS), so that the
+    workers together use the cores they were given instead of ``workers`` × cores threads
+    competing for them."""
     try:
         from numba import config, set_num_threads
 
@@ -184,6 +205,29 @@ def _worker_init(threads: int) -> None:
         pass
 
 
+@contextlib.contextmanager
+def _threads(threads: int) -> Iterator[None]:
+    """``threads`` compute threads for a run in this process; the previous limits restored after."""
+    try:
+        from numba import get_num_threads, set_num_threads
+    except Exception:
+        get_num_threads = None  # type: ignore[assignment]
+    before = get_num_threads() if get_num_threads is not None else None
+    try:
+        from threadpoolctl import threadpool_limits
+        limits: Any = threadpool_limits(limits=threads)
+    except Exception:
+        limits = None
+    try:
+        _worker_init(threads)
+        yield
+    finally:
+        if before is not None:
+            set_num_threads(before)
+        if limits is not None:
+            limits.restore_original_limits()
+
+
 def _subject_task(args: tuple[str, str, dict[str, Any], Any]) -> dict[str, Any]:
     """Picklable worker entry point: returns the outcome as a dict."""
     subject, out, opts, queue = args
@@ -195,34 +239,31 @@ def _subject_task(args: tuple[str, str, dict[str, Any], Any]) -> dict[str, Any]:
 
 
 def run_batch(subjects: list[Path], out_dir: Path, options: ChainOptions | None = None, *,
-              workers: int = 1, scheduler: str | None = None, event: Event | None = None,
+              workers: int | None = None, scheduler: str | None = None, event: Event | None = None,
               poll: Callable[[], None] | None = None) -> list[SubjectOutcome]:
-    """Run every subject; ``workers`` > 1 uses a process pool, ``scheduler`` a Dask cluster
-    (address ``tcp://…``, or a ``distributed.Client``). Outcomes are in the subjects' order."""
+    """Run every subject on ``workers`` cores (default: all; see :func:`plan_workers`), or as
+    tasks on a Dask cluster (``scheduler``: address ``tcp://…`` or a ``distributed.Client``).
+    Outcomes are in the subjects' order."""
     options = options or ChainOptions()
     out_dir = Path(out_dir)
+    procs, threads = plan_workers(workers, len(subjects))
     out_dir.mkdir(parents=True, exist_ok=True)
     opts = asdict(options)
     if scheduler is not None:
         return _run_dask(subjects, out_dir, opts, scheduler, event)
-    if workers <= 1 or len(subjects) == 1:
-        return [run_subject(s, out_dir, options, event) for s in subjects]
+    if procs == 1:
+        with _threads(threads):
+            return [run_subject(s, out_dir, options, event) for s in subjects]
     import concurrent.futures as cf
     import multiprocessing as mp
-
-    import contextlib
-    import os
 
     ctx = mp.get_context("spawn")  # no fork of a process that may hold threads (numba, BLAS)
     # Workers are reused for several subjects: each pays the interpreter start, the imports and
     # loading the numba cache once, not once per subject (a subject's memory is released when its
-    # chain returns: the peak RSS of a worker stays that of one subject). The cores are shared
-    # out between the workers (see _worker_init).
-    workers = min(workers, len(subjects))
-    threads = max(1, (os.cpu_count() or 1) // workers)
+    # chain returns: the peak RSS of a worker stays that of one subject).
     with (ctx.Manager() if event is not None else contextlib.nullcontext()) as manager:
         queue = manager.Queue() if event is not None else None
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+        with cf.ProcessPoolExecutor(max_workers=procs, mp_context=ctx, initializer=_worker_init,
                                     initargs=(threads,)) as pool:
             futures = [pool.submit(_subject_task, (str(s), str(out_dir), opts, queue)) for s in subjects]
             pending = set(futures)

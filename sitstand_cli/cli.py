@@ -419,7 +419,7 @@ def report(
 def run(
     subjects: list[Path] = typer.Argument(..., help="Subject folders, or folders of subject folders (a batch)."),
     out_dir: Path = typer.Option(..., "--out", "-o", help="Folder for the datasets (one sub-folder per subject)."),
-    workers: int = typer.Option(1, "--workers", help="Subjects run in parallel processes."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Cores to use (default: all): subjects run in that many processes; spare cores become threads inside a subject."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Run the subjects on a Dask distributed cluster at this address (tcp://host:port)."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file with [filter], [segment-phases], [invdyn], [extract-synergies], [simulate] tables."),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML report."),
@@ -432,7 +432,7 @@ def run(
 
     from .chain import STEPS, ChainOptions, find_subjects, run_batch
 
-    if workers < 1:
+    if workers is not None and workers < 1:
         _error(f"invalid value {workers} for --workers: expected 1 or more")
     folders = _call(find_subjects, subjects)
     raw = {}

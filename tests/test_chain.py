@@ -151,6 +151,28 @@ def _compare(a: Path, b: Path) -> None:
         pd.testing.assert_frame_equal(pd.read_parquet(a / rel), pd.read_parquet(b / rel))
 
 
+@pytest.mark.parametrize(("workers", "subjects", "expected"), [
+    (1, 8, (1, 1)),      # one core: one subject at a time, single-threaded
+    (2, 8, (2, 1)),      # two single-threaded processes
+    (2, 1, (1, 2)),      # one subject gets both cores as threads
+    (None, 1, (1, 2)),   # default: every core
+    (None, 8, (2, 1)),
+    (4, 2, (2, 1)),      # never more cores than the machine has: 2 processes × 1 thread
+    (8, 3, (3, 1)),
+])
+def test_workers_is_a_core_budget(workers, subjects, expected) -> None:
+    from sitstand_cli.chain import plan_workers
+
+    assert plan_workers(workers, subjects, cpus=2) == expected
+
+
+def test_workers_must_be_positive() -> None:
+    from sitstand_cli.chain import plan_workers
+
+    with pytest.raises(SitstandError, match="--workers"):
+        plan_workers(0, 3, cpus=2)
+
+
 def test_process_pool_and_dask_give_identical_outputs(small_subject: Path, tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed", reason="dask.distributed is an optional extra")
     batch = tmp_path / "batch"
@@ -158,7 +180,7 @@ def test_process_pool_and_dask_give_identical_outputs(small_subject: Path, tmp_p
         shutil.copytree(small_subject, batch / name)
     subjects = find_subjects([batch])
     options = ChainOptions(**FAST, report=False)
-    serial = run_batch(subjects, tmp_path / "serial", options)
+    serial = run_batch(subjects, tmp_path / "serial", options, workers=1)  # one core, in this process
     pooled = run_batch(subjects, tmp_path / "pool", options, workers=2)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
