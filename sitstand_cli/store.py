@@ -116,8 +116,11 @@ def write_table(path: Path, columns: Mapping[str, np.ndarray], meta: Mapping[str
         names.append(name)
     table = pa.Table.from_arrays(arrays, names=names)
     table = table.replace_schema_metadata({META_KEY: dumps(dict(meta)).encode()})
+    # Dictionary encoding only where values repeat (labels, ids): for measured floats it costs
+    # ~5× the write time and makes the file larger.
+    keep = [n for n, a in zip(names, arrays) if not pa.types.is_floating(a.type)]
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp)
+        pq.write_table(table, tmp, use_dictionary=keep)
 
 
 def read_meta(path: Path) -> dict[str, Any]:
