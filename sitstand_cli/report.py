@@ -280,7 +280,6 @@ class _Context:
         """Write ``fig`` as PNG and SVG; return the HTML ``<figure>`` with the PNG embedded."""
         png = io.BytesIO()
         fig.savefig(png, format="png", dpi=_DPI, metadata={"Software": None})
-        fig.set_layout_engine("none")  # keep the layout computed for the PNG: it is the slow part
         svg = io.BytesIO()
         fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
         for ext, data in (("png", png.getvalue()), ("svg", svg.getvalue())):
@@ -311,15 +310,27 @@ class _Context:
         return out
 
 
-def _new_figure(w: float, h: float) -> Figure:
-    return Figure(figsize=(w, h), layout="constrained")
+def _new_figure(w: float, h: float, *, grid: tuple[int, int] = (1, 1), left: float = 0.75, right: float = 0.2,
+                bottom: float = 0.5, top: float = 0.35, wspace: float = 0.8, hspace: float = 0.45) -> Figure:
+    """A figure of ``w`` × ``h`` inches whose panels (a ``grid`` of rows × columns) leave fixed
+    margins and gaps, in inches, for the tick labels, axis labels, titles and a legend on top.
+
+    A fixed layout, not matplotlib's constrained layout: measuring every text to place the axes
+    was half of the report's time, and these figures have known, short labels."""
+    rows, cols = grid
+    aw = (w - left - right - (cols - 1) * wspace) / cols
+    ah = (h - bottom - top - (rows - 1) * hspace) / rows
+    fig = Figure(figsize=(w, h))
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
+                        wspace=wspace / aw if cols > 1 else 0.0, hspace=hspace / ah if rows > 1 else 0.0)
+    return fig
 
 
 def _figure_legend(fig: Figure, ax) -> None:
     """One legend for a grid of panels, above them (never over a curve)."""
     handles, labels = ax.get_legend_handles_labels()
     if handles:
-        fig.legend(handles, labels, loc="outside upper center", ncol=len(handles), frameon=False)
+        fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1.0), ncol=len(handles), frameon=False)
 
 
 def _phase_lines(ax, phases: Mapping[str, float], label: bool = True) -> None:
@@ -429,7 +440,7 @@ def _synergy_count(ctx: _Context, source: str) -> tuple[str, dict[str, Any]]:
     anova = sel.get("anova") or None
     mlabel = _MEASURE_LABEL.get(measure, measure)
 
-    fig = _new_figure(7.0, 3.8)
+    fig = _new_figure(7.0, 3.8, top=0.3)
     ax = fig.add_subplot()
     if fits is not None and measure in fits and "n" in fits:
         rng = np.random.default_rng(0)
@@ -534,7 +545,7 @@ def _synergies(ctx: _Context, source: str) -> tuple[str, dict[str, Any]]:
     for j in js:
         wm = W[f"W{j}_mean"].to_numpy(float)[order]
         ws = W[f"W{j}_sd"].to_numpy(float)[order] if f"W{j}_sd" in W else np.zeros_like(wm)
-        fig = _new_figure(10.0, 2.9)
+        fig = _new_figure(10.0, 2.9, grid=(1, 2), left=0.6, bottom=0.45, top=0.5, wspace=0.75)
         gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.25])
         ax = fig.add_subplot(gs[0])
         x = np.arange(len(labels))
@@ -682,7 +693,7 @@ def _sec_simulation(ctx: _Context) -> tuple[str, dict[str, Any]]:
     verdict_html, verdict = _verdict_html(sim_summary)
     body.append(verdict_html)
 
-    fig = _new_figure(10.0, 5.4)
+    fig = _new_figure(10.0, 5.4, grid=(2, 2), top=0.65, hspace=0.4)
     axes = fig.subplots(2, 2, sharex=True)
     for k, ax in enumerate(axes.flat, start=1):
         if f"theta_target_{k}" in traj:
@@ -700,7 +711,7 @@ def _sec_simulation(ctx: _Context) -> tuple[str, dict[str, Any]]:
                          "Joint angles θ1–θ4 (deg): simulated (solid) vs measured average (dashed), "
                          "simulate/trajectory.parquet." + (f" Red: divergence at {t_div:.3f} s." if t_div is not None else "")))
 
-    fig = _new_figure(10.0, 2.9)
+    fig = _new_figure(10.0, 2.9, grid=(1, 2), top=0.6)
     axes = fig.subplots(1, 2, sharex=True)
     for ax, c, name in zip(axes, ("x", "z"), ("horizontal", "vertical")):
         if f"seat_F{c}" in traj:
@@ -816,7 +827,7 @@ def _sec_stick(ctx: _Context) -> tuple[str, dict[str, Any]]:
     width = max(float(np.nanmax(xs) - np.nanmin(xs)), 0.3)
     spacing = width + 0.15
     height = max(float(np.nanmax(pts[..., 1])), 0.5)
-    fig = _new_figure(min(1.5 + 0.95 * len(idx), 11.0), 3.4)
+    fig = _new_figure(min(1.5 + 0.95 * len(idx), 11.0), 3.4, left=0.6, right=0.1, bottom=0.15, top=0.3)
     ax = fig.add_subplot()
     ax.grid(False)
     x_lo = float(np.nanmin(xs))
@@ -908,7 +919,7 @@ def _sec_torque_shares(ctx: _Context) -> tuple[str, dict[str, Any]]:
     body = [f"<p>Share of each joint's torque, ∫|T_source| / Σ ∫|T_sources| over the valid samples, in %. "
             f"Source: {_e(source)}. The chair is external and not a joint-torque source.</p>",
             _table(["joint", *(f"{_e(s)} (%)" for s in srcs)], rows, "num")]
-    fig = _new_figure(10.0, 5.4)
+    fig = _new_figure(10.0, 5.4, grid=(2, 2), top=0.65, hspace=0.4)
     axes = fig.subplots(2, 2, sharex=True)
     styles = {"T_MUS": ("muscles T_MUS", "C0"), "T_POS": ("posture PID T_POS", "C1"),
               "T_VIS": ("viscosity T_VIS", "C2"), "T_CHAIR": ("chair T_CHAIR", "C4")}
@@ -1054,7 +1065,7 @@ def _sec_invdyn(ctx: _Context) -> tuple[str, dict[str, Any]]:
         out["peak_torque_nm"] = pk
     if avg is not None:
         t = avg["time"].to_numpy(float)
-        fig = _new_figure(10.0, 5.4)
+        fig = _new_figure(10.0, 5.4, grid=(2, 2), top=0.8, hspace=0.55)
         axes = fig.subplots(2, 2, sharex=True)
         styles = (("T_JNT", "joint torque T_JNT", "0.15", 1.0), ("T_MUS", "muscles T_MUS", "C0", 1.5),
                   ("T_VIS", "viscosity T_VIS", "C2", 1.3), ("reserve", "reserve", "C3", 1.3))
