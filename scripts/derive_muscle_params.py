@@ -26,7 +26,6 @@ Usage:  python scripts/derive_muscle_params.py [--osim PATH] [--out PATH] [--che
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 

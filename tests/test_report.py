@@ -115,7 +115,6 @@ def _target(t):
 
 def _invdyn(ds: Path, meta: dict) -> list[str]:
     t = np.linspace(0, 2, 401)
-    rows = {k: [] for k in ["rep_id", "time"]}
     cols: dict[str, list] = {}
     for rid in [-1, 0, 1, 2, 3, 4]:
         th = _target(t)

@@ -279,7 +279,7 @@ def test_markers_recover_the_skeleton(subject):
     pts = e["data"]["points"][:3] / 1000.0
     lab = {name: pts[:, i] for i, name in enumerate(synth.MARKER_LABELS)}
     jp = sk.joint_positions(truth["sts01_marker_theta"].astype(float), seg)
-    ox, oy = 0.6, 0.9
+    ox = 0.6  # where synth puts the ankle along x (y is lateral, unused here)
 
     def sag(p):  # facing +x: x_sag = x − ox, z = z − ankle height
         return np.stack([p[0] - ox, p[2] - 0.08], axis=-1)

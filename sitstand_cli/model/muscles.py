@@ -24,6 +24,7 @@ import numpy as np
 
 from sitstand_cli.constants import JOINTS, MUSCLES
 from sitstand_cli.errors import SitstandError
+from sitstand_cli.model._checks import as_states as _as_states
 
 __all__ = [
     "THETA_STAND",
@@ -219,18 +220,6 @@ def load_muscle_params(path: str | Path | None = None) -> MuscleParams:
 
 # --------------------------------------------------------------------------------------------
 # kinematics of the muscles
-
-
-def _as_states(x, name: str, width: int) -> np.ndarray:
-    a = np.asarray(x, dtype=float)
-    if a.ndim == 1:
-        a = a[None, :]
-    if a.ndim != 2 or a.shape[1] != width:
-        raise SitstandError(f"{name} must have shape (T, {width}) or ({width},), got {np.shape(x)}")
-    if not np.all(np.isfinite(a)):
-        bad = np.argwhere(~np.isfinite(a))[0]
-        raise SitstandError(f"{name} has non-finite values (first at sample {bad[0]}, column {bad[1]})")
-    return a
 
 
 def muscle_lengths(theta, mp: MuscleParams) -> np.ndarray:
