@@ -216,6 +216,8 @@ def segment_phases(
     fine_rate_hz: Optional[float] = typer.Option(None, "--fine-rate-hz", help="Rate of the fine window grid (invdyn, simulate), Hz (default 1000)."),
     synergy_points: Optional[int] = typer.Option(None, "--synergy-points", help="Points of the synergy window grid (default 200)."),
     tare: Optional[str] = typer.Option(None, "--tare", help="Unloaded seat level: 'auto' (from the recording), 'none', 'empty-chair' (the subject's empty_chair recordings), or a value in the seat force's unit."),
+    angles: Optional[str] = typer.Option(None, "--angles", help="Joint angles: 'chain-fit' (the model chain fitted to all markers; default) or 'segment' (atan2 of each segment)."),
+    angle_lowpass_hz: Optional[str] = typer.Option(None, "--angle-lowpass-hz", help="Second low-pass of the angles for their derivatives, Hz (default 5), or 'none' (Savitzky–Golay on the angles)."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [segment-phases] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
@@ -232,7 +234,8 @@ def segment_phases(
     params = _call(params.with_overrides, _overrides(
         p1_m_s=p1_m_s, p2_n=p2_n, p4_m_s=p4_m_s, window_before_s=window_before_s,
         window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare_value, min_load_n=min_load_n,
-        fine_rate_hz=fine_rate_hz, synergy_points=synergy_points), "options")
+        fine_rate_hz=fine_rate_hz, synergy_points=synergy_points, angles=angles,
+        angle_lowpass_hz=_optional_hz(angle_lowpass_hz, "--angle-lowpass-hz")), "options")
     result = _call(run_segment_phases, dataset, params, force=force)
     if not _done(result, dataset):
         return

@@ -16,6 +16,18 @@ sit-to-stand kinematics lie below ~3 Hz);
 ``derivative="gradient"`` uses second-order central differences (``numpy.gradient``) instead
 (7e-4 / 1.3e-3). Both assume
 the marker filter already removed the noise (see ``docs/filtering_and_phases.md``).
+
+Angles by default (``angles="chain-fit"``): the model chain (fixed ankle, constant lengths) is
+fitted to all the points by least squares (:func:`chain_fit_angles`), and the angle derivatives
+are central differences of the angles low-passed a second time at 5 Hz (4th-order Butterworth
+per pass, zero-phase; ``angle_lowpass_hz``) — the point velocities used for the phases keep the
+Savitzky–Golay estimate above. On the synthetic subject (1 mm marker noise) per-segment atan2
+angles with the 0.25 s Savitzky–Golay θ̈ gave ankle-torque errors of 14–21 % of peak (the ankle
+and knee markers' noise, carried up the chain, dominated); the chain fit with the 5 Hz
+derivative low-pass gives 2.9–4.3 % (knee, hip, lumbar ≤ 1.5 %), torques compared at the same
+instants. No derivative filter alone
+got below ≈ 7 %: the ankle torque needs θ̈ content up to ≈ 5–6 Hz, where the noise already
+dominates.
 """
 
 from __future__ import annotations
@@ -40,6 +52,7 @@ __all__ = [
     "segment_angles",
     "joint_angles",
     "time_derivative",
+    "chain_fit_angles",
     "sagittal_points_from_angles",
 ]
 
@@ -53,8 +66,10 @@ DEFAULT_LANDMARK_MAP: dict[str, list[str]] = {
     "asis": ["LASI", "RASI"],
     "posterior": ["SACR", "LPSI", "RPSI"],
     "shoulder": ["LSHO", "RSHO"],
+    "thorax": ["C7", "CLAV"],
 }
-OPTIONAL_LANDMARKS = ("trochanter",)
+#: "thorax" (C7 / CLAV, optional) is a rigid point of HAT used only by the chain fit.
+OPTIONAL_LANDMARKS = ("trochanter", "thorax")
 #: Foot markers used for the forward direction when present (toe − heel).
 TOE_LABELS = ("LTOE", "RTOE")
 HEEL_LABELS = ("LHEE", "RHEE")
@@ -299,6 +314,70 @@ def time_derivative(
     return savgol_filter(x, n, polyorder, deriv=deriv, delta=h, axis=0, mode="interp")
 
 
+def _local_coords(origin: np.ndarray, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Median over time of the coordinates (2,) of points ``p`` (T, 2) in the frame of a segment
+    with lower end ``origin`` (T, 2) and angle ``q`` (T,): along the segment, then +90° from it."""
+    e = np.stack([np.cos(q), np.sin(q)], axis=-1)
+    d = p - origin
+    return np.nanmedian(np.stack([(d * e).sum(-1), e[:, 0] * d[:, 1] - e[:, 1] * d[:, 0]], axis=-1), axis=0)
+
+
+def chain_fit_angles(
+    points: np.ndarray, lengths_m: np.ndarray, extra: Sequence[tuple[int, np.ndarray, float]] = (),
+    weights: Sequence[float] = (1.0, 1.0, 1.0, 1.0), iterations: int = 6,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Segment angles q (T, 4) of the model chain fitted to the measured points (global
+    optimisation, as inverse kinematics in OpenSim; Lu & O'Connor 1999).
+
+    The chain is the model of SPEC §6: rooted at a fixed ankle (the median of the measured ankle
+    over the recording) with constant segment lengths ``lengths_m`` (4,). Per sample, the
+    weighted sum of squared distances between the measured knee, hip, lumbar and shoulder
+    (``points[:, 1:]``, weights ``weights``) and the chain's joints, plus those of each ``extra``
+    (segment k, measured (T, 2) point rigid with segment k, weight) and its place on the segment
+    (the median of its measured coordinates in the per-sample segment frame), is minimised by
+    Gauss–Newton from the per-segment atan2 angles. Samples with a NaN joint point stay NaN;
+    an extra point is left out where it is NaN. Returns q and the fixed ankle (2,).
+
+    Why: with per-segment angles the chain rooted at the ankle carries every point's error up
+    to all the points above it (e.g. the ankle marker's noise moves the whole modelled body),
+    and the ankle torque, a small difference of large moments, amplifies it. Fitting the chain
+    to all the points keeps each modelled point near its measurement.
+    """
+    P = np.asarray(points, float)
+    L = np.asarray(lengths_m, float)
+    T = P.shape[0]
+    ankle = np.nanmedian(P[:, 0], axis=0)
+    q0 = segment_angles(P)
+    ok = np.isfinite(q0).all(axis=1)
+    joints0 = np.concatenate([np.broadcast_to(ankle, (T, 1, 2)), P[:, 1:]], axis=1)
+    targets = [(k, np.array([L[k], 0.0]), P[:, k + 1], float(w)) for k, w in enumerate(weights) if w > 0]
+    for k, p, w in extra:
+        p = np.asarray(p, float)
+        c = _local_coords(joints0[:, k], q0[:, k], p)
+        if w > 0 and np.isfinite(c).all():
+            targets.append((k, c, p, float(w)))
+    q = q0[ok]
+    for _ in range(iterations):
+        e = np.stack([np.cos(q), np.sin(q)], axis=-1)  # (n, 4, 2)
+        n_ = np.stack([-e[..., 1], e[..., 0]], axis=-1)
+        base = ankle + np.concatenate([np.zeros((q.shape[0], 1, 2)), np.cumsum(L[None, :, None] * e, axis=1)], axis=1)
+        A = np.zeros((q.shape[0], 4, 4))
+        b = np.zeros((q.shape[0], 4))
+        for k, c, p, w in targets:
+            r = p[ok] - (base[:, k] + c[0] * e[:, k] + c[1] * n_[:, k])  # (n, 2)
+            J = np.zeros((q.shape[0], 2, 4))
+            J[:, :, :k] = np.moveaxis(L[None, :k, None] * n_[:, :k], 1, 2)
+            J[:, :, k] = c[0] * n_[:, k] - c[1] * e[:, k]
+            use = np.isfinite(r).all(axis=1)
+            r, J = np.where(use[:, None], r, 0.0), np.where(use[:, None, None], J, 0.0)
+            A += w * np.einsum("nij,nik->njk", J, J)
+            b += w * np.einsum("nij,ni->nj", J, r)
+        q = q + np.linalg.solve(A, b[..., None])[..., 0]
+    out = np.full_like(q0, np.nan)
+    out[ok] = q
+    return out, ankle
+
+
 def sagittal_points_from_angles(q: np.ndarray, lengths_m: np.ndarray, ankle_xz: np.ndarray | None = None) -> np.ndarray:
     """Forward kinematics: the 5 sagittal points (T, 5, 2) of segment angles q (T, 4), rad, and
     lengths (4,), m, from the ankle (default at the origin) — the inverse of
@@ -308,6 +387,18 @@ def sagittal_points_from_angles(q: np.ndarray, lengths_m: np.ndarray, ankle_xz: 
     seg = L[None, :, None] * np.stack([np.cos(q), np.sin(q)], axis=-1)  # (T, 4, 2)
     base = np.zeros((q.shape[0], 1, 2)) if ankle_xz is None else np.broadcast_to(np.asarray(ankle_xz, float), (q.shape[0], 2))[:, None, :]
     return np.concatenate([base, base + np.cumsum(seg, axis=1)], axis=1)
+
+
+def _lowpass_angles(q: np.ndarray, time_s: np.ndarray, cutoff_hz: float, order: int) -> np.ndarray:
+    """Zero-phase Butterworth low-pass of each finite run of angles (T, 4); uniform time."""
+    from sitstand_cli.filters import _filtfilt_runs, butter_sos
+
+    dt = np.diff(time_s)
+    h = float(np.mean(dt))
+    if np.max(np.abs(dt - h)) > 1e-6 * h:
+        raise SitstandError("angle_lowpass_hz needs uniformly sampled markers; use angle_lowpass_hz=None")
+    out, _ = _filtfilt_runs(butter_sos(cutoff_hz, 1.0 / h, order, "lowpass", option="angle_lowpass_hz"), q)
+    return out
 
 
 # -------------------------------------------------------------------------------------- main
@@ -323,6 +414,9 @@ def sagittal_kinematics(
     derivative_window_s: float = 0.25,
     derivative_polyorder: int = 5,
     max_length_cv: float = 0.10,
+    angles: str = "chain-fit",
+    angle_lowpass_hz: float | None = 5.0,
+    angle_lowpass_order: int = 4,
 ) -> Kinematics:
     """Sagittal kinematics of (already filtered) markers.
 
@@ -334,9 +428,19 @@ def sagittal_kinematics(
     landmark_map : landmark → labels, overriding entries of :data:`DEFAULT_LANDMARK_MAP`.
     forward : (3,) forward direction in the lab frame (its vertical part is dropped); found from
         the data when None (:func:`find_forward`).
-    derivative : "savgol" (default) or "gradient"; see :func:`time_derivative`.
+    derivative : "savgol" (default) or "gradient"; see :func:`time_derivative`. Used for the
+        point velocities (phases), and for the angles' when ``angle_lowpass_hz`` is None.
     derivative_window_s : Savitzky–Golay window, s (default 0.25; see the module docstring).
     derivative_polyorder : Savitzky–Golay degree (default 5).
+    angles : "chain-fit" (default; :func:`chain_fit_angles`, with the pelvis markers and the
+        thorax point as extra points of the pelvis and HAT) or "segment" (atan2 of each segment
+        vector between the measured points).
+    angle_lowpass_hz : cut-off, Hz, of a second zero-phase Butterworth low-pass applied to the
+        angles for their derivatives only (θ itself is not filtered beyond the markers); the
+        derivatives of the low-passed angles are then central differences (``np.gradient``).
+        Default 5 Hz; None: ``derivative`` on the unfiltered angles. See the module docstring.
+    angle_lowpass_order : order per pass of that low-pass (default 4; zero-phase, so the
+        amplitude response is 1/(1 + (f/fc)^8): 0.9993 at 2 Hz, 0.992 at 3 Hz).
     max_length_cv : a segment whose length varies by more than this fraction (SD / median) over
         time is reported in a warning (marker swap, skin motion, bad projection). Default 0.10.
     """
@@ -384,11 +488,30 @@ def sagittal_kinematics(
     for m in msgs:
         warnings.warn(m, SitstandWarning, stacklevel=2)
 
-    q = segment_angles(points)
+    check_option("angles", angles, ["chain-fit", "segment"])
+    if angles == "chain-fit":
+        ankle_sd = np.sqrt(np.nansum(np.nanvar(points[:, 0], axis=0)))
+        if ankle_sd > 0.01:
+            msgs.append(f"the ankle moves (SD {1000 * ankle_sd:.0f} mm over the recording): the chain fit "
+                        f"pins it at its median position (the model's feet do not move)")
+            warnings.warn(msgs[-1], SitstandWarning, stacklevel=2)
+        extra = [(2, sag["asis"], len(used["asis"])), (2, sag["posterior"], len(used["posterior"]))]
+        if "thorax" in sag:
+            extra.append((3, sag["thorax"], len(used["thorax"])))
+        # hip: the trochanters are measured; the template hip adds nothing to the pelvis markers
+        wts = (len(used["knee"]), len(used["trochanter"]) if "trochanter" in sag else 0.0, 0.0, len(used["shoulder"]))
+        q, _ = chain_fit_angles(points, seg_len, extra, wts)
+    else:
+        q = segment_angles(points)
     theta = joint_angles(q)
     kw = dict(method=derivative, window_s=derivative_window_s, polyorder=derivative_polyorder)
-    dq = time_derivative(q, t, 1, **kw)
-    ddq = time_derivative(q, t, 2, **kw)
+    if angle_lowpass_hz is not None:
+        q_lp = _lowpass_angles(q, t, angle_lowpass_hz, angle_lowpass_order)
+        dq = time_derivative(q_lp, t, 1, method="gradient")
+        ddq = time_derivative(q_lp, t, 2, method="gradient")
+    else:
+        dq = time_derivative(q, t, 1, **kw)
+        ddq = time_derivative(q, t, 2, **kw)
     dth = np.concatenate([dq[:, :1], np.diff(dq, axis=1)], axis=1)
     ddth = np.concatenate([ddq[:, :1], np.diff(ddq, axis=1)], axis=1)
     vel = time_derivative(points, t, 1, **kw)

@@ -260,6 +260,8 @@ class PhaseParams:
     tare: str | float = "auto"
     fine_rate_hz: float = 1000.0
     synergy_points: int = 200
+    angles: str = "chain-fit"              # or 'segment' (per-segment atan2); docs/filtering_and_phases.md §2
+    angle_lowpass_hz: float | None = 5.0   # second low-pass of the angles for θ̇, θ̈ (None: Savitzky–Golay)
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
         return _override(self, values, source, "segment-phases")
@@ -270,6 +272,10 @@ class PhaseParams:
                 raise SitstandError(f"invalid value {getattr(self, name)!r} for {name}: expected a positive number")
         if isinstance(self.tare, str) and self.tare not in ("auto", "none", "empty-chair"):
             raise SitstandError(f"invalid value {self.tare!r} for tare: expected 'auto', 'none', 'empty-chair' or a number")
+        if self.angles not in ("chain-fit", "segment"):
+            raise SitstandError(f"invalid value {self.angles!r} for angles: expected 'chain-fit' or 'segment'")
+        if self.angle_lowpass_hz is not None and not self.angle_lowpass_hz > 0:
+            raise SitstandError(f"invalid value {self.angle_lowpass_hz!r} for angle_lowpass_hz: expected a positive number (Hz) or none")
 
     def grids(self) -> dict[str, np.ndarray]:
         length = self.window_before_s + self.window_after_s
@@ -361,7 +367,8 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
     if "markers" in streams_present:
         t_m, pos, labels, _ = _read_markers(dataset, name)
         try:
-            kin = sagittal_kinematics(t_m, pos, labels, landmark_map=landmark_map)
+            kin = sagittal_kinematics(t_m, pos, labels, landmark_map=landmark_map, angles=params.angles,
+                                      angle_lowpass_hz=params.angle_lowpass_hz)
         except SitstandError as exc:
             raise SitstandError(f"recording {name!r} ({rec.get('source', name)}): {exc}") from None
         bucket.extend(f"{name}: {w}" for w in kin.warnings)

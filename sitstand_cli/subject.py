@@ -17,7 +17,7 @@ from .constants import FORCE_CHANNELS, MUSCLES
 from .errors import SitstandError
 
 SUBJECT_FILE = "subject.toml"
-LANDMARK_KEYS = ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder")
+LANDMARK_KEYS = ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder", "thorax")
 ROLES = ("sts", "mvc", "empty_chair")
 
 _TOP_KEYS = {"format", "subject", "recording", "emg", "markers", "force"}

@@ -152,7 +152,7 @@ def test_missing_landmark_names_it_and_the_labels():
     np.testing.assert_allclose(k.theta[:, 3], 0.0, atol=1e-9)
     with pytest.raises(SitstandError, match="unknown landmark"):
         sagittal_kinematics(t, x, labels, landmark_map={"elbow": ["LELB"]})
-    assert set(DEFAULT_LANDMARK_MAP) == {"ankle", "knee", "trochanter", "asis", "posterior", "shoulder"}
+    assert set(DEFAULT_LANDMARK_MAP) == {"ankle", "knee", "trochanter", "asis", "posterior", "shoulder", "thorax"}
 
 
 def test_unwrap_in_time():
@@ -177,7 +177,7 @@ def test_derivatives_of_analytic_trajectories(method):
     dq = amp * w * np.cos(w * t[:, None])
     ddq = -amp * w**2 * np.sin(w * t[:, None])
     x, labels = markers_from_points(sagittal_points_from_angles(q, LENGTHS))
-    k = sagittal_kinematics(t, x, labels, forward=[1, 0, 0], derivative=method)
+    k = sagittal_kinematics(t, x, labels, forward=[1, 0, 0], derivative=method, angle_lowpass_hz=None)
     np.testing.assert_allclose(k.q, q, atol=1e-9)
     # stated tolerances (up to 2 Hz at 200 Hz; peak |dq| 5.5 rad/s, |ddq| 69 rad/s²):
     # savgol (0.25 s, degree 5) beyond half a window from the ends (measured 1.4e-3 rad/s and
@@ -205,3 +205,26 @@ def test_segment_length_warning():
     with pytest.warns(SitstandWarning, match="segment HAT: length varies"):
         k = sagittal_kinematics(t, x, labels, forward=[1, 0, 0])
     assert len(k.warnings) == 1
+
+
+def test_angle_lowpass_derivatives_and_chain_fit():
+    """Default path: chain fit (exact on exact markers) and the 5 Hz low-pass + central
+    differences for the angle derivatives, away from the filter's edge transients (0.5 s)."""
+    rate = 200.0
+    t = np.arange(int(6 * rate)) / rate
+    f = np.array([0.5, 1.0, 1.5, 2.0])
+    amp = np.array([10.0, 40.0, 20.0, 25.0]) * DEG
+    q0 = np.array([85.0, 135.0, 80.0, 70.0]) * DEG
+    w = 2 * np.pi * f
+    q = q0 + amp * np.sin(w * t[:, None])
+    dq = amp * w * np.cos(w * t[:, None])
+    ddq = -amp * w**2 * np.sin(w * t[:, None])
+    x, labels = markers_from_points(sagittal_points_from_angles(q, LENGTHS), trochanter=True)
+    k = sagittal_kinematics(t, x, labels, forward=[1, 0, 0])
+    np.testing.assert_allclose(k.q, q, atol=1e-9)
+    inner = slice(100, -100)
+    # 2 Hz through 1/(1 + (2/5)^8) and central differences: measured < 1 % of the peaks
+    assert np.max(np.abs(k.dq[inner] - dq[inner])) < 0.03      # rad/s (peak 3.1)
+    assert np.max(np.abs(k.ddq[inner] - ddq[inner])) < 0.5     # rad/s² (peak 34)
+    seg = sagittal_kinematics(t, x, labels, forward=[1, 0, 0], angles="segment")
+    np.testing.assert_allclose(seg.q, k.q, atol=1e-9)

@@ -76,21 +76,56 @@ def test_planted_synergies_recovered_from_emg(dataset: Path, truth: dict) -> Non
     assert cos[rows, cols].min() >= 0.95  # issue 5
 
 
+def _truth_at_detected_times(dataset: Path, truth: dict, key: str) -> tuple[np.ndarray, np.ndarray]:
+    """The planted per-repetition series (R, T, k) at the instants of the DETECTED windows (which
+    start at the detected seat-off − 1 s, a few ms after the planted one): the comparison of
+    torques at the same moments, apart from the phase detection (tested above). Returns the
+    re-timed truth and a mask (T,) of the window samples both cover."""
+    reps = pd.read_parquet(dataset / "phases" / "repetitions.parquet")
+    shift = reps["seat_off_s"].to_numpy() - _per_rep(truth, "seat_off_s")
+    grid = truth["npz"]["window_grid_s"].astype(float)
+    planted = _per_rep(truth, key).astype(float)
+    out = np.stack([np.column_stack([np.interp(grid + d, grid, p[:, k], left=np.nan, right=np.nan)
+                                     for k in range(p.shape[1])]) for d, p in zip(shift, planted)])
+    return out, np.isfinite(out).all(axis=(0, 2))
+
+
+def _rms_of_peak(est: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean((est - ref) ** 2, axis=0)) / np.abs(ref).max(axis=0)
+
+
 def test_joint_torques_against_ground_truth(dataset: Path, truth: dict) -> None:
-    """Per repetition, inverse dynamics from markers and seat force vs the planted torques."""
+    """Per repetition, inverse dynamics from markers and seat force vs the planted torques at
+    the same instants: issue 6's bar, under 5 % of each joint's peak, in every repetition."""
     tor = pd.read_parquet(dataset / "invdyn" / "torques.parquet")
-    planted = _per_rep(truth, "torque_nm").astype(float)
-    err = []
-    for r in range(planted.shape[0]):
-        est = tor[tor["rep_id"] == r][[f"T_JNT_{k}" for k in range(1, 5)]].to_numpy()
-        err.append(np.sqrt(np.mean((est - planted[r]) ** 2, axis=0)) / np.abs(planted[r]).max(axis=0))
-    err = np.array(err)
-    # knee, hip, lumbar: under issue 6's 5 % of peak in every repetition (measured ≤ 4.0 %)
-    assert err[:, 1:].max() < 0.05
-    # ankle: its peak is small (≈ 38 N·m) and 1 mm marker noise on the trunk reaches it through
-    # the 10 Hz marker filter: 14–21 % of peak measured (2–3 % without marker noise). Issue 6's
-    # 5 % bar is NOT met at the ankle; this bound only guards against regressions.
-    assert err[:, 0].max() < 0.25
+    planted, both = _truth_at_detected_times(dataset, truth, "torque_nm")
+    err = np.array([_rms_of_peak(tor[tor["rep_id"] == r][[f"T_JNT_{k}" for k in range(1, 5)]].to_numpy()[both],
+                                 planted[r][both]) for r in range(planted.shape[0])])
+    # measured (chain-fit angles, 5 Hz derivative low-pass): ankle ≤ 4.3 %, others ≤ 1.6 %
+    assert err.max() < 0.05, np.round(100 * err, 2)
+
+
+def test_average_joint_torques_against_ground_truth(dataset: Path, truth: dict) -> None:
+    """The default path (the paper's): inverse dynamics of the repetitions' average kinematics and
+    seat force. Its ground truth is the same computation on the planted kinematics and seat force
+    (the model is exact, tests/test_skeleton.py); the mean of the planted torques differs from it
+    by the averaging itself (T(mean θ) ≠ mean T(θ): 7 % of the ankle's peak), not by any
+    measurement error, so it is reported (docs/filtering_and_phases.md) but not the bar."""
+    from sitstand_cli.model import skeleton as sk
+    from sitstand_cli.steps import _segment_params_from
+
+    tor = pd.read_parquet(dataset / "invdyn" / "torques.parquet")
+    avg = tor[tor["rep_id"] == -1]
+    seg = _segment_params_from(truth["json"]["segments"])
+    th, both = _truth_at_detected_times(dataset, truth, "theta")
+    dth, _ = _truth_at_detected_times(dataset, truth, "dtheta")
+    ddth, _ = _truth_at_detected_times(dataset, truth, "ddtheta")
+    seat, _ = _truth_at_detected_times(dataset, truth, "seat_force_n")
+    ref = sk.inverse_dynamics(th.mean(0)[both], dth.mean(0)[both], ddth.mean(0)[both], seg,
+                              hip_force=seat.mean(0)[both])
+    est = avg[[f"T_JNT_{k}" for k in range(1, 5)]].to_numpy()[both]
+    err = _rms_of_peak(est, ref)
+    assert err.max() < 0.05, np.round(100 * err, 2)  # measured ≈ 3.0 % ankle, ≤ 1.2 % the others
 
 
 def test_predicted_ankle_reaction_matches_foot_force(dataset: Path, truth: dict) -> None:
