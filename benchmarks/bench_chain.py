@@ -7,6 +7,13 @@ Goals (issue 8), on this machine (2 cores):
    per-repetition invdyn, both synergy sources, simulation, report);
 2. eight such subjects with ``workers=2`` at least 1.6× faster than with ``workers=1``.
 
+``workers`` is the number of cores a run may use (``sitstand_cli.chain.plan_workers``): with
+``workers=1`` one subject at a time on one thread, with ``workers=2`` two single-threaded
+subject processes; the single subject (1.) runs with the default, all cores, as two threads
+inside the subject (numba ``prange`` in the NMF). For comparison the batch is also run in one
+process with both cores as threads (``--thread-baseline``), the previous meaning of
+``workers=1``.
+
 Data: ONE synthetic subject (seed 1) of 2 recordings × 150 s with as many repetitions as fit
 in 150 s (``_min_duration_s(n) ≤ 150``: 23 per recording). Generating it takes a few minutes,
 so it is cached under ``--cache`` (or ``$SITSTAND_BENCH_CACHE``; default
@@ -64,6 +71,10 @@ _CHILD = textwrap.dedent(r"""
     if mode == "subject":
         o = run_subject(Path(subjects[0]), out, ChainOptions(report=True))
         res["outcomes"] = [asdict(o)]
+    elif mode == "threads":  # one subject after the other in this process, all cores as threads
+        from sitstand_cli.chain import _threads
+        with _threads(os.cpu_count()):
+            res["outcomes"] = [asdict(run_subject(Path(s), out, ChainOptions(report=True))) for s in subjects]
     else:
         os_ = run_batch([Path(s) for s in subjects], out, ChainOptions(report=True), workers=workers)
         res["outcomes"] = [asdict(o) for o in os_]
@@ -149,6 +160,8 @@ def main() -> None:
     ap.add_argument("--subjects", type=int, default=None, help="subjects in the batch (default 8; quick 3)")
     ap.add_argument("--duration", type=float, default=None, help="recording length, s (default 150; quick 20)")
     ap.add_argument("--skip-batch", action="store_true", help="only the single subject and the re-run")
+    ap.add_argument("--thread-baseline", action="store_true",
+                    help="also run the batch in one process with all cores as threads (the old workers=1)")
     args = ap.parse_args()
     duration = args.duration or (20.0 if args.quick else 150.0)
     n_subj = args.subjects or (3 if args.quick else 8)
@@ -201,6 +214,11 @@ def main() -> None:
                       f"per-subject chain {min(per):.1f}–{max(per):.1f} s; peak RSS of a process {peak / 2**20:.0f} MiB")
             ratio = times[1] / times[2]
             print(f"   speed-up workers=2 vs 1: {ratio:.2f}×   (goal ≥ 1.6×: {'MET' if ratio >= 1.6 else 'NOT MET'})")
+            if args.thread_baseline:
+                print(f"   one process, {os.cpu_count()} threads …   load {load()}", flush=True)
+                rt = child("threads", subjects, runs / "batch_threads")
+                print(f"   one process, threads: {rt['wall_s']:7.1f} s wall; workers=2 is {rt['wall_s'] / times[2]:.2f}× "
+                      f"faster than that")
     finally:
         shutil.rmtree(runs, ignore_errors=True)
     print(f"\nload average at the end: {load()}")

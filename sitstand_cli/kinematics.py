@@ -324,7 +324,7 @@ def _local_coords(origin: np.ndarray, q: np.ndarray, p: np.ndarray) -> np.ndarra
 
 def chain_fit_angles(
     points: np.ndarray, lengths_m: np.ndarray, extra: Sequence[tuple[int, np.ndarray, float]] = (),
-    weights: Sequence[float] = (1.0, 1.0, 1.0, 1.0), iterations: int = 6,
+    weights: Sequence[float] = (1.0, 1.0, 1.0, 1.0), iterations: int = 4,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Segment angles q (T, 4) of the model chain fitted to the measured points (global
     optimisation, as inverse kinematics in OpenSim; Lu & O'Connor 1999).
@@ -370,8 +370,8 @@ def chain_fit_angles(
             J[:, :, k] = c[0] * n_[:, k] - c[1] * e[:, k]
             use = np.isfinite(r).all(axis=1)
             r, J = np.where(use[:, None], r, 0.0), np.where(use[:, None, None], J, 0.0)
-            A += w * np.einsum("nij,nik->njk", J, J)
-            b += w * np.einsum("nij,ni->nj", J, r)
+            A += w * (J[:, 0, :, None] * J[:, 0, None, :] + J[:, 1, :, None] * J[:, 1, None, :])
+            b += w * (J[:, 0] * r[:, :1] + J[:, 1] * r[:, 1:])
         q = q + np.linalg.solve(A, b[..., None])[..., 0]
     out = np.full_like(q0, np.nan)
     out[ok] = q
