@@ -3,7 +3,7 @@
 Goals (issue 8), on this machine (2 cores):
 
 1. the whole chain for one subject of 2 × 150 s recordings (made by ``synth``) under 30 s —
-   ``run_subject`` with the report and default parameters (10 NMF restarts, N = 1..13,
+   ``run_subject`` with the report and default parameters (5 NMF restarts + the SVD start, N = 1..13,
    per-repetition invdyn, both synergy sources, simulation, report);
 2. eight such subjects with ``workers=2`` at least 1.6× faster than with ``workers=1``.
 

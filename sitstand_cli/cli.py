@@ -266,7 +266,7 @@ def extract_synergies(
     threshold: Optional[float] = typer.Option(None, "--threshold", help="Fit threshold for the count (default 0.95)."),
     rule: Optional[str] = typer.Option(None, "--rule", help="Count rule: anova (default: ANOVA + Tukey-Kramer), threshold, or linear-fit (musclesyneRgies)."),
     n_max: Optional[int] = typer.Option(None, "--n-max", help="Largest number of synergies tried (default: number of muscles)."),
-    restarts: Optional[int] = typer.Option(None, "--restarts", help="Random restarts per fit, besides the SVD start (default 10)."),
+    restarts: Optional[int] = typer.Option(None, "--restarts", help="Random restarts per fit, besides the SVD start (default 5)."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Random seed (default 0)."),
     clip_negative: Optional[bool] = typer.Option(None, "--clip-negative/--no-clip-negative", help="Clip negative activations to 0 (with a warning) instead of refusing them."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [extract-synergies] table sets any parameter."),

@@ -434,7 +434,7 @@ def nmf_best(
     M: np.ndarray,
     k: int,
     *,
-    restarts: int = 10,
+    restarts: int = 5,
     svd_start: bool = True,
     rng: np.random.Generator | int | None = 0,
     tol: float = 1e-6,
@@ -454,7 +454,7 @@ def nmf_best(
     Args:
         M: (R, m, t) non-negative matrices.
         k: rank.
-        restarts: number of random starts per matrix (default 10).
+        restarts: number of random starts per matrix (default 5).
         svd_start: add the deterministic NNDSVD start (default True).
         rng: numpy Generator or seed (default 0) for the random starts.
         tol, max_iter, extrapolate, threads: passed to the engine.

@@ -475,7 +475,7 @@ class SynergyParams:
     threshold: float = 0.95
     rule: str = "anova"          # "anova", "threshold", "linear-fit"
     n_max: int | None = None     # default: the number of muscles
-    restarts: int = 10
+    restarts: int = 5
     seed: int = 0
     tol: float = 1e-6
     max_iter: int = 1000

@@ -355,7 +355,7 @@ def factorise_repetitions(
     n_max: int | None = None,
     *,
     muscles: Sequence[str] | None = None,
-    restarts: int = 10,
+    restarts: int = 5,
     svd_start: bool = True,
     seed: int | np.random.Generator = 0,
     tol: float = 1e-6,
@@ -373,7 +373,7 @@ def factorise_repetitions(
         n_max: largest number of synergies (default: the number of muscles); must not exceed
             the number of muscles.
         muscles: muscle names for messages and tables (default muscle0, muscle1, …).
-        restarts: random starts per repetition and N (default 10), plus the SVD start when
+        restarts: random starts per repetition and N (default 5), plus the SVD start when
             ``svd_start`` (default True).
         seed: seed or numpy Generator for the random starts (default 0: reproducible).
         tol: stopping tolerance on the relative change of the fit (VAF) over 10 iterations
@@ -891,7 +891,7 @@ def extract_synergies(
     muscles: Sequence[str] | None = None,
     time: np.ndarray | None = None,
     reference: str | int = "mean",
-    restarts: int = 10,
+    restarts: int = 5,
     svd_start: bool = True,
     seed: int | np.random.Generator = 0,
     tol: float = 1e-6,
