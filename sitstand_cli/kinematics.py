@@ -356,23 +356,29 @@ def chain_fit_angles(
         c = _local_coords(joints0[:, k], q0[:, k], p)
         if w > 0 and np.isfinite(c).all():
             targets.append((k, c, p, float(w)))
+    # all targets at once: segment index, place on the segment, measured point, weight (0 where NaN)
+    seg_k = np.array([k for k, _, _, _ in targets])
+    place = np.array([c for _, c, _, _ in targets])                              # (K, 2)
+    meas = np.stack([p[ok] for _, _, p, _ in targets], axis=1)                     # (n, K, 2)
+    w = np.array([w for _, _, _, w in targets])[None, :] * np.isfinite(meas).all(axis=-1)  # (n, K)
+    meas = np.nan_to_num(meas)
+    lever = np.where(np.arange(4)[None, :] < seg_k[:, None], L[None, :], 0.0)      # (K, 4): L_i for i < k
+    own = np.arange(4)[None, :] == seg_k[:, None]                                  # (K, 4): i == k
+    sw = np.sqrt(w)[..., None, None]
     q = q0[ok]
     for _ in range(iterations):
         e = np.stack([np.cos(q), np.sin(q)], axis=-1)  # (n, 4, 2)
         n_ = np.stack([-e[..., 1], e[..., 0]], axis=-1)
         base = ankle + np.concatenate([np.zeros((q.shape[0], 1, 2)), np.cumsum(L[None, :, None] * e, axis=1)], axis=1)
-        A = np.zeros((q.shape[0], 4, 4))
-        b = np.zeros((q.shape[0], 4))
-        for k, c, p, w in targets:
-            r = p[ok] - (base[:, k] + c[0] * e[:, k] + c[1] * n_[:, k])  # (n, 2)
-            J = np.zeros((q.shape[0], 2, 4))
-            J[:, :, :k] = np.moveaxis(L[None, :k, None] * n_[:, :k], 1, 2)
-            J[:, :, k] = c[0] * n_[:, k] - c[1] * e[:, k]
-            use = np.isfinite(r).all(axis=1)
-            r, J = np.where(use[:, None], r, 0.0), np.where(use[:, None, None], J, 0.0)
-            A += w * (J[:, 0, :, None] * J[:, 0, None, :] + J[:, 1, :, None] * J[:, 1, None, :])
-            b += w * (J[:, 0] * r[:, :1] + J[:, 1] * r[:, 1:])
-        q = q + np.linalg.solve(A, b[..., None])[..., 0]
+        ek, nk = e[:, seg_k], n_[:, seg_k]                                         # (n, K, 2)
+        r = meas - (base[:, seg_k] + place[:, :1] * ek + place[:, 1:] * nk)
+        # J[n, K, xz, i] = ∂(model point)/∂q_i: L_i n_i below the segment, c0 n_k − c1 e_k on it
+        J = (lever[None, :, None, :] * np.moveaxis(n_, 1, 2)[:, None]
+             + own[None, :, None, :] * (place[:, :1] * nk - place[:, 1:] * ek)[..., None])
+        Jw = (sw * J).reshape(q.shape[0], -1, 4)
+        A = np.matmul(np.swapaxes(Jw, 1, 2), Jw)
+        b = np.matmul(np.swapaxes(Jw, 1, 2), (np.sqrt(w)[..., None] * r).reshape(q.shape[0], -1, 1))
+        q = q + np.linalg.solve(A, b)[..., 0]
     out = np.full_like(q0, np.nan)
     out[ok] = q
     return out, ankle
