@@ -55,6 +55,17 @@ class ChainOptions:
                 raise SitstandError(f"{source}: unknown section [{key}] (expected one of {', '.join(known)})")
         return cls(**{known[k]: dict(v) for k, v in config.items()})
 
+    def check(self) -> None:
+        """Every section's keys are parameters of its step (SitstandError naming the key), so a
+        mistyped key stops the run before any subject starts."""
+        from . import steps
+
+        steps.FilterParams().with_overrides(self.filter, "[filter]")
+        steps.PhaseParams().with_overrides(self.phases, "[segment-phases]").check()
+        steps.SynergyParams().with_overrides(self.synergies, "[extract-synergies]")
+        steps._override(steps.InvdynParams(), self.invdyn, "[invdyn]", "invdyn")
+        steps._override(steps.SimulateParams(), _tuples(self.simulate), "[simulate]", "simulate")
+
 
 @dataclass
 class SubjectOutcome:
@@ -113,10 +124,10 @@ def run_subject(subject_dir: Path, out_dir: Path, options: ChainOptions | None =
         ("ingest", lambda: ingest_subject(subject_dir, dataset, force=f)),
         ("filter", lambda: steps.run_filter(dataset, steps.FilterParams().with_overrides(options.filter, "[filter]"), force=f)),
         ("segment-phases", lambda: steps.run_segment_phases(dataset, steps.PhaseParams().with_overrides(options.phases, "[segment-phases]"), force=f)),
-        ("invdyn", lambda: steps.run_invdyn(dataset, steps.InvdynParams(**({"per_repetition": True} | options.invdyn)), force=f)),
+        ("invdyn", lambda: steps.run_invdyn(dataset, steps._override(steps.InvdynParams(per_repetition=True), options.invdyn, "[invdyn]", "invdyn"), force=f)),
         ("extract-synergies:emg", lambda: syn("emg")),
         ("extract-synergies:invdyn", lambda: syn("invdyn")),
-        ("simulate", lambda: steps.run_simulate(dataset, steps.SimulateParams(**_tuples(options.simulate)), force=f)),
+        ("simulate", lambda: steps.run_simulate(dataset, steps._override(steps.SimulateParams(), _tuples(options.simulate), "[simulate]", "simulate"), force=f)),
     ]
     if options.report:
         plan.append(("report", lambda: steps.run_report(dataset, force=f)))
@@ -245,7 +256,10 @@ def run_batch(subjects: list[Path], out_dir: Path, options: ChainOptions | None 
     tasks on a Dask cluster (``scheduler``: address ``tcp://…`` or a ``distributed.Client``).
     Outcomes are in the subjects' order."""
     options = options or ChainOptions()
-    out_dir = Path(out_dir)
+    options.check()
+    # absolute paths: process-pool and cluster workers need not share this working folder
+    subjects = [Path(s).resolve() for s in subjects]
+    out_dir = Path(out_dir).resolve()
     procs, threads = plan_workers(workers, len(subjects))
     out_dir.mkdir(parents=True, exist_ok=True)
     opts = asdict(options)
@@ -284,7 +298,14 @@ def _run_dask(subjects: list[Path], out_dir: Path, opts: dict[str, Any], schedul
         from distributed import Client, as_completed
     except ImportError:
         raise SitstandError("--scheduler needs dask.distributed: pip install 'sitstand[dask]'") from None
-    client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+    if isinstance(scheduler, Client):
+        client = scheduler
+    else:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, ValueError, TypeError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise SitstandError(f"--scheduler {scheduler}: cannot connect to a Dask scheduler there ({first})") from None
     try:
         futures = {client.submit(_subject_task, (str(s), str(out_dir), opts, None), pure=False): s for s in subjects}
         results: dict[str, SubjectOutcome] = {}

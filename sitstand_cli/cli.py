@@ -321,17 +321,38 @@ def invdyn(
     if not _done(result, dataset):
         return
     s = result.summary["average"]
+    joints = ("ankle", "knee", "hip", "lumbar")
     table = Table(title="inverse dynamics of the repetitions' average")
-    for col in ("joint", "peak torque N·m", "reserve: samples", "reserve: peak N·m", "reserve: RMS N·m"):
+    for col in ("joint", "peak torque N·m", "reserve: samples", "reserve: peak N·m", "at s", "reserve: RMS N·m"):
         table.add_column(col)
-    for j in ("ankle", "knee", "hip", "lumbar"):
-        table.add_row(j, f"{s['peak_torque_nm'][j]:.1f}", str(s["reserve"]["samples_with_reserve"]),
-                      f"{s['reserve']['peak_nm'][j]:.2f}", f"{s['reserve']['rms_nm'][j]:.2f}")
+    for j in joints:
+        table.add_row(j, f"{s['peak_torque_nm'][j]:.1f}", str(s["reserve"]["samples_per_joint"][j]),
+                      f"{s['reserve']['peak_nm'][j]:.2f}", f"{s['reserve']['peak_time_s'][j]:.3f}",
+                      f"{s['reserve']['rms_nm'][j]:.2f}")
     out.print(table)
     check = s.get("foot_force_check")
     if check:
-        out.print(f"foot force vs predicted ankle reaction: RMS Fx {check['rms_n']['Fx']:.1f} N, Fz {check['rms_n']['Fz']:.1f} N "
-                  f"({check['rms_share_of_body_weight']['Fz']:.1%} of body weight)")
+        rms, peak = check["rms_n"], check["peak_n"]
+        share, pshare = check["rms_share_of_body_weight"], check["peak_share_of_body_weight"]
+        out.print(f"foot force vs predicted ankle reaction: RMS Fx {rms['Fx']:.1f} N ({share['Fx']:.1%} BW), "
+                  f"Fz {rms['Fz']:.1f} N ({share['Fz']:.1%} BW); peak Fx {peak['Fx']:.1f} N ({pshare['Fx']:.1%} BW), "
+                  f"Fz {peak['Fz']:.1f} N ({pshare['Fz']:.1%} BW)")
+    per = result.summary.get("per_repetition")
+    if per:
+        table = Table(title="every repetition")
+        for col in ("repetition", "samples skipped", "reserve samples (ankle/knee/hip/lumbar)", "largest reserve N·m",
+                    "foot force RMS % BW (Fx/Fz)", "m' − m RMS"):
+            table.add_column(col)
+        for rid, r in per.items():
+            worst = max(joints, key=lambda j: r["reserve_peak_nm"][j])
+            ff = r.get("foot_force_rms_share_of_body_weight")
+            table.add_row(rid, str(r["samples_skipped"]), " / ".join(str(r["reserve_samples"][j]) for j in joints),
+                          f"{r['reserve_peak_nm'][worst]:.1f} ({worst}, {r['reserve_peak_time_s'][worst]:.3f} s)"
+                          if r["reserve_peak_nm"][worst] > 0 else "0",
+                          f"{100 * ff['Fx']:.1f} / {100 * ff['Fz']:.1f}" if ff else "–", f"{r['tracking_rmse_mean']:.3f}")
+        out.print(table)
+    if result.summary.get("repetitions_left_out"):
+        out.print(f"repetitions left out (no usable samples): {result.summary['repetitions_left_out']}")
 
 
 @app.command()
@@ -422,9 +443,9 @@ def report(
 def run(
     subjects: list[Path] = typer.Argument(..., help="Subject folders, or folders of subject folders (a batch)."),
     out_dir: Path = typer.Option(..., "--out", "-o", help="Folder for the datasets (one sub-folder per subject)."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Cores to use (default: all): subjects run in that many processes; spare cores become threads inside a subject."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Cores to use (default: all): subjects run in up to that many processes, spare cores become threads inside a subject. Not used with --scheduler."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Run the subjects on a Dask distributed cluster at this address (tcp://host:port)."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML file with [filter], [segment-phases], [invdyn], [extract-synergies], [simulate] tables."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file with \\[filter], \\[segment-phases], \\[invdyn], \\[extract-synergies], \\[simulate] tables."),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML report."),
     force: bool = typer.Option(False, "--force", help="Redo every step."),
 ) -> None:
@@ -475,6 +496,14 @@ def run(
         table.add_row(escape(o.subject), f"{done} run, {skipped} up to date", str(r.get("repetitions", "–")) if o.ok else "–",
                       n, stood, "[green]ok[/]" if o.ok else f"[red]failed[/] {escape(o.error.splitlines()[0])}")
     out.print(table)
+    for o in outcomes:  # in full: the table's column may be cut to the terminal's width
+        for w in o.warnings:
+            err.print(f"warning: {escape(o.subject)}: {escape(w)}", soft_wrap=True)
+        if not o.ok:
+            lines = o.error.splitlines() or ["unknown error"]
+            err.print(f"error: {escape(o.subject)}: {escape(lines[0])}", soft_wrap=True)
+            if "internal error" in lines[0]:  # a bug: keep the traceback for the report
+                err.print(escape("\n".join(lines[1:])), soft_wrap=True)
     failed = [o for o in outcomes if not o.ok]
     for o in outcomes:
         if o.ok and o.steps.get("report") in ("done", "up to date"):

@@ -68,13 +68,15 @@ def inverse_dynamics(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, 
                      seat_force: np.ndarray | None, emg: np.ndarray, seg: SegmentParams, mp: MuscleParams, *,
                      viscosity: np.ndarray | float = 10.0, body_mass_kg: float | None = None,
                      sex: str = "male", foot_force: np.ndarray | None = None,
-                     reserve_weight: float = math.inf) -> InvdynResult:
+                     reserve_weight: float = math.inf, label: str = "") -> InvdynResult:
     """Joint torques, activations and reserves for one kinematic series (see module doc).
 
     ``emg`` is the measured activation m (T, 13), MVC-normalised, in ``MUSCLES`` order.
     ``viscosity`` is B, N·m·s/rad (scalar or per joint). ``foot_force`` (T, 2) is optional.
+    ``label`` names the series in messages (e.g. "repetition 3").
     """
     bucket: list[str] = []
+    pre = f"invdyn ({label})" if label else "invdyn"
     if seat_force is None:
         raise SitstandError("invdyn needs the seat force (seat_Fx, seat_Fz): map it in subject.toml [force]")
     theta, dtheta, ddtheta = (np.asarray(a, float) for a in (theta, dtheta, ddtheta))
@@ -87,12 +89,12 @@ def inverse_dynamics(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, 
     valid = (np.isfinite(theta).all(1) & np.isfinite(dtheta).all(1) & np.isfinite(ddtheta).all(1)
              & np.isfinite(seat_force).all(1))
     if not valid.any():
-        raise SitstandError("invdyn: every sample has NaN kinematics or seat force: nothing to compute")
+        raise SitstandError(f"{pre}: every sample has NaN kinematics or seat force: nothing to compute")
     if not valid.all():
-        warn(bucket, f"invdyn: {int((~valid).sum())} of {T} samples skipped (NaN kinematics or seat force)")
+        warn(bucket, f"{pre}: {int((~valid).sum())} of {T} samples skipped (NaN kinematics or seat force)")
     m = np.where(np.isfinite(emg), emg, 0.0)
     if not np.isfinite(emg[valid]).all():
-        warn(bucket, f"invdyn: {int((~np.isfinite(emg[valid])).sum())} NaN EMG values treated as 0 activation")
+        warn(bucket, f"{pre}: {int((~np.isfinite(emg[valid])).sum())} NaN EMG values treated as 0 activation")
     B = np.broadcast_to(np.asarray(viscosity, float), (4,))
     th, dth, ddth, fs = theta[valid], dtheta[valid], ddtheta[valid], seat_force[valid]
 
@@ -123,6 +125,7 @@ def inverse_dynamics(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, 
         "reserve": {
             "samples_with_reserve": int((~qp.feasible).sum()),
             "share_of_samples": float((~qp.feasible).mean()),
+            "samples_per_joint": dict(zip(JOINTS, (np.abs(np.nan_to_num(reserve)) > 0).sum(axis=0).tolist())),
             "peak_nm": dict(zip(JOINTS, np.nanmax(np.abs(reserve), axis=0).round(4).tolist())),
             "rms_nm": dict(zip(JOINTS, np.sqrt(np.nanmean(reserve**2, axis=0)).round(4).tolist())),
             "peak_time_s": dict(zip(JOINTS, [float(time_s[np.nanargmax(np.abs(reserve[:, k]))]) for k in range(4)])),
@@ -145,7 +148,7 @@ def inverse_dynamics(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, 
         }
     if (~qp.feasible).any():
         worst = max(summary["reserve"]["peak_nm"], key=lambda j: summary["reserve"]["peak_nm"][j])
-        warn(bucket, f"invdyn: reserve torques needed in {int((~qp.feasible).sum())} of {int(valid.sum())} samples; "
+        warn(bucket, f"{pre}: reserve torques needed in {int((~qp.feasible).sum())} of {int(valid.sum())} samples; "
                       f"largest {summary['reserve']['peak_nm'][worst]:.1f} N·m at the {worst} "
                       f"(t = {summary['reserve']['peak_time_s'][worst]:.3f} s)")
     bucket.extend(w for w in qp.warnings if w not in bucket)

@@ -8,6 +8,7 @@ and says so; ``force=True`` redoes it. Outputs are written atomically, the manif
 
 from __future__ import annotations
 
+import math
 import tomllib
 import warnings
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -671,12 +672,39 @@ def _window_arrays(cols: dict[str, np.ndarray], rep: np.ndarray, prefix: str, na
     return np.stack([np.column_stack([cols[f"{prefix}{n}"][rep == r] for n in names]) for r in np.unique(rep)])
 
 
+def _pick(a: np.ndarray, j: int) -> np.ndarray:
+    """Repetition j of stacked windows (R, T, k), or their average over repetitions for j = −1
+    (NaN where no repetition has a value)."""
+    if j >= 0:
+        return a[j]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN instants stay NaN: invdyn counts them
+        return np.nanmean(a, axis=0)
+
+
+def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
+    """The per-repetition figures kept in the summary: skipped samples, reserves per joint, the
+    foot-force check and the mean activation tracking error."""
+    out = {"samples_skipped": s["samples_skipped"],
+           "reserve_samples": s["reserve"]["samples_per_joint"], "reserve_peak_nm": s["reserve"]["peak_nm"],
+           "reserve_peak_time_s": s["reserve"]["peak_time_s"],
+           "tracking_rmse_mean": float(np.nanmean(list(s["tracking_rmse"].values())))}
+    if "foot_force_check" in s:
+        out["foot_force_rms_share_of_body_weight"] = s["foot_force_check"]["rms_share_of_body_weight"]
+    return out
+
+
 def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool = False) -> StepResult:
     """Joint torques of the averaged (and, on request, every) repetition and the activations m'."""
     from .invdyn import check_segment_lengths, inverse_dynamics
 
     dataset = Path(dataset)
     params = params or InvdynParams()
+    B = params.viscosity_nms_per_rad
+    if not (isinstance(B, (int, float)) and math.isfinite(B) and B >= 0):
+        raise SitstandError(f"invalid value {B!r} for viscosity_nms_per_rad (--viscosity): expected a finite number ≥ 0 N·m·s/rad")
+    if not (isinstance(params.length_tolerance, (int, float)) and params.length_tolerance > 0):
+        raise SitstandError(f"invalid value {params.length_tolerance!r} for length_tolerance: expected a positive fraction")
     manifest = load_manifest(dataset)
     _require(manifest, dataset, "invdyn", "segment-phases")
     fine, coarse = "phases/windows_fine.parquet", "phases/windows_synergy.parquet"
@@ -707,14 +735,24 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     subject = manifest.get("subject", {})
     series: list[tuple[int, int]] = [(-1, -1)] + ([(int(r), j) for j, r in enumerate(ids)] if params.per_repetition else [])
     results = {}
+    skipped: list[int] = []
     for rid, j in series:
-        pick = (lambda a: np.nanmean(a, axis=0)) if rid == -1 else (lambda a, j=j: a[j])
-        results[rid] = inverse_dynamics(
-            time, pick(blocks["theta"]), pick(blocks["dtheta"]), pick(blocks["ddtheta"]), pick(seat), pick(emg),
-            seg, mp, viscosity=params.viscosity_nms_per_rad, body_mass_kg=subject.get("body_mass_kg"),
-            sex=subject.get("sex") or "male", foot_force=None if foot is None else pick(foot))
         label = "average" if rid == -1 else f"repetition {rid}"
-        bucket.extend(f"{label}: {w}" for w in results[rid].warnings)
+        try:
+            results[rid] = inverse_dynamics(
+                time, _pick(blocks["theta"], j), _pick(blocks["dtheta"], j), _pick(blocks["ddtheta"], j),
+                _pick(seat, j), _pick(emg, j), seg, mp, viscosity=params.viscosity_nms_per_rad,
+                body_mass_kg=subject.get("body_mass_kg"), sex=subject.get("sex") or "male",
+                foot_force=None if foot is None else _pick(foot, j), label=label)
+        except SitstandError as exc:
+            if rid == -1:
+                raise
+            # one repetition without usable samples is left out, not the step
+            warn(bucket, f"{exc}; repetition {rid} left out")
+            skipped.append(rid)
+            continue
+        bucket.extend(w for w in results[rid].warnings if w not in bucket)
+    series = [(rid, j) for rid, j in series if rid in results]
     from . import __version__
     meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
             "warnings": bucket, "segment_params": seg.as_dict()}
@@ -725,7 +763,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     grid = ccols["time"][ccols["rep_id"] == ccols["rep_id"][0]]
     for rid, j in series:
         r = results[rid]
-        pick = (lambda a: np.nanmean(a, axis=0)) if rid == -1 else (lambda a, j=j: a[j])
+        pick = lambda a, j=j: _pick(a, j)  # noqa: E731
         n = time.size
         add = tor.setdefault
         add("rep_id", []).append(np.full(n, rid))
@@ -763,8 +801,8 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
                "measured_segment_length_m": None if measured is None else measured.tolist(),
                "repetitions": int(len(ids))}
     if params.per_repetition:
-        summary["per_repetition_reserve_samples"] = {str(r): results[r].summary["reserve"]["samples_with_reserve"]
-                                                     for r, _ in series if r >= 0}
+        summary["per_repetition"] = {str(r): _rep_summary(results[r].summary) for r, _ in series if r >= 0}
+        summary["repetitions_left_out"] = skipped
     with Staging(dataset) as stage:
         stage.table("invdyn/torques.parquet", {k: np.concatenate(v) for k, v in tor.items()}, meta)
         stage.table("invdyn/activations.parquet", {k: np.concatenate(v) for k, v in act.items()}, meta)
