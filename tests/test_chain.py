@@ -146,9 +146,12 @@ def _config(tmp_path: Path) -> Path:
 
 
 def _compare(a: Path, b: Path) -> None:
-    for rel in ("phases/repetitions.parquet", "invdyn/torques.parquet", "synergies/invdyn/W.parquet",
-                "simulate/trajectory.parquet"):
-        pd.testing.assert_frame_equal(pd.read_parquet(a / rel), pd.read_parquet(b / rel))
+    """Every table of the two datasets is identical, value for value (no tolerance)."""
+    tables = sorted(p.relative_to(a) for p in a.rglob("*.parquet"))
+    assert tables == sorted(p.relative_to(b) for p in b.rglob("*.parquet"))
+    assert len(tables) >= 15  # recordings, filtered, phases, invdyn, both synergy sources, simulate
+    for rel in tables:
+        pd.testing.assert_frame_equal(pd.read_parquet(a / rel), pd.read_parquet(b / rel), check_exact=True)
 
 
 @pytest.mark.parametrize(("workers", "subjects", "expected"), [
@@ -157,8 +160,9 @@ def _compare(a: Path, b: Path) -> None:
     (2, 1, (1, 2)),      # one subject gets both cores as threads
     (None, 1, (1, 2)),   # default: every core
     (None, 8, (2, 1)),
-    (4, 2, (2, 1)),      # never more cores than the machine has: 2 processes × 1 thread
+    (4, 2, (2, 1)),      # no more processes than subjects; threads never beyond the machine's cores
     (8, 3, (3, 1)),
+    (8, 8, (8, 1)),      # the user's number of processes is honoured (like make -j)
 ])
 def test_workers_is_a_core_budget(workers, subjects, expected) -> None:
     from sitstand_cli.chain import plan_workers

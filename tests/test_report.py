@@ -455,6 +455,21 @@ def test_headless_browser(full_report, tmp_path):
     imgs = [a for t, a in parser.tags if t == "img"]
     assert len(imgs) == 15 and all(int(a["width"]) > 0 and int(a["height"]) > 0 for a in imgs)
     assert {a.get("id") for t, a in parser.tags if t == "section"} >= {k for k, _ in SECTIONS}
+    # every image decoded by the browser: a copy of the page whose script (added only here, the
+    # report itself has none) writes each image's natural size into the DOM after loading
+    probe = tmp_path / "probe.html"
+    probe.write_text(res.html.read_text(encoding="utf-8").replace(
+        "</body>", "<script>window.addEventListener('load', () => { for (const i of document.images) "
+        "i.setAttribute('data-natural', i.naturalWidth + 'x' + i.naturalHeight); });</script></body>"),
+        encoding="utf-8")
+    dom2 = subprocess.run([*base, "--virtual-time-budget=10000", "--dump-dom", probe.as_uri()],
+                          capture_output=True, text=True, timeout=60)
+    parser2 = _Tags()
+    parser2.feed(dom2.stdout)
+    natural = [a.get("data-natural") for t, a in parser2.tags if t == "img"]
+    assert len(natural) == 15 and None not in natural, natural
+    for a, nat in zip(imgs, natural):  # decoded at the size the page declares
+        assert nat == f"{a['width']}x{a['height']}", (a.get("alt"), nat)
     shot = tmp_path / "shot.png"
     run = subprocess.run([*base, f"--screenshot={shot}", "--window-size=1200,4000", url],
                          capture_output=True, text=True, timeout=60)
