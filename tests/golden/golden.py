@@ -31,13 +31,19 @@ TOLERANCES: dict[str, float] = {
     "synergies.*.n": 0,                     # exact
     "synergies.*.W": 2e-3,                  # weights (unit columns)
     "synergies.*.fit_mean": 2e-4,           # r2 per N
+    "synergies.*.fit_sd": 2e-4,             # SD of r2 over repetitions per N
+    "synergies.*.tukey_p": 1e-3,            # Tukey–Kramer p, N vs N + 1
     "invdyn.peak_torque_nm.*": 1e-3,        # N·m
+    "invdyn.rms_torque_nm.*": 1e-3,         # N·m
     "invdyn.reserve_samples": 0,            # exact count
+    "invdyn.reserve_samples_per_joint.*": 0,  # exact count
     "invdyn.reserve_peak_nm.*": 1e-3,       # N·m
     "invdyn.foot_rms_share.*": 1e-5,        # share of body weight
     "simulate.*.stood_up": 0,               # exact
     "simulate.*.diverged": 0,               # exact
     "simulate.*.theta_rms_deg.*": 0.05,     # deg
+    "simulate.*.theta_peak_deg.*": 0.1,     # deg
+    "simulate.*.chair_force_rms_n.*": 0.5,  # N
     "simulate.*.posture_share": 2e-3,       # share of the joint torque
 }
 
@@ -61,11 +67,18 @@ def summarise(dataset: Path) -> dict[str, Any]:
             "n": sel["n"],
             "W": np.column_stack([W[f"W{j + 1}_mean"] for j in range(sel["n"])]).round(9).tolist(),
             "fit_mean": fits.groupby("n")[sel["measure"]].mean().round(9).tolist(),
+            "fit_sd": fits.groupby("n")[sel["measure"]].std(ddof=1).round(9).tolist(),
+            "tukey_p": [round(float(r["p"]), 9) for r in sel["tukey"]],
         }
     inv = json.loads((ds / "invdyn" / "summary.json").read_text())["summary"]["average"]
+    tor = pd.read_parquet(ds / "invdyn" / "torques.parquet")
+    avg = tor[tor["rep_id"] == -1]
     out["invdyn"] = {
         "peak_torque_nm": inv["peak_torque_nm"],
+        "rms_torque_nm": {j: round(float(np.sqrt(np.nanmean(avg[f"T_JNT_{k}"] ** 2))), 9)
+                          for k, j in enumerate(["ankle", "knee", "hip", "lumbar"], start=1)},
         "reserve_samples": inv["reserve"]["samples_with_reserve"],
+        "reserve_samples_per_joint": inv["reserve"]["samples_per_joint"],
         "reserve_peak_nm": inv["reserve"]["peak_nm"],
         "foot_rms_share": inv["foot_force_check"]["rms_share_of_body_weight"],
     }
@@ -75,6 +88,8 @@ def summarise(dataset: Path) -> dict[str, Any]:
             "stood_up": sim[key]["stood_up"]["verdict"],
             "diverged": sim[key]["diverged"]["flag"],
             "theta_rms_deg": sim[key]["errors"]["theta_rms_deg"],
+            "theta_peak_deg": sim[key]["errors"]["theta_peak_deg"],
+            "chair_force_rms_n": sim[key]["errors"]["chair_force_rms_n"],
             "posture_share": sim[key]["torque_shares"]["all"]["posture"],
         }
         for key in ("configured", "all_synergies_off")
