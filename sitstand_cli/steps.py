@@ -1017,6 +1017,11 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
 
 # -- report -----------------------------------------------------------------------------------
 
+def _external_current(files: dict[str, str]) -> bool:
+    """Every file written outside the dataset is still there, unchanged."""
+    return all(Path(p).is_file() and sha256_file(Path(p)) == digest for p, digest in files.items())
+
+
 def run_report(dataset: Path, out_html: Path | None = None, *, force: bool = False) -> StepResult:
     """The HTML report of a dataset (default ``DATASET/report/report.html``), with its figures
     and summary JSON; skipped when no output of the chain changed since the last report."""
@@ -1029,15 +1034,16 @@ def run_report(dataset: Path, out_html: Path | None = None, *, force: bool = Fal
     hashes = {rel: digest for s in manifest.get("steps", []) if s.get("step") != "report"
               for rel, digest in s.get("outputs", {}).items()}
     params = {"out": str(out_html.resolve())}
-    if not force and out_html.is_file() and step_is_current(dataset, manifest, "report", params, hashes):
+    if (not force and out_html.is_file() and step_is_current(dataset, manifest, "report", params, hashes)
+            and _external_current((step_entry(manifest, "report") or {}).get("summary", {}).get("external_outputs", {}))):
         return StepResult("report", "up to date", [str(out_html)])
     result = build_report(dataset, out_html)
-    outputs = []
+    outputs, external = [], {}
     for p in [Path(result.html), Path(result.summary), *map(Path, result.figures)]:
         try:
             outputs.append(p.resolve().relative_to(dataset.resolve()).as_posix())
-        except ValueError:
-            pass  # a report written outside the dataset is not tracked by its manifest
+        except ValueError:  # a report written outside the dataset: tracked by absolute path and hash
+            external[str(p.resolve())] = sha256_file(p)
     record_step(dataset, manifest, "report", params, hashes, outputs, list(result.warnings),
-                summary={"html": str(out_html)})
+                summary={"html": str(out_html), "external_outputs": external})
     return StepResult("report", "written", [str(out_html)], list(result.warnings), {"html": str(out_html)})

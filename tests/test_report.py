@@ -482,3 +482,20 @@ def test_headless_browser(full_report, tmp_path):
     assert ink > 0.02  # text and figures, not a blank page
     blue = (np.abs(img - np.array([31, 119, 180]) / 255).max(axis=2) < 0.08).sum()
     assert blue > 500  # the figures' C0 lines were decoded and painted
+
+
+def test_report_outside_the_dataset_is_redone_when_its_files_change(tmp_path):
+    """A report written with --out elsewhere is not in the dataset's manifest by path, but its
+    files are tracked by hash: deleting or editing one makes the next run rewrite it."""
+    from sitstand_cli.steps import run_report
+
+    ds = make_dataset(tmp_path)
+    out = tmp_path / "elsewhere" / "r.html"
+    assert run_report(ds, out).status == "written"
+    assert run_report(ds, out).status == "up to date"
+    (tmp_path / "elsewhere" / "figures" / "stick_figure.png").unlink()
+    assert run_report(ds, out).status == "written"
+    assert (tmp_path / "elsewhere" / "figures" / "stick_figure.png").is_file()
+    (tmp_path / "elsewhere" / "summary.json").write_text("{}")
+    assert run_report(ds, out).status == "written"
+    assert run_report(ds, out).status == "up to date"
