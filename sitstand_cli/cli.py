@@ -310,13 +310,15 @@ def invdyn(
     segments: Optional[str] = typer.Option(None, "--segments", help="Segment parameters: 'subject' (de Leva scaled to the subject, default), 'table1' (the paper's), 'de_leva_male', 'de_leva_female'."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file (TOML; default: the packaged one)."),
     viscosity: Optional[float] = typer.Option(None, "--viscosity", help="Joint viscosity B included in the muscles' torque, N·m·s/rad (default 10; 0 = the paper's)."),
+    reserve_weight: Optional[float] = typer.Option(None, "--reserve-weight", help="Penalty w on the reserve torques, 1/(N·m)², minimising |m' − m|² + w|r|² (default: none, the lexicographic rule — the smallest reserve that meets the torques, then m' closest to m; docs/qp.md)."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Joint torques from markers and seat force, and the muscle activations that produce them (SPEC §8)."""
     from .steps import InvdynParams, run_invdyn
 
     params = InvdynParams(per_repetition=per_repetition, **_overrides(
-        segments=segments, muscles=str(muscles) if muscles else None, viscosity_nms_per_rad=viscosity))
+        segments=segments, muscles=str(muscles) if muscles else None, viscosity_nms_per_rad=viscosity,
+        reserve_weight=reserve_weight))
     result = _call(run_invdyn, dataset, params, force=force)
     if not _done(result, dataset):
         return

@@ -666,6 +666,7 @@ class InvdynParams:
     muscles: str | None = None          # muscle parameter file (None = packaged default)
     viscosity_nms_per_rad: float = 10.0  # B of SPEC §9, included in the torque asked of the muscles
     length_tolerance: float = 0.10      # relative: warn when segment lengths differ more
+    reserve_weight: float | None = None  # 1/(N·m)²: None = lexicographic (smallest reserve first; docs/qp.md)
 
 
 def _window_arrays(cols: dict[str, np.ndarray], rep: np.ndarray, prefix: str, names: list[str]) -> np.ndarray:
@@ -703,6 +704,10 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     B = params.viscosity_nms_per_rad
     if not (isinstance(B, (int, float)) and math.isfinite(B) and B >= 0):
         raise SitstandError(f"invalid value {B!r} for viscosity_nms_per_rad (--viscosity): expected a finite number ≥ 0 N·m·s/rad")
+    w = params.reserve_weight
+    if w is not None and not (isinstance(w, (int, float)) and math.isfinite(w) and w > 0):
+        raise SitstandError(f"invalid value {w!r} for reserve_weight (--reserve-weight): expected a finite number > 0 "
+                            "(1/(N·m)²), or none for the lexicographic rule")
     if not (isinstance(params.length_tolerance, (int, float)) and params.length_tolerance > 0):
         raise SitstandError(f"invalid value {params.length_tolerance!r} for length_tolerance: expected a positive fraction")
     manifest = load_manifest(dataset)
@@ -743,7 +748,8 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
                 time, _pick(blocks["theta"], j), _pick(blocks["dtheta"], j), _pick(blocks["ddtheta"], j),
                 _pick(seat, j), _pick(emg, j), seg, mp, viscosity=params.viscosity_nms_per_rad,
                 body_mass_kg=subject.get("body_mass_kg"), sex=subject.get("sex") or "male",
-                foot_force=None if foot is None else _pick(foot, j), label=label)
+                foot_force=None if foot is None else _pick(foot, j), label=label,
+                reserve_weight=math.inf if params.reserve_weight is None else float(params.reserve_weight))
         except SitstandError as exc:
             if rid == -1:
                 raise

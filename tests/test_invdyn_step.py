@@ -132,3 +132,21 @@ def test_bad_options_are_one_line(dataset: Path, args: list[str], message: str) 
     assert result.exit_code == 1
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and message in lines[0], result.output
+
+
+def test_finite_reserve_weight_is_the_penalised_problem(dataset: Path) -> None:
+    """--reserve-weight w: min |m' − m|² + w|r|²; its reserves are λ/(2w), small but nonzero
+    (docs/qp.md: ≈ 0.032/w N·m where the torques are attainable), and m' approaches the
+    lexicographic solution as w grows."""
+    lex, _ = _run(dataset)
+    act_lex = pd.read_parquet(dataset / "invdyn" / "activations.parquet")
+    pen, _ = _run(dataset, reserve_weight=1e4)
+    act_pen = pd.read_parquet(dataset / "invdyn" / "activations.parquet")
+    tor = pd.read_parquet(dataset / "invdyn" / "torques.parquet")
+    assert lex.summary["average"]["reserve"]["samples_with_reserve"] == 0
+    peak = np.abs(tor[[f"reserve_{k}" for k in range(1, 5)]].to_numpy()).max()
+    assert 0 < peak < 1e-4  # ≈ 0.032 / w
+    cols = [c for c in act_lex.columns if c.startswith("act_")]
+    assert np.nanmax(np.abs(act_pen[cols].to_numpy() - act_lex[cols].to_numpy())) < 1e-3
+    summary = json.loads((dataset / "invdyn" / "summary.json").read_text())
+    assert summary["parameters"]["reserve_weight"] == 1e4
