@@ -343,15 +343,15 @@ def invdyn(
     if per:
         table = Table(title="every repetition")
         for col in ("repetition", "samples skipped", "reserve samples (ankle/knee/hip/lumbar)", "largest reserve N·m",
-                    "foot force RMS % BW (Fx/Fz)", "m' − m RMS"):
+                    "foot force RMS, share of BW (Fx/Fz)", "m' − m RMS"):
             table.add_column(col)
         for rid, r in per.items():
-            worst = max(joints, key=lambda j: r["reserve_peak_nm"][j])
+            worst = r["reserve_worst_joint"]
             ff = r.get("foot_force_rms_share_of_body_weight")
             table.add_row(rid, str(r["samples_skipped"]), " / ".join(str(r["reserve_samples"][j]) for j in joints),
                           f"{r['reserve_peak_nm'][worst]:.1f} ({worst}, {r['reserve_peak_time_s'][worst]:.3f} s)"
                           if r["reserve_peak_nm"][worst] > 0 else "0",
-                          f"{100 * ff['Fx']:.1f} / {100 * ff['Fz']:.1f}" if ff else "–", f"{r['tracking_rmse_mean']:.3f}")
+                          f"{ff['Fx']:.1%} / {ff['Fz']:.1%}" if ff else "–", f"{r['tracking_rmse_mean']:.3f}")
         out.print(table)
     if result.summary.get("repetitions_left_out"):
         out.print(f"repetitions left out (no usable samples): {result.summary['repetitions_left_out']}")

@@ -689,6 +689,7 @@ def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
     out = {"samples_skipped": s["samples_skipped"],
            "reserve_samples": s["reserve"]["samples_per_joint"], "reserve_peak_nm": s["reserve"]["peak_nm"],
            "reserve_peak_time_s": s["reserve"]["peak_time_s"],
+           "reserve_worst_joint": max(s["reserve"]["peak_nm"], key=lambda j: s["reserve"]["peak_nm"][j]),
            "tracking_rmse_mean": float(np.nanmean(list(s["tracking_rmse"].values())))}
     if "foot_force_check" in s:
         out["foot_force_rms_share_of_body_weight"] = s["foot_force_check"]["rms_share_of_body_weight"]
