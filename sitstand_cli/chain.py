@@ -55,16 +55,26 @@ class ChainOptions:
                 raise SitstandError(f"{source}: unknown section [{key}] (expected one of {', '.join(known)})")
         return cls(**{known[k]: dict(v) for k, v in config.items()})
 
-    def check(self) -> None:
-        """Every section's keys are parameters of its step (SitstandError naming the key), so a
-        mistyped key stops the run before any subject starts."""
+    def step_params(self) -> dict[str, Any]:
+        """Each step's parameter object, these options applied to its defaults (invdyn always
+        also per repetition: the m' synergies need one matrix per repetition). A key that is not
+        a parameter of its step is a SitstandError naming it."""
         from . import steps
 
-        steps.FilterParams().with_overrides(self.filter, "[filter]")
-        steps.PhaseParams().with_overrides(self.phases, "[segment-phases]").check()
-        steps.SynergyParams().with_overrides(self.synergies, "[extract-synergies]")
-        steps._override(steps.InvdynParams(), self.invdyn, "[invdyn]", "invdyn")
-        steps._override(steps.SimulateParams(), _tuples(self.simulate), "[simulate]", "simulate")
+        phases = steps.PhaseParams().with_overrides(self.phases, "[segment-phases]")
+        phases.check()
+        return {
+            "filter": steps.FilterParams().with_overrides(self.filter, "[filter]"),
+            "segment-phases": phases,
+            "invdyn": steps._override(steps.InvdynParams(per_repetition=True), self.invdyn, "[invdyn]", "invdyn"),
+            **{f"extract-synergies:{src}": steps.SynergyParams(source=src).with_overrides(self.synergies, "[extract-synergies]")
+               for src in ("emg", "invdyn")},
+            "simulate": steps._override(steps.SimulateParams(), _tuples(self.simulate), "[simulate]", "simulate"),
+        }
+
+    def check(self) -> None:
+        """Stop a run with a mistyped key before any subject starts."""
+        self.step_params()
 
 
 @dataclass
@@ -104,7 +114,8 @@ def find_subjects(paths: list[Path]) -> list[Path]:
 def run_subject(subject_dir: Path, out_dir: Path, options: ChainOptions | None = None,
                 event: Event | None = None) -> SubjectOutcome:
     """Run the chain for one subject into ``out_dir/<subject folder name>``; never raises for a
-    problem with the subject (the outcome says what failed)."""
+    problem with the subject (the outcome says what failed). A bad option raises SitstandError
+    before any step runs."""
     from . import steps
     from .ingest import ingest_subject
 
@@ -116,18 +127,15 @@ def run_subject(subject_dir: Path, out_dir: Path, options: ChainOptions | None =
     notify = event or (lambda *a: None)
     f = options.force
 
-    def syn(source: str):
-        params = steps.SynergyParams(source=source).with_overrides(options.synergies, "[extract-synergies]")
-        return steps.run_extract_synergies(dataset, params, force=f)
-
+    p = options.step_params()
     plan: list[tuple[str, Callable[[], Any]]] = [
         ("ingest", lambda: ingest_subject(subject_dir, dataset, force=f)),
-        ("filter", lambda: steps.run_filter(dataset, steps.FilterParams().with_overrides(options.filter, "[filter]"), force=f)),
-        ("segment-phases", lambda: steps.run_segment_phases(dataset, steps.PhaseParams().with_overrides(options.phases, "[segment-phases]"), force=f)),
-        ("invdyn", lambda: steps.run_invdyn(dataset, steps._override(steps.InvdynParams(per_repetition=True), options.invdyn, "[invdyn]", "invdyn"), force=f)),
-        ("extract-synergies:emg", lambda: syn("emg")),
-        ("extract-synergies:invdyn", lambda: syn("invdyn")),
-        ("simulate", lambda: steps.run_simulate(dataset, steps._override(steps.SimulateParams(), _tuples(options.simulate), "[simulate]", "simulate"), force=f)),
+        ("filter", lambda: steps.run_filter(dataset, p["filter"], force=f)),
+        ("segment-phases", lambda: steps.run_segment_phases(dataset, p["segment-phases"], force=f)),
+        ("invdyn", lambda: steps.run_invdyn(dataset, p["invdyn"], force=f)),
+        ("extract-synergies:emg", lambda: steps.run_extract_synergies(dataset, p["extract-synergies:emg"], force=f)),
+        ("extract-synergies:invdyn", lambda: steps.run_extract_synergies(dataset, p["extract-synergies:invdyn"], force=f)),
+        ("simulate", lambda: steps.run_simulate(dataset, p["simulate"], force=f)),
     ]
     if options.report:
         plan.append(("report", lambda: steps.run_report(dataset, force=f)))
