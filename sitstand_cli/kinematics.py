@@ -364,7 +364,7 @@ def chain_fit_angles(
     meas = np.nan_to_num(meas)
     lever = np.where(np.arange(4)[None, :] < seg_k[:, None], L[None, :], 0.0)      # (K, 4): L_i for i < k
     own = np.arange(4)[None, :] == seg_k[:, None]                                  # (K, 4): i == k
-    sw = np.sqrt(w)[..., None, None]
+    sw = np.sqrt(w)[..., None]                                                     # (n, K, 1)
     q = q0[ok]
     for _ in range(iterations):
         e = np.stack([np.cos(q), np.sin(q)], axis=-1)  # (n, 4, 2)
@@ -375,9 +375,9 @@ def chain_fit_angles(
         # J[n, K, xz, i] = ∂(model point)/∂q_i: L_i n_i below the segment, c0 n_k − c1 e_k on it
         J = (lever[None, :, None, :] * np.moveaxis(n_, 1, 2)[:, None]
              + own[None, :, None, :] * (place[:, :1] * nk - place[:, 1:] * ek)[..., None])
-        Jw = (sw * J).reshape(q.shape[0], -1, 4)
+        Jw = (sw[..., None] * J).reshape(q.shape[0], -1, 4)
         A = np.matmul(np.swapaxes(Jw, 1, 2), Jw)
-        b = np.matmul(np.swapaxes(Jw, 1, 2), (np.sqrt(w)[..., None] * r).reshape(q.shape[0], -1, 1))
+        b = np.matmul(np.swapaxes(Jw, 1, 2), (sw * r).reshape(q.shape[0], -1, 1))
         q = q + np.linalg.solve(A, b)[..., 0]
     out = np.full_like(q0, np.nan)
     out[ok] = q
