@@ -29,7 +29,7 @@ from .subject import SUBJECT_FILE
 
 #: The steps in order (names as shown in progress and in the manifest).
 STEPS: tuple[str, ...] = ("ingest", "filter", "segment-phases", "invdyn", "extract-synergies:emg",
-                          "extract-synergies:invdyn", "simulate", "report")
+                          "extract-synergies:invdyn", "extract-synergies:invdyn_strength", "simulate", "report")
 
 Event = Callable[[str, str, str, float], None]  # (subject, step, status, elapsed_s)
 
@@ -69,6 +69,9 @@ class ChainOptions:
             "invdyn": steps._override(steps.InvdynParams(per_repetition=True), self.invdyn, "[invdyn]", "invdyn"),
             **{f"extract-synergies:{src}": steps.SynergyParams(source=src).with_overrides(self.synergies, "[extract-synergies]")
                for src in ("emg", "invdyn")},
+            # the strength-weighted synergies of m′ that drive the simulation (issue 12)
+            "extract-synergies:invdyn_strength": steps.SynergyParams(source="invdyn", weighting="strength").with_overrides(
+                {k: v for k, v in self.synergies.items() if k != "weighting"}, "[extract-synergies]"),
             "simulate": steps._override(steps.SimulateParams(), _tuples(self.simulate), "[simulate]", "simulate"),
         }
 
@@ -135,6 +138,8 @@ def run_subject(subject_dir: Path, out_dir: Path, options: ChainOptions | None =
         ("invdyn", lambda: steps.run_invdyn(dataset, p["invdyn"], force=f)),
         ("extract-synergies:emg", lambda: steps.run_extract_synergies(dataset, p["extract-synergies:emg"], force=f)),
         ("extract-synergies:invdyn", lambda: steps.run_extract_synergies(dataset, p["extract-synergies:invdyn"], force=f)),
+        ("extract-synergies:invdyn_strength",
+         lambda: steps.run_extract_synergies(dataset, p["extract-synergies:invdyn_strength"], force=f)),
         ("simulate", lambda: steps.run_simulate(dataset, p["simulate"], force=f)),
     ]
     if options.report:
@@ -180,7 +185,7 @@ def _results(dataset: Path) -> dict[str, Any]:
     out: dict[str, Any] = {}
     ph = (step_entry(m, "segment-phases") or {}).get("summary", {})
     out["repetitions"] = ph.get("n")
-    for source in ("emg", "invdyn"):
+    for source in ("emg", "invdyn", "invdyn_strength"):
         out[f"n_synergies_{source}"] = (step_entry(m, f"extract-synergies:{source}") or {}).get("summary", {}).get("n")
     sim = (step_entry(m, "simulate") or {}).get("summary", {}).get("configured", {})
     out["stood_up"] = sim.get("stood_up", {}).get("verdict")

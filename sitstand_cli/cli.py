@@ -269,6 +269,7 @@ def extract_synergies(
     restarts: Optional[int] = typer.Option(None, "--restarts", help="Random restarts per fit, besides the SVD start (default 5)."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Random seed (default 0)."),
     clip_negative: Optional[bool] = typer.Option(None, "--clip-negative/--no-clip-negative", help="Clip negative activations to 0 (with a warning) instead of refusing them."),
+    weighting: Optional[str] = typer.Option(None, "--weighting", help="'none' (SPEC §5, default) or 'strength' (rows weighted by F^max·|r|: the synergies that drive the simulation)."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [extract-synergies] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
@@ -278,7 +279,7 @@ def extract_synergies(
     params = _call(SynergyParams().with_overrides, _call(load_config, config, "extract-synergies"), str(config))
     params = _call(params.with_overrides, _overrides(
         source=source, measure=measure, threshold=threshold, rule=rule, n_max=n_max, restarts=restarts,
-        seed=seed, clip_negative=clip_negative), "options")
+        seed=seed, clip_negative=clip_negative, weighting=weighting), "options")
     if table is not None:
         if out_dir is None:
             _error("--table needs --out: the folder to write the synergies into")
@@ -360,7 +361,10 @@ def invdyn(
 @app.command()
 def simulate(
     dataset: Path = typer.Argument(..., help="Dataset folder (after 'invdyn' and 'extract-synergies --source invdyn')."),
-    preset: Optional[str] = typer.Option(None, "--preset", help="'stable' (default: B = 10, Kd^q̇ = 0) or 'paper' (Table 1 literally, B = 0)."),
+    preset: Optional[str] = typer.Option(None, "--preset", help="'stable' (default: B = 10, Kd^q̇ = 0) or 'paper' (Table 1 literally, B = 0); its gains are used with --gains preset."),
+    gains: Optional[str] = typer.Option(None, "--gains", help="'design' (default: per subject, for the 0.1 s delay) or 'preset' (the preset's table)."),
+    gain_structure: Optional[str] = typer.Option(None, "--gain-structure", help="Designed gains: 'diagonal' (default: Kp^q, Kp^q̇ per segment) or 'full' (4x4 matrices)."),
+    synergy_weighting: Optional[str] = typer.Option(None, "--synergy-weighting", help="Drive by the 'strength'-weighted synergies (default) or the unweighted ('none') ones."),
     chair_height_m: Optional[float] = typer.Option(None, "--chair-height-m", help="Chair height H above the ankle, m (default: subject file, else 0.555)."),
     delay_s: Optional[float] = typer.Option(None, "--delay-s", help="Posture-controller delay λ, s (default 0.1)."),
     dt_s: Optional[float] = typer.Option(None, "--dt-s", help="RK4 step, s (default 0.001); must divide the delay."),
@@ -380,7 +384,7 @@ def simulate(
     from .steps import SimulateParams, run_simulate
 
     params = SimulateParams(drop_synergies=tuple(drop_synergy), sweep=tuple(sweep), **_overrides(
-        preset=preset, chair_height_m=chair_height_m, delay_s=delay_s, dt_s=dt_s, viscosity_nms_per_rad=viscosity,
+        preset=preset, gains=gains, gain_structure=gain_structure, synergy_weighting=synergy_weighting, chair_height_m=chair_height_m, delay_s=delay_s, dt_s=dt_s, viscosity_nms_per_rad=viscosity,
         kp_scale=kp_scale, kd_scale=kd_scale, synergy_scale=synergy_scale, activation_source=activation_source, synergy_source=synergies,
         pos_mode=pos_mode, muscles=str(muscles) if muscles else None))
     result = _call(run_simulate, dataset, params, force=force)
@@ -410,6 +414,7 @@ def synth(
     duration_s: Optional[float] = typer.Option(None, "--duration-s", help="Length of each recording, s."),
     body_mass_kg: Optional[float] = typer.Option(None, "--body-mass-kg", help="Body mass, kg."),
     height_m: Optional[float] = typer.Option(None, "--height-m", help="Body height, m."),
+    sex: Optional[str] = typer.Option(None, "--sex", help="'male' or 'female' (de Leva segments; default male)."),
     n_synergies: Optional[int] = typer.Option(None, "--synergies", help="Number of planted synergies, 1-4 (default 4)."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file for the plausibility check (default: the packaged one)."),
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Write the subject even if the muscles cannot produce its motion (a warning instead of an error)."),
@@ -420,7 +425,7 @@ def synth(
     result = _call(make_subject, out_dir, seed=seed, recordings=recordings, repetitions=repetitions,
                    allow_implausible=allow_implausible,
                    **_overrides(duration_s=duration_s, body_mass_kg=body_mass_kg, height_m=height_m,
-                                n_synergies=n_synergies, muscles=muscles))
+                                sex=sex, n_synergies=n_synergies, muscles=muscles))
     out.print(f"wrote synthetic subject {escape(str(result.subject_file))} ({len(result.recordings)} recording(s)); "
               f"ground truth in {escape(str(result.truth_json))}")
 

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from .constants import FORCE_CHANNELS, MUSCLES
-from .errors import SitstandError, SitstandWarning, warn
+from .errors import SitstandError, SitstandWarning, check_option, warn
 from .filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
 from .store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
 
@@ -481,9 +481,16 @@ class SynergyParams:
     tol: float = 1e-6
     max_iter: int = 1000
     clip_negative: bool = False
+    weighting: str = "none"      # "none" (SPEC §5) or "strength" (diag(s) M ≈ W_s C, s_i = F_i^max ‖r_i‖)
+    muscles: str | None = None   # muscle parameter file for the strength weights (default: packaged)
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "SynergyParams":
         return _override(self, values, source, "extract-synergies")
+
+    @property
+    def key(self) -> str:
+        """Name of this analysis' outputs: the source, with ``_strength`` when weighted."""
+        return self.source if self.weighting == "none" else f"{self.source}_{self.weighting}"
 
 
 def _synergy_outputs(stage: Staging, res: Any, time: np.ndarray | None, muscles: tuple[str, ...],
@@ -491,6 +498,22 @@ def _synergy_outputs(stage: Staging, res: Any, time: np.ndarray | None, muscles:
     """Write the tables of a SynergyResult under the folder ``base``; return the summary."""
     fac, sel, matched, traps = res.factorisation, res.selection, res.matched, res.trapezoids
     n = sel.n
+    drive_summary = None
+    if res.weights is not None:
+        stage.table(f"{base}/weights.parquet", {"muscle": np.array(muscles, dtype=object), "weight": res.weights}, meta)
+    if res.drive is not None:  # the synergies of the repetitions' average that drive the simulation
+        d = res.drive
+        dw: dict[str, np.ndarray] = {"muscle": np.array(muscles, dtype=object)}
+        dw |= {f"W{j + 1}": d.W[:, j] for j in range(n)}
+        stage.table(f"{base}/drive_W.parquet", dw, meta)
+        if time is not None:
+            stage.table(f"{base}/drive_C.parquet", {"time": np.asarray(time, float)} | {f"C{j + 1}": d.C[j] for j in range(n)}, meta)
+        if d.trapezoids is not None:
+            dt_ = d.trapezoids.table()
+            dt_.insert(0, "synergy", np.arange(1, n + 1))
+            stage.table(f"{base}/drive_trapezoids.parquet", {c: dt_[c].to_numpy() for c in dt_.columns}, meta)
+        drive_summary = {"n": int(n), "r2": d.r2, "r2_weighted": d.r2_weighted,
+                         "trapezoid_r2": d.trapezoids.r2.tolist() if d.trapezoids is not None else None}
     fits = fac.fits.copy()
     fits["repetition_label"] = [str(repetitions[i]) for i in fits["repetition"]]
     stage.table(f"{base}/fits.parquet", {c: fits[c].to_numpy() for c in fits.columns}, meta)
@@ -533,7 +556,11 @@ def _synergy_outputs(stage: Staging, res: Any, time: np.ndarray | None, muscles:
     return {"n": int(n), "reason": sel.reason, "rule": sel.rule, "measure": sel.measure,
             "dominant_muscles": dominant, "repetitions": len(repetitions),
             "mean_similarity": [float(np.mean(matched.similarity[:, j])) for j in range(n)],
-            "trapezoids": traps.table().to_dict(orient="records") if traps is not None else None}
+            "trapezoids": traps.table().to_dict(orient="records") if traps is not None else None,
+            "weighting": "none" if res.weights is None else "strength",
+            "weights": None if res.weights is None else dict(zip(muscles, res.weights.tolist())),
+            "mean_fit": float(fac.fits.loc[fac.fits["n"] == n, sel.measure].mean()),
+            "drive": drive_summary}
 
 
 def synergy_step(source: str) -> str:
@@ -542,13 +569,24 @@ def synergy_step(source: str) -> str:
 
 
 def _run_synergies(matrices: list[np.ndarray], muscles: tuple[str, ...], time: np.ndarray | None,
-                   params: SynergyParams, bucket: list[str], source: str | None = None) -> Any:
-    from .synergies import extract_synergies
+                   params: SynergyParams, bucket: list[str], source: str | None = None,
+                   average: np.ndarray | None = None) -> Any:
+    from .synergies import extract_synergies, strength_weights
 
+    check_option("--weighting", params.weighting, ("none", "strength"))
+    weights = None
+    if params.weighting == "strength":
+        mp = _muscles(Path(params.muscles) if params.muscles else None)
+        unknown = [m for m in muscles if m not in mp.names]
+        if unknown:
+            raise SitstandError(f"--weighting strength: muscle {unknown[0]!r} is not in the muscle file {mp.source}")
+        rows = [mp.names.index(m) for m in muscles]
+        weights = strength_weights(mp.fmax_n[rows], mp.moment_arm_m[:, rows])
     res = extract_synergies(matrices, n_max=params.n_max, measure=params.measure, threshold=params.threshold,
                             rule=params.rule, muscles=muscles, time=time, restarts=params.restarts,
                             seed=params.seed, tol=params.tol, max_iter=params.max_iter,
-                            clip_negative=params.clip_negative, source=source)
+                            clip_negative=params.clip_negative, source=source, weights=weights,
+                            average=average)
     bucket.extend(w for w in res.warnings if w not in bucket)
     return res
 
@@ -570,7 +608,7 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
         raise SitstandError(f"invalid value {params.source!r} for --source: expected 'emg' or 'invdyn'")
     hashes = _hashes(dataset, [rel])
     param_dict = asdict(params)
-    step = synergy_step(params.source)
+    step = synergy_step(params.key)
     if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
         return StepResult(step, "up to date")
     cols, _ = read_arrays(dataset / rel)
@@ -578,6 +616,10 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     if not muscles:
         raise SitstandError(f"{dataset / rel}: no muscle activity to factorise")
     rep = cols["rep_id"]
+    average = None
+    if params.source == "invdyn" and params.weighting != "none" and (rep == -1).any():
+        # the weighted analysis also factorises the repetitions' average m′: it drives the simulation
+        average = np.stack([cols[f"{prefix}{m}"][rep == -1] for m in muscles])
     if params.source == "invdyn" and (rep >= 0).any():
         keep = rep >= 0  # per-repetition activations; the average (rep_id -1) is not a repetition
         cols = {k: v[keep] for k, v in cols.items()}
@@ -587,12 +629,12 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     matrices = [data[rep == i].T for i in ids]
     time = cols["time"][rep == ids[0]]
     bucket: list[str] = []
-    res = _run_synergies(matrices, muscles, time, params, bucket)
+    res = _run_synergies(matrices, muscles, time, params, bucket, average=average)
     from . import __version__
     meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
             "warnings": bucket, "source": params.source}
     with Staging(dataset) as stage:
-        summary = _synergy_outputs(stage, res, time, muscles, list(ids), meta, f"synergies/{params.source}")
+        summary = _synergy_outputs(stage, res, time, muscles, list(ids), meta, f"synergies/{params.key}")
         outputs = stage.commit()
     record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
     return StepResult(step, "written", outputs, bucket, summary)
@@ -828,6 +870,8 @@ class SimulateParams:
     """Parameters of simulate (SPEC §9) a user would vary."""
 
     preset: str = "stable"                 # 'stable' (B = 10, Kd^q̇ = 0) or 'paper' (B = 0, Table 1)
+    gains: str = "design"                  # 'design' (per subject, issue 12) or 'preset' (the preset's table)
+    gain_structure: str = "diagonal"       # designed gains: 'diagonal' (Kp^q, Kp^q̇ per segment) or 'full'
     chair_height_m: float | None = None    # default: the subject file's, else 0.555 m
     delay_s: float = 0.1
     dt_s: float = 1e-3
@@ -838,9 +882,18 @@ class SimulateParams:
     drop_synergies: tuple[int, ...] = ()   # 1-based synergies switched off
     activation_source: str = "trapezoid"   # 'trapezoid' (paper) or 'mean' (the raw mean C)
     synergy_source: str = "invdyn"         # synergies of invdyn's m' (paper) or of the 'emg' windows
-    pos_mode: str = "joint"
+    synergy_weighting: str = "strength"    # drive by the strength-weighted synergies ('none': SPEC §5's)
+    pos_mode: str | None = None            # default: 'generalised' with designed gains, 'joint' with a preset's
     muscles: str | None = None
     sweep: tuple[str, ...] = ()            # 'name=start:stop:step' specs
+
+
+#: The robustness companions simulated with every run (issue 12): label, gain factor, activation factor.
+ROBUSTNESS: tuple[tuple[str, float, float], ...] = (
+    ("gains x0.8", 0.8, 1.0), ("gains x1.2", 1.2, 1.0), ("activation x0.9", 1.0, 0.9), ("activation x1.1", 1.0, 1.1))
+
+#: Number of postures from seat-off to standing at which the gains are designed.
+DESIGN_POSTURES = 11
 
 
 def _segment_params_from(d: dict[str, Any]) -> Any:
@@ -851,12 +904,23 @@ def _segment_params_from(d: dict[str, Any]) -> Any:
                          name=str(d.get("name", "from invdyn")))
 
 
+def _design_postures(theta: np.ndarray, seg: Any, chair_h: float, n: int) -> tuple[np.ndarray, int]:
+    """Sample indices of ``n`` postures from seat-off (the first sample with the target hip above
+    the chair) to the end of the window (standing); and the seat-off index."""
+    from .model.skeleton import joint_positions
+
+    above = joint_positions(theta, seg)[:, 2, 1] > chair_h
+    so = int(np.argmax(above)) if above.any() else theta.shape[0] // 2
+    return np.unique(np.linspace(so, theta.shape[0] - 1, n).round().astype(int)), so
+
+
 def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: bool = False) -> StepResult:
-    """Forward simulation driven by the synergies, its errors, verdict and torque shares."""
+    """Forward simulation driven by the synergies, its errors, verdict and torque shares; with
+    designed gains (default), the robustness companions and the paper preset beside it."""
     import json
 
-    from .simulate import (simulate, stood_up, sweep_arguments, sweep_grid, synergy_scales, torque_shares,
-                           tracking_errors)
+    from .simulate import (PRESETS, simulate, stood_up, sweep_arguments, sweep_grid, synergy_scales,
+                           torque_shares, tracking_errors)
 
     dataset = Path(dataset)
     params = params or SimulateParams()
@@ -864,12 +928,22 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     _require(manifest, dataset, "simulate", "invdyn")
     if params.synergy_source not in ("invdyn", "emg"):
         raise SitstandError(f"invalid value {params.synergy_source!r} for --synergies: expected 'invdyn' or 'emg'")
-    if step_entry(manifest, synergy_step(params.synergy_source)) is None:
+    check_option("--synergy-weighting", params.synergy_weighting, ("none", "strength"))
+    check_option("--gains", params.gains, ("design", "preset"))
+    check_option("--gain-structure", params.gain_structure, ("diagonal", "full"))
+    check_option("--preset", params.preset, PRESETS)
+    pos_mode = params.pos_mode or ("generalised" if params.gains == "design" else "joint")
+    check_option("--pos-mode", pos_mode, ("joint", "generalised"))
+    key = params.synergy_source if params.synergy_weighting == "none" else f"{params.synergy_source}_{params.synergy_weighting}"
+    if step_entry(manifest, synergy_step(key)) is None:
         flag = " --source invdyn" if params.synergy_source == "invdyn" else ""
-        raise SitstandError(f"{dataset}: 'simulate' needs synergies of {params.synergy_source!r}; run 'sitstand extract-synergies{flag}' first")
-    syn = f"synergies/{params.synergy_source}"
+        flag += f" --weighting {params.synergy_weighting}" if params.synergy_weighting != "none" else ""
+        raise SitstandError(f"{dataset}: 'simulate' needs synergies {key!r}; run 'sitstand extract-synergies{flag}' first")
+    syn = f"synergies/{key}"
+    drive = (dataset / f"{syn}/drive_W.parquet").is_file()
+    names = (("drive_W", "drive_trapezoids", "drive_C") if drive else ("W", "trapezoids", "C"))
     files = ["invdyn/torques.parquet", "invdyn/summary.json", "phases/windows_fine.parquet",
-             f"{syn}/W.parquet", f"{syn}/trapezoids.parquet", f"{syn}/C.parquet", f"{syn}/selection.json"]
+             *(f"{syn}/{f}.parquet" for f in names), f"{syn}/selection.json"]
     hashes = _hashes(dataset, [f for f in files if (dataset / f).is_file()])
     param_dict = asdict(params)
     step = "simulate"
@@ -899,26 +973,28 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         time = grid
     q_target, dq_target = np.cumsum(theta, axis=1), np.cumsum(dtheta, axis=1)
 
-    W_tab, _ = read_arrays(dataset / f"{syn}/W.parquet")
+    W_tab, _ = read_arrays(dataset / f"{syn}/{names[0]}.parquet")
     muscles = [str(m) for m in W_tab["muscle"]]
-    n = sum(1 for c in W_tab if c.startswith("W") and c.endswith("_mean"))
+    wcol = (lambda j: f"W{j + 1}") if drive else (lambda j: f"W{j + 1}_mean")
+    n = sum(1 for j in range(len(W_tab)) if wcol(j) in W_tab)
     for k in params.drop_synergies:
         if not 1 <= k <= n:
             raise SitstandError(f"invalid value {k} for --drop-synergy: the stored synergies are 1..{n}")
     W = np.zeros((13, n))
     for i, m in enumerate(muscles):
-        W[MUSCLES.index(m)] = [W_tab[f"W{j + 1}_mean"][i] for j in range(n)]
+        W[MUSCLES.index(m)] = [W_tab[wcol(j)][i] for j in range(n)]
     t_win = time - time[0]
     if params.activation_source == "trapezoid":
         from .synergies import trapezoid
 
-        tz, _ = read_arrays(dataset / f"{syn}/trapezoids.parquet")
+        tz, _ = read_arrays(dataset / f"{syn}/{names[1]}.parquet")
         if len(tz["synergy"]) != n:
-            raise SitstandError(f"{syn}/trapezoids.parquet has {len(tz['synergy'])} trapezoids for {n} synergies: re-run extract-synergies")
+            raise SitstandError(f"{syn}/{names[1]}.parquet has {len(tz['synergy'])} trapezoids for {n} synergies: re-run extract-synergies")
         C = np.stack([trapezoid(t_win, tz["onset"][j], tz["plateau_start"][j], tz["plateau_end"][j], tz["offset"][j], tz["height"][j]) for j in range(n)])
     elif params.activation_source == "mean":
-        cm, _ = read_arrays(dataset / f"{syn}/C.parquet")
-        C = np.stack([np.interp(t_win, cm["time"], cm[f"C{j + 1}_mean"]) for j in range(n)])
+        cm, _ = read_arrays(dataset / f"{syn}/{names[2]}.parquet")
+        ccol = (lambda j: f"C{j + 1}") if drive else (lambda j: f"C{j + 1}_mean")
+        C = np.stack([np.interp(t_win, cm["time"], cm[ccol(j)]) for j in range(n)])
     else:
         raise SitstandError(f"invalid value {params.activation_source!r} for --activation-source: expected 'trapezoid' or 'mean'")
     base_scale = np.full(n, params.synergy_scale)
@@ -926,43 +1002,81 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
 
     conditions = sweep_grid(list(params.sweep)) if params.sweep else []
     chair_h = params.chair_height_m or manifest.get("subject", {}).get("chair_height_m") or 0.555
-    # simulation 0: as configured; 1: every synergy off (is it the synergies that stand the body up?);
-    # 2…: the sweep's conditions, all in one batch
-    scales = [base_scale, np.zeros(n)]
-    kwargs: dict[str, Any] = {}
-    S = 2 + len(conditions)
-    if conditions:
-        from .simulate import PRESETS
+    preset = PRESETS[params.preset]
+    viscosity = (params.viscosity_nms_per_rad if params.viscosity_nms_per_rad is not None
+                 else float(np.asarray(preset.viscosity)[0]))
+    drive_act = W @ (base_scale[:, None] * C)  # (13, T): the configured activation
 
-        viscosity = (params.viscosity_nms_per_rad if params.viscosity_nms_per_rad is not None
-                     else float(np.asarray(PRESETS[params.preset].viscosity)[0]))
+    # the posture gains: designed for this subject (default) or the preset's table
+    design = None
+    if params.gains == "design":
+        from .gaindesign import design_gains
+        from .model.skeleton import ChairParams
+
+        idx, so = _design_postures(theta, seg, chair_h, DESIGN_POSTURES)
+        design = design_gains(theta[idx], dtheta[idx], np.clip(drive_act.T[idx], 0.0, 1.0), seg, mp, viscosity,
+                              time_s=time[idx], chair=ChairParams(height_m=chair_h), delay_s=params.delay_s,
+                              structure=params.gain_structure, pos_mode=pos_mode)
+        G = np.zeros((6, 4))
+        G[0], G[3] = np.diag(design.Kq), np.diag(design.Kdq)
+        G_off = np.stack([design.Kq - np.diag(np.diag(design.Kq)), design.Kdq - np.diag(np.diag(design.Kdq))])
+        if design.worst_root >= 0:
+            warn(bucket, f"simulate: the designed posture controller is unstable at the posture t = {design.worst_time_s:.3f} s "
+                         f"(rightmost root {design.worst_root:+.2f} 1/s >= 0): the simulation may diverge there")
+    else:
+        G = np.array(preset.gains)
+        G_off = np.zeros((2, 4, 4))
+    full = bool(np.any(G_off != 0))
+
+    # simulation 0: as configured; 1: every synergy off (is it the synergies that stand the body up?);
+    # 2..5: the robustness companions (gains x0.8/x1.2, activation x0.9/x1.1); 6…: the sweep, one batch
+    head = 2 + len(ROBUSTNESS)
+    scales = [base_scale, np.zeros(n)] + [base_scale] * len(ROBUSTNESS)
+    gain_f = np.array([1.0, 1.0] + [g for _, g, _ in ROBUSTNESS])
+    act_f = np.array([1.0, 1.0] + [a for _, _, a in ROBUSTNESS])
+    kwargs: dict[str, Any] = {}
+    S = head + len(conditions)
+    if conditions:
         base = {"chair_height_m": chair_h, "delay_s": params.delay_s, "activation_scale": 1.0,
                 "kp_scale": params.kp_scale, "kd_scale": params.kd_scale, "viscosity": viscosity}
         scales += list(base_scale * synergy_scales(conditions, n))
         for name, values in sweep_arguments(conditions).items():
             values = np.asarray(values, float)
-            head = np.full((2,) + values.shape[1:], base[name])
-            kwargs[name] = np.concatenate([head, values])
+            kwargs[name] = np.concatenate([np.full((head,) + values.shape[1:], base[name]), values])
+    gain_f = np.concatenate([gain_f, np.ones(len(conditions))])
+    a_scale = np.concatenate([act_f, np.ones(len(conditions))]) * kwargs.pop("activation_scale", np.ones(S))
     activation = np.einsum("mn,snt->stm", W, np.asarray(scales)[:, :, None] * C[None])
     call = dict(q_target=q_target, dq_target=dq_target, activation=activation, n_samples=time.size, dt_s=params.dt_s,
                 t0_s=float(time[0]), seg=seg, muscles=mp, chair_height_m=chair_h, preset=params.preset,
-                viscosity=params.viscosity_nms_per_rad, delay_s=params.delay_s, pos_mode=params.pos_mode,
-                kp_scale=params.kp_scale, kd_scale=params.kd_scale, warn=False)
+                gains=gain_f[:, None, None] * G[None], viscosity=viscosity, delay_s=params.delay_s, pos_mode=pos_mode,
+                kp_scale=params.kp_scale, kd_scale=params.kd_scale, activation_scale=a_scale, warn=False)
+    if full:
+        call["gain_matrices"] = gain_f[:, None, None, None] * G_off[None]
     call.update(kwargs)
     res = simulate(np.broadcast_to(theta[0], (S, 4)), np.broadcast_to(dtheta[0], (S, 4)), **call)
     err = tracking_errors(res, theta, seat)
     verdict = stood_up(res)
     shares = torque_shares(res)
+    labels = ["configured", "all synergies off"] + [r[0] for r in ROBUSTNESS] + [f"sweep condition {c}" for c in conditions]
     for s_i in np.flatnonzero(res.diverged):
-        label = "configured" if s_i == 0 else ("all synergies off" if s_i == 1 else f"sweep condition {conditions[s_i - 2]}")
-        msg = (f"simulate ({label}): diverged at t = {res.diverged_time_s[s_i]:.3f} s "
+        msg = (f"simulate ({labels[s_i]}): diverged at t = {res.diverged_time_s[s_i]:.3f} s "
                f"({res.diverged_reason[s_i]}, joint {res.diverged_joint[s_i]})")
-        if s_i < 2:
+        if s_i < head:
             warn(bucket, msg)
         else:
             bucket.append(msg)
+    # the paper's controller literally (Table 1, joint mode, B = 0) on the same drive, beside it
+    paper = None
+    if not (params.gains == "preset" and params.preset == "paper"):
+        paper = simulate(theta[0], dtheta[0], q_target=q_target, dq_target=dq_target, activation=activation[0],
+                         dt_s=params.dt_s, t0_s=float(time[0]), seg=seg, muscles=mp, chair_height_m=chair_h,
+                         preset="paper", delay_s=params.delay_s, pos_mode="joint", warn=False)
+        p_err, p_verdict, p_shares = tracking_errors(paper, theta, seat), stood_up(paper), torque_shares(paper)
+        if paper.diverged[0]:
+            bucket.append(f"simulate (paper preset, shown for comparison): diverged at t = {paper.diverged_time_s[0]:.3f} s "
+                          f"({paper.diverged_reason[0]})")
 
-    def one(s_i: int) -> dict[str, Any]:
+    def one(s_i: int, err=err, verdict=verdict, shares=shares, res=res) -> dict[str, Any]:
         return {
             "errors": {"theta_rms_deg": dict(zip(["ankle", "knee", "hip", "lumbar"], err.theta_rms_deg[s_i].tolist())),
                        "theta_peak_deg": dict(zip(["ankle", "knee", "hip", "lumbar"], err.theta_peak_deg[s_i].tolist())),
@@ -981,10 +1095,20 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
                          "joint": res.diverged_joint[s_i] if res.diverged[s_i] else None},
         }
 
-    summary = {"configured": one(0), "all_synergies_off": one(1), "synergies": n,
+    summary = {"configured": one(0), "all_synergies_off": one(1),
+               "robustness": [{"label": lab, "gain_factor": g, "activation_factor": af} | one(2 + i)
+                              for i, (lab, g, af) in enumerate(ROBUSTNESS)],
+               "paper_preset": None if paper is None else one(0, p_err, p_verdict, p_shares, paper),
+               "synergies": n, "synergy_key": key, "synergy_weighting": params.synergy_weighting,
+               "synergy_drive": "the repetitions' average m'" if drive else "matched per-repetition synergies (mean W)",
                "synergy_source": sel.get("source"), "activation_source": params.activation_source,
+               "gains": {"mode": params.gains, "pos_mode": pos_mode, "table": G.tolist(), "rows": list(GAIN_ROWS_STEP),
+                         "off_diagonal": G_off.tolist() if full else None},
+               "design": None if design is None else design.as_dict() | {"postures": DESIGN_POSTURES,
+                                                                         "seat_off_time_s": float(time[so])},
                "config": {"preset": params.preset, "chair_height_m": chair_h, "delay_s": params.delay_s,
-                          "dt_s": params.dt_s, "segment_params": seg.as_dict()}}
+                          "dt_s": params.dt_s, "viscosity_nms_per_rad": viscosity, "pos_mode": pos_mode,
+                          "segment_params": seg.as_dict()}}
     from . import __version__
     meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes, "warnings": bucket}
     cols: dict[str, np.ndarray] = {"time": time}
@@ -992,6 +1116,8 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         cols[f"theta_{k + 1}"] = res.theta[0, :, k]
         cols[f"theta_target_{k + 1}"] = theta[:, k]
         cols[f"dtheta_{k + 1}"] = res.dtheta[0, :, k]
+        if paper is not None:
+            cols[f"theta_paper_{k + 1}"] = paper.theta[0, :, k]
     cols |= {"chair_Fx": res.chair_force_n[0, :, 0], "chair_Fz": res.chair_force_n[0, :, 1],
              "seat_Fx": seat[:, 0], "seat_Fz": seat[:, 1],
              "hip_x": res.hip_xz_m[0, :, 0], "hip_z": res.hip_xz_m[0, :, 1],
@@ -1005,9 +1131,9 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         if conditions:
             rows: dict[str, list[Any]] = {}
             for i, cond in enumerate(conditions):
-                s_i = i + 2
-                for key, val in cond.items():
-                    rows.setdefault(key, []).append(val)
+                s_i = i + head
+                for key_, val in cond.items():
+                    rows.setdefault(key_, []).append(val)
                 rows.setdefault("stood_up", []).append(bool(verdict.stood_up[s_i]))
                 rows.setdefault("diverged", []).append(bool(res.diverged[s_i]))
                 rows.setdefault("diverged_time_s", []).append(float(res.diverged_time_s[s_i]) if res.diverged[s_i] else np.nan)
@@ -1020,6 +1146,10 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         outputs = stage.commit()
     record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
     return StepResult(step, "written", outputs, bucket, summary)
+
+
+#: Rows of the stored gain table (as :data:`sitstand_cli.simulate.GAIN_ROWS`).
+GAIN_ROWS_STEP = ("Kp_q", "Ki_q", "Kd_q", "Kp_dq", "Ki_dq", "Kd_dq")
 
 
 # -- report -----------------------------------------------------------------------------------

@@ -27,7 +27,7 @@ import io
 import numbers
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -875,10 +875,52 @@ class SynergyResult:
     matched: MatchedSynergies
     trapezoids: TrapezoidFit | None
     warnings: list[str]
+    weights: np.ndarray | None = None      # (m,) strength weights s, or None (unweighted)
+    drive: "DriveSynergies | None" = None   # synergies of the repetitions' average (``average=``)
 
     @property
     def n(self) -> int:
         return self.selection.n
+
+
+def strength_weights(fmax_n, moment_arm_m) -> np.ndarray:
+    """Strength weights s_i = F_i^max ‖r_i‖ (r_i: muscle i's moment arms at the four joints),
+    normalised to max 1: how much joint torque a unit of activation of muscle i makes."""
+    s = np.asarray(fmax_n, float) * np.linalg.norm(np.asarray(moment_arm_m, float), axis=0)
+    if s.ndim != 1 or not np.all(np.isfinite(s)) or np.any(s <= 0):
+        raise SitstandError("strength weights need F^max > 0 and a non-zero moment arm for every muscle")
+    return s / s.max()
+
+
+@dataclass(frozen=True)
+class DriveSynergies:
+    """Synergies of one matrix (the repetitions' average) at a given N, in activation units.
+
+    W: (m, n) W′ = diag(s)⁻¹ W_s (unweighted back). C: (n, t). trapezoids: fitted to C (or None
+    without a time grid). r2: fit of W′ C to M (unweighted); r2_weighted: of W_s C to diag(s) M.
+    """
+
+    W: np.ndarray
+    C: np.ndarray
+    trapezoids: TrapezoidFit | None
+    weights: np.ndarray
+    r2: float
+    r2_weighted: float
+
+
+def drive_synergies(M: np.ndarray, n: int, weights=None, *, time: np.ndarray | None = None, restarts: int = 5,
+                    seed: int = 0, tol: float = 1e-6, max_iter: int = 1000) -> DriveSynergies:
+    """Factorise diag(s) M ≈ W_s C at rank n (s = ``weights``, default all 1) and return
+    W′ = diag(s)⁻¹ W_s, C and the trapezoids of C."""
+    M = np.asarray(M, float)
+    s = np.ones(M.shape[0]) if weights is None else np.asarray(weights, float)
+    fit = nmf_best((s[:, None] * M)[None], int(n), restarts=restarts, rng=seed, tol=tol, max_iter=max_iter)
+    Ws, C = fit.W[0], fit.C[0]
+    W = Ws / s[:, None]
+    r2 = fit_measures(M, W @ C).r2
+    r2w = fit_measures(s[:, None] * M, Ws @ C).r2
+    return DriveSynergies(W=W, C=C, trapezoids=fit_trapezoids(C, time) if time is not None else None,
+                          weights=s, r2=float(r2), r2_weighted=float(r2w))
 
 
 def extract_synergies(
@@ -898,8 +940,16 @@ def extract_synergies(
     max_iter: int = 1000,
     clip_negative: bool = False,
     source: str | None = None,
+    weights: np.ndarray | None = None,
+    average: np.ndarray | None = None,
 ) -> SynergyResult:
     """Factorise, choose N, match the repetitions at that N and fit trapezoids to the mean C.
+
+    ``weights`` (m,) > 0, e.g. :func:`strength_weights`: every repetition is factorised as
+    diag(s) M_r ≈ W_s C (so the fit measures and the count are those of the weighted matrices)
+    and the stored W are W′ = diag(s)⁻¹ W_s (activation units). ``average`` (m, t): also
+    factorise this matrix (the repetitions' average) at the chosen N with the same weights
+    (:func:`drive_synergies`, ``result.drive``).
 
     Options are those of :func:`factorise_repetitions`, :func:`select_count` and
     :func:`match_synergies`; ``time`` (s, shared grid) is used for the trapezoids, which are only
@@ -910,6 +960,12 @@ def extract_synergies(
     check_option("measure", measure, MEASURES)
     check_option("rule", rule, RULES)
     threshold = check_threshold(threshold)
+    if weights is not None:
+        weights = np.asarray(weights, float)
+        mats = [np.asarray(M, float) for M in (matrices if not isinstance(matrices, np.ndarray) or matrices.ndim == 3 else [matrices])]
+        if weights.shape != (mats[0].shape[0],) or not np.all(np.isfinite(weights)) or np.any(weights <= 0):
+            raise SitstandError(f"weights must be {mats[0].shape[0]} positive numbers (one per muscle), got shape {weights.shape}")
+        matrices = [weights[:, None] * M for M in mats]
     fac = factorise_repetitions(matrices, n_max, muscles=muscles, restarts=restarts, svd_start=svd_start,
                                 seed=seed, tol=tol, max_iter=max_iter, clip_negative=clip_negative,
                                 source=source)
@@ -924,4 +980,12 @@ def extract_synergies(
               "(resample them to a common grid)", notes)
     else:
         traps = fit_trapezoids(matched.C_mean, time)
-    return SynergyResult(factorisation=fac, selection=sel, matched=matched, trapezoids=traps, warnings=notes)
+    if weights is not None:  # W′ = diag(s)⁻¹ W_s: back in activation units (C unchanged)
+        matched = replace(matched, W=matched.W / weights[None, :, None], W_mean=matched.W_mean / weights[:, None],
+                          W_sd=matched.W_sd / weights[:, None])
+    drive = None
+    if average is not None:
+        drive = drive_synergies(average, n, weights, time=time, restarts=restarts,
+                                seed=seed if isinstance(seed, int) else 0, tol=tol, max_iter=max_iter)
+    return SynergyResult(factorisation=fac, selection=sel, matched=matched, trapezoids=traps, warnings=notes,
+                         weights=weights, drive=drive)

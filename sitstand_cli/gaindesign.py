@@ -1,0 +1,302 @@
+"""Posture-gain design for the delayed controller (issue 12): the numerical core.
+
+The posture controller of :mod:`sitstand_cli.simulate` acts with the delay λ (0.1 s). Around a
+posture (θ*, θ̇*) of the rise, with the muscles at their activation m* and the joint viscosity B
+(everything as simulated), the body linearises to
+
+    ẋ(t) = A x(t) + A_d x(t − λ),   x = (δθ, δθ̇) (8,),
+    A   = [[0, I], [∂θ̈/∂θ, ∂θ̈/∂θ̇]]            (body, muscles, viscosity, chair),
+    A_d = [[0, 0], [−M⁻¹ U (K_q L, K_q̇ L)]]      (the delayed proportional controller),
+
+with q = L θ (L lower-triangular ones), U the map from generalised forces on q to joint torques
+(upper-triangular ones; the identity in joint mode) and K_q, K_q̇ the 4×4 gain matrices (diagonal
+for ``structure="diagonal"``). The rightmost characteristic root of this delay equation is
+computed by a pseudospectral (Chebyshev collocation) discretisation of the state on [−λ, 0]
+(Breda, Maset & Vermiglio 2005): the eigenvalues of an 8(N+1) matrix, of which the rightmost
+converge spectrally in N. :func:`sampled_abscissa` gives the exact growth rate of the sampled
+loop the simulator integrates (zero-order hold on the step grid, delay D steps) for checks.
+
+:func:`design_gains` chooses the gains that minimise the worst rightmost root over postures
+sampled from seat-off to standing (Nelder–Mead on the logarithms of the gains, from a start
+scaled to the body's gravity stiffness). No integral or derivative-increment terms are designed
+(their rows are 0). Details and the numbers measured: ``docs/simulate.md``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sitstand_cli.errors import SitstandError, check_option
+from sitstand_cli.model import muscles as mu
+from sitstand_cli.model import skeleton as sk
+from sitstand_cli.model.segments import SegmentParams
+
+__all__ = [
+    "STRUCTURES",
+    "Linearisation",
+    "linearise",
+    "feedback_matrix",
+    "chebyshev_roots",
+    "spectral_abscissa",
+    "sampled_abscissa",
+    "GainDesign",
+    "design_gains",
+    "gain_table",
+]
+
+STRUCTURES = ("diagonal", "full")
+
+_L = np.tril(np.ones((4, 4)))   # q = L θ
+_U = np.triu(np.ones((4, 4)))   # joint torques τ = U g for generalised forces g on q
+
+
+@dataclass(frozen=True)
+class Linearisation:
+    """Open-loop linearisations at P postures: ``A`` (P, 8, 8) and the joint-torque input
+    matrix ``Bu`` (P, 8, 4) (rows 4..7 are I(θ*)⁻¹)."""
+
+    A: np.ndarray
+    Bu: np.ndarray
+
+
+def _accel(th, dth, tau, seg, mp, act, B, chair):
+    tmus = 0.0
+    if mp is not None:
+        a, b = mu.force_affine(th, dth, mp)
+        tmus = (a * act + b) @ mp.moment_arm_m.T
+    tq = tau + tmus - B * dth
+    if chair is None:
+        return sk.forward_dynamics(th, dth, tq, seg)
+    return sk.forward_dynamics(th, dth, tq, seg, hip_force=sk.chair_force(th, dth, seg, chair))
+
+
+def linearise(theta, dtheta, activation, seg: SegmentParams, muscles: mu.MuscleParams | None,
+              viscosity, chair: sk.ChairParams | None = None, eps: float = 1e-6) -> Linearisation:
+    """Linearise θ̈ = f(θ, θ̇, τ) at P states ((P, 4) each, activation (P, 13)) by central
+    differences (step ``eps`` rad, rad/s); the torque input matrix is exact (f is affine in τ)."""
+    th = np.atleast_2d(np.asarray(theta, float))
+    dth = np.atleast_2d(np.asarray(dtheta, float))
+    P = th.shape[0]
+    act = np.broadcast_to(np.asarray(activation, float), (P, 13)) if muscles is not None else None
+    B = np.broadcast_to(np.asarray(viscosity, float), (4,))
+    # one batch: 16 perturbed states per posture, then 5 torque probes
+    d = np.concatenate([np.eye(8), -np.eye(8)]) * eps          # (16, 8)
+    x0 = np.concatenate([th, dth], axis=1)                       # (P, 8)
+    xs = (x0[:, None, :] + d[None]).reshape(-1, 8)
+    rep = lambda a: None if a is None else np.repeat(a, 16, axis=0)  # noqa: E731
+    f = _accel(xs[:, :4], xs[:, 4:], np.zeros((P * 16, 4)), seg, muscles, rep(act), B, chair).reshape(P, 16, 4)
+    J = (f[:, :8] - f[:, 8:]) / (2.0 * eps)                      # (P, 8 perturbations, 4)
+    A = np.zeros((P, 8, 8))
+    A[:, :4, 4:] = np.eye(4)
+    A[:, 4:, :] = np.transpose(J, (0, 2, 1))
+    probes = np.concatenate([np.zeros((1, 4)), np.eye(4)])       # (5, 4) N·m
+    rep5 = lambda a: None if a is None else np.repeat(a, 5, axis=0)  # noqa: E731
+    g = _accel(np.repeat(th, 5, axis=0), np.repeat(dth, 5, axis=0), np.tile(probes, (P, 1)), seg, muscles,
+               rep5(act), B, chair).reshape(P, 5, 4)
+    Bu = np.zeros((P, 8, 4))
+    Bu[:, 4:, :] = np.transpose(g[:, 1:] - g[:, :1], (0, 2, 1))
+    return Linearisation(A=A, Bu=Bu)
+
+
+def feedback_matrix(Kq: np.ndarray, Kdq: np.ndarray, pos_mode: str = "generalised") -> np.ndarray:
+    """K (4, 8) with the delayed joint torque τ(t) = K x(t − λ) for gain matrices Kq, Kdq (4, 4)
+    acting on the errors of the absolute angles and velocities (e = −L δθ, −L δθ̇)."""
+    check_option("pos_mode", pos_mode, ("joint", "generalised"))
+    Umat = _U if pos_mode == "generalised" else np.eye(4)
+    return -np.concatenate([Umat @ Kq @ _L, Umat @ Kdq @ _L], axis=-1)
+
+
+def _cheb(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Chebyshev points x_j = cos(jπ/n) and the differentiation matrix (Trefethen, 'cheb')."""
+    x = np.cos(np.pi * np.arange(n + 1) / n)
+    c = np.ones(n + 1)
+    c[0] = c[-1] = 2.0
+    c *= (-1.0) ** np.arange(n + 1)
+    dX = x[:, None] - x[None, :]
+    D = np.outer(c, 1.0 / c) / (dX + np.eye(n + 1))
+    return x, D - np.diag(D.sum(axis=1))
+
+
+_CHEB: dict[tuple[int, float], np.ndarray] = {}
+
+
+def chebyshev_roots(A: np.ndarray, Ad: np.ndarray, delay_s: float, n_nodes: int = 12) -> np.ndarray:
+    """Characteristic roots of ẋ = A x(t) + Ad x(t − λ) approximated by the eigenvalues of the
+    pseudospectral discretisation of the infinitesimal generator with ``n_nodes`` + 1 Chebyshev
+    nodes on [−λ, 0]. A, Ad: (…, n, n); returns (…, n (n_nodes + 1)) complex."""
+    A, Ad = np.asarray(A, float), np.asarray(Ad, float)
+    n = A.shape[-1]
+    key = (n_nodes, float(delay_s))
+    if key not in _CHEB:
+        _, D = _cheb(n_nodes)
+        _CHEB[key] = np.kron((2.0 / delay_s) * D, np.eye(n))
+    big = np.broadcast_to(_CHEB[key], A.shape[:-2] + _CHEB[key].shape).copy()
+    big[..., :n, :] = 0.0
+    big[..., :n, :n] = A                  # node 0 is θ = 0: the equation itself
+    big[..., :n, n * n_nodes:] += Ad      # node N is θ = −λ
+    return np.linalg.eigvals(big)
+
+
+def spectral_abscissa(A, Ad, delay_s: float, n_nodes: int = 12) -> np.ndarray:
+    """Real part of the rightmost characteristic root, s⁻¹, (…,)."""
+    return chebyshev_roots(A, Ad, delay_s, n_nodes).real.max(axis=-1)
+
+
+def sampled_abscissa(A: np.ndarray, Bu: np.ndarray, K: np.ndarray, dt_s: float, delay_steps: int) -> float:
+    """Growth rate ln|z|max / dt, s⁻¹, of the sampled loop the simulator integrates: x_(n+1) =
+    Φ x_n + Γ τ_n with τ_n = K x_(n−D) held over the step (Φ, Γ the exact zero-order-hold
+    discretisation of ẋ = A x + Bu τ). One posture: A (8, 8), Bu (8, 4), K (4, 8)."""
+    from scipy.linalg import expm
+
+    n, m = A.shape[0], Bu.shape[1]
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n], aug[:n, n:] = A, Bu
+    E = expm(aug * dt_s)
+    Phi, Gam = E[:n, :n], E[:n, n:]
+    D = int(delay_steps)
+    Z = np.zeros((n * (D + 1), n * (D + 1)))
+    Z[:n, :n] = Phi
+    Z[:n, n * D:] += Gam @ K
+    if D > 0:
+        Z[n:, :-n] = np.eye(n * D)
+    return float(np.log(np.abs(np.linalg.eigvals(Z)).max()) / dt_s)
+
+
+@dataclass(frozen=True)
+class GainDesign:
+    """Designed gains and the stability margin they achieve along the rise.
+
+    Kq, Kdq : (4, 4) N·m/rad and N·m·s/rad on the absolute angle / velocity errors (diagonal for
+    the diagonal structure). posture_time_s, roots : (P,) the design postures and the real part of
+    the rightmost root at each, s⁻¹. worst_root, worst_time_s : the largest of them and where.
+    """
+
+    Kq: np.ndarray
+    Kdq: np.ndarray
+    structure: str
+    pos_mode: str
+    posture_time_s: np.ndarray
+    roots: np.ndarray
+    start_roots: np.ndarray
+    delay_s: float
+    n_nodes: int
+    evaluations: int
+    elapsed_s: float
+    notes: tuple[str, ...] = field(default=())
+
+    @property
+    def worst_root(self) -> float:
+        return float(self.roots.max())
+
+    @property
+    def worst_time_s(self) -> float:
+        return float(self.posture_time_s[int(np.argmax(self.roots))])
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"structure": self.structure, "pos_mode": self.pos_mode, "Kq": self.Kq.tolist(),
+                "Kdq": self.Kdq.tolist(), "posture_time_s": self.posture_time_s.tolist(),
+                "roots_per_s": self.roots.tolist(), "start_roots_per_s": self.start_roots.tolist(),
+                "worst_root_per_s": self.worst_root, "worst_time_s": self.worst_time_s,
+                "delay_s": self.delay_s, "chebyshev_nodes": self.n_nodes, "evaluations": self.evaluations,
+                "elapsed_s": self.elapsed_s}
+
+
+def gain_table(design: GainDesign) -> np.ndarray:
+    """The (6, 4) gain table of :func:`sitstand_cli.simulate.simulate` for a diagonal design
+    (rows Kp^q, Ki^q, Kd^q, Kp^q̇, Ki^q̇, Kd^q̇; the integral and increment rows 0)."""
+    if design.structure != "diagonal":
+        raise SitstandError("a full (4×4) design has no (6, 4) gain table; pass its matrices as gain_matrices")
+    G = np.zeros((6, 4))
+    G[0], G[3] = np.diag(design.Kq), np.diag(design.Kdq)
+    return G
+
+
+def _start(seg: SegmentParams, theta_stand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start gains: 3 × the gravity stiffness of each segment about its own angle at the
+    standing posture (g Σ m C), velocity gains 0.1 s × that. (From 1.5 × the optimiser ends in
+    an equally stable but softer design that tracks worse: docs/simulate.md.)"""
+    L, Lg, m = seg.length_m, seg.com_m, seg.mass_kg
+    C = np.tril(np.broadcast_to(L, (4, 4)), -1) + np.diag(Lg)
+    bg = 9.81 * (m @ C) * np.abs(np.sin(np.cumsum(theta_stand)))
+    kq = 3.0 * np.maximum(bg, 5.0)
+    return kq, 0.1 * kq
+
+
+def design_gains(theta, dtheta, activation, seg: SegmentParams, muscles: mu.MuscleParams | None,
+                 viscosity, *, time_s=None, chair: sk.ChairParams | None = None, delay_s: float = 0.1,
+                 structure: str = "diagonal", pos_mode: str = "generalised", n_nodes: int = 6,
+                 check_nodes: int = 16, max_evaluations: int | None = None) -> GainDesign:
+    """Posture gains minimising the worst rightmost root over the given postures ((P, 4) θ, θ̇,
+    (P, 13) activation; typically 11 from seat-off to standing).
+
+    ``structure="diagonal"``: one Kp^q and one Kp^q̇ per segment (8 numbers, Nelder–Mead on their
+    logarithms); ``"full"``: 4×4 matrices Kq, Kdq (32 numbers), started from the diagonal design.
+    The optimiser uses ``n_nodes`` Chebyshev nodes; the reported roots are recomputed with
+    ``check_nodes``.
+    """
+    from scipy.optimize import minimize
+
+    check_option("gain structure", structure, STRUCTURES)
+    check_option("pos_mode", pos_mode, ("joint", "generalised"))
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):  # 11 eigenproblems of 56×56 per evaluation: BLAS threads only cost
+        return _design(theta, dtheta, activation, seg, muscles, viscosity, time_s, chair, delay_s, structure,
+                       pos_mode, n_nodes, check_nodes, max_evaluations)
+
+
+def _design(theta, dtheta, activation, seg, muscles, viscosity, time_s, chair, delay_s, structure, pos_mode,
+            n_nodes, check_nodes, max_evaluations) -> GainDesign:
+    from scipy.optimize import minimize
+
+    t0 = time.perf_counter()
+    th = np.atleast_2d(np.asarray(theta, float))
+    lin = linearise(th, dtheta, activation, seg, muscles, viscosity, chair)
+    P = th.shape[0]
+    times = np.arange(P, dtype=float) if time_s is None else np.asarray(time_s, float)
+    evals = [0]
+
+    def roots_of(Kq, Kdq, nodes):
+        Ad = np.zeros((P, 8, 8))
+        Ad[:, 4:, :] = lin.Bu[:, 4:, :] @ feedback_matrix(Kq, Kdq, pos_mode)
+        return spectral_abscissa(lin.A, Ad, delay_s, nodes)
+
+    def worst(Kq, Kdq):
+        evals[0] += 1
+        r = roots_of(Kq, Kdq, n_nodes)
+        # the worst root, plus a small share of the mean: breaks ties where one posture binds
+        return float(r.max() + 0.02 * r.mean())
+
+    kq0, kdq0 = _start(seg, th[-1])
+    start_roots = roots_of(np.diag(kq0), np.diag(kdq0), check_nodes)
+    opts = {"xatol": 1e-3, "fatol": 1e-4, "adaptive": True}
+
+    def diag_obj(p):
+        return worst(np.diag(np.exp(p[:4])), np.diag(np.exp(p[4:])))
+
+    p = np.log(np.concatenate([kq0, kdq0]))
+    budget = max_evaluations or 900
+    for share in (2 / 3, 1 / 3):  # restarted once: a fresh simplex escapes a collapsed one
+        p = minimize(diag_obj, p, method="Nelder-Mead", options=opts | {"maxfev": int(budget * share)}).x
+    Kq, Kdq = np.diag(np.exp(p[:4])), np.diag(np.exp(p[4:]))
+    if structure == "full":
+        scale = np.concatenate([np.diag(Kq), np.diag(Kdq)])
+
+        def full_obj(v):
+            M = v.reshape(2, 4, 4) * scale.reshape(2, 4)[:, None, :]
+            return worst(M[0], M[1])
+
+        v = np.concatenate([np.eye(4), np.eye(4)]).ravel()
+        budget = max_evaluations or 3000
+        for share in (2 / 3, 1 / 3):
+            v = minimize(full_obj, v, method="Nelder-Mead", options=opts | {"maxfev": int(budget * share)}).x
+        M = v.reshape(2, 4, 4) * scale.reshape(2, 4)[:, None, :]
+        Kq, Kdq = M[0], M[1]
+    roots = roots_of(Kq, Kdq, check_nodes)
+    return GainDesign(Kq=Kq, Kdq=Kdq, structure=structure, pos_mode=pos_mode, posture_time_s=times,
+                      roots=roots, start_roots=start_roots, delay_s=float(delay_s), n_nodes=int(check_nodes),
+                      evaluations=evals[0], elapsed_s=time.perf_counter() - t0)
