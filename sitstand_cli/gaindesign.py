@@ -17,8 +17,8 @@ converge spectrally in N. :func:`sampled_abscissa` gives the exact growth rate o
 loop the simulator integrates (zero-order hold on the step grid, delay D steps) for checks.
 
 :func:`design_gains` chooses the gains that minimise the worst rightmost root over postures
-sampled from seat-off to standing (Nelder–Mead on the logarithms of the gains, from a start
-scaled to the body's gravity stiffness). No integral or derivative-increment terms are designed
+sampled from seat-off to standing (a sharpened soft maximum of the roots minimised by L-BFGS-B
+with its exact gradient, from starts scaled to the body's gravity stiffness). No integral or derivative-increment terms are designed
 (their rows are 0). Details and the numbers measured: ``docs/simulate.md``.
 """
 
@@ -141,6 +141,40 @@ def chebyshev_roots(A: np.ndarray, Ad: np.ndarray, delay_s: float, n_nodes: int 
     return np.linalg.eigvals(big)
 
 
+_LINE: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _line_matrix(A, Bu, K, delay_s: float, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    A, Bu, K = np.asarray(A, float), np.asarray(Bu, float), np.asarray(K, float)
+    n, m = A.shape[-1], Bu.shape[-1]
+    key = (n_nodes, float(delay_s))
+    if key not in _LINE:
+        _, D = _cheb(n_nodes)
+        D = (2.0 / delay_s) * D
+        _LINE[key] = (np.kron(D[1:, 1:], np.eye(m)), D[1:, 0])
+    Dw, d0 = _LINE[key]
+    size = n + m * n_nodes
+    lead = np.broadcast_shapes(A.shape[:-2], Bu.shape[:-2], K.shape[:-2])
+    big = np.zeros(lead + (size, size))
+    big[..., :n, :n] = A
+    big[..., :n, size - m:] = Bu           # the last node is θ = −λ: x feels w(−λ)
+    big[..., n:, n:] = Dw
+    big[..., n:, :n] = (d0[:, None, None] * np.broadcast_to(K, lead + K.shape[-2:])[..., None, :, :]).reshape(
+        lead + (m * n_nodes, n))
+    return big, d0
+
+
+def delay_line_roots(A: np.ndarray, Bu: np.ndarray, K: np.ndarray, delay_s: float, n_nodes: int = 6) -> np.ndarray:
+    """The rightmost roots of ẋ = A x + Bu K x(t − λ), computed as :func:`chebyshev_roots` but
+    with only the delayed signal w = K x (m components) carried on the Chebyshev nodes: the
+    transport equation ∂w/∂t = ∂w/∂θ on [−λ, 0], w(0) = K x(t), collocated at the nodes θ_1..θ_N.
+    The matrix is n + m N instead of n (N + 1) (32 against 56 for the body with N = 6); the
+    components of the full discretisation outside the range of K only add the (far left)
+    eigenvalues of the differentiation matrix. A (…, n, n), Bu (…, n, m), K (…, m, n)."""
+    big, _ = _line_matrix(A, Bu, K, delay_s, n_nodes)
+    return np.linalg.eigvals(big)
+
+
 def spectral_abscissa(A, Ad, delay_s: float, n_nodes: int = 12) -> np.ndarray:
     """Real part of the rightmost characteristic root, s⁻¹, (…,)."""
     return chebyshev_roots(A, Ad, delay_s, n_nodes).real.max(axis=-1)
@@ -164,6 +198,27 @@ def sampled_abscissa(A: np.ndarray, Bu: np.ndarray, K: np.ndarray, dt_s: float, 
     if D > 0:
         Z[n:, :-n] = np.eye(n * D)
     return float(np.log(np.abs(np.linalg.eigvals(Z)).max()) / dt_s)
+
+
+def _softmax_grad(lin: Linearisation, Kq, Kdq, pos_mode: str, delay_s: float, n_nodes: int, beta: float):
+    """f = (1/β) log Σ exp(β Re λ) over every root of every posture (a smooth upper bound of the
+    worst rightmost root, within log(count)/β) and its gradient with respect to Kq and Kdq
+    (first-order perturbation of each eigenvalue: dλ_i = (X⁻¹ dM X)_ii)."""
+    K = feedback_matrix(Kq, Kdq, pos_mode)
+    big, d0 = _line_matrix(lin.A, lin.Bu, K, delay_s, n_nodes)
+    lam, X = np.linalg.eig(big)
+    Xi = np.linalg.inv(X)
+    P, size = lam.shape
+    m, n = K.shape
+    re = lam.real
+    top = re.max()
+    e = np.exp(beta * (re - top))
+    f = top + np.log(e.sum()) / beta
+    w = e / e.sum()
+    z = np.einsum("j,pijm->pim", d0, Xi[:, :, n:].reshape(P, size, n_nodes, m))
+    G = np.einsum("pi,pia,pbi->ab", w, z, X[:, :n, :]).real      # ∂f/∂K (m, n)
+    Umat = _U if pos_mode == "generalised" else np.eye(4)
+    return f, -Umat.T @ G[:, :4] @ _L.T, -Umat.T @ G[:, 4:] @ _L.T
 
 
 @dataclass(frozen=True)
@@ -215,10 +270,18 @@ def gain_table(design: GainDesign) -> np.ndarray:
     return G
 
 
+#: Lower bound of the designed velocity gain per unit stiffness, Kp^q̇ / Kp^q, s. Without it the
+#: design can end in an equally stable but nearly undamped hip/lumbar that tracks poorly
+#: (sample_data: lumbar RMS 6.5° instead of 3.2°; docs/simulate.md).
+MIN_VELOCITY_TIME_S = 0.06
+
+#: Starts of the diagonal design: (factor on the start stiffness, Kp^q̇ / Kp^q in s).
+_STARTS = ((1.0, 0.1), (0.5, 0.1), (1.0, 0.2))
+
+
 def _start(seg: SegmentParams, theta_stand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Start gains: 3 × the gravity stiffness of each segment about its own angle at the
-    standing posture (g Σ m C), velocity gains 0.1 s × that. (From 1.5 × the optimiser ends in
-    an equally stable but softer design that tracks worse: docs/simulate.md.)"""
+    standing posture (g Σ m C), velocity gains 0.1 s × that."""
     L, Lg, m = seg.length_m, seg.com_m, seg.mass_kg
     C = np.tril(np.broadcast_to(L, (4, 4)), -1) + np.diag(Lg)
     bg = 9.81 * (m @ C) * np.abs(np.sin(np.cumsum(theta_stand)))
@@ -233,8 +296,11 @@ def design_gains(theta, dtheta, activation, seg: SegmentParams, muscles: mu.Musc
     """Posture gains minimising the worst rightmost root over the given postures ((P, 4) θ, θ̇,
     (P, 13) activation; typically 11 from seat-off to standing).
 
-    ``structure="diagonal"``: one Kp^q and one Kp^q̇ per segment (8 numbers, Nelder–Mead on their
-    logarithms); ``"full"``: 4×4 matrices Kq, Kdq (32 numbers), started from the diagonal design.
+    The worst root is approached by a soft maximum over all roots of all postures, sharpened in
+    steps (β = 10, 30, 100 s) and minimised by L-BFGS-B with its exact gradient (eigenvalue
+    perturbation). ``structure="diagonal"``: one Kp^q and one Kp^q̇ = τ Kp^q per segment (8
+    numbers: log Kp^q and log τ with τ ≥ :data:`MIN_VELOCITY_TIME_S`; three starts for the first
+    step); ``"full"``: 4×4 matrices Kq, Kdq (32 numbers), started from the diagonal design.
     The optimiser uses ``n_nodes`` Chebyshev nodes; the reported roots are recomputed with
     ``check_nodes``.
     """
@@ -261,40 +327,47 @@ def _design(theta, dtheta, activation, seg, muscles, viscosity, time_s, chair, d
     evals = [0]
 
     def roots_of(Kq, Kdq, nodes):
-        Ad = np.zeros((P, 8, 8))
-        Ad[:, 4:, :] = lin.Bu[:, 4:, :] @ feedback_matrix(Kq, Kdq, pos_mode)
-        return spectral_abscissa(lin.A, Ad, delay_s, nodes)
-
-    def worst(Kq, Kdq):
-        evals[0] += 1
-        r = roots_of(Kq, Kdq, n_nodes)
-        # the worst root, plus a small share of the mean: breaks ties where one posture binds
-        return float(r.max() + 0.02 * r.mean())
+        K = feedback_matrix(Kq, Kdq, pos_mode)
+        return delay_line_roots(lin.A, lin.Bu, K, delay_s, nodes).real.max(axis=-1)
 
     kq0, kdq0 = _start(seg, th[-1])
     start_roots = roots_of(np.diag(kq0), np.diag(kdq0), check_nodes)
-    opts = {"xatol": 1e-3, "fatol": 1e-4, "adaptive": True}
+    iters = max_evaluations or 150  # L-BFGS-B iterations per step
 
-    def diag_obj(p):
-        return worst(np.diag(np.exp(p[:4])), np.diag(np.exp(p[4:])))
+    def diag_obj(p, beta):
+        # p = (log Kp^q, log τ) with Kp^q̇ = τ Kp^q: τ (s) is bounded below (MIN_VELOCITY_TIME_S)
+        evals[0] += 1
+        kq = np.exp(p[:4])
+        kdq = kq * np.exp(p[4:])
+        f, gq, gdq = _softmax_grad(lin, np.diag(kq), np.diag(kdq), pos_mode, delay_s, n_nodes, beta)
+        gq, gdq = np.diag(gq), np.diag(gdq)
+        return f, np.concatenate([gq * kq + gdq * kdq, gdq * kdq])
 
-    p = np.log(np.concatenate([kq0, kdq0]))
-    budget = max_evaluations or 900
-    for share in (2 / 3, 1 / 3):  # restarted once: a fresh simplex escapes a collapsed one
-        p = minimize(diag_obj, p, method="Nelder-Mead", options=opts | {"maxfev": int(budget * share)}).x
+    # the soft maximum sharpened in steps (β = 10, 30, 100 s): each minimum starts the next; the
+    # first step from three starts (the landscape has several local minima), the best goes on
+    bounds = [(np.log(1e-2), np.log(1e5))] * 4 + [(np.log(MIN_VELOCITY_TIME_S), np.log(1.0))] * 4
+    firsts = [minimize(diag_obj, np.log(np.concatenate([kq0 * a, np.full(4, r)])), args=(10.0,), jac=True,
+                       method="L-BFGS-B", bounds=bounds, options={"maxiter": iters // 2})
+              for a, r in _STARTS]
+    p = min(firsts, key=lambda r: r.fun).x
+    for beta in (30.0, 100.0):
+        p = minimize(diag_obj, p, args=(beta,), jac=True, method="L-BFGS-B", bounds=bounds,
+                     options={"maxiter": iters}).x
+    p = np.concatenate([p[:4], p[:4] + p[4:]])
     Kq, Kdq = np.diag(np.exp(p[:4])), np.diag(np.exp(p[4:]))
     if structure == "full":
-        scale = np.concatenate([np.diag(Kq), np.diag(Kdq)])
+        scale = np.concatenate([np.diag(Kq), np.diag(Kdq)]).reshape(2, 1, 4)
 
-        def full_obj(v):
-            M = v.reshape(2, 4, 4) * scale.reshape(2, 4)[:, None, :]
-            return worst(M[0], M[1])
+        def full_obj(v, beta):
+            evals[0] += 1
+            M = v.reshape(2, 4, 4) * scale
+            f, gq, gdq = _softmax_grad(lin, M[0], M[1], pos_mode, delay_s, n_nodes, beta)
+            return f, (np.stack([gq, gdq]) * scale).ravel()
 
         v = np.concatenate([np.eye(4), np.eye(4)]).ravel()
-        budget = max_evaluations or 3000
-        for share in (2 / 3, 1 / 3):
-            v = minimize(full_obj, v, method="Nelder-Mead", options=opts | {"maxfev": int(budget * share)}).x
-        M = v.reshape(2, 4, 4) * scale.reshape(2, 4)[:, None, :]
+        for beta in (30.0, 100.0):
+            v = minimize(full_obj, v, args=(beta,), jac=True, method="L-BFGS-B", options={"maxiter": iters}).x
+        M = v.reshape(2, 4, 4) * scale
         Kq, Kdq = M[0], M[1]
     roots = roots_of(Kq, Kdq, check_nodes)
     return GainDesign(Kq=Kq, Kdq=Kdq, structure=structure, pos_mode=pos_mode, posture_time_s=times,

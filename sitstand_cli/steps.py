@@ -914,6 +914,15 @@ def _design_postures(theta: np.ndarray, seg: Any, chair_h: float, n: int) -> tup
     return np.unique(np.linspace(so, theta.shape[0] - 1, n).round().astype(int)), so
 
 
+def _average_activation(dataset: Path, time: np.ndarray) -> np.ndarray:
+    """invdyn's activations m′ of the repetitions' average (rep_id −1) on ``time``, (T, 13)."""
+    act, _ = read_arrays(dataset / "invdyn/activations.parquet")
+    avg = act["rep_id"] == -1
+    t = act["time"][avg]
+    cols = [np.interp(time, t, act[f"act_{m}"][avg]) if f"act_{m}" in act else np.zeros(time.size) for m in MUSCLES]
+    return np.clip(np.nan_to_num(np.column_stack(cols)), 0.0, 1.0)
+
+
 def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: bool = False) -> StepResult:
     """Forward simulation driven by the synergies, its errors, verdict and torque shares; with
     designed gains (default), the robustness companions and the paper preset beside it."""
@@ -942,7 +951,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     syn = f"synergies/{key}"
     drive = (dataset / f"{syn}/drive_W.parquet").is_file()
     names = (("drive_W", "drive_trapezoids", "drive_C") if drive else ("W", "trapezoids", "C"))
-    files = ["invdyn/torques.parquet", "invdyn/summary.json", "phases/windows_fine.parquet",
+    files = ["invdyn/torques.parquet", "invdyn/summary.json", "phases/windows_fine.parquet", "invdyn/activations.parquet",
              *(f"{syn}/{f}.parquet" for f in names), f"{syn}/selection.json"]
     hashes = _hashes(dataset, [f for f in files if (dataset / f).is_file()])
     param_dict = asdict(params)
@@ -1014,9 +1023,15 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         from .model.skeleton import ChairParams
 
         idx, so = _design_postures(theta, seg, chair_h, DESIGN_POSTURES)
-        design = design_gains(theta[idx], dtheta[idx], np.clip(drive_act.T[idx], 0.0, 1.0), seg, mp, viscosity,
-                              time_s=time[idx], chair=ChairParams(height_m=chair_h), delay_s=params.delay_s,
+        m_prime = _average_activation(dataset, time)
+        chair_p = ChairParams(height_m=chair_h)
+        # designed for both muscle states at each posture: invdyn's m′ of the average (the muscles of
+        # the measured motion) and the synergy drive actually simulated
+        both = np.concatenate([idx, idx])
+        design = design_gains(theta[both], dtheta[both], np.concatenate([m_prime[idx], np.clip(drive_act.T[idx], 0.0, 1.0)]),
+                              seg, mp, viscosity, time_s=time[both], chair=chair_p, delay_s=params.delay_s,
                               structure=params.gain_structure, pos_mode=pos_mode)
+        drive_roots = design.roots[idx.size:]
         G = np.zeros((6, 4))
         G[0], G[3] = np.diag(design.Kq), np.diag(design.Kdq)
         G_off = np.stack([design.Kq - np.diag(np.diag(design.Kq)), design.Kdq - np.diag(np.diag(design.Kdq))])
@@ -1104,8 +1119,9 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
                "synergy_source": sel.get("source"), "activation_source": params.activation_source,
                "gains": {"mode": params.gains, "pos_mode": pos_mode, "table": G.tolist(), "rows": list(GAIN_ROWS_STEP),
                          "off_diagonal": G_off.tolist() if full else None},
-               "design": None if design is None else design.as_dict() | {"postures": DESIGN_POSTURES,
-                                                                         "seat_off_time_s": float(time[so])},
+               "design": None if design is None else design.as_dict() | {
+                   "postures": DESIGN_POSTURES, "seat_off_time_s": float(time[so]), "activation": "invdyn m' of the average",
+                   "drive_roots_per_s": drive_roots.tolist(), "drive_worst_root_per_s": float(drive_roots.max())},
                "config": {"preset": params.preset, "chair_height_m": chair_h, "delay_s": params.delay_s,
                           "dt_s": params.dt_s, "viscosity_nms_per_rad": viscosity, "pos_mode": pos_mode,
                           "segment_params": seg.as_dict()}}
