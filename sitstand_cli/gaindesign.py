@@ -121,7 +121,7 @@ def _cheb(n: int) -> tuple[np.ndarray, np.ndarray]:
     return x, D - np.diag(D.sum(axis=1))
 
 
-_CHEB: dict[tuple[int, float], np.ndarray] = {}
+_CHEB: dict[tuple[int, float, int], np.ndarray] = {}
 
 
 def chebyshev_roots(A: np.ndarray, Ad: np.ndarray, delay_s: float, n_nodes: int = 12) -> np.ndarray:
@@ -130,7 +130,7 @@ def chebyshev_roots(A: np.ndarray, Ad: np.ndarray, delay_s: float, n_nodes: int 
     nodes on [−λ, 0]. A, Ad: (…, n, n); returns (…, n (n_nodes + 1)) complex."""
     A, Ad = np.asarray(A, float), np.asarray(Ad, float)
     n = A.shape[-1]
-    key = (n_nodes, float(delay_s))
+    key = (n_nodes, float(delay_s), n)
     if key not in _CHEB:
         _, D = _cheb(n_nodes)
         _CHEB[key] = np.kron((2.0 / delay_s) * D, np.eye(n))
@@ -141,13 +141,13 @@ def chebyshev_roots(A: np.ndarray, Ad: np.ndarray, delay_s: float, n_nodes: int 
     return np.linalg.eigvals(big)
 
 
-_LINE: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
+_LINE: dict[tuple[int, float, int], tuple[np.ndarray, np.ndarray]] = {}
 
 
 def _line_matrix(A, Bu, K, delay_s: float, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
     A, Bu, K = np.asarray(A, float), np.asarray(Bu, float), np.asarray(K, float)
     n, m = A.shape[-1], Bu.shape[-1]
-    key = (n_nodes, float(delay_s))
+    key = (n_nodes, float(delay_s), m)
     if key not in _LINE:
         _, D = _cheb(n_nodes)
         D = (2.0 / delay_s) * D

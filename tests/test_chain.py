@@ -48,7 +48,7 @@ def test_every_step_recorded_with_provenance(chain_run: Path) -> None:
     manifest = load_manifest(chain_run)
     steps = [s["step"] for s in manifest["steps"]]
     assert steps == ["ingest", "filter", "segment-phases", "invdyn", "extract-synergies:emg",
-                     "extract-synergies:invdyn", "simulate"]
+                     "extract-synergies:invdyn", "extract-synergies:invdyn_strength", "simulate"]
     for entry in manifest["steps"]:
         assert entry["inputs"] and entry["outputs"] and entry["sitstand_version"]
         for rel, digest in entry["outputs"].items():

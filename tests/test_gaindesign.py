@@ -1,0 +1,177 @@
+"""Gain design for the delayed posture controller (issue 12): the rightmost root of the delayed
+loop by the Chebyshev discretisation against an analytic root, against the exact sampled 1 ms
+loop the simulator integrates and against the decay of a time-domain nudge; the design itself;
+and the default chain on the sample subject (stands up by design)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sitstand_cli import gaindesign as gd
+from sitstand_cli.model import muscles as mu
+from sitstand_cli.model import skeleton as sk
+from sitstand_cli.model.segments import table1
+from sitstand_cli.simulate import inverse_dynamics_feedforward, simulate
+
+STAND = np.array([math.pi / 2, 0.0, 0.0, 0.0])
+NEAR_STAND = np.array([1.45, 0.25, -0.35, 0.05])  # a posture late in the rise
+
+
+@pytest.fixture(scope="module")
+def body():
+    seg, mp = table1(), mu.load_muscle_params()
+    act = np.full(13, 0.05)
+    return seg, mp, act
+
+
+def _loop(lin, Kq, Kdq):
+    K = gd.feedback_matrix(Kq, Kdq)
+    Ad = np.zeros(lin.A.shape)
+    Ad[..., 4:, :] = lin.Bu[..., 4:, :] @ K
+    return K, Ad
+
+
+def test_scalar_delay_equation_analytic_roots() -> None:
+    # x' = -a x(t - λ): with a λ = π/2 the rightmost roots are ±iπ/(2λ) exactly (marginal)
+    lam = 0.1
+    a = math.pi / (2 * lam)
+    r = gd.chebyshev_roots(np.zeros((1, 1)), np.full((1, 1), -a), lam, 16)
+    top = r[np.argmax(r.real)]
+    assert abs(top.real) < 1e-8 and abs(abs(top.imag) - math.pi / (2 * lam)) < 1e-6 * math.pi / (2 * lam)
+    # a λ = 0.2 < 1/e: a real root s with s = -a e^{-s λ}
+    a = 2.0
+    s = gd.spectral_abscissa(np.zeros((1, 1)), np.full((1, 1), -a), lam, 16)
+    assert abs(s + a * math.exp(-s * lam)) < 1e-9 * a
+    # the delay-line form gives the same rightmost roots as the full discretisation
+    d = gd.delay_line_roots(np.zeros((1, 1)), np.ones((1, 1)), np.full((1, 1), -a), lam, 16).real.max()
+    assert d == pytest.approx(s, rel=1e-9)
+
+
+def test_delay_line_equals_full_discretisation(body) -> None:
+    seg, mp, act = body
+    lin = gd.linearise(np.stack([STAND, NEAR_STAND]), np.zeros((2, 4)), act, seg, mp, 10.0)
+    K, Ad = _loop(lin, np.diag([400.0, 300.0, 150.0, 150.0]), np.diag([40.0, 30.0, 20.0, 15.0]))
+    full = gd.spectral_abscissa(lin.A, Ad, 0.1, 12)
+    line = gd.delay_line_roots(lin.A, lin.Bu, K, 0.1, 12).real.max(axis=-1)
+    np.testing.assert_allclose(line, full, rtol=1e-9)
+    # converged in the nodes: 6 nodes (the optimiser's) within 1e-3 s^-1 of 24
+    fine = gd.delay_line_roots(lin.A, lin.Bu, K, 0.1, 24).real.max(axis=-1)
+    coarse = gd.delay_line_roots(lin.A, lin.Bu, K, 0.1, 6).real.max(axis=-1)
+    assert np.max(np.abs(coarse - fine)) < 1e-3
+
+
+@pytest.mark.parametrize("gains", [([400.0, 300.0, 150.0, 150.0], [40.0, 30.0, 20.0, 15.0]),   # stable
+                                   ([250.0, 350.0, 80.0, 400.0], [30.0, 40.0, 40.0, 40.0])])  # Table 1: unstable
+def test_chebyshev_root_matches_the_sampled_1ms_loop(body, gains) -> None:
+    """The simulator holds T_POS over each 1 ms step (zero-order hold, delay 100 steps): the
+    exact growth rate of that discrete loop agrees with the continuous delayed root to 0.03 s^-1
+    (the hold adds about dt/2 of delay)."""
+    seg, mp, act = body
+    lin = gd.linearise(NEAR_STAND, np.zeros(4), act, seg, mp, 10.0)
+    K, Ad = _loop(lin, np.diag(gains[0]), np.diag(gains[1]))
+    cheb = float(gd.spectral_abscissa(lin.A, Ad, 0.1, 16)[0])
+    sampled = gd.sampled_abscissa(lin.A[0], lin.Bu[0], K, 1e-3, 100)
+    assert abs(cheb - sampled) < 0.03, (cheb, sampled)
+
+
+def test_linearisation_matches_the_model(body) -> None:
+    seg, mp, act = body
+    rng = np.random.default_rng(3)
+    th, dth = NEAR_STAND, rng.normal(0, 0.3, 4)
+    lin = gd.linearise(th, dth, act, seg, mp, 10.0)
+    dx = rng.normal(0, 1e-5, 8)
+    tau = rng.normal(0, 1.0, 4)
+
+    def f(x, u):
+        a, b = mu.force_affine(x[None, :4], x[None, 4:], mp)
+        t = (a * act + b) @ mp.moment_arm_m.T - 10.0 * x[None, 4:] + u
+        return sk.forward_dynamics(x[None, :4], x[None, 4:], t, seg)[0]
+
+    x0 = np.concatenate([th, dth])
+    zero = np.zeros(4)
+    exact = f(x0 + dx, zero) - f(x0 - dx, zero)        # central: the second-order term cancels
+    np.testing.assert_allclose((lin.A[0] @ (2 * dx))[4:], exact, rtol=1e-5, atol=1e-6 * np.abs(exact).max())
+    np.testing.assert_allclose((lin.Bu[0] @ tau)[4:], f(x0, tau) - f(x0, zero), rtol=1e-9)
+
+
+def test_gradient_of_the_soft_maximum(body) -> None:
+    seg, mp, act = body
+    lin = gd.linearise(np.stack([STAND, NEAR_STAND]), np.zeros((2, 4)), act, seg, mp, 10.0)
+    rng = np.random.default_rng(0)
+    Kq = np.diag([400.0, 300.0, 150.0, 150.0]) + rng.normal(0, 5, (4, 4))
+    Kdq = np.diag([40.0, 30.0, 20.0, 15.0]) + rng.normal(0, 1, (4, 4))
+    f, gq, gdq = gd._softmax_grad(lin, Kq, Kdq, "generalised", 0.1, 6, 30.0)
+    h = 1e-4
+    for (i, j) in ((0, 0), (1, 2), (3, 1)):
+        E = np.zeros((4, 4))
+        E[i, j] = h
+        num_q = (gd._softmax_grad(lin, Kq + E, Kdq, "generalised", 0.1, 6, 30.0)[0]
+                 - gd._softmax_grad(lin, Kq - E, Kdq, "generalised", 0.1, 6, 30.0)[0]) / (2 * h)
+        num_d = (gd._softmax_grad(lin, Kq, Kdq + E, "generalised", 0.1, 6, 30.0)[0]
+                 - gd._softmax_grad(lin, Kq, Kdq - E, "generalised", 0.1, 6, 30.0)[0]) / (2 * h)
+        assert gq[i, j] == pytest.approx(num_q, rel=1e-4, abs=1e-9)
+        assert gdq[i, j] == pytest.approx(num_d, rel=1e-4, abs=1e-9)
+
+
+@pytest.fixture(scope="module")
+def standing_design(body):
+    seg, mp, act = body
+    postures = np.stack([STAND, NEAR_STAND, 0.5 * (STAND + NEAR_STAND)])
+    return gd.design_gains(postures, np.zeros((3, 4)), act, seg, mp, 10.0)
+
+
+def test_design_stabilises_what_the_start_does_not(standing_design) -> None:
+    d = standing_design
+    assert d.worst_root < -0.2
+    assert d.worst_root < d.start_roots.max() - 0.2
+    assert np.all(np.diag(d.Kdq) >= gd.MIN_VELOCITY_TIME_S * np.diag(d.Kq) * (1 - 1e-9))
+    assert set(d.as_dict()) >= {"Kq", "Kdq", "roots_per_s", "worst_root_per_s", "worst_time_s"}
+
+
+def test_decay_of_a_nudge_matches_the_designed_root(body, standing_design) -> None:
+    """Standing, held by the exact feed-forward, nudged by 0.5°: the error envelope decays at the
+    rate of the rightmost root at the standing posture (fitted over 1.5–5 s, 0.1 s^-1 band)."""
+    seg, mp, act = body
+    d = standing_design
+    G = gd.gain_table(d)
+    T = 6001
+    th = np.broadcast_to(STAND, (T, 4))
+    zero = np.zeros((T, 4))
+    ff = inverse_dynamics_feedforward(th, zero, zero, seg, chair=None, viscosity=10.0, muscles=mp,
+                                      activation=np.broadcast_to(act, (T, 13)))
+    q = np.cumsum(th, axis=1)
+    nudge = STAND + np.radians([0.5, 0.0, 0.0, 0.0])
+    res = simulate(nudge, np.zeros(4), q_target=q, dq_target=zero, activation=np.broadcast_to(act, (T, 13)),
+                   tau_ff=ff, seg=seg, muscles=mp, chair=None, gains=G, viscosity=10.0, pos_mode="generalised")
+    assert not res.diverged[0]
+    err = np.abs(res.theta[0] - STAND).max(axis=1)
+    t = res.time_s
+    # envelope: the maximum over each 0.25 s block, then a straight line through its logarithm
+    blocks = err[: (T - 1) // 250 * 250].reshape(-1, 250).max(axis=1)
+    tb = t[: blocks.size * 250].reshape(-1, 250)[:, 0]
+    keep = (tb >= 1.5) & (tb <= 5.0)
+    rate = np.polyfit(tb[keep], np.log(blocks[keep]), 1)[0]
+    assert rate == pytest.approx(float(d.roots[0]), abs=0.1)
+
+
+def test_default_chain_stands_up_on_the_sample_subject(sample_chain: Path) -> None:
+    """Issue 12's acceptance on sample_data: designed gains, strength-weighted synergies of m′."""
+    s = json.loads((sample_chain / "simulate" / "summary.json").read_text())["summary"]
+    conf = s["configured"]
+    assert conf["stood_up"]["verdict"] and not conf["diverged"]["flag"]
+    rms = np.array(list(conf["errors"]["theta_rms_deg"].values()))
+    assert np.all(rms < 5.0), rms                      # measured 2.4 / 3.3 / 2.2 / 3.2
+    assert conf["torque_shares"]["all"]["posture"] < 0.30   # measured 0.23
+    assert s["design"]["worst_root_per_s"] < -0.2     # measured -0.41
+    assert s["gains"]["mode"] == "design" and s["gains"]["pos_mode"] == "generalised"
+    assert s["synergy_weighting"] == "strength"
+    rob = {r["label"]: r for r in s["robustness"]}
+    assert set(rob) == {"gains x0.8", "gains x1.2", "activation x0.9", "activation x1.1"}
+    assert rob["gains x0.8"]["stood_up"]["verdict"] and rob["gains x1.2"]["stood_up"]["verdict"]
+    # the paper's controller, literally, diverges on the same drive and the summary says so
+    assert s["paper_preset"]["diverged"]["flag"] and not s["paper_preset"]["stood_up"]["verdict"]
