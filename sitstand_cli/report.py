@@ -60,7 +60,7 @@ SECTIONS: tuple[tuple[str, str], ...] = (
     ("synergy-count", "1. Number of synergies"),
     ("synergies", "2. Muscle synergies"),
     ("simulation", "3. Simulated vs measured motion"),
-    ("controller", "3b. Posture controller: stability margin, robustness, the paper's gains"),
+    ("controller", "3b. Posture controller: stability margin, robustness, the paper gains"),
     ("stick-figure", "4. Stick figure of the simulated motion"),
     ("phases", "5. Phase timing"),
     ("invdyn", "6. Inverse dynamics: consistency check and torques"),
@@ -687,9 +687,18 @@ def _verdict_html(sim_summary: Mapping[str, Any] | None) -> tuple[str, dict[str,
     return "\n".join(parts), out
 
 
+def _configured(doc: Mapping[str, Any] | None) -> Mapping[str, Any] | None:
+    """The configured simulation's summary: simulate/summary.json keeps it under
+    summary.configured (beside the companions); a flat summary is that simulation itself."""
+    if isinstance(doc, Mapping) and isinstance(doc.get("summary"), Mapping) and "configured" in doc["summary"]:
+        inner = doc["summary"]
+        return dict(inner["configured"]) | {"config": inner.get("config")}
+    return doc
+
+
 def _sec_simulation(ctx: _Context) -> tuple[str, dict[str, Any]]:
     traj, t, valid = _trajectory(ctx)
-    sim_summary = ctx.json("simulate/summary.json")
+    sim_summary = _configured(ctx.json("simulate/summary.json"))
     t_div = _diverged_time(t, valid, sim_summary)
     body = []
     verdict_html, verdict = _verdict_html(sim_summary)
@@ -768,9 +777,11 @@ def _sec_controller(ctx: _Context) -> tuple[str, dict[str, Any]]:
     """Designed gains and their stability margin along the rise, the robustness companions and
     the paper's controller on the same drive, and the two synergy analyses side by side."""
     doc = ctx.json("simulate/summary.json")
-    if not doc or "summary" not in doc:
+    if not doc:
         raise _Skip(_missing(["simulate/summary.json"], "simulate"))
-    s = doc["summary"]
+    s = doc.get("summary", doc)
+    if "configured" not in s:  # a summary of one simulation only
+        s = {"configured": s, "config": s.get("config") or {}}
     body, out = [], {}
     gains = s.get("gains") or {}
     design = s.get("design")
@@ -978,7 +989,7 @@ def _shares_table(raw: Any) -> dict[str, dict[str, float]]:
 
 def _sec_torque_shares(ctx: _Context) -> tuple[str, dict[str, Any]]:
     traj, t, valid = _trajectory(ctx)
-    sim_summary = ctx.json("simulate/summary.json") or {}
+    sim_summary = _configured(ctx.json("simulate/summary.json")) or {}
     t_div = _diverged_time(t, valid, sim_summary)
     shares = _shares_table(sim_summary.get("torque_shares"))
     source = "simulate/summary.json"
