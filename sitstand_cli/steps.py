@@ -940,6 +940,9 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     check_option("--synergy-weighting", params.synergy_weighting, ("none", "strength"))
     check_option("--gains", params.gains, ("design", "preset"))
     check_option("--gain-structure", params.gain_structure, ("diagonal", "full"))
+    if params.gain_structure == "full" and params.gains == "design":
+        raise SitstandError("--gain-structure full: the simulator has no off-diagonal posture gains yet "
+                            "(sitstand_cli.gaindesign.design_gains(structure='full') designs them); use 'diagonal'")
     check_option("--preset", params.preset, PRESETS)
     pos_mode = params.pos_mode or ("generalised" if params.gains == "design" else "joint")
     check_option("--pos-mode", pos_mode, ("joint", "generalised"))
@@ -1034,14 +1037,11 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         drive_roots = design.roots[idx.size:]
         G = np.zeros((6, 4))
         G[0], G[3] = np.diag(design.Kq), np.diag(design.Kdq)
-        G_off = np.stack([design.Kq - np.diag(np.diag(design.Kq)), design.Kdq - np.diag(np.diag(design.Kdq))])
         if design.worst_root >= 0:
             warn(bucket, f"simulate: the designed posture controller is unstable at the posture t = {design.worst_time_s:.3f} s "
                          f"(rightmost root {design.worst_root:+.2f} 1/s >= 0): the simulation may diverge there")
     else:
         G = np.array(preset.gains)
-        G_off = np.zeros((2, 4, 4))
-    full = bool(np.any(G_off != 0))
 
     # simulation 0: as configured; 1: every synergy off (is it the synergies that stand the body up?);
     # 2..5: the robustness companions (gains x0.8/x1.2, activation x0.9/x1.1); 6…: the sweep, one batch
@@ -1065,8 +1065,6 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
                 t0_s=float(time[0]), seg=seg, muscles=mp, chair_height_m=chair_h, preset=params.preset,
                 gains=gain_f[:, None, None] * G[None], viscosity=viscosity, delay_s=params.delay_s, pos_mode=pos_mode,
                 kp_scale=params.kp_scale, kd_scale=params.kd_scale, activation_scale=a_scale, warn=False)
-    if full:
-        call["gain_matrices"] = gain_f[:, None, None, None] * G_off[None]
     call.update(kwargs)
     res = simulate(np.broadcast_to(theta[0], (S, 4)), np.broadcast_to(dtheta[0], (S, 4)), **call)
     err = tracking_errors(res, theta, seat)
@@ -1117,8 +1115,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
                "synergies": n, "synergy_key": key, "synergy_weighting": params.synergy_weighting,
                "synergy_drive": "the repetitions' average m'" if drive else "matched per-repetition synergies (mean W)",
                "synergy_source": sel.get("source"), "activation_source": params.activation_source,
-               "gains": {"mode": params.gains, "pos_mode": pos_mode, "table": G.tolist(), "rows": list(GAIN_ROWS_STEP),
-                         "off_diagonal": G_off.tolist() if full else None},
+               "gains": {"mode": params.gains, "pos_mode": pos_mode, "table": G.tolist(), "rows": list(GAIN_ROWS_STEP)},
                "design": None if design is None else design.as_dict() | {
                    "postures": DESIGN_POSTURES, "seat_off_time_s": float(time[so]), "activation": "invdyn m' of the average",
                    "drive_roots_per_s": drive_roots.tolist(), "drive_worst_root_per_s": float(drive_roots.max())},
