@@ -37,6 +37,7 @@ ENV_VAR = "SITSTAND_PLUGINS"
 KNOWN_IMPORTERS: dict[str, tuple[str, tuple[str, ...]]] = {
     "c3d": ("sitstand-c3d", ("c3d",)),
     "csv": ("sitstand-csv", ("csv", "tsv", "txt")),
+    "opensim": ("sitstand-opensim", ("trc", "mot", "sto")),
 }
 
 

@@ -1,0 +1,307 @@
+"""sitstand importer for OpenSim's text formats: ``.trc`` markers and ``.mot``/``.sto`` storage.
+
+*TRC* (marker trajectories): ``PathFileType`` line, a line of header keys and one of their values
+(``DataRate``, ``NumFrames``, ``NumMarkers``, ``Units`` …), a line ``Frame# Time <marker> …``, a
+line ``X1 Y1 Z1 …``, then one row per frame. Tab- or comma-separated. An empty field is a gap
+(NaN); a row that stops early (ragged, as some writers leave trailing gaps) is NaN to its end.
+Positions are converted to metres from ``Units`` (mm, cm, m).
+
+*MOT/STO* (OpenSim storage): header lines up to ``endheader`` (a name, then ``key=value``:
+``version``, ``nRows``, ``nColumns``, ``inDegrees`` …), a line of column labels starting with
+``time``, then the rows. Tab-, comma- or space-separated. Every column becomes an analog channel
+under its own label; units come from the OpenSim naming (``*_v[xyz]`` N, ``*_p[xyz]`` m,
+``*torque*``/``*_moment`` N·m, ``*_force`` N, ``*_t[xyz]`` m, other columns of a coordinates
+file deg or rad from ``inDegrees``). Values are kept as written (angles are not converted).
+
+*Axes*: OpenSim's ground is y up (x forward, z to the right); sitstand's (SPEC §3) is z up. With
+the default option ``up_axis = "y"`` every marker and every 3-vector of ground reaction data
+(``<p>v[xyz]``, ``<p>p[xyz]``, ``<p>torque_[xyz]``, ``<p>moment_[xyz]``) is rotated by +90°
+about x: (x, y, z) → (x, −z, y), so ``ground_force_vz`` is the vertical force in sitstand.
+Generalised coordinates and forces (``pelvis_tx``, ``knee_angle_r_moment`` …) are never rotated.
+Give ``up_axis = "z"`` for a file already in z-up lab axes.
+
+*Time*: the rate is ``DataRate`` (TRC) or the mean interval of the ``time`` column (MOT/STO); the
+times are the regular grid from the first time at that rate. Files print times rounded (60 Hz
+as 0.017, 0.033 …), so a row may differ from the grid by up to half a sample; more than that is
+irregular sampling and an error naming the line.
+
+Malformed files (truncated, ragged beyond the declared columns, a count that disagrees with the
+header, text where a number belongs) are refused with one line naming the file and the line.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+from collections.abc import Mapping
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from sitstand_cli.errors import SitstandError
+from sitstand_cli.plugins import Importer
+from sitstand_cli.recording import MarkerStream, Recording, Stream, unique_labels
+
+try:
+    __version__ = version("sitstand-opensim")
+except PackageNotFoundError:  # pragma: no cover
+    __version__ = "0.0.0+unknown"
+
+_LENGTH_TO_M = {"mm": 1e-3, "millimeters": 1e-3, "cm": 1e-2, "centimeters": 1e-2, "m": 1.0, "meters": 1.0}
+#: Ground-frame 3-vectors of OpenSim's external-load naming: prefix + component.
+_VECTOR_RE = re.compile(r"^(?P<prefix>.*(?:_v|_p|torque_|moment_))(?P<axis>[xyz])$")
+#: Rotation y-up → z-up as column permutation and signs: new (x, y, z) = (x, −z, y).
+_Y_UP_TO_Z_UP = ((0, 1.0), (2, -1.0), (1, 1.0))
+
+
+def _unit(label: str, in_degrees: bool | None) -> str:
+    """The unit of a storage column from OpenSim's naming conventions ('' when unknown)."""
+    name = label.lower()
+    if re.search(r"_v[xyz]$", name) or name.endswith("_force") or re.search(r"force_[xyz]$", name):
+        return "N"
+    if re.search(r"(torque|moment)(_[xyz])?$", name):
+        return "N·m"
+    if re.search(r"_p[xyz]$", name) or re.search(r"_t[xyz]$", name) or "trans" in name:
+        return "m"
+    if name.endswith("_activation") or name.endswith("activation"):
+        return ""
+    if in_degrees is None:
+        return ""
+    return "deg" if in_degrees else "rad"
+
+
+def _delimiter(line: str) -> str | None:
+    """Tab or comma when the line has one; None means runs of whitespace."""
+    if "\t" in line:
+        return "\t"
+    if "," in line:
+        return ","
+    return None
+
+
+def _split(line: str, delimiter: str | None) -> list[str]:
+    line = line.rstrip("\r\n")
+    return line.split(delimiter) if delimiter else line.split()
+
+
+def _read_text(path: Path) -> str:
+    if not path.is_file():
+        raise SitstandError(f"{path}: file not found")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError:
+        try:
+            text = path.read_text(encoding="latin-1")
+        except OSError as exc:  # pragma: no cover
+            raise SitstandError(f"{path}: cannot read ({exc})") from None
+    if not text.strip():
+        raise SitstandError(f"{path}: the file is empty")
+    return text
+
+
+def _table(path: Path, text: str, first_line: int, n_columns: int, delimiter: str | None,
+           what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Rows from line ``first_line`` (1-based) on as a float array (rows, n_columns), and each row's
+    line number. Empty fields and short rows are NaN; blank lines are skipped; a row with more
+    fields than ``n_columns`` (a trailing delimiter allowed) or a field that is not a number is
+    one error naming the line."""
+    body = "\n".join(text.splitlines()[first_line - 1:])
+    sep = delimiter if delimiter else r"\s+"
+    try:
+        frame = pd.read_csv(io.StringIO(body), sep=sep, header=None, names=range(n_columns + 1),
+                            skip_blank_lines=False, engine="c" if delimiter else "python",
+                            dtype=str, keep_default_na=False, na_values=[""])
+    except pd.errors.ParserError as exc:
+        m = re.search(r"Expected \d+ fields in line (\d+), saw (\d+)", str(exc))
+        if m:
+            line = int(m.group(1)) + first_line - 1
+            raise SitstandError(f"{path}: line {line}: {int(m.group(2))} fields, expected at most {n_columns} "
+                                f"({what})") from None
+        raise SitstandError(f"{path}: cannot parse the data ({str(exc).strip()})") from None
+    lines = np.arange(len(frame)) + first_line
+    extra = frame[n_columns].notna().to_numpy()
+    if extra.any():
+        k = int(np.flatnonzero(extra)[0])
+        raise SitstandError(f"{path}: line {lines[k]}: {n_columns + 1} fields, expected at most {n_columns} ({what})")
+    frame = frame.drop(columns=[n_columns])
+    numbers = frame.apply(lambda col: pd.to_numeric(col.str.strip(), errors="coerce"))
+    bad = numbers.isna() & frame.notna() & (frame.apply(lambda col: col.str.strip()) != "")
+    if bad.to_numpy().any():
+        k, c = (int(i[0]) for i in np.nonzero(bad.to_numpy()))
+        raise SitstandError(f"{path}: line {lines[k]}, column {c + 1}: expected a number, found {frame.iat[k, c]!r}")
+    values = numbers.to_numpy(dtype=np.float64)
+    blank = np.isnan(values).all(axis=1)
+    return values[~blank], lines[~blank]
+
+
+def _regular_time(path: Path, time: np.ndarray, lines: np.ndarray, rate_hz: float | None) -> tuple[float, np.ndarray]:
+    """The rate and the regular time grid of a time column printed with rounding."""
+    if time.size < 2:
+        raise SitstandError(f"{path}: need at least two rows of data, found {time.size}")
+    if np.isnan(time).any():
+        k = int(np.flatnonzero(np.isnan(time))[0])
+        raise SitstandError(f"{path}: line {lines[k]}: no time")
+    if rate_hz is None:
+        if not time[-1] > time[0]:
+            raise SitstandError(f"{path}: line {lines[-1]}: the times do not increase")
+        rate_hz = (time.size - 1) / (time[-1] - time[0])
+    grid = time[0] + np.arange(time.size) / rate_hz
+    off = np.abs(time - grid) * rate_hz
+    if off.max() > 0.5:
+        k = int(np.argmax(off > 0.5))
+        raise SitstandError(
+            f"{path}: line {lines[k]}: time {time[k]:.9g} s is {off[k]:.2g} samples from the regular "
+            f"{rate_hz:.6g} Hz grid: expected regular sampling")
+    return float(rate_hz), grid
+
+
+class OpenSimImporter(Importer):
+    """Markers from OpenSim ``.trc``; channels (GRF, coordinates, forces) from ``.mot``/``.sto``."""
+
+    name = "opensim"
+    kinds = ("trc", "mot", "sto")
+    option_types = {"up_axis": str}
+
+    def read(self, path: Path, options: Mapping[str, Any] | None = None) -> Recording:
+        path = Path(path)
+        options = self.check_options(path, options)
+        up = options.get("up_axis", "y")
+        if up not in ("y", "z"):
+            raise SitstandError(f"{path}: option 'up_axis' = {up!r}: expected 'y' (OpenSim's ground) or 'z'")
+        text = _read_text(path)
+        if path.suffix.lower() == ".trc" or text.lstrip().startswith("PathFileType"):
+            return self._read_trc(path, text, up)
+        return self._read_storage(path, text, up)
+
+    # -- TRC -------------------------------------------------------------------------------
+    def _read_trc(self, path: Path, text: str, up: str) -> Recording:
+        lines = text.splitlines()
+        if len(lines) < 5 or not lines[0].startswith("PathFileType"):
+            raise SitstandError(f"{path}: line 1: expected 'PathFileType' and four header lines (an OpenSim .trc file)")
+        delimiter = _delimiter(lines[0])
+        keys = [k.strip() for k in _split(lines[1], delimiter)]
+        values = [v.strip() for v in _split(lines[2], delimiter)]
+        header = {k: v for k, v in zip(keys, values) if k}
+        for key in ("DataRate", "NumFrames", "NumMarkers", "Units"):
+            if not header.get(key):
+                raise SitstandError(f"{path}: line 3: no value for {key} (header keys on line 2: {', '.join(k for k in keys if k)})")
+        try:
+            rate = float(header["DataRate"])
+            n_frames = int(float(header["NumFrames"]))
+            n_markers = int(float(header["NumMarkers"]))
+        except ValueError:
+            raise SitstandError(f"{path}: line 3: DataRate, NumFrames and NumMarkers must be numbers, found "
+                                f"{header['DataRate']!r}, {header['NumFrames']!r}, {header['NumMarkers']!r}") from None
+        if not rate > 0:
+            raise SitstandError(f"{path}: line 3: DataRate {rate:g}: expected a positive rate in Hz")
+        unit = header["Units"].lower()
+        if unit not in _LENGTH_TO_M:
+            raise SitstandError(f"{path}: line 3: Units {header['Units']!r}: expected mm, cm or m")
+        names = _split(lines[3], delimiter)
+        if len(names) < 2 or names[0].strip().lower() not in ("frame#", "frame") or names[1].strip().lower() != "time":
+            raise SitstandError(f"{path}: line 4: expected 'Frame#', 'Time' and the marker names")
+        labels = [n.strip() for n in names[2::3]]
+        while labels and not labels[-1]:
+            labels.pop()
+        if len(labels) != n_markers:
+            raise SitstandError(f"{path}: line 4: {len(labels)} marker names, but NumMarkers on line 3 is {n_markers}")
+        labels, notes = unique_labels(labels, "marker_")
+        rec = Recording(path=path, warnings=[f"{path.name}: {n}" for n in notes])
+        n_cols = 2 + 3 * n_markers
+        data, rows = _table(path, text, 6, n_cols, delimiter,
+                            f"Frame#, Time and X/Y/Z of the {n_markers} markers of NumMarkers")
+        if data.shape[0] != n_frames:
+            where = f"line {rows[-1]}" if rows.size else "line 6"
+            raise SitstandError(f"{path}: {where}: the data end after {data.shape[0]} of the {n_frames} frames "
+                                f"declared by NumFrames on line 3 (truncated file?)")
+        frames = data[:, 0]
+        if np.isnan(frames).any() or np.any(np.diff(frames) != 1):
+            k = int(np.flatnonzero(np.isnan(frames[1:]) | (np.diff(frames) != 1))[0]) + 1 if frames.size > 1 else 0
+            raise SitstandError(f"{path}: line {rows[k]}: frame number {frames[k]:g} does not follow the previous row")
+        _, time = _regular_time(path, data[:, 1], rows, rate)
+        xyz = data[:, 2:].reshape(-1, n_markers, 3) * _LENGTH_TO_M[unit]
+        if up == "y":
+            xyz = np.stack([sign * xyz[..., axis] for axis, sign in _Y_UP_TO_Z_UP], axis=-1)
+        gaps = int(np.isnan(xyz).any(axis=2).sum())
+        if gaps:
+            rec.warnings.append(f"{path.name}: {gaps} marker samples missing (empty fields), stored as NaN")
+        rec.markers = MarkerStream(rate, time, xyz, labels)
+        rec.metadata = {"format": "trc", "header": header, "up_axis": up,
+                        "axes": "rotated y-up -> z-up: (x, y, z) -> (x, -z, y)" if up == "y" else "as in the file",
+                        "first_frame": int(frames[0])}
+        return rec
+
+    # -- MOT / STO ---------------------------------------------------------------------------
+    def _read_storage(self, path: Path, text: str, up: str) -> Recording:
+        lines = text.splitlines()
+        end = next((i for i, ln in enumerate(lines) if ln.strip(" \t,").lower() == "endheader"), None)
+        if end is None:
+            raise SitstandError(f"{path}: no 'endheader' line: expected an OpenSim .mot/.sto header")
+        header: dict[str, str] = {}
+        for ln in lines[:end]:
+            key, sep, value = ln.strip(" \t,").partition("=")
+            if sep:
+                header[key.strip()] = value.strip()
+        label_at = end + 1
+        while label_at < len(lines) and not lines[label_at].strip(" \t,"):
+            label_at += 1
+        if label_at >= len(lines):
+            raise SitstandError(f"{path}: line {end + 1}: no column labels after 'endheader'")
+        delimiter = _delimiter(lines[label_at])
+        raw = [c.strip() for c in _split(lines[label_at], delimiter)]
+        while raw and not raw[-1]:
+            raw.pop()
+        if not raw or raw[0].lower() != "time":
+            raise SitstandError(f"{path}: line {label_at + 1}: expected column labels starting with 'time', found {raw[:1]}")
+        if "nColumns" in header:
+            try:
+                declared = int(header["nColumns"])
+            except ValueError:
+                raise SitstandError(f"{path}: header nColumns={header['nColumns']!r}: expected a whole number") from None
+            if declared != len(raw):
+                raise SitstandError(f"{path}: line {label_at + 1}: {len(raw)} column labels, but the header says nColumns={declared}")
+        in_degrees = None
+        if "inDegrees" in header:
+            flag = header["inDegrees"].lower()
+            if flag not in ("yes", "no"):
+                raise SitstandError(f"{path}: header inDegrees={header['inDegrees']!r}: expected yes or no")
+            in_degrees = flag == "yes"
+        data, rows = _table(path, text, label_at + 2, len(raw), delimiter, f"the {len(raw)} labelled columns")
+        if "nRows" in header:
+            try:
+                n_rows = int(header["nRows"])
+            except ValueError:
+                raise SitstandError(f"{path}: header nRows={header['nRows']!r}: expected a whole number") from None
+            if data.shape[0] != n_rows:
+                where = f"line {rows[-1]}" if rows.size else f"line {label_at + 2}"
+                raise SitstandError(f"{path}: {where}: the data end after {data.shape[0]} of the {n_rows} rows "
+                                    f"declared by nRows (truncated file?)")
+        rate, time = _regular_time(path, data[:, 0], rows, None)
+        labels, notes = unique_labels(raw[1:], "column_")
+        rec = Recording(path=path, warnings=[f"{path.name}: {n}" for n in notes])
+        values = data[:, 1:].copy()
+        units = [_unit(lab, in_degrees) for lab in labels]
+        rotated: list[str] = []
+        if up == "y":
+            vectors: dict[str, dict[str, int]] = {}
+            for j, lab in enumerate(labels):
+                m = _VECTOR_RE.match(lab)
+                if m:
+                    vectors.setdefault(m.group("prefix"), {})[m.group("axis")] = j
+            for prefix, cols in vectors.items():
+                if set(cols) != {"x", "y", "z"}:
+                    continue
+                idx = [cols[a] for a in "xyz"]
+                old = values[:, idx].copy()
+                for new, (axis, sign) in zip(idx, _Y_UP_TO_Z_UP):
+                    values[:, new] = sign * old[:, axis]
+                rotated.append(prefix)
+        rec.analogs = Stream(rate, time, values, labels, units)
+        rec.metadata = {"format": path.suffix.lower().lstrip(".") or "sto", "header": header,
+                        "name": lines[0].strip(" \t,") if "=" not in lines[0] else "",
+                        "up_axis": up, "rotated_vectors": rotated,
+                        "axes": ("vectors rotated y-up -> z-up: (x, y, z) -> (x, -z, y)" if rotated else "as in the file")}
+        return rec
