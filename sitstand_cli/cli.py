@@ -9,6 +9,7 @@ The chain, one command per step::
     sitstand invdyn DATASET                        joint torques and muscle activations
     sitstand simulate DATASET                      forward dynamics driven by the synergies
     sitstand report DATASET --out report.html      the paper's figures and tables
+    sitstand export DATASET --format opensim       angles, torques, activations as .mot/.sto
     sitstand run SUBJECT_DIR... --out DIR          all of it, for one subject or a batch
 
 No arithmetic lives here: every number comes from the core modules.
@@ -439,6 +440,23 @@ def report(
         out.print(f"report: up to date: {escape(result.outputs[0])}")
     else:
         out.print(f"report written: {escape(result.outputs[0])}")
+
+
+@app.command()
+def export(
+    dataset: Path = typer.Argument(..., help="Dataset folder (after 'segment-phases'; torques and activations after 'invdyn')."),
+    fmt: str = typer.Option("opensim", "--format", help="Output format: 'opensim' (.mot joint angles, .sto joint torques and activations)."),
+    force: bool = typer.Option(False, "--force", help="Redo even when the inputs are unchanged."),
+) -> None:
+    """Write the results in another program's formats, into DATASET/export/FORMAT/ (docs/dataset_layout.md)."""
+    from .export import export_dataset
+
+    result = _call(export_dataset, dataset, fmt, force=force)
+    if result.status == "up to date":
+        out.print(f"{result.step}: up to date (inputs unchanged); nothing to do — use --force to redo")
+        return
+    out.print(f"{result.step}: wrote {result.summary['files']} file(s) in {escape(str(dataset / result.summary['folder']))} "
+              f"(series: {escape(', '.join(result.summary['series']))}), {len(result.warnings)} warning(s)")
 
 
 @app.command()

@@ -177,6 +177,10 @@ class Staging:
         write_json(self.root / rel, obj)
         self.outputs.append(rel)
 
+    def text(self, rel: str, text: str) -> None:
+        write_text(self.root / rel, text)
+        self.outputs.append(rel)
+
     def commit(self) -> list[str]:
         for rel in self.outputs:
             target = self.dataset / rel

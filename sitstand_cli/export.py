@@ -1,0 +1,159 @@
+"""``export``: a dataset's results in another program's formats.
+
+``--format opensim`` writes, into ``DATASET/export/opensim/``, OpenSim storage files (the text
+format of ``.mot``/``.sto``: a header ending in ``endheader``, a line of labels starting with
+``time``, tab-separated rows) that ``opensim.TimeSeriesTable`` and the OpenSim GUI read:
+
+* ``<series>_angles.mot`` — the joint angles θ_k of SPEC §3 (``ankle_angle``, ``knee_angle``,
+  ``hip_angle``, ``lumbar_angle``) in degrees, ``inDegrees=yes``;
+* ``<series>_torques.sto`` — from invdyn: the net joint torques T_JNT (``<joint>_moment``), the
+  muscles' share T_MUS (``<joint>_muscle_moment``) and the reserves (``<joint>_reserve_moment``),
+  N·m, ``inDegrees=no``;
+* ``<series>_activations.sto`` — from invdyn: the activations m' of the 13 muscles (columns
+  named by muscle, 0–1), as OpenSim's static optimisation names its activation file.
+
+``<series>`` is ``average`` (the repetitions' average, invdyn's ``rep_id`` −1) and ``rep<NN>``
+for every repetition (angles always; torques and activations where invdyn ran with
+``--per-repetition``). Time is window time (s, 0 at the window start). The angles are sitstand's
+sagittal angles with sitstand's signs, not the coordinates of an OpenSim model (see
+docs/dataset_layout.md for their relation to gait2392's ``knee_angle_r`` …). ``export.json``
+beside the files lists every file's series, columns, units, source table and hash; the step is
+recorded in the manifest like every other.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .constants import MUSCLES
+from .errors import SitstandError, warn
+from .store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
+
+FORMATS = ("opensim",)
+JOINTS = ("ankle", "knee", "hip", "lumbar")
+WINDOWS = "phases/windows_fine.parquet"
+TORQUES = "invdyn/torques.parquet"
+ACTIVATIONS = "invdyn/activations.parquet"
+FOLDER = "export/opensim"
+
+
+@dataclass
+class ExportResult:
+    step: str
+    status: str  # "written" or "up to date"
+    outputs: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def storage_text(name: str, time_s: np.ndarray, columns: dict[str, np.ndarray], *, in_degrees: bool,
+                 header: dict[str, str] | None = None) -> str:
+    """An OpenSim storage file (version 1) of ``columns`` over ``time_s``; NaN is written as NaN."""
+    data = np.column_stack([np.asarray(time_s, dtype=np.float64)] + [np.asarray(c, dtype=np.float64) for c in columns.values()])
+    lines = [name, "version=1", f"nRows={data.shape[0]}", f"nColumns={data.shape[1]}",
+             f"inDegrees={'yes' if in_degrees else 'no'}"]
+    lines += [f"{k}={v}" for k, v in (header or {}).items()]
+    lines += ["endheader", "\t".join(["time", *columns])]
+    body = io.StringIO()
+    np.savetxt(body, data, fmt="%.12g", delimiter="\t")
+    return "\n".join(lines) + "\n" + body.getvalue().replace("nan", "NaN")
+
+
+def _series(cols: dict[str, np.ndarray]) -> list[tuple[int, np.ndarray]]:
+    """(rep_id, row mask) per series of a table, the average (−1) first."""
+    ids = np.unique(cols["rep_id"].astype(int))
+    return [(int(i), cols["rep_id"] == i) for i in sorted(ids, key=lambda i: (i != -1, i))]
+
+
+def _tag(rep_id: int) -> str:
+    return "average" if rep_id == -1 else f"rep{rep_id:02d}"
+
+
+def export_dataset(dataset: Path, fmt: str = "opensim", *, force: bool = False) -> ExportResult:
+    """Write the dataset's angles, torques and activations in ``fmt`` (only 'opensim')."""
+    dataset = Path(dataset)
+    if fmt not in FORMATS:
+        raise SitstandError(f"invalid value {fmt!r} for --format: expected one of {', '.join(repr(f) for f in FORMATS)}")
+    step = f"export:{fmt}"
+    manifest = load_manifest(dataset)
+    if step_entry(manifest, "segment-phases") is None:
+        raise SitstandError(f"{dataset}: 'export' needs at least the outputs of 'segment-phases'; run 'sitstand segment-phases' first")
+    bucket: list[str] = []
+    inputs = [WINDOWS]
+    if step_entry(manifest, "invdyn") is not None:
+        inputs += [TORQUES, ACTIVATIONS]
+    missing = [rel for rel in inputs if not (dataset / rel).is_file()]
+    if missing:
+        raise SitstandError(f"{dataset}: {missing[0]} is missing; re-run the step that writes it (--force)")
+    hashes = {rel: sha256_file(dataset / rel) for rel in inputs}
+    params = {"format": fmt, "version": 1}
+    if not force and step_is_current(dataset, manifest, step, params, hashes):
+        return ExportResult(step, "up to date")
+    if TORQUES not in inputs:
+        warn(bucket, f"{dataset}: invdyn has not run: only joint angles exported (no torques, no activations)")
+
+    files: list[dict[str, Any]] = []
+    provenance = {"sitstand_version": __version__}
+
+    def add(stage: Staging, rel: str, series: str, source: str, name: str, time: np.ndarray,
+            columns: dict[str, np.ndarray], units: str, in_degrees: bool) -> None:
+        stage.text(rel, storage_text(name, time, columns, in_degrees=in_degrees,
+                                     header=provenance | {"source": source, "series": series}))
+        files.append({"file": rel, "series": series, "source": source, "rows": int(time.size),
+                      "columns": list(columns), "units": units})
+
+    with Staging(dataset) as stage:
+        win, _ = read_arrays(dataset / WINDOWS)
+        reps: dict[int, dict[str, Any]] = {}
+        tor = act = None
+        if TORQUES in inputs:
+            tor, _ = read_arrays(dataset / TORQUES)
+            act, _ = read_arrays(dataset / ACTIVATIONS)
+            for rep_id, rows in _series(tor):
+                if rep_id == -1:
+                    add(stage, f"{FOLDER}/average_angles.mot", "average", TORQUES, "sitstand joint angles",
+                        tor["time"][rows], {f"{j}_angle": np.degrees(tor[f"theta_{k}"][rows]) for k, j in enumerate(JOINTS, 1)},
+                        "deg", True)
+        for rep_id, rows in _series(win):
+            if rep_id < 0:
+                continue
+            reps[rep_id] = {"recording": str(win["recording"][rows][0]), "repetition": int(win["repetition"][rows][0])}
+            add(stage, f"{FOLDER}/{_tag(rep_id)}_angles.mot", _tag(rep_id), WINDOWS, "sitstand joint angles",
+                win["time"][rows], {f"{j}_angle": np.degrees(win[f"theta_{k}"][rows]) for k, j in enumerate(JOINTS, 1)},
+                "deg", True)
+        if tor is not None and act is not None:
+            for rep_id, rows in _series(tor):
+                cols: dict[str, np.ndarray] = {}
+                for k, j in enumerate(JOINTS, 1):
+                    cols[f"{j}_moment"] = tor[f"T_JNT_{k}"][rows]
+                for k, j in enumerate(JOINTS, 1):
+                    cols[f"{j}_muscle_moment"] = tor[f"T_MUS_{k}"][rows]
+                for k, j in enumerate(JOINTS, 1):
+                    cols[f"{j}_reserve_moment"] = tor[f"reserve_{k}"][rows]
+                add(stage, f"{FOLDER}/{_tag(rep_id)}_torques.sto", _tag(rep_id), TORQUES, "sitstand joint torques",
+                    tor["time"][rows], cols, "N·m", False)
+            for rep_id, rows in _series(act):
+                muscles = [m for m in MUSCLES if f"act_{m}" in act]
+                add(stage, f"{FOLDER}/{_tag(rep_id)}_activations.sto", _tag(rep_id), ACTIVATIONS,
+                    "sitstand muscle activations", act["time"][rows], {m: act[f"act_{m}"][rows] for m in muscles},
+                    "activation (0-1)", False)
+        stage.json(f"{FOLDER}/export.json", {
+            "format": fmt, "sitstand_version": __version__, "inputs": hashes, "repetitions": reps,
+            "conventions": {
+                "time": "window time, s (0 at the window start; see phases/repetitions.parquet)",
+                "angles": "SPEC §3 joint angles θ_k in degrees: ankle = shank from the forward horizontal "
+                          "(90 upright), knee flexion positive, hip flexion negative, trunk forward lean negative",
+                "torques": "<joint>_moment = T_JNT (net joint torque), <joint>_muscle_moment = T_MUS, "
+                           "<joint>_reserve_moment = reserve, N·m, SPEC §8 signs",
+                "activations": "m' per muscle (0-1)"},
+            "files": files, "warnings": bucket})
+        outputs = stage.commit()
+    summary = {"files": len(files), "folder": FOLDER, "series": sorted({f["series"] for f in files})}
+    record_step(dataset, manifest, step, params, hashes, outputs, bucket, summary=summary)
+    return ExportResult(step, "written", outputs, bucket, summary)
