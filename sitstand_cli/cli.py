@@ -184,7 +184,7 @@ def filter_cmd(
     marker_order: Optional[int] = typer.Option(None, "--marker-order", help="Butterworth order per pass of the marker filter (default 2)."),
     force_order: Optional[int] = typer.Option(None, "--force-order", help="Butterworth order per pass of the force filter (default 2)."),
     correct_cutoff: Optional[bool] = typer.Option(None, "--correct-cutoff/--no-correct-cutoff", help="Apply the double-pass cut-off correction (default: no, as the paper)."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [filter] table sets any parameter."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[filter] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Filter EMG (band-pass, rectify, envelope, MVC), markers (gaps, low-pass) and force (SPEC §2)."""
@@ -219,11 +219,12 @@ def segment_phases(
     tare: Optional[str] = typer.Option(None, "--tare", help="Unloaded seat level: 'auto' (from the recording), 'none', 'empty-chair' (the subject's empty_chair recordings), or a value in the seat force's unit."),
     angles: Optional[str] = typer.Option(None, "--angles", help="Joint angles: 'chain-fit' (the model chain fitted to all markers; default) or 'segment' (atan2 of each segment)."),
     angle_lowpass_hz: Optional[str] = typer.Option(None, "--angle-lowpass-hz", help="Second low-pass of the angles for their derivatives, Hz (default 5), or 'none' (Savitzky–Golay on the angles)."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [segment-phases] table sets any parameter."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[segment-phases] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Find every sit-to-stand, its seat-off and four phase starts, and cut the windows (SPEC §4)."""
     from .steps import PhaseParams, load_config, run_segment_phases
+    from .textformat import format_newtons
 
     tare_value: Any = tare
     if tare is not None and tare not in ("auto", "none", "empty-chair"):
@@ -251,8 +252,8 @@ def segment_phases(
         paper = f"{p['paper_mean']:.2f}" + (f" ± {p['paper_sd']:.2f}" if p["paper_sd"] is not None else "") + " s"
         table.add_row(f"phase {k}", mine, paper)
     out.print(table)
-    levels = ", ".join(f"{escape(n)} {v:.4g}" for n, v in s.get("tare_level", {}).items())
-    out.print(f"seat tare ({s.get('tare', 'auto')}): unloaded level subtracted, in the seat force's unit (N): {levels}")
+    levels = ", ".join(f"{escape(n)} {format_newtons(v)}" for n, v in s.get("tare_level", {}).items())
+    out.print(f"seat tare ({s.get('tare', 'auto')}): unloaded level subtracted: {levels}")
     for n, why in s.get("recordings_left_out", {}).items():
         out.print(f"[yellow]left out[/] {escape(n)}: {escape(why)}")
 
@@ -270,7 +271,7 @@ def extract_synergies(
     restarts: Optional[int] = typer.Option(None, "--restarts", help="Random restarts per fit, besides the SVD start (default 5)."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Random seed (default 0)."),
     clip_negative: Optional[bool] = typer.Option(None, "--clip-negative/--no-clip-negative", help="Clip negative activations to 0 (with a warning) instead of refusing them."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [extract-synergies] table sets any parameter."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[extract-synergies] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Muscle synergies by NMF, the count chosen by R² + ANOVA + Tukey-Kramer, matched across repetitions (SPEC §5)."""

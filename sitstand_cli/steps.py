@@ -124,6 +124,11 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
     recordings = manifest.get("recordings", {})
     inputs = [_stream_path(n, s) for n, r in recordings.items() for s in r.get("streams", [])
               if s in ("emg", "markers", "force")]
+    if not inputs:
+        raise SitstandError(
+            f"{dataset}: nothing to filter: the recordings ({', '.join(recordings) or 'none'}) have no EMG, marker "
+            f"or force stream (a bare file's analog channels keep their own labels and are not used by the chain); "
+            f"map them in a subject.toml ([emg], [force]) and ingest the subject folder")
     missing = [rel for rel in inputs if not (dataset / rel).is_file()]
     if missing:
         raise SitstandError(f"{dataset}: {missing[0]} is missing; run 'sitstand ingest --force' to rebuild the dataset")
@@ -133,6 +138,10 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
         return StepResult("filter", "up to date")
     bucket: list[str] = []
     emg_params = params.emg()
+    for name, rec in recordings.items():
+        if "analogs" in rec.get("streams", []):
+            warn(bucket, f"{name}: the bare file's analog channels (recordings/{name}/analogs.parquet) are not filtered: "
+                          f"only markers are; map EMG and force channels in a subject.toml to filter them")
 
     # EMG: filter every recording first, then normalise with one MVC per muscle.
     filtered: dict[str, tuple[np.ndarray, np.ndarray, list[str], dict[str, Any]]] = {}
@@ -265,13 +274,21 @@ class PhaseParams:
     angle_lowpass_hz: float | None = 5.0   # second low-pass of the angles for θ̇, θ̈ (None: Savitzky–Golay)
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
-        return _override(self, values, source, "segment-phases")
+        # 'none' is one of tare's modes (no tare), not "unset" as for a filter cut-off
+        rest = {k: v for k, v in values.items() if k != "tare"}
+        params = _override(self, rest, source, "segment-phases")
+        if "tare" in values:
+            tare = values["tare"]
+            params = replace(params, tare=tare.strip().lower() if isinstance(tare, str) else tare)
+        return params
 
     def check(self) -> None:
         for name in ("p1_m_s", "p2_n", "window_before_s", "window_after_s", "fine_rate_hz"):
             if not getattr(self, name) > 0:
                 raise SitstandError(f"invalid value {getattr(self, name)!r} for {name}: expected a positive number")
-        if isinstance(self.tare, str) and self.tare not in ("auto", "none", "empty-chair"):
+        if (isinstance(self.tare, str) and self.tare not in ("auto", "none", "empty-chair")
+                or not isinstance(self.tare, str) and (isinstance(self.tare, bool) or not isinstance(self.tare, (int, float))
+                                                       or not math.isfinite(self.tare))):
             raise SitstandError(f"invalid value {self.tare!r} for tare: expected 'auto', 'none', 'empty-chair' or a number")
         if self.angles not in ("chain-fit", "segment"):
             raise SitstandError(f"invalid value {self.angles!r} for angles: expected 'chain-fit' or 'segment'")
@@ -329,8 +346,8 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
         try:
             part = _segment_one(dataset, name, rec, params, tare, grids, landmark_map, bucket)
         except SitstandError as exc:
-            failed[name] = str(exc)
-            warn(bucket, f"segment-phases: recording {name!r} left out: {exc}")
+            failed[name] = _without_name(name, str(exc))
+            warn(bucket, f"segment-phases: recording {name!r} left out: {failed[name]}")
             continue
         seg, fchans, length = part
         if length is not None:
@@ -350,6 +367,12 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
     return _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths, tares, failed)
 
 
+def _without_name(name: str, message: str) -> str:
+    """The message without a leading "<name>: " (the caller names the recording once)."""
+    prefix = f"{name}: "
+    return message[len(prefix):] if message.startswith(prefix) else message
+
+
 def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any,
                  grids: dict[str, np.ndarray], landmark_map: Any, bucket: list[str]) -> tuple[Any, list[str], Any]:
     """Seat-offs, phases and windows of one recording."""
@@ -359,10 +382,10 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
     length = None
     streams_present = rec.get("streams", [])
     if "force" not in streams_present:
-        raise SitstandError(f"{name}: no force stream: segment-phases needs the seat vertical force (map seat_Fz in subject.toml [force])")
+        raise SitstandError("no force stream: segment-phases needs the seat vertical force (map seat_Fz in subject.toml [force])")
     fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
     if "seat_Fz" not in fcols:
-        raise SitstandError(f"{name}: no seat_Fz channel: segment-phases needs the seat vertical force")
+        raise SitstandError("no seat_Fz channel: segment-phases needs the seat vertical force")
     streams: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     kin_kwargs: dict[str, Any] = {}
     if "markers" in streams_present:
@@ -371,7 +394,7 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
             kin = sagittal_kinematics(t_m, pos, labels, landmark_map=landmark_map, angles=params.angles,
                                       angle_lowpass_hz=params.angle_lowpass_hz)
         except SitstandError as exc:
-            raise SitstandError(f"recording {name!r} ({rec.get('source', name)}): {exc}") from None
+            raise SitstandError(f"markers of {rec.get('source', name)}: {_without_name(name, str(exc))}") from None
         bucket.extend(f"{name}: {w}" for w in kin.warnings)
         length = kin.segment_length_m.tolist()
         kin_kwargs = {"kin_time_s": t_m, "shoulder_vx_m_s": kin.shoulder_vx_m_s,

@@ -8,6 +8,7 @@ inside it.
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -114,10 +115,14 @@ class _Checker:
         rel = Path(value)
         if rel.is_absolute():
             raise self.fail(key, f"{value!r} is an absolute path; paths must be relative to the subject folder")
+        # Symbolic links are followed first: a link whose target is inside the folder is inside.
         resolved = (folder / rel).resolve()
         try:
             resolved.relative_to(folder.resolve())
         except ValueError:
+            if ".." not in Path(os.path.normpath(rel)).parts:  # written inside, led out by a link
+                raise self.fail(key, f"{value!r} is a symbolic link (or in a linked folder) to {str(resolved)!r}, "
+                                     f"outside the subject folder; move the file into the folder") from None
             raise self.fail(key, f"{value!r} leaves the subject folder") from None
         return resolved
 

@@ -1,8 +1,21 @@
-"""Delimited-text conventions shared by the CSV importer plugin and the activation-table reader."""
+"""Text conventions: delimited text (shared by the CSV importer plugin and the activation-table
+reader) and numbers shown to people."""
 
 from __future__ import annotations
 
+import math
 import re
+
+
+def format_newtons(value: float, resolution_n: float = 0.01) -> str:
+    """A force as a person reads it: to ``resolution_n``, and "0 N" when smaller than half of it
+    (a tare of -9.32e-50 N is no tare), never "-0.00 N"."""
+    if not math.isfinite(value):
+        return f"{value} N"
+    if abs(value) < resolution_n / 2:
+        return "0 N"
+    decimals = max(0, -math.floor(math.log10(resolution_n)))
+    return f"{value:.{decimals}f} N"
 
 
 def sniff_delimited(sample: str) -> tuple[str, str]:
