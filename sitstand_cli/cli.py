@@ -218,6 +218,7 @@ def segment_phases(
     synergy_points: Optional[int] = typer.Option(None, "--synergy-points", help="Points of the synergy window grid (default 200)."),
     tare: Optional[str] = typer.Option(None, "--tare", help="Unloaded seat level: 'auto' (from the recording), 'none', 'empty-chair' (the subject's empty_chair recordings), or a value in the seat force's unit."),
     angles: Optional[str] = typer.Option(None, "--angles", help="Joint angles: 'chain-fit' (the model chain fitted to all markers; default) or 'segment' (atan2 of each segment)."),
+    chain_lengths: Optional[str] = typer.Option(None, "--chain-lengths", help="Segment lengths of the chain fit: 'median' (constant; default) or 'posture' (following the joint angles, for skin markers that slide as joints flex; docs/filtering_and_phases.md §2.1)."),
     angle_lowpass_hz: Optional[str] = typer.Option(None, "--angle-lowpass-hz", help="Second low-pass of the angles for their derivatives, Hz (default 5), or 'none' (Savitzky–Golay on the angles)."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[segment-phases] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
@@ -236,7 +237,7 @@ def segment_phases(
     params = _call(params.with_overrides, _overrides(
         p1_m_s=p1_m_s, p2_n=p2_n, p4_m_s=p4_m_s, window_before_s=window_before_s,
         window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare_value, min_load_n=min_load_n,
-        fine_rate_hz=fine_rate_hz, synergy_points=synergy_points, angles=angles,
+        fine_rate_hz=fine_rate_hz, synergy_points=synergy_points, angles=angles, chain_lengths=chain_lengths,
         angle_lowpass_hz=_optional_hz(angle_lowpass_hz, "--angle-lowpass-hz")), "options")
     result = _call(run_segment_phases, dataset, params, force=force)
     if not _done(result, dataset):

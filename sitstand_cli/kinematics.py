@@ -53,6 +53,7 @@ __all__ = [
     "joint_angles",
     "time_derivative",
     "chain_fit_angles",
+    "posture_lengths",
     "sagittal_points_from_angles",
 ]
 
@@ -322,9 +323,30 @@ def _local_coords(origin: np.ndarray, q: np.ndarray, p: np.ndarray) -> np.ndarra
     return np.nanmedian(np.stack([(d * e).sum(-1), e[:, 0] * d[:, 1] - e[:, 1] * d[:, 0]], axis=-1), axis=0)
 
 
+def posture_lengths(points: np.ndarray) -> np.ndarray:
+    """Segment lengths (T, 4) as a linear function of the joint angles at the segment's ends,
+    fitted by least squares to the measured lengths: the systematic part of their variation
+    (skin sliding over a joint as it flexes), without the random part. Shank: θ1, θ2; thigh:
+    θ2, θ3; pelvis: θ3, θ4; HAT: θ4. A segment with fewer than 10 complete samples keeps its
+    median length."""
+    P = np.asarray(points, float)
+    measured = np.linalg.norm(np.diff(P, axis=1), axis=2)  # (T, 4)
+    theta = joint_angles(segment_angles(P))
+    out = np.broadcast_to(np.nanmedian(measured, axis=0), measured.shape).copy()
+    for k in range(4):
+        X = np.column_stack([np.ones(P.shape[0]), theta[:, k]] + ([theta[:, k + 1]] if k < 3 else []))
+        ok = np.isfinite(X).all(axis=1) & np.isfinite(measured[:, k])
+        if ok.sum() < 10:
+            continue
+        coef, *_ = np.linalg.lstsq(X[ok], measured[ok, k], rcond=None)
+        fitted = X @ coef
+        out[:, k] = np.where(np.isfinite(fitted), fitted, out[:, k])
+    return out
+
+
 def chain_fit_angles(
     points: np.ndarray, lengths_m: np.ndarray, extra: Sequence[tuple[int, np.ndarray, float]] = (),
-    weights: Sequence[float] = (1.0, 1.0, 1.0, 1.0), iterations: int = 4,
+    weights: Sequence[float] = (1.0, 1.0, 1.0, 1.0), iterations: int = 4, ankle: str = "fixed",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Segment angles q (T, 4) of the model chain fitted to the measured points (global
     optimisation, as inverse kinematics in OpenSim; Lu & O'Connor 1999).
@@ -337,6 +359,8 @@ def chain_fit_angles(
     (the median of its measured coordinates in the per-sample segment frame), is minimised by
     Gauss–Newton from the per-segment atan2 angles. Samples with a NaN joint point stay NaN;
     an extra point is left out where it is NaN. Returns q and the fixed ankle (2,).
+    ``ankle="per-frame"`` roots the chain at the measured ankle of each sample instead (the
+    ankle returned is then (T, 2)); docs/filtering_and_phases.md §2.1 compares the two.
 
     Why: with per-segment angles the chain rooted at the ankle carries every point's error up
     to all the points above it (e.g. the ankle marker's noise moves the whole modelled body),
@@ -344,44 +368,49 @@ def chain_fit_angles(
     to all the points keeps each modelled point near its measurement.
     """
     P = np.asarray(points, float)
-    L = np.asarray(lengths_m, float)
     T = P.shape[0]
-    ankle = np.nanmedian(P[:, 0], axis=0)
+    L_all = np.broadcast_to(np.asarray(lengths_m, float), (T, 4))  # (4,) or per sample (T, 4)
+    check_option("ankle", ankle, ["fixed", "per-frame"])
+    root = np.nanmedian(P[:, 0], axis=0) if ankle == "fixed" else P[:, 0]
     q0 = segment_angles(P)
     ok = np.isfinite(q0).all(axis=1)
-    joints0 = np.concatenate([np.broadcast_to(ankle, (T, 1, 2)), P[:, 1:]], axis=1)
-    targets = [(k, np.array([L[k], 0.0]), P[:, k + 1], float(w)) for k, w in enumerate(weights) if w > 0]
+    anchor = np.broadcast_to(root, (T, 2))
+    joints0 = np.concatenate([anchor[:, None, :], P[:, 1:]], axis=1)
+    # a joint is the far end of its segment: place (L_k, 0), per sample when the lengths are
+    targets = [(k, np.stack([L_all[:, k], np.zeros(T)], axis=-1), P[:, k + 1], float(w))
+               for k, w in enumerate(weights) if w > 0]
     for k, p, w in extra:
         p = np.asarray(p, float)
         c = _local_coords(joints0[:, k], q0[:, k], p)
         if w > 0 and np.isfinite(c).all():
-            targets.append((k, c, p, float(w)))
+            targets.append((k, np.broadcast_to(c, (T, 2)), p, float(w)))
     # all targets at once: segment index, place on the segment, measured point, weight (0 where NaN)
     seg_k = np.array([k for k, _, _, _ in targets])
-    place = np.array([c for _, c, _, _ in targets])                              # (K, 2)
+    place = np.stack([c[ok] for _, c, _, _ in targets], axis=1)                  # (n, K, 2)
     meas = np.stack([p[ok] for _, _, p, _ in targets], axis=1)                     # (n, K, 2)
+    L = L_all[ok]                                                                  # (n, 4)
     w = np.array([w for _, _, _, w in targets])[None, :] * np.isfinite(meas).all(axis=-1)  # (n, K)
     meas = np.nan_to_num(meas)
-    lever = np.where(np.arange(4)[None, :] < seg_k[:, None], L[None, :], 0.0)      # (K, 4): L_i for i < k
+    lever = np.where(np.arange(4)[None, None, :] < seg_k[None, :, None], L[:, None, :], 0.0)  # (n, K, 4): L_i for i < k
     own = np.arange(4)[None, :] == seg_k[:, None]                                  # (K, 4): i == k
     sw = np.sqrt(w)[..., None]                                                     # (n, K, 1)
     q = q0[ok]
     for _ in range(iterations):
         e = np.stack([np.cos(q), np.sin(q)], axis=-1)  # (n, 4, 2)
         n_ = np.stack([-e[..., 1], e[..., 0]], axis=-1)
-        base = ankle + np.concatenate([np.zeros((q.shape[0], 1, 2)), np.cumsum(L[None, :, None] * e, axis=1)], axis=1)
+        base = anchor[ok][:, None, :] + np.concatenate([np.zeros((q.shape[0], 1, 2)), np.cumsum(L[:, :, None] * e, axis=1)], axis=1)
         ek, nk = e[:, seg_k], n_[:, seg_k]                                         # (n, K, 2)
-        r = meas - (base[:, seg_k] + place[:, :1] * ek + place[:, 1:] * nk)
+        r = meas - (base[:, seg_k] + place[..., :1] * ek + place[..., 1:] * nk)
         # J[n, K, xz, i] = ∂(model point)/∂q_i: L_i n_i below the segment, c0 n_k − c1 e_k on it
-        J = (lever[None, :, None, :] * np.moveaxis(n_, 1, 2)[:, None]
-             + own[None, :, None, :] * (place[:, :1] * nk - place[:, 1:] * ek)[..., None])
+        J = (lever[:, :, None, :] * np.moveaxis(n_, 1, 2)[:, None]
+             + own[None, :, None, :] * (place[..., :1] * nk - place[..., 1:] * ek)[..., None])
         Jw = (sw[..., None] * J).reshape(q.shape[0], -1, 4)
         A = np.matmul(np.swapaxes(Jw, 1, 2), Jw)
         b = np.matmul(np.swapaxes(Jw, 1, 2), (sw * r).reshape(q.shape[0], -1, 1))
         q = q + np.linalg.solve(A, b)[..., 0]
     out = np.full_like(q0, np.nan)
     out[ok] = q
-    return out, ankle
+    return out, root
 
 
 def sagittal_points_from_angles(q: np.ndarray, lengths_m: np.ndarray, ankle_xz: np.ndarray | None = None) -> np.ndarray:
@@ -420,6 +449,7 @@ def sagittal_kinematics(
     derivative_window_s: float = 0.25,
     derivative_polyorder: int = 5,
     max_length_cv: float = 0.10,
+    chain_lengths: str = "median",
     angles: str = "chain-fit",
     angle_lowpass_hz: float | None = 5.0,
     angle_lowpass_order: int = 4,
@@ -447,6 +477,9 @@ def sagittal_kinematics(
         Default 5 Hz; None: ``derivative`` on the unfiltered angles. See the module docstring.
     angle_lowpass_order : order per pass of that low-pass (default 4; zero-phase, so the
         amplitude response is 1/(1 + (f/fc)^8): 0.9993 at 2 Hz, 0.992 at 3 Hz).
+    chain_lengths : segment lengths of the chain fit: "median" (constant, the medians; default)
+        or "posture" (:func:`posture_lengths`: linear in the joint angles at each segment's ends,
+        for skin markers that slide as the joints flex; docs/filtering_and_phases.md §2.1).
     max_length_cv : a segment whose length varies by more than this fraction (SD / median) over
         time is reported in a warning (marker swap, skin motion, bad projection). Default 0.10.
     """
@@ -459,6 +492,7 @@ def sagittal_kinematics(
     if t.shape[0] != x.shape[0]:
         raise SitstandError(f"marker time: {t.shape[0]} time stamps for {x.shape[0]} samples")
     labels = list(labels)
+    check_option("chain_lengths", chain_lengths, ["median", "posture"])
     lm, used = landmark_positions(x, labels, landmark_map)
 
     if forward is not None:
@@ -506,7 +540,7 @@ def sagittal_kinematics(
             extra.append((3, sag["thorax"], len(used["thorax"])))
         # hip: the trochanters are measured; the template hip adds nothing to the pelvis markers
         wts = (len(used["knee"]), len(used["trochanter"]) if "trochanter" in sag else 0.0, 0.0, len(used["shoulder"]))
-        q, _ = chain_fit_angles(points, seg_len, extra, wts)
+        q, _ = chain_fit_angles(points, seg_len if chain_lengths == "median" else posture_lengths(points), extra, wts)
     else:
         q = segment_angles(points)
     theta = joint_angles(q)

@@ -228,3 +228,84 @@ def test_angle_lowpass_derivatives_and_chain_fit():
     assert np.max(np.abs(k.ddq[inner] - ddq[inner])) < 0.5     # rad/s² (peak 34)
     seg = sagittal_kinematics(t, x, labels, forward=[1, 0, 0], angles="segment")
     np.testing.assert_allclose(seg.q, k.q, atol=1e-9)
+
+
+def _sts_like_q(n: int = 1200, rate: float = 200.0) -> tuple[np.ndarray, np.ndarray]:
+    """Segment angles of a slow flexion-extension (seated-like to upright), (T, 4) rad."""
+    t = np.arange(n) / rate
+    s = 0.5 - 0.5 * np.cos(2 * np.pi * 0.4 * t)[:, None]         # 0 … 1
+    upright = np.array([90.0, 90.0, 90.0, 90.0]) * DEG
+    seated = np.array([75.0, 170.0, 80.0, 60.0]) * DEG
+    return t, upright + s * (seated - upright)
+
+
+def test_chain_fit_with_per_sample_lengths_and_moving_ankle_is_exact():
+    from sitstand_cli.kinematics import chain_fit_angles
+
+    t, q = _sts_like_q()
+    lengths = LENGTHS * (1 + 0.03 * np.sin(2 * np.pi * 0.7 * t))[:, None]    # (T, 4)
+    ankle = np.column_stack([0.01 * np.sin(t), 0.005 * np.cos(t)])
+    pts = np.concatenate([np.zeros((t.size, 1, 2)), np.cumsum(
+        lengths[..., None] * np.stack([np.cos(q), np.sin(q)], axis=-1), axis=1)], axis=1) + ankle[:, None, :]
+    fitted, root = chain_fit_angles(pts, lengths, ankle="per-frame")
+    np.testing.assert_allclose(fitted, q, rtol=1e-9)
+    np.testing.assert_allclose(root, ankle, rtol=1e-12)
+    # a fixed ankle and median lengths cannot follow them: errors of the order of the changes
+    fixed, _ = chain_fit_angles(pts, np.median(lengths, axis=0))
+    assert np.max(np.abs(fixed - q)) > 1e-3
+    with pytest.raises(SitstandError, match="invalid value 'free' for ankle"):
+        chain_fit_angles(pts, lengths, ankle="free")
+
+
+def test_posture_lengths_recover_a_length_linear_in_the_joint_angles():
+    from sitstand_cli.kinematics import posture_lengths
+
+    t, q = _sts_like_q()
+    theta = joint_angles(q)
+    lengths = np.tile(LENGTHS, (t.size, 1))
+    lengths[:, 1] += 0.02 * (theta[:, 1] - theta[:, 1].mean()) - 0.01 * (theta[:, 2] - theta[:, 2].mean())
+    pts = np.concatenate([np.zeros((t.size, 1, 2)), np.cumsum(
+        lengths[..., None] * np.stack([np.cos(q), np.sin(q)], axis=-1), axis=1)], axis=1)
+    np.testing.assert_allclose(posture_lengths(pts), lengths, rtol=1e-9)
+
+
+def test_posture_lengths_stop_sliding_markers_leaking_into_other_joints():
+    """Skin markers slide along a segment as the joint flexes (knee marker 15 mm up the thigh per
+    90° of knee flexion; trochanter 20 mm per 90° of hip flexion). With median lengths the
+    chain fit turns the apparent length change into angle errors at the *other* joints; with
+    the posture lengths it does not (docs/filtering_and_phases.md §2.1)."""
+    t, q = _sts_like_q()
+    theta = joint_angles(q)
+    pts = sagittal_points_from_angles(q, LENGTHS)
+    thigh = np.stack([np.cos(q[:, 1]), np.sin(q[:, 1])], axis=-1)
+    rms = lambda k: np.degrees(np.sqrt(np.mean((k.theta - theta) ** 2, axis=0)))  # noqa: E731
+
+    def run(x, labels):
+        return [rms(sagittal_kinematics(t, x, labels, forward=[1, 0, 0], **kw))
+                for kw in ({}, {"chain_lengths": "posture"}, {"angles": "segment"})]
+
+    knee_slide = pts.copy()
+    knee_slide[:, 1] += 0.015 * ((theta[:, 1] - theta[:, 1].min()) / (np.pi / 2))[:, None] * thigh
+    median, posture, segment = run(*markers_from_points(knee_slide, trochanter=True))
+    assert posture[1] <= 1.05 * segment[1]                   # the knee as good as per-segment
+    assert np.all(median[2:] > 1.0) and np.all(posture[2:] < 0.35)   # hip, lumbar (measured 1.6/1.3 vs 0.3/0.2)
+
+    x, labels = markers_from_points(pts, trochanter=True)
+    slide = 0.02 * ((theta[:, 2].max() - theta[:, 2]) / (np.pi / 2))[:, None] * thigh
+    for i, lab in enumerate(labels):
+        if lab in ("LTRO", "RTRO"):
+            x[:, i, 0] += slide[:, 0]
+            x[:, i, 2] += slide[:, 1]
+    median, posture, segment = run(x, labels)
+    assert segment[1] < 1e-6                                 # a slide along the thigh leaves its direction
+    assert median[1] > 3 * posture[1] and posture[1] < 0.3  # knee: measured 0.85° vs 0.21°
+
+
+def test_chain_lengths_option_is_checked():
+    from sitstand_cli.steps import PhaseParams
+
+    assert PhaseParams().with_overrides({"chain_lengths": "posture"}, "test").chain_lengths == "posture"
+    with pytest.raises(SitstandError, match="invalid value 'per-frame' for chain_lengths: expected 'median' or 'posture'"):
+        PhaseParams(chain_lengths="per-frame").check()
+    with pytest.raises(SitstandError, match="invalid value 'x' for chain_lengths"):
+        sagittal_kinematics(np.arange(3) / 200, np.zeros((3, 1, 3)), ["A"], chain_lengths="x")
