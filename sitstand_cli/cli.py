@@ -105,13 +105,13 @@ def importers() -> None:
                       escape(", ".join(info.kinds)), f"[{style}]{escape(info.status)}[/]")
     out.print(table)
     if not infos:
-        out.print("no importer plugins are installed (pip install plugins/sitstand-c3d plugins/sitstand-csv)")
+        out.print("no importer plugins are installed (pip install plugins/sitstand-c3d plugins/sitstand-csv plugins/sitstand-opensim)")
     out.print(f"(restrict with {ENV_VAR}=name,name)", style="dim")
 
 
 @app.command()
 def ingest(
-    source: Path = typer.Argument(..., help="A subject folder (with subject.toml) or one C3D/CSV file."),
+    source: Path = typer.Argument(..., help="A subject folder (with subject.toml) or one C3D/CSV/TRC/MOT/STO file."),
     out_dir: Path = typer.Option(..., "--out", "-o", help="Dataset folder to write."),
     force: bool = typer.Option(False, "--force", help="Redo even when the inputs are unchanged."),
     importer: Optional[str] = typer.Option(None, "--importer", help="Use this importer instead of choosing by file."),
