@@ -121,9 +121,9 @@ def test_objective_matches_slsqp_feasible():
     res = qp.solve_activations(E, d, m)
     assert res.feasible.all()
     ref = slsqp(E, d, m)
-    np.testing.assert_allclose(res.objective, ref, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(res.objective, ref, rtol=1e-6)
     # ours is the true minimum: SLSQP (a feasible-point method up to its tolerance) is not lower
-    assert np.all(res.objective <= ref + 1e-9)
+    assert np.all(res.objective <= ref * (1 + 1e-9))
 
 
 def test_minimal_reserve_matches_bvls():
@@ -143,7 +143,11 @@ def test_penalised_mode_matches_slsqp():
         res = qp.solve_activations(E, d, m, reserve_weight=w)
         assert kkt(E, d, m, res, w)["reserve"].max() <= 1e-8
         assert res.kkt_residual.max() <= 1e-8
-        np.testing.assert_allclose(res.objective, slsqp(E, d, m, w), rtol=0, atol=1e-6)
+        ref = slsqp(E, d, m, w)
+        # One-sided against the reference optimiser: ours (KKT-exact) may only be lower;
+        # SLSQP stops at its own tolerance, so the two agree only relatively.
+        assert np.all(res.objective <= ref * (1 + 1e-9)), (res.objective - ref).max()
+        np.testing.assert_allclose(res.objective, ref, rtol=1e-6)
 
 
 def test_penalised_mode_converges_to_lexicographic():

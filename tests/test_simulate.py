@@ -133,7 +133,10 @@ def test_batch_equals_single_runs(engine):
         one = {k: (v[i] if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == 3 else v) for k, v in kw.items()}
         single = sm.simulate(th0[i], np.zeros(4), engine=engine, **one)
         for name in ("theta", "dtheta", "t_pos", "t_mus", "chair_force_n"):
-            np.testing.assert_allclose(getattr(single, name)[0], getattr(batch, name)[i], rtol=0, atol=1e-12)
+            # the same arithmetic in another batch shape: equal to rounding, relative to the
+            # quantity's scale (torques and forces are O(100), angles O(1))
+            x, y = getattr(single, name)[0], getattr(batch, name)[i]
+            np.testing.assert_allclose(x, y, rtol=1e-10, atol=1e-12 * max(1.0, np.abs(y).max()))
 
 
 # ------------------------------------------------------------------------------------------
@@ -177,9 +180,11 @@ def test_paths_and_chair_force_match_model_kinematics():
     p = sk.joint_positions(r.theta[0], SEG)
     np.testing.assert_allclose(r.hip_xz_m[0], p[:, 2], atol=1e-12)
     np.testing.assert_allclose(r.shoulder_xz_m[0], p[:, 4], atol=1e-12)
-    np.testing.assert_allclose(r.chair_force_n[0], sk.chair_force(r.theta[0], r.dtheta[0], SEG, kw["chair"]), atol=1e-9)
-    np.testing.assert_allclose(r.t_chair[0], sk.chair_torques(r.theta[0], r.dtheta[0], SEG, kw["chair"]), atol=1e-9)
-    np.testing.assert_allclose(r.t_vis[0], -10.0 * r.dtheta[0], atol=1e-12)
+    f_ref = sk.chair_force(r.theta[0], r.dtheta[0], SEG, kw["chair"])
+    np.testing.assert_allclose(r.chair_force_n[0], f_ref, rtol=1e-10, atol=1e-12 * np.abs(f_ref).max())
+    t_ref = sk.chair_torques(r.theta[0], r.dtheta[0], SEG, kw["chair"])
+    np.testing.assert_allclose(r.t_chair[0], t_ref, rtol=1e-10, atol=1e-12 * np.abs(t_ref).max())
+    np.testing.assert_allclose(r.t_vis[0], -10.0 * r.dtheta[0], rtol=1e-12, atol=1e-13)
     assert r.chair_force_n[0, 0, 1] > 300.0 and r.chair_force_n[0, -1, 1] == 0.0  # seat-off happened
 
 
@@ -464,11 +469,11 @@ def test_sweep_grid_and_arguments_run_as_one_batch():
     assert r.n_sims == 8
     np.testing.assert_allclose(r.config["per_sim"]["delay_s"], [c["delay_s"] for c in conds])
     single = sm.simulate(th[0], dth[0], **base, chair_height_m=0.55, delay_s=0.05)
-    np.testing.assert_allclose(single.theta[0], r.theta[4], atol=1e-12)
+    np.testing.assert_allclose(single.theta[0], r.theta[4], rtol=1e-10, atol=1e-12)
     vk = sm.sweep_arguments(sm.sweep_grid(["viscosity=0,20"]))
     assert vk["viscosity"].shape == (2, 1)
     rv = sm.simulate(th[0], dth[0], **base, **vk)
-    np.testing.assert_allclose(rv.t_vis[1], -20.0 * rv.dtheta[1], atol=1e-12)
+    np.testing.assert_allclose(rv.t_vis[1], -20.0 * rv.dtheta[1], rtol=1e-12, atol=1e-13)
     np.testing.assert_array_equal(rv.t_vis[0], 0.0)
 
 

@@ -313,19 +313,21 @@ def test_chair_torque_is_virtual_work_of_the_hip_force():
         e[k] = h
         dp = sk.joint_positions(th + e, SEG)[:, 2] - sk.joint_positions(th - e, SEG)[:, 2]
         np.testing.assert_allclose(phi[:, k], np.sum(F * dp, axis=1) / (2 * h), atol=1e-6)
-    np.testing.assert_allclose(sk.external_torques(th, F, SEG), phi, atol=1e-12)
+    np.testing.assert_allclose(sk.external_torques(th, F, SEG), phi, rtol=1e-12, atol=1e-12 * np.abs(phi).max())
 
 
 def test_inverse_dynamics_subtracts_hip_force():
     th, dth, ddth, f = random_states(30, seed=8)
-    diff = sk.inverse_dynamics(th, dth, ddth, SEG) - sk.inverse_dynamics(th, dth, ddth, SEG, hip_force=f)
-    np.testing.assert_allclose(diff, sk.external_torques(th, f, SEG), atol=1e-10)
+    full = sk.inverse_dynamics(th, dth, ddth, SEG)
+    diff = full - sk.inverse_dynamics(th, dth, ddth, SEG, hip_force=f)
+    # a difference of two torques of size |full|: rounding relative to that size
+    np.testing.assert_allclose(diff, sk.external_torques(th, f, SEG), rtol=1e-12, atol=1e-13 * np.abs(full).max())
 
 
 def test_ankle_reaction_static_weight():
     th = np.deg2rad([[85.0, 70.0, -60.0, -10.0]])
     fa = sk.ankle_reaction(th, np.zeros((1, 4)), np.zeros((1, 4)), SEG, hip_force=[[0.0, 300.0]])
-    np.testing.assert_allclose(fa[0], [0.0, 80.0 * GRAVITY_M_S2 - 300.0], atol=1e-10)
+    np.testing.assert_allclose(fa[0], [0.0, 80.0 * GRAVITY_M_S2 - 300.0], rtol=1e-12, atol=1e-10)
 
 
 # ------------------------------------------------------------------------------------------
