@@ -1064,7 +1064,8 @@ def run_report(dataset: Path, out_html: Path | None = None, *, force: bool = Fal
     manifest = load_manifest(dataset)
     out_html = Path(out_html) if out_html is not None else dataset / "report" / "report.html"
     # the report depends on every other step's outputs: their hashes are its inputs
-    hashes = {rel: digest for s in manifest.get("steps", []) if s.get("step") != "report"
+    hashes = {rel: digest for s in manifest.get("steps", [])
+              if s.get("step") != "report" and not str(s.get("step")).startswith("export:")  # exports are not shown
               for rel, digest in s.get("outputs", {}).items()}
     params = {"out": str(out_html.resolve())}
     if (not force and out_html.is_file() and step_is_current(dataset, manifest, "report", params, hashes)

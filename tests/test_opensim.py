@@ -214,3 +214,17 @@ def test_subject_folder_of_opensim_files_ingests_markers_and_forces(tmp_path: Pa
     k = rec.markers.labels.index("R.ASIS")
     np.testing.assert_allclose(mcols["R.ASIS_z"], rec.markers.positions_m[:, k, 2], rtol=1e-12)
     assert mmeta["source"]["sha256"] == sha256_file(trc)
+
+
+def test_csv_importer_points_an_opensim_file_to_the_opensim_importer(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from sitstand_cli.cli import app
+
+    trc = shared_file(f"{GAIT}/subject01_walk1.trc")
+    result = CliRunner().invoke(app, ["ingest", str(trc), "--out", str(tmp_path / "ds"), "--importer", "csv"])
+    assert result.exit_code == 1
+    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "read it with the 'opensim' importer" in lines[0]
+    chosen = CliRunner().invoke(app, ["ingest", str(trc), "--out", str(tmp_path / "ds")])
+    assert chosen.exit_code == 0, chosen.output  # chosen by the .trc extension

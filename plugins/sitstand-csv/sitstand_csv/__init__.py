@@ -75,6 +75,10 @@ class CSVImporter(Importer):
         if not text.strip():
             raise SitstandError(f"{path}: the file is empty")
         first = text.split("\n", 1)[0].split(",")[0].strip().strip('"')
+        head = [ln.strip(" \t,\r").lower() for ln in text.splitlines()[:40]]
+        if first.startswith("PathFileType") or "endheader" in head:
+            raise SitstandError(f"{path}: an OpenSim file (.trc markers or .mot/.sto storage), not a CSV table: "
+                                f"read it with the 'opensim' importer (distribution sitstand-opensim)")
         if first in ("Trajectories", "Devices", "Model Outputs", "Joints", "Segments"):
             return self._read_vicon(path, text)
         return self._read_generic(path, text, options)
@@ -85,7 +89,7 @@ class CSVImporter(Importer):
         try:
             frame = pd.read_csv(io.StringIO(text), sep=delimiter, decimal=decimal, engine="c")
         except (pd.errors.ParserError, ValueError) as exc:
-            raise SitstandError(f"{path}: cannot parse as delimited text ({exc})") from None
+            raise SitstandError(f"{path}: cannot parse as delimited text ({' '.join(str(exc).split())})") from None
         if frame.empty:
             raise SitstandError(f"{path}: no data rows")
         raw_names = [str(c) for c in frame.columns]
