@@ -110,28 +110,39 @@ def _table(path: Path, text: str, first_line: int, n_columns: int, delimiter: st
     one error naming the line."""
     body = "\n".join(text.splitlines()[first_line - 1:])
     sep = delimiter if delimiter else r"\s+"
+    kwargs = dict(sep=sep, header=None, names=range(n_columns + 1), skip_blank_lines=False,
+                  engine="c" if delimiter else "python")
     try:
-        frame = pd.read_csv(io.StringIO(body), sep=sep, header=None, names=range(n_columns + 1),
-                            skip_blank_lines=False, engine="c" if delimiter else "python",
-                            dtype=str, keep_default_na=False, na_values=[""])
+        try:  # numbers throughout: the fast path
+            frame = pd.read_csv(io.StringIO(body), dtype=np.float64, **kwargs)
+            text_cells = None
+        except pd.errors.ParserError:
+            raise
+        except ValueError:  # some field is not a number: read as text to say which
+            frame = pd.read_csv(io.StringIO(body), dtype=str, keep_default_na=False, na_values=[""], **kwargs)
+            text_cells = frame
     except pd.errors.ParserError as exc:
         m = re.search(r"Expected \d+ fields in line (\d+), saw (\d+)", str(exc))
         if m:
             line = int(m.group(1)) + first_line - 1
             raise SitstandError(f"{path}: line {line}: {int(m.group(2))} fields, expected at most {n_columns} "
                                 f"({what})") from None
-        raise SitstandError(f"{path}: cannot parse the data ({str(exc).strip()})") from None
+        raise SitstandError(f"{path}: cannot parse the data ({' '.join(str(exc).split())})") from None
     lines = np.arange(len(frame)) + first_line
     extra = frame[n_columns].notna().to_numpy()
     if extra.any():
         k = int(np.flatnonzero(extra)[0])
         raise SitstandError(f"{path}: line {lines[k]}: {n_columns + 1} fields, expected at most {n_columns} ({what})")
     frame = frame.drop(columns=[n_columns])
-    numbers = frame.apply(lambda col: pd.to_numeric(col.str.strip(), errors="coerce"))
-    bad = numbers.isna() & frame.notna() & (frame.apply(lambda col: col.str.strip()) != "")
-    if bad.to_numpy().any():
-        k, c = (int(i[0]) for i in np.nonzero(bad.to_numpy()))
-        raise SitstandError(f"{path}: line {lines[k]}, column {c + 1}: expected a number, found {frame.iat[k, c]!r}")
+    if text_cells is None:
+        numbers = frame
+    else:
+        stripped = frame.apply(lambda col: col.str.strip())
+        numbers = stripped.apply(lambda col: pd.to_numeric(col, errors="coerce"))
+        bad = (numbers.isna() & stripped.notna() & (stripped != "")).to_numpy()
+        if bad.any():
+            k, c = (int(i[0]) for i in np.nonzero(bad))
+            raise SitstandError(f"{path}: line {lines[k]}, column {c + 1}: expected a number, found {frame.iat[k, c]!r}")
     values = numbers.to_numpy(dtype=np.float64)
     blank = np.isnan(values).all(axis=1)
     return values[~blank], lines[~blank]
