@@ -228,3 +228,15 @@ def test_csv_importer_points_an_opensim_file_to_the_opensim_importer(tmp_path: P
     assert len(lines) == 1 and "read it with the 'opensim' importer" in lines[0]
     chosen = CliRunner().invoke(app, ["ingest", str(trc), "--out", str(tmp_path / "ds")])
     assert chosen.exit_code == 0, chosen.output  # chosen by the .trc extension
+
+
+def test_space_separated_storage_with_padding(tmp_path: Path) -> None:
+    path = tmp_path / "sp.mot"
+    path.write_text("ik\nversion=1\nnRows=3\nnColumns=3\ninDegrees=yes\nendheader\ntime knee_angle_r pelvis_tx\n"
+                    "   0.00   10.5   0.1\n   0.01   11.5   0.2\n   0.02   12.5   0.3\n")
+    a = _read(path).analogs
+    np.testing.assert_allclose(a.data, [[10.5, 0.1], [11.5, 0.2], [12.5, 0.3]], rtol=1e-12)
+    assert a.units == ["deg", "m"] and a.rate_hz == pytest.approx(100.0)
+    path.write_text(path.read_text().replace("   0.01   11.5   0.2", "   0.01   11.5   0.2  7"))
+    with pytest.raises(SitstandError, match=r"sp\.mot: line 9: 4 fields, expected at most 3"):
+        _read(path)
