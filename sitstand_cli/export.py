@@ -154,6 +154,9 @@ def export_dataset(dataset: Path, fmt: str = "opensim", *, force: bool = False) 
                 "activations": "m' per muscle (0-1)"},
             "files": files, "warnings": bucket})
         outputs = stage.commit()
+    for old in (dataset / FOLDER).glob("*"):  # files of an earlier export that this one did not write
+        if old.suffix in (".mot", ".sto") and f"{FOLDER}/{old.name}" not in outputs:
+            old.unlink()
     summary = {"files": len(files), "folder": FOLDER, "series": sorted({f["series"] for f in files})}
     record_step(dataset, manifest, step, params, hashes, outputs, bucket, summary=summary)
     return ExportResult(step, "written", outputs, bucket, summary)

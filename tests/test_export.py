@@ -95,6 +95,14 @@ def test_export_before_invdyn_writes_angles_and_says_so(dataset: Path) -> None:
     assert not list((dataset / "export" / "opensim").glob("*.sto"))
 
 
+def test_a_new_export_removes_the_files_of_the_last_one(dataset: Path) -> None:
+    assert runner.invoke(app, ["export", str(dataset)]).exit_code == 0
+    stale = dataset / "export" / "opensim" / "rep99_torques.sto"
+    stale.write_text("left from an earlier export")
+    assert runner.invoke(app, ["export", str(dataset), "--force"]).exit_code == 0
+    assert not stale.exists() and (dataset / "export" / "opensim" / "average_torques.sto").is_file()
+
+
 def test_export_refuses_unknown_format_and_missing_steps(dataset: Path, tmp_path: Path) -> None:
     bad = runner.invoke(app, ["export", str(dataset), "--format", "vicon"])
     assert bad.exit_code == 1 and "invalid value 'vicon' for --format: expected one of 'opensim'" in bad.output
