@@ -16,9 +16,12 @@ Each case is filtered as the chain does (10 Hz, SPEC §2), the sagittal kinemati
 ``angles="segment"`` and ``"chain-fit"`` and the variants below, and the joint angles compared
 with the planted ones (RMS, degrees, over the recording less 0.5 s at each end):
 
-* ``chain-fit``: the default (fixed ankle, median lengths, pelvis and thorax points);
-* ``chain, posture lengths``: the default with ``chain_lengths="posture"`` (lengths linear in
+* ``chain-fit``: fixed ankle, median lengths, pelvis and thorax points (the default before
+  ``chain_lengths``);
+* ``chain, posture lengths``: the same with ``chain_lengths="posture"`` (lengths linear in
   the joint angles at each segment's ends, :func:`sitstand_cli.kinematics.posture_lengths`);
+* ``chain, auto``: ``chain_lengths="auto"``, the default (posture lengths where the posture
+  explains ≥ 8 mm of some segment's length change, else median);
 * ``no extras``: the chain fit to the knee, hip, lumbar and shoulder only (no ASIS/SACR/C7/CLAV),
   weights 1, fixed ankle, median lengths;
 * ``no extras, ankle per frame``: the same rooted at the measured ankle of each frame.
@@ -45,6 +48,7 @@ from sitstand_cli.filters import filter_markers  # noqa: E402
 from sitstand_cli.model.segments import de_leva  # noqa: E402
 
 RATE = 200.0
+CHOSEN: list[str] = []
 JOINTS = ("ankle", "knee", "hip", "lumbar")
 
 
@@ -89,7 +93,12 @@ def angles(t: np.ndarray, pts: np.ndarray, labels: list[str], variant: str) -> n
         if variant == "segment":
             return kin.sagittal_kinematics(t, filt, labels, landmark_map=lmap, angles="segment").theta
         if variant == "chain-fit":
-            return kin.sagittal_kinematics(t, filt, labels, landmark_map=lmap, angles="chain-fit").theta
+            return kin.sagittal_kinematics(t, filt, labels, landmark_map=lmap, angles="chain-fit",
+                                           chain_lengths="median").theta
+        if variant == "chain, auto":
+            k = kin.sagittal_kinematics(t, filt, labels, landmark_map=lmap, angles="chain-fit", chain_lengths="auto")
+            CHOSEN.append(k.chain_lengths)
+            return k.theta
         k = kin.sagittal_kinematics(t, filt, labels, landmark_map=lmap, angles="segment")
         P = k.points
         if variant == "chain, posture lengths":
@@ -109,7 +118,7 @@ def main() -> None:
     theta = truth["sts01_marker_theta"]
     t = truth["sts01_marker_t_s"]
     keep = (t > t[0] + 0.5) & (t < t[-1] - 0.5)
-    variants = ("segment", "chain-fit", "chain, posture lengths", "no extras, ankle per frame", "no extras")
+    variants = ("segment", "chain-fit", "chain, posture lengths", "chain, auto", "no extras, ankle per frame", "no extras")
     cases = ("noise", "knee STA", "hip STA", "ankle STA", "keypoints", "all")
     print(f"{'case':<11} {'angles':<27} " + " ".join(f"{j:>7}" for j in JOINTS) + "   (RMS error, deg)")
     for case in cases:
@@ -118,7 +127,8 @@ def main() -> None:
             th = angles(t, pts, labels, v)
             err = np.degrees(th[keep] - theta[keep])
             rms = np.sqrt(np.nanmean(err ** 2, axis=0))
-            print(f"{case:<11} {v:<27} " + " ".join(f"{r:7.2f}" for r in rms))
+            chosen = f"   (chose {CHOSEN[-1]})" if v == "chain, auto" else ""
+            print(f"{case:<11} {v:<27} " + " ".join(f"{r:7.2f}" for r in rms) + chosen)
         print()
 
 

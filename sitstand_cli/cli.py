@@ -218,7 +218,7 @@ def segment_phases(
     synergy_points: Optional[int] = typer.Option(None, "--synergy-points", help="Points of the synergy window grid (default 200)."),
     tare: Optional[str] = typer.Option(None, "--tare", help="Unloaded seat level: 'auto' (from the recording), 'none', 'empty-chair' (the subject's empty_chair recordings), or a value in the seat force's unit."),
     angles: Optional[str] = typer.Option(None, "--angles", help="Joint angles: 'chain-fit' (the model chain fitted to all markers; default) or 'segment' (atan2 of each segment)."),
-    chain_lengths: Optional[str] = typer.Option(None, "--chain-lengths", help="Segment lengths of the chain fit: 'median' (constant; default) or 'posture' (following the joint angles, for skin markers that slide as joints flex; docs/filtering_and_phases.md §2.1)."),
+    chain_lengths: Optional[str] = typer.Option(None, "--chain-lengths", help="Segment lengths of the chain fit: 'auto' (default: 'posture' where the posture explains ≥ 8 mm of a segment's length change, else 'median'), 'median' (constant) or 'posture' (following the joint angles: skin markers that slide as joints flex; docs/filtering_and_phases.md §2.1)."),
     angle_lowpass_hz: Optional[str] = typer.Option(None, "--angle-lowpass-hz", help="Second low-pass of the angles for their derivatives, Hz (default 5), or 'none' (Savitzky–Golay on the angles)."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[segment-phases] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),

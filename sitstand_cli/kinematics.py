@@ -17,7 +17,8 @@ sit-to-stand kinematics lie below ~3 Hz);
 (7e-4 / 1.3e-3). Both assume
 the marker filter already removed the noise (see ``docs/filtering_and_phases.md``).
 
-Angles by default (``angles="chain-fit"``): the model chain (fixed ankle, constant lengths) is
+Angles by default (``angles="chain-fit"``): the model chain (fixed ankle, constant lengths, or
+lengths fitted to the posture where skin markers slide: ``chain_lengths``) is
 fitted to all the points by least squares (:func:`chain_fit_angles`), and the angle derivatives
 are central differences of the angles low-passed a second time at 5 Hz (4th-order Butterworth
 per pass, zero-phase; ``angle_lowpass_hz``) — the point velocities used for the phases keep the
@@ -76,6 +77,10 @@ TOE_LABELS = ("LTOE", "RTOE")
 HEEL_LABELS = ("LHEE", "RHEE")
 
 VERTICAL = np.array([0.0, 0.0, 1.0])
+#: chain_lengths="auto" fits the lengths to the posture when the posture explains at least this
+#: much length change (1st–99th percentile) in a segment: 15–23 mm with markers sliding 15–20 mm
+#: per 90° of flexion, ≤ 4 mm with random keypoint errors of 8 mm (docs/filtering_and_phases.md §2.1).
+POSTURE_LENGTH_RANGE_M = 0.008
 
 
 @dataclass
@@ -115,6 +120,8 @@ class Kinematics:
     labels_used: dict[str, list[str]]
     hip_method: str
     warnings: list[str] = field(default_factory=list)
+    #: the segment lengths of the chain fit: "median" or "posture" ("" for angles="segment")
+    chain_lengths: str = ""
 
     @property
     def shoulder_vx_m_s(self) -> np.ndarray:
@@ -449,7 +456,7 @@ def sagittal_kinematics(
     derivative_window_s: float = 0.25,
     derivative_polyorder: int = 5,
     max_length_cv: float = 0.10,
-    chain_lengths: str = "median",
+    chain_lengths: str = "auto",
     angles: str = "chain-fit",
     angle_lowpass_hz: float | None = 5.0,
     angle_lowpass_order: int = 4,
@@ -477,9 +484,12 @@ def sagittal_kinematics(
         Default 5 Hz; None: ``derivative`` on the unfiltered angles. See the module docstring.
     angle_lowpass_order : order per pass of that low-pass (default 4; zero-phase, so the
         amplitude response is 1/(1 + (f/fc)^8): 0.9993 at 2 Hz, 0.992 at 3 Hz).
-    chain_lengths : segment lengths of the chain fit: "median" (constant, the medians; default)
-        or "posture" (:func:`posture_lengths`: linear in the joint angles at each segment's ends,
-        for skin markers that slide as the joints flex; docs/filtering_and_phases.md §2.1).
+    chain_lengths : segment lengths of the chain fit: "median" (constant, the medians),
+        "posture" (:func:`posture_lengths`: linear in the joint angles at each segment's ends,
+        for skin markers that slide as the joints flex) or "auto" (default): "posture" where the
+        posture explains a length change of at least ``POSTURE_LENGTH_RANGE_M`` (8 mm, 1st to
+        99th percentile) in some segment, with a warning naming them, else "median";
+        docs/filtering_and_phases.md §2.1. The choice is ``Kinematics.chain_lengths``.
     max_length_cv : a segment whose length varies by more than this fraction (SD / median) over
         time is reported in a warning (marker swap, skin motion, bad projection). Default 0.10.
     """
@@ -492,7 +502,7 @@ def sagittal_kinematics(
     if t.shape[0] != x.shape[0]:
         raise SitstandError(f"marker time: {t.shape[0]} time stamps for {x.shape[0]} samples")
     labels = list(labels)
-    check_option("chain_lengths", chain_lengths, ["median", "posture"])
+    check_option("chain_lengths", chain_lengths, ["auto", "median", "posture"])
     lm, used = landmark_positions(x, labels, landmark_map)
 
     if forward is not None:
@@ -540,9 +550,21 @@ def sagittal_kinematics(
             extra.append((3, sag["thorax"], len(used["thorax"])))
         # hip: the trochanters are measured; the template hip adds nothing to the pelvis markers
         wts = (len(used["knee"]), len(used["trochanter"]) if "trochanter" in sag else 0.0, 0.0, len(used["shoulder"]))
-        q, _ = chain_fit_angles(points, seg_len if chain_lengths == "median" else posture_lengths(points), extra, wts)
+        fitted = posture_lengths(points) if chain_lengths != "median" else None
+        if chain_lengths == "auto":
+            assert fitted is not None
+            span = np.nanpercentile(fitted, 99, axis=0) - np.nanpercentile(fitted, 1, axis=0)
+            moving = [k for k in range(4) if span[k] >= POSTURE_LENGTH_RANGE_M]
+            chain_lengths = "posture" if moving else "median"
+            if moving:
+                msgs.append("segment lengths follow the joint angles (" + ", ".join(
+                    f"{SEGMENTS[k]} {1000 * span[k]:.0f} mm" for k in moving) + "; skin markers sliding?): the "
+                    "chain fit uses lengths fitted to the posture (chain_lengths = 'posture'; docs/filtering_and_phases.md §2.1)")
+                warnings.warn(msgs[-1], SitstandWarning, stacklevel=2)
+        q, _ = chain_fit_angles(points, fitted if chain_lengths == "posture" else seg_len, extra, wts)
     else:
         q = segment_angles(points)
+        chain_lengths = ""
     theta = joint_angles(q)
     kw = dict(method=derivative, window_s=derivative_window_s, polyorder=derivative_polyorder)
     if angle_lowpass_hz is not None:
@@ -559,4 +581,5 @@ def sagittal_kinematics(
         time_s=t, forward=f, forward_method=method, points=points, points_velocity=vel,
         segment_length_m=seg_len, segment_length_sd_m=seg_sd, q=q, dq=dq, ddq=ddq,
         theta=theta, dtheta=dth, ddtheta=ddth, labels_used=used, hip_method=hip_method, warnings=msgs,
+        chain_lengths=chain_lengths,
     )

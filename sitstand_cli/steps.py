@@ -272,7 +272,7 @@ class PhaseParams:
     synergy_points: int = 200
     angles: str = "chain-fit"              # or 'segment' (per-segment atan2); docs/filtering_and_phases.md §2
     angle_lowpass_hz: float | None = 5.0   # second low-pass of the angles for θ̇, θ̈ (None: Savitzky–Golay)
-    chain_lengths: str = "median"          # or 'posture' (lengths following the joint angles); docs/filtering_and_phases.md §2.1
+    chain_lengths: str = "auto"            # 'median', 'posture' (lengths following the joint angles) or 'auto'; docs/filtering_and_phases.md §2.1
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
         # 'none' is one of tare's modes (no tare), not "unset" as for a filter cut-off
@@ -291,8 +291,8 @@ class PhaseParams:
                 or not isinstance(self.tare, str) and (isinstance(self.tare, bool) or not isinstance(self.tare, (int, float))
                                                        or not math.isfinite(self.tare))):
             raise SitstandError(f"invalid value {self.tare!r} for tare: expected 'auto', 'none', 'empty-chair' or a number")
-        if self.chain_lengths not in ("median", "posture"):
-            raise SitstandError(f"invalid value {self.chain_lengths!r} for chain_lengths: expected 'median' or 'posture'")
+        if self.chain_lengths not in ("auto", "median", "posture"):
+            raise SitstandError(f"invalid value {self.chain_lengths!r} for chain_lengths: expected 'auto', 'median' or 'posture'")
         if self.angles not in ("chain-fit", "segment"):
             raise SitstandError(f"invalid value {self.angles!r} for angles: expected 'chain-fit' or 'segment'")
         if self.angle_lowpass_hz is not None and not self.angle_lowpass_hz > 0:

@@ -222,6 +222,7 @@ def test_angle_lowpass_derivatives_and_chain_fit():
     x, labels = markers_from_points(sagittal_points_from_angles(q, LENGTHS), trochanter=True)
     k = sagittal_kinematics(t, x, labels, forward=[1, 0, 0])
     np.testing.assert_allclose(k.q, q, atol=1e-9)
+    assert k.chain_lengths == "median"  # exact markers: constant lengths, 'auto' keeps the medians
     inner = slice(100, -100)
     # 2 Hz through 1/(1 + (2/5)^8) and central differences: measured < 1 % of the peaks
     assert np.max(np.abs(k.dq[inner] - dq[inner])) < 0.03      # rad/s (peak 3.1)
@@ -282,7 +283,7 @@ def test_posture_lengths_stop_sliding_markers_leaking_into_other_joints():
 
     def run(x, labels):
         return [rms(sagittal_kinematics(t, x, labels, forward=[1, 0, 0], **kw))
-                for kw in ({}, {"chain_lengths": "posture"}, {"angles": "segment"})]
+                for kw in ({"chain_lengths": "median"}, {"chain_lengths": "posture"}, {"angles": "segment"})]
 
     knee_slide = pts.copy()
     knee_slide[:, 1] += 0.015 * ((theta[:, 1] - theta[:, 1].min()) / (np.pi / 2))[:, None] * thigh
@@ -299,13 +300,18 @@ def test_posture_lengths_stop_sliding_markers_leaking_into_other_joints():
     median, posture, segment = run(x, labels)
     assert segment[1] < 1e-6                                 # a slide along the thigh leaves its direction
     assert median[1] > 3 * posture[1] and posture[1] < 0.3  # knee: measured 0.85° vs 0.21°
+    # the default ('auto') sees the thigh's length follow the hip angle and fits the lengths
+    with pytest.warns(SitstandWarning, match=r"segment lengths follow the joint angles \(thigh 2\d mm"):
+        auto = sagittal_kinematics(t, x, labels, forward=[1, 0, 0])
+    assert auto.chain_lengths == "posture"
+    np.testing.assert_allclose(rms(auto), posture, rtol=1e-9)
 
 
 def test_chain_lengths_option_is_checked():
     from sitstand_cli.steps import PhaseParams
 
     assert PhaseParams().with_overrides({"chain_lengths": "posture"}, "test").chain_lengths == "posture"
-    with pytest.raises(SitstandError, match="invalid value 'per-frame' for chain_lengths: expected 'median' or 'posture'"):
+    with pytest.raises(SitstandError, match="invalid value 'per-frame' for chain_lengths: expected 'auto', 'median' or 'posture'"):
         PhaseParams(chain_lengths="per-frame").check()
     with pytest.raises(SitstandError, match="invalid value 'x' for chain_lengths"):
         sagittal_kinematics(np.arange(3) / 200, np.zeros((3, 1, 3)), ["A"], chain_lengths="x")
