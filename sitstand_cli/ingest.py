@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .constants import MUSCLES
+from .muscle_map import resolve_model_map
 from .errors import SitstandError, warn
 from .plugins import Importer, choose_importer
 from .recording import Recording, Stream
@@ -260,9 +260,13 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
         return IngestResult(out, "up to date", [s.name for s in subject.recordings])
 
     bucket: list[str] = []
-    missing = [m for m in MUSCLES if m not in subject.emg]
-    if subject.emg and missing:
-        warn(bucket, f"{subject.path}: [emg] maps {len(subject.emg)} of 13 muscles; missing: {', '.join(missing)}")
+    model_map = resolve_model_map(list(subject.emg), subject.emg_model_map) if subject.emg else None
+    if model_map is not None:
+        for note in model_map.notes:
+            warn(bucket, f"{subject.path}: {note}")
+        if model_map.free:
+            warn(bucket, f"{subject.path}: [emg] feeds {13 - len(model_map.free)} of the model's 13 muscles; "
+                         f"without EMG (free in invdyn's QP): {', '.join(model_map.free)}")
     planned: list[_Planned] = []
     for spec in subject.recordings:
         planned += _plan_recording(subject, spec, hashes, importer, bucket)
@@ -272,6 +276,8 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
         "sex": subject.sex, "chair_height_m": subject.chair_height_m,
         "source_folder": str(Path(folder).resolve()), "mvc": subject.mvc,
         "landmark_map": subject.markers, "emg_map": subject.emg, "force_map": subject.force,
+        "emg_muscles": list(subject.emg),
+        "emg_model_map": None if model_map is None else model_map.as_dict(),
     }
     manifest["recordings"] = {
         spec.name: {"role": spec.role, "source": subject.relative(spec.file),

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -121,7 +121,7 @@ def _check_problem(E, d, m):
 
 
 def kkt_components(E, d, m, activation, reserve, multiplier, z_lower, z_upper,
-                   reserve_weight: float = math.inf) -> dict[str, np.ndarray]:
+                   reserve_weight: float = math.inf, upper_bound=None) -> dict[str, np.ndarray]:
     """Per-sample relative violations of the KKT conditions, each (T,), dimensionless.
 
     * ``equality``: max_j |E m' + r − d|_j / (1 + |d_j|);
@@ -135,6 +135,8 @@ def kkt_components(E, d, m, activation, reserve, multiplier, z_lower, z_upper,
     * ``reserve``: for w = inf, how far r is from the smallest reserve: with h = Eᵀr scaled by
       max-row-norm(E)·(1 + |d|_∞), the natural residual |m' − clip(m' + h, 0, 1)|_∞ (zero iff
       m' minimises ‖E m' − d‖ over the box); for finite w, |2w r − λ|_∞ / (1 + |λ|_∞).
+
+    ``upper_bound`` (T, n) replaces the box's upper bound 1 (the weighted problem's scaled box).
     """
     E, d, m = _check_problem(E, d, m)
     x = np.asarray(activation, float)
@@ -142,30 +144,31 @@ def kkt_components(E, d, m, activation, reserve, multiplier, z_lower, z_upper,
     lam = np.asarray(multiplier, float)
     zl = np.asarray(z_lower, float)
     zu = np.asarray(z_upper, float)
+    ub = 1.0 if upper_bound is None else np.asarray(upper_bound, float)
     Ex = np.einsum("tpn,tn->tp", E, x)
     ETl = np.einsum("tpn,tp->tn", E, lam)
     scale = 1.0 + np.einsum("tpn,tp->tn", np.abs(E), np.abs(lam))  # size of the terms of Eᵀλ
     out = {
         "equality": (np.abs(Ex + r - d) / (1.0 + np.abs(d))).max(axis=1),
-        "bounds": np.maximum(np.maximum(-x, x - 1.0), 0.0).max(axis=1),
+        "bounds": np.maximum(np.maximum(-x, x - ub), 0.0).max(axis=1),
         "stationarity": (np.abs(2.0 * (x - m) - ETl - zl + zu) / scale).max(axis=1),
         "dual_sign": (np.maximum(np.maximum(-zl, -zu), 0.0) / scale).max(axis=1),
-        "complementarity": ((np.abs(zl * x) + np.abs(zu * (1.0 - x))) / scale).max(axis=1),
+        "complementarity": ((np.abs(zl * x) + np.abs(zu * (ub - x))) / scale).max(axis=1),
     }
     if math.isinf(reserve_weight):
         rownorm = np.sqrt((E**2).sum(axis=2)).max(axis=1)
         rownorm = np.where(rownorm > 0, rownorm, 1.0)
         h = np.einsum("tpn,tp->tn", E, r) / (rownorm * (1.0 + np.abs(d).max(axis=1)))[:, None]
-        out["reserve"] = np.abs(x - np.clip(x + h, 0.0, 1.0)).max(axis=1)
+        out["reserve"] = np.abs(x - np.clip(x + h, 0.0, ub)).max(axis=1)
     else:
         out["reserve"] = np.abs(2.0 * reserve_weight * r - lam).max(axis=1) / (1.0 + np.abs(lam).max(axis=1))
     return out
 
 
 def kkt_residual(E, d, m, activation, reserve, multiplier, z_lower, z_upper,
-                 reserve_weight: float = math.inf) -> np.ndarray:
+                 reserve_weight: float = math.inf, upper_bound=None) -> np.ndarray:
     """Largest of :func:`kkt_components` per sample, (T,). Zero at an exact solution."""
-    comp = kkt_components(E, d, m, activation, reserve, multiplier, z_lower, z_upper, reserve_weight)
+    comp = kkt_components(E, d, m, activation, reserve, multiplier, z_lower, z_upper, reserve_weight, upper_bound)
     return np.max(np.stack(list(comp.values())), axis=0)
 
 
@@ -179,27 +182,28 @@ def kkt_residual(E, d, m, activation, reserve, multiplier, z_lower, z_upper,
 # Generalised Hessian: G = E_F E_Fᵀ + eps I (F = free muscles), always positive definite.
 
 
-def _pattern(y: np.ndarray) -> np.ndarray:
+def _pattern(y: np.ndarray, ub: np.ndarray) -> np.ndarray:
     """0 below the box, 1 inside, 2 above: which piece of φ the point lies on."""
-    return (y > 0).astype(np.int8) + (y >= 1)
+    return (y > 0).astype(np.int8) + (y >= ub)
 
 
-def _line_search(y, u, g0, s1):
+def _line_search(y, u, g0, s1, ub):
     """Exact minimiser α ≥ 0 of φ(μ + αΔ) for each sample.
 
     φ'(α)/2 = Σ_i u_i clip(y_i + α u_i, 0, 1) + eps Δᵀ(μ + αΔ) − Δᵀd is piecewise linear and
     non-decreasing; it is integrated exactly between the sorted breakpoints.
-    y = m + Eᵀμ, u = EᵀΔ (n, q); g0 = φ'(0)/2 < 0; s1 = eps ΔᵀΔ > 0.
+    y = m + Eᵀμ, u = EᵀΔ (n, q); g0 = φ'(0)/2 < 0; s1 = eps ΔᵀΔ > 0; ub the upper bounds (n, q)
+    (1 in the unweighted problem).
     """
     nq = y.shape[1]
     with np.errstate(divide="ignore", invalid="ignore"):
-        b = np.concatenate([-y / u, (1.0 - y) / u], axis=1)
+        b = np.concatenate([-y / u, (ub - y) / u], axis=1)
     u2 = u * u
     change = np.concatenate([np.where(u > 0, u2, -u2), np.where(u > 0, -u2, u2)], axis=1)
     valid = np.isfinite(b) & (b > 0)
     b = np.where(valid, b, np.inf)
     change = np.where(valid, change, 0.0)
-    free0 = ((y > 0) & (y < 1)) | ((y == 0) & (u > 0)) | ((y == 1) & (u < 0))
+    free0 = ((y > 0) & (y < ub)) | ((y == 0) & (u > 0)) | ((y == ub) & (u < 0))
     slope0 = s1 + (u2 * free0).sum(axis=1)
     order = np.argsort(b, axis=1)
     b = np.take_along_axis(b, order, axis=1)
@@ -226,7 +230,7 @@ def _line_search(y, u, g0, s1):
     return np.where(g0 < 0, alpha, 0.0)
 
 
-def _dual_newton(E, d, m, eps, mu, max_iter):
+def _dual_newton(E, d, m, eps, mu, max_iter, ub):
     """Semismooth Newton on F(μ) = E clip(m + Eᵀμ) + eps μ − d = 0, all samples at once.
 
     Returns μ, the iteration count per sample and a converged flag (the last full Newton
@@ -241,22 +245,22 @@ def _dual_newton(E, d, m, eps, mu, max_iter):
         act = np.flatnonzero(~done)
         if act.size == 0:
             break
-        Ea, da, ma, mua, ea = E[act], d[act], m[act], mu[act], eps[act]
+        Ea, da, ma, mua, ea, ua = E[act], d[act], m[act], mu[act], eps[act], ub[act]
         y = ma + np.einsum("npq,np->nq", Ea, mua)
-        free = (y > 0) & (y < 1)
-        x = np.clip(y, 0.0, 1.0)
+        free = (y > 0) & (y < ua)
+        x = np.clip(y, 0.0, ua)
         F = np.einsum("npq,nq->np", Ea, x) + ea[:, None] * mua - da
         G = np.matmul(Ea * free[:, None, :], Ea.transpose(0, 2, 1)) + ea[:, None, None] * eye
         delta = -np.linalg.solve(G, F[..., None])[..., 0]
         u = np.einsum("npq,np->nq", Ea, delta)
-        pat = _pattern(y)
-        same = (_pattern(y + u) == pat).all(axis=1)
+        pat = _pattern(y, ua)
+        same = (_pattern(y + u, ua) == pat).all(axis=1)
         alpha = np.ones(act.size)
         ls = ~same
         if ls.any():
             g0 = (F * delta).sum(axis=1)[ls]
             s1 = ea[ls] * (delta[ls] ** 2).sum(axis=1)
-            alpha[ls] = _line_search(y[ls], u[ls], g0, s1)
+            alpha[ls] = _line_search(y[ls], u[ls], g0, s1, ua[ls])
         mu[act] = mua + alpha[:, None] * delta
         iters[act] += 1
         done[act[same]] = True
@@ -268,7 +272,7 @@ def _dual_newton(E, d, m, eps, mu, max_iter):
 # --------------------------------------------------------------------------------------------
 
 
-def _polish(E, d, m, lower, upper, eps):
+def _polish(E, d, m, lower, upper, eps, ub):
     """Exact solution on the active set (lower: x = 0, upper: x = 1, others free), scaled units.
 
     With v = d − E_U 1 − E_F m_F and E_F = U S Vᵀ (the free columns):
@@ -281,7 +285,7 @@ def _polish(E, d, m, lower, upper, eps):
     """
     n, p, q = E.shape
     free = ~(lower | upper)
-    base = np.where(upper, 1.0, np.where(free, m, 0.0))
+    base = np.where(upper, ub, np.where(free, m, 0.0))
     v = d - np.einsum("npq,nq->np", E, base)
     EF = E * free[:, None, :]
     G = np.matmul(EF, EF.transpose(0, 2, 1))
@@ -359,7 +363,7 @@ def _multipliers(E, m, x, r, mu, lower, upper, lexicographic):
 # --------------------------------------------------------------------------------------------
 
 
-def _fallback_one(E, d, m, eps, lexi, lower, upper, max_iter=200):
+def _fallback_one(E, d, m, eps, lexi, lower, upper, ub, max_iter=200):
     """Primal active-set method for one sample (arrays with a leading axis of length 1).
 
     Starts from the box-clipped point of the given active set; each subproblem (free muscles
@@ -369,21 +373,21 @@ def _fallback_one(E, d, m, eps, lexi, lower, upper, max_iter=200):
     it. The objective (penalised, or lexicographic: reserve first) never increases.
     """
     lower, upper = lower.copy(), upper.copy()
-    x, *_ = _polish(E, d, m, lower, upper, None if lexi else eps)
-    x = np.clip(x, 0.0, 1.0)
-    lower, upper = (x <= 0.0), (x >= 1.0)
-    x = np.where(lower, 0.0, np.where(upper, 1.0, x))
+    x, *_ = _polish(E, d, m, lower, upper, None if lexi else eps, ub)
+    x = np.clip(x, 0.0, ub)
+    lower, upper = (x <= 0.0), (x >= ub)
+    x = np.where(lower, 0.0, np.where(upper, ub, x))
     for _ in range(max_iter):
-        xt, rt, mu = _polish(E, d, m, lower, upper, None if lexi else eps)
+        xt, rt, mu = _polish(E, d, m, lower, upper, None if lexi else eps, ub)
         step = xt - x
         with np.errstate(divide="ignore", invalid="ignore"):
-            room = np.where(step < 0, -x / step, np.where(step > 0, (1.0 - x) / step, np.inf))
+            room = np.where(step < 0, -x / step, np.where(step > 0, (ub - x) / step, np.inf))
         room = np.where(lower | upper, np.inf, room)
         i = int(np.argmin(room[0]))
         if room[0, i] < 1.0:
             x = x + room[0, i] * step
             lower[0, i], upper[0, i] = step[0, i] < 0, step[0, i] > 0
-            x[0, i] = 1.0 if upper[0, i] else 0.0
+            x[0, i] = ub[0, i] if upper[0, i] else 0.0
             continue
         x = xt
         if lexi:  # first level: a bound that keeps the reserve from shrinking must go
@@ -409,7 +413,7 @@ def _fallback_one(E, d, m, eps, lexi, lower, upper, max_iter=200):
 
 
 def solve_activations(E, d, m, *, reserve_weight: float = math.inf, tol: float = 1e-10,
-                      max_iter: int = 50) -> QPResult:
+                      max_iter: int = 50, weight=None) -> QPResult:
     """Closest activations that produce the required joint torques, with reserves if needed.
 
     Parameters
@@ -433,8 +437,33 @@ def solve_activations(E, d, m, *, reserve_weight: float = math.inf, tol: float =
         the batch stages goes to the last-resort solver.
     max_iter : int, default 50
         Cap on the semismooth Newton iterations of one batch pass.
+    weight : (n,) or (T, n) array of positive numbers, optional
+        Per-muscle weights w_i of the objective Σ w_i (m'_i − m_i)² (default all 1, the plain
+        ‖m' − m‖²). A muscle without EMG gets m_i = 0 and a small w_i: a small activation cost
+        instead of tracking (docs/qp.md). Solved exactly by the substitution y_i = √w_i m'_i
+        (columns of E divided by √w_i, box 0 ≤ y_i ≤ √w_i); the reserve rule is unchanged, and
+        ``kkt_residual`` is that of the substituted problem. ``objective`` is the weighted one.
     """
     E, d, m = _check_problem(E, d, m)
+    if weight is not None:
+        w = np.broadcast_to(_as_float("weight", np.atleast_2d(np.asarray(weight, float)), 2), m.shape)
+        if not (w > 0).all():
+            raise SitstandError(f"weight: expected positive numbers, found {w.min()!r}")
+        if not (w == 1.0).all():
+            root = np.sqrt(w)
+            res = _solve(E / root[:, None, :], d, m * root, reserve_weight, tol, max_iter, root)
+            obj = (w * (res.activation / root - m) ** 2).sum(axis=1)
+            if not math.isinf(reserve_weight):
+                obj = obj + reserve_weight * (res.reserve**2).sum(axis=1)
+            return replace(res, activation=np.clip(res.activation / root, 0.0, 1.0), objective=obj,
+                           bound_multiplier_lower=res.bound_multiplier_lower * root,
+                           bound_multiplier_upper=res.bound_multiplier_upper * root)
+    return _solve(E, d, m, reserve_weight, tol, max_iter, None)
+
+
+def _solve(E, d, m, reserve_weight, tol, max_iter, upper_bound) -> QPResult:
+    """:func:`solve_activations` on checked inputs; ``upper_bound`` (T, n) replaces the box's
+    upper bound 1 (None: 1)."""
     if not (reserve_weight > 0):
         raise SitstandError(f"reserve_weight: expected a positive number or inf, got {reserve_weight!r}")
     if not (tol > 0):
@@ -443,6 +472,7 @@ def solve_activations(E, d, m, *, reserve_weight: float = math.inf, tol: float =
         raise SitstandError(f"max_iter: expected a positive integer, got {max_iter!r}")
     lexi = math.isinf(reserve_weight)
     T, p, n = E.shape
+    ub = np.ones((T, n)) if upper_bound is None else np.asarray(upper_bound, float)
 
     # scale each sample so that E's largest row has unit norm (the reserve rule is invariant)
     sigma = np.sqrt((E**2).sum(axis=2)).max(axis=1) if T else np.zeros(0)
@@ -465,11 +495,11 @@ def solve_activations(E, d, m, *, reserve_weight: float = math.inf, tol: float =
         if todo.size == 0:
             break
         e_id = np.full(todo.size, id_eps) if lexi else eps_true[todo]
-        mu, it, _ = _dual_newton(Es[todo], ds[todo], m[todo], e_id, mu_init[todo], max_iter)
+        mu, it, _ = _dual_newton(Es[todo], ds[todo], m[todo], e_id, mu_init[todo], max_iter, ub[todo])
         iters[todo] += it
         y = m[todo] + np.einsum("npq,np->nq", Es[todo], mu)
-        sol = _finish(Es[todo], ds[todo], m[todo], y <= 0, y >= 1, eps_true[todo], lexi, sigma[todo],
-                      E[todo], d[todo], reserve_weight, tol)
+        sol = _finish(Es[todo], ds[todo], m[todo], y <= 0, y >= ub[todo], eps_true[todo], lexi, sigma[todo],
+                      E[todo], d[todo], reserve_weight, tol, ub[todo])
         for arr, val in zip((x, r, lam, zl, zu, kkt), sol):
             arr[todo] = val
         if lexi and k + 1 < len(passes):
@@ -479,9 +509,9 @@ def solve_activations(E, d, m, *, reserve_weight: float = math.inf, tol: float =
     n_fallback = int(todo.size)
     for t in todo:  # last resort, normally empty
         sl = slice(t, t + 1)
-        lo, up = _fallback_one(Es[sl], ds[sl], m[sl], eps_true[sl], lexi, x[sl] <= 0, x[sl] >= 1)
+        lo, up = _fallback_one(Es[sl], ds[sl], m[sl], eps_true[sl], lexi, x[sl] <= 0, x[sl] >= ub[sl], ub[sl])
         sol = _finish(Es[sl], ds[sl], m[sl], lo, up, eps_true[sl], lexi,
-                      sigma[t:t + 1], E[t:t + 1], d[t:t + 1], reserve_weight, tol)
+                      sigma[t:t + 1], E[t:t + 1], d[t:t + 1], reserve_weight, tol, ub[sl])
         for arr, val in zip((x, r, lam, zl, zu, kkt), sol):
             arr[t] = val[0]
 
@@ -502,10 +532,10 @@ def solve_activations(E, d, m, *, reserve_weight: float = math.inf, tol: float =
                     n_fallback=n_fallback, warnings=tuple(msgs))
 
 
-def _finish(Es, ds, m, lower, upper, eps, lexi, sigma, E, d, reserve_weight, tol):
+def _finish(Es, ds, m, lower, upper, eps, lexi, sigma, E, d, reserve_weight, tol, ub):
     """Polish on the active set, zero negligible minimal reserves, multipliers, KKT residual."""
-    x, rs, mu = _polish(Es, ds, m, lower, upper, None if lexi else eps)
-    x = np.clip(x, 0.0, 1.0)  # rounding-level excursions only; the KKT check judges the rest
+    x, rs, mu = _polish(Es, ds, m, lower, upper, None if lexi else eps, ub)
+    x = np.clip(x, 0.0, ub)  # rounding-level excursions only; the KKT check judges the rest
     r = rs * sigma[:, None]
     if lexi:
         small = np.all(np.abs(r) <= tol * (1.0 + np.abs(d)), axis=1)
@@ -515,7 +545,7 @@ def _finish(Es, ds, m, lower, upper, eps, lexi, sigma, E, d, reserve_weight, tol
     lam = lam_s / sigma[:, None]
     # the residual of the equality goes to the reserve where the rank is deficient; a feasible
     # sample keeps r = 0 and its residual is what the KKT check measures
-    kkt = kkt_residual(E, d, m, x, r, lam, zl, zu, reserve_weight)
+    kkt = kkt_residual(E, d, m, x, r, lam, zl, zu, reserve_weight, ub)
     return x, r, lam, zl, zu, kkt
 
 

@@ -35,6 +35,24 @@ class StepResult:
 
 
 
+def emg_muscles(manifest: dict[str, Any]) -> list[str]:
+    """The recorded muscles of a dataset, in the subject file's order (the model's 13 for a
+    dataset ingested before any muscle set was allowed)."""
+    subject = manifest.get("subject", {})
+    return list(subject.get("emg_muscles") or subject.get("emg_map") or MUSCLES)
+
+
+def emg_model_map(manifest: dict[str, Any]) -> Any:
+    """The recorded → model muscle map of a dataset (:class:`sitstand_cli.muscle_map.ModelMap`)."""
+    from .muscle_map import ModelMap, resolve_model_map
+
+    muscles = emg_muscles(manifest)
+    stored = manifest.get("subject", {}).get("emg_model_map")
+    if stored:
+        return ModelMap.from_dict(muscles, stored)
+    return resolve_model_map(muscles)
+
+
 def _hashes(dataset: Path, rels: list[str]) -> dict[str, str]:
     return {rel: sha256_file(dataset / rel) for rel in rels}
 
@@ -140,7 +158,7 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
         if "emg" not in rec.get("streams", []):
             continue
         cols, meta = read_arrays(dataset / _stream_path(name, "emg"))
-        muscles = [m for m in MUSCLES if m in cols]
+        muscles = [m for m in cols if m != "time"]  # the recorded muscles, in the subject file's order
         raw = np.column_stack([cols[m] for m in muscles])
         filtered[name] = (cols["time"], filter_emg(raw, meta["rate_hz"], emg_params), muscles, meta)
     mvc_values, mvc_source = _mvc(manifest, recordings, filtered, bucket)
@@ -211,7 +229,7 @@ def _mvc(manifest: dict[str, Any], recordings: dict[str, Any], filtered: dict[st
     given = manifest.get("subject", {}).get("mvc", {})
     values: dict[str, float] = {}
     source: dict[str, str] = {}
-    muscles = sorted({m for _, _, ms, _ in filtered.values() for m in ms}, key=MUSCLES.index)
+    muscles = list(dict.fromkeys(m for _, _, ms, _ in filtered.values() for m in ms))
     # A value given in the subject file is in the raw channel's units; it is the processed
     # MVC amplitude (the same chain applied to the MVC trial), as labs report it.
     for m in muscles:
@@ -316,6 +334,7 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
         return StepResult("segment-phases", "up to date")
     bucket: list[str] = []
     landmark_map = manifest.get("subject", {}).get("landmark_map") or None
+    muscles = emg_muscles(manifest)
     grids = params.grids()
     tare: Any = params.tare
     if tare == "empty-chair":
@@ -327,7 +346,7 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
     tables, windows, lengths, tares = [], {g: [] for g in grids}, {}, {}
     for name, rec in recordings.items():
         try:
-            part = _segment_one(dataset, name, rec, params, tare, grids, landmark_map, bucket)
+            part = _segment_one(dataset, name, rec, params, tare, grids, landmark_map, bucket, muscles)
         except SitstandError as exc:
             failed[name] = str(exc)
             warn(bucket, f"segment-phases: recording {name!r} left out: {exc}")
@@ -347,11 +366,13 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
             windows[g].append((name, seg.repetitions, w, fchans))
     if not tables:
         raise SitstandError(f"{dataset}: no recording could be segmented: " + "; ".join(f"{n}: {m}" for n, m in failed.items()))
-    return _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths, tares, failed)
+    return _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths, tares,
+                          failed, muscles)
 
 
 def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any,
-                 grids: dict[str, np.ndarray], landmark_map: Any, bucket: list[str]) -> tuple[Any, list[str], Any]:
+                 grids: dict[str, np.ndarray], landmark_map: Any, bucket: list[str],
+                 muscles: list[str]) -> tuple[Any, list[str], Any]:
     """Seat-offs, phases and windows of one recording."""
     from .kinematics import sagittal_kinematics
     from .phases import segment_recording
@@ -383,7 +404,7 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         warn(bucket, f"{name}: no markers: seat-off and windows from the force alone; phases 1, 3, 4 missing")
     if "emg" in streams_present:
         ecols, _ = read_arrays(dataset / _stream_path(name, "emg", "filtered"))
-        streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan) for m in MUSCLES]))
+        streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan) for m in muscles]))
     fchans = [c for c in FORCE_CHANNELS if c in fcols]
     seg = segment_recording(
         name, fcols["time"], fcols["seat_Fz"], streams=streams | {"force": (fcols["time"], np.column_stack([fcols[c] for c in fchans]))},
@@ -397,7 +418,7 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
 def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams, param_dict: dict[str, Any],
                    hashes: dict[str, str], bucket: list[str], grids: dict[str, np.ndarray], tables: list[Any],
                    windows: dict[str, list[Any]], lengths: dict[str, Any], tares: dict[str, float],
-                   failed: dict[str, str]) -> StepResult:
+                   failed: dict[str, str], muscles: list[str]) -> StepResult:
     import pandas as pd
 
     from .phases import summarise
@@ -423,7 +444,7 @@ def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams,
         cols["recording"] = reps["recording"].astype(str).to_numpy()
         stage.table("phases/repetitions.parquet", cols, meta | {"units": {c: "s" for c in reps.columns if c.endswith("_s")}})
         for g, grid in grids.items():
-            stage.table(f"phases/windows_{g}.parquet", _window_columns(grid, windows[g]),
+            stage.table(f"phases/windows_{g}.parquet", _window_columns(grid, windows[g], muscles),
                         meta | {"grid": g, "grid_s": [float(grid[0]), float(grid[-1]), int(grid.size)],
                                 "units": _WINDOW_UNITS})
         outputs = stage.commit()
@@ -435,7 +456,8 @@ _WINDOW_UNITS = {"time": "s (window time)", "emg_*": "MVC", "theta_*": "rad", "d
                  "ddtheta_*": "rad/s^2", "q_*": "rad", "dq_*": "rad/s", "<landmark>_x/_z": "m", "seat_*/foot_*": "N"}
 
 
-def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.ndarray], list[str]]]) -> dict[str, np.ndarray]:
+def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.ndarray], list[str]]],
+                    muscles: list[str] | tuple[str, ...] = MUSCLES) -> dict[str, np.ndarray]:
     """Long table: one row per (kept repetition, grid point)."""
     from .constants import LANDMARKS
 
@@ -454,7 +476,7 @@ def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.n
         add("time", []).append(np.tile(grid, n))
         rep_id += n
         names: dict[str, list[str]] = {
-            "emg": [f"emg_{m}" for m in MUSCLES],
+            "emg": [f"emg_{m}" for m in muscles],
             "points": [f"{lm}_{a}" for lm in LANDMARKS for a in "xz"],
             "force": list(FORCE_CHANNELS) if "force" not in w else list(fchans),
         } | {b: [f"{b}_{k}" for k in range(1, 5)] for b in KIN_BLOCKS}
@@ -574,7 +596,7 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
         return StepResult(step, "up to date")
     cols, _ = read_arrays(dataset / rel)
-    muscles = tuple(m for m in MUSCLES if f"{prefix}{m}" in cols and np.isfinite(cols[f"{prefix}{m}"]).any())
+    muscles = tuple(c[len(prefix):] for c in cols if c.startswith(prefix) and np.isfinite(cols[c]).any())
     if not muscles:
         raise SitstandError(f"{dataset / rel}: no muscle activity to factorise")
     rep = cols["rep_id"]

@@ -8,6 +8,7 @@ inside it.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,12 +54,13 @@ class Subject:
     sex: str | None
     chair_height_m: float | None
     recordings: tuple[RecordingSpec, ...]
-    emg: dict[str, str]            # muscle -> channel label
-    mvc: dict[str, float]          # muscle -> MVC value in the channel's units
+    emg: dict[str, str]            # recorded muscle (any name) -> channel label
+    mvc: dict[str, float]          # recorded muscle -> MVC value in the channel's units
     markers: dict[str, list[str]]  # landmark -> candidate labels
     force: dict[str, str]          # seat_Fx… -> channel label
     force_scale: dict[str, float]  # channel -> factor to newtons
     force_offset: dict[str, float]  # channel -> offset subtracted before scaling
+    emg_model_map: dict[str, str] = field(default_factory=dict)  # recorded -> model muscle or "none"
 
     def relative(self, path: Path) -> str:
         """A path inside the subject folder, as written in the outputs (POSIX, relative)."""
@@ -150,28 +152,7 @@ def load_subject(folder: Path) -> Subject:
         raise c.fail("subject.sex", f"expected 'male' or 'female', found {sex!r}")
     chair = c.number(subj, "chair_height_m", "subject.", required=False)
 
-    emg_table = c.table(data, "emg")
-    mvc_table = emg_table.get("mvc", {})
-    emg: dict[str, str] = {}
-    for muscle, label in emg_table.items():
-        if muscle == "mvc":
-            continue
-        if muscle not in MUSCLES:
-            raise c.fail(f"emg.{muscle}", f"unknown muscle (expected one of {', '.join(MUSCLES)})")
-        if not isinstance(label, str) or not label.strip():
-            raise c.fail(f"emg.{muscle}", f"expected a channel label, found {label!r}")
-        emg[muscle] = label
-    if not isinstance(mvc_table, dict):
-        raise c.fail("emg.mvc", "expected a table of muscle = value")
-    mvc: dict[str, float] = {}
-    for muscle in mvc_table:
-        if muscle not in MUSCLES:
-            raise c.fail(f"emg.mvc.{muscle}", f"unknown muscle (expected one of {', '.join(MUSCLES)})")
-        mvc[muscle] = c.number(mvc_table, muscle, "emg.mvc.")  # type: ignore[assignment]
-
-    for muscle in mvc:
-        if muscle not in emg:
-            raise c.fail(f"emg.mvc.{muscle}", f"an MVC value for a muscle not mapped in [emg] (add {muscle} = \"<channel>\" to [emg])")
+    emg, mvc, model_map = _emg_tables(c, c.table(data, "emg"))
 
     markers: dict[str, list[str]] = {}
     for landmark, labels in c.table(data, "markers").items():
@@ -246,4 +227,55 @@ def load_subject(folder: Path) -> Subject:
         ))
     return Subject(folder=folder, path=path, id=sid, body_mass_kg=mass, height_m=height,  # type: ignore[arg-type]
                    sex=sex, chair_height_m=chair, recordings=tuple(recordings), emg=emg, mvc=mvc,
-                   markers=markers, force=force, force_scale=scale, force_offset=offset)
+                   markers=markers, force=force, force_scale=scale, force_offset=offset,
+                   emg_model_map=model_map)
+
+
+#: Recorded muscle names: they become column names (``emg_<name>``) in the dataset.
+_NAME_OK = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+_EMG_SUBTABLES = ("mvc", "model_map")
+
+
+def _emg_tables(c: _Checker, emg_table: dict[str, Any]) -> tuple[dict[str, str], dict[str, float], dict[str, str]]:
+    """``[emg]`` (recorded muscle = channel label, any muscle names), ``[emg.mvc]`` (recorded
+    muscle = MVC value) and ``[emg.model_map]`` (recorded muscle = model muscle or "none")."""
+    emg: dict[str, str] = {}
+    for muscle, label in emg_table.items():
+        if muscle in _EMG_SUBTABLES:
+            continue
+        if not _NAME_OK.match(muscle) or muscle.lower() == "time":
+            raise c.fail(f"emg.{muscle}", "a muscle name needs letters, digits, '_', '-' or '.' only "
+                                          "(and not 'time')")
+        if isinstance(label, dict):
+            raise c.fail(f"emg.{muscle}", f"expected a channel label, found a table (the sub-tables of [emg] are "
+                                          f"{', '.join(_EMG_SUBTABLES)})")
+        if not isinstance(label, str) or not label.strip():
+            raise c.fail(f"emg.{muscle}", f"expected a channel label, found {label!r}")
+        emg[muscle] = label
+    folded: dict[str, str] = {}
+    for muscle in emg:
+        if muscle.lower() in folded:
+            raise c.fail(f"emg.{muscle}", f"the same muscle name as emg.{folded[muscle.lower()]} (names are compared "
+                                          "ignoring case)")
+        folded[muscle.lower()] = muscle
+    mvc_table = emg_table.get("mvc", {})
+    if not isinstance(mvc_table, dict):
+        raise c.fail("emg.mvc", "expected a table of muscle = value")
+    mvc: dict[str, float] = {}
+    for muscle in mvc_table:
+        if muscle not in emg:
+            raise c.fail(f"emg.mvc.{muscle}", f"an MVC value for a muscle not listed in [emg] (add {muscle} = \"<channel>\" "
+                                              f"to [emg]; listed: {', '.join(emg) or 'none'})")
+        mvc[muscle] = c.number(mvc_table, muscle, "emg.mvc.")  # type: ignore[assignment]
+    map_table = emg_table.get("model_map", {})
+    if not isinstance(map_table, dict):
+        raise c.fail("emg.model_map", "expected a table of recorded muscle = model muscle")
+    model_map: dict[str, str] = {}
+    choices = f"one of {', '.join(MUSCLES)}, or \"none\""
+    for muscle, target in map_table.items():
+        if muscle not in emg:
+            raise c.fail(f"emg.model_map.{muscle}", f"not a muscle listed in [emg] (listed: {', '.join(emg) or 'none'})")
+        if not isinstance(target, str) or (target not in MUSCLES and target.lower() != "none"):
+            raise c.fail(f"emg.model_map.{muscle}", f"expected a model muscle ({choices}), found {target!r}")
+        model_map[muscle] = "none" if target.lower() == "none" else target
+    return emg, mvc, model_map

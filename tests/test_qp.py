@@ -296,3 +296,63 @@ def test_forced_fallback_agrees_with_batch(w):
     np.testing.assert_allclose(good.activation[:5], np.clip(m[:5], 0, 1), rtol=0, atol=1e-15)
     if math.isinf(w):
         np.testing.assert_array_equal(good.reserve[:5], d[:5])
+
+
+# -- per-muscle weights (muscles without EMG: a small activation cost instead of tracking) ----
+
+def _weighted_slsqp(E, d, target, w):
+    """Per-sample SLSQP on min Σ w_i (x_i − target_i)², E x = d, 0 ≤ x ≤ 1 (feasible samples)."""
+    out = np.empty((len(target), target.shape[1]))
+    for t in range(len(target)):
+        s = np.abs(E[t]).max()
+        Et, dt, mt = E[t] / s, d[t] / s, target[t]
+        sol = minimize(lambda x: (w * (x - mt) ** 2).sum(), np.clip(mt, 0, 1), jac=lambda x: 2 * w * (x - mt),
+                       method="SLSQP", bounds=[(0, 1)] * len(w),
+                       constraints=[{"type": "eq", "fun": lambda x: Et @ x - dt, "jac": lambda x: Et}],
+                       options={"ftol": 1e-15, "maxiter": 1000})
+        assert sol.success, sol.message
+        out[t] = sol.x
+    return out
+
+
+def test_weighted_objective_matches_slsqp_and_is_never_above_it():
+    E, d, m = problem(30, seed=21, kind="feasible")
+    w = np.ones(13)
+    free = [4, 7, 12]  # VAS, GMA, IL without EMG: target 0, weight 0.1
+    w[free] = 0.1
+    m[:, free] = 0.0
+    res = qp.solve_activations(E, d, m, weight=w)
+    assert res.feasible.all()
+    assert res.kkt_residual.max() <= 1e-8
+    ref = _weighted_slsqp(E, d, m, w)
+    ref_obj = (w * (ref - m) ** 2).sum(axis=1)
+    # exact problem: our objective is at most SLSQP's (relative), and the activations agree
+    assert np.all(res.objective <= ref_obj * (1 + 1e-7) + 1e-12)
+    np.testing.assert_allclose(res.objective, ref_obj, rtol=1e-5)
+    np.testing.assert_allclose(res.activation, ref, rtol=0, atol=1e-4)  # activations are O(1)
+    # the equality holds with the original E
+    np.testing.assert_allclose(np.einsum("tpn,tn->tp", E, res.activation), d, rtol=1e-9)
+
+
+def test_unit_weights_are_the_unweighted_problem_bit_for_bit():
+    E, d, m = problem(40, seed=22, kind="infeasible")
+    a = qp.solve_activations(E, d, m)
+    b = qp.solve_activations(E, d, m, weight=np.ones(13))
+    assert np.array_equal(a.activation, b.activation) and np.array_equal(a.reserve, b.reserve)
+
+
+def test_weighted_reserve_is_still_the_smallest_one():
+    """The lexicographic reserve does not depend on the weights (the reachable set is the same)."""
+    E, d, m = problem(30, seed=23, kind="infeasible")
+    w = np.where(np.arange(13) % 3 == 0, 0.05, 1.0)
+    res = qp.solve_activations(E, d, m, weight=w)
+    plain = qp.solve_activations(E, d, m)
+    assert (~res.feasible).all()
+    np.testing.assert_allclose(res.reserve, plain.reserve, rtol=1e-7, atol=1e-9 * np.abs(d).max())
+    assert res.activation.min() >= 0.0 and res.activation.max() <= 1.0
+
+
+def test_bad_weights_named():
+    E, d, m = problem(3, seed=24)
+    with pytest.raises(SitstandError, match="weight"):
+        qp.solve_activations(E, d, m, weight=np.zeros(13))
