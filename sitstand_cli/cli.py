@@ -311,6 +311,7 @@ def invdyn(
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file (TOML; default: the packaged one)."),
     viscosity: Optional[float] = typer.Option(None, "--viscosity", help="Joint viscosity B included in the muscles' torque, N·m·s/rad (default 10; 0 = the paper's)."),
     reserve_weight: Optional[float] = typer.Option(None, "--reserve-weight", help="Penalty w on the reserve torques, 1/(N·m)², minimising |m' − m|² + w|r|² (default: none, the lexicographic rule — the smallest reserve that meets the torques, then m' closest to m; docs/qp.md)."),
+    free_muscle_weight: Optional[float] = typer.Option(None, "--free-muscle-weight", help="QP cost weight of a model muscle without EMG (its activation², against 1 for a tracked muscle's (m' − m)²; default 0.1; docs/qp.md)."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Joint torques from markers and seat force, and the muscle activations that produce them (SPEC §8)."""
@@ -318,7 +319,7 @@ def invdyn(
 
     params = InvdynParams(per_repetition=per_repetition, **_overrides(
         segments=segments, muscles=str(muscles) if muscles else None, viscosity_nms_per_rad=viscosity,
-        reserve_weight=reserve_weight))
+        reserve_weight=reserve_weight, free_muscle_weight=free_muscle_weight))
     result = _call(run_invdyn, dataset, params, force=force)
     if not _done(result, dataset):
         return
@@ -332,6 +333,11 @@ def invdyn(
                       f"{s['reserve']['peak_nm'][j]:.2f}", f"{s['reserve']['peak_time_s'][j]:.3f}",
                       f"{s['reserve']['rms_nm'][j]:.2f}")
     out.print(table)
+    emap = result.summary.get("emg_model_map") or {}
+    if emap.get("free"):
+        out.print(f"muscles without EMG, free in the QP (cost weight {emap['free_muscle_weight']:g}): "
+                  f"{escape(', '.join(emap['free']))}; EMG feeding the others: "
+                  + escape("; ".join(f"{m} ← {' + '.join(v)}" for m, v in emap.get("feeds", {}).items())))
     check = s.get("foot_force_check")
     if check:
         rms, peak = check["rms_n"], check["peak_n"]

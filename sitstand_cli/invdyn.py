@@ -28,6 +28,10 @@ from .model.muscles import MuscleParams, force_affine
 from .model.segments import SegmentParams
 from .qp import solve_activations
 
+#: Cost weight of a model muscle without EMG in the activation QP, relative to the tracking
+#: weight 1 of a muscle with EMG (docs/qp.md, "Any recorded muscle set").
+FREE_MUSCLE_WEIGHT = 0.1
+
 #: de Leva (1996) foot mass fraction (male 1.37 %, female 1.29 %) × 2 feet.
 FOOT_MASS_FRACTION = {"male": 2 * 0.0137, "female": 2 * 0.0129}
 
@@ -68,12 +72,16 @@ def inverse_dynamics(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, 
                      seat_force: np.ndarray | None, emg: np.ndarray, seg: SegmentParams, mp: MuscleParams, *,
                      viscosity: np.ndarray | float = 10.0, body_mass_kg: float | None = None,
                      sex: str = "male", foot_force: np.ndarray | None = None,
-                     reserve_weight: float = math.inf, label: str = "") -> InvdynResult:
+                     reserve_weight: float = math.inf, label: str = "",
+                     tracked: np.ndarray | None = None, free_weight: float = FREE_MUSCLE_WEIGHT) -> InvdynResult:
     """Joint torques, activations and reserves for one kinematic series (see module doc).
 
     ``emg`` is the measured activation m (T, 13), MVC-normalised, in ``MUSCLES`` order.
     ``viscosity`` is B, N·m·s/rad (scalar or per joint). ``foot_force`` (T, 2) is optional.
     ``label`` names the series in messages (e.g. "repetition 3").
+    ``tracked`` (13,) bool: the model muscles that have EMG (default all). A muscle without EMG is
+    *free*: the QP gives it the cost ``free_weight`` · m'² instead of tracking ‖m' − m‖²
+    (docs/qp.md); its ``emg`` column is ignored.
     """
     bucket: list[str] = []
     pre = f"invdyn ({label})" if label else "invdyn"
@@ -92,9 +100,15 @@ def inverse_dynamics(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, 
         raise SitstandError(f"{pre}: every sample has NaN kinematics or seat force: nothing to compute")
     if not valid.all():
         warn(bucket, f"{pre}: {int((~valid).sum())} of {T} samples skipped (NaN kinematics or seat force)")
-    m = np.where(np.isfinite(emg), emg, 0.0)
-    if not np.isfinite(emg[valid]).all():
-        warn(bucket, f"{pre}: {int((~np.isfinite(emg[valid])).sum())} NaN EMG values treated as 0 activation")
+    tracked = np.ones(13, bool) if tracked is None else np.asarray(tracked, bool)
+    if tracked.shape != (13,):
+        raise SitstandError(f"invdyn: tracked has shape {tracked.shape}, expected (13,)")
+    if not (isinstance(free_weight, (int, float)) and math.isfinite(free_weight) and free_weight > 0):
+        raise SitstandError(f"invalid value {free_weight!r} for free_muscle_weight: expected a positive number")
+    m = np.where(np.isfinite(emg) & tracked, emg, 0.0)
+    if not np.isfinite(emg[valid][:, tracked]).all():
+        warn(bucket, f"{pre}: {int((~np.isfinite(emg[valid][:, tracked])).sum())} NaN EMG values treated as 0 activation")
+    weight = None if tracked.all() else np.where(tracked, 1.0, float(free_weight))
     B = np.broadcast_to(np.asarray(viscosity, float), (4,))
     th, dth, ddth, fs = theta[valid], dtheta[valid], ddtheta[valid], seat_force[valid]
 
@@ -107,7 +121,7 @@ def inverse_dynamics(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, 
     a, b = force_affine(th, dth, mp)
     E = mp.moment_arm_m[None, :, :] * a[:, None, :]
     d = tau_mus[valid] - b @ mp.moment_arm_m.T
-    qp = solve_activations(E, d, m[valid], reserve_weight=reserve_weight)
+    qp = solve_activations(E, d, m[valid], reserve_weight=reserve_weight, weight=weight)
     activation = np.full((T, 13), np.nan)
     activation[valid] = qp.activation
     reserve = np.full((T, 4), np.nan)
@@ -130,7 +144,13 @@ def inverse_dynamics(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, 
             "rms_nm": dict(zip(JOINTS, np.sqrt(np.nanmean(reserve**2, axis=0)).round(4).tolist())),
             "peak_time_s": dict(zip(JOINTS, [float(time_s[np.nanargmax(np.abs(reserve[:, k]))]) for k in range(4)])),
         },
-        "tracking_rmse": dict(zip(MUSCLES, np.sqrt(np.nanmean((activation - m) ** 2, axis=0)).round(5).tolist())),
+        "tracking_rmse": {mu: (float(v) if tracked[i] else None) for i, (mu, v) in enumerate(
+            zip(MUSCLES, np.sqrt(np.nanmean((activation - m) ** 2, axis=0)).round(5).tolist()))},
+        "tracked_muscles": [mu for i, mu in enumerate(MUSCLES) if tracked[i]],
+        "free_muscles": [mu for i, mu in enumerate(MUSCLES) if not tracked[i]],
+        "free_muscle_weight": float(free_weight) if not tracked.all() else None,
+        "free_muscle_peak_activation": {mu: float(np.nanmax(activation[:, i]))
+                                        for i, mu in enumerate(MUSCLES) if not tracked[i]},
         "qp_max_kkt_residual": float(np.max(qp.kkt_residual, initial=0.0)),
         "feet_mass_kg": float(feet),
     }

@@ -689,6 +689,7 @@ class InvdynParams:
     viscosity_nms_per_rad: float = 10.0  # B of SPEC §9, included in the torque asked of the muscles
     length_tolerance: float = 0.10      # relative: warn when segment lengths differ more
     reserve_weight: float | None = None  # 1/(N·m)²: None = lexicographic (smallest reserve first; docs/qp.md)
+    free_muscle_weight: float = 0.1      # QP cost of a model muscle without EMG, vs tracking weight 1 (docs/qp.md)
 
 
 def _window_arrays(cols: dict[str, np.ndarray], rep: np.ndarray, prefix: str, names: list[str]) -> np.ndarray:
@@ -712,7 +713,7 @@ def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
            "reserve_samples": s["reserve"]["samples_per_joint"], "reserve_peak_nm": s["reserve"]["peak_nm"],
            "reserve_peak_time_s": s["reserve"]["peak_time_s"],
            "reserve_worst_joint": max(s["reserve"]["peak_nm"], key=lambda j: s["reserve"]["peak_nm"][j]),
-           "tracking_rmse_mean": float(np.nanmean(list(s["tracking_rmse"].values())))}
+           "tracking_rmse_mean": float(np.nanmean([v for v in s["tracking_rmse"].values() if v is not None] or [np.nan]))}
     if "foot_force_check" in s:
         out["foot_force_rms_share_of_body_weight"] = s["foot_force_check"]["rms_share_of_body_weight"]
     return out
@@ -759,7 +760,17 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     blocks = {b: _window_arrays(cols, rep, f"{b}_", k4) for b in ("theta", "dtheta", "ddtheta")}
     seat = _window_arrays(cols, rep, "", ["seat_Fx", "seat_Fz"])
     foot = _window_arrays(cols, rep, "", ["foot_Fx", "foot_Fz"]) if "foot_Fz" in cols else None
-    emg = _window_arrays(cols, rep, "emg_", list(MUSCLES))
+    from .muscle_map import model_emg
+
+    mmap = emg_model_map(manifest)
+    recorded = [m for m in emg_muscles(manifest) if f"emg_{m}" in cols]
+    emg = model_emg(_window_arrays(cols, rep, "emg_", recorded), recorded, mmap) if recorded else \
+        np.full(blocks["theta"].shape[:2] + (len(MUSCLES),), np.nan)
+    # a model muscle is tracked where the map feeds it and its windows hold EMG
+    tracked = mmap.tracked & np.isfinite(emg).any(axis=(0, 1))
+    no_data = [m for i, m in enumerate(MUSCLES) if mmap.tracked[i] and not tracked[i]]
+    if no_data:
+        warn(bucket, f"invdyn: no EMG in the windows for {', '.join(no_data)}: free in the QP")
     subject = manifest.get("subject", {})
     series: list[tuple[int, int]] = [(-1, -1)] + ([(int(r), j) for j, r in enumerate(ids)] if params.per_repetition else [])
     results = {}
@@ -772,7 +783,8 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
                 _pick(seat, j), _pick(emg, j), seg, mp, viscosity=params.viscosity_nms_per_rad,
                 body_mass_kg=subject.get("body_mass_kg"), sex=subject.get("sex") or "male",
                 foot_force=None if foot is None else _pick(foot, j), label=label,
-                reserve_weight=math.inf if params.reserve_weight is None else float(params.reserve_weight))
+                reserve_weight=math.inf if params.reserve_weight is None else float(params.reserve_weight),
+                tracked=tracked, free_weight=params.free_muscle_weight)
         except SitstandError as exc:
             if rid == -1:
                 raise
@@ -826,6 +838,9 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
         warn(bucket, "invdyn: activations m' of the repetitions' average only; "
                       "'extract-synergies --source invdyn' then has one repetition (use --per-repetition for the ANOVA)")
     summary = {"average": results[-1].summary, "segment_params": seg.as_dict(),
+               "emg_model_map": {"feeds": mmap.feeds, "source": mmap.source,
+                                 "free": [m for i, m in enumerate(MUSCLES) if not tracked[i]],
+                                 "free_muscle_weight": params.free_muscle_weight},
                "segments_preset": params.segments,
                "measured_segment_length_m": None if measured is None else measured.tolist(),
                "repetitions": int(len(ids))}
@@ -927,9 +942,17 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     for k in params.drop_synergies:
         if not 1 <= k <= n:
             raise SitstandError(f"invalid value {k} for --drop-synergy: the stored synergies are 1..{n}")
-    W = np.zeros((13, n))
-    for i, m in enumerate(muscles):
-        W[MUSCLES.index(m)] = [W_tab[f"W{j + 1}_mean"][i] for j in range(n)]
+    W_rec = np.array([[W_tab[f"W{j + 1}_mean"][i] for j in range(n)] for i in range(len(muscles))]).reshape(len(muscles), n)
+    if all(m in MUSCLES for m in muscles) and params.synergy_source == "invdyn":
+        W = np.zeros((13, n))
+        W[[MUSCLES.index(m) for m in muscles]] = W_rec
+    else:  # synergies of the recorded muscles: the model muscles they feed (means; none: 0)
+        from .muscle_map import model_emg
+
+        mmap = emg_model_map(manifest)
+        W = np.nan_to_num(model_emg(W_rec.T, muscles, mmap).T)
+        if mmap.free:
+            warn(bucket, f"simulate: the EMG synergies drive no activation of {', '.join(mmap.free)} (no EMG mapped to them)")
     t_win = time - time[0]
     if params.activation_source == "trapezoid":
         from .synergies import trapezoid

@@ -1,0 +1,193 @@
+"""Any recorded muscle set (issue 14, item 1): the subject file's [emg] names, the map to the
+model's 13 muscles, and a subject with 8 real EMG channels of other names through `sitstand run`."""
+
+from __future__ import annotations
+
+import json
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from sitstand_cli.cli import app
+from sitstand_cli.constants import MUSCLES
+from sitstand_cli.errors import SitstandError
+from sitstand_cli.muscle_map import base_name, model_emg, resolve_model_map
+from sitstand_cli.subject import load_subject
+
+from conftest import shared_file
+
+runner = CliRunner()
+
+#: The issue's 8 muscles (Santuz et al.'s abbreviations): vastus medialis / lateralis, rectus
+#: femoris, semitendinosus, biceps femoris, gastrocnemius lateralis / medialis, tibialis anterior.
+EIGHT = ("VM", "VL", "RF", "ST", "BF", "GL", "GM", "TA")
+
+
+# -- the map -----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name, base", [
+    ("VM_R", "VM"), ("R_VM", "VM"), ("Right VM", "VM"), ("RVL", "VL"), ("TA l", "TA"), ("Tib_Ant", "TIBANT"),
+    ("RF", "RF"), ("LD", "LD"), ("RF_L", "RF"), ("left.GL", "GL"), ("VMO", "VMO"), ("foo", "FOO"),
+])
+def test_base_names(name, base):
+    assert base_name(name) == base
+
+
+def test_issue_muscles_map_from_anatomy():
+    mm = resolve_model_map(EIGHT, {"GM": "GAS"})
+    assert mm.feeds == {"TA": ["TA"], "GAS": ["GL", "GM"], "RF": ["RF"], "VAS": ["VM", "VL"], "BFL": ["BF"]}
+    # ST is a proxy of BFL; the direct BF recording wins, and ST feeds nothing
+    assert mm.mapping["ST"] is None and "not used" in mm.source["ST"]
+    assert mm.source["GM"] == "subject file" and mm.source["VM"] == "built-in alias"
+    assert mm.free == ("SOL", "BFS", "GMA", "SAR", "RA", "ES", "LD", "IL")
+    assert mm.tracked.tolist() == [m in mm.feeds for m in MUSCLES]
+
+
+def test_ambiguous_name_is_never_guessed():
+    mm = resolve_model_map(EIGHT)
+    assert mm.mapping["GM"] is None and mm.source["GM"] == "ambiguous"
+    assert mm.feeds["GAS"] == ["GL"]
+    assert any("GM" in n and "ambiguous" in n and "[emg.model_map]" in n for n in mm.notes)
+
+
+def test_proxy_used_without_a_direct_recording_and_none_excludes():
+    mm = resolve_model_map(["SM_R", "SM_L", "RF_R", "GMED", "XYZ"], {"RF_R": "none"})
+    assert mm.feeds == {"BFL": ["SM_R", "SM_L"]}
+    assert mm.source["GMED"] == "no model counterpart" and mm.source["XYZ"] == "unknown name"
+    assert mm.mapping["RF_R"] is None and "RF" in mm.free
+
+
+def test_model_names_map_to_themselves():
+    mm = resolve_model_map(MUSCLES)
+    assert mm.feeds == {m: [m] for m in MUSCLES} and mm.free == () and not mm.notes
+
+
+def test_model_emg_is_the_mean_of_the_feeding_muscles():
+    rng = np.random.default_rng(0)
+    emg = rng.uniform(0, 1, (3, 50, len(EIGHT)))
+    emg[1, 5, EIGHT.index("VL")] = np.nan  # one missing sample: VAS is VM alone there
+    mm = resolve_model_map(EIGHT, {"GM": "GAS"})
+    out = model_emg(emg, EIGHT, mm)
+    assert out.shape == (3, 50, 13)
+    vm, vl = emg[..., EIGHT.index("VM")], emg[..., EIGHT.index("VL")]
+    expect = np.where(np.isfinite(vl), (vm + vl) / 2, vm)
+    np.testing.assert_allclose(out[..., MUSCLES.index("VAS")], expect, rtol=1e-15)
+    np.testing.assert_array_equal(out[..., MUSCLES.index("TA")], emg[..., EIGHT.index("TA")])
+    assert np.isnan(out[..., MUSCLES.index("SOL")]).all()
+
+
+# -- the subject file -----------------------------------------------------------------------------
+
+def _subject(tmp_path: Path, emg: str) -> Path:
+    (tmp_path / "a.c3d").write_bytes(b"")
+    (tmp_path / "subject.toml").write_text(
+        "format = 1\n[subject]\nid = \"s\"\nbody_mass_kg = 70\nheight_m = 1.75\n"
+        "[[recording]]\nfile = \"a.c3d\"\n" + emg, encoding="utf-8")
+    return tmp_path
+
+
+def test_subject_file_takes_any_muscle_names(tmp_path):
+    s = load_subject(_subject(tmp_path, '[emg]\nVM_R = "EMG 1"\nGM = "EMG 2"\n[emg.mvc]\nVM_R = 0.3\n'
+                                        '[emg.model_map]\nGM = "GAS"\n'))
+    assert s.emg == {"VM_R": "EMG 1", "GM": "EMG 2"} and s.mvc == {"VM_R": 0.3}
+    assert s.emg_model_map == {"GM": "GAS"}
+
+
+@pytest.mark.parametrize("emg, message", [
+    ('[emg]\nVM = "a"\n[emg.model_map]\nVM = "VASTUS"\n', r"emg\.model_map\.VM: expected a model muscle"),
+    ('[emg]\nVM = "a"\n[emg.model_map]\nVL = "VAS"\n', r"emg\.model_map\.VL: not a muscle listed in \[emg\]"),
+    ('[emg]\nVM = "a"\n[emg.mvc]\nVL = 1.0\n', r"emg\.mvc\.VL: an MVC value for a muscle not listed"),
+    ('[emg]\ntime = "a"\n', r"emg\.time: a muscle name"),
+    ('[emg]\n"V M" = "a"\n', r"emg\.V M: a muscle name"),
+])
+def test_subject_file_errors_name_the_key(tmp_path, emg, message):
+    with pytest.raises(SitstandError, match=message):
+        load_subject(_subject(tmp_path, emg))
+
+
+# -- acceptance: 8 real EMG channels of other names through `sitstand run` -------------------------
+
+def _real_emg_subject(folder: Path) -> Path:
+    """A synthetic subject (markers, forces) whose EMG is replaced by 8 real channels from
+    musclesyneRgies' raw treadmill EMG (1000 Hz, as synth's), repeated to the recording's length."""
+    import ezc3d
+
+    from sitstand_cli.synth import make_subject
+
+    raw = pd.read_csv(shared_file("external/musclesyneRgies/RAW_DATA_ID0012_TW_01_emg.csv"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        make_subject(folder, seed=3, recordings=1, repetitions=2, duration_s=16.0, check_muscles=False)
+    toml = (folder / "subject.toml").read_text()
+    c3d_name = re.search(r'^file = "(.+)"$', toml, re.M).group(1)
+    c = ezc3d.c3d(str(folder / c3d_name))
+    n = c["data"]["analogs"].shape[2]
+    reps = -(-n // len(raw))
+    emg_v = np.stack([np.tile(raw[m].to_numpy(float), reps)[:n] * 1e-6 for m in EIGHT])  # µV → V
+    c["parameters"]["ANALOG"]["LABELS"]["value"] = [f"{m} right" for m in EIGHT]
+    c["parameters"]["ANALOG"]["UNITS"]["value"] = ["V"] * len(EIGHT)
+    c["parameters"]["ANALOG"]["USED"]["value"] = [len(EIGHT)]
+    for key in ("SCALE", "OFFSET"):
+        c["parameters"]["ANALOG"][key]["value"] = [c["parameters"]["ANALOG"][key]["value"][0]] * len(EIGHT)
+    c["data"]["analogs"] = emg_v[None]
+    c.write(str(folder / c3d_name))
+    # the synthetic MVC values belong to the synthetic EMG: the real channels have none
+    head, rest = toml.split("\n[emg]\n", 1)
+    tail = rest[rest.index("\n[markers]"):]
+    emg = "\n".join(f'{m} = "{m} right"' for m in EIGHT)
+    (folder / "subject.toml").write_text(f"{head}\n[emg]\n{emg}\n\n[emg.model_map]\nGM = \"GAS\"\n{tail}")
+    return folder
+
+
+@pytest.fixture(scope="module")
+def real_emg_run(tmp_path_factory) -> tuple[Path, object]:
+    folder = _real_emg_subject(tmp_path_factory.mktemp("subjects") / "eight")
+    out = tmp_path_factory.mktemp("runs")
+    config = out / "fast.toml"
+    config.write_text("[extract-synergies]\nrestarts = 2\nn_max = 6\n")
+    result = runner.invoke(app, ["run", str(folder), "--out", str(out / "ds"), "--config", str(config), "--no-report"])
+    return out / "ds", result
+
+
+def test_eight_real_muscles_run_through_sitstand_run(real_emg_run):
+    ds_root, result = real_emg_run
+    assert result.exit_code == 0, result.output
+    datasets = [p.parent for p in ds_root.rglob("manifest.json")]
+    assert len(datasets) == 1
+    ds = datasets[0]
+    # synergies of the EMG windows: on the 8 recorded muscles, under their own names
+    W = pd.read_parquet(ds / "synergies/emg/W.parquet")
+    assert list(W["muscle"]) == list(EIGHT)
+    # invdyn: the mapped muscles tracked, the other model muscles free
+    inv = json.loads((ds / "invdyn/summary.json").read_text())["summary"]
+    emap = inv["emg_model_map"]
+    assert emap["feeds"] == {"TA": ["TA"], "GAS": ["GL", "GM"], "RF": ["RF"], "VAS": ["VM", "VL"], "BFL": ["BF"]}
+    assert emap["free"] == ["SOL", "BFS", "GMA", "SAR", "RA", "ES", "LD", "IL"]
+    avg = inv["average"]
+    assert avg["free_muscles"] == emap["free"]
+    assert all(avg["tracking_rmse"][m] is None for m in emap["free"])
+    assert all(avg["tracking_rmse"][m] is not None for m in emap["feeds"])
+    # the model's VAS EMG is the mean of the VM and VL windows
+    win = pd.read_parquet(ds / "phases/windows_fine.parquet")
+    act = pd.read_parquet(ds / "invdyn/activations.parquet")
+    avg_act = act[act["rep_id"] == -1]
+    vas = win.groupby("time")[["emg_VM", "emg_VL"]].mean().mean(axis=1).to_numpy()
+    np.testing.assert_allclose(avg_act["emg_VAS"].to_numpy(), vas, rtol=1e-9)
+    assert avg_act["emg_SOL"].isna().all()
+    # the free muscles carry the torque the tracked ones cannot: the soleus (ankle plantarflexor,
+    # no EMG) is used, and the synergies of m' are on the model's 13
+    assert avg["free_muscle_peak_activation"]["SOL"] > 0.0
+    Wi = pd.read_parquet(ds / "synergies/invdyn/W.parquet")
+    assert list(Wi["muscle"]) == list(MUSCLES)
+    sim = json.loads((ds / "simulate/summary.json").read_text())["summary"]
+    assert {"configured", "all_synergies_off"} <= set(sim)
+    # the map's notes are shown and recorded with the results
+    manifest = json.loads((ds / "manifest.json").read_text())
+    ingest_warnings = next(s for s in manifest["steps"] if s["step"] == "ingest")["warnings"]
+    assert any("ST" in w and "proxy" in w for w in ingest_warnings)
+    assert any("free in invdyn" in w for w in ingest_warnings)
