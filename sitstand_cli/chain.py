@@ -180,6 +180,7 @@ def _results(dataset: Path) -> dict[str, Any]:
     out: dict[str, Any] = {}
     ph = (step_entry(m, "segment-phases") or {}).get("summary", {})
     out["repetitions"] = ph.get("n")
+    out["repetitions_dropped"] = ph.get("n_dropped")
     for source in ("emg", "invdyn"):
         out[f"n_synergies_{source}"] = (step_entry(m, f"extract-synergies:{source}") or {}).get("summary", {}).get("n")
     sim = (step_entry(m, "simulate") or {}).get("summary", {}).get("configured", {})

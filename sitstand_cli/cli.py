@@ -209,6 +209,7 @@ def segment_phases(
     p1_m_s: Optional[float] = typer.Option(None, "--p1", help="Phase 1: forward shoulder velocity threshold, m/s (default 0.2)."),
     p2_n: Optional[float] = typer.Option(None, "--p2", help="Seat-off: seat vertical force threshold above the unloaded seat, N (default 5)."),
     p4_m_s: Optional[float] = typer.Option(None, "--p4", help="Phase 4: vertical shoulder velocity threshold, m/s (default 0)."),
+    window_s: Optional[float] = typer.Option(None, "--window-s", help="The window around seat-off, ± s (default 1.0, the paper's); sets --window-before-s and --window-after-s."),
     window_before_s: Optional[float] = typer.Option(None, "--window-before-s", help="Window start before seat-off, s (default 1)."),
     window_after_s: Optional[float] = typer.Option(None, "--window-after-s", help="Window end after seat-off, s (default 1)."),
     min_loaded_s: Optional[float] = typer.Option(None, "--min-loaded-s", help="Least time the seat must carry load before a seat-off counts, s (default 0.5)."),
@@ -232,7 +233,7 @@ def segment_phases(
             _error(f"invalid value {tare!r} for --tare: expected 'auto', 'none', 'empty-chair' or a number")
     params = _call(PhaseParams().with_overrides, _call(load_config, config, "segment-phases"), str(config))
     params = _call(params.with_overrides, _overrides(
-        p1_m_s=p1_m_s, p2_n=p2_n, p4_m_s=p4_m_s, window_before_s=window_before_s,
+        p1_m_s=p1_m_s, p2_n=p2_n, p4_m_s=p4_m_s, window_s=window_s, window_before_s=window_before_s,
         window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare_value, min_load_n=min_load_n,
         fine_rate_hz=fine_rate_hz, synergy_points=synergy_points, angles=angles,
         angle_lowpass_hz=_optional_hz(angle_lowpass_hz, "--angle-lowpass-hz")), "options")
@@ -254,6 +255,9 @@ def segment_phases(
     out.print(f"seat tare ({s.get('tare', 'auto')}): unloaded level subtracted, in the seat force's unit (N): {levels}")
     for n, why in s.get("recordings_left_out", {}).items():
         out.print(f"[yellow]left out[/] {escape(n)}: {escape(why)}")
+    for d in s.get("dropped", []):
+        out.print(f"[yellow]dropped[/] {escape(d['recording'])} repetition {d['repetition']} "
+                  f"(seat-off {d['seat_off_s']:.3f} s): {escape(d['reason'])}")
 
 
 @app.command("extract-synergies")
@@ -501,7 +505,8 @@ def run(
         r = o.results
         n = f"{r.get('n_synergies_emg', '–')} / {r.get('n_synergies_invdyn', '–')}" if o.ok else "–"
         stood = {True: "yes", False: "no", None: "–"}[r.get("stood_up")] if o.ok else "–"
-        table.add_row(escape(o.subject), f"{done} run, {skipped} up to date", str(r.get("repetitions", "–")) if o.ok else "–",
+        reps = str(r.get("repetitions", "–")) + (f" ({r['repetitions_dropped']} dropped)" if r.get("repetitions_dropped") else "")
+        table.add_row(escape(o.subject), f"{done} run, {skipped} up to date", reps if o.ok else "–",
                       n, stood, "[green]ok[/]" if o.ok else f"[red]failed[/] {escape(o.error.splitlines()[0])}")
     out.print(table)
     for o in outcomes:  # in full: the table's column may be cut to the terminal's width

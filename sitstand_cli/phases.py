@@ -185,7 +185,11 @@ def find_seat_contacts(
 ) -> SeatContacts:
     """Seated periods: runs of tared force > ``p2_n`` (N); runs separated by dips shorter than
     ``min_unloaded_s`` (s) are merged first, then periods shorter than ``min_loaded_s`` (s) or
-    whose peak stays below ``min_load_n`` (N) are discarded (noise, a hand on the seat)."""
+    whose peak stays below ``min_load_n`` (N) are discarded (noise, a hand on the seat).
+
+    A period the recording starts in is kept whatever its length (the subject sat down before
+    the recording began; a short clip must not lose its seat-off): its seat-off is then judged
+    by whether its window fits (:func:`find_phases` drops it with the reason)."""
     t = _as_1d("seat force time", time_s)
     f = _as_1d("seat vertical force", seat_fz_tared)
     _check_time("seat vertical force", t, f.shape[0])
@@ -207,7 +211,7 @@ def find_seat_contacts(
         start_for_duration = t[0] if s == 0 else t_on
         end_for_duration = t[-1] if e == n - 1 else t_off
         pk = float(np.nanmax(f[s:e + 1]))
-        if end_for_duration - start_for_duration < min_loaded_s or pk < min_load_n:
+        if pk < min_load_n or (s > 0 and end_for_duration - start_for_duration < min_loaded_s):
             continue
         on.append(t_on)
         off.append(t_off)
@@ -346,8 +350,7 @@ def find_phases(
                "phase1_s": np.nan, "phase2_s": window_before_s, "phase3_s": np.nan, "phase4_s": np.nan,
                "dropped": False, "reason": ""}
         if w0 < start - eps or w1 > end + eps:
-            side = "start" if w0 < start - eps else "end"
-            row.update(dropped=True, reason=f"window {w0:.3f}–{w1:.3f} s leaves the recording ({side} {start if side == 'start' else end:.3f} s)")
+            row.update(dropped=True, reason=window_reason(s, w0, w1, start, end))
         elif not has_kin:
             row["reason"] = "no marker data: phases 1, 3 and 4 missing"
         else:
@@ -357,6 +360,17 @@ def find_phases(
                 row.update(dropped=True, reason=reason)
         rows.append(row)
     return pd.DataFrame(rows, columns=["repetition", "seat_off_s", "window_start_s", *PHASE_COLUMNS, "dropped", "reason"])
+
+
+def window_reason(seat_off_s: float, w0: float, w1: float, start: float, end: float) -> str:
+    """Why the window [w0, w1] of a seat-off does not fit the recording [start, end]: one line."""
+    parts = []
+    if w0 < start - 1e-9:
+        parts.append(f"starts {start - w0:.3f} s before the recording")
+    if w1 > end + 1e-9:
+        parts.append(f"ends {w1 - end:.3f} s after it")
+    return (f"window {w0:.3f}–{w1:.3f} s (seat-off {seat_off_s:.3f} s − {seat_off_s - w0:g} s … + {w1 - seat_off_s:g} s) "
+            f"leaves the recording ({start:.3f}–{end:.3f} s): {' and '.join(parts)}")
 
 
 # ------------------------------------------------------------------------------------ windows
@@ -455,7 +469,9 @@ def segment_recording(
     markers); ``streams`` maps a name to ``(time_s (T,), values (T, ...))`` — each resampled by
     time onto every grid in ``grids`` (default :data:`DEFAULT_GRIDS`, which assume the default
     2 s window). A window must lie inside every stream given. Raises SitstandError when there is
-    no seat force, no seat-off, or every repetition is dropped (listing the reasons).
+    no seat force or no seat-off. A repetition that cannot be analysed (its window leaves the
+    recording, a phase is not found) is kept in the table as dropped with its reason, and
+    counted in a warning — also when that is every repetition (then the windows are empty).
     """
     if seat_fz is None:
         raise SitstandError(f"{recording}: no seat vertical force (seat_Fz): seat-off detection needs it")
@@ -490,12 +506,10 @@ def segment_recording(
     table = table[list(TABLE_COLUMNS)]
     msgs: list[str] = []
     dropped = table[table["dropped"]]
-    if len(dropped) == len(table):
-        reasons = "; ".join(f"repetition {r.repetition} (seat-off {r.seat_off_s:.3f} s): {r.reason}" for r in dropped.itertuples())
-        raise SitstandError(f"{recording}: all {len(table)} repetitions dropped: {reasons}")
     if len(dropped):
-        msg = f"{recording}: {len(dropped)} of {len(table)} repetitions dropped: " + "; ".join(
-            f"{r.repetition}: {r.reason}" for r in dropped.itertuples())
+        how_many = f"all {len(table)}" if len(dropped) == len(table) else f"{len(dropped)} of {len(table)}"
+        msg = f"{recording}: {how_many} repetitions dropped: " + "; ".join(
+            f"repetition {r.repetition} (seat-off {r.seat_off_s:.3f} s): {r.reason}" for r in dropped.itertuples())
         msgs.append(msg)
         warnings.warn(msg, SitstandWarning, stacklevel=2)
     grids = {k: np.asarray(g, float) for k, g in (grids or DEFAULT_GRIDS).items()}
@@ -514,6 +528,10 @@ def summarise(repetitions: pd.DataFrame) -> dict:
     """
     kept = repetitions[~repetitions["dropped"].astype(bool)]
     out: dict = {"n": int(len(kept)), "n_dropped": int(len(repetitions) - len(kept)), "paper_n": PAPER_N_REPETITIONS}
+    gone = repetitions[repetitions["dropped"].astype(bool)]
+    out["dropped"] = [{"recording": str(r.get("recording", "")), "repetition": int(r["repetition"]),
+                       "seat_off_s": float(r["seat_off_s"]), "reason": str(r["reason"])}
+                      for _, r in gone.iterrows()]
     for col in PHASE_COLUMNS:
         v = kept[col].to_numpy(float)
         v = v[np.isfinite(v)]

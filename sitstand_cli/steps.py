@@ -283,6 +283,19 @@ class PhaseParams:
     angle_lowpass_hz: float | None = 5.0   # second low-pass of the angles for θ̇, θ̈ (None: Savitzky–Golay)
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
+        """``window_s`` (the ±window around seat-off, s; default 1.0, the paper's) sets both
+        ``window_before_s`` and ``window_after_s``; it cannot be given together with them."""
+        values = dict(values)
+        if "window_s" in values:
+            both = values.pop("window_s")
+            clash = [k for k in ("window_before_s", "window_after_s") if values.get(k) is not None]
+            if clash:
+                raise SitstandError(f"{source}: window_s sets the window on both sides; give it or "
+                                    f"{' and '.join(clash)}, not both")
+            if isinstance(both, bool) or not isinstance(both, (int, float)) or not both > 0:
+                raise SitstandError(f"{source}: invalid value {both!r} for window_s (--window-s): expected a positive "
+                                    "number of seconds")
+            values |= {"window_before_s": float(both), "window_after_s": float(both)}
         return _override(self, values, source, "segment-phases")
 
     def check(self) -> None:
@@ -426,7 +439,8 @@ def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams,
     reps = pd.concat(tables, ignore_index=True)
     kept = reps[~reps["dropped"].astype(bool)].reset_index(drop=True)
     if kept.empty:
-        raise SitstandError(f"{dataset}: every repetition was dropped: " + "; ".join(reps["reason"].astype(str)))
+        raise SitstandError(f"{dataset}: every repetition was dropped ({len(reps)}): " + "; ".join(
+            f"{r.recording} repetition {r.repetition}: {r.reason}" for r in reps.itertuples()))
     reps["rep_id"] = -1
     reps.loc[~reps["dropped"].astype(bool), "rep_id"] = np.arange(len(kept))
     summary = summarise(reps)

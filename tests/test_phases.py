@@ -140,9 +140,14 @@ def test_bad_input():
     # threshold never crossed: the subject never stands up
     with pytest.raises(SitstandError, match="no seat-off found"):
         segment_recording("r1", tf, np.full_like(tf, SEATED_N), tare="none")
-    # p1 never crossed: every repetition dropped, the error lists the reasons
-    with pytest.raises(SitstandError, match=r"all 4 repetitions dropped: repetition 1 .*p1 = 0.2 m/s"):
-        segment_recording("r1", tf, fz, kin_time_s=tk, shoulder_vx_m_s=0.1 * vx, shoulder_vz_m_s=vz, knee_x_m=kx)
+    # p1 never crossed: every repetition dropped and counted, the warning lists the reasons
+    with pytest.warns(SitstandWarning, match=r"all 4 repetitions dropped: repetition 1 .*p1 = 0.2 m/s"):
+        seg = segment_recording("r1", tf, fz, kin_time_s=tk, shoulder_vx_m_s=0.1 * vx, shoulder_vz_m_s=vz, knee_x_m=kx)
+    assert seg.repetitions["dropped"].all() and len(seg.repetitions) == 4
+    with pytest.warns(SitstandWarning, match="all 4 repetitions dropped"):
+        seg = segment_recording("r1", tf, fz, kin_time_s=tk, shoulder_vx_m_s=0.1 * vx, shoulder_vz_m_s=vz,
+                                knee_x_m=kx, streams={"vx": (tk, vx)})
+    assert seg.windows["1khz"]["vx"].shape == (0, 2001)  # no window for a dropped repetition
     with pytest.raises(SitstandError, match="knee forward position is missing"):
         find_phases(SEAT_OFFS, tk, vx, vz, None)
 
@@ -268,3 +273,53 @@ def test_eurobench_5sts_duration_subject_01():
     # so their start lies 0.39 s before our first seat-off: the forward lean (their mean
     # flexion-momentum phase over the 5 repetitions is 0.183 s)
     assert 0.25 < so[0] - (end - theirs) < 0.55                # measured 0.388 s
+
+
+# -- short recordings (issue 14, item 3) ----------------------------------------------------------
+
+def _clip(t0, t1):
+    """The analytic recording cut to [t0, t1) s (time stamps kept absolute)."""
+    tf, fz, tk, vx, vz, kx = recording()
+    f, k = (tf >= t0) & (tf < t1), (tk >= t0) & (tk < t1)
+    return tf[f], fz[f], tk[k], vx[k], vz[k], kx[k]
+
+
+def test_a_clip_shorter_than_the_window_is_dropped_with_its_reason_not_lost():
+    # 0.4 s seated before the first seat-off (less than min_loaded_s = 0.5 s), 1.5 s after it
+    tf, fz, tk, vx, vz, kx = _clip(SEAT_OFFS[0] - 0.4, SEAT_OFFS[0] + 1.5)
+    with pytest.warns(SitstandWarning, match="all 1 repetitions dropped"):
+        seg = segment_recording("short", tf, fz, kin_time_s=tk, shoulder_vx_m_s=vx, shoulder_vz_m_s=vz, knee_x_m=kx)
+    row = seg.repetitions.iloc[0]
+    assert row["dropped"] and row["seat_off_s"] == pytest.approx(SEAT_OFFS[0], abs=1e-6)
+    # the reason says which end and by how much: 1.0 − 0.4 = 0.6 s before the recording
+    start = max(tf[0], tk[0])
+    assert "leaves the recording" in row["reason"]
+    assert f"starts {start - (SEAT_OFFS[0] - 1.0):.3f} s before the recording" in row["reason"]
+    # with a ±0.35 s window the same clip is analysed
+    seg = segment_recording("short", tf, fz, streams={"vx": (tk, vx)}, window_before_s=0.35, window_after_s=0.35,
+                            grids={"g": np.linspace(0, 0.7, 71)})
+    assert not seg.repetitions["dropped"].any() and seg.windows["g"]["vx"].shape == (1, 71)
+
+
+def test_window_end_beyond_the_recording_is_counted():
+    tf, fz, tk, vx, vz, kx = _clip(0.0, SEAT_OFFS[1] + 0.6)
+    with pytest.warns(SitstandWarning, match="1 of 2 repetitions dropped"):
+        seg = segment_recording("r", tf, fz, kin_time_s=tk, shoulder_vx_m_s=vx, shoulder_vz_m_s=vz, knee_x_m=kx)
+    tab = seg.repetitions
+    assert tab["dropped"].tolist() == [False, True]
+    end = min(tf[-1], tk[-1])
+    assert f"ends {SEAT_OFFS[1] + 1.0 - end:.3f} s after it" in tab.loc[1, "reason"]
+    s = summarise(tab.assign(recording="r"))
+    assert s["n"] == 1 and s["n_dropped"] == 1
+    assert s["dropped"] == [{"recording": "r", "repetition": 2, "seat_off_s": pytest.approx(SEAT_OFFS[1], abs=1e-6),
+                             "reason": tab.loc[1, "reason"]}]
+
+
+def test_a_short_noise_blip_mid_recording_is_still_no_seat_off():
+    """Keeping a seated period the recording starts in does not let short blips through."""
+    t = np.arange(0, 6, 1 / 64)
+    f = np.interp(t, [0, 2, 2.05, 2.3, 2.35, 6], [0, 0, 60, 60, 0, 0])  # a 0.3 s touch
+    assert find_seat_offs(t, f).size == 0
+    f0 = np.interp(t, [0, 0.3, 0.35, 6], [300, 300, 0, 0])  # starts seated: 0.3 s then seat-off
+    so = find_seat_offs(t, f0)
+    assert so.size == 1 and 0.3 < so[0] < 0.36  # 5 N is crossed on the ramp 0.30–0.35 s (between samples)
