@@ -264,7 +264,7 @@ def _emg_tables(c: _Checker, emg_table: dict[str, Any]) -> tuple[dict[str, str],
     mvc: dict[str, float] = {}
     for muscle in mvc_table:
         if muscle not in emg:
-            raise c.fail(f"emg.mvc.{muscle}", f"an MVC value for a muscle not listed in [emg] (add {muscle} = \"<channel>\" "
+            raise c.fail(f"emg.mvc.{muscle}", f"an MVC value for a muscle not mapped in [emg] (add {muscle} = \"<channel>\" "
                                               f"to [emg]; listed: {', '.join(emg) or 'none'})")
         mvc[muscle] = c.number(mvc_table, muscle, "emg.mvc.")  # type: ignore[assignment]
     map_table = emg_table.get("model_map", {})

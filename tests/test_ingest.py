@@ -161,10 +161,19 @@ def test_missing_channel_named(tmp_path: Path) -> None:
     assert not (tmp_path / "ds" / "recordings").exists()
 
 
-def test_unknown_muscle_named(tmp_path: Path) -> None:
+def test_any_muscle_name_taken_and_its_map_noted(tmp_path: Path) -> None:
+    """Issue 14: [emg] takes the lab's muscle names; one the model has no counterpart for is
+    kept (for synergies) with a note, and the model muscles without EMG are named."""
     subj = make_subject(tmp_path / "subj", emg_map={"TA": "EMG_TA", "BICEPS": "EMG_SOL"})
-    with pytest.raises(SitstandError, match=r"subject\.toml: emg\.BICEPS: unknown muscle"):
-        ingest_subject(subj, tmp_path / "ds")
+    with pytest.warns(SitstandWarning):
+        result = ingest_subject(subj, tmp_path / "ds")
+    emg = pq.read_table(tmp_path / "ds" / "recordings" / "sts01" / "emg.parquet")
+    assert emg.column_names == ["time", "TA", "BICEPS"]
+    assert any("EMG BICEPS: no model muscle" in w for w in result.warnings)
+    assert any("feeds 1 of the model's 13 muscles" in w and "GAS" in w for w in result.warnings)
+    stored = json.loads((tmp_path / "ds" / "manifest.json").read_text())["subject"]
+    assert stored["emg_muscles"] == ["TA", "BICEPS"]
+    assert stored["emg_model_map"]["feeds"] == {"TA": ["TA"]}
 
 
 def test_missing_recording_file(tmp_path: Path) -> None:

@@ -101,7 +101,7 @@ def test_subject_file_takes_any_muscle_names(tmp_path):
 @pytest.mark.parametrize("emg, message", [
     ('[emg]\nVM = "a"\n[emg.model_map]\nVM = "VASTUS"\n', r"emg\.model_map\.VM: expected a model muscle"),
     ('[emg]\nVM = "a"\n[emg.model_map]\nVL = "VAS"\n', r"emg\.model_map\.VL: not a muscle listed in \[emg\]"),
-    ('[emg]\nVM = "a"\n[emg.mvc]\nVL = 1.0\n', r"emg\.mvc\.VL: an MVC value for a muscle not listed"),
+    ('[emg]\nVM = "a"\n[emg.mvc]\nVL = 1.0\n', r"emg\.mvc\.VL: an MVC value for a muscle not mapped"),
     ('[emg]\ntime = "a"\n', r"emg\.time: a muscle name"),
     ('[emg]\n"V M" = "a"\n', r"emg\.V M: a muscle name"),
 ])
