@@ -1033,6 +1033,19 @@ def _sec_invdyn(ctx: _Context) -> tuple[str, dict[str, Any]]:
         out["foot_force_check"] = ff
     else:
         body.append('<p class="na">No foot-force check in invdyn/summary.json (no measured foot force?).</p>')
+    emap = (summ or {}).get("summary", {}).get("emg_model_map") if isinstance(summ, Mapping) else None
+    if isinstance(emap, Mapping) and emap.get("free"):
+        feeds = emap.get("feeds") or {}
+        cw = emap.get("free_muscle_weight")
+        body.append("<h3>Model muscles and the EMG that feeds them</h3>")
+        rows = [[_e(m), _e(" + ".join(map(str, feeds[m]))) if m in feeds else f"none: free in the QP (cost weight {_e(cw)})"]
+                for m in MUSCLES]
+        body.append(_table(["model muscle", "recorded EMG (mean)"], rows))
+        unused = [f"{n} ({src})" for n, src in (emap.get("source") or {}).items()
+                  if not any(n in v for v in feeds.values())]
+        if unused:
+            body.append(f"<p>Recorded muscles not used by invdyn (synergies only): {_e(', '.join(unused))}.</p>")
+        out["emg_model_map"] = dict(emap)
     reserve = _find(summ or {}, "reserve")
     reserve = reserve if isinstance(reserve, Mapping) else {}
     peak, rms, when = (_per_joint(reserve.get(k)) for k in ("peak_nm", "rms_nm", "peak_time_s"))

@@ -191,3 +191,15 @@ def test_eight_real_muscles_run_through_sitstand_run(real_emg_run):
     ingest_warnings = next(s for s in manifest["steps"] if s["step"] == "ingest")["warnings"]
     assert any("ST" in w and "proxy" in w for w in ingest_warnings)
     assert any("free in invdyn" in w for w in ingest_warnings)
+
+
+def test_report_shows_the_map_and_the_free_muscles(real_emg_run):
+    ds_root, result = real_emg_run
+    assert result.exit_code == 0, result.output
+    ds = next(ds_root.rglob("manifest.json")).parent
+    out = runner.invoke(app, ["report", str(ds)])
+    assert out.exit_code == 0, out.output
+    html = (ds / "report" / "report.html").read_text()
+    assert "Model muscles and the EMG that feeds them" in html
+    assert "<td>VAS</td><td>VM + VL</td>" in html and "<td>SOL</td><td>none: free in the QP" in html
+    assert "ST (built-in proxy, not used (a direct recording exists))" in html
