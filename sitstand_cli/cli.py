@@ -365,6 +365,8 @@ def invdyn(
         out.print(table)
     if result.summary.get("repetitions_left_out"):
         out.print(f"repetitions left out (no usable samples): {result.summary['repetitions_left_out']}")
+        for rid, why in result.summary.get("repetitions_left_out_reasons", {}).items():
+            out.print(f"  repetition {rid}: {escape(why)}")
 
 
 @app.command()

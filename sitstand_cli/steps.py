@@ -623,6 +623,9 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     matrices = [data[rep == i].T for i in ids]
     time = cols["time"][rep == ids[0]]
     bucket: list[str] = []
+    empty = [c[len(prefix):] for c in cols if c.startswith(prefix) and not np.isfinite(cols[c]).any()]
+    if empty and params.source == "emg" and manifest.get("subject", {}).get("emg_map"):
+        warn(bucket, f"extract-synergies: no EMG in the windows for {', '.join(empty)}: left out of the synergies")
     res = _run_synergies(matrices, muscles, time, params, bucket)
     from . import __version__
     meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
@@ -789,6 +792,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     series: list[tuple[int, int]] = [(-1, -1)] + ([(int(r), j) for j, r in enumerate(ids)] if params.per_repetition else [])
     results = {}
     skipped: list[int] = []
+    skipped_why: dict[str, str] = {}
     for rid, j in series:
         label = "average" if rid == -1 else f"repetition {rid}"
         try:
@@ -805,6 +809,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
             # one repetition without usable samples is left out, not the step
             warn(bucket, f"{exc}; repetition {rid} left out")
             skipped.append(rid)
+            skipped_why[str(rid)] = str(exc)
             continue
         bucket.extend(w for w in results[rid].warnings if w not in bucket)
     series = [(rid, j) for rid, j in series if rid in results]
@@ -861,6 +866,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     if params.per_repetition:
         summary["per_repetition"] = {str(r): _rep_summary(results[r].summary) for r, _ in series if r >= 0}
         summary["repetitions_left_out"] = skipped
+        summary["repetitions_left_out_reasons"] = skipped_why
     with Staging(dataset) as stage:
         stage.table("invdyn/torques.parquet", {k: np.concatenate(v) for k, v in tor.items()}, meta)
         stage.table("invdyn/activations.parquet", {k: np.concatenate(v) for k, v in act.items()}, meta)

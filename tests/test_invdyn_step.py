@@ -87,6 +87,7 @@ def test_a_repetition_without_kinematics_is_left_out_not_the_step(dataset: Path)
     _edit_windows(dataset, edit)
     res, caught = _run(dataset, per_repetition=True)
     assert res.summary["repetitions_left_out"] == [0]
+    assert "NaN kinematics" in res.summary["repetitions_left_out_reasons"]["0"]
     assert "0" not in res.summary["per_repetition"] and len(res.summary["per_repetition"]) == 9
     assert any("repetition 0 left out" in w for w in caught)
     assert not any("Mean of empty slice" in w for w in caught)
