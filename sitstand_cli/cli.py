@@ -315,7 +315,7 @@ def invdyn(
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file (TOML; default: the packaged one)."),
     viscosity: Optional[float] = typer.Option(None, "--viscosity", help="Joint viscosity B included in the muscles' torque, N·m·s/rad (default 10; 0 = the paper's)."),
     reserve_weight: Optional[float] = typer.Option(None, "--reserve-weight", help="Penalty w on the reserve torques, 1/(N·m)², minimising |m' − m|² + w|r|² (default: none, the lexicographic rule — the smallest reserve that meets the torques, then m' closest to m; docs/qp.md)."),
-    free_muscle_weight: Optional[float] = typer.Option(None, "--free-muscle-weight", help="QP cost weight of a model muscle without EMG (its activation², against 1 for a tracked muscle's (m' − m)²; default 0.1; docs/qp.md)."),
+    free_muscle_weight: Optional[float] = typer.Option(None, "--free-muscle-weight", help="QP cost weight of a model muscle without EMG (its activation², against 1 for a tracked muscle's (m' − m)²; default 1, measured best on synthetic subjects; docs/qp.md)."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Joint torques from markers and seat force, and the muscle activations that produce them (SPEC §8)."""

@@ -30,7 +30,7 @@ from .qp import solve_activations
 
 #: Cost weight of a model muscle without EMG in the activation QP, relative to the tracking
 #: weight 1 of a muscle with EMG (docs/qp.md, "Any recorded muscle set").
-FREE_MUSCLE_WEIGHT = 0.1
+FREE_MUSCLE_WEIGHT = 1.0
 
 #: de Leva (1996) foot mass fraction (male 1.37 %, female 1.29 %) × 2 feet.
 FOOT_MASS_FRACTION = {"male": 2 * 0.0137, "female": 2 * 0.0129}

@@ -706,7 +706,7 @@ class InvdynParams:
     viscosity_nms_per_rad: float = 10.0  # B of SPEC §9, included in the torque asked of the muscles
     length_tolerance: float = 0.10      # relative: warn when segment lengths differ more
     reserve_weight: float | None = None  # 1/(N·m)²: None = lexicographic (smallest reserve first; docs/qp.md)
-    free_muscle_weight: float = 0.1      # QP cost of a model muscle without EMG, vs tracking weight 1 (docs/qp.md)
+    free_muscle_weight: float = 1.0      # QP cost of a model muscle without EMG, vs tracking weight 1 (docs/qp.md)
 
 
 def _window_arrays(cols: dict[str, np.ndarray], rep: np.ndarray, prefix: str, names: list[str]) -> np.ndarray:

@@ -203,3 +203,53 @@ def test_report_shows_the_map_and_the_free_muscles(real_emg_run):
     assert "Model muscles and the EMG that feeds them" in html
     assert "<td>VAS</td><td>VM + VL</td>" in html and "<td>SOL</td><td>none: free in the QP" in html
     assert "ST (built-in proxy, not used (a direct recording exists))" in html
+
+
+# -- the free-muscle weight, measured against the full EMG -----------------------------------------
+
+def _invdyn_activations(folder: Path, out: Path, **invdyn) -> pd.DataFrame:
+    from sitstand_cli import steps
+    from sitstand_cli.ingest import ingest_subject
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ingest_subject(folder, out)
+        steps.run_filter(out)
+        steps.run_segment_phases(out)
+        steps.run_invdyn(out, steps.InvdynParams(**invdyn), force=True)
+    act = pd.read_parquet(out / "invdyn/activations.parquet")
+    return act[act["rep_id"] == -1].reset_index(drop=True)
+
+
+def test_free_muscles_recover_the_full_emg_activations(tmp_path):
+    """Leaving 8 of 13 EMG channels out of [emg] (a lab's 5-muscle set remains), the QP's m'
+    stays close to the m' computed with every channel, closer with the default weight 1 than
+    with a small weight 0.1 (docs/qp.md, "Why c = 1")."""
+    from sitstand_cli.synth import make_subject
+
+    full = tmp_path / "full"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        make_subject(full, seed=1, recordings=1, repetitions=2, duration_s=16.0, check_muscles=False)
+    keep = ("TA", "GAS", "RF", "VAS", "BFL")
+    part = tmp_path / "part"
+    part.mkdir()
+    for f in full.iterdir():
+        if f.is_file():
+            (part / f.name).write_bytes(f.read_bytes())
+    lines = (part / "subject.toml").read_text().splitlines()
+    lines = [ln for ln in lines if not any(ln.startswith(f"{m} =") for m in MUSCLES if m not in keep)]
+    (part / "subject.toml").write_text("\n".join(lines) + "\n")
+    ref = _invdyn_activations(full, tmp_path / "ds_full")
+    cols = [f"act_{m}" for m in MUSCLES]
+
+    def rms(act):
+        return float(np.sqrt(np.nanmean((act[cols].to_numpy() - ref[cols].to_numpy()) ** 2)))
+
+    default = _invdyn_activations(part, tmp_path / "ds_part")
+    small = _invdyn_activations(part, tmp_path / "ds_part", free_muscle_weight=0.1)
+    summary = json.loads((tmp_path / "ds_part" / "invdyn/summary.json").read_text())["summary"]
+    assert summary["emg_model_map"]["free"] == [m for m in MUSCLES if m not in keep]
+    print(f"m' RMS vs full EMG: weight 1 {rms(default):.3f}, weight 0.1 {rms(small):.3f}")
+    assert rms(default) < 0.08
+    assert rms(default) < 0.8 * rms(small)
