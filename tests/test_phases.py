@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -323,3 +325,27 @@ def test_a_short_noise_blip_mid_recording_is_still_no_seat_off():
     f0 = np.interp(t, [0, 0.3, 0.35, 6], [300, 300, 0, 0])  # starts seated: 0.3 s then seat-off
     so = find_seat_offs(t, f0)
     assert so.size == 1 and 0.3 < so[0] < 0.36  # 5 N is crossed on the ramp 0.30–0.35 s (between samples)
+
+
+@pytest.mark.parametrize("subject", ["01", "03"])
+def test_eurobench_clips_count_every_repetition_with_its_reason(subject):
+    """Real recordings cut into short clips: each seat-off is found (the clip may start seated
+    for less than min_loaded_s) and the ones whose ±1 s window does not fit are counted as dropped
+    with the side and shortfall; none is lost to "no seat-off found"."""
+    t, fz, _, _ = eurobench(subject)
+    so = find_seat_offs(t, tare_seat(fz, t, "auto")[0])
+    level = tare_seat(fz, t, "auto")[1]
+    for k, (lead, tail) in enumerate([(0.3, 0.6), (0.8, 1.4), (1.3, 0.7), (1.4, 1.4)]):
+        keep = (t >= so[k] - lead) & (t <= so[k] + tail)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", SitstandWarning)
+            seg = segment_recording(f"s{subject}-clip{k}", t[keep], fz[keep], tare=level)
+        tab = seg.repetitions
+        assert len(tab) == 1 and tab["seat_off_s"].iloc[0] == pytest.approx(so[k], abs=0.02)
+        fits = lead >= 1.0 and tail >= 1.0
+        assert bool(tab["dropped"].iloc[0]) == (not fits)
+        reason = tab["reason"].iloc[0]
+        if lead < 1.0:
+            assert "before the recording" in reason
+        if tail < 1.0:
+            assert "after it" in reason
