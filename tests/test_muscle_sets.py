@@ -253,3 +253,24 @@ def test_free_muscles_recover_the_full_emg_activations(tmp_path):
     print(f"m' RMS vs full EMG: weight 1 {rms(default):.3f}, weight 0.1 {rms(small):.3f}")
     assert rms(default) < 0.08
     assert rms(default) < 0.8 * rms(small)
+
+
+def test_real_c3d_emg_labels_resolve():
+    """EMG labels as two labs' C3D files spell them (sides, spaces, a label cut at 32 characters)."""
+    import ezc3d
+
+    labels = []
+    for rel in ("external/btk_testing/1123x01EMG.c3d", "external/kineticstoolkit/BTS.c3d"):
+        c = ezc3d.c3d(str(shared_file(rel)))
+        labels += [lab for lab in c["parameters"]["ANALOG"]["LABELS"]["value"] if " " in lab]
+    mm = resolve_model_map(labels)
+    assert mm.feeds == {
+        "TA": ["Right Tibialis Anterior", "Left Tibialis Anterior", "Left Tibialis anterior", "Right Tibialis anterior"],
+        "GAS": ["Right Gastrocnemius Lateralis", "Left Gastrocnemius Lateralis", "Left Gastrocnemius medialis",
+                "Right Gastrocnemius medialis"],
+        "RF": ["Right Rectus Femoris", "Left Rectus Femoris", "Left Rectus femoris", "Right Rectus femoris"],
+        "BFL": ["Right Biceps Femoris Caput Longu", "Left Biceps Femoris Caput Longus"],
+    }
+    # the semimembranosus is a proxy of BFL, not used where the biceps femoris was recorded
+    assert mm.source["Left Semimembranosus"].startswith("built-in proxy, not used")
+    assert resolve_model_map(["Left Semimembranosus"]).feeds == {"BFL": ["Left Semimembranosus"]}
