@@ -749,6 +749,10 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     if w is not None and not (isinstance(w, (int, float)) and math.isfinite(w) and w > 0):
         raise SitstandError(f"invalid value {w!r} for reserve_weight (--reserve-weight): expected a finite number > 0 "
                             "(1/(N·m)²), or none for the lexicographic rule")
+    c = params.free_muscle_weight
+    if isinstance(c, bool) or not (isinstance(c, (int, float)) and math.isfinite(c) and c > 0):
+        raise SitstandError(f"invalid value {c!r} for free_muscle_weight (--free-muscle-weight): expected a finite "
+                            "number > 0 (the QP cost of a muscle without EMG, against 1 for tracking)")
     if not (isinstance(params.length_tolerance, (int, float)) and params.length_tolerance > 0):
         raise SitstandError(f"invalid value {params.length_tolerance!r} for length_tolerance: expected a positive fraction")
     manifest = load_manifest(dataset)

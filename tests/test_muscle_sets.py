@@ -274,3 +274,11 @@ def test_real_c3d_emg_labels_resolve():
     # the semimembranosus is a proxy of BFL, not used where the biceps femoris was recorded
     assert mm.source["Left Semimembranosus"].startswith("built-in proxy, not used")
     assert resolve_model_map(["Left Semimembranosus"]).feeds == {"BFL": ["Left Semimembranosus"]}
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan"])
+def test_bad_free_muscle_weight_is_one_line(real_emg_run, value):
+    ds_root, _ = real_emg_run
+    ds = next(ds_root.rglob("manifest.json")).parent
+    out = runner.invoke(app, ["invdyn", str(ds), "--free-muscle-weight", value])
+    assert out.exit_code != 0 and "free_muscle_weight (--free-muscle-weight)" in out.output
