@@ -3,7 +3,8 @@
 For a subject folder, every recording named in ``subject.toml`` is read by its importer plugin
 and split into the three streams of SPEC §1 at their native rates:
 
-* ``emg``: the mapped muscle channels, columns named by muscle (TA, GAS, …);
+* ``emg``: the mapped muscle channels, columns named by the subject file's recorded muscles (any
+  names; their map to the model's 13 is resolved here and stored in the manifest);
 * ``markers``: every marker, columns ``<label>_x/_y/_z`` in metres (NaN where invalid);
 * ``force``: seat and foot Fx/Fz in newtons, from the recording or from a separate force file
   whose times are shifted by ``force_time_offset_s`` onto the recording's clock.
