@@ -433,7 +433,7 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         except SitstandError as exc:
             raise SitstandError(f"markers of {rec.get('source', name)}: {_without_name(name, str(exc))}") from None
         bucket.extend(f"{name}: {w}" for w in kin.warnings)
-        length = kin.segment_length_m.tolist()
+        length = {"median_m": kin.segment_length_m.tolist(), "chain_lengths": kin.chain_lengths}
         kin_kwargs = {"kin_time_s": t_m, "shoulder_vx_m_s": kin.shoulder_vx_m_s,
                       "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m}
         for block in KIN_BLOCKS:
@@ -472,7 +472,8 @@ def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams,
     summary = summarise(reps)
     summary["tare_level"] = tares
     summary["tare"] = params.tare if isinstance(params.tare, str) else "fixed"
-    summary["segment_length_m"] = lengths
+    summary["segment_length_m"] = {n: v["median_m"] for n, v in lengths.items()}
+    summary["chain_lengths"] = {n: v["chain_lengths"] for n, v in lengths.items()}  # what 'auto' chose per recording
     summary["recordings_left_out"] = failed
 
     from . import __version__

@@ -48,6 +48,10 @@ def test_tare_none_runs_and_prints_zero(filtered: Path, tmp_path: Path) -> None:
 
     reps, _ = read_table(ds / "phases" / "repetitions.parquet")
     assert (reps["tare_level"] == 0.0).all()
+    from sitstand_cli.store import load_manifest, step_entry
+
+    summary = step_entry(load_manifest(ds), "segment-phases")["summary"]
+    assert summary["chain_lengths"] == {"sts01": "median"}  # what chain_lengths='auto' chose, recorded
     # the same from a config file, in any case
     config = tmp_path / "c.toml"
     config.write_text('[segment-phases]\ntare = "None"\n')
