@@ -4,6 +4,11 @@ An importer turns one file into a :class:`Recording`. Markers are a :class:`Mark
 (positions in metres, NaN where a marker is invalid or missing); analog channels (EMG, force
 plates, anything else) are a :class:`Stream`. Each stream carries its own rate and a float64
 time column in seconds from the recording start, with the file's first-frame offset honoured.
+
+Optional parts an importer may fill: model outputs (Plug-in-Gait angles, forces, moments,
+powers… stored like markers but kept apart from them, :attr:`Recording.model_outputs`), the
+file's events (:class:`Event`) and force platforms computed as forces (:class:`Platform`: force
+ON THE BODY and centre of pressure in the file's lab axes).
 """
 
 from __future__ import annotations
@@ -24,6 +29,8 @@ class Stream:
     data: np.ndarray
     labels: list[str]
     units: list[str]
+    #: Optional free-text description per label (C3D ANALOG:DESCRIPTIONS); empty when none.
+    descriptions: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.time_s = np.asarray(self.time_s, dtype=np.float64)
@@ -49,6 +56,8 @@ class MarkerStream:
     time_s: np.ndarray
     positions_m: np.ndarray
     labels: list[str]
+    #: Optional free-text description per label (C3D POINT:DESCRIPTIONS); empty when none.
+    descriptions: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.time_s = np.asarray(self.time_s, dtype=np.float64)
@@ -61,12 +70,88 @@ class MarkerStream:
 
 
 @dataclass
+class ModelOutputs:
+    """3-D model outputs sampled with the markers (Plug-in-Gait angles, forces, moments, powers…).
+
+    ``values`` is (T, N, 3) in the file's units (``units[kind]``, e.g. "deg", "N", "Nmm",
+    "W"), ``kinds[i]`` the group of output i ("angle", "force", "moment", "power", "scalar",
+    "reaction"…). They are not marker positions and are never treated as such.
+    """
+
+    rate_hz: float
+    time_s: np.ndarray
+    values: np.ndarray
+    labels: list[str]
+    kinds: list[str]
+    units: dict[str, str] = field(default_factory=dict)
+    descriptions: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.time_s = np.asarray(self.time_s, dtype=np.float64)
+        self.values = np.asarray(self.values, dtype=np.float64)
+        if self.values.shape != (self.time_s.size, len(self.labels), 3) or len(self.kinds) != len(self.labels):
+            raise ValueError(
+                f"model output array shape {self.values.shape} does not match "
+                f"({self.time_s.size}, {len(self.labels)}, 3) with one kind per label"
+            )
+
+
+@dataclass
+class Event:
+    """One event of the file (C3D EVENT group): a label at a time, in s from the recording start."""
+
+    label: str
+    time_s: float
+    context: str = ""
+    description: str = ""
+
+
+@dataclass
+class Platform:
+    """A force platform as forces, in the file's lab axes (not yet SPEC's sagittal axes).
+
+    ``force_n`` is (T, 3), the force exerted ON THE BODY by the plate (z up: > 0 when someone
+    stands on a floor plate), ``cop_m`` (T, 3) the centre of pressure in metres (NaN while the
+    plate carries less than :attr:`cop_min_n`), ``free_moment_nm`` (T,) the vertical free moment
+    about the centre of pressure (N·m; NaN where the CoP is). ``corners_m`` (4, 3) are the plate's
+    corners in the lab (C3D order), ``channels`` the analog labels it is computed from.
+    """
+
+    number: int  # 1-based, as in the file
+    type: int
+    rate_hz: float
+    time_s: np.ndarray
+    force_n: np.ndarray
+    cop_m: np.ndarray
+    free_moment_nm: np.ndarray
+    corners_m: np.ndarray
+    origin_m: np.ndarray
+    channels: list[str]
+    cop_min_n: float = 0.0
+
+    @property
+    def normal(self) -> np.ndarray:
+        """Unit normal of the plate's surface (from its corners), its largest lab component
+        positive (+z for a floor plate in a z-up lab, +y in a y-up lab)."""
+        c = np.asarray(self.corners_m, float)
+        n = np.cross(c[0] - c[2], c[1] - c[3])
+        n = n / np.linalg.norm(n)
+        return n if n[np.argmax(np.abs(n))] > 0 else -n
+
+
+@dataclass
 class Recording:
     """What an importer read from one file."""
 
     path: Path
     markers: MarkerStream | None = None
     analogs: Stream | None = None
+    #: Model outputs kept apart from the markers (C3D POINT:ANGLES, FORCES, MOMENTS, POWERS…).
+    model_outputs: ModelOutputs | None = None
+    #: The file's events (C3D EVENT group), in time order.
+    events: list[Event] = field(default_factory=list)
+    #: Force platforms computed as forces (C3D FORCE_PLATFORM), in the file's order.
+    platforms: list[Platform] = field(default_factory=list)
     #: Human-readable warnings raised while reading (duplicate labels, gaps, …).
     warnings: list[str] = field(default_factory=list)
     #: Format details worth keeping (manufacturer, first frame, force-plate parameters…).

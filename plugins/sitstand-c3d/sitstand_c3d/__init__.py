@@ -5,6 +5,13 @@
 * analog channels with ANALOG:SCALE, OFFSET and GEN_SCALE applied (ezc3d does this), in the
   units of ANALOG:UNITS; force-plate channels stay channels (their FORCE_PLATFORM parameters
   are kept in the recording's metadata);
+* force platforms (FORCE_PLATFORM types 2–4, calibration matrix for type 4) also as forces:
+  ezc3d's own computation (``extract_forceplat_data=True``), which is the force exerted on the
+  body (ground reaction) in the lab axes; centre of pressure in metres, NaN while the plate
+  carries less than :data:`COP_MIN_N`; free moment in N·m;
+* model outputs (the labels listed in POINT:ANGLES, FORCES, MOMENTS, POWERS, SCALARS,
+  REACTIONS — Plug-in-Gait and similar) are kept apart from the markers, in the file's units;
+* events (EVENT group) in seconds on the recording's clock;
 * time in seconds from the recording start: sample i of a file whose first frame is f (1-based
   in the C3D header) is at (f − 1 + i) / rate;
 * blank and duplicate labels are made unique, with a warning each.
@@ -22,7 +29,8 @@ import numpy as np
 
 from sitstand_cli.errors import SitstandError
 from sitstand_cli.plugins import Importer
-from sitstand_cli.recording import MarkerStream, Recording, Stream, unique_labels
+from sitstand_cli.recording import (Event, MarkerStream, ModelOutputs, Platform, Recording, Stream,
+                                    unique_labels)
 
 try:
     __version__ = version("sitstand-c3d")
@@ -30,6 +38,18 @@ except PackageNotFoundError:  # pragma: no cover
     __version__ = "0.0.0+unknown"
 
 _LENGTH_TO_M = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "": 1e-3}
+_MOMENT_TO_NM = {"nmm": 1e-3, "nm": 1.0, "ncm": 1e-2}
+#: POINT parameters that list model outputs, and the kind (and units parameter) of each.
+MODEL_OUTPUT_GROUPS: dict[str, tuple[str, str | None]] = {
+    "ANGLES": ("angle", "ANGLE_UNITS"),
+    "FORCES": ("force", "FORCE_UNITS"),
+    "MOMENTS": ("moment", "MOMENT_UNITS"),
+    "POWERS": ("power", "POWER_UNITS"),
+    "SCALARS": ("scalar", "SCALAR_UNITS"),
+    "REACTIONS": ("reaction", None),
+}
+#: Below this load along the plate's normal, N, the centre of pressure is undefined (NaN).
+COP_MIN_N = 10.0
 
 
 def _param(params: Mapping[str, Any], group: str, name: str, default: Any = None) -> Any:
@@ -39,6 +59,12 @@ def _param(params: Mapping[str, Any], group: str, name: str, default: Any = None
         return default
 
 
+def _array(params: Mapping[str, Any], group: str, name: str, dtype: Any = np.float64) -> np.ndarray:
+    """A numeric parameter as an array (empty when absent)."""
+    value = _param(params, group, name, None)
+    return np.asarray([] if value is None else value, dtype=dtype)
+
+
 def _labels(params: Mapping[str, Any], group: str, count: int) -> list[str]:
     labels: list[str] = []
     for key in ("LABELS", "LABELS2", "LABELS3", "LABELS4"):
@@ -46,6 +72,77 @@ def _labels(params: Mapping[str, Any], group: str, count: int) -> list[str]:
     labels = labels[:count]
     labels += [""] * (count - len(labels))
     return labels
+
+
+def _strings(params: Mapping[str, Any], group: str, key: str) -> list[str]:
+    """A string parameter (and its KEY2, KEY3… continuations) as a list of stripped strings."""
+    out: list[str] = []
+    for k in (key, key + "2", key + "3", key + "4"):
+        out.extend(str(x).strip("\x00 ") for x in (_param(params, group, k, []) or []))
+    return out
+
+
+def _events(params: Mapping[str, Any]) -> list[Event]:
+    """The EVENT group: LABELS, TIMES (minutes, seconds), CONTEXTS, DESCRIPTIONS."""
+    used_value = _array(params, "EVENT", "USED", int).ravel()
+    used = int(used_value[0]) if used_value.size else 0
+    if used <= 0:
+        return []
+    labels = _strings(params, "EVENT", "LABELS")
+    times = _array(params, "EVENT", "TIMES")
+    if times.ndim != 2 or times.shape[0] != 2:
+        return []
+    seconds = times[0] * 60.0 + times[1]
+    contexts = _strings(params, "EVENT", "CONTEXTS")
+    descriptions = _strings(params, "EVENT", "DESCRIPTIONS")
+    n = min(used, len(labels), seconds.size)
+    events = [Event(labels[i], float(seconds[i]), contexts[i] if i < len(contexts) else "",
+                    descriptions[i] if i < len(descriptions) else "") for i in range(n)]
+    return sorted(events, key=lambda e: e.time_s)
+
+
+def _model_output_kinds(params: Mapping[str, Any]) -> tuple[dict[str, str], dict[str, str]]:
+    """Label -> kind for every label listed in a model-output parameter, and kind -> units."""
+    kinds: dict[str, str] = {}
+    units: dict[str, str] = {}
+    for key, (kind, unit_key) in MODEL_OUTPUT_GROUPS.items():
+        names = [x for x in _strings(params, "POINT", key) if x]
+        for name in names:
+            kinds.setdefault(name, kind)
+        if names:
+            unit = _strings(params, "POINT", unit_key)[:1] if unit_key else []
+            units[kind] = unit[0] if unit else ""
+    return kinds, units
+
+
+def _platforms(c3d: Any, analog_labels: list[str], start_s: float, analog_rate: float) -> list[Platform]:
+    """Every force platform as forces, from ezc3d's computation (see the module docstring)."""
+    out: list[Platform] = []
+    params = c3d["parameters"]
+    types = _array(params, "FORCE_PLATFORM", "TYPE", int).ravel()
+    channels = _array(params, "FORCE_PLATFORM", "CHANNEL", int)
+    for k, pf in enumerate(c3d["data"].get("platform", []) or []):
+        to_m = _LENGTH_TO_M.get(str(pf.get("unit_position", "mm")).lower(), 1e-3)
+        to_nm = _MOMENT_TO_NM.get(str(pf.get("unit_moment", "Nmm")).lower(), 1e-3)
+        force = np.ascontiguousarray(np.asarray(pf["force"], dtype=np.float64).T)
+        cop = np.asarray(pf["center_of_pressure"], dtype=np.float64).T * to_m
+        tz = np.asarray(pf["Tz"], dtype=np.float64)[2] * to_nm
+        corners = np.asarray(pf["corners"], dtype=np.float64).T * to_m
+        plate = Platform(
+            number=k + 1, type=int(types[k]) if k < types.size else 0, rate_hz=analog_rate,
+            time_s=start_s + np.arange(force.shape[0]) / analog_rate, force_n=force,
+            cop_m=cop, free_moment_nm=tz, corners_m=corners,
+            origin_m=np.asarray(pf["origin"], dtype=np.float64) * to_m,
+            channels=[analog_labels[c - 1] if 0 < c <= len(analog_labels) else f"channel {c}"
+                      for c in (channels[:, k] if channels.ndim == 2 and k < channels.shape[1] else [])],
+            cop_min_n=COP_MIN_N,
+        )
+        unloaded = np.abs(force @ plate.normal) < COP_MIN_N
+        plate.cop_m[unloaded] = np.nan
+        plate.free_moment_nm[unloaded] = np.nan
+        plate.cop_m = np.ascontiguousarray(plate.cop_m)
+        out.append(plate)
+    return out
 
 
 def _check_complete(path: Path, size: int, params: Mapping[str, Any], frames_read: int) -> None:
@@ -102,11 +199,23 @@ class C3DImporter(Importer):
         if not path.is_file():
             raise SitstandError(f"{path}: file not found")
         size = path.stat().st_size
+        plates_error = None
         try:
-            c3d = ezc3d.c3d(str(path))
+            try:
+                c3d = ezc3d.c3d(str(path), extract_forceplat_data=True)
+            except Exception as exc:  # the platform parameters may be what ezc3d cannot use
+                plates_error = exc
+                c3d = ezc3d.c3d(str(path))
         except Exception as exc:
             raise SitstandError(f"{path}: not a readable C3D file ({exc})") from None
         params = c3d["parameters"]
+        used = _array(params, "FORCE_PLATFORM", "USED", int).ravel()
+        n_plates = int(used[0]) if used.size else 0
+        if plates_error is not None and n_plates > 0:
+            rec_warnings = [f"{path.name}: FORCE_PLATFORM: the {n_plates} force platform(s) could not be "
+                            f"computed as forces ({plates_error}); their channels are kept"]
+        else:
+            rec_warnings = []
         header = c3d["header"]
         first = int(header["points"]["first_frame"])  # 0-based in ezc3d
         points = c3d["data"]["points"]
@@ -114,7 +223,7 @@ class C3DImporter(Importer):
         n_frames = points.shape[-1] if points.shape[1] else analogs.shape[-1]
         _check_complete(path, size, params, n_frames)
 
-        rec = Recording(path=path)
+        rec = Recording(path=path, warnings=rec_warnings)
         point_rate = float(np.atleast_1d(_param(params, "POINT", "RATE", [0.0]))[0])
         n_points = points.shape[1]
         if n_points:
@@ -123,15 +232,29 @@ class C3DImporter(Importer):
             unit = str((_param(params, "POINT", "UNITS", ["mm"]) or ["mm"])[0]).strip("\x00 ").lower()
             if unit not in _LENGTH_TO_M:
                 raise SitstandError(f"{path}: POINT:UNITS is {unit!r}, expected mm, cm or m")
-            labels, notes = unique_labels(_labels(params, "POINT", n_points), "marker_")
+            raw_labels = _labels(params, "POINT", n_points)
+            labels, notes = unique_labels(raw_labels, "marker_")
             rec.warnings += [f"{path.name}: {n}" for n in notes]
-            xyz = np.ascontiguousarray(points[:3].transpose(2, 1, 0), dtype=np.float64)
-            xyz *= _LENGTH_TO_M[unit]
+            descriptions = (_strings(params, "POINT", "DESCRIPTIONS") + [""] * n_points)[:n_points]
+            values = np.ascontiguousarray(points[:3].transpose(2, 1, 0), dtype=np.float64)
             residuals = c3d["data"].get("meta_points", {}).get("residuals")
             if residuals is not None and residuals.size:
-                xyz[residuals[0].T < 0] = np.nan
-            time = (first + np.arange(xyz.shape[0])) / point_rate
-            rec.markers = MarkerStream(point_rate, time, xyz, labels)
+                values[residuals[0].T < 0] = np.nan
+            time = (first + np.arange(values.shape[0])) / point_rate
+            kinds, kind_units = _model_output_kinds(params)
+            is_output = np.array([raw.strip() in kinds for raw in raw_labels], dtype=bool)
+            markers = np.flatnonzero(~is_output)
+            outputs = np.flatnonzero(is_output)
+            if markers.size:
+                xyz = values[:, markers] * _LENGTH_TO_M[unit]
+                rec.markers = MarkerStream(point_rate, time, xyz, [labels[i] for i in markers],
+                                           [descriptions[i] for i in markers])
+            if outputs.size:
+                out_kinds = [kinds[raw_labels[i].strip()] for i in outputs]
+                rec.model_outputs = ModelOutputs(
+                    point_rate, time, np.ascontiguousarray(values[:, outputs]), [labels[i] for i in outputs],
+                    out_kinds, {k: kind_units.get(k, "") for k in sorted(set(out_kinds))},
+                    [descriptions[i] for i in outputs])
 
         n_analog = analogs.shape[1]
         if n_analog:
@@ -145,17 +268,24 @@ class C3DImporter(Importer):
             units = (units + [""] * n_analog)[:n_analog]
             start = first / point_rate if point_rate > 0 else 0.0
             time = start + np.arange(values.shape[0]) / analog_rate
-            rec.analogs = Stream(analog_rate, time, values, labels, units)
+            descriptions = (_strings(params, "ANALOG", "DESCRIPTIONS") + [""] * n_analog)[:n_analog]
+            rec.analogs = Stream(analog_rate, time, values, labels, units, descriptions)
+            if plates_error is None and n_plates > 0:
+                rec.platforms = _platforms(c3d, labels, start, analog_rate)
+        rec.events = _events(params)
 
         rec.metadata = {
             "format": "c3d",
             "first_frame": first + 1,
             "point_rate_hz": point_rate,
             "manufacturer": _param(params, "MANUFACTURER", "SOFTWARE", None),
+            "x_screen": (_strings(params, "POINT", "X_SCREEN") or [None])[0],
+            "y_screen": (_strings(params, "POINT", "Y_SCREEN") or [None])[0],
             "force_platform": {
                 key: np.asarray(val["value"]).tolist()
                 for key, val in params.get("FORCE_PLATFORM", {}).items()
-                if isinstance(val, dict) and "value" in val and key in ("USED", "TYPE", "CHANNEL", "ORIGIN", "CORNERS")
+                if isinstance(val, dict) and "value" in val
+                and key in ("USED", "TYPE", "CHANNEL", "ORIGIN", "CORNERS", "CAL_MATRIX", "ZERO")
             },
         }
         return rec
