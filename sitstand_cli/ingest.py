@@ -33,6 +33,8 @@ from .subject import RecordingSpec, Subject, load_subject
 
 STEP = "ingest"
 VOLT_UNITS = {"v", "mv", "uv", "µv", "μv"}
+#: Files stored with a recording that are not streams of the chain (never filtered).
+EXTRAS = ("events", "model_outputs")
 
 
 @dataclass
@@ -198,7 +200,7 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
         }
         planned.append(_Planned(f"{base}/markers.parquet", cols, meta))
 
-    if subject.force:
+    if subject.force or subject.force_platforms:
         if spec.force_file is not None:
             frel = subject.relative(spec.force_file)
             frec, fimp = _read(spec.force_importer, spec.force_file, spec.force_options,
@@ -208,26 +210,125 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
             fdigest = hashes[frel]
         else:
             frel, frec, fimp, fdigest = rel, rec, importer, digest
-        data, names, units = _pick(frec.analogs, frel, subject.force, "force")
+        cols, units, extra = _force_columns(subject, spec, rec, frec, rel, frel, bucket)
+        cols["time"] = cols["time"] + spec.force_time_offset_s
+        names = [c for c in cols if c != "time"]
+        meta = common | _source(frel, fdigest, fimp) | {
+            "stream": "force", "rate_hz": extra.pop("rate_hz"),
+            "units": {"time": "s"} | units,
+            "channel_map": {n: subject.force[n] for n in names if n in subject.force},
+            "time_offset_s": spec.force_time_offset_s,
+            "scale": {n: subject.force_scale[n] for n in names if n in subject.force_scale},
+            "offset": {n: subject.force_offset[n] for n in names if n in subject.force_offset},
+        } | extra
+        planned.append(_Planned(f"{base}/force.parquet", cols, meta))
+
+    if spec.role != "empty_chair":
+        planned += _extras(rec, base, common | _source(rel, digest, importer))
+    return planned
+
+
+def _pick_force(stream: Stream | None, path: str, mapping: Mapping[str, str]) -> tuple[np.ndarray, list[str], list[str]]:
+    """Like :func:`_pick`, and a label that is not in the file may be a sum of columns, ``"A + B"``."""
+    if stream is None:
+        raise SitstandError(f"{path}: has no analog channels, but the subject file maps force channels to it")
+    single = {ours: label for ours, label in mapping.items() if label in stream.labels or "+" not in label}
+    data, names, units = _pick(stream, path, single, "force") if single else (np.empty((stream.time_s.size, 0)), [], [])
+    out = {n: (data[:, j], units[j]) for j, n in enumerate(names)}
+    for ours, label in mapping.items():
+        if ours in single:
+            continue
+        terms = [t.strip() for t in label.split("+")]
+        part, _, part_units = _pick(stream, path, {f"{ours} term {i + 1}": t for i, t in enumerate(terms)}, "force")
+        if len(set(part_units)) > 1:
+            raise SitstandError(f"{path}: force channel {ours} = {label!r} adds columns in different units "
+                                f"({', '.join(part_units)})")
+        out[ours] = (part.sum(axis=1), part_units[0])
+    order = [n for n in mapping if n in out]
+    return np.column_stack([out[n][0] for n in order]), order, [out[n][1] for n in order]
+
+
+def _force_columns(subject: Subject, spec: RecordingSpec, rec: Recording, frec: Recording, rel: str, frel: str,
+                   bucket: list[str]) -> tuple[dict[str, np.ndarray], dict[str, str], dict[str, Any]]:
+    """The force stream's columns (seat/foot Fx, Fz in N on the body, SPEC axes), their units and
+    metadata: channels (or sums of channels) of the analog stream, and/or force platforms."""
+    cols: dict[str, np.ndarray] = {}
+    units: dict[str, str] = {}
+    extra: dict[str, Any] = {}
+    if subject.force:
+        data, names, chan_units = _pick_force(frec.analogs, frel, subject.force)
         assert frec.analogs is not None
         for j, n in enumerate(names):
             if n in subject.force_offset or n in subject.force_scale:
                 data[:, j] = (data[:, j] - subject.force_offset.get(n, 0.0)) * subject.force_scale.get(n, 1.0)
-                units[j] = "N"
-            elif units[j] and units[j] != "N":
-                warn(bucket, f"{frel}: force channel {subject.force[n]!r} ({n}) is in {units[j]!r}, not N; "
+                chan_units[j] = "N"
+            elif chan_units[j] and chan_units[j] != "N":
+                warn(bucket, f"{frel}: force channel {subject.force[n]!r} ({n}) is in {chan_units[j]!r}, not N; "
                               f"give [force.scale] in subject.toml to convert it")
-        time = frec.analogs.time_s + spec.force_time_offset_s
-        cols = {"time": time} | {n: data[:, j] for j, n in enumerate(names)}
-        meta = common | _source(frel, fdigest, fimp) | {
-            "stream": "force", "rate_hz": frec.analogs.rate_hz,
-            "units": {"time": "s"} | dict(zip(names, units)),
-            "channel_map": {n: subject.force[n] for n in names},
-            "time_offset_s": spec.force_time_offset_s,
-            "scale": {n: subject.force_scale[n] for n in names if n in subject.force_scale},
-            "offset": {n: subject.force_offset[n] for n in names if n in subject.force_offset},
-        }
-        planned.append(_Planned(f"{base}/force.parquet", cols, meta))
+        cols["time"] = frec.analogs.time_s
+        extra["rate_hz"] = frec.analogs.rate_hz
+        cols |= {n: data[:, j] for j, n in enumerate(names)}
+        units |= dict(zip(names, chan_units))
+    if subject.force_platforms:
+        from .platforms import forward_axis, forward_from_markers, site_force
+
+        if subject.force_forward is not None:
+            forward, method = forward_axis(subject.force_forward), f"given ({subject.force_forward})"
+        elif spec.role == "empty_chair" and rec.markers is None:
+            forward, method = forward_axis("+x"), "lab +x (empty chair without markers)"
+            warn(bucket, f"{frel}: seat_Fx of the empty-chair recording {spec.name!r} takes lab +x as forward "
+                          f"(no markers; give [force] forward in subject.toml)")
+        else:
+            forward, method = forward_from_markers(rec.markers, subject.markers, rel)
+        plates_used: dict[str, list[int]] = {}
+        for site, numbers in subject.force_platforms.items():
+            where = f"{frel}: subject.toml [force] {site} = \"platform:{'+'.join(map(str, numbers))}\""
+            f = site_force(frec.platforms, numbers, forward, where)
+            if "time" in cols and cols["time"].shape != f["time_s"].shape:
+                raise SitstandError(f"{where}: the platforms have {f['time_s'].size} samples but the force "
+                                    f"channels {cols['time'].size}")
+            cols.setdefault("time", f["time_s"])
+            extra.setdefault("rate_hz", float(f["rate_hz"]))
+            for comp in ("Fx", "Fz"):
+                name = f"{site}_{comp}"
+                cols[name] = (f[comp] - subject.force_offset.get(name, 0.0)) * subject.force_scale.get(name, 1.0)
+                units[name] = "N"
+            for a, axis in enumerate("xyz"):
+                cols[f"{site}_lab_F{axis}"] = f["force_lab"][:, a]
+                units[f"{site}_lab_F{axis}"] = "N"
+            for a, axis in enumerate("xyz"):
+                cols[f"{site}_lab_CoP{axis}"] = f["cop_lab"][:, a]
+                units[f"{site}_lab_CoP{axis}"] = "m"
+            plates_used[site] = list(numbers)
+        extra |= {"platforms": plates_used, "forward_lab": np.round(forward, 12).tolist(), "forward_method": method,
+                  "platform_info": {str(p.number): {"type": p.type, "channels": p.channels,
+                                                    "corners_m": np.asarray(p.corners_m).tolist()}
+                                    for p in frec.platforms
+                                    if any(p.number in v for v in plates_used.values())}}
+    return cols, units, extra
+
+
+def _extras(rec: Recording, base: str, common: dict[str, Any]) -> list[_Planned]:
+    """The file's model outputs and events, apart from the three streams (docs/dataset_layout.md)."""
+    planned: list[_Planned] = []
+    mo = rec.model_outputs
+    if mo is not None:
+        cols: dict[str, np.ndarray] = {"time": mo.time_s}
+        for k, label in enumerate(mo.labels):
+            for a, axis in enumerate("xyz"):
+                cols[f"{label}_{axis}"] = mo.values[:, k, a]
+        planned.append(_Planned(f"{base}/model_outputs.parquet", cols, common | {
+            "stream": "model_outputs", "rate_hz": mo.rate_hz, "outputs": list(mo.labels),
+            "kinds": dict(zip(mo.labels, mo.kinds)),
+            "units": {"time": "s"} | {c: mo.units.get(mo.kinds[mo.labels.index(c.rsplit("_", 1)[0])], "")
+                                      for c in cols if c != "time"}}))
+    if rec.events:
+        planned.append(_Planned(f"{base}/events.parquet", {
+            "label": np.array([e.label for e in rec.events], dtype=object),
+            "time_s": np.array([e.time_s for e in rec.events], dtype=np.float64),
+            "context": np.array([e.context for e in rec.events], dtype=object),
+            "description": np.array([e.description for e in rec.events], dtype=object),
+        }, common | {"stream": "events", "units": {"time_s": "s"}}))
     return planned
 
 
@@ -272,10 +373,11 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
         "sex": subject.sex, "chair_height_m": subject.chair_height_m,
         "source_folder": str(Path(folder).resolve()), "mvc": subject.mvc,
         "landmark_map": subject.markers, "emg_map": subject.emg, "force_map": subject.force,
+        "force_platforms": {k: list(v) for k, v in subject.force_platforms.items()},
     }
     manifest["recordings"] = {
-        spec.name: {"role": spec.role, "source": subject.relative(spec.file),
-                    "streams": sorted(p.meta["stream"] for p in planned if p.meta["recording"] == spec.name)}
+        spec.name: _manifest_entry(spec.role, subject.relative(spec.file),
+                                   [p for p in planned if p.meta["recording"] == spec.name])
         for spec in subject.recordings
     }
     manifest["steps"] = []  # a new ingest invalidates every later step
@@ -283,6 +385,17 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
     record_step(out, manifest, STEP, params, hashes, outputs, bucket,
                 summary={"recordings": len(subject.recordings)})
     return IngestResult(out, "written", [s.name for s in subject.recordings], outputs, bucket)
+
+
+def _manifest_entry(role: str, source: str, planned: list[_Planned]) -> dict[str, Any]:
+    """A recording's manifest entry: the chain's streams, and the extras (events, model outputs)."""
+    kinds = [p.meta["stream"] for p in planned]
+    entry: dict[str, Any] = {"role": role, "source": source,
+                             "streams": sorted(k for k in kinds if k not in EXTRAS)}
+    extras = sorted(k for k in kinds if k in EXTRAS)
+    if extras:
+        entry["extras"] = extras
+    return entry
 
 
 def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | None = None,
@@ -327,10 +440,9 @@ def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | N
             "units": {"time": "s"} | dict(zip(a.labels, a.units))}))
     if not planned:
         raise SitstandError(f"{path}: the file holds neither markers nor analog channels")
+    planned += _extras(rec, f"recordings/{name}", common)
     outputs = _commit(out, planned, bucket)
-    manifest.setdefault("recordings", {})[name] = {
-        "role": "bare", "source": str(path.resolve()),
-        "streams": sorted(p.meta["stream"] for p in planned)}
+    manifest.setdefault("recordings", {})[name] = _manifest_entry("bare", str(path.resolve()), planned)
     manifest["steps"] = [s for s in manifest.get("steps", []) if s.get("step") != STEP]
     record_step(out, manifest, STEP, params, hashes, outputs, bucket, summary={"recordings": 1})
     return IngestResult(out, "written", [name], outputs, bucket)

@@ -14,6 +14,11 @@ from pathlib import Path
 from typing import Any
 
 from .constants import FORCE_CHANNELS, MUSCLES
+
+#: Sites whose force can come from force platforms (``[force] seat = "platform:2"``).
+FORCE_SITES: tuple[str, ...] = ("seat", "foot")
+#: Values of ``[force] forward``: the lab axis pointing forward.
+FORWARD_AXES: tuple[str, ...] = ("+x", "-x", "+y", "-y")
 from .errors import SitstandError
 
 SUBJECT_FILE = "subject.toml"
@@ -59,6 +64,10 @@ class Subject:
     force: dict[str, str]          # seat_Fx… -> channel label
     force_scale: dict[str, float]  # channel -> factor to newtons
     force_offset: dict[str, float]  # channel -> offset subtracted before scaling
+    #: site ("seat", "foot") -> force platforms (1-based, summed) giving its Fx and Fz
+    force_platforms: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    #: the lab axis that points forward ("+x", "-y", …) for platform forces; None: from the markers
+    force_forward: str | None = None
 
     def relative(self, path: Path) -> str:
         """A path inside the subject folder, as written in the outputs (POSIX, relative)."""
@@ -187,7 +196,18 @@ def load_subject(folder: Path) -> Subject:
     force: dict[str, str] = {}
     scale: dict[str, float] = {}
     offset: dict[str, float] = {}
+    platforms: dict[str, tuple[int, ...]] = {}
+    forward: str | None = None
     for key, value in force_table.items():
+        if key in FORCE_SITES:
+            platforms[key] = _platform_numbers(c, f"force.{key}", value)
+            continue
+        if key == "forward":
+            if value not in FORWARD_AXES:
+                raise c.fail("force.forward", f"expected one of {', '.join(FORWARD_AXES)} (the lab axis pointing "
+                                              f"forward), found {value!r}")
+            forward = value
+            continue
         if key in ("scale", "offset"):
             if not isinstance(value, dict):
                 raise c.fail(f"force.{key}", "expected a table of channel = number")
@@ -200,10 +220,19 @@ def load_subject(folder: Path) -> Subject:
                 (scale if key == "scale" else offset)[chan] = num  # type: ignore[assignment]
             continue
         if key not in FORCE_CHANNELS:
-            raise c.fail(f"force.{key}", f"unknown force channel (expected one of {', '.join(FORCE_CHANNELS)})")
+            raise c.fail(f"force.{key}", f"unknown force channel (expected one of "
+                                         f"{', '.join(FORCE_CHANNELS + FORCE_SITES)}, forward, scale, offset)")
         if not isinstance(value, str) or not value.strip():
             raise c.fail(f"force.{key}", f"expected a channel label, found {value!r}")
+        if value.strip().lower().startswith("platform:"):
+            raise c.fail(f"force.{key}", f"{value!r}: platforms give a whole site; write "
+                                         f"{key.split('_')[0]} = {value!r} instead")
         force[key] = value
+    for site in platforms:
+        both = [ch for ch in force if ch.startswith(site + "_")]
+        if both:
+            raise c.fail(f"force.{both[0]}", f"the {site} force comes from force.{site} (platforms); "
+                                             f"remove force.{both[0]}")
 
     raw_recs = data.get("recording")
     if not raw_recs:
@@ -246,4 +275,19 @@ def load_subject(folder: Path) -> Subject:
         ))
     return Subject(folder=folder, path=path, id=sid, body_mass_kg=mass, height_m=height,  # type: ignore[arg-type]
                    sex=sex, chair_height_m=chair, recordings=tuple(recordings), emg=emg, mvc=mvc,
-                   markers=markers, force=force, force_scale=scale, force_offset=offset)
+                   markers=markers, force=force, force_scale=scale, force_offset=offset,
+                   force_platforms=platforms, force_forward=forward)
+
+
+def _platform_numbers(c: _Checker, key: str, value: Any) -> tuple[int, ...]:
+    """``"platform:2"`` or ``"platform:1+3"`` -> (2,) or (1, 3): the plates summed for a site."""
+    text = value.strip() if isinstance(value, str) else ""
+    head, _, numbers = text.partition(":")
+    parts = [p.strip() for p in numbers.split("+")]
+    if head.strip().lower() != "platform" or not all(p.isdigit() and int(p) > 0 for p in parts):
+        raise c.fail(key, f"expected \"platform:N\" or \"platform:N+M…\" (force platforms numbered from 1, "
+                          f"as in the file), found {value!r}")
+    plates = tuple(int(p) for p in parts)
+    if len(set(plates)) != len(plates):
+        raise c.fail(key, f"{value!r} names a platform twice")
+    return plates
