@@ -2,6 +2,8 @@
 
 The chain, one command per step::
 
+    sitstand inspect FILE|SUBJECT_DIR              what a file holds (labels, events, platforms)
+    sitstand init FILE... --out SUBJECT_DIR        a commented subject.toml guessed from the files
     sitstand ingest SUBJECT_DIR --out DATASET      raw C3D/CSV -> Parquet (importer plugins)
     sitstand filter DATASET                        EMG, marker and force filters
     sitstand segment-phases DATASET                sit-to-stand repetitions and their 4 phases
@@ -513,6 +515,8 @@ def run(
     if failed:
         raise typer.Exit(1)
 
+
+from . import cli_setup  # noqa: E402,F401  (registers `inspect` and `init`)
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(app())

@@ -76,6 +76,17 @@ class Importer(ABC):
     def read(self, path: Path, options: Mapping[str, Any]) -> Recording:
         """Read ``path`` into a :class:`Recording`. ``options`` are importer-specific."""
 
+    def describe(self, path: Path, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """What ``sitstand inspect`` shows of ``path`` (optional hook; plain, JSON-ready data).
+
+        The default reads the file and describes the :class:`Recording`
+        (:func:`sitstand_cli.describe.describe_recording`); an importer may override it to add
+        format details or to avoid reading the samples.
+        """
+        from .describe import describe_recording
+
+        return describe_recording(self.read(path, dict(options or {})))
+
 
 @dataclass
 class PluginInfo:

@@ -145,6 +145,22 @@ def _platforms(c3d: Any, analog_labels: list[str], start_s: float, analog_rate: 
     return out
 
 
+def _subject_info(params: Mapping[str, Any]) -> dict[str, Any]:
+    """What the file says of the subject (Vicon SUBJECTS:NAMES, PROCESSING:Bodymass, Height in
+    mm), only the values that are set (Nexus writes 0 for unknown)."""
+    info: dict[str, Any] = {}
+    names = [n for n in _strings(params, "SUBJECTS", "NAMES") if n]
+    if names:
+        info["name"] = names[0]
+    mass = _array(params, "PROCESSING", "Bodymass").ravel()
+    if mass.size and np.isfinite(mass[0]) and mass[0] > 0:
+        info["body_mass_kg"] = float(mass[0])
+    height = _array(params, "PROCESSING", "Height").ravel()
+    if height.size and np.isfinite(height[0]) and height[0] > 0:
+        info["height_m"] = float(height[0]) * 1e-3
+    return info
+
+
 def _check_complete(path: Path, size: int, params: Mapping[str, Any], frames_read: int) -> None:
     """Refuse a truncated file.
 
@@ -279,6 +295,7 @@ class C3DImporter(Importer):
             "first_frame": first + 1,
             "point_rate_hz": point_rate,
             "manufacturer": _param(params, "MANUFACTURER", "SOFTWARE", None),
+            "subject": _subject_info(params),
             "x_screen": (_strings(params, "POINT", "X_SCREEN") or [None])[0],
             "y_screen": (_strings(params, "POINT", "Y_SCREEN") or [None])[0],
             "force_platform": {

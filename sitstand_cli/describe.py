@@ -1,0 +1,126 @@
+"""``inspect``: what a recording file holds, through its importer plugin (no dataset written).
+
+:func:`describe_recording` turns a :class:`~sitstand_cli.recording.Recording` into plain data
+(JSON-ready): per stream its rate, sample count, start, duration and units, every label with its
+description, the model outputs apart from the markers, the file's events and its force platforms
+(type, channels, corners, largest load). :func:`describe_path` does it for one file, or for every
+recording of a subject folder (the files ``subject.toml`` lists, else every file an importer
+claims). Importers may refine the description with their optional ``describe`` hook
+(:meth:`sitstand_cli.plugins.Importer.describe`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import SitstandError
+from .plugins import choose_importer, loaded_importers
+from .recording import Recording
+
+
+def _timing(time_s: np.ndarray, rate_hz: float) -> dict[str, Any]:
+    n = int(time_s.size)
+    return {"rate_hz": float(rate_hz), "samples": n,
+            "start_s": float(time_s[0]) if n else None,
+            "duration_s": float(n / rate_hz) if n and rate_hz > 0 else 0.0}
+
+
+def _share(valid: np.ndarray) -> float:
+    return float(valid.mean()) if valid.size else 0.0
+
+
+def describe_recording(rec: Recording) -> dict[str, Any]:
+    """Streams, labels, model outputs, events and platforms of a recording, as plain data."""
+    streams: list[dict[str, Any]] = []
+    if rec.markers is not None:
+        m = rec.markers
+        desc = m.descriptions or [""] * len(m.labels)
+        valid = np.isfinite(m.positions_m).all(axis=2)  # (T, M)
+        streams.append({"stream": "markers", "units": "m", **_timing(m.time_s, m.rate_hz), "labels": [
+            {"label": lab, "description": d, "valid_share": _share(valid[:, k])}
+            for k, (lab, d) in enumerate(zip(m.labels, desc))]})
+    if rec.model_outputs is not None:
+        mo = rec.model_outputs
+        desc = mo.descriptions or [""] * len(mo.labels)
+        streams.append({"stream": "model_outputs", "units": dict(mo.units), **_timing(mo.time_s, mo.rate_hz),
+                        "labels": [{"label": lab, "kind": kind, "unit": mo.units.get(kind, ""), "description": d}
+                                   for lab, kind, d in zip(mo.labels, mo.kinds, desc)]})
+    if rec.analogs is not None:
+        a = rec.analogs
+        desc = a.descriptions or [""] * len(a.labels)
+        finite = np.isfinite(a.data)
+        with np.errstate(invalid="ignore"):
+            flat = np.nanmax(a.data, axis=0, initial=-np.inf) == np.nanmin(a.data, axis=0, initial=np.inf)
+        streams.append({"stream": "analogs", "units": sorted({u for u in a.units if u}), **_timing(a.time_s, a.rate_hz),
+                        "labels": [{"label": lab, "unit": u, "description": d, "constant": bool(flat[j]),
+                                    "valid_share": _share(finite[:, j])}
+                                   for j, (lab, u, d) in enumerate(zip(a.labels, a.units, desc))]})
+    platforms = []
+    for p in rec.platforms:
+        load = p.force_n @ p.normal
+        platforms.append({
+            "number": p.number, "type": p.type, "channels": list(p.channels),
+            "corners_m": np.round(np.asarray(p.corners_m), 6).tolist(),
+            "centre_m": np.round(np.asarray(p.corners_m).mean(axis=0), 6).tolist(),
+            "normal": np.round(p.normal, 6).tolist(),
+            "max_load_n": float(np.nanmax(load)) if load.size else 0.0,
+            "loaded_share": _share(np.abs(load) >= max(p.cop_min_n, 1e-12)),
+        })
+    return {
+        "file": str(rec.path),
+        "format": rec.metadata.get("format"),
+        "streams": streams,
+        "events": [{"label": e.label, "time_s": e.time_s, "context": e.context, "description": e.description}
+                   for e in rec.events],
+        "platforms": platforms,
+        "metadata": {k: v for k, v in rec.metadata.items() if k != "force_platform"},
+        "warnings": list(rec.warnings),
+    }
+
+
+def describe_file(path: Path, importer: str | None = None, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The description of one file, read by its importer (chosen from the file unless named)."""
+    path = Path(path)
+    if not path.is_file():
+        raise SitstandError(f"{path}: file not found")
+    imp = choose_importer(path, importer)
+    hook = getattr(imp, "describe", None)
+    info = hook(path, dict(options or {})) if callable(hook) else describe_recording(imp.read(path, dict(options or {})))
+    return {"importer": imp.name} | info
+
+
+def describe_path(path: Path, importer: str | None = None) -> dict[str, Any]:
+    """One file, or every recording file of a subject folder (``{"folder": …, "files": [...]}``)."""
+    path = Path(path)
+    if path.is_file():
+        return {"files": [describe_file(path, importer)]}
+    if not path.is_dir():
+        raise SitstandError(f"{path}: no such file or folder")
+    from .subject import SUBJECT_FILE, load_subject
+
+    files: list[tuple[Path, str | None, dict[str, Any]]] = []
+    if (path / SUBJECT_FILE).is_file():
+        subject = load_subject(path)
+        for spec in subject.recordings:
+            files.append((spec.file, importer or spec.importer, spec.options))
+            if spec.force_file is not None:
+                files.append((spec.force_file, importer or spec.force_importer, spec.force_options))
+    else:
+        importers = list(loaded_importers().values())
+        for f in sorted(p for p in path.iterdir() if p.is_file()):
+            if importer is not None or any(i.can_read(f) for i in importers):
+                files.append((f, importer, {}))
+        if not files:
+            raise SitstandError(f"{path}: no file in the folder that an importer can read (and no {SUBJECT_FILE})")
+    seen: set[Path] = set()
+    out = []
+    for f, imp, opts in files:
+        if f in seen:
+            continue
+        seen.add(f)
+        out.append(describe_file(f, imp, opts))
+    return {"folder": str(path), "files": out}

@@ -1,0 +1,444 @@
+"""``init``: a first, commented ``subject.toml`` guessed from a lab's recording files.
+
+What is guessed (and how; every guess is a commented line saying so, everything not guessed is a
+commented ``NOT GUESSED`` line that says what to fill in):
+
+* **markers**: each landmark from the usual spellings of Plug-in-Gait / Helen Hayes (LANK, LKNE,
+  LASI, SACR / VSAC / LPSI, LSHO, C7…), OpenCap (``r_knee_study``, ``L.ASIS_study``, ``RHJC``…),
+  OpenPose keypoints (``RKnee``), Qualisys (``R_FLE``, ``R_IAS``…) and plain words
+  (``r knee``). Labels are compared case-blind without separators and without a Vicon subject
+  prefix (``Subject:LASI``); only markers with data count;
+* **EMG**: channels in volts whose label names a muscle (``TA``, ``Tib Ant``, ``Tibialis
+  anterior``, ``R_TIB``, ``EMG_VL``…); one side (right when both are there) is mapped and the
+  other side's channels are listed;
+* **force**: the force platform(s) under the feet — the plates whose outline holds each foot's
+  median position (heel, toe, ankle markers) — and under the seat — a loaded plate, not under
+  the feet, whose outline (10 cm margin) holds the pelvis centre during ≥ 20 % of the frames;
+* **subject**: the id from the folder name; mass and height only when the file says so (Vicon
+  PROCESSING:Bodymass/Height); otherwise they are left for the user (required).
+
+The recording files are copied into the subject folder (which must hold them) unless they are
+already inside it. An existing ``subject.toml`` is never overwritten silently.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SitstandError
+from .plugins import choose_importer
+from .recording import Recording
+from .store import sha256_file
+from .subject import SUBJECT_FILE
+
+SIDES = {"l": "L", "left": "L", "r": "R", "right": "R"}
+
+#: Landmark -> normalised spellings (side-less; a side prefix l/r/left/right is added), in order
+#: of preference. A spelling starting with "=" is a central marker (no side).
+LANDMARK_SPELLINGS: dict[str, tuple[str, ...]] = {
+    "ankle": ("ank", "ankle", "lm", "lmal", "latmal", "malleolus", "fal", "lat_ankle"),
+    "knee": ("kne", "knee", "lek", "fle", "lfe", "knee1", "latknee", "lat_knee"),
+    "trochanter": ("tro", "troch", "gt", "ftc", "hjc", "hip"),
+    "asis": ("asi", "asis", "ias"),
+    "posterior": ("=sacr", "=sacrum", "=vsac", "=vsacral", "=sac", "psi", "psis", "ips"),
+    "shoulder": ("sho", "shoulder", "should", "acr", "acromion", "sae"),
+    "thorax": ("=c7", "=cv7", "=clav", "=ij", "=neck"),
+}
+#: Foot markers used to find the platform under each foot.
+FOOT_SPELLINGS = ("hee", "heel", "calc", "fcc", "toe", "bigtoe", "fm1", "fm5", "met", "mt1", "mt5", "5meta",
+                  "ank", "ankle", "fal", "lm")
+#: Pelvis markers used to find the platform under the seat.
+PELVIS_SPELLINGS = LANDMARK_SPELLINGS["asis"] + tuple(s.lstrip("=") for s in LANDMARK_SPELLINGS["posterior"])
+
+#: Muscle -> normalised spellings of EMG channel labels (after side and "emg" tokens are removed).
+EMG_SPELLINGS: dict[str, tuple[str, ...]] = {
+    "TA": ("ta", "tibant", "tibialisanterior", "tibialisant", "tib", "tibialis", "tibanterior"),
+    "GAS": ("gas", "gast", "gastroc", "gastrocnemius", "gastrocnemiusmedialis", "gastrocnemiuslateralis",
+            "gastrocmed", "gastroclat", "gasmed", "gaslat", "mg", "lg", "medgas", "latgas", "jum", "jumeaux"),
+    "SOL": ("sol", "soleus"),
+    "RF": ("rf", "rectusfemoris", "recfem", "rec", "rectus"),
+    "VAS": ("vas", "vl", "vm", "vastus", "vastuslateralis", "vastusmedialis", "vaste", "vasteext", "vastlat",
+            "vastmed", "vaslat", "vasmed"),
+    "BFL": ("bf", "bfl", "bflh", "bicepsfemoris", "bicepsfemorislonghead", "bicepsfemoriscaputlongus",
+            "bicepsfemoriscaputlongu", "bic", "biceps", "bicfem", "hamstring", "ischio"),
+    "BFS": ("bfs", "bfsh", "bicepsfemorisshorthead", "bicepsfemoriscaputbreve"),
+    "GMA": ("gma", "gmax", "glutmax", "glmax", "gluteusmaximus", "glutealmax", "gluteus", "glut"),
+    "SAR": ("sar", "sart", "sartorius"),
+    "RA": ("ra", "rabd", "rectusabdominis", "recabd", "abd"),
+    "ES": ("es", "erector", "erectorspinae", "ers", "paraspinal", "lumbarerector"),
+    "LD": ("ld", "latdorsi", "latissimus", "latissimusdorsi", "lat"),
+    "IL": ("il", "ilio", "iliopsoas", "iliacus", "psoas"),
+}
+VOLT_UNITS = {"v", "mv", "uv", "µv", "μv"}
+REQUIRED_LANDMARKS = ("ankle", "knee", "asis", "posterior", "shoulder")
+
+
+def normalise(label: str) -> str:
+    """Lower case, without a ``Subject:`` prefix, an OpenCap ``_study`` suffix and separators."""
+    text = label.split(":")[-1].lower()
+    text = re.sub(r"[_.\s-]*study$", "", text)
+    return re.sub(r"[^a-z0-9]", "", text)
+
+
+def _side_split(label: str) -> tuple[str | None, str]:
+    """(side, the rest normalised) of a label: a leading or trailing l/r/left/right token, or
+    else a leading l/r letter (``LASI``); the rest may still start with l/r when no side."""
+    raw = label.split(":")[-1].lower()
+    raw = re.sub(r"[_.\s-]*study$", "", raw)
+    tokens = [t for t in re.split(r"[^a-z0-9]+", raw) if t]
+    if tokens and tokens[0] in SIDES and len(tokens) > 1:
+        return SIDES[tokens[0]], "".join(tokens[1:])
+    if tokens and tokens[-1] in SIDES and len(tokens) > 1:
+        return SIDES[tokens[-1]], "".join(tokens[:-1])
+    joined = "".join(tokens)
+    for word in ("left", "right"):
+        if joined.startswith(word) and len(joined) > len(word):
+            return SIDES[word], joined[len(word):]
+    return None, joined
+
+
+def _sided(label: str) -> list[tuple[str | None, str]]:
+    """Readings of a label as (side, rest): the side split, and a leading l/r letter."""
+    side, rest = _side_split(label)
+    out = [(side, rest)]
+    if side is None and len(rest) > 1 and rest[0] in "lr":
+        out.append((SIDES[rest[0]], rest[1:]))
+    return out
+
+
+def _match_markers(labels: Sequence[str], spellings: Iterable[str]) -> list[str]:
+    """Labels (both sides, file order) of the first spelling that matches any label."""
+    for spelling in spellings:
+        if spelling.startswith("="):
+            found = [lab for lab in labels if normalise(lab) == spelling[1:]]
+        else:
+            found = [lab for lab in labels if any(s is not None and rest == spelling for s, rest in _sided(lab))]
+        if found:
+            return found
+    return []
+
+
+@dataclass
+class Guess:
+    """What ``init`` found in the files (the TOML is written from it)."""
+
+    landmarks: dict[str, list[str]] = field(default_factory=dict)
+    emg: dict[str, str] = field(default_factory=dict)
+    emg_other_side: dict[str, str] = field(default_factory=dict)
+    emg_unmapped: list[str] = field(default_factory=list)
+    emg_side: str | None = None
+    foot_plates: list[int] = field(default_factory=list)
+    seat_plates: list[int] = field(default_factory=list)
+    plate_notes: list[str] = field(default_factory=list)
+    platforms: int = 0
+    body_mass_kg: float | None = None
+    height_m: float | None = None
+
+
+def guess_landmarks(rec: Recording) -> dict[str, list[str]]:
+    """Landmark -> marker labels (with data) from the usual spellings."""
+    if rec.markers is None:
+        return {}
+    valid = np.isfinite(rec.markers.positions_m).all(axis=2).any(axis=0)
+    labels = [lab for k, lab in enumerate(rec.markers.labels) if valid[k]]
+    out = {}
+    for landmark, spellings in LANDMARK_SPELLINGS.items():
+        found = _match_markers(labels, spellings)
+        if found:
+            out[landmark] = found
+    return out
+
+
+def guess_emg(rec: Recording) -> tuple[dict[str, str], dict[str, str], list[str], str | None]:
+    """Muscle -> channel of one side (right when both), the other side's, the volt channels left
+    unmapped, and the side chosen."""
+    if rec.analogs is None:
+        return {}, {}, [], None
+    a = rec.analogs
+    volts = [lab for lab, u in zip(a.labels, a.units) if u.strip().lower() in VOLT_UNITS]
+    found: dict[str, dict[str | None, str]] = {}
+    used: set[str] = set()
+    for lab in volts:
+        for side, rest in _sided(lab):
+            bare = re.sub(r"emg\d*", "", rest)
+            forms = (rest, bare, re.sub(r"\d+$", "", bare))
+            muscle = next((m for form in forms for m, sp in EMG_SPELLINGS.items() if form in sp), None)
+            if muscle is not None:
+                if side not in found.get(muscle, {}):
+                    found.setdefault(muscle, {})[side] = lab
+                    used.add(lab)
+                break
+    sides = [s for per in found.values() for s in per]
+    side = "R" if "R" in sides else ("L" if "L" in sides else None)
+    chosen, other = {}, {}
+    for muscle, per in found.items():
+        pick = per.get(side) or per.get(None) or next(iter(per.values()))
+        chosen[muscle] = pick
+        for s, lab in per.items():
+            if lab != pick:
+                other[muscle] = lab
+    unmapped = [lab for lab in volts if lab not in used]
+    return chosen, other, unmapped, side
+
+
+def _inside(points_xy: np.ndarray, corners_xy: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
+    """Whether points (N, 2) lie inside a convex quadrilateral (4, 2), grown by ``margin_m``."""
+    centre = corners_xy.mean(axis=0)
+    inside = np.isfinite(points_xy).all(axis=1)
+    for k in range(4):
+        a, b = corners_xy[k], corners_xy[(k + 1) % 4]
+        edge = b - a
+        normal = np.array([edge[1], -edge[0]]) / np.linalg.norm(edge)
+        if normal @ (centre - a) > 0:
+            normal = -normal  # outward
+        with np.errstate(invalid="ignore"):
+            inside &= (points_xy - a) @ normal <= margin_m
+    return inside
+
+
+def guess_plates(rec: Recording, landmarks: dict[str, list[str]]) -> tuple[list[int], list[int], list[str]]:
+    """The platforms under the feet and under the seat, read from where the markers stand."""
+    notes: list[str] = []
+    if not rec.platforms:
+        return [], [], notes
+    if rec.markers is None:
+        return [], [], ["no markers: cannot tell which platform is under the feet or the seat"]
+    m = rec.markers
+    feet: dict[str, list[int]] = {}
+    for lab in _match_markers_all(m.labels, FOOT_SPELLINGS):
+        side = next((s for s, _ in _sided(lab) if s is not None), "?")
+        feet.setdefault(side, []).append(m.labels.index(lab))
+    foot_plates: list[int] = []
+    for side, idx in sorted(feet.items()):
+        median = np.nanmedian(m.positions_m[:, idx, :2].reshape(-1, 2), axis=0)[None]
+        for p in rec.platforms:
+            if _inside(median, p.corners_m[:, :2])[0] and p.number not in foot_plates:
+                foot_plates.append(p.number)
+                notes.append(f"the {'left' if side == 'L' else 'right' if side == 'R' else ''} foot markers "
+                             f"stand on platform {p.number}".replace("the  foot", "the foot"))
+    if feet and not foot_plates:
+        notes.append("the foot markers stand on none of the platforms")
+    if not feet:
+        notes.append("no heel/toe/ankle markers: cannot tell which platform is under the feet")
+    pelvis = [m.labels.index(lab) for lab in _match_markers_all(m.labels, PELVIS_SPELLINGS)]
+    seat_plates: list[int] = []
+    if pelvis:
+        centre = np.nanmean(m.positions_m[:, pelvis, :2], axis=1)
+        for p in rec.platforms:
+            if p.number in foot_plates:
+                continue
+            load = p.force_n @ p.normal
+            if not np.nanmax(load, initial=0.0) > 50.0:
+                continue
+            above = _inside(centre, p.corners_m[:, :2], 0.10)
+            share = float(above.mean())
+            # a seat carries the body while no foot stands on it (walking over a floor plate:
+            # the pelvis passes above it while a foot loads it)
+            foot_on = np.zeros(centre.shape[0], dtype=bool)
+            for idx in feet.values():
+                for k in idx:
+                    foot_on |= _inside(m.positions_m[:, k, :2], p.corners_m[:, :2])
+            frame_load = _frame_values(load, p.time_s, m.time_s)
+            loaded_above = above & (frame_load > 50.0)
+            if share >= 0.20 and loaded_above.any() and (loaded_above & ~foot_on).mean() >= 0.8 * loaded_above.mean():
+                seat_plates.append(p.number)
+                notes.append(f"the pelvis is above platform {p.number} in {100 * share:.0f} % of the frames")
+        if not seat_plates:
+            notes.append("no loaded platform under the pelvis: the seat force is not on a platform of this file")
+    else:
+        notes.append("no pelvis markers: cannot tell which platform is under the seat")
+    return sorted(foot_plates), sorted(seat_plates), notes
+
+
+def _frame_values(values: np.ndarray, time_s: np.ndarray, frame_time_s: np.ndarray) -> np.ndarray:
+    """``values`` sampled at the marker frames (nearest earlier analog sample)."""
+    idx = np.clip(np.searchsorted(time_s, frame_time_s), 0, values.size - 1)
+    return values[idx]
+
+
+def _match_markers_all(labels: Sequence[str], spellings: Iterable[str]) -> list[str]:
+    """Every sided label matching any of the spellings (central ones too)."""
+    out = []
+    for lab in labels:
+        readings = _sided(lab)
+        if any(rest == s.lstrip("=") for _, rest in readings for s in spellings):
+            out.append(lab)
+    return out
+
+
+def guess(recs: Sequence[Recording]) -> Guess:
+    """The mapping guessed from the first recording with markers / EMG / platforms."""
+    g = Guess()
+    for rec in recs:
+        if not g.landmarks:
+            g.landmarks = guess_landmarks(rec)
+        if not g.emg:
+            g.emg, g.emg_other_side, g.emg_unmapped, g.emg_side = guess_emg(rec)
+        if rec.platforms and not g.platforms:
+            g.platforms = len(rec.platforms)
+            g.foot_plates, g.seat_plates, g.plate_notes = guess_plates(rec, g.landmarks)
+        info = rec.metadata.get("subject", {}) if isinstance(rec.metadata.get("subject"), dict) else {}
+        g.body_mass_kg = g.body_mass_kg or info.get("body_mass_kg")
+        g.height_m = g.height_m or info.get("height_m")
+    return g
+
+
+def _q(text: str) -> str:
+    """A TOML basic string."""
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _list(labels: Sequence[str]) -> str:
+    return "[" + ", ".join(_q(x) for x in labels) + "]"
+
+
+def _role(name: str) -> str:
+    low = name.lower()
+    if "mvc" in low:
+        return "mvc"
+    if "empty" in low or "calib" in low:
+        return "empty_chair"
+    return "sts"
+
+
+def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess) -> str:
+    """The commented subject.toml text."""
+    L: list[str] = [
+        "# subject.toml written by `sitstand init` — check every line before you ingest.",
+        "# Lines marked NOT GUESSED need you; commented alternatives show what else the files hold.",
+        "# Format: README, \"The subject file\". Then: sitstand ingest <this folder> --out DATASET",
+        "format = 1",
+        "",
+        "[subject]",
+        f"id = {_q(subject_id)}",
+    ]
+    if g.body_mass_kg:
+        L.append(f"body_mass_kg = {g.body_mass_kg:g}        # from the file (PROCESSING:Bodymass)")
+    else:
+        L.append("# body_mass_kg = 70.0     # NOT GUESSED (required): the subject's mass, kg")
+    if g.height_m:
+        L.append(f"height_m = {g.height_m:g}            # from the file (PROCESSING:Height)")
+    else:
+        L.append("# height_m = 1.70         # NOT GUESSED (required): the subject's height, m")
+    L += ["# sex = \"female\"           # optional: \"male\" or \"female\" (anthropometric tables)",
+          "# chair_height_m = 0.45    # optional: seat height above the ankle joint, m", ""]
+    for name, rec in files:
+        role = _role(Path(name).stem)
+        L += ["[[recording]]", f"file = {_q(name)}"]
+        L.append(f"role = {_q(role)}" + ("                  # guessed from the file name" if role != "sts" else "")
+                 if role != "sts" else "# role = \"sts\"             # or \"mvc\", \"empty_chair\"")
+        if rec.events:
+            shown = ", ".join(f"{e.label} {e.time_s:.2f} s" for e in rec.events[:8])
+            more = f" … ({len(rec.events)} in all)" if len(rec.events) > 8 else ""
+            L.append(f"# events in the file: {shown}{more} (stored with the recording)")
+        L.append("")
+    L.append("[markers]                  # landmark = marker labels (left/right averaged)")
+    for lm in ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder", "thorax"):
+        if lm in g.landmarks:
+            L.append(f"{lm} = {_list(g.landmarks[lm])}")
+        elif lm in REQUIRED_LANDMARKS:
+            L.append(f"# {lm} = [\"?\", \"?\"]        # NOT GUESSED (required by segment-phases): the {lm} markers")
+        else:
+            L.append(f"# {lm} = [\"?\", \"?\"]        # not found (optional)")
+    L += ["", "[emg]                      # muscle = analog channel label"]
+    if g.emg_side:
+        L.append(f"# the {'right' if g.emg_side == 'R' else 'left'} side is mapped; the other side's channels are "
+                 f"in comments")
+    from .constants import MUSCLES
+
+    for muscle in MUSCLES:
+        if muscle in g.emg:
+            other = f"   # other side: {_q(g.emg_other_side[muscle])}" if muscle in g.emg_other_side else ""
+            L.append(f"{muscle} = {_q(g.emg[muscle])}{other}")
+        else:
+            L.append(f"# {muscle} = \"?\"{' ' * (4 - len(muscle))}          # NOT GUESSED")
+    if g.emg_unmapped:
+        shown = ", ".join(g.emg_unmapped[:24]) + (" …" if len(g.emg_unmapped) > 24 else "")
+        L.append(f"# channels in volts not mapped: {shown}")
+    L += ["", "[force]                    # forces on the body: x forward, z up (N)"]
+    for note in g.plate_notes:
+        L.append(f"# {note}")
+    if g.foot_plates:
+        L.append(f"foot = \"platform:{'+'.join(map(str, g.foot_plates))}\"")
+    else:
+        L.append("# foot = \"platform:N\"       # NOT GUESSED: the platform(s) under the feet, or foot_Fx/foot_Fz "
+                 "= \"<channel>\"")
+    if g.seat_plates:
+        L.append(f"seat = \"platform:{'+'.join(map(str, g.seat_plates))}\"")
+    else:
+        L.append("# seat = \"platform:N\"       # NOT GUESSED (segment-phases needs the seat force): a platform, "
+                 "seat_Fz = \"<channel>\", or a force_file in [[recording]]")
+    if g.platforms:
+        L.append(f"# the file has {g.platforms} force platform(s); sums are allowed (\"platform:1+3\")")
+    L.append("# forward = \"+x\"           # optional: the lab axis pointing forward (default: from the markers)")
+    return "\n".join(L) + "\n"
+
+
+@dataclass
+class InitResult:
+    """What ``init`` wrote."""
+
+    path: Path
+    copied: list[str]
+    guess: Guess
+    text: str
+
+    @property
+    def not_guessed(self) -> list[str]:
+        """The keys left for the user (commented NOT GUESSED lines)."""
+        keys = (re.match(r"^#\s*([A-Za-z_]+)\s*=", line) for line in self.text.splitlines() if "NOT GUESSED" in line)
+        return [k.group(1) for k in keys if k]
+
+
+def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, importer: str | None = None) -> InitResult:
+    """Write ``out/subject.toml`` guessed from ``files`` (copied into ``out`` when outside it)."""
+    out = Path(out)
+    if not files:
+        raise SitstandError("init: give at least one recording file")
+    target = out / SUBJECT_FILE
+    if target.exists() and not force:
+        raise SitstandError(f"{target}: already exists; not overwritten (use --force to replace it)")
+    if out.exists() and not out.is_dir():
+        raise SitstandError(f"{out}: exists and is not a folder")
+    paths = [Path(f) for f in files]
+    for f in paths:
+        if not f.is_file():
+            raise SitstandError(f"{f}: file not found")
+    names = [p.name for p in paths]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise SitstandError(f"init: two files are called {dup[0]!r}; rename one (they would share a name in {out})")
+    recs: list[tuple[str, Recording]] = []
+    to_copy: list[tuple[Path, Path]] = []
+    for f in paths:
+        rec = choose_importer(f, importer).read(f, {})
+        try:
+            rel = f.resolve().relative_to(out.resolve()).as_posix()
+        except ValueError:
+            rel = f.name
+            dest = out / f.name
+            if dest.exists() and sha256_file(dest) != sha256_file(f):
+                raise SitstandError(f"{dest}: a different file of that name is already in the subject folder")
+            if not dest.exists():
+                to_copy.append((f, dest))
+        recs.append((rel, rec))
+    g = guess([r for _, r in recs])
+    subject_id = re.sub(r"[^A-Za-z0-9_.-]", "_", out.resolve().name) or "subject"
+    text = render(subject_id, recs, g)
+    out.mkdir(parents=True, exist_ok=True)
+    copied = []
+    for src, dest in to_copy:
+        tmp = dest.with_name(dest.name + ".part")
+        shutil.copyfile(src, tmp)
+        tmp.replace(dest)
+        copied.append(dest.name)
+    tmp = target.with_name(SUBJECT_FILE + ".part")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(target)
+    return InitResult(target, copied, g, text)
