@@ -89,6 +89,8 @@ def inspect_cmd(
         typer.echo(json.dumps(info, indent=2, ensure_ascii=False, allow_nan=False, default=str)
                    if _finite(info) else json.dumps(_nan_to_none(info), indent=2, ensure_ascii=False))
         return
+    if info.get("subject_error"):
+        out.print(f"[yellow]note:[/] {escape(info['subject_error'])}; showing every file of the folder", soft_wrap=True)
     for f in info["files"]:
         _print_file(f)
 

@@ -4,8 +4,8 @@
 (JSON-ready): per stream its rate, sample count, start, duration and units, every label with its
 description, the model outputs apart from the markers, the file's events and its force platforms
 (type, channels, corners, largest load). :func:`describe_path` does it for one file, or for every
-recording of a subject folder (the files ``subject.toml`` lists, else every file an importer
-claims). Importers may refine the description with their optional ``describe`` hook
+recording of a subject folder (the files ``subject.toml`` lists, else — or when it does not load
+yet, with its error — every file an importer claims). Importers may refine the description with their optional ``describe`` hook
 (:meth:`sitstand_cli.plugins.Importer.describe`).
 """
 
@@ -103,19 +103,25 @@ def describe_path(path: Path, importer: str | None = None) -> dict[str, Any]:
     from .subject import SUBJECT_FILE, load_subject
 
     files: list[tuple[Path, str | None, dict[str, Any]]] = []
+    subject_error = None
     if (path / SUBJECT_FILE).is_file():
-        subject = load_subject(path)
-        for spec in subject.recordings:
-            files.append((spec.file, importer or spec.importer, spec.options))
-            if spec.force_file is not None:
-                files.append((spec.force_file, importer or spec.force_importer, spec.force_options))
-    else:
+        try:
+            subject = load_subject(path)
+        except SitstandError as exc:  # a subject file still being written: show the folder's files
+            subject_error = str(exc)
+        else:
+            for spec in subject.recordings:
+                files.append((spec.file, importer or spec.importer, spec.options))
+                if spec.force_file is not None:
+                    files.append((spec.force_file, importer or spec.force_importer, spec.force_options))
+    if not files:
         importers = list(loaded_importers().values())
         for f in sorted(p for p in path.iterdir() if p.is_file()):
             if importer is not None or any(i.can_read(f) for i in importers):
                 files.append((f, importer, {}))
         if not files:
-            raise SitstandError(f"{path}: no file in the folder that an importer can read (and no {SUBJECT_FILE})")
+            raise SitstandError(f"{path}: no file in the folder that an importer can read"
+                                + (f" ({subject_error})" if subject_error else f" (and no {SUBJECT_FILE})"))
     seen: set[Path] = set()
     out = []
     for f, imp, opts in files:
@@ -123,4 +129,7 @@ def describe_path(path: Path, importer: str | None = None) -> dict[str, Any]:
             continue
         seen.add(f)
         out.append(describe_file(f, imp, opts))
-    return {"folder": str(path), "files": out}
+    result: dict[str, Any] = {"folder": str(path), "files": out}
+    if subject_error:
+        result["subject_error"] = subject_error
+    return result

@@ -40,18 +40,35 @@ def forward_axis(axis: str) -> np.ndarray:
 
 def forward_from_markers(markers: MarkerStream | None, landmark_map: Mapping[str, Sequence[str]] | None,
                          where: str) -> tuple[np.ndarray, str]:
-    """The kinematics' forward axis of a recording's markers, and the method that found it."""
-    from .kinematics import find_forward, landmark_positions
+    """The kinematics' forward axis of a recording's markers, and the method that found it.
 
+    Only the landmarks :func:`~sitstand_cli.kinematics.find_forward` uses are needed (the pelvis,
+    the shoulders when present, toes and heels), so a recording without, say, ankle markers still
+    gives its forward direction.
+    """
+    from .kinematics import DEFAULT_LANDMARK_MAP, _group_mean, find_forward
+
+    hint = "give [force] forward = \"+x\" (or -x, +y, -y) in subject.toml"
     if markers is None:
         raise SitstandError(f"{where}: platform forces need the forward direction, and the recording has no "
-                            f"markers to find it; give [force] forward = \"+x\" (or -x, +y, -y) in subject.toml")
+                            f"markers to find it; {hint}")
+    x, labels = markers.positions_m, list(markers.labels)
+    index = {lab: i for i, lab in enumerate(labels)}
+    lm: dict[str, np.ndarray] = {}
+    for name in ("asis", "posterior", "shoulder"):
+        tried = list((landmark_map or {}).get(name) or DEFAULT_LANDMARK_MAP[name])
+        idx = [index[lab] for lab in tried if lab in index and np.isfinite(x[:, index[lab], 0]).any()]
+        if idx:
+            lm[name] = _group_mean(x, idx)
+        elif name != "shoulder":
+            raise SitstandError(f"{where}: platform forces need the forward direction, and none of the "
+                                f"{name} markers {tried} has data; {hint}")
+        else:
+            lm[name] = np.full((x.shape[0], 3), np.nan)
     try:
-        lm, _ = landmark_positions(markers.positions_m, markers.labels, landmark_map or None)
-        return find_forward(lm, markers.positions_m, markers.labels)
+        return find_forward(lm, x, labels)
     except SitstandError as exc:
-        raise SitstandError(f"{where}: platform forces need the forward direction, which the markers do not "
-                            f"give ({exc}); give [force] forward = \"+x\" (or -x, +y, -y) in subject.toml") from None
+        raise SitstandError(f"{where}: platform forces need the forward direction ({exc}); {hint}") from None
 
 
 def site_force(plates: Sequence[Platform], numbers: Sequence[int], forward: np.ndarray,

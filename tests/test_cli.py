@@ -12,7 +12,7 @@ from sitstand_cli.cli import app
 from test_ingest import make_subject
 
 runner = CliRunner()
-COMMANDS = ["ingest", "importers", "filter", "segment-phases", "extract-synergies", "invdyn",
+COMMANDS = ["inspect", "init", "ingest", "importers", "filter", "segment-phases", "extract-synergies", "invdyn",
             "simulate", "report", "run"]
 
 

@@ -1,0 +1,209 @@
+"""`sitstand inspect`, `sitstand init`, then a minimal edit, then ingest (issue 13, items 1-2)."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from conftest import shared_file
+from sitstand_c3d import C3DImporter
+from sitstand_cli.cli import app
+from sitstand_cli.recording import MarkerStream, Recording, Stream
+from sitstand_cli.store import load_manifest, read_arrays
+from sitstand_cli.subject import load_subject
+from sitstand_cli.subject_init import guess, guess_emg, guess_landmarks
+
+runner = CliRunner()
+
+
+def _invoke(*args: str):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return runner.invoke(app, list(args))
+
+
+def test_inspect_init_edit_ingest(tmp_path: Path) -> None:
+    """The acceptance path, exactly: inspect a real C3D, init a subject folder from it, fill in
+    the two lines init could not guess, ingest."""
+    source = shared_file("external/gaitalytics/1min_emg_static.c3d")
+
+    # 1. inspect (--json for the test; the same data is printed as text without it)
+    res = _invoke("inspect", str(source), "--json")
+    assert res.exit_code == 0, res.output
+    info = json.loads(res.stdout)["files"][0]
+    streams = {s["stream"]: s for s in info["streams"]}
+    assert streams["markers"]["rate_hz"] == 100.0 and len(streams["markers"]["labels"]) == 56
+    assert streams["markers"]["duration_s"] == pytest.approx(5.94)
+    analog = streams["analogs"]
+    assert analog["rate_hz"] == 1000.0 and len(analog["labels"]) == 24
+    first = analog["labels"][0]
+    assert (first["label"], first["unit"], first["description"]) == ("Force.Fx1", "N", "Motekforce Link Force Plate [1]")
+    assert [p["type"] for p in info["platforms"]] == [2, 2]
+    assert info["platforms"][0]["channels"][:3] == ["Force.Fx1", "Force.Fy1", "Force.Fz1"]
+    text = _invoke("inspect", str(source))
+    assert text.exit_code == 0 and "force platforms: 2" in text.stdout and "Voltage.12" in text.stdout
+
+    # 2. init
+    subj = tmp_path / "s01"
+    res = _invoke("init", str(source), "--out", str(subj))
+    assert res.exit_code == 0, res.output
+    toml_text = (subj / "subject.toml").read_text(encoding="utf-8")
+    assert (subj / source.name).read_bytes() == source.read_bytes()  # copied, unchanged
+    assert "not guessed (edit subject.toml): body_mass_kg, height_m" in " ".join(res.stdout.split())
+    cfg = tomllib.loads(toml_text)
+    assert cfg["markers"]["ankle"] == ["LANK", "RANK"] and cfg["markers"]["posterior"] == ["LPSI", "RPSI"]
+    assert cfg["force"] == {"foot": "platform:1+2"}  # both feet on their own plate; no seat plate
+    assert "emg" not in cfg or cfg["emg"] == {}  # "Voltage.1" … name no muscle
+    # ingest refuses the unedited file with one line naming the key
+    res = _invoke("ingest", str(subj), "--out", str(tmp_path / "ds"))
+    assert res.exit_code == 1 and "subject.body_mass_kg: missing" in res.output
+    assert len(res.output.strip().splitlines()) == 1
+
+    # 3. the minimal edit: the two required numbers
+    edited = toml_text.replace("# body_mass_kg = 70.0", "body_mass_kg = 84.0").replace("# height_m = 1.70", "height_m = 1.80")
+    (subj / "subject.toml").write_text(edited, encoding="utf-8")
+
+    # 4. ingest
+    res = _invoke("ingest", str(subj), "--out", str(tmp_path / "ds"))
+    assert res.exit_code == 0, res.output
+    rec_dir = tmp_path / "ds" / "recordings" / source.stem
+    force, meta = read_arrays(rec_dir / "force.parquet")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rec = C3DImporter().read(source, {})
+    np.testing.assert_allclose(force["foot_Fz"], rec.platforms[0].force_n[:, 2] + rec.platforms[1].force_n[:, 2], rtol=1e-12)
+    # quiet standing: the feet carry the body weight, upwards (about 84 kg here)
+    assert np.median(force["foot_Fz"]) == pytest.approx(831.0, rel=0.02)
+    assert meta["forward_method"] in ("toe-heel", "motion", "pelvis")
+    markers, _ = read_arrays(rec_dir / "markers.parquet")
+    assert "LANK_x" in markers
+    manifest = load_manifest(tmp_path / "ds")
+    assert manifest["subject"]["force_platforms"] == {"foot": [1, 2]}
+
+    # init never overwrites silently; --force does
+    res = _invoke("init", str(source), "--out", str(subj))
+    assert res.exit_code == 1 and "already exists; not overwritten (use --force" in res.output
+    assert (subj / "subject.toml").read_text(encoding="utf-8") == edited
+    res = _invoke("init", str(source), "--out", str(subj), "--force")
+    assert res.exit_code == 0 and (subj / "subject.toml").read_text(encoding="utf-8") == toml_text
+    # inspect reads a subject folder too
+    res = _invoke("inspect", str(subj), "--json")
+    listed = json.loads(res.stdout)
+    assert res.exit_code == 0 and [Path(f["file"]).name for f in listed["files"]] == [source.name]
+    assert "subject.body_mass_kg: missing" in listed["subject_error"]  # the re-initialised file
+
+
+def _sit_to_stand_like(tmp_path: Path) -> Path:
+    """Gait.c3d rebuilt as a seated subject: feet (heel, toe) on plate 1 on the floor, the pelvis
+    above plate 2 raised to 0.45 m (a seat), 300 N on the feet and 500 N on the seat."""
+    import ezc3d
+
+    c = ezc3d.c3d(str(shared_file("external/btk_testing/Gait.c3d")))
+    params = c["parameters"]
+    labels = params["POINT"]["LABELS"]["value"]
+    pts = c["data"]["points"]
+    pts[:3] = np.nan
+    res = -np.ones((1, pts.shape[1], pts.shape[2]))
+    pos = {"LHEE": (100, -100, 50), "RHEE": (100, 100, 50), "LTOE": (300, -100, 50), "RTOE": (300, 100, 50),
+           "LASI": (600, -120, 900), "RASI": (600, 120, 900), "VSAC": (450, 0, 880)}
+    for lab, xyz in pos.items():
+        i = labels.index(lab)
+        pts[:3, i, :] = np.array(xyz, float)[:, None]
+        res[0, i, :] = 0
+    c["data"]["points"] = pts
+    c["data"]["meta_points"]["residuals"] = res
+    an = c["data"]["analogs"]
+    an[:] = 0
+    an[0, 2] = 300.0  # plate axes here are the lab's (corners below): +z up
+    an[0, 8] = 500.0
+    c["data"]["analogs"] = an
+    cal = np.zeros((6, 6, 2))
+    cal[np.arange(6), np.arange(6), :] = 1.0
+    params["FORCE_PLATFORM"]["CAL_MATRIX"]["value"] = cal
+
+    def corners(x0, x1, y0, y1, z):
+        return np.array([[x1, y1, z], [x0, y1, z], [x0, y0, z], [x1, y0, z]], float).T
+
+    params["FORCE_PLATFORM"]["CORNERS"]["value"] = np.stack(
+        [corners(0, 400, -250, 250, 0), corners(400, 800, -250, 250, 450)], axis=2)
+    path = tmp_path / "sts_like.c3d"
+    c.write(str(path))
+    return path
+
+
+def test_platforms_under_feet_and_seat_from_markers(tmp_path: Path) -> None:
+    path = _sit_to_stand_like(tmp_path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rec = C3DImporter().read(path, {})
+    g = guess([rec])
+    assert (g.foot_plates, g.seat_plates) == ([1], [2])
+    res = _invoke("init", str(path), "--out", str(tmp_path / "subj"))
+    assert res.exit_code == 0, res.output
+    cfg = tomllib.loads((tmp_path / "subj" / "subject.toml").read_text(encoding="utf-8"))
+    assert cfg["force"] == {"foot": "platform:1", "seat": "platform:2"}
+    # the Gait.c3d EMG labels: right side mapped, left side listed
+    assert cfg["emg"] == {"TA": "RTIB", "GAS": "RJUM", "SOL": "RSOL", "RF": "RREC", "VAS": "RVAS", "BFL": "RBIC"}
+    # with mass and height the folder ingests, and the forces are those put on the plates
+    text = (tmp_path / "subj" / "subject.toml").read_text(encoding="utf-8")
+    text = text.replace("# body_mass_kg = 70.0", "body_mass_kg = 80.0").replace("# height_m = 1.70", "height_m = 1.75")
+    (tmp_path / "subj" / "subject.toml").write_text(text, encoding="utf-8")
+    subject = load_subject(tmp_path / "subj")
+    assert subject.force_platforms == {"foot": (1,), "seat": (2,)}
+    res = _invoke("ingest", str(tmp_path / "subj"), "--out", str(tmp_path / "ds"))
+    assert res.exit_code == 0, res.output
+    force, meta = read_arrays(tmp_path / "ds" / "recordings" / "sts_like" / "force.parquet")
+    assert meta["forward_method"] == "toe-heel" and meta["forward_lab"] == [1.0, 0.0, 0.0]
+    np.testing.assert_allclose(force["seat_Fz"], 500.0, rtol=1e-6)
+    np.testing.assert_allclose(force["foot_Fz"], 300.0, rtol=1e-6)
+    np.testing.assert_allclose(force["seat_lab_CoPz"], 0.45, rtol=1e-6)
+
+
+def _rec(markers: list[str] = (), analogs: list[tuple[str, str]] = ()) -> Recording:
+    t = np.arange(3) / 100.0
+    rec = Recording(path=Path("x.c3d"))
+    if markers:
+        rec.markers = MarkerStream(100.0, t, np.zeros((3, len(markers), 3)), list(markers))
+    if analogs:
+        rec.analogs = Stream(1000.0, t, np.zeros((3, len(analogs))), [a for a, _ in analogs], [u for _, u in analogs])
+    return rec
+
+
+@pytest.mark.parametrize("labels, expected", [
+    # Plug-in-Gait / Helen Hayes
+    (["LANK", "RANK", "LKNE", "RKNE", "LASI", "RASI", "SACR", "LSHO", "RSHO", "C7"],
+     {"ankle": ["LANK", "RANK"], "knee": ["LKNE", "RKNE"], "asis": ["LASI", "RASI"], "posterior": ["SACR"],
+      "shoulder": ["LSHO", "RSHO"], "thorax": ["C7"]}),
+    # OpenCap (augmented anatomical markers), with a Vicon-style subject prefix on one
+    (["r_ankle_study", "L_ankle_study", "r_knee_study", "L_knee_study", "r.ASIS_study", "L.ASIS_study",
+      "r.PSIS_study", "L.PSIS_study", "r_shoulder_study", "L_shoulder_study", "S1:C7_study", "RHJC_study", "LHJC_study",
+      "r_mknee_study"],
+     {"ankle": ["r_ankle_study", "L_ankle_study"], "knee": ["r_knee_study", "L_knee_study"],
+      "trochanter": ["RHJC_study", "LHJC_study"], "asis": ["r.ASIS_study", "L.ASIS_study"],
+      "posterior": ["r.PSIS_study", "L.PSIS_study"], "shoulder": ["r_shoulder_study", "L_shoulder_study"],
+      "thorax": ["S1:C7_study"]}),
+    # Qualisys / ISB-style names
+    (["L_FAL", "R_FAL", "L_FLE", "R_FLE", "L_IAS", "R_IAS", "L_IPS", "R_IPS", "L_FME"],
+     {"ankle": ["L_FAL", "R_FAL"], "knee": ["L_FLE", "R_FLE"], "asis": ["L_IAS", "R_IAS"],
+      "posterior": ["L_IPS", "R_IPS"]}),
+])
+def test_landmark_spellings(labels: list[str], expected: dict[str, list[str]]) -> None:
+    assert guess_landmarks(_rec(markers=labels)) == expected
+
+
+def test_emg_spellings() -> None:
+    rec = _rec(analogs=[("EMG_TA_R", "V"), ("EMG_TA_L", "V"), ("R Soleus", "mV"), ("Right Rectus Femoris", "V"),
+                        ("RVL", "V"), ("Gluteus maximus right", "V"), ("R_ES", "V"), ("Fz1", "N"),
+                        ("Sensor 12", "V"), ("RF", "V")])
+    chosen, other, unmapped, side = guess_emg(rec)
+    assert side == "R"
+    assert chosen == {"TA": "EMG_TA_R", "SOL": "R Soleus", "RF": "Right Rectus Femoris", "VAS": "RVL",
+                      "GMA": "Gluteus maximus right", "ES": "R_ES"}
+    assert other == {"TA": "EMG_TA_L", "RF": "RF"}
+    assert unmapped == ["Sensor 12"]  # Fz1 is in N: not an EMG channel
