@@ -22,22 +22,30 @@ def _read(path: Path):
         return C3DImporter().read(path, {})
 
 
+def _close(actual: np.ndarray, expected: np.ndarray, rel: float = 1e-9) -> None:
+    """Equal to ``rel`` of the signal's largest magnitude (values that cross zero, like moments,
+    have no meaningful per-sample relative error)."""
+    assert actual.shape == expected.shape
+    assert np.max(np.abs(actual - expected), initial=0.0) <= rel * np.max(np.abs(expected), initial=0.0)
+
+
 @pytest.mark.skipif(not EXTERNAL.is_dir(), reason="shared data not available: ../shared/data/external")
 @pytest.mark.parametrize("path", PLATE_FILES, ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_platforms_equal_ezc3d(path: Path) -> None:
-    """Forces, CoP and free moment equal ezc3d's own platform computation (units converted)."""
+    """Forces, CoP and free moment equal ezc3d's own platform computation (units converted);
+    ours is vectorised, ezc3d's loops over samples in C++."""
     import ezc3d
 
     rec = _read(path)
     ref = ezc3d.c3d(str(path), extract_forceplat_data=True)["data"]["platform"]
     assert len(rec.platforms) == len(ref) > 0
     for plate, pf in zip(rec.platforms, ref):
-        np.testing.assert_allclose(plate.force_n, pf["force"].T, rtol=1e-12, atol=0)
+        _close(plate.force_n, pf["force"].T)
         loaded = np.abs(plate.force_n @ plate.normal) >= COP_MIN_N
         assert np.isnan(plate.cop_m[~loaded]).all()
-        np.testing.assert_allclose(plate.cop_m[loaded], pf["center_of_pressure"].T[loaded] * 1e-3, rtol=1e-12)
-        np.testing.assert_allclose(plate.free_moment_nm[loaded], pf["Tz"][2][loaded] * 1e-3, rtol=1e-12)
-        np.testing.assert_allclose(plate.corners_m, pf["corners"].T * 1e-3, rtol=1e-12)
+        _close(plate.cop_m[loaded], pf["center_of_pressure"].T[loaded] * 1e-3)
+        _close(plate.free_moment_nm[loaded], pf["Tz"][2][loaded] * 1e-3)
+        _close(plate.corners_m, pf["corners"].T * 1e-3)
         assert plate.time_s.shape == (plate.force_n.shape[0],)
         assert plate.time_s[0] == pytest.approx(rec.analogs.time_s[0])
         assert plate.rate_hz == rec.analogs.rate_hz

@@ -5,10 +5,12 @@
 * analog channels with ANALOG:SCALE, OFFSET and GEN_SCALE applied (ezc3d does this), in the
   units of ANALOG:UNITS; force-plate channels stay channels (their FORCE_PLATFORM parameters
   are kept in the recording's metadata);
-* force platforms (FORCE_PLATFORM types 2–4, calibration matrix for type 4) also as forces:
-  ezc3d's own computation (``extract_forceplat_data=True``), which is the force exerted on the
-  body (ground reaction) in the lab axes; centre of pressure in metres, NaN while the plate
-  carries less than :data:`COP_MIN_N`; free moment in N·m;
+* force platforms (FORCE_PLATFORM types 2–4, calibration matrix for type 4) also as forces,
+  computed here, vectorised, with ezc3d's conventions (its ``extract_forceplat_data=True`` is the
+  test's reference; it loops over samples, ~0.25 s per plate for 7000 samples): the force
+  exerted on the body (ground reaction) in the lab axes, N; centre of pressure in metres, NaN
+  while the plate carries less than :data:`COP_MIN_N`; free moment in N·m. A platform whose
+  parameters cannot be used is a warning (its channels stay);
 * model outputs (the labels listed in POINT:ANGLES, FORCES, MOMENTS, POWERS, SCALARS,
   REACTIONS — Plug-in-Gait and similar) are kept apart from the markers, in the file's units;
 * events (EVENT group) in seconds on the recording's clock;
@@ -115,34 +117,114 @@ def _model_output_kinds(params: Mapping[str, Any]) -> tuple[dict[str, str], dict
     return kinds, units
 
 
-def _platforms(c3d: Any, analog_labels: list[str], start_s: float, analog_rate: float) -> list[Platform]:
-    """Every force platform as forces, from ezc3d's computation (see the module docstring)."""
+_CHANNELS_PER_TYPE = {2: 6, 3: 8, 4: 6}
+
+
+class _PlateError(Exception):
+    """A force platform whose parameters cannot be used (the message says which)."""
+
+
+def _plate_loads(kind: int, raw: np.ndarray, origin_m: np.ndarray, cal: np.ndarray | None,
+                 moment_to_nm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Force (T, 3) N and moment about the plate's surface centre (T, 3) N·m, in plate axes.
+
+    Type 2: channels Fx Fy Fz Mx My Mz; type 4: the same after the 6×6 calibration matrix; type
+    3 (Kistler): fx12 fx34 fy14 fy23 fz1..fz4 with the sensor offsets a, b of ORIGIN. The
+    moments measured about the sensors' origin are moved to the surface by ``F × origin``.
+    """
+    if kind == 3:
+        fx12, fx34, fy14, fy23, fz1, fz2, fz3, fz4 = raw.T
+        a, b, _ = origin_m
+        force = np.column_stack([fx12 + fx34, fy14 + fy23, fz1 + fz2 + fz3 + fz4])
+        moment = np.column_stack([b * (fz1 + fz2 - fz3 - fz4), a * (fz2 + fz3 - fz1 - fz4),
+                                  b * (fx34 - fx12) + a * (fy14 - fy23)])
+        return force, moment + np.cross(force, np.array([0.0, 0.0, origin_m[2]]))
+    loads = raw @ cal.T if kind == 4 and cal is not None else raw
+    force = loads[:, :3]
+    moment = loads[:, 3:] * moment_to_nm
+    return force, moment + np.cross(force, origin_m)
+
+
+def _platforms(params: Mapping[str, Any], analogs: np.ndarray, analog_labels: list[str], analog_units: list[str],
+               start_s: float, analog_rate: float, length_to_m: float) -> tuple[list[Platform], list[str]]:
+    """Every force platform as forces (see the module docstring), and one note per platform that
+    could not be computed.
+
+    Conventions as ezc3d (and BTK): plate axes from the corners (x = c1 − c2, y = c1 − c4,
+    z = x × y), ORIGIN negated when its z is positive, CAL_MATRIX(i, j) = value[i][j][plate]
+    (identity when empty), centre of pressure on the surface (−My/Fz, Mx/Fz) in plate axes.
+    The calibrated channels are the force on the body (ground reaction), so no sign is flipped.
+    """
     out: list[Platform] = []
-    params = c3d["parameters"]
+    notes: list[str] = []
+    used = _array(params, "FORCE_PLATFORM", "USED", int).ravel()
+    n = int(used[0]) if used.size else 0
     types = _array(params, "FORCE_PLATFORM", "TYPE", int).ravel()
     channels = _array(params, "FORCE_PLATFORM", "CHANNEL", int)
-    for k, pf in enumerate(c3d["data"].get("platform", []) or []):
-        to_m = _LENGTH_TO_M.get(str(pf.get("unit_position", "mm")).lower(), 1e-3)
-        to_nm = _MOMENT_TO_NM.get(str(pf.get("unit_moment", "Nmm")).lower(), 1e-3)
-        force = np.ascontiguousarray(np.asarray(pf["force"], dtype=np.float64).T)
-        cop = np.asarray(pf["center_of_pressure"], dtype=np.float64).T * to_m
-        tz = np.asarray(pf["Tz"], dtype=np.float64)[2] * to_nm
-        corners = np.asarray(pf["corners"], dtype=np.float64).T * to_m
+    corners_all = _array(params, "FORCE_PLATFORM", "CORNERS")
+    origins = _array(params, "FORCE_PLATFORM", "ORIGIN")
+    cals = _array(params, "FORCE_PLATFORM", "CAL_MATRIX")
+    if channels.ndim == 1 and n == 1:
+        channels = channels[:, None]
+    for k in range(n):
+        try:
+            kind = int(types[k]) if k < types.size else 0
+            if kind not in _CHANNELS_PER_TYPE:
+                raise _PlateError(f"TYPE {kind} is not supported (types 2, 3 and 4 are)")
+            width = _CHANNELS_PER_TYPE[kind]
+            if channels.ndim != 2 or channels.shape[0] < width or channels.shape[1] <= k:
+                raise _PlateError(f"FORCE_PLATFORM:CHANNEL has shape {channels.shape}, expected {width} channels")
+            idx = channels[:width, k] - 1
+            if idx.min() < 0 or idx.max() >= analogs.shape[0]:
+                raise _PlateError(f"FORCE_PLATFORM:CHANNEL names channel {int(idx.max()) + 1} of {analogs.shape[0]}")
+            if corners_all.ndim < 2 or corners_all.size < 12 * (k + 1):
+                raise _PlateError("FORCE_PLATFORM:CORNERS is missing or too short")
+            corners = corners_all.reshape(3, 4, -1)[:, :, k].T * length_to_m  # (4, 3), lab
+            if origins.size < 3 * (k + 1):
+                raise _PlateError("FORCE_PLATFORM:ORIGIN is missing or too short")
+            origin = origins.reshape(3, -1)[:, k] * length_to_m
+            if origin[2] > 0:
+                origin = -origin
+            cal = None
+            if kind == 4:
+                if cals.size == 0:
+                    cal = np.eye(6)
+                elif cals.ndim != 3 or cals.shape[:2] != (6, 6) or cals.shape[2] <= k:
+                    raise _PlateError(f"FORCE_PLATFORM:CAL_MATRIX has shape {cals.shape}, expected 6×6 per plate")
+                else:
+                    cal = cals[:, :, k]
+            x_axis = corners[0] - corners[1]
+            y_axis = corners[0] - corners[3]
+            z_axis = np.cross(x_axis, y_axis)
+            y_axis = np.cross(z_axis, x_axis)
+            norms = np.array([np.linalg.norm(v) for v in (x_axis, y_axis, z_axis)])
+            if not np.all(norms > 0):
+                raise _PlateError("FORCE_PLATFORM:CORNERS do not span a plane")
+            rot = np.column_stack([x_axis / norms[0], y_axis / norms[1], z_axis / norms[2]])  # plate -> lab
+        except _PlateError as exc:
+            notes.append(f"force platform {k + 1}: not computed as forces ({exc}); its channels are kept")
+            continue
+        unit = analog_units[idx[3]].strip().lower() if width == 6 else "n"
+        moment_to_nm = _MOMENT_TO_NM.get(unit, 1e-3)
+        raw = np.ascontiguousarray(analogs[idx].T, dtype=np.float64)  # (T, width)
+        force, moment = _plate_loads(kind, raw, origin, cal, moment_to_nm)
+        force_lab = force @ rot.T
+        normal = rot[:, 2] if rot[np.argmax(np.abs(rot[:, 2])), 2] > 0 else -rot[:, 2]
+        loaded = np.abs(force_lab @ normal) >= COP_MIN_N  # elsewhere the CoP is undefined (NaN)
+        cop_plate = np.full_like(force, np.nan)
+        cop_plate[loaded, 0] = -moment[loaded, 1] / force[loaded, 2]
+        cop_plate[loaded, 1] = moment[loaded, 0] / force[loaded, 2]
+        cop_plate[loaded, 2] = 0.0
+        free = moment + np.cross(force, cop_plate)  # the moment about the CoP: only its normal part is left
         plate = Platform(
-            number=k + 1, type=int(types[k]) if k < types.size else 0, rate_hz=analog_rate,
-            time_s=start_s + np.arange(force.shape[0]) / analog_rate, force_n=force,
-            cop_m=cop, free_moment_nm=tz, corners_m=corners,
-            origin_m=np.asarray(pf["origin"], dtype=np.float64) * to_m,
-            channels=[analog_labels[c - 1] if 0 < c <= len(analog_labels) else f"channel {c}"
-                      for c in (channels[:, k] if channels.ndim == 2 and k < channels.shape[1] else [])],
-            cop_min_n=COP_MIN_N,
+            number=k + 1, type=kind, rate_hz=analog_rate,
+            time_s=start_s + np.arange(force.shape[0]) / analog_rate,
+            force_n=force_lab, cop_m=cop_plate @ rot.T + corners.mean(axis=0),
+            free_moment_nm=(free @ rot.T)[:, 2], corners_m=corners, origin_m=origin,
+            channels=[analog_labels[i] for i in idx], cop_min_n=COP_MIN_N,
         )
-        unloaded = np.abs(force @ plate.normal) < COP_MIN_N
-        plate.cop_m[unloaded] = np.nan
-        plate.free_moment_nm[unloaded] = np.nan
-        plate.cop_m = np.ascontiguousarray(plate.cop_m)
         out.append(plate)
-    return out
+    return out, notes
 
 
 def _subject_info(params: Mapping[str, Any]) -> dict[str, Any]:
@@ -215,23 +297,11 @@ class C3DImporter(Importer):
         if not path.is_file():
             raise SitstandError(f"{path}: file not found")
         size = path.stat().st_size
-        plates_error = None
         try:
-            try:
-                c3d = ezc3d.c3d(str(path), extract_forceplat_data=True)
-            except Exception as exc:  # the platform parameters may be what ezc3d cannot use
-                plates_error = exc
-                c3d = ezc3d.c3d(str(path))
+            c3d = ezc3d.c3d(str(path))
         except Exception as exc:
             raise SitstandError(f"{path}: not a readable C3D file ({exc})") from None
         params = c3d["parameters"]
-        used = _array(params, "FORCE_PLATFORM", "USED", int).ravel()
-        n_plates = int(used[0]) if used.size else 0
-        if plates_error is not None and n_plates > 0:
-            rec_warnings = [f"{path.name}: FORCE_PLATFORM: the {n_plates} force platform(s) could not be "
-                            f"computed as forces ({plates_error}); their channels are kept"]
-        else:
-            rec_warnings = []
         header = c3d["header"]
         first = int(header["points"]["first_frame"])  # 0-based in ezc3d
         points = c3d["data"]["points"]
@@ -239,7 +309,7 @@ class C3DImporter(Importer):
         n_frames = points.shape[-1] if points.shape[1] else analogs.shape[-1]
         _check_complete(path, size, params, n_frames)
 
-        rec = Recording(path=path, warnings=rec_warnings)
+        rec = Recording(path=path)
         point_rate = float(np.atleast_1d(_param(params, "POINT", "RATE", [0.0]))[0])
         n_points = points.shape[1]
         if n_points:
@@ -286,8 +356,10 @@ class C3DImporter(Importer):
             time = start + np.arange(values.shape[0]) / analog_rate
             descriptions = (_strings(params, "ANALOG", "DESCRIPTIONS") + [""] * n_analog)[:n_analog]
             rec.analogs = Stream(analog_rate, time, values, labels, units, descriptions)
-            if plates_error is None and n_plates > 0:
-                rec.platforms = _platforms(c3d, labels, start, analog_rate)
+            unit = str((_param(params, "POINT", "UNITS", ["mm"]) or ["mm"])[0]).strip("\x00 ").lower()
+            rec.platforms, notes = _platforms(params, analogs[0], labels, units, start, analog_rate,
+                                              _LENGTH_TO_M.get(unit, 1e-3))
+            rec.warnings += [f"{path.name}: {n}" for n in notes]
         rec.events = _events(params)
 
         rec.metadata = {
