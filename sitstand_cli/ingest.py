@@ -283,7 +283,7 @@ def _force_columns(subject: Subject, spec: RecordingSpec, rec: Recording, frec: 
         plates_used: dict[str, list[int]] = {}
         for site, numbers in subject.force_platforms.items():
             where = f"{frel}: subject.toml [force] {site} = \"platform:{'+'.join(map(str, numbers))}\""
-            f = site_force(frec.platforms, numbers, forward, where)
+            f = site_force(frec.platforms, numbers, forward, where, frec.metadata.get("platform_errors"))
             if "time" in cols and cols["time"].shape != f["time_s"].shape:
                 raise SitstandError(f"{where}: the platforms have {f['time_s'].size} samples but the force "
                                     f"channels {cols['time'].size}")

@@ -72,9 +72,16 @@ def forward_from_markers(markers: MarkerStream | None, landmark_map: Mapping[str
 
 
 def site_force(plates: Sequence[Platform], numbers: Sequence[int], forward: np.ndarray,
-               where: str) -> dict[str, np.ndarray]:
-    """Fx (forward), Fz (up), the lab force (T, 3) and the combined CoP (T, 3) of plates ``numbers``."""
+               where: str, errors: Mapping[str, str] | None = None) -> dict[str, np.ndarray]:
+    """Fx (forward), Fz (up), the lab force (T, 3) and the combined CoP (T, 3) of plates ``numbers``.
+
+    ``errors``: platform number (str) -> why the importer could not compute it (for the message).
+    """
     by_number = {p.number: p for p in plates}
+    errors = errors or {}
+    for n in numbers:
+        if n not in by_number and str(n) in errors:
+            raise SitstandError(f"{where}: platform {n} could not be computed as forces ({errors[str(n)]})")
     if not plates:
         raise SitstandError(f"{where}: the file has no force platforms computed as forces "
                             f"(FORCE_PLATFORM:USED is 0, or they could not be computed)")

@@ -156,3 +156,47 @@ def test_model_outputs_kept_apart_and_events(tmp_path: Path) -> None:
     np.testing.assert_allclose(mo.values[:, 1, 2], np.linspace(0, 1, 50), rtol=1e-6, atol=1e-6)
     assert [(e.label, e.context) for e in rec.events] == [("Seating4", "General"), ("Standing4", "General")]
     assert [e.time_s for e in rec.events] == pytest.approx([0.12, 0.35])
+
+
+def _gait_variant(tmp_path: Path, name: str, **changes) -> Path:
+    """Gait.c3d with some FORCE_PLATFORM parameters replaced (a fixture, written to tmp_path)."""
+    import ezc3d
+
+    c = ezc3d.c3d(str(shared_file("external/btk_testing/Gait.c3d")))
+    for key, value in changes.items():
+        c["parameters"]["FORCE_PLATFORM"][key]["value"] = value
+    path = tmp_path / name
+    c.write(str(path))
+    return path
+
+
+def test_type3_kistler_equals_ezc3d(tmp_path: Path) -> None:
+    """A type-3 (8-channel Kistler) plate, made from Gait.c3d's channels: equal to ezc3d's."""
+    import ezc3d
+
+    path = _gait_variant(tmp_path, "kistler.c3d", TYPE=np.array([3, 4]),
+                         CHANNEL=np.array([[1, 7], [2, 8], [3, 9], [4, 10], [5, 11], [6, 12], [13, 19], [14, 20]]),
+                         ORIGIN=np.array([[120.0, -1.9], [200.0, -1.9], [-40.0, -53.0]]))
+    rec = _read(path)
+    ref = ezc3d.c3d(str(path), extract_forceplat_data=True)["data"]["platform"]
+    plate = rec.platforms[0]
+    assert plate.type == 3 and len(plate.channels) == 8
+    _close(plate.force_n, ref[0]["force"].T)
+    loaded = np.isfinite(plate.cop_m[:, 0])
+    assert loaded.any()
+    _close(plate.cop_m[loaded], ref[0]["center_of_pressure"].T[loaded] * 1e-3)
+
+
+def test_unusable_platform_is_a_warning_and_a_clear_error_when_chosen(tmp_path: Path) -> None:
+    from sitstand_cli.errors import SitstandError
+    from sitstand_cli.platforms import site_force
+
+    path = _gait_variant(tmp_path, "bad.c3d", TYPE=np.array([7, 4]))
+    rec = _read(path)
+    assert [p.number for p in rec.platforms] == [2]
+    notes = [w for w in rec.warnings if "force platform 1" in w]
+    assert notes == ["bad.c3d: force platform 1: not computed as forces (TYPE 7 is not supported "
+                     "(types 2, 3 and 4 are)); its channels are kept"]
+    assert "F1X" in rec.analogs.labels
+    with pytest.raises(SitstandError, match=r"^x: platform 1 could not be computed as forces \(TYPE 7 is not supported"):
+        site_force(rec.platforms, [1], np.array([1.0, 0, 0]), "x", rec.metadata["platform_errors"])

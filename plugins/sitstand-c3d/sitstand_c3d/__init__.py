@@ -146,7 +146,7 @@ def _plate_loads(kind: int, raw: np.ndarray, origin_m: np.ndarray, cal: np.ndarr
 
 
 def _platforms(params: Mapping[str, Any], analogs: np.ndarray, analog_labels: list[str], analog_units: list[str],
-               start_s: float, analog_rate: float, length_to_m: float) -> tuple[list[Platform], list[str]]:
+               start_s: float, analog_rate: float, length_to_m: float) -> tuple[list[Platform], list[str], dict[int, str]]:
     """Every force platform as forces (see the module docstring), and one note per platform that
     could not be computed.
 
@@ -157,6 +157,7 @@ def _platforms(params: Mapping[str, Any], analogs: np.ndarray, analog_labels: li
     """
     out: list[Platform] = []
     notes: list[str] = []
+    errors: dict[int, str] = {}
     used = _array(params, "FORCE_PLATFORM", "USED", int).ravel()
     n = int(used[0]) if used.size else 0
     types = _array(params, "FORCE_PLATFORM", "TYPE", int).ravel()
@@ -203,6 +204,7 @@ def _platforms(params: Mapping[str, Any], analogs: np.ndarray, analog_labels: li
             rot = np.column_stack([x_axis / norms[0], y_axis / norms[1], z_axis / norms[2]])  # plate -> lab
         except _PlateError as exc:
             notes.append(f"force platform {k + 1}: not computed as forces ({exc}); its channels are kept")
+            errors[k + 1] = str(exc)
             continue
         unit = analog_units[idx[3]].strip().lower() if width == 6 else "n"
         moment_to_nm = _MOMENT_TO_NM.get(unit, 1e-3)
@@ -224,7 +226,7 @@ def _platforms(params: Mapping[str, Any], analogs: np.ndarray, analog_labels: li
             channels=[analog_labels[i] for i in idx], cop_min_n=COP_MIN_N,
         )
         out.append(plate)
-    return out, notes
+    return out, notes, errors
 
 
 def _subject_info(params: Mapping[str, Any]) -> dict[str, Any]:
@@ -357,12 +359,13 @@ class C3DImporter(Importer):
             descriptions = (_strings(params, "ANALOG", "DESCRIPTIONS") + [""] * n_analog)[:n_analog]
             rec.analogs = Stream(analog_rate, time, values, labels, units, descriptions)
             unit = str((_param(params, "POINT", "UNITS", ["mm"]) or ["mm"])[0]).strip("\x00 ").lower()
-            rec.platforms, notes = _platforms(params, analogs[0], labels, units, start, analog_rate,
+            rec.platforms, notes, plate_errors = _platforms(params, analogs[0], labels, units, start, analog_rate,
                                               _LENGTH_TO_M.get(unit, 1e-3))
             rec.warnings += [f"{path.name}: {n}" for n in notes]
+            rec.metadata["platform_errors"] = {str(k): v for k, v in plate_errors.items()}
         rec.events = _events(params)
 
-        rec.metadata = {
+        rec.metadata = rec.metadata | {
             "format": "c3d",
             "first_frame": first + 1,
             "point_rate_hz": point_rate,
