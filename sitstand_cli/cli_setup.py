@@ -14,7 +14,23 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from .cli import _call, app, out
+from .cli import _call, _error, app, out
+
+
+def _options(items: list[str]) -> dict[str, Any]:
+    """KEY=VALUE importer options, values in TOML syntax (true, 1000, 0.5, "text") or plain text."""
+    import tomllib
+
+    options: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            _error(f"invalid value {item!r} for --option: expected KEY=VALUE")
+        try:
+            options[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            options[key.strip()] = value.strip()
+    return options
 
 
 def _labels_text(items: list[dict[str, Any]]) -> str:
@@ -80,11 +96,15 @@ def inspect_cmd(
     source: Path = typer.Argument(..., help="A recording file (C3D, CSV, …) or a subject folder."),
     as_json: bool = typer.Option(False, "--json", help="Print the description as JSON (for scripts)."),
     importer: Optional[str] = typer.Option(None, "--importer", help="Use this importer instead of choosing by file."),
+    option: list[str] = typer.Option([], "--option", help="Importer option for a file, KEY=VALUE (repeatable), e.g. resample=true."),
 ) -> None:
     """What a file holds: streams (rate, duration, units), every label, model outputs, events, force platforms."""
     from .describe import describe_path
 
-    info = _call(describe_path, source, importer)
+    options = _options(option)
+    if options and source.is_dir():
+        _error("--option is for a file; for a subject folder set options in subject.toml [[recording]] options")
+    info = _call(describe_path, source, importer, options)
     if as_json:
         typer.echo(json.dumps(info, indent=2, ensure_ascii=False, allow_nan=False, default=str)
                    if _finite(info) else json.dumps(_nan_to_none(info), indent=2, ensure_ascii=False))

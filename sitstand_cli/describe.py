@@ -93,11 +93,12 @@ def describe_file(path: Path, importer: str | None = None, options: Mapping[str,
     return {"importer": imp.name} | info
 
 
-def describe_path(path: Path, importer: str | None = None) -> dict[str, Any]:
-    """One file, or every recording file of a subject folder (``{"folder": …, "files": [...]}``)."""
+def describe_path(path: Path, importer: str | None = None, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """One file (read with ``options``), or every recording file of a subject folder
+    (``{"folder": …, "files": [...]}``, with each recording's options from subject.toml)."""
     path = Path(path)
     if path.is_file():
-        return {"files": [describe_file(path, importer)]}
+        return {"files": [describe_file(path, importer, options)]}
     if not path.is_dir():
         raise SitstandError(f"{path}: no such file or folder")
     from .subject import SUBJECT_FILE, load_subject

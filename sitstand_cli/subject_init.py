@@ -11,7 +11,8 @@ commented ``NOT GUESSED`` line that says what to fill in):
 * **EMG**: channels in volts whose label names a muscle (``TA``, ``Tib Ant``, ``Tibialis
   anterior``, ``R_TIB``, ``EMG_VL``…); one side (right when both are there) is mapped and the
   other side's channels are listed;
-* **force**: the force platform(s) under the feet — the plates whose outline holds each foot's
+* **force**: channels whose label names the site and component (``Fz_seat``, ``Feet Fx``), or
+  the force platform(s) under the feet — the plates whose outline holds each foot's
   median position (heel, toe, ankle markers) — and under the seat — a loaded plate, not under
   the feet, whose outline (10 cm margin) holds the pelvis centre during ≥ 20 % of the frames;
 * **subject**: the id from the folder name; mass and height only when the file says so (Vicon
@@ -137,6 +138,9 @@ class Guess:
     seat_plates: list[int] = field(default_factory=list)
     plate_notes: list[str] = field(default_factory=list)
     platforms: int = 0
+    #: seat_Fx… -> analog channel whose label names the site and the component (when no platform)
+    force_channels: dict[str, str] = field(default_factory=dict)
+    force_units: dict[str, str] = field(default_factory=dict)
     body_mass_kg: float | None = None
     height_m: float | None = None
 
@@ -272,6 +276,31 @@ def _match_markers_all(labels: Sequence[str], spellings: Iterable[str]) -> list[
     return out
 
 
+SITE_WORDS = {"seat": ("seat", "chair", "stool", "bench"), "foot": ("foot", "feet", "floor", "ground")}
+
+
+def guess_force_channels(rec: Recording) -> tuple[dict[str, str], dict[str, str]]:
+    """seat_Fx, seat_Fz, foot_Fx, foot_Fz from analog labels naming a site and a component
+    (``Fz_seat``, ``Seat Fz``, ``FeetFx``…), with their units."""
+    if rec.analogs is None:
+        return {}, {}
+    found: dict[str, str] = {}
+    units: dict[str, str] = {}
+    for lab, unit in zip(rec.analogs.labels, rec.analogs.units):
+        tokens = [t for t in re.split(r"[^a-z0-9]+", lab.lower()) if t]
+        joined = "".join(tokens)
+        for site, words in SITE_WORDS.items():
+            if not any(w in joined for w in words):
+                continue
+            for comp in ("fx", "fz"):
+                if comp in tokens or joined.startswith(comp) or joined.endswith(comp):
+                    key = f"{site}_F{comp[1]}"
+                    if key not in found:
+                        found[key] = lab
+                        units[key] = unit
+    return found, units
+
+
 def guess(recs: Sequence[Recording]) -> Guess:
     """The mapping guessed from the first recording with markers / EMG / platforms."""
     g = Guess()
@@ -280,6 +309,8 @@ def guess(recs: Sequence[Recording]) -> Guess:
             g.landmarks = guess_landmarks(rec)
         if not g.emg:
             g.emg, g.emg_other_side, g.emg_unmapped, g.emg_side = guess_emg(rec)
+        if not g.force_channels:
+            g.force_channels, g.force_units = guess_force_channels(rec)
         if rec.platforms and not g.platforms:
             g.platforms = len(rec.platforms)
             g.foot_plates, g.seat_plates, g.plate_notes = guess_plates(rec, g.landmarks)
@@ -364,19 +395,28 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess) ->
     L += ["", "[force]                    # forces on the body: x forward, z up (N)"]
     for note in g.plate_notes:
         L.append(f"# {note}")
-    if g.foot_plates:
-        L.append(f"foot = \"platform:{'+'.join(map(str, g.foot_plates))}\"")
-    else:
-        L.append("# foot = \"platform:N\"       # NOT GUESSED: the platform(s) under the feet, or foot_Fx/foot_Fz "
-                 "= \"<channel>\"")
-    if g.seat_plates:
-        L.append(f"seat = \"platform:{'+'.join(map(str, g.seat_plates))}\"")
-    else:
-        L.append("# seat = \"platform:N\"       # NOT GUESSED (segment-phases needs the seat force): a platform, "
-                 "seat_Fz = \"<channel>\", or a force_file in [[recording]]")
+    for site, plates in (("foot", g.foot_plates), ("seat", g.seat_plates)):
+        channels = {k: v for k, v in g.force_channels.items() if k.startswith(site + "_")}
+        if plates:
+            L.append(f"{site} = \"platform:{'+'.join(map(str, plates))}\"")
+        elif channels:
+            for key, label in sorted(channels.items()):
+                unit = g.force_units.get(key, "")
+                note = ("" if unit == "N" else "   # unit not given in the file: if not N, give [force.scale]" if not unit
+                        else f"   # in {unit}: give [force.scale] and [force.offset] to make newtons")
+                L.append(f"{key} = {_q(label)}{note}")
+            L.append(f"# check that {site} Fx points forward and Fz up (force on the body); a negative "
+                     f"[force.scale] flips a channel")
+        elif site == "foot":
+            L.append("# foot = \"platform:N\"       # NOT GUESSED: the platform(s) under the feet, or foot_Fx/foot_Fz "
+                     "= \"<channel>\"")
+        else:
+            L.append("# seat = \"platform:N\"       # NOT GUESSED (segment-phases needs the seat force): a platform, "
+                     "seat_Fz = \"<channel>\", or a force_file in [[recording]]")
     if g.platforms:
         L.append(f"# the file has {g.platforms} force platform(s); sums are allowed (\"platform:1+3\")")
-    L.append("# forward = \"+x\"           # optional: the lab axis pointing forward (default: from the markers)")
+    if g.foot_plates or g.seat_plates:
+        L.append("# forward = \"+x\"           # optional: the lab axis pointing forward (default: from the markers)")
     return "\n".join(L) + "\n"
 
 

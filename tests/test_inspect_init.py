@@ -207,3 +207,13 @@ def test_emg_spellings() -> None:
                       "GMA": "Gluteus maximus right", "ES": "R_ES"}
     assert other == {"TA": "EMG_TA_L", "RF": "RF"}
     assert unmapped == ["Sensor 12"]  # Fz1 is in N: not an EMG channel
+
+
+def test_force_channels_named_by_site() -> None:
+    from sitstand_cli.subject_init import guess_force_channels
+
+    rec = _rec(analogs=[("Fx_seat", ""), ("Fz_seat", ""), ("Mx_seat", ""), ("Feet Fx", "V"), ("FEET_FZ", "V"),
+                        ("Fz1", "N")])
+    assert guess_force_channels(rec) == ({"seat_Fx": "Fx_seat", "seat_Fz": "Fz_seat", "foot_Fx": "Feet Fx",
+                                          "foot_Fz": "FEET_FZ"},
+                                         {"seat_Fx": "", "seat_Fz": "", "foot_Fx": "V", "foot_Fz": "V"})
