@@ -15,6 +15,8 @@ commented ``NOT GUESSED`` line that says what to fill in):
   the force platform(s) under the feet — the plates whose outline holds each foot's
   median position (heel, toe, ankle markers) — and under the seat — a loaded plate, not under
   the feet, whose outline (10 cm margin) holds the pelvis centre during ≥ 20 % of the frames;
+* **force files**: ``sts01_force.csv`` (``_forces``, ``_grf``, ``_fp``) is the ``force_file`` of
+  ``sts01.c3d`` when both are given;
 * **subject**: the id from the folder name; mass and height only when the file says so (Vicon
   PROCESSING:Bodymass/Height); otherwise they are left for the user (required).
 
@@ -78,6 +80,9 @@ EMG_SPELLINGS: dict[str, tuple[str, ...]] = {
 }
 VOLT_UNITS = {"v", "mv", "uv", "µv", "μv"}
 REQUIRED_LANDMARKS = ("ankle", "knee", "asis", "posterior", "shoulder")
+#: Landmarks whose every matching marker is listed (SACR and the PSIS pair; C7 and CLAV), as in
+#: the kinematics' default map; for the others the first spelling found wins.
+AVERAGED = ("posterior", "thorax")
 
 
 def normalise(label: str) -> str:
@@ -153,7 +158,11 @@ def guess_landmarks(rec: Recording) -> dict[str, list[str]]:
     labels = [lab for k, lab in enumerate(rec.markers.labels) if valid[k]]
     out = {}
     for landmark, spellings in LANDMARK_SPELLINGS.items():
-        found = _match_markers(labels, spellings)
+        if landmark in AVERAGED:  # every marker present is averaged, as the default map does
+            found = [lab for sp in spellings for lab in _match_markers(labels, [sp])]
+            found = list(dict.fromkeys(found))
+        else:
+            found = _match_markers(labels, spellings)
         if found:
             out[landmark] = found
     return out
@@ -338,7 +347,25 @@ def _role(name: str) -> str:
     return "sts"
 
 
-def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess) -> str:
+FORCE_FILE_SUFFIXES = ("_force", "_forces", "_grf", "_fp", "-force", "-forces", "-grf")
+
+
+def pair_force_files(names: Sequence[str]) -> dict[str, str]:
+    """Force file -> the recording it belongs to: ``sts01_force.csv`` (or ``_forces``, ``_grf``,
+    ``_fp``) goes with the file whose name without extension is ``sts01``."""
+    stems = {Path(n).stem: n for n in names}
+    pairs = {}
+    for n in names:
+        stem = Path(n).stem
+        for suffix in FORCE_FILE_SUFFIXES:
+            if stem.lower().endswith(suffix) and stem[: -len(suffix)] in stems and stems[stem[: -len(suffix)]] != n:
+                pairs[n] = stems[stem[: -len(suffix)]]
+                break
+    return pairs
+
+
+def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
+           force_files: dict[str, str] | None = None) -> str:
     """The commented subject.toml text."""
     L: list[str] = [
         "# subject.toml written by `sitstand init` — check every line before you ingest.",
@@ -359,9 +386,16 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess) ->
         L.append("# height_m = 1.70         # NOT GUESSED (required): the subject's height, m")
     L += ["# sex = \"female\"           # optional: \"male\" or \"female\" (anthropometric tables)",
           "# chair_height_m = 0.45    # optional: seat height above the ankle joint, m", ""]
+    force_files = force_files or {}
+    by_recording = {rec_name: f for f, rec_name in force_files.items()}
     for name, rec in files:
+        if name in force_files:
+            continue
         role = _role(Path(name).stem)
         L += ["[[recording]]", f"file = {_q(name)}"]
+        if name in by_recording:
+            L += [f"force_file = {_q(by_recording[name])}         # guessed from the file names",
+                  "force_time_offset_s = 0.0        # check: added to the force file's times (its clock -> the recording's)"]
         L.append(f"role = {_q(role)}" + ("                  # guessed from the file name" if role != "sts" else "")
                  if role != "sts" else "# role = \"sts\"             # or \"mvc\", \"empty_chair\"")
         if rec.events:
@@ -470,7 +504,7 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
         recs.append((rel, rec))
     g = guess([r for _, r in recs])
     subject_id = re.sub(r"[^A-Za-z0-9_.-]", "_", out.resolve().name) or "subject"
-    text = render(subject_id, recs, g)
+    text = render(subject_id, recs, g, pair_force_files([rel for rel, _ in recs]))
     out.mkdir(parents=True, exist_ok=True)
     copied = []
     for src, dest in to_copy:

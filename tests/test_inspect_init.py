@@ -217,3 +217,25 @@ def test_force_channels_named_by_site() -> None:
     assert guess_force_channels(rec) == ({"seat_Fx": "Fx_seat", "seat_Fz": "Fz_seat", "foot_Fx": "Feet Fx",
                                           "foot_Fz": "FEET_FZ"},
                                          {"seat_Fx": "", "seat_Fz": "", "foot_Fx": "V", "foot_Fz": "V"})
+
+
+def test_init_on_the_synthetic_subject_guesses_its_subject_file(tmp_path: Path) -> None:
+    """sample_data/synth01's files given to init: every marker, EMG and force line of its
+    hand-written subject.toml is guessed (force files paired by name); mass and height are not."""
+    from conftest import SAMPLE_DATA
+    from sitstand_cli.kinematics import DEFAULT_LANDMARK_MAP
+
+    src = SAMPLE_DATA / "synth01"
+    files = [src / n for n in ("sts01.c3d", "sts02.c3d", "sts01_force.csv", "sts02_force.csv")]
+    res = _invoke("init", *map(str, files), "--out", str(tmp_path / "s"))
+    assert res.exit_code == 0, res.output
+    assert "not guessed (edit subject.toml): body_mass_kg, height_m" in " ".join(res.stdout.split())
+    text = (tmp_path / "s" / "subject.toml").read_text(encoding="utf-8")
+    text = text.replace("# body_mass_kg = 70.0", "body_mass_kg = 72.0").replace("# height_m = 1.70", "height_m = 1.74")
+    (tmp_path / "s" / "subject.toml").write_text(text, encoding="utf-8")
+    ours, theirs = load_subject(tmp_path / "s"), load_subject(src)
+    assert ours.emg == theirs.emg and ours.force == theirs.force
+    assert {**DEFAULT_LANDMARK_MAP, **ours.markers} == {**DEFAULT_LANDMARK_MAP, **theirs.markers} | {
+        "trochanter": ["LTRO", "RTRO"], "posterior": ["SACR"], "thorax": ["C7", "CLAV"]}
+    assert [(r.name, r.file.name, r.force_file.name) for r in ours.recordings] == \
+        [(r.name, r.file.name, r.force_file.name) for r in theirs.recordings]
