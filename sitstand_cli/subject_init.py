@@ -26,6 +26,7 @@ already inside it. An existing ``subject.toml`` is never overwritten silently.
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 from collections.abc import Iterable, Sequence
@@ -330,8 +331,13 @@ def guess(recs: Sequence[Recording]) -> Guess:
 
 
 def _q(text: str) -> str:
-    """A TOML basic string."""
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    """A TOML basic string (JSON's escapes are TOML's)."""
+    return json.dumps(text, ensure_ascii=False)
+
+
+def _c(text: str) -> str:
+    """Text from a file made safe inside a TOML comment (no control characters)."""
+    return re.sub(r"[\x00-\x1f\x7f]", " ", text)
 
 
 def _list(labels: Sequence[str]) -> str:
@@ -399,7 +405,7 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
         L.append(f"role = {_q(role)}" + ("                  # guessed from the file name" if role != "sts" else "")
                  if role != "sts" else "# role = \"sts\"             # or \"mvc\", \"empty_chair\"")
         if rec.events:
-            shown = ", ".join(f"{e.label} {e.time_s:.2f} s" for e in rec.events[:8])
+            shown = _c(", ".join(f"{e.label} {e.time_s:.2f} s" for e in rec.events[:8]))
             more = f" … ({len(rec.events)} in all)" if len(rec.events) > 8 else ""
             L.append(f"# events in the file: {shown}{more} (stored with the recording)")
         L.append("")
@@ -419,12 +425,12 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
 
     for muscle in MUSCLES:
         if muscle in g.emg:
-            other = f"   # other side: {_q(g.emg_other_side[muscle])}" if muscle in g.emg_other_side else ""
+            other = f"   # other side: {_c(_q(g.emg_other_side[muscle]))}" if muscle in g.emg_other_side else ""
             L.append(f"{muscle} = {_q(g.emg[muscle])}{other}")
         else:
             L.append(f"# {muscle} = \"?\"{' ' * (4 - len(muscle))}          # NOT GUESSED")
     if g.emg_unmapped:
-        shown = ", ".join(g.emg_unmapped[:24]) + (" …" if len(g.emg_unmapped) > 24 else "")
+        shown = _c(", ".join(g.emg_unmapped[:24]) + (" …" if len(g.emg_unmapped) > 24 else ""))
         L.append(f"# channels in volts not mapped: {shown}")
     L += ["", "[force]                    # forces on the body: x forward, z up (N)"]
     for note in g.plate_notes:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from conftest import shared_file
+from conftest import EXTERNAL, shared_file
 from sitstand_c3d import C3DImporter
 from sitstand_cli.cli import app
 from sitstand_cli.recording import MarkerStream, Recording, Stream
@@ -239,3 +239,29 @@ def test_init_on_the_synthetic_subject_guesses_its_subject_file(tmp_path: Path) 
         "trochanter": ["LTRO", "RTRO"], "posterior": ["SACR"], "thorax": ["C7", "CLAV"]}
     assert [(r.name, r.file.name, r.force_file.name) for r in ours.recordings] == \
         [(r.name, r.file.name, r.force_file.name) for r in theirs.recordings]
+
+
+SHARED_RECORDINGS = sorted(EXTERNAL.glob("*/*.c3d")) + sorted(EXTERNAL.glob("eurobench_pi_bench/*5sts*.csv")) \
+    if EXTERNAL.is_dir() else []
+
+
+@pytest.mark.skipif(not SHARED_RECORDINGS, reason="shared data not available: ../shared/data/external")
+@pytest.mark.parametrize("path", SHARED_RECORDINGS, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_init_writes_a_valid_subject_file_for_every_shared_recording(tmp_path: Path, path: Path) -> None:
+    res = _invoke("init", str(path), "--out", str(tmp_path / "s"))
+    assert res.exit_code == 0, res.output
+    text = (tmp_path / "s" / "subject.toml").read_text(encoding="utf-8")
+    tomllib.loads(text)
+    text = text.replace("# body_mass_kg = 70.0", "body_mass_kg = 70.0").replace("# height_m = 1.70", "height_m = 1.7")
+    (tmp_path / "s" / "subject.toml").write_text(text, encoding="utf-8")
+    subject = load_subject(tmp_path / "s")
+    assert [r.file.name for r in subject.recordings] == [path.name]
+
+
+def test_labels_with_quotes_and_newlines_stay_valid_toml() -> None:
+    from sitstand_cli.subject_init import Guess, render
+
+    rec = _rec(markers=["LANK"])
+    g = Guess(landmarks={"ankle": ['L"ANK\\', "R\nANK"]}, emg={"TA": 'T"A'}, emg_unmapped=["x\ny = 1"])
+    cfg = tomllib.loads(render("s", [("a.c3d", rec)], g))
+    assert cfg["markers"]["ankle"] == ['L"ANK\\', "R\nANK"] and cfg["emg"] == {"TA": 'T"A'} and "y" not in cfg
