@@ -11,9 +11,9 @@ import pytest
 from conftest import EXTERNAL, shared_file, write_c3d
 from sitstand_c3d import COP_MIN_N, C3DImporter
 
-PLATE_FILES = [EXTERNAL / p for p in ("btk_testing/Gait.c3d", "kineticstoolkit/Qualisys.c3d",
-                                      "kineticstoolkit/BTS.c3d", "gaitalytics/1min_emg_static.c3d",
-                                      "gaitalytics/1min_CGM_HBM_static.c3d")]
+C3D_FILES = sorted(EXTERNAL.glob("*/*.c3d")) if EXTERNAL.is_dir() else []
+#: The shared C3Ds with force platforms (FORCE_PLATFORM:USED > 0); the others must give none.
+WITH_PLATES = {"Gait.c3d": 2, "Qualisys.c3d": 2, "BTS.c3d": 6, "1min_emg_static.c3d": 2, "1min_CGM_HBM_static.c3d": 2}
 
 
 def _read(path: Path):
@@ -29,8 +29,8 @@ def _close(actual: np.ndarray, expected: np.ndarray, rel: float = 1e-9) -> None:
     assert np.max(np.abs(actual - expected), initial=0.0) <= rel * np.max(np.abs(expected), initial=0.0)
 
 
-@pytest.mark.skipif(not EXTERNAL.is_dir(), reason="shared data not available: ../shared/data/external")
-@pytest.mark.parametrize("path", PLATE_FILES, ids=lambda p: f"{p.parent.name}/{p.name}")
+@pytest.mark.skipif(not C3D_FILES, reason="shared data not available: ../shared/data/external has no C3D files")
+@pytest.mark.parametrize("path", C3D_FILES, ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_platforms_equal_ezc3d(path: Path) -> None:
     """Forces, CoP and free moment equal ezc3d's own platform computation (units converted);
     ours is vectorised, ezc3d's loops over samples in C++."""
@@ -38,7 +38,7 @@ def test_platforms_equal_ezc3d(path: Path) -> None:
 
     rec = _read(path)
     ref = ezc3d.c3d(str(path), extract_forceplat_data=True)["data"]["platform"]
-    assert len(rec.platforms) == len(ref) > 0
+    assert len(rec.platforms) == len(ref) == WITH_PLATES.get(path.name, 0)
     for plate, pf in zip(rec.platforms, ref):
         _close(plate.force_n, pf["force"].T)
         loaded = np.abs(plate.force_n @ plate.normal) >= COP_MIN_N

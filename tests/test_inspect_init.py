@@ -265,3 +265,29 @@ def test_labels_with_quotes_and_newlines_stay_valid_toml() -> None:
     g = Guess(landmarks={"ankle": ['L"ANK\\', "R\nANK"]}, emg={"TA": 'T"A'}, emg_unmapped=["x\ny = 1"])
     cfg = tomllib.loads(render("s", [("a.c3d", rec)], g))
     assert cfg["markers"]["ankle"] == ['L"ANK\\', "R\nANK"] and cfg["emg"] == {"TA": 'T"A'} and "y" not in cfg
+
+
+def test_bad_input_is_one_line(tmp_path: Path) -> None:
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    for d in ("a", "b"):
+        (tmp_path / d / "t.c3d").write_bytes(b"\x02\x50" + b"\x00" * 510)  # a header, no data
+    (tmp_path / "notes.txt.bak").write_text("x", encoding="utf-8")
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "afile").write_text("x", encoding="utf-8")
+    cases = [
+        (["init", str(tmp_path / "missing.c3d"), "--out", str(tmp_path / "s")], "missing.c3d: file not found"),
+        (["init", str(tmp_path / "a" / "t.c3d"), str(tmp_path / "b" / "t.c3d"), "--out", str(tmp_path / "s")],
+         "two files are called 't.c3d'"),
+        (["init", str(tmp_path / "a" / "t.c3d"), "--out", str(tmp_path / "afile")], "afile: exists and is not a folder"),
+        (["init", str(tmp_path / "a" / "t.c3d"), "--out", str(tmp_path / "s")], "t.c3d: "),
+        (["inspect", str(tmp_path / "missing.c3d")], "missing.c3d: no such file or folder"),
+        (["inspect", str(tmp_path / "empty")], "no file in the folder that an importer can read"),
+        (["inspect", str(tmp_path / "a"), "--option", "x=1"], "--option is for a file"),
+    ]
+    for args, message in cases:
+        res = _invoke(*args)
+        assert res.exit_code == 1, (args, res.output)
+        lines = [line for line in res.output.splitlines() if line.startswith("error:")]
+        assert len(lines) == 1 and message in lines[0], (args, res.output)
+    assert not (tmp_path / "s").exists()  # nothing half-written
