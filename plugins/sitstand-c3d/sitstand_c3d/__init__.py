@@ -7,7 +7,8 @@
   are kept in the recording's metadata);
 * force platforms (FORCE_PLATFORM types 2–4, calibration matrix for type 4) also as forces,
   computed here, vectorised, with ezc3d's conventions (its ``extract_forceplat_data=True`` is the
-  test's reference; it loops over samples, ~0.25 s per plate for 7000 samples): the force
+  test's reference; it loops over samples: 1.38 s against 0.13 s for the whole import of
+  BTS.c3d's 6 plates, ``benchmarks/bench_platforms.py``): the force
   exerted on the body (ground reaction) in the lab axes, N; centre of pressure in metres, NaN
   while the plate carries less than :data:`COP_MIN_N`; free moment in N·m. A platform whose
   parameters cannot be used is a warning (its channels stay);
