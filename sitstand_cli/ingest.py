@@ -293,6 +293,11 @@ def _force_columns(subject: Subject, spec: RecordingSpec, rec: Recording, frec: 
                 name = f"{site}_{comp}"
                 cols[name] = (f[comp] - subject.force_offset.get(name, 0.0)) * subject.force_scale.get(name, 1.0)
                 units[name] = "N"
+            low, high = np.nanpercentile(cols[f"{site}_Fz"], [1, 99]) if cols[f"{site}_Fz"].size else (0.0, 0.0)
+            if -low > max(high, 50.0):  # loaded, and pushing the body down: the plate's polarity is inverted
+                warn(bucket, f"{where}: {site}_Fz is mostly negative (1st percentile {low:.0f} N, 99th {high:.0f} N), "
+                              f"but the force on the body points up; if the plate's polarity is inverted give "
+                              f"[force.scale] {site}_Fz = -1.0 (and {site}_Fx = -1.0)")
             for a, axis in enumerate("xyz"):
                 cols[f"{site}_lab_F{axis}"] = f["force_lab"][:, a]
                 units[f"{site}_lab_F{axis}"] = "N"

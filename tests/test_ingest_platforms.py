@@ -152,3 +152,24 @@ def test_model_outputs_and_events_stored_apart(tmp_path: Path) -> None:
     assert ev_meta["source"]["path"] == "pig.c3d"
     entry = load_manifest(tmp_path / "ds")["recordings"]["pig"]
     assert entry["streams"] == ["markers"] and entry["extras"] == ["events", "model_outputs"]
+
+
+def test_inverted_plate_polarity_is_warned_and_scale_flips_it(tmp_path: Path) -> None:
+    gait = shared_file("external/btk_testing/Gait.c3d")
+    import ezc3d
+
+    c = ezc3d.c3d(str(gait))
+    c["parameters"]["FORCE_PLATFORM"]["CAL_MATRIX"]["value"] = -c["parameters"]["FORCE_PLATFORM"]["CAL_MATRIX"]["value"]
+    flipped = tmp_path / "flipped.c3d"
+    c.write(str(flipped))
+    folder = _subject(tmp_path, flipped, 'foot = "platform:2"')
+    result = _ingest(folder, tmp_path / "ds")
+    assert any("foot_Fz is mostly negative" in w and "[force.scale] foot_Fz = -1.0" in w for w in result.warnings)
+    folder = _subject(tmp_path, flipped, 'foot = "platform:2"\n[force.scale]\nfoot_Fz = -1.0\nfoot_Fx = -1.0')
+    result = _ingest(folder, tmp_path / "ds2")
+    assert not any("mostly negative" in w for w in result.warnings)
+    cols, _ = read_arrays(tmp_path / "ds2" / "recordings" / "walk" / "force.parquet")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rec = C3DImporter().read(gait, {})
+    np.testing.assert_allclose(cols["foot_Fz"], rec.platforms[1].force_n[:, 2], rtol=1e-6)
