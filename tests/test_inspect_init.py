@@ -291,3 +291,21 @@ def test_bad_input_is_one_line(tmp_path: Path) -> None:
         lines = [line for line in res.output.splitlines() if line.startswith("error:")]
         assert len(lines) == 1 and message in lines[0], (args, res.output)
     assert not (tmp_path / "s").exists()  # nothing half-written
+
+
+def test_inspect_lists_model_outputs_apart_and_events(tmp_path: Path) -> None:
+    from test_c3d_platforms import _with_model_outputs
+
+    path = _with_model_outputs(tmp_path / "pig.c3d")
+    res = _invoke("inspect", str(path))
+    assert res.exit_code == 0, res.output
+    assert "RASI (right ASIS), RKNE (right knee)" in res.stdout
+    assert "angle (deg): LKneeAngles" in res.stdout and "power (W): LHipPower" in res.stdout
+    assert "0.120 s  Seating4 (General)" in res.stdout and "0.350 s  Standing4 (General)" in res.stdout
+    info = json.loads(_invoke("inspect", str(path), "--json").stdout)["files"][0]
+    streams = {s["stream"]: s for s in info["streams"]}
+    assert [x["label"] for x in streams["markers"]["labels"]] == ["RASI", "RKNE"]
+    assert [(x["label"], x["kind"], x["unit"]) for x in streams["model_outputs"]["labels"]] == [
+        ("LKneeAngles", "angle", "deg"), ("LHipPower", "power", "W")]
+    assert [(e["label"], e["time_s"]) for e in info["events"]] == [("Seating4", pytest.approx(0.12)),
+                                                                   ("Standing4", pytest.approx(0.35))]
