@@ -19,6 +19,7 @@ several plates (``[force] foot = "platform:1+3"``):
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -66,7 +67,9 @@ def forward_from_markers(markers: MarkerStream | None, landmark_map: Mapping[str
         else:
             lm[name] = np.full((x.shape[0], 3), np.nan)
     try:
-        return find_forward(lm, x, labels)
+        with warnings.catch_warnings():  # all-NaN shoulders: find_forward's motion test is then skipped
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return find_forward(lm, x, labels)
     except SitstandError as exc:
         raise SitstandError(f"{where}: platform forces need the forward direction ({exc}); {hint}") from None
 

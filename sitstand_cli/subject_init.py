@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -216,7 +217,17 @@ def _inside(points_xy: np.ndarray, corners_xy: np.ndarray, margin_m: float = 0.0
     return inside
 
 
-def guess_plates(rec: Recording, landmarks: dict[str, list[str]]) -> tuple[list[int], list[int], list[str]]:
+def _quiet_nan(fn, *args, **kwargs):
+    """``np.nanmean``/``np.nanmedian`` without the warning for all-NaN slices (NaN is the answer)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return fn(*args, **kwargs)
+
+
+SIDE_NAMES = {"L": "left ", "R": "right ", "?": ""}
+
+
+def guess_plates(rec: Recording) -> tuple[list[int], list[int], list[str]]:
     """The platforms under the feet and under the seat, read from where the markers stand."""
     notes: list[str] = []
     if not rec.platforms:
@@ -230,12 +241,11 @@ def guess_plates(rec: Recording, landmarks: dict[str, list[str]]) -> tuple[list[
         feet.setdefault(side, []).append(m.labels.index(lab))
     foot_plates: list[int] = []
     for side, idx in sorted(feet.items()):
-        median = np.nanmedian(m.positions_m[:, idx, :2].reshape(-1, 2), axis=0)[None]
+        median = _quiet_nan(np.nanmedian, m.positions_m[:, idx, :2].reshape(-1, 2), axis=0)[None]
         for p in rec.platforms:
             if _inside(median, p.corners_m[:, :2])[0] and p.number not in foot_plates:
                 foot_plates.append(p.number)
-                notes.append(f"the {'left' if side == 'L' else 'right' if side == 'R' else ''} foot markers "
-                             f"stand on platform {p.number}".replace("the  foot", "the foot"))
+                notes.append(f"the {SIDE_NAMES.get(side, '')}foot markers stand on platform {p.number}")
     if feet and not foot_plates:
         notes.append("the foot markers stand on none of the platforms")
     if not feet:
@@ -243,7 +253,7 @@ def guess_plates(rec: Recording, landmarks: dict[str, list[str]]) -> tuple[list[
     pelvis = [m.labels.index(lab) for lab in _match_markers_all(m.labels, PELVIS_SPELLINGS)]
     seat_plates: list[int] = []
     if pelvis:
-        centre = np.nanmean(m.positions_m[:, pelvis, :2], axis=1)
+        centre = _quiet_nan(np.nanmean, m.positions_m[:, pelvis, :2], axis=1)
         for p in rec.platforms:
             if p.number in foot_plates:
                 continue
@@ -323,7 +333,7 @@ def guess(recs: Sequence[Recording]) -> Guess:
             g.force_channels, g.force_units = guess_force_channels(rec)
         if rec.platforms and not g.platforms:
             g.platforms = len(rec.platforms)
-            g.foot_plates, g.seat_plates, g.plate_notes = guess_plates(rec, g.landmarks)
+            g.foot_plates, g.seat_plates, g.plate_notes = guess_plates(rec)
         info = rec.metadata.get("subject", {}) if isinstance(rec.metadata.get("subject"), dict) else {}
         g.body_mass_kg = g.body_mass_kg or info.get("body_mass_kg")
         g.height_m = g.height_m or info.get("height_m")
