@@ -170,34 +170,75 @@ def guess_landmarks(rec: Recording) -> dict[str, list[str]]:
     return out
 
 
+def _emg_name(label: str) -> list[tuple[str | None, str, str | None]]:
+    """Readings of an EMG channel label: (side, recorded muscle name, model muscle or None).
+
+    A label naming one of the model's muscles (:data:`EMG_SPELLINGS`) is named by it; else a
+    name the muscle map knows (:mod:`sitstand_cli.muscle_map`: ``SM`` → a proxy of BFL, ``GMED``
+    → no counterpart) is kept under its own name, for synergies and the map at ingest."""
+    from .muscle_map import ALIASES, NO_COUNTERPART, base_name
+
+    out: list[tuple[str | None, str, str | None]] = []
+    for side, rest in _sided(label):
+        bare = re.sub(r"emg\d*", "", rest)
+        forms = (rest, bare, re.sub(r"\d+$", "", bare))
+        muscle = next((m for form in forms for m, sp in EMG_SPELLINGS.items() if form in sp), None)
+        if muscle is not None:
+            out.append((side, muscle, muscle))
+    if not out:
+        key = base_name(re.sub(r"(?i)emg\d*", " ", label.split(":")[-1]).strip())
+        if key in ALIASES or key in NO_COUNTERPART:
+            side = next((s for s, _ in _sided(label) if s is not None), None)
+            out.append((side, key, ALIASES[key][0] if key in ALIASES else None))
+    return out
+
+
 def guess_emg(rec: Recording) -> tuple[dict[str, str], dict[str, str], list[str], str | None]:
-    """Muscle -> channel of one side (right when both), the other side's, the volt channels left
-    unmapped, and the side chosen."""
+    """Recorded muscle -> channel of one side (right when both), the other side's channels, the
+    volt channels left unmapped, and the side chosen.
+
+    Channels of one side naming the same model muscle (VM and VL: the vasti) are all kept, under
+    the names the muscle map knows (their mean feeds the model muscle at ingest)."""
+    from .muscle_map import ALIASES, base_name
+
     if rec.analogs is None:
         return {}, {}, [], None
     a = rec.analogs
     volts = [lab for lab, u in zip(a.labels, a.units) if u.strip().lower() in VOLT_UNITS]
-    found: dict[str, dict[str | None, str]] = {}
+    per_side: dict[str | None, list[tuple[str, str]]] = {}
     used: set[str] = set()
     for lab in volts:
-        for side, rest in _sided(lab):
-            bare = re.sub(r"emg\d*", "", rest)
-            forms = (rest, bare, re.sub(r"\d+$", "", bare))
-            muscle = next((m for form in forms for m, sp in EMG_SPELLINGS.items() if form in sp), None)
-            if muscle is not None:
-                if side not in found.get(muscle, {}):
-                    found.setdefault(muscle, {})[side] = lab
-                    used.add(lab)
-                break
-    sides = [s for per in found.values() for s in per]
-    side = "R" if "R" in sides else ("L" if "L" in sides else None)
-    chosen, other = {}, {}
-    for muscle, per in found.items():
-        pick = per.get(side) or per.get(None) or next(iter(per.values()))
-        chosen[muscle] = pick
-        for s, lab in per.items():
-            if lab != pick:
-                other[muscle] = lab
+        readings = _emg_name(lab)
+        if readings:
+            side, name, _ = readings[0]
+            per_side.setdefault(side, []).append((name, lab))
+            used.add(lab)
+    side = "R" if "R" in per_side else ("L" if "L" in per_side else None)
+
+    def named(items: list[tuple[str, str]]) -> dict[str, str]:
+        out: dict[str, str] = {}
+        for name, lab in items:
+            if name in out:  # a second channel for that muscle: both under their own known names
+                first = out.pop(name)
+                for label in (first, lab):
+                    key = base_name(re.sub(r"(?i)emg\d*", " ", label.split(":")[-1]).strip())
+                    out[key if key in ALIASES and key not in out else name] = label
+            else:
+                out[name] = lab
+        return out
+
+    chosen = named(per_side.get(side, []))
+    other: dict[str, str] = {}
+    if side is not None:  # channels without a side fill in muscles the chosen side lacks
+        for name, lab in named(per_side.get(None, [])).items():
+            if name in chosen:
+                other.setdefault(name, lab)
+            else:
+                chosen[name] = lab
+    for s, items in per_side.items():
+        if s not in (side, None):
+            for name, lab in named(items).items():
+                other.setdefault(name, lab)
     unmapped = [lab for lab in volts if lab not in used]
     return chosen, other, unmapped, side
 
@@ -433,12 +474,29 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
                  f"in comments")
     from .constants import MUSCLES
 
+    from .muscle_map import ALIASES
+
+    feeds: dict[str, list[str]] = {}
+    for name in g.emg:
+        model = name if name in MUSCLES else ALIASES.get(name, (None, ""))[0]
+        if model is not None:
+            feeds.setdefault(model, []).append(name)
     for muscle in MUSCLES:
         if muscle in g.emg:
             other = f"   # other side: {_c(_q(g.emg_other_side[muscle]))}" if muscle in g.emg_other_side else ""
             L.append(f"{muscle} = {_q(g.emg[muscle])}{other}")
+        elif muscle in feeds:
+            L.append(f"# {muscle}: from {', '.join(feeds[muscle])} (below; the muscle map at ingest)")
         else:
             L.append(f"# {muscle} = \"?\"{' ' * (4 - len(muscle))}          # NOT GUESSED")
+    for name in g.emg:
+        if name in MUSCLES:
+            continue
+        model, kind = ALIASES.get(name, (None, ""))
+        what = (f"feeds {model}" + (" (a proxy: a synergist)" if kind == "proxy" else "") if model
+                else "no counterpart in the model: synergies only")
+        other = f"; other side: {_c(_q(g.emg_other_side[name]))}" if name in g.emg_other_side else ""
+        L.append(f"{name} = {_q(g.emg[name])}   # {what}{other}")
     if g.emg_unmapped:
         shown = _c(", ".join(g.emg_unmapped[:24]) + (" …" if len(g.emg_unmapped) > 24 else ""))
         L.append(f"# channels in volts not mapped: {shown}")

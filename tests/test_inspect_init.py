@@ -199,14 +199,36 @@ def test_landmark_spellings(labels: list[str], expected: dict[str, list[str]]) -
 
 def test_emg_spellings() -> None:
     rec = _rec(analogs=[("EMG_TA_R", "V"), ("EMG_TA_L", "V"), ("R Soleus", "mV"), ("Right Rectus Femoris", "V"),
-                        ("RVL", "V"), ("Gluteus maximus right", "V"), ("R_ES", "V"), ("Fz1", "N"),
-                        ("Sensor 12", "V"), ("RF", "V")])
+                        ("RVL", "V"), ("RVM", "V"), ("Gluteus maximus right", "V"), ("R_ES", "V"), ("Fz1", "N"),
+                        ("Sensor 12", "V"), ("RF", "V"), ("R Semitendinosus", "V"), ("GMED_R", "V")])
     chosen, other, unmapped, side = guess_emg(rec)
     assert side == "R"
-    assert chosen == {"TA": "EMG_TA_R", "SOL": "R Soleus", "RF": "Right Rectus Femoris", "VAS": "RVL",
-                      "GMA": "Gluteus maximus right", "ES": "R_ES"}
+    # VL and VM both feed the vasti: kept under their own names (the muscle map averages them);
+    # semitendinosus is the map's proxy of BFL, gluteus medius has no model counterpart
+    assert chosen == {"TA": "EMG_TA_R", "SOL": "R Soleus", "RF": "Right Rectus Femoris", "VL": "RVL", "VM": "RVM",
+                      "GMA": "Gluteus maximus right", "ES": "R_ES", "SEMITENDINOSUS": "R Semitendinosus",
+                      "GMED": "GMED_R"}
     assert other == {"TA": "EMG_TA_L", "RF": "RF"}
     assert unmapped == ["Sensor 12"]  # Fz1 is in N: not an EMG channel
+
+
+def test_emg_names_guessed_load_and_resolve(tmp_path: Path) -> None:
+    """The [emg] that init writes loads, and the muscle map resolves its recorded names."""
+    from sitstand_cli.muscle_map import resolve_model_map
+    from sitstand_cli.subject_init import guess, render
+
+    rec = _rec(analogs=[("RVL", "V"), ("RVM", "V"), ("R Semitendinosus", "V"), ("GMED_R", "V"), ("RTA", "V")])
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / "a.c3d").write_bytes(b"")
+    text = render("s", [("a.c3d", rec)], guess([rec]))
+    text = text.replace("# body_mass_kg = 70.0", "body_mass_kg = 70.0").replace("# height_m = 1.70", "height_m = 1.7")
+    (tmp_path / "s" / "subject.toml").write_text(text, encoding="utf-8")
+    assert "# VAS: from VL, VM (below; the muscle map at ingest)" in text
+    assert 'SEMITENDINOSUS = "R Semitendinosus"   # feeds BFL (a proxy: a synergist)' in text
+    subject = load_subject(tmp_path / "s")
+    mmap = resolve_model_map(list(subject.emg), subject.emg_model_map)
+    assert mmap.feeds["VAS"] == ["VL", "VM"] and mmap.feeds["BFL"] == ["SEMITENDINOSUS"] and mmap.feeds["TA"] == ["TA"]
+    assert mmap.mapping["GMED"] is None
 
 
 def test_force_channels_named_by_site() -> None:
