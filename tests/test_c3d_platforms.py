@@ -86,8 +86,8 @@ def test_type4_plate_from_raw_channels_and_calibration_file(external: Path) -> N
         # the force ON THE BODY points up while the foot is on the plate (lab z up)
         assert fz.max() > 700 and fz.min() > -25
         scale = np.linalg.norm(force_lab[stance], axis=1)[:, None]
-        # the .cal file has 4-5 significant digits; the C3D stores the same matrix in float32
-        assert np.max(np.abs(plate.force_n[stance] - force_lab[stance]) / scale) < 1e-4
+        # measured 4e-8: the C3D's float32 CAL_MATRIX holds the .cal file's 4-5 digits
+        assert np.max(np.abs(plate.force_n[stance] - force_lab[stance]) / scale) < 1e-6
         # CoP: moments about the true origin, which lies origin_cm below the surface centre
         # (the .cal origin is the surface centre seen from the sensor, in cm, sign as in the file)
         a, b, c = cal["origin_cm"] * 1e-2
@@ -98,7 +98,7 @@ def test_type4_plate_from_raw_channels_and_calibration_file(external: Path) -> N
         py = (mx + dz * fy) / fzp
         cop_plate = np.column_stack([px + a, py + b, np.zeros_like(px)])
         cop_lab = cal["centre_cm"] * 1e-2 + cop_plate @ cal["axes"].T
-        assert np.max(np.abs(plate.cop_m[stance] - cop_lab)) < 1.5e-3  # m; .cal centre given to 0.1 mm
+        assert np.max(np.abs(plate.cop_m[stance] - cop_lab)) < 1e-6  # m (measured 6e-8 m)
         # and the CoP lies on the plate once the foot carries weight (near heel strike and toe-off
         # the CoP of a few tens of newtons is noise)
         lo, hi = plate.corners_m.min(axis=0), plate.corners_m.max(axis=0)
@@ -108,10 +108,10 @@ def test_type4_plate_from_raw_channels_and_calibration_file(external: Path) -> N
 
 def test_quiet_standing_force_is_body_weight_up(external: Path) -> None:
     """Quiet standing on two floor plates: the summed vertical force on the body is positive and
-    nearly constant (SD < 2 % of its mean), and each CoP stays on its plate."""
+    nearly constant (SD < 1 % of its mean; measured 0.25 %), and each CoP stays on its plate."""
     rec = _read(external / "gaitalytics" / "1min_emg_static.c3d")
     total = sum(p.force_n[:, 2] for p in rec.platforms)
-    assert total.mean() > 400 and total.std() < 0.02 * total.mean()
+    assert total.mean() > 400 and total.std() < 0.01 * total.mean()
     for plate in rec.platforms:
         lo, hi = plate.corners_m.min(axis=0), plate.corners_m.max(axis=0)
         cop = plate.cop_m[np.isfinite(plate.cop_m[:, 0])]
