@@ -428,9 +428,10 @@ class Segmentation:
 
 def segment_recording(
     recording: str,
-    force_time_s: np.ndarray,
+    force_time_s: np.ndarray | None,
     seat_fz: np.ndarray | None,
     *,
+    seat_off_s: np.ndarray | None = None,
     kin_time_s: np.ndarray | None = None,
     shoulder_vx_m_s: np.ndarray | None = None,
     shoulder_vz_m_s: np.ndarray | None = None,
@@ -456,31 +457,43 @@ def segment_recording(
     time onto every grid in ``grids`` (default :data:`DEFAULT_GRIDS`, which assume the default
     2 s window). A window must lie inside every stream given. Raises SitstandError when there is
     no seat force, no seat-off, or every repetition is dropped (listing the reasons).
+
+    ``seat_off_s`` (absolute, s) gives the seat-offs found another way (foot force, hip rise,
+    events: :mod:`sitstand_cli.seatoff`); the seat force is then not used (tare level NaN, no
+    sit-down times) and ``force_time_s`` only bounds the windows (None: no force stream).
     """
-    if seat_fz is None:
-        raise SitstandError(f"{recording}: no seat vertical force (seat_Fz): seat-off detection needs it")
-    t_f = _as_1d(f"{recording}: force time", force_time_s)
-    fz = _as_1d(f"{recording}: seat vertical force", seat_fz)
-    if not np.any(np.isfinite(fz)):
-        raise SitstandError(f"{recording}: seat vertical force (seat_Fz) has no finite samples")
-    tared, level = tare_seat(fz, t_f, tare, empty_chair)
-    contacts = find_seat_contacts(t_f, tared, p2_n, min_loaded_s, min_load_n, min_unloaded_s)
-    seat_off = contacts.off_s[np.isfinite(contacts.off_s)]
-    if seat_off.size == 0:
-        raise SitstandError(
-            f"{recording}: no seat-off found: the tared seat force (tare level {level:.4g}) never falls below "
-            f"p2 = {p2_n} N after carrying ≥ {min_load_n} N for ≥ {min_loaded_s} s"
-        )
+    if seat_off_s is not None:
+        seat_off = np.sort(np.asarray(seat_off_s, float).ravel())
+        if seat_off.size == 0:
+            raise SitstandError(f"{recording}: no seat-off found")
+        level, on_s = float("nan"), np.array([], float)
+        t_f = None if force_time_s is None else _as_1d(f"{recording}: force time", force_time_s)
+    else:
+        if seat_fz is None:
+            raise SitstandError(f"{recording}: no seat vertical force (seat_Fz): seat-off detection needs it")
+        t_f = _as_1d(f"{recording}: force time", force_time_s)
+        fz = _as_1d(f"{recording}: seat vertical force", seat_fz)
+        if not np.any(np.isfinite(fz)):
+            raise SitstandError(f"{recording}: seat vertical force (seat_Fz) has no finite samples")
+        tared, level = tare_seat(fz, t_f, tare, empty_chair)
+        contacts = find_seat_contacts(t_f, tared, p2_n, min_loaded_s, min_load_n, min_unloaded_s)
+        seat_off = contacts.off_s[np.isfinite(contacts.off_s)]
+        on_s = contacts.on_s
+        if seat_off.size == 0:
+            raise SitstandError(
+                f"{recording}: no seat-off found: the tared seat force (tare level {level:.4g}) never falls below "
+                f"p2 = {p2_n} N after carrying ≥ {min_load_n} N for ≥ {min_loaded_s} s"
+            )
     streams = dict(streams or {})
-    spans = [(float(t_f[0]), float(t_f[-1]))]
+    spans = [] if t_f is None else [(float(t_f[0]), float(t_f[-1]))]
     if kin_time_s is not None:
         kt = np.asarray(kin_time_s, float)
         spans.append((float(kt[0]), float(kt[-1])))
     for name, (ts, _v) in streams.items():
         ts = np.asarray(ts, float)
         spans.append((float(ts[0]), float(ts[-1])))
-    start = max(s for s, _ in spans)
-    end = min(e for _, e in spans)
+    start = max((s for s, _ in spans), default=None)
+    end = min((e for _, e in spans), default=None)
     table = find_phases(
         seat_off, kin_time_s, shoulder_vx_m_s, shoulder_vz_m_s, knee_x_m,
         recording_start_s=start, recording_end_s=end, p1_m_s=p1_m_s, p4_m_s=p4_m_s,
@@ -502,7 +515,7 @@ def segment_recording(
     kept_t0 = table.loc[~table["dropped"], "window_start_s"].to_numpy(float)
     windows = {g: {name: resample_window(ts, v, kept_t0, grid) for name, (ts, v) in streams.items()}
                for g, grid in grids.items()}
-    return Segmentation(table.reset_index(drop=True), windows, grids, level, contacts.on_s, msgs)
+    return Segmentation(table.reset_index(drop=True), windows, grids, level, on_s, msgs)
 
 
 def summarise(repetitions: pd.DataFrame) -> dict:

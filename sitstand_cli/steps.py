@@ -20,6 +20,7 @@ import numpy as np
 from .constants import FORCE_CHANNELS, MUSCLES
 from .errors import SitstandError, SitstandWarning, warn
 from .filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
+from .seatoff import DEFAULT_EVENT_PATTERN
 from .store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
 
 
@@ -263,6 +264,13 @@ class PhaseParams:
     synergy_points: int = 200
     angles: str = "chain-fit"              # or 'segment' (per-segment atan2); docs/filtering_and_phases.md §2
     angle_lowpass_hz: float | None = 5.0   # second low-pass of the angles for θ̇, θ̈ (None: Savitzky–Golay)
+    # issue 14: seat-off without a seat sensor (sitstand_cli/seatoff.py) and the anatomical zero
+    # (sitstand_cli/anatomical.py); docs/filtering_and_phases.md §4, §5
+    seat_off_source: str = "auto"          # 'auto' (seat, foot, kinematics, events: first available) or one of them
+    seat_off_event_pattern: str = DEFAULT_EVENT_PATTERN  # event labels taken as seat-offs (regex, case-insensitive)
+    hip_velocity_m_s: float = 0.1          # seat-off from kinematics: the hip's vertical velocity rises through this
+    anatomical_zero: str = "auto"          # 'auto' (static trial, else quiet standing), 'static', 'standing', 'none'
+    anatomical_zero_min_deg: float = 15.0  # a joint is re-zeroed only when upright standing is further than this from the model's
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
         return _override(self, values, source, "segment-phases")
@@ -277,6 +285,19 @@ class PhaseParams:
             raise SitstandError(f"invalid value {self.angles!r} for angles: expected 'chain-fit' or 'segment'")
         if self.angle_lowpass_hz is not None and not self.angle_lowpass_hz > 0:
             raise SitstandError(f"invalid value {self.angle_lowpass_hz!r} for angle_lowpass_hz: expected a positive number (Hz) or none")
+        from .anatomical import ANATOMICAL_ZERO_MODES
+        from .seatoff import SEAT_OFF_SOURCES
+
+        if self.seat_off_source not in SEAT_OFF_SOURCES:
+            raise SitstandError(f"invalid value {self.seat_off_source!r} for seat_off_source (--seat-off-source): "
+                                f"expected one of {', '.join(SEAT_OFF_SOURCES)}")
+        if self.anatomical_zero not in ANATOMICAL_ZERO_MODES:
+            raise SitstandError(f"invalid value {self.anatomical_zero!r} for anatomical_zero (--anatomical-zero): "
+                                f"expected one of {', '.join(ANATOMICAL_ZERO_MODES)}")
+        for name in ("hip_velocity_m_s", "anatomical_zero_min_deg"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0 or not math.isfinite(v):
+                raise SitstandError(f"invalid value {v!r} for {name}: expected a finite number ≥ 0")
 
     def grids(self) -> dict[str, np.ndarray]:
         length = self.window_before_s + self.window_after_s
@@ -288,6 +309,7 @@ class PhaseParams:
 
 
 KIN_BLOCKS = ("theta", "dtheta", "ddtheta", "q", "dq")
+LANDMARKS_INDEX_HIP = 2  # constants.LANDMARKS.index("hip")
 
 
 def _read_markers(dataset: Path, name: str) -> tuple[np.ndarray, np.ndarray, list[str], dict[str, Any]]:
@@ -307,9 +329,12 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
     _require(manifest, dataset, "segment-phases", "filter")
     all_recs = manifest.get("recordings", {})
     recordings = {n: r for n, r in all_recs.items() if r.get("role") in ("sts", "bare")}
+    static = {n: r for n, r in all_recs.items() if r.get("role") == "static" and "markers" in r.get("streams", [])}
     empty = [n for n, r in all_recs.items() if r.get("role") == "empty_chair" and "force" in r.get("streams", [])]
     inputs = [_stream_path(n, s, "filtered") for n, r in recordings.items() for s in r.get("streams", [])
-              if s in ("emg", "markers", "force")] + [_stream_path(n, "force", "filtered") for n in empty]
+              if s in ("emg", "markers", "force")] + [_stream_path(n, "force", "filtered") for n in empty] \
+        + [_stream_path(n, "markers", "filtered") for n in static]
+    inputs += [rel for n in recordings for rel in _event_files(dataset, n)]
     hashes = _hashes(dataset, inputs)
     param_dict = asdict(params)
     if not force and step_is_current(dataset, manifest, "segment-phases", param_dict, hashes):
@@ -324,80 +349,186 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
         levels = [np.nanmean(read_arrays(dataset / _stream_path(n, "force", "filtered"))[0]["seat_Fz"]) for n in empty]
         tare = float(np.mean(levels))
     failed: dict[str, str] = {}
-    tables, windows, lengths, tares = [], {g: [] for g in grids}, {}, {}
-    for name, rec in recordings.items():
+    # kinematics first (every recording once): the anatomical zero pools their quiet standing
+    kins: dict[str, Any] = {}
+    for name, rec in {**recordings, **static}.items():
+        if "markers" not in rec.get("streams", []):
+            continue
         try:
-            part = _segment_one(dataset, name, rec, params, tare, grids, landmark_map, bucket)
+            kins[name] = _kinematics(dataset, name, rec, params, landmark_map, bucket)
+        except SitstandError as exc:
+            if name in static:
+                warn(bucket, f"segment-phases: static recording {name!r} left out: {exc}")
+            else:
+                failed[name] = str(exc)
+                warn(bucket, f"segment-phases: recording {name!r} left out: {exc}")
+    zero = _anatomical_zero(kins, static, params)
+    for msg in zero.warnings:
+        warn(bucket, msg)
+    tables, windows, lengths, tares, sources = [], {g: [] for g in grids}, {}, {}, {}
+    for name, rec in recordings.items():
+        if name in failed:
+            continue
+        try:
+            part = _segment_one(dataset, name, rec, params, tare, grids, kins.get(name), zero.offsets_rad, bucket)
         except SitstandError as exc:
             failed[name] = str(exc)
             warn(bucket, f"segment-phases: recording {name!r} left out: {exc}")
             continue
-        seg, fchans, length = part
+        seg, fchans, length, source = part
         if length is not None:
             lengths[name] = length
-        tares[name] = float(seg.tare_level)
+        if np.isfinite(seg.tare_level):
+            tares[name] = float(seg.tare_level)
+        sources[name] = source
         seg.repetitions["tare_level"] = seg.tare_level
+        seg.repetitions["seat_off_source"] = source["source"]
         tables.append(seg.repetitions)
         for g in grids:
             w = dict(seg.windows[g])
-            if "force" in w:  # the seat vertical force as the chain sees it: above the unloaded level
+            if "force" in w and "seat_Fz" in fchans and np.isfinite(seg.tare_level):
+                # the seat vertical force as the chain sees it: above the unloaded level
                 k = fchans.index("seat_Fz")
                 w["force"] = w["force"].copy()
                 w["force"][..., k] -= seg.tare_level
             windows[g].append((name, seg.repetitions, w, fchans))
     if not tables:
         raise SitstandError(f"{dataset}: no recording could be segmented: " + "; ".join(f"{n}: {m}" for n, m in failed.items()))
-    return _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths, tares, failed)
+    result = _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths,
+                            tares, failed, extra={"seat_off_source": sources, "anatomical_zero": zero.as_dict()})
+    return result
+
+
+def _kinematics(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, landmark_map: Any,
+                bucket: list[str]) -> Any:
+    from .kinematics import sagittal_kinematics
+
+    t_m, pos, labels, _ = _read_markers(dataset, name)
+    try:
+        kin = sagittal_kinematics(t_m, pos, labels, landmark_map=landmark_map, angles=params.angles,
+                                  angle_lowpass_hz=params.angle_lowpass_hz)
+    except SitstandError as exc:
+        raise SitstandError(f"recording {name!r} ({rec.get('source', name)}): {exc}") from None
+    bucket.extend(f"{name}: {w}" for w in kin.warnings)
+    return kin
+
+
+def _anatomical_zero(kins: dict[str, Any], static: dict[str, Any], params: PhaseParams) -> Any:
+    """The subject's anatomical zero from the static trials or the quiet standing (anatomical.py)."""
+    from .anatomical import anatomical_zero, quiet_standing
+
+    def quiet(name: str) -> tuple[str, np.ndarray]:
+        k = kins[name]
+        return name, k.theta[quiet_standing(k.time_s, k.points, k.points_velocity, k.theta)]
+
+    return anatomical_zero([quiet(n) for n in static if n in kins], [quiet(n) for n in kins if n not in static],
+                           params.anatomical_zero, params.anatomical_zero_min_deg)
+
+
+def _event_files(dataset: Path, name: str) -> list[str]:
+    return [rel for rel in (f"recordings/{name}/events.json", f"recordings/{name}/events.parquet")
+            if (dataset / rel).is_file()]
+
+
+def _recording_events(dataset: Path, name: str, rec: dict[str, Any]) -> list[tuple[str, float]]:
+    """The recording's own events (label, time s), wherever ingest stored them: the manifest's
+    recording entry (``events``), or ``recordings/<name>/events.json`` / ``events.parquet``."""
+    import json
+
+    from .seatoff import normalise_events
+
+    found = normalise_events(rec.get("events"))
+    for rel in _event_files(dataset, name):
+        path = dataset / rel
+        try:
+            if rel.endswith(".json"):
+                raw = json.loads(path.read_text(encoding="utf-8"))
+                raw = raw.get("events", raw) if isinstance(raw, dict) else raw
+            else:
+                cols, _ = read_arrays(path)
+                lab = next((cols[k] for k in ("label", "name") if k in cols), None)
+                tim = next((cols[k] for k in ("time_s", "time") if k in cols), None)
+                raw = list(zip(lab, tim)) if lab is not None and tim is not None else []
+        except (OSError, ValueError) as exc:
+            raise SitstandError(f"{path}: events could not be read ({exc})") from None
+        found += normalise_events(raw)
+    return found
 
 
 def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any,
-                 grids: dict[str, np.ndarray], landmark_map: Any, bucket: list[str]) -> tuple[Any, list[str], Any]:
-    """Seat-offs, phases and windows of one recording."""
-    from .kinematics import sagittal_kinematics
+                 grids: dict[str, np.ndarray], kin: Any, offsets: np.ndarray,
+                 bucket: list[str]) -> tuple[Any, list[str], Any, dict[str, Any]]:
+    """Seat-offs, phases and windows of one recording (kinematics ``kin`` already computed, or
+    None without markers; ``offsets`` the anatomical zero, rad, subtracted from θ)."""
+    from . import seatoff
+    from .anatomical import apply_offsets
     from .phases import segment_recording
 
     length = None
     streams_present = rec.get("streams", [])
-    if "force" not in streams_present:
-        raise SitstandError(f"{name}: no force stream: segment-phases needs the seat vertical force (map seat_Fz in subject.toml [force])")
-    fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
-    if "seat_Fz" not in fcols:
-        raise SitstandError(f"{name}: no seat_Fz channel: segment-phases needs the seat vertical force")
+    fcols: dict[str, np.ndarray] = {}
+    if "force" in streams_present:
+        fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+    has = lambda c: c in fcols and bool(np.isfinite(fcols[c]).any())  # noqa: E731
+    events = _recording_events(dataset, name, rec)
+    available = {"seat": has("seat_Fz"), "foot": has("foot_Fz"), "kinematics": kin is not None, "events": bool(events)}
+    try:
+        source = seatoff.choose_source(params.seat_off_source, available)
+    except SitstandError as exc:
+        raise SitstandError(f"{name}: {exc}") from None
+    info: dict[str, Any] = {"source": source}
     streams: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     kin_kwargs: dict[str, Any] = {}
-    if "markers" in streams_present:
-        t_m, pos, labels, _ = _read_markers(dataset, name)
-        try:
-            kin = sagittal_kinematics(t_m, pos, labels, landmark_map=landmark_map, angles=params.angles,
-                                      angle_lowpass_hz=params.angle_lowpass_hz)
-        except SitstandError as exc:
-            raise SitstandError(f"recording {name!r} ({rec.get('source', name)}): {exc}") from None
-        bucket.extend(f"{name}: {w}" for w in kin.warnings)
+    if kin is not None:
+        t_m = kin.time_s
         length = kin.segment_length_m.tolist()
         kin_kwargs = {"kin_time_s": t_m, "shoulder_vx_m_s": kin.shoulder_vx_m_s,
                       "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m}
+        theta, q = apply_offsets(kin.theta, kin.q, offsets)
         for block in KIN_BLOCKS:
-            streams[block] = (t_m, getattr(kin, block))
+            streams[block] = (t_m, {"theta": theta, "q": q}.get(block, getattr(kin, block)))
         streams["points"] = (t_m, kin.points.reshape(len(t_m), -1))
     else:
-        warn(bucket, f"{name}: no markers: seat-off and windows from the force alone; phases 1, 3, 4 missing")
+        warn(bucket, f"{name}: no markers: seat-off and windows from the {source} alone; phases 1, 3, 4 missing")
     if "emg" in streams_present:
         ecols, _ = read_arrays(dataset / _stream_path(name, "emg", "filtered"))
         streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan) for m in MUSCLES]))
     fchans = [c for c in FORCE_CHANNELS if c in fcols]
+    if fchans:
+        streams["force"] = (fcols["time"], np.column_stack([fcols[c] for c in fchans]))
+    seat_off = None
+    if source == "foot":
+        seat_off, level = seatoff.seat_offs_from_foot(fcols["time"], fcols["foot_Fz"], min_loaded_s=params.min_loaded_s)
+        info["foot_standing_level_n"] = level
+    elif source == "kinematics":
+        hip = LANDMARKS_INDEX_HIP
+        seat_off = seatoff.seat_offs_from_hip(kin.time_s, kin.points[:, hip, 1], kin.points_velocity[:, hip, 1],
+                                              hip_velocity_m_s=params.hip_velocity_m_s, min_loaded_s=params.min_loaded_s)
+    elif source == "events":
+        seat_off = seatoff.seat_offs_from_events(events, params.seat_off_event_pattern)
+        info["events"] = len(events)
+    if seat_off is not None and seat_off.size == 0:
+        what = {"foot": "the foot force never rises to the standing level after a seated period",
+                "kinematics": f"the hip never rises at ≥ {params.hip_velocity_m_s} m/s after a seated period",
+                "events": f"no event label matches {params.seat_off_event_pattern!r} "
+                          f"(labels: {', '.join(sorted({lab for lab, _ in events})) or 'none'})"}[source]
+        raise SitstandError(f"{name}: no seat-off found from the {source}: {what}")
+    if source != "seat":
+        warn(bucket, f"{name}: no seat force used: seat-offs from the {source}"
+                     + (" (the feet reach the standing load a few tens of ms before the seat unloads)" if source == "foot" else ""))
     seg = segment_recording(
-        name, fcols["time"], fcols["seat_Fz"], streams=streams | {"force": (fcols["time"], np.column_stack([fcols[c] for c in fchans]))},
+        name, fcols.get("time"), fcols.get("seat_Fz"), seat_off_s=seat_off, streams=streams,
         grids=grids, tare=tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,
         min_loaded_s=params.min_loaded_s, min_load_n=params.min_load_n,
         window_before_s=params.window_before_s, window_after_s=params.window_after_s, **kin_kwargs)
     bucket.extend(seg.warnings)
-    return seg, fchans, length
+    return seg, fchans, length, info
 
 
 def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams, param_dict: dict[str, Any],
                    hashes: dict[str, str], bucket: list[str], grids: dict[str, np.ndarray], tables: list[Any],
                    windows: dict[str, list[Any]], lengths: dict[str, Any], tares: dict[str, float],
-                   failed: dict[str, str]) -> StepResult:
+                   failed: dict[str, str], extra: dict[str, Any] | None = None) -> StepResult:
     import pandas as pd
 
     from .phases import summarise
@@ -413,10 +544,11 @@ def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams,
     summary["tare"] = params.tare if isinstance(params.tare, str) else "fixed"
     summary["segment_length_m"] = lengths
     summary["recordings_left_out"] = failed
+    summary.update(extra or {})
 
     from . import __version__
     meta = {"step": "segment-phases", "parameters": param_dict, "sitstand_version": __version__,
-            "inputs": hashes, "warnings": bucket}
+            "inputs": hashes, "warnings": bucket} | (extra or {})
     with Staging(dataset) as stage:
         cols = {c: reps[c].to_numpy() for c in reps.columns}
         cols["reason"] = reps["reason"].fillna("").astype(str).to_numpy()

@@ -18,7 +18,7 @@ from .errors import SitstandError
 
 SUBJECT_FILE = "subject.toml"
 LANDMARK_KEYS = ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder", "thorax")
-ROLES = ("sts", "mvc", "empty_chair")
+ROLES = ("sts", "mvc", "empty_chair", "static")
 
 _TOP_KEYS = {"format", "subject", "recording", "emg", "markers", "force"}
 _SUBJECT_KEYS = {"id", "body_mass_kg", "height_m", "sex", "chair_height_m"}
