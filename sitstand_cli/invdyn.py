@@ -49,6 +49,33 @@ class InvdynResult:
 
 
 
+def estimate_seat_force(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray,
+                        foot_force: np.ndarray, seg: SegmentParams, feet_mass_kg: float, seat_off_s: float) -> np.ndarray:
+    """The force on the hip (seat force, (T, 2), N) from the whole body's momentum balance, for
+    recordings without a seat sensor:
+
+        F_seat = Σ m_k a_k − M g⃗ − F_ankle,   F_ankle = F_foot − m_feet g⃗ (the plate also carries the feet),
+
+    with g⃗ = (0, −g) and the segment accelerations a_k of the model chain from θ, θ̇, θ̈. The
+    vertical component is clipped at 0 (a seat pushes, it cannot pull), and the force is zero
+    from the first sample at or after ``seat_off_s`` (same time base as ``time_s``) where that
+    clipped vertical force is 0: the seat-off found without a seat sensor can be some tens of ms
+    early (foot force, hip rise), while the balance still sees the seat's last load. NaN where
+    the kinematics or the foot force are.
+    """
+    t = np.asarray(time_s, float)
+    f_foot = np.asarray(foot_force, float)
+    chain = sk.ankle_reaction(theta, dtheta, ddtheta, seg)  # Σ m_k a_k − M g⃗ (no hip force)
+    ankle = f_foot.copy()
+    ankle[:, 1] -= feet_mass_kg * GRAVITY_M_S2
+    est = chain - ankle
+    est[:, 1] = np.maximum(est[:, 1], 0.0)  # NaN stays NaN
+    unloaded = np.nonzero((t >= seat_off_s) & (est[:, 1] == 0.0))[0]
+    if unloaded.size:
+        est[unloaded[0]:] = 0.0
+    return est
+
+
 def check_segment_lengths(seg: SegmentParams, measured_m: np.ndarray, tolerance: float = 0.10) -> list[str]:
     """Warnings for segments whose model length differs from the measured one by more than
     ``tolerance`` (relative)."""

@@ -828,6 +828,20 @@ def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str, np.ndarray], foot: np.ndarray | None,
+                    seg: Any, subject: dict[str, Any]) -> np.ndarray:
+    """(R, T, 2) seat force of every repetition window from the momentum balance (invdyn.py)."""
+    from .invdyn import FOOT_MASS_FRACTION, estimate_seat_force
+
+    assert foot is not None
+    pp = (step_entry(manifest, "segment-phases") or {}).get("parameters", {})
+    seat_off = float(pp.get("window_before_s", pp.get("window_s", 1.0)))  # seat-off in window time
+    feet = (subject.get("body_mass_kg") or seg.mass_kg.sum()) * FOOT_MASS_FRACTION.get(subject.get("sex") or "male",
+                                                                                        FOOT_MASS_FRACTION["male"])
+    return np.stack([estimate_seat_force(time, blocks["theta"][j], blocks["dtheta"][j], blocks["ddtheta"][j], foot[j],
+                                         seg, feet, seat_off) for j in range(foot.shape[0])])
+
+
 def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool = False) -> StepResult:
     """Joint torques of the averaged (and, on request, every) repetition and the activations m'."""
     from .invdyn import check_segment_lengths, inverse_dynamics
@@ -855,8 +869,11 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     cols, _ = read_arrays(dataset / fine)
     if "theta_1" not in cols or not np.isfinite(cols["theta_1"]).any():
         raise SitstandError(f"{dataset / fine}: no kinematics in the windows: invdyn needs markers")
-    if "seat_Fz" not in cols or not np.isfinite(cols["seat_Fz"]).any():
-        raise SitstandError(f"{dataset / fine}: no seat force in the windows: invdyn needs seat_Fx and seat_Fz")
+    has_seat = "seat_Fz" in cols and bool(np.isfinite(cols["seat_Fz"]).any())
+    has_foot = "foot_Fz" in cols and bool(np.isfinite(cols["foot_Fz"]).any())
+    if not has_seat and not has_foot:
+        raise SitstandError(f"{dataset / fine}: no seat force and no foot force in the windows: invdyn needs the seat "
+                            "force (seat_Fx, seat_Fz), or the foot force (foot_Fx, foot_Fz) to estimate it")
     seg, measured = _segments(manifest, params.segments, bucket)
     mp = _muscles(Path(params.muscles) if params.muscles else None)
     if measured is not None:
@@ -867,10 +884,17 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     time = cols["time"][rep == ids[0]]
     k4 = ["1", "2", "3", "4"]
     blocks = {b: _window_arrays(cols, rep, f"{b}_", k4) for b in ("theta", "dtheta", "ddtheta")}
-    seat = _window_arrays(cols, rep, "", ["seat_Fx", "seat_Fz"])
     foot = _window_arrays(cols, rep, "", ["foot_Fx", "foot_Fz"]) if "foot_Fz" in cols else None
     emg = _window_arrays(cols, rep, "emg_", list(MUSCLES))
     subject = manifest.get("subject", {})
+    if has_seat:
+        seat = _window_arrays(cols, rep, "", ["seat_Fx", "seat_Fz"])
+        seat_source = "measured"
+    else:
+        seat = _estimated_seat(manifest, time, blocks, foot, seg, subject)
+        seat_source = ("estimated from the whole body's momentum balance (F_seat = Σ m_k a_k − M g − F_foot, "
+                       "zero from seat-off on): no seat force was measured")
+        warn(bucket, f"invdyn: seat force {seat_source}")
     series: list[tuple[int, int]] = [(-1, -1)] + ([(int(r), j) for j, r in enumerate(ids)] if params.per_repetition else [])
     results = {}
     skipped: list[int] = []
@@ -935,7 +959,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     if not params.per_repetition:
         warn(bucket, "invdyn: activations m' of the repetitions' average only; "
                       "'extract-synergies --source invdyn' then has one repetition (use --per-repetition for the ANOVA)")
-    summary = {"average": results[-1].summary, "segment_params": seg.as_dict(),
+    summary = {"average": results[-1].summary, "segment_params": seg.as_dict(), "seat_force_source": seat_source,
                "segments_preset": params.segments,
                "measured_segment_length_m": None if measured is None else measured.tolist(),
                "repetitions": int(len(ids))}
