@@ -218,6 +218,8 @@ def segment_phases(
     tare: Optional[str] = typer.Option(None, "--tare", help="Unloaded seat level: 'auto' (from the recording), 'none', 'empty-chair' (the subject's empty_chair recordings), or a value in the seat force's unit."),
     angles: Optional[str] = typer.Option(None, "--angles", help="Joint angles: 'chain-fit' (the model chain fitted to all markers; default) or 'segment' (atan2 of each segment)."),
     angle_lowpass_hz: Optional[str] = typer.Option(None, "--angle-lowpass-hz", help="Second low-pass of the angles for their derivatives, Hz (default 5), or 'none' (Savitzky–Golay on the angles)."),
+    seat_off_source: Optional[str] = typer.Option(None, "--seat-off-source", help="Seat-off from: 'auto' (the first available of the next four; default), 'seat' (seat force), 'foot' (foot force reaching the standing load), 'kinematics' (the hip's rise), 'events' (the recording's own events)."),
+    anatomical_zero: Optional[str] = typer.Option(None, "--anatomical-zero", help="Reference joint angles to the subject's upright posture: 'auto' (static trial, else quiet standing; default), 'static', 'standing', 'none'."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [segment-phases] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
@@ -235,7 +237,8 @@ def segment_phases(
         p1_m_s=p1_m_s, p2_n=p2_n, p4_m_s=p4_m_s, window_before_s=window_before_s,
         window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare_value, min_load_n=min_load_n,
         fine_rate_hz=fine_rate_hz, synergy_points=synergy_points, angles=angles,
-        angle_lowpass_hz=_optional_hz(angle_lowpass_hz, "--angle-lowpass-hz")), "options")
+        angle_lowpass_hz=_optional_hz(angle_lowpass_hz, "--angle-lowpass-hz"),
+        seat_off_source=seat_off_source, anatomical_zero=anatomical_zero), "options")
     result = _call(run_segment_phases, dataset, params, force=force)
     if not _done(result, dataset):
         return
@@ -251,9 +254,17 @@ def segment_phases(
         table.add_row(f"phase {k}", mine, paper)
     out.print(table)
     levels = ", ".join(f"{escape(n)} {v:.4g}" for n, v in s.get("tare_level", {}).items())
-    out.print(f"seat tare ({s.get('tare', 'auto')}): unloaded level subtracted, in the seat force's unit (N): {levels}")
+    if levels:
+        out.print(f"seat tare ({s.get('tare', 'auto')}): unloaded level subtracted, in the seat force's unit (N): {levels}")
     for n, why in s.get("recordings_left_out", {}).items():
         out.print(f"[yellow]left out[/] {escape(n)}: {escape(why)}")
+    src = ", ".join(f"{escape(n)} {escape(str(v.get('source')))}" for n, v in s.get("seat_off_source", {}).items())
+    if src:
+        out.print(f"seat-off from: {src}")
+    az = s.get("anatomical_zero")
+    if az:
+        offs = ", ".join(f"{j} {v:+.1f}°" for j, v in az["offsets_deg"].items() if v is not None)
+        out.print(f"anatomical zero ({escape(az['source'])}): offsets subtracted from θ: {offs}")
 
 
 @app.command("extract-synergies")

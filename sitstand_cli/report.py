@@ -990,9 +990,39 @@ def _sec_phases(ctx: _Context) -> tuple[str, dict[str, Any]]:
                 + _table([_e(c) for c in cols], prow, "num") + "</details>")
     if missing_cols:
         ctx.warn(f"phases/repetitions.parquet: no column(s) {', '.join(missing_cols)}")
+    body.append(_seat_off_and_zero(ctx))
     return "\n".join(body), {"repetitions": {"n": s["n"], "n_dropped": s["n_dropped"], "paper_n": s["paper_n"],
                                              "dropped": drop_list},
                              "phase_timing": {c: s[c] for c in _PHASES}}
+
+
+def _seat_off_and_zero(ctx: _Context) -> str:
+    """Where the seat-offs came from and the anatomical zero (issue 14), from the segment-phases
+    summary in the manifest."""
+    summ = (ctx.step("segment-phases") or {}).get("summary") or {}
+    body = []
+    src = summ.get("seat_off_source")
+    if isinstance(src, Mapping) and src:
+        rows = [[_e(n), _e((v or {}).get("source", "")) if isinstance(v, Mapping) else _e(v)] for n, v in src.items()]
+        body.append("<h3>Seat-off source</h3>")
+        if any(isinstance(v, Mapping) and v.get("source") != "seat" for v in src.values()):
+            body.append('<p class="na">Some recordings have no seat force: their seat-offs come from another signal '
+                        "(foot force: the feet reach the standing load some tens of ms before the seat unloads; "
+                        "docs/filtering_and_phases.md §4).</p>")
+        body.append(_table(["recording", "seat-off from"], rows))
+    az = summ.get("anatomical_zero")
+    if isinstance(az, Mapping):
+        offs, stand, model = (az.get(k) or {} for k in ("offsets_deg", "standing_deg", "model_standing_deg"))
+        rez = az.get("rezeroed") or {}
+        rows = [[_e(j), _f(stand.get(j), 1), _f(model.get(j), 1), _f(offs.get(j), 1), "yes" if rez.get(j) else "no"]
+                for j in JOINTS]
+        body.append("<h3>Anatomical zero</h3>")
+        body.append(f"<p>Upright posture measured on: {_e(az.get('source', ''))} ({_e(az.get('samples', 0))} samples). "
+                    f"A joint further than {_f(az.get('min_deg'), 0)}° from the model's upright θ is re-zeroed (its offset "
+                    "is subtracted from θ before invdyn); closer, its standing angle is taken as the subject's posture.</p>")
+        body.append(_table(["joint", "upright θ measured (°)", "model upright θ (°)", "offset subtracted (°)", "re-zeroed"],
+                           rows, "num"))
+    return "\n".join(body)
 
 
 # --------------------------------------------------------------------------------------------
@@ -1021,6 +1051,10 @@ def _sec_invdyn(ctx: _Context) -> tuple[str, dict[str, Any]]:
             avg = torques.groupby("time", as_index=False).mean(numeric_only=True)
         avg = avg.sort_values("time")
     ff = _find(summ or {}, "foot_force_check")
+    seat_src = (summ or {}).get("summary", summ or {}).get("seat_force_source") if isinstance(summ, Mapping) else None
+    if isinstance(seat_src, str) and seat_src != "measured":
+        body.append(f'<p class="na">Seat force {_e(seat_src)}. The foot-force check below is then zero by '
+                    "construction until the seat unloads.</p>")
     body.append("<h3>Foot force: model ankle reaction vs measured foot force</h3>")
     if isinstance(ff, Mapping):
         rows = []
