@@ -9,8 +9,9 @@ Sources, in the order ``auto`` tries them:
   of the foot force, ``W − F_foot`` is the load on the seat (quasi-static); a seated period is
   a stretch where it exceeds half the seated load for ≥ ``min_loaded_s``, and its seat-off is
   the first time after it that the foot force reaches ``W``. The vertical acceleration of the
-  rise makes the feet reach ``W`` a little before the seat unloads (measured −19 … −45 ms on the
-  Eurobench chair);
+  rise makes the feet reach ``W`` a little before the seat unloads (measured −18 … −41 ms on the
+  Eurobench chair, −45 … −52 ms on the synthetic subject); with markers the centre of mass's
+  vertical acceleration adds the inertial term of the momentum balance, which removes that bias;
 * ``kinematics`` — the hip's rise (:func:`seat_offs_from_hip`): the hip joint centre's vertical
   velocity rising through ``hip_velocity_m_s`` (0.1 m/s) at the end of a seated period (hip
   height in the lowest quarter of its range for ≥ ``min_loaded_s``);
@@ -27,6 +28,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
+from sitstand_cli.constants import GRAVITY_M_S2
 from sitstand_cli.errors import SitstandError
 from sitstand_cli.filters import find_nan_runs
 
@@ -107,22 +109,31 @@ def _seated_periods(t: np.ndarray, seated: np.ndarray, min_loaded_s: float, min_
 
 
 def seat_offs_from_foot(
-    time_s: np.ndarray, foot_fz: np.ndarray, *, weight: float | None = None, min_loaded_s: float = 0.5,
-    min_unloaded_s: float = 0.2, min_seat_share: float = 0.15,
+    time_s: np.ndarray, foot_fz: np.ndarray, *, weight: float | None = None, com_acc_z_m_s2: np.ndarray | None = None,
+    moving_mass_share: float = 1.0, min_loaded_s: float = 0.5, min_unloaded_s: float = 0.2, min_seat_share: float = 0.15,
 ) -> tuple[np.ndarray, float]:
     """Seat-offs (absolute, s) from the vertical foot force, and the standing level used.
 
-    ``weight`` is the foot force when all the weight is on the feet (same unit as ``foot_fz``;
-    default :func:`standing_level`, which also absorbs an untared plate). The estimated seat
-    load is ``weight − foot_fz``; seated = it exceeds half of its 99th percentile for
-    ≥ ``min_loaded_s`` (s; dips shorter than ``min_unloaded_s`` merged), and it must reach
-    ``min_seat_share`` of ``weight`` (else no seat-off: the seat never carried load). The
-    seat-off of a seated period is the first time after its end that the foot force rises
-    through ``weight``.
+    ``weight`` is the foot force when all the weight rests still on the feet (same unit as
+    ``foot_fz``; default :func:`standing_level`, which also absorbs an untared plate). The
+    estimated seat load is ``weight − foot_fz`` (quasi-static) — plus, where the body's
+    centre-of-mass vertical acceleration ``com_acc_z_m_s2`` (on ``time_s``; from the markers) is
+    given and finite, the inertial term ``(weight / g) · moving_mass_share · a_z`` (the vertical
+    momentum balance of the body above the feet, ``moving_mass_share`` its share of the body
+    mass), which removes the early bias of the quasi-static estimate. Seated = the load exceeds
+    half of its 99th percentile for ≥ ``min_loaded_s`` (s; dips shorter than ``min_unloaded_s``
+    merged), and it must reach ``min_seat_share`` of ``weight`` (else no seat-off: the seat
+    never carried load). The seat-off of a seated period is the first time after its end that
+    the load falls through 0 (quasi-static: the foot force rises through ``weight``).
     """
     t, f = _clean("foot vertical force (foot_Fz)", time_s, foot_fz)
     w = standing_level(t, f) if weight is None else float(weight)
     load = w - f
+    if com_acc_z_m_s2 is not None:
+        a = np.asarray(com_acc_z_m_s2, float)
+        if a.shape != t.shape:
+            raise SitstandError(f"centre-of-mass acceleration: {a.shape[0]} samples for {t.size} foot force samples")
+        load = load + np.where(np.isfinite(a), (w / GRAVITY_M_S2) * moving_mass_share * a, 0.0)
     top = float(np.nanpercentile(load, 99.0))
     if not top > min_seat_share * abs(w):
         return np.array([], float), w
@@ -131,7 +142,7 @@ def seat_offs_from_foot(
     for s, e in _seated_periods(t, seated, min_loaded_s, min_unloaded_s):
         if e >= t.size - 1:
             continue  # ends seated
-        x = _up_crossing(t, f, w, e)
+        x = _up_crossing(t, -load, 0.0, e)
         if np.isfinite(x):
             offs.append(x)
     return np.unique(np.array(offs, float)), w

@@ -370,7 +370,8 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
         if name in failed:
             continue
         try:
-            part = _segment_one(dataset, name, rec, params, tare, grids, kins.get(name), zero.offsets_rad, bucket)
+            part = _segment_one(dataset, name, rec, params, tare, grids, kins.get(name), zero.offsets_rad, bucket,
+                                sex=manifest.get("subject", {}).get("sex") or "male")
         except SitstandError as exc:
             failed[name] = str(exc)
             warn(bucket, f"segment-phases: recording {name!r} left out: {exc}")
@@ -455,9 +456,21 @@ def _recording_events(dataset: Path, name: str, rec: dict[str, Any]) -> list[tup
     return found
 
 
+def _com_acc_z(kin: Any, theta: np.ndarray, sex: str, time_s: np.ndarray) -> tuple[np.ndarray, float]:
+    """Vertical acceleration (m/s², on ``time_s``) of the centre of mass of the body above the
+    feet, from the model chain (de Leva mass fractions and CoM positions on the measured
+    lengths), and that body's share of the total mass."""
+    from .model import skeleton as sk
+    from .model.segments import segment_params
+
+    seg = segment_params(f"de_leva_{sex}", body_mass_kg=1.0, lengths_m=kin.segment_length_m)
+    a = sk.com_accelerations(theta, kin.dtheta, kin.ddtheta, seg)[..., 1] @ seg.mass_kg / seg.mass_kg.sum()
+    return np.interp(time_s, kin.time_s, a, left=np.nan, right=np.nan), float(seg.mass_kg.sum())
+
+
 def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any,
                  grids: dict[str, np.ndarray], kin: Any, offsets: np.ndarray,
-                 bucket: list[str]) -> tuple[Any, list[str], Any, dict[str, Any]]:
+                 bucket: list[str], sex: str = "male") -> tuple[Any, list[str], Any, dict[str, Any]]:
     """Seat-offs, phases and windows of one recording (kinematics ``kin`` already computed, or
     None without markers; ``offsets`` the anatomical zero, rad, subtracted from θ)."""
     from . import seatoff
@@ -498,8 +511,11 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         streams["force"] = (fcols["time"], np.column_stack([fcols[c] for c in fchans]))
     seat_off = None
     if source == "foot":
-        seat_off, level = seatoff.seat_offs_from_foot(fcols["time"], fcols["foot_Fz"], min_loaded_s=params.min_loaded_s)
+        acc, share = (None, 1.0) if kin is None else _com_acc_z(kin, theta, sex, fcols["time"])
+        seat_off, level = seatoff.seat_offs_from_foot(fcols["time"], fcols["foot_Fz"], com_acc_z_m_s2=acc,
+                                                      moving_mass_share=share, min_loaded_s=params.min_loaded_s)
         info["foot_standing_level_n"] = level
+        info["inertial_term"] = acc is not None
     elif source == "kinematics":
         hip = LANDMARKS_INDEX_HIP
         seat_off = seatoff.seat_offs_from_hip(kin.time_s, kin.points[:, hip, 1], kin.points_velocity[:, hip, 1],
