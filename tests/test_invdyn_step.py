@@ -100,12 +100,18 @@ def test_no_kinematics_at_all_is_an_error(dataset: Path) -> None:
         run_invdyn(dataset, InvdynParams(), force=True)
 
 
-def test_no_seat_force_says_invdyn_needs_it(dataset: Path) -> None:
+def test_no_seat_force_is_estimated_from_the_foot_force(dataset: Path) -> None:
+    """Without the seat force invdyn estimates it from the momentum balance (issue 14; the
+    accuracy is tested in test_seatoff.py) and says so; without the foot force either, it stops."""
     _edit_windows(dataset, lambda cols: [cols[c].fill(np.nan) for c in ("seat_Fx", "seat_Fz")])
+    res, caught = _run(dataset)
+    assert res.summary["seat_force_source"].startswith("estimated from the whole body's momentum balance")
+    assert any("seat force estimated" in w for w in caught + res.warnings)
+    _edit_windows(dataset, lambda cols: [cols[c].fill(np.nan) for c in ("foot_Fx", "foot_Fz")])
     result = runner.invoke(app, ["invdyn", str(dataset), "--force"])
     assert result.exit_code == 1
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "no seat force in the windows: invdyn needs seat_Fx and seat_Fz" in lines[0]
+    assert len(lines) == 1 and "no seat force and no foot force in the windows: invdyn needs the seat force" in lines[0]
 
 
 def test_command_per_repetition_and_presets(dataset: Path) -> None:
