@@ -14,7 +14,7 @@ joint whose θ_up is further than ``min_deg`` (default 15°) from the model's is
 offset is θ_up − θ_stand, subtracted from θ (and the absolute angles q shifted accordingly;
 velocities and accelerations are unchanged). A joint within ``min_deg`` keeps its angles (offset
 0): its standing posture is taken as real. ``min_deg = 0`` re-zeroes every joint (the classic
-static-trial zero). See docs/filtering_and_phases.md §5.
+static-trial zero). See docs/filtering_and_phases.md §6.
 
 Quiet standing (:func:`quiet_standing`): samples where the hip is within ``hip_band_m`` (3 cm)
 of its standing height (99th percentile over the recording) and every one of the five sagittal

@@ -1007,8 +1007,7 @@ def _seat_off_and_zero(ctx: _Context) -> str:
         body.append("<h3>Seat-off source</h3>")
         if any(isinstance(v, Mapping) and v.get("source") != "seat" for v in src.values()):
             body.append('<p class="na">Some recordings have no seat force: their seat-offs come from another signal '
-                        "(foot force: the feet reach the standing load some tens of ms before the seat unloads; "
-                        "docs/filtering_and_phases.md §4).</p>")
+                        "(docs/filtering_and_phases.md §5).</p>")
         body.append(_table(["recording", "seat-off from"], rows))
     az = summ.get("anatomical_zero")
     if isinstance(az, Mapping):

@@ -1,5 +1,5 @@
 """Seat-off without a seat sensor: from the foot force, the hip's rise or the recording's events
-(issue 14; ``segment-phases --seat-off-source``). See docs/filtering_and_phases.md §4.
+(issue 14; ``segment-phases --seat-off-source``). See docs/filtering_and_phases.md §5.
 
 Sources, in the order ``auto`` tries them:
 

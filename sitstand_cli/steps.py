@@ -265,7 +265,7 @@ class PhaseParams:
     angles: str = "chain-fit"              # or 'segment' (per-segment atan2); docs/filtering_and_phases.md §2
     angle_lowpass_hz: float | None = 5.0   # second low-pass of the angles for θ̇, θ̈ (None: Savitzky–Golay)
     # issue 14: seat-off without a seat sensor (sitstand_cli/seatoff.py) and the anatomical zero
-    # (sitstand_cli/anatomical.py); docs/filtering_and_phases.md §4, §5
+    # (sitstand_cli/anatomical.py); docs/filtering_and_phases.md §5, §6
     seat_off_source: str = "auto"          # 'auto' (seat, foot, kinematics, events: first available) or one of them
     seat_off_event_pattern: str = DEFAULT_EVENT_PATTERN  # event labels taken as seat-offs (regex, case-insensitive)
     hip_velocity_m_s: float = 0.1          # seat-off from kinematics: the hip's vertical velocity rises through this
