@@ -12,6 +12,9 @@ lexicographic rule: a reserve is zero whenever the torques are attainable).
 
 The ankle reaction the chain needs is compared with the measured foot force: with static feet,
 the plate measures the chain's ankle reaction plus the feet's weight (``feet_mass_kg`` · g).
+
+Without a seat sensor, :func:`estimate_seat_force` gives the force at the hip from the whole
+body's momentum balance and the foot force (docs/filtering_and_phases.md §5.1).
 """
 
 from __future__ import annotations
