@@ -53,18 +53,21 @@ class InvdynResult:
 
 
 def estimate_seat_force(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray,
-                        foot_force: np.ndarray, seg: SegmentParams, feet_mass_kg: float, seat_off_s: float) -> np.ndarray:
+                        foot_force: np.ndarray, seg: SegmentParams, feet_mass_kg: float, seat_off_s: float,
+                        chair_height_m: float | None = None) -> np.ndarray:
     """The force on the hip (seat force, (T, 2), N) from the whole body's momentum balance, for
     recordings without a seat sensor:
 
         F_seat = Σ m_k a_k − M g⃗ − F_ankle,   F_ankle = F_foot − m_feet g⃗ (the plate also carries the feet),
 
     with g⃗ = (0, −g) and the segment accelerations a_k of the model chain from θ, θ̇, θ̈. The
-    vertical component is clipped at 0 (a seat pushes, it cannot pull), and the force is zero
-    from the first sample at or after ``seat_off_s`` (same time base as ``time_s``) where that
-    clipped vertical force is 0: the seat-off found without a seat sensor can be some tens of ms
-    early (foot force, hip rise), while the balance still sees the seat's last load. NaN where
-    the kinematics or the foot force are.
+    vertical component is clipped at 0 (a seat pushes, it cannot pull) and is zero from the first
+    sample at or after ``seat_off_s`` (same time base as ``time_s``) where it is 0: a seat-off
+    found without a seat sensor can be some tens of ms early (foot force, hip rise), while the
+    balance still sees the seat's last load. The horizontal component is zero from then on too,
+    or — given ``chair_height_m`` (m above the ankle) — from the first sample after that where the
+    model's hip is above the chair, as SPEC §6's chair acts on the hip while it is below the
+    seat height. NaN where the kinematics or the foot force are.
     """
     t = np.asarray(time_s, float)
     f_foot = np.asarray(foot_force, float)
@@ -75,7 +78,14 @@ def estimate_seat_force(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarra
     est[:, 1] = np.maximum(est[:, 1], 0.0)  # NaN stays NaN
     unloaded = np.nonzero((t >= seat_off_s) & (est[:, 1] == 0.0))[0]
     if unloaded.size:
-        est[unloaded[0]:] = 0.0
+        est[unloaded[0]:, 1] = 0.0
+        if chair_height_m is None:
+            est[unloaded[0]:, 0] = 0.0
+        else:
+            hip_z = sk.joint_positions(theta, seg)[:, 2, 1]
+            above = np.nonzero((t >= t[unloaded[0]]) & (hip_z >= chair_height_m))[0]
+            if above.size:
+                est[above[0]:, 0] = 0.0
     return est
 
 

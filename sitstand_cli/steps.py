@@ -854,8 +854,9 @@ def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str
     seat_off = float(pp.get("window_before_s", pp.get("window_s", 1.0)))  # seat-off in window time
     feet = (subject.get("body_mass_kg") or seg.mass_kg.sum()) * FOOT_MASS_FRACTION.get(subject.get("sex") or "male",
                                                                                         FOOT_MASS_FRACTION["male"])
+    chair = subject.get("chair_height_m") or 0.555
     return np.stack([estimate_seat_force(time, blocks["theta"][j], blocks["dtheta"][j], blocks["ddtheta"][j], foot[j],
-                                         seg, feet, seat_off) for j in range(foot.shape[0])])
+                                         seg, feet, seat_off, chair) for j in range(foot.shape[0])])
 
 
 def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool = False) -> StepResult:

@@ -226,15 +226,15 @@ def test_estimated_seat_force_matches_the_planted_one(runs):
             assert rms / weight < 0.01, (rec, j, k, rms / weight)
         assert np.all(fz[np.isfinite(fz)] >= 0.0)
         assert np.all(fz[t > n["reps"]["seat_off_s"][j] + 0.1] == 0.0)  # zero once the seat has unloaded
+        assert fx[-1] == 0.0  # and horizontally once the hip is above the chair
 
 
 def test_invdyn_torques_without_seat_force_match_the_seat_force_run(runs):
     """Per repetition, at the same absolute times: knee, hip and lumbar within 5 % of the peak
     of the seat-force run (hip and lumbar are exactly equal: the force acts at the hip; knee
-    measured ≤ 2.2 %); the ankle RMS within 5 % (measured 1.7–2.4 %), its largest difference
-    (measured 6–12 % of peak, within 50 ms after seat-off, where the synthetic chair still
-    damps the hip horizontally with no vertical load) no larger than 1.5 × the seat-force run's
-    own largest error against the true torque."""
+    measured ≤ 2.2 %); the ankle RMS within 5 % (measured 1.2–2.2 %), its largest difference
+    (measured 4.3–8.1 % of peak: the kinematics' error in Σ m a) no larger than 1.5 × the
+    seat-force run's own largest error against the true torque (measured ≤ 1.14 ×)."""
     s, n = runs["seat"], runs["noseat"]
     truth = np.load(SAMPLE_DATA / "synth01" / "truth.npz")
     for j, rec in enumerate(s["reps"]["recording"]):
