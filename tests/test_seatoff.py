@@ -311,3 +311,46 @@ def test_cli_option(runs, tmp_path):
     assert res.exit_code != 0
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and "--seat-off-source" in lines[0]
+
+
+def test_eurobench_feet_plate_only_through_the_cli(tmp_path):
+    """The Eurobench recording with only its feet plate mapped: ingest, filter, segment-phases
+    from the command line give the 5 repetitions of the seat-plate run, within 50 ms."""
+    from typer.testing import CliRunner
+
+    from sitstand_cli.cli import app
+
+    src = shared_file(f"{EB}subject_01_5sts_chair_raw_01.csv")
+    runner = CliRunner()
+    seat_offs = {}
+    for plate in ("seat", "feet"):
+        subj = tmp_path / f"eb01_{plate}"
+        subj.mkdir()
+        shutil.copy(src, subj / "trial.csv")
+        key = "seat" if plate == "seat" else "foot"
+        (subj / "subject.toml").write_text(f"""format = 1
+[subject]
+id = "eb01"
+body_mass_kg = 70.0
+height_m = 1.70
+[[recording]]
+name = "5sts"
+file = "trial.csv"
+force_file = "trial.csv"
+[force]
+{key}_Fx = "Fx_{plate}"
+{key}_Fz = "Fz_{plate}"
+[force.scale]
+{key}_Fx = 40.0
+{key}_Fz = 40.0
+""")
+        ds = tmp_path / f"ds_{plate}"
+        for args in (["ingest", str(subj), "--out", str(ds)], ["filter", str(ds)], ["segment-phases", str(ds)]):
+            result = runner.invoke(app, args)
+            assert result.exit_code == 0, result.output
+        assert f"seat-off from: 5sts {key}" in result.stdout and "5 repetitions" in result.stdout
+        reps = pd.read_parquet(ds / "phases" / "repetitions.parquet")
+        assert len(reps) == 5 and not reps["dropped"].any() and set(reps["seat_off_source"]) == {key}
+        seat_offs[plate] = reps["seat_off_s"].to_numpy()
+    d = seat_offs["feet"] - seat_offs["seat"]
+    assert np.all(np.abs(d) < 0.050), d
