@@ -155,7 +155,7 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
     planned: list[_Planned] = []
     base = f"recordings/{spec.name}"
 
-    if subject.emg and spec.role != "empty_chair":
+    if subject.emg and spec.role not in ("empty_chair", "static"):  # a static trial: its markers only
         data, names, units = _pick(rec.analogs, rel, subject.emg, "EMG")
         stream = rec.analogs
         assert stream is not None
@@ -198,7 +198,7 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
         }
         planned.append(_Planned(f"{base}/markers.parquet", cols, meta))
 
-    if subject.force:
+    if subject.force and not (spec.role == "static" and spec.force_file is None):
         if spec.force_file is not None:
             frel = subject.relative(spec.force_file)
             frec, fimp = _read(spec.force_importer, spec.force_file, spec.force_options,

@@ -13,7 +13,7 @@ import pytest
 from conftest import SAMPLE_DATA
 from sitstand_cli.anatomical import anatomical_zero, apply_offsets
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.store import read_arrays
+from sitstand_cli.store import load_manifest, read_arrays
 
 D = np.pi / 180
 #: The synthetic subject's designed standing posture (synth._STAND_DEG): q = (84°, 94°, 88°, 86°).
@@ -148,9 +148,11 @@ def test_static_trial_and_switching_off(subjects, tmp_path):
         _real_like(subj)
         p = subj / "subject.toml"
         p.write_text(p.read_text().replace('[emg]', '[[recording]]\nname = "static1"\nfile = "sts02.c3d"\n'
-                                                      'force_file = "sts02_force.csv"\nrole = "static"\n\n[emg]', 1))
+                                                      'role = "static"\n\n[emg]', 1))
 
-    _, res, _ = _segment(tmp_path, "static", with_static)
+    # a static trial needs neither EMG nor force (none are read from it without a force_file)
+    ds, res, _ = _segment(tmp_path, "static", with_static)
+    assert load_manifest(ds)["recordings"]["static1"]["streams"] == ["markers"]
     az = res.summary["anatomical_zero"]
     assert az["source"] == "static trial (static1)"
     assert az["offsets_deg"]["hip"] == pytest.approx(SYNTH_STANDING_DEG[2] + TILT_DEG, abs=2.0)
