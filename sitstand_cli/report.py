@@ -711,11 +711,13 @@ def _sec_simulation(ctx: _Context) -> tuple[str, dict[str, Any]]:
                          "Joint angles θ1–θ4 (deg): simulated (solid) vs measured average (dashed), "
                          "simulate/trajectory.parquet." + (f" Red: divergence at {t_div:.3f} s." if t_div is not None else "")))
 
+    inv_summary = (ctx.json("invdyn/summary.json") or {}).get("summary") or {}
+    seat_kind = "measured" if inv_summary.get("seat_force_source", "measured") == "measured" else "estimated"
     fig = _new_figure(10.0, 2.9, grid=(1, 2), top=0.6)
     axes = fig.subplots(1, 2, sharex=True)
     for ax, c, name in zip(axes, ("x", "z"), ("horizontal", "vertical")):
         if f"seat_F{c}" in traj:
-            ax.plot(t, traj[f"seat_F{c}"].to_numpy(float), label="measured seat", **_MEASURED)
+            ax.plot(t, traj[f"seat_F{c}"].to_numpy(float), label=f"{seat_kind} seat", **_MEASURED)
         if f"chair_F{c}" in traj:
             ax.plot(t, _masked(traj[f"chair_F{c}"].to_numpy(float), valid), label="simulated chair", **_SIMULATED)
         if t_div is not None:
@@ -726,7 +728,9 @@ def _sec_simulation(ctx: _Context) -> tuple[str, dict[str, Any]]:
     _figure_legend(fig, axes[0])
     body.append(ctx.save(fig, "sim_seat_force", "simulated vs measured seat reaction force",
                          "Seat reaction force (N), horizontal and vertical: simulated chair force (solid) vs "
-                         "measured seat force (dashed)."))
+                         f"{seat_kind} seat force (dashed"
+                         + ("; no seat sensor: from the momentum balance, invdyn" if seat_kind == "estimated" else "")
+                         + ")."))
 
     err = _sim_errors(traj, valid)
     rows = [[_e(j), _f(err["theta_rms_deg"].get(j), 2), _f(err["theta_peak_deg"].get(j), 2)] for j in JOINTS]
