@@ -209,6 +209,7 @@ def segment_phases(
     p1_m_s: Optional[float] = typer.Option(None, "--p1", help="Phase 1: forward shoulder velocity threshold, m/s (default 0.2)."),
     p2_n: Optional[float] = typer.Option(None, "--p2", help="Seat-off: seat vertical force threshold above the unloaded seat, N (default 5)."),
     p4_m_s: Optional[float] = typer.Option(None, "--p4", help="Phase 4: vertical shoulder velocity threshold, m/s (default 0)."),
+    window_s: Optional[float] = typer.Option(None, "--window-s", help="The window around seat-off, ± s (default 1.0, the paper's); sets --window-before-s and --window-after-s."),
     window_before_s: Optional[float] = typer.Option(None, "--window-before-s", help="Window start before seat-off, s (default 1)."),
     window_after_s: Optional[float] = typer.Option(None, "--window-after-s", help="Window end after seat-off, s (default 1)."),
     min_loaded_s: Optional[float] = typer.Option(None, "--min-loaded-s", help="Least time the seat must carry load before a seat-off counts, s (default 0.5)."),
@@ -234,7 +235,7 @@ def segment_phases(
             _error(f"invalid value {tare!r} for --tare: expected 'auto', 'none', 'empty-chair' or a number")
     params = _call(PhaseParams().with_overrides, _call(load_config, config, "segment-phases"), str(config))
     params = _call(params.with_overrides, _overrides(
-        p1_m_s=p1_m_s, p2_n=p2_n, p4_m_s=p4_m_s, window_before_s=window_before_s,
+        p1_m_s=p1_m_s, p2_n=p2_n, p4_m_s=p4_m_s, window_s=window_s, window_before_s=window_before_s,
         window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare_value, min_load_n=min_load_n,
         fine_rate_hz=fine_rate_hz, synergy_points=synergy_points, angles=angles,
         angle_lowpass_hz=_optional_hz(angle_lowpass_hz, "--angle-lowpass-hz"),
@@ -258,6 +259,9 @@ def segment_phases(
         out.print(f"seat tare ({s.get('tare', 'auto')}): unloaded level subtracted, in the seat force's unit (N): {levels}")
     for n, why in s.get("recordings_left_out", {}).items():
         out.print(f"[yellow]left out[/] {escape(n)}: {escape(why)}")
+    for d in s.get("dropped", []):
+        out.print(f"[yellow]dropped[/] {escape(d['recording'])} repetition {d['repetition']} "
+                  f"(seat-off {d['seat_off_s']:.3f} s): {escape(d['reason'])}")
     src = ", ".join(f"{escape(n)} {escape(str(v.get('source')))}" for n, v in s.get("seat_off_source", {}).items())
     if src:
         out.print(f"seat-off from: {src}")
@@ -322,6 +326,7 @@ def invdyn(
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file (TOML; default: the packaged one)."),
     viscosity: Optional[float] = typer.Option(None, "--viscosity", help="Joint viscosity B included in the muscles' torque, N·m·s/rad (default 10; 0 = the paper's)."),
     reserve_weight: Optional[float] = typer.Option(None, "--reserve-weight", help="Penalty w on the reserve torques, 1/(N·m)², minimising |m' − m|² + w|r|² (default: none, the lexicographic rule — the smallest reserve that meets the torques, then m' closest to m; docs/qp.md)."),
+    free_muscle_weight: Optional[float] = typer.Option(None, "--free-muscle-weight", help="QP cost weight of a model muscle without EMG (its activation², against 1 for a tracked muscle's (m' − m)²; default 1, measured best on synthetic subjects; docs/qp.md)."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Joint torques from markers and seat force, and the muscle activations that produce them (SPEC §8)."""
@@ -329,7 +334,7 @@ def invdyn(
 
     params = InvdynParams(per_repetition=per_repetition, **_overrides(
         segments=segments, muscles=str(muscles) if muscles else None, viscosity_nms_per_rad=viscosity,
-        reserve_weight=reserve_weight))
+        reserve_weight=reserve_weight, free_muscle_weight=free_muscle_weight))
     result = _call(run_invdyn, dataset, params, force=force)
     if not _done(result, dataset):
         return
@@ -343,6 +348,11 @@ def invdyn(
                       f"{s['reserve']['peak_nm'][j]:.2f}", f"{s['reserve']['peak_time_s'][j]:.3f}",
                       f"{s['reserve']['rms_nm'][j]:.2f}")
     out.print(table)
+    emap = result.summary.get("emg_model_map") or {}
+    if emap.get("free"):
+        out.print(f"muscles without EMG, free in the QP (cost weight {emap['free_muscle_weight']:g}): "
+                  f"{escape(', '.join(emap['free']))}; EMG feeding the others: "
+                  + escape("; ".join(f"{m} ← {' + '.join(v)}" for m, v in emap.get("feeds", {}).items())))
     check = s.get("foot_force_check")
     if check:
         rms, peak = check["rms_n"], check["peak_n"]
@@ -366,6 +376,8 @@ def invdyn(
         out.print(table)
     if result.summary.get("repetitions_left_out"):
         out.print(f"repetitions left out (no usable samples): {result.summary['repetitions_left_out']}")
+        for rid, why in result.summary.get("repetitions_left_out_reasons", {}).items():
+            out.print(f"  repetition {rid}: {escape(why)}")
 
 
 @app.command()
@@ -506,7 +518,8 @@ def run(
         r = o.results
         n = f"{r.get('n_synergies_emg', '–')} / {r.get('n_synergies_invdyn', '–')}" if o.ok else "–"
         stood = {True: "yes", False: "no", None: "–"}[r.get("stood_up")] if o.ok else "–"
-        table.add_row(escape(o.subject), f"{done} run, {skipped} up to date", str(r.get("repetitions", "–")) if o.ok else "–",
+        reps = str(r.get("repetitions", "–")) + (f" ({r['repetitions_dropped']} dropped)" if r.get("repetitions_dropped") else "")
+        table.add_row(escape(o.subject), f"{done} run, {skipped} up to date", reps if o.ok else "–",
                       n, stood, "[green]ok[/]" if o.ok else f"[red]failed[/] {escape(o.error.splitlines()[0])}")
     out.print(table)
     for o in outcomes:  # in full: the table's column may be cut to the terminal's width
