@@ -478,10 +478,12 @@ def _recording_events(dataset: Path, name: str, rec: dict[str, Any]) -> list[tup
                 raw = json.loads(path.read_text(encoding="utf-8"))
                 raw = raw.get("events", raw) if isinstance(raw, dict) else raw
             else:
-                cols, _ = read_arrays(path)
+                cols, _ = read_arrays(path)  # ingest's: label, time_s, context, description
                 lab = next((cols[k] for k in ("label", "name") if k in cols), None)
                 tim = next((cols[k] for k in ("time_s", "time") if k in cols), None)
-                raw = list(zip(lab, tim)) if lab is not None and tim is not None else []
+                ctx = cols.get("context", [""] * (0 if lab is None else len(lab)))
+                raw = ([{"label": str(a), "time_s": b, "context": str(c or "")} for a, b, c in zip(lab, tim, ctx)]
+                       if lab is not None and tim is not None else [])
         except (OSError, ValueError) as exc:
             raise SitstandError(f"{path}: events could not be read ({exc})") from None
         found += normalise_events(raw)
