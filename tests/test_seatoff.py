@@ -278,11 +278,18 @@ def test_other_sources_on_the_synthetic_subject(runs, tmp_path):
         d = reps["seat_off_s"] - ref
         assert np.all((d > -0.100) & (d < 0.0)), d
         # the recording's own events, stored with the recording
+        from sitstand_cli.store import write_table
+
         for name in ("sts01", "sts02"):
             so = ref[runs["seat"]["reps"]["recording"] == name]
-            events = [{"label": f"Standing{i + 1}", "time_s": float(x)} for i, x in enumerate(so)]
+            events = [{"label": f"Standing{i + 1}", "time_s": float(x), "context": "General"} for i, x in enumerate(so)]
             events.append({"label": "Foot Strike", "context": "Left", "time_s": 0.5})
-            (ds / f"recordings/{name}/events.json").write_text(json.dumps({"events": events}))
+            if name == "sts01":
+                (ds / f"recordings/{name}/events.json").write_text(json.dumps({"events": events}))
+            else:  # as ingest writes a C3D's EVENT group
+                write_table(ds / f"recordings/{name}/events.parquet",
+                            {k: np.array([e[k] for e in events], dtype=object if k != "time_s" else float)
+                             for k in ("label", "time_s", "context")}, {"stream": "events"})
         ev = steps.run_segment_phases(ds, steps.PhaseParams(seat_off_source="events"), force=True)
         reps = read_arrays(ds / "phases/repetitions.parquet")[0]
         assert ev.summary["n"] == 10
