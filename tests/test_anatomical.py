@@ -138,7 +138,9 @@ def test_real_like_markers_are_re_zeroed_at_hip_and_lumbar(subjects):
     worst, rms = np.abs(d).max(axis=0), np.sqrt((d**2).mean(axis=0))
     assert np.all(worst[:2] < 0.5), worst          # measured 0.15°, 0.40°
     assert np.all(worst[2:] < 8.0), worst          # measured 6.5°, 6.6°
-    assert np.all(rms[2:] < 5.0), rms              # measured 4.6°, 4.2°
+    # measured 4.6°, 4.2° with median chain lengths; 5.3°, 3.3° with chain_lengths 'auto' (the
+    # tilted pelvis markers change the measured lengths with the posture, docs §2.1)
+    assert np.all(rms[2:] < 6.0), rms
     w, meta = read_arrays(ds_r / "phases/windows_fine.parquet")
     assert meta["anatomical_zero"]["offsets_deg"]["hip"] == pytest.approx(offs[2])  # stored with the kinematics
 

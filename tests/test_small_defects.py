@@ -99,7 +99,8 @@ def test_bare_markers_with_analogs_filter_says_analogs_are_not_filtered(tmp_path
     # and the next step names the recording once
     seg = runner.invoke(app, ["segment-phases", str(tmp_path / "ds")])
     assert seg.exit_code == 1
-    assert "trial01: no force stream" in seg.output and "trial01: trial01" not in seg.output
+    # (no force and too few markers: whichever check fails first, the recording is named once)
+    assert "recording 'trial01' left out" in seg.output and "trial01: trial01" not in seg.output
 
 
 @pytest.mark.parametrize("command, table", [("filter", "[filter]"), ("segment-phases", "[segment-phases]"),
