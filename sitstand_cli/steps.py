@@ -20,6 +20,7 @@ import numpy as np
 from .constants import FORCE_CHANNELS, MUSCLES
 from .errors import SitstandError, SitstandWarning, check_option, warn
 from .filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
+from .seatoff import DEFAULT_EVENT_PATTERN
 from .store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
 
 
@@ -33,6 +34,24 @@ class StepResult:
     warnings: list[str] = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
 
+
+
+def emg_muscles(manifest: dict[str, Any]) -> list[str]:
+    """The recorded muscles of a dataset, in the subject file's order (the model's 13 for a
+    dataset ingested before any muscle set was allowed)."""
+    subject = manifest.get("subject", {})
+    return list(subject.get("emg_muscles") or subject.get("emg_map") or MUSCLES)
+
+
+def emg_model_map(manifest: dict[str, Any]) -> Any:
+    """The recorded → model muscle map of a dataset (:class:`sitstand_cli.muscle_map.ModelMap`)."""
+    from .muscle_map import ModelMap, resolve_model_map
+
+    muscles = emg_muscles(manifest)
+    stored = manifest.get("subject", {}).get("emg_model_map")
+    if stored:
+        return ModelMap.from_dict(muscles, stored)
+    return resolve_model_map(muscles)
 
 
 def _hashes(dataset: Path, rels: list[str]) -> dict[str, str]:
@@ -124,6 +143,11 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
     recordings = manifest.get("recordings", {})
     inputs = [_stream_path(n, s) for n, r in recordings.items() for s in r.get("streams", [])
               if s in ("emg", "markers", "force")]
+    if not inputs:
+        raise SitstandError(
+            f"{dataset}: nothing to filter: the recordings ({', '.join(recordings) or 'none'}) have no EMG, marker "
+            f"or force stream (a bare file's analog channels keep their own labels and are not used by the chain); "
+            f"map them in a subject.toml ([emg], [force]) and ingest the subject folder")
     missing = [rel for rel in inputs if not (dataset / rel).is_file()]
     if missing:
         raise SitstandError(f"{dataset}: {missing[0]} is missing; run 'sitstand ingest --force' to rebuild the dataset")
@@ -133,6 +157,10 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
         return StepResult("filter", "up to date")
     bucket: list[str] = []
     emg_params = params.emg()
+    for name, rec in recordings.items():
+        if "analogs" in rec.get("streams", []):
+            warn(bucket, f"{name}: the bare file's analog channels (recordings/{name}/analogs.parquet) are not filtered: "
+                          f"only markers are; map EMG and force channels in a subject.toml to filter them")
 
     # EMG: filter every recording first, then normalise with one MVC per muscle.
     filtered: dict[str, tuple[np.ndarray, np.ndarray, list[str], dict[str, Any]]] = {}
@@ -140,7 +168,7 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
         if "emg" not in rec.get("streams", []):
             continue
         cols, meta = read_arrays(dataset / _stream_path(name, "emg"))
-        muscles = [m for m in MUSCLES if m in cols]
+        muscles = [m for m in cols if m != "time"]  # the recorded muscles, in the subject file's order
         raw = np.column_stack([cols[m] for m in muscles])
         filtered[name] = (cols["time"], filter_emg(raw, meta["rate_hz"], emg_params), muscles, meta)
     mvc_values, mvc_source = _mvc(manifest, recordings, filtered, bucket)
@@ -211,7 +239,7 @@ def _mvc(manifest: dict[str, Any], recordings: dict[str, Any], filtered: dict[st
     given = manifest.get("subject", {}).get("mvc", {})
     values: dict[str, float] = {}
     source: dict[str, str] = {}
-    muscles = sorted({m for _, _, ms, _ in filtered.values() for m in ms}, key=MUSCLES.index)
+    muscles = list(dict.fromkeys(m for _, _, ms, _ in filtered.values() for m in ms))
     # A value given in the subject file is in the raw channel's units; it is the processed
     # MVC amplitude (the same chain applied to the MVC trial), as labs report it.
     for m in muscles:
@@ -263,20 +291,64 @@ class PhaseParams:
     synergy_points: int = 200
     angles: str = "chain-fit"              # or 'segment' (per-segment atan2); docs/filtering_and_phases.md §2
     angle_lowpass_hz: float | None = 5.0   # second low-pass of the angles for θ̇, θ̈ (None: Savitzky–Golay)
+    chain_lengths: str = "auto"            # 'median', 'posture' (lengths following the joint angles) or 'auto'; docs/filtering_and_phases.md §2.1
+    # issue 14: seat-off without a seat sensor (sitstand_cli/seatoff.py) and the anatomical zero
+    # (sitstand_cli/anatomical.py); docs/filtering_and_phases.md §5, §6
+    seat_off_source: str = "auto"          # 'auto' (seat, foot, kinematics, events: first available) or one of them
+    seat_off_event_pattern: str = DEFAULT_EVENT_PATTERN  # event labels taken as seat-offs (regex, case-insensitive)
+    hip_velocity_m_s: float = 0.1          # seat-off from kinematics: the hip's vertical velocity rises through this
+    anatomical_zero: str = "auto"          # 'auto' (static trial, else quiet standing), 'static', 'standing', 'none'
+    anatomical_zero_min_deg: float = 15.0  # a joint is re-zeroed only when upright standing is further than this from the model's
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
-        return _override(self, values, source, "segment-phases")
+        """``window_s`` (the ±window around seat-off, s; default 1.0, the paper's) sets both
+        ``window_before_s`` and ``window_after_s``; it cannot be given together with them."""
+        values = dict(values)
+        if "window_s" in values:
+            both = values.pop("window_s")
+            clash = [k for k in ("window_before_s", "window_after_s") if values.get(k) is not None]
+            if clash:
+                raise SitstandError(f"{source}: window_s sets the window on both sides; give it or "
+                                    f"{' and '.join(clash)}, not both")
+            if isinstance(both, bool) or not isinstance(both, (int, float)) or not both > 0:
+                raise SitstandError(f"{source}: invalid value {both!r} for window_s (--window-s): expected a positive "
+                                    "number of seconds")
+            values |= {"window_before_s": float(both), "window_after_s": float(both)}
+        # 'none' is one of tare's modes (no tare), not "unset" as for a filter cut-off
+        rest = {k: v for k, v in values.items() if k != "tare"}
+        params = _override(self, rest, source, "segment-phases")
+        if "tare" in values:
+            tare = values["tare"]
+            params = replace(params, tare=tare.strip().lower() if isinstance(tare, str) else tare)
+        return params
 
     def check(self) -> None:
         for name in ("p1_m_s", "p2_n", "window_before_s", "window_after_s", "fine_rate_hz"):
             if not getattr(self, name) > 0:
                 raise SitstandError(f"invalid value {getattr(self, name)!r} for {name}: expected a positive number")
-        if isinstance(self.tare, str) and self.tare not in ("auto", "none", "empty-chair"):
+        if (isinstance(self.tare, str) and self.tare not in ("auto", "none", "empty-chair")
+                or not isinstance(self.tare, str) and (isinstance(self.tare, bool) or not isinstance(self.tare, (int, float))
+                                                       or not math.isfinite(self.tare))):
             raise SitstandError(f"invalid value {self.tare!r} for tare: expected 'auto', 'none', 'empty-chair' or a number")
+        if self.chain_lengths not in ("auto", "median", "posture"):
+            raise SitstandError(f"invalid value {self.chain_lengths!r} for chain_lengths: expected 'auto', 'median' or 'posture'")
         if self.angles not in ("chain-fit", "segment"):
             raise SitstandError(f"invalid value {self.angles!r} for angles: expected 'chain-fit' or 'segment'")
         if self.angle_lowpass_hz is not None and not self.angle_lowpass_hz > 0:
             raise SitstandError(f"invalid value {self.angle_lowpass_hz!r} for angle_lowpass_hz: expected a positive number (Hz) or none")
+        from .anatomical import ANATOMICAL_ZERO_MODES
+        from .seatoff import SEAT_OFF_SOURCES
+
+        if self.seat_off_source not in SEAT_OFF_SOURCES:
+            raise SitstandError(f"invalid value {self.seat_off_source!r} for seat_off_source (--seat-off-source): "
+                                f"expected one of {', '.join(SEAT_OFF_SOURCES)}")
+        if self.anatomical_zero not in ANATOMICAL_ZERO_MODES:
+            raise SitstandError(f"invalid value {self.anatomical_zero!r} for anatomical_zero (--anatomical-zero): "
+                                f"expected one of {', '.join(ANATOMICAL_ZERO_MODES)}")
+        for name in ("hip_velocity_m_s", "anatomical_zero_min_deg"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0 or not math.isfinite(v):
+                raise SitstandError(f"invalid value {v!r} for {name}: expected a finite number ≥ 0")
 
     def grids(self) -> dict[str, np.ndarray]:
         length = self.window_before_s + self.window_after_s
@@ -288,6 +360,7 @@ class PhaseParams:
 
 
 KIN_BLOCKS = ("theta", "dtheta", "ddtheta", "q", "dq")
+LANDMARKS_INDEX_HIP = 2  # constants.LANDMARKS.index("hip")
 
 
 def _read_markers(dataset: Path, name: str) -> tuple[np.ndarray, np.ndarray, list[str], dict[str, Any]]:
@@ -307,15 +380,19 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
     _require(manifest, dataset, "segment-phases", "filter")
     all_recs = manifest.get("recordings", {})
     recordings = {n: r for n, r in all_recs.items() if r.get("role") in ("sts", "bare")}
+    static = {n: r for n, r in all_recs.items() if r.get("role") == "static" and "markers" in r.get("streams", [])}
     empty = [n for n, r in all_recs.items() if r.get("role") == "empty_chair" and "force" in r.get("streams", [])]
     inputs = [_stream_path(n, s, "filtered") for n, r in recordings.items() for s in r.get("streams", [])
-              if s in ("emg", "markers", "force")] + [_stream_path(n, "force", "filtered") for n in empty]
+              if s in ("emg", "markers", "force")] + [_stream_path(n, "force", "filtered") for n in empty] \
+        + [_stream_path(n, "markers", "filtered") for n in static]
+    inputs += [rel for n in recordings for rel in _event_files(dataset, n)]
     hashes = _hashes(dataset, inputs)
     param_dict = asdict(params)
     if not force and step_is_current(dataset, manifest, "segment-phases", param_dict, hashes):
         return StepResult("segment-phases", "up to date")
     bucket: list[str] = []
     landmark_map = manifest.get("subject", {}).get("landmark_map") or None
+    muscles = emg_muscles(manifest)
     grids = params.grids()
     tare: Any = params.tare
     if tare == "empty-chair":
@@ -324,80 +401,210 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
         levels = [np.nanmean(read_arrays(dataset / _stream_path(n, "force", "filtered"))[0]["seat_Fz"]) for n in empty]
         tare = float(np.mean(levels))
     failed: dict[str, str] = {}
-    tables, windows, lengths, tares = [], {g: [] for g in grids}, {}, {}
-    for name, rec in recordings.items():
-        try:
-            part = _segment_one(dataset, name, rec, params, tare, grids, landmark_map, bucket)
-        except SitstandError as exc:
-            failed[name] = str(exc)
-            warn(bucket, f"segment-phases: recording {name!r} left out: {exc}")
+    # kinematics first (every recording once): the anatomical zero pools their quiet standing
+    kins: dict[str, Any] = {}
+    for name, rec in {**recordings, **static}.items():
+        if "markers" not in rec.get("streams", []):
             continue
-        seg, fchans, length = part
+        try:
+            kins[name] = _kinematics(dataset, name, rec, params, landmark_map, bucket)
+        except SitstandError as exc:
+            if name in static:
+                warn(bucket, f"segment-phases: static recording {name!r} left out: {exc}")
+            else:
+                failed[name] = str(exc)
+                warn(bucket, f"segment-phases: recording {name!r} left out: {exc}")
+    zero = _anatomical_zero(kins, static, params)
+    for msg in zero.warnings:
+        warn(bucket, msg)
+    tables, windows, lengths, tares, sources = [], {g: [] for g in grids}, {}, {}, {}
+    for name, rec in recordings.items():
+        if name in failed:
+            continue
+        try:
+            part = _segment_one(dataset, name, rec, params, tare, grids, kins.get(name), zero.offsets_rad, bucket,
+                                muscles, sex=manifest.get("subject", {}).get("sex") or "male")
+        except SitstandError as exc:
+            failed[name] = _without_name(name, str(exc))
+            warn(bucket, f"segment-phases: recording {name!r} left out: {failed[name]}")
+            continue
+        seg, fchans, length, source = part
         if length is not None:
             lengths[name] = length
-        tares[name] = float(seg.tare_level)
+        if np.isfinite(seg.tare_level):
+            tares[name] = float(seg.tare_level)
+        sources[name] = source
         seg.repetitions["tare_level"] = seg.tare_level
+        seg.repetitions["seat_off_source"] = source["source"]
         tables.append(seg.repetitions)
         for g in grids:
             w = dict(seg.windows[g])
-            if "force" in w:  # the seat vertical force as the chain sees it: above the unloaded level
+            if "force" in w and "seat_Fz" in fchans and np.isfinite(seg.tare_level):
+                # the seat vertical force as the chain sees it: above the unloaded level
                 k = fchans.index("seat_Fz")
                 w["force"] = w["force"].copy()
                 w["force"][..., k] -= seg.tare_level
             windows[g].append((name, seg.repetitions, w, fchans))
     if not tables:
         raise SitstandError(f"{dataset}: no recording could be segmented: " + "; ".join(f"{n}: {m}" for n, m in failed.items()))
-    return _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths, tares, failed)
+    result = _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths,
+                            tares, failed, muscles, extra={"seat_off_source": sources, "anatomical_zero": zero.as_dict()})
+    return result
+
+
+def _kinematics(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, landmark_map: Any,
+                bucket: list[str]) -> Any:
+    from .kinematics import sagittal_kinematics
+
+    t_m, pos, labels, _ = _read_markers(dataset, name)
+    try:
+        kin = sagittal_kinematics(t_m, pos, labels, landmark_map=landmark_map, angles=params.angles,
+                                  angle_lowpass_hz=params.angle_lowpass_hz, chain_lengths=params.chain_lengths)
+    except SitstandError as exc:
+        raise SitstandError(f"markers of {rec.get('source', name)}: {_without_name(name, str(exc))}") from None
+    bucket.extend(f"{name}: {w}" for w in kin.warnings)
+    return kin
+
+
+def _anatomical_zero(kins: dict[str, Any], static: dict[str, Any], params: PhaseParams) -> Any:
+    """The subject's anatomical zero from the static trials or the quiet standing (anatomical.py)."""
+    from .anatomical import anatomical_zero, quiet_standing
+
+    def quiet(name: str) -> tuple[str, np.ndarray]:
+        k = kins[name]
+        return name, k.theta[quiet_standing(k.time_s, k.points, k.points_velocity, k.theta)]
+
+    return anatomical_zero([quiet(n) for n in static if n in kins], [quiet(n) for n in kins if n not in static],
+                           params.anatomical_zero, params.anatomical_zero_min_deg)
+
+
+def _event_files(dataset: Path, name: str) -> list[str]:
+    return [rel for rel in (f"recordings/{name}/events.json", f"recordings/{name}/events.parquet")
+            if (dataset / rel).is_file()]
+
+
+def _recording_events(dataset: Path, name: str, rec: dict[str, Any]) -> list[tuple[str, float]]:
+    """The recording's own events (label, time s), wherever ingest stored them: the manifest's
+    recording entry (``events``), or ``recordings/<name>/events.json`` / ``events.parquet``."""
+    import json
+
+    from .seatoff import normalise_events
+
+    found = normalise_events(rec.get("events"))
+    for rel in _event_files(dataset, name):
+        path = dataset / rel
+        try:
+            if rel.endswith(".json"):
+                raw = json.loads(path.read_text(encoding="utf-8"))
+                raw = raw.get("events", raw) if isinstance(raw, dict) else raw
+            else:
+                cols, _ = read_arrays(path)  # ingest's: label, time_s, context, description
+                lab = next((cols[k] for k in ("label", "name") if k in cols), None)
+                tim = next((cols[k] for k in ("time_s", "time") if k in cols), None)
+                ctx = cols.get("context", [""] * (0 if lab is None else len(lab)))
+                raw = ([{"label": str(a), "time_s": b, "context": str(c or "")} for a, b, c in zip(lab, tim, ctx)]
+                       if lab is not None and tim is not None else [])
+        except (OSError, ValueError) as exc:
+            raise SitstandError(f"{path}: events could not be read ({exc})") from None
+        found += normalise_events(raw)
+    return found
+
+
+def _com_acc_z(kin: Any, theta: np.ndarray, sex: str, time_s: np.ndarray) -> tuple[np.ndarray, float]:
+    """Vertical acceleration (m/s², on ``time_s``) of the centre of mass of the body above the
+    feet, from the model chain (de Leva mass fractions and CoM positions on the measured
+    lengths), and that body's share of the total mass."""
+    from .model import skeleton as sk
+    from .model.segments import segment_params
+
+    seg = segment_params(f"de_leva_{sex}", body_mass_kg=1.0, lengths_m=kin.segment_length_m)
+    a = sk.com_accelerations(theta, kin.dtheta, kin.ddtheta, seg)[..., 1] @ seg.mass_kg / seg.mass_kg.sum()
+    return np.interp(time_s, kin.time_s, a, left=np.nan, right=np.nan), float(seg.mass_kg.sum())
+
+
+def _without_name(name: str, message: str) -> str:
+    """The message without a leading "<name>: " (the caller names the recording once)."""
+    prefix = f"{name}: "
+    return message[len(prefix):] if message.startswith(prefix) else message
 
 
 def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any,
-                 grids: dict[str, np.ndarray], landmark_map: Any, bucket: list[str]) -> tuple[Any, list[str], Any]:
-    """Seat-offs, phases and windows of one recording."""
-    from .kinematics import sagittal_kinematics
+                 grids: dict[str, np.ndarray], kin: Any, offsets: np.ndarray,
+                 bucket: list[str], muscles: list[str], sex: str = "male") -> tuple[Any, list[str], Any, dict[str, Any]]:
+    """Seat-offs, phases and windows of one recording (kinematics ``kin`` already computed, or
+    None without markers; ``offsets`` the anatomical zero, rad, subtracted from θ)."""
+    from . import seatoff
+    from .anatomical import apply_offsets
     from .phases import segment_recording
 
     length = None
     streams_present = rec.get("streams", [])
-    if "force" not in streams_present:
-        raise SitstandError(f"{name}: no force stream: segment-phases needs the seat vertical force (map seat_Fz in subject.toml [force])")
-    fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
-    if "seat_Fz" not in fcols:
-        raise SitstandError(f"{name}: no seat_Fz channel: segment-phases needs the seat vertical force")
+    fcols: dict[str, np.ndarray] = {}
+    if "force" in streams_present:
+        fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+    has = lambda c: c in fcols and bool(np.isfinite(fcols[c]).any())  # noqa: E731
+    events = _recording_events(dataset, name, rec)
+    available = {"seat": has("seat_Fz"), "foot": has("foot_Fz"), "kinematics": kin is not None, "events": bool(events)}
+    try:
+        source = seatoff.choose_source(params.seat_off_source, available)
+    except SitstandError as exc:
+        raise SitstandError(f"{name}: {exc}") from None
+    info: dict[str, Any] = {"source": source}
     streams: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     kin_kwargs: dict[str, Any] = {}
-    if "markers" in streams_present:
-        t_m, pos, labels, _ = _read_markers(dataset, name)
-        try:
-            kin = sagittal_kinematics(t_m, pos, labels, landmark_map=landmark_map, angles=params.angles,
-                                      angle_lowpass_hz=params.angle_lowpass_hz)
-        except SitstandError as exc:
-            raise SitstandError(f"recording {name!r} ({rec.get('source', name)}): {exc}") from None
-        bucket.extend(f"{name}: {w}" for w in kin.warnings)
-        length = kin.segment_length_m.tolist()
+    if kin is not None:
+        t_m = kin.time_s
+        length = {"median_m": kin.segment_length_m.tolist(), "chain_lengths": kin.chain_lengths}
         kin_kwargs = {"kin_time_s": t_m, "shoulder_vx_m_s": kin.shoulder_vx_m_s,
                       "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m}
+        theta, q = apply_offsets(kin.theta, kin.q, offsets)
         for block in KIN_BLOCKS:
-            streams[block] = (t_m, getattr(kin, block))
+            streams[block] = (t_m, {"theta": theta, "q": q}.get(block, getattr(kin, block)))
         streams["points"] = (t_m, kin.points.reshape(len(t_m), -1))
     else:
-        warn(bucket, f"{name}: no markers: seat-off and windows from the force alone; phases 1, 3, 4 missing")
+        warn(bucket, f"{name}: no markers: seat-off and windows from the {source} alone; phases 1, 3, 4 missing")
     if "emg" in streams_present:
         ecols, _ = read_arrays(dataset / _stream_path(name, "emg", "filtered"))
-        streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan) for m in MUSCLES]))
+        streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan) for m in muscles]))
     fchans = [c for c in FORCE_CHANNELS if c in fcols]
+    if fchans:
+        streams["force"] = (fcols["time"], np.column_stack([fcols[c] for c in fchans]))
+    seat_off = None
+    if source == "foot":
+        acc, share = (None, 1.0) if kin is None else _com_acc_z(kin, theta, sex, fcols["time"])
+        seat_off, level = seatoff.seat_offs_from_foot(fcols["time"], fcols["foot_Fz"], com_acc_z_m_s2=acc,
+                                                      moving_mass_share=share, min_loaded_s=params.min_loaded_s)
+        info["foot_standing_level_n"] = level
+        info["inertial_term"] = acc is not None
+    elif source == "kinematics":
+        hip = LANDMARKS_INDEX_HIP
+        seat_off = seatoff.seat_offs_from_hip(kin.time_s, kin.points[:, hip, 1], kin.points_velocity[:, hip, 1],
+                                              hip_velocity_m_s=params.hip_velocity_m_s, min_loaded_s=params.min_loaded_s)
+    elif source == "events":
+        seat_off = seatoff.seat_offs_from_events(events, params.seat_off_event_pattern)
+        info["events"] = len(events)
+    if seat_off is not None and seat_off.size == 0:
+        what = {"foot": "the foot force never rises to the standing level after a seated period",
+                "kinematics": f"the hip never rises at ≥ {params.hip_velocity_m_s} m/s after a seated period",
+                "events": f"no event label matches {params.seat_off_event_pattern!r} "
+                          f"(labels: {', '.join(sorted({lab for lab, _ in events})) or 'none'})"}[source]
+        raise SitstandError(f"{name}: no seat-off found from the {source}: {what}")
+    if source != "seat":
+        warn(bucket, f"{name}: no seat force used: seat-offs from the {source}"
+                     + (" (the feet reach the standing load a few tens of ms before the seat unloads)" if source == "foot" else ""))
     seg = segment_recording(
-        name, fcols["time"], fcols["seat_Fz"], streams=streams | {"force": (fcols["time"], np.column_stack([fcols[c] for c in fchans]))},
+        name, fcols.get("time"), fcols.get("seat_Fz"), seat_off_s=seat_off, streams=streams,
         grids=grids, tare=tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,
         min_loaded_s=params.min_loaded_s, min_load_n=params.min_load_n,
         window_before_s=params.window_before_s, window_after_s=params.window_after_s, **kin_kwargs)
     bucket.extend(seg.warnings)
-    return seg, fchans, length
+    return seg, fchans, length, info
 
 
 def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams, param_dict: dict[str, Any],
                    hashes: dict[str, str], bucket: list[str], grids: dict[str, np.ndarray], tables: list[Any],
                    windows: dict[str, list[Any]], lengths: dict[str, Any], tares: dict[str, float],
-                   failed: dict[str, str]) -> StepResult:
+                   failed: dict[str, str], muscles: list[str], extra: dict[str, Any] | None = None) -> StepResult:
     import pandas as pd
 
     from .phases import summarise
@@ -405,25 +612,28 @@ def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams,
     reps = pd.concat(tables, ignore_index=True)
     kept = reps[~reps["dropped"].astype(bool)].reset_index(drop=True)
     if kept.empty:
-        raise SitstandError(f"{dataset}: every repetition was dropped: " + "; ".join(reps["reason"].astype(str)))
+        raise SitstandError(f"{dataset}: every repetition was dropped ({len(reps)}): " + "; ".join(
+            f"{r.recording} repetition {r.repetition}: {r.reason}" for r in reps.itertuples()))
     reps["rep_id"] = -1
     reps.loc[~reps["dropped"].astype(bool), "rep_id"] = np.arange(len(kept))
     summary = summarise(reps)
     summary["tare_level"] = tares
     summary["tare"] = params.tare if isinstance(params.tare, str) else "fixed"
-    summary["segment_length_m"] = lengths
+    summary["segment_length_m"] = {n: v["median_m"] for n, v in lengths.items()}
+    summary["chain_lengths"] = {n: v["chain_lengths"] for n, v in lengths.items()}  # what 'auto' chose per recording
     summary["recordings_left_out"] = failed
+    summary.update(extra or {})
 
     from . import __version__
     meta = {"step": "segment-phases", "parameters": param_dict, "sitstand_version": __version__,
-            "inputs": hashes, "warnings": bucket}
+            "inputs": hashes, "warnings": bucket} | (extra or {})
     with Staging(dataset) as stage:
         cols = {c: reps[c].to_numpy() for c in reps.columns}
         cols["reason"] = reps["reason"].fillna("").astype(str).to_numpy()
         cols["recording"] = reps["recording"].astype(str).to_numpy()
         stage.table("phases/repetitions.parquet", cols, meta | {"units": {c: "s" for c in reps.columns if c.endswith("_s")}})
         for g, grid in grids.items():
-            stage.table(f"phases/windows_{g}.parquet", _window_columns(grid, windows[g]),
+            stage.table(f"phases/windows_{g}.parquet", _window_columns(grid, windows[g], muscles),
                         meta | {"grid": g, "grid_s": [float(grid[0]), float(grid[-1]), int(grid.size)],
                                 "units": _WINDOW_UNITS})
         outputs = stage.commit()
@@ -435,7 +645,8 @@ _WINDOW_UNITS = {"time": "s (window time)", "emg_*": "MVC", "theta_*": "rad", "d
                  "ddtheta_*": "rad/s^2", "q_*": "rad", "dq_*": "rad/s", "<landmark>_x/_z": "m", "seat_*/foot_*": "N"}
 
 
-def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.ndarray], list[str]]]) -> dict[str, np.ndarray]:
+def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.ndarray], list[str]]],
+                    muscles: list[str] | tuple[str, ...] = MUSCLES) -> dict[str, np.ndarray]:
     """Long table: one row per (kept repetition, grid point)."""
     from .constants import LANDMARKS
 
@@ -454,7 +665,7 @@ def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.n
         add("time", []).append(np.tile(grid, n))
         rep_id += n
         names: dict[str, list[str]] = {
-            "emg": [f"emg_{m}" for m in MUSCLES],
+            "emg": [f"emg_{m}" for m in muscles],
             "points": [f"{lm}_{a}" for lm in LANDMARKS for a in "xz"],
             "force": list(FORCE_CHANNELS) if "force" not in w else list(fchans),
         } | {b: [f"{b}_{k}" for k in range(1, 5)] for b in KIN_BLOCKS}
@@ -612,7 +823,7 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
         return StepResult(step, "up to date")
     cols, _ = read_arrays(dataset / rel)
-    muscles = tuple(m for m in MUSCLES if f"{prefix}{m}" in cols and np.isfinite(cols[f"{prefix}{m}"]).any())
+    muscles = tuple(c[len(prefix):] for c in cols if c.startswith(prefix) and np.isfinite(cols[c]).any())
     if not muscles:
         raise SitstandError(f"{dataset / rel}: no muscle activity to factorise")
     rep = cols["rep_id"]
@@ -629,6 +840,9 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     matrices = [data[rep == i].T for i in ids]
     time = cols["time"][rep == ids[0]]
     bucket: list[str] = []
+    empty = [c[len(prefix):] for c in cols if c.startswith(prefix) and not np.isfinite(cols[c]).any()]
+    if empty and params.source == "emg" and manifest.get("subject", {}).get("emg_map"):
+        warn(bucket, f"extract-synergies: no EMG in the windows for {', '.join(empty)}: left out of the synergies")
     res = _run_synergies(matrices, muscles, time, params, bucket, average=average)
     from . import __version__
     meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
@@ -709,6 +923,7 @@ class InvdynParams:
     viscosity_nms_per_rad: float = 10.0  # B of SPEC §9, included in the torque asked of the muscles
     length_tolerance: float = 0.10      # relative: warn when segment lengths differ more
     reserve_weight: float | None = None  # 1/(N·m)²: None = lexicographic (smallest reserve first; docs/qp.md)
+    free_muscle_weight: float = 1.0      # QP cost of a model muscle without EMG, vs tracking weight 1 (docs/qp.md)
 
 
 def _window_arrays(cols: dict[str, np.ndarray], rep: np.ndarray, prefix: str, names: list[str]) -> np.ndarray:
@@ -732,10 +947,25 @@ def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
            "reserve_samples": s["reserve"]["samples_per_joint"], "reserve_peak_nm": s["reserve"]["peak_nm"],
            "reserve_peak_time_s": s["reserve"]["peak_time_s"],
            "reserve_worst_joint": max(s["reserve"]["peak_nm"], key=lambda j: s["reserve"]["peak_nm"][j]),
-           "tracking_rmse_mean": float(np.nanmean(list(s["tracking_rmse"].values())))}
+           "tracking_rmse_mean": float(np.nanmean([v for v in s["tracking_rmse"].values() if v is not None] or [np.nan]))}
     if "foot_force_check" in s:
         out["foot_force_rms_share_of_body_weight"] = s["foot_force_check"]["rms_share_of_body_weight"]
     return out
+
+
+def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str, np.ndarray], foot: np.ndarray | None,
+                    seg: Any, subject: dict[str, Any]) -> np.ndarray:
+    """(R, T, 2) seat force of every repetition window from the momentum balance (invdyn.py)."""
+    from .invdyn import FOOT_MASS_FRACTION, estimate_seat_force
+
+    assert foot is not None
+    pp = (step_entry(manifest, "segment-phases") or {}).get("parameters", {})
+    seat_off = float(pp.get("window_before_s", pp.get("window_s", 1.0)))  # seat-off in window time
+    feet = (subject.get("body_mass_kg") or seg.mass_kg.sum()) * FOOT_MASS_FRACTION.get(subject.get("sex") or "male",
+                                                                                        FOOT_MASS_FRACTION["male"])
+    chair = subject.get("chair_height_m") or 0.555
+    return np.stack([estimate_seat_force(time, blocks["theta"][j], blocks["dtheta"][j], blocks["ddtheta"][j], foot[j],
+                                         seg, feet, seat_off, chair) for j in range(foot.shape[0])])
 
 
 def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool = False) -> StepResult:
@@ -751,6 +981,10 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     if w is not None and not (isinstance(w, (int, float)) and math.isfinite(w) and w > 0):
         raise SitstandError(f"invalid value {w!r} for reserve_weight (--reserve-weight): expected a finite number > 0 "
                             "(1/(N·m)²), or none for the lexicographic rule")
+    c = params.free_muscle_weight
+    if isinstance(c, bool) or not (isinstance(c, (int, float)) and math.isfinite(c) and c > 0):
+        raise SitstandError(f"invalid value {c!r} for free_muscle_weight (--free-muscle-weight): expected a finite "
+                            "number > 0 (the QP cost of a muscle without EMG, against 1 for tracking)")
     if not (isinstance(params.length_tolerance, (int, float)) and params.length_tolerance > 0):
         raise SitstandError(f"invalid value {params.length_tolerance!r} for length_tolerance: expected a positive fraction")
     manifest = load_manifest(dataset)
@@ -765,8 +999,11 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     cols, _ = read_arrays(dataset / fine)
     if "theta_1" not in cols or not np.isfinite(cols["theta_1"]).any():
         raise SitstandError(f"{dataset / fine}: no kinematics in the windows: invdyn needs markers")
-    if "seat_Fz" not in cols or not np.isfinite(cols["seat_Fz"]).any():
-        raise SitstandError(f"{dataset / fine}: no seat force in the windows: invdyn needs seat_Fx and seat_Fz")
+    has_seat = "seat_Fz" in cols and bool(np.isfinite(cols["seat_Fz"]).any())
+    has_foot = "foot_Fz" in cols and bool(np.isfinite(cols["foot_Fz"]).any())
+    if not has_seat and not has_foot:
+        raise SitstandError(f"{dataset / fine}: no seat force and no foot force in the windows: invdyn needs the seat "
+                            "force (seat_Fx, seat_Fz), or the foot force (foot_Fx, foot_Fz) to estimate it")
     seg, measured = _segments(manifest, params.segments, bucket)
     mp = _muscles(Path(params.muscles) if params.muscles else None)
     if measured is not None:
@@ -777,13 +1014,31 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     time = cols["time"][rep == ids[0]]
     k4 = ["1", "2", "3", "4"]
     blocks = {b: _window_arrays(cols, rep, f"{b}_", k4) for b in ("theta", "dtheta", "ddtheta")}
-    seat = _window_arrays(cols, rep, "", ["seat_Fx", "seat_Fz"])
     foot = _window_arrays(cols, rep, "", ["foot_Fx", "foot_Fz"]) if "foot_Fz" in cols else None
-    emg = _window_arrays(cols, rep, "emg_", list(MUSCLES))
+    from .muscle_map import model_emg
+
+    mmap = emg_model_map(manifest)
+    recorded = [m for m in emg_muscles(manifest) if f"emg_{m}" in cols]
+    emg = model_emg(_window_arrays(cols, rep, "emg_", recorded), recorded, mmap) if recorded else \
+        np.full(blocks["theta"].shape[:2] + (len(MUSCLES),), np.nan)
+    # a model muscle is tracked where the map feeds it and its windows hold EMG
+    tracked = mmap.tracked & np.isfinite(emg).any(axis=(0, 1))
+    no_data = [m for i, m in enumerate(MUSCLES) if mmap.tracked[i] and not tracked[i]]
+    if no_data:
+        warn(bucket, f"invdyn: no EMG in the windows for {', '.join(no_data)}: free in the QP")
     subject = manifest.get("subject", {})
+    if has_seat:
+        seat = _window_arrays(cols, rep, "", ["seat_Fx", "seat_Fz"])
+        seat_source = "measured"
+    else:
+        seat = _estimated_seat(manifest, time, blocks, foot, seg, subject)
+        seat_source = ("estimated from the whole body's momentum balance (F_seat = Σ m_k a_k − M g − F_foot, "
+                       "zero from seat-off on): no seat force was measured")
+        warn(bucket, f"invdyn: seat force {seat_source}")
     series: list[tuple[int, int]] = [(-1, -1)] + ([(int(r), j) for j, r in enumerate(ids)] if params.per_repetition else [])
     results = {}
     skipped: list[int] = []
+    skipped_why: dict[str, str] = {}
     for rid, j in series:
         label = "average" if rid == -1 else f"repetition {rid}"
         try:
@@ -792,13 +1047,15 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
                 _pick(seat, j), _pick(emg, j), seg, mp, viscosity=params.viscosity_nms_per_rad,
                 body_mass_kg=subject.get("body_mass_kg"), sex=subject.get("sex") or "male",
                 foot_force=None if foot is None else _pick(foot, j), label=label,
-                reserve_weight=math.inf if params.reserve_weight is None else float(params.reserve_weight))
+                reserve_weight=math.inf if params.reserve_weight is None else float(params.reserve_weight),
+                tracked=tracked, free_weight=params.free_muscle_weight)
         except SitstandError as exc:
             if rid == -1:
                 raise
             # one repetition without usable samples is left out, not the step
             warn(bucket, f"{exc}; repetition {rid} left out")
             skipped.append(rid)
+            skipped_why[str(rid)] = str(exc)
             continue
         bucket.extend(w for w in results[rid].warnings if w not in bucket)
     series = [(rid, j) for rid, j in series if rid in results]
@@ -845,13 +1102,17 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     if not params.per_repetition:
         warn(bucket, "invdyn: activations m' of the repetitions' average only; "
                       "'extract-synergies --source invdyn' then has one repetition (use --per-repetition for the ANOVA)")
-    summary = {"average": results[-1].summary, "segment_params": seg.as_dict(),
+    summary = {"average": results[-1].summary, "segment_params": seg.as_dict(), "seat_force_source": seat_source,
+               "emg_model_map": {"feeds": mmap.feeds, "source": mmap.source,
+                                 "free": [m for i, m in enumerate(MUSCLES) if not tracked[i]],
+                                 "free_muscle_weight": params.free_muscle_weight},
                "segments_preset": params.segments,
                "measured_segment_length_m": None if measured is None else measured.tolist(),
                "repetitions": int(len(ids))}
     if params.per_repetition:
         summary["per_repetition"] = {str(r): _rep_summary(results[r].summary) for r, _ in series if r >= 0}
         summary["repetitions_left_out"] = skipped
+        summary["repetitions_left_out_reasons"] = skipped_why
     with Staging(dataset) as stage:
         stage.table("invdyn/torques.parquet", {k: np.concatenate(v) for k, v in tor.items()}, meta)
         stage.table("invdyn/activations.parquet", {k: np.concatenate(v) for k, v in act.items()}, meta)
@@ -992,9 +1253,17 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     for k in params.drop_synergies:
         if not 1 <= k <= n:
             raise SitstandError(f"invalid value {k} for --drop-synergy: the stored synergies are 1..{n}")
-    W = np.zeros((13, n))
-    for i, m in enumerate(muscles):
-        W[MUSCLES.index(m)] = [W_tab[wcol(j)][i] for j in range(n)]
+    W_rec = np.array([[W_tab[wcol(j)][i] for j in range(n)] for i in range(len(muscles))]).reshape(len(muscles), n)
+    if all(m in MUSCLES for m in muscles) and params.synergy_source == "invdyn":
+        W = np.zeros((13, n))
+        W[[MUSCLES.index(m) for m in muscles]] = W_rec
+    else:  # synergies of the recorded muscles: the model muscles they feed (means; none: 0)
+        from .muscle_map import model_emg
+
+        mmap = emg_model_map(manifest)
+        W = np.nan_to_num(model_emg(W_rec.T, muscles, mmap).T)
+        if mmap.free:
+            warn(bucket, f"simulate: the EMG synergies drive no activation of {', '.join(mmap.free)} (no EMG mapped to them)")
     t_win = time - time[0]
     if params.activation_source == "trapezoid":
         from .synergies import trapezoid
@@ -1181,7 +1450,8 @@ def run_report(dataset: Path, out_html: Path | None = None, *, force: bool = Fal
     manifest = load_manifest(dataset)
     out_html = Path(out_html) if out_html is not None else dataset / "report" / "report.html"
     # the report depends on every other step's outputs: their hashes are its inputs
-    hashes = {rel: digest for s in manifest.get("steps", []) if s.get("step") != "report"
+    hashes = {rel: digest for s in manifest.get("steps", [])
+              if s.get("step") != "report" and not str(s.get("step")).startswith("export:")  # exports are not shown
               for rel, digest in s.get("outputs", {}).items()}
     params = {"out": str(out_html.resolve())}
     if (not force and out_html.is_file() and step_is_current(dataset, manifest, "report", params, hashes)

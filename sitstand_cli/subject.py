@@ -8,17 +8,24 @@ inside it.
 from __future__ import annotations
 
 import math
+import os
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from .constants import FORCE_CHANNELS, MUSCLES
+
+#: Sites whose force can come from force platforms (``[force] seat = "platform:2"``).
+FORCE_SITES: tuple[str, ...] = ("seat", "foot")
+#: Values of ``[force] forward``: the lab axis pointing forward.
+FORWARD_AXES: tuple[str, ...] = ("+x", "-x", "+y", "-y")
 from .errors import SitstandError
 
 SUBJECT_FILE = "subject.toml"
 LANDMARK_KEYS = ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder", "thorax")
-ROLES = ("sts", "mvc", "empty_chair")
+ROLES = ("sts", "mvc", "empty_chair", "static")
 
 _TOP_KEYS = {"format", "subject", "recording", "emg", "markers", "force"}
 _SUBJECT_KEYS = {"id", "body_mass_kg", "height_m", "sex", "chair_height_m"}
@@ -53,12 +60,17 @@ class Subject:
     sex: str | None
     chair_height_m: float | None
     recordings: tuple[RecordingSpec, ...]
-    emg: dict[str, str]            # muscle -> channel label
-    mvc: dict[str, float]          # muscle -> MVC value in the channel's units
+    emg: dict[str, str]            # recorded muscle (any name) -> channel label
+    mvc: dict[str, float]          # recorded muscle -> MVC value in the channel's units
     markers: dict[str, list[str]]  # landmark -> candidate labels
     force: dict[str, str]          # seat_Fx… -> channel label
     force_scale: dict[str, float]  # channel -> factor to newtons
     force_offset: dict[str, float]  # channel -> offset subtracted before scaling
+    emg_model_map: dict[str, str] = field(default_factory=dict)  # recorded -> model muscle or "none"
+    #: site ("seat", "foot") -> force platforms (1-based, summed) giving its Fx and Fz
+    force_platforms: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    #: the lab axis that points forward ("+x", "-y", …) for platform forces; None: from the markers
+    force_forward: str | None = None
 
     def relative(self, path: Path) -> str:
         """A path inside the subject folder, as written in the outputs (POSIX, relative)."""
@@ -114,10 +126,14 @@ class _Checker:
         rel = Path(value)
         if rel.is_absolute():
             raise self.fail(key, f"{value!r} is an absolute path; paths must be relative to the subject folder")
+        # Symbolic links are followed first: a link whose target is inside the folder is inside.
         resolved = (folder / rel).resolve()
         try:
             resolved.relative_to(folder.resolve())
         except ValueError:
+            if ".." not in Path(os.path.normpath(rel)).parts:  # written inside, led out by a link
+                raise self.fail(key, f"{value!r} is a symbolic link (or in a linked folder) to {str(resolved)!r}, "
+                                     f"outside the subject folder; move the file into the folder") from None
             raise self.fail(key, f"{value!r} leaves the subject folder") from None
         return resolved
 
@@ -150,28 +166,7 @@ def load_subject(folder: Path) -> Subject:
         raise c.fail("subject.sex", f"expected 'male' or 'female', found {sex!r}")
     chair = c.number(subj, "chair_height_m", "subject.", required=False)
 
-    emg_table = c.table(data, "emg")
-    mvc_table = emg_table.get("mvc", {})
-    emg: dict[str, str] = {}
-    for muscle, label in emg_table.items():
-        if muscle == "mvc":
-            continue
-        if muscle not in MUSCLES:
-            raise c.fail(f"emg.{muscle}", f"unknown muscle (expected one of {', '.join(MUSCLES)})")
-        if not isinstance(label, str) or not label.strip():
-            raise c.fail(f"emg.{muscle}", f"expected a channel label, found {label!r}")
-        emg[muscle] = label
-    if not isinstance(mvc_table, dict):
-        raise c.fail("emg.mvc", "expected a table of muscle = value")
-    mvc: dict[str, float] = {}
-    for muscle in mvc_table:
-        if muscle not in MUSCLES:
-            raise c.fail(f"emg.mvc.{muscle}", f"unknown muscle (expected one of {', '.join(MUSCLES)})")
-        mvc[muscle] = c.number(mvc_table, muscle, "emg.mvc.")  # type: ignore[assignment]
-
-    for muscle in mvc:
-        if muscle not in emg:
-            raise c.fail(f"emg.mvc.{muscle}", f"an MVC value for a muscle not mapped in [emg] (add {muscle} = \"<channel>\" to [emg])")
+    emg, mvc, model_map = _emg_tables(c, c.table(data, "emg"))
 
     markers: dict[str, list[str]] = {}
     for landmark, labels in c.table(data, "markers").items():
@@ -187,7 +182,18 @@ def load_subject(folder: Path) -> Subject:
     force: dict[str, str] = {}
     scale: dict[str, float] = {}
     offset: dict[str, float] = {}
+    platforms: dict[str, tuple[int, ...]] = {}
+    forward: str | None = None
     for key, value in force_table.items():
+        if key in FORCE_SITES:
+            platforms[key] = _platform_numbers(c, f"force.{key}", value)
+            continue
+        if key == "forward":
+            if value not in FORWARD_AXES:
+                raise c.fail("force.forward", f"expected one of {', '.join(FORWARD_AXES)} (the lab axis pointing "
+                                              f"forward), found {value!r}")
+            forward = value
+            continue
         if key in ("scale", "offset"):
             if not isinstance(value, dict):
                 raise c.fail(f"force.{key}", "expected a table of channel = number")
@@ -200,10 +206,19 @@ def load_subject(folder: Path) -> Subject:
                 (scale if key == "scale" else offset)[chan] = num  # type: ignore[assignment]
             continue
         if key not in FORCE_CHANNELS:
-            raise c.fail(f"force.{key}", f"unknown force channel (expected one of {', '.join(FORCE_CHANNELS)})")
+            raise c.fail(f"force.{key}", f"unknown force channel (expected one of "
+                                         f"{', '.join(FORCE_CHANNELS + FORCE_SITES)}, forward, scale, offset)")
         if not isinstance(value, str) or not value.strip():
             raise c.fail(f"force.{key}", f"expected a channel label, found {value!r}")
+        if value.strip().lower().startswith("platform:"):
+            raise c.fail(f"force.{key}", f"{value!r}: platforms give a whole site; write "
+                                         f"{key.split('_')[0]} = {value!r} instead")
         force[key] = value
+    for site in platforms:
+        both = [ch for ch in force if ch.startswith(site + "_")]
+        if both:
+            raise c.fail(f"force.{both[0]}", f"the {site} force comes from force.{site} (platforms); "
+                                             f"remove force.{both[0]}")
 
     raw_recs = data.get("recording")
     if not raw_recs:
@@ -246,4 +261,69 @@ def load_subject(folder: Path) -> Subject:
         ))
     return Subject(folder=folder, path=path, id=sid, body_mass_kg=mass, height_m=height,  # type: ignore[arg-type]
                    sex=sex, chair_height_m=chair, recordings=tuple(recordings), emg=emg, mvc=mvc,
-                   markers=markers, force=force, force_scale=scale, force_offset=offset)
+                   markers=markers, force=force, force_scale=scale, force_offset=offset,
+emg_model_map=model_map, force_platforms=platforms, force_forward=forward)
+
+
+#: Recorded muscle names: they become column names (``emg_<name>``) in the dataset.
+_NAME_OK = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+_EMG_SUBTABLES = ("mvc", "model_map")
+
+
+def _emg_tables(c: _Checker, emg_table: dict[str, Any]) -> tuple[dict[str, str], dict[str, float], dict[str, str]]:
+    """``[emg]`` (recorded muscle = channel label, any muscle names), ``[emg.mvc]`` (recorded
+    muscle = MVC value) and ``[emg.model_map]`` (recorded muscle = model muscle or "none")."""
+    emg: dict[str, str] = {}
+    for muscle, label in emg_table.items():
+        if muscle in _EMG_SUBTABLES:
+            continue
+        if not _NAME_OK.match(muscle) or muscle.lower() == "time":
+            raise c.fail(f"emg.{muscle}", "a muscle name needs letters, digits, '_', '-' or '.' only "
+                                          "(and not 'time')")
+        if isinstance(label, dict):
+            raise c.fail(f"emg.{muscle}", f"expected a channel label, found a table (the sub-tables of [emg] are "
+                                          f"{', '.join(_EMG_SUBTABLES)})")
+        if not isinstance(label, str) or not label.strip():
+            raise c.fail(f"emg.{muscle}", f"expected a channel label, found {label!r}")
+        emg[muscle] = label
+    folded: dict[str, str] = {}
+    for muscle in emg:
+        if muscle.lower() in folded:
+            raise c.fail(f"emg.{muscle}", f"the same muscle name as emg.{folded[muscle.lower()]} (names are compared "
+                                          "ignoring case)")
+        folded[muscle.lower()] = muscle
+    mvc_table = emg_table.get("mvc", {})
+    if not isinstance(mvc_table, dict):
+        raise c.fail("emg.mvc", "expected a table of muscle = value")
+    mvc: dict[str, float] = {}
+    for muscle in mvc_table:
+        if muscle not in emg:
+            raise c.fail(f"emg.mvc.{muscle}", f"an MVC value for a muscle not mapped in [emg] (add {muscle} = \"<channel>\" "
+                                              f"to [emg]; listed: {', '.join(emg) or 'none'})")
+        mvc[muscle] = c.number(mvc_table, muscle, "emg.mvc.")  # type: ignore[assignment]
+    map_table = emg_table.get("model_map", {})
+    if not isinstance(map_table, dict):
+        raise c.fail("emg.model_map", "expected a table of recorded muscle = model muscle")
+    model_map: dict[str, str] = {}
+    choices = f"one of {', '.join(MUSCLES)}, or \"none\""
+    for muscle, target in map_table.items():
+        if muscle not in emg:
+            raise c.fail(f"emg.model_map.{muscle}", f"not a muscle listed in [emg] (listed: {', '.join(emg) or 'none'})")
+        if not isinstance(target, str) or (target not in MUSCLES and target.lower() != "none"):
+            raise c.fail(f"emg.model_map.{muscle}", f"expected a model muscle ({choices}), found {target!r}")
+        model_map[muscle] = "none" if target.lower() == "none" else target
+    return emg, mvc, model_map
+
+
+def _platform_numbers(c: _Checker, key: str, value: Any) -> tuple[int, ...]:
+    """``"platform:2"`` or ``"platform:1+3"`` -> (2,) or (1, 3): the plates summed for a site."""
+    text = value.strip() if isinstance(value, str) else ""
+    head, _, numbers = text.partition(":")
+    parts = [p.strip() for p in numbers.split("+")]
+    if head.strip().lower() != "platform" or not all(p.isdigit() and int(p) > 0 for p in parts):
+        raise c.fail(key, f"expected \"platform:N\" or \"platform:N+M…\" (force platforms numbered from 1, "
+                          f"as in the file), found {value!r}")
+    plates = tuple(int(p) for p in parts)
+    if len(set(plates)) != len(plates):
+        raise c.fail(key, f"{value!r} names a platform twice")
+    return plates
