@@ -45,6 +45,11 @@ TOLERANCES: dict[str, float] = {
     "simulate.*.theta_peak_deg.*": 0.1,     # deg
     "simulate.*.chair_force_rms_n.*": 0.5,  # N
     "simulate.*.posture_share": 2e-3,       # share of the joint torque
+    "synergies.*.drive_W": 2e-3,            # W′ of the strength-weighted drive (activation units)
+    "synergies.*.drive_r2": 2e-4,           # R² of W′C to the average m′
+    "design.worst_root_per_s": 0.02,        # 1/s (an optimiser's result)
+    "design.Kp_q": 2.0,                     # N·m/rad
+    "design.Kp_dq": 0.5,                    # N·m·s/rad
 }
 
 
@@ -58,7 +63,7 @@ def summarise(dataset: Path) -> dict[str, Any]:
         },
         "synergies": {},
     }
-    for source in ("emg", "invdyn"):
+    for source in ("emg", "invdyn", "invdyn_strength"):
         base = ds / "synergies" / source
         sel = json.loads((base / "selection.json").read_text())["selection"]
         W = pd.read_parquet(base / "W.parquet")
@@ -70,6 +75,12 @@ def summarise(dataset: Path) -> dict[str, Any]:
             "fit_sd": fits.groupby("n")[sel["measure"]].std(ddof=1).round(9).tolist(),
             "tukey_p": [round(float(r["p"]), 9) for r in sel["tukey"]],
         }
+        if (base / "drive_W.parquet").is_file():
+            dW = pd.read_parquet(base / "drive_W.parquet")
+            out["synergies"][source]["drive_W"] = np.column_stack([dW[f"W{j + 1}"] for j in range(sel["n"])]).round(9).tolist()
+            step = next(e for e in json.loads((ds / "manifest.json").read_text())["steps"]
+                        if e["step"] == f"extract-synergies:{source}")
+            out["synergies"][source]["drive_r2"] = step["summary"]["drive"]["r2"]
     inv = json.loads((ds / "invdyn" / "summary.json").read_text())["summary"]["average"]
     tor = pd.read_parquet(ds / "invdyn" / "torques.parquet")
     avg = tor[tor["rep_id"] == -1]
@@ -94,6 +105,17 @@ def summarise(dataset: Path) -> dict[str, Any]:
         }
         for key in ("configured", "all_synergies_off")
     }
+    runs = {f"robustness {r['label']}": r for r in sim.get("robustness") or []}
+    if sim.get("paper_preset"):
+        runs["paper_preset"] = sim["paper_preset"]
+    for key, r in runs.items():
+        out["simulate"][key] = {
+            "stood_up": r["stood_up"]["verdict"], "diverged": r["diverged"]["flag"],
+            "theta_rms_deg": r["errors"]["theta_rms_deg"], "theta_peak_deg": r["errors"]["theta_peak_deg"],
+            "chair_force_rms_n": r["errors"]["chair_force_rms_n"], "posture_share": r["torque_shares"]["all"]["posture"]}
+    if sim.get("design"):
+        table = sim["gains"]["table"]
+        out["design"] = {"worst_root_per_s": sim["design"]["worst_root_per_s"], "Kp_q": table[0], "Kp_dq": table[3]}
     return out
 
 
