@@ -422,13 +422,25 @@ def simulate(
     table = Table(title="simulation against the measured average")
     for col in ("", "stood up", "RMS error ankle/knee/hip/lumbar (deg)", "posture-controller share", "muscle share"):
         table.add_column(col)
-    for label, key in (("as configured", "configured"), ("all synergies off", "all_synergies_off")):
-        r = s[key]
+    runs = [("as configured", s["configured"]), ("all synergies off", s["all_synergies_off"])]
+    runs += [(r["label"], r) for r in s.get("robustness") or []]
+    if s.get("paper_preset"):
+        runs.append(("paper preset", s["paper_preset"]))
+    for label, r in runs:
         rms = " / ".join(f"{v:.1f}" for v in r["errors"]["theta_rms_deg"].values())
         verdict = "yes" if r["stood_up"]["verdict"] else f"no ({r['stood_up']['reason']})"
         table.add_row(label, escape(verdict), rms, f"{r['torque_shares']['all']['posture']:.0%}",
                       f"{r['torque_shares']['all']['muscle']:.0%}")
     out.print(table)
+    d = s.get("design")
+    if d:
+        g = s["gains"]["table"]
+        out.print(f"designed gains ({escape(s['gains']['pos_mode'])} mode): Kp^q {' / '.join(f'{v:.0f}' for v in g[0])} N·m/rad, "
+                  f"Kp^q̇ {' / '.join(f'{v:.1f}' for v in g[3])} N·m·s/rad; worst rightmost root {d['worst_root_per_s']:+.2f} 1/s "
+                  f"at t = {d['worst_time_s']:.2f} s ({d['elapsed_s']:.1f} s)")
+        half = len(d["roots_per_s"]) // 2
+        out.print("roots along the rise (t s: 1/s, muscles at m' | at the synergy drive): " + ", ".join(
+            f"{t:.2f}: {a:+.2f} | {b:+.2f}" for t, a, b in zip(d["posture_time_s"][:half], d["roots_per_s"][:half], d["roots_per_s"][half:])))
     if "sweep" in s:
         out.print(f"sweep: {s['sweep']['stood_up']} of {s['sweep']['conditions']} conditions stand up (simulate/sweep.parquet)")
 
