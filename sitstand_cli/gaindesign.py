@@ -347,7 +347,7 @@ def _design(theta, dtheta, activation, seg, muscles, viscosity, time_s, chair, d
     # first step from three starts (the landscape has several local minima), the best goes on
     bounds = [(np.log(1e-2), np.log(1e5))] * 4 + [(np.log(MIN_VELOCITY_TIME_S), np.log(1.0))] * 4
     firsts = [minimize(diag_obj, np.log(np.concatenate([kq0 * a, np.full(4, r)])), args=(10.0,), jac=True,
-                       method="L-BFGS-B", bounds=bounds, options={"maxiter": iters // 2})
+                       method="L-BFGS-B", bounds=bounds, options={"maxiter": min(30, iters)})
               for a, r in _STARTS]
     p = min(firsts, key=lambda r: r.fun).x
     for beta in (30.0, 100.0):
