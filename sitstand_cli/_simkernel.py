@@ -176,7 +176,7 @@ def eval_rhs(th, dth, m, ff, tpos, B, use_mus, R, Rn, Rv, fmax, th_stand, P, ine
 
 
 @njit(cache=True, nogil=True)
-def _integrate_one(s_in, th0, dth0, dt, n_samples, act, act_scale, ff, qt, dqt, gains, B, D, W,
+def _integrate_one(s_in, th0, dth0, dt, n_samples, act, act_scale, ff, qt, dqt, gains, kmat, B, D, W,
                    generalised, use_mus, R, Rn, Rv, fmax, th_stand, P, inertia, bg, L,
                    use_chair, Hs, kz, cx, cz, vmax,
                    o_th, o_dth, o_tmus, o_tpos, o_tvis, o_tch, o_fch, o_tff, o_nvalid, o_joint, o_reason):
@@ -194,6 +194,10 @@ def _integrate_one(s_in, th0, dth0, dt, n_samples, act, act_scale, ff, qt, dqt, 
     Ds = D[s]
     sc = act_scale[s]
     G = gains[s]
+    use_k = kmat.shape[0] > 0
+    Km = np.zeros((2, 4, 4))
+    if use_k:
+        Km[:, :, :] = kmat[s if kmat.shape[0] > 1 else 0]
     ring = Ds + (W if W > 0 else 1) + 2
     ebuf = np.zeros((ring, 8))  # errors Δq, Δq̇ at past grid points
     ibuf = np.zeros((ring, 8))  # their running trapezoid integral from t = 0
@@ -273,6 +277,9 @@ def _integrate_one(s_in, th0, dth0, dt, n_samples, act, act_scale, ff, qt, dqt, 
                         integ = ibuf[sb, j] - (ibuf[sa, j] if a > 0 else 0.0)
                         de = (e - ebuf[sp, j]) if has_prev else 0.0
                         acc += G[3 * part, k] * e + G[3 * part + 1, k] * integ + G[3 * part + 2, k] * de
+                    if use_k:  # full proportional matrices: every delayed error acts on component k
+                        for i in range(4):
+                            acc += Km[0, k, i] * ebuf[sb, i] + Km[1, k, i] * ebuf[sb, 4 + i]
                     raw[k] = acc
             if generalised:
                 run = 0.0
@@ -353,13 +360,13 @@ def _integrate_one(s_in, th0, dth0, dt, n_samples, act, act_scale, ff, qt, dqt, 
 
 
 @njit(cache=True, nogil=True)
-def run_batch(th0, dth0, dt, n_samples, act, act_scale, ff, qt, dqt, gains, B, D, W, generalised,
+def run_batch(th0, dth0, dt, n_samples, act, act_scale, ff, qt, dqt, gains, kmat, B, D, W, generalised,
               use_mus, R, Rn, Rv, fmax, th_stand, P, inertia, bg, L, use_chair, Hs, kz, cx, cz, vmax,
               o_th, o_dth, o_tmus, o_tpos, o_tvis, o_tch, o_fch, o_tff, o_nvalid, o_joint, o_reason):
     """All simulations of the batch, one after the other (the GIL is released: the caller runs
     chunks of simulations in threads)."""
     for s in range(th0.shape[0]):
-        _integrate_one(s, th0, dth0, dt, n_samples, act, act_scale, ff, qt, dqt, gains, B, D, W,
+        _integrate_one(s, th0, dth0, dt, n_samples, act, act_scale, ff, qt, dqt, gains, kmat, B, D, W,
                        generalised, use_mus, R, Rn, Rv, fmax, th_stand, P, inertia, bg, L,
                        use_chair, Hs, kz, cx, cz, vmax,
                        o_th, o_dth, o_tmus, o_tpos, o_tvis, o_tch, o_fch, o_tff, o_nvalid, o_joint, o_reason)

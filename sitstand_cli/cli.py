@@ -435,7 +435,10 @@ def simulate(
     d = s.get("design")
     if d:
         g = s["gains"]["table"]
-        out.print(f"designed gains ({escape(s['gains']['pos_mode'])} mode): Kp^q {' / '.join(f'{v:.0f}' for v in g[0])} N·m/rad, "
+        if s["gains"].get("matrices"):  # full structure: the diagonals (the matrices are in the summary)
+            g = [[row[k] for k, row in enumerate(s["gains"]["matrices"][m])] for m in ("Kq", "Kq", "Kq", "Kdq")]
+        out.print(f"designed gains ({escape(s['gains']['pos_mode'])} mode, {escape(s['gains'].get('structure', ''))}): "
+                  f"Kp^q {' / '.join(f'{v:.0f}' for v in g[0])} N·m/rad, "
                   f"Kp^q̇ {' / '.join(f'{v:.1f}' for v in g[3])} N·m·s/rad; worst rightmost root {d['worst_root_per_s']:+.2f} 1/s "
                   f"at t = {d['worst_time_s']:.2f} s ({d['elapsed_s']:.1f} s)")
         half = len(d["roots_per_s"]) // 2

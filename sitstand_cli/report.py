@@ -794,7 +794,12 @@ def _sec_controller(ctx: _Context) -> tuple[str, dict[str, Any]]:
         head = "designed per subject" if gains.get("mode") == "design" else f"preset {s.get('config', {}).get('preset')!s}"
         body.append(f"<p>Posture gains ({_e(head)}, {_e(gains.get('pos_mode'))} mode; rows Kp^q N·m/rad and "
                     f"Kp^q̇ N·m·s/rad; delay λ = {_e(_f(s.get('config', {}).get('delay_s'), 3))} s).</p>")
-        rows = [[_e(name)] + [_f(v, 1) for v in table[i]] for i, name in ((0, "Kp^q"), (3, "Kp^q̇"))]
+        mats = gains.get("matrices")
+        if isinstance(mats, Mapping):  # full 4×4 matrices: one row per segment
+            rows = [[_e(f"{name} row {j}")] + [_f(v, 1) for v in mats[key][k]]
+                    for key, name in (("Kq", "K_q"), ("Kdq", "K_q̇")) for k, j in enumerate(JOINTS)]
+        else:
+            rows = [[_e(name)] + [_f(v, 1) for v in table[i]] for i, name in ((0, "Kp^q"), (3, "Kp^q̇"))]
         body.append(_table(["gain", *JOINTS], rows, "num"))
         out["gains"] = gains
     if isinstance(design, Mapping) and design.get("roots_per_s"):

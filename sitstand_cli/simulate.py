@@ -313,6 +313,7 @@ class _Problem:
     qt: np.ndarray           # (0, 1 or S, T, 4)
     dqt: np.ndarray
     gains: np.ndarray        # (S, 6, 4) with the scales applied
+    kmat: np.ndarray         # (0, 2, 4, 4) or (S, 2, 4, 4): full proportional matrices, scales applied
     B: np.ndarray            # (S, 4)
     D: np.ndarray            # (S,) int delay in steps
     W: int                   # integral window in steps, 0 = whole past
@@ -345,6 +346,7 @@ def simulate(
     chair_height_m=None,
     preset: str = DEFAULT_PRESET,
     gains=None,
+    gain_matrices=None,
     viscosity=None,
     delay_s=0.1,
     integral_window_s: float | None = None,
@@ -374,7 +376,10 @@ def simulate(
         overrides ``chair.height_m``).
     preset : ``"stable"`` (default) or ``"paper"`` — default gains and viscosity (:data:`PRESETS`).
     gains : (6, 4) or (S, 6, 4) gain table, rows :data:`GAIN_ROWS`, columns ankle..lumbar
-        (overrides the preset's).  viscosity : B, N·m·s/rad, broadcastable to (S, 4) — (4,) per
+        (overrides the preset's).  gain_matrices : None or (2, 4, 4) / (S, 2, 4, 4) full proportional
+        matrices (K_q, K_q̇): component k of T_POS also gets Σ_i K_q[k, i] e^q_i + K_q̇[k, i] e^q̇_i of
+        the delayed errors, in addition to the table (scaled by ``kp_scale``; a full design passes
+        its matrices here with the table's Kp rows 0).  viscosity : B, N·m·s/rad, broadcastable to (S, 4) — (4,) per
         joint, (S, 1) per simulation (overrides the preset's).
     delay_s : λ, s (0.1), scalar or (S,); each must be a whole number of steps.
     integral_window_s : T_I, s; None (default) integrates from the simulation start.
@@ -440,6 +445,15 @@ def simulate(
             f"gains must have shape (6, 4) or (S, 6, 4) (rows {', '.join(GAIN_ROWS)}; columns "
             f"{', '.join(JOINTS)}), got {np.shape(gains)}"
         )
+    Km = None
+    if gain_matrices is not None:
+        Km = _float_array(gain_matrices, "gain_matrices")
+        if Km.ndim == 3:
+            Km = Km[None]
+        if Km.ndim != 4 or Km.shape[1:] != (2, 4, 4):
+            raise SitstandError(f"gain_matrices must have shape (2, 4, 4) or (S, 2, 4, 4) (K_q, K_q̇), got {np.shape(gain_matrices)}")
+        if qt is None:
+            raise SitstandError("gain_matrices given without a target (q_target): there is no posture controller")
     B_in = base.viscosity if viscosity is None else _float_array(viscosity, "viscosity")
     if np.any(B_in < 0):
         raise SitstandError(f"viscosity must be ≥ 0 N·m·s/rad, got {B_in.min():g}")
@@ -459,6 +473,8 @@ def simulate(
 
     sizes = {"theta0": th0.shape[0], "dtheta0": dth0.shape[0], "gains": G.shape[0], "viscosity": B_in.shape[0],
              "delay_s": delays.size, "chair_height_m": H_in.size}
+    if Km is not None:
+        sizes["gain_matrices"] = Km.shape[0]
     for name, a in (("q_target", qt), ("activation", act), ("tau_ff", ff)):
         if a is not None:
             sizes[name] = a.shape[0]
@@ -472,6 +488,12 @@ def simulate(
         G[:, [0, 3]] *= np.broadcast_to(scales["kp_scale"], (S,))[:, None, None]
     if scales["kd_scale"] is not None:
         G[:, [2, 5]] *= np.broadcast_to(scales["kd_scale"], (S,))[:, None, None]
+    if Km is not None:
+        Km = np.array(np.broadcast_to(Km, (S, 2, 4, 4)))
+        if scales["kp_scale"] is not None:
+            Km *= np.broadcast_to(scales["kp_scale"], (S,))[:, None, None, None]
+    else:
+        Km = np.zeros((0, 2, 4, 4))
     B = np.ascontiguousarray(np.broadcast_to(B_in, (S, 4)), dtype=float)
     D = np.array([_whole_steps(float(d), dt_s, "delay_s") for d in np.broadcast_to(delays, (S,))], dtype=np.int64)
     if integral_window_s is None:
@@ -493,7 +515,8 @@ def simulate(
         ff=np.ascontiguousarray(ff if ff is not None else np.zeros((0, T, 4))),
         qt=np.ascontiguousarray(qt if qt is not None else np.zeros((0, T, 4))),
         dqt=np.ascontiguousarray(dqt if dqt is not None else np.zeros((0, T, 4))),
-        gains=np.ascontiguousarray(G), B=B, D=D, W=W, generalised=pos_mode == "generalised",
+        gains=np.ascontiguousarray(G), kmat=np.ascontiguousarray(Km), B=B, D=D, W=W,
+        generalised=pos_mode == "generalised",
         mp=mp, seg=seg, chair=chair,
         H=np.ascontiguousarray(np.broadcast_to(H_in, (S,)), dtype=float),
         vmax=float(max_speed_rad_s),
@@ -544,6 +567,7 @@ def simulate(
             "chair_height_m": prob.H.tolist() if chair is not None else [None] * S,
             "viscosity": B.tolist(),
             "gains": prob.gains.tolist(),
+            "gain_matrices": prob.kmat.tolist() if prob.kmat.shape[0] else [None] * S,
             "activation_scale": prob.act_scale.tolist(),
         },
     }
@@ -592,6 +616,7 @@ def _kernel_args(p: _Problem) -> list[tuple[Any, bool]]:
     return [
         (_w(p.act), p.act.shape[0] == S), (_w(p.act_scale), True), (_w(p.ff), p.ff.shape[0] == S),
         (_w(p.qt), p.qt.shape[0] == S), (_w(p.dqt), p.dqt.shape[0] == S), (_w(p.gains), True),
+        (_w(p.kmat), p.kmat.shape[0] == S),
         (_w(p.B), True), (_w(p.D, np.int64), True), (int(p.W), False), (bool(p.generalised), False),
         (use_mus, False), (_w(R), False), (_w(Rn), False), (_w(Rv), False), (_w(fmax), False),
         (_w(mu.THETA_STAND), False), (_w(P), False), (_w(p.seg.inertia_kgm2), False), (_w(bg), False),
@@ -713,6 +738,8 @@ def _run_numpy(p: _Problem) -> dict[str, np.ndarray]:
                 de = eb - ep
                 raw = (G[:, 0] * eb[:, :4] + G[:, 1] * integ[:, :4] + G[:, 2] * de[:, :4]
                        + G[:, 3] * eb[:, 4:] + G[:, 4] * integ[:, 4:] + G[:, 5] * de[:, 4:])
+                if p.kmat.shape[0]:
+                    raw = raw + np.einsum("ski,si->sk", p.kmat[:, 0], eb[:, :4]) + np.einsum("ski,si->sk", p.kmat[:, 1], eb[:, 4:])
                 raw[~on] = 0.0
                 tpos = np.flip(np.cumsum(np.flip(raw, 1), axis=1), 1) if p.generalised else raw
             k1, tmus, tvis, fch, tch = _rhs_numpy(p, th, dth, m0, ff0, tpos)

@@ -1201,9 +1201,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     check_option("--synergy-weighting", params.synergy_weighting, ("none", "strength"))
     check_option("--gains", params.gains, ("design", "preset"))
     check_option("--gain-structure", params.gain_structure, ("diagonal", "full"))
-    if params.gain_structure == "full" and params.gains == "design":
-        raise SitstandError("--gain-structure full: the simulator has no off-diagonal posture gains yet "
-                            "(sitstand_cli.gaindesign.design_gains(structure='full') designs them); use 'diagonal'")
+
     check_option("--preset", params.preset, PRESETS)
     pos_mode = params.pos_mode or ("generalised" if params.gains == "design" else "joint")
     check_option("--pos-mode", pos_mode, ("joint", "generalised"))
@@ -1290,6 +1288,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
 
     # the posture gains: designed for this subject (default) or the preset's table
     design = None
+    mats = None
     if params.gains == "design":
         from .gaindesign import design_gains
         from .model.skeleton import ChairParams
@@ -1305,7 +1304,10 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
                               structure=params.gain_structure, pos_mode=pos_mode)
         drive_roots = design.roots[idx.size:]
         G = np.zeros((6, 4))
-        G[0], G[3] = np.diag(design.Kq), np.diag(design.Kdq)
+        if params.gain_structure == "full":  # 4×4 matrices: passed whole, the table's rows stay 0
+            mats = np.stack([design.Kq, design.Kdq])
+        else:
+            G[0], G[3] = np.diag(design.Kq), np.diag(design.Kdq)
         if design.worst_root >= 0:
             warn(bucket, f"simulate: the designed posture controller is unstable at the posture t = {design.worst_time_s:.3f} s "
                          f"(rightmost root {design.worst_root:+.2f} 1/s >= 0): the simulation may diverge there")
@@ -1334,6 +1336,8 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
                 t0_s=float(time[0]), seg=seg, muscles=mp, chair_height_m=chair_h, preset=params.preset,
                 gains=gain_f[:, None, None] * G[None], viscosity=viscosity, delay_s=params.delay_s, pos_mode=pos_mode,
                 kp_scale=params.kp_scale, kd_scale=params.kd_scale, activation_scale=a_scale, warn=False)
+    if mats is not None:
+        call["gain_matrices"] = gain_f[:, None, None, None] * mats[None]
     call.update(kwargs)
     res = simulate(np.broadcast_to(theta[0], (S, 4)), np.broadcast_to(dtheta[0], (S, 4)), **call)
     err = tracking_errors(res, theta, seat)
@@ -1384,7 +1388,9 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
                "synergies": n, "synergy_key": key, "synergy_weighting": params.synergy_weighting,
                "synergy_drive": "the repetitions' average m'" if drive else "matched per-repetition synergies (mean W)",
                "synergy_source": sel.get("source"), "activation_source": params.activation_source,
-               "gains": {"mode": params.gains, "pos_mode": pos_mode, "table": G.tolist(), "rows": list(GAIN_ROWS_STEP)},
+               "gains": {"mode": params.gains, "pos_mode": pos_mode, "structure": params.gain_structure if design else "table",
+                         "table": G.tolist(), "rows": list(GAIN_ROWS_STEP),
+                         "matrices": None if mats is None else {"Kq": mats[0].tolist(), "Kdq": mats[1].tolist()}},
                "design": None if design is None else design.as_dict() | {
                    "postures": DESIGN_POSTURES, "seat_off_time_s": float(time[so]), "activation": "invdyn m' of the average",
                    "drive_roots_per_s": drive_roots.tolist(), "drive_worst_root_per_s": float(drive_roots.max())},

@@ -515,3 +515,31 @@ def test_bad_inputs():
     _bad(r"number of grid points is unknown", n_samples=None)
     with pytest.raises(SitstandError, match=r"theta_target must have shape \(11, 4\)"):
         sm.tracking_errors(sm.simulate(SEAT, np.zeros(4), n_samples=11, muscles=None), np.zeros((10, 4)))
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_full_gain_matrices(engine):
+    """Full proportional matrices (the gain design's 'full' structure): diagonal matrices act as
+    the table's Kp rows, and the compiled kernel equals the NumPy reference with full ones."""
+    T = 401 if engine == "numba" else 151
+    th0, kw = _full_config(2, T)
+    table = np.array(sm.PRESETS["stable"].gains)
+    mats = np.stack([np.diag(table[0]), np.diag(table[3])])
+    no_kp = table.copy()
+    no_kp[[0, 3]] = 0.0
+    a = sm.simulate(th0, np.zeros(4), engine=engine, pos_mode="generalised", gains=table, **kw)
+    b = sm.simulate(th0, np.zeros(4), engine=engine, pos_mode="generalised", gains=no_kp, gain_matrices=mats, **kw)
+    for name in ("theta", "t_pos"):
+        x, y = getattr(a, name), getattr(b, name)
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-11 * max(1.0, np.abs(y).max()))
+    rng = np.random.default_rng(5)
+    full = mats + rng.normal(0, 20.0, (2, 4, 4)) * np.array([1.0, 0.1])[:, None, None]
+    c = sm.simulate(th0, np.zeros(4), engine=engine, pos_mode="generalised", gains=no_kp, gain_matrices=full, **kw)
+    assert np.abs(c.t_pos - b.t_pos).max() > 1.0  # the off-diagonal terms act
+    if engine == "numba":
+        d = sm.simulate(th0, np.zeros(4), engine="numpy", pos_mode="generalised", gains=no_kp, gain_matrices=full, **kw)
+        for name in ("theta", "t_pos"):
+            x, y = getattr(c, name), getattr(d, name)
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-9 * max(1.0, np.abs(y).max()))
+    with pytest.raises(SitstandError, match="gain_matrices must have shape"):
+        sm.simulate(th0, np.zeros(4), gain_matrices=np.zeros((4, 4)), **kw)
