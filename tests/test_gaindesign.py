@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from sitstand_cli import gaindesign as gd
+from sitstand_cli.errors import SitstandWarning
 from sitstand_cli.model import muscles as mu
 from sitstand_cli.model import skeleton as sk
 from sitstand_cli.model.segments import table1
@@ -175,3 +176,27 @@ def test_default_chain_stands_up_on_the_sample_subject(sample_chain: Path) -> No
     assert rob["gains x0.8"]["stood_up"]["verdict"] and rob["gains x1.2"]["stood_up"]["verdict"]
     # the paper's controller, literally, diverges on the same drive and the summary says so
     assert s["paper_preset"]["diverged"]["flag"] and not s["paper_preset"]["stood_up"]["verdict"]
+
+
+def test_presets_stay_and_full_structure_runs(sample_chain: Path, tmp_path: Path) -> None:
+    """`--gains preset` with the SPEC §5 synergies is the chain before issue 12 (the `stable`
+    preset diverged at 1.346 s at the lumbar on sample_data); `--gain-structure full` runs the 4×4
+    design through the simulator's gain matrices."""
+    import shutil
+
+    from sitstand_cli.steps import SimulateParams, run_simulate
+
+    ds = tmp_path / "ds"
+    shutil.copytree(sample_chain, ds)
+    with pytest.warns(SitstandWarning) as record:  # the preset diverges, and says so
+        old = run_simulate(ds, SimulateParams(gains="preset", synergy_weighting="none"), force=True).summary
+    assert any("simulate (configured): diverged at t = 1.346 s" in str(w.message) for w in record)
+    assert old["gains"]["mode"] == "preset" and old["gains"]["pos_mode"] == "joint" and old["design"] is None
+    assert old["configured"]["diverged"]["flag"]
+    assert old["configured"]["diverged"]["time_s"] == pytest.approx(1.346, abs=2e-3)
+    full = run_simulate(ds, SimulateParams(gain_structure="full"), force=True).summary
+    K = np.array(full["gains"]["matrices"]["Kq"])
+    assert np.abs(K - np.diag(np.diag(K))).max() > 1.0      # off-diagonal gains designed and used
+    assert np.all(np.array(full["gains"]["table"]) == 0.0)
+    assert full["design"]["worst_root_per_s"] < -0.2
+    assert full["configured"]["stood_up"]["verdict"]
