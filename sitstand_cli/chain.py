@@ -45,15 +45,16 @@ class ChainOptions:
     simulate: dict[str, Any] = field(default_factory=dict)
     report: bool = True
     force: bool = False
+    config_source: str = ""  # the config file, named in errors about its values
 
     @classmethod
     def from_config(cls, config: dict[str, Any], source: str) -> "ChainOptions":
+        from .guard import check_config_tables
+
+        check_config_tables(config, source)
         known = {"filter": "filter", "segment-phases": "phases", "invdyn": "invdyn",
                  "extract-synergies": "synergies", "simulate": "simulate"}
-        for key in config:
-            if key not in known:
-                raise SitstandError(f"{source}: unknown section [{key}] (expected one of {', '.join(known)})")
-        return cls(**{known[k]: dict(v) for k, v in config.items()})
+        return cls(**{known[k]: dict(v) for k, v in config.items()}, config_source=source)
 
     def step_params(self) -> dict[str, Any]:
         """Each step's parameter object, these options applied to its defaults (invdyn always
@@ -61,15 +62,16 @@ class ChainOptions:
         a parameter of its step is a SitstandError naming it."""
         from . import steps
 
-        phases = steps.PhaseParams().with_overrides(self.phases, "[segment-phases]")
+        where = f"{self.config_source} " if self.config_source else ""
+        phases = steps.PhaseParams().with_overrides(self.phases, f"{where}[segment-phases]")
         phases.check()
         return {
-            "filter": steps.FilterParams().with_overrides(self.filter, "[filter]"),
+            "filter": steps.FilterParams().with_overrides(self.filter, f"{where}[filter]"),
             "segment-phases": phases,
-            "invdyn": steps._override(steps.InvdynParams(per_repetition=True), self.invdyn, "[invdyn]", "invdyn"),
-            **{f"extract-synergies:{src}": steps.SynergyParams(source=src).with_overrides(self.synergies, "[extract-synergies]")
+            "invdyn": steps._override(steps.InvdynParams(per_repetition=True), self.invdyn, f"{where}[invdyn]", "invdyn"),
+            **{f"extract-synergies:{src}": steps.SynergyParams(source=src).with_overrides(self.synergies, f"{where}[extract-synergies]")
                for src in ("emg", "invdyn")},
-            "simulate": steps._override(steps.SimulateParams(), _tuples(self.simulate), "[simulate]", "simulate"),
+            "simulate": steps._override(steps.SimulateParams(), _tuples(self.simulate), f"{where}[simulate]", "simulate"),
         }
 
     def check(self) -> None:
@@ -139,6 +141,21 @@ def run_subject(subject_dir: Path, out_dir: Path, options: ChainOptions | None =
     ]
     if options.report:
         plan.append(("report", lambda: steps.run_report(dataset, force=f)))
+    from .lock import dataset_lock
+
+    with contextlib.ExitStack() as hold:
+        try:  # one run per dataset: a second one stops here, before any work
+            hold.enter_context(dataset_lock(dataset, create=True))
+        except SitstandError as exc:
+            outcome.error = str(exc)
+            notify(name, "ingest", "failed", 0.0)
+            return outcome
+        return _run_plan(plan, outcome, dataset, notify)
+
+
+def _run_plan(plan: list[tuple[str, Callable[[], Any]]], outcome: SubjectOutcome, dataset: Path,
+              notify: Event) -> SubjectOutcome:
+    name = outcome.subject
     for step, call in plan:
         notify(name, step, "running", 0.0)
         t0 = time.perf_counter()
@@ -151,6 +168,14 @@ def run_subject(subject_dir: Path, out_dir: Path, options: ChainOptions | None =
             outcome.steps[step] = "failed"
             outcome.elapsed_s[step] = time.perf_counter() - t0
             outcome.error = f"{step}: {exc}"
+            notify(name, step, "failed", outcome.elapsed_s[step])
+            return outcome
+        except OSError as exc:  # permission, disk full, file-size limit: the outside, not a bug
+            from .guard import os_error_message
+
+            outcome.steps[step] = "failed"
+            outcome.elapsed_s[step] = time.perf_counter() - t0
+            outcome.error = f"{step}: {os_error_message(exc)}"
             notify(name, step, "failed", outcome.elapsed_s[step])
             return outcome
         except Exception as exc:  # a bug must not stop the batch either; keep the traceback
@@ -269,7 +294,9 @@ def run_batch(subjects: list[Path], out_dir: Path, options: ChainOptions | None 
     subjects = [Path(s).resolve() for s in subjects]
     out_dir = Path(out_dir).resolve()
     procs, threads = plan_workers(workers, len(subjects))
-    out_dir.mkdir(parents=True, exist_ok=True)
+    from .guard import make_output_folder
+
+    make_output_folder(out_dir, "--out")
     opts = asdict(options)
     if scheduler is not None:
         return _run_dask(subjects, out_dir, opts, scheduler, event)

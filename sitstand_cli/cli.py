@@ -77,6 +77,13 @@ def _call(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
             if _state["debug"]:
                 raise
             _error(str(exc))
+        except OSError as exc:  # permission, disk full, file-size limit: not a bug, one line
+            from .guard import os_error_message
+
+            _show(caught)
+            if _state["debug"]:
+                raise
+            _error(os_error_message(exc))
     _show(caught)
     return result
 
@@ -461,13 +468,9 @@ def run(
     if workers is not None and workers < 1:
         _error(f"invalid value {workers} for --workers: expected 1 or more")
     folders = _call(find_subjects, subjects)
-    raw = {}
-    if config is not None:
-        import tomllib
-        try:
-            raw = tomllib.loads(config.read_text(encoding="utf-8"))
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            _error(f"{config}: cannot read the config file ({exc})")
+    from .guard import load_config_file
+
+    raw = _call(load_config_file, config) if config is not None else {}
     options = _call(ChainOptions.from_config, raw, str(config))
     options.report = not no_report
     options.force = force

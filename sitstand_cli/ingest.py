@@ -26,6 +26,7 @@ import numpy as np
 from . import __version__
 from .constants import MUSCLES
 from .errors import SitstandError, warn
+from .lock import locked
 from .plugins import Importer, choose_importer
 from .recording import Recording, Stream
 from .store import Staging, load_manifest, record_step, save_manifest, sha256_file, step_is_current
@@ -241,6 +242,7 @@ def _commit(dataset: Path, planned: list[_Planned], bucket: list[str]) -> list[s
         return stage.commit()
 
 
+@locked(1, create=True)
 def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: str | None = None) -> IngestResult:
     """Ingest every recording of a subject folder into the dataset ``out``."""
     subject = load_subject(folder)
@@ -255,7 +257,7 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
     hashes = {subject.relative(f): sha256_file(f) for f in files}
     params = {"importer": importer, "format": 1}
     out = Path(out)
-    manifest = load_manifest(out, required=False)
+    manifest = load_manifest(out, required=False, rebuild=force)
     if not force and step_is_current(out, manifest, STEP, params, hashes):
         return IngestResult(out, "up to date", [s.name for s in subject.recordings])
 
@@ -285,6 +287,7 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
     return IngestResult(out, "written", [s.name for s in subject.recordings], outputs, bucket)
 
 
+@locked(1, create=True)
 def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | None = None,
                 options: Mapping[str, Any] | None = None) -> IngestResult:
     """Ingest one bare file: markers and analog channels under their source labels."""
@@ -298,7 +301,7 @@ def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | N
     hashes = {rel: sha256_file(path)}
     params = {"importer": importer, "options": dict(options or {}), "format": 1, "bare": True}
     out = Path(out)
-    manifest = load_manifest(out, required=False)
+    manifest = load_manifest(out, required=False, rebuild=force)
     if not force and step_is_current(out, manifest, STEP, params, hashes):
         return IngestResult(out, "up to date", [name])
     bucket: list[str] = []

@@ -9,7 +9,6 @@ and says so; ``force=True`` redoes it. Outputs are written atomically, the manif
 from __future__ import annotations
 
 import math
-import tomllib
 import warnings
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -20,6 +19,8 @@ import numpy as np
 from .constants import FORCE_CHANNELS, MUSCLES
 from .errors import SitstandError, SitstandWarning, warn
 from .filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
+from .guard import check_types, load_config_file
+from .lock import locked
 from .store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
 
 
@@ -52,6 +53,7 @@ def _override(params: Any, values: dict[str, Any], source: str, step: str) -> An
         if key not in names:
             raise SitstandError(f"{source}: unknown {step} parameter {key!r} (expected one of {', '.join(sorted(names))})")
     clean = {k: (None if isinstance(v, str) and v.lower() == "none" else v) for k, v in values.items()}
+    check_types(params, clean, source, step)
     return replace(params, **clean)
 
 
@@ -59,13 +61,7 @@ def load_config(path: Path | None, section: str) -> dict[str, Any]:
     """The ``[section]`` table of a TOML config file (empty when no file is given)."""
     if path is None:
         return {}
-    path = Path(path)
-    if not path.is_file():
-        raise SitstandError(f"{path}: config file not found")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise SitstandError(f"{path}: not valid TOML ({exc})") from None
+    data = load_config_file(Path(path))
     table = data.get(section, {})
     if not isinstance(table, dict):
         raise SitstandError(f"{path}: [{section}] must be a table")
@@ -115,6 +111,7 @@ def _stream_path(name: str, stream: str, stage: str = "recordings") -> str:
     return f"{stage}/{name}/{stream}.parquet"
 
 
+@locked()
 def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool = False) -> StepResult:
     """Filter every recording's EMG (normalised by MVC), markers and force."""
     dataset = Path(dataset)
@@ -297,6 +294,7 @@ def _read_markers(dataset: Path, name: str) -> tuple[np.ndarray, np.ndarray, lis
     return cols["time"], pos, labels, meta
 
 
+@locked()
 def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, force: bool = False) -> StepResult:
     """Seat-offs, phase starts and per-repetition windows of every sit-to-stand recording; a
     recording that cannot be segmented is left out with a warning (an error when all are)."""
@@ -553,6 +551,7 @@ def _run_synergies(matrices: list[np.ndarray], muscles: tuple[str, ...], time: n
     return res
 
 
+@locked()
 def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *, force: bool = False) -> StepResult:
     """Synergies of the per-repetition windows (EMG) or of invdyn's activations m'."""
     dataset = Path(dataset)
@@ -598,6 +597,7 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     return StepResult(step, "written", outputs, bucket, summary)
 
 
+@locked(1, create=True)
 def run_synergies_table(table: Path, out: Path, params: SynergyParams | None = None) -> StepResult:
     """Synergies of an activation table a user brings (CSV or Parquet; one column per muscle,
     optional ``repetition`` and ``time`` columns), written into the folder ``out``."""
@@ -696,6 +696,7 @@ def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+@locked()
 def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool = False) -> StepResult:
     """Joint torques of the averaged (and, on request, every) repetition and the activations m'."""
     from .invdyn import check_segment_lengths, inverse_dynamics
@@ -851,6 +852,7 @@ def _segment_params_from(d: dict[str, Any]) -> Any:
                          name=str(d.get("name", "from invdyn")))
 
 
+@locked()
 def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: bool = False) -> StepResult:
     """Forward simulation driven by the synergies, its errors, verdict and torque shares."""
     import json
@@ -1029,6 +1031,7 @@ def _external_current(files: dict[str, str]) -> bool:
     return all(Path(p).is_file() and sha256_file(Path(p)) == digest for p, digest in files.items())
 
 
+@locked()
 def run_report(dataset: Path, out_html: Path | None = None, *, force: bool = False) -> StepResult:
     """The HTML report of a dataset (default ``DATASET/report/report.html``), with its figures
     and summary JSON; skipped when no output of the chain changed since the last report."""

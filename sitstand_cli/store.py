@@ -84,9 +84,21 @@ def atomic_path(path: Path) -> Iterator[Path]:
         raise
 
 
+@contextlib.contextmanager
+def _writing(target: Path) -> Iterator[None]:
+    """An OSError while writing ``target`` (permission, disk full, file-size limit) as one line."""
+    try:
+        yield
+    except OSError as exc:
+        from .guard import os_reason
+
+        raise SitstandError(f"{target}: cannot write ({os_reason(exc)}); the step did not complete "
+                            f"and the dataset keeps its previous outputs") from None
+
+
 def write_text(path: Path, text: str) -> None:
     """Write a text file atomically."""
-    with atomic_path(path) as tmp:
+    with _writing(path), atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
 
@@ -164,24 +176,29 @@ class Staging:
     """Write outputs into a staging folder inside the dataset; move them into place on success."""
 
     def __init__(self, dataset: Path):
-        self.dataset = Path(dataset)
-        self.dataset.mkdir(parents=True, exist_ok=True)
-        self.root = Path(tempfile.mkdtemp(prefix=".staging-", dir=dataset))
+        from .guard import make_output_folder
+
+        self.dataset = make_output_folder(Path(dataset), "dataset")
+        with _writing(self.dataset):
+            self.root = Path(tempfile.mkdtemp(prefix=".staging-", dir=dataset))
         self.outputs: list[str] = []
 
     def table(self, rel: str, columns: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
-        write_table(self.root / rel, columns, meta)
+        with _writing(self.dataset / rel):
+            write_table(self.root / rel, columns, meta)
         self.outputs.append(rel)
 
     def json(self, rel: str, obj: Any) -> None:
-        write_json(self.root / rel, obj)
+        with _writing(self.dataset / rel):
+            write_json(self.root / rel, obj)
         self.outputs.append(rel)
 
     def commit(self) -> list[str]:
         for rel in self.outputs:
             target = self.dataset / rel
-            target.parent.mkdir(parents=True, exist_ok=True)
-            (self.root / rel).replace(target)
+            with _writing(target):
+                target.parent.mkdir(parents=True, exist_ok=True)
+                (self.root / rel).replace(target)
         return list(self.outputs)
 
     def __enter__(self) -> "Staging":
@@ -197,20 +214,54 @@ def now_iso() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
-def load_manifest(dataset: Path, *, required: bool = True) -> dict[str, Any]:
-    """The dataset's manifest (a fresh one when absent and not ``required``)."""
+def _fresh_manifest() -> dict[str, Any]:
+    return {"format": FORMAT_VERSION, "sitstand_version": __version__, "recordings": {}, "steps": []}
+
+
+def load_manifest(dataset: Path, *, required: bool = True, rebuild: bool = False) -> dict[str, Any]:
+    """The dataset's manifest (a fresh one when absent and not ``required``, or when unreadable
+    and ``rebuild``: ``ingest --force`` starts the dataset's record again)."""
     path = Path(dataset) / MANIFEST
     if not path.is_file():
         if required:
             raise SitstandError(f"{dataset}: not a sitstand dataset ({MANIFEST} not found; run 'sitstand ingest' first)")
-        return {"format": FORMAT_VERSION, "sitstand_version": __version__, "recordings": {}, "steps": []}
+        return _fresh_manifest()
     try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise SitstandError(f"{path}: corrupt manifest ({exc})") from None
+        raw = path.read_bytes()
+    except OSError as exc:
+        from .guard import os_reason
+
+        raise SitstandError(f"{path}: cannot read the manifest ({os_reason(exc)})") from None
+    problem = ""
+    try:
+        manifest = json.loads(raw.decode("utf-8"))
+        if not isinstance(manifest, dict) or not isinstance(manifest.get("steps", []), list):
+            problem = f"a JSON {type(manifest).__name__} without the manifest's fields"
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        problem = f"{exc}; {len(raw)} bytes, truncated?" if isinstance(exc, json.JSONDecodeError) else str(exc)
+    if problem:
+        if rebuild:
+            return _fresh_manifest()
+        raise SitstandError(f"{path}: corrupt manifest ({problem}); {_recovery(dataset, raw)}")
     if manifest.get("format") != FORMAT_VERSION:
         raise SitstandError(f"{path}: manifest format {manifest.get('format')!r}, expected {FORMAT_VERSION}")
     return manifest
+
+
+def _recovery(dataset: Path, raw: bytes) -> str:
+    """How to rebuild a dataset whose manifest is unreadable: ingest again with --force (the
+    subject folder named when the damaged file still shows it)."""
+    import re
+
+    found = re.search(rb'"source_folder":\s*"((?:[^"\\]|\\.)*)"', raw)
+    subject = "SUBJECT_DIR"
+    if found:
+        try:
+            subject = json.loads(b'"' + found.group(1) + b'"')
+        except ValueError:
+            pass
+    return (f"rebuild it with 'sitstand ingest {subject} --out {dataset} --force' "
+            f"(or 'sitstand run' with --force), which redoes every step")
 
 
 def save_manifest(dataset: Path, manifest: Mapping[str, Any]) -> None:

@@ -8,13 +8,13 @@ inside it.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from .constants import FORCE_CHANNELS, MUSCLES
 from .errors import SitstandError
+from .guard import read_toml
 
 SUBJECT_FILE = "subject.toml"
 LANDMARK_KEYS = ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder", "thorax")
@@ -130,10 +130,7 @@ def load_subject(folder: Path) -> Subject:
     path = folder / SUBJECT_FILE
     if not path.is_file():
         raise SitstandError(f"{folder}: no {SUBJECT_FILE} in the subject folder (see the README for its format)")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise SitstandError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "subject file")
     c = _Checker(path)
     c.unknown(data, _TOP_KEYS, "")
     fmt = data.get("format", 1)

@@ -1,0 +1,176 @@
+"""Turning what goes wrong outside the numbers into one line a person can act on.
+
+* :func:`read_toml`: a TOML file (``subject.toml``, ``--config``) read as UTF-8; a byte that is
+  not UTF-8 and a syntax error are both one line naming the file, line and column.
+* :func:`check_config_tables`: every top-level table of a ``--config`` file must be one that a
+  step reads; an unknown one (``[filtre]``) is an error naming it and the valid ones.
+* :func:`check_types`: a parameter given in a config file has the type of its parameter
+  (``emg_highpass_hz = "ten"`` is refused by name instead of failing deep inside a filter).
+* :func:`os_error_message`: an :class:`OSError` (permission denied, disk full, file-size limit,
+  a file where a folder is expected) as one line naming the path.
+"""
+
+from __future__ import annotations
+
+import errno
+import math
+import tomllib
+import types
+import typing
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+from .errors import SitstandError
+
+#: The tables a ``--config`` file may hold: one per step that takes parameters.
+CONFIG_TABLES: tuple[str, ...] = ("filter", "segment-phases", "invdyn", "extract-synergies", "simulate")
+
+_REASONS = {
+    errno.ENOSPC: "no space left on the device; free some space and run again",
+    errno.EDQUOT: "disk quota exceeded; free some space and run again",
+    errno.EFBIG: "file too large: the file-size limit (ulimit -f) or the file system's limit was reached",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted",
+    errno.EROFS: "read-only file system",
+    errno.EEXIST: "exists already",
+    errno.ENOTDIR: "a file is in the way where a folder is expected",
+    errno.EISDIR: "is a folder, expected a file",
+    errno.ENOENT: "no such file or folder",
+}
+
+
+def os_reason(exc: OSError) -> str:
+    """What an :class:`OSError` means, in a few words (no path, one line)."""
+    reason = _REASONS.get(exc.errno if exc.errno is not None else -1) or exc.strerror or str(exc)
+    reason = str(reason).strip()
+    return reason.splitlines()[0] if reason else type(exc).__name__
+
+
+def os_error_message(exc: OSError, path: Path | str | None = None) -> str:
+    """One line for an OS-level failure: ``PATH: what happened``.
+
+    ``path`` is the file the caller was writing (used when the exception names none, or names a
+    temporary file).
+    """
+    where = path if path is not None else (exc.filename or "")
+    return f"{where}: {os_reason(exc)}" if where else os_reason(exc)
+
+
+def make_output_folder(path: Path, option: str) -> Path:
+    """Create the output folder ``path`` (and its parents), or say in one line why it cannot be."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise SitstandError(f"{option} {path}: exists and is not a folder; expected a folder (new, or one sitstand wrote)")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SitstandError(f"{option} {path}: cannot create the folder ({os_reason(exc)})") from None
+    return path
+
+
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """The TOML file at ``path`` as a dict; ``what`` names it in errors ("subject file", "config file")."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise SitstandError(f"{path}: cannot read the {what} ({os_reason(exc)})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        column = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise SitstandError(
+            f"{path}: the {what} is not UTF-8 text (byte 0x{raw[exc.start]:02x} at line {line}, column {column}); "
+            f"save it as UTF-8"
+        ) from None
+    if text.startswith("\ufeff"):  # a byte-order mark some editors write: harmless
+        text = text[1:]
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SitstandError(f"{path}: not valid TOML ({exc})") from None
+
+
+def check_config_tables(data: dict[str, Any], source: str) -> None:
+    """Every top-level entry of a config file is a table of a step (see :data:`CONFIG_TABLES`)."""
+    valid = ", ".join(f"[{t}]" for t in CONFIG_TABLES)
+    for key, value in data.items():
+        if key not in CONFIG_TABLES:
+            what = f"unknown table [{key}]" if isinstance(value, dict) else f"unknown top-level key {key!r}"
+            raise SitstandError(f"{source}: {what} (a config file holds the tables {valid})")
+        if not isinstance(value, dict):
+            raise SitstandError(f"{source}: [{key}] must be a table, found {key} = {value!r}")
+
+
+def load_config_file(path: Path) -> dict[str, Any]:
+    """A ``--config`` file: UTF-8 TOML whose every table is a step's (see :data:`CONFIG_TABLES`)."""
+    path = Path(path)
+    if not path.is_file():
+        raise SitstandError(f"{path}: config file not found" + (" (it is a folder)" if path.is_dir() else ""))
+    data = read_toml(path, "config file")
+    check_config_tables(data, str(path))
+    return data
+
+
+def _describe(tp: Any) -> str:
+    if tp is type(None):
+        return "'none'"
+    if tp is bool:
+        return "true or false"
+    if tp is int:
+        return "an integer"
+    if tp is float:
+        return "a number"
+    if tp is str:
+        return "a string"
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_describe(a) for a in typing.get_args(tp))
+    if origin is tuple:
+        args = typing.get_args(tp)
+        return f"a list of {_describe(args[0]).removeprefix('an ').removeprefix('a ')}s" if args else "a list"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _conforms(value: Any, tp: Any) -> bool:
+    if tp is Any:
+        return True
+    if tp is type(None):
+        return value is None
+    if tp is bool:
+        return isinstance(value, bool)
+    if tp is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if tp is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if tp is str:
+        return isinstance(value, str)
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        return any(_conforms(value, a) for a in typing.get_args(tp))
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (tuple, list)):
+            return False
+        if len(args) == 2 and args[1] is Ellipsis:
+            return all(_conforms(v, args[0]) for v in value)
+        return len(args) == len(value) and all(_conforms(v, a) for v, a in zip(value, args))
+    if isinstance(tp, type):
+        return isinstance(value, tp)
+    return True
+
+
+def check_types(params: Any, values: dict[str, Any], source: str, step: str) -> None:
+    """Each of ``values`` has the type of the field of the parameter dataclass ``params`` it sets
+    (``None`` stands for the string "none"; a whole number is a number)."""
+    hints = typing.get_type_hints(type(params))
+    names = {f.name for f in fields(params)}
+    for key, value in values.items():
+        if key not in names:
+            continue
+        tp = hints.get(key, Any)
+        if not _conforms(value, tp):
+            shown = "'none'" if value is None else repr(list(value) if isinstance(value, tuple) else value)
+            raise SitstandError(f"{source}: {step} parameter {key} = {shown}: expected {_describe(tp)}")
