@@ -89,6 +89,16 @@ def detect_clipping(data: np.ndarray, min_fraction: float = 1e-3, min_run: int =
 
 def _clip_warnings(path: str, stream: Stream, names: list[str], bucket: list[str]) -> None:
     for col, fraction, levels in detect_clipping(stream.data):
+        if len(levels) == 1 and fraction > 0.5:
+            # Most samples at one level is a flat channel, not a saturated one: say what is there
+            # (e.g. a dead electrode with one spike must not read as "100 % clipped").
+            x = stream.data[:, col]
+            x = x[np.isfinite(x)]
+            other = x[np.abs(x - levels[0]) > 1e-6 * (x.max() - x.min())]
+            warn(bucket, f"{path}: channel {names[col]!r} is flat: {100 * fraction:.2f} % of samples at "
+                          f"{levels[0]:.6g} {stream.units[col]}, the other {other.size} between {other.min():.6g} "
+                          f"and {other.max():.6g} (a dead or disconnected channel?)")
+            continue
         at = " and ".join(f"{level:.6g}" for level in levels)
         warn(bucket, f"{path}: channel {names[col]!r} looks clipped: {100 * fraction:.1f} % of "
                       f"samples at {at} {stream.units[col]} (saturated amplifier?)")

@@ -8,8 +8,10 @@ and says so; ``force=True`` redoes it. Outputs are written atomically, the manif
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -139,7 +141,9 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
         cols, meta = read_arrays(dataset / _stream_path(name, "emg"))
         muscles = [m for m in MUSCLES if m in cols]
         raw = np.column_stack([cols[m] for m in muscles])
-        filtered[name] = (cols["time"], filter_emg(raw, meta["rate_hz"], emg_params), muscles, meta)
+        _check_finite_emg(raw, cols["time"], muscles, meta, name)
+        with _naming(_source_of(meta, name, "EMG")):
+            filtered[name] = (cols["time"], filter_emg(raw, meta["rate_hz"], emg_params), muscles, meta)
     mvc_values, mvc_source = _mvc(manifest, recordings, filtered, bucket)
 
     with Staging(dataset) as stage:
@@ -160,7 +164,7 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
                 cols, meta = read_arrays(dataset / _stream_path(name, "markers"))
                 labels = meta["markers"]
                 pos = np.stack([np.column_stack([cols[f"{lab}_{a}"] for a in "xyz"]) for lab in labels], axis=1)
-                with warnings.catch_warnings():
+                with warnings.catch_warnings(), _naming(_source_of(meta, name, "markers")):
                     warnings.simplefilter("ignore", SitstandWarning)  # reported below, per marker
                     out, gaps = filter_markers(pos, meta["rate_hz"], params.marker_cutoff_hz, params.marker_order,
                                                params.max_gap_s, correct_cutoff=params.correct_cutoff,
@@ -182,14 +186,53 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
             if "force" in streams:
                 cols, meta = read_arrays(dataset / _stream_path(name, "force"))
                 chans = [c for c in FORCE_CHANNELS if c in cols]
-                data = filter_force(np.column_stack([cols[c] for c in chans]), meta["rate_hz"],
-                                    params.force_cutoff_hz, params.force_order, correct_cutoff=params.correct_cutoff)
+                with _naming(_source_of(meta, name, "force"), _slow_rate_hint(cols["time"], meta["rate_hz"])):
+                    data = filter_force(np.column_stack([cols[c] for c in chans]), meta["rate_hz"],
+                                        params.force_cutoff_hz, params.force_order, correct_cutoff=params.correct_cutoff)
                 stage.table(_stream_path(name, "force", "filtered"), {"time": cols["time"]} | {c: data[:, j] for j, c in enumerate(chans)},
                             _meta(meta, "filter", param_dict, {}))
         outputs = stage.commit()
     record_step(dataset, manifest, "filter", param_dict, hashes, outputs, bucket,
                 summary={"recordings": len(recordings), "mvc_source": mvc_source})
     return StepResult("filter", "written", outputs, bucket, {"mvc_source": mvc_source})
+
+
+def _source_of(meta: dict[str, Any], recording: str, stream: str) -> str:
+    """Where a stream came from, for errors: 'sts01.c3d (recording 'sts01', EMG)'."""
+    source = (meta.get("source") or {}).get("path") or f"recording {recording!r}"
+    return f"{source} (recording {recording!r}, {stream})"
+
+
+@contextlib.contextmanager
+def _naming(where: str, hint: str = "") -> Iterator[None]:
+    """A core error about a stream's numbers, prefixed with the file and stream it came from."""
+    try:
+        yield
+    except SitstandError as exc:
+        raise SitstandError(f"{where}: {exc}{hint}") from None
+
+
+def _slow_rate_hint(time: np.ndarray, rate_hz: float) -> str:
+    """For a stream sampled implausibly slowly: the figures, and the likely cause."""
+    if not rate_hz < 10.0 or time.size < 2:
+        return ""
+    return (f"; its time column spans {float(time[-1] - time[0]):.6g} s for {time.size} samples: "
+            f"are the times in milliseconds? (a CSV's time column is in seconds unless its header says "
+            f"'time [ms]')")
+
+
+def _check_finite_emg(raw: np.ndarray, time: np.ndarray, muscles: list[str], meta: dict[str, Any],
+                      recording: str) -> None:
+    """Non-finite raw EMG: an error naming the file, channel and first sample."""
+    bad = ~np.isfinite(raw)
+    if not bad.any():
+        return
+    i, j = (int(k) for k in np.argwhere(bad)[0])
+    label = (meta.get("channel_map") or {}).get(muscles[j], muscles[j])
+    count = int(bad[:, j].sum())
+    raise SitstandError(
+        f"{_source_of(meta, recording, 'EMG')}: channel {label!r} ({muscles[j]}) has {count} NaN or infinite "
+        f"sample(s), the first at t = {float(time[i]):.6g} s (sample {i}): expected finite raw EMG")
 
 
 def _meta(source_meta: dict[str, Any], step: str, params: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:

@@ -308,3 +308,67 @@ def test_damaged_manifest_says_how_to_recover_and_force_rebuilds(ingested: tuple
     manifest = json.loads(path.read_text())
     assert [s["step"] for s in manifest["steps"]] == ["ingest"] and set(manifest["recordings"]) == {"sts01"}
     assert runner.invoke(app, ["filter", str(ds)]).exit_code == 0
+
+
+# -- item 3: messages that name the file and say what was found --------------------------------
+
+def _edit_emg(c3d_path: Path, edit) -> None:
+    import ezc3d
+
+    c3d = ezc3d.c3d(str(c3d_path))
+    analogs = c3d["data"]["analogs"]
+    edit(analogs[0])  # (channel, sample)
+    c3d["data"]["analogs"] = analogs
+    c3d.write(str(c3d_path))
+
+
+def test_nan_emg_names_file_channel_and_first_sample(tmp_path: Path) -> None:
+    import numpy as np
+
+    subj = make_subject(tmp_path / "subj")
+
+    def poison(a):
+        a[2, 700:750] = np.nan
+    _edit_emg(subj / "sts01.c3d", poison)
+    ds = tmp_path / "ds"
+    result = runner.invoke(app, ["ingest", str(subj), "--out", str(ds)])
+    assert result.exit_code == 0, result.output
+    line = one_line_error(runner.invoke(app, ["filter", str(ds)]))
+    assert ("sts01.c3d (recording 'sts01', EMG): channel 'EMG_SOL' (SOL) has 50 NaN or infinite sample(s), "
+            "the first at t = 0.7 s (sample 700)") in line
+
+
+def test_force_times_in_ms_named_with_the_likely_cause(tmp_path: Path) -> None:
+    subj = make_subject(tmp_path / "subj")
+    csv = subj / "sts01_force.csv"
+    lines = csv.read_text().splitlines()
+    rows = [lines[0]] + [",".join([f"{float(r.split(',')[0]) * 1000:.4f}"] + r.split(",")[1:]) for r in lines[1:]]
+    csv.write_text("\n".join(rows) + "\n")
+    ds = tmp_path / "ds"
+    assert runner.invoke(app, ["ingest", str(subj), "--out", str(ds)]).exit_code == 0
+    line = one_line_error(runner.invoke(app, ["filter", str(ds)]))
+    assert "sts01_force.csv (recording 'sts01', force): invalid cutoff_hz = 20.0 Hz" in line
+    assert "are the times in milliseconds?" in line and "1984.38 s for 128 samples" in line
+    # saying so in the header is the fix: the importer converts
+    csv.write_text("\n".join(["time [ms]" + rows[0][len("time"):]] + rows[1:]) + "\n")
+    assert runner.invoke(app, ["ingest", str(subj), "--out", str(ds)]).exit_code == 0
+    assert runner.invoke(app, ["filter", str(ds)]).exit_code == 0
+    import pyarrow.parquet as pq
+
+    time = pq.read_table(ds / "recordings" / "sts01" / "force.parquet").column("time").to_numpy()
+    assert time[-1] == pytest.approx(0.25 + 127 / 64, rel=1e-9)  # offset 0.25 s + 127 samples at 64 Hz
+
+
+def test_flat_channel_with_a_spike_is_not_called_clipped(tmp_path: Path) -> None:
+    subj = make_subject(tmp_path / "subj")
+
+    def dead(a):
+        a[0, :] = 0.0
+        a[0, 1234] = 0.004
+    _edit_emg(subj / "sts01.c3d", dead)
+    result = runner.invoke(app, ["ingest", str(subj), "--out", str(tmp_path / "ds")])
+    assert result.exit_code == 0, result.output
+    warnings = [ln for ln in result.stderr.splitlines() if "EMG_TA" in ln]
+    assert len(warnings) == 1 and "clipped" not in warnings[0], warnings
+    assert ("channel 'EMG_TA (TA)' is flat: 99.95 % of samples at 0 V, the other 1 between 0.004 and 0.004"
+            in warnings[0])

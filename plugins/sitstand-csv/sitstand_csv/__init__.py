@@ -3,7 +3,8 @@
 Two layouts are read (see the README, "CSV layout"):
 
 *Generic*: one header line of column names, then one row per sample. A column named ``time``
-(also ``Time``, ``time_s``, ``t``, ``Time (s)``) gives the sample times in seconds; without one,
+(also ``Time``, ``time_s``, ``t``, ``Time (s)``) gives the sample times in seconds (in
+milliseconds when its header says so: ``time [ms]``, ``Time (ms)``, ``time_ms``); without one,
 the rate must be given (option ``rate_hz``, from the subject file) and samples start at 0. Every
 other column is a channel. A unit may follow a name in brackets (``Seat_Fz [N]`` or
 ``Seat_Fz (N)``) or be given by the option ``units`` (label → unit). The delimiter (comma,
@@ -40,7 +41,8 @@ try:
 except PackageNotFoundError:  # pragma: no cover
     __version__ = "0.0.0+unknown"
 
-_TIME_NAMES = {"time", "time_s", "t", "time (s)", "time [s]", "times"}
+_TIME_NAMES = {"time", "time_s", "time_ms", "t", "time (s)", "time [s]", "times"}
+_TIME_TO_S = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "μs": 1e-6}
 _UNIT_RE = re.compile(r"^(.*?)\s*[\[(]([^\])]*)[\])]\s*$")
 _LENGTH_TO_M = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
 
@@ -119,7 +121,7 @@ class CSVImporter(Importer):
         data = np.column_stack(columns)
         rate_opt = options.get("rate_hz")
         if time_col is not None:
-            time = frame[time_col].to_numpy(dtype=np.float64)
+            time = frame[time_col].to_numpy(dtype=np.float64) * _time_scale(path, time_col)
             rate, time, data, note = _regularise(path, time, data, options)
             if note:
                 rec.warnings.append(note)
@@ -209,6 +211,20 @@ class CSVImporter(Importer):
             rec.metadata["devices"] = sorted({n for n in names[2:] if n.strip()})
         else:
             rec.warnings.append(f"{path.name}: section {title!r} skipped (not read by sitstand)")
+
+
+def _time_scale(path: Path, column: str) -> float:
+    """Seconds per unit of the time column: a unit in its header ('time [ms]', 'Time (s)') or
+    a name ending in _ms / _s; no unit means seconds."""
+    name, unit = _split_unit(column)
+    if not unit:
+        low = name.lower()
+        unit = "ms" if low.endswith("_ms") else "s"
+    scale = _TIME_TO_S.get(unit.strip().lower())
+    if scale is None:
+        raise SitstandError(f"{path}: time column {column!r}: unit {unit!r} not understood "
+                            f"(expected s, ms or us)")
+    return scale
 
 
 def _regularise(path: Path, time: np.ndarray, data: np.ndarray,
