@@ -48,6 +48,146 @@ def _labels(params: Mapping[str, Any], group: str, count: int) -> list[str]:
     return labels
 
 
+_TYPE_SIZE = {-1: 1, 1: 1, 2: 2, 4: 4}
+_SCALARS = {"USED", "RATE", "SCALE", "DATA_START", "FRAMES", "RATIO", "GEN_SCALE"}
+
+
+def _check_structure(path: Path, size: int) -> None:
+    """Refuse a C3D whose header or parameter section is malformed, before ezc3d reads it.
+
+    ezc3d trusts these fields and can crash the process (not raise) on a damaged file: a
+    parameter of a group that does not exist, a dimension count beyond the record, a missing
+    ANALOG:SCALE or OFFSET, fewer scale factors than channels. So the parameter section is walked
+    here as the C3D format defines it (records of name, group id, offset to the next record, type,
+    dimensions, data, description), every record checked to lie inside the section, and the
+    parameters that the reading depends on checked to exist with enough values.
+    """
+    with path.open("rb") as fh:
+        head = fh.read(512)
+        if len(head) < 512 or head[1] != 0x50:
+            raise SitstandError(f"{path}: not a C3D file (bad header)")
+        first_block = head[0]
+        if first_block < 2 or first_block * 512 > size:
+            raise SitstandError(f"{path}: damaged C3D header: parameter section at block {first_block} "
+                                f"(the file has {size // 512} blocks)")
+        fh.seek((first_block - 1) * 512)
+        start = fh.read(4)
+        if len(start) < 4 or start[3] not in (84, 85, 86):
+            raise SitstandError(f"{path}: damaged C3D parameter section: processor type "
+                                f"{start[3] if len(start) == 4 else '?'} (expected 84, 85 or 86)")
+        n_blocks = start[2]
+        section = start + fh.read(max(n_blocks, 1) * 512 - 4)
+    order = ">" if start[3] == 86 else "<"
+    end = len(section)
+    groups: dict[int, str] = {}
+    params: list[tuple[int, str, int, list[int], bytes, int]] = []  # group id, name, type, dims, data, at
+    i = 4
+    while i + 2 <= end:
+        name_len, gid = struct.unpack("bb", section[i:i + 2])
+        if name_len == 0 or gid == 0:
+            break
+        n = abs(name_len)
+        at = (first_block - 1) * 512 + i
+        if i + 4 + n > end:
+            raise SitstandError(f"{path}: damaged C3D parameter section: record at byte {at} runs past the section")
+        name = section[i + 2:i + 2 + n]
+        if not all(32 <= c < 127 for c in name) or name[:1] == b" ":
+            raise SitstandError(f"{path}: damaged C3D parameter section: record at byte {at} has the name {name!r}")
+        off_at = i + 2 + n
+        (offset,) = struct.unpack(order + "h", section[off_at:off_at + 2])
+        nxt = off_at + offset if offset else end
+        if offset < 0 or nxt > end or (offset and nxt <= off_at):
+            raise SitstandError(f"{path}: damaged C3D parameter section: record {name.decode()!r} at byte {at} "
+                                f"points outside the section")
+        if gid < 0:
+            if off_at + 3 > nxt or off_at + 3 + section[off_at + 2] > nxt:
+                raise SitstandError(f"{path}: damaged C3D parameter section: group {name.decode()!r} at byte {at} "
+                                    f"does not fit in its record")
+            _check_description(path, name, section[off_at + 2], at)
+            groups[-gid] = name.decode().upper()
+        else:
+            if off_at + 4 > nxt:
+                raise SitstandError(f"{path}: damaged C3D parameter section: parameter {name.decode()!r} is cut short")
+            kind = struct.unpack("b", section[off_at + 2:off_at + 3])[0]
+            ndims = section[off_at + 3]
+            if kind not in _TYPE_SIZE or ndims > 7:
+                raise SitstandError(f"{path}: damaged C3D parameter section: parameter {name.decode()!r} has "
+                                    f"type {kind} and {ndims} dimensions (expected type -1, 1, 2 or 4, ≤ 7 dimensions)")
+            dims = list(section[off_at + 4:off_at + 4 + ndims])
+            count = int(np.prod(dims)) if dims else 1
+            data_at = off_at + 4 + ndims
+            data_end = data_at + count * _TYPE_SIZE[kind]
+            if data_end + 1 > nxt or data_end + 1 + section[data_end] > nxt:
+                raise SitstandError(f"{path}: damaged C3D parameter section: parameter {name.decode()!r} "
+                                    f"({'×'.join(map(str, dims)) or 'scalar'}) does not fit in its record")
+            _check_description(path, name, section[data_end], at)
+            params.append((gid, name.decode().upper(), kind, dims, section[data_at:data_end], at))
+        if not offset:
+            break
+        i = nxt
+    values: dict[tuple[str, str], tuple[int, list[int], bytes]] = {}
+    for gid, name, kind, dims, data, at in params:
+        if gid not in groups:
+            raise SitstandError(f"{path}: damaged C3D parameter section: parameter {name!r} at byte {at} "
+                                f"belongs to group {gid}, which does not exist")
+        values[(groups[gid], name)] = (kind, dims, data)
+    _check_required(path, values, order, head)
+
+
+def _check_description(path: Path, name: bytes, length: int, at: int) -> None:
+    # ezc3d takes the description's length as a signed byte: 128 or more crashes it
+    if length > 127:
+        raise SitstandError(f"{path}: damaged C3D parameter section: record {name.decode()!r} at byte {at} "
+                            f"announces a {length}-byte description (at most 127 can be read)")
+
+
+def _number_values(entry: tuple[int, list[int], bytes], order: str) -> list[float]:
+    kind, _, data = entry
+    code = {1: "b", 2: "h", 4: "f"}.get(kind)
+    if code is None:
+        return []
+    n = len(data) // _TYPE_SIZE[kind]
+    return list(struct.unpack(order + code * n, data[: n * _TYPE_SIZE[kind]]))
+
+
+def _check_required(path: Path, values: dict[tuple[str, str], tuple[int, list[int], bytes]],
+                    order: str, head: bytes) -> None:
+    """The parameters ezc3d needs to read the data, with as many values as there are channels."""
+    def numbers(group: str, name: str) -> list[float]:
+        entry = values.get((group, name))
+        if entry is None:
+            raise SitstandError(f"{path}: damaged C3D: parameter {group}:{name} is missing")
+        found = _number_values(entry, order)
+        if not found:
+            raise SitstandError(f"{path}: damaged C3D: parameter {group}:{name} holds no number")
+        return found
+
+    for (group, name), entry in values.items():  # counts and rates ezc3d reads as one number
+        if name in _SCALARS and group in ("POINT", "ANALOG", "FORCE_PLATFORM", "ROTATION") and not _number_values(entry, order):
+            raise SitstandError(f"{path}: damaged C3D: parameter {group}:{name} holds no number")
+    n_points_header, analog_per_frame = struct.unpack(order + "HH", head[2:6])
+    points_used = int(numbers("POINT", "USED")[0]) & 0xFFFF
+    if points_used != n_points_header:
+        raise SitstandError(f"{path}: damaged C3D: the header counts {n_points_header} points, "
+                            f"POINT:USED says {points_used}")
+    if points_used:
+        numbers("POINT", "SCALE")
+    if ("ANALOG", "USED") in values:
+        analogs_used = int(numbers("ANALOG", "USED")[0]) & 0xFFFF
+        if analogs_used:
+            if analog_per_frame % analogs_used:
+                raise SitstandError(f"{path}: damaged C3D: the header has {analog_per_frame} analog samples "
+                                    f"per frame, not a multiple of ANALOG:USED = {analogs_used}")
+            for name in ("SCALE", "OFFSET"):
+                got = len(numbers("ANALOG", name))
+                if got < analogs_used:
+                    raise SitstandError(f"{path}: damaged C3D: ANALOG:{name} has {got} value(s) for "
+                                        f"{analogs_used} channels")
+            numbers("ANALOG", "GEN_SCALE")
+    elif analog_per_frame:
+        raise SitstandError(f"{path}: damaged C3D: the header has analog samples but there is no ANALOG:USED")
+
+
 def _check_complete(path: Path, size: int, params: Mapping[str, Any], frames_read: int) -> None:
     """Refuse a truncated file.
 
@@ -102,6 +242,7 @@ class C3DImporter(Importer):
         if not path.is_file():
             raise SitstandError(f"{path}: file not found")
         size = path.stat().st_size
+        _check_structure(path, size)
         try:
             c3d = ezc3d.c3d(str(path))
         except Exception as exc:
