@@ -64,7 +64,10 @@ class ChainOptions:
 
         where = f"{self.config_source} " if self.config_source else ""
         phases = steps.PhaseParams().with_overrides(self.phases, f"{where}[segment-phases]")
-        phases.check()
+        try:
+            phases.check()
+        except SitstandError as exc:
+            raise SitstandError(f"{where}[segment-phases]: {exc}" if where else str(exc)) from None
         return {
             "filter": steps.FilterParams().with_overrides(self.filter, f"{where}[filter]"),
             "segment-phases": phases,

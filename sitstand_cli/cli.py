@@ -62,6 +62,7 @@ def main(
 
 def _error(message: str, code: int = 1) -> None:
     """One line on stderr, never wrapped, then exit non-zero."""
+    message = " ".join(part.strip() for part in message.splitlines() if part.strip())
     err.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 

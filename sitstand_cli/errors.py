@@ -35,3 +35,10 @@ def warn(bucket: list[str], message: str) -> None:
     """Issue a :class:`SitstandWarning` and record it in ``bucket`` (stored with the results)."""
     bucket.append(message)
     warnings.warn(message, SitstandWarning, stacklevel=3)
+
+
+def one_line(exc: BaseException) -> str:
+    """A library's exception text as one line (some, pandas' parser among them, end in newlines
+    or span several), for quoting inside a SitstandError."""
+    parts = [part.strip() for part in str(exc).splitlines() if part.strip()]
+    return " ".join(parts) if parts else type(exc).__name__

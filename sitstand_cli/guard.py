@@ -21,7 +21,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-from .errors import SitstandError
+from .errors import SitstandError, one_line
 
 #: The tables a ``--config`` file may hold: one per step that takes parameters.
 CONFIG_TABLES: tuple[str, ...] = ("filter", "segment-phases", "invdyn", "extract-synergies", "simulate")
@@ -90,7 +90,7 @@ def read_toml(path: Path, what: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SitstandError(f"{path}: not valid TOML ({exc})") from None
+        raise SitstandError(f"{path}: not valid TOML ({one_line(exc)})") from None
 
 
 def check_config_tables(data: dict[str, Any], source: str) -> None:

@@ -101,3 +101,31 @@ def unique_labels(labels: list[str], prefix: str) -> tuple[list[str], list[str]]
         taken.add(lab)
         out.append(lab)
     return out, notes
+
+
+def non_finite_notes(source: str, data: np.ndarray, labels: list[str], where: Any) -> list[str]:
+    """One note per channel of ``data`` (T, C) that holds NaN or infinite values: how many, and
+    where the first is (``where(row)`` says it: "line 12", "t = 0.35 s"). Importers keep such
+    values (NaN marks a missing sample) and report them with this, so that no non-finite number
+    passes unreported. A channel without any number is left out: ingest refuses it where it is
+    used ("is all NaN") and does not store it otherwise."""
+    bad = ~np.isfinite(np.asarray(data, dtype=np.float64))
+    if not bad.any():
+        return []
+    counts = np.where(bad.all(axis=0), 0, bad.sum(axis=0))
+    first = bad.argmax(axis=0)
+    notes = []
+    for j in np.flatnonzero(counts):
+        notes.append(f"{source}: channel {labels[j]!r}: {int(counts[j])} empty, NaN or infinite sample(s), "
+                     f"the first at {where(int(first[j]))}")
+    return notes
+
+
+def infinite_to_nan(source: str, positions: np.ndarray, labels: list[str]) -> list[str]:
+    """Marker coordinates that are ±inf become NaN (missing), in place; one note per marker."""
+    inf = np.isinf(positions).any(axis=2)
+    notes = []
+    for k in np.flatnonzero(inf.any(axis=0)):
+        notes.append(f"{source}: marker {labels[k]!r}: {int(inf[:, k].sum())} infinite sample(s) read as missing")
+    positions[np.isinf(positions)] = np.nan
+    return notes

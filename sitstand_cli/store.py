@@ -32,7 +32,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import __version__
-from .errors import SitstandError
+from .errors import SitstandError, one_line
 
 META_KEY = b"sitstand"
 MANIFEST = "manifest.json"
@@ -140,7 +140,7 @@ def read_meta(path: Path) -> dict[str, Any]:
     try:
         schema = pq.read_schema(path)
     except (OSError, pa.ArrowInvalid) as exc:
-        raise SitstandError(f"{path}: not a readable Parquet file ({exc})") from None
+        raise SitstandError(f"{path}: not a readable Parquet file ({one_line(exc)})") from None
     raw = (schema.metadata or {}).get(META_KEY)
     if raw is None:
         raise SitstandError(f"{path}: no sitstand metadata (was it written by sitstand?)")
@@ -155,7 +155,7 @@ def read_table(path: Path) -> tuple[Any, dict[str, Any]]:
     try:
         table = pq.read_table(path)
     except (OSError, pa.ArrowInvalid) as exc:
-        raise SitstandError(f"{path}: not a readable Parquet file ({exc})") from None
+        raise SitstandError(f"{path}: not a readable Parquet file ({one_line(exc)})") from None
     raw = (table.schema.metadata or {}).get(META_KEY)
     meta = json.loads(raw) if raw is not None else {}
     return table.to_pandas(), meta

@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from sitstand_cli.errors import SitstandError
+from sitstand_cli.errors import SitstandError, one_line
 from sitstand_cli.plugins import Importer
-from sitstand_cli.recording import MarkerStream, Recording, Stream, unique_labels
+from sitstand_cli.recording import MarkerStream, Recording, Stream, infinite_to_nan, non_finite_notes, unique_labels
 
 try:
     __version__ = version("sitstand-c3d")
@@ -246,7 +246,7 @@ class C3DImporter(Importer):
         try:
             c3d = ezc3d.c3d(str(path))
         except Exception as exc:
-            raise SitstandError(f"{path}: not a readable C3D file ({exc})") from None
+            raise SitstandError(f"{path}: not a readable C3D file ({one_line(exc)})") from None
         params = c3d["parameters"]
         header = c3d["header"]
         first = int(header["points"]["first_frame"])  # 0-based in ezc3d
@@ -259,7 +259,7 @@ class C3DImporter(Importer):
         point_rate = float(np.atleast_1d(_param(params, "POINT", "RATE", [0.0]))[0])
         n_points = points.shape[1]
         if n_points:
-            if point_rate <= 0:
+            if not 0 < point_rate < float("inf"):
                 raise SitstandError(f"{path}: POINT:RATE is {point_rate}, expected a positive rate")
             unit = str((_param(params, "POINT", "UNITS", ["mm"]) or ["mm"])[0]).strip("\x00 ").lower()
             if unit not in _LENGTH_TO_M:
@@ -271,13 +271,14 @@ class C3DImporter(Importer):
             residuals = c3d["data"].get("meta_points", {}).get("residuals")
             if residuals is not None and residuals.size:
                 xyz[residuals[0].T < 0] = np.nan
+            rec.warnings += infinite_to_nan(path.name, xyz, labels)
             time = (first + np.arange(xyz.shape[0])) / point_rate
             rec.markers = MarkerStream(point_rate, time, xyz, labels)
 
         n_analog = analogs.shape[1]
         if n_analog:
             analog_rate = float(np.atleast_1d(_param(params, "ANALOG", "RATE", [0.0]))[0])
-            if analog_rate <= 0:
+            if not 0 < analog_rate < float("inf"):
                 raise SitstandError(f"{path}: ANALOG:RATE is {analog_rate}, expected a positive rate")
             values = np.ascontiguousarray(analogs[0].T, dtype=np.float64)
             labels, notes = unique_labels(_labels(params, "ANALOG", n_analog), "analog_")
@@ -286,6 +287,7 @@ class C3DImporter(Importer):
             units = (units + [""] * n_analog)[:n_analog]
             start = first / point_rate if point_rate > 0 else 0.0
             time = start + np.arange(values.shape[0]) / analog_rate
+            rec.warnings += non_finite_notes(path.name, values, labels, lambda row: f"t = {time[row]:.6g} s")
             rec.analogs = Stream(analog_rate, time, values, labels, units)
 
         rec.metadata = {

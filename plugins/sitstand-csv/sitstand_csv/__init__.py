@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import re
 from collections.abc import Mapping
 from importlib.metadata import PackageNotFoundError, version
@@ -31,9 +32,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sitstand_cli.errors import SitstandError
+from sitstand_cli.errors import SitstandError, one_line
 from sitstand_cli.plugins import Importer
-from sitstand_cli.recording import MarkerStream, Recording, Stream, unique_labels
+from sitstand_cli.recording import MarkerStream, Recording, Stream, infinite_to_nan, non_finite_notes, unique_labels
 from sitstand_cli.textformat import sniff_delimited
 
 try:
@@ -87,7 +88,11 @@ class CSVImporter(Importer):
         try:
             frame = pd.read_csv(io.StringIO(text), sep=delimiter, decimal=decimal, engine="c")
         except (pd.errors.ParserError, ValueError) as exc:
-            raise SitstandError(f"{path}: cannot parse as delimited text ({exc})") from None
+            raise SitstandError(f"{path}: cannot parse as delimited text ({one_line(exc)})") from None
+        if not isinstance(frame.index, pd.RangeIndex):
+            # pandas takes a first data row with one field more than the header as an index
+            raise SitstandError(f"{path}: line 2: {len(frame.columns) + 1} fields, but the header names "
+                                f"{len(frame.columns)} columns")
         if frame.empty:
             raise SitstandError(f"{path}: no data rows")
         raw_names = [str(c) for c in frame.columns]
@@ -101,16 +106,16 @@ class CSVImporter(Importer):
         given_units: Mapping[str, str] = options.get("units") or {}
         labels, units, columns = [], [], []
         for raw, (label, unit) in zip(raw_names, names_units):
-            if raw == time_col:
-                continue
             series = frame[raw]
-            if not pd.api.types.is_numeric_dtype(series):
+            if not pd.api.types.is_numeric_dtype(series) or pd.api.types.is_bool_dtype(series):
                 bad = series[pd.to_numeric(series, errors="coerce").isna() & series.notna()]
                 row = int(bad.index[0]) + 2 if len(bad) else "?"
                 raise SitstandError(
                     f"{path}: column {raw!r} line {row}: expected a number, found {bad.iloc[0]!r}"
                     if len(bad) else f"{path}: column {raw!r} is not numeric"
                 )
+            if raw == time_col:
+                continue
             labels.append(label)
             units.append(given_units.get(label, unit))
             columns.append(series.to_numpy(dtype=np.float64))
@@ -119,6 +124,7 @@ class CSVImporter(Importer):
         labels, notes = unique_labels(labels, "column_")
         rec = Recording(path=path, warnings=[f"{path.name}: {n}" for n in notes])
         data = np.column_stack(columns)
+        rec.warnings += non_finite_notes(path.name, data, labels, lambda row: f"line {row + 2}")
         rate_opt = options.get("rate_hz")
         if time_col is not None:
             time = frame[time_col].to_numpy(dtype=np.float64) * _time_scale(path, time_col)
@@ -170,12 +176,20 @@ class CSVImporter(Importer):
             while j < len(lines) and lines[j].strip(", \t"):
                 j += 1
             body = "\n".join(lines[i + 5:j])
+            if not 0 < rate < math.inf:
+                raise SitstandError(f"{path}: line {i + 2}: the rate of section {title!r} is {rate:g}, "
+                                    f"expected a positive number")
+            if len(columns) < 3 or [c.strip() for c in columns[:2]] != ["Frame", "Sub Frame"]:
+                raise SitstandError(f"{path}: line {i + 4}: section {title!r}: expected the columns "
+                                    f"'Frame, Sub Frame, …', found {lines[i + 3][:40]!r}")
             try:
-                values = pd.read_csv(io.StringIO(body), header=None, names=range(len(columns)),
-                                     engine="c").to_numpy(dtype=np.float64)
+                table = pd.read_csv(io.StringIO(body), header=None, names=range(len(columns)), engine="c")
+                if not isinstance(table.index, pd.RangeIndex):  # a row longer than the column line
+                    raise ValueError(f"a row has more fields than the {len(columns)} columns named")
+                values = table.to_numpy(dtype=np.float64)
             except (pd.errors.ParserError, ValueError) as exc:
-                raise SitstandError(f"{path}: section {title!r}: cannot parse the data ({exc})") from None
-            self._vicon_section(path, rec, title, rate, names, columns, units, values)
+                raise SitstandError(f"{path}: section {title!r}: cannot parse the data ({one_line(exc)})") from None
+            self._vicon_section(path, rec, title, rate, names, columns, units, values, i + 6)
             i = j
         if rec.markers is None and rec.analogs is None:
             raise SitstandError(f"{path}: no Trajectories or Devices section found")
@@ -183,11 +197,17 @@ class CSVImporter(Importer):
 
     def _vicon_section(self, path: Path, rec: Recording, title: str, rate: float,
                        names: list[str], columns: list[str], units: list[str],
-                       values: np.ndarray) -> None:
+                       values: np.ndarray, first_line: int) -> None:
         if values.shape[0] == 0:
             raise SitstandError(f"{path}: section {title!r} has no data rows")
         frame, sub = values[:, 0], values[:, 1]
         data = values[:, 2:]
+        counters = np.column_stack([frame, sub])
+        wrong = ~np.isfinite(counters) | (counters != np.round(counters)) | (counters < [1, 0])
+        if wrong.any():
+            row = int(np.flatnonzero(wrong.any(axis=1))[0])
+            raise SitstandError(f"{path}: line {first_line + row}: section {title!r}: Frame and Sub Frame must be "
+                                f"whole numbers (≥ 1 and ≥ 0), found {frame[row]:g} and {sub[row]:g}")
         if title == "Trajectories":
             n = data.shape[1] // 3
             labels = [(names[2 + 3 * k] if 2 + 3 * k < len(names) else "").strip()
@@ -198,7 +218,9 @@ class CSVImporter(Importer):
             if unit not in _LENGTH_TO_M:
                 raise SitstandError(f"{path}: Trajectories unit {unit!r}: expected mm, cm or m")
             xyz = data[:, : 3 * n].reshape(-1, n, 3) * _LENGTH_TO_M[unit]
+            rec.warnings += infinite_to_nan(path.name, xyz, labels)
             time = (frame - 1) / rate
+            _increasing(path, title, time, first_line)
             rec.markers = MarkerStream(rate, time, xyz, labels)
         elif title == "Devices":
             per_frame = int(sub.max()) + 1
@@ -207,10 +229,21 @@ class CSVImporter(Importer):
             rec.warnings += [f"{path.name}: {x}" for x in notes]
             unit_list = [(units[2 + k] if 2 + k < len(units) else "").strip() for k in range(len(labels))]
             time = (frame - 1) / (rate / per_frame) + sub / rate if per_frame > 1 else (frame - 1) / rate
+            _increasing(path, title, time, first_line)
+            rec.warnings += non_finite_notes(path.name, data, labels, lambda row: f"line {first_line + row}")
             rec.analogs = Stream(rate, time, data, labels, unit_list)
             rec.metadata["devices"] = sorted({n for n in names[2:] if n.strip()})
         else:
             rec.warnings.append(f"{path.name}: section {title!r} skipped (not read by sitstand)")
+
+
+def _increasing(path: Path, title: str, time: np.ndarray, first_line: int) -> None:
+    """Vicon rows must move forward in time (Frame, then Sub Frame)."""
+    back = np.flatnonzero(np.diff(time) <= 0)
+    if back.size:
+        row = int(back[0]) + 1
+        raise SitstandError(f"{path}: line {first_line + row}: section {title!r}: Frame/Sub Frame repeat or go "
+                            f"back (time {time[row - 1]:.9g} s, then {time[row]:.9g} s)")
 
 
 def _time_scale(path: Path, column: str) -> float:
