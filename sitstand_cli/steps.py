@@ -38,6 +38,24 @@ class StepResult:
 
 
 
+def emg_muscles(manifest: dict[str, Any]) -> list[str]:
+    """The recorded muscles of a dataset, in the subject file's order (the model's 13 for a
+    dataset ingested before any muscle set was allowed)."""
+    subject = manifest.get("subject", {})
+    return list(subject.get("emg_muscles") or subject.get("emg_map") or MUSCLES)
+
+
+def emg_model_map(manifest: dict[str, Any]) -> Any:
+    """The recorded → model muscle map of a dataset (:class:`sitstand_cli.muscle_map.ModelMap`)."""
+    from .muscle_map import ModelMap, resolve_model_map
+
+    muscles = emg_muscles(manifest)
+    stored = manifest.get("subject", {}).get("emg_model_map")
+    if stored:
+        return ModelMap.from_dict(muscles, stored)
+    return resolve_model_map(muscles)
+
+
 def _hashes(dataset: Path, rels: list[str]) -> dict[str, str]:
     return {rel: sha256_file(dataset / rel) for rel in rels}
 
@@ -139,7 +157,7 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
         if "emg" not in rec.get("streams", []):
             continue
         cols, meta = read_arrays(dataset / _stream_path(name, "emg"))
-        muscles = [m for m in MUSCLES if m in cols]
+        muscles = [m for m in cols if m != "time"]  # the recorded muscles, in the subject file's order
         raw = np.column_stack([cols[m] for m in muscles])
         _check_finite_emg(raw, cols["time"], muscles, meta, name)
         with _naming(_source_of(meta, name, "EMG")):
@@ -251,7 +269,7 @@ def _mvc(manifest: dict[str, Any], recordings: dict[str, Any], filtered: dict[st
     given = manifest.get("subject", {}).get("mvc", {})
     values: dict[str, float] = {}
     source: dict[str, str] = {}
-    muscles = sorted({m for _, _, ms, _ in filtered.values() for m in ms}, key=MUSCLES.index)
+    muscles = list(dict.fromkeys(m for _, _, ms, _ in filtered.values() for m in ms))
     # A value given in the subject file is in the raw channel's units; it is the processed
     # MVC amplitude (the same chain applied to the MVC trial), as labs report it.
     for m in muscles:
@@ -305,6 +323,19 @@ class PhaseParams:
     angle_lowpass_hz: float | None = 5.0   # second low-pass of the angles for θ̇, θ̈ (None: Savitzky–Golay)
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
+        """``window_s`` (the ±window around seat-off, s; default 1.0, the paper's) sets both
+        ``window_before_s`` and ``window_after_s``; it cannot be given together with them."""
+        values = dict(values)
+        if "window_s" in values:
+            both = values.pop("window_s")
+            clash = [k for k in ("window_before_s", "window_after_s") if values.get(k) is not None]
+            if clash:
+                raise SitstandError(f"{source}: window_s sets the window on both sides; give it or "
+                                    f"{' and '.join(clash)}, not both")
+            if isinstance(both, bool) or not isinstance(both, (int, float)) or not both > 0:
+                raise SitstandError(f"{source}: invalid value {both!r} for window_s (--window-s): expected a positive "
+                                    "number of seconds")
+            values |= {"window_before_s": float(both), "window_after_s": float(both)}
         return _override(self, values, source, "segment-phases")
 
     def check(self) -> None:
@@ -357,6 +388,7 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
         return StepResult("segment-phases", "up to date")
     bucket: list[str] = []
     landmark_map = manifest.get("subject", {}).get("landmark_map") or None
+    muscles = emg_muscles(manifest)
     grids = params.grids()
     tare: Any = params.tare
     if tare == "empty-chair":
@@ -368,7 +400,7 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
     tables, windows, lengths, tares = [], {g: [] for g in grids}, {}, {}
     for name, rec in recordings.items():
         try:
-            part = _segment_one(dataset, name, rec, params, tare, grids, landmark_map, bucket)
+            part = _segment_one(dataset, name, rec, params, tare, grids, landmark_map, bucket, muscles)
         except SitstandError as exc:
             failed[name] = str(exc)
             warn(bucket, f"segment-phases: recording {name!r} left out: {exc}")
@@ -388,11 +420,13 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
             windows[g].append((name, seg.repetitions, w, fchans))
     if not tables:
         raise SitstandError(f"{dataset}: no recording could be segmented: " + "; ".join(f"{n}: {m}" for n, m in failed.items()))
-    return _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths, tares, failed)
+    return _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths, tares,
+                          failed, muscles)
 
 
 def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any,
-                 grids: dict[str, np.ndarray], landmark_map: Any, bucket: list[str]) -> tuple[Any, list[str], Any]:
+                 grids: dict[str, np.ndarray], landmark_map: Any, bucket: list[str],
+                 muscles: list[str]) -> tuple[Any, list[str], Any]:
     """Seat-offs, phases and windows of one recording."""
     from .kinematics import sagittal_kinematics
     from .phases import segment_recording
@@ -424,7 +458,7 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         warn(bucket, f"{name}: no markers: seat-off and windows from the force alone; phases 1, 3, 4 missing")
     if "emg" in streams_present:
         ecols, _ = read_arrays(dataset / _stream_path(name, "emg", "filtered"))
-        streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan) for m in MUSCLES]))
+        streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan) for m in muscles]))
     fchans = [c for c in FORCE_CHANNELS if c in fcols]
     seg = segment_recording(
         name, fcols["time"], fcols["seat_Fz"], streams=streams | {"force": (fcols["time"], np.column_stack([fcols[c] for c in fchans]))},
@@ -438,7 +472,7 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
 def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams, param_dict: dict[str, Any],
                    hashes: dict[str, str], bucket: list[str], grids: dict[str, np.ndarray], tables: list[Any],
                    windows: dict[str, list[Any]], lengths: dict[str, Any], tares: dict[str, float],
-                   failed: dict[str, str]) -> StepResult:
+                   failed: dict[str, str], muscles: list[str]) -> StepResult:
     import pandas as pd
 
     from .phases import summarise
@@ -446,7 +480,8 @@ def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams,
     reps = pd.concat(tables, ignore_index=True)
     kept = reps[~reps["dropped"].astype(bool)].reset_index(drop=True)
     if kept.empty:
-        raise SitstandError(f"{dataset}: every repetition was dropped: " + "; ".join(reps["reason"].astype(str)))
+        raise SitstandError(f"{dataset}: every repetition was dropped ({len(reps)}): " + "; ".join(
+            f"{r.recording} repetition {r.repetition}: {r.reason}" for r in reps.itertuples()))
     reps["rep_id"] = -1
     reps.loc[~reps["dropped"].astype(bool), "rep_id"] = np.arange(len(kept))
     summary = summarise(reps)
@@ -464,7 +499,7 @@ def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams,
         cols["recording"] = reps["recording"].astype(str).to_numpy()
         stage.table("phases/repetitions.parquet", cols, meta | {"units": {c: "s" for c in reps.columns if c.endswith("_s")}})
         for g, grid in grids.items():
-            stage.table(f"phases/windows_{g}.parquet", _window_columns(grid, windows[g]),
+            stage.table(f"phases/windows_{g}.parquet", _window_columns(grid, windows[g], muscles),
                         meta | {"grid": g, "grid_s": [float(grid[0]), float(grid[-1]), int(grid.size)],
                                 "units": _WINDOW_UNITS})
         outputs = stage.commit()
@@ -476,7 +511,8 @@ _WINDOW_UNITS = {"time": "s (window time)", "emg_*": "MVC", "theta_*": "rad", "d
                  "ddtheta_*": "rad/s^2", "q_*": "rad", "dq_*": "rad/s", "<landmark>_x/_z": "m", "seat_*/foot_*": "N"}
 
 
-def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.ndarray], list[str]]]) -> dict[str, np.ndarray]:
+def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.ndarray], list[str]]],
+                    muscles: list[str] | tuple[str, ...] = MUSCLES) -> dict[str, np.ndarray]:
     """Long table: one row per (kept repetition, grid point)."""
     from .constants import LANDMARKS
 
@@ -495,7 +531,7 @@ def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.n
         add("time", []).append(np.tile(grid, n))
         rep_id += n
         names: dict[str, list[str]] = {
-            "emg": [f"emg_{m}" for m in MUSCLES],
+            "emg": [f"emg_{m}" for m in muscles],
             "points": [f"{lm}_{a}" for lm in LANDMARKS for a in "xz"],
             "force": list(FORCE_CHANNELS) if "force" not in w else list(fchans),
         } | {b: [f"{b}_{k}" for k in range(1, 5)] for b in KIN_BLOCKS}
@@ -616,7 +652,7 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
         return StepResult(step, "up to date")
     cols, _ = read_arrays(dataset / rel)
-    muscles = tuple(m for m in MUSCLES if f"{prefix}{m}" in cols and np.isfinite(cols[f"{prefix}{m}"]).any())
+    muscles = tuple(c[len(prefix):] for c in cols if c.startswith(prefix) and np.isfinite(cols[c]).any())
     if not muscles:
         raise SitstandError(f"{dataset / rel}: no muscle activity to factorise")
     rep = cols["rep_id"]
@@ -629,6 +665,9 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     matrices = [data[rep == i].T for i in ids]
     time = cols["time"][rep == ids[0]]
     bucket: list[str] = []
+    empty = [c[len(prefix):] for c in cols if c.startswith(prefix) and not np.isfinite(cols[c]).any()]
+    if empty and params.source == "emg" and manifest.get("subject", {}).get("emg_map"):
+        warn(bucket, f"extract-synergies: no EMG in the windows for {', '.join(empty)}: left out of the synergies")
     res = _run_synergies(matrices, muscles, time, params, bucket)
     from . import __version__
     meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
@@ -710,6 +749,7 @@ class InvdynParams:
     viscosity_nms_per_rad: float = 10.0  # B of SPEC §9, included in the torque asked of the muscles
     length_tolerance: float = 0.10      # relative: warn when segment lengths differ more
     reserve_weight: float | None = None  # 1/(N·m)²: None = lexicographic (smallest reserve first; docs/qp.md)
+    free_muscle_weight: float = 1.0      # QP cost of a model muscle without EMG, vs tracking weight 1 (docs/qp.md)
 
 
 def _window_arrays(cols: dict[str, np.ndarray], rep: np.ndarray, prefix: str, names: list[str]) -> np.ndarray:
@@ -733,7 +773,7 @@ def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
            "reserve_samples": s["reserve"]["samples_per_joint"], "reserve_peak_nm": s["reserve"]["peak_nm"],
            "reserve_peak_time_s": s["reserve"]["peak_time_s"],
            "reserve_worst_joint": max(s["reserve"]["peak_nm"], key=lambda j: s["reserve"]["peak_nm"][j]),
-           "tracking_rmse_mean": float(np.nanmean(list(s["tracking_rmse"].values())))}
+           "tracking_rmse_mean": float(np.nanmean([v for v in s["tracking_rmse"].values() if v is not None] or [np.nan]))}
     if "foot_force_check" in s:
         out["foot_force_rms_share_of_body_weight"] = s["foot_force_check"]["rms_share_of_body_weight"]
     return out
@@ -753,6 +793,10 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     if w is not None and not (isinstance(w, (int, float)) and math.isfinite(w) and w > 0):
         raise SitstandError(f"invalid value {w!r} for reserve_weight (--reserve-weight): expected a finite number > 0 "
                             "(1/(N·m)²), or none for the lexicographic rule")
+    c = params.free_muscle_weight
+    if isinstance(c, bool) or not (isinstance(c, (int, float)) and math.isfinite(c) and c > 0):
+        raise SitstandError(f"invalid value {c!r} for free_muscle_weight (--free-muscle-weight): expected a finite "
+                            "number > 0 (the QP cost of a muscle without EMG, against 1 for tracking)")
     if not (isinstance(params.length_tolerance, (int, float)) and params.length_tolerance > 0):
         raise SitstandError(f"invalid value {params.length_tolerance!r} for length_tolerance: expected a positive fraction")
     manifest = load_manifest(dataset)
@@ -781,11 +825,22 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     blocks = {b: _window_arrays(cols, rep, f"{b}_", k4) for b in ("theta", "dtheta", "ddtheta")}
     seat = _window_arrays(cols, rep, "", ["seat_Fx", "seat_Fz"])
     foot = _window_arrays(cols, rep, "", ["foot_Fx", "foot_Fz"]) if "foot_Fz" in cols else None
-    emg = _window_arrays(cols, rep, "emg_", list(MUSCLES))
+    from .muscle_map import model_emg
+
+    mmap = emg_model_map(manifest)
+    recorded = [m for m in emg_muscles(manifest) if f"emg_{m}" in cols]
+    emg = model_emg(_window_arrays(cols, rep, "emg_", recorded), recorded, mmap) if recorded else \
+        np.full(blocks["theta"].shape[:2] + (len(MUSCLES),), np.nan)
+    # a model muscle is tracked where the map feeds it and its windows hold EMG
+    tracked = mmap.tracked & np.isfinite(emg).any(axis=(0, 1))
+    no_data = [m for i, m in enumerate(MUSCLES) if mmap.tracked[i] and not tracked[i]]
+    if no_data:
+        warn(bucket, f"invdyn: no EMG in the windows for {', '.join(no_data)}: free in the QP")
     subject = manifest.get("subject", {})
     series: list[tuple[int, int]] = [(-1, -1)] + ([(int(r), j) for j, r in enumerate(ids)] if params.per_repetition else [])
     results = {}
     skipped: list[int] = []
+    skipped_why: dict[str, str] = {}
     for rid, j in series:
         label = "average" if rid == -1 else f"repetition {rid}"
         try:
@@ -794,13 +849,15 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
                 _pick(seat, j), _pick(emg, j), seg, mp, viscosity=params.viscosity_nms_per_rad,
                 body_mass_kg=subject.get("body_mass_kg"), sex=subject.get("sex") or "male",
                 foot_force=None if foot is None else _pick(foot, j), label=label,
-                reserve_weight=math.inf if params.reserve_weight is None else float(params.reserve_weight))
+                reserve_weight=math.inf if params.reserve_weight is None else float(params.reserve_weight),
+                tracked=tracked, free_weight=params.free_muscle_weight)
         except SitstandError as exc:
             if rid == -1:
                 raise
             # one repetition without usable samples is left out, not the step
             warn(bucket, f"{exc}; repetition {rid} left out")
             skipped.append(rid)
+            skipped_why[str(rid)] = str(exc)
             continue
         bucket.extend(w for w in results[rid].warnings if w not in bucket)
     series = [(rid, j) for rid, j in series if rid in results]
@@ -848,12 +905,16 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
         warn(bucket, "invdyn: activations m' of the repetitions' average only; "
                       "'extract-synergies --source invdyn' then has one repetition (use --per-repetition for the ANOVA)")
     summary = {"average": results[-1].summary, "segment_params": seg.as_dict(),
+               "emg_model_map": {"feeds": mmap.feeds, "source": mmap.source,
+                                 "free": [m for i, m in enumerate(MUSCLES) if not tracked[i]],
+                                 "free_muscle_weight": params.free_muscle_weight},
                "segments_preset": params.segments,
                "measured_segment_length_m": None if measured is None else measured.tolist(),
                "repetitions": int(len(ids))}
     if params.per_repetition:
         summary["per_repetition"] = {str(r): _rep_summary(results[r].summary) for r, _ in series if r >= 0}
         summary["repetitions_left_out"] = skipped
+        summary["repetitions_left_out_reasons"] = skipped_why
     with Staging(dataset) as stage:
         stage.table("invdyn/torques.parquet", {k: np.concatenate(v) for k, v in tor.items()}, meta)
         stage.table("invdyn/activations.parquet", {k: np.concatenate(v) for k, v in act.items()}, meta)
@@ -950,9 +1011,17 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     for k in params.drop_synergies:
         if not 1 <= k <= n:
             raise SitstandError(f"invalid value {k} for --drop-synergy: the stored synergies are 1..{n}")
-    W = np.zeros((13, n))
-    for i, m in enumerate(muscles):
-        W[MUSCLES.index(m)] = [W_tab[f"W{j + 1}_mean"][i] for j in range(n)]
+    W_rec = np.array([[W_tab[f"W{j + 1}_mean"][i] for j in range(n)] for i in range(len(muscles))]).reshape(len(muscles), n)
+    if all(m in MUSCLES for m in muscles) and params.synergy_source == "invdyn":
+        W = np.zeros((13, n))
+        W[[MUSCLES.index(m) for m in muscles]] = W_rec
+    else:  # synergies of the recorded muscles: the model muscles they feed (means; none: 0)
+        from .muscle_map import model_emg
+
+        mmap = emg_model_map(manifest)
+        W = np.nan_to_num(model_emg(W_rec.T, muscles, mmap).T)
+        if mmap.free:
+            warn(bucket, f"simulate: the EMG synergies drive no activation of {', '.join(mmap.free)} (no EMG mapped to them)")
     t_win = time - time[0]
     if params.activation_source == "trapezoid":
         from .synergies import trapezoid
