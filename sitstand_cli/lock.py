@@ -49,9 +49,12 @@ def dataset_lock(dataset: Path, *, create: bool = False) -> Iterator[None]:
     """Hold the dataset's lock for the ``with`` block, or raise SitstandError when another
     process holds it. ``create``: make the dataset folder when it does not exist (ingest);
     otherwise a missing folder is left for the step to report."""
-    import fcntl
-
     from .guard import make_output_folder, os_reason
+
+    try:
+        import fcntl
+    except ImportError:  # not a POSIX system: no advisory locks, the steps run unguarded
+        fcntl = None  # type: ignore[assignment]
 
     dataset = Path(dataset)
     created = False
@@ -59,6 +62,9 @@ def dataset_lock(dataset: Path, *, create: bool = False) -> Iterator[None]:
         created = not dataset.exists()
         make_output_folder(dataset, "--out")
     elif not dataset.is_dir():
+        yield
+        return
+    if fcntl is None:
         yield
         return
     key = str(dataset.resolve())
