@@ -2,6 +2,8 @@
 
 The chain, one command per step::
 
+    sitstand inspect FILE|SUBJECT_DIR              what a file holds (labels, events, platforms)
+    sitstand init FILE... --out SUBJECT_DIR        a commented subject.toml guessed from the files
     sitstand ingest SUBJECT_DIR --out DATASET      raw C3D/CSV -> Parquet (importer plugins)
     sitstand filter DATASET                        EMG, marker and force filters
     sitstand segment-phases DATASET                sit-to-stand repetitions and their 4 phases
@@ -9,6 +11,7 @@ The chain, one command per step::
     sitstand invdyn DATASET                        joint torques and muscle activations
     sitstand simulate DATASET                      forward dynamics driven by the synergies
     sitstand report DATASET --out report.html      the paper's figures and tables
+    sitstand export DATASET --format opensim       angles, torques, activations as .mot/.sto
     sitstand run SUBJECT_DIR... --out DIR          all of it, for one subject or a batch
 
 No arithmetic lives here: every number comes from the core modules.
@@ -112,13 +115,13 @@ def importers() -> None:
                       escape(", ".join(info.kinds)), f"[{style}]{escape(info.status)}[/]")
     out.print(table)
     if not infos:
-        out.print("no importer plugins are installed (pip install plugins/sitstand-c3d plugins/sitstand-csv)")
+        out.print("no importer plugins are installed (pip install plugins/sitstand-c3d plugins/sitstand-csv plugins/sitstand-opensim)")
     out.print(f"(restrict with {ENV_VAR}=name,name)", style="dim")
 
 
 @app.command()
 def ingest(
-    source: Path = typer.Argument(..., help="A subject folder (with subject.toml) or one C3D/CSV file."),
+    source: Path = typer.Argument(..., help="A subject folder (with subject.toml) or one C3D/CSV/TRC/MOT/STO file."),
     out_dir: Path = typer.Option(..., "--out", "-o", help="Dataset folder to write."),
     force: bool = typer.Option(False, "--force", help="Redo even when the inputs are unchanged."),
     importer: Optional[str] = typer.Option(None, "--importer", help="Use this importer instead of choosing by file."),
@@ -191,7 +194,7 @@ def filter_cmd(
     marker_order: Optional[int] = typer.Option(None, "--marker-order", help="Butterworth order per pass of the marker filter (default 2)."),
     force_order: Optional[int] = typer.Option(None, "--force-order", help="Butterworth order per pass of the force filter (default 2)."),
     correct_cutoff: Optional[bool] = typer.Option(None, "--correct-cutoff/--no-correct-cutoff", help="Apply the double-pass cut-off correction (default: no, as the paper)."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [filter] table sets any parameter."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[filter] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Filter EMG (band-pass, rectify, envelope, MVC), markers (gaps, low-pass) and force (SPEC §2)."""
@@ -226,12 +229,16 @@ def segment_phases(
     synergy_points: Optional[int] = typer.Option(None, "--synergy-points", help="Points of the synergy window grid (default 200)."),
     tare: Optional[str] = typer.Option(None, "--tare", help="Unloaded seat level: 'auto' (from the recording), 'none', 'empty-chair' (the subject's empty_chair recordings), or a value in the seat force's unit."),
     angles: Optional[str] = typer.Option(None, "--angles", help="Joint angles: 'chain-fit' (the model chain fitted to all markers; default) or 'segment' (atan2 of each segment)."),
+    chain_lengths: Optional[str] = typer.Option(None, "--chain-lengths", help="Segment lengths of the chain fit: 'auto' (default: 'posture' where the posture explains ≥ 8 mm of a segment's length change, else 'median'), 'median' (constant) or 'posture' (following the joint angles: skin markers that slide as joints flex; docs/filtering_and_phases.md §2.1)."),
     angle_lowpass_hz: Optional[str] = typer.Option(None, "--angle-lowpass-hz", help="Second low-pass of the angles for their derivatives, Hz (default 5), or 'none' (Savitzky–Golay on the angles)."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [segment-phases] table sets any parameter."),
+    seat_off_source: Optional[str] = typer.Option(None, "--seat-off-source", help="Seat-off from: 'auto' (the first available of the next four; default), 'seat' (seat force), 'foot' (foot force reaching the standing load), 'kinematics' (the hip's rise), 'events' (the recording's own events)."),
+    anatomical_zero: Optional[str] = typer.Option(None, "--anatomical-zero", help="Reference joint angles to the subject's upright posture: 'auto' (static trial, else quiet standing; default), 'static', 'standing', 'none'."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[segment-phases] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Find every sit-to-stand, its seat-off and four phase starts, and cut the windows (SPEC §4)."""
     from .steps import PhaseParams, load_config, run_segment_phases
+    from .textformat import format_newtons
 
     tare_value: Any = tare
     if tare is not None and tare not in ("auto", "none", "empty-chair"):
@@ -243,8 +250,9 @@ def segment_phases(
     params = _call(params.with_overrides, _overrides(
         p1_m_s=p1_m_s, p2_n=p2_n, p4_m_s=p4_m_s, window_s=window_s, window_before_s=window_before_s,
         window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare_value, min_load_n=min_load_n,
-        fine_rate_hz=fine_rate_hz, synergy_points=synergy_points, angles=angles,
-        angle_lowpass_hz=_optional_hz(angle_lowpass_hz, "--angle-lowpass-hz")), "options")
+        fine_rate_hz=fine_rate_hz, synergy_points=synergy_points, angles=angles, chain_lengths=chain_lengths,
+        angle_lowpass_hz=_optional_hz(angle_lowpass_hz, "--angle-lowpass-hz"),
+        seat_off_source=seat_off_source, anatomical_zero=anatomical_zero), "options")
     result = _call(run_segment_phases, dataset, params, force=force)
     if not _done(result, dataset):
         return
@@ -259,13 +267,21 @@ def segment_phases(
         paper = f"{p['paper_mean']:.2f}" + (f" ± {p['paper_sd']:.2f}" if p["paper_sd"] is not None else "") + " s"
         table.add_row(f"phase {k}", mine, paper)
     out.print(table)
-    levels = ", ".join(f"{escape(n)} {v:.4g}" for n, v in s.get("tare_level", {}).items())
-    out.print(f"seat tare ({s.get('tare', 'auto')}): unloaded level subtracted, in the seat force's unit (N): {levels}")
+    levels = ", ".join(f"{escape(n)} {format_newtons(v)}" for n, v in s.get("tare_level", {}).items())
+    if levels:
+        out.print(f"seat tare ({s.get('tare', 'auto')}): unloaded level subtracted: {levels}")
     for n, why in s.get("recordings_left_out", {}).items():
         out.print(f"[yellow]left out[/] {escape(n)}: {escape(why)}")
     for d in s.get("dropped", []):
         out.print(f"[yellow]dropped[/] {escape(d['recording'])} repetition {d['repetition']} "
                   f"(seat-off {d['seat_off_s']:.3f} s): {escape(d['reason'])}")
+    src = ", ".join(f"{escape(n)} {escape(str(v.get('source')))}" for n, v in s.get("seat_off_source", {}).items())
+    if src:
+        out.print(f"seat-off from: {src}")
+    az = s.get("anatomical_zero")
+    if az:
+        offs = ", ".join(f"{j} {v:+.1f}°" for j, v in az["offsets_deg"].items() if v is not None)
+        out.print(f"anatomical zero ({escape(az['source'])}): offsets subtracted from θ: {offs}")
 
 
 @app.command("extract-synergies")
@@ -281,7 +297,7 @@ def extract_synergies(
     restarts: Optional[int] = typer.Option(None, "--restarts", help="Random restarts per fit, besides the SVD start (default 5)."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Random seed (default 0)."),
     clip_negative: Optional[bool] = typer.Option(None, "--clip-negative/--no-clip-negative", help="Clip negative activations to 0 (with a warning) instead of refusing them."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose [extract-synergies] table sets any parameter."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[extract-synergies] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Muscle synergies by NMF, the count chosen by R² + ANOVA + Tukey-Kramer, matched across repetitions (SPEC §5)."""
@@ -462,6 +478,23 @@ def report(
 
 
 @app.command()
+def export(
+    dataset: Path = typer.Argument(..., help="Dataset folder (after 'segment-phases'; torques and activations after 'invdyn')."),
+    fmt: str = typer.Option("opensim", "--format", help="Output format: 'opensim' (.mot joint angles, .sto joint torques and activations)."),
+    force: bool = typer.Option(False, "--force", help="Redo even when the inputs are unchanged."),
+) -> None:
+    """Write the results in another program's formats, into DATASET/export/FORMAT/ (docs/dataset_layout.md)."""
+    from .export import export_dataset
+
+    result = _call(export_dataset, dataset, fmt, force=force)
+    if result.status == "up to date":
+        out.print(f"{result.step}: up to date (inputs unchanged); nothing to do — use --force to redo")
+        return
+    out.print(f"{result.step}: wrote {result.summary['files']} file(s) in {escape(str(dataset / result.summary['folder']))} "
+              f"(series: {escape(', '.join(result.summary['series']))}), {len(result.warnings)} warning(s)")
+
+
+@app.command()
 def run(
     subjects: list[Path] = typer.Argument(..., help="Subject folders, or folders of subject folders (a batch)."),
     out_dir: Path = typer.Option(..., "--out", "-o", help="Folder for the datasets (one sub-folder per subject)."),
@@ -530,6 +563,8 @@ def run(
     if failed:
         raise typer.Exit(1)
 
+
+from . import cli_setup  # noqa: E402,F401  (registers `inspect` and `init`)
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(app())

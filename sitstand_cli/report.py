@@ -711,11 +711,13 @@ def _sec_simulation(ctx: _Context) -> tuple[str, dict[str, Any]]:
                          "Joint angles θ1–θ4 (deg): simulated (solid) vs measured average (dashed), "
                          "simulate/trajectory.parquet." + (f" Red: divergence at {t_div:.3f} s." if t_div is not None else "")))
 
+    inv_summary = (ctx.json("invdyn/summary.json") or {}).get("summary") or {}
+    seat_kind = "measured" if inv_summary.get("seat_force_source", "measured") == "measured" else "estimated"
     fig = _new_figure(10.0, 2.9, grid=(1, 2), top=0.6)
     axes = fig.subplots(1, 2, sharex=True)
     for ax, c, name in zip(axes, ("x", "z"), ("horizontal", "vertical")):
         if f"seat_F{c}" in traj:
-            ax.plot(t, traj[f"seat_F{c}"].to_numpy(float), label="measured seat", **_MEASURED)
+            ax.plot(t, traj[f"seat_F{c}"].to_numpy(float), label=f"{seat_kind} seat", **_MEASURED)
         if f"chair_F{c}" in traj:
             ax.plot(t, _masked(traj[f"chair_F{c}"].to_numpy(float), valid), label="simulated chair", **_SIMULATED)
         if t_div is not None:
@@ -726,7 +728,9 @@ def _sec_simulation(ctx: _Context) -> tuple[str, dict[str, Any]]:
     _figure_legend(fig, axes[0])
     body.append(ctx.save(fig, "sim_seat_force", "simulated vs measured seat reaction force",
                          "Seat reaction force (N), horizontal and vertical: simulated chair force (solid) vs "
-                         "measured seat force (dashed)."))
+                         f"{seat_kind} seat force (dashed"
+                         + ("; no seat sensor: from the momentum balance, invdyn" if seat_kind == "estimated" else "")
+                         + ")."))
 
     err = _sim_errors(traj, valid)
     rows = [[_e(j), _f(err["theta_rms_deg"].get(j), 2), _f(err["theta_peak_deg"].get(j), 2)] for j in JOINTS]
@@ -990,9 +994,38 @@ def _sec_phases(ctx: _Context) -> tuple[str, dict[str, Any]]:
                 + _table([_e(c) for c in cols], prow, "num") + "</details>")
     if missing_cols:
         ctx.warn(f"phases/repetitions.parquet: no column(s) {', '.join(missing_cols)}")
+    body.append(_seat_off_and_zero(ctx))
     return "\n".join(body), {"repetitions": {"n": s["n"], "n_dropped": s["n_dropped"], "paper_n": s["paper_n"],
                                              "dropped": drop_list},
                              "phase_timing": {c: s[c] for c in _PHASES}}
+
+
+def _seat_off_and_zero(ctx: _Context) -> str:
+    """Where the seat-offs came from and the anatomical zero (issue 14), from the segment-phases
+    summary in the manifest."""
+    summ = (ctx.step("segment-phases") or {}).get("summary") or {}
+    body = []
+    src = summ.get("seat_off_source")
+    if isinstance(src, Mapping) and src:
+        rows = [[_e(n), _e((v or {}).get("source", "")) if isinstance(v, Mapping) else _e(v)] for n, v in src.items()]
+        body.append("<h3>Seat-off source</h3>")
+        if any(isinstance(v, Mapping) and v.get("source") != "seat" for v in src.values()):
+            body.append('<p class="na">Some recordings have no seat force: their seat-offs come from another signal '
+                        "(docs/filtering_and_phases.md §5).</p>")
+        body.append(_table(["recording", "seat-off from"], rows))
+    az = summ.get("anatomical_zero")
+    if isinstance(az, Mapping):
+        offs, stand, model = (az.get(k) or {} for k in ("offsets_deg", "standing_deg", "model_standing_deg"))
+        rez = az.get("rezeroed") or {}
+        rows = [[_e(j), _f(stand.get(j), 1), _f(model.get(j), 1), _f(offs.get(j), 1), "yes" if rez.get(j) else "no"]
+                for j in JOINTS]
+        body.append("<h3>Anatomical zero</h3>")
+        body.append(f"<p>Upright posture measured on: {_e(az.get('source', ''))} ({_e(az.get('samples', 0))} samples). "
+                    f"A joint further than {_f(az.get('min_deg'), 0)}° from the model's upright θ is re-zeroed (its offset "
+                    "is subtracted from θ before invdyn); closer, its standing angle is taken as the subject's posture.</p>")
+        body.append(_table(["joint", "upright θ measured (°)", "model upright θ (°)", "offset subtracted (°)", "re-zeroed"],
+                           rows, "num"))
+    return "\n".join(body)
 
 
 # --------------------------------------------------------------------------------------------
@@ -1021,6 +1054,10 @@ def _sec_invdyn(ctx: _Context) -> tuple[str, dict[str, Any]]:
             avg = torques.groupby("time", as_index=False).mean(numeric_only=True)
         avg = avg.sort_values("time")
     ff = _find(summ or {}, "foot_force_check")
+    seat_src = (summ or {}).get("summary", summ or {}).get("seat_force_source") if isinstance(summ, Mapping) else None
+    if isinstance(seat_src, str) and seat_src != "measured":
+        body.append(f'<p class="na">Seat force {_e(seat_src)}. The foot-force check below is then zero by '
+                    "construction until the seat unloads.</p>")
     body.append("<h3>Foot force: model ankle reaction vs measured foot force</h3>")
     if isinstance(ff, Mapping):
         rows = []

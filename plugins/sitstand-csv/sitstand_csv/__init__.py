@@ -78,6 +78,10 @@ class CSVImporter(Importer):
         if not text.strip():
             raise SitstandError(f"{path}: the file is empty")
         first = text.split("\n", 1)[0].split(",")[0].strip().strip('"')
+        head = [ln.strip(" \t,\r").lower() for ln in text.splitlines()[:40]]
+        if first.startswith("PathFileType") or "endheader" in head:
+            raise SitstandError(f"{path}: an OpenSim file (.trc markers or .mot/.sto storage), not a CSV table: "
+                                f"read it with the 'opensim' importer (distribution sitstand-opensim)")
         if first in ("Trajectories", "Devices", "Model Outputs", "Joints", "Segments"):
             return self._read_vicon(path, text)
         return self._read_generic(path, text, options)
