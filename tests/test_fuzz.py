@@ -375,15 +375,34 @@ C3D_SCRIPT = textwrap.dedent("""
     base = write_c3d(work / "base.c3d", markers_m=0.5 + 0.01 * rng.standard_normal((40, 3, 3)),
                      marker_labels=["LANK", "RANK", "LSHO"], analogs=1e-4 * rng.standard_normal((200, 2)),
                      analog_labels=["EMG1", "EMG2"], analog_units=["V", "V"]).read_bytes()
+    # a second base with a type-2 force platform (FORCE_PLATFORM parameters damaged too)
+    import ezc3d
+    plate = write_c3d(work / "plate.c3d", markers_m=0.5 + 0.01 * rng.standard_normal((40, 2, 3)),
+                      marker_labels=["LANK", "RANK"],
+                      analogs=np.column_stack([rng.standard_normal((200, 2)), 700 + rng.standard_normal((200, 1)),
+                                               rng.standard_normal((200, 3))]),
+                      analog_labels=["Fx1", "Fy1", "Fz1", "Mx1", "My1", "Mz1"],
+                      analog_units=["N", "N", "N", "Nmm", "Nmm", "Nmm"])
+    c3d = ezc3d.c3d(str(plate))
+    fp = c3d["parameters"]["FORCE_PLATFORM"]
+    fp["USED"]["value"] = [1]
+    fp["TYPE"]["value"] = [2]
+    fp["CHANNEL"]["value"] = np.arange(1, 7).reshape(6, 1)
+    fp["CORNERS"]["value"] = np.array([[200.0, 0, 0], [0, 0, 0], [0, 400.0, 0], [200.0, 400.0, 0]]).T[:, :, None]
+    fp["ORIGIN"]["value"] = np.array([[0.0], [0.0], [-40.0]])
+    fp["ZERO"]["value"] = [1, 0]
+    c3d.write(str(plate))
+    assert len(C3DImporter().read(plate, {{}}).platforms) == 1
+    bases = [base, plate.read_bytes()]
     importer = C3DImporter()
     seen = {{"ok": 0, "refused": 0}}
 
     @settings(max_examples={n}, deadline=None, derandomize=True, database=None,
               suppress_health_check=[HealthCheck.too_slow])
     @given(edits=st.lists(st.tuples(st.integers(0, 1535), st.integers(0, 255)), min_size=1, max_size=4),
-           cut=st.one_of(st.none(), st.integers(0, len(base))))
-    def run(edits, cut):
-        raw = bytearray(base)
+           cut=st.one_of(st.none(), st.integers(0, 6000)), which=st.sampled_from([0, 1]))
+    def run(edits, cut, which):
+        raw = bytearray(bases[which])
         for at, value in edits:
             raw[at] = value
         raw = bytes(raw[:cut] if cut is not None else raw)
@@ -399,7 +418,7 @@ C3D_SCRIPT = textwrap.dedent("""
 def test_c3d_damaged_headers_and_parameters(work: Path) -> None:
     folder = work / "c3d"
     folder.mkdir(exist_ok=True)
-    script = C3D_SCRIPT.format(tests=str(Path(__file__).parent), work=str(folder), n=250)
+    script = C3D_SCRIPT.format(tests=str(Path(__file__).parent), work=str(folder), n=300)
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600,
                           cwd=folder, env=os.environ | {"PYTHONWARNINGS": "ignore"})
     if proc.returncode < 0:
