@@ -45,6 +45,7 @@ class ChainOptions:
     simulate: dict[str, Any] = field(default_factory=dict)
     report: bool = True
     force: bool = False
+    allow_implausible: bool = False  # ingest: accept a body mass / height outside the human range
 
     @classmethod
     def from_config(cls, config: dict[str, Any], source: str) -> "ChainOptions":
@@ -129,7 +130,8 @@ def run_subject(subject_dir: Path, out_dir: Path, options: ChainOptions | None =
 
     p = options.step_params()
     plan: list[tuple[str, Callable[[], Any]]] = [
-        ("ingest", lambda: ingest_subject(subject_dir, dataset, force=f)),
+        ("ingest", lambda: ingest_subject(subject_dir, dataset, force=f,
+                                                allow_implausible=options.allow_implausible)),
         ("filter", lambda: steps.run_filter(dataset, p["filter"], force=f)),
         ("segment-phases", lambda: steps.run_segment_phases(dataset, p["segment-phases"], force=f)),
         ("invdyn", lambda: steps.run_invdyn(dataset, p["invdyn"], force=f)),

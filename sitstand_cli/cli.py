@@ -115,6 +115,7 @@ def ingest(
     force: bool = typer.Option(False, "--force", help="Redo even when the inputs are unchanged."),
     importer: Optional[str] = typer.Option(None, "--importer", help="Use this importer instead of choosing by file."),
     option: list[str] = typer.Option([], "--option", help="Importer option for a bare file, KEY=VALUE (repeatable), e.g. resample=true or rate_hz=1000."),
+    allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Accept a body mass, height or chair height outside the human range (a warning instead of an error)."),
 ) -> None:
     """Read raw recordings into a Parquet dataset (one file per stream, with provenance)."""
     import tomllib
@@ -135,6 +136,10 @@ def ingest(
     if options and source.is_dir():
         _error("--option is for a bare file; for a subject folder set options in subject.toml [[recording]] options")
     kwargs: dict[str, Any] = {"options": options} if options else {}
+    if allow_implausible:
+        if not source.is_dir():
+            _error("--allow-implausible is for a subject folder (it concerns subject.toml)")
+        kwargs["allow_implausible"] = True
     result = _call(run_ingest, source, out_dir, force=force, importer=importer, **kwargs)
     if result.status == "up to date":
         out.print(f"{out_dir}: up to date (inputs unchanged); nothing to do — use --force to redo")
@@ -450,6 +455,7 @@ def run(
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file with \\[filter], \\[segment-phases], \\[invdyn], \\[extract-synergies], \\[simulate] tables."),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML report."),
     force: bool = typer.Option(False, "--force", help="Redo every step."),
+    allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Accept body masses, heights or chair heights outside the human range (a warning instead of an error)."),
 ) -> None:
     """The whole chain for one subject or a batch; unchanged steps are skipped."""
     import time as _time
@@ -471,6 +477,7 @@ def run(
     options = _call(ChainOptions.from_config, raw, str(config))
     options.report = not no_report
     options.force = force
+    options.allow_implausible = allow_implausible
     steps_total = len(STEPS) - (1 if no_report else 0)
     started = _time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),

@@ -241,9 +241,11 @@ def _commit(dataset: Path, planned: list[_Planned], bucket: list[str]) -> list[s
         return stage.commit()
 
 
-def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: str | None = None) -> IngestResult:
-    """Ingest every recording of a subject folder into the dataset ``out``."""
-    subject = load_subject(folder)
+def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: str | None = None,
+                   allow_implausible: bool = False) -> IngestResult:
+    """Ingest every recording of a subject folder into the dataset ``out``
+    (``allow_implausible``: accept a body mass or height outside the human range, with a warning)."""
+    subject = load_subject(folder, allow_implausible=allow_implausible)
     files: list[Path] = [subject.path]
     for spec in subject.recordings:
         for f, key in ((spec.file, "file"), (spec.force_file, "force_file")):
@@ -253,13 +255,17 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
                 raise SitstandError(f"{subject.path}: recording {spec.name!r} {key}: {subject.relative(f)!r} not found")
             files.append(f)
     hashes = {subject.relative(f): sha256_file(f) for f in files}
-    params = {"importer": importer, "format": 1}
+    params: dict[str, Any] = {"importer": importer, "format": 1}
+    if allow_implausible:  # recorded only when used, so existing datasets stay current
+        params["allow_implausible"] = True
     out = Path(out)
     manifest = load_manifest(out, required=False)
     if not force and step_is_current(out, manifest, STEP, params, hashes):
         return IngestResult(out, "up to date", [s.name for s in subject.recordings])
 
     bucket: list[str] = []
+    for note in subject.warnings:
+        warn(bucket, note)
     missing = [m for m in MUSCLES if m not in subject.emg]
     if subject.emg and missing:
         warn(bucket, f"{subject.path}: [emg] maps {len(subject.emg)} of 13 muscles; missing: {', '.join(missing)}")

@@ -25,6 +25,16 @@ _SUBJECT_KEYS = {"id", "body_mass_kg", "height_m", "sex", "chair_height_m"}
 _RECORDING_KEYS = {"name", "file", "importer", "options", "force_file", "force_importer",
                    "force_options", "force_time_offset_s", "role"}
 
+#: Human ranges of the subject's numbers (inclusive); outside them the subject file is refused
+#: unless ``allow_implausible`` (then a warning). Wide on purpose: a child of 20 kg to a
+#: bariatric 300 kg, 0.5 m to 2.5 m; the chair's seat 0.1 m to 1.5 m above the ankle joint.
+#: What they catch is a wrong unit or a typo (72000 kg in grams, 174 m in cm, 1e30).
+PLAUSIBLE_RANGES: dict[str, tuple[float, float, str]] = {
+    "body_mass_kg": (20.0, 300.0, "kg"),
+    "height_m": (0.5, 2.5, "m"),
+    "chair_height_m": (0.1, 1.5, "m"),
+}
+
 
 @dataclass(frozen=True)
 class RecordingSpec:
@@ -59,6 +69,8 @@ class Subject:
     force: dict[str, str]          # seat_Fx… -> channel label
     force_scale: dict[str, float]  # channel -> factor to newtons
     force_offset: dict[str, float]  # channel -> offset subtracted before scaling
+    #: Implausible values accepted with ``allow_implausible`` (one message each, for the outputs).
+    warnings: tuple[str, ...] = ()
 
     def relative(self, path: Path) -> str:
         """A path inside the subject folder, as written in the outputs (POSIX, relative)."""
@@ -122,8 +134,21 @@ class _Checker:
         return resolved
 
 
-def load_subject(folder: Path) -> Subject:
-    """Parse and check ``folder/subject.toml``."""
+def _plausible(c: _Checker, subj: dict[str, Any], allow: bool, notes: list[str]) -> None:
+    """Refuse (or, with ``allow``, note) a mass, height or chair height outside PLAUSIBLE_RANGES."""
+    for key, (lo, hi, unit) in PLAUSIBLE_RANGES.items():
+        value = subj.get(key)
+        if value is None or lo <= value <= hi:
+            continue
+        what = f"{value:g} {unit} is outside the human range {lo:g}–{hi:g} {unit} (a wrong unit?)"
+        if not allow:
+            raise c.fail(f"subject.{key}", f"{what}; --allow-implausible accepts it")
+        notes.append(f"{c.path}: subject.{key}: {what}; accepted (--allow-implausible)")
+
+
+def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
+    """Parse and check ``folder/subject.toml``; body mass, height and chair height must lie in
+    :data:`PLAUSIBLE_RANGES` unless ``allow_implausible`` (then ``Subject.warnings`` says so)."""
     folder = Path(folder)
     if not folder.is_dir():
         raise SitstandError(f"{folder}: subject folder not found")
@@ -149,6 +174,8 @@ def load_subject(folder: Path) -> Subject:
     if sex is not None and sex not in ("male", "female"):
         raise c.fail("subject.sex", f"expected 'male' or 'female', found {sex!r}")
     chair = c.number(subj, "chair_height_m", "subject.", required=False)
+    notes: list[str] = []
+    _plausible(c, {"body_mass_kg": mass, "height_m": height, "chair_height_m": chair}, allow_implausible, notes)
 
     emg_table = c.table(data, "emg")
     mvc_table = emg_table.get("mvc", {})
@@ -246,4 +273,5 @@ def load_subject(folder: Path) -> Subject:
         ))
     return Subject(folder=folder, path=path, id=sid, body_mass_kg=mass, height_m=height,  # type: ignore[arg-type]
                    sex=sex, chair_height_m=chair, recordings=tuple(recordings), emg=emg, mvc=mvc,
-                   markers=markers, force=force, force_scale=scale, force_offset=offset)
+                   markers=markers, force=force, force_scale=scale, force_offset=offset,
+                   warnings=tuple(notes))
