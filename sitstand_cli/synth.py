@@ -580,8 +580,11 @@ def _scalar(motion, seg, chair, key):
 
 
 def _refine_crossing(f, t_lo: float, t_hi: float) -> float:
-    """Root of f in [t_lo, t_hi] (sign change), to 1e-10 s."""
-    return float(optimize.brentq(f, t_lo, t_hi, xtol=1e-12, rtol=1e-12))
+    """Root of f in [t_lo, t_hi] (sign change), to 1e-10 s.
+
+    Solved for the offset from ``t_lo``: the solvers' relative tolerances then act on a
+    millisecond, not on the absolute time (1e-12 × 1800 s would be 2 ns)."""
+    return t_lo + float(optimize.brentq(lambda u: f(t_lo + u), 0.0, t_hi - t_lo, xtol=1e-12, rtol=1e-12))
 
 
 def measure_events(motion: _Motion, seg: SegmentParams, chair: sk.ChairParams, t_guess: float,
@@ -610,10 +613,12 @@ def measure_events(motion: _Motion, seg: SegmentParams, chair: sk.ChairParams, t
     k = np.flatnonzero(win)[np.argmax(sig["knee_x"][win])]
     if k in (np.flatnonzero(win)[0], np.flatnonzero(win)[-1]):
         return None
-    res = optimize.minimize_scalar(lambda x: -_scalar(motion, seg, chair, "knee_x")(x),
-                                   bounds=(t[k - 1], t[k + 1]), method="bounded",
-                                   options={"xatol": 1e-10})
-    t3 = float(res.x)
+    # bounded Brent stops at sqrt(eps)·|x| + xatol: search the offset from t[k], not the absolute
+    # time (at t = 944 s, sqrt(eps)·t is 14 µs and the anchors never converge)
+    knee_x = _scalar(motion, seg, chair, "knee_x")
+    res = optimize.minimize_scalar(lambda u: -knee_x(t[k] + u), bounds=(t[k - 1] - t[k], t[k + 1] - t[k]),
+                                   method="bounded", options={"xatol": 1e-10})
+    t3 = float(t[k] + res.x)
     # phase 4: the vertical shoulder velocity falls to p4 after phase 3
     vz = sig["shoulder_vz"]
     dn = np.flatnonzero((vz[:-1] > P4_M_S) & (vz[1:] <= P4_M_S) & (t[:-1] >= t3))
@@ -652,7 +657,8 @@ def muscle_capacity(theta, dtheta, tau, mp, step: int = 1) -> dict:
     the residual torque that no activation pattern can remove (``residual_nm`` (T', 4)).
     ``joint_fraction`` (T', 4) is |τ_k| over the joint's isometric+velocity capacity in the
     torque's direction with the other joints free (all agonists fully active, passive forces
-    included). ``activation`` (T', 13) is the LP's activation pattern.
+    included). ``activation`` (T', 13) is the LP's activation pattern. The bounded fit runs only
+    where the LP is infeasible; where it is feasible the residual is that of the LP's activations.
     """
     from sitstand_cli.model.muscles import force_affine
 
@@ -667,25 +673,47 @@ def muscle_capacity(theta, dtheta, tau, mp, step: int = 1) -> dict:
     c = np.zeros(n + 1)
     c[-1] = 1.0
     A_ub = np.hstack([np.eye(n), -np.ones((n, 1))])
+    G_all = R[None] * a[:, None, :]  # (T', 4, 13) torque per unit activation
+    rhs_all = tq - np.einsum("kj,tj->tk", R, b)
     for t in range(th.shape[0]):
-        G = R * a[t]  # torque per unit activation (4, 13)
-        rhs = tq[t] - R @ b[t]
-        fit = optimize.lsq_linear(G, rhs, bounds=(0.0, 1.0), method="bvls")
-        resid[t] = G @ fit.x - rhs
+        G, rhs = G_all[t], rhs_all[t]
         lp = optimize.linprog(c, A_ub=A_ub, b_ub=np.zeros(n), A_eq=np.hstack([G, np.zeros((4, 1))]),
                               b_eq=rhs, bounds=[(0.0, 1.0)] * n + [(0.0, None)], method="highs")
-        peak[t] = lp.x[-1] if lp.status == 0 else np.inf
         if lp.status == 0:
+            peak[t] = lp.x[-1]
             act[t] = lp.x[:-1]
-        up = np.clip(G, 0, None).sum(axis=1)
-        down = np.clip(G, None, 0).sum(axis=1)
-        frac[t] = np.where(rhs >= 0, rhs / np.maximum(up, 1e-9), rhs / np.minimum(down, -1e-9))
+            resid[t] = G @ lp.x[:-1] - rhs  # feasible: the LP's own activations leave (almost) none
+        else:  # no activation in [0, 1] produces τ: how much torque is left at best
+            peak[t] = np.inf
+            fit = optimize.lsq_linear(G, rhs, bounds=(0.0, 1.0), method="bvls")
+            resid[t] = G @ fit.x - rhs
+    up = np.clip(G_all, 0, None).sum(axis=2)
+    down = np.clip(G_all, None, 0).sum(axis=2)
+    frac[:] = np.where(rhs_all >= 0, rhs_all / np.maximum(up, 1e-9), rhs_all / np.minimum(down, -1e-9))
     return {"peak": peak, "residual_nm": resid, "joint_fraction": frac, "activation": act}
 
 
-#: Sampling of the muscle-capacity check: every n-th sample of the 1 kHz windows, and the whole
-#: recording (quiet sitting, standing, stand-to-sit) every n-th EMG sample.
-CAPACITY_STEP = {"window": 2, "recording": 10}
+#: Sampling of the muscle-capacity check: every n-th sample of the 1 kHz windows; the rest of the
+#: recording every ``recording``-th EMG sample (10 ms) while moving — the windows and the
+#: stand-to-sits with ``margin_s`` either side — and every ``quiet``-th (0.2 s) in the quiet
+#: sitting and standing between them, where only the slow sway (≤ 0.6 Hz: a 0.2 s step misses a
+#: peak by ≤ 1 − cos(2π·0.6·0.1) = 7 % of the sway's own small share) changes the load. So the
+#: check's cost grows with the repetitions, not with the length of the recording.
+CAPACITY_STEP = {"window": 2, "recording": 10, "quiet": 200, "margin_s": 0.5}
+
+
+def _capacity_times(t_emg: np.ndarray, seat_off: np.ndarray, std_start: np.ndarray) -> np.ndarray:
+    """The recording times the capacity check samples (see :data:`CAPACITY_STEP`)."""
+    sr, sq, margin = CAPACITY_STEP["recording"], CAPACITY_STEP["quiet"], CAPACITY_STEP["margin_s"]
+    fine = t_emg[::sr]
+    moving = np.zeros(fine.shape, bool)
+    for lo, hi in [(s - WINDOW_HALF_S, s + WINDOW_HALF_S) for s in seat_off] + \
+                  [(b, b + _STD_DURATION_S) for b in std_start]:
+        i0, i1 = np.searchsorted(fine, [lo - margin, hi + margin])
+        moving[i0:i1] = True
+    coarse = np.zeros(fine.shape, bool)
+    coarse[::max(sq // sr, 1)] = True
+    return fine[moving | coarse]
 
 
 def _capacity_figures(dyn, t_emg, win, tw, seat_off, std_start, mp) -> dict:
@@ -693,10 +721,10 @@ def _capacity_figures(dyn, t_emg, win, tw, seat_off, std_start, mp) -> dict:
     ``CAPACITY_STEP['window']``-th sample of each window and every
     ``CAPACITY_STEP['recording']``-th millisecond of the whole recording, with where the largest
     activation is needed."""
-    sw, sr = CAPACITY_STEP["window"], CAPACITY_STEP["recording"]
+    sw = CAPACITY_STEP["window"]
     cw = muscle_capacity(win["theta"][:, ::sw].reshape(-1, 4), win["dtheta"][:, ::sw].reshape(-1, 4),
                          win["tau"][:, ::sw].reshape(-1, 4), mp)
-    t_r = t_emg[::sr]
+    t_r = _capacity_times(t_emg, seat_off, std_start)
     th, dth, _, _, tau, _ = dyn(t_r)
     cr = muscle_capacity(th, dth, tau, mp)
     pk_w = cw["peak"].reshape(len(seat_off), -1)
