@@ -27,6 +27,7 @@ from . import __version__
 from .constants import MUSCLES
 from .errors import SitstandError, warn
 from .plugins import Importer, choose_importer
+from .quality import MAX_FORCE_BODY_WEIGHTS, check_channels, coverage_warning, emg_limit, force_limit_n
 from .recording import Recording, Stream
 from .store import Staging, load_manifest, record_step, save_manifest, sha256_file, step_is_current
 from .subject import RecordingSpec, Subject, load_subject
@@ -160,11 +161,11 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
         stream = rec.analogs
         assert stream is not None
         emg = Stream(stream.rate_hz, stream.time_s, data, names, units)
+        declared = rec.metadata.get("analog_range", {})
+        check_channels(rel, "EMG", [f"{subject.emg[n]!r} ({n})" for n in names], data, emg.time_s, emg.rate_hz,
+                       limit=np.array([emg_limit(u, declared.get(subject.emg[n])) for n, u in zip(names, units)]),
+                       limit_what="the channel's ADC range", allow_missing=False)
         _clip_warnings(rel, emg, [f"{subject.emg[n]} ({n})" for n in names], bucket)
-        nan = np.isnan(data).sum(axis=0)
-        for name, count in zip(names, nan):
-            if count:
-                warn(bucket, f"{rel}: EMG channel {subject.emg[name]!r} ({name}) has {int(count)} missing samples")
         cols = {"time": emg.time_s} | {n: data[:, j] for j, n in enumerate(names)}
         meta = common | _source(rel, digest, importer) | {
             "stream": "emg", "rate_hz": emg.rate_hz,
@@ -179,7 +180,14 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
     if spec.role == "mvc":
         return planned
 
+    spans: dict[str, tuple[float, float]] = {}
+    if rec.analogs is not None and subject.emg and rec.analogs.time_s.size:
+        spans[f"EMG ({rel})"] = (float(rec.analogs.time_s[0]), float(rec.analogs.time_s[-1]))
     if rec.markers is not None and spec.role != "empty_chair":
+        m = rec.markers
+        check_channels(rel, "marker", m.labels, np.abs(m.positions_m).max(axis=2), m.time_s, m.rate_hz)
+        if m.time_s.size:
+            spans[f"markers ({rel})"] = (float(m.time_s[0]), float(m.time_s[-1]))
         cols, labels = _marker_columns(rec)
         missing_landmarks = [lm for lm, labs in subject.markers.items()
                              if not any(lab in labels for lab in labs)]
@@ -218,6 +226,14 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
                 warn(bucket, f"{frel}: force channel {subject.force[n]!r} ({n}) is in {units[j]!r}, not N; "
                               f"give [force.scale] in subject.toml to convert it")
         time = frec.analogs.time_s + spec.force_time_offset_s
+        limit = np.array([force_limit_n(subject.body_mass_kg) if u == "N" else np.inf for u in units])
+        for note in check_channels(frel, "force", [f"{subject.force[n]!r} ({n})" for n in names], data, time,
+                                   frec.analogs.rate_hz, limit=limit,
+                                   limit_what=f"{MAX_FORCE_BODY_WEIGHTS:g} × the body weight of {subject.body_mass_kg:g} kg"):
+            warn(bucket, note + " (gaps up to max_gap_s are interpolated by filter; longer ones drop the "
+                                "repetitions whose window they touch)")
+        if time.size:
+            spans[f"force ({frel})"] = (float(time[0]), float(time[-1]))
         cols = {"time": time} | {n: data[:, j] for j, n in enumerate(names)}
         meta = common | _source(frel, fdigest, fimp) | {
             "stream": "force", "rate_hz": frec.analogs.rate_hz,
@@ -228,6 +244,10 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
             "offset": {n: subject.force_offset[n] for n in names if n in subject.force_offset},
         }
         planned.append(_Planned(f"{base}/force.parquet", cols, meta))
+    if len(spans) > 1:
+        note = coverage_warning(f"{rel}: recording {spec.name!r}", spans)
+        if note:
+            warn(bucket, note)
     return planned
 
 
@@ -323,6 +343,8 @@ def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | N
         for j, label in enumerate(a.labels):
             if not np.isfinite(a.data[:, j]).any():
                 raise SitstandError(f"{rel}: channel {label!r} is all NaN: expected samples")
+        for note in check_channels(rel, "analog", [repr(x) for x in a.labels], a.data, a.time_s, a.rate_hz):
+            warn(bucket, note)
         volts = [j for j, u in enumerate(a.units) if u.strip().lower() in VOLT_UNITS]
         if volts:
             sub = Stream(a.rate_hz, a.time_s, a.data[:, volts], [a.labels[j] for j in volts], [a.units[j] for j in volts])

@@ -43,6 +43,7 @@ __all__ = [
     "find_seat_contacts",
     "find_seat_offs",
     "find_phases",
+    "find_rises",
     "resample_window",
     "Segmentation",
     "segment_recording",
@@ -399,6 +400,81 @@ def resample_window(time_s: np.ndarray, values: np.ndarray, t0: float | np.ndarr
     return out[0] if scalar else out
 
 
+# ------------------------------------------------------------------ repetitions the force cannot see
+
+
+#: A recording whose hip height varies less than this (5th–95th percentile) has no rises, m.
+MIN_RISE_M: float = 0.15
+
+
+def find_rises(time_s: np.ndarray, hip_z_m: np.ndarray) -> np.ndarray:
+    """Times (absolute, s) at which the hip rises from seated to standing height, from the
+    markers alone: the first sample above 75 % of the way from the seated level (5th
+    percentile) to the standing level (95th) after one below 25 % (hysteresis; NaN samples are
+    skipped). Used to count the sit-to-stands that the seat force does not show (a force file
+    shorter than the recording, a long gap). Empty when the hip moves less than
+    :data:`MIN_RISE_M`."""
+    t = _as_1d("kinematics time", time_s)
+    z = _as_1d("hip height", hip_z_m)
+    ok = np.isfinite(z)
+    if ok.sum() < 2:
+        return np.zeros(0)
+    lo, hi = np.percentile(z[ok], [5.0, 95.0])
+    if hi - lo < MIN_RISE_M:
+        return np.zeros(0)
+    with np.errstate(invalid="ignore"):
+        state = np.where(z < lo + 0.25 * (hi - lo), -1, np.where(z > lo + 0.75 * (hi - lo), 1, 0))
+    idx = np.flatnonzero(state != 0)
+    st = state[idx]
+    up = np.flatnonzero((st[:-1] == -1) & (st[1:] == 1)) + 1
+    return t[idx[up]]
+
+
+def _unseen_rows(rises: np.ndarray, seat_off: np.ndarray, t_f: np.ndarray, fz: np.ndarray,
+                 window_before_s: float) -> list[dict]:
+    """Dropped rows for the rises with no seat-off from 1.5 s before to 0.5 s after them."""
+    rows = []
+    for r in rises.tolist():
+        if np.any((seat_off >= r - 1.5) & (seat_off <= r + 0.5)):
+            continue
+        near = (t_f >= r - 2.0) & (t_f <= r + 0.5)
+        if r - 1.0 < t_f[0] or r > t_f[-1]:
+            why = f"outside the seat force's recording ({t_f[0]:.3f}–{t_f[-1]:.3f} s)"
+        elif np.any(np.isnan(fz[near])):
+            why = "the seat force has a gap (NaN) there"
+        else:
+            why = "the seat force shows no seat-off there (tare, p2 or min_load_n?)"
+        rows.append({"repetition": 0, "seat_off_s": np.nan, "window_start_s": np.nan, "phase1_s": np.nan,
+                     "phase2_s": np.nan, "phase3_s": np.nan, "phase4_s": np.nan, "dropped": True,
+                     "reason": f"sit-to-stand seen in the markers (hip rising at {r:.3f} s) without a seat-off: {why}",
+                     "_t": r})
+    return rows
+
+
+def _gap_reasons(table: pd.DataFrame, streams: Mapping[str, tuple[np.ndarray, np.ndarray]],
+                 names: tuple[str, ...], window_after_s: float) -> pd.DataFrame:
+    """Drop the kept repetitions whose window (with one sample either side) holds a NaN in one of
+    the streams ``names`` (the force: gaps longer than the filter fills)."""
+    for name in names:
+        if name not in streams:
+            continue
+        ts, v = (np.asarray(a, float) for a in streams[name])
+        bad = np.isnan(v.reshape(v.shape[0], -1)).any(axis=1)
+        if not bad.any():
+            continue
+        cum = np.r_[0, np.cumsum(bad)]
+        keep = ~table["dropped"].to_numpy(bool)
+        w0 = table["window_start_s"].to_numpy(float)
+        w1 = table["seat_off_s"].to_numpy(float) + window_after_s
+        i0 = np.clip(np.searchsorted(ts, w0, side="left") - 1, 0, ts.size)
+        i1 = np.clip(np.searchsorted(ts, w1, side="right") + 1, 0, ts.size)
+        for k in np.flatnonzero(keep & (cum[i1] - cum[i0] > 0)).tolist():
+            first = ts[i0[k] + int(np.argmax(bad[i0[k]:i1[k]]))]
+            table.loc[table.index[k], ["dropped", "reason"]] = (
+                True, f"{name} gap (NaN) in the window at {first:.3f} s, longer than the filter fills (max_gap_s)")
+    return table
+
+
 # --------------------------------------------------------------------------------- one recording
 
 
@@ -435,7 +511,9 @@ def segment_recording(
     shoulder_vx_m_s: np.ndarray | None = None,
     shoulder_vz_m_s: np.ndarray | None = None,
     knee_x_m: np.ndarray | None = None,
+    hip_z_m: np.ndarray | None = None,
     streams: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+    finite_streams: tuple[str, ...] = (),
     grids: Mapping[str, np.ndarray] | None = None,
     tare: str | float = "auto",
     empty_chair: np.ndarray | None = None,
@@ -456,6 +534,12 @@ def segment_recording(
     time onto every grid in ``grids`` (default :data:`DEFAULT_GRIDS`, which assume the default
     2 s window). A window must lie inside every stream given. Raises SitstandError when there is
     no seat force, no seat-off, or every repetition is dropped (listing the reasons).
+
+    Nothing is lost without a word: a repetition whose window holds a NaN in one of the
+    ``finite_streams`` is dropped with that reason; with ``hip_z_m`` (the hip height on
+    ``kin_time_s``) every rise of the hip (:func:`find_rises`) without a seat-off near it becomes
+    a dropped row (seat-off NaN) saying why (outside the force's span, a force gap, no seat-off).
+    The repetitions are numbered in time order.
     """
     if seat_fz is None:
         raise SitstandError(f"{recording}: no seat vertical force (seat_Fz): seat-off detection needs it")
@@ -466,7 +550,13 @@ def segment_recording(
     tared, level = tare_seat(fz, t_f, tare, empty_chair)
     contacts = find_seat_contacts(t_f, tared, p2_n, min_loaded_s, min_load_n, min_unloaded_s)
     seat_off = contacts.off_s[np.isfinite(contacts.off_s)]
+    unseen = []
+    if hip_z_m is not None and kin_time_s is not None:
+        unseen = _unseen_rows(find_rises(kin_time_s, hip_z_m), seat_off, t_f, fz, window_before_s)
     if seat_off.size == 0:
+        if unseen:
+            raise SitstandError(f"{recording}: no seat-off found in the seat force, but the markers show "
+                                f"{len(unseen)} sit-to-stand(s): " + "; ".join(r["reason"] for r in unseen))
         raise SitstandError(
             f"{recording}: no seat-off found: the tared seat force (tare level {level:.4g}) never falls below "
             f"p2 = {p2_n} N after carrying ≥ {min_load_n} N for ≥ {min_loaded_s} s"
@@ -486,6 +576,12 @@ def segment_recording(
         recording_start_s=start, recording_end_s=end, p1_m_s=p1_m_s, p4_m_s=p4_m_s,
         window_before_s=window_before_s, window_after_s=window_after_s,
     )
+    table = _gap_reasons(table, streams, tuple(finite_streams), window_after_s)
+    if unseen:
+        table["_t"] = table["seat_off_s"]
+        table = pd.concat([table, pd.DataFrame(unseen)], ignore_index=True)
+        table = table.sort_values("_t", kind="stable").drop(columns="_t").reset_index(drop=True)
+        table["repetition"] = np.arange(1, len(table) + 1)
     table.insert(0, "recording", recording)
     table = table[list(TABLE_COLUMNS)]
     msgs: list[str] = []

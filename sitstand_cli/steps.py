@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from .constants import FORCE_CHANNELS, MUSCLES
+from .constants import FORCE_CHANNELS, LANDMARKS, MUSCLES
 from .errors import SitstandError, SitstandWarning, warn
 from .filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
+from .quality import fill_short_gaps
 from .store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
 
 
@@ -185,10 +186,16 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
             if "force" in streams:
                 cols, meta = read_arrays(dataset / _stream_path(name, "force"))
                 chans = [c for c in FORCE_CHANNELS if c in cols]
-                data = filter_force(np.column_stack([cols[c] for c in chans]), meta["rate_hz"],
+                raw, n_filled, n_left = fill_short_gaps(np.column_stack([cols[c] for c in chans]), cols["time"],
+                                                        params.max_gap_s)
+                if n_filled or n_left:
+                    warn(bucket, f"{name}: force: {n_filled} gap(s) of at most max_gap_s = {params.max_gap_s} s "
+                                  f"interpolated linearly, {n_left} longer or at the edges left as NaN (the "
+                                  f"repetitions whose window touches them are dropped)")
+                data = filter_force(raw, meta["rate_hz"],
                                     params.force_cutoff_hz, params.force_order, correct_cutoff=params.correct_cutoff)
                 stage.table(_stream_path(name, "force", "filtered"), {"time": cols["time"]} | {c: data[:, j] for j, c in enumerate(chans)},
-                            _meta(meta, "filter", param_dict, {}))
+                            _meta(meta, "filter", param_dict, {"gaps_filled": n_filled, "gaps_left": n_left}))
         outputs = stage.commit()
     record_step(dataset, manifest, "filter", param_dict, hashes, outputs, bucket,
                 summary={"recordings": len(recordings), "mvc_source": mvc_source})
@@ -375,7 +382,8 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         bucket.extend(f"{name}: {w}" for w in kin.warnings)
         length = kin.segment_length_m.tolist()
         kin_kwargs = {"kin_time_s": t_m, "shoulder_vx_m_s": kin.shoulder_vx_m_s,
-                      "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m}
+                      "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m,
+                      "hip_z_m": kin.points[:, LANDMARKS.index("hip"), 1]}
         for block in KIN_BLOCKS:
             streams[block] = (t_m, getattr(kin, block))
         streams["points"] = (t_m, kin.points.reshape(len(t_m), -1))
@@ -387,7 +395,7 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
     fchans = [c for c in FORCE_CHANNELS if c in fcols]
     seg = segment_recording(
         name, fcols["time"], fcols["seat_Fz"], streams=streams | {"force": (fcols["time"], np.column_stack([fcols[c] for c in fchans]))},
-        grids=grids, tare=tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,
+        finite_streams=("force",), grids=grids, tare=tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,
         min_loaded_s=params.min_loaded_s, min_load_n=params.min_load_n,
         window_before_s=params.window_before_s, window_after_s=params.window_after_s, **kin_kwargs)
     bucket.extend(seg.warnings)

@@ -60,7 +60,7 @@ def make_subject(folder: Path, *, emg_map: dict[str, str] | None = None, seconds
     emg = 1e-4 * rng.standard_normal((frames * 5, 13))
     write_c3d(folder / "sts01.c3d", markers_m=markers, marker_labels=MARKERS, analogs=emg,
               analog_labels=[f"EMG_{m}" for m in MUSCLES], analog_units=["V"] * 13)
-    t = np.arange(int(seconds * 64)) / 64
+    t = np.arange(int(seconds * 64)) / 64 - 0.25  # force_time_offset_s = 0.25 puts it on the C3D's span
     rows = "\n".join(f"{x:.6f},{1.0:.3f},{300 + 10 * np.sin(x):.4f},{2.0:.3f},{400.0:.3f}" for x in t)
     (folder / "sts01_force.csv").write_text("time,Seat_Fx [N],Seat_Fz [N],Foot_Fx [N],Foot_Fz [N]\n" + rows + "\n")
     mapping = emg_map if emg_map is not None else {m: f"EMG_{m}" for m in MUSCLES}
@@ -97,8 +97,8 @@ def test_subject_ingest_streams_and_metadata(tmp_path: Path) -> None:
     assert fmeta["rate_hz"] == pytest.approx(64.0)
     assert fmeta["source"]["path"] == "sts01_force.csv" and fmeta["importer"]["name"] == "csv"
     # the force file's clock is shifted onto the C3D's
-    assert force.column("time")[0].as_py() == pytest.approx(0.25)
-    assert force.column("seat_Fz")[0].as_py() == pytest.approx(300.0)
+    assert force.column("time")[0].as_py() == pytest.approx(0.0)  # -0.25 s in the file
+    assert force.column("seat_Fz")[0].as_py() == pytest.approx(300.0 + 10 * np.sin(-0.25))
 
     manifest = json.loads((tmp_path / "ds" / "manifest.json").read_text())
     step = manifest["steps"][0]
