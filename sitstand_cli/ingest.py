@@ -162,9 +162,10 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
         assert stream is not None
         emg = Stream(stream.rate_hz, stream.time_s, data, names, units)
         declared = rec.metadata.get("analog_range", {})
+        limit = np.array([emg_limit(u, declared.get(subject.emg[n])) for n, u in zip(names, units)])
         check_channels(rel, "EMG", [f"{subject.emg[n]!r} ({n})" for n in names], data, emg.time_s, emg.rate_hz,
-                       limit=np.array([emg_limit(u, declared.get(subject.emg[n])) for n, u in zip(names, units)]),
-                       limit_what="the channel's ADC range", allow_missing=False)
+                       limit=limit, allow_missing=False,
+                       limit_what=[f"the channel's range ±{lim:.6g} {u}".rstrip() for lim, u in zip(limit, units)])
         _clip_warnings(rel, emg, [f"{subject.emg[n]} ({n})" for n in names], bucket)
         cols = {"time": emg.time_s} | {n: data[:, j] for j, n in enumerate(names)}
         meta = common | _source(rel, digest, importer) | {
@@ -227,9 +228,11 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
                               f"give [force.scale] in subject.toml to convert it")
         time = frec.analogs.time_s + spec.force_time_offset_s
         limit = np.array([force_limit_n(subject.body_mass_kg) if u == "N" else np.inf for u in units])
-        for note in check_channels(frel, "force", [f"{subject.force[n]!r} ({n})" for n in names], data, time,
+        for note in check_channels(frel, "force", [f"{subject.force[n]!r} ({n})" for n in names], data,
+                                   frec.analogs.time_s,  # the file's own clock: the message names the file
                                    frec.analogs.rate_hz, limit=limit,
-                                   limit_what=f"{MAX_FORCE_BODY_WEIGHTS:g} × the body weight of {subject.body_mass_kg:g} kg"):
+                                   limit_what=[f"{MAX_FORCE_BODY_WEIGHTS:g} × the body weight of "
+                                               f"{subject.body_mass_kg:g} kg ({lim:.6g} N)" for lim in limit]):
             warn(bucket, note + " (gaps up to max_gap_s are interpolated by filter; longer ones drop the "
                                 "repetitions whose window they touch)")
         if time.size:

@@ -47,10 +47,11 @@ def missing_summary(missing: np.ndarray, time_s: np.ndarray, rate_hz: float) -> 
 
 
 def check_channels(path: str, kind: str, labels: list[str], data: np.ndarray, time_s: np.ndarray,
-                   rate_hz: float, *, limit: np.ndarray | None = None, limit_what: str = "",
+                   rate_hz: float, *, limit: np.ndarray | None = None, limit_what: list[str] | None = None,
                    allow_missing: bool = True) -> list[str]:
-    """Check the columns of ``data`` (T, C): infinite values and values beyond ``limit`` (C,)
-    are errors; NaN is an error unless ``allow_missing``, else one warning per channel."""
+    """Check the columns of ``data`` (T, C): infinite values and |values| beyond ``limit`` (C,)
+    (described per channel by ``limit_what``) are errors; NaN is an error unless
+    ``allow_missing``, else one warning per channel."""
     x = np.asarray(data, float)
     inf = np.isinf(x)
     if inf.any():
@@ -64,9 +65,9 @@ def check_channels(path: str, kind: str, labels: list[str], data: np.ndarray, ti
         if over.any():
             j = int(np.flatnonzero(over.any(axis=0))[0])
             i = int(np.flatnonzero(over[:, j])[0])
+            what = limit_what[j] if limit_what else f"{float(np.asarray(limit)[j]):.6g}"
             raise SitstandError(f"{path}: {kind} channel {labels[j]} is {x[i, j]:.6g} at {_at(time_s, i)}, beyond "
-                                f"{limit_what} ({float(np.asarray(limit)[j]):.6g}); "
-                                f"{int(over[:, j].sum())} sample(s) in all")
+                                f"{what}; {int(over[:, j].sum())} sample(s) in all")
     notes = []
     nan = np.isnan(x)
     for j in np.flatnonzero(nan.any(axis=0)).tolist():

@@ -189,7 +189,7 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
                 raw, n_filled, n_left = fill_short_gaps(np.column_stack([cols[c] for c in chans]), cols["time"],
                                                         params.max_gap_s)
                 if n_filled or n_left:
-                    warn(bucket, f"{name}: force: {n_filled} gap(s) of at most max_gap_s = {params.max_gap_s} s "
+                    warn(bucket, f"{name}: force: {n_filled} gap(s) (counted per channel) of at most max_gap_s = {params.max_gap_s} s "
                                   f"interpolated linearly, {n_left} longer or at the edges left as NaN (the "
                                   f"repetitions whose window touches them are dropped)")
                 data = filter_force(raw, meta["rate_hz"],
