@@ -587,6 +587,17 @@ def _refine_crossing(f, t_lo: float, t_hi: float) -> float:
     return t_lo + float(optimize.brentq(lambda u: f(t_lo + u), 0.0, t_hi - t_lo, xtol=1e-12, rtol=1e-12))
 
 
+def _refine_maximum(f, t_lo: float, t_mid: float, t_hi: float) -> float:
+    """Maximum of f in [t_lo, t_hi] (bracketed by t_mid), to 1e-10 s.
+
+    Bounded Brent stops at sqrt(eps)·|x| + xatol, so the offset from ``t_mid`` is searched, not
+    the absolute time: at t = 944 s sqrt(eps)·t is 14 µs, and the anchors of a long recording's
+    repetitions never converged to 1 µs ("phase times did not converge")."""
+    res = optimize.minimize_scalar(lambda u: -f(t_mid + u), bounds=(t_lo - t_mid, t_hi - t_mid),
+                                   method="bounded", options={"xatol": 1e-10})
+    return float(t_mid + res.x)
+
+
 def measure_events(motion: _Motion, seg: SegmentParams, chair: sk.ChairParams, t_guess: float,
                    dt: float = 1e-3) -> np.ndarray | None:
     """Absolute times of the phase 1–4 starts of the sit-to-stand whose seat-off is near
@@ -613,12 +624,7 @@ def measure_events(motion: _Motion, seg: SegmentParams, chair: sk.ChairParams, t
     k = np.flatnonzero(win)[np.argmax(sig["knee_x"][win])]
     if k in (np.flatnonzero(win)[0], np.flatnonzero(win)[-1]):
         return None
-    # bounded Brent stops at sqrt(eps)·|x| + xatol: search the offset from t[k], not the absolute
-    # time (at t = 944 s, sqrt(eps)·t is 14 µs and the anchors never converge)
-    knee_x = _scalar(motion, seg, chair, "knee_x")
-    res = optimize.minimize_scalar(lambda u: -knee_x(t[k] + u), bounds=(t[k - 1] - t[k], t[k + 1] - t[k]),
-                                   method="bounded", options={"xatol": 1e-10})
-    t3 = float(t[k] + res.x)
+    t3 = _refine_maximum(_scalar(motion, seg, chair, "knee_x"), t[k - 1], t[k], t[k + 1])
     # phase 4: the vertical shoulder velocity falls to p4 after phase 3
     vz = sig["shoulder_vz"]
     dn = np.flatnonzero((vz[:-1] > P4_M_S) & (vz[1:] <= P4_M_S) & (t[:-1] >= t3))

@@ -276,3 +276,45 @@ def test_find_rises_hysteresis() -> None:
     rises = find_rises(t, z)
     np.testing.assert_allclose(rises, [5.6, 15.6], atol=0.01)
     assert find_rises(t, np.full(t.shape, 0.5) + 0.01 * np.sin(t)).size == 0
+
+
+# --------------------------------------------------------------- item 2: C3D longer than 65 535 frames
+
+
+def test_c3d_longer_than_a_header_can_say_is_read_whole(tmp_path: Path) -> None:
+    """ezc3d writes a 70 000-frame file with the header's frame count capped at 65 535 (and no
+    TRIAL:ACTUAL_END_FIELD / POINT:LONG_FRAMES) and reads back only 65 535 frames; the importer
+    reads every frame and says so. Compared with the arrays written."""
+    import ezc3d
+
+    from sitstand_c3d import C3DImporter
+
+    n = 70_000
+    rng = np.random.default_rng(5)
+    xyz_mm = rng.uniform(-1000, 1000, (n, 2, 3)).astype(np.float32).astype(float)
+    emg = rng.normal(0, 1e-3, (n * 5, 1)).astype(np.float32).astype(float)
+    path = write_c3d(tmp_path / "long.c3d", markers_m=xyz_mm / 1000.0, marker_labels=["A", "B"],
+                     analogs=emg, analog_labels=["EMG"], analog_units=["V"])
+    assert ezc3d.c3d(str(path))["data"]["points"].shape[-1] == 65_535  # what ezc3d alone gives
+    rec = C3DImporter().read(path)
+    assert rec.markers.positions_m.shape == (n, 2, 3) and rec.analogs.data.shape == (5 * n, 1)
+    np.testing.assert_allclose(rec.markers.positions_m, xyz_mm / 1000.0, rtol=1e-12)
+    np.testing.assert_array_equal(rec.analogs.data, emg)
+    assert rec.markers.time_s[-1] == pytest.approx((n - 1) / 200.0, rel=1e-12)
+    assert rec.warnings == ["long.c3d: the header says 65535 frames (327.675 s: the most a C3D header can hold) "
+                            "but the file holds 70000 (350.000 s); all 70000 frames read"]
+    assert rec.metadata["frames"] == n
+
+
+# -------------------------------------------------------------- item 7: long synthetic recordings
+
+
+def test_event_refinement_is_exact_late_in_a_long_recording() -> None:
+    """The anchors of a repetition 944 s into a recording never converged: bounded Brent's
+    tolerance grows with |t| (sqrt(eps)·944 s = 14 µs). Refined in local time, a maximum and a
+    crossing at ~1500 s are found to 1e-9 s."""
+    from sitstand_cli.synth import _refine_crossing, _refine_maximum
+
+    t0 = 1500.000123456789
+    assert abs(_refine_maximum(lambda t: -(t - t0) ** 2 * 1e2, 1499.999, 1500.0, 1500.001) - t0) < 1e-9
+    assert abs(_refine_crossing(lambda t: 0.3 * (t - t0), 1500.0, 1500.001) - t0) < 1e-9
