@@ -316,5 +316,7 @@ def test_event_refinement_is_exact_late_in_a_long_recording() -> None:
     from sitstand_cli.synth import _refine_crossing, _refine_maximum
 
     t0 = 1500.000123456789
-    assert abs(_refine_maximum(lambda t: -(t - t0) ** 2 * 1e2, 1499.999, 1500.0, 1500.001) - t0) < 1e-9
+    # a flat, asymmetric maximum (as the knee's): absolute-time Brent was 4e-6 s off
+    for f in (lambda t: -((t - t0) * 1e3) ** 4, lambda t: -((t - t0) * 1e3) ** 2 - ((t - t0) * 1e3) ** 3):
+        assert abs(_refine_maximum(f, 1499.999, 1500.0, 1500.001) - t0) < 1e-9
     assert abs(_refine_crossing(lambda t: 0.3 * (t - t0), 1500.0, 1500.001) - t0) < 1e-9
