@@ -184,6 +184,12 @@ def filter_emg(data: np.ndarray, rate_hz: float, params: EmgFilterParams | None 
         raise SitstandError(
             f"invalid highpass_hz = {p.highpass_hz} Hz: expected below lowpass_hz = {p.lowpass_hz} Hz"
         )
+    if x.shape[1] > _block_columns(x.shape[0]):  # a long recording: a few channels at a time
+        out = np.empty_like(x)
+        step = _block_columns(x.shape[0])
+        for a in range(0, x.shape[1], step):
+            out[:, a:a + step] = filter_emg(x[:, a:a + step], rate_hz, p)
+        return out
     x = x - x.mean(axis=0)
     # high-pass and low-pass as one cascade of sections in one zero-phase pass: the same
     # response |H_hp|²|H_lp|² as filtering twice (only the edge padding is shared), half the time
@@ -202,6 +208,17 @@ def filter_emg(data: np.ndarray, rate_hz: float, params: EmgFilterParams | None 
                     option="envelope_hz")
         np.maximum(x, 0.0, out=x)
     return x
+
+
+#: Samples × channels filtered in one call: longer recordings are filtered a block of channels
+#: at a time, so the filter's temporaries (the padded, time-last copies, ~6 of them) stay near
+#: 8 bytes × this × 6 ≈ 200 MB whatever the recording's length (the channels are independent:
+#: the same numbers). 4 M samples hold 13 EMG channels of a 5-minute recording at 1 kHz.
+_BLOCK_SAMPLES: int = 4_000_000
+
+
+def _block_columns(n_samples: int) -> int:
+    return max(1, _BLOCK_SAMPLES // max(n_samples, 1))
 
 
 def normalise_mvc(data: np.ndarray, mvc: np.ndarray) -> np.ndarray:
@@ -328,8 +345,11 @@ def filter_markers(
 
     clean = ~missing.any(axis=0)
     out = np.full_like(x, np.nan)
-    if clean.any():
-        out[:, clean] = _filtfilt(sos, x[:, clean], "marker filter")
+    cols = np.flatnonzero(clean)
+    step = max(1, _block_columns(n_t) // 3)  # markers a block at a time (see _BLOCK_SAMPLES)
+    for a in range(0, cols.size, step):
+        block = cols[a:a + step]
+        out[:, block] = _filtfilt(sos, x[:, block], "marker filter")
 
     for m in np.nonzero(~clean)[0].tolist():
         starts, lengths = find_nan_runs(missing[:, m])

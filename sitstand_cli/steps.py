@@ -142,14 +142,17 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
             continue
         cols, meta = read_arrays(dataset / _stream_path(name, "emg"))
         muscles = [m for m in MUSCLES if m in cols]
-        raw = np.column_stack([cols[m] for m in muscles])
+        raw = np.column_stack([cols.pop(m) for m in muscles])
         filtered[name] = (cols["time"], filter_emg(raw, meta["rate_hz"], emg_params), muscles, meta)
+        del raw, cols  # memory: one copy of a long recording at a time
     mvc_values, mvc_source = _mvc(manifest, recordings, filtered, bucket)
 
     with Staging(dataset) as stage:
-        for name, (time, emg, muscles, meta) in filtered.items():
+        for name in list(filtered):
+            time, emg, muscles, meta = filtered.pop(name)
             mvc = np.array([mvc_values[m] for m in muscles])
             norm = normalise_mvc(emg, mvc)
+            del emg
             above = (norm > 1.0).mean(axis=0)
             for m, share in zip(muscles, above):
                 if recordings[name].get("role") != "mvc" and share > 0.01 and mvc_source[m] != "maximum over the subject's recordings":
@@ -158,17 +161,19 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
                         _meta(meta, "filter", param_dict, {"units": {"time": "s"} | {m: "MVC" for m in muscles},
                                                            "mvc": {m: mvc_values[m] for m in muscles},
                                                            "mvc_source": {m: mvc_source[m] for m in muscles}}))
+            del norm
         for name, rec in recordings.items():
             streams = rec.get("streams", [])
             if "markers" in streams:
                 cols, meta = read_arrays(dataset / _stream_path(name, "markers"))
                 labels = meta["markers"]
-                pos = np.stack([np.column_stack([cols[f"{lab}_{a}"] for a in "xyz"]) for lab in labels], axis=1)
+                pos = np.stack([np.column_stack([cols.pop(f"{lab}_{a}") for a in "xyz"]) for lab in labels], axis=1)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", SitstandWarning)  # reported below, per marker
                     out, gaps = filter_markers(pos, meta["rate_hz"], params.marker_cutoff_hz, params.marker_order,
                                                params.max_gap_s, correct_cutoff=params.correct_cutoff,
                                                t0_s=float(cols["time"][0]))
+                del pos
                 gap_rows = [{"marker": labels[g.marker], "start_s": g.start_s, "duration_s": g.duration_s,
                              "filled": g.filled, "note": g.note} for g in gaps]
                 for lab in sorted({g["marker"] for g in gap_rows if not g["filled"]}):
@@ -183,6 +188,7 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
                         columns[f"{lab}_{axis}"] = out[:, k, a]
                 stage.table(_stream_path(name, "markers", "filtered"), columns,
                             _meta(meta, "filter", param_dict, {"gaps": gap_rows, "gaps_filled": filled}))
+                del out, columns
             if "force" in streams:
                 cols, meta = read_arrays(dataset / _stream_path(name, "force"))
                 chans = [c for c in FORCE_CHANNELS if c in cols]

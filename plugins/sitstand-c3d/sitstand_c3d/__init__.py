@@ -143,29 +143,32 @@ def _check_complete(path: Path, size: int, params: Mapping[str, Any], frames_rea
 
 def _read_frames(path: Path, lay: dict[str, Any], n_frames: int, n_analog: int,
                  params: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """All ``n_frames`` frames read straight from the file (for files longer than ezc3d reads):
-    points (4, P, F) in file units with the residual word, analogs (1, C, F·n) scaled as ezc3d
-    scales them: (raw − OFFSET) · SCALE · GEN_SCALE."""
+    """All ``n_frames`` frames read straight from the file (for files longer than ezc3d reads),
+    time first: point coordinates (F, P, 3) in file units, invalid samples (F, P) (residual
+    word < 0), analogs (F·n, C) scaled as ezc3d scales them: (raw − OFFSET) · SCALE · GEN_SCALE."""
     if lay["processor"] == bytes([85]):
         raise SitstandError(f"{path}: a DEC-format C3D longer than 65 535 frames cannot be read: "
                             f"convert it to Intel format")
     dtype = np.dtype(lay["order"] + ("f4" if lay["word"] == 4 else "i2"))
     words = np.fromfile(path, dtype=dtype, count=n_frames * lay["frame_bytes"] // lay["word"],
-                        offset=lay["offset"]).reshape(n_frames, -1).astype(np.float64)
+                        offset=lay["offset"]).reshape(n_frames, -1)
     n_p = lay["n_points"]
-    pts = words[:, :4 * n_p].reshape(n_frames, n_p, 4).transpose(2, 1, 0).copy()
+    pts = words[:, :4 * n_p].reshape(n_frames, n_p, 4)
+    xyz = pts[..., :3].astype(np.float64)
+    invalid = pts[..., 3] < 0
     if lay["word"] == 2:  # integer format: coordinates × POINT:SCALE
-        scale = abs(float(np.atleast_1d(_param(params, "POINT", "SCALE", [1.0]))[0]))
-        pts[:3] *= scale
+        xyz *= abs(float(np.r_[_floats(params, "POINT", "SCALE"), 1.0][0]))
     per = lay["analog_per_frame"] // n_analog if n_analog else 0
-    raw = words[:, 4 * n_p:4 * n_p + per * n_analog].reshape(n_frames * per, n_analog).T
+    values = words[:, 4 * n_p:4 * n_p + per * n_analog].reshape(n_frames * per, n_analog).astype(np.float64)
+    del words, pts
+    if n_analog:
+        def channel_param(name: str, default: float) -> np.ndarray:
+            return np.r_[_floats(params, "ANALOG", name), np.full(n_analog, default)][:n_analog]
 
-    def channel_param(name: str, default: float) -> np.ndarray:
-        return np.r_[_floats(params, "ANALOG", name), np.full(n_analog, default)][:n_analog]
-
-    gen = float(np.r_[_floats(params, "ANALOG", "GEN_SCALE"), 1.0][0])
-    analogs = (raw - channel_param("OFFSET", 0.0)[:, None]) * channel_param("SCALE", 1.0)[:, None] * gen
-    return pts, analogs[None], pts[3][None]
+        gen = float(np.r_[_floats(params, "ANALOG", "GEN_SCALE"), 1.0][0])
+        values -= channel_param("OFFSET", 0.0)
+        values *= channel_param("SCALE", 1.0) * gen
+    return xyz, invalid, values
 
 
 def _analog_range(params: Mapping[str, Any], labels: list[str], n_analog: int) -> dict[str, float]:
@@ -225,18 +228,23 @@ class C3DImporter(Importer):
         n_frames = points.shape[-1] if points.shape[1] else analogs.shape[-1]
         n_file = _check_complete(path, size, params, n_frames)
         rec = Recording(path=path)
-        residuals = c3d["data"].get("meta_points", {}).get("residuals")
+        n_points, n_analog = points.shape[1], analogs.shape[1]
         if n_file > n_frames:  # ezc3d stopped at the header's 65 535 frames: read them all
-            lay = _layout(path, params)
-            points, analogs, residuals = _read_frames(path, lay, n_file, analogs.shape[1], params)
+            del c3d, points, analogs
+            xyz, invalid, values = _read_frames(path, _layout(path, params), n_file, n_analog, params)
             rate = float(np.atleast_1d(_param(params, "POINT", "RATE", [0.0]))[0]) or 1.0
             rec.warnings.append(
                 f"{path.name}: the header says {n_frames} frames ({n_frames / rate:.3f} s: the most a C3D header "
                 f"can hold) but the file holds {n_file} ({n_file / rate:.3f} s); all {n_file} frames read")
         elif n_file < n_frames:
             raise SitstandError(f"{path}: ezc3d read {n_frames} frames but the file holds {n_file}")
+        else:
+            xyz = np.ascontiguousarray(points[:3].transpose(2, 1, 0), dtype=np.float64)
+            residuals = c3d["data"].get("meta_points", {}).get("residuals")
+            invalid = residuals[0].T < 0 if residuals is not None and residuals.size else None
+            values = np.ascontiguousarray(analogs[0].T, dtype=np.float64)
+            del c3d, points, analogs
         point_rate = float(np.atleast_1d(_param(params, "POINT", "RATE", [0.0]))[0])
-        n_points = points.shape[1]
         if n_points:
             if point_rate <= 0:
                 raise SitstandError(f"{path}: POINT:RATE is {point_rate}, expected a positive rate")
@@ -245,19 +253,16 @@ class C3DImporter(Importer):
                 raise SitstandError(f"{path}: POINT:UNITS is {unit!r}, expected mm, cm or m")
             labels, notes = unique_labels(_labels(params, "POINT", n_points), "marker_")
             rec.warnings += [f"{path.name}: {n}" for n in notes]
-            xyz = np.ascontiguousarray(points[:3].transpose(2, 1, 0), dtype=np.float64)
             xyz *= _LENGTH_TO_M[unit]
-            if residuals is not None and residuals.size:
-                xyz[residuals[0].T < 0] = np.nan
+            if invalid is not None:
+                xyz[invalid] = np.nan
             time = (first + np.arange(xyz.shape[0])) / point_rate
             rec.markers = MarkerStream(point_rate, time, xyz, labels)
 
-        n_analog = analogs.shape[1]
         if n_analog:
             analog_rate = float(np.atleast_1d(_param(params, "ANALOG", "RATE", [0.0]))[0])
             if analog_rate <= 0:
                 raise SitstandError(f"{path}: ANALOG:RATE is {analog_rate}, expected a positive rate")
-            values = np.ascontiguousarray(analogs[0].T, dtype=np.float64)
             labels, notes = unique_labels(_labels(params, "ANALOG", n_analog), "analog_")
             rec.warnings += [f"{path.name}: {n}" for n in notes]
             units = [str(u).strip() for u in (_param(params, "ANALOG", "UNITS", []) or [])]
