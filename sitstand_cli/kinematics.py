@@ -364,24 +364,33 @@ def chain_fit_angles(
     meas = np.nan_to_num(meas)
     lever = np.where(np.arange(4)[None, :] < seg_k[:, None], L[None, :], 0.0)      # (K, 4): L_i for i < k
     own = np.arange(4)[None, :] == seg_k[:, None]                                  # (K, 4): i == k
-    sw = np.sqrt(w)[..., None]                                                     # (n, K, 1)
-    q = q0[ok]
-    for _ in range(iterations):
-        e = np.stack([np.cos(q), np.sin(q)], axis=-1)  # (n, 4, 2)
-        n_ = np.stack([-e[..., 1], e[..., 0]], axis=-1)
-        base = ankle + np.concatenate([np.zeros((q.shape[0], 1, 2)), np.cumsum(L[None, :, None] * e, axis=1)], axis=1)
-        ek, nk = e[:, seg_k], n_[:, seg_k]                                         # (n, K, 2)
-        r = meas - (base[:, seg_k] + place[:, :1] * ek + place[:, 1:] * nk)
-        # J[n, K, xz, i] = ∂(model point)/∂q_i: L_i n_i below the segment, c0 n_k − c1 e_k on it
-        J = (lever[None, :, None, :] * np.moveaxis(n_, 1, 2)[:, None]
-             + own[None, :, None, :] * (place[:, :1] * nk - place[:, 1:] * ek)[..., None])
-        Jw = (sw[..., None] * J).reshape(q.shape[0], -1, 4)
-        A = np.matmul(np.swapaxes(Jw, 1, 2), Jw)
-        b = np.matmul(np.swapaxes(Jw, 1, 2), (sw * r).reshape(q.shape[0], -1, 1))
-        q = q + np.linalg.solve(A, b)[..., 0]
+    sw_all = np.sqrt(w)[..., None]                                                 # (n, K, 1)
+    q_all = q0[ok]
+    # samples are independent: a block at a time keeps the (n, K, 2, 4) Jacobians of a long
+    # recording small (same numbers; 50 000 samples ≈ 4 min at 200 Hz, ~25 MB per temporary)
+    for a in range(0, q_all.shape[0], _FIT_BLOCK):
+        q, sw, mb = q_all[a:a + _FIT_BLOCK], sw_all[a:a + _FIT_BLOCK], meas[a:a + _FIT_BLOCK]
+        for _ in range(iterations):
+            e = np.stack([np.cos(q), np.sin(q)], axis=-1)  # (n, 4, 2)
+            n_ = np.stack([-e[..., 1], e[..., 0]], axis=-1)
+            base = ankle + np.concatenate([np.zeros((q.shape[0], 1, 2)), np.cumsum(L[None, :, None] * e, axis=1)], axis=1)
+            ek, nk = e[:, seg_k], n_[:, seg_k]                                         # (n, K, 2)
+            r = mb - (base[:, seg_k] + place[:, :1] * ek + place[:, 1:] * nk)
+            # J[n, K, xz, i] = ∂(model point)/∂q_i: L_i n_i below the segment, c0 n_k − c1 e_k on it
+            J = (lever[None, :, None, :] * np.moveaxis(n_, 1, 2)[:, None]
+                 + own[None, :, None, :] * (place[:, :1] * nk - place[:, 1:] * ek)[..., None])
+            Jw = (sw[..., None] * J).reshape(q.shape[0], -1, 4)
+            A = np.matmul(np.swapaxes(Jw, 1, 2), Jw)
+            b = np.matmul(np.swapaxes(Jw, 1, 2), (sw * r).reshape(q.shape[0], -1, 1))
+            q = q + np.linalg.solve(A, b)[..., 0]
+        q_all[a:a + _FIT_BLOCK] = q
     out = np.full_like(q0, np.nan)
-    out[ok] = q
+    out[ok] = q_all
     return out, ankle
+
+
+#: Samples per block of the chain fit's Gauss–Newton steps (memory of long recordings).
+_FIT_BLOCK: int = 50_000
 
 
 def sagittal_points_from_angles(q: np.ndarray, lengths_m: np.ndarray, ankle_xz: np.ndarray | None = None) -> np.ndarray:

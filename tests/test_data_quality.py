@@ -320,3 +320,28 @@ def test_event_refinement_is_exact_late_in_a_long_recording() -> None:
     for f in (lambda t: -((t - t0) * 1e3) ** 4, lambda t: -((t - t0) * 1e3) ** 2 - ((t - t0) * 1e3) ** 3):
         assert abs(_refine_maximum(f, 1499.999, 1500.0, 1500.001) - t0) < 1e-9
     assert abs(_refine_crossing(lambda t: 0.3 * (t - t0), 1500.0, 1500.001) - t0) < 1e-9
+
+
+# ------------------------------------------------- scale: long recordings a block at a time, same numbers
+
+
+def test_blocked_filters_and_chain_fit_give_the_same_numbers(monkeypatch) -> None:
+    """The memory bounds for 30-minute recordings (filters a block of channels at a time, the
+    chain fit a block of samples at a time) must not change a single result."""
+    from sitstand_cli import filters, kinematics
+
+    rng = np.random.default_rng(11)
+    emg = rng.normal(0, 1e-4, (6000, 13))
+    pos = np.cumsum(rng.normal(0, 1e-3, (3000, 5, 3)), axis=0)
+    pos[100:110, 2] = np.nan
+    q = np.deg2rad([80.0, 170.0, 90.0, 85.0]) + 0.1 * np.sin(np.linspace(0, 20, 3000))[:, None]
+    pts = kinematics.sagittal_points_from_angles(q, [0.43, 0.42, 0.1, 0.4], [0.1, 0.08])
+    pts = pts + rng.normal(0, 1e-3, pts.shape)
+    whole = (filters.filter_emg(emg, 1000.0), filters.filter_markers(pos, 200.0)[0],
+             kinematics.chain_fit_angles(pts, [0.43, 0.42, 0.1, 0.4])[0])
+    monkeypatch.setattr(filters, "_BLOCK_SAMPLES", 6000 * 2)  # 2 EMG channels, 1 marker per block
+    monkeypatch.setattr(kinematics, "_FIT_BLOCK", 700)
+    blocked = (filters.filter_emg(emg, 1000.0), filters.filter_markers(pos, 200.0)[0],
+               kinematics.chain_fit_angles(pts, [0.43, 0.42, 0.1, 0.4])[0])
+    for a, b in zip(whole, blocked):
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=0)
