@@ -4,7 +4,9 @@ Two synthetic subjects at the paper's rates (13 EMG at 1 kHz, 17 markers at 200 
 channels at 64 Hz, `sitstand synth`): one recording of 150 s (2 repetitions) — the baseline —
 and one of 1800 s (20 repetitions, the issue's `synth --duration-s 1800 --repetitions 20`).
 Each subject's three steps run in a fresh child process that reports its times and its peak
-resident memory (getrusage ru_maxrss), so the two figures do not share a heap.
+resident memory (getrusage ru_maxrss), so the two figures do not share a heap; each child first
+runs the steps once, untimed, on the short subject (first-call costs: plugin discovery, ezc3d,
+pyarrow).
 
 Goal: peak memory < 1.5 GiB and time per recorded minute of the 30-minute subject within 1.3×
 that of the 150 s one. Prints both, and the ratio.
@@ -33,7 +35,11 @@ import ezc3d, pandas, pyarrow.parquet, scipy.signal, sitstand_c3d, sitstand_csv 
 from sitstand_cli import kinematics, phases
 from sitstand_cli.ingest import ingest_subject
 from sitstand_cli.steps import run_filter, run_segment_phases
-subject, ds = Path(sys.argv[1]), Path(sys.argv[2])
+subject, ds, warm = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])
+# warm-up on the short subject (first calls: plugin discovery, ezc3d, pyarrow): not timed
+ingest_subject(warm, ds.with_name(ds.name + "_warm"), force=True)
+run_filter(ds.with_name(ds.name + "_warm"), force=True)
+run_segment_phases(ds.with_name(ds.name + "_warm"), force=True)
 times = {}
 for name, step in (("ingest", lambda: ingest_subject(subject, ds, force=True)),
                    ("filter", lambda: run_filter(ds, force=True)),
@@ -59,8 +65,8 @@ def make(folder: Path, duration_s: float, repetitions: int) -> Path:
     return folder
 
 
-def run(subject: Path, ds: Path) -> dict:
-    out = subprocess.run([sys.executable, "-c", CHILD, str(subject), str(ds)], check=True,
+def run(subject: Path, ds: Path, warm: Path) -> dict:
+    out = subprocess.run([sys.executable, "-c", CHILD, str(subject), str(ds), str(warm)], check=True,
                          capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -76,7 +82,7 @@ def main() -> None:
         long = make(root / "scale_1800s", 1800.0, 20)
         res = {}
         for label, subject, minutes in (("150 s", short, 2.5), ("1800 s", long, 30.0)):
-            r = run(subject, Path(tmp) / f"ds_{subject.name}")
+            r = run(subject, Path(tmp) / f"ds_{subject.name}", short)
             total = sum(r["times_s"].values())
             res[label] = (r, total / minutes)
             steps = ", ".join(f"{k} {v:.2f} s" for k, v in r["times_s"].items())
