@@ -3,7 +3,8 @@
 For a subject folder, every recording named in ``subject.toml`` is read by its importer plugin
 and split into the three streams of SPEC §1 at their native rates:
 
-* ``emg``: the mapped muscle channels, columns named by muscle (TA, GAS, …);
+* ``emg``: the mapped muscle channels, columns named by the subject file's recorded muscles (any
+  names; their map to the model's 13 is resolved here and stored in the manifest);
 * ``markers``: every marker, columns ``<label>_x/_y/_z`` in metres (NaN where invalid);
 * ``force``: seat and foot Fx/Fz in newtons, from the recording or from a separate force file
   whose times are shifted by ``force_time_offset_s`` onto the recording's clock.
@@ -24,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .constants import MUSCLES
+from .muscle_map import resolve_model_map
 from .errors import SitstandError, warn
 from .plugins import Importer, choose_importer
 from .quality import MAX_FORCE_BODY_WEIGHTS, check_channels, coverage_warning, emg_limit, force_limit_n
@@ -289,9 +290,13 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
     bucket: list[str] = []
     for note in subject.warnings:
         warn(bucket, note)
-    missing = [m for m in MUSCLES if m not in subject.emg]
-    if subject.emg and missing:
-        warn(bucket, f"{subject.path}: [emg] maps {len(subject.emg)} of 13 muscles; missing: {', '.join(missing)}")
+    model_map = resolve_model_map(list(subject.emg), subject.emg_model_map) if subject.emg else None
+    if model_map is not None:
+        for note in model_map.notes:
+            warn(bucket, f"{subject.path}: {note}")
+        if model_map.free:
+            warn(bucket, f"{subject.path}: [emg] feeds {13 - len(model_map.free)} of the model's 13 muscles; "
+                         f"without EMG (free in invdyn's QP): {', '.join(model_map.free)}")
     planned: list[_Planned] = []
     for spec in subject.recordings:
         planned += _plan_recording(subject, spec, hashes, importer, bucket)
@@ -301,6 +306,8 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
         "sex": subject.sex, "chair_height_m": subject.chair_height_m,
         "source_folder": str(Path(folder).resolve()), "mvc": subject.mvc,
         "landmark_map": subject.markers, "emg_map": subject.emg, "force_map": subject.force,
+        "emg_muscles": list(subject.emg),
+        "emg_model_map": None if model_map is None else model_map.as_dict(),
     }
     manifest["recordings"] = {
         spec.name: {"role": spec.role, "source": subject.relative(spec.file),
