@@ -345,3 +345,17 @@ def test_blocked_filters_and_chain_fit_give_the_same_numbers(monkeypatch) -> Non
                kinematics.chain_fit_angles(pts, [0.43, 0.42, 0.1, 0.4])[0])
     for a, b in zip(whole, blocked):
         np.testing.assert_allclose(b, a, rtol=1e-12, atol=0)
+
+
+def test_run_passes_allow_implausible_to_ingest(tmp_path: Path) -> None:
+    from sitstand_cli.chain import ChainOptions, run_subject
+
+    subj = make_subject(tmp_path / "subj")
+    toml = subj / "subject.toml"
+    toml.write_text(toml.read_text().replace("height_m = 1.75", "height_m = 1e9"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        refused = run_subject(subj, tmp_path / "a", ChainOptions(report=False))
+        allowed = run_subject(subj, tmp_path / "b", ChainOptions(report=False, allow_implausible=True))
+    assert not refused.ok and "subject.height_m" in refused.error and refused.steps.get("ingest") == "failed"
+    assert allowed.steps.get("ingest") == "done"  # the fixture has no sit-to-stand: a later step fails
