@@ -419,6 +419,10 @@ def resample_window(time_s: np.ndarray, values: np.ndarray, t0: float | np.ndarr
 
 #: A recording whose hip height varies less than this (5th–95th percentile) has no rises, m.
 MIN_RISE_M: float = 0.15
+#: A rise belongs to a seat-off up to this long before it, s: seat-off comes as the hip leaves
+#: the seat, 75 % of the rise ~0.5 s later (up to ~2 s in slow risers); the previous
+#: repetition's seat-off is a whole stand–sit cycle (> 4 s) earlier.
+RISE_MATCH_S: float = 2.5
 
 
 def find_rises(time_s: np.ndarray, hip_z_m: np.ndarray) -> np.ndarray:
@@ -446,12 +450,13 @@ def find_rises(time_s: np.ndarray, hip_z_m: np.ndarray) -> np.ndarray:
 
 def _unseen_rows(rises: np.ndarray, seat_off: np.ndarray, t_f: np.ndarray, fz: np.ndarray,
                  window_before_s: float) -> list[dict]:
-    """Dropped rows for the rises with no seat-off from 1.5 s before to 0.5 s after them."""
+    """Dropped rows for the rises with no seat-off from :data:`RISE_MATCH_S` before to 0.5 s
+    after them."""
     rows = []
     for r in rises.tolist():
-        if np.any((seat_off >= r - 1.5) & (seat_off <= r + 0.5)):
+        if np.any((seat_off >= r - RISE_MATCH_S) & (seat_off <= r + 0.5)):
             continue
-        near = (t_f >= r - 2.0) & (t_f <= r + 0.5)
+        near = (t_f >= r - RISE_MATCH_S) & (t_f <= r + 0.5)
         if r - 1.0 < t_f[0] or r > t_f[-1]:
             why = f"outside the seat force's recording ({t_f[0]:.3f}–{t_f[-1]:.3f} s)"
         elif np.any(np.isnan(fz[near])):
