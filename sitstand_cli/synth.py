@@ -653,6 +653,31 @@ def _seated_pose(xh0: float, q3: float, q4: float, seg: SegmentParams, chair: sk
 # plausibility
 
 
+#: Samples per LP of :func:`muscle_capacity` (their block-diagonal LPs are solved as one).
+_LP_BATCH: int = 400
+
+
+def _batched_min_max_lp(G: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
+    """For each sample t: min s_t subject to G_t m_t = rhs_t, 0 ≤ m_t ≤ s_t, m_t ≤ 1 — as ONE
+    sparse LP minimising Σ s_t (block-diagonal and separable, so its optimum is every sample's
+    own optimum). Returns (T, 13 + 1) [m_t, s_t], or None when the LP is infeasible (some sample
+    cannot produce its torque)."""
+    from scipy import sparse
+
+    T, K, n = G.shape
+    v = n + 1
+    rows = (np.arange(T)[:, None, None] * K + np.arange(K)[None, :, None]).repeat(n, axis=2)
+    cols = (np.arange(T)[:, None, None] * v + np.arange(n)[None, None, :]).repeat(K, axis=1)
+    A_eq = sparse.csr_matrix((G.ravel(), (rows.ravel(), cols.ravel())), shape=(T * K, T * v))
+    block = sparse.hstack([sparse.eye(n), -np.ones((n, 1))])
+    A_ub = sparse.kron(sparse.eye(T), block, format="csr")
+    c = np.tile(np.r_[np.zeros(n), 1.0], T)
+    bounds = np.tile(np.r_[[[0.0, 1.0]] * n, [[0.0, np.inf]]], (T, 1))
+    lp = optimize.linprog(c, A_ub=A_ub, b_ub=np.zeros(T * n), A_eq=A_eq, b_eq=rhs.ravel(),
+                          bounds=bounds, method="highs")
+    return lp.x.reshape(T, v) if lp.status == 0 else None
+
+
 def muscle_capacity(theta, dtheta, tau, mp, step: int = 1) -> dict:
     """How hard the default muscles must work to produce the joint torques ``tau`` (T, 4).
 
@@ -681,7 +706,16 @@ def muscle_capacity(theta, dtheta, tau, mp, step: int = 1) -> dict:
     A_ub = np.hstack([np.eye(n), -np.ones((n, 1))])
     G_all = R[None] * a[:, None, :]  # (T', 4, 13) torque per unit activation
     rhs_all = tq - np.einsum("kj,tj->tk", R, b)
-    for t in range(th.shape[0]):
+    pending = []
+    for a0 in range(0, th.shape[0], _LP_BATCH):  # the samples' LPs are independent: one LP per batch
+        idx = np.arange(a0, min(a0 + _LP_BATCH, th.shape[0]))
+        x = _batched_min_max_lp(G_all[idx], rhs_all[idx])
+        if x is None:
+            pending.extend(idx.tolist())  # some sample is infeasible: solve this batch one by one
+            continue
+        peak[idx], act[idx] = x[:, -1], x[:, :-1]
+        resid[idx] = np.einsum("tkj,tj->tk", G_all[idx], x[:, :-1]) - rhs_all[idx]
+    for t in pending:
         G, rhs = G_all[t], rhs_all[t]
         lp = optimize.linprog(c, A_ub=A_ub, b_ub=np.zeros(n), A_eq=np.hstack([G, np.zeros((4, 1))]),
                               b_eq=rhs, bounds=[(0.0, 1.0)] * n + [(0.0, None)], method="highs")

@@ -359,3 +359,28 @@ def test_run_passes_allow_implausible_to_ingest(tmp_path: Path) -> None:
         allowed = run_subject(subj, tmp_path / "b", ChainOptions(report=False, allow_implausible=True))
     assert not refused.ok and "subject.height_m" in refused.error and refused.steps.get("ingest") == "failed"
     assert allowed.steps.get("ingest") == "done"  # the fixture has no sit-to-stand: a later step fails
+
+
+def test_batched_capacity_lp_equals_one_lp_per_sample(monkeypatch) -> None:
+    """synth's muscle-capacity check solves its per-sample LPs as one block-diagonal LP (15×
+    faster): the same peaks and activations' residuals as sample by sample, and an infeasible
+    sample in a batch still gives inf (and its bounded-fit residual) without spoiling the rest."""
+    from sitstand_cli import synth
+    from sitstand_cli.model.muscles import load_muscle_params
+
+    mp = load_muscle_params()
+    t = np.linspace(0, 2, 60)
+    th = np.column_stack([np.full_like(t, 1.3), -1.4 + 0.3 * np.sin(t), 1.0 + 0.2 * t, -0.1 * t])
+    dth = np.column_stack([np.zeros_like(t), 0.3 * np.cos(t), np.full_like(t, 0.2), np.full_like(t, -0.1)])
+    tau = np.column_stack([10 * np.sin(3 * t), -20 + 5 * t, 30 * np.cos(t), 15 + 0 * t])
+    tau[17] = [5e4, 0, 0, 0]  # no muscle can produce this
+    monkeypatch.setattr(synth, "_LP_BATCH", 25)
+    batched = synth.muscle_capacity(th, dth, tau, mp)
+    monkeypatch.setattr(synth, "_LP_BATCH", 1)
+    single = synth.muscle_capacity(th, dth, tau, mp)
+    assert np.isinf(batched["peak"][17]) and np.isinf(single["peak"][17])
+    ok = np.isfinite(single["peak"])
+    assert ok.sum() == 59
+    np.testing.assert_allclose(batched["peak"][ok], single["peak"][ok], rtol=1e-7)
+    assert np.abs(batched["residual_nm"][ok]).max() < 1e-6
+    np.testing.assert_allclose(batched["residual_nm"][17], single["residual_nm"][17], rtol=1e-6)
