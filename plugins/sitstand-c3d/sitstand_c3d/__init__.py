@@ -5,6 +5,16 @@
 * analog channels with ANALOG:SCALE, OFFSET and GEN_SCALE applied (ezc3d does this), in the
   units of ANALOG:UNITS; force-plate channels stay channels (their FORCE_PLATFORM parameters
   are kept in the recording's metadata);
+* force platforms (FORCE_PLATFORM types 2–4, calibration matrix for type 4) also as forces,
+  computed here, vectorised, with ezc3d's conventions (its ``extract_forceplat_data=True`` is the
+  test's reference; it loops over samples: 1.38 s against 0.13 s for the whole import of
+  BTS.c3d's 6 plates, ``benchmarks/bench_platforms.py``): the force
+  exerted on the body (ground reaction) in the lab axes, N; centre of pressure in metres, NaN
+  while the plate carries less than :data:`COP_MIN_N`; free moment in N·m. A platform whose
+  parameters cannot be used is a warning (its channels stay);
+* model outputs (the labels listed in POINT:ANGLES, FORCES, MOMENTS, POWERS, SCALARS,
+  REACTIONS — Plug-in-Gait and similar) are kept apart from the markers, in the file's units;
+* events (EVENT group) in seconds on the recording's clock;
 * time in seconds from the recording start: sample i of a file whose first frame is f (1-based
   in the C3D header) is at (f − 1 + i) / rate;
 * blank and duplicate labels are made unique, with a warning each.
@@ -22,7 +32,8 @@ import numpy as np
 
 from sitstand_cli.errors import SitstandError
 from sitstand_cli.plugins import Importer
-from sitstand_cli.recording import MarkerStream, Recording, Stream, unique_labels
+from sitstand_cli.recording import (Event, MarkerStream, ModelOutputs, Platform, Recording, Stream,
+                                    unique_labels)
 
 try:
     __version__ = version("sitstand-c3d")
@@ -30,6 +41,18 @@ except PackageNotFoundError:  # pragma: no cover
     __version__ = "0.0.0+unknown"
 
 _LENGTH_TO_M = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "": 1e-3}
+_MOMENT_TO_NM = {"nmm": 1e-3, "nm": 1.0, "ncm": 1e-2}
+#: POINT parameters that list model outputs, and the kind (and units parameter) of each.
+MODEL_OUTPUT_GROUPS: dict[str, tuple[str, str | None]] = {
+    "ANGLES": ("angle", "ANGLE_UNITS"),
+    "FORCES": ("force", "FORCE_UNITS"),
+    "MOMENTS": ("moment", "MOMENT_UNITS"),
+    "POWERS": ("power", "POWER_UNITS"),
+    "SCALARS": ("scalar", "SCALAR_UNITS"),
+    "REACTIONS": ("reaction", None),
+}
+#: Below this load along the plate's normal, N, the centre of pressure is undefined (NaN).
+COP_MIN_N = 10.0
 
 
 def _param(params: Mapping[str, Any], group: str, name: str, default: Any = None) -> Any:
@@ -50,6 +73,12 @@ def _floats(params: Mapping[str, Any], group: str, name: str) -> np.ndarray:
         return np.zeros(0)
 
 
+def _array(params: Mapping[str, Any], group: str, name: str, dtype: Any = np.float64) -> np.ndarray:
+    """A numeric parameter as an array (empty when absent)."""
+    value = _param(params, group, name, None)
+    return np.asarray([] if value is None else value, dtype=dtype)
+
+
 def _labels(params: Mapping[str, Any], group: str, count: int) -> list[str]:
     labels: list[str] = []
     for key in ("LABELS", "LABELS2", "LABELS3", "LABELS4"):
@@ -57,6 +86,175 @@ def _labels(params: Mapping[str, Any], group: str, count: int) -> list[str]:
     labels = labels[:count]
     labels += [""] * (count - len(labels))
     return labels
+
+
+def _strings(params: Mapping[str, Any], group: str, key: str) -> list[str]:
+    """A string parameter (and its KEY2, KEY3… continuations) as a list of stripped strings."""
+    out: list[str] = []
+    for k in (key, key + "2", key + "3", key + "4"):
+        out.extend(str(x).strip("\x00 ") for x in (_param(params, group, k, []) or []))
+    return out
+
+
+def _events(params: Mapping[str, Any]) -> list[Event]:
+    """The EVENT group: LABELS, TIMES (minutes, seconds), CONTEXTS, DESCRIPTIONS."""
+    used_value = _array(params, "EVENT", "USED", int).ravel()
+    used = int(used_value[0]) if used_value.size else 0
+    if used <= 0:
+        return []
+    labels = _strings(params, "EVENT", "LABELS")
+    times = _array(params, "EVENT", "TIMES")
+    if times.ndim != 2 or times.shape[0] != 2:
+        return []
+    seconds = times[0] * 60.0 + times[1]
+    contexts = _strings(params, "EVENT", "CONTEXTS")
+    descriptions = _strings(params, "EVENT", "DESCRIPTIONS")
+    n = min(used, len(labels), seconds.size)
+    events = [Event(labels[i], float(seconds[i]), contexts[i] if i < len(contexts) else "",
+                    descriptions[i] if i < len(descriptions) else "") for i in range(n)]
+    return sorted(events, key=lambda e: e.time_s)
+
+
+def _model_output_kinds(params: Mapping[str, Any]) -> tuple[dict[str, str], dict[str, str]]:
+    """Label -> kind for every label listed in a model-output parameter, and kind -> units."""
+    kinds: dict[str, str] = {}
+    units: dict[str, str] = {}
+    for key, (kind, unit_key) in MODEL_OUTPUT_GROUPS.items():
+        names = [x for x in _strings(params, "POINT", key) if x]
+        for name in names:
+            kinds.setdefault(name, kind)
+        if names:
+            unit = _strings(params, "POINT", unit_key)[:1] if unit_key else []
+            units[kind] = unit[0] if unit else ""
+    return kinds, units
+
+
+_CHANNELS_PER_TYPE = {2: 6, 3: 8, 4: 6}
+
+
+class _PlateError(Exception):
+    """A force platform whose parameters cannot be used (the message says which)."""
+
+
+def _plate_loads(kind: int, raw: np.ndarray, origin_m: np.ndarray, cal: np.ndarray | None,
+                 moment_to_nm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Force (T, 3) N and moment about the plate's surface centre (T, 3) N·m, in plate axes.
+
+    Type 2: channels Fx Fy Fz Mx My Mz; type 4: the same after the 6×6 calibration matrix; type
+    3 (Kistler): fx12 fx34 fy14 fy23 fz1..fz4 with the sensor offsets a, b of ORIGIN. The
+    moments measured about the sensors' origin are moved to the surface by ``F × origin``.
+    """
+    if kind == 3:
+        fx12, fx34, fy14, fy23, fz1, fz2, fz3, fz4 = raw.T
+        a, b, _ = origin_m
+        force = np.column_stack([fx12 + fx34, fy14 + fy23, fz1 + fz2 + fz3 + fz4])
+        moment = np.column_stack([b * (fz1 + fz2 - fz3 - fz4), a * (fz2 + fz3 - fz1 - fz4),
+                                  b * (fx34 - fx12) + a * (fy14 - fy23)])
+        return force, moment + np.cross(force, np.array([0.0, 0.0, origin_m[2]]))
+    loads = raw @ cal.T if kind == 4 and cal is not None else raw
+    force = loads[:, :3]
+    moment = loads[:, 3:] * moment_to_nm
+    return force, moment + np.cross(force, origin_m)
+
+
+def _platforms(params: Mapping[str, Any], analogs: np.ndarray, analog_labels: list[str], analog_units: list[str],
+               start_s: float, analog_rate: float, length_to_m: float) -> tuple[list[Platform], list[str], dict[int, str]]:
+    """Every force platform as forces (see the module docstring), and one note per platform that
+    could not be computed.
+
+    Conventions as ezc3d (and BTK): plate axes from the corners (x = c1 − c2, y = c1 − c4,
+    z = x × y), ORIGIN negated when its z is positive, CAL_MATRIX(i, j) = value[i][j][plate]
+    (identity when empty), centre of pressure on the surface (−My/Fz, Mx/Fz) in plate axes.
+    The calibrated channels are the force on the body (ground reaction), so no sign is flipped.
+    """
+    out: list[Platform] = []
+    notes: list[str] = []
+    errors: dict[int, str] = {}
+    used = _array(params, "FORCE_PLATFORM", "USED", int).ravel()
+    n = int(used[0]) if used.size else 0
+    types = _array(params, "FORCE_PLATFORM", "TYPE", int).ravel()
+    channels = _array(params, "FORCE_PLATFORM", "CHANNEL", int)
+    corners_all = _array(params, "FORCE_PLATFORM", "CORNERS")
+    origins = _array(params, "FORCE_PLATFORM", "ORIGIN")
+    cals = _array(params, "FORCE_PLATFORM", "CAL_MATRIX")
+    if channels.ndim == 1 and n == 1:
+        channels = channels[:, None]
+    for k in range(n):
+        try:
+            kind = int(types[k]) if k < types.size else 0
+            if kind not in _CHANNELS_PER_TYPE:
+                raise _PlateError(f"TYPE {kind} is not supported (types 2, 3 and 4 are)")
+            width = _CHANNELS_PER_TYPE[kind]
+            if channels.ndim != 2 or channels.shape[0] < width or channels.shape[1] <= k:
+                raise _PlateError(f"FORCE_PLATFORM:CHANNEL has shape {channels.shape}, expected {width} channels")
+            idx = channels[:width, k] - 1
+            if idx.min() < 0 or idx.max() >= analogs.shape[0]:
+                raise _PlateError(f"FORCE_PLATFORM:CHANNEL names channel {int(idx.max()) + 1} of {analogs.shape[0]}")
+            if corners_all.ndim < 2 or corners_all.size < 12 * (k + 1):
+                raise _PlateError("FORCE_PLATFORM:CORNERS is missing or too short")
+            corners = corners_all.reshape(3, 4, -1)[:, :, k].T * length_to_m  # (4, 3), lab
+            if origins.size < 3 * (k + 1):
+                raise _PlateError("FORCE_PLATFORM:ORIGIN is missing or too short")
+            origin = origins.reshape(3, -1)[:, k] * length_to_m
+            if origin[2] > 0:
+                origin = -origin
+            cal = None
+            if kind == 4:
+                if cals.size == 0:
+                    cal = np.eye(6)
+                elif cals.ndim != 3 or cals.shape[:2] != (6, 6) or cals.shape[2] <= k:
+                    raise _PlateError(f"FORCE_PLATFORM:CAL_MATRIX has shape {cals.shape}, expected 6×6 per plate")
+                else:
+                    cal = cals[:, :, k]
+            x_axis = corners[0] - corners[1]
+            y_axis = corners[0] - corners[3]
+            z_axis = np.cross(x_axis, y_axis)
+            y_axis = np.cross(z_axis, x_axis)
+            norms = np.array([np.linalg.norm(v) for v in (x_axis, y_axis, z_axis)])
+            if not np.all(norms > 0):
+                raise _PlateError("FORCE_PLATFORM:CORNERS do not span a plane")
+            rot = np.column_stack([x_axis / norms[0], y_axis / norms[1], z_axis / norms[2]])  # plate -> lab
+        except _PlateError as exc:
+            notes.append(f"force platform {k + 1}: not computed as forces ({exc}); its channels are kept")
+            errors[k + 1] = str(exc)
+            continue
+        unit = analog_units[idx[3]].strip().lower() if width == 6 else "n"
+        moment_to_nm = _MOMENT_TO_NM.get(unit, 1e-3)
+        raw = np.ascontiguousarray(analogs[idx].T, dtype=np.float64)  # (T, width)
+        force, moment = _plate_loads(kind, raw, origin, cal, moment_to_nm)
+        force_lab = force @ rot.T
+        normal = rot[:, 2] if rot[np.argmax(np.abs(rot[:, 2])), 2] > 0 else -rot[:, 2]
+        loaded = np.abs(force_lab @ normal) >= COP_MIN_N  # elsewhere the CoP is undefined (NaN)
+        cop_plate = np.full_like(force, np.nan)
+        cop_plate[loaded, 0] = -moment[loaded, 1] / force[loaded, 2]
+        cop_plate[loaded, 1] = moment[loaded, 0] / force[loaded, 2]
+        cop_plate[loaded, 2] = 0.0
+        free = moment + np.cross(force, cop_plate)  # the moment about the CoP: only its normal part is left
+        plate = Platform(
+            number=k + 1, type=kind, rate_hz=analog_rate,
+            time_s=start_s + np.arange(force.shape[0]) / analog_rate,
+            force_n=force_lab, cop_m=cop_plate @ rot.T + corners.mean(axis=0),
+            free_moment_nm=(free @ rot.T)[:, 2], corners_m=corners, origin_m=origin,
+            channels=[analog_labels[i] for i in idx], cop_min_n=COP_MIN_N,
+        )
+        out.append(plate)
+    return out, notes, errors
+
+
+def _subject_info(params: Mapping[str, Any]) -> dict[str, Any]:
+    """What the file says of the subject (Vicon SUBJECTS:NAMES, PROCESSING:Bodymass, Height in
+    mm), only the values that are set (Nexus writes 0 for unknown)."""
+    info: dict[str, Any] = {}
+    names = [n for n in _strings(params, "SUBJECTS", "NAMES") if n]
+    if names:
+        info["name"] = names[0]
+    mass = _array(params, "PROCESSING", "Bodymass").ravel()
+    if mass.size and np.isfinite(mass[0]) and mass[0] > 0:
+        info["body_mass_kg"] = float(mass[0])
+    height = _array(params, "PROCESSING", "Height").ravel()
+    if height.size and np.isfinite(height[0]) and height[0] > 0:
+        info["height_m"] = float(height[0]) * 1e-3
+    return info
 
 
 def _raw_header(path: Path) -> tuple[bytes, str, bytes]:
@@ -251,13 +449,30 @@ class C3DImporter(Importer):
             unit = str((_param(params, "POINT", "UNITS", ["mm"]) or ["mm"])[0]).strip("\x00 ").lower()
             if unit not in _LENGTH_TO_M:
                 raise SitstandError(f"{path}: POINT:UNITS is {unit!r}, expected mm, cm or m")
-            labels, notes = unique_labels(_labels(params, "POINT", n_points), "marker_")
+            raw_labels = _labels(params, "POINT", n_points)
+            labels, notes = unique_labels(raw_labels, "marker_")
             rec.warnings += [f"{path.name}: {n}" for n in notes]
-            xyz *= _LENGTH_TO_M[unit]
+            descriptions = (_strings(params, "POINT", "DESCRIPTIONS") + [""] * n_points)[:n_points]
             if invalid is not None:
                 xyz[invalid] = np.nan
             time = (first + np.arange(xyz.shape[0])) / point_rate
-            rec.markers = MarkerStream(point_rate, time, xyz, labels)
+            kinds, kind_units = _model_output_kinds(params)
+            is_output = np.array([raw.strip() in kinds for raw in raw_labels], dtype=bool)
+            markers = np.flatnonzero(~is_output)
+            outputs = np.flatnonzero(is_output)
+            if outputs.size:
+                out_kinds = [kinds[raw_labels[i].strip()] for i in outputs]
+                rec.model_outputs = ModelOutputs(
+                    point_rate, time, np.ascontiguousarray(xyz[:, outputs]), [labels[i] for i in outputs],
+                    out_kinds, {k: kind_units.get(k, "") for k in sorted(set(out_kinds))},
+                    [descriptions[i] for i in outputs])
+            if markers.size:
+                if markers.size == n_points:  # all markers: convert in place (memory of long files)
+                    xyz *= _LENGTH_TO_M[unit]
+                else:
+                    xyz = xyz[:, markers] * _LENGTH_TO_M[unit]
+                rec.markers = MarkerStream(point_rate, time, xyz, [labels[i] for i in markers],
+                                           [descriptions[i] for i in markers])
 
         if n_analog:
             analog_rate = float(np.atleast_1d(_param(params, "ANALOG", "RATE", [0.0]))[0])
@@ -269,20 +484,31 @@ class C3DImporter(Importer):
             units = (units + [""] * n_analog)[:n_analog]
             start = first / point_rate if point_rate > 0 else 0.0
             time = start + np.arange(values.shape[0]) / analog_rate
-            rec.analogs = Stream(analog_rate, time, values, labels, units)
+            descriptions = (_strings(params, "ANALOG", "DESCRIPTIONS") + [""] * n_analog)[:n_analog]
+            rec.analogs = Stream(analog_rate, time, values, labels, units, descriptions)
             analog_range = _analog_range(params, labels, n_analog)
+            unit = str((_param(params, "POINT", "UNITS", ["mm"]) or ["mm"])[0]).strip("\x00 ").lower()
+            rec.platforms, notes, plate_errors = _platforms(params, values.T, labels, units, start, analog_rate,
+                                                            _LENGTH_TO_M.get(unit, 1e-3))
+            rec.warnings += [f"{path.name}: {n}" for n in notes]
+            rec.metadata["platform_errors"] = {str(k): v for k, v in plate_errors.items()}
+        rec.events = _events(params)
 
-        rec.metadata = {
+        rec.metadata = rec.metadata | {
             "format": "c3d",
             "frames": int(n_file),
             "analog_range": analog_range if n_analog else {},
             "first_frame": first + 1,
             "point_rate_hz": point_rate,
             "manufacturer": _param(params, "MANUFACTURER", "SOFTWARE", None),
+            "subject": _subject_info(params),
+            "x_screen": (_strings(params, "POINT", "X_SCREEN") or [None])[0],
+            "y_screen": (_strings(params, "POINT", "Y_SCREEN") or [None])[0],
             "force_platform": {
                 key: np.asarray(val["value"]).tolist()
                 for key, val in params.get("FORCE_PLATFORM", {}).items()
-                if isinstance(val, dict) and "value" in val and key in ("USED", "TYPE", "CHANNEL", "ORIGIN", "CORNERS")
+                if isinstance(val, dict) and "value" in val
+                and key in ("USED", "TYPE", "CHANNEL", "ORIGIN", "CORNERS", "CAL_MATRIX", "ZERO")
             },
         }
         return rec
