@@ -27,6 +27,7 @@ import numpy as np
 from . import __version__
 from .muscle_map import resolve_model_map
 from .errors import SitstandError, warn
+from .lock import locked
 from .plugins import Importer, choose_importer
 from .quality import MAX_FORCE_BODY_WEIGHTS, check_channels, coverage_warning, emg_limit, force_limit_n
 from .recording import Recording, Stream
@@ -92,6 +93,16 @@ def detect_clipping(data: np.ndarray, min_fraction: float = 1e-3, min_run: int =
 
 def _clip_warnings(path: str, stream: Stream, names: list[str], bucket: list[str]) -> None:
     for col, fraction, levels in detect_clipping(stream.data):
+        if len(levels) == 1 and fraction > 0.5:
+            # Most samples at one level is a flat channel, not a saturated one: say what is there
+            # (e.g. a dead electrode with one spike must not read as "100 % clipped").
+            x = stream.data[:, col]
+            x = x[np.isfinite(x)]
+            other = x[np.abs(x - levels[0]) > 1e-6 * (x.max() - x.min())]
+            warn(bucket, f"{path}: channel {names[col]!r} is flat: {100 * fraction:.2f} % of samples at "
+                          f"{levels[0]:.6g} {stream.units[col]}, the other {other.size} between {other.min():.6g} "
+                          f"and {other.max():.6g} (a dead or disconnected channel?)")
+            continue
         at = " and ".join(f"{level:.6g}" for level in levels)
         warn(bucket, f"{path}: channel {names[col]!r} looks clipped: {100 * fraction:.1f} % of "
                       f"samples at {at} {stream.units[col]} (saturated amplifier?)")
@@ -379,6 +390,7 @@ def _commit(dataset: Path, planned: list[_Planned], bucket: list[str]) -> list[s
         return stage.commit()
 
 
+@locked(1, create=True)
 def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: str | None = None,
                    allow_implausible: bool = False) -> IngestResult:
     """Ingest every recording of a subject folder into the dataset ``out``
@@ -397,7 +409,7 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
     if allow_implausible:  # recorded only when used, so existing datasets stay current
         params["allow_implausible"] = True
     out = Path(out)
-    manifest = load_manifest(out, required=False)
+    manifest = load_manifest(out, required=False, rebuild=force)
     if not force and step_is_current(out, manifest, STEP, params, hashes):
         return IngestResult(out, "up to date", [s.name for s in subject.recordings])
 
@@ -447,6 +459,7 @@ def _manifest_entry(role: str, source: str, planned: list[_Planned]) -> dict[str
     return entry
 
 
+@locked(1, create=True)
 def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | None = None,
                 options: Mapping[str, Any] | None = None) -> IngestResult:
     """Ingest one bare file: markers and analog channels under their source labels."""
@@ -460,7 +473,7 @@ def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | N
     hashes = {rel: sha256_file(path)}
     params = {"importer": importer, "options": dict(options or {}), "format": 1, "bare": True}
     out = Path(out)
-    manifest = load_manifest(out, required=False)
+    manifest = load_manifest(out, required=False, rebuild=force)
     if not force and step_is_current(out, manifest, STEP, params, hashes):
         return IngestResult(out, "up to date", [name])
     bucket: list[str] = []

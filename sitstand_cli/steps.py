@@ -8,9 +8,10 @@ and says so; ``force=True`` redoes it. Outputs are written atomically, the manif
 
 from __future__ import annotations
 
+import contextlib
 import math
-import tomllib
 import warnings
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,8 @@ import numpy as np
 from .constants import FORCE_CHANNELS, LANDMARKS, MUSCLES
 from .errors import SitstandError, SitstandWarning, warn
 from .filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
+from .guard import check_types, load_config_file
+from .lock import locked
 from .quality import fill_short_gaps
 from .seatoff import DEFAULT_EVENT_PATTERN
 from .store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
@@ -72,6 +75,7 @@ def _override(params: Any, values: dict[str, Any], source: str, step: str) -> An
         if key not in names:
             raise SitstandError(f"{source}: unknown {step} parameter {key!r} (expected one of {', '.join(sorted(names))})")
     clean = {k: (None if isinstance(v, str) and v.lower() == "none" else v) for k, v in values.items()}
+    check_types(params, clean, source, step)
     return replace(params, **clean)
 
 
@@ -79,13 +83,7 @@ def load_config(path: Path | None, section: str) -> dict[str, Any]:
     """The ``[section]`` table of a TOML config file (empty when no file is given)."""
     if path is None:
         return {}
-    path = Path(path)
-    if not path.is_file():
-        raise SitstandError(f"{path}: config file not found")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise SitstandError(f"{path}: not valid TOML ({exc})") from None
+    data = load_config_file(Path(path))
     table = data.get(section, {})
     if not isinstance(table, dict):
         raise SitstandError(f"{path}: [{section}] must be a table")
@@ -135,6 +133,7 @@ def _stream_path(name: str, stream: str, stage: str = "recordings") -> str:
     return f"{stage}/{name}/{stream}.parquet"
 
 
+@locked()
 def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool = False) -> StepResult:
     """Filter every recording's EMG (normalised by MVC), markers and force."""
     dataset = Path(dataset)
@@ -171,7 +170,9 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
         cols, meta = read_arrays(dataset / _stream_path(name, "emg"))
         muscles = [m for m in cols if m != "time"]  # the recorded muscles, in the subject file's order
         raw = np.column_stack([cols.pop(m) for m in muscles])
-        filtered[name] = (cols["time"], filter_emg(raw, meta["rate_hz"], emg_params), muscles, meta)
+        _check_finite_emg(raw, cols["time"], muscles, meta, name)
+        with _naming(_source_of(meta, name, "EMG")):
+            filtered[name] = (cols["time"], filter_emg(raw, meta["rate_hz"], emg_params), muscles, meta)
         del raw, cols  # memory: one copy of a long recording at a time
     mvc_values, mvc_source = _mvc(manifest, recordings, filtered, bucket)
 
@@ -196,7 +197,7 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
                 cols, meta = read_arrays(dataset / _stream_path(name, "markers"))
                 labels = meta["markers"]
                 pos = np.stack([np.column_stack([cols.pop(f"{lab}_{a}") for a in "xyz"]) for lab in labels], axis=1)
-                with warnings.catch_warnings():
+                with warnings.catch_warnings(), _naming(_source_of(meta, name, "markers")):
                     warnings.simplefilter("ignore", SitstandWarning)  # reported below, per marker
                     out, gaps = filter_markers(pos, meta["rate_hz"], params.marker_cutoff_hz, params.marker_order,
                                                params.max_gap_s, correct_cutoff=params.correct_cutoff,
@@ -226,14 +227,53 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
                     warn(bucket, f"{name}: force: {n_filled} gap(s) (counted per channel) of at most max_gap_s = {params.max_gap_s} s "
                                   f"interpolated linearly, {n_left} longer or at the edges left as NaN (the "
                                   f"repetitions whose window touches them are dropped)")
-                data = filter_force(raw, meta["rate_hz"],
-                                    params.force_cutoff_hz, params.force_order, correct_cutoff=params.correct_cutoff)
+                with _naming(_source_of(meta, name, "force"), _slow_rate_hint(cols["time"], meta["rate_hz"])):
+                    data = filter_force(raw, meta["rate_hz"],
+                                        params.force_cutoff_hz, params.force_order, correct_cutoff=params.correct_cutoff)
                 stage.table(_stream_path(name, "force", "filtered"), {"time": cols["time"]} | {c: data[:, j] for j, c in enumerate(chans)},
                             _meta(meta, "filter", param_dict, {"gaps_filled": n_filled, "gaps_left": n_left}))
         outputs = stage.commit()
     record_step(dataset, manifest, "filter", param_dict, hashes, outputs, bucket,
                 summary={"recordings": len(recordings), "mvc_source": mvc_source})
     return StepResult("filter", "written", outputs, bucket, {"mvc_source": mvc_source})
+
+
+def _source_of(meta: dict[str, Any], recording: str, stream: str) -> str:
+    """Where a stream came from, for errors: 'sts01.c3d (recording 'sts01', EMG)'."""
+    source = (meta.get("source") or {}).get("path") or f"recording {recording!r}"
+    return f"{source} (recording {recording!r}, {stream})"
+
+
+@contextlib.contextmanager
+def _naming(where: str, hint: str = "") -> Iterator[None]:
+    """A core error about a stream's numbers, prefixed with the file and stream it came from."""
+    try:
+        yield
+    except SitstandError as exc:
+        raise SitstandError(f"{where}: {exc}{hint}") from None
+
+
+def _slow_rate_hint(time: np.ndarray, rate_hz: float) -> str:
+    """For a stream sampled implausibly slowly: the figures, and the likely cause."""
+    if not rate_hz < 10.0 or time.size < 2:
+        return ""
+    return (f"; its time column spans {float(time[-1] - time[0]):.6g} s for {time.size} samples: "
+            f"are the times in milliseconds? (a CSV's time column is in seconds unless its header says "
+            f"'time [ms]')")
+
+
+def _check_finite_emg(raw: np.ndarray, time: np.ndarray, muscles: list[str], meta: dict[str, Any],
+                      recording: str) -> None:
+    """Non-finite raw EMG: an error naming the file, channel and first sample."""
+    bad = ~np.isfinite(raw)
+    if not bad.any():
+        return
+    i, j = (int(k) for k in np.argwhere(bad)[0])
+    label = (meta.get("channel_map") or {}).get(muscles[j], muscles[j])
+    count = int(bad[:, j].sum())
+    raise SitstandError(
+        f"{_source_of(meta, recording, 'EMG')}: channel {label!r} ({muscles[j]}) has {count} NaN or infinite "
+        f"sample(s), the first at t = {float(time[i]):.6g} s (sample {i}): expected finite raw EMG")
 
 
 def _meta(source_meta: dict[str, Any], step: str, params: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
@@ -383,6 +423,7 @@ def _read_markers(dataset: Path, name: str) -> tuple[np.ndarray, np.ndarray, lis
     return cols["time"], pos, labels, meta
 
 
+@locked()
 def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, force: bool = False) -> StepResult:
     """Seat-offs, phase starts and per-repetition windows of every sit-to-stand recording; a
     recording that cannot be segmented is left out with a warning (an error when all are)."""
@@ -778,6 +819,7 @@ def _run_synergies(matrices: list[np.ndarray], muscles: tuple[str, ...], time: n
     return res
 
 
+@locked()
 def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *, force: bool = False) -> StepResult:
     """Synergies of the per-repetition windows (EMG) or of invdyn's activations m'."""
     dataset = Path(dataset)
@@ -826,6 +868,7 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     return StepResult(step, "written", outputs, bucket, summary)
 
 
+@locked(1, create=True)
 def run_synergies_table(table: Path, out: Path, params: SynergyParams | None = None) -> StepResult:
     """Synergies of an activation table a user brings (CSV or Parquet; one column per muscle,
     optional ``repetition`` and ``time`` columns), written into the folder ``out``."""
@@ -940,6 +983,7 @@ def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str
                                          seg, feet, seat_off, chair) for j in range(foot.shape[0])])
 
 
+@locked()
 def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool = False) -> StepResult:
     """Joint torques of the averaged (and, on request, every) repetition and the activations m'."""
     from .invdyn import check_segment_lengths, inverse_dynamics
@@ -1126,6 +1170,7 @@ def _segment_params_from(d: dict[str, Any]) -> Any:
                          name=str(d.get("name", "from invdyn")))
 
 
+@locked()
 def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: bool = False) -> StepResult:
     """Forward simulation driven by the synergies, its errors, verdict and torque shares."""
     import json
@@ -1312,6 +1357,7 @@ def _external_current(files: dict[str, str]) -> bool:
     return all(Path(p).is_file() and sha256_file(Path(p)) == digest for p, digest in files.items())
 
 
+@locked()
 def run_report(dataset: Path, out_html: Path | None = None, *, force: bool = False) -> StepResult:
     """The HTML report of a dataset (default ``DATASET/report/report.html``), with its figures
     and summary JSON; skipped when no output of the chain changed since the last report."""

@@ -73,7 +73,8 @@ def test_missing_force_samples_are_counted_and_recorded(tmp_path: Path, kind: st
 def test_absurd_force_is_an_error_naming_file_channel_sample(tmp_path: Path, value: str, message: str) -> None:
     subj = make_subject(tmp_path / "subj")
     _edit_force_rows(subj, {10: f"{_time_of_row(subj, 10)},1.0,{value},2.0,400.0"})
-    with pytest.raises(SitstandError, match=message):
+    with pytest.raises(SitstandError, match=message), warnings.catch_warnings():
+        warnings.simplefilter("ignore", SitstandWarning)  # the importer's own note on non-finite samples
         ingest_subject(subj, tmp_path / "ds")
     assert not (tmp_path / "ds").exists()  # nothing half-written
 
@@ -107,7 +108,8 @@ def _emg_subject(tmp_path: Path, bad: float) -> Path:
 ])
 def test_garbage_emg_in_a_c3d_is_refused_at_ingest(tmp_path: Path, bad: float, message: str) -> None:
     subj = _emg_subject(tmp_path, bad)
-    with pytest.raises(SitstandError, match=message):
+    with pytest.raises(SitstandError, match=message), warnings.catch_warnings():
+        warnings.simplefilter("ignore", SitstandWarning)  # the importer's own note on non-finite samples
         ingest_subject(subj, tmp_path / "ds")
     assert not (tmp_path / "ds").exists()
 
