@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
+from .constants import FORCE_CHANNELS
 from .muscle_map import resolve_model_map
 from .errors import SitstandError, warn
 from .lock import locked
@@ -265,8 +266,11 @@ def _check_force(subject: Subject, frel: str, cols: dict[str, np.ndarray], units
     for n in names:
         label = f"{subject.force[n]!r} ({n})" if n in subject.force else n
         in_newtons = units.get(n) == "N"
-        for note in check_channels(frel, "force", [label], cols[n][:, None], cols["time"], rate_hz,
-                                   limit=np.array([limit if in_newtons else np.inf]), limit_what=[what]):
+        notes = check_channels(frel, "force", [label], cols[n][:, None], cols["time"], rate_hz,
+                               limit=np.array([limit if in_newtons else np.inf]), limit_what=[what])
+        if n not in FORCE_CHANNELS:  # a platform's lab-frame force and CoP (NaN CoP while unloaded)
+            continue
+        for note in notes:
             warn(bucket, note + " (gaps up to max_gap_s are interpolated by filter; longer ones drop the "
                                 "repetitions whose window they touch)")
 
