@@ -24,7 +24,6 @@ recorded in the manifest like every other.
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +32,7 @@ import numpy as np
 from . import __version__
 from .constants import MUSCLES
 from .errors import SitstandError, warn
+from .steps import StepResult
 from .store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
 
 FORMATS = ("opensim",)
@@ -41,15 +41,6 @@ WINDOWS = "phases/windows_fine.parquet"
 TORQUES = "invdyn/torques.parquet"
 ACTIVATIONS = "invdyn/activations.parquet"
 FOLDER = "export/opensim"
-
-
-@dataclass
-class ExportResult:
-    step: str
-    status: str  # "written" or "up to date"
-    outputs: list[str] = field(default_factory=list)
-    warnings: list[str] = field(default_factory=list)
-    summary: dict[str, Any] = field(default_factory=dict)
 
 
 def storage_text(name: str, time_s: np.ndarray, columns: dict[str, np.ndarray], *, in_degrees: bool,
@@ -75,7 +66,7 @@ def _tag(rep_id: int) -> str:
     return "average" if rep_id == -1 else f"rep{rep_id:02d}"
 
 
-def export_dataset(dataset: Path, fmt: str = "opensim", *, force: bool = False) -> ExportResult:
+def export_dataset(dataset: Path, fmt: str = "opensim", *, force: bool = False) -> StepResult:
     """Write the dataset's angles, torques and activations in ``fmt`` (only 'opensim')."""
     dataset = Path(dataset)
     if fmt not in FORMATS:
@@ -94,7 +85,7 @@ def export_dataset(dataset: Path, fmt: str = "opensim", *, force: bool = False) 
     hashes = {rel: sha256_file(dataset / rel) for rel in inputs}
     params = {"format": fmt, "version": 1}
     if not force and step_is_current(dataset, manifest, step, params, hashes):
-        return ExportResult(step, "up to date")
+        return StepResult(step, "up to date")
     if TORQUES not in inputs:
         warn(bucket, f"{dataset}: invdyn has not run: only joint angles exported (no torques, no activations)")
 
@@ -159,4 +150,4 @@ def export_dataset(dataset: Path, fmt: str = "opensim", *, force: bool = False) 
             old.unlink()
     summary = {"files": len(files), "folder": FOLDER, "series": sorted({f["series"] for f in files})}
     record_step(dataset, manifest, step, params, hashes, outputs, bucket, summary=summary)
-    return ExportResult(step, "written", outputs, bucket, summary)
+    return StepResult(step, "written", outputs, bucket, summary)
