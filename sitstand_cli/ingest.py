@@ -25,10 +25,12 @@ from typing import Any
 import numpy as np
 
 from . import __version__
+from .constants import FORCE_CHANNELS
 from .muscle_map import resolve_model_map
 from .errors import SitstandError, warn
 from .lock import locked
 from .plugins import Importer, choose_importer
+from .quality import MAX_FORCE_BODY_WEIGHTS, check_channels, coverage_warning, emg_limit, force_limit_n
 from .recording import Recording, Stream
 from .store import Staging, load_manifest, record_step, save_manifest, sha256_file, step_is_current
 from .subject import RecordingSpec, Subject, load_subject
@@ -174,11 +176,12 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
         stream = rec.analogs
         assert stream is not None
         emg = Stream(stream.rate_hz, stream.time_s, data, names, units)
+        declared = rec.metadata.get("analog_range", {})
+        limit = np.array([emg_limit(u, declared.get(subject.emg[n])) for n, u in zip(names, units)])
+        check_channels(rel, "EMG", [f"{subject.emg[n]!r} ({n})" for n in names], data, emg.time_s, emg.rate_hz,
+                       limit=limit, allow_missing=False,
+                       limit_what=[f"the channel's range ±{lim:.6g} {u}".rstrip() for lim, u in zip(limit, units)])
         _clip_warnings(rel, emg, [f"{subject.emg[n]} ({n})" for n in names], bucket)
-        nan = np.isnan(data).sum(axis=0)
-        for name, count in zip(names, nan):
-            if count:
-                warn(bucket, f"{rel}: EMG channel {subject.emg[name]!r} ({name}) has {int(count)} missing samples")
         cols = {"time": emg.time_s} | {n: data[:, j] for j, n in enumerate(names)}
         meta = common | _source(rel, digest, importer) | {
             "stream": "emg", "rate_hz": emg.rate_hz,
@@ -193,7 +196,14 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
     if spec.role == "mvc":
         return planned
 
+    spans: dict[str, tuple[float, float]] = {}
+    if rec.analogs is not None and subject.emg and spec.role not in ("empty_chair", "static") and rec.analogs.time_s.size:
+        spans[f"EMG ({rel})"] = (float(rec.analogs.time_s[0]), float(rec.analogs.time_s[-1]))
     if rec.markers is not None and spec.role != "empty_chair":
+        m = rec.markers
+        check_channels(rel, "marker", m.labels, np.abs(m.positions_m).max(axis=2), m.time_s, m.rate_hz)
+        if m.time_s.size:
+            spans[f"markers ({rel})"] = (float(m.time_s[0]), float(m.time_s[-1]))
         cols, labels = _marker_columns(rec)
         missing_landmarks = [lm for lm, labs in subject.markers.items()
                              if not any(lab in labels for lab in labs)]
@@ -223,8 +233,11 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
         else:
             frel, frec, fimp, fdigest = rel, rec, importer, digest
         cols, units, extra = _force_columns(subject, spec, rec, frec, rel, frel, bucket)
-        cols["time"] = cols["time"] + spec.force_time_offset_s
         names = [c for c in cols if c != "time"]
+        _check_force(subject, frel, cols, units, names, float(extra.get("rate_hz", 1.0)), bucket)
+        cols["time"] = cols["time"] + spec.force_time_offset_s
+        if cols["time"].size:
+            spans[f"force ({frel})"] = (float(cols["time"][0]), float(cols["time"][-1]))
         meta = common | _source(frel, fdigest, fimp) | {
             "stream": "force", "rate_hz": extra.pop("rate_hz"),
             "units": {"time": "s"} | units,
@@ -235,9 +248,31 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
         } | extra
         planned.append(_Planned(f"{base}/force.parquet", cols, meta))
 
+    if len(spans) > 1:
+        note = coverage_warning(f"{rel}: recording {spec.name!r}", spans)
+        if note:
+            warn(bucket, note)
     if spec.role != "empty_chair":
         planned += _extras(rec, base, common | _source(rel, digest, importer))
     return planned
+
+
+def _check_force(subject: Subject, frel: str, cols: dict[str, np.ndarray], units: dict[str, str],
+                 names: list[str], rate_hz: float, bucket: list[str]) -> None:
+    """Infinite or absurd forces (|F| > 20 body weights, on the channels in N) are errors naming
+    the file, channel and first sample (on the file's own clock); missing samples a warning each."""
+    limit = force_limit_n(subject.body_mass_kg)
+    what = f"{MAX_FORCE_BODY_WEIGHTS:g} × the body weight of {subject.body_mass_kg:g} kg ({limit:.6g} N)"
+    for n in names:
+        label = f"{subject.force[n]!r} ({n})" if n in subject.force else n
+        in_newtons = units.get(n) == "N"
+        notes = check_channels(frel, "force", [label], cols[n][:, None], cols["time"], rate_hz,
+                               limit=np.array([limit if in_newtons else np.inf]), limit_what=[what])
+        if n not in FORCE_CHANNELS:  # a platform's lab-frame force and CoP (NaN CoP while unloaded)
+            continue
+        for note in notes:
+            warn(bucket, note + " (gaps up to max_gap_s are interpolated by filter; longer ones drop the "
+                                "repetitions whose window they touch)")
 
 
 def _pick_force(stream: Stream | None, path: str, mapping: Mapping[str, str]) -> tuple[np.ndarray, list[str], list[str]]:
@@ -360,9 +395,11 @@ def _commit(dataset: Path, planned: list[_Planned], bucket: list[str]) -> list[s
 
 
 @locked(1, create=True)
-def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: str | None = None) -> IngestResult:
-    """Ingest every recording of a subject folder into the dataset ``out``."""
-    subject = load_subject(folder)
+def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: str | None = None,
+                   allow_implausible: bool = False) -> IngestResult:
+    """Ingest every recording of a subject folder into the dataset ``out``
+    (``allow_implausible``: accept a body mass or height outside the human range, with a warning)."""
+    subject = load_subject(folder, allow_implausible=allow_implausible)
     files: list[Path] = [subject.path]
     for spec in subject.recordings:
         for f, key in ((spec.file, "file"), (spec.force_file, "force_file")):
@@ -372,13 +409,17 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
                 raise SitstandError(f"{subject.path}: recording {spec.name!r} {key}: {subject.relative(f)!r} not found")
             files.append(f)
     hashes = {subject.relative(f): sha256_file(f) for f in files}
-    params = {"importer": importer, "format": 1}
+    params: dict[str, Any] = {"importer": importer, "format": 1}
+    if allow_implausible:  # recorded only when used, so existing datasets stay current
+        params["allow_implausible"] = True
     out = Path(out)
     manifest = load_manifest(out, required=False, rebuild=force)
     if not force and step_is_current(out, manifest, STEP, params, hashes):
         return IngestResult(out, "up to date", [s.name for s in subject.recordings])
 
     bucket: list[str] = []
+    for note in subject.warnings:
+        warn(bucket, note)
     model_map = resolve_model_map(list(subject.emg), subject.emg_model_map) if subject.emg else None
     if model_map is not None:
         for note in model_map.notes:
@@ -455,6 +496,8 @@ def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | N
         for j, label in enumerate(a.labels):
             if not np.isfinite(a.data[:, j]).any():
                 raise SitstandError(f"{rel}: channel {label!r} is all NaN: expected samples")
+        for note in check_channels(rel, "analog", [repr(x) for x in a.labels], a.data, a.time_s, a.rate_hz):
+            warn(bucket, note)
         volts = [j for j, u in enumerate(a.units) if u.strip().lower() in VOLT_UNITS]
         if volts:
             sub = Stream(a.rate_hz, a.time_s, a.data[:, volts], [a.labels[j] for j in volts], [a.units[j] for j in volts])

@@ -18,11 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from .constants import FORCE_CHANNELS, MUSCLES
+from .constants import FORCE_CHANNELS, LANDMARKS, MUSCLES
 from .errors import SitstandError, SitstandWarning, check_option, warn
 from .filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
 from .guard import check_types, load_config_file
 from .lock import locked
+from .quality import fill_short_gaps
 from .seatoff import DEFAULT_EVENT_PATTERN
 from .store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
 
@@ -168,16 +169,19 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
             continue
         cols, meta = read_arrays(dataset / _stream_path(name, "emg"))
         muscles = [m for m in cols if m != "time"]  # the recorded muscles, in the subject file's order
-        raw = np.column_stack([cols[m] for m in muscles])
+        raw = np.column_stack([cols.pop(m) for m in muscles])
         _check_finite_emg(raw, cols["time"], muscles, meta, name)
         with _naming(_source_of(meta, name, "EMG")):
             filtered[name] = (cols["time"], filter_emg(raw, meta["rate_hz"], emg_params), muscles, meta)
+        del raw, cols  # memory: one copy of a long recording at a time
     mvc_values, mvc_source = _mvc(manifest, recordings, filtered, bucket)
 
     with Staging(dataset) as stage:
-        for name, (time, emg, muscles, meta) in filtered.items():
+        for name in list(filtered):
+            time, emg, muscles, meta = filtered.pop(name)
             mvc = np.array([mvc_values[m] for m in muscles])
             norm = normalise_mvc(emg, mvc)
+            del emg
             above = (norm > 1.0).mean(axis=0)
             for m, share in zip(muscles, above):
                 if recordings[name].get("role") != "mvc" and share > 0.01 and mvc_source[m] != "maximum over the subject's recordings":
@@ -186,17 +190,19 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
                         _meta(meta, "filter", param_dict, {"units": {"time": "s"} | {m: "MVC" for m in muscles},
                                                            "mvc": {m: mvc_values[m] for m in muscles},
                                                            "mvc_source": {m: mvc_source[m] for m in muscles}}))
+            del norm
         for name, rec in recordings.items():
             streams = rec.get("streams", [])
             if "markers" in streams:
                 cols, meta = read_arrays(dataset / _stream_path(name, "markers"))
                 labels = meta["markers"]
-                pos = np.stack([np.column_stack([cols[f"{lab}_{a}"] for a in "xyz"]) for lab in labels], axis=1)
+                pos = np.stack([np.column_stack([cols.pop(f"{lab}_{a}") for a in "xyz"]) for lab in labels], axis=1)
                 with warnings.catch_warnings(), _naming(_source_of(meta, name, "markers")):
                     warnings.simplefilter("ignore", SitstandWarning)  # reported below, per marker
                     out, gaps = filter_markers(pos, meta["rate_hz"], params.marker_cutoff_hz, params.marker_order,
                                                params.max_gap_s, correct_cutoff=params.correct_cutoff,
                                                t0_s=float(cols["time"][0]))
+                del pos
                 gap_rows = [{"marker": labels[g.marker], "start_s": g.start_s, "duration_s": g.duration_s,
                              "filled": g.filled, "note": g.note} for g in gaps]
                 for lab in sorted({g["marker"] for g in gap_rows if not g["filled"]}):
@@ -211,14 +217,21 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
                         columns[f"{lab}_{axis}"] = out[:, k, a]
                 stage.table(_stream_path(name, "markers", "filtered"), columns,
                             _meta(meta, "filter", param_dict, {"gaps": gap_rows, "gaps_filled": filled}))
+                del out, columns
             if "force" in streams:
                 cols, meta = read_arrays(dataset / _stream_path(name, "force"))
                 chans = [c for c in FORCE_CHANNELS if c in cols]
+                raw, n_filled, n_left = fill_short_gaps(np.column_stack([cols[c] for c in chans]), cols["time"],
+                                                        params.max_gap_s)
+                if n_filled or n_left:
+                    warn(bucket, f"{name}: force: {n_filled} gap(s) (counted per channel) of at most max_gap_s = {params.max_gap_s} s "
+                                  f"interpolated linearly, {n_left} longer or at the edges left as NaN (the "
+                                  f"repetitions whose window touches them are dropped)")
                 with _naming(_source_of(meta, name, "force"), _slow_rate_hint(cols["time"], meta["rate_hz"])):
-                    data = filter_force(np.column_stack([cols[c] for c in chans]), meta["rate_hz"],
+                    data = filter_force(raw, meta["rate_hz"],
                                         params.force_cutoff_hz, params.force_order, correct_cutoff=params.correct_cutoff)
                 stage.table(_stream_path(name, "force", "filtered"), {"time": cols["time"]} | {c: data[:, j] for j, c in enumerate(chans)},
-                            _meta(meta, "filter", param_dict, {}))
+                            _meta(meta, "filter", param_dict, {"gaps_filled": n_filled, "gaps_left": n_left}))
         outputs = stage.commit()
     record_step(dataset, manifest, "filter", param_dict, hashes, outputs, bucket,
                 summary={"recordings": len(recordings), "mvc_source": mvc_source})
@@ -597,7 +610,8 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         t_m = kin.time_s
         length = {"median_m": kin.segment_length_m.tolist(), "chain_lengths": kin.chain_lengths}
         kin_kwargs = {"kin_time_s": t_m, "shoulder_vx_m_s": kin.shoulder_vx_m_s,
-                      "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m}
+                      "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m,
+                      "hip_z_m": kin.points[:, LANDMARKS.index("hip"), 1]}
         theta, q = apply_offsets(kin.theta, kin.q, offsets)
         for block in KIN_BLOCKS:
             streams[block] = (t_m, {"theta": theta, "q": q}.get(block, getattr(kin, block)))
@@ -634,7 +648,7 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         warn(bucket, f"{name}: no seat force used: seat-offs from the {source}"
                      + (" (the feet reach the standing load a few tens of ms before the seat unloads)" if source == "foot" else ""))
     seg = segment_recording(
-        name, fcols.get("time"), fcols.get("seat_Fz"), seat_off_s=seat_off, streams=streams,
+        name, fcols.get("time"), fcols.get("seat_Fz"), seat_off_s=seat_off, streams=streams, finite_streams=("force",),
         grids=grids, tare=tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,
         min_loaded_s=params.min_loaded_s, min_load_n=params.min_load_n,
         window_before_s=params.window_before_s, window_after_s=params.window_after_s, **kin_kwargs)

@@ -580,8 +580,22 @@ def _scalar(motion, seg, chair, key):
 
 
 def _refine_crossing(f, t_lo: float, t_hi: float) -> float:
-    """Root of f in [t_lo, t_hi] (sign change), to 1e-10 s."""
-    return float(optimize.brentq(f, t_lo, t_hi, xtol=1e-12, rtol=1e-12))
+    """Root of f in [t_lo, t_hi] (sign change), to 1e-10 s.
+
+    Solved for the offset from ``t_lo``: the solvers' relative tolerances then act on a
+    millisecond, not on the absolute time (1e-12 × 1800 s would be 2 ns)."""
+    return t_lo + float(optimize.brentq(lambda u: f(t_lo + u), 0.0, t_hi - t_lo, xtol=1e-12, rtol=1e-12))
+
+
+def _refine_maximum(f, t_lo: float, t_mid: float, t_hi: float) -> float:
+    """Maximum of f in [t_lo, t_hi] (bracketed by t_mid), to 1e-10 s.
+
+    Bounded Brent stops at sqrt(eps)·|x| + xatol, so the offset from ``t_mid`` is searched, not
+    the absolute time: at t = 944 s sqrt(eps)·t is 14 µs, and the anchors of a long recording's
+    repetitions never converged to 1 µs ("phase times did not converge")."""
+    res = optimize.minimize_scalar(lambda u: -f(t_mid + u), bounds=(t_lo - t_mid, t_hi - t_mid),
+                                   method="bounded", options={"xatol": 1e-10})
+    return float(t_mid + res.x)
 
 
 def measure_events(motion: _Motion, seg: SegmentParams, chair: sk.ChairParams, t_guess: float,
@@ -610,10 +624,7 @@ def measure_events(motion: _Motion, seg: SegmentParams, chair: sk.ChairParams, t
     k = np.flatnonzero(win)[np.argmax(sig["knee_x"][win])]
     if k in (np.flatnonzero(win)[0], np.flatnonzero(win)[-1]):
         return None
-    res = optimize.minimize_scalar(lambda x: -_scalar(motion, seg, chair, "knee_x")(x),
-                                   bounds=(t[k - 1], t[k + 1]), method="bounded",
-                                   options={"xatol": 1e-10})
-    t3 = float(res.x)
+    t3 = _refine_maximum(_scalar(motion, seg, chair, "knee_x"), t[k - 1], t[k], t[k + 1])
     # phase 4: the vertical shoulder velocity falls to p4 after phase 3
     vz = sig["shoulder_vz"]
     dn = np.flatnonzero((vz[:-1] > P4_M_S) & (vz[1:] <= P4_M_S) & (t[:-1] >= t3))
@@ -642,6 +653,31 @@ def _seated_pose(xh0: float, q3: float, q4: float, seg: SegmentParams, chair: sk
 # plausibility
 
 
+#: Samples per LP of :func:`muscle_capacity` (their block-diagonal LPs are solved as one).
+_LP_BATCH: int = 400
+
+
+def _batched_min_max_lp(G: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
+    """For each sample t: min s_t subject to G_t m_t = rhs_t, 0 ≤ m_t ≤ s_t, m_t ≤ 1 — as ONE
+    sparse LP minimising Σ s_t (block-diagonal and separable, so its optimum is every sample's
+    own optimum). Returns (T, 13 + 1) [m_t, s_t], or None when the LP is infeasible (some sample
+    cannot produce its torque)."""
+    from scipy import sparse
+
+    T, K, n = G.shape
+    v = n + 1
+    rows = (np.arange(T)[:, None, None] * K + np.arange(K)[None, :, None]).repeat(n, axis=2)
+    cols = (np.arange(T)[:, None, None] * v + np.arange(n)[None, None, :]).repeat(K, axis=1)
+    A_eq = sparse.csr_matrix((G.ravel(), (rows.ravel(), cols.ravel())), shape=(T * K, T * v))
+    block = sparse.hstack([sparse.eye(n), -np.ones((n, 1))])
+    A_ub = sparse.kron(sparse.eye(T), block, format="csr")
+    c = np.tile(np.r_[np.zeros(n), 1.0], T)
+    bounds = np.tile(np.r_[[[0.0, 1.0]] * n, [[0.0, np.inf]]], (T, 1))
+    lp = optimize.linprog(c, A_ub=A_ub, b_ub=np.zeros(T * n), A_eq=A_eq, b_eq=rhs.ravel(),
+                          bounds=bounds, method="highs")
+    return lp.x.reshape(T, v) if lp.status == 0 else None
+
+
 def muscle_capacity(theta, dtheta, tau, mp, step: int = 1) -> dict:
     """How hard the default muscles must work to produce the joint torques ``tau`` (T, 4).
 
@@ -652,7 +688,8 @@ def muscle_capacity(theta, dtheta, tau, mp, step: int = 1) -> dict:
     the residual torque that no activation pattern can remove (``residual_nm`` (T', 4)).
     ``joint_fraction`` (T', 4) is |τ_k| over the joint's isometric+velocity capacity in the
     torque's direction with the other joints free (all agonists fully active, passive forces
-    included). ``activation`` (T', 13) is the LP's activation pattern.
+    included). ``activation`` (T', 13) is the LP's activation pattern. The bounded fit runs only
+    where the LP is infeasible; where it is feasible the residual is that of the LP's activations.
     """
     from sitstand_cli.model.muscles import force_affine
 
@@ -667,25 +704,56 @@ def muscle_capacity(theta, dtheta, tau, mp, step: int = 1) -> dict:
     c = np.zeros(n + 1)
     c[-1] = 1.0
     A_ub = np.hstack([np.eye(n), -np.ones((n, 1))])
-    for t in range(th.shape[0]):
-        G = R * a[t]  # torque per unit activation (4, 13)
-        rhs = tq[t] - R @ b[t]
-        fit = optimize.lsq_linear(G, rhs, bounds=(0.0, 1.0), method="bvls")
-        resid[t] = G @ fit.x - rhs
+    G_all = R[None] * a[:, None, :]  # (T', 4, 13) torque per unit activation
+    rhs_all = tq - np.einsum("kj,tj->tk", R, b)
+    pending = []
+    for a0 in range(0, th.shape[0], _LP_BATCH):  # the samples' LPs are independent: one LP per batch
+        idx = np.arange(a0, min(a0 + _LP_BATCH, th.shape[0]))
+        x = _batched_min_max_lp(G_all[idx], rhs_all[idx])
+        if x is None:
+            pending.extend(idx.tolist())  # some sample is infeasible: solve this batch one by one
+            continue
+        peak[idx], act[idx] = x[:, -1], x[:, :-1]
+        resid[idx] = np.einsum("tkj,tj->tk", G_all[idx], x[:, :-1]) - rhs_all[idx]
+    for t in pending:
+        G, rhs = G_all[t], rhs_all[t]
         lp = optimize.linprog(c, A_ub=A_ub, b_ub=np.zeros(n), A_eq=np.hstack([G, np.zeros((4, 1))]),
                               b_eq=rhs, bounds=[(0.0, 1.0)] * n + [(0.0, None)], method="highs")
-        peak[t] = lp.x[-1] if lp.status == 0 else np.inf
         if lp.status == 0:
+            peak[t] = lp.x[-1]
             act[t] = lp.x[:-1]
-        up = np.clip(G, 0, None).sum(axis=1)
-        down = np.clip(G, None, 0).sum(axis=1)
-        frac[t] = np.where(rhs >= 0, rhs / np.maximum(up, 1e-9), rhs / np.minimum(down, -1e-9))
+            resid[t] = G @ lp.x[:-1] - rhs  # feasible: the LP's own activations leave (almost) none
+        else:  # no activation in [0, 1] produces τ: how much torque is left at best
+            peak[t] = np.inf
+            fit = optimize.lsq_linear(G, rhs, bounds=(0.0, 1.0), method="bvls")
+            resid[t] = G @ fit.x - rhs
+    up = np.clip(G_all, 0, None).sum(axis=2)
+    down = np.clip(G_all, None, 0).sum(axis=2)
+    frac[:] = np.where(rhs_all >= 0, rhs_all / np.maximum(up, 1e-9), rhs_all / np.minimum(down, -1e-9))
     return {"peak": peak, "residual_nm": resid, "joint_fraction": frac, "activation": act}
 
 
-#: Sampling of the muscle-capacity check: every n-th sample of the 1 kHz windows, and the whole
-#: recording (quiet sitting, standing, stand-to-sit) every n-th EMG sample.
-CAPACITY_STEP = {"window": 2, "recording": 10}
+#: Sampling of the muscle-capacity check: every n-th sample of the 1 kHz windows; the rest of the
+#: recording every ``recording``-th EMG sample (10 ms) while moving — the windows and the
+#: stand-to-sits with ``margin_s`` either side — and every ``quiet``-th (0.2 s) in the quiet
+#: sitting and standing between them, where only the slow sway (≤ 0.6 Hz: a 0.2 s step misses a
+#: peak by ≤ 1 − cos(2π·0.6·0.1) = 7 % of the sway's own small share) changes the load. So the
+#: check's cost grows with the repetitions, not with the length of the recording.
+CAPACITY_STEP = {"window": 2, "recording": 10, "quiet": 200, "margin_s": 0.5}
+
+
+def _capacity_times(t_emg: np.ndarray, seat_off: np.ndarray, std_start: np.ndarray) -> np.ndarray:
+    """The recording times the capacity check samples (see :data:`CAPACITY_STEP`)."""
+    sr, sq, margin = CAPACITY_STEP["recording"], CAPACITY_STEP["quiet"], CAPACITY_STEP["margin_s"]
+    fine = t_emg[::sr]
+    moving = np.zeros(fine.shape, bool)
+    for lo, hi in [(s - WINDOW_HALF_S, s + WINDOW_HALF_S) for s in seat_off] + \
+                  [(b, b + _STD_DURATION_S) for b in std_start]:
+        i0, i1 = np.searchsorted(fine, [lo - margin, hi + margin])
+        moving[i0:i1] = True
+    coarse = np.zeros(fine.shape, bool)
+    coarse[::max(sq // sr, 1)] = True
+    return fine[moving | coarse]
 
 
 def _capacity_figures(dyn, t_emg, win, tw, seat_off, std_start, mp) -> dict:
@@ -693,10 +761,10 @@ def _capacity_figures(dyn, t_emg, win, tw, seat_off, std_start, mp) -> dict:
     ``CAPACITY_STEP['window']``-th sample of each window and every
     ``CAPACITY_STEP['recording']``-th millisecond of the whole recording, with where the largest
     activation is needed."""
-    sw, sr = CAPACITY_STEP["window"], CAPACITY_STEP["recording"]
+    sw = CAPACITY_STEP["window"]
     cw = muscle_capacity(win["theta"][:, ::sw].reshape(-1, 4), win["dtheta"][:, ::sw].reshape(-1, 4),
                          win["tau"][:, ::sw].reshape(-1, 4), mp)
-    t_r = t_emg[::sr]
+    t_r = _capacity_times(t_emg, seat_off, std_start)
     th, dth, _, _, tau, _ = dyn(t_r)
     cr = muscle_capacity(th, dth, tau, mp)
     pk_w = cw["peak"].reshape(len(seat_off), -1)
