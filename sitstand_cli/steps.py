@@ -273,7 +273,7 @@ def _check_finite_emg(raw: np.ndarray, time: np.ndarray, muscles: list[str], met
     count = int(bad[:, j].sum())
     raise SitstandError(
         f"{_source_of(meta, recording, 'EMG')}: channel {label!r} ({muscles[j]}) has {count} NaN or infinite "
-        f"sample(s), the first at t = {float(time[i]):.6g} s (sample {i}): expected finite raw EMG")
+        f"sample(s), the first at t = {float(time[i]):.6g} s (sample {i + 1}): expected finite raw EMG")
 
 
 def _meta(source_meta: dict[str, Any], step: str, params: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:

@@ -187,7 +187,7 @@ def test_process_pool_and_dask_give_identical_outputs(small_subject: Path, tmp_p
     serial = run_batch(subjects, tmp_path / "serial", options, workers=1)  # one core, in this process
     pooled = run_batch(subjects, tmp_path / "pool", options, workers=2)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+                                  dashboard_address=":0") as cluster, distributed.Client(cluster) as client:
         dask = run_batch(subjects, tmp_path / "dask", options, scheduler=client)
     assert all(o.ok for o in serial + pooled + dask), [o.error for o in serial + pooled + dask]
     for name in ("a", "b"):

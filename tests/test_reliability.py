@@ -331,11 +331,12 @@ def test_nan_emg_names_file_channel_and_first_sample(tmp_path: Path) -> None:
         a[2, 700:750] = np.nan
     _edit_emg(subj / "sts01.c3d", poison)
     ds = tmp_path / "ds"
-    result = runner.invoke(app, ["ingest", str(subj), "--out", str(ds)])
-    assert result.exit_code == 0, result.output
-    line = one_line_error(runner.invoke(app, ["filter", str(ds)]))
-    assert ("sts01.c3d (recording 'sts01', EMG): channel 'EMG_SOL' (SOL) has 50 NaN or infinite sample(s), "
-            "the first at t = 0.7 s (sample 700)") in line
+    # NaN EMG is refused at ingest (docs/data_quality.md): the error names the file, the
+    # channel and the first bad sample, and nothing is written
+    line = one_line_error(runner.invoke(app, ["ingest", str(subj), "--out", str(ds)]))
+    assert "sts01.c3d: EMG channel 'EMG_SOL' (SOL) has 50 missing sample(s)" in line
+    assert "first at sample 701 (t = 0.700 s)" in line
+    assert not ds.exists()
 
 
 def test_force_times_in_ms_named_with_the_likely_cause(tmp_path: Path) -> None:
@@ -356,7 +357,8 @@ def test_force_times_in_ms_named_with_the_likely_cause(tmp_path: Path) -> None:
     import pyarrow.parquet as pq
 
     time = pq.read_table(ds / "recordings" / "sts01" / "force.parquet").column("time").to_numpy()
-    assert time[-1] == pytest.approx(0.25 + 127 / 64, rel=1e-9)  # offset 0.25 s + 127 samples at 64 Hz
+    # the file's first time (−0.25 s) + the subject file's offset 0.25 s + 127 samples at 64 Hz
+    assert time[-1] == pytest.approx(127 / 64, rel=1e-9)
 
 
 def test_flat_channel_with_a_spike_is_not_called_clipped(tmp_path: Path) -> None:
