@@ -100,6 +100,22 @@ def _show(caught: list[warnings.WarningMessage]) -> None:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
 
 
+def _options(items: list[str]) -> dict[str, Any]:
+    """KEY=VALUE importer options, values in TOML syntax (true, 1000, 0.5, "text") or plain text."""
+    import tomllib
+
+    options: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            _error(f"invalid value {item!r} for --option: expected KEY=VALUE")
+        try:
+            options[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            options[key.strip()] = value.strip()
+    return options
+
+
 @app.command()
 def importers() -> None:
     """List the importer plugins found (entry-point group sitstand.importers.v1)."""
@@ -129,21 +145,11 @@ def ingest(
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Accept a body mass, height or chair height outside the human range (a warning instead of an error)."),
 ) -> None:
     """Read raw recordings into a Parquet dataset (one file per stream, with provenance)."""
-    import tomllib
-
     from .ingest import ingest as run_ingest
 
     if not source.exists():
         _error(f"{source}: no such file or folder")
-    options: dict[str, Any] = {}
-    for item in option:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            _error(f"invalid value {item!r} for --option: expected KEY=VALUE")
-        try:  # TOML's value syntax: true, 1000, 0.5, "text"
-            options[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            options[key.strip()] = value.strip()
+    options = _options(option)
     if options and source.is_dir():
         _error("--option is for a bare file; for a subject folder set options in subject.toml [[recording]] options")
     kwargs: dict[str, Any] = {"options": options} if options else {}

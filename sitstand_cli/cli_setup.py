@@ -14,23 +14,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from .cli import _call, _error, app, out
-
-
-def _options(items: list[str]) -> dict[str, Any]:
-    """KEY=VALUE importer options, values in TOML syntax (true, 1000, 0.5, "text") or plain text."""
-    import tomllib
-
-    options: dict[str, Any] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            _error(f"invalid value {item!r} for --option: expected KEY=VALUE")
-        try:
-            options[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            options[key.strip()] = value.strip()
-    return options
+from .cli import _call, _error, _options, app, out
 
 
 def _labels_text(items: list[dict[str, Any]]) -> str:

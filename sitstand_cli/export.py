@@ -32,6 +32,7 @@ import numpy as np
 from . import __version__
 from .constants import MUSCLES
 from .errors import SitstandError, warn
+from .lock import locked
 from .steps import StepResult
 from .store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
 
@@ -66,6 +67,7 @@ def _tag(rep_id: int) -> str:
     return "average" if rep_id == -1 else f"rep{rep_id:02d}"
 
 
+@locked()
 def export_dataset(dataset: Path, fmt: str = "opensim", *, force: bool = False) -> StepResult:
     """Write the dataset's angles, torques and activations in ``fmt`` (only 'opensim')."""
     dataset = Path(dataset)

@@ -25,7 +25,7 @@ with its exact gradient, from starts scaled to the body's gravity stiffness). No
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -241,7 +241,6 @@ class GainDesign:
     n_nodes: int
     evaluations: int
     elapsed_s: float
-    notes: tuple[str, ...] = field(default=())
 
     @property
     def worst_root(self) -> float:
@@ -304,8 +303,6 @@ def design_gains(theta, dtheta, activation, seg: SegmentParams, muscles: mu.Musc
     The optimiser uses ``n_nodes`` Chebyshev nodes; the reported roots are recomputed with
     ``check_nodes``.
     """
-    from scipy.optimize import minimize
-
     check_option("gain structure", structure, STRUCTURES)
     check_option("pos_mode", pos_mode, ("joint", "generalised"))
     from threadpoolctl import threadpool_limits

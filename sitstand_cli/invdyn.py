@@ -56,6 +56,13 @@ class InvdynResult:
 
 
 
+
+def feet_mass_kg(body_mass_kg: float | None, sex: str | None, seg: SegmentParams) -> float:
+    """Mass of both feet (not in the 4-segment chain), kg: de Leva's fraction of the body mass
+    (the chain's mass where the body mass is unknown)."""
+    return (body_mass_kg or seg.mass_kg.sum()) * FOOT_MASS_FRACTION.get(sex or "male", FOOT_MASS_FRACTION["male"])
+
+
 def estimate_seat_force(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray,
                         foot_force: np.ndarray, seg: SegmentParams, feet_mass_kg: float, seat_off_s: float,
                         chair_height_m: float | None = None) -> np.ndarray:
@@ -167,7 +174,7 @@ def inverse_dynamics(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarray, 
     reserve = np.full((T, 4), np.nan)
     reserve[valid] = qp.reserve
 
-    feet = (body_mass_kg or seg.mass_kg.sum()) * FOOT_MASS_FRACTION.get(sex, FOOT_MASS_FRACTION["male"])
+    feet = feet_mass_kg(body_mass_kg, sex, seg)
     ankle = np.full((T, 2), np.nan)
     ankle[valid] = sk.ankle_reaction(th, dth, ddth, seg, hip_force=fs)
     ankle[valid, 1] += feet * GRAVITY_M_S2

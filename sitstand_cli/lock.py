@@ -1,7 +1,7 @@
 """One writer per dataset: an advisory lock (``fcntl.flock``) on ``DATASET/.sitstand.lock``.
 
 Every step that writes into a dataset (ingest, filter, segment-phases, extract-synergies, invdyn,
-simulate, report) and a whole ``sitstand run`` of a subject hold the lock while they work. A
+simulate, report, export) and a whole ``sitstand run`` of a subject hold the lock while they work. A
 second process that wants the same dataset does not wait: it stops at once with one line naming
 the process that holds the lock (pid, command, since when), so two runs never both do the full
 work nor interleave their outputs. Run it again when the first has finished; its steps are then
@@ -31,7 +31,7 @@ from .errors import SitstandError
 LOCK_FILE = ".sitstand.lock"
 F = TypeVar("F", bound=Callable[..., Any])
 
-_held: dict[str, tuple[int, int]] = {}  # resolved dataset -> (fd, depth) held by this process
+_held: set[str] = set()  # resolved datasets whose lock this process holds
 _guard = threading.Lock()
 
 
@@ -69,19 +69,9 @@ def dataset_lock(dataset: Path, *, create: bool = False) -> Iterator[None]:
         return
     key = str(dataset.resolve())
     with _guard:
-        if key in _held:
-            fd, depth = _held[key]
-            _held[key] = (fd, depth + 1)
-            reentered = True
-        else:
-            reentered = False
-    if reentered:
-        try:
-            yield
-        finally:
-            with _guard:
-                fd, depth = _held[key]
-                _held[key] = (fd, depth - 1)
+        reentered = key in _held
+    if reentered:  # the outer holder releases it
+        yield
         return
 
     path = dataset / LOCK_FILE
@@ -109,12 +99,12 @@ def dataset_lock(dataset: Path, *, create: bool = False) -> Iterator[None]:
         except OSError:
             pass  # the description is a courtesy; the lock itself holds
         with _guard:
-            _held[key] = (fd, 1)
+            _held.add(key)
         try:
             yield
         finally:
             with _guard:
-                del _held[key]
+                _held.discard(key)
             if created:
                 _remove_if_empty(dataset, path)
     finally:

@@ -448,8 +448,7 @@ def find_rises(time_s: np.ndarray, hip_z_m: np.ndarray) -> np.ndarray:
     return t[idx[up]]
 
 
-def _unseen_rows(rises: np.ndarray, seat_off: np.ndarray, t_f: np.ndarray, fz: np.ndarray,
-                 window_before_s: float) -> list[dict]:
+def _unseen_rows(rises: np.ndarray, seat_off: np.ndarray, t_f: np.ndarray, fz: np.ndarray) -> list[dict]:
     """Dropped rows for the rises with no seat-off from :data:`RISE_MATCH_S` before to 0.5 s
     after them."""
     rows = []
@@ -586,7 +585,7 @@ def segment_recording(
         seat_off = contacts.off_s[np.isfinite(contacts.off_s)]
         on_s = contacts.on_s
         if hip_z_m is not None and kin_time_s is not None:  # sit-to-stands the seat force does not show
-            unseen = _unseen_rows(find_rises(kin_time_s, hip_z_m), seat_off, t_f, fz, window_before_s)
+            unseen = _unseen_rows(find_rises(kin_time_s, hip_z_m), seat_off, t_f, fz)
         if seat_off.size == 0 and not unseen:  # with rises seen in the markers: all dropped, counted
             raise SitstandError(
                 f"{recording}: no seat-off found: the tared seat force (tare level {level:.4g}) never falls below "

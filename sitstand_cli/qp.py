@@ -452,10 +452,8 @@ def solve_activations(E, d, m, *, reserve_weight: float = math.inf, tol: float =
         if not (w == 1.0).all():
             root = np.sqrt(w)
             res = _solve(E / root[:, None, :], d, m * root, reserve_weight, tol, max_iter, root)
-            obj = (w * (res.activation / root - m) ** 2).sum(axis=1)
-            if not math.isinf(reserve_weight):
-                obj = obj + reserve_weight * (res.reserve**2).sum(axis=1)
-            return replace(res, activation=np.clip(res.activation / root, 0.0, 1.0), objective=obj,
+            # the substituted problem's objective Σ (y − √w m)² is Σ w (x − m)² with y = √w x
+            return replace(res, activation=np.clip(res.activation / root, 0.0, 1.0),
                            bound_multiplier_lower=res.bound_multiplier_lower * root,
                            bound_multiplier_upper=res.bound_multiplier_upper * root)
     return _solve(E, d, m, reserve_weight, tol, max_iter, None)

@@ -413,7 +413,6 @@ class PhaseParams:
 
 
 KIN_BLOCKS = ("theta", "dtheta", "ddtheta", "q", "dq")
-LANDMARKS_INDEX_HIP = 2  # constants.LANDMARKS.index("hip")
 
 
 def _read_markers(dataset: Path, name: str) -> tuple[np.ndarray, np.ndarray, list[str], dict[str, Any]]:
@@ -632,7 +631,7 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         info["foot_standing_level_n"] = level
         info["inertial_term"] = acc is not None
     elif source == "kinematics":
-        hip = LANDMARKS_INDEX_HIP
+        hip = LANDMARKS.index("hip")
         seat_off = seatoff.seat_offs_from_hip(kin.time_s, kin.points[:, hip, 1], kin.points_velocity[:, hip, 1],
                                               hip_velocity_m_s=params.hip_velocity_m_s, min_loaded_s=params.min_loaded_s)
     elif source == "events":
@@ -1013,14 +1012,14 @@ def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
 def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str, np.ndarray], foot: np.ndarray | None,
                     seg: Any, subject: dict[str, Any]) -> np.ndarray:
     """(R, T, 2) seat force of every repetition window from the momentum balance (invdyn.py)."""
-    from .invdyn import FOOT_MASS_FRACTION, estimate_seat_force
+    from .invdyn import estimate_seat_force, feet_mass_kg
+    from .model.skeleton import ChairParams
 
     assert foot is not None
     pp = (step_entry(manifest, "segment-phases") or {}).get("parameters", {})
     seat_off = float(pp.get("window_before_s", pp.get("window_s", 1.0)))  # seat-off in window time
-    feet = (subject.get("body_mass_kg") or seg.mass_kg.sum()) * FOOT_MASS_FRACTION.get(subject.get("sex") or "male",
-                                                                                        FOOT_MASS_FRACTION["male"])
-    chair = subject.get("chair_height_m") or 0.555
+    feet = feet_mass_kg(subject.get("body_mass_kg"), subject.get("sex"), seg)
+    chair = subject.get("chair_height_m") or ChairParams().height_m
     return np.stack([estimate_seat_force(time, blocks["theta"][j], blocks["dtheta"][j], blocks["ddtheta"][j], foot[j],
                                          seg, feet, seat_off, chair) for j in range(foot.shape[0])])
 
@@ -1104,7 +1103,9 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
                 time, _pick(blocks["theta"], j), _pick(blocks["dtheta"], j), _pick(blocks["ddtheta"], j),
                 _pick(seat, j), _pick(emg, j), seg, mp, viscosity=params.viscosity_nms_per_rad,
                 body_mass_kg=subject.get("body_mass_kg"), sex=subject.get("sex") or "male",
-                foot_force=None if foot is None else _pick(foot, j), label=label,
+                # an estimated seat force is built from the foot force: checking the foot force
+                # against it would agree by construction, so there is no check then
+                foot_force=None if foot is None or not has_seat else _pick(foot, j), label=label,
                 reserve_weight=math.inf if params.reserve_weight is None else float(params.reserve_weight),
                 tracked=tracked, free_weight=params.free_muscle_weight)
         except SitstandError as exc:
@@ -1349,7 +1350,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     design = None
     mats = None
     if params.gains == "design":
-        from .gaindesign import design_gains
+        from .gaindesign import design_gains, gain_table
         from .model.skeleton import ChairParams
 
         idx, so = _design_postures(theta, seg, chair_h, DESIGN_POSTURES)
@@ -1362,11 +1363,10 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
                               seg, mp, viscosity, time_s=time[both], chair=chair_p, delay_s=params.delay_s,
                               structure=params.gain_structure, pos_mode=pos_mode)
         drive_roots = design.roots[idx.size:]
-        G = np.zeros((6, 4))
         if params.gain_structure == "full":  # 4×4 matrices: passed whole, the table's rows stay 0
-            mats = np.stack([design.Kq, design.Kdq])
+            G, mats = np.zeros((6, 4)), np.stack([design.Kq, design.Kdq])
         else:
-            G[0], G[3] = np.diag(design.Kq), np.diag(design.Kdq)
+            G = gain_table(design)
         if design.worst_root >= 0:
             warn(bucket, f"simulate: the designed posture controller is unstable at the posture t = {design.worst_time_s:.3f} s "
                          f"(rightmost root {design.worst_root:+.2f} 1/s >= 0): the simulation may diverge there")

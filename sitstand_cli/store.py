@@ -189,12 +189,12 @@ class Staging:
         self.outputs.append(rel)
 
     def json(self, rel: str, obj: Any) -> None:
-        with _writing(self.dataset / rel):
-            write_json(self.root / rel, obj)
-        self.outputs.append(rel)
+        self.text(rel, dumps(obj) + "\n")
 
     def text(self, rel: str, text: str) -> None:
-        write_text(self.root / rel, text)
+        # an error names the output's place in the dataset, not the staging folder
+        with _writing(self.dataset / rel), atomic_path(self.root / rel) as tmp:
+            tmp.write_text(text, encoding="utf-8")
         self.outputs.append(rel)
 
     def commit(self) -> list[str]:

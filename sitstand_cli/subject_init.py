@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import SitstandError
+from .ingest import VOLT_UNITS
 from .plugins import choose_importer
 from .recording import Recording
 from .store import sha256_file
@@ -80,7 +81,6 @@ EMG_SPELLINGS: dict[str, tuple[str, ...]] = {
     "LD": ("ld", "latdorsi", "latissimus", "latissimusdorsi", "lat"),
     "IL": ("il", "ilio", "iliopsoas", "iliacus", "psoas"),
 }
-VOLT_UNITS = {"v", "mv", "uv", "µv", "μv"}
 REQUIRED_LANDMARKS = ("ankle", "knee", "asis", "posterior", "shoulder")
 #: Landmarks whose every matching marker is listed (SACR and the PSIS pair; C7 and CLAV), as in
 #: the kinematics' default map; for the others the first spelling found wins.
