@@ -722,8 +722,8 @@ def _sec_simulation(ctx: _Context) -> tuple[str, dict[str, Any]]:
                          "Joint angles θ1–θ4 (deg): simulated (solid) vs measured average (dashed), "
                          "simulate/trajectory.parquet." + (f" Red: divergence at {t_div:.3f} s." if t_div is not None else "")))
 
-    inv_summary = (ctx.json("invdyn/summary.json") or {}).get("summary") or {}
-    seat_kind = "measured" if inv_summary.get("seat_force_source", "measured") == "measured" else "estimated"
+    seat_kind = "measured" if (_find(ctx.json("invdyn/summary.json") or {}, "seat_force_source")
+                               or "measured") == "measured" else "estimated"
     fig = _new_figure(10.0, 2.9, grid=(1, 2), top=0.6)
     axes = fig.subplots(1, 2, sharex=True)
     for ax, c, name in zip(axes, ("x", "z"), ("horizontal", "vertical")):
@@ -1153,10 +1153,10 @@ def _sec_invdyn(ctx: _Context) -> tuple[str, dict[str, Any]]:
             avg = torques.groupby("time", as_index=False).mean(numeric_only=True)
         avg = avg.sort_values("time")
     ff = _find(summ or {}, "foot_force_check")
-    seat_src = (summ or {}).get("summary", summ or {}).get("seat_force_source") if isinstance(summ, Mapping) else None
+    seat_src = _find(summ or {}, "seat_force_source")
     if isinstance(seat_src, str) and seat_src != "measured":
-        body.append(f'<p class="na">Seat force {_e(seat_src)}. The foot-force check below is then zero by '
-                    "construction until the seat unloads.</p>")
+        body.append(f'<p class="na">Seat force {_e(seat_src)}: it is made from the foot force, so there is '
+                    "no foot-force check against it.</p>")
     body.append("<h3>Foot force: model ankle reaction vs measured foot force</h3>")
     if isinstance(ff, Mapping):
         rows = []
@@ -1169,7 +1169,7 @@ def _sec_invdyn(ctx: _Context) -> tuple[str, dict[str, Any]]:
         out["foot_force_check"] = ff
     else:
         body.append('<p class="na">No foot-force check in invdyn/summary.json (no measured foot force?).</p>')
-    emap = (summ or {}).get("summary", {}).get("emg_model_map") if isinstance(summ, Mapping) else None
+    emap = _find(summ or {}, "emg_model_map")
     if isinstance(emap, Mapping) and emap.get("free"):
         feeds = emap.get("feeds") or {}
         cw = emap.get("free_muscle_weight")
