@@ -32,8 +32,8 @@ salt, no dates in PNG/SVG metadata). The page's own time stamp is ``timestamp`` 
 from __future__ import annotations
 
 import base64
+import contextlib
 import html
-import io
 import json
 import math
 import os
@@ -51,6 +51,7 @@ from matplotlib.figure import Figure
 from . import __version__
 from .constants import JOINTS, MUSCLES
 from .errors import SitstandError, SitstandWarning
+from .figrender import render, render_pool, render_workers
 from .store import MANIFEST, atomic_path, dumps, load_manifest, read_table, sha256_file, write_json, write_text
 
 __all__ = ["ReportResult", "build_report", "SECTIONS", "FIGURE_FORMATS"]
@@ -244,6 +245,9 @@ class _Context:
         self.figure_names: list[str] = []
         self.warnings: list[str] = []
         self._cache: dict[str, Any] = {}
+        self.pool: Any = None  # a process pool rendering the figures (None: each at once, here)
+        self._pending: dict[str, tuple[Any, str, str, str]] = {}  # placeholder → (future, name, alt, caption)
+        self._figs: dict[str, Figure] = {}  # placeholder → the figure, until a worker has drawn it
 
     def warn(self, message: str) -> None:
         if message not in self.warnings:
@@ -278,22 +282,54 @@ class _Context:
         return None
 
     def save(self, fig: Figure, name: str, alt: str, caption_html: str = "") -> str:
-        """Write ``fig`` as PNG and SVG; return the HTML ``<figure>`` with the PNG embedded."""
-        png = io.BytesIO()
-        fig.savefig(png, format="png", dpi=_DPI, metadata={"Software": None})
-        svg = io.BytesIO()
-        fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
-        for ext, data in (("png", png.getvalue()), ("svg", svg.getvalue())):
+        """Write ``fig`` as PNG and SVG; return the HTML ``<figure>`` with the PNG embedded.
+
+        With a render pool the figure is rendered by a worker process and a placeholder is
+        returned; :meth:`finish_figures` writes the files and puts the ``<figure>`` in."""
+        if self.pool is None:
+            return self._store(name, alt, caption_html, *render(fig, _DPI, _RC))
+        key = f"\x00figure:{len(self._pending)}\x00"
+        future = self.pool.submit(render, fig, _DPI, _RC)
+        self._figs[key] = fig  # kept until drawn: a worker that fails leaves it to this process
+        future.add_done_callback(lambda f, k=key: f.exception() is None and self._figs.pop(k, None))
+        self._pending[key] = (future, name, alt, caption_html)
+        return key
+
+    def _store(self, name: str, alt: str, caption_html: str, png: bytes, svg: bytes, size_px: tuple[int, int]) -> str:
+        for ext, data in (("png", png), ("svg", svg)):
             path = self.fig_dir / f"{name}.{ext}"
             with atomic_path(path) as tmp:
                 tmp.write_bytes(data)
             self.figures.append(path)
         self.figure_names.append(name)
-        b64 = base64.b64encode(png.getvalue()).decode("ascii")
-        w, h = (fig.get_size_inches() * _DPI).round().astype(int)
+        b64 = base64.b64encode(png).decode("ascii")
+        w, h = size_px
         cap = f"<figcaption>{caption_html}</figcaption>" if caption_html else ""
         return (f'<figure id="fig-{_e(name)}"><img src="data:image/png;base64,{b64}" alt="{_e(alt)}" '
                 f'width="{w}" height="{h}">{cap}</figure>')
+
+    def finish_figures(self, parts: dict[str, str]) -> None:
+        """Wait for the pool's figures (in the order they were made), write them, and replace
+        their placeholders in the HTML ``parts``; a figure that failed to render is a warning."""
+        done: dict[str, str] = {}
+        for key, (future, name, alt, caption_html) in self._pending.items():
+            try:
+                drawn = future.result()
+            except Exception:  # noqa: BLE001 - e.g. a broken pool (a script without a main guard): draw it here
+                drawn = None
+            try:
+                drawn = drawn or render(self._figs.pop(key), _DPI, _RC)
+                done[key] = self._store(name, alt, caption_html, *drawn)
+            except _EXPECTED as exc:  # the page is still written, the figure noted
+                self.warn(f"report: figure {name} could not be drawn ({type(exc).__name__}: {exc})")
+                done[key] = f'<p class="na">Figure {_e(name)} could not be drawn: {_e(exc)}</p>'
+        self._pending.clear()
+        self._figs.clear()
+        for section, text in parts.items():
+            if "\x00figure:" in text:
+                for key, value in done.items():
+                    text = text.replace(key, value)
+                parts[section] = text
 
     def phase_means(self) -> dict[str, float]:
         """Mean start of each phase over the kept repetitions (window time, s); {} when absent."""
@@ -1354,7 +1390,8 @@ details summary{cursor:pointer;color:#1f5f99}
 """
 
 
-def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None) -> ReportResult:
+def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
+                 figure_workers: int | None = None) -> ReportResult:
     """Write the report of ``dataset`` to ``out_html``, its figures and ``summary.json`` beside it.
 
     Args:
@@ -1362,6 +1399,9 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None)
         out_html: the page to write; ``figures/`` and ``summary.json`` go in its folder.
         timestamp: the generation time shown and stored (default ``$SOURCE_DATE_EPOCH`` or now),
             fixed in golden-file tests.
+        figure_workers: processes that draw the figures while the next ones are built (default:
+            :func:`sitstand_cli.figrender.render_workers`, at most 2); 1 draws each in this process.
+            The files are the same either way.
 
     Returns:
         :class:`ReportResult`. Sections whose inputs are absent are noted on the page, not errors;
@@ -1389,7 +1429,12 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None)
     html_parts: dict[str, str] = {}
     parts: dict[str, dict[str, Any]] = {}
     available: dict[str, bool] = {}
-    with matplotlib.rc_context(_RC):
+    # figures drawn by worker processes while the next ones are built; at most 2 workers: each
+    # holds its own matplotlib (~100 MiB) and the subject's chain must stay < 1 GiB
+    workers = min(render_workers(), 2) if figure_workers is None else int(figure_workers)
+    with contextlib.ExitStack() as stack, matplotlib.rc_context(_RC):
+        if workers > 1:
+            ctx.pool = stack.enter_context(render_pool(workers))
         for key, fn in builders.items():
             try:
                 html_parts[key], parts[key] = fn(ctx)
@@ -1402,6 +1447,7 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None)
                 ctx.warn(msg)
                 html_parts[key] = f'<p class="na">Could not be built: {_e(exc)}</p>'
                 parts[key], available[key] = {}, False
+        ctx.finish_figures(html_parts)
     html_parts["provenance"], parts["provenance"] = _sec_provenance(ctx, generated, ctx.warnings)
     available["provenance"] = True
 

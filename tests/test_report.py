@@ -499,3 +499,47 @@ def test_report_outside_the_dataset_is_redone_when_its_files_change(tmp_path):
     (tmp_path / "elsewhere" / "summary.json").write_text("{}")
     assert run_report(ds, out).status == "written"
     assert run_report(ds, out).status == "up to date"
+
+
+def test_figures_drawn_by_workers_are_the_same_bytes(tmp_path, full_report):
+    """The render pool (2 processes) and drawing in this process write identical files and page."""
+    ds = make_dataset(tmp_path)
+    serial = build_report(ds, tmp_path / "serial" / "report.html", timestamp=STAMP, figure_workers=1)
+    pooled = build_report(ds, tmp_path / "pooled" / "report.html", timestamp=STAMP, figure_workers=2)
+    assert [p.name for p in serial.figures] == [p.name for p in pooled.figures]
+    assert len(serial.figures) == 2 * 15
+    for a, b in zip(serial.figures, pooled.figures):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    page = serial.html.read_text(encoding="utf-8")
+    assert "\x00" not in page and page.count("data:image/png;base64,") == 15
+    assert page.replace("serial", "pooled") == pooled.html.read_text(encoding="utf-8").replace("serial", "pooled")
+
+
+def test_a_broken_render_pool_leaves_the_figures_to_this_process(tmp_path, full_report, monkeypatch):
+    """A worker that fails (e.g. a script without a main guard breaks the spawned pool): every
+    figure is drawn in this process instead, the same bytes."""
+    from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
+
+    import sitstand_cli.report as report
+
+    class Broken:
+        def submit(self, *args):
+            f = Future()
+            f.set_exception(BrokenProcessPool("a child process terminated abruptly"))
+            return f
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+    monkeypatch.setattr(report, "render_pool", lambda workers: Broken())
+    _, res1 = full_report
+    ds = make_dataset(tmp_path)
+    res2 = build_report(ds, tmp_path / "broken" / "report.html", timestamp=STAMP, figure_workers=2)
+    assert not res2.warnings
+    assert [p.name for p in res2.figures] == [p.name for p in res1.figures]
+    for a, b in zip(res1.figures, res2.figures):
+        assert a.read_bytes() == b.read_bytes(), a.name
