@@ -23,6 +23,7 @@ reported per muscle (``r2`` and ``vaf`` of the muscle's row).
 
 from __future__ import annotations
 
+import functools
 import io
 import numbers
 import warnings
@@ -302,16 +303,24 @@ def fit_measures(M: np.ndarray, reconstruction: np.ndarray) -> FitMeasures:
     not constant as a whole.
     """
     M = np.asarray(M, dtype=float)
-    res = M - np.asarray(reconstruction, dtype=float)
-    sse_row = np.einsum("it,it->i", res, res)
+    return _measures(M - np.asarray(reconstruction, dtype=float), _data_sums(M))
+
+
+def _data_sums(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """The parts of :func:`fit_measures` that depend on M only (the same for every N): per-row
+    sums of squares about the row mean and about 0, and the sum of squares about the grand mean."""
     dev = M - M.mean(axis=1, keepdims=True)
-    ss_row = np.einsum("it,it->i", dev, dev)
-    sq_row = np.einsum("it,it->i", M, M)
+    return np.einsum("it,it->i", dev, dev), np.einsum("it,it->i", M, M), ((M - M.mean()) ** 2).sum()
+
+
+def _measures(res: np.ndarray, sums: tuple[np.ndarray, np.ndarray, float]) -> FitMeasures:
+    ss_row, sq_row, ss_grand = sums
+    sse_row = np.einsum("it,it->i", res, res)
     sse = sse_row.sum()
     return FitMeasures(
         vaf=float(_ratio(sse, sq_row.sum())),
         r2=float(_ratio(sse, ss_row.sum())),
-        r2_grand=float(_ratio(sse, ((M - M.mean()) ** 2).sum())),
+        r2_grand=float(_ratio(sse, ss_grand)),
         muscle_r2=_ratio(sse_row, ss_row),
         muscle_vaf=_ratio(sse_row, sq_row),
     )
@@ -404,6 +413,7 @@ def factorise_repetitions(
     by_length: dict[int, list[int]] = {}
     for r, mat in enumerate(mats):
         by_length.setdefault(mat.shape[1], []).append(r)
+    sums = [_data_sums(mat) for mat in mats]  # the data's side of the fit measures, once per repetition
     W_all: list[np.ndarray] = []
     C_all: list[list[np.ndarray]] = []
     rows, mrows = [], []
@@ -420,8 +430,8 @@ def factorise_repetitions(
                 C_n[r] = fit.C[i]
                 info[r] = (fit.n_iter[i], fit.converged[i], fit.start[i])
         for r in range(R):
-            fm = fit_measures(mats[r], W_n[r] @ C_n[r])
             res = mats[r] - W_n[r] @ C_n[r]
+            fm = _measures(res, sums[r])
             rows.append({
                 "repetition": r, "n": n, "vaf": fm.vaf, "r2": fm.r2, "r2_grand": fm.r2_grand,
                 "sse": float(np.sum(res * res)), "n_iter": int(info[r][0]),
@@ -512,6 +522,14 @@ def linear_fit_count(curve: Sequence[float], mse_min: float = 1e-4) -> tuple[int
     return n_max - 1, mse
 
 
+@functools.lru_cache(maxsize=64)
+def _studentized_range_ppf(q: float, k: int, dof: float) -> float:
+    """``scipy.stats.studentized_range.ppf`` (a root search over numerical double integrals,
+    ~0.2 s), remembered: the chain's three synergy analyses have the same repetitions and N range,
+    so the same (q, k, dof)."""
+    return float(stats.studentized_range.ppf(q, k, dof))
+
+
 def tukey_kramer_neighbours(groups: Sequence[np.ndarray], alpha: float = 0.05) -> pd.DataFrame:
     """Tukey–Kramer tests of each group against the next (group i+1 vs i), the comparisons the
     count rule needs, with the studentized range distribution over all k groups — the same
@@ -530,7 +548,7 @@ def tukey_kramer_neighbours(groups: Sequence[np.ndarray], alpha: float = 0.05) -
     with np.errstate(divide="ignore", invalid="ignore"):
         q = np.abs(diff) / se
     pvals = np.where(np.isfinite(q), stats.studentized_range.sf(np.where(np.isfinite(q), q, 0.0), k, dof), np.nan)
-    half = stats.studentized_range.ppf(1 - alpha, k, dof) * se
+    half = _studentized_range_ppf(1 - alpha, k, dof) * se
     return pd.DataFrame({"mean_difference": diff, "p": pvals, "ci_low": diff - half, "ci_high": diff + half})
 
 
