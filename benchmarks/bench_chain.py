@@ -81,6 +81,8 @@ _CHILD = textwrap.dedent(r"""
     res["run_s"] = time.perf_counter() - t0
     res["maxrss_self_kib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     res["maxrss_children_kib"] = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    res["cpu_self_s"] = sum(resource.getrusage(resource.RUSAGE_SELF)[:2])
+    res["cpu_children_s"] = sum(resource.getrusage(resource.RUSAGE_CHILDREN)[:2])
     print("@@RESULT@@" + json.dumps(res, default=str))
 """)
 
@@ -185,6 +187,9 @@ def main() -> None:
         print(f"   {'sum of steps':26s} {steps_total:7.2f} s   (goal < 30 s: {'MET' if steps_total < 30 else 'NOT MET'})")
         print(f"   {'imports':26s} {r['import_s']:7.2f} s")
         print(f"   {'process wall time':26s} {r['wall_s']:7.2f} s   (interpreter start + imports + chain)")
+        print(f"   {'CPU time':26s} {r['cpu_self_s'] + r['cpu_children_s']:7.2f} s   (the chain process "
+              f"{r['cpu_self_s']:.1f} s, all its threads; its worker processes, e.g. the report's figures, "
+              f"{r['cpu_children_s']:.1f} s): less noisy than the wall times when other jobs share the cores")
         rss = r["maxrss_self_kib"] * 1024
         print(f"   peak RSS of the chain process: {rss / 2**20:.0f} MiB "
               f"(goal < 1 GiB: {'MET' if rss < GIB else 'NOT MET'})")
