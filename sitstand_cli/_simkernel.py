@@ -1,9 +1,9 @@
 """Compiled inner loop of :mod:`sitstand_cli.simulate` (numba ``@njit``).
 
 Everything here is the closed form of SPEC §6/§7/§9 for the 4-link chain, written per scalar so
-numba can compile the whole RK4 loop. The batched NumPy engine in ``simulate.py`` (which calls the
-tested vectorised model functions) is the reference; ``tests/test_simulate.py`` checks this kernel
-against it and against :mod:`sitstand_cli.model` on random states.
+numba can compile the whole RK4 loop. The batched NumPy engine ``simulate/engine_numpy.py`` (which
+calls the tested vectorised model functions) is the reference; ``tests/test_simulate.py`` checks
+this kernel against it and against :mod:`sitstand_cli.model` on random states.
 
 Dynamics are solved in absolute coordinates q = S θ: with the joint torques τ (θ-conjugate) the
 q-conjugate generalised force is Q_i = τ_i − τ_(i+1), and
