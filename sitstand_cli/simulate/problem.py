@@ -119,7 +119,6 @@ class _Problem:
     vmax: float
 
 
-
 def _empty_outputs(S: int, T: int) -> dict[str, np.ndarray]:
     o = {k: np.full((S, T, 4), np.nan) for k in ("theta", "dtheta", "tmus", "tpos", "tvis", "tch", "tff")}
     o["fch"] = np.full((S, T, 2), np.nan)
