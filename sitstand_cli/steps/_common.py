@@ -1,0 +1,130 @@
+"""The plumbing every dataset step shares: :class:`StepResult`, the manifest check
+(:func:`_require`), input hashing, config loading and parameter overrides, output provenance
+(:func:`_meta`), the dataset's muscles, and the model parameters several steps read (segments,
+muscle file, stacked windows)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..constants import MUSCLES
+from ..errors import SitstandError
+from ..guard import check_types, load_config_file
+from ..store import sha256_file, step_entry
+
+
+@dataclass
+class StepResult:
+    """What a step did."""
+
+    step: str
+    status: str  # "written" or "up to date"
+    outputs: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+
+def emg_muscles(manifest: dict[str, Any]) -> list[str]:
+    """The recorded muscles of a dataset, in the subject file's order (the model's 13 for a
+    dataset ingested before any muscle set was allowed)."""
+    subject = manifest.get("subject", {})
+    return list(subject.get("emg_muscles") or subject.get("emg_map") or MUSCLES)
+
+
+def emg_model_map(manifest: dict[str, Any]) -> Any:
+    """The recorded → model muscle map of a dataset (:class:`sitstand_cli.muscle_map.ModelMap`)."""
+    from ..muscle_map import ModelMap, resolve_model_map
+
+    muscles = emg_muscles(manifest)
+    stored = manifest.get("subject", {}).get("emg_model_map")
+    if stored:
+        return ModelMap.from_dict(muscles, stored)
+    return resolve_model_map(muscles)
+
+
+def _hashes(dataset: Path, rels: list[str]) -> dict[str, str]:
+    return {rel: sha256_file(dataset / rel) for rel in rels}
+
+
+def _require(manifest: dict[str, Any], dataset: Path, step: str, needs: str) -> None:
+    if step_entry(manifest, needs) is None:
+        raise SitstandError(f"{dataset}: '{step}' needs the outputs of '{needs}'; run 'sitstand {needs}' first")
+
+
+def _override(params: Any, values: dict[str, Any], source: str, step: str) -> Any:
+    """A copy of the parameter dataclass ``params`` with ``values`` set; unknown names are an
+    error naming them; the string "none" means None (a filter switched off)."""
+    names = {f.name for f in fields(params)}
+    for key in values:
+        if key not in names:
+            raise SitstandError(f"{source}: unknown {step} parameter {key!r} (expected one of {', '.join(sorted(names))})")
+    clean = {k: (None if isinstance(v, str) and v.lower() == "none" else v) for k, v in values.items()}
+    check_types(params, clean, source, step)
+    return replace(params, **clean)
+
+
+def load_config(path: Path | None, section: str) -> dict[str, Any]:
+    """The ``[section]`` table of a TOML config file (empty when no file is given)."""
+    if path is None:
+        return {}
+    data = load_config_file(Path(path))
+    table = data.get(section, {})
+    if not isinstance(table, dict):
+        raise SitstandError(f"{path}: [{section}] must be a table")
+    return table
+
+
+def _stream_path(name: str, stream: str, stage: str = "recordings") -> str:
+    return f"{stage}/{name}/{stream}.parquet"
+
+
+def _meta(source_meta: dict[str, Any], step: str, params: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    from .. import __version__
+
+    keep = {k: source_meta[k] for k in ("subject_id", "recording", "role", "stream", "rate_hz", "units",
+                                          "channel_map", "source", "importer", "markers") if k in source_meta}
+    return keep | {"step": step, "parameters": params, "sitstand_version": __version__,
+                   "input_warnings": source_meta.get("warnings", [])} | extra
+
+
+def synergy_step(source: str) -> str:
+    """Manifest name of the synergy step for one source: each source keeps its own outputs."""
+    return f"extract-synergies:{source}"
+
+
+def _window_arrays(cols: dict[str, np.ndarray], rep: np.ndarray, prefix: str, names: list[str]) -> np.ndarray:
+    return np.stack([np.column_stack([cols[f"{prefix}{n}"][rep == r] for n in names]) for r in np.unique(rep)])
+
+
+# -- shared model parameters -----------------------------------------------------------------
+
+def _segments(manifest: dict[str, Any], preset: str, bucket: list[str]) -> tuple[Any, np.ndarray | None]:
+    """Segment parameters: 'subject' (de Leva scaled by the subject's mass and measured lengths),
+    'table1' (the paper's Table 1) or 'de_leva_male'/'de_leva_female' (explicit sex)."""
+    from ..model.segments import segment_params
+
+    subject = manifest.get("subject", {})
+    entry = step_entry(manifest, "segment-phases") or {}
+    per_rec = (entry.get("summary") or {}).get("segment_length_m") or {}
+    measured = np.nanmedian(np.array(list(per_rec.values()), float), axis=0) if per_rec else None
+    if preset == "table1":
+        return segment_params("table1"), measured
+    if preset not in ("subject", "de_leva_male", "de_leva_female"):
+        raise SitstandError(f"invalid value {preset!r} for --segments: expected 'subject', 'table1', 'de_leva_male' or 'de_leva_female'")
+    if measured is None or not np.all(np.isfinite(measured)):
+        raise SitstandError("--segments subject needs measured segment lengths (markers) and the body mass; use --segments table1")
+    sex = subject.get("sex") or "male"
+    name = f"de_leva_{sex}" if preset == "subject" else preset
+    return segment_params(name, body_mass_kg=float(subject["body_mass_kg"]), lengths_m=measured), measured
+
+
+def _muscles(path: Path | None) -> Any:
+    from ..model.muscles import load_muscle_params
+
+    return load_muscle_params(path)
+

@@ -1,0 +1,231 @@
+"""The ``invdyn`` step: joint torques and the activations m' of the repetitions' average (and,
+on request, of every repetition), into ``invdyn/``."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..constants import MUSCLES
+from ..errors import SitstandError, warn
+from ..lock import locked
+from ..store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
+from ._common import StepResult, _hashes, _muscles, _require, _segments, _window_arrays, emg_model_map, emg_muscles
+
+
+# -- invdyn -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class InvdynParams:
+    """Parameters of invdyn (SPEC §8)."""
+
+    per_repetition: bool = False        # also every repetition (needed for per-repetition synergies of m')
+    segments: str = "subject"           # 'subject', 'table1', 'de_leva_male', 'de_leva_female'
+    muscles: str | None = None          # muscle parameter file (None = packaged default)
+    viscosity_nms_per_rad: float = 10.0  # B of SPEC §9, included in the torque asked of the muscles
+    length_tolerance: float = 0.10      # relative: warn when segment lengths differ more
+    reserve_weight: float | None = None  # 1/(N·m)²: None = lexicographic (smallest reserve first; docs/qp.md)
+    free_muscle_weight: float = 1.0      # QP cost of a model muscle without EMG, vs tracking weight 1 (docs/qp.md)
+
+
+
+def _pick(a: np.ndarray, j: int) -> np.ndarray:
+    """Repetition j of stacked windows (R, T, k), or their average over repetitions for j = −1
+    (NaN where no repetition has a value)."""
+    if j >= 0:
+        return a[j]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN instants stay NaN: invdyn counts them
+        return np.nanmean(a, axis=0)
+
+
+def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
+    """The per-repetition figures kept in the summary: skipped samples, reserves per joint, the
+    foot-force check and the mean activation tracking error."""
+    out = {"samples_skipped": s["samples_skipped"],
+           "reserve_samples": s["reserve"]["samples_per_joint"], "reserve_peak_nm": s["reserve"]["peak_nm"],
+           "reserve_peak_time_s": s["reserve"]["peak_time_s"],
+           "reserve_worst_joint": max(s["reserve"]["peak_nm"], key=lambda j: s["reserve"]["peak_nm"][j]),
+           "tracking_rmse_mean": float(np.nanmean([v for v in s["tracking_rmse"].values() if v is not None] or [np.nan]))}
+    if "foot_force_check" in s:
+        out["foot_force_rms_share_of_body_weight"] = s["foot_force_check"]["rms_share_of_body_weight"]
+    return out
+
+
+def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str, np.ndarray], foot: np.ndarray | None,
+                    seg: Any, subject: dict[str, Any]) -> np.ndarray:
+    """(R, T, 2) seat force of every repetition window from the momentum balance (invdyn.py)."""
+    from ..invdyn import estimate_seat_force, feet_mass_kg
+    from ..model.skeleton import ChairParams
+
+    assert foot is not None
+    pp = (step_entry(manifest, "segment-phases") or {}).get("parameters", {})
+    seat_off = float(pp.get("window_before_s", pp.get("window_s", 1.0)))  # seat-off in window time
+    feet = feet_mass_kg(subject.get("body_mass_kg"), subject.get("sex"), seg)
+    chair = subject.get("chair_height_m") or ChairParams().height_m
+    return np.stack([estimate_seat_force(time, blocks["theta"][j], blocks["dtheta"][j], blocks["ddtheta"][j], foot[j],
+                                         seg, feet, seat_off, chair) for j in range(foot.shape[0])])
+
+
+@locked()
+def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool = False) -> StepResult:
+    """Joint torques of the averaged (and, on request, every) repetition and the activations m'."""
+    from ..invdyn import check_segment_lengths, inverse_dynamics
+
+    dataset = Path(dataset)
+    params = params or InvdynParams()
+    B = params.viscosity_nms_per_rad
+    if not (isinstance(B, (int, float)) and math.isfinite(B) and B >= 0):
+        raise SitstandError(f"invalid value {B!r} for viscosity_nms_per_rad (--viscosity): expected a finite number ≥ 0 N·m·s/rad")
+    w = params.reserve_weight
+    if w is not None and not (isinstance(w, (int, float)) and math.isfinite(w) and w > 0):
+        raise SitstandError(f"invalid value {w!r} for reserve_weight (--reserve-weight): expected a finite number > 0 "
+                            "(1/(N·m)²), or none for the lexicographic rule")
+    c = params.free_muscle_weight
+    if isinstance(c, bool) or not (isinstance(c, (int, float)) and math.isfinite(c) and c > 0):
+        raise SitstandError(f"invalid value {c!r} for free_muscle_weight (--free-muscle-weight): expected a finite "
+                            "number > 0 (the QP cost of a muscle without EMG, against 1 for tracking)")
+    if not (isinstance(params.length_tolerance, (int, float)) and params.length_tolerance > 0):
+        raise SitstandError(f"invalid value {params.length_tolerance!r} for length_tolerance: expected a positive fraction")
+    manifest = load_manifest(dataset)
+    _require(manifest, dataset, "invdyn", "segment-phases")
+    fine, coarse = "phases/windows_fine.parquet", "phases/windows_synergy.parquet"
+    hashes = _hashes(dataset, [fine]) | ({str(params.muscles): sha256_file(Path(params.muscles))} if params.muscles else {})
+    param_dict = asdict(params)
+    step = "invdyn"
+    if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
+        return StepResult(step, "up to date")
+    bucket: list[str] = []
+    cols, _ = read_arrays(dataset / fine)
+    if "theta_1" not in cols or not np.isfinite(cols["theta_1"]).any():
+        raise SitstandError(f"{dataset / fine}: no kinematics in the windows: invdyn needs markers")
+    has_seat = "seat_Fz" in cols and bool(np.isfinite(cols["seat_Fz"]).any())
+    has_foot = "foot_Fz" in cols and bool(np.isfinite(cols["foot_Fz"]).any())
+    if not has_seat and not has_foot:
+        raise SitstandError(f"{dataset / fine}: no seat force and no foot force in the windows: invdyn needs the seat "
+                            "force (seat_Fx, seat_Fz), or the foot force (foot_Fx, foot_Fz) to estimate it")
+    seg, measured = _segments(manifest, params.segments, bucket)
+    mp = _muscles(Path(params.muscles) if params.muscles else None)
+    if measured is not None:
+        for note in check_segment_lengths(seg, measured, params.length_tolerance):
+            warn(bucket, f"invdyn: {note}")
+    rep = cols["rep_id"]
+    ids = np.unique(rep)
+    time = cols["time"][rep == ids[0]]
+    k4 = ["1", "2", "3", "4"]
+    blocks = {b: _window_arrays(cols, rep, f"{b}_", k4) for b in ("theta", "dtheta", "ddtheta")}
+    foot = _window_arrays(cols, rep, "", ["foot_Fx", "foot_Fz"]) if "foot_Fz" in cols else None
+    from ..muscle_map import model_emg
+
+    mmap = emg_model_map(manifest)
+    recorded = [m for m in emg_muscles(manifest) if f"emg_{m}" in cols]
+    emg = model_emg(_window_arrays(cols, rep, "emg_", recorded), recorded, mmap) if recorded else \
+        np.full(blocks["theta"].shape[:2] + (len(MUSCLES),), np.nan)
+    # a model muscle is tracked where the map feeds it and its windows hold EMG
+    tracked = mmap.tracked & np.isfinite(emg).any(axis=(0, 1))
+    no_data = [m for i, m in enumerate(MUSCLES) if mmap.tracked[i] and not tracked[i]]
+    if no_data:
+        warn(bucket, f"invdyn: no EMG in the windows for {', '.join(no_data)}: free in the QP")
+    subject = manifest.get("subject", {})
+    if has_seat:
+        seat = _window_arrays(cols, rep, "", ["seat_Fx", "seat_Fz"])
+        seat_source = "measured"
+    else:
+        seat = _estimated_seat(manifest, time, blocks, foot, seg, subject)
+        seat_source = ("estimated from the whole body's momentum balance (F_seat = Σ m_k a_k − M g − F_foot, "
+                       "zero from seat-off on): no seat force was measured")
+        warn(bucket, f"invdyn: seat force {seat_source}")
+    series: list[tuple[int, int]] = [(-1, -1)] + ([(int(r), j) for j, r in enumerate(ids)] if params.per_repetition else [])
+    results = {}
+    skipped: list[int] = []
+    skipped_why: dict[str, str] = {}
+    for rid, j in series:
+        label = "average" if rid == -1 else f"repetition {rid}"
+        try:
+            results[rid] = inverse_dynamics(
+                time, _pick(blocks["theta"], j), _pick(blocks["dtheta"], j), _pick(blocks["ddtheta"], j),
+                _pick(seat, j), _pick(emg, j), seg, mp, viscosity=params.viscosity_nms_per_rad,
+                body_mass_kg=subject.get("body_mass_kg"), sex=subject.get("sex") or "male",
+                # an estimated seat force is built from the foot force: checking the foot force
+                # against it would agree by construction, so there is no check then
+                foot_force=None if foot is None or not has_seat else _pick(foot, j), label=label,
+                reserve_weight=math.inf if params.reserve_weight is None else float(params.reserve_weight),
+                tracked=tracked, free_weight=params.free_muscle_weight)
+        except SitstandError as exc:
+            if rid == -1:
+                raise
+            # one repetition without usable samples is left out, not the step
+            warn(bucket, f"{exc}; repetition {rid} left out")
+            skipped.append(rid)
+            skipped_why[str(rid)] = str(exc)
+            continue
+        bucket.extend(w for w in results[rid].warnings if w not in bucket)
+    series = [(rid, j) for rid, j in series if rid in results]
+    from .. import __version__
+    meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
+            "warnings": bucket, "segment_params": seg.as_dict()}
+    tor: dict[str, list[np.ndarray]] = {}
+    act: dict[str, list[np.ndarray]] = {}
+    act_coarse: dict[str, list[np.ndarray]] = {}
+    ccols, _ = read_arrays(dataset / coarse)
+    grid = ccols["time"][ccols["rep_id"] == ccols["rep_id"][0]]
+    for rid, j in series:
+        r = results[rid]
+        pick = lambda a, j=j: _pick(a, j)  # noqa: E731
+        n = time.size
+        add = tor.setdefault
+        add("rep_id", []).append(np.full(n, rid))
+        add("time", []).append(time)
+        th = pick(blocks["theta"])
+        for k in range(4):
+            add(f"theta_{k + 1}", []).append(th[:, k])
+            add(f"T_JNT_{k + 1}", []).append(r.torque_joint[:, k])
+            add(f"T_VIS_{k + 1}", []).append(r.torque_viscous[:, k])
+            add(f"T_MUS_{k + 1}", []).append(r.torque_muscle[:, k])
+            add(f"reserve_{k + 1}", []).append(r.reserve[:, k])
+        s = pick(seat)
+        add("seat_Fx", []).append(s[:, 0])
+        add("seat_Fz", []).append(s[:, 1])
+        f = pick(foot) if foot is not None else np.full((n, 2), np.nan)
+        add("foot_Fx", []).append(f[:, 0])
+        add("foot_Fz", []).append(f[:, 1])
+        add("ankle_pred_Fx", []).append(r.ankle_predicted[:, 0])
+        add("ankle_pred_Fz", []).append(r.ankle_predicted[:, 1])
+        e = pick(emg)
+        act.setdefault("rep_id", []).append(np.full(n, rid))
+        act.setdefault("time", []).append(time)
+        act_coarse.setdefault("rep_id", []).append(np.full(grid.size, rid))
+        act_coarse.setdefault("time", []).append(grid)
+        for i, m in enumerate(MUSCLES):
+            act.setdefault(f"act_{m}", []).append(r.activation[:, i])
+            act.setdefault(f"emg_{m}", []).append(e[:, i])
+            ok = np.isfinite(r.activation[:, i])
+            act_coarse.setdefault(f"act_{m}", []).append(np.interp(grid, time[ok], r.activation[ok, i]))
+    if not params.per_repetition:
+        warn(bucket, "invdyn: activations m' of the repetitions' average only; "
+                      "'extract-synergies --source invdyn' then has one repetition (use --per-repetition for the ANOVA)")
+    summary = {"average": results[-1].summary, "segment_params": seg.as_dict(), "seat_force_source": seat_source,
+               "emg_model_map": {"feeds": mmap.feeds, "source": mmap.source,
+                                 "free": [m for i, m in enumerate(MUSCLES) if not tracked[i]],
+                                 "free_muscle_weight": params.free_muscle_weight},
+               "segments_preset": params.segments,
+               "measured_segment_length_m": None if measured is None else measured.tolist(),
+               "repetitions": int(len(ids))}
+    if params.per_repetition:
+        summary["per_repetition"] = {str(r): _rep_summary(results[r].summary) for r, _ in series if r >= 0}
+        summary["repetitions_left_out"] = skipped
+        summary["repetitions_left_out_reasons"] = skipped_why
+    with Staging(dataset) as stage:
+        stage.table("invdyn/torques.parquet", {k: np.concatenate(v) for k, v in tor.items()}, meta)
+        stage.table("invdyn/activations.parquet", {k: np.concatenate(v) for k, v in act.items()}, meta)
+        stage.table("invdyn/activations_synergy.parquet",
+                    {k: np.concatenate(v) for k, v in act_coarse.items()}, meta)
+        stage.json("invdyn/summary.json", meta | {"summary": summary})
+        outputs = stage.commit()
+    record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
+    return StepResult(step, "written", outputs, bucket, summary)

@@ -1,0 +1,428 @@
+"""The ``segment-phases`` step: kinematics, seat-offs, phase starts and the per-repetition
+windows (fine grid and synergy grid) of every sit-to-stand recording, into ``phases/``."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..constants import FORCE_CHANNELS, LANDMARKS, MUSCLES
+from ..errors import SitstandError, warn
+from ..lock import locked
+from ..seatoff import DEFAULT_EVENT_PATTERN
+from ..store import Staging, load_manifest, read_arrays, record_step, step_is_current
+from ._common import StepResult, _hashes, _override, _require, _stream_path, emg_muscles
+
+
+# -- segment-phases ------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PhaseParams:
+    """Every parameter of segment-phases (SPEC §4); units in the names.
+
+    ``tare`` is "auto" (the unloaded seat level estimated from the recording), "none",
+    "empty-chair" (the mean seat force of the subject's ``role = "empty_chair"`` recordings), or
+    a number (the unloaded level in the seat force's unit). ``synergy_points`` is the size of the
+    coarse window grid used for synergies; the fine grid has ``fine_rate_hz``.
+    """
+
+    p1_m_s: float = 0.2
+    p2_n: float = 5.0
+    p4_m_s: float = 0.0
+    window_before_s: float = 1.0
+    window_after_s: float = 1.0
+    min_loaded_s: float = 0.5
+    min_load_n: float = 20.0
+    tare: str | float = "auto"
+    fine_rate_hz: float = 1000.0
+    synergy_points: int = 200
+    angles: str = "chain-fit"              # or 'segment' (per-segment atan2); docs/filtering_and_phases.md §2
+    angle_lowpass_hz: float | None = 5.0   # second low-pass of the angles for θ̇, θ̈ (None: Savitzky–Golay)
+    chain_lengths: str = "auto"            # 'median', 'posture' (lengths following the joint angles) or 'auto'; docs/filtering_and_phases.md §2.1
+    # issue 14: seat-off without a seat sensor (sitstand_cli/seatoff.py) and the anatomical zero
+    # (sitstand_cli/anatomical.py); docs/filtering_and_phases.md §5, §6
+    seat_off_source: str = "auto"          # 'auto' (seat, foot, kinematics, events: first available) or one of them
+    seat_off_event_pattern: str = DEFAULT_EVENT_PATTERN  # event labels taken as seat-offs (regex, case-insensitive)
+    hip_velocity_m_s: float = 0.1          # seat-off from kinematics: the hip's vertical velocity rises through this
+    anatomical_zero: str = "auto"          # 'auto' (static trial, else quiet standing), 'static', 'standing', 'none'
+    anatomical_zero_min_deg: float = 15.0  # a joint is re-zeroed only when upright standing is further than this from the model's
+
+    def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
+        """``window_s`` (the ±window around seat-off, s; default 1.0, the paper's) sets both
+        ``window_before_s`` and ``window_after_s``; it cannot be given together with them."""
+        values = dict(values)
+        if "window_s" in values:
+            both = values.pop("window_s")
+            clash = [k for k in ("window_before_s", "window_after_s") if values.get(k) is not None]
+            if clash:
+                raise SitstandError(f"{source}: window_s sets the window on both sides; give it or "
+                                    f"{' and '.join(clash)}, not both")
+            if isinstance(both, bool) or not isinstance(both, (int, float)) or not both > 0:
+                raise SitstandError(f"{source}: invalid value {both!r} for window_s (--window-s): expected a positive "
+                                    "number of seconds")
+            values |= {"window_before_s": float(both), "window_after_s": float(both)}
+        # 'none' is one of tare's modes (no tare), not "unset" as for a filter cut-off
+        rest = {k: v for k, v in values.items() if k != "tare"}
+        params = _override(self, rest, source, "segment-phases")
+        if "tare" in values:
+            tare = values["tare"]
+            params = replace(params, tare=tare.strip().lower() if isinstance(tare, str) else tare)
+        return params
+
+    def check(self) -> None:
+        for name in ("p1_m_s", "p2_n", "window_before_s", "window_after_s", "fine_rate_hz"):
+            if not getattr(self, name) > 0:
+                raise SitstandError(f"invalid value {getattr(self, name)!r} for {name}: expected a positive number")
+        if (isinstance(self.tare, str) and self.tare not in ("auto", "none", "empty-chair")
+                or not isinstance(self.tare, str) and (isinstance(self.tare, bool) or not isinstance(self.tare, (int, float))
+                                                       or not math.isfinite(self.tare))):
+            raise SitstandError(f"invalid value {self.tare!r} for tare: expected 'auto', 'none', 'empty-chair' or a number")
+        if self.chain_lengths not in ("auto", "median", "posture"):
+            raise SitstandError(f"invalid value {self.chain_lengths!r} for chain_lengths: expected 'auto', 'median' or 'posture'")
+        if self.angles not in ("chain-fit", "segment"):
+            raise SitstandError(f"invalid value {self.angles!r} for angles: expected 'chain-fit' or 'segment'")
+        if self.angle_lowpass_hz is not None and not self.angle_lowpass_hz > 0:
+            raise SitstandError(f"invalid value {self.angle_lowpass_hz!r} for angle_lowpass_hz: expected a positive number (Hz) or none")
+        from ..anatomical import ANATOMICAL_ZERO_MODES
+        from ..seatoff import SEAT_OFF_SOURCES
+
+        if self.seat_off_source not in SEAT_OFF_SOURCES:
+            raise SitstandError(f"invalid value {self.seat_off_source!r} for seat_off_source (--seat-off-source): "
+                                f"expected one of {', '.join(SEAT_OFF_SOURCES)}")
+        if self.anatomical_zero not in ANATOMICAL_ZERO_MODES:
+            raise SitstandError(f"invalid value {self.anatomical_zero!r} for anatomical_zero (--anatomical-zero): "
+                                f"expected one of {', '.join(ANATOMICAL_ZERO_MODES)}")
+        for name in ("hip_velocity_m_s", "anatomical_zero_min_deg"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0 or not math.isfinite(v):
+                raise SitstandError(f"invalid value {v!r} for {name}: expected a finite number ≥ 0")
+
+    def grids(self) -> dict[str, np.ndarray]:
+        length = self.window_before_s + self.window_after_s
+        if not length > 0:
+            raise SitstandError(f"window_before_s + window_after_s must be positive, got {length}")
+        n_fine = int(round(length * self.fine_rate_hz)) + 1
+        return {"fine": np.round(np.linspace(0.0, length, n_fine), 12),
+                "synergy": np.linspace(0.0, length, int(self.synergy_points))}
+
+
+KIN_BLOCKS = ("theta", "dtheta", "ddtheta", "q", "dq")
+
+
+def _read_markers(dataset: Path, name: str) -> tuple[np.ndarray, np.ndarray, list[str], dict[str, Any]]:
+    cols, meta = read_arrays(dataset / _stream_path(name, "markers", "filtered"))
+    labels = meta["markers"]
+    pos = np.stack([np.column_stack([cols[f"{lab}_{a}"] for a in "xyz"]) for lab in labels], axis=1)
+    return cols["time"], pos, labels, meta
+
+
+@locked()
+def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, force: bool = False) -> StepResult:
+    """Seat-offs, phase starts and per-repetition windows of every sit-to-stand recording; a
+    recording that cannot be segmented is left out with a warning (an error when all are)."""
+    dataset = Path(dataset)
+    params = params or PhaseParams()
+    params.check()
+    manifest = load_manifest(dataset)
+    _require(manifest, dataset, "segment-phases", "filter")
+    all_recs = manifest.get("recordings", {})
+    recordings = {n: r for n, r in all_recs.items() if r.get("role") in ("sts", "bare")}
+    static = {n: r for n, r in all_recs.items() if r.get("role") == "static" and "markers" in r.get("streams", [])}
+    empty = [n for n, r in all_recs.items() if r.get("role") == "empty_chair" and "force" in r.get("streams", [])]
+    inputs = [_stream_path(n, s, "filtered") for n, r in recordings.items() for s in r.get("streams", [])
+              if s in ("emg", "markers", "force")] + [_stream_path(n, "force", "filtered") for n in empty] \
+        + [_stream_path(n, "markers", "filtered") for n in static]
+    inputs += [rel for n in recordings for rel in _event_files(dataset, n)]
+    hashes = _hashes(dataset, inputs)
+    param_dict = asdict(params)
+    if not force and step_is_current(dataset, manifest, "segment-phases", param_dict, hashes):
+        return StepResult("segment-phases", "up to date")
+    bucket: list[str] = []
+    landmark_map = manifest.get("subject", {}).get("landmark_map") or None
+    muscles = emg_muscles(manifest)
+    grids = params.grids()
+    tare: Any = params.tare
+    if tare == "empty-chair":
+        if not empty:
+            raise SitstandError(f"{dataset}: --tare empty-chair needs a recording with role = \"empty_chair\" in subject.toml")
+        levels = [np.nanmean(read_arrays(dataset / _stream_path(n, "force", "filtered"))[0]["seat_Fz"]) for n in empty]
+        tare = float(np.mean(levels))
+    failed: dict[str, str] = {}
+    # kinematics first (every recording once): the anatomical zero pools their quiet standing
+    kins: dict[str, Any] = {}
+    for name, rec in {**recordings, **static}.items():
+        if "markers" not in rec.get("streams", []):
+            continue
+        try:
+            kins[name] = _kinematics(dataset, name, rec, params, landmark_map, bucket)
+        except SitstandError as exc:
+            if name in static:
+                warn(bucket, f"segment-phases: static recording {name!r} left out: {exc}")
+            else:
+                failed[name] = str(exc)
+                warn(bucket, f"segment-phases: recording {name!r} left out: {exc}")
+    zero = _anatomical_zero(kins, static, params)
+    for msg in zero.warnings:
+        warn(bucket, msg)
+    tables, windows, lengths, tares, sources = [], {g: [] for g in grids}, {}, {}, {}
+    for name, rec in recordings.items():
+        if name in failed:
+            continue
+        try:
+            part = _segment_one(dataset, name, rec, params, tare, grids, kins.get(name), zero.offsets_rad, bucket,
+                                muscles, sex=manifest.get("subject", {}).get("sex") or "male")
+        except SitstandError as exc:
+            failed[name] = _without_name(name, str(exc))
+            warn(bucket, f"segment-phases: recording {name!r} left out: {failed[name]}")
+            continue
+        seg, fchans, length, source = part
+        if length is not None:
+            lengths[name] = length
+        if np.isfinite(seg.tare_level):
+            tares[name] = float(seg.tare_level)
+        sources[name] = source
+        seg.repetitions["tare_level"] = seg.tare_level
+        seg.repetitions["seat_off_source"] = source["source"]
+        tables.append(seg.repetitions)
+        for g in grids:
+            w = dict(seg.windows[g])
+            if "force" in w and "seat_Fz" in fchans and np.isfinite(seg.tare_level):
+                # the seat vertical force as the chain sees it: above the unloaded level
+                k = fchans.index("seat_Fz")
+                w["force"] = w["force"].copy()
+                w["force"][..., k] -= seg.tare_level
+            windows[g].append((name, seg.repetitions, w, fchans))
+    if not tables:
+        raise SitstandError(f"{dataset}: no recording could be segmented: " + "; ".join(f"{n}: {m}" for n, m in failed.items()))
+    result = _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths,
+                            tares, failed, muscles, extra={"seat_off_source": sources, "anatomical_zero": zero.as_dict()})
+    return result
+
+
+def _kinematics(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, landmark_map: Any,
+                bucket: list[str]) -> Any:
+    from ..kinematics import sagittal_kinematics
+
+    t_m, pos, labels, _ = _read_markers(dataset, name)
+    try:
+        kin = sagittal_kinematics(t_m, pos, labels, landmark_map=landmark_map, angles=params.angles,
+                                  angle_lowpass_hz=params.angle_lowpass_hz, chain_lengths=params.chain_lengths)
+    except SitstandError as exc:
+        raise SitstandError(f"markers of {rec.get('source', name)}: {_without_name(name, str(exc))}") from None
+    bucket.extend(f"{name}: {w}" for w in kin.warnings)
+    return kin
+
+
+def _anatomical_zero(kins: dict[str, Any], static: dict[str, Any], params: PhaseParams) -> Any:
+    """The subject's anatomical zero from the static trials or the quiet standing (anatomical.py)."""
+    from ..anatomical import anatomical_zero, quiet_standing
+
+    def quiet(name: str) -> tuple[str, np.ndarray]:
+        k = kins[name]
+        return name, k.theta[quiet_standing(k.time_s, k.points, k.points_velocity, k.theta)]
+
+    return anatomical_zero([quiet(n) for n in static if n in kins], [quiet(n) for n in kins if n not in static],
+                           params.anatomical_zero, params.anatomical_zero_min_deg)
+
+
+def _event_files(dataset: Path, name: str) -> list[str]:
+    return [rel for rel in (f"recordings/{name}/events.json", f"recordings/{name}/events.parquet")
+            if (dataset / rel).is_file()]
+
+
+def _recording_events(dataset: Path, name: str, rec: dict[str, Any]) -> list[tuple[str, float]]:
+    """The recording's own events (label, time s), wherever ingest stored them: the manifest's
+    recording entry (``events``), or ``recordings/<name>/events.json`` / ``events.parquet``."""
+    import json
+
+    from ..seatoff import normalise_events
+
+    found = normalise_events(rec.get("events"))
+    for rel in _event_files(dataset, name):
+        path = dataset / rel
+        try:
+            if rel.endswith(".json"):
+                raw = json.loads(path.read_text(encoding="utf-8"))
+                raw = raw.get("events", raw) if isinstance(raw, dict) else raw
+            else:
+                cols, _ = read_arrays(path)  # ingest's: label, time_s, context, description
+                lab = next((cols[k] for k in ("label", "name") if k in cols), None)
+                tim = next((cols[k] for k in ("time_s", "time") if k in cols), None)
+                ctx = cols.get("context", [""] * (0 if lab is None else len(lab)))
+                raw = ([{"label": str(a), "time_s": b, "context": str(c or "")} for a, b, c in zip(lab, tim, ctx)]
+                       if lab is not None and tim is not None else [])
+        except (OSError, ValueError) as exc:
+            raise SitstandError(f"{path}: events could not be read ({exc})") from None
+        found += normalise_events(raw)
+    return found
+
+
+def _com_acc_z(kin: Any, theta: np.ndarray, sex: str, time_s: np.ndarray) -> tuple[np.ndarray, float]:
+    """Vertical acceleration (m/s², on ``time_s``) of the centre of mass of the body above the
+    feet, from the model chain (de Leva mass fractions and CoM positions on the measured
+    lengths), and that body's share of the total mass."""
+    from ..model import skeleton as sk
+    from ..model.segments import segment_params
+
+    seg = segment_params(f"de_leva_{sex}", body_mass_kg=1.0, lengths_m=kin.segment_length_m)
+    a = sk.com_accelerations(theta, kin.dtheta, kin.ddtheta, seg)[..., 1] @ seg.mass_kg / seg.mass_kg.sum()
+    return np.interp(time_s, kin.time_s, a, left=np.nan, right=np.nan), float(seg.mass_kg.sum())
+
+
+def _without_name(name: str, message: str) -> str:
+    """The message without a leading "<name>: " (the caller names the recording once)."""
+    prefix = f"{name}: "
+    return message[len(prefix):] if message.startswith(prefix) else message
+
+
+def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any,
+                 grids: dict[str, np.ndarray], kin: Any, offsets: np.ndarray,
+                 bucket: list[str], muscles: list[str], sex: str = "male") -> tuple[Any, list[str], Any, dict[str, Any]]:
+    """Seat-offs, phases and windows of one recording (kinematics ``kin`` already computed, or
+    None without markers; ``offsets`` the anatomical zero, rad, subtracted from θ)."""
+    from .. import seatoff
+    from ..anatomical import apply_offsets
+    from ..phases import segment_recording
+
+    length = None
+    streams_present = rec.get("streams", [])
+    fcols: dict[str, np.ndarray] = {}
+    if "force" in streams_present:
+        fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+    has = lambda c: c in fcols and bool(np.isfinite(fcols[c]).any())  # noqa: E731
+    events = _recording_events(dataset, name, rec)
+    available = {"seat": has("seat_Fz"), "foot": has("foot_Fz"), "kinematics": kin is not None, "events": bool(events)}
+    try:
+        source = seatoff.choose_source(params.seat_off_source, available)
+    except SitstandError as exc:
+        raise SitstandError(f"{name}: {exc}") from None
+    info: dict[str, Any] = {"source": source}
+    streams: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    kin_kwargs: dict[str, Any] = {}
+    if kin is not None:
+        t_m = kin.time_s
+        length = {"median_m": kin.segment_length_m.tolist(), "chain_lengths": kin.chain_lengths}
+        kin_kwargs = {"kin_time_s": t_m, "shoulder_vx_m_s": kin.shoulder_vx_m_s,
+                      "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m,
+                      "hip_z_m": kin.points[:, LANDMARKS.index("hip"), 1]}
+        theta, q = apply_offsets(kin.theta, kin.q, offsets)
+        for block in KIN_BLOCKS:
+            streams[block] = (t_m, {"theta": theta, "q": q}.get(block, getattr(kin, block)))
+        streams["points"] = (t_m, kin.points.reshape(len(t_m), -1))
+    else:
+        warn(bucket, f"{name}: no markers: seat-off and windows from the {source} alone; phases 1, 3, 4 missing")
+    if "emg" in streams_present:
+        ecols, _ = read_arrays(dataset / _stream_path(name, "emg", "filtered"))
+        streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan) for m in muscles]))
+    fchans = [c for c in FORCE_CHANNELS if c in fcols]
+    if fchans:
+        streams["force"] = (fcols["time"], np.column_stack([fcols[c] for c in fchans]))
+    seat_off = None
+    if source == "foot":
+        acc, share = (None, 1.0) if kin is None else _com_acc_z(kin, theta, sex, fcols["time"])
+        seat_off, level = seatoff.seat_offs_from_foot(fcols["time"], fcols["foot_Fz"], com_acc_z_m_s2=acc,
+                                                      moving_mass_share=share, min_loaded_s=params.min_loaded_s)
+        info["foot_standing_level_n"] = level
+        info["inertial_term"] = acc is not None
+    elif source == "kinematics":
+        hip = LANDMARKS.index("hip")
+        seat_off = seatoff.seat_offs_from_hip(kin.time_s, kin.points[:, hip, 1], kin.points_velocity[:, hip, 1],
+                                              hip_velocity_m_s=params.hip_velocity_m_s, min_loaded_s=params.min_loaded_s)
+    elif source == "events":
+        seat_off = seatoff.seat_offs_from_events(events, params.seat_off_event_pattern)
+        info["events"] = len(events)
+    if seat_off is not None and seat_off.size == 0:
+        what = {"foot": "the foot force never rises to the standing level after a seated period",
+                "kinematics": f"the hip never rises at ≥ {params.hip_velocity_m_s} m/s after a seated period",
+                "events": f"no event label matches {params.seat_off_event_pattern!r} "
+                          f"(labels: {', '.join(sorted({lab for lab, _ in events})) or 'none'})"}[source]
+        raise SitstandError(f"{name}: no seat-off found from the {source}: {what}")
+    if source != "seat":
+        warn(bucket, f"{name}: no seat force used: seat-offs from the {source}"
+                     + (" (the feet reach the standing load a few tens of ms before the seat unloads)" if source == "foot" else ""))
+    seg = segment_recording(
+        name, fcols.get("time"), fcols.get("seat_Fz"), seat_off_s=seat_off, streams=streams, finite_streams=("force",),
+        grids=grids, tare=tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,
+        min_loaded_s=params.min_loaded_s, min_load_n=params.min_load_n,
+        window_before_s=params.window_before_s, window_after_s=params.window_after_s, **kin_kwargs)
+    bucket.extend(seg.warnings)
+    return seg, fchans, length, info
+
+
+def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams, param_dict: dict[str, Any],
+                   hashes: dict[str, str], bucket: list[str], grids: dict[str, np.ndarray], tables: list[Any],
+                   windows: dict[str, list[Any]], lengths: dict[str, Any], tares: dict[str, float],
+                   failed: dict[str, str], muscles: list[str], extra: dict[str, Any] | None = None) -> StepResult:
+    import pandas as pd
+
+    from ..phases import summarise
+
+    reps = pd.concat(tables, ignore_index=True)
+    kept = reps[~reps["dropped"].astype(bool)].reset_index(drop=True)
+    if kept.empty:
+        raise SitstandError(f"{dataset}: every repetition was dropped ({len(reps)}): " + "; ".join(
+            f"{r.recording} repetition {r.repetition}: {r.reason}" for r in reps.itertuples()))
+    reps["rep_id"] = -1
+    reps.loc[~reps["dropped"].astype(bool), "rep_id"] = np.arange(len(kept))
+    summary = summarise(reps)
+    summary["tare_level"] = tares
+    summary["tare"] = params.tare if isinstance(params.tare, str) else "fixed"
+    summary["segment_length_m"] = {n: v["median_m"] for n, v in lengths.items()}
+    summary["chain_lengths"] = {n: v["chain_lengths"] for n, v in lengths.items()}  # what 'auto' chose per recording
+    summary["recordings_left_out"] = failed
+    summary.update(extra or {})
+
+    from .. import __version__
+    meta = {"step": "segment-phases", "parameters": param_dict, "sitstand_version": __version__,
+            "inputs": hashes, "warnings": bucket} | (extra or {})
+    with Staging(dataset) as stage:
+        cols = {c: reps[c].to_numpy() for c in reps.columns}
+        cols["reason"] = reps["reason"].fillna("").astype(str).to_numpy()
+        cols["recording"] = reps["recording"].astype(str).to_numpy()
+        stage.table("phases/repetitions.parquet", cols, meta | {"units": {c: "s" for c in reps.columns if c.endswith("_s")}})
+        for g, grid in grids.items():
+            stage.table(f"phases/windows_{g}.parquet", _window_columns(grid, windows[g], muscles),
+                        meta | {"grid": g, "grid_s": [float(grid[0]), float(grid[-1]), int(grid.size)],
+                                "units": _WINDOW_UNITS})
+        outputs = stage.commit()
+    record_step(dataset, manifest, "segment-phases", param_dict, hashes, outputs, bucket, summary=summary)
+    return StepResult("segment-phases", "written", outputs, bucket, summary)
+
+
+_WINDOW_UNITS = {"time": "s (window time)", "emg_*": "MVC", "theta_*": "rad", "dtheta_*": "rad/s",
+                 "ddtheta_*": "rad/s^2", "q_*": "rad", "dq_*": "rad/s", "<landmark>_x/_z": "m", "seat_*/foot_*": "N"}
+
+
+def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.ndarray], list[str]]],
+                    muscles: list[str] | tuple[str, ...] = MUSCLES) -> dict[str, np.ndarray]:
+    """Long table: one row per (kept repetition, grid point)."""
+    from ..constants import LANDMARKS
+
+    blocks: dict[str, list[np.ndarray]] = {}
+    rep_id = 0
+    for name, table, w, fchans in parts:
+        kept = table[~table["dropped"].astype(bool)]
+        n = len(kept)
+        if n == 0:
+            continue
+        G = grid.size
+        add = blocks.setdefault
+        add("rep_id", []).append(np.repeat(np.arange(rep_id, rep_id + n), G))
+        add("recording", []).append(np.repeat(np.array([name] * n, dtype=object), G))
+        add("repetition", []).append(np.repeat(kept["repetition"].to_numpy(), G))
+        add("time", []).append(np.tile(grid, n))
+        rep_id += n
+        names: dict[str, list[str]] = {
+            "emg": [f"emg_{m}" for m in muscles],
+            "points": [f"{lm}_{a}" for lm in LANDMARKS for a in "xz"],
+            "force": list(FORCE_CHANNELS) if "force" not in w else list(fchans),
+        } | {b: [f"{b}_{k}" for k in range(1, 5)] for b in KIN_BLOCKS}
+        for stream, colnames in names.items():
+            arr = w[stream].reshape(n * G, -1) if stream in w else np.full((n * G, len(colnames)), np.nan)
+            for j, col in enumerate(colnames):
+                add(col, []).append(arr[:, j])
+    return {k: np.concatenate(v) for k, v in blocks.items()}

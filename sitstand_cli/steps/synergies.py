@@ -1,0 +1,220 @@
+"""The ``extract-synergies`` step (one manifest entry per source: ``extract-synergies:emg``,
+``:invdyn``, ``:invdyn_strength``) and the factorisation of a user's activation table."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import SitstandError, check_option, warn
+from ..lock import locked
+from ..store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_is_current
+from ._common import StepResult, _hashes, _muscles, _override, _require, synergy_step
+
+
+# -- extract-synergies ---------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SynergyParams:
+    """Parameters of extract-synergies (SPEC §5)."""
+
+    source: str = "emg"          # "emg" (filtered EMG windows) or "invdyn" (activations m')
+    measure: str = "r2"          # "r2", "vaf", "r2_grand"
+    threshold: float = 0.95
+    rule: str = "anova"          # "anova", "threshold", "linear-fit"
+    n_max: int | None = None     # default: the number of muscles
+    restarts: int = 5
+    seed: int = 0
+    tol: float = 1e-6
+    max_iter: int = 1000
+    clip_negative: bool = False
+    weighting: str = "none"      # "none" (SPEC §5) or "strength" (diag(s) M ≈ W_s C, s_i = F_i^max ‖r_i‖)
+    muscles: str | None = None   # muscle parameter file for the strength weights (default: packaged)
+
+    def with_overrides(self, values: dict[str, Any], source: str) -> "SynergyParams":
+        return _override(self, values, source, "extract-synergies")
+
+    @property
+    def key(self) -> str:
+        """Name of this analysis' outputs: the source, with ``_strength`` when weighted."""
+        return self.source if self.weighting == "none" else f"{self.source}_{self.weighting}"
+
+
+def _synergy_outputs(stage: Staging, res: Any, time: np.ndarray | None, muscles: tuple[str, ...],
+                     repetitions: list[Any], meta: dict[str, Any], base: str) -> dict[str, Any]:
+    """Write the tables of a SynergyResult under the folder ``base``; return the summary."""
+    fac, sel, matched, traps = res.factorisation, res.selection, res.matched, res.trapezoids
+    n = sel.n
+    drive_summary = None
+    if res.weights is not None:
+        stage.table(f"{base}/weights.parquet", {"muscle": np.array(muscles, dtype=object), "weight": res.weights}, meta)
+    if res.drive is not None:  # the synergies of the repetitions' average that drive the simulation
+        d = res.drive
+        dw: dict[str, np.ndarray] = {"muscle": np.array(muscles, dtype=object)}
+        dw |= {f"W{j + 1}": d.W[:, j] for j in range(n)}
+        stage.table(f"{base}/drive_W.parquet", dw, meta)
+        if time is not None:
+            stage.table(f"{base}/drive_C.parquet", {"time": np.asarray(time, float)} | {f"C{j + 1}": d.C[j] for j in range(n)}, meta)
+        if d.trapezoids is not None:
+            dt_ = d.trapezoids.table()
+            dt_.insert(0, "synergy", np.arange(1, n + 1))
+            stage.table(f"{base}/drive_trapezoids.parquet", {c: dt_[c].to_numpy() for c in dt_.columns}, meta)
+        drive_summary = {"n": int(n), "r2": d.r2, "r2_weighted": d.r2_weighted,
+                         "trapezoid_r2": d.trapezoids.r2.tolist() if d.trapezoids is not None else None}
+    fits = fac.fits.copy()
+    fits["repetition_label"] = [str(repetitions[i]) for i in fits["repetition"]]
+    stage.table(f"{base}/fits.parquet", {c: fits[c].to_numpy() for c in fits.columns}, meta)
+    mf = fac.muscle_fits
+    stage.table(f"{base}/muscle_fits.parquet", {c: mf[c].to_numpy() for c in mf.columns}, meta)
+    w_cols: dict[str, np.ndarray] = {"muscle": np.array(muscles, dtype=object)}
+    for j in range(n):
+        w_cols[f"W{j + 1}_mean"] = matched.W_mean[:, j]
+        w_cols[f"W{j + 1}_sd"] = matched.W_sd[:, j]
+    stage.table(f"{base}/W.parquet", w_cols, meta)
+    sim = {"repetition": np.arange(matched.similarity.shape[0])} | {
+        f"synergy_{j + 1}": matched.similarity[:, j] for j in range(n)}
+    stage.table(f"{base}/similarity.parquet", sim, meta)
+    if matched.C_mean is not None and time is not None:
+        c_cols = {"time": np.asarray(time, float)}
+        for j in range(n):
+            c_cols[f"C{j + 1}_mean"] = matched.C_mean[j]
+            c_cols[f"C{j + 1}_sd"] = matched.C_sd[j]
+        stage.table(f"{base}/C.parquet", c_cols, meta)
+    if traps is not None:
+        tt = traps.table()
+        tt.insert(0, "synergy", np.arange(1, n + 1))
+        stage.table(f"{base}/trapezoids.parquet", {c: tt[c].to_numpy() for c in tt.columns}, meta)
+    sel_summary = sel.summary
+    tukey = sel.tukey
+    selection = {
+        "n": int(n), "rule": sel.rule, "measure": sel.measure, "threshold": sel.threshold,
+        "reason": sel.reason, "anova": sel.anova,
+        "summary": sel_summary.to_dict(orient="records"),
+        "tukey": tukey.to_dict(orient="records") if len(tukey) else [],
+        "linear_fit_mse": sel.linear_fit_mse.to_dict(orient="records") if len(sel.linear_fit_mse) else [],
+    }
+    stage.json(f"{base}/selection.json", meta | {"selection": selection})
+    dominant = []
+    for j in range(n):
+        w = matched.W_mean[:, j]
+        order = np.argsort(w)[::-1]
+        top = [muscles[i] for i in order[:4] if w[i] >= 0.5 * w[order[0]]]
+        dominant.append(top)
+    return {"n": int(n), "reason": sel.reason, "rule": sel.rule, "measure": sel.measure,
+            "dominant_muscles": dominant, "repetitions": len(repetitions),
+            "mean_similarity": [float(np.mean(matched.similarity[:, j])) for j in range(n)],
+            "trapezoids": traps.table().to_dict(orient="records") if traps is not None else None,
+            "weighting": "none" if res.weights is None else "strength",
+            "weights": None if res.weights is None else dict(zip(muscles, res.weights.tolist())),
+            "mean_fit": float(fac.fits.loc[fac.fits["n"] == n, sel.measure].mean()),
+            "drive": drive_summary}
+
+
+
+def _run_synergies(matrices: list[np.ndarray], muscles: tuple[str, ...], time: np.ndarray | None,
+                   params: SynergyParams, bucket: list[str], source: str | None = None,
+                   average: np.ndarray | None = None) -> Any:
+    from ..synergies import extract_synergies, strength_weights
+
+    check_option("--weighting", params.weighting, ("none", "strength"))
+    weights = None
+    if params.weighting == "strength":
+        mp = _muscles(Path(params.muscles) if params.muscles else None)
+        unknown = [m for m in muscles if m not in mp.names]
+        if unknown:
+            raise SitstandError(f"--weighting strength: muscle {unknown[0]!r} is not in the muscle file {mp.source}")
+        rows = [mp.names.index(m) for m in muscles]
+        weights = strength_weights(mp.fmax_n[rows], mp.moment_arm_m[:, rows])
+    res = extract_synergies(matrices, n_max=params.n_max, measure=params.measure, threshold=params.threshold,
+                            rule=params.rule, muscles=muscles, time=time, restarts=params.restarts,
+                            seed=params.seed, tol=params.tol, max_iter=params.max_iter,
+                            clip_negative=params.clip_negative, source=source, weights=weights,
+                            average=average)
+    bucket.extend(w for w in res.warnings if w not in bucket)
+    return res
+
+
+@locked()
+def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *, force: bool = False) -> StepResult:
+    """Synergies of the per-repetition windows (EMG) or of invdyn's activations m'."""
+    dataset = Path(dataset)
+    params = params or SynergyParams()
+    manifest = load_manifest(dataset)
+    if params.source == "emg":
+        _require(manifest, dataset, "extract-synergies", "segment-phases")
+        rel = "phases/windows_synergy.parquet"
+        prefix = "emg_"
+    elif params.source == "invdyn":
+        _require(manifest, dataset, "extract-synergies --source invdyn", "invdyn")
+        rel = "invdyn/activations_synergy.parquet"
+        prefix = "act_"
+    else:
+        raise SitstandError(f"invalid value {params.source!r} for --source: expected 'emg' or 'invdyn'")
+    hashes = _hashes(dataset, [rel])
+    param_dict = asdict(params)
+    step = synergy_step(params.key)
+    if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
+        return StepResult(step, "up to date")
+    cols, _ = read_arrays(dataset / rel)
+    muscles = tuple(c[len(prefix):] for c in cols if c.startswith(prefix) and np.isfinite(cols[c]).any())
+    if not muscles:
+        raise SitstandError(f"{dataset / rel}: no muscle activity to factorise")
+    rep = cols["rep_id"]
+    average = None
+    if params.source == "invdyn" and params.weighting != "none" and (rep == -1).any():
+        # the weighted analysis also factorises the repetitions' average m′: it drives the simulation
+        average = np.stack([cols[f"{prefix}{m}"][rep == -1] for m in muscles])
+    if params.source == "invdyn" and (rep >= 0).any():
+        keep = rep >= 0  # per-repetition activations; the average (rep_id -1) is not a repetition
+        cols = {k: v[keep] for k, v in cols.items()}
+        rep = cols["rep_id"]
+    ids = np.unique(rep)
+    data = np.column_stack([cols[f"{prefix}{m}"] for m in muscles])
+    matrices = [data[rep == i].T for i in ids]
+    time = cols["time"][rep == ids[0]]
+    bucket: list[str] = []
+    empty = [c[len(prefix):] for c in cols if c.startswith(prefix) and not np.isfinite(cols[c]).any()]
+    if empty and params.source == "emg" and manifest.get("subject", {}).get("emg_map"):
+        warn(bucket, f"extract-synergies: no EMG in the windows for {', '.join(empty)}: left out of the synergies")
+    res = _run_synergies(matrices, muscles, time, params, bucket, average=average)
+    from .. import __version__
+    meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
+            "warnings": bucket, "source": params.source}
+    with Staging(dataset) as stage:
+        summary = _synergy_outputs(stage, res, time, muscles, list(ids), meta, f"synergies/{params.key}")
+        outputs = stage.commit()
+    record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
+    return StepResult(step, "written", outputs, bucket, summary)
+
+
+@locked(1, create=True)
+def run_synergies_table(table: Path, out: Path, params: SynergyParams | None = None) -> StepResult:
+    """Synergies of an activation table a user brings (CSV or Parquet; one column per muscle,
+    optional ``repetition`` and ``time`` columns), written into the folder ``out``."""
+    from ..store import load_manifest as _load, save_manifest
+    from ..synergies import matrices_from_table, read_activation_table
+
+    table, out = Path(table), Path(out)
+    params = params or SynergyParams(source="table")
+    frame = read_activation_table(table)
+    mats = matrices_from_table(frame, source=table.name)
+    time = mats.times[0] if mats.times and all(len(t) == len(mats.times[0]) for t in mats.times) else None
+    bucket: list[str] = []
+    res = _run_synergies(mats.matrices, mats.muscles, time, params, bucket, source=table.name)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = _load(out, required=False)
+    hashes = {table.name: sha256_file(table)}
+    param_dict = asdict(params)
+    from .. import __version__
+    meta = {"step": "extract-synergies", "parameters": param_dict, "sitstand_version": __version__,
+            "inputs": hashes, "warnings": bucket, "source": str(table.resolve())}
+    with Staging(out) as stage:
+        summary = _synergy_outputs(stage, res, time, mats.muscles, list(mats.repetitions), meta, "synergies/table")
+        outputs = stage.commit()
+    manifest.setdefault("recordings", {})
+    save_manifest(out, manifest)
+    record_step(out, manifest, synergy_step("table"), param_dict, hashes, outputs, bucket, summary=summary)
+    return StepResult("extract-synergies", "written", outputs, bucket, summary)
