@@ -24,19 +24,21 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import steps
 from .errors import SitstandError, SitstandWarning
 from .subject import SUBJECT_FILE
 
-#: The steps in order (names as shown in progress and in the manifest).
-STEPS: tuple[str, ...] = ("ingest", "filter", "segment-phases", "invdyn", "extract-synergies:emg",
-                          "extract-synergies:invdyn", "extract-synergies:invdyn_strength", "simulate", "report")
+#: The steps in order (names as shown in progress and in the manifest), as declared in
+#: :data:`sitstand_cli.steps.STEPS`.
+STEPS: tuple[str, ...] = tuple(spec.name for spec in steps.STEPS)
 
 Event = Callable[[str, str, str, float], None]  # (subject, step, status, elapsed_s)
 
 
 @dataclass
 class ChainOptions:
-    """Step parameters for a run: one mapping per step (the keys of that step's parameters)."""
+    """Step parameters for a run: one mapping per ``--config`` table (the keys of that step's
+    parameters), in the field named by the table's last word ([segment-phases] → ``phases``)."""
 
     filter: dict[str, Any] = field(default_factory=dict)
     phases: dict[str, Any] = field(default_factory=dict)
@@ -52,34 +54,26 @@ class ChainOptions:
     def from_config(cls, config: dict[str, Any], source: str) -> "ChainOptions":
         from .guard import check_config_tables
 
-        check_config_tables(config, source)
-        known = {"filter": "filter", "segment-phases": "phases", "invdyn": "invdyn",
-                 "extract-synergies": "synergies", "simulate": "simulate"}
-        return cls(**{known[k]: dict(v) for k, v in config.items()}, config_source=source)
+        check_config_tables(config, source, steps.CONFIG_TABLES)
+        return cls(**{_field(k): dict(v) for k, v in config.items()}, config_source=source)
 
     def step_params(self) -> dict[str, Any]:
-        """Each step's parameter object, these options applied to its defaults (invdyn always
-        also per repetition: the m' synergies need one matrix per repetition). A key that is not
-        a parameter of its step is a SitstandError naming it."""
-        from . import steps
-
+        """Each step's parameter object: these options applied to its chain values
+        (:attr:`sitstand_cli.steps.StepSpec.chain_params`). A key that is not a parameter of its
+        step, or a value its ``check`` refuses, is a SitstandError naming it."""
         where = f"{self.config_source} " if self.config_source else ""
-        phases = steps.PhaseParams().with_overrides(self.phases, f"{where}[segment-phases]")
-        try:
-            phases.check()
-        except SitstandError as exc:
-            raise SitstandError(f"{where}[segment-phases]: {exc}" if where else str(exc)) from None
-        return {
-            "filter": steps.FilterParams().with_overrides(self.filter, f"{where}[filter]"),
-            "segment-phases": phases,
-            "invdyn": steps._override(steps.InvdynParams(per_repetition=True), self.invdyn, f"{where}[invdyn]", "invdyn"),
-            **{f"extract-synergies:{src}": steps.SynergyParams(source=src).with_overrides(self.synergies, f"{where}[extract-synergies]")
-               for src in ("emg", "invdyn")},
-            # the strength-weighted synergies of m′ that drive the simulation (issue 12)
-            "extract-synergies:invdyn_strength": steps.SynergyParams(source="invdyn", weighting="strength").with_overrides(
-                {k: v for k, v in self.synergies.items() if k != "weighting"}, f"{where}[extract-synergies]"),
-            "simulate": steps._override(steps.SimulateParams(), _tuples(self.simulate), f"{where}[simulate]", "simulate"),
-        }
+        out: dict[str, Any] = {}
+        for spec in steps.STEPS:
+            if spec.params is None:
+                continue
+            source = f"{where}[{spec.config_table}]"
+            params = spec.chain_params(getattr(self, _field(spec.config_table)), source)
+            try:
+                getattr(params, "check", lambda: None)()
+            except SitstandError as exc:
+                raise SitstandError(f"{source}: {exc}" if where else str(exc)) from None
+            out[spec.name] = params
+        return out
 
     def check(self) -> None:
         """Stop a run with a mistyped key before any subject starts."""
@@ -125,9 +119,6 @@ def run_subject(subject_dir: Path, out_dir: Path, options: ChainOptions | None =
     """Run the chain for one subject into ``out_dir/<subject folder name>``; never raises for a
     problem with the subject (the outcome says what failed). A bad option raises SitstandError
     before any step runs."""
-    from . import steps
-    from .ingest import ingest_subject
-
     options = options or ChainOptions()
     subject_dir, out_dir = Path(subject_dir), Path(out_dir)
     name = subject_dir.name
@@ -137,20 +128,15 @@ def run_subject(subject_dir: Path, out_dir: Path, options: ChainOptions | None =
     f = options.force
 
     p = options.step_params()
-    plan: list[tuple[str, Callable[[], Any]]] = [
-        ("ingest", lambda: ingest_subject(subject_dir, dataset, force=f,
-                                                allow_implausible=options.allow_implausible)),
-        ("filter", lambda: steps.run_filter(dataset, p["filter"], force=f)),
-        ("segment-phases", lambda: steps.run_segment_phases(dataset, p["segment-phases"], force=f)),
-        ("invdyn", lambda: steps.run_invdyn(dataset, p["invdyn"], force=f)),
-        ("extract-synergies:emg", lambda: steps.run_extract_synergies(dataset, p["extract-synergies:emg"], force=f)),
-        ("extract-synergies:invdyn", lambda: steps.run_extract_synergies(dataset, p["extract-synergies:invdyn"], force=f)),
-        ("extract-synergies:invdyn_strength",
-         lambda: steps.run_extract_synergies(dataset, p["extract-synergies:invdyn_strength"], force=f)),
-        ("simulate", lambda: steps.run_simulate(dataset, p["simulate"], force=f)),
-    ]
-    if options.report:
-        plan.append(("report", lambda: steps.run_report(dataset, force=f)))
+
+    def call(spec: steps.StepSpec) -> Callable[[], Any]:
+        if spec.name == "ingest":  # the only step that reads the subject folder
+            return lambda: spec.run(subject_dir, dataset, force=f, allow_implausible=options.allow_implausible)
+        if spec.params is None:
+            return lambda: spec.run(dataset, force=f)
+        return lambda: spec.run(dataset, p[spec.name], force=f)
+
+    plan = [(spec.name, call(spec)) for spec in steps.STEPS if options.report or spec.name != "report"]
     from .lock import dataset_lock
 
     with contextlib.ExitStack() as hold:
@@ -203,8 +189,9 @@ def _run_plan(plan: list[tuple[str, Callable[[], Any]]], outcome: SubjectOutcome
     return outcome
 
 
-def _tuples(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+def _field(table: str | None) -> str:
+    """The :class:`ChainOptions` field of a ``--config`` table: its last word."""
+    return str(table).rsplit("-", 1)[-1]
 
 
 def _results(dataset: Path) -> dict[str, Any]:

@@ -17,14 +17,12 @@ import math
 import tomllib
 import types
 import typing
+from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 from .errors import SitstandError, one_line
-
-#: The tables a ``--config`` file may hold: one per step that takes parameters.
-CONFIG_TABLES: tuple[str, ...] = ("filter", "segment-phases", "invdyn", "extract-synergies", "simulate")
 
 _REASONS = {
     errno.ENOSPC: "no space left on the device; free some space and run again",
@@ -93,24 +91,27 @@ def read_toml(path: Path, what: str) -> dict[str, Any]:
         raise SitstandError(f"{path}: not valid TOML ({one_line(exc)})") from None
 
 
-def check_config_tables(data: dict[str, Any], source: str) -> None:
-    """Every top-level entry of a config file is a table of a step (see :data:`CONFIG_TABLES`)."""
-    valid = ", ".join(f"[{t}]" for t in CONFIG_TABLES)
+def check_config_tables(data: dict[str, Any], source: str, tables: Sequence[str]) -> None:
+    """Every top-level entry of a config file is one of the step ``tables``
+    (:data:`sitstand_cli.steps.CONFIG_TABLES`)."""
+    valid = ", ".join(f"[{t}]" for t in tables)
     for key, value in data.items():
-        if key not in CONFIG_TABLES:
+        if key not in tables:
             what = f"unknown table [{key}]" if isinstance(value, dict) else f"unknown top-level key {key!r}"
             raise SitstandError(f"{source}: {what} (a config file holds the tables {valid})")
         if not isinstance(value, dict):
             raise SitstandError(f"{source}: [{key}] must be a table, found {key} = {value!r}")
 
 
-def load_config_file(path: Path) -> dict[str, Any]:
-    """A ``--config`` file: UTF-8 TOML whose every table is a step's (see :data:`CONFIG_TABLES`)."""
+def load_config_file(path: Path, tables: Sequence[str] | None = None) -> dict[str, Any]:
+    """A ``--config`` file: UTF-8 TOML; with ``tables``, every top-level entry must be one of
+    them (:func:`check_config_tables`; the chain checks a file it is given itself)."""
     path = Path(path)
     if not path.is_file():
         raise SitstandError(f"{path}: config file not found" + (" (it is a folder)" if path.is_dir() else ""))
     data = read_toml(path, "config file")
-    check_config_tables(data, str(path))
+    if tables is not None:
+        check_config_tables(data, str(path), tables)
     return data
 
 

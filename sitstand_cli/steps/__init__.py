@@ -5,14 +5,17 @@ Each ``run_*`` function is what the matching CLI command calls. A step whose par
 input hashes are those of its last run (and whose outputs are unchanged on disk) is skipped
 and says so; ``force=True`` redoes it. Outputs are written atomically, the manifest last.
 
-One module per step (``filter``, ``phases``, ``synergies``, ``invdyn``, ``simulate``,
-``report``), the shared plumbing in ``_common``; see docs/CONVENTIONS.md for the map. The names
+One module per step (``ingest``, ``filter``, ``phases``, ``synergies``, ``invdyn``,
+``simulate``, ``report``), each declaring its steps (``SPECS``: name, parameters, inputs,
+outputs); the shared plumbing in ``_common``; see docs/CONVENTIONS.md for the map. :data:`STEPS`
+is the chain in order, :data:`CONFIG_TABLES` the tables a ``--config`` file may hold. The names
 below are importable from ``sitstand_cli.steps`` as before the package was cut.
 """
 
 from __future__ import annotations
 
-from ._common import StepResult, _override, emg_model_map, emg_muscles, load_config, synergy_step
+from . import filter, ingest, invdyn, phases, report, simulate, synergies
+from ._common import StepResult, StepSpec, _override, emg_model_map, emg_muscles, load_config, synergy_step
 from .filter import FilterParams, run_filter
 from .invdyn import InvdynParams, run_invdyn
 from .phases import KIN_BLOCKS, PhaseParams, run_segment_phases
@@ -21,7 +24,14 @@ from .simulate import (DESIGN_POSTURES, GAIN_ROWS_STEP, ROBUSTNESS, SimulatePara
                        run_simulate)
 from .synergies import SynergyParams, run_extract_synergies, run_synergies_table
 
-__all__ = ["DESIGN_POSTURES", "GAIN_ROWS_STEP", "KIN_BLOCKS", "ROBUSTNESS", "FilterParams", "InvdynParams",
-           "PhaseParams", "SimulateParams", "StepResult", "SynergyParams", "emg_model_map", "emg_muscles",
+#: Every dataset step, in the chain's order.
+STEPS: tuple[StepSpec, ...] = (ingest.SPECS + filter.SPECS + phases.SPECS + invdyn.SPECS
+                               + synergies.SPECS + simulate.SPECS + report.SPECS)
+
+#: The tables a ``--config`` file may hold: one per command whose steps take parameters.
+CONFIG_TABLES: tuple[str, ...] = tuple(dict.fromkeys(s.config_table for s in STEPS if s.config_table))
+
+__all__ = ["CONFIG_TABLES", "DESIGN_POSTURES", "GAIN_ROWS_STEP", "KIN_BLOCKS", "ROBUSTNESS", "STEPS", "FilterParams",
+           "InvdynParams", "PhaseParams", "SimulateParams", "StepResult", "StepSpec", "SynergyParams", "emg_model_map", "emg_muscles",
            "load_config", "run_extract_synergies", "run_filter", "run_invdyn", "run_report", "run_segment_phases",
            "run_simulate", "run_synergies_table", "synergy_step"]

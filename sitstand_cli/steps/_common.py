@@ -5,6 +5,7 @@ muscle file, stacked windows)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,38 @@ class StepResult:
     warnings: list[str] = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
 
+
+@dataclass(frozen=True)
+class StepSpec:
+    """A dataset step, declared once beside its code (each step module's ``SPEC``; the registry is
+    :data:`sitstand_cli.steps.STEPS`). The chain's plan and parameters, the ``--config`` tables
+    and the files docs/dataset_layout.md lists are taken from these declarations.
+
+    Paths are patterns as in docs/dataset_layout.md: ``<rec>`` a recording, ``<source>`` the
+    synergy analysis (the ``extract-synergies:<source>`` step), ``*`` any name.
+    """
+
+    name: str                        # in progress lines and the manifest: "filter", "extract-synergies:emg"
+    command: str                     # the CLI command that runs it
+    run: Callable[..., Any]          # ``run(dataset, params, force=...)``; without params: ``run(dataset, force=...)``
+    params: type | None = None       # its parameter dataclass (None: it takes none)
+    config_table: str | None = None  # the ``--config`` table that sets those parameters
+    chain_base: Mapping[str, Any] = field(default_factory=dict)  # the chain's values over the class defaults
+    chain_fixed: tuple[str, ...] = ()  # parameters the config table does not change for this step
+    needs: tuple[str, ...] = ()      # the steps whose outputs it reads
+    inputs: tuple[str, ...] = ()     # the dataset files it reads
+    outputs: tuple[str, ...] = ()    # the dataset files it writes (besides manifest.json)
+
+    def chain_params(self, values: Mapping[str, Any], source: str) -> Any:
+        """This step's parameters in the chain: :attr:`chain_base` over the class defaults, then
+        ``values`` (its config table, less :attr:`chain_fixed`); ``source`` names them in errors."""
+        assert self.params is not None, f"{self.name} takes no parameters"
+        params = self.params(**self.chain_base)
+        values = {k: v for k, v in values.items() if k not in self.chain_fixed}
+        with_overrides = getattr(params, "with_overrides", None)
+        if with_overrides is not None:
+            return with_overrides(values, source)
+        return _override(params, values, source, self.command)
 
 
 def emg_muscles(manifest: dict[str, Any]) -> list[str]:
@@ -64,15 +97,19 @@ def _override(params: Any, values: dict[str, Any], source: str, step: str) -> An
         if key not in names:
             raise SitstandError(f"{source}: unknown {step} parameter {key!r} (expected one of {', '.join(sorted(names))})")
     clean = {k: (None if isinstance(v, str) and v.lower() == "none" else v) for k, v in values.items()}
+    # a TOML array for a tuple parameter (drop_synergies, sweep): the dataclasses hold tuples
+    clean = {k: tuple(v) if isinstance(v, list) and isinstance(getattr(params, k), tuple) else v for k, v in clean.items()}
     check_types(params, clean, source, step)
     return replace(params, **clean)
 
 
 def load_config(path: Path | None, section: str) -> dict[str, Any]:
     """The ``[section]`` table of a TOML config file (empty when no file is given)."""
+    from . import CONFIG_TABLES
+
     if path is None:
         return {}
-    data = load_config_file(Path(path))
+    data = load_config_file(Path(path), CONFIG_TABLES)
     table = data.get(section, {})
     if not isinstance(table, dict):
         raise SitstandError(f"{path}: [{section}] must be a table")

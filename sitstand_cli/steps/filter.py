@@ -18,7 +18,7 @@ from ..filters import EmgFilterParams, filter_emg, filter_force, filter_markers,
 from ..lock import locked
 from ..quality import fill_short_gaps
 from ..store import Staging, load_manifest, read_arrays, record_step, step_is_current
-from ._common import StepResult, _hashes, _meta, _override, _require, _stream_path
+from ._common import StepResult, StepSpec, _hashes, _meta, _override, _require, _stream_path
 
 
 # -- filter -----------------------------------------------------------------------------------
@@ -237,3 +237,8 @@ def _mvc(manifest: dict[str, Any], recordings: dict[str, Any], filtered: dict[st
         if not v > 0:
             raise SitstandError(f"MVC of {m} is {v}: expected a positive value (is the channel flat?)")
     return values, source
+
+
+SPECS = (StepSpec("filter", "filter", run_filter, FilterParams, "filter", needs=("ingest",),
+                  inputs=("recordings/<rec>/{emg,markers,force}.parquet",),
+                  outputs=("filtered/<rec>/{emg,markers,force}.parquet",)),)

@@ -15,7 +15,8 @@ from ..constants import MUSCLES
 from ..errors import SitstandError, warn
 from ..lock import locked
 from ..store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
-from ._common import StepResult, _hashes, _muscles, _require, _segments, _window_arrays, emg_model_map, emg_muscles
+from ._common import (StepResult, StepSpec, _hashes, _muscles, _require, _segments, _window_arrays, emg_model_map,
+                      emg_muscles)
 
 
 # -- invdyn -----------------------------------------------------------------------------------
@@ -229,3 +230,10 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
         outputs = stage.commit()
     record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
     return StepResult(step, "written", outputs, bucket, summary)
+
+
+# in the chain always also per repetition: the m' synergies need one matrix per repetition
+SPECS = (StepSpec("invdyn", "invdyn", run_invdyn, InvdynParams, "invdyn", chain_base={"per_repetition": True},
+                  needs=("segment-phases",),
+                  inputs=("phases/windows_fine.parquet", "phases/windows_synergy.parquet"),
+                  outputs=("invdyn/{torques,activations,activations_synergy}.parquet", "invdyn/summary.json")),)

@@ -15,7 +15,7 @@ from ..errors import SitstandError, warn
 from ..lock import locked
 from ..seatoff import DEFAULT_EVENT_PATTERN
 from ..store import Staging, load_manifest, read_arrays, record_step, step_is_current
-from ._common import StepResult, _hashes, _override, _require, _stream_path, emg_muscles
+from ._common import StepResult, StepSpec, _hashes, _override, _require, _stream_path, emg_muscles
 
 
 # -- segment-phases ------------------------------------------------------------------------
@@ -426,3 +426,9 @@ def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.n
             for j, col in enumerate(colnames):
                 add(col, []).append(arr[:, j])
     return {k: np.concatenate(v) for k, v in blocks.items()}
+
+
+SPECS = (StepSpec("segment-phases", "segment-phases", run_segment_phases, PhaseParams, "segment-phases",
+                  needs=("filter",),
+                  inputs=("filtered/<rec>/{emg,markers,force}.parquet", "recordings/<rec>/events.parquet"),
+                  outputs=("phases/repetitions.parquet", "phases/windows_fine.parquet", "phases/windows_synergy.parquet")),)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ..lock import locked
 from ..store import load_manifest, record_step, sha256_file, step_entry, step_is_current
-from ._common import StepResult
+from ._common import StepResult, StepSpec
 
 
 # -- report -----------------------------------------------------------------------------------
@@ -43,3 +43,8 @@ def run_report(dataset: Path, out_html: Path | None = None, *, force: bool = Fal
     record_step(dataset, manifest, "report", params, hashes, outputs, list(result.warnings),
                 summary={"html": str(out_html), "external_outputs": external})
     return StepResult("report", "written", [str(out_html)], list(result.warnings), {"html": str(out_html)})
+
+
+# its inputs are the outputs of every step before it
+SPECS = (StepSpec("report", "report", run_report,
+                  outputs=("report/report.html", "report/summary.json", "report/figures/*.{png,svg}")),)

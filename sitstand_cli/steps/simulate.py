@@ -14,7 +14,7 @@ from ..constants import MUSCLES
 from ..errors import SitstandError, check_option, warn
 from ..lock import locked
 from ..store import Staging, load_manifest, read_arrays, record_step, step_entry, step_is_current
-from ._common import StepResult, _hashes, _muscles, _require, _window_arrays, emg_model_map, synergy_step
+from ._common import StepResult, StepSpec, _hashes, _muscles, _require, _window_arrays, emg_model_map, synergy_step
 
 
 # -- simulate ---------------------------------------------------------------------------------
@@ -331,3 +331,11 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
 
 #: Rows of the stored gain table (as :data:`sitstand_cli.simulate.GAIN_ROWS`).
 GAIN_ROWS_STEP = ("Kp_q", "Ki_q", "Kd_q", "Kp_dq", "Ki_dq", "Kd_dq")
+
+
+SPECS = (StepSpec("simulate", "simulate", run_simulate, SimulateParams, "simulate",
+                  needs=("invdyn", "extract-synergies:invdyn_strength"),
+                  inputs=("invdyn/{torques,activations}.parquet", "invdyn/summary.json", "phases/windows_fine.parquet",
+                          "synergies/invdyn_strength/{drive_W,drive_C,drive_trapezoids}.parquet",
+                          "synergies/invdyn_strength/selection.json"),
+                  outputs=("simulate/{trajectory,sweep}.parquet", "simulate/summary.json")),)

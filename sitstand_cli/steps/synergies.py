@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import SitstandError, check_option, warn
 from ..lock import locked
 from ..store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_is_current
-from ._common import StepResult, _hashes, _muscles, _override, _require, synergy_step
+from ._common import StepResult, StepSpec, _hashes, _muscles, _override, _require, synergy_step
 
 
 # -- extract-synergies ---------------------------------------------------------------------
@@ -218,3 +218,21 @@ def run_synergies_table(table: Path, out: Path, params: SynergyParams | None = N
     save_manifest(out, manifest)
     record_step(out, manifest, synergy_step("table"), param_dict, hashes, outputs, bucket, summary=summary)
     return StepResult("extract-synergies", "written", outputs, bucket, summary)
+
+
+_OUTPUTS = ("synergies/<source>/{fits,muscle_fits,W,C,trapezoids,similarity}.parquet", "synergies/<source>/selection.json")
+#: the strength-weighted analysis also writes its weights and the synergies of the average m' (issue 12)
+_STRENGTH_OUTPUTS = ("synergies/<source>/{weights,drive_W,drive_C,drive_trapezoids}.parquet",)
+
+SPECS = (
+    StepSpec(synergy_step("emg"), "extract-synergies", run_extract_synergies, SynergyParams, "extract-synergies",
+             chain_base={"source": "emg"}, needs=("segment-phases",), inputs=("phases/windows_synergy.parquet",),
+             outputs=_OUTPUTS),
+    StepSpec(synergy_step("invdyn"), "extract-synergies", run_extract_synergies, SynergyParams, "extract-synergies",
+             chain_base={"source": "invdyn"}, needs=("invdyn",), inputs=("invdyn/activations_synergy.parquet",),
+             outputs=_OUTPUTS),
+    # the strength-weighted synergies of m' that drive the simulation (issue 12)
+    StepSpec(synergy_step("invdyn_strength"), "extract-synergies", run_extract_synergies, SynergyParams,
+             "extract-synergies", chain_base={"source": "invdyn", "weighting": "strength"}, chain_fixed=("weighting",),
+             needs=("invdyn",), inputs=("invdyn/activations_synergy.parquet",), outputs=_OUTPUTS + _STRENGTH_OUTPUTS),
+)
