@@ -1,6 +1,6 @@
 """The ``ingest`` step, declared: its code stays in :mod:`sitstand_cli.ingest` (the importers
-read the files, ``ingest_subject`` / ``ingest_file`` write the dataset), which the CLI and
-plugins import from there."""
+read the files, ``ingest_subject`` / ``ingest_file`` write the dataset; the CLI and the tests
+import them from there)."""
 
 from __future__ import annotations
 
