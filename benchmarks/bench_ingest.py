@@ -4,7 +4,7 @@ Generates a C3D with 13 EMG channels at 1 kHz and 17 markers at 200 Hz, plus a 6
 then times, in the same run:
 
 * ``floor``  = ezc3d's bare read of the C3D + a plain pyarrow write of the same arrays;
-* ``ingest`` = ``sitstand_cli.ingest.ingest_subject`` (importer plugins, checks, hashes,
+* ``ingest`` = ``sitstand_cli.steps.ingest.ingest_subject`` (importer plugins, checks, hashes,
   provenance metadata, staging and manifest).
 
 Goal (issue 2): ingest within 1.5× of the floor. Run: ``python benchmarks/bench_ingest.py``.
@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from conftest import write_c3d  # noqa: E402
 
 from sitstand_cli.constants import MUSCLES  # noqa: E402
-from sitstand_cli.ingest import ingest_subject  # noqa: E402
+from sitstand_cli.steps.ingest import ingest_subject  # noqa: E402
 
 DURATION_S = 150.0
 MARKERS = ["LASI", "RASI", "SACR", "LTRO", "RTRO", "LKNE", "RKNE", "LANK", "RANK", "LHEE", "RHEE",

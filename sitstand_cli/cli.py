@@ -145,7 +145,7 @@ def ingest(
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Accept a body mass, height or chair height outside the human range (a warning instead of an error)."),
 ) -> None:
     """Read raw recordings into a Parquet dataset (one file per stream, with provenance)."""
-    from .ingest import ingest as run_ingest
+    from .steps.ingest import ingest as run_ingest
 
     if not source.exists():
         _error(f"{source}: no such file or folder")

@@ -1,4 +1,5 @@
-"""``ingest``: a subject folder (or one bare file) to a Parquet dataset with provenance.
+"""``ingest``, the reading side: a subject folder's (or one bare file's) recordings read, checked
+and planned as the dataset's tables.
 
 For a subject folder, every recording named in ``subject.toml`` is read by its importer plugin
 and split into the three streams of SPEC §1 at their native rates:
@@ -9,15 +10,15 @@ and split into the three streams of SPEC §1 at their native rates:
 * ``force``: seat and foot Fx/Fz in newtons, from the recording or from a separate force file
   whose times are shifted by ``force_time_offset_s`` onto the recording's clock.
 
-All recordings are read and checked before anything is written; files are written into a
-staging folder and moved into place, and the manifest is written last, so a failure leaves the
-dataset as it was. Inputs are only read. Re-running on unchanged inputs does nothing.
+:func:`plan_subject` / :func:`plan_file` read and check everything and return the tables to
+write; nothing is written here. The dataset step (hashes, staging, manifest) is
+:mod:`sitstand_cli.steps.ingest`. Inputs are only read.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
@@ -28,29 +29,15 @@ from . import __version__
 from .constants import FORCE_CHANNELS
 from .muscle_map import resolve_model_map
 from .errors import SitstandError, warn
-from .lock import locked
 from .plugins import Importer, choose_importer
 from .quality import MAX_FORCE_BODY_WEIGHTS, check_channels, coverage_warning, emg_limit, force_limit_n
 from .recording import Recording, Stream
-from .store import Staging, load_manifest, record_step, save_manifest, sha256_file, step_is_current
-from .subject import RecordingSpec, Subject, load_subject
+from .subject import RecordingSpec, Subject
 
 STEP = "ingest"
 VOLT_UNITS = {"v", "mv", "uv", "µv", "μv"}
 #: Files stored with a recording that are not streams of the chain (never filtered).
 EXTRAS = ("events", "model_outputs")
-
-
-@dataclass
-class IngestResult:
-    """What ingest did."""
-
-    dataset: Path
-    status: str  # "written" or "up to date"
-    recordings: list[str] = field(default_factory=list)
-    outputs: list[str] = field(default_factory=list)
-    warnings: list[str] = field(default_factory=list)
-
 
 
 def _importer_version(importer: Importer) -> str:
@@ -384,40 +371,10 @@ def _extras(rec: Recording, base: str, common: dict[str, Any]) -> list[_Planned]
     return planned
 
 
-def _commit(dataset: Path, planned: list[_Planned], bucket: list[str]) -> list[str]:
-    """Write every planned file into a staging folder, then move them all into place."""
-    with Staging(dataset) as stage:
-        for p in planned:
-            meta = dict(p.meta)
-            meta["warnings"] = [w for w in bucket if w.startswith(meta["source"]["path"] + ":")]
-            stage.table(p.rel, p.columns, meta)
-        return stage.commit()
-
-
-@locked(1, create=True)
-def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: str | None = None,
-                   allow_implausible: bool = False) -> IngestResult:
-    """Ingest every recording of a subject folder into the dataset ``out``
-    (``allow_implausible``: accept a body mass or height outside the human range, with a warning)."""
-    subject = load_subject(folder, allow_implausible=allow_implausible)
-    files: list[Path] = [subject.path]
-    for spec in subject.recordings:
-        for f, key in ((spec.file, "file"), (spec.force_file, "force_file")):
-            if f is None:
-                continue
-            if not f.is_file():
-                raise SitstandError(f"{subject.path}: recording {spec.name!r} {key}: {subject.relative(f)!r} not found")
-            files.append(f)
-    hashes = {subject.relative(f): sha256_file(f) for f in files}
-    params: dict[str, Any] = {"importer": importer, "format": 1}
-    if allow_implausible:  # recorded only when used, so existing datasets stay current
-        params["allow_implausible"] = True
-    out = Path(out)
-    manifest = load_manifest(out, required=False, rebuild=force)
-    if not force and step_is_current(out, manifest, STEP, params, hashes):
-        return IngestResult(out, "up to date", [s.name for s in subject.recordings])
-
-    bucket: list[str] = []
+def plan_subject(subject: Subject, hashes: dict[str, str], importer: str | None,
+                 bucket: list[str]) -> tuple[list[_Planned], Any]:
+    """Read and check every recording of a subject; return the tables to write and the EMG
+    channels' map to the model's muscles (None without EMG). Nothing is written."""
     for note in subject.warnings:
         warn(bucket, note)
     model_map = resolve_model_map(list(subject.emg), subject.emg_model_map) if subject.emg else None
@@ -430,61 +387,18 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
     planned: list[_Planned] = []
     for spec in subject.recordings:
         planned += _plan_recording(subject, spec, hashes, importer, bucket)
-    outputs = _commit(out, planned, bucket)
-    manifest["subject"] = {
-        "id": subject.id, "body_mass_kg": subject.body_mass_kg, "height_m": subject.height_m,
-        "sex": subject.sex, "chair_height_m": subject.chair_height_m,
-        "source_folder": str(Path(folder).resolve()), "mvc": subject.mvc,
-        "landmark_map": subject.markers, "emg_map": subject.emg, "force_map": subject.force,
-        "force_platforms": {k: list(v) for k, v in subject.force_platforms.items()},
-        "emg_muscles": list(subject.emg),
-        "emg_model_map": None if model_map is None else model_map.as_dict(),
-    }
-    manifest["recordings"] = {
-        spec.name: _manifest_entry(spec.role, subject.relative(spec.file),
-                                   [p for p in planned if p.meta["recording"] == spec.name])
-        for spec in subject.recordings
-    }
-    manifest["steps"] = []  # a new ingest invalidates every later step
-    save_manifest(out, manifest)
-    record_step(out, manifest, STEP, params, hashes, outputs, bucket,
-                summary={"recordings": len(subject.recordings)})
-    return IngestResult(out, "written", [s.name for s in subject.recordings], outputs, bucket)
+    return planned, model_map
 
 
-def _manifest_entry(role: str, source: str, planned: list[_Planned]) -> dict[str, Any]:
-    """A recording's manifest entry: the chain's streams, and the extras (events, model outputs)."""
-    kinds = [p.meta["stream"] for p in planned]
-    entry: dict[str, Any] = {"role": role, "source": source,
-                             "streams": sorted(k for k in kinds if k not in EXTRAS)}
-    extras = sorted(k for k in kinds if k in EXTRAS)
-    if extras:
-        entry["extras"] = extras
-    return entry
-
-
-@locked(1, create=True)
-def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | None = None,
-                options: Mapping[str, Any] | None = None) -> IngestResult:
-    """Ingest one bare file: markers and analog channels under their source labels."""
-    path = Path(path)
-    if not path.is_file():
-        raise SitstandError(f"{path}: file not found")
+def plan_file(path: Path, rel: str, digest: str, importer: str | None, options: Mapping[str, Any],
+              bucket: list[str]) -> list[_Planned]:
+    """Read and check one bare file (recording named after the file's stem): markers and analog
+    channels under their source labels, plus its events and model outputs. Nothing is written."""
     name = path.stem
-    if not name or name.startswith("."):
-        raise SitstandError(f"{path}: cannot name a recording after this file")
-    rel = path.name
-    hashes = {rel: sha256_file(path)}
-    params = {"importer": importer, "options": dict(options or {}), "format": 1, "bare": True}
-    out = Path(out)
-    manifest = load_manifest(out, required=False, rebuild=force)
-    if not force and step_is_current(out, manifest, STEP, params, hashes):
-        return IngestResult(out, "up to date", [name])
-    bucket: list[str] = []
-    rec, imp = _read(importer, path, options or {}, "file")
+    rec, imp = _read(importer, path, options, "file")
     for note in rec.warnings:
         warn(bucket, note)
-    common = {"recording": name, "sitstand_version": __version__, "step": STEP} | _source(rel, hashes[rel], imp)
+    common = {"recording": name, "sitstand_version": __version__, "step": STEP} | _source(rel, digest, imp)
     planned: list[_Planned] = []
     if rec.markers is not None:
         cols, labels = _marker_columns(rec)
@@ -508,17 +422,4 @@ def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | N
             "units": {"time": "s"} | dict(zip(a.labels, a.units))}))
     if not planned:
         raise SitstandError(f"{path}: the file holds neither markers nor analog channels")
-    planned += _extras(rec, f"recordings/{name}", common)
-    outputs = _commit(out, planned, bucket)
-    manifest.setdefault("recordings", {})[name] = _manifest_entry("bare", str(path.resolve()), planned)
-    manifest["steps"] = [s for s in manifest.get("steps", []) if s.get("step") != STEP]
-    record_step(out, manifest, STEP, params, hashes, outputs, bucket, summary={"recordings": 1})
-    return IngestResult(out, "written", [name], outputs, bucket)
-
-
-def ingest(path: Path, out: Path, **kwargs: Any) -> IngestResult:
-    """Ingest a subject folder or a bare file."""
-    path = Path(path)
-    if path.is_dir():
-        return ingest_subject(path, out, **kwargs)
-    return ingest_file(path, out, **kwargs)
+    return planned + _extras(rec, f"recordings/{name}", common)

@@ -66,7 +66,7 @@ def _tilt_pelvis(c3d: Path, deg: float) -> None:
 
 def _segment(tmp: Path, name: str, edit=None, **params):
     from sitstand_cli import steps
-    from sitstand_cli.ingest import ingest_subject
+    from sitstand_cli.steps.ingest import ingest_subject
 
     subj = Path(shutil.copytree(SAMPLE_DATA / "synth01", tmp / name / "subject"))
     if edit is not None:

@@ -129,7 +129,7 @@ def test_corrupt_and_missing(tmp_path: Path) -> None:
 
 
 def test_corrupt_c3d_through_ingest_says_what_is_wrong(tmp_path: Path) -> None:
-    from sitstand_cli.ingest import ingest_file
+    from sitstand_cli.steps.ingest import ingest_file
 
     for name, data in (("text.c3d", b"hello, not a c3d\n" * 10), ("empty.c3d", b"")):
         bad = tmp_path / name

@@ -115,7 +115,7 @@ def test_bad_simulate_options(chain_run: Path) -> None:
 
 
 def test_steps_need_their_inputs(tmp_path: Path, small_subject: Path) -> None:
-    from sitstand_cli.ingest import ingest_subject
+    from sitstand_cli.steps.ingest import ingest_subject
     from sitstand_cli.steps import run_invdyn
 
     with warnings.catch_warnings():

@@ -17,7 +17,7 @@ from conftest import SAMPLE_DATA, write_c3d
 from sitstand_cli.cli import app
 from sitstand_cli.constants import MUSCLES
 from sitstand_cli.errors import SitstandError, SitstandWarning
-from sitstand_cli.ingest import ingest_subject
+from sitstand_cli.steps.ingest import ingest_subject
 from sitstand_cli.phases import find_rises
 from sitstand_cli.quality import fill_short_gaps
 from sitstand_cli.steps import run_filter, run_segment_phases

@@ -37,7 +37,7 @@ from hypothesis import strategies as st  # noqa: E402
 from sitstand_cli.chain import ChainOptions  # noqa: E402
 from sitstand_cli.errors import SitstandError, SitstandWarning  # noqa: E402
 from sitstand_cli.guard import load_config_file  # noqa: E402
-from sitstand_cli.ingest import ingest_subject  # noqa: E402
+from sitstand_cli.steps.ingest import ingest_subject  # noqa: E402
 from sitstand_cli.plugins import get_importer, loaded_importers  # noqa: E402
 from sitstand_cli.recording import Recording  # noqa: E402
 from sitstand_cli.store import read_arrays  # noqa: E402

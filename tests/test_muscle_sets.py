@@ -209,7 +209,7 @@ def test_report_shows_the_map_and_the_free_muscles(real_emg_run):
 
 def _invdyn_activations(folder: Path, out: Path, **invdyn) -> pd.DataFrame:
     from sitstand_cli import steps
-    from sitstand_cli.ingest import ingest_subject
+    from sitstand_cli.steps.ingest import ingest_subject
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -185,7 +185,7 @@ def test_subject_folder_of_opensim_files_ingests_markers_and_forces(tmp_path: Pa
     tmp_path, not the repository): the dataset holds the same numbers, with provenance."""
     import shutil
 
-    from sitstand_cli.ingest import ingest_subject
+    from sitstand_cli.steps.ingest import ingest_subject
     from sitstand_cli.store import read_arrays, sha256_file
 
     trc = shared_file(f"{GAIT}/subject01_walk1.trc")

@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 
 from sitstand_cli.cli import app
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.ingest import ingest_subject
+from sitstand_cli.steps.ingest import ingest_subject
 from sitstand_cli.lock import LOCK_FILE, dataset_lock
 from sitstand_cli.store import MANIFEST
 from test_ingest import make_subject

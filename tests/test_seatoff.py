@@ -144,7 +144,7 @@ def test_eurobench_seat_offs_from_the_foot_force(subject):
 
 def _dataset(tmp: Path, name: str, edit=None) -> Path:
     from sitstand_cli import steps
-    from sitstand_cli.ingest import ingest_subject
+    from sitstand_cli.steps.ingest import ingest_subject
 
     subj = Path(shutil.copytree(SAMPLE_DATA / "synth01", tmp / name / "subject"))
     if edit is not None:

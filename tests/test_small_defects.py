@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from conftest import write_c3d
 from sitstand_cli.cli import app
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.ingest import ingest_subject
+from sitstand_cli.steps.ingest import ingest_subject
 from sitstand_cli.steps import PhaseParams
 from sitstand_cli.store import read_arrays
 from sitstand_cli.textformat import format_newtons

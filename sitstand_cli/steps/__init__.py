@@ -17,6 +17,7 @@ from __future__ import annotations
 from . import filter, ingest, invdyn, phases, report, simulate, synergies
 from ._common import StepResult, StepSpec, _override, emg_model_map, emg_muscles, load_config, synergy_step
 from .filter import FilterParams, run_filter
+from .ingest import IngestResult, ingest_file, ingest_subject
 from .invdyn import InvdynParams, run_invdyn
 from .phases import KIN_BLOCKS, PhaseParams, run_segment_phases
 from .report import run_report
@@ -32,6 +33,6 @@ STEPS: tuple[StepSpec, ...] = (ingest.SPECS + filter.SPECS + phases.SPECS + invd
 CONFIG_TABLES: tuple[str, ...] = tuple(dict.fromkeys(s.config_table for s in STEPS if s.config_table))
 
 __all__ = ["CONFIG_TABLES", "DESIGN_POSTURES", "GAIN_ROWS_STEP", "KIN_BLOCKS", "ROBUSTNESS", "STEPS", "FilterParams",
-           "InvdynParams", "PhaseParams", "SimulateParams", "StepResult", "StepSpec", "SynergyParams", "emg_model_map", "emg_muscles",
+           "IngestResult", "InvdynParams", "PhaseParams", "SimulateParams", "StepResult", "StepSpec", "SynergyParams", "emg_model_map", "emg_muscles", "ingest_file", "ingest_subject",
            "load_config", "run_extract_synergies", "run_filter", "run_invdyn", "run_report", "run_segment_phases",
            "run_simulate", "run_synergies_table", "synergy_step"]

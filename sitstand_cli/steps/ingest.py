@@ -1,11 +1,138 @@
-"""The ``ingest`` step, declared: its code stays in :mod:`sitstand_cli.ingest` (the importers
-read the files, ``ingest_subject`` / ``ingest_file`` write the dataset; the CLI and the tests
-import them from there)."""
+"""The ``ingest`` step: a subject folder (or one bare file) into the dataset.
+
+:mod:`sitstand_cli.ingest` reads and checks the files (importer plugins, channel maps, force
+files, data quality) and plans the tables; this module hashes the inputs, decides whether the
+step is current, writes the planned tables through a staging folder, and writes the manifest
+last, so a failure leaves the dataset as it was.
+"""
 
 from __future__ import annotations
 
-from ..ingest import ingest_subject
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..errors import SitstandError
+from ..ingest import EXTRAS, STEP, _Planned, plan_file, plan_subject
+from ..lock import locked
+from ..store import Staging, load_manifest, record_step, save_manifest, sha256_file, step_is_current
+from ..subject import load_subject
 from ._common import StepSpec
+
+
+@dataclass
+class IngestResult:
+    """What ingest did."""
+
+    dataset: Path
+    status: str  # "written" or "up to date"
+    recordings: list[str] = field(default_factory=list)
+    outputs: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def _commit(dataset: Path, planned: list[_Planned], bucket: list[str]) -> list[str]:
+    """Write every planned file into a staging folder, then move them all into place."""
+    with Staging(dataset) as stage:
+        for p in planned:
+            meta = dict(p.meta)
+            meta["warnings"] = [w for w in bucket if w.startswith(meta["source"]["path"] + ":")]
+            stage.table(p.rel, p.columns, meta)
+        return stage.commit()
+
+
+def _manifest_entry(role: str, source: str, planned: list[_Planned]) -> dict[str, Any]:
+    """A recording's manifest entry: the chain's streams, and the extras (events, model outputs)."""
+    kinds = [p.meta["stream"] for p in planned]
+    entry: dict[str, Any] = {"role": role, "source": source,
+                             "streams": sorted(k for k in kinds if k not in EXTRAS)}
+    extras = sorted(k for k in kinds if k in EXTRAS)
+    if extras:
+        entry["extras"] = extras
+    return entry
+
+
+@locked(1, create=True)
+def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: str | None = None,
+                   allow_implausible: bool = False) -> IngestResult:
+    """Ingest every recording of a subject folder into the dataset ``out``
+    (``allow_implausible``: accept a body mass or height outside the human range, with a warning)."""
+    subject = load_subject(folder, allow_implausible=allow_implausible)
+    files: list[Path] = [subject.path]
+    for spec in subject.recordings:
+        for f, key in ((spec.file, "file"), (spec.force_file, "force_file")):
+            if f is None:
+                continue
+            if not f.is_file():
+                raise SitstandError(f"{subject.path}: recording {spec.name!r} {key}: {subject.relative(f)!r} not found")
+            files.append(f)
+    hashes = {subject.relative(f): sha256_file(f) for f in files}
+    params: dict[str, Any] = {"importer": importer, "format": 1}
+    if allow_implausible:  # recorded only when used, so existing datasets stay current
+        params["allow_implausible"] = True
+    out = Path(out)
+    manifest = load_manifest(out, required=False, rebuild=force)
+    if not force and step_is_current(out, manifest, STEP, params, hashes):
+        return IngestResult(out, "up to date", [s.name for s in subject.recordings])
+
+    bucket: list[str] = []
+    planned, model_map = plan_subject(subject, hashes, importer, bucket)
+    outputs = _commit(out, planned, bucket)
+    manifest["subject"] = {
+        "id": subject.id, "body_mass_kg": subject.body_mass_kg, "height_m": subject.height_m,
+        "sex": subject.sex, "chair_height_m": subject.chair_height_m,
+        "source_folder": str(Path(folder).resolve()), "mvc": subject.mvc,
+        "landmark_map": subject.markers, "emg_map": subject.emg, "force_map": subject.force,
+        "force_platforms": {k: list(v) for k, v in subject.force_platforms.items()},
+        "emg_muscles": list(subject.emg),
+        "emg_model_map": None if model_map is None else model_map.as_dict(),
+    }
+    manifest["recordings"] = {
+        spec.name: _manifest_entry(spec.role, subject.relative(spec.file),
+                                   [p for p in planned if p.meta["recording"] == spec.name])
+        for spec in subject.recordings
+    }
+    manifest["steps"] = []  # a new ingest invalidates every later step
+    save_manifest(out, manifest)
+    record_step(out, manifest, STEP, params, hashes, outputs, bucket,
+                summary={"recordings": len(subject.recordings)})
+    return IngestResult(out, "written", [s.name for s in subject.recordings], outputs, bucket)
+
+
+@locked(1, create=True)
+def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | None = None,
+                options: Mapping[str, Any] | None = None) -> IngestResult:
+    """Ingest one bare file: markers and analog channels under their source labels."""
+    path = Path(path)
+    if not path.is_file():
+        raise SitstandError(f"{path}: file not found")
+    name = path.stem
+    if not name or name.startswith("."):
+        raise SitstandError(f"{path}: cannot name a recording after this file")
+    rel = path.name
+    hashes = {rel: sha256_file(path)}
+    params = {"importer": importer, "options": dict(options or {}), "format": 1, "bare": True}
+    out = Path(out)
+    manifest = load_manifest(out, required=False, rebuild=force)
+    if not force and step_is_current(out, manifest, STEP, params, hashes):
+        return IngestResult(out, "up to date", [name])
+    bucket: list[str] = []
+    planned = plan_file(path, rel, hashes[rel], importer, options or {}, bucket)
+    outputs = _commit(out, planned, bucket)
+    manifest.setdefault("recordings", {})[name] = _manifest_entry("bare", str(path.resolve()), planned)
+    manifest["steps"] = [s for s in manifest.get("steps", []) if s.get("step") != STEP]
+    record_step(out, manifest, STEP, params, hashes, outputs, bucket, summary={"recordings": 1})
+    return IngestResult(out, "written", [name], outputs, bucket)
+
+
+def ingest(path: Path, out: Path, **kwargs: Any) -> IngestResult:
+    """Ingest a subject folder or a bare file."""
+    path = Path(path)
+    if path.is_dir():
+        return ingest_subject(path, out, **kwargs)
+    return ingest_file(path, out, **kwargs)
+
 
 # run(subject_folder, dataset, force=..., allow_implausible=...): the chain's first step
 SPECS = (StepSpec("ingest", "ingest", ingest_subject,
