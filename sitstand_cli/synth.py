@@ -639,10 +639,14 @@ def measure_events(motion: _Motion, seg: SegmentParams, chair: sk.ChairParams, t
 # poses
 
 
+#: Depth of the seated hip below the seat height, m (where the spring carries the seated load).
+_SEATED_DEPTH_M = 0.045
+
+
 def _seated_pose(xh0: float, q3: float, q4: float, seg: SegmentParams, chair: sk.ChairParams) -> dict:
     """Seated leg pose: hip at x = ``xh0`` (m) and 4.5 cm below the seat height (about where the
     spring carries the seated load); ``kleg`` is its legs' term of the CoM x (β1 cos q1 + β2 cos q2)."""
-    z = chair.height_m - 0.045
+    z = chair.height_m - _SEATED_DEPTH_M
     q1, q2 = _two_link_ik(np.array(xh0), np.array(z), seg)
     b = _com_coefficients(seg)
     return {"xh0": float(xh0), "z": float(z), "q1": float(q1), "q2": float(q2), "q3": float(q3), "q4": float(q4),
@@ -847,6 +851,39 @@ def _place_events(rep: _Rep, build, seg: SegmentParams, chair: sk.ChairParams,
     return ev
 
 
+#: Retargeting of a phase 3 the body cannot reach (:func:`_place_reachable`): step, s, and the
+#: latest phase 3 tried (window time, s; the clip's upper end).
+_RETARGET = {"step_s": 0.01, "p3_max_s": 1.55}
+
+
+def _place_reachable(rep: _Rep, build, seg: SegmentParams, chair: sk.ChairParams) -> tuple[np.ndarray, dict | None]:
+    """:func:`_place_events`, and where the body's designed motion cannot reach the drawn phase
+    3 (the anchors do not converge or an event disappears; e.g. a 1.60 m female body needs its
+    knee's most forward point ≥ ≈ 0.41 s after seat-off, not the clip's 0.40 s), phase 3 is
+    moved later in 10 ms steps up to the clip's 1.55 s, phase 4 with it (kept ≥ phase 3 +
+    0.40 s). Returns the measured event times and the retarget (None when the draw was
+    reached; else the paper draw and the target used, both window time). The reference body
+    reaches every draw: its output is that of the plain placement."""
+    paper = rep.drawn.copy()
+    first_error = None
+    while True:
+        try:
+            ev = _place_events(rep, build, seg, chair)
+        except SitstandError as exc:
+            first_error = first_error or exc
+            t3 = float(rep.drawn[2]) + _RETARGET["step_s"]
+            if t3 > _RETARGET["p3_max_s"] + 1e-9:
+                raise SitstandError(f"{first_error} (also with phase 3 moved up to {_RETARGET['p3_max_s']:.2f} s "
+                                    f"in the window)") from None
+            t4 = min(max(float(rep.drawn[3]), t3 + _PHASE_CLIP["p4_after_p3"]), _PHASE_CLIP["p4_max"])
+            rep.drawn = np.array([rep.drawn[0], rep.drawn[1], t3, t4])
+            continue
+        if first_error is None:
+            return ev, None
+        return ev, {"paper_draw_s": [float(x) for x in paper], "target_s": [float(x) for x in rep.drawn],
+                    "reason": str(first_error)}
+
+
 # ============================================================================================
 # planted synergies and EMG
 
@@ -1016,8 +1053,15 @@ class SynthResult:
     warnings: tuple[str, ...] = ()
 
 
-#: Default mean poses and their per-repetition SDs: seated hip x (m, from the ankle), seated
-#: pelvis / HAT angles (deg), the lean at seat-off (deg) and the CoM's most forward x (m).
+#: The reference body the defaults below were designed and measured on (the sample subject:
+#: 72 kg, 1.74 m, male). For another body, the lengths of the setting scale by height / this
+#: (geometric similarity): the chair height (when no chair is given), the foot (heel and toe x,
+#: when not given) and the seated hip x with its SD. docs/synth.md.
+REF_HEIGHT_M = 1.74
+#: The reference body's foot: heel and toe x from the ankle, m.
+_REF_FOOT_X_M = (-0.06, 0.19)
+#: Default mean poses and their per-repetition SDs: seated hip x (m, from the ankle, for the
+#: reference body), seated pelvis / HAT angles (deg), the lean at seat-off (deg).
 _POSES = {
     "seated_xh0": (-0.24, 0.004), "seated_q3": (88.0, 2.0), "seated_q4": (84.0, 1.5),
     "lean_q3": (48.0, 1.5), "lean_q4": (36.0, 1.5),
@@ -1042,13 +1086,23 @@ _PHASE_CLIP = {"p1": (0.15, 0.45), "p3": (1.40, 1.55), "p4_after_p3": 0.40, "p4_
 _SCHEDULE = {"first_seat_off_s": 3.0, "stand_min_s": 1.0, "sit_min_s": 0.6, "tail_s": 0.5}
 
 
+def _body_chair(height_m: float) -> sk.ChairParams:
+    """The chair for a body of ``height_m`` when the caller gave none: SPEC §6's, its seat height
+    scaled by height / :data:`REF_HEIGHT_M` (a lab sets the seat to the subject's leg length; the
+    sample body keeps SPEC's 0.555 m exactly)."""
+    ref = sk.ChairParams()
+    return sk.ChairParams(height_m=ref.height_m * (float(height_m) / REF_HEIGHT_M), k_z_n_per_m=ref.k_z_n_per_m,
+                          c_x_ns_per_m=ref.c_x_ns_per_m, c_z_ns_per_m=ref.c_z_ns_per_m)
+
+
 def _draw_phases(rng: np.random.Generator) -> np.ndarray:
     """Window-relative phase starts drawn from the paper (PAPER_PHASES_S), clipped to what the
     designed motion can do within the default muscles (docs/synth.md): phase 1 to
     [0.15, 0.45] s, phase 3 to [1.40, 1.55] s (the knee's forward excursion after seat-off
     needs ≥ 0.4 s), phase 4 to [t3 + 0.40, 1.95] s (the extension after the knee's most
     forward point needs ≥ 0.4 s; the paper's 0.28 s mean would need several times the knee
-    and ankle capacity)."""
+    and ankle capacity). A body that cannot reach the drawn phase 3 gets it later
+    (:func:`_place_reachable`)."""
     (m1, s1), _, (m3, s3), (m4, s4) = PAPER_PHASES_S
     t1 = float(np.clip(rng.normal(m1, s1), *_PHASE_CLIP["p1"]))
     t3 = float(np.clip(rng.normal(m3, s3), *_PHASE_CLIP["p3"]))
@@ -1164,8 +1218,8 @@ def make_subject(
     facing_deg: float = 0.0,
     lab_origin_m: tuple[float, float] = (0.6, 0.9),
     ankle_height_m: float = 0.08,
-    heel_x_m: float = -0.06,
-    toe_x_m: float = 0.19,
+    heel_x_m: float | None = None,
+    toe_x_m: float | None = None,
     check_muscles: bool = True,
     muscles: str | Path | MuscleParams | None = None,
     allow_implausible: bool = False,
@@ -1327,7 +1381,15 @@ def _validate_options(o: dict) -> None:
     for name in ("marker_noise_m", "force_noise_n", "emg_noise_v"):
         need_real(name, "a number ≥ 0", lambda v: v >= 0)
     for name in ("facing_deg", "ankle_height_m", "heel_x_m", "toe_x_m"):
-        need_real(name, "a finite number", lambda v: True)
+        if o[name] is not None or name in ("facing_deg", "ankle_height_m"):
+            need_real(name, "a finite number", lambda v: True)
+    # the foot the caller did not give scales with the body (height valid by now): docs/synth.md
+    ref_heel, ref_toe = _REF_FOOT_X_M
+    scale = float(o["height_m"]) / REF_HEIGHT_M
+    if o["heel_x_m"] is None:
+        o["heel_x_m"] = ref_heel * scale
+    if o["toe_x_m"] is None:
+        o["toe_x_m"] = ref_toe * scale
     if not o["heel_x_m"] < o["toe_x_m"]:
         raise SitstandError(f"heel_x_m must be < toe_x_m, got {o['heel_x_m']!r} and {o['toe_x_m']!r}")
     lab = o["lab_origin_m"]
@@ -1375,12 +1437,14 @@ def _write_subject(out: Path, mp: MuscleParams | None, muscle_info: dict, *, see
     options already validated, ``mp`` None = no plausibility check."""
     from sitstand_cli import __version__
 
-    chair = chair or sk.ChairParams()
+    chair = chair or _body_chair(height_m)
     rng = np.random.default_rng(seed)
     lengths = default_lengths(height_m, sex)
     seg = de_leva(body_mass_kg, lengths, sex)
     feet_mass_kg = float(body_mass_kg - seg.mass_kg.sum())  # de Leva's feet: the rest of the body
     foot = {"ankle_height_m": ankle_height_m, "heel_x_m": heel_x_m, "toe_x_m": toe_x_m}
+    scale = float(height_m) / REF_HEIGHT_M  # geometric similarity with the reference body
+    xh0_mean, xh0_sd = _POSES["seated_xh0"][0] * scale, _POSES["seated_xh0"][1] * scale
     cop_x = _SEATED_COP_X_M
     D = _DEG
     q_st = np.array([_STAND_DEG["q1"], _STAND_DEG["q1"] + _STAND_DEG["theta2"], _STAND_DEG["q3"], _STAND_DEG["q4"]]) * D
@@ -1410,19 +1474,24 @@ def _write_subject(out: Path, mp: MuscleParams | None, muscle_info: dict, *, see
     for r_i in range(recordings):
         name = f"sts{r_i + 1:02d}"
         seat_off_plan, std_start = _schedule(rng, repetitions, duration_s)
-        seated = [_seated_pose(rng.normal(*_POSES["seated_xh0"]), rng.normal(*_POSES["seated_q3"]) * D,
+        seated = [_seated_pose(rng.normal(xh0_mean, xh0_sd), rng.normal(*_POSES["seated_q3"]) * D,
                                rng.normal(*_POSES["seated_q4"]) * D, seg, chair) for _ in range(repetitions + 1)]
         reps = []
         for k in range(repetitions):
             lean = {"q3": rng.normal(*_POSES["lean_q3"]) * D, "q4": rng.normal(*_POSES["lean_q4"]) * D}
-            reps.append(_Rep(seat_off_s=float(seat_off_plan[k]), drawn=_draw_phases(rng), seated=seated[k],
-                             lean=lean, std_start_s=float(std_start[k]), next_seated=seated[k + 1]))
+            rep = _Rep(seat_off_s=float(seat_off_plan[k]), drawn=np.zeros(4), seated=seated[k],
+                       lean=lean, std_start_s=float(std_start[k]), next_seated=seated[k + 1])
+            rep.drawn = _draw_phases(rng)
+            reps.append(rep)
         sway = [[(0.3 * D, f, ph) for f, ph in zip(rng.uniform(0.1, 0.6, 2), rng.uniform(0, 2 * math.pi, 2))]
                 for _ in range(2)]
-        for rep in reps:  # place each repetition's events on a motion holding only it
+        retargets = []
+        for k, rep in enumerate(reps):  # place each repetition's events on a motion holding only it
             span = (rep.seat_off_s - 3.0, rep.seat_off_s + 3.0)
-            _place_events(rep, lambda rep=rep, span=span: _Smoothed(
+            _, moved = _place_reachable(rep, lambda rep=rep, span=span: _Smoothed(
                 _build_motion([rep], rep.seated, stand, seg, chair, cop_x, sway), *span), seg, chair)
+            if moved is not None:
+                retargets.append({"repetition": k + 1, **moved})
         motion = _Smoothed(_build_motion(reps, seated[0], stand, seg, chair, cop_x, sway), 0.0, duration_s)
         events = np.array([measure_events(motion, seg, chair, rep.anchors[1]) for rep in reps])
         seat_off = events[:, 1]
@@ -1563,6 +1632,8 @@ def _write_subject(out: Path, mp: MuscleParams | None, muscle_info: dict, *, see
             "marker_gaps": [{"marker": MARKER_LABELS[i], "start_frame": s0, "end_frame": s1} for i, s0, s1 in gaps],
             "plausibility": plaus,
         })
+        if retargets:  # only then (the reference body's truth.json is unchanged): docs/synth.md
+            summary_recs[-1]["phase_retargets"] = retargets
 
     toml_text = _subject_toml(subject_id, body_mass_kg, height_m, sex, chair.height_m,
                               [(n, c.name, f.name) for n, c, f in rec_files], mvc)
