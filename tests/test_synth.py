@@ -465,3 +465,75 @@ def test_muscle_file_and_params_recorded(tmp_path, monkeypatch):
     assert seen[-1] is weak
     # default: the packaged file
     assert synth.make_subject(tmp_path / "c", **FAST).summary["muscle_params"]["file"] == str(src)
+
+
+# --- any plausible body (issue 12): the setting scales with height, unreachable phase 3 retargeted
+
+#: (seed, body mass kg, height m, sex): corners and middle of the grid synth is meant for that the
+#: default muscles can carry (docs/synth.md: 110 kg exceeds them at 1.95 m), incl. issue 12's bodies.
+BODIES = [
+    (0, 50.0, 1.50, "female"),
+    (4, 50.0, 1.50, "male"),
+    (3, 58.0, 1.60, "female"),
+    (6, 65.0, 1.70, "female"),
+    (2, 80.0, 1.80, "male"),
+    (1, 95.0, 1.95, "male"),
+]
+
+
+@pytest.mark.parametrize("seed,mass,height,sex", BODIES)
+def test_any_plausible_body_passes_its_own_checks(tmp_path, seed, mass, height, sex):
+    """One repetition per body, every plausibility check on (activation < 1, no residual, CoM
+    over the feet after seat-off, SPEC §4 phases on the drawn — or retargeted — times), no
+    warning. The chair and the foot scale with height / 1.74 m (the caller gave neither)."""
+    res = _make(tmp_path / "s", seed=seed, body_mass_kg=mass, height_m=height, sex=sex,
+                repetitions=1, duration_s=None)
+    rec = res.summary["recordings"][0]
+    p = rec["plausibility"]
+    assert p["max_activation_needed"] < 1.0 and p["max_residual_torque_nm"] < 1e-6
+    assert p["com_margin_heel_m"] > 0.0 and p["com_margin_toe_m"] > 0.05
+    assert rec["max_phase_error_s"] < 1e-6
+    s = height / synth.REF_HEIGHT_M
+    foot = res.summary["foot"]
+    assert foot["heel_x_m"] == pytest.approx(-0.06 * s, rel=1e-12)
+    assert foot["toe_x_m"] == pytest.approx(0.19 * s, rel=1e-12)
+    assert res.summary["chair"]["height_m"] == pytest.approx(0.555 * s, rel=1e-12)
+    toml = tomllib.loads(res.subject_file.read_text())
+    assert toml["subject"]["chair_height_m"] == pytest.approx(0.555 * s, rel=1e-12)
+    for r in rec.get("phase_retargets", []):  # moved later, never earlier, and reached
+        assert r["target_s"][2] > r["paper_draw_s"][2]
+        assert r["target_s"][3] >= r["target_s"][2] + 0.40 - 1e-12
+        assert rec["phase_window_s"][r["repetition"] - 1][2] == pytest.approx(r["target_s"][2], abs=1e-6)
+
+
+def test_given_foot_and_chair_are_kept(tmp_path):
+    res = synth.make_subject(tmp_path / "s", **FAST, height_m=1.60, heel_x_m=-0.07, toe_x_m=0.20,
+                             chair=sk.ChairParams(height_m=0.50))
+    assert res.summary["foot"]["heel_x_m"] == -0.07 and res.summary["foot"]["toe_x_m"] == 0.20
+    assert res.summary["chair"]["height_m"] == 0.50
+
+
+def test_unreachable_phase3_is_retargeted_later(monkeypatch):
+    """_place_reachable: a placement that fails below phase 3 = 1.43 s is retried 10 ms later
+    until it succeeds; the paper draw and the target are returned."""
+    rep = synth._Rep(seat_off_s=5.0, drawn=np.array([0.3, 1.0, 1.40, 1.80]), seated={}, lean={},
+                     std_start_s=8.0, next_seated=None)
+    tried = []
+
+    def fake_place(r, build, seg, chair):
+        tried.append(float(r.drawn[2]))
+        if r.drawn[2] < 1.43 - 1e-9:
+            raise SitstandError("synthetic repetition: phase times did not converge (error 0.01 s)")
+        return r.drawn + 4.0
+
+    monkeypatch.setattr(synth, "_place_events", fake_place)
+    ev, moved = synth._place_reachable(rep, None, None, None)
+    assert tried == pytest.approx([1.40, 1.41, 1.42, 1.43])
+    assert moved["paper_draw_s"][2] == 1.40 and moved["target_s"][2] == pytest.approx(1.43)
+    assert moved["target_s"][3] == pytest.approx(1.83)  # phase 4 kept ≥ phase 3 + 0.40 s
+    assert "did not converge" in moved["reason"]
+    # never reachable: the first error, and how far it was tried
+    rep.drawn = np.array([0.3, 1.0, 1.50, 1.90])
+    monkeypatch.setattr(synth, "_place_events", lambda *a: (_ for _ in ()).throw(SitstandError("no phase 3")))
+    with pytest.raises(SitstandError, match="no phase 3.*1.55 s"):
+        synth._place_reachable(rep, None, None, None)
