@@ -65,6 +65,7 @@ __all__ = [
     "CAPACITY_STEP",
     "SMOOTH_SIGMA_S",
     "HEIGHT_RANGE_M",
+    "REF_HEIGHT_M",
 ]
 
 #: Native rates of the streams, Hz (SPEC §1).
@@ -1236,7 +1237,9 @@ def make_subject(
     electrode noise ``emg_noise_v`` (SD, V); ``marker_gaps`` puts two short NaN gaps in RKNE per
     recording; lab placement: ``facing_deg`` (direction of x_sagittal in the lab, CCW from lab
     +x), ``lab_origin_m`` (ankle joint x, y), ``ankle_height_m`` above the floor; the foot
-    spans ``heel_x_m`` … ``toe_x_m`` along x from the ankle. ``duration_s`` None →
+    spans ``heel_x_m`` … ``toe_x_m`` along x from the ankle (None: −0.06 and +0.19 m scaled by
+    height / :data:`REF_HEIGHT_M`; ``chair`` None: SPEC §6's with the seat height scaled the
+    same way — docs/synth.md, *Any body*). ``duration_s`` None →
     :func:`default_duration_s` (34 s for 5 repetitions).
 
     Plausibility: ``check_muscles`` runs the check — CoM over the feet after seat-off and the
