@@ -1096,6 +1096,31 @@ def _body_chair(height_m: float) -> sk.ChairParams:
                           c_x_ns_per_m=ref.c_x_ns_per_m, c_z_ns_per_m=ref.c_z_ns_per_m)
 
 
+def _lean_com_x(xh0: float, seg: SegmentParams, chair: sk.ChairParams) -> float:
+    """CoM x (m) of the seated leg pose with hip x ``xh0`` and the trunk at the mean lean of
+    seat-off (:data:`_POSES`): where the CoM leaves the seat."""
+    q3, q4 = _POSES["lean_q3"][0] * _DEG, _POSES["lean_q4"][0] * _DEG
+    b = _com_coefficients(seg)
+    return _seated_pose(xh0, q3, q4, seg, chair)["kleg"] + b[2] * math.cos(q3) + b[3] * math.cos(q4)
+
+
+def _seated_hip_x(seg: SegmentParams, chair: sk.ChairParams, scale: float) -> float:
+    """Mean seated hip x (m from the ankle) of this body on ``chair``: the one that puts the CoM
+    at the seat-off lean (:func:`_lean_com_x`) where the reference body's is (−0.029 m at hip x
+    −0.24 m), times ``scale`` (height / :data:`REF_HEIGHT_M`), rounded to 0.1 mm (the reference
+    body gets −0.24 m exactly). So the CoM leaves the seat as far over the (scaled) feet for the
+    body's own segment proportions: de Leva's female legs (thigh 0.85 of the shank, the male's
+    0.97) and trunk put it 1.2–1.4 cm further back at the same scaled hip x (docs/synth.md)."""
+    ref_seg = de_leva(72.0, default_lengths(REF_HEIGHT_M, "male"), "male")
+    x0 = _POSES["seated_xh0"][0]
+    target = _lean_com_x(x0, ref_seg, sk.ChairParams()) * scale
+    f = lambda x: _lean_com_x(x, seg, chair) - target  # noqa: E731
+    lo, hi = x0 * scale - 0.1, x0 * scale + 0.1
+    if not f(lo) < 0.0 < f(hi):
+        raise SitstandError("synthetic pose: no seated hip position puts this body's CoM over the feet at seat-off")
+    return float(round(optimize.brentq(f, lo, hi, xtol=1e-12), 4))
+
+
 def _draw_phases(rng: np.random.Generator) -> np.ndarray:
     """Window-relative phase starts drawn from the paper (PAPER_PHASES_S), clipped to what the
     designed motion can do within the default muscles (docs/synth.md): phase 1 to
@@ -1447,7 +1472,7 @@ def _write_subject(out: Path, mp: MuscleParams | None, muscle_info: dict, *, see
     feet_mass_kg = float(body_mass_kg - seg.mass_kg.sum())  # de Leva's feet: the rest of the body
     foot = {"ankle_height_m": ankle_height_m, "heel_x_m": heel_x_m, "toe_x_m": toe_x_m}
     scale = float(height_m) / REF_HEIGHT_M  # geometric similarity with the reference body
-    xh0_mean, xh0_sd = _POSES["seated_xh0"][0] * scale, _POSES["seated_xh0"][1] * scale
+    xh0_mean, xh0_sd = _seated_hip_x(seg, chair, scale), _POSES["seated_xh0"][1] * scale
     cop_x = _SEATED_COP_X_M
     D = _DEG
     q_st = np.array([_STAND_DEG["q1"], _STAND_DEG["q1"] + _STAND_DEG["theta2"], _STAND_DEG["q3"], _STAND_DEG["q4"]]) * D
