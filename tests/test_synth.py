@@ -537,3 +537,35 @@ def test_unreachable_phase3_is_retargeted_later(monkeypatch):
     monkeypatch.setattr(synth, "_place_events", lambda *a: (_ for _ in ()).throw(SitstandError("no phase 3")))
     with pytest.raises(SitstandError, match="no phase 3.*1.55 s"):
         synth._place_reachable(rep, None, None, None)
+
+
+def test_reference_body_setting_is_exactly_the_old_one():
+    """The 1.74 m male reference body (the sample subject) keeps SPEC's chair, the −0.24 m hip and
+    the −0.06 / 0.19 m foot exactly (its files are unchanged byte for byte: docs/synth.md)."""
+    from sitstand_cli.model.segments import de_leva
+
+    assert synth._body_chair(1.74) == sk.ChairParams()
+    seg = de_leva(72.0, synth.default_lengths(1.74, "male"), "male")
+    assert synth._seated_hip_x(seg, sk.ChairParams(), 1.0) == -0.24
+    o = dict(seed=1, recordings=1, repetitions=1, n_synergies=4, subject_id="x", sex="male", duration_s=None,
+             body_mass_kg=72.0, height_m=1.74, marker_noise_m=0.0, force_noise_n=0.0, emg_noise_v=0.0,
+             facing_deg=0.0, ankle_height_m=0.08, heel_x_m=None, toe_x_m=None, lab_origin_m=(0.6, 0.9), chair=None)
+    synth._validate_options(o)
+    assert (o["heel_x_m"], o["toe_x_m"]) == (-0.06, 0.19)
+
+
+def test_seated_hip_puts_the_lean_com_where_the_reference_body_has_it():
+    """Another body's seated hip x makes the seat-off CoM (seated legs, mean lean) the reference
+    body's × height / 1.74 m, to the 0.1 mm rounding of the hip x (CoM moves less than the hip)."""
+    from sitstand_cli.model.segments import de_leva
+
+    ref = de_leva(72.0, synth.default_lengths(1.74, "male"), "male")
+    x_ref = synth._lean_com_x(-0.24, ref, sk.ChairParams())
+    for mass, h, sex in ((58.0, 1.60, "female"), (95.0, 1.95, "male"), (50.0, 1.50, "female")):
+        seg = de_leva(mass, synth.default_lengths(h, sex), sex)
+        chair = synth._body_chair(h)
+        xh = synth._seated_hip_x(seg, chair, h / 1.74)
+        assert synth._lean_com_x(xh, seg, chair) == pytest.approx(x_ref * h / 1.74, abs=1e-4)
+    # the female legs need the hip nearer the ankle than plain scaling (−0.24 m × s) puts it
+    seg = de_leva(58.0, synth.default_lengths(1.60, "female"), "female")
+    assert synth._seated_hip_x(seg, synth._body_chair(1.60), 1.60 / 1.74) > -0.24 * 1.60 / 1.74 + 0.01
