@@ -470,13 +470,14 @@ def test_muscle_file_and_params_recorded(tmp_path, monkeypatch):
 # --- any plausible body (issue 12): the setting scales with height, unreachable phase 3 retargeted
 
 #: (seed, body mass kg, height m, sex): corners and middle of the grid synth is meant for that the
-#: default muscles can carry (docs/synth.md: 110 kg exceeds them at 1.95 m), incl. issue 12's bodies.
+#: default muscles can carry (docs/synth.md: 110 kg exceeds them at 1.95 m male), incl. issue 12's bodies.
 BODIES = [
     (0, 50.0, 1.50, "female"),
     (4, 50.0, 1.50, "male"),
     (3, 58.0, 1.60, "female"),
-    (6, 65.0, 1.70, "female"),
+    (8, 110.0, 1.65, "female"),
     (2, 80.0, 1.80, "male"),
+    (5, 90.0, 1.95, "female"),
     (1, 95.0, 1.95, "male"),
 ]
 
