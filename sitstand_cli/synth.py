@@ -854,13 +854,14 @@ def _place_events(rep: _Rep, build, seg: SegmentParams, chair: sk.ChairParams,
 
 #: Retargeting of a phase 3 the body cannot reach (:func:`_place_reachable`): step, s, and the
 #: latest phase 3 tried (window time, s; the clip's upper end).
-_RETARGET = {"step_s": 0.01, "p3_max_s": 1.55}
+_RETARGET = {"step_s": 0.01, "p3_max_s": 1.55}  # = _PHASE_CLIP["p3"][1] (defined further down)
 
 
 def _place_reachable(rep: _Rep, build, seg: SegmentParams, chair: sk.ChairParams) -> tuple[np.ndarray, dict | None]:
     """:func:`_place_events`, and where the body's designed motion cannot reach the drawn phase
-    3 (the anchors do not converge or an event disappears; e.g. a 1.60 m female body needs its
-    knee's most forward point ≥ ≈ 0.41 s after seat-off, not the clip's 0.40 s), phase 3 is
+    3 (the anchors do not converge or an event disappears; e.g. seed 3's 1.60 m female body
+    with the hip at −0.24 m × s needed its knee's most forward point ≥ 0.41 s after seat-off,
+    not the clip's 0.40 s), phase 3 is
     moved later in 10 ms steps up to the clip's 1.55 s, phase 4 with it (kept ≥ phase 3 +
     0.40 s). Returns the measured event times and the retarget (None when the draw was
     reached; else the paper draw and the target used, both window time). The reference body
@@ -1507,10 +1508,8 @@ def _write_subject(out: Path, mp: MuscleParams | None, muscle_info: dict, *, see
         reps = []
         for k in range(repetitions):
             lean = {"q3": rng.normal(*_POSES["lean_q3"]) * D, "q4": rng.normal(*_POSES["lean_q4"]) * D}
-            rep = _Rep(seat_off_s=float(seat_off_plan[k]), drawn=np.zeros(4), seated=seated[k],
-                       lean=lean, std_start_s=float(std_start[k]), next_seated=seated[k + 1])
-            rep.drawn = _draw_phases(rng)
-            reps.append(rep)
+            reps.append(_Rep(seat_off_s=float(seat_off_plan[k]), drawn=_draw_phases(rng), seated=seated[k],
+                             lean=lean, std_start_s=float(std_start[k]), next_seated=seated[k + 1]))
         sway = [[(0.3 * D, f, ph) for f, ph in zip(rng.uniform(0.1, 0.6, 2), rng.uniform(0, 2 * math.pi, 2))]
                 for _ in range(2)]
         retargets = []
