@@ -45,6 +45,8 @@ __all__ = [
     "sampled_abscissa",
     "GainDesign",
     "design_gains",
+    "design_from_linearisation",
+    "scalar_optimum",
     "gain_table",
 ]
 
@@ -274,8 +276,42 @@ def gain_table(design: GainDesign) -> np.ndarray:
 #: (sample_data: lumbar RMS 6.5° instead of 3.2°; docs/simulate.md).
 MIN_VELOCITY_TIME_S = 0.06
 
-#: Starts of the diagonal design: (factor on the start stiffness, Kp^q̇ / Kp^q in s).
-_STARTS = ((1.0, 0.1), (0.5, 0.1), (1.0, 0.2))
+#: Bounds of the diagonal design's parameters: Kp^q in N·m/rad, τ = Kp^q̇ / Kp^q in s.
+_KQ_BOUNDS = (1e-2, 1e5)
+_TAU_BOUNDS = (MIN_VELOCITY_TIME_S, 1.0)
+
+
+def scalar_optimum(a2: np.ndarray, delay_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The delayed PD of one axis ẍ = a² x − k_p x(t − λ) − k_d ẋ(t − λ) (per unit input gain)
+    with the leftmost possible rightmost root: the triple real root s* = (√(2 + a²λ²) − 2) / λ
+    (stable for a λ < √2), k_d = −(2 s + λ (s² − a²)) e^{sλ}, k_p = −(s² − a²) e^{sλ} − k_d s.
+    For a² ≤ 0 the same formula with a² (a stable axis). Returns (s*, k_p, k_d)."""
+    a2 = np.asarray(a2, float)
+    lam = float(delay_s)
+    s = (np.sqrt(np.maximum(2.0 + a2 * lam * lam, 0.0)) - 2.0) / lam
+    e = np.exp(s * lam)
+    kd = -(2.0 * s + lam * (s * s - a2)) * e
+    kp = -(s * s - a2) * e - kd * s
+    return s, kp, kd
+
+
+def _axis_starts(lin: Linearisation, delay_s: float, pos_mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """Physically scaled start of the diagonal design: each generalised coordinate q_i taken as
+    its own delayed inverted pendulum — stiffness per unit inertia a_i² (the diagonal of the
+    open-loop stiffness in q, gravity and muscles) and input gain b_i (the diagonal of the map
+    from the controller's force to q̈) at the posture that needs the most — with the scalar
+    optimum's gains (:func:`scalar_optimum`). Returns Kp^q (4,) and τ = Kp^q̇ / Kp^q (4,)."""
+    Umat = _U if pos_mode == "generalised" else np.eye(4)
+    Linv = np.linalg.inv(_L)
+    Aq = _L @ lin.A[:, 4:, :4] @ Linv                         # q̈ per unit q (P, 4, 4)
+    Bq = _L @ lin.Bu[:, 4:, :] @ Umat                         # q̈ per unit generalised force
+    a2 = np.diagonal(Aq, axis1=1, axis2=2)
+    b = np.maximum(np.diagonal(Bq, axis1=1, axis2=2), 1e-9)
+    a2 = np.minimum(a2, 1.9 / delay_s ** 2)                   # beyond √2 / λ no delayed PD: the limit
+    _, kp, kd = scalar_optimum(a2, delay_s)
+    kq = (kp / b).max(axis=0)
+    tau = np.clip((kd / b).max(axis=0) / kq, *_TAU_BOUNDS)
+    return np.clip(kq, *_KQ_BOUNDS), tau
 
 
 def _start(seg: SegmentParams, theta_stand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -293,33 +329,124 @@ def design_gains(theta, dtheta, activation, seg: SegmentParams, muscles: mu.Musc
                  structure: str = "diagonal", pos_mode: str = "generalised", n_nodes: int = 6,
                  check_nodes: int = 16, max_evaluations: int | None = None) -> GainDesign:
     """Posture gains minimising the worst rightmost root over the given postures ((P, 4) θ, θ̇,
-    (P, 13) activation; typically 11 from seat-off to standing).
+    (P, 13) activation; typically 11 from seat-off to standing): the body linearised there
+    (:func:`linearise`), then :func:`design_from_linearisation` (which documents the method);
+    the start gains reported are those of :func:`_start` (3 × the gravity stiffness)."""
+    check_option("gain structure", structure, STRUCTURES)
+    check_option("pos_mode", pos_mode, ("joint", "generalised"))
+    t0 = time.perf_counter()
+    th = np.atleast_2d(np.asarray(theta, float))
+    lin = linearise(th, dtheta, activation, seg, muscles, viscosity, chair)
+    kq0, kdq0 = _start(seg, th[-1])
+    return design_from_linearisation(lin, time_s, delay_s=delay_s, structure=structure, pos_mode=pos_mode,
+                                     n_nodes=n_nodes, check_nodes=check_nodes, max_evaluations=max_evaluations,
+                                     extra_start=(kq0, kdq0 / kq0), t0=t0)
 
-    The worst root is approached by a soft maximum over all roots of all postures, sharpened in
-    steps (β = 10, 30, 100 s) and minimised by L-BFGS-B with its exact gradient (eigenvalue
-    perturbation). ``structure="diagonal"``: one Kp^q and one Kp^q̇ = τ Kp^q per segment (8
-    numbers: log Kp^q and log τ with τ ≥ :data:`MIN_VELOCITY_TIME_S`; three starts for the first
-    step); ``"full"``: 4×4 matrices Kq, Kdq (32 numbers), started from the diagonal design.
-    The optimiser uses ``n_nodes`` Chebyshev nodes; the reported roots are recomputed with
-    ``check_nodes``.
+
+def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float = 0.1, structure: str = "diagonal",
+                              pos_mode: str = "generalised", n_nodes: int = 6, check_nodes: int = 16,
+                              max_evaluations: int | None = None, extra_start=None, t0: float | None = None) -> GainDesign:
+    """Posture gains minimising the worst rightmost root of ẋ = A_p x + Bu_p K x(t − λ) over the
+    postures p of ``lin``.
+
+    Diagonal structure (8 numbers: log Kp^q and log τ, Kp^q̇ = τ Kp^q, τ ≥
+    :data:`MIN_VELOCITY_TIME_S`), in three phases, always keeping the best design seen (judged
+    by the worst root with ``check_nodes`` Chebyshev nodes):
+
+    1. global: starts from the physically scaled guess (:func:`_axis_starts`) × 0.5, 1, 2, with
+       its τ and with τ = 0.1, 0.2 s, and ``extra_start``; each improved by a few L-BFGS-B steps
+       on a soft maximum of all roots (β = 10 s);
+    2. the two best sharpened (β = 30, 100 s, L-BFGS-B with the exact gradient);
+    3. the best polished on the worst root itself: an epigraph problem (minimise t subject to
+       t ≥ Re λ for the three rightmost roots of every posture) solved by SLSQP in a trust
+       region that shrinks when a step does not lower the worst root.
+
+    ``structure="full"``: 4×4 matrices Kq, Kdq (32 numbers), started from the diagonal design
+    and sharpened as in 2. The optimiser uses ``n_nodes`` Chebyshev nodes.
     """
     check_option("gain structure", structure, STRUCTURES)
     check_option("pos_mode", pos_mode, ("joint", "generalised"))
     from threadpoolctl import threadpool_limits
 
-    with threadpool_limits(1):  # 11 eigenproblems of 56×56 per evaluation: BLAS threads only cost
-        return _design(theta, dtheta, activation, seg, muscles, viscosity, time_s, chair, delay_s, structure,
-                       pos_mode, n_nodes, check_nodes, max_evaluations)
+    t0 = time.perf_counter() if t0 is None else t0
+    with threadpool_limits(1):  # 22 eigenproblems of 32×32 per evaluation: BLAS threads only cost
+        return _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations,
+                       extra_start, t0)
 
 
-def _design(theta, dtheta, activation, seg, muscles, viscosity, time_s, chair, delay_s, structure, pos_mode,
-            n_nodes, check_nodes, max_evaluations) -> GainDesign:
+def _diag_gains(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    kq = np.exp(p[:4])
+    return np.diag(kq), np.diag(kq * np.exp(p[4:]))
+
+
+def _top_roots_grad(lin: Linearisation, p: np.ndarray, pos_mode: str, delay_s: float, n_nodes: int, k: int):
+    """The real parts of the ``k`` rightmost roots (one of each complex pair) of every posture,
+    (P k,), and their gradients with respect to the diagonal parameters p, (P k, 8)."""
+    Kq, Kdq = _diag_gains(p)
+    K = feedback_matrix(Kq, Kdq, pos_mode)
+    big, d0 = _line_matrix(lin.A, lin.Bu, K, delay_s, n_nodes)
+    lam, X = np.linalg.eig(big)
+    Xi = np.linalg.inv(X)
+    P, size = lam.shape
+    m, n = K.shape
+    re = np.where(lam.imag >= -1e-9, lam.real, -np.inf)
+    sel = np.argsort(-re, axis=1)[:, :k]                                  # (P, k)
+    rows = np.arange(P)[:, None]
+    z = np.einsum("j,pkjm->pkm", d0, Xi[rows, sel][:, :, n:].reshape(P, k, n_nodes, m))
+    xr = np.transpose(X[:, :n, :], (0, 2, 1))[rows, sel]                  # (P, k, n)
+    G = (z[..., :, None] * xr[..., None, :]).real                       # ∂Re λ / ∂K (P, k, m, n)
+    Umat = _U if pos_mode == "generalised" else np.eye(4)
+    gq = -np.einsum("ba,pkbc,dc->pkad", Umat, G[..., :4], _L)           # −Uᵀ G Lᵀ
+    gdq = -np.einsum("ba,pkbc,dc->pkad", Umat, G[..., 4:], _L)
+    gq, gdq = np.diagonal(gq, axis1=2, axis2=3), np.diagonal(gdq, axis1=2, axis2=3)
+    kq, kdq = np.diag(Kq), np.diag(Kdq)
+    jac = np.concatenate([gq * kq + gdq * kdq, gdq * kdq], axis=-1)      # (P, k, 8)
+    return lam.real[rows, sel].reshape(-1), jac.reshape(P * k, 8)
+
+
+def _epigraph(lin, p, worst_of, bounds, pos_mode, delay_s, n_nodes, evals, rounds: int = 6, k: int = 3):
+    """Phase 3 of :func:`design_from_linearisation`: SLSQP on (p, t) minimising t with
+    t ≥ Re λ (the ``k`` rightmost roots of every posture), in a trust region of ``radius`` (log
+    units) about the best p, halved after a round that does not improve the worst root."""
     from scipy.optimize import minimize
 
-    t0 = time.perf_counter()
-    th = np.atleast_2d(np.asarray(theta, float))
-    lin = linearise(th, dtheta, activation, seg, muscles, viscosity, chair)
-    P = th.shape[0]
+    lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
+    best_p, best = p, worst_of(p)
+    radius = 0.3
+    memo: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+    def roots(v):
+        key = v[:8].tobytes()
+        if key not in memo:
+            evals[0] += 1
+            memo.clear()
+            memo[key] = _top_roots_grad(lin, v[:8], pos_mode, delay_s, n_nodes, k)
+        return memo[key]
+
+    cons = {"type": "ineq", "fun": lambda v: v[8] - roots(v)[0],
+            "jac": lambda v: np.concatenate([-roots(v)[1], np.ones((roots(v)[1].shape[0], 1))], axis=1)}
+    for _ in range(rounds):
+        b = list(zip(np.maximum(lo, best_p - radius), np.minimum(hi, best_p + radius))) + [(None, None)]
+        v0 = np.concatenate([best_p, [roots(np.concatenate([best_p, [0.0]]))[0].max()]])
+        with np.errstate(all="ignore"):
+            r = minimize(lambda v: v[8], v0, jac=lambda v: np.eye(9)[8], method="SLSQP", bounds=b,
+                         constraints=[cons], options={"maxiter": 25, "ftol": 1e-4})
+        cand = np.clip(r.x[:8], lo, hi)
+        w = worst_of(cand)
+        if w < best - 1e-4:
+            best_p, best = cand, w
+        else:
+            radius *= 0.5
+            if radius < 0.02:
+                break
+    return best_p, best
+
+
+def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations, extra_start,
+            t0) -> GainDesign:
+    from scipy.optimize import minimize
+
+    P = lin.A.shape[0]
     times = np.arange(P, dtype=float) if time_s is None else np.asarray(time_s, float)
     evals = [0]
 
@@ -327,8 +454,9 @@ def _design(theta, dtheta, activation, seg, muscles, viscosity, time_s, chair, d
         K = feedback_matrix(Kq, Kdq, pos_mode)
         return delay_line_roots(lin.A, lin.Bu, K, delay_s, nodes).real.max(axis=-1)
 
-    kq0, kdq0 = _start(seg, th[-1])
-    start_roots = roots_of(np.diag(kq0), np.diag(kdq0), check_nodes)
+    def worst_of(p):  # the optimiser's measure of a diagonal design: its worst root
+        return float(roots_of(*_diag_gains(p), n_nodes).max())
+
     iters = max_evaluations or 150  # L-BFGS-B iterations per step
 
     def diag_obj(p, beta):
@@ -340,18 +468,29 @@ def _design(theta, dtheta, activation, seg, muscles, viscosity, time_s, chair, d
         gq, gdq = np.diag(gq), np.diag(gdq)
         return f, np.concatenate([gq * kq + gdq * kdq, gdq * kdq])
 
-    # the soft maximum sharpened in steps (β = 10, 30, 100 s): each minimum starts the next; the
-    # first step from three starts (the landscape has several local minima), the best goes on
-    bounds = [(np.log(1e-2), np.log(1e5))] * 4 + [(np.log(MIN_VELOCITY_TIME_S), np.log(1.0))] * 4
-    firsts = [minimize(diag_obj, np.log(np.concatenate([kq0 * a, np.full(4, r)])), args=(10.0,), jac=True,
-                       method="L-BFGS-B", bounds=bounds, options={"maxiter": min(30, iters)})
-              for a, r in _STARTS]
-    p = min(firsts, key=lambda r: r.fun).x
-    for beta in (30.0, 100.0):
-        p = minimize(diag_obj, p, args=(beta,), jac=True, method="L-BFGS-B", bounds=bounds,
-                     options={"maxiter": iters}).x
-    p = np.concatenate([p[:4], p[:4] + p[4:]])
-    Kq, Kdq = np.diag(np.exp(p[:4])), np.diag(np.exp(p[4:]))
+    bounds = [tuple(np.log(_KQ_BOUNDS))] * 4 + [tuple(np.log(_TAU_BOUNDS))] * 4
+    lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
+    kq_a, tau_a = _axis_starts(lin, delay_s, pos_mode)
+    starts = [(kq_a * f, tau_a) for f in (1.0, 0.5, 2.0)] + [(kq_a, np.full(4, r)) for r in (0.1, 0.2)]
+    if extra_start is not None:
+        starts.append((np.asarray(extra_start[0], float), np.asarray(extra_start[1], float)))
+    p_starts = [np.clip(np.log(np.concatenate([kq, tau])), lo, hi) for kq, tau in starts]
+    start_p = p_starts[-1]
+    # 1. global: a few soft-maximum steps from every start
+    firsts = [minimize(diag_obj, p0, args=(10.0,), jac=True, method="L-BFGS-B", bounds=bounds,
+                       options={"maxiter": min(30, iters)}).x for p0 in p_starts]
+    pool = [(worst_of(p), i, p) for i, p in enumerate(firsts + p_starts)]
+    pool.sort(key=lambda c: c[:2])
+    # 2. the two best sharpened
+    for _, _, p in pool[:2]:
+        for beta in (30.0, 100.0):
+            p = minimize(diag_obj, p, args=(beta,), jac=True, method="L-BFGS-B", bounds=bounds,
+                         options={"maxiter": iters}).x
+        pool.append((worst_of(p), len(pool), p))
+    pool.sort(key=lambda c: c[:2])
+    # 3. the best polished on the worst root itself
+    p, w = _epigraph(lin, pool[0][2], worst_of, bounds, pos_mode, delay_s, n_nodes, evals)
+    Kq, Kdq = _diag_gains(p)
     if structure == "full":
         scale = np.concatenate([np.diag(Kq), np.diag(Kdq)]).reshape(2, 1, 4)
 
@@ -365,8 +504,10 @@ def _design(theta, dtheta, activation, seg, muscles, viscosity, time_s, chair, d
         for beta in (30.0, 100.0):
             v = minimize(full_obj, v, args=(beta,), jac=True, method="L-BFGS-B", options={"maxiter": iters}).x
         M = v.reshape(2, 4, 4) * scale
-        Kq, Kdq = M[0], M[1]
+        if roots_of(M[0], M[1], n_nodes).max() < w:     # keep the best: the diagonal design otherwise
+            Kq, Kdq = M[0], M[1]
     roots = roots_of(Kq, Kdq, check_nodes)
+    start_roots = roots_of(*_diag_gains(start_p), check_nodes)
     return GainDesign(Kq=Kq, Kdq=Kdq, structure=structure, pos_mode=pos_mode, posture_time_s=times,
                       roots=roots, start_roots=start_roots, delay_s=float(delay_s), n_nodes=int(check_nodes),
                       evaluations=evals[0], elapsed_s=time.perf_counter() - t0)

@@ -119,6 +119,69 @@ def test_gradient_of_the_soft_maximum(body) -> None:
         assert gdq[i, j] == pytest.approx(num_d, rel=1e-4, abs=1e-9)
 
 
+_LOW = np.tril(np.ones((4, 4)))
+
+
+def _decoupled(a2, inertia, damping):
+    """A linearisation whose generalised coordinates q = L θ are four independent delayed
+    pendulums q̈_i = a_i² q_i − c_i q̇_i + g_i(t − λ) / I_i under the generalised-mode controller."""
+    Li = np.linalg.inv(_LOW)
+    A = np.zeros((1, 8, 8))
+    A[0, :4, 4:] = np.eye(4)
+    A[0, 4:, :4] = Li @ np.diag(a2) @ _LOW
+    A[0, 4:, 4:] = Li @ np.diag(-np.asarray(damping)) @ _LOW
+    Bu = np.zeros((1, 8, 4))
+    Bu[0, 4:, :] = Li @ np.diag(1.0 / np.asarray(inertia)) @ np.linalg.inv(_LOW.T)
+    return gd.Linearisation(A=A, Bu=Bu)
+
+
+def _damped_triple_root(a2, c, lam):
+    """ẍ = a² x − c ẋ − k_p x(t − λ) − k_d ẋ(t − λ): the gains giving a triple real root s
+    (h = (s² + c s − a²) e^{sλ} + k_p + k_d s = h′ = h″ = 0), the leftmost rightmost root
+    (multiplicity-induced dominancy, Boussaada et al. 2016)."""
+    qa, qb, qc = lam ** 2, 4 * lam + c * lam ** 2, 2 + 2 * lam * c - lam ** 2 * a2
+    s = (-qb + np.sqrt(qb * qb - 4 * qa * qc)) / (2 * qa)
+    e, d = np.exp(s * lam), s * s + c * s - a2
+    kd = -(2 * s + c + lam * d) * e
+    return s, -d * e - kd * s, kd
+
+
+def test_scalar_optimum_is_the_triple_root() -> None:
+    s, kp, kd = gd.scalar_optimum(np.array([40.0, 4.0]), 0.1)
+    s2, kp2, kd2 = _damped_triple_root(np.array([40.0, 4.0]), 0.0, 0.1)
+    np.testing.assert_allclose(np.stack([s, kp, kd]), np.stack([s2, kp2, kd2]), rtol=1e-12)
+    for i in range(2):  # the rightmost root at those gains is s itself, to the discretisation's accuracy
+        r = gd.delay_line_roots(np.array([[0.0, 1.0], [[40.0, 4.0][i], 0.0]]), np.array([[0.0], [1.0]]),
+                                np.array([[-kp[i], -kd[i]]]), 0.1, 16).real.max()
+        assert r == pytest.approx(s[i], rel=1e-3)
+
+
+def test_design_reaches_the_known_optimum_of_decoupled_pendulums() -> None:
+    """Four independent damped delayed pendulums (the axis start ignores the damping, so it does
+    not start at the optimum): the best worst root is the triple root of the most unstable axis,
+    and the design reaches it to 0.02 s^-1 and does not beat it."""
+    a2, inertia, c = np.array([40.0, 25.0, 12.0, 5.0]), np.array([60.0, 20.0, 8.0, 3.0]), np.array([0.5, 1.0, 2.0, 3.0])
+    s, kp, kd = _damped_triple_root(a2, c, 0.1)            # axis 0: s = -4.756 s^-1
+    d = gd.design_from_linearisation(_decoupled(a2, inertia, c))
+    assert s.max() - 2e-3 <= d.worst_root <= s.max() + 0.02, (d.worst_root, s.max())
+    assert d.Kq[0, 0] == pytest.approx(kp[0] * inertia[0], rel=0.05)
+    assert d.Kdq[0, 0] == pytest.approx(kd[0] * inertia[0], rel=0.05)
+
+
+def test_designed_worst_root_equals_an_independent_recomputation(body) -> None:
+    """The design's reported roots against the full (state on every node) discretisation with
+    more nodes, built from the designed matrices by hand."""
+    seg, mp, act = body
+    postures = np.stack([STAND, NEAR_STAND])
+    d = gd.design_gains(postures, np.zeros((2, 4)), act, seg, mp, 10.0)
+    lin = gd.linearise(postures, np.zeros((2, 4)), act, seg, mp, 10.0)
+    _, Ad = _loop(lin, d.Kq, d.Kdq)
+    full = gd.spectral_abscissa(lin.A, Ad, 0.1, 24)
+    np.testing.assert_allclose(d.roots, full, rtol=1e-3)
+    assert d.worst_root == pytest.approx(full.max(), rel=1e-3)
+    assert d.worst_root < d.start_roots.max()
+
+
 @pytest.fixture(scope="module")
 def standing_design(body):
     seg, mp, act = body
