@@ -16,6 +16,7 @@ design time (it is single-threaded).
 
     python benchmarks/bench_stands.py                 # all three bodies (~2 min each)
     python benchmarks/bench_stands.py --bodies 2      # only the 80 kg body
+    python benchmarks/bench_stands.py --bodies 4,5,6  # more bodies (generality of the design)
 """
 
 from __future__ import annotations
@@ -40,6 +41,10 @@ BODIES = {
     "1": ("sample_data/synth01 (seed 1, 72 kg, 1.74 m, male)", None),
     "2": ("seed 2, 80 kg, 1.80 m, male", dict(seed=2, body_mass_kg=80.0, height_m=1.80)),
     "3": ("seed 3, 58 kg, 1.60 m, female", dict(seed=3, body_mass_kg=58.0, height_m=1.60, sex="female")),
+    # more bodies for the generality of the gain design (not in the issue's acceptance)
+    "4": ("seed 4, 65 kg, 1.70 m, male", dict(seed=4, body_mass_kg=65.0, height_m=1.70)),
+    "5": ("seed 5, 95 kg, 1.88 m, male", dict(seed=5, body_mass_kg=95.0, height_m=1.88)),
+    "6": ("seed 6, 60 kg, 1.65 m, male", dict(seed=6, body_mass_kg=60.0, height_m=1.65)),
 }
 
 
@@ -77,7 +82,7 @@ def run_body(key: str, work: Path) -> dict:
     share = conf["torque_shares"]["all"]["posture"]
     print(f"    chain {wall:.1f} s (simulate step {outcome.elapsed_s.get('simulate', float('nan')):.1f} s)")
     print(f"    gains Kp^q {[round(v, 1) for v in s['gains']['table'][0]]}  Kp^dq {[round(v, 1) for v in s['gains']['table'][3]]}")
-    print(f"    design {d['elapsed_s']:.2f} s; worst root {d['worst_root_per_s']:+.3f} 1/s at t = {d['worst_time_s']:.2f} s "
+    print(f"    design {d['elapsed_s']:.2f} s ({d['evaluations']} evaluations); worst root {d['worst_root_per_s']:+.3f} 1/s at t = {d['worst_time_s']:.2f} s "
           f"(on the synergy drive alone {d['drive_worst_root_per_s']:+.3f})")
     rows = [("configured", conf)] + [(r["label"], r) for r in s["robustness"]] + [("paper preset", s["paper_preset"])]
     for lab, r in rows:
@@ -102,7 +107,7 @@ def run_body(key: str, work: Path) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--bodies", default="1,2,3", help="comma-separated body keys (1, 2, 3)")
+    ap.add_argument("--bodies", default="1,2,3", help="comma-separated body keys (1-6; 4-6 are extra bodies)")
     args = ap.parse_args()
     print(f"load average before: {os.getloadavg()}")
     with tempfile.TemporaryDirectory(prefix="bench_stands_") as tmp:

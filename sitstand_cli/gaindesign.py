@@ -356,7 +356,7 @@ def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float
     1. global: starts from the physically scaled guess (:func:`_axis_starts`) × 0.5, 1, 2, with
        its τ and with τ = 0.1, 0.2 s, and ``extra_start``; each improved by a few L-BFGS-B steps
        on a soft maximum of all roots (β = 10 s);
-    2. the two best sharpened (β = 30, 100 s, L-BFGS-B with the exact gradient);
+    2. the two best sharpened (β = 30 s, L-BFGS-B with the exact gradient);
     3. the best polished on the worst root itself: an epigraph problem (minimise t subject to
        t ≥ Re λ for the three rightmost roots of every posture) solved by SLSQP in a trust
        region that shrinks when a step does not lower the worst root.
@@ -478,14 +478,13 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
     start_p = p_starts[-1]
     # 1. global: a few soft-maximum steps from every start
     firsts = [minimize(diag_obj, p0, args=(10.0,), jac=True, method="L-BFGS-B", bounds=bounds,
-                       options={"maxiter": min(30, iters)}).x for p0 in p_starts]
+                       options={"maxiter": min(20, iters)}).x for p0 in p_starts]
     pool = [(worst_of(p), i, p) for i, p in enumerate(firsts + p_starts)]
     pool.sort(key=lambda c: c[:2])
     # 2. the two best sharpened
     for _, _, p in pool[:2]:
-        for beta in (30.0, 100.0):
-            p = minimize(diag_obj, p, args=(beta,), jac=True, method="L-BFGS-B", bounds=bounds,
-                         options={"maxiter": iters}).x
+        p = minimize(diag_obj, p, args=(30.0,), jac=True, method="L-BFGS-B", bounds=bounds,
+                     options={"maxiter": min(60, iters)}).x
         pool.append((worst_of(p), len(pool), p))
     pool.sort(key=lambda c: c[:2])
     # 3. the best polished on the worst root itself
