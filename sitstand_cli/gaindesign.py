@@ -281,6 +281,12 @@ _KQ_BOUNDS = (1e-2, 1e5)
 _TAU_BOUNDS = (MIN_VELOCITY_TIME_S, 1.0)
 
 
+#: Sharpness β (s) of the soft maximum and L-BFGS-B iterations of the diagonal design's phases 1
+#: (every start) and 2 (the two best).
+_BETAS = (30.0, 30.0)
+_ITERS = (25, 40)
+
+
 def scalar_optimum(a2: np.ndarray, delay_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The delayed PD of one axis ẍ = a² x − k_p x(t − λ) − k_d ẋ(t − λ) (per unit input gain)
     with the leftmost possible rightmost root: the triple real root s* = (√(2 + a²λ²) − 2) / λ
@@ -357,7 +363,7 @@ def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float
        its τ and with τ = 0.1, 0.2 s, and ``extra_start``; each improved by a few L-BFGS-B steps
        on a soft maximum of all roots (β = 10 s);
     2. the two best sharpened (β = 30 s, L-BFGS-B with the exact gradient);
-    3. the best polished on the worst root itself: an epigraph problem (minimise t subject to
+    3. each of them polished on the worst root itself: an epigraph problem (minimise t subject to
        t ≥ Re λ for the three rightmost roots of every posture) solved by SLSQP in a trust
        region that shrinks when a step does not lower the worst root.
 
@@ -477,18 +483,18 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
     p_starts = [np.clip(np.log(np.concatenate([kq, tau])), lo, hi) for kq, tau in starts]
     start_p = p_starts[-1]
     # 1. global: a few soft-maximum steps from every start
-    firsts = [minimize(diag_obj, p0, args=(10.0,), jac=True, method="L-BFGS-B", bounds=bounds,
-                       options={"maxiter": min(20, iters)}).x for p0 in p_starts]
+    firsts = [minimize(diag_obj, p0, args=(_BETAS[0],), jac=True, method="L-BFGS-B", bounds=bounds,
+                       options={"maxiter": min(_ITERS[0], iters)}).x for p0 in p_starts]
     pool = [(worst_of(p), i, p) for i, p in enumerate(firsts + p_starts)]
     pool.sort(key=lambda c: c[:2])
-    # 2. the two best sharpened
+    # 2. the two best sharpened, 3. each polished on the worst root itself; the best seen is kept
     for _, _, p in pool[:2]:
-        p = minimize(diag_obj, p, args=(30.0,), jac=True, method="L-BFGS-B", bounds=bounds,
-                     options={"maxiter": min(60, iters)}).x
-        pool.append((worst_of(p), len(pool), p))
+        p = minimize(diag_obj, p, args=(_BETAS[1],), jac=True, method="L-BFGS-B", bounds=bounds,
+                     options={"maxiter": min(_ITERS[1], iters)}).x
+        p, w = _epigraph(lin, p, worst_of, bounds, pos_mode, delay_s, n_nodes, evals)
+        pool.append((w, len(pool), p))
     pool.sort(key=lambda c: c[:2])
-    # 3. the best polished on the worst root itself
-    p, w = _epigraph(lin, pool[0][2], worst_of, bounds, pos_mode, delay_s, n_nodes, evals)
+    w, _, p = pool[0]
     Kq, Kdq = _diag_gains(p)
     if structure == "full":
         scale = np.concatenate([np.diag(Kq), np.diag(Kdq)]).reshape(2, 1, 4)
