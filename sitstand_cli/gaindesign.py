@@ -17,9 +17,12 @@ converge spectrally in N. :func:`sampled_abscissa` gives the exact growth rate o
 loop the simulator integrates (zero-order hold on the step grid, delay D steps) for checks.
 
 :func:`design_gains` chooses the gains that minimise the worst rightmost root over postures
-sampled from seat-off to standing (a sharpened soft maximum of the roots minimised by L-BFGS-B
-with its exact gradient, from starts scaled to the body's gravity stiffness). No integral or derivative-increment terms are designed
-(their rows are 0). Details and the numbers measured: ``docs/simulate.md``.
+sampled from seat-off to standing: from several starts scaled to the body (each generalised
+coordinate as a delayed inverted pendulum with its closed-form optimum), a soft maximum of the
+roots minimised by L-BFGS-B with its exact gradient, then the worst root itself (an epigraph
+problem, SLSQP), the best kept (:func:`design_from_linearisation`). No integral or
+derivative-increment terms are designed (their rows are 0). Details and the numbers measured:
+``docs/simulate.md``.
 """
 
 from __future__ import annotations
@@ -368,7 +371,9 @@ def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float
        region that shrinks when a step does not lower the worst root.
 
     ``structure="full"``: 4×4 matrices Kq, Kdq (32 numbers), started from the diagonal design
-    and sharpened as in 2. The optimiser uses ``n_nodes`` Chebyshev nodes.
+    and minimised on the soft maximum (β = 30, then 100 s); kept only if its worst root is lower
+    than the diagonal design's. The optimiser uses ``n_nodes`` Chebyshev nodes, the reported roots
+    ``check_nodes``.
     """
     check_option("gain structure", structure, STRUCTURES)
     check_option("pos_mode", pos_mode, ("joint", "generalised"))
