@@ -354,7 +354,8 @@ def design_gains(theta, dtheta, activation, seg: SegmentParams, muscles: mu.Musc
 
 def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float = 0.1, structure: str = "diagonal",
                               pos_mode: str = "generalised", n_nodes: int = 6, check_nodes: int = 16,
-                              max_evaluations: int | None = None, extra_start=None, t0: float | None = None) -> GainDesign:
+                              max_evaluations: int | None = None, extra_start=None,
+                              t0: float | None = None) -> GainDesign:
     """Posture gains minimising the worst rightmost root of ẋ = A_p x + Bu_p K x(t − λ) over the
     postures p of ``lin``.
 
