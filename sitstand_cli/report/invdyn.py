@@ -1,0 +1,123 @@
+"""Report section 6: the inverse-dynamics consistency check and torque breakdown."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ..constants import JOINTS, MUSCLES
+from ._common import _Context, _Skip, _e, _f, _figure_legend, _find, _missing, _new_figure, _num, _phase_lines, _table
+
+
+# --------------------------------------------------------------------------------------------
+# 6. inverse dynamics
+
+
+def _per_joint(d: Any) -> dict[str, float]:
+    if isinstance(d, Mapping):
+        return {str(k): _num(v) for k, v in d.items()}
+    if isinstance(d, (list, tuple)) and len(d) == 4:
+        return {j: _num(v) for j, v in zip(JOINTS, d)}
+    return {}
+
+
+def _sec_invdyn(ctx: _Context) -> tuple[str, dict[str, Any]]:
+    summ = ctx.json("invdyn/summary.json")
+    torques = ctx.table("invdyn/torques.parquet")
+    if summ is None and torques is None:
+        raise _Skip(_missing(["invdyn/summary.json", "invdyn/torques.parquet"], "invdyn"))
+    body: list[str] = []
+    out: dict[str, Any] = {}
+    avg = None
+    if torques is not None:
+        avg = torques[torques["rep_id"].astype(int) == -1] if "rep_id" in torques else torques
+        if avg.empty:  # no averaged series stored: average the repetitions on their common time
+            avg = torques.groupby("time", as_index=False).mean(numeric_only=True)
+        avg = avg.sort_values("time")
+    ff = _find(summ or {}, "foot_force_check")
+    seat_src = _find(summ or {}, "seat_force_source")
+    if isinstance(seat_src, str) and seat_src != "measured":
+        body.append(f'<p class="na">Seat force {_e(seat_src)}: it is made from the foot force, so there is '
+                    "no foot-force check against it.</p>")
+    body.append("<h3>Foot force: model ankle reaction vs measured foot force</h3>")
+    if isinstance(ff, Mapping):
+        rows = []
+        for c in ("Fx", "Fz"):
+            rows.append([c, _f(_find(ff.get("rms_n"), c), 1), _f(_find(ff.get("peak_n"), c), 1),
+                         _f(100 * _num(_find(ff.get("rms_share_of_body_weight"), c)), 1),
+                         _f(100 * _num(_find(ff.get("peak_share_of_body_weight"), c)), 1)])
+        body.append(_table(["component", "RMS difference (N)", "peak difference (N)", "RMS (% body weight)",
+                            "peak (% body weight)"], rows, "num"))
+        out["foot_force_check"] = ff
+    else:
+        body.append('<p class="na">No foot-force check in invdyn/summary.json (no measured foot force?).</p>')
+    emap = _find(summ or {}, "emg_model_map")
+    if isinstance(emap, Mapping) and emap.get("free"):
+        feeds = emap.get("feeds") or {}
+        cw = emap.get("free_muscle_weight")
+        body.append("<h3>Model muscles and the EMG that feeds them</h3>")
+        rows = [[_e(m), _e(" + ".join(map(str, feeds[m]))) if m in feeds else f"none: free in the QP (cost weight {_e(cw)})"]
+                for m in MUSCLES]
+        body.append(_table(["model muscle", "recorded EMG (mean)"], rows))
+        unused = [f"{n} ({src})" for n, src in (emap.get("source") or {}).items()
+                  if not any(n in v for v in feeds.values())]
+        if unused:
+            body.append(f"<p>Recorded muscles not used by invdyn (synergies only): {_e(', '.join(unused))}.</p>")
+        out["emg_model_map"] = dict(emap)
+    reserve = _find(summ or {}, "reserve")
+    reserve = reserve if isinstance(reserve, Mapping) else {}
+    peak, rms, when = (_per_joint(reserve.get(k)) for k in ("peak_nm", "rms_nm", "peak_time_s"))
+    counts: dict[str, int] = {}
+    if avg is not None:
+        for k, j in enumerate(JOINTS, start=1):
+            if f"reserve_{k}" in avg:
+                r = avg[f"reserve_{k}"].to_numpy(float)
+                counts[j] = int(np.sum(np.abs(np.nan_to_num(r)) > 1e-9))
+                if j not in peak and np.isfinite(r).any():
+                    peak[j] = float(np.nanmax(np.abs(r)))
+                    rms[j] = float(np.sqrt(np.nanmean(r * r)))
+                    when[j] = float(avg["time"].to_numpy(float)[np.nanargmax(np.abs(r))])
+    body.append("<h3>Reserve torques (what the muscles could not produce)</h3>")
+    rows = [[_e(j), str(counts[j]) if j in counts else "—", _f(peak.get(j), 2), _f(rms.get(j), 2),
+             _f(when.get(j), 3)] for j in JOINTS]
+    n_total = reserve.get("samples_with_reserve")
+    note = (f" Samples needing any reserve (invdyn/summary.json): {_e(n_total)}"
+            + (f" ({100 * _num(reserve.get('share_of_samples')):.1f} %)." if reserve.get("share_of_samples") is not None else ".")
+            if n_total is not None else "")
+    body.append(_table(["joint", "samples ≠ 0 (average motion)", "peak (N·m)", "RMS (N·m)", "time of peak (s)"],
+                       rows, "num"))
+    body.append(f"<p>Peak and RMS from invdyn/summary.json where given, else from invdyn/torques.parquet "
+                f"(rep_id −1, the repetitions' average).{note}</p>")
+    out["reserve"] = {"samples_with_reserve": n_total, "per_joint": {
+        j: {"samples": counts.get(j), "peak_nm": peak.get(j), "rms_nm": rms.get(j), "peak_time_s": when.get(j)}
+        for j in JOINTS}}
+    pk = _find(summ or {}, "peak_torque_nm")
+    if pk is not None:
+        out["peak_torque_nm"] = pk
+    if avg is not None:
+        t = avg["time"].to_numpy(float)
+        fig = _new_figure(10.0, 5.4, grid=(2, 2), top=0.8, hspace=0.55)
+        axes = fig.subplots(2, 2, sharex=True)
+        styles = (("T_JNT", "joint torque T_JNT", "0.15", 1.0), ("T_MUS", "muscles T_MUS", "C0", 1.5),
+                  ("T_VIS", "viscosity T_VIS", "C2", 1.3), ("reserve", "reserve", "C3", 1.3))
+        phases = ctx.phase_means()
+        for k, ax in enumerate(axes.flat, start=1):
+            for c, lab, col, lw in styles:
+                if f"{c}_{k}" in avg:
+                    ax.plot(t, avg[f"{c}_{k}"].to_numpy(float), color=col, label=lab, linewidth=lw)
+            ax.axhline(0, color="0.5", linewidth=0.6)
+            _phase_lines(ax, phases)
+            ax.set_title(f"{JOINTS[k - 1]} (joint {k})", pad=13 if phases else 6)
+            ax.set_ylabel("torque (N·m)")
+        for ax in axes[1]:
+            ax.set_xlabel("window time (s)")
+        _figure_legend(fig, axes[0, 0])
+        body.append(ctx.save(fig, "invdyn_torques", "inverse dynamics torque breakdown",
+                             "Inverse dynamics of the repetitions' average (rep_id −1): joint torque, its muscle "
+                             "part T_MUS = T_JNT − T_VIS, the passive viscosity T_VIS and the reserve torque, N·m."
+                             + (" Dotted: mean phase starts." if phases else "")))
+    else:
+        body.append(_missing(["invdyn/torques.parquet"], "invdyn"))
+    return "\n".join(body), out
