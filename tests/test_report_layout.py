@@ -4,9 +4,8 @@ bound, and that the names callers use import from ``sitstand_cli.report``."""
 from __future__ import annotations
 
 import ast
+import importlib.util
 from pathlib import Path
-
-import pytest
 
 import sitstand_cli.report as rp
 
@@ -32,46 +31,49 @@ ALLOWED = {
 }
 
 
-def _imports(path: Path) -> set[str]:
-    """What a module imports: report modules by their short name, the rest dotted
-    (``from .. import x`` as ``sitstand_cli.x``); lazy imports in functions count too."""
+def _imports(path: Path, package: str = "sitstand_cli.report") -> set[str]:
+    """Absolute names of what a module of ``package`` imports, lazy imports in functions too;
+    ``from . import x`` and ``from .. import x`` name ``x`` inside the package they point to."""
     found = set()
     for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom):
-            if node.level == 1:
-                found |= {node.module} if node.module else {a.name for a in node.names}
-            elif node.level == 2:
-                found |= ({f"sitstand_cli.{node.module}"} if node.module
-                          else {f"sitstand_cli.{a.name}" for a in node.names})
-            elif node.level == 0 and node.module.startswith(("sitstand_cli", "typer", "rich")):
-                found.add(node.module)
-            elif node.level > 2:
-                raise AssertionError(f"{path.name}: import from above sitstand_cli")
-        elif isinstance(node, ast.Import):
-            found |= {a.name for a in node.names if a.name.startswith(("sitstand_cli", "typer", "rich"))}
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = importlib.util.resolve_name("." * node.level + (node.module or ""), package)
+            found |= {base} if node.module else {f"{base}.{a.name}" for a in node.names}
     return found
+
+
+def _room(name: str) -> str | None:
+    """The report module an import names (``sitstand_cli.report._common`` → ``_common``)."""
+    prefix = "sitstand_cli.report."
+    return name[len(prefix):].split(".")[0] if name.startswith(prefix) else None
 
 
 def test_every_module_is_listed():
     assert {p.stem for p in PACKAGE.glob("*.py")} == set(ALLOWED)
 
 
-@pytest.mark.parametrize("module", sorted(ALLOWED))
-def test_module_imports_only_what_the_map_allows(module):
-    extra = set()
+def _not_allowed(module: str) -> set[str]:
+    """What ``report/<module>.py`` imports that the map forbids."""
+    bad = set()
     for name in _imports(PACKAGE / f"{module}.py"):
-        if "." not in name:  # a report module
-            if name not in ALLOWED[module]:
-                extra.add(name)
-        elif any(name == f or name.startswith(f + ".") for f in FORBIDDEN):
-            extra.add(name)
-    assert not extra, f"report/{module}.py imports {sorted(extra)}, not allowed by docs/CONVENTIONS.md"
+        room = _room(name)
+        if room is not None:
+            bad |= {room} - ALLOWED[module]
+        elif name == "sitstand_cli.report" or any(name == f or name.startswith(f + ".") for f in FORBIDDEN):
+            bad.add(name)
+    return bad
 
 
-@pytest.mark.parametrize("module", sorted(ALLOWED))
-def test_module_size(module):
-    n = len((PACKAGE / f"{module}.py").read_text().splitlines())
-    assert n <= 400, f"report/{module}.py has {n} lines (bound 400; issue 16 allows ~600)"
+def test_modules_import_only_what_the_map_allows():
+    bad = {m: sorted(b) for m in ALLOWED if (b := _not_allowed(m))}
+    assert not bad, f"report modules import what docs/CONVENTIONS.md does not allow: {bad}"
+
+
+def test_module_sizes():
+    lines = {m: len((PACKAGE / f"{m}.py").read_text().splitlines()) for m in ALLOWED}
+    assert max(lines.values()) <= 400, f"lines per module (bound 400; issue 16 allows ~600): {lines}"
 
 
 def test_names_callers_use_import_from_the_package():
@@ -89,4 +91,4 @@ def test_the_render_workers_need_no_report_module():
     from sitstand_cli import figrender
 
     assert figrender.render.__module__ == "sitstand_cli.figrender"
-    assert not any(n.startswith("sitstand_cli.report") for n in _imports(Path(figrender.__file__)))
+    assert not any(n.startswith("sitstand_cli.report") for n in _imports(Path(figrender.__file__), "sitstand_cli"))
