@@ -376,9 +376,9 @@ def test_batched_capacity_lp_equals_one_lp_per_sample(monkeypatch) -> None:
     dth = np.column_stack([np.zeros_like(t), 0.3 * np.cos(t), np.full_like(t, 0.2), np.full_like(t, -0.1)])
     tau = np.column_stack([10 * np.sin(3 * t), -20 + 5 * t, 30 * np.cos(t), 15 + 0 * t])
     tau[17] = [5e4, 0, 0, 0]  # no muscle can produce this
-    monkeypatch.setattr(synth, "_LP_BATCH", 25)
+    monkeypatch.setattr(synth.capacity, "_LP_BATCH", 25)
     batched = synth.muscle_capacity(th, dth, tau, mp)
-    monkeypatch.setattr(synth, "_LP_BATCH", 1)
+    monkeypatch.setattr(synth.capacity, "_LP_BATCH", 1)
     single = synth.muscle_capacity(th, dth, tau, mp)
     assert np.isinf(batched["peak"][17]) and np.isinf(single["peak"][17])
     ok = np.isfinite(single["peak"])

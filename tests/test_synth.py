@@ -387,7 +387,7 @@ def test_failure_mid_way_leaves_neither_out_dir_nor_staging(tmp_path, monkeypatc
         assert (path.parent / "sts01.c3d").is_file()  # the C3D was already staged
         raise OSError("disk full (injected)")
 
-    monkeypatch.setattr(synth, "_write_force_csv", boom)
+    monkeypatch.setattr(synth.files, "_write_force_csv", boom)
     with pytest.raises(OSError, match="injected"):
         synth.make_subject(tmp_path / "s", **FAST)
     assert calls
@@ -419,7 +419,7 @@ def _fake_capacity(activation):
 
 
 def test_implausible_motion_is_refused_unless_allowed(tmp_path, monkeypatch):
-    monkeypatch.setattr(synth, "_capacity_figures", _fake_capacity(1.3))
+    monkeypatch.setattr(synth.files, "_capacity_figures", _fake_capacity(1.3))
     kw = {**FAST, "check_muscles": True}
     with pytest.raises(SitstandError, match=r"activation 1\.3 .*repetition 1") as exc:
         synth.make_subject(tmp_path / "s", **kw)
@@ -431,7 +431,7 @@ def test_implausible_motion_is_refused_unless_allowed(tmp_path, monkeypatch):
     assert res.warnings and truth["warnings"] == list(res.warnings) and truth["allow_implausible"] is True
     assert "activation 1.3" in res.truth_json.read_text()
     # the CoM check is enforced too (real figures: a foot whose heel is at the ankle)
-    monkeypatch.setattr(synth, "_capacity_figures", _fake_capacity(0.5))
+    monkeypatch.setattr(synth.files, "_capacity_figures", _fake_capacity(0.5))
     with pytest.raises(SitstandError, match=r"CoM outside the feet .*CoM x -0\.\d+ … .*feet 0 … 0\.19 m"):
         synth.make_subject(tmp_path / "t", **kw, heel_x_m=0.0)
     assert _leftovers(tmp_path) == ["s"]
@@ -447,7 +447,7 @@ def test_muscle_file_and_params_recorded(tmp_path, monkeypatch):
     from sitstand_cli.model.muscles import default_muscle_file, load_muscle_params
 
     seen = []
-    monkeypatch.setattr(synth, "_capacity_figures",
+    monkeypatch.setattr(synth.files, "_capacity_figures",
                         lambda *a: seen.append(a[-1]) or _fake_capacity(0.5)(*a))
     src = default_muscle_file()
     copy = tmp_path / "my_muscles.toml"
@@ -527,7 +527,7 @@ def test_unreachable_phase3_is_retargeted_later(monkeypatch):
             raise SitstandError("synthetic repetition: phase times did not converge (error 0.01 s)")
         return r.drawn + 4.0
 
-    monkeypatch.setattr(synth, "_place_events", fake_place)
+    monkeypatch.setattr(synth.events, "_place_events", fake_place)
     ev, moved = synth._place_reachable(rep, None, None, None)
     assert tried == pytest.approx([1.40, 1.41, 1.42, 1.43])
     assert moved["paper_draw_s"][2] == 1.40 and moved["target_s"][2] == pytest.approx(1.43)
@@ -535,7 +535,7 @@ def test_unreachable_phase3_is_retargeted_later(monkeypatch):
     assert "did not converge" in moved["reason"]
     # never reachable: the first error, and how far it was tried
     rep.drawn = np.array([0.3, 1.0, 1.50, 1.90])
-    monkeypatch.setattr(synth, "_place_events", lambda *a: (_ for _ in ()).throw(SitstandError("no phase 3")))
+    monkeypatch.setattr(synth.events, "_place_events", lambda *a: (_ for _ in ()).throw(SitstandError("no phase 3")))
     with pytest.raises(SitstandError, match="no phase 3.*1.55 s"):
         synth._place_reachable(rep, None, None, None)
 
