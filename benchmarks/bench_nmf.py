@@ -34,8 +34,8 @@ import warnings
 
 import numpy as np
 
-from sitstand_cli.nmf import nmf_best
-from sitstand_cli.synergies import factorise_repetitions, select_count
+from sitstand_cli.synergies.nmf import nmf_best
+from sitstand_cli.synergies.analysis import factorise_repetitions, select_count
 
 N_REP, N_MUSCLE, N_SAMPLE, N_PLANTED, RESTARTS, MAX_ITER = 28, 13, 200, 4, 10, 1000
 
@@ -102,7 +102,7 @@ def best_of(runs: int, fn):
 
 
 _COMPILE_SNIPPET = (
-    "import time, numpy as np; t0 = time.perf_counter(); from sitstand_cli.nmf import nmf_best; "
+    "import time, numpy as np; t0 = time.perf_counter(); from sitstand_cli.synergies.nmf import nmf_best; "
     "t1 = time.perf_counter(); nmf_best(np.random.default_rng(0).random((1, 13, 50)), 3, restarts=1); "
     "t2 = time.perf_counter(); print(t1 - t0, t2 - t1)"
 )

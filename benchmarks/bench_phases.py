@@ -19,11 +19,11 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.signal import sosfiltfilt
 
-from sitstand_cli import landmarks
-from sitstand_cli.filters import EmgFilterParams, butter_sos, filter_emg, filter_force, filter_markers
-from sitstand_cli.kinematics import sagittal_kinematics, sagittal_points_from_angles
+from sitstand_cli.signals import landmarks
+from sitstand_cli.signals.filters import EmgFilterParams, butter_sos, filter_emg, filter_force, filter_markers
+from sitstand_cli.signals.kinematics import sagittal_kinematics, sagittal_points_from_angles
 from sitstand_cli.errors import SitstandWarning
-from sitstand_cli.phases import segment_recording, summarise
+from sitstand_cli.signals.phases import segment_recording, summarise
 
 DURATION_S = 150.0
 CYCLE_S = 5.3

@@ -22,7 +22,7 @@ import time
 import numpy as np
 from scipy.optimize import lsq_linear, minimize
 
-from sitstand_cli import qp
+from sitstand_cli.dynamics import qp
 from sitstand_cli.model.muscles import THETA_STAND, force_affine, load_muscle_params
 
 FS_HZ = 1000.0

@@ -32,7 +32,7 @@ import json, resource, sys, time, warnings
 from pathlib import Path
 warnings.simplefilter("ignore")
 import ezc3d, pandas, pyarrow.parquet, scipy.signal, sitstand_c3d, sitstand_csv  # imports outside the times
-from sitstand_cli import kinematics, phases
+from sitstand_cli.signals import kinematics, phases
 from sitstand_cli.steps.ingest import ingest_subject
 from sitstand_cli.steps import run_filter, run_segment_phases
 subject, ds, warm = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])

@@ -19,7 +19,7 @@ with the planted ones (RMS, degrees, over the recording less 0.5 s at each end):
 * ``chain-fit``: fixed ankle, median lengths, pelvis and thorax points (the default before
   ``chain_lengths``);
 * ``chain, posture lengths``: the same with ``chain_lengths="posture"`` (lengths linear in
-  the joint angles at each segment's ends, :func:`sitstand_cli.kinematics.posture_lengths`);
+  the joint angles at each segment's ends, :func:`sitstand_cli.signals.kinematics.posture_lengths`);
 * ``chain, auto``: ``chain_lengths="auto"``, the default (posture lengths where the posture
   explains ≥ 8 mm of some segment's length change, else median);
 * ``no extras``: the chain fit to the knee, hip, lumbar and shoulder only (no ASIS/SACR/C7/CLAV),
@@ -42,9 +42,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sitstand_cli import kinematics as kin  # noqa: E402
+from sitstand_cli.signals import kinematics as kin  # noqa: E402
 from sitstand_cli import synth  # noqa: E402
-from sitstand_cli.filters import filter_markers  # noqa: E402
+from sitstand_cli.signals.filters import filter_markers  # noqa: E402
 from sitstand_cli.model.segments import de_leva  # noqa: E402
 
 RATE = 200.0

@@ -26,7 +26,7 @@ from typing import Any
 
 from . import steps
 from .errors import SitstandError, SitstandWarning
-from .subject import SUBJECT_FILE
+from .io.subject import SUBJECT_FILE
 
 #: The steps in order (names as shown in progress and in the manifest), as declared in
 #: :data:`sitstand_cli.steps.STEPS`.
@@ -137,7 +137,7 @@ def run_subject(subject_dir: Path, out_dir: Path, options: ChainOptions | None =
         return lambda: spec.run(dataset, p[spec.name], force=f)
 
     plan = [(spec.name, call(spec)) for spec in steps.STEPS if options.report or spec.name != "report"]
-    from .lock import dataset_lock
+    from .io.lock import dataset_lock
 
     with contextlib.ExitStack() as hold:
         try:  # one run per dataset: a second one stops here, before any work
@@ -196,7 +196,7 @@ def _field(table: str | None) -> str:
 
 def _results(dataset: Path) -> dict[str, Any]:
     """Headline results from the manifest: repetitions, chosen N, simulation verdict."""
-    from .store import load_manifest, step_entry
+    from .io.store import load_manifest, step_entry
 
     m = load_manifest(dataset)
     out: dict[str, Any] = {}

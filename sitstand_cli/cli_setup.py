@@ -1,7 +1,7 @@
 """``sitstand inspect`` and ``sitstand init``: from a lab's files to a subject folder.
 
 Registered on the main app by :mod:`sitstand_cli.cli`. Printing only: the descriptions come from
-:mod:`sitstand_cli.describe`, the guesses from :mod:`sitstand_cli.subject_init`.
+:mod:`sitstand_cli.io.describe`, the guesses from :mod:`sitstand_cli.io.subject_init`.
 """
 
 from __future__ import annotations
@@ -83,7 +83,7 @@ def inspect_cmd(
     option: list[str] = typer.Option([], "--option", help="Importer option for a file, KEY=VALUE (repeatable), e.g. resample=true."),
 ) -> None:
     """What a file holds: streams (rate, duration, units), every label, model outputs, events, force platforms."""
-    from .describe import describe_path
+    from .io.describe import describe_path
 
     options = _options(option)
     if options and source.is_dir():
@@ -125,7 +125,7 @@ def init_cmd(
     importer: Optional[str] = typer.Option(None, "--importer", help="Use this importer instead of choosing by file."),
 ) -> None:
     """Write a commented subject.toml with the mapping guessed from the files; marks what it could not guess."""
-    from .subject_init import init_subject
+    from .io.subject_init import init_subject
 
     result = _call(init_subject, files, out_dir, force=force, importer=importer)
     out.print(f"wrote {escape(str(result.path))}" + (f"; copied {escape(', '.join(result.copied))}" if result.copied else ""),

@@ -32,9 +32,9 @@ import numpy as np
 from . import __version__
 from .constants import MUSCLES
 from .errors import SitstandError, warn
-from .lock import locked
+from .io.lock import locked
 from .steps import StepResult
-from .store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
+from .io.store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
 
 FORMATS = ("opensim",)
 JOINTS = ("ankle", "knee", "hip", "lumbar")

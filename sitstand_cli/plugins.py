@@ -81,10 +81,10 @@ class Importer(ABC):
         """What ``sitstand inspect`` shows of ``path`` (optional hook; plain, JSON-ready data).
 
         The default reads the file and describes the :class:`Recording`
-        (:func:`sitstand_cli.describe.describe_recording`); an importer may override it to add
+        (:func:`sitstand_cli.io.describe.describe_recording`); an importer may override it to add
         format details or to avoid reading the samples.
         """
-        from .describe import describe_recording
+        from .io.describe import describe_recording
 
         return describe_recording(self.read(path, dict(options or {})))
 

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLE_DATA
-from sitstand_cli.anatomical import anatomical_zero, apply_offsets
+from sitstand_cli.signals.anatomical import anatomical_zero, apply_offsets
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.store import load_manifest, read_arrays
+from sitstand_cli.io.store import load_manifest, read_arrays
 
 D = np.pi / 180
 #: The synthetic subject's designed standing posture (synth._STAND_DEG): q = (84°, 94°, 88°, 86°).

@@ -189,7 +189,7 @@ def test_type3_kistler_equals_ezc3d(tmp_path: Path) -> None:
 
 def test_unusable_platform_is_a_warning_and_a_clear_error_when_chosen(tmp_path: Path) -> None:
     from sitstand_cli.errors import SitstandError
-    from sitstand_cli.platforms import site_force
+    from sitstand_cli.io.platforms import site_force
 
     path = _gait_variant(tmp_path, "bad.c3d", TYPE=np.array([7, 4]))
     rec = _read(path)

@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 from sitstand_cli.chain import ChainOptions, find_subjects, run_batch, run_subject
 from sitstand_cli.cli import app
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.store import load_manifest, step_entry
+from sitstand_cli.io.store import load_manifest, step_entry
 
 runner = CliRunner()
 FAST = {"synergies": {"restarts": 2, "n_max": 6}}

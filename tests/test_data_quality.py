@@ -18,10 +18,10 @@ from sitstand_cli.cli import app
 from sitstand_cli.constants import MUSCLES
 from sitstand_cli.errors import SitstandError, SitstandWarning
 from sitstand_cli.steps.ingest import ingest_subject
-from sitstand_cli.phases import find_rises
-from sitstand_cli.quality import fill_short_gaps
+from sitstand_cli.signals.phases import find_rises
+from sitstand_cli.io.quality import fill_short_gaps
 from sitstand_cli.steps import run_filter, run_segment_phases
-from sitstand_cli.store import read_arrays
+from sitstand_cli.io.store import read_arrays
 from test_ingest import make_subject
 
 FORCE = "sts01_force.csv"
@@ -330,7 +330,7 @@ def test_event_refinement_is_exact_late_in_a_long_recording() -> None:
 def test_blocked_filters_and_chain_fit_give_the_same_numbers(monkeypatch) -> None:
     """The memory bounds for 30-minute recordings (filters a block of channels at a time, the
     chain fit a block of samples at a time) must not change a single result."""
-    from sitstand_cli import filters, kinematics
+    from sitstand_cli.signals import filters, kinematics
 
     rng = np.random.default_rng(11)
     emg = rng.normal(0, 1e-4, (6000, 13))

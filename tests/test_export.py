@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from sitstand_cli.cli import app
 from sitstand_cli.constants import MUSCLES
 from sitstand_cli.export import storage_text
-from sitstand_cli.store import load_manifest, read_arrays, step_entry
+from sitstand_cli.io.store import load_manifest, read_arrays, step_entry
 from sitstand_opensim import OpenSimImporter
 
 runner = CliRunner()

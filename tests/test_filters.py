@@ -1,4 +1,4 @@
-"""Tests of sitstand_cli.filters against analytic responses and an independent package."""
+"""Tests of sitstand_cli.signals.filters against analytic responses and an independent package."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from scipy import signal
 
 from conftest import shared_file
 from sitstand_cli.errors import SitstandError, SitstandWarning
-from sitstand_cli.filters import (
+from sitstand_cli.signals.filters import (
     EmgFilterParams,
     butter_sos,
     cutoff_correction,

@@ -40,8 +40,8 @@ from sitstand_cli.guard import load_config_file  # noqa: E402
 from sitstand_cli.steps.ingest import ingest_subject  # noqa: E402
 from sitstand_cli.plugins import get_importer, loaded_importers  # noqa: E402
 from sitstand_cli.recording import Recording  # noqa: E402
-from sitstand_cli.store import read_arrays  # noqa: E402
-from sitstand_cli.subject import load_subject  # noqa: E402
+from sitstand_cli.io.store import read_arrays  # noqa: E402
+from sitstand_cli.io.subject import load_subject  # noqa: E402
 from test_ingest import make_subject  # noqa: E402
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sitstand_cli import gaindesign as gd
+from sitstand_cli.simulate import gaindesign as gd
 from sitstand_cli.errors import SitstandWarning
 from sitstand_cli.model import muscles as mu
 from sitstand_cli.model import skeleton as sk

@@ -15,9 +15,9 @@ from conftest import shared_file, write_c3d
 from sitstand_cli import __version__
 from sitstand_cli.constants import MUSCLES
 from sitstand_cli.errors import SitstandError, SitstandWarning
-from sitstand_cli.ingest import detect_clipping
+from sitstand_cli.io.ingest import detect_clipping
 from sitstand_cli.steps.ingest import ingest, ingest_file, ingest_subject
-from sitstand_cli.store import read_meta, sha256_file
+from sitstand_cli.io.store import read_meta, sha256_file
 
 MARKERS = ["LANK", "RANK", "LKNE", "RKNE", "LASI", "RASI", "SACR", "LSHO", "RSHO"]
 SUBJECT_TOML = """

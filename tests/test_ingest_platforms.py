@@ -13,7 +13,7 @@ from conftest import shared_file
 from sitstand_c3d import C3DImporter
 from sitstand_cli.errors import SitstandError
 from sitstand_cli.steps.ingest import ingest
-from sitstand_cli.store import read_arrays, load_manifest
+from sitstand_cli.io.store import read_arrays, load_manifest
 from test_c3d_platforms import _with_model_outputs
 
 SUBJECT = '''format = 1

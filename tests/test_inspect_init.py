@@ -15,9 +15,9 @@ from conftest import EXTERNAL, shared_file
 from sitstand_c3d import C3DImporter
 from sitstand_cli.cli import app
 from sitstand_cli.recording import MarkerStream, Recording, Stream
-from sitstand_cli.store import load_manifest, read_arrays
-from sitstand_cli.subject import load_subject
-from sitstand_cli.subject_init import guess, guess_emg, guess_landmarks
+from sitstand_cli.io.store import load_manifest, read_arrays
+from sitstand_cli.io.subject import load_subject
+from sitstand_cli.io.subject_init import guess, guess_emg, guess_landmarks
 
 runner = CliRunner()
 
@@ -214,8 +214,8 @@ def test_emg_spellings() -> None:
 
 def test_emg_names_guessed_load_and_resolve(tmp_path: Path) -> None:
     """The [emg] that init writes loads, and the muscle map resolves its recorded names."""
-    from sitstand_cli.muscle_map import resolve_model_map
-    from sitstand_cli.subject_init import guess, render
+    from sitstand_cli.io.muscle_map import resolve_model_map
+    from sitstand_cli.io.subject_init import guess, render
 
     rec = _rec(analogs=[("RVL", "V"), ("RVM", "V"), ("R Semitendinosus", "V"), ("GMED_R", "V"), ("RTA", "V")])
     (tmp_path / "s").mkdir()
@@ -232,7 +232,7 @@ def test_emg_names_guessed_load_and_resolve(tmp_path: Path) -> None:
 
 
 def test_force_channels_named_by_site() -> None:
-    from sitstand_cli.subject_init import guess_force_channels
+    from sitstand_cli.io.subject_init import guess_force_channels
 
     rec = _rec(analogs=[("Fx_seat", ""), ("Fz_seat", ""), ("Mx_seat", ""), ("Feet Fx", "V"), ("FEET_FZ", "V"),
                         ("Fz1", "N")])
@@ -245,7 +245,7 @@ def test_init_on_the_synthetic_subject_guesses_its_subject_file(tmp_path: Path) 
     """sample_data/synth01's files given to init: every marker, EMG and force line of its
     hand-written subject.toml is guessed (force files paired by name); mass and height are not."""
     from conftest import SAMPLE_DATA
-    from sitstand_cli.kinematics import DEFAULT_LANDMARK_MAP
+    from sitstand_cli.signals.kinematics import DEFAULT_LANDMARK_MAP
 
     src = SAMPLE_DATA / "synth01"
     files = [src / n for n in ("sts01.c3d", "sts02.c3d", "sts01_force.csv", "sts02_force.csv")]
@@ -281,7 +281,7 @@ def test_init_writes_a_valid_subject_file_for_every_shared_recording(tmp_path: P
 
 
 def test_labels_with_quotes_and_newlines_stay_valid_toml() -> None:
-    from sitstand_cli.subject_init import Guess, render
+    from sitstand_cli.io.subject_init import Guess, render
 
     rec = _rec(markers=["LANK"])
     g = Guess(landmarks={"ankle": ['L"ANK\\', "R\nANK"]}, emg={"TA": 'T"A'}, emg_unmapped=["x\ny = 1"])

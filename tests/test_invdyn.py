@@ -7,7 +7,7 @@ import pytest
 
 from sitstand_cli.constants import GRAVITY_M_S2
 from sitstand_cli.errors import SitstandError, SitstandWarning
-from sitstand_cli.invdyn import check_segment_lengths, inverse_dynamics
+from sitstand_cli.dynamics.invdyn import check_segment_lengths, inverse_dynamics
 from sitstand_cli.model import skeleton as sk
 from sitstand_cli.model.muscles import force_affine, load_muscle_params, muscle_torques
 from sitstand_cli.model.segments import table1

@@ -1,13 +1,13 @@
-"""Tests of sitstand_cli.kinematics on analytic postures and trajectories."""
+"""Tests of sitstand_cli.signals.kinematics on analytic postures and trajectories."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sitstand_cli import landmarks
+from sitstand_cli.signals import landmarks
 from sitstand_cli.errors import SitstandError, SitstandWarning
-from sitstand_cli.kinematics import (
+from sitstand_cli.signals.kinematics import (
     DEFAULT_LANDMARK_MAP,
     joint_angles,
     sagittal_kinematics,
@@ -241,7 +241,7 @@ def _sts_like_q(n: int = 1200, rate: float = 200.0) -> tuple[np.ndarray, np.ndar
 
 
 def test_chain_fit_with_per_sample_lengths_and_moving_ankle_is_exact():
-    from sitstand_cli.kinematics import chain_fit_angles
+    from sitstand_cli.signals.kinematics import chain_fit_angles
 
     t, q = _sts_like_q()
     lengths = LENGTHS * (1 + 0.03 * np.sin(2 * np.pi * 0.7 * t))[:, None]    # (T, 4)
@@ -259,7 +259,7 @@ def test_chain_fit_with_per_sample_lengths_and_moving_ankle_is_exact():
 
 
 def test_posture_lengths_recover_a_length_linear_in_the_joint_angles():
-    from sitstand_cli.kinematics import posture_lengths
+    from sitstand_cli.signals.kinematics import posture_lengths
 
     t, q = _sts_like_q()
     theta = joint_angles(q)

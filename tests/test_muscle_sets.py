@@ -16,8 +16,8 @@ from typer.testing import CliRunner
 from sitstand_cli.cli import app
 from sitstand_cli.constants import MUSCLES
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.muscle_map import base_name, model_emg, resolve_model_map
-from sitstand_cli.subject import load_subject
+from sitstand_cli.io.muscle_map import base_name, model_emg, resolve_model_map
+from sitstand_cli.io.subject import load_subject
 
 from conftest import shared_file
 

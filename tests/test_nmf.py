@@ -1,4 +1,4 @@
-"""The NMF engines (sitstand_cli.nmf): exactness, batching without cross-talk, sklearn, kernel."""
+"""The NMF engines (sitstand_cli.synergies.nmf): exactness, batching without cross-talk, sklearn, kernel."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.nmf import anls, hals, nmf_best, nndsvd_start, random_start
+from sitstand_cli.synergies.nmf import anls, hals, nmf_best, nndsvd_start, random_start
 
 
 def _sparse_factors(rng, m=13, k=4, t=200):
@@ -117,7 +117,7 @@ def test_nnls_kernel_matches_scipy():
     """The grouped block-principal-pivoting NNLS equals scipy's active-set NNLS, any warm start."""
     from scipy.optimize import nnls
 
-    from sitstand_cli._nmfkernel import nnls_cols
+    from sitstand_cli.synergies._nmfkernel import nnls_cols
 
     rng = np.random.default_rng(12)
     for k in (1, 3, 7, 13):

@@ -186,7 +186,7 @@ def test_subject_folder_of_opensim_files_ingests_markers_and_forces(tmp_path: Pa
     import shutil
 
     from sitstand_cli.steps.ingest import ingest_subject
-    from sitstand_cli.store import read_arrays, sha256_file
+    from sitstand_cli.io.store import read_arrays, sha256_file
 
     trc = shared_file(f"{GAIT}/subject01_walk1.trc")
     mot = shared_file(f"{GAIT}/subject01_walk1_grf.mot")

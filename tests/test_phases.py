@@ -1,4 +1,4 @@
-"""Tests of sitstand_cli.phases: analytic events, bad input and real five-times sit-to-stand."""
+"""Tests of sitstand_cli.signals.phases: analytic events, bad input and real five-times sit-to-stand."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pytest
 
 from conftest import shared_file
 from sitstand_cli.errors import SitstandError, SitstandWarning
-from sitstand_cli.filters import filter_force
-from sitstand_cli.phases import (
+from sitstand_cli.signals.filters import filter_force
+from sitstand_cli.signals.phases import (
     DEFAULT_GRIDS,
     find_phases,
     find_seat_contacts,

@@ -1,4 +1,4 @@
-"""Batched activation-decomposition QP (sitstand_cli.qp) against KKT conditions, SLSQP and BVLS."""
+"""Batched activation-decomposition QP (sitstand_cli.dynamics.qp) against KKT conditions, SLSQP and BVLS."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.optimize import lsq_linear, minimize
 
-from sitstand_cli import qp
+from sitstand_cli.dynamics import qp
 from sitstand_cli.errors import SitstandError
 
 # Moment-arm signs, SPEC §7 (muscles TA GAS SOL RF VAS BFL BFS GMA SAR RA ES LD IL;

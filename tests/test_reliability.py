@@ -20,8 +20,8 @@ from typer.testing import CliRunner
 from sitstand_cli.cli import app
 from sitstand_cli.errors import SitstandError
 from sitstand_cli.steps.ingest import ingest_subject
-from sitstand_cli.lock import LOCK_FILE, dataset_lock
-from sitstand_cli.store import MANIFEST
+from sitstand_cli.io.lock import LOCK_FILE, dataset_lock
+from sitstand_cli.io.store import MANIFEST
 from test_ingest import make_subject
 
 runner = CliRunner()
@@ -135,7 +135,7 @@ def test_read_only_output_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 
 def test_read_only_dataset_for_a_later_step(ingested: tuple[Path, Path], monkeypatch: pytest.MonkeyPatch) -> None:
     _, ds = ingested
-    import sitstand_cli.store as store
+    import sitstand_cli.io.store as store
 
     def refuse(*args, **kwargs):
         raise PermissionError(errno.EACCES, "Permission denied")
@@ -148,7 +148,7 @@ def test_disk_full_is_one_line_and_leaves_the_dataset(ingested: tuple[Path, Path
     _, ds = ingested
     before = sorted(p.relative_to(ds).as_posix() for p in ds.rglob("*"))
     manifest = (ds / MANIFEST).read_bytes()
-    import sitstand_cli.store as store
+    import sitstand_cli.io.store as store
 
     calls = {"n": 0}
     real = store.pq.write_table
@@ -232,7 +232,7 @@ def test_other_steps_tables_are_accepted(ingested: tuple[Path, Path], tmp_path: 
 
 HOLDER = """
 import sys
-from sitstand_cli.lock import dataset_lock
+from sitstand_cli.io.lock import dataset_lock
 with dataset_lock(sys.argv[1]):
     print("held", flush=True)
     sys.stdin.read()

@@ -19,9 +19,9 @@ from sitstand_cli.constants import JOINTS, MUSCLES
 from sitstand_cli.errors import SitstandError, SitstandWarning
 from sitstand_cli.model.segments import table1
 from sitstand_cli.model.skeleton import joint_positions
-from sitstand_cli.phases import PAPER_PHASES
+from sitstand_cli.signals.phases import PAPER_PHASES
 from sitstand_cli.report import SECTIONS, build_report
-from sitstand_cli.store import hash_outputs, provenance, write_json, write_table
+from sitstand_cli.io.store import hash_outputs, provenance, write_json, write_table
 
 XSS = "<script>alert(1)</script>"
 N_SYN = 4

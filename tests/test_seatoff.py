@@ -15,9 +15,9 @@ import pytest
 
 from conftest import SAMPLE_DATA, shared_file
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.filters import filter_force
-from sitstand_cli.phases import find_seat_offs, tare_seat
-from sitstand_cli.seatoff import (
+from sitstand_cli.signals.filters import filter_force
+from sitstand_cli.signals.phases import find_seat_offs, tare_seat
+from sitstand_cli.signals.seatoff import (
     choose_source,
     normalise_events,
     seat_offs_from_events,
@@ -25,7 +25,7 @@ from sitstand_cli.seatoff import (
     seat_offs_from_hip,
     standing_level,
 )
-from sitstand_cli.store import read_arrays
+from sitstand_cli.io.store import read_arrays
 
 G = 9.80665
 
@@ -278,7 +278,7 @@ def test_other_sources_on_the_synthetic_subject(runs, tmp_path):
         d = reps["seat_off_s"] - ref
         assert np.all((d > -0.100) & (d < 0.0)), d
         # the recording's own events, stored with the recording
-        from sitstand_cli.store import write_table
+        from sitstand_cli.io.store import write_table
 
         for name in ("sts01", "sts02"):
             so = ref[runs["seat"]["reps"]["recording"] == name]

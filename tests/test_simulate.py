@@ -62,7 +62,7 @@ def free(**kw):
 
 @needs_numba
 def test_kernel_dynamics_match_model_functions():
-    from sitstand_cli import _simkernel as kern
+    from sitstand_cli.simulate import _simkernel as kern
 
     rng = np.random.default_rng(7)
     n = 300

@@ -18,10 +18,12 @@ ALLOWED = {
     "problem": set(),
     "result": set(),
     "engine_numpy": {"problem"},
-    "engine_numba": {"problem", "sitstand_cli._simkernel"},
+    "engine_numba": {"problem", "_simkernel"},
     "api": {"problem", "result", "engine_numpy", "engine_numba"},
     "evaluation": {"problem", "result"},
     "sweeps": set(),
+    "gaindesign": set(),
+    "_simkernel": set(),
     "__init__": {"api", "engine_numba", "evaluation", "result", "sweeps"},
 }
 
@@ -32,7 +34,7 @@ def _imports(path: Path) -> set[str]:
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom):
             if node.level == 1:
-                found.add(node.module)
+                found |= {node.module} if node.module else {a.name for a in node.names}
             elif node.level == 0 and node.module.startswith("sitstand_cli"):
                 found |= {node.module} if node.module != "sitstand_cli" else {f"sitstand_cli.{a.name}" for a in node.names}
             elif node.level > 1:

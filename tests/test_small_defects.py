@@ -18,7 +18,7 @@ from sitstand_cli.cli import app
 from sitstand_cli.errors import SitstandError
 from sitstand_cli.steps.ingest import ingest_subject
 from sitstand_cli.steps import PhaseParams
-from sitstand_cli.store import read_arrays
+from sitstand_cli.io.store import read_arrays
 from sitstand_cli.textformat import format_newtons
 
 runner = CliRunner(env={"COLUMNS": "200"})
@@ -44,11 +44,11 @@ def test_tare_none_runs_and_prints_zero(filtered: Path, tmp_path: Path) -> None:
     result = runner.invoke(app, ["segment-phases", str(ds), "--tare", "none"])
     assert result.exit_code == 0, result.output
     assert "seat tare (none): unloaded level subtracted: sts01 0 N" in result.output
-    from sitstand_cli.store import read_table
+    from sitstand_cli.io.store import read_table
 
     reps, _ = read_table(ds / "phases" / "repetitions.parquet")
     assert (reps["tare_level"] == 0.0).all()
-    from sitstand_cli.store import load_manifest, step_entry
+    from sitstand_cli.io.store import load_manifest, step_entry
 
     summary = step_entry(load_manifest(ds), "segment-phases")["summary"]
     assert summary["chain_lengths"] == {"sts01": "median"}  # what chain_lengths='auto' chose, recorded

@@ -10,7 +10,7 @@ import pytest
 from conftest import shared_file
 from sitstand_cli.constants import MUSCLES
 from sitstand_cli.errors import SitstandError, SitstandWarning
-from sitstand_cli.synergies import (
+from sitstand_cli.synergies.analysis import (
     check_matrices,
     cosine_similarity,
     extract_synergies,
@@ -414,7 +414,7 @@ def test_neighbour_tukey_kramer_equals_scipy_tukey_hsd() -> None:
     """The count rule's Tukey–Kramer tests against SciPy's tukey_hsd on unequal group sizes."""
     from scipy import stats
 
-    from sitstand_cli.synergies import tukey_kramer_neighbours
+    from sitstand_cli.synergies.analysis import tukey_kramer_neighbours
 
     rng = np.random.default_rng(5)
     groups = [rng.normal(0.02 * i ** 0.5, 0.01 + 0.002 * i, 20 + (i % 3)) for i in range(7)]

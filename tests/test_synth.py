@@ -13,7 +13,7 @@ import pytest
 from sitstand_cli import synth
 from sitstand_cli.constants import GRAVITY_M_S2, MUSCLES
 from sitstand_cli.errors import SitstandError, SitstandWarning
-from sitstand_cli.landmarks import lumbar_from_pelvis
+from sitstand_cli.signals.landmarks import lumbar_from_pelvis
 from sitstand_cli.model import skeleton as sk
 from sitstand_cli.model.segments import SegmentParams
 

@@ -21,7 +21,7 @@ ALLOWED = {
     "events": {"_common", "motion"},
     "capacity": {"_common", "motion"},
     "drive": {"_common"},
-    "markers": {"_common", "sitstand_cli.landmarks"},
+    "markers": {"_common", "sitstand_cli.signals.landmarks"},
     "design": {"_common", "motion"},
     "files": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "sitstand_cli.__version__"},
     "__init__": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "files"},

@@ -47,7 +47,7 @@ import matplotlib
 from .. import __version__
 from ..errors import SitstandError
 from ..figrender import render_pool, render_workers
-from ..store import MANIFEST, load_manifest, write_json, write_text
+from ..io.store import MANIFEST, load_manifest, write_json, write_text
 from ._common import _Context, _EXPECTED, _RC, _Skip, _clean, _e, _timestamp
 from .controller import _sec_controller
 from .invdyn import _sec_invdyn

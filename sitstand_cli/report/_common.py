@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 
 from ..errors import SitstandError, SitstandWarning
 from ..figrender import render
-from ..store import atomic_path, read_table
+from ..io.store import atomic_path, read_table
 
 
 _DPI = 110

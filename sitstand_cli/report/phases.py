@@ -28,7 +28,7 @@ def _sec_phases(ctx: _Context) -> tuple[str, dict[str, Any]]:
     reps = ctx.table("phases/repetitions.parquet")
     if reps is None:
         raise _Skip(_missing(["phases/repetitions.parquet"], "segment-phases"))
-    from ..phases import PAPER_N_REPETITIONS, PAPER_PHASES, summarise
+    from ..signals.phases import PAPER_N_REPETITIONS, PAPER_PHASES, summarise
 
     if "dropped" not in reps:
         reps = reps.assign(dropped=False)

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
-from ..store import dumps, sha256_file
+from ..io.store import dumps, sha256_file
 from ._common import _Context, _clean, _compact, _e, _table
 
 

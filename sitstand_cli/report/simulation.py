@@ -11,7 +11,7 @@ import numpy as np
 
 from ..constants import JOINTS
 from ..errors import SitstandError
-from ..store import dumps
+from ..io.store import dumps
 from ._common import _Context, _Skip, _clean, _compact, _e, _f, _figure_legend, _find, _missing, _new_figure, _num, _table
 
 

@@ -190,7 +190,7 @@ def _synergies(ctx: _Context, source: str) -> tuple[str, dict[str, Any]]:
     W = ctx.table(f"{base}/W.parquet")
     if W is None:
         raise _Skip(_missing([f"{base}/W.parquet"], f"extract-synergies --source {source}"))
-    from ..synergies import trapezoid
+    from ..synergies.analysis import trapezoid
 
     C = ctx.table(f"{base}/C.parquet")
     traps = ctx.table(f"{base}/trapezoids.parquet")

@@ -20,7 +20,7 @@ State θ, θ̇ (joint angles, SPEC §3). Each step of fourth-order Runge–Kutta
 Simulations are batched: S simulations share the time grid and the body; initial states,
 targets, activations, feed-forward torques, gains, viscosities, chair heights, delays and the
 activation / gain scales may differ per simulation. The fast engine is a compiled (numba) RK4
-loop (``sitstand_cli._simkernel``); the reference engine ``engine="numpy"`` is the same algorithm
+loop (``sitstand_cli.simulate._simkernel``); the reference engine ``engine="numpy"`` is the same algorithm
 batched over S with the vectorised, tested model functions of :mod:`sitstand_cli.model`.
 
 A simulation whose state becomes non-finite or whose speed exceeds ``max_speed_rad_s`` stops at

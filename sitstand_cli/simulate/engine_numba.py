@@ -1,4 +1,4 @@
-"""Glue to the compiled engine (:mod:`sitstand_cli._simkernel`, numba): kernel arguments from a
+"""Glue to the compiled engine (:mod:`sitstand_cli.simulate._simkernel`, numba): kernel arguments from a
 :class:`_Problem`, and the batch split over threads."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from sitstand_cli.model.segments import SegmentParams
 from .problem import _empty_outputs, _Problem
 
 try:  # the compiled kernel is optional: without numba the reference engine runs (slowly)
-    from sitstand_cli import _simkernel
+    from . import _simkernel
 except ImportError:  # pragma: no cover - exercised only where numba is missing
     _simkernel = None
 

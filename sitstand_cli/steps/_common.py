@@ -15,7 +15,7 @@ import numpy as np
 from ..constants import MUSCLES
 from ..errors import SitstandError
 from ..guard import check_types, load_config_file
-from ..store import sha256_file, step_entry
+from ..io.store import sha256_file, step_entry
 
 
 @dataclass
@@ -70,8 +70,8 @@ def emg_muscles(manifest: dict[str, Any]) -> list[str]:
 
 
 def emg_model_map(manifest: dict[str, Any]) -> Any:
-    """The recorded → model muscle map of a dataset (:class:`sitstand_cli.muscle_map.ModelMap`)."""
-    from ..muscle_map import ModelMap, resolve_model_map
+    """The recorded → model muscle map of a dataset (:class:`sitstand_cli.io.muscle_map.ModelMap`)."""
+    from ..io.muscle_map import ModelMap, resolve_model_map
 
     muscles = emg_muscles(manifest)
     stored = manifest.get("subject", {}).get("emg_model_map")

@@ -14,10 +14,10 @@ import numpy as np
 
 from ..constants import FORCE_CHANNELS
 from ..errors import SitstandError, SitstandWarning, warn
-from ..filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
-from ..lock import locked
-from ..quality import fill_short_gaps
-from ..store import Staging, load_manifest, read_arrays, record_step, step_is_current
+from ..signals.filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
+from ..io.lock import locked
+from ..io.quality import fill_short_gaps
+from ..io.store import Staging, load_manifest, read_arrays, record_step, step_is_current
 from ._common import StepResult, StepSpec, _hashes, _meta, _override, _require, _stream_path
 
 

@@ -1,6 +1,6 @@
 """The ``ingest`` step: a subject folder (or one bare file) into the dataset.
 
-:mod:`sitstand_cli.ingest` reads and checks the files (importer plugins, channel maps, force
+:mod:`sitstand_cli.io.ingest` reads and checks the files (importer plugins, channel maps, force
 files, data quality) and plans the tables; this module hashes the inputs, decides whether the
 step is current, writes the planned tables through a staging folder, and writes the manifest
 last, so a failure leaves the dataset as it was.
@@ -14,10 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import SitstandError
-from ..ingest import EXTRAS, STEP, _Planned, plan_file, plan_subject
-from ..lock import locked
-from ..store import Staging, load_manifest, record_step, save_manifest, sha256_file, step_is_current
-from ..subject import load_subject
+from ..io.ingest import EXTRAS, STEP, _Planned, plan_file, plan_subject
+from ..io.lock import locked
+from ..io.store import Staging, load_manifest, record_step, save_manifest, sha256_file, step_is_current
+from ..io.subject import load_subject
 from ._common import StepSpec
 
 

@@ -13,8 +13,8 @@ import numpy as np
 
 from ..constants import MUSCLES
 from ..errors import SitstandError, warn
-from ..lock import locked
-from ..store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
+from ..io.lock import locked
+from ..io.store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
 from ._common import (StepResult, StepSpec, _hashes, _muscles, _require, _segments, _window_arrays, emg_model_map,
                       emg_muscles)
 
@@ -61,7 +61,7 @@ def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
 def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str, np.ndarray], foot: np.ndarray | None,
                     seg: Any, subject: dict[str, Any]) -> np.ndarray:
     """(R, T, 2) seat force of every repetition window from the momentum balance (invdyn.py)."""
-    from ..invdyn import estimate_seat_force, feet_mass_kg
+    from ..dynamics.invdyn import estimate_seat_force, feet_mass_kg
     from ..model.skeleton import ChairParams
 
     assert foot is not None
@@ -76,7 +76,7 @@ def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str
 @locked()
 def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool = False) -> StepResult:
     """Joint torques of the averaged (and, on request, every) repetition and the activations m'."""
-    from ..invdyn import check_segment_lengths, inverse_dynamics
+    from ..dynamics.invdyn import check_segment_lengths, inverse_dynamics
 
     dataset = Path(dataset)
     params = params or InvdynParams()
@@ -121,7 +121,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     k4 = ["1", "2", "3", "4"]
     blocks = {b: _window_arrays(cols, rep, f"{b}_", k4) for b in ("theta", "dtheta", "ddtheta")}
     foot = _window_arrays(cols, rep, "", ["foot_Fx", "foot_Fz"]) if "foot_Fz" in cols else None
-    from ..muscle_map import model_emg
+    from ..io.muscle_map import model_emg
 
     mmap = emg_model_map(manifest)
     recorded = [m for m in emg_muscles(manifest) if f"emg_{m}" in cols]

@@ -12,9 +12,9 @@ import numpy as np
 
 from ..constants import FORCE_CHANNELS, LANDMARKS, MUSCLES
 from ..errors import SitstandError, warn
-from ..lock import locked
-from ..seatoff import DEFAULT_EVENT_PATTERN
-from ..store import Staging, load_manifest, read_arrays, record_step, step_is_current
+from ..io.lock import locked
+from ..signals.seatoff import DEFAULT_EVENT_PATTERN
+from ..io.store import Staging, load_manifest, read_arrays, record_step, step_is_current
 from ._common import StepResult, StepSpec, _hashes, _override, _require, _stream_path, emg_muscles
 
 
@@ -43,8 +43,8 @@ class PhaseParams:
     angles: str = "chain-fit"              # or 'segment' (per-segment atan2); docs/filtering_and_phases.md §2
     angle_lowpass_hz: float | None = 5.0   # second low-pass of the angles for θ̇, θ̈ (None: Savitzky–Golay)
     chain_lengths: str = "auto"            # 'median', 'posture' (lengths following the joint angles) or 'auto'; docs/filtering_and_phases.md §2.1
-    # issue 14: seat-off without a seat sensor (sitstand_cli/seatoff.py) and the anatomical zero
-    # (sitstand_cli/anatomical.py); docs/filtering_and_phases.md §5, §6
+    # issue 14: seat-off without a seat sensor (sitstand_cli/signals/seatoff.py) and the anatomical zero
+    # (sitstand_cli/signals/anatomical.py); docs/filtering_and_phases.md §5, §6
     seat_off_source: str = "auto"          # 'auto' (seat, foot, kinematics, events: first available) or one of them
     seat_off_event_pattern: str = DEFAULT_EVENT_PATTERN  # event labels taken as seat-offs (regex, case-insensitive)
     hip_velocity_m_s: float = 0.1          # seat-off from kinematics: the hip's vertical velocity rises through this
@@ -87,8 +87,8 @@ class PhaseParams:
             raise SitstandError(f"invalid value {self.angles!r} for angles: expected 'chain-fit' or 'segment'")
         if self.angle_lowpass_hz is not None and not self.angle_lowpass_hz > 0:
             raise SitstandError(f"invalid value {self.angle_lowpass_hz!r} for angle_lowpass_hz: expected a positive number (Hz) or none")
-        from ..anatomical import ANATOMICAL_ZERO_MODES
-        from ..seatoff import SEAT_OFF_SOURCES
+        from ..signals.anatomical import ANATOMICAL_ZERO_MODES
+        from ..signals.seatoff import SEAT_OFF_SOURCES
 
         if self.seat_off_source not in SEAT_OFF_SOURCES:
             raise SitstandError(f"invalid value {self.seat_off_source!r} for seat_off_source (--seat-off-source): "
@@ -205,7 +205,7 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
 
 def _kinematics(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, landmark_map: Any,
                 bucket: list[str]) -> Any:
-    from ..kinematics import sagittal_kinematics
+    from ..signals.kinematics import sagittal_kinematics
 
     t_m, pos, labels, _ = _read_markers(dataset, name)
     try:
@@ -219,7 +219,7 @@ def _kinematics(dataset: Path, name: str, rec: dict[str, Any], params: PhasePara
 
 def _anatomical_zero(kins: dict[str, Any], static: dict[str, Any], params: PhaseParams) -> Any:
     """The subject's anatomical zero from the static trials or the quiet standing (anatomical.py)."""
-    from ..anatomical import anatomical_zero, quiet_standing
+    from ..signals.anatomical import anatomical_zero, quiet_standing
 
     def quiet(name: str) -> tuple[str, np.ndarray]:
         k = kins[name]
@@ -239,7 +239,7 @@ def _recording_events(dataset: Path, name: str, rec: dict[str, Any]) -> list[tup
     recording entry (``events``), or ``recordings/<name>/events.json`` / ``events.parquet``."""
     import json
 
-    from ..seatoff import normalise_events
+    from ..signals.seatoff import normalise_events
 
     found = normalise_events(rec.get("events"))
     for rel in _event_files(dataset, name):
@@ -284,9 +284,9 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
                  bucket: list[str], muscles: list[str], sex: str = "male") -> tuple[Any, list[str], Any, dict[str, Any]]:
     """Seat-offs, phases and windows of one recording (kinematics ``kin`` already computed, or
     None without markers; ``offsets`` the anatomical zero, rad, subtracted from θ)."""
-    from .. import seatoff
-    from ..anatomical import apply_offsets
-    from ..phases import segment_recording
+    from ..signals import seatoff
+    from ..signals.anatomical import apply_offsets
+    from ..signals.phases import segment_recording
 
     length = None
     streams_present = rec.get("streams", [])
@@ -359,7 +359,7 @@ def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams,
                    failed: dict[str, str], muscles: list[str], extra: dict[str, Any] | None = None) -> StepResult:
     import pandas as pd
 
-    from ..phases import summarise
+    from ..signals.phases import summarise
 
     reps = pd.concat(tables, ignore_index=True)
     kept = reps[~reps["dropped"].astype(bool)].reset_index(drop=True)

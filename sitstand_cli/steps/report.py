@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..lock import locked
-from ..store import load_manifest, record_step, sha256_file, step_entry, step_is_current
+from ..io.lock import locked
+from ..io.store import load_manifest, record_step, sha256_file, step_entry, step_is_current
 from ._common import StepResult, StepSpec
 
 

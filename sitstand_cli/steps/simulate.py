@@ -12,8 +12,8 @@ import numpy as np
 
 from ..constants import MUSCLES
 from ..errors import SitstandError, check_option, warn
-from ..lock import locked
-from ..store import Staging, load_manifest, read_arrays, record_step, step_entry, step_is_current
+from ..io.lock import locked
+from ..io.store import Staging, load_manifest, read_arrays, record_step, step_entry, step_is_current
 from ._common import StepResult, StepSpec, _hashes, _muscles, _require, _window_arrays, emg_model_map, synergy_step
 
 
@@ -150,7 +150,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         W = np.zeros((13, n))
         W[[MUSCLES.index(m) for m in muscles]] = W_rec
     else:  # synergies of the recorded muscles: the model muscles they feed (means; none: 0)
-        from ..muscle_map import model_emg
+        from ..io.muscle_map import model_emg
 
         mmap = emg_model_map(manifest)
         W = np.nan_to_num(model_emg(W_rec.T, muscles, mmap).T)
@@ -158,7 +158,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
             warn(bucket, f"simulate: the EMG synergies drive no activation of {', '.join(mmap.free)} (no EMG mapped to them)")
     t_win = time - time[0]
     if params.activation_source == "trapezoid":
-        from ..synergies import trapezoid
+        from ..synergies.analysis import trapezoid
 
         tz, _ = read_arrays(dataset / f"{syn}/{names[1]}.parquet")
         if len(tz["synergy"]) != n:
@@ -184,7 +184,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     design = None
     mats = None
     if params.gains == "design":
-        from ..gaindesign import design_gains, gain_table
+        from ..simulate.gaindesign import design_gains, gain_table
         from ..model.skeleton import ChairParams
 
         idx, so = _design_postures(theta, seg, chair_h, DESIGN_POSTURES)

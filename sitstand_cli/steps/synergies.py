@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import SitstandError, check_option, warn
-from ..lock import locked
-from ..store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_is_current
+from ..io.lock import locked
+from ..io.store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_is_current
 from ._common import StepResult, StepSpec, _hashes, _muscles, _override, _require, synergy_step
 
 
@@ -117,7 +117,7 @@ def _synergy_outputs(stage: Staging, res: Any, time: np.ndarray | None, muscles:
 def _run_synergies(matrices: list[np.ndarray], muscles: tuple[str, ...], time: np.ndarray | None,
                    params: SynergyParams, bucket: list[str], source: str | None = None,
                    average: np.ndarray | None = None) -> Any:
-    from ..synergies import extract_synergies, strength_weights
+    from ..synergies.analysis import extract_synergies, strength_weights
 
     check_option("--weighting", params.weighting, ("none", "strength"))
     weights = None
@@ -194,8 +194,8 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
 def run_synergies_table(table: Path, out: Path, params: SynergyParams | None = None) -> StepResult:
     """Synergies of an activation table a user brings (CSV or Parquet; one column per muscle,
     optional ``repetition`` and ``time`` columns), written into the folder ``out``."""
-    from ..store import load_manifest as _load, save_manifest
-    from ..synergies import matrices_from_table, read_activation_table
+    from ..io.store import load_manifest as _load, save_manifest
+    from ..synergies.analysis import matrices_from_table, read_activation_table
 
     table, out = Path(table), Path(out)
     params = params or SynergyParams(source="table")

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from sitstand_cli.landmarks import pelvis_markers_for
+from sitstand_cli.signals.landmarks import pelvis_markers_for
 from sitstand_cli.model import skeleton as sk
 from sitstand_cli.model.segments import SegmentParams
 

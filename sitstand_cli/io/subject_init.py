@@ -36,10 +36,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SitstandError
+from ..errors import SitstandError
 from .ingest import VOLT_UNITS
-from .plugins import choose_importer
-from .recording import Recording
+from ..plugins import choose_importer
+from ..recording import Recording
 from .store import sha256_file
 from .subject import SUBJECT_FILE
 
@@ -174,7 +174,7 @@ def _emg_name(label: str) -> list[tuple[str | None, str, str | None]]:
     """Readings of an EMG channel label: (side, recorded muscle name, model muscle or None).
 
     A label naming one of the model's muscles (:data:`EMG_SPELLINGS`) is named by it; else a
-    name the muscle map knows (:mod:`sitstand_cli.muscle_map`: ``SM`` → a proxy of BFL, ``GMED``
+    name the muscle map knows (:mod:`sitstand_cli.io.muscle_map`: ``SM`` → a proxy of BFL, ``GMED``
     → no counterpart) is kept under its own name, for synergies and the map at ingest."""
     from .muscle_map import ALIASES, NO_COUNTERPART, base_name
 
@@ -472,7 +472,7 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
     if g.emg_side:
         L.append(f"# the {'right' if g.emg_side == 'R' else 'left'} side is mapped; the other side's channels are "
                  f"in comments")
-    from .constants import MUSCLES
+    from ..constants import MUSCLES
 
     from .muscle_map import ALIASES
 

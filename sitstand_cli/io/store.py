@@ -31,8 +31,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import __version__
-from .errors import SitstandError, one_line
+from .. import __version__
+from ..errors import SitstandError, one_line
 
 META_KEY = b"sitstand"
 MANIFEST = "manifest.json"
@@ -90,7 +90,7 @@ def _writing(target: Path) -> Iterator[None]:
     try:
         yield
     except OSError as exc:
-        from .guard import os_reason
+        from ..guard import os_reason
 
         raise SitstandError(f"{target}: cannot write ({os_reason(exc)}); the step did not complete "
                             f"and the dataset keeps its previous outputs") from None
@@ -176,7 +176,7 @@ class Staging:
     """Write outputs into a staging folder inside the dataset; move them into place on success."""
 
     def __init__(self, dataset: Path):
-        from .guard import make_output_folder
+        from ..guard import make_output_folder
 
         self.dataset = make_output_folder(Path(dataset), "dataset")
         with _writing(self.dataset):
@@ -233,7 +233,7 @@ def load_manifest(dataset: Path, *, required: bool = True, rebuild: bool = False
     try:
         raw = path.read_bytes()
     except OSError as exc:
-        from .guard import os_reason
+        from ..guard import os_reason
 
         raise SitstandError(f"{path}: cannot read the manifest ({os_reason(exc)})") from None
     problem = ""

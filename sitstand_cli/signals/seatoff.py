@@ -3,7 +3,7 @@
 
 Sources, in the order ``auto`` tries them:
 
-* ``seat`` — the seat vertical force (:func:`sitstand_cli.phases.find_seat_offs`, SPEC §4);
+* ``seat`` — the seat vertical force (:func:`sitstand_cli.signals.phases.find_seat_offs`, SPEC §4);
 * ``foot`` — the vertical force under the feet (:func:`seat_offs_from_foot`): while seated the
   feet carry part of the weight, standing they carry all of it. With ``W`` the standing level
   of the foot force, ``W − F_foot`` is the load on the seat (quasi-static); a seated period is
@@ -30,7 +30,7 @@ import numpy as np
 
 from sitstand_cli.constants import GRAVITY_M_S2
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.filters import find_nan_runs
+from sitstand_cli.signals.filters import find_nan_runs
 
 __all__ = [
     "SEAT_OFF_SOURCES",

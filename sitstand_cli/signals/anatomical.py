@@ -29,7 +29,7 @@ import numpy as np
 
 from sitstand_cli.constants import JOINTS, LANDMARKS
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.filters import find_nan_runs
+from sitstand_cli.signals.filters import find_nan_runs
 
 __all__ = [
     "ANATOMICAL_ZERO_MODES",

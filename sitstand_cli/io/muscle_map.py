@@ -19,7 +19,7 @@ normalised). An alias is *direct* (the same anatomical muscle: VM, VL → VAS; G
 *proxy* (a synergist with the same actions: ST, SM → BFL, the model's only biarticular
 hamstring); proxies are used only for a model muscle with no direct recording. Model muscles
 with no recorded muscle are *free* in the activation QP (a small activation cost instead of
-tracking; :mod:`sitstand_cli.qp`).
+tracking; :mod:`sitstand_cli.dynamics.qp`).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .constants import MUSCLES
+from ..constants import MUSCLES
 
 #: "none" in ``[emg.model_map]``: the recorded muscle feeds no model muscle.
 NONE = "none"

@@ -6,7 +6,7 @@ repetitions and all restarts for one rank ``k`` are solved in one call.
 Two engines (docs/synergies.md has the reasoning and the measurements):
 
 * ``"anls"`` (the default through ``engine="auto"``): alternating non-negative least squares
-  with *exact* sub-problem solves, compiled with numba (:mod:`sitstand_cli._nmfkernel`). Each
+  with *exact* sub-problem solves, compiled with numba (:mod:`sitstand_cli.synergies._nmfkernel`). Each
   half-step solves all t (resp. m) NNLS problems of C (resp. W) exactly by block principal
   pivoting (Kim & Park 2011), warm-started from the previous passive sets and grouped by passive
   set so that one small factorisation serves many columns; the Gram matrices WᵀW, CCᵀ and the
@@ -326,7 +326,7 @@ def anls(
     """
     from numba import get_num_threads, parallel_chunksize, set_num_threads
 
-    from sitstand_cli import _nmfkernel
+    from sitstand_cli.synergies import _nmfkernel
 
     M, W0, C0 = _check_batch("anls", M, W0, C0, max_iter, check_every)
     B, m, t = M.shape
@@ -462,7 +462,7 @@ def nmf_best(
         engine: ``"auto"`` (default: ``"anls"``, or ``"hals"`` when precision is ``"single"`` or
             k > 62), ``"anls"`` or ``"hals"``.
     """
-    from sitstand_cli._nmfkernel import MAX_RANK
+    from sitstand_cli.synergies._nmfkernel import MAX_RANK
 
     M = np.asarray(M, dtype=float)
     R, m, t = M.shape

@@ -14,14 +14,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .constants import FORCE_CHANNELS, MUSCLES
+from ..constants import FORCE_CHANNELS, MUSCLES
 
 #: Sites whose force can come from force platforms (``[force] seat = "platform:2"``).
 FORCE_SITES: tuple[str, ...] = ("seat", "foot")
 #: Values of ``[force] forward``: the lab axis pointing forward.
 FORWARD_AXES: tuple[str, ...] = ("+x", "-x", "+y", "-y")
-from .errors import SitstandError
-from .guard import read_toml
+from ..errors import SitstandError
+from ..guard import read_toml
 
 SUBJECT_FILE = "subject.toml"
 LANDMARK_KEYS = ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder", "thorax")

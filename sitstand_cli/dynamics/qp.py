@@ -37,7 +37,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .errors import SitstandError, SitstandWarning
+from ..errors import SitstandError, SitstandWarning
 
 __all__ = ["QPResult", "solve_activations", "decompose", "kkt_residual", "kkt_components"]
 

@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 
 from sitstand_cli.errors import SitstandError, SitstandWarning, check_option
-from sitstand_cli.filters import find_nan_runs
+from sitstand_cli.signals.filters import find_nan_runs
 
 __all__ = [
     "PAPER_PHASES",
@@ -548,7 +548,7 @@ def segment_recording(
     """Tare, seat-offs, phases and resampled windows of one recording.
 
     ``seat_fz`` is the (filtered) seat vertical force on ``force_time_s``; the kinematic signals
-    (from :class:`sitstand_cli.kinematics.Kinematics`) are on ``kin_time_s`` (``None`` without
+    (from :class:`sitstand_cli.signals.kinematics.Kinematics`) are on ``kin_time_s`` (``None`` without
     markers); ``streams`` maps a name to ``(time_s (T,), values (T, ...))`` — each resampled by
     time onto every grid in ``grids`` (default :data:`DEFAULT_GRIDS`, which assume the default
     2 s window). A window must lie inside every stream given. Raises SitstandError when there is
@@ -557,7 +557,7 @@ def segment_recording(
     counted in a warning — also when that is every repetition (then the windows are empty).
 
     ``seat_off_s`` (absolute, s) gives the seat-offs found another way (foot force, hip rise,
-    events: :mod:`sitstand_cli.seatoff`); the seat force is then not used (tare level NaN, no
+    events: :mod:`sitstand_cli.signals.seatoff`); the seat force is then not used (tare level NaN, no
     sit-down times) and ``force_time_s`` only bounds the windows (None: no force stream).
 
     Nothing is lost without a word: a repetition whose window holds a NaN in one of the

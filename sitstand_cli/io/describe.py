@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import SitstandError
-from .plugins import choose_importer, loaded_importers
-from .recording import Recording
+from ..errors import SitstandError
+from ..plugins import choose_importer, loaded_importers
+from ..recording import Recording
 
 
 def _timing(time_s: np.ndarray, rate_hz: float) -> dict[str, Any]:

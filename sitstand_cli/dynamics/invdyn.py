@@ -6,7 +6,7 @@ From kinematics θ, θ̇, θ̈ (T, 4) and the measured seat force on the hip (T,
 
 The muscles must supply T_JNT − T_VIS = T_JNT + B θ̇ (the passive joint viscosity of §9, B = 0
 gives the paper's). Per sample the activations m' ∈ [0, 1]^13 closest to the measured m with
-A F(l̃, ṽ, m') = T_JNT + B θ̇ are found by the batched QP of :mod:`sitstand_cli.qp`; where that
+A F(l̃, ṽ, m') = T_JNT + B θ̇ are found by the batched QP of :mod:`sitstand_cli.dynamics.qp`; where that
 equality cannot be met, the smallest reserve torque that makes it possible is reported (the QP's
 lexicographic rule: a reserve is zero whenever the torques are attainable).
 
@@ -24,11 +24,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .constants import GRAVITY_M_S2, JOINTS, MUSCLES
-from .errors import SitstandError, warn
-from .model import skeleton as sk
-from .model.muscles import MuscleParams, force_affine
-from .model.segments import SegmentParams
+from ..constants import GRAVITY_M_S2, JOINTS, MUSCLES
+from ..errors import SitstandError, warn
+from ..model import skeleton as sk
+from ..model.muscles import MuscleParams, force_affine
+from ..model.segments import SegmentParams
 from .qp import solve_activations
 
 #: Cost weight of a model muscle without EMG in the activation QP, relative to the tracking

@@ -14,7 +14,7 @@ several plates (``[force] foot = "platform:1+3"``):
   y-up, or the plate is not a seat/floor plate);
 * Fx = the component along the forward axis: ``[force] forward`` of the subject file (a lab axis)
   or else the one the kinematics finds from the same recording's markers
-  (:func:`sitstand_cli.kinematics.find_forward`), so that forces and angles share one x.
+  (:func:`sitstand_cli.signals.kinematics.find_forward`), so that forces and angles share one x.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from .errors import SitstandError
-from .recording import MarkerStream, Platform
+from ..errors import SitstandError
+from ..recording import MarkerStream, Platform
 
 #: Largest tilt of a plate's surface from the lab horizontal accepted for seat/foot forces, deg.
 MAX_TILT_DEG = 20.0
@@ -43,11 +43,11 @@ def forward_from_markers(markers: MarkerStream | None, landmark_map: Mapping[str
                          where: str) -> tuple[np.ndarray, str]:
     """The kinematics' forward axis of a recording's markers, and the method that found it.
 
-    Only the landmarks :func:`~sitstand_cli.kinematics.find_forward` uses are needed (the pelvis,
+    Only the landmarks :func:`~sitstand_cli.signals.kinematics.find_forward` uses are needed (the pelvis,
     the shoulders when present, toes and heels), so a recording without, say, ankle markers still
     gives its forward direction.
     """
-    from .kinematics import DEFAULT_LANDMARK_MAP, _group_mean, find_forward
+    from ..signals.kinematics import DEFAULT_LANDMARK_MAP, _group_mean, find_forward
 
     hint = "give [force] forward = \"+x\" (or -x, +y, -y) in subject.toml"
     if markers is None:

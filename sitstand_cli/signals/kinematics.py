@@ -40,7 +40,7 @@ from typing import Mapping, Sequence
 import numpy as np
 from scipy.signal import savgol_filter
 
-from sitstand_cli import landmarks
+from sitstand_cli.signals import landmarks
 from sitstand_cli.constants import LANDMARKS, SEGMENTS
 from sitstand_cli.errors import SitstandError, SitstandWarning, check_option
 
@@ -445,7 +445,7 @@ def sagittal_points_from_angles(q: np.ndarray, lengths_m: np.ndarray, ankle_xz: 
 
 def _lowpass_angles(q: np.ndarray, time_s: np.ndarray, cutoff_hz: float, order: int) -> np.ndarray:
     """Zero-phase Butterworth low-pass of each finite run of angles (T, 4); uniform time."""
-    from sitstand_cli.filters import _filtfilt_runs, butter_sos
+    from sitstand_cli.signals.filters import _filtfilt_runs, butter_sos
 
     dt = np.diff(time_s)
     h = float(np.mean(dt))

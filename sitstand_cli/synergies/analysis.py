@@ -4,7 +4,7 @@ The chain, top to bottom:
 
 1. :func:`check_matrices` — validate the repetitions (muscles × time, non-negative, no NaN).
 2. :func:`factorise_repetitions` — best NMF M ≈ W C of every repetition for N = 1..N_max
-   (random restarts + an SVD start, batched by :mod:`sitstand_cli.nmf`), with the fit table.
+   (random restarts + an SVD start, batched by :mod:`sitstand_cli.synergies.nmf`), with the fit table.
 3. :func:`select_count` — the number of synergies: ANOVA + Tukey–Kramer rule of SPEC §5
    (default), the plain threshold rule, or the linear-fit rule of musclesyneRgies.
 4. :func:`match_synergies` — order the synergies of all repetitions alike (cosine similarity of
@@ -37,7 +37,7 @@ from scipy import optimize, stats
 
 from sitstand_cli.textformat import sniff_delimited
 from sitstand_cli.errors import SitstandError, SitstandWarning, check_option
-from sitstand_cli.nmf import nmf_best
+from sitstand_cli.synergies.nmf import nmf_best
 
 MEASURES: tuple[str, ...] = ("vaf", "r2", "r2_grand")
 RULES: tuple[str, ...] = ("anova", "threshold", "linear-fit")
@@ -391,7 +391,7 @@ def factorise_repetitions(
         precision: ``"double"`` (default) or ``"single"`` arithmetic in the iterations (HALS
             engine only; fits typically 1e-5 lower). threads: worker threads (default: all CPUs).
         engine: ``"auto"`` (default: the compiled ANLS engine; the NumPy HALS one for single
-            precision), ``"anls"`` or ``"hals"`` — see :func:`sitstand_cli.nmf.nmf_best`.
+            precision), ``"anls"`` or ``"hals"`` — see :func:`sitstand_cli.synergies.nmf.nmf_best`.
         source: a label (e.g. the file name) put in front of the messages about the data.
     """
     pre = _prefix(source)

@@ -1,4 +1,4 @@
-"""Compiled NMF kernel of :mod:`sitstand_cli.nmf` (numba): ANLS with exact NNLS sub-problems.
+"""Compiled NMF kernel of :mod:`sitstand_cli.synergies.nmf` (numba): ANLS with exact NNLS sub-problems.
 
 One problem M ≈ W C (M m × t, W m × k, C k × t, all ≥ 0) is solved by alternating non-negative
 least squares — every half-step solves its sub-problem *exactly*:

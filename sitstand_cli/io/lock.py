@@ -26,7 +26,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, TypeVar
 
-from .errors import SitstandError
+from ..errors import SitstandError
 
 LOCK_FILE = ".sitstand.lock"
 F = TypeVar("F", bound=Callable[..., Any])
@@ -49,7 +49,7 @@ def dataset_lock(dataset: Path, *, create: bool = False) -> Iterator[None]:
     """Hold the dataset's lock for the ``with`` block, or raise SitstandError when another
     process holds it. ``create``: make the dataset folder when it does not exist (ingest);
     otherwise a missing folder is left for the step to report."""
-    from .guard import make_output_folder, os_reason
+    from ..guard import make_output_folder, os_reason
 
     try:
         import fcntl

@@ -25,13 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from .constants import FORCE_CHANNELS
+from .. import __version__
+from ..constants import FORCE_CHANNELS
 from .muscle_map import resolve_model_map
-from .errors import SitstandError, warn
-from .plugins import Importer, choose_importer
+from ..errors import SitstandError, warn
+from ..plugins import Importer, choose_importer
 from .quality import MAX_FORCE_BODY_WEIGHTS, check_channels, coverage_warning, emg_limit, force_limit_n
-from .recording import Recording, Stream
+from ..recording import Recording, Stream
 from .subject import RecordingSpec, Subject
 
 STEP = "ingest"

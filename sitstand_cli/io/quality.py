@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .constants import GRAVITY_M_S2
-from .errors import SitstandError
-from .filters import find_nan_runs
+from ..constants import GRAVITY_M_S2
+from ..errors import SitstandError
+from ..signals.filters import find_nan_runs
 
 #: Largest plausible |force| on the seat or the feet, in body weights (a jump lands at ~5 BW).
 MAX_FORCE_BODY_WEIGHTS: float = 20.0

@@ -1,0 +1,2 @@
+"""Inverse dynamics and the batched activation QP.
+"""

@@ -1,0 +1,3 @@
+"""Signal processing on recordings: filters, seat-off and phase events, sagittal kinematics from
+markers, landmarks and the anatomical zero.
+"""
