@@ -19,7 +19,13 @@ when the relative change of the fit is < 1e-6 over 10 iterations (docs/synergies
    The scikit-learn time for it is ESTIMATED by scaling the measured subset time by
    28 / SUBSET_REPS (pass --full-sklearn to measure it once instead, ~1.5-3 minutes).
 
-Run: /work/venv/bin/python benchmarks/bench_nmf.py [--full-sklearn] [--subset-reps K] [--repeats R]
+3. ``--profile``: the ANLS kernel's cost by rank on a chain-shaped batch (46 repetitions × 6
+   starts = 5 random + SVD, as one synergy step of the bench subject), ONE thread, CPU time
+   (``time.process_time``): seconds per rank, mean iterations, µs per iteration. Only this
+   section runs with --profile (it is what a change of the kernel should be measured by,
+   before/after in the same session).
+
+Run: /work/venv/bin/python benchmarks/bench_nmf.py [--full-sklearn] [--subset-reps K] [--repeats R] [--profile]
 """
 
 from __future__ import annotations
@@ -122,12 +128,34 @@ def compile_times() -> tuple[tuple[float, float], tuple[float, float]]:
     return cold, warm
 
 
+def profile_by_rank(reps: int = 46, restarts: int = 5) -> None:
+    """Section 3: CPU time of the ANLS kernel per rank, one thread, a chain-shaped batch."""
+    X = np.concatenate([planted_data(seed) for seed in range(-(-reps // N_REP))])[:reps]
+    nmf_best(X[:2], 2, restarts=1, rng=0, threads=1)  # warm-up (kernel load)
+    print(f"3. ANLS kernel by rank: {reps} repetitions × ({restarts} random + SVD) starts × {N_MUSCLE} muscles × "
+          f"{N_SAMPLE} samples, 1 thread, CPU time; load average {os.getloadavg()[0]:.1f}")
+    print(f"   {'N':>3} {'cpu s':>7} {'mean iters':>10} {'us/iter':>8}")
+    total = 0.0
+    for n in range(1, N_MUSCLE):
+        t0 = time.process_time()
+        fit = nmf_best(X, n, restarts=restarts, svd_start=True, rng=0, tol=1e-6, max_iter=MAX_ITER, threads=1)
+        dt = time.process_time() - t0
+        total += dt
+        # iterations of all problems are not returned by nmf_best; the kept fits' mean stands in
+        print(f"   {n:>3} {dt:7.3f} {fit.n_iter.mean():10.1f} {dt / (fit.n_iter.mean() * reps * (restarts + 1)) * 1e6:8.1f}")
+    print(f"   total N = 1..12: {total:.2f} s CPU; load average at the end {os.getloadavg()[0]:.1f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--full-sklearn", action="store_true", help="time sklearn on all 28 repetitions (once)")
     ap.add_argument("--subset-reps", type=int, default=2, help="repetitions in the like-for-like subset")
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per measurement (best kept)")
+    ap.add_argument("--profile", action="store_true", help="only the kernel's cost by rank (section 3)")
     args = ap.parse_args()
+    if args.profile:
+        profile_by_rank()
+        return
 
     X = planted_data()
     ns = list(range(1, N_MUSCLE + 1))

@@ -13,6 +13,16 @@ factorisation of G[P, P] per distinct set per round (Gauss–Jordan inverse for 
 columns, a Cholesky solve for a single one). Near convergence the passive sets stop changing, a
 half-step then costs the products (2mkt + k²t flops) plus one small inverse per distinct set.
 
+Measured (benchmarks/bench_nmf.py --profile; 13 × 200, ranks 7–12): the C half-step's NNLS is
+70–80 % of an iteration (per call ≈ 250 column solves, ≈ 44 Gauss–Jordan groups and ≈ 50 single
+Cholesky columns at k = 12, ≈ 3 rounds). Factorising every group by Cholesky instead (k³/6, with
+its leading rows reused between groups sharing a prefix, substituting per column) was tried and
+measured SLOWER (CPU ×0.73 over N = 1..12: two dependent triangular solves per column cost more
+than one vectorised product with the inverse), and it is not a rounding-level change of the
+results: near convergence the accept/reject test of the extrapolation (e_new ≤ e) compares
+numbers equal to rounding, so any different rounding can take another path to a fit equal within
+the stopping tolerance (W differing by up to 4e-4 relative at N = 1, products by 6e-8).
+
 Extrapolation with restarts (Ang & Gillis 2019) as in the NumPy engine: each half-step is pushed
 along its last change by β; a step that does not lower the residual is discarded and β shrinks,
 so the accepted residual never increases. The residual comes from the Gram identity
