@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sitstand_cli.simulate import gaindesign as gd
-from sitstand_cli.errors import SitstandWarning
+from sitstand_cli.errors import SitstandError, SitstandWarning
 from sitstand_cli.model import muscles as mu
 from sitstand_cli.model import skeleton as sk
 from sitstand_cli.model.segments import table1
@@ -195,6 +196,59 @@ def test_design_stabilises_what_the_start_does_not(standing_design) -> None:
     assert d.worst_root < d.start_roots.max() - 0.2
     assert np.all(np.diag(d.Kdq) >= gd.MIN_VELOCITY_TIME_S * np.diag(d.Kq) * (1 - 1e-9))
     assert set(d.as_dict()) >= {"Kq", "Kdq", "roots_per_s", "worst_root_per_s", "worst_time_s"}
+
+
+def test_thread_split_of_a_stack_is_bit_identical() -> None:
+    """The eigenproblems split over threads give exactly the whole stack's results: a chunk of
+    matrices with real eigenvalues only (numpy returns it real) beside one with a complex pair."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(3)
+    stack = rng.normal(size=(7, 6, 6))
+    stack[:4] = np.triu(stack[:4])                       # real eigenvalues (the diagonal)
+    stack[4:, 0, 1], stack[4:, 1, 0] = 5.0, -5.0          # a rotation: complex eigenvalues
+    whole = np.linalg.eig(stack)
+    assert np.isrealobj(np.linalg.eig(stack[:4])[0]) and np.iscomplexobj(whole[0])
+    with ThreadPoolExecutor(3) as pool:
+        for n in (2, 3):
+            split = gd._splitter(pool, n)
+            lam, X = split(np.linalg.eig, stack)
+            assert lam.dtype == whole[0].dtype and np.array_equal(lam, whole[0]) and np.array_equal(X, whole[1])
+            assert np.array_equal(split(np.linalg.inv, X), np.linalg.inv(whole[1]))
+            assert np.array_equal(split(np.linalg.eigvals, stack[:4]), np.linalg.eigvals(stack[:4]))
+
+
+def test_design_is_identical_on_one_and_more_threads(body) -> None:
+    """The same gains, roots and number of evaluations with the eigenproblems on 1, 2 or 3
+    threads (exact equality: each matrix gets the same LAPACK call)."""
+    seg, mp, act = body
+    postures = np.stack([STAND, NEAR_STAND, 0.5 * (STAND + NEAR_STAND), 0.25 * STAND + 0.75 * NEAR_STAND])
+    runs = [gd.design_gains(postures, np.zeros((4, 4)), act, seg, mp, 10.0, threads=n, max_evaluations=15)
+            for n in (1, 2, 3)]
+    for d in runs[1:]:
+        for name in ("Kq", "Kdq", "roots", "start_roots"):
+            assert np.array_equal(getattr(d, name), getattr(runs[0], name)), name
+        assert d.evaluations == runs[0].evaluations
+
+
+def test_design_threads_follow_the_blas_budget(body, monkeypatch) -> None:
+    """Default threads: the BLAS limit in force (the chain's budget; 1 in a batch's subject
+    process); an invalid count is one clear error."""
+    from threadpoolctl import threadpool_limits
+
+    seg, mp, act = body
+    seen: list[int] = []
+    real = gd._splitter
+    monkeypatch.setattr(gd, "_splitter", lambda pool, n: seen.append(n) or real(pool, n))
+    postures = np.stack([STAND, NEAR_STAND])
+    with threadpool_limits(1):
+        gd.design_gains(postures, np.zeros((2, 4)), act, seg, mp, 10.0, max_evaluations=2)
+    assert seen == []                                     # serial: no pool made
+    with threadpool_limits(2):
+        gd.design_gains(postures, np.zeros((2, 4)), act, seg, mp, 10.0, max_evaluations=2)
+    assert seen == ([2] if len(os.sched_getaffinity(0)) >= 2 else [])   # at most the cores
+    with pytest.raises(SitstandError, match="threads.*expected an integer >= 1"):
+        gd.design_gains(postures, np.zeros((2, 4)), act, seg, mp, 10.0, threads=0)
 
 
 def test_decay_of_a_nudge_matches_the_designed_root(body, standing_design) -> None:

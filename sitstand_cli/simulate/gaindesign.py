@@ -27,7 +27,11 @@ derivative-increment terms are designed (their rows are 0). Details and the numb
 
 from __future__ import annotations
 
+import os
 import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass
 from typing import Any
 
@@ -205,14 +209,44 @@ def sampled_abscissa(A: np.ndarray, Bu: np.ndarray, K: np.ndarray, dt_s: float, 
     return float(np.log(np.abs(np.linalg.eigvals(Z)).max()) / dt_s)
 
 
-def _softmax_grad(lin: Linearisation, Kq, Kdq, pos_mode: str, delay_s: float, n_nodes: int, beta: float):
+#: How a per-matrix LAPACK routine (``np.linalg.eig``, ``eigvals``, ``inv``) is applied to a
+#: stack (P, s, s): ``split(fn, stack)``. Serial by default; :func:`_splitter` spreads the stack
+#: over threads.
+Split = Callable[[Callable[[np.ndarray], Any], np.ndarray], Any]
+
+
+def _serial(fn: Callable[[np.ndarray], Any], stack: np.ndarray) -> Any:
+    return fn(stack)
+
+
+def _splitter(pool: ThreadPoolExecutor, threads: int) -> Split:
+    """``split(fn, stack)``: ``fn`` on contiguous chunks of the stack's first axis, one per
+    thread of ``pool`` (numpy's LAPACK releases the GIL), the results concatenated. ``fn``
+    treats each matrix on its own with the same LAPACK call as on the whole stack, so the
+    result is bit-identical to ``fn(stack)`` (a chunk whose eigenvalues are all real comes back
+    real, as numpy returns them; concatenated with a complex chunk it becomes complex with
+    zero imaginary parts, as in the whole stack's result)."""
+    def split(fn: Callable[[np.ndarray], Any], stack: np.ndarray) -> Any:
+        n = min(threads, stack.shape[0])
+        if n <= 1:
+            return fn(stack)
+        edges = np.linspace(0, stack.shape[0], n + 1).round().astype(int)
+        parts = list(pool.map(lambda lo, hi: fn(stack[lo:hi]), edges[:-1], edges[1:]))
+        if isinstance(parts[0], tuple):
+            return tuple(np.concatenate(p) for p in zip(*parts))
+        return np.concatenate(parts)
+    return split
+
+
+def _softmax_grad(lin: Linearisation, Kq, Kdq, pos_mode: str, delay_s: float, n_nodes: int, beta: float,
+                  split: Split = _serial):
     """f = (1/β) log Σ exp(β Re λ) over every root of every posture (a smooth upper bound of the
     worst rightmost root, within log(count)/β) and its gradient with respect to Kq and Kdq
     (first-order perturbation of each eigenvalue: dλ_i = (X⁻¹ dM X)_ii)."""
     K = feedback_matrix(Kq, Kdq, pos_mode)
     big, d0 = _line_matrix(lin.A, lin.Bu, K, delay_s, n_nodes)
-    lam, X = np.linalg.eig(big)
-    Xi = np.linalg.inv(X)
+    lam, X = split(np.linalg.eig, big)
+    Xi = split(np.linalg.inv, X)
     P, size = lam.shape
     m, n = K.shape
     re = lam.real
@@ -336,11 +370,12 @@ def _start(seg: SegmentParams, theta_stand: np.ndarray) -> tuple[np.ndarray, np.
 def design_gains(theta, dtheta, activation, seg: SegmentParams, muscles: mu.MuscleParams | None,
                  viscosity, *, time_s=None, chair: sk.ChairParams | None = None, delay_s: float = 0.1,
                  structure: str = "diagonal", pos_mode: str = "generalised", n_nodes: int = 6,
-                 check_nodes: int = 16, max_evaluations: int | None = None) -> GainDesign:
+                 check_nodes: int = 16, max_evaluations: int | None = None, threads: int | None = None) -> GainDesign:
     """Posture gains minimising the worst rightmost root over the given postures ((P, 4) θ, θ̇,
     (P, 13) activation; typically 11 from seat-off to standing): the body linearised there
-    (:func:`linearise`), then :func:`design_from_linearisation` (which documents the method);
-    the start gains reported are those of :func:`_start` (3 × the gravity stiffness)."""
+    (:func:`linearise`), then :func:`design_from_linearisation` (which documents the method and
+    ``threads``); the start gains reported are those of :func:`_start` (3 × the gravity
+    stiffness)."""
     check_option("gain structure", structure, STRUCTURES)
     check_option("pos_mode", pos_mode, ("joint", "generalised"))
     t0 = time.perf_counter()
@@ -349,13 +384,13 @@ def design_gains(theta, dtheta, activation, seg: SegmentParams, muscles: mu.Musc
     kq0, kdq0 = _start(seg, th[-1])
     return design_from_linearisation(lin, time_s, delay_s=delay_s, structure=structure, pos_mode=pos_mode,
                                      n_nodes=n_nodes, check_nodes=check_nodes, max_evaluations=max_evaluations,
-                                     extra_start=(kq0, kdq0 / kq0), t0=t0)
+                                     extra_start=(kq0, kdq0 / kq0), t0=t0, threads=threads)
 
 
 def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float = 0.1, structure: str = "diagonal",
                               pos_mode: str = "generalised", n_nodes: int = 6, check_nodes: int = 16,
                               max_evaluations: int | None = None, extra_start=None,
-                              t0: float | None = None) -> GainDesign:
+                              t0: float | None = None, threads: int | None = None) -> GainDesign:
     """Posture gains minimising the worst rightmost root of ẋ = A_p x + Bu_p K x(t − λ) over the
     postures p of ``lin``.
 
@@ -375,15 +410,41 @@ def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float
     and minimised on the soft maximum (β = 30, then 100 s); kept only if its worst root is lower
     than the diagonal design's. The optimiser uses ``n_nodes`` Chebyshev nodes, the reported roots
     ``check_nodes``.
+
+    ``threads``: the eigenproblems of an evaluation (one per posture) are split over this many
+    threads (default: as many as BLAS may use here, e.g. the chain's budget; at most the
+    postures and the cores), each running single-threaded LAPACK. The design is bit-identical
+    for any number of threads (each matrix gets the same LAPACK call; the optimiser sees the
+    same numbers in the same order).
     """
     check_option("gain structure", structure, STRUCTURES)
     check_option("pos_mode", pos_mode, ("joint", "generalised"))
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise SitstandError(f"invalid value {threads!r} for the gain design's threads: expected an integer >= 1")
+    import scipy.optimize  # noqa: F401  (loaded before the limit below, so that its BLAS is limited too)
     from threadpoolctl import threadpool_limits
 
     t0 = time.perf_counter() if t0 is None else t0
-    with threadpool_limits(1):  # 22 eigenproblems of 32×32 per evaluation: BLAS threads only cost
-        return _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations,
-                       extra_start, t0)
+    # 22 eigenproblems of 32×32 per evaluation: BLAS threads only cost; threads over the postures instead
+    with threadpool_limits(1) as limits:
+        n = threads if threads is not None else _threads_allowed(limits)
+        n = max(1, min(n, lin.A.shape[0]))
+        with (ThreadPoolExecutor(max_workers=n) if n > 1 else nullcontext()) as pool:
+            split = _serial if pool is None else _splitter(pool, n)
+            return _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations,
+                           extra_start, t0, split)
+
+
+def _threads_allowed(limits: Any) -> int:
+    """The BLAS thread limit in force before the design's own limit of 1 (the chain sets it to
+    its budget: 1 per subject process in a batch), at most the cores this process may use; 1 if
+    no BLAS was found."""
+    blas = limits.get_original_num_threads().get("blas")
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(int(blas or 1), cores))
 
 
 def _diag_gains(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -391,14 +452,15 @@ def _diag_gains(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.diag(kq), np.diag(kq * np.exp(p[4:]))
 
 
-def _top_roots_grad(lin: Linearisation, p: np.ndarray, pos_mode: str, delay_s: float, n_nodes: int, k: int):
+def _top_roots_grad(lin: Linearisation, p: np.ndarray, pos_mode: str, delay_s: float, n_nodes: int, k: int,
+                    split: Split = _serial):
     """The real parts of the ``k`` rightmost roots (one of each complex pair) of every posture,
     (P k,), and their gradients with respect to the diagonal parameters p, (P k, 8)."""
     Kq, Kdq = _diag_gains(p)
     K = feedback_matrix(Kq, Kdq, pos_mode)
     big, d0 = _line_matrix(lin.A, lin.Bu, K, delay_s, n_nodes)
-    lam, X = np.linalg.eig(big)
-    Xi = np.linalg.inv(X)
+    lam, X = split(np.linalg.eig, big)
+    Xi = split(np.linalg.inv, X)
     P, size = lam.shape
     m, n = K.shape
     re = np.where(lam.imag >= -1e-9, lam.real, -np.inf)
@@ -416,7 +478,8 @@ def _top_roots_grad(lin: Linearisation, p: np.ndarray, pos_mode: str, delay_s: f
     return lam.real[rows, sel].reshape(-1), jac.reshape(P * k, 8)
 
 
-def _epigraph(lin, p, worst_of, bounds, pos_mode, delay_s, n_nodes, evals, rounds: int = 6, k: int = 3):
+def _epigraph(lin, p, worst_of, bounds, pos_mode, delay_s, n_nodes, evals, rounds: int = 6, k: int = 3,
+              split: Split = _serial):
     """Phase 3 of :func:`design_from_linearisation`: SLSQP on (p, t) minimising t with
     t ≥ Re λ (the ``k`` rightmost roots of every posture), in a trust region of ``radius`` (log
     units) about the best p, halved after a round that does not improve the worst root."""
@@ -432,7 +495,7 @@ def _epigraph(lin, p, worst_of, bounds, pos_mode, delay_s, n_nodes, evals, round
         if key not in memo:
             evals[0] += 1
             memo.clear()
-            memo[key] = _top_roots_grad(lin, v[:8], pos_mode, delay_s, n_nodes, k)
+            memo[key] = _top_roots_grad(lin, v[:8], pos_mode, delay_s, n_nodes, k, split)
         return memo[key]
 
     cons = {"type": "ineq", "fun": lambda v: v[8] - roots(v)[0],
@@ -455,7 +518,7 @@ def _epigraph(lin, p, worst_of, bounds, pos_mode, delay_s, n_nodes, evals, round
 
 
 def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations, extra_start,
-            t0) -> GainDesign:
+            t0, split: Split = _serial) -> GainDesign:
     from scipy.optimize import minimize
 
     P = lin.A.shape[0]
@@ -464,7 +527,8 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
 
     def roots_of(Kq, Kdq, nodes):
         K = feedback_matrix(Kq, Kdq, pos_mode)
-        return delay_line_roots(lin.A, lin.Bu, K, delay_s, nodes).real.max(axis=-1)
+        big, _ = _line_matrix(lin.A, lin.Bu, K, delay_s, nodes)    # as delay_line_roots
+        return split(np.linalg.eigvals, big).real.max(axis=-1)
 
     def worst_of(p):  # the optimiser's measure of a diagonal design: its worst root
         return float(roots_of(*_diag_gains(p), n_nodes).max())
@@ -476,7 +540,7 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
         evals[0] += 1
         kq = np.exp(p[:4])
         kdq = kq * np.exp(p[4:])
-        f, gq, gdq = _softmax_grad(lin, np.diag(kq), np.diag(kdq), pos_mode, delay_s, n_nodes, beta)
+        f, gq, gdq = _softmax_grad(lin, np.diag(kq), np.diag(kdq), pos_mode, delay_s, n_nodes, beta, split)
         gq, gdq = np.diag(gq), np.diag(gdq)
         return f, np.concatenate([gq * kq + gdq * kdq, gdq * kdq])
 
@@ -497,7 +561,7 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
     for _, _, p in pool[:2]:
         p = minimize(diag_obj, p, args=(_BETAS[1],), jac=True, method="L-BFGS-B", bounds=bounds,
                      options={"maxiter": min(_ITERS[1], iters)}).x
-        p, w = _epigraph(lin, p, worst_of, bounds, pos_mode, delay_s, n_nodes, evals)
+        p, w = _epigraph(lin, p, worst_of, bounds, pos_mode, delay_s, n_nodes, evals, split=split)
         pool.append((w, len(pool), p))
     pool.sort(key=lambda c: c[:2])
     w, _, p = pool[0]
@@ -508,7 +572,7 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
         def full_obj(v, beta):
             evals[0] += 1
             M = v.reshape(2, 4, 4) * scale
-            f, gq, gdq = _softmax_grad(lin, M[0], M[1], pos_mode, delay_s, n_nodes, beta)
+            f, gq, gdq = _softmax_grad(lin, M[0], M[1], pos_mode, delay_s, n_nodes, beta, split)
             return f, (np.stack([gq, gdq]) * scale).ravel()
 
         v = np.concatenate([np.eye(4), np.eye(4)]).ravel()
