@@ -220,10 +220,10 @@ def _serial(fn: Callable[[np.ndarray], Any], stack: np.ndarray) -> Any:
 
 
 def _splitter(pool: ThreadPoolExecutor, threads: int) -> Split:
-    """``split(fn, stack)``: ``fn`` on contiguous chunks of the stack's first axis, one per
-    thread of ``pool`` (numpy's LAPACK releases the GIL), the results concatenated. ``fn``
-    treats each matrix on its own with the same LAPACK call as on the whole stack, so the
-    result is bit-identical to ``fn(stack)`` (a chunk whose eigenvalues are all real comes back
+    """``split(fn, stack)``: ``fn`` on ``threads`` contiguous chunks of the stack's first axis,
+    the first on the calling thread, the others on ``pool``'s (numpy's LAPACK releases the GIL),
+    the results concatenated. ``fn`` treats each matrix on its own with the same LAPACK call as
+    on the whole stack, so the result is bit-identical to ``fn(stack)`` (a chunk whose eigenvalues are all real comes back
     real, as numpy returns them; concatenated with a complex chunk it becomes complex with
     zero imaginary parts, as in the whole stack's result)."""
     def split(fn: Callable[[np.ndarray], Any], stack: np.ndarray) -> Any:
@@ -231,7 +231,8 @@ def _splitter(pool: ThreadPoolExecutor, threads: int) -> Split:
         if n <= 1:
             return fn(stack)
         edges = np.linspace(0, stack.shape[0], n + 1).round().astype(int)
-        parts = list(pool.map(lambda lo, hi: fn(stack[lo:hi]), edges[:-1], edges[1:]))
+        rest = [pool.submit(fn, stack[lo:hi]) for lo, hi in zip(edges[1:-1], edges[2:])]
+        parts = [fn(stack[:edges[1]])] + [f.result() for f in rest]   # the first chunk on this thread
         if isinstance(parts[0], tuple):
             return tuple(np.concatenate(p) for p in zip(*parts))
         return np.concatenate(parts)
@@ -429,7 +430,7 @@ def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float
     with threadpool_limits(1) as limits:
         n = threads if threads is not None else _threads_allowed(limits)
         n = max(1, min(n, lin.A.shape[0]))
-        with (ThreadPoolExecutor(max_workers=n) if n > 1 else nullcontext()) as pool:
+        with (ThreadPoolExecutor(max_workers=n - 1) if n > 1 else nullcontext()) as pool:
             split = _serial if pool is None else _splitter(pool, n)
             return _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations,
                            extra_start, t0, split)
