@@ -151,7 +151,29 @@ def run_subject(subject_dir: Path, out_dir: Path, options: ChainOptions | None =
 
 def _run_plan(plan: list[tuple[str, Callable[[], Any]]], outcome: SubjectOutcome, dataset: Path,
               notify: Event) -> SubjectOutcome:
+    with contextlib.ExitStack() as hold:  # the report's render workers, when started early
+        return _run_steps(plan, outcome, dataset, notify, hold)
+
+
+def _start_render_workers(hold: contextlib.ExitStack) -> None:
+    """Start the report's figure-drawing processes now (:func:`sitstand_cli.figrender.started_pool`,
+    as many as the report would start): their start-up then uses the core that the single-threaded
+    steps before the synergies leave idle, instead of the report's time."""
+    from .figrender import render_workers, started_pool
+
+    workers = min(render_workers(), 2)  # as build_report chooses them
+    if workers > 1:
+        try:
+            hold.enter_context(started_pool(workers))
+        except Exception:  # noqa: BLE001 - e.g. no process can be started: the report starts its own or draws here
+            pass
+
+
+def _run_steps(plan: list[tuple[str, Callable[[], Any]]], outcome: SubjectOutcome, dataset: Path,
+               notify: Event, hold: contextlib.ExitStack) -> SubjectOutcome:
     name = outcome.subject
+    # the report will be drawn once a step before it has work to do (an up-to-date chain starts none)
+    early = any(step == "report" for step, _ in plan)
     for step, call in plan:
         notify(name, step, "running", 0.0)
         t0 = time.perf_counter()
@@ -181,6 +203,9 @@ def _run_plan(plan: list[tuple[str, Callable[[], Any]]], outcome: SubjectOutcome
             notify(name, step, "failed", outcome.elapsed_s[step])
             return outcome
         status = "up to date" if getattr(result, "status", "") == "up to date" else "done"
+        if early and status == "done" and step != "report":
+            early = False
+            _start_render_workers(hold)
         outcome.steps[step] = status
         outcome.elapsed_s[step] = time.perf_counter() - t0
         notify(name, step, status, outcome.elapsed_s[step])

@@ -9,10 +9,12 @@ bytes are the same as rendering in the main process: the same figure, the same s
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Iterator
 from typing import Any
 
 import matplotlib
@@ -54,8 +56,47 @@ def _init() -> None:
     import matplotlib.backends.backend_svg  # noqa: F401
 
 
-def render_pool(workers: int) -> ProcessPoolExecutor:
-    """A pool of ``workers`` fresh ("spawn") processes for :func:`render` — not forked: the
-    parent may hold numba's and BLAS's threads."""
-    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+def _ready() -> None:
+    """A task that does nothing: submitted once per worker when the pool is made."""
+
+
+def _new_pool(workers: int) -> ProcessPoolExecutor:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                                initializer=_init)
+    for _ in range(workers):  # a spawn pool starts a process per submitted task while none is idle
+        pool.submit(_ready)
+    return pool
+
+
+#: Pools started ahead of the report by :func:`started_pool`, by their number of workers.
+_STARTED: dict[int, ProcessPoolExecutor] = {}
+
+
+def render_pool(workers: int) -> contextlib.AbstractContextManager[ProcessPoolExecutor]:
+    """A pool of ``workers`` fresh ("spawn") processes for :func:`render` — not forked: the
+    parent may hold numba's and BLAS's threads — as a context manager that shuts it down.
+
+    Every worker is started at once (one no-op task each), not at the first figures: their
+    start-up (an interpreter and matplotlib, ~0.5 s each) then overlaps the reading of the
+    dataset and the building of the first figures instead of delaying their drawing. Inside
+    :func:`started_pool` of the same size, that pool (already started) is given instead, and
+    left running for its owner to shut down."""
+    started = _STARTED.get(workers)
+    if started is not None:
+        return contextlib.nullcontext(started)
+    return _new_pool(workers)
+
+
+@contextlib.contextmanager
+def started_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
+    """Start ``workers`` render processes now, for the :func:`render_pool` calls made inside
+    this block (``sitstand run`` starts them after its first step, so that their start-up uses
+    the core its single-threaded steps leave idle, not the report's time); shut down at the end."""
+    pool = _new_pool(workers)
+    _STARTED[workers] = pool
+    try:
+        yield pool
+    finally:
+        if _STARTED.get(workers) is pool:
+            del _STARTED[workers]
+        pool.shutdown(wait=True, cancel_futures=True)

@@ -543,3 +543,26 @@ def test_a_broken_render_pool_leaves_the_figures_to_this_process(tmp_path, full_
     assert [p.name for p in res2.figures] == [p.name for p in res1.figures]
     for a, b in zip(res1.figures, res2.figures):
         assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_a_pool_started_ahead_is_used_and_left_running(tmp_path, full_report):
+    """``sitstand run`` starts the render workers after its first step (figrender.started_pool):
+    the report draws with that pool (the same bytes), does not shut it down, and a report made
+    after the block starts its own pool again."""
+    from sitstand_cli import figrender
+
+    _, res1 = full_report
+    ds = make_dataset(tmp_path)
+    with figrender.started_pool(2) as pool:
+        with figrender.render_pool(2) as given:
+            assert given is pool
+        with figrender.render_pool(1) as other:  # another size: a pool of its own
+            assert other is not pool
+        res2 = build_report(ds, tmp_path / "early" / "report.html", timestamp=STAMP, figure_workers=2)
+        assert pool.submit(int, "7").result(timeout=60) == 7  # still running after the report
+    assert figrender._STARTED == {}
+    with figrender.render_pool(2) as after:
+        assert after is not pool
+    assert [p.name for p in res2.figures] == [p.name for p in res1.figures]
+    for a, b in zip(res1.figures, res2.figures):
+        assert a.read_bytes() == b.read_bytes(), a.name
