@@ -251,6 +251,19 @@ def test_design_threads_follow_the_blas_budget(body, monkeypatch) -> None:
         gd.design_gains(postures, np.zeros((2, 4)), act, seg, mp, 10.0, threads=0)
 
 
+def test_design_threads_take_the_smallest_blas_limit_without_a_warning() -> None:
+    """numpy's and scipy's BLAS may be loaded with different limits (a test or a caller limited
+    one): the default threads are the smallest, read without threadpoolctl's "multiple values"
+    warning (which the test settings turn into an error); no BLAS found: 1."""
+    cores = len(os.sched_getaffinity(0))
+    info = [{"user_api": "blas", "num_threads": 2}, {"user_api": "blas", "num_threads": 1},
+            {"user_api": "openmp", "num_threads": 8}]
+    assert gd._threads_allowed(info) == 1
+    assert gd._threads_allowed(info[:1]) == min(2, cores)
+    assert gd._threads_allowed([{"user_api": "blas", "num_threads": 64}]) == cores
+    assert gd._threads_allowed([]) == 1
+
+
 def test_decay_of_a_nudge_matches_the_designed_root(body, standing_design) -> None:
     """Standing, held by the exact feed-forward, nudged by 0.5°: the error envelope decays at the
     rate of the rightmost root at the standing posture (fitted over 1.5–5 s, 0.1 s^-1 band)."""

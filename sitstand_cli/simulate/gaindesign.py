@@ -239,15 +239,23 @@ def _splitter(pool: ThreadPoolExecutor, threads: int) -> Split:
     return split
 
 
+def _eigen_decomposition(lin: Linearisation, Kq, Kdq, pos_mode: str, delay_s: float, n_nodes: int,
+                         split: Split):
+    """The delay-line matrices of every posture for the gains (Kq, Kdq), their eigenvalues λ (P,
+    size), right eigenvectors X and X⁻¹, the line's first differentiation row d0 and the feedback
+    matrix K: what the gradients of :func:`_softmax_grad` and :func:`_top_roots_grad` are made of."""
+    K = feedback_matrix(Kq, Kdq, pos_mode)
+    big, d0 = _line_matrix(lin.A, lin.Bu, K, delay_s, n_nodes)
+    lam, X = split(np.linalg.eig, big)
+    return lam, X, split(np.linalg.inv, X), d0, K
+
+
 def _softmax_grad(lin: Linearisation, Kq, Kdq, pos_mode: str, delay_s: float, n_nodes: int, beta: float,
                   split: Split = _serial):
     """f = (1/β) log Σ exp(β Re λ) over every root of every posture (a smooth upper bound of the
     worst rightmost root, within log(count)/β) and its gradient with respect to Kq and Kdq
     (first-order perturbation of each eigenvalue: dλ_i = (X⁻¹ dM X)_ii)."""
-    K = feedback_matrix(Kq, Kdq, pos_mode)
-    big, d0 = _line_matrix(lin.A, lin.Bu, K, delay_s, n_nodes)
-    lam, X = split(np.linalg.eig, big)
-    Xi = split(np.linalg.inv, X)
+    lam, X, Xi, d0, K = _eigen_decomposition(lin, Kq, Kdq, pos_mode, delay_s, n_nodes, split)
     P, size = lam.shape
     m, n = K.shape
     re = lam.real
@@ -423,29 +431,30 @@ def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
         raise SitstandError(f"invalid value {threads!r} for the gain design's threads: expected an integer >= 1")
     import scipy.optimize  # noqa: F401  (loaded before the limit below, so that its BLAS is limited too)
-    from threadpoolctl import threadpool_limits
+    from threadpoolctl import threadpool_info, threadpool_limits
 
     t0 = time.perf_counter() if t0 is None else t0
     # 22 eigenproblems of 32×32 per evaluation: BLAS threads only cost; threads over the postures instead
-    with threadpool_limits(1) as limits:
-        n = threads if threads is not None else _threads_allowed(limits)
-        n = max(1, min(n, lin.A.shape[0]))
+    allowed = _threads_allowed(threadpool_info()) if threads is None else threads
+    with threadpool_limits(1):
+        n = max(1, min(allowed, lin.A.shape[0]))
         with (ThreadPoolExecutor(max_workers=n - 1) if n > 1 else nullcontext()) as pool:
             split = _serial if pool is None else _splitter(pool, n)
             return _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations,
                            extra_start, t0, split)
 
 
-def _threads_allowed(limits: Any) -> int:
-    """The BLAS thread limit in force before the design's own limit of 1 (the chain sets it to
-    its budget: 1 per subject process in a batch), at most the cores this process may use; 1 if
-    no BLAS was found."""
-    blas = limits.get_original_num_threads().get("blas")
+def _threads_allowed(info: list[dict[str, Any]]) -> int:
+    """The BLAS thread limit in force before the design's own limit of 1 (``threadpool_info()``;
+    the chain sets it to its budget: 1 per subject process in a batch) — the smallest over the
+    BLAS libraries loaded (numpy's and scipy's may differ) — at most the cores this process may
+    use; 1 if no BLAS was found."""
+    blas = [lib["num_threads"] for lib in info if lib.get("user_api") == "blas"]
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         cores = os.cpu_count() or 1
-    return max(1, min(int(blas or 1), cores))
+    return max(1, min(min(blas, default=1), cores))
 
 
 def _diag_gains(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -458,10 +467,7 @@ def _top_roots_grad(lin: Linearisation, p: np.ndarray, pos_mode: str, delay_s: f
     """The real parts of the ``k`` rightmost roots (one of each complex pair) of every posture,
     (P k,), and their gradients with respect to the diagonal parameters p, (P k, 8)."""
     Kq, Kdq = _diag_gains(p)
-    K = feedback_matrix(Kq, Kdq, pos_mode)
-    big, d0 = _line_matrix(lin.A, lin.Bu, K, delay_s, n_nodes)
-    lam, X = split(np.linalg.eig, big)
-    Xi = split(np.linalg.inv, X)
+    lam, X, Xi, d0, K = _eigen_decomposition(lin, Kq, Kdq, pos_mode, delay_s, n_nodes, split)
     P, size = lam.shape
     m, n = K.shape
     re = np.where(lam.imag >= -1e-9, lam.real, -np.inf)
