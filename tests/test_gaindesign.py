@@ -251,15 +251,16 @@ def test_design_threads_follow_the_blas_budget(body, monkeypatch) -> None:
         gd.design_gains(postures, np.zeros((2, 4)), act, seg, mp, 10.0, threads=0)
 
 
-def test_design_threads_take_the_smallest_blas_limit_without_a_warning() -> None:
-    """numpy's and scipy's BLAS may be loaded with different limits (a test or a caller limited
-    one): the default threads are the smallest, read without threadpoolctl's "multiple values"
-    warning (which the test settings turn into an error); no BLAS found: 1."""
+def test_design_threads_read_every_blas_without_a_warning() -> None:
+    """Several BLAS libraries may be loaded with different limits (OpenSim's bundled OpenBLAS
+    reports 1 thread whatever the limit): the default threads are the largest limit, at most the
+    cores, read without threadpoolctl's "multiple values" warning (an error under the test
+    settings); no BLAS found: 1."""
     cores = len(os.sched_getaffinity(0))
     info = [{"user_api": "blas", "num_threads": 2}, {"user_api": "blas", "num_threads": 1},
             {"user_api": "openmp", "num_threads": 8}]
-    assert gd._threads_allowed(info) == 1
-    assert gd._threads_allowed(info[:1]) == min(2, cores)
+    assert gd._threads_allowed(info) == min(2, cores)
+    assert gd._threads_allowed([{"user_api": "blas", "num_threads": 1}] * 2) == 1
     assert gd._threads_allowed([{"user_api": "blas", "num_threads": 64}]) == cores
     assert gd._threads_allowed([]) == 1
 

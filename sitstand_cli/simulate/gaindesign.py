@@ -446,15 +446,16 @@ def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float
 
 def _threads_allowed(info: list[dict[str, Any]]) -> int:
     """The BLAS thread limit in force before the design's own limit of 1 (``threadpool_info()``;
-    the chain sets it to its budget: 1 per subject process in a batch) — the smallest over the
-    BLAS libraries loaded (numpy's and scipy's may differ) — at most the cores this process may
-    use; 1 if no BLAS was found."""
+    the chain sets it on every BLAS library to its budget: 1 per subject process in a batch) —
+    the largest over the BLAS libraries loaded, since some stay at 1 whatever the limit (OpenSim
+    bundles a single-threaded OpenBLAS) — at most the cores this process may use; 1 if no BLAS
+    was found."""
     blas = [lib["num_threads"] for lib in info if lib.get("user_api") == "blas"]
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         cores = os.cpu_count() or 1
-    return max(1, min(min(blas, default=1), cores))
+    return max(1, min(max(blas, default=1), cores))
 
 
 def _diag_gains(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
