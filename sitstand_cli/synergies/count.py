@@ -1,0 +1,217 @@
+"""The number of synergies (SPEC §5): ANOVA + Tukey–Kramer rule (default), the plain threshold
+rule, or the linear-fit rule of musclesyneRgies (:func:`select_count`)."""
+
+from __future__ import annotations
+
+import functools
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from sitstand_cli.errors import SitstandError, check_option
+from sitstand_cli.synergies._common import MEASURES, RULES, _warn, check_threshold
+from sitstand_cli.synergies.factorise import Factorisation
+
+
+@dataclass(frozen=True)
+class CountSelection:
+    """The chosen number of synergies and why.
+
+    Attributes:
+        n: chosen number of synergies.
+        rule: the rule actually applied (``anova`` may fall back to ``threshold``).
+        measure, threshold: the settings.
+        reason: one human-readable sentence (or a few) saying how n was chosen.
+        summary: per n: ``n``, ``mean``, ``sd``, ``count`` of the measure over repetitions.
+        anova: ``{"F": …, "p": …}`` of the one-way ANOVA over n, or None when not run.
+        tukey: per neighbouring pair: ``n``, ``n_next``, ``mean_difference`` (mean at n+1 minus
+            mean at n), ``p``, ``ci_low``, ``ci_high`` (95 %); empty when not run.
+        linear_fit_mse: per start n of the linear-fit rule, the MSE of the line through
+            n..n_max (empty unless that rule ran).
+        warnings: conditions warned about.
+    """
+
+    n: int
+    rule: str
+    measure: str
+    threshold: float
+    reason: str
+    summary: pd.DataFrame
+    anova: dict | None
+    tukey: pd.DataFrame
+    linear_fit_mse: pd.DataFrame
+    warnings: list[str]
+
+
+def _threshold_choice(summary: pd.DataFrame, threshold: float, measure: str, notes: list[str]) -> tuple[int, str]:
+    over = summary.loc[summary["mean"] > threshold, "n"]
+    if len(over):
+        n = int(over.iloc[0])
+        return n, f"smallest N whose mean {measure} exceeds {threshold:g}: N = {n} (mean {summary.set_index('n').loc[n, 'mean']:.4f})"
+    n = int(summary["n"].max())
+    msg = f"no N reaches mean {measure} > {threshold:g} (best {summary['mean'].max():.4f}); chose N_max = {n}"
+    _warn(msg, notes)
+    return n, msg
+
+
+def linear_fit_count(curve: Sequence[float], mse_min: float = 1e-4) -> tuple[int, np.ndarray]:
+    """The R²-curve linear-fit rule of musclesyneRgies (Santuz et al.), for one fit curve.
+
+    ``curve[n - 1]`` is the fit at n = 1..n_max. For n = 1, 2, …: fit a straight line (least
+    squares) to the points n..n_max and compute the mean squared residual; the chosen count is
+    the first n whose MSE is ≤ ``mse_min``. The line always has at least three points, so the
+    search stops at n_max − 1, which is chosen when no earlier n qualifies.
+
+    Returns the count and the MSE for each n tried (NaN where not reached).
+    """
+    y = np.asarray(curve, dtype=float)
+    n_max = y.size
+    if n_max < 3:
+        raise SitstandError(f"linear-fit rule: needs n_max ≥ 3 (got {n_max})")
+    mse = np.full(n_max, np.nan)
+    for n in range(1, n_max - 1):
+        x = np.arange(n, n_max + 1, dtype=float)
+        yy = y[n - 1:]
+        coef = np.polyfit(x, yy, 1)
+        mse[n - 1] = np.mean((np.polyval(coef, x) - yy) ** 2)
+        if mse[n - 1] <= mse_min:
+            return n, mse
+    return n_max - 1, mse
+
+
+@functools.lru_cache(maxsize=64)
+def _studentized_range_ppf(q: float, k: int, dof: float) -> float:
+    """``scipy.stats.studentized_range.ppf`` (a root search over numerical double integrals,
+    ~0.2 s), remembered: the chain's three synergy analyses have the same repetitions and N range,
+    so the same (q, k, dof)."""
+    return float(stats.studentized_range.ppf(q, k, dof))
+
+
+def tukey_kramer_neighbours(groups: Sequence[np.ndarray], alpha: float = 0.05) -> pd.DataFrame:
+    """Tukey–Kramer tests of each group against the next (group i+1 vs i), the comparisons the
+    count rule needs, with the studentized range distribution over all k groups — the same
+    statistic, p-value and interval as ``scipy.stats.tukey_hsd`` gives for those pairs, without
+    its other k(k−1)/2 − (k−1) p-values (the slow part: ~1.3 s for 13 groups).
+
+    Returns ``mean_difference`` (mean of i+1 minus mean of i), ``p``, ``ci_low``, ``ci_high``.
+    """
+    k = len(groups)
+    n = np.array([len(g) for g in groups], dtype=float)
+    means = np.array([np.mean(g) for g in groups])
+    dof = n.sum() - k
+    mse = sum(float(((np.asarray(g) - m) ** 2).sum()) for g, m in zip(groups, means)) / dof
+    diff = means[1:] - means[:-1]
+    se = np.sqrt(mse / 2.0 * (1.0 / n[1:] + 1.0 / n[:-1]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.abs(diff) / se
+    pvals = np.where(np.isfinite(q), stats.studentized_range.sf(np.where(np.isfinite(q), q, 0.0), k, dof), np.nan)
+    half = _studentized_range_ppf(1 - alpha, k, dof) * se
+    return pd.DataFrame({"mean_difference": diff, "p": pvals, "ci_low": diff - half, "ci_high": diff + half})
+
+
+def select_count(
+    fits: pd.DataFrame | Factorisation,
+    *,
+    measure: str = "r2",
+    threshold: float = 0.95,
+    rule: str = "anova",
+    alpha: float = 0.05,
+    mse_min: float = 1e-4,
+) -> CountSelection:
+    """Choose the number of synergies from a fit table (SPEC §5).
+
+    Args:
+        fits: the ``fits`` table of :func:`factorise_repetitions` (or the Factorisation).
+        measure: ``vaf``, ``r2`` (default) or ``r2_grand``.
+        threshold: the mean fit a count must exceed (default 0.95; 0 < threshold ≤ 1).
+        rule: ``anova`` (default) — one-way ANOVA of the measure over N across repetitions, then
+            Tukey–Kramer between neighbouring N: the smallest N whose mean exceeds the threshold
+            and whose step to N+1 is not significant (p ≥ alpha); if none, the smallest N over
+            the threshold (N_max itself has no step to test, so it is reached only through
+            this fallback); ``threshold`` — the smallest N over the threshold; ``linear-fit`` —
+            :func:`linear_fit_count` on the mean curve over repetitions (threshold unused).
+            With a single repetition the ANOVA is impossible: warned, and the threshold rule is
+            used. In every rule, if no N reaches the threshold, N_max is chosen with a warning.
+        alpha: significance level (default 0.05). mse_min: linear-fit rule's MSE bound (1e-4).
+    """
+    check_option("measure", measure, MEASURES)
+    check_option("rule", rule, RULES)
+    threshold = check_threshold(threshold)
+    if not 0 < alpha < 1:
+        raise SitstandError(f"invalid value {alpha!r} for alpha: expected 0 < alpha < 1")
+    table = fits.fits if isinstance(fits, Factorisation) else fits
+    notes: list[str] = []
+    summary = (table.groupby("n")[measure].agg(["mean", "std", "count"]).reset_index()
+               .rename(columns={"std": "sd"}).sort_values("n").reset_index(drop=True))
+    ns = summary["n"].to_numpy()
+    n_rep = int(table["repetition"].nunique())
+    tukey = pd.DataFrame(columns=["n", "n_next", "mean_difference", "p", "ci_low", "ci_high"])
+    lin = pd.DataFrame(columns=["n", "mse"])
+    anova = None
+    applied = rule
+    if rule == "linear-fit":
+        n, mse = linear_fit_count(summary["mean"].to_numpy(), mse_min)
+        lin = pd.DataFrame({"n": ns, "mse": mse})
+        reason = (f"linear-fit rule on the mean {measure} curve: smallest N whose straight-line fit "
+                  f"over N..{ns.max()} has MSE ≤ {mse_min:g}: N = {n}")
+        if not np.isfinite(mse[n - 1]) or mse[n - 1] > mse_min:
+            reason = (f"linear-fit rule on the mean {measure} curve: no N up to {ns.max() - 2} has MSE ≤ "
+                      f"{mse_min:g}; chose N_max − 1 = {n}")
+            _warn(reason, notes)
+        return CountSelection(n=n, rule=rule, measure=measure, threshold=threshold, reason=reason,
+                              summary=summary, anova=None, tukey=tukey, linear_fit_mse=lin, warnings=notes)
+    if rule == "anova" and n_rep < 2:
+        _warn("one repetition only: the ANOVA over N is impossible; used the threshold rule", notes)
+        applied = "threshold"
+    if rule == "anova" and applied == "anova" and len(ns) < 2:
+        _warn("only one N factorised: the ANOVA over N is impossible; used the threshold rule", notes)
+        applied = "threshold"
+    if applied == "threshold":
+        n, why = _threshold_choice(summary, threshold, measure, notes)
+        reason = why if rule == "threshold" else "one repetition only (no ANOVA); " + why
+        return CountSelection(n=n, rule=applied, measure=measure, threshold=threshold, reason=reason,
+                              summary=summary, anova=None, tukey=tukey, linear_fit_mse=lin, warnings=notes)
+    groups = [table.loc[table["n"] == k, measure].to_numpy(dtype=float) for k in ns]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # constant groups (e.g. N = muscles, fit 1) are handled below
+        F, p = stats.f_oneway(*groups)
+        tukey = tukey_kramer_neighbours(groups, alpha)
+    tukey.insert(0, "n", ns[:-1])
+    tukey.insert(1, "n_next", ns[1:])
+    anova = {"F": float(F), "p": float(p)}
+    step_p = tukey["p"].to_numpy(dtype=float)
+    means = summary["mean"].to_numpy()
+    if not np.isfinite(p):
+        # every group constant and equal: no effect of N at all
+        significant = np.zeros(len(ns) - 1, dtype=bool)
+        anova_txt = "ANOVA undefined (no variance at any N): no step counted as significant"
+    elif p >= alpha:
+        significant = np.zeros(len(ns) - 1, dtype=bool)
+        anova_txt = f"ANOVA over N not significant (F = {F:.3g}, p = {p:.3g}): no step counted as significant"
+    else:
+        # NaN p (two constant neighbours) means no difference: not significant
+        significant = np.nan_to_num(step_p, nan=1.0) < alpha
+        anova_txt = f"ANOVA over N significant (F = {F:.3g}, p = {p:.3g}); Tukey–Kramer between neighbours"
+    # N_max has no step to N+1, so it is never a candidate of this rule (only of the fallback)
+    for i, k in enumerate(ns[:-1]):
+        if means[i] > threshold and not significant[i]:
+            n = int(k)
+            reason = (f"{anova_txt}; N = {n} is the smallest N with mean {measure} {means[i]:.4f} > "
+                      f"{threshold:g} and step {n}→{n + 1} not significant (p = {step_p[i]:.3g})")
+            return CountSelection(n=n, rule="anova", measure=measure, threshold=threshold, reason=reason,
+                                  summary=summary, anova=anova, tukey=tukey, linear_fit_mse=lin, warnings=notes)
+    n, why = _threshold_choice(summary, threshold, measure, notes)
+    if means.max() > threshold:
+        msg = (f"{anova_txt}; no N over the threshold has a non-significant step to N+1; fell back to "
+               f"the {why}")
+        _warn(msg, notes)
+    else:
+        msg = f"{anova_txt}; {why}"
+    return CountSelection(n=n, rule="anova", measure=measure, threshold=threshold, reason=msg,
+                          summary=summary, anova=anova, tukey=tukey, linear_fit_mse=lin, warnings=notes)
+
+
