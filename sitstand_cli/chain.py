@@ -159,9 +159,9 @@ def _start_render_workers(hold: contextlib.ExitStack) -> None:
     """Start the report's figure-drawing processes now (:func:`sitstand_cli.figrender.started_pool`,
     as many as the report would start): their start-up then uses the core that the single-threaded
     steps before the synergies leave idle, instead of the report's time."""
-    from .figrender import render_workers, started_pool
+    from .figrender import report_workers, started_pool
 
-    workers = min(render_workers(), 2)  # as build_report chooses them
+    workers = report_workers()
     if workers > 1:
         try:
             hold.enter_context(started_pool(workers))

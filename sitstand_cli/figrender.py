@@ -51,6 +51,12 @@ def render_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def report_workers() -> int:
+    """How many render processes a report starts by default: :func:`render_workers`, at most 2
+    (the report builds figures faster than more could draw them; docs/report.md)."""
+    return min(render_workers(), 2)
+
+
 def _init() -> None:
     import matplotlib.backends.backend_agg  # noqa: F401 - loaded once per worker, not per figure
     import matplotlib.backends.backend_svg  # noqa: F401

@@ -46,7 +46,7 @@ import matplotlib
 
 from .. import __version__
 from ..errors import SitstandError
-from ..figrender import render_pool, render_workers
+from ..figrender import render_pool, report_workers
 from ..io.store import MANIFEST, load_manifest, write_json, write_text
 from ._common import _Context, _EXPECTED, _RC, _Skip, _clean, _e, _timestamp
 from .controller import _sec_controller
@@ -126,8 +126,8 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
         timestamp: the generation time shown and stored (default ``$SOURCE_DATE_EPOCH`` or now),
             fixed in golden-file tests.
         figure_workers: processes that draw the figures while the next ones are built (default:
-            :func:`sitstand_cli.figrender.render_workers`, at most 2); 1 draws each in this process.
-            The files are the same either way.
+            :func:`sitstand_cli.figrender.report_workers`: the compute threads, at most 2); 1
+            draws each in this process. The files are the same either way.
 
     Returns:
         :class:`ReportResult`. Sections whose inputs are absent are noted on the page, not errors;
@@ -157,7 +157,7 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
     available: dict[str, bool] = {}
     # figures drawn by worker processes while the next ones are built; at most 2 workers: each
     # holds its own matplotlib (~100 MiB) and the subject's chain must stay < 1 GiB
-    workers = min(render_workers(), 2) if figure_workers is None else int(figure_workers)
+    workers = report_workers() if figure_workers is None else int(figure_workers)
     with contextlib.ExitStack() as stack, matplotlib.rc_context(_RC):
         if workers > 1:
             ctx.pool = stack.enter_context(render_pool(workers))

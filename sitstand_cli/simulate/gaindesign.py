@@ -223,9 +223,9 @@ def _splitter(pool: ThreadPoolExecutor, threads: int) -> Split:
     """``split(fn, stack)``: ``fn`` on ``threads`` contiguous chunks of the stack's first axis,
     the first on the calling thread, the others on ``pool``'s (numpy's LAPACK releases the GIL),
     the results concatenated. ``fn`` treats each matrix on its own with the same LAPACK call as
-    on the whole stack, so the result is bit-identical to ``fn(stack)`` (a chunk whose eigenvalues are all real comes back
-    real, as numpy returns them; concatenated with a complex chunk it becomes complex with
-    zero imaginary parts, as in the whole stack's result)."""
+    on the whole stack, so the result is bit-identical to ``fn(stack)`` (a chunk whose
+    eigenvalues are all real comes back real, as numpy returns them; concatenated with a complex
+    chunk it becomes complex with zero imaginary parts, as in the whole stack's result)."""
     def split(fn: Callable[[np.ndarray], Any], stack: np.ndarray) -> Any:
         n = min(threads, stack.shape[0])
         if n <= 1:
