@@ -95,22 +95,39 @@ class SubjectOutcome:
 
 
 def find_subjects(paths: list[Path]) -> list[Path]:
-    """Subject folders among ``paths``: a folder with a subject file, or a folder of such folders."""
+    """Subject folders among ``paths``: a folder with a subject file, or a folder of such folders.
+
+    Each is resolved (symbolic links followed, ``..`` removed): the dataset is named after the real
+    folder, and a subject reached twice (two links to it, a link beside its target, a folder given
+    twice) is run once, with one warning naming the paths that led to it."""
     found: list[Path] = []
+    given: dict[Path, list[str]] = {}
     for p in map(Path, paths):
         if (p / SUBJECT_FILE).is_file():
-            found.append(p)
+            entries = [p]
         elif p.is_dir():
-            subs = sorted(d for d in p.iterdir() if (d / SUBJECT_FILE).is_file())
-            if not subs:
+            entries = sorted(d for d in p.iterdir() if (d / SUBJECT_FILE).is_file())
+            if not entries:
                 raise SitstandError(f"{p}: neither a subject folder (no {SUBJECT_FILE}) nor a folder of subject folders")
-            found.extend(subs)
         else:
-            raise SitstandError(f"{p}: subject folder not found")
+            from .guard import broken_path_reason
+
+            raise SitstandError(f"{p}: {broken_path_reason(p) or 'subject folder not found'}")
+        for entry in entries:
+            real = entry.resolve()
+            if real not in given:
+                found.append(real)
+            given.setdefault(real, []).append(str(entry))
+    for real, ways in given.items():
+        if len(ways) > 1:
+            warnings.warn(f"{real}: one subject given {len(ways)} times ({', '.join(ways)}); run once",
+                          SitstandWarning, stacklevel=2)
     names = [f.name for f in found]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
-        raise SitstandError(f"two subject folders share the name {dup[0]!r}: their datasets would collide")
+        both = [str(f) for f in found if f.name == dup[0]]
+        raise SitstandError(f"two subject folders share the name {dup[0]!r} ({both[0]}, {both[1]}): "
+                            f"their datasets would collide")
     return found
 
 

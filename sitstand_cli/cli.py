@@ -71,24 +71,27 @@ def _error(message: str, code: int = 1) -> None:
 
 
 def _call(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
-    """Run a core function: show its warnings, turn its errors into one line and exit 1."""
+    """Run a core function: show its warnings, turn its errors into one line and exit 1.
+
+    The warnings are shown after the recording block has ended: inside it, ``showwarning``
+    is the recorder itself, so showing a non-sitstand warning there appended to the very list
+    being shown (a RuntimeWarning before an error looped until MemoryError)."""
+    failure: BaseException | None = None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SitstandWarning)
         try:
             result = fn(*args, **kwargs)
-        except SitstandError as exc:
-            _show(caught)
-            if _state["debug"]:
-                raise
-            _error(str(exc))
-        except OSError as exc:  # permission, disk full, file-size limit: not a bug, one line
-            from .guard import os_error_message
-
-            _show(caught)
-            if _state["debug"]:
-                raise
-            _error(os_error_message(exc))
+        except (SitstandError, OSError) as exc:  # OSError: permission, disk full, file-size limit
+            failure = exc
     _show(caught)
+    if failure is not None:
+        if _state["debug"]:
+            raise failure
+        if isinstance(failure, SitstandError):
+            _error(str(failure))
+        from .guard import os_error_message
+
+        _error(os_error_message(failure))
     return result
 
 
@@ -148,7 +151,9 @@ def ingest(
     from .steps.ingest import ingest as run_ingest
 
     if not source.exists():
-        _error(f"{source}: no such file or folder")
+        from .guard import broken_path_reason
+
+        _error(f"{source}: {broken_path_reason(source) or 'no such file or folder'}")
     options = _options(option)
     if options and source.is_dir():
         _error("--option is for a bare file; for a subject folder set options in subject.toml [[recording]] options")

@@ -97,6 +97,8 @@ def inspect_cmd(
         out.print(f"[yellow]note:[/] {escape(info['subject_error'])}; showing every file of the folder", soft_wrap=True)
     for f in info["files"]:
         _print_file(f)
+    for s in info.get("skipped", []):
+        out.print(f"[yellow]skipped:[/] {escape(s['file'])}: {escape(s['reason'])}", soft_wrap=True, highlight=False)
 
 
 def _finite(obj: Any) -> bool:

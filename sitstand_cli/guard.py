@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import errno
 import math
+import os
 import tomllib
 import types
 import typing
@@ -89,6 +90,27 @@ def read_toml(path: Path, what: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SitstandError(f"{path}: not valid TOML ({one_line(exc)})") from None
+
+
+def broken_path_reason(path: Path | str) -> str | None:
+    """Why ``path`` names no file although it may look as if it does, in a few words, or None.
+
+    A name with a NUL character (possible in a TOML string, never in a file name), a symbolic link
+    loop (``is_file()`` is then simply False and the file looked "not found") and a symbolic link
+    to nothing. None for every other path, found or not: the caller keeps its own "not found"."""
+    text = os.fspath(path)
+    if "\0" in (text if isinstance(text, str) else text.decode("latin-1")):
+        return "the name holds a NUL character, which no file name can"
+    try:
+        os.stat(text)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            return "a symbolic link loop (following the link leads back to it)"
+        if os.path.islink(text):
+            return f"a symbolic link to {os.readlink(text)!r}, which does not exist"
+    except ValueError:  # pragma: no cover - a name the OS cannot take
+        return "a name the operating system cannot take"
+    return None
 
 
 def check_config_tables(data: dict[str, Any], source: str, tables: Sequence[str]) -> None:

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import SitstandError
+from ..guard import broken_path_reason
 from ..plugins import choose_importer, loaded_importers
 from ..recording import Recording
 
@@ -86,7 +87,7 @@ def describe_file(path: Path, importer: str | None = None, options: Mapping[str,
     """The description of one file, read by its importer (chosen from the file unless named)."""
     path = Path(path)
     if not path.is_file():
-        raise SitstandError(f"{path}: file not found")
+        raise SitstandError(f"{path}: {broken_path_reason(path) or 'file not found'}")
     imp = choose_importer(path, importer)
     hook = getattr(imp, "describe", None)
     info = hook(path, dict(options or {})) if callable(hook) else describe_recording(imp.read(path, dict(options or {})))
@@ -100,7 +101,7 @@ def describe_path(path: Path, importer: str | None = None, options: Mapping[str,
     if path.is_file():
         return {"files": [describe_file(path, importer, options)]}
     if not path.is_dir():
-        raise SitstandError(f"{path}: no such file or folder")
+        raise SitstandError(f"{path}: {broken_path_reason(path) or 'no such file or folder'}")
     from .subject import SUBJECT_FILE, load_subject
 
     files: list[tuple[Path, str | None, dict[str, Any]]] = []
@@ -115,11 +116,18 @@ def describe_path(path: Path, importer: str | None = None, options: Mapping[str,
                 files.append((spec.file, importer or spec.importer, spec.options))
                 if spec.force_file is not None:
                     files.append((spec.force_file, importer or spec.force_importer, spec.force_options))
-    if not files:
+    skipped: list[dict[str, str]] = []
+    scanned = not files  # no subject file to list the recordings: every file of the folder is tried
+    if scanned:
         importers = list(loaded_importers().values())
-        for f in sorted(p for p in path.iterdir() if p.is_file()):
-            if importer is not None or any(i.can_read(f) for i in importers):
+        for f in sorted(p for p in path.iterdir() if not p.name.startswith(".") and p.name != SUBJECT_FILE):
+            if not f.is_file():
+                if not f.is_dir():  # a folder is not a recording; a broken link or a loop is named
+                    skipped.append({"file": str(f), "reason": broken_path_reason(f) or "not a file"})
+            elif importer is not None or any(i.can_read(f) for i in importers):
                 files.append((f, importer, {}))
+            else:
+                skipped.append({"file": str(f), "reason": "no importer reads this kind of file"})
         if not files:
             raise SitstandError(f"{path}: no file in the folder that an importer can read"
                                 + (f" ({subject_error})" if subject_error else f" (and no {SUBJECT_FILE})"))
@@ -129,8 +137,29 @@ def describe_path(path: Path, importer: str | None = None, options: Mapping[str,
         if f in seen:
             continue
         seen.add(f)
-        out.append(describe_file(f, imp, opts))
+        if not scanned:  # a recording the subject file names: its error is the answer
+            out.append(describe_file(f, imp, opts))
+            continue
+        try:  # a file found in the folder may be no recording at all (README.txt, notes.csv)
+            out.append(describe_file(f, imp, opts))
+        except SitstandError as exc:
+            skipped.append({"file": str(f), "reason": _reason(f, exc)})
+    if not out:
+        first = next(s for s in skipped if s["reason"] != "no importer reads this kind of file")
+        raise SitstandError(f"{path}: none of the {len(files)} file(s) an importer could read is a readable "
+                            f"recording (first: {first['file']}: {first['reason']})")
     result: dict[str, Any] = {"folder": str(path), "files": out}
+    if skipped:
+        result["skipped"] = skipped
     if subject_error:
         result["subject_error"] = subject_error
     return result
+
+
+def _reason(path: Path, exc: SitstandError) -> str:
+    """An importer's error without the file name it starts with (the listing shows the file)."""
+    message = str(exc)
+    for prefix in (f"{path}: ", f"{path.name}: "):
+        if message.startswith(prefix):
+            return message[len(prefix):]
+    return message

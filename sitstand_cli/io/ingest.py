@@ -29,6 +29,7 @@ from .. import __version__
 from ..constants import FORCE_CHANNELS
 from .muscle_map import resolve_model_map
 from ..errors import SitstandError, warn
+from ..guard import broken_path_reason
 from ..plugins import Importer, choose_importer
 from .quality import MAX_FORCE_BODY_WEIGHTS, check_channels, coverage_warning, emg_limit, force_limit_n
 from ..recording import Recording, Stream
@@ -98,7 +99,7 @@ def _clip_warnings(path: str, stream: Stream, names: list[str], bucket: list[str
 
 def _read(importer_name: str | None, path: Path, options: Mapping[str, Any], what: str) -> tuple[Recording, Importer]:
     if not path.is_file():
-        raise SitstandError(f"{path}: {what} not found")
+        raise SitstandError(f"{path}: {what} {broken_path_reason(path) or 'not found'}")
     importer = choose_importer(path, importer_name)
     rec = importer.read(path, dict(options))
     return rec, importer

@@ -135,11 +135,16 @@ class _Checker:
         return value
 
     def inside(self, folder: Path, value: str, key: str) -> Path:
+        if "\0" in value:
+            raise self.fail(key, f"{value!r} holds a NUL character, which no file name can")
         rel = Path(value)
         if rel.is_absolute():
             raise self.fail(key, f"{value!r} is an absolute path; paths must be relative to the subject folder")
         # Symbolic links are followed first: a link whose target is inside the folder is inside.
-        resolved = (folder / rel).resolve()
+        try:
+            resolved = (folder / rel).resolve()
+        except (RuntimeError, OSError):  # a link loop: RuntimeError up to Python 3.12, OSError (ELOOP) after
+            raise self.fail(key, f"{value!r} is a symbolic link loop (following the link leads back to it)") from None
         try:
             resolved.relative_to(folder.resolve())
         except ValueError:

@@ -27,6 +27,7 @@ already inside it. An existing ``subject.toml`` is never overwritten silently.
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import warnings
@@ -37,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SitstandError
+from ..guard import broken_path_reason
 from .ingest import VOLT_UNITS
 from ..plugins import choose_importer
 from ..recording import Recording
@@ -382,13 +384,49 @@ def guess(recs: Sequence[Recording]) -> Guess:
 
 
 def _q(text: str) -> str:
-    """A TOML basic string (JSON's escapes are TOML's)."""
-    return json.dumps(text, ensure_ascii=False)
+    """A TOML basic string. JSON's escapes are TOML's, but JSON leaves DEL (U+007F) as it is, which
+    TOML forbids unescaped, and a lone surrogate (a byte of a name that is not UTF-8, as Python
+    decodes it) is no character TOML can hold: it becomes U+FFFD."""
+    text = re.sub(r"[\ud800-\udfff]", "\ufffd", text)
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
+def recording_name_ok(name: str) -> bool:
+    """What ``ingest`` accepts as a recording name (io/subject.py): letters, digits, '-', '_' and
+    '.', not starting with '.'."""
+    return bool(name) and not name.startswith(".") and all(ch.isalnum() or ch in "-_." for ch in name)
+
+
+def recording_name(stem: str, taken: set[str]) -> str:
+    """A recording name ``ingest`` accepts, made from a file's name without extension: every other
+    character becomes '_' (``my trial 01`` -> ``my_trial_01``), leading dots are dropped, and a
+    name already in ``taken`` gets ``_2``, ``_3`` …"""
+    name = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in stem).lstrip(".") or "recording"
+    base, k = name, 2
+    while name in taken:
+        name, k = f"{base}_{k}", k + 1
+    return name
+
+
+def utf8_name(name: str) -> str:
+    """A file name as UTF-8 text: a name whose bytes are not UTF-8 (Python holds them as lone
+    surrogates) is read as Windows-1252, else Latin-1, the usual origin of such names, with
+    control characters replaced by '_'."""
+    try:
+        name.encode("utf-8")
+        return name
+    except UnicodeEncodeError:
+        raw = os.fsencode(name)
+    try:
+        text = raw.decode("cp1252")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")
+    return re.sub(r"[\x00-\x1f\x7f-\x9f/]", "_", text)
 
 
 def _c(text: str) -> str:
-    """Text from a file made safe inside a TOML comment (no control characters)."""
-    return re.sub(r"[\x00-\x1f\x7f]", " ", text)
+    """Text from a file made safe inside a TOML comment (no control characters, no lone surrogates)."""
+    return re.sub(r"[\x00-\x1f\x7f]", " ", re.sub(r"[\ud800-\udfff]", "\ufffd", text))
 
 
 def _list(labels: Sequence[str]) -> str:
@@ -445,11 +483,23 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
           "# chair_height_m = 0.45    # optional: seat height above the ankle joint, m", ""]
     force_files = force_files or {}
     by_recording = {rec_name: f for f, rec_name in force_files.items()}
+    # the names ingest will give: the file's name without extension when it is a valid, unused name
+    reserved = {Path(name).stem for name, _ in files if name not in force_files and recording_name_ok(Path(name).stem)}
+    given: set[str] = set()
     for name, rec in files:
         if name in force_files:
             continue
         role = _role(Path(name).stem)
         L += ["[[recording]]", f"file = {_q(name)}"]
+        stem = Path(name).stem
+        if recording_name_ok(stem) and stem not in given:
+            given.add(stem)  # ingest names the recording after its file
+        else:
+            why = ("is the name of another recording" if recording_name_ok(stem)
+                   else "is not a recording name ingest accepts (letters, digits, '-', '_', '.')")
+            rec_name = recording_name(stem, given | reserved)
+            given.add(rec_name)
+            L.append(f"name = {_q(rec_name)}   # the file's own name {_c(_q(stem))} {why}")
         if name in by_recording:
             L += [f"force_file = {_q(by_recording[name])}         # guessed from the file names",
                   "force_time_offset_s = 0.0        # check: added to the force file's times (its clock -> the recording's)"]
@@ -557,7 +607,7 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
     paths = [Path(f) for f in files]
     for f in paths:
         if not f.is_file():
-            raise SitstandError(f"{f}: file not found")
+            raise SitstandError(f"{f}: {broken_path_reason(f) or 'file not found'}")
     names = [p.name for p in paths]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:

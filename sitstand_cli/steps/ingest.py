@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import SitstandError
+from ..guard import broken_path_reason
 from ..io.ingest import EXTRAS, STEP, _Planned, plan_file, plan_subject
 from ..io.lock import locked
 from ..io.store import Staging, load_manifest, record_step, save_manifest, sha256_file, step_is_current
@@ -65,7 +66,8 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
             if f is None:
                 continue
             if not f.is_file():
-                raise SitstandError(f"{subject.path}: recording {spec.name!r} {key}: {subject.relative(f)!r} not found")
+                raise SitstandError(f"{subject.path}: recording {spec.name!r} {key}: {subject.relative(f)!r} "
+                                    f"{broken_path_reason(f) or 'not found'}")
             files.append(f)
     hashes = {subject.relative(f): sha256_file(f) for f in files}
     params: dict[str, Any] = {"importer": importer, "format": 1}
@@ -106,7 +108,7 @@ def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | N
     """Ingest one bare file: markers and analog channels under their source labels."""
     path = Path(path)
     if not path.is_file():
-        raise SitstandError(f"{path}: file not found")
+        raise SitstandError(f"{path}: {broken_path_reason(path) or 'file not found'}")
     name = path.stem
     if not name or name.startswith("."):
         raise SitstandError(f"{path}: cannot name a recording after this file")

@@ -22,8 +22,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import struct
-from collections.abc import Mapping
+import tempfile
+from collections.abc import Iterator, Mapping
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
@@ -92,7 +95,7 @@ _TYPE_SIZE = {-1: 1, 1: 1, 2: 2, 4: 4}
 _SCALARS = {"USED", "RATE", "SCALE", "DATA_START", "FRAMES", "RATIO", "GEN_SCALE"}
 
 
-def _check_structure(path: Path, size: int) -> None:
+def _check_structure(path: Path, size: int) -> tuple[dict[tuple[str, str], tuple[int, list[int], bytes]], int, int]:
     """Refuse a C3D whose header or parameter section is malformed, before ezc3d reads it.
 
     ezc3d trusts these fields and can crash the process (not raise) on a damaged file: a
@@ -100,7 +103,9 @@ def _check_structure(path: Path, size: int) -> None:
     ANALOG:SCALE or OFFSET, fewer scale factors than channels. So the parameter section is walked
     here as the C3D format defines it (records of name, group id, offset to the next record, type,
     dimensions, data, description), every record checked to lie inside the section, and the
-    parameters that the reading depends on checked to exist with enough values.
+    parameters that the reading depends on checked to exist with enough values. Returns the raw
+    parameters by (group, name), the processor byte and its offset in the file (for
+    :func:`_check_rate`).
     """
     with path.open("rb") as fh:
         head = fh.read(512)
@@ -172,6 +177,35 @@ def _check_structure(path: Path, size: int) -> None:
                                 f"belongs to group {gid}, which does not exist")
         values[(groups[gid], name)] = (kind, dims, data)
     _check_required(path, values, order, head)
+    return values, start[3], (first_block - 1) * 512 + 3
+
+
+#: The rates a C3D stream can have. Outside, the number was misread or damaged: a processor byte
+#: changed from Intel (84) to DEC (85) makes ezc3d read 200 Hz as 2.4e-41 Hz.
+RATE_RANGE_HZ = (1e-3, 1e7)
+_PROCESSORS = {84: ("Intel", "<"), 85: ("DEC", "<"), 86: ("MIPS", ">")}
+
+
+def _check_rate(path: Path, group: str, rate: float,
+                structure: tuple[dict[tuple[str, str], tuple[int, list[int], bytes]], int, int]) -> None:
+    """Refuse a rate outside :data:`RATE_RANGE_HZ`; when the raw number read in another processor's
+    IEEE byte order is a plausible rate, the message says the processor byte looks damaged."""
+    lo, hi = RATE_RANGE_HZ
+    if lo <= rate <= hi:
+        return
+    values, processor, at = structure
+    message = f"{path}: {group}:RATE reads as {rate:.6g} Hz, expected {lo:g} to {hi:g} Hz"
+    entry = values.get((group, "RATE"))
+    if entry is not None and entry[0] == 4:
+        for code, (name, order) in _PROCESSORS.items():
+            if code == processor or name == "DEC":
+                continue
+            alt = _number_values(entry, order)
+            if alt and lo <= alt[0] <= hi:
+                message += (f"; read as {name} numbers it is {alt[0]:g} Hz: the processor byte (byte {at}) says "
+                            f"{_PROCESSORS[processor][0]} ({processor}), damaged? (a C3D written on a PC has 84)")
+                break
+    raise SitstandError(message)
 
 
 def _check_description(path: Path, name: bytes, length: int, at: int) -> None:
@@ -529,6 +563,36 @@ def _analog_range(params: Mapping[str, Any], labels: list[str], n_analog: int) -
     return out
 
 
+@contextlib.contextmanager
+def _ezc3d_name(path: Path) -> Iterator[str]:
+    """A name of ``path`` that ezc3d can open.
+
+    ezc3d takes the name as a UTF-8 ``str`` (bytes are refused with a C++ overload message), so a
+    file whose name is not UTF-8 (Latin-1 bytes from an old lab PC) cannot be named to it. Such a
+    file is opened here and handed over as ``/proc/self/fd/N``, or where there is no ``/proc``,
+    through a symbolic link with an ASCII name in a temporary folder of our own."""
+    raw = os.fsencode(path)
+    try:
+        raw.decode("utf-8")
+    except UnicodeDecodeError:
+        pass
+    else:
+        yield str(path)
+        return
+    fd = os.open(raw, os.O_RDONLY)
+    try:
+        proc = f"/proc/self/fd/{fd}"
+        if os.path.exists(proc):
+            yield proc
+        else:  # pragma: no cover - systems without /proc (macOS)
+            with tempfile.TemporaryDirectory(prefix="sitstand-c3d-") as tmp:
+                link = os.path.join(tmp, "recording.c3d")
+                os.symlink(os.path.abspath(raw), os.fsencode(link))
+                yield link
+    finally:
+        os.close(fd)
+
+
 class C3DImporter(Importer):
     """Markers and analog channels from a C3D file."""
 
@@ -554,9 +618,10 @@ class C3DImporter(Importer):
         if not path.is_file():
             raise SitstandError(f"{path}: file not found")
         size = path.stat().st_size
-        _check_structure(path, size)
+        structure = _check_structure(path, size)
         try:
-            c3d = ezc3d.c3d(str(path))
+            with _ezc3d_name(path) as name:
+                c3d = ezc3d.c3d(name)
         except Exception as exc:
             raise SitstandError(f"{path}: not a readable C3D file ({one_line(exc)})") from None
         params = c3d["parameters"]
@@ -585,8 +650,7 @@ class C3DImporter(Importer):
             del c3d, points, analogs
         point_rate = float(np.atleast_1d(_param(params, "POINT", "RATE", [0.0]))[0])
         if n_points:
-            if not 0 < point_rate < float("inf"):
-                raise SitstandError(f"{path}: POINT:RATE is {point_rate}, expected a positive rate")
+            _check_rate(path, "POINT", point_rate, structure)
             unit = str((_param(params, "POINT", "UNITS", ["mm"]) or ["mm"])[0]).strip("\x00 ").lower()
             if unit not in _LENGTH_TO_M:
                 raise SitstandError(f"{path}: POINT:UNITS is {unit!r}, expected mm, cm or m")
@@ -618,8 +682,7 @@ class C3DImporter(Importer):
 
         if n_analog:
             analog_rate = float(np.atleast_1d(_param(params, "ANALOG", "RATE", [0.0]))[0])
-            if not 0 < analog_rate < float("inf"):
-                raise SitstandError(f"{path}: ANALOG:RATE is {analog_rate}, expected a positive rate")
+            _check_rate(path, "ANALOG", analog_rate, structure)
             labels, notes = unique_labels(_labels(params, "ANALOG", n_analog), "analog_")
             rec.warnings += [f"{path.name}: {n}" for n in notes]
             units = [str(u).strip() for u in (_param(params, "ANALOG", "UNITS", []) or [])]

@@ -43,7 +43,7 @@ import pandas as pd
 
 from sitstand_cli.errors import SitstandError
 from sitstand_cli.plugins import Importer
-from sitstand_cli.recording import MarkerStream, Recording, Stream, unique_labels
+from sitstand_cli.recording import MarkerStream, Recording, Stream, infinite_to_nan, non_finite_notes, unique_labels
 
 try:
     __version__ = version("sitstand-opensim")
@@ -160,7 +160,8 @@ def _regular_time(path: Path, time: np.ndarray, lines: np.ndarray, rate_hz: floa
             raise SitstandError(f"{path}: line {lines[-1]}: the times do not increase")
         rate_hz = (time.size - 1) / (time[-1] - time[0])
     grid = time[0] + np.arange(time.size) / rate_hz
-    off = np.abs(time - grid) * rate_hz
+    with np.errstate(over="ignore"):  # an absurd rate (1e300 Hz) puts the rows infinitely many samples off
+        off = np.abs(time - grid) * rate_hz
     if off.max() > 0.5:
         k = int(np.argmax(off > 0.5))
         raise SitstandError(
@@ -239,6 +240,7 @@ class OpenSimImporter(Importer):
         gaps = int(np.isnan(xyz).any(axis=2).sum())
         if gaps:
             rec.warnings.append(f"{path.name}: {gaps} marker samples missing (empty fields), stored as NaN")
+        rec.warnings += infinite_to_nan(path.name, xyz, labels)  # ±inf (or a number beyond 1e308): missing
         rec.markers = MarkerStream(rate, time, xyz, labels)
         rec.metadata = {"format": "trc", "header": header, "up_axis": up,
                         "axes": "rotated y-up -> z-up: (x, y, z) -> (x, -z, y)" if up == "y" else "as in the file",
@@ -310,6 +312,7 @@ class OpenSimImporter(Importer):
                 for new, (axis, sign) in zip(idx, _Y_UP_TO_Z_UP):
                     values[:, new] = sign * old[:, axis]
                 rotated.append(prefix)
+        rec.warnings += non_finite_notes(path.name, values, labels, lambda row: f"line {rows[row]}")
         rec.analogs = Stream(rate, time, values, labels, units)
         rec.metadata = {"format": path.suffix.lower().lstrip(".") or "sto", "header": header,
                         "name": lines[0].strip(" \t,") if "=" not in lines[0] else "",
