@@ -608,7 +608,7 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
     for f in paths:
         if not f.is_file():
             raise SitstandError(f"{f}: {broken_path_reason(f) or 'file not found'}")
-    names = [p.name for p in paths]
+    names = [utf8_name(p.name) for p in paths]  # a copy of a file whose name is not UTF-8 gets a UTF-8 name
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise SitstandError(f"init: two files are called {dup[0]!r}; rename one (they would share a name in {out})")
@@ -618,9 +618,12 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
         rec = choose_importer(f, importer).read(f, {})
         try:
             rel = f.resolve().relative_to(out.resolve()).as_posix()
+            if utf8_name(rel) != rel:  # a raw file is never renamed; subject.toml (UTF-8) cannot name it
+                raise SitstandError(f"{f}: the file name is not UTF-8 text, which subject.toml cannot hold; "
+                                    f"rename it (e.g. to {utf8_name(rel)!r})")
         except ValueError:
-            rel = f.name
-            dest = out / f.name
+            rel = utf8_name(f.name)
+            dest = out / rel
             if dest.exists() and sha256_file(dest) != sha256_file(f):
                 raise SitstandError(f"{dest}: a different file of that name is already in the subject folder")
             if not dest.exists():

@@ -23,7 +23,13 @@ SWEEP_NAMES: dict[str, tuple[float, bool, str]] = {
     "viscosity": (0.0, False, "joint viscosity B (all joints), N·m·s/rad"),
 }
 _SYNERGY_RE = re.compile(r"synergy_scale_([1-9][0-9]*)")
-_MAX_SWEEP_VALUES = 10000
+#: The most simulations one sweep may ask for: the product of its specs' value counts (each
+#: simulation keeps its trajectories in memory, ~60 kB; 10 000 are ~0.6 GB).
+MAX_SWEEP_CONDITIONS = 10000
+_MAX_SWEEP_VALUES = MAX_SWEEP_CONDITIONS  # one spec can hold no more than the whole sweep
+#: The most sweep specs: one per sweepable name and per synergy factor of up to 64 synergies
+#: (a spec per parameter; more can only repeat one).
+MAX_SWEEP_SPECS = len(SWEEP_NAMES) + 64
 
 
 def _check_sweep_name(name: str, spec: str) -> None:
@@ -56,9 +62,14 @@ def parse_sweep(spec: str) -> tuple[str, np.ndarray]:
                 raise SitstandError(f"sweep {spec!r}: need STEP > 0 and STOP ≥ START")
             count = math.floor((stop - start) / step + 1e-9) + 1
             if count > _MAX_SWEEP_VALUES:
-                raise SitstandError(f"sweep {spec!r}: {count} values (more than {_MAX_SWEEP_VALUES})")
+                raise SitstandError(f"sweep {spec!r}: {count} values, more than the {MAX_SWEEP_CONDITIONS} "
+                                    f"simulations a sweep may ask for (MAX_SWEEP_CONDITIONS)")
             values = np.round(start + step * np.arange(count), 12)
         else:
+            count = body.count(",") + 1
+            if count > _MAX_SWEEP_VALUES:
+                raise SitstandError(f"sweep {spec[:60]!r}…: {count} values, more than the {MAX_SWEEP_CONDITIONS} "
+                                    f"simulations a sweep may ask for (MAX_SWEEP_CONDITIONS)")
             values = np.array([float(x) for x in body.split(",")])
     except ValueError:
         raise SitstandError(f"sweep {spec!r}: values must be numbers (START:STOP:STEP or V1,V2,…)") from None
@@ -73,21 +84,43 @@ def parse_sweep(spec: str) -> tuple[str, np.ndarray]:
 
 
 def sweep_grid(specs) -> list[dict[str, float]]:
-    """Cartesian product of sweep specs (strings or (name, values) pairs); first spec varies slowest."""
+    """Cartesian product of sweep specs (strings or (name, values) pairs); first spec varies slowest.
+
+    A parameter may be swept once, and the product of the specs' value counts is at most
+    :data:`MAX_SWEEP_CONDITIONS`; both are checked as the specs are read (linear in their number,
+    before any grid is built)."""
+    specs = list(specs)
+    if len(specs) > MAX_SWEEP_SPECS:
+        raise SitstandError(f"{len(specs)} sweep specs: at most {MAX_SWEEP_SPECS} (one per sweepable parameter "
+                            f"and synergy factor; a parameter is swept once)")
     parsed = []
+    seen: set[str] = set()
+    total = 1
     for spec in specs:
         if isinstance(spec, str):
+            name = spec.partition("=")[0].strip()
+            if name in seen:  # before parsing: a repeated spec is refused at once
+                raise SitstandError(f"sweep parameter {name!r} given more than once")
             parsed.append(parse_sweep(spec))
         else:
             name, values = spec
             _check_sweep_name(name, str(name))
-            parsed.append(parse_sweep(f"{name}={','.join(repr(float(v)) for v in np.atleast_1d(values))}"))
-    names = [n for n, _ in parsed]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise SitstandError(f"sweep parameter {dup[0]!r} given more than once")
+            if name in seen:
+                raise SitstandError(f"sweep parameter {name!r} given more than once")
+            values = np.atleast_1d(values)
+            if values.size > _MAX_SWEEP_VALUES:
+                raise SitstandError(f"sweep {name}: {values.size} values, more than the {MAX_SWEEP_CONDITIONS} "
+                                    f"simulations a sweep may ask for (MAX_SWEEP_CONDITIONS)")
+            parsed.append(parse_sweep(f"{name}={','.join(repr(float(v)) for v in values)}"))
+        seen.add(parsed[-1][0])
+        total *= parsed[-1][1].size
+        if total > MAX_SWEEP_CONDITIONS:
+            counts = " × ".join(str(v.size) for _, v in parsed)
+            raise SitstandError(f"sweep of {', '.join(n for n, _ in parsed)}: {counts} = {total} simulations, more "
+                                f"than the {MAX_SWEEP_CONDITIONS} a sweep may ask for (MAX_SWEEP_CONDITIONS)")
     if not parsed:
         return [{}]
+    names = [n for n, _ in parsed]
     return [dict(zip(names, map(float, combo))) for combo in itertools.product(*(v for _, v in parsed))]
 
 
