@@ -61,6 +61,9 @@ def main(
 ) -> None:
     """sitstand: the analysis of standing up from a chair, step by step."""
     _state["debug"] = debug
+    for stream in (sys.stdout, sys.stderr):  # a file name that is not UTF-8 (Latin-1 bytes) never
+        if hasattr(stream, "reconfigure"):   # stops the output: shown as s\udce9ance.c3d
+            stream.reconfigure(errors="backslashreplace")
 
 
 def _error(message: str, code: int = 1) -> None:

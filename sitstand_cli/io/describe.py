@@ -133,6 +133,7 @@ def describe_path(path: Path, importer: str | None = None, options: Mapping[str,
                                 + (f" ({subject_error})" if subject_error else f" (and no {SUBJECT_FILE})"))
     seen: set[Path] = set()
     out = []
+    unread: list[dict[str, str]] = []
     for f, imp, opts in files:
         if f in seen:
             continue
@@ -143,14 +144,14 @@ def describe_path(path: Path, importer: str | None = None, options: Mapping[str,
         try:  # a file found in the folder may be no recording at all (README.txt, notes.csv)
             out.append(describe_file(f, imp, opts))
         except SitstandError as exc:
-            skipped.append({"file": str(f), "reason": _reason(f, exc)})
+            unread.append({"file": str(f), "reason": _reason(f, exc)})
     if not out:
-        first = next(s for s in skipped if s["reason"] != "no importer reads this kind of file")
         raise SitstandError(f"{path}: none of the {len(files)} file(s) an importer could read is a readable "
-                            f"recording (first: {first['file']}: {first['reason']})")
+                            f"recording (first: {unread[0]['file']}: {unread[0]['reason']})")
+    skipped += unread
     result: dict[str, Any] = {"folder": str(path), "files": out}
     if skipped:
-        result["skipped"] = skipped
+        result["skipped"] = sorted(skipped, key=lambda s: s["file"])
     if subject_error:
         result["subject_error"] = subject_error
     return result

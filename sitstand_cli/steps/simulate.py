@@ -77,6 +77,14 @@ def _average_activation(dataset: Path, time: np.ndarray) -> np.ndarray:
     return np.clip(np.nan_to_num(np.column_stack(cols)), 0.0, 1.0)
 
 
+def _chair_height(params: SimulateParams, manifest: dict[str, Any]) -> float:
+    """H: the parameter when given (0 too: a value, which simulate refuses, not "unset"), else the
+    subject file's, else 0.555 m."""
+    if params.chair_height_m is not None:
+        return float(params.chair_height_m)
+    return manifest.get("subject", {}).get("chair_height_m") or 0.555
+
+
 def _first_repeated(values: tuple[int, ...]) -> int | None:
     """The first value of ``values`` that occurs twice, or None (linear in their number)."""
     seen: set[int] = set()
@@ -98,6 +106,11 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
 
     dataset = Path(dataset)
     params = params or SimulateParams()
+    conditions = sweep_grid(list(params.sweep)) if params.sweep else []  # checked before any work
+    repeated = _first_repeated(params.drop_synergies)
+    if repeated is not None:
+        raise SitstandError(f"invalid value {repeated} for --drop-synergy: given more than once "
+                            f"({len(params.drop_synergies)} values in all)")
     manifest = load_manifest(dataset)
     _require(manifest, dataset, "simulate", "invdyn")
     if params.synergy_source not in ("invdyn", "emg"):
@@ -107,11 +120,6 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     check_option("--gain-structure", params.gain_structure, ("diagonal", "full"))
 
     check_option("--preset", params.preset, PRESETS)
-    conditions = sweep_grid(list(params.sweep)) if params.sweep else []  # checked before any work
-    repeated = _first_repeated(params.drop_synergies)
-    if repeated is not None:
-        raise SitstandError(f"invalid value {repeated} for --drop-synergy: given more than once "
-                            f"({len(params.drop_synergies)} values in all)")
     pos_mode = params.pos_mode or ("generalised" if params.gains == "design" else "joint")
     check_option("--pos-mode", pos_mode, ("joint", "generalised"))
     key = params.synergy_source if params.synergy_weighting == "none" else f"{params.synergy_source}_{params.synergy_weighting}"
@@ -188,8 +196,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     base_scale = np.full(n, params.synergy_scale)
     base_scale[[k - 1 for k in params.drop_synergies]] = 0.0
 
-    chair_h = (params.chair_height_m if params.chair_height_m is not None  # 0 is a value (refused by simulate)
-               else manifest.get("subject", {}).get("chair_height_m") or 0.555)
+    chair_h = _chair_height(params, manifest)
     preset = PRESETS[params.preset]
     viscosity = (params.viscosity_nms_per_rad if params.viscosity_nms_per_rad is not None
                  else float(np.asarray(preset.viscosity)[0]))
