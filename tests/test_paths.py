@@ -347,3 +347,18 @@ def test_chair_height_zero_is_a_value_not_unset() -> None:
     assert _chair_height(SimulateParams(chair_height_m=0.5), manifest) == 0.5
     assert _chair_height(SimulateParams(), manifest) == 0.48
     assert _chair_height(SimulateParams(), {"subject": {}}) == 0.555
+
+
+def test_synth_writes_a_c3d_under_a_folder_whose_name_is_not_utf8(tmp_path: Path) -> None:
+    from sitstand_cli.synth import MARKER_LABELS
+    from sitstand_cli.synth.files import _write_c3d
+
+    folder = _latin1_name(tmp_path, b"sujet_\xe9", b"")
+    folder.mkdir()
+    n = len(MARKER_LABELS)
+    points = np.broadcast_to(np.arange(17)[None, None, :] * 1e-3, (3, n, 17))
+    _write_c3d(folder / "sts01.c3d", points, np.zeros((13, 85)))
+    rec = get_importer("c3d").read(folder / "sts01.c3d")
+    assert rec.markers.positions_m.shape[:2] == (17, n) and rec.markers.labels == list(MARKER_LABELS)
+    np.testing.assert_allclose(rec.markers.positions_m[:, 0, 0], np.arange(17) * 1e-3, rtol=1e-6)
+    assert list(tmp_path.iterdir()) == [folder] and [p.name for p in folder.iterdir()] == ["sts01.c3d"]

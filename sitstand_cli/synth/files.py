@@ -12,6 +12,7 @@ import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -99,6 +100,19 @@ def _write_c3d(path: Path, points_m: np.ndarray, emg_v: np.ndarray) -> None:
     pts[:3] = points_m * 1000.0
     c["data"]["points"] = pts
     c["data"]["analogs"] = emg_v[None, :, :]
+    _ezc3d_write(c, path)
+
+
+def _ezc3d_write(c: Any, path: Path) -> None:
+    """``c.write`` to ``path``; ezc3d takes only a UTF-8 name, so under a folder whose name is not
+    UTF-8 the file is written in a temporary folder of our own and copied into place."""
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        with tempfile.TemporaryDirectory(prefix="sitstand-synth-") as tmp:
+            c.write(os.path.join(tmp, "recording.c3d"))
+            shutil.copyfile(os.path.join(tmp, "recording.c3d"), path)
+        return
     c.write(str(path))
 
 
