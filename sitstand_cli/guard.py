@@ -15,6 +15,7 @@ from __future__ import annotations
 import errno
 import math
 import os
+import re
 import tomllib
 import types
 import typing
@@ -111,6 +112,22 @@ def broken_path_reason(path: Path | str) -> str | None:
     except ValueError:  # pragma: no cover - a name the OS cannot take
         return "a name the operating system cannot take"
     return None
+
+
+def utf8_name(name: str) -> str:
+    """A file name as UTF-8 text: a name whose bytes are not UTF-8 (Python holds them as lone
+    surrogates) is read as Windows-1252, else Latin-1, the usual origin of such names, with
+    control characters replaced by '_'."""
+    try:
+        name.encode("utf-8")
+        return name
+    except UnicodeEncodeError:
+        raw = os.fsencode(name)
+    try:
+        text = raw.decode("cp1252")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")
+    return re.sub(r"[\x00-\x1f\x7f-\x9f/]", "_", text)
 
 
 def check_config_tables(data: dict[str, Any], source: str, tables: Sequence[str]) -> None:

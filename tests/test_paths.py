@@ -362,3 +362,16 @@ def test_synth_writes_a_c3d_under_a_folder_whose_name_is_not_utf8(tmp_path: Path
     assert rec.markers.positions_m.shape[:2] == (17, n) and rec.markers.labels == list(MARKER_LABELS)
     np.testing.assert_allclose(rec.markers.positions_m[:, 0, 0], np.arange(17) * 1e-3, rtol=1e-6)
     assert list(tmp_path.iterdir()) == [folder] and [p.name for p in folder.iterdir()] == ["sts01.c3d"]
+
+
+def test_bare_file_whose_name_is_not_utf8_and_a_dataset_path_that_is_not(tmp_path: Path) -> None:
+    path = _latin1_name(tmp_path, b"s\xe9ance", b".c3d")
+    small_c3d(tmp_path / "plain.c3d").rename(path)
+    result = runner.invoke(app, ["ingest", str(path), "--out", str(tmp_path / "ds")])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in (tmp_path / "ds" / "recordings").iterdir()) == ["séance"]
+    bad = _latin1_name(tmp_path, b"donn\xe9es", b"")
+    line = one_line_error(runner.invoke(app, ["ingest", str(path), "--out", str(bad)]))
+    assert "the dataset's path is not UTF-8 text, which the Parquet library cannot write" in line
+    assert line.endswith("données')")
+    assert not bad.exists()

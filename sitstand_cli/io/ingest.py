@@ -29,7 +29,7 @@ from .. import __version__
 from ..constants import FORCE_CHANNELS
 from .muscle_map import resolve_model_map
 from ..errors import SitstandError, warn
-from ..guard import broken_path_reason
+from ..guard import broken_path_reason, utf8_name
 from ..plugins import Importer, choose_importer
 from .quality import MAX_FORCE_BODY_WEIGHTS, check_channels, coverage_warning, emg_limit, force_limit_n
 from ..recording import Recording, Stream
@@ -395,7 +395,7 @@ def plan_file(path: Path, rel: str, digest: str, importer: str | None, options: 
               bucket: list[str]) -> list[_Planned]:
     """Read and check one bare file (recording named after the file's stem): markers and analog
     channels under their source labels, plus its events and model outputs. Nothing is written."""
-    name = path.stem
+    name = utf8_name(path.stem)  # as steps.ingest.ingest_file names it
     rec, imp = _read(importer, path, options, "file")
     for note in rec.warnings:
         warn(bucket, note)

@@ -95,7 +95,7 @@ def dataset_lock(dataset: Path, *, create: bool = False) -> Iterator[None]:
         note = f"sitstand process {os.getpid()} ('{command}', since {since})\n"
         try:
             os.ftruncate(fd, 0)
-            os.pwrite(fd, note.encode(), 0)
+            os.pwrite(fd, note.encode("utf-8", "backslashreplace"), 0)  # argv may hold non-UTF-8 names
         except OSError:
             pass  # the description is a courtesy; the lock itself holds
         with _guard:

@@ -27,7 +27,6 @@ already inside it. An existing ``subject.toml`` is never overwritten silently.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import warnings
@@ -38,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SitstandError
-from ..guard import broken_path_reason
+from ..guard import broken_path_reason, utf8_name
 from .ingest import VOLT_UNITS
 from ..plugins import choose_importer
 from ..recording import Recording
@@ -406,22 +405,6 @@ def recording_name(stem: str, taken: set[str]) -> str:
     while name in taken:
         name, k = f"{base}_{k}", k + 1
     return name
-
-
-def utf8_name(name: str) -> str:
-    """A file name as UTF-8 text: a name whose bytes are not UTF-8 (Python holds them as lone
-    surrogates) is read as Windows-1252, else Latin-1, the usual origin of such names, with
-    control characters replaced by '_'."""
-    try:
-        name.encode("utf-8")
-        return name
-    except UnicodeEncodeError:
-        raw = os.fsencode(name)
-    try:
-        text = raw.decode("cp1252")
-    except UnicodeDecodeError:
-        text = raw.decode("latin-1")
-    return re.sub(r"[\x00-\x1f\x7f-\x9f/]", "_", text)
 
 
 def _c(text: str) -> str:

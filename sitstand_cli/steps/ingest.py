@@ -8,13 +8,14 @@ last, so a failure leaves the dataset as it was.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..errors import SitstandError
-from ..guard import broken_path_reason
+from ..guard import broken_path_reason, utf8_name
 from ..io.ingest import EXTRAS, STEP, _Planned, plan_file, plan_subject
 from ..io.lock import locked
 from ..io.store import Staging, load_manifest, record_step, save_manifest, sha256_file, step_is_current
@@ -43,6 +44,16 @@ def _commit(dataset: Path, planned: list[_Planned], bucket: list[str]) -> list[s
         return stage.commit()
 
 
+def _check_dataset_path(out: Path) -> None:
+    """The Parquet library takes only UTF-8 paths: a dataset under a folder whose name is not
+    UTF-8 (Latin-1 bytes) is refused before anything is read."""
+    text = str(Path(out).absolute())
+    if utf8_name(text) != text:
+        raise SitstandError(f"{out}: the dataset's path is not UTF-8 text, which the Parquet library cannot "
+                            f"write; choose a folder whose path is UTF-8 "
+                            f"(e.g. {os.sep.join(utf8_name(part) for part in text.split(os.sep))!r})")
+
+
 def _manifest_entry(role: str, source: str, planned: list[_Planned]) -> dict[str, Any]:
     """A recording's manifest entry: the chain's streams, and the extras (events, model outputs)."""
     kinds = [p.meta["stream"] for p in planned]
@@ -59,6 +70,7 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
                    allow_implausible: bool = False) -> IngestResult:
     """Ingest every recording of a subject folder into the dataset ``out``
     (``allow_implausible``: accept a body mass or height outside the human range, with a warning)."""
+    _check_dataset_path(out)
     subject = load_subject(folder, allow_implausible=allow_implausible)
     files: list[Path] = [subject.path]
     for spec in subject.recordings:
@@ -106,13 +118,14 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
 def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | None = None,
                 options: Mapping[str, Any] | None = None) -> IngestResult:
     """Ingest one bare file: markers and analog channels under their source labels."""
+    _check_dataset_path(out)
     path = Path(path)
     if not path.is_file():
         raise SitstandError(f"{path}: {broken_path_reason(path) or 'file not found'}")
-    name = path.stem
+    name = utf8_name(path.stem)  # a name that is not UTF-8 cannot name Parquet files: its Windows-1252 reading
     if not name or name.startswith("."):
         raise SitstandError(f"{path}: cannot name a recording after this file")
-    rel = path.name
+    rel = utf8_name(path.name)
     hashes = {rel: sha256_file(path)}
     params = {"importer": importer, "options": dict(options or {}), "format": 1, "bare": True}
     out = Path(out)
