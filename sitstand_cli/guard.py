@@ -16,6 +16,7 @@ import errno
 import math
 import os
 import re
+import stat
 import tomllib
 import types
 import typing
@@ -94,23 +95,30 @@ def read_toml(path: Path, what: str) -> dict[str, Any]:
 
 
 def broken_path_reason(path: Path | str) -> str | None:
-    """Why ``path`` names no file although it may look as if it does, in a few words, or None.
+    """Why ``path`` is no file to read although it may look as if it were, in a few words, or None.
 
     A name with a NUL character (possible in a TOML string, never in a file name), a symbolic link
-    loop (``is_file()`` is then simply False and the file looked "not found") and a symbolic link
-    to nothing. None for every other path, found or not: the caller keeps its own "not found"."""
+    loop (``is_file()`` is then simply False and the file looked "not found"), a symbolic link to
+    nothing, a folder, a pipe or device (reading a FIFO would wait forever), or the OS's reason
+    (a file where a folder is expected, a name too long). None for a regular file and for a plain
+    "no such file": the caller keeps its own "not found"."""
     text = os.fspath(path)
     if "\0" in (text if isinstance(text, str) else text.decode("latin-1")):
         return "the name holds a NUL character, which no file name can"
     try:
-        os.stat(text)
+        mode = os.stat(text).st_mode
     except OSError as exc:
         if exc.errno == errno.ELOOP:
             return "a symbolic link loop (following the link leads back to it)"
         if os.path.islink(text):
             return f"a symbolic link to {os.readlink(text)!r}, which does not exist"
+        return None if exc.errno == errno.ENOENT else os_reason(exc)
     except ValueError:  # pragma: no cover - a name the OS cannot take
         return "a name the operating system cannot take"
+    if stat.S_ISDIR(mode):
+        return "is a folder, expected a file"
+    if not stat.S_ISREG(mode):
+        return "not a regular file (a pipe, socket or device); sitstand reads files"
     return None
 
 

@@ -375,3 +375,21 @@ def test_bare_file_whose_name_is_not_utf8_and_a_dataset_path_that_is_not(tmp_pat
     assert "the dataset's path is not UTF-8 text, which the Parquet library cannot write" in line
     assert line.endswith("données')")
     assert not bad.exists()
+
+
+def test_a_pipe_a_folder_or_a_loop_where_a_file_belongs(tmp_path: Path) -> None:
+    """A FIFO would make a reader wait forever: refused before it is opened."""
+    subj = make_subject(tmp_path / "subj")
+    (subj / "sts01_force.csv").unlink()
+    os.mkfifo(subj / "sts01_force.csv")
+    line = one_line_error(runner.invoke(app, ["ingest", str(subj), "--out", str(tmp_path / "ds")]))
+    assert "recording 'sts01' force_file: 'sts01_force.csv' not a regular file (a pipe, socket or device)" in line
+    line = one_line_error(runner.invoke(app, ["inspect", str(subj / "sts01_force.csv")]))
+    assert line.endswith("sts01_force.csv: not a regular file (a pipe, socket or device); sitstand reads files")
+    (subj / "sts01_force.csv").unlink()
+    (subj / "sts01_force.csv").mkdir()
+    line = one_line_error(runner.invoke(app, ["ingest", str(subj), "--out", str(tmp_path / "ds")]))
+    assert "force_file: 'sts01_force.csv' is a folder, expected a file" in line
+    os.symlink(tmp_path / "loop", tmp_path / "loop")
+    with pytest.raises(SitstandError, match="loop: a symbolic link loop"):
+        find_subjects([tmp_path / "loop"])
