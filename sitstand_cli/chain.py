@@ -194,11 +194,11 @@ def _run_steps(plan: list[tuple[str, Callable[[], Any]]], outcome: SubjectOutcom
     for step, call in plan:
         notify(name, step, "running", 0.0)
         t0 = time.perf_counter()
+        caught: list[warnings.WarningMessage] = []
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", SitstandWarning)
                 result = call()
-            outcome.warnings += [f"{step}: {w.message}" for w in caught if issubclass(w.category, SitstandWarning)]
         except SitstandError as exc:
             outcome.steps[step] = "failed"
             outcome.elapsed_s[step] = time.perf_counter() - t0
@@ -219,6 +219,8 @@ def _run_steps(plan: list[tuple[str, Callable[[], Any]]], outcome: SubjectOutcom
             outcome.error = f"{step}: internal error {type(exc).__name__}: {exc}\n{traceback.format_exc()}"
             notify(name, step, "failed", outcome.elapsed_s[step])
             return outcome
+        finally:  # a failed step's warnings too (they often explain the failure)
+            outcome.warnings += [f"{step}: {w.message}" for w in caught if issubclass(w.category, SitstandWarning)]
         status = "up to date" if getattr(result, "status", "") == "up to date" else "done"
         if early and status == "done" and step != "report":
             early = False

@@ -393,3 +393,19 @@ def test_a_pipe_a_folder_or_a_loop_where_a_file_belongs(tmp_path: Path) -> None:
     os.symlink(tmp_path / "loop", tmp_path / "loop")
     with pytest.raises(SitstandError, match="loop: a symbolic link loop"):
         find_subjects([tmp_path / "loop"])
+
+
+def test_batch_keeps_the_warnings_of_a_step_that_failed(tmp_path: Path) -> None:
+    import contextlib
+
+    from sitstand_cli.chain import SubjectOutcome, _run_steps
+
+    def step():
+        warnings.warn("sts01.csv: channel 'Seat_Fz': 3 empty, NaN or infinite sample(s)", SitstandWarning)
+        raise SitstandError("sts01.csv: no seat-off found")
+
+    outcome = SubjectOutcome(subject="s", dataset=str(tmp_path), ok=False)
+    with contextlib.ExitStack() as hold:
+        _run_steps([("segment-phases", step)], outcome, tmp_path, lambda *a: None, hold)
+    assert outcome.error == "segment-phases: sts01.csv: no seat-off found" and not outcome.ok
+    assert outcome.warnings == ["segment-phases: sts01.csv: channel 'Seat_Fz': 3 empty, NaN or infinite sample(s)"]
