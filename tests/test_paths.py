@@ -123,6 +123,14 @@ def test_trc_absurd_rate_is_one_line(tmp_path: Path, rate: str, times) -> None:
     assert "fast.trc: line 8: time" in line and "regular 1e+300 Hz grid" in line
 
 
+@pytest.mark.parametrize("rate", ["inf", "nan", "-100", "0"])
+def test_trc_rate_not_finite_and_positive(tmp_path: Path, rate: str) -> None:
+    path = tmp_path / "r.trc"
+    path.write_text(trc_text([[str(i + 1), f"{i / 100:.2f}", "1", "2", "3", "4", "5", "6"] for i in range(4)], rate))
+    line = one_line_error(runner.invoke(app, ["inspect", str(path)]))
+    assert line.endswith(f"r.trc: line 3: DataRate {float(rate):g}: expected a finite positive rate in Hz")
+
+
 # -- C3D: a damaged processor byte --------------------------------------------------------------
 
 def test_c3d_damaged_processor_byte_named(tmp_path: Path) -> None:

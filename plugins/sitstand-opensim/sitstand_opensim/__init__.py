@@ -207,8 +207,8 @@ class OpenSimImporter(Importer):
         except ValueError:
             raise SitstandError(f"{path}: line 3: DataRate, NumFrames and NumMarkers must be numbers, found "
                                 f"{header['DataRate']!r}, {header['NumFrames']!r}, {header['NumMarkers']!r}") from None
-        if not rate > 0:
-            raise SitstandError(f"{path}: line 3: DataRate {rate:g}: expected a positive rate in Hz")
+        if not 0 < rate < float("inf"):  # inf passed "> 0" and made every row "on the grid" (inf·0 = NaN)
+            raise SitstandError(f"{path}: line 3: DataRate {rate:g}: expected a finite positive rate in Hz")
         unit = header["Units"].lower()
         if unit not in _LENGTH_TO_M:
             raise SitstandError(f"{path}: line 3: Units {header['Units']!r}: expected mm, cm or m")
