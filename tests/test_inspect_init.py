@@ -188,6 +188,17 @@ def _rec(markers: list[str] = (), analogs: list[tuple[str, str]] = ()) -> Record
       "trochanter": ["RHJC_study", "LHJC_study"], "asis": ["r.ASIS_study", "L.ASIS_study"],
       "posterior": ["r.PSIS_study", "L.PSIS_study"], "shoulder": ["r_shoulder_study", "L_shoulder_study"],
       "thorax": ["S1:C7_study"]}),
+    # OpenCap's whole set: the video keypoints beside the augmented markers are not mixed in,
+    # and the medial knee and ankle markers of both legs join the lateral ones (joint centres)
+    (["Neck", "RShoulder", "LShoulder", "RHip", "LHip", "RKnee", "LKnee", "RAnkle", "LAnkle", "r.ASIS_study",
+      "L.ASIS_study", "r.PSIS_study", "L.PSIS_study", "r_knee_study", "r_mknee_study", "r_ankle_study",
+      "r_mankle_study", "L_knee_study", "L_mknee_study", "L_ankle_study", "L_mankle_study", "r_shoulder_study",
+      "L_shoulder_study", "C7_study", "RHJC_study", "LHJC_study"],
+     {"ankle": ["r_ankle_study", "L_ankle_study", "r_mankle_study", "L_mankle_study"],
+      "knee": ["r_knee_study", "L_knee_study", "r_mknee_study", "L_mknee_study"],
+      "trochanter": ["RHJC_study", "LHJC_study"], "asis": ["r.ASIS_study", "L.ASIS_study"],
+      "posterior": ["r.PSIS_study", "L.PSIS_study"], "shoulder": ["r_shoulder_study", "L_shoulder_study"],
+      "thorax": ["C7_study"]}),
     # Qualisys / ISB-style names
     (["L_FAL", "R_FAL", "L_FLE", "R_FLE", "L_IAS", "R_IAS", "L_IPS", "R_IPS", "L_FME"],
      {"ankle": ["L_FAL", "R_FAL"], "knee": ["L_FLE", "R_FLE"], "asis": ["L_IAS", "R_IAS"],

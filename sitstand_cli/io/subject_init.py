@@ -152,21 +152,41 @@ class Guess:
     height_m: float | None = None
 
 
+#: Medial partners of the joint markers: when present they are listed with the lateral ones, so
+#: the landmark is the epicondyles' / malleoli's mid-point, the joint centre (OpenCap
+#: ``r_mknee_study``, ``r_mankle_study``; Qualisys ``R_FME``, ``R_TAM``; Plug-in Gait ``RKNM``,
+#: ``RMMA``). docs/filtering_and_phases.md §2.2 measures the maps against OpenSim IK.
+MEDIAL_SPELLINGS: dict[str, tuple[str, ...]] = {
+    "knee": ("mknee", "medknee", "kneemed", "fme", "knm", "mkn", "mfe"),
+    "ankle": ("mankle", "medankle", "anklemed", "tam", "mma", "mmal", "mmed", "med"),
+}
+
+
 def guess_landmarks(rec: Recording) -> dict[str, list[str]]:
-    """Landmark -> marker labels (with data) from the usual spellings."""
+    """Landmark -> marker labels (with data) from the usual spellings. OpenCap's augmented
+    anatomical markers (``*_study``) are preferred to the video keypoints beside them
+    (``RKnee``, ``RShoulder``…), which are the keypoint detector's guesses of the joints, where
+    both are present; the lateral joint markers are joined by their medial partners when every
+    side has one."""
     if rec.markers is None:
         return {}
     valid = np.isfinite(rec.markers.positions_m).all(axis=2).any(axis=0)
     labels = [lab for k, lab in enumerate(rec.markers.labels) if valid[k]]
+    study = [lab for lab in labels if re.search(r"[_.\s-]study$", lab, re.I)]
     out = {}
     for landmark, spellings in LANDMARK_SPELLINGS.items():
-        if landmark in AVERAGED:  # every marker present is averaged, as the default map does
-            found = [lab for sp in spellings for lab in _match_markers(labels, [sp])]
-            found = list(dict.fromkeys(found))
-        else:
-            found = _match_markers(labels, spellings)
-        if found:
-            out[landmark] = found
+        for pool in ([study, labels] if study else [labels]):
+            if landmark in AVERAGED:  # every marker present is averaged, as the default map does
+                found = [lab for sp in spellings for lab in _match_markers(pool, [sp])]
+                found = list(dict.fromkeys(found))
+            else:
+                found = _match_markers(pool, spellings)
+            if found:
+                medial = [lab for lab in _match_markers(pool, MEDIAL_SPELLINGS.get(landmark, ())) if lab not in found]
+                sides = lambda labs: sorted(_side_split(lab)[0] or "" for lab in labs)  # noqa: E731
+                # only a partner for every side (one medial marker alone would pull its side's average)
+                out[landmark] = found + (medial if medial and sides(medial) == sides(found) else [])
+                break
     return out
 
 

@@ -17,7 +17,9 @@ sit-to-stand kinematics lie below ~3 Hz);
 (7e-4 / 1.3e-3). Both assume
 the marker filter already removed the noise (see ``docs/filtering_and_phases.md``).
 
-Angles by default (``angles="chain-fit"``): the model chain (fixed ankle, constant lengths, or
+Angles by default (``angles="auto"``): the chain fit below while the ankle stays put (planted
+feet, the model's), per-segment angles where it moves (docs/filtering_and_phases.md §2.2).
+The chain fit (``angles="chain-fit"``): the model chain (fixed ankle, constant lengths, or
 lengths fitted to the posture where skin markers slide: ``chain_lengths``) is
 fitted to all the points by least squares (:func:`chain_fit_angles`), and the angle derivatives
 are central differences of the angles low-passed a second time at 5 Hz (4th-order Butterworth
@@ -33,6 +35,7 @@ dominates.
 
 from __future__ import annotations
 
+import re
 import warnings
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
@@ -81,6 +84,10 @@ VERTICAL = np.array([0.0, 0.0, 1.0])
 #: much length change (1st–99th percentile) in a segment: 15–23 mm with markers sliding 15–20 mm
 #: per 90° of flexion, ≤ 4 mm with random keypoint errors of 8 mm (docs/filtering_and_phases.md §2.1).
 POSTURE_LENGTH_RANGE_M = 0.008
+#: angles="auto" fits the chain (fixed ankle, SPEC §6) while the ankle's SD over the recording
+#: stays below this; above it the feet are not planted (walking, stepping) and the per-segment
+#: angles are used (docs/filtering_and_phases.md §2.2: measured against OpenSim IK).
+ANKLE_PLANTED_SD_M = 0.01
 
 
 @dataclass
@@ -122,6 +129,9 @@ class Kinematics:
     warnings: list[str] = field(default_factory=list)
     #: the segment lengths of the chain fit: "median" or "posture" ("" for angles="segment")
     chain_lengths: str = ""
+    #: the angle method used: "chain-fit" or "segment" (what angles="auto" chose), and for
+    #: "segment" whether the two legs' angles were averaged ("segment, per side")
+    angles: str = ""
 
     @property
     def shoulder_vx_m_s(self) -> np.ndarray:
@@ -197,6 +207,44 @@ def landmark_positions(
         out[name] = _group_mean(positions, idx)
         used[name] = [labels[i] for i in idx]
     return out, used
+
+
+#: A side in a marker label: "r_knee", "L.ASIS", "Left knee", "knee_R" (a separator after or
+#: before the letter), or "RKNE", "LHJC", "RKnee" (an upper-case L/R before an upper-case letter).
+_SIDE_PATTERNS = (re.compile(r"^(left|right|l|r)[_.\s-]", re.I), re.compile(r"^([LR])(?=[A-Z])"),
+                  re.compile(r"[_.\s-](left|right|l|r)$", re.I), re.compile(r"^(left|right)(?=[a-z])", re.I))
+
+
+def label_side(label: str) -> str | None:
+    """"L", "R" or None: the body side a marker label names (after a ``Subject:`` prefix and an
+    OpenCap ``_study`` suffix are dropped)."""
+    text = re.sub(r"[_.\s-]*study$", "", label.split(":")[-1], flags=re.I)
+    for pattern in _SIDE_PATTERNS:
+        m = pattern.search(text)
+        if m:
+            return m.group(1)[0].upper()
+    return None
+
+
+def _side_points(positions: np.ndarray, labels: Sequence[str], used: Mapping[str, list[str]], proj,
+                 hip_shared: np.ndarray, lumbar: np.ndarray, shoulder: np.ndarray) -> dict[str, np.ndarray]:
+    """Per side ("L", "R"), the 5 sagittal points (T, 5, 2) of that leg (its ankle, knee and,
+    with trochanter markers, hip; the template hip otherwise) under the shared lumbar and
+    shoulder — when both legs have their own ankle and knee markers (and hip markers if any);
+    else {}."""
+    index = {lab: i for i, lab in enumerate(labels)}
+    legs = ("ankle", "knee") + (("trochanter",) if "trochanter" in used else ())
+    out = {}
+    for side in ("L", "R"):
+        pts = {}
+        for name in legs:
+            idx = [index[lab] for lab in used[name] if label_side(lab) == side]
+            if not idx:
+                return {}
+            pts[name] = proj(_group_mean(positions, idx))
+        hip = pts.get("trochanter", hip_shared)
+        out[side] = np.stack([pts["ankle"], pts["knee"], hip, lumbar, shoulder], axis=1)
+    return out
 
 
 # ------------------------------------------------------------------------------------ forward
@@ -469,7 +517,7 @@ def sagittal_kinematics(
     derivative_polyorder: int = 5,
     max_length_cv: float = 0.10,
     chain_lengths: str = "auto",
-    angles: str = "chain-fit",
+    angles: str = "auto",
     angle_lowpass_hz: float | None = 5.0,
     angle_lowpass_order: int = 4,
 ) -> Kinematics:
@@ -487,9 +535,13 @@ def sagittal_kinematics(
         point velocities (phases), and for the angles' when ``angle_lowpass_hz`` is None.
     derivative_window_s : Savitzky–Golay window, s (default 0.25; see the module docstring).
     derivative_polyorder : Savitzky–Golay degree (default 5).
-    angles : "chain-fit" (default; :func:`chain_fit_angles`, with the pelvis markers and the
-        thorax point as extra points of the pelvis and HAT) or "segment" (atan2 of each segment
-        vector between the measured points).
+    angles : "chain-fit" (:func:`chain_fit_angles`, with the pelvis markers and the thorax
+        point as extra points of the pelvis and HAT), "segment" (atan2 of each segment vector
+        between the measured points; when both legs have their own ankle and knee markers, the
+        angles of each leg's chain are averaged, not the angles of the averaged points) or
+        "auto" (default): "chain-fit" while the ankle stays put (SD over the recording below
+        ``ANKLE_PLANTED_SD_M``, 1 cm: the model's planted feet), "segment" where it moves.
+        docs/filtering_and_phases.md §2.2 has the measurement against OpenSim IK behind it.
     angle_lowpass_hz : cut-off, Hz, of a second zero-phase Butterworth low-pass applied to the
         angles for their derivatives only (θ itself is not filtered beyond the markers); the
         derivatives of the low-passed angles are then central differences (``np.gradient``).
@@ -550,10 +602,16 @@ def sagittal_kinematics(
     for m in msgs:
         warnings.warn(m, SitstandWarning, stacklevel=2)
 
-    check_option("angles", angles, ["chain-fit", "segment"])
+    check_option("angles", angles, ["auto", "chain-fit", "segment"])
+    ankle_sd = np.sqrt(np.nansum(np.nanvar(points[:, 0], axis=0)))
+    if angles == "auto":
+        angles = "chain-fit" if ankle_sd <= ANKLE_PLANTED_SD_M else "segment"
+        if angles == "segment":
+            msgs.append(f"the ankle moves (SD {1000 * ankle_sd:.0f} mm over the recording; the feet are not planted): "
+                        f"per-segment angles, not the chain fit (angles = 'auto'; docs/filtering_and_phases.md §2.2)")
+            warnings.warn(msgs[-1], SitstandWarning, stacklevel=2)
     if angles == "chain-fit":
-        ankle_sd = np.sqrt(np.nansum(np.nanvar(points[:, 0], axis=0)))
-        if ankle_sd > 0.01:
+        if ankle_sd > ANKLE_PLANTED_SD_M:
             msgs.append(f"the ankle moves (SD {1000 * ankle_sd:.0f} mm over the recording): the chain fit "
                         f"pins it at its median position (the model's feet do not move)")
             warnings.warn(msgs[-1], SitstandWarning, stacklevel=2)
@@ -574,9 +632,16 @@ def sagittal_kinematics(
                     "chain fit uses lengths fitted to the posture (chain_lengths = 'posture'; docs/filtering_and_phases.md §2.1)")
                 warnings.warn(msgs[-1], SitstandWarning, stacklevel=2)
         q, _ = chain_fit_angles(points, fitted if chain_lengths == "posture" else seg_len, extra, wts)
+        method_used = "chain-fit"
     else:
-        q = segment_angles(points)
         chain_lengths = ""
+        sides = _side_points(x, labels, used, proj, hip, lumbar, sag["shoulder"])
+        if sides:  # each leg's angles, averaged (the averaged points of two legs out of phase are no leg)
+            q = _group_mean(np.stack([segment_angles(p) for p in sides.values()], axis=1), [0, 1])
+            method_used = "segment, per side"
+        else:
+            q = segment_angles(points)
+            method_used = "segment"
     theta = joint_angles(q)
     kw = dict(method=derivative, window_s=derivative_window_s, polyorder=derivative_polyorder)
     if angle_lowpass_hz is not None:
@@ -593,5 +658,5 @@ def sagittal_kinematics(
         time_s=t, forward=f, forward_method=method, points=points, points_velocity=vel,
         segment_length_m=seg_len, segment_length_sd_m=seg_sd, q=q, dq=dq, ddq=ddq,
         theta=theta, dtheta=dth, ddtheta=ddth, labels_used=used, hip_method=hip_method, warnings=msgs,
-        chain_lengths=chain_lengths,
+        chain_lengths=chain_lengths, angles=method_used,
     )

@@ -40,7 +40,7 @@ class PhaseParams:
     tare: str | float = "auto"
     fine_rate_hz: float = 1000.0
     synergy_points: int = 200
-    angles: str = "chain-fit"              # or 'segment' (per-segment atan2); docs/filtering_and_phases.md §2
+    angles: str = "auto"                   # 'chain-fit' while the ankle stays put, else 'segment'; or either; docs/filtering_and_phases.md §2.2
     angle_lowpass_hz: float | None = 5.0   # second low-pass of the angles for θ̇, θ̈ (None: Savitzky–Golay)
     chain_lengths: str = "auto"            # 'median', 'posture' (lengths following the joint angles) or 'auto'; docs/filtering_and_phases.md §2.1
     # issue 14: seat-off without a seat sensor (sitstand_cli/signals/seatoff.py) and the anatomical zero
@@ -83,8 +83,8 @@ class PhaseParams:
             raise SitstandError(f"invalid value {self.tare!r} for tare: expected 'auto', 'none', 'empty-chair' or a number")
         if self.chain_lengths not in ("auto", "median", "posture"):
             raise SitstandError(f"invalid value {self.chain_lengths!r} for chain_lengths: expected 'auto', 'median' or 'posture'")
-        if self.angles not in ("chain-fit", "segment"):
-            raise SitstandError(f"invalid value {self.angles!r} for angles: expected 'chain-fit' or 'segment'")
+        if self.angles not in ("auto", "chain-fit", "segment"):
+            raise SitstandError(f"invalid value {self.angles!r} for angles: expected 'auto', 'chain-fit' or 'segment'")
         if self.angle_lowpass_hz is not None and not self.angle_lowpass_hz > 0:
             raise SitstandError(f"invalid value {self.angle_lowpass_hz!r} for angle_lowpass_hz: expected a positive number (Hz) or none")
         from ..signals.anatomical import ANATOMICAL_ZERO_MODES
@@ -196,11 +196,60 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
                 w["force"] = w["force"].copy()
                 w["force"][..., k] -= seg.tare_level
             windows[g].append((name, seg.repetitions, w, fchans))
+    extra = {"seat_off_source": sources, "anatomical_zero": zero.as_dict()}
     if not tables:
-        raise SitstandError(f"{dataset}: no recording could be segmented: " + "; ".join(f"{n}: {m}" for n, m in failed.items()))
+        message = f"{dataset}: no recording could be segmented: " + "; ".join(f"{n}: {m}" for n, m in failed.items())
+        if kins:  # the whole recordings' angles are still a result (walking, a clip without a rise)
+            with Staging(dataset) as stage:
+                written = _write_kinematics(stage, kins, zero.offsets_rad, _phases_meta(params, param_dict, hashes, bucket, extra))
+                stage.commit()
+            message += "; the whole recordings' kinematics were written: " + ", ".join(written)
+        raise SitstandError(message)
     result = _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths,
-                            tares, failed, muscles, extra={"seat_off_source": sources, "anatomical_zero": zero.as_dict()})
+                            tares, failed, muscles, extra=extra, kins=kins, offsets=zero.offsets_rad)
     return result
+
+
+KINEMATICS_FILE = "phases/{name}/kinematics.parquet"
+
+
+def kinematics_columns(kin: Any, offsets_rad: np.ndarray) -> dict[str, np.ndarray]:
+    """The whole recording's sagittal kinematics as columns: ``time``, ``theta_k``, ``dtheta_k``,
+    ``ddtheta_k``, ``q_k``, ``dq_k`` (k = 1..4; θ and q after the anatomical zero
+    ``offsets_rad``, as in the windows) and ``<landmark>_x, _z`` (m)."""
+    from ..signals.anatomical import apply_offsets
+
+    theta, q = apply_offsets(kin.theta, kin.q, offsets_rad)
+    blocks = {"theta": theta, "dtheta": kin.dtheta, "ddtheta": kin.ddtheta, "q": q, "dq": kin.dq}
+    cols = {"time": np.asarray(kin.time_s, float)}
+    for b in KIN_BLOCKS:
+        cols |= {f"{b}_{k + 1}": blocks[b][:, k] for k in range(4)}
+    for j, lm in enumerate(LANDMARKS):
+        cols |= {f"{lm}_x": kin.points[:, j, 0], f"{lm}_z": kin.points[:, j, 1]}
+    return cols
+
+
+def _write_kinematics(stage: Staging, kins: dict[str, Any], offsets_rad: np.ndarray, meta: dict[str, Any]) -> list[str]:
+    out = []
+    for name, kin in kins.items():
+        rel = KINEMATICS_FILE.format(name=name)
+        stage.table(rel, kinematics_columns(kin, offsets_rad),
+                    meta | {"recording": name, "angles": kin.angles, "chain_lengths": kin.chain_lengths,
+                            "forward_lab": [float(v) for v in kin.forward], "forward_method": kin.forward_method,
+                            "labels_used": kin.labels_used, "units": _KINEMATICS_UNITS})
+        out.append(rel)
+    return out
+
+
+_KINEMATICS_UNITS = {"time": "s", "theta_*": "rad", "dtheta_*": "rad/s", "ddtheta_*": "rad/s^2", "q_*": "rad",
+                     "dq_*": "rad/s", "<landmark>_x/_z": "m"}
+
+
+def _phases_meta(params: PhaseParams, param_dict: dict[str, Any], hashes: dict[str, str], bucket: list[str],
+                 extra: dict[str, Any]) -> dict[str, Any]:
+    from .. import __version__
+    return {"step": "segment-phases", "parameters": param_dict, "sitstand_version": __version__,
+            "inputs": hashes, "warnings": bucket} | extra
 
 
 def _kinematics(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, landmark_map: Any,
@@ -305,7 +354,7 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
     kin_kwargs: dict[str, Any] = {}
     if kin is not None:
         t_m = kin.time_s
-        length = {"median_m": kin.segment_length_m.tolist(), "chain_lengths": kin.chain_lengths}
+        length = {"median_m": kin.segment_length_m.tolist(), "chain_lengths": kin.chain_lengths, "angles": kin.angles}
         kin_kwargs = {"kin_time_s": t_m, "shoulder_vx_m_s": kin.shoulder_vx_m_s,
                       "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m,
                       "hip_z_m": kin.points[:, LANDMARKS.index("hip"), 1]}
@@ -356,7 +405,8 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
 def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams, param_dict: dict[str, Any],
                    hashes: dict[str, str], bucket: list[str], grids: dict[str, np.ndarray], tables: list[Any],
                    windows: dict[str, list[Any]], lengths: dict[str, Any], tares: dict[str, float],
-                   failed: dict[str, str], muscles: list[str], extra: dict[str, Any] | None = None) -> StepResult:
+                   failed: dict[str, str], muscles: list[str], extra: dict[str, Any] | None = None,
+                   kins: dict[str, Any] | None = None, offsets: np.ndarray | None = None) -> StepResult:
     import pandas as pd
 
     from ..signals.phases import summarise
@@ -373,6 +423,7 @@ def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams,
     summary["tare"] = params.tare if isinstance(params.tare, str) else "fixed"
     summary["segment_length_m"] = {n: v["median_m"] for n, v in lengths.items()}
     summary["chain_lengths"] = {n: v["chain_lengths"] for n, v in lengths.items()}  # what 'auto' chose per recording
+    summary["angles"] = {n: v["angles"] for n, v in lengths.items()}  # the angle method 'auto' chose per recording
     summary["recordings_left_out"] = failed
     summary.update(extra or {})
 
@@ -388,6 +439,8 @@ def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams,
             stage.table(f"phases/windows_{g}.parquet", _window_columns(grid, windows[g], muscles),
                         meta | {"grid": g, "grid_s": [float(grid[0]), float(grid[-1]), int(grid.size)],
                                 "units": _WINDOW_UNITS})
+        if kins:
+            _write_kinematics(stage, kins, np.zeros(4) if offsets is None else offsets, meta)
         outputs = stage.commit()
     record_step(dataset, manifest, "segment-phases", param_dict, hashes, outputs, bucket, summary=summary)
     return StepResult("segment-phases", "written", outputs, bucket, summary)
@@ -431,4 +484,5 @@ def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.n
 SPECS = (StepSpec("segment-phases", "segment-phases", run_segment_phases, PhaseParams, "segment-phases",
                   needs=("filter",),
                   inputs=("filtered/<rec>/{emg,markers,force}.parquet", "recordings/<rec>/events.parquet"),
-                  outputs=("phases/repetitions.parquet", "phases/windows_fine.parquet", "phases/windows_synergy.parquet")),)
+                  outputs=("phases/repetitions.parquet", "phases/windows_fine.parquet", "phases/windows_synergy.parquet",
+                           "phases/<rec>/kinematics.parquet")),)
