@@ -174,3 +174,106 @@ def test_static_trial_and_switching_off(subjects, tmp_path):
         with pytest.raises(SitstandError, match="anatomical_zero"):
             steps.run_segment_phases(ds_r, steps.PhaseParams(anatomical_zero="upright"), force=True)
         steps.run_segment_phases(ds_r, steps.PhaseParams(), force=True)  # leave the shared dataset as it was
+
+
+# -- video-based markers (issue 20): keypoints jitter while the person stands still ----------
+
+VIDEO_NOISE_M = 0.005  # RMS per coordinate, band 0.3–4 Hz: standing-still speeds 0.05–0.1 m/s
+
+
+def _video_noise(c3d: Path, seed: int) -> None:
+    """Add video-keypoint-like errors to every marker: independent per marker and axis,
+    band-limited (0.3–4 Hz, so segment lengths change frame to frame and the points drift),
+    ``VIDEO_NOISE_M`` RMS — as triangulated keypoints and the markers augmented from them move."""
+    import ezc3d
+    from scipy import signal
+
+    c = ezc3d.c3d(str(c3d))
+    pts = np.array(c["data"]["points"], float)  # (4, M, T), mm
+    rate = float(c["parameters"]["POINT"]["RATE"]["value"][0])
+    sos = signal.butter(2, [0.3, 4.0], "bandpass", fs=rate, output="sos")
+    n = signal.sosfiltfilt(sos, np.random.default_rng(seed).standard_normal(pts[:3].shape), axis=-1)
+    pts[:3] += 1000.0 * VIDEO_NOISE_M * n / n.std(axis=-1, keepdims=True)
+    c["data"]["points"] = pts
+    c.write(str(c3d))
+
+
+def _video(subj: Path) -> None:
+    for k, rec in enumerate(("sts01", "sts02")):
+        _video_noise(subj / f"{rec}.c3d", seed=k)
+
+
+def _video_real_like(subj: Path) -> None:
+    _real_like(subj)
+    _video(subj)
+
+
+@pytest.fixture(scope="module")
+def video_subjects(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("anatomical_video")
+    return {"video": _segment(tmp, "video", _video), "video real-like": _segment(tmp, "video-real", _video_real_like)}
+
+
+def _quiet_with(ds: Path, name: str, **limits) -> np.ndarray:
+    from sitstand_cli.signals.anatomical import quiet_standing
+    from sitstand_cli.signals.kinematics import time_derivative
+
+    k, _ = read_arrays(ds / f"phases/{name}/kinematics.parquet")
+    t = k["time"]
+    pts = np.stack([np.column_stack([k[f"{lm}_x"], k[f"{lm}_z"]]) for lm in
+                    ("ankle", "knee", "hip", "lumbar", "shoulder")], axis=1)
+    th = np.column_stack([k[f"theta_{j}"] for j in range(1, 5)])
+    return quiet_standing(t, pts, time_derivative(pts, t, 1), th, **limits)
+
+
+def test_quiet_standing_found_on_video_like_markers(video_subjects):
+    """The synthetic subject with video-like marker errors: the fixed 0.05 m/s limit finds no
+    quiet standing (the keypoints move faster than that while the person stands still); the
+    limit from the recording's own noise finds it, and the upright posture is the designed one."""
+    ds, res, caught = video_subjects["video"]
+    az = res.summary["anatomical_zero"]
+    assert az["samples"] > 1000, az            # measured 3071 (clean markers: 2790)
+    np.testing.assert_allclose(list(az["standing_deg"].values()), SYNTH_STANDING_DEG, atol=1.5)  # measured ≤ 0.06°
+    assert not any(az["rezeroed"].values())    # real posture kept: nothing is 15° off
+    assert not any("no quiet standing" in w for w in caught)
+    fixed = _quiet_with(ds, "sts01", max_speed_cap_m_s=0.05)
+    assert fixed.sum() < 0.05 * _quiet_with(ds, "sts01").sum()  # measured 0 with the old limit, 1555 with the new
+
+
+def test_video_like_real_like_markers_re_zeroed_within_5_degrees(video_subjects):
+    """Video-like errors and pelvis markers 40° off: quiet standing found, hip and lumbar
+    re-zeroed, and there every re-zeroed joint stands within 5° of the model's zero (issue 20's
+    bar); ankle and knee keep the subject's posture."""
+    _, res, caught = video_subjects["video real-like"]
+    az = res.summary["anatomical_zero"]
+    assert az["samples"] > 1000, az
+    assert list(az["rezeroed"].values()) == [False, False, True, True]
+    up = np.array(list(az["standing_deg"].values()))
+    corrected = up - np.array(list(az["offsets_deg"].values()))
+    model = np.array(list(az["model_standing_deg"].values()))
+    rez = np.array(list(az["rezeroed"].values()))
+    assert np.all(np.abs(corrected - model)[rez] < 5.0), corrected
+    np.testing.assert_allclose(corrected[:2], SYNTH_STANDING_DEG[:2], atol=1.5)
+    assert any("re-zeroed hip" in w for w in caught)
+
+
+def test_quiet_speed_limit_from_the_recordings_noise():
+    from sitstand_cli.signals.anatomical import quiet_speed_limit, quiet_standing
+
+    T = 1000
+    v = np.zeros((T, 5, 2))
+    v[:, 2, 0] = np.linspace(0.0, 1.0, T)    # the fastest point: 10th percentile 0.1 m/s
+    assert quiet_speed_limit(v) == pytest.approx(0.15)                          # 2 × 0.1, capped at 0.15
+    assert quiet_speed_limit(v * 0.3) == pytest.approx(2 * 0.03, rel=1e-9)     # 2 × 0.03
+    assert quiet_speed_limit(v * 0.1) == pytest.approx(0.05)                   # never below 0.05
+    assert quiet_speed_limit(v, max_speed_cap_m_s=0.05) == pytest.approx(0.05)  # the fixed limit
+    # a recording in motion throughout (walking at 1.2 m/s, hip bobbing 2 cm): no quiet standing
+    t = np.arange(T) / 100.0
+    pts = np.zeros((T, 5, 2))
+    pts[..., 0] = 1.2 * t[:, None]
+    pts[:, :, 1] = np.array([0.08, 0.5, 0.95, 1.05, 1.45]) + 0.01 * np.sin(2 * np.pi * t)[:, None]
+    vel = np.gradient(pts, t, axis=0)
+    assert not quiet_standing(t, pts, vel, np.zeros((T, 4))).any()
+    z = anatomical_zero([], [("walk", np.zeros((0, 4)))])  # the step stores and prints its warnings
+    assert "no quiet standing found" in z.warnings[0] and "noise-based limit" in z.warnings[0]
+    assert not z.offsets_rad.any() and z.source == "none found"

@@ -18,7 +18,13 @@ static-trial zero). See docs/filtering_and_phases.md §6.
 
 Quiet standing (:func:`quiet_standing`): samples where the hip is within ``hip_band_m`` (3 cm)
 of its standing height (99th percentile over the recording) and every one of the five sagittal
-points moves slower than ``max_speed_m_s`` (0.05 m/s), in runs of at least ``min_run_s`` (0.25 s).
+points moves slower than the speed limit, in runs of at least ``min_run_s`` (0.25 s). The limit
+comes from the recording's own noise (:func:`quiet_speed_limit`): ``noise_factor`` (2) times the
+speed of the fastest point in the stillest tenth of the recording (seated or standing, where
+only the markers' noise moves them), never below ``max_speed_m_s`` (0.05 m/s, what marker-based
+recordings need) nor above ``max_speed_cap_m_s`` (0.15 m/s: no one standing still moves a
+joint faster; a recording in motion throughout, e.g. walking, then has none). Video-based
+keypoints (OpenCap) jitter at a median 0.045 m/s, up to 0.08, while the person stands still.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ __all__ = [
     "ANATOMICAL_ZERO_MODES",
     "MODEL_STAND_RAD",
     "quiet_standing",
+    "quiet_speed_limit",
     "AnatomicalZero",
     "anatomical_zero",
     "apply_offsets",
@@ -47,14 +54,33 @@ ANATOMICAL_ZERO_MODES: tuple[str, ...] = ("auto", "static", "standing", "none")
 MODEL_STAND_RAD = np.radians([90.0, 0.0, 0.0, 0.0])
 
 
+#: The stillest share of a recording whose speed is its noise floor (quiet_speed_limit).
+STILL_SHARE = 0.10
+
+
+def quiet_speed_limit(points_velocity: np.ndarray, *, max_speed_m_s: float = 0.05, noise_factor: float = 2.0,
+                      max_speed_cap_m_s: float = 0.15) -> float:
+    """The speed limit (m/s) of quiet standing for one recording: ``noise_factor`` × the
+    ``STILL_SHARE`` (10th) percentile of the fastest point's speed, clipped to
+    [``max_speed_m_s``, ``max_speed_cap_m_s``] (module docstring). ``points_velocity`` is
+    (T, 5, 2), m/s."""
+    speed = np.linalg.norm(np.asarray(points_velocity, float), axis=2).max(axis=1)
+    speed = speed[np.isfinite(speed)]
+    floor = float(np.percentile(speed, 100 * STILL_SHARE)) if speed.size else 0.0
+    return float(min(max(noise_factor * floor, max_speed_m_s), max(max_speed_cap_m_s, max_speed_m_s)))
+
+
 def quiet_standing(
     time_s: np.ndarray, points: np.ndarray, points_velocity: np.ndarray, theta: np.ndarray, *,
-    max_speed_m_s: float = 0.05, hip_band_m: float = 0.03, min_run_s: float = 0.25,
+    max_speed_m_s: float = 0.05, hip_band_m: float = 0.03, min_run_s: float = 0.25, noise_factor: float = 2.0,
+    max_speed_cap_m_s: float = 0.15,
 ) -> np.ndarray:
     """(T,) mask of the quiet-standing samples of one recording (see the module docstring).
 
     ``points`` and ``points_velocity`` are (T, 5, 2) sagittal points and their velocities (m,
-    m/s); ``theta`` (T, 4) the joint angles (a sample needs all four finite)."""
+    m/s); ``theta`` (T, 4) the joint angles (a sample needs all four finite). The speed limit is
+    :func:`quiet_speed_limit` (``max_speed_cap_m_s = max_speed_m_s`` gives the fixed limit
+    ``max_speed_m_s``)."""
     t = np.asarray(time_s, float)
     p = np.asarray(points, float)
     v = np.asarray(points_velocity, float)
@@ -63,8 +89,10 @@ def quiet_standing(
         return np.zeros(t.shape, bool)
     top = np.nanpercentile(hip_z, 99.0)
     speed = np.linalg.norm(v, axis=2).max(axis=1)  # fastest of the five points
+    limit = quiet_speed_limit(v, max_speed_m_s=max_speed_m_s, noise_factor=noise_factor,
+                              max_speed_cap_m_s=max_speed_cap_m_s)
     with np.errstate(invalid="ignore"):
-        mask = (hip_z > top - hip_band_m) & (speed < max_speed_m_s) & np.isfinite(np.asarray(theta, float)).all(axis=1)
+        mask = (hip_z > top - hip_band_m) & (speed < limit) & np.isfinite(np.asarray(theta, float)).all(axis=1)
     starts, lengths = find_nan_runs(mask)
     keep = np.zeros_like(mask)
     for s, k in zip(starts.tolist(), lengths.tolist()):
@@ -124,8 +152,10 @@ def anatomical_zero(
     use_static = mode in ("auto", "static") and bool(static)
     chosen = static if use_static else standing
     if not chosen:
-        msg = ("anatomical zero: no quiet standing found (hip near its top height, all points slower than 0.05 m/s "
-               "for ≥ 0.25 s) and no static trial: joint angles left as measured")
+        msg = ("anatomical zero: no quiet standing found (hip within 3 cm of its top height, all points slower than "
+               "the recording's noise-based limit, 0.05–0.15 m/s, for ≥ 0.25 s) and no static trial: joint angles left "
+               "as measured, none re-zeroed (record a static standing trial, role = \"static\", or a few seconds "
+               "of standing still)")
         return _none("none found", min_deg, [msg])
     samples = np.concatenate([a for _, a in chosen], axis=0)
     up = np.median(samples, axis=0)
