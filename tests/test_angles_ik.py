@@ -1,0 +1,98 @@
+"""Joint angles from real markers against the lab's own OpenSim inverse kinematics (issue 20,
+item 3): the OpenCap walking session through the product path (init → ingest → filter →
+segment-phases, whose whole-recording kinematics are phases/<rec>/kinematics.parquet), and
+OpenSim's gait2354 example through the kinematics with a stated map. The mapping of our θ to
+OpenSim's coordinates and the numbers: docs/filtering_and_phases.md §2.2 (and
+scripts/angles_vs_ik.py, which prints every map and method)."""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from conftest import PROJECT_ROOT, shared_file
+from sitstand_cli.cli import app
+from sitstand_cli.errors import SitstandWarning
+from sitstand_cli.signals.kinematics import sagittal_kinematics
+
+sys.path.insert(0, str(PROJECT_ROOT / "scripts"))
+import angles_vs_ik as ref  # noqa: E402  (the measurement script: IK reader, mapping, comparison)
+
+runner = CliRunner()
+
+
+def _opencap_cli(tmp_path: Path) -> tuple[pd.DataFrame, str]:
+    trc = shared_file("external/opencap_walk/walk.trc")
+    subj, ds = tmp_path / "subject", tmp_path / "dataset"
+    assert runner.invoke(app, ["init", str(trc), "--out", str(subj)]).exit_code == 0
+    toml = subj / "subject.toml"
+    text = toml.read_text(encoding="utf-8")
+    # the only edits: mass and height (sessionMetadata.yaml: 83 kg, 1.86 m)
+    text = text.replace("# body_mass_kg = 70.0", "body_mass_kg = 83.0 #").replace("# height_m = 1.70", "height_m = 1.86 #")
+    toml.write_text(text, encoding="utf-8")
+    assert 'knee = ["r_knee_study", "L_knee_study", "r_mknee_study", "L_mknee_study"]' in text
+    for args in (["ingest", str(subj), "--out", str(ds)], ["filter", str(ds)]):
+        res = runner.invoke(app, args)
+        assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["segment-phases", str(ds)])
+    # walking has no seat-off: the step fails for the chain, and has written the angles
+    assert res.exit_code == 1
+    assert "the whole recordings' kinematics were written: phases/walk/kinematics.parquet" in res.output
+    assert "no quiet standing found" in res.output  # walking: no quiet standing, said so
+    assert "per-segment angles, not the chain fit" in res.output
+    return pd.read_parquet(ds / "phases/walk/kinematics.parquet"), res.output
+
+
+def test_opencap_walk_knee_within_3_degrees_through_the_cli(tmp_path):
+    """Knee against walk_ik.mot (mean of the two legs: init maps both, the kinematics average
+    each leg's angles). RMS with the mean offset removed < 3° (measured 2.8°); the offset,
+    ours − OpenSim's, is +2.4° (right leg +4.5°, left +0.3°: the models' zero of the knee, not
+    noise — docs §2.2), so the RMS with it is 3.7°. Hip, ankle (with the foot's pitch from the
+    heel and toe markers) and lumbar are reported with bounds measured here."""
+    kin, _ = _opencap_cli(tmp_path)
+    ik = ref.read_mot(shared_file("external/opencap_walk/walk_ik.mot"))
+    theta = kin[[f"theta_{k}" for k in range(1, 5)]].to_numpy()
+    assert np.isfinite(theta).all()
+    _, pos, labels = ref.read_markers(shared_file("external/opencap_walk/walk.trc"))
+    pitch = ref.foot_pitch_deg(pos, labels, ["r_toe_study", "L_toe_study"], ["r_calc_study", "L_calc_study"],
+                               np.array([1.0, 0.0, 0.0]))  # walking along lab +x (OpenSim's x)
+    r = ref.compare(kin["time"].to_numpy(), ref.ours_as_opensim(theta, pitch), ik, ref.reference(ik, "both", 1.0))
+    rms, rms_off, off = r["knee"]
+    assert rms_off < 3.0, r            # measured 2.8°
+    assert 1.5 < off < 3.5, r          # measured +2.4°
+    assert rms < 4.2, r                # measured 3.7° (offset kept)
+    assert r["hip"][1] < 3.5 and -14.0 < r["hip"][2] < -8.0, r      # measured 2.8°, −11.1° (our pelvis line)
+    assert r["ankle"][1] < 3.0 and 6.0 < r["ankle"][2] < 11.0, r    # measured 2.2°, +8.4°
+    assert r["lumbar"][1] < 3.0, r                                  # measured 2.3° (offset −11.6°)
+
+
+def _gait2354(method: str) -> dict[str, tuple]:
+    trc = shared_file("external/opensim_gait2354/subject01_walk1.trc")
+    ik = ref.read_mot(shared_file("external/opensim_gait2354/subject01_walk1_ik.mot"))
+    t, pos, labels = ref.read_markers(trc)
+    lmap, side = ref.gait2354_maps()["shank-upper knee, heel ankle"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SitstandWarning)
+        k = sagittal_kinematics(t, pos, labels, landmark_map=lmap, angles=method)
+    pitch = ref.foot_pitch_deg(pos, labels, ["R.Toe.Tip", "L.Toe.Tip"], ["R.Heel", "L.Heel"], k.forward)
+    return ref.compare(t, ref.ours_as_opensim(k.theta, pitch), ik, ref.reference(ik, side, -1.0)), k.angles
+
+
+def test_gait2354_figures():
+    """gait2354 (no knee or ankle marker: upper shank and heel stand in, map stated in the
+    script) against its IK: the default picks per-segment angles (the feet move) and gives knee
+    2.9° RMS without the offset (−0.9°); the chain fit, rooted at a fixed ankle, cannot follow a
+    walk (knee 14°)."""
+    r, used = _gait2354("auto")
+    assert used == "segment, per side"
+    assert r["knee"][1] < 3.5 and abs(r["knee"][2]) < 2.0, r   # measured 2.9°, −0.9°
+    assert r["hip"][1] < 4.0, r                                # measured 3.2° (offset −33.5°: pelvis line vs V.Sacral)
+    assert r["ankle"][1] < 1.5, r                              # measured 0.9° (offset +5.4°)
+    chain, used = _gait2354("chain-fit")
+    assert used == "chain-fit" and chain["knee"][1] > 3 * r["knee"][1], chain  # measured 14.0°
