@@ -315,3 +315,72 @@ def test_chain_lengths_option_is_checked():
         PhaseParams(chain_lengths="per-frame").check()
     with pytest.raises(SitstandError, match="invalid value 'x' for chain_lengths"):
         sagittal_kinematics(np.arange(3) / 200, np.zeros((3, 1, 3)), ["A"], chain_lengths="x")
+
+
+# -- issue 20: the angle method by recording and two legs' angles --------------------------------
+
+def test_label_side():
+    from sitstand_cli.signals.kinematics import label_side
+
+    cases = {"r_knee_study": "R", "L_mknee_study": "L", "RHJC_study": "R", "r.ASIS_study": "R", "RKnee": "R",
+             "LKNE": "L", "R.Heel": "R", "Subject:LASI": "L", "knee_R": "R", "Left knee": "L", "r knee 1": "R",
+             "C7": None, "CLAV": None, "SACR": None, "Neck": None, "midHip": None, "V.Sacral": None}
+    assert {lab: label_side(lab) for lab in cases} == cases
+
+
+def _walking_legs(T: int = 400, rate: float = 100.0):
+    """Markers of an upright trunk over two legs swinging out of phase (the ankles move), and
+    each leg's segment angles q (T, 4): the shank and thigh of that leg, the shared pelvis and HAT."""
+    t = np.arange(T) / rate
+    w = 2 * np.pi * 1.0
+    hip = np.column_stack([1.2 * t, np.full(T, 0.9)])
+    lumbar, shoulder = hip + [0.0, 0.10], hip + [0.0, 0.65]
+    legs, q = {}, {}
+    # the right leg's segments foreshortened (a leg turned out of the sagittal plane, as in a walk)
+    for side, phase, thigh, shank in (("L", 0.0, 0.42, 0.45), ("R", np.pi, 0.36, 0.37)):
+        q2 = np.pi / 2 + 0.35 * np.sin(w * t + phase)               # thigh, knee → hip
+        q1 = q2 - (0.1 + 0.5 * (1 + np.sin(w * t + phase + 1.0)))   # shank: the knee flexes 6–63°
+        knee = hip - thigh * np.column_stack([np.cos(q2), np.sin(q2)])
+        ankle = knee - shank * np.column_stack([np.cos(q1), np.sin(q1)])
+        legs[side] = (ankle, knee)
+        q[side] = np.column_stack([q1, q2, np.full(T, np.pi / 2), np.full(T, np.pi / 2)])
+    asis, sacr = pelvis_markers(hip, lumbar)
+    lat = np.array([0.0, 1.0, 0.0])
+
+    def to3d(p2, s=0.0):
+        return np.column_stack([p2[:, 0], np.zeros(T), p2[:, 1]]) + s * 0.1 * lat
+
+    m = {"LANK": to3d(legs["L"][0], 1), "RANK": to3d(legs["R"][0], -1), "LKNE": to3d(legs["L"][1], 1),
+         "RKNE": to3d(legs["R"][1], -1), "LTRO": to3d(hip, 1.5), "RTRO": to3d(hip, -1.5), "LASI": to3d(asis, 1.2),
+         "RASI": to3d(asis, -1.2), "SACR": to3d(sacr), "LSHO": to3d(shoulder, 1.8), "RSHO": to3d(shoulder, -1.8)}
+    labels = list(m)
+    return t, np.stack([m[k] for k in labels], axis=1), labels, q
+
+
+def test_two_legs_out_of_phase_average_each_legs_angles():
+    """Per-segment angles average the two legs' joint angles (exactly here), not the angles of
+    the averaged points, which weight each leg by its segment's (projected) length — equal to
+    the mean angles only for equal lengths; the default picks per-segment angles because the
+    ankles move, and says so."""
+    t, x, labels, q = _walking_legs()
+    with pytest.warns(SitstandWarning, match="the ankle moves .*per-segment angles, not the chain fit"):
+        k = sagittal_kinematics(t, x, labels, forward=[1, 0, 0])
+    assert k.angles == "segment, per side"
+    expected = 0.5 * (joint_angles(q["L"]) + joint_angles(q["R"]))
+    np.testing.assert_allclose(k.theta, expected, atol=1e-9)
+    of_points = joint_angles(segment_angles(k.points))  # the averaged legs' angles
+    assert np.abs(of_points[:, 1] - expected[:, 1]).max() > 2 * DEG  # measured 2.7°
+    # one leg only in the map: that leg's angles
+    one = {"ankle": ["LANK"], "knee": ["LKNE"], "trochanter": ["LTRO"]}
+    k_l = sagittal_kinematics(t, x, labels, landmark_map=one, forward=[1, 0, 0], angles="segment")
+    assert k_l.angles == "segment"
+    np.testing.assert_allclose(k_l.theta, joint_angles(q["L"]), atol=1e-9)
+
+
+def test_auto_keeps_the_chain_fit_where_the_feet_are_planted():
+    t, x, labels = posture([80.0, 110.0, 85.0, 95.0], trochanter=True)  # the ankle does not move
+    k = sagittal_kinematics(t, x, labels, forward=[1, 0, 0])
+    assert k.angles == "chain-fit"
+    seg = sagittal_kinematics(t, x, labels, forward=[1, 0, 0], angles="segment")
+    assert seg.angles == "segment, per side"   # both legs' markers (symmetric here: same angles)
+    np.testing.assert_allclose(seg.theta, k.theta, atol=1e-6)
