@@ -57,7 +57,9 @@ def test_inspect_init_edit_ingest(tmp_path: Path) -> None:
     assert (subj / source.name).read_bytes() == source.read_bytes()  # copied, unchanged
     assert "not guessed (edit subject.toml): body_mass_kg, height_m" in " ".join(res.stdout.split())
     cfg = tomllib.loads(toml_text)
-    assert cfg["markers"]["ankle"] == ["LANK", "RANK"] and cfg["markers"]["posterior"] == ["LPSI", "RPSI"]
+    # CGM markers: the medial malleoli (LMED/RMED) and knees (LKNM/RKNM) join the lateral ones (joint centres)
+    assert cfg["markers"]["ankle"] == ["LANK", "RANK", "LMED", "RMED"] and cfg["markers"]["posterior"] == ["LPSI", "RPSI"]
+    assert cfg["markers"]["knee"] == ["LKNE", "RKNE", "LKNM", "RKNM"]
     assert cfg["force"] == {"foot": "platform:1+2"}  # both feet on their own plate; no seat plate
     assert "emg" not in cfg or cfg["emg"] == {}  # "Voltage.1" … name no muscle
     # ingest refuses the unedited file with one line naming the key
