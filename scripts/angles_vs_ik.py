@@ -19,13 +19,13 @@ docs/filtering_and_phases.md §2.2:
     ankle_angle (dorsiflexion +)= 90° − θ1 + φ_foot       (φ_foot: heel → toe pitch, toe up +)
     lumbar_extension            = θ4                      (+ a constant)
 
-A map with both legs is compared with the mean of OpenSim's right and left angles; a one-leg map
+(signals/opensim_angles.py). A map with both legs is compared with the mean of OpenSim's right and left angles; a one-leg map
 with that leg's. RMS in degrees over the IK's samples less 0.1 s at each end, with the mean
 offset (ours − OpenSim's) kept ("RMS") and removed ("RMS−off"); the offset is printed. The
 ``CLI`` row is the product path: ``sitstand init`` → (mass, height) → ``ingest`` → ``filter`` →
 ``segment-phases``, the angles read from ``phases/<rec>/kinematics.parquet``.
 
-Run: ``python scripts/angles_vs_ik.py`` (about 20 s). The numbers are in
+Run: ``python scripts/angles_vs_ik.py`` (about 20 s; the rows are docs/filtering_and_phases.md §2.2's). The numbers are in
 docs/filtering_and_phases.md §2.2 and the bounds of tests/test_angles_ik.py.
 """
 
@@ -46,9 +46,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sitstand_cli.errors import SitstandWarning  # noqa: E402
+from sitstand_cli.io.store import read_arrays  # noqa: E402
 from sitstand_cli.plugins import choose_importer  # noqa: E402
 from sitstand_cli.signals.filters import filter_markers  # noqa: E402
 from sitstand_cli.signals.kinematics import sagittal_kinematics  # noqa: E402
+from sitstand_cli.signals.opensim_angles import as_opensim_deg, compare_deg, foot_pitch_deg  # noqa: E402
 from sitstand_cli.steps.filter import FilterParams  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "external"
@@ -113,20 +115,24 @@ def gait2354_maps() -> dict[str, tuple[dict[str, list[str]], str]]:
             "the same, left leg": (leg("l"), "l")}
 
 
-def foot_pitch_deg(pos: np.ndarray, labels: list[str], toes: list[str], heels: list[str], forward: np.ndarray) -> np.ndarray:
-    """(T,) pitch of the heel → toe line, degrees, toe up positive, in the sagittal plane."""
+JOINTS = {"knee": "knee_angle", "hip": "hip_flexion", "ankle": "ankle_angle", "lumbar": "lumbar_extension"}
+
+
+def foot_pitch(pos: np.ndarray, labels: list[str], toes: list[str], heels: list[str], forward: np.ndarray) -> np.ndarray:
+    """(T,) pitch of the heel → toe line, degrees, toe up positive (mean of the markers given)."""
     idx = {lab: i for i, lab in enumerate(labels)}
-    d = np.mean([pos[:, idx[x]] for x in toes], axis=0) - np.mean([pos[:, idx[x]] for x in heels], axis=0)
-    return np.degrees(np.arctan2(d[:, 2], d @ forward))
+    mean = lambda names: np.mean([pos[:, idx[x]] for x in names], axis=0)  # noqa: E731
+    return foot_pitch_deg(mean(toes), mean(heels), forward)
 
 
 def ours_as_opensim(theta_rad: np.ndarray, pitch_deg: np.ndarray) -> dict[str, np.ndarray]:
-    """Our joint angles θ (T, 4) in OpenSim's conventions (docs/filtering_and_phases.md §2.2)."""
-    th = np.degrees(theta_rad)
-    return {"knee": th[:, 1], "hip": -th[:, 2], "ankle": 90.0 - th[:, 0] + pitch_deg, "lumbar": th[:, 3]}
+    """Our joint angles θ (T, 4) in OpenSim's conventions (signals/opensim_angles.py)."""
+    os_deg = as_opensim_deg(theta_rad, pitch_deg)
+    return {short: os_deg[name] for short, name in JOINTS.items()}
 
 
 def reference(ik: pd.DataFrame, side: str, knee_sign: float) -> dict[str, np.ndarray]:
+    """OpenSim's angles of one leg ("r", "l") or the mean of both ("both"), knee flexion positive."""
     def col(name: str) -> np.ndarray:
         if side == "both":
             return (ik[f"{name}_r"].to_numpy() + ik[f"{name}_l"].to_numpy()) / 2
@@ -137,14 +143,25 @@ def reference(ik: pd.DataFrame, side: str, knee_sign: float) -> dict[str, np.nda
 
 def compare(t: np.ndarray, ours: dict[str, np.ndarray], ik: pd.DataFrame, ref: dict[str, np.ndarray]) -> dict[str, tuple]:
     """Per joint (RMS, RMS less the mean offset, mean offset), degrees, on the IK's samples."""
-    ti = ik["time"].to_numpy()
-    inner = (ti >= ti[0] + EDGE_S) & (ti <= ti[-1] - EDGE_S)
-    out = {}
-    for joint, r in ref.items():
-        d = np.interp(ti, t, ours[joint]) - r
-        d = d[inner & np.isfinite(d)]
-        out[joint] = (float(np.sqrt(np.mean(d ** 2))), float(np.std(d)), float(np.mean(d)))
-    return out
+    return {j: compare_deg(t, ours[j], ik["time"].to_numpy(), r, EDGE_S) for j, r in ref.items()}
+
+
+def _kinematics(t: np.ndarray, pos: np.ndarray, labels: list[str], lmap: dict, method: str):
+    """sagittal_kinematics; "chain-fit, ankle per frame" roots the chain fit at the measured
+    ankle of each frame (``chain_fit_angles(..., ankle="per-frame")``, not an option of the step:
+    swapped in here for the measurement only)."""
+    if method != "chain-fit, ankle per frame":
+        return sagittal_kinematics(t, pos, labels, landmark_map=lmap, angles=method)
+    import functools
+
+    from sitstand_cli.signals import kinematics
+
+    fit = kinematics.chain_fit_angles
+    kinematics.chain_fit_angles = functools.partial(fit, ankle="per-frame")
+    try:
+        return sagittal_kinematics(t, pos, labels, landmark_map=lmap, angles="chain-fit")
+    finally:
+        kinematics.chain_fit_angles = fit
 
 
 def measure(trc: Path, mot: Path, maps: dict, knee_sign: float, feet: dict[str, tuple[list[str], list[str]]]) -> list[tuple]:
@@ -152,11 +169,11 @@ def measure(trc: Path, mot: Path, maps: dict, knee_sign: float, feet: dict[str, 
     ik = read_mot(mot)
     rows = []
     for name, (lmap, side) in maps.items():
-        for method in ("auto", "segment", "chain-fit"):
+        for method in ("auto", "segment", "chain-fit", "chain-fit, ankle per frame"):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", SitstandWarning)
-                k = sagittal_kinematics(t, pos, labels, landmark_map=lmap, angles=method)
-            pitch = foot_pitch_deg(pos, labels, *feet[side], k.forward)
+                k = _kinematics(t, pos, labels, lmap, method)
+            pitch = foot_pitch(pos, labels, *feet[side], k.forward)
             res = compare(t, ours_as_opensim(k.theta, pitch), ik, reference(ik, side, knee_sign))
             rows.append((name, f"{method} → {k.angles}" if method == "auto" else method, res))
     return rows
@@ -176,15 +193,15 @@ def cli_path(trc: Path, mot: Path, mass_kg: float, height_m: float, feet: tuple[
         (subj / "subject.toml").write_text(toml, encoding="utf-8")
         for args in (("ingest", subj, "--out", ds), ("filter", ds), ("segment-phases", ds)):
             proc = run(*args)
-        kin = pd.read_parquet(next(ds.glob("phases/*/kinematics.parquet")))
-        t = kin["time"].to_numpy()
-        theta = kin[[f"theta_{k}" for k in range(1, 5)]].to_numpy()
+        kin, meta = read_arrays(next(ds.glob("phases/*/kinematics.parquet")))
+        t = kin["time"]
+        theta = np.column_stack([kin[f"theta_{k}"] for k in range(1, 5)])
         _, pos, labels = read_markers(trc)
         ik = read_mot(mot)
-        pitch = foot_pitch_deg(pos, labels, *feet, np.array([1.0, 0.0, 0.0]))
+        pitch = foot_pitch(pos, labels, *feet, np.array(meta["forward_lab"]))
         res = compare(t, ours_as_opensim(theta, pitch), ik, reference(ik, "both", 1.0))
         shutil.rmtree(ds, ignore_errors=True)
-        return ("CLI: init → ingest → filter → segment-phases", proc.stderr.strip().splitlines()[-1][:60], res)
+        return ("CLI: init → ingest → filter → segment-phases (exit code %d)" % proc.returncode, f"auto → {meta['angles']}", res)
 
 
 def table(title: str, rows: list[tuple]) -> None:

@@ -12,13 +12,13 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
 from conftest import PROJECT_ROOT, shared_file
 from sitstand_cli.cli import app
 from sitstand_cli.errors import SitstandWarning
+from sitstand_cli.io.store import read_arrays
 from sitstand_cli.signals.kinematics import sagittal_kinematics
 
 sys.path.insert(0, str(PROJECT_ROOT / "scripts"))
@@ -27,7 +27,7 @@ import angles_vs_ik as ref  # noqa: E402  (the measurement script: IK reader, ma
 runner = CliRunner()
 
 
-def _opencap_cli(tmp_path: Path) -> tuple[pd.DataFrame, str]:
+def _opencap_cli(tmp_path: Path) -> tuple[dict[str, np.ndarray], dict]:
     trc = shared_file("external/opencap_walk/walk.trc")
     subj, ds = tmp_path / "subject", tmp_path / "dataset"
     assert runner.invoke(app, ["init", str(trc), "--out", str(subj)]).exit_code == 0
@@ -46,7 +46,7 @@ def _opencap_cli(tmp_path: Path) -> tuple[pd.DataFrame, str]:
     assert "the whole recordings' kinematics were written: phases/walk/kinematics.parquet" in res.output
     assert "no quiet standing found" in res.output  # walking: no quiet standing, said so
     assert "per-segment angles, not the chain fit" in res.output
-    return pd.read_parquet(ds / "phases/walk/kinematics.parquet"), res.output
+    return read_arrays(ds / "phases/walk/kinematics.parquet")
 
 
 def test_opencap_walk_knee_within_3_degrees_through_the_cli(tmp_path):
@@ -55,14 +55,15 @@ def test_opencap_walk_knee_within_3_degrees_through_the_cli(tmp_path):
     ours − OpenSim's, is +2.4° (right leg +4.5°, left +0.3°: the models' zero of the knee, not
     noise — docs §2.2), so the RMS with it is 3.7°. Hip, ankle (with the foot's pitch from the
     heel and toe markers) and lumbar are reported with bounds measured here."""
-    kin, _ = _opencap_cli(tmp_path)
+    kin, meta = _opencap_cli(tmp_path)
+    assert meta["angles"] == "segment, per side" and meta["forward_method"] == "motion"
     ik = ref.read_mot(shared_file("external/opencap_walk/walk_ik.mot"))
-    theta = kin[[f"theta_{k}" for k in range(1, 5)]].to_numpy()
+    theta = np.column_stack([kin[f"theta_{k}"] for k in range(1, 5)])
     assert np.isfinite(theta).all()
     _, pos, labels = ref.read_markers(shared_file("external/opencap_walk/walk.trc"))
-    pitch = ref.foot_pitch_deg(pos, labels, ["r_toe_study", "L_toe_study"], ["r_calc_study", "L_calc_study"],
-                               np.array([1.0, 0.0, 0.0]))  # walking along lab +x (OpenSim's x)
-    r = ref.compare(kin["time"].to_numpy(), ref.ours_as_opensim(theta, pitch), ik, ref.reference(ik, "both", 1.0))
+    pitch = ref.foot_pitch(pos, labels, ["r_toe_study", "L_toe_study"], ["r_calc_study", "L_calc_study"],
+                           np.array(meta["forward_lab"]))
+    r = ref.compare(kin["time"], ref.ours_as_opensim(theta, pitch), ik, ref.reference(ik, "both", 1.0))
     rms, rms_off, off = r["knee"]
     assert rms_off < 3.0, r            # measured 2.8°
     assert 1.5 < off < 3.5, r          # measured +2.4°
@@ -80,7 +81,7 @@ def _gait2354(method: str) -> dict[str, tuple]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SitstandWarning)
         k = sagittal_kinematics(t, pos, labels, landmark_map=lmap, angles=method)
-    pitch = ref.foot_pitch_deg(pos, labels, ["R.Toe.Tip", "L.Toe.Tip"], ["R.Heel", "L.Heel"], k.forward)
+    pitch = ref.foot_pitch(pos, labels, ["R.Toe.Tip", "L.Toe.Tip"], ["R.Heel", "L.Heel"], k.forward)
     return ref.compare(t, ref.ours_as_opensim(k.theta, pitch), ik, ref.reference(ik, side, -1.0)), k.angles
 
 
@@ -96,3 +97,25 @@ def test_gait2354_figures():
     assert r["ankle"][1] < 1.5, r                              # measured 0.9° (offset +5.4°)
     chain, used = _gait2354("chain-fit")
     assert used == "chain-fit" and chain["knee"][1] > 3 * r["knee"][1], chain  # measured 14.0°
+
+
+def test_opensim_mapping_on_analytic_postures():
+    """Upright, seated and a lean, with their OpenSim values written out (docs §2.2's table)."""
+    from sitstand_cli.signals.opensim_angles import as_opensim_deg, compare_deg, foot_pitch_deg
+
+    theta = np.radians([[90.0, 0.0, 0.0, 0.0],       # upright
+                        [90.0, 90.0, -90.0, 0.0],    # seated: shank vertical, thigh forward, trunk upright
+                        [75.0, 30.0, -60.0, -10.0]])  # shank 15° forward, knee 30°, hip 60° flexed, trunk bent 10°
+    os_deg = as_opensim_deg(theta)
+    np.testing.assert_allclose(os_deg["knee_angle"], [0.0, 90.0, 30.0])
+    np.testing.assert_allclose(os_deg["hip_flexion"], [0.0, 90.0, 60.0])
+    np.testing.assert_allclose(os_deg["ankle_angle"], [0.0, 0.0, 15.0])        # dorsiflexion: the shank forward
+    np.testing.assert_allclose(os_deg["lumbar_extension"], [0.0, 0.0, -10.0])  # bending forward is flexion
+    np.testing.assert_allclose(as_opensim_deg(theta, knee_flexion_positive=False)["knee_angle"], [0.0, -90.0, -30.0])
+    # the foot's pitch: toes 10° up with the shank vertical is 10° of dorsiflexion
+    toe = np.array([[np.cos(np.radians(10.0)), 0.0, np.sin(np.radians(10.0))]])
+    pitch = foot_pitch_deg(toe, np.zeros((1, 3)), np.array([1.0, 0.0, 0.0]))
+    np.testing.assert_allclose(as_opensim_deg(theta[:1], pitch)["ankle_angle"], [10.0])
+    t = np.linspace(0.0, 1.0, 101)
+    rms, rms_off, off = compare_deg(t, np.sin(t) + 2.0, t, np.sin(t), edge_s=0.1)
+    assert rms == pytest.approx(2.0) and rms_off == pytest.approx(0.0, abs=1e-12) and off == pytest.approx(2.0)
