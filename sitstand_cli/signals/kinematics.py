@@ -636,7 +636,7 @@ def sagittal_kinematics(
     else:
         chain_lengths = ""
         sides = _side_points(x, labels, used, proj, hip, lumbar, sag["shoulder"])
-        if sides:  # each leg's angles, averaged (the averaged points of two legs out of phase are no leg)
+        if sides:  # each leg's angles, averaged (the averaged points weight each leg by its projected lengths)
             q = _group_mean(np.stack([segment_angles(p) for p in sides.values()], axis=1), [0, 1])
             method_used = "segment, per side"
         else:
