@@ -244,6 +244,7 @@ def segment_phases(
     angle_lowpass_hz: Optional[str] = typer.Option(None, "--angle-lowpass-hz", help="Second low-pass of the angles for their derivatives, Hz (default 5), or 'none' (Savitzky–Golay on the angles)."),
     seat_off_source: Optional[str] = typer.Option(None, "--seat-off-source", help="Seat-off from: 'auto' (the first available of the next four; default), 'seat' (seat force), 'foot' (foot force reaching the standing load), 'kinematics' (the hip's rise), 'events' (the recording's own events)."),
     anatomical_zero: Optional[str] = typer.Option(None, "--anatomical-zero", help="Reference joint angles to the subject's upright posture: 'auto' (static trial, else quiet standing; default), 'static', 'standing', 'none'."),
+    cycles: Optional[str] = typer.Option(None, "--cycles", help="Repetitions: 'seat' (±window around each seat-off), 'whole' (each file one repetition), 'events:START,END' (each START event to the next END of the same trial), or 'auto' (default: the recording's cycles key in subject.toml, else seat, else the cycle_start/cycle_end events, else whole for EMG-only files; docs/filtering_and_phases.md §7)."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[segment-phases] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
@@ -263,7 +264,7 @@ def segment_phases(
         window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare_value, min_load_n=min_load_n,
         fine_rate_hz=fine_rate_hz, synergy_points=synergy_points, angles=angles, chain_lengths=chain_lengths,
         angle_lowpass_hz=_optional_hz(angle_lowpass_hz, "--angle-lowpass-hz"),
-        seat_off_source=seat_off_source, anatomical_zero=anatomical_zero), "options")
+        seat_off_source=seat_off_source, anatomical_zero=anatomical_zero, cycles=cycles), "options")
     result = _call(run_segment_phases, dataset, params, force=force)
     if not _done(result, dataset):
         return
@@ -289,6 +290,10 @@ def segment_phases(
     src = ", ".join(f"{escape(n)} {escape(str(v.get('source')))}" for n, v in s.get("seat_off_source", {}).items())
     if src:
         out.print(f"seat-off from: {src}")
+    cyc = {n: v for n, v in s.get("cycles", {}).items() if v != "seat"}
+    if cyc:
+        out.print(f"cycles (time-normalised onto {s.get('window_duration_s', 0):.3f} s): "
+                  + ", ".join(f"{escape(n)} {escape(v)}" for n, v in cyc.items()))
     az = s.get("anatomical_zero")
     if az:
         offs = ", ".join(f"{j} {v:+.1f}°" for j, v in az["offsets_deg"].items() if v is not None)

@@ -119,7 +119,7 @@ def test_garbage_emg_in_a_c3d_is_refused_at_ingest(tmp_path: Path, bad: float, m
 
 @pytest.mark.parametrize("key, old, new", [
     ("body_mass_kg", "body_mass_kg = 70.0", "body_mass_kg = 1e30"),
-    ("body_mass_kg", "body_mass_kg = 70.0", "body_mass_kg = 19.9"),
+    ("body_mass_kg", "body_mass_kg = 70.0", "body_mass_kg = 9.9"),  # issue 20: 10–300 kg (children)
     ("height_m", "height_m = 1.75", "height_m = 1e9"),
     ("height_m", "height_m = 1.75", "height_m = 175"),
     ("chair_height_m", "chair_height_m = 0.555", "chair_height_m = 55.5"),
@@ -149,7 +149,7 @@ def test_human_range_edges_accepted(tmp_path: Path) -> None:
     subj = make_subject(tmp_path / "subj")
     toml = subj / "subject.toml"
     toml.write_text(toml.read_text().replace("body_mass_kg = 70.0", "body_mass_kg = 300")
-                    .replace("height_m = 1.75", "height_m = 0.5"))
+                    .replace("height_m = 1.75", "height_m = 0.7"))
     ingest_subject(subj, tmp_path / "ds")
 
 

@@ -30,15 +30,16 @@ ROLES = ("sts", "mvc", "empty_chair", "static")
 _TOP_KEYS = {"format", "subject", "recording", "emg", "markers", "force"}
 _SUBJECT_KEYS = {"id", "body_mass_kg", "height_m", "sex", "chair_height_m"}
 _RECORDING_KEYS = {"name", "file", "importer", "options", "force_file", "force_importer",
-                   "force_options", "force_time_offset_s", "role"}
+                   "force_options", "force_time_offset_s", "role", "cycles"}
 
 #: Human ranges of the subject's numbers (inclusive); outside them the subject file is refused
-#: unless ``allow_implausible`` (then a warning). Wide on purpose: a child of 20 kg to a
-#: bariatric 300 kg, 0.5 m to 2.5 m; the chair's seat 0.1 m to 1.5 m above the ankle joint.
+#: unless ``allow_implausible`` (then a warning). Wide on purpose: a small child of 10 kg and
+#: 0.7 m (paediatric labs, issue 20) to a bariatric 300 kg and 2.5 m; the chair's seat 0.1 m to
+#: 1.5 m above the ankle joint.
 #: What they catch is a wrong unit or a typo (72000 kg in grams, 174 m in cm, 1e30).
 PLAUSIBLE_RANGES: dict[str, tuple[float, float, str]] = {
-    "body_mass_kg": (20.0, 300.0, "kg"),
-    "height_m": (0.5, 2.5, "m"),
+    "body_mass_kg": (10.0, 300.0, "kg"),
+    "height_m": (0.7, 2.5, "m"),
     "chair_height_m": (0.1, 1.5, "m"),
 }
 
@@ -56,6 +57,9 @@ class RecordingSpec:
     force_importer: str | None = None
     force_options: dict[str, Any] = field(default_factory=dict)
     force_time_offset_s: float = 0.0
+    #: how segment-phases cuts this recording into repetitions ('seat', 'whole',
+    #: 'events:START,END'; None: 'auto'), docs/filtering_and_phases.md §7
+    cycles: str | None = None
 
 
 @dataclass(frozen=True)
@@ -273,6 +277,14 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
         for opt in ("options", "force_options"):
             if opt in rec and not isinstance(rec[opt], dict):
                 raise c.fail(where + opt, "expected a table")
+        cycles = c.string(rec, "cycles", where, required=False)
+        if cycles is not None:
+            from ..signals.cycles import parse_cycles
+
+            try:
+                parse_cycles(cycles, "cycles")
+            except SitstandError as exc:
+                raise c.fail(where + "cycles", str(exc).removeprefix(f"invalid value {cycles!r} for cycles: ")) from None
         recordings.append(RecordingSpec(
             name=name, file=file, role=role,
             importer=c.string(rec, "importer", where, required=False),
@@ -282,6 +294,7 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
             force_options=dict(rec.get("force_options", {})),
             force_time_offset_s=c.number(rec, "force_time_offset_s", where, required=False,
                                          positive=False, default=0.0),  # type: ignore[arg-type]
+            cycles=cycles,
         ))
     return Subject(folder=folder, path=path, id=sid, body_mass_kg=mass, height_m=height,  # type: ignore[arg-type]
                    sex=sex, chair_height_m=chair, recordings=tuple(recordings), emg=emg, mvc=mvc,

@@ -421,6 +421,38 @@ def pair_force_files(names: Sequence[str]) -> dict[str, str]:
     return pairs
 
 
+#: A trial-based clip (issue 20): at most this long, s (one rise; a five-times test lasts ≥ 8 s) …
+TRIAL_CLIP_MAX_S = 4.0
+#: … with events naming a rise's start and end (case-insensitive, after a Left/Right/General
+#: prefix and a trailing trial number are set aside: "Seating4", "General Standing4").
+_RISE_START = re.compile(r"^(seat(ing|ed)?|sit(ting)?|sit[ _-]?down|start|begin|onset|rise[ _-]?(start|onset)|sts[ _-]?start)$")
+_RISE_END = re.compile(r"^(stand(ing)?|stood|stand[ _-]?up|end|finish|offset|rise[ _-]?end|sts[ _-]?end)$")
+
+
+def trial_cycles(rec: Recording) -> str | None:
+    """``"events:START,END"`` for a file that looks like one trial of a trial-based protocol — a
+    clip of at most :data:`TRIAL_CLIP_MAX_S` whose events name the start and the end of a rise
+    and pair into at least one cycle (signals/cycles.py) — else None."""
+    from ..signals.cycles import pair_events
+
+    spans = [s.time_s for s in (rec.markers, rec.analogs) if s is not None and s.time_s.size > 1]
+    if not rec.events or not spans or max(float(t[-1] - t[0]) for t in spans) > TRIAL_CLIP_MAX_S:
+        return None
+    bases: dict[str, str] = {}  # folded base label -> as written in the file
+    for e in rec.events:
+        bare = re.sub(r"^\s*(left|right|general)\s+", "", e.label.strip(), flags=re.IGNORECASE)
+        base = re.sub(r"[\s_-]*\d+$", "", bare) or bare
+        bases.setdefault(" ".join(base.split()).casefold(), base)
+    starts = [b for k, b in bases.items() if _RISE_START.match(k)]
+    ends = [b for k, b in bases.items() if _RISE_END.match(k)]
+    pairs = [(a, b) for a in starts for b in ends]
+    events = [(e.label, e.time_s) for e in rec.events]
+    for a, b in pairs:
+        if pair_events(events, a, b)[0]:
+            return f"events:{a},{b}"
+    return None
+
+
 def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
            force_files: dict[str, str] | None = None) -> str:
     """The commented subject.toml text."""
@@ -455,6 +487,9 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
                   "force_time_offset_s = 0.0        # check: added to the force file's times (its clock -> the recording's)"]
         L.append(f"role = {_q(role)}" + ("                  # guessed from the file name" if role != "sts" else "")
                  if role != "sts" else "# role = \"sts\"             # or \"mvc\", \"empty_chair\"")
+        cycles = trial_cycles(rec)
+        if cycles:
+            L.append(f"cycles = {_q(cycles)}   # a short clip with a rise's start and end events: one repetition each")
         if rec.events:
             shown = _c(", ".join(f"{e.label} {e.time_s:.2f} s" for e in rec.events[:8]))
             more = f" … ({len(rec.events)} in all)" if len(rec.events) > 8 else ""

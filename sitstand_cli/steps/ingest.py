@@ -91,6 +91,7 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
     manifest["recordings"] = {
         spec.name: _manifest_entry(spec.role, subject.relative(spec.file),
                                    [p for p in planned if p.meta["recording"] == spec.name])
+        | ({"cycles": spec.cycles} if getattr(spec, "cycles", None) else {})  # segment-phases --cycles (issue 20)
         for spec in subject.recordings
     }
     manifest["steps"] = []  # a new ingest invalidates every later step

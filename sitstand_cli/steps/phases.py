@@ -50,6 +50,13 @@ class PhaseParams:
     hip_velocity_m_s: float = 0.1          # seat-off from kinematics: the hip's vertical velocity rises through this
     anatomical_zero: str = "auto"          # 'auto' (static trial, else quiet standing), 'static', 'standing', 'none'
     anatomical_zero_min_deg: float = 15.0  # a joint is re-zeroed only when upright standing is further than this from the model's
+    #: How the recordings are cut into repetitions (issue 20; docs/filtering_and_phases.md §7):
+    #: 'seat' (±window around each seat-off), 'whole' (the whole file is one repetition),
+    #: 'events:START,END' (each START event with the next END of the same trial; START == END:
+    #: consecutive occurrences), or 'auto': per recording its subject.toml ``cycles`` key, else
+    #: 'seat' where a seat-off source exists, else the events cycle_start/cycle_end, else 'whole'
+    #: for an EMG-only recording. A value other than 'auto' overrides the subject file.
+    cycles: str = "auto"
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
         """``window_s`` (the ±window around seat-off, s; default 1.0, the paper's) sets both
@@ -100,6 +107,9 @@ class PhaseParams:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0 or not math.isfinite(v):
                 raise SitstandError(f"invalid value {v!r} for {name}: expected a finite number ≥ 0")
+        from ..signals.cycles import parse_cycles
+
+        parse_cycles(self.cycles)
 
     def grids(self) -> dict[str, np.ndarray]:
         length = self.window_before_s + self.window_after_s
@@ -166,19 +176,42 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
                 failed[name] = str(exc)
                 warn(bucket, f"segment-phases: recording {name!r} left out: {exc}")
     zero = _anatomical_zero(kins, static, params)
-    for msg in zero.warnings:
+    for msg in zero.warnings if kins else ():  # no markers anywhere (EMG only): no angles to re-zero
         warn(bucket, msg)
     tables, windows, lengths, tares, sources = [], {g: [] for g in grids}, {}, {}, {}
+    sex = manifest.get("subject", {}).get("sex") or "male"
+    plans: dict[str, _CyclePlan] = {}  # recordings cut into cycles (not around seat-offs): issue 20
+    cycle_modes: dict[str, str] = {}
     for name, rec in recordings.items():
         if name in failed:
+            continue
+        spec, auto = _cycle_choice(dataset, name, rec, params, kins.get(name))
+        if spec.mode != "seat":
+            try:
+                plans[name] = _plan_cycles(dataset, name, rec, params, tare, kins.get(name), zero.offsets_rad, bucket,
+                                           muscles, spec, sex)
+            except SitstandError as exc:
+                failed[name] = _without_name(name, str(exc))
+                warn(bucket, f"segment-phases: recording {name!r} left out: {failed[name]}")
             continue
         try:
             part = _segment_one(dataset, name, rec, params, tare, grids, kins.get(name), zero.offsets_rad, bucket,
                                 muscles, sex=manifest.get("subject", {}).get("sex") or "male")
         except SitstandError as exc:
-            failed[name] = _without_name(name, str(exc))
+            why = _without_name(name, str(exc))
+            if auto and _has_cycle_events(dataset, name, rec):
+                try:
+                    plans[name] = _plan_cycles(dataset, name, rec, params, tare, kins.get(name), zero.offsets_rad,
+                                               bucket, muscles, _DEFAULT_CYCLE_SPEC, sex)
+                    warn(bucket, f"{name}: not cut around seat-offs ({why}): cut by its events "
+                                 f"{' and '.join(_DEFAULT_CYCLE_SPEC_LABELS)} instead (--cycles auto)")
+                    continue
+                except SitstandError as exc2:
+                    why = f"{why}; by its cycle events: {_without_name(name, str(exc2))}"
+            failed[name] = why + _CYCLES_HINT
             warn(bucket, f"segment-phases: recording {name!r} left out: {failed[name]}")
             continue
+        cycle_modes[name] = "seat"
         seg, fchans, length, source = part
         if length is not None:
             lengths[name] = length
@@ -187,6 +220,7 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
         sources[name] = source
         seg.repetitions["tare_level"] = seg.tare_level
         seg.repetitions["seat_off_source"] = source["source"]
+        _seat_cycle_columns(seg.repetitions, params)
         tables.append(seg.repetitions)
         for g in grids:
             w = dict(seg.windows[g])
@@ -196,10 +230,15 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
                 w["force"] = w["force"].copy()
                 w["force"][..., k] -= seg.tare_level
             windows[g].append((name, seg.repetitions, w, fchans))
+    if plans:
+        grids = _add_cycles(plans, params, grids, bool(tables), tables, windows, lengths, tares, sources, cycle_modes,
+                            bucket)
     if not tables:
         raise SitstandError(f"{dataset}: no recording could be segmented: " + "; ".join(f"{n}: {m}" for n, m in failed.items()))
     result = _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths,
-                            tares, failed, muscles, extra={"seat_off_source": sources, "anatomical_zero": zero.as_dict()})
+                            tares, failed, muscles, extra={"seat_off_source": sources, "anatomical_zero": zero.as_dict(),
+                                                           "cycles": cycle_modes,
+                                                           "window_duration_s": float(grids["fine"][-1])})
     return result
 
 
@@ -383,9 +422,15 @@ def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams,
         cols = {c: reps[c].to_numpy() for c in reps.columns}
         cols["reason"] = reps["reason"].fillna("").astype(str).to_numpy()
         cols["recording"] = reps["recording"].astype(str).to_numpy()
+        for c in ("notes", "cycles"):  # issue 20's cycle columns (absent only from an older caller's tables)
+            if c in reps:
+                cols[c] = reps[c].fillna("").astype(str).to_numpy()
         stage.table("phases/repetitions.parquet", cols, meta | {"units": {c: "s" for c in reps.columns if c.endswith("_s")}})
         for g, grid in grids.items():
-            stage.table(f"phases/windows_{g}.parquet", _window_columns(grid, windows[g], muscles),
+            wcols = _window_columns(grid, windows[g], muscles)
+            if "time" in wcols:  # the share of the window (of the cycle, time-normalised) at each grid point
+                wcols["cycle_fraction"] = wcols["time"] / float(grid[-1])
+            stage.table(f"phases/windows_{g}.parquet", wcols,
                         meta | {"grid": g, "grid_s": [float(grid[0]), float(grid[-1]), int(grid.size)],
                                 "units": _WINDOW_UNITS})
         outputs = stage.commit()
@@ -426,6 +471,212 @@ def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.n
             for j, col in enumerate(colnames):
                 add(col, []).append(arr[:, j])
     return {k: np.concatenate(v) for k, v in blocks.items()}
+
+
+# -- cycles: repetitions from events or whole files (issue 20; docs/filtering_and_phases.md §7) --
+
+from ..signals.cycles import CYCLE_EVENTS, CycleSpec  # noqa: E402  (the section's own names)
+
+_DEFAULT_CYCLE_SPEC = CycleSpec("events", *CYCLE_EVENTS)
+_DEFAULT_CYCLE_SPEC_LABELS = CYCLE_EVENTS
+_CYCLES_HINT = (" (a trial-based clip or a pre-cut file? --cycles whole, or --cycles events:START,END with the "
+                "file's event labels, cuts it without a seat-off)")
+
+
+@dataclass
+class _CyclePlan:
+    """One recording cut into cycles, before the grid is known: the streams to resample, the
+    cycles' table (phase times in s from each cycle start, real time) and what was used."""
+
+    spec: CycleSpec
+    table: Any
+    bounds: np.ndarray
+    streams: dict[str, tuple[np.ndarray, np.ndarray]]
+    fchans: list[str]
+    length: Any
+    tare_level: float
+    source: dict[str, Any]
+
+
+def _cycle_choice(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, kin: Any) -> tuple[CycleSpec, bool]:
+    """The cycles of one recording and whether ``auto`` chose them without a subject-file key:
+    the CLI/config value unless 'auto', else the recording's ``cycles`` key (subject.toml, kept
+    in the manifest by ingest), else 'seat' where a seat-off source exists, else the events
+    cycle_start/cycle_end, else 'whole' for an EMG-only recording."""
+    from ..signals.cycles import parse_cycles
+    from ..signals import seatoff
+
+    spec = parse_cycles(params.cycles)
+    if spec.mode != "auto":
+        return spec, False
+    own = rec.get("cycles")
+    if own:
+        return parse_cycles(own, f"recording {name!r}: cycles (subject.toml)"), False
+    streams = rec.get("streams", [])
+    events = _recording_events(dataset, name, rec)
+    force = False
+    if "force" in streams:
+        fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+        force = any(c in fcols and bool(np.isfinite(fcols[c]).any()) for c in ("seat_Fz", "foot_Fz"))
+    if force or kin is not None or seatoff.seat_offs_from_events(events, params.seat_off_event_pattern).size:
+        return CycleSpec("seat"), True
+    if _has_cycle_events(dataset, name, rec, events):
+        return _DEFAULT_CYCLE_SPEC, True
+    if "emg" in streams and "markers" not in streams and "force" not in streams:
+        return CycleSpec("whole"), True
+    return CycleSpec("seat"), True  # fails there with today's message (no seat-off source)
+
+
+def _has_cycle_events(dataset: Path, name: str, rec: dict[str, Any], events: list[tuple[str, float]] | None = None) -> bool:
+    from ..signals.cycles import pair_events
+
+    events = _recording_events(dataset, name, rec) if events is None else events
+    return bool(pair_events(events, *CYCLE_EVENTS)[0])
+
+
+def _plan_cycles(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any, kin: Any,
+                 offsets: np.ndarray, bucket: list[str], muscles: list[str], spec: CycleSpec, sex: str) -> _CyclePlan:
+    """The cycles of one recording (``spec`` 'whole' or 'events'), the seat-off and phases inside
+    each (signals/cycles.py), and its streams (as :func:`_segment_one` reads them)."""
+    from ..signals import seatoff
+    from ..signals.anatomical import apply_offsets
+    from ..signals.cycles import cycle_table, label_matches, pair_events
+
+    present = rec.get("streams", [])
+    streams: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    fcols: dict[str, np.ndarray] = {}
+    if "force" in present:
+        fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+    fchans = [c for c in FORCE_CHANNELS if c in fcols]
+    if fchans:
+        streams["force"] = (fcols["time"], np.column_stack([fcols[c] for c in fchans]))
+    length, kin_kwargs, theta = None, {}, None
+    if kin is not None:
+        length = {"median_m": kin.segment_length_m.tolist(), "chain_lengths": kin.chain_lengths}
+        theta, q = apply_offsets(kin.theta, kin.q, offsets)
+        for block in KIN_BLOCKS:
+            streams[block] = (kin.time_s, {"theta": theta, "q": q}.get(block, getattr(kin, block)))
+        streams["points"] = (kin.time_s, kin.points.reshape(len(kin.time_s), -1))
+        kin_kwargs = {"kin_time_s": kin.time_s, "shoulder_vx_m_s": kin.shoulder_vx_m_s,
+                      "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m}
+    if "emg" in present:
+        ecols, _ = read_arrays(dataset / _stream_path(name, "emg", "filtered"))
+        streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan)
+                                                          for m in muscles]))
+    if not streams:
+        raise SitstandError(f"{name}: no EMG, markers or force to cut into cycles")
+    span = (max(float(ts[0]) for ts, _ in streams.values()), min(float(ts[-1]) for ts, _ in streams.values()))
+    events = _recording_events(dataset, name, rec)
+    if spec.mode == "whole":
+        bounds = np.array([span], float)
+        others = events
+    else:
+        cycles, notes = pair_events(events, spec.start, spec.end)  # type: ignore[arg-type]
+        for note in notes:
+            warn(bucket, f"{name}: cycles {spec}: {note}")
+        if not cycles:
+            labels = ", ".join(sorted({lab for lab, _ in events})) or "none"
+            raise SitstandError(f"{name}: no cycle from the events {spec.start!r} … {spec.end!r} (labels in the "
+                                f"recording: {labels}; matched ignoring case, a Left/Right/General prefix and a "
+                                "trailing trial number)")
+        bounds = np.array(cycles, float)
+        others = [(lab, t) for lab, t in events
+                  if not label_matches(lab, spec.start)[0] and not label_matches(lab, spec.end)[0]]  # type: ignore[arg-type]
+    # the seat-off inside each cycle, from the source segment-phases would use (absent: NaN, noted)
+    has = lambda c: c in fcols and bool(np.isfinite(fcols[c]).any())  # noqa: E731
+    pattern_offs = seatoff.seat_offs_from_events(others, params.seat_off_event_pattern)
+    available = {"seat": has("seat_Fz"), "foot": has("foot_Fz"), "kinematics": kin is not None,
+                 "events": bool(pattern_offs.size)}
+    offs, why, level, source = None, "", float("nan"), None
+    try:
+        source = seatoff.choose_source(params.seat_off_source, available)
+        if source == "seat":
+            from ..signals.phases import find_seat_contacts, tare_seat
+
+            tared, level = tare_seat(fcols["seat_Fz"], fcols["time"], tare)
+            c = find_seat_contacts(fcols["time"], tared, params.p2_n, params.min_loaded_s, params.min_load_n)
+            offs = c.off_s[np.isfinite(c.off_s)]
+        elif source == "foot":
+            acc, share = (None, 1.0) if kin is None else _com_acc_z(kin, theta, sex, fcols["time"])
+            offs = seatoff.seat_offs_from_foot(fcols["time"], fcols["foot_Fz"], com_acc_z_m_s2=acc, moving_mass_share=share,
+                                               min_loaded_s=params.min_loaded_s)[0]
+        elif source == "kinematics":
+            hip = LANDMARKS.index("hip")
+            offs = seatoff.seat_offs_from_hip(kin.time_s, kin.points[:, hip, 1], kin.points_velocity[:, hip, 1],
+                                              hip_velocity_m_s=params.hip_velocity_m_s, min_loaded_s=params.min_loaded_s)
+        else:
+            offs = pattern_offs
+    except SitstandError as exc:
+        why = _without_name(name, str(exc))
+    if offs is not None and offs.size == 0:
+        why = f"the {source} shows none"
+    table = cycle_table(name, bounds, span_s=span, seat_offs_s=offs, no_seat_off=why, p1_m_s=params.p1_m_s,
+                        p4_m_s=params.p4_m_s, gap_streams={k: v for k, v in streams.items() if k == "force"},
+                        **kin_kwargs)
+    return _CyclePlan(spec, table, bounds, streams, fchans, length, level,
+                      {"source": source or "none", "cycles": str(spec), **({"why_no_seat_off": why} if why else {})})
+
+
+def _seat_cycle_columns(table: Any, params: PhaseParams) -> None:
+    """The cycle columns of a repetitions table cut around seat-offs: the window is the cycle."""
+    L = params.window_before_s + params.window_after_s
+    table["cycle_end_s"] = table["window_start_s"] + L
+    table["cycle_duration_s"] = L
+    table["time_scale"] = 1.0
+    table["cycles"] = "seat"
+    table["notes"] = ""
+
+
+def _add_cycles(plans: dict[str, _CyclePlan], params: PhaseParams, grids: dict[str, np.ndarray], with_seat: bool,
+                tables: list[Any], windows: dict[str, list[Any]], lengths: dict[str, Any], tares: dict[str, float],
+                sources: dict[str, Any], cycle_modes: dict[str, str], bucket: list[str]) -> dict[str, np.ndarray]:
+    """Resample every planned recording's cycles onto the window grids and add them to the
+    tables. The grids' duration D is the seat-off window's where any recording is cut around
+    seat-offs (the same grid for all), else the median duration of the kept cycles (rounded to
+    the fine grid's step); each cycle is time-normalised onto it (grid time τ ↦ cycle time
+    t0 + τ · (t1 − t0) / D) and its phase times are given on it (real time / time_scale)."""
+    from ..signals.cycles import resample_cycles
+
+    if not with_seat:
+        durations = np.concatenate([np.diff(p.bounds, axis=1)[~p.table["dropped"].to_numpy(bool), 0] for p in plans.values()])
+        if durations.size:
+            n_fine = max(int(round(float(np.median(durations)) * params.fine_rate_hz)), 1) + 1
+            D = (n_fine - 1) / params.fine_rate_hz
+            grids = {"fine": np.round(np.linspace(0.0, D, n_fine), 12), "synergy": np.linspace(0.0, D, int(params.synergy_points))}
+    D = float(grids["fine"][-1])
+    for name, plan in plans.items():
+        table = plan.table.copy()
+        kept = ~table["dropped"].to_numpy(bool)
+        duration = table["cycle_end_s"].to_numpy(float) - table["window_start_s"].to_numpy(float)
+        scale = duration / D
+        table["cycle_duration_s"] = duration
+        table["time_scale"] = scale
+        with np.errstate(divide="ignore", invalid="ignore"):  # a dropped cycle of no length: NaN
+            for col in ("phase1_s", "phase2_s", "phase3_s", "phase4_s"):
+                table[col] = np.where(scale > 0, table[col].to_numpy(float) / scale, np.nan)  # → window (grid) time
+        table.insert(0, "recording", name)
+        table["tare_level"] = plan.tare_level
+        table["seat_off_source"] = plan.source["source"]
+        table["cycles"] = str(plan.spec)
+        msgs = [f"repetition {r.repetition}: {r.notes}" for r in table.itertuples() if r.notes and not r.dropped]
+        if msgs:
+            warn(bucket, f"{name}: cycles {plan.spec}: " + "; ".join(msgs))
+        gone = [f"repetition {r.repetition}: {r.reason}" for r in table.itertuples() if r.dropped]
+        if gone:
+            warn(bucket, f"{name}: {len(gone)} of {len(table)} cycles dropped: " + "; ".join(gone))
+        tables.append(table)
+        for g, grid in grids.items():
+            w = {s: resample_cycles(ts, v, plan.bounds[kept], grid / D) for s, (ts, v) in plan.streams.items()}
+            if "force" in w and "seat_Fz" in plan.fchans and np.isfinite(plan.tare_level):
+                w["force"][..., plan.fchans.index("seat_Fz")] -= plan.tare_level
+            windows[g].append((name, table, w, plan.fchans))
+        if plan.length is not None:
+            lengths[name] = plan.length
+        if np.isfinite(plan.tare_level):
+            tares[name] = float(plan.tare_level)
+        sources[name] = plan.source
+        cycle_modes[name] = str(plan.spec)
+    return grids
 
 
 SPECS = (StepSpec("segment-phases", "segment-phases", run_segment_phases, PhaseParams, "segment-phases",
