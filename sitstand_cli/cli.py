@@ -485,14 +485,23 @@ def synth(
     n_synergies: Optional[int] = typer.Option(None, "--synergies", help="Number of planted synergies, 1-4 (default 4)."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file for the plausibility check (default: the packaged one)."),
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Write the subject even if the muscles cannot produce its motion (a warning instead of an error)."),
+    layout: str = typer.Option("sessions", "--layout", help="'sessions' (recordings of several sit-to-stands with a seat and a foot force; default) or 'trials' (one C3D clip per rise, starting already rising, with Seating/Standing events and a foot force; --repetitions clips; docs/synth.md)."),
 ) -> None:
     """Write a synthetic subject folder whose every hidden quantity is known (ground truth included)."""
-    from .synth import make_subject
+    from .synth import make_subject, make_trials_subject
 
-    result = _call(make_subject, out_dir, seed=seed, recordings=recordings, repetitions=repetitions,
-                   allow_implausible=allow_implausible,
-                   **_overrides(duration_s=duration_s, body_mass_kg=body_mass_kg, height_m=height_m,
-                                sex=sex, n_synergies=n_synergies, muscles=muscles))
+    if layout == "trials":
+        if duration_s is not None or n_synergies is not None:
+            _error("--duration-s and --synergies are not options of --layout trials (clips of 0.9–1.4 s, 4 synergies)")
+        result = _call(make_trials_subject, out_dir, seed=seed, clips=repetitions, allow_implausible=allow_implausible,
+                       **_overrides(body_mass_kg=body_mass_kg, height_m=height_m, sex=sex, muscles=muscles))
+    elif layout == "sessions":
+        result = _call(make_subject, out_dir, seed=seed, recordings=recordings, repetitions=repetitions,
+                       allow_implausible=allow_implausible,
+                       **_overrides(duration_s=duration_s, body_mass_kg=body_mass_kg, height_m=height_m,
+                                    sex=sex, n_synergies=n_synergies, muscles=muscles))
+    else:
+        _error(f"invalid value {layout!r} for --layout: expected 'sessions' or 'trials'")
     out.print(f"wrote synthetic subject {escape(str(result.subject_file))} ({len(result.recordings)} recording(s)); "
               f"ground truth in {escape(str(result.truth_json))}")
 

@@ -45,6 +45,10 @@ __all__ = [
 CYCLE_MODES: tuple[str, ...] = ("auto", "seat", "whole", "events")
 #: The events ``auto`` looks for (written by ingest from a cycle-times file).
 CYCLE_EVENTS: tuple[str, str] = ("cycle_start", "cycle_end")
+#: A cycle that leaves the streams' common span by at most this share of its duration at either
+#: end (an event a sample beyond a stream recorded at a lower rate) is clipped to it, with a
+#: note; further, it is dropped.
+EDGE_SHARE: float = 0.05
 
 _CONTEXT = re.compile(r"^\s*(left|right|general)\s+", re.IGNORECASE)
 _NUMBER = re.compile(r"^(.*?)[\s_-]*(\d+)$")
@@ -212,7 +216,9 @@ def cycle_table(
     downward crossing of the shoulder's vertical velocity through p4 between phase 3 and t1. A
     cycle is dropped only when it leaves the recording's ``span_s`` (the span every stream
     covers) or one of ``gap_streams`` has a NaN inside it. ``no_seat_off`` says why there are
-    no seat-offs at all (``seat_offs_s`` None)."""
+    no seat-offs at all (``seat_offs_s`` None). A cycle that leaves the span by at most
+    :data:`EDGE_SHARE` of its duration is clipped to it (noted); ``window_start_s`` and
+    ``cycle_end_s`` are then the clipped bounds, which :func:`resample_cycles` must use."""
     b = np.asarray(bounds_s, float).reshape(-1, 2)
     offs = np.sort(np.asarray([] if seat_offs_s is None else seat_offs_s, float).ravel())
     start, end = span_s
@@ -223,6 +229,13 @@ def cycle_table(
                **{c: np.nan for c in PHASE_COLUMNS}, "dropped": False, "reason": "", "notes": ""}
         notes: list[str] = []
         tol = 1e-6 * max(1.0, abs(end))
+        edge = EDGE_SHARE * (t1 - t0)
+        if t1 > t0 and (start - edge <= t0 < start - tol or end + tol < t1 <= end + edge):
+            # an event a sample beyond a stream (a force file at a lower rate): clipped, said
+            c0, c1 = max(t0, start), min(t1, end)
+            notes.append(f"cycle {t0:.3f}–{t1:.3f} s clipped to the streams' common span ({c0:.3f}–{c1:.3f} s)")
+            t0, t1 = c0, c1
+            row.update(window_start_s=t0, cycle_end_s=t1)
         if t0 < start - tol or t1 > end + tol or not t1 > t0:
             row.update(dropped=True, reason=f"cycle {t0:.3f}–{t1:.3f} s leaves the recording ({start:.3f}–{end:.3f} s)")
             rows.append(row)

@@ -59,7 +59,7 @@ def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
 
 
 def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str, np.ndarray], foot: np.ndarray | None,
-                    seg: Any, subject: dict[str, Any]) -> np.ndarray:
+                    seg: Any, subject: dict[str, Any], seat_offs: np.ndarray | None = None) -> np.ndarray:
     """(R, T, 2) seat force of every repetition window from the momentum balance (invdyn.py)."""
     from ..dynamics.invdyn import estimate_seat_force, feet_mass_kg
     from ..model.skeleton import ChairParams
@@ -67,10 +67,30 @@ def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str
     assert foot is not None
     pp = (step_entry(manifest, "segment-phases") or {}).get("parameters", {})
     seat_off = float(pp.get("window_before_s", pp.get("window_s", 1.0)))  # seat-off in window time
+    offs = np.full(foot.shape[0], seat_off)
+    if seat_offs is not None and seat_offs.size == offs.size:
+        # per repetition (issue 20: a cycle's seat-off is its phase 2, anywhere in the window, or
+        # absent — a clip that starts already rising: unloaded from its start)
+        offs = np.where(np.isfinite(seat_offs), seat_offs, 0.0)
     feet = feet_mass_kg(subject.get("body_mass_kg"), subject.get("sex"), seg)
     chair = subject.get("chair_height_m") or ChairParams().height_m
     return np.stack([estimate_seat_force(time, blocks["theta"][j], blocks["dtheta"][j], blocks["ddtheta"][j], foot[j],
-                                         seg, feet, seat_off, chair) for j in range(foot.shape[0])])
+                                         seg, feet, float(offs[j]), chair) for j in range(foot.shape[0])])
+
+
+def _window_seat_offs(dataset: Path, ids: np.ndarray) -> np.ndarray | None:
+    """Seat-off (window time, s; NaN where absent) of the repetitions ``ids`` (rep_id), from
+    phases/repetitions.parquet's phase2_s; None when that table does not give them all."""
+    path = dataset / "phases/repetitions.parquet"
+    if not path.is_file():
+        return None
+    cols, _ = read_arrays(path)
+    if "rep_id" not in cols or "phase2_s" not in cols:
+        return None
+    by_id = dict(zip(np.asarray(cols["rep_id"]).tolist(), np.asarray(cols["phase2_s"], float).tolist()))
+    if not all(int(r) in by_id for r in ids):
+        return None
+    return np.array([by_id[int(r)] for r in ids], float)
 
 
 @locked()
@@ -137,7 +157,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
         seat = _window_arrays(cols, rep, "", ["seat_Fx", "seat_Fz"])
         seat_source = "measured"
     else:
-        seat = _estimated_seat(manifest, time, blocks, foot, seg, subject)
+        seat = _estimated_seat(manifest, time, blocks, foot, seg, subject, _window_seat_offs(dataset, ids))
         seat_source = ("estimated from the whole body's momentum balance (F_seat = Σ m_k a_k − M g − F_foot, "
                        "zero from seat-off on): no seat force was measured")
         warn(bucket, f"invdyn: seat force {seat_source}")

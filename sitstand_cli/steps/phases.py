@@ -613,6 +613,7 @@ def _plan_cycles(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
     table = cycle_table(name, bounds, span_s=span, seat_offs_s=offs, no_seat_off=why, p1_m_s=params.p1_m_s,
                         p4_m_s=params.p4_m_s, gap_streams={k: v for k, v in streams.items() if k == "force"},
                         **kin_kwargs)
+    bounds = table[["window_start_s", "cycle_end_s"]].to_numpy(float)  # clipped to the streams where they overhang
     return _CyclePlan(spec, table, bounds, streams, fchans, length, level,
                       {"source": source or "none", "cycles": str(spec), **({"why_no_seat_off": why} if why else {})})
 

@@ -44,10 +44,12 @@ from .events import _place_reachable, _refine_crossing, _refine_maximum, measure
 from .files import SynthResult, make_subject
 from .markers import PELVIS_DEPTH_M, PELVIS_TILT_RAD, _lab_markers, _sagittal_markers
 from .motion import SMOOTH_SIGMA_S, _Rep, _Smoothed, default_lengths
+from .trials import make_trials_subject
 
 __all__ = [
     "SynthResult",
     "make_subject",
+    "make_trials_subject",
     "default_lengths",
     "PAPER_PHASES_S",
     "MARKER_LABELS",
