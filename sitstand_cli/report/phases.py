@@ -43,9 +43,13 @@ def _sec_phases(ctx: _Context) -> tuple[str, dict[str, Any]]:
         diff = d["mean"] - pm if math.isfinite(_num(d["mean"])) else math.nan
         rows.append([f"phase {i}", _e(_PHASE_TEXT[col]), _pm(d["mean"], d["sd"]), str(d["n"]),
                      _pm(pm, psd if psd is not None else math.nan), _f(diff, 2)])
-    body = [f"<p>Start of each phase in window time (s; the window starts 1 s before the seat-off, so "
-            f"phase 2 is at 1.00 s by construction), mean ± SD (ddof 1) over the kept repetitions, beside "
-            f"the paper's (§3.1, {PAPER_N_REPETITIONS} repetitions).</p>",
+    modes = sorted({str(m) for m in reps["cycles"] if m and str(m) != "seat"}) if "cycles" in reps else []
+    where = ("the window starts 1 s before the seat-off, so phase 2 is at 1.00 s by construction" if not modes else
+             f"repetitions cut as {', '.join(modes)} (docs/filtering_and_phases.md §7), each time-normalised onto "
+             "the window grid; a phase absent inside a cycle (a clip that starts already rising has no seat-off) "
+             "is not counted")
+    body = [f"<p>Start of each phase in window time (s; {_e(where)}), mean ± SD (ddof 1) over the kept repetitions, "
+            f"beside the paper's (§3.1, {PAPER_N_REPETITIONS} repetitions).</p>",
             _table(["phase", "event", f"this dataset (n = {s['n']})", "n", f"paper (n = {PAPER_N_REPETITIONS})",
                     "difference (s)"], rows, "num phases")]
     body.append(f'<p class="result">Repetitions kept: <strong>{s["n"]}</strong>, dropped: {s["n_dropped"]} '
