@@ -277,3 +277,120 @@ def test_paediatric_body_mass_and_height(tmp_path, mass, height, ok):
         key, rng = ("body_mass_kg", r"10–300 kg") if mass < 10 else ("height_m", r"0\.7–2\.5 m")
         with pytest.raises(SitstandError, match=rf"subject\.{key}: .* outside the human range {rng}"):
             load_subject(subj)
+
+
+# ------------------------------------------------ cycles on a recording with a seat force (reference: seat)
+
+
+@pytest.fixture(scope="module")
+def seated(tmp_path_factory):
+    """A synthetic recording of two sit-to-stands (seat and foot force, markers, EMG), ingested,
+    filtered and cut around its seat-offs (the reference)."""
+    from sitstand_cli import steps
+    from sitstand_cli.io.store import read_arrays
+    from sitstand_cli.synth import make_subject
+
+    root = tmp_path_factory.mktemp("seated")
+    make_subject(root / "subj", seed=2, recordings=1, repetitions=2, check_muscles=False)
+    ds = _ingest_filter(root / "subj", root / "ds")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        steps.run_segment_phases(ds)
+    ref = {f: read_arrays(ds / f"phases/{f}.parquet")[0] for f in ("repetitions", "windows_fine")}
+    return ds, ref
+
+
+def _events_around(ds: Path, spans: list[tuple[float, float]]) -> None:
+    from sitstand_cli.io.store import write_table
+
+    labels = [lab for k in range(len(spans)) for lab in (f"Rise{k + 1}", f"Stood{k + 1}")]
+    times = [t for span in spans for t in span]
+    write_table(ds / "recordings/sts01/events.parquet",
+                {"label": np.array(labels, dtype=object), "time_s": np.array(times, float),
+                 "context": np.array(["General"] * len(labels), dtype=object)}, {"stream": "events"})
+
+
+def test_cycles_with_a_seat_force_agree_with_the_seat_windows(seated, tmp_path):
+    """Cycles cut by events around each rise of different lengths (1.85 s and 2.05 s): the
+    seat-off inside each is the seat force's, every phase is the seat-off windows' at the same
+    real time, and the windows are the same signal on the time-normalised grid (D = 1.95 s, the
+    median): θ at grid time τ equals the seat window's θ at the real time t0 + τ · d / D."""
+    import shutil
+
+    from sitstand_cli import steps
+    from sitstand_cli.io.store import read_arrays
+
+    ds0, ref = seated
+    ds = Path(shutil.copytree(ds0, tmp_path / "ds"))
+    so = ref["repetitions"]["seat_off_s"]
+    assert so.size == 2 and not ref["repetitions"]["dropped"].any()
+    spans = [(so[0] - 0.9, so[0] + 0.95), (so[1] - 0.9, so[1] + 1.15)]
+    _events_around(ds, spans)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = steps.run_segment_phases(ds, steps.PhaseParams(cycles="events:Rise,Stood"), force=True)
+    assert res.summary["window_duration_s"] == pytest.approx(1.95, abs=1e-12)
+    reps = read_arrays(ds / "phases/repetitions.parquet")[0]
+    np.testing.assert_allclose(reps["seat_off_s"], so, rtol=1e-12)
+    np.testing.assert_allclose(reps["cycle_duration_s"], [1.85, 2.05], rtol=1e-12)
+    np.testing.assert_allclose(reps["time_scale"], [1.85 / 1.95, 2.05 / 1.95], rtol=1e-12)
+    for k in (1, 2, 3, 4):
+        real = reps["window_start_s"] + reps[f"phase{k}_s"] * reps["time_scale"]
+        ref_real = ref["repetitions"]["window_start_s"] + ref["repetitions"][f"phase{k}_s"]
+        np.testing.assert_allclose(real, ref_real, rtol=0, atol=1e-9)
+    fine = read_arrays(ds / "phases/windows_fine.parquet")[0]
+    rw = ref["windows_fine"]
+    for r in (0, 1):
+        tau = fine["time"][fine["rep_id"] == r]
+        assert tau.size == 1951
+        t_real = spans[r][0] + tau * (spans[r][1] - spans[r][0]) / 1.95
+        grid = rw["time"][rw["rep_id"] == r] + (so[r] - 1.0)
+        inside = (t_real >= grid[0]) & (t_real <= grid[-1])
+        assert inside.sum() > 1700
+        # θ: the seat window's (1 kHz, itself linear in the 200 Hz samples) interpolated again
+        expected = np.interp(t_real[inside], grid, rw["theta_2"][rw["rep_id"] == r])
+        np.testing.assert_allclose(fine["theta_2"][fine["rep_id"] == r][inside], expected, rtol=0, atol=1e-5)
+        # the force (tared) and the EMG: the filtered streams themselves at the cycle's real times
+        for stream, col, level in (("force", "seat_Fz", reps["tare_level"][r]), ("emg", "VAS", 0.0)):
+            f = read_arrays(ds / f"filtered/sts01/{stream}.parquet")[0]
+            expected = np.interp(t_real, f["time"], f[col]) - level
+            prefix = "emg_" if stream == "emg" else ""
+            np.testing.assert_allclose(fine[prefix + col][fine["rep_id"] == r], expected, rtol=1e-9,
+                                       atol=1e-9 * np.abs(expected).max())
+
+
+def test_auto_falls_back_to_cycle_events_and_else_says_how_to_cut(seated, tmp_path):
+    """auto: a recording with a seat-off source is cut around seat-offs (today's result); one
+    where that keeps nothing is cut by its cycle_start/cycle_end events when it has them."""
+    import shutil
+
+    from sitstand_cli import steps
+    from sitstand_cli.io.store import read_arrays, write_table
+
+    ds0, ref = seated
+    ds = Path(shutil.copytree(ds0, tmp_path / "ds"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = steps.run_segment_phases(ds, steps.PhaseParams(), force=True)
+    assert res.summary["cycles"] == {"sts01": "seat"}
+    reps = read_arrays(ds / "phases/repetitions.parquet")[0]
+    np.testing.assert_array_equal(reps["seat_off_s"], ref["repetitions"]["seat_off_s"])
+    assert list(reps["cycles"]) == ["seat", "seat"] and (reps["time_scale"] == 1.0).all()
+    # a load threshold no seat reaches: no seat-off; cycle events (as a cycle-times file gives them) take over
+    so = ref["repetitions"]["seat_off_s"]
+    write_table(ds / "recordings/sts01/events.parquet",
+                {"label": np.array(["cycle_start", "cycle_end"] * 2, dtype=object),
+                 "time_s": np.array([so[0] - 0.5, so[0] + 1.0, so[1] - 0.5, so[1] + 1.0]),
+                 "context": np.array([""] * 4, dtype=object)}, {"stream": "events"})
+    no_seat = steps.PhaseParams(min_load_n=1e6, seat_off_source="seat")
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        res = steps.run_segment_phases(ds, no_seat, force=True)
+    assert any("cut by its events cycle_start and cycle_end instead (--cycles auto)" in str(w.message) for w in seen)
+    assert res.summary["n"] == 2 and res.summary["cycles"] == {"sts01": "events:cycle_start,cycle_end"}
+    (ds / "recordings/sts01/events.parquet").unlink()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        # without them: today's result, every rise dropped with its reason
+        with pytest.raises(SitstandError, match=r"every repetition was dropped \(2\).*shows no seat-off there"):
+            steps.run_segment_phases(ds, no_seat, force=True)

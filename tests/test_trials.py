@@ -116,6 +116,16 @@ def test_seat_off_events_took_the_wrong_events(trials, tmp_path):
         res = steps.run_segment_phases(ds, steps.PhaseParams(cycles="events:seating,STANDING",
                                                              seat_off_source="events"), force=True)
     assert res.summary["n"] == CLIPS and res.summary["n_dropped"] == 0
+    # without the subject file's cycles key, auto cuts around seat-offs: none in these clips, and
+    # the message says how to cut them
+    man = json.loads((ds / "manifest.json").read_text())
+    for rec in man["recordings"].values():
+        rec.pop("cycles")
+    (ds / "manifest.json").write_text(json.dumps(man))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(SitstandError, match=r"trial01: .*--cycles whole, or --cycles events:START,END"):
+            steps.run_segment_phases(ds, force=True)
 
 
 def test_cli_synth_layout_option(tmp_path):

@@ -612,6 +612,7 @@ def segment_recording(
         table = pd.concat([table, pd.DataFrame(unseen)], ignore_index=True)
         table = table.sort_values("_t", kind="stable").drop(columns="_t").reset_index(drop=True)
         table["repetition"] = np.arange(1, len(table) + 1)
+        table["dropped"] = table["dropped"].astype(bool)  # object after concat with an empty table (no seat-off)
     table.insert(0, "recording", recording)
     table = table[list(TABLE_COLUMNS)]
     msgs: list[str] = []

@@ -197,6 +197,8 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
         try:
             part = _segment_one(dataset, name, rec, params, tare, grids, kins.get(name), zero.offsets_rad, bucket,
                                 muscles, sex=manifest.get("subject", {}).get("sex") or "male")
+            if auto and part[0].repetitions["dropped"].astype(bool).all() and _has_cycle_events(dataset, name, rec):
+                raise SitstandError(f"every repetition around a seat-off dropped ({len(part[0].repetitions)})")
         except SitstandError as exc:
             why = _without_name(name, str(exc))
             if auto and _has_cycle_events(dataset, name, rec):
