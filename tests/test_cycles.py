@@ -244,6 +244,18 @@ def test_cycles_key_of_the_subject_file_and_cli_override(tmp_path):
     assert res.summary["n"] == 4 and list(reps["cycles"]) == ["whole", "events:on,off", "events:on,off", "whole"]
     np.testing.assert_allclose(reps["window_start_s"][1:3], [0.1, 0.6])
     np.testing.assert_allclose(reps["cycle_end_s"][1:3], [0.5, 1.1])
+    # auto on an EMG-only file with the events of a cycle-times file: cut by them, not whole
+    write_table(ds / "recordings/cyc3/events.parquet",
+                {"label": np.array(["cycle_start", "cycle_end", "cycle_start"], dtype=object),
+                 "time_s": np.array([0.2, 0.9, 1.0]), "context": np.array([""] * 3, dtype=object)}, {"stream": "events"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = steps.run_segment_phases(ds)
+    assert res.summary["cycles"]["cyc3"] == "events:cycle_start,cycle_end" and res.summary["cycles"]["cyc1"] == "whole"
+    reps = read_arrays(ds / "phases/repetitions.parquet")[0]
+    last = reps["recording"] == "cyc3"
+    assert last.sum() == 1 and reps["window_start_s"][last][0] == pytest.approx(0.2)
+    (ds / "recordings/cyc3/events.parquet").unlink()
     # the CLI/config value overrides the subject file: every file whole
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
