@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import shared_file
 from sitstand_cli.errors import SitstandError
 from sitstand_cli.signals.cycles import (CycleSpec, cycle_table, label_matches, pair_events, parse_cycles,
                                          resample_cycles)
@@ -406,3 +407,40 @@ def test_auto_falls_back_to_cycle_events_and_else_says_how_to_cut(seated, tmp_pa
         # without them: today's result, every rise dropped with its reason
         with pytest.raises(SitstandError, match=r"every repetition was dropped \(2\).*shows no seat-off there"):
             steps.run_segment_phases(ds, no_seat, force=True)
+
+
+def test_touchdown_to_touchdown_on_real_walking_emg(tmp_path):
+    """musclesyneRgies' raw treadmill EMG (13 muscles, 1 kHz) with its touchdowns as events
+    (what ingest makes of the `_cycles.csv`, issue 20 item 6): `events:touchdown,touchdown`
+    gives the 5 cycles between the 6 touchdowns, time-normalised onto their median (1.034 s),
+    and extract-synergies runs on the dataset."""
+    import shutil
+
+    from sitstand_cli import steps
+    from sitstand_cli.io.store import read_arrays, write_table
+
+    emg = shared_file("external/musclesyneRgies/RAW_DATA_ID0012_TW_01_emg.csv")
+    cycles = shared_file("external/musclesyneRgies/RAW_DATA_ID0012_TW_01_cycles.csv")
+    subj = tmp_path / "subj"
+    subj.mkdir()
+    shutil.copyfile(emg, subj / "tw01.csv")
+    names = emg.read_text().splitlines()[0].split(",")[1:]
+    (subj / "subject.toml").write_text("\n".join(
+        ["format = 1", "[subject]", 'id = "ID0012"', "body_mass_kg = 70.0", "height_m = 1.75", "",
+         "[[recording]]", 'name = "tw01"', 'file = "tw01.csv"', 'cycles = "events:Touchdown,touchdown"', "",
+         "[emg]"] + [f'{m} = "{m}"' for m in names]) + "\n")
+    ds = _ingest_filter(subj, tmp_path / "ds")
+    td = np.loadtxt(cycles, delimiter=",", skiprows=1)[:, 0]
+    write_table(ds / "recordings/tw01/events.parquet",
+                {"label": np.array(["touchdown"] * td.size, dtype=object), "time_s": td,
+                 "context": np.array([""] * td.size, dtype=object)}, {"stream": "events"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = steps.run_segment_phases(ds)
+        syn = steps.run_extract_synergies(ds, steps.SynergyParams(restarts=2, n_max=6))
+    assert td.size == 6 and res.summary["n"] == 5
+    reps = read_arrays(ds / "phases/repetitions.parquet")[0]
+    np.testing.assert_allclose(reps["window_start_s"], td[:-1])
+    np.testing.assert_allclose(reps["cycle_duration_s"], np.diff(td))
+    assert res.summary["window_duration_s"] == pytest.approx(np.round(np.median(np.diff(td)), 3))
+    assert syn.summary["repetitions"] == 5 and 2 <= syn.summary["n"] <= 6
