@@ -19,6 +19,7 @@ No arithmetic lives here: every number comes from the core modules.
 
 from __future__ import annotations
 
+import math
 import sys
 import warnings
 from collections.abc import Callable
@@ -285,8 +286,8 @@ def segment_phases(
     for n, why in s.get("recordings_left_out", {}).items():
         out.print(f"[yellow]left out[/] {escape(n)}: {escape(why)}")
     for d in s.get("dropped", []):
-        out.print(f"[yellow]dropped[/] {escape(d['recording'])} repetition {d['repetition']} "
-                  f"(seat-off {d['seat_off_s']:.3f} s): {escape(d['reason'])}")
+        at = f" (seat-off {d['seat_off_s']:.3f} s)" if math.isfinite(d["seat_off_s"]) else ""
+        out.print(f"[yellow]dropped[/] {escape(d['recording'])} repetition {d['repetition']}{at}: {escape(d['reason'])}")
     src = ", ".join(f"{escape(n)} {escape(str(v.get('source')))}" for n, v in s.get("seat_off_source", {}).items())
     if src:
         out.print(f"seat-off from: {src}")

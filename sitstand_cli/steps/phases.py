@@ -13,6 +13,7 @@ import numpy as np
 from ..constants import FORCE_CHANNELS, LANDMARKS, MUSCLES
 from ..errors import SitstandError, warn
 from ..io.lock import locked
+from ..signals.cycles import CYCLE_EVENTS, CycleSpec
 from ..signals.seatoff import DEFAULT_EVENT_PATTERN
 from ..io.store import Staging, load_manifest, read_arrays, record_step, step_is_current
 from ._common import StepResult, StepSpec, _hashes, _override, _require, _stream_path, emg_muscles
@@ -206,7 +207,7 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
                     plans[name] = _plan_cycles(dataset, name, rec, params, tare, kins.get(name), zero.offsets_rad,
                                                bucket, muscles, _DEFAULT_CYCLE_SPEC, sex)
                     warn(bucket, f"{name}: not cut around seat-offs ({why}): cut by its events "
-                                 f"{' and '.join(_DEFAULT_CYCLE_SPEC_LABELS)} instead (--cycles auto)")
+                                 f"{' and '.join(CYCLE_EVENTS)} instead (--cycles auto)")
                     continue
                 except SitstandError as exc2:
                     why = f"{why}; by its cycle events: {_without_name(name, str(exc2))}"
@@ -477,12 +478,9 @@ def _window_columns(grid: np.ndarray, parts: list[tuple[str, Any, dict[str, np.n
 
 # -- cycles: repetitions from events or whole files (issue 20; docs/filtering_and_phases.md §7) --
 
-from ..signals.cycles import CYCLE_EVENTS, CycleSpec  # noqa: E402  (the section's own names)
-
 _DEFAULT_CYCLE_SPEC = CycleSpec("events", *CYCLE_EVENTS)
-_DEFAULT_CYCLE_SPEC_LABELS = CYCLE_EVENTS
 _CYCLES_HINT = (" (a trial-based clip or a pre-cut file? --cycles whole, or --cycles events:START,END with the "
-                "file's event labels, cuts it without a seat-off)")
+                "file's event labels, cuts it without a seat-off; docs/filtering_and_phases.md §7)")
 
 
 @dataclass
