@@ -444,3 +444,42 @@ def test_touchdown_to_touchdown_on_real_walking_emg(tmp_path):
     np.testing.assert_allclose(reps["cycle_duration_s"], np.diff(td))
     assert res.summary["window_duration_s"] == pytest.approx(np.round(np.median(np.diff(td)), 3))
     assert syn.summary["repetitions"] == 5 and 2 <= syn.summary["n"] <= 6
+
+
+def test_a_dataset_cut_both_ways_shares_the_seat_window_grid(seated, tmp_path):
+    """One recording cut around its seat-offs, a copy of it cut by events (its subject-file key,
+    as the manifest keeps it): one grid for both, the seat window's 2 s; the cycles are
+    time-normalised onto it and their phases fall at the seat windows' real times."""
+    import json
+    import shutil
+
+    from sitstand_cli import steps
+    from sitstand_cli.io.store import read_arrays
+
+    ds0, ref = seated
+    ds = Path(shutil.copytree(ds0, tmp_path / "ds"))
+    for stage in ("recordings", "filtered"):
+        shutil.copytree(ds / stage / "sts01", ds / stage / "copy")
+    man = json.loads((ds / "manifest.json").read_text())
+    man["recordings"]["copy"] = dict(man["recordings"]["sts01"], cycles="events:Rise,Stood")
+    (ds / "manifest.json").write_text(json.dumps(man))
+    so = ref["repetitions"]["seat_off_s"]
+    spans = [(so[0] - 0.9, so[0] + 0.95), (so[1] - 0.9, so[1] + 1.15)]
+    from sitstand_cli.io.store import write_table
+
+    write_table(ds / "recordings/copy/events.parquet",
+                {"label": np.array(["Rise", "Stood"] * 2, dtype=object), "time_s": np.array([t for s in spans for t in s]),
+                 "context": np.array([""] * 4, dtype=object)}, {"stream": "events"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = steps.run_segment_phases(ds, force=True)
+    assert res.summary["cycles"] == {"sts01": "seat", "copy": "events:Rise,Stood"}
+    assert res.summary["window_duration_s"] == 2.0 and res.summary["n"] == 4
+    reps = read_arrays(ds / "phases/repetitions.parquet")[0]
+    seat, cyc = reps["recording"] == "sts01", reps["recording"] == "copy"
+    np.testing.assert_allclose(reps["time_scale"][cyc], [1.85 / 2.0, 2.05 / 2.0], rtol=1e-12)
+    for k in (2, 3, 4):
+        real = reps["window_start_s"][cyc] + reps[f"phase{k}_s"][cyc] * reps["time_scale"][cyc]
+        np.testing.assert_allclose(real, reps["window_start_s"][seat] + reps[f"phase{k}_s"][seat], atol=1e-9)
+    fine = read_arrays(ds / "phases/windows_fine.parquet")[0]
+    assert {int((fine["rep_id"] == r).sum()) for r in range(4)} == {2001}
