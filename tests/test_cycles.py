@@ -483,3 +483,21 @@ def test_a_dataset_cut_both_ways_shares_the_seat_window_grid(seated, tmp_path):
         np.testing.assert_allclose(real, reps["window_start_s"][seat] + reps[f"phase{k}_s"][seat], atol=1e-9)
     fine = read_arrays(ds / "phases/windows_fine.parquet")[0]
     assert {int((fine["rep_id"] == r).sum()) for r in range(4)} == {2001}
+
+
+def test_init_sees_trial_based_clips():
+    from sitstand_cli.io.subject_init import trial_cycles
+    from sitstand_cli.recording import Event, MarkerStream, Recording
+
+    def rec(duration_s, events):
+        t = 12.0 + np.arange(int(duration_s * 100) + 1) / 100.0
+        m = MarkerStream(rate_hz=100.0, time_s=t, positions_m=np.zeros((t.size, 1, 3)), labels=["LASI"])
+        return Recording(path=Path("clip.c3d"), markers=m, events=[Event(lab, tt, "General") for lab, tt in events])
+
+    clip = [("Standing3", 11.0), ("Seating4", 12.02), ("Standing4", 13.1), ("Standing5", 15.0)]
+    assert trial_cycles(rec(1.2, clip)) == "events:Seating,Standing"
+    assert trial_cycles(rec(1.2, [("Rise start", 12.1), ("Rise end", 13.0)])) == "events:Rise start,Rise end"
+    assert trial_cycles(rec(30.0, clip)) is None  # a long recording: cut around its seat-offs
+    assert trial_cycles(rec(1.2, [("Foot Strike", 12.1), ("Foot Off", 12.8)])) is None  # no rise's start and end
+    assert trial_cycles(rec(1.2, [("Standing4", 12.1), ("Seating4", 13.0)])) is None  # they pair into no cycle
+    assert trial_cycles(rec(1.2, [])) is None
