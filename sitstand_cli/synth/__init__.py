@@ -28,7 +28,8 @@ The package's rooms (docs/CONVENTIONS.md "synth/"): :mod:`._common` (rates, name
 building blocks), :mod:`.motion` (body lengths and the motion design), :mod:`.events` (SPEC §4
 events and their placement), :mod:`.capacity` (the muscle-capacity LPs), :mod:`.drive` (the
 muscle drive), :mod:`.markers`, :mod:`.design` (the reference body, the schedule, the option
-checks) and :mod:`.files` (:func:`make_subject`, writing the folder). Callers import every name
+checks), :mod:`.files` (:func:`make_subject`, writing the folder) and :mod:`.trials`
+(:func:`make_trials_subject`: the trial-based layout, one C3D clip per rise with its events). Callers import every name
 from ``sitstand_cli.synth``; a test that replaces a helper patches the room that calls it.
 """
 
