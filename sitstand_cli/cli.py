@@ -19,6 +19,7 @@ No arithmetic lives here: every number comes from the core modules.
 
 from __future__ import annotations
 
+import math
 import sys
 import warnings
 from collections.abc import Callable
@@ -252,6 +253,7 @@ def segment_phases(
     angle_lowpass_hz: Optional[str] = typer.Option(None, "--angle-lowpass-hz", help="Second low-pass of the angles for their derivatives, Hz (default 5), or 'none' (Savitzky–Golay on the angles)."),
     seat_off_source: Optional[str] = typer.Option(None, "--seat-off-source", help="Seat-off from: 'auto' (the first available of the next four; default), 'seat' (seat force), 'foot' (foot force reaching the standing load), 'kinematics' (the hip's rise), 'events' (the recording's own events)."),
     anatomical_zero: Optional[str] = typer.Option(None, "--anatomical-zero", help="Reference joint angles to the subject's upright posture: 'auto' (static trial, else quiet standing; default), 'static', 'standing', 'none'."),
+    cycles: Optional[str] = typer.Option(None, "--cycles", help="Repetitions: 'seat' (±window around each seat-off), 'whole' (each file one repetition), 'events:START,END' (each START event to the next END of the same trial), or 'auto' (default: the recording's cycles key in subject.toml, else seat, else the cycle_start/cycle_end events, else whole for EMG-only files; docs/filtering_and_phases.md §7)."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[segment-phases] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
@@ -271,7 +273,7 @@ def segment_phases(
         window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare_value, min_load_n=min_load_n,
         fine_rate_hz=fine_rate_hz, synergy_points=synergy_points, angles=angles, chain_lengths=chain_lengths,
         angle_lowpass_hz=_optional_hz(angle_lowpass_hz, "--angle-lowpass-hz"),
-        seat_off_source=seat_off_source, anatomical_zero=anatomical_zero), "options")
+        seat_off_source=seat_off_source, anatomical_zero=anatomical_zero, cycles=cycles), "options")
     result = _call(run_segment_phases, dataset, params, force=force)
     if not _done(result, dataset):
         return
@@ -292,11 +294,15 @@ def segment_phases(
     for n, why in s.get("recordings_left_out", {}).items():
         out.print(f"[yellow]left out[/] {escape(n)}: {escape(why)}")
     for d in s.get("dropped", []):
-        out.print(f"[yellow]dropped[/] {escape(d['recording'])} repetition {d['repetition']} "
-                  f"(seat-off {d['seat_off_s']:.3f} s): {escape(d['reason'])}")
+        at = f" (seat-off {d['seat_off_s']:.3f} s)" if math.isfinite(d["seat_off_s"]) else ""
+        out.print(f"[yellow]dropped[/] {escape(d['recording'])} repetition {d['repetition']}{at}: {escape(d['reason'])}")
     src = ", ".join(f"{escape(n)} {escape(str(v.get('source')))}" for n, v in s.get("seat_off_source", {}).items())
     if src:
         out.print(f"seat-off from: {src}")
+    cyc = {n: v for n, v in s.get("cycles", {}).items() if v != "seat"}
+    if cyc:
+        out.print(f"cycles (time-normalised onto {s.get('window_duration_s', 0):.3f} s): "
+                  + ", ".join(f"{escape(n)} {escape(v)}" for n, v in cyc.items()))
     az = s.get("anatomical_zero")
     if az:
         offs = ", ".join(f"{j} {v:+.1f}°" for j, v in az["offsets_deg"].items() if v is not None)
@@ -488,14 +494,23 @@ def synth(
     n_synergies: Optional[int] = typer.Option(None, "--synergies", help="Number of planted synergies, 1-4 (default 4)."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file for the plausibility check (default: the packaged one)."),
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Write the subject even if the muscles cannot produce its motion (a warning instead of an error)."),
+    layout: str = typer.Option("sessions", "--layout", help="'sessions' (recordings of several sit-to-stands with a seat and a foot force; default) or 'trials' (one C3D clip per rise, starting already rising, with Seating/Standing events and a foot force; --repetitions clips; docs/synth.md)."),
 ) -> None:
     """Write a synthetic subject folder whose every hidden quantity is known (ground truth included)."""
-    from .synth import make_subject
+    from .synth import make_subject, make_trials_subject
 
-    result = _call(make_subject, out_dir, seed=seed, recordings=recordings, repetitions=repetitions,
-                   allow_implausible=allow_implausible,
-                   **_overrides(duration_s=duration_s, body_mass_kg=body_mass_kg, height_m=height_m,
-                                sex=sex, n_synergies=n_synergies, muscles=muscles))
+    if layout == "trials":
+        if duration_s is not None or n_synergies is not None:
+            _error("--duration-s and --synergies are not options of --layout trials (clips of 0.9–1.4 s, 4 synergies)")
+        result = _call(make_trials_subject, out_dir, seed=seed, clips=repetitions, allow_implausible=allow_implausible,
+                       **_overrides(body_mass_kg=body_mass_kg, height_m=height_m, sex=sex, muscles=muscles))
+    elif layout == "sessions":
+        result = _call(make_subject, out_dir, seed=seed, recordings=recordings, repetitions=repetitions,
+                       allow_implausible=allow_implausible,
+                       **_overrides(duration_s=duration_s, body_mass_kg=body_mass_kg, height_m=height_m,
+                                    sex=sex, n_synergies=n_synergies, muscles=muscles))
+    else:
+        _error(f"invalid value {layout!r} for --layout: expected 'sessions' or 'trials'")
     out.print(f"wrote synthetic subject {escape(str(result.subject_file))} ({len(result.recordings)} recording(s)); "
               f"ground truth in {escape(str(result.truth_json))}")
 
