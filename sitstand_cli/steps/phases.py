@@ -605,7 +605,7 @@ def _plan_cycles(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         streams["force"] = (fcols["time"], np.column_stack([fcols[c] for c in fchans]))
     length, kin_kwargs, theta = None, {}, None
     if kin is not None:
-        length = {"median_m": kin.segment_length_m.tolist(), "chain_lengths": kin.chain_lengths}
+        length = {"median_m": kin.segment_length_m.tolist(), "chain_lengths": kin.chain_lengths, "angles": kin.angles}
         theta, q = apply_offsets(kin.theta, kin.q, offsets)
         for block in KIN_BLOCKS:
             streams[block] = (kin.time_s, {"theta": theta, "q": q}.get(block, getattr(kin, block)))
