@@ -24,14 +24,15 @@ ALLOWED = {
     "markers": {"_common", "sitstand_cli.signals.landmarks"},
     "design": {"_common", "motion"},
     "files": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "sitstand_cli.__version__"},
-    "__init__": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "files"},
+    "rises": {"_common"},
+    "__init__": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "files", "rises"},
 }
 
 #: Names imported from sitstand_cli.synth outside the package (tests, benchmarks, scripts, cli.py).
 USED = ("make_subject", "default_lengths", "planted_synergies", "muscle_capacity", "MARKER_LABELS", "MARKER_MAP",
         "MARKER_RATE_HZ", "REF_HEIGHT_M", "SMOOTH_SIGMA_S", "_Rep", "_Smoothed", "_body_chair", "_lab_markers",
         "_lean_com_x", "_place_reachable", "_sagittal_markers", "_seated_hip_x", "_validate_options",
-        "_refine_crossing", "_refine_maximum", "_min_duration_s")
+        "_refine_crossing", "_refine_maximum", "_min_duration_s", "force_rises")
 
 
 def test_every_room_is_listed():

@@ -84,6 +84,38 @@ def force_limit_n(body_mass_kg: float) -> float:
     return MAX_FORCE_BODY_WEIGHTS * body_mass_kg * GRAVITY_M_S2
 
 
+#: A vertical force channel (seat_Fz, foot_Fz) not declared in newtons whose 99th percentile of
+#: |value| is below this share of the body weight (in N) is taken for a raw, unscaled signal
+#: (issue 20 item 8; docs/data_quality.md).
+UNSCALED_FORCE_SHARE = 0.1
+
+
+def unscaled_force_note(path: str, label: str, channel: str, unit: str, values: np.ndarray,
+                        body_mass_kg: float | None) -> str | None:
+    """A warning for a vertical force channel whose unit is a volt or absent and whose values are
+    far below the body weight (so not newtons): names the unit, the values' size against the
+    body weight and the subject file's ``[force.scale]``; None otherwise (or without a mass)."""
+    if not channel.endswith("_Fz") or body_mass_kg is None or not body_mass_kg > 0:
+        return None
+    u = unit.strip()
+    if u and u.lower() not in VOLTS_PER_UNIT:
+        return None
+    v = np.abs(np.asarray(values, float))
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return None
+    weight = body_mass_kg * GRAVITY_M_S2
+    size = float(np.percentile(v, 99.0))
+    if size >= UNSCALED_FORCE_SHARE * weight:
+        return None
+    said = f"is in {u!r}, not N" if u else "has no unit"
+    return (f"{path}: force channel {label} ({channel}) {said}, and its values reach only {size:.4g} "
+            f"({100 * size / weight:.2g} % of the body weight of {body_mass_kg:g} kg in N, {weight:.0f} N): "
+            f"raw, unscaled signal? give [force.scale] {channel} = <newtons per unit> (and [force.offset] "
+            f"{channel} = <zero-load value> if needed) in subject.toml; the seat threshold p2 (N), invdyn and "
+            f"simulate read it as newtons")
+
+
 def emg_limit(unit: str, declared: float | None) -> float:
     """|EMG| above which a sample is impossible, in the channel's unit: the declared ADC range
     when the file gives one, else :data:`MAX_EMG_V` volts (inf for a unit that is not a volt)."""

@@ -30,13 +30,14 @@ import numpy as np
 
 from sitstand_cli.constants import GRAVITY_M_S2
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.signals.filters import find_nan_runs
+from sitstand_cli.signals.filters import filter_force, find_nan_runs
 
 __all__ = [
     "SEAT_OFF_SOURCES",
     "DEFAULT_EVENT_PATTERN",
     "standing_level",
     "seat_offs_from_foot",
+    "seat_offs_from_foot_rate",
     "seat_offs_from_hip",
     "seat_offs_from_events",
     "normalise_events",
@@ -143,6 +144,61 @@ def seat_offs_from_foot(
         if e >= t.size - 1:
             continue  # ends seated
         x = _up_crossing(t, -load, 0.0, e)
+        if np.isfinite(x):
+            offs.append(x)
+    return np.unique(np.array(offs, float)), w
+
+
+def seat_offs_from_foot_rate(
+    time_s: np.ndarray, foot_fz: np.ndarray, *, rate_share: float = 0.5, peak_s: float = 0.5, search_s: float = 1.0,
+    rate_cutoff_hz: float | None = 8.0,
+    min_loaded_s: float = 0.5, min_unloaded_s: float = 0.2, min_seat_share: float = 0.15,
+) -> tuple[np.ndarray, float]:
+    """Seat-offs (absolute, s) from the rate of the vertical foot force, and the standing level
+    used to find the seated periods.
+
+    The body's vertical momentum balance is ``F_seat + F_foot = W + M·a``: while the seat
+    unloads, the feet take over its load (``dF_foot/dt = −dF_seat/dt + M·da/dt``), so the foot
+    force rises fast; once the seat is empty only the body's acceleration changes it, slowly
+    (``M·da/dt``). The seat-off is the end of that steep loading: the first time after the
+    loading rate's peak that the rate falls through ``rate_share`` (0.5) of that peak
+    (linearly interpolated, at most ``search_s`` after it). The peak is the largest rate within
+    ``peak_s`` (s) of the end of the seated period, where the feet have taken half of the
+    seat's load (the loading of one rise lasts about 0.3–1 s). This needs neither the standing load nor the feet reaching
+    it: the level only finds the seated periods (as :func:`seat_offs_from_foot`: the quasi-static
+    seat load ``W − F_foot`` above half its 99th percentile for ≥ ``min_loaded_s``, dips shorter
+    than ``min_unloaded_s`` merged, at least ``min_seat_share`` of ``W``). Unit-free. The force
+    should be low-pass filtered (the filter step's 20 Hz): the rate is its central difference.
+    """
+    t, f = _clean("foot vertical force (foot_Fz)", time_s, foot_fz)
+    if not 0.0 < rate_share < 1.0:
+        raise SitstandError(f"invalid value {rate_share!r} for rate_share: expected a number between 0 and 1")
+    w = standing_level(t, f)
+    load = w - f
+    top = float(np.nanpercentile(load, 99.0))
+    if not top > min_seat_share * abs(w):
+        return np.array([], float), w
+    seated = np.where(np.isfinite(load), load > 0.5 * top, False)
+    rate = np.gradient(f, t)
+    fs = 1.0 / float(np.median(np.diff(t)))
+    if rate_cutoff_hz is not None and rate_cutoff_hz < 0.4 * fs:  # (a slower recording is smooth enough)
+        rate = filter_force(rate, fs, rate_cutoff_hz)
+    offs = []
+    for s, e in _seated_periods(t, seated, min_loaded_s, min_unloaded_s):
+        if e >= t.size - 1:
+            continue  # ends seated
+        i0 = max(s, int(np.searchsorted(t, t[e] - peak_s)))
+        i1 = min(t.size, int(np.searchsorted(t, t[e] + search_s, side="right")))
+        seg = np.where(np.isfinite(rate[i0:i1]), rate[i0:i1], -np.inf)
+        top_so_far = np.maximum.accumulate(seg)
+        falling = np.nonzero((np.arange(i0, i1) > e) & (top_so_far > 0) & (seg < rate_share * top_so_far))[0]
+        if falling.size == 0:
+            continue
+        j = i0 + int(falling[0])
+        level = rate_share * top_so_far[j - i0]
+        r0, r1 = rate[j - 1], rate[j]
+        frac = (r0 - level) / (r0 - r1) if np.isfinite(r0) and r0 > level else 1.0
+        x = float(t[j - 1] + frac * (t[j] - t[j - 1]))
         if np.isfinite(x):
             offs.append(x)
     return np.unique(np.array(offs, float)), w

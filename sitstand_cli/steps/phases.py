@@ -291,8 +291,9 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
     length = None
     streams_present = rec.get("streams", [])
     fcols: dict[str, np.ndarray] = {}
+    fmeta: dict[str, Any] = {}
     if "force" in streams_present:
-        fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+        fcols, fmeta = read_arrays(dataset / _stream_path(name, "force", "filtered"))
     has = lambda c: c in fcols and bool(np.isfinite(fcols[c]).any())  # noqa: E731
     events = _recording_events(dataset, name, rec)
     available = {"seat": has("seat_Fz"), "foot": has("foot_Fz"), "kinematics": kin is not None, "events": bool(events)}
@@ -323,11 +324,16 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         streams["force"] = (fcols["time"], np.column_stack([fcols[c] for c in fchans]))
     seat_off = None
     if source == "foot":
-        acc, share = (None, 1.0) if kin is None else _com_acc_z(kin, theta, sex, fcols["time"])
-        seat_off, level = seatoff.seat_offs_from_foot(fcols["time"], fcols["foot_Fz"], com_acc_z_m_s2=acc,
-                                                      moving_mass_share=share, min_loaded_s=params.min_loaded_s)
+        if kin is None:  # issue 20: the end of the feet's steep loading (signals/seatoff.py)
+            seat_off, level = seatoff.seat_offs_from_foot_rate(fcols["time"], fcols["foot_Fz"],
+                                                               min_loaded_s=params.min_loaded_s)
+        else:
+            acc, share = _com_acc_z(kin, theta, sex, fcols["time"])
+            seat_off, level = seatoff.seat_offs_from_foot(fcols["time"], fcols["foot_Fz"], com_acc_z_m_s2=acc,
+                                                          moving_mass_share=share, min_loaded_s=params.min_loaded_s)
         info["foot_standing_level_n"] = level
-        info["inertial_term"] = acc is not None
+        info["inertial_term"] = kin is not None
+        info["method"] = "force rate" if kin is None else "momentum balance"
     elif source == "kinematics":
         hip = LANDMARKS.index("hip")
         seat_off = seatoff.seat_offs_from_hip(kin.time_s, kin.points[:, hip, 1], kin.points_velocity[:, hip, 1],
@@ -336,19 +342,30 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         seat_off = seatoff.seat_offs_from_events(events, params.seat_off_event_pattern)
         info["events"] = len(events)
     if seat_off is not None and seat_off.size == 0:
-        what = {"foot": "the foot force never rises to the standing level after a seated period",
+        what = {"foot": ("no seated period is followed by the feet's loading" if kin is None
+                         else "the foot force never rises to the standing level after a seated period"),
                 "kinematics": f"the hip never rises at ≥ {params.hip_velocity_m_s} m/s after a seated period",
                 "events": f"no event label matches {params.seat_off_event_pattern!r} "
                           f"(labels: {', '.join(sorted({lab for lab, _ in events})) or 'none'})"}[source]
         raise SitstandError(f"{name}: no seat-off found from the {source}: {what}")
     if source != "seat":
         warn(bucket, f"{name}: no seat force used: seat-offs from the {source}"
-                     + (" (the feet reach the standing load a few tens of ms before the seat unloads)" if source == "foot" else ""))
-    seg = segment_recording(
-        name, fcols.get("time"), fcols.get("seat_Fz"), seat_off_s=seat_off, streams=streams, finite_streams=("force",),
-        grids=grids, tare=tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,
-        min_loaded_s=params.min_loaded_s, min_load_n=params.min_load_n,
-        window_before_s=params.window_before_s, window_after_s=params.window_after_s, **kin_kwargs)
+                     + ({True: " (the end of the feet's steep loading, where their force rate falls to half its peak)",
+                         False: " (the momentum balance with the markers' centre-of-mass acceleration)"}[kin is None]
+                        if source == "foot" else ""))
+    try:
+        seg = segment_recording(
+            name, fcols.get("time"), fcols.get("seat_Fz"), seat_off_s=seat_off, streams=streams, finite_streams=("force",),
+            grids=grids, tare=tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,
+            min_loaded_s=params.min_loaded_s, min_load_n=params.min_load_n,
+            window_before_s=params.window_before_s, window_after_s=params.window_after_s, **kin_kwargs)
+    except SitstandError as exc:
+        unit = str((fmeta.get("units") or {}).get("seat_Fz", "N")).strip()
+        if source != "seat" or unit == "N":
+            raise
+        said = f"in {unit!r}" if unit else "without a unit"
+        raise SitstandError(f"{exc} — the seat force seat_Fz was ingested {said}, not N: give [force.scale] seat_Fz "
+                            f"= <newtons per unit> in subject.toml (p2 and min_load_n are newtons)") from None
     bucket.extend(seg.warnings)
     return seg, fchans, length, info
 

@@ -28,7 +28,8 @@ The package's rooms (docs/CONVENTIONS.md "synth/"): :mod:`._common` (rates, name
 building blocks), :mod:`.motion` (body lengths and the motion design), :mod:`.events` (SPEC §4
 events and their placement), :mod:`.capacity` (the muscle-capacity LPs), :mod:`.drive` (the
 muscle drive), :mod:`.markers`, :mod:`.design` (the reference body, the schedule, the option
-checks) and :mod:`.files` (:func:`make_subject`, writing the folder). Callers import every name
+checks), :mod:`.files` (:func:`make_subject`, writing the folder) and :mod:`.rises`
+(:func:`force_rises`: seat and foot forces of slow rises, issue 20). Callers import every name
 from ``sitstand_cli.synth``; a test that replaces a helper patches the room that calls it.
 """
 
@@ -44,6 +45,7 @@ from .events import _place_reachable, _refine_crossing, _refine_maximum, measure
 from .files import SynthResult, make_subject
 from .markers import PELVIS_DEPTH_M, PELVIS_TILT_RAD, _lab_markers, _sagittal_markers
 from .motion import SMOOTH_SIGMA_S, _Rep, _Smoothed, default_lengths
+from .rises import ForceRises, force_rises
 
 __all__ = [
     "SynthResult",
@@ -64,4 +66,6 @@ __all__ = [
     "SMOOTH_SIGMA_S",
     "HEIGHT_RANGE_M",
     "REF_HEIGHT_M",
+    "ForceRises",
+    "force_rises",
 ]

@@ -1,0 +1,178 @@
+"""Force-level sit-to-stand rises: the vertical force under the seat and under the feet of a
+sensorised chair, from a body's vertical momentum balance, with the seat-off known exactly
+(issue 20 item 7; docs/synth.md "Force-level rises").
+
+The full synthetic subject (:func:`sitstand_cli.synth.make_subject`) designs a whole motion whose
+feet overshoot the body weight by 10–30 % after seat-off, as healthy adults do. A slow riser's
+feet barely do: the body gets its upward speed while the seat still carries part of the weight,
+and after seat-off the centre of mass only decelerates, so the feet reach the body weight at the
+end of the rise, long after the seat unloaded. :func:`force_rises` writes that shape, and any
+shape in between, from three ingredients drawn per rise:
+
+* the centre of mass's vertical path: a quintic smooth-step of ``rise_m`` over ``rise_s``; its
+  acceleration ``a(t)`` is exact;
+* the seat's unloading: from ``seat_share · W`` to 0 over ``unload_s``, its rate a pulse
+  ``∝ u^p (1 − u)^q`` (u = 0 … 1 over the unloading; ``q = 0`` ends with a finite rate, as a
+  firm seat does when the thighs lift off, ``q = 1`` ends smoothly, as a soft cushion does);
+  the unloading ends at ``lead`` × ``rise_s`` after the centre of mass starts rising;
+* the vertical momentum balance of the whole body: ``F_seat + F_feet = W + M·a``, so
+  ``F_feet = W + M·a − F_seat`` (W = M·g).
+
+A draw is kept only where the feet's noise-free force stays ≤ ``overshoot_max`` × W and ≥ 0
+(redrawn otherwise, deterministically from ``seed``). The sit-down after each rise is the mirror
+(the centre of mass lowered by ``rise_m``, the seat loading by a smooth-step from its touch-down).
+The body sways all along (three slow sines, at most 0.3 % of W in all); white noise is added last.
+
+The true seat-off of a rise is where the noise-free seat force falls through ``p2_n`` (SPEC §4:
+5 N), exactly (the inverse of the unloading's regularised incomplete beta function), i.e. what
+the seat plate's own seat-off (:func:`sitstand_cli.signals.phases.find_seat_offs`) gives on it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sitstand_cli.constants import GRAVITY_M_S2
+from sitstand_cli.errors import SitstandError
+
+from ._common import P2_N, _Channel, _smoothstep
+
+__all__ = ["ForceRises", "force_rises"]
+
+#: Largest body sway, share of W (added to the foot force all along).
+SWAY_SHARE = 0.003
+
+#: Longest rise (the centre of mass's push, cruise and brake), s: slow, frail risers take 2–4 s.
+MAX_RISE_S = 4.5
+
+#: Ranges the rises are drawn from (uniform): (low, high).
+RISE_RANGES: dict[str, tuple[float, float]] = {
+    "seat_share": (0.50, 0.85),   # share of the body weight on the seat while seated
+    "unload_s": (0.30, 1.00),     # duration of the seat's unloading, s
+    "p": (1.0, 3.0),              # unloading rate ∝ u^p (1 − u)^q
+    "q": (0.0, 0.5),
+    "speed_m_s": (0.08, 0.40),    # the centre of mass's largest upward speed, m/s
+    "push_s": (0.30, 2.00),       # duration of the acceleration to it, s
+    "lead_s": (0.0, 0.10),        # the acceleration starts this long before the seat has unloaded, s
+    "brake_s": (0.50, 2.00),      # duration of the deceleration back to rest, s
+    "rise_m": (0.20, 0.40),       # vertical rise of the centre of mass, m
+    "sit_s": (1.5, 2.2),          # duration of the sit-down's descent, s
+    "stand_s": (0.6, 3.0),        # standing between the end of the rise and the sit-down, s
+    "seated_s": (1.5, 3.0),       # seated before a rise, s
+}
+
+
+@dataclass(frozen=True)
+class ForceRises:
+    """Vertical forces (N, on the body, z up) on a common time base and the truth."""
+
+    time_s: np.ndarray          # (T,) from 0
+    seat_fz_n: np.ndarray       # (T,) with noise
+    foot_fz_n: np.ndarray       # (T,) with noise
+    seat_off_s: np.ndarray      # (R,) true seat-offs: the noise-free seat force falls through p2_n
+    unload_end_s: np.ndarray    # (R,) the seat force reaches 0
+    weight_n: float             # W = M g
+    overshoot: np.ndarray       # (R,) largest noise-free foot force of each rise (to its sit-down) / W
+    foot_at_seat_off: np.ndarray  # (R,) noise-free foot force at the true seat-off / W
+    draws: list[dict]           # the drawn parameters of each rise
+
+
+def _unloading(u: np.ndarray, p: float, q: float) -> np.ndarray:
+    """Share of the seated load already moved off the seat at u ∈ [0, 1] (0 before, 1 after):
+    the regularised incomplete beta function I_u(p + 1, q + 1)."""
+    from scipy.special import betainc
+
+    return betainc(p + 1.0, q + 1.0, np.clip(u, 0.0, 1.0))
+
+
+def _draw(rng: np.random.Generator) -> dict:
+    d = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in RISE_RANGES.items()}
+    # the centre of mass rises at its largest speed between the push and the brake
+    d["cruise_s"] = d["rise_m"] / d["speed_m_s"] - 0.5 * (d["push_s"] + d["brake_s"])
+    return d
+
+
+def _rise_forces(t: np.ndarray, start: float, d: dict, w: float, mass: float) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free seat and feet forces of one rise and its sit-down on ``t``, the seat's
+    unloading starting at ``start``."""
+    speed = _Channel(0.0)  # the centre of mass's vertical velocity, m/s
+    push0 = start + d["unload_s"] - d["lead_s"]
+    brake0 = push0 + d["push_s"] + d["cruise_s"]
+    speed.ramp(push0, push0 + d["push_s"], d["speed_m_s"])
+    speed.ramp(brake0, brake0 + d["brake_s"], -d["speed_m_s"])
+    down0 = brake0 + d["brake_s"] + d["stand_s"]
+    height = _Channel(0.0)  # the sit-down: the centre of mass lowered by rise_m
+    height.ramp(down0, down0 + d["sit_s"], -d["rise_m"])
+    acc = speed(t)[1] + height(t)[2]
+    unloaded = _unloading((t - start) / d["unload_s"], d["p"], d["q"])
+    touch = down0 + 0.55 * d["sit_s"]  # the thighs meet the seat; the seat takes the load until the descent ends
+    loaded = _smoothstep((t - touch) / (down0 + d["sit_s"] - touch))[0]
+    seat = d["seat_share"] * w * np.where(t < down0, 1.0 - unloaded, loaded)
+    return seat, w + mass * acc - seat
+
+
+def _rise_end(start: float, d: dict) -> float:
+    """End of the sit-down after the rise whose unloading starts at ``start``."""
+    return (start + d["unload_s"] - d["lead_s"] + d["push_s"] + d["cruise_s"] + d["brake_s"] + d["stand_s"]
+            + d["sit_s"])
+
+
+def force_rises(
+    seed: int = 0, *, n_rises: int = 5, rate_hz: float = 64.0, body_mass_kg: float = 70.0, noise_n: float = 0.5,
+    overshoot_max: float = 1.02, p2_n: float = P2_N, max_draws: int = 500,
+) -> ForceRises:
+    """``n_rises`` sit-to-stands in one recording (seated first, seated last), sampled at
+    ``rate_hz``; noise SD ``noise_n`` (N, white). Every rise's noise-free foot force stays
+    ≤ ``overshoot_max`` × W. Deterministic from ``seed``."""
+    if not (isinstance(n_rises, int) and n_rises >= 1):
+        raise SitstandError(f"invalid n_rises {n_rises!r}: expected an integer ≥ 1")
+    if not rate_hz >= 20.0:
+        raise SitstandError(f"invalid rate_hz {rate_hz!r}: expected ≥ 20 Hz")
+    if not (body_mass_kg > 0 and noise_n >= 0 and overshoot_max >= 1.0):
+        raise SitstandError("invalid force_rises options: body_mass_kg > 0, noise_n ≥ 0 and overshoot_max ≥ 1 expected")
+    rng = np.random.default_rng(seed)
+    w = body_mass_kg * GRAVITY_M_S2
+    draws, starts = [], []
+    clock = 0.0
+    for _ in range(n_rises):
+        for _attempt in range(max_draws):
+            d = _draw(rng)
+            if not 0.0 <= d["cruise_s"] <= MAX_RISE_S - d["push_s"] - d["brake_s"]:
+                continue  # the rise does not fit that speed, or takes too long
+            t0 = clock + d["seated_s"]
+            tl = np.arange(clock, _rise_end(t0, d) + 0.5, 1e-3)
+            seat, foot = _rise_forces(tl, t0, d, w, body_mass_kg)
+            if foot.max() <= (overshoot_max - SWAY_SHARE) * w and foot.min() >= 0.0:
+                break
+        else:
+            raise SitstandError(f"force_rises: no rise with a foot force ≤ {overshoot_max} × W in {max_draws} draws")
+        draws.append(d)
+        starts.append(t0)
+        clock = _rise_end(t0, d)
+    duration = clock + float(rng.uniform(*RISE_RANGES["seated_s"]))
+    t = np.arange(0.0, duration, 1.0 / rate_hz)
+    seat = np.zeros_like(t)
+    foot = np.zeros_like(t)
+    bounds = [0.0, *[_rise_end(t0, d) for t0, d in zip(starts[:-1], draws[:-1])], np.inf]
+    offs, ends, rising = [], [], []
+    from scipy.special import betaincinv
+
+    for k, (t0, d) in enumerate(zip(starts, draws)):
+        m = (t >= bounds[k]) & (t < bounds[k + 1])
+        seat[m], foot[m] = _rise_forces(t[m], t0, d, w, body_mass_kg)
+        end = t0 + d["unload_s"]
+        u_off = float(betaincinv(d["p"] + 1.0, d["q"] + 1.0, 1.0 - p2_n / (d["seat_share"] * w)))
+        offs.append(end - d["unload_s"] + u_off * d["unload_s"])
+        ends.append(end)
+        rising.append((t0, _rise_end(t0, d) - d["sit_s"]))  # from the unloading's start to the sit-down's
+    # the body sways all the time (the sum of three slow sines, at most SWAY_SHARE of W)
+    foot = foot + sum(SWAY_SHARE / 3.0 * w * np.sin(2 * np.pi * f * t + ph)
+                      for f, ph in zip(rng.uniform(0.2, 1.2, 3), rng.uniform(0, 2 * np.pi, 3)))
+    offs_a = np.array(offs)
+    over = np.array([foot[(t >= a) & (t <= b)].max() / w for a, b in rising])
+    at_off = np.interp(offs_a, t, foot) / w
+    seat = seat + rng.normal(0.0, noise_n, t.size)
+    foot = foot + rng.normal(0.0, noise_n, t.size)
+    return ForceRises(t, seat, foot, offs_a, np.array(ends), w, over, at_off, draws)
