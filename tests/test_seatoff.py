@@ -22,6 +22,7 @@ from sitstand_cli.signals.seatoff import (
     normalise_events,
     seat_offs_from_events,
     seat_offs_from_foot,
+    seat_offs_from_foot_rate,
     seat_offs_from_hip,
     standing_level,
 )
@@ -57,6 +58,50 @@ def test_foot_force_seat_off_is_where_the_feet_reach_the_standing_load():
     assert level2 == pytest.approx(w + 52.0, rel=1e-9)
     # someone who never sits: no seat-off
     assert seat_offs_from_foot(t, np.full_like(t, w) + np.sin(t))[0].size == 0
+
+
+def _steep_then_creep(t, ends, *, seated=300.0, w=700.0, fast=0.97, creep_s=1.0, second=0.0):
+    """Foot force of rises whose seat unloads with a rate rising linearly to the end (the feet
+    take the load as 300 + (0.97 W − 300)·u², u = 0 … 1 over 0.4 s, ending at each of ``ends``),
+    then creep to W over ``creep_s`` (the body's deceleration ending); ``second`` adds a later,
+    steeper push (a bump of that many N, 0.15–0.45 s after the end). Sit down 3 s later."""
+    f = np.full_like(t, seated)
+    for end in ends:
+        u = np.clip((t - (end - 0.4)) / 0.4, 0.0, 1.0)
+        rise = (fast * w - seated) * u**2
+        c = np.clip((t - end) / creep_s, 0.0, 1.0)
+        rise = rise + (1.0 - fast) * w * (3 * c**2 - 2 * c**3)
+        b = np.clip((t - end - 0.15) / 0.3, 0.0, 1.0)
+        rise = rise + second * np.sin(np.pi * b) ** 2
+        down = np.clip((t - end - 3.0) / 1.0, 0.0, 1.0)
+        f = f + rise * (1.0 - down)
+    return f
+
+
+def test_foot_rate_seat_off_is_the_end_of_the_steep_loading():
+    """The seat's unloading is the feet's loading: the seat-off is where the foot force stops
+    rising fast, whether or not the feet then reach the standing load quickly. Exact rate (no
+    smoothing): within one sample (1/128 s) of the end of the unloading; the old rule (the feet
+    reach W) is a creep later."""
+    t = np.arange(0, 22, 1 / 128)
+    ends = np.array([3.0, 9.5, 16.0])
+    f = _steep_then_creep(t, ends)
+    offs, level = seat_offs_from_foot_rate(t, f, rate_cutoff_hz=None)
+    assert level == pytest.approx(700.0, rel=1e-6)
+    np.testing.assert_allclose(offs, ends, atol=1 / 128)
+    old = seat_offs_from_foot(t, f)[0]
+    assert np.all(old - ends > 0.3), old - ends  # the feet reach W only at the end of the creep
+    # the default 8 Hz low-pass of the rate moves it by a few ms only
+    np.testing.assert_allclose(seat_offs_from_foot_rate(t, f)[0], ends, atol=0.015)
+    # unit-free: a plate in volts (0.025 V/N) with an offset gives the same times
+    np.testing.assert_allclose(seat_offs_from_foot_rate(t, 0.025 * f + 1.3, rate_cutoff_hz=None)[0], offs, atol=1e-9)
+    # a steeper second push after seat-off (peak foot force rate later) does not move it
+    f2 = _steep_then_creep(t, ends, second=300.0)
+    np.testing.assert_allclose(seat_offs_from_foot_rate(t, f2, rate_cutoff_hz=None)[0], ends, atol=1 / 128)
+    # someone who never sits: no seat-off; a bad share is named
+    assert seat_offs_from_foot_rate(t, np.full_like(t, 700.0) + np.sin(t))[0].size == 0
+    with pytest.raises(SitstandError, match="rate_share"):
+        seat_offs_from_foot_rate(t, f, rate_share=1.5)
 
 
 def test_hip_rise_seat_off_is_the_velocity_crossing():
@@ -109,6 +154,78 @@ def test_auto_takes_the_first_available_source_and_a_missing_one_is_named():
         choose_source("chair", have)
 
 
+# ------------------------------------------------ synthetic slow rises (synth.force_rises, issue 20)
+
+
+def test_force_rises_obey_the_momentum_balance_and_the_bound():
+    """The generator's own truth: without noise, the seat plate's seat-off (SPEC §4, p2 = 5 N)
+    is the planted one; the feet never carry more than 1.02 W; the vertical impulse of seat +
+    feet − W over the whole recording (rest to rest) is zero up to the body sway's."""
+    from sitstand_cli.synth import force_rises
+
+    r = force_rises(3, rate_hz=128.0, noise_n=0.0, body_mass_kg=64.0)
+    t, w = r.time_s, r.weight_n
+    assert w == pytest.approx(64.0 * G)
+    assert r.seat_off_s.size == r.unload_end_s.size == 5
+    assert np.all(r.overshoot <= 1.02) and np.all(r.overshoot >= 1.0)
+    assert r.foot_fz_n.max() <= 1.02 * w
+    np.testing.assert_allclose(find_seat_offs(t, r.seat_fz_n), r.seat_off_s, atol=2e-3)
+    assert np.all((r.unload_end_s - r.seat_off_s > 0) & (r.unload_end_s - r.seat_off_s < 0.2))
+    impulse = np.sum(r.seat_fz_n + r.foot_fz_n - w) / 128.0
+    assert abs(impulse) < 0.002 * w, impulse / w  # sway ±0.3 % W at 0.2–1.2 Hz: ≤ 0.0025 W·s
+    seated_impulse = np.sum(r.seat_fz_n) / 128.0
+    assert seated_impulse > 3.0 * w  # (so the balance above is not trivial)
+    again = force_rises(3, rate_hz=128.0, noise_n=0.0, body_mass_kg=64.0)
+    np.testing.assert_array_equal(again.foot_fz_n, r.foot_fz_n)
+    with pytest.raises(SitstandError, match="n_rises"):
+        force_rises(0, n_rises=0)
+
+
+@pytest.mark.parametrize("rate_hz", [64.0, 128.0])
+def test_slow_rises_seat_off_from_the_feet_within_30_ms(rate_hz):
+    """Issue 20's bar: synthetic rises whose foot force never exceeds 1.02 × body weight, every
+    seat-off from the feet within 30 ms of the truth (measured −11.3 … +7.7 ms on these 50 per
+    rate; −27 … +9 ms on 300 others). Ten recordings of five rises: noise SD
+    0.5, 2 and 5 N, body mass 50–110 kg, some plates in volts with an offset (0.025 V/N, +1.3 V:
+    unit-free), filtered as the filter step does (20 Hz). The old rule (the feet reach the
+    standing load) misses 9 (64 Hz) and 5 (128 Hz) of them by more than 30 ms, up to +155 ms
+    (late: the feet creep up to W; overshoot 1.007–1.019)."""
+    from sitstand_cli.synth import force_rises
+
+    new, old, over = [], [], []
+    for seed in range(10):
+        r = force_rises(seed, rate_hz=rate_hz, noise_n=(0.5, 2.0, 5.0)[seed % 3], body_mass_kg=(50.0, 70.0, 110.0)[seed % 3])
+        foot = r.foot_fz_n if seed % 2 == 0 else 0.025 * r.foot_fz_n + 1.3
+        foot = filter_force(foot, rate_hz, 20.0)
+        found = seat_offs_from_foot_rate(r.time_s, foot)[0]
+        assert found.size == r.seat_off_s.size, (seed, found, r.seat_off_s)
+        new += (found - r.seat_off_s).tolist()
+        o = seat_offs_from_foot(r.time_s, foot)[0]
+        old += (o - r.seat_off_s).tolist() if o.size == r.seat_off_s.size else [np.inf]
+        over += r.overshoot.tolist()
+    new, old = np.array(new), np.array(old)
+    assert np.all(np.abs(new) <= 0.030), new
+    assert np.mean(np.abs(new)) < 0.010
+    assert np.any(np.abs(old) > 0.030)
+    assert max(over) <= 1.02 and min(over) < 1.01
+
+
+def test_foot_rate_on_the_synthetic_subject_without_markers():
+    """The full synthetic subject (feet up to 1.31 W after seat-off, a second push 0.2 s after
+    it): the feet-only seat-offs within 10 ms of the planted ones (measured −6 … −4 ms); the old
+    rule −39 … −46 ms."""
+    truth = json.loads((SAMPLE_DATA / "synth01" / "truth.json").read_text())
+    for rec in truth["recordings"]:
+        d = pd.read_csv(SAMPLE_DATA / "synth01" / f"{rec['name']}_force.csv")
+        t = d["time"].to_numpy(float)
+        foot = filter_force(d["Foot_Fz [N]"].to_numpy(float), 64.0, 20.0)
+        planted = np.array(rec["seat_off_s"])
+        found = seat_offs_from_foot_rate(t, foot)[0]
+        assert found.size == planted.size
+        assert np.all(np.abs(found - planted) < 0.010), found - planted
+        assert np.all(seat_offs_from_foot(t, foot)[0] - planted < -0.030)
+
+
 # --------------------------------------------------------------------------- Eurobench chair
 
 EB = "external/eurobench_pi_bench/"
@@ -137,6 +254,13 @@ def test_eurobench_seat_offs_from_the_foot_force(subject):
     tared = tare_seat(seat, t, "auto")[0]
     weight = np.median((tared + feet)[tared > 30.0])
     assert level == pytest.approx(weight, rel=0.15)
+    # issue 20: the end of the feet's steep loading, 5/5 within 30 ms (measured +1.0 … +7.4 ms
+    # and −7.9 … −1.1 ms for 01, +1.0 … +17.7 ms for 03), however far the feet go above W
+    rate_based, level2 = seat_offs_from_foot_rate(t, feet)
+    assert level2 == level
+    d = rate_based - from_seat
+    assert rate_based.size == 5 and np.all(np.abs(d) < 0.030), d
+    assert np.all(np.abs(d) < np.abs(diff)) or np.abs(d).max() < 0.020
 
 
 # ------------------------------------------------- synthetic subject with its seat force removed
@@ -322,7 +446,8 @@ def test_cli_option(runs, tmp_path):
 
 def test_eurobench_feet_plate_only_through_the_cli(tmp_path):
     """The Eurobench recording with only its feet plate mapped: ingest, filter, segment-phases
-    from the command line give the 5 repetitions of the seat-plate run, within 50 ms."""
+    from the command line give the 5 repetitions of the seat-plate run, within 30 ms (issue 20:
+    the feet's force rate, no markers)."""
     from typer.testing import CliRunner
 
     from sitstand_cli.cli import app
@@ -359,5 +484,100 @@ force_file = "trial.csv"
         reps = pd.read_parquet(ds / "phases" / "repetitions.parquet")
         assert len(reps) == 5 and not reps["dropped"].any() and set(reps["seat_off_source"]) == {key}
         seat_offs[plate] = reps["seat_off_s"].to_numpy()
+        manifest = json.loads((ds / "manifest.json").read_text())
+        summary = next(st["summary"] for st in manifest["steps"] if st.get("step") == "segment-phases")
+        if key == "foot":
+            assert summary["seat_off_source"]["5sts"]["method"] == "force rate"
+            assert "the end of the feet's steep loading" in result.output
     d = seat_offs["feet"] - seat_offs["seat"]
-    assert np.all(np.abs(d) < 0.050), d
+    assert np.all(np.abs(d) < 0.030), d
+
+
+# ------------------------------------------------------- force channels in volts (issue 20 item 8)
+
+
+def test_unscaled_force_note_names_the_unit_and_force_scale():
+    from sitstand_cli.io.quality import unscaled_force_note
+
+    volts = np.array([0.1, 1.5, 3.0, 2.9])
+    note = unscaled_force_note("trial.csv", "'Fz_seat'", "seat_Fz", "", volts, 70.0)
+    assert note.startswith("trial.csv: force channel 'Fz_seat' (seat_Fz) has no unit, and its values reach only 2.997 (")
+    assert "0.44 % of the body weight of 70 kg in N, 686 N" in note
+    assert "give [force.scale] seat_Fz = <newtons per unit>" in note
+    note = unscaled_force_note("trial.csv", "'Fz_feet'", "foot_Fz", "mV", volts * 10.0, 70.0)
+    assert "(foot_Fz) is in 'mV', not N" in note and "[force.scale] foot_Fz" in note
+    # the numbers are compared with the body weight in N: 3000 mV is not far below it (ingest's
+    # plain "is in 'mV', not N" warning still applies)
+    assert unscaled_force_note("t", "x", "foot_Fz", "mV", volts * 1e3, 70.0) is None
+    # newtons, a large signal, a horizontal channel, another unit or no mass: nothing to say
+    assert unscaled_force_note("t", "x", "seat_Fz", "N", volts, 70.0) is None
+    assert unscaled_force_note("t", "x", "seat_Fz", "", volts * 300.0, 70.0) is None
+    assert unscaled_force_note("t", "x", "seat_Fx", "V", volts, 70.0) is None
+    assert unscaled_force_note("t", "x", "seat_Fz", "lbf", volts, 70.0) is None
+    assert unscaled_force_note("t", "x", "seat_Fz", "V", volts, None) is None
+
+
+def _volt_subject(folder: Path, unit: str, scale: bool) -> tuple[Path, np.ndarray]:
+    """A sensorised chair in volts (0.025 V/N, offsets as raw load cells have): slow rises from
+    synth.force_rises at 64 Hz; the CSV header gives ``unit`` in brackets (or none)."""
+    from sitstand_cli.synth import force_rises
+
+    r = force_rises(4, rate_hz=64.0, noise_n=1.0, body_mass_kg=70.0)
+    folder.mkdir()
+    suffix = f" [{unit}]" if unit else ""
+    pd.DataFrame({"time": r.time_s, f"Fz_seat{suffix}": 0.025 * r.seat_fz_n + 0.7,
+                  f"Fz_feet{suffix}": 0.025 * r.foot_fz_n + 1.1}).to_csv(folder / "chair.csv", index=False)
+    scales = "[force.scale]\nseat_Fz = 40.0\nfoot_Fz = 40.0\n" if scale else ""
+    (folder / "subject.toml").write_text(f"""format = 1
+[subject]
+id = "chair"
+body_mass_kg = 70.0
+height_m = 1.70
+[[recording]]
+name = "5sts"
+file = "chair.csv"
+force_file = "chair.csv"
+[force]
+seat_Fz = "Fz_seat"
+foot_Fz = "Fz_feet"
+{scales}""")
+    return folder, r.seat_off_s
+
+
+@pytest.mark.parametrize("unit", ["", "V"])
+def test_force_in_volts_is_named_at_ingest_and_at_the_seat_threshold(tmp_path, unit):
+    """A raw chair in volts without [force.scale]: ingest warns once per vertical channel (the
+    unit, the size against the body weight, [force.scale]), stored with the dataset; the seat's
+    p2 threshold then fails with the unit named; the feet alone still give the seat-offs
+    (unit-free) within 30 ms of the truth. With [force.scale] no such warning."""
+    from sitstand_cli import steps
+    from sitstand_cli.errors import SitstandWarning
+    from sitstand_cli.steps.ingest import ingest_subject
+
+    subj, truth = _volt_subject(tmp_path / "raw", unit, scale=False)
+    said = "has no unit" if not unit else "is in 'V', not N"
+    with pytest.warns(SitstandWarning) as caught:
+        ingest_subject(subj, tmp_path / "ds")
+    notes = [str(w.message) for w in caught if "[force.scale]" in str(w.message)]
+    assert len(notes) == 2 and all(said in n and "of the body weight of 70 kg" in n for n in notes), notes
+    assert any("'Fz_seat' (seat_Fz)" in n for n in notes) and any("'Fz_feet' (foot_Fz)" in n for n in notes)
+    manifest = json.loads((tmp_path / "ds" / "manifest.json").read_text())
+    assert sum("[force.scale]" in w for w in manifest["steps"][0]["warnings"]) == 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        steps.run_filter(tmp_path / "ds")
+        with pytest.raises(SitstandError, match=r"never falls below p2 = 5.0 N.*seat force seat_Fz was ingested "
+                                                r"(without a unit|in 'V'), not N: give \[force.scale\] seat_Fz"):
+            steps.run_segment_phases(tmp_path / "ds")
+        steps.run_segment_phases(tmp_path / "ds", steps.PhaseParams(seat_off_source="foot"), force=True)
+    reps = read_arrays(tmp_path / "ds" / "phases" / "repetitions.parquet")[0]
+    kept = ~np.asarray(reps["dropped"], bool)
+    found = np.asarray(reps["seat_off_s"], float)
+    assert found.size == truth.size and np.all(np.abs(found - truth) < 0.030), found - truth
+    assert kept.sum() == truth.size
+    # scaled: no unit warning, and the seat plate works
+    subj2, _ = _volt_subject(tmp_path / "scaled", unit, scale=True)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ingest_subject(subj2, tmp_path / "ds2")
+    assert not [w for w in caught if "[force.scale]" in str(w.message)]

@@ -297,9 +297,10 @@ def _force_columns(subject: Subject, spec: RecordingSpec, rec: Recording, frec: 
             if n in subject.force_offset or n in subject.force_scale:
                 data[:, j] = (data[:, j] - subject.force_offset.get(n, 0.0)) * subject.force_scale.get(n, 1.0)
                 chan_units[j] = "N"
-            elif note := unscaled_force_note(frel, repr(subject.force[n]), n, chan_units[j], data[:, j],
-                                             getattr(subject, "body_mass_kg", None)):
-                warn(bucket, note)  # issue 20: volts or no unit, far below the body weight
+            elif spec.role not in ("empty_chair", "mvc", "static") and (
+                    note := unscaled_force_note(frel, repr(subject.force[n]), n, chan_units[j], data[:, j],
+                                                getattr(subject, "body_mass_kg", None))):
+                warn(bucket, note)  # issue 20: volts or no unit, far below the body weight (an empty chair is near 0)
             elif chan_units[j] and chan_units[j] != "N":
                 warn(bucket, f"{frel}: force channel {subject.force[n]!r} ({n}) is in {chan_units[j]!r}, not N; "
                               f"give [force.scale] in subject.toml to convert it")

@@ -4,7 +4,11 @@
 Sources, in the order ``auto`` tries them:
 
 * ``seat`` — the seat vertical force (:func:`sitstand_cli.signals.phases.find_seat_offs`, SPEC §4);
-* ``foot`` — the vertical force under the feet (:func:`seat_offs_from_foot`): while seated the
+* ``foot`` without markers — the end of the feet's steep loading (:func:`seat_offs_from_foot_rate`,
+  issue 20): the seat's unloading is the feet's loading, so the seat-off is where the foot
+  force's rate falls through half its peak; it needs neither the standing load nor the feet
+  reaching it (measured −8 … +18 ms from the seat plate's on the Eurobench chair);
+* ``foot`` with markers — the momentum balance (:func:`seat_offs_from_foot`): while seated the
   feet carry part of the weight, standing they carry all of it. With ``W`` the standing level
   of the foot force, ``W − F_foot`` is the load on the seat (quasi-static); a seated period is
   a stretch where it exceeds half the seated load for ≥ ``min_loaded_s``, and its seat-off is
@@ -155,20 +159,27 @@ def seat_offs_from_foot_rate(
     min_loaded_s: float = 0.5, min_unloaded_s: float = 0.2, min_seat_share: float = 0.15,
 ) -> tuple[np.ndarray, float]:
     """Seat-offs (absolute, s) from the rate of the vertical foot force, and the standing level
-    used to find the seated periods.
+    used to find the seated periods (issue 20; docs/filtering_and_phases.md §5).
 
     The body's vertical momentum balance is ``F_seat + F_foot = W + M·a``: while the seat
     unloads, the feet take over its load (``dF_foot/dt = −dF_seat/dt + M·da/dt``), so the foot
-    force rises fast; once the seat is empty only the body's acceleration changes it, slowly
-    (``M·da/dt``). The seat-off is the end of that steep loading: the first time after the
-    loading rate's peak that the rate falls through ``rate_share`` (0.5) of that peak
-    (linearly interpolated, at most ``search_s`` after it). The peak is the largest rate within
-    ``peak_s`` (s) of the end of the seated period, where the feet have taken half of the
-    seat's load (the loading of one rise lasts about 0.3–1 s). This needs neither the standing load nor the feet reaching
-    it: the level only finds the seated periods (as :func:`seat_offs_from_foot`: the quasi-static
-    seat load ``W − F_foot`` above half its 99th percentile for ≥ ``min_loaded_s``, dips shorter
-    than ``min_unloaded_s`` merged, at least ``min_seat_share`` of ``W``). Unit-free. The force
-    should be low-pass filtered (the filter step's 20 Hz): the rate is its central difference.
+    force rises fast; once the seat is empty only the body's acceleration changes it
+    (``M·da/dt``, small and slow in a slow rise). The seat-off is the end of that steep loading:
+    after the time the feet have taken half of the seat's quasi-static load (the end of the
+    seated period below), the first time the rate falls through ``rate_share`` (0.5) of the
+    largest rate so far — counted from ``peak_s`` (0.5 s) before that time, so the peak of the
+    loading is in, and a second push after seat-off (a larger peak later) is not — linearly
+    interpolated, at most ``search_s`` (1 s) after it. The rate is the central difference of the
+    force, low-passed at ``rate_cutoff_hz`` (8 Hz, zero-phase Butterworth; None: not; skipped
+    when the recording is too slow for it): a seat's unloading lasts 0.25–1 s, its rate pulse is
+    below ~4 Hz, and differentiation multiplies the noise by 2πf.
+
+    This needs neither the standing load nor the feet reaching it: the level only finds the
+    seated periods (as :func:`seat_offs_from_foot`: the quasi-static seat load ``W − F_foot``
+    above half its 99th percentile for ≥ ``min_loaded_s``, dips shorter than ``min_unloaded_s``
+    merged, at least ``min_seat_share`` of ``W``), where an error of ±20 % in W moves nothing
+    but that half-load time. Unit-free (any scale, any plate offset). ``foot_fz`` should be
+    low-pass filtered as the filter step does (20 Hz).
     """
     t, f = _clean("foot vertical force (foot_Fz)", time_s, foot_fz)
     if not 0.0 < rate_share < 1.0:
