@@ -518,30 +518,22 @@ def test_unscaled_force_note_names_the_unit_and_force_scale():
 
 
 def _volt_subject(folder: Path, unit: str, scale: bool) -> tuple[Path, np.ndarray]:
-    """A sensorised chair in volts (0.025 V/N, offsets as raw load cells have): slow rises from
-    synth.force_rises at 64 Hz; the CSV header gives ``unit`` in brackets (or none)."""
-    from sitstand_cli.synth import force_rises
+    """synth.make_chair_subject's sensorised chair (seat and feet, raw volts at 0.025 V/N plus
+    load-cell offsets, 64 Hz), its CSV header given ``unit`` in brackets (or none), with or
+    without [force.scale]."""
+    from sitstand_cli.synth import make_chair_subject
 
-    r = force_rises(4, rate_hz=64.0, noise_n=1.0, body_mass_kg=70.0)
-    folder.mkdir()
-    suffix = f" [{unit}]" if unit else ""
-    pd.DataFrame({"time": r.time_s, f"Fz_seat{suffix}": 0.025 * r.seat_fz_n + 0.7,
-                  f"Fz_feet{suffix}": 0.025 * r.foot_fz_n + 1.1}).to_csv(folder / "chair.csv", index=False)
-    scales = "[force.scale]\nseat_Fz = 40.0\nfoot_Fz = 40.0\n" if scale else ""
-    (folder / "subject.toml").write_text(f"""format = 1
-[subject]
-id = "chair"
-body_mass_kg = 70.0
-height_m = 1.70
-[[recording]]
-name = "5sts"
-file = "chair.csv"
-force_file = "chair.csv"
-[force]
-seat_Fz = "Fz_seat"
-foot_Fz = "Fz_feet"
-{scales}""")
-    return folder, r.seat_off_s
+    make_chair_subject(folder, 4, rate_hz=64.0, seat=True)
+    truth = json.loads((folder / "truth.json").read_text())
+    if unit:
+        csv = folder / "chair01.csv"
+        lines = csv.read_text().splitlines()
+        lines[0] = ",".join(c if c == "time" else f"{c} [{unit}]" for c in lines[0].split(","))
+        csv.write_text("\n".join(lines) + "\n")
+    if scale:
+        with (folder / "subject.toml").open("a") as fh:
+            fh.write("[force.scale]\nseat_Fz = 40.0\nfoot_Fz = 40.0\n")
+    return folder, np.array(truth["recordings"][0]["seat_off_s"])
 
 
 @pytest.mark.parametrize("unit", ["", "V"])
@@ -555,6 +547,7 @@ def test_force_in_volts_is_named_at_ingest_and_at_the_seat_threshold(tmp_path, u
     from sitstand_cli.steps.ingest import ingest_subject
 
     subj, truth = _volt_subject(tmp_path / "raw", unit, scale=False)
+    assert truth.size == 5
     said = "has no unit" if not unit else "is in 'V', not N"
     with pytest.warns(SitstandWarning) as caught:
         ingest_subject(subj, tmp_path / "ds")
@@ -581,3 +574,55 @@ def test_force_in_volts_is_named_at_ingest_and_at_the_seat_threshold(tmp_path, u
         warnings.simplefilter("always")
         ingest_subject(subj2, tmp_path / "ds2")
     assert not [w for w in caught if "[force.scale]" in str(w.message)]
+
+
+def test_feet_only_chair_from_init_to_seat_offs(tmp_path):
+    """Protocol 4 end to end as a new user meets it: synth's feet-only chair in raw volts,
+    `init CSV --out S`, only the mass and the height written in, then ingest (the unit warning),
+    filter, segment-phases: the five seat-offs from the feet, within 30 ms of the truth."""
+    from typer.testing import CliRunner
+
+    from sitstand_cli.cli import app
+    from sitstand_cli.synth import make_chair_subject
+
+    lab = make_chair_subject(tmp_path / "lab", 7, rate_hz=128.0)
+    truth = np.array(json.loads((lab / "truth.json").read_text())["recordings"][0]["seat_off_s"])
+    runner = CliRunner()
+    res = runner.invoke(app, ["init", str(lab / "chair01.csv"), "--out", str(tmp_path / "S")])
+    assert res.exit_code == 0, res.output
+    toml = tmp_path / "S" / "subject.toml"
+    text = toml.read_text()
+    assert 'foot_Fz = "Fz_feet"' in text
+    lines = [("body_mass_kg = 70.0" if "# body_mass_kg" in ln else "height_m = 1.70" if "# height_m" in ln else ln)
+             for ln in text.splitlines()]
+    toml.write_text("\n".join(lines) + "\n")
+    ds = tmp_path / "D"
+    res = runner.invoke(app, ["ingest", str(tmp_path / "S"), "--out", str(ds)])
+    assert res.exit_code == 0, res.output
+    assert "has no unit, and its values reach only" in res.output and "[force.scale] foot_Fz" in res.output
+    for args in (["filter", str(ds)], ["segment-phases", str(ds)]):
+        res = runner.invoke(app, args)
+        assert res.exit_code == 0, res.output
+    assert "seat-off from: chair01 foot" in res.output and "5 repetitions (0 dropped)" in res.output
+    found = pd.read_parquet(ds / "phases" / "repetitions.parquet")["seat_off_s"].to_numpy()
+    assert found.size == 5 and np.all(np.abs(found - truth) < 0.030), found - truth
+
+
+def test_make_chair_subject_writes_the_rises_in_volts_atomically(tmp_path):
+    from sitstand_cli.synth import force_rises, make_chair_subject
+
+    out = make_chair_subject(tmp_path / "chair", 2, recordings=2, rate_hz=64.0, seat=True, noise_n=0.5)
+    assert sorted(p.name for p in out.iterdir()) == ["chair01.csv", "chair02.csv", "subject.toml", "truth.json"]
+    d = pd.read_csv(out / "chair02.csv")
+    r = force_rises(3, rate_hz=64.0, noise_n=0.5)  # recording k from seed + k
+    np.testing.assert_allclose(d["Fz_feet"], 0.025 * r.foot_fz_n + 1.1, rtol=1e-8)
+    np.testing.assert_allclose(d["Fz_seat"], 0.025 * r.seat_fz_n + 0.7, rtol=1e-8)
+    truth = json.loads((out / "truth.json").read_text())
+    np.testing.assert_allclose(truth["recordings"][1]["seat_off_s"], r.seat_off_s)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging left
+    with pytest.raises(SitstandError, match="is not empty"):
+        make_chair_subject(out, 5)
+    np.testing.assert_allclose(pd.read_csv(out / "chair02.csv")["Fz_feet"], d["Fz_feet"])  # untouched
+    with pytest.raises(SitstandError, match="volts_per_newton"):
+        make_chair_subject(tmp_path / "bad", volts_per_newton=-1.0)
+    assert not (tmp_path / "bad").exists()

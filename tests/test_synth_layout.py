@@ -24,7 +24,7 @@ ALLOWED = {
     "markers": {"_common", "sitstand_cli.signals.landmarks"},
     "design": {"_common", "motion"},
     "files": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "sitstand_cli.__version__"},
-    "rises": {"_common"},
+    "rises": {"_common", "files"},
     "__init__": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "files", "rises"},
 }
 
@@ -32,7 +32,7 @@ ALLOWED = {
 USED = ("make_subject", "default_lengths", "planted_synergies", "muscle_capacity", "MARKER_LABELS", "MARKER_MAP",
         "MARKER_RATE_HZ", "REF_HEIGHT_M", "SMOOTH_SIGMA_S", "_Rep", "_Smoothed", "_body_chair", "_lab_markers",
         "_lean_com_x", "_place_reachable", "_sagittal_markers", "_seated_hip_x", "_validate_options",
-        "_refine_crossing", "_refine_maximum", "_min_duration_s", "force_rises")
+        "_refine_crossing", "_refine_maximum", "_min_duration_s", "force_rises", "make_chair_subject")
 
 
 def test_every_room_is_listed():

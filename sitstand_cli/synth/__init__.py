@@ -45,7 +45,7 @@ from .events import _place_reachable, _refine_crossing, _refine_maximum, measure
 from .files import SynthResult, make_subject
 from .markers import PELVIS_DEPTH_M, PELVIS_TILT_RAD, _lab_markers, _sagittal_markers
 from .motion import SMOOTH_SIGMA_S, _Rep, _Smoothed, default_lengths
-from .rises import ForceRises, force_rises
+from .rises import CHAIR_COLUMNS, ForceRises, force_rises, make_chair_subject
 
 __all__ = [
     "SynthResult",
@@ -68,4 +68,6 @@ __all__ = [
     "REF_HEIGHT_M",
     "ForceRises",
     "force_rises",
+    "make_chair_subject",
+    "CHAIR_COLUMNS",
 ]

@@ -30,7 +30,9 @@ the seat plate's own seat-off (:func:`sitstand_cli.signals.phases.find_seat_offs
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -39,7 +41,7 @@ from sitstand_cli.errors import SitstandError
 
 from ._common import P2_N, _Channel, _smoothstep
 
-__all__ = ["ForceRises", "force_rises"]
+__all__ = ["ForceRises", "force_rises", "make_chair_subject", "CHAIR_COLUMNS"]
 
 #: Largest body sway, share of W (added to the foot force all along).
 SWAY_SHARE = 0.003
@@ -176,3 +178,78 @@ def force_rises(
     seat = seat + rng.normal(0.0, noise_n, t.size)
     foot = foot + rng.normal(0.0, noise_n, t.size)
     return ForceRises(t, seat, foot, offs_a, np.array(ends), w, over, at_off, draws)
+
+
+#: Column labels of the chair CSV that :func:`make_chair_subject` writes (as a sensorised
+#: chair's software names its plates' vertical channels).
+CHAIR_COLUMNS = {"seat_Fz": "Fz_seat", "foot_Fz": "Fz_feet"}
+
+
+def make_chair_subject(
+    out_dir: str | Path, seed: int = 0, *, recordings: int = 1, n_rises: int = 5, rate_hz: float = 128.0,
+    body_mass_kg: float = 70.0, height_m: float = 1.70, noise_n: float = 1.0, seat: bool = False,
+    volts_per_newton: float | None = 0.025, overwrite: bool = False,
+) -> Path:
+    """A subject folder of the sensorised-chair protocol (issue 20, protocol 4): per recording a
+    ``chairNN.csv`` (``time`` s, ``Fz_feet`` and, with ``seat``, ``Fz_seat``; no units row, as
+    the Eurobench chair writes it) of :func:`force_rises` (recording k from seed ``seed + k``),
+    in raw volts (``volts_per_newton`` V/N plus a load-cell offset of 0.7 V seat, 1.1 V feet;
+    None: newtons), a ``subject.toml`` with the mass, the height and ``[force]`` only (no
+    ``[force.scale]``: the volts are left for the user, or for ingest's unit warning), and
+    ``truth.json`` (per recording the true seat-offs, unloading ends, overshoots, the weight,
+    the volts factor). Written into a staging folder beside ``out_dir`` and renamed into place;
+    an existing non-empty ``out_dir`` needs ``overwrite``. Returns ``out_dir``."""
+    import json
+    import shutil
+    import tempfile
+
+    from .files import _move_into_place, _umask
+
+    if not (isinstance(recordings, int) and recordings >= 1):
+        raise SitstandError(f"invalid recordings {recordings!r}: expected an integer ≥ 1")
+    if volts_per_newton is not None and not volts_per_newton > 0:
+        raise SitstandError(f"invalid volts_per_newton {volts_per_newton!r}: expected a number > 0 (or None for newtons)")
+    target = Path(out_dir).absolute()
+    if target.exists() or target.is_symlink():
+        if not target.is_dir() or target.is_symlink():
+            raise SitstandError(f"output folder {out_dir} exists and is not a folder")
+        if any(target.iterdir()) and not overwrite:
+            raise SitstandError(f"output folder {out_dir} is not empty (use overwrite)")
+    rises = [force_rises(seed + k, n_rises=n_rises, rate_hz=rate_hz, body_mass_kg=body_mass_kg, noise_n=noise_n)
+             for k in range(recordings)]  # (options checked here, before anything is created)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.staging-", dir=target.parent))
+    done = False
+    try:
+        os.chmod(staging, 0o777 & ~_umask())
+        names, truth = [], {"seed": seed, "weight_n": rises[0].weight_n, "volts_per_newton": volts_per_newton,
+                            "offset_v": {"seat_Fz": 0.7, "foot_Fz": 1.1} if volts_per_newton else None,
+                            "recordings": []}
+        for k, r in enumerate(rises):
+            name = f"chair{k + 1:02d}"
+            names.append(name)
+            cols = {"time": r.time_s}
+            for chan, force in (("foot_Fz", r.foot_fz_n), ("seat_Fz", r.seat_fz_n)):
+                if chan == "seat_Fz" and not seat:
+                    continue
+                cols[CHAIR_COLUMNS[chan]] = (force if volts_per_newton is None
+                                             else volts_per_newton * force + truth["offset_v"][chan])
+            header = ",".join(cols)
+            np.savetxt(staging / f"{name}.csv", np.column_stack(list(cols.values())), delimiter=",", header=header,
+                       comments="", fmt="%.9g")
+            truth["recordings"].append({"name": name, "seat_off_s": r.seat_off_s.tolist(),
+                                        "unload_end_s": r.unload_end_s.tolist(), "overshoot": r.overshoot.tolist(),
+                                        "foot_at_seat_off": r.foot_at_seat_off.tolist()})
+        force = "".join(f'{c} = "{CHAIR_COLUMNS[c]}"\n' for c in ("seat_Fz", "foot_Fz") if seat or c == "foot_Fz")
+        recs = "".join(f'[[recording]]\nname = "{n}"\nfile = "{n}.csv"\nforce_file = "{n}.csv"\n\n' for n in names)
+        (staging / "subject.toml").write_text(
+            f"format = 1\n\n[subject]\nid = {json.dumps(target.name)}\nbody_mass_kg = {body_mass_kg!r}\n"
+            f"height_m = {height_m!r}\n\n{recs}[force]  # raw load cells: no [force.scale] (volts)\n{force}",
+            encoding="utf-8")
+        (staging / "truth.json").write_text(json.dumps(truth, indent=1), encoding="utf-8")
+        _move_into_place(staging, target)
+        done = True
+    finally:
+        if not done:
+            shutil.rmtree(staging, ignore_errors=True)
+    return target
