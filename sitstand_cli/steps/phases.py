@@ -176,7 +176,7 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
             part = _segment_one(dataset, name, rec, params, tare, grids, kins.get(name), zero.offsets_rad, bucket,
                                 muscles, sex=manifest.get("subject", {}).get("sex") or "male")
         except SitstandError as exc:
-            failed[name] = _without_name(name, str(exc))
+            failed[name] = _without_name(name, str(exc)) + _seat_unit_hint(dataset, name, rec, str(exc))
             warn(bucket, f"segment-phases: recording {name!r} left out: {failed[name]}")
             continue
         seg, fchans, length, source = part
@@ -273,6 +273,23 @@ def _com_acc_z(kin: Any, theta: np.ndarray, sex: str, time_s: np.ndarray) -> tup
     return np.interp(time_s, kin.time_s, a, left=np.nan, right=np.nan), float(seg.mass_kg.sum())
 
 
+def _seat_unit_hint(dataset: Path, name: str, rec: dict[str, Any], message: str) -> str:
+    """Issue 20: where the seat threshold p2 (N) found no seat-off and the seat force was not
+    ingested in newtons (no [force.scale]), the words that say so; "" otherwise."""
+    if "never falls below p2" not in message or "force" not in rec.get("streams", []):
+        return ""
+    try:
+        _, meta = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+    except (OSError, ValueError, SitstandError):
+        return ""
+    unit = str((meta.get("units") or {}).get("seat_Fz", "N")).strip()
+    if unit == "N":
+        return ""
+    said = f"in {unit!r}" if unit else "without a unit"
+    return (f" — the seat force seat_Fz was ingested {said}, not N: give [force.scale] seat_Fz = <newtons per unit> "
+            f"in subject.toml (p2 and min_load_n are newtons)")
+
+
 def _without_name(name: str, message: str) -> str:
     """The message without a leading "<name>: " (the caller names the recording once)."""
     prefix = f"{name}: "
@@ -291,9 +308,8 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
     length = None
     streams_present = rec.get("streams", [])
     fcols: dict[str, np.ndarray] = {}
-    fmeta: dict[str, Any] = {}
     if "force" in streams_present:
-        fcols, fmeta = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+        fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
     has = lambda c: c in fcols and bool(np.isfinite(fcols[c]).any())  # noqa: E731
     events = _recording_events(dataset, name, rec)
     available = {"seat": has("seat_Fz"), "foot": has("foot_Fz"), "kinematics": kin is not None, "events": bool(events)}
@@ -353,19 +369,11 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
                      + ({True: " (the end of the feet's steep loading, where their force rate falls to half its peak)",
                          False: " (the momentum balance with the markers' centre-of-mass acceleration)"}[kin is None]
                         if source == "foot" else ""))
-    try:
-        seg = segment_recording(
-            name, fcols.get("time"), fcols.get("seat_Fz"), seat_off_s=seat_off, streams=streams, finite_streams=("force",),
-            grids=grids, tare=tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,
-            min_loaded_s=params.min_loaded_s, min_load_n=params.min_load_n,
-            window_before_s=params.window_before_s, window_after_s=params.window_after_s, **kin_kwargs)
-    except SitstandError as exc:
-        unit = str((fmeta.get("units") or {}).get("seat_Fz", "N")).strip()
-        if source != "seat" or unit == "N":
-            raise
-        said = f"in {unit!r}" if unit else "without a unit"
-        raise SitstandError(f"{exc} — the seat force seat_Fz was ingested {said}, not N: give [force.scale] seat_Fz "
-                            f"= <newtons per unit> in subject.toml (p2 and min_load_n are newtons)") from None
+    seg = segment_recording(
+        name, fcols.get("time"), fcols.get("seat_Fz"), seat_off_s=seat_off, streams=streams, finite_streams=("force",),
+        grids=grids, tare=tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,
+        min_loaded_s=params.min_loaded_s, min_load_n=params.min_load_n,
+        window_before_s=params.window_before_s, window_after_s=params.window_after_s, **kin_kwargs)
     bucket.extend(seg.warnings)
     return seg, fchans, length, info
 
