@@ -98,6 +98,13 @@ def test_foot_rate_seat_off_is_the_end_of_the_steep_loading():
     # a steeper second push after seat-off (peak foot force rate later) does not move it
     f2 = _steep_then_creep(t, ends, second=300.0)
     np.testing.assert_allclose(seat_offs_from_foot_rate(t, f2, rate_cutoff_hz=None)[0], ends, atol=1 / 128)
+    # missing samples: a gap while seated changes nothing; a gap over the second loading loses
+    # that seat-off (unknown), never invents one at the gap
+    g = f.copy()
+    g[(t > 1.0) & (t < 1.4)] = np.nan
+    np.testing.assert_allclose(seat_offs_from_foot_rate(t, g, rate_cutoff_hz=None)[0], ends, atol=1 / 128)
+    g[(t > ends[1] - 0.2) & (t < ends[1] + 0.02)] = np.nan
+    np.testing.assert_allclose(seat_offs_from_foot_rate(t, g, rate_cutoff_hz=None)[0], ends[[0, 2]], atol=1 / 128)
     # someone who never sits: no seat-off; a bad share is named
     assert seat_offs_from_foot_rate(t, np.full_like(t, 700.0) + np.sin(t))[0].size == 0
     with pytest.raises(SitstandError, match="rate_share"):
@@ -208,6 +215,25 @@ def test_slow_rises_seat_off_from_the_feet_within_30_ms(rate_hz):
     assert np.mean(np.abs(new)) < 0.010
     assert np.any(np.abs(old) > 0.030)
     assert max(over) <= 1.02 and min(over) < 1.01
+
+
+def test_a_foot_shuffle_before_the_rise_does_not_move_the_seat_off():
+    """Feet repositioned as the rise begins (a +15 % W bump of ~0.1 s at, or 0.1 s before, the
+    start of the seat's unloading; its rate is as steep as the unloading's): the search starts
+    at the run of rising foot force that holds the half-load time, so the bump's fall is not
+    taken for the seat-off (measured −11.8 … +5.8 ms on seeds 0–9, as without the bump; the
+    largest rate within 0.5 s instead gave −268 … −371 ms in 2 and 1 of 50)."""
+    from sitstand_cli.synth import force_rises
+
+    for seed in range(4):
+        r = force_rises(seed, rate_hz=128.0, noise_n=1.0)
+        t = r.time_s
+        for lead_s in (0.0, 0.1):
+            f = r.foot_fz_n.copy()
+            for d, so in zip(r.draws, r.seat_off_s):
+                f += 0.15 * r.weight_n * np.exp(-0.5 * ((t - (so - d["unload_s"] - lead_s)) / 0.03) ** 2)
+            found = seat_offs_from_foot_rate(t, filter_force(f, 128.0, 20.0))[0]
+            assert found.size == 5 and np.all(np.abs(found - r.seat_off_s) < 0.030), (seed, lead_s, found - r.seat_off_s)
 
 
 def test_foot_rate_on_the_synthetic_subject_without_markers():

@@ -167,9 +167,10 @@ def seat_offs_from_foot_rate(
     (``M·da/dt``, small and slow in a slow rise). The seat-off is the end of that steep loading:
     after the time the feet have taken half of the seat's quasi-static load (the end of the
     seated period below), the first time the rate falls through ``rate_share`` (0.5) of the
-    largest rate so far — counted from ``peak_s`` (0.5 s) before that time, so the peak of the
-    loading is in, and a second push after seat-off (a larger peak later) is not — linearly
-    interpolated, at most ``search_s`` (1 s) after it. The rate is the central difference of the
+    largest rate so far — counted from the start of the run of rising force (rate > 0) that
+    holds that time, at most ``peak_s`` (0.5 s) before it, so the peak of the loading is in, a
+    foot shuffle before the rise is not, nor a second push after seat-off (a larger peak
+    later) — linearly interpolated, at most ``search_s`` (1 s) after it. The rate is the central difference of the
     force, low-passed at ``rate_cutoff_hz`` (8 Hz, zero-phase Butterworth; None: not; skipped
     when the recording is too slow for it): a seat's unloading lasts 0.25–1 s, its rate pulse is
     below ~4 Hz, and differentiation multiplies the noise by 2πf.
@@ -179,7 +180,8 @@ def seat_offs_from_foot_rate(
     above half its 99th percentile for ≥ ``min_loaded_s``, dips shorter than ``min_unloaded_s``
     merged, at least ``min_seat_share`` of ``W``), where an error of ±20 % in W moves nothing
     but that half-load time. Unit-free (any scale, any plate offset). ``foot_fz`` should be
-    low-pass filtered as the filter step does (20 Hz).
+    low-pass filtered as the filter step does (20 Hz). Missing samples (NaN): a seated period
+    that ends in a gap, or whose loading has one before the fall, gives no seat-off.
     """
     t, f = _clean("foot vertical force (foot_Fz)", time_s, foot_fz)
     if not 0.0 < rate_share < 1.0:
@@ -196,15 +198,19 @@ def seat_offs_from_foot_rate(
         rate = filter_force(rate, fs, rate_cutoff_hz)
     offs = []
     for s, e in _seated_periods(t, seated, min_loaded_s, min_unloaded_s):
-        if e >= t.size - 1:
-            continue  # ends seated
+        if e >= t.size - 1 or not np.isfinite(f[e + 1]):
+            continue  # ends seated, or in a gap (not an unloading)
         i0 = max(s, int(np.searchsorted(t, t[e] - peak_s)))
+        still = np.nonzero(~(rate[i0:e + 1] > 0))[0]  # the loading: the run of rising force up to e
+        if still.size:
+            i0 += int(still[-1]) + 1
         i1 = min(t.size, int(np.searchsorted(t, t[e] + search_s, side="right")))
-        seg = np.where(np.isfinite(rate[i0:i1]), rate[i0:i1], -np.inf)
-        top_so_far = np.maximum.accumulate(seg)
-        falling = np.nonzero((np.arange(i0, i1) > e) & (top_so_far > 0) & (seg < rate_share * top_so_far))[0]
-        if falling.size == 0:
-            continue
+        finite = np.isfinite(rate[i0:i1])
+        top_so_far = np.maximum.accumulate(np.where(finite, rate[i0:i1], -np.inf))
+        falling = np.nonzero((np.arange(i0, i1) > e) & finite & (top_so_far > 0)
+                             & (rate[i0:i1] < rate_share * top_so_far))[0]
+        if falling.size == 0 or not finite[e - i0:falling[0] + 1].all():
+            continue  # no fall, or a gap in the loading: the seat-off is not known
         j = i0 + int(falling[0])
         level = rate_share * top_so_far[j - i0]
         r0, r1 = rate[j - 1], rate[j]
