@@ -586,7 +586,8 @@ def test_force_in_volts_is_named_at_ingest_and_at_the_seat_threshold(tmp_path, u
         warnings.simplefilter("ignore")
         steps.run_filter(tmp_path / "ds")
         with pytest.raises(SitstandError, match=r"never falls below p2 = 5.0 N.*seat force seat_Fz was ingested "
-                                                r"(without a unit|in 'V'), not N: give \[force.scale\] seat_Fz"):
+                                                r"(without a unit|in 'V'), not N: give \[force.scale\] seat_Fz.*newtons\) or "
+                                                r"--seat-off-source foot \(unit-free\)"):
             steps.run_segment_phases(tmp_path / "ds")
         steps.run_segment_phases(tmp_path / "ds", steps.PhaseParams(seat_off_source="foot"), force=True)
     reps = read_arrays(tmp_path / "ds" / "phases" / "repetitions.parquet")[0]

@@ -279,15 +279,16 @@ def _seat_unit_hint(dataset: Path, name: str, rec: dict[str, Any], message: str)
     if "never falls below p2" not in message or "force" not in rec.get("streams", []):
         return ""
     try:
-        _, meta = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+        cols, meta = read_arrays(dataset / _stream_path(name, "force", "filtered"))
     except (OSError, ValueError, SitstandError):
         return ""
     unit = str((meta.get("units") or {}).get("seat_Fz", "N")).strip()
     if unit == "N":
         return ""
     said = f"in {unit!r}" if unit else "without a unit"
+    feet = " or --seat-off-source foot (unit-free)" if "foot_Fz" in cols else ""
     return (f" — the seat force seat_Fz was ingested {said}, not N: give [force.scale] seat_Fz = <newtons per unit> "
-            f"in subject.toml (p2 and min_load_n are newtons)")
+            f"in subject.toml (p2 and min_load_n are newtons){feet}")
 
 
 def _without_name(name: str, message: str) -> str:
