@@ -1,31 +1,34 @@
 """Force-level sit-to-stand rises: the vertical force under the seat and under the feet of a
-sensorised chair, from a body's vertical momentum balance, with the seat-off known exactly
+sensorised chair, from the body's vertical momentum balance, with the seat-off known exactly
 (issue 20 item 7; docs/synth.md "Force-level rises").
 
 The full synthetic subject (:func:`sitstand_cli.synth.make_subject`) designs a whole motion whose
-feet overshoot the body weight by 10–30 % after seat-off, as healthy adults do. A slow riser's
-feet barely do: the body gets its upward speed while the seat still carries part of the weight,
-and after seat-off the centre of mass only decelerates, so the feet reach the body weight at the
-end of the rise, long after the seat unloaded. :func:`force_rises` writes that shape, and any
-shape in between, from three ingredients drawn per rise:
+feet overshoot the body weight by ~30 % after seat-off, as healthy adults' do. A slow riser's
+feet barely do: after seat-off the centre of mass gains its upward speed slowly, and the feet
+creep up to the body weight instead of passing it, so "the feet reach the standing load" comes
+long after the seat has unloaded. :func:`force_rises` writes that shape from three ingredients
+drawn per rise (ranges: :data:`RISE_RANGES`):
 
-* the centre of mass's vertical path: a quintic smooth-step of ``rise_m`` over ``rise_s``; its
-  acceleration ``a(t)`` is exact;
 * the seat's unloading: from ``seat_share · W`` to 0 over ``unload_s``, its rate a pulse
-  ``∝ u^p (1 − u)^q`` (u = 0 … 1 over the unloading; ``q = 0`` ends with a finite rate, as a
-  firm seat does when the thighs lift off, ``q = 1`` ends smoothly, as a soft cushion does);
-  the unloading ends at ``lead`` × ``rise_s`` after the centre of mass starts rising;
+  ``∝ u^p (1 − u)^q`` (u = 0 … 1 over the unloading; q ≤ 0.5: a firm seat's contact ends with a
+  finite rate, as the thighs lift off while still pressing); the regularised incomplete beta
+  function gives the share unloaded;
+* the centre of mass's vertical velocity: 0 → ``speed_m_s`` over ``push_s`` (starting ``lead_s``
+  before the seat is empty), a cruise, back to 0 over ``brake_s`` — quintic smooth-steps with
+  exact derivatives — the cruise set so that the centre of mass rises ``rise_m``;
 * the vertical momentum balance of the whole body: ``F_seat + F_feet = W + M·a``, so
   ``F_feet = W + M·a − F_seat`` (W = M·g).
 
-A draw is kept only where the feet's noise-free force stays ≤ ``overshoot_max`` × W and ≥ 0
-(redrawn otherwise, deterministically from ``seed``). The sit-down after each rise is the mirror
-(the centre of mass lowered by ``rise_m``, the seat loading by a smooth-step from its touch-down).
-The body sways all along (three slow sines, at most 0.3 % of W in all); white noise is added last.
+A draw is kept only where the feet's noise-free force stays within [0, ``overshoot_max`` × W]
+and the rise lasts at most :data:`MAX_RISE_S` (redrawn otherwise, deterministically from
+``seed``). The sit-down after each rise mirrors it (the centre of mass lowered by ``rise_m``,
+the seat loading by a smooth-step from touch-down). The body sways all along (three slow sines,
+at most 0.3 % of W in all); white noise is added last. :func:`make_chair_subject` writes such
+recordings as a subject folder in raw volts (protocol 4 of issue 20).
 
 The true seat-off of a rise is where the noise-free seat force falls through ``p2_n`` (SPEC §4:
-5 N), exactly (the inverse of the unloading's regularised incomplete beta function), i.e. what
-the seat plate's own seat-off (:func:`sitstand_cli.signals.phases.find_seat_offs`) gives on it.
+5 N), exactly (the inverse incomplete beta function), i.e. what the seat plate's own seat-off
+(:func:`sitstand_cli.signals.phases.find_seat_offs`) gives on it.
 """
 
 from __future__ import annotations
