@@ -98,6 +98,19 @@ def test_foot_rate_seat_off_is_the_end_of_the_steep_loading():
     # a steeper second push after seat-off (peak foot force rate later) does not move it
     f2 = _steep_then_creep(t, ends, second=300.0)
     np.testing.assert_allclose(seat_offs_from_foot_rate(t, f2, rate_cutoff_hz=None)[0], ends, atol=1 / 128)
+    # a pause in the loading (lean: 60 % of the seat's load to the feet, 0.6 s still, then the
+    # lift): the fall after the lean, with the seat still carrying 40 % of its load, is not the
+    # seat-off (it would be 0.96 s early); the end of the lift is
+    lean = np.zeros_like(t)
+    for end in ends:
+        u1 = np.clip((t - (end - 1.3)) / 0.4, 0.0, 1.0)
+        u2 = np.clip((t - (end - 0.3)) / 0.3, 0.0, 1.0)
+        down = np.clip((t - end - 3.0) / 1.0, 0.0, 1.0)
+        lean += (240.0 * (3 * u1**2 - 2 * u1**3) + 160.0 * u2**2) * (1.0 - down)
+    paused = 300.0 + lean
+    np.testing.assert_allclose(seat_offs_from_foot_rate(t, paused, rate_cutoff_hz=None)[0], ends, atol=1 / 128)
+    np.testing.assert_allclose(seat_offs_from_foot_rate(t, paused, rate_cutoff_hz=None, deficit_share=1.0)[0],
+                               ends - 0.96, atol=0.01)
     # missing samples: a gap while seated changes nothing; a gap over the second loading loses
     # that seat-off (unknown), never invents one at the gap
     g = f.copy()
@@ -218,17 +231,18 @@ def test_slow_rises_seat_off_from_the_feet_within_30_ms(rate_hz):
 
 
 def test_a_foot_shuffle_before_the_rise_does_not_move_the_seat_off():
-    """Feet repositioned as the rise begins (a +15 % W bump of ~0.1 s at, or 0.1 s before, the
-    start of the seat's unloading; its rate is as steep as the unloading's): the search starts
-    at the run of rising foot force that holds the half-load time, so the bump's fall is not
-    taken for the seat-off (measured −11.8 … +5.8 ms on seeds 0–9, as without the bump; the
-    largest rate within 0.5 s instead gave −268 … −371 ms in 2 and 1 of 50)."""
+    """Feet repositioned as the rise begins (a +15 % W bump of ~0.1 s from 0.1 s before to
+    0.2 s after the start of the seat's unloading; its rate is as steep as the unloading's): the
+    search starts at the run of rising foot force that holds the half-load time, and a fall
+    while the seat still carries a quarter of its load is a pause, so the bump's fall is not
+    taken for the seat-off (measured −11.8 … +9.3 ms on seeds 0–9, as without the bump; the
+    largest rate within 0.5 s instead gave −268 … −371 ms in 2 and 1 of 50 at −0.1 and 0 s)."""
     from sitstand_cli.synth import force_rises
 
     for seed in range(4):
         r = force_rises(seed, rate_hz=128.0, noise_n=1.0)
         t = r.time_s
-        for lead_s in (0.0, 0.1):
+        for lead_s in (0.1, 0.0, -0.2):
             f = r.foot_fz_n.copy()
             for d, so in zip(r.draws, r.seat_off_s):
                 f += 0.15 * r.weight_n * np.exp(-0.5 * ((t - (so - d["unload_s"] - lead_s)) / 0.03) ** 2)

@@ -155,7 +155,7 @@ def seat_offs_from_foot(
 
 def seat_offs_from_foot_rate(
     time_s: np.ndarray, foot_fz: np.ndarray, *, rate_share: float = 0.5, peak_s: float = 0.5, search_s: float = 1.0,
-    rate_cutoff_hz: float | None = 8.0,
+    rate_cutoff_hz: float | None = 8.0, deficit_share: float = 0.25,
     min_loaded_s: float = 0.5, min_unloaded_s: float = 0.2, min_seat_share: float = 0.15,
 ) -> tuple[np.ndarray, float]:
     """Seat-offs (absolute, s) from the rate of the vertical foot force, and the standing level
@@ -170,8 +170,12 @@ def seat_offs_from_foot_rate(
     largest rate so far — counted from the start of the run of rising force (rate > 0) that
     holds that time, at most ``peak_s`` (0.5 s) before it, so the peak of the loading is in, a
     foot shuffle before the rise is not, nor a second push after seat-off (a larger peak
-    later) — linearly interpolated, at most ``search_s`` (1 s) after it. The rate is the central difference of the
-    force, low-passed at ``rate_cutoff_hz`` (8 Hz, zero-phase Butterworth; None: not; skipped
+    later) — linearly interpolated, at most ``search_s`` (1 s) after it. A fall where the seat
+    would still carry more than ``deficit_share`` (a quarter) of its seated load by the
+    quasi-static balance (``W − F_foot``) is a pause in the loading, not a seat-off (at seat-off
+    the feet carry ``W + M·a``, and a body rising off a seat is not accelerating downward by a
+    quarter of the seat's share of g): the search goes on from where the rate stops falling.
+    The rate is the central difference of the force, low-passed at ``rate_cutoff_hz`` (8 Hz, zero-phase Butterworth; None: not; skipped
     when the recording is too slow for it): a seat's unloading lasts 0.25–1 s, its rate pulse is
     below ~4 Hz, and differentiation multiplies the noise by 2πf.
 
@@ -204,21 +208,39 @@ def seat_offs_from_foot_rate(
         still = np.nonzero(~(rate[i0:e + 1] > 0))[0]  # the loading: the run of rising force up to e
         if still.size:
             i0 += int(still[-1]) + 1
-        i1 = min(t.size, int(np.searchsorted(t, t[e] + search_s, side="right")))
-        finite = np.isfinite(rate[i0:i1])
-        top_so_far = np.maximum.accumulate(np.where(finite, rate[i0:i1], -np.inf))
-        falling = np.nonzero((np.arange(i0, i1) > e) & finite & (top_so_far > 0)
-                             & (rate[i0:i1] < rate_share * top_so_far))[0]
-        if falling.size == 0 or not finite[e - i0:falling[0] + 1].all():
-            continue  # no fall, or a gap in the loading: the seat-off is not known
-        j = i0 + int(falling[0])
-        level = rate_share * top_so_far[j - i0]
-        r0, r1 = rate[j - 1], rate[j]
-        frac = (r0 - level) / (r0 - r1) if np.isfinite(r0) and r0 > level else 1.0
-        x = float(t[j - 1] + frac * (t[j] - t[j - 1]))
+        x = _end_of_loading(t, f, rate, i0, e, rate_share, search_s, w - deficit_share * top)
         if np.isfinite(x):
             offs.append(x)
     return np.unique(np.array(offs, float)), w
+
+
+def _end_of_loading(t: np.ndarray, f: np.ndarray, rate: np.ndarray, i0: int, e: int, share: float, search_s: float,
+                    floor: float, max_pauses: int = 5) -> float:
+    """The first time after sample ``e`` that ``rate`` falls through ``share`` of its running
+    peak (from ``i0``) where the foot force is at least ``floor`` (linearly interpolated); NaN
+    when there is none within ``search_s`` or the loading has a gap. A fall below ``floor`` is
+    a pause in the loading (the seat still carries much of the load): the search starts again
+    where the rate stops falling, at most ``max_pauses`` times."""
+    for _ in range(max_pauses + 1):
+        i1 = min(t.size, int(np.searchsorted(t, t[max(e, i0)] + search_s, side="right")))
+        finite = np.isfinite(rate[i0:i1])
+        top_so_far = np.maximum.accumulate(np.where(finite, rate[i0:i1], -np.inf))
+        falling = np.nonzero((np.arange(i0, i1) > e) & finite & (top_so_far > 0)
+                             & (rate[i0:i1] < share * top_so_far))[0]
+        if falling.size == 0 or not finite[max(e - i0, 0):falling[0] + 1].all():
+            return float("nan")  # no fall, or a gap in the loading: the seat-off is not known
+        j = i0 + int(falling[0])
+        level = share * top_so_far[j - i0]
+        r0, r1 = rate[j - 1], rate[j]
+        frac = (r0 - level) / (r0 - r1) if np.isfinite(r0) and r0 > level else 1.0
+        x = float(t[j - 1] + frac * (t[j] - t[j - 1]))
+        if f[j - 1] + frac * (f[j] - f[j - 1]) >= floor:
+            return x
+        turn = np.nonzero(np.diff(rate[j:i1]) > 0)[0]  # a pause: where the rate stops falling
+        if turn.size == 0:
+            return float("nan")
+        i0 = e = j + int(turn[0])
+    return float("nan")
 
 
 def seat_offs_from_hip(
