@@ -250,6 +250,26 @@ def test_a_foot_shuffle_before_the_rise_does_not_move_the_seat_off():
             assert found.size == 5 and np.all(np.abs(found - r.seat_off_s) < 0.030), (seed, lead_s, found - r.seat_off_s)
 
 
+def test_foot_rate_seat_off_does_not_depend_on_the_standing_level(monkeypatch):
+    """The standing level only finds the seated periods: taken 15 % low or up to 30 % high
+    (a subject who never stands still, like Eurobench 03, whose level is 12 % high), the slow
+    rises' seat-offs do not move at all (the old rule's are what that level decides)."""
+    import sitstand_cli.signals.seatoff as so
+    from sitstand_cli.synth import force_rises
+
+    rises = [force_rises(seed, rate_hz=128.0, noise_n=(0.5, 2.0, 5.0)[seed % 3]) for seed in range(4)]
+    feet = [filter_force(r.foot_fz_n, 128.0, 20.0) for r in rises]
+    ref = [seat_offs_from_foot_rate(r.time_s, f)[0] for r, f in zip(rises, feet)]
+    measured = so.standing_level
+    for k in (0.85, 1.15, 1.30):
+        monkeypatch.setattr(so, "standing_level", lambda t, f, k=k: k * measured(t, f))
+        for r, f, x in zip(rises, feet, ref):
+            found, level = so.seat_offs_from_foot_rate(r.time_s, f)
+            assert level == pytest.approx(k * measured(r.time_s, f))
+            np.testing.assert_allclose(found, x, atol=1e-9)
+            assert np.all(np.abs(found - r.seat_off_s) < 0.030)
+
+
 def test_foot_rate_on_the_synthetic_subject_without_markers():
     """The full synthetic subject (feet up to 1.31 W after seat-off, a second push 0.2 s after
     it): the feet-only seat-offs within 10 ms of the planted ones (measured −6 … −4 ms); the old

@@ -172,9 +172,10 @@ def seat_offs_from_foot_rate(
     foot shuffle before the rise is not, nor a second push after seat-off (a larger peak
     later) — linearly interpolated, at most ``search_s`` (1 s) after it. A fall where the seat
     would still carry more than ``deficit_share`` (a quarter) of its seated load by the
-    quasi-static balance (``W − F_foot``) is a pause in the loading, not a seat-off (at seat-off
-    the feet carry ``W + M·a``, and a body rising off a seat is not accelerating downward by a
-    quarter of the seat's share of g): the search goes on from where the rate stops falling.
+    quasi-static balance (``W − F_foot``) and after which the feet take that much more within
+    ``search_s`` is a pause in the loading (a lean, then the lift), not a seat-off: the search
+    goes on from where the rate stops falling. (At seat-off the feet carry ``W + M·a``; after
+    it, only the body's acceleration changes their force.)
     The rate is the central difference of the force, low-passed at ``rate_cutoff_hz`` (8 Hz, zero-phase Butterworth; None: not; skipped
     when the recording is too slow for it): a seat's unloading lasts 0.25–1 s, its rate pulse is
     below ~4 Hz, and differentiation multiplies the noise by 2πf.
@@ -208,19 +209,21 @@ def seat_offs_from_foot_rate(
         still = np.nonzero(~(rate[i0:e + 1] > 0))[0]  # the loading: the run of rising force up to e
         if still.size:
             i0 += int(still[-1]) + 1
-        x = _end_of_loading(t, f, rate, i0, e, rate_share, search_s, w - deficit_share * top)
+        x = _end_of_loading(t, f, rate, i0, e, rate_share, search_s, w, deficit_share * top)
         if np.isfinite(x):
             offs.append(x)
     return np.unique(np.array(offs, float)), w
 
 
 def _end_of_loading(t: np.ndarray, f: np.ndarray, rate: np.ndarray, i0: int, e: int, share: float, search_s: float,
-                    floor: float, max_pauses: int = 5) -> float:
+                    w: float, margin: float, max_pauses: int = 5) -> float:
     """The first time after sample ``e`` that ``rate`` falls through ``share`` of its running
-    peak (from ``i0``) where the foot force is at least ``floor`` (linearly interpolated); NaN
-    when there is none within ``search_s`` or the loading has a gap. A fall below ``floor`` is
-    a pause in the loading (the seat still carries much of the load): the search starts again
-    where the rate stops falling, at most ``max_pauses`` times."""
+    peak (from ``i0``), linearly interpolated; NaN when there is none within ``search_s`` or the
+    loading has a gap. A fall is a pause in the loading, not its end, when the foot force there
+    is more than ``margin`` below the standing level ``w`` *and* rises again by more than
+    ``margin`` within ``search_s`` (a second loading: the seat still carried that much); the
+    search then starts again where the rate stops falling, at most ``max_pauses`` times. (Both
+    conditions: a standing level estimated too high alone never makes a pause.)"""
     for _ in range(max_pauses + 1):
         i1 = min(t.size, int(np.searchsorted(t, t[max(e, i0)] + search_s, side="right")))
         finite = np.isfinite(rate[i0:i1])
@@ -234,11 +237,13 @@ def _end_of_loading(t: np.ndarray, f: np.ndarray, rate: np.ndarray, i0: int, e: 
         r0, r1 = rate[j - 1], rate[j]
         frac = (r0 - level) / (r0 - r1) if np.isfinite(r0) and r0 > level else 1.0
         x = float(t[j - 1] + frac * (t[j] - t[j - 1]))
-        if f[j - 1] + frac * (f[j] - f[j - 1]) >= floor:
+        fx = f[j - 1] + frac * (f[j] - f[j - 1])
+        later = f[j:min(t.size, int(np.searchsorted(t, x + search_s, side="right")))]
+        if not (fx < w - margin and np.nanmax(later, initial=fx) > fx + margin):
             return x
-        turn = np.nonzero(np.diff(rate[j:i1]) > 0)[0]  # a pause: where the rate stops falling
+        turn = np.nonzero(np.diff(rate[j:i1]) > 0)[0]  # a pause: go on where the rate stops falling
         if turn.size == 0:
-            return float("nan")
+            return x
         i0 = e = j + int(turn[0])
     return float("nan")
 
