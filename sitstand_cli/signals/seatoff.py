@@ -175,22 +175,24 @@ def seat_offs_from_foot_rate(
     quasi-static balance (``W − F_foot``) and after which the feet take that much more within
     ``search_s`` is a pause in the loading (a lean, then the lift), not a seat-off: the search
     goes on from where the rate stops falling. (At seat-off the feet carry ``W + M·a``; after
-    it, only the body's acceleration changes their force.)
-    The rate is the central difference of the force, low-passed at ``rate_cutoff_hz`` (8 Hz, zero-phase Butterworth; None: not; skipped
-    when the recording is too slow for it): a seat's unloading lasts 0.25–1 s, its rate pulse is
-    below ~4 Hz, and differentiation multiplies the noise by 2πf.
+    it, only the body's acceleration changes their force.) The rate is the central difference
+    of the force, low-passed at ``rate_cutoff_hz`` (8 Hz, zero-phase Butterworth; None: not;
+    skipped when the recording is too slow for it): a seat's unloading lasts 0.25–1 s, its rate
+    pulse is below ~4 Hz, and differentiation multiplies the noise by 2πf.
 
     This needs neither the standing load nor the feet reaching it: the level only finds the
     seated periods (as :func:`seat_offs_from_foot`: the quasi-static seat load ``W − F_foot``
     above half its 99th percentile for ≥ ``min_loaded_s``, dips shorter than ``min_unloaded_s``
-    merged, at least ``min_seat_share`` of ``W``), where an error of ±20 % in W moves nothing
-    but that half-load time. Unit-free (any scale, any plate offset). ``foot_fz`` should be
+    merged, at least ``min_seat_share`` of ``W``), where an error in W moves nothing but that
+    half-load time (tested: W 15 % low to 30 % high changes no seat-off). Unit-free (any scale, any plate offset). ``foot_fz`` should be
     low-pass filtered as the filter step does (20 Hz). Missing samples (NaN): a seated period
     that ends in a gap, or whose loading has one before the fall, gives no seat-off.
     """
     t, f = _clean("foot vertical force (foot_Fz)", time_s, foot_fz)
     if not 0.0 < rate_share < 1.0:
         raise SitstandError(f"invalid value {rate_share!r} for rate_share: expected a number between 0 and 1")
+    if not 0.0 <= deficit_share <= 1.0:
+        raise SitstandError(f"invalid value {deficit_share!r} for deficit_share: expected a number from 0 to 1")
     w = standing_level(t, f)
     load = w - f
     top = float(np.nanpercentile(load, 99.0))
