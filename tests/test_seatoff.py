@@ -687,3 +687,16 @@ def test_make_chair_subject_writes_the_rises_in_volts_atomically(tmp_path):
     with pytest.raises(SitstandError, match="volts_per_newton"):
         make_chair_subject(tmp_path / "bad", volts_per_newton=-1.0)
     assert not (tmp_path / "bad").exists()
+
+
+def test_report_names_the_foot_method():
+    from sitstand_cli.report.phases import _seat_off_and_zero
+
+    class _Ctx:
+        def step(self, name):
+            assert name == "segment-phases"
+            return {"summary": {"seat_off_source": {"chair01": {"source": "foot", "method": "force rate"},
+                                                    "sts01": {"source": "seat"}}}}
+
+    html = _seat_off_and_zero(_Ctx())
+    assert "foot (force rate)" in html and "no seat force" in html

@@ -81,7 +81,8 @@ def _seat_off_and_zero(ctx: _Context) -> str:
     body = []
     src = summ.get("seat_off_source")
     if isinstance(src, Mapping) and src:
-        rows = [[_e(n), _e((v or {}).get("source", "")) if isinstance(v, Mapping) else _e(v)] for n, v in src.items()]
+        rows = [[_e(n), _e((v or {}).get("source", "") + (f" ({v['method']})" if v.get("method") else ""))
+                 if isinstance(v, Mapping) else _e(v)] for n, v in src.items()]  # method: issue 20 (foot)
         body.append("<h3>Seat-off source</h3>")
         if any(isinstance(v, Mapping) and v.get("source") != "seat" for v in src.values()):
             body.append('<p class="na">Some recordings have no seat force: their seat-offs come from another signal '
