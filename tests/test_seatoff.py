@@ -1,6 +1,8 @@
 """Seat-off without a seat sensor (issue 14 item 2): foot force, hip rise, events, and invdyn's
 seat force from the momentum balance. Analytic cases, the Eurobench chair (seat and feet
-plates), and the synthetic subject with its seat force removed."""
+plates), and the synthetic subject with its seat force removed. Issue 20: the seat-off from the
+feet's force rate (no standing load needed), synth.force_rises' slow rises (foot ≤ 1.02 W),
+the sensorised chair in volts (synth.make_chair_subject) and the units message."""
 
 from __future__ import annotations
 
