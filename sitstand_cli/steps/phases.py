@@ -211,7 +211,7 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
                     continue
                 except SitstandError as exc2:
                     why = f"{why}; by its cycle events: {_without_name(name, str(exc2))}"
-            failed[name] = why + _CYCLES_HINT
+            failed[name] = why + _seat_unit_hint(dataset, name, rec, str(exc)) + _CYCLES_HINT
             warn(bucket, f"segment-phases: recording {name!r} left out: {failed[name]}")
             continue
         cycle_modes[name] = "seat"
@@ -364,6 +364,24 @@ def _com_acc_z(kin: Any, theta: np.ndarray, sex: str, time_s: np.ndarray) -> tup
     return np.interp(time_s, kin.time_s, a, left=np.nan, right=np.nan), float(seg.mass_kg.sum())
 
 
+def _seat_unit_hint(dataset: Path, name: str, rec: dict[str, Any], message: str) -> str:
+    """Issue 20: where the seat threshold p2 (N) found no seat-off and the seat force was not
+    ingested in newtons (no [force.scale]), the words that say so; "" otherwise."""
+    if "never falls below p2" not in message or "force" not in rec.get("streams", []):
+        return ""
+    try:
+        cols, meta = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+    except (OSError, ValueError, SitstandError):
+        return ""
+    unit = str((meta.get("units") or {}).get("seat_Fz", "N")).strip()
+    if unit == "N":
+        return ""
+    said = f"in {unit!r}" if unit else "without a unit"
+    feet = " or --seat-off-source foot (unit-free)" if "foot_Fz" in cols else ""
+    return (f" — the seat force seat_Fz was ingested {said}, not N: give [force.scale] seat_Fz = <newtons per unit> "
+            f"in subject.toml (p2 and min_load_n are newtons){feet}")
+
+
 def _without_name(name: str, message: str) -> str:
     """The message without a leading "<name>: " (the caller names the recording once)."""
     prefix = f"{name}: "
@@ -414,11 +432,16 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         streams["force"] = (fcols["time"], np.column_stack([fcols[c] for c in fchans]))
     seat_off = None
     if source == "foot":
-        acc, share = (None, 1.0) if kin is None else _com_acc_z(kin, theta, sex, fcols["time"])
-        seat_off, level = seatoff.seat_offs_from_foot(fcols["time"], fcols["foot_Fz"], com_acc_z_m_s2=acc,
-                                                      moving_mass_share=share, min_loaded_s=params.min_loaded_s)
+        if kin is None:  # issue 20: the end of the feet's steep loading (signals/seatoff.py)
+            seat_off, level = seatoff.seat_offs_from_foot_rate(fcols["time"], fcols["foot_Fz"],
+                                                               min_loaded_s=params.min_loaded_s)
+        else:
+            acc, share = _com_acc_z(kin, theta, sex, fcols["time"])
+            seat_off, level = seatoff.seat_offs_from_foot(fcols["time"], fcols["foot_Fz"], com_acc_z_m_s2=acc,
+                                                          moving_mass_share=share, min_loaded_s=params.min_loaded_s)
         info["foot_standing_level_n"] = level
-        info["inertial_term"] = acc is not None
+        info["inertial_term"] = kin is not None
+        info["method"] = "force rate" if kin is None else "momentum balance"
     elif source == "kinematics":
         hip = LANDMARKS.index("hip")
         seat_off = seatoff.seat_offs_from_hip(kin.time_s, kin.points[:, hip, 1], kin.points_velocity[:, hip, 1],
@@ -427,14 +450,17 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         seat_off = seatoff.seat_offs_from_events(events, params.seat_off_event_pattern)
         info["events"] = len(events)
     if seat_off is not None and seat_off.size == 0:
-        what = {"foot": "the foot force never rises to the standing level after a seated period",
+        what = {"foot": ("no seated period is followed by the feet's loading" if kin is None
+                         else "the foot force never rises to the standing level after a seated period"),
                 "kinematics": f"the hip never rises at ≥ {params.hip_velocity_m_s} m/s after a seated period",
                 "events": f"no event label matches {params.seat_off_event_pattern!r} "
                           f"(labels: {', '.join(sorted({lab for lab, _ in events})) or 'none'})"}[source]
         raise SitstandError(f"{name}: no seat-off found from the {source}: {what}")
     if source != "seat":
         warn(bucket, f"{name}: no seat force used: seat-offs from the {source}"
-                     + (" (the feet reach the standing load a few tens of ms before the seat unloads)" if source == "foot" else ""))
+                     + ({True: " (the end of the feet's steep loading, where their force rate falls to half its peak)",
+                         False: " (the momentum balance with the markers' centre-of-mass acceleration)"}[kin is None]
+                        if source == "foot" else ""))
     seg = segment_recording(
         name, fcols.get("time"), fcols.get("seat_Fz"), seat_off_s=seat_off, streams=streams, finite_streams=("force",),
         grids=grids, tare=tare, p1_m_s=params.p1_m_s, p2_n=params.p2_n, p4_m_s=params.p4_m_s,

@@ -30,6 +30,8 @@ events and their placement), :mod:`.capacity` (the muscle-capacity LPs), :mod:`.
 muscle drive), :mod:`.markers`, :mod:`.design` (the reference body, the schedule, the option
 checks), :mod:`.files` (:func:`make_subject`, writing the folder) and :mod:`.trials`
 (:func:`make_trials_subject`: the trial-based layout, one C3D clip per rise with its events). Callers import every name
+checks), :mod:`.files` (:func:`make_subject`, writing the folder) and :mod:`.rises`
+(:func:`force_rises`: seat and foot forces of slow rises, issue 20). Callers import every name
 from ``sitstand_cli.synth``; a test that replaces a helper patches the room that calls it.
 """
 
@@ -46,6 +48,7 @@ from .files import SynthResult, make_subject
 from .markers import PELVIS_DEPTH_M, PELVIS_TILT_RAD, _lab_markers, _sagittal_markers
 from .motion import SMOOTH_SIGMA_S, _Rep, _Smoothed, default_lengths
 from .trials import make_trials_subject
+from .rises import CHAIR_COLUMNS, ForceRises, force_rises, make_chair_subject
 
 __all__ = [
     "SynthResult",
@@ -67,4 +70,8 @@ __all__ = [
     "SMOOTH_SIGMA_S",
     "HEIGHT_RANGE_M",
     "REF_HEIGHT_M",
+    "ForceRises",
+    "force_rises",
+    "make_chair_subject",
+    "CHAIR_COLUMNS",
 ]
