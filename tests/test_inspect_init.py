@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import json
 import tomllib
 import warnings
@@ -55,8 +57,10 @@ def test_inspect_init_edit_ingest(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     toml_text = (subj / "subject.toml").read_text(encoding="utf-8")
     assert (subj / source.name).read_bytes() == source.read_bytes()  # copied, unchanged
-    assert "not guessed (edit subject.toml): body_mass_kg, height_m" in " ".join(res.stdout.split())
+    assert "not guessed (edit subject.toml): body_mass_kg, TA," in " ".join(res.stdout.split())
+    assert "# height_m: estimated from the markers: the shoulder markers (LSHO, RSHO)" in toml_text
     cfg = tomllib.loads(toml_text)
+    assert 1.6 < cfg["subject"]["height_m"] < 2.0  # estimated (this file gives none)
     assert cfg["markers"]["ankle"] == ["LANK", "RANK"] and cfg["markers"]["posterior"] == ["LPSI", "RPSI"]
     assert cfg["force"] == {"foot": "platform:1+2"}  # both feet on their own plate; no seat plate
     assert "emg" not in cfg or cfg["emg"] == {}  # "Voltage.1" … name no muscle
@@ -66,7 +70,8 @@ def test_inspect_init_edit_ingest(tmp_path: Path) -> None:
     assert len(res.output.strip().splitlines()) == 1
 
     # 3. the minimal edit: the two required numbers
-    edited = toml_text.replace("# body_mass_kg = 70.0", "body_mass_kg = 84.0").replace("# height_m = 1.70", "height_m = 1.80")
+    edited = re.sub(r"(?m)^height_m = .*$", "height_m = 1.80",
+                    toml_text.replace("# body_mass_kg = 70.0", "body_mass_kg = 84.0"))
     (subj / "subject.toml").write_text(edited, encoding="utf-8")
 
     # 4. ingest
@@ -243,7 +248,8 @@ def test_force_channels_named_by_site() -> None:
 
 def test_init_on_the_synthetic_subject_guesses_its_subject_file(tmp_path: Path) -> None:
     """sample_data/synth01's files given to init: every marker, EMG and force line of its
-    hand-written subject.toml is guessed (force files paired by name); mass and height are not."""
+    hand-written subject.toml is guessed (force files paired by name); the mass is not, the height
+    is estimated from the shoulder markers (within 3 % of synth's 1.74 m, said in a comment)."""
     from conftest import SAMPLE_DATA
     from sitstand_cli.signals.kinematics import DEFAULT_LANDMARK_MAP
 
@@ -251,9 +257,13 @@ def test_init_on_the_synthetic_subject_guesses_its_subject_file(tmp_path: Path) 
     files = [src / n for n in ("sts01.c3d", "sts02.c3d", "sts01_force.csv", "sts02_force.csv")]
     res = _invoke("init", *map(str, files), "--out", str(tmp_path / "s"))
     assert res.exit_code == 0, res.output
-    assert "not guessed (edit subject.toml): body_mass_kg, height_m" in " ".join(res.stdout.split())
+    assert "not guessed (edit subject.toml): body_mass_kg then:" in " ".join(res.stdout.split())
     text = (tmp_path / "s" / "subject.toml").read_text(encoding="utf-8")
-    text = text.replace("# body_mass_kg = 70.0", "body_mass_kg = 72.0").replace("# height_m = 1.70", "height_m = 1.74")
+    assert "# height_m: estimated from the markers: the shoulder markers (LSHO, RSHO)" in text
+    text = text.replace("# body_mass_kg = 70.0", "body_mass_kg = 72.0")
+    (tmp_path / "s" / "subject.toml").write_text(text, encoding="utf-8")
+    assert load_subject(tmp_path / "s").height_m == pytest.approx(1.74, rel=0.03)
+    text = re.sub(r"(?m)^height_m = .*$", "height_m = 1.74", text)
     (tmp_path / "s" / "subject.toml").write_text(text, encoding="utf-8")
     ours, theirs = load_subject(tmp_path / "s"), load_subject(src)
     assert ours.emg == theirs.emg and ours.force == theirs.force

@@ -37,7 +37,7 @@ from .subject import RecordingSpec, Subject
 STEP = "ingest"
 VOLT_UNITS = {"v", "mv", "uv", "µv", "μv"}
 #: Files stored with a recording that are not streams of the chain (never filtered).
-EXTRAS = ("events", "model_outputs")
+EXTRAS = ("events", "model_outputs", "reference_angles")
 
 
 def _importer_version(importer: Importer) -> str:
@@ -235,13 +235,47 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
         } | extra
         planned.append(_Planned(f"{base}/force.parquet", cols, meta))
 
+    if not planned:
+        raise SitstandError(
+            f"{rel}: recording {spec.name!r} (role {spec.role!r}) yields no stream: "
+            + ("its file has no markers" if rec.markers is None else "its markers are not read for this role")
+            + (", no EMG is mapped in [emg]" if not subject.emg else "")
+            + (", no force in [force]" if not (subject.force or subject.force_platforms) else "")
+            + "; remove it from subject.toml or map its channels")
     if len(spans) > 1:
         note = coverage_warning(f"{rel}: recording {spec.name!r}", spans)
         if note:
             warn(bucket, note)
     if spec.role != "empty_chair":
         planned += _extras(rec, base, common | _source(rel, digest, importer))
+    if spec.reference_angles is not None:
+        planned.append(_reference_angles(subject, spec, hashes, common, base, bucket))
     return planned
+
+
+def _reference_angles(subject: Subject, spec: RecordingSpec, hashes: dict[str, str], common: dict[str, Any],
+                      base: str, bucket: list[str]) -> _Planned:
+    """The trial's reference joint angles (an OpenSim IK ``.mot``), every column as written (deg
+    or rad, as the file's ``inDegrees``), stored apart from the streams for the report."""
+    from .session import REFERENCE_COORDINATES
+
+    rel = subject.relative(spec.reference_angles)  # type: ignore[arg-type]
+    rec, importer = _read(None, spec.reference_angles, {},  # type: ignore[arg-type]
+                          f"reference angles (subject.toml recording {spec.name!r})")
+    for note in rec.warnings:
+        warn(bucket, note)
+    a = rec.analogs
+    known = [lab for lab in (a.labels if a is not None else []) if lab in REFERENCE_COORDINATES]
+    if a is None or not known:
+        raise SitstandError(f"{rel}: reference_angles of recording {spec.name!r}: expected an OpenSim coordinates "
+                            f"file (IK .mot) with columns such as {', '.join(REFERENCE_COORDINATES[:4])}")
+    units = dict(zip(a.labels, a.units))
+    if any(units[lab] not in ("deg", "rad") for lab in known):
+        raise SitstandError(f"{rel}: reference_angles of recording {spec.name!r}: the header has no inDegrees=yes/no "
+                            f"(cannot tell degrees from radians)")
+    cols = {"time": a.time_s} | {lab: a.data[:, j] for j, lab in enumerate(a.labels)}
+    return _Planned(f"{base}/reference_angles.parquet", cols, common | _source(rel, hashes[rel], importer) | {
+        "stream": "reference_angles", "rate_hz": a.rate_hz, "units": {"time": "s"} | units})
 
 
 def _check_force(subject: Subject, frel: str, cols: dict[str, np.ndarray], units: dict[str, str],

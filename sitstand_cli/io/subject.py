@@ -30,7 +30,7 @@ ROLES = ("sts", "mvc", "empty_chair", "static")
 _TOP_KEYS = {"format", "subject", "recording", "emg", "markers", "force"}
 _SUBJECT_KEYS = {"id", "body_mass_kg", "height_m", "sex", "chair_height_m"}
 _RECORDING_KEYS = {"name", "file", "importer", "options", "force_file", "force_importer",
-                   "force_options", "force_time_offset_s", "role"}
+                   "force_options", "force_time_offset_s", "role", "reference_angles"}
 
 #: Human ranges of the subject's numbers (inclusive); outside them the subject file is refused
 #: unless ``allow_implausible`` (then a warning). Wide on purpose: a child of 20 kg to a
@@ -56,6 +56,8 @@ class RecordingSpec:
     force_importer: str | None = None
     force_options: dict[str, Any] = field(default_factory=dict)
     force_time_offset_s: float = 0.0
+    #: an OpenSim IK ``.mot`` of this trial (joint angles), shown against ours by ``report``
+    reference_angles: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -270,6 +272,10 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
         force_file = None
         if "force_file" in rec:
             force_file = c.inside(folder, c.string(rec, "force_file", where), where + "force_file")  # type: ignore[arg-type]
+        reference = None
+        if "reference_angles" in rec:
+            reference = c.inside(folder, c.string(rec, "reference_angles", where),  # type: ignore[arg-type]
+                                 where + "reference_angles")
         for opt in ("options", "force_options"):
             if opt in rec and not isinstance(rec[opt], dict):
                 raise c.fail(where + opt, "expected a table")
@@ -282,6 +288,7 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
             force_options=dict(rec.get("force_options", {})),
             force_time_offset_s=c.number(rec, "force_time_offset_s", where, required=False,
                                          positive=False, default=0.0),  # type: ignore[arg-type]
+            reference_angles=reference,
         ))
     return Subject(folder=folder, path=path, id=sid, body_mass_kg=mass, height_m=height,  # type: ignore[arg-type]
                    sex=sex, chair_height_m=chair, recordings=tuple(recordings), emg=emg, mvc=mvc,

@@ -150,6 +150,12 @@ class Guess:
     force_units: dict[str, str] = field(default_factory=dict)
     body_mass_kg: float | None = None
     height_m: float | None = None
+    #: where the mass / height / sex came from (the subject file's comments); None: the file's
+    #: PROCESSING parameters (mass, height) or nowhere (sex)
+    mass_source: str | None = None
+    height_source: str | None = None
+    sex: str | None = None
+    sex_source: str | None = None
 
 
 def guess_landmarks(rec: Recording) -> dict[str, list[str]]:
@@ -422,7 +428,8 @@ def pair_force_files(names: Sequence[str]) -> dict[str, str]:
 
 
 def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
-           force_files: dict[str, str] | None = None) -> str:
+           force_files: dict[str, str] | None = None, references: dict[str, str] | None = None,
+           unpaired: dict[str, str] | None = None) -> str:
     """The commented subject.toml text."""
     L: list[str] = [
         "# subject.toml written by `sitstand init` — check every line before you ingest.",
@@ -434,25 +441,38 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
         f"id = {_q(subject_id)}",
     ]
     if g.body_mass_kg:
-        L.append(f"body_mass_kg = {g.body_mass_kg:g}        # from the file (PROCESSING:Bodymass)")
+        L.append(f"body_mass_kg = {g.body_mass_kg:g}        # {_c(g.mass_source or 'from the file (PROCESSING:Bodymass)')}")
     else:
         L.append("# body_mass_kg = 70.0     # NOT GUESSED (required): the subject's mass, kg")
-    if g.height_m:
-        L.append(f"height_m = {g.height_m:g}            # from the file (PROCESSING:Height)")
+    if g.height_m and g.height_source and g.height_source.startswith("estimated"):
+        L.append(f"# height_m: {_c(g.height_source)}")
+        L.append(f"height_m = {g.height_m:g}            # ESTIMATED from the markers (note above): check it")
+    elif g.height_m:
+        L.append(f"height_m = {g.height_m:g}            # {_c(g.height_source or 'from the file (PROCESSING:Height)')}")
     else:
         L.append("# height_m = 1.70         # NOT GUESSED (required): the subject's height, m")
-    L += ["# sex = \"female\"           # optional: \"male\" or \"female\" (anthropometric tables)",
-          "# chair_height_m = 0.45    # optional: seat height above the ankle joint, m", ""]
+    if g.sex:
+        L.append(f"sex = {_q(g.sex)}            # {_c(g.sex_source or 'from the file')}")
+    else:
+        L.append("# sex = \"female\"           # optional: \"male\" or \"female\" (anthropometric tables)")
+    L += ["# chair_height_m = 0.45    # optional: seat height above the ankle joint, m (without it: from the "
+          "seated hip height, docs/lab_files.md)", ""]
     force_files = force_files or {}
     by_recording = {rec_name: f for f, rec_name in force_files.items()}
+    references, unpaired = references or {}, unpaired or {}
+    reference_files = set(references.values())
+    for name, why in unpaired.items():
+        L.append(f"# {_c(name)}: {_c(why)} (not a recording)")
     for name, rec in files:
-        if name in force_files:
+        if name in force_files or name in reference_files or name in unpaired:
             continue
         role = _role(Path(name).stem)
         L += ["[[recording]]", f"file = {_q(name)}"]
         if name in by_recording:
             L += [f"force_file = {_q(by_recording[name])}         # guessed from the file names",
                   "force_time_offset_s = 0.0        # check: added to the force file's times (its clock -> the recording's)"]
+        if name in references:
+            L.append(f"reference_angles = {_q(references[name])}   # OpenSim IK of this trial: report shows ours against it")
         L.append(f"role = {_q(role)}" + ("                  # guessed from the file name" if role != "sts" else "")
                  if role != "sts" else "# role = \"sts\"             # or \"mvc\", \"empty_chair\"")
         if rec.events:
@@ -518,6 +538,9 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
         elif site == "foot":
             L.append("# foot = \"platform:N\"       # NOT GUESSED: the platform(s) under the feet, or foot_Fx/foot_Fz "
                      "= \"<channel>\"")
+        elif g.foot_plates or any(k.startswith("foot_") for k in g.force_channels):
+            L.append("# seat = \"platform:N\"       # no seat force found: segment-phases then finds seat-off from the "
+                     "feet or the hip, invdyn estimates the seat force (a platform, seat_Fz = \"<channel>\" if you have one)")
         else:
             L.append("# seat = \"platform:N\"       # NOT GUESSED (segment-phases needs the seat force): a platform, "
                      "seat_Fz = \"<channel>\", or a force_file in [[recording]]")
@@ -554,10 +577,14 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
         raise SitstandError(f"{target}: already exists; not overwritten (use --force to replace it)")
     if out.exists() and not out.is_dir():
         raise SitstandError(f"{out}: exists and is not a folder")
-    paths = [Path(f) for f in files]
+    from .session import group_trials, is_metadata_file, read_session_metadata
+
+    paths = _expand_folders([Path(f) for f in files])
     for f in paths:
         if not f.is_file():
             raise SitstandError(f"{f}: file not found")
+    metadata_files = [f for f in paths if is_metadata_file(f)]
+    session = read_session_metadata(metadata_files[0]) if metadata_files else None
     names = [p.name for p in paths]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
@@ -565,7 +592,8 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
     recs: list[tuple[str, Recording]] = []
     to_copy: list[tuple[Path, Path]] = []
     for f in paths:
-        rec = choose_importer(f, importer).read(f, {})
+        rec = (Recording(path=f, metadata={"format": "session metadata"}) if f in metadata_files
+               else choose_importer(f, importer).read(f, {}))
         try:
             rel = f.resolve().relative_to(out.resolve()).as_posix()
         except ValueError:
@@ -576,9 +604,22 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
             if not dest.exists():
                 to_copy.append((f, dest))
         recs.append((rel, rec))
-    g = guess([r for _, r in recs])
+    meta_rels = {rel for rel, rec in recs if rec.metadata.get("format") == "session metadata"}
+    readable = [(rel, rec) for rel, rec in recs if rel not in meta_rels]
+    trials = group_trials(readable, pair_force_files([rel for rel, _ in readable]))
+    g = guess(_with_force_files(readable, trials.force_files) + [r for _, r in readable])
+    if not g.foot_plates and g.platforms:  # ground-reaction files' plates carry the feet
+        grf = [p.number for f in trials.force_files for rel, r in readable if rel == f
+               for p in r.platforms if p.type == 0]
+        if grf:
+            g.foot_plates = [n for n in grf if n not in g.seat_plates]
+            g.plate_notes.append(f"the ground-reaction columns' plates {'+'.join(map(str, g.foot_plates))} are taken "
+                                 f"as the feet's (a ground-reaction .mot: check)")
+    _subject_numbers(g, session, readable, trials)
     subject_id = re.sub(r"[^A-Za-z0-9_.-]", "_", out.resolve().name) or "subject"
-    text = render(subject_id, recs, g, pair_force_files([rel for rel, _ in recs]))
+    text = render(subject_id, readable, g, trials.force_files, trials.references,
+                  trials.unpaired | {rel: "session metadata (read for the subject's mass, height and sex)"
+                                     for rel in meta_rels})
     out.mkdir(parents=True, exist_ok=True)
     copied = []
     for src, dest in to_copy:
@@ -590,3 +631,57 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(target)
     return InitResult(target, copied, g, text)
+
+
+def _expand_folders(paths: list[Path]) -> list[Path]:
+    """Every file of a folder given in place of files (not recursive; hidden files and a
+    subject.toml left out), in name order; files given stay as they are."""
+    out: list[Path] = []
+    for p in paths:
+        if p.is_dir():
+            found = sorted(f for f in p.iterdir() if f.is_file() and not f.name.startswith(".")
+                           and f.name != SUBJECT_FILE and f.suffix.lower() not in (".md", ".txt", ".part"))
+            if not found:
+                raise SitstandError(f"{p}: no files in the folder")
+            out += found
+        else:
+            out.append(p)
+    return out
+
+
+def _with_force_files(recs: Sequence[tuple[str, Recording]], force_files: dict[str, str]) -> list[Recording]:
+    """Each recording paired with a force file that has platforms (a ground-reaction .mot) as one
+    recording: its markers over the force file's plates, so that the plates under the feet and
+    the seat are found from the markers."""
+    by_name = dict(recs)
+    out = []
+    for force, name in force_files.items():
+        rec, frec = by_name.get(name), by_name.get(force)
+        if rec is not None and frec is not None and frec.platforms and not rec.platforms:
+            out.append(Recording(path=rec.path, markers=rec.markers, analogs=rec.analogs, platforms=frec.platforms,
+                                 metadata=rec.metadata))
+    return out
+
+
+def _subject_numbers(g: Guess, session, recs: Sequence[tuple[str, Recording]], trials) -> None:
+    """Mass, height and sex from the session metadata where the files gave none; a height
+    estimated from the markers where nothing gives one (said in the subject file)."""
+    from .session import estimate_height
+
+    if g.body_mass_kg:
+        pass
+    elif session is not None and session.body_mass_kg:
+        g.body_mass_kg, g.mass_source = session.body_mass_kg, f"from {session.path.name} (mass_kg)"
+    if not g.height_m and session is not None and session.height_m:
+        g.height_m, g.height_source = session.height_m, f"from {session.path.name} (height_m)"
+    if session is not None and session.sex:
+        g.sex, g.sex_source = session.sex, f"from {session.path.name} (gender_mf)"
+    if not g.height_m:
+        skip = set(trials.force_files) | set(trials.references.values()) | set(trials.unpaired)
+        for rel, rec in recs:
+            if rel in skip or rec.markers is None:
+                continue
+            est = estimate_height(rec.markers)
+            if est is not None:
+                g.height_m, g.height_source = est.height_m, f"{est.how} ({rel})"
+                break

@@ -43,7 +43,7 @@ import pandas as pd
 
 from sitstand_cli.errors import SitstandError
 from sitstand_cli.plugins import Importer
-from sitstand_cli.recording import MarkerStream, Recording, Stream, unique_labels
+from sitstand_cli.recording import MarkerStream, Platform, Recording, Stream, unique_labels
 
 try:
     __version__ = version("sitstand-opensim")
@@ -51,8 +51,24 @@ except PackageNotFoundError:  # pragma: no cover
     __version__ = "0.0.0+unknown"
 
 _LENGTH_TO_M = {"mm": 1e-3, "millimeters": 1e-3, "cm": 1e-2, "centimeters": 1e-2, "m": 1.0, "meters": 1.0}
-#: Ground-frame 3-vectors of OpenSim's external-load naming: prefix + component.
-_VECTOR_RE = re.compile(r"^(?P<prefix>.*(?:_v|_p|torque_|moment_))(?P<axis>[xyz])$")
+#: Ground-frame 3-vectors of OpenSim's external-load naming: prefix + component (a side or plate
+#: token may stand between ``torque_``/``moment_`` and the axis: OpenCap's ``ground_torque_r_x``).
+_VECTOR_RE = re.compile(r"^(?P<prefix>.*(?:_v|_p|torque_(?:[a-z0-9]+_)?|moment_(?:[a-z0-9]+_)?))(?P<axis>[xyz])$")
+#: The parts of a ground-reaction group (one plate or one foot): its force ``…force_[side_]v[xyz]``,
+#: point of application ``…force_[side_]p[xyz]`` and torque ``…torque_[side_][xyz]``. The group
+#: key is (what precedes ``force_``/``torque_``, the side token): ``ground_force_r_vx`` and
+#: ``ground_torque_r_x`` → ("ground_", "r_"); gait2354's ``1_ground_force_vx`` → ("1_ground_", "").
+_GRF_RE = {
+    "v": re.compile(r"^(?P<pre>.*)force_(?P<side>(?:[a-z0-9]+_)?)v(?P<axis>[xyz])$"),
+    "p": re.compile(r"^(?P<pre>.*)force_(?P<side>(?:[a-z0-9]+_)?)p(?P<axis>[xyz])$"),
+    "torque": re.compile(r"^(?P<pre>.*)torque_(?P<side>(?:[a-z0-9]+_)?)(?P<axis>[xyz])$"),
+}
+#: Below this vertical load, N, a ground-reaction group's point of application is undefined (NaN),
+#: as the C3D importer's plates (``sitstand_c3d.COP_MIN_N``).
+GRF_COP_MIN_N = 10.0
+#: Margin around a ground-reaction group's loaded points of application that makes its virtual
+#: plate outline (m): the file gives no plate corners.
+GRF_OUTLINE_MARGIN_M = 0.10
 #: Rotation y-up → z-up as column permutation and signs: new (x, y, z) = (x, −z, y).
 _Y_UP_TO_Z_UP = ((0, 1.0), (2, -1.0), (1, 1.0))
 
@@ -62,7 +78,7 @@ def _unit(label: str, in_degrees: bool | None) -> str:
     name = label.lower()
     if re.search(r"_v[xyz]$", name) or name.endswith("_force") or re.search(r"force_[xyz]$", name):
         return "N"
-    if re.search(r"(torque|moment)(_[xyz])?$", name):
+    if re.search(r"(torque|moment)(_[a-z0-9]+)?(_[xyz])?$", name):
         return "N·m"
     if re.search(r"_p[xyz]$", name) or re.search(r"_t[xyz]$", name) or "trans" in name:
         return "m"
@@ -311,8 +327,61 @@ class OpenSimImporter(Importer):
                     values[:, new] = sign * old[:, axis]
                 rotated.append(prefix)
         rec.analogs = Stream(rate, time, values, labels, units)
+        rec.platforms = _grf_platforms(labels, values, rate, time)
         rec.metadata = {"format": path.suffix.lower().lstrip(".") or "sto", "header": header,
                         "name": lines[0].strip(" \t,") if "=" not in lines[0] else "",
                         "up_axis": up, "rotated_vectors": rotated,
                         "axes": ("vectors rotated y-up -> z-up: (x, y, z) -> (x, -z, y)" if rotated else "as in the file")}
+        if rec.platforms:
+            rec.metadata["ground_reactions"] = {
+                str(p.number): {"columns": p.channels,
+                                "what": "virtual plate: force, point and torque columns of the file; outline = "
+                                        f"the loaded points ± {GRF_OUTLINE_MARGIN_M:g} m"} for p in rec.platforms}
         return rec
+
+
+def _grf_platforms(labels: list[str], values: np.ndarray, rate_hz: float, time_s: np.ndarray) -> list[Platform]:
+    """Each ground-reaction group of a storage file (``ground_force_r_v[xyz]`` with
+    ``ground_force_r_p[xyz]`` and optionally ``ground_torque_r_[xyz]``; gait2354's
+    ``ground_force_v[xyz]``, ``1_ground_force_v[xyz]`` …) as a force platform, numbered from 1 in
+    column order, in z-up axes (``values`` already rotated): the force on the body, the point of
+    application as the centre of pressure (NaN below :data:`GRF_COP_MIN_N` of vertical load), the
+    torque's vertical component as the free moment. The file has no plate corners: the outline is
+    the bounding box of the loaded points ± :data:`GRF_OUTLINE_MARGIN_M`, at their median height
+    (horizontal, so the platform code takes its normal as lab +z). Groups without all three force
+    and all three point columns are not platforms (they stay analog channels)."""
+    groups: dict[tuple[str, str], dict[str, dict[str, int]]] = {}
+    for j, lab in enumerate(labels):
+        for part, regex in _GRF_RE.items():
+            m = regex.match(lab.lower())
+            if m:
+                groups.setdefault((m.group("pre"), m.group("side")), {}).setdefault(part, {})[m.group("axis")] = j
+                break
+    plates: list[Platform] = []
+    z = 2  # vertical: the complete vectors are z-up by now (rotated from y-up, or given so)
+    for key, parts in groups.items():
+        if set(parts.get("v", {})) != {"x", "y", "z"} or set(parts.get("p", {})) != {"x", "y", "z"}:
+            continue
+        force = values[:, [parts["v"][a] for a in "xyz"]]
+        point = values[:, [parts["p"][a] for a in "xyz"]].copy()
+        loaded = np.isfinite(force[:, z]) & (force[:, z] >= GRF_COP_MIN_N)
+        point[~loaded] = np.nan
+        torque = parts.get("torque", {})
+        if set(torque) == {"x", "y", "z"}:
+            free = values[:, torque["z"]].copy()
+            free[~loaded] = np.nan
+        else:
+            free = np.full(time_s.size, np.nan)
+        seen = point[loaded]
+        if seen.size:
+            lo, hi = seen.min(axis=0) - GRF_OUTLINE_MARGIN_M, seen.max(axis=0) + GRF_OUTLINE_MARGIN_M
+            height = float(np.median(seen[:, z]))
+        else:
+            lo, hi, height = np.full(3, -GRF_OUTLINE_MARGIN_M), np.full(3, GRF_OUTLINE_MARGIN_M), 0.0
+        corners = np.array([[hi[0], hi[1], height], [lo[0], hi[1], height],
+                            [lo[0], lo[1], height], [hi[0], lo[1], height]])
+        columns = [labels[j] for part in ("v", "p", "torque") for j in parts.get(part, {}).values()]
+        plates.append(Platform(number=len(plates) + 1, type=0, rate_hz=rate_hz, time_s=time_s, force_n=force,
+                               cop_m=point, free_moment_nm=free, corners_m=corners, origin_m=np.zeros(3),
+                               channels=columns, cop_min_n=GRF_COP_MIN_N))
+    return plates
