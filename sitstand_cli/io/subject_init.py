@@ -634,15 +634,20 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
 
 
 def _expand_folders(paths: list[Path]) -> list[Path]:
-    """Every file of a folder given in place of files (not recursive; hidden files and a
-    subject.toml left out), in name order; files given stay as they are."""
+    """The files of a folder given in place of files (not recursive), in name order: those an
+    importer reads (by their name) and a session metadata file; files given stay as they are."""
+    from ..plugins import loaded_importers
+    from .session import is_metadata_file
+
+    importers = list(loaded_importers().values())
     out: list[Path] = []
     for p in paths:
         if p.is_dir():
             found = sorted(f for f in p.iterdir() if f.is_file() and not f.name.startswith(".")
-                           and f.name != SUBJECT_FILE and f.suffix.lower() not in (".md", ".txt", ".part"))
+                           and f.name != SUBJECT_FILE
+                           and (is_metadata_file(f) or any(i.can_read(f) for i in importers)))
             if not found:
-                raise SitstandError(f"{p}: no files in the folder")
+                raise SitstandError(f"{p}: no recording file in the folder that an importer can read")
             out += found
         else:
             out.append(p)
