@@ -100,6 +100,60 @@ def estimate_seat_force(time_s: np.ndarray, theta: np.ndarray, dtheta: np.ndarra
     return est
 
 
+#: Seated samples for the chair height: window times at least this long before the seat-off, s.
+SEATED_MARGIN_S = 0.5
+#: Largest plausible |F_x| / F_z of a seat force on the body: a seat pushes up, and its horizontal
+#: part is friction (clothing on a seat, μ ≈ 0.3–0.5) or a backrest. Checked where the seat carries
+#: at least :data:`SEAT_CHECK_MIN_SHARE` of the body weight (near seat-off F_z → 0 and the ratio
+#: means nothing).
+SEAT_HORIZONTAL_SHARE_MAX = 0.5
+SEAT_CHECK_MIN_SHARE = 0.10
+
+
+def seated_chair_height(time_s: np.ndarray, theta: np.ndarray, seat_force: np.ndarray, seg: SegmentParams,
+                        seat_off_s: float, k_z_n_per_m: float | None = None,
+                        margin_s: float = SEATED_MARGIN_S) -> tuple[float, int]:
+    """The chair height H above the ankle joint (m) from the seated hip, and the samples used.
+
+    SPEC §6's chair holds the seated hip on a spring: F_z = k_z (H − z_hip) (ż_hip ≈ 0 while
+    seated), so H = z_hip + F_z / k_z — the hip joint centre's height above the ankle while
+    seated, plus the seat's compression under its load (0.05 m for 500 N at k_z = 10 000 N/m).
+    ``theta`` (R, T, 4) and ``seat_force`` (R, T, 2) are the windows (measured or estimated seat
+    force), ``time_s`` (T,) their window time with the seat-off at ``seat_off_s``; samples at least
+    ``margin_s`` before it count; the median over them and over the repetitions. NaN (and 0) when
+    no seated sample has finite kinematics and force."""
+    k = sk.ChairParams().k_z_n_per_m if k_z_n_per_m is None else float(k_z_n_per_m)
+    th = np.asarray(theta, float)
+    f = np.asarray(seat_force, float)
+    seated = np.asarray(time_s, float) <= seat_off_s - margin_s
+    if not seated.any():
+        return math.nan, 0
+    th_s = th[:, seated].reshape(-1, 4)
+    fz = f[:, seated, 1].reshape(-1)
+    ok = np.isfinite(th_s).all(axis=1) & np.isfinite(fz)
+    if not ok.any():
+        return math.nan, 0
+    hip_z = sk.joint_positions(th_s[ok], seg)[:, sk.HIP, 1]
+    return float(np.median(hip_z + np.maximum(fz[ok], 0.0) / k)), int(ok.sum())
+
+
+def seat_force_plausibility(seat_force: np.ndarray, body_weight_n: float) -> dict:
+    """How horizontal a seat force (T, 2) on the body is: the largest |F_x| / F_z where F_z is at
+    least :data:`SEAT_CHECK_MIN_SHARE` of the body weight, its time index, the samples checked,
+    and whether it stays within :data:`SEAT_HORIZONTAL_SHARE_MAX`."""
+    f = np.asarray(seat_force, float)
+    loaded = np.isfinite(f).all(axis=1) & (f[:, 1] >= SEAT_CHECK_MIN_SHARE * body_weight_n)
+    out = {"limit": SEAT_HORIZONTAL_SHARE_MAX, "min_vertical_n": SEAT_CHECK_MIN_SHARE * body_weight_n,
+           "samples": int(loaded.sum()), "max_horizontal_share": None, "at_index": None,
+           "max_horizontal_n": None, "plausible": True}
+    if loaded.any():
+        share = np.where(loaded, np.abs(f[:, 0]) / np.where(loaded, f[:, 1], 1.0), -1.0)
+        i = int(np.argmax(share))
+        out.update(max_horizontal_share=float(share[i]), at_index=i, max_horizontal_n=float(f[i, 0]),
+                   plausible=bool(share[i] <= SEAT_HORIZONTAL_SHARE_MAX))
+    return out
+
+
 def check_segment_lengths(seg: SegmentParams, measured_m: np.ndarray, tolerance: float = 0.10) -> list[str]:
     """Warnings for segments whose model length differs from the measured one by more than
     ``tolerance`` (relative)."""

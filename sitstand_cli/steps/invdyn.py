@@ -58,19 +58,63 @@ def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _seat_off_in_window(manifest: dict[str, Any]) -> float:
+    pp = (step_entry(manifest, "segment-phases") or {}).get("parameters", {})
+    return float(pp.get("window_before_s", pp.get("window_s", 1.0)))  # seat-off in window time
+
+
 def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str, np.ndarray], foot: np.ndarray | None,
-                    seg: Any, subject: dict[str, Any]) -> np.ndarray:
-    """(R, T, 2) seat force of every repetition window from the momentum balance (invdyn.py)."""
+                    seg: Any, subject: dict[str, Any], chair: float | None) -> np.ndarray:
+    """(R, T, 2) seat force of every repetition window from the momentum balance (invdyn.py);
+    ``chair`` None: the horizontal part ends with the vertical one."""
     from ..dynamics.invdyn import estimate_seat_force, feet_mass_kg
-    from ..model.skeleton import ChairParams
 
     assert foot is not None
-    pp = (step_entry(manifest, "segment-phases") or {}).get("parameters", {})
-    seat_off = float(pp.get("window_before_s", pp.get("window_s", 1.0)))  # seat-off in window time
+    seat_off = _seat_off_in_window(manifest)
     feet = feet_mass_kg(subject.get("body_mass_kg"), subject.get("sex"), seg)
-    chair = subject.get("chair_height_m") or ChairParams().height_m
     return np.stack([estimate_seat_force(time, blocks["theta"][j], blocks["dtheta"][j], blocks["ddtheta"][j], foot[j],
                                          seg, feet, seat_off, chair) for j in range(foot.shape[0])])
+
+
+def _chair_height(manifest: dict[str, Any], time: np.ndarray, theta: np.ndarray, seat: np.ndarray, seg: Any,
+                  subject: dict[str, Any], bucket: list[str]) -> tuple[float, str]:
+    """The chair height above the ankle joint (m) and where it comes from: the subject file's
+    ``chair_height_m``, else the seated hip (:func:`~sitstand_cli.dynamics.invdyn.seated_chair_height`),
+    else SPEC §6's 0.555 m (both said in a warning)."""
+    from ..dynamics.invdyn import SEATED_MARGIN_S, seated_chair_height
+    from ..model.skeleton import ChairParams
+
+    if subject.get("chair_height_m"):
+        return float(subject["chair_height_m"]), "subject file (chair_height_m)"
+    height, n = seated_chair_height(time, theta, seat, seg, _seat_off_in_window(manifest))
+    if math.isfinite(height):
+        how = (f"the seated hip: hip joint centre above the ankle + the seat's compression F_z / k_z, median of "
+               f"{n} samples ≥ {SEATED_MARGIN_S:g} s before seat-off")
+        warn(bucket, f"invdyn: no chair_height_m in subject.toml: the chair is {height:.3f} m above the ankle, from {how}")
+        return height, how
+    default = ChairParams().height_m
+    warn(bucket, f"invdyn: no chair_height_m in subject.toml and no seated samples in the windows: the chair height is "
+                 f"SPEC §6's {default:g} m (give chair_height_m)")
+    return default, "SPEC §6 default (no seated samples)"
+
+
+def _check_estimated_seat(seat: np.ndarray, subject: dict[str, Any], seg: Any, time: np.ndarray,
+                          bucket: list[str]) -> dict[str, Any]:
+    """The plausibility of the estimated seat force of the repetitions' average
+    (:func:`~sitstand_cli.dynamics.invdyn.seat_force_plausibility`); a warning when its horizontal
+    part is a large share of its vertical part."""
+    from ..constants import GRAVITY_M_S2
+    from ..dynamics.invdyn import seat_force_plausibility
+
+    weight = float(subject.get("body_mass_kg") or seg.mass_kg.sum()) * GRAVITY_M_S2
+    check = seat_force_plausibility(_pick(seat, -1), weight)
+    if not check["plausible"]:
+        i = check["at_index"]
+        warn(bucket, f"invdyn: the estimated seat force is implausible: its horizontal part is "
+                     f"{check['max_horizontal_share']:.2f} of its vertical part at window time {time[i]:.3f} s "
+                     f"(F_x = {check['max_horizontal_n']:.0f} N; a seat gives at most ~{check['limit']:g}, friction): "
+                     f"check the chair height (chair_height_m), the forward direction and the foot force's F_x")
+    return check
 
 
 @locked()
@@ -133,14 +177,21 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     if no_data:
         warn(bucket, f"invdyn: no EMG in the windows for {', '.join(no_data)}: free in the QP")
     subject = manifest.get("subject", {})
+    seat_check = None
     if has_seat:
         seat = _window_arrays(cols, rep, "", ["seat_Fx", "seat_Fz"])
         seat_source = "measured"
+        chair_h, chair_source = _chair_height(manifest, time, blocks["theta"], seat, seg, subject, bucket)
     else:
-        seat = _estimated_seat(manifest, time, blocks, foot, seg, subject)
+        given = subject.get("chair_height_m")
+        seat = _estimated_seat(manifest, time, blocks, foot, seg, subject, given)
+        chair_h, chair_source = _chair_height(manifest, time, blocks["theta"], seat, seg, subject, bucket)
+        if not given:  # the horizontal part acts while the hip is below the chair found
+            seat = _estimated_seat(manifest, time, blocks, foot, seg, subject, chair_h)
         seat_source = ("estimated from the whole body's momentum balance (F_seat = Σ m_k a_k − M g − F_foot, "
                        "zero from seat-off on): no seat force was measured")
         warn(bucket, f"invdyn: seat force {seat_source}")
+        seat_check = _check_estimated_seat(seat, subject, seg, time, bucket)
     series: list[tuple[int, int]] = [(-1, -1)] + ([(int(r), j) for j, r in enumerate(ids)] if params.per_repetition else [])
     results = {}
     skipped: list[int] = []
@@ -211,6 +262,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
         warn(bucket, "invdyn: activations m' of the repetitions' average only; "
                       "'extract-synergies --source invdyn' then has one repetition (use --per-repetition for the ANOVA)")
     summary = {"average": results[-1].summary, "segment_params": seg.as_dict(), "seat_force_source": seat_source,
+               "chair_height_m": chair_h, "chair_height_source": chair_source, "seat_force_check": seat_check,
                "emg_model_map": {"feeds": mmap.feeds, "source": mmap.source,
                                  "free": [m for i, m in enumerate(MUSCLES) if not tracked[i]],
                                  "free_muscle_weight": params.free_muscle_weight},

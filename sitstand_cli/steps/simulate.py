@@ -174,7 +174,9 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     base_scale[[k - 1 for k in params.drop_synergies]] = 0.0
 
     conditions = sweep_grid(list(params.sweep)) if params.sweep else []
-    chair_h = params.chair_height_m or manifest.get("subject", {}).get("chair_height_m") or 0.555
+    # the chair invdyn used (the subject file's, or found from the seated hip), else SPEC §6's
+    chair_h = (params.chair_height_m or manifest.get("subject", {}).get("chair_height_m")
+               or ((step_entry(manifest, "invdyn") or {}).get("summary") or {}).get("chair_height_m") or 0.555)
     preset = PRESETS[params.preset]
     viscosity = (params.viscosity_nms_per_rad if params.viscosity_nms_per_rad is not None
                  else float(np.asarray(preset.viscosity)[0]))
