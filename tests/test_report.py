@@ -251,7 +251,9 @@ def _png_size(data: bytes) -> tuple[int, int]:
 def test_html_self_contained_with_every_section(full_report):
     ds, res = full_report
     assert res.warnings == ()
-    assert all(res.sections.values()), res.sections
+    # every section but the reference angles (synth's subject has no IK file: tests/test_opencap.py)
+    assert all(v for k, v in res.sections.items() if k != "reference-angles"), res.sections
+    assert not res.sections["reference-angles"]
     text = res.html.read_text(encoding="utf-8")
     for _, title in SECTIONS:
         assert title in text
@@ -342,7 +344,7 @@ def test_summary_json(full_report):
     assert [st["step"] for st in s["provenance"]["steps"]] == ["ingest", *STEP_NAMES]
     assert all(v == "ok" for st in s["provenance"]["steps"] for v in st["output_status"].values())
     assert s["warnings"]["by_step"]["invdyn"][0].startswith("invdyn: reserve torques")
-    assert s["report"]["sections"] == {k: True for k, _ in SECTIONS}
+    assert s["report"]["sections"] == {k: True for k, _ in SECTIONS} | {"reference-angles": False}
     assert s["report"]["generated"] == STAMP
 
 

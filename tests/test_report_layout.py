@@ -14,7 +14,8 @@ PACKAGE = Path(rp.__file__).parent
 #: use, wherever they live, so the core can move into subpackages without touching this test)
 FORBIDDEN = ("sitstand_cli.steps", "sitstand_cli.chain", "sitstand_cli.cli", "sitstand_cli.cli_setup",
              "sitstand_cli.export", "typer", "rich")
-SECTIONS = {"synergies", "controller", "stick", "phases", "invdyn", "torque_shares", "provenance", "simulation"}
+SECTIONS = {"synergies", "controller", "stick", "phases", "invdyn", "torque_shares", "provenance", "simulation",
+            "reference"}
 
 #: module -> the report modules it may import (docs/CONVENTIONS.md).
 ALLOWED = {
@@ -27,6 +28,7 @@ ALLOWED = {
     "phases": {"_common"},
     "invdyn": {"_common"},
     "provenance": {"_common"},
+    "reference": {"_common"},
     "__init__": {"_common"} | SECTIONS,
 }
 

@@ -53,6 +53,7 @@ from .controller import _sec_controller
 from .invdyn import _sec_invdyn
 from .phases import _sec_phases
 from .provenance import _sec_provenance
+from .reference import _sec_reference
 from .simulation import _sec_simulation
 from .stick import _sec_stick
 from .synergies import _sec_synergies, _sec_synergy_count
@@ -69,6 +70,7 @@ SECTIONS: tuple[tuple[str, str], ...] = (
     ("controller", "3b. Posture controller: stability margin, robustness, the paper gains"),
     ("stick-figure", "4. Stick figure of the simulated motion"),
     ("phases", "5. Phase timing"),
+    ("reference-angles", "5b. Joint angles against the reference (OpenSim IK)"),
     ("invdyn", "6. Inverse dynamics: consistency check and torques"),
     ("torque-shares", "7. Muscle vs controller torque in the simulation"),
     ("provenance", "8. Provenance and warnings"),
@@ -149,6 +151,7 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
         "controller": _sec_controller,
         "stick-figure": _sec_stick,
         "phases": _sec_phases,
+        "reference-angles": _sec_reference,
         "invdyn": _sec_invdyn,
         "torque-shares": _sec_torque_shares,
     }
@@ -228,6 +231,8 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
         "provenance": {"recordings": parts["provenance"]["recordings"], "steps": parts["provenance"]["steps"]},
         "warnings": parts["provenance"]["warnings"],
     }
+    if available.get("reference-angles"):  # only then: datasets without reference angles keep their summary
+        summary["reference_angles"] = parts["reference-angles"]
     write_text(out_html, "\n".join(page) + "\n")
     write_json(summary_path, _clean(summary))
     return ReportResult(out_html, tuple(ctx.figures), summary_path, tuple(ctx.warnings), available)
