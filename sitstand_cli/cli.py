@@ -471,7 +471,7 @@ def simulate(
 def synth(
     out_dir: Path = typer.Option(..., "--out", "-o", help="Subject folder to create (must be new or empty)."),
     seed: int = typer.Option(0, "--seed", help="Random seed: the same seed gives the same files."),
-    recordings: int = typer.Option(2, "--recordings", help="Number of recordings."),
+    recordings: Optional[int] = typer.Option(None, "--recordings", help="Number of recordings (default 2; --layout opencap: 1)."),
     repetitions: int = typer.Option(5, "--repetitions", help="Sit-to-stand repetitions per recording."),
     duration_s: Optional[float] = typer.Option(None, "--duration-s", help="Length of each recording, s."),
     body_mass_kg: Optional[float] = typer.Option(None, "--body-mass-kg", help="Body mass, kg."),
@@ -480,11 +480,27 @@ def synth(
     n_synergies: Optional[int] = typer.Option(None, "--synergies", help="Number of planted synergies, 1-4 (default 4)."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file for the plausibility check (default: the packaged one)."),
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Write the subject even if the muscles cannot produce its motion (a warning instead of an error)."),
+    layout: str = typer.Option("lab", "--layout", help="'lab' (subject.toml, C3D, force CSV) or 'opencap' (an OpenCap session: TRC, GRF and IK .mot, sessionMetadata.yaml; no EMG, no seat sensor; then `sitstand init`)."),
 ) -> None:
     """Write a synthetic subject folder whose every hidden quantity is known (ground truth included)."""
     from .synth import make_subject
 
-    result = _call(make_subject, out_dir, seed=seed, recordings=recordings, repetitions=repetitions,
+    if layout == "opencap":
+        from .synth import make_opencap_session
+
+        session = _call(make_opencap_session, out_dir, seed=seed, repetitions=repetitions,
+                        allow_implausible=allow_implausible,
+                        **_overrides(recordings=recordings, duration_s=duration_s, body_mass_kg=body_mass_kg,
+                                     height_m=height_m, sex=sex, n_synergies=n_synergies, muscles=muscles))
+        out.print(f"wrote synthetic OpenCap session {escape(str(session.out_dir))}: {escape(session.trc.name)}, "
+                  f"{escape(session.grf.name)}, {escape(session.ik.name)}, {escape(session.metadata.name)}; "
+                  f"ground truth in {escape(str(session.truth_json))}", soft_wrap=True)
+        out.print(f"then: sitstand init {escape(str(session.out_dir))} --out SUBJECT", soft_wrap=True)
+        return
+    if layout != "lab":
+        _error(f"invalid value {layout!r} for --layout: expected 'lab' or 'opencap'")
+    result = _call(make_subject, out_dir, seed=seed, recordings=2 if recordings is None else recordings,
+                   repetitions=repetitions,
                    allow_implausible=allow_implausible,
                    **_overrides(duration_s=duration_s, body_mass_kg=body_mass_kg, height_m=height_m,
                                 sex=sex, n_synergies=n_synergies, muscles=muscles))

@@ -28,7 +28,8 @@ The package's rooms (docs/CONVENTIONS.md "synth/"): :mod:`._common` (rates, name
 building blocks), :mod:`.motion` (body lengths and the motion design), :mod:`.events` (SPEC §4
 events and their placement), :mod:`.capacity` (the muscle-capacity LPs), :mod:`.drive` (the
 muscle drive), :mod:`.markers`, :mod:`.design` (the reference body, the schedule, the option
-checks) and :mod:`.files` (:func:`make_subject`, writing the folder). Callers import every name
+checks), :mod:`.files` (:func:`make_subject`, writing the folder) and :mod:`.opencap`
+(:func:`make_opencap_session`, the same subject in an OpenCap session's layout). Callers import every name
 from ``sitstand_cli.synth``; a test that replaces a helper patches the room that calls it.
 """
 
@@ -44,10 +45,13 @@ from .events import _place_reachable, _refine_crossing, _refine_maximum, measure
 from .files import SynthResult, make_subject
 from .markers import PELVIS_DEPTH_M, PELVIS_TILT_RAD, _lab_markers, _sagittal_markers
 from .motion import SMOOTH_SIGMA_S, _Rep, _Smoothed, default_lengths
+from .opencap import OpenCapSession, make_opencap_session
 
 __all__ = [
     "SynthResult",
     "make_subject",
+    "make_opencap_session",
+    "OpenCapSession",
     "default_lengths",
     "PAPER_PHASES_S",
     "MARKER_LABELS",
