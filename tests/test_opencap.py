@@ -46,7 +46,7 @@ def dataset(session, tmp_path_factory) -> tuple[Path, Path]:
     from sitstand_cli.report import build_report
     from sitstand_cli.steps.filter import run_filter
     from sitstand_cli.steps.ingest import ingest_subject
-    from sitstand_cli.steps.invdyn import run_invdyn
+    from sitstand_cli.steps.invdyn import InvdynParams, run_invdyn
     from sitstand_cli.steps.phases import run_segment_phases
 
     root = tmp_path_factory.mktemp("opencap_chain")
@@ -56,7 +56,7 @@ def dataset(session, tmp_path_factory) -> tuple[Path, Path]:
         ingest_subject(subject, ds)
         run_filter(ds)
         run_segment_phases(ds)  # --seat-off-source auto: no seat force, so the feet
-        run_invdyn(ds)
+        run_invdyn(ds, InvdynParams(per_repetition=True))  # as the chain does (no EMG: nothing tracked)
         build_report(ds, ds / "report" / "report.html", figure_workers=1)
     return subject, ds
 

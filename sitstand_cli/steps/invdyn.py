@@ -45,6 +45,12 @@ def _pick(a: np.ndarray, j: int) -> np.ndarray:
         return np.nanmean(a, axis=0)
 
 
+def _mean_or_nan(values: list[float]) -> float:
+    """The mean of the finite values; NaN without any (no muscle tracked: a subject without EMG)."""
+    finite = [float(v) for v in values if math.isfinite(float(v))]
+    return float(np.mean(finite)) if finite else math.nan
+
+
 def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
     """The per-repetition figures kept in the summary: skipped samples, reserves per joint, the
     foot-force check and the mean activation tracking error."""
@@ -52,7 +58,7 @@ def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
            "reserve_samples": s["reserve"]["samples_per_joint"], "reserve_peak_nm": s["reserve"]["peak_nm"],
            "reserve_peak_time_s": s["reserve"]["peak_time_s"],
            "reserve_worst_joint": max(s["reserve"]["peak_nm"], key=lambda j: s["reserve"]["peak_nm"][j]),
-           "tracking_rmse_mean": float(np.nanmean([v for v in s["tracking_rmse"].values() if v is not None] or [np.nan]))}
+           "tracking_rmse_mean": _mean_or_nan([v for v in s["tracking_rmse"].values() if v is not None])}
     if "foot_force_check" in s:
         out["foot_force_rms_share_of_body_weight"] = s["foot_force_check"]["rms_share_of_body_weight"]
     return out
