@@ -373,3 +373,38 @@ def test_synth_layout_option_is_checked(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["synth", "--layout", "vicon", "--out", str(tmp_path / "s")])
     assert res.exit_code == 1 and "invalid value 'vicon' for --layout: expected 'lab' or 'opencap'" in res.output
     assert not (tmp_path / "s").exists()
+
+
+def test_init_pairs_the_sessions_only_grf_and_ik_files_and_lists_the_rest(session, tmp_path: Path) -> None:
+    """Names that say nothing: the session's only GRF file and only IK file go with its only
+    trial (said in the comments); with two trials they cannot, and are listed, not recordings."""
+    out, _ = session
+    src = tmp_path / "src"
+    src.mkdir()
+    for old, new in (("sts01.trc", "trial.trc"), ("GRF_sts01.mot", "forces.mot"), ("sts01.mot", "kinematics.mot"),
+                     ("sessionMetadata.yaml", "sessionMetadata.yaml")):
+        shutil.copy(out / old, src / new)
+    res = init_subject([src], tmp_path / "S")
+    s = load_subject(tmp_path / "S")
+    assert [(r.file.name, r.force_file.name, r.reference_angles.name) for r in s.recordings] == \
+        [("trial.trc", "forces.mot", "kinematics.mot")]
+    assert "# the session's only ground-reaction file with its only recording: check" in res.text
+    shutil.copy(out / "sts01.trc", src / "other.trc")
+    res = init_subject([src], tmp_path / "S2")
+    s = load_subject(tmp_path / "S2")
+    assert [(r.file.name, r.force_file, r.reference_angles) for r in s.recordings] == \
+        [("other.trc", None, None), ("trial.trc", None, None)]
+    assert "# forces.mot: a ground-reaction file that goes with none of the recordings" in res.text
+    assert "# kinematics.mot: an IK file (reference angles) that goes with none of the recordings" in res.text
+
+
+def test_reference_angles_must_stay_inside_the_subject_folder(session, tmp_path: Path) -> None:
+    out, _ = session
+    subj = tmp_path / "S"
+    subj.mkdir()
+    shutil.copy(out / "sts01.trc", subj / "sts01.trc")
+    (subj / "subject.toml").write_text(
+        'format = 1\n[subject]\nid = "x"\nbody_mass_kg = 61.0\nheight_m = 1.62\n'
+        '[[recording]]\nfile = "sts01.trc"\nreference_angles = "../sts01.mot"\n', encoding="utf-8")
+    with pytest.raises(SitstandError, match=r"recording\[1\]\.reference_angles: '\.\./sts01\.mot' leaves the subject folder"):
+        load_subject(subj)

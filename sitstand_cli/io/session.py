@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -208,6 +208,8 @@ class Trials:
     references: dict[str, str]
     #: files that are neither recordings nor paired, with why (commented in the subject file)
     unpaired: dict[str, str]
+    #: paired file -> how it was paired (the subject file's comment)
+    how: dict[str, str] = field(default_factory=dict)
 
 
 def _tokens(stem: str) -> list[str]:
@@ -259,6 +261,7 @@ def group_trials(entries: Sequence[tuple[str, Recording]], name_pairs: dict[str,
     force_files = dict(name_pairs)
     references: dict[str, str] = {}
     unpaired: dict[str, str] = {}
+    how = {f: "guessed from the file names" for f in name_pairs}
     for kind, target, suffixes, what in (("grf", force_files, (), "ground-reaction file"),
                                          ("ik", references, IK_SUFFIXES, "IK file (reference angles)")):
         files = [n for n, _ in entries if kinds[n] == kind]
@@ -266,16 +269,18 @@ def group_trials(entries: Sequence[tuple[str, Recording]], name_pairs: dict[str,
             taken = set(target.values()) if kind == "grf" else set(target)
             free = [r for r in recordings if r not in taken and r in with_markers]
             found = _match(Path(f).stem, free, suffixes)
+            how[f] = "guessed from the file names"
             if len(found) != 1 and len(files) == 1 and len(free) == 1:
                 found = free  # the session's only file of its kind with its only trial
+                how[f] = f"the session's only {what} with its only recording: check"
             if len(found) == 1:
                 if kind == "grf":
                     target[f] = found[0]
                 else:
                     target[found[0]] = f
             else:
-                unpaired[f] = (f"a {what} that goes with none of the recordings"
+                unpaired[f] = (f"{'an' if kind == 'ik' else 'a'} {what} that goes with none of the recordings"
                                + (f" (it could be any of {', '.join(found)})" if found else "")
                                + (": name it after its trial (TRIAL.trc, TRIAL_ik.mot)" if kind == "ik" else
                                   ": give it as force_file of its [[recording]]"))
-    return Trials(force_files, references, unpaired)
+    return Trials(force_files, references, unpaired, {f: h for f, h in how.items() if f not in unpaired})

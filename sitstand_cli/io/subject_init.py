@@ -429,7 +429,7 @@ def pair_force_files(names: Sequence[str]) -> dict[str, str]:
 
 def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
            force_files: dict[str, str] | None = None, references: dict[str, str] | None = None,
-           unpaired: dict[str, str] | None = None) -> str:
+           unpaired: dict[str, str] | None = None, how: dict[str, str] | None = None) -> str:
     """The commented subject.toml text."""
     L: list[str] = [
         "# subject.toml written by `sitstand init` — check every line before you ingest.",
@@ -469,10 +469,13 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
         role = _role(Path(name).stem)
         L += ["[[recording]]", f"file = {_q(name)}"]
         if name in by_recording:
-            L += [f"force_file = {_q(by_recording[name])}         # guessed from the file names",
+            why = (how or {}).get(by_recording[name], "guessed from the file names")
+            L += [f"force_file = {_q(by_recording[name])}         # {_c(why)}",
                   "force_time_offset_s = 0.0        # check: added to the force file's times (its clock -> the recording's)"]
         if name in references:
-            L.append(f"reference_angles = {_q(references[name])}   # OpenSim IK of this trial: report shows ours against it")
+            why = (how or {}).get(references[name], "guessed from the file names")
+            L.append(f"reference_angles = {_q(references[name])}   # OpenSim IK of this trial ({_c(why)}): report "
+                     f"shows ours against it")
         L.append(f"role = {_q(role)}" + ("                  # guessed from the file name" if role != "sts" else "")
                  if role != "sts" else "# role = \"sts\"             # or \"mvc\", \"empty_chair\"")
         if rec.events:
@@ -619,7 +622,7 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
     subject_id = re.sub(r"[^A-Za-z0-9_.-]", "_", out.resolve().name) or "subject"
     text = render(subject_id, readable, g, trials.force_files, trials.references,
                   trials.unpaired | {rel: "session metadata (read for the subject's mass, height and sex)"
-                                     for rel in meta_rels})
+                                     for rel in meta_rels}, trials.how)
     out.mkdir(parents=True, exist_ok=True)
     copied = []
     for src, dest in to_copy:
