@@ -408,3 +408,22 @@ def test_reference_angles_must_stay_inside_the_subject_folder(session, tmp_path:
         '[[recording]]\nfile = "sts01.trc"\nreference_angles = "../sts01.mot"\n', encoding="utf-8")
     with pytest.raises(SitstandError, match=r"recording\[1\]\.reference_angles: '\.\./sts01\.mot' leaves the subject folder"):
         load_subject(subj)
+
+
+def test_grf_force_at_the_origin_with_its_torque_gives_the_cop(tmp_path: Path) -> None:
+    """point = 0 and the torque about the ground origin: CoP x = −M_y/F_z, y = M_x/F_z (z up),
+    free moment M_z − (x F_y − y F_x); checked against a force placed at a known point."""
+    from sitstand_opensim import OpenSimImporter
+
+    t = np.arange(4) / 100.0
+    f = np.array([30.0, -12.0, 600.0])  # z-up: forward, left, up
+    cop, tz = np.array([0.25, -0.08, 0.0]), 1.5
+    m = np.cross(cop, f) + np.array([0.0, 0.0, tz])
+    file_f, file_m = np.array([f[0], f[2], -f[1]]), np.array([m[0], m[2], -m[1]])  # back to y up
+    cols = ["time"] + [f"ground_force_v{a}" for a in "xyz"] + [f"ground_force_p{a}" for a in "xyz"] \
+        + [f"ground_torque_{a}" for a in "xyz"]
+    rows = np.column_stack([t] + [np.full(4, v) for v in (*file_f, 0.0, 0.0, 0.0, *file_m)])
+    plate = OpenSimImporter().read(_storage(tmp_path / "o.mot", cols, rows)).platforms[0]
+    np.testing.assert_allclose(plate.force_n[0], f, rtol=1e-9)
+    np.testing.assert_allclose(plate.cop_m[0], cop, atol=1e-6)
+    np.testing.assert_allclose(plate.free_moment_nm, tz, atol=1e-5)

@@ -346,10 +346,15 @@ def _grf_platforms(labels: list[str], values: np.ndarray, rate_hz: float, time_s
     ``ground_force_v[xyz]``, ``1_ground_force_v[xyz]`` …) as a force platform, numbered from 1 in
     column order, in z-up axes (``values`` already rotated): the force on the body, the point of
     application as the centre of pressure (NaN below :data:`GRF_COP_MIN_N` of vertical load), the
-    torque's vertical component as the free moment. The file has no plate corners: the outline is
-    the bounding box of the loaded points ± :data:`GRF_OUTLINE_MARGIN_M`, at their median height
-    (horizontal, so the platform code takes its normal as lab +z). Groups without all three force
-    and all three point columns are not platforms (they stay analog channels)."""
+    torque's vertical component as the free moment. A group whose point columns are absent or
+    zero throughout while it carries load, with all three torques, gives its force at the ground
+    origin and the torque about it (OpenSim's external load with ``point = 0``): the centre of
+    pressure on the floor (z = 0) is then x = −M_y / F_z, y = M_x / F_z, and the free moment
+    M_z − (x F_y − y F_x). The file has no plate corners: the outline is the bounding box of the
+    loaded points ± :data:`GRF_OUTLINE_MARGIN_M`, at their median height (horizontal, so the
+    platform code takes its normal as lab +z). Groups without all three force columns, or without
+    either all three point or all three torque columns, are not platforms (they stay analog
+    channels)."""
     groups: dict[tuple[str, str], dict[str, dict[str, int]]] = {}
     for j, lab in enumerate(labels):
         for part, regex in _GRF_RE.items():
@@ -359,19 +364,23 @@ def _grf_platforms(labels: list[str], values: np.ndarray, rate_hz: float, time_s
                 break
     plates: list[Platform] = []
     z = 2  # vertical: the complete vectors are z-up by now (rotated from y-up, or given so)
+    full = {"x", "y", "z"}
     for key, parts in groups.items():
-        if set(parts.get("v", {})) != {"x", "y", "z"} or set(parts.get("p", {})) != {"x", "y", "z"}:
+        has_point, has_torque = set(parts.get("p", {})) == full, set(parts.get("torque", {})) == full
+        if set(parts.get("v", {})) != full or not (has_point or has_torque):
             continue
         force = values[:, [parts["v"][a] for a in "xyz"]]
-        point = values[:, [parts["p"][a] for a in "xyz"]].copy()
         loaded = np.isfinite(force[:, z]) & (force[:, z] >= GRF_COP_MIN_N)
-        point[~loaded] = np.nan
-        torque = parts.get("torque", {})
-        if set(torque) == {"x", "y", "z"}:
-            free = values[:, torque["z"]].copy()
-            free[~loaded] = np.nan
+        point = values[:, [parts["p"][a] for a in "xyz"]].copy() if has_point else np.zeros_like(force)
+        torque = values[:, [parts["torque"][a] for a in "xyz"]] if has_torque else np.full_like(force, np.nan)
+        if has_torque and loaded.any() and not np.any(point[loaded]):  # force at the origin, torque about it
+            with np.errstate(invalid="ignore", divide="ignore"):
+                point = np.column_stack([-torque[:, 1] / force[:, z], torque[:, 0] / force[:, z], np.zeros(time_s.size)])
+            free = torque[:, 2] - (point[:, 0] * force[:, 1] - point[:, 1] * force[:, 0])
         else:
-            free = np.full(time_s.size, np.nan)
+            free = torque[:, 2].copy()
+        point[~loaded] = np.nan
+        free[~loaded] = np.nan
         seen = point[loaded]
         if seen.size:
             lo, hi = seen.min(axis=0) - GRF_OUTLINE_MARGIN_M, seen.max(axis=0) + GRF_OUTLINE_MARGIN_M
