@@ -427,3 +427,16 @@ def test_grf_force_at_the_origin_with_its_torque_gives_the_cop(tmp_path: Path) -
     np.testing.assert_allclose(plate.force_n[0], f, rtol=1e-9)
     np.testing.assert_allclose(plate.cop_m[0], cop, atol=1e-6)
     np.testing.assert_allclose(plate.free_moment_nm, tz, atol=1e-5)
+
+
+def test_simulate_takes_the_chair_invdyn_found(dataset) -> None:
+    from sitstand_cli.io.store import load_manifest
+    from sitstand_cli.steps.simulate import SimulateParams, _chair_height
+
+    _, ds = dataset
+    manifest = load_manifest(ds)
+    found = next(s for s in manifest["steps"] if s["step"] == "invdyn")["summary"]["chair_height_m"]
+    assert _chair_height(SimulateParams(), manifest) == found != 0.555
+    assert _chair_height(SimulateParams(chair_height_m=0.48), manifest) == 0.48
+    assert _chair_height(SimulateParams(), manifest | {"subject": {"chair_height_m": 0.5}}) == 0.5
+    assert _chair_height(SimulateParams(), {"subject": {}, "steps": []}) == 0.555

@@ -58,6 +58,13 @@ def _segment_params_from(d: dict[str, Any]) -> Any:
                          name=str(d.get("name", "from invdyn")))
 
 
+def _chair_height(params: SimulateParams, manifest: dict[str, Any]) -> float:
+    """The simulated chair's height above the ankle, m: ``--chair-height-m``, else the subject
+    file's, else the one invdyn used (found from the seated hip), else SPEC §6's 0.555 m."""
+    return float(params.chair_height_m or manifest.get("subject", {}).get("chair_height_m")
+                 or ((step_entry(manifest, "invdyn") or {}).get("summary") or {}).get("chair_height_m") or 0.555)
+
+
 def _design_postures(theta: np.ndarray, seg: Any, chair_h: float, n: int) -> tuple[np.ndarray, int]:
     """Sample indices of ``n`` postures from seat-off (the first sample with the target hip above
     the chair) to the end of the window (standing); and the seat-off index."""
@@ -174,9 +181,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     base_scale[[k - 1 for k in params.drop_synergies]] = 0.0
 
     conditions = sweep_grid(list(params.sweep)) if params.sweep else []
-    # the chair invdyn used (the subject file's, or found from the seated hip), else SPEC §6's
-    chair_h = (params.chair_height_m or manifest.get("subject", {}).get("chair_height_m")
-               or ((step_entry(manifest, "invdyn") or {}).get("summary") or {}).get("chair_height_m") or 0.555)
+    chair_h = _chair_height(params, manifest)
     preset = PRESETS[params.preset]
     viscosity = (params.viscosity_nms_per_rad if params.viscosity_nms_per_rad is not None
                  else float(np.asarray(preset.viscosity)[0]))
