@@ -44,7 +44,7 @@ REFERENCE_COORDINATES = ("knee_angle_r", "knee_angle_l", "hip_flexion_r", "hip_f
                          "ankle_angle_r", "ankle_angle_l", "lumbar_extension")
 
 #: Normalised marker names (lower case, no separators, no ``_study``) of the top of the head.
-_HEAD_TOP = ("tophead", "headtop", "vertex", "head")
+_HEAD_TOP = ("tophead", "headtop", "vertex", "top")
 #: Normalised shoulder marker names (sided: l/r/left/right prefix or suffix removed).
 _SHOULDER = ("sho", "shoulder", "acromion", "acromium", "acr", "sae")
 #: Normalised foot marker names (sided).
