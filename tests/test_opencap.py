@@ -440,3 +440,19 @@ def test_simulate_takes_the_chair_invdyn_found(dataset) -> None:
     assert _chair_height(SimulateParams(chair_height_m=0.48), manifest) == 0.48
     assert _chair_height(SimulateParams(), manifest | {"subject": {"chair_height_m": 0.5}}) == 0.5
     assert _chair_height(SimulateParams(), {"subject": {}, "steps": []}) == 0.555
+
+
+def test_init_pairs_each_trial_with_its_grf_file(session, tmp_path: Path) -> None:
+    out, _ = session
+    src = tmp_path / "src"
+    src.mkdir()
+    for trial in ("rise1", "rise2"):
+        shutil.copy(out / "sts01.trc", src / f"{trial}.trc")
+        shutil.copy(out / "GRF_sts01.mot", src / f"GRF_{trial}.mot")
+        shutil.copy(out / "sts01.mot", src / f"{trial}_ik.mot")
+    shutil.copy(out / "sessionMetadata.yaml", src / "sessionMetadata.yaml")
+    init_subject([src], tmp_path / "S")
+    s = load_subject(tmp_path / "S")
+    assert [(r.name, r.force_file.name, r.reference_angles.name) for r in s.recordings] == \
+        [("rise1", "GRF_rise1.mot", "rise1_ik.mot"), ("rise2", "GRF_rise2.mot", "rise2_ik.mot")]
+    assert s.force_platforms == {"foot": (1, 2)}

@@ -40,6 +40,7 @@ from ..errors import SitstandError
 from .ingest import VOLT_UNITS
 from ..plugins import choose_importer
 from ..recording import Recording
+from .session import SessionMetadata, Trials
 from .store import sha256_file
 from .subject import SUBJECT_FILE
 
@@ -615,7 +616,7 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
         grf = [p.number for f in trials.force_files for rel, r in readable if rel == f
                for p in r.platforms if p.type == 0]
         if grf:
-            g.foot_plates = [n for n in grf if n not in g.seat_plates]
+            g.foot_plates = [n for n in dict.fromkeys(grf) if n not in g.seat_plates]  # numbered per file
             g.plate_notes.append(f"the ground-reaction columns' plates {'+'.join(map(str, g.foot_plates))} are taken "
                                  f"as the feet's (a ground-reaction .mot: check)")
     _subject_numbers(g, session, readable, trials)
@@ -671,14 +672,13 @@ def _with_force_files(recs: Sequence[tuple[str, Recording]], force_files: dict[s
     return out
 
 
-def _subject_numbers(g: Guess, session, recs: Sequence[tuple[str, Recording]], trials) -> None:
+def _subject_numbers(g: Guess, session: SessionMetadata | None, recs: Sequence[tuple[str, Recording]],
+                     trials: Trials) -> None:
     """Mass, height and sex from the session metadata where the files gave none; a height
     estimated from the markers where nothing gives one (said in the subject file)."""
     from .session import estimate_height
 
-    if g.body_mass_kg:
-        pass
-    elif session is not None and session.body_mass_kg:
+    if not g.body_mass_kg and session is not None and session.body_mass_kg:
         g.body_mass_kg, g.mass_source = session.body_mass_kg, f"from {session.path.name} (mass_kg)"
     if not g.height_m and session is not None and session.height_m:
         g.height_m, g.height_source = session.height_m, f"from {session.path.name} (height_m)"
