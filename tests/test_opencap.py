@@ -90,6 +90,10 @@ def test_init_groups_the_session_into_one_trial(session, tmp_path: Path) -> None
     assert s.markers["trochanter"] == ["RHJC_study", "LHJC_study"]
     assert set(res.not_guessed) <= set(MUSCLES)  # only the EMG (there is none): mass, height, markers, feet guessed
     assert "from sessionMetadata.yaml (mass_kg)" in res.text
+    from sitstand_cli.io.describe import describe_path
+
+    shown = [Path(f["file"]).name for f in describe_path(tmp_path / "S")["files"]]
+    assert shown == ["sts01.trc", "GRF_sts01.mot", "sts01.mot"]  # inspect SUBJECT: the trial's three files
 
 
 def test_chain_without_seat_sensor_finds_the_chair_and_the_reference(session, dataset) -> None:

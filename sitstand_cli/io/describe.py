@@ -115,6 +115,8 @@ def describe_path(path: Path, importer: str | None = None, options: Mapping[str,
                 files.append((spec.file, importer or spec.importer, spec.options))
                 if spec.force_file is not None:
                     files.append((spec.force_file, importer or spec.force_importer, spec.force_options))
+                if spec.reference_angles is not None:  # the trial's IK file (report 5b)
+                    files.append((spec.reference_angles, importer, {}))
     if not files:
         importers = list(loaded_importers().values())
         for f in sorted(p for p in path.iterdir() if p.is_file()):
