@@ -123,6 +123,8 @@ def test_chain_without_seat_sensor_finds_the_chair_and_the_reference(session, da
     html = (ds / "report" / "report.html").read_text(encoding="utf-8")
     assert "5b. Joint angles against the reference (OpenSim IK)" in html and "θ1 = 90° − ankle_angle" in html
     assert (ds / "report" / "figures" / "reference_angles.png").is_file()
+    assert summary["invdyn"]["chair_height_m"] == inv["chair_height_m"]
+    assert "Estimated seat force: its horizontal part is at most" in html and "plausible." in html
 
 
 def _storage(path: Path, columns: list[str], rows: np.ndarray, in_degrees: str = "yes") -> Path:

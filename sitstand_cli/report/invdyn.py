@@ -41,6 +41,19 @@ def _sec_invdyn(ctx: _Context) -> tuple[str, dict[str, Any]]:
     if isinstance(seat_src, str) and seat_src != "measured":
         body.append(f'<p class="na">Seat force {_e(seat_src)}: it is made from the foot force, so there is '
                     "no foot-force check against it.</p>")
+    chair_h, chair_src = _find(summ or {}, "chair_height_m"), _find(summ or {}, "chair_height_source")
+    if chair_h is not None:  # the chair invdyn (and simulate) used: the subject file's, or from the seated hip
+        body.append(f"<p>Chair height {_f(chair_h, 3)} m above the ankle joint ({_e(chair_src or '')}).</p>")
+        out["chair_height_m"], out["chair_height_source"] = chair_h, chair_src
+    check = _find(summ or {}, "seat_force_check")
+    if isinstance(check, Mapping) and check.get("max_horizontal_share") is not None:
+        verdict = ("plausible" if check.get("plausible") else
+                   '<strong class="bad">implausible</strong> (check the chair height, the forward direction, the '
+                   "foot force's F<sub>x</sub>)")
+        body.append(f"<p>Estimated seat force: its horizontal part is at most {_f(check['max_horizontal_share'], 2)} "
+                    f"of its vertical part where the seat carries ≥ {_f(check.get('min_vertical_n'), 0)} N "
+                    f"(limit {_f(check.get('limit'), 2)}): {verdict}.</p>")
+        out["seat_force_check"] = check
     body.append("<h3>Foot force: model ankle reaction vs measured foot force</h3>")
     if isinstance(ff, Mapping):
         rows = []
