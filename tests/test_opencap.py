@@ -395,6 +395,12 @@ def test_init_pairs_the_sessions_only_grf_and_ik_files_and_lists_the_rest(sessio
     assert [(r.file.name, r.force_file.name, r.reference_angles.name) for r in s.recordings] == \
         [("trial.trc", "forces.mot", "kinematics.mot")]
     assert "# the session's only ground-reaction file with its only recording: check" in res.text
+    (src / "notes.txt").write_text("recorded on Tuesday\n", encoding="utf-8")  # a folder's non-recording file
+    res = init_subject([src], tmp_path / "S1")
+    assert "# notes.txt: left out: " in res.text and "notes.txt" not in res.copied
+    with pytest.raises(SitstandError, match="notes.txt"):  # given by name it is an error, as before
+        init_subject([src / "notes.txt", src / "trial.trc"], tmp_path / "S1b")
+    (src / "notes.txt").unlink()
     shutil.copy(out / "sts01.trc", src / "other.trc")
     res = init_subject([src], tmp_path / "S2")
     s = load_subject(tmp_path / "S2")

@@ -584,6 +584,8 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
     from .session import group_trials, is_metadata_file, read_session_metadata
 
     paths = _expand_folders([Path(f) for f in files])
+    from_folders = {f for f in paths if f not in [Path(x) for x in files]}
+    skipped: dict[str, str] = {}  # a folder's file its importer cannot read: left out, said in a comment
     for f in paths:
         if not f.is_file():
             raise SitstandError(f"{f}: file not found")
@@ -596,8 +598,14 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
     recs: list[tuple[str, Recording]] = []
     to_copy: list[tuple[Path, Path]] = []
     for f in paths:
-        rec = (Recording(path=f, metadata={"format": "session metadata"}) if f in metadata_files
-               else choose_importer(f, importer).read(f, {}))
+        try:
+            rec = (Recording(path=f, metadata={"format": "session metadata"}) if f in metadata_files
+                   else choose_importer(f, importer).read(f, {}))
+        except SitstandError as exc:
+            if f not in from_folders:
+                raise
+            skipped[f.name] = f"left out: {exc}"
+            continue
         try:
             rel = f.resolve().relative_to(out.resolve()).as_posix()
         except ValueError:
@@ -623,7 +631,7 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
     subject_id = re.sub(r"[^A-Za-z0-9_.-]", "_", out.resolve().name) or "subject"
     text = render(subject_id, readable, g, trials.force_files, trials.references,
                   trials.unpaired | {rel: "session metadata (read for the subject's mass, height and sex)"
-                                     for rel in meta_rels}, trials.how)
+                                     for rel in meta_rels} | skipped, trials.how)
     out.mkdir(parents=True, exist_ok=True)
     copied = []
     for src, dest in to_copy:
