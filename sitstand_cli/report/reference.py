@@ -45,6 +45,9 @@ def _sec_reference(ctx: _Context) -> tuple[str, dict[str, Any]]:
     if "theta_1" not in win:
         raise _Skip('<p class="na">No joint angles in the windows (the recordings have no markers).</p>')
     kept = reps[~reps["dropped"].astype(bool)] if "dropped" in reps else reps
+    if "window_start_s" not in kept:  # a dataset of before the column: seat-off − the window's first part
+        before = float(((ctx.step("segment-phases") or {}).get("parameters") or {}).get("window_before_s", 1.0))
+        kept = kept.assign(window_start_s=kept["seat_off_s"].to_numpy(float) - before)
     ours: dict[str, list[np.ndarray]] = {j: [] for j in JOINTS}
     theirs: dict[str, list[np.ndarray]] = {j: [] for j in JOINTS}
     conversions: dict[str, dict[str, Any]] = {}
