@@ -26,7 +26,8 @@ ALLOWED = {
     "files": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "sitstand_cli.__version__"},
     "trials": {"_common", "files"},
     "rises": {"_common", "files"},
-    "__init__": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "files", "trials", "rises"},
+    "opencap": {"_common", "files", "markers"},
+    "__init__": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "files", "trials", "rises", "opencap"},
 }
 
 #: Names imported from sitstand_cli.synth outside the package (tests, benchmarks, scripts, cli.py).

@@ -30,7 +30,7 @@ ROLES = ("sts", "mvc", "empty_chair", "static")
 _TOP_KEYS = {"format", "subject", "recording", "emg", "markers", "force"}
 _SUBJECT_KEYS = {"id", "body_mass_kg", "height_m", "sex", "chair_height_m"}
 _RECORDING_KEYS = {"name", "file", "importer", "options", "force_file", "force_importer",
-                   "force_options", "force_time_offset_s", "role", "cycles"}
+                   "force_options", "force_time_offset_s", "role", "cycles", "reference_angles"}
 
 #: Human ranges of the subject's numbers (inclusive); outside them the subject file is refused
 #: unless ``allow_implausible`` (then a warning). Wide on purpose: a small child of 10 kg and
@@ -60,6 +60,8 @@ class RecordingSpec:
     #: how segment-phases cuts this recording into repetitions ('seat', 'whole',
     #: 'events:START,END'; None: 'auto'), docs/filtering_and_phases.md §7
     cycles: str | None = None
+    #: an OpenSim IK ``.mot`` of this trial (joint angles), shown against ours by ``report``
+    reference_angles: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -279,6 +281,10 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
         force_file = None
         if "force_file" in rec:
             force_file = c.inside(folder, c.string(rec, "force_file", where), where + "force_file")  # type: ignore[arg-type]
+        reference = None
+        if "reference_angles" in rec:
+            reference = c.inside(folder, c.string(rec, "reference_angles", where),  # type: ignore[arg-type]
+                                 where + "reference_angles")
         for opt in ("options", "force_options"):
             if opt in rec and not isinstance(rec[opt], dict):
                 raise c.fail(where + opt, "expected a table")
@@ -300,6 +306,7 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
             force_time_offset_s=c.number(rec, "force_time_offset_s", where, required=False,
                                          positive=False, default=0.0),  # type: ignore[arg-type]
             cycles=cycles,
+            reference_angles=reference,
         ))
     return Subject(folder=folder, path=path, id=sid, body_mass_kg=mass, height_m=height,  # type: ignore[arg-type]
                    sex=sex, chair_height_m=chair, recordings=tuple(recordings), emg=emg, mvc=mvc,

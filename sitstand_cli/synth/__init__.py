@@ -28,10 +28,10 @@ The package's rooms (docs/CONVENTIONS.md "synth/"): :mod:`._common` (rates, name
 building blocks), :mod:`.motion` (body lengths and the motion design), :mod:`.events` (SPEC §4
 events and their placement), :mod:`.capacity` (the muscle-capacity LPs), :mod:`.drive` (the
 muscle drive), :mod:`.markers`, :mod:`.design` (the reference body, the schedule, the option
-checks), :mod:`.files` (:func:`make_subject`, writing the folder) and :mod:`.trials`
-(:func:`make_trials_subject`: the trial-based layout, one C3D clip per rise with its events). Callers import every name
-checks), :mod:`.files` (:func:`make_subject`, writing the folder) and :mod:`.rises`
-(:func:`force_rises`: seat and foot forces of slow rises, issue 20). Callers import every name
+checks), :mod:`.files` (:func:`make_subject`, writing the folder), :mod:`.trials`
+(:func:`make_trials_subject`: the trial-based layout, one C3D clip per rise with its events), :mod:`.rises`
+(:func:`force_rises`: seat and foot forces of slow rises, issue 20) and :mod:`.opencap`
+(:func:`make_opencap_session`, the same subject in an OpenCap session's layout). Callers import every name
 from ``sitstand_cli.synth``; a test that replaces a helper patches the room that calls it.
 """
 
@@ -49,11 +49,14 @@ from .markers import PELVIS_DEPTH_M, PELVIS_TILT_RAD, _lab_markers, _sagittal_ma
 from .motion import SMOOTH_SIGMA_S, _Rep, _Smoothed, default_lengths
 from .trials import make_trials_subject
 from .rises import CHAIR_COLUMNS, ForceRises, force_rises, make_chair_subject
+from .opencap import OpenCapSession, make_opencap_session
 
 __all__ = [
     "SynthResult",
     "make_subject",
     "make_trials_subject",
+    "make_opencap_session",
+    "OpenCapSession",
     "default_lengths",
     "PAPER_PHASES_S",
     "MARKER_LABELS",
