@@ -118,7 +118,6 @@ def describe_path(path: Path, importer: str | None = None, options: Mapping[str,
                     files.append((spec.force_file, importer or spec.force_importer, spec.force_options))
                 if spec.reference_angles is not None:  # the trial's IK file (report 5b)
                     files.append((spec.reference_angles, importer, {}))
-    if not files:
     skipped: list[dict[str, str]] = []
     scanned = not files  # no subject file to list the recordings: every file of the folder is tried
     if scanned:
