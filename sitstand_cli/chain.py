@@ -2,7 +2,9 @@
 
 Per subject: ingest → filter → segment-phases → invdyn (average and every repetition) →
 extract-synergies of the EMG windows and of invdyn's m' → simulate (driven by the m'
-synergies, as the paper) → report. Each step skips itself when its parameters and input hashes
+synergies, as the paper) → report. A step whose inputs the subject lacks is skipped with one
+reason (:func:`absent_inputs`): without EMG the EMG synergies; without markers, body mass/height
+or force (an EMG-only subject) invdyn, the m' synergies and simulate. Each step skips itself when its parameters and input hashes
 are those of its last run (see :mod:`sitstand_cli.steps`), so changing one parameter redoes
 that step and whatever depends on its outputs, nothing else.
 
@@ -92,6 +94,7 @@ class SubjectOutcome:
     results: dict[str, Any] = field(default_factory=dict)    # chosen N, repetitions, verdict…
     error: str = ""
     warnings: list[str] = field(default_factory=list)
+    skipped: dict[str, str] = field(default_factory=dict)   # step -> why its inputs are absent
 
 
 def find_subjects(paths: list[Path]) -> list[Path]:
@@ -169,12 +172,61 @@ def _start_render_workers(hold: contextlib.ExitStack) -> None:
             pass
 
 
+#: Steps of the chain that need what a subject may lack, and what: EMG, or markers + body + force.
+_NEEDS_EMG = ("extract-synergies:emg",)
+_NEEDS_BODY = ("invdyn",)
+
+
+def absent_inputs(dataset: Path) -> dict[str, str]:
+    """The chain's steps whose inputs the ingested subject lacks, with the reason (one line each):
+    no EMG → the EMG synergies; no markers, no body mass/height or no force → invdyn; and every
+    step that needs a skipped step's outputs (the m′ synergies, simulate; :attr:`StepSpec.needs`)."""
+    from .io.store import load_manifest
+    from .steps._common import missing_body
+
+    m = load_manifest(dataset)
+    recs = [r for r in (m.get("recordings") or {}).values() if r.get("role") in ("sts", "bare")]
+    has = {s: any(s in r.get("streams", []) for r in recs) for s in ("emg", "markers", "force")}
+    skip: dict[str, str] = {}
+    if not has["emg"]:
+        why = ("the subject file maps no EMG channel ([emg] is empty)" if not (m.get("subject") or {}).get("emg_map")
+               else "no sit-to-stand recording has EMG")
+        skip.update({s: f"no EMG: {why}" for s in _NEEDS_EMG})
+    body = missing_body(m)
+    why_dyn = ("no markers in the recordings (inverse dynamics needs the joint angles)" if not has["markers"]
+               else f"no {' and '.join(body)} in subject.toml (inverse dynamics needs the body)" if body
+               else "no seat or foot force in the recordings (inverse dynamics needs one)" if not has["force"]
+               else None)
+    if why_dyn:
+        skip.update({s: why_dyn for s in _NEEDS_BODY})
+    for spec in steps.STEPS:  # in chain order: what a skipped step would have written is absent too
+        gone = [n for n in spec.needs if n in skip]
+        if spec.name not in skip and gone:
+            skip[spec.name] = f"needs {gone[0]}, skipped ({skip[gone[0]]})"
+    return skip
+
+
+def _record_skipped(dataset: Path, skipped: dict[str, str]) -> None:
+    """The skipped steps and their reasons in the manifest (``chain_skipped``), for the report."""
+    from .io.store import load_manifest, save_manifest
+
+    m = load_manifest(dataset)
+    if m.get("chain_skipped", {}) != skipped:
+        m["chain_skipped"] = dict(skipped)
+        save_manifest(dataset, m)
+
+
 def _run_steps(plan: list[tuple[str, Callable[[], Any]]], outcome: SubjectOutcome, dataset: Path,
                notify: Event, hold: contextlib.ExitStack) -> SubjectOutcome:
     name = outcome.subject
     # the report will be drawn once a step before it has work to do (an up-to-date chain starts none)
     early = any(step == "report" for step, _ in plan)
     for step, call in plan:
+        if step in outcome.skipped:
+            outcome.steps[step] = "skipped"
+            outcome.elapsed_s[step] = 0.0
+            notify(name, step, "skipped", 0.0)
+            continue
         notify(name, step, "running", 0.0)
         t0 = time.perf_counter()
         try:
@@ -209,6 +261,9 @@ def _run_steps(plan: list[tuple[str, Callable[[], Any]]], outcome: SubjectOutcom
         outcome.steps[step] = status
         outcome.elapsed_s[step] = time.perf_counter() - t0
         notify(name, step, status, outcome.elapsed_s[step])
+        if step == "ingest":  # what the subject lacks is known now: those steps are skipped, each with its reason
+            outcome.skipped = {k: v for k, v in absent_inputs(dataset).items() if any(k == s for s, _ in plan)}
+            _record_skipped(dataset, outcome.skipped)
     outcome.results = _results(dataset)
     outcome.ok = True
     return outcome

@@ -574,14 +574,18 @@ def run(
     for o in outcomes:
         done = sum(v == "done" for v in o.steps.values())
         skipped = sum(v == "up to date" for v in o.steps.values())
+        absent = "".join(f"\n[yellow]skipped[/] {escape(st)}: {escape(why)}" for st, why in o.skipped.items())
         r = o.results
-        n = f"{r.get('n_synergies_emg', '–')} / {r.get('n_synergies_invdyn', '–')}" if o.ok else "–"
+        n = " / ".join("–" if r.get(k) is None else str(r[k]) for k in ("n_synergies_emg", "n_synergies_invdyn")) if o.ok else "–"
         stood = {True: "yes", False: "no", None: "–"}[r.get("stood_up")] if o.ok else "–"
         reps = str(r.get("repetitions", "–")) + (f" ({r['repetitions_dropped']} dropped)" if r.get("repetitions_dropped") else "")
-        table.add_row(escape(o.subject), f"{done} run, {skipped} up to date", reps if o.ok else "–",
+        table.add_row(escape(o.subject), f"{done} run, {skipped} up to date" + (f", {len(o.skipped)} skipped" if o.skipped else "")
+                      + absent, reps if o.ok else "–",
                       n, stood, "[green]ok[/]" if o.ok else f"[red]failed[/] {escape(o.error.splitlines()[0])}")
     out.print(table)
     for o in outcomes:  # in full: the table's column may be cut to the terminal's width
+        for st, why in o.skipped.items():
+            out.print(f"skipped: {escape(o.subject)}: {escape(st)}: {escape(why)}", soft_wrap=True)
         for w in o.warnings:
             err.print(f"warning: {escape(o.subject)}: {escape(w)}", soft_wrap=True)
         if not o.ok:

@@ -34,3 +34,41 @@ def sniff_delimited(sample: str) -> tuple[str, str]:
         if re.search(r"\d,\d", body) and not re.search(r"\d\.\d", body):
             decimal = ","
     return delimiter, decimal
+
+
+def _has_escapes(text: str) -> bool:
+    return any("\udc80" <= ch <= "\udcff" for ch in text)
+
+
+def decode_escaped(text: str) -> tuple[str, bool]:
+    """``text`` read from a file as UTF-8 with its invalid bytes kept as surrogate escapes
+    (U+DC80–U+DCFF, as ezc3d and ``errors="surrogateescape"`` give them), decoded again: as UTF-8
+    when the bytes are UTF-8, else as Latin-1 (``b"mm/s\\xb2"`` → ``"mm/s²"``). Returns the text and
+    whether Latin-1 was needed. Text without escapes is returned as it is."""
+    if not _has_escapes(text):
+        return text, False
+    raw = text.encode("utf-8", "surrogateescape")
+    try:
+        return raw.decode("utf-8"), False
+    except UnicodeDecodeError:
+        return raw.decode("latin-1"), True
+
+
+def decode_tree(obj: object) -> tuple[object, list[str]]:
+    """Every string in a nest of dicts, lists and tuples passed through :func:`decode_escaped`;
+    also the strings (as decoded) that needed Latin-1, in order, each once."""
+    found: list[str] = []
+
+    def walk(x: object) -> object:
+        if isinstance(x, str):
+            text, latin = decode_escaped(x)
+            if latin and text not in found:
+                found.append(text)
+            return text
+        if isinstance(x, dict):
+            return {walk(k): walk(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return type(x)(walk(v) for v in x)
+        return x
+
+    return walk(obj), found

@@ -20,6 +20,7 @@ import numpy as np
 from ..errors import SitstandError
 from ..plugins import choose_importer, loaded_importers
 from ..recording import Recording
+from ..textformat import decode_tree
 
 
 def _timing(time_s: np.ndarray, rate_hz: float) -> dict[str, Any]:
@@ -90,6 +91,12 @@ def describe_file(path: Path, importer: str | None = None, options: Mapping[str,
     imp = choose_importer(path, importer)
     hook = getattr(imp, "describe", None)
     info = hook(path, dict(options or {})) if callable(hook) else describe_recording(imp.read(path, dict(options or {})))
+    # valid UTF-8 whatever the file's encoding: text an importer kept as surrogate escapes (bytes
+    # that are not UTF-8) decoded as Latin-1, and said so
+    info, latin = decode_tree(info)
+    if latin:
+        info.setdefault("warnings", []).append(f"{path.name}: text that is not UTF-8 decoded as Latin-1: "
+                                               + ", ".join(repr(t) for t in latin[:6]))
     return {"importer": imp.name} | info
 
 

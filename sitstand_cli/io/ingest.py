@@ -32,7 +32,7 @@ from ..errors import SitstandError, warn
 from ..plugins import Importer, choose_importer
 from .quality import MAX_FORCE_BODY_WEIGHTS, check_channels, coverage_warning, emg_limit, force_limit_n
 from ..recording import Recording, Stream
-from .subject import RecordingSpec, Subject
+from .subject import PLAUSIBLE_RANGES, RecordingSpec, Subject
 
 STEP = "ingest"
 VOLT_UNITS = {"v", "mv", "uv", "µv", "μv"}
@@ -239,17 +239,45 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
         note = coverage_warning(f"{rel}: recording {spec.name!r}", spans)
         if note:
             warn(bucket, note)
+    cycles: list[Any] = []
+    cycles_meta: dict[str, Any] = {}
+    if spec.cycles_file is not None:
+        cycles, cycles_meta = _cycle_events(subject, spec, rec, hashes, bucket)
     if spec.role != "empty_chair":
-        planned += _extras(rec, base, common | _source(rel, digest, importer))
+        planned += _extras(rec, base, common | _source(rel, digest, importer), cycles, cycles_meta)
     return planned
+
+
+def _cycle_events(subject: Subject, spec: RecordingSpec, rec: Recording, hashes: dict[str, str],
+                  bucket: list[str]) -> tuple[list[Any], dict[str, Any]]:
+    """The recording's cycles from its ``cycles_file`` as ``cycle_start`` / ``cycle_end`` events
+    (:mod:`sitstand_cli.io.cycles`); a cycle outside the recording's time span is a warning."""
+    from .cycles import cycle_events
+
+    crel = subject.relative(spec.cycles_file)  # type: ignore[arg-type]
+    events, notes = cycle_events(spec.cycles_file, crel)  # type: ignore[arg-type]
+    for note in notes:
+        warn(bucket, note)
+    stream = rec.analogs if rec.analogs is not None else rec.markers
+    if stream is not None and stream.time_s.size:
+        t0, t1 = float(stream.time_s[0]), float(stream.time_s[-1])
+        outside = [e for e in events if not t0 <= e.time_s <= t1]
+        if len(outside) == len(events):
+            raise SitstandError(f"{crel}: no cycle time lies within the recording {spec.name!r} "
+                                f"({t0:.3f}–{t1:.3f} s): is it the cycles file of another recording, or in ms?")
+        if outside:
+            warn(bucket, f"{crel}: {len(outside)} cycle time(s) outside the recording {spec.name!r} "
+                         f"({t0:.3f}–{t1:.3f} s), first {outside[0].time_s:.3f} s: those cycles cannot be analysed")
+    return events, {"cycles_file": {"path": crel, "sha256": hashes[crel]}, "cycles": len(events) // 2}
 
 
 def _check_force(subject: Subject, frel: str, cols: dict[str, np.ndarray], units: dict[str, str],
                  names: list[str], rate_hz: float, bucket: list[str]) -> None:
     """Infinite or absurd forces (|F| > 20 body weights, on the channels in N) are errors naming
     the file, channel and first sample (on the file's own clock); missing samples a warning each."""
-    limit = force_limit_n(subject.body_mass_kg)
-    what = f"{MAX_FORCE_BODY_WEIGHTS:g} × the body weight of {subject.body_mass_kg:g} kg ({limit:.6g} N)"
+    mass = subject.body_mass_kg if subject.body_mass_kg is not None else PLAUSIBLE_RANGES["body_mass_kg"][1]
+    limit = force_limit_n(mass)
+    what = f"{MAX_FORCE_BODY_WEIGHTS:g} × the body weight of {mass:g} kg ({limit:.6g} N)"
     for n in names:
         label = f"{subject.force[n]!r} ({n})" if n in subject.force else n
         in_newtons = units.get(n) == "N"
@@ -347,8 +375,10 @@ def _force_columns(subject: Subject, spec: RecordingSpec, rec: Recording, frec: 
     return cols, units, extra
 
 
-def _extras(rec: Recording, base: str, common: dict[str, Any]) -> list[_Planned]:
-    """The file's model outputs and events, apart from the three streams (docs/dataset_layout.md)."""
+def _extras(rec: Recording, base: str, common: dict[str, Any], more_events: list[Any] | None = None,
+            events_meta: dict[str, Any] | None = None) -> list[_Planned]:
+    """The file's model outputs and events, apart from the three streams (docs/dataset_layout.md);
+    ``more_events``: events from elsewhere (a cycle-times file), stored with the file's own."""
     planned: list[_Planned] = []
     mo = rec.model_outputs
     if mo is not None:
@@ -361,13 +391,14 @@ def _extras(rec: Recording, base: str, common: dict[str, Any]) -> list[_Planned]
             "kinds": dict(zip(mo.labels, mo.kinds)),
             "units": {"time": "s"} | {c: mo.units.get(mo.kinds[mo.labels.index(c.rsplit("_", 1)[0])], "")
                                       for c in cols if c != "time"}}))
-    if rec.events:
+    events = list(rec.events) + list(more_events or [])
+    if events:
         planned.append(_Planned(f"{base}/events.parquet", {
-            "label": np.array([e.label for e in rec.events], dtype=object),
-            "time_s": np.array([e.time_s for e in rec.events], dtype=np.float64),
-            "context": np.array([e.context for e in rec.events], dtype=object),
-            "description": np.array([e.description for e in rec.events], dtype=object),
-        }, common | {"stream": "events", "units": {"time_s": "s"}}))
+            "label": np.array([e.label for e in events], dtype=object),
+            "time_s": np.array([e.time_s for e in events], dtype=np.float64),
+            "context": np.array([e.context for e in events], dtype=object),
+            "description": np.array([e.description for e in events], dtype=object),
+        }, common | {"stream": "events", "units": {"time_s": "s"}} | (events_meta or {})))
     return planned
 
 

@@ -30,7 +30,7 @@ ROLES = ("sts", "mvc", "empty_chair", "static")
 _TOP_KEYS = {"format", "subject", "recording", "emg", "markers", "force"}
 _SUBJECT_KEYS = {"id", "body_mass_kg", "height_m", "sex", "chair_height_m"}
 _RECORDING_KEYS = {"name", "file", "importer", "options", "force_file", "force_importer",
-                   "force_options", "force_time_offset_s", "role"}
+                   "force_options", "force_time_offset_s", "role", "cycles_file"}
 
 #: Human ranges of the subject's numbers (inclusive); outside them the subject file is refused
 #: unless ``allow_implausible`` (then a warning). Wide on purpose: a child of 20 kg to a
@@ -56,6 +56,9 @@ class RecordingSpec:
     force_importer: str | None = None
     force_options: dict[str, Any] = field(default_factory=dict)
     force_time_offset_s: float = 0.0
+    #: a cycle-times file (one row per cycle start, :mod:`sitstand_cli.io.cycles`): its cycles
+    #: become the recording's ``cycle_start`` / ``cycle_end`` events at ingest
+    cycles_file: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -65,8 +68,10 @@ class Subject:
     folder: Path
     path: Path
     id: str
-    body_mass_kg: float
-    height_m: float
+    #: None when the subject file gives none: an EMG-only subject needs neither (invdyn and
+    #: simulate do, and say so)
+    body_mass_kg: float | None
+    height_m: float | None
     sex: str | None
     chair_height_m: float | None
     recordings: tuple[RecordingSpec, ...]
@@ -181,8 +186,11 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
     subj = c.table(data, "subject", required=True)
     c.unknown(subj, _SUBJECT_KEYS, "subject.")
     sid = c.string(subj, "id", "subject.")
-    mass = c.number(subj, "body_mass_kg", "subject.")
-    height = c.number(subj, "height_m", "subject.")
+    # optional for an EMG-only subject ([emg] without [markers] and [force]): the steps that need
+    # them (invdyn, simulate) say so; required as soon as the file maps markers or forces
+    emg_only = bool(c.table(data, "emg")) and not c.table(data, "markers") and not c.table(data, "force")
+    mass = c.number(subj, "body_mass_kg", "subject.", required=not emg_only)
+    height = c.number(subj, "height_m", "subject.", required=not emg_only)
     sex = c.string(subj, "sex", "subject.", required=False)
     if sex is not None and sex not in ("male", "female"):
         raise c.fail("subject.sex", f"expected 'male' or 'female', found {sex!r}")
@@ -270,6 +278,9 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
         force_file = None
         if "force_file" in rec:
             force_file = c.inside(folder, c.string(rec, "force_file", where), where + "force_file")  # type: ignore[arg-type]
+        cycles_file = None
+        if "cycles_file" in rec:
+            cycles_file = c.inside(folder, c.string(rec, "cycles_file", where), where + "cycles_file")  # type: ignore[arg-type]
         for opt in ("options", "force_options"):
             if opt in rec and not isinstance(rec[opt], dict):
                 raise c.fail(where + opt, "expected a table")
@@ -282,6 +293,7 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
             force_options=dict(rec.get("force_options", {})),
             force_time_offset_s=c.number(rec, "force_time_offset_s", where, required=False,
                                          positive=False, default=0.0),  # type: ignore[arg-type]
+            cycles_file=cycles_file,
         ))
     return Subject(folder=folder, path=path, id=sid, body_mass_kg=mass, height_m=height,  # type: ignore[arg-type]
                    sex=sex, chair_height_m=chair, recordings=tuple(recordings), emg=emg, mvc=mvc,

@@ -116,6 +116,28 @@ details summary{cursor:pointer;color:#1f5f99}
 """
 
 
+#: The chain step whose outputs each section shows (for the note of a step ``sitstand run`` skipped).
+_SECTION_STEPS: dict[str, tuple[str, ...]] = {
+    "synergy-count": ("extract-synergies:emg", "extract-synergies:invdyn", "extract-synergies:invdyn_strength"),
+    "synergies": ("extract-synergies:emg", "extract-synergies:invdyn", "extract-synergies:invdyn_strength"),
+    "simulation": ("simulate",), "controller": ("simulate",), "stick-figure": ("simulate",),
+    "phases": ("segment-phases",), "invdyn": ("invdyn",), "torque-shares": ("simulate",),
+}
+
+
+def _skipped_notes(manifest: Mapping[str, Any], html_parts: dict[str, str], available: dict[str, bool]) -> None:
+    """Above each section whose steps ``sitstand run`` skipped (inputs absent, e.g. an EMG-only
+    subject: no invdyn), one line per skipped step with its reason (``chain_skipped``)."""
+    skipped = manifest.get("chain_skipped") or {}
+    if not isinstance(skipped, Mapping):
+        return
+    for key, step_names in _SECTION_STEPS.items():
+        notes = [f"<code>{_e(s)}</code>: {_e(skipped[s])}" for s in step_names if s in skipped]
+        if notes and key in html_parts:
+            html_parts[key] = ('<p class="na">Skipped by <code>sitstand run</code> (inputs absent): '
+                               + "; ".join(notes) + ".</p>\n" + html_parts[key])
+
+
 def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
                  figure_workers: int | None = None) -> ReportResult:
     """Write the report of ``dataset`` to ``out_html``, its figures and ``summary.json`` beside it.
@@ -174,6 +196,7 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
                 html_parts[key] = f'<p class="na">Could not be built: {_e(exc)}</p>'
                 parts[key], available[key] = {}, False
         ctx.finish_figures(html_parts)
+    _skipped_notes(manifest, html_parts, available)
     html_parts["provenance"], parts["provenance"] = _sec_provenance(ctx, generated, ctx.warnings)
     available["provenance"] = True
 
@@ -225,7 +248,8 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
         "simulation": ({**parts.get("simulation", {}), **parts.get("torque-shares", {})}
                        if available.get("simulation") or available.get("torque-shares") else None),
         "stick_figure": parts.get("stick-figure") or None,
-        "provenance": {"recordings": parts["provenance"]["recordings"], "steps": parts["provenance"]["steps"]},
+        "provenance": {"recordings": parts["provenance"]["recordings"], "steps": parts["provenance"]["steps"],
+                       "skipped": parts["provenance"]["skipped"]},
         "warnings": parts["provenance"]["warnings"],
     }
     write_text(out_html, "\n".join(page) + "\n")

@@ -88,6 +88,10 @@ def _sec_provenance(ctx: _Context, generated: str, report_warnings: list[str]) -
         body.append("</section>")
     if not steps_out:
         body.append('<p class="na">The manifest lists no step.</p>')
+    skipped = m.get("chain_skipped") or {}
+    if isinstance(skipped, Mapping) and skipped:
+        body.append("<h4>Steps skipped by <code>sitstand run</code> (their inputs are absent)</h4>")
+        body.append(_table(["step", "reason"], [[f"<code>{_e(k)}</code>", _e(v)] for k, v in skipped.items()]))
     n_warn = sum(len(v) for v in by_step.values())
     body.append(f'<h3 id="warnings">Warnings ({n_warn} from the chain, {len(report_warnings)} from the report)</h3>')
     if n_warn == 0 and not report_warnings:
@@ -100,4 +104,5 @@ def _sec_provenance(ctx: _Context, generated: str, report_warnings: list[str]) -
         body.append("<h4><code>report</code></h4><ul class='warnings'>"
                     + "".join(f"<li>{_e(w)}</li>" for w in report_warnings) + "</ul>")
     return "\n".join(body), {"subject": subject, "recordings": recs, "steps": steps_out,
+                             "skipped": dict(skipped) if isinstance(skipped, Mapping) else {},
                              "warnings": {"by_step": by_step, "report": list(report_warnings)}}

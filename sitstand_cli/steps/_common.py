@@ -89,6 +89,22 @@ def _require(manifest: dict[str, Any], dataset: Path, step: str, needs: str) -> 
         raise SitstandError(f"{dataset}: '{step}' needs the outputs of '{needs}'; run 'sitstand {needs}' first")
 
 
+def missing_body(manifest: dict[str, Any]) -> list[str]:
+    """The subject-file keys of the body (``body_mass_kg``, ``height_m``) the dataset lacks (an
+    EMG-only subject's file may give neither)."""
+    subject = manifest.get("subject") or {}
+    # ingest writes both keys (None when not given); a dataset without them predates EMG-only subjects
+    return [k for k in ("body_mass_kg", "height_m") if k in subject and subject[k] is None]
+
+
+def _require_body(manifest: dict[str, Any], dataset: Path, step: str) -> None:
+    """One line when the subject has no body mass or height: ``step`` (invdyn, simulate) needs them."""
+    missing = missing_body(manifest)
+    if missing:
+        raise SitstandError(f"{dataset}: '{step}' needs the subject's {' and '.join(missing)}: the subject file gives "
+                            f"none (add them under [subject] in subject.toml and run 'sitstand ingest' again)")
+
+
 def _override(params: Any, values: dict[str, Any], source: str, step: str) -> Any:
     """A copy of the parameter dataclass ``params`` with ``values`` set; unknown names are an
     error naming them; the string "none" means None (a filter switched off)."""

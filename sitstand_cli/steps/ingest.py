@@ -61,7 +61,7 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
     subject = load_subject(folder, allow_implausible=allow_implausible)
     files: list[Path] = [subject.path]
     for spec in subject.recordings:
-        for f, key in ((spec.file, "file"), (spec.force_file, "force_file")):
+        for f, key in ((spec.file, "file"), (spec.force_file, "force_file"), (spec.cycles_file, "cycles_file")):
             if f is None:
                 continue
             if not f.is_file():

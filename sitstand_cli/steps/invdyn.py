@@ -15,7 +15,7 @@ from ..constants import MUSCLES
 from ..errors import SitstandError, warn
 from ..io.lock import locked
 from ..io.store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
-from ._common import (StepResult, StepSpec, _hashes, _muscles, _require, _segments, _window_arrays, emg_model_map,
+from ._common import (_require_body, StepResult, StepSpec, _hashes, _muscles, _require, _segments, _window_arrays, emg_model_map,
                       emg_muscles)
 
 
@@ -94,6 +94,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     if not (isinstance(params.length_tolerance, (int, float)) and params.length_tolerance > 0):
         raise SitstandError(f"invalid value {params.length_tolerance!r} for length_tolerance: expected a positive fraction")
     manifest = load_manifest(dataset)
+    _require_body(manifest, dataset, "invdyn")
     _require(manifest, dataset, "invdyn", "segment-phases")
     fine, coarse = "phases/windows_fine.parquet", "phases/windows_synergy.parquet"
     hashes = _hashes(dataset, [fine]) | ({str(params.muscles): sha256_file(Path(params.muscles))} if params.muscles else {})

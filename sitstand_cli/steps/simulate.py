@@ -14,7 +14,7 @@ from ..constants import MUSCLES
 from ..errors import SitstandError, check_option, warn
 from ..io.lock import locked
 from ..io.store import Staging, load_manifest, read_arrays, record_step, step_entry, step_is_current
-from ._common import StepResult, StepSpec, _hashes, _muscles, _require, _window_arrays, emg_model_map, synergy_step
+from ._common import _require_body, StepResult, StepSpec, _hashes, _muscles, _require, _window_arrays, emg_model_map, synergy_step
 
 
 # -- simulate ---------------------------------------------------------------------------------
@@ -89,6 +89,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     dataset = Path(dataset)
     params = params or SimulateParams()
     manifest = load_manifest(dataset)
+    _require_body(manifest, dataset, "simulate")
     _require(manifest, dataset, "simulate", "invdyn")
     if params.synergy_source not in ("invdyn", "emg"):
         raise SitstandError(f"invalid value {params.synergy_source!r} for --synergies: expected 'invdyn' or 'emg'")

@@ -66,6 +66,14 @@ def check_matrices(
     except SitstandError as exc:
         raise SitstandError(f"{pre}{exc}") from None
     notes: list[str] = []
+    raw = _raw_emg(mats)
+    if raw is not None:
+        if not clip_negative:
+            raise SitstandError(f"{pre}{raw}: run 'sitstand filter' first (band-pass, rectification, envelope; "
+                                "see docs/filtering_and_phases.md) and factorise the envelopes; --clip-negative would "
+                                "zero half of each signal and leave one muscle per synergy")
+        _warn(f"{pre}{raw}: clipping it (--clip-negative) keeps half of each signal; filter it first "
+              "('sitstand filter') for envelopes", notes)
     for r, mat in enumerate(mats):
         if mat.shape[0] != m:
             raise SitstandError(f"{pre}repetition {r}: has {mat.shape[0]} muscles, repetition 0 has {m}")
@@ -97,6 +105,29 @@ def check_matrices(
         for i in zero:
             _warn(f"{pre}repetition {r}, muscle {names[i]}: zero throughout; its per-muscle r2 is undefined", notes)
     return CheckedMatrices(matrices=mats, muscles=names, warnings=notes)
+
+
+#: An activation table with at least this share of negative values, and a mean within this
+#: fraction of its SD from zero, is raw (band-limited, zero-mean) EMG rather than envelopes.
+RAW_EMG_NEGATIVE_SHARE = 0.25
+RAW_EMG_MEAN_OVER_SD = 0.5
+
+
+def _raw_emg(mats: Sequence[np.ndarray]) -> str | None:
+    """Why the matrices look like raw EMG (a quarter or more of the values negative, their mean
+    near zero against their SD), or None. Envelopes are ≥ 0 up to filter ringing."""
+    shapes = {mat.shape[0] for mat in mats}
+    if len(shapes) != 1 or any(mat.ndim != 2 for mat in mats):
+        return None  # the checks below name the shape problem
+    values = np.concatenate([mat[np.isfinite(mat)] for mat in mats])
+    if values.size < 2:
+        return None
+    share = float((values < 0).mean())
+    mean, sd = float(values.mean()), float(values.std())
+    if share >= RAW_EMG_NEGATIVE_SHARE and sd > 0 and abs(mean) <= RAW_EMG_MEAN_OVER_SD * sd:
+        return (f"this looks like raw (unfiltered) EMG, not activations: {100 * share:.0f} % of the values are "
+                f"negative and their mean {mean:.4g} is near zero against their SD {sd:.4g}")
+    return None
 
 
 @dataclass(frozen=True)

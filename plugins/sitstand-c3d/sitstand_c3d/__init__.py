@@ -55,6 +55,27 @@ MODEL_OUTPUT_GROUPS: dict[str, tuple[str, str | None]] = {
 COP_MIN_N = 10.0
 
 
+def _decoded_parameters(params: Mapping[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """The parameter groups with every string value decoded (ezc3d keeps bytes that are not
+    UTF-8 as surrogate escapes: a Latin-1 ``mm/s²``), and the strings that needed Latin-1."""
+    from sitstand_cli.textformat import decode_tree
+
+    out: dict[str, Any] = {}
+    latin: list[str] = []
+    for group, entries in params.items():
+        if not isinstance(entries, dict):
+            out[group] = entries
+            continue
+        out[group] = {}
+        for name, entry in entries.items():
+            if isinstance(entry, dict) and isinstance(entry.get("value"), (list, tuple, str)):
+                value, found = decode_tree(entry["value"])
+                latin += [t for t in found if t not in latin]
+                entry = dict(entry) | {"value": value}
+            out[group][name] = entry
+    return out, latin
+
+
 def _param(params: Mapping[str, Any], group: str, name: str, default: Any = None) -> Any:
     try:
         return params[group][name]["value"]
@@ -559,7 +580,7 @@ class C3DImporter(Importer):
             c3d = ezc3d.c3d(str(path))
         except Exception as exc:
             raise SitstandError(f"{path}: not a readable C3D file ({one_line(exc)})") from None
-        params = c3d["parameters"]
+        params, latin = _decoded_parameters(c3d["parameters"])
         header = c3d["header"]
         first = int(header["points"]["first_frame"])  # 0-based in ezc3d
         points = c3d["data"]["points"]
@@ -567,6 +588,10 @@ class C3DImporter(Importer):
         n_frames = points.shape[-1] if points.shape[1] else analogs.shape[-1]
         n_file = _check_complete(path, size, params, n_frames)
         rec = Recording(path=path)
+        if latin:
+            shown = ", ".join(repr(t) for t in latin[:6]) + (f" … ({len(latin)} in all)" if len(latin) > 6 else "")
+            rec.warnings.append(f"{path.name}: parameter text that is not UTF-8 decoded as Latin-1: {shown}")
+            rec.metadata["text_encoding"] = "latin-1 (parameter text not UTF-8)"
         n_points, n_analog = points.shape[1], analogs.shape[1]
         if n_file > n_frames:  # ezc3d stopped at the header's 65 535 frames: read them all
             del c3d, points, analogs

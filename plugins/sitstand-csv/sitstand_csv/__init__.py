@@ -71,10 +71,22 @@ class CSVImporter(Importer):
                 raise SitstandError(f"{path}: option {key!r} = {options[key]!r}: expected a positive number")
         if not path.is_file():
             raise SitstandError(f"{path}: file not found")
+        latin = None
         try:
             text = path.read_text(encoding="utf-8-sig")
         except UnicodeDecodeError as exc:
-            raise SitstandError(f"{path}: not a text file ({exc.reason} at byte {exc.start})") from None
+            raw = path.read_bytes()
+            if b"\x00" in raw[:1 << 16]:  # NUL bytes: binary, not text in another encoding
+                raise SitstandError(f"{path}: not a text file ({exc.reason} at byte {exc.start})") from None
+            text = raw.decode("latin-1")  # every byte is a Latin-1 character (µV, mm/s² of older exports)
+            latin = f"{path.name}: not UTF-8 (byte 0x{raw[exc.start]:02x} at {exc.start}): read as Latin-1"
+        rec = self._read_text(path, text, options)
+        if latin is not None:
+            rec.warnings.append(latin)
+            rec.metadata["text_encoding"] = "latin-1 (not UTF-8)"
+        return rec
+
+    def _read_text(self, path: Path, text: str, options: dict[str, Any]) -> Recording:
         if not text.strip():
             raise SitstandError(f"{path}: the file is empty")
         first = text.split("\n", 1)[0].split(",")[0].strip().strip('"')
