@@ -193,16 +193,16 @@ def absent_inputs(dataset: Path) -> dict[str, str]:
                else "no sit-to-stand recording has EMG")
         skip.update({s: f"no EMG: {why}" for s in _NEEDS_EMG})
     body = missing_body(m)
-    why_dyn = ("no markers in the recordings (inverse dynamics needs the joint angles)" if not has["markers"]
-               else f"no {' and '.join(body)} in subject.toml (inverse dynamics needs the body)" if body
-               else "no seat or foot force in the recordings (inverse dynamics needs one)" if not has["force"]
+    why_dyn = ("no markers in the recordings; inverse dynamics needs the joint angles" if not has["markers"]
+               else f"no {' and '.join(body)} in subject.toml; inverse dynamics needs the body" if body
+               else "no seat or foot force in the recordings; inverse dynamics needs one" if not has["force"]
                else None)
     if why_dyn:
         skip.update({s: why_dyn for s in _NEEDS_BODY})
     for spec in steps.STEPS:  # in chain order: what a skipped step would have written is absent too
         gone = [n for n in spec.needs if n in skip]
         if spec.name not in skip and gone:
-            skip[spec.name] = f"needs {gone[0]}, skipped ({skip[gone[0]]})"
+            skip[spec.name] = f"needs the outputs of {gone[0]}, skipped: {skip[gone[0]].split(': ', 1)[-1]}"
     return skip
 
 

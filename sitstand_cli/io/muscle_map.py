@@ -36,21 +36,22 @@ from ..constants import MUSCLES
 NONE = "none"
 
 _DIRECT: dict[str, tuple[str, ...]] = {
-    "TA": ("TA", "TIBANT", "TIBIALISANTERIOR", "TIBIALIS"),
+    "TA": ("TA", "TIBANT", "TIBIALISANTERIOR", "TIBIALIS", "TIBIALISANT", "TIBANTERIOR"),
     "GAS": ("GAS", "GASTROC", "GASTROCNEMIUS", "GL", "GASL", "GASLAT", "LG", "LGAS", "GASTROCLAT",
             "GASTROCNEMIUSLATERALIS", "GASTROCNEMIUSLATERALE", "MG", "GASM", "GASMED", "MGAS",
-            "GASTROCMED", "GASTROCNEMIUSMEDIALIS", "GASTROCNEMIUSMEDIALE"),
+            "GASTROCMED", "GASTROCNEMIUSMEDIALIS", "GASTROCNEMIUSMEDIALE", "GASTROMED", "GASTROLAT",
+            "GASTROCNEMIUSMED", "GASTROCNEMIUSLAT", "MEDGAS", "LATGAS"),
     "SOL": ("SOL", "SO", "SOLEUS"),
-    "RF": ("RF", "RECFEM", "RECTUSFEMORIS"),
+    "RF": ("RF", "RECFEM", "RECTFEM", "RECTUSFEM", "RECTUSFEMORIS"),
     "VAS": ("VAS", "VASTI", "VM", "VMO", "VL", "VI", "VASMED", "VASLAT", "VASINT", "VASTUSMEDIALIS",
-            "VASTUSLATERALIS", "VASTUSINTERMEDIUS"),
+            "VASTUSLATERALIS", "VASTUSINTERMEDIUS", "VASTUSMED", "VASTUSLAT", "VASTUSINT", "VASTMED", "VASTLAT"),
     "BFL": ("BFL", "BF", "BFLH", "BFCL", "BICFEM", "BICEPSFEMORIS", "BICEPSFEMORISLONGHEAD", "BICEPSFEMORISCAPUTLONGUS",
             "BICEPSFEMORISCAPUTLONGU",  # C3D labels are cut at 32 characters
-            "LH", "LATHAM", "LATERALHAMSTRINGS"),
+            "LH", "LATHAM", "LATERALHAMSTRINGS", "HAMLAT", "HAMSTRINGLAT", "HAMSTRINGSLAT", "BICEPSFEM"),
     "BFS": ("BFS", "BFSH", "BICEPSFEMORISSHORTHEAD"),
     "GMA": ("GMA", "GMAX", "GLMAX", "GLUTMAX", "GLUTEUSMAXIMUS"),
     "SAR": ("SAR", "SART", "SARTORIUS"),
-    "RA": ("RA", "RECABD", "RECTUSABDOMINIS"),
+    "RA": ("RA", "RECABD", "RECTABD", "RECTUSABD", "RECTUSABDOMINIS"),
     "ES": ("ES", "LES", "ERECTORSPINAE", "ERECSPIN", "ERCSPN", "ERECTOR", "PARASPINALS", "LUMBARES"),
     "LD": ("LD", "LATDORSI", "LATISSIMUS", "LATISSIMUSDORSI"),
     "IL": ("IL", "IP", "ILIO", "ILIOPSOAS", "PSOAS", "ILIACUS"),
@@ -59,7 +60,7 @@ _PROXY: dict[str, tuple[str, ...]] = {
     # semitendinosus and semimembranosus extend the hip and flex the knee like the biceps femoris
     # long head, the model's only biarticular hamstring (Gait 2392 bifemlh)
     "BFL": ("ST", "SM", "SEMITEND", "SEMITENDINOSUS", "SEMIMEM", "SEMIMEMB", "SEMIMEMBRANOSUS", "MH",
-            "MEDHAM", "MEDIALHAMSTRINGS", "HAM", "HAMSTRINGS", "HS"),
+            "MEDHAM", "MEDIALHAMSTRINGS", "HAM", "HAMSTRINGS", "HS", "HAMMED", "HAMSTRINGMED", "HAMSTRINGSMED"),
 }
 
 #: Normalised recorded name → (model muscle, "direct" | "proxy").
@@ -77,9 +78,10 @@ AMBIGUOUS: dict[str, str] = {
 
 #: Muscles labs often record that the sagittal model does not have (a note says so).
 NO_COUNTERPART: dict[str, str] = {
-    **{k: "gluteus medius" for k in ("GMED", "GLMED", "GLUTMED", "GLUTEUSMEDIUS")},
+    **{k: "gluteus medius" for k in ("GMED", "GLMED", "GLUTMED", "GLUTEUSMEDIUS", "GLUTEUSMED")},
     **{k: "tensor fasciae latae" for k in ("TFL", "TENSORFASCIAELATAE")},
-    **{k: "peroneus (fibularis) longus" for k in ("PL", "PERL", "PERONEUS", "PERONEUSLONGUS", "FIBULARISLONGUS")},
+    **{k: "peroneus (fibularis) longus" for k in ("PL", "PERL", "PERONEUS", "PERONEUSLONGUS", "FIBULARISLONGUS",
+                                                   "PERLONG", "PERONLONG", "PERONEUSLONG")},
     **{k: "the adductors" for k in ("ADD", "ADDL", "ADDM", "ADDUCTOR", "ADDUCTORS", "ADDUCTORLONGUS")},
     **{k: "the abdominal obliques" for k in ("EO", "IO", "OBL", "EXTOBL", "INTOBL")},
 }

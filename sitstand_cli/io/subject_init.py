@@ -66,18 +66,19 @@ PELVIS_SPELLINGS = LANDMARK_SPELLINGS["asis"] + tuple(s.lstrip("=") for s in LAN
 EMG_SPELLINGS: dict[str, tuple[str, ...]] = {
     "TA": ("ta", "tibant", "tibialisanterior", "tibialisant", "tib", "tibialis", "tibanterior"),
     "GAS": ("gas", "gast", "gastroc", "gastrocnemius", "gastrocnemiusmedialis", "gastrocnemiuslateralis",
-            "gastrocmed", "gastroclat", "gasmed", "gaslat", "mg", "lg", "medgas", "latgas", "jum", "jumeaux"),
+            "gastrocmed", "gastroclat", "gasmed", "gaslat", "mg", "lg", "medgas", "latgas", "jum", "jumeaux",
+            "gastromed", "gastrolat", "gastrocnemiusmed", "gastrocnemiuslat"),
     "SOL": ("sol", "soleus"),
-    "RF": ("rf", "rectusfemoris", "recfem", "rec", "rectus"),
+    "RF": ("rf", "rectusfemoris", "recfem", "rectfem", "rectusfem", "rec", "rectus"),
     "VAS": ("vas", "vl", "vm", "vastus", "vastuslateralis", "vastusmedialis", "vaste", "vasteext", "vastlat",
-            "vastmed", "vaslat", "vasmed"),
+            "vastmed", "vaslat", "vasmed", "vastusmed", "vastuslat"),
     "BFL": ("bf", "bfl", "bflh", "bicepsfemoris", "bicepsfemorislonghead", "bicepsfemoriscaputlongus",
-            "bicepsfemoriscaputlongu", "bic", "biceps", "bicfem", "hamstring", "ischio"),
+            "bicepsfemoriscaputlongu", "bic", "biceps", "bicfem", "bicepsfem", "hamlat", "hamstring", "ischio"),
     "BFS": ("bfs", "bfsh", "bicepsfemorisshorthead", "bicepsfemoriscaputbreve"),
     "GMA": ("gma", "gmax", "glutmax", "glmax", "gluteusmaximus", "glutealmax", "gluteus", "glut"),
     "SAR": ("sar", "sart", "sartorius"),
-    "RA": ("ra", "rabd", "rectusabdominis", "recabd", "abd"),
-    "ES": ("es", "erector", "erectorspinae", "ers", "paraspinal", "lumbarerector"),
+    "RA": ("ra", "rabd", "rectusabdominis", "recabd", "rectabd", "rectusabd", "abd"),
+    "ES": ("es", "erector", "erectorspinae", "erecspin", "ers", "paraspinal", "lumbarerector"),
     "LD": ("ld", "latdorsi", "latissimus", "latissimusdorsi", "lat"),
     "IL": ("il", "ilio", "iliopsoas", "iliacus", "psoas"),
 }
@@ -139,8 +140,9 @@ class Guess:
     landmarks: dict[str, list[str]] = field(default_factory=dict)
     emg: dict[str, str] = field(default_factory=dict)
     emg_other_side: dict[str, str] = field(default_factory=dict)
-    emg_unmapped: list[str] = field(default_factory=list)
+    emg_unmapped: list[str] = field(default_factory=list)  # live channels first, then the flat ones
     emg_side: str | None = None
+    emg_flat: list[str] = field(default_factory=list)  # channels without signal (mapped or not)
     foot_plates: list[int] = field(default_factory=list)
     seat_plates: list[int] = field(default_factory=list)
     plate_notes: list[str] = field(default_factory=list)
@@ -179,7 +181,7 @@ def _emg_name(label: str) -> list[tuple[str | None, str, str | None]]:
     from .muscle_map import ALIASES, NO_COUNTERPART, base_name
 
     out: list[tuple[str | None, str, str | None]] = []
-    for side, rest in _sided(label):
+    for side, rest in _emg_readings(label):
         bare = re.sub(r"emg\d*", "", rest)
         forms = (rest, bare, re.sub(r"\d+$", "", bare))
         muscle = next((m for form in forms for m, sp in EMG_SPELLINGS.items() if form in sp), None)
@@ -189,7 +191,21 @@ def _emg_name(label: str) -> list[tuple[str | None, str, str | None]]:
         key = base_name(re.sub(r"(?i)emg\d*", " ", label.split(":")[-1]).strip())
         if key in ALIASES or key in NO_COUNTERPART:
             side = next((s for s, _ in _sided(label) if s is not None), None)
+            squashed = re.sub(r"emg\d*", "", normalise(label))
+            if side is None and len(squashed) == len(key) + 1:  # a side letter glued on: SemiTendL, RGlutMed
+                glued = squashed[-1] if squashed[:-1] == key.lower() else squashed[0] if squashed[1:] == key.lower() else ""
+                side = SIDES.get(glued)
             out.append((side, key, ALIASES[key][0] if key in ALIASES else None))
+    return out
+
+
+def _emg_readings(label: str) -> list[tuple[str | None, str]]:
+    """:func:`_sided`'s readings of an EMG label, then a trailing side letter glued on
+    (``RectFemL``, ``VastusMedR``, ``TibAntL``: the lab's side suffix without a separator)."""
+    out = _sided(label)
+    for side, rest in list(out):
+        if side is None and len(rest) > 2 and rest[-1] in "lr":
+            out.append((SIDES[rest[-1]], rest[:-1]))
     return out
 
 
@@ -205,9 +221,14 @@ def guess_emg(rec: Recording) -> tuple[dict[str, str], dict[str, str], list[str]
         return {}, {}, [], None
     a = rec.analogs
     volts = [lab for lab, u in zip(a.labels, a.units) if u.strip().lower() in VOLT_UNITS]
+    # a file without units (a CSV of EMG only, no units row): every channel is a candidate
+    unitless = [lab for lab, u in zip(a.labels, a.units) if not u.strip()]
+    if not any(u.strip() for u in a.units):
+        volts = unitless
+    candidates = volts + [lab for lab in unitless if lab not in volts and _emg_name(lab)]
     per_side: dict[str | None, list[tuple[str, str]]] = {}
     used: set[str] = set()
-    for lab in volts:
+    for lab in candidates:
         readings = _emg_name(lab)
         if readings:
             side, name, _ = readings[0]
@@ -241,6 +262,27 @@ def guess_emg(rec: Recording) -> tuple[dict[str, str], dict[str, str], list[str]
                 other.setdefault(name, lab)
     unmapped = [lab for lab in volts if lab not in used]
     return chosen, other, unmapped, side
+
+
+#: A channel with fewer distinct finite values than this is flat (a dead or unplugged channel).
+FLAT_DISTINCT_VALUES = 4
+
+
+def flat_channels(rec: Recording, labels: Sequence[str]) -> list[str]:
+    """The ``labels`` of analog channels without signal: all NaN, or fewer than
+    :data:`FLAT_DISTINCT_VALUES` distinct values (a constant, or a dead channel's 1–2 ADC steps)."""
+    if rec.analogs is None:
+        return []
+    a = rec.analogs
+    flat = []
+    for lab in labels:
+        if lab not in a.labels:
+            continue
+        x = a.data[:, a.labels.index(lab)]
+        x = x[np.isfinite(x)]
+        if np.unique(x).size < FLAT_DISTINCT_VALUES:
+            flat.append(lab)
+    return flat
 
 
 def _inside(points_xy: np.ndarray, corners_xy: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
@@ -370,6 +412,9 @@ def guess(recs: Sequence[Recording]) -> Guess:
             g.landmarks = guess_landmarks(rec)
         if not g.emg:
             g.emg, g.emg_other_side, g.emg_unmapped, g.emg_side = guess_emg(rec)
+            g.emg_flat = flat_channels(rec, [*g.emg.values(), *g.emg_other_side.values(), *g.emg_unmapped])
+            g.emg_unmapped = ([lab for lab in g.emg_unmapped if lab not in g.emg_flat]
+                              + [lab for lab in g.emg_unmapped if lab in g.emg_flat])
         if not g.force_channels:
             g.force_channels, g.force_units = guess_force_channels(rec)
         if rec.platforms and not g.platforms:
@@ -422,8 +467,9 @@ def pair_force_files(names: Sequence[str]) -> dict[str, str]:
 
 
 def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
-           force_files: dict[str, str] | None = None) -> str:
-    """The commented subject.toml text."""
+           force_files: dict[str, str] | None = None, cycles_files: dict[str, str] | None = None) -> str:
+    """The commented subject.toml text (``cycles_files``: cycle-times file → its recording)."""
+    emg_only = _emg_only(files, g)
     L: list[str] = [
         "# subject.toml written by `sitstand init` — check every line before you ingest.",
         "# Lines marked NOT GUESSED need you; commented alternatives show what else the files hold.",
@@ -435,10 +481,14 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
     ]
     if g.body_mass_kg:
         L.append(f"body_mass_kg = {g.body_mass_kg:g}        # from the file (PROCESSING:Bodymass)")
+    elif emg_only:
+        L.append("# body_mass_kg = 70.0     # optional for EMG only (invdyn and simulate need it): the mass, kg")
     else:
         L.append("# body_mass_kg = 70.0     # NOT GUESSED (required): the subject's mass, kg")
     if g.height_m:
         L.append(f"height_m = {g.height_m:g}            # from the file (PROCESSING:Height)")
+    elif emg_only:
+        L.append("# height_m = 1.70         # optional for EMG only (invdyn and simulate need it): the height, m")
     else:
         L.append("# height_m = 1.70         # NOT GUESSED (required): the subject's height, m")
     L += ["# sex = \"female\"           # optional: \"male\" or \"female\" (anthropometric tables)",
@@ -450,6 +500,9 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
             continue
         role = _role(Path(name).stem)
         L += ["[[recording]]", f"file = {_q(name)}"]
+        cycles_of = {r: c for c, r in (cycles_files or {}).items()}
+        if name in cycles_of:
+            L.append(f"cycles_file = {_q(cycles_of[name])}   # guessed from the file names: each cycle is a repetition")
         if name in by_recording:
             L += [f"force_file = {_q(by_recording[name])}         # guessed from the file names",
                   "force_time_offset_s = 0.0        # check: added to the force file's times (its clock -> the recording's)"]
@@ -461,7 +514,10 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
             L.append(f"# events in the file: {shown}{more} (stored with the recording)")
         L.append("")
     L.append("[markers]                  # landmark = marker labels (left/right averaged)")
-    for lm in ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder", "thorax"):
+    if emg_only:
+        L.append("# none: the files hold EMG only (no markers, no force): the EMG synergies need neither; "
+                 "`sitstand run` skips invdyn and simulate")
+    for lm in ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder", "thorax") if not emg_only else ():
         if lm in g.landmarks:
             L.append(f"{lm} = {_list(g.landmarks[lm])}")
         elif lm in REQUIRED_LANDMARKS:
@@ -487,6 +543,8 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
             L.append(f"{muscle} = {_q(g.emg[muscle])}{other}")
         elif muscle in feeds:
             L.append(f"# {muscle}: from {', '.join(feeds[muscle])} (below; the muscle map at ingest)")
+        elif emg_only:
+            L.append(f"# {muscle} = \"?\"{' ' * (4 - len(muscle))}          # not found (optional)")
         else:
             L.append(f"# {muscle} = \"?\"{' ' * (4 - len(muscle))}          # NOT GUESSED")
     for name in g.emg:
@@ -497,13 +555,13 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
                 else "no counterpart in the model: synergies only")
         other = f"; other side: {_c(_q(g.emg_other_side[name]))}" if name in g.emg_other_side else ""
         L.append(f"{name} = {_q(g.emg[name])}   # {what}{other}")
-    if g.emg_unmapped:
-        shown = _c(", ".join(g.emg_unmapped[:24]) + (" …" if len(g.emg_unmapped) > 24 else ""))
-        L.append(f"# channels in volts not mapped: {shown}")
+    L += _unmapped_lines(g)
     L += ["", "[force]                    # forces on the body: x forward, z up (N)"]
     for note in g.plate_notes:
         L.append(f"# {note}")
-    for site, plates in (("foot", g.foot_plates), ("seat", g.seat_plates)):
+    if emg_only:
+        L.append("# none in the files (EMG only)")
+    for site, plates in (("foot", g.foot_plates), ("seat", g.seat_plates)) if not emg_only else ():
         channels = {k: v for k, v in g.force_channels.items() if k.startswith(site + "_")}
         if plates:
             L.append(f"{site} = \"platform:{'+'.join(map(str, plates))}\"")
@@ -526,6 +584,40 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
     if g.foot_plates or g.seat_plates:
         L.append("# forward = \"+x\"           # optional: the lab axis pointing forward (default: from the markers)")
     return "\n".join(L) + "\n"
+
+
+def _wrapped(head: str, labels: Sequence[str], width: int = 100) -> list[str]:
+    """``# head: a, b, c`` over as many comment lines as it takes (every label, none cut)."""
+    lines, line = [], f"# {head}:"
+    for k, lab in enumerate(labels):
+        item = f" {_c(lab)}" + ("," if k < len(labels) - 1 else "")
+        if len(line) + len(item) > width and line != f"# {head}:":
+            lines.append(line)
+            line = "#  "
+        line += item
+    return lines + [line]
+
+
+def _unmapped_lines(g: Guess) -> list[str]:
+    """The EMG-like channels init did not map: the live ones first, then the flat (dead) ones
+    apart, every one listed; and the mapped channels that are flat."""
+    live = [lab for lab in g.emg_unmapped if lab not in g.emg_flat]
+    flat = [lab for lab in g.emg_unmapped if lab in g.emg_flat]
+    out: list[str] = []
+    if live:
+        out += _wrapped(f"channels with signal not mapped ({len(live)}; map a muscle as name = \"<channel>\")", live)
+    if flat:
+        out += _wrapped(f"flat channels, no signal (dead or unplugged; {len(flat)})", flat)
+    dead_mapped = [f"{name} = {lab}" for name, lab in g.emg.items() if lab in g.emg_flat]
+    if dead_mapped:
+        out += _wrapped("mapped above but flat in the file (a dead electrode? check)", dead_mapped)
+    return out
+
+
+def _emg_only(files: Sequence[tuple[str, Recording]], g: Guess) -> bool:
+    """The files hold EMG and nothing else of the chain: no markers, no platforms, no force channel."""
+    return (bool(g.emg) and not g.landmarks and not g.platforms and not g.force_channels
+            and all(rec.markers is None and not rec.platforms for _, rec in files))
 
 
 @dataclass
@@ -564,7 +656,15 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
         raise SitstandError(f"init: two files are called {dup[0]!r}; rename one (they would share a name in {out})")
     recs: list[tuple[str, Recording]] = []
     to_copy: list[tuple[Path, Path]] = []
-    for f in paths:
+    cycles, paths = _cycle_files(paths)
+    if not paths:
+        raise SitstandError("init: only cycle-times files given; give the recording files too")
+    for f in paths + cycles:
+        if f in cycles:
+            rel, dest = _subject_rel(f, out)
+            if dest is not None:
+                to_copy.append((f, dest))
+            continue
         rec = choose_importer(f, importer).read(f, {})
         try:
             rel = f.resolve().relative_to(out.resolve()).as_posix()
@@ -578,7 +678,8 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
         recs.append((rel, rec))
     g = guess([r for _, r in recs])
     subject_id = re.sub(r"[^A-Za-z0-9_.-]", "_", out.resolve().name) or "subject"
-    text = render(subject_id, recs, g, pair_force_files([rel for rel, _ in recs]))
+    cycles_pairs = _pair_cycles(cycles, out, [rel for rel, _ in recs])
+    text = render(subject_id, recs, g, pair_force_files([rel for rel, _ in recs]), cycles_pairs)
     out.mkdir(parents=True, exist_ok=True)
     copied = []
     for src, dest in to_copy:
@@ -590,3 +691,39 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(target)
     return InitResult(target, copied, g, text)
+
+
+def _cycle_files(paths: Sequence[Path]) -> tuple[list[Path], list[Path]]:
+    """(cycle-times files, the other files): a cycle-times file (``…_cycles.csv``, io/cycles.py)
+    is checked here, and not read as a recording."""
+    from .cycles import is_cycle_file, read_cycles
+
+    cycles = [p for p in paths if is_cycle_file(p)]
+    for p in cycles:
+        read_cycles(p)  # a malformed file: one line now, not at ingest
+    return cycles, [p for p in paths if p not in cycles]
+
+
+def _subject_rel(f: Path, out: Path) -> tuple[str, Path | None]:
+    """The file's path in the subject folder, and where to copy it (None when already inside)."""
+    try:
+        return f.resolve().relative_to(out.resolve()).as_posix(), None
+    except ValueError:
+        dest = out / f.name
+        if dest.exists() and sha256_file(dest) != sha256_file(f):
+            raise SitstandError(f"{dest}: a different file of that name is already in the subject folder") from None
+        return f.name, (None if dest.exists() else dest)
+
+
+def _pair_cycles(cycles: Sequence[Path], out: Path, recordings: Sequence[str]) -> dict[str, str]:
+    """Cycle-times file (as written in subject.toml) → its recording, by the files' stems; a
+    cycles file that matches no recording, or several, is an error naming it."""
+    from .cycles import pair_cycle_files
+
+    rels = [_subject_rel(p, out)[0] for p in cycles]
+    pairs = pair_cycle_files([*recordings, *rels])
+    for p, rel in zip(cycles, rels):
+        if rel not in pairs:
+            raise SitstandError(f"{p}: a cycle-times file, but no one recording among the files has its stem "
+                                f"(expected e.g. {Path(rel).stem.rsplit('_', 1)[0]}.csv or …_emg.csv beside it)")
+    return pairs
