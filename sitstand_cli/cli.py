@@ -480,9 +480,22 @@ def synth(
     n_synergies: Optional[int] = typer.Option(None, "--synergies", help="Number of planted synergies, 1-4 (default 4)."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file for the plausibility check (default: the packaged one)."),
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Write the subject even if the muscles cannot produce its motion (a warning instead of an error)."),
+    layout: str = typer.Option("lab", "--layout", help="'lab' (C3D + force CSV and subject.toml) or 'emg-only' (one raw-EMG CSV per rise, 2 kHz, 8 muscles × 2 legs, no markers or force; --recordings files; then `sitstand init`)."),
 ) -> None:
     """Write a synthetic subject folder whose every hidden quantity is known (ground truth included)."""
     from .synth import make_subject
+
+    if layout == "emg-only":
+        from .synth import make_emg_only
+
+        eo = _call(make_emg_only, out_dir, seed=seed, recordings=recordings,
+                   **_overrides(n_synergies=n_synergies))
+        out.print(f"wrote {len(eo.files)} EMG-only file(s) in {escape(str(eo.folder))} (one sit-to-stand each, "
+                  f"{len(eo.channels)} channels at 2 kHz); ground truth in {escape(str(eo.truth_json))}; "
+                  f"then: sitstand init {escape(str(eo.folder))}/*.csv --out SUBJECT", soft_wrap=True)
+        return
+    if layout != "lab":
+        _error(f"invalid value {layout!r} for --layout: expected 'lab' or 'emg-only'")
 
     result = _call(make_subject, out_dir, seed=seed, recordings=recordings, repetitions=repetitions,
                    allow_implausible=allow_implausible,

@@ -24,7 +24,8 @@ ALLOWED = {
     "markers": {"_common", "sitstand_cli.signals.landmarks"},
     "design": {"_common", "motion"},
     "files": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "sitstand_cli.__version__"},
-    "__init__": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "files"},
+    "emg_only": {"_common", "drive", "files"},
+    "__init__": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "files", "emg_only"},
 }
 
 #: Names imported from sitstand_cli.synth outside the package (tests, benchmarks, scripts, cli.py).

@@ -100,7 +100,7 @@ def _read_cycles(path: Path) -> tuple[list[tuple[float, float]], int]:
         raise SitstandError(f"{path}: cycle-times file: the first line must name the columns (e.g. stance_start_s)")
     end_col = next((j for j, h in enumerate(header) if j > 0 and _END_WORDS.search(h)), None)
     cols = [0] if end_col is None else [0, end_col]
-    scale = {j: (1e-3 if _MS.search(header[j]) else 1.0) for j in cols}
+    per_s = {j: (1000.0 if _MS.search(header[j]) else 1.0) for j in cols}  # ms → s by division (exact for 1900 ms)
     values: list[list[float]] = []
     for i, row in enumerate(rows[1:], start=2):
         out = []
@@ -113,7 +113,7 @@ def _read_cycles(path: Path) -> tuple[list[tuple[float, float]], int]:
                                     f"found {cell!r}") from None
             if not math.isfinite(v):
                 raise SitstandError(f"{path}: line {i}, column {header[j]!r}: expected a finite time, found {cell!r}")
-            out.append(v * scale[j])
+            out.append(v / per_s[j])
         values.append(out)
     if end_col is not None:
         cycles = [(a, b) for a, b in values]

@@ -28,7 +28,8 @@ The package's rooms (docs/CONVENTIONS.md "synth/"): :mod:`._common` (rates, name
 building blocks), :mod:`.motion` (body lengths and the motion design), :mod:`.events` (SPEC §4
 events and their placement), :mod:`.capacity` (the muscle-capacity LPs), :mod:`.drive` (the
 muscle drive), :mod:`.markers`, :mod:`.design` (the reference body, the schedule, the option
-checks) and :mod:`.files` (:func:`make_subject`, writing the folder). Callers import every name
+checks) and :mod:`.files` (:func:`make_subject`, writing the folder); :mod:`.emg_only` writes the
+EMG-only layout (:func:`make_emg_only`, ``sitstand synth --layout emg-only``). Callers import every name
 from ``sitstand_cli.synth``; a test that replaces a helper patches the room that calls it.
 """
 
@@ -40,6 +41,7 @@ from .capacity import CAPACITY_STEP, muscle_capacity
 from .design import (HEIGHT_RANGE_M, REF_HEIGHT_M, _body_chair, _lean_com_x, _min_duration_s, _seated_hip_x,
                      _validate_options, default_duration_s)
 from .drive import paper_chain_gain, planted_synergies
+from .emg_only import EMG_ONLY_MUSCLES, EmgOnlyResult, emg_only_channels, make_emg_only
 from .events import _place_reachable, _refine_crossing, _refine_maximum, measure_events
 from .files import SynthResult, make_subject
 from .markers import PELVIS_DEPTH_M, PELVIS_TILT_RAD, _lab_markers, _sagittal_markers
@@ -64,4 +66,8 @@ __all__ = [
     "SMOOTH_SIGMA_S",
     "HEIGHT_RANGE_M",
     "REF_HEIGHT_M",
+    "EMG_ONLY_MUSCLES",
+    "EmgOnlyResult",
+    "emg_only_channels",
+    "make_emg_only",
 ]
