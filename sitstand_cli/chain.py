@@ -185,7 +185,9 @@ def absent_inputs(dataset: Path) -> dict[str, str]:
     from .steps._common import missing_body
 
     m = load_manifest(dataset)
-    recs = [r for r in (m.get("recordings") or {}).values() if r.get("role") in ("sts", "bare")]
+    if not isinstance(m.get("recordings"), dict):  # not a subject's ingest: nothing known to be absent
+        return {}
+    recs = [r for r in m["recordings"].values() if r.get("role") in ("sts", "bare")]
     has = {s: any(s in r.get("streams", []) for r in recs) for s in ("emg", "markers", "force")}
     skip: dict[str, str] = {}
     if not has["emg"]:

@@ -242,6 +242,33 @@ def test_run_without_emg_goes_on_to_the_report(tmp_path: Path) -> None:
     assert html.count("Skipped by <code>sitstand run</code> (inputs absent): <code>extract-synergies:emg</code>") == 2
 
 
+def test_run_with_markers_and_emg_but_no_force_reports_the_emg_synergies(tmp_path: Path) -> None:
+    """The other branch of the chain: invdyn cannot run (no seat or foot force), so it, the m′
+    synergies and simulate are skipped; the report shows the EMG synergies and the phases."""
+    from sitstand_cli.chain import ChainOptions, run_subject
+    from sitstand_cli.synth import make_subject
+
+    subj = tmp_path / "noforce"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        make_subject(subj, seed=1, recordings=1, repetitions=2, duration_s=16.0, check_muscles=False)
+    text = (subj / "subject.toml").read_text(encoding="utf-8")
+    text = re.sub(r"force_file = .*\n", "", re.sub(r"\[force\].*", "", text, flags=re.S))
+    (subj / "subject.toml").write_text(text, encoding="utf-8")
+    outcome = run_subject(subj, tmp_path / "out", ChainOptions(**FAST, report=True))
+    assert outcome.ok, outcome.error
+    why = "no seat or foot force in the recordings; inverse dynamics needs one"
+    assert outcome.skipped["invdyn"] == why and set(outcome.skipped) == {
+        "invdyn", "extract-synergies:invdyn", "extract-synergies:invdyn_strength", "simulate"}
+    assert {s for s, v in outcome.steps.items() if v == "skipped"} == set(outcome.skipped)
+    assert outcome.results["n_synergies_emg"] is not None and outcome.results["stood_up"] is None
+    summary = json.loads((Path(outcome.dataset) / "report" / "summary.json").read_text())
+    assert set(summary["n_synergies"]) == {"emg"} and summary["warnings"]["report"] == []
+    assert summary["report"]["sections"] == {"synergy-count": True, "synergies": True, "simulation": False,
+                                             "controller": False, "stick-figure": False, "phases": True,
+                                             "invdyn": False, "torque-shares": False, "provenance": True}
+
+
 def test_report_of_an_emg_only_dataset_notes_the_skipped_steps(tmp_path: Path) -> None:
     """What the report shows of a dataset whose invdyn, m′ synergies and simulate were skipped."""
     from sitstand_cli.report import build_report

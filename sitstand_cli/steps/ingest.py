@@ -94,6 +94,7 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
         for spec in subject.recordings
     }
     manifest["steps"] = []  # a new ingest invalidates every later step
+    manifest.pop("chain_skipped", None)  # and what `run` skipped for the old inputs (it decides again)
     save_manifest(out, manifest)
     record_step(out, manifest, STEP, params, hashes, outputs, bucket,
                 summary={"recordings": len(subject.recordings)})
