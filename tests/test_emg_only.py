@@ -234,7 +234,9 @@ def test_run_without_emg_goes_on_to_the_report(tmp_path: Path) -> None:
     assert {"invdyn", "extract-synergies:invdyn", "extract-synergies:invdyn_strength", "simulate", "report"} <= done
     assert "extract-synergies:emg" not in done
     inv = json.loads((ds / "invdyn" / "summary.json").read_text())
-    assert inv["summary"]["emg_model_map"]["free"] == list(MUSCLES)  # no EMG: every model muscle free in the QP
+    emap = inv["summary"]["emg_model_map"]
+    assert emap["free"] == list(MUSCLES) and emap["feeds"] == {}  # no EMG: every model muscle free in the QP
+    assert not any("no EMG in the windows" in w for w in inv["warnings"])
     summary = json.loads((ds / "report" / "summary.json").read_text())
     assert summary["provenance"]["skipped"] == {"extract-synergies:emg": reason}
     assert set(summary["n_synergies"]) == {"invdyn", "invdyn_strength"}

@@ -64,8 +64,10 @@ class StepSpec:
 
 def emg_muscles(manifest: dict[str, Any]) -> list[str]:
     """The recorded muscles of a dataset, in the subject file's order (the model's 13 for a
-    dataset ingested before any muscle set was allowed)."""
+    dataset ingested before any muscle set was allowed; none for a subject without EMG)."""
     subject = manifest.get("subject", {})
+    if isinstance(subject.get("emg_muscles"), list) and not subject["emg_muscles"] and not subject.get("emg_map"):
+        return []  # a subject without EMG: no muscle is recorded (every model muscle free in invdyn)
     return list(subject.get("emg_muscles") or subject.get("emg_map") or MUSCLES)
 
 
