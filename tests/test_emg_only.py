@@ -462,6 +462,16 @@ def test_latin1_csv_is_read_and_said_so(tmp_path: Path) -> None:
     assert res.exit_code == 1 and "not a text file" in res.stderr
 
 
+def test_latin1_opensim_storage_is_said_so(tmp_path: Path) -> None:
+    f = tmp_path / "lat.mot"
+    f.write_bytes("essai été\nversion=1\nnRows=3\nnColumns=2\ninDegrees=yes\nendheader\ntime\tknee_angle_r\n"
+                  "0\t1\n0.01\t2\n0.02\t3\n".encode("latin-1"))
+    res = _invoke("inspect", str(f), "--json")
+    assert res.exit_code == 0, res.output
+    info = json.loads(res.stdout_bytes.decode("utf-8"))["files"][0]
+    assert "lat.mot: not UTF-8: read as Latin-1" in info["warnings"]
+
+
 def test_decode_escaped() -> None:
     from sitstand_cli.textformat import decode_escaped
 

@@ -87,19 +87,21 @@ def _split(line: str, delimiter: str | None) -> list[str]:
     return line.split(delimiter) if delimiter else line.split()
 
 
-def _read_text(path: Path) -> str:
+def _read_text(path: Path) -> tuple[str, bool]:
+    """The file's text, and whether it was not UTF-8 (then read as Latin-1)."""
     if not path.is_file():
         raise SitstandError(f"{path}: file not found")
+    latin = False
     try:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError:
         try:
-            text = path.read_text(encoding="latin-1")
+            text, latin = path.read_text(encoding="latin-1"), True
         except OSError as exc:  # pragma: no cover
             raise SitstandError(f"{path}: cannot read ({exc})") from None
     if not text.strip():
         raise SitstandError(f"{path}: the file is empty")
-    return text
+    return text, latin
 
 
 def _table(path: Path, text: str, first_line: int, n_columns: int, delimiter: str | None,
@@ -182,10 +184,15 @@ class OpenSimImporter(Importer):
         up = options.get("up_axis", "y")
         if up not in ("y", "z"):
             raise SitstandError(f"{path}: option 'up_axis' = {up!r}: expected 'y' (OpenSim's ground) or 'z'")
-        text = _read_text(path)
+        text, latin = _read_text(path)
         if path.suffix.lower() == ".trc" or text.lstrip().startswith("PathFileType"):
-            return self._read_trc(path, text, up)
-        return self._read_storage(path, text, up)
+            rec = self._read_trc(path, text, up)
+        else:
+            rec = self._read_storage(path, text, up)
+        if latin:
+            rec.warnings.append(f"{path.name}: not UTF-8: read as Latin-1")
+            rec.metadata["text_encoding"] = "latin-1 (not UTF-8)"
+        return rec
 
     # -- TRC -------------------------------------------------------------------------------
     def _read_trc(self, path: Path, text: str, up: str) -> Recording:
