@@ -287,6 +287,16 @@ def test_report_of_an_emg_only_dataset_notes_the_skipped_steps(tmp_path: Path) -
     assert "<code>simulate</code>: needs the outputs of invdyn, skipped: no markers." in sim
     assert not res.sections["invdyn"] and not res.sections["simulation"]
     assert json.loads(res.summary.read_text())["provenance"]["skipped"] == m["chain_skipped"]
+    # an earlier run's synergies of a source `run` now skipped are not shown as this run's
+    (ds / "synergies" / "invdyn").mkdir(parents=True)
+    rows = [{"n": n, "mean": 0.7 + 0.05 * n, "sd": 0.01, "count": 3} for n in (1, 2, 3, 4)]
+    (ds / "synergies" / "invdyn" / "selection.json").write_text(json.dumps({"selection": {"n": 3, "summary": rows}}))
+    res = build_report(ds, ds / "report" / "report.html", timestamp="2026-01-01T00:00:00Z", figure_workers=1)
+    assert json.loads(res.summary.read_text())["n_synergies"] == {"invdyn": 3}  # shown while not skipped
+    m["chain_skipped"]["extract-synergies:invdyn"] = "needs the outputs of invdyn, skipped: no markers"
+    save_manifest(ds, m)
+    res = build_report(ds, ds / "report" / "report.html", timestamp="2026-01-01T00:00:00Z", figure_workers=1)
+    assert not res.sections["synergy-count"] and json.loads(res.summary.read_text())["n_synergies"] == {}
 
 
 # -- init on EMG-only files ---------------------------------------------------------------------

@@ -37,6 +37,8 @@ def _synergy_sources(ctx: _Context) -> list[str]:
     if not root.is_dir():
         return []
     found = [d.name for d in root.iterdir() if d.is_dir() and any((d / f).is_file() for f in _SYNERGY_FILES)]
+    skipped = ctx.manifest.get("chain_skipped") or {}  # `run` skipped it: files there are an earlier run's
+    found = [s for s in found if f"extract-synergies:{s}" not in skipped]
     return [s for s in _SYNERGY_SOURCES if s in found] + sorted(s for s in found if s not in _SYNERGY_SOURCES)
 
 
