@@ -494,11 +494,20 @@ def synth(
     n_synergies: Optional[int] = typer.Option(None, "--synergies", help="Number of planted synergies, 1-4 (default 4)."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file for the plausibility check (default: the packaged one)."),
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Write the subject even if the muscles cannot produce its motion (a warning instead of an error)."),
-    layout: str = typer.Option("lab", "--layout", help="'lab' (subject.toml, C3D recordings of several sit-to-stands with a seat and a foot force, force CSV; default), 'opencap' (an OpenCap session: TRC, GRF and IK .mot, sessionMetadata.yaml; no EMG, no seat sensor; then `sitstand init`) or 'trials' (one C3D clip per rise, starting already rising, with Seating/Standing events and a foot force; --repetitions clips). docs/synth.md."),
+    layout: str = typer.Option("lab", "--layout", help="'lab' (subject.toml, C3D recordings of several sit-to-stands with a seat and a foot force, force CSV; default), 'opencap' (an OpenCap session: TRC, GRF and IK .mot, sessionMetadata.yaml; no EMG, no seat sensor; then `sitstand init`), 'trials' (one C3D clip per rise, starting already rising, with Seating/Standing events and a foot force; --repetitions clips) or 'emg-only' (one raw-EMG CSV per rise, 2 kHz, 8 muscles × 2 legs, no markers or force; --recordings files; then `sitstand init`). docs/synth.md."),
 ) -> None:
     """Write a synthetic subject folder whose every hidden quantity is known (ground truth included)."""
     from .synth import make_subject, make_trials_subject
 
+    if layout == "emg-only":
+        from .synth import make_emg_only
+
+        eo = _call(make_emg_only, out_dir, seed=seed, recordings=6 if recordings is None else recordings,
+                   **_overrides(n_synergies=n_synergies))
+        out.print(f"wrote {len(eo.files)} EMG-only file(s) in {escape(str(eo.folder))} (one sit-to-stand each, "
+                  f"{len(eo.channels)} channels at 2 kHz); ground truth in {escape(str(eo.truth_json))}; "
+                  f"then: sitstand init {escape(str(eo.folder))}/*.csv --out SUBJECT", soft_wrap=True)
+        return
     if layout == "opencap":
         from .synth import make_opencap_session
 
@@ -522,7 +531,7 @@ def synth(
                        **_overrides(duration_s=duration_s, body_mass_kg=body_mass_kg, height_m=height_m,
                                     sex=sex, n_synergies=n_synergies, muscles=muscles))
     else:
-        _error(f"invalid value {layout!r} for --layout: expected 'lab', 'opencap' or 'trials'")
+        _error(f"invalid value {layout!r} for --layout: expected 'lab', 'opencap', 'trials' or 'emg-only'")
     out.print(f"wrote synthetic subject {escape(str(result.subject_file))} ({len(result.recordings)} recording(s)); "
               f"ground truth in {escape(str(result.truth_json))}")
 
@@ -609,14 +618,18 @@ def run(
     for o in outcomes:
         done = sum(v == "done" for v in o.steps.values())
         skipped = sum(v == "up to date" for v in o.steps.values())
+        absent = "".join(f"\n[yellow]skipped[/] {escape(st)}: {escape(why)}" for st, why in o.skipped.items())
         r = o.results
-        n = f"{r.get('n_synergies_emg', '–')} / {r.get('n_synergies_invdyn', '–')}" if o.ok else "–"
+        n = " / ".join("–" if r.get(k) is None else str(r[k]) for k in ("n_synergies_emg", "n_synergies_invdyn")) if o.ok else "–"
         stood = {True: "yes", False: "no", None: "–"}[r.get("stood_up")] if o.ok else "–"
         reps = str(r.get("repetitions", "–")) + (f" ({r['repetitions_dropped']} dropped)" if r.get("repetitions_dropped") else "")
-        table.add_row(escape(o.subject), f"{done} run, {skipped} up to date", reps if o.ok else "–",
+        table.add_row(escape(o.subject), f"{done} run, {skipped} up to date" + (f", {len(o.skipped)} skipped" if o.skipped else "")
+                      + absent, reps if o.ok else "–",
                       n, stood, "[green]ok[/]" if o.ok else f"[red]failed[/] {escape(o.error.splitlines()[0])}")
     out.print(table)
     for o in outcomes:  # in full: the table's column may be cut to the terminal's width
+        for st, why in o.skipped.items():
+            out.print(f"skipped: {escape(o.subject)}: {escape(st)}: {escape(why)}", soft_wrap=True)
         for w in o.warnings:
             err.print(f"warning: {escape(o.subject)}: {escape(w)}", soft_wrap=True)
         if not o.ok:

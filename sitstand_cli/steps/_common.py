@@ -64,8 +64,10 @@ class StepSpec:
 
 def emg_muscles(manifest: dict[str, Any]) -> list[str]:
     """The recorded muscles of a dataset, in the subject file's order (the model's 13 for a
-    dataset ingested before any muscle set was allowed)."""
+    dataset ingested before any muscle set was allowed; none for a subject without EMG)."""
     subject = manifest.get("subject", {})
+    if isinstance(subject.get("emg_muscles"), list) and not subject["emg_muscles"] and not subject.get("emg_map"):
+        return []  # a subject without EMG: no muscle is recorded (every model muscle free in invdyn)
     return list(subject.get("emg_muscles") or subject.get("emg_map") or MUSCLES)
 
 
@@ -87,6 +89,22 @@ def _hashes(dataset: Path, rels: list[str]) -> dict[str, str]:
 def _require(manifest: dict[str, Any], dataset: Path, step: str, needs: str) -> None:
     if step_entry(manifest, needs) is None:
         raise SitstandError(f"{dataset}: '{step}' needs the outputs of '{needs}'; run 'sitstand {needs}' first")
+
+
+def missing_body(manifest: dict[str, Any]) -> list[str]:
+    """The subject-file keys of the body (``body_mass_kg``, ``height_m``) the dataset lacks (an
+    EMG-only subject's file may give neither)."""
+    subject = manifest.get("subject") or {}
+    # ingest writes both keys (None when not given); a dataset without them predates EMG-only subjects
+    return [k for k in ("body_mass_kg", "height_m") if k in subject and subject[k] is None]
+
+
+def _require_body(manifest: dict[str, Any], dataset: Path, step: str) -> None:
+    """One line when the subject has no body mass or height: ``step`` (invdyn, simulate) needs them."""
+    missing = missing_body(manifest)
+    if missing:
+        raise SitstandError(f"{dataset}: '{step}' needs the subject's {' and '.join(missing)}: the subject file gives "
+                            f"none (add them under [subject] in subject.toml and run 'sitstand ingest' again)")
 
 
 def _override(params: Any, values: dict[str, Any], source: str, step: str) -> Any:

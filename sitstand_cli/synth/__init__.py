@@ -30,8 +30,8 @@ events and their placement), :mod:`.capacity` (the muscle-capacity LPs), :mod:`.
 muscle drive), :mod:`.markers`, :mod:`.design` (the reference body, the schedule, the option
 checks), :mod:`.files` (:func:`make_subject`, writing the folder), :mod:`.trials`
 (:func:`make_trials_subject`: the trial-based layout, one C3D clip per rise with its events), :mod:`.rises`
-(:func:`force_rises`: seat and foot forces of slow rises, issue 20) and :mod:`.opencap`
-(:func:`make_opencap_session`, the same subject in an OpenCap session's layout). Callers import every name
+(:func:`force_rises`: seat and foot forces of slow rises, issue 20), :mod:`.opencap`
+(:func:`make_opencap_session`, the same subject in an OpenCap session's layout) and :mod:`.emg_only` (:func:`make_emg_only`, the EMG-only layout). Callers import every name
 from ``sitstand_cli.synth``; a test that replaces a helper patches the room that calls it.
 """
 
@@ -43,6 +43,7 @@ from .capacity import CAPACITY_STEP, muscle_capacity
 from .design import (HEIGHT_RANGE_M, REF_HEIGHT_M, _body_chair, _lean_com_x, _min_duration_s, _seated_hip_x,
                      _validate_options, default_duration_s)
 from .drive import paper_chain_gain, planted_synergies
+from .emg_only import EMG_ONLY_MUSCLES, EmgOnlyResult, emg_only_channels, make_emg_only
 from .events import _place_reachable, _refine_crossing, _refine_maximum, measure_events
 from .files import SynthResult, make_subject
 from .markers import PELVIS_DEPTH_M, PELVIS_TILT_RAD, _lab_markers, _sagittal_markers
@@ -77,4 +78,8 @@ __all__ = [
     "force_rises",
     "make_chair_subject",
     "CHAIR_COLUMNS",
+    "EMG_ONLY_MUSCLES",
+    "EmgOnlyResult",
+    "emg_only_channels",
+    "make_emg_only",
 ]
