@@ -268,7 +268,8 @@ def test_run_with_markers_and_emg_but_no_force_reports_the_emg_synergies(tmp_pat
     assert set(summary["n_synergies"]) == {"emg"} and summary["warnings"]["report"] == []
     assert summary["report"]["sections"] == {"synergy-count": True, "synergies": True, "simulation": False,
                                              "controller": False, "stick-figure": False, "phases": True,
-                                             "invdyn": False, "torque-shares": False, "provenance": True}
+                                             "invdyn": False, "torque-shares": False, "provenance": True,
+                                             "reference-angles": False}
 
 
 def test_report_of_an_emg_only_dataset_notes_the_skipped_steps(tmp_path: Path) -> None:

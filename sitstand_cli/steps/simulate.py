@@ -60,8 +60,11 @@ def _segment_params_from(d: dict[str, Any]) -> Any:
 
 def _chair_height(params: SimulateParams, manifest: dict[str, Any]) -> float:
     """The simulated chair's height above the ankle, m: ``--chair-height-m``, else the subject
-    file's, else the one invdyn used (found from the seated hip), else SPEC §6's 0.555 m."""
-    return float(params.chair_height_m or manifest.get("subject", {}).get("chair_height_m")
+    file's, else the one invdyn used (found from the seated hip), else SPEC §6's 0.555 m. A given
+    ``--chair-height-m`` is used as given (0 too: a value, which simulate refuses, not "unset")."""
+    if params.chair_height_m is not None:
+        return float(params.chair_height_m)
+    return float(manifest.get("subject", {}).get("chair_height_m")
                  or ((step_entry(manifest, "invdyn") or {}).get("summary") or {}).get("chair_height_m") or 0.555)
 
 
@@ -82,14 +85,6 @@ def _average_activation(dataset: Path, time: np.ndarray) -> np.ndarray:
     t = act["time"][avg]
     cols = [np.interp(time, t, act[f"act_{m}"][avg]) if f"act_{m}" in act else np.zeros(time.size) for m in MUSCLES]
     return np.clip(np.nan_to_num(np.column_stack(cols)), 0.0, 1.0)
-
-
-def _chair_height(params: SimulateParams, manifest: dict[str, Any]) -> float:
-    """H: the parameter when given (0 too: a value, which simulate refuses, not "unset"), else the
-    subject file's, else 0.555 m."""
-    if params.chair_height_m is not None:
-        return float(params.chair_height_m)
-    return manifest.get("subject", {}).get("chair_height_m") or 0.555
 
 
 def _first_repeated(values: tuple[int, ...]) -> int | None:
