@@ -346,20 +346,22 @@ def extract_synergies(
 @app.command()
 def invdyn(
     dataset: Path = typer.Argument(..., help="Dataset folder (after 'segment-phases')."),
-    per_repetition: bool = typer.Option(False, "--per-repetition/--average", help="Also every repetition (default: the repetitions' average only, as the paper)."),
+    per_repetition: Optional[bool] = typer.Option(None, "--per-repetition/--average", help="Also every repetition (default: the repetitions' average only, as the paper)."),
     segments: Optional[str] = typer.Option(None, "--segments", help="Segment parameters: 'subject' (de Leva scaled to the subject, default), 'table1' (the paper's), 'de_leva_male', 'de_leva_female'."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file (TOML; default: the packaged one)."),
     viscosity: Optional[float] = typer.Option(None, "--viscosity", help="Joint viscosity B included in the muscles' torque, N·m·s/rad (default 10; 0 = the paper's)."),
     reserve_weight: Optional[float] = typer.Option(None, "--reserve-weight", help="Penalty w on the reserve torques, 1/(N·m)², minimising |m' − m|² + w|r|² (default: none, the lexicographic rule — the smallest reserve that meets the torques, then m' closest to m; docs/qp.md)."),
     free_muscle_weight: Optional[float] = typer.Option(None, "--free-muscle-weight", help="QP cost weight of a model muscle without EMG (its activation², against 1 for a tracked muscle's (m' − m)²; default 1, measured best on synthetic subjects; docs/qp.md)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[invdyn] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Joint torques from markers and seat force, and the muscle activations that produce them (SPEC §8)."""
-    from .steps import InvdynParams, run_invdyn
+    from .steps import InvdynParams, load_config, run_invdyn
 
-    params = InvdynParams(per_repetition=per_repetition, **_overrides(
-        segments=segments, muscles=str(muscles) if muscles else None, viscosity_nms_per_rad=viscosity,
-        reserve_weight=reserve_weight, free_muscle_weight=free_muscle_weight))
+    params = _call(InvdynParams().with_overrides, _call(load_config, config, "invdyn"), str(config))
+    params = _call(params.with_overrides, _overrides(
+        per_repetition=per_repetition, segments=segments, muscles=str(muscles) if muscles else None,
+        viscosity_nms_per_rad=viscosity, reserve_weight=reserve_weight, free_muscle_weight=free_muscle_weight), "options")
     result = _call(run_invdyn, dataset, params, force=force)
     if not _done(result, dataset):
         return
@@ -425,15 +427,17 @@ def simulate(
     pos_mode: Optional[str] = typer.Option(None, "--pos-mode", help="'joint' (T_POS,k at joint k) or 'generalised' (on q_k)."),
     sweep: list[str] = typer.Option([], "--sweep", help="NAME=START:STOP:STEP (repeatable): chair_height_m, delay_s, activation_scale, kp_scale, kd_scale, viscosity, synergy_scale_K."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file (default: the packaged one)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[simulate] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Forward simulation of standing up driven by the synergies, with a delayed PID and the chair (SPEC §9)."""
-    from .steps import SimulateParams, run_simulate
+    from .steps import SimulateParams, load_config, run_simulate
 
-    params = SimulateParams(drop_synergies=tuple(drop_synergy), sweep=tuple(sweep), **_overrides(
-        preset=preset, gains=gains, gain_structure=gain_structure, synergy_weighting=synergy_weighting, chair_height_m=chair_height_m, delay_s=delay_s, dt_s=dt_s, viscosity_nms_per_rad=viscosity,
+    params = _call(SimulateParams().with_overrides, _call(load_config, config, "simulate"), str(config))
+    params = _call(params.with_overrides, _overrides(
+        drop_synergies=tuple(drop_synergy) or None, sweep=tuple(sweep) or None, preset=preset, gains=gains, gain_structure=gain_structure, synergy_weighting=synergy_weighting, chair_height_m=chair_height_m, delay_s=delay_s, dt_s=dt_s, viscosity_nms_per_rad=viscosity,
         kp_scale=kp_scale, kd_scale=kd_scale, synergy_scale=synergy_scale, activation_source=activation_source, synergy_source=synergies,
-        pos_mode=pos_mode, muscles=str(muscles) if muscles else None))
+        pos_mode=pos_mode, muscles=str(muscles) if muscles else None), "options")
     result = _call(run_simulate, dataset, params, force=force)
     if not _done(result, dataset):
         return

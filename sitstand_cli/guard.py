@@ -4,8 +4,8 @@
   not UTF-8 and a syntax error are both one line naming the file, line and column.
 * :func:`check_config_tables`: every top-level table of a ``--config`` file must be one that a
   step reads; an unknown one (``[filtre]``) is an error naming it and the valid ones.
-* :func:`check_types`: a parameter given in a config file has the type of its parameter
-  (``emg_highpass_hz = "ten"`` is refused by name instead of failing deep inside a filter).
+* a parameter's value (type, range, choices, size) is checked against its declaration by
+  :func:`sitstand_cli.params.check_params`.
 * :func:`os_error_message`: an :class:`OSError` (permission denied, disk full, file-size limit,
   a file where a folder is expected) as one line naming the path.
 """
@@ -13,12 +13,8 @@
 from __future__ import annotations
 
 import errno
-import math
 import tomllib
-import types
-import typing
 from collections.abc import Sequence
-from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -89,6 +85,9 @@ def read_toml(path: Path, what: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SitstandError(f"{path}: not valid TOML ({one_line(exc)})") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise SitstandError(f"{path}: not read: arrays or inline tables nested too deeply for the TOML "
+                            f"reader (a parameter is a number, a word or a flat list)") from None
 
 
 def check_config_tables(data: dict[str, Any], source: str, tables: Sequence[str]) -> None:
@@ -113,65 +112,3 @@ def load_config_file(path: Path, tables: Sequence[str] | None = None) -> dict[st
     if tables is not None:
         check_config_tables(data, str(path), tables)
     return data
-
-
-def _describe(tp: Any) -> str:
-    if tp is type(None):
-        return "'none'"
-    if tp is bool:
-        return "true or false"
-    if tp is int:
-        return "an integer"
-    if tp is float:
-        return "a number"
-    if tp is str:
-        return "a string"
-    origin = typing.get_origin(tp)
-    if origin in (typing.Union, types.UnionType):
-        return " or ".join(_describe(a) for a in typing.get_args(tp))
-    if origin is tuple:
-        args = typing.get_args(tp)
-        return f"a list of {_describe(args[0]).removeprefix('an ').removeprefix('a ')}s" if args else "a list"
-    return getattr(tp, "__name__", str(tp))
-
-
-def _conforms(value: Any, tp: Any) -> bool:
-    if tp is Any:
-        return True
-    if tp is type(None):
-        return value is None
-    if tp is bool:
-        return isinstance(value, bool)
-    if tp is int:
-        return isinstance(value, int) and not isinstance(value, bool)
-    if tp is float:
-        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if tp is str:
-        return isinstance(value, str)
-    origin = typing.get_origin(tp)
-    if origin in (typing.Union, types.UnionType):
-        return any(_conforms(value, a) for a in typing.get_args(tp))
-    if origin is tuple:
-        args = typing.get_args(tp)
-        if not isinstance(value, (tuple, list)):
-            return False
-        if len(args) == 2 and args[1] is Ellipsis:
-            return all(_conforms(v, args[0]) for v in value)
-        return len(args) == len(value) and all(_conforms(v, a) for v, a in zip(value, args))
-    if isinstance(tp, type):
-        return isinstance(value, tp)
-    return True
-
-
-def check_types(params: Any, values: dict[str, Any], source: str, step: str) -> None:
-    """Each of ``values`` has the type of the field of the parameter dataclass ``params`` it sets
-    (``None`` stands for the string "none"; a whole number is a number)."""
-    hints = typing.get_type_hints(type(params))
-    names = {f.name for f in fields(params)}
-    for key, value in values.items():
-        if key not in names:
-            continue
-        tp = hints.get(key, Any)
-        if not _conforms(value, tp):
-            shown = "'none'" if value is None else repr(list(value) if isinstance(value, tuple) else value)
-            raise SitstandError(f"{source}: {step} parameter {key} = {shown}: expected {_describe(tp)}")

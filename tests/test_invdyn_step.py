@@ -130,8 +130,8 @@ def test_command_per_repetition_and_presets(dataset: Path) -> None:
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--viscosity", "-5"], "invalid value -5.0 for viscosity_nms_per_rad (--viscosity)"),
-    (["--viscosity", "nan"], "invalid value nan for viscosity_nms_per_rad (--viscosity)"),
+    (["--viscosity", "-5"], "options: invdyn parameter viscosity_nms_per_rad (--viscosity) = -5.0: expected a number (0…100 N·m·s/rad)"),
+    (["--viscosity", "nan"], "options: invdyn parameter viscosity_nms_per_rad (--viscosity) = nan: expected a number (0…100 N·m·s/rad)"),
     (["--segments", "giant"], "giant"),
 ])
 def test_bad_options_are_one_line(dataset: Path, args: list[str], message: str) -> None:

@@ -311,7 +311,7 @@ def test_chain_lengths_option_is_checked():
     from sitstand_cli.steps import PhaseParams
 
     assert PhaseParams().with_overrides({"chain_lengths": "posture"}, "test").chain_lengths == "posture"
-    with pytest.raises(SitstandError, match="invalid value 'per-frame' for chain_lengths: expected 'auto', 'median' or 'posture'"):
+    with pytest.raises(SitstandError, match="^segment-phases parameter chain_lengths = 'per-frame': expected 'auto', 'median' or 'posture'$"):
         PhaseParams(chain_lengths="per-frame").check()
     with pytest.raises(SitstandError, match="invalid value 'x' for chain_lengths"):
         sagittal_kinematics(np.arange(3) / 200, np.zeros((3, 1, 3)), ["A"], chain_lengths="x")

@@ -63,7 +63,7 @@ def test_tare_values_checked() -> None:
     assert PhaseParams().with_overrides({"tare": "none"}, "test").tare == "none"
     assert PhaseParams().with_overrides({"tare": 12.5}, "test").tare == 12.5
     for bad in ("median", True, float("nan")):
-        with pytest.raises(SitstandError, match="for tare: expected 'auto', 'none', 'empty-chair' or a number"):
+        with pytest.raises(SitstandError, match=r"^test: segment-phases parameter tare = .*: expected 'auto', 'none', 'empty-chair' or a number \(-100000…100000 N\)$"):
             PhaseParams().with_overrides({"tare": bad}, "test").check()
 
 

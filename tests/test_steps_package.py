@@ -98,7 +98,7 @@ def test_config_values_reach_their_steps() -> None:
     assert p["segment-phases"].window_before_s == pytest.approx(0.8, rel=1e-12)
     with pytest.raises(SitstandError, match=r"c\.toml \[invdyn\]: unknown invdyn parameter 'nope'"):
         chain.ChainOptions.from_config({"invdyn": {"nope": 1}}, "c.toml").step_params()
-    with pytest.raises(SitstandError, match=r"c\.toml \[segment-phases\]: invalid value -1"):
+    with pytest.raises(SitstandError, match=r"^c\.toml \[segment-phases\]: segment-phases parameter p1_m_s = -1: expected a number \(> 0 and ≤ 5 m/s\)$"):
         chain.ChainOptions.from_config({"segment-phases": {"p1_m_s": -1}}, "c.toml").step_params()
 
 

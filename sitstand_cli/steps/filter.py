@@ -6,7 +6,7 @@ from __future__ import annotations
 import contextlib
 import warnings
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -17,11 +17,22 @@ from ..errors import SitstandError, SitstandWarning, warn
 from ..signals.filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
 from ..io.lock import locked
 from ..io.quality import fill_short_gaps
+from ..params import check_params, param
 from ..io.store import Staging, load_manifest, read_arrays, record_step, step_is_current
 from ._common import StepResult, StepSpec, _hashes, _meta, _override, _require, _stream_path
 
 
 # -- filter -----------------------------------------------------------------------------------
+
+#: Cut-offs, Hz: from 0.1 Hz (a sit-to-stand lasts seconds; lower, a Butterworth section's poles
+#: sit within 1e-5 of the unit circle at EMG rates and the filter's transient outlasts the
+#: recording; 1e-9 Hz made a singular matrix) to 50 kHz (the Nyquist frequency of a 100 kHz
+#: recording). Whether a cut-off is below the Nyquist frequency of the stream it filters is
+#: checked where the rate is known (signals/filters.py).
+_CUTOFF_HZ = (0.1, 50_000.0)
+#: Butterworth order per pass: 1 to 8. Beyond, a low cut-off's sections lose accuracy in double
+#: precision (order 20 at 0.1 Hz on 100 Hz markers amplifies noise) and no lab filter uses more.
+_ORDER = (1, 8)
 
 @dataclass(frozen=True)
 class FilterParams:
@@ -31,17 +42,32 @@ class FilterParams:
     paper's chain (rectified EMG, no envelope), which the preset ``paper`` selects.
     """
 
-    emg_highpass_hz: float | None = 10.0
-    emg_lowpass_hz: float | None = 200.0
-    emg_order: int = 2
-    emg_envelope_hz: float | None = 10.0
-    emg_envelope_order: int = 2
-    marker_cutoff_hz: float = 10.0
-    marker_order: int = 2
-    max_gap_s: float = 0.1
-    force_cutoff_hz: float = 20.0
-    force_order: int = 2
-    correct_cutoff: bool = False
+    emg_highpass_hz: float | None = field(default=10.0, metadata=param(
+        range=_CUTOFF_HZ, unit="Hz", cli="--emg-highpass-hz", none="no high-pass",
+        help="EMG high-pass cut-off (movement artefacts); below Nyquist, checked at the EMG's rate"))
+    emg_lowpass_hz: float | None = field(default=200.0, metadata=param(
+        range=_CUTOFF_HZ, unit="Hz", cli="--emg-lowpass-hz", none="no low-pass",
+        help="EMG low-pass cut-off of the raw signal; below Nyquist, checked at the EMG's rate"))
+    emg_order: int = field(default=2, metadata=param(
+        range=_ORDER, cli="--emg-order", help="Butterworth order per pass of the EMG band-pass"))
+    emg_envelope_hz: float | None = field(default=10.0, metadata=param(
+        range=_CUTOFF_HZ, unit="Hz", cli="--envelope-hz", none="the paper's chain: rectified EMG, no envelope",
+        help="linear-envelope low-pass after rectification"))
+    emg_envelope_order: int = field(default=2, metadata=param(
+        range=_ORDER, cli="--envelope-order", help="Butterworth order per pass of the envelope"))
+    marker_cutoff_hz: float = field(default=10.0, metadata=param(
+        range=_CUTOFF_HZ, unit="Hz", cli="--marker-cutoff-hz", help="marker low-pass cut-off"))
+    marker_order: int = field(default=2, metadata=param(
+        range=_ORDER, cli="--marker-order", help="Butterworth order per pass of the marker filter"))
+    max_gap_s: float = field(default=0.1, metadata=param(
+        range=(0.0, 60.0), unit="s", cli="--max-gap-s",
+        help="longest marker or force gap interpolated; 60 s: longer than any repetition"))
+    force_cutoff_hz: float = field(default=20.0, metadata=param(
+        range=_CUTOFF_HZ, unit="Hz", cli="--force-cutoff-hz", help="force low-pass cut-off"))
+    force_order: int = field(default=2, metadata=param(
+        range=_ORDER, cli="--force-order", help="Butterworth order per pass of the force filter"))
+    correct_cutoff: bool = field(default=False, metadata=param(
+        cli="--correct-cutoff", help="apply the double-pass cut-off correction (the paper does not)"))
 
     @classmethod
     def preset(cls, name: str) -> "FilterParams":
@@ -64,7 +90,7 @@ class FilterParams:
 def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool = False) -> StepResult:
     """Filter every recording's EMG (normalised by MVC), markers and force."""
     dataset = Path(dataset)
-    params = params or FilterParams()
+    params = check_params(params or FilterParams(), "filter")
     manifest = load_manifest(dataset)
     _require(manifest, dataset, "filter", "ingest")
     recordings = manifest.get("recordings", {})

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -14,25 +14,43 @@ import numpy as np
 from ..constants import MUSCLES
 from ..errors import SitstandError, warn
 from ..io.lock import locked
+from ..params import check_params, param
 from ..io.store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
-from ._common import (StepResult, StepSpec, _hashes, _muscles, _require, _segments, _window_arrays, emg_model_map,
+from ._common import (VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _hashes, _muscles, _override, _require, _segments, _window_arrays, emg_model_map,
                       emg_muscles)
 
 
 # -- invdyn -----------------------------------------------------------------------------------
 
+#: The segment parameter presets of ``--segments`` (steps/_common.py ``_segments``).
+SEGMENT_PRESETS = ("subject", "table1", "de_leva_male", "de_leva_female")
+
 @dataclass(frozen=True)
 class InvdynParams:
     """Parameters of invdyn (SPEC §8)."""
 
-    per_repetition: bool = False        # also every repetition (needed for per-repetition synergies of m')
-    segments: str = "subject"           # 'subject', 'table1', 'de_leva_male', 'de_leva_female'
-    muscles: str | None = None          # muscle parameter file (None = packaged default)
-    viscosity_nms_per_rad: float = 10.0  # B of SPEC §9, included in the torque asked of the muscles
-    length_tolerance: float = 0.10      # relative: warn when segment lengths differ more
-    reserve_weight: float | None = None  # 1/(N·m)²: None = lexicographic (smallest reserve first; docs/qp.md)
-    free_muscle_weight: float = 1.0      # QP cost of a model muscle without EMG, vs tracking weight 1 (docs/qp.md)
+    per_repetition: bool = field(default=False, metadata=param(
+        cli="--per-repetition", help="also every repetition (needed for per-repetition synergies of m′)"))
+    segments: str = field(default="subject", metadata=param(
+        choices=SEGMENT_PRESETS, cli="--segments",
+        help="segment parameters: de Leva scaled to the subject, the paper's Table 1, or de Leva by sex"))
+    muscles: str | None = field(default=None, metadata=param(
+        max_len=4096, cli="--muscles", none="the packaged muscle file", help="muscle parameter file (TOML)"))
+    viscosity_nms_per_rad: float = field(default=10.0, metadata=param(
+        range=VISCOSITY_NMS_PER_RAD, unit="N·m·s/rad", cli="--viscosity",
+        help="joint viscosity B of SPEC §9 in the torque asked of the muscles (0: the paper's)"))
+    length_tolerance: float = field(default=0.10, metadata=param(
+        range=(0.0, 10.0), above=True,
+        help="relative: warn when the model's segment lengths differ more from the measured ones"))
+    reserve_weight: float | None = field(default=None, metadata=param(
+        range=(1e-9, 1e9), unit="1/(N·m)²", cli="--reserve-weight", none="lexicographic: smallest reserve first",
+        help="penalty w on the reserve torques (docs/qp.md); beyond 1e±9 the QP is ill-conditioned"))
+    free_muscle_weight: float = field(default=1.0, metadata=param(
+        range=(1e-6, 1e6), cli="--free-muscle-weight",
+        help="QP cost of a model muscle without EMG against 1 for tracking (docs/qp.md)"))
 
+    def with_overrides(self, values: dict[str, Any], source: str) -> "InvdynParams":
+        return _override(self, values, source, "invdyn")
 
 
 def _pick(a: np.ndarray, j: int) -> np.ndarray:
@@ -79,20 +97,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     from ..dynamics.invdyn import check_segment_lengths, inverse_dynamics
 
     dataset = Path(dataset)
-    params = params or InvdynParams()
-    B = params.viscosity_nms_per_rad
-    if not (isinstance(B, (int, float)) and math.isfinite(B) and B >= 0):
-        raise SitstandError(f"invalid value {B!r} for viscosity_nms_per_rad (--viscosity): expected a finite number ≥ 0 N·m·s/rad")
-    w = params.reserve_weight
-    if w is not None and not (isinstance(w, (int, float)) and math.isfinite(w) and w > 0):
-        raise SitstandError(f"invalid value {w!r} for reserve_weight (--reserve-weight): expected a finite number > 0 "
-                            "(1/(N·m)²), or none for the lexicographic rule")
-    c = params.free_muscle_weight
-    if isinstance(c, bool) or not (isinstance(c, (int, float)) and math.isfinite(c) and c > 0):
-        raise SitstandError(f"invalid value {c!r} for free_muscle_weight (--free-muscle-weight): expected a finite "
-                            "number > 0 (the QP cost of a muscle without EMG, against 1 for tracking)")
-    if not (isinstance(params.length_tolerance, (int, float)) and params.length_tolerance > 0):
-        raise SitstandError(f"invalid value {params.length_tolerance!r} for length_tolerance: expected a positive fraction")
+    params = check_params(params or InvdynParams(), "invdyn")
     manifest = load_manifest(dataset)
     _require(manifest, dataset, "invdyn", "segment-phases")
     fine, coarse = "phases/windows_fine.parquet", "phases/windows_synergy.parquet"

@@ -3,8 +3,7 @@ windows (fine grid and synergy grid) of every sit-to-stand recording, into ``pha
 
 from __future__ import annotations
 
-import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +12,9 @@ import numpy as np
 from ..constants import FORCE_CHANNELS, LANDMARKS, MUSCLES
 from ..errors import SitstandError, warn
 from ..io.lock import locked
-from ..signals.seatoff import DEFAULT_EVENT_PATTERN
+from ..params import check_params, check_value, param
+from ..signals.anatomical import ANATOMICAL_ZERO_MODES
+from ..signals.seatoff import DEFAULT_EVENT_PATTERN, SEAT_OFF_SOURCES
 from ..io.store import Staging, load_manifest, read_arrays, record_step, step_is_current
 from ._common import StepResult, StepSpec, _hashes, _override, _require, _stream_path, emg_muscles
 
@@ -30,26 +31,55 @@ class PhaseParams:
     coarse window grid used for synergies; the fine grid has ``fine_rate_hz``.
     """
 
-    p1_m_s: float = 0.2
-    p2_n: float = 5.0
-    p4_m_s: float = 0.0
-    window_before_s: float = 1.0
-    window_after_s: float = 1.0
-    min_loaded_s: float = 0.5
-    min_load_n: float = 20.0
-    tare: str | float = "auto"
-    fine_rate_hz: float = 1000.0
-    synergy_points: int = 200
-    angles: str = "chain-fit"              # or 'segment' (per-segment atan2); docs/filtering_and_phases.md §2
-    angle_lowpass_hz: float | None = 5.0   # second low-pass of the angles for θ̇, θ̈ (None: Savitzky–Golay)
-    chain_lengths: str = "auto"            # 'median', 'posture' (lengths following the joint angles) or 'auto'; docs/filtering_and_phases.md §2.1
+    p1_m_s: float = field(default=0.2, metadata=param(
+        range=(0.0, 5.0), above=True, unit="m/s", cli="--p1",
+        help="phase 1 starts when the shoulder's forward velocity exceeds this; a shoulder moves < 5 m/s"))
+    p2_n: float = field(default=5.0, metadata=param(
+        range=(0.0, 10_000.0), above=True, unit="N", cli="--p2",
+        help="seat-off: the seat force falls below the unloaded level + this; 10 kN is 10 body weights"))
+    p4_m_s: float = field(default=0.0, metadata=param(
+        range=(-5.0, 5.0), unit="m/s", cli="--p4", help="phase 4: the shoulder's vertical velocity falls through this"))
+    window_before_s: float = field(default=1.0, metadata=param(
+        range=(0.0, 60.0), above=True, unit="s", cli="--window-before-s",
+        help="window start before seat-off; 60 s holds any rise (a recording's length is checked per recording)"))
+    window_after_s: float = field(default=1.0, metadata=param(
+        range=(0.0, 60.0), above=True, unit="s", cli="--window-after-s", help="window end after seat-off"))
+    min_loaded_s: float = field(default=0.5, metadata=param(
+        range=(0.0, 60.0), unit="s", cli="--min-loaded-s", help="least time the seat carries load before a seat-off counts"))
+    min_load_n: float = field(default=20.0, metadata=param(
+        range=(0.0, 10_000.0), unit="N", cli="--min-load-n", help="least seat load that counts as sitting"))
+    tare: str | float = field(default="auto", metadata=param(
+        choices=("auto", "none", "empty-chair"), range=(-100_000.0, 100_000.0), unit="N", cli="--tare",
+        help="unloaded seat level: from the recording, none, the empty_chair recordings, or this value"))
+    fine_rate_hz: float = field(default=1000.0, metadata=param(
+        range=(10.0, 10_000.0), unit="Hz", cli="--fine-rate-hz",
+        help="rate of the fine window grid (invdyn, simulate); 10 kHz: a 120 s window stays 1.2 M points"))
+    synergy_points: int = field(default=200, metadata=param(
+        range=(2, 10_000), cli="--synergy-points",
+        help="points of the synergy window grid: 2 at least (a grid of 1 point has no time axis)"))
+    angles: str = field(default="chain-fit", metadata=param(
+        choices=("chain-fit", "segment"), cli="--angles",
+        help="joint angles from the chain fitted to all markers, or atan2 per segment (docs/filtering_and_phases.md §2)"))
+    angle_lowpass_hz: float | None = field(default=5.0, metadata=param(
+        range=(0.1, 50_000.0), unit="Hz", cli="--angle-lowpass-hz", none="Savitzky–Golay on the angles",
+        help="second low-pass of the angles for θ̇, θ̈; below the markers' Nyquist frequency"))
+    chain_lengths: str = field(default="auto", metadata=param(
+        choices=("auto", "median", "posture"), cli="--chain-lengths",
+        help="segment lengths of the chain fit (docs/filtering_and_phases.md §2.1)"))
     # issue 14: seat-off without a seat sensor (sitstand_cli/signals/seatoff.py) and the anatomical zero
     # (sitstand_cli/signals/anatomical.py); docs/filtering_and_phases.md §5, §6
-    seat_off_source: str = "auto"          # 'auto' (seat, foot, kinematics, events: first available) or one of them
-    seat_off_event_pattern: str = DEFAULT_EVENT_PATTERN  # event labels taken as seat-offs (regex, case-insensitive)
-    hip_velocity_m_s: float = 0.1          # seat-off from kinematics: the hip's vertical velocity rises through this
-    anatomical_zero: str = "auto"          # 'auto' (static trial, else quiet standing), 'static', 'standing', 'none'
-    anatomical_zero_min_deg: float = 15.0  # a joint is re-zeroed only when upright standing is further than this from the model's
+    seat_off_source: str = field(default="auto", metadata=param(
+        choices=SEAT_OFF_SOURCES, cli="--seat-off-source", help="seat-off from the first available source, or this one"))
+    seat_off_event_pattern: str = field(default=DEFAULT_EVENT_PATTERN, metadata=param(
+        max_len=1000, help="event labels taken as seat-offs (a regular expression, case-insensitive)"))
+    hip_velocity_m_s: float = field(default=0.1, metadata=param(
+        range=(0.0, 5.0), unit="m/s", help="seat-off from kinematics: the hip's vertical velocity rises through this"))
+    anatomical_zero: str = field(default="auto", metadata=param(
+        choices=ANATOMICAL_ZERO_MODES, cli="--anatomical-zero",
+        help="reference posture of the joint angles: static trial, else quiet standing; or as named"))
+    anatomical_zero_min_deg: float = field(default=15.0, metadata=param(
+        range=(0.0, 180.0), unit="deg",
+        help="a joint is re-zeroed only when upright standing is further than this from the model's"))
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
         """``window_s`` (the ±window around seat-off, s; default 1.0, the paper's) sets both
@@ -61,45 +91,16 @@ class PhaseParams:
             if clash:
                 raise SitstandError(f"{source}: window_s sets the window on both sides; give it or "
                                     f"{' and '.join(clash)}, not both")
-            if isinstance(both, bool) or not isinstance(both, (int, float)) or not both > 0:
-                raise SitstandError(f"{source}: invalid value {both!r} for window_s (--window-s): expected a positive "
-                                    "number of seconds")
+            check_value(PhaseParams, "window_before_s", both, "segment-phases", source, key="window_s")
             values |= {"window_before_s": float(both), "window_after_s": float(both)}
         # 'none' is one of tare's modes (no tare), not "unset" as for a filter cut-off
-        rest = {k: v for k, v in values.items() if k != "tare"}
-        params = _override(self, rest, source, "segment-phases")
-        if "tare" in values:
-            tare = values["tare"]
-            params = replace(params, tare=tare.strip().lower() if isinstance(tare, str) else tare)
-        return params
+        if isinstance(values.get("tare"), str):
+            values["tare"] = values["tare"].strip().lower()
+        return _override(self, values, source, "segment-phases", literal=("tare",))
 
     def check(self) -> None:
-        for name in ("p1_m_s", "p2_n", "window_before_s", "window_after_s", "fine_rate_hz"):
-            if not getattr(self, name) > 0:
-                raise SitstandError(f"invalid value {getattr(self, name)!r} for {name}: expected a positive number")
-        if (isinstance(self.tare, str) and self.tare not in ("auto", "none", "empty-chair")
-                or not isinstance(self.tare, str) and (isinstance(self.tare, bool) or not isinstance(self.tare, (int, float))
-                                                       or not math.isfinite(self.tare))):
-            raise SitstandError(f"invalid value {self.tare!r} for tare: expected 'auto', 'none', 'empty-chair' or a number")
-        if self.chain_lengths not in ("auto", "median", "posture"):
-            raise SitstandError(f"invalid value {self.chain_lengths!r} for chain_lengths: expected 'auto', 'median' or 'posture'")
-        if self.angles not in ("chain-fit", "segment"):
-            raise SitstandError(f"invalid value {self.angles!r} for angles: expected 'chain-fit' or 'segment'")
-        if self.angle_lowpass_hz is not None and not self.angle_lowpass_hz > 0:
-            raise SitstandError(f"invalid value {self.angle_lowpass_hz!r} for angle_lowpass_hz: expected a positive number (Hz) or none")
-        from ..signals.anatomical import ANATOMICAL_ZERO_MODES
-        from ..signals.seatoff import SEAT_OFF_SOURCES
-
-        if self.seat_off_source not in SEAT_OFF_SOURCES:
-            raise SitstandError(f"invalid value {self.seat_off_source!r} for seat_off_source (--seat-off-source): "
-                                f"expected one of {', '.join(SEAT_OFF_SOURCES)}")
-        if self.anatomical_zero not in ANATOMICAL_ZERO_MODES:
-            raise SitstandError(f"invalid value {self.anatomical_zero!r} for anatomical_zero (--anatomical-zero): "
-                                f"expected one of {', '.join(ANATOMICAL_ZERO_MODES)}")
-        for name in ("hip_velocity_m_s", "anatomical_zero_min_deg"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0 or not math.isfinite(v):
-                raise SitstandError(f"invalid value {v!r} for {name}: expected a finite number ≥ 0")
+        """Every value within its declaration (:func:`sitstand_cli.params.check_params`)."""
+        check_params(self, "segment-phases")
 
     def grids(self) -> dict[str, np.ndarray]:
         length = self.window_before_s + self.window_after_s

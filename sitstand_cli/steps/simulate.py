@@ -4,7 +4,7 @@ preset gains, its robustness companions, the paper preset beside it and any swee
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -13,8 +13,10 @@ import numpy as np
 from ..constants import MUSCLES
 from ..errors import SitstandError, check_option, warn
 from ..io.lock import locked
+from ..io.subject import PLAUSIBLE_RANGES
+from ..params import check_params, param
 from ..io.store import Staging, load_manifest, read_arrays, record_step, step_entry, step_is_current
-from ._common import StepResult, StepSpec, _hashes, _muscles, _require, _window_arrays, emg_model_map, synergy_step
+from ._common import VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _hashes, _muscles, _override, _require, _window_arrays, emg_model_map, synergy_step
 
 
 # -- simulate ---------------------------------------------------------------------------------
@@ -23,23 +25,51 @@ from ._common import StepResult, StepSpec, _hashes, _muscles, _require, _window_
 class SimulateParams:
     """Parameters of simulate (SPEC §9) a user would vary."""
 
-    preset: str = "stable"                 # 'stable' (B = 10, Kd^q̇ = 0) or 'paper' (B = 0, Table 1)
-    gains: str = "design"                  # 'design' (per subject, issue 12) or 'preset' (the preset's table)
-    gain_structure: str = "diagonal"       # designed gains: 'diagonal' (Kp^q, Kp^q̇ per segment) or 'full'
-    chair_height_m: float | None = None    # default: the subject file's, else 0.555 m
-    delay_s: float = 0.1
-    dt_s: float = 1e-3
-    viscosity_nms_per_rad: float | None = None  # default: the preset's
-    kp_scale: float = 1.0
-    kd_scale: float = 1.0
-    synergy_scale: float = 1.0             # all synergies
-    drop_synergies: tuple[int, ...] = ()   # 1-based synergies switched off
-    activation_source: str = "trapezoid"   # 'trapezoid' (paper) or 'mean' (the raw mean C)
-    synergy_source: str = "invdyn"         # synergies of invdyn's m' (paper) or of the 'emg' windows
-    synergy_weighting: str = "strength"    # drive by the strength-weighted synergies ('none': SPEC §5's)
-    pos_mode: str | None = None            # default: 'generalised' with designed gains, 'joint' with a preset's
-    muscles: str | None = None
-    sweep: tuple[str, ...] = ()            # 'name=start:stop:step' specs
+    preset: str = field(default="stable", metadata=param(
+        choices=("stable", "paper"), cli="--preset",
+        help="controller preset (simulate.PRESETS): stable (B = 10, Kd^q̇ = 0) or paper (B = 0, Table 1)"))
+    gains: str = field(default="design", metadata=param(
+        choices=("design", "preset"), cli="--gains", help="posture gains designed per subject (issue 12) or the preset's table"))
+    gain_structure: str = field(default="diagonal", metadata=param(
+        choices=("diagonal", "full"), cli="--gain-structure", help="designed gains: per segment, or 4×4 matrices"))
+    chair_height_m: float | None = field(default=None, metadata=param(
+        range=PLAUSIBLE_RANGES["chair_height_m"][:2], unit="m", cli="--chair-height-m",
+        none="the subject file's, else 0.555 m", help="chair height H above the ankle (the subject file's human range)"))
+    delay_s: float = field(default=0.1, metadata=param(
+        range=(0.0, 1.0), unit="s", cli="--delay-s",
+        help="posture-controller delay λ; a whole number of dt_s steps; 1 s is 5× any measured reflex delay"))
+    dt_s: float = field(default=1e-3, metadata=param(
+        range=(1e-5, 0.01), above=True, unit="s", cli="--dt-s",
+        help="RK4 step: above 10 µs (a 2 s rise in ≤ 200 000 steps), at most 10 ms (stable for the model)"))
+    viscosity_nms_per_rad: float | None = field(default=None, metadata=param(
+        range=VISCOSITY_NMS_PER_RAD, unit="N·m·s/rad", cli="--viscosity", none="the preset's",
+        help="joint viscosity B"))
+    kp_scale: float = field(default=1.0, metadata=param(
+        range=(0.0, 100.0), cli="--kp-scale", help="factor on the proportional gains"))
+    kd_scale: float = field(default=1.0, metadata=param(
+        range=(0.0, 100.0), cli="--kd-scale", help="factor on the derivative gains"))
+    synergy_scale: float = field(default=1.0, metadata=param(
+        range=(0.0, 100.0), cli="--synergy-scale", help="factor on every synergy's activation (activations saturate at 1)"))
+    drop_synergies: tuple[int, ...] = field(default=(), metadata=param(
+        range=(1, 1000), max_len=1000, cli="--drop-synergy",
+        help="1-based synergies switched off (at most n_max; checked against the stored synergies)"))
+    activation_source: str = field(default="trapezoid", metadata=param(
+        choices=("trapezoid", "mean"), cli="--activation-source", help="the trapezoid fit (paper) or the raw mean C"))
+    synergy_source: str = field(default="invdyn", metadata=param(
+        choices=("invdyn", "emg"), cli="--synergies", help="synergies of invdyn's m′ (paper) or of the EMG windows"))
+    synergy_weighting: str = field(default="strength", metadata=param(
+        choices=("none", "strength"), cli="--synergy-weighting", help="drive by the strength-weighted synergies, or SPEC §5's"))
+    pos_mode: str | None = field(default=None, metadata=param(
+        choices=("joint", "generalised"), cli="--pos-mode", none="'generalised' with designed gains, 'joint' with a preset's",
+        help="T_POS,k at joint k, or on q_k"))
+    muscles: str | None = field(default=None, metadata=param(
+        max_len=4096, cli="--muscles", none="the packaged muscle file", help="muscle parameter file"))
+    sweep: tuple[str, ...] = field(default=(), metadata=param(
+        max_len=16, item_len=1000, cli="--sweep",
+        help="'name=start:stop:step' specs (the grid's size is checked when parsed, simulate/sweeps.py)"))
+
+    def with_overrides(self, values: dict[str, Any], source: str) -> "SimulateParams":
+        return _override(self, values, source, "simulate")
 
 
 #: The robustness companions simulated with every run (issue 12): label, gain factor, activation factor.
@@ -87,16 +117,9 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
                            torque_shares, tracking_errors)
 
     dataset = Path(dataset)
-    params = params or SimulateParams()
+    params = check_params(params or SimulateParams(), "simulate")
     manifest = load_manifest(dataset)
     _require(manifest, dataset, "simulate", "invdyn")
-    if params.synergy_source not in ("invdyn", "emg"):
-        raise SitstandError(f"invalid value {params.synergy_source!r} for --synergies: expected 'invdyn' or 'emg'")
-    check_option("--synergy-weighting", params.synergy_weighting, ("none", "strength"))
-    check_option("--gains", params.gains, ("design", "preset"))
-    check_option("--gain-structure", params.gain_structure, ("diagonal", "full"))
-
-    check_option("--preset", params.preset, PRESETS)
     pos_mode = params.pos_mode or ("generalised" if params.gains == "design" else "joint")
     check_option("--pos-mode", pos_mode, ("joint", "generalised"))
     key = params.synergy_source if params.synergy_weighting == "none" else f"{params.synergy_source}_{params.synergy_weighting}"

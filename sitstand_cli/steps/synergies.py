@@ -3,14 +3,16 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import SitstandError, check_option, warn
+from ..errors import SitstandError, warn
 from ..io.lock import locked
+from ..params import check_params, param
+from ..synergies._common import MEASURES, RULES
 from ..io.store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_is_current
 from ._common import StepResult, StepSpec, _hashes, _muscles, _override, _require, synergy_step
 
@@ -21,18 +23,32 @@ from ._common import StepResult, StepSpec, _hashes, _muscles, _override, _requir
 class SynergyParams:
     """Parameters of extract-synergies (SPEC §5)."""
 
-    source: str = "emg"          # "emg" (filtered EMG windows) or "invdyn" (activations m')
-    measure: str = "r2"          # "r2", "vaf", "r2_grand"
-    threshold: float = 0.95
-    rule: str = "anova"          # "anova", "threshold", "linear-fit"
-    n_max: int | None = None     # default: the number of muscles
-    restarts: int = 5
-    seed: int = 0
-    tol: float = 1e-6
-    max_iter: int = 1000
-    clip_negative: bool = False
-    weighting: str = "none"      # "none" (SPEC §5) or "strength" (diag(s) M ≈ W_s C, s_i = F_i^max ‖r_i‖)
-    muscles: str | None = None   # muscle parameter file for the strength weights (default: packaged)
+    source: str = field(default="emg", metadata=param(
+        choices=("emg", "invdyn", "table"), cli="--source",
+        help="factorise the filtered EMG windows or invdyn's activations m′ ('table': set by --table)"))
+    measure: str = field(default="r2", metadata=param(choices=MEASURES, cli="--measure", help="fit measure of the count"))
+    threshold: float = field(default=0.95, metadata=param(
+        range=(0.0, 1.0), above=True, cli="--threshold", help="fit threshold of the count (a fraction of the variance)"))
+    rule: str = field(default="anova", metadata=param(choices=RULES, cli="--rule", help="count rule (SPEC §5)"))
+    n_max: int | None = field(default=None, metadata=param(
+        range=(1, 1000), cli="--n-max", none="the number of muscles",
+        help="largest number of synergies tried; at most the muscles, checked on the data"))
+    restarts: int = field(default=5, metadata=param(
+        range=(0, 1000), cli="--restarts",
+        help="random restarts per fit besides the SVD start (0: the SVD start alone); 1000 × N fits is hours"))
+    seed: int = field(default=0, metadata=param(
+        range=(0, 2**32 - 1), cli="--seed", help="random seed of the restarts (NumPy's 32-bit seed range)"))
+    tol: float = field(default=1e-6, metadata=param(
+        range=(0.0, 0.1), above=True, help="relative change of the fit below which an NMF stops"))
+    max_iter: int = field(default=1000, metadata=param(
+        range=(1, 1_000_000), help="most NMF iterations per fit; 1e6 is minutes per fit already"))
+    clip_negative: bool = field(default=False, metadata=param(
+        cli="--clip-negative", help="clip negative activations to 0 (with a warning) instead of refusing them"))
+    weighting: str = field(default="none", metadata=param(
+        choices=("none", "strength"), cli="--weighting",
+        help="rows weighted by F^max·|r| (the synergies that drive the simulation), or none (SPEC §5)"))
+    muscles: str | None = field(default=None, metadata=param(
+        max_len=4096, none="the packaged muscle file", help="muscle parameter file of the strength weights"))
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "SynergyParams":
         return _override(self, values, source, "extract-synergies")
@@ -119,7 +135,6 @@ def _run_synergies(matrices: list[np.ndarray], muscles: tuple[str, ...], time: n
                    average: np.ndarray | None = None) -> Any:
     from ..synergies.analysis import extract_synergies, strength_weights
 
-    check_option("--weighting", params.weighting, ("none", "strength"))
     weights = None
     if params.weighting == "strength":
         mp = _muscles(Path(params.muscles) if params.muscles else None)
@@ -141,7 +156,7 @@ def _run_synergies(matrices: list[np.ndarray], muscles: tuple[str, ...], time: n
 def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *, force: bool = False) -> StepResult:
     """Synergies of the per-repetition windows (EMG) or of invdyn's activations m'."""
     dataset = Path(dataset)
-    params = params or SynergyParams()
+    params = check_params(params or SynergyParams(), "extract-synergies")
     manifest = load_manifest(dataset)
     if params.source == "emg":
         _require(manifest, dataset, "extract-synergies", "segment-phases")
@@ -198,7 +213,7 @@ def run_synergies_table(table: Path, out: Path, params: SynergyParams | None = N
     from ..synergies.analysis import matrices_from_table, read_activation_table
 
     table, out = Path(table), Path(out)
-    params = params or SynergyParams(source="table")
+    params = check_params(params or SynergyParams(source="table"), "extract-synergies")
     frame = read_activation_table(table)
     mats = matrices_from_table(frame, source=table.name)
     time = mats.times[0] if mats.times and all(len(t) == len(mats.times[0]) for t in mats.times) else None

@@ -1,0 +1,258 @@
+"""One declaration per step parameter, and the one function that checks a parameter object.
+
+Every field of a step's parameter dataclass (``FilterParams``, ``PhaseParams``, ``SynergyParams``,
+``InvdynParams``, ``SimulateParams``) declares its constraint beside its default::
+
+    synergy_points: int = field(default=200, metadata=param(
+        range=(2, 10_000), cli="--synergy-points", help="points of the synergy window grid"))
+
+The field's annotation is its type (``int``, ``float``, ``str``, ``bool``, ``X | None``,
+``str | float``, ``tuple[int, ...]``); :func:`param` adds what the type cannot say: the allowed
+range of a number (inclusive; ``above=True`` excludes the lower bound), the allowed words of a
+string, the size of a string or list, the unit, the CLI option that sets it and a line of help.
+:func:`check_params` checks a whole parameter object against these declarations and raises one
+:class:`~sitstand_cli.errors.SitstandError` line naming the table, key, value and what is
+allowed, e.g. ``segment-phases parameter synergy_points = 0: expected an integer (2…10000)``.
+
+The rules, whatever the field:
+
+* a bool is not a number and a number is not a bool; an integer is a number, a number with a
+  fraction is not an integer; NaN and ±inf are never numbers;
+* a number outside its range is refused, so a 30-digit integer or 1e308 is one line, not an
+  allocation of that size or an overflow deep inside the step;
+* a string holds no control character (NUL, newline, escape, DEL: category Cc) and has at most
+  ``max_len`` characters (1024 unless declared); a list has at most ``max_len`` elements, each
+  checked like a scalar of the element type;
+* ``None`` (the string "none" in a config file or option) only where the annotation allows it.
+
+This module imports nothing of sitstand but :mod:`sitstand_cli.errors`: the steps (no typer)
+declare with it, the CLI and the tests read the declarations (:func:`declarations`), and
+:func:`markdown_table` writes the tables of docs/reliability.md from them.
+"""
+
+from __future__ import annotations
+
+import math
+import reprlib
+import types
+import typing
+import unicodedata
+from dataclasses import MISSING, dataclass, fields
+from typing import Any
+
+from .errors import SitstandError
+
+_KEY = "sitstand.param"
+
+
+@dataclass(frozen=True)
+class Param:
+    """The constraint of one parameter (see the module docstring)."""
+
+    range: tuple[float, float] | None = None  # inclusive bounds of a number (of each element of a list)
+    above: bool = False                       # the lower bound itself is excluded (> lo)
+    choices: tuple[str, ...] = ()             # the words a string may be
+    max_len: int = 1024                       # longest string; most elements of a list
+    item_len: int = 256                       # longest string element of a list
+    unit: str = ""                            # the unit of a number ("Hz", "s", "N")
+    cli: str = ""                             # the CLI option that sets it ("" = --config only)
+    none: str = ""                            # what None stands for (for the docs)
+    help: str = ""                            # one line: what it is and why the range
+
+
+def param(**constraint: Any) -> dict[str, Param]:
+    """The ``metadata`` of a dataclass field declaring its constraint (:class:`Param`'s fields)."""
+    return {_KEY: Param(**constraint)}
+
+
+def declarations(cls: type) -> dict[str, tuple[Param | None, Any, Any]]:
+    """Each field of the parameter dataclass ``cls``: (its :class:`Param` or None when undeclared,
+    its type, its default)."""
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for f in fields(cls):
+        default = f.default if f.default is not MISSING else (
+            f.default_factory() if f.default_factory is not MISSING else MISSING)  # type: ignore[misc]
+        out[f.name] = (f.metadata.get(_KEY), hints.get(f.name, Any), default)
+    return out
+
+
+# -- the type of a field ----------------------------------------------------------------------
+
+def _parts(tp: Any) -> tuple[list[Any], bool]:
+    """The alternatives of an annotation and whether None is one of them."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        args = list(typing.get_args(tp))
+    else:
+        args = [tp]
+    return [a for a in args if a is not type(None)], type(None) in args
+
+
+def _has_control(text: str) -> bool:
+    return any(unicodedata.category(ch) == "Cc" for ch in text)
+
+
+def _in_range(value: int | float, decl: Param) -> bool:
+    if decl.range is None:
+        return True
+    lo, hi = decl.range
+    return (value > lo if decl.above else value >= lo) and value <= hi  # exact for ints of any size
+
+
+def _scalar_ok(value: Any, kind: Any, decl: Param, max_len: int) -> bool:
+    if kind is bool:
+        return isinstance(value, bool)
+    if isinstance(value, bool):
+        return False
+    if kind is int:
+        return isinstance(value, int) and _in_range(value, decl)
+    if kind is float:
+        if isinstance(value, float) and not math.isfinite(value):
+            return False
+        return isinstance(value, (int, float)) and _in_range(value, decl)
+    if kind is str:
+        if not isinstance(value, str):
+            return False
+        if decl.choices:
+            return value in decl.choices
+        return len(value) <= max_len and not _has_control(value)
+    return isinstance(value, kind) if isinstance(kind, type) else True
+
+
+def conforms(value: Any, tp: Any, decl: Param) -> bool:
+    """Whether ``value`` is allowed for a field of type ``tp`` declared by ``decl``."""
+    kinds, none_ok = _parts(tp)
+    if value is None:
+        return none_ok
+    for kind in kinds:
+        if typing.get_origin(kind) is tuple:
+            args = typing.get_args(kind)
+            item = args[0] if args else Any
+            if (isinstance(value, (tuple, list)) and len(value) <= decl.max_len
+                    and all(_scalar_ok(v, item, decl, decl.item_len) for v in value)):
+                return True
+        elif _scalar_ok(value, kind, decl, decl.max_len):
+            return True
+    return False
+
+
+# -- the words of a message -------------------------------------------------------------------
+
+def _num(x: float) -> str:
+    text = str(x) if isinstance(x, int) else f"{x:g}"
+    return text.replace("e+0", "e").replace("e+", "e").replace("e-0", "e-")
+
+
+def _range_text(decl: Param) -> str:
+    unit = f" {decl.unit}" if decl.unit else ""
+    if decl.range is None:
+        return decl.unit
+    lo, hi = decl.range
+    if decl.above:
+        return f"> {_num(lo)} and ≤ {_num(hi)}{unit}"
+    return f"{_num(lo)}…{_num(hi)}{unit}"
+
+
+def describe(tp: Any, decl: Param) -> str:
+    """What a field accepts, in words: "an integer (2…10000)", "'auto', 'median' or 'posture'",
+    "a number or 'none' (> 0 and ≤ 50000 Hz)"."""
+    kinds, none_ok = _parts(tp)
+    words: list[str] = []
+    numeric = False
+    for kind in kinds:
+        if kind is bool:
+            words.append("true or false")
+        elif kind is int:
+            words.append("an integer")
+            numeric = True
+        elif kind is float:
+            words.append("a number")
+            numeric = True
+        elif kind is str:
+            words.extend([repr(c) for c in decl.choices] if decl.choices else
+                         [f"a string of at most {decl.max_len} characters without control characters"])
+        elif typing.get_origin(kind) is tuple:
+            args = typing.get_args(kind)
+            item = args[0] if args else Any
+            name = {int: "integers", float: "numbers", str: "strings"}.get(item, "values")
+            extra = [_range_text(decl)] if item in (int, float) and decl.range else []
+            extra.append(f"at most {decl.max_len}")
+            if item is str:
+                extra.append(f"each at most {decl.item_len} characters without control characters")
+            words.append(f"a list of {name} ({'; '.join(extra)})")
+        else:
+            words.append(getattr(kind, "__name__", str(kind)))
+    if none_ok:
+        words.append("'none'")
+    text = words[0] if len(words) == 1 else f"{', '.join(words[:-1])} or {words[-1]}"
+    rng = _range_text(decl) if numeric else ""
+    return f"{text} ({rng})" if rng else text
+
+
+_SHOW = reprlib.Repr()
+_SHOW.maxlevel, _SHOW.maxlist, _SHOW.maxtuple, _SHOW.maxdict = 3, 6, 6, 4
+_SHOW.maxstring, _SHOW.maxlong, _SHOW.maxother = 60, 40, 60
+
+
+def shown(value: Any) -> str:
+    """A value as a message quotes it: short (a deeply nested array or a 400-digit number is cut
+    with '...'), one line; None as 'none', a tuple as a list (as in the config file)."""
+    if value is None:
+        return "'none'"
+    return _SHOW.repr(list(value) if isinstance(value, tuple) else value)
+
+
+# -- the check ----------------------------------------------------------------------------------
+
+def check_value(cls: type, name: str, value: Any, table: str, source: str | None = None,
+                key: str | None = None) -> None:
+    """Check one ``value`` for the field ``name`` of ``cls`` (``key`` names it in the message when
+    it is set under another name, e.g. segment-phases' ``window_s``)."""
+    decl, tp, _ = declarations(cls)[name]
+    if decl is not None and not conforms(value, tp, decl):
+        raise SitstandError(_message(table, key or name, value, tp, decl, source))
+
+
+def _message(table: str, key: str, value: Any, tp: Any, decl: Param, source: str | None) -> str:
+    option = f" ({decl.cli})" if decl.cli and source == "options" else ""
+    where = f"{source}: " if source else ""
+    return f"{where}{table} parameter {key}{option} = {shown(value)}: expected {describe(tp, decl)}"
+
+
+def check_params(params: Any, table: str, source: str | None = None) -> Any:
+    """Check every declared field of the parameter object ``params`` (of the step whose
+    ``--config`` table is ``table``); ``source`` (a config file and table, or "options" for the
+    CLI) starts the message. Returns ``params``; raises one SitstandError line for the first
+    field that is not allowed."""
+    for name, (decl, tp, _) in declarations(type(params)).items():
+        value = getattr(params, name)
+        if decl is not None and not conforms(value, tp, decl):
+            raise SitstandError(_message(table, name, value, tp, decl, source))
+    return params
+
+
+# -- the docs -----------------------------------------------------------------------------------
+
+def _default_text(value: Any, decl: Param) -> str:
+    if value is None:
+        return f"none ({decl.none})" if decl.none else "none"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return _num(value)
+    if isinstance(value, tuple):
+        return "[]" if not value else repr(list(value))
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:36]}…'"
+
+
+def markdown_table(cls: type) -> str:
+    """The parameter table of one step (key, unit, default, allowed, CLI option, meaning), as in
+    docs/reliability.md."""
+    rows = ["| key | unit | default | allowed | option | meaning |", "| --- | --- | --- | --- | --- | --- |"]
+    for name, (decl, tp, default) in declarations(cls).items():
+        decl = decl or Param()
+        cells = [f"`{name}`", decl.unit or "–", _default_text(default, decl), describe(tp, decl),
+                 f"`{decl.cli}`" if decl.cli else "–", decl.help or "–"]
+        rows.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    return "\n".join(rows)
