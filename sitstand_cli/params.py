@@ -32,6 +32,7 @@ declare with it, the CLI and the tests read the declarations (:func:`declaration
 
 from __future__ import annotations
 
+import functools
 import math
 import reprlib
 import types
@@ -65,9 +66,10 @@ def param(**constraint: Any) -> dict[str, Param]:
     return {_KEY: Param(**constraint)}
 
 
+@functools.lru_cache(maxsize=None)
 def declarations(cls: type) -> dict[str, tuple[Param | None, Any, Any]]:
     """Each field of the parameter dataclass ``cls``: (its :class:`Param` or None when undeclared,
-    its type, its default)."""
+    its type, its default). Read once per class (do not modify the mapping)."""
     hints = typing.get_type_hints(cls)
     out = {}
     for f in fields(cls):
@@ -86,6 +88,11 @@ def _parts(tp: Any) -> tuple[list[Any], bool]:
     else:
         args = [tp]
     return [a for a in args if a is not type(None)], type(None) in args
+
+
+def allows_none(tp: Any) -> bool:
+    """Whether a field of type ``tp`` may be None."""
+    return _parts(tp)[1]
 
 
 def _has_control(text: str) -> bool:

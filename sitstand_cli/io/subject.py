@@ -42,6 +42,27 @@ PLAUSIBLE_RANGES: dict[str, tuple[float, float, str]] = {
     "chair_height_m": (0.1, 1.5, "m"),
 }
 
+#: Ranges of the subject file's other numbers (of their magnitude; inclusive). An MVC value is in
+#: the raw EMG channel's unit: 1e-9 to 1e9 holds volts (MVC amplitudes of 1e-5 V to 1e-2 V),
+#: millivolts, microvolts and ADC counts alike, and keeps the normalised EMG (EMG / MVC) finite.
+#: A force scale converts the channel's unit to newtons: 1e-6 to 1e6 N per unit holds amplifier
+#: gains in N/V (100–5000), N/mV and counts; 0 is refused (it would erase the channel), a negative
+#: factor flips the sign. An offset (subtracted before scaling, in the channel's unit) is at most
+#: 1e9. Outside them it is a wrong unit or a typo (1e-300, 1e300), refused in one line.
+NUMBER_RANGES: dict[str, tuple[float, float, str]] = {
+    "emg.mvc": (1e-9, 1e9, "in the EMG channel's raw unit (V, mV, µV or counts)"),
+    "force.scale": (1e-6, 1e6, "N per unit of the channel, in magnitude; negative flips the sign"),
+    "force.offset": (0.0, 1e9, "in the channel's unit, in magnitude"),
+}
+
+
+def _check_range(c: "_Checker", key: str, value: float, table: str) -> float:
+    """``value`` (finite already) within :data:`NUMBER_RANGES` ``[table]`` in magnitude."""
+    lo, hi, what = NUMBER_RANGES[table]
+    if not lo <= abs(value) <= hi:
+        raise c.fail(key, f"{value!r} is outside {lo:g}…{hi:g} ({what}): a wrong unit or a typo?")
+    return value
+
 
 @dataclass(frozen=True)
 class RecordingSpec:
@@ -227,6 +248,8 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
                 num = c.number(value, chan, f"force.{key}.", positive=False)
                 if key == "scale" and num == 0:
                     raise c.fail(f"force.scale.{chan}", "expected a non-zero factor (negative flips the sign)")
+                if num != 0:
+                    _check_range(c, f"force.{key}.{chan}", num, f"force.{key}")
                 (scale if key == "scale" else offset)[chan] = num  # type: ignore[assignment]
             continue
         if key not in FORCE_CHANNELS:
@@ -325,7 +348,7 @@ def _emg_tables(c: _Checker, emg_table: dict[str, Any]) -> tuple[dict[str, str],
         if muscle not in emg:
             raise c.fail(f"emg.mvc.{muscle}", f"an MVC value for a muscle not mapped in [emg] (add {muscle} = \"<channel>\" "
                                               f"to [emg]; listed: {', '.join(emg) or 'none'})")
-        mvc[muscle] = c.number(mvc_table, muscle, "emg.mvc.")  # type: ignore[assignment]
+        mvc[muscle] = _check_range(c, f"emg.mvc.{muscle}", c.number(mvc_table, muscle, "emg.mvc."), "emg.mvc")  # type: ignore[arg-type]
     map_table = emg_table.get("model_map", {})
     if not isinstance(map_table, dict):
         raise c.fail("emg.model_map", "expected a table of recorded muscle = model muscle")

@@ -16,7 +16,7 @@ from ..constants import MUSCLES
 from ..errors import SitstandError
 from ..guard import load_config_file
 from ..io.store import sha256_file, step_entry
-from ..params import check_params
+from ..params import allows_none, check_params, declarations
 
 #: Joint viscosity B, N·m·s/rad (invdyn's and simulate's ``viscosity_nms_per_rad``): 0 (the
 #: paper) to 100, ten times SPEC §9's 10; measured joint viscosities are below 10, and more makes
@@ -95,16 +95,23 @@ def _require(manifest: dict[str, Any], dataset: Path, step: str, needs: str) -> 
         raise SitstandError(f"{dataset}: '{step}' needs the outputs of '{needs}'; run 'sitstand {needs}' first")
 
 
-def _override(params: Any, values: dict[str, Any], source: str, step: str, literal: tuple[str, ...] = ()) -> Any:
+def _override(params: Any, values: dict[str, Any], source: str, step: str) -> Any:
     """A copy of the parameter dataclass ``params`` with ``values`` set, checked against the
     fields' declarations (:func:`sitstand_cli.params.check_params`); unknown names are an error
-    naming them; the string "none" means None (a filter switched off), except for the fields in
-    ``literal`` (segment-phases' ``tare``, whose modes include "none")."""
-    names = {f.name for f in fields(params)}
+    naming them; the string "none" (any case) means None where the field allows None (a filter
+    switched off) and "none" is not one of its words (segment-phases' ``tare`` and
+    ``anatomical_zero``, whose modes include "none")."""
+    decls = declarations(type(params))
     for key in values:
-        if key not in names:
-            raise SitstandError(f"{source}: unknown {step} parameter {key!r} (expected one of {', '.join(sorted(names))})")
-    clean = {k: (None if isinstance(v, str) and v.lower() == "none" and k not in literal else v) for k, v in values.items()}
+        if key not in decls:
+            raise SitstandError(f"{source}: unknown {step} parameter {key!r} (expected one of {', '.join(sorted(decls))})")
+
+    def none(key: str, value: Any) -> bool:
+        decl, tp, _ = decls[key]
+        return (isinstance(value, str) and value.lower() == "none" and allows_none(tp)
+                and "none" not in (decl.choices if decl else ()))
+
+    clean = {k: (None if none(k, v) else v) for k, v in values.items()}
     # a TOML array for a tuple parameter (drop_synergies, sweep): the dataclasses hold tuples
     clean = {k: tuple(v) if isinstance(v, list) and isinstance(getattr(params, k), tuple) else v for k, v in clean.items()}
     return check_params(replace(params, **clean), step, source)

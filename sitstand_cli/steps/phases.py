@@ -93,10 +93,9 @@ class PhaseParams:
                                     f"{' and '.join(clash)}, not both")
             check_value(PhaseParams, "window_before_s", both, "segment-phases", source, key="window_s")
             values |= {"window_before_s": float(both), "window_after_s": float(both)}
-        # 'none' is one of tare's modes (no tare), not "unset" as for a filter cut-off
-        if isinstance(values.get("tare"), str):
+        if isinstance(values.get("tare"), str):  # the modes in any case ("None", " Auto")
             values["tare"] = values["tare"].strip().lower()
-        return _override(self, values, source, "segment-phases", literal=("tare",))
+        return _override(self, values, source, "segment-phases")
 
     def check(self) -> None:
         """Every value within its declaration (:func:`sitstand_cli.params.check_params`)."""
