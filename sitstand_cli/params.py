@@ -263,3 +263,16 @@ def markdown_table(cls: type) -> str:
                  f"`{decl.cli}`" if decl.cli else "–", decl.help or "–"]
         rows.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
     return "\n".join(rows)
+
+
+BEGIN_TABLES = "<!-- parameter tables: generated from the declarations by scripts/parameter_tables.py; do not edit -->"
+END_TABLES = "<!-- end of the parameter tables -->"
+
+
+def markdown_tables(steps: list[tuple[str, type]]) -> str:
+    """The parameter tables of docs/reliability.md: one per (``--config`` table, parameter class),
+    between :data:`BEGIN_TABLES` and :data:`END_TABLES`."""
+    parts = [BEGIN_TABLES]
+    for table, cls in steps:
+        parts += ["", f"`[{table}]` ({cls.__name__}):", "", markdown_table(cls)]
+    return "\n".join(parts + ["", END_TABLES])

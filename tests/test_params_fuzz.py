@@ -486,3 +486,20 @@ def test_the_help_check_can_fail() -> None:
     assert _help_states("'stable' (default: B = 10)", "stable") and _help_states("(default: 'auto')", "auto")
     assert _help_states("Switch K off (repeatable).", ()) and not _help_states("Switch K off.", ())
     assert _help_states("Penalty (default: none, the rule).", None) and not _help_states("Penalty.", None)
+
+
+def test_the_docs_tables_are_the_declarations() -> None:
+    """docs/reliability.md's parameter tables equal what scripts/parameter_tables.py writes from
+    the declarations (run it after changing a declaration)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "parameter_tables.py"
+    spec = importlib.util.spec_from_file_location("parameter_tables", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    text = module.DOC.read_text(encoding="utf-8")
+    assert module.tables() in text, "docs/reliability.md: run python scripts/parameter_tables.py"
+    for spec_ in SPECS:
+        for name, (decl, _, _) in declarations(spec_.params).items():
+            assert f"| `{name}` |" in text
