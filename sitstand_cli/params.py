@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 import reprlib
 import types
 import typing
@@ -111,12 +112,12 @@ def _scalar_ok(value: Any, kind: Any, decl: Param, max_len: int) -> bool:
         return isinstance(value, bool)
     if isinstance(value, bool):
         return False
-    if kind is int:
-        return isinstance(value, int) and _in_range(value, decl)
+    if kind is int:  # NumPy's integers too (a parameter set from an array in Python)
+        return isinstance(value, numbers.Integral) and _in_range(int(value), decl)
     if kind is float:
-        if isinstance(value, float) and not math.isfinite(value):
-            return False
-        return isinstance(value, (int, float)) and _in_range(value, decl)
+        if isinstance(value, numbers.Integral):
+            return _in_range(int(value), decl)
+        return isinstance(value, numbers.Real) and math.isfinite(value) and _in_range(float(value), decl)
     if kind is str:
         if not isinstance(value, str):
             return False

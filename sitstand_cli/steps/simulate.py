@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from ..constants import MUSCLES
-from ..errors import SitstandError, check_option, warn
+from ..errors import SitstandError, warn
 from ..io.lock import locked
 from ..io.subject import PLAUSIBLE_RANGES
 from ..params import check_params, param
@@ -121,7 +121,6 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     manifest = load_manifest(dataset)
     _require(manifest, dataset, "simulate", "invdyn")
     pos_mode = params.pos_mode or ("generalised" if params.gains == "design" else "joint")
-    check_option("--pos-mode", pos_mode, ("joint", "generalised"))
     key = params.synergy_source if params.synergy_weighting == "none" else f"{params.synergy_source}_{params.synergy_weighting}"
     if step_entry(manifest, synergy_step(key)) is None:
         flag = " --source invdyn" if params.synergy_source == "invdyn" else ""
@@ -187,12 +186,10 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         if len(tz["synergy"]) != n:
             raise SitstandError(f"{syn}/{names[1]}.parquet has {len(tz['synergy'])} trapezoids for {n} synergies: re-run extract-synergies")
         C = np.stack([trapezoid(t_win, tz["onset"][j], tz["plateau_start"][j], tz["plateau_end"][j], tz["offset"][j], tz["height"][j]) for j in range(n)])
-    elif params.activation_source == "mean":
+    else:  # "mean" (the declaration allows these two)
         cm, _ = read_arrays(dataset / f"{syn}/{names[2]}.parquet")
         ccol = (lambda j: f"C{j + 1}") if drive else (lambda j: f"C{j + 1}_mean")
         C = np.stack([np.interp(t_win, cm["time"], cm[ccol(j)]) for j in range(n)])
-    else:
-        raise SitstandError(f"invalid value {params.activation_source!r} for --activation-source: expected 'trapezoid' or 'mean'")
     base_scale = np.full(n, params.synergy_scale)
     base_scale[[k - 1 for k in params.drop_synergies]] = 0.0
 
