@@ -91,3 +91,15 @@ def test_a_huge_scale_through_ingest_is_one_line(tmp_path: Path) -> None:
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
     assert result.exit_code == 1 and len(lines) == 1 and "force.scale.seat_Fz: 1e+308 is outside" in lines[0], result.output
     assert not (tmp_path / "ds").exists()
+
+
+@pytest.mark.parametrize(("offset", "ok"), [("0.25", True), ("-86400", True), ("86401", False), ("1e300", False)])
+def test_force_time_offset_range(tmp_path: Path, offset: str, ok: bool) -> None:
+    subj = make_subject(tmp_path / "subj")
+    path = subj / "subject.toml"
+    path.write_text(path.read_text().replace("force_time_offset_s = 0.25", f"force_time_offset_s = {offset}"))
+    if ok:
+        assert load_subject(subj).recordings[0].force_time_offset_s == pytest.approx(float(offset), rel=1e-12)
+        return
+    with pytest.raises(SitstandError, match=r"subject\.toml: recording\[1\]\.force_time_offset_s: .* is outside 0…86400"):
+        load_subject(subj)

@@ -48,11 +48,13 @@ PLAUSIBLE_RANGES: dict[str, tuple[float, float, str]] = {
 #: A force scale converts the channel's unit to newtons: 1e-6 to 1e6 N per unit holds amplifier
 #: gains in N/V (100–5000), N/mV and counts; 0 is refused (it would erase the channel), a negative
 #: factor flips the sign. An offset (subtracted before scaling, in the channel's unit) is at most
-#: 1e9. Outside them it is a wrong unit or a typo (1e-300, 1e300), refused in one line.
+#: 1e9; a recording's ``force_time_offset_s`` at most a day. Outside them it is a wrong unit or a
+#: typo (1e-300, 1e300), refused in one line.
 NUMBER_RANGES: dict[str, tuple[float, float, str]] = {
     "emg.mvc": (1e-9, 1e9, "in the EMG channel's raw unit (V, mV, µV or counts)"),
     "force.scale": (1e-6, 1e6, "N per unit of the channel, in magnitude; negative flips the sign"),
     "force.offset": (0.0, 1e9, "in the channel's unit, in magnitude"),
+    "force_time_offset_s": (0.0, 86_400.0, "s, in magnitude: a day"),
 }
 
 
@@ -303,8 +305,8 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
             force_file=force_file,
             force_importer=c.string(rec, "force_importer", where, required=False),
             force_options=dict(rec.get("force_options", {})),
-            force_time_offset_s=c.number(rec, "force_time_offset_s", where, required=False,
-                                         positive=False, default=0.0),  # type: ignore[arg-type]
+            force_time_offset_s=_check_range(c, f"{where}force_time_offset_s", c.number(  # type: ignore[arg-type]
+                rec, "force_time_offset_s", where, required=False, positive=False, default=0.0), "force_time_offset_s"),
         ))
     return Subject(folder=folder, path=path, id=sid, body_mass_kg=mass, height_m=height,  # type: ignore[arg-type]
                    sex=sex, chair_height_m=chair, recordings=tuple(recordings), emg=emg, mvc=mvc,
