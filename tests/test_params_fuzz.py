@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from click.testing import CliRunner
 from typer.main import get_command
-from typer.testing import CliRunner
 
 from sitstand_cli import steps
 from sitstand_cli.chain import ChainOptions
@@ -38,6 +38,8 @@ from sitstand_cli.errors import SitstandError
 from sitstand_cli.params import Param, _parts, check_params, declarations
 
 runner = CliRunner()
+#: The CLI as a click command, built once (typer's runner rebuilds it on every call).
+CLI = get_command(app)
 
 #: One spec per parameter class (the extract-synergies specs share theirs), in the chain's order.
 SPECS = list({spec.params: spec for spec in steps.STEPS if spec.params is not None}.values())
@@ -304,7 +306,7 @@ def _cli_case(case: tuple[Any, str, str, Any, bool], tmp_path: Path) -> None:
     if name == "source" and value == "table":
         return  # set by --table (no dataset): tested in test_synergies
     cfg = _config(tmp_path / "c.toml", spec.config_table, name, value)
-    result = runner.invoke(app, _cli_args(spec, tmp_path / "nodata") + ["--config", str(cfg)])
+    result = runner.invoke(CLI, _cli_args(spec, tmp_path / "nodata") + ["--config", str(cfg)])
     assert result.exit_code == 1, result.output
     assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
     assert "Traceback" not in result.output
@@ -319,7 +321,7 @@ def _cli_case(case: tuple[Any, str, str, Any, bool], tmp_path: Path) -> None:
 # -- CLI options ------------------------------------------------------------------------------
 
 def _options(spec: Any) -> dict[str, Any]:
-    command = get_command(app).commands[spec.command]  # type: ignore[attr-defined]
+    command = CLI.commands[spec.command]  # type: ignore[attr-defined]
     return {opt: p for p in command.params for opt in p.opts}
 
 
@@ -361,7 +363,7 @@ def test_cli_options(spec: Any, tmp_path: Path) -> None:
 
 def _option_case(case: tuple[Any, str, str, str, bool], tmp_path: Path) -> None:
     spec, name, option, text, ok = case
-    result = runner.invoke(app, _cli_args(spec, tmp_path / "nodata") + [option, text])
+    result = runner.invoke(CLI, _cli_args(spec, tmp_path / "nodata") + [option, text])
     assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
     assert "Traceback" not in result.output
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
@@ -416,12 +418,12 @@ def test_messages_state_the_allowed_range() -> None:
 def test_a_deeply_nested_config_is_one_line(tmp_path: Path) -> None:
     cfg = tmp_path / "c.toml"
     cfg.write_text("[filter]\nmarker_cutoff_hz = " + "[" * 5000 + "]" * 5000 + "\n")
-    result = runner.invoke(app, ["filter", str(tmp_path), "--config", str(cfg)])
+    result = runner.invoke(CLI, ["filter", str(tmp_path), "--config", str(cfg)])
     assert result.exit_code == 1 and result.exception is None or isinstance(result.exception, SystemExit)
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and "c.toml: not read: arrays or inline tables nested too deeply" in lines[0], result.output
     cfg.write_text("[filter]\nmarker_cutoff_hz = " + "[" * 200 + "]" * 200 + "\n")
-    result = runner.invoke(app, ["filter", str(tmp_path), "--config", str(cfg)])
+    result = runner.invoke(CLI, ["filter", str(tmp_path), "--config", str(cfg)])
     assert "c.toml: filter parameter marker_cutoff_hz = [[[[...]]]]: expected a number (0.1…50000 Hz)" in result.output
 
 
