@@ -471,12 +471,22 @@ def test_cli_options_are_the_declared_ones_with_their_defaults(spec: Any) -> Non
     default; the command takes --config (every parameter is reachable)."""
     opts = _options(spec)
     assert "--config" in opts, f"{spec.command} has no --config"
-    for name, (decl, _, default) in declarations(spec.params).items():
+    for name, (decl, tp, default) in declarations(spec.params).items():
         if not decl.cli:
             continue
         assert decl.cli in opts, f"{spec.command}: {name} declares {decl.cli}, which the command does not have"
         help_text = opts[decl.cli].help or ""
         assert _help_states(help_text, default), f"{spec.command} {decl.cli}: the help does not state the default {default!r}: {help_text!r}"
+        # the option parses the field's type: an integer for an int, a number (or text, for a
+        # cut-off that may be 'none') for a float, a flag for a bool, text or a path for a string
+        annotation = opts[decl.cli].type_descriptor.annotation
+        kinds, _, item = _kinds(tp)
+        allowed = {int: (int,), float: (float, str), bool: (bool,), str: (str, Path)}
+        if item is not None:
+            assert annotation == list[item], (spec.command, decl.cli, annotation)
+        else:
+            base = next(iter(kinds)) if len(kinds) == 1 else str  # 'auto' or a number: text
+            assert annotation in allowed[base], (spec.command, decl.cli, annotation)
 
 
 def test_the_help_check_can_fail() -> None:
