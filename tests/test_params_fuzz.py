@@ -515,3 +515,26 @@ def test_the_docs_tables_are_the_declarations() -> None:
     for spec_ in SPECS:
         for name, (decl, _, _) in declarations(spec_.params).items():
             assert f"| `{name}` |" in text
+
+
+# -- found at the bounds, on a real chain -------------------------------------------------------
+
+def test_a_seat_force_that_never_unloads_drops_the_rises_without_a_traceback() -> None:
+    """p2_n = 10000, tare = ±100000 or min_load_n = 10000 (allowed values) on the sample subject:
+    the seat force shows no seat-off while the markers show the rises; the rows of those rises
+    were concatenated to an empty table, their ``dropped`` column became object, and
+    ``~dropped`` (-2) a KeyError. Now: every rise dropped with its reason, in a warning."""
+    import numpy as np
+
+    from sitstand_cli.errors import SitstandWarning
+    from sitstand_cli.signals.phases import segment_recording
+
+    t = np.arange(0.0, 20.0, 0.01)
+    hip = np.where((t % 10.0) > 5.0, 0.9, 0.5)  # two rises, at 5 s and 15 s
+    zeros = np.zeros_like(t)
+    with pytest.warns(SitstandWarning, match=r"all 2 repetitions dropped: .*without a seat-off"):
+        seg = segment_recording("rec", t, np.full_like(t, 500.0), kin_time_s=t, shoulder_vx_m_s=zeros,
+                                shoulder_vz_m_s=zeros, knee_x_m=zeros, hip_z_m=hip, tare="none", p2_n=10_000.0)
+    table = seg.repetitions
+    assert len(table) == 2 and table["dropped"].dtype == bool and table["dropped"].all()
+    assert all("the seat force shows no seat-off there" in r for r in table["reason"])

@@ -610,6 +610,7 @@ def segment_recording(
     if unseen:
         table["_t"] = table["seat_off_s"]
         table = pd.concat([table, pd.DataFrame(unseen)], ignore_index=True)
+        table["dropped"] = table["dropped"].astype(bool)  # object after concatenating with no rows: ~ would be -2
         table = table.sort_values("_t", kind="stable").drop(columns="_t").reset_index(drop=True)
         table["repetition"] = np.arange(1, len(table) + 1)
     table.insert(0, "recording", recording)
