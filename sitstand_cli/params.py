@@ -231,11 +231,16 @@ def check_params(params: Any, table: str, source: str | None = None) -> Any:
     """Check every declared field of the parameter object ``params`` (of the step whose
     ``--config`` table is ``table``); ``source`` (a config file and table, or "options" for the
     CLI) starts the message. Returns ``params``; raises one SitstandError line for the first
-    field that is not allowed."""
+    field that is not allowed, or for a combination the class refuses (its method
+    ``combination_error()``: a message, or None)."""
     for name, (decl, tp, _) in declarations(type(params)).items():
         value = getattr(params, name)
         if decl is not None and not conforms(value, tp, decl):
             raise SitstandError(_message(table, name, value, tp, decl, source))
+    together = getattr(params, "combination_error", None)  # a rule on several fields, if the class has one
+    problem = together() if callable(together) else None
+    if problem:
+        raise SitstandError(f"{source + ': ' if source else ''}{table} parameters: {problem}")
     return params
 
 

@@ -112,12 +112,18 @@ def cases_for(decl: Param, tp: Any) -> list[tuple[Any, bool]]:
     return out
 
 
+#: Values allowed by their own declaration but refused together with the other fields' defaults
+#: (the class' ``combination_error``): a delay of 0 with the default gains = 'design'.
+REFUSED_WITH_THE_DEFAULTS = {("simulate", "delay_s", "0.0")}
+
+
 def all_cases() -> list[tuple[Any, str, str, Any, bool]]:
     found = []
     for spec in SPECS:
         for name, (decl, tp, _) in declarations(spec.params).items():
             assert decl is not None, f"{spec.params.__name__}.{name} has no declaration (param(...))"
             for value, ok in cases_for(decl, tp):
+                ok = ok and (spec.config_table, name, repr(value)) not in REFUSED_WITH_THE_DEFAULTS
                 found.append((spec, name, repr(value)[:40], value, ok))
     return found
 
@@ -184,8 +190,8 @@ def test_the_generator_covers_every_class_of_value() -> None:
 
 def _assert_one_line(message: str, key: str) -> None:
     assert "\n" not in message and len(message) < 400, message
-    assert f"parameter {key}" in message, message
-    assert "expected" in message, message
+    assert f"parameter {key}" in message or f"parameters: {key} = " in message, message
+    assert "expected" in message or "give" in message, message
 
 
 #: Every declared field: the tests below run all of a field's cases in one test (fast; a failure
@@ -222,7 +228,8 @@ def _dataclass_case(case: tuple[Any, str, str, Any, bool]) -> None:
         with pytest.raises(SitstandError) as info:
             check_params(params, spec.config_table)
         _assert_one_line(str(info.value), name)
-        assert str(info.value).startswith(f"{spec.config_table} parameter {name} = ")
+        assert str(info.value).startswith((f"{spec.config_table} parameter {name} = ",
+                                           f"{spec.config_table} parameters: {name} = "))
 
 
 def _none_is_a_word(spec: Any, name: str) -> bool:
@@ -281,11 +288,13 @@ def _override_case(case: tuple[Any, str, str, Any, bool]) -> None:
         with pytest.raises(SitstandError) as info:
             spec.params().with_overrides(table, "c.toml")
         _assert_one_line(str(info.value), name)
-        assert str(info.value).startswith(f"c.toml: {spec.config_table} parameter {name} = ")
+        assert str(info.value).startswith((f"c.toml: {spec.config_table} parameter {name} = ",
+                                           f"c.toml: {spec.config_table} parameters: {name} = "))
         if name not in spec.chain_fixed:
             with pytest.raises(SitstandError) as info:
                 ChainOptions.from_config({spec.config_table: table}, "c.toml").check()
-            assert str(info.value).startswith(f"c.toml [{spec.config_table}]: {spec.config_table} parameter {name} = ")
+            assert str(info.value).startswith((f"c.toml [{spec.config_table}]: {spec.config_table} parameter {name} = ",
+                                               f"c.toml [{spec.config_table}]: {spec.config_table} parameters: {name} = "))
 
 
 def _cli_args(spec: Any, folder: Path) -> list[str]:
@@ -315,7 +324,8 @@ def _cli_case(case: tuple[Any, str, str, Any, bool], tmp_path: Path) -> None:
     if ok:
         assert "not a sitstand dataset" in lines[0], lines[0]
     else:
-        assert f"c.toml: {spec.config_table} parameter {name} = " in lines[0], lines[0]
+        assert (f"c.toml: {spec.config_table} parameter {name} = " in lines[0]
+                or f"c.toml: {spec.config_table} parameters: {name} = " in lines[0]), lines[0]
 
 
 # -- CLI options ------------------------------------------------------------------------------
@@ -340,6 +350,7 @@ def _option_cases() -> list[tuple[Any, str, str, str, bool]]:
                 continue
             seen: set[tuple[str, bool]] = set()
             for value, ok in _numbers(kind, decl):  # the first of each class of value (cli_sample)
+                ok = ok and (spec.config_table, name, repr(value)) not in REFUSED_WITH_THE_DEFAULTS
                 if (_shape(value), ok) not in seen:
                     seen.add((_shape(value), ok))
                     found.append((spec, name, decl.cli, str(value), ok))
@@ -373,7 +384,8 @@ def _option_case(case: tuple[Any, str, str, str, bool], tmp_path: Path) -> None:
         assert "Invalid value" in result.output and option in result.output, result.output
     else:
         assert result.exit_code == 1 and len(lines) == 1, result.output
-        assert f"parameter {name} ({option}) = " in lines[0] or f"for {option}" in lines[0], lines[0]
+        assert (f"parameter {name} ({option}) = " in lines[0] or f"for {option}" in lines[0]
+                or f"parameters: {name} = " in lines[0]), lines[0]
 
 
 def test_window_s_is_checked_by_the_window_declaration() -> None:
@@ -413,6 +425,18 @@ def test_messages_state_the_allowed_range() -> None:
         message = str(info.value)
         assert message.startswith(f"c.toml [{table}]: {table} parameter {key} = ") and message.endswith(f": expected {expected}"), message
         assert len(message) < 300, message  # a million-element list or a 30-digit number is cut short
+
+
+def test_a_combination_of_values_is_checked_before_work() -> None:
+    """simulate: delay_s = 0 is allowed by itself (a controller without delay, preset gains; a
+    sweep from 0) but the gain design needs a delay (it was a ZeroDivisionError inside it)."""
+    assert steps.SimulateParams().with_overrides({"delay_s": 0, "gains": "preset"}, "c.toml").delay_s == 0
+    with pytest.raises(SitstandError) as info:
+        ChainOptions.from_config({"simulate": {"delay_s": 0}}, "c.toml").check()
+    assert str(info.value).startswith("c.toml [simulate]: simulate parameters: delay_s = 0 with gains = 'design': "
+                                      "the gain design needs a delay > 0")
+    with pytest.raises(SitstandError, match=r"^simulate parameters: delay_s = 0 with gains = 'design'"):
+        steps.run_simulate(Path("nodata"), steps.SimulateParams(delay_s=0.0))
 
 
 def test_a_deeply_nested_config_is_one_line(tmp_path: Path) -> None:

@@ -37,7 +37,7 @@ class SimulateParams:
         none="the subject file's, else 0.555 m", help="chair height H above the ankle (the subject file's human range)"))
     delay_s: float = field(default=0.1, metadata=param(
         range=(0.0, 1.0), unit="s", cli="--delay-s",
-        help="posture-controller delay λ; a whole number of dt_s steps; 1 s is 5× any measured reflex delay"))
+        help="posture-controller delay λ; a whole number of dt_s steps; > 0 with gains = 'design'; 1 s is 5× any measured reflex delay"))
     dt_s: float = field(default=1e-3, metadata=param(
         range=(1e-5, 0.01), above=True, unit="s", cli="--dt-s",
         help="RK4 step: above 10 µs (a 2 s rise in ≤ 200 000 steps), at most 10 ms (stable for the model)"))
@@ -70,6 +70,14 @@ class SimulateParams:
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "SimulateParams":
         return _override(self, values, source, "simulate")
+
+    def combination_error(self) -> str | None:
+        """The gain design places the roots of the delayed loop (docs/simulate.md): without a delay
+        it has no optimum (an undelayed PD's roots can be made as fast as wished)."""
+        if self.gains == "design" and self.delay_s == 0:
+            return ("delay_s = 0 with gains = 'design': the gain design needs a delay > 0 (it places the "
+                    "roots of the delayed loop); give delay_s > 0, or gains = 'preset' for a controller without delay")
+        return None
 
 
 #: The robustness companions simulated with every run (issue 12): label, gain factor, activation factor.
