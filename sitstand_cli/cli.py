@@ -66,6 +66,8 @@ def main(
 def _error(message: str, code: int = 1) -> None:
     """One line on stderr, never wrapped, then exit non-zero."""
     message = " ".join(part.strip() for part in message.splitlines() if part.strip())
+    # a control character quoted from a file or value (NUL, ESC, DEL) is shown escaped, not sent to the terminal
+    message = "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in message)
     err.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 

@@ -103,3 +103,14 @@ def test_force_time_offset_range(tmp_path: Path, offset: str, ok: bool) -> None:
         return
     with pytest.raises(SitstandError, match=r"subject\.toml: recording\[1\]\.force_time_offset_s: .* is outside 0…86400"):
         load_subject(subj)
+
+
+def test_a_control_character_in_a_key_is_shown_escaped(tmp_path: Path) -> None:
+    """A NUL (or ESC) quoted from the subject file reaches the terminal escaped, on one line."""
+    subj = make_subject(tmp_path / "subj")
+    path = subj / "subject.toml"
+    path.write_text(path.read_text().replace("TA = 0.5", '"T\\u0000A\\u001b[31m" = 0.5'))
+    result = runner.invoke(app, ["ingest", str(subj), "--out", str(tmp_path / "ds")])
+    assert result.exit_code == 1 and "\x00" not in result.output and "\x1b" not in result.output
+    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "emg.mvc.T\\x00A\\x1b[31m: an MVC value for a muscle not mapped" in lines[0], result.output
