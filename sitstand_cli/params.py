@@ -39,7 +39,7 @@ import reprlib
 import types
 import typing
 import unicodedata
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import MISSING, dataclass, fields, replace
 from typing import Any
 
 from .errors import SitstandError
@@ -213,11 +213,13 @@ def shown(value: Any) -> str:
 # -- the check ----------------------------------------------------------------------------------
 
 def check_value(cls: type, name: str, value: Any, table: str, source: str | None = None,
-                key: str | None = None) -> None:
-    """Check one ``value`` for the field ``name`` of ``cls`` (``key`` names it in the message when
-    it is set under another name, e.g. segment-phases' ``window_s``)."""
+                key: str | None = None, cli: str = "") -> None:
+    """Check one ``value`` for the field ``name`` of ``cls`` (``key`` and its option ``cli`` name it
+    in the message when it is set under another name, e.g. segment-phases' ``window_s``)."""
     decl, tp, _ = declarations(cls)[name]
     if decl is not None and not conforms(value, tp, decl):
+        if key is not None:
+            decl = replace(decl, cli=cli)
         raise SitstandError(_message(table, key or name, value, tp, decl, source))
 
 

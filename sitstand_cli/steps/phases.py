@@ -91,7 +91,7 @@ class PhaseParams:
             if clash:
                 raise SitstandError(f"{source}: window_s sets the window on both sides; give it or "
                                     f"{' and '.join(clash)}, not both")
-            check_value(PhaseParams, "window_before_s", both, "segment-phases", source, key="window_s")
+            check_value(PhaseParams, "window_before_s", both, "segment-phases", source, key="window_s", cli="--window-s")
             values |= {"window_before_s": float(both), "window_after_s": float(both)}
         if isinstance(values.get("tare"), str):  # the modes in any case ("None", " Auto")
             values["tare"] = values["tare"].strip().lower()
