@@ -62,6 +62,9 @@ class Param:
     help: str = ""                            # one line: what it is and why the range
 
 
+_UNDECLARED = Param()
+
+
 def param(**constraint: Any) -> dict[str, Param]:
     """The ``metadata`` of a dataclass field declaring its constraint (:class:`Param`'s fields)."""
     return {_KEY: Param(**constraint)}
@@ -217,7 +220,8 @@ def check_value(cls: type, name: str, value: Any, table: str, source: str | None
     """Check one ``value`` for the field ``name`` of ``cls`` (``key`` and its option ``cli`` name it
     in the message when it is set under another name, e.g. segment-phases' ``window_s``)."""
     decl, tp, _ = declarations(cls)[name]
-    if decl is not None and not conforms(value, tp, decl):
+    decl = decl or _UNDECLARED
+    if not conforms(value, tp, decl):
         if key is not None:
             decl = replace(decl, cli=cli)
         raise SitstandError(_message(table, key or name, value, tp, decl, source))
@@ -236,8 +240,9 @@ def check_params(params: Any, table: str, source: str | None = None) -> Any:
     field that is not allowed, or for a combination the class refuses (its method
     ``combination_error()``: a message, or None)."""
     for name, (decl, tp, _) in declarations(type(params)).items():
+        decl = decl or _UNDECLARED  # a field not (yet) declared: its annotation's type, finite, no control characters
         value = getattr(params, name)
-        if decl is not None and not conforms(value, tp, decl):
+        if not conforms(value, tp, decl):
             raise SitstandError(_message(table, name, value, tp, decl, source))
     together = getattr(params, "combination_error", None)  # a rule on several fields, if the class has one
     problem = together() if callable(together) else None

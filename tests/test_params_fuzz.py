@@ -121,7 +121,8 @@ def all_cases() -> list[tuple[Any, str, str, Any, bool]]:
     found = []
     for spec in SPECS:
         for name, (decl, tp, _) in declarations(spec.params).items():
-            assert decl is not None, f"{spec.params.__name__}.{name} has no declaration (param(...))"
+            if decl is None:
+                continue  # test_every_field_of_every_step_is_declared names it
             for value, ok in cases_for(decl, tp):
                 ok = ok and (spec.config_table, name, repr(value)) not in REFUSED_WITH_THE_DEFAULTS
                 found.append((spec, name, repr(value)[:40], value, ok))
@@ -179,10 +180,9 @@ def test_the_generator_covers_every_class_of_value() -> None:
     """A check of the generator itself: refused and allowed cases for every field, and the named
     shapes among them."""
     assert len(CASES) > 700
-    for spec in SPECS:
-        for name in declarations(spec.params):
-            mine = [ok for s, n, _, _, ok in CASES if s is spec and n == name]
-            assert True in mine and False in mine, (spec.name, name)
+    for spec, name in FIELDS:
+        mine = [ok for s, n, _, _, ok in CASES if s is spec and n == name]
+        assert True in mine and False in mine, (spec.name, name)
     values = [v for *_, v, _ in CASES]
     assert any(isinstance(v, float) and math.isnan(v) for v in values)
     assert 10**30 in values and 1e308 in values and {"a": {"b": 1}} in values and "a\x00b" in values
@@ -196,7 +196,7 @@ def _assert_one_line(message: str, key: str) -> None:
 
 #: Every declared field: the tests below run all of a field's cases in one test (fast; a failure
 #: names the case).
-FIELDS = [(spec, name) for spec in SPECS for name in declarations(spec.params)]
+FIELDS = [(spec, name) for spec in SPECS for name, (decl, _, _) in declarations(spec.params).items() if decl is not None]
 
 
 def _each(cases: list[tuple[Any, str, str, Any, bool]], field: tuple[Any, str], check: Any, *args: Any) -> None:
@@ -341,7 +341,7 @@ def _option_cases() -> list[tuple[Any, str, str, str, bool]]:
     for spec in SPECS:
         opts = _options(spec)
         for name, (decl, tp, _) in declarations(spec.params).items():
-            if not decl.cli or decl.cli not in opts or getattr(opts[decl.cli], "is_flag", False):
+            if decl is None or not decl.cli or decl.cli not in opts or getattr(opts[decl.cli], "is_flag", False):
                 continue
             kinds, _, item = _kinds(tp)
             kind = item if item is not None else next((k for k in (int, float) if k in kinds), None)
@@ -456,6 +456,8 @@ def test_steps_check_their_parameters_before_reading_the_dataset(tmp_path: Path)
     refuses the value, not the missing dataset."""
     for spec in SPECS:
         for name, (decl, tp, _) in declarations(spec.params).items():
+            if decl is None:
+                continue
             value = next(v for v, ok in cases_for(decl, tp) if not ok and v is not None)
             with pytest.raises(SitstandError, match=rf"^{re.escape(spec.config_table)} parameter {name} = "):
                 spec.run(tmp_path / "nodata", replace(spec.params(), **{name: value}))
@@ -496,7 +498,7 @@ def test_cli_options_are_the_declared_ones_with_their_defaults(spec: Any) -> Non
     opts = _options(spec)
     assert "--config" in opts, f"{spec.command} has no --config"
     for name, (decl, tp, default) in declarations(spec.params).items():
-        if not decl.cli:
+        if decl is None or not decl.cli:
             continue
         assert decl.cli in opts, f"{spec.command}: {name} declares {decl.cli}, which the command does not have"
         help_text = opts[decl.cli].help or ""
