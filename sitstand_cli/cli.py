@@ -70,6 +70,8 @@ def main(
 def _error(message: str, code: int = 1) -> None:
     """One line on stderr, never wrapped, then exit non-zero."""
     message = " ".join(part.strip() for part in message.splitlines() if part.strip())
+    # a control character quoted from a file or value (NUL, ESC, DEL) is shown escaped, not sent to the terminal
+    message = "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in message)
     err.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
@@ -203,7 +205,7 @@ def _done(result: Any, dataset: Path) -> bool:
 def filter_cmd(
     dataset: Path = typer.Argument(..., help="Dataset folder written by 'sitstand ingest'."),
     preset: str = typer.Option("default", "--preset", help="'default' (10 Hz EMG envelope) or 'paper' (no envelope, the paper's exact chain)."),
-    envelope_hz: Optional[str] = typer.Option(None, "--envelope-hz", help="EMG linear-envelope low-pass after rectification, Hz, or 'none'."),
+    envelope_hz: Optional[str] = typer.Option(None, "--envelope-hz", help="EMG linear-envelope low-pass after rectification, Hz, or 'none' (default 10; --preset paper: none)."),
     emg_highpass_hz: Optional[float] = typer.Option(None, "--emg-highpass-hz", help="EMG high-pass cut-off, Hz (default 10)."),
     emg_lowpass_hz: Optional[float] = typer.Option(None, "--emg-lowpass-hz", help="EMG low-pass cut-off, Hz (default 200)."),
     emg_order: Optional[int] = typer.Option(None, "--emg-order", help="Butterworth order per pass of the EMG filters (default 2)."),
@@ -247,7 +249,7 @@ def segment_phases(
     min_load_n: Optional[float] = typer.Option(None, "--min-load-n", help="Least seat load that counts as sitting, N (default 20)."),
     fine_rate_hz: Optional[float] = typer.Option(None, "--fine-rate-hz", help="Rate of the fine window grid (invdyn, simulate), Hz (default 1000)."),
     synergy_points: Optional[int] = typer.Option(None, "--synergy-points", help="Points of the synergy window grid (default 200)."),
-    tare: Optional[str] = typer.Option(None, "--tare", help="Unloaded seat level: 'auto' (from the recording), 'none', 'empty-chair' (the subject's empty_chair recordings), or a value in the seat force's unit."),
+    tare: Optional[str] = typer.Option(None, "--tare", help="Unloaded seat level: 'auto' (from the recording; default), 'none', 'empty-chair' (the subject's empty_chair recordings), or a value in the seat force's unit."),
     angles: Optional[str] = typer.Option(None, "--angles", help="Joint angles: 'auto' (default: the chain fit while the ankle stays put, per-segment angles where it moves), 'chain-fit' (the model chain fitted to all markers) or 'segment' (atan2 of each segment)."),
     chain_lengths: Optional[str] = typer.Option(None, "--chain-lengths", help="Segment lengths of the chain fit: 'auto' (default: 'posture' where the posture explains ≥ 8 mm of a segment's length change, else 'median'), 'median' (constant) or 'posture' (following the joint angles: skin markers that slide as joints flex; docs/filtering_and_phases.md §2.1)."),
     angle_lowpass_hz: Optional[str] = typer.Option(None, "--angle-lowpass-hz", help="Second low-pass of the angles for their derivatives, Hz (default 5), or 'none' (Savitzky–Golay on the angles)."),
@@ -321,7 +323,7 @@ def extract_synergies(
     n_max: Optional[int] = typer.Option(None, "--n-max", help="Largest number of synergies tried (default: number of muscles)."),
     restarts: Optional[int] = typer.Option(None, "--restarts", help="Random restarts per fit, besides the SVD start (default 5)."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Random seed (default 0)."),
-    clip_negative: Optional[bool] = typer.Option(None, "--clip-negative/--no-clip-negative", help="Clip negative activations to 0 (with a warning) instead of refusing them."),
+    clip_negative: Optional[bool] = typer.Option(None, "--clip-negative/--no-clip-negative", help="Clip negative activations to 0 (with a warning) instead of refusing them (default: no, refuse them)."),
     weighting: Optional[str] = typer.Option(None, "--weighting", help="'none' (SPEC §5, default) or 'strength' (rows weighted by F^max·|r|: the synergies that drive the simulation)."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[extract-synergies] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
@@ -360,20 +362,22 @@ def extract_synergies(
 @app.command()
 def invdyn(
     dataset: Path = typer.Argument(..., help="Dataset folder (after 'segment-phases')."),
-    per_repetition: bool = typer.Option(False, "--per-repetition/--average", help="Also every repetition (default: the repetitions' average only, as the paper)."),
+    per_repetition: Optional[bool] = typer.Option(None, "--per-repetition/--average", help="Also every repetition (default: the repetitions' average only, as the paper)."),
     segments: Optional[str] = typer.Option(None, "--segments", help="Segment parameters: 'subject' (de Leva scaled to the subject, default), 'table1' (the paper's), 'de_leva_male', 'de_leva_female'."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file (TOML; default: the packaged one)."),
     viscosity: Optional[float] = typer.Option(None, "--viscosity", help="Joint viscosity B included in the muscles' torque, N·m·s/rad (default 10; 0 = the paper's)."),
     reserve_weight: Optional[float] = typer.Option(None, "--reserve-weight", help="Penalty w on the reserve torques, 1/(N·m)², minimising |m' − m|² + w|r|² (default: none, the lexicographic rule — the smallest reserve that meets the torques, then m' closest to m; docs/qp.md)."),
     free_muscle_weight: Optional[float] = typer.Option(None, "--free-muscle-weight", help="QP cost weight of a model muscle without EMG (its activation², against 1 for a tracked muscle's (m' − m)²; default 1, measured best on synthetic subjects; docs/qp.md)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[invdyn] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Joint torques from markers and seat force, and the muscle activations that produce them (SPEC §8)."""
-    from .steps import InvdynParams, run_invdyn
+    from .steps import InvdynParams, load_config, run_invdyn
 
-    params = InvdynParams(per_repetition=per_repetition, **_overrides(
-        segments=segments, muscles=str(muscles) if muscles else None, viscosity_nms_per_rad=viscosity,
-        reserve_weight=reserve_weight, free_muscle_weight=free_muscle_weight))
+    params = _call(InvdynParams().with_overrides, _call(load_config, config, "invdyn"), str(config))
+    params = _call(params.with_overrides, _overrides(
+        per_repetition=per_repetition, segments=segments, muscles=str(muscles) if muscles else None,
+        viscosity_nms_per_rad=viscosity, reserve_weight=reserve_weight, free_muscle_weight=free_muscle_weight), "options")
     result = _call(run_invdyn, dataset, params, force=force)
     if not _done(result, dataset):
         return
@@ -425,29 +429,31 @@ def simulate(
     preset: Optional[str] = typer.Option(None, "--preset", help="'stable' (default: B = 10, Kd^q̇ = 0) or 'paper' (Table 1 literally, B = 0); its gains are used with --gains preset."),
     gains: Optional[str] = typer.Option(None, "--gains", help="'design' (default: per subject, for the 0.1 s delay) or 'preset' (the preset's table)."),
     gain_structure: Optional[str] = typer.Option(None, "--gain-structure", help="Designed gains: 'diagonal' (default: Kp^q, Kp^q̇ per segment) or 'full' (4x4 matrices)."),
-    synergy_weighting: Optional[str] = typer.Option(None, "--synergy-weighting", help="Drive by the 'strength'-weighted synergies (default) or the unweighted ('none') ones."),
+    synergy_weighting: Optional[str] = typer.Option(None, "--synergy-weighting", help="Drive by the strength-weighted synergies, 'strength' (default), or the unweighted ones, 'none'."),
     chair_height_m: Optional[float] = typer.Option(None, "--chair-height-m", help="Chair height H above the ankle, m (default: subject file, else 0.555)."),
     delay_s: Optional[float] = typer.Option(None, "--delay-s", help="Posture-controller delay λ, s (default 0.1)."),
     dt_s: Optional[float] = typer.Option(None, "--dt-s", help="RK4 step, s (default 0.001); must divide the delay."),
     viscosity: Optional[float] = typer.Option(None, "--viscosity", help="Joint viscosity B, N·m·s/rad (default: the preset's)."),
-    kp_scale: Optional[float] = typer.Option(None, "--kp-scale", help="Factor on the proportional gains."),
-    kd_scale: Optional[float] = typer.Option(None, "--kd-scale", help="Factor on the derivative gains."),
-    synergy_scale: Optional[float] = typer.Option(None, "--synergy-scale", help="Factor on every synergy's activation."),
+    kp_scale: Optional[float] = typer.Option(None, "--kp-scale", help="Factor on the proportional gains (default 1)."),
+    kd_scale: Optional[float] = typer.Option(None, "--kd-scale", help="Factor on the derivative gains (default 1)."),
+    synergy_scale: Optional[float] = typer.Option(None, "--synergy-scale", help="Factor on every synergy's activation (default 1)."),
     drop_synergy: list[int] = typer.Option([], "--drop-synergy", help="Switch synergy K off (1-based; repeatable)."),
-    activation_source: Optional[str] = typer.Option(None, "--activation-source", help="'trapezoid' (the paper) or 'mean' (the raw mean C)."),
+    activation_source: Optional[str] = typer.Option(None, "--activation-source", help="'trapezoid' (the paper; default) or 'mean' (the raw mean C)."),
     synergies: Optional[str] = typer.Option(None, "--synergies", help="Which synergies drive the muscles: 'invdyn' (of m', the paper; default) or 'emg'."),
-    pos_mode: Optional[str] = typer.Option(None, "--pos-mode", help="'joint' (T_POS,k at joint k) or 'generalised' (on q_k)."),
+    pos_mode: Optional[str] = typer.Option(None, "--pos-mode", help="'joint' (T_POS,k at joint k) or 'generalised' (on q_k) (default: 'generalised' with --gains design, 'joint' with --gains preset)."),
     sweep: list[str] = typer.Option([], "--sweep", help="NAME=START:STOP:STEP (repeatable): chair_height_m, delay_s, activation_scale, kp_scale, kd_scale, viscosity, synergy_scale_K."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file (default: the packaged one)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[simulate] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Forward simulation of standing up driven by the synergies, with a delayed PID and the chair (SPEC §9)."""
-    from .steps import SimulateParams, run_simulate
+    from .steps import SimulateParams, load_config, run_simulate
 
-    params = SimulateParams(drop_synergies=tuple(drop_synergy), sweep=tuple(sweep), **_overrides(
-        preset=preset, gains=gains, gain_structure=gain_structure, synergy_weighting=synergy_weighting, chair_height_m=chair_height_m, delay_s=delay_s, dt_s=dt_s, viscosity_nms_per_rad=viscosity,
+    params = _call(SimulateParams().with_overrides, _call(load_config, config, "simulate"), str(config))
+    params = _call(params.with_overrides, _overrides(
+        drop_synergies=tuple(drop_synergy) or None, sweep=tuple(sweep) or None, preset=preset, gains=gains, gain_structure=gain_structure, synergy_weighting=synergy_weighting, chair_height_m=chair_height_m, delay_s=delay_s, dt_s=dt_s, viscosity_nms_per_rad=viscosity,
         kp_scale=kp_scale, kd_scale=kd_scale, synergy_scale=synergy_scale, activation_source=activation_source, synergy_source=synergies,
-        pos_mode=pos_mode, muscles=str(muscles) if muscles else None))
+        pos_mode=pos_mode, muscles=str(muscles) if muscles else None), "options")
     result = _call(run_simulate, dataset, params, force=force)
     if not _done(result, dataset):
         return
