@@ -35,6 +35,7 @@ from __future__ import annotations
 import functools
 import math
 import numbers
+import re
 import reprlib
 import types
 import typing
@@ -55,6 +56,9 @@ class Param:
     above: bool = False                       # the lower bound itself is excluded (> lo)
     choices: tuple[str, ...] = ()             # the words a string may be
     max_len: int = 1024                       # longest string; most elements of a list
+    pattern: str = ""                         # a regular expression a string must match whole (case-insensitive)
+    pattern_text: str = ""                    # that pattern in words, for the messages and the docs
+    examples: tuple[str, ...] = ()            # strings the pattern allows (the fuzz tests' allowed cases)
     item_len: int = 256                       # longest string element of a list
     unit: str = ""                            # the unit of a number ("Hz", "s", "N")
     cli: str = ""                             # the CLI option that sets it ("" = --config only)
@@ -126,7 +130,8 @@ def _scalar_ok(value: Any, kind: Any, decl: Param, max_len: int) -> bool:
             return False
         if decl.choices:
             return value in decl.choices
-        return len(value) <= max_len and not _has_control(value)
+        return (len(value) <= max_len and not _has_control(value)
+                and (not decl.pattern or re.fullmatch(decl.pattern, value, re.IGNORECASE) is not None))
     return isinstance(value, kind) if isinstance(kind, type) else True
 
 
@@ -181,6 +186,7 @@ def describe(tp: Any, decl: Param) -> str:
             numeric = True
         elif kind is str:
             words.extend([repr(c) for c in decl.choices] if decl.choices else
+                         [decl.pattern_text or decl.pattern] if decl.pattern else
                          [f"a string of at most {decl.max_len} characters without control characters"])
         elif typing.get_origin(kind) is tuple:
             args = typing.get_args(kind)

@@ -395,7 +395,7 @@ def test_auto_falls_back_to_cycle_events_and_else_says_how_to_cut(seated, tmp_pa
                 {"label": np.array(["cycle_start", "cycle_end"] * 2, dtype=object),
                  "time_s": np.array([so[0] - 0.5, so[0] + 1.0, so[1] - 0.5, so[1] + 1.0]),
                  "context": np.array([""] * 4, dtype=object)}, {"stream": "events"})
-    no_seat = steps.PhaseParams(min_load_n=1e6, seat_off_source="seat")
+    no_seat = steps.PhaseParams(min_load_n=9999.0, seat_off_source="seat")  # within its declared range (≤ 10 kN)
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
         res = steps.run_segment_phases(ds, no_seat, force=True)

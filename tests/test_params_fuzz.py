@@ -81,13 +81,14 @@ def _numbers(kind: Any, decl: Param) -> list[tuple[Any, bool]]:
 def cases_for(decl: Param, tp: Any) -> list[tuple[Any, bool]]:
     """(value, allowed) for one declared field."""
     kinds, none_ok, item = _kinds(tp)
-    free_string = str in kinds and not decl.choices
+    free_string = str in kinds and not decl.choices and not decl.pattern
     out: list[tuple[Any, bool]] = [(None, none_ok)]
     numeric = [k for k in kinds if k in (int, float)]
     for kind in numeric:
         out += _numbers(kind, decl)
     if str in kinds:
         out += [(c, True) for c in decl.choices]
+        out += [(c, True) for c in decl.examples] + ([("x" * 8, False)] if decl.pattern else [])
         out += [("a\x00b", False), ("a\nb", False), ("x" * (decl.max_len + 1), False),
                 ("x" * decl.max_len, free_string)]
     if bool in kinds:
@@ -96,7 +97,7 @@ def cases_for(decl: Param, tp: Any) -> list[tuple[Any, bool]]:
         out += [(True, False), (False, False)]
     if item is not None:  # a list: its elements like scalars of the element type
         element = _numbers(item, decl) if item in (int, float) else [
-            ("ok", True), ("a\x00b", False), ("x" * (decl.item_len + 1), False)]
+            *[(e, True) for e in (decl.examples or ("ok",))], ("a\x00b", False), ("x" * (decl.item_len + 1), False)]
         out += [([v], ok) for v, ok in element if not isinstance(v, float) or math.isfinite(v)]
         out += [([], True), ([element[0][0]] * (decl.max_len + 1), False), ("x", False),
                 ([[1]], False), ([{"a": 1}], False)]
@@ -238,7 +239,7 @@ def _none_is_a_word(spec: Any, name: str) -> bool:
     field that cannot be None (seat_off_event_pattern)."""
     decl, tp, _ = declarations(spec.params)[name]
     kinds, none_ok, _ = _kinds(tp)
-    return "none" in decl.choices or (str in kinds and not decl.choices and not none_ok)
+    return "none" in decl.choices or (str in kinds and not decl.choices and not decl.pattern and not none_ok)
 
 
 def _toml(value: Any) -> str:

@@ -342,11 +342,16 @@ def test_sweep_at_the_limit_is_accepted() -> None:
 def test_repeated_drop_synergy_and_huge_sweep_refused_before_reading(tmp_path: Path) -> None:
     ds = tmp_path / "ds"
     ds.mkdir()  # no manifest: the checks come first
-    with pytest.raises(SitstandError, match=r"invalid value 1 for --drop-synergy: given more than once "
-                                            r"\(1000000 values in all\)"):
+    # a million values: the parameter's declared size (at most 1000) refuses them; a repeated one: its own line
+    with pytest.raises(SitstandError, match=r"drop_synergies = \[1, 1, 1, .*at most 1000"):
         run_simulate(ds, SimulateParams(drop_synergies=(1,) * 1_000_000))
-    with pytest.raises(SitstandError, match="given more than once"):
+    with pytest.raises(SitstandError, match=r"invalid value 1 for --drop-synergy: given more than once "
+                                            r"\(2 values in all\)"):
+        run_simulate(ds, SimulateParams(drop_synergies=(1, 1)))
+    with pytest.raises(SitstandError, match="sweep"):
         run_simulate(ds, SimulateParams(sweep=("delay_s=0.1",) * 50))
+    with pytest.raises(SitstandError, match="given more than once"):
+        run_simulate(ds, SimulateParams(sweep=("delay_s=0.1",) * 2))
 
 
 def test_chair_height_zero_is_a_value_not_unset() -> None:

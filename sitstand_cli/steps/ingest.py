@@ -154,4 +154,4 @@ def ingest(path: Path, out: Path, **kwargs: Any) -> IngestResult:
 
 # run(subject_folder, dataset, force=..., allow_implausible=...): the chain's first step
 SPECS = (StepSpec("ingest", "ingest", ingest_subject,
-                  outputs=("recordings/<rec>/{emg,markers,force,analogs,model_outputs,events}.parquet",)),)
+                  outputs=("recordings/<rec>/{emg,markers,force,analogs,model_outputs,events,reference_angles}.parquet",)),)

@@ -89,7 +89,9 @@ class PhaseParams:
     #: 'seat' where a seat-off source exists, else the events cycle_start/cycle_end, else 'whole'
     #: for an EMG-only recording. A value other than 'auto' overrides the subject file.
     cycles: str = field(default="auto", metadata=param(
-        max_len=1000, cli="--cycles",
+        max_len=1000, cli="--cycles", pattern=r"\s*(auto|seat|whole|events\s*:[^,]*[^,\s][^,]*,[^,]*[^,\s][^,]*)\s*",
+        pattern_text="'auto', 'seat', 'whole' or 'events:START,END' (two event labels)",
+        examples=("auto", "Seat", "whole", "events:Seating,Standing", "events:touchdown,touchdown"),
         help="repetitions: 'seat', 'whole', 'events:START,END' or 'auto' (docs/filtering_and_phases.md §7)"))
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
@@ -111,16 +113,6 @@ class PhaseParams:
     def check(self) -> None:
         """Every value within its declaration (:func:`sitstand_cli.params.check_params`)."""
         check_params(self, "segment-phases")
-
-    def combination_error(self) -> str | None:
-        """The syntax of ``cycles`` (:func:`sitstand_cli.signals.cycles.parse_cycles`)."""
-        from ..signals.cycles import parse_cycles
-
-        try:
-            parse_cycles(self.cycles)
-        except SitstandError as exc:
-            return str(exc)
-        return None
 
     def grids(self) -> dict[str, np.ndarray]:
         length = self.window_before_s + self.window_after_s

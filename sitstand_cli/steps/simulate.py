@@ -16,7 +16,7 @@ from ..io.lock import locked
 from ..io.subject import PLAUSIBLE_RANGES
 from ..params import check_params, param
 from ..io.store import Staging, load_manifest, read_arrays, record_step, step_entry, step_is_current
-from ._common import VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _hashes, _muscles, _override, _require, _window_arrays, emg_model_map, synergy_step
+from ._common import _require_body, VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _hashes, _muscles, _override, _require, _window_arrays, emg_model_map, synergy_step
 
 
 # -- simulate ---------------------------------------------------------------------------------
@@ -65,7 +65,7 @@ class SimulateParams:
     muscles: str | None = field(default=None, metadata=param(
         max_len=4096, cli="--muscles", none="the packaged muscle file", help="muscle parameter file"))
     sweep: tuple[str, ...] = field(default=(), metadata=param(
-        max_len=16, item_len=1000, cli="--sweep",
+        max_len=16, item_len=1000, cli="--sweep", examples=("chair_height_m=0.45:0.60:0.05", "synergy_scale_1=0,0.5,1"),
         help="'name=start:stop:step' specs (the grid's size is checked when parsed, simulate/sweeps.py)"))
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "SimulateParams":
