@@ -464,13 +464,18 @@ def test_muscle_file_and_params_recorded(tmp_path, monkeypatch):
     assert info2["sha256"] is None and info2["params_sha256"] != info["params_sha256"]
     assert seen[-1] is weak
     # default: the packaged file
-    assert synth.make_subject(tmp_path / "c", **FAST).summary["muscle_params"]["file"] == str(src)
+    info3 = synth.make_subject(tmp_path / "c", **FAST).summary["muscle_params"]
+    assert info3["file"] == str(src) and info3["sha256"] == hashlib.sha256(src.read_bytes()).hexdigest()
+    # ... scaled to the body (issue 21): F^max × mass / 75.16 kg, lengths × height / 1.80 m
+    assert info3["scaling"]["force_factor"] == pytest.approx(FAST.get("body_mass_kg", 72.0) / 75.1646, rel=1e-12)
+    assert info3["scaling"]["length_factor"] == pytest.approx(FAST.get("height_m", 1.74) / 1.80, rel=1e-12)
+    assert info["scaling"] is None and info2["scaling"] is None  # a given file or MuscleParams: as given
 
 
 # --- any plausible body (issue 12): the setting scales with height, unreachable phase 3 retargeted
 
 #: (seed, body mass kg, height m, sex): corners and middle of the grid synth is meant for that the
-#: default muscles can carry (docs/synth.md: 110 kg exceeds them at 1.95 m male), incl. issue 12's bodies.
+#: muscles scaled to the body carry (issue 21; before, 110 kg exceeded the unscaled ones at 1.95 m), incl. issue 12's bodies.
 BODIES = [
     (0, 50.0, 1.50, "female"),
     (4, 50.0, 1.50, "male"),
@@ -479,6 +484,11 @@ BODIES = [
     (2, 80.0, 1.80, "male"),
     (5, 90.0, 1.95, "female"),
     (1, 95.0, 1.95, "male"),
+    # issue 21: bodies the unscaled Gait 2392 muscles could not carry, and a child
+    (7, 95.0, 1.90, "male"),
+    (9, 110.0, 1.80, "male"),
+    (11, 25.0, 1.25, "male"),
+    (12, 150.0, 1.50, "female"),
 ]
 
 
@@ -498,9 +508,12 @@ def test_any_plausible_body_passes_its_own_checks(tmp_path, seed, mass, height, 
     foot = res.summary["foot"]
     assert foot["heel_x_m"] == pytest.approx(-0.06 * s, rel=1e-12)
     assert foot["toe_x_m"] == pytest.approx(0.19 * s, rel=1e-12)
-    assert res.summary["chair"]["height_m"] == pytest.approx(0.555 * s, rel=1e-12)
+    # the seat: scaled with height, raised by the sink into the spring beyond the scaled one
+    chair_h = 0.555 * s + 0.045 * (mass / 72.0 - s)
+    assert res.summary["chair"]["height_m"] == pytest.approx(chair_h, rel=1e-12)
     toml = tomllib.loads(res.subject_file.read_text())
-    assert toml["subject"]["chair_height_m"] == pytest.approx(0.555 * s, rel=1e-12)
+    assert toml["subject"]["chair_height_m"] == pytest.approx(chair_h, rel=1e-12)
+    assert res.summary["muscle_params"]["scaling"]["force_factor"] == pytest.approx(mass / 75.1646, rel=1e-12)
     for r in rec.get("phase_retargets", []):  # moved later, never earlier, and reached
         assert r["target_s"][2] > r["paper_draw_s"][2]
         assert r["target_s"][3] >= r["target_s"][2] + 0.40 - 1e-12
@@ -545,7 +558,7 @@ def test_reference_body_setting_is_exactly_the_old_one():
     the −0.06 / 0.19 m foot exactly (its files are unchanged byte for byte: docs/synth.md)."""
     from sitstand_cli.model.segments import de_leva
 
-    assert synth._body_chair(1.74) == sk.ChairParams()
+    assert synth._body_chair(1.74) == sk.ChairParams() == synth._body_chair(1.74, 72.0)
     seg = de_leva(72.0, synth.default_lengths(1.74, "male"), "male")
     assert synth._seated_hip_x(seg, sk.ChairParams(), 1.0) == -0.24
     o = dict(seed=1, recordings=1, repetitions=1, n_synergies=4, subject_id="x", sex="male", duration_s=None,

@@ -38,6 +38,9 @@ __all__ = [
     "MuscleParams",
     "load_muscle_params",
     "default_muscle_file",
+    "REFERENCE_BODY",
+    "scale_to_subject",
+    "subject_muscles",
     "muscle_lengths",
     "muscle_velocities",
     "normalized_lengths",
@@ -124,6 +127,8 @@ class MuscleParams:
     moment_arm_m: np.ndarray
     source: str = "custom"
     citations: dict[str, str] = field(default_factory=dict)
+    #: how the numbers were scaled from the file's (:func:`scale_to_subject`), None: the file's own
+    scaling: dict[str, object] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.names)
@@ -147,6 +152,7 @@ class MuscleParams:
             "fmax_n": self.fmax_n.tolist(),
             "length_m": self.length_m.tolist(),
             "moment_arm_m": self.moment_arm_m.tolist(),
+            "scaling": self.scaling,
         }
 
 
@@ -216,6 +222,63 @@ def load_muscle_params(path: str | Path | None = None) -> MuscleParams:
         source=where,
         citations=cites,
     )
+
+
+# --------------------------------------------------------------------------------------------
+# scaling to the subject (docs/model.md, "Scaled to the subject")
+
+#: The body the packaged parameters belong to: Gait 2392's generic model, 75.16 kg (the sum of
+#: its bodies' masses in gait2392_thelen2003muscle.osim) and about 1.80 m tall (OpenSim's
+#: description of the generic Gait 2392 / 2354 model).
+REFERENCE_BODY = {"body_mass_kg": 75.1646, "height_m": 1.80, "sex": "male"}
+
+
+def scale_to_subject(mp: MuscleParams, body_mass_kg: float, height_m: float, sex: str | None = None,
+                     reference: dict | None = None) -> MuscleParams:
+    """The muscles of ``mp`` (those of ``reference``, default :data:`REFERENCE_BODY`) scaled to a
+    body of ``body_mass_kg`` and ``height_m``.
+
+    Lengths (l^o and every moment arm) scale with the segments, as OpenSim's scale tool scales
+    a muscle's path with its bodies: × s_L = height / reference height (the segments of the
+    model are de Leva's proportions of the height, so every segment scales by s_L). Normalised
+    fibre length and velocity, l̃ and ṽ, are then unchanged at every joint angle and velocity.
+    Maximum isometric forces: × s_F = (m h) / (m_ref h_ref) / s_L = m / m_ref — muscle volume
+    ∝ body mass × height (Handsfield et al. 2014, J Biomech 47:631, the same relation for men
+    and women) and force ∝ volume / fibre length with fibre length ∝ height. So every joint's
+    torque capacity scales with m h, as the gravitational torque of the body does. ``sex`` is
+    recorded (the source gives no sex-specific factor: sex acts through the segment proportions).
+    """
+    ref = dict(REFERENCE_BODY if reference is None else reference)
+    for name, value in (("body_mass_kg", body_mass_kg), ("height_m", height_m)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            raise SitstandError(f"scaling the muscles: {name} must be a finite number > 0, got {value!r}")
+    s_len = float(height_m) / float(ref["height_m"])
+    s_force = float(body_mass_kg) / float(ref["body_mass_kg"])
+    scaling = {
+        "rule": "lengths and moment arms x height/h_ref (segments); F^max x mass/m_ref "
+                "(volume ~ mass x height, Handsfield et al. 2014; force ~ volume / fibre length)",
+        "reference": ref, "body_mass_kg": float(body_mass_kg), "height_m": float(height_m), "sex": sex,
+        "length_factor": s_len, "force_factor": s_force, "from": mp.source,
+    }
+    return MuscleParams(
+        names=mp.names, fmax_n=mp.fmax_n * s_force, length_m=mp.length_m * s_len,
+        moment_arm_m=mp.moment_arm_m * s_len,
+        source=f"{mp.source} scaled to {float(body_mass_kg):g} kg, {float(height_m):g} m",
+        citations=dict(mp.citations), scaling=scaling,
+    )
+
+
+def subject_muscles(path: str | Path | None, body_mass_kg: float | None, height_m: float | None,
+                    sex: str | None = None) -> MuscleParams:
+    """The muscles a subject's model uses: the subject's own file ``path`` as it is (it wins,
+    unscaled), else the packaged default scaled to the body (:func:`scale_to_subject`); the
+    packaged default unscaled only when mass or height is unknown."""
+    if path is not None:
+        return load_muscle_params(path)
+    mp = load_muscle_params()
+    if body_mass_kg is None or height_m is None:
+        return mp
+    return scale_to_subject(mp, body_mass_kg, height_m, sex)
 
 
 # --------------------------------------------------------------------------------------------

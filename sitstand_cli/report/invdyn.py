@@ -23,6 +23,31 @@ def _per_joint(d: Any) -> dict[str, float]:
     return {}
 
 
+def _muscle_params_table(summ: Any, body: list[str], out: dict[str, Any]) -> None:
+    """The muscle parameters invdyn used (invdyn/summary.json → muscle_params): one row per
+    muscle, and how they were scaled to the subject (docs/model.md)."""
+    mp = _find(summ or {}, "muscle_params")
+    if not isinstance(mp, Mapping) or not isinstance(mp.get("names"), list):
+        return
+    names, fmax, length, arms = mp["names"], mp.get("fmax_n") or [], mp.get("length_m") or [], mp.get("moment_arm_m") or []
+    if not (len(fmax) == len(length) == len(names) and len(arms) == len(JOINTS)):
+        return
+    sc = mp.get("scaling")
+    body.append("<h3>Muscle parameters used</h3>")
+    if isinstance(sc, Mapping):
+        ref = sc.get("reference") or {}
+        body.append(f"<p>The packaged muscles (Gait 2392, {_f(ref.get('body_mass_kg'), 2)} kg, {_f(ref.get('height_m'), 2)} m) "
+                    f"scaled to {_f(sc.get('body_mass_kg'), 1)} kg, {_f(sc.get('height_m'), 2)} m: lengths and moment arms "
+                    f"×{_f(sc.get('length_factor'), 3)} (height), F<sup>max</sup> ×{_f(sc.get('force_factor'), 3)} "
+                    "(mass: muscle volume ∝ mass × height, Handsfield et al. 2014).</p>")
+    else:
+        body.append(f"<p>From {_e(mp.get('source'))}, unscaled.</p>")
+    rows = [[_e(n), _f(fmax[i], 0), _f(length[i], 4)] + [_f(1000 * _num(arms[k][i]), 1) for k in range(len(JOINTS))]
+            for i, n in enumerate(names)]
+    body.append(_table(["muscle", "F<sup>max</sup> (N)", "l<sup>o</sup> (m)"] + [f"r {j} (mm)" for j in JOINTS], rows, "num"))
+    out["muscle_params"] = {"source": mp.get("source"), "scaling": sc}
+
+
 def _sec_invdyn(ctx: _Context) -> tuple[str, dict[str, Any]]:
     summ = ctx.json("invdyn/summary.json")
     torques = ctx.table("invdyn/torques.parquet")
@@ -66,6 +91,7 @@ def _sec_invdyn(ctx: _Context) -> tuple[str, dict[str, Any]]:
         if unused:
             body.append(f"<p>Recorded muscles not used by invdyn (synergies only): {_e(', '.join(unused))}.</p>")
         out["emg_model_map"] = dict(emap)
+    _muscle_params_table(summ, body, out)
     reserve = _find(summ or {}, "reserve")
     reserve = reserve if isinstance(reserve, Mapping) else {}
     peak, rms, when = (_per_joint(reserve.get(k)) for k in ("peak_nm", "rms_nm", "peak_time_s"))

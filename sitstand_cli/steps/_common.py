@@ -160,8 +160,12 @@ def _segments(manifest: dict[str, Any], preset: str, bucket: list[str]) -> tuple
     return segment_params(name, body_mass_kg=float(subject["body_mass_kg"]), lengths_m=measured), measured
 
 
-def _muscles(path: Path | None) -> Any:
-    from ..model.muscles import load_muscle_params
+def _muscles(path: Path | None, subject: dict[str, Any] | None = None) -> Any:
+    """The subject's muscles: the muscle file ``path`` as it is, else the packaged default scaled
+    to the subject's body mass and height (model.muscles.subject_muscles; docs/model.md)."""
+    from ..model.muscles import load_muscle_params, subject_muscles
 
-    return load_muscle_params(path)
+    if subject is None:
+        return load_muscle_params(path)
+    return subject_muscles(path, subject.get("body_mass_kg"), subject.get("height_m"), subject.get("sex"))
 

@@ -111,7 +111,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
         raise SitstandError(f"{dataset / fine}: no seat force and no foot force in the windows: invdyn needs the seat "
                             "force (seat_Fx, seat_Fz), or the foot force (foot_Fx, foot_Fz) to estimate it")
     seg, measured = _segments(manifest, params.segments, bucket)
-    mp = _muscles(Path(params.muscles) if params.muscles else None)
+    mp = _muscles(Path(params.muscles) if params.muscles else None, manifest.get("subject", {}))
     if measured is not None:
         for note in check_segment_lengths(seg, measured, params.length_tolerance):
             warn(bucket, f"invdyn: {note}")
@@ -169,7 +169,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     series = [(rid, j) for rid, j in series if rid in results]
     from .. import __version__
     meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
-            "warnings": bucket, "segment_params": seg.as_dict()}
+            "warnings": bucket, "segment_params": seg.as_dict(), "muscle_params": mp.as_dict()}
     tor: dict[str, list[np.ndarray]] = {}
     act: dict[str, list[np.ndarray]] = {}
     act_coarse: dict[str, list[np.ndarray]] = {}

@@ -143,7 +143,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         warn(bucket, "simulate: driven by the synergies of the EMG windows, not of invdyn's m' as in the paper")
     inv = json.loads((dataset / "invdyn/summary.json").read_text())
     seg = _segment_params_from(inv["segment_params"])
-    mp = _muscles(Path(params.muscles) if params.muscles else None)
+    mp = _muscles(Path(params.muscles) if params.muscles else None, manifest.get("subject", {}))
     tor, _ = read_arrays(dataset / "invdyn/torques.parquet")
     avg = tor["rep_id"] == -1
     time = tor["time"][avg]

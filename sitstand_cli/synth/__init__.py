@@ -37,7 +37,7 @@ from __future__ import annotations
 from ._common import (EMG_RATE_HZ, FORCE_COLUMNS, FORCE_RATE_HZ, MARKER_LABELS, MARKER_MAP, MARKER_RATE_HZ,
                       P1_M_S, P2_N, P4_M_S, PAPER_PHASES_S, WINDOW_HALF_S)
 from .capacity import CAPACITY_STEP, muscle_capacity
-from .design import (HEIGHT_RANGE_M, REF_HEIGHT_M, _body_chair, _lean_com_x, _min_duration_s, _seated_hip_x,
+from .design import (BMI_RANGE, BODY_MASS_RANGE_KG, HEIGHT_RANGE_M, REF_HEIGHT_M, _body_chair, _lean_com_x, _min_duration_s, _seated_hip_x,
                      _validate_options, default_duration_s)
 from .drive import paper_chain_gain, planted_synergies
 from .events import _place_reachable, _refine_crossing, _refine_maximum, measure_events
@@ -63,5 +63,7 @@ __all__ = [
     "CAPACITY_STEP",
     "SMOOTH_SIGMA_S",
     "HEIGHT_RANGE_M",
+    "BODY_MASS_RANGE_KG",
+    "BMI_RANGE",
     "REF_HEIGHT_M",
 ]

@@ -53,12 +53,28 @@ _SEATED_COP_X_M = 0.03
 _SCHEDULE = {"first_seat_off_s": 3.0, "stand_min_s": 1.0, "sit_min_s": 0.6, "tail_s": 0.5}
 
 
-def _body_chair(height_m: float) -> sk.ChairParams:
-    """The chair for a body of ``height_m`` when the caller gave none: SPEC §6's, its seat height
-    scaled by height / :data:`REF_HEIGHT_M` (a lab sets the seat to the subject's leg length; the
-    sample body keeps SPEC's 0.555 m exactly)."""
+#: The reference body's mass, kg (the sample subject).
+REF_MASS_KG = 72.0
+
+
+def _body_chair(height_m: float, body_mass_kg: float | None = None) -> sk.ChairParams:
+    """The chair for a body of ``height_m`` (and ``body_mass_kg``) when the caller gave none:
+    SPEC §6's, its seat height scaled by height / :data:`REF_HEIGHT_M` (a lab sets the seat to the
+    subject's leg length; the sample body keeps SPEC's 0.555 m exactly). With the mass, the seat is
+    also raised by what the body sinks into SPEC's spring (k_z = 10 kN/m) beyond the reference's
+    sink scaled with height — the reference sinks ≈ 4.5 cm (``_SEATED_DEPTH_M``), a body sinks that
+    × mass / 72 kg — so the seated hip height, and with it the seated knee angle, scale with height
+    as the rest of the setting does: H = 0.555 s + 0.045 (m / 72 − s) m. (Without it a 150 kg,
+    1.5 m body sat 6 cm deeper, its knee so flexed that the passive vasti needed more flexor
+    torque than the scaled muscles have: docs/synth.md.)"""
+    from .motion import _SEATED_DEPTH_M
+
     ref = sk.ChairParams()
-    return sk.ChairParams(height_m=ref.height_m * (float(height_m) / REF_HEIGHT_M), k_z_n_per_m=ref.k_z_n_per_m,
+    s = float(height_m) / REF_HEIGHT_M
+    h = ref.height_m * s
+    if body_mass_kg is not None:
+        h += _SEATED_DEPTH_M * (float(body_mass_kg) / REF_MASS_KG - s)
+    return sk.ChairParams(height_m=h, k_z_n_per_m=ref.k_z_n_per_m,
                           c_x_ns_per_m=ref.c_x_ns_per_m, c_z_ns_per_m=ref.c_z_ns_per_m)
 
 
@@ -126,8 +142,15 @@ def _schedule(rng, n: int, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
 # options
 
 
-#: Accepted body height, m (the segment model and the designed motion are meant for adults).
-HEIGHT_RANGE_M = (1.2, 2.2)
+#: Accepted body height, m: a small child (1.0 m) to a tall adult (docs/synth.md, *Any body*).
+HEIGHT_RANGE_M = (1.0, 2.2)
+#: Accepted body mass, kg: a small child (15 kg) to a large adult (150 kg); the muscles are scaled
+#: to the body (model.muscles.scale_to_subject), extrapolated from adults for children.
+BODY_MASS_RANGE_KG = (15.0, 150.0)
+#: Accepted body-mass index, kg/m², with the reason a body beyond each end is not human: the
+#: lowest BMI compatible with life is about 12 (men) and 11 (women) (Henry 1990, Eur J Clin Nutr
+#: 44:329); above 70 is beyond the heaviest adults who rise from a chair without help.
+BMI_RANGE = (10.0, 70.0)
 
 
 def _is_int(v) -> bool:
@@ -166,9 +189,20 @@ def _validate_options(o: dict) -> None:
         if o["duration_s"] < need:
             raise SitstandError(f"duration_s = {o['duration_s']:g} s is too short for {o['repetitions']} "
                                 f"repetitions: needs at least {need:.1f} s")
-    need_real("body_mass_kg", "a number > 0 (kg)", lambda v: v > 0)
+    lo, hi = BODY_MASS_RANGE_KG
+    need_real("body_mass_kg", f"a number in {lo:g}..{hi:g} (kg: a small child to a large adult, the bodies synth "
+              "scales its muscles and motion to)", lambda v: lo <= v <= hi)
     lo, hi = HEIGHT_RANGE_M
-    need_real("height_m", f"a number in {lo:g}..{hi:g} (m)", lambda v: lo <= v <= hi)
+    need_real("height_m", f"a number in {lo:g}..{hi:g} (m: a small child to a tall adult)", lambda v: lo <= v <= hi)
+    bmi = float(o["body_mass_kg"]) / float(o["height_m"]) ** 2
+    lo, hi = BMI_RANGE
+    if bmi < lo:
+        raise SitstandError(f"body_mass_kg {o['body_mass_kg']:g} at height_m {o['height_m']:g} is a body-mass index of "
+                            f"{bmi:.1f} kg/m², below {lo:g}: no living human is that light for the height (the "
+                            "lowest BMI compatible with life is about 11-12 kg/m²)")
+    if bmi > hi:
+        raise SitstandError(f"body_mass_kg {o['body_mass_kg']:g} at height_m {o['height_m']:g} is a body-mass index of "
+                            f"{bmi:.1f} kg/m², above {hi:g}: not a human body that rises from a chair unaided")
     for name in ("marker_noise_m", "force_noise_n", "emg_noise_v"):
         need_real(name, "a number ≥ 0", lambda v: v >= 0)
     for name in ("facing_deg", "ankle_height_m", "heel_x_m", "toe_x_m"):
@@ -190,20 +224,25 @@ def _validate_options(o: dict) -> None:
         raise SitstandError(f"chair must be a ChairParams or None, got {type(o['chair']).__name__}")
 
 
-def _resolve_muscles(muscles) -> tuple[MuscleParams, dict]:
+def _resolve_muscles(muscles, body: tuple[float, float, str] | None = None) -> tuple[MuscleParams, dict]:
     """The muscle parameters for the capacity check and what truth.json records of them: the
-    file, its sha256 (None when the numbers are not the file's) and a sha256 of the numbers."""
-    from sitstand_cli.model.muscles import load_muscle_params
+    file, its sha256 (None when the numbers are not the file's, nor the file's scaled to the body:
+    then ``scaling`` says how) and a sha256 of the numbers. ``muscles`` None: the packaged default scaled to ``body`` = (mass kg, height m, sex) as the
+    chain scales it (model.muscles.subject_muscles), the file's own numbers when ``body`` is None."""
+    from sitstand_cli.model.muscles import load_muscle_params, subject_muscles
 
     if isinstance(muscles, MuscleParams):
         mp = muscles
+    elif muscles is None and body is not None:
+        mp = subject_muscles(None, float(body[0]), float(body[1]), body[2])
     elif muscles is None or isinstance(muscles, (str, os.PathLike)):
         mp = load_muscle_params(muscles)
     else:
         raise SitstandError(f"muscles must be a muscle parameter file or MuscleParams, got {type(muscles).__name__}")
     numbers = json.dumps({"names": list(mp.names), "fmax_n": mp.fmax_n.tolist(), "length_m": mp.length_m.tolist(),
                           "moment_arm_m": mp.moment_arm_m.tolist()}, sort_keys=True)
-    src = Path(mp.source)
+    scaled = muscles is None and mp.scaling is not None  # the packaged file's numbers scaled to the body
+    src = Path(str(mp.scaling["from"])) if scaled else Path(mp.source)
     sha = None
     if src.is_file():
         same = not isinstance(muscles, MuscleParams)
@@ -215,6 +254,6 @@ def _resolve_muscles(muscles) -> tuple[MuscleParams, dict]:
                 same = False
         if same:
             sha = hashlib.sha256(src.read_bytes()).hexdigest()
-    info = {"file": mp.source, "sha256": sha,
-            "params_sha256": hashlib.sha256(numbers.encode("utf-8")).hexdigest()}
+    info = {"file": str(src) if scaled else mp.source, "sha256": sha,
+            "params_sha256": hashlib.sha256(numbers.encode("utf-8")).hexdigest(), "scaling": mp.scaling}
     return mp, info

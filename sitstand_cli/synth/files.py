@@ -195,7 +195,7 @@ def make_subject(
     _validate_options(opts)
     if opts["duration_s"] is None:
         opts["duration_s"] = default_duration_s(int(repetitions))
-    mp, muscle_info = _resolve_muscles(muscles)
+    mp, muscle_info = _resolve_muscles(muscles, (body_mass_kg, height_m, sex))
     if not check_muscles:
         mp = None
     muscle_info["checked"] = bool(check_muscles)
@@ -271,7 +271,7 @@ def _write_subject(out: Path, mp: MuscleParams | None, muscle_info: dict, *, see
     options already validated, ``mp`` None = no plausibility check."""
     from sitstand_cli import __version__
 
-    chair = chair or _body_chair(height_m)
+    chair = chair or _body_chair(height_m, body_mass_kg)
     rng = np.random.default_rng(seed)
     lengths = default_lengths(height_m, sex)
     seg = de_leva(body_mass_kg, lengths, sex)
