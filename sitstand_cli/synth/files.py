@@ -391,7 +391,8 @@ def _write_subject(out: Path, mp: MuscleParams | None, muscle_info: dict, *, see
                            f"{plaus['com_after_seat_off_min_x_m']:.3f} … {plaus['com_after_seat_off_max_x_m']:.3f} m, "
                            f"feet {heel_x_m:g} … {toe_x_m:g} m)")
             if bad:
-                msg = f"{name}: the designed motion " + "; ".join(bad) + f" (muscles {muscle_info['file']})"
+                msg = f"{name}: the designed motion " + "; ".join(bad) + f" (muscles {muscle_info['file']}" + (
+                    f" scaled to {body_mass_kg:g} kg, {height_m:g} m" if muscle_info.get("scaling") else "") + ")"
                 if not allow_implausible:
                     raise SitstandError(msg + "; nothing written (allow_implausible writes it anyway)")
                 warn.append(msg)
