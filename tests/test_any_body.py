@@ -3,9 +3,9 @@ scaled to them, then ingest → filter → segment-phases → invdyn: the muscle
 packaged ones scaled by the rule (docs/model.md), and it needs no reserve torque beyond 5 % of
 the peak joint torque (with the unscaled muscles the 110 kg body's motion was not producible).
 
-Not yet for the 25 kg, 1.25 m child (measured: reserve 11 N·m at the hip, 30 % of its 37 N·m
-peak): invdyn's joint viscosity (10 N·m·s/rad, SPEC, the same for every body) takes −38 N·m of
-its hip torque at t = 1.40 s, beyond a quarter-size body's muscles (docs/model.md)."""
+The 25 kg child needs the joint viscosity scaled with the body too (measured with SPEC's
+10 N·m·s/rad for every body: reserve 11 N·m at the hip, 30 % of its 37 N·m peak — the viscosity
+took −38 N·m of its hip torque at t = 1.40 s; docs/model.md)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from sitstand_cli.model import muscles as mu
 from sitstand_cli.steps import ingest_subject, run_filter, run_invdyn, run_segment_phases
 
 
-@pytest.mark.parametrize("seed,mass,height,sex", [(9, 110.0, 1.80, "male"), (12, 40.0, 1.45, "male")])
+@pytest.mark.parametrize("seed,mass,height,sex", [(9, 110.0, 1.80, "male"), (11, 25.0, 1.25, "male")])
 def test_body_needs_no_reserve_with_its_scaled_muscles(tmp_path: Path, seed, mass, height, sex) -> None:
     res = synth.make_subject(tmp_path / "subj", seed=seed, body_mass_kg=mass, height_m=height, sex=sex,
                              recordings=1, repetitions=3)
@@ -41,6 +41,8 @@ def test_body_needs_no_reserve_with_its_scaled_muscles(tmp_path: Path, seed, mas
     np.testing.assert_allclose(used["length_m"], ref.length_m * height / 1.80, rtol=1e-12)
     np.testing.assert_allclose(used["moment_arm_m"], ref.moment_arm_m * height / 1.80, rtol=1e-12)
     assert used["scaling"]["body_mass_kg"] == mass and used["scaling"]["sex"] == sex
+    # the joint viscosity scales as the torque capacity: 10 N·m·s/rad × (m h) / (75.16 kg × 1.80 m)
+    assert summ["viscosity_nms_per_rad_used"] == pytest.approx(10.0 * mass * height / (75.1646 * 1.80), rel=1e-12)
     avg = summ["summary"]["average"]
     peak = max(abs(v) for v in avg["peak_torque_nm"].values())
     reserve = max(abs(v) for v in avg["reserve"]["peak_nm"].values())

@@ -160,6 +160,15 @@ def _segments(manifest: dict[str, Any], preset: str, bucket: list[str]) -> tuple
     return segment_params(name, body_mass_kg=float(subject["body_mass_kg"]), lengths_m=measured), measured
 
 
+def _viscosity_scale(mp: Any) -> float:
+    """The factor of the joint viscosity B for muscles scaled to the subject (model.muscles
+    .scale_to_subject): force × length factor = (m h) / (m_ref h_ref), the factor of every joint's
+    torque capacity, so that B keeps its share of what the muscles can do (docs/model.md); 1 for
+    a muscle file's own numbers."""
+    sc = getattr(mp, "scaling", None)
+    return float(sc["force_factor"]) * float(sc["length_factor"]) if sc else 1.0
+
+
 def _muscles(path: Path | None, subject: dict[str, Any] | None = None) -> Any:
     """The subject's muscles: the muscle file ``path`` as it is, else the packaged default scaled
     to the subject's body mass and height (model.muscles.subject_muscles; docs/model.md)."""

@@ -15,8 +15,8 @@ from ..constants import MUSCLES
 from ..errors import SitstandError, warn
 from ..io.lock import locked
 from ..io.store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
-from ._common import (StepResult, StepSpec, _hashes, _muscles, _require, _segments, _window_arrays, emg_model_map,
-                      emg_muscles)
+from ._common import (StepResult, StepSpec, _hashes, _muscles, _require, _segments, _viscosity_scale, _window_arrays,
+                      emg_model_map, emg_muscles)
 
 
 # -- invdyn -----------------------------------------------------------------------------------
@@ -150,7 +150,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
         try:
             results[rid] = inverse_dynamics(
                 time, _pick(blocks["theta"], j), _pick(blocks["dtheta"], j), _pick(blocks["ddtheta"], j),
-                _pick(seat, j), _pick(emg, j), seg, mp, viscosity=params.viscosity_nms_per_rad,
+                _pick(seat, j), _pick(emg, j), seg, mp, viscosity=params.viscosity_nms_per_rad * _viscosity_scale(mp),
                 body_mass_kg=subject.get("body_mass_kg"), sex=subject.get("sex") or "male",
                 # an estimated seat force is built from the foot force: checking the foot force
                 # against it would agree by construction, so there is no check then
@@ -169,7 +169,8 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     series = [(rid, j) for rid, j in series if rid in results]
     from .. import __version__
     meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
-            "warnings": bucket, "segment_params": seg.as_dict(), "muscle_params": mp.as_dict()}
+            "warnings": bucket, "segment_params": seg.as_dict(), "muscle_params": mp.as_dict(),
+            "viscosity_nms_per_rad_used": params.viscosity_nms_per_rad * _viscosity_scale(mp)}
     tor: dict[str, list[np.ndarray]] = {}
     act: dict[str, list[np.ndarray]] = {}
     act_coarse: dict[str, list[np.ndarray]] = {}

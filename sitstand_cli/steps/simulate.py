@@ -14,7 +14,7 @@ from ..constants import MUSCLES
 from ..errors import SitstandError, check_option, warn
 from ..io.lock import locked
 from ..io.store import Staging, load_manifest, read_arrays, record_step, step_entry, step_is_current
-from ._common import StepResult, StepSpec, _hashes, _muscles, _require, _window_arrays, emg_model_map, synergy_step
+from ._common import StepResult, StepSpec, _hashes, _muscles, _require, _viscosity_scale, _window_arrays, emg_model_map, synergy_step
 
 
 # -- simulate ---------------------------------------------------------------------------------
@@ -199,7 +199,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     chair_h = _chair_height(params, manifest)
     preset = PRESETS[params.preset]
     viscosity = (params.viscosity_nms_per_rad if params.viscosity_nms_per_rad is not None
-                 else float(np.asarray(preset.viscosity)[0]))
+                 else float(np.asarray(preset.viscosity)[0])) * _viscosity_scale(mp)  # scaled with the muscles
     drive_act = W @ (base_scale[:, None] * C)  # (13, T): the configured activation
 
     # the posture gains: designed for this subject (default) or the preset's table
