@@ -311,7 +311,7 @@ def test_default_chain_stands_up_on_the_sample_subject(sample_chain: Path) -> No
 
 def test_presets_stay_and_full_structure_runs(sample_chain: Path, tmp_path: Path) -> None:
     """`--gains preset` with the SPEC §5 synergies is the chain before issue 12 (the `stable`
-    preset diverged at 1.346 s at the lumbar on sample_data); `--gain-structure full` runs the 4×4
+    preset diverges at 1.349 s at the lumbar on sample_data; 1.346 s before issue 21); `--gain-structure full` runs the 4×4
     design through the simulator's gain matrices."""
     import shutil
 
@@ -321,10 +321,11 @@ def test_presets_stay_and_full_structure_runs(sample_chain: Path, tmp_path: Path
     shutil.copytree(sample_chain, ds)
     with pytest.warns(SitstandWarning) as record:  # the preset diverges, and says so
         old = run_simulate(ds, SimulateParams(gains="preset", synergy_weighting="none"), force=True).summary
-    assert any("simulate (configured): diverged at t = 1.346 s" in str(w.message) for w in record)
+    # 1.346 s with the unscaled muscles; 1.349 s with the muscles and viscosity scaled to the body (issue 21)
+    assert any("simulate (configured): diverged at t = 1.349 s" in str(w.message) for w in record)
     assert old["gains"]["mode"] == "preset" and old["gains"]["pos_mode"] == "joint" and old["design"] is None
     assert old["configured"]["diverged"]["flag"]
-    assert old["configured"]["diverged"]["time_s"] == pytest.approx(1.346, abs=2e-3)
+    assert old["configured"]["diverged"]["time_s"] == pytest.approx(1.349, abs=2e-3)
     full = run_simulate(ds, SimulateParams(gain_structure="full"), force=True).summary
     K = np.array(full["gains"]["matrices"]["Kq"])
     assert np.abs(K - np.diag(np.diag(K))).max() > 1.0      # off-diagonal gains designed and used
