@@ -16,7 +16,7 @@ from ..io.lock import locked
 from ..io.subject import PLAUSIBLE_RANGES
 from ..params import check_params, param
 from ..io.store import Staging, load_manifest, read_arrays, record_step, step_entry, step_is_current
-from ._common import _require_body, VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _hashes, _muscles, _override, _require, _window_arrays, emg_model_map, synergy_step
+from ._common import _require_body, VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _hashes, _muscles, _override, _require, _viscosity_scale, _window_arrays, emg_model_map, synergy_step
 
 
 # -- simulate ---------------------------------------------------------------------------------
@@ -176,7 +176,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         warn(bucket, "simulate: driven by the synergies of the EMG windows, not of invdyn's m' as in the paper")
     inv = json.loads((dataset / "invdyn/summary.json").read_text())
     seg = _segment_params_from(inv["segment_params"])
-    mp = _muscles(Path(params.muscles) if params.muscles else None)
+    mp = _muscles(Path(params.muscles) if params.muscles else None, manifest.get("subject", {}))
     tor, _ = read_arrays(dataset / "invdyn/torques.parquet")
     avg = tor["rep_id"] == -1
     time = tor["time"][avg]
@@ -230,7 +230,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     chair_h = _chair_height(params, manifest)
     preset = PRESETS[params.preset]
     viscosity = (params.viscosity_nms_per_rad if params.viscosity_nms_per_rad is not None
-                 else float(np.asarray(preset.viscosity)[0]))
+                 else float(np.asarray(preset.viscosity)[0])) * _viscosity_scale(mp)  # scaled with the muscles
     drive_act = W @ (base_scale[:, None] * C)  # (13, T): the configured activation
 
     # the posture gains: designed for this subject (default) or the preset's table

@@ -195,7 +195,7 @@ def make_subject(
     _validate_options(opts)
     if opts["duration_s"] is None:
         opts["duration_s"] = default_duration_s(int(repetitions))
-    mp, muscle_info = _resolve_muscles(muscles)
+    mp, muscle_info = _resolve_muscles(muscles, (body_mass_kg, height_m, sex))
     if not check_muscles:
         mp = None
     muscle_info["checked"] = bool(check_muscles)
@@ -271,7 +271,7 @@ def _write_subject(out: Path, mp: MuscleParams | None, muscle_info: dict, *, see
     options already validated, ``mp`` None = no plausibility check."""
     from sitstand_cli import __version__
 
-    chair = chair or _body_chair(height_m)
+    chair = chair or _body_chair(height_m, body_mass_kg)
     rng = np.random.default_rng(seed)
     lengths = default_lengths(height_m, sex)
     seg = de_leva(body_mass_kg, lengths, sex)
@@ -391,7 +391,8 @@ def _write_subject(out: Path, mp: MuscleParams | None, muscle_info: dict, *, see
                            f"{plaus['com_after_seat_off_min_x_m']:.3f} … {plaus['com_after_seat_off_max_x_m']:.3f} m, "
                            f"feet {heel_x_m:g} … {toe_x_m:g} m)")
             if bad:
-                msg = f"{name}: the designed motion " + "; ".join(bad) + f" (muscles {muscle_info['file']})"
+                msg = f"{name}: the designed motion " + "; ".join(bad) + f" (muscles {muscle_info['file']}" + (
+                    f" scaled to {body_mass_kg:g} kg, {height_m:g} m" if muscle_info.get("scaling") else "") + ")"
                 if not allow_implausible:
                     raise SitstandError(msg + "; nothing written (allow_implausible writes it anyway)")
                 warn.append(msg)
