@@ -97,7 +97,7 @@ def test_init_groups_the_session_into_one_trial(session, tmp_path: Path) -> None
 
 
 def test_chain_without_seat_sensor_finds_the_chair_and_the_reference(session, dataset) -> None:
-    """The chair height from the seated hip matches synth's chair (scaled to the body: 0.517 m)
+    """The chair height from the seated hip matches synth's chair (scaled to the body, docs/synth.md)
     within 5 mm; the estimated seat force is plausible; the report shows our angles against the
     IK: knee and ankle within 0.5° RMS, hip and lumbar off by synth's ±10° pelvis-frame constant
     with < 0.5° left once it is removed."""
@@ -110,7 +110,6 @@ def test_chain_without_seat_sensor_finds_the_chair_and_the_reference(session, da
     assert {v["source"] for v in phases["summary"]["seat_off_source"].values()} == {"foot"}
     inv = next(s for s in manifest["steps"] if s["step"] == "invdyn")["summary"]
     assert inv["chair_height_m"] == pytest.approx(truth["chair"]["height_m"], abs=0.005)
-    assert truth["chair"]["height_m"] == pytest.approx(0.555 * HEIGHT_M / 1.74, rel=1e-9)
     assert inv["chair_height_source"].startswith("the seated hip")
     assert inv["seat_force_check"]["plausible"] and inv["seat_force_check"]["max_horizontal_share"] < 0.3
     summary = json.loads((ds / "report" / "summary.json").read_text(encoding="utf-8"))

@@ -25,9 +25,9 @@ def trials(tmp_path_factory):
     from sitstand_cli.synth import make_trials_subject
 
     root = tmp_path_factory.mktemp("trials")
-    # issue 20's child: 14.5 kg (ingest refused it); synth's smallest height, 1.2 m; the adult
+    # a small child: 15 kg, synth's smallest body (issue 21; issue 20's 14.5 kg child at ingest is tests/test_cycles.py's); 1.2 m; the adult
     # muscles cannot move this body (issue 21), so their check is off (fast too)
-    synth = make_trials_subject(root / "synth", seed=3, clips=CLIPS, body_mass_kg=14.5, height_m=1.2,
+    synth = make_trials_subject(root / "synth", seed=3, clips=CLIPS, body_mass_kg=15.0, height_m=1.2,
                                 check_muscles=False)
     files = sorted((root / "synth").glob("trial*.c3d")) + sorted((root / "synth").glob("trial*_force.csv"))
     init = init_subject(files, root / "S")
@@ -67,7 +67,7 @@ def test_init_writes_the_cycles_and_the_body(trials):
     assert text.count('cycles = "events:Seating,Standing"') == CLIPS
     subject = load_subject(trials["root"] / "S")
     assert [r.cycles for r in subject.recordings] == ["events:Seating,Standing"] * CLIPS
-    assert subject.body_mass_kg == 14.5  # read from the C3D, accepted (10–300 kg)
+    assert subject.body_mass_kg == 15.0  # read from the C3D, accepted (10–300 kg)
     assert subject.body_mass_kg == pytest.approx(trials["synth"].summary["body_mass_kg"])
     assert subject.height_m == pytest.approx(trials["synth"].summary["height_m"])
 
