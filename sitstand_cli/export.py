@@ -23,7 +23,9 @@ recorded in the manifest like every other.
 
 from __future__ import annotations
 
+import hashlib
 import io
+import json
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +36,8 @@ from .constants import MUSCLES
 from .errors import SitstandError, warn
 from .io.lock import locked
 from .steps import StepResult
-from .io.store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
+from .io.store import (Staging, check_no_links, load_manifest, read_arrays, record_step, sha256_file, step_entry,
+                       step_is_current, verify_inputs)
 
 FORMATS = ("opensim",)
 JOINTS = ("ankle", "knee", "hip", "lumbar")
@@ -67,6 +70,47 @@ def _tag(rep_id: int) -> str:
     return "average" if rep_id == -1 else f"rep{rep_id:02d}"
 
 
+def _owned(dataset: Path, manifest: dict[str, Any], step: str) -> dict[str, str | None]:
+    """The files of the export folder sitstand's earlier export wrote, each with the sha256 it
+    had (None: named by an ``export.json`` that gives no hash): the manifest's entry of the
+    step and, for a dataset whose record of it was reset (a new ingest), the folder's own
+    ``export.json``. Export replaces and deletes only these."""
+    owned: dict[str, str | None] = {}
+    listing = dataset / FOLDER / "export.json"
+    if listing.is_file() and not listing.is_symlink():
+        try:
+            doc = json.loads(listing.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError):
+            doc = None
+        if isinstance(doc, dict) and "sitstand_version" in doc and isinstance(doc.get("files"), list):
+            owned[f"{FOLDER}/export.json"] = None
+            for f in doc["files"]:
+                rel = f.get("file") if isinstance(f, dict) else None
+                if isinstance(rel, str) and rel.startswith(f"{FOLDER}/") and "/" not in rel[len(FOLDER) + 1:]:
+                    owned[rel] = f.get("sha256") if isinstance(f.get("sha256"), str) else None
+    owned.update({rel: digest for rel, digest in ((step_entry(manifest, step) or {}).get("outputs") or {}).items()
+                  if rel.startswith(f"{FOLDER}/")})
+    return owned
+
+
+def _is_ours(path: Path, digest: str | None) -> bool:
+    return digest is None or sha256_file(path) == digest
+
+
+def _check_replaceable(dataset: Path, outputs: list[str], owned: dict[str, str | None]) -> None:
+    """Every file the export is about to replace is one an earlier export wrote, unchanged;
+    otherwise nothing is written and the one line names it (a user's own file in the export
+    folder is never replaced)."""
+    for rel in outputs:
+        check_no_links(dataset, rel)
+    for rel in outputs:
+        path = dataset / rel
+        if path.exists() and not (rel in owned and path.is_file() and _is_ours(path, owned[rel])):
+            why = "was changed since sitstand wrote it" if rel in owned else "was not written by sitstand's export"
+            raise SitstandError(f"{path}: exists and {why}; sitstand does not replace it: move it out of "
+                                f"{dataset / FOLDER} and export again")
+
+
 @locked()
 def export_dataset(dataset: Path, fmt: str = "opensim", *, force: bool = False) -> StepResult:
     """Write the dataset's angles, torques and activations in ``fmt`` (only 'opensim')."""
@@ -85,6 +129,7 @@ def export_dataset(dataset: Path, fmt: str = "opensim", *, force: bool = False) 
     if missing:
         raise SitstandError(f"{dataset}: {missing[0]} is missing; re-run the step that writes it (--force)")
     hashes = {rel: sha256_file(dataset / rel) for rel in inputs}
+    verify_inputs(dataset, manifest, hashes, "'export'")
     params = {"format": fmt, "version": 1}
     if not force and step_is_current(dataset, manifest, step, params, hashes):
         return StepResult(step, "up to date")
@@ -96,10 +141,12 @@ def export_dataset(dataset: Path, fmt: str = "opensim", *, force: bool = False) 
 
     def add(stage: Staging, rel: str, series: str, source: str, name: str, time: np.ndarray,
             columns: dict[str, np.ndarray], units: str, in_degrees: bool) -> None:
-        stage.text(rel, storage_text(name, time, columns, in_degrees=in_degrees,
-                                     header=provenance | {"source": source, "series": series}))
+        text = storage_text(name, time, columns, in_degrees=in_degrees,
+                            header=provenance | {"source": source, "series": series})
+        stage.text(rel, text)
         files.append({"file": rel, "series": series, "source": source, "rows": int(time.size),
-                      "columns": list(columns), "units": units})
+                      "columns": list(columns), "units": units,
+                      "sha256": hashlib.sha256(text.encode("utf-8")).hexdigest()})
 
     with Staging(dataset) as stage:
         win, _ = read_arrays(dataset / WINDOWS)
@@ -146,9 +193,12 @@ def export_dataset(dataset: Path, fmt: str = "opensim", *, force: bool = False) 
                            "<joint>_reserve_moment = reserve, N·m, SPEC §8 signs",
                 "activations": "m' per muscle (0-1)"},
             "files": files, "warnings": bucket})
+        owned = _owned(dataset, manifest, step)
+        _check_replaceable(dataset, stage.outputs, owned)
         outputs = stage.commit()
-    for old in (dataset / FOLDER).glob("*"):  # files of an earlier export that this one did not write
-        if old.suffix in (".mot", ".sto") and f"{FOLDER}/{old.name}" not in outputs:
+    for rel, digest in owned.items():  # files of an earlier export that this one did not write
+        old = dataset / rel
+        if rel not in outputs and old.is_file() and not old.is_symlink() and _is_ours(old, digest):
             old.unlink()
     summary = {"files": len(files), "folder": FOLDER, "series": sorted({f["series"] for f in files})}
     record_step(dataset, manifest, step, params, hashes, outputs, bucket, summary=summary)

@@ -96,11 +96,20 @@ def test_export_before_invdyn_writes_angles_and_says_so(dataset: Path) -> None:
 
 
 def test_a_new_export_removes_the_files_of_the_last_one(dataset: Path) -> None:
+    from sitstand_cli.io.store import save_manifest, sha256_file
+
     assert runner.invoke(app, ["export", str(dataset)]).exit_code == 0
+    # an earlier export wrote rep99_torques.sto (recorded in the manifest); this one does not
     stale = dataset / "export" / "opensim" / "rep99_torques.sto"
     stale.write_text("left from an earlier export")
+    manifest = load_manifest(dataset)
+    step_entry(manifest, "export:opensim")["outputs"]["export/opensim/rep99_torques.sto"] = sha256_file(stale)
+    save_manifest(dataset, manifest)
+    mine = dataset / "export" / "opensim" / "mine.mot"  # the user's own file: never deleted
+    mine.write_text("a user's own storage file")
     assert runner.invoke(app, ["export", str(dataset), "--force"]).exit_code == 0
     assert not stale.exists() and (dataset / "export" / "opensim" / "average_torques.sto").is_file()
+    assert mine.read_text() == "a user's own storage file"
 
 
 def test_export_refuses_unknown_format_and_missing_steps(dataset: Path, tmp_path: Path) -> None:

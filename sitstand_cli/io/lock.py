@@ -76,9 +76,20 @@ def dataset_lock(dataset: Path, *, create: bool = False) -> Iterator[None]:
 
     path = dataset / LOCK_FILE
     try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        # O_NOFOLLOW: a lock file that is a symbolic link (to a user's file) is never opened
+        # for writing through it, so the link's target keeps its bytes
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
     except OSError as exc:
-        raise SitstandError(f"{dataset}: cannot write in the dataset folder ({os_reason(exc)})") from None
+        reason = os_reason(exc)
+        fd = -1
+    if fd < 0:
+        from .store import refuse_link
+
+        refuse_link(path)  # one line naming the link, when that is why
+        raise SitstandError(f"{dataset}: cannot write in the dataset folder ({reason})")
+    if not _regular(fd):
+        os.close(fd)
+        raise SitstandError(f"{path}: is not a regular file; sitstand keeps its lock there (remove it and run again)")
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -109,6 +120,12 @@ def dataset_lock(dataset: Path, *, create: bool = False) -> Iterator[None]:
                 _remove_if_empty(dataset, path)
     finally:
         os.close(fd)  # releases the lock
+
+
+def _regular(fd: int) -> bool:
+    import stat
+
+    return stat.S_ISREG(os.fstat(fd).st_mode)
 
 
 def _remove_if_empty(dataset: Path, path: Path) -> None:

@@ -68,10 +68,61 @@ def dumps(obj: Any) -> str:
     return json.dumps(obj, indent=2, sort_keys=False, default=_json_default, allow_nan=True)
 
 
+# -- ownership: sitstand writes only its own files, never through a symbolic link -------------
+
+def refuse_link(path: Path) -> None:
+    """A SitstandError naming ``path`` when it is a symbolic link (docs/reliability.md: sitstand
+    never writes, replaces or deletes through a link)."""
+    path = Path(path)
+    if path.is_symlink():
+        try:
+            where = f" (to {os.readlink(path)})"
+        except OSError:
+            where = ""
+        raise SitstandError(f"{path}: is a symbolic link{where}; sitstand does not write, replace or delete "
+                            f"through a link (remove the link, or choose another folder)")
+
+
+def check_no_links(root: Path, rel: str | Path) -> None:
+    """No component of ``root/rel`` below ``root`` (the last one included) is a symbolic link.
+    ``root`` itself (the dataset or output folder the user named) may be one."""
+    path = Path(root)
+    for part in Path(rel).parts:
+        path = path / part
+        refuse_link(path)
+
+
+def ensure_real_dir(root: Path, rel: str | Path) -> Path:
+    """The folder ``root/rel``, its missing components created one by one; none of them may be a
+    symbolic link or a file."""
+    path = Path(root)
+    for part in Path(rel).parts:
+        path = path / part
+        refuse_link(path)
+        try:
+            path.mkdir()
+        except FileExistsError:
+            if not path.is_dir():
+                raise SitstandError(f"{path}: a file is in the way where sitstand expects a folder") from None
+    return path
+
+
+def safe_replace(src: Path, root: Path, rel: str | Path) -> Path:
+    """Rename the file ``src`` onto ``root/rel`` (its folders made as needed), refusing when
+    any component below ``root``, the target included, is a symbolic link."""
+    target = Path(root) / rel
+    ensure_real_dir(root, Path(rel).parent)
+    refuse_link(target)
+    os.replace(src, target)
+    return target
+
+
 @contextlib.contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it onto ``path`` only on success."""
+    """Yield a temporary path beside ``path``; rename it onto ``path`` only on success. A
+    ``path`` that is a symbolic link is refused (the link is neither followed nor replaced)."""
     path = Path(path)
+    refuse_link(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
@@ -135,41 +186,70 @@ def write_table(path: Path, columns: Mapping[str, np.ndarray], meta: Mapping[str
         pq.write_table(table, tmp, use_dictionary=keep)
 
 
+#: What pyarrow raises on a damaged file (truncated, zeroed, random bytes): ArrowException
+#: covers ArrowInvalid, ArrowNotImplementedError, ArrowTypeError …; OSError the I/O errors.
+_ARROW_ERRORS = (OSError, pa.ArrowException, ValueError)
+
+
+def _unreadable(path: Path, exc: BaseException) -> SitstandError:
+    return SitstandError(f"{path}: not a readable Parquet file ({one_line(exc)}); "
+                         f"re-run the step that writes it (--force)")
+
+
+def _sitstand_meta(path: Path, schema: pa.Schema, required: bool) -> dict[str, Any]:
+    raw = (schema.metadata or {}).get(META_KEY)
+    if raw is None:
+        if required:
+            raise SitstandError(f"{path}: no sitstand metadata (was it written by sitstand?)")
+        return {}
+    try:
+        meta = json.loads(raw)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise SitstandError(f"{path}: damaged sitstand metadata ({one_line(exc)}); "
+                            f"re-run the step that writes it (--force)") from None
+    if not isinstance(meta, dict):
+        raise SitstandError(f"{path}: damaged sitstand metadata (a JSON {type(meta).__name__}, expected an object)")
+    return meta
+
+
+def _read_parquet(path: Path) -> pa.Table:
+    path = Path(path)
+    if not path.is_file():
+        raise SitstandError(f"{path}: file not found")
+    try:
+        return pq.read_table(path)
+    except _ARROW_ERRORS as exc:
+        raise _unreadable(path, exc) from None
+
+
 def read_meta(path: Path) -> dict[str, Any]:
     """The sitstand metadata of a Parquet file."""
     try:
         schema = pq.read_schema(path)
-    except (OSError, pa.ArrowInvalid) as exc:
-        raise SitstandError(f"{path}: not a readable Parquet file ({one_line(exc)})") from None
-    raw = (schema.metadata or {}).get(META_KEY)
-    if raw is None:
-        raise SitstandError(f"{path}: no sitstand metadata (was it written by sitstand?)")
-    return json.loads(raw)
+    except _ARROW_ERRORS as exc:
+        raise _unreadable(Path(path), exc) from None
+    return _sitstand_meta(Path(path), schema, required=True)
 
 
 def read_table(path: Path) -> tuple[Any, dict[str, Any]]:
     """A Parquet file as (pandas DataFrame, sitstand metadata)."""
-    path = Path(path)
-    if not path.is_file():
-        raise SitstandError(f"{path}: file not found")
+    table = _read_parquet(path)
+    meta = _sitstand_meta(Path(path), table.schema, required=False)
     try:
-        table = pq.read_table(path)
-    except (OSError, pa.ArrowInvalid) as exc:
-        raise SitstandError(f"{path}: not a readable Parquet file ({one_line(exc)})") from None
-    raw = (table.schema.metadata or {}).get(META_KEY)
-    meta = json.loads(raw) if raw is not None else {}
-    return table.to_pandas(), meta
+        return table.to_pandas(), meta
+    except _ARROW_ERRORS as exc:
+        raise _unreadable(Path(path), exc) from None
 
 
 def read_arrays(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """A Parquet file as (column name -> numpy array, sitstand metadata), without pandas."""
-    path = Path(path)
-    if not path.is_file():
-        raise SitstandError(f"{path}: file not found")
-    table = pq.read_table(path)
-    raw = (table.schema.metadata or {}).get(META_KEY)
-    meta = json.loads(raw) if raw is not None else {}
-    return {n: table.column(n).to_numpy() for n in table.column_names}, meta
+    """A Parquet file as (column name -> numpy array, sitstand metadata), without pandas; a
+    damaged file is a SitstandError naming it (never a traceback)."""
+    table = _read_parquet(path)
+    meta = _sitstand_meta(Path(path), table.schema, required=False)
+    try:
+        return {n: table.column(n).to_numpy() for n in table.column_names}, meta
+    except _ARROW_ERRORS as exc:
+        raise _unreadable(Path(path), exc) from None
 
 
 class Staging:
@@ -198,11 +278,13 @@ class Staging:
         self.outputs.append(rel)
 
     def commit(self) -> list[str]:
+        """Move every output into place; none is moved when a folder or file on the way of one
+        of them is a symbolic link (a dataset sub-folder linked elsewhere is refused, by name)."""
         for rel in self.outputs:
-            target = self.dataset / rel
-            with _writing(target):
-                target.parent.mkdir(parents=True, exist_ok=True)
-                (self.root / rel).replace(target)
+            check_no_links(self.dataset, rel)
+        for rel in self.outputs:
+            with _writing(self.dataset / rel):
+                safe_replace(self.root / rel, self.dataset, rel)
         return list(self.outputs)
 
     def __enter__(self) -> "Staging":
@@ -320,3 +402,35 @@ def step_is_current(dataset: Path, manifest: Mapping[str, Any], step: str,
         if not path.is_file() or sha256_file(path) != digest:
             return False
     return True
+
+
+# -- inputs checked against the manifest before a step uses them ----------------------------
+
+def producer(manifest: Mapping[str, Any], rel: str) -> tuple[str, str] | None:
+    """(step, sha256) of the last step whose manifest entry lists ``rel`` among its outputs."""
+    for entry in reversed(manifest.get("steps", []) or []):
+        outputs = entry.get("outputs") if isinstance(entry, Mapping) else None
+        if isinstance(outputs, Mapping) and rel in outputs:
+            return str(entry.get("step")), str(outputs[rel])
+    return None
+
+
+def verify_inputs(dataset: Path, manifest: Mapping[str, Any], hashes: Mapping[str, str], user: str) -> None:
+    """Each of ``hashes`` (input file relative to the dataset → its sha256 now) that an earlier
+    step wrote still holds what that step recorded in the manifest; otherwise a SitstandError
+    naming the file, the step that wrote it and how to redo it (``user``: the step or command
+    that wanted to read it). An input no entry lists (a muscle file, or the outputs of an
+    earlier bare-file ingest) is not checked. The sha256 is the one each step computes of its
+    inputs anyway, so the check costs no extra read."""
+    for rel, digest in hashes.items():
+        found = producer(manifest, rel)
+        if found is None or found[1] == digest:
+            continue
+        step = found[0]
+        command = step.split(":")[0]
+        if command == "extract-synergies" and ":" in step:
+            command += f" --source {step.split(':', 1)[1]}"
+        raise SitstandError(
+            f"{Path(dataset) / rel}: changed since '{step}' wrote it (its sha256 differs from the manifest's "
+            f"record); {user} does not use it: re-run 'sitstand {command}' with --force, or 'sitstand run', "
+            f"which redoes it")

@@ -579,14 +579,31 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
     g = guess([r for _, r in recs])
     subject_id = re.sub(r"[^A-Za-z0-9_.-]", "_", out.resolve().name) or "subject"
     text = render(subject_id, recs, g, pair_force_files([rel for rel, _ in recs]))
+    copied = _write_folder(out, target, text, to_copy)
+    return InitResult(target, copied, g, text)
+
+
+def _write_folder(out: Path, target: Path, text: str, to_copy: list[tuple[Path, Path]]) -> list[str]:
+    """Copy the recordings into ``out`` and write ``subject.toml``, each through a fresh temporary
+    file renamed into place. Nothing is written through a symbolic link: a ``subject.toml`` or a
+    recording's name in ``out`` that is a link is refused, naming it, before the first write (its
+    target keeps its bytes)."""
+    import os
+
+    from .store import atomic_path, refuse_link
+
+    for path in [target, *(dest for _, dest in to_copy)]:
+        refuse_link(path)
     out.mkdir(parents=True, exist_ok=True)
+    mask = os.umask(0)
+    os.umask(mask)
     copied = []
     for src, dest in to_copy:
-        tmp = dest.with_name(dest.name + ".part")
-        shutil.copyfile(src, tmp)
-        tmp.replace(dest)
+        with atomic_path(dest) as tmp:
+            shutil.copyfile(src, tmp)
+            os.chmod(tmp, 0o666 & ~mask)  # a temporary file is private (0o600); the subject's files are not
         copied.append(dest.name)
-    tmp = target.with_name(SUBJECT_FILE + ".part")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(target)
-    return InitResult(target, copied, g, text)
+    with atomic_path(target) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+        os.chmod(tmp, 0o666 & ~mask)
+    return copied

@@ -47,7 +47,7 @@ import matplotlib
 from .. import __version__
 from ..errors import SitstandError
 from ..figrender import render_pool, report_workers
-from ..io.store import MANIFEST, load_manifest, write_json, write_text
+from ..io.store import MANIFEST, check_no_links, load_manifest, refuse_link, write_json, write_text
 from ._common import _Context, _EXPECTED, _RC, _Skip, _clean, _e, _timestamp
 from .controller import _sec_controller
 from .invdyn import _sec_invdyn
@@ -116,6 +116,26 @@ details summary{cursor:pointer;color:#1f5f99}
 """
 
 
+def _check_targets(dataset: Path, out_html: Path, fig_dir: Path) -> None:
+    """Nothing the report writes goes through a symbolic link (docs/reliability.md): not the page,
+    ``summary.json``, the ``figures`` folder or a figure in it, nor — for a report inside the
+    dataset — a folder between the dataset and the page. Checked before anything is written."""
+    import os
+
+    try:
+        inside = Path(os.path.abspath(out_html.parent)).relative_to(os.path.abspath(dataset))
+    except ValueError:
+        inside = None
+    if inside is not None:
+        check_no_links(dataset, inside)
+    for path in (out_html, out_html.parent / "summary.json", fig_dir):
+        refuse_link(path)
+    if fig_dir.is_dir():
+        for path in sorted(fig_dir.iterdir()):
+            if path.suffix.lower() in {f".{ext}" for ext in FIGURE_FORMATS}:
+                refuse_link(path)
+
+
 def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
                  figure_workers: int | None = None) -> ReportResult:
     """Write the report of ``dataset`` to ``out_html``, its figures and ``summary.json`` beside it.
@@ -140,6 +160,7 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
         raise SitstandError(f"{dataset}: not a sitstand dataset ({MANIFEST} not found; run 'sitstand ingest' first)")
     manifest = load_manifest(dataset)
     fig_dir = out_html.parent / "figures"
+    _check_targets(dataset, out_html, fig_dir)
     ctx = _Context(dataset, fig_dir, manifest)
     generated = _timestamp(timestamp)
     builders = {

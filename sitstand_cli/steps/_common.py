@@ -15,7 +15,7 @@ import numpy as np
 from ..constants import MUSCLES
 from ..errors import SitstandError
 from ..guard import check_types, load_config_file
-from ..io.store import sha256_file, step_entry
+from ..io.store import sha256_file, step_entry, verify_inputs
 
 
 @dataclass
@@ -80,8 +80,14 @@ def emg_model_map(manifest: dict[str, Any]) -> Any:
     return resolve_model_map(muscles)
 
 
-def _hashes(dataset: Path, rels: list[str]) -> dict[str, str]:
-    return {rel: sha256_file(dataset / rel) for rel in rels}
+def _hashes(dataset: Path, rels: list[str], manifest: Mapping[str, Any] | None = None, step: str = "") -> dict[str, str]:
+    """sha256 of the dataset files ``rels``; with ``manifest``, each must still be what the step
+    that wrote it recorded (:func:`sitstand_cli.io.store.verify_inputs`: a changed, replaced
+    or damaged input is refused, naming it, before ``step`` reads it)."""
+    hashes = {rel: sha256_file(dataset / rel) for rel in rels}
+    if manifest is not None:
+        verify_inputs(dataset, manifest, hashes, f"'{step}'")
+    return hashes
 
 
 def _require(manifest: dict[str, Any], dataset: Path, step: str, needs: str) -> None:

@@ -78,7 +78,7 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
     missing = [rel for rel in inputs if not (dataset / rel).is_file()]
     if missing:
         raise SitstandError(f"{dataset}: {missing[0]} is missing; run 'sitstand ingest --force' to rebuild the dataset")
-    hashes = _hashes(dataset, inputs)
+    hashes = _hashes(dataset, inputs, manifest, "filter")
     param_dict = asdict(params)
     if not force and step_is_current(dataset, manifest, "filter", param_dict, hashes):
         return StepResult("filter", "up to date")

@@ -96,7 +96,8 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     manifest = load_manifest(dataset)
     _require(manifest, dataset, "invdyn", "segment-phases")
     fine, coarse = "phases/windows_fine.parquet", "phases/windows_synergy.parquet"
-    hashes = _hashes(dataset, [fine]) | ({str(params.muscles): sha256_file(Path(params.muscles))} if params.muscles else {})
+    _hashes(dataset, [r for r in [coarse] if (dataset / r).is_file()], manifest, "invdyn")  # read below; not in its up-to-date key
+    hashes = _hashes(dataset, [fine], manifest, "invdyn") | ({str(params.muscles): sha256_file(Path(params.muscles))} if params.muscles else {})
     param_dict = asdict(params)
     step = "invdyn"
     if not force and step_is_current(dataset, manifest, step, param_dict, hashes):

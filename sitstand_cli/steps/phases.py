@@ -137,7 +137,7 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
               if s in ("emg", "markers", "force")] + [_stream_path(n, "force", "filtered") for n in empty] \
         + [_stream_path(n, "markers", "filtered") for n in static]
     inputs += [rel for n in recordings for rel in _event_files(dataset, n)]
-    hashes = _hashes(dataset, inputs)
+    hashes = _hashes(dataset, inputs, manifest, "segment-phases")
     param_dict = asdict(params)
     if not force and step_is_current(dataset, manifest, "segment-phases", param_dict, hashes):
         return StepResult("segment-phases", "up to date")

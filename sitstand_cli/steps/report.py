@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..io.lock import locked
-from ..io.store import load_manifest, record_step, sha256_file, step_entry, step_is_current
+from ..io.store import load_manifest, record_step, sha256_file, step_entry, step_is_current, verify_inputs
 from ._common import StepResult, StepSpec
 
 
@@ -33,6 +33,9 @@ def run_report(dataset: Path, out_html: Path | None = None, *, force: bool = Fal
     if (not force and out_html.is_file() and step_is_current(dataset, manifest, "report", params, hashes)
             and _external_current((step_entry(manifest, "report") or {}).get("summary", {}).get("external_outputs", {}))):
         return StepResult("report", "up to date", [str(out_html)])
+    # what the report reads must still be what the steps wrote (a missing file is a section's note)
+    verify_inputs(dataset, manifest, {rel: sha256_file(dataset / rel) for rel in hashes if (dataset / rel).is_file()},
+                  "'report'")
     result = build_report(dataset, out_html)
     outputs, external = [], {}
     for p in [Path(result.html), Path(result.summary), *map(Path, result.figures)]:

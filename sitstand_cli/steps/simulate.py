@@ -109,7 +109,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     names = (("drive_W", "drive_trapezoids", "drive_C") if drive else ("W", "trapezoids", "C"))
     files = ["invdyn/torques.parquet", "invdyn/summary.json", "phases/windows_fine.parquet", "invdyn/activations.parquet",
              *(f"{syn}/{f}.parquet" for f in names), f"{syn}/selection.json"]
-    hashes = _hashes(dataset, [f for f in files if (dataset / f).is_file()])
+    hashes = _hashes(dataset, [f for f in files if (dataset / f).is_file()], manifest, "simulate")
     param_dict = asdict(params)
     step = "simulate"
     if not force and step_is_current(dataset, manifest, step, param_dict, hashes):

@@ -153,9 +153,9 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
         prefix = "act_"
     else:
         raise SitstandError(f"invalid value {params.source!r} for --source: expected 'emg' or 'invdyn'")
-    hashes = _hashes(dataset, [rel])
-    param_dict = asdict(params)
     step = synergy_step(params.key)
+    hashes = _hashes(dataset, [rel], manifest, step)
+    param_dict = asdict(params)
     if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
         return StepResult(step, "up to date")
     cols, _ = read_arrays(dataset / rel)
