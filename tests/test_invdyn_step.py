@@ -35,6 +35,13 @@ def _edit_windows(ds: Path, edit) -> None:
     cols = {c: table[c].to_numpy().copy() for c in table.column_names}
     edit(cols)
     pq.write_table(pa.table(cols).replace_schema_metadata(table.schema.metadata), ds / WINDOWS)
+    # as if segment-phases had written these windows: invdyn refuses an input that differs from
+    # the manifest's record (docs/reliability.md)
+    from sitstand_cli.io.store import load_manifest, save_manifest, sha256_file, step_entry
+
+    manifest = load_manifest(ds)
+    step_entry(manifest, "segment-phases")["outputs"][WINDOWS] = sha256_file(ds / WINDOWS)
+    save_manifest(ds, manifest)
 
 
 def _run(ds: Path, **kw):
