@@ -45,6 +45,8 @@ WINDOWS = "phases/windows_fine.parquet"
 TORQUES = "invdyn/torques.parquet"
 ACTIVATIONS = "invdyn/activations.parquet"
 FOLDER = "export/opensim"
+_THETA = tuple(f"theta_{k}" for k in range(1, 5))
+_TORQUE_COLUMNS = tuple(f"{c}_{k}" for c in ("T_JNT", "T_MUS", "reserve") for k in range(1, 5))
 
 
 def storage_text(name: str, time_s: np.ndarray, columns: dict[str, np.ndarray], *, in_degrees: bool,
@@ -149,12 +151,18 @@ def export_dataset(dataset: Path, fmt: str = "opensim", *, force: bool = False) 
                       "sha256": hashlib.sha256(text.encode("utf-8")).hexdigest()})
 
     with Staging(dataset) as stage:
-        win, _ = read_arrays(dataset / WINDOWS)
+        win, win_meta = read_arrays(dataset / WINDOWS, ("time", "rep_id", "recording", "repetition", *_THETA))
+        if win_meta.get("grid", "fine") != "fine":
+            raise SitstandError(f"{dataset / WINDOWS}: not the table sitstand wrote there (the windows of the "
+                                f"{win_meta.get('grid')!r} grid); re-run the step that writes it (--force)")
         reps: dict[int, dict[str, Any]] = {}
         tor = act = None
         if TORQUES in inputs:
-            tor, _ = read_arrays(dataset / TORQUES)
-            act, _ = read_arrays(dataset / ACTIVATIONS)
+            tor, _ = read_arrays(dataset / TORQUES, ("time", "rep_id", *_THETA, *_TORQUE_COLUMNS))
+            act, _ = read_arrays(dataset / ACTIVATIONS, ("time", "rep_id"))
+            if not any(c.startswith("act_") for c in act):
+                raise SitstandError(f"{dataset / ACTIVATIONS}: not the table sitstand wrote there (no act_<muscle> "
+                                    f"column); re-run the step that writes it (--force)")
             for rep_id, rows in _series(tor):
                 if rep_id == -1:
                     add(stage, f"{FOLDER}/average_angles.mot", "average", TORQUES, "sitstand joint angles",

@@ -304,19 +304,20 @@ def test_changed_output_refused_by_the_report(chain: Path) -> None:
     assert not (chain / "report").exists()
 
 
-@pytest.mark.parametrize("how", ("truncated", "zeroed", "random"))
+@pytest.mark.parametrize("how", ("truncated", "zeroed", "random", "swapped"))
 @pytest.mark.parametrize("name", list(OUTPUTS))
 def test_corrupt_output_without_a_record_is_one_line(chain: Path, name: str, how: str) -> None:
     """An output the manifest does not list (an older dataset, a hand-made one): the reader
-    itself names the damaged file."""
+    itself names the damaged file, or the table that is not the one expected there."""
     manifest = load_manifest(chain)
     for entry in manifest["steps"]:
         entry["outputs"].pop(OUTPUTS[name], None)
     save_manifest(chain, manifest)
     path = damage(chain, name, how)
+    expected = "not the table sitstand wrote there" if how == "swapped" else "not a readable Parquet file"
     for command in (["export"], *([c] for c in NEXT[name])):
         line = one_line_error(runner.invoke(app, [*command, str(chain)]))
-        assert str(path) in line and "not a readable Parquet file" in line, line
+        assert str(path) in line and expected in line, line
 
 
 @pytest.mark.parametrize("how", ("truncated", "zeroed", "random", "empty"))

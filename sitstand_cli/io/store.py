@@ -241,11 +241,17 @@ def read_table(path: Path) -> tuple[Any, dict[str, Any]]:
         raise _unreadable(Path(path), exc) from None
 
 
-def read_arrays(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+def read_arrays(path: Path, require: tuple[str, ...] = ()) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """A Parquet file as (column name -> numpy array, sitstand metadata), without pandas; a
-    damaged file is a SitstandError naming it (never a traceback)."""
+    damaged file, or one without a column named in ``require`` (another table in its place), is a
+    SitstandError naming it (never a traceback)."""
     table = _read_parquet(path)
     meta = _sitstand_meta(Path(path), table.schema, required=False)
+    missing = [c for c in require if c not in table.column_names]
+    if missing:
+        raise SitstandError(f"{path}: not the table sitstand wrote there (no column {missing[0]!r}; it has "
+                            f"{', '.join(table.column_names[:6]) or 'none'}{' …' if table.num_columns > 6 else ''}); "
+                            f"re-run the step that writes it (--force)")
     try:
         return {n: table.column(n).to_numpy() for n in table.column_names}, meta
     except _ARROW_ERRORS as exc:

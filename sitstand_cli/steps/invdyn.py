@@ -103,7 +103,10 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
         return StepResult(step, "up to date")
     bucket: list[str] = []
-    cols, _ = read_arrays(dataset / fine)
+    cols, fine_meta = read_arrays(dataset / fine)
+    if fine_meta.get("grid", "fine") != "fine":  # windows_synergy.parquet copied in its place
+        raise SitstandError(f"{dataset / fine}: not the table sitstand wrote there (the windows of the "
+                            f"{fine_meta.get('grid')!r} grid); re-run 'sitstand segment-phases' with --force")
     if "theta_1" not in cols or not np.isfinite(cols["theta_1"]).any():
         raise SitstandError(f"{dataset / fine}: no kinematics in the windows: invdyn needs markers")
     has_seat = "seat_Fz" in cols and bool(np.isfinite(cols["seat_Fz"]).any())

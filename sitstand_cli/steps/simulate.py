@@ -70,7 +70,10 @@ def _design_postures(theta: np.ndarray, seg: Any, chair_h: float, n: int) -> tup
 
 def _average_activation(dataset: Path, time: np.ndarray) -> np.ndarray:
     """invdyn's activations m′ of the repetitions' average (rep_id −1) on ``time``, (T, 13)."""
-    act, _ = read_arrays(dataset / "invdyn/activations.parquet")
+    act, _ = read_arrays(dataset / "invdyn/activations.parquet", ("rep_id", "time"))
+    if not any(c.startswith("act_") for c in act):
+        raise SitstandError(f"{dataset / 'invdyn/activations.parquet'}: not the table sitstand wrote there "
+                            f"(no act_<muscle> column); re-run 'sitstand invdyn' with --force")
     avg = act["rep_id"] == -1
     t = act["time"][avg]
     cols = [np.interp(time, t, act[f"act_{m}"][avg]) if f"act_{m}" in act else np.zeros(time.size) for m in MUSCLES]
@@ -121,12 +124,13 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     inv = json.loads((dataset / "invdyn/summary.json").read_text())
     seg = _segment_params_from(inv["segment_params"])
     mp = _muscles(Path(params.muscles) if params.muscles else None)
-    tor, _ = read_arrays(dataset / "invdyn/torques.parquet")
+    tor, _ = read_arrays(dataset / "invdyn/torques.parquet",
+                         ("rep_id", "time", "theta_1", "theta_2", "theta_3", "theta_4", "seat_Fx", "seat_Fz"))
     avg = tor["rep_id"] == -1
     time = tor["time"][avg]
     theta = np.column_stack([tor[f"theta_{k}"][avg] for k in range(1, 5)])
     seat = np.column_stack([tor["seat_Fx"][avg], tor["seat_Fz"][avg]])
-    win, _ = read_arrays(dataset / "phases/windows_fine.parquet")
+    win, _ = read_arrays(dataset / "phases/windows_fine.parquet", ("rep_id", "time", "dtheta_1", "dtheta_2", "dtheta_3", "dtheta_4"))
     rep = win["rep_id"]
     dtheta = np.nanmean(_window_arrays(win, rep, "dtheta_", ["1", "2", "3", "4"]), axis=0)
     step_s = float(np.median(np.diff(time)))
