@@ -231,9 +231,12 @@ def test_manifest_that_is_a_link_is_not_replaced(filtered: Path, tmp_path: Path)
     before = real.read_bytes()
     (filtered / MANIFEST).unlink()
     (filtered / MANIFEST).symlink_to(real)
+    inodes = {p: p.stat().st_ino for p in (filtered / "filtered").rglob("*.parquet")}
     line = one_line_error(runner.invoke(app, ["filter", str(filtered), "--force"]))
     assert str(filtered / MANIFEST) in line and "symbolic link" in line
     assert real.read_bytes() == before
+    # refused before the outputs were moved (a replaced file would be a new inode)
+    assert {p: p.stat().st_ino for p in (filtered / "filtered").rglob("*.parquet")} == inodes
 
 
 def test_store_helpers(tmp_path: Path) -> None:

@@ -286,6 +286,7 @@ class Staging:
     def commit(self) -> list[str]:
         """Move every output into place; none is moved when a folder or file on the way of one
         of them is a symbolic link (a dataset sub-folder linked elsewhere is refused, by name)."""
+        refuse_link(self.dataset / MANIFEST)  # written after the outputs: refused before them
         for rel in self.outputs:
             check_no_links(self.dataset, rel)
         for rel in self.outputs:
