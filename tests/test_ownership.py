@@ -99,6 +99,31 @@ def test_export_after_the_manifest_forgot_it_trusts_its_own_listing(chain: Path)
     assert mine.read_bytes() == VICTIM
 
 
+def test_export_does_not_replace_a_file_put_there_before_it_ran(chain: Path) -> None:
+    planted = victim(chain / "export" / "opensim" / "average_angles.mot")
+    line = one_line_error(runner.invoke(app, ["export", str(chain)]))
+    assert str(planted) in line and "was not written by sitstand's export" in line
+    assert planted.read_bytes() == VICTIM and [p.name for p in planted.parent.iterdir()] == ["average_angles.mot"]
+
+
+def test_export_json_of_an_older_version_names_its_files(chain: Path) -> None:
+    """An export.json without hashes (written before they were recorded) still names sitstand's
+    files: they are replaced; the user's file beside them is kept."""
+    assert runner.invoke(app, ["export", str(chain)]).exit_code == 0
+    listing = chain / "export" / "opensim" / "export.json"
+    doc = json.loads(listing.read_text())
+    for f in doc["files"]:
+        del f["sha256"]
+    listing.write_text(json.dumps(doc))
+    manifest = load_manifest(chain)
+    manifest["steps"] = [s for s in manifest["steps"] if s["step"] != "export:opensim"]
+    save_manifest(chain, manifest)
+    mine = victim(chain / "export" / "opensim" / "mine.mot")
+    assert runner.invoke(app, ["export", str(chain)]).exit_code == 0
+    assert mine.read_bytes() == VICTIM
+    assert all("sha256" in f for f in json.loads(listing.read_text())["files"])
+
+
 def test_export_folder_linked_outside_the_dataset_is_refused(chain: Path, tmp_path: Path) -> None:
     outside = tmp_path / "outside"
     planted = victim(outside / "average_angles.mot")
