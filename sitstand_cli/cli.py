@@ -19,6 +19,7 @@ No arithmetic lives here: every number comes from the core modules.
 
 from __future__ import annotations
 
+import math
 import sys
 import warnings
 from collections.abc import Callable
@@ -61,6 +62,9 @@ def main(
 ) -> None:
     """sitstand: the analysis of standing up from a chair, step by step."""
     _state["debug"] = debug
+    for stream in (sys.stdout, sys.stderr):  # a file name that is not UTF-8 (Latin-1 bytes) never
+        if hasattr(stream, "reconfigure"):   # stops the output: shown as s\udce9ance.c3d
+            stream.reconfigure(errors="backslashreplace")
 
 
 def _error(message: str, code: int = 1) -> None:
@@ -71,24 +75,27 @@ def _error(message: str, code: int = 1) -> None:
 
 
 def _call(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
-    """Run a core function: show its warnings, turn its errors into one line and exit 1."""
+    """Run a core function: show its warnings, turn its errors into one line and exit 1.
+
+    The warnings are shown after the recording block has ended: inside it, ``showwarning``
+    is the recorder itself, so showing a non-sitstand warning there appended to the very list
+    being shown (a RuntimeWarning before an error looped until MemoryError)."""
+    failure: BaseException | None = None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SitstandWarning)
         try:
             result = fn(*args, **kwargs)
-        except SitstandError as exc:
-            _show(caught)
-            if _state["debug"]:
-                raise
-            _error(str(exc))
-        except OSError as exc:  # permission, disk full, file-size limit: not a bug, one line
-            from .guard import os_error_message
-
-            _show(caught)
-            if _state["debug"]:
-                raise
-            _error(os_error_message(exc))
+        except (SitstandError, OSError) as exc:  # OSError: permission, disk full, file-size limit
+            failure = exc
     _show(caught)
+    if failure is not None:
+        if _state["debug"]:
+            raise failure
+        if isinstance(failure, SitstandError):
+            _error(str(failure))
+        from .guard import os_error_message
+
+        _error(os_error_message(failure))
     return result
 
 
@@ -148,7 +155,9 @@ def ingest(
     from .steps.ingest import ingest as run_ingest
 
     if not source.exists():
-        _error(f"{source}: no such file or folder")
+        from .guard import broken_path_reason
+
+        _error(f"{source}: {broken_path_reason(source) or 'no such file or folder'}")
     options = _options(option)
     if options and source.is_dir():
         _error("--option is for a bare file; for a subject folder set options in subject.toml [[recording]] options")
@@ -239,11 +248,12 @@ def segment_phases(
     fine_rate_hz: Optional[float] = typer.Option(None, "--fine-rate-hz", help="Rate of the fine window grid (invdyn, simulate), Hz (default 1000)."),
     synergy_points: Optional[int] = typer.Option(None, "--synergy-points", help="Points of the synergy window grid (default 200)."),
     tare: Optional[str] = typer.Option(None, "--tare", help="Unloaded seat level: 'auto' (from the recording), 'none', 'empty-chair' (the subject's empty_chair recordings), or a value in the seat force's unit."),
-    angles: Optional[str] = typer.Option(None, "--angles", help="Joint angles: 'chain-fit' (the model chain fitted to all markers; default) or 'segment' (atan2 of each segment)."),
+    angles: Optional[str] = typer.Option(None, "--angles", help="Joint angles: 'auto' (default: the chain fit while the ankle stays put, per-segment angles where it moves), 'chain-fit' (the model chain fitted to all markers) or 'segment' (atan2 of each segment)."),
     chain_lengths: Optional[str] = typer.Option(None, "--chain-lengths", help="Segment lengths of the chain fit: 'auto' (default: 'posture' where the posture explains ≥ 8 mm of a segment's length change, else 'median'), 'median' (constant) or 'posture' (following the joint angles: skin markers that slide as joints flex; docs/filtering_and_phases.md §2.1)."),
     angle_lowpass_hz: Optional[str] = typer.Option(None, "--angle-lowpass-hz", help="Second low-pass of the angles for their derivatives, Hz (default 5), or 'none' (Savitzky–Golay on the angles)."),
-    seat_off_source: Optional[str] = typer.Option(None, "--seat-off-source", help="Seat-off from: 'auto' (the first available of the next four; default), 'seat' (seat force), 'foot' (foot force reaching the standing load), 'kinematics' (the hip's rise), 'events' (the recording's own events)."),
+    seat_off_source: Optional[str] = typer.Option(None, "--seat-off-source", help="Seat-off from: 'auto' (the first available of the next four; default), 'seat' (seat force), 'foot' (foot force: the end of its steep loading, or with markers the momentum balance), 'kinematics' (the hip's rise), 'events' (the recording's own events)."),
     anatomical_zero: Optional[str] = typer.Option(None, "--anatomical-zero", help="Reference joint angles to the subject's upright posture: 'auto' (static trial, else quiet standing; default), 'static', 'standing', 'none'."),
+    cycles: Optional[str] = typer.Option(None, "--cycles", help="Repetitions: 'seat' (±window around each seat-off), 'whole' (each file one repetition), 'events:START,END' (each START event to the next END of the same trial), or 'auto' (default: the recording's cycles key in subject.toml, else seat, else the cycle_start/cycle_end events, else whole for EMG-only files; docs/filtering_and_phases.md §7)."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[segment-phases] table sets any parameter."),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
@@ -263,7 +273,7 @@ def segment_phases(
         window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare_value, min_load_n=min_load_n,
         fine_rate_hz=fine_rate_hz, synergy_points=synergy_points, angles=angles, chain_lengths=chain_lengths,
         angle_lowpass_hz=_optional_hz(angle_lowpass_hz, "--angle-lowpass-hz"),
-        seat_off_source=seat_off_source, anatomical_zero=anatomical_zero), "options")
+        seat_off_source=seat_off_source, anatomical_zero=anatomical_zero, cycles=cycles), "options")
     result = _call(run_segment_phases, dataset, params, force=force)
     if not _done(result, dataset):
         return
@@ -284,11 +294,15 @@ def segment_phases(
     for n, why in s.get("recordings_left_out", {}).items():
         out.print(f"[yellow]left out[/] {escape(n)}: {escape(why)}")
     for d in s.get("dropped", []):
-        out.print(f"[yellow]dropped[/] {escape(d['recording'])} repetition {d['repetition']} "
-                  f"(seat-off {d['seat_off_s']:.3f} s): {escape(d['reason'])}")
+        at = f" (seat-off {d['seat_off_s']:.3f} s)" if math.isfinite(d["seat_off_s"]) else ""
+        out.print(f"[yellow]dropped[/] {escape(d['recording'])} repetition {d['repetition']}{at}: {escape(d['reason'])}")
     src = ", ".join(f"{escape(n)} {escape(str(v.get('source')))}" for n, v in s.get("seat_off_source", {}).items())
     if src:
         out.print(f"seat-off from: {src}")
+    cyc = {n: v for n, v in s.get("cycles", {}).items() if v != "seat"}
+    if cyc:
+        out.print(f"cycles (time-normalised onto {s.get('window_duration_s', 0):.3f} s): "
+                  + ", ".join(f"{escape(n)} {escape(v)}" for n, v in cyc.items()))
     az = s.get("anatomical_zero")
     if az:
         offs = ", ".join(f"{j} {v:+.1f}°" for j, v in az["offsets_deg"].items() if v is not None)
@@ -471,7 +485,7 @@ def simulate(
 def synth(
     out_dir: Path = typer.Option(..., "--out", "-o", help="Subject folder to create (must be new or empty)."),
     seed: int = typer.Option(0, "--seed", help="Random seed: the same seed gives the same files."),
-    recordings: int = typer.Option(2, "--recordings", help="Number of recordings."),
+    recordings: Optional[int] = typer.Option(None, "--recordings", help="Number of recordings (default 2; --layout opencap: 1)."),
     repetitions: int = typer.Option(5, "--repetitions", help="Sit-to-stand repetitions per recording."),
     duration_s: Optional[float] = typer.Option(None, "--duration-s", help="Length of each recording, s."),
     body_mass_kg: Optional[float] = typer.Option(None, "--body-mass-kg", help="Body mass, kg."),
@@ -480,14 +494,35 @@ def synth(
     n_synergies: Optional[int] = typer.Option(None, "--synergies", help="Number of planted synergies, 1-4 (default 4)."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file for the plausibility check (default: the packaged one)."),
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Write the subject even if the muscles cannot produce its motion (a warning instead of an error)."),
+    layout: str = typer.Option("lab", "--layout", help="'lab' (subject.toml, C3D recordings of several sit-to-stands with a seat and a foot force, force CSV; default), 'opencap' (an OpenCap session: TRC, GRF and IK .mot, sessionMetadata.yaml; no EMG, no seat sensor; then `sitstand init`) or 'trials' (one C3D clip per rise, starting already rising, with Seating/Standing events and a foot force; --repetitions clips). docs/synth.md."),
 ) -> None:
     """Write a synthetic subject folder whose every hidden quantity is known (ground truth included)."""
-    from .synth import make_subject
+    from .synth import make_subject, make_trials_subject
 
-    result = _call(make_subject, out_dir, seed=seed, recordings=recordings, repetitions=repetitions,
-                   allow_implausible=allow_implausible,
-                   **_overrides(duration_s=duration_s, body_mass_kg=body_mass_kg, height_m=height_m,
-                                sex=sex, n_synergies=n_synergies, muscles=muscles))
+    if layout == "opencap":
+        from .synth import make_opencap_session
+
+        session = _call(make_opencap_session, out_dir, seed=seed, repetitions=repetitions,
+                        allow_implausible=allow_implausible,
+                        **_overrides(recordings=recordings, duration_s=duration_s, body_mass_kg=body_mass_kg,
+                                     height_m=height_m, sex=sex, n_synergies=n_synergies, muscles=muscles))
+        out.print(f"wrote synthetic OpenCap session {escape(str(session.out_dir))}: {escape(session.trc.name)}, "
+                  f"{escape(session.grf.name)}, {escape(session.ik.name)}, {escape(session.metadata.name)}; "
+                  f"ground truth in {escape(str(session.truth_json))}", soft_wrap=True)
+        out.print(f"then: sitstand init {escape(str(session.out_dir))} --out SUBJECT", soft_wrap=True)
+        return
+    if layout == "trials":
+        if duration_s is not None or n_synergies is not None:
+            _error("--duration-s and --synergies are not options of --layout trials (clips of 0.9–1.4 s, 4 synergies)")
+        result = _call(make_trials_subject, out_dir, seed=seed, clips=repetitions, allow_implausible=allow_implausible,
+                       **_overrides(body_mass_kg=body_mass_kg, height_m=height_m, sex=sex, muscles=muscles))
+    elif layout == "lab":
+        result = _call(make_subject, out_dir, seed=seed, recordings=2 if recordings is None else recordings,
+                       repetitions=repetitions, allow_implausible=allow_implausible,
+                       **_overrides(duration_s=duration_s, body_mass_kg=body_mass_kg, height_m=height_m,
+                                    sex=sex, n_synergies=n_synergies, muscles=muscles))
+    else:
+        _error(f"invalid value {layout!r} for --layout: expected 'lab', 'opencap' or 'trials'")
     out.print(f"wrote synthetic subject {escape(str(result.subject_file))} ({len(result.recordings)} recording(s)); "
               f"ground truth in {escape(str(result.truth_json))}")
 

@@ -29,15 +29,17 @@ from .. import __version__
 from ..constants import FORCE_CHANNELS
 from .muscle_map import resolve_model_map
 from ..errors import SitstandError, warn
+from ..guard import broken_path_reason, utf8_name
 from ..plugins import Importer, choose_importer
-from .quality import MAX_FORCE_BODY_WEIGHTS, check_channels, coverage_warning, emg_limit, force_limit_n
+from .quality import (MAX_FORCE_BODY_WEIGHTS, check_channels, coverage_warning, emg_limit, force_limit_n,
+                      unscaled_force_note)
 from ..recording import Recording, Stream
 from .subject import RecordingSpec, Subject
 
 STEP = "ingest"
 VOLT_UNITS = {"v", "mv", "uv", "µv", "μv"}
 #: Files stored with a recording that are not streams of the chain (never filtered).
-EXTRAS = ("events", "model_outputs")
+EXTRAS = ("events", "model_outputs", "reference_angles")
 
 
 def _importer_version(importer: Importer) -> str:
@@ -98,7 +100,7 @@ def _clip_warnings(path: str, stream: Stream, names: list[str], bucket: list[str
 
 def _read(importer_name: str | None, path: Path, options: Mapping[str, Any], what: str) -> tuple[Recording, Importer]:
     if not path.is_file():
-        raise SitstandError(f"{path}: {what} not found")
+        raise SitstandError(f"{path}: {what} {broken_path_reason(path) or 'not found'}")
     importer = choose_importer(path, importer_name)
     rec = importer.read(path, dict(options))
     return rec, importer
@@ -235,13 +237,47 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
         } | extra
         planned.append(_Planned(f"{base}/force.parquet", cols, meta))
 
+    if not planned:
+        raise SitstandError(
+            f"{rel}: recording {spec.name!r} (role {spec.role!r}) yields no stream: "
+            + ("its file has no markers" if rec.markers is None else "its markers are not read for this role")
+            + (", no EMG is mapped in [emg]" if not subject.emg else "")
+            + (", no force in [force]" if not (subject.force or subject.force_platforms) else "")
+            + "; remove it from subject.toml or map its channels")
     if len(spans) > 1:
         note = coverage_warning(f"{rel}: recording {spec.name!r}", spans)
         if note:
             warn(bucket, note)
     if spec.role != "empty_chair":
         planned += _extras(rec, base, common | _source(rel, digest, importer))
+    if spec.reference_angles is not None:
+        planned.append(_reference_angles(subject, spec, hashes, common, base, bucket))
     return planned
+
+
+def _reference_angles(subject: Subject, spec: RecordingSpec, hashes: dict[str, str], common: dict[str, Any],
+                      base: str, bucket: list[str]) -> _Planned:
+    """The trial's reference joint angles (an OpenSim IK ``.mot``), every column as written (deg
+    or rad, as the file's ``inDegrees``), stored apart from the streams for the report."""
+    from .session import REFERENCE_COORDINATES
+
+    rel = subject.relative(spec.reference_angles)  # type: ignore[arg-type]
+    rec, importer = _read(None, spec.reference_angles, {},  # type: ignore[arg-type]
+                          f"reference angles (subject.toml recording {spec.name!r})")
+    for note in rec.warnings:
+        warn(bucket, note)
+    a = rec.analogs
+    known = [lab for lab in (a.labels if a is not None else []) if lab in REFERENCE_COORDINATES]
+    if a is None or not known:
+        raise SitstandError(f"{rel}: reference_angles of recording {spec.name!r}: expected an OpenSim coordinates "
+                            f"file (IK .mot) with columns such as {', '.join(REFERENCE_COORDINATES[:4])}")
+    units = dict(zip(a.labels, a.units))
+    if any(units[lab] not in ("deg", "rad") for lab in known):
+        raise SitstandError(f"{rel}: reference_angles of recording {spec.name!r}: the header has no inDegrees=yes/no "
+                            f"(cannot tell degrees from radians)")
+    cols = {"time": a.time_s} | {lab: a.data[:, j] for j, lab in enumerate(a.labels)}
+    return _Planned(f"{base}/reference_angles.parquet", cols, common | _source(rel, hashes[rel], importer) | {
+        "stream": "reference_angles", "rate_hz": a.rate_hz, "units": {"time": "s"} | units})
 
 
 def _check_force(subject: Subject, frel: str, cols: dict[str, np.ndarray], units: dict[str, str],
@@ -296,6 +332,10 @@ def _force_columns(subject: Subject, spec: RecordingSpec, rec: Recording, frec: 
             if n in subject.force_offset or n in subject.force_scale:
                 data[:, j] = (data[:, j] - subject.force_offset.get(n, 0.0)) * subject.force_scale.get(n, 1.0)
                 chan_units[j] = "N"
+            elif spec.role not in ("empty_chair", "mvc", "static") and (
+                    note := unscaled_force_note(frel, repr(subject.force[n]), n, chan_units[j], data[:, j],
+                                                getattr(subject, "body_mass_kg", None))):
+                warn(bucket, note)  # issue 20: volts or no unit, far below the body weight (an empty chair is near 0)
             elif chan_units[j] and chan_units[j] != "N":
                 warn(bucket, f"{frel}: force channel {subject.force[n]!r} ({n}) is in {chan_units[j]!r}, not N; "
                               f"give [force.scale] in subject.toml to convert it")
@@ -394,7 +434,7 @@ def plan_file(path: Path, rel: str, digest: str, importer: str | None, options: 
               bucket: list[str]) -> list[_Planned]:
     """Read and check one bare file (recording named after the file's stem): markers and analog
     channels under their source labels, plus its events and model outputs. Nothing is written."""
-    name = path.stem
+    name = utf8_name(path.stem)  # as steps.ingest.ingest_file names it
     rec, imp = _read(importer, path, options, "file")
     for note in rec.warnings:
         warn(bucket, note)

@@ -4,7 +4,11 @@
 Sources, in the order ``auto`` tries them:
 
 * ``seat`` — the seat vertical force (:func:`sitstand_cli.signals.phases.find_seat_offs`, SPEC §4);
-* ``foot`` — the vertical force under the feet (:func:`seat_offs_from_foot`): while seated the
+* ``foot`` without markers — the end of the feet's steep loading (:func:`seat_offs_from_foot_rate`,
+  issue 20): the seat's unloading is the feet's loading, so the seat-off is where the foot
+  force's rate falls through half its peak; it needs neither the standing load nor the feet
+  reaching it (measured −8 … +18 ms from the seat plate's on the Eurobench chair);
+* ``foot`` with markers — the momentum balance (:func:`seat_offs_from_foot`): while seated the
   feet carry part of the weight, standing they carry all of it. With ``W`` the standing level
   of the foot force, ``W − F_foot`` is the load on the seat (quasi-static); a seated period is
   a stretch where it exceeds half the seated load for ≥ ``min_loaded_s``, and its seat-off is
@@ -30,13 +34,14 @@ import numpy as np
 
 from sitstand_cli.constants import GRAVITY_M_S2
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.signals.filters import find_nan_runs
+from sitstand_cli.signals.filters import filter_force, find_nan_runs
 
 __all__ = [
     "SEAT_OFF_SOURCES",
     "DEFAULT_EVENT_PATTERN",
     "standing_level",
     "seat_offs_from_foot",
+    "seat_offs_from_foot_rate",
     "seat_offs_from_hip",
     "seat_offs_from_events",
     "normalise_events",
@@ -146,6 +151,103 @@ def seat_offs_from_foot(
         if np.isfinite(x):
             offs.append(x)
     return np.unique(np.array(offs, float)), w
+
+
+def seat_offs_from_foot_rate(
+    time_s: np.ndarray, foot_fz: np.ndarray, *, rate_share: float = 0.5, peak_s: float = 0.5, search_s: float = 1.0,
+    rate_cutoff_hz: float | None = 8.0, deficit_share: float = 0.25,
+    min_loaded_s: float = 0.5, min_unloaded_s: float = 0.2, min_seat_share: float = 0.15,
+) -> tuple[np.ndarray, float]:
+    """Seat-offs (absolute, s) from the rate of the vertical foot force, and the standing level
+    used to find the seated periods (issue 20; docs/filtering_and_phases.md §5).
+
+    The body's vertical momentum balance is ``F_seat + F_foot = W + M·a``: while the seat
+    unloads, the feet take over its load (``dF_foot/dt = −dF_seat/dt + M·da/dt``), so the foot
+    force rises fast; once the seat is empty only the body's acceleration changes it
+    (``M·da/dt``, small and slow in a slow rise). The seat-off is the end of that steep loading:
+    after the time the feet have taken half of the seat's quasi-static load (the end of the
+    seated period below), the first time the rate falls through ``rate_share`` (0.5) of the
+    largest rate so far — counted from the start of the run of rising force (rate > 0) that
+    holds that time, at most ``peak_s`` (0.5 s) before it, so the peak of the loading is in, a
+    foot shuffle before the rise is not, nor a second push after seat-off (a larger peak
+    later) — linearly interpolated, at most ``search_s`` (1 s) after it. A fall where the seat
+    would still carry more than ``deficit_share`` (a quarter) of its seated load by the
+    quasi-static balance (``W − F_foot``) and after which the feet take that much more within
+    ``search_s`` is a pause in the loading (a lean, then the lift), not a seat-off: the search
+    goes on from where the rate stops falling. (At seat-off the feet carry ``W + M·a``; after
+    it, only the body's acceleration changes their force.) The rate is the central difference
+    of the force, low-passed at ``rate_cutoff_hz`` (8 Hz, zero-phase Butterworth; None: not;
+    skipped when the recording is too slow for it): a seat's unloading lasts 0.25–1 s, its rate
+    pulse is below ~4 Hz, and differentiation multiplies the noise by 2πf.
+
+    This needs neither the standing load nor the feet reaching it: the level only finds the
+    seated periods (as :func:`seat_offs_from_foot`: the quasi-static seat load ``W − F_foot``
+    above half its 99th percentile for ≥ ``min_loaded_s``, dips shorter than ``min_unloaded_s``
+    merged, at least ``min_seat_share`` of ``W``), where an error in W moves nothing but that
+    half-load time (tested: W 15 % low to 30 % high changes no seat-off). Unit-free (any scale, any plate offset). ``foot_fz`` should be
+    low-pass filtered as the filter step does (20 Hz). Missing samples (NaN): a seated period
+    that ends in a gap, or whose loading has one before the fall, gives no seat-off.
+    """
+    t, f = _clean("foot vertical force (foot_Fz)", time_s, foot_fz)
+    if not 0.0 < rate_share < 1.0:
+        raise SitstandError(f"invalid value {rate_share!r} for rate_share: expected a number between 0 and 1")
+    if not 0.0 <= deficit_share <= 1.0:
+        raise SitstandError(f"invalid value {deficit_share!r} for deficit_share: expected a number from 0 to 1")
+    w = standing_level(t, f)
+    load = w - f
+    top = float(np.nanpercentile(load, 99.0))
+    if not top > min_seat_share * abs(w):
+        return np.array([], float), w
+    seated = np.where(np.isfinite(load), load > 0.5 * top, False)
+    rate = np.gradient(f, t)
+    fs = 1.0 / float(np.median(np.diff(t)))
+    if rate_cutoff_hz is not None and rate_cutoff_hz < 0.4 * fs:  # (a slower recording is smooth enough)
+        rate = filter_force(rate, fs, rate_cutoff_hz)
+    offs = []
+    for s, e in _seated_periods(t, seated, min_loaded_s, min_unloaded_s):
+        if e >= t.size - 1 or not np.isfinite(f[e + 1]):
+            continue  # ends seated, or in a gap (not an unloading)
+        i0 = max(s, int(np.searchsorted(t, t[e] - peak_s)))
+        still = np.nonzero(~(rate[i0:e + 1] > 0))[0]  # the loading: the run of rising force up to e
+        if still.size:
+            i0 += int(still[-1]) + 1
+        x = _end_of_loading(t, f, rate, i0, e, rate_share, search_s, w, deficit_share * top)
+        if np.isfinite(x):
+            offs.append(x)
+    return np.unique(np.array(offs, float)), w
+
+
+def _end_of_loading(t: np.ndarray, f: np.ndarray, rate: np.ndarray, i0: int, e: int, share: float, search_s: float,
+                    w: float, margin: float, max_pauses: int = 5) -> float:
+    """The first time after sample ``e`` that ``rate`` falls through ``share`` of its running
+    peak (from ``i0``), linearly interpolated; NaN when there is none within ``search_s`` or the
+    loading has a gap. A fall is a pause in the loading, not its end, when the foot force there
+    is more than ``margin`` below the standing level ``w`` *and* rises again by more than
+    ``margin`` within ``search_s`` (a second loading: the seat still carried that much); the
+    search then starts again where the rate stops falling, at most ``max_pauses`` times. (Both
+    conditions: a standing level estimated too high alone never makes a pause.)"""
+    for _ in range(max_pauses + 1):
+        i1 = min(t.size, int(np.searchsorted(t, t[max(e, i0)] + search_s, side="right")))
+        finite = np.isfinite(rate[i0:i1])
+        top_so_far = np.maximum.accumulate(np.where(finite, rate[i0:i1], -np.inf))
+        falling = np.nonzero((np.arange(i0, i1) > e) & finite & (top_so_far > 0)
+                             & (rate[i0:i1] < share * top_so_far))[0]
+        if falling.size == 0 or not finite[max(e - i0, 0):falling[0] + 1].all():
+            return float("nan")  # no fall, or a gap in the loading: the seat-off is not known
+        j = i0 + int(falling[0])
+        level = share * top_so_far[j - i0]
+        r0, r1 = rate[j - 1], rate[j]
+        frac = (r0 - level) / (r0 - r1) if np.isfinite(r0) and r0 > level else 1.0
+        x = float(t[j - 1] + frac * (t[j] - t[j - 1]))
+        fx = f[j - 1] + frac * (f[j] - f[j - 1])
+        later = f[j:min(t.size, int(np.searchsorted(t, x + search_s, side="right")))]
+        if not (fx < w - margin and np.nanmax(later, initial=fx) > fx + margin):
+            return x
+        turn = np.nonzero(np.diff(rate[j:i1]) > 0)[0]  # a pause: go on where the rate stops falling
+        if turn.size == 0:
+            return x
+        i0 = e = j + int(turn[0])
+    return float("nan")
 
 
 def seat_offs_from_hip(

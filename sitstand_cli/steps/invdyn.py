@@ -45,6 +45,12 @@ def _pick(a: np.ndarray, j: int) -> np.ndarray:
         return np.nanmean(a, axis=0)
 
 
+def _mean_or_nan(values: list[float]) -> float:
+    """The mean of the finite values; NaN without any (no muscle tracked: a subject without EMG)."""
+    finite = [float(v) for v in values if math.isfinite(float(v))]
+    return float(np.mean(finite)) if finite else math.nan
+
+
 def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
     """The per-repetition figures kept in the summary: skipped samples, reserves per joint, the
     foot-force check and the mean activation tracking error."""
@@ -52,25 +58,88 @@ def _rep_summary(s: dict[str, Any]) -> dict[str, Any]:
            "reserve_samples": s["reserve"]["samples_per_joint"], "reserve_peak_nm": s["reserve"]["peak_nm"],
            "reserve_peak_time_s": s["reserve"]["peak_time_s"],
            "reserve_worst_joint": max(s["reserve"]["peak_nm"], key=lambda j: s["reserve"]["peak_nm"][j]),
-           "tracking_rmse_mean": float(np.nanmean([v for v in s["tracking_rmse"].values() if v is not None] or [np.nan]))}
+           "tracking_rmse_mean": _mean_or_nan([v for v in s["tracking_rmse"].values() if v is not None])}
     if "foot_force_check" in s:
         out["foot_force_rms_share_of_body_weight"] = s["foot_force_check"]["rms_share_of_body_weight"]
     return out
 
 
+def _seat_off_in_window(manifest: dict[str, Any]) -> float:
+    pp = (step_entry(manifest, "segment-phases") or {}).get("parameters", {})
+    return float(pp.get("window_before_s", pp.get("window_s", 1.0)))  # seat-off in window time
+
+
 def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str, np.ndarray], foot: np.ndarray | None,
-                    seg: Any, subject: dict[str, Any]) -> np.ndarray:
-    """(R, T, 2) seat force of every repetition window from the momentum balance (invdyn.py)."""
+                    seg: Any, subject: dict[str, Any], chair: float | None, seat_offs: np.ndarray | None = None) -> np.ndarray:
+    """(R, T, 2) seat force of every repetition window from the momentum balance (invdyn.py);
+    ``chair`` None: the horizontal part ends with the vertical one."""
     from ..dynamics.invdyn import estimate_seat_force, feet_mass_kg
-    from ..model.skeleton import ChairParams
 
     assert foot is not None
-    pp = (step_entry(manifest, "segment-phases") or {}).get("parameters", {})
-    seat_off = float(pp.get("window_before_s", pp.get("window_s", 1.0)))  # seat-off in window time
+    offs = np.full(foot.shape[0], _seat_off_in_window(manifest))
+    if seat_offs is not None and seat_offs.size == offs.size:
+        # per repetition (issue 20: a cycle's seat-off is its phase 2, anywhere in the window, or
+        # absent — a clip that starts already rising: unloaded from its start)
+        offs = np.where(np.isfinite(seat_offs), seat_offs, 0.0)
     feet = feet_mass_kg(subject.get("body_mass_kg"), subject.get("sex"), seg)
-    chair = subject.get("chair_height_m") or ChairParams().height_m
     return np.stack([estimate_seat_force(time, blocks["theta"][j], blocks["dtheta"][j], blocks["ddtheta"][j], foot[j],
-                                         seg, feet, seat_off, chair) for j in range(foot.shape[0])])
+                                         seg, feet, float(offs[j]), chair) for j in range(foot.shape[0])])
+
+
+def _window_seat_offs(dataset: Path, ids: np.ndarray) -> np.ndarray | None:
+    """Seat-off (window time, s; NaN where absent) of the repetitions ``ids`` (rep_id), from
+    phases/repetitions.parquet's phase2_s; None when that table does not give them all."""
+    path = dataset / "phases/repetitions.parquet"
+    if not path.is_file():
+        return None
+    cols, _ = read_arrays(path)
+    if "rep_id" not in cols or "phase2_s" not in cols:
+        return None
+    by_id = dict(zip(np.asarray(cols["rep_id"]).tolist(), np.asarray(cols["phase2_s"], float).tolist()))
+    if not all(int(r) in by_id for r in ids):
+        return None
+    return np.array([by_id[int(r)] for r in ids], float)
+
+
+def _chair_height(manifest: dict[str, Any], time: np.ndarray, theta: np.ndarray, seat: np.ndarray, seg: Any,
+                  subject: dict[str, Any], bucket: list[str]) -> tuple[float, str]:
+    """The chair height above the ankle joint (m) and where it comes from: the subject file's
+    ``chair_height_m``, else the seated hip (:func:`~sitstand_cli.dynamics.invdyn.seated_chair_height`),
+    else SPEC §6's 0.555 m (both said in a warning)."""
+    from ..dynamics.invdyn import SEATED_MARGIN_S, seated_chair_height
+    from ..model.skeleton import ChairParams
+
+    if subject.get("chair_height_m"):
+        return float(subject["chair_height_m"]), "subject file (chair_height_m)"
+    height, n = seated_chair_height(time, theta, seat, seg, _seat_off_in_window(manifest))
+    if math.isfinite(height):
+        how = (f"the seated hip: hip joint centre above the ankle + the seat's compression F_z / k_z, median of "
+               f"{n} samples ≥ {SEATED_MARGIN_S:g} s before seat-off")
+        warn(bucket, f"invdyn: no chair_height_m in subject.toml: the chair is {height:.3f} m above the ankle, from {how}")
+        return height, how
+    default = ChairParams().height_m
+    warn(bucket, f"invdyn: no chair_height_m in subject.toml and no seated samples in the windows: the chair height is "
+                 f"SPEC §6's {default:g} m (give chair_height_m)")
+    return default, "SPEC §6 default (no seated samples)"
+
+
+def _check_estimated_seat(seat: np.ndarray, subject: dict[str, Any], seg: Any, time: np.ndarray,
+                          bucket: list[str]) -> dict[str, Any]:
+    """The plausibility of the estimated seat force of the repetitions' average
+    (:func:`~sitstand_cli.dynamics.invdyn.seat_force_plausibility`); a warning when its horizontal
+    part is a large share of its vertical part."""
+    from ..constants import GRAVITY_M_S2
+    from ..dynamics.invdyn import seat_force_plausibility
+
+    weight = float(subject.get("body_mass_kg") or seg.mass_kg.sum()) * GRAVITY_M_S2
+    check = seat_force_plausibility(_pick(seat, -1), weight)
+    if not check["plausible"]:
+        i = check["at_index"]
+        warn(bucket, f"invdyn: the estimated seat force is implausible: its horizontal part is "
+                     f"{check['max_horizontal_share']:.2f} of its vertical part at window time {time[i]:.3f} s "
+                     f"(F_x = {check['max_horizontal_n']:.0f} N; a seat gives at most ~{check['limit']:g}, friction): "
+                     f"check the chair height (chair_height_m), the forward direction and the foot force's F_x")
+    return check
 
 
 @locked()
@@ -137,14 +206,22 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     if no_data:
         warn(bucket, f"invdyn: no EMG in the windows for {', '.join(no_data)}: free in the QP")
     subject = manifest.get("subject", {})
+    seat_check = None
     if has_seat:
         seat = _window_arrays(cols, rep, "", ["seat_Fx", "seat_Fz"])
         seat_source = "measured"
+        chair_h, chair_source = _chair_height(manifest, time, blocks["theta"], seat, seg, subject, bucket)
     else:
-        seat = _estimated_seat(manifest, time, blocks, foot, seg, subject)
+        given = subject.get("chair_height_m")
+        offs = _window_seat_offs(dataset, ids)
+        seat = _estimated_seat(manifest, time, blocks, foot, seg, subject, given, offs)
+        chair_h, chair_source = _chair_height(manifest, time, blocks["theta"], seat, seg, subject, bucket)
+        if not given:  # the horizontal part acts while the hip is below the chair found
+            seat = _estimated_seat(manifest, time, blocks, foot, seg, subject, chair_h, offs)
         seat_source = ("estimated from the whole body's momentum balance (F_seat = Σ m_k a_k − M g − F_foot, "
                        "zero from seat-off on): no seat force was measured")
         warn(bucket, f"invdyn: seat force {seat_source}")
+        seat_check = _check_estimated_seat(seat, subject, seg, time, bucket)
     series: list[tuple[int, int]] = [(-1, -1)] + ([(int(r), j) for j, r in enumerate(ids)] if params.per_repetition else [])
     results = {}
     skipped: list[int] = []
@@ -215,6 +292,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
         warn(bucket, "invdyn: activations m' of the repetitions' average only; "
                       "'extract-synergies --source invdyn' then has one repetition (use --per-repetition for the ANOVA)")
     summary = {"average": results[-1].summary, "segment_params": seg.as_dict(), "seat_force_source": seat_source,
+               "chair_height_m": chair_h, "chair_height_source": chair_source, "seat_force_check": seat_check,
                "emg_model_map": {"feeds": mmap.feeds, "source": mmap.source,
                                  "free": [m for i, m in enumerate(MUSCLES) if not tracked[i]],
                                  "free_muscle_weight": params.free_muscle_weight},

@@ -58,6 +58,13 @@ def _segment_params_from(d: dict[str, Any]) -> Any:
                          name=str(d.get("name", "from invdyn")))
 
 
+def _chair_height(params: SimulateParams, manifest: dict[str, Any]) -> float:
+    """The simulated chair's height above the ankle, m: ``--chair-height-m``, else the subject
+    file's, else the one invdyn used (found from the seated hip), else SPEC §6's 0.555 m."""
+    return float(params.chair_height_m or manifest.get("subject", {}).get("chair_height_m")
+                 or ((step_entry(manifest, "invdyn") or {}).get("summary") or {}).get("chair_height_m") or 0.555)
+
+
 def _design_postures(theta: np.ndarray, seg: Any, chair_h: float, n: int) -> tuple[np.ndarray, int]:
     """Sample indices of ``n`` postures from seat-off (the first sample with the target hip above
     the chair) to the end of the window (standing); and the seat-off index."""
@@ -80,6 +87,24 @@ def _average_activation(dataset: Path, time: np.ndarray) -> np.ndarray:
     return np.clip(np.nan_to_num(np.column_stack(cols)), 0.0, 1.0)
 
 
+def _chair_height(params: SimulateParams, manifest: dict[str, Any]) -> float:
+    """H: the parameter when given (0 too: a value, which simulate refuses, not "unset"), else the
+    subject file's, else 0.555 m."""
+    if params.chair_height_m is not None:
+        return float(params.chair_height_m)
+    return manifest.get("subject", {}).get("chair_height_m") or 0.555
+
+
+def _first_repeated(values: tuple[int, ...]) -> int | None:
+    """The first value of ``values`` that occurs twice, or None (linear in their number)."""
+    seen: set[int] = set()
+    for v in values:
+        if v in seen:
+            return v
+        seen.add(v)
+    return None
+
+
 @locked()
 def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: bool = False) -> StepResult:
     """Forward simulation driven by the synergies, its errors, verdict and torque shares; with
@@ -91,6 +116,11 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
 
     dataset = Path(dataset)
     params = params or SimulateParams()
+    conditions = sweep_grid(list(params.sweep)) if params.sweep else []  # checked before any work
+    repeated = _first_repeated(params.drop_synergies)
+    if repeated is not None:
+        raise SitstandError(f"invalid value {repeated} for --drop-synergy: given more than once "
+                            f"({len(params.drop_synergies)} values in all)")
     manifest = load_manifest(dataset)
     _require(manifest, dataset, "simulate", "invdyn")
     if params.synergy_source not in ("invdyn", "emg"):
@@ -177,8 +207,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     base_scale = np.full(n, params.synergy_scale)
     base_scale[[k - 1 for k in params.drop_synergies]] = 0.0
 
-    conditions = sweep_grid(list(params.sweep)) if params.sweep else []
-    chair_h = params.chair_height_m or manifest.get("subject", {}).get("chair_height_m") or 0.555
+    chair_h = _chair_height(params, manifest)
     preset = PRESETS[params.preset]
     viscosity = (params.viscosity_nms_per_rad if params.viscosity_nms_per_rad is not None
                  else float(np.asarray(preset.viscosity)[0]))
