@@ -27,7 +27,8 @@ ALLOWED = {
     "trials": {"_common", "files"},
     "rises": {"_common", "files"},
     "opencap": {"_common", "files", "markers"},
-    "__init__": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "files", "trials", "rises", "opencap"},
+    "emg_only": {"_common", "drive", "files"},
+    "__init__": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "files", "trials", "rises", "opencap", "emg_only"},
 }
 
 #: Names imported from sitstand_cli.synth outside the package (tests, benchmarks, scripts, cli.py).

@@ -30,7 +30,7 @@ ROLES = ("sts", "mvc", "empty_chair", "static")
 _TOP_KEYS = {"format", "subject", "recording", "emg", "markers", "force"}
 _SUBJECT_KEYS = {"id", "body_mass_kg", "height_m", "sex", "chair_height_m"}
 _RECORDING_KEYS = {"name", "file", "importer", "options", "force_file", "force_importer",
-                   "force_options", "force_time_offset_s", "role", "cycles", "reference_angles"}
+                   "force_options", "force_time_offset_s", "role", "cycles", "reference_angles", "cycles_file"}
 
 #: Human ranges of the subject's numbers (inclusive); outside them the subject file is refused
 #: unless ``allow_implausible`` (then a warning). Wide on purpose: a small child of 10 kg and
@@ -42,6 +42,29 @@ PLAUSIBLE_RANGES: dict[str, tuple[float, float, str]] = {
     "height_m": (0.7, 2.5, "m"),
     "chair_height_m": (0.1, 1.5, "m"),
 }
+
+#: Ranges of the subject file's other numbers (of their magnitude; inclusive). An MVC value is in
+#: the raw EMG channel's unit: 1e-9 to 1e9 holds volts (MVC amplitudes of 1e-5 V to 1e-2 V),
+#: millivolts, microvolts and ADC counts alike, and keeps the normalised EMG (EMG / MVC) finite.
+#: A force scale converts the channel's unit to newtons: 1e-6 to 1e6 N per unit holds amplifier
+#: gains in N/V (100–5000), N/mV and counts; 0 is refused (it would erase the channel), a negative
+#: factor flips the sign. An offset (subtracted before scaling, in the channel's unit) is at most
+#: 1e9; a recording's ``force_time_offset_s`` at most a day. Outside them it is a wrong unit or a
+#: typo (1e-300, 1e300), refused in one line.
+NUMBER_RANGES: dict[str, tuple[float, float, str]] = {
+    "emg.mvc": (1e-9, 1e9, "in the EMG channel's raw unit (V, mV, µV or counts)"),
+    "force.scale": (1e-6, 1e6, "N per unit of the channel, in magnitude; negative flips the sign"),
+    "force.offset": (0.0, 1e9, "in the channel's unit, in magnitude"),
+    "force_time_offset_s": (0.0, 86_400.0, "s, in magnitude: a day"),
+}
+
+
+def _check_range(c: "_Checker", key: str, value: float, table: str) -> float:
+    """``value`` (finite already) within :data:`NUMBER_RANGES` ``[table]`` in magnitude."""
+    lo, hi, what = NUMBER_RANGES[table]
+    if not lo <= abs(value) <= hi:
+        raise c.fail(key, f"{value!r} is outside {lo:g}…{hi:g} ({what}): a wrong unit or a typo?")
+    return value
 
 
 @dataclass(frozen=True)
@@ -62,6 +85,9 @@ class RecordingSpec:
     cycles: str | None = None
     #: an OpenSim IK ``.mot`` of this trial (joint angles), shown against ours by ``report``
     reference_angles: Path | None = None
+    #: a cycle-times file (one row per cycle start, :mod:`sitstand_cli.io.cycles`): its cycles
+    #: become the recording's ``cycle_start`` / ``cycle_end`` events at ingest
+    cycles_file: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -71,8 +97,10 @@ class Subject:
     folder: Path
     path: Path
     id: str
-    body_mass_kg: float
-    height_m: float
+    #: None when the subject file gives none: an EMG-only subject needs neither (invdyn and
+    #: simulate do, and say so)
+    body_mass_kg: float | None
+    height_m: float | None
     sex: str | None
     chair_height_m: float | None
     recordings: tuple[RecordingSpec, ...]
@@ -192,8 +220,11 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
     subj = c.table(data, "subject", required=True)
     c.unknown(subj, _SUBJECT_KEYS, "subject.")
     sid = c.string(subj, "id", "subject.")
-    mass = c.number(subj, "body_mass_kg", "subject.")
-    height = c.number(subj, "height_m", "subject.")
+    # optional for an EMG-only subject ([emg] without [markers] and [force]): the steps that need
+    # them (invdyn, simulate) say so; required as soon as the file maps markers or forces
+    emg_only = bool(c.table(data, "emg")) and not c.table(data, "markers") and not c.table(data, "force")
+    mass = c.number(subj, "body_mass_kg", "subject.", required=not emg_only)
+    height = c.number(subj, "height_m", "subject.", required=not emg_only)
     sex = c.string(subj, "sex", "subject.", required=False)
     if sex is not None and sex not in ("male", "female"):
         raise c.fail("subject.sex", f"expected 'male' or 'female', found {sex!r}")
@@ -238,6 +269,8 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
                 num = c.number(value, chan, f"force.{key}.", positive=False)
                 if key == "scale" and num == 0:
                     raise c.fail(f"force.scale.{chan}", "expected a non-zero factor (negative flips the sign)")
+                if num != 0:
+                    _check_range(c, f"force.{key}.{chan}", num, f"force.{key}")
                 (scale if key == "scale" else offset)[chan] = num  # type: ignore[assignment]
             continue
         if key not in FORCE_CHANNELS:
@@ -285,6 +318,9 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
         if "reference_angles" in rec:
             reference = c.inside(folder, c.string(rec, "reference_angles", where),  # type: ignore[arg-type]
                                  where + "reference_angles")
+        cycles_file = None
+        if "cycles_file" in rec:
+            cycles_file = c.inside(folder, c.string(rec, "cycles_file", where), where + "cycles_file")  # type: ignore[arg-type]
         for opt in ("options", "force_options"):
             if opt in rec and not isinstance(rec[opt], dict):
                 raise c.fail(where + opt, "expected a table")
@@ -303,10 +339,11 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
             force_file=force_file,
             force_importer=c.string(rec, "force_importer", where, required=False),
             force_options=dict(rec.get("force_options", {})),
-            force_time_offset_s=c.number(rec, "force_time_offset_s", where, required=False,
-                                         positive=False, default=0.0),  # type: ignore[arg-type]
+            force_time_offset_s=_check_range(c, f"{where}force_time_offset_s", c.number(  # type: ignore[arg-type]
+                rec, "force_time_offset_s", where, required=False, positive=False, default=0.0), "force_time_offset_s"),
             cycles=cycles,
             reference_angles=reference,
+            cycles_file=cycles_file,
         ))
     return Subject(folder=folder, path=path, id=sid, body_mass_kg=mass, height_m=height,  # type: ignore[arg-type]
                    sex=sex, chair_height_m=chair, recordings=tuple(recordings), emg=emg, mvc=mvc,
@@ -350,7 +387,7 @@ def _emg_tables(c: _Checker, emg_table: dict[str, Any]) -> tuple[dict[str, str],
         if muscle not in emg:
             raise c.fail(f"emg.mvc.{muscle}", f"an MVC value for a muscle not mapped in [emg] (add {muscle} = \"<channel>\" "
                                               f"to [emg]; listed: {', '.join(emg) or 'none'})")
-        mvc[muscle] = c.number(mvc_table, muscle, "emg.mvc.")  # type: ignore[assignment]
+        mvc[muscle] = _check_range(c, f"emg.mvc.{muscle}", c.number(mvc_table, muscle, "emg.mvc."), "emg.mvc")  # type: ignore[arg-type]
     map_table = emg_table.get("model_map", {})
     if not isinstance(map_table, dict):
         raise c.fail("emg.model_map", "expected a table of recorded muscle = model muscle")

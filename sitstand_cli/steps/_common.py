@@ -14,8 +14,14 @@ import numpy as np
 
 from ..constants import MUSCLES
 from ..errors import SitstandError
-from ..guard import check_types, load_config_file
+from ..guard import load_config_file
 from ..io.store import sha256_file, step_entry, verify_inputs
+from ..params import allows_none, check_params, declarations
+
+#: Joint viscosity B, N·m·s/rad (invdyn's and simulate's ``viscosity_nms_per_rad``): 0 (the
+#: paper) to 100, ten times SPEC §9's 10; measured joint viscosities are below 10, and more makes
+#: the forward simulation's RK4 step stiff.
+VISCOSITY_NMS_PER_RAD = (0.0, 100.0)
 
 
 @dataclass
@@ -64,8 +70,10 @@ class StepSpec:
 
 def emg_muscles(manifest: dict[str, Any]) -> list[str]:
     """The recorded muscles of a dataset, in the subject file's order (the model's 13 for a
-    dataset ingested before any muscle set was allowed)."""
+    dataset ingested before any muscle set was allowed; none for a subject without EMG)."""
     subject = manifest.get("subject", {})
+    if isinstance(subject.get("emg_muscles"), list) and not subject["emg_muscles"] and not subject.get("emg_map"):
+        return []  # a subject without EMG: no muscle is recorded (every model muscle free in invdyn)
     return list(subject.get("emg_muscles") or subject.get("emg_map") or MUSCLES)
 
 
@@ -95,18 +103,42 @@ def _require(manifest: dict[str, Any], dataset: Path, step: str, needs: str) -> 
         raise SitstandError(f"{dataset}: '{step}' needs the outputs of '{needs}'; run 'sitstand {needs}' first")
 
 
+def missing_body(manifest: dict[str, Any]) -> list[str]:
+    """The subject-file keys of the body (``body_mass_kg``, ``height_m``) the dataset lacks (an
+    EMG-only subject's file may give neither)."""
+    subject = manifest.get("subject") or {}
+    # ingest writes both keys (None when not given); a dataset without them predates EMG-only subjects
+    return [k for k in ("body_mass_kg", "height_m") if k in subject and subject[k] is None]
+
+
+def _require_body(manifest: dict[str, Any], dataset: Path, step: str) -> None:
+    """One line when the subject has no body mass or height: ``step`` (invdyn, simulate) needs them."""
+    missing = missing_body(manifest)
+    if missing:
+        raise SitstandError(f"{dataset}: '{step}' needs the subject's {' and '.join(missing)}: the subject file gives "
+                            f"none (add them under [subject] in subject.toml and run 'sitstand ingest' again)")
+
+
 def _override(params: Any, values: dict[str, Any], source: str, step: str) -> Any:
-    """A copy of the parameter dataclass ``params`` with ``values`` set; unknown names are an
-    error naming them; the string "none" means None (a filter switched off)."""
-    names = {f.name for f in fields(params)}
+    """A copy of the parameter dataclass ``params`` with ``values`` set, checked against the
+    fields' declarations (:func:`sitstand_cli.params.check_params`); unknown names are an error
+    naming them; the string "none" (any case) means None where the field allows None (a filter
+    switched off) and "none" is not one of its words (segment-phases' ``tare`` and
+    ``anatomical_zero``, whose modes include "none")."""
+    decls = declarations(type(params))
     for key in values:
-        if key not in names:
-            raise SitstandError(f"{source}: unknown {step} parameter {key!r} (expected one of {', '.join(sorted(names))})")
-    clean = {k: (None if isinstance(v, str) and v.lower() == "none" else v) for k, v in values.items()}
+        if key not in decls:
+            raise SitstandError(f"{source}: unknown {step} parameter {key!r} (expected one of {', '.join(sorted(decls))})")
+
+    def none(key: str, value: Any) -> bool:
+        decl, tp, _ = decls[key]
+        return (isinstance(value, str) and value.lower() == "none" and allows_none(tp)
+                and "none" not in (decl.choices if decl else ()))
+
+    clean = {k: (None if none(k, v) else v) for k, v in values.items()}
     # a TOML array for a tuple parameter (drop_synergies, sweep): the dataclasses hold tuples
     clean = {k: tuple(v) if isinstance(v, list) and isinstance(getattr(params, k), tuple) else v for k, v in clean.items()}
-    check_types(params, clean, source, step)
-    return replace(params, **clean)
+    return check_params(replace(params, **clean), step, source)
 
 
 def load_config(path: Path | None, section: str) -> dict[str, Any]:

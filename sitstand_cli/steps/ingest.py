@@ -74,7 +74,8 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
     subject = load_subject(folder, allow_implausible=allow_implausible)
     files: list[Path] = [subject.path]
     for spec in subject.recordings:
-        for f, key in ((spec.file, "file"), (spec.force_file, "force_file"), (spec.reference_angles, "reference_angles")):
+        for f, key in ((spec.file, "file"), (spec.force_file, "force_file"), (spec.reference_angles, "reference_angles"),
+                       (spec.cycles_file, "cycles_file")):
             if f is None:
                 continue
             if not f.is_file():
@@ -109,6 +110,7 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
         for spec in subject.recordings
     }
     manifest["steps"] = []  # a new ingest invalidates every later step
+    manifest.pop("chain_skipped", None)  # and what `run` skipped for the old inputs (it decides again)
     save_manifest(out, manifest)
     record_step(out, manifest, STEP, params, hashes, outputs, bucket,
                 summary={"recordings": len(subject.recordings)})
