@@ -16,7 +16,7 @@ from ..io.lock import locked
 from ..io.subject import PLAUSIBLE_RANGES
 from ..params import check_params, param
 from ..io.store import Staging, load_manifest, read_arrays, record_step, step_entry, step_is_current
-from ._common import VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _hashes, _muscles, _override, _require, _window_arrays, emg_model_map, synergy_step
+from ._common import VISCOSITY_NMS_PER_RAD, StepResult, _require_body, StepSpec, _hashes, _muscles, _override, _require, _window_arrays, emg_model_map, synergy_step
 
 
 # -- simulate ---------------------------------------------------------------------------------
