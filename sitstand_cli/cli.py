@@ -500,7 +500,7 @@ def synth(
     n_synergies: Optional[int] = typer.Option(None, "--synergies", help="Number of planted synergies, 1-4 (default 4)."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file for the plausibility check (default: the packaged one)."),
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Write the subject even if the muscles cannot produce its motion (a warning instead of an error)."),
-    layout: str = typer.Option("lab", "--layout", help="'lab' (subject.toml, C3D recordings of several sit-to-stands with a seat and a foot force, force CSV; default), 'opencap' (an OpenCap session: TRC, GRF and IK .mot, sessionMetadata.yaml; no EMG, no seat sensor; then `sitstand init`), 'trials' (one C3D clip per rise, starting already rising, with Seating/Standing events and a foot force; --repetitions clips) or 'emg-only' (one raw-EMG CSV per rise, 2 kHz, 8 muscles × 2 legs, no markers or force; --recordings files; then `sitstand init`). docs/synth.md."),
+    layout: str = typer.Option("lab", "--layout", help="'lab' (subject.toml, C3D recordings of several sit-to-stands with a seat and a foot force, force CSV; default), 'opencap' (an OpenCap session: TRC, GRF and IK .mot, sessionMetadata.yaml; no EMG, no seat sensor; then `sitstand init`), 'trials' (one C3D clip per rise, starting already rising, with Seating/Standing events and a foot force; --repetitions clips) 'emg-only' (one raw-EMG CSV per rise, 2 kHz, 8 muscles × 2 legs, no markers or force; --recordings files; then `sitstand init`) or 'chair' (a sensorised chair's feet plate: one CSV of the feet's vertical force in raw volts per recording, --repetitions rises each, no markers or EMG; then `sitstand init`). docs/synth.md."),
 ) -> None:
     """Write a synthetic subject folder whose every hidden quantity is known (ground truth included)."""
     from .synth import make_subject, make_trials_subject
@@ -513,6 +513,17 @@ def synth(
         out.print(f"wrote {len(eo.files)} EMG-only file(s) in {escape(str(eo.folder))} (one sit-to-stand each, "
                   f"{len(eo.channels)} channels at 2 kHz); ground truth in {escape(str(eo.truth_json))}; "
                   f"then: sitstand init {escape(str(eo.folder))}/*.csv --out SUBJECT", soft_wrap=True)
+        return
+    if layout == "chair":
+        from .synth import make_chair_subject
+
+        if duration_s is not None or n_synergies is not None or sex is not None or muscles is not None:
+            _error("--duration-s, --synergies, --sex and --muscles are not options of --layout chair (forces only)")
+        folder = _call(make_chair_subject, out_dir, seed=seed, recordings=1 if recordings is None else recordings,
+                       n_rises=repetitions, **_overrides(body_mass_kg=body_mass_kg, height_m=height_m))
+        out.print(f"wrote sensorised-chair recordings in {escape(str(folder))} (feet plate only, raw volts: no \\"
+                  f"[force.scale]); ground truth in {escape(str(folder / 'truth.json'))}; "
+                  f"then: sitstand init {escape(str(folder))}/chair*.csv --out SUBJECT", soft_wrap=True)
         return
     if layout == "opencap":
         from .synth import make_opencap_session
@@ -537,7 +548,7 @@ def synth(
                        **_overrides(duration_s=duration_s, body_mass_kg=body_mass_kg, height_m=height_m,
                                     sex=sex, n_synergies=n_synergies, muscles=muscles))
     else:
-        _error(f"invalid value {layout!r} for --layout: expected 'lab', 'opencap', 'trials' or 'emg-only'")
+        _error(f"invalid value {layout!r} for --layout: expected 'lab', 'opencap', 'trials', 'emg-only' or 'chair'")
     out.print(f"wrote synthetic subject {escape(str(result.subject_file))} ({len(result.recordings)} recording(s)); "
               f"ground truth in {escape(str(result.truth_json))}")
 

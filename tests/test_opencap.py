@@ -377,7 +377,7 @@ def test_synth_layout_option_is_checked(tmp_path: Path) -> None:
     from sitstand_cli.cli import app
 
     res = CliRunner().invoke(app, ["synth", "--layout", "vicon", "--out", str(tmp_path / "s")])
-    assert res.exit_code == 1 and "invalid value 'vicon' for --layout: expected 'lab', 'opencap', 'trials' or 'emg-only'" in res.output
+    assert res.exit_code == 1 and "invalid value 'vicon' for --layout: expected 'lab', 'opencap', 'trials', 'emg-only' or 'chair'" in res.output
     assert not (tmp_path / "s").exists()
 
 

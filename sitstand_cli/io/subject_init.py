@@ -451,6 +451,8 @@ def guess(recs: Sequence[Recording]) -> Guess:
         info = rec.metadata.get("subject", {}) if isinstance(rec.metadata.get("subject"), dict) else {}
         g.body_mass_kg = g.body_mass_kg or info.get("body_mass_kg")
         g.height_m = g.height_m or info.get("height_m")
+    force_labels = set(g.force_channels.values())  # a channel mapped as a force is no unmapped EMG channel
+    g.emg_unmapped = [lab for lab in g.emg_unmapped if lab not in force_labels]
     return g
 
 
@@ -629,10 +631,14 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
             L.append(f"# events in the file: {shown}{more} (stored with the recording)")
         L.append("")
     L.append("[markers]                  # landmark = marker labels (left/right averaged)")
+    no_markers = not g.landmarks and all(rec.markers is None for _, rec in files)
     if emg_only:
         L.append("# none: the files hold EMG only (no markers, no force): the EMG synergies need neither; "
                  "`sitstand run` skips invdyn and simulate")
-    for lm in ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder", "thorax") if not emg_only else ():
+    elif no_markers:  # e.g. a sensorised chair's force files (issue 20, protocol 4)
+        L.append("# none in the files: segment-phases finds the seat-offs from the force alone (phases 1, 3, 4 "
+                 "missing); `sitstand run` skips invdyn and simulate")
+    for lm in ("ankle", "knee", "trochanter", "asis", "posterior", "shoulder", "thorax") if not (emg_only or no_markers) else ():
         if lm in g.landmarks:
             L.append(f"{lm} = {_list(g.landmarks[lm])}")
         elif lm in REQUIRED_LANDMARKS:
