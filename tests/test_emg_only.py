@@ -11,7 +11,6 @@ import re
 import shutil
 import tomllib
 import warnings
-from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -26,14 +25,9 @@ from sitstand_cli.io.cycles import CYCLE_END, CYCLE_START, cycle_events, is_cycl
 from sitstand_cli.io.store import load_manifest, read_arrays, save_manifest
 from sitstand_cli.io.subject import load_subject
 from sitstand_cli.recording import Recording, Stream
-from sitstand_cli.steps import PhaseParams
 
 runner = CliRunner()
 FAST = {"synergies": {"restarts": 2, "n_max": 5}}
-#: segment-phases takes a pre-cut file or a cycles file's cycles as repetitions only with h3's
-#: ``--cycles`` (issue 20 item 5); until that is merged the end-to-end runs cannot segment.
-needs_cycles = pytest.mark.skipif("cycles" not in {f.name for f in fields(PhaseParams)},
-                                  reason="needs segment-phases --cycles (h3-cycles, issue 20 item 5)")
 
 
 def _invoke(*args: str):
@@ -525,7 +519,7 @@ def test_synth_emg_only_layout(tmp_path: Path) -> None:
     assert bad.exit_code == 1 and "invalid value 'emg' for --layout" in bad.stderr
 
 
-# -- end to end: init → run → report (needs segment-phases --cycles) ------------------------------
+# -- end to end: init → run → report (segment-phases' cycles) --------------------------------------
 
 def test_emg_only_run_skips_the_dynamics_with_reasons(tmp_path: Path) -> None:
     """`run` on an EMG-only subject: ingest, filter, segment-phases, the EMG synergies and the
@@ -542,11 +536,10 @@ def test_emg_only_run_skips_the_dynamics_with_reasons(tmp_path: Path) -> None:
                                                   "simulate")}}
     assert load_manifest(Path(outcome.dataset))["chain_skipped"] == outcome.skipped
     assert outcome.steps["ingest"] == "done" and outcome.steps["filter"] == "done"
-    if outcome.ok:  # with segment-phases --cycles: every later step ran or was skipped
-        assert {s for s, v in outcome.steps.items() if v == "skipped"} == set(outcome.skipped)
+    assert outcome.ok, outcome.error  # segment-phases takes each whole file as a repetition (cycles)
+    assert {s for s, v in outcome.steps.items() if v == "skipped"} == set(outcome.skipped)
 
 
-@needs_cycles
 def test_emg_only_synth_cycles_through_run_to_a_report(tmp_path: Path) -> None:
     from sitstand_cli.synth import make_emg_only
 
@@ -564,7 +557,6 @@ def test_emg_only_synth_cycles_through_run_to_a_report(tmp_path: Path) -> None:
     assert (ds / "report" / "report.html").is_file()
 
 
-@needs_cycles
 def test_musclesynergies_raw_cycles_through_run_to_a_report(tmp_path: Path) -> None:
     src = shared_file("external/musclesyneRgies/RAW_DATA_ID0012_TW_01_emg.csv")
     cyc = src.with_name("RAW_DATA_ID0012_TW_01_cycles.csv")
