@@ -194,3 +194,15 @@ def test_chair_feet_plate_from_init_to_a_report(tmp_path: Path) -> None:
         assert found.size == 3
         np.testing.assert_allclose(found, rec["seat_off_s"], rtol=0, atol=0.030)
     assert _summary(ds)["repetitions"]["n"] == 6
+
+
+def test_synth_chair_layout_refuses_the_options_it_has_not(tmp_path: Path) -> None:
+    res = _invoke("synth", "--layout", "chair", "--out", tmp_path / "c", "--synergies", "3")
+    assert res.exit_code == 1 and not (tmp_path / "c").exists()
+    assert "--duration-s, --synergies, --sex and --muscles are not options of --layout chair" in res.stderr
+    _ok(_invoke("synth", "--layout", "chair", "--out", tmp_path / "a", "--repetitions", "2", "--seed", "3"))
+    _ok(_invoke("synth", "--layout", "chair", "--out", tmp_path / "b", "--repetitions", "2", "--seed", "3"))
+    assert (tmp_path / "a/chair01.csv").read_bytes() == (tmp_path / "b/chair01.csv").read_bytes()  # same seed
+    truth = json.loads((tmp_path / "a/truth.json").read_text())
+    assert truth["volts_per_newton"] == 0.025 and len(truth["recordings"]) == 1
+    assert len(truth["recordings"][0]["seat_off_s"]) == 2
