@@ -206,3 +206,32 @@ def test_synth_chair_layout_refuses_the_options_it_has_not(tmp_path: Path) -> No
     truth = json.loads((tmp_path / "a/truth.json").read_text())
     assert truth["volts_per_newton"] == 0.025 and len(truth["recordings"]) == 1
     assert len(truth["recordings"][0]["seat_off_s"]) == 2
+
+
+@pytest.mark.parametrize("subject", ["01", "03"])
+def test_eurobench_feet_plate_only_from_init_to_a_report(tmp_path: Path, subject: str) -> None:
+    """The shared Eurobench chair as a feet-plate-only lab has it: a copy (in tmp_path) without
+    the seat plate's columns, in its raw volts. init → the mass and height → run: the five
+    seat-offs within 30 ms of the seat plate's own (SPEC §4 on the seat force, 0.025 V/N)."""
+    from sitstand_cli.signals.filters import filter_force
+    from sitstand_cli.signals.phases import find_seat_offs, tare_seat
+
+    d = pd.read_csv(shared_file(f"external/eurobench_pi_bench/subject_{subject}_5sts_chair_raw_01.csv"))
+    feet = d[[c for c in d.columns if not c.endswith("_seat")]]
+    (tmp_path / "lab").mkdir()
+    feet.to_csv(tmp_path / "lab" / "sts.csv", index=False)
+    _ok(_invoke("init", tmp_path / "lab" / "sts.csv", "--out", tmp_path / "S"))
+    toml = tmp_path / "S" / "subject.toml"
+    text = toml.read_text()
+    assert 'foot_Fz = "Fz_feet"' in text and "seat_F" not in text.split("[force]")[1].split("# seat =")[0]
+    text = re.sub(r"^# body_mass_kg = .*$", "body_mass_kg = 70.0", text, flags=re.M)
+    toml.write_text(re.sub(r"^# height_m = .*$", "height_m = 1.70", text, flags=re.M))
+    res, ds = _run(tmp_path / "S", tmp_path)
+    assert set(_skipped(res.stdout, "S")) == {"extract-synergies:emg", "invdyn", "extract-synergies:invdyn",
+                                              "extract-synergies:invdyn_strength", "simulate"}
+    t = d["time"].to_numpy(float)
+    seat = filter_force(d["Fz_seat"].to_numpy(float) / 0.025, 1.0 / np.mean(np.diff(t)), 20.0)
+    reference = find_seat_offs(t, tare_seat(seat, t, "auto")[0])
+    found = pd.read_parquet(ds / "phases" / "repetitions.parquet")["seat_off_s"].to_numpy()
+    assert reference.size == 5 and found.size == 5
+    np.testing.assert_allclose(found, reference, rtol=0, atol=0.030)
