@@ -6,7 +6,9 @@ smooth-step, :class:`_Channel`)."""
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -107,3 +109,15 @@ class _Channel:
 
 def _sorted(t: np.ndarray) -> bool:
     return t.size < 2 or bool(np.all(np.diff(t) >= 0))
+
+
+def _output_target(out_dir: str | Path, overwrite: bool) -> Path:
+    """The absolute folder a synth layout writes: refused in one line when it exists and is not a
+    folder, or holds files and ``overwrite`` is not set (every layout's staging then renames into it)."""
+    target = Path(os.path.abspath(out_dir))
+    if target.exists() or target.is_symlink():
+        if not target.is_dir():
+            raise SitstandError(f"output folder {out_dir} exists and is not a folder")
+        if any(target.iterdir()) and not overwrite:
+            raise SitstandError(f"output folder {out_dir} is not empty (use overwrite)")
+    return target

@@ -30,7 +30,7 @@ import numpy as np
 from sitstand_cli.constants import MUSCLES
 from sitstand_cli.errors import SitstandError
 
-from ._common import PAPER_PHASES_S, WINDOW_HALF_S
+from ._common import _output_target, PAPER_PHASES_S, WINDOW_HALF_S
 from .drive import _bandlimited_noise, _synergy_coefficients, planted_synergies
 from .files import _move_into_place, _umask
 
@@ -112,12 +112,7 @@ def make_emg_only(out_dir: str | Path, *, seed: int = 0, recordings: int = 6, n_
              "C_normalised": truth_c, "C_grid": "200 points from the file's start (0) to its end (1)",
              "emg_mv": emg_mv, "noise_mv": noise_mv}
     out = Path(out_dir)
-    target = Path(os.path.abspath(out))
-    if target.exists() or target.is_symlink():
-        if not target.is_dir():
-            raise SitstandError(f"output folder {out} exists and is not a folder")
-        if any(target.iterdir()) and not overwrite:
-            raise SitstandError(f"output folder {out} is not empty (use overwrite)")
+    target = _output_target(out, overwrite)
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.staging-", dir=target.parent))
     try:

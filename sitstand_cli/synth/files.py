@@ -22,7 +22,7 @@ from sitstand_cli.model import skeleton as sk
 from sitstand_cli.model.muscles import MuscleParams
 from sitstand_cli.model.segments import de_leva
 
-from ._common import (_DEG, EMG_RATE_HZ, FORCE_COLUMNS, FORCE_RATE_HZ, MARKER_LABELS, MARKER_MAP, MARKER_RATE_HZ,
+from ._common import (_DEG, _output_target, EMG_RATE_HZ, FORCE_COLUMNS, FORCE_RATE_HZ, MARKER_LABELS, MARKER_MAP, MARKER_RATE_HZ,
                       WINDOW_HALF_S)
 from .capacity import _capacity_figures
 from .design import (_POSES, _SEATED_COP_X_M, _STAND_DEG, _STD_DEG, REF_HEIGHT_M, _body_chair, _resolve_muscles,
@@ -200,12 +200,7 @@ def make_subject(
         mp = None
     muscle_info["checked"] = bool(check_muscles)
     out = Path(out_dir)
-    target = Path(os.path.abspath(out))
-    if target.exists() or target.is_symlink():
-        if not target.is_dir():
-            raise SitstandError(f"output folder {out} exists and is not a folder")
-        if any(target.iterdir()) and not overwrite:
-            raise SitstandError(f"output folder {out} is not empty (use overwrite)")
+    target = _output_target(out, overwrite)
     parent = target.parent
     created = []  # parent folders this call creates (removed again on failure)
     p = parent

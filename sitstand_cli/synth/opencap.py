@@ -51,7 +51,7 @@ from sitstand_cli.errors import SitstandError
 from sitstand_cli.model import skeleton as sk
 from sitstand_cli.model.segments import SegmentParams
 
-from ._common import MARKER_LABELS, MARKER_RATE_HZ
+from ._common import _output_target, MARKER_LABELS, MARKER_RATE_HZ
 from .files import _move_into_place, _umask, make_subject
 from .markers import PELVIS_TILT_RAD
 
@@ -104,12 +104,7 @@ def make_opencap_session(out_dir: str | Path, *, overwrite: bool = False, name: 
     options.pop("recordings", None)
     if not (isinstance(name, str) and name and all(c.isalnum() or c in "-_" for c in name)):
         raise SitstandError(f"synth --layout opencap: trial name {name!r}: use letters, digits, '-' and '_'")
-    target = Path(os.path.abspath(out_dir))
-    if target.exists() or target.is_symlink():
-        if not target.is_dir():
-            raise SitstandError(f"output folder {out_dir} exists and is not a folder")
-        if any(target.iterdir()) and not overwrite:
-            raise SitstandError(f"output folder {out_dir} is not empty (use overwrite)")
+    target = _output_target(out_dir, overwrite)
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.staging-", dir=target.parent))
     try:

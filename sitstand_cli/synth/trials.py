@@ -24,7 +24,8 @@ import numpy as np
 from sitstand_cli.constants import MUSCLES
 from sitstand_cli.errors import SitstandError
 
-from ._common import EMG_RATE_HZ, FORCE_COLUMNS, MARKER_LABELS, MARKER_MAP, MARKER_RATE_HZ, WINDOW_HALF_S
+from ._common import (_output_target, EMG_RATE_HZ, FORCE_COLUMNS, MARKER_LABELS, MARKER_MAP, MARKER_RATE_HZ,
+                      WINDOW_HALF_S)
 from .files import SynthResult, _move_into_place, _toml_value, _umask, make_subject
 
 #: The smallest body whose motion the packaged (adult, unscaled: issue 21) muscles can produce:
@@ -97,12 +98,7 @@ def make_trials_subject(out_dir: str | Path, *, seed: int = 0, subject_id: str =
     if isinstance(clips, bool) or not isinstance(clips, int) or clips < 1:
         raise SitstandError(f"invalid value {clips!r} for clips (--repetitions): expected an integer ≥ 1")
     out = Path(out_dir)
-    target = Path(os.path.abspath(out))
-    if target.exists() or target.is_symlink():
-        if not target.is_dir():
-            raise SitstandError(f"output folder {out} exists and is not a folder")
-        if any(target.iterdir()) and not overwrite:
-            raise SitstandError(f"output folder {out} is not empty (use overwrite)")
+    target = _output_target(out, overwrite)
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.staging-", dir=target.parent))
     os.chmod(staging, 0o777 & ~_umask())
