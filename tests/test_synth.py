@@ -583,3 +583,23 @@ def test_seated_hip_puts_the_lean_com_where_the_reference_body_has_it():
     # the female legs need the hip nearer the ankle than plain scaling (−0.24 m × s) puts it
     seg = de_leva(58.0, synth.default_lengths(1.60, "female"), "female")
     assert synth._seated_hip_x(seg, synth._body_chair(1.60), 1.60 / 1.74) > -0.24 * 1.60 / 1.74 + 0.01
+
+
+@pytest.mark.parametrize("maker, kwargs, message", [
+    ("make_subject", {"seed": 10**20}, r"seed must be an integer in 0\.\.4294967295"),
+    ("make_subject", {"recordings": 10**6}, r"recordings must be an integer in 1\.\.50"),
+    ("make_subject", {"repetitions": 10**6}, r"repetitions must be an integer in 1\.\.100"),
+    ("make_subject", {"duration_s": 1e9}, r"duration_s must be a number in \(0, 1800\]"),
+    ("make_trials_subject", {"clips": 10**6}, r"clips \(--repetitions\): expected an integer in 1\.\.100"),
+    ("make_emg_only", {"recordings": 10**6}, r"recordings \(--recordings\): expected an integer in 1\.\.500"),
+    ("make_emg_only", {"seed": -1}, r"seed: expected an integer in 0\.\.4294967295"),
+    ("make_chair_subject", {"recordings": 10**6}, r"recordings 1000000: expected an integer in 1\.\.50"),
+])
+def test_synth_sizes_are_bounded_before_any_work(tmp_path, maker, kwargs, message) -> None:
+    """A huge synth request (issue 22's shapes: a seed of 1e20, a million recordings) is one line
+    at once, before anything is computed or created — not minutes of work or gigabytes."""
+    import sitstand_cli.synth as synth
+
+    with pytest.raises(SitstandError, match=message):
+        getattr(synth, maker)(tmp_path / "out", **kwargs)
+    assert not (tmp_path / "out").exists()

@@ -176,15 +176,17 @@ def _validate_options(o: dict) -> None:
         if not _is_real(v) or not ok(float(v)):
             raise SitstandError(f"{name} must be {what}, got {v!r}")
 
-    need_int("seed", 0)
-    need_int("recordings", 1)
-    need_int("repetitions", 1)
+    # upper bounds: what one synthetic subject can hold without hours of work or gigabytes of memory
+    # (a 1800-s recording is 360 000 marker frames, ~3 GB while written; docs/synth.md)
+    need_int("seed", 0, 2**32 - 1)
+    need_int("recordings", 1, 50)
+    need_int("repetitions", 1, 100)
     need_int("n_synergies", 1, 4)
     if not isinstance(o["subject_id"], str) or not o["subject_id"].strip():
         raise SitstandError(f"subject_id must be a non-empty string, got {o['subject_id']!r}")
     check_option("sex", o["sex"], ("male", "female"))
     if o["duration_s"] is not None:
-        need_real("duration_s", "a number > 0 (s)", lambda v: v > 0)
+        need_real("duration_s", "a number in (0, 1800] (s)", lambda v: 0 < v <= 1800)
         need = _min_duration_s(int(o["repetitions"]))
         if o["duration_s"] < need:
             raise SitstandError(f"duration_s = {o['duration_s']:g} s is too short for {o['repetitions']} "

@@ -67,10 +67,10 @@ def make_emg_only(out_dir: str | Path, *, seed: int = 0, recordings: int = 6, n_
     into ``out_dir`` (absent or empty unless ``overwrite``; written in a staging folder beside it
     and renamed into place). ``emg_mv``: the EMG's SD at full activation, mV; ``noise_mv``: the
     electrode noise SD, mV."""
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise SitstandError(f"invalid value {seed!r} for seed: expected an integer ≥ 0")
-    if isinstance(recordings, bool) or not isinstance(recordings, int) or recordings < 1:
-        raise SitstandError(f"invalid value {recordings!r} for recordings (--recordings): expected an integer ≥ 1")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+        raise SitstandError(f"invalid value {seed!r} for seed: expected an integer in 0..4294967295")
+    if isinstance(recordings, bool) or not isinstance(recordings, int) or not 1 <= recordings <= 500:
+        raise SitstandError(f"invalid value {recordings!r} for recordings (--recordings): expected an integer in 1..500")
     for name, value in (("rate_hz", rate_hz), ("emg_mv", emg_mv)):
         if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
             raise SitstandError(f"invalid value {value!r} for {name}: expected a positive number")

@@ -131,8 +131,8 @@ def force_rises(
     """``n_rises`` sit-to-stands in one recording (seated first, seated last), sampled at
     ``rate_hz``; noise SD ``noise_n`` (N, white). Every rise's noise-free foot force stays
     ≤ ``overshoot_max`` × W. Deterministic from ``seed``."""
-    if not (isinstance(n_rises, int) and n_rises >= 1):
-        raise SitstandError(f"invalid n_rises {n_rises!r}: expected an integer ≥ 1")
+    if not (isinstance(n_rises, int) and 1 <= n_rises <= 100):
+        raise SitstandError(f"invalid n_rises {n_rises!r}: expected an integer in 1..100")
     if not rate_hz >= 20.0:
         raise SitstandError(f"invalid rate_hz {rate_hz!r}: expected ≥ 20 Hz")
     if not (body_mass_kg > 0 and noise_n >= 0 and overshoot_max >= 1.0):
@@ -208,8 +208,8 @@ def make_chair_subject(
 
     from .files import _move_into_place, _umask
 
-    if not (isinstance(recordings, int) and recordings >= 1):
-        raise SitstandError(f"invalid recordings {recordings!r}: expected an integer ≥ 1")
+    if not (isinstance(recordings, int) and 1 <= recordings <= 50):
+        raise SitstandError(f"invalid recordings {recordings!r}: expected an integer in 1..50")
     if volts_per_newton is not None and not volts_per_newton > 0:
         raise SitstandError(f"invalid volts_per_newton {volts_per_newton!r}: expected a number > 0 (or None for newtons)")
     target = Path(out_dir).absolute()

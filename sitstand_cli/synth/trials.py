@@ -95,8 +95,8 @@ def make_trials_subject(out_dir: str | Path, *, seed: int = 0, subject_id: str =
     The motion is :func:`~sitstand_cli.synth.make_subject`'s (one recording of ``clips``
     repetitions, no marker gaps) for the body given (default the smallest synth designs,
     :data:`CHILD_HEIGHT_M`, :data:`CHILD_MASS_KG`); options are checked by it. Atomic like it."""
-    if isinstance(clips, bool) or not isinstance(clips, int) or clips < 1:
-        raise SitstandError(f"invalid value {clips!r} for clips (--repetitions): expected an integer ≥ 1")
+    if isinstance(clips, bool) or not isinstance(clips, int) or not 1 <= clips <= 100:
+        raise SitstandError(f"invalid value {clips!r} for clips (--repetitions): expected an integer in 1..100")
     out = Path(out_dir)
     target = _output_target(out, overwrite)
     target.parent.mkdir(parents=True, exist_ok=True)
