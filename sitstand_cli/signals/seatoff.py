@@ -336,13 +336,15 @@ def choose_source(requested: str, available: Mapping[str, bool]) -> str:
         raise SitstandError(f"invalid value {requested!r} for seat_off_source (--seat-off-source): "
                             f"expected one of {', '.join(SEAT_OFF_SOURCES)}")
     needs = {"seat": "a seat vertical force (seat_Fz)", "foot": "a foot vertical force (foot_Fz)",
-             "kinematics": "markers (the hip)", "events": "events in the recording"}
+             "kinematics": "markers (the hip)",
+             "events": "seat-off events in the recording (labels matching seat_off_event_pattern)"}
     if requested == "auto":
         for s in SEAT_OFF_SOURCES[1:]:
             if available.get(s):
                 return s
         raise SitstandError("no seat-off source: the recording has no seat force (seat_Fz), no foot force (foot_Fz), "
-                            "no markers and no events")
+                            "no markers and no seat-off events (labels matching seat_off_event_pattern; a recording's "
+                            "cycle events are not seat-offs)")
     if not available.get(requested):
         raise SitstandError(f"--seat-off-source {requested} needs {needs[requested]}, which the recording does not have")
     return requested
