@@ -303,6 +303,16 @@ def test_chair_height_from_the_seated_hip_is_the_chair_models() -> None:
     height, n = seated_chair_height(t, theta, seat, seg, seat_off_s=1.0)
     assert height == pytest.approx(0.50, abs=1e-9) and n == int((t <= 0.5).sum())
     assert math.isnan(seated_chair_height(t, theta * np.nan, seat, seg, 1.0)[0])
+    # per repetition (cycles): a clip without a seat-off (NaN, already rising) gives no seated sample,
+    # even when its early samples would stand ≥ 0.5 s before a window-wide seat-off; here its hip is
+    # 0.2 m higher (rising), which would move the median if it were counted
+    rising = theta.copy()
+    rising[0, :, 1] = np.radians(60.0)
+    two_t, two_f = np.concatenate([theta, rising]), np.concatenate([seat, seat])
+    height2, n2 = seated_chair_height(t, two_t, two_f, seg, np.array([1.0, np.nan]))
+    assert height2 == pytest.approx(0.50, abs=1e-9) and n2 == n
+    assert seated_chair_height(t, two_t, two_f, seg, 1.0)[1] == 2 * n  # one seat-off for all: both counted
+    assert seated_chair_height(t, two_t, two_f, seg, np.array([np.nan, np.nan])) == (pytest.approx(math.nan, nan_ok=True), 0)
 
 
 def test_reference_conventions() -> None:

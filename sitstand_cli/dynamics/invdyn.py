@@ -111,7 +111,7 @@ SEAT_CHECK_MIN_SHARE = 0.10
 
 
 def seated_chair_height(time_s: np.ndarray, theta: np.ndarray, seat_force: np.ndarray, seg: SegmentParams,
-                        seat_off_s: float, k_z_n_per_m: float | None = None,
+                        seat_off_s: float | np.ndarray, k_z_n_per_m: float | None = None,
                         margin_s: float = SEATED_MARGIN_S) -> tuple[float, int]:
     """The chair height H above the ankle joint (m) from the seated hip, and the samples used.
 
@@ -119,17 +119,19 @@ def seated_chair_height(time_s: np.ndarray, theta: np.ndarray, seat_force: np.nd
     seated), so H = z_hip + F_z / k_z — the hip joint centre's height above the ankle while
     seated, plus the seat's compression under its load (0.05 m for 500 N at k_z = 10 000 N/m).
     ``theta`` (R, T, 4) and ``seat_force`` (R, T, 2) are the windows (measured or estimated seat
-    force), ``time_s`` (T,) their window time with the seat-off at ``seat_off_s``; samples at least
-    ``margin_s`` before it count; the median over them and over the repetitions. NaN (and 0) when
-    no seated sample has finite kinematics and force."""
+    force), ``time_s`` (T,) their window time with the seat-off at ``seat_off_s`` (one time, or
+    one per repetition, NaN where a window holds no seat-off: a clip that starts already rising has
+    no seated sample); samples at least ``margin_s`` before it count; the median over them and over
+    the repetitions. NaN (and 0) when no seated sample has finite kinematics and force."""
     k = sk.ChairParams().k_z_n_per_m if k_z_n_per_m is None else float(k_z_n_per_m)
     th = np.asarray(theta, float)
     f = np.asarray(seat_force, float)
-    seated = np.asarray(time_s, float) <= seat_off_s - margin_s
+    so = np.broadcast_to(np.asarray(seat_off_s, float), th.shape[:1])
+    seated = np.asarray(time_s, float)[None, :] <= (so - margin_s)[:, None]  # (R, T); NaN: none
     if not seated.any():
         return math.nan, 0
-    th_s = th[:, seated].reshape(-1, 4)
-    fz = f[:, seated, 1].reshape(-1)
+    th_s = th[seated]
+    fz = f[seated][:, 1]
     ok = np.isfinite(th_s).all(axis=1) & np.isfinite(fz)
     if not ok.any():
         return math.nan, 0

@@ -120,16 +120,18 @@ def _window_seat_offs(dataset: Path, ids: np.ndarray) -> np.ndarray | None:
 
 
 def _chair_height(manifest: dict[str, Any], time: np.ndarray, theta: np.ndarray, seat: np.ndarray, seg: Any,
-                  subject: dict[str, Any], bucket: list[str]) -> tuple[float, str]:
+                  subject: dict[str, Any], bucket: list[str], seat_offs: np.ndarray | None = None) -> tuple[float, str]:
     """The chair height above the ankle joint (m) and where it comes from: the subject file's
-    ``chair_height_m``, else the seated hip (:func:`~sitstand_cli.dynamics.invdyn.seated_chair_height`),
+    ``chair_height_m``, else the seated hip (:func:`~sitstand_cli.dynamics.invdyn.seated_chair_height`;
+    before each repetition's own seat-off, ``seat_offs``, where the repetitions table gives them),
     else SPEC §6's 0.555 m (both said in a warning)."""
     from ..dynamics.invdyn import SEATED_MARGIN_S, seated_chair_height
     from ..model.skeleton import ChairParams
 
     if subject.get("chair_height_m"):
         return float(subject["chair_height_m"]), "subject file (chair_height_m)"
-    height, n = seated_chair_height(time, theta, seat, seg, _seat_off_in_window(manifest))
+    height, n = seated_chair_height(time, theta, seat, seg,
+                                    _seat_off_in_window(manifest) if seat_offs is None else seat_offs)
     if math.isfinite(height):
         how = (f"the seated hip: hip joint centre above the ankle + the seat's compression F_z / k_z, median of "
                f"{n} samples ≥ {SEATED_MARGIN_S:g} s before seat-off")
@@ -216,12 +218,13 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     if has_seat:
         seat = _window_arrays(cols, rep, "", ["seat_Fx", "seat_Fz"])
         seat_source = "measured"
-        chair_h, chair_source = _chair_height(manifest, time, blocks["theta"], seat, seg, subject, bucket)
+        chair_h, chair_source = _chair_height(manifest, time, blocks["theta"], seat, seg, subject, bucket,
+                                              _window_seat_offs(dataset, ids))
     else:
         given = subject.get("chair_height_m")
         offs = _window_seat_offs(dataset, ids)
         seat = _estimated_seat(manifest, time, blocks, foot, seg, subject, given, offs)
-        chair_h, chair_source = _chair_height(manifest, time, blocks["theta"], seat, seg, subject, bucket)
+        chair_h, chair_source = _chair_height(manifest, time, blocks["theta"], seat, seg, subject, bucket, offs)
         if not given:  # the horizontal part acts while the hip is below the chair found
             seat = _estimated_seat(manifest, time, blocks, foot, seg, subject, chair_h, offs)
         seat_source = ("estimated from the whole body's momentum balance (F_seat = Σ m_k a_k − M g − F_foot, "
