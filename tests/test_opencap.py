@@ -477,3 +477,21 @@ def test_init_pairs_each_trial_with_its_grf_file(session, tmp_path: Path) -> Non
     assert [(r.name, r.force_file.name, r.reference_angles.name) for r in s.recordings] == \
         [("rise1", "GRF_rise1.mot", "rise1_ik.mot"), ("rise2", "GRF_rise2.mot", "rise2_ik.mot")]
     assert s.force_platforms == {"foot": (1, 2)}
+
+
+def test_chair_height_without_seated_samples_is_scaled_to_the_body() -> None:
+    """Clips that start already rising hold no seated sample: the chair is SPEC §6's 0.555 m in
+    proportion to the body's height (a child's chair), said in a warning; without a height, 0.555 m."""
+    from sitstand_cli.model.segments import table1
+    from sitstand_cli.steps.invdyn import CHAIR_REFERENCE_HEIGHT_M, _chair_height
+
+    t = np.linspace(0.0, 1.2, 25)
+    theta = np.tile(np.radians([90.0, 60.0, -60.0, 0.0]), (2, 25, 1))
+    seat = np.zeros((2, 25, 2))
+    no_seat_off = np.array([np.nan, np.nan])
+    bucket: list[str] = []
+    with pytest.warns(SitstandWarning, match=r"no seated samples in the windows: the chair is 0\.383 m above the ankle"):
+        h, how = _chair_height({"steps": []}, t, theta, seat, table1(), {"height_m": 1.2}, bucket, no_seat_off)
+    assert h == pytest.approx(0.555 * 1.2 / CHAIR_REFERENCE_HEIGHT_M, rel=1e-12) and how.startswith("SPEC §6 default scaled")
+    with pytest.warns(SitstandWarning, match=r"SPEC §6's 0\.555 m \(give chair_height_m\)"):
+        assert _chair_height({"steps": []}, t, theta, seat, table1(), {}, bucket, no_seat_off)[0] == 0.555

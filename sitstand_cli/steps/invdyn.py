@@ -119,6 +119,10 @@ def _window_seat_offs(dataset: Path, ids: np.ndarray) -> np.ndarray | None:
     return np.array([by_id[int(r)] for r in ids], float)
 
 
+#: The body SPEC §6's chair (0.555 m above the ankle) belongs to: the sample subject's height, m.
+CHAIR_REFERENCE_HEIGHT_M = 1.74
+
+
 def _chair_height(manifest: dict[str, Any], time: np.ndarray, theta: np.ndarray, seat: np.ndarray, seg: Any,
                   subject: dict[str, Any], bucket: list[str], seat_offs: np.ndarray | None = None) -> tuple[float, str]:
     """The chair height above the ankle joint (m) and where it comes from: the subject file's
@@ -138,6 +142,13 @@ def _chair_height(manifest: dict[str, Any], time: np.ndarray, theta: np.ndarray,
         warn(bucket, f"invdyn: no chair_height_m in subject.toml: the chair is {height:.3f} m above the ankle, from {how}")
         return height, how
     default = ChairParams().height_m
+    height_m = subject.get("height_m")
+    if height_m:  # SPEC §6's seat is the sample subject's (1.74 m): in proportion for another body (a child's chair)
+        scaled = default * float(height_m) / CHAIR_REFERENCE_HEIGHT_M
+        warn(bucket, f"invdyn: no chair_height_m in subject.toml and no seated samples in the windows: the chair is "
+                     f"{scaled:.3f} m above the ankle, SPEC §6's {default:g} m for a {CHAIR_REFERENCE_HEIGHT_M:g} m body "
+                     f"in proportion to this one's {float(height_m):g} m (give chair_height_m)")
+        return scaled, "SPEC §6 default scaled to the body's height (no seated samples)"
     warn(bucket, f"invdyn: no chair_height_m in subject.toml and no seated samples in the windows: the chair height is "
                  f"SPEC §6's {default:g} m (give chair_height_m)")
     return default, "SPEC §6 default (no seated samples)"
