@@ -603,3 +603,22 @@ def test_synth_sizes_are_bounded_before_any_work(tmp_path, maker, kwargs, messag
     with pytest.raises(SitstandError, match=message):
         getattr(synth, maker)(tmp_path / "out", **kwargs)
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("maker", ["make_subject", "make_trials_subject", "make_emg_only", "make_chair_subject",
+                                   "make_opencap_session"])
+def test_synth_never_writes_through_a_linked_output_folder(tmp_path, maker) -> None:
+    """``synth --out LINK`` (issue 22's symlink shapes): one line naming the link, the folder it
+    points to untouched (its file's bytes checked), with and without overwrite."""
+    import sitstand_cli.synth as synth
+
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "mine.txt").write_bytes(b"user data\n")
+    link = tmp_path / "out"
+    link.symlink_to(victim)
+    for overwrite in (False, True):
+        with pytest.raises(SitstandError, match=r"out is a symbolic link .*never through a link"):
+            getattr(synth, maker)(link, overwrite=overwrite)
+    assert sorted(p.name for p in victim.iterdir()) == ["mine.txt"]
+    assert (victim / "mine.txt").read_bytes() == b"user data\n" and link.is_symlink()

@@ -112,10 +112,14 @@ def _sorted(t: np.ndarray) -> bool:
 
 
 def _output_target(out_dir: str | Path, overwrite: bool) -> Path:
-    """The absolute folder a synth layout writes: refused in one line when it exists and is not a
-    folder, or holds files and ``overwrite`` is not set (every layout's staging then renames into it)."""
+    """The absolute folder a synth layout writes: refused in one line when it is a symbolic link,
+    exists and is not a folder, or holds files and ``overwrite`` is not set (every layout's staging
+    then renames into it)."""
     target = Path(os.path.abspath(out_dir))
-    if target.exists() or target.is_symlink():
+    if target.is_symlink():  # renaming the staged folder onto it would fail; writing into it is not ours
+        raise SitstandError(f"output folder {out_dir} is a symbolic link (to {os.readlink(target)!r}); synth writes "
+                            f"a folder of its own, never through a link: give the real path or a new folder")
+    if target.exists():
         if not target.is_dir():
             raise SitstandError(f"output folder {out_dir} exists and is not a folder")
         if any(target.iterdir()) and not overwrite:

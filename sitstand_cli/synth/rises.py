@@ -42,7 +42,7 @@ import numpy as np
 from sitstand_cli.constants import GRAVITY_M_S2
 from sitstand_cli.errors import SitstandError
 
-from ._common import P2_N, _Channel, _smoothstep
+from ._common import P2_N, _Channel, _output_target, _smoothstep
 
 __all__ = ["ForceRises", "force_rises", "make_chair_subject", "CHAIR_COLUMNS"]
 
@@ -212,12 +212,7 @@ def make_chair_subject(
         raise SitstandError(f"invalid recordings {recordings!r}: expected an integer in 1..50")
     if volts_per_newton is not None and not volts_per_newton > 0:
         raise SitstandError(f"invalid volts_per_newton {volts_per_newton!r}: expected a number > 0 (or None for newtons)")
-    target = Path(out_dir).absolute()
-    if target.exists() or target.is_symlink():
-        if not target.is_dir() or target.is_symlink():
-            raise SitstandError(f"output folder {out_dir} exists and is not a folder")
-        if any(target.iterdir()) and not overwrite:
-            raise SitstandError(f"output folder {out_dir} is not empty (use overwrite)")
+    target = _output_target(out_dir, overwrite)
     rises = [force_rises(seed + k, n_rises=n_rises, rate_hz=rate_hz, body_mass_kg=body_mass_kg, noise_n=noise_n)
              for k in range(recordings)]  # (options checked here, before anything is created)
     target.parent.mkdir(parents=True, exist_ok=True)
