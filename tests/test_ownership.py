@@ -26,19 +26,10 @@ from sitstand_cli.io.store import (MANIFEST, ensure_real_dir, load_manifest, rea
 from sitstand_cli.steps.filter import run_filter
 from sitstand_cli.steps.ingest import ingest_subject
 from test_ingest import make_subject
+from test_reliability import one_line_error  # exit 1, one 'error:' line, no traceback
 
 runner = CliRunner()
 VICTIM = b"the user's own bytes\n"
-
-
-def one_line_error(result) -> str:
-    """Exit 1 with exactly one 'error:' line and no traceback; that line."""
-    assert result.exit_code == 1, result.output
-    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
-    assert "Traceback" not in result.output
-    lines = [ln for ln in result.stderr.splitlines() if ln.startswith("error:")]
-    assert len(lines) == 1, result.stderr
-    return lines[0]
 
 
 def victim(path: Path) -> Path:
