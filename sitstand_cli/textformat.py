@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+from pathlib import Path
 
 
 def format_newtons(value: float, resolution_n: float = 0.01) -> str:
@@ -72,3 +73,12 @@ def decode_tree(obj: object) -> tuple[object, list[str]]:
         return x
 
     return walk(obj), found
+
+
+def read_text(path: Path) -> tuple[str, bool]:
+    """A text file's content (UTF-8, a BOM dropped), and whether it was not UTF-8 and so read as
+    Latin-1 (every byte a character: the µV, mm/s² of older exports). OSError is the caller's."""
+    try:
+        return path.read_text(encoding="utf-8-sig"), False
+    except UnicodeDecodeError:
+        return path.read_text(encoding="latin-1"), True

@@ -29,7 +29,7 @@ from pathlib import Path
 
 from ..errors import SitstandError
 from ..recording import Event
-from ..textformat import sniff_delimited
+from ..textformat import read_text, sniff_delimited
 
 #: The event labels a cycle-times file becomes (segment-phases ``--cycles events:cycle_start,cycle_end``).
 CYCLE_START, CYCLE_END = "cycle_start", "cycle_end"
@@ -82,9 +82,7 @@ def read_cycles(path: Path) -> list[tuple[float, float]]:
 def _read_cycles(path: Path) -> tuple[list[tuple[float, float]], int]:
     """The cycles and the number of rows dropped as repeats of the previous row."""
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        text = path.read_text(encoding="latin-1")
+        text, _ = read_text(path)
     except OSError as exc:
         raise SitstandError(f"{path}: cycle-times file cannot be read ({exc.strerror or exc})") from None
     lines = [ln for ln in text.splitlines() if ln.strip()]

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..errors import SitstandError
 from ..recording import MarkerStream, Recording
+from ..textformat import read_text
 
 #: Session metadata file names (OpenCap's), compared case-blind.
 METADATA_NAMES = ("sessionmetadata.yaml", "sessionmetadata.yml")
@@ -82,9 +83,7 @@ def read_session_metadata(path: Path) -> SessionMetadata:
     ``male``/``female``) gives the sex, anything else is ignored (no sex)."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        text = path.read_text(encoding="latin-1")
+        text, _ = read_text(path)
     except OSError as exc:
         raise SitstandError(f"{path}: cannot read the session metadata ({exc.strerror or exc})") from None
     top: dict[str, str] = {}

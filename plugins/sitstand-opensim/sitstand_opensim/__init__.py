@@ -43,6 +43,7 @@ import pandas as pd
 
 from sitstand_cli.errors import SitstandError
 from sitstand_cli.plugins import Importer
+from sitstand_cli.textformat import read_text
 from sitstand_cli.recording import MarkerStream, Platform, Recording, Stream, infinite_to_nan, non_finite_notes, unique_labels
 
 try:
@@ -107,14 +108,10 @@ def _read_text(path: Path) -> tuple[str, bool]:
     """The file's text, and whether it was not UTF-8 (then read as Latin-1)."""
     if not path.is_file():
         raise SitstandError(f"{path}: file not found")
-    latin = False
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        try:
-            text, latin = path.read_text(encoding="latin-1"), True
-        except OSError as exc:  # pragma: no cover
-            raise SitstandError(f"{path}: cannot read ({exc})") from None
+        text, latin = read_text(path)
+    except OSError as exc:  # pragma: no cover
+        raise SitstandError(f"{path}: cannot read ({exc})") from None
     if not text.strip():
         raise SitstandError(f"{path}: the file is empty")
     return text, latin
