@@ -19,7 +19,7 @@ docs/filtering_and_phases.md §2.2:
     ankle_angle (dorsiflexion +)= 90° − θ1 + φ_foot       (φ_foot: heel → toe pitch, toe up +)
     lumbar_extension            = θ4                      (+ a constant)
 
-(signals/opensim_angles.py). A map with both legs is compared with the mean of OpenSim's right and left angles; a one-leg map
+(signals/reference.py). A map with both legs is compared with the mean of OpenSim's right and left angles; a one-leg map
 with that leg's. RMS in degrees over the IK's samples less 0.1 s at each end, with the mean
 offset (ours − OpenSim's) kept ("RMS") and removed ("RMS−off"); the offset is printed. The
 ``CLI`` row is the product path: ``sitstand init`` → (mass, height) → ``ingest`` → ``filter`` →
@@ -36,6 +36,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import tomllib
 import warnings
 from pathlib import Path
 
@@ -50,13 +51,16 @@ from sitstand_cli.io.store import read_arrays  # noqa: E402
 from sitstand_cli.plugins import choose_importer  # noqa: E402
 from sitstand_cli.signals.filters import filter_markers  # noqa: E402
 from sitstand_cli.signals.kinematics import sagittal_kinematics  # noqa: E402
-from sitstand_cli.signals.opensim_angles import as_opensim_deg, compare_deg, foot_pitch_deg  # noqa: E402
+from sitstand_cli.signals.osim_model import read_osim  # noqa: E402
+from sitstand_cli.signals.reference import as_opensim_deg, compare_deg, foot_pitch_deg, model_knee_theta  # noqa: E402
 from sitstand_cli.steps.filter import FilterParams  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "external"
 if not DATA.is_dir():
     DATA = Path("/work/shared/data/external")
 EDGE_S = 0.1
+#: the legs of the OpenCap session's scaled model (tests/data: source and licence in its header)
+OPENCAP_MODEL = ROOT / "tests" / "data" / "opencap_walk_legs_scaled.osim"
 
 
 def read_mot(path: Path) -> pd.DataFrame:
@@ -126,7 +130,7 @@ def foot_pitch(pos: np.ndarray, labels: list[str], toes: list[str], heels: list[
 
 
 def ours_as_opensim(theta_rad: np.ndarray, pitch_deg: np.ndarray) -> dict[str, np.ndarray]:
-    """Our joint angles θ (T, 4) in OpenSim's conventions (signals/opensim_angles.py)."""
+    """Our joint angles θ (T, 4) in OpenSim's conventions (signals/reference.py)."""
     os_deg = as_opensim_deg(theta_rad, pitch_deg)
     return {short: os_deg[name] for short, name in JOINTS.items()}
 
@@ -139,6 +143,14 @@ def reference(ik: pd.DataFrame, side: str, knee_sign: float) -> dict[str, np.nda
         return ik[f"{name}_{side}"].to_numpy()
     return {"knee": knee_sign * col("knee_angle"), "hip": col("hip_flexion"), "ankle": col("ankle_angle"),
             "lumbar": ik["lumbar_extension"].to_numpy()}
+
+
+def model_reference(ik: pd.DataFrame, ref: dict[str, np.ndarray], side: str, lmap: dict, forward: np.ndarray) -> dict[str, np.ndarray]:
+    """``ref`` with the knee replaced by θ2 of the scaled model's markers at the IK pose
+    (signals/reference.py ``model_knee_theta``; ``side`` "r", "l" or "both"), degrees."""
+    cols = {c: ik[c].to_numpy() for c in ik.columns}
+    th = model_knee_theta(read_osim(OPENCAP_MODEL), cols, {}, lmap, forward)
+    return ref | {"knee": np.degrees(th[{"r": "R", "l": "L"}.get(side, "both")])}
 
 
 def compare(t: np.ndarray, ours: dict[str, np.ndarray], ik: pd.DataFrame, ref: dict[str, np.ndarray]) -> dict[str, tuple]:
@@ -164,7 +176,10 @@ def _kinematics(t: np.ndarray, pos: np.ndarray, labels: list[str], lmap: dict, m
         kinematics.chain_fit_angles = fit
 
 
-def measure(trc: Path, mot: Path, maps: dict, knee_sign: float, feet: dict[str, tuple[list[str], list[str]]]) -> list[tuple]:
+def measure(trc: Path, mot: Path, maps: dict, knee_sign: float, feet: dict[str, tuple[list[str], list[str]]],
+            model_maps: tuple[str, ...] = ()) -> list[tuple]:
+    """Every map × angle method against the IK's coordinates; the maps named in ``model_maps``
+    also (angles "segment") against the knee of the scaled model's markers at the IK pose."""
     t, pos, labels = read_markers(trc)
     ik = read_mot(mot)
     rows = []
@@ -176,10 +191,14 @@ def measure(trc: Path, mot: Path, maps: dict, knee_sign: float, feet: dict[str, 
             pitch = foot_pitch(pos, labels, *feet[side], k.forward)
             res = compare(t, ours_as_opensim(k.theta, pitch), ik, reference(ik, side, knee_sign))
             rows.append((name, f"{method} → {k.angles}" if method == "auto" else method, res))
+            if name in model_maps and method == "segment":
+                ref_m = model_reference(ik, reference(ik, side, knee_sign), side, lmap, k.forward)
+                rows.append((name + ", knee vs the model's markers", method,
+                             compare(t, ours_as_opensim(k.theta, pitch), ik, ref_m)))
     return rows
 
 
-def cli_path(trc: Path, mot: Path, mass_kg: float, height_m: float, feet: tuple[list[str], list[str]]) -> tuple:
+def cli_path(trc: Path, mot: Path, mass_kg: float, height_m: float, feet: tuple[list[str], list[str]]) -> list[tuple]:
     """init → ingest → filter → segment-phases through the CLI; the step's whole-recording
     angles (phases/<rec>/kinematics.parquet) against the mean of OpenSim's two legs."""
     exe = str(Path(sys.executable).with_name("sitstand"))
@@ -199,9 +218,13 @@ def cli_path(trc: Path, mot: Path, mass_kg: float, height_m: float, feet: tuple[
         _, pos, labels = read_markers(trc)
         ik = read_mot(mot)
         pitch = foot_pitch(pos, labels, *feet, np.array(meta["forward_lab"]))
-        res = compare(t, ours_as_opensim(theta, pitch), ik, reference(ik, "both", 1.0))
+        ours = ours_as_opensim(theta, pitch)
+        res = compare(t, ours, ik, reference(ik, "both", 1.0))
+        lmap = tomllib.loads((subj / "subject.toml").read_text(encoding="utf-8"))["markers"]
+        res_m = compare(t, ours, ik, model_reference(ik, reference(ik, "both", 1.0), "both", lmap, np.array(meta["forward_lab"])))
         shutil.rmtree(ds, ignore_errors=True)
-        return ("CLI: init → ingest → filter → segment-phases (exit code %d)" % proc.returncode, f"auto → {meta['angles']}", res)
+        name = "CLI: init → ingest → filter → segment-phases (exit code %d)" % proc.returncode
+        return [(name, f"auto → {meta['angles']}", res), (name + ", knee vs the model's markers", f"auto → {meta['angles']}", res_m)]
 
 
 def table(title: str, rows: list[tuple]) -> None:
@@ -217,8 +240,9 @@ def main() -> None:
     oc = DATA / "opencap_walk"
     feet = {"r": (["r_toe_study"], ["r_calc_study"]), "l": (["L_toe_study"], ["L_calc_study"]),
             "both": (["r_toe_study", "L_toe_study"], ["r_calc_study", "L_calc_study"])}
-    rows = measure(oc / "walk.trc", oc / "walk_ik.mot", opencap_maps(), 1.0, feet)
-    rows.append(cli_path(oc / "walk.trc", oc / "walk_ik.mot", 83.0, 1.86, feet["both"]))
+    rows = measure(oc / "walk.trc", oc / "walk_ik.mot", opencap_maps(), 1.0, feet,
+                   ("study joint centres", "study right leg", "study left leg"))
+    rows.extend(cli_path(oc / "walk.trc", oc / "walk_ik.mot", 83.0, 1.86, feet["both"]))
     table("opencap_walk (OpenCap video, walking) vs walk_ik.mot — degrees", rows)
     g = DATA / "opensim_gait2354"
     gfeet = {"r": (["R.Toe.Tip"], ["R.Heel"]), "l": (["L.Toe.Tip"], ["L.Heel"]),

@@ -8,6 +8,7 @@ scripts/angles_vs_ik.py, which prints every map and method)."""
 from __future__ import annotations
 
 import sys
+import tomllib
 import warnings
 from pathlib import Path
 
@@ -27,7 +28,7 @@ import angles_vs_ik as ref  # noqa: E402  (the measurement script: IK reader, ma
 runner = CliRunner()
 
 
-def _opencap_cli(tmp_path: Path) -> tuple[dict[str, np.ndarray], dict]:
+def _opencap_cli(tmp_path: Path) -> tuple[dict[str, np.ndarray], dict, dict]:
     trc = shared_file("external/opencap_walk/walk.trc")
     subj, ds = tmp_path / "subject", tmp_path / "dataset"
     assert runner.invoke(app, ["init", str(trc), "--out", str(subj)]).exit_code == 0
@@ -46,16 +47,20 @@ def _opencap_cli(tmp_path: Path) -> tuple[dict[str, np.ndarray], dict]:
     assert "the whole recordings' kinematics were written: phases/walk/kinematics.parquet" in res.output
     assert "no quiet standing found" in res.output  # walking: no quiet standing, said so
     assert "per-segment angles, not the chain fit" in res.output
-    return read_arrays(ds / "phases/walk/kinematics.parquet")
+    kin, meta = read_arrays(ds / "phases/walk/kinematics.parquet")
+    return kin, meta, tomllib.loads(text)["markers"]
 
 
 def test_opencap_walk_knee_within_3_degrees_through_the_cli(tmp_path):
     """Knee against walk_ik.mot (mean of the two legs: init maps both, the kinematics average
-    each leg's angles). RMS with the mean offset removed < 3° (measured 2.8°); the offset,
-    ours − OpenSim's, is +2.4° (right leg +4.5°, left +0.3°: the models' zero of the knee, not
-    noise — docs §2.2), so the RMS with it is 3.7°. Hip, ankle (with the foot's pitch from the
-    heel and toe markers) and lumbar are reported with bounds measured here."""
-    kin, meta = _opencap_cli(tmp_path)
+    each leg's angles), the acceptance's figure: the IK's pose put on the session's scaled model
+    (tests/data, its legs) and θ2 taken from the model's own markers with init's map — the
+    reference in our definition (docs §2.2): RMS < 3° with the offset kept (measured 2.79°,
+    offset −0.27°). Against the coordinate knee_angle itself: 3.7° (offset +2.4°: right leg
+    +4.5°, left +0.3°, which the model's marker placement explains: +4.1°, +1.3°), 2.8° without
+    it. Hip, ankle (with the foot's pitch from the heel and toe markers) and lumbar are reported
+    with bounds measured here."""
+    kin, meta, lmap = _opencap_cli(tmp_path)
     assert meta["angles"] == "segment, per side" and meta["forward_method"] == "motion"
     ik = ref.read_mot(shared_file("external/opencap_walk/walk_ik.mot"))
     theta = np.column_stack([kin[f"theta_{k}"] for k in range(1, 5)])
@@ -68,6 +73,11 @@ def test_opencap_walk_knee_within_3_degrees_through_the_cli(tmp_path):
     assert rms_off < 3.0, r            # measured 2.8°
     assert 1.5 < off < 3.5, r          # measured +2.4°
     assert rms < 4.2, r                # measured 3.7° (offset kept)
+    ours = ref.ours_as_opensim(theta, pitch)["knee"]
+    model_ref = ref.model_reference(ik, ref.reference(ik, "both", 1.0), "both", lmap, np.array(meta["forward_lab"]))
+    rms_m, rms_off_m, off_m = ref.compare_deg(kin["time"], ours, ik["time"].to_numpy(), model_ref["knee"], ref.EDGE_S)
+    assert rms_m < 3.0, (rms_m, rms_off_m, off_m)   # measured 2.79° (the acceptance's bar)
+    assert abs(off_m) < 1.0 and rms_off_m < 3.0     # measured −0.27°, 2.77°
     assert r["hip"][1] < 3.5 and -14.0 < r["hip"][2] < -8.0, r      # measured 2.8°, −11.1° (our pelvis line)
     assert r["ankle"][1] < 3.0 and 6.0 < r["ankle"][2] < 11.0, r    # measured 2.2°, +8.4°
     assert r["lumbar"][1] < 3.0, r                                  # measured 2.3° (offset −11.6°)
@@ -101,7 +111,7 @@ def test_gait2354_figures():
 
 def test_opensim_mapping_on_analytic_postures():
     """Upright, seated and a lean, with their OpenSim values written out (docs §2.2's table)."""
-    from sitstand_cli.signals.opensim_angles import as_opensim_deg, compare_deg, foot_pitch_deg
+    from sitstand_cli.signals.reference import as_opensim_deg, compare_deg, foot_pitch_deg
 
     theta = np.radians([[90.0, 0.0, 0.0, 0.0],       # upright
                         [90.0, 90.0, -90.0, 0.0],    # seated: shank vertical, thigh forward, trunk upright
