@@ -75,6 +75,7 @@ def test_against_opensim_on_the_scaled_legs():
     rotations and translations, per-side scale factors) at random poses: the same marker
     positions as OpenSim 4.6 computes, to 1e-12 m."""
     osim = pytest.importorskip("opensim")
+    osim.Logger.removeFileSink()   # no opensim.log beside the test's files
     ours = read_osim(LEGS)
     model = osim.Model(str(LEGS))
     state = model.initSystem()
