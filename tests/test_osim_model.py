@@ -106,10 +106,11 @@ def test_refusals_name_what_is_wrong(tmp_path):
     with pytest.raises(SitstandError, match="coordinate q is needed by the model and missing from the IK"):
         m.marker_positions({"other": np.zeros(2)}, ["tip"])
     bad = PIN.replace("<coordinates><Coordinate", "<SpatialTransform><TransformAxis name='rotation1'><coordinates>q</coordinates>"
-                      "<axis>0 0 1</axis><SimmSpline name='function'/></TransformAxis></SpatialTransform><coordinates><Coordinate")
+                      "<axis>0 0 1</axis><StepFunction name='function'/></TransformAxis></SpatialTransform><coordinates><Coordinate")
     bad = bad.replace("<PinJoint", "<CustomJoint").replace("</PinJoint>", "</CustomJoint>")
-    with pytest.raises(SitstandError, match="transform function SimmSpline is not supported"):
-        read_osim(_model(tmp_path, bad))
+    m = read_osim(_model(tmp_path, bad))   # read: refused only where a marker's pose needs it
+    with pytest.raises(SitstandError, match="joint pin rotation1: transform function StepFunction is not supported"):
+        m.marker_positions({"q": np.zeros(2)}, ["tip"])
     (tmp_path / "x.osim").write_text("<notosim", encoding="utf-8")
     with pytest.raises(SitstandError, match="not a readable OpenSim model"):
         read_osim(tmp_path / "x.osim")
@@ -148,3 +149,64 @@ def test_model_knee_theta_on_a_two_link_leg(tmp_path):
     np.testing.assert_allclose(th["both"], th["R"])
     with pytest.raises(SitstandError, match="has none of the hip, knee and ankle markers"):
         model_knee_theta(model, {"hip": hip_deg, "knee": knee_deg}, {}, {"knee": ["LKNE"]}, np.array([1.0, 0.0, 0.0]))
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 13])
+def test_simm_spline_equals_opensim(n):
+    """SimmSpline (gait2392's knee translations, the patella): the values OpenSim 4.6 computes,
+    inside the knots and extended linearly outside, for 2, 3 (one parabola), 4 and 13 knots."""
+    osim = pytest.importorskip("opensim")
+    from sitstand_cli.signals.osim_model import _simm_spline
+
+    rng = np.random.default_rng(n)
+    x = np.sort(rng.uniform(-1.0, 2.0, n))
+    y = rng.normal(0.0, 0.05, n)
+    ref = osim.SimmSpline()
+    for xi, yi in zip(x, y):
+        ref.addPoint(float(xi), float(yi))
+    q = np.linspace(x[0] - 0.3, x[-1] + 0.3, 41)
+    expected = [ref.calcValue(osim.Vector(1, float(v))) for v in q]
+    np.testing.assert_allclose(_simm_spline(x, y, "t")(q), expected, rtol=1e-10, atol=1e-12)
+
+
+def test_simm_spline_of_three_knots_is_their_parabola():
+    """Three knots: FMM's end conditions make the spline the parabola through them
+    (y = −0.61333 x² + 1.61333 x through (0, 0), (1, 1), (2.5, 0.2)), linear outside."""
+    from sitstand_cli.signals.osim_model import _simm_spline
+
+    a, b = -2.3 / 3.75, 1 + 2.3 / 3.75
+    f = _simm_spline(np.array([0.0, 1.0, 2.5]), np.array([0.0, 1.0, 0.2]), "t")
+    q = np.array([0.0, 0.5, 1.0, 1.7, 2.5])
+    np.testing.assert_allclose(f(q), a * q ** 2 + b * q, atol=1e-12)
+    np.testing.assert_allclose(f(np.array([-1.0, 3.5])), [-b, 0.2 + (2 * a * 2.5 + b)], atol=1e-12)
+
+
+def test_full_gait2392_model_against_opensim():
+    """A whole model file (gait2392: 12 CustomJoints, SimmSpline knee translations, muscles and
+    wrap objects, which are skipped): points fixed on the femur, tibia, calcaneus and torso at
+    random poses, as OpenSim 4.6 puts them (the model has no markers: they are added here)."""
+    import dataclasses
+
+    from conftest import shared_file
+
+    osim = pytest.importorskip("opensim")
+    osim.Logger.removeFileSink()
+    path = shared_file("models/gait2392_thelen2003muscle.osim")
+    points = {"p_femur": ("femur_r", [0.01, -0.3, 0.05]), "p_tibia": ("tibia_l", [-0.02, -0.35, -0.04]),
+              "p_calcn": ("calcn_r", [0.15, 0.02, 0.0]), "p_torso": ("torso", [0.05, 0.4, 0.1])}
+    ours = read_osim(path)
+    ours = dataclasses.replace(ours, markers={k: (b, np.array(x)) for k, (b, x) in points.items()})
+    model = osim.Model(str(path))
+    state = model.initSystem()
+    cs = model.getCoordinateSet()
+    rng = np.random.default_rng(3)
+    names = [cs.get(i).getName() for i in range(cs.getSize())]
+    coords = {n: rng.uniform(-0.5, 0.9, 4) for n in names}
+    pos = ours.marker_positions(coords, list(points))
+    for k in range(4):
+        for n in names:
+            cs.get(n).setValue(state, float(coords[n][k]), False)
+        model.realizePosition(state)
+        for name, (body, x) in points.items():
+            p = model.getBodySet().get(body).findStationLocationInGround(state, osim.Vec3(*x))
+            np.testing.assert_allclose(pos[name][k], [p.get(0), p.get(1), p.get(2)], atol=1e-10, err_msg=name)

@@ -12,9 +12,10 @@ path from ground to the markers' bodies — ``CustomJoint`` (a ``SpatialTransfor
 rotations, each about its axis after the previous ones, body-fixed, then three translations
 along the parent frame's axes; OpenSim's convention), ``PinJoint`` (rotation about the joint
 frames' z), ``WeldJoint`` — with their ``PhysicalOffsetFrame`` s (translation, body-fixed x-y-z
-orientation); transform functions ``LinearFunction``, ``Constant``, ``PolynomialFunction`` and
-``MultiplierFunction``; the ``MarkerSet``. Anything else on the path is refused naming it. The
-result is in the model's ground frame (OpenSim's: y up). Vectorised over samples.
+orientation); transform functions ``LinearFunction``, ``Constant``, ``PolynomialFunction``,
+``SimmSpline`` and ``MultiplierFunction``; the ``MarkerSet``. Anything else is refused, naming
+it, where a marker's pose needs it. The result is in the model's ground frame (OpenSim's: y up).
+Vectorised over samples.
 """
 
 from __future__ import annotations
@@ -59,7 +60,60 @@ def _xyz_body_fixed(angles: np.ndarray) -> np.ndarray:
     return r
 
 
+def _simm_spline(x: np.ndarray, y: np.ndarray, where: str) -> Function:
+    """OpenSim's ``SimmSpline``: the cubic spline of Forsythe, Malcolm & Moler (1977) — its end
+    conditions match the third derivative of the cubic through the first (last) four points —
+    linear below 3 points, extended linearly with the end slopes outside the knots."""
+    n = x.size
+    if n < 2 or y.size != n or np.any(np.diff(x) <= 0):
+        raise SitstandError(f"{where}: SimmSpline needs ≥ 2 increasing x with as many y (found {x.size}, {y.size})")
+    b, c, d = np.zeros(n), np.zeros(n), np.zeros(n)
+    if n < 3:
+        b[:] = (y[1] - y[0]) / (x[1] - x[0])
+    else:
+        m = n - 1
+        d[0] = x[1] - x[0]
+        c[1] = (y[1] - y[0]) / d[0]
+        for i in range(1, m):
+            d[i] = x[i + 1] - x[i]
+            b[i] = 2.0 * (d[i - 1] + d[i])
+            c[i + 1] = (y[i + 1] - y[i]) / d[i]
+            c[i] = c[i + 1] - c[i]
+        b[0], b[m] = -d[0], -d[m - 1]
+        c[0] = c[m] = 0.0
+        if n > 3:
+            c[0] = c[2] / (x[3] - x[1]) - c[1] / (x[2] - x[0])
+            c[m] = c[m - 1] / (x[m] - x[m - 2]) - c[m - 2] / (x[m - 1] - x[m - 3])
+            c[0] = c[0] * d[0] ** 2 / (x[3] - x[0])
+            c[m] = -c[m] * d[m - 1] ** 2 / (x[m] - x[m - 3])
+        for i in range(1, n):
+            t = d[i - 1] / b[i - 1]
+            b[i] -= t * d[i - 1]
+            c[i] -= t * c[i - 1]
+        c[m] /= b[m]
+        for i in range(m - 1, -1, -1):
+            c[i] = (c[i] - d[i] * c[i + 1]) / b[i]
+        b[m] = (y[m] - y[m - 1]) / d[m - 1] + d[m - 1] * (c[m - 1] + 2.0 * c[m])
+        for i in range(m):
+            b[i] = (y[i + 1] - y[i]) / d[i] - d[i] * (c[i + 1] + 2.0 * c[i])
+            d[i] = (c[i + 1] - c[i]) / d[i]
+            c[i] = 3.0 * c[i]
+        c[m], d[m] = 3.0 * c[m], d[m - 1]
+
+    def value(q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, float)
+        i = np.clip(np.searchsorted(x, q, side="right") - 1, 0, n - 1)
+        dx = q - x[i]
+        inside = y[i] + dx * (b[i] + dx * (c[i] + dx * d[i]))
+        return np.where(q < x[0], y[0] + (q - x[0]) * b[0], np.where(q > x[-1], y[-1] + (q - x[-1]) * b[-1], inside))
+
+    return value
+
+
 def _function(elem: ET.Element, where: str) -> Function:
+    """The transform function ``elem`` as a vectorised callable; a kind not read here becomes a
+    callable that refuses, naming it, when a marker's pose needs it (so a model whose other
+    joints use other functions still reads)."""
     kind = elem.tag
     if kind == "LinearFunction":
         slope, intercept = _floats(elem.findtext("coefficients"), where, 2)
@@ -70,14 +124,20 @@ def _function(elem: ET.Element, where: str) -> Function:
     if kind == "PolynomialFunction":
         coeffs = _floats(elem.findtext("coefficients"), where)
         return lambda q: np.polyval(coeffs, q)
+    if kind == "SimmSpline":
+        return _simm_spline(_floats(elem.findtext("x"), where), _floats(elem.findtext("y"), where), where)
     if kind == "MultiplierFunction":
         inner = next(iter(elem.find("function") or []), None)
         if inner is None:
             raise SitstandError(f"{where}: MultiplierFunction without a function")
         f, scale = _function(inner, where), float(elem.findtext("scale", "1"))
         return lambda q: scale * f(q)
-    raise SitstandError(f"{where}: transform function {kind} is not supported (Linear, Constant, "
-                        "Polynomial, Multiplier are)")
+
+    def refuse(q: np.ndarray) -> np.ndarray:
+        raise SitstandError(f"{where}: transform function {kind} is not supported (LinearFunction, Constant, "
+                            "PolynomialFunction, SimmSpline, MultiplierFunction are)")
+
+    return refuse
 
 
 @dataclass(frozen=True)
@@ -211,6 +271,9 @@ def read_osim(path: str | Path) -> OsimModel:
                 if fn is None:
                     raise SitstandError(f"{where}: TransformAxis {ax.get('name')} has no function")
                 coord = (ax.findtext("coordinates") or "").split()
+                if len(coord) > 1:
+                    raise SitstandError(f"{where}: TransformAxis {ax.get('name')} of several coordinates "
+                                        f"{coord} is not supported")
                 axes[ax.get("name")] = _Axis(coord[0] if coord else None, _floats(ax.findtext("axis"), where, 3),
                                              _function(fn, f"{where} {ax.get('name')}"))
             rot = tuple(axes[k] for k in ("rotation1", "rotation2", "rotation3") if k in axes)
