@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 from conftest import PROJECT_ROOT, shared_file
 from sitstand_cli.cli import app
 from sitstand_cli.errors import SitstandWarning
-from sitstand_cli.io.store import read_arrays
+from sitstand_cli.io.store import read_arrays, read_table
 from sitstand_cli.signals.kinematics import sagittal_kinematics
 
 sys.path.insert(0, str(PROJECT_ROOT / "scripts"))
@@ -83,6 +83,36 @@ def test_opencap_walk_knee_within_3_degrees_through_the_cli(tmp_path):
     assert r["lumbar"][1] < 3.0, r                                  # measured 2.3° (offset −11.6°)
 
 
+def test_opencap_session_with_its_model_through_init_and_ingest(tmp_path):
+    """The whole product path with the session's files: init given the TRC, the IK, the
+    session metadata and the IK's model (the scaled legs, tests/data) writes reference_angles
+    and reference_model for the trial, editing nothing; ingest stores the knee of the model's
+    markers at the IK pose beside the IK's columns; against the step's θ2: RMS 2.79° (< 3°, the
+    acceptance's bar), offset −0.27°."""
+    from sitstand_cli.signals.reference import MODEL_KNEE_COLUMN, compare_deg, reference_theta
+
+    folder = shared_file("external/opencap_walk/walk.trc").parent
+    subj, ds = tmp_path / "subject", tmp_path / "dataset"
+    files = [folder / "walk.trc", folder / "walk_ik.mot", folder / "sessionMetadata.yaml", ref.OPENCAP_MODEL]
+    res = runner.invoke(app, ["init", *map(str, files), "--out", str(subj)])
+    assert res.exit_code == 0, res.output
+    text = (subj / "subject.toml").read_text(encoding="utf-8")
+    assert 'reference_angles = "walk_ik.mot"' in text and f'reference_model = "{ref.OPENCAP_MODEL.name}"' in text
+    for args in (["ingest", str(subj), "--out", str(ds)], ["filter", str(ds)]):
+        res = runner.invoke(app, args)
+        assert res.exit_code == 0, res.output
+    assert runner.invoke(app, ["segment-phases", str(ds)]).exit_code == 1   # walking: no seat-off
+    frame, meta = read_table(ds / "recordings/walk/reference_angles.parquet")
+    assert meta["reference_model"]["file"] == ref.OPENCAP_MODEL.name and meta["reference_model"]["sides"] == ["R", "L"]
+    assert meta["units"][MODEL_KNEE_COLUMN] == "rad"
+    conv = reference_theta({c: frame[c].to_numpy(float) for c in frame.columns if c != "time"}, meta["units"])
+    assert conv["knee"]["columns"] == [MODEL_KNEE_COLUMN]
+    kin, _ = read_arrays(ds / "phases/walk/kinematics.parquet")
+    rms, rms_off, off = compare_deg(kin["time"], np.degrees(kin["theta_2"]), frame["time"].to_numpy(float),
+                                    np.degrees(conv["knee"]["theta"]), ref.EDGE_S)
+    assert rms < 3.0 and abs(off) < 1.0, (rms, rms_off, off)   # measured 2.79°, −0.27°
+
+
 def _gait2354(method: str) -> dict[str, tuple]:
     trc = shared_file("external/opensim_gait2354/subject01_walk1.trc")
     ik = ref.read_mot(shared_file("external/opensim_gait2354/subject01_walk1_ik.mot"))
@@ -129,3 +159,29 @@ def test_opensim_mapping_on_analytic_postures():
     t = np.linspace(0.0, 1.0, 101)
     rms, rms_off, off = compare_deg(t, np.sin(t) + 2.0, t, np.sin(t), edge_s=0.1)
     assert rms == pytest.approx(2.0) and rms_off == pytest.approx(0.0, abs=1e-12) and off == pytest.approx(2.0)
+
+
+def test_reference_model_refusals(tmp_path):
+    """reference_model without reference_angles is refused by the subject file's check, naming
+    the key; a model the ingest cannot use (none of the map's hip/knee/ankle markers) is refused
+    naming the model file and the recording."""
+    from sitstand_cli.errors import SitstandError
+    from sitstand_cli.io.subject import load_subject
+
+    trc = shared_file("external/opencap_walk/walk.trc")
+    subj = tmp_path / "subject"
+    assert runner.invoke(app, ["init", str(trc), str(trc.with_name("walk_ik.mot")), str(trc.with_name("sessionMetadata.yaml")),
+                               "--out", str(subj)]).exit_code == 0
+    toml = subj / "subject.toml"
+    text = toml.read_text(encoding="utf-8")
+    (subj / "m.osim").write_text('<?xml version="1.0"?><OpenSimDocument Version="40000"><Model name="m"><MarkerSet>'
+                                 '<objects/></MarkerSet></Model></OpenSimDocument>', encoding="utf-8")
+    toml.write_text(text.replace('reference_angles = "walk_ik.mot"', 'reference_model = "m.osim"'), encoding="utf-8")
+    with pytest.raises(SitstandError, match="reference_model.*needs reference_angles"):
+        load_subject(subj)
+    toml.write_text(text.replace('reference_angles = "walk_ik.mot"',
+                                 'reference_angles = "walk_ik.mot"\nreference_model = "m.osim"'), encoding="utf-8")
+    res = runner.invoke(app, ["ingest", str(subj), "--out", str(tmp_path / "ds")])
+    assert res.exit_code != 0
+    assert "m.osim: reference_model of recording 'walk'" in res.output and "has none of the hip, knee and ankle markers" in res.output
+    assert not (tmp_path / "ds" / "recordings").exists()   # nothing half-written

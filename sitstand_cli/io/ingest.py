@@ -255,15 +255,16 @@ def _plan_recording(subject: Subject, spec: RecordingSpec, hashes: dict[str, str
     if spec.role != "empty_chair":
         planned += _extras(rec, base, common | _source(rel, digest, importer), cycles, cycles_meta)
     if spec.reference_angles is not None:
-        planned.append(_reference_angles(subject, spec, hashes, common, base, bucket))
+        planned.append(_reference_angles(subject, spec, hashes, common, base, bucket, rec))
     return planned
 
 
 
 def _reference_angles(subject: Subject, spec: RecordingSpec, hashes: dict[str, str], common: dict[str, Any],
-                      base: str, bucket: list[str]) -> _Planned:
+                      base: str, bucket: list[str], trial: Recording) -> _Planned:
     """The trial's reference joint angles (an OpenSim IK ``.mot``), every column as written (deg
-    or rad, as the file's ``inDegrees``), stored apart from the streams for the report."""
+    or rad, as the file's ``inDegrees``), stored apart from the streams for the report; with a
+    ``reference_model``, also the knee of the model's markers at the IK pose (:func:`_model_knee`)."""
     from .session import REFERENCE_COORDINATES
 
     rel = subject.relative(spec.reference_angles)  # type: ignore[arg-type]
@@ -281,8 +282,41 @@ def _reference_angles(subject: Subject, spec: RecordingSpec, hashes: dict[str, s
         raise SitstandError(f"{rel}: reference_angles of recording {spec.name!r}: the header has no inDegrees=yes/no "
                             f"(cannot tell degrees from radians)")
     cols = {"time": a.time_s} | {lab: a.data[:, j] for j, lab in enumerate(a.labels)}
+    extra: dict[str, Any] = {}
+    if spec.reference_model is not None:
+        from ..signals.reference import MODEL_KNEE_COLUMN
+
+        knee, extra = _model_knee(subject, spec, trial, cols, units, hashes)
+        cols[MODEL_KNEE_COLUMN] = knee
+        units = units | {MODEL_KNEE_COLUMN: "rad"}
     return _Planned(f"{base}/reference_angles.parquet", cols, common | _source(rel, hashes[rel], importer) | {
-        "stream": "reference_angles", "rate_hz": a.rate_hz, "units": {"time": "s"} | units})
+        "stream": "reference_angles", "rate_hz": a.rate_hz, "units": {"time": "s"} | units} | extra)
+
+
+def _model_knee(subject: Subject, spec: RecordingSpec, trial: Recording, cols: dict[str, np.ndarray],
+                units: dict[str, str], hashes: dict[str, str]) -> tuple[np.ndarray, dict[str, Any]]:
+    """θ2 (rad, both sides' mean) of the reference model's markers at the IK pose
+    (signals/reference.py ``model_knee_theta``): the subject's landmark map names the hip, knee and
+    ankle markers, the trial's markers give the forward axis (found as the kinematics find it)."""
+    from ..signals.kinematics import find_forward, landmark_positions
+    from ..signals.osim_model import read_osim
+    from ..signals.reference import model_knee_theta
+
+    mrel = subject.relative(spec.reference_model)  # type: ignore[arg-type]
+    where = f"{mrel}: reference_model of recording {spec.name!r}"
+    m = trial.markers
+    if m is None:
+        raise SitstandError(f"{where}: the recording has no markers (the knee is compared through the model's "
+                            "markers in the recording's sagittal plane)")
+    lm, used = landmark_positions(m.positions_m, list(m.labels), subject.markers or None)
+    forward, _ = find_forward(lm, m.positions_m, list(m.labels))
+    try:
+        theta = model_knee_theta(read_osim(spec.reference_model), cols, units, used, forward)  # type: ignore[arg-type]
+    except SitstandError as exc:
+        raise SitstandError(f"{where}: {exc}") from None
+    sides = [s for s in ("R", "L") if s in theta]
+    return theta["both"], {"reference_model": {"file": mrel, "sha256": hashes[mrel], "sides": sides,
+                                               "forward_lab": [float(x) for x in forward]}}
 
 
 

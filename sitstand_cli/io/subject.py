@@ -30,7 +30,8 @@ ROLES = ("sts", "mvc", "empty_chair", "static")
 _TOP_KEYS = {"format", "subject", "recording", "emg", "markers", "force"}
 _SUBJECT_KEYS = {"id", "body_mass_kg", "height_m", "sex", "chair_height_m"}
 _RECORDING_KEYS = {"name", "file", "importer", "options", "force_file", "force_importer",
-                   "force_options", "force_time_offset_s", "role", "cycles", "reference_angles", "cycles_file"}
+                   "force_options", "force_time_offset_s", "role", "cycles", "reference_angles", "cycles_file",
+                   "reference_model"}
 
 #: Human ranges of the subject's numbers (inclusive); outside them the subject file is refused
 #: unless ``allow_implausible`` (then a warning). Wide on purpose: a small child of 10 kg and
@@ -85,6 +86,9 @@ class RecordingSpec:
     cycles: str | None = None
     #: an OpenSim IK ``.mot`` of this trial (joint angles), shown against ours by ``report``
     reference_angles: Path | None = None
+    #: the OpenSim model (``.osim``) that IK used: the knee's reference is then θ2 of the model's
+    #: markers at the IK pose (docs/filtering_and_phases.md §2.2); needs ``reference_angles``
+    reference_model: Path | None = None
     #: a cycle-times file (one row per cycle start, :mod:`sitstand_cli.io.cycles`): its cycles
     #: become the recording's ``cycle_start`` / ``cycle_end`` events at ingest
     cycles_file: Path | None = None
@@ -318,6 +322,11 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
         if "reference_angles" in rec:
             reference = c.inside(folder, c.string(rec, "reference_angles", where),  # type: ignore[arg-type]
                                  where + "reference_angles")
+        model = None
+        if "reference_model" in rec:
+            if reference is None:
+                raise c.fail(where + "reference_model", "needs reference_angles (the IK file computed with this model)")
+            model = c.inside(folder, c.string(rec, "reference_model", where), where + "reference_model")  # type: ignore[arg-type]
         cycles_file = None
         if "cycles_file" in rec:
             cycles_file = c.inside(folder, c.string(rec, "cycles_file", where), where + "cycles_file")  # type: ignore[arg-type]
@@ -343,6 +352,7 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
                 rec, "force_time_offset_s", where, required=False, positive=False, default=0.0), "force_time_offset_s"),
             cycles=cycles,
             reference_angles=reference,
+            reference_model=model,
             cycles_file=cycles_file,
         ))
     return Subject(folder=folder, path=path, id=sid, body_mass_kg=mass, height_m=height,  # type: ignore[arg-type]

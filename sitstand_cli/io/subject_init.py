@@ -551,8 +551,9 @@ def trial_cycles(rec: Recording) -> str | None:
 def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
            force_files: dict[str, str] | None = None, references: dict[str, str] | None = None,
            unpaired: dict[str, str] | None = None, how: dict[str, str] | None = None,
-           cycles_files: dict[str, str] | None = None) -> str:
-    """The commented subject.toml text (``cycles_files``: cycle-times file → its recording)."""
+           cycles_files: dict[str, str] | None = None, reference_model: str | None = None) -> str:
+    """The commented subject.toml text (``cycles_files``: cycle-times file → its recording;
+    ``reference_model``: the OpenSim model of the IK files, named beside each ``reference_angles``)."""
     emg_only = _emg_only(files, g)
     L: list[str] = [
         "# subject.toml written by `sitstand init` — check every line before you ingest.",
@@ -620,6 +621,9 @@ def render(subject_id: str, files: Sequence[tuple[str, Recording]], g: Guess,
             why = (how or {}).get(references[name], "guessed from the file names")
             L.append(f"reference_angles = {_q(references[name])}   # OpenSim IK of this trial ({_c(why)}): report "
                      f"shows ours against it")
+            if reference_model is not None:
+                L.append(f"reference_model = {_q(reference_model)}   # the model of that IK (given to init): the "
+                         f"knee is compared through its markers (docs/filtering_and_phases.md §2.2)")
         L.append(f"role = {_q(role)}" + ("                  # guessed from the file name" if role != "sts" else "")
                  if role != "sts" else "# role = \"sts\"             # or \"mvc\", \"empty_chair\"")
         cycles = trial_cycles(rec)
@@ -787,6 +791,16 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
     recs: list[tuple[str, Recording]] = []
     to_copy: list[tuple[Path, Path]] = []
     cycles, paths = _cycle_files(paths)
+    models = [f for f in paths if f.suffix.lower() == ".osim"]   # the IK's OpenSim model (docs §2.2)
+    if len(models) > 1:
+        raise SitstandError(f"init: {len(models)} OpenSim models given ({', '.join(f.name for f in models)}); give the "
+                            "one the IK files were computed with")
+    paths = [f for f in paths if f not in models]
+    model_rel = None
+    for f in models:
+        model_rel, dest = _subject_rel(f, out)
+        if dest is not None:
+            to_copy.append((f, dest))
     if not paths:
         raise SitstandError("init: only cycle-times files given; give the recording files too")
     for f in paths + cycles:
@@ -830,9 +844,12 @@ def init_subject(files: Sequence[Path], out: Path, *, force: bool = False, impor
     _subject_numbers(g, session, readable, trials)
     subject_id = re.sub(r"[^A-Za-z0-9_.-]", "_", out.resolve().name) or "subject"
     cycles_pairs = _pair_cycles(cycles, out, [rel for rel, _ in readable])
+    unused_model = ({model_rel: "an OpenSim model, and no IK file (reference angles) to compare through it"}
+                    if model_rel is not None and not trials.references else {})
     text = render(subject_id, readable, g, trials.force_files, trials.references,
                   trials.unpaired | {rel: "session metadata (read for the subject's mass, height and sex)"
-                                     for rel in meta_rels} | skipped, trials.how, cycles_pairs)
+                                     for rel in meta_rels} | skipped | unused_model, trials.how, cycles_pairs,
+                  reference_model=model_rel)
     copied = _write_folder(out, target, text, to_copy)
     return InitResult(target, copied, g, text)
 
@@ -865,7 +882,8 @@ def _write_folder(out: Path, target: Path, text: str, to_copy: list[tuple[Path, 
 
 def _expand_folders(paths: list[Path]) -> list[Path]:
     """The files of a folder given in place of files (not recursive), in name order: those an
-    importer reads (by their name) and a session metadata file; files given stay as they are."""
+    importer reads (by their name), a session metadata file and an OpenSim model (``.osim``);
+    files given stay as they are."""
     from ..plugins import loaded_importers
     from .session import is_metadata_file
 
@@ -875,7 +893,8 @@ def _expand_folders(paths: list[Path]) -> list[Path]:
         if p.is_dir():
             found = sorted(f for f in p.iterdir() if f.is_file() and not f.name.startswith(".")
                            and f.name != SUBJECT_FILE
-                           and (is_metadata_file(f) or any(i.can_read(f) for i in importers)))
+                           and (is_metadata_file(f) or f.suffix.lower() == ".osim"
+                                or any(i.can_read(f) for i in importers)))
             if not found:
                 raise SitstandError(f"{p}: no recording file in the folder that an importer can read")
             out += found

@@ -46,6 +46,11 @@ from ..errors import SitstandError
 from .kinematics import label_side, segment_angles
 from .osim_model import OsimModel
 
+#: The column ingest adds to ``reference_angles.parquet`` when the recording names its
+#: ``reference_model``: θ2, rad, of the model's markers at the IK pose (:func:`model_knee_theta`,
+#: both sides' mean); the knee's reference then, instead of ``knee_angle``.
+MODEL_KNEE_COLUMN = "knee_theta_model"
+
 #: SPEC joint -> (OpenSim coordinate base names tried in order, the conversion in words).
 CONVENTIONS: dict[str, tuple[tuple[str, ...], str]] = {
     "ankle": (("ankle_angle",), "θ1 = 90° − ankle_angle (dorsiflexion positive; foot flat)"),
@@ -83,7 +88,8 @@ def knee_sign(knee_rad: np.ndarray) -> float:
 
 def reference_theta(columns: Mapping[str, np.ndarray], units: Mapping[str, str]) -> dict[str, dict]:
     """Per SPEC joint found in the file: ``theta`` (T,) rad in SPEC's convention, the
-    ``columns`` used and the ``conversion`` (text)."""
+    ``columns`` used and the ``conversion`` (text); the knee from :data:`MODEL_KNEE_COLUMN` where
+    ingest computed it (a ``reference_model``), else from ``knee_angle``."""
     out: dict[str, dict] = {}
     for joint in JOINTS:
         bases, text = CONVENTIONS[joint]
@@ -91,6 +97,11 @@ def reference_theta(columns: Mapping[str, np.ndarray], units: Mapping[str, str])
         if found is None:
             continue
         x, names = found
+        if joint == "knee" and MODEL_KNEE_COLUMN in columns:
+            out[joint] = {"theta": np.asarray(columns[MODEL_KNEE_COLUMN], float), "columns": [MODEL_KNEE_COLUMN],
+                          "conversion": "θ2 of the IK model's markers at the IK pose (hip, knee and ankle markers of "
+                                        "the landmark map; docs/filtering_and_phases.md §2.2)"}
+            continue
         if joint == "ankle":
             theta = math.pi / 2 - x
         elif joint == "knee":
@@ -147,7 +158,8 @@ def compare_deg(time_s: np.ndarray, ours: np.ndarray, ref_time_s: np.ndarray, re
     (degrees) interpolated to the reference's times, less ``edge_s`` at each end of the reference
     (the filters' edges), samples where either is NaN left out (NaN when none is left)."""
     tr = np.asarray(ref_time_s, float)
-    inner = (tr >= tr[0] + edge_s) & (tr <= tr[-1] - edge_s)
+    tol = 1e-6  # a sample printed as 0.1000000 or computed as 0.1 + 1e-17 is inside either way
+    inner = (tr >= tr[0] + edge_s - tol) & (tr <= tr[-1] - edge_s + tol)
     d = np.interp(tr, np.asarray(time_s, float), np.asarray(ours, float), left=np.nan, right=np.nan)
     r = compare(np.radians(np.where(inner, d, np.nan)), np.radians(np.asarray(ref, float)))
     return r["rms_deg"], r["centred_rms_deg"], r["mean_difference_deg"]

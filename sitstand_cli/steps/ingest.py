@@ -75,7 +75,7 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
     files: list[Path] = [subject.path]
     for spec in subject.recordings:
         for f, key in ((spec.file, "file"), (spec.force_file, "force_file"), (spec.reference_angles, "reference_angles"),
-                       (spec.cycles_file, "cycles_file")):
+                       (spec.reference_model, "reference_model"), (spec.cycles_file, "cycles_file")):
             if f is None:
                 continue
             if not f.is_file():
