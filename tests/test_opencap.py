@@ -64,7 +64,7 @@ def dataset(session, tmp_path_factory) -> tuple[Path, Path]:
 def test_synth_opencap_layout_files(session) -> None:
     out, truth = session
     assert sorted(p.name for p in out.iterdir()) == ["GRF_sts01.mot", "sessionMetadata.yaml", "sts01.mot", "sts01.trc",
-                                                     "truth.json", "truth.npz"]
+                                                     "synth_scaled.osim", "truth.json", "truth.npz"]
     head = (out / "sts01.trc").read_text(encoding="utf-8").splitlines()[:4]
     assert head[2].split("\t")[4] == "m" and "r.ASIS_study" in head[3] and "RKnee" in head[3]
     from sitstand_opensim import OpenSimImporter
@@ -83,8 +83,8 @@ def test_synth_opencap_layout_files(session) -> None:
 def test_init_groups_the_session_into_one_trial(session, tmp_path: Path) -> None:
     res = init_subject([session[0]], tmp_path / "S")
     s = load_subject(tmp_path / "S")
-    assert [(r.name, r.file.name, r.force_file.name, r.reference_angles.name) for r in s.recordings] == \
-        [("sts01", "sts01.trc", "GRF_sts01.mot", "sts01.mot")]
+    assert [(r.name, r.file.name, r.force_file.name, r.reference_angles.name, r.reference_model.name)
+            for r in s.recordings] == [("sts01", "sts01.trc", "GRF_sts01.mot", "sts01.mot", "synth_scaled.osim")]
     assert (s.body_mass_kg, s.height_m, s.sex) == (MASS_KG, HEIGHT_M, "female")  # from sessionMetadata.yaml
     assert s.force_platforms == {"foot": (1, 2)} and s.force == {}
     assert s.markers["trochanter"] == ["RHJC_study", "LHJC_study"]
@@ -99,8 +99,8 @@ def test_init_groups_the_session_into_one_trial(session, tmp_path: Path) -> None
 def test_chain_without_seat_sensor_finds_the_chair_and_the_reference(session, dataset) -> None:
     """The chair height from the seated hip matches synth's chair (scaled to the body, docs/synth.md)
     within 5 mm; the estimated seat force is plausible; the report shows our angles against the
-    IK: knee and ankle within 0.5° RMS, hip and lumbar off by synth's ±10° pelvis-frame constant
-    with < 0.5° left once it is removed."""
+    IK: knee (through the session's model, synth_scaled.osim) and ankle within 0.5° RMS, hip and
+    lumbar off by synth's ±10° pelvis-frame constant with < 0.5° left once it is removed."""
     from sitstand_cli.io.store import load_manifest
 
     _, truth = session
@@ -119,6 +119,14 @@ def test_chain_without_seat_sensor_finds_the_chair_and_the_reference(session, da
     for joint, sign in (("hip", 1.0), ("lumbar", -1.0)):
         assert joints[joint]["mean_difference_deg"] == pytest.approx(sign * 10.0, abs=0.5)
         assert joints[joint]["centred_rms_deg"] < 0.5
+    # the knee through the session's model (synth_scaled.osim, facing 30° like the subject): its
+    # markers on the joint line give synth's θ2, the IK's knee_angle, to the IK file's 8 decimals
+    assert joints["knee"]["columns"] == ["knee_theta_model"] and "model's markers" in joints["knee"]["conversion"]
+    from sitstand_cli.io.store import read_table
+
+    ref, meta = read_table(ds / "recordings/sts01/reference_angles.parquet")
+    assert meta["reference_model"]["file"] == "synth_scaled.osim" and meta["reference_model"]["sides"] == ["R", "L"]
+    np.testing.assert_allclose(ref["knee_theta_model"], np.radians(ref["knee_angle_r"]), atol=1e-7)
     html = (ds / "report" / "report.html").read_text(encoding="utf-8")
     assert "5b. Joint angles against the reference (OpenSim IK)" in html and "θ1 = 90° − ankle_angle" in html
     assert (ds / "report" / "figures" / "reference_angles.png").is_file()

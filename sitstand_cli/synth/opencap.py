@@ -28,6 +28,11 @@ sensor:
   model's do;
 * ``sessionMetadata.yaml``: ``mass_kg``, ``height_m``, ``gender_mf``, ``subjectID`` and a few
   nested settings, as OpenCap writes it;
+* ``synth_scaled.osim``: the model of that IK (OpenCap's session has its scaled model in
+  ``OpenSimData/Model``): pelvis, femurs and tibias joined by pins about the lab's right
+  (``pelvis_tilt``, ``hip_flexion_[rl]``, ``knee_angle_[rl]``, flexion positive), synth's thigh
+  and shank lengths, the hips 9 cm to each side, and the ``RHJC_study``, ``*_knee_study`` and
+  ``*_ankle_study`` markers at the joints: θ2 of its markers at the IK pose is synth's θ2;
 * ``truth.npz``, ``truth.json``: synth's ground truth, unchanged (its chair height is the one
   ``invdyn`` should find from the seated hip).
 
@@ -88,6 +93,7 @@ class OpenCapSession:
     grf: Path
     ik: Path
     metadata: Path
+    model: Path
     truth_npz: Path
     truth_json: Path
     summary: dict
@@ -151,10 +157,14 @@ def _write_session(out: Path, res, name: str) -> tuple[Path, ...]:
         f"mass_kg: {float(summary['body_mass_kg']):g}\n"
         "openSimModel: LaiUhlrich2022\nposemodel: openpose\n"
         f"subjectID: {summary['subject_id']}\n", encoding="utf-8")
+    model = out / "synth_scaled.osim"
+    idx = {lab: k for k, lab in enumerate(MARKER_LABELS)}
+    left = np.nanmedian(xyz[:, idx["LASI"]] - xyz[:, idx["RASI"]], axis=0)   # the ASIS pair: exactly lateral
+    _write_model(model, truth["segment_length_m"], math.atan2(-left[0], left[1]))   # forward = left turned −90°
     shutil.copyfile(res.truth_npz, out / "truth.npz")
     (out / "truth.json").write_text(json.dumps(summary | {"layout": "opencap", "trial": name}, indent=1,
                                                sort_keys=True) + "\n", encoding="utf-8")
-    return trc, grf, ik, meta, out / "truth.npz", out / "truth.json"
+    return trc, grf, ik, meta, model, out / "truth.npz", out / "truth.json"
 
 
 def _trc_markers(xyz: np.ndarray) -> dict[str, np.ndarray]:
@@ -241,3 +251,41 @@ def _write_ik(path: Path, t: np.ndarray, theta: np.ndarray) -> None:
             "hip_flexion_l": hip, "knee_angle_l": knee, "ankle_angle_l": ankle, "lumbar_extension": lumbar}
     data = np.column_stack([t] + [np.degrees(cols[c]) for c in IK_COLUMNS])
     _storage(path, "Coordinates", ["time", *IK_COLUMNS], data, in_degrees=True)
+
+
+def _write_model(path: Path, length_m: np.ndarray, facing_rad: float) -> None:
+    """The IK's model (module docstring): OpenSim 4 XML, pins about z; the pelvis pin's ground
+    frame turned by the subject's facing about the vertical (the IK has no pelvis_rotation: the
+    model faces where synth's subject does), the knees' joint frames by 180° about x so that knee
+    flexion (positive) turns the shank backwards."""
+    shank, thigh = float(length_m[0]), float(length_m[1])
+
+    def pin(name: str, parent: str, child: str, at: str, flip: bool) -> str:
+        o = "3.141592653589793 0 0" if flip else "0 0 0"
+        o_parent = f"0 {facing_rad!r} 0" if parent == "ground" else o
+        return (f'<PinJoint name="{name}"><socket_parent_frame>{parent}_offset</socket_parent_frame>'
+                f'<socket_child_frame>{child}_offset</socket_child_frame><coordinates><Coordinate name="{name}"/>'
+                f'</coordinates><frames><PhysicalOffsetFrame name="{parent}_offset"><socket_parent>'
+                f'{"/ground" if parent == "ground" else "/bodyset/" + parent}</socket_parent><translation>{at}'
+                f'</translation><orientation>{o_parent}</orientation></PhysicalOffsetFrame><PhysicalOffsetFrame '
+                f'name="{child}_offset"><socket_parent>/bodyset/{child}</socket_parent><translation>0 0 0</translation>'
+                f'<orientation>{o}</orientation></PhysicalOffsetFrame></frames></PinJoint>')
+
+    def marker(name: str, body: str, at: str) -> str:
+        return f'<Marker name="{name}"><socket_parent_frame>/bodyset/{body}</socket_parent_frame><location>{at}</location></Marker>'
+
+    joints = [pin("pelvis_tilt", "ground", "pelvis", "0 0 0", False)]
+    markers = []
+    for side, lab, z in (("r", "r", 1.0), ("l", "L", -1.0)):
+        joints += [pin(f"hip_flexion_{side}", "pelvis", f"femur_{side}", f"0 0 {0.09 * z:g}", False),
+                   pin(f"knee_angle_{side}", f"femur_{side}", f"tibia_{side}", f"0 {-thigh:.6f} 0", True)]
+        markers += [marker(f"{lab.upper() if side == 'r' else 'L'}HJC_study", f"femur_{side}", "0 0 0"),
+                    marker(f"{lab}_knee_study", f"femur_{side}", f"0 {-thigh:.6f} 0"),
+                    marker(f"{lab}_ankle_study", f"tibia_{side}", f"0 {-shank:.6f} 0")]
+    bodies = "".join(f'<Body name="{b}"><mass>1</mass></Body>' for b in ("pelvis", "femur_r", "tibia_r", "femur_l", "tibia_l"))
+    path.write_text('<?xml version="1.0" encoding="UTF-8" ?>\n<!-- the model of the IK file, written by sitstand synth '
+                    '(OpenCap layout) -->\n<OpenSimDocument Version="40000"><Model name="synth_scaled">'
+                    f'<BodySet name="bodyset"><objects>{bodies}</objects></BodySet>'
+                    f'<JointSet name="jointset"><objects>{"".join(joints)}</objects></JointSet>'
+                    f'<MarkerSet name="markerset"><objects>{"".join(markers)}</objects></MarkerSet>'
+                    '</Model></OpenSimDocument>\n', encoding="utf-8")
