@@ -163,8 +163,8 @@ def test_opensim_mapping_on_analytic_postures():
 
 def test_reference_model_refusals(tmp_path):
     """reference_model without reference_angles is refused by the subject file's check, naming
-    the key; a model the ingest cannot use (none of the map's hip/knee/ankle markers) is refused
-    naming the model file and the recording."""
+    the key; a model the ingest cannot use (none of the map's hip/knee/ankle markers) is a
+    warning naming the model file and the recording, and the knee keeps knee_angle."""
     from sitstand_cli.errors import SitstandError
     from sitstand_cli.io.subject import load_subject
 
@@ -182,6 +182,9 @@ def test_reference_model_refusals(tmp_path):
     toml.write_text(text.replace('reference_angles = "walk_ik.mot"',
                                  'reference_angles = "walk_ik.mot"\nreference_model = "m.osim"'), encoding="utf-8")
     res = runner.invoke(app, ["ingest", str(subj), "--out", str(tmp_path / "ds")])
-    assert res.exit_code != 0
-    assert "m.osim: reference_model of recording 'walk'" in res.output and "has none of the hip, knee and ankle markers" in res.output
-    assert not (tmp_path / "ds" / "recordings").exists()   # nothing half-written
+    assert res.exit_code == 0, res.output
+    out = " ".join(res.output.split())
+    assert "m.osim: reference_model of recording 'walk'" in out and "has none of the hip, knee and ankle markers" in out
+    assert "the knee is compared with knee_angle instead" in out
+    frame, meta = read_table(tmp_path / "ds" / "recordings/walk/reference_angles.parquet")
+    assert "knee_theta_model" not in frame and "reference_model" not in meta

@@ -286,18 +286,23 @@ def _reference_angles(subject: Subject, spec: RecordingSpec, hashes: dict[str, s
     if spec.reference_model is not None:
         from ..signals.reference import MODEL_KNEE_COLUMN
 
-        knee, extra = _model_knee(subject, spec, trial, cols, units, hashes)
-        cols[MODEL_KNEE_COLUMN] = knee
-        units = units | {MODEL_KNEE_COLUMN: "rad"}
+        found = _model_knee(subject, spec, trial, cols, units, hashes, bucket)
+        if found is not None:
+            cols[MODEL_KNEE_COLUMN], extra = found
+            units = units | {MODEL_KNEE_COLUMN: "rad"}
     return _Planned(f"{base}/reference_angles.parquet", cols, common | _source(rel, hashes[rel], importer) | {
         "stream": "reference_angles", "rate_hz": a.rate_hz, "units": {"time": "s"} | units} | extra)
 
 
 def _model_knee(subject: Subject, spec: RecordingSpec, trial: Recording, cols: dict[str, np.ndarray],
-                units: dict[str, str], hashes: dict[str, str]) -> tuple[np.ndarray, dict[str, Any]]:
+                units: dict[str, str], hashes: dict[str, str],
+                bucket: list[str]) -> tuple[np.ndarray, dict[str, Any]] | None:
     """θ2 (rad, both sides' mean) of the reference model's markers at the IK pose
     (signals/reference.py ``model_knee_theta``): the subject's landmark map names the hip, knee and
-    ankle markers, the trial's markers give the forward axis (found as the kinematics find it)."""
+    ankle markers, the trial's markers give the forward axis (found as the kinematics find it).
+    A model that cannot serve (unreadable, not the IK's coordinates, none of the map's hip, knee
+    and ankle markers, no markers in the trial) is a warning naming it, and the knee is compared
+    with ``knee_angle`` (None): the reference is an optional comparison, not the chain's input."""
     from ..signals.kinematics import find_forward, landmark_positions
     from ..signals.osim_model import read_osim
     from ..signals.reference import model_knee_theta
@@ -305,15 +310,18 @@ def _model_knee(subject: Subject, spec: RecordingSpec, trial: Recording, cols: d
     mrel = subject.relative(spec.reference_model)  # type: ignore[arg-type]
     where = f"{mrel}: reference_model of recording {spec.name!r}"
     m = trial.markers
+    fallback = "; the knee is compared with knee_angle instead"
     if m is None:
-        raise SitstandError(f"{where}: the recording has no markers (the knee is compared through the model's "
-                            "markers in the recording's sagittal plane)")
-    lm, used = landmark_positions(m.positions_m, list(m.labels), subject.markers or None)
-    forward, _ = find_forward(lm, m.positions_m, list(m.labels))
+        warn(bucket, f"{where}: the recording has no markers (the knee is compared through the model's markers in "
+                     f"the recording's sagittal plane){fallback}")
+        return None
     try:
+        lm, used = landmark_positions(m.positions_m, list(m.labels), subject.markers or None)
+        forward, _ = find_forward(lm, m.positions_m, list(m.labels))
         theta = model_knee_theta(read_osim(spec.reference_model), cols, units, used, forward)  # type: ignore[arg-type]
     except SitstandError as exc:
-        raise SitstandError(f"{where}: {exc}") from None
+        warn(bucket, f"{where}: {exc}{fallback}")
+        return None
     sides = [s for s in ("R", "L") if s in theta]
     return theta["both"], {"reference_model": {"file": mrel, "sha256": hashes[mrel], "sides": sides,
                                                "forward_lab": [float(x) for x in forward]}}
