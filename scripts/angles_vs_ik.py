@@ -19,7 +19,9 @@ docs/filtering_and_phases.md §2.2:
     ankle_angle (dorsiflexion +)= 90° − θ1 + φ_foot       (φ_foot: heel → toe pitch, toe up +)
     lumbar_extension            = θ4                      (+ a constant)
 
-(signals/reference.py). A map with both legs is compared with the mean of OpenSim's right and left angles; a one-leg map
+(signals/reference.py). The rows "knee vs the model's markers" compare the knee instead with θ2 of
+the session's scaled model's markers at the IK pose (``signals.reference.model_knee_theta``, the
+model's legs in tests/data/opencap_walk_legs_scaled.osim). A map with both legs is compared with the mean of OpenSim's right and left angles; a one-leg map
 with that leg's. RMS in degrees over the IK's samples less 0.1 s at each end, with the mean
 offset (ours − OpenSim's) kept ("RMS") and removed ("RMS−off"); the offset is printed. The
 ``CLI`` row is the product path: ``sitstand init`` → (mass, height) → ``ingest`` → ``filter`` →
