@@ -231,7 +231,7 @@ def cli_path(trc: Path, mot: Path, mass_kg: float, height_m: float, feet: tuple[
 
 def table(title: str, rows: list[tuple]) -> None:
     print(f"\n{title}\n")
-    print(f"| map | angles | knee RMS | knee RMS−off (off) | hip RMS−off (off) | ankle RMS−off (off) | lumbar RMS−off (off) |")
+    print("| map | angles | knee RMS | knee RMS−off (off) | hip RMS−off (off) | ankle RMS−off (off) | lumbar RMS−off (off) |")
     print("|---|---|---|---|---|---|---|")
     for name, method, r in rows:
         cell = lambda j: f"{r[j][1]:.1f} ({r[j][2]:+.1f})"  # noqa: E731

@@ -188,3 +188,18 @@ def test_reference_model_refusals(tmp_path):
     assert "the knee is compared with knee_angle instead" in out
     frame, meta = read_table(tmp_path / "ds" / "recordings/walk/reference_angles.parquet")
     assert "knee_theta_model" not in frame and "reference_model" not in meta
+
+
+def test_init_with_a_model_and_no_ik_names_it_unused(tmp_path):
+    """A model given to init without an IK file: copied, not named as a reference_model, and
+    listed in a comment saying why; two models are refused (which one did the IK use?)."""
+    trc = shared_file("external/opencap_walk/walk.trc")
+    res = runner.invoke(app, ["init", str(trc), str(ref.OPENCAP_MODEL), "--out", str(tmp_path / "S")])
+    assert res.exit_code == 0, res.output
+    text = (tmp_path / "S" / "subject.toml").read_text(encoding="utf-8")
+    assert "reference_model" not in text
+    assert f"{ref.OPENCAP_MODEL.name}: an OpenSim model, and no IK file (reference angles) to compare through it" in text
+    other = tmp_path / "other.osim"
+    other.write_text(ref.OPENCAP_MODEL.read_text(encoding="utf-8"), encoding="utf-8")
+    res = runner.invoke(app, ["init", str(trc), str(ref.OPENCAP_MODEL), str(other), "--out", str(tmp_path / "T")])
+    assert res.exit_code != 0 and "2 OpenSim models given" in " ".join(res.output.split())

@@ -127,7 +127,8 @@ def _function(elem: ET.Element, where: str) -> Function:
     if kind == "SimmSpline":
         return _simm_spline(_floats(elem.findtext("x"), where), _floats(elem.findtext("y"), where), where)
     if kind == "MultiplierFunction":
-        inner = next(iter(elem.find("function") or []), None)
+        holder = elem.find("function")
+        inner = next(iter(holder), None) if holder is not None else None
         if inner is None:
             raise SitstandError(f"{where}: MultiplierFunction without a function")
         f, scale = _function(inner, where), float(elem.findtext("scale", "1"))
