@@ -1,6 +1,6 @@
 """``sitstand inspect`` and ``sitstand init``: from a lab's files to a subject folder.
 
-Registered on the main app by :mod:`sitstand_cli.cli`. Printing only: the descriptions come from
+Registered on the main app (:mod:`sitstand_cli.cli_common`) when :mod:`sitstand_cli.cli` imports it. Printing only: the descriptions come from
 :mod:`sitstand_cli.io.describe`, the guesses from :mod:`sitstand_cli.io.subject_init`.
 """
 
@@ -14,7 +14,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from .cli import _call, _error, _options, app, out
+from .cli_common import _call, _error, _options, app, out
 
 
 def _labels_text(items: list[dict[str, Any]]) -> str:
