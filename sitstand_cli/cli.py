@@ -29,6 +29,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from .cli_common import _call, _error, _options, app, err, out
+from .cli_options import check_config, config_option, given, step_command, step_params
 
 
 @app.command()
@@ -58,10 +59,12 @@ def ingest(
     importer: Optional[str] = typer.Option(None, "--importer", help="Use this importer instead of choosing by file."),
     option: list[str] = typer.Option([], "--option", help="Importer option for a bare file, KEY=VALUE (repeatable), e.g. resample=true or rate_hz=1000."),
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Accept a body mass, height or chair height outside the human range (a warning instead of an error)."),
+    config: Optional[Path] = config_option(None),
 ) -> None:
     """Read raw recordings into a Parquet dataset (one file per stream, with provenance)."""
     from .steps.ingest import ingest as run_ingest
 
+    check_config(config)
     if not source.exists():
         from .guard import broken_path_reason
 
@@ -87,18 +90,6 @@ def _overrides(**values: Any) -> dict[str, Any]:
     return {k: v for k, v in values.items() if v is not None}
 
 
-def _optional_hz(value: Optional[str], option: str) -> Any:
-    """'none' or a number, for cut-offs that can be switched off."""
-    if value is None:
-        return None
-    if value.strip().lower() == "none":
-        return "none"
-    try:
-        return float(value)
-    except ValueError:
-        _error(f"invalid value {value!r} for {option}: expected a frequency in Hz or 'none'")
-
-
 def _done(result: Any, dataset: Path) -> bool:
     if result.status == "up to date":
         out.print(f"{result.step}: up to date (inputs and parameters unchanged); nothing to do — use --force to redo")
@@ -107,34 +98,35 @@ def _done(result: Any, dataset: Path) -> bool:
     return True
 
 
-@app.command("filter")
+# The step commands: each option that sets a parameter has its help written from the parameter's
+# declaration (cli_options.step_command; no default is repeated here), and --config FILE.
+
+@app.command("filter", cls=step_command("filter"))
 def filter_cmd(
     dataset: Path = typer.Argument(..., help="Dataset folder written by 'sitstand ingest'."),
-    preset: str = typer.Option("default", "--preset", help="'default' (10 Hz EMG envelope) or 'paper' (no envelope, the paper's exact chain)."),
-    envelope_hz: Optional[str] = typer.Option(None, "--envelope-hz", help="EMG linear-envelope low-pass after rectification, Hz, or 'none' (default 10; --preset paper: none)."),
-    emg_highpass_hz: Optional[float] = typer.Option(None, "--emg-highpass-hz", help="EMG high-pass cut-off, Hz (default 10)."),
-    emg_lowpass_hz: Optional[float] = typer.Option(None, "--emg-lowpass-hz", help="EMG low-pass cut-off, Hz (default 200)."),
-    emg_order: Optional[int] = typer.Option(None, "--emg-order", help="Butterworth order per pass of the EMG filters (default 2)."),
-    marker_cutoff_hz: Optional[float] = typer.Option(None, "--marker-cutoff-hz", help="Marker low-pass cut-off, Hz (default 10)."),
-    max_gap_s: Optional[float] = typer.Option(None, "--max-gap-s", help="Longest marker gap interpolated, s (default 0.1)."),
-    force_cutoff_hz: Optional[float] = typer.Option(None, "--force-cutoff-hz", help="Force low-pass cut-off, Hz (default 20)."),
-    envelope_order: Optional[int] = typer.Option(None, "--envelope-order", help="Butterworth order per pass of the EMG envelope (default 2)."),
-    marker_order: Optional[int] = typer.Option(None, "--marker-order", help="Butterworth order per pass of the marker filter (default 2)."),
-    force_order: Optional[int] = typer.Option(None, "--force-order", help="Butterworth order per pass of the force filter (default 2)."),
-    correct_cutoff: Optional[bool] = typer.Option(None, "--correct-cutoff/--no-correct-cutoff", help="Apply the double-pass cut-off correction (default: no, as the paper)."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[filter] table sets any parameter."),
+    preset: str = typer.Option("default", "--preset", help="'default' (the parameters' defaults) or 'paper' (the paper's exact chain: no EMG envelope; options and --config apply over it)."),
+    envelope_hz: Optional[str] = typer.Option(None, "--envelope-hz"),
+    emg_highpass_hz: Optional[str] = typer.Option(None, "--emg-highpass-hz"),
+    emg_lowpass_hz: Optional[str] = typer.Option(None, "--emg-lowpass-hz"),
+    emg_order: Optional[int] = typer.Option(None, "--emg-order"),
+    marker_cutoff_hz: Optional[float] = typer.Option(None, "--marker-cutoff-hz"),
+    max_gap_s: Optional[float] = typer.Option(None, "--max-gap-s"),
+    force_cutoff_hz: Optional[float] = typer.Option(None, "--force-cutoff-hz"),
+    envelope_order: Optional[int] = typer.Option(None, "--envelope-order"),
+    marker_order: Optional[int] = typer.Option(None, "--marker-order"),
+    force_order: Optional[int] = typer.Option(None, "--force-order"),
+    correct_cutoff: Optional[bool] = typer.Option(None, "--correct-cutoff/--no-correct-cutoff"),
+    config: Optional[Path] = config_option("filter"),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Filter EMG (band-pass, rectify, envelope, MVC), markers (gaps, low-pass) and force (SPEC §2)."""
-    from .steps import FilterParams, load_config, run_filter
+    from .steps import FilterParams, run_filter
 
-    params = _call(FilterParams.preset, preset)
-    params = _call(params.with_overrides, _call(load_config, config, "filter"), str(config))
-    params = _call(params.with_overrides, _overrides(
-        emg_envelope_hz=_optional_hz(envelope_hz, "--envelope-hz"), emg_highpass_hz=emg_highpass_hz,
+    params = step_params(_call(FilterParams.preset, preset), config, "filter", given(FilterParams, dict(
+        emg_envelope_hz=envelope_hz, emg_highpass_hz=emg_highpass_hz,
         emg_lowpass_hz=emg_lowpass_hz, emg_order=emg_order, marker_cutoff_hz=marker_cutoff_hz,
         max_gap_s=max_gap_s, force_cutoff_hz=force_cutoff_hz, correct_cutoff=correct_cutoff,
-        emg_envelope_order=envelope_order, marker_order=marker_order, force_order=force_order), "options")
+        emg_envelope_order=envelope_order, marker_order=marker_order, force_order=force_order)))
     result = _call(run_filter, dataset, params, force=force)
     if _done(result, dataset):
         sources = sorted(set(result.summary.get("mvc_source", {}).values()))
@@ -142,46 +134,39 @@ def filter_cmd(
                   f"{'none (paper)' if params.emg_envelope_hz is None else f'{params.emg_envelope_hz:g} Hz'}")
 
 
-@app.command("segment-phases")
+@app.command("segment-phases", cls=step_command("segment-phases"))
 def segment_phases(
     dataset: Path = typer.Argument(..., help="Dataset folder (after 'sitstand filter')."),
-    p1_m_s: Optional[float] = typer.Option(None, "--p1", help="Phase 1: forward shoulder velocity threshold, m/s (default 0.2)."),
-    p2_n: Optional[float] = typer.Option(None, "--p2", help="Seat-off: seat vertical force threshold above the unloaded seat, N (default 5)."),
-    p4_m_s: Optional[float] = typer.Option(None, "--p4", help="Phase 4: vertical shoulder velocity threshold, m/s (default 0)."),
-    window_s: Optional[float] = typer.Option(None, "--window-s", help="The window around seat-off, ± s (default 1.0, the paper's); sets --window-before-s and --window-after-s."),
-    window_before_s: Optional[float] = typer.Option(None, "--window-before-s", help="Window start before seat-off, s (default 1)."),
-    window_after_s: Optional[float] = typer.Option(None, "--window-after-s", help="Window end after seat-off, s (default 1)."),
-    min_loaded_s: Optional[float] = typer.Option(None, "--min-loaded-s", help="Least time the seat must carry load before a seat-off counts, s (default 0.5)."),
-    min_load_n: Optional[float] = typer.Option(None, "--min-load-n", help="Least seat load that counts as sitting, N (default 20)."),
-    fine_rate_hz: Optional[float] = typer.Option(None, "--fine-rate-hz", help="Rate of the fine window grid (invdyn, simulate), Hz (default 1000)."),
-    synergy_points: Optional[int] = typer.Option(None, "--synergy-points", help="Points of the synergy window grid (default 200)."),
-    tare: Optional[str] = typer.Option(None, "--tare", help="Unloaded seat level: 'auto' (from the recording; default), 'none', 'empty-chair' (the subject's empty_chair recordings), or a value in the seat force's unit."),
-    angles: Optional[str] = typer.Option(None, "--angles", help="Joint angles: 'auto' (default: the chain fit while the ankle stays put, per-segment angles where it moves), 'chain-fit' (the model chain fitted to all markers) or 'segment' (atan2 of each segment)."),
-    chain_lengths: Optional[str] = typer.Option(None, "--chain-lengths", help="Segment lengths of the chain fit: 'auto' (default: 'posture' where the posture explains ≥ 8 mm of a segment's length change, else 'median'), 'median' (constant) or 'posture' (following the joint angles: skin markers that slide as joints flex; docs/filtering_and_phases.md §2.1)."),
-    angle_lowpass_hz: Optional[str] = typer.Option(None, "--angle-lowpass-hz", help="Second low-pass of the angles for their derivatives, Hz (default 5), or 'none' (Savitzky–Golay on the angles)."),
-    seat_off_source: Optional[str] = typer.Option(None, "--seat-off-source", help="Seat-off from: 'auto' (the first available of the next four; default), 'seat' (seat force), 'foot' (foot force: the end of its steep loading, or with markers the momentum balance), 'kinematics' (the hip's rise), 'events' (the recording's own events)."),
-    anatomical_zero: Optional[str] = typer.Option(None, "--anatomical-zero", help="Reference joint angles to the subject's upright posture: 'auto' (static trial, else quiet standing; default), 'static', 'standing', 'none'."),
-    cycles: Optional[str] = typer.Option(None, "--cycles", help="Repetitions: 'seat' (±window around each seat-off), 'whole' (each file one repetition), 'events:START,END' (each START event to the next END of the same trial), or 'auto' (default: the recording's cycles key in subject.toml, else seat, else the cycle_start/cycle_end events, else whole for EMG-only files; docs/filtering_and_phases.md §7)."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[segment-phases] table sets any parameter."),
+    p1_m_s: Optional[float] = typer.Option(None, "--p1"),
+    p2_n: Optional[float] = typer.Option(None, "--p2"),
+    p4_m_s: Optional[float] = typer.Option(None, "--p4"),
+    window_s: Optional[float] = typer.Option(None, "--window-s"),
+    window_before_s: Optional[float] = typer.Option(None, "--window-before-s"),
+    window_after_s: Optional[float] = typer.Option(None, "--window-after-s"),
+    min_loaded_s: Optional[float] = typer.Option(None, "--min-loaded-s"),
+    min_load_n: Optional[float] = typer.Option(None, "--min-load-n"),
+    fine_rate_hz: Optional[float] = typer.Option(None, "--fine-rate-hz"),
+    synergy_points: Optional[int] = typer.Option(None, "--synergy-points"),
+    tare: Optional[str] = typer.Option(None, "--tare"),
+    angles: Optional[str] = typer.Option(None, "--angles"),
+    chain_lengths: Optional[str] = typer.Option(None, "--chain-lengths"),
+    angle_lowpass_hz: Optional[str] = typer.Option(None, "--angle-lowpass-hz"),
+    seat_off_source: Optional[str] = typer.Option(None, "--seat-off-source"),
+    anatomical_zero: Optional[str] = typer.Option(None, "--anatomical-zero"),
+    cycles: Optional[str] = typer.Option(None, "--cycles"),
+    config: Optional[Path] = config_option("segment-phases"),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Find every sit-to-stand, its seat-off and four phase starts, and cut the windows (SPEC §4)."""
-    from .steps import PhaseParams, load_config, run_segment_phases
+    from .steps import PhaseParams, run_segment_phases
     from .textformat import format_newtons
 
-    tare_value: Any = tare
-    if tare is not None and tare not in ("auto", "none", "empty-chair"):
-        try:
-            tare_value = float(tare)
-        except ValueError:
-            _error(f"invalid value {tare!r} for --tare: expected 'auto', 'none', 'empty-chair' or a number")
-    params = _call(PhaseParams().with_overrides, _call(load_config, config, "segment-phases"), str(config))
-    params = _call(params.with_overrides, _overrides(
+    params = step_params(PhaseParams(), config, "segment-phases", given(PhaseParams, dict(
         p1_m_s=p1_m_s, p2_n=p2_n, p4_m_s=p4_m_s, window_s=window_s, window_before_s=window_before_s,
-        window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare_value, min_load_n=min_load_n,
+        window_after_s=window_after_s, min_loaded_s=min_loaded_s, tare=tare, min_load_n=min_load_n,
         fine_rate_hz=fine_rate_hz, synergy_points=synergy_points, angles=angles, chain_lengths=chain_lengths,
-        angle_lowpass_hz=_optional_hz(angle_lowpass_hz, "--angle-lowpass-hz"),
-        seat_off_source=seat_off_source, anatomical_zero=anatomical_zero, cycles=cycles), "options")
+        angle_lowpass_hz=angle_lowpass_hz, seat_off_source=seat_off_source, anatomical_zero=anatomical_zero,
+        cycles=cycles)))
     result = _call(run_segment_phases, dataset, params, force=force)
     if not _done(result, dataset):
         return
@@ -217,30 +202,29 @@ def segment_phases(
         out.print(f"anatomical zero ({escape(az['source'])}): offsets subtracted from θ: {offs}")
 
 
-@app.command("extract-synergies")
+@app.command("extract-synergies", cls=step_command("extract-synergies"))
 def extract_synergies(
     dataset: Optional[Path] = typer.Argument(None, help="Dataset folder (after 'segment-phases', or 'invdyn' with --source invdyn)."),
-    source: Optional[str] = typer.Option(None, "--source", help="'emg' (filtered EMG windows, default) or 'invdyn' (activations m', as the paper)."),
+    source: Optional[str] = typer.Option(None, "--source"),
     table: Optional[Path] = typer.Option(None, "--table", help="Factorise an activation table instead (CSV or Parquet: one column per muscle, optional repetition and time columns)."),
     out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder for --table."),
-    measure: Optional[str] = typer.Option(None, "--measure", help="Fit measure: r2 (default), vaf or r2_grand."),
-    threshold: Optional[float] = typer.Option(None, "--threshold", help="Fit threshold for the count (default 0.95)."),
-    rule: Optional[str] = typer.Option(None, "--rule", help="Count rule: anova (default: ANOVA + Tukey-Kramer), threshold, or linear-fit (musclesyneRgies)."),
-    n_max: Optional[int] = typer.Option(None, "--n-max", help="Largest number of synergies tried (default: number of muscles)."),
-    restarts: Optional[int] = typer.Option(None, "--restarts", help="Random restarts per fit, besides the SVD start (default 5)."),
-    seed: Optional[int] = typer.Option(None, "--seed", help="Random seed (default 0)."),
-    clip_negative: Optional[bool] = typer.Option(None, "--clip-negative/--no-clip-negative", help="Clip negative activations to 0 (with a warning) instead of refusing them (default: no, refuse them)."),
-    weighting: Optional[str] = typer.Option(None, "--weighting", help="'none' (SPEC §5, default) or 'strength' (rows weighted by F^max·|r|: the synergies that drive the simulation)."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[extract-synergies] table sets any parameter."),
+    measure: Optional[str] = typer.Option(None, "--measure"),
+    threshold: Optional[float] = typer.Option(None, "--threshold"),
+    rule: Optional[str] = typer.Option(None, "--rule"),
+    n_max: Optional[str] = typer.Option(None, "--n-max"),
+    restarts: Optional[int] = typer.Option(None, "--restarts"),
+    seed: Optional[int] = typer.Option(None, "--seed"),
+    clip_negative: Optional[bool] = typer.Option(None, "--clip-negative/--no-clip-negative"),
+    weighting: Optional[str] = typer.Option(None, "--weighting"),
+    config: Optional[Path] = config_option("extract-synergies"),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Muscle synergies by NMF, the count chosen by R² + ANOVA + Tukey-Kramer, matched across repetitions (SPEC §5)."""
-    from .steps import SynergyParams, load_config, run_extract_synergies, run_synergies_table
+    from .steps import SynergyParams, run_extract_synergies, run_synergies_table
 
-    params = _call(SynergyParams().with_overrides, _call(load_config, config, "extract-synergies"), str(config))
-    params = _call(params.with_overrides, _overrides(
+    params = step_params(SynergyParams(), config, "extract-synergies", given(SynergyParams, dict(
         source=source, measure=measure, threshold=threshold, rule=rule, n_max=n_max, restarts=restarts,
-        seed=seed, clip_negative=clip_negative, weighting=weighting), "options")
+        seed=seed, clip_negative=clip_negative, weighting=weighting)))
     if table is not None:
         if out_dir is None:
             _error("--table needs --out: the folder to write the synergies into")
@@ -265,25 +249,24 @@ def extract_synergies(
     out.print(table_out)
 
 
-@app.command()
+@app.command(cls=step_command("invdyn"))
 def invdyn(
     dataset: Path = typer.Argument(..., help="Dataset folder (after 'segment-phases')."),
-    per_repetition: Optional[bool] = typer.Option(None, "--per-repetition/--average", help="Also every repetition (default: the repetitions' average only, as the paper)."),
-    segments: Optional[str] = typer.Option(None, "--segments", help="Segment parameters: 'subject' (de Leva scaled to the subject, default), 'table1' (the paper's), 'de_leva_male', 'de_leva_female'."),
-    muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file (TOML; default: the packaged one)."),
-    viscosity: Optional[float] = typer.Option(None, "--viscosity", help="Joint viscosity B included in the muscles' torque, N·m·s/rad (default 10; 0 = the paper's)."),
-    reserve_weight: Optional[float] = typer.Option(None, "--reserve-weight", help="Penalty w on the reserve torques, 1/(N·m)², minimising |m' − m|² + w|r|² (default: none, the lexicographic rule — the smallest reserve that meets the torques, then m' closest to m; docs/qp.md)."),
-    free_muscle_weight: Optional[float] = typer.Option(None, "--free-muscle-weight", help="QP cost weight of a model muscle without EMG (its activation², against 1 for a tracked muscle's (m' − m)²; default 1, measured best on synthetic subjects; docs/qp.md)."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[invdyn] table sets any parameter."),
+    per_repetition: Optional[bool] = typer.Option(None, "--per-repetition/--average"),
+    segments: Optional[str] = typer.Option(None, "--segments"),
+    muscles: Optional[Path] = typer.Option(None, "--muscles"),
+    viscosity: Optional[float] = typer.Option(None, "--viscosity"),
+    reserve_weight: Optional[str] = typer.Option(None, "--reserve-weight"),
+    free_muscle_weight: Optional[float] = typer.Option(None, "--free-muscle-weight"),
+    config: Optional[Path] = config_option("invdyn"),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Joint torques from markers and seat force, and the muscle activations that produce them (SPEC §8)."""
-    from .steps import InvdynParams, load_config, run_invdyn
+    from .steps import InvdynParams, run_invdyn
 
-    params = _call(InvdynParams().with_overrides, _call(load_config, config, "invdyn"), str(config))
-    params = _call(params.with_overrides, _overrides(
-        per_repetition=per_repetition, segments=segments, muscles=str(muscles) if muscles else None,
-        viscosity_nms_per_rad=viscosity, reserve_weight=reserve_weight, free_muscle_weight=free_muscle_weight), "options")
+    params = step_params(InvdynParams(), config, "invdyn", given(InvdynParams, dict(
+        per_repetition=per_repetition, segments=segments, muscles=muscles, viscosity_nms_per_rad=viscosity,
+        reserve_weight=reserve_weight, free_muscle_weight=free_muscle_weight)))
     result = _call(run_invdyn, dataset, params, force=force)
     if not _done(result, dataset):
         return
@@ -329,37 +312,37 @@ def invdyn(
             out.print(f"  repetition {rid}: {escape(why)}")
 
 
-@app.command()
+@app.command(cls=step_command("simulate"))
 def simulate(
     dataset: Path = typer.Argument(..., help="Dataset folder (after 'invdyn' and 'extract-synergies --source invdyn')."),
-    preset: Optional[str] = typer.Option(None, "--preset", help="'stable' (default: B = 10, Kd^q̇ = 0) or 'paper' (Table 1 literally, B = 0); its gains are used with --gains preset."),
-    gains: Optional[str] = typer.Option(None, "--gains", help="'design' (default: per subject, for the 0.1 s delay) or 'preset' (the preset's table)."),
-    gain_structure: Optional[str] = typer.Option(None, "--gain-structure", help="Designed gains: 'diagonal' (default: Kp^q, Kp^q̇ per segment) or 'full' (4x4 matrices)."),
-    synergy_weighting: Optional[str] = typer.Option(None, "--synergy-weighting", help="Drive by the strength-weighted synergies, 'strength' (default), or the unweighted ones, 'none'."),
-    chair_height_m: Optional[float] = typer.Option(None, "--chair-height-m", help="Chair height H above the ankle, m (default: subject file, else 0.555)."),
-    delay_s: Optional[float] = typer.Option(None, "--delay-s", help="Posture-controller delay λ, s (default 0.1)."),
-    dt_s: Optional[float] = typer.Option(None, "--dt-s", help="RK4 step, s (default 0.001); must divide the delay."),
-    viscosity: Optional[float] = typer.Option(None, "--viscosity", help="Joint viscosity B, N·m·s/rad (default: the preset's)."),
-    kp_scale: Optional[float] = typer.Option(None, "--kp-scale", help="Factor on the proportional gains (default 1)."),
-    kd_scale: Optional[float] = typer.Option(None, "--kd-scale", help="Factor on the derivative gains (default 1)."),
-    synergy_scale: Optional[float] = typer.Option(None, "--synergy-scale", help="Factor on every synergy's activation (default 1)."),
-    drop_synergy: list[int] = typer.Option([], "--drop-synergy", help="Switch synergy K off (1-based; repeatable)."),
-    activation_source: Optional[str] = typer.Option(None, "--activation-source", help="'trapezoid' (the paper; default) or 'mean' (the raw mean C)."),
-    synergies: Optional[str] = typer.Option(None, "--synergies", help="Which synergies drive the muscles: 'invdyn' (of m', the paper; default) or 'emg'."),
-    pos_mode: Optional[str] = typer.Option(None, "--pos-mode", help="'joint' (T_POS,k at joint k) or 'generalised' (on q_k) (default: 'generalised' with --gains design, 'joint' with --gains preset)."),
-    sweep: list[str] = typer.Option([], "--sweep", help="NAME=START:STOP:STEP (repeatable): chair_height_m, delay_s, activation_scale, kp_scale, kd_scale, viscosity, synergy_scale_K."),
-    muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file (default: the packaged one)."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML file whose \\[simulate] table sets any parameter."),
+    preset: Optional[str] = typer.Option(None, "--preset"),
+    gains: Optional[str] = typer.Option(None, "--gains"),
+    gain_structure: Optional[str] = typer.Option(None, "--gain-structure"),
+    synergy_weighting: Optional[str] = typer.Option(None, "--synergy-weighting"),
+    chair_height_m: Optional[str] = typer.Option(None, "--chair-height-m"),
+    delay_s: Optional[float] = typer.Option(None, "--delay-s"),
+    dt_s: Optional[float] = typer.Option(None, "--dt-s"),
+    viscosity: Optional[str] = typer.Option(None, "--viscosity"),
+    kp_scale: Optional[float] = typer.Option(None, "--kp-scale"),
+    kd_scale: Optional[float] = typer.Option(None, "--kd-scale"),
+    synergy_scale: Optional[float] = typer.Option(None, "--synergy-scale"),
+    drop_synergy: list[int] = typer.Option([], "--drop-synergy"),
+    activation_source: Optional[str] = typer.Option(None, "--activation-source"),
+    synergies: Optional[str] = typer.Option(None, "--synergies"),
+    pos_mode: Optional[str] = typer.Option(None, "--pos-mode"),
+    sweep: list[str] = typer.Option([], "--sweep"),
+    muscles: Optional[Path] = typer.Option(None, "--muscles"),
+    config: Optional[Path] = config_option("simulate"),
     force: bool = typer.Option(False, "--force", help="Redo even when inputs and parameters are unchanged."),
 ) -> None:
     """Forward simulation of standing up driven by the synergies, with a delayed PID and the chair (SPEC §9)."""
-    from .steps import SimulateParams, load_config, run_simulate
+    from .steps import SimulateParams, run_simulate
 
-    params = _call(SimulateParams().with_overrides, _call(load_config, config, "simulate"), str(config))
-    params = _call(params.with_overrides, _overrides(
-        drop_synergies=tuple(drop_synergy) or None, sweep=tuple(sweep) or None, preset=preset, gains=gains, gain_structure=gain_structure, synergy_weighting=synergy_weighting, chair_height_m=chair_height_m, delay_s=delay_s, dt_s=dt_s, viscosity_nms_per_rad=viscosity,
-        kp_scale=kp_scale, kd_scale=kd_scale, synergy_scale=synergy_scale, activation_source=activation_source, synergy_source=synergies,
-        pos_mode=pos_mode, muscles=str(muscles) if muscles else None), "options")
+    params = step_params(SimulateParams(), config, "simulate", given(SimulateParams, dict(
+        drop_synergies=drop_synergy, sweep=sweep, preset=preset, gains=gains, gain_structure=gain_structure,
+        synergy_weighting=synergy_weighting, chair_height_m=chair_height_m, delay_s=delay_s, dt_s=dt_s,
+        viscosity_nms_per_rad=viscosity, kp_scale=kp_scale, kd_scale=kd_scale, synergy_scale=synergy_scale,
+        activation_source=activation_source, synergy_source=synergies, pos_mode=pos_mode, muscles=muscles)))
     result = _call(run_simulate, dataset, params, force=force)
     if not _done(result, dataset):
         return
@@ -464,10 +447,12 @@ def report(
     dataset: Path = typer.Argument(..., help="Dataset folder (after any of the steps)."),
     out_html: Optional[Path] = typer.Option(None, "--out", "-o", help="HTML file to write (default: DATASET/report/report.html); figures and summary.json go beside it."),
     force: bool = typer.Option(False, "--force", help="Redo even when nothing changed."),
+    config: Optional[Path] = config_option(None),
 ) -> None:
     """The paper's figures and tables as a self-contained HTML page, with provenance and every warning (SPEC §10)."""
     from .steps import run_report
 
+    check_config(config)
     result = _call(run_report, dataset, out_html, force=force)
     if result.status == "up to date":
         out.print(f"report: up to date: {escape(result.outputs[0])}")

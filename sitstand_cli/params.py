@@ -295,3 +295,58 @@ def markdown_tables(steps: list[tuple[str, type]]) -> str:
     for table, cls in steps:
         parts += ["", f"`[{table}]` ({cls.__name__}):", "", markdown_table(cls)]
     return "\n".join(parts + ["", END_TABLES])
+
+
+# -- the CLI's help -----------------------------------------------------------------------------
+
+def _allowed_text(tp: Any, decl: Param, default: Any) -> str:
+    """What an option accepts, for its help: the range (with the unit), the words unless the help
+    already quotes each, 'none' and what it stands for (unless None is the default)."""
+    kinds, none_ok = _parts(tp)
+    quoted = lambda words: all(f"'{w}'" in decl.help for w in words)  # noqa: E731 - the help says them
+    items: list[str] = []
+    for kind in kinds:
+        if typing.get_origin(kind) is tuple:
+            item = (typing.get_args(kind) or (Any,))[0]
+            each = f"each {'an integer' if item is int else 'a number'} {_range_text(decl)}; " if item in (int, float) else ""
+            items.append(f"repeatable ({each}at most {decl.max_len})")
+        elif kind in (int, float) and decl.range:
+            items.append(f"{'an integer' if kind is int else 'a number'} {_range_text(decl)}")
+        elif kind is str and decl.choices and not quoted(decl.choices):
+            items.extend(repr(c) for c in decl.choices)
+        elif kind is str and decl.pattern and not quoted(re.findall(r"'([^']+)'", decl.pattern_text)):
+            items.append(decl.pattern_text)
+    if none_ok and default is not None:  # None as the default is said by the default
+        items.append(f"'none' ({decl.none})" if decl.none else "'none'")
+    if not items:
+        return ""
+    return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} or {items[-1]}"
+
+
+def default_text(cls: type, name: str) -> str:
+    """A field's default as the CLI's help states it: "10 Hz", "'auto'", "the packaged muscle
+    file" (what None stands for), "off" (a flag's), "none" (an empty list)."""
+    decl, tp, default = declarations(cls)[name]
+    decl = decl or _UNDECLARED
+    if default is None:
+        return decl.none or "none"
+    if isinstance(default, bool):
+        return "on" if default else "off"
+    if isinstance(default, (int, float)):
+        return f"{_num(default)} {decl.unit}".strip()
+    if isinstance(default, tuple):
+        return "none" if not default else ", ".join(map(str, default))
+    return repr(default)
+
+
+def option_help(cls: type, name: str) -> str:
+    """The help of the CLI option of the field ``name`` of ``cls``, written from its declaration:
+    what it is, what it accepts and its default, e.g. "Marker low-pass cut-off; a number
+    0.1…50000 Hz (default: 10 Hz)." The CLI shows this text (``sitstand COMMAND --help``) and
+    repeats no default by hand."""
+    decl, tp, default = declarations(cls)[name]
+    decl = decl or _UNDECLARED
+    text = decl.help or name
+    allowed = _allowed_text(tp, decl, default)
+    text = f"{text[:1].upper()}{text[1:]}" + (f"; {allowed}" if allowed else "")
+    return f"{text} (default: {default_text(cls, name)})."

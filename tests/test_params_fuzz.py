@@ -494,8 +494,11 @@ def _help_states(help_text: str, default: Any) -> bool:
 
 @pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.command)
 def test_cli_options_are_the_declared_ones_with_their_defaults(spec: Any) -> None:
-    """Every declared option exists on the step's command and its help states the dataclass'
-    default; the command takes --config (every parameter is reachable)."""
+    """Every declared option exists on the step's command and its help, as ``--help`` shows it
+    (written from the declaration then), states the dataclass' default; the command takes
+    --config (every parameter is reachable)."""
+    shown = runner.invoke(CLI, [spec.command, "--help"], env={"COLUMNS": "200"})
+    assert shown.exit_code == 0, shown.output
     opts = _options(spec)
     assert "--config" in opts, f"{spec.command} has no --config"
     for name, (decl, tp, default) in declarations(spec.params).items():
@@ -508,11 +511,12 @@ def test_cli_options_are_the_declared_ones_with_their_defaults(spec: Any) -> Non
         # cut-off that may be 'none') for a float, a flag for a bool, text or a path for a string
         annotation = opts[decl.cli].type_descriptor.annotation
         kinds, _, item = _kinds(tp)
+        # (a number that may be 'none' is text: the word is given as itself)
         allowed = {int: (int,), float: (float, str), bool: (bool,), str: (str, Path)}
         if item is not None:
             assert annotation == list[item], (spec.command, decl.cli, annotation)
         else:
-            base = next(iter(kinds)) if len(kinds) == 1 else str  # 'auto' or a number: text
+            base = next(iter(kinds)) if len(kinds) == 1 and not _kinds(tp)[1] else str  # 'auto' or a number: text
             assert annotation in allowed[base], (spec.command, decl.cli, annotation)
 
 

@@ -67,11 +67,16 @@ class PhaseParams:
         help="second low-pass of the angles for θ̇, θ̈; below the markers' Nyquist frequency"))
     chain_lengths: str = field(default="auto", metadata=param(
         choices=("auto", "median", "posture"), cli="--chain-lengths",
-        help="segment lengths of the chain fit (docs/filtering_and_phases.md §2.1)"))
+        help="segment lengths of the chain fit: 'median' (constant), 'posture' (following the joint angles: skin "
+             "markers that slide as joints flex), 'auto' ('posture' where the posture explains ≥ 8 mm of a segment's "
+             "length change, else 'median'); docs/filtering_and_phases.md §2.1"))
     # issue 14: seat-off without a seat sensor (sitstand_cli/signals/seatoff.py) and the anatomical zero
     # (sitstand_cli/signals/anatomical.py); docs/filtering_and_phases.md §5, §6
     seat_off_source: str = field(default="auto", metadata=param(
-        choices=SEAT_OFF_SOURCES, cli="--seat-off-source", help="seat-off from the first available source, or this one"))
+        choices=SEAT_OFF_SOURCES, cli="--seat-off-source",
+        help="seat-off from: 'seat' (seat force), 'foot' (foot force: the end of its steep loading, or with markers the "
+             "momentum balance), 'kinematics' (the hip's rise), 'events' (the recording's own seat-off events), or "
+             "'auto' (the first of these available)"))
     seat_off_event_pattern: str = field(default=DEFAULT_EVENT_PATTERN, metadata=param(
         max_len=1000, help="event labels taken as seat-offs (a regular expression, case-insensitive)"))
     hip_velocity_m_s: float = field(default=0.1, metadata=param(
@@ -92,7 +97,10 @@ class PhaseParams:
         max_len=1000, cli="--cycles", pattern=r"\s*(auto|seat|whole|events\s*:[^,]*[^,\s][^,]*,[^,]*[^,\s][^,]*)\s*",
         pattern_text="'auto', 'seat', 'whole' or 'events:START,END' (two event labels)",
         examples=("auto", "Seat", "whole", "events:Seating,Standing", "events:touchdown,touchdown"),
-        help="repetitions: 'seat', 'whole', 'events:START,END' or 'auto' (docs/filtering_and_phases.md §7)"))
+        help="repetitions: 'seat' (±window around each seat-off), 'whole' (each file one repetition), 'events:START,END' "
+             "(each START event to the next END of the same trial) or 'auto' (the recording's cycles key in subject.toml, "
+             "else seat, else the cycle_start/cycle_end events, else whole for EMG-only files); "
+             "docs/filtering_and_phases.md §7"))
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "PhaseParams":
         """``window_s`` (the ±window around seat-off, s; default 1.0, the paper's) sets both

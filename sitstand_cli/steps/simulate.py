@@ -66,7 +66,8 @@ class SimulateParams:
         max_len=4096, cli="--muscles", none="the packaged muscle file", help="muscle parameter file"))
     sweep: tuple[str, ...] = field(default=(), metadata=param(
         max_len=16, item_len=1000, cli="--sweep", examples=("chair_height_m=0.45:0.60:0.05", "synergy_scale_1=0,0.5,1"),
-        help="'name=start:stop:step' specs (the grid's size is checked when parsed, simulate/sweeps.py)"))
+        help="'name=start:stop:step' specs, name one of chair_height_m, delay_s, activation_scale, kp_scale, kd_scale, "
+             "viscosity, synergy_scale_K (the grid's size is checked when parsed, simulate/sweeps.py)"))
 
     def with_overrides(self, values: dict[str, Any], source: str) -> "SimulateParams":
         return _override(self, values, source, "simulate")

@@ -29,7 +29,9 @@ class SynergyParams:
     measure: str = field(default="r2", metadata=param(choices=MEASURES, cli="--measure", help="fit measure of the count"))
     threshold: float = field(default=0.95, metadata=param(
         range=(0.0, 1.0), above=True, cli="--threshold", help="fit threshold of the count (a fraction of the variance)"))
-    rule: str = field(default="anova", metadata=param(choices=RULES, cli="--rule", help="count rule (SPEC §5)"))
+    rule: str = field(default="anova", metadata=param(
+        choices=RULES, cli="--rule",
+        help="count rule (SPEC §5): 'anova' (ANOVA + Tukey-Kramer), 'threshold' or 'linear-fit' (musclesyneRgies)"))
     n_max: int | None = field(default=None, metadata=param(
         range=(1, 1000), cli="--n-max", none="the number of muscles",
         help="largest number of synergies tried; at most the muscles, checked on the data"))
