@@ -232,6 +232,7 @@ def run(subject: str | Path, out: str | Path, *, config: str | Path | None = Non
     """
     from sitstand_cli.chain import ChainOptions, run_subject
     from sitstand_cli.guard import check_config_tables, load_config_file
+    from sitstand_cli.io.subject import SUBJECT_FILE
 
     names = _tables()
     raw: dict[str, Any] = load_config_file(Path(config)) if config is not None else {}
@@ -247,6 +248,8 @@ def run(subject: str | Path, out: str | Path, *, config: str | Path | None = Non
     options = ChainOptions.from_config(raw, source)
     options.report, options.force, options.allow_implausible = report, force, allow_implausible
     options.check()
+    if not (Path(subject) / SUBJECT_FILE).is_file():
+        raise SitstandError(f"{subject}: not a subject folder (no {SUBJECT_FILE}); sitstand.run takes one subject")
     outcome = run_subject(Path(subject), Path(out), options)
     for w in outcome.warnings:
         warnings.warn(w, SitstandWarning, stacklevel=2)
