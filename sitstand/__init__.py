@@ -6,8 +6,8 @@ checked by the same declarations), so a dataset made by one is read and continue
 
 >>> import sitstand
 >>> ds = sitstand.open_dataset(dataset_path)      # a dataset written by the chain
->>> ds.repetitions[["recording", "repetition", "seat_off_s"]].shape[1]
-3
+>>> ds.repetitions[["recording", "repetition", "dropped"]].values.tolist()
+[['sts01', 1, False], ['sts01', 2, False]]
 >>> ds.synergies("emg").W.index[:3].tolist()      # W with its muscle names
 ['TA', 'GAS', 'SOL']
 

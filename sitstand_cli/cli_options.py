@@ -38,16 +38,12 @@ def _params_class(table: str) -> type:
 def option_helps(table: str) -> dict[str, str]:
     """The help of every option of the step whose ``--config`` table is ``table``, by option
     (``--marker-cutoff-hz``), written from the declarations."""
-    from .params import _allowed_text, declarations, default_text, option_help
+    from .params import declarations, option_help
 
     cls = _params_class(table)
     helps = {decl.cli.split("/")[0]: option_help(cls, name)
              for name, (decl, _, _) in declarations(cls).items() if decl is not None and decl.cli}
-    for option, (name, text) in ALIASES.get(table, {}).items():
-        decl, tp, default = declarations(cls)[name]
-        if decl is not None:
-            helps[option] = f"{text[:1].upper()}{text[1:]}; {_allowed_text(tp, decl, default)} (default: {default_text(cls, name)})."
-    return helps
+    return helps | {option: option_help(cls, name, what) for option, (name, what) in ALIASES.get(table, {}).items()}
 
 
 def step_command(table: str) -> type[TyperCommand]:

@@ -26,8 +26,9 @@ The rules, whatever the field:
 * ``None`` (the string "none" in a config file or option) only where the annotation allows it.
 
 This module imports nothing of sitstand but :mod:`sitstand_cli.errors`: the steps (no typer)
-declare with it, the CLI and the tests read the declarations (:func:`declarations`), and
-:func:`markdown_table` writes the tables of docs/reliability.md from them.
+declare with it, the CLI and the tests read the declarations (:func:`declarations`; the CLI's
+option help is :func:`option_help`), and :func:`markdown_table` writes the tables of
+docs/reliability.md from them.
 """
 
 from __future__ import annotations
@@ -339,14 +340,14 @@ def default_text(cls: type, name: str) -> str:
     return repr(default)
 
 
-def option_help(cls: type, name: str) -> str:
+def option_help(cls: type, name: str, what: str | None = None) -> str:
     """The help of the CLI option of the field ``name`` of ``cls``, written from its declaration:
-    what it is, what it accepts and its default, e.g. "Marker low-pass cut-off; a number
-    0.1…50000 Hz (default: 10 Hz)." The CLI shows this text (``sitstand COMMAND --help``) and
-    repeats no default by hand."""
+    what it is (``what``, else the declared help), what it accepts and its default, e.g.
+    "Marker low-pass cut-off; a number 0.1…50000 Hz (default: 10 Hz)." The CLI shows this text
+    (``sitstand COMMAND --help``) and repeats no default by hand."""
     decl, tp, default = declarations(cls)[name]
     decl = decl or _UNDECLARED
-    text = decl.help or name
+    text = what or decl.help or name
     allowed = _allowed_text(tp, decl, default)
     text = f"{text[:1].upper()}{text[1:]}" + (f"; {allowed}" if allowed else "")
     return f"{text} (default: {default_text(cls, name)})."

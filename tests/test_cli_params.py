@@ -210,3 +210,13 @@ def test_a_number_option_may_be_none_or_refused_in_one_line(tmp_path: Path, monk
     assert result.exit_code == 1
     assert result.output.strip() == ("error: options: filter parameter emg_highpass_hz (--emg-highpass-hz) = 'ten': "
                                      "expected a number or 'none' (0.1…50000 Hz)")
+
+
+def test_window_s_sets_both_sides_and_its_help_is_the_windows_declaration(tmp_path: Path,
+                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    params = _invoke(monkeypatch, tmp_path, "segment-phases", ["--window-s", "1.5"])
+    assert params.window_before_s == params.window_after_s == 1.5
+    command = get_command(app)
+    runner.invoke(command, ["segment-phases", "--help"])
+    help_text = next(p.help for p in command.commands["segment-phases"].params if "--window-s" in p.opts)
+    assert help_text.endswith("; a number > 0 and ≤ 60 s (default: 1 s).") and "--window-before-s" in help_text
