@@ -90,7 +90,20 @@ def filter(ds: Dataset | str | Path, *, preset: str = "default", force: bool = F
 def segment_phases(ds: Dataset | str | Path, *, force: bool = False, **params: Any) -> Dataset:
     """Find the sit-to-stands, their seat-off and phases, and cut the windows (SPEC §4).
 
-    ``params``: the ``[segment-phases]`` table (``p2_n=8``, ``window_s=1.5``, ``cycles='whole'`` …).
+    Parameters
+    ----------
+    ds : Dataset or path
+        The dataset (after :func:`filter`).
+    force : bool
+        Redo even when inputs and parameters are unchanged.
+    **params
+        Any parameter of the ``[segment-phases]`` table (``p2_n=8``, ``window_s=1.5`` (both sides),
+        ``cycles='whole'`` …; docs/reliability.md lists them with their units, defaults and ranges).
+
+    Returns
+    -------
+    Dataset
+        The dataset, its results read afresh.
 
     Examples
     --------
@@ -112,10 +125,24 @@ def segment_phases(ds: Dataset | str | Path, *, force: bool = False, **params: A
 
 
 def extract_synergies(ds: Dataset | str | Path, *, force: bool = False, **params: Any) -> Dataset:
-    """Muscle synergies by NMF, their number chosen by the count rule (SPEC §5).
+    """Muscle synergies by NMF, their number chosen by the count rule (SPEC §5); read them with
+    ``ds.synergies(source)``.
 
-    ``params``: the ``[extract-synergies]`` table (``source='invdyn'``, ``weighting='strength'``,
-    ``rule='threshold'`` …); read the result with ``ds.synergies(source)``.
+    Parameters
+    ----------
+    ds : Dataset or path
+        The dataset (after :func:`segment_phases`, or :func:`invdyn` with ``source='invdyn'``).
+    force : bool
+        Redo even when inputs and parameters are unchanged.
+    **params
+        Any parameter of the ``[extract-synergies]`` table (``source='invdyn'``,
+        ``weighting='strength'``, ``rule='threshold'`` …; docs/reliability.md lists them with their
+        units, defaults and ranges).
+
+    Returns
+    -------
+    Dataset
+        The dataset, its results read afresh.
 
     Examples
     --------
@@ -134,7 +161,20 @@ def extract_synergies(ds: Dataset | str | Path, *, force: bool = False, **params
 def invdyn(ds: Dataset | str | Path, *, force: bool = False, **params: Any) -> Dataset:
     """Joint torques and the muscle activations m′ that produce them (SPEC §8).
 
-    ``params``: the ``[invdyn]`` table (``per_repetition=True``, ``segments='table1'`` …).
+    Parameters
+    ----------
+    ds : Dataset or path
+        The dataset (after :func:`segment_phases`).
+    force : bool
+        Redo even when inputs and parameters are unchanged.
+    **params
+        Any parameter of the ``[invdyn]`` table (``per_repetition=True``, ``segments='table1'`` …;
+        docs/reliability.md lists them with their units, defaults and ranges).
+
+    Returns
+    -------
+    Dataset
+        The dataset, its results read afresh.
 
     Examples
     --------
@@ -155,9 +195,22 @@ def invdyn(ds: Dataset | str | Path, *, force: bool = False, **params: Any) -> D
 def simulate(ds: Dataset | str | Path, *, force: bool = False, **params: Any) -> Dataset:
     """The forward simulation driven by the synergies (SPEC §9).
 
-    ``params``: the ``[simulate]`` table (``gains='preset'``, ``delay_s=0.12``,
-    ``drop_synergies=[1]``, ``sweep=['kp_scale=0.8:1.2:0.2']`` …); needs invdyn and the
-    synergies of m′ (``extract_synergies(ds, source='invdyn', weighting='strength')``).
+    Parameters
+    ----------
+    ds : Dataset or path
+        The dataset (after :func:`invdyn` and ``extract_synergies(ds, source='invdyn',
+        weighting='strength')``).
+    force : bool
+        Redo even when inputs and parameters are unchanged.
+    **params
+        Any parameter of the ``[simulate]`` table (``gains='preset'``, ``delay_s=0.12``,
+        ``drop_synergies=[1]``, ``sweep=['kp_scale=0.8:1.2:0.2']`` …; docs/reliability.md lists them
+        with their units, defaults and ranges).
+
+    Returns
+    -------
+    Dataset
+        The dataset, its results read afresh.
 
     Examples
     --------
@@ -173,7 +226,21 @@ def simulate(ds: Dataset | str | Path, *, force: bool = False, **params: Any) ->
 
 
 def report(ds: Dataset | str | Path, out: str | Path | None = None, *, force: bool = False) -> Path:
-    """The HTML report of a dataset (default ``DATASET/report/report.html``); returns its path.
+    """The HTML report of a dataset, with its figures and ``summary.json`` beside it.
+
+    Parameters
+    ----------
+    ds : Dataset or path
+        The dataset (after any of the steps).
+    out : str or path-like, optional
+        The HTML file to write (default ``DATASET/report/report.html``).
+    force : bool
+        Redo even when no result it shows changed.
+
+    Returns
+    -------
+    pathlib.Path
+        The report's HTML file.
 
     Examples
     --------
