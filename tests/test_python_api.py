@@ -133,3 +133,25 @@ def test_run_takes_the_config_file_and_tables_over_it(tmp_path: Path) -> None:
     cfg.write_text("[simulat]\n", encoding="utf-8")
     with pytest.raises(SitstandError, match=r"c\.toml: unknown table \[simulat\]"):
         sitstand.run(tmp_path, tmp_path / "out", config=cfg)
+
+
+API = {"filter": sitstand.filter, "segment-phases": sitstand.segment_phases,
+       "extract-synergies": sitstand.extract_synergies, "invdyn": sitstand.invdyn, "simulate": sitstand.simulate}
+
+
+def test_every_parameter_of_every_step_is_a_keyword_of_its_function(tmp_path: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """The CLI's parameters under the same names (tests/test_cli_params.py picks, from each
+    field's declaration, an allowed value other than its default): each reaches the step."""
+    from test_cli_params import FIELDS, RUNS
+
+    from sitstand_cli import steps
+
+    got: list = []
+    for command, run in RUNS.items():
+        monkeypatch.setattr(steps, run, lambda dataset, params, **kw: got.append(params))
+    monkeypatch.setattr(sitstand._steps, "open_dataset", lambda path: path)  # no dataset: the step was replaced
+    for spec, name, value in FIELDS:
+        got.clear()
+        assert API[spec.command](tmp_path, **{name: value}) == tmp_path
+        assert len(got) == 1 and getattr(got[0], name) == value != getattr(spec.params(), name), (spec.command, name)
