@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from .errors import SitstandError, SitstandWarning
-from .recording import Recording
+from .recording import Recording, describe_recording
 
 ENTRY_POINT_GROUP = "sitstand.importers.v1"
 ENV_VAR = "SITSTAND_PLUGINS"
@@ -81,11 +81,9 @@ class Importer(ABC):
         """What ``sitstand inspect`` shows of ``path`` (optional hook; plain, JSON-ready data).
 
         The default reads the file and describes the :class:`Recording`
-        (:func:`sitstand_cli.io.describe.describe_recording`); an importer may override it to add
+        (:func:`sitstand_cli.recording.describe_recording`); an importer may override it to add
         format details or to avoid reading the samples.
         """
-        from .io.describe import describe_recording
-
         return describe_recording(self.read(path, dict(options or {})))
 
 

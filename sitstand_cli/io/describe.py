@@ -1,7 +1,8 @@
 """``inspect``: what a recording file holds, through its importer plugin (no dataset written).
 
-:func:`describe_recording` turns a :class:`~sitstand_cli.recording.Recording` into plain data
-(JSON-ready): per stream its rate, sample count, start, duration and units, every label with its
+:func:`describe_recording` (kept beside the type, in :mod:`sitstand_cli.recording`, so that an
+importer's default ``describe`` needs nothing of ``io/``) turns a
+:class:`~sitstand_cli.recording.Recording` into plain data (JSON-ready): per stream its rate, sample count, start, duration and units, every label with its
 description, the model outputs apart from the markers, the file's events and its force platforms
 (type, channels, corners, largest load). :func:`describe_path` does it for one file, or for every
 recording of a subject folder (the files ``subject.toml`` lists, else — or when it does not load
@@ -15,73 +16,11 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..errors import SitstandError
 from ..guard import broken_path_reason
 from ..plugins import choose_importer, loaded_importers
-from ..recording import Recording
+from ..recording import describe_recording
 from ..textformat import decode_tree
-
-
-def _timing(time_s: np.ndarray, rate_hz: float) -> dict[str, Any]:
-    n = int(time_s.size)
-    return {"rate_hz": float(rate_hz), "samples": n,
-            "start_s": float(time_s[0]) if n else None,
-            "duration_s": float(n / rate_hz) if n and rate_hz > 0 else 0.0}
-
-
-def _share(valid: np.ndarray) -> float:
-    return float(valid.mean()) if valid.size else 0.0
-
-
-def describe_recording(rec: Recording) -> dict[str, Any]:
-    """Streams, labels, model outputs, events and platforms of a recording, as plain data."""
-    streams: list[dict[str, Any]] = []
-    if rec.markers is not None:
-        m = rec.markers
-        desc = m.descriptions or [""] * len(m.labels)
-        valid = np.isfinite(m.positions_m).all(axis=2)  # (T, M)
-        streams.append({"stream": "markers", "units": "m", **_timing(m.time_s, m.rate_hz), "labels": [
-            {"label": lab, "description": d, "valid_share": _share(valid[:, k])}
-            for k, (lab, d) in enumerate(zip(m.labels, desc))]})
-    if rec.model_outputs is not None:
-        mo = rec.model_outputs
-        desc = mo.descriptions or [""] * len(mo.labels)
-        streams.append({"stream": "model_outputs", "units": dict(mo.units), **_timing(mo.time_s, mo.rate_hz),
-                        "labels": [{"label": lab, "kind": kind, "unit": mo.units.get(kind, ""), "description": d}
-                                   for lab, kind, d in zip(mo.labels, mo.kinds, desc)]})
-    if rec.analogs is not None:
-        a = rec.analogs
-        desc = a.descriptions or [""] * len(a.labels)
-        finite = np.isfinite(a.data)
-        with np.errstate(invalid="ignore"):
-            flat = np.nanmax(a.data, axis=0, initial=-np.inf) == np.nanmin(a.data, axis=0, initial=np.inf)
-        streams.append({"stream": "analogs", "units": sorted({u for u in a.units if u}), **_timing(a.time_s, a.rate_hz),
-                        "labels": [{"label": lab, "unit": u, "description": d, "constant": bool(flat[j]),
-                                    "valid_share": _share(finite[:, j])}
-                                   for j, (lab, u, d) in enumerate(zip(a.labels, a.units, desc))]})
-    platforms = []
-    for p in rec.platforms:
-        load = p.force_n @ p.normal
-        platforms.append({
-            "number": p.number, "type": p.type, "channels": list(p.channels),
-            "corners_m": np.round(np.asarray(p.corners_m), 6).tolist(),
-            "centre_m": np.round(np.asarray(p.corners_m).mean(axis=0), 6).tolist(),
-            "normal": np.round(p.normal, 6).tolist(),
-            "max_load_n": float(np.nanmax(load)) if load.size else 0.0,
-            "loaded_share": _share(np.abs(load) >= max(p.cop_min_n, 1e-12)),
-        })
-    return {
-        "file": str(rec.path),
-        "format": rec.metadata.get("format"),
-        "streams": streams,
-        "events": [{"label": e.label, "time_s": e.time_s, "context": e.context, "description": e.description}
-                   for e in rec.events],
-        "platforms": platforms,
-        "metadata": {k: v for k, v in rec.metadata.items() if k != "force_platform"},
-        "warnings": list(rec.warnings),
-    }
 
 
 def describe_file(path: Path, importer: str | None = None, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
