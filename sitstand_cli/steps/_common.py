@@ -1,12 +1,12 @@
-"""The plumbing every dataset step shares: :class:`StepResult`, the manifest check
-(:func:`_require`), input hashing, config loading and parameter overrides, output provenance
-(:func:`_meta`), the dataset's muscles, and the model parameters several steps read (segments,
-muscle file, stacked windows)."""
+"""The plumbing every dataset step shares: :class:`StepResult`, :class:`StepSpec` (a step's
+declaration, whose :meth:`StepSpec.begin` is the one runner, steps/_runner.py), config loading
+and parameter overrides, the dataset's muscles, and the model parameters several steps read
+(segments, muscle file, stacked windows)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -15,8 +15,9 @@ import numpy as np
 from ..constants import MUSCLES
 from ..errors import SitstandError
 from ..guard import load_config_file
-from ..io.store import sha256_file, step_entry, verify_inputs
+from ..io.store import step_entry
 from ..params import allows_none, check_params, declarations
+from .subject import Subject
 
 #: Joint viscosity B, N·m·s/rad (invdyn's and simulate's ``viscosity_nms_per_rad``): 0 (the
 #: paper) to 100, ten times SPEC §9's 10; measured joint viscosities are below 10, and more makes
@@ -53,8 +54,31 @@ class StepSpec:
     chain_base: Mapping[str, Any] = field(default_factory=dict)  # the chain's values over the class defaults
     chain_fixed: tuple[str, ...] = ()  # parameters the config table does not change for this step
     needs: tuple[str, ...] = ()      # the steps whose outputs it reads
-    inputs: tuple[str, ...] = ()     # the dataset files it reads
+    inputs: tuple[str, ...] = ()     # the dataset files it reads in the chain (docs/dataset_layout.md)
     outputs: tuple[str, ...] = ()    # the dataset files it writes (besides manifest.json)
+    # -- what the runner (steps/_runner.py, :meth:`begin`) hashes and lets the step read --
+    reads: tuple[str, ...] = ()      # every dataset file it may read (``<source>``: any analysis); default: inputs
+    select: Callable[[Any], Any] | None = None  # select(run) -> the files of ``reads`` this run reads (default: all that exist)
+    param_files: tuple[str, ...] = ()  # parameters that name a file it reads (a muscle file): hashed too
+    needs_body: bool = False         # it needs the subject's body mass and height
+    recorded_hashes: bool = False    # its inputs' hashes are the manifest's records (the report: every output)
+
+    @property
+    def reads_patterns(self) -> tuple[str, ...]:
+        return self.reads or self.inputs
+
+    def begin(self, dataset: Path, params: Any = None, *, force: bool = False, **options: Any) -> Any:
+        """One run of this step (:class:`sitstand_cli.steps._runner.StepRun`, a context manager):
+        the manifest loaded and the earlier steps checked; ``run.is_current()`` hashes the
+        declared inputs; reads, staging, provenance and the manifest record go through it.
+        ``options``: ``step`` (the manifest name, when one declaration serves several),
+        ``label`` (the step in errors), ``needs`` (instead of :attr:`needs`), ``source`` (the
+        ``<source>`` of :attr:`reads`), ``sources`` (files outside the dataset: ingest),
+        ``required`` (False: a dataset may be new), ``rebuild`` (an unreadable manifest starts
+        again: ``ingest --force``)."""
+        from ._runner import StepRun
+
+        return StepRun(self, dataset, params, force=force, **options)
 
     def chain_params(self, values: Mapping[str, Any], source: str) -> Any:
         """This step's parameters in the chain: :attr:`chain_base` over the class defaults, then
@@ -88,35 +112,10 @@ def emg_model_map(manifest: dict[str, Any]) -> Any:
     return resolve_model_map(muscles)
 
 
-def _hashes(dataset: Path, rels: list[str], manifest: Mapping[str, Any] | None = None, step: str = "") -> dict[str, str]:
-    """sha256 of the dataset files ``rels``; with ``manifest``, each must still be what the step
-    that wrote it recorded (:func:`sitstand_cli.io.store.verify_inputs`: a changed, replaced
-    or damaged input is refused, naming it, before ``step`` reads it)."""
-    hashes = {rel: sha256_file(dataset / rel) for rel in rels}
-    if manifest is not None:
-        verify_inputs(dataset, manifest, hashes, f"'{step}'")
-    return hashes
-
-
-def _require(manifest: dict[str, Any], dataset: Path, step: str, needs: str) -> None:
-    if step_entry(manifest, needs) is None:
-        raise SitstandError(f"{dataset}: '{step}' needs the outputs of '{needs}'; run 'sitstand {needs}' first")
-
-
 def missing_body(manifest: dict[str, Any]) -> list[str]:
     """The subject-file keys of the body (``body_mass_kg``, ``height_m``) the dataset lacks (an
     EMG-only subject's file may give neither)."""
-    subject = manifest.get("subject") or {}
-    # ingest writes both keys (None when not given); a dataset without them predates EMG-only subjects
-    return [k for k in ("body_mass_kg", "height_m") if k in subject and subject[k] is None]
-
-
-def _require_body(manifest: dict[str, Any], dataset: Path, step: str) -> None:
-    """One line when the subject has no body mass or height: ``step`` (invdyn, simulate) needs them."""
-    missing = missing_body(manifest)
-    if missing:
-        raise SitstandError(f"{dataset}: '{step}' needs the subject's {' and '.join(missing)}: the subject file gives "
-                            f"none (add them under [subject] in subject.toml and run 'sitstand ingest' again)")
+    return list(Subject.from_manifest(manifest).missing_body)
 
 
 def _override(params: Any, values: dict[str, Any], source: str, step: str) -> Any:
@@ -158,15 +157,6 @@ def _stream_path(name: str, stream: str, stage: str = "recordings") -> str:
     return f"{stage}/{name}/{stream}.parquet"
 
 
-def _meta(source_meta: dict[str, Any], step: str, params: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
-    from .. import __version__
-
-    keep = {k: source_meta[k] for k in ("subject_id", "recording", "role", "stream", "rate_hz", "units",
-                                          "channel_map", "source", "importer", "markers") if k in source_meta}
-    return keep | {"step": step, "parameters": params, "sitstand_version": __version__,
-                   "input_warnings": source_meta.get("warnings", [])} | extra
-
-
 def synergy_step(source: str) -> str:
     """Manifest name of the synergy step for one source: each source keeps its own outputs."""
     return f"extract-synergies:{source}"
@@ -183,7 +173,7 @@ def _segments(manifest: dict[str, Any], preset: str, bucket: list[str]) -> tuple
     'table1' (the paper's Table 1) or 'de_leva_male'/'de_leva_female' (explicit sex)."""
     from ..model.segments import segment_params
 
-    subject = manifest.get("subject", {})
+    subject = Subject.from_manifest(manifest)
     entry = step_entry(manifest, "segment-phases") or {}
     per_rec = (entry.get("summary") or {}).get("segment_length_m") or {}
     measured = np.nanmedian(np.array(list(per_rec.values()), float), axis=0) if per_rec else None
@@ -193,9 +183,8 @@ def _segments(manifest: dict[str, Any], preset: str, bucket: list[str]) -> tuple
         raise SitstandError(f"invalid value {preset!r} for --segments: expected 'subject', 'table1', 'de_leva_male' or 'de_leva_female'")
     if measured is None or not np.all(np.isfinite(measured)):
         raise SitstandError("--segments subject needs measured segment lengths (markers) and the body mass; use --segments table1")
-    sex = subject.get("sex") or "male"
-    name = f"de_leva_{sex}" if preset == "subject" else preset
-    return segment_params(name, body_mass_kg=float(subject["body_mass_kg"]), lengths_m=measured), measured
+    name = f"de_leva_{subject.sex}" if preset == "subject" else preset
+    return segment_params(name, body_mass_kg=float(subject.mass_kg), lengths_m=measured), measured
 
 
 def _viscosity_scale(mp: Any) -> float:
@@ -207,12 +196,13 @@ def _viscosity_scale(mp: Any) -> float:
     return float(sc["force_factor"]) * float(sc["length_factor"]) if sc else 1.0
 
 
-def _muscles(path: Path | None, subject: dict[str, Any] | None = None) -> Any:
+def _muscles(path: Path | None, subject: Subject | Mapping[str, Any] | None = None) -> Any:
     """The subject's muscles: the muscle file ``path`` as it is, else the packaged default scaled
     to the subject's body mass and height (model.muscles.subject_muscles; docs/model.md)."""
     from ..model.muscles import load_muscle_params, subject_muscles
 
     if subject is None:
         return load_muscle_params(path)
-    return subject_muscles(path, subject.get("body_mass_kg"), subject.get("height_m"), subject.get("sex"))
+    s = Subject.from_table(subject)
+    return subject_muscles(path, s.mass_kg, s.height_m, s.sex_recorded)
 

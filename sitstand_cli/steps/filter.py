@@ -6,7 +6,7 @@ from __future__ import annotations
 import contextlib
 import warnings
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -18,8 +18,8 @@ from ..signals.filters import EmgFilterParams, filter_emg, filter_force, filter_
 from ..io.lock import locked
 from ..io.quality import fill_short_gaps
 from ..params import check_params, param
-from ..io.store import Staging, load_manifest, read_arrays, record_step, step_is_current
-from ._common import StepResult, StepSpec, _hashes, _meta, _override, _require, _stream_path
+from ._common import StepResult, StepSpec, _override, _stream_path
+from .subject import Subject
 
 
 # -- filter -----------------------------------------------------------------------------------
@@ -89,10 +89,13 @@ class FilterParams:
 @locked()
 def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool = False) -> StepResult:
     """Filter every recording's EMG (normalised by MVC), markers and force."""
-    dataset = Path(dataset)
     params = check_params(params or FilterParams(), "filter")
-    manifest = load_manifest(dataset)
-    _require(manifest, dataset, "filter", "ingest")
+    with SPECS[0].begin(dataset, params, force=force) as run:
+        return _filter(run, params)
+
+
+def _filter(run: Any, params: FilterParams) -> StepResult:
+    dataset, manifest, bucket = run.dataset, run.manifest, run.warnings
     recordings = manifest.get("recordings", {})
     inputs = [_stream_path(n, s) for n, r in recordings.items() for s in r.get("streams", [])
               if s in ("emg", "markers", "force")]
@@ -104,11 +107,8 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
     missing = [rel for rel in inputs if not (dataset / rel).is_file()]
     if missing:
         raise SitstandError(f"{dataset}: {missing[0]} is missing; run 'sitstand ingest --force' to rebuild the dataset")
-    hashes = _hashes(dataset, inputs, manifest, "filter")
-    param_dict = asdict(params)
-    if not force and step_is_current(dataset, manifest, "filter", param_dict, hashes):
-        return StepResult("filter", "up to date")
-    bucket: list[str] = []
+    if run.is_current():
+        return run.up_to_date()
     emg_params = params.emg()
     for name, rec in recordings.items():
         if "analogs" in rec.get("streams", []):
@@ -120,75 +120,72 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
     for name, rec in recordings.items():
         if "emg" not in rec.get("streams", []):
             continue
-        cols, meta = read_arrays(dataset / _stream_path(name, "emg"))
+        cols, meta = run.read_arrays(_stream_path(name, "emg"))
         muscles = [m for m in cols if m != "time"]  # the recorded muscles, in the subject file's order
         raw = np.column_stack([cols.pop(m) for m in muscles])
         _check_finite_emg(raw, cols["time"], muscles, meta, name)
         with _naming(_source_of(meta, name, "EMG")):
             filtered[name] = (cols["time"], filter_emg(raw, meta["rate_hz"], emg_params), muscles, meta)
         del raw, cols  # memory: one copy of a long recording at a time
-    mvc_values, mvc_source = _mvc(manifest, recordings, filtered, bucket)
+    mvc_values, mvc_source = _mvc(run.subject, recordings, filtered, bucket)
 
-    with Staging(dataset) as stage:
-        for name in list(filtered):
-            time, emg, muscles, meta = filtered.pop(name)
-            mvc = np.array([mvc_values[m] for m in muscles])
-            norm = normalise_mvc(emg, mvc)
-            del emg
-            above = (norm > 1.0).mean(axis=0)
-            for m, share in zip(muscles, above):
-                if recordings[name].get("role") != "mvc" and share > 0.01 and mvc_source[m] != "maximum over the subject's recordings":
-                    warn(bucket, f"{name}: EMG {m} exceeds its MVC in {100 * share:.1f} % of samples")
-            stage.table(_stream_path(name, "emg", "filtered"), {"time": time} | {m: norm[:, j] for j, m in enumerate(muscles)},
-                        _meta(meta, "filter", param_dict, {"units": {"time": "s"} | {m: "MVC" for m in muscles},
-                                                           "mvc": {m: mvc_values[m] for m in muscles},
-                                                           "mvc_source": {m: mvc_source[m] for m in muscles}}))
-            del norm
-        for name, rec in recordings.items():
-            streams = rec.get("streams", [])
-            if "markers" in streams:
-                cols, meta = read_arrays(dataset / _stream_path(name, "markers"))
-                labels = meta["markers"]
-                pos = np.stack([np.column_stack([cols.pop(f"{lab}_{a}") for a in "xyz"]) for lab in labels], axis=1)
-                with warnings.catch_warnings(), _naming(_source_of(meta, name, "markers")):
-                    warnings.simplefilter("ignore", SitstandWarning)  # reported below, per marker
-                    out, gaps = filter_markers(pos, meta["rate_hz"], params.marker_cutoff_hz, params.marker_order,
-                                               params.max_gap_s, correct_cutoff=params.correct_cutoff,
-                                               t0_s=float(cols["time"][0]))
-                del pos
-                gap_rows = [{"marker": labels[g.marker], "start_s": g.start_s, "duration_s": g.duration_s,
-                             "filled": g.filled, "note": g.note} for g in gaps]
-                for lab in sorted({g["marker"] for g in gap_rows if not g["filled"]}):
-                    left = [g for g in gap_rows if g["marker"] == lab and not g["filled"]]
-                    total = sum(g["duration_s"] for g in left)
-                    warn(bucket, f"{name}: marker {lab!r}: {len(left)} gap(s), {total:.3f} s in all, left as NaN "
-                                  f"({left[0]['note']}; max_gap_s = {params.max_gap_s})")
-                filled = sum(g["filled"] for g in gap_rows)
-                columns = {"time": cols["time"]}
-                for k, lab in enumerate(labels):
-                    for a, axis in enumerate("xyz"):
-                        columns[f"{lab}_{axis}"] = out[:, k, a]
-                stage.table(_stream_path(name, "markers", "filtered"), columns,
-                            _meta(meta, "filter", param_dict, {"gaps": gap_rows, "gaps_filled": filled}))
-                del out, columns
-            if "force" in streams:
-                cols, meta = read_arrays(dataset / _stream_path(name, "force"))
-                chans = [c for c in FORCE_CHANNELS if c in cols]
-                raw, n_filled, n_left = fill_short_gaps(np.column_stack([cols[c] for c in chans]), cols["time"],
-                                                        params.max_gap_s)
-                if n_filled or n_left:
-                    warn(bucket, f"{name}: force: {n_filled} gap(s) (counted per channel) of at most max_gap_s = {params.max_gap_s} s "
-                                  f"interpolated linearly, {n_left} longer or at the edges left as NaN (the "
-                                  f"repetitions whose window touches them are dropped)")
-                with _naming(_source_of(meta, name, "force"), _slow_rate_hint(cols["time"], meta["rate_hz"])):
-                    data = filter_force(raw, meta["rate_hz"],
-                                        params.force_cutoff_hz, params.force_order, correct_cutoff=params.correct_cutoff)
-                stage.table(_stream_path(name, "force", "filtered"), {"time": cols["time"]} | {c: data[:, j] for j, c in enumerate(chans)},
-                            _meta(meta, "filter", param_dict, {"gaps_filled": n_filled, "gaps_left": n_left}))
-        outputs = stage.commit()
-    record_step(dataset, manifest, "filter", param_dict, hashes, outputs, bucket,
-                summary={"recordings": len(recordings), "mvc_source": mvc_source})
-    return StepResult("filter", "written", outputs, bucket, {"mvc_source": mvc_source})
+    for name in list(filtered):
+        time, emg, muscles, meta = filtered.pop(name)
+        mvc = np.array([mvc_values[m] for m in muscles])
+        norm = normalise_mvc(emg, mvc)
+        del emg
+        above = (norm > 1.0).mean(axis=0)
+        for m, share in zip(muscles, above):
+            if recordings[name].get("role") != "mvc" and share > 0.01 and mvc_source[m] != "maximum over the subject's recordings":
+                warn(bucket, f"{name}: EMG {m} exceeds its MVC in {100 * share:.1f} % of samples")
+        run.table(_stream_path(name, "emg", "filtered"), {"time": time} | {m: norm[:, j] for j, m in enumerate(muscles)},
+                    run.derived_meta(meta, **{"units": {"time": "s"} | {m: "MVC" for m in muscles},
+                                                       "mvc": {m: mvc_values[m] for m in muscles},
+                                                       "mvc_source": {m: mvc_source[m] for m in muscles}}))
+        del norm
+    for name, rec in recordings.items():
+        streams = rec.get("streams", [])
+        if "markers" in streams:
+            cols, meta = run.read_arrays(_stream_path(name, "markers"))
+            labels = meta["markers"]
+            pos = np.stack([np.column_stack([cols.pop(f"{lab}_{a}") for a in "xyz"]) for lab in labels], axis=1)
+            with warnings.catch_warnings(), _naming(_source_of(meta, name, "markers")):
+                warnings.simplefilter("ignore", SitstandWarning)  # reported below, per marker
+                out, gaps = filter_markers(pos, meta["rate_hz"], params.marker_cutoff_hz, params.marker_order,
+                                           params.max_gap_s, correct_cutoff=params.correct_cutoff,
+                                           t0_s=float(cols["time"][0]))
+            del pos
+            gap_rows = [{"marker": labels[g.marker], "start_s": g.start_s, "duration_s": g.duration_s,
+                         "filled": g.filled, "note": g.note} for g in gaps]
+            for lab in sorted({g["marker"] for g in gap_rows if not g["filled"]}):
+                left = [g for g in gap_rows if g["marker"] == lab and not g["filled"]]
+                total = sum(g["duration_s"] for g in left)
+                warn(bucket, f"{name}: marker {lab!r}: {len(left)} gap(s), {total:.3f} s in all, left as NaN "
+                              f"({left[0]['note']}; max_gap_s = {params.max_gap_s})")
+            filled = sum(g["filled"] for g in gap_rows)
+            columns = {"time": cols["time"]}
+            for k, lab in enumerate(labels):
+                for a, axis in enumerate("xyz"):
+                    columns[f"{lab}_{axis}"] = out[:, k, a]
+            run.table(_stream_path(name, "markers", "filtered"), columns,
+                        run.derived_meta(meta, **{"gaps": gap_rows, "gaps_filled": filled}))
+            del out, columns
+        if "force" in streams:
+            cols, meta = run.read_arrays(_stream_path(name, "force"))
+            chans = [c for c in FORCE_CHANNELS if c in cols]
+            raw, n_filled, n_left = fill_short_gaps(np.column_stack([cols[c] for c in chans]), cols["time"],
+                                                    params.max_gap_s)
+            if n_filled or n_left:
+                warn(bucket, f"{name}: force: {n_filled} gap(s) (counted per channel) of at most max_gap_s = {params.max_gap_s} s "
+                              f"interpolated linearly, {n_left} longer or at the edges left as NaN (the "
+                              f"repetitions whose window touches them are dropped)")
+            with _naming(_source_of(meta, name, "force"), _slow_rate_hint(cols["time"], meta["rate_hz"])):
+                data = filter_force(raw, meta["rate_hz"],
+                                    params.force_cutoff_hz, params.force_order, correct_cutoff=params.correct_cutoff)
+            run.table(_stream_path(name, "force", "filtered"), {"time": cols["time"]} | {c: data[:, j] for j, c in enumerate(chans)},
+                        run.derived_meta(meta, **{"gaps_filled": n_filled, "gaps_left": n_left}))
+    return run.commit({"recordings": len(recordings), "mvc_source": mvc_source},
+                      result_summary={"mvc_source": mvc_source})
 
 
 def _source_of(meta: dict[str, Any], recording: str, stream: str) -> str:
@@ -230,11 +227,11 @@ def _check_finite_emg(raw: np.ndarray, time: np.ndarray, muscles: list[str], met
 
 
 
-def _mvc(manifest: dict[str, Any], recordings: dict[str, Any], filtered: dict[str, Any],
+def _mvc(subject: Subject, recordings: dict[str, Any], filtered: dict[str, Any],
          bucket: list[str]) -> tuple[dict[str, float], dict[str, str]]:
     """One MVC value per muscle: subject file values, else MVC recordings, else the maximum over
     the subject's recordings (with a warning that says so)."""
-    given = manifest.get("subject", {}).get("mvc", {})
+    given = subject.mvc
     values: dict[str, float] = {}
     source: dict[str, str] = {}
     muscles = list(dict.fromkeys(m for _, _, ms, _ in filtered.values() for m in ms))

@@ -18,30 +18,29 @@ from ..errors import SitstandError
 from ..guard import broken_path_reason, utf8_name
 from ..io.ingest import EXTRAS, STEP, _Planned, plan_file, plan_subject
 from ..io.lock import locked
-from ..io.store import Staging, load_manifest, record_step, save_manifest, sha256_file, step_is_current
 from ..io.subject import load_subject
-from ._common import StepSpec
+from ._common import StepResult, StepSpec
 
 
 @dataclass
-class IngestResult:
-    """What ingest did."""
+class IngestResult(StepResult):
+    """What ingest did: a :class:`StepResult` with the dataset and its recordings."""
 
-    dataset: Path
-    status: str  # "written" or "up to date"
+    dataset: Path | None = None
     recordings: list[str] = field(default_factory=list)
-    outputs: list[str] = field(default_factory=list)
-    warnings: list[str] = field(default_factory=list)
 
 
-def _commit(dataset: Path, planned: list[_Planned], bucket: list[str]) -> list[str]:
-    """Write every planned file into a staging folder, then move them all into place."""
-    with Staging(dataset) as stage:
-        for p in planned:
-            meta = dict(p.meta)
-            meta["warnings"] = [w for w in bucket if w.startswith(meta["source"]["path"] + ":")]
-            stage.table(p.rel, p.columns, meta)
-        return stage.commit()
+def _stage(run: Any, planned: list[_Planned]) -> None:
+    """Stage every planned file (moved into place together by the run's commit)."""
+    for p in planned:
+        meta = dict(p.meta)
+        meta["warnings"] = [w for w in run.warnings if w.startswith(meta["source"]["path"] + ":")]
+        run.table(p.rel, p.columns, meta)
+
+
+def _result(run: Any, status: str, recordings: list[str], outputs: list[str] | None = None) -> IngestResult:
+    return IngestResult(STEP, status, list(outputs or []), list(run.warnings) if outputs is not None else [],
+                        dataset=run.dataset, recordings=recordings)
 
 
 def _check_dataset_path(out: Path) -> None:
@@ -82,18 +81,25 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
                 raise SitstandError(f"{subject.path}: recording {spec.name!r} {key}: {subject.relative(f)!r} "
                                     f"{broken_path_reason(f) or 'not found'}")
             files.append(f)
-    hashes = {subject.relative(f): sha256_file(f) for f in files}
     params: dict[str, Any] = {"importer": importer, "format": 1}
     if allow_implausible:  # recorded only when used, so existing datasets stay current
         params["allow_implausible"] = True
-    out = Path(out)
-    manifest = load_manifest(out, required=False, rebuild=force)
-    if not force and step_is_current(out, manifest, STEP, params, hashes):
-        return IngestResult(out, "up to date", [s.name for s in subject.recordings])
+    names = [s.name for s in subject.recordings]
+    with SPECS[0].begin(out, params, force=force, sources={subject.relative(f): f for f in files}, required=False,
+                        rebuild=force) as run:
+        if run.is_current():
+            return _result(run, "up to date", names)
+        planned, model_map = plan_subject(subject, run.inputs, importer, run.warnings)
+        _stage(run, planned)
+        _subject_manifest(run.manifest, subject, folder, planned, model_map)
+        result = run.commit({"recordings": len(subject.recordings)})
+        return _result(run, "written", names, result.outputs)
 
-    bucket: list[str] = []
-    planned, model_map = plan_subject(subject, hashes, importer, bucket)
-    outputs = _commit(out, planned, bucket)
+
+def _subject_manifest(manifest: dict[str, Any], subject: Any, folder: Path, planned: list[_Planned],
+                      model_map: Any) -> None:
+    """The manifest's subject and recordings after a subject folder's ingest; every later step
+    is invalidated (recorded again when it runs)."""
     manifest["subject"] = {
         "id": subject.id, "body_mass_kg": subject.body_mass_kg, "height_m": subject.height_m,
         "sex": subject.sex, "chair_height_m": subject.chair_height_m,
@@ -111,10 +117,6 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
     }
     manifest["steps"] = []  # a new ingest invalidates every later step
     manifest.pop("chain_skipped", None)  # and what `run` skipped for the old inputs (it decides again)
-    save_manifest(out, manifest)
-    record_step(out, manifest, STEP, params, hashes, outputs, bucket,
-                summary={"recordings": len(subject.recordings)})
-    return IngestResult(out, "written", [s.name for s in subject.recordings], outputs, bucket)
 
 
 @locked(1, create=True)
@@ -129,19 +131,17 @@ def ingest_file(path: Path, out: Path, *, force: bool = False, importer: str | N
     if not name or name.startswith("."):
         raise SitstandError(f"{path}: cannot name a recording after this file")
     rel = utf8_name(path.name)
-    hashes = {rel: sha256_file(path)}
     params = {"importer": importer, "options": dict(options or {}), "format": 1, "bare": True}
-    out = Path(out)
-    manifest = load_manifest(out, required=False, rebuild=force)
-    if not force and step_is_current(out, manifest, STEP, params, hashes):
-        return IngestResult(out, "up to date", [name])
-    bucket: list[str] = []
-    planned = plan_file(path, rel, hashes[rel], importer, options or {}, bucket)
-    outputs = _commit(out, planned, bucket)
-    manifest.setdefault("recordings", {})[name] = _manifest_entry("bare", str(path.resolve()), planned)
-    manifest["steps"] = [s for s in manifest.get("steps", []) if s.get("step") != STEP]
-    record_step(out, manifest, STEP, params, hashes, outputs, bucket, summary={"recordings": 1})
-    return IngestResult(out, "written", [name], outputs, bucket)
+    with SPECS[0].begin(out, params, force=force, sources={rel: path}, required=False, rebuild=force) as run:
+        if run.is_current():
+            return _result(run, "up to date", [name])
+        planned = plan_file(path, rel, run.inputs[rel], importer, options or {}, run.warnings)
+        _stage(run, planned)
+        manifest = run.manifest
+        manifest.setdefault("recordings", {})[name] = _manifest_entry("bare", str(path.resolve()), planned)
+        manifest["steps"] = [s for s in manifest.get("steps", []) if s.get("step") != STEP]
+        result = run.commit({"recordings": 1})
+        return _result(run, "written", [name], result.outputs)
 
 
 def ingest(path: Path, out: Path, **kwargs: Any) -> IngestResult:

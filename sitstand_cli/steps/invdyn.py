@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -15,9 +15,10 @@ from ..constants import MUSCLES
 from ..errors import SitstandError, warn
 from ..io.lock import locked
 from ..params import check_params, param
-from ..io.store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_entry, step_is_current
-from ._common import (_require_body, VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _hashes, _muscles, _override, _require, _segments, _viscosity_scale, _window_arrays, emg_model_map,
-                      emg_muscles)
+from ..io.store import step_entry
+from ._common import (VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _muscles, _override, _segments, _viscosity_scale,
+                      _window_arrays, emg_model_map, emg_muscles)
+from .subject import DEFAULT_CHAIR_HEIGHT_M, Subject
 
 
 # -- invdyn -----------------------------------------------------------------------------------
@@ -88,7 +89,7 @@ def _seat_off_in_window(manifest: dict[str, Any]) -> float:
 
 
 def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str, np.ndarray], foot: np.ndarray | None,
-                    seg: Any, subject: dict[str, Any], chair: float | None, seat_offs: np.ndarray | None = None) -> np.ndarray:
+                    seg: Any, subject: Subject | dict[str, Any], chair: float | None, seat_offs: np.ndarray | None = None) -> np.ndarray:
     """(R, T, 2) seat force of every repetition window from the momentum balance (invdyn.py);
     ``chair`` None: the horizontal part ends with the vertical one."""
     from ..dynamics.invdyn import estimate_seat_force, feet_mass_kg
@@ -99,18 +100,19 @@ def _estimated_seat(manifest: dict[str, Any], time: np.ndarray, blocks: dict[str
         # per repetition (issue 20: a cycle's seat-off is its phase 2, anywhere in the window, or
         # absent — a clip that starts already rising: unloaded from its start)
         offs = np.where(np.isfinite(seat_offs), seat_offs, 0.0)
-    feet = feet_mass_kg(subject.get("body_mass_kg"), subject.get("sex"), seg)
+    subject = Subject.from_table(subject)
+    feet = feet_mass_kg(subject.mass_kg, subject.sex, seg)
     return np.stack([estimate_seat_force(time, blocks["theta"][j], blocks["dtheta"][j], blocks["ddtheta"][j], foot[j],
                                          seg, feet, float(offs[j]), chair) for j in range(foot.shape[0])])
 
 
-def _window_seat_offs(dataset: Path, ids: np.ndarray) -> np.ndarray | None:
+def _window_seat_offs(files: Any, ids: np.ndarray) -> np.ndarray | None:
     """Seat-off (window time, s; NaN where absent) of the repetitions ``ids`` (rep_id), from
     phases/repetitions.parquet's phase2_s; None when that table does not give them all."""
-    path = dataset / "phases/repetitions.parquet"
-    if not path.is_file():
+    rel = "phases/repetitions.parquet"
+    if not files.has(rel):
         return None
-    cols, _ = read_arrays(path)
+    cols, _ = files.read_arrays(rel)
     if "rep_id" not in cols or "phase2_s" not in cols:
         return None
     by_id = dict(zip(np.asarray(cols["rep_id"]).tolist(), np.asarray(cols["phase2_s"], float).tolist()))
@@ -124,16 +126,16 @@ CHAIR_REFERENCE_HEIGHT_M = 1.74
 
 
 def _chair_height(manifest: dict[str, Any], time: np.ndarray, theta: np.ndarray, seat: np.ndarray, seg: Any,
-                  subject: dict[str, Any], bucket: list[str], seat_offs: np.ndarray | None = None) -> tuple[float, str]:
+                  subject: Subject | dict[str, Any], bucket: list[str], seat_offs: np.ndarray | None = None) -> tuple[float, str]:
     """The chair height above the ankle joint (m) and where it comes from: the subject file's
     ``chair_height_m``, else the seated hip (:func:`~sitstand_cli.dynamics.invdyn.seated_chair_height`;
     before each repetition's own seat-off, ``seat_offs``, where the repetitions table gives them),
     else SPEC §6's 0.555 m (both said in a warning)."""
     from ..dynamics.invdyn import SEATED_MARGIN_S, seated_chair_height
-    from ..model.skeleton import ChairParams
 
-    if subject.get("chair_height_m"):
-        return float(subject["chair_height_m"]), "subject file (chair_height_m)"
+    subject = Subject.from_table(subject)
+    if subject.chair_height_m:
+        return subject.chair_height_m, "subject file (chair_height_m)"
     height, n = seated_chair_height(time, theta, seat, seg,
                                     _seat_off_in_window(manifest) if seat_offs is None else seat_offs)
     if math.isfinite(height):
@@ -141,8 +143,8 @@ def _chair_height(manifest: dict[str, Any], time: np.ndarray, theta: np.ndarray,
                f"{n} samples ≥ {SEATED_MARGIN_S:g} s before seat-off")
         warn(bucket, f"invdyn: no chair_height_m in subject.toml: the chair is {height:.3f} m above the ankle, from {how}")
         return height, how
-    default = ChairParams().height_m
-    height_m = subject.get("height_m")
+    default = DEFAULT_CHAIR_HEIGHT_M
+    height_m = subject.height_m
     if height_m:  # SPEC §6's seat is the sample subject's (1.74 m): in proportion for another body (a child's chair)
         scaled = default * float(height_m) / CHAIR_REFERENCE_HEIGHT_M
         warn(bucket, f"invdyn: no chair_height_m in subject.toml and no seated samples in the windows: the chair is "
@@ -154,7 +156,7 @@ def _chair_height(manifest: dict[str, Any], time: np.ndarray, theta: np.ndarray,
     return default, "SPEC §6 default (no seated samples)"
 
 
-def _check_estimated_seat(seat: np.ndarray, subject: dict[str, Any], seg: Any, time: np.ndarray,
+def _check_estimated_seat(seat: np.ndarray, subject: Subject | dict[str, Any], seg: Any, time: np.ndarray,
                           bucket: list[str]) -> dict[str, Any]:
     """The plausibility of the estimated seat force of the repetitions' average
     (:func:`~sitstand_cli.dynamics.invdyn.seat_force_plausibility`); a warning when its horizontal
@@ -162,7 +164,7 @@ def _check_estimated_seat(seat: np.ndarray, subject: dict[str, Any], seg: Any, t
     from ..constants import GRAVITY_M_S2
     from ..dynamics.invdyn import seat_force_plausibility
 
-    weight = float(subject.get("body_mass_kg") or seg.mass_kg.sum()) * GRAVITY_M_S2
+    weight = float(Subject.from_table(subject).mass_kg or seg.mass_kg.sum()) * GRAVITY_M_S2
     check = seat_force_plausibility(_pick(seat, -1), weight)
     if not check["plausible"]:
         i = check["at_index"]
@@ -176,22 +178,20 @@ def _check_estimated_seat(seat: np.ndarray, subject: dict[str, Any], seg: Any, t
 @locked()
 def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool = False) -> StepResult:
     """Joint torques of the averaged (and, on request, every) repetition and the activations m'."""
+    params = check_params(params or InvdynParams(), "invdyn")
+    with SPECS[0].begin(dataset, params, force=force) as run:
+        return _invdyn(run, params)
+
+
+def _invdyn(run: Any, params: InvdynParams) -> StepResult:
     from ..dynamics.invdyn import check_segment_lengths, inverse_dynamics
 
-    dataset = Path(dataset)
-    params = check_params(params or InvdynParams(), "invdyn")
-    manifest = load_manifest(dataset)
-    _require_body(manifest, dataset, "invdyn")
-    _require(manifest, dataset, "invdyn", "segment-phases")
+    dataset, manifest, subject = run.dataset, run.manifest, run.subject
     fine, coarse = "phases/windows_fine.parquet", "phases/windows_synergy.parquet"
-    _hashes(dataset, [r for r in [coarse] if (dataset / r).is_file()], manifest, "invdyn")  # read below; not in its up-to-date key
-    hashes = _hashes(dataset, [fine], manifest, "invdyn") | ({str(params.muscles): sha256_file(Path(params.muscles))} if params.muscles else {})
-    param_dict = asdict(params)
-    step = "invdyn"
-    if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
-        return StepResult(step, "up to date")
-    bucket: list[str] = []
-    cols, fine_meta = read_arrays(dataset / fine)
+    if run.is_current():
+        return run.up_to_date()
+    bucket = run.warnings
+    cols, fine_meta = run.read_arrays(fine)
     if fine_meta.get("grid", "fine") != "fine":  # windows_synergy.parquet copied in its place
         raise SitstandError(f"{dataset / fine}: not the table sitstand wrote there (the windows of the "
                             f"{fine_meta.get('grid')!r} grid); re-run 'sitstand segment-phases' with --force")
@@ -203,7 +203,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
         raise SitstandError(f"{dataset / fine}: no seat force and no foot force in the windows: invdyn needs the seat "
                             "force (seat_Fx, seat_Fz), or the foot force (foot_Fx, foot_Fz) to estimate it")
     seg, measured = _segments(manifest, params.segments, bucket)
-    mp = _muscles(Path(params.muscles) if params.muscles else None, manifest.get("subject", {}))
+    mp = _muscles(Path(params.muscles) if params.muscles else None, subject)
     if measured is not None:
         for note in check_segment_lengths(seg, measured, params.length_tolerance):
             warn(bucket, f"invdyn: {note}")
@@ -224,16 +224,15 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     no_data = [m for i, m in enumerate(MUSCLES) if mmap.tracked[i] and not tracked[i]]
     if no_data:
         warn(bucket, f"invdyn: no EMG in the windows for {', '.join(no_data)}: free in the QP")
-    subject = manifest.get("subject", {})
     seat_check = None
     if has_seat:
         seat = _window_arrays(cols, rep, "", ["seat_Fx", "seat_Fz"])
         seat_source = "measured"
         chair_h, chair_source = _chair_height(manifest, time, blocks["theta"], seat, seg, subject, bucket,
-                                              _window_seat_offs(dataset, ids))
+                                              _window_seat_offs(run, ids))
     else:
         given = subject.get("chair_height_m")
-        offs = _window_seat_offs(dataset, ids)
+        offs = _window_seat_offs(run, ids)
         seat = _estimated_seat(manifest, time, blocks, foot, seg, subject, given, offs)
         chair_h, chair_source = _chair_height(manifest, time, blocks["theta"], seat, seg, subject, bucket, offs)
         if not given:  # the horizontal part acts while the hip is below the chair found
@@ -252,7 +251,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
             results[rid] = inverse_dynamics(
                 time, _pick(blocks["theta"], j), _pick(blocks["dtheta"], j), _pick(blocks["ddtheta"], j),
                 _pick(seat, j), _pick(emg, j), seg, mp, viscosity=params.viscosity_nms_per_rad * _viscosity_scale(mp),
-                body_mass_kg=subject.get("body_mass_kg"), sex=subject.get("sex") or "male",
+                body_mass_kg=subject.mass_kg, sex=subject.sex,
                 # an estimated seat force is built from the foot force: checking the foot force
                 # against it would agree by construction, so there is no check then
                 foot_force=None if foot is None or not has_seat else _pick(foot, j), label=label,
@@ -268,14 +267,12 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
             continue
         bucket.extend(w for w in results[rid].warnings if w not in bucket)
     series = [(rid, j) for rid, j in series if rid in results]
-    from .. import __version__
-    meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
-            "warnings": bucket, "segment_params": seg.as_dict(), "muscle_params": mp.as_dict(),
-            "viscosity_nms_per_rad_used": params.viscosity_nms_per_rad * _viscosity_scale(mp)}
+    meta = run.meta(segment_params=seg.as_dict(), muscle_params=mp.as_dict(),
+                    viscosity_nms_per_rad_used=params.viscosity_nms_per_rad * _viscosity_scale(mp))
     tor: dict[str, list[np.ndarray]] = {}
     act: dict[str, list[np.ndarray]] = {}
     act_coarse: dict[str, list[np.ndarray]] = {}
-    ccols, _ = read_arrays(dataset / coarse)
+    ccols, _ = run.read_arrays(coarse)
     grid = ccols["time"][ccols["rep_id"] == ccols["rep_id"][0]]
     for rid, j in series:
         r = results[rid]
@@ -324,19 +321,15 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
         summary["per_repetition"] = {str(r): _rep_summary(results[r].summary) for r, _ in series if r >= 0}
         summary["repetitions_left_out"] = skipped
         summary["repetitions_left_out_reasons"] = skipped_why
-    with Staging(dataset) as stage:
-        stage.table("invdyn/torques.parquet", {k: np.concatenate(v) for k, v in tor.items()}, meta)
-        stage.table("invdyn/activations.parquet", {k: np.concatenate(v) for k, v in act.items()}, meta)
-        stage.table("invdyn/activations_synergy.parquet",
-                    {k: np.concatenate(v) for k, v in act_coarse.items()}, meta)
-        stage.json("invdyn/summary.json", meta | {"summary": summary})
-        outputs = stage.commit()
-    record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
-    return StepResult(step, "written", outputs, bucket, summary)
+    run.table("invdyn/torques.parquet", {k: np.concatenate(v) for k, v in tor.items()}, meta)
+    run.table("invdyn/activations.parquet", {k: np.concatenate(v) for k, v in act.items()}, meta)
+    run.table("invdyn/activations_synergy.parquet", {k: np.concatenate(v) for k, v in act_coarse.items()}, meta)
+    run.json("invdyn/summary.json", meta | {"summary": summary})
+    return run.commit(summary)
 
 
 # in the chain always also per repetition: the m' synergies need one matrix per repetition
 SPECS = (StepSpec("invdyn", "invdyn", run_invdyn, InvdynParams, "invdyn", chain_base={"per_repetition": True},
-                  needs=("segment-phases",),
-                  inputs=("phases/windows_fine.parquet", "phases/windows_synergy.parquet"),
+                  needs=("segment-phases",), needs_body=True, param_files=("muscles",),
+                  inputs=("phases/windows_fine.parquet", "phases/windows_synergy.parquet", "phases/repetitions.parquet"),
                   outputs=("invdyn/{torques,activations,activations_synergy}.parquet", "invdyn/summary.json")),)

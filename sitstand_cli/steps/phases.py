@@ -3,7 +3,7 @@ windows (fine grid and synergy grid) of every sit-to-stand recording, into ``pha
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -16,8 +16,8 @@ from ..signals.cycles import CYCLE_EVENTS, CycleSpec
 from ..params import check_params, check_value, param
 from ..signals.anatomical import ANATOMICAL_ZERO_MODES
 from ..signals.seatoff import DEFAULT_EVENT_PATTERN, SEAT_OFF_SOURCES
-from ..io.store import Staging, load_manifest, read_arrays, record_step, step_is_current
-from ._common import StepResult, StepSpec, _hashes, _override, _require, _stream_path, emg_muscles
+from ._common import StepResult, StepSpec, _override, _stream_path, emg_muscles
+from ._runner import DatasetFiles, files_of
 
 
 # -- segment-phases ------------------------------------------------------------------------
@@ -126,8 +126,8 @@ class PhaseParams:
 KIN_BLOCKS = ("theta", "dtheta", "ddtheta", "q", "dq")
 
 
-def _read_markers(dataset: Path, name: str) -> tuple[np.ndarray, np.ndarray, list[str], dict[str, Any]]:
-    cols, meta = read_arrays(dataset / _stream_path(name, "markers", "filtered"))
+def _read_markers(files: Any, name: str) -> tuple[np.ndarray, np.ndarray, list[str], dict[str, Any]]:
+    cols, meta = files.read_arrays(_stream_path(name, "markers", "filtered"))
     labels = meta["markers"]
     pos = np.stack([np.column_stack([cols[f"{lab}_{a}"] for a in "xyz"]) for lab in labels], axis=1)
     return cols["time"], pos, labels, meta
@@ -137,32 +137,46 @@ def _read_markers(dataset: Path, name: str) -> tuple[np.ndarray, np.ndarray, lis
 def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, force: bool = False) -> StepResult:
     """Seat-offs, phase starts and per-repetition windows of every sit-to-stand recording; a
     recording that cannot be segmented is left out with a warning (an error when all are)."""
-    dataset = Path(dataset)
     params = params or PhaseParams()
     params.check()
-    manifest = load_manifest(dataset)
-    _require(manifest, dataset, "segment-phases", "filter")
+    with SPECS[0].begin(dataset, params, force=force) as run:
+        return _segment_phases(run, params)
+
+
+def _roles(manifest: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], list[str]]:
+    """The sit-to-stand (and bare) recordings, the static recordings with markers, and the
+    empty-chair recordings with force."""
     all_recs = manifest.get("recordings", {})
     recordings = {n: r for n, r in all_recs.items() if r.get("role") in ("sts", "bare")}
     static = {n: r for n, r in all_recs.items() if r.get("role") == "static" and "markers" in r.get("streams", [])}
     empty = [n for n, r in all_recs.items() if r.get("role") == "empty_chair" and "force" in r.get("streams", [])]
+    return recordings, static, empty
+
+
+def _select(run: Any) -> list[str]:
+    """The files segment-phases reads: the sit-to-stand recordings' filtered streams and events,
+    the empty-chair recordings' force, the static recordings' markers."""
+    recordings, static, empty = _roles(run.manifest)
     inputs = [_stream_path(n, s, "filtered") for n, r in recordings.items() for s in r.get("streams", [])
               if s in ("emg", "markers", "force")] + [_stream_path(n, "force", "filtered") for n in empty] \
         + [_stream_path(n, "markers", "filtered") for n in static]
-    inputs += [rel for n in recordings for rel in _event_files(dataset, n)]
-    hashes = _hashes(dataset, inputs, manifest, "segment-phases")
-    param_dict = asdict(params)
-    if not force and step_is_current(dataset, manifest, "segment-phases", param_dict, hashes):
-        return StepResult("segment-phases", "up to date")
-    bucket: list[str] = []
-    landmark_map = manifest.get("subject", {}).get("landmark_map") or None
+    return inputs + [rel for n in recordings for rel in _event_files(DatasetFiles(run.dataset), n)]
+
+
+def _segment_phases(run: Any, params: PhaseParams) -> StepResult:
+    dataset, manifest, files = run.dataset, run.manifest, run
+    recordings, static, empty = _roles(manifest)
+    if run.is_current():
+        return run.up_to_date()
+    bucket = run.warnings
+    landmark_map = run.subject.landmark_map
     muscles = emg_muscles(manifest)
     grids = params.grids()
     tare: Any = params.tare
     if tare == "empty-chair":
         if not empty:
             raise SitstandError(f"{dataset}: --tare empty-chair needs a recording with role = \"empty_chair\" in subject.toml")
-        levels = [np.nanmean(read_arrays(dataset / _stream_path(n, "force", "filtered"))[0]["seat_Fz"]) for n in empty]
+        levels = [np.nanmean(files.read_arrays(_stream_path(n, "force", "filtered"))[0]["seat_Fz"]) for n in empty]
         tare = float(np.mean(levels))
     failed: dict[str, str] = {}
     # kinematics first (every recording once): the anatomical zero pools their quiet standing
@@ -171,7 +185,7 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
         if "markers" not in rec.get("streams", []):
             continue
         try:
-            kins[name] = _kinematics(dataset, name, rec, params, landmark_map, bucket)
+            kins[name] = _kinematics(files, name, rec, params, landmark_map, bucket)
         except SitstandError as exc:
             if name in static:
                 warn(bucket, f"segment-phases: static recording {name!r} left out: {exc}")
@@ -182,38 +196,38 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
     for msg in zero.warnings if kins else ():  # no markers anywhere (EMG only): no angles to re-zero
         warn(bucket, msg)
     tables, windows, lengths, tares, sources = [], {g: [] for g in grids}, {}, {}, {}
-    sex = manifest.get("subject", {}).get("sex") or "male"
+    sex = run.subject.sex
     plans: dict[str, _CyclePlan] = {}  # recordings cut into cycles (not around seat-offs): issue 20
     cycle_modes: dict[str, str] = {}
     for name, rec in recordings.items():
         if name in failed:
             continue
-        spec, auto = _cycle_choice(dataset, name, rec, params, kins.get(name))
+        spec, auto = _cycle_choice(files, name, rec, params, kins.get(name))
         if spec.mode != "seat":
             try:
-                plans[name] = _plan_cycles(dataset, name, rec, params, tare, kins.get(name), zero.offsets_rad, bucket,
+                plans[name] = _plan_cycles(files, name, rec, params, tare, kins.get(name), zero.offsets_rad, bucket,
                                            muscles, spec, sex)
             except SitstandError as exc:
                 failed[name] = _without_name(name, str(exc))
                 warn(bucket, f"segment-phases: recording {name!r} left out: {failed[name]}")
             continue
         try:
-            part = _segment_one(dataset, name, rec, params, tare, grids, kins.get(name), zero.offsets_rad, bucket,
-                                muscles, sex=manifest.get("subject", {}).get("sex") or "male")
-            if auto and part[0].repetitions["dropped"].astype(bool).all() and _has_cycle_events(dataset, name, rec):
+            part = _segment_one(files, name, rec, params, tare, grids, kins.get(name), zero.offsets_rad, bucket,
+                                muscles, sex=sex)
+            if auto and part[0].repetitions["dropped"].astype(bool).all() and _has_cycle_events(files, name, rec):
                 raise SitstandError(f"every repetition around a seat-off dropped ({len(part[0].repetitions)})")
         except SitstandError as exc:
             why = _without_name(name, str(exc))
-            if auto and _has_cycle_events(dataset, name, rec):
+            if auto and _has_cycle_events(files, name, rec):
                 try:
-                    plans[name] = _plan_cycles(dataset, name, rec, params, tare, kins.get(name), zero.offsets_rad,
+                    plans[name] = _plan_cycles(files, name, rec, params, tare, kins.get(name), zero.offsets_rad,
                                                bucket, muscles, _DEFAULT_CYCLE_SPEC, sex)
                     warn(bucket, f"{name}: not cut around seat-offs ({why}): cut by its events "
                                  f"{' and '.join(CYCLE_EVENTS)} instead (--cycles auto)")
                     continue
                 except SitstandError as exc2:
                     why = f"{why}; by its cycle events: {_without_name(name, str(exc2))}"
-            failed[name] = why + _seat_unit_hint(dataset, name, rec, str(exc)) + _CYCLES_HINT
+            failed[name] = why + _seat_unit_hint(files, name, rec, str(exc)) + _CYCLES_HINT
             warn(bucket, f"segment-phases: recording {name!r} left out: {failed[name]}")
             continue
         cycle_modes[name] = "seat"
@@ -242,12 +256,11 @@ def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, forc
     if not tables:
         message = f"{dataset}: no recording could be segmented: " + "; ".join(f"{n}: {m}" for n, m in failed.items())
         if kins:  # the whole recordings' angles are still a result (walking, a clip without a rise)
-            with Staging(dataset) as stage:
-                written = _write_kinematics(stage, kins, zero.offsets_rad, _phases_meta(params, param_dict, hashes, bucket, extra))
-                stage.commit()
+            written = _write_kinematics(run, kins, zero.offsets_rad, run.meta(**extra))
+            run.commit_outputs()  # the angles, without recording the step (it failed)
             message += "; the whole recordings' kinematics were written: " + ", ".join(written)
         raise SitstandError(message)
-    result = _finish_phases(dataset, manifest, params, param_dict, hashes, bucket, grids, tables, windows, lengths,
+    result = _finish_phases(run, params, grids, tables, windows, lengths,
                             tares, failed, muscles, extra=extra | {"cycles": cycle_modes,
                                                                    "window_duration_s": float(grids["fine"][-1])},
                             kins=kins, offsets=zero.offsets_rad)
@@ -273,7 +286,7 @@ def kinematics_columns(kin: Any, offsets_rad: np.ndarray) -> dict[str, np.ndarra
     return cols
 
 
-def _write_kinematics(stage: Staging, kins: dict[str, Any], offsets_rad: np.ndarray, meta: dict[str, Any]) -> list[str]:
+def _write_kinematics(stage: Any, kins: dict[str, Any], offsets_rad: np.ndarray, meta: dict[str, Any]) -> list[str]:
     out = []
     for name, kin in kins.items():
         rel = KINEMATICS_FILE.format(name=name)
@@ -289,18 +302,11 @@ _KINEMATICS_UNITS = {"time": "s", "theta_*": "rad", "dtheta_*": "rad/s", "ddthet
                      "dq_*": "rad/s", "<landmark>_x/_z": "m"}
 
 
-def _phases_meta(params: PhaseParams, param_dict: dict[str, Any], hashes: dict[str, str], bucket: list[str],
-                 extra: dict[str, Any]) -> dict[str, Any]:
-    from .. import __version__
-    return {"step": "segment-phases", "parameters": param_dict, "sitstand_version": __version__,
-            "inputs": hashes, "warnings": bucket} | extra
-
-
-def _kinematics(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, landmark_map: Any,
+def _kinematics(files: Any, name: str, rec: dict[str, Any], params: PhaseParams, landmark_map: Any,
                 bucket: list[str]) -> Any:
     from ..signals.kinematics import sagittal_kinematics
 
-    t_m, pos, labels, _ = _read_markers(dataset, name)
+    t_m, pos, labels, _ = _read_markers(files, name)
     try:
         kin = sagittal_kinematics(t_m, pos, labels, landmark_map=landmark_map, angles=params.angles,
                                   angle_lowpass_hz=params.angle_lowpass_hz, chain_lengths=params.chain_lengths)
@@ -322,27 +328,27 @@ def _anatomical_zero(kins: dict[str, Any], static: dict[str, Any], params: Phase
                            params.anatomical_zero, params.anatomical_zero_min_deg)
 
 
-def _event_files(dataset: Path, name: str) -> list[str]:
-    return [rel for rel in (f"recordings/{name}/events.json", f"recordings/{name}/events.parquet")
-            if (dataset / rel).is_file()]
+def _event_files(files: Any, name: str) -> list[str]:
+    return [rel for rel in (f"recordings/{name}/events.json", f"recordings/{name}/events.parquet") if files.has(rel)]
 
 
-def _recording_events(dataset: Path, name: str, rec: dict[str, Any]) -> list[tuple[str, float]]:
+def _recording_events(files: Any, name: str, rec: dict[str, Any]) -> list[tuple[str, float]]:
     """The recording's own events (label, time s), wherever ingest stored them: the manifest's
     recording entry (``events``), or ``recordings/<name>/events.json`` / ``events.parquet``."""
     import json
 
     from ..signals.seatoff import normalise_events
 
+    files = files_of(files)
     found = normalise_events(rec.get("events"))
-    for rel in _event_files(dataset, name):
-        path = dataset / rel
+    for rel in _event_files(files, name):
+        path = files.path(rel)
         try:
             if rel.endswith(".json"):
                 raw = json.loads(path.read_text(encoding="utf-8"))
                 raw = raw.get("events", raw) if isinstance(raw, dict) else raw
             else:
-                cols, _ = read_arrays(path)  # ingest's: label, time_s, context, description
+                cols, _ = files.read_arrays(rel)  # ingest's: label, time_s, context, description
                 lab = next((cols[k] for k in ("label", "name") if k in cols), None)
                 tim = next((cols[k] for k in ("time_s", "time") if k in cols), None)
                 ctx = cols.get("context", [""] * (0 if lab is None else len(lab)))
@@ -366,13 +372,13 @@ def _com_acc_z(kin: Any, theta: np.ndarray, sex: str, time_s: np.ndarray) -> tup
     return np.interp(time_s, kin.time_s, a, left=np.nan, right=np.nan), float(seg.mass_kg.sum())
 
 
-def _seat_unit_hint(dataset: Path, name: str, rec: dict[str, Any], message: str) -> str:
+def _seat_unit_hint(files: Any, name: str, rec: dict[str, Any], message: str) -> str:
     """Issue 20: where the seat threshold p2 (N) found no seat-off and the seat force was not
     ingested in newtons (no [force.scale]), the words that say so; "" otherwise."""
     if "never falls below p2" not in message or "force" not in rec.get("streams", []):
         return ""
     try:
-        cols, meta = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+        cols, meta = files.read_arrays(_stream_path(name, "force", "filtered"))
     except (OSError, ValueError, SitstandError):
         return ""
     unit = str((meta.get("units") or {}).get("seat_Fz", "N")).strip()
@@ -390,7 +396,7 @@ def _without_name(name: str, message: str) -> str:
     return message[len(prefix):] if message.startswith(prefix) else message
 
 
-def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any,
+def _segment_one(files: Any, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any,
                  grids: dict[str, np.ndarray], kin: Any, offsets: np.ndarray,
                  bucket: list[str], muscles: list[str], sex: str = "male") -> tuple[Any, list[str], Any, dict[str, Any]]:
     """Seat-offs, phases and windows of one recording (kinematics ``kin`` already computed, or
@@ -403,9 +409,9 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
     streams_present = rec.get("streams", [])
     fcols: dict[str, np.ndarray] = {}
     if "force" in streams_present:
-        fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+        fcols, _ = files.read_arrays(_stream_path(name, "force", "filtered"))
     has = lambda c: c in fcols and bool(np.isfinite(fcols[c]).any())  # noqa: E731
-    events = _recording_events(dataset, name, rec)
+    events = _recording_events(files, name, rec)
     available = {"seat": has("seat_Fz"), "foot": has("foot_Fz"), "kinematics": kin is not None, "events": bool(events)}
     try:
         source = seatoff.choose_source(params.seat_off_source, available)
@@ -427,7 +433,7 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
     else:
         warn(bucket, f"{name}: no markers: seat-off and windows from the {source} alone; phases 1, 3, 4 missing")
     if "emg" in streams_present:
-        ecols, _ = read_arrays(dataset / _stream_path(name, "emg", "filtered"))
+        ecols, _ = files.read_arrays(_stream_path(name, "emg", "filtered"))
         streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan) for m in muscles]))
     fchans = [c for c in FORCE_CHANNELS if c in fcols]
     if fchans:
@@ -472,11 +478,11 @@ def _segment_one(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
     return seg, fchans, length, info
 
 
-def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams, param_dict: dict[str, Any],
-                   hashes: dict[str, str], bucket: list[str], grids: dict[str, np.ndarray], tables: list[Any],
+def _finish_phases(run: Any, params: PhaseParams, grids: dict[str, np.ndarray], tables: list[Any],
                    windows: dict[str, list[Any]], lengths: dict[str, Any], tares: dict[str, float],
                    failed: dict[str, str], muscles: list[str], extra: dict[str, Any] | None = None,
                    kins: dict[str, Any] | None = None, offsets: np.ndarray | None = None) -> StepResult:
+    dataset = run.dataset
     import pandas as pd
 
     from ..signals.phases import summarise
@@ -497,29 +503,24 @@ def _finish_phases(dataset: Path, manifest: dict[str, Any], params: PhaseParams,
     summary["recordings_left_out"] = failed
     summary.update(extra or {})
 
-    from .. import __version__
-    meta = {"step": "segment-phases", "parameters": param_dict, "sitstand_version": __version__,
-            "inputs": hashes, "warnings": bucket} | (extra or {})
-    with Staging(dataset) as stage:
-        cols = {c: reps[c].to_numpy() for c in reps.columns}
-        cols["reason"] = reps["reason"].fillna("").astype(str).to_numpy()
-        cols["recording"] = reps["recording"].astype(str).to_numpy()
-        for c in ("notes", "cycles"):  # issue 20's cycle columns (absent only from an older caller's tables)
-            if c in reps:
-                cols[c] = reps[c].fillna("").astype(str).to_numpy()
-        stage.table("phases/repetitions.parquet", cols, meta | {"units": {c: "s" for c in reps.columns if c.endswith("_s")}})
-        for g, grid in grids.items():
-            wcols = _window_columns(grid, windows[g], muscles)
-            if "time" in wcols:  # the share of the window (of the cycle, time-normalised) at each grid point
-                wcols["cycle_fraction"] = wcols["time"] / float(grid[-1])
-            stage.table(f"phases/windows_{g}.parquet", wcols,
-                        meta | {"grid": g, "grid_s": [float(grid[0]), float(grid[-1]), int(grid.size)],
-                                "units": _WINDOW_UNITS})
-        if kins:
-            _write_kinematics(stage, kins, np.zeros(4) if offsets is None else offsets, meta)
-        outputs = stage.commit()
-    record_step(dataset, manifest, "segment-phases", param_dict, hashes, outputs, bucket, summary=summary)
-    return StepResult("segment-phases", "written", outputs, bucket, summary)
+    meta = run.meta(**(extra or {}))
+    cols = {c: reps[c].to_numpy() for c in reps.columns}
+    cols["reason"] = reps["reason"].fillna("").astype(str).to_numpy()
+    cols["recording"] = reps["recording"].astype(str).to_numpy()
+    for c in ("notes", "cycles"):  # issue 20's cycle columns (absent only from an older caller's tables)
+        if c in reps:
+            cols[c] = reps[c].fillna("").astype(str).to_numpy()
+    run.table("phases/repetitions.parquet", cols, meta | {"units": {c: "s" for c in reps.columns if c.endswith("_s")}})
+    for g, grid in grids.items():
+        wcols = _window_columns(grid, windows[g], muscles)
+        if "time" in wcols:  # the share of the window (of the cycle, time-normalised) at each grid point
+            wcols["cycle_fraction"] = wcols["time"] / float(grid[-1])
+        run.table(f"phases/windows_{g}.parquet", wcols,
+                    meta | {"grid": g, "grid_s": [float(grid[0]), float(grid[-1]), int(grid.size)],
+                            "units": _WINDOW_UNITS})
+    if kins:
+        _write_kinematics(run, kins, np.zeros(4) if offsets is None else offsets, meta)
+    return run.commit(summary)
 
 
 _WINDOW_UNITS = {"time": "s (window time)", "emg_*": "MVC", "theta_*": "rad", "dtheta_*": "rad/s",
@@ -579,7 +580,7 @@ class _CyclePlan:
     source: dict[str, Any]
 
 
-def _cycle_choice(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, kin: Any) -> tuple[CycleSpec, bool]:
+def _cycle_choice(files: Any, name: str, rec: dict[str, Any], params: PhaseParams, kin: Any) -> tuple[CycleSpec, bool]:
     """The cycles of one recording and whether ``auto`` chose them without a subject-file key:
     the CLI/config value unless 'auto', else the recording's ``cycles`` key (subject.toml, kept
     in the manifest by ingest), else 'seat' where a seat-off source exists, else the events
@@ -594,28 +595,28 @@ def _cycle_choice(dataset: Path, name: str, rec: dict[str, Any], params: PhasePa
     if own:
         return parse_cycles(own, f"recording {name!r}: cycles (subject.toml)"), False
     streams = rec.get("streams", [])
-    events = _recording_events(dataset, name, rec)
+    events = _recording_events(files, name, rec)
     force = False
     if "force" in streams:
-        fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+        fcols, _ = files.read_arrays(_stream_path(name, "force", "filtered"))
         force = any(c in fcols and bool(np.isfinite(fcols[c]).any()) for c in ("seat_Fz", "foot_Fz"))
     if force or kin is not None or seatoff.seat_offs_from_events(events, params.seat_off_event_pattern).size:
         return CycleSpec("seat"), True
-    if _has_cycle_events(dataset, name, rec, events):
+    if _has_cycle_events(files, name, rec, events):
         return _DEFAULT_CYCLE_SPEC, True
     if "emg" in streams and "markers" not in streams and "force" not in streams:
         return CycleSpec("whole"), True
     return CycleSpec("seat"), True  # fails there with today's message (no seat-off source)
 
 
-def _has_cycle_events(dataset: Path, name: str, rec: dict[str, Any], events: list[tuple[str, float]] | None = None) -> bool:
+def _has_cycle_events(files: Any, name: str, rec: dict[str, Any], events: list[tuple[str, float]] | None = None) -> bool:
     from ..signals.cycles import pair_events
 
-    events = _recording_events(dataset, name, rec) if events is None else events
+    events = _recording_events(files, name, rec) if events is None else events
     return bool(pair_events(events, *CYCLE_EVENTS)[0])
 
 
-def _plan_cycles(dataset: Path, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any, kin: Any,
+def _plan_cycles(files: Any, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any, kin: Any,
                  offsets: np.ndarray, bucket: list[str], muscles: list[str], spec: CycleSpec, sex: str) -> _CyclePlan:
     """The cycles of one recording (``spec`` 'whole' or 'events'), the seat-off and phases inside
     each (signals/cycles.py), and its streams (as :func:`_segment_one` reads them)."""
@@ -627,7 +628,7 @@ def _plan_cycles(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
     streams: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     fcols: dict[str, np.ndarray] = {}
     if "force" in present:
-        fcols, _ = read_arrays(dataset / _stream_path(name, "force", "filtered"))
+        fcols, _ = files.read_arrays(_stream_path(name, "force", "filtered"))
     fchans = [c for c in FORCE_CHANNELS if c in fcols]
     if fchans:
         streams["force"] = (fcols["time"], np.column_stack([fcols[c] for c in fchans]))
@@ -641,13 +642,13 @@ def _plan_cycles(dataset: Path, name: str, rec: dict[str, Any], params: PhasePar
         kin_kwargs = {"kin_time_s": kin.time_s, "shoulder_vx_m_s": kin.shoulder_vx_m_s,
                       "shoulder_vz_m_s": kin.shoulder_vz_m_s, "knee_x_m": kin.knee_x_m}
     if "emg" in present:
-        ecols, _ = read_arrays(dataset / _stream_path(name, "emg", "filtered"))
+        ecols, _ = files.read_arrays(_stream_path(name, "emg", "filtered"))
         streams["emg"] = (ecols["time"], np.column_stack([ecols[m] if m in ecols else np.full(ecols["time"].shape, np.nan)
                                                           for m in muscles]))
     if not streams:
         raise SitstandError(f"{name}: no EMG, markers or force to cut into cycles")
     span = (max(float(ts[0]) for ts, _ in streams.values()), min(float(ts[-1]) for ts, _ in streams.values()))
-    events = _recording_events(dataset, name, rec)
+    events = _recording_events(files, name, rec)
     if spec.mode == "whole":
         bounds = np.array([span], float)
         others = events
@@ -764,5 +765,8 @@ def _add_cycles(plans: dict[str, _CyclePlan], params: PhaseParams, grids: dict[s
 SPECS = (StepSpec("segment-phases", "segment-phases", run_segment_phases, PhaseParams, "segment-phases",
                   needs=("filter",),
                   inputs=("filtered/<rec>/{emg,markers,force}.parquet", "recordings/<rec>/events.parquet"),
+                  # an events.json a user put beside the recording is read too (docs/dataset_layout.md)
+                  reads=("filtered/<rec>/{emg,markers,force}.parquet", "recordings/<rec>/events.{parquet,json}"),
+                  select=_select,
                   outputs=("phases/repetitions.parquet", "phases/windows_fine.parquet", "phases/windows_synergy.parquet",
                            "phases/<rec>/kinematics.parquet")),)

@@ -4,7 +4,7 @@ preset gains, its robustness companions, the paper preset beside it and any swee
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -15,8 +15,10 @@ from ..errors import SitstandError, warn
 from ..io.lock import locked
 from ..io.subject import PLAUSIBLE_RANGES
 from ..params import check_params, param
-from ..io.store import Staging, load_manifest, read_arrays, record_step, step_entry, step_is_current
-from ._common import _require_body, VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _hashes, _muscles, _override, _require, _viscosity_scale, _window_arrays, emg_model_map, synergy_step
+from ..io.store import step_entry
+from ._common import (VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _muscles, _override, _viscosity_scale, _window_arrays,
+                      emg_model_map, synergy_step)
+from .subject import DEFAULT_CHAIR_HEIGHT_M, Subject
 
 
 # -- simulate ---------------------------------------------------------------------------------
@@ -102,8 +104,9 @@ def _chair_height(params: SimulateParams, manifest: dict[str, Any]) -> float:
     ``--chair-height-m`` is used as given (0 too: a value, which simulate refuses, not "unset")."""
     if params.chair_height_m is not None:
         return float(params.chair_height_m)
-    return float(manifest.get("subject", {}).get("chair_height_m")
-                 or ((step_entry(manifest, "invdyn") or {}).get("summary") or {}).get("chair_height_m") or 0.555)
+    return float(Subject.from_manifest(manifest).chair_height_m
+                 or ((step_entry(manifest, "invdyn") or {}).get("summary") or {}).get("chair_height_m")
+                 or DEFAULT_CHAIR_HEIGHT_M)
 
 
 def _design_postures(theta: np.ndarray, seg: Any, chair_h: float, n: int) -> tuple[np.ndarray, int]:
@@ -116,11 +119,11 @@ def _design_postures(theta: np.ndarray, seg: Any, chair_h: float, n: int) -> tup
     return np.unique(np.linspace(so, theta.shape[0] - 1, n).round().astype(int)), so
 
 
-def _average_activation(dataset: Path, time: np.ndarray) -> np.ndarray:
+def _average_activation(run: Any, time: np.ndarray) -> np.ndarray:
     """invdyn's activations m′ of the repetitions' average (rep_id −1) on ``time``, (T, 13)."""
-    act, _ = read_arrays(dataset / "invdyn/activations.parquet", ("rep_id", "time"))
+    act, _ = run.read_arrays("invdyn/activations.parquet", ("rep_id", "time"))
     if not any(c.startswith("act_") for c in act):
-        raise SitstandError(f"{dataset / 'invdyn/activations.parquet'}: not the table sitstand wrote there "
+        raise SitstandError(f"{run.path('invdyn/activations.parquet')}: not the table sitstand wrote there "
                             f"(no act_<muscle> column); re-run 'sitstand invdyn' with --force")
     avg = act["rep_id"] == -1
     t = act["time"][avg]
@@ -142,51 +145,59 @@ def _first_repeated(values: tuple[int, ...]) -> int | None:
 def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: bool = False) -> StepResult:
     """Forward simulation driven by the synergies, its errors, verdict and torque shares; with
     designed gains (default), the robustness companions and the paper preset beside it."""
-    import json
+    from ..simulate import sweep_grid
 
-    from ..simulate import (PRESETS, simulate, stood_up, sweep_arguments, sweep_grid, synergy_scales,
-                           torque_shares, tracking_errors)
-
-    dataset = Path(dataset)
     params = check_params(params or SimulateParams(), "simulate")
     conditions = sweep_grid(list(params.sweep)) if params.sweep else []  # checked before any work
     repeated = _first_repeated(params.drop_synergies)
     if repeated is not None:
         raise SitstandError(f"invalid value {repeated} for --drop-synergy: given more than once "
                             f"({len(params.drop_synergies)} values in all)")
-    manifest = load_manifest(dataset)
-    _require_body(manifest, dataset, "simulate")
-    _require(manifest, dataset, "simulate", "invdyn")
-    pos_mode = params.pos_mode or ("generalised" if params.gains == "design" else "joint")
     key = params.synergy_source if params.synergy_weighting == "none" else f"{params.synergy_source}_{params.synergy_weighting}"
+    # the synergies it needs follow its parameters: checked below, with their own words
+    with SPECS[0].begin(dataset, params, force=force, needs=("invdyn",), source=key) as run:
+        return _simulate(run, params, conditions, key)
+
+
+def _select(run: Any) -> list[str]:
+    """The files simulate reads: invdyn's, the fine windows, and the drive of its synergies (the
+    strength-weighted analysis' drive_* tables where they exist, else the matched W, C)."""
+    syn = f"synergies/{run.source}"
+    names = (("drive_W", "drive_trapezoids", "drive_C") if (run.dataset / f"{syn}/drive_W.parquet").is_file()
+             else ("W", "trapezoids", "C"))
+    return ["invdyn/torques.parquet", "invdyn/summary.json", "phases/windows_fine.parquet", "invdyn/activations.parquet",
+            *(f"{syn}/{f}.parquet" for f in names), f"{syn}/selection.json"]
+
+
+def _simulate(run: Any, params: SimulateParams, conditions: list[Any], key: str) -> StepResult:
+    from ..simulate import (PRESETS, simulate, stood_up, sweep_arguments, synergy_scales, torque_shares,
+                           tracking_errors)
+
+    dataset, manifest = run.dataset, run.manifest
+    pos_mode = params.pos_mode or ("generalised" if params.gains == "design" else "joint")
     if step_entry(manifest, synergy_step(key)) is None:
         flag = " --source invdyn" if params.synergy_source == "invdyn" else ""
         flag += f" --weighting {params.synergy_weighting}" if params.synergy_weighting != "none" else ""
         raise SitstandError(f"{dataset}: 'simulate' needs synergies {key!r}; run 'sitstand extract-synergies{flag}' first")
     syn = f"synergies/{key}"
-    drive = (dataset / f"{syn}/drive_W.parquet").is_file()
+    if run.is_current():
+        return run.up_to_date()
+    drive = run.has(f"{syn}/drive_W.parquet")
     names = (("drive_W", "drive_trapezoids", "drive_C") if drive else ("W", "trapezoids", "C"))
-    files = ["invdyn/torques.parquet", "invdyn/summary.json", "phases/windows_fine.parquet", "invdyn/activations.parquet",
-             *(f"{syn}/{f}.parquet" for f in names), f"{syn}/selection.json"]
-    hashes = _hashes(dataset, [f for f in files if (dataset / f).is_file()], manifest, "simulate")
-    param_dict = asdict(params)
-    step = "simulate"
-    if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
-        return StepResult(step, "up to date")
-    bucket: list[str] = []
-    sel = json.loads((dataset / f"{syn}/selection.json").read_text())
+    bucket = run.warnings
+    sel = run.read_json(f"{syn}/selection.json")
     if params.synergy_source != "invdyn":
         warn(bucket, "simulate: driven by the synergies of the EMG windows, not of invdyn's m' as in the paper")
-    inv = json.loads((dataset / "invdyn/summary.json").read_text())
+    inv = run.read_json("invdyn/summary.json")
     seg = _segment_params_from(inv["segment_params"])
-    mp = _muscles(Path(params.muscles) if params.muscles else None, manifest.get("subject", {}))
-    tor, _ = read_arrays(dataset / "invdyn/torques.parquet",
+    mp = _muscles(Path(params.muscles) if params.muscles else None, run.subject)
+    tor, _ = run.read_arrays("invdyn/torques.parquet",
                          ("rep_id", "time", "theta_1", "theta_2", "theta_3", "theta_4", "seat_Fx", "seat_Fz"))
     avg = tor["rep_id"] == -1
     time = tor["time"][avg]
     theta = np.column_stack([tor[f"theta_{k}"][avg] for k in range(1, 5)])
     seat = np.column_stack([tor["seat_Fx"][avg], tor["seat_Fz"][avg]])
-    win, _ = read_arrays(dataset / "phases/windows_fine.parquet", ("rep_id", "time", "dtheta_1", "dtheta_2", "dtheta_3", "dtheta_4"))
+    win, _ = run.read_arrays("phases/windows_fine.parquet", ("rep_id", "time", "dtheta_1", "dtheta_2", "dtheta_3", "dtheta_4"))
     rep = win["rep_id"]
     dtheta = np.nanmean(_window_arrays(win, rep, "dtheta_", ["1", "2", "3", "4"]), axis=0)
     step_s = float(np.median(np.diff(time)))
@@ -198,7 +209,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         time = grid
     q_target, dq_target = np.cumsum(theta, axis=1), np.cumsum(dtheta, axis=1)
 
-    W_tab, _ = read_arrays(dataset / f"{syn}/{names[0]}.parquet")
+    W_tab, _ = run.read_arrays(f"{syn}/{names[0]}.parquet")
     muscles = [str(m) for m in W_tab["muscle"]]
     wcol = (lambda j: f"W{j + 1}") if drive else (lambda j: f"W{j + 1}_mean")
     n = sum(1 for j in range(len(W_tab)) if wcol(j) in W_tab)
@@ -220,12 +231,12 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     if params.activation_source == "trapezoid":
         from ..synergies.analysis import trapezoid
 
-        tz, _ = read_arrays(dataset / f"{syn}/{names[1]}.parquet")
+        tz, _ = run.read_arrays(f"{syn}/{names[1]}.parquet")
         if len(tz["synergy"]) != n:
             raise SitstandError(f"{syn}/{names[1]}.parquet has {len(tz['synergy'])} trapezoids for {n} synergies: re-run extract-synergies")
         C = np.stack([trapezoid(t_win, tz["onset"][j], tz["plateau_start"][j], tz["plateau_end"][j], tz["offset"][j], tz["height"][j]) for j in range(n)])
     else:  # "mean" (the declaration allows these two)
-        cm, _ = read_arrays(dataset / f"{syn}/{names[2]}.parquet")
+        cm, _ = run.read_arrays(f"{syn}/{names[2]}.parquet")
         ccol = (lambda j: f"C{j + 1}") if drive else (lambda j: f"C{j + 1}_mean")
         C = np.stack([np.interp(t_win, cm["time"], cm[ccol(j)]) for j in range(n)])
     base_scale = np.full(n, params.synergy_scale)
@@ -245,7 +256,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         from ..model.skeleton import ChairParams
 
         idx, so = _design_postures(theta, seg, chair_h, DESIGN_POSTURES)
-        m_prime = _average_activation(dataset, time)
+        m_prime = _average_activation(run, time)
         chair_p = ChairParams(height_m=chair_h)
         # designed for both muscle states at each posture: invdyn's m′ of the average (the muscles of
         # the measured motion) and the synergy drive actually simulated
@@ -347,8 +358,7 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
                "config": {"preset": params.preset, "chair_height_m": chair_h, "delay_s": params.delay_s,
                           "dt_s": params.dt_s, "viscosity_nms_per_rad": viscosity, "pos_mode": pos_mode,
                           "segment_params": seg.as_dict()}}
-    from .. import __version__
-    meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes, "warnings": bucket}
+    meta = run.meta()
     cols: dict[str, np.ndarray] = {"time": time}
     for k in range(4):
         cols[f"theta_{k + 1}"] = res.theta[0, :, k]
@@ -364,26 +374,23 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
         for k in range(4):
             cols[f"{name}_{k + 1}"] = arr[0, :, k]
     cols["valid"] = res.valid[0]
-    with Staging(dataset) as stage:
-        stage.table("simulate/trajectory.parquet", cols, meta)
-        if conditions:
-            rows: dict[str, list[Any]] = {}
-            for i, cond in enumerate(conditions):
-                s_i = i + head
-                for key_, val in cond.items():
-                    rows.setdefault(key_, []).append(val)
-                rows.setdefault("stood_up", []).append(bool(verdict.stood_up[s_i]))
-                rows.setdefault("diverged", []).append(bool(res.diverged[s_i]))
-                rows.setdefault("diverged_time_s", []).append(float(res.diverged_time_s[s_i]) if res.diverged[s_i] else np.nan)
-                for k, j in enumerate(["ankle", "knee", "hip", "lumbar"]):
-                    rows.setdefault(f"rms_{j}_deg", []).append(float(err.theta_rms_deg[s_i, k]))
-                rows.setdefault("posture_share", []).append(float(shares.posture_all[s_i]))
-            stage.table("simulate/sweep.parquet", {k: np.asarray(v) for k, v in rows.items()}, meta)
-            summary["sweep"] = {"conditions": len(conditions), "stood_up": int(sum(rows["stood_up"]))}
-        stage.json("simulate/summary.json", meta | {"summary": summary})
-        outputs = stage.commit()
-    record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
-    return StepResult(step, "written", outputs, bucket, summary)
+    run.table("simulate/trajectory.parquet", cols, meta)
+    if conditions:
+        rows: dict[str, list[Any]] = {}
+        for i, cond in enumerate(conditions):
+            s_i = i + head
+            for key_, val in cond.items():
+                rows.setdefault(key_, []).append(val)
+            rows.setdefault("stood_up", []).append(bool(verdict.stood_up[s_i]))
+            rows.setdefault("diverged", []).append(bool(res.diverged[s_i]))
+            rows.setdefault("diverged_time_s", []).append(float(res.diverged_time_s[s_i]) if res.diverged[s_i] else np.nan)
+            for k, j in enumerate(["ankle", "knee", "hip", "lumbar"]):
+                rows.setdefault(f"rms_{j}_deg", []).append(float(err.theta_rms_deg[s_i, k]))
+            rows.setdefault("posture_share", []).append(float(shares.posture_all[s_i]))
+        run.table("simulate/sweep.parquet", {k: np.asarray(v) for k, v in rows.items()}, meta)
+        summary["sweep"] = {"conditions": len(conditions), "stood_up": int(sum(rows["stood_up"]))}
+    run.json("simulate/summary.json", meta | {"summary": summary})
+    return run.commit(summary)
 
 
 #: Rows of the stored gain table (as :data:`sitstand_cli.simulate.GAIN_ROWS`).
@@ -391,7 +398,11 @@ GAIN_ROWS_STEP = ("Kp_q", "Ki_q", "Kd_q", "Kp_dq", "Ki_dq", "Kd_dq")
 
 
 SPECS = (StepSpec("simulate", "simulate", run_simulate, SimulateParams, "simulate",
-                  needs=("invdyn", "extract-synergies:invdyn_strength"),
+                  needs=("invdyn", "extract-synergies:invdyn_strength"), needs_body=True, param_files=("muscles",),
+                  reads=("invdyn/{torques,activations}.parquet", "invdyn/summary.json", "phases/windows_fine.parquet",
+                         "synergies/<source>/{drive_W,drive_C,drive_trapezoids,W,C,trapezoids}.parquet",
+                         "synergies/<source>/selection.json"),
+                  select=_select,
                   inputs=("invdyn/{torques,activations}.parquet", "invdyn/summary.json", "phases/windows_fine.parquet",
                           "synergies/invdyn_strength/{drive_W,drive_C,drive_trapezoids}.parquet",
                           "synergies/invdyn_strength/selection.json"),

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -13,8 +13,7 @@ from ..errors import SitstandError, warn
 from ..io.lock import locked
 from ..params import check_params, param
 from ..synergies._common import MEASURES, RULES
-from ..io.store import Staging, load_manifest, read_arrays, record_step, sha256_file, step_is_current
-from ._common import StepResult, StepSpec, _hashes, _muscles, _override, _require, synergy_step
+from ._common import StepResult, StepSpec, _muscles, _override, synergy_step
 
 
 # -- extract-synergies ---------------------------------------------------------------------
@@ -59,7 +58,7 @@ class SynergyParams:
         return self.source if self.weighting == "none" else f"{self.source}_{self.weighting}"
 
 
-def _synergy_outputs(stage: Staging, res: Any, time: np.ndarray | None, muscles: tuple[str, ...],
+def _synergy_outputs(stage: Any, res: Any, time: np.ndarray | None, muscles: tuple[str, ...],
                      repetitions: list[Any], meta: dict[str, Any], base: str) -> dict[str, Any]:
     """Write the tables of a SynergyResult under the folder ``base``; return the summary."""
     fac, sel, matched, traps = res.factorisation, res.selection, res.matched, res.trapezoids
@@ -155,25 +154,23 @@ def _run_synergies(matrices: list[np.ndarray], muscles: tuple[str, ...], time: n
 @locked()
 def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *, force: bool = False) -> StepResult:
     """Synergies of the per-repetition windows (EMG) or of invdyn's activations m'."""
-    dataset = Path(dataset)
     params = check_params(params or SynergyParams(), "extract-synergies")
-    manifest = load_manifest(dataset)
     if params.source == "emg":
-        _require(manifest, dataset, "extract-synergies", "segment-phases")
-        rel = "phases/windows_synergy.parquet"
-        prefix = "emg_"
+        spec, label, rel, prefix = SPECS[0], "extract-synergies", "phases/windows_synergy.parquet", "emg_"
     elif params.source == "invdyn":
-        _require(manifest, dataset, "extract-synergies --source invdyn", "invdyn")
-        rel = "invdyn/activations_synergy.parquet"
-        prefix = "act_"
+        spec, label, rel, prefix = SPECS[1], "extract-synergies --source invdyn", "invdyn/activations_synergy.parquet", "act_"
     else:
         raise SitstandError(f"invalid value {params.source!r} for --source: expected 'emg' or 'invdyn'")
-    step = synergy_step(params.key)
-    hashes = _hashes(dataset, [rel], manifest, step)
-    param_dict = asdict(params)
-    if not force and step_is_current(dataset, manifest, step, param_dict, hashes):
-        return StepResult(step, "up to date")
-    cols, _ = read_arrays(dataset / rel)
+    # one declaration per source; the manifest name is the analysis' (weighted or not)
+    with spec.begin(dataset, params, force=force, step=synergy_step(params.key), label=label) as run:
+        return _extract(run, params, rel, prefix)
+
+
+def _extract(run: Any, params: SynergyParams, rel: str, prefix: str) -> StepResult:
+    dataset = run.dataset
+    if run.is_current():
+        return run.up_to_date()
+    cols, _ = run.read_arrays(rel)
     muscles = tuple(c[len(prefix):] for c in cols if c.startswith(prefix) and np.isfinite(cols[c]).any())
     if not muscles:
         raise SitstandError(f"{dataset / rel}: no muscle activity to factorise")
@@ -190,26 +187,19 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     data = np.column_stack([cols[f"{prefix}{m}"] for m in muscles])
     matrices = [data[rep == i].T for i in ids]
     time = cols["time"][rep == ids[0]]
-    bucket: list[str] = []
+    bucket = run.warnings
     empty = [c[len(prefix):] for c in cols if c.startswith(prefix) and not np.isfinite(cols[c]).any()]
-    if empty and params.source == "emg" and manifest.get("subject", {}).get("emg_map"):
+    if empty and params.source == "emg" and run.manifest.get("subject", {}).get("emg_map"):
         warn(bucket, f"extract-synergies: no EMG in the windows for {', '.join(empty)}: left out of the synergies")
     res = _run_synergies(matrices, muscles, time, params, bucket, average=average)
-    from .. import __version__
-    meta = {"step": step, "parameters": param_dict, "sitstand_version": __version__, "inputs": hashes,
-            "warnings": bucket, "source": params.source}
-    with Staging(dataset) as stage:
-        summary = _synergy_outputs(stage, res, time, muscles, list(ids), meta, f"synergies/{params.key}")
-        outputs = stage.commit()
-    record_step(dataset, manifest, step, param_dict, hashes, outputs, bucket, summary=summary)
-    return StepResult(step, "written", outputs, bucket, summary)
+    summary = _synergy_outputs(run, res, time, muscles, list(ids), run.meta(source=params.source), f"synergies/{params.key}")
+    return run.commit(summary)
 
 
 @locked(1, create=True)
 def run_synergies_table(table: Path, out: Path, params: SynergyParams | None = None) -> StepResult:
     """Synergies of an activation table a user brings (CSV or Parquet; one column per muscle,
     optional ``repetition`` and ``time`` columns), written into the folder ``out``."""
-    from ..io.store import load_manifest as _load, save_manifest
     from ..synergies.analysis import matrices_from_table, read_activation_table
 
     table, out = Path(table), Path(out)
@@ -217,22 +207,17 @@ def run_synergies_table(table: Path, out: Path, params: SynergyParams | None = N
     frame = read_activation_table(table)
     mats = matrices_from_table(frame, source=table.name)
     time = mats.times[0] if mats.times and all(len(t) == len(mats.times[0]) for t in mats.times) else None
-    bucket: list[str] = []
-    res = _run_synergies(mats.matrices, mats.muscles, time, params, bucket, source=table.name)
     out.mkdir(parents=True, exist_ok=True)
-    manifest = _load(out, required=False)
-    hashes = {table.name: sha256_file(table)}
-    param_dict = asdict(params)
-    from .. import __version__
-    meta = {"step": "extract-synergies", "parameters": param_dict, "sitstand_version": __version__,
-            "inputs": hashes, "warnings": bucket, "source": str(table.resolve())}
-    with Staging(out) as stage:
-        summary = _synergy_outputs(stage, res, time, mats.muscles, list(mats.repetitions), meta, "synergies/table")
-        outputs = stage.commit()
-    manifest.setdefault("recordings", {})
-    save_manifest(out, manifest)
-    record_step(out, manifest, synergy_step("table"), param_dict, hashes, outputs, bucket, summary=summary)
-    return StepResult("extract-synergies", "written", outputs, bucket, summary)
+    # always redone (force): the table is the user's, outside any dataset
+    with _TABLE_SPEC.begin(out, params, force=True, sources={table.name: table}, required=False) as run:
+        run.is_current()
+        run.manifest.setdefault("recordings", {})
+        res = _run_synergies(mats.matrices, mats.muscles, time, params, run.warnings, source=table.name)
+        summary = _synergy_outputs(run, res, time, mats.muscles, list(mats.repetitions),
+                                   run.meta(step="extract-synergies", source=str(table.resolve())), "synergies/table")
+        result = run.commit(summary)
+    result.step = "extract-synergies"
+    return result
 
 
 _OUTPUTS = ("synergies/<source>/{fits,muscle_fits,W,C,trapezoids,similarity}.parquet", "synergies/<source>/selection.json")
@@ -242,12 +227,17 @@ _STRENGTH_OUTPUTS = ("synergies/<source>/{weights,drive_W,drive_C,drive_trapezoi
 SPECS = (
     StepSpec(synergy_step("emg"), "extract-synergies", run_extract_synergies, SynergyParams, "extract-synergies",
              chain_base={"source": "emg"}, needs=("segment-phases",), inputs=("phases/windows_synergy.parquet",),
-             outputs=_OUTPUTS),
+             outputs=_OUTPUTS, param_files=("muscles",)),
     StepSpec(synergy_step("invdyn"), "extract-synergies", run_extract_synergies, SynergyParams, "extract-synergies",
              chain_base={"source": "invdyn"}, needs=("invdyn",), inputs=("invdyn/activations_synergy.parquet",),
-             outputs=_OUTPUTS),
+             outputs=_OUTPUTS, param_files=("muscles",)),
     # the strength-weighted synergies of m' that drive the simulation (issue 12)
     StepSpec(synergy_step("invdyn_strength"), "extract-synergies", run_extract_synergies, SynergyParams,
              "extract-synergies", chain_base={"source": "invdyn", "weighting": "strength"}, chain_fixed=("weighting",),
-             needs=("invdyn",), inputs=("invdyn/activations_synergy.parquet",), outputs=_OUTPUTS + _STRENGTH_OUTPUTS),
+             needs=("invdyn",), inputs=("invdyn/activations_synergy.parquet",), outputs=_OUTPUTS + _STRENGTH_OUTPUTS,
+             param_files=("muscles",)),
 )
+
+#: ``extract-synergies --table``: a user's activation table into a folder of its own (no chain step)
+_TABLE_SPEC = StepSpec(synergy_step("table"), "extract-synergies", run_synergies_table, SynergyParams,
+                       outputs=_OUTPUTS + _STRENGTH_OUTPUTS)
