@@ -62,6 +62,7 @@ class StepSpec:
     param_files: tuple[str, ...] = ()  # parameters that name a file it reads (a muscle file): hashed too
     needs_body: bool = False         # it needs the subject's body mass and height
     recorded_hashes: bool = False    # its inputs' hashes are the manifest's records (the report: every output)
+    options: Callable[[Any], Mapping[str, Any]] | None = None  # options(params) -> begin's options for these parameters
 
     @property
     def reads_patterns(self) -> tuple[str, ...]:
@@ -75,10 +76,11 @@ class StepSpec:
         ``label`` (the step in errors), ``needs`` (instead of :attr:`needs`), ``source`` (the
         ``<source>`` of :attr:`reads`), ``sources`` (files outside the dataset: ingest),
         ``required`` (False: a dataset may be new), ``rebuild`` (an unreadable manifest starts
-        again: ``ingest --force``)."""
+        again: ``ingest --force``); :attr:`options` gives those that follow from the parameters."""
         from ._runner import StepRun
 
-        return StepRun(self, dataset, params, force=force, **options)
+        given = dict(self.options(params)) if self.options is not None else {}
+        return StepRun(self, dataset, params, force=force, **(given | options))
 
     def chain_params(self, values: Mapping[str, Any], source: str) -> Any:
         """This step's parameters in the chain: :attr:`chain_base` over the class defaults, then

@@ -153,10 +153,18 @@ def run_simulate(dataset: Path, params: SimulateParams | None = None, *, force: 
     if repeated is not None:
         raise SitstandError(f"invalid value {repeated} for --drop-synergy: given more than once "
                             f"({len(params.drop_synergies)} values in all)")
-    key = params.synergy_source if params.synergy_weighting == "none" else f"{params.synergy_source}_{params.synergy_weighting}"
-    # the synergies it needs follow its parameters: checked below, with their own words
-    with SPECS[0].begin(dataset, params, force=force, needs=("invdyn",), source=key) as run:
-        return _simulate(run, params, conditions, key)
+    with SPECS[0].begin(dataset, params, force=force) as run:
+        return _simulate(run, params, conditions, run.source)
+
+
+def _synergy_key(params: SimulateParams) -> str:
+    """The synergy analysis that drives the simulation (``synergies/<key>/``)."""
+    return params.synergy_source if params.synergy_weighting == "none" else f"{params.synergy_source}_{params.synergy_weighting}"
+
+
+def _options(params: SimulateParams) -> dict[str, Any]:
+    # the synergies it needs follow its parameters: checked in _simulate, with their own words
+    return {"source": _synergy_key(params), "needs": ("invdyn",)}
 
 
 def _select(run: Any) -> list[str]:
@@ -402,7 +410,7 @@ SPECS = (StepSpec("simulate", "simulate", run_simulate, SimulateParams, "simulat
                   reads=("invdyn/{torques,activations}.parquet", "invdyn/summary.json", "phases/windows_fine.parquet",
                          "synergies/<source>/{drive_W,drive_C,drive_trapezoids,W,C,trapezoids}.parquet",
                          "synergies/<source>/selection.json"),
-                  select=_select,
+                  select=_select, options=_options,
                   inputs=("invdyn/{torques,activations}.parquet", "invdyn/summary.json", "phases/windows_fine.parquet",
                           "synergies/invdyn_strength/{drive_W,drive_C,drive_trapezoids}.parquet",
                           "synergies/invdyn_strength/selection.json"),

@@ -156,14 +156,19 @@ def run_extract_synergies(dataset: Path, params: SynergyParams | None = None, *,
     """Synergies of the per-repetition windows (EMG) or of invdyn's activations m'."""
     params = check_params(params or SynergyParams(), "extract-synergies")
     if params.source == "emg":
-        spec, label, rel, prefix = SPECS[0], "extract-synergies", "phases/windows_synergy.parquet", "emg_"
+        spec, rel, prefix = SPECS[0], "phases/windows_synergy.parquet", "emg_"
     elif params.source == "invdyn":
-        spec, label, rel, prefix = SPECS[1], "extract-synergies --source invdyn", "invdyn/activations_synergy.parquet", "act_"
+        spec, rel, prefix = SPECS[1], "invdyn/activations_synergy.parquet", "act_"
     else:
         raise SitstandError(f"invalid value {params.source!r} for --source: expected 'emg' or 'invdyn'")
-    # one declaration per source; the manifest name is the analysis' (weighted or not)
-    with spec.begin(dataset, params, force=force, step=synergy_step(params.key), label=label) as run:
+    with spec.begin(dataset, params, force=force) as run:
         return _extract(run, params, rel, prefix)
+
+
+def _options(params: SynergyParams) -> dict[str, str]:
+    """One declaration per source; the manifest name is the analysis' (weighted or not)."""
+    return {"step": synergy_step(params.key),
+            "label": "extract-synergies" + (f" --source {params.source}" if params.source != "emg" else "")}
 
 
 def _extract(run: Any, params: SynergyParams, rel: str, prefix: str) -> StepResult:
@@ -227,15 +232,15 @@ _STRENGTH_OUTPUTS = ("synergies/<source>/{weights,drive_W,drive_C,drive_trapezoi
 SPECS = (
     StepSpec(synergy_step("emg"), "extract-synergies", run_extract_synergies, SynergyParams, "extract-synergies",
              chain_base={"source": "emg"}, needs=("segment-phases",), inputs=("phases/windows_synergy.parquet",),
-             outputs=_OUTPUTS, param_files=("muscles",)),
+             outputs=_OUTPUTS, param_files=("muscles",), options=_options),
     StepSpec(synergy_step("invdyn"), "extract-synergies", run_extract_synergies, SynergyParams, "extract-synergies",
              chain_base={"source": "invdyn"}, needs=("invdyn",), inputs=("invdyn/activations_synergy.parquet",),
-             outputs=_OUTPUTS, param_files=("muscles",)),
+             outputs=_OUTPUTS, param_files=("muscles",), options=_options),
     # the strength-weighted synergies of m' that drive the simulation (issue 12)
     StepSpec(synergy_step("invdyn_strength"), "extract-synergies", run_extract_synergies, SynergyParams,
              "extract-synergies", chain_base={"source": "invdyn", "weighting": "strength"}, chain_fixed=("weighting",),
              needs=("invdyn",), inputs=("invdyn/activations_synergy.parquet",), outputs=_OUTPUTS + _STRENGTH_OUTPUTS,
-             param_files=("muscles",)),
+             param_files=("muscles",), options=_options),
 )
 
 #: ``extract-synergies --table``: a user's activation table into a folder of its own (no chain step)
