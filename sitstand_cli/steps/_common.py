@@ -82,6 +82,15 @@ class StepSpec:
         given = dict(self.options(params)) if self.options is not None else {}
         return StepRun(self, dataset, params, force=force, **(given | options))
 
+    def run_with(self, body: Callable[[Any, Any], Any], dataset: Path, params: Any = None, *,
+                 force: bool = False) -> Any:
+        """``body(run, params)`` inside :meth:`begin`, the parameters (the class's defaults when
+        None) first checked against their declarations (:func:`sitstand_cli.params.check_params`)."""
+        assert self.params is not None and self.config_table is not None, f"{self.name} takes no parameters"
+        params = check_params(self.params() if params is None else params, self.config_table)
+        with self.begin(dataset, params, force=force) as run:
+            return body(run, params)
+
     def chain_params(self, values: Mapping[str, Any], source: str) -> Any:
         """This step's parameters in the chain: :attr:`chain_base` over the class defaults, then
         ``values`` (its config table, less :attr:`chain_fixed`); ``source`` names them in errors."""

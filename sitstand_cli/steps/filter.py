@@ -17,7 +17,7 @@ from ..errors import SitstandError, SitstandWarning, warn
 from ..signals.filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
 from ..io.lock import locked
 from ..io.quality import fill_short_gaps
-from ..params import check_params, param
+from ..params import param
 from ._common import StepResult, StepSpec, _override, _stream_path
 from .subject import Subject
 
@@ -89,9 +89,7 @@ class FilterParams:
 @locked()
 def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool = False) -> StepResult:
     """Filter every recording's EMG (normalised by MVC), markers and force."""
-    params = check_params(params or FilterParams(), "filter")
-    with SPECS[0].begin(dataset, params, force=force) as run:
-        return _filter(run, params)
+    return SPECS[0].run_with(_filter, dataset, params, force=force)
 
 
 def _filter(run: Any, params: FilterParams) -> StepResult:

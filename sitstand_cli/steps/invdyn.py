@@ -14,7 +14,7 @@ import numpy as np
 from ..constants import MUSCLES
 from ..errors import SitstandError, warn
 from ..io.lock import locked
-from ..params import check_params, param
+from ..params import param
 from ..io.store import step_entry
 from ._common import (VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _muscles, _override, _segments, _viscosity_scale,
                       _window_arrays, emg_model_map, emg_muscles)
@@ -178,9 +178,7 @@ def _check_estimated_seat(seat: np.ndarray, subject: Subject | dict[str, Any], s
 @locked()
 def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool = False) -> StepResult:
     """Joint torques of the averaged (and, on request, every) repetition and the activations m'."""
-    params = check_params(params or InvdynParams(), "invdyn")
-    with SPECS[0].begin(dataset, params, force=force) as run:
-        return _invdyn(run, params)
+    return SPECS[0].run_with(_invdyn, dataset, params, force=force)
 
 
 def _invdyn(run: Any, params: InvdynParams) -> StepResult:
@@ -231,7 +229,7 @@ def _invdyn(run: Any, params: InvdynParams) -> StepResult:
         chair_h, chair_source = _chair_height(manifest, time, blocks["theta"], seat, seg, subject, bucket,
                                               _window_seat_offs(run, ids))
     else:
-        given = subject.get("chair_height_m")
+        given = subject.chair_height_m
         offs = _window_seat_offs(run, ids)
         seat = _estimated_seat(manifest, time, blocks, foot, seg, subject, given, offs)
         chair_h, chair_source = _chair_height(manifest, time, blocks["theta"], seat, seg, subject, bucket, offs)

@@ -137,10 +137,7 @@ def _read_markers(files: Any, name: str) -> tuple[np.ndarray, np.ndarray, list[s
 def run_segment_phases(dataset: Path, params: PhaseParams | None = None, *, force: bool = False) -> StepResult:
     """Seat-offs, phase starts and per-repetition windows of every sit-to-stand recording; a
     recording that cannot be segmented is left out with a warning (an error when all are)."""
-    params = params or PhaseParams()
-    params.check()
-    with SPECS[0].begin(dataset, params, force=force) as run:
-        return _segment_phases(run, params)
+    return SPECS[0].run_with(_segment_phases, dataset, params, force=force)
 
 
 def _roles(manifest: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], list[str]]:

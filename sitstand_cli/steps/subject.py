@@ -61,6 +61,7 @@ class Subject:
     missing_body: tuple[str, ...] = ()
     mvc: Mapping[str, float] = field(default_factory=dict, hash=False)       # MVC values given per muscle
     landmark_map: Mapping[str, Any] | None = field(default=None, hash=False)  # [markers] of the subject file
+    emg_map: Mapping[str, Any] = field(default_factory=dict, hash=False)      # [emg]: model muscle -> channel
 
     @classmethod
     def from_manifest(cls, manifest: Mapping[str, Any]) -> "Subject":
@@ -86,4 +87,5 @@ class Subject:
                    # ingest writes both keys (None when not given); a dataset without them predates EMG-only subjects
                    missing_body=tuple(k for k in ("body_mass_kg", "height_m") if k in table and table[k] is None),
                    mvc=MappingProxyType(dict(table.get("mvc") or {})),
-                   landmark_map=table.get("landmark_map") or None)
+                   landmark_map=table.get("landmark_map") or None,
+                   emg_map=MappingProxyType(dict(table.get("emg_map") or {})))

@@ -194,7 +194,7 @@ def _extract(run: Any, params: SynergyParams, rel: str, prefix: str) -> StepResu
     time = cols["time"][rep == ids[0]]
     bucket = run.warnings
     empty = [c[len(prefix):] for c in cols if c.startswith(prefix) and not np.isfinite(cols[c]).any()]
-    if empty and params.source == "emg" and run.manifest.get("subject", {}).get("emg_map"):
+    if empty and params.source == "emg" and run.subject.emg_map:
         warn(bucket, f"extract-synergies: no EMG in the windows for {', '.join(empty)}: left out of the synergies")
     res = _run_synergies(matrices, muscles, time, params, bucket, average=average)
     summary = _synergy_outputs(run, res, time, muscles, list(ids), run.meta(source=params.source), f"synergies/{params.key}")
