@@ -7,7 +7,8 @@ and says so; ``force=True`` redoes it. Outputs are written atomically, the manif
 
 One module per step (``ingest``, ``filter``, ``phases``, ``synergies``, ``invdyn``,
 ``simulate``, ``report``), each declaring its steps (``SPECS``: name, parameters, inputs,
-outputs); the shared plumbing in ``_common``; see docs/CONVENTIONS.md for the map. :data:`STEPS`
+outputs) and running inside the one runner (``StepSpec.begin`` → :class:`StepRun`, ``_runner``);
+the typed subject view in ``subject``; the shared plumbing in ``_common``; see docs/CONVENTIONS.md for the map. :data:`STEPS`
 is the chain in order, :data:`CONFIG_TABLES` the tables a ``--config`` file may hold. The names
 below are importable from ``sitstand_cli.steps`` as before the package was cut.
 """
@@ -16,6 +17,8 @@ from __future__ import annotations
 
 from . import filter, ingest, invdyn, phases, report, simulate, synergies
 from ._common import StepResult, StepSpec, _override, emg_model_map, emg_muscles, load_config, synergy_step
+from ._runner import StepRun, UndeclaredInput
+from .subject import Subject
 from .filter import FilterParams, run_filter
 from .ingest import IngestResult, ingest_file, ingest_subject
 from .invdyn import InvdynParams, run_invdyn
@@ -33,6 +36,6 @@ STEPS: tuple[StepSpec, ...] = (ingest.SPECS + filter.SPECS + phases.SPECS + invd
 CONFIG_TABLES: tuple[str, ...] = tuple(dict.fromkeys(s.config_table for s in STEPS if s.config_table))
 
 __all__ = ["CONFIG_TABLES", "DESIGN_POSTURES", "GAIN_ROWS_STEP", "KIN_BLOCKS", "ROBUSTNESS", "STEPS", "FilterParams",
-           "IngestResult", "InvdynParams", "PhaseParams", "SimulateParams", "StepResult", "StepSpec", "SynergyParams", "emg_model_map", "emg_muscles", "ingest_file", "ingest_subject",
+           "IngestResult", "InvdynParams", "PhaseParams", "SimulateParams", "StepResult", "StepRun", "StepSpec", "Subject", "SynergyParams", "UndeclaredInput", "emg_model_map", "emg_muscles", "ingest_file", "ingest_subject",
            "load_config", "run_extract_synergies", "run_filter", "run_invdyn", "run_report", "run_segment_phases",
            "run_simulate", "run_synergies_table", "synergy_step"]
