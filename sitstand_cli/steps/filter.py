@@ -19,6 +19,7 @@ from ..io.lock import locked
 from ..io.quality import fill_short_gaps
 from ..params import param
 from ._common import StepResult, StepSpec, _override, _stream_path
+from ._runner import StepRun
 from .subject import Subject
 
 
@@ -92,7 +93,7 @@ def run_filter(dataset: Path, params: FilterParams | None = None, *, force: bool
     return SPECS[0].run_with(_filter, dataset, params, force=force)
 
 
-def _filter(run: Any, params: FilterParams) -> StepResult:
+def _filter(run: StepRun, params: FilterParams) -> StepResult:
     dataset, manifest, bucket = run.dataset, run.manifest, run.warnings
     recordings = manifest.get("recordings", {})
     inputs = [_stream_path(n, s) for n, r in recordings.items() for s in r.get("streams", [])
@@ -137,9 +138,9 @@ def _filter(run: Any, params: FilterParams) -> StepResult:
             if recordings[name].get("role") != "mvc" and share > 0.01 and mvc_source[m] != "maximum over the subject's recordings":
                 warn(bucket, f"{name}: EMG {m} exceeds its MVC in {100 * share:.1f} % of samples")
         run.table(_stream_path(name, "emg", "filtered"), {"time": time} | {m: norm[:, j] for j, m in enumerate(muscles)},
-                    run.derived_meta(meta, **{"units": {"time": "s"} | {m: "MVC" for m in muscles},
-                                                       "mvc": {m: mvc_values[m] for m in muscles},
-                                                       "mvc_source": {m: mvc_source[m] for m in muscles}}))
+                  run.derived_meta(meta, units={"time": "s"} | {m: "MVC" for m in muscles},
+                                   mvc={m: mvc_values[m] for m in muscles},
+                                   mvc_source={m: mvc_source[m] for m in muscles}))
         del norm
     for name, rec in recordings.items():
         streams = rec.get("streams", [])
@@ -166,7 +167,7 @@ def _filter(run: Any, params: FilterParams) -> StepResult:
                 for a, axis in enumerate("xyz"):
                     columns[f"{lab}_{axis}"] = out[:, k, a]
             run.table(_stream_path(name, "markers", "filtered"), columns,
-                        run.derived_meta(meta, **{"gaps": gap_rows, "gaps_filled": filled}))
+                      run.derived_meta(meta, gaps=gap_rows, gaps_filled=filled))
             del out, columns
         if "force" in streams:
             cols, meta = run.read_arrays(_stream_path(name, "force"))
@@ -181,7 +182,7 @@ def _filter(run: Any, params: FilterParams) -> StepResult:
                 data = filter_force(raw, meta["rate_hz"],
                                     params.force_cutoff_hz, params.force_order, correct_cutoff=params.correct_cutoff)
             run.table(_stream_path(name, "force", "filtered"), {"time": cols["time"]} | {c: data[:, j] for j, c in enumerate(chans)},
-                        run.derived_meta(meta, **{"gaps_filled": n_filled, "gaps_left": n_left}))
+                      run.derived_meta(meta, gaps_filled=n_filled, gaps_left=n_left))
     return run.commit({"recordings": len(recordings), "mvc_source": mvc_source},
                       result_summary={"mvc_source": mvc_source})
 

@@ -20,6 +20,7 @@ from ..io.ingest import EXTRAS, STEP, _Planned, plan_file, plan_subject
 from ..io.lock import locked
 from ..io.subject import load_subject
 from ._common import StepResult, StepSpec
+from ._runner import StepRun
 
 
 @dataclass
@@ -30,7 +31,7 @@ class IngestResult(StepResult):
     recordings: list[str] = field(default_factory=list)
 
 
-def _stage(run: Any, planned: list[_Planned]) -> None:
+def _stage(run: StepRun, planned: list[_Planned]) -> None:
     """Stage every planned file (moved into place together by the run's commit)."""
     for p in planned:
         meta = dict(p.meta)
@@ -38,7 +39,7 @@ def _stage(run: Any, planned: list[_Planned]) -> None:
         run.table(p.rel, p.columns, meta)
 
 
-def _result(run: Any, status: str, recordings: list[str], outputs: list[str] | None = None) -> IngestResult:
+def _result(run: StepRun, status: str, recordings: list[str], outputs: list[str] | None = None) -> IngestResult:
     return IngestResult(STEP, status, list(outputs or []), list(run.warnings) if outputs is not None else [],
                         dataset=run.dataset, recordings=recordings)
 

@@ -18,6 +18,7 @@ from ..params import param
 from ..io.store import step_entry
 from ._common import (VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _muscles, _override, _segments, _viscosity_scale,
                       _window_arrays, emg_model_map, emg_muscles)
+from ._runner import StepRun
 from .subject import DEFAULT_CHAIR_HEIGHT_M, Subject
 
 
@@ -181,7 +182,7 @@ def run_invdyn(dataset: Path, params: InvdynParams | None = None, *, force: bool
     return SPECS[0].run_with(_invdyn, dataset, params, force=force)
 
 
-def _invdyn(run: Any, params: InvdynParams) -> StepResult:
+def _invdyn(run: StepRun, params: InvdynParams) -> StepResult:
     from ..dynamics.invdyn import check_segment_lengths, inverse_dynamics
 
     dataset, manifest, subject = run.dataset, run.manifest, run.subject

@@ -17,7 +17,7 @@ from ..params import check_params, check_value, param
 from ..signals.anatomical import ANATOMICAL_ZERO_MODES
 from ..signals.seatoff import DEFAULT_EVENT_PATTERN, SEAT_OFF_SOURCES
 from ._common import StepResult, StepSpec, _override, _stream_path, emg_muscles
-from ._runner import DatasetFiles, files_of
+from ._runner import DatasetFiles, StepRun, files_of
 
 
 # -- segment-phases ------------------------------------------------------------------------
@@ -150,7 +150,7 @@ def _roles(manifest: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], li
     return recordings, static, empty
 
 
-def _select(run: Any) -> list[str]:
+def _select(run: StepRun) -> list[str]:
     """The files segment-phases reads: the sit-to-stand recordings' filtered streams and events,
     the empty-chair recordings' force, the static recordings' markers."""
     recordings, static, empty = _roles(run.manifest)
@@ -160,7 +160,7 @@ def _select(run: Any) -> list[str]:
     return inputs + [rel for n in recordings for rel in _event_files(DatasetFiles(run.dataset), n)]
 
 
-def _segment_phases(run: Any, params: PhaseParams) -> StepResult:
+def _segment_phases(run: StepRun, params: PhaseParams) -> StepResult:
     dataset, manifest, files = run.dataset, run.manifest, run
     recordings, static, empty = _roles(manifest)
     if run.is_current():
@@ -475,7 +475,7 @@ def _segment_one(files: Any, name: str, rec: dict[str, Any], params: PhaseParams
     return seg, fchans, length, info
 
 
-def _finish_phases(run: Any, params: PhaseParams, grids: dict[str, np.ndarray], tables: list[Any],
+def _finish_phases(run: StepRun, params: PhaseParams, grids: dict[str, np.ndarray], tables: list[Any],
                    windows: dict[str, list[Any]], lengths: dict[str, Any], tares: dict[str, float],
                    failed: dict[str, str], muscles: list[str], extra: dict[str, Any] | None = None,
                    kins: dict[str, Any] | None = None, offsets: np.ndarray | None = None) -> StepResult:
@@ -513,8 +513,7 @@ def _finish_phases(run: Any, params: PhaseParams, grids: dict[str, np.ndarray], 
         if "time" in wcols:  # the share of the window (of the cycle, time-normalised) at each grid point
             wcols["cycle_fraction"] = wcols["time"] / float(grid[-1])
         run.table(f"phases/windows_{g}.parquet", wcols,
-                    meta | {"grid": g, "grid_s": [float(grid[0]), float(grid[-1]), int(grid.size)],
-                            "units": _WINDOW_UNITS})
+                  meta | {"grid": g, "grid_s": [float(grid[0]), float(grid[-1]), int(grid.size)], "units": _WINDOW_UNITS})
     if kins:
         _write_kinematics(run, kins, np.zeros(4) if offsets is None else offsets, meta)
     return run.commit(summary)

@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..io.lock import locked
-from typing import Any
-
 from ..io.store import sha256_file, step_entry
 from ._common import StepResult, StepSpec
+from ._runner import StepRun
 
 
 # -- report -----------------------------------------------------------------------------------
@@ -42,7 +41,7 @@ def run_report(dataset: Path, out_html: Path | None = None, *, force: bool = Fal
     return StepResult("report", "written", [str(out_html)], list(result.warnings), {"html": str(out_html)})
 
 
-def _select(run: Any) -> list[str]:
+def _select(run: StepRun) -> list[str]:
     """What the report shows: every output of the other steps (exports are not shown), by the
     hashes their steps recorded (checked against the files before the report is built)."""
     return [rel for s in run.manifest.get("steps", [])

@@ -18,6 +18,7 @@ from ..params import check_params, param
 from ..io.store import step_entry
 from ._common import (VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _muscles, _override, _viscosity_scale, _window_arrays,
                       emg_model_map, synergy_step)
+from ._runner import StepRun
 from .subject import DEFAULT_CHAIR_HEIGHT_M, Subject
 
 
@@ -119,7 +120,7 @@ def _design_postures(theta: np.ndarray, seg: Any, chair_h: float, n: int) -> tup
     return np.unique(np.linspace(so, theta.shape[0] - 1, n).round().astype(int)), so
 
 
-def _average_activation(run: Any, time: np.ndarray) -> np.ndarray:
+def _average_activation(run: StepRun, time: np.ndarray) -> np.ndarray:
     """invdyn's activations m′ of the repetitions' average (rep_id −1) on ``time``, (T, 13)."""
     act, _ = run.read_arrays("invdyn/activations.parquet", ("rep_id", "time"))
     if not any(c.startswith("act_") for c in act):
@@ -167,7 +168,7 @@ def _options(params: SimulateParams) -> dict[str, Any]:
     return {"source": _synergy_key(params), "needs": ("invdyn",)}
 
 
-def _select(run: Any) -> list[str]:
+def _select(run: StepRun) -> list[str]:
     """The files simulate reads: invdyn's, the fine windows, and the drive of its synergies (the
     strength-weighted analysis' drive_* tables where they exist, else the matched W, C)."""
     syn = f"synergies/{run.source}"
@@ -177,7 +178,7 @@ def _select(run: Any) -> list[str]:
             *(f"{syn}/{f}.parquet" for f in names), f"{syn}/selection.json"]
 
 
-def _simulate(run: Any, params: SimulateParams, conditions: list[Any], key: str) -> StepResult:
+def _simulate(run: StepRun, params: SimulateParams, conditions: list[Any], key: str) -> StepResult:
     from ..simulate import (PRESETS, simulate, stood_up, sweep_arguments, synergy_scales, torque_shares,
                            tracking_errors)
 

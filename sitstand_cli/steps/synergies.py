@@ -14,6 +14,7 @@ from ..io.lock import locked
 from ..params import check_params, param
 from ..synergies._common import MEASURES, RULES
 from ._common import StepResult, StepSpec, _muscles, _override, synergy_step
+from ._runner import StepRun
 
 
 # -- extract-synergies ---------------------------------------------------------------------
@@ -171,7 +172,7 @@ def _options(params: SynergyParams) -> dict[str, str]:
             "label": "extract-synergies" + (f" --source {params.source}" if params.source != "emg" else "")}
 
 
-def _extract(run: Any, params: SynergyParams, rel: str, prefix: str) -> StepResult:
+def _extract(run: StepRun, params: SynergyParams, rel: str, prefix: str) -> StepResult:
     dataset = run.dataset
     if run.is_current():
         return run.up_to_date()
