@@ -17,23 +17,13 @@ from ..errors import SitstandError
 from ..guard import load_config_file
 from ..io.store import step_entry
 from ..params import allows_none, check_params, declarations
+from ._runner import StepResult, StepRun  # noqa: F401  (StepResult: the steps import it from here)
 from .subject import Subject
 
 #: Joint viscosity B, N·m·s/rad (invdyn's and simulate's ``viscosity_nms_per_rad``): 0 (the
 #: paper) to 100, ten times SPEC §9's 10; measured joint viscosities are below 10, and more makes
 #: the forward simulation's RK4 step stiff.
 VISCOSITY_NMS_PER_RAD = (0.0, 100.0)
-
-
-@dataclass
-class StepResult:
-    """What a step did."""
-
-    step: str
-    status: str  # "written" or "up to date"
-    outputs: list[str] = field(default_factory=list)
-    warnings: list[str] = field(default_factory=list)
-    summary: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -68,7 +58,7 @@ class StepSpec:
     def reads_patterns(self) -> tuple[str, ...]:
         return self.reads or self.inputs
 
-    def begin(self, dataset: Path, params: Any = None, *, force: bool = False, **options: Any) -> Any:
+    def begin(self, dataset: Path, params: Any = None, *, force: bool = False, **options: Any) -> StepRun:
         """One run of this step (:class:`sitstand_cli.steps._runner.StepRun`, a context manager):
         the manifest loaded and the earlier steps checked; ``run.is_current()`` hashes the
         declared inputs; reads, staging, provenance and the manifest record go through it.
@@ -77,8 +67,6 @@ class StepSpec:
         ``<source>`` of :attr:`reads`), ``sources`` (files outside the dataset: ingest),
         ``required`` (False: a dataset may be new), ``rebuild`` (an unreadable manifest starts
         again: ``ingest --force``); :attr:`options` gives those that follow from the parameters."""
-        from ._runner import StepRun
-
         given = dict(self.options(params)) if self.options is not None else {}
         return StepRun(self, dataset, params, force=force, **(given | options))
 

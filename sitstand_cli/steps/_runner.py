@@ -17,7 +17,7 @@ manifest, checks the subject's body (``StepSpec.needs_body``) and the earlier st
   input hashes, warnings), ``run.table``/``run.json`` stage them (io/store.py ``Staging``:
   written to a staging folder, moved into place by ``run.commit``), ``run.commit(summary)``
   moves them and records the step in the manifest (last), and returns its
-  :class:`~sitstand_cli.steps._common.StepResult`.
+  :class:`StepResult`.
 
 Leaving the ``with`` block without ``commit`` (an error) deletes what was staged: the dataset
 is as it was. ``run.subject`` is the typed subject view (:class:`~sitstand_cli.steps.subject.Subject`).
@@ -29,9 +29,9 @@ import itertools
 import json
 import re
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import asdict, is_dataclass
+from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -40,8 +40,16 @@ from ..io.store import (Staging, load_manifest, producer, read_arrays, record_st
                         step_is_current, verify_inputs)
 from .subject import Subject
 
-if TYPE_CHECKING:  # pragma: no cover
-    from ._common import StepResult, StepSpec
+
+@dataclass
+class StepResult:
+    """What a step did."""
+
+    step: str
+    status: str  # "written" or "up to date"
+    outputs: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    summary: dict[str, Any] = field(default_factory=dict)
 
 
 class UndeclaredInput(RuntimeError):
@@ -100,9 +108,10 @@ def parameter_dict(params: Any) -> dict[str, Any]:
 
 
 class StepRun:
-    """One run of a dataset step (made by :meth:`StepSpec.begin`; see the module's text)."""
+    """One run of a dataset step (made by :meth:`~sitstand_cli.steps._common.StepSpec.begin`, ``spec``
+    the step's StepSpec; see the module's text)."""
 
-    def __init__(self, spec: "StepSpec", dataset: Path, params: Any, *, force: bool = False,
+    def __init__(self, spec: Any, dataset: Path, params: Any, *, force: bool = False,
                  step: str | None = None, label: str | None = None, needs: Iterable[str] | None = None,
                  source: str | None = None, sources: Mapping[str, Path] | None = None,
                  required: bool = True, rebuild: bool = False) -> None:
@@ -170,10 +179,8 @@ class StepRun:
                           f"'{self.step}'")
         return current
 
-    def up_to_date(self, outputs: list[str] | None = None) -> "StepResult":
+    def up_to_date(self, outputs: list[str] | None = None) -> StepResult:
         """The result of a step that was current."""
-        from ._common import StepResult
-
         return StepResult(self.step, "up to date", list(outputs or []))
 
     # -- reading (only what was hashed) ---------------------------------------------------------
@@ -242,12 +249,10 @@ class StepRun:
         return outputs
 
     def commit(self, summary: Mapping[str, Any] | None = None, *, outputs: list[str] | None = None,
-               result_summary: Mapping[str, Any] | None = None) -> "StepResult":
+               result_summary: Mapping[str, Any] | None = None) -> StepResult:
         """Move the staged outputs into place, then record the step (its parameters, input
         hashes, outputs, warnings, ``summary``) in the manifest. ``outputs``: files the step
         wrote itself (the report), besides the staged ones."""
-        from ._common import StepResult
-
         if self.inputs is None:
             raise UndeclaredInput(f"{self.spec.name}: committed before is_current() hashed the inputs")
         written = self.commit_outputs() + list(outputs or [])

@@ -18,6 +18,7 @@ from ..signals.anatomical import ANATOMICAL_ZERO_MODES
 from ..signals.seatoff import DEFAULT_EVENT_PATTERN, SEAT_OFF_SOURCES
 from ._common import StepResult, StepSpec, _override, _stream_path, emg_muscles
 from ._runner import DatasetFiles, StepRun, files_of
+from .subject import DEFAULT_SEX
 
 
 # -- segment-phases ------------------------------------------------------------------------
@@ -395,7 +396,7 @@ def _without_name(name: str, message: str) -> str:
 
 def _segment_one(files: Any, name: str, rec: dict[str, Any], params: PhaseParams, tare: Any,
                  grids: dict[str, np.ndarray], kin: Any, offsets: np.ndarray,
-                 bucket: list[str], muscles: list[str], sex: str = "male") -> tuple[Any, list[str], Any, dict[str, Any]]:
+                 bucket: list[str], muscles: list[str], sex: str = DEFAULT_SEX) -> tuple[Any, list[str], Any, dict[str, Any]]:
     """Seat-offs, phases and windows of one recording (kinematics ``kin`` already computed, or
     None without markers; ``offsets`` the anatomical zero, rad, subtracted from θ)."""
     from ..signals import seatoff
