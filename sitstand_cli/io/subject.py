@@ -7,6 +7,7 @@ inside it.
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import re
@@ -117,6 +118,8 @@ class Subject:
     force_platforms: dict[str, tuple[int, ...]] = field(default_factory=dict)
     #: the lab axis that points forward ("+x", "-y", …) for platform forces; None: from the markers
     force_forward: str | None = None
+    #: the [subject] table's other scalar keys (group, condition, age_y, …; issue 24), in file order
+    attributes: dict[str, Any] = field(default_factory=dict)
 
     def relative(self, path: Path) -> str:
         """A path inside the subject folder, as written in the outputs (POSIX, relative)."""
@@ -218,7 +221,7 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
         raise c.fail("format", f"unsupported format {fmt!r} (this sitstand reads format 1)")
 
     subj = c.table(data, "subject", required=True)
-    c.unknown(subj, _SUBJECT_KEYS, "subject.")
+    attributes = _attributes(c, {k: v for k, v in subj.items() if k not in _SUBJECT_KEYS})
     sid = c.string(subj, "id", "subject.")
     # optional for an EMG-only subject ([emg] without [markers] and [force]): the steps that need
     # them (invdyn, simulate) say so; required as soon as the file maps markers or forces
@@ -349,7 +352,46 @@ def load_subject(folder: Path, *, allow_implausible: bool = False) -> Subject:
                    sex=sex, chair_height_m=chair, recordings=tuple(recordings), emg=emg, mvc=mvc,
                    markers=markers, force=force, force_scale=scale, force_offset=offset,
                    warnings=tuple(notes), emg_model_map=model_map, force_platforms=platforms,
-                   force_forward=forward)
+                   force_forward=forward, attributes=attributes)
+
+
+#: Keys of the manifest's subject entry that an attribute may not take (they hold the subject's
+#: own record; steps/ingest.py), besides the [subject] keys themselves.
+RESERVED_ATTRIBUTES = frozenset({"source_folder", "mvc", "landmark_map", "emg_map", "force_map", "force_platforms",
+                                 "emg_muscles", "emg_model_map", "attributes"})
+#: An attribute's name: an identifier (a table column in `sitstand group`), at most 64 characters.
+_ATTRIBUTE_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,63}$")
+#: The longest string value of an attribute (a group or condition label, a note).
+ATTRIBUTE_TEXT_MAX = 200
+
+
+def _attributes(c: _Checker, extra: dict[str, Any]) -> dict[str, Any]:
+    """The [subject] keys besides id, body_mass_kg, height_m, sex, chair_height_m: group,
+    condition, age_y … — scalars only (a string of at most ATTRIBUTE_TEXT_MAX characters, an
+    integer, a finite number or a boolean), named as identifiers."""
+    out: dict[str, Any] = {}
+    for key, value in extra.items():
+        where = f"subject.{key}"
+        if not _ATTRIBUTE_NAME.match(key) or key in RESERVED_ATTRIBUTES:
+            why = "a reserved name" if key in RESERVED_ATTRIBUTES else "not a name of letters, digits and '_' (≤ 64, not starting with a digit)"
+            raise c.fail(where, f"unknown key, {why} (expected {', '.join(sorted(_SUBJECT_KEYS))} or a subject "
+                                "attribute such as group, condition, age_y)")
+        near = difflib.get_close_matches(key, sorted(_SUBJECT_KEYS), n=1, cutoff=0.8)
+        if near:  # a typo of a known key would silently become an attribute
+            raise c.fail(where, f"unknown key: did you mean {near[0]}? (an attribute needs a name unlike the "
+                                f"subject keys {', '.join(sorted(_SUBJECT_KEYS))})")
+        if isinstance(value, str):
+            if not value.strip() or len(value) > ATTRIBUTE_TEXT_MAX or any(ord(ch) < 32 for ch in value):
+                raise c.fail(where, f"expected a non-empty one-line string of at most {ATTRIBUTE_TEXT_MAX} characters, "
+                                    f"found {value[:40]!r}{'…' if len(value) > 40 else ''}")
+        elif isinstance(value, float):
+            if not math.isfinite(value):
+                raise c.fail(where, f"expected a finite number, found {value!r}")
+        elif not isinstance(value, (bool, int)):
+            raise c.fail(where, f"expected a scalar (a string, a number or a boolean) for a subject attribute, "
+                                f"found a {type(value).__name__}")
+        out[key] = value
+    return out
 
 
 #: Recorded muscle names: they become column names (``emg_<name>``) in the dataset.

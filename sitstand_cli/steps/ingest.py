@@ -102,7 +102,7 @@ def ingest_subject(folder: Path, out: Path, *, force: bool = False, importer: st
         "force_platforms": {k: list(v) for k, v in subject.force_platforms.items()},
         "emg_muscles": list(subject.emg),
         "emg_model_map": None if model_map is None else model_map.as_dict(),
-    }
+    } | dict(getattr(subject, "attributes", {}))  # group, condition, age_y … as plain keys (issue 24)
     manifest["recordings"] = {
         spec.name: _manifest_entry(spec.role, subject.relative(spec.file),
                                    [p for p in planned if p.meta["recording"] == spec.name])

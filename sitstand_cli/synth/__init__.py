@@ -51,6 +51,7 @@ from .motion import SMOOTH_SIGMA_S, _Rep, _Smoothed, default_lengths
 from .trials import make_trials_subject
 from .rises import CHAIR_COLUMNS, ForceRises, force_rises, make_chair_subject
 from .opencap import OpenCapSession, make_opencap_session
+from .cohort import make_cohort
 
 __all__ = [
     "SynthResult",
@@ -84,4 +85,5 @@ __all__ = [
     "EmgOnlyResult",
     "emg_only_channels",
     "make_emg_only",
+    "make_cohort",
 ]

@@ -70,11 +70,27 @@ def _toml_value(v) -> str:
     return str(v)
 
 
-def _subject_toml(sid, body_mass_kg, height_m, sex, chair_h, recs, mvc) -> str:
+#: Bounds of a planted momentum-transfer phase (seat-off → phase 3, s): phase 3 must stay in the
+#: clip's reach and leave phase 4 its 0.40 s before 1.95 s (events._PHASE_CLIP).
+MOMENTUM_TRANSFER_RANGE_S = (0.40, 0.55)
+
+
+def _momentum_transfer_draw(drawn: np.ndarray, mean_sd: tuple[float, float], rng: np.random.Generator) -> np.ndarray:
+    """The phase starts ``drawn`` with phase 3 at seat-off (1.0 s) + a momentum-transfer duration
+    drawn from N(mean, sd) clipped to :data:`MOMENTUM_TRANSFER_RANGE_S`, phase 4 kept ≥ 0.40 s after it."""
+    mean, sd = mean_sd
+    t3 = 1.0 + float(np.clip(rng.normal(mean, sd), *MOMENTUM_TRANSFER_RANGE_S))
+    t4 = float(min(max(drawn[3], t3 + 0.40), 1.95))
+    return np.array([drawn[0], drawn[1], t3, t4])
+
+
+def _subject_toml(sid, body_mass_kg, height_m, sex, chair_h, recs, mvc, attributes=None) -> str:
     lines = ["# Synthetic subject written by sitstand synth (sitstand_cli/synth.py); see docs/synth.md.",
              "format = 1", "", "[subject]"]
     for k, v in (("id", sid), ("body_mass_kg", float(body_mass_kg)), ("height_m", float(height_m)),
                  ("sex", sex), ("chair_height_m", float(chair_h))):
+        lines.append(f"{k} = {_toml_value(v)}")
+    for k, v in (attributes or {}).items():  # a cohort's group, condition, age_y … (issue 24)
         lines.append(f"{k} = {_toml_value(v)}")
     for name, c3d_name, csv_name in recs:
         lines += ["", "[[recording]]", f"name = {_toml_value(name)}", f"file = {_toml_value(c3d_name)}",
@@ -150,6 +166,9 @@ def make_subject(
     muscles: str | Path | MuscleParams | None = None,
     allow_implausible: bool = False,
     overwrite: bool = False,
+    momentum_transfer_s: tuple[float, float] | None = None,
+    trunk_lean_deg: float = 0.0,
+    attributes: dict | None = None,
 ) -> SynthResult:
     """Write a synthetic subject folder to ``out_dir`` and return what was written and measured.
 
@@ -183,6 +202,12 @@ def make_subject(
     checked before anything is created) neither ``out_dir`` nor the staging folder is left.
     ``out_dir`` must be absent or empty unless ``overwrite`` (then the old folder is replaced
     only once the new one is complete).
+
+    Cohorts (issue 24, :mod:`.cohort`): ``momentum_transfer_s`` = (mean, SD) of the momentum-transfer
+    phase (seat-off → phase 3, s) drawn per repetition instead of the paper's phase 3 (None: the
+    paper's draw); ``trunk_lean_deg`` is added to the trunk's (HAT's) deepest flexion after
+    seat-off (q4 lowered by it); ``attributes`` are extra scalar ``[subject]`` keys (group,
+    condition, age_y …) written to subject.toml.
     """
     opts = dict(
         seed=seed, subject_id=subject_id, recordings=recordings, repetitions=repetitions,
@@ -193,6 +218,14 @@ def make_subject(
         check_muscles=check_muscles, allow_implausible=allow_implausible,
     )
     _validate_options(opts)
+    if isinstance(trunk_lean_deg, bool) or not isinstance(trunk_lean_deg, (int, float)) or not -15 <= trunk_lean_deg <= 15:
+        raise SitstandError(f"trunk_lean_deg must be a number in -15..15 (deg), got {trunk_lean_deg!r}")
+    if momentum_transfer_s is not None:
+        lo, hi = MOMENTUM_TRANSFER_RANGE_S
+        if (len(momentum_transfer_s) != 2 or not lo <= momentum_transfer_s[0] <= hi
+                or not 0 <= momentum_transfer_s[1] <= 0.1):
+            raise SitstandError(f"momentum_transfer_s must be (mean in {lo:g}..{hi:g} s, sd in 0..0.1 s), "
+                                f"got {momentum_transfer_s!r}")
     if opts["duration_s"] is None:
         opts["duration_s"] = default_duration_s(int(repetitions))
     mp, muscle_info = _resolve_muscles(muscles, (body_mass_kg, height_m, sex))
@@ -214,7 +247,8 @@ def make_subject(
             d.mkdir()
         staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.staging-", dir=parent))
         os.chmod(staging, 0o777 & ~_umask())  # mkdtemp makes 0o700; give it a normal folder's mode
-        res = _write_subject(staging, mp, muscle_info, **opts)
+        res = _write_subject(staging, mp, muscle_info, **opts, momentum_transfer_s=momentum_transfer_s,
+                         trunk_lean_deg=float(trunk_lean_deg), attributes=attributes)
         _move_into_place(staging, target)
         done = True
     finally:
@@ -261,7 +295,8 @@ def _move_into_place(staging: Path, target: Path) -> None:
 def _write_subject(out: Path, mp: MuscleParams | None, muscle_info: dict, *, seed, subject_id, recordings,
                    repetitions, duration_s, body_mass_kg, height_m, sex, chair, n_synergies, marker_noise_m,
                    force_noise_n, emg_noise_v, marker_gaps, facing_deg, lab_origin_m, ankle_height_m, heel_x_m,
-                   toe_x_m, check_muscles, allow_implausible) -> SynthResult:
+                   toe_x_m, check_muscles, allow_implausible, momentum_transfer_s=None, trunk_lean_deg=0.0,
+                   attributes=None) -> SynthResult:
     """The body of :func:`make_subject`: everything written into ``out`` (the staging folder);
     options already validated, ``mp`` None = no plausibility check."""
     from sitstand_cli import __version__
@@ -307,8 +342,11 @@ def _write_subject(out: Path, mp: MuscleParams | None, muscle_info: dict, *, see
                                rng.normal(*_POSES["seated_q4"]) * D, seg, chair) for _ in range(repetitions + 1)]
         reps = []
         for k in range(repetitions):
-            lean = {"q3": rng.normal(*_POSES["lean_q3"]) * D, "q4": rng.normal(*_POSES["lean_q4"]) * D}
-            reps.append(_Rep(seat_off_s=float(seat_off_plan[k]), drawn=_draw_phases(rng), seated=seated[k],
+            lean = {"q3": rng.normal(*_POSES["lean_q3"]) * D, "q4": (rng.normal(*_POSES["lean_q4"]) - trunk_lean_deg) * D}
+            drawn = _draw_phases(rng)
+            if momentum_transfer_s is not None:  # a cohort's planted phase 2 (drawn only then: default bytes kept)
+                drawn = _momentum_transfer_draw(drawn, momentum_transfer_s, rng)
+            reps.append(_Rep(seat_off_s=float(seat_off_plan[k]), drawn=drawn, seated=seated[k],
                              lean=lean, std_start_s=float(std_start[k]), next_seated=seated[k + 1]))
         sway = [[(0.3 * D, f, ph) for f, ph in zip(rng.uniform(0.1, 0.6, 2), rng.uniform(0, 2 * math.pi, 2))]
                 for _ in range(2)]
@@ -464,7 +502,7 @@ def _write_subject(out: Path, mp: MuscleParams | None, muscle_info: dict, *, see
             summary_recs[-1]["phase_retargets"] = retargets
 
     toml_text = _subject_toml(subject_id, body_mass_kg, height_m, sex, chair.height_m,
-                              [(n, c.name, f.name) for n, c, f in rec_files], mvc)
+                              [(n, c.name, f.name) for n, c, f in rec_files], mvc, attributes)
     subject_file = out / "subject.toml"
     subject_file.write_text(toml_text, encoding="utf-8")
     truth_npz = out / "truth.npz"
