@@ -354,6 +354,7 @@ class Cohort:
     synergies: dict[str, dict[str, SubjectSynergies]]  # source -> subject -> synergies
     excluded: list[tuple[str, str]]
     notes: dict[str, list[str]]
+    attributes: set[str] = field(default_factory=set)  # the attribute columns (group, age_y, body …)
 
 
 def collect(datasets: list[Path]) -> Cohort:
@@ -364,6 +365,7 @@ def collect(datasets: list[Path]) -> Cohort:
     have: list[set[str]] = []
     syn: dict[str, dict[str, SubjectSynergies]] = {}
     notes: dict[str, list[str]] = {}
+    attributes: set[str] = set()
     for ds in datasets:
         try:
             s = read_subject(ds)
@@ -372,6 +374,7 @@ def collect(datasets: list[Path]) -> Cohort:
             continue
         reps.append(s.repetitions)
         rows.append(s.row)
+        attributes |= set(s.attributes)
         have.append(set(s.curves))
         for n, v in s.curves.items():
             curves.setdefault(n, []).append(v)
@@ -386,4 +389,4 @@ def collect(datasets: list[Path]) -> Cohort:
         repetitions=pd.concat(reps, ignore_index=True, sort=False),
         subjects=pd.DataFrame(rows),
         curves={n: np.stack(v) for n, v in sorted(curves.items()) if n in common},
-        synergies=syn, excluded=excluded, notes=notes)
+        synergies=syn, excluded=excluded, notes=notes, attributes=attributes)
