@@ -453,3 +453,13 @@ def _run_dask(subjects: list[Path], out_dir: Path, opts: dict[str, Any], schedul
     finally:
         if not isinstance(scheduler, Client):
             client.close()
+
+
+def group_after_batch(out_dir: Path, outcomes: list[SubjectOutcome], *, by: str = "group"):
+    """``run … --group``: the cohort analysis (``sitstand group``, docs/group.md) of the batch's
+    datasets into ``out_dir/group``; the subjects whose chain failed are excluded with their error."""
+    from .group import run_group
+
+    failed = {Path(o.dataset).name: f"the chain failed: {(o.error or 'unknown error').splitlines()[0]}"
+              for o in outcomes if not o.ok and o.dataset}
+    return run_group([Path(out_dir)], Path(out_dir) / "group", by=by, exclude=failed)

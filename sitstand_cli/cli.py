@@ -500,10 +500,26 @@ def synth(
     n_synergies: Optional[int] = typer.Option(None, "--synergies", help="Number of planted synergies, 1-4 (default 4)."),
     muscles: Optional[Path] = typer.Option(None, "--muscles", help="Muscle parameter file for the plausibility check (default: the packaged one)."),
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Write the subject even if the muscles cannot produce its motion (a warning instead of an error)."),
+    cohort: Optional[str] = typer.Option(None, "--cohort", help="Write a cohort instead of one subject: 'planted' (two groups, control and test; the test group's momentum-transfer phase 20 % longer, 10° more trunk flexion, the 4th synergy missing in 30 % of its subjects) or 'null' (no effect); --per-group subjects each, --recordings (default 1) × --repetitions (--repetitions 2 keeps the chain short). docs/synth.md."),
+    per_group: int = typer.Option(10, "--per-group", help="Subjects per group of --cohort."),
     layout: str = typer.Option("lab", "--layout", help="'lab' (subject.toml, C3D recordings of several sit-to-stands with a seat and a foot force, force CSV; default), 'opencap' (an OpenCap session: TRC, GRF and IK .mot, sessionMetadata.yaml; no EMG, no seat sensor; then `sitstand init`), 'trials' (one C3D clip per rise, starting already rising, with Seating/Standing events and a foot force; --repetitions clips) 'emg-only' (one raw-EMG CSV per rise, 2 kHz, 8 muscles × 2 legs, no markers or force; --recordings files; then `sitstand init`) or 'chair' (a sensorised chair's feet plate: one CSV of the feet's vertical force in raw volts per recording, --repetitions rises each, no markers or EMG; then `sitstand init`). docs/synth.md."),
 ) -> None:
     """Write a synthetic subject folder whose every hidden quantity is known (ground truth included)."""
     from .synth import make_subject, make_trials_subject
+
+    if cohort is not None:
+        from .synth import make_cohort
+
+        if layout != "lab" or any(v is not None for v in (duration_s, body_mass_kg, height_m, sex, n_synergies, muscles)):
+            _error("--cohort takes --seed, --per-group, --recordings and --repetitions only (the bodies and the "
+                   "synergies are drawn per subject; docs/synth.md)")
+        plan = _call(make_cohort, out_dir, effect=cohort, per_group=per_group, seed=seed,
+                     recordings=1 if recordings is None else recordings,
+                     repetitions=repetitions)
+        out.print(f"wrote a {escape(cohort)} cohort of {len(plan['subjects'])} subjects in {escape(str(out_dir))} "
+                  f"(groups control and test; the plan in cohort.json); then: sitstand run {escape(str(out_dir))} "
+                  f"--out OUT --group", soft_wrap=True)
+        return
 
     if layout == "emg-only":
         from .synth import make_emg_only
@@ -596,6 +612,7 @@ def run(
     no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML report."),
     force: bool = typer.Option(False, "--force", help="Redo every step."),
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Accept body masses, heights or chair heights outside the human range (a warning instead of an error)."),
+    group: bool = typer.Option(False, "--group", help="Then the cohort analysis of every dataset in --out by the subjects' 'group' attribute, into OUT/group (sitstand group; docs/group.md)."),
 ) -> None:
     """The whole chain for one subject or a batch; unchanged steps are skipped."""
     import time as _time
@@ -658,8 +675,64 @@ def run(
     for o in outcomes:
         if o.ok and o.steps.get("report") in ("done", "up to date"):
             out.print(f"report: {escape(str(Path(o.dataset) / 'report' / 'report.html'))}")
+    if group:
+        from .chain import group_after_batch
+
+        _print_group(_call(group_after_batch, out_dir, outcomes))
     if failed:
         raise typer.Exit(1)
+
+
+def _print_group(res: Any) -> None:
+    """The summary lines of ``sitstand group`` (and ``run --group``)."""
+    subj = res.cohort.subjects
+    key = res.design.paired_by or res.design.by
+    levels = ", ".join(f"{escape(str(k))} {v}" for k, v in subj[key].astype(str).value_counts().sort_index().items())
+    out.print(f"group: {len(subj)} subject(s) by {escape(key)} ({levels}); {len(res.cohort.excluded)} excluded "
+              f"in {res.seconds:.1f} s", soft_wrap=True)
+    for name, reason in res.cohort.excluded:
+        out.print(f"excluded: {escape(name)}: {escape(reason)}", soft_wrap=True)
+    sc = res.scalars
+    if len(sc):
+        hits = sc[(sc["p_t_holm"] < 0.05) | (sc["p_u_holm"] < 0.05)]
+        out.print(f"scalars: {len(sc)} comparison(s), {len(hits)} with Holm-corrected p < 0.05"
+                  + "".join(f"\n  {escape(r.outcome)}: {escape(r.level_a)} − {escape(r.level_b)} = {r.difference:.4g} "
+                            f"(Welch/paired t p_Holm = {r.p_t_holm:.2g}, rank test p_Holm = {r.p_u_holm:.2g}, g = {r.hedges_g:.2f})"
+                            for r in hits.itertuples()), soft_wrap=True)
+    marked = [r for r in res.spm if r.clusters]
+    out.print(f"SPM: {len(res.spm)} curve test(s), {len(marked)} with clusters"
+              + "".join(f"\n  {escape(r.curve)}: " + ", ".join(f"{c['start_pct']:.0f}–{c['end_pct']:.0f} % (p = {c['p']:.2g})"
+                                                      for c in r.clusters) for r in marked), soft_wrap=True)
+    cl = res.clustering
+    if cl is not None:
+        out.print(f"synergy clusters: k = {cl.k} on {len(cl.muscles)} shared muscles; "
+                  + "; ".join(f"{c.index}: {len(c.members)} members, similarity {c.mean_similarity:.2f}"
+                              + (f", not in {escape(', '.join(c.missing))}" if c.missing else "") for c in cl.clusters),
+                  soft_wrap=True)
+    if "report.html" in res.outputs:
+        out.print(f"group report: {escape(str((res.out / 'report.html').resolve()))}", soft_wrap=True)
+
+
+@app.command("group")
+def group_cmd(
+    inputs: list[Path] = typer.Argument(..., help="The --out folder of 'sitstand run' (a folder of datasets), or datasets."),
+    by: str = typer.Option("group", "--by", help="The subject attribute whose levels are compared (independent groups)."),
+    paired_by: Optional[str] = typer.Option(None, "--paired-by", help="Compare the levels of this attribute within each subject id (paired; e.g. condition)."),
+    out_dir: Optional[Path] = typer.Option(None, "--out", "-o", help="Folder for the tables and the report (default: the first input's group/)."),
+    synergy_source: str = typer.Option("emg", "--synergy-source", help="Synergies to cluster across subjects: 'emg', 'invdyn' or 'invdyn_strength'."),
+    clusters: Optional[int] = typer.Option(None, "--clusters", help="Number of synergy clusters (default: the median of the subjects' N, rounded up)."),
+    outcomes: Optional[str] = typer.Option(None, "--outcomes", help="Comma-separated subject-table columns to test (default: every outcome of the rise; docs/group.md)."),
+    alpha: float = typer.Option(0.05, "--alpha", help="Significance level of the tests, the Holm correction and SPM."),
+    no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML group report."),
+) -> None:
+    """The cohort analysis: tidy tables, synergies across subjects, group statistics and SPM, one group report."""
+    from .group import run_group
+
+    target = out_dir if out_dir is not None else Path(inputs[0]) / "group"
+    names = None if outcomes is None else [o.strip() for o in outcomes.split(",") if o.strip()]
+    res = _call(run_group, list(inputs), target, by=by, paired_by=paired_by, synergy_source=synergy_source,
+                clusters=clusters, outcomes=names, alpha=alpha, report=not no_report)
+    _print_group(res)
 
 
 from . import cli_setup  # noqa: E402,F401  (registers `inspect` and `init`)

@@ -53,9 +53,10 @@ def _curve_names(cohort: Cohort) -> list[str]:
 
 def run_group(inputs: list[Path], out: Path, *, by: str = "group", paired_by: str | None = None,
               synergy_source: str = "emg", clusters: int | None = None, outcomes: list[str] | None = None,
-              alpha: float = 0.05, report: bool = True) -> GroupResult:
+              alpha: float = 0.05, report: bool = True, exclude: dict[str, str] | None = None) -> GroupResult:
     """The cohort analysis of the datasets in ``inputs`` (folders of datasets, e.g. the --out of
-    ``sitstand run``, or datasets), written to ``out``."""
+    ``sitstand run``, or datasets), written to ``out``; ``exclude`` dataset name -> reason (e.g. the
+    subjects whose chain failed in ``run --group``) are left out with that reason."""
     t_start = time.perf_counter()
     if synergy_source not in CLUSTER_SOURCES:
         raise SitstandError(f"invalid value {synergy_source!r} for --synergy-source: expected {', '.join(CLUSTER_SOURCES)}")
@@ -66,7 +67,9 @@ def run_group(inputs: list[Path], out: Path, *, by: str = "group", paired_by: st
         raise SitstandError(f"{out}: the group output folder is a symbolic link; give a real folder")
     design = Design(by=by, paired_by=paired_by)
     datasets = find_datasets(inputs, exclude=out)
-    cohort = collect(datasets)
+    exclude = dict(exclude or {})
+    cohort = collect([d for d in datasets if d.name not in exclude])
+    cohort.excluded = [(n, r) for n, r in exclude.items() if n in {d.name for d in datasets}] + cohort.excluded
     notes: list[str] = []
     subjects = cohort.subjects
     key = paired_by or by

@@ -6,7 +6,7 @@ body, and ``cohort.json`` with what was planted. The planted cohort (``effect="p
 gives the test group a momentum-transfer phase (seat-off → phase 3) 20 % longer (0.504 s
 against 0.42 s, SD 0.02 s over repetitions), 10° more trunk flexion at its deepest after
 seat-off, and leaves out the fourth planted synergy ("balance") in ``missing_synergy`` of its
-subjects; the null cohort (``effect="null"``) draws both groups from one model. Between-subject
+subjects (default 30 %, at least 1); the null cohort (``effect="null"``) draws both groups from one model. Between-subject
 variability: body mass N(72, 8) kg and height N(1.74, 0.06) m (clipped to synth's ranges), a
 subject-level trunk-lean offset N(0, 2)°; every other draw is synth's own (docs/synth.md,
 *Cohorts*).
@@ -37,13 +37,15 @@ SUBJECT_LEAN_SD_DEG = 2.0            # between subjects, both groups
 
 
 def make_cohort(out_dir: str | Path, *, effect: str = "planted", per_group: int = 10, seed: int = 0,
-                recordings: int = 1, repetitions: int = 2, missing_synergy: int = 3,
+                recordings: int = 1, repetitions: int = 2, missing_synergy: int | None = None,
                 check_muscles: bool = True) -> dict[str, Any]:
     """Write the cohort into ``out_dir`` (new or empty): one subject folder per subject
     (``control01`` …, ``test01`` …) and ``cohort.json`` (the plan: per subject its group, seed,
     body, planted momentum-transfer mean, trunk lean and synergy count). Returns the plan.
     Options are checked first (one line naming the option); the subjects are written in a
     staging folder renamed into place at the end, so a failure leaves nothing."""
+    if missing_synergy is None and isinstance(per_group, int) and not isinstance(per_group, bool):
+        missing_synergy = max(1, round(0.3 * per_group))  # 3 of 10
     if effect not in EFFECTS:
         raise SitstandError(f"invalid value {effect!r} for the cohort's effect: expected 'planted' or 'null'")
     for name, value, lo, hi in (("per_group", per_group, 2, 200), ("recordings", recordings, 1, 10),
