@@ -1,0 +1,324 @@
+"""`sitstand group` (issue 24): statistics against hand and analytic values, SPM on planted
+curves, synergy clustering on planted and published (musclesyneRgies) synergies, the tables of
+hand-built datasets (analytic values and the golden file), the CLI, and the subject attributes."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+from scipy.ndimage import gaussian_filter1d
+
+sys.path.insert(0, str(Path(__file__).parent))
+from conftest import shared_file  # noqa: E402
+from group_fixtures import MUSCLES, TORQUE_PER_KG, W_BASIS, small_cohort, write_dataset  # noqa: E402
+
+from sitstand_cli.errors import SitstandError
+from sitstand_cli.group.clustering import cluster_synergies, matched_similarity
+from sitstand_cli.group.spm import spm_two
+from sitstand_cli.group.stats import (Design, compare_paired, compare_two, hedges_g, hedges_gz, holm, rank_biserial,
+                                      rank_biserial_paired, scalar_table)
+
+GOLDEN = Path(__file__).parent / "golden" / "group_small.json"
+
+
+# ---------------------------------------------------------------- effect sizes, corrections
+def test_hedges_g_by_hand() -> None:
+    a, b = np.array([1.0, 2.0, 3.0, 4.0]), np.array([2.0, 4.0, 6.0])
+    # pooled SD: ((3 · 1.6667) + (2 · 4)) / 5 = 2.6  -> sqrt 1.61245; d = (2.5 − 4) / 1.61245
+    d = (2.5 - 4.0) / math.sqrt(2.6)
+    assert hedges_g(a, b) == pytest.approx(d * (1 - 3 / (4 * 7 - 9)), rel=1e-12)
+    diff = np.array([1.0, 2.0, 4.0])  # mean 7/3, sd sqrt(7/3)
+    assert hedges_gz(diff) == pytest.approx((7 / 3) / math.sqrt(7 / 3) * (1 - 3 / (4 * 2 - 1)), rel=1e-12)
+
+
+def test_rank_biserial_against_u_and_extremes() -> None:
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(0, 1, 9), rng.normal(0.5, 1, 7)
+    u = stats.mannwhitneyu(a, b).statistic
+    assert rank_biserial(a, b) == pytest.approx(2 * u / (9 * 7) - 1, rel=1e-12)
+    assert rank_biserial([5, 6], [1, 2, 3]) == 1.0 and rank_biserial([1], [1]) == 0.0
+    # matched pairs: differences 1, −2, 3, 4 -> ranks 1, 2, 3, 4: (1 + 3 + 4 − 2) / 10
+    assert rank_biserial_paired(np.array([1.0, -2.0, 3.0, 4.0, 0.0])) == pytest.approx(0.6, rel=1e-12)
+
+
+def test_holm_by_hand() -> None:
+    p = np.array([0.01, 0.04, 0.03, 0.005, math.nan])
+    # sorted 0.005, 0.01, 0.03, 0.04 (m = 4): 0.02, 0.03, 0.06, max(0.06, 0.04) = 0.06
+    assert holm(p)[:4] == pytest.approx([0.03, 0.06, 0.06, 0.02], rel=1e-12)
+    assert math.isnan(holm(p)[4])
+    assert holm(np.array([0.6, 0.7])) == pytest.approx([1.0, 1.0])
+
+
+def test_compare_two_and_paired_are_scipys() -> None:
+    rng = np.random.default_rng(2)
+    a, b = rng.normal(1, 1, 12), rng.normal(0, 2, 8)
+    r = compare_two(a, b)
+    w = stats.ttest_ind(a, b, equal_var=False)
+    assert (r["t"], r["p_t"]) == pytest.approx((w.statistic, w.pvalue), rel=1e-12)
+    assert r["p_u"] == pytest.approx(stats.mannwhitneyu(a, b).pvalue, rel=1e-12)
+    assert r["n_a"] == 12 and r["n_b"] == 8 and r["difference"] == pytest.approx(a.mean() - b.mean())
+    c = a[:8] + rng.normal(0.3, 0.2, 8)
+    r = compare_paired(c, a[:8])
+    assert r["p_t"] == pytest.approx(stats.ttest_rel(c, a[:8]).pvalue, rel=1e-12)
+    assert r["p_u"] == pytest.approx(stats.wilcoxon(c, a[:8]).pvalue, rel=1e-12)
+    nan = compare_two(np.array([1.0, np.nan, 2.0]), np.array([3.0, 4.0]))
+    assert nan["n_a"] == 2
+
+
+def test_scalar_table_family_and_checks() -> None:
+    df = pd.DataFrame({"subject": list("abcdefg"), "subject_id": list("abcdefg"), "group": list("xxxxyyy"),
+                       "v": [1.0, 1.2, 0.9, 1.1, 2.0, 2.1, 1.9], "w": [1, 2, 3, 4, 1, 2, 3.5]})
+    t = scalar_table(df, ["v", "w"], Design())
+    assert list(t["outcome"]) == ["v", "w"] and not t["equal_n"].any()
+    assert t["p_t_holm"].tolist() == pytest.approx(holm(t["p_t"].to_numpy()).tolist())
+    assert (t["level_a"] == "x").all()
+    # paired: the same subject id under two conditions
+    pd_ = pd.DataFrame({"subject": ["a1", "a2", "b1", "b2", "c1", "c2"], "subject_id": ["a", "a", "b", "b", "c", "c"],
+                        "condition": ["low", "high"] * 3, "v": [2.0, 1.0, 3.0, 2.5, 4.0, 2.0]})
+    t = scalar_table(pd_, ["v"], Design(paired_by="condition"))
+    assert t["design"].iloc[0] == "paired" and t["level_a"].iloc[0] == "high"
+    assert t["difference"].iloc[0] == pytest.approx(np.mean([1 - 2, 2.5 - 3, 2 - 4]))
+
+
+# ---------------------------------------------------------------- SPM
+def _smooth(rng, n, q=101, fwhm=15.0):
+    sigma = fwhm / 2.355
+    y = gaussian_filter1d(rng.standard_normal((n, q)), sigma, axis=1, mode="nearest")
+    return y / y.std()
+
+
+def test_spm_finds_a_planted_interval_and_nothing_else() -> None:
+    rng = np.random.default_rng(3)
+    a, b = _smooth(rng, 10), _smooth(rng, 10)
+    x = np.arange(101)
+    b = b + 3.0 * np.exp(-0.5 * ((x - 50) / 6.0) ** 2)  # planted around 50 % of the rise
+    r = spm_two(a, b, curve="trunk")
+    assert len(r.clusters) == 1, r.clusters
+    c = r.clusters[0]
+    assert 30 < c["start_pct"] < 50 < c["end_pct"] < 70 and c["p"] < 0.05 and c["sign"] < 0
+    null = spm_two(a, _smooth(rng, 10))
+    assert null.clusters == [] and np.isfinite(null.threshold)
+    few = spm_two(a[:2], b[:2])
+    assert "too few" in few.note and few.clusters == []
+
+
+# ---------------------------------------------------------------- synergy clustering
+def _subject_W(rng, n, basis=W_BASIS):
+    W = np.clip(basis[:, :n] * (1 + 0.08 * rng.standard_normal((basis.shape[0], n))), 0, None)
+    perm = rng.permutation(n)  # subjects list their synergies in any order
+    return (W / np.linalg.norm(W, axis=0))[:, perm], perm
+
+
+def test_clustering_recovers_planted_synergies_and_the_missing_one() -> None:
+    rng = np.random.default_rng(4)
+    W, M, order = {}, {}, {}
+    for i in range(8):
+        n = 3 if i in (5, 6) else 4
+        W[f"s{i}"], order[f"s{i}"] = _subject_W(rng, n)
+        M[f"s{i}"] = list(MUSCLES)
+    cl = cluster_synergies(W, M)
+    assert cl.k == 4 and cl.muscles == list(MUSCLES)
+    basis = W_BASIS / np.linalg.norm(W_BASIS, axis=0)
+    for c in cl.clusters:
+        j = int(np.argmax(basis.T @ c.W_mean / np.linalg.norm(c.W_mean)))
+        assert basis[:, j] @ c.W_mean / np.linalg.norm(c.W_mean) > 0.98
+        for s, k, sim in c.members:  # each member is its subject's copy of that basis synergy
+            assert order[s][k - 1] == j and sim > 0.9
+        if j == 3:
+            assert sorted(c.missing) == ["s5", "s6"] and len(c.members) == 6
+        else:
+            assert c.missing == [] and c.shared
+    assert cl.unassigned == []
+    assert np.allclose(np.diag(cl.similarity), 1.0) and np.allclose(cl.similarity, cl.similarity.T)
+
+
+def test_clustering_uses_only_shared_muscles_by_model_name() -> None:
+    rng = np.random.default_rng(5)
+    W = {"a": _subject_W(rng, 4)[0], "b": _subject_W(rng, 4)[0]}
+    extra = np.vstack([W["b"], np.full((1, 4), 0.5)])  # b also recorded a muscle a lacks
+    cl = cluster_synergies({"a": W["a"], "b": extra}, {"a": list(MUSCLES), "b": list(MUSCLES) + ["LD"]})
+    assert cl.muscles == list(MUSCLES) and cl.muscles_left_out == {"b": ["LD"]}
+    assert matched_similarity(np.eye(3), np.eye(3)[:, ::-1]) == pytest.approx(1.0)
+    with pytest.raises(SitstandError, match="share fewer than 2 muscles"):
+        cluster_synergies({"a": np.ones((2, 1)), "b": np.ones((2, 1))}, {"a": ["X", "Y"], "b": ["Z", "Y"]})
+
+
+def test_clustering_of_musclesynergies_published_synergies() -> None:
+    """musclesyneRgies' 15 walking trials: their published W (M) clustered by our rule, and our
+    own NMF of their V (at their count) clustered the same way; both give the four synergies of
+    walking in every trial, and our clusters' mean W match theirs (cosine ≥ 0.95)."""
+    from sitstand_cli.synergies.factorise import factorise_repetitions
+
+    npz = np.load(shared_file("external/musclesyneRgies/SYNS.npz"))
+    summary = pd.read_csv(shared_file("external/musclesyneRgies/SYNS_summary.csv"))
+    muscles = [str(m) for m in npz["muscles"]]
+    trials = list(summary["trial"])
+    theirs = cluster_synergies({t: npz[f"{t}__M"] for t in trials}, {t: muscles for t in trials},
+                               {t: npz[f"{t}__P"] for t in trials})
+    assert theirs.k == 5  # the median of their counts (14 × 5, 1 × 4, 1 × 6 → 5)
+    full = [c for c in theirs.clusters if len(c.members) >= 14]
+    assert len(full) == 4 and all(c.mean_similarity > 0.85 for c in full)
+    top = {muscles[int(np.argmax(c.W_mean))] for c in full}
+    assert {"SO", "TA"} <= top or {"GL", "TA"} <= top  # propulsion and swing among the walking synergies
+    ours_W = {}
+    for t, n in zip(trials, summary["syns"]):
+        fac = factorise_repetitions([npz[f"{t}__V"]], int(n), restarts=3)
+        ours_W[t] = fac.W[int(n) - 1][0]
+    ours = cluster_synergies(ours_W, {t: muscles for t in trials})
+    for c in full:
+        best = max(float(c.W_mean @ o.W_mean / np.linalg.norm(c.W_mean) / np.linalg.norm(o.W_mean))
+                   for o in ours.clusters if len(o.members))
+        assert best >= 0.95, best
+
+
+# ---------------------------------------------------------------- tables on hand-built datasets
+@pytest.fixture(scope="module")
+def cohort(tmp_path_factory):
+    root = tmp_path_factory.mktemp("cohort")
+    truth = small_cohort(root / "out")
+    from sitstand_cli.group import run_group
+
+    res = run_group([root / "out"], root / "out" / "group")
+    return root, truth, res
+
+
+def test_tables_hold_the_analytic_values(cohort) -> None:
+    _, truth, res = cohort
+    subj = res.cohort.subjects.set_index("subject")
+    for name, t in truth.items():
+        row = subj.loc[name]
+        assert row["group"] == t["group"] and row["n_repetitions"] == 2
+        assert row["momentum_transfer_s"] == pytest.approx(t["momentum_transfer_s"], rel=1e-9)
+        assert row["trunk_flexion_peak_deg"] == pytest.approx(t["trunk_deg"], rel=1e-9)
+        for j, c in zip(("ankle", "knee", "hip", "lumbar"), TORQUE_PER_KG):
+            assert row[f"{j}_torque_peak_nm_per_kg"] == pytest.approx(c, rel=1e-9)
+            assert row[f"{j}_torque_peak_nm"] == pytest.approx(c * t["mass"], rel=1e-9)
+        assert row["rise_s"] == pytest.approx(t["momentum_transfer_s"] + 1.2, rel=1e-9)
+        assert row["syn_emg_r2"] == pytest.approx(0.95) and row["sim_knee_rms_deg"] == 2.0
+    assert subj.loc["young2", "n_dropped"] == 1 and "window leaves" in subj.loc["young2", "dropped_reasons"]
+    reps = res.cohort.repetitions
+    assert len(reps) == 8 * 2 + 2 and reps["dropped"].sum() == 2
+    assert set(res.cohort.curves["trunk_flexion_deg"].shape) == {8, 101}
+
+
+def test_planted_differences_found_and_synergy_not_shared(cohort) -> None:
+    root, _, res = cohort
+    sc = res.scalars.set_index("outcome")
+    for o in ("momentum_transfer_s", "trunk_flexion_peak_deg"):
+        assert sc.loc[o, "p_t_holm"] < 0.05, sc.loc[o]
+    assert sc.loc["ankle_torque_peak_nm_per_kg", "p_t"] != sc.loc["ankle_torque_peak_nm_per_kg", "p_t"]  # no variance: NaN
+    trunk = [r for r in res.spm if r.curve == "trunk_flexion_deg"][0]
+    assert len(trunk.clusters) == 1 and trunk.clusters[0]["start_pct"] < 20 and trunk.clusters[0]["end_pct"] > 80
+    missing = [c for c in res.clustering.clusters if c.missing]
+    assert len(missing) == 1 and missing[0].missing == ["older1"] and not res.clustering.unassigned
+    out = root / "out" / "group"
+    for name in ("subjects", "repetitions", "statistics", "spm", "curves", "synergy_members", "synergy_W"):
+        assert (out / f"{name}.parquet").is_file() and (out / f"{name}.csv").is_file()
+        assert len(pd.read_parquet(out / f"{name}.parquet")) == len(pd.read_csv(out / f"{name}.csv"))
+    summary = json.loads((out / "group.json").read_text())
+    assert {s["outcome"] for s in summary["significant_after_holm"]} >= {"momentum_transfer_s", "trunk_flexion_peak_deg"}
+
+
+def _golden_view(res) -> dict:
+    cols = ["subject", "group", "n_repetitions", "n_dropped", "momentum_transfer_s", "rise_s", "trunk_flexion_peak_deg",
+            "trunk_flexion_mean_deg", "knee_angle_mean_deg", "mprime_ES_peak", "syn_emg_n"]
+    sc = res.scalars[["outcome", "mean_a", "mean_b", "t", "p_t", "p_t_holm", "p_u", "hedges_g", "rank_biserial"]]
+    sc = sc[sc["outcome"].isin(cols)]
+    return {"subjects": res.cohort.subjects[cols].to_dict(orient="list"),
+            "statistics": sc.set_index("outcome").to_dict(orient="index")}
+
+
+def test_group_tables_match_golden(cohort) -> None:
+    """The small hand-built cohort's tables against tests/golden/group_small.json (regenerate
+    deliberately: python tests/golden/group_golden.py)."""
+    _, _, res = cohort
+    if not GOLDEN.is_file():
+        pytest.fail(f"{GOLDEN} is missing: create it with 'python tests/golden/group_golden.py'")
+    gold = json.loads(GOLDEN.read_text())
+    new = json.loads(json.dumps(_golden_view(res), default=float))
+    assert new["subjects"]["subject"] == gold["subjects"]["subject"]
+    for k, v in gold["subjects"].items():
+        if isinstance(v[0], str):
+            assert new["subjects"][k] == v, k
+        else:
+            assert np.allclose(np.asarray(new["subjects"][k], float), np.asarray(v, float), rtol=1e-9, equal_nan=True), k
+    assert set(new["statistics"]) == set(gold["statistics"])
+    for o, row in gold["statistics"].items():
+        for k, v in row.items():
+            assert np.isclose(new["statistics"][o][k], v, rtol=1e-7, equal_nan=True), (o, k)
+
+
+def test_report_is_self_contained_and_escaped(tmp_path) -> None:
+    evil = '<script>alert("x")</script>'
+    for i in range(3):
+        for g in ("a&b", evil):
+            write_dataset(tmp_path / "out", name=f"{'ab' if g == 'a&b' else 'ev'}{i}", group=g, mass=70.0,
+                          mt_s=[0.42 + 0.01 * i], trunk_deg=50.0 + i + (5 if g == evil else 0),
+                          act={m: 0.3 + 0.01 * i for m in MUSCLES}, seed=i, extra_attrs={"note": evil})
+    from sitstand_cli.group import run_group
+
+    run_group([tmp_path / "out"], tmp_path / "g")
+    html = (tmp_path / "g" / "report.html").read_text()
+    assert "<script>" not in html and "&lt;script&gt;" in html and "a&amp;b" in html
+    assert "http://" not in html and "https://" not in html and html.count("data:image/png;base64,") >= 4
+
+
+def test_errors_are_one_line(tmp_path) -> None:
+    from sitstand_cli.group import run_group
+
+    with pytest.raises(SitstandError, match="no sitstand dataset found"):
+        run_group([tmp_path], tmp_path / "g")
+    write_dataset(tmp_path / "o", name="x1", group="same", mass=70.0, mt_s=[0.4], trunk_deg=50, act={m: 0.3 for m in MUSCLES})
+    write_dataset(tmp_path / "o", name="x2", group="same", mass=70.0, mt_s=[0.4], trunk_deg=51, act={m: 0.3 for m in MUSCLES},
+                  condition="other")
+    with pytest.raises(SitstandError, match="one level only"):
+        run_group([tmp_path / "o"], tmp_path / "g")
+    with pytest.raises(SitstandError, match="no subject has the attribute 'cohort'"):
+        run_group([tmp_path / "o"], tmp_path / "g", by="cohort")
+    with pytest.raises(SitstandError, match="--outcomes: 'nope'"):
+        run_group([tmp_path / "o"], tmp_path / "g", by="condition", outcomes=["nope"])
+
+
+def test_paired_conditions(tmp_path) -> None:
+    from sitstand_cli.group import run_group
+
+    for i in range(4):
+        for cond, add in (("low", 6.0), ("high", 0.0)):
+            write_dataset(tmp_path / "o", name=f"p{i}_{cond}", subject_id=f"p{i}", group="all", condition=cond,
+                          mass=70.0, mt_s=[0.42 + 0.01 * i], trunk_deg=50.0 + 2 * i + add + 0.3 * (i % 2) * add,
+                          act={m: 0.3 + 0.01 * i for m in MUSCLES}, seed=i)
+    res = run_group([tmp_path / "o"], tmp_path / "g", paired_by="condition")
+    row = res.scalars.set_index("outcome").loc["trunk_flexion_peak_deg"]
+    assert row["design"] == "paired" and row["n_a"] == 4
+    assert row["difference"] == pytest.approx(-np.mean([6.0, 7.8, 6.0, 7.8]), rel=1e-9)
+    assert [r.design for r in res.spm][0] == "paired"
+
+
+# ---------------------------------------------------------------- subject attributes
+def _subject_file(tmp_path: Path, extra: str) -> Path:
+    d = tmp_path / "s"
+    d.mkdir(exist_ok=True)
+    (d / "a.csv").write_text("time,EMG\n0,0\n")
+    (d / "subject.toml").write_text(f'format = 1\n[subject]\nid = "s1"\n{extra}\n[[recording]]\nfile = "a.csv"\n'
+                                    '[emg]\nTA = "EMG"\n', encoding="utf-8")
+    return d
+
+
+def test_subject_attributes_are_read_and_checked(tmp_path) -> None:
+    from sitstand_cli.io.subject import load_subject
+
+    s = load_subject(_subject_file(tmp_path, 'group = "older"\ncondition = "low chair"\nage_y = 71\nbmi = 24.5\nfalls = true'))
+    assert s.attributes == {"group": "older", "condition": "low chair", "age_y": 71, "bmi": 24.5, "falls": True}
+    for extra, match in (("group = [1, 2]", "expected a scalar"), ('group = ""', "non-empty one-line string"),
+                         (f'group = "{"x" * 201}"', "at most 200"), ('"bad name" = 1', "not a name"),
+                         ('mvc = 3', "reserved"), ("chair_heigth_m = 0.5", "did you mean chair_height_m"),
+                         ("visit = 2024-01-01", "expected a scalar"), ('group = "a\\nb"', "one-line")):
+        with pytest.raises(SitstandError, match=match):
+            load_subject(_subject_file(tmp_path, extra))
