@@ -28,14 +28,16 @@ ALLOWED = {
     "rises": {"_common", "files"},
     "opencap": {"_common", "files", "markers"},
     "emg_only": {"_common", "drive", "files"},
-    "__init__": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "files", "trials", "rises", "opencap", "emg_only"},
+    "cohort": {"_common", "files"},
+    "__init__": {"_common", "motion", "events", "capacity", "drive", "markers", "design", "files", "trials", "rises", "opencap", "emg_only",
+                 "cohort"},
 }
 
 #: Names imported from sitstand_cli.synth outside the package (tests, benchmarks, scripts, cli.py).
 USED = ("make_subject", "default_lengths", "planted_synergies", "muscle_capacity", "MARKER_LABELS", "MARKER_MAP",
         "MARKER_RATE_HZ", "REF_HEIGHT_M", "SMOOTH_SIGMA_S", "_Rep", "_Smoothed", "_body_chair", "_lab_markers",
         "_lean_com_x", "_place_reachable", "_sagittal_markers", "_seated_hip_x", "_validate_options",
-        "_refine_crossing", "_refine_maximum", "_min_duration_s", "force_rises", "make_chair_subject")
+        "_refine_crossing", "_refine_maximum", "_min_duration_s", "force_rises", "make_chair_subject", "make_cohort")
 
 
 def test_every_room_is_listed():

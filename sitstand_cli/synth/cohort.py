@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import SitstandError
+from sitstand_cli.errors import SitstandError
 from ._common import _output_target
 from .files import _move_into_place, make_subject
 
