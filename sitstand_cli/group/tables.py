@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -100,10 +102,17 @@ def _json(path: Path) -> dict[str, Any] | None:
         raise SitstandError(f"{path}: unreadable JSON ({exc})") from None
 
 
-def _parquet(path: Path, columns: list[str] | None = None) -> pd.DataFrame | None:
+def _parquet(path: Path, columns: list[str] | None = None, prefixes: tuple[str, ...] = ()) -> pd.DataFrame | None:
+    """A Parquet table (None when absent); ``columns`` and the columns starting with ``prefixes``
+    only, when given (the windows hold 50 columns; the group needs a dozen)."""
     if not path.is_file():
         return None
     try:
+        if columns is not None or prefixes:
+            import pyarrow.parquet as pq
+
+            names = pq.read_schema(path).names
+            columns = [c for c in names if c in (columns or ()) or c.startswith(prefixes)] if prefixes else columns
         return pd.read_parquet(path, columns=columns)
     except Exception as exc:  # pyarrow raises several types for a damaged file
         raise SitstandError(f"{path}: unreadable Parquet table ({type(exc).__name__}: {exc})") from None
@@ -118,9 +127,12 @@ def attributes_of(manifest: dict[str, Any]) -> dict[str, Any]:
 
 
 def _normalise(t: np.ndarray, y: np.ndarray, t0: float, t1: float) -> np.ndarray:
-    """y(t) (T, k) resampled onto CURVE_POINTS points from t0 to t1 (linear)."""
-    grid = np.linspace(t0, t1, CURVE_POINTS)
-    return np.stack([np.interp(grid, t, y[:, j]) for j in range(y.shape[1])], axis=1)
+    """y(t) (T, k) resampled onto CURVE_POINTS points from t0 to t1 (linear; t increasing),
+    every column at once (as np.interp: the end values outside t)."""
+    grid = np.clip(np.linspace(t0, t1, CURVE_POINTS), t[0], t[-1])
+    i = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(t) - 2)
+    w = ((grid - t[i]) / (t[i + 1] - t[i]))[:, None]
+    return y[i] * (1.0 - w) + y[i + 1] * w
 
 
 def _model_names(manifest: dict[str, Any]) -> dict[str, str]:
@@ -162,7 +174,8 @@ def read_subject(dataset: Path) -> SubjectData:
         reps[name] = reps[name] * np.nan_to_num(scale, nan=1.0)  # grid time → real time (cycles, issue 20)
 
     curves_per_rep: dict[int, dict[str, np.ndarray]] = {}
-    fine = _parquet(dataset / "phases" / "windows_fine.parquet")
+    fine = _parquet(dataset / "phases" / "windows_fine.parquet",
+                    ["rep_id", "time", "q_4"] + [f"theta_{k}" for k in range(1, 5)], ("emg_",))
     model = _model_names(manifest)
     if fine is not None:
         theta = [f"theta_{k}" for k in range(1, 5)]
@@ -185,8 +198,8 @@ def read_subject(dataset: Path) -> SubjectData:
     else:
         notes.append("no phases/windows_fine.parquet: no angle or EMG curves")
 
-    tq = _parquet(dataset / "invdyn" / "torques.parquet")
-    act = _parquet(dataset / "invdyn" / "activations.parquet")
+    tq = _parquet(dataset / "invdyn" / "torques.parquet", ["rep_id", "time"] + [f"T_JNT_{k}" for k in range(1, 5)])
+    act = _parquet(dataset / "invdyn" / "activations.parquet", ["rep_id", "time"], ("act_",))
     if tq is not None:
         if not (tq["rep_id"] >= 0).any():
             notes.append("invdyn has no per-repetition rows: torques and m' from the average only")
@@ -366,11 +379,19 @@ def collect(datasets: list[Path]) -> Cohort:
     syn: dict[str, dict[str, SubjectSynergies]] = {}
     notes: dict[str, list[str]] = {}
     attributes: set[str] = set()
-    for ds in datasets:
+    def read(ds: Path) -> SubjectData | str:
         try:
-            s = read_subject(ds)
+            return read_subject(ds)
         except SitstandError as exc:
-            excluded.append((Path(ds).name, str(exc)))
+            return str(exc)
+
+    # a few datasets read at once (Parquet reads release the GIL); each result is already reduced to
+    # its rows, curves and synergies (the windows are dropped in read_subject): memory holds the tables
+    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool:
+        results = list(pool.map(read, datasets))
+    for ds, s in zip(datasets, results):
+        if isinstance(s, str):
+            excluded.append((Path(ds).name, s))
             continue
         reps.append(s.repetitions)
         rows.append(s.row)
