@@ -322,3 +322,50 @@ def test_subject_attributes_are_read_and_checked(tmp_path) -> None:
                          ("visit = 2024-01-01", "expected a scalar"), ('group = "a\\nb"', "one-line")):
         with pytest.raises(SitstandError, match=match):
             load_subject(_subject_file(tmp_path, extra))
+
+
+# ---------------------------------------------------------------- CLI and synth --cohort
+def test_group_cli_prints_the_summary_and_one_line_errors(cohort, tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from sitstand_cli.cli import app
+
+    root, _, _ = cohort
+    runner = CliRunner()
+    r = runner.invoke(app, ["group", str(root / "out"), "--out", str(tmp_path / "g"), "--no-report",
+                            "--outcomes", "momentum_transfer_s,trunk_flexion_peak_deg"])
+    assert r.exit_code == 0, r.output
+    assert "group: 8 subject(s) by group (older 4, young 4)" in r.output
+    assert "scalars: 2 comparison(s), 2 with Holm-corrected p < 0.05" in r.output
+    assert "not in older1" in r.output and not (tmp_path / "g" / "report.html").exists()
+    r = runner.invoke(app, ["group", str(root / "out"), "--out", str(tmp_path / "g"), "--by", "nothing"])
+    assert r.exit_code == 1 and "no subject has the attribute 'nothing'" in r.output
+    assert len([ln for ln in r.output.splitlines() if ln.strip()]) == 1
+
+
+def test_cohort_options_are_checked_and_the_plant_is_drawn(tmp_path) -> None:
+    import json as _json
+
+    from sitstand_cli.synth import make_cohort, make_subject
+
+    for kw, match in (({"effect": "big"}, "expected 'planted' or 'null'"), ({"per_group": 1}, "per_group"),
+                      ({"repetitions": 0}, "repetitions")):
+        with pytest.raises(SitstandError, match=match):
+            make_cohort(tmp_path / "c", **kw)
+    assert not (tmp_path / "c").exists()
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("")
+    with pytest.raises(SitstandError, match="not empty"):
+        make_cohort(tmp_path / "full")
+    with pytest.raises(SitstandError, match="momentum_transfer_s"):
+        make_subject(tmp_path / "s0", momentum_transfer_s=(0.9, 0.0))
+    with pytest.raises(SitstandError, match="trunk_lean_deg"):
+        make_subject(tmp_path / "s0", trunk_lean_deg=40)
+    make_subject(tmp_path / "s1", recordings=1, repetitions=1, check_muscles=False, momentum_transfer_s=(0.5, 0.0),
+                 attributes={"group": "test", "age_y": 30})
+    truth = _json.loads((tmp_path / "s1" / "truth.json").read_text())
+    ph = truth["recordings"][0]["phase_window_s"][0]
+    assert ph[2] - ph[1] == pytest.approx(0.5, abs=1e-5) and ph[3] - ph[2] >= 0.4 - 1e-6
+    from sitstand_cli.io.subject import load_subject
+
+    assert load_subject(tmp_path / "s1").attributes == {"group": "test", "age_y": 30}
