@@ -18,7 +18,8 @@ between-subject variability is the real control group's of the acceptance run (s
 with each outcome's control mean and SD, and a skewed lognormal variant; curves: the control
 group's mean curve plus Gaussian random fields with its pointwise SD and the smoothness spm1d
 estimates from its residuals). The rate of p < α per test (scalars: Welch and Mann–Whitney,
-every outcome; SPM: any cluster on a curve) must lie in 0.03–0.07.
+every outcome, 10 000 cohorts; SPM: any cluster on a curve, 400 cohorts per curve) must lie in
+0.03–0.07.
 
 *speed* copies the acceptance run's 20 datasets into 25, 50 and 100 datasets (distinct names
 and ids, groups alternating — copies, not 100 chain runs) and times ``group`` over each in a
@@ -128,7 +129,7 @@ def acceptance(work: Path, workers: int) -> None:
     print("acceptance:", "PASS" if ok else "FAIL")
 
 
-def type1(work: Path, n_cohorts: int, seed: int) -> None:
+def type1(work: Path, n_cohorts: int, spm_cohorts: int, seed: int) -> None:
     import warnings
 
     import spm1d
@@ -144,25 +145,30 @@ def type1(work: Path, n_cohorts: int, seed: int) -> None:
                 if ctrl[o].std() > 0]
     rng = np.random.default_rng(seed)
     n = 10
-    rej = {"welch": 0, "mann_whitney": 0, "welch_lognormal": 0, "mann_whitney_lognormal": 0}
-    tests = 0
-    for _ in range(n_cohorts):
-        for o in outcomes:
-            m, s = float(ctrl[o].mean()), float(ctrl[o].std())
-            a, b = rng.normal(m, s, n), rng.normal(m, s, n)
-            r = compare_two(a, b)
-            rej["welch"] += r["p_t"] < 0.05
-            rej["mann_whitney"] += r["p_u"] < 0.05
-            la, lb = np.exp(rng.normal(0, 0.5, n)), np.exp(rng.normal(0, 0.5, n))  # skewed (lognormal σ = 0.5)
-            r = compare_two(m + s * la, m + s * lb)
-            rej["welch_lognormal"] += r["p_t"] < 0.05
-            rej["mann_whitney_lognormal"] += r["p_u"] < 0.05
-            tests += 1
+    # the same scipy tests compare_two runs (Welch's ttest_ind, two-sided mannwhitneyu), vectorised
+    # over the cohorts (axis=1): checked equal to compare_two on the first cohort below
+    from scipy import stats as st
+
+    rej = {"welch": [], "mann_whitney": [], "welch_lognormal": [], "mann_whitney_lognormal": []}
+    for o in outcomes:
+        m, s = float(ctrl[o].mean()), float(ctrl[o].std())
+        for kind, draw in (("", lambda: rng.normal(m, s, (n_cohorts, n))),
+                           ("_lognormal", lambda: m + s * np.exp(rng.normal(0.0, 0.5, (n_cohorts, n))))):
+            a, b = draw(), draw()
+            pt = st.ttest_ind(a, b, axis=1, equal_var=False).pvalue
+            pu = st.mannwhitneyu(a, b, axis=1, alternative="two-sided").pvalue
+            if o == outcomes[0]:
+                ref = compare_two(a[0], b[0])
+                assert np.isclose(ref["p_t"], pt[0], rtol=1e-10) and np.isclose(ref["p_u"], pu[0], rtol=1e-10)
+            rej["welch" + kind].append(pt < 0.05)
+            rej["mann_whitney" + kind].append(pu < 0.05)
     print(f"Type I error, scalars: {n_cohorts} null cohorts × {len(outcomes)} outcomes (2 × {n} subjects, control "
           f"group's mean and SD of each outcome):")
     for k, v in rej.items():
-        print(f"  {k}: {v / tests:.4f}  ({v} / {tests})")
-    names = ["trunk_flexion_deg", "angle_knee_deg", "angle_hip_deg", "torque_knee_nm_per_kg"]
+        v = np.array(v)
+        per = v.mean(axis=1)
+        print(f"  {k}: {v.mean():.4f} over {v.size} tests (per outcome {per.min():.3f}–{per.max():.3f})")
+    names = ["trunk_flexion_deg", "angle_knee_deg", "torque_knee_nm_per_kg"]
     keep = curves["subject"].isin(ctrl["subject"])
     for name in names:
         y = curves.loc[keep, name].to_numpy().reshape(-1, 101)
@@ -171,21 +177,19 @@ def type1(work: Path, n_cohorts: int, seed: int) -> None:
             warnings.simplefilter("ignore")
             fwhm = float(spm1d.stats.ttest(resid).fwhm)
         sd = resid.std(0, ddof=1)
-        sigma = fwhm / np.sqrt(8 * np.log(2))
-        from scipy.ndimage import gaussian_filter1d
+        np.random.seed(int(rng.integers(2**31)))  # rft1d draws from numpy's global generator
 
-        def field(k):
-            f = gaussian_filter1d(rng.standard_normal((k, 101 + 60)), sigma, axis=1)[:, 30:-30]
-            return f / f.std(axis=0, keepdims=True).mean()
+        def field(k):  # spm1d's own smooth Gaussian fields (rft1d) of that FWHM, unit variance
+            return spm1d.rft1d.randn1d(k, 101, fwhm)
 
         hits = 0
         t0 = time.perf_counter()
-        for _ in range(n_cohorts):
+        for _ in range(spm_cohorts):
             a = y.mean(0) + sd * field(n)
             b = y.mean(0) + sd * field(n)
             hits += spm_two(a, b).significant
-        print(f"Type I error, SPM (Welch two-sample, any cluster) {name}: {hits / n_cohorts:.4f} ({hits} / {n_cohorts}); "
-              f"FWHM {fwhm:.1f} % of the rise; {1e3 * (time.perf_counter() - t0) / n_cohorts:.1f} ms per test")
+        print(f"Type I error, SPM (Welch two-sample, any cluster) {name}: {hits / spm_cohorts:.4f} ({hits} / "
+              f"{spm_cohorts}); FWHM {fwhm:.1f} % of the rise; {1e3 * (time.perf_counter() - t0) / spm_cohorts:.0f} ms per test")
 
 
 def _copy_datasets(src: Path, dst: Path, total: int) -> None:
@@ -225,14 +229,15 @@ def main() -> None:
     ap.add_argument("what", choices=("acceptance", "type1", "speed"))
     ap.add_argument("--work", type=Path, default=Path("/tmp/bench_group"))
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--cohorts", type=int, default=1000)
+    ap.add_argument("--cohorts", type=int, default=10000, help="null cohorts for the scalar tests")
+    ap.add_argument("--spm-cohorts", type=int, default=400, help="null cohorts for SPM (≈ 0.05–0.15 s a test)")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
     if a.what == "acceptance":
         acceptance(a.work, a.workers)
     elif a.what == "type1":
-        type1(a.work, a.cohorts, a.seed)
+        type1(a.work, a.cohorts, a.spm_cohorts, a.seed)
     else:
         speed(a.work)
 

@@ -369,3 +369,19 @@ def test_cohort_options_are_checked_and_the_plant_is_drawn(tmp_path) -> None:
     from sitstand_cli.io.subject import load_subject
 
     assert load_subject(tmp_path / "s1").attributes == {"group": "test", "age_y": 30}
+
+
+def test_group_imports_only_its_map() -> None:
+    """docs/CONVENTIONS.md's row for group/: errors and report._common only (besides itself)."""
+    import ast
+
+    import sitstand_cli.group as grp
+
+    for path in Path(grp.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 2:
+                assert node.module in ("errors", "report._common"), (path.name, node.module)
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                names = [a.name for a in node.names] + [getattr(node, "module", None) or ""]
+                assert not any(n.split(".")[0] in ("typer", "rich") for n in names), path.name
+                assert not any(n.startswith("sitstand_cli") for n in names), (path.name, names)
