@@ -26,7 +26,7 @@ from .tables import JOINTS
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1180px;margin:1.5em auto;padding:0 1em;color:#222}
 h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.6em}
-table{border-collapse:collapse;font-size:.82em;margin:.6em 0}th,td{border:1px solid #ddd;padding:.2em .45em;text-align:right}
+table{border-collapse:collapse;font-size:.82em;margin:.6em 0}th,td{border:1px solid #ddd;padding:.2em .45em;text-align:right;white-space:nowrap}
 th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}.sig{background:#fff3cd}
 figure{margin:.8em 0}figure img{max-width:100%}figcaption{font-size:.85em;color:#555}.na{color:#777}
 .scroll{overflow-x:auto}
@@ -184,7 +184,8 @@ def _synergy_section(result, source: str) -> str:
                          "shared muscles) and mean activation coefficient C ± SD over the synergy window."))
         fig = Figure(figsize=(5.5, 4.8))
         ax = fig.add_subplot(1, 1, 1)
-        im = ax.imshow(cl.similarity, vmin=0, vmax=1, cmap="viridis")
+        low = float(np.nanmin(cl.similarity)) if np.isfinite(cl.similarity).any() else 0.0
+        im = ax.imshow(cl.similarity, vmin=max(0.0, math.floor(low * 10) / 10), vmax=1, cmap="viridis")
         ticks = np.arange(len(cl.subjects))
         if len(cl.subjects) <= 40:
             ax.set_xticks(ticks, cl.subjects, rotation=90, fontsize=6)
