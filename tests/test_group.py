@@ -385,3 +385,23 @@ def test_group_imports_only_its_map() -> None:
                 names = [a.name for a in node.names] + [getattr(node, "module", None) or ""]
                 assert not any(n.split(".")[0] in ("typer", "rich") for n in names), path.name
                 assert not any(n.startswith("sitstand_cli") for n in names), (path.name, names)
+
+
+def test_a_subject_without_invdyn_keeps_its_angles_and_is_left_out_of_the_torques(tmp_path) -> None:
+    import shutil as _shutil
+
+    from sitstand_cli.group import run_group
+
+    truth = small_cohort(tmp_path / "out", per_group=4)
+    _shutil.rmtree(tmp_path / "out" / "young3" / "invdyn")
+    res = run_group([tmp_path / "out"], tmp_path / "g", report=False)
+    subj = res.cohort.subjects.set_index("subject")
+    assert math.isnan(subj.loc["young3", "knee_torque_peak_nm_per_kg"])
+    assert subj.loc["young3", "trunk_flexion_peak_deg"] == pytest.approx(truth["young3"]["trunk_deg"], rel=1e-9)
+    assert "no invdyn outputs" in "; ".join(res.cohort.notes["young3"])
+    row = res.scalars.set_index("outcome").loc["knee_torque_mean_nm_per_kg"]
+    assert (row["n_a"], row["n_b"]) == (4, 3)  # older, young
+    spm = {r.curve: r for r in res.spm}
+    assert (spm["torque_knee_nm_per_kg"].n_a, spm["torque_knee_nm_per_kg"].n_b) == (4, 3)
+    assert (spm["trunk_flexion_deg"].n_a, spm["trunk_flexion_deg"].n_b) == (4, 4)
+    assert np.isnan(res.cohort.curves["torque_knee_nm_per_kg"][list(subj.index).index("young3")]).all()

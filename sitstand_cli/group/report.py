@@ -70,6 +70,7 @@ def _curve_figures(result, curves: list[tuple[str, str, str]]) -> str:
             y = result.cohort.curves[name]
             for i, lv in enumerate(levels):
                 rows = y[subjects[key].astype(str).to_numpy() == lv]
+                rows = rows[np.isfinite(rows).all(axis=1)]  # the subjects that have this curve
                 if not len(rows):
                     continue
                 m, s = rows.mean(0), (rows.std(0, ddof=1) if len(rows) > 1 else np.zeros(len(x)))

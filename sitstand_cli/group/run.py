@@ -116,6 +116,10 @@ def run_group(inputs: list[Path], out: Path, *, by: str = "group", paired_by: st
     clustering = None
     src = cohort.synergies.get(synergy_source, {})
     src = {s: v for s, v in src.items() if s in set(subjects["subject"])}
+    lacking = sorted(set(subjects["subject"]) - set(src))
+    if lacking and len(src) >= 2:
+        notes.append(f"synergy clustering ({synergy_source}): {len(lacking)} subject(s) without synergies/"
+                     f"{synergy_source} left out: {', '.join(lacking[:10])}{' …' if len(lacking) > 10 else ''}")
     if len(src) >= 2:
         try:
             grid = next(iter(src.values())).C.shape[1]

@@ -50,10 +50,16 @@ def spm_two(a: np.ndarray, b: np.ndarray, *, alpha: float = 0.05, paired: bool =
             level_a: str = "a", level_b: str = "b") -> SpmResult:
     """SPM{t} of the curves ``a`` (n_a × Q) against ``b`` (n_b × Q): Welch two-sample, or paired
     (rows matched). Needs ≥ 3 subjects a side (2 paired); fewer, or a curve without variance,
-    gives no test (``note`` says why)."""
+    gives no test (``note`` says why). Rows with a NaN (a subject without this curve) are left out
+    (paired: the pair)."""
     import spm1d
 
     a, b = np.asarray(a, float), np.asarray(b, float)
+    if paired:  # pairs where both subjects have the curve
+        ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
+        a, b = a[ok], b[ok]
+    else:  # the subjects that have the curve
+        a, b = a[np.isfinite(a).all(axis=1)], b[np.isfinite(b).all(axis=1)]
     q = a.shape[1]
     res = SpmResult(curve, level_a, level_b, "paired" if paired else "independent", len(a), len(b),
                     np.full(q, math.nan), math.nan, [], a.mean(0) if len(a) else None,

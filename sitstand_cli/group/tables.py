@@ -358,8 +358,8 @@ def _simulate_row(dataset: Path) -> dict[str, Any]:
 @dataclass
 class Cohort:
     """The cohort's tables: repetitions (subject × repetition), subjects (one row each), curves
-    (name -> subjects × CURVE_POINTS, rows in ``subjects`` order; only curves every included
-    subject has), synergies per subject, and the datasets excluded with their reasons."""
+    (name -> subjects × CURVE_POINTS, rows in ``subjects`` order; NaN rows for subjects without
+    that curve), synergies per subject, and the datasets excluded with their reasons."""
 
     repetitions: pd.DataFrame
     subjects: pd.DataFrame
@@ -374,11 +374,11 @@ def collect(datasets: list[Path]) -> Cohort:
     """Read every dataset one at a time (:func:`read_subject`); a dataset that cannot be read is
     excluded with its reason (never the whole cohort)."""
     reps, rows, excluded = [], [], []
-    curves: dict[str, list[np.ndarray]] = {}
-    have: list[set[str]] = []
+    have: list[dict[str, np.ndarray]] = []
     syn: dict[str, dict[str, SubjectSynergies]] = {}
     notes: dict[str, list[str]] = {}
     attributes: set[str] = set()
+
     def read(ds: Path) -> SubjectData | str:
         try:
             return read_subject(ds)
@@ -396,18 +396,19 @@ def collect(datasets: list[Path]) -> Cohort:
         reps.append(s.repetitions)
         rows.append(s.row)
         attributes |= set(s.attributes)
-        have.append(set(s.curves))
-        for n, v in s.curves.items():
-            curves.setdefault(n, []).append(v)
+        have.append(s.curves)
         for src, v in s.synergies.items():
             syn.setdefault(src, {})[s.name] = v
         if s.notes:
             notes[s.name] = s.notes
     if not rows:
         raise SitstandError("no dataset could be read: " + "; ".join(f"{n}: {r}" for n, r in excluded[:3]))
-    common = set.intersection(*have) if have else set()
+    # every curve any subject has; a subject without it has a NaN row (SPM and the figures use the
+    # subjects that have it, and say how many)
+    names = sorted({n for c in have for n in c})
+    nan = np.full(CURVE_POINTS, np.nan)
     return Cohort(
         repetitions=pd.concat(reps, ignore_index=True, sort=False),
         subjects=pd.DataFrame(rows),
-        curves={n: np.stack(v) for n, v in sorted(curves.items()) if n in common},
+        curves={n: np.stack([c.get(n, nan) for c in have]) for n in names},
         synergies=syn, excluded=excluded, notes=notes, attributes=attributes)
