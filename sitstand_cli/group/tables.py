@@ -215,8 +215,7 @@ def read_subject(dataset: Path) -> SubjectData:
                     continue
                 t0, t1 = float(rows["phase1_s"].mean()), float(rows["phase4_s"].mean())
                 y = _normalise(w["time"].to_numpy(float), w[cols].to_numpy(float), t0, t1)
-                key = rid if rid >= 0 else -1
-                c = curves_per_rep.setdefault(key, {}) if key >= 0 else curves_per_rep.setdefault(-1, {})
+                c = curves_per_rep.setdefault(max(rid, -1), {})  # -1: invdyn's average of the repetitions
                 if kind == "torque":
                     for i, j in enumerate(JOINTS):
                         c[f"torque_{j}_nm"] = y[:, i]
