@@ -372,7 +372,7 @@ def test_cohort_options_are_checked_and_the_plant_is_drawn(tmp_path) -> None:
 
 
 def test_group_imports_only_its_map() -> None:
-    """docs/CONVENTIONS.md's row for group/: errors and report._common only (besides itself)."""
+    """docs/CONVENTIONS.md's row for group/: errors, subject_view and report._common only (besides itself)."""
     import ast
 
     import sitstand_cli.group as grp
@@ -380,7 +380,7 @@ def test_group_imports_only_its_map() -> None:
     for path in Path(grp.__file__).parent.glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.level == 2:
-                assert node.module in ("errors", "report._common"), (path.name, node.module)
+                assert node.module in ("errors", "subject_view", "report._common"), (path.name, node.module)
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 names = [a.name for a in node.names] + [getattr(node, "module", None) or ""]
                 assert not any(n.split(".")[0] in ("typer", "rich") for n in names), path.name

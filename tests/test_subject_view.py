@@ -1,4 +1,4 @@
-"""The typed subject view of a dataset (sitstand_cli/steps/subject.py): the manifest's subject
+"""The typed subject view of a dataset (sitstand_cli/subject_view.py): the manifest's subject
 table read once, its documented defaults applied in that one place."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import dataclasses
 import pytest
 
 from sitstand_cli.model.skeleton import ChairParams
-from sitstand_cli.steps.subject import DEFAULT_CHAIR_HEIGHT_M, DEFAULT_SEX, Subject
+from sitstand_cli.subject_view import DEFAULT_CHAIR_HEIGHT_M, DEFAULT_SEX, Subject
 
 #: what ingest stores (steps/ingest.py) for a subject file with a body, plus the cohort keys (issue 24)
 TABLE = {"id": "p07", "body_mass_kg": 64, "height_m": 1.62, "sex": "female", "chair_height_m": 0.47,

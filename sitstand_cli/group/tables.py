@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import SitstandError
+from ..subject_view import Subject
 
 #: Points of a time-normalised curve: 0, 1, …, 100 % of the rise (phase 1 start → phase 4 start).
 CURVE_POINTS = 101
@@ -29,9 +30,6 @@ CURVE_POINTS = 101
 JOINTS = ("ankle", "knee", "hip", "lumbar")
 #: The synergy analyses of a dataset (synergies/<source>/).
 SYNERGY_SOURCES = ("emg", "invdyn", "invdyn_strength")
-#: Keys of the manifest's subject entry that are the subject's record, not attributes.
-_SUBJECT_RECORD = {"id", "body_mass_kg", "height_m", "sex", "chair_height_m", "source_folder", "mvc", "landmark_map",
-                   "emg_map", "force_map", "force_platforms", "emg_muscles", "emg_model_map"}
 _PHASES = ("phase1_s", "phase2_s", "phase3_s", "phase4_s")
 
 
@@ -119,11 +117,13 @@ def _parquet(path: Path, columns: list[str] | None = None, prefixes: tuple[str, 
 
 
 def attributes_of(manifest: dict[str, Any]) -> dict[str, Any]:
-    """The subject attributes a manifest holds (group, condition, …; scalars only) and the body."""
-    subj = manifest.get("subject") or {}
-    out = {k: subj.get(k) for k in ("body_mass_kg", "height_m", "sex")}
-    out |= {k: v for k, v in subj.items() if k not in _SUBJECT_RECORD and (v is None or isinstance(v, (str, int, float, bool)))}
-    return out
+    """The body and the subject attributes of a manifest (group, condition, age_y …), read through
+    the steps' typed subject view; the sex as the subject file gave it (None when it did not: the
+    tables do not show the model's default as a recorded sex)."""
+    subject = Subject.from_manifest(manifest)
+    out: dict[str, Any] = {"body_mass_kg": subject.mass_kg, "height_m": subject.height_m, "sex": subject.sex_recorded}
+    out |= {k: v for k, v in (("group", subject.group), ("condition", subject.condition)) if v is not None}
+    return out | dict(subject.attributes)
 
 
 def _normalise(t: np.ndarray, y: np.ndarray, t0: float, t1: float) -> np.ndarray:

@@ -18,7 +18,7 @@ from __future__ import annotations
 from . import filter, ingest, invdyn, phases, report, simulate, synergies
 from ._common import StepResult, StepSpec, _override, emg_model_map, emg_muscles, load_config, synergy_step
 from ._runner import StepRun, UndeclaredInput
-from .subject import Subject
+from ..subject_view import Subject
 from .filter import FilterParams, run_filter
 from .ingest import IngestResult, ingest_file, ingest_subject
 from .invdyn import InvdynParams, run_invdyn

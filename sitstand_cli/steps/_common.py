@@ -18,7 +18,7 @@ from ..guard import load_config_file
 from ..io.store import step_entry
 from ..params import allows_none, check_params, declarations
 from ._runner import StepResult, StepRun  # noqa: F401  (StepResult: the steps import it from here)
-from .subject import Subject
+from ..subject_view import Subject
 
 #: Joint viscosity B, N·m·s/rad (invdyn's and simulate's ``viscosity_nms_per_rad``): 0 (the
 #: paper) to 100, ten times SPEC §9's 10; measured joint viscosities are below 10, and more makes

@@ -20,7 +20,7 @@ manifest, checks the subject's body (``StepSpec.needs_body``) and the earlier st
   :class:`StepResult`.
 
 Leaving the ``with`` block without ``commit`` (an error) deletes what was staged: the dataset
-is as it was. ``run.subject`` is the typed subject view (:class:`~sitstand_cli.steps.subject.Subject`).
+is as it was. ``run.subject`` is the typed subject view (:class:`~sitstand_cli.subject_view.Subject`).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ import numpy as np
 from ..errors import SitstandError
 from ..io.store import (Staging, load_manifest, producer, read_arrays, record_step, sha256_file, step_entry,
                         step_is_current, verify_inputs)
-from .subject import Subject
+from ..subject_view import Subject
 
 
 @dataclass

@@ -20,7 +20,7 @@ from ..io.quality import fill_short_gaps
 from ..params import param
 from ._common import StepResult, StepSpec, _override, _stream_path
 from ._runner import StepRun
-from .subject import Subject
+from ..subject_view import Subject
 
 
 # -- filter -----------------------------------------------------------------------------------

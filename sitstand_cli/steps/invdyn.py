@@ -19,7 +19,7 @@ from ..io.store import step_entry
 from ._common import (VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _muscles, _override, _segments, _viscosity_scale,
                       _window_arrays, emg_model_map, emg_muscles)
 from ._runner import StepRun
-from .subject import DEFAULT_CHAIR_HEIGHT_M, Subject
+from ..subject_view import DEFAULT_CHAIR_HEIGHT_M, Subject
 
 
 # -- invdyn -----------------------------------------------------------------------------------

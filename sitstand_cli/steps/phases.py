@@ -18,7 +18,7 @@ from ..signals.anatomical import ANATOMICAL_ZERO_MODES
 from ..signals.seatoff import DEFAULT_EVENT_PATTERN, SEAT_OFF_SOURCES
 from ._common import StepResult, StepSpec, _override, _stream_path, emg_muscles
 from ._runner import DatasetFiles, StepRun, files_of
-from .subject import DEFAULT_SEX
+from ..subject_view import DEFAULT_SEX
 
 
 # -- segment-phases ------------------------------------------------------------------------

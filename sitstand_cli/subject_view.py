@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
-from ..model.skeleton import ChairParams
+from .model.skeleton import ChairParams
 
 #: SPEC §6's chair height above the ankle joint, m (the sample subject's chair).
 DEFAULT_CHAIR_HEIGHT_M: float = ChairParams().height_m
