@@ -157,16 +157,86 @@ def test_scalar_optimum_is_the_triple_root() -> None:
         assert r == pytest.approx(s[i], rel=1e-3)
 
 
-def test_design_reaches_the_known_optimum_of_decoupled_pendulums() -> None:
-    """Four independent damped delayed pendulums (the axis start ignores the damping, so it does
-    not start at the optimum): the best worst root is the triple root of the most unstable axis,
-    and the design reaches it to 0.02 s^-1 and does not beat it."""
+def _params(d) -> np.ndarray:
+    kq = np.diag(d.Kq)
+    return np.log(np.concatenate([kq, np.diag(d.Kdq) / kq]))
+
+
+def _smoothed_by_lyapunov(lin, p, level):
+    """The smoothed spectral abscissa built independently: each posture's delay-line matrix,
+    scipy's Lyapunov solver for the state's transient energy tr(Eᵀ P(s) E), Brent's root of
+    Σ_p tr = level × P right of the rightmost root."""
+    from scipy.linalg import solve_continuous_lyapunov
+    from scipy.optimize import brentq
+
+    Kq, Kdq = np.diag(np.exp(p[:4])), np.diag(np.exp(p[:4] + p[4:]))
+    big, _ = gd._line_matrix(lin.A, lin.Bu, gd.feedback_matrix(Kq, Kdq), 0.1, 6)
+    E = np.zeros((big.shape[-1], 8))
+    E[:8] = np.eye(8)
+    alpha = np.linalg.eigvals(big).real.max()
+
+    def energy(s):
+        return sum(np.trace(E.T @ solve_continuous_lyapunov(m - s * np.eye(m.shape[0]), -E @ E.T) @ E)
+                   for m in big) - level * big.shape[0]
+
+    return brentq(energy, alpha + 1e-9, alpha + 100.0, xtol=1e-14, rtol=1e-15), alpha
+
+
+def test_smoothed_abscissa_against_lyapunov_solutions(body) -> None:
+    """α̃ and its gradient: the eigenvector formula against scipy's Lyapunov solver (value, to
+    1e-9 1/s) and against central differences of itself (gradient); α̃ lies right of α and
+    approaches it as the level grows (Vanbiervliet et al. 2009)."""
+    seg, mp, act = body
+    lin = gd.linearise(np.stack([STAND, NEAR_STAND]), np.zeros((2, 4)), act, seg, mp, 10.0)
+    p = np.log(np.array([400.0, 300.0, 150.0, 150.0, 0.1, 0.09, 0.12, 0.1]))
+    gaps = []
+    for level in (100.0, 1000.0, 10000.0):
+        s, g, alpha = gd._smoothed_abscissa(lin, p, "generalised", 0.1, 6, level)
+        ref, ref_alpha = _smoothed_by_lyapunov(lin, p, level)
+        assert s == pytest.approx(ref, abs=1e-9) and alpha == pytest.approx(ref_alpha, abs=1e-9)
+        gaps.append(s - alpha)
+    assert 0.0 < gaps[2] < gaps[1] < gaps[0]
+    s, g, _ = gd._smoothed_abscissa(lin, p, "generalised", 0.1, 6, 1000.0)
+    h = 1e-6
+    num = [(gd._smoothed_abscissa(lin, p + h * e, "generalised", 0.1, 6, 1000.0)[0]
+            - gd._smoothed_abscissa(lin, p - h * e, "generalised", 0.1, 6, 1000.0)[0]) / (2 * h) for e in np.eye(8)]
+    np.testing.assert_allclose(g, num, rtol=1e-5, atol=1e-7 * np.abs(g).max())
+
+
+def test_design_on_decoupled_pendulums_is_the_smoothed_optimum() -> None:
+    """Four independent damped delayed pendulums (the axis start ignores the damping): the
+    design cannot beat the triple root of the most unstable axis (the minimax of the worst
+    root, −4.756 1/s), stays within 1 1/s of it, and is a stationary point of the smoothed
+    abscissa that is lower there than at the triple root's gains (which the final stage leaves:
+    coalesced roots carry a large transient)."""
     a2, inertia, c = np.array([40.0, 25.0, 12.0, 5.0]), np.array([60.0, 20.0, 8.0, 3.0]), np.array([0.5, 1.0, 2.0, 3.0])
     s, kp, kd = _damped_triple_root(a2, c, 0.1)            # axis 0: s = -4.756 s^-1
-    d = gd.design_from_linearisation(_decoupled(a2, inertia, c))
-    assert s.max() - 2e-3 <= d.worst_root <= s.max() + 0.02, (d.worst_root, s.max())
-    assert d.Kq[0, 0] == pytest.approx(kp[0] * inertia[0], rel=0.05)
-    assert d.Kdq[0, 0] == pytest.approx(kd[0] * inertia[0], rel=0.05)
+    lin = _decoupled(a2, inertia, c)
+    d = gd.design_from_linearisation(lin)
+    assert s.max() - 2e-3 <= d.worst_root <= s.max() + 1.0, (d.worst_root, s.max())
+    a_d, g_d, _ = gd._smoothed_abscissa(lin, _params(d), "generalised", 0.1, 6, gd.SMOOTH_LEVEL_S)
+    free = _params(d)[4:] > np.log(gd.MIN_VELOCITY_TIME_S) + 1e-9
+    assert np.abs(g_d[np.concatenate([np.ones(4, bool), free])]).max() < 1e-6
+    triple = np.log(np.concatenate([kp * inertia, np.maximum(kd / kp, gd.MIN_VELOCITY_TIME_S)]))
+    assert a_d < gd._smoothed_abscissa(lin, triple, "generalised", 0.1, 6, gd.SMOOTH_LEVEL_S)[0]
+
+
+def test_design_is_reproducible_for_perturbed_inputs_and_threads(body) -> None:
+    """Issue 21 item 3: the inputs perturbed by 1e-12 (relative) and 1 against 2 threads give
+    gains within 1e-6 (relative) and the same worst root to 1e-6 1/s (a Table 1 body with the
+    muscles at 4 postures of the rise; the minimax polish this replaces moved 1 % here)."""
+    seg, mp, act = body
+    postures = np.stack([STAND, NEAR_STAND, 0.5 * (STAND + NEAR_STAND), 0.25 * STAND + 0.75 * NEAR_STAND])
+    rng = np.random.default_rng(5)
+    runs = []
+    for pert, threads in ((0.0, 1), (1e-12, 2), (-1e-12, 1)):
+        f = lambda x: np.asarray(x, float) * (1.0 + pert * rng.uniform(0.5, 1.0, np.shape(x)))  # noqa: E731
+        runs.append(gd.design_gains(f(postures), np.zeros((4, 4)), f(act), seg, mp, 10.0 * (1 + pert), threads=threads))
+    ref = np.concatenate([np.diag(runs[0].Kq), np.diag(runs[0].Kdq)])
+    for d in runs[1:]:
+        np.testing.assert_allclose(np.concatenate([np.diag(d.Kq), np.diag(d.Kdq)]), ref, rtol=1e-6)
+        assert d.worst_root == pytest.approx(runs[0].worst_root, abs=1e-6)
+    assert runs[0].worst_root < -0.2
 
 
 def test_designed_worst_root_equals_an_independent_recomputation(body) -> None:

@@ -16,11 +16,12 @@ computed by a pseudospectral (Chebyshev collocation) discretisation of the state
 converge spectrally in N. :func:`sampled_abscissa` gives the exact growth rate of the sampled
 loop the simulator integrates (zero-order hold on the step grid, delay D steps) for checks.
 
-:func:`design_gains` chooses the gains that minimise the worst rightmost root over postures
+:func:`design_gains` chooses the gains that push the rightmost roots left over postures
 sampled from seat-off to standing: from several starts scaled to the body (each generalised
 coordinate as a delayed inverted pendulum with its closed-form optimum), a soft maximum of the
-roots minimised by L-BFGS-B with its exact gradient, then the worst root itself (an epigraph
-problem, SLSQP), the best kept (:func:`design_from_linearisation`). No integral or
+roots minimised by L-BFGS-B with its exact gradient, then — so that the result is reproducible —
+the local minimum of a smooth stability measure, the smoothed spectral abscissa (Vanbiervliet et
+al. 2009), by a quasi-Newton method to a tight gradient (:func:`design_from_linearisation`). No integral or
 derivative-increment terms are designed (their rows are 0). Details and the numbers measured:
 ``docs/simulate.md``.
 """
@@ -328,7 +329,7 @@ _TAU_BOUNDS = (MIN_VELOCITY_TIME_S, 1.0)
 
 
 #: Sharpness β (s) of the soft maximum and L-BFGS-B iterations of the diagonal design's phases 1
-#: (every start) and 2 (the two best).
+#: (every start) and 2 (the best).
 _BETAS = (30.0, 30.0)
 _ITERS = (25, 40)
 
@@ -404,16 +405,18 @@ def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float
     postures p of ``lin``.
 
     Diagonal structure (8 numbers: log Kp^q and log τ, Kp^q̇ = τ Kp^q, τ ≥
-    :data:`MIN_VELOCITY_TIME_S`), in three phases, always keeping the best design seen (judged
-    by the worst root with ``check_nodes`` Chebyshev nodes):
+    :data:`MIN_VELOCITY_TIME_S`), in three phases (the starts ranked by the worst root):
 
     1. global: starts from the physically scaled guess (:func:`_axis_starts`) × 0.5, 1, 2, with
        its τ and with τ = 0.1, 0.2 s, and ``extra_start``; each improved by a few L-BFGS-B steps
-       on a soft maximum of all roots (β = 10 s);
-    2. the two best sharpened (β = 30 s, L-BFGS-B with the exact gradient);
-    3. each of them polished on the worst root itself: an epigraph problem (minimise t subject to
-       t ≥ Re λ for the three rightmost roots of every posture) solved by SLSQP in a trust
-       region that shrinks when a step does not lower the worst root.
+       on a soft maximum of all roots (β = 30 s);
+    2. the best (by its worst root) sharpened (β = 30 s, L-BFGS-B with the exact gradient);
+    3. from there, the local minimum of the smoothed spectral abscissa α̃ of all postures
+       (:func:`_smoothed_abscissa`, level :data:`SMOOTH_LEVEL_S`) by :func:`_smooth_stage`'s
+       quasi-Newton method to a projected gradient below 1e-7. The minimax of the worst root sits
+       where roots coalesce and several postures are active at once (not differentiable: its
+       solution moved by 1 % for inputs perturbed by 1e-12); α̃ is smooth there, so its minimum is
+       a well-conditioned stationary point that any machine reaches to ~1e-8 (docs/simulate.md).
 
     ``structure="full"``: 4×4 matrices Kq, Kdq (32 numbers), started from the diagonal design
     and minimised on the soft maximum (β = 30, then 100 s); kept only if its worst root is lower
@@ -463,66 +466,137 @@ def _diag_gains(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.diag(kq), np.diag(kq * np.exp(p[4:]))
 
 
-def _top_roots_grad(lin: Linearisation, p: np.ndarray, pos_mode: str, delay_s: float, n_nodes: int, k: int,
-                    split: Split = _serial):
-    """The real parts of the ``k`` rightmost roots (one of each complex pair) of every posture,
-    (P k,), and their gradients with respect to the diagonal parameters p, (P k, 8)."""
+#: The level F₀ (s, per posture) of the smoothed spectral abscissa of the final stage
+#: (:func:`_smoothed_abscissa`): the body's transient energy ∫‖e^{(M − sI)t}‖² dt summed over
+#: the P postures equals F₀ P at s = α̃. Smaller is smoother (α̃ further right of the worst root),
+#: larger is closer to the minimax of the worst root but harder to converge; chosen by measurement
+#: (docs/simulate.md, *Reproducible final stage*).
+SMOOTH_LEVEL_S = 1000.0
+
+#: Most quasi-Newton steps of the final stage (it converges in 40–100 on the panel's bodies).
+_SMOOTH_STEPS = 150
+
+
+def _smoothed_abscissa(lin: Linearisation, p: np.ndarray, pos_mode: str, delay_s: float, n_nodes: int,
+                       level: float, split: Split = _serial, s_guess: float | None = None):
+    """The smoothed spectral abscissa α̃ (1/s) of the delay-line matrices M_p of every posture for
+    the diagonal parameters p, its gradient with respect to p (8,) and the spectral abscissa α.
+
+    α̃ is the s at which the transient energy of the body's state x (the first 8 components of
+    the discretised state: angles, rad, and velocities, rad/s) through the shifted systems,
+    f(s) = Σ_p ∫₀^∞ ‖Eᵀ e^{(M_p − sI)t} E‖²_F dt = Σ_p tr(Eᵀ P_p E), (M_p − sI) P_p + P_p (M_p − sI)ᵀ
+    + E Eᵀ = 0, equals ``level`` × P (Vanbiervliet et al. 2009's smoothed spectral abscissa, with
+    input and output weights E, of the block-diagonal matrix of the postures). f falls from +∞ at
+    the rightmost root of all postures (α) to 0, so α̃ > α is unique; it is a smooth function of
+    the gains (no kink where roots coalesce or where the worst posture changes) and tends to α as
+    the level grows. With M_p = X Λ X⁻¹, f(s) = Σ a_ij b_ji / (2s − λ_i − λ̄_j), a = X⁻¹E (X⁻¹E)ᴴ,
+    b = (EᵀX)ᴴ EᵀX, solved for s by safeguarded Newton on 1/f (nearly linear in s). Gradient
+    (implicit function theorem): ∂α̃/∂M_p = Q_p P_p / Σ_p tr(Q_p P_p) with Q_p the adjoint
+    (observability) solution, Q_p P_p = X⁻ᴴ D C Xᴴ, C_ij = a_ij / (2s − λ_i − λ̄_j),
+    D_ij = b_ij / (2s − λ̄_i − λ_j)."""
     Kq, Kdq = _diag_gains(p)
     lam, X, Xi, d0, K = _eigen_decomposition(lin, Kq, Kdq, pos_mode, delay_s, n_nodes, split)
-    P, size = lam.shape
+    lam, X, Xi = lam.astype(complex), X.astype(complex), Xi.astype(complex)
+    P = lam.shape[0]
     m, n = K.shape
-    re = np.where(lam.imag >= -1e-9, lam.real, -np.inf)
-    sel = np.argsort(-re, axis=1)[:, :k]                                  # (P, k)
-    rows = np.arange(P)[:, None]
-    z = np.einsum("j,pkjm->pkm", d0, Xi[rows, sel][:, :, n:].reshape(P, k, n_nodes, m))
-    xr = np.transpose(X[:, :n, :], (0, 2, 1))[rows, sel]                  # (P, k, n)
-    G = (z[..., :, None] * xr[..., None, :]).real                       # ∂Re λ / ∂K (P, k, m, n)
+    XiE, EX = Xi[:, :, :n], X[:, :n, :]
+    a = XiE @ np.conj(np.swapaxes(XiE, 1, 2))
+    b = np.conj(np.swapaxes(EX, 1, 2)) @ EX
+    g = a * np.swapaxes(b, 1, 2)
+    pair = lam[:, :, None] + np.conj(lam[:, None, :])
+    alpha = float(lam.real.max())
+    F = float(level) * P
+    lo = alpha                      # s stays right of every root, where f > 0 falls monotonically
+    s = alpha + 1.0 if s_guess is None or not s_guess > alpha else float(s_guess)
+    for _ in range(200):
+        q = 1.0 / (2.0 * s - pair)
+        f = float(np.sum(g * q).real)
+        tr = float(np.sum(g * q * q).real)       # tr(Q P) = −f′(s) / 2
+        h = 1.0 / f - 1.0 / F
+        if h < 0.0:
+            lo = max(lo, s)
+        step = h * f * f / (2.0 * tr)
+        s_new = s - step if s - step > lo else 0.5 * (s + lo)
+        done = abs(s_new - s) <= 1e-14 * max(1.0, abs(s))
+        s = s_new
+        if done:
+            break
+    q = 1.0 / (2.0 * s - pair)
+    tr = float(np.sum(g * q * q).real)
+    QP = (np.swapaxes(np.conj(Xi), 1, 2) @ (b * np.swapaxes(q, 1, 2)) @ (a * q) @ np.conj(np.swapaxes(X, 1, 2))).real
+    GK = np.einsum("j,pjab->ab", d0, QP[:, n:, :n].reshape(P, n_nodes, m, n)) / tr
     Umat = _U if pos_mode == "generalised" else np.eye(4)
-    gq = -np.einsum("ba,pkbc,dc->pkad", Umat, G[..., :4], _L)           # −Uᵀ G Lᵀ
-    gdq = -np.einsum("ba,pkbc,dc->pkad", Umat, G[..., 4:], _L)
-    gq, gdq = np.diagonal(gq, axis1=2, axis2=3), np.diagonal(gdq, axis1=2, axis2=3)
+    gq = np.diag(-Umat.T @ GK[:, :4] @ _L.T)
+    gdq = np.diag(-Umat.T @ GK[:, 4:] @ _L.T)
     kq, kdq = np.diag(Kq), np.diag(Kdq)
-    jac = np.concatenate([gq * kq + gdq * kdq, gdq * kdq], axis=-1)      # (P, k, 8)
-    return lam.real[rows, sel].reshape(-1), jac.reshape(P * k, 8)
+    return s, np.concatenate([gq * kq + gdq * kdq, gdq * kdq]), alpha
 
 
-def _epigraph(lin, p, worst_of, bounds, pos_mode, delay_s, n_nodes, evals, rounds: int = 6, k: int = 3,
-              split: Split = _serial):
-    """Phase 3 of :func:`design_from_linearisation`: SLSQP on (p, t) minimising t with
-    t ≥ Re λ (the ``k`` rightmost roots of every posture), in a trust region of ``radius`` (log
-    units) about the best p, halved after a round that does not improve the worst root."""
-    from scipy.optimize import minimize
-
+def _smooth_stage(lin, p, bounds, pos_mode, delay_s, n_nodes, evals, level: float = SMOOTH_LEVEL_S,
+                  split: Split = _serial, max_steps: int = 100) -> tuple[np.ndarray, float]:
+    """The final stage of :func:`design_from_linearisation`: the local minimum of the smoothed
+    spectral abscissa (:func:`_smoothed_abscissa`) from p by a projected quasi-Newton method:
+    the Hessian of the free parameters from forward differences of the exact gradient at the
+    start, again after a failed line search and whenever the projected gradient has fallen 100-fold
+    since (Newton's rate near the minimum), BFGS updates in between, its eigenvalues
+    floored at 1e-6 of the largest, a backtracking (Armijo) line search; until the projected
+    gradient is below 1e-7 (1/s per log unit) — the fixed point is set by the exact gradient
+    alone, the Hessian only sets the rate. Returns the parameters and α̃ there."""
     lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
-    best_p, best = p, worst_of(p)
-    radius = 0.3
-    memo: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+    last = [None]
 
-    def roots(v):
-        key = v[:8].tobytes()
-        if key not in memo:
-            evals[0] += 1
-            memo.clear()
-            memo[key] = _top_roots_grad(lin, v[:8], pos_mode, delay_s, n_nodes, k, split)
-        return memo[key]
+    def obj(v):
+        evals[0] += 1
+        a, g, _ = _smoothed_abscissa(lin, v, pos_mode, delay_s, n_nodes, level, split, last[0])
+        last[0] = a
+        return a, g
 
-    cons = {"type": "ineq", "fun": lambda v: v[8] - roots(v)[0],
-            "jac": lambda v: np.concatenate([-roots(v)[1], np.ones((roots(v)[1].shape[0], 1))], axis=1)}
-    for _ in range(rounds):
-        b = list(zip(np.maximum(lo, best_p - radius), np.minimum(hi, best_p + radius))) + [(None, None)]
-        v0 = np.concatenate([best_p, [roots(np.concatenate([best_p, [0.0]]))[0].max()]])
-        with np.errstate(all="ignore"):
-            r = minimize(lambda v: v[8], v0, jac=lambda v: np.eye(9)[8], method="SLSQP", bounds=b,
-                         constraints=[cons], options={"maxiter": 25, "ftol": 1e-4})
-        cand = np.clip(r.x[:8], lo, hi)
-        w = worst_of(cand)
-        if w < best - 1e-4:
-            best_p, best = cand, w
-        else:
-            radius *= 0.5
-            if radius < 0.02:
+    def projected(v, g):   # the gradient without the components pushing against an active bound
+        return np.where(((v <= lo) & (g > 0)) | ((v >= hi) & (g < 0)), 0.0, g)
+
+    def hessian(v, g):
+        H = np.empty((8, 8))
+        for i in range(8):
+            e = np.zeros(8)
+            e[i] = 1e-6
+            H[:, i] = (obj(v + e)[1] - g) / 1e-6
+        return 0.5 * (H + H.T)
+
+    v = np.clip(p, lo, hi)
+    a, g = obj(v)
+    H = hessian(v, g)
+    fresh, at_refresh = True, float(np.abs(projected(v, g)).max())
+    for _ in range(max_steps):
+        pg = projected(v, g)
+        if np.abs(pg).max() < 1e-7:
+            break
+        if np.abs(pg).max() < 1e-2 * at_refresh and not fresh:   # near the minimum: Newton's rate
+            H, fresh, at_refresh = hessian(v, g), True, float(np.abs(pg).max())
+        free = np.flatnonzero(pg != 0.0)
+        w, U = np.linalg.eigh(H[np.ix_(free, free)])
+        w = np.maximum(np.abs(w), 1e-6 * np.abs(w).max())
+        d = np.zeros(8)
+        d[free] = -U @ ((U.T @ g[free]) / w)
+        d *= min(1.0, 1.0 / np.abs(d).max())            # at most 1 log unit per step
+        t = 1.0
+        while True:
+            cand = np.clip(v + t * d, lo, hi)
+            a_c, g_c = obj(cand)
+            if a_c <= a + 1e-4 * float(g @ (cand - v)) or t < 1e-4:   # Armijo
                 break
-    return best_p, best
+            t *= 0.25
+        if a_c > a:                                      # no descent along d
+            if fresh:
+                break
+            H, fresh, at_refresh = hessian(v, g), True, float(np.abs(pg).max())
+            continue
+        sv, y = cand - v, g_c - g
+        v, a, g = cand, a_c, g_c
+        if float(sv @ y) > 1e-12 * float(np.linalg.norm(sv) * np.linalg.norm(y)):   # BFGS update
+            Hs = H @ sv
+            H = H - np.outer(Hs, Hs) / float(sv @ Hs) + np.outer(y, y) / float(sv @ y)
+        fresh = False
+    return v, float(a)
 
 
 def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations, extra_start,
@@ -565,14 +639,12 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
                        options={"maxiter": min(_ITERS[0], iters)}).x for p0 in p_starts]
     pool = [(worst_of(p), i, p) for i, p in enumerate(firsts + p_starts)]
     pool.sort(key=lambda c: c[:2])
-    # 2. the two best sharpened, 3. each polished on the worst root itself; the best seen is kept
-    for _, _, p in pool[:2]:
-        p = minimize(diag_obj, p, args=(_BETAS[1],), jac=True, method="L-BFGS-B", bounds=bounds,
-                     options={"maxiter": min(_ITERS[1], iters)}).x
-        p, w = _epigraph(lin, p, worst_of, bounds, pos_mode, delay_s, n_nodes, evals, split=split)
-        pool.append((w, len(pool), p))
-    pool.sort(key=lambda c: c[:2])
-    w, _, p = pool[0]
+    # 2. the best sharpened, 3. taken to the (smooth, well-defined) minimum of the smoothed abscissa
+    p = minimize(diag_obj, pool[0][2], args=(_BETAS[1],), jac=True, method="L-BFGS-B", bounds=bounds,
+                 options={"maxiter": min(_ITERS[1], iters)}).x
+    p, _ = _smooth_stage(lin, p, bounds, pos_mode, delay_s, n_nodes, evals, split=split,
+                         max_steps=min(_SMOOTH_STEPS, iters))
+    w = worst_of(p)
     Kq, Kdq = _diag_gains(p)
     if structure == "full":
         scale = np.concatenate([np.diag(Kq), np.diag(Kdq)]).reshape(2, 1, 4)
