@@ -47,3 +47,39 @@ def test_body_needs_no_reserve_with_its_scaled_muscles(tmp_path: Path, seed, mas
     peak = max(abs(v) for v in avg["peak_torque_nm"].values())
     reserve = max(abs(v) for v in avg["reserve"]["peak_nm"].values())
     assert reserve <= 0.05 * peak, f"reserve {reserve:.2f} N·m vs peak torque {peak:.1f} N·m"
+
+
+@pytest.fixture(scope="module", params=[(9, 110.0, 1.80, "male"), (11, 25.0, 1.25, "child")], ids=["110kg", "child25kg"])
+def panel_body(request, tmp_path_factory):
+    """The default chain (no report) on a body of issue 21's panel, as benchmarks/bench_bodies.py
+    runs it (one recording of 5 repetitions here, to keep the test short)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_bodies import measure
+
+    seed, mass, height, sex = request.param
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        row = measure(seed, mass, height, sex, tmp_path_factory.mktemp(f"body{seed}"), 1, 5)
+    assert "error" not in row, row.get("error")
+    return row
+
+
+def test_panel_body_stands_with_a_margin_and_no_reserve(panel_body) -> None:
+    """Issue 21's bars but the tracking: it stands, with gains x0.8 and x1.2 too, designed worst
+    root < -0.2 1/s, posture-PID share < 0.30, invdyn's reserve <= 5 % of the peak joint torque."""
+    r = panel_body
+    assert r["stood"] and r["gains_0.8"] and r["gains_1.2"], r
+    assert r["worst_root"] < -0.2, r
+    assert r["posture_share"] < 0.30, r
+    assert r["reserve_share"] <= 0.05, r
+
+
+def test_panel_body_tracks_within_5_degrees(panel_body, request) -> None:
+    """Issue 21's tracking bar, RMS < 5° at every joint. Not met on the 25 kg child (its lumbar
+    10.6° in the 2 x 5 panel: the trapezoid drive's torque error, docs/simulate.md *Status
+    (issue 21)*): strict xfail, so that the test says when it starts to pass."""
+    if request.node.callspec.id.endswith("child25kg"):
+        request.applymarker(pytest.mark.xfail(strict=True, reason="the child's lumbar tracks at ~10 deg (issue 21 item 4 open)"))
+    assert max(panel_body["rms_deg"].values()) < 5.0, panel_body["rms_deg"]
