@@ -22,7 +22,8 @@ ALLOWED = {
     "api": {"problem", "result", "engine_numpy", "engine_numba"},
     "evaluation": {"problem", "result"},
     "sweeps": set(),
-    "gaindesign": set(),
+    "gaindesign": {"smoothed"},
+    "smoothed": set(),
     "_simkernel": set(),
     "__init__": {"api", "engine_numba", "evaluation", "result", "sweeps"},
 }

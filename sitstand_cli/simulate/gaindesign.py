@@ -470,61 +470,27 @@ def _diag_gains(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 #: (:func:`_smoothed_abscissa`): the body's transient energy ∫‖e^{(M − sI)t}‖² dt summed over
 #: the P postures equals F₀ P at s = α̃. Smaller is smoother (α̃ further right of the worst root),
 #: larger is closer to the minimax of the worst root but harder to converge; chosen by measurement
-#: (docs/simulate.md, *Reproducible final stage*).
+#: (docs/simulate.md, *Gain design*, phase 3, and *Why the smooth stage*).
 SMOOTH_LEVEL_S = 1000.0
 
-#: Most quasi-Newton steps of the final stage (it converges in 40–100 on the panel's bodies).
+#: Most quasi-Newton steps of the final stage (the sample subject converges in 144 evaluations).
 _SMOOTH_STEPS = 150
 
 
 def _smoothed_abscissa(lin: Linearisation, p: np.ndarray, pos_mode: str, delay_s: float, n_nodes: int,
                        level: float, split: Split = _serial, s_guess: float | None = None):
-    """The smoothed spectral abscissa α̃ (1/s) of the delay-line matrices M_p of every posture for
-    the diagonal parameters p, its gradient with respect to p (8,) and the spectral abscissa α.
+    """The smoothed spectral abscissa α̃ (1/s) of the delay-line matrices of every posture for the
+    diagonal parameters p (:func:`sitstand_cli.simulate.smoothed.smoothed_abscissa`, the state's
+    first 8 components — angles and velocities — weighted), its gradient with respect to p (8,)
+    and the spectral abscissa α."""
+    from .smoothed import smoothed_abscissa
 
-    α̃ is the s at which the transient energy of the body's state x (the first 8 components of
-    the discretised state: angles, rad, and velocities, rad/s) through the shifted systems,
-    f(s) = Σ_p ∫₀^∞ ‖Eᵀ e^{(M_p − sI)t} E‖²_F dt = Σ_p tr(Eᵀ P_p E), (M_p − sI) P_p + P_p (M_p − sI)ᵀ
-    + E Eᵀ = 0, equals ``level`` × P (Vanbiervliet et al. 2009's smoothed spectral abscissa, with
-    input and output weights E, of the block-diagonal matrix of the postures). f falls from +∞ at
-    the rightmost root of all postures (α) to 0, so α̃ > α is unique; it is a smooth function of
-    the gains (no kink where roots coalesce or where the worst posture changes) and tends to α as
-    the level grows. With M_p = X Λ X⁻¹, f(s) = Σ a_ij b_ji / (2s − λ_i − λ̄_j), a = X⁻¹E (X⁻¹E)ᴴ,
-    b = (EᵀX)ᴴ EᵀX, solved for s by safeguarded Newton on 1/f (nearly linear in s). Gradient
-    (implicit function theorem): ∂α̃/∂M_p = Q_p P_p / Σ_p tr(Q_p P_p) with Q_p the adjoint
-    (observability) solution, Q_p P_p = X⁻ᴴ D C Xᴴ, C_ij = a_ij / (2s − λ_i − λ̄_j),
-    D_ij = b_ij / (2s − λ̄_i − λ_j)."""
     Kq, Kdq = _diag_gains(p)
     lam, X, Xi, d0, K = _eigen_decomposition(lin, Kq, Kdq, pos_mode, delay_s, n_nodes, split)
-    lam, X, Xi = lam.astype(complex), X.astype(complex), Xi.astype(complex)
     P = lam.shape[0]
     m, n = K.shape
-    XiE, EX = Xi[:, :, :n], X[:, :n, :]
-    a = XiE @ np.conj(np.swapaxes(XiE, 1, 2))
-    b = np.conj(np.swapaxes(EX, 1, 2)) @ EX
-    g = a * np.swapaxes(b, 1, 2)
-    pair = lam[:, :, None] + np.conj(lam[:, None, :])
-    alpha = float(lam.real.max())
-    F = float(level) * P
-    lo = alpha                      # s stays right of every root, where f > 0 falls monotonically
-    s = alpha + 1.0 if s_guess is None or not s_guess > alpha else float(s_guess)
-    for _ in range(200):
-        q = 1.0 / (2.0 * s - pair)
-        f = float(np.sum(g * q).real)
-        tr = float(np.sum(g * q * q).real)       # tr(Q P) = −f′(s) / 2
-        h = 1.0 / f - 1.0 / F
-        if h < 0.0:
-            lo = max(lo, s)
-        step = h * f * f / (2.0 * tr)
-        s_new = s - step if s - step > lo else 0.5 * (s + lo)
-        done = abs(s_new - s) <= 1e-14 * max(1.0, abs(s))
-        s = s_new
-        if done:
-            break
-    q = 1.0 / (2.0 * s - pair)
-    tr = float(np.sum(g * q * q).real)
-    QP = (np.swapaxes(np.conj(Xi), 1, 2) @ (b * np.swapaxes(q, 1, 2)) @ (a * q) @ np.conj(np.swapaxes(X, 1, 2))).real
-    GK = np.einsum("j,pjab->ab", d0, QP[:, n:, :n].reshape(P, n_nodes, m, n)) / tr
+    s, dM, alpha = smoothed_abscissa(lam, X, Xi, n, level, s_guess, rows=slice(n, None), cols=slice(0, n))
+    GK = np.einsum("j,pjab->ab", d0, dM.reshape(P, n_nodes, m, n))      # ∂α̃/∂K through the line's K rows
     Umat = _U if pos_mode == "generalised" else np.eye(4)
     gq = np.diag(-Umat.T @ GK[:, :4] @ _L.T)
     gdq = np.diag(-Umat.T @ GK[:, 4:] @ _L.T)
@@ -535,14 +501,11 @@ def _smoothed_abscissa(lin: Linearisation, p: np.ndarray, pos_mode: str, delay_s
 def _smooth_stage(lin, p, bounds, pos_mode, delay_s, n_nodes, evals, level: float = SMOOTH_LEVEL_S,
                   split: Split = _serial, max_steps: int = 100) -> tuple[np.ndarray, float]:
     """The final stage of :func:`design_from_linearisation`: the local minimum of the smoothed
-    spectral abscissa (:func:`_smoothed_abscissa`) from p by a projected quasi-Newton method:
-    the Hessian of the free parameters from forward differences of the exact gradient at the
-    start, again after a failed line search and whenever the projected gradient has fallen 100-fold
-    since (Newton's rate near the minimum), BFGS updates in between, its eigenvalues
-    floored at 1e-6 of the largest, a backtracking (Armijo) line search; until the projected
-    gradient is below 1e-7 (1/s per log unit) — the fixed point is set by the exact gradient
-    alone, the Hessian only sets the rate. Returns the parameters and α̃ there."""
-    lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
+    spectral abscissa (:func:`_smoothed_abscissa`) from p by
+    :func:`sitstand_cli.simulate.smoothed.minimise` (projected quasi-Newton to a projected
+    gradient below 1e-7 1/s per log unit). Returns the parameters and α̃ there."""
+    from .smoothed import minimise
+
     last = [None]
 
     def obj(v):
@@ -551,52 +514,8 @@ def _smooth_stage(lin, p, bounds, pos_mode, delay_s, n_nodes, evals, level: floa
         last[0] = a
         return a, g
 
-    def projected(v, g):   # the gradient without the components pushing against an active bound
-        return np.where(((v <= lo) & (g > 0)) | ((v >= hi) & (g < 0)), 0.0, g)
-
-    def hessian(v, g):
-        H = np.empty((8, 8))
-        for i in range(8):
-            e = np.zeros(8)
-            e[i] = 1e-6
-            H[:, i] = (obj(v + e)[1] - g) / 1e-6
-        return 0.5 * (H + H.T)
-
-    v = np.clip(p, lo, hi)
-    a, g = obj(v)
-    H = hessian(v, g)
-    fresh, at_refresh = True, float(np.abs(projected(v, g)).max())
-    for _ in range(max_steps):
-        pg = projected(v, g)
-        if np.abs(pg).max() < 1e-7:
-            break
-        if np.abs(pg).max() < 1e-2 * at_refresh and not fresh:   # near the minimum: Newton's rate
-            H, fresh, at_refresh = hessian(v, g), True, float(np.abs(pg).max())
-        free = np.flatnonzero(pg != 0.0)
-        w, U = np.linalg.eigh(H[np.ix_(free, free)])
-        w = np.maximum(np.abs(w), 1e-6 * np.abs(w).max())
-        d = np.zeros(8)
-        d[free] = -U @ ((U.T @ g[free]) / w)
-        d *= min(1.0, 1.0 / np.abs(d).max())            # at most 1 log unit per step
-        t = 1.0
-        while True:
-            cand = np.clip(v + t * d, lo, hi)
-            a_c, g_c = obj(cand)
-            if a_c <= a + 1e-4 * float(g @ (cand - v)) or t < 1e-4:   # Armijo
-                break
-            t *= 0.25
-        if a_c > a:                                      # no descent along d
-            if fresh:
-                break
-            H, fresh, at_refresh = hessian(v, g), True, float(np.abs(pg).max())
-            continue
-        sv, y = cand - v, g_c - g
-        v, a, g = cand, a_c, g_c
-        if float(sv @ y) > 1e-12 * float(np.linalg.norm(sv) * np.linalg.norm(y)):   # BFGS update
-            Hs = H @ sv
-            H = H - np.outer(Hs, Hs) / float(sv @ Hs) + np.outer(y, y) / float(sv @ y)
-        fresh = False
-    return v, float(a)
+    lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
+    return minimise(obj, p, lo, hi, max_steps=max_steps)
 
 
 def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations, extra_start,
