@@ -16,11 +16,12 @@ computed by a pseudospectral (Chebyshev collocation) discretisation of the state
 converge spectrally in N. :func:`sampled_abscissa` gives the exact growth rate of the sampled
 loop the simulator integrates (zero-order hold on the step grid, delay D steps) for checks.
 
-:func:`design_gains` chooses the gains that minimise the worst rightmost root over postures
+:func:`design_gains` chooses the gains that push the rightmost roots left over postures
 sampled from seat-off to standing: from several starts scaled to the body (each generalised
 coordinate as a delayed inverted pendulum with its closed-form optimum), a soft maximum of the
-roots minimised by L-BFGS-B with its exact gradient, then the worst root itself (an epigraph
-problem, SLSQP), the best kept (:func:`design_from_linearisation`). No integral or
+roots minimised by L-BFGS-B with its exact gradient, then — so that the result is reproducible —
+the local minimum of a smooth stability measure, the smoothed spectral abscissa (Vanbiervliet et
+al. 2009), by a quasi-Newton method to a tight gradient (:func:`design_from_linearisation`). No integral or
 derivative-increment terms are designed (their rows are 0). Details and the numbers measured:
 ``docs/simulate.md``.
 """
@@ -328,7 +329,7 @@ _TAU_BOUNDS = (MIN_VELOCITY_TIME_S, 1.0)
 
 
 #: Sharpness β (s) of the soft maximum and L-BFGS-B iterations of the diagonal design's phases 1
-#: (every start) and 2 (the two best).
+#: (every start) and 2 (the best).
 _BETAS = (30.0, 30.0)
 _ITERS = (25, 40)
 
@@ -404,16 +405,18 @@ def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float
     postures p of ``lin``.
 
     Diagonal structure (8 numbers: log Kp^q and log τ, Kp^q̇ = τ Kp^q, τ ≥
-    :data:`MIN_VELOCITY_TIME_S`), in three phases, always keeping the best design seen (judged
-    by the worst root with ``check_nodes`` Chebyshev nodes):
+    :data:`MIN_VELOCITY_TIME_S`), in three phases (the starts ranked by the worst root):
 
     1. global: starts from the physically scaled guess (:func:`_axis_starts`) × 0.5, 1, 2, with
        its τ and with τ = 0.1, 0.2 s, and ``extra_start``; each improved by a few L-BFGS-B steps
-       on a soft maximum of all roots (β = 10 s);
-    2. the two best sharpened (β = 30 s, L-BFGS-B with the exact gradient);
-    3. each of them polished on the worst root itself: an epigraph problem (minimise t subject to
-       t ≥ Re λ for the three rightmost roots of every posture) solved by SLSQP in a trust
-       region that shrinks when a step does not lower the worst root.
+       on a soft maximum of all roots (β = 30 s);
+    2. the best (by its worst root) sharpened (β = 30 s, L-BFGS-B with the exact gradient);
+    3. from there, the local minimum of the smoothed spectral abscissa α̃ of all postures
+       (:func:`_smoothed_abscissa`, level :data:`SMOOTH_LEVEL_S`) by :func:`_smooth_stage`'s
+       quasi-Newton method to a projected gradient below 1e-7. The minimax of the worst root sits
+       where roots coalesce and several postures are active at once (not differentiable: its
+       solution moved by 1 % for inputs perturbed by 1e-12); α̃ is smooth there, so its minimum is
+       a well-conditioned stationary point that any machine reaches to ~1e-8 (docs/simulate.md).
 
     ``structure="full"``: 4×4 matrices Kq, Kdq (32 numbers), started from the diagonal design
     and minimised on the soft maximum (β = 30, then 100 s); kept only if its worst root is lower
@@ -463,66 +466,56 @@ def _diag_gains(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.diag(kq), np.diag(kq * np.exp(p[4:]))
 
 
-def _top_roots_grad(lin: Linearisation, p: np.ndarray, pos_mode: str, delay_s: float, n_nodes: int, k: int,
-                    split: Split = _serial):
-    """The real parts of the ``k`` rightmost roots (one of each complex pair) of every posture,
-    (P k,), and their gradients with respect to the diagonal parameters p, (P k, 8)."""
+#: The level F₀ (s, per posture) of the smoothed spectral abscissa of the final stage
+#: (:func:`_smoothed_abscissa`): the body's transient energy ∫‖e^{(M − sI)t}‖² dt summed over
+#: the P postures equals F₀ P at s = α̃. Smaller is smoother (α̃ further right of the worst root),
+#: larger is closer to the minimax of the worst root but harder to converge; chosen by measurement
+#: (docs/simulate.md, *Gain design*, phase 3, and *Why the smooth stage*).
+SMOOTH_LEVEL_S = 1000.0
+
+#: Most quasi-Newton steps of the final stage (the sample subject converges in 144 evaluations).
+_SMOOTH_STEPS = 150
+
+
+def _smoothed_abscissa(lin: Linearisation, p: np.ndarray, pos_mode: str, delay_s: float, n_nodes: int,
+                       level: float, split: Split = _serial, s_guess: float | None = None):
+    """The smoothed spectral abscissa α̃ (1/s) of the delay-line matrices of every posture for the
+    diagonal parameters p (:func:`sitstand_cli.simulate.smoothed.smoothed_abscissa`, the state's
+    first 8 components — angles and velocities — weighted), its gradient with respect to p (8,)
+    and the spectral abscissa α."""
+    from .smoothed import smoothed_abscissa
+
     Kq, Kdq = _diag_gains(p)
     lam, X, Xi, d0, K = _eigen_decomposition(lin, Kq, Kdq, pos_mode, delay_s, n_nodes, split)
-    P, size = lam.shape
+    P = lam.shape[0]
     m, n = K.shape
-    re = np.where(lam.imag >= -1e-9, lam.real, -np.inf)
-    sel = np.argsort(-re, axis=1)[:, :k]                                  # (P, k)
-    rows = np.arange(P)[:, None]
-    z = np.einsum("j,pkjm->pkm", d0, Xi[rows, sel][:, :, n:].reshape(P, k, n_nodes, m))
-    xr = np.transpose(X[:, :n, :], (0, 2, 1))[rows, sel]                  # (P, k, n)
-    G = (z[..., :, None] * xr[..., None, :]).real                       # ∂Re λ / ∂K (P, k, m, n)
+    s, dM, alpha = smoothed_abscissa(lam, X, Xi, n, level, s_guess, rows=slice(n, None), cols=slice(0, n))
+    GK = np.einsum("j,pjab->ab", d0, dM.reshape(P, n_nodes, m, n))      # ∂α̃/∂K through the line's K rows
     Umat = _U if pos_mode == "generalised" else np.eye(4)
-    gq = -np.einsum("ba,pkbc,dc->pkad", Umat, G[..., :4], _L)           # −Uᵀ G Lᵀ
-    gdq = -np.einsum("ba,pkbc,dc->pkad", Umat, G[..., 4:], _L)
-    gq, gdq = np.diagonal(gq, axis1=2, axis2=3), np.diagonal(gdq, axis1=2, axis2=3)
+    gq = np.diag(-Umat.T @ GK[:, :4] @ _L.T)
+    gdq = np.diag(-Umat.T @ GK[:, 4:] @ _L.T)
     kq, kdq = np.diag(Kq), np.diag(Kdq)
-    jac = np.concatenate([gq * kq + gdq * kdq, gdq * kdq], axis=-1)      # (P, k, 8)
-    return lam.real[rows, sel].reshape(-1), jac.reshape(P * k, 8)
+    return s, np.concatenate([gq * kq + gdq * kdq, gdq * kdq]), alpha
 
 
-def _epigraph(lin, p, worst_of, bounds, pos_mode, delay_s, n_nodes, evals, rounds: int = 6, k: int = 3,
-              split: Split = _serial):
-    """Phase 3 of :func:`design_from_linearisation`: SLSQP on (p, t) minimising t with
-    t ≥ Re λ (the ``k`` rightmost roots of every posture), in a trust region of ``radius`` (log
-    units) about the best p, halved after a round that does not improve the worst root."""
-    from scipy.optimize import minimize
+def _smooth_stage(lin, p, bounds, pos_mode, delay_s, n_nodes, evals, level: float = SMOOTH_LEVEL_S,
+                  split: Split = _serial, max_steps: int = 100) -> tuple[np.ndarray, float]:
+    """The final stage of :func:`design_from_linearisation`: the local minimum of the smoothed
+    spectral abscissa (:func:`_smoothed_abscissa`) from p by
+    :func:`sitstand_cli.simulate.smoothed.minimise` (projected quasi-Newton to a projected
+    gradient below 1e-7 1/s per log unit). Returns the parameters and α̃ there."""
+    from .smoothed import minimise
+
+    last = [None]
+
+    def obj(v):
+        evals[0] += 1
+        a, g, _ = _smoothed_abscissa(lin, v, pos_mode, delay_s, n_nodes, level, split, last[0])
+        last[0] = a
+        return a, g
 
     lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
-    best_p, best = p, worst_of(p)
-    radius = 0.3
-    memo: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-
-    def roots(v):
-        key = v[:8].tobytes()
-        if key not in memo:
-            evals[0] += 1
-            memo.clear()
-            memo[key] = _top_roots_grad(lin, v[:8], pos_mode, delay_s, n_nodes, k, split)
-        return memo[key]
-
-    cons = {"type": "ineq", "fun": lambda v: v[8] - roots(v)[0],
-            "jac": lambda v: np.concatenate([-roots(v)[1], np.ones((roots(v)[1].shape[0], 1))], axis=1)}
-    for _ in range(rounds):
-        b = list(zip(np.maximum(lo, best_p - radius), np.minimum(hi, best_p + radius))) + [(None, None)]
-        v0 = np.concatenate([best_p, [roots(np.concatenate([best_p, [0.0]]))[0].max()]])
-        with np.errstate(all="ignore"):
-            r = minimize(lambda v: v[8], v0, jac=lambda v: np.eye(9)[8], method="SLSQP", bounds=b,
-                         constraints=[cons], options={"maxiter": 25, "ftol": 1e-4})
-        cand = np.clip(r.x[:8], lo, hi)
-        w = worst_of(cand)
-        if w < best - 1e-4:
-            best_p, best = cand, w
-        else:
-            radius *= 0.5
-            if radius < 0.02:
-                break
-    return best_p, best
+    return minimise(obj, p, lo, hi, max_steps=max_steps)
 
 
 def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations, extra_start,
@@ -565,14 +558,12 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
                        options={"maxiter": min(_ITERS[0], iters)}).x for p0 in p_starts]
     pool = [(worst_of(p), i, p) for i, p in enumerate(firsts + p_starts)]
     pool.sort(key=lambda c: c[:2])
-    # 2. the two best sharpened, 3. each polished on the worst root itself; the best seen is kept
-    for _, _, p in pool[:2]:
-        p = minimize(diag_obj, p, args=(_BETAS[1],), jac=True, method="L-BFGS-B", bounds=bounds,
-                     options={"maxiter": min(_ITERS[1], iters)}).x
-        p, w = _epigraph(lin, p, worst_of, bounds, pos_mode, delay_s, n_nodes, evals, split=split)
-        pool.append((w, len(pool), p))
-    pool.sort(key=lambda c: c[:2])
-    w, _, p = pool[0]
+    # 2. the best sharpened, 3. taken to the (smooth, well-defined) minimum of the smoothed abscissa
+    p = minimize(diag_obj, pool[0][2], args=(_BETAS[1],), jac=True, method="L-BFGS-B", bounds=bounds,
+                 options={"maxiter": min(_ITERS[1], iters)}).x
+    p, _ = _smooth_stage(lin, p, bounds, pos_mode, delay_s, n_nodes, evals, split=split,
+                         max_steps=min(_SMOOTH_STEPS, iters))
+    w = worst_of(p)
     Kq, Kdq = _diag_gains(p)
     if structure == "full":
         scale = np.concatenate([np.diag(Kq), np.diag(Kdq)]).reshape(2, 1, 4)
