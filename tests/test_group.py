@@ -372,7 +372,8 @@ def test_cohort_options_are_checked_and_the_plant_is_drawn(tmp_path) -> None:
 
 
 def test_group_imports_only_its_map() -> None:
-    """docs/CONVENTIONS.md's row for group/: errors, subject_view and report._common only (besides itself)."""
+    """docs/CONVENTIONS.md's row for group/: errors, subject_view, io.store, report._common and
+    the version only (besides itself)."""
     import ast
 
     import sitstand_cli.group as grp
@@ -380,7 +381,8 @@ def test_group_imports_only_its_map() -> None:
     for path in Path(grp.__file__).parent.glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.level == 2:
-                assert node.module in ("errors", "subject_view", "report._common"), (path.name, node.module)
+                names = node.module or ",".join(a.name for a in node.names)  # `from .. import __version__`
+                assert names in ("errors", "subject_view", "io.store", "report._common", "__version__"), (path.name, names)
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 names = [a.name for a in node.names] + [getattr(node, "module", None) or ""]
                 assert not any(n.split(".")[0] in ("typer", "rich") for n in names), path.name
@@ -405,3 +407,59 @@ def test_a_subject_without_invdyn_keeps_its_angles_and_is_left_out_of_the_torque
     assert (spm["torque_knee_nm_per_kg"].n_a, spm["torque_knee_nm_per_kg"].n_b) == (4, 3)
     assert (spm["trunk_flexion_deg"].n_a, spm["trunk_flexion_deg"].n_b) == (4, 4)
     assert np.isnan(res.cohort.curves["torque_knee_nm_per_kg"][list(subj.index).index("young3")]).all()
+
+
+def test_group_output_records_its_provenance_and_owns_only_what_it_wrote(tmp_path) -> None:
+    """docs/reliability.md's rules for the group folder: group.json names the datasets' manifests
+    with their sha256, the parameters, the version and every file written with its sha256; a file
+    sitstand did not write (or one changed since) is refused in one line and left as it was; a
+    file of the earlier analysis that is not written again is deleted; a linked folder is refused."""
+    import hashlib
+
+    from sitstand_cli.group import run_group
+
+    small_cohort(tmp_path / "out", per_group=3)
+    group = tmp_path / "out" / "group"
+    run_group([tmp_path / "out"], group, report=False)
+    summary = json.loads((group / "group.json").read_text())
+    prov = summary["provenance"]
+    assert prov["parameters"]["by"] == "group" and prov["sitstand_version"]
+    assert len(prov["inputs"]) == 6
+    first = Path(prov["inputs"][0]["dataset"])
+    assert prov["inputs"][0]["manifest_sha256"] == hashlib.sha256((first / "manifest.json").read_bytes()).hexdigest()
+    for f in prov["outputs"]:
+        assert hashlib.sha256((group / f["path"]).read_bytes()).hexdigest() == f["sha256"]
+
+    run_group([tmp_path / "out"], group, report=False)  # its own files: replaced
+    assert (group / "synergy_W.csv").is_file()
+    from sitstand_cli.errors import SitstandWarning
+
+    with pytest.warns(SitstandWarning, match="0 subject"):  # no synergies/invdyn here: no cluster tables
+        run_group([tmp_path / "out"], group, report=False, synergy_source="invdyn")
+    assert not (group / "synergy_W.csv").exists()  # the earlier analysis' file, not written again: deleted
+    run_group([tmp_path / "out"], group, report=False)
+
+    (group / "statistics.csv").write_text("my own notes\n")
+    with pytest.raises(SitstandError, match=r"statistics\.csv: exists and was changed since sitstand wrote it"):
+        run_group([tmp_path / "out"], group, report=False)
+    assert (group / "statistics.csv").read_text() == "my own notes\n"
+
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "report.html").write_text("<p>my report</p>")
+    with pytest.raises(SitstandError, match=r"report\.html: exists and was not written by sitstand group"):
+        run_group([tmp_path / "out"], mine)
+    assert (mine / "report.html").read_text() == "<p>my report</p>" and sorted(p.name for p in mine.iterdir()) == ["report.html"]
+
+    (mine / "report.html").unlink()
+    (mine / "group.json").write_text('{"mine": 1}')
+    with pytest.raises(SitstandError, match=r"group\.json: exists and is not the list of a sitstand group analysis"):
+        run_group([tmp_path / "out"], mine)
+    assert (mine / "group.json").read_text() == '{"mine": 1}'
+
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (tmp_path / "link").symlink_to(victim)
+    with pytest.raises(SitstandError, match="symbolic link"):
+        run_group([tmp_path / "out"], tmp_path / "link")
+    assert list(victim.iterdir()) == []

@@ -22,7 +22,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .. import __version__
 from ..errors import SitstandError, SitstandWarning
+from ..io.store import dumps, ensure_real_dir, refuse_link, safe_replace, sha256_file
 from .clustering import Clustering, cluster_synergies
 from .spm import SpmResult, spm_curves
 from .stats import Design, default_outcomes, pairs_of, scalar_table
@@ -43,6 +45,7 @@ class GroupResult:
     spm: list[SpmResult]
     clustering: Clustering | None
     outputs: list[str] = field(default_factory=list)
+    datasets: list[Path] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     seconds: float = 0.0
 
@@ -132,8 +135,10 @@ def run_group(inputs: list[Path], out: Path, *, by: str = "group", paired_by: st
         notes.append(f"synergy clustering ({synergy_source}): {len(src)} subject(s) with synergies/{synergy_source}; needs 2")
     for msg in notes:
         warnings.warn(msg, SitstandWarning, stacklevel=2)
-    result = GroupResult(out, cohort, design, scalars, spm, clustering, warnings=notes)
-    result.outputs = _write(result, report=report, alpha=alpha, synergy_source=synergy_source)
+    result = GroupResult(out, cohort, design, scalars, spm, clustering, warnings=notes, datasets=datasets)
+    parameters = {"by": by, "paired_by": paired_by, "synergy_source": synergy_source, "clusters": clusters,
+                  "outcomes": outcomes, "alpha": alpha, "report": report, "exclude": exclude}
+    result.outputs = _write(result, report=report, alpha=alpha, synergy_source=synergy_source, parameters=parameters)
     result.seconds = time.perf_counter() - t_start
     return result
 
@@ -167,9 +172,52 @@ def _frame_clusters(cl: Clustering) -> tuple[pd.DataFrame, pd.DataFrame, pd.Data
     return members, w, ct
 
 
-def _write(result: GroupResult, *, report: bool, alpha: float, synergy_source: str) -> list[str]:
-    out = result.out
-    out.mkdir(parents=True, exist_ok=True)
+#: The file that lists what the group analysis wrote (and so may replace or delete next time).
+SUMMARY_FILE = "group.json"
+
+
+def _owned(out: Path) -> dict[str, str]:
+    """The files of ``out`` that an earlier ``sitstand group`` wrote, with their sha256, as its
+    group.json lists them; only these are replaced or deleted (docs/reliability.md). A group.json
+    that is not ours is refused (it would be overwritten)."""
+    listing = out / SUMMARY_FILE
+    if not listing.exists():
+        return {}
+    refuse_link(listing)
+    try:
+        files = json.loads(listing.read_text(encoding="utf-8"))["provenance"]["outputs"]
+        return {str(f["path"]): str(f["sha256"]) for f in files}
+    except (OSError, ValueError, KeyError, TypeError):
+        raise SitstandError(f"{listing}: exists and is not the list of a sitstand group analysis; "
+                            f"sitstand does not overwrite it (move it, or give another --out)") from None
+
+
+def _check_replaceable(out: Path, written: list[str], owned: dict[str, str]) -> None:
+    """Every file about to be replaced was written, unchanged, by the last group analysis."""
+    for rel in written:
+        target = out / rel
+        refuse_link(target)
+        if target.exists() and rel != SUMMARY_FILE and owned.get(rel) != sha256_file(target):
+            why = "was changed since sitstand wrote it" if rel in owned else "was not written by sitstand group"
+            raise SitstandError(f"{target}: exists and {why}; sitstand does not overwrite it "
+                                f"(move it, or give another --out)")
+
+
+def _provenance(result: GroupResult, parameters: dict[str, Any]) -> dict[str, Any]:
+    """Where the analysis came from: each dataset's manifest with its sha256, the parameters,
+    the sitstand version (the output files are added by :func:`_write`)."""
+    return {"sitstand_version": __version__, "parameters": parameters,
+            "inputs": [{"dataset": str(d), "manifest_sha256": sha256_file(d / "manifest.json")}
+                       for d in result.datasets if (d / "manifest.json").is_file()]}
+
+
+def _write(result: GroupResult, *, report: bool, alpha: float, synergy_source: str,
+           parameters: dict[str, Any]) -> list[str]:
+    """Stage every table, group.json and the report, then rename them into ``result.out``; files
+    of an earlier analysis that this one does not write again are deleted (only those)."""
+    result.out.parent.mkdir(parents=True, exist_ok=True)  # the folders above the one sitstand makes are the user's
+    out = ensure_real_dir(result.out.parent, result.out.name)
+    owned = _owned(out)
     staging = Path(tempfile.mkdtemp(prefix=".group-staging-", dir=out))
     written: list[str] = []
     try:
@@ -198,19 +246,21 @@ def _write(result: GroupResult, *, report: bool, alpha: float, synergy_source: s
             frame.to_csv(staging / f"{name}.csv", index=False)
             written += [f"{name}.parquet", f"{name}.csv"]
         summary = _summary(result, alpha, synergy_source)
-        (staging / "group.json").write_text(json.dumps(summary, indent=1, default=_json_default) + "\n", encoding="utf-8")
-        written.append("group.json")
         if report:
             from .report import build_group_report
 
             (staging / "report.html").write_text(build_group_report(result, summary), encoding="utf-8")
             written.append("report.html")
+        summary["provenance"] = _provenance(result, parameters) | {
+            "outputs": [{"path": rel, "sha256": sha256_file(staging / rel)} for rel in written]}
+        (staging / SUMMARY_FILE).write_text(dumps(summary) + "\n", encoding="utf-8")
+        written.append(SUMMARY_FILE)
+        stale = [rel for rel in owned if rel not in written and (out / rel).is_file()]
+        _check_replaceable(out, written + stale, owned)
         for rel in written:
-            target = out / rel
-            if target.is_symlink():
-                raise SitstandError(f"{target}: an output file that is a symbolic link is not replaced")
-        for rel in written:
-            (staging / rel).replace(out / rel)
+            safe_replace(staging / rel, out, rel)
+        for rel in stale:
+            (out / rel).unlink()
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return written
@@ -227,16 +277,6 @@ def _plain(frame: pd.DataFrame) -> pd.DataFrame:
                     continue
                 frame[c] = frame[c].map(lambda v: None if v is None or (isinstance(v, float) and math.isnan(v)) else str(v))
     return frame
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(type(obj).__name__)
 
 
 def _finite(x: Any) -> Any:
