@@ -18,9 +18,12 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "reliability.md"
 
 
 def tables() -> str:
-    """The block for every step with parameters, once per parameter class, in the chain's order."""
+    """The block for every step with parameters, once per parameter class, in the chain's order,
+    then the cohort analysis' [group]."""
+    from sitstand_cli.group import GroupParams
+
     seen = {spec.params: spec.config_table for spec in steps.STEPS if spec.params is not None}
-    return markdown_tables([(table, cls) for cls, table in seen.items()])
+    return markdown_tables([(table, cls) for cls, table in seen.items()] + [("group", GroupParams)])
 
 
 def updated(text: str) -> str:

@@ -258,7 +258,7 @@ def report(ds: Dataset | str | Path, out: str | Path | None = None, *, force: bo
 def _tables() -> dict[str, str]:
     from sitstand_cli.steps import CONFIG_TABLES
 
-    return {t.replace("-", "_"): t for t in CONFIG_TABLES}
+    return {t.replace("-", "_"): t for t in CONFIG_TABLES if t != "group"}  # [group]: the cohort analysis
 
 
 def run(subject: str | Path, out: str | Path, *, config: str | Path | None = None, report: bool = True,

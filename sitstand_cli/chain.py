@@ -47,6 +47,7 @@ class ChainOptions:
     invdyn: dict[str, Any] = field(default_factory=dict)
     synergies: dict[str, Any] = field(default_factory=dict)
     simulate: dict[str, Any] = field(default_factory=dict)
+    group: dict[str, Any] = field(default_factory=dict)  # [group]: run --group's cohort analysis (GroupParams)
     report: bool = True
     force: bool = False
     allow_implausible: bool = False  # ingest: accept a body mass / height outside the human range
@@ -80,6 +81,14 @@ class ChainOptions:
     def check(self) -> None:
         """Stop a run with a mistyped key before any subject starts."""
         self.step_params()
+        self.group_params()
+
+    def group_params(self) -> Any:
+        """The [group] table as the cohort analysis' parameters (checked; docs/group.md)."""
+        from .group import GroupParams
+
+        where = f"{self.config_source} " if self.config_source else ""
+        return GroupParams().with_overrides(self.group, f"{where}[group]")
 
 
 @dataclass
@@ -455,11 +464,13 @@ def _run_dask(subjects: list[Path], out_dir: Path, opts: dict[str, Any], schedul
             client.close()
 
 
-def group_after_batch(out_dir: Path, outcomes: list[SubjectOutcome], *, by: str = "group"):
+def group_after_batch(out_dir: Path, outcomes: list[SubjectOutcome], options: ChainOptions | None = None):
     """``run … --group``: the cohort analysis (``sitstand group``, docs/group.md) of the batch's
-    datasets into ``out_dir/group``; the subjects whose chain failed are excluded with their error."""
+    datasets into ``out_dir/group``, with the [group] table of the run's config; the subjects whose
+    chain failed are excluded with their error."""
     from .group import run_group
 
     failed = {Path(o.dataset).name: f"the chain failed: {(o.error or 'unknown error').splitlines()[0]}"
               for o in outcomes if not o.ok and o.dataset}
-    return run_group([Path(out_dir)], Path(out_dir) / "group", by=by, exclude=failed)
+    params = (options or ChainOptions()).group_params()
+    return run_group([Path(out_dir)], Path(out_dir) / "group", **asdict(params), exclude=failed)

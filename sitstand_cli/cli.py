@@ -499,7 +499,7 @@ def run(
     out_dir: Path = typer.Option(..., "--out", "-o", help="Folder for the datasets (one sub-folder per subject)."),
     workers: Optional[int] = typer.Option(None, "--workers", help="Cores to use (default: all): subjects run in up to that many processes, spare cores become threads inside a subject. Not used with --scheduler."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Run the subjects on a Dask distributed cluster at this address (tcp://host:port)."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML file with \\[filter], \\[segment-phases], \\[invdyn], \\[extract-synergies], \\[simulate] tables."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML file with \\[filter], \\[segment-phases], \\[invdyn], \\[extract-synergies], \\[simulate] tables (and \\[group], for --group)."),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML report."),
     force: bool = typer.Option(False, "--force", help="Redo every step."),
     allow_implausible: bool = typer.Option(False, "--allow-implausible", help="Accept body masses, heights or chair heights outside the human range (a warning instead of an error)."),
@@ -569,7 +569,7 @@ def run(
     if group:
         from .chain import group_after_batch
 
-        _print_group(_call(group_after_batch, out_dir, outcomes))
+        _print_group(_call(group_after_batch, out_dir, outcomes, options))
     if failed:
         raise typer.Exit(1)
 
@@ -604,25 +604,30 @@ def _print_group(res: Any) -> None:
         out.print(f"group report: {escape(str((res.out / 'report.html').resolve()))}", soft_wrap=True)
 
 
-@app.command("group")
+@app.command("group", cls=step_command("group"))
 def group_cmd(
     inputs: list[Path] = typer.Argument(..., help="The --out folder of 'sitstand run' (a folder of datasets), or datasets."),
-    by: str = typer.Option("group", "--by", help="The subject attribute whose levels are compared (independent groups)."),
-    paired_by: Optional[str] = typer.Option(None, "--paired-by", help="Compare the levels of this attribute within each subject id (paired; e.g. condition)."),
+    by: Optional[str] = typer.Option(None, "--by"),
+    paired_by: Optional[str] = typer.Option(None, "--paired-by"),
     out_dir: Optional[Path] = typer.Option(None, "--out", "-o", help="Folder for the tables and the report (default: the first input's group/)."),
-    synergy_source: str = typer.Option("emg", "--synergy-source", help="Synergies to cluster across subjects: 'emg', 'invdyn' or 'invdyn_strength'."),
-    clusters: Optional[int] = typer.Option(None, "--clusters", help="Number of synergy clusters (default: the median of the subjects' N, rounded up)."),
-    outcomes: Optional[str] = typer.Option(None, "--outcomes", help="Comma-separated subject-table columns to test (default: every outcome of the rise; docs/group.md)."),
-    alpha: float = typer.Option(0.05, "--alpha", help="Significance level of the tests, the Holm correction and SPM."),
-    no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML group report."),
+    synergy_source: Optional[str] = typer.Option(None, "--synergy-source"),
+    clusters: Optional[int] = typer.Option(None, "--clusters"),
+    outcomes: Optional[list[str]] = typer.Option(None, "--outcomes"),
+    alpha: Optional[float] = typer.Option(None, "--alpha"),
+    report: Optional[bool] = typer.Option(None, "--report/--no-report"),
+    config: Optional[Path] = config_option("group"),
 ) -> None:
     """The cohort analysis: tidy tables, synergies across subjects, group statistics and SPM, one group report."""
-    from .group import run_group
+    from dataclasses import asdict
+
+    from .group import GroupParams, run_group
 
     target = out_dir if out_dir is not None else Path(inputs[0]) / "group"
-    names = None if outcomes is None else [o.strip() for o in outcomes.split(",") if o.strip()]
-    res = _call(run_group, list(inputs), target, by=by, paired_by=paired_by, synergy_source=synergy_source,
-                clusters=clusters, outcomes=names, alpha=alpha, report=not no_report)
+    names = [o.strip() for item in outcomes for o in item.split(",") if o.strip()] if outcomes else None
+    params = step_params(GroupParams(), config, "group", given(GroupParams, dict(
+        by=by, paired_by=paired_by, synergy_source=synergy_source, clusters=clusters, outcomes=names,
+        alpha=alpha, report=report)))
+    res = _call(run_group, list(inputs), target, **asdict(params))
     _print_group(res)
 
 

@@ -30,6 +30,11 @@ ALIASES: dict[str, dict[str, tuple[str, str]]] = {"segment-phases": {
 
 
 def _params_class(table: str) -> type:
+    """The parameter class of a ``--config`` table: a step's, or the cohort analysis' [group]."""
+    if table == "group":
+        from .group import GroupParams
+
+        return GroupParams
     from .steps import STEPS
 
     return next(s.params for s in STEPS if s.config_table == table)

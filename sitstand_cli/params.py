@@ -260,6 +260,29 @@ def check_params(params: Any, table: str, source: str | None = None) -> Any:
 
 # -- the docs -----------------------------------------------------------------------------------
 
+def override(params: Any, values: dict[str, Any], source: str, step: str) -> Any:
+    """A copy of the parameter dataclass ``params`` with ``values`` set, checked against the
+    fields' declarations (:func:`sitstand_cli.params.check_params`); unknown names are an error
+    naming them; the string "none" (any case) means None where the field allows None (a filter
+    switched off) and "none" is not one of its words (segment-phases' ``tare`` and
+    ``anatomical_zero``, whose modes include "none")."""
+    decls = declarations(type(params))
+    for key in values:
+        if key not in decls:
+            raise SitstandError(f"{source}: unknown {step} parameter {key!r} (expected one of {', '.join(sorted(decls))})")
+
+    def none(key: str, value: Any) -> bool:
+        decl, tp, _ = decls[key]
+        return (isinstance(value, str) and value.lower() == "none" and allows_none(tp)
+                and "none" not in (decl.choices if decl else ()))
+
+    clean = {k: (None if none(k, v) else v) for k, v in values.items()}
+    # a TOML array for a tuple parameter (drop_synergies, sweep): the dataclasses hold tuples
+    clean = {k: tuple(v) if isinstance(v, list) and any(typing.get_origin(t) is tuple for t in _parts(decls[k][1])[0])
+             else v for k, v in clean.items()}
+    return check_params(replace(params, **clean), step, source)
+
+
 def _default_text(value: Any, decl: Param) -> str:
     if value is None:
         return f"none ({decl.none})" if decl.none else "none"

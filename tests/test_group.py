@@ -372,7 +372,7 @@ def test_cohort_options_are_checked_and_the_plant_is_drawn(tmp_path) -> None:
 
 
 def test_group_imports_only_its_map() -> None:
-    """docs/CONVENTIONS.md's row for group/: errors, subject_view, io.store, report._common and
+    """docs/CONVENTIONS.md's row for group/: errors, params, subject_view, io.store, report._common and
     the version only (besides itself)."""
     import ast
 
@@ -382,7 +382,7 @@ def test_group_imports_only_its_map() -> None:
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.level == 2:
                 names = node.module or ",".join(a.name for a in node.names)  # `from .. import __version__`
-                assert names in ("errors", "subject_view", "io.store", "report._common", "__version__"), (path.name, names)
+                assert names in ("errors", "params", "subject_view", "io.store", "report._common", "__version__"), (path.name, names)
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 names = [a.name for a in node.names] + [getattr(node, "module", None) or ""]
                 assert not any(n.split(".")[0] in ("typer", "rich") for n in names), path.name
@@ -463,3 +463,67 @@ def test_group_output_records_its_provenance_and_owns_only_what_it_wrote(tmp_pat
     with pytest.raises(SitstandError, match="symbolic link"):
         run_group([tmp_path / "out"], tmp_path / "link")
     assert list(victim.iterdir()) == []
+
+
+def test_group_parameters_are_declared_once_reachable_by_option_and_config(tmp_path, monkeypatch) -> None:
+    """Issue 23's rule for the cohort analysis too: each GroupParams field is set by its option
+    and by the [group] table of --config (the file of 'sitstand run --config'), its help states
+    the declared default, a bad value is one line naming it, and 'run --config' checks [group]
+    before any subject starts."""
+    from dataclasses import fields
+
+    from typer.testing import CliRunner
+
+    import sitstand_cli.group as grp
+    from sitstand_cli.cli import app
+    from sitstand_cli.group import GroupParams
+    from sitstand_cli.params import option_help
+
+    seen: list[dict] = []
+    monkeypatch.setattr(grp, "run_group", lambda inputs, out, **kw: seen.append(kw) or (_ for _ in ()).throw(SitstandError("recorded")))
+    runner = CliRunner()
+    other = {"by": "condition", "paired_by": "visit", "synergy_source": "invdyn", "clusters": 3,
+             "outcomes": ("rise_s", "momentum_transfer_s"), "alpha": 0.01, "report": False}
+    assert set(other) == {f.name for f in fields(GroupParams)}
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[group]\n" + "".join(
+        f"{k} = {str(v).lower() if isinstance(v, bool) else repr(list(v)).replace(chr(39), chr(34)) if isinstance(v, tuple) else repr(v).replace(chr(39), chr(34))}\n"
+        for k, v in other.items()), encoding="utf-8")
+    runner.invoke(app, ["group", str(tmp_path), "--config", str(cfg)])
+    assert seen[-1] == other
+    runner.invoke(app, ["group", str(tmp_path), "--by", "condition", "--paired-by", "visit", "--synergy-source", "invdyn",
+                        "--clusters", "3", "--outcomes", "rise_s,momentum_transfer_s", "--alpha", "0.01", "--no-report"])
+    assert seen[-1] == other
+    runner.invoke(app, ["group", str(tmp_path), "--outcomes", "rise_s", "--outcomes", "momentum_transfer_s"])
+    assert seen[-1]["outcomes"] == ("rise_s", "momentum_transfer_s") and seen[-1]["by"] == "group"
+
+    import re
+
+    from rich.markup import escape
+    from typer.main import get_command
+
+    from sitstand_cli.params import declarations, default_text
+
+    fresh = get_command(app)  # before any help was shown: cli.py writes no parameter help by hand
+    options = {o: p for p in fresh.commands["group"].params for o in p.opts}
+    decls = {d.cli.split("/")[0]: name for name, (d, _, _) in declarations(GroupParams).items()}
+    assert set(decls) <= set(options) and not any(options[o].help for o in decls)
+    from click.testing import CliRunner as ClickRunner
+
+    flat = re.sub(r"[\s│]+", " ", ClickRunner().invoke(fresh, ["group", "--help"], env={"COLUMNS": "250"}).output)
+    for option, name in decls.items():
+        assert options[option].help == escape(option_help(GroupParams, name))
+        assert f"(default: {default_text(GroupParams, name)})" in flat, option
+    assert "(default: 0.05)" in flat and "(default: 'group')" in flat
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[group]\nalpha = 2\n", encoding="utf-8")
+    res = runner.invoke(app, ["group", str(tmp_path), "--config", str(bad)])
+    assert res.exit_code != 0 and "alpha = 2" in res.output and "0.5" in res.output and len(res.output.strip().splitlines()) == 1
+    res = runner.invoke(app, ["group", str(tmp_path), "--synergy-source", "both"])
+    assert res.exit_code != 0 and "synergy_source" in res.output and "invdyn_strength" in res.output
+    bad.write_text("[group]\nbye = 2\n", encoding="utf-8")
+    (tmp_path / "s1").mkdir()
+    (tmp_path / "s1" / "subject.toml").write_text('[subject]\nid = "s1"\n', encoding="utf-8")
+    res = runner.invoke(app, ["run", str(tmp_path / "s1"), "--out", str(tmp_path / "o"), "--config", str(bad), "--group"])
+    assert res.exit_code != 0 and "unknown group parameter 'bye'" in res.output and not (tmp_path / "o").exists()

@@ -69,7 +69,7 @@ def test_every_input_is_the_output_of_an_earlier_step() -> None:
 def test_chain_and_config_tables_come_from_the_declarations() -> None:
     assert chain.STEPS == tuple(s.name for s in steps.STEPS)
     assert len(set(chain.STEPS)) == len(chain.STEPS)
-    assert steps.CONFIG_TABLES == ("filter", "segment-phases", "invdyn", "extract-synergies", "simulate")
+    assert steps.CONFIG_TABLES == ("filter", "segment-phases", "invdyn", "extract-synergies", "simulate", "group")
     fields = {f.name for f in dataclasses.fields(chain.ChainOptions)}
     assert {chain._field(t) for t in steps.CONFIG_TABLES} <= fields
     params = chain.ChainOptions().step_params()

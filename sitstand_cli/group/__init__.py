@@ -5,6 +5,7 @@ one group report (:mod:`.report`); :func:`run_group` does it all (:mod:`.run`)."
 
 from __future__ import annotations
 
+from .options import GroupParams
 from .run import GroupResult, run_group
 
-__all__ = ["GroupResult", "run_group"]
+__all__ = ["GroupParams", "GroupResult", "run_group"]

@@ -15,7 +15,7 @@ import shutil
 import tempfile
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -25,13 +25,13 @@ import pandas as pd
 from .. import __version__
 from ..errors import SitstandError, SitstandWarning
 from ..io.store import dumps, ensure_real_dir, refuse_link, safe_replace, sha256_file
+from ..params import check_params
 from .clustering import Clustering, cluster_synergies
+from .options import GroupParams
 from .spm import SpmResult, spm_curves
 from .stats import Design, default_outcomes, pairs_of, scalar_table
 from .tables import CURVE_POINTS, Cohort, collect, find_datasets
 
-#: The synergy analyses that can be clustered (synergies/<source>/ of each dataset).
-CLUSTER_SOURCES = ("emg", "invdyn", "invdyn_strength")
 #: Every curve family tested by SPM by default (the per-kg torques, not the N·m twins).
 DEFAULT_CURVE_PREFIXES = ("angle_", "trunk_flexion", "torque_", "mprime_", "emg_")
 
@@ -58,13 +58,14 @@ def run_group(inputs: list[Path], out: Path, *, by: str = "group", paired_by: st
               synergy_source: str = "emg", clusters: int | None = None, outcomes: list[str] | None = None,
               alpha: float = 0.05, report: bool = True, exclude: dict[str, str] | None = None) -> GroupResult:
     """The cohort analysis of the datasets in ``inputs`` (folders of datasets, e.g. the --out of
-    ``sitstand run``, or datasets), written to ``out``; ``exclude`` dataset name -> reason (e.g. the
-    subjects whose chain failed in ``run --group``) are left out with that reason."""
+    ``sitstand run``, or datasets), written to ``out``; the keywords are :class:`GroupParams`'
+    fields (checked against their declarations first); ``exclude`` dataset name -> reason (e.g.
+    the subjects whose chain failed in ``run --group``) are left out with that reason."""
     t_start = time.perf_counter()
-    if synergy_source not in CLUSTER_SOURCES:
-        raise SitstandError(f"invalid value {synergy_source!r} for --synergy-source: expected {', '.join(CLUSTER_SOURCES)}")
-    if not 0 < alpha < 0.5:
-        raise SitstandError(f"invalid value {alpha!r} for --alpha: expected a number in (0, 0.5)")
+    params = check_params(GroupParams(by=by, paired_by=paired_by, synergy_source=synergy_source, clusters=clusters,
+                                      outcomes=None if outcomes is None else tuple(outcomes), alpha=alpha,
+                                      report=report), "group")
+    outcomes = None if params.outcomes is None else list(params.outcomes)
     out = Path(out)
     if out.is_symlink():
         raise SitstandError(f"{out}: the group output folder is a symbolic link; give a real folder")
@@ -136,8 +137,7 @@ def run_group(inputs: list[Path], out: Path, *, by: str = "group", paired_by: st
     for msg in notes:
         warnings.warn(msg, SitstandWarning, stacklevel=2)
     result = GroupResult(out, cohort, design, scalars, spm, clustering, warnings=notes, datasets=datasets)
-    parameters = {"by": by, "paired_by": paired_by, "synergy_source": synergy_source, "clusters": clusters,
-                  "outcomes": outcomes, "alpha": alpha, "report": report, "exclude": exclude}
+    parameters = asdict(params) | {"outcomes": outcomes, "exclude": exclude}
     result.outputs = _write(result, report=report, alpha=alpha, synergy_source=synergy_source, parameters=parameters)
     result.seconds = time.perf_counter() - t_start
     return result

@@ -32,8 +32,9 @@ from .synergies import SynergyParams, run_extract_synergies, run_synergies_table
 STEPS: tuple[StepSpec, ...] = (ingest.SPECS + filter.SPECS + phases.SPECS + invdyn.SPECS
                                + synergies.SPECS + simulate.SPECS + report.SPECS)
 
-#: The tables a ``--config`` file may hold: one per command whose steps take parameters.
-CONFIG_TABLES: tuple[str, ...] = tuple(dict.fromkeys(s.config_table for s in STEPS if s.config_table))
+#: The tables a ``--config`` file may hold: one per command whose steps take parameters, and
+#: [group], the cohort analysis' (``sitstand group``, ``run --group``; ``sitstand_cli.group.GroupParams``).
+CONFIG_TABLES: tuple[str, ...] = tuple(dict.fromkeys(s.config_table for s in STEPS if s.config_table)) + ("group",)
 
 __all__ = ["CONFIG_TABLES", "DESIGN_POSTURES", "GAIN_ROWS_STEP", "KIN_BLOCKS", "ROBUSTNESS", "STEPS", "FilterParams",
            "IngestResult", "InvdynParams", "PhaseParams", "SimulateParams", "StepResult", "StepRun", "StepSpec", "Subject", "SynergyParams", "UndeclaredInput", "emg_model_map", "emg_muscles", "ingest_file", "ingest_subject",

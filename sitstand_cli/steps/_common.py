@@ -6,7 +6,7 @@ and parameter overrides, the dataset's muscles, and the model parameters several
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +16,8 @@ from ..constants import MUSCLES
 from ..errors import SitstandError
 from ..guard import load_config_file
 from ..io.store import step_entry
-from ..params import allows_none, check_params, declarations
+from ..params import check_params
+from ..params import override as _override  # noqa: F401  (the steps import it from here)
 from ._runner import StepResult, StepRun  # noqa: F401  (StepResult: the steps import it from here)
 from ..subject_view import Subject
 
@@ -115,28 +116,6 @@ def missing_body(manifest: dict[str, Any]) -> list[str]:
     """The subject-file keys of the body (``body_mass_kg``, ``height_m``) the dataset lacks (an
     EMG-only subject's file may give neither)."""
     return list(Subject.from_manifest(manifest).missing_body)
-
-
-def _override(params: Any, values: dict[str, Any], source: str, step: str) -> Any:
-    """A copy of the parameter dataclass ``params`` with ``values`` set, checked against the
-    fields' declarations (:func:`sitstand_cli.params.check_params`); unknown names are an error
-    naming them; the string "none" (any case) means None where the field allows None (a filter
-    switched off) and "none" is not one of its words (segment-phases' ``tare`` and
-    ``anatomical_zero``, whose modes include "none")."""
-    decls = declarations(type(params))
-    for key in values:
-        if key not in decls:
-            raise SitstandError(f"{source}: unknown {step} parameter {key!r} (expected one of {', '.join(sorted(decls))})")
-
-    def none(key: str, value: Any) -> bool:
-        decl, tp, _ = decls[key]
-        return (isinstance(value, str) and value.lower() == "none" and allows_none(tp)
-                and "none" not in (decl.choices if decl else ()))
-
-    clean = {k: (None if none(k, v) else v) for k, v in values.items()}
-    # a TOML array for a tuple parameter (drop_synergies, sweep): the dataclasses hold tuples
-    clean = {k: tuple(v) if isinstance(v, list) and isinstance(getattr(params, k), tuple) else v for k, v in clean.items()}
-    return check_params(replace(params, **clean), step, source)
 
 
 def load_config(path: Path | None, section: str) -> dict[str, Any]:
