@@ -135,6 +135,40 @@ def test_nnls_kernel_matches_scipy():
             assert np.all(X[free == 0] == 0) and np.all(free[X > 0] == 1) and np.all(free[k // 2] == 0)
 
 
+@pytest.mark.parametrize("case", ["regular", "dead", "collinear"])
+def test_nnls_through_the_whole_inverse_matches_scipy(case):
+    """The C half-step's NNLS through G⁻¹ (Schur complement on the inactive set) equals scipy's
+    active-set NNLS from any warm start — with a dead variable (zero column), and with two
+    collinear columns (G singular: the call falls back to the per-group solve)."""
+    from scipy.optimize import nnls
+
+    from sitstand_cli.synergies._nmfkernel import nnls_cols_inverse
+
+    rng = np.random.default_rng(21)
+    n = 200
+    for k in (1, 2, 5, 9, 12):
+        A = rng.random((13, k))
+        if case == "dead":
+            A[:, k // 2] = 0.0
+        if case == "collinear" and k > 1:
+            A[:, -1] = 2.0 * A[:, 0]
+        Bt = rng.standard_normal((13, n)) + 0.3
+        ref = np.array([nnls(A, Bt[:, j])[0] for j in range(n)]).T
+        G, B = A.T @ A, A.T @ Bt
+        for start in (0, (1 << k) - 1, None):
+            masks = (rng.integers(0, 1 << k, n) if start is None else np.full(n, start)).astype(np.int64)
+            X = np.full((k, n), np.nan)
+            nnls_cols_inverse(G, B, X, masks, np.arange(n), np.empty(4 * n + 2 * k, np.int64),
+                              np.empty((2 + 2 * k, k)), np.empty((k, k)), np.empty((k, n)), np.empty((2 + k, k)))
+            if case == "collinear" and k > 1:   # the solution is not unique: compare the fit, not x
+                np.testing.assert_allclose(A @ X, A @ ref, atol=1e-9)
+            else:
+                np.testing.assert_allclose(X, ref, atol=1e-10)
+            assert np.all(X >= 0)
+            free = (masks[None, :] >> np.arange(k)[:, None]) & 1
+            assert np.all(X[free == 0] == 0) and np.all(free[X > 0] == 1)
+
+
 def test_anls_agrees_with_numpy_hals_reference():
     """From the same starts both engines reach the same optimum of an identifiable problem."""
     rng = np.random.default_rng(9)

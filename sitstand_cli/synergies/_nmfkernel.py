@@ -23,6 +23,14 @@ results: near convergence the accept/reject test of the extrapolation (e_new ≤
 numbers equal to rounding, so any different rounding can take another path to a fit equal within
 the stopping tolerance (W differing by up to 4e-4 relative at N = 1, products by 6e-8).
 
+The C half-step (t = 200 columns ≫ k) goes through one inverse H = G⁻¹ of the whole Gram
+matrix instead (:func:`nnls_cols_inverse`, issue 25): z = H b for all columns at once (one
+vectorised product, independent of the passive sets), and per passive set only the |F| × |F|
+inverse of H_FF on the inactive set F (x = z + H[:, F] μ, μ = −H_FF⁻¹ z_F is the gradient on F).
+Measured on the chain subject at k = 12: 90 → 31 µs per C half-step, the whole rank 1.5× less
+CPU; results equal to rounding (R² of every fit within 1e-10 of the per-group solve). A nearly
+singular G (1/sin² of a column's angle to the others > 1e6) keeps the per-group solve.
+
 Extrapolation with restarts (Ang & Gillis 2019) as in the NumPy engine: each half-step is pushed
 along its last change by β; a step that does not lower the residual is discarded and β shrinks,
 so the accepted residual never increases. The residual comes from the Gram identity
@@ -271,6 +279,194 @@ def nnls_cols(G, B, X, masks, order, iw, ws):
         cnt = ncnt
 
 
+#: Largest 1/sin²θ (θ: angle of a variable's Gram column to the span of the others, = H_aa G_aa
+#: with H = G⁻¹) for which :func:`nnls_cols_inverse` uses the inverse of the whole Gram matrix;
+#: above it (nearly collinear components) the call is left to :func:`nnls_cols`.
+_COND_FULL = 1e6
+
+
+@njit(cache=True, nogil=True, fastmath=_FM)
+def nnls_cols_inverse(G, B, X, masks, order, iw, ws, H, Z, ws2):
+    """:func:`nnls_cols` (same arguments, same result to rounding) through one inverse of the
+    whole Gram matrix, for many columns (the C half-step: t ≫ k).
+
+    With H = G⁻¹ and z = H b, the solution on passive set P (x_F = 0 on the rest F) is
+    x = z + H[:, F] μ with μ = −H_FF⁻¹ z_F, and μ is the gradient G x − b on F. So one k × k
+    inverse and the product Z = H B (vectorised over the columns, independent of the passive
+    sets, so computed once for all pivoting rounds) serve every column; a group of columns with
+    the same passive set needs only the |F| × |F| inverse of H_FF, a column |F|² + |P|·|F|
+    flops. Used for a group when |F| ≤ |P| (otherwise the group solves G_PP directly, as
+    :func:`nnls_cols`). When G is nearly singular (``_COND_FULL``) or a variable is collinear
+    the whole call is :func:`nnls_cols`.
+
+    Extra arguments: H (k, k) and Z (k, n) scratch; ws2 float64 workspace (≥ 2 + k, k).
+    """
+    k, n = B.shape
+    todo = iw[0:n]
+    nxt = iw[n:2 * n]
+    ninf_best = iw[2 * n:3 * n]
+    p_back = iw[3 * n:4 * n]
+    P = iw[4 * n:4 * n + k]
+    F = iw[4 * n + k:4 * n + 2 * k]
+    bp = ws[0]
+    xp = ws[1]
+    L = ws[2:2 + k]
+    Ginv = ws[2 + k:2 + 2 * k]
+    u = ws2[0]
+    mu = ws2[1]
+    Hf = ws2[2:2 + k]
+    gmax = 0.0
+    for a in range(k):
+        gmax = max(gmax, G[a, a])
+    dead = 0
+    for a in range(k):
+        if G[a, a] <= _DEAD * gmax:
+            dead |= 1 << a
+    full = (1 << k) - 1
+    alive = full & ~dead
+    # the inverse of G over the live variables, and whether it is well enough conditioned
+    na, _ = _subsets(alive, k, P, F)
+    _gj_inverse(G, P, na, Ginv)
+    for a in range(na):
+        h = Ginv[a, a]
+        if not (h > 0.0 and h * G[P[a], P[a]] <= _COND_FULL):
+            nnls_cols(G, B, X, masks, order, iw, ws)
+            return
+    for a in range(k):
+        for c in range(k):
+            H[a, c] = 0.0
+    for a in range(na):
+        for c in range(na):
+            H[P[a], P[c]] = Ginv[a, c]
+    for a in range(k):
+        for j in range(n):
+            Z[a, j] = 0.0
+        for c in range(k):
+            h = H[a, c]
+            if h != 0.0:
+                for j in range(n):
+                    Z[a, j] += h * B[c, j]
+    for i in range(n):
+        masks[i] &= alive
+    _isort(order, n, masks)
+    for i in range(n):
+        todo[i] = order[i]
+        ninf_best[order[i]] = k + 1
+        p_back[order[i]] = 3
+    cnt = n
+    max_rounds = 5 * k + 10
+    for rnd in range(max_rounds):
+        if cnt == 0:
+            break
+        if rnd > 0:
+            _isort(todo, cnt, masks)
+        cur = -1
+        npas = 0
+        nf = 0
+        ncnt = 0
+        single = False
+        schur = False
+        last_round = rnd == max_rounds - 1
+        for ii in range(cnt):
+            j = todo[ii]
+            mk = masks[j]
+            if mk != cur:  # a new group
+                cur = mk
+                npas, _ = _subsets(mk, k, P, F)
+                nf = _subsets_into(alive & ~mk, k, F)
+                single = ii + 1 >= cnt or masks[todo[ii + 1]] != mk
+                schur = nf <= npas
+                if schur and nf > 0:
+                    _gj_inverse(H, F, nf, Hf)
+                    for f in range(nf):
+                        if Hf[f, f] <= 0.0:
+                            schur = False
+                if not schur and not single:
+                    _gj_inverse(G, P, npas, Ginv)
+            if schur:
+                for f in range(nf):
+                    u[f] = Z[F[f], j]
+                for f in range(nf):
+                    s = 0.0
+                    for g in range(nf):
+                        s -= Hf[f, g] * u[g]
+                    mu[f] = s
+                for a in range(npas):
+                    pa = P[a]
+                    s = Z[pa, j]
+                    for f in range(nf):
+                        s += H[pa, F[f]] * mu[f]
+                    xp[a] = s
+            elif single:
+                for c in range(k):
+                    bp[c] = B[c, j]
+                _chol_solve(G, P, npas, bp, L, xp)
+            else:
+                for c in range(npas):
+                    bp[c] = B[P[c], j]
+                for a in range(npas):
+                    s = 0.0
+                    for c in range(npas):
+                        s += Ginv[a, c] * bp[c]
+                    xp[a] = s
+            # infeasible variables: x_P < 0, or gradient y_F < 0 (F: the live inactive ones)
+            ninf = 0
+            lastbad = -1
+            flip = 0
+            for a in range(npas):
+                if xp[a] < 0.0:
+                    ninf += 1
+                    flip |= 1 << P[a]
+                    if P[a] > lastbad:
+                        lastbad = P[a]
+            for f in range(nf):
+                fa = F[f]
+                if schur:
+                    s = mu[f]
+                else:
+                    s = -B[fa, j]
+                    for c in range(npas):
+                        s += G[fa, P[c]] * xp[c]
+                if s < 0.0:
+                    ninf += 1
+                    flip |= 1 << fa
+                    if fa > lastbad:
+                        lastbad = fa
+            if ninf == 0 or last_round:
+                for a in range(k):
+                    X[a, j] = 0.0
+                for c in range(npas):
+                    v = xp[c]
+                    X[P[c], j] = v if v > 0.0 else 0.0
+                continue
+            # exchange rule with the backup rule (Kim & Park 2011)
+            if ninf < ninf_best[j]:
+                ninf_best[j] = ninf
+                p_back[j] = 3
+                masks[j] = mk ^ flip
+            elif p_back[j] > 0:
+                p_back[j] -= 1
+                masks[j] = mk ^ flip
+            else:
+                masks[j] = mk ^ (1 << lastbad)
+            nxt[ncnt] = j
+            ncnt += 1
+        for ii in range(ncnt):
+            todo[ii] = nxt[ii]
+        cnt = ncnt
+
+
+@njit(cache=True, nogil=True)
+def _subsets_into(mask, k, P):
+    """Index list of the bits set in ``mask`` (into P); their number."""
+    npas = 0
+    for a in range(k):
+        if (mask >> a) & 1:
+            P[npas] = a
+            npas += 1
+    return npas
+
+
 # ----------------------------------------------------------------------------------------------
 # products (rows contiguous: the reductions over t vectorise)
 # ----------------------------------------------------------------------------------------------
@@ -413,6 +609,9 @@ def anls_one(M, Wt, C, tol, max_iter, window, extrapolate):
     orderW = np.arange(m)
     iw = np.empty(4 * max(m, t) + 2 * k, dtype=np.int64)
     ws = np.empty((2 + 2 * k, k))
+    Hinv = np.empty((k, k))    # scratch of the C half-step's NNLS (nnls_cols_inverse)
+    Zc = np.empty((k, t))
+    ws2 = np.empty((2 + k, k))
     Wh = Wt.copy()   # where the next C half-step starts (extrapolated W)
     Wn = Wt.copy()   # W half-step output
     Wb = Wt.copy()   # best (= last accepted) W
@@ -442,7 +641,7 @@ def anls_one(M, Wt, C, tol, max_iter, window, extrapolate):
         # C half-step from Wh
         _gram_rows(Wh, WtW)
         _prod_wtm(Wh, M, WtM)
-        nnls_cols(WtW, WtM, Cn, maskC, orderC, iw, ws)
+        nnls_cols_inverse(WtW, WtM, Cn, maskC, orderC, iw, ws, Hinv, Zc, ws2)
         if revived:  # no extrapolation right after a revival (keeps the step monotone)
             for a in range(k):
                 for j in range(t):
