@@ -148,6 +148,9 @@ def run_subject(subject_dir: Path, out_dir: Path, options: ChainOptions | None =
     f = options.force
 
     p = options.step_params()
+    from . import warm
+
+    warm.start()  # the numba kernels compile (first run) or load in the background (issue 25)
 
     def call(spec: steps.StepSpec) -> Callable[[], Any]:
         if spec.name == "ingest":  # the only step that reads the subject folder
