@@ -21,7 +21,7 @@ def test_warm_compiles_the_signatures_the_chain_calls(monkeypatch):
     assert warm.start() is None                      # once per process
     th.join(timeout=600)
     assert not th.is_alive()
-    assert len(_nmfkernel.anls_batch.signatures) == 1
+    assert len(_nmfkernel.anls_range.signatures) == 1
     assert len(_simkernel.run_batch.signatures) == 1
     rng = np.random.default_rng(1)
     fit = nmf_best(rng.random((3, 13, 40)), 3, restarts=2)
@@ -29,7 +29,7 @@ def test_warm_compiles_the_signatures_the_chain_calls(monkeypatch):
     r = simulate(np.array([[1.2, 0.4, -1.0, 0.2], [1.3, 0.3, -0.9, 0.1]]), np.zeros(4), n_samples=20,
                  engine="numba", warn=False)
     assert r.theta.shape[:2] == (2, 20)
-    assert len(_nmfkernel.anls_batch.signatures) == 1
+    assert len(_nmfkernel.anls_range.signatures) == 1
     assert len(_simkernel.run_batch.signatures) == 1
 
 

@@ -43,7 +43,8 @@ matrix are dropped from the solve (pivot < 1e-11 of its diagonal).
 Stopping: the relative change of the fit over the last ``window`` iterations, tested after every
 iteration: stop when e_(i−window) − e_i ≤ tol·(‖M‖² − e_i), e the residual sum of squares.
 
-Problems are independent; :func:`anls_batch` runs them in parallel (``prange``). Bit masks of the
+Problems are independent; :func:`anls_range` runs a range of them without the GIL, and
+:func:`sitstand_cli.synergies.nmf.anls` runs chunks of a batch on several threads. Bit masks of the
 passive sets are int64, so k ≤ 62 (the caller falls back to the NumPy engine above that).
 Nothing here raises, prints or warns.
 """
@@ -53,7 +54,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 #: fast-math flags that keep inf/NaN semantics (no "nnan"/"ninf"): reassociation lets the
 #: reductions vectorise.
@@ -713,10 +714,12 @@ def anls_one(M, Wt, C, tol, max_iter, window, extrapolate):
     return e, it, conv
 
 
-@njit(parallel=True, cache=True)
-def anls_batch(M, Wt, C, tol, max_iter, window, extrapolate, sse, n_iter, converged):
-    """Run :func:`anls_one` on every problem b (M (B, m, t), Wt (B, k, m), C (B, k, t) in/out)."""
-    for b in prange(M.shape[0]):
+@njit(cache=True, nogil=True)
+def anls_range(M, Wt, C, tol, max_iter, window, extrapolate, sse, n_iter, converged, lo, hi):
+    """Run :func:`anls_one` on the problems lo..hi−1 (M (B, m, t), Wt (B, k, m), C (B, k, t)
+    in/out). Serial and GIL-free: the caller runs chunks of a batch on several threads (a
+    ``parallel=True``/``prange`` version cost ~11 s more CPU to compile, once per installation)."""
+    for b in range(lo, hi):
         e, it, cv = anls_one(M[b], Wt[b], C[b], tol, max_iter, window, extrapolate)
         sse[b] = e
         n_iter[b] = it

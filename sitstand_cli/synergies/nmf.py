@@ -11,7 +11,8 @@ Two engines (docs/synergies.md has the reasoning and the measurements):
   pivoting (Kim & Park 2011), warm-started from the previous passive sets and grouped by passive
   set so that one small factorisation serves many columns; the Gram matrices WᵀW, CCᵀ and the
   cross products WᵀM, MCᵀ are computed once per half-step. Extrapolation with restarts (Ang &
-  Gillis 2019) on top. The problems of a batch run in parallel on all cores (``prange``).
+  Gillis 2019) on top. The problems of a batch run in parallel on all cores (threads; the kernel
+  runs without the GIL).
   Exact half-steps reach a stationary point in ~20–80 outer iterations where HALS needs
   ~50–600, at a comparable cost per iteration. Dead components (a zero W column) are revived on
   the worst-fitted muscle.
@@ -40,6 +41,7 @@ Shapes: ``M`` (B, m, t); ``W`` (B, m, k); ``C`` (B, k, t).
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -100,6 +102,20 @@ def _sweep(rhs: np.ndarray, gram: np.ndarray, X: np.ndarray, buf: np.ndarray) ->
         np.matmul(g[:, j : j + 1, :], X, out=buf)
         np.subtract(r[:, j : j + 1, :], buf, out=buf)
         np.maximum(buf, 0.0, out=X[:, j : j + 1, :])
+
+
+#: Problems per task of the ANLS engine's threads (dynamic scheduling).
+_CHUNK = 2
+
+
+def _anls_threads(threads: int | None) -> int:
+    """Threads of the ANLS engine: ``threads``, else numba's thread count (what ``sitstand run``
+    sets per subject: 1 in a batch of single-threaded subjects; by default the CPUs)."""
+    if threads is not None:
+        return max(1, int(threads))
+    import numba
+
+    return max(1, int(numba.get_num_threads()))
 
 
 def _default_threads() -> int:
@@ -321,11 +337,10 @@ def anls(
 
     Same arguments and result as :func:`hals` (float64 only). The stopping rule is the same
     relative change of the fit, tested after every iteration over the last ``check_every``
-    iterations. The problems run in parallel on ``threads`` numba threads (default: all).
+    iterations. The problems run in parallel on ``threads`` threads (default: numba's thread
+    count, i.e. all CPUs unless ``sitstand run`` set fewer), the kernel without the GIL.
     The rank must not exceed ``_nmfkernel.MAX_RANK`` (62).
     """
-    from numba import get_num_threads, parallel_chunksize, set_num_threads
-
     from sitstand_cli.synergies import _nmfkernel
 
     M, W0, C0 = _check_batch("anls", M, W0, C0, max_iter, check_every)
@@ -339,20 +354,28 @@ def anls(
     sse = np.empty(B)
     n_iter = np.empty(B, dtype=np.int64)
     conv = np.empty(B, dtype=bool)
-    if B:
-        before = get_num_threads()
-        try:
-            if threads is not None:
-                from numba import config
+    args = (Mc, Wt, C, float(tol), int(max_iter), int(check_every), bool(extrapolate), sse, n_iter, conv)
+    workers = min(_anls_threads(threads), -(-B // _CHUNK)) if B else 0
+    if workers <= 1:
+        if B:
+            _nmfkernel.anls_range(*args, 0, B)
+    else:
+        # dynamic scheduling in chunks of _CHUNK problems: the cost per problem varies (20–200
+        # iterations) and the machine may be shared, so a static split can leave a core idle
+        starts = iter(range(0, B, _CHUNK))
+        lock = threading.Lock()
 
-                set_num_threads(max(1, min(int(threads), config.NUMBA_NUM_THREADS)))
-            # dynamic scheduling in chunks of 2 problems: the cost per problem varies (20–200
-            # iterations) and the machine may be shared, so a static split can leave a core idle
-            with parallel_chunksize(2):
-                _nmfkernel.anls_batch(Mc, Wt, C, float(tol), int(max_iter), int(check_every), bool(extrapolate),
-                                      sse, n_iter, conv)
-        finally:
-            set_num_threads(before)
+        def work() -> None:
+            while True:
+                with lock:
+                    lo = next(starts, None)
+                if lo is None:
+                    return
+                _nmfkernel.anls_range(*args, lo, min(B, lo + _CHUNK))
+
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            for f in [pool.submit(work) for _ in range(workers)]:
+                f.result()
     W = np.ascontiguousarray(Wt.transpose(0, 2, 1))
     return _finish(Mc, W, C, n_iter, conv)
 
