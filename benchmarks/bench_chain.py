@@ -35,7 +35,18 @@ largest worker).
 The load average (``os.getloadavg()``) is printed before and after: other jobs on the machine
 make the times longer and the ratio smaller.
 
+Baseline (issue 25): with ``--baseline REV`` (default ``67c8b7d``, the commit before issue 25)
+the single-subject run (1.) and the re-run (2.) are measured for that commit too, in the same
+run, interleaved (baseline, new, baseline, new), and each step is printed with both times and
+the ratio new / baseline. The baseline is a git worktree of REV under ``--cache``
+(``baseline-REV``, made once with ``git worktree add --detach``, kept: its numba cache is then
+warm like an installed package's); its processes import it through ``PYTHONPATH``. Before
+timing, each version's numba kernels are loaded once by an untimed warm-up process (the chain on
+a 2 × 20 s subject), so neither side pays a compile. ``--no-baseline`` measures the new code only.
+With ``--dask`` the batch is also run on a Dask ``LocalCluster`` of 2 single-threaded workers.
+
     /work/venv/bin/python benchmarks/bench_chain.py            # the issue's measurement
+    /work/venv/bin/python benchmarks/bench_chain.py --skip-batch   # baseline vs new, one subject
     /work/venv/bin/python benchmarks/bench_chain.py --quick    # smoke run (2 × 20 s, 3 subjects)
 """
 
@@ -75,6 +86,13 @@ _CHILD = textwrap.dedent(r"""
         from sitstand_cli.chain import _threads
         with _threads(os.cpu_count()):
             res["outcomes"] = [asdict(run_subject(Path(s), out, ChainOptions(report=True))) for s in subjects]
+    elif mode == "dask":  # a LocalCluster of `workers` single-threaded worker processes
+        from distributed import Client, LocalCluster
+        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                          dashboard_address=None) as cluster, Client(cluster) as client:
+            t0 = time.perf_counter()
+            os_ = run_batch([Path(s) for s in subjects], out, ChainOptions(report=True), scheduler=client)
+        res["outcomes"] = [asdict(o) for o in os_]
     else:
         os_ = run_batch([Path(s) for s in subjects], out, ChainOptions(report=True), workers=workers)
         res["outcomes"] = [asdict(o) for o in os_]
@@ -133,11 +151,32 @@ def copies(subject: Path, root: Path, n: int) -> list[Path]:
     return out
 
 
-def child(mode: str, subjects: list[Path], out: Path, workers: int = 1) -> dict:
-    """Run the chain in a fresh interpreter; its result plus the wall time of the process."""
+ROOT = HERE.parent
+PLUGINS = ("sitstand-c3d", "sitstand-csv", "sitstand-opensim")
+
+
+def code_env(root: Path) -> dict[str, str]:
+    """The environment of a chain process that imports sitstand from ``root`` (a checkout)."""
+    paths = [str(root)] + [str(root / "plugins" / p) for p in PLUGINS if (root / "plugins" / p).is_dir()]
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(paths)}
+
+
+def baseline_checkout(cache: Path, rev: str) -> Path:
+    """A git worktree of ``rev`` under ``cache`` (made once, reused: its numba cache stays warm)."""
+    where = cache / f"baseline-{rev}"
+    if not (where / "sitstand_cli" / "__init__.py").is_file():
+        shutil.rmtree(where, ignore_errors=True)
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(where), rev], check=True,
+                       capture_output=True, text=True)
+    return where
+
+
+def child(mode: str, subjects: list[Path], out: Path, workers: int = 1, root: Path = ROOT) -> dict:
+    """Run the chain in a fresh interpreter importing sitstand from ``root``; its result plus the
+    wall time of the process."""
     cmd = [sys.executable, "-c", _CHILD, mode, json.dumps([str(s) for s in subjects]), str(out), str(workers)]
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=code_env(root), cwd=str(out.parent))
     wall = time.perf_counter() - t0
     line = next((ln for ln in proc.stdout.splitlines() if ln.startswith("@@RESULT@@")), None)
     if proc.returncode or line is None:
@@ -154,6 +193,19 @@ def load() -> str:
     return "{:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
 
 
+def _one(r: dict) -> dict:
+    """The numbers of a single-subject run: per-step times, their sum, wall, CPU, peak RSS."""
+    o = r["outcomes"][0]
+    return {"steps": dict(o["elapsed_s"]), "status": dict(o["steps"]), "sum": sum(o["elapsed_s"].values()),
+            "import": r["import_s"], "wall": r["wall_s"], "cpu": r["cpu_self_s"] + r["cpu_children_s"],
+            "cpu_children": r["cpu_children_s"], "rss_mib": r["maxrss_self_kib"] / 1024, "results": o["results"],
+            "warnings": o["warnings"]}
+
+
+def _ratio(new: float, base: float | None) -> str:
+    return f"{new / base:6.2f}" if base else "      "
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="smoke run: 2 × 20 s recordings, 3 subjects")
@@ -162,6 +214,14 @@ def main() -> None:
     ap.add_argument("--subjects", type=int, default=None, help="subjects in the batch (default 8; quick 3)")
     ap.add_argument("--duration", type=float, default=None, help="recording length, s (default 150; quick 20)")
     ap.add_argument("--skip-batch", action="store_true", help="only the single subject and the re-run")
+    ap.add_argument("--baseline", default="67c8b7d", metavar="REV",
+                    help="git revision measured as the baseline in the same run (default 67c8b7d, before issue 25)")
+    ap.add_argument("--baseline-dir", type=Path, default=None,
+                    help="an existing checkout of the baseline to use instead (e.g. /tmp/base67)")
+    ap.add_argument("--no-baseline", action="store_true", help="measure the new code only")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="single-subject runs per version, interleaved; the fastest (sum of steps) is kept")
+    ap.add_argument("--dask", action="store_true", help="also run the batch on a Dask LocalCluster of 2 workers")
     ap.add_argument("--thread-baseline", action="store_true",
                     help="also run the batch in one process with all cores as threads (the old workers=1)")
     args = ap.parse_args()
@@ -174,40 +234,61 @@ def main() -> None:
     reps = repetitions_for(duration)
     print(f"subject: 2 recordings × {duration:g} s, {reps} repetitions each ({2 * reps} in all): {subject}"
           + (f"  [generated in {gen:.0f} s]" if gen is not None else "  [cached]"))
+    versions = {"new": ROOT}
+    if not args.no_baseline:
+        where = args.baseline_dir.resolve() if args.baseline_dir else baseline_checkout(cache, args.baseline)
+        versions = {"baseline": where, "new": ROOT}
+        print(f"baseline: {args.baseline} in {versions['baseline']}; new: {ROOT}")
 
     runs = Path(tempfile.mkdtemp(prefix="chain_", dir=cache))
     try:
-        # 1. one subject, fresh output folder
+        warm, _ = cached_subject(cache, 2, 20.0)
+        for name, root in versions.items():  # untimed: loads (or compiles) each version's numba kernels
+            print(f"   warm-up of {name} (chain on the 2 × 20 s subject, untimed) …   load {load()}", flush=True)
+            child("subject", [warm], runs / f"warm_{name}", root=root)
+
+        # 1. one subject, fresh output folder, each version (interleaved)
         print(f"\n1. one subject, whole chain with the report (fresh process, fresh output)   load {load()}")
-        r = child("subject", [subject], runs / "single")
-        o = r["outcomes"][0]
-        for step, s in o["elapsed_s"].items():
-            print(f"   {step:26s} {s:7.2f} s   {o['steps'][step]}")
-        steps_total = sum(o["elapsed_s"].values())
-        print(f"   {'sum of steps':26s} {steps_total:7.2f} s   (goal < 30 s: {'MET' if steps_total < 30 else 'NOT MET'})")
-        print(f"   {'imports':26s} {r['import_s']:7.2f} s")
-        print(f"   {'process wall time':26s} {r['wall_s']:7.2f} s   (interpreter start + imports + chain)")
-        print(f"   {'CPU time':26s} {r['cpu_self_s'] + r['cpu_children_s']:7.2f} s   (the chain process "
-              f"{r['cpu_self_s']:.1f} s, all its threads; its worker processes, e.g. the report's figures, "
-              f"{r['cpu_children_s']:.1f} s): less noisy than the wall times when other jobs share the cores")
-        rss = r["maxrss_self_kib"] * 1024
-        print(f"   peak RSS of the chain process: {rss / 2**20:.0f} MiB "
-              f"(goal < 1 GiB: {'MET' if rss < GIB else 'NOT MET'})")
-        print(f"   results: {o['results']}")
-        if o["warnings"]:
-            print(f"   warnings: {len(o['warnings'])} (first: {o['warnings'][0][:120]})")
+        one: dict[str, dict] = {}
+        for rep in range(args.repeats):
+            for name, root in versions.items():
+                r = _one(child("subject", [subject], runs / f"single_{name}_{rep}", root=root))
+                if name not in one or r["sum"] < one[name]["sum"]:
+                    one[name] = r
+                print(f"   {name} run {rep + 1}: sum of steps {r['sum']:.2f} s   load {load()}", flush=True)
+        base, new = one.get("baseline"), one["new"]
+        print(f"   {'step':26s} {'baseline':>9s} {'new':>9s} {'new/base':>8s}")
+        for step, t in new["steps"].items():
+            b = base["steps"].get(step) if base else None
+            print(f"   {step:26s} {b if b is not None else float('nan'):8.2f}s {t:8.2f}s  {_ratio(t, b)}   "
+                  f"{new['status'][step]}")
+        for label, key in (("sum of steps", "sum"), ("imports", "import"), ("process wall time", "wall"),
+                           ("CPU time", "cpu")):
+            b = base[key] if base else None
+            print(f"   {label:26s} {b if b is not None else float('nan'):8.2f}s {new[key]:8.2f}s  {_ratio(new[key], b)}")
+        b = base["rss_mib"] if base else None
+        print(f"   {'peak RSS (MiB)':26s} {b if b is not None else float('nan'):8.0f}  {new['rss_mib']:8.0f}   "
+              f"  (goal < 700 MiB: {'MET' if new['rss_mib'] < 700 else 'NOT MET'})")
+        print(f"   goal: sum of steps < 10 s: {'MET' if new['sum'] < 10 else 'NOT MET'}"
+              + (f"; ratio ≤ 0.35: {'MET' if new['sum'] / base['sum'] <= 0.35 else 'NOT MET'}" if base else ""))
+        print(f"   (wall and CPU include the process start; CPU includes the report's figure workers: "
+              f"new {new['cpu_children']:.1f} s)")
+        for name, r in one.items():
+            print(f"   results ({name}): {r['results']}")
+        if new["warnings"]:
+            print(f"   warnings (new): {len(new['warnings'])} (first: {new['warnings'][0][:120]})")
 
         # 2. re-run on unchanged inputs
         print(f"\n2. re-run on unchanged inputs   load {load()}")
-        r2 = child("subject", [subject], runs / "single")
-        o2 = r2["outcomes"][0]
-        statuses = set(o2["steps"].values())
-        print(f"   statuses: {sorted(statuses)}")
-        print(f"   chain {r2['run_s']:.2f} s, process wall time {r2['wall_s']:.2f} s")
+        for name, root in versions.items():
+            r2 = child("subject", [subject], runs / f"single_{name}_0", root=root)
+            statuses = set(r2["outcomes"][0]["steps"].values())
+            print(f"   {name}: statuses {sorted(statuses)}; chain {r2['run_s']:.2f} s, process wall time "
+                  f"{r2['wall_s']:.2f} s")
 
         if not args.skip_batch:
             subjects = copies(subject, cache / "data" / f"batch_{subject.parent.name}", n_subj)
-            print(f"\n3. batch of {n_subj} subjects (copies of the same subject: identical data)")
+            print(f"\n3. batch of {n_subj} subjects, new code (copies of the same subject: identical data)")
             times = {}
             for w in (1, 2):
                 print(f"   workers={w} …   load {load()}", flush=True)
@@ -218,7 +299,14 @@ def main() -> None:
                 print(f"   workers={w}: {rb['wall_s']:7.1f} s wall ({rb['wall_s'] / n_subj:.1f} s/subject); "
                       f"per-subject chain {min(per):.1f}–{max(per):.1f} s; peak RSS of a process {peak / 2**20:.0f} MiB")
             ratio = times[1] / times[2]
-            print(f"   speed-up workers=2 vs 1: {ratio:.2f}×   (goal ≥ 1.6×: {'MET' if ratio >= 1.6 else 'NOT MET'})")
+            print(f"   speed-up workers=2 vs 1: {ratio:.2f}×   (goal ≥ 1.8×: {'MET' if ratio >= 1.8 else 'NOT MET'})")
+            if args.dask:
+                print(f"   Dask LocalCluster, 2 workers × 1 thread …   load {load()}", flush=True)
+                rd = child("dask", subjects, runs / "batch_dask", workers=2)
+                rel = rd["run_s"] / times[2]
+                print(f"   dask: {rd['wall_s']:7.1f} s process wall, {rd['run_s']:.1f} s after the cluster started "
+                      f"until the last subject; {rel:.2f}× the workers=2 wall time (goal ≤ 1.10: "
+                      f"{'MET' if rel <= 1.10 else 'NOT MET'})")
             if args.thread_baseline:
                 print(f"   one process, {os.cpu_count()} threads …   load {load()}", flush=True)
                 rt = child("threads", subjects, runs / "batch_threads")

@@ -18,7 +18,8 @@ ROOM = "sitstand_cli.synergies."
 #: room -> the rooms it may import (docs/CONVENTIONS.md), in the order of the chain.
 ALLOWED = {
     "__init__": set(),  # loads the analysis on first use of a name (importlib), imports nothing itself
-    "_nmfkernel": set(),
+    "_nnlskernel": set(),
+    "_nmfkernel": {"_nnlskernel"},  # the NNLS sub-problem solvers
     "nmf": {"_nmfkernel", "sitstand_cli.synergies"},  # the compiled kernel, on first use (relative and absolute)
     "_common": set(),
     "inputs": {"_common"},
