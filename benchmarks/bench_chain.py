@@ -7,6 +7,10 @@ Goals (issue 8), on this machine (2 cores):
    per-repetition invdyn, both synergy sources, simulation, report);
 2. eight such subjects with ``workers=2`` at least 1.6× faster than with ``workers=1``.
 
+Issue 25's goals, printed as MET / NOT MET: the whole chain < 10 s and ≤ 0.35 × the baseline's
+(below), peak RSS < 700 MiB, ``workers=2`` ≥ 1.8× ``workers=1``, a Dask LocalCluster of 2
+workers within 10 % of ``workers=2`` (``--dask``).
+
 ``workers`` is the number of cores a run may use (``sitstand_cli.chain.plan_workers``): with
 ``workers=1`` one subject at a time on one thread, with ``workers=2`` two single-threaded
 subject processes; the single subject (1.) runs with the default, all cores, as two threads

@@ -29,6 +29,7 @@ def warm_kernels() -> None:
 
     from .synergies.nmf import nmf_best
 
+    # one signature serves both C solvers (``c_solver`` is a runtime flag of the kernel)
     nmf_best(np.random.default_rng(0).random((1, 4, 12)), 2, restarts=1, threads=1)
     try:
         from .simulate import numba_available, simulate

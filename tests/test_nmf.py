@@ -274,3 +274,19 @@ def test_anls_revives_dead_components():
     W0, C0 = random_start(rank1, 3, 1, rng)
     res = anls(rank1, W0[:, 0], C0[:, 0], tol=1e-12, max_iter=500)
     assert res.sse[0] < 1e-20 * np.sum(rank1 ** 2)
+
+
+def test_both_c_solvers_reach_the_same_fits():
+    """The C half-step through the whole inverse (default) and per passive-set group (the solver
+    before issue 25, kept for the synergies that drive the simulation) give the same fits to
+    rounding; an unknown solver is refused naming the option."""
+    rng = np.random.default_rng(4)
+    W, C = _sparse_factors(rng, k=5)
+    M = np.stack([W @ C + 0.03 * np.abs(rng.standard_normal((13, 200))) for _ in range(4)])
+    for k in (3, 5, 9):
+        a = nmf_best(M, k, restarts=3, rng=1)
+        b = nmf_best(M, k, restarts=3, rng=1, c_solver="groups")
+        np.testing.assert_allclose(a.sse, b.sse, rtol=1e-9)
+        np.testing.assert_allclose(a.W @ a.C, b.W @ b.C, atol=1e-7)
+    with pytest.raises(SitstandError, match="c_solver"):
+        nmf_best(M, 2, c_solver="cholesky")

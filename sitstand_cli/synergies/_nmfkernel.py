@@ -186,8 +186,9 @@ def _revive(Wb, Wh, CMt, CCt, row2, resid):
 # one problem, and the parallel batch
 # ----------------------------------------------------------------------------------------------
 @njit(cache=True, nogil=True)
-def anls_one(M, Wt, C, tol, max_iter, window, extrapolate):
-    """ANLS from (Wt, C); on return Wt (k, m) and C (k, t) hold the best pair.
+def anls_one(M, Wt, C, tol, max_iter, window, extrapolate, inverse):
+    """ANLS from (Wt, C); on return Wt (k, m) and C (k, t) hold the best pair. ``inverse``: the C
+    half-step's NNLS by :func:`nnls_cols_inverse` (else :func:`nnls_cols`, as before issue 25).
 
     Returns (residual by the Gram identity, iterations, converged).
     """
@@ -243,7 +244,10 @@ def anls_one(M, Wt, C, tol, max_iter, window, extrapolate):
         # C half-step from Wh
         _gram_rows(Wh, WtW)
         _prod_wtm(Wh, M, WtM)
-        nnls_cols_inverse(WtW, WtM, Cn, maskC, orderC, iw, ws, Hinv, Zc, ws2)
+        if inverse:
+            nnls_cols_inverse(WtW, WtM, Cn, maskC, orderC, iw, ws, Hinv, Zc, ws2)
+        else:
+            nnls_cols(WtW, WtM, Cn, maskC, orderC, iw, ws)
         if revived:  # no extrapolation right after a revival (keeps the step monotone)
             for a in range(k):
                 for j in range(t):
@@ -316,12 +320,12 @@ def anls_one(M, Wt, C, tol, max_iter, window, extrapolate):
 
 
 @njit(cache=True, nogil=True)
-def anls_range(M, Wt, C, tol, max_iter, window, extrapolate, sse, n_iter, converged, lo, hi):
+def anls_range(M, Wt, C, tol, max_iter, window, extrapolate, inverse, sse, n_iter, converged, lo, hi):
     """Run :func:`anls_one` on the problems lo..hi−1 (M (B, m, t), Wt (B, k, m), C (B, k, t)
     in/out). Serial and GIL-free: the caller runs chunks of a batch on several threads (a
     ``parallel=True``/``prange`` version cost ~11 s more CPU to compile, once per installation)."""
     for b in range(lo, hi):
-        e, it, cv = anls_one(M[b], Wt[b], C[b], tol, max_iter, window, extrapolate)
+        e, it, cv = anls_one(M[b], Wt[b], C[b], tol, max_iter, window, extrapolate, inverse)
         sse[b] = e
         n_iter[b] = it
         converged[b] = cv

@@ -127,7 +127,12 @@ def drive_synergies(M: np.ndarray, n: int, weights=None, *, time: np.ndarray | N
     W′ = diag(s)⁻¹ W_s, C and the trapezoids of C."""
     M = np.asarray(M, float)
     s = np.ones(M.shape[0]) if weights is None else np.asarray(weights, float)
-    fit = nmf_best((s[:, None] * M)[None], int(n), restarts=restarts, rng=seed, tol=tol, max_iter=max_iter)
+    # the per-group C solver (bit for bit as before issue 25): this fit drives the simulation, whose
+    # gain design downstream is an optimiser that a rounding-level change of W (1e-13) can move to
+    # another optimum (measured on sample_data/synth01: Kp by ~50 N·m/rad, angles by ~0.1–1°); one
+    # matrix × 6 starts, so the faster solver would save nothing here (docs/synergies.md)
+    fit = nmf_best((s[:, None] * M)[None], int(n), restarts=restarts, rng=seed, tol=tol, max_iter=max_iter,
+                   c_solver="groups")
     Ws, C = fit.W[0], fit.C[0]
     W = Ws / s[:, None]
     r2 = fit_measures(M, W @ C).r2

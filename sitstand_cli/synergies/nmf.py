@@ -65,6 +65,9 @@ PRECISIONS: tuple[str, ...] = ("double", "single")
 #: exceeds what the kernel supports, then "hals" (NumPy).
 ENGINES: tuple[str, ...] = ("auto", "anls", "hals")
 
+#: The ANLS engine's C half-step NNLS (:func:`anls`): one inverse of the Gram matrix, or per group.
+C_SOLVERS: tuple[str, ...] = ("inverse", "groups")
+
 
 @dataclass(frozen=True)
 class HALSResult:
@@ -332,6 +335,7 @@ def anls(
     check_every: int = 10,
     extrapolate: bool = True,
     threads: int | None = None,
+    c_solver: str = "inverse",
 ) -> HALSResult:
     """Factorise a batch of non-negative matrices from given starts by compiled exact ANLS.
 
@@ -339,9 +343,14 @@ def anls(
     relative change of the fit, tested after every iteration over the last ``check_every``
     iterations. The problems run in parallel on ``threads`` threads (default: numba's thread
     count, i.e. all CPUs unless ``sitstand run`` set fewer), the kernel without the GIL.
-    The rank must not exceed ``_nmfkernel.MAX_RANK`` (62).
+    The rank must not exceed ``_nmfkernel.MAX_RANK`` (62). ``c_solver``: the C half-step's NNLS
+    through one inverse of the Gram matrix (``"inverse"``, default, issue 25) or per passive-set
+    group (``"groups"``, the solver before issue 25: the same solution to rounding, the results of
+    67c8b7d bit for bit).
     """
     from sitstand_cli.synergies import _nmfkernel
+
+    check_option("c_solver", c_solver, C_SOLVERS)
 
     M, W0, C0 = _check_batch("anls", M, W0, C0, max_iter, check_every)
     B, m, t = M.shape
@@ -354,7 +363,8 @@ def anls(
     sse = np.empty(B)
     n_iter = np.empty(B, dtype=np.int64)
     conv = np.empty(B, dtype=bool)
-    args = (Mc, Wt, C, float(tol), int(max_iter), int(check_every), bool(extrapolate), sse, n_iter, conv)
+    args = (Mc, Wt, C, float(tol), int(max_iter), int(check_every), bool(extrapolate), c_solver == "inverse",
+            sse, n_iter, conv)
     workers = min(_anls_threads(threads), -(-B // _CHUNK)) if B else 0
     if workers <= 1:
         if B:
@@ -466,6 +476,7 @@ def nmf_best(
     threads: int | None = None,
     precision: str = "double",
     engine: str = "auto",
+    c_solver: str = "inverse",
 ) -> NMFFit:
     """Factorise each of R same-shaped matrices at rank k from several starts; keep the best.
 
@@ -484,6 +495,8 @@ def nmf_best(
         precision: ``"double"`` (default) or ``"single"`` (HALS engine only).
         engine: ``"auto"`` (default: ``"anls"``, or ``"hals"`` when precision is ``"single"`` or
             k > 62), ``"anls"`` or ``"hals"``.
+        c_solver: the ANLS engine's C half-step (:func:`anls`): ``"inverse"`` (default) or
+            ``"groups"`` (bit for bit the solver before issue 25).
     """
     from sitstand_cli.synergies._nmfkernel import MAX_RANK
 
@@ -517,7 +530,7 @@ def nmf_best(
     Mb = np.broadcast_to(M[:, None], (R, S, m, t)).reshape(R * S, m, t)
     if engine == "anls":
         res = anls(Mb, W0.reshape(R * S, m, k), C0.reshape(R * S, k, t), tol=tol, max_iter=max_iter,
-                   extrapolate=extrapolate, threads=threads)
+                   extrapolate=extrapolate, threads=threads, c_solver=c_solver)
     else:
         res = hals(Mb, W0.reshape(R * S, m, k), C0.reshape(R * S, k, t), tol=tol, max_iter=max_iter,
                    extrapolate=extrapolate, threads=threads, precision=precision)
