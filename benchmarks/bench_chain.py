@@ -206,6 +206,10 @@ def _one(r: dict) -> dict:
             "warnings": o["warnings"]}
 
 
+def _sec(t: float | None) -> str:
+    return f"{t:8.2f}s" if t is not None else "        —"
+
+
 def _ratio(new: float, base: float | None) -> str:
     return f"{new / base:6.2f}" if base else "      "
 
@@ -264,14 +268,13 @@ def main() -> None:
         print(f"   {'step':26s} {'baseline':>9s} {'new':>9s} {'new/base':>8s}")
         for step, t in new["steps"].items():
             b = base["steps"].get(step) if base else None
-            print(f"   {step:26s} {b if b is not None else float('nan'):8.2f}s {t:8.2f}s  {_ratio(t, b)}   "
-                  f"{new['status'][step]}")
+            print(f"   {step:26s} {_sec(b)} {t:8.2f}s  {_ratio(t, b)}   {new['status'][step]}")
         for label, key in (("sum of steps", "sum"), ("imports", "import"), ("process wall time", "wall"),
                            ("CPU time", "cpu")):
             b = base[key] if base else None
-            print(f"   {label:26s} {b if b is not None else float('nan'):8.2f}s {new[key]:8.2f}s  {_ratio(new[key], b)}")
+            print(f"   {label:26s} {_sec(b)} {new[key]:8.2f}s  {_ratio(new[key], b)}")
         b = base["rss_mib"] if base else None
-        print(f"   {'peak RSS (MiB)':26s} {b if b is not None else float('nan'):8.0f}  {new['rss_mib']:8.0f}   "
+        print(f"   {'peak RSS (MiB)':26s} {f'{b:8.0f}' if b is not None else '       —'}  {new['rss_mib']:8.0f}   "
               f"  (goal < 700 MiB: {'MET' if new['rss_mib'] < 700 else 'NOT MET'})")
         print(f"   goal: sum of steps < 10 s: {'MET' if new['sum'] < 10 else 'NOT MET'}"
               + (f"; ratio ≤ 0.35: {'MET' if new['sum'] / base['sum'] <= 0.35 else 'NOT MET'}" if base else ""))
