@@ -53,7 +53,11 @@ def render_workers() -> int:
 
 def report_workers() -> int:
     """How many render processes a report starts by default: :func:`render_workers`, at most 2
-    (the report builds figures faster than more could draw them; docs/report.md)."""
+    (the report builds figures faster than more could draw them; docs/report.md); 1 (draw here)
+    in a daemonic process, which may not start processes — e.g. a Dask worker of a
+    ``LocalCluster`` or ``dask worker`` (``distributed.worker.daemon``, on by default)."""
+    if multiprocessing.current_process().daemon:
+        return 1
     return min(render_workers(), 2)
 
 
