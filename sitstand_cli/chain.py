@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 import time
 import traceback
 import warnings
@@ -375,13 +376,31 @@ def _threads(threads: int) -> Iterator[None]:
 
 
 def _subject_task(args: tuple[str, str, dict[str, Any], Any]) -> dict[str, Any]:
-    """Picklable worker entry point: returns the outcome as a dict."""
+    """Picklable worker entry point: returns the outcome as a dict. On a Dask worker the subject
+    runs on the worker's threads (its ``nthreads``, e.g. 1), as in a process pool, not on all the
+    machine's cores in every worker (issue 25: 2 workers × 2 threads on 2 cores were 16 % slower)."""
     subject, out, opts, queue = args
     event = None
     if queue is not None:
         event = lambda s, st, status, el: queue.put((s, st, status, el))  # noqa: E731
     options = ChainOptions(**opts)
-    return asdict(run_subject(Path(subject), Path(out), options, event))
+    threads = _dask_worker_threads()
+    with _threads(threads) if threads else contextlib.nullcontext():
+        return asdict(run_subject(Path(subject), Path(out), options, event))
+
+
+def _dask_worker_threads() -> int | None:
+    """The threads of the Dask worker running this task, or None when not on one."""
+    if "distributed" not in sys.modules:  # a process pool worker: its threads are set already
+        return None
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except Exception:  # noqa: BLE001 - not inside a Dask task
+        return None
+    n = getattr(getattr(worker, "state", None), "nthreads", None) or getattr(worker, "nthreads", None)
+    return int(n) if n else None
 
 
 def run_batch(subjects: list[Path], out_dir: Path, options: ChainOptions | None = None, *,
