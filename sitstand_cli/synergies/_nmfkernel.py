@@ -23,6 +23,14 @@ results: near convergence the accept/reject test of the extrapolation (e_new ≤
 numbers equal to rounding, so any different rounding can take another path to a fit equal within
 the stopping tolerance (W differing by up to 4e-4 relative at N = 1, products by 6e-8).
 
+The C half-step (t = 200 columns ≫ k) goes through one inverse H = G⁻¹ of the whole Gram
+matrix instead (:func:`nnls_cols_inverse`, issue 25): z = H b for all columns at once (one
+vectorised product, independent of the passive sets), and per passive set only the |F| × |F|
+inverse of H_FF on the inactive set F (x = z + H[:, F] μ, μ = −H_FF⁻¹ z_F is the gradient on F).
+Measured on the chain subject at k = 12: 90 → 31 µs per C half-step, the whole rank 1.5× less
+CPU; results equal to rounding (R² of every fit within 1e-10 of the per-group solve). A nearly
+singular G (1/sin² of a column's angle to the others > 1e6) keeps the per-group solve.
+
 Extrapolation with restarts (Ang & Gillis 2019) as in the NumPy engine: each half-step is pushed
 along its last change by β; a step that does not lower the residual is discarded and β shrinks,
 so the accepted residual never increases. The residual comes from the Gram identity
@@ -35,17 +43,18 @@ matrix are dropped from the solve (pivot < 1e-11 of its diagonal).
 Stopping: the relative change of the fit over the last ``window`` iterations, tested after every
 iteration: stop when e_(i−window) − e_i ≤ tol·(‖M‖² − e_i), e the residual sum of squares.
 
-Problems are independent; :func:`anls_batch` runs them in parallel (``prange``). Bit masks of the
+Problems are independent; :func:`anls_range` runs a range of them without the GIL, and
+:func:`sitstand_cli.synergies.nmf.anls` runs chunks of a batch on several threads. Bit masks of the
 passive sets are int64, so k ≤ 62 (the caller falls back to the NumPy engine above that).
 Nothing here raises, prints or warns.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
-from numba import njit, prange
+from numba import njit
+
+from ._nnlskernel import nnls_cols, nnls_cols_inverse  # noqa: F401 - the sub-problem solvers
 
 #: fast-math flags that keep inf/NaN semantics (no "nnan"/"ninf"): reassociation lets the
 #: reductions vectorise.
@@ -57,218 +66,7 @@ MAX_RANK = 62
 #: Extrapolation parameters (β₀, growth γ, growth of the cap γ̄, shrink η) — as the NumPy engine.
 _BETA0, _GAMMA, _GAMMA_BAR, _ETA = 0.5, 1.05, 1.01, 1.5
 
-#: A variable whose Gram diagonal is below this fraction of the largest one is fixed at zero
-#: (a dead component: its column/row is zero and its sub-problem is singular).
-_DEAD = 1e-14
-
 _TINY = 1e-30
-
-#: Relative pivot below which a variable of an NNLS sub-problem counts as collinear (dropped).
-_SING = 1e-11
-
-
-# ----------------------------------------------------------------------------------------------
-# NNLS with many right-hand sides: block principal pivoting, columns grouped by passive set
-# ----------------------------------------------------------------------------------------------
-@njit(cache=True, nogil=True)
-def _subsets(mask, k, P, F):
-    """Index lists of the passive (bit set) and active variables of ``mask``."""
-    npas = 0
-    nf = 0
-    for a in range(k):
-        if (mask >> a) & 1:
-            P[npas] = a
-            npas += 1
-        else:
-            F[nf] = a
-            nf += 1
-    return npas, nf
-
-
-@njit(cache=True, nogil=True, fastmath=_FM)
-def _gj_inverse(G, P, npas, A):
-    """A[:npas, :npas] = inverse of G[P, P] by Gauss–Jordan (no pivoting: G is SPD).
-
-    A pivot below _SING of its diagonal means that variable is (numerically) a combination of
-    the earlier ones (collinear components): it is dropped — its row and column of A are zero,
-    so it gets x = 0 and the others solve the remaining, regular system.
-    """
-    for a in range(npas):
-        for c in range(npas):
-            A[a, c] = G[P[a], P[c]]
-    for p in range(npas):
-        d = A[p, p]
-        if d <= _SING * G[P[p], P[p]] or d <= 1e-300:
-            for c in range(npas):
-                A[p, c] = 0.0
-                A[c, p] = 0.0
-            continue
-        piv = 1.0 / d
-        A[p, p] = 1.0
-        for c in range(npas):
-            A[p, c] *= piv
-        for r in range(npas):
-            if r != p:
-                f = A[r, p]
-                A[r, p] = 0.0
-                for c in range(npas):
-                    A[r, c] -= f * A[p, c]
-
-
-@njit(cache=True, nogil=True, fastmath=_FM)
-def _chol_solve(G, P, npas, b, L, z):
-    """z[:npas] = G[P, P]⁻¹ b[P] by Cholesky, for one right-hand side (L: scratch)."""
-    for a in range(npas):
-        pa = P[a]
-        s = b[pa]
-        for c in range(a + 1):
-            v = G[pa, P[c]]
-            for d in range(c):
-                v -= L[a, d] * L[c, d]
-            if a == c:  # reciprocal of the diagonal; 0 drops a collinear variable (as _gj_inverse)
-                L[a, a] = 1.0 / math.sqrt(v) if v > _SING * G[pa, pa] and v > 1e-300 else 0.0
-            else:
-                L[a, c] = v * L[c, c]
-        for d in range(a):
-            s -= L[a, d] * z[d]
-        z[a] = s * L[a, a]
-    for a in range(npas - 1, -1, -1):
-        s = z[a]
-        for d in range(a + 1, npas):
-            s -= L[d, a] * z[d]
-        z[a] = s * L[a, a]
-
-
-@njit(cache=True, nogil=True)
-def _isort(idx, cnt, keys):
-    """Insertion sort of idx[:cnt] by keys[idx] (linear when nearly sorted, as across iterations)."""
-    for i in range(1, cnt):
-        j = idx[i]
-        key = keys[j]
-        p = i - 1
-        while p >= 0 and keys[idx[p]] > key:
-            idx[p + 1] = idx[p]
-            p -= 1
-        idx[p + 1] = j
-
-
-@njit(cache=True, nogil=True, fastmath=_FM)
-def nnls_cols(G, B, X, masks, order, iw, ws):
-    """X[:, j] = argmin_{x ≥ 0} ½ xᵀ G x − B[:, j]ᵀ x for every column j.
-
-    Args:
-        G: (k, k) symmetric positive (semi-)definite.
-        B: (k, n) right-hand sides. X: (k, n) output.
-        masks: (n,) int64 passive set of each column (bit a set = variable a free): the warm
-            start on entry, the optimal sets on return.
-        order: (n,) int64 permutation of the columns, kept sorted by mask (nearly sorted already
-            when it comes from the previous call).
-        iw: int64 workspace ≥ 4n + 2k. ws: float64 workspace (≥ 2 + 2k, k).
-    """
-    k, n = B.shape
-    todo = iw[0:n]
-    nxt = iw[n:2 * n]
-    ninf_best = iw[2 * n:3 * n]
-    p_back = iw[3 * n:4 * n]
-    P = iw[4 * n:4 * n + k]
-    F = iw[4 * n + k:4 * n + 2 * k]
-    bp = ws[0]
-    xp = ws[1]
-    L = ws[2:2 + k]
-    Ginv = ws[2 + k:2 + 2 * k]
-    gmax = 0.0
-    for a in range(k):
-        gmax = max(gmax, G[a, a])
-    dead = 0
-    for a in range(k):
-        if G[a, a] <= _DEAD * gmax:
-            dead |= 1 << a
-    alive = ~dead
-    for i in range(n):
-        masks[i] &= alive
-    _isort(order, n, masks)
-    for i in range(n):
-        todo[i] = order[i]
-        ninf_best[order[i]] = k + 1
-        p_back[order[i]] = 3
-    cnt = n
-    max_rounds = 5 * k + 10
-    for rnd in range(max_rounds):
-        if cnt == 0:
-            break
-        if rnd > 0:
-            _isort(todo, cnt, masks)
-        cur = -1
-        npas = 0
-        nf = 0
-        ncnt = 0
-        single = False
-        last_round = rnd == max_rounds - 1
-        for ii in range(cnt):
-            j = todo[ii]
-            mk = masks[j]
-            if mk != cur:  # a new group: factorise G[P, P] once for all its columns
-                cur = mk
-                npas, nf = _subsets(mk, k, P, F)
-                single = ii + 1 >= cnt or masks[todo[ii + 1]] != mk
-                if not single:
-                    _gj_inverse(G, P, npas, Ginv)
-            if single:
-                for c in range(k):
-                    bp[c] = B[c, j]
-                _chol_solve(G, P, npas, bp, L, xp)
-            else:
-                for c in range(npas):
-                    bp[c] = B[P[c], j]
-                for a in range(npas):
-                    s = 0.0
-                    for c in range(npas):
-                        s += Ginv[a, c] * bp[c]
-                    xp[a] = s
-            # infeasible variables: x_P < 0, or gradient y_F = G_FP x_P − b_F < 0
-            ninf = 0
-            lastbad = -1
-            flip = 0
-            for a in range(npas):
-                if xp[a] < 0.0:
-                    ninf += 1
-                    flip |= 1 << P[a]
-                    if P[a] > lastbad:
-                        lastbad = P[a]
-            for f in range(nf):
-                fa = F[f]
-                if (dead >> fa) & 1:
-                    continue
-                s = -B[fa, j]
-                for c in range(npas):
-                    s += G[fa, P[c]] * xp[c]
-                if s < 0.0:
-                    ninf += 1
-                    flip |= 1 << fa
-                    if fa > lastbad:
-                        lastbad = fa
-            if ninf == 0 or last_round:
-                for f in range(nf):
-                    X[F[f], j] = 0.0
-                for c in range(npas):
-                    v = xp[c]
-                    X[P[c], j] = v if v > 0.0 else 0.0
-                continue
-            # exchange rule with the backup rule (Kim & Park 2011)
-            if ninf < ninf_best[j]:
-                ninf_best[j] = ninf
-                p_back[j] = 3
-                masks[j] = mk ^ flip
-            elif p_back[j] > 0:
-                p_back[j] -= 1
-                masks[j] = mk ^ flip
-            else:
-                masks[j] = mk ^ (1 << lastbad)
-            nxt[ncnt] = j
-            ncnt += 1
-        for ii in range(ncnt):
-            todo[ii] = nxt[ii]
-        cnt = ncnt
 
 
 # ----------------------------------------------------------------------------------------------
@@ -388,8 +186,9 @@ def _revive(Wb, Wh, CMt, CCt, row2, resid):
 # one problem, and the parallel batch
 # ----------------------------------------------------------------------------------------------
 @njit(cache=True, nogil=True)
-def anls_one(M, Wt, C, tol, max_iter, window, extrapolate):
-    """ANLS from (Wt, C); on return Wt (k, m) and C (k, t) hold the best pair.
+def anls_one(M, Wt, C, tol, max_iter, window, extrapolate, inverse):
+    """ANLS from (Wt, C); on return Wt (k, m) and C (k, t) hold the best pair. ``inverse``: the C
+    half-step's NNLS by :func:`nnls_cols_inverse` (else :func:`nnls_cols`, as before issue 25).
 
     Returns (residual by the Gram identity, iterations, converged).
     """
@@ -413,6 +212,9 @@ def anls_one(M, Wt, C, tol, max_iter, window, extrapolate):
     orderW = np.arange(m)
     iw = np.empty(4 * max(m, t) + 2 * k, dtype=np.int64)
     ws = np.empty((2 + 2 * k, k))
+    Hinv = np.empty((k, k))    # scratch of the C half-step's NNLS (nnls_cols_inverse)
+    Zc = np.empty((k, t))
+    ws2 = np.empty((2 + k, k))
     Wh = Wt.copy()   # where the next C half-step starts (extrapolated W)
     Wn = Wt.copy()   # W half-step output
     Wb = Wt.copy()   # best (= last accepted) W
@@ -442,7 +244,10 @@ def anls_one(M, Wt, C, tol, max_iter, window, extrapolate):
         # C half-step from Wh
         _gram_rows(Wh, WtW)
         _prod_wtm(Wh, M, WtM)
-        nnls_cols(WtW, WtM, Cn, maskC, orderC, iw, ws)
+        if inverse:
+            nnls_cols_inverse(WtW, WtM, Cn, maskC, orderC, iw, ws, Hinv, Zc, ws2)
+        else:
+            nnls_cols(WtW, WtM, Cn, maskC, orderC, iw, ws)
         if revived:  # no extrapolation right after a revival (keeps the step monotone)
             for a in range(k):
                 for j in range(t):
@@ -514,11 +319,13 @@ def anls_one(M, Wt, C, tol, max_iter, window, extrapolate):
     return e, it, conv
 
 
-@njit(parallel=True, cache=True)
-def anls_batch(M, Wt, C, tol, max_iter, window, extrapolate, sse, n_iter, converged):
-    """Run :func:`anls_one` on every problem b (M (B, m, t), Wt (B, k, m), C (B, k, t) in/out)."""
-    for b in prange(M.shape[0]):
-        e, it, cv = anls_one(M[b], Wt[b], C[b], tol, max_iter, window, extrapolate)
+@njit(cache=True, nogil=True)
+def anls_range(M, Wt, C, tol, max_iter, window, extrapolate, inverse, sse, n_iter, converged, lo, hi):
+    """Run :func:`anls_one` on the problems lo..hi−1 (M (B, m, t), Wt (B, k, m), C (B, k, t)
+    in/out). Serial and GIL-free: the caller runs chunks of a batch on several threads (a
+    ``parallel=True``/``prange`` version cost ~11 s more CPU to compile, once per installation)."""
+    for b in range(lo, hi):
+        e, it, cv = anls_one(M[b], Wt[b], C[b], tol, max_iter, window, extrapolate, inverse)
         sse[b] = e
         n_iter[b] = it
         converged[b] = cv
