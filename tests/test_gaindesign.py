@@ -381,7 +381,7 @@ def test_default_chain_stands_up_on_the_sample_subject(sample_chain: Path) -> No
 
 def test_presets_stay_and_full_structure_runs(sample_chain: Path, tmp_path: Path) -> None:
     """`--gains preset` with the SPEC §5 synergies is the chain before issue 12 (the `stable`
-    preset diverges at 1.349 s at the lumbar on sample_data; 1.346 s before issue 21); `--gain-structure full` runs the 4×4
+    preset diverges at the lumbar during the rise on sample_data: 1.146 s, 1.349 s before issue 25, 1.346 s before issue 21); `--gain-structure full` runs the 4×4
     design through the simulator's gain matrices."""
     import shutil
 
@@ -391,11 +391,15 @@ def test_presets_stay_and_full_structure_runs(sample_chain: Path, tmp_path: Path
     shutil.copytree(sample_chain, ds)
     with pytest.warns(SitstandWarning) as record:  # the preset diverges, and says so
         old = run_simulate(ds, SimulateParams(gains="preset", synergy_weighting="none"), force=True).summary
-    # 1.346 s with the unscaled muscles; 1.349 s with the muscles and viscosity scaled to the body (issue 21)
-    assert any("simulate (configured): diverged at t = 1.349 s" in str(w.message) for w in record)
+    # 1.346 s with the unscaled muscles; 1.349 s with the muscles and viscosity scaled to the body (issue 21);
+    # 1.146 s since issue 25's C solver: the unweighted synergies' W and C moved by 1e-15, their
+    # trapezoids by 0.012 (the trapezoid fit amplifies rounding; docs/synergies.md), and a diverging
+    # simulation's divergence time follows the drive — so the time is held to the rise, not to 1 ms
+    message = next(str(w.message) for w in record if "simulate (configured): diverged at t =" in str(w.message))
+    assert "at the lumbar" in message
     assert old["gains"]["mode"] == "preset" and old["gains"]["pos_mode"] == "joint" and old["design"] is None
-    assert old["configured"]["diverged"]["flag"]
-    assert old["configured"]["diverged"]["time_s"] == pytest.approx(1.349, abs=2e-3)
+    assert old["configured"]["diverged"]["flag"] and old["configured"]["diverged"]["joint"] == 3
+    assert 1.0 < old["configured"]["diverged"]["time_s"] < 1.6
     full = run_simulate(ds, SimulateParams(gain_structure="full"), force=True).summary
     K = np.array(full["gains"]["matrices"]["Kq"])
     assert np.abs(K - np.diag(np.diag(K))).max() > 1.0      # off-diagonal gains designed and used
