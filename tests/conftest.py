@@ -13,6 +13,13 @@ EXTERNAL = SHARED_DATA / "external"
 SAMPLE_DATA = PROJECT_ROOT / "sample_data"
 
 
+def chromium() -> str | None:
+    """The headless browser of the report tests (.ci/run installs Debian's chromium), or None."""
+    import shutil
+
+    return next((shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome") if shutil.which(n)), None)
+
+
 def shared_file(relative: str) -> Path:
     """Path to a file under ../shared/data, or skip the test with the reason it is missing."""
     path = SHARED_DATA / relative

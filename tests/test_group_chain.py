@@ -5,7 +5,6 @@ count accepts), and the group report in a headless browser."""
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 from html.parser import HTMLParser
 from pathlib import Path
@@ -13,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import chromium
 from typer.testing import CliRunner
 
 from sitstand_cli.cli import app
@@ -71,21 +71,14 @@ class _Tags(HTMLParser):
         self.tags.append((tag, dict(attrs)))
 
 
-def _chromium() -> str | None:
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        if shutil.which(name):
-            return shutil.which(name)
-    return None
-
-
-@pytest.mark.skipif(_chromium() is None, reason="no chromium / chromium-browser on PATH")
+@pytest.mark.skipif(chromium() is None, reason="no chromium / chromium-browser on PATH")
 def test_group_report_in_headless_browser(chain_cohort, tmp_path) -> None:
     root, _ = chain_cohort
     page = root / "out" / "group" / "report.html"
     text = page.read_text(encoding="utf-8")
     n_img = text.count("<img ")
     assert n_img >= 4 and "<script" not in text  # curves, m′, synergy W/C, similarity (no SPM with 2 a side)
-    base = [_chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    base = [chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
             "--disable-background-networking", "--disable-component-update", "--disable-sync",
             "--disable-extensions", "--hide-scrollbars", f"--user-data-dir={tmp_path / 'profile'}"]
     dom = subprocess.run([*base, "--enable-logging=stderr", "--v=0", "--dump-dom", page.as_uri()],

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import base64
 import json
-import shutil
 import struct
 import subprocess
 from html.parser import HTMLParser
@@ -13,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import chromium
 
 from sitstand_cli import __version__
 from sitstand_cli.constants import JOINTS, MUSCLES
@@ -432,17 +432,10 @@ def test_not_a_dataset(tmp_path):
 # headless browser
 
 
-def _chromium() -> str | None:
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        if shutil.which(name):
-            return shutil.which(name)
-    return None
-
-
-@pytest.mark.skipif(_chromium() is None, reason="no chromium / chromium-browser on PATH")
+@pytest.mark.skipif(chromium() is None, reason="no chromium / chromium-browser on PATH")
 def test_headless_browser(full_report, tmp_path):
     _, res = full_report
-    exe = _chromium()
+    exe = chromium()
     base = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
             "--disable-background-networking", "--disable-component-update", "--disable-sync",
             "--disable-extensions", "--hide-scrollbars", f"--user-data-dir={tmp_path / 'profile'}"]
