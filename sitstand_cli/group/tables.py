@@ -154,10 +154,10 @@ def read_subject(dataset: Path) -> SubjectData:
     SitstandError naming the folder when it has no segmented repetitions (nothing to compare)."""
     dataset = Path(dataset)
     manifest = _json(dataset / "manifest.json") or {}
-    subj = manifest.get("subject") or {}
-    sid = str(subj.get("id") or dataset.name)
+    subject = Subject.from_manifest(manifest)
+    sid = subject.id or dataset.name
     attrs = attributes_of(manifest)
-    mass = subj.get("body_mass_kg")
+    mass = subject.mass_kg
     notes: list[str] = []
     reps = _parquet(dataset / "phases" / "repetitions.parquet")
     if reps is None:
@@ -296,7 +296,7 @@ def _rep_numeric(reps: pd.DataFrame) -> list[str]:
 
 def _subject_row(dataset: Path, manifest: dict[str, Any], reps: pd.DataFrame, attrs: dict[str, Any]) -> dict[str, Any]:
     kept = reps[~reps["dropped"].astype(bool)]
-    row: dict[str, Any] = {"subject": dataset.name, "subject_id": (manifest.get("subject") or {}).get("id", dataset.name)}
+    row: dict[str, Any] = {"subject": dataset.name, "subject_id": Subject.from_manifest(manifest).id or dataset.name}
     row |= attrs
     row["n_repetitions"] = int(len(kept))
     row["n_dropped"] = int(len(reps) - len(kept))
