@@ -25,18 +25,33 @@ when the relative change of the fit is < 1e-6 over 10 iterations (docs/synergies
    section runs with --profile (it is what a change of the kernel should be measured by,
    before/after in the same session).
 
+4. ``--baseline [REV]``: the count selection of a chain-shaped problem (46 repetitions × 13 muscles
+   × 200 samples, N = 1..13, 5 random + SVD starts, ``extract_synergies`` defaults: factorise,
+   ANOVA/Tukey, matching, trapezoids) for three "sources" (the planted data, the same with
+   per-muscle weights as the strength weighting, and a second planted set), by the code at REV
+   (default 9be2756, before issue 25's second round; a ``git worktree add --detach`` under
+   --cache, kept) and by this checkout, each in its own process (both import their own
+   ``sitstand_cli``; numba caches warm: a warm-up call first), interleaved baseline/new
+   ``--repeats`` times; prints wall and CPU per source (best of the repeats), the ratio new ÷
+   baseline, the chosen N of both and the largest |ΔR²| over all (repetition, N).
+   ``--data FILE.npz`` uses the arrays in that file instead (one (R, m, t) array per source, e.g.
+   the matrices of a chain run).
+
 Run: /work/venv/bin/python benchmarks/bench_nmf.py [--full-sklearn] [--subset-reps K] [--repeats R] [--profile]
+     /work/venv/bin/python benchmarks/bench_nmf.py --baseline [REV] [--data FILE.npz] [--repeats R]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
 import tempfile
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -146,13 +161,94 @@ def profile_by_rank(reps: int = 46, restarts: int = 5) -> None:
     print(f"   total N = 1..12: {total:.2f} s CPU; load average at the end {os.getloadavg()[0]:.1f}")
 
 
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def chain_sources(data: str | None) -> dict[str, np.ndarray]:
+    """The three (R, m, t) stacks of section 4: from ``data`` (an .npz), else planted."""
+    if data:
+        with np.load(data) as f:
+            return {k: np.asarray(f[k], float) for k in f.files}
+    a = np.concatenate([planted_data(0), planted_data(1)])[:46]
+    weights = np.linspace(0.2, 1.0, N_MUSCLE)[::-1]
+    return {"planted": a, "planted-weighted": weights[None, :, None] * a,
+            "planted-2": np.concatenate([planted_data(2), planted_data(3)])[:46]}
+
+
+def worker(data: str | None) -> None:
+    """One process of section 4: the selection of every source, timed; JSON on stdout."""
+    from sitstand_cli.synergies.analysis import extract_synergies
+
+    out = {"file": __import__("sitstand_cli").__file__}
+    srcs = chain_sources(data)
+    first = next(iter(srcs.values()))
+    nmf_best(first[:2], 2, restarts=1, rng=0)  # warm-up: kernel load, threads
+    tt = np.linspace(0, 1, first.shape[2])
+    for name, X in srcs.items():
+        t0, c0 = time.perf_counter(), time.process_time()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = extract_synergies(list(X), time=tt)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        r2 = res.factorisation.fits.pivot(index="repetition", columns="n", values="r2").to_numpy()
+        out[name] = {"wall": wall, "cpu": cpu, "n": res.n, "r2": r2.tolist()}
+    print(json.dumps(out))
+
+
+def baseline_vs_new(rev: str, cache: Path, data: str | None, repeats: int) -> None:
+    """Section 4 (see the module docstring)."""
+    where = cache / f"nmf-baseline-{rev}"
+    if not where.exists():
+        cache.mkdir(parents=True, exist_ok=True)
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(where), rev], check=True,
+                       capture_output=True)
+
+    def run(checkout: Path) -> dict:
+        env = {**os.environ, "PYTHONPATH": str(checkout)}
+        args = [sys.executable, str(Path(__file__).resolve()), "--worker"] + (["--data", data] if data else [])
+        done = subprocess.run(args, env=env, capture_output=True, text=True, check=True, cwd=str(checkout))
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    print(f"4. count selection, baseline {rev} vs this checkout, {repeats} interleaved runs each "
+          f"(best kept); {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
+    runs = {"baseline": [], "new": []}
+    for _ in range(repeats):
+        runs["baseline"].append(run(where))
+        runs["new"].append(run(ROOT))
+    print(f"   baseline imports {runs['baseline'][0]['file']}\n   new imports      {runs['new'][0]['file']}")
+    names = [k for k in runs["new"][0] if k != "file"]
+    print(f"   {'source':18} {'base wall':>9} {'new wall':>9} {'ratio':>6} {'base cpu':>9} {'new cpu':>8} {'ratio':>6}"
+          f" {'N base/new':>10} {'max |dR2|':>10}")
+    for name in names:
+        b = min((r[name] for r in runs["baseline"]), key=lambda r: r["wall"])
+        n = min((r[name] for r in runs["new"]), key=lambda r: r["wall"])
+        bc = min(r[name]["cpu"] for r in runs["baseline"])
+        nc = min(r[name]["cpu"] for r in runs["new"])
+        d = float(np.max(np.abs(np.array(b["r2"]) - np.array(n["r2"]))))
+        print(f"   {name:18} {b['wall']:8.2f}s {n['wall']:8.2f}s {n['wall'] / b['wall']:6.2f} {bc:8.2f}s {nc:7.2f}s "
+              f"{nc / bc:6.2f} {b['n']:>5}/{n['n']:<4} {d:10.1e}")
+    print(f"   load average at the end {os.getloadavg()[0]:.1f} (wall times on a shared machine: compare the CPU)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--full-sklearn", action="store_true", help="time sklearn on all 28 repetitions (once)")
     ap.add_argument("--subset-reps", type=int, default=2, help="repetitions in the like-for-like subset")
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per measurement (best kept)")
     ap.add_argument("--profile", action="store_true", help="only the kernel's cost by rank (section 3)")
+    ap.add_argument("--baseline", nargs="?", const="9be2756", default=None, metavar="REV",
+                    help="section 4 only: baseline REV (default 9be2756) vs this checkout")
+    ap.add_argument("--data", default=None, help="section 4: an .npz of (R, m, t) arrays, one per source")
+    ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "sitstand-bench",
+                    help="where section 4 keeps the baseline worktree")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.worker:
+        worker(args.data)
+        return
+    if args.baseline:
+        baseline_vs_new(args.baseline, args.cache, args.data, args.repeats)
+        return
     if args.profile:
         profile_by_rank()
         return

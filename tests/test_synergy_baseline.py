@@ -14,6 +14,7 @@ strength-weighted m′.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from sitstand_cli.synergies.analysis import extract_synergies
 
@@ -54,3 +55,31 @@ def test_synergy_fits_equal_the_baseline_before_the_speed_work():
     assert res.n == BASELINE_N
     np.testing.assert_allclose(r2, np.array(BASELINE_R2), rtol=0, atol=1e-6)
     np.testing.assert_allclose(res.selection.tukey["p"].to_numpy(), BASELINE_TUKEY_P, rtol=0, atol=1e-6)
+
+
+def test_fit_tables_equal_fit_measures_of_each_kept_fit():
+    """The fit tables (built for all (n, repetition) at once, issue 25) hold fit_measures of each
+    kept reconstruction W C, and the kept fits are nmf_best's at each N with its own SVD (the one
+    SVD per repetition shared by all N gives the same starts): bit for bit up to 1e-12."""
+    from sitstand_cli.synergies.analysis import factorise_repetitions, fit_measures
+    from sitstand_cli.synergies.nmf import nmf_best
+
+    mats = planted(seed=5, reps=4, t=60)
+    mats = mats[:2] + [m[:, :50] for m in mats[2:]]     # two lengths: two batches per N
+    fac = factorise_repetitions(mats, 6, muscles=[f"m{i}" for i in range(13)], restarts=2, seed=7)
+    rng = np.random.default_rng(7)
+    for n in range(1, 7):
+        for reps in ([2, 3], [0, 1]):  # the shorter batch first (factorise_repetitions sorts by length)
+            fit = nmf_best(np.stack([mats[r] for r in reps]), n, restarts=2, rng=rng)
+            for i, r in enumerate(reps):
+                np.testing.assert_allclose(fac.W[n - 1][r], fit.W[i], rtol=0, atol=1e-12)
+                fm = fit_measures(mats[r], fit.W[i] @ fit.C[i])
+                row = fac.fits[(fac.fits["n"] == n) & (fac.fits["repetition"] == r)].iloc[0]
+                assert (row["vaf"], row["r2"], row["r2_grand"]) == pytest.approx((fm.vaf, fm.r2, fm.r2_grand), rel=1e-12)
+                assert row["n_iter"] == fit.n_iter[i] and row["start"] == fit.start[i]
+                mrows = fac.muscle_fits[(fac.muscle_fits["n"] == n) & (fac.muscle_fits["repetition"] == r)]
+                assert list(mrows["muscle"]) == [f"m{i}" for i in range(13)]
+                np.testing.assert_allclose(mrows["r2"].to_numpy(), fm.muscle_r2, rtol=1e-12)
+                np.testing.assert_allclose(mrows["vaf"].to_numpy(), fm.muscle_vaf, rtol=1e-12)
+    assert list(fac.fits["n"]) == [n for n in range(1, 7) for _ in range(4)]
+    assert list(fac.fits["repetition"]) == list(range(4)) * 6

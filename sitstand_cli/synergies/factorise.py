@@ -65,6 +65,39 @@ def _measures(res: np.ndarray, sums: tuple[np.ndarray, np.ndarray, float]) -> Fi
     )
 
 
+def _fit_tables(sse_rows: np.ndarray, sse_direct: np.ndarray, sums: list, info: np.ndarray,
+                names: Sequence[str]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The fit table (one row per (n, repetition)) and the per-muscle one (per (n, repetition,
+    muscle)), rows ordered by n, then repetition, then muscle, from the per-muscle residual sums
+    of squares ``sse_rows`` (n_max, R, m), the whole ones ``sse_direct`` (n_max, R), the data sums of :func:`_data_sums` per repetition and
+    ``info`` (n_max, R, 3): iterations, converged flag, winning start. The same numbers as
+    :func:`_measures` of each reconstruction, for all (n, repetition) at once."""
+    n_max, R, m = sse_rows.shape
+    ss_row = np.stack([s[0] for s in sums])            # (R, m)
+    sq_row = np.stack([s[1] for s in sums])
+    ss_grand = np.array([s[2] for s in sums])          # (R,)
+    sse = sse_rows.sum(axis=2)                          # (n_max, R)
+    fits = pd.DataFrame({
+        "repetition": np.tile(np.arange(R), n_max),
+        "n": np.repeat(np.arange(1, n_max + 1), R),
+        "vaf": _ratio(sse, sq_row.sum(axis=1)[None]).ravel(),
+        "r2": _ratio(sse, ss_row.sum(axis=1)[None]).ravel(),
+        "r2_grand": _ratio(sse, ss_grand[None]).ravel(),
+        "sse": sse_direct.ravel(),
+        "n_iter": info[:, :, 0].ravel(),
+        "converged": info[:, :, 1].ravel().astype(bool),
+        "start": info[:, :, 2].ravel(),
+    })
+    muscle_fits = pd.DataFrame({
+        "repetition": np.tile(np.repeat(np.arange(R), m), n_max),
+        "n": np.repeat(np.arange(1, n_max + 1), R * m),
+        "muscle": np.tile(np.asarray(names, dtype=object), n_max * R),
+        "r2": _ratio(sse_rows, ss_row[None]).ravel(),
+        "vaf": _ratio(sse_rows, sq_row[None]).ravel(),
+    })
+    return fits, muscle_fits
+
+
 # --------------------------------------------------------------------------------------------
 # factorisation for N = 1..N_max
 # --------------------------------------------------------------------------------------------
@@ -153,42 +186,40 @@ def factorise_repetitions(
     for r, mat in enumerate(mats):
         by_length.setdefault(mat.shape[1], []).append(r)
     sums = [_data_sums(mat) for mat in mats]  # the data's side of the fit measures, once per repetition
+    # the SVD of every repetition, once (the NNDSVD start of each N is built from it)
+    svds = {length: np.linalg.svd(np.stack([mats[r] for r in reps]), full_matrices=False)
+            for length, reps in by_length.items()} if svd_start else {}
     W_all: list[np.ndarray] = []
     C_all: list[list[np.ndarray]] = []
-    rows, mrows = [], []
+    sse_rows = np.empty((n_max, R, m))          # per (n, repetition, muscle) residual sum of squares
+    sse = np.empty((n_max, R))                  # ‖M − WC‖² (the table's ``sse``)
+    info = np.empty((n_max, R, 3), dtype=np.int64)  # n_iter, converged, start
     for n in range(1, n_max + 1):
         W_n = np.empty((R, m, n))
         C_n: list[np.ndarray | None] = [None] * R
-        info = {}
-        for _, reps in sorted(by_length.items()):
+        for length, reps in sorted(by_length.items()):
             stack = np.stack([mats[r] for r in reps])
             fit = nmf_best(stack, n, restarts=restarts, svd_start=svd_start, rng=rng, tol=tol,
-                           max_iter=max_iter, threads=threads, precision=precision, engine=engine)
+                           max_iter=max_iter, threads=threads, precision=precision, engine=engine,
+                           svd=svds.get(length))
             for i, r in enumerate(reps):
                 W_n[r] = fit.W[i]
                 C_n[r] = fit.C[i]
-                info[r] = (fit.n_iter[i], fit.converged[i], fit.start[i])
+                info[n - 1, r] = (fit.n_iter[i], fit.converged[i], fit.start[i])
         for r in range(R):
             res = mats[r] - W_n[r] @ C_n[r]
-            fm = _measures(res, sums[r])
-            rows.append({
-                "repetition": r, "n": n, "vaf": fm.vaf, "r2": fm.r2, "r2_grand": fm.r2_grand,
-                "sse": float(np.sum(res * res)), "n_iter": int(info[r][0]),
-                "converged": bool(info[r][1]), "start": int(info[r][2]),
-            })
-            for i, name in enumerate(names):
-                mrows.append({"repetition": r, "n": n, "muscle": name,
-                              "r2": fm.muscle_r2[i], "vaf": fm.muscle_vaf[i]})
+            sse_rows[n - 1, r] = np.einsum("it,it->i", res, res)
+            sse[n - 1, r] = np.sum(res * res)
         W_all.append(W_n)
         C_all.append(C_n)  # type: ignore[arg-type]
-    fits = pd.DataFrame(rows)
+    fits, muscle_fits = _fit_tables(sse_rows, sse, sums, info, names)
     not_conv = fits.loc[~fits["converged"]]
     if len(not_conv):
         _warn(f"{len(not_conv)} of {len(fits)} kept fits reached max_iter={max_iter} before tol={tol:g}", notes)
     settings = dict(n_max=int(n_max), restarts=restarts, svd_start=svd_start,
                     seed=seed if isinstance(seed, int) else None, tol=tol, max_iter=max_iter,
                     clip_negative=clip_negative, precision=precision, engine=engine)
-    return Factorisation(W=W_all, C=C_all, fits=fits, muscle_fits=pd.DataFrame(mrows),
+    return Factorisation(W=W_all, C=C_all, fits=fits, muscle_fits=muscle_fits,
                          muscles=names, settings=settings, warnings=notes)
 
 

@@ -390,7 +390,7 @@ def anls(
     return _finish(Mc, W, C, n_iter, conv)
 
 
-def nndsvd_start(M: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+def nndsvd_start(M: np.ndarray, k: int, svd: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
     """SVD-based deterministic start (NNDSVD of Boutsidis & Gallopoulos 2008, zeros → mean).
 
     For each singular triplet the larger-norm of the positive/negative parts of (u, v) is kept;
@@ -399,12 +399,14 @@ def nndsvd_start(M: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     Args:
         M: (R, m, t) non-negative matrices.
         k: rank, 1 ≤ k ≤ min(m, t).
+        svd: ``np.linalg.svd(M, full_matrices=False)`` when already computed (the same start for
+            every rank of the same M comes from one SVD).
 
     Returns:
         W (R, m, k) and C (R, k, t).
     """
     M = np.asarray(M, dtype=float)
-    U, S, Vt = np.linalg.svd(M, full_matrices=False)
+    U, S, Vt = np.linalg.svd(M, full_matrices=False) if svd is None else svd
     R, m, t = M.shape
     W = np.empty((R, m, k))
     C = np.empty((R, k, t))
@@ -477,6 +479,7 @@ def nmf_best(
     precision: str = "double",
     engine: str = "auto",
     c_solver: str = "inverse",
+    svd: tuple | None = None,
 ) -> NMFFit:
     """Factorise each of R same-shaped matrices at rank k from several starts; keep the best.
 
@@ -497,6 +500,9 @@ def nmf_best(
             k > 62), ``"anls"`` or ``"hals"``.
         c_solver: the ANLS engine's C half-step (:func:`anls`): ``"inverse"`` (default) or
             ``"groups"`` (bit for bit the solver before issue 25).
+        svd: the SVD of M (``np.linalg.svd(M, full_matrices=False)``) for the NNDSVD start, when
+            the caller has it (:func:`sitstand_cli.synergies.factorise.factorise_repetitions`
+            computes it once for all ranks).
     """
     from sitstand_cli.synergies._nmfkernel import MAX_RANK
 
@@ -514,15 +520,16 @@ def nmf_best(
         raise SitstandError(f"invalid value {precision!r} for precision: engine 'anls' is double only")
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     Ws, Cs = [], []
-    if svd_start:
-        w, c = nndsvd_start(M, k)
+    exact = k == min(m, t)
+    if svd_start and not exact:  # the exact rank needs no SVD start (the random ones are still drawn)
+        w, c = nndsvd_start(M, k, svd)
         Ws.append(w[:, None])
         Cs.append(c[:, None])
     if restarts:
         w, c = random_start(M, k, restarts, gen)
         Ws.append(w)
         Cs.append(c)
-    if k == min(m, t):
+    if exact:
         return _exact_fit(M, k)
     W0 = np.concatenate(Ws, axis=1)
     C0 = np.concatenate(Cs, axis=1)
