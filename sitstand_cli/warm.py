@@ -23,20 +23,33 @@ _lock = threading.Lock()
 _thread: threading.Thread | None = None
 
 
-def warm_kernels() -> None:
-    """Call each compiled kernel once on a tiny problem (compiles it, or loads it from the cache)."""
+def warm_nmf() -> None:
+    """Compile (or load from the cache) the NMF kernel with the signature the chain calls. Needs
+    NumPy and numba only: the editable install's build step (setup.py) calls it too."""
     import numpy as np
 
     from .synergies.nmf import nmf_best
 
     # one signature serves both C solvers (``c_solver`` is a runtime flag of the kernel)
     nmf_best(np.random.default_rng(0).random((1, 4, 12)), 2, restarts=1, threads=1)
+
+
+def warm_simulate() -> None:
+    """Compile (or load from the cache) the simulation kernel with the signature the chain calls."""
+    import numpy as np
+
     try:
         from .simulate import numba_available, simulate
     except ImportError:  # pragma: no cover - the simulation's dependencies are part of the package
         return
     if numba_available():
         simulate(np.array([np.pi / 2, 0.0, 0.0, 0.0]), np.zeros(4), n_samples=3, engine="numba", warn=False)
+
+
+def warm_kernels() -> None:
+    """Call each compiled kernel once on a tiny problem (compiles it, or loads it from the cache)."""
+    warm_nmf()
+    warm_simulate()
 
 
 def _run() -> None:
