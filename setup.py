@@ -42,23 +42,26 @@ else:
 """
 
 
-def compile_kernels() -> None:
-    """Compile the kernels into the source tree's numba cache; report, never raise."""
+def compile_kernels(root: Path = ROOT) -> str:
+    """Compile the kernels into the numba cache of the source tree at ``root``; print and return
+    one line saying what happened, never raise."""
     if os.environ.get("SITSTAND_NO_BUILD_COMPILE"):
-        return
+        return ""
     t0 = time.perf_counter()
     try:
-        done = subprocess.run([sys.executable, "-c", _COMPILE, str(ROOT)], capture_output=True, text=True,
-                              timeout=900, cwd=str(ROOT))
+        done = subprocess.run([sys.executable, "-c", _COMPILE, str(root)], capture_output=True, text=True,
+                              timeout=900, cwd=str(root))
     except (OSError, subprocess.SubprocessError) as exc:
-        print(f"sitstand: numba kernels not compiled at install ({exc}); they compile at the first run")
-        return
-    if done.returncode == 0:
-        which = done.stdout.strip().splitlines()[-1] if done.stdout.strip() else "?"
-        print(f"sitstand: numba kernels compiled at install ({which}, {time.perf_counter() - t0:.0f} s)")
+        line = f"sitstand: numba kernels not compiled at install ({exc}); they compile at the first run"
     else:
-        last = (done.stderr.strip().splitlines() or ["?"])[-1]
-        print(f"sitstand: numba kernels not compiled at install ({last}); they compile at the first run")
+        if done.returncode == 0:
+            which = done.stdout.strip().splitlines()[-1] if done.stdout.strip() else "?"
+            line = f"sitstand: numba kernels compiled at install ({which}, {time.perf_counter() - t0:.0f} s)"
+        else:
+            last = (done.stderr.strip().splitlines() or ["?"])[-1]
+            line = f"sitstand: numba kernels not compiled at install ({last}); they compile at the first run"
+    print(line)
+    return line
 
 
 class BuildPyWithKernels(build_py):
@@ -70,4 +73,5 @@ class BuildPyWithKernels(build_py):
             compile_kernels()
 
 
-setup(cmdclass={"build_py": BuildPyWithKernels})
+if __name__ == "__main__":  # setuptools' build backend runs this file as __main__ (tests import it)
+    setup(cmdclass={"build_py": BuildPyWithKernels})
