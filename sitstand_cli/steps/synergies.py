@@ -71,16 +71,18 @@ def _synergy_outputs(stage: Any, res: Any, time: np.ndarray | None, muscles: tup
         stage.table(f"{base}/weights.parquet", {"muscle": np.array(muscles, dtype=object), "weight": res.weights}, meta)
     if res.drive is not None:  # the synergies of the repetitions' average that drive the simulation
         d = res.drive
+        nd = d.W.shape[1]  # the drive's N: the rule's, or more where its trapezoids need them (analysis._drive_count)
         dw: dict[str, np.ndarray] = {"muscle": np.array(muscles, dtype=object)}
-        dw |= {f"W{j + 1}": d.W[:, j] for j in range(n)}
+        dw |= {f"W{j + 1}": d.W[:, j] for j in range(nd)}
         stage.table(f"{base}/drive_W.parquet", dw, meta)
         if time is not None:
-            stage.table(f"{base}/drive_C.parquet", {"time": np.asarray(time, float)} | {f"C{j + 1}": d.C[j] for j in range(n)}, meta)
+            stage.table(f"{base}/drive_C.parquet", {"time": np.asarray(time, float)} | {f"C{j + 1}": d.C[j] for j in range(nd)}, meta)
         if d.trapezoids is not None:
             dt_ = d.trapezoids.table()
-            dt_.insert(0, "synergy", np.arange(1, n + 1))
+            dt_.insert(0, "synergy", np.arange(1, nd + 1))
             stage.table(f"{base}/drive_trapezoids.parquet", {c: dt_[c].to_numpy() for c in dt_.columns}, meta)
-        drive_summary = {"n": int(n), "r2": d.r2, "r2_weighted": d.r2_weighted,
+        drive_summary = {"n": int(nd), "n_rule": int(n), "r2": d.r2, "r2_weighted": d.r2_weighted,
+                         "trapezoid_drive_r2": d.trapezoid_r2, "trapezoid_drive_r2_weighted": d.trapezoid_r2_weighted,
                          "trapezoid_r2": d.trapezoids.r2.tolist() if d.trapezoids is not None else None}
     fits = fac.fits.copy()
     fits["repetition_label"] = [str(repetitions[i]) for i in fits["repetition"]]

@@ -42,7 +42,7 @@ from sitstand_cli.synergies.inputs import (PARQUET_SUFFIXES, TEXT_SUFFIXES, Acti
                                            check_matrices, matrices_from_table, read_activation_table)
 from sitstand_cli.synergies.matching import MatchedSynergies, cosine_similarity, match_synergies
 from sitstand_cli.synergies.nmf import nmf_best
-from sitstand_cli.synergies.trapezoids import TrapezoidFit, fit_trapezoids, trapezoid
+from sitstand_cli.synergies.trapezoids import TrapezoidFit, fit_trapezoid_drive, fit_trapezoids, trapezoid
 
 #: every name of the analysis, importable from here as before it was cut into rooms
 __all__ = [
@@ -109,8 +109,11 @@ def strength_weights(fmax_n, moment_arm_m) -> np.ndarray:
 class DriveSynergies:
     """Synergies of one matrix (the repetitions' average) at a given N, in activation units.
 
-    W: (m, n) W′ = diag(s)⁻¹ W_s (unweighted back). C: (n, t). trapezoids: fitted to C (or None
-    without a time grid). r2: fit of W′ C to M (unweighted); r2_weighted: of W_s C to diag(s) M.
+    W: (m, n) W′ = diag(s)⁻¹ W_s (unweighted back). C: (n, t). trapezoids: with a time grid, W_s
+    and the trapezoids are fitted together (:func:`fit_trapezoid_drive`) and C is then W_s's best
+    non-negative C (what each trapezoid summarises); without one, the NMF's W, C and None.
+    r2: fit of W′ C to M (unweighted); r2_weighted: of W_s C to diag(s) M; trapezoid_r2(_weighted):
+    the same with the trapezoids for C (the activation the simulation is driven by).
     """
 
     W: np.ndarray
@@ -119,12 +122,14 @@ class DriveSynergies:
     weights: np.ndarray
     r2: float
     r2_weighted: float
+    trapezoid_r2: float | None = None
+    trapezoid_r2_weighted: float | None = None
 
 
 def drive_synergies(M: np.ndarray, n: int, weights=None, *, time: np.ndarray | None = None, restarts: int = 5,
                     seed: int = 0, tol: float = 1e-6, max_iter: int = 1000) -> DriveSynergies:
     """Factorise diag(s) M ≈ W_s C at rank n (s = ``weights``, default all 1) and return
-    W′ = diag(s)⁻¹ W_s, C and the trapezoids of C."""
+    W′ = diag(s)⁻¹ W_s, C and the trapezoids (with ``time``: W_s refitted with them, :class:`DriveSynergies`)."""
     M = np.asarray(M, float)
     s = np.ones(M.shape[0]) if weights is None else np.asarray(weights, float)
     # the per-group C solver (bit for bit as before issue 25): this fit drives the simulation, whose
@@ -134,11 +139,47 @@ def drive_synergies(M: np.ndarray, n: int, weights=None, *, time: np.ndarray | N
     fit = nmf_best((s[:, None] * M)[None], int(n), restarts=restarts, rng=seed, tol=tol, max_iter=max_iter,
                    c_solver="groups")
     Ws, C = fit.W[0], fit.C[0]
+    traps = drive = None
+    if time is not None:  # the drive: W_s refitted together with the trapezoids, from C's own (issue 21 item 4)
+        drive = fit_trapezoid_drive(s[:, None] * M, fit_trapezoids(C, time), time)
+        Ws, C, traps = drive.W_s, drive.C, drive.trapezoids
     W = Ws / s[:, None]
     r2 = fit_measures(M, W @ C).r2
     r2w = fit_measures(s[:, None] * M, Ws @ C).r2
-    return DriveSynergies(W=W, C=C, trapezoids=fit_trapezoids(C, time) if time is not None else None,
-                          weights=s, r2=float(r2), r2_weighted=float(r2w))
+    tr2 = tr2w = None
+    if traps is not None:
+        T = traps.evaluate(time)
+        tr2, tr2w = float(fit_measures(M, W @ T).r2), float(fit_measures(s[:, None] * M, Ws @ T).r2)
+    return DriveSynergies(W=W, C=C, trapezoids=traps, weights=s, r2=float(r2), r2_weighted=float(r2w),
+                          trapezoid_r2=tr2, trapezoid_r2_weighted=tr2w)
+
+
+def _drive_count(M: np.ndarray, n: int, n_max: int, measure: str, threshold: float, weights, *,
+                 time: np.ndarray | None, **options) -> DriveSynergies:
+    """The drive's synergies, from the rule's N up: the first N whose trapezoid drive (W_s T, the
+    activation the simulation is given) fits diag(s) M above the count's threshold in the count's
+    measure; the search stops at n_max or when one more synergy does not improve that fit (then
+    the best so far). The rule's N is chosen on W_s C, and a trapezoid loses more of a C row the
+    more bursts it has (issue 21 item 4; docs/synergies.md)."""
+    best = drive_synergies(M, n, weights, time=time, **options)
+    if best.trapezoids is None:
+        return best
+    fit = _trapezoid_fit(best, M, time, measure)
+    for k in range(n + 1, min(n_max, M.shape[0]) + 1):
+        if fit > threshold:
+            break
+        drive = drive_synergies(M, k, weights, time=time, **options)
+        fit_k = _trapezoid_fit(drive, M, time, measure)
+        if fit_k <= fit:
+            break
+        best, fit = drive, fit_k
+    return best
+
+
+def _trapezoid_fit(drive: DriveSynergies, M: np.ndarray, time: np.ndarray, measure: str) -> float:
+    """The count's measure of the weighted trapezoid drive W_s T against diag(s) M."""
+    s = drive.weights[:, None]
+    return float(getattr(fit_measures(s * M, (s * drive.W) @ drive.trapezoids.evaluate(time)), measure))
 
 
 def extract_synergies(
@@ -203,8 +244,8 @@ def extract_synergies(
                           W_sd=matched.W_sd / weights[:, None])
     drive = None
     if average is not None:
-        drive = drive_synergies(average, n, weights, time=time, restarts=restarts,
-                                seed=seed if isinstance(seed, int) else 0, tol=tol, max_iter=max_iter)
+        drive = _drive_count(average, n, fac.n_max, measure, threshold, weights, time=time, restarts=restarts,
+                             seed=seed if isinstance(seed, int) else 0, tol=tol, max_iter=max_iter)
     return SynergyResult(factorisation=fac, selection=sel, matched=matched, trapezoids=traps, warnings=notes,
                          weights=weights, drive=drive)
 

@@ -123,3 +123,151 @@ def fit_trapezoids(C: np.ndarray, time: np.ndarray | None = None) -> TrapezoidFi
     )
 
 
+
+
+# -- the drive: synergies fitted together with their trapezoids (issue 21 item 4) -------------
+
+def _bin_edges(t: np.ndarray) -> np.ndarray:
+    """Edges of the samples' intervals: midpoints between samples, the window's ends outside."""
+    return np.concatenate([[t[0]], 0.5 * (t[1:] + t[:-1]), [t[-1]]])
+
+
+def _integral_and_derivatives(x: np.ndarray, a, b, c, d) -> tuple[np.ndarray, np.ndarray]:
+    """F(x) = ∫_{−∞}^x of unit-height trapezoids (n,) at points x (K,), (n, K), and ∂F/∂(a, b, c, d)
+    (4, n, K). F is continuously differentiable in the breakpoints (a zero-length ramp: the limit)."""
+    a, b, c, d = (np.asarray(v, float)[:, None] for v in (a, b, c, d))
+    x = np.asarray(x, float)[None]
+    rise, fall = b - a, d - c
+    u = np.clip(x, a, b) - a               # into the rise
+    v = d - np.clip(x, c, d)               # left of the fall's end
+    after_a, after_b, after_c = (x > a), (x > b), (x > c)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ur, vr = np.where(rise > 0, u / rise, after_a), np.where(fall > 0, v / fall, 0.0)
+        R = np.where(rise > 0, 0.5 * u * ur, 0.0)
+        D = np.where(fall > 0, 0.5 * (fall - v * vr), 0.0)
+    P = np.clip(x, b, c) - b
+    F = R + P + D
+    dRa = -ur + 0.5 * ur * ur
+    dRb = after_b * ur - 0.5 * ur * ur
+    dD_c = after_c * (-0.5 - 0.5 * vr * vr)
+    dD_d = after_c * (0.5 - vr + 0.5 * vr * vr)
+    dP_b, dP_c = -after_b.astype(float), (x > c).astype(float)
+    dF = np.stack([dRa, dRb + dP_b, dP_c + dD_c, dD_d])
+    return F, dF
+
+
+def _bin_means(t: np.ndarray, a, b, c, d) -> tuple[np.ndarray, np.ndarray]:
+    """Unit-height trapezoids averaged over each sample's interval, (n, T), and their derivatives
+    with respect to (a, b, c, d), (4, n, T)."""
+    e = _bin_edges(t)
+    F, dF = _integral_and_derivatives(e, a, b, c, d)
+    width = np.diff(e)
+    return np.diff(F, axis=-1) / width, np.diff(dF, axis=-1) / width
+
+
+def _breakpoints(q: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, ...]:
+    """The nested fractions q (n, 4) → breakpoints (a, b, c, d), each (n,), and ∂(a, b, c, d)/∂q (4, n, 4)."""
+    span = t1 - t0
+    a = t0 + span * q[:, 0]
+    b = a + (t1 - a) * q[:, 1]
+    c = b + (t1 - b) * q[:, 2]
+    d = c + (t1 - c) * q[:, 3]
+    n = q.shape[0]
+    da = np.zeros((n, 4)); da[:, 0] = span
+    db = (1.0 - q[:, 1])[:, None] * da; db[:, 1] += t1 - a
+    dc = (1.0 - q[:, 2])[:, None] * db; dc[:, 2] += t1 - b
+    dd = (1.0 - q[:, 3])[:, None] * dc; dd[:, 3] += t1 - c
+    return a, b, c, d, np.stack([da, db, dc, dd])
+
+
+def _nnls_rows(T: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """argmin_{X ≥ 0} ‖Y − X T‖ row by row: Y (m, t), T (n, t) → X (m, n)."""
+    return np.stack([optimize.nnls(T.T, y)[0] for y in Y])
+
+
+@dataclass(frozen=True)
+class TrapezoidDrive:
+    """Synergies fitted together with one trapezoid each (:func:`fit_trapezoid_drive`).
+
+    W_s: (m, n) weighted muscle weights, unit columns; trapezoids: height = the activation's
+    scale; C: (n, t) the best non-negative coefficients of W_s for the data (what each trapezoid
+    summarises; ``trapezoids.rms``/``r2`` are against these rows); sse: ‖diag(s)(M − W′T)‖²;
+    nfev: residual evaluations.
+    """
+
+    W_s: np.ndarray
+    C: np.ndarray
+    trapezoids: TrapezoidFit
+    sse: float
+    nfev: int
+
+
+def fit_trapezoid_drive(M_s: np.ndarray, start: TrapezoidFit, time: np.ndarray, *, tol: float = 1e-10,
+                        max_nfev: int = 2000) -> TrapezoidDrive:
+    """Fit n synergies whose activations are trapezoids to the weighted matrix M_s (m, t) by least
+    squares: min over W_s ≥ 0 and the breakpoints of ‖M_s − W_s T‖², T (n, t) the trapezoids.
+
+    The simulation is driven by W′ and the trapezoids (SPEC §5), so they are fitted together: the
+    muscle weights absorb what a trapezoid cannot follow (a second, smaller burst of a row fitted
+    alone is lost; here another synergy's weights take it up). Variable projection: for given
+    breakpoints W_s is the non-negative least-squares solution (and carries the heights), the
+    breakpoints are found by ``least_squares`` (TRF, the nested fractions of :func:`fit_trapezoids`
+    in [0, 1]) with the Jacobian at fixed W_s (exact gradient at the optimal W_s). Each sample is
+    compared with the trapezoid's mean over the sample's interval (an exact integral), which is
+    continuously differentiable in the breakpoints — a point-sampled step jumps as its edge crosses
+    a sample, which made the row-by-row fit discontinuous in C. ``start``: the row-by-row
+    trapezoids of the factorisation's C (the starting breakpoints).
+    """
+    M_s = np.asarray(M_s, float)
+    t = np.asarray(time, float)
+    n, (m, T) = len(start.onset), M_s.shape
+    t0, t1 = float(t[0]), float(t[-1])
+    if t.shape != (T,) or T < 2 or np.any(np.diff(t) <= 0):
+        raise SitstandError(f"fit_trapezoid_drive: time must be strictly increasing with {T} samples, got shape {t.shape}")
+    q0 = np.stack([_to_fractions(start.onset[j], start.plateau_start[j], start.plateau_end[j], start.offset[j], t0, t1)
+                   for j in range(n)])
+
+    def project(x: np.ndarray):
+        """Breakpoints x → the weights' NNLS solution W_s (m, n), the residual (m, t) and the
+        Jacobian of the residual at the optimal weights (Kaufman's variable projection: each
+        muscle's derivative projected off the span of its active synergies), (m t, 4 n)."""
+        a, b, c, d, dq = _breakpoints(x.reshape(n, 4), t0, t1)
+        S, dS = _bin_means(t, a, b, c, d)
+        dSq = np.einsum("pjt,pjk->jkt", dS, dq)                      # ∂S_j/∂q_jk, (n, 4, t)
+        Ws = _nnls_rows(S, M_s)
+        R = M_s - Ws @ S
+        J = np.zeros((m, T, n, 4))
+        for i in range(m):  # 13 muscles: each a small projection
+            P = np.flatnonzero(Ws[i] > 0)
+            if P.size == 0:
+                continue
+            V = (Ws[i, P][:, None, None] * dSq[P]).reshape(P.size * 4, T)   # ∂(w S)/∂q of the active synergies
+            A = S[P]                                                   # (|P|, t)
+            V = V - np.linalg.lstsq(A.T, V.T, rcond=None)[0].T @ A     # off the span of the active rows
+            J[i][:, P, :] = -V.reshape(P.size, 4, T).transpose(2, 0, 1)
+        return Ws, R, J.reshape(m * T, n * 4), (a, b, c, d)
+
+    cache: dict[bytes, tuple] = {}
+
+    def evaluate(x: np.ndarray):
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = project(x)
+        return cache[key]
+
+    sol = optimize.least_squares(lambda x: evaluate(x)[1].ravel(), np.clip(q0, 0.0, 1.0).ravel(),
+                                 jac=lambda x: evaluate(x)[2], bounds=(0.0, 1.0), method="trf", tr_solver="lsmr",
+                                 xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev)
+    Ws, _, _, (a, b, c, d) = evaluate(sol.x)
+    Ws = Ws.copy()
+    height = np.linalg.norm(Ws, axis=0)
+    live = height > 0
+    Ws[:, live] /= height[live]
+    C = _nnls_rows(Ws.T, M_s.T).T if np.any(live) else np.zeros((n, T))
+    shape = trapezoid(t, a, b, c, d, height)
+    sse = ((C - shape) ** 2).sum(axis=1)
+    ss = ((C - C.mean(axis=1, keepdims=True)) ** 2).sum(axis=1)
+    fit = TrapezoidFit(onset=a, plateau_start=b, plateau_end=c, offset=d, height=height,
+                       rms=np.sqrt(sse / T), r2=_ratio(sse, ss))
+    return TrapezoidDrive(W_s=Ws, C=C, trapezoids=fit, sse=float(2.0 * sol.cost), nfev=int(sol.nfev))

@@ -1,0 +1,122 @@
+"""The simulation's drive: synergies fitted together with their trapezoids (issue 21 item 4,
+synergies/trapezoids.py ``fit_trapezoid_drive``; docs/synergies.md *Trapezoids*)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sitstand_cli.synergies import trapezoids as tz
+from sitstand_cli.synergies.analysis import drive_synergies, fit_trapezoids, trapezoid
+
+T_S = np.linspace(0.0, 2.0, 200)
+
+
+def _planted(rng: np.random.Generator, bins: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """13 muscles, 3 synergies with known trapezoid activations (their bin means, or point values)."""
+    p = np.array([[0.00, 0.00, 0.70, 0.95], [0.55, 0.80, 0.95, 1.05], [1.10, 1.30, 1.40, 1.75]])
+    W = rng.uniform(0.0, 1.0, (13, 3)) * (rng.uniform(size=(13, 3)) < 0.7)
+    W /= np.linalg.norm(W, axis=0)
+    S = tz._bin_means(T_S, *p.T)[0] if bins else trapezoid(T_S, *p.T, 1.0)
+    return W, p, S
+
+
+def test_bin_means_integrate_the_trapezoid_and_their_derivatives_match_differences() -> None:
+    a, b, c, d = np.array([0.3, 0.5]), np.array([0.62, 0.5]), np.array([1.1, 1.4]), np.array([1.5, 1.83])
+    S, dS = tz._bin_means(T_S, a, b, c, d)
+    width = np.diff(tz._bin_edges(T_S))
+    # exact integral: the bins' means times their widths add up to the area (b−a)/2 + (c−b) + (d−c)/2
+    np.testing.assert_allclose((S * width).sum(axis=1), 0.5 * (b - a) + (c - b) + 0.5 * (d - c), rtol=1e-12)
+    # away from a ramp's ends, the mean over a bin of a linear piece is the value at the bin's centre
+    centre = 0.5 * (tz._bin_edges(T_S)[1:] + tz._bin_edges(T_S)[:-1])
+    inside = (centre > 0.7) & (centre < 1.05)
+    np.testing.assert_allclose(S[0, inside], 1.0, rtol=1e-12)
+    eps = 1e-7
+    for k, name in enumerate("abcd"):  # central differences, each breakpoint moved within its order
+        lo = [v.copy() for v in (a, b, c, d)]
+        hi = [v.copy() for v in (a, b, c, d)]
+        lo[k][0] -= eps
+        hi[k][0] += eps
+        num = (tz._bin_means(T_S, *hi)[0][0] - tz._bin_means(T_S, *lo)[0][0]) / (2 * eps)
+        np.testing.assert_allclose(dS[k, 0], num, atol=1e-5, err_msg=name)
+    # the zero-length rise of the second trapezoid: continuous, the derivative is the limit ±1/2 per unit time
+    assert np.all(np.isfinite(dS))
+
+
+def test_drive_fit_recovers_planted_synergies_and_trapezoids() -> None:
+    rng = np.random.default_rng(3)
+    W, p, S = _planted(rng, bins=True)
+    heights = np.array([0.4, 0.3, 0.7])
+    M = W @ (heights[:, None] * S)
+    start = fit_trapezoids(heights[:, None] * trapezoid(T_S, *p.T, 1.0) + 0.0, T_S)  # row by row on point values
+    res = tz.fit_trapezoid_drive(M, start, T_S)
+    got = np.column_stack([res.trapezoids.onset, res.trapezoids.plateau_start, res.trapezoids.plateau_end,
+                           res.trapezoids.offset])
+    np.testing.assert_allclose(got, p, atol=1e-6)
+    np.testing.assert_allclose(res.trapezoids.height, heights, rtol=1e-6)
+    np.testing.assert_allclose(res.W_s, W, atol=1e-6)
+    assert res.sse < 1e-12 * (M ** 2).sum()
+
+
+def test_a_second_burst_is_taken_up_by_the_other_synergies_weights() -> None:
+    """The cause of the 25 kg child's lumbar error: a C row with a second, smaller burst, which its
+    trapezoid alone drops. Fitted together, the weights of the synergy active at that time take it
+    up and the drive's error falls (here by 39 %)."""
+    rng = np.random.default_rng(5)
+    W, p, S = _planted(rng, bins=False)
+    C = 0.5 * S
+    C[2] += 0.12 * trapezoid(T_S, 0.35, 0.45, 0.75, 0.85, 1.0)  # synergy 3's early small burst
+    M = W @ C
+    rows = fit_trapezoids(C, T_S)
+    sse_rows = ((M - W @ rows.evaluate(T_S)) ** 2).sum()
+    res = tz.fit_trapezoid_drive(M, rows, T_S)
+    sse_joint = ((M - res.W_s @ res.trapezoids.evaluate(T_S)) ** 2).sum()
+    assert sse_joint < 0.8 * sse_rows, (sse_joint, sse_rows)  # measured 0.61
+    assert np.all(res.W_s >= 0) and np.all(np.diff(np.column_stack(
+        [res.trapezoids.onset, res.trapezoids.plateau_start, res.trapezoids.plateau_end, res.trapezoids.offset]), axis=1) >= 0)
+
+
+def test_drive_is_continuous_in_the_data() -> None:
+    """Inputs perturbed by 1e-12 (relative) move the drive's trapezoids and weights by < 5e-5
+    (measured 6e-6: the stopping tolerance, 1e-10; the row-by-row point-sampled fit moved by 0.012
+    for a 1e-15 change of C, docs/synergies.md)."""
+    rng = np.random.default_rng(11)
+    W, p, S = _planted(rng, bins=False)
+    C = 0.5 * S
+    C[2] += 0.12 * trapezoid(T_S, 0.35, 0.45, 0.75, 0.85, 1.0)
+    M = W @ C + 0.01 * rng.uniform(size=(13, T_S.size))
+    s = rng.uniform(0.1, 1.0, 13)
+    one = drive_synergies(M, 3, s, time=T_S)
+    two = drive_synergies(M * (1 + 1e-12 * rng.standard_normal(M.shape)), 3, s, time=T_S)
+    t1, t2 = one.trapezoids.table().to_numpy(), two.trapezoids.table().to_numpy()
+    np.testing.assert_allclose(t1, t2, atol=5e-5)
+    np.testing.assert_allclose(one.W, two.W, atol=5e-5)
+    # and the drive's summary: W′ C with C the weights' best non-negative coefficients fits at least as
+    # well as W′ with the trapezoids
+    assert one.r2_weighted >= one.trapezoid_r2_weighted - 1e-12
+    assert one.trapezoid_r2_weighted == pytest.approx(
+        1 - ((s[:, None] * (M - one.W @ one.trapezoids.evaluate(T_S))) ** 2).sum()
+        / ((s[:, None] * (M - M.mean(axis=1, keepdims=True))) ** 2).sum(), rel=1e-12)
+
+
+def test_drive_count_adds_synergies_until_the_trapezoid_drive_meets_the_threshold() -> None:
+    """The drive's N (analysis._drive_count): the rule's N when its trapezoid drive is above the
+    threshold, one more when only that one is, and the search stops once a synergy more does not help."""
+    from sitstand_cli.synergies import analysis as an
+
+    rng = np.random.default_rng(2)
+    W, p, S = _planted(rng, bins=False)
+    C = 0.5 * S
+    C[2] += 0.12 * trapezoid(T_S, 0.35, 0.45, 0.75, 0.85, 1.0)
+    M = W @ C + 0.005 * rng.uniform(size=(13, T_S.size))
+    s = np.ones(13)
+    opt = {"time": T_S, "restarts": 1}
+    fits = {k: an._trapezoid_fit(drive_synergies(M, k, s, **opt), M, T_S, "r2") for k in (2, 3, 4)}
+    assert fits[3] > fits[2]
+    low, mid = fits[2] - 1e-3, 0.5 * (fits[2] + fits[3])
+    assert an._drive_count(M, 2, 13, "r2", low, s, **opt).W.shape[1] == 2
+    assert an._drive_count(M, 2, 13, "r2", mid, s, **opt).W.shape[1] == 3
+    assert an._drive_count(M, 2, 2, "r2", mid, s, **opt).W.shape[1] == 2  # n_max bounds it
+    # a threshold never met: up to n_max = 4 while each synergy more improves the trapezoid drive
+    expect = 4 if fits[4] > fits[3] else 3
+    assert an._drive_count(M, 2, 4, "r2", 1.0, s, **opt).W.shape[1] == expect
