@@ -76,10 +76,8 @@ def test_panel_body_stands_with_a_margin_and_no_reserve(panel_body) -> None:
     assert r["reserve_share"] <= 0.05, r
 
 
-def test_panel_body_tracks_within_5_degrees(panel_body, request) -> None:
-    """Issue 21's tracking bar, RMS < 5° at every joint. Not met on the 25 kg child (its lumbar
-    10.6° in the 2 x 5 panel: the trapezoid drive's torque error, docs/simulate.md *Status
-    (issue 21)*): strict xfail, so that the test says when it starts to pass."""
-    if request.node.callspec.id.endswith("child25kg"):
-        request.applymarker(pytest.mark.xfail(strict=True, reason="the child's lumbar tracks at ~10 deg (issue 21 item 4 open)"))
+def test_panel_body_tracks_within_5_degrees(panel_body) -> None:
+    """Issue 21's tracking bar, RMS < 5° at every joint. The 25 kg child's lumbar was 10.5° (2 x 5
+    panel) with the drive's trapezoids fitted row by row; with the drive's weights and trapezoids
+    fitted together it is 3.2° (issue 21 item 4, docs/synergies.md *Trapezoids*)."""
     assert max(panel_body["rms_deg"].values()) < 5.0, panel_body["rms_deg"]
