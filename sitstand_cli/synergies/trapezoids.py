@@ -191,8 +191,8 @@ class TrapezoidDrive:
 
     W_s: (m, n) weighted muscle weights, unit columns; trapezoids: height = the activation's
     scale; C: (n, t) the best non-negative coefficients of W_s for the data (what each trapezoid
-    summarises; ``trapezoids.rms``/``r2`` are against these rows); sse: ‖diag(s)(M − W′T)‖²;
-    nfev: residual evaluations.
+    summarises; ``trapezoids.rms``/``r2`` are against these rows); sse: ‖M_s − W_s T‖² with T the
+    trapezoids' means over the samples' intervals (the fitted objective); nfev: residual evaluations.
     """
 
     W_s: np.ndarray
@@ -211,8 +211,10 @@ def fit_trapezoid_drive(M_s: np.ndarray, start: TrapezoidFit, time: np.ndarray, 
     muscle weights absorb what a trapezoid cannot follow (a second, smaller burst of a row fitted
     alone is lost; here another synergy's weights take it up). Variable projection: for given
     breakpoints W_s is the non-negative least-squares solution (and carries the heights), the
-    breakpoints are found by ``least_squares`` (TRF, the nested fractions of :func:`fit_trapezoids`
-    in [0, 1]) with the Jacobian at fixed W_s (exact gradient at the optimal W_s). Each sample is
+    breakpoints are found by ``least_squares`` (TRF with ``lsmr``, the nested fractions of
+    :func:`fit_trapezoids` in [0, 1], tolerances ``tol``) with Kaufman's Jacobian (each muscle's
+    derivative at fixed W_s projected off the span of its active synergies; its gradient is the
+    exact one at the optimal W_s). Each sample is
     compared with the trapezoid's mean over the sample's interval (an exact integral), which is
     continuously differentiable in the breakpoints — a point-sampled step jumps as its edge crosses
     a sample, which made the row-by-row fit discontinuous in C. ``start``: the row-by-row
