@@ -75,6 +75,7 @@ def measure(seed: int, mass: float, height: float, sex: str, work: Path, recordi
     row["posture_share"] = conf["torque_shares"]["all"]["posture"]
     row["worst_root"] = sim["design"]["worst_root_per_s"]
     row["design_s"] = sim["design"]["elapsed_s"]
+    row["structure"] = sim["gains"]["structure"]
     rob = {r["label"]: bool(r["stood_up"]["verdict"]) for r in sim.get("robustness") or []}
     row["gains_0.8"], row["gains_1.2"] = rob.get("gains x0.8"), rob.get("gains x1.2")
     return row
@@ -82,7 +83,7 @@ def measure(seed: int, mass: float, height: float, sex: str, work: Path, recordi
 
 def _table(rows: list[dict]) -> str:
     head = ("seed", "kg", "m", "sex", "synth act", "reserve/peak", "stood", "RMS ank/kne/hip/lum deg", "max RMS",
-            "posture", "worst root", "x0.8", "x1.2", "design s", "synth s", "chain s")
+            "posture", "worst root", "gains", "x0.8", "x1.2", "design s", "synth s", "chain s")
     out = [" | ".join(head), " | ".join("---" for _ in head)]
     for r in rows:
         if "error" in r and "stood" not in r:
@@ -93,7 +94,7 @@ def _table(rows: list[dict]) -> str:
             str(r["seed"]), f"{r['kg']:g}", f"{r['m']:g}", r["sex"], f"{r['synth_activation']:.3f}",
             f"{100 * r['reserve_share']:.2f} %", "yes" if r["stood"] else "NO",
             "/".join(f"{rms[j]:.2f}" for j in ("ankle", "knee", "hip", "lumbar")), f"{max(rms.values()):.2f}",
-            f"{r['posture_share']:.3f}", f"{r['worst_root']:+.3f}", "yes" if r["gains_0.8"] else "NO",
+            f"{r['posture_share']:.3f}", f"{r['worst_root']:+.3f}", r["structure"], "yes" if r["gains_0.8"] else "NO",
             "yes" if r["gains_1.2"] else "NO", f"{r['design_s']:.1f}", f"{r['synth_s']:.0f}", f"{r['chain_s']:.0f}"]))
     return "\n".join(out)
 

@@ -83,3 +83,34 @@ def test_panel_body_tracks_within_5_degrees(panel_body, request) -> None:
     if request.node.callspec.id.endswith("child25kg"):
         request.applymarker(pytest.mark.xfail(strict=True, reason="the child's lumbar tracks at ~10 deg (issue 21 item 4 open)"))
     assert max(panel_body["rms_deg"].values()) < 5.0, panel_body["rms_deg"]
+
+
+@pytest.fixture(scope="module")
+def child_40kg(tmp_path_factory):
+    """Seed 12 of the panel (40 kg, 1.45 m child) as benchmarks/bench_bodies.py runs it (2 x 5
+    repetitions: with one recording of 5 its diagonal design already reaches -0.43 1/s)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_bodies import measure
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        row = measure(12, 40.0, 1.45, "child", tmp_path_factory.mktemp("body12"), 2, 5)
+    assert "error" not in row, row.get("error")
+    return row
+
+
+def test_child_40kg_needs_and_gets_the_coupled_design(child_40kg) -> None:
+    """Issue 21's bars on seed 12: its synergy-drive postures cannot be stabilised with diagonal
+    gains (+0.58 1/s, docs/simulate.md); the default design (``auto``) then designs the coupled
+    structure (K_q̇ tridiagonal) — measured -0.477 1/s, RMS 2.3 / 4.3 / 1.9 / 3.6 deg, PID share
+    0.297 — and every bar is met: stands (gains x0.8 and x1.2 too), worst root < -0.2 1/s, RMS < 5
+    deg, posture-PID share < 0.30, no reserve beyond 5 % of the peak joint torque."""
+    r = child_40kg
+    assert r["structure"] == "coupled", r
+    assert r["stood"] and r["gains_0.8"] and r["gains_1.2"], r
+    assert r["worst_root"] < -0.2, r
+    assert max(r["rms_deg"].values()) < 5.0, r["rms_deg"]
+    assert r["posture_share"] < 0.30, r
+    assert r["reserve_share"] <= 0.05, r

@@ -43,6 +43,9 @@ from sitstand_cli.model import muscles as mu
 from sitstand_cli.model import skeleton as sk
 from sitstand_cli.model.segments import SegmentParams
 
+from .delayroots import (_L, _U, Linearisation, _line_matrix, chebyshev_roots, delay_line_roots,  # noqa: F401 (re-exported)
+                         feedback_matrix, linearise, sampled_abscissa, spectral_abscissa)
+
 __all__ = [
     "STRUCTURES",
     "Linearisation",
@@ -58,156 +61,7 @@ __all__ = [
     "gain_table",
 ]
 
-STRUCTURES = ("diagonal", "full")
-
-_L = np.tril(np.ones((4, 4)))   # q = L θ
-_U = np.triu(np.ones((4, 4)))   # joint torques τ = U g for generalised forces g on q
-
-
-@dataclass(frozen=True)
-class Linearisation:
-    """Open-loop linearisations at P postures: ``A`` (P, 8, 8) and the joint-torque input
-    matrix ``Bu`` (P, 8, 4) (rows 4..7 are I(θ*)⁻¹)."""
-
-    A: np.ndarray
-    Bu: np.ndarray
-
-
-def _accel(th, dth, tau, seg, mp, act, B, chair):
-    tmus = 0.0
-    if mp is not None:
-        a, b = mu.force_affine(th, dth, mp)
-        tmus = (a * act + b) @ mp.moment_arm_m.T
-    tq = tau + tmus - B * dth
-    if chair is None:
-        return sk.forward_dynamics(th, dth, tq, seg)
-    return sk.forward_dynamics(th, dth, tq, seg, hip_force=sk.chair_force(th, dth, seg, chair))
-
-
-def linearise(theta, dtheta, activation, seg: SegmentParams, muscles: mu.MuscleParams | None,
-              viscosity, chair: sk.ChairParams | None = None, eps: float = 1e-6) -> Linearisation:
-    """Linearise θ̈ = f(θ, θ̇, τ) at P states ((P, 4) each, activation (P, 13)) by central
-    differences (step ``eps`` rad, rad/s); the torque input matrix is exact (f is affine in τ)."""
-    th = np.atleast_2d(np.asarray(theta, float))
-    dth = np.atleast_2d(np.asarray(dtheta, float))
-    P = th.shape[0]
-    act = np.broadcast_to(np.asarray(activation, float), (P, 13)) if muscles is not None else None
-    B = np.broadcast_to(np.asarray(viscosity, float), (4,))
-    # one batch: 16 perturbed states per posture, then 5 torque probes
-    d = np.concatenate([np.eye(8), -np.eye(8)]) * eps          # (16, 8)
-    x0 = np.concatenate([th, dth], axis=1)                       # (P, 8)
-    xs = (x0[:, None, :] + d[None]).reshape(-1, 8)
-    rep = lambda a: None if a is None else np.repeat(a, 16, axis=0)  # noqa: E731
-    f = _accel(xs[:, :4], xs[:, 4:], np.zeros((P * 16, 4)), seg, muscles, rep(act), B, chair).reshape(P, 16, 4)
-    J = (f[:, :8] - f[:, 8:]) / (2.0 * eps)                      # (P, 8 perturbations, 4)
-    A = np.zeros((P, 8, 8))
-    A[:, :4, 4:] = np.eye(4)
-    A[:, 4:, :] = np.transpose(J, (0, 2, 1))
-    probes = np.concatenate([np.zeros((1, 4)), np.eye(4)])       # (5, 4) N·m
-    rep5 = lambda a: None if a is None else np.repeat(a, 5, axis=0)  # noqa: E731
-    g = _accel(np.repeat(th, 5, axis=0), np.repeat(dth, 5, axis=0), np.tile(probes, (P, 1)), seg, muscles,
-               rep5(act), B, chair).reshape(P, 5, 4)
-    Bu = np.zeros((P, 8, 4))
-    Bu[:, 4:, :] = np.transpose(g[:, 1:] - g[:, :1], (0, 2, 1))
-    return Linearisation(A=A, Bu=Bu)
-
-
-def feedback_matrix(Kq: np.ndarray, Kdq: np.ndarray, pos_mode: str = "generalised") -> np.ndarray:
-    """K (4, 8) with the delayed joint torque τ(t) = K x(t − λ) for gain matrices Kq, Kdq (4, 4)
-    acting on the errors of the absolute angles and velocities (e = −L δθ, −L δθ̇)."""
-    check_option("pos_mode", pos_mode, ("joint", "generalised"))
-    Umat = _U if pos_mode == "generalised" else np.eye(4)
-    return -np.concatenate([Umat @ Kq @ _L, Umat @ Kdq @ _L], axis=-1)
-
-
-def _cheb(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Chebyshev points x_j = cos(jπ/n) and the differentiation matrix (Trefethen, 'cheb')."""
-    x = np.cos(np.pi * np.arange(n + 1) / n)
-    c = np.ones(n + 1)
-    c[0] = c[-1] = 2.0
-    c *= (-1.0) ** np.arange(n + 1)
-    dX = x[:, None] - x[None, :]
-    D = np.outer(c, 1.0 / c) / (dX + np.eye(n + 1))
-    return x, D - np.diag(D.sum(axis=1))
-
-
-_CHEB: dict[tuple[int, float, int], np.ndarray] = {}
-
-
-def chebyshev_roots(A: np.ndarray, Ad: np.ndarray, delay_s: float, n_nodes: int = 12) -> np.ndarray:
-    """Characteristic roots of ẋ = A x(t) + Ad x(t − λ) approximated by the eigenvalues of the
-    pseudospectral discretisation of the infinitesimal generator with ``n_nodes`` + 1 Chebyshev
-    nodes on [−λ, 0]. A, Ad: (…, n, n); returns (…, n (n_nodes + 1)) complex."""
-    A, Ad = np.asarray(A, float), np.asarray(Ad, float)
-    n = A.shape[-1]
-    key = (n_nodes, float(delay_s), n)
-    if key not in _CHEB:
-        _, D = _cheb(n_nodes)
-        _CHEB[key] = np.kron((2.0 / delay_s) * D, np.eye(n))
-    big = np.broadcast_to(_CHEB[key], A.shape[:-2] + _CHEB[key].shape).copy()
-    big[..., :n, :] = 0.0
-    big[..., :n, :n] = A                  # node 0 is θ = 0: the equation itself
-    big[..., :n, n * n_nodes:] += Ad      # node N is θ = −λ
-    return np.linalg.eigvals(big)
-
-
-_LINE: dict[tuple[int, float, int], tuple[np.ndarray, np.ndarray]] = {}
-
-
-def _line_matrix(A, Bu, K, delay_s: float, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
-    A, Bu, K = np.asarray(A, float), np.asarray(Bu, float), np.asarray(K, float)
-    n, m = A.shape[-1], Bu.shape[-1]
-    key = (n_nodes, float(delay_s), m)
-    if key not in _LINE:
-        _, D = _cheb(n_nodes)
-        D = (2.0 / delay_s) * D
-        _LINE[key] = (np.kron(D[1:, 1:], np.eye(m)), D[1:, 0])
-    Dw, d0 = _LINE[key]
-    size = n + m * n_nodes
-    lead = np.broadcast_shapes(A.shape[:-2], Bu.shape[:-2], K.shape[:-2])
-    big = np.zeros(lead + (size, size))
-    big[..., :n, :n] = A
-    big[..., :n, size - m:] = Bu           # the last node is θ = −λ: x feels w(−λ)
-    big[..., n:, n:] = Dw
-    big[..., n:, :n] = (d0[:, None, None] * np.broadcast_to(K, lead + K.shape[-2:])[..., None, :, :]).reshape(
-        lead + (m * n_nodes, n))
-    return big, d0
-
-
-def delay_line_roots(A: np.ndarray, Bu: np.ndarray, K: np.ndarray, delay_s: float, n_nodes: int = 6) -> np.ndarray:
-    """The rightmost roots of ẋ = A x + Bu K x(t − λ), computed as :func:`chebyshev_roots` but
-    with only the delayed signal w = K x (m components) carried on the Chebyshev nodes: the
-    transport equation ∂w/∂t = ∂w/∂θ on [−λ, 0], w(0) = K x(t), collocated at the nodes θ_1..θ_N.
-    The matrix is n + m N instead of n (N + 1) (32 against 56 for the body with N = 6); the
-    components of the full discretisation outside the range of K only add the (far left)
-    eigenvalues of the differentiation matrix. A (…, n, n), Bu (…, n, m), K (…, m, n)."""
-    big, _ = _line_matrix(A, Bu, K, delay_s, n_nodes)
-    return np.linalg.eigvals(big)
-
-
-def spectral_abscissa(A, Ad, delay_s: float, n_nodes: int = 12) -> np.ndarray:
-    """Real part of the rightmost characteristic root, s⁻¹, (…,)."""
-    return chebyshev_roots(A, Ad, delay_s, n_nodes).real.max(axis=-1)
-
-
-def sampled_abscissa(A: np.ndarray, Bu: np.ndarray, K: np.ndarray, dt_s: float, delay_steps: int) -> float:
-    """Growth rate ln|z|max / dt, s⁻¹, of the sampled loop the simulator integrates: x_(n+1) =
-    Φ x_n + Γ τ_n with τ_n = K x_(n−D) held over the step (Φ, Γ the exact zero-order-hold
-    discretisation of ẋ = A x + Bu τ). One posture: A (8, 8), Bu (8, 4), K (4, 8)."""
-    from scipy.linalg import expm
-
-    n, m = A.shape[0], Bu.shape[1]
-    aug = np.zeros((n + m, n + m))
-    aug[:n, :n], aug[:n, n:] = A, Bu
-    E = expm(aug * dt_s)
-    Phi, Gam = E[:n, :n], E[:n, n:]
-    D = int(delay_steps)
-    Z = np.zeros((n * (D + 1), n * (D + 1)))
-    Z[:n, :n] = Phi
-    Z[:n, n * D:] += Gam @ K
-    if D > 0:
-        Z[n:, :-n] = np.eye(n * D)
-    return float(np.log(np.abs(np.linalg.eigvals(Z)).max()) / dt_s)
+STRUCTURES = ("auto", "diagonal", "coupled", "full")
 
 
 #: How a per-matrix LAPACK routine (``np.linalg.eig``, ``eigvals``, ``inv``) is applied to a
@@ -418,6 +272,15 @@ def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float
        solution moved by 1 % for inputs perturbed by 1e-12); α̃ is smooth there, so its minimum is
        a well-conditioned stationary point that any machine reaches to ~1e-8 (docs/simulate.md).
 
+    ``structure="coupled"``: from the diagonal design, step 4 — K_q diagonal and K_q̇ tridiagonal
+    (14 numbers: each segment's velocity feedback also takes the velocity errors of its
+    neighbours, the segments it shares a joint with), the local minimum of α̃ as in step 3
+    (:data:`_COUPLED_LBFGS_STEPS` L-BFGS-B steps, then the quasi-Newton polish), started with the
+    neighbours' terms 0. ``structure="auto"`` (the ``simulate`` step's default): the diagonal
+    design, and step 4 only where its worst root misses :data:`DESIGN_MARGIN_PER_S`, the coupled
+    gains kept if their worst root is lower. The returned design's ``structure`` is the one of its
+    gains ("diagonal" or "coupled").
+
     ``structure="full"``: 4×4 matrices Kq, Kdq (32 numbers), started from the diagonal design
     and minimised on the soft maximum (β = 30, then 100 s); kept only if its worst root is lower
     than the diagonal design's. The optimiser uses ``n_nodes`` Chebyshev nodes, the reported roots
@@ -476,44 +339,78 @@ SMOOTH_LEVEL_S = 1000.0
 #: Most quasi-Newton steps of the final stage (the sample subject converges in 144 evaluations).
 _SMOOTH_STEPS = 150
 
+#: ``structure="auto"``: the margin (1/s) the diagonal design must reach, else the coupled
+#: structure is designed from it (issue 21's bar: every posture's rightmost root below −0.2 1/s).
+DESIGN_MARGIN_PER_S = -0.2
+
+#: The coupled stage: L-BFGS-B steps on the smoothed abscissa before the quasi-Newton polish, and
+#: the bounds of the neighbours' velocity terms in units of the geometric mean of the two
+#: segments' diagonal velocity gains of the diagonal design.
+_COUPLED_LBFGS_STEPS = 40
+_COUPLING_BOUNDS = (-10.0, 10.0)
+
+
+#: The off-diagonal entries of K_q̇ the coupled structure designs (row-major): each segment's
+#: velocity feedback also takes the velocity errors of the segments it shares a joint with.
+_NEIGHBOURS = np.eye(4, k=1, dtype=bool) | np.eye(4, k=-1, dtype=bool)
+
+
+def _coupled_gains(p: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The coupled structure's gains: p = (log Kp^q, log τ, c) (14,), K_q diagonal, K_q̇ with the
+    diagonal τ Kp^q and the neighbours' entries c × ``scale`` (6,) (N·m·s/rad)."""
+    Kq, Kdq = _diag_gains(p[:8])
+    Kdq[_NEIGHBOURS] = p[8:] * scale
+    return Kq, Kdq
+
 
 def _smoothed_abscissa(lin: Linearisation, p: np.ndarray, pos_mode: str, delay_s: float, n_nodes: int,
-                       level: float, split: Split = _serial, s_guess: float | None = None):
+                       level: float, split: Split = _serial, s_guess: float | None = None,
+                       scale: np.ndarray | None = None):
     """The smoothed spectral abscissa α̃ (1/s) of the delay-line matrices of every posture for the
-    diagonal parameters p (:func:`sitstand_cli.simulate.smoothed.smoothed_abscissa`, the state's
-    first 8 components — angles and velocities — weighted), its gradient with respect to p (8,)
+    diagonal parameters p (8,) — or, with ``scale``, the coupled structure's (14,)
+    (:func:`_coupled_gains`) — (:func:`sitstand_cli.simulate.smoothed.smoothed_abscissa`, the
+    state's first 8 components — angles and velocities — weighted), its gradient with respect to p
     and the spectral abscissa α."""
     from .smoothed import smoothed_abscissa
 
-    Kq, Kdq = _diag_gains(p)
+    Kq, Kdq = _diag_gains(p) if scale is None else _coupled_gains(p, scale)
     lam, X, Xi, d0, K = _eigen_decomposition(lin, Kq, Kdq, pos_mode, delay_s, n_nodes, split)
     P = lam.shape[0]
     m, n = K.shape
     s, dM, alpha = smoothed_abscissa(lam, X, Xi, n, level, s_guess, rows=slice(n, None), cols=slice(0, n))
     GK = np.einsum("j,pjab->ab", d0, dM.reshape(P, n_nodes, m, n))      # ∂α̃/∂K through the line's K rows
     Umat = _U if pos_mode == "generalised" else np.eye(4)
+    Gdq = -Umat.T @ GK[:, 4:] @ _L.T
     gq = np.diag(-Umat.T @ GK[:, :4] @ _L.T)
-    gdq = np.diag(-Umat.T @ GK[:, 4:] @ _L.T)
+    gdq = np.diag(Gdq)
     kq, kdq = np.diag(Kq), np.diag(Kdq)
-    return s, np.concatenate([gq * kq + gdq * kdq, gdq * kdq]), alpha
+    grad = np.concatenate([gq * kq + gdq * kdq, gdq * kdq])
+    return s, (grad if scale is None else np.concatenate([grad, Gdq[_NEIGHBOURS] * scale])), alpha
 
 
 def _smooth_stage(lin, p, bounds, pos_mode, delay_s, n_nodes, evals, level: float = SMOOTH_LEVEL_S,
-                  split: Split = _serial, max_steps: int = 100) -> tuple[np.ndarray, float]:
+                  split: Split = _serial, max_steps: int = 100, scale: np.ndarray | None = None,
+                  lbfgs_steps: int = 0) -> tuple[np.ndarray, float]:
     """The final stage of :func:`design_from_linearisation`: the local minimum of the smoothed
-    spectral abscissa (:func:`_smoothed_abscissa`) from p by
+    spectral abscissa (:func:`_smoothed_abscissa`; the coupled structure with ``scale``) from p by
     :func:`sitstand_cli.simulate.smoothed.minimise` (projected quasi-Newton to a projected
-    gradient below 1e-7 1/s per log unit). Returns the parameters and α̃ there."""
+    gradient below 1e-7 1/s per log unit), after ``lbfgs_steps`` L-BFGS-B steps on the same
+    function (cheaper per step far from the minimum; the fixed point is the same). Returns the
+    parameters and α̃ there."""
+    from scipy.optimize import minimize
+
     from .smoothed import minimise
 
     last = [None]
 
     def obj(v):
         evals[0] += 1
-        a, g, _ = _smoothed_abscissa(lin, v, pos_mode, delay_s, n_nodes, level, split, last[0])
+        a, g, _ = _smoothed_abscissa(lin, v, pos_mode, delay_s, n_nodes, level, split, last[0], scale)
         last[0] = a
         return a, g
 
+    if lbfgs_steps:
+        p = minimize(obj, p, jac=True, method="L-BFGS-B", bounds=bounds, options={"maxiter": lbfgs_steps}).x
     lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
     return minimise(obj, p, lo, hi, max_steps=max_steps)
 
@@ -565,6 +462,16 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
                          max_steps=min(_SMOOTH_STEPS, iters))
     w = worst_of(p)
     Kq, Kdq = _diag_gains(p)
+    used = "diagonal" if structure in ("auto", "diagonal") else structure
+    if structure == "coupled" or (structure == "auto" and w >= DESIGN_MARGIN_PER_S):
+        # 4. the coupled structure from the diagonal optimum (the neighbours' velocity terms 0)
+        scale = np.sqrt(np.outer(np.diag(Kdq), np.diag(Kdq)))[_NEIGHBOURS]
+        pc, _ = _smooth_stage(lin, np.concatenate([p, np.zeros(6)]), bounds + [_COUPLING_BOUNDS] * 6, pos_mode,
+                              delay_s, n_nodes, evals, split=split, max_steps=min(_SMOOTH_STEPS, iters),
+                              scale=scale, lbfgs_steps=min(_COUPLED_LBFGS_STEPS, iters))
+        Kq_c, Kdq_c = _coupled_gains(pc, scale)
+        if structure == "coupled" or roots_of(Kq_c, Kdq_c, n_nodes).max() < w:   # auto: kept if better
+            Kq, Kdq, used = Kq_c, Kdq_c, "coupled"
     if structure == "full":
         scale = np.concatenate([np.diag(Kq), np.diag(Kdq)]).reshape(2, 1, 4)
 
@@ -582,6 +489,6 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
             Kq, Kdq = M[0], M[1]
     roots = roots_of(Kq, Kdq, check_nodes)
     start_roots = roots_of(*_diag_gains(start_p), check_nodes)
-    return GainDesign(Kq=Kq, Kdq=Kdq, structure=structure, pos_mode=pos_mode, posture_time_s=times,
+    return GainDesign(Kq=Kq, Kdq=Kdq, structure=used, pos_mode=pos_mode, posture_time_s=times,
                       roots=roots, start_roots=start_roots, delay_s=float(delay_s), n_nodes=int(check_nodes),
                       evaluations=evals[0], elapsed_s=time.perf_counter() - t0)

@@ -37,7 +37,7 @@ def smoothed_abscissa(lam: np.ndarray, X: np.ndarray, Xi: np.ndarray, n: int, le
     Q_p P_p = X⁻ᴴ D C Xᴴ with C_ij = a_ij / (2s − λ_i − λ̄_j), D_ij = b_ij / (2s − λ̄_i − λ_j).
 
     Returns α̃, the gradient block ∂α̃/∂M_p[rows, cols] (P, …) and α."""
-    lam, X, Xi = (np.asarray(v).astype(complex) for v in (lam, X, Xi))
+    lam, X, Xi = (np.asarray(v, complex) for v in (lam, X, Xi))   # no copy when complex already
     P = lam.shape[0]
     XiE, EX = Xi[:, :, :n], X[:, :n, :]
     a = XiE @ np.conj(np.swapaxes(XiE, 1, 2))
@@ -63,8 +63,11 @@ def smoothed_abscissa(lam: np.ndarray, X: np.ndarray, Xi: np.ndarray, n: int, le
             break
     q = 1.0 / (2.0 * s - pair)
     tr = float(np.sum(g * q * q).real)
-    QP = (np.swapaxes(np.conj(Xi), 1, 2) @ (b * np.swapaxes(q, 1, 2)) @ (a * q) @ np.conj(np.swapaxes(X, 1, 2))).real
-    return s, QP[:, rows, cols] / tr, alpha
+    # only the block [rows, cols] of Q P = X⁻ᴴ D C Xᴴ, multiplied from the right (the narrow side)
+    right = np.conj(np.swapaxes(X[:, cols, :], 1, 2))                 # (Xᴴ)[:, :, cols]
+    left = np.conj(np.swapaxes(Xi[:, :, rows], 1, 2))                 # (X⁻ᴴ)[:, rows, :]
+    QP = (left @ ((b * np.swapaxes(q, 1, 2)) @ ((a * q) @ right))).real
+    return s, QP / tr, alpha
 
 
 def minimise(obj: Callable[[np.ndarray], tuple[float, np.ndarray]], p: np.ndarray, lo: np.ndarray, hi: np.ndarray,

@@ -33,8 +33,10 @@ class SimulateParams:
         help="controller preset (simulate.PRESETS): stable (B = 10, Kd^q̇ = 0) or paper (B = 0, Table 1)"))
     gains: str = field(default="design", metadata=param(
         choices=("design", "preset"), cli="--gains", help="posture gains designed per subject (issue 12) or the preset's table"))
-    gain_structure: str = field(default="diagonal", metadata=param(
-        choices=("diagonal", "full"), cli="--gain-structure", help="designed gains: per segment, or 4×4 matrices"))
+    gain_structure: str = field(default="auto", metadata=param(
+        choices=("auto", "diagonal", "coupled", "full"), cli="--gain-structure",
+        help="designed gains: per segment (diagonal), with the neighbouring segments' velocity terms too "
+             "(coupled), auto (diagonal, coupled where it misses a -0.2 1/s margin), or 4×4 matrices (full)"))
     chair_height_m: float | None = field(default=None, metadata=param(
         range=PLAUSIBLE_RANGES["chair_height_m"][:2], unit="m", cli="--chair-height-m",
         none="the subject file's, else 0.555 m", help="chair height H above the ankle (the subject file's human range)"))
@@ -275,7 +277,7 @@ def _simulate(run: StepRun, params: SimulateParams, conditions: list[Any], key: 
                               seg, mp, viscosity, time_s=time[both], chair=chair_p, delay_s=params.delay_s,
                               structure=params.gain_structure, pos_mode=pos_mode)
         drive_roots = design.roots[idx.size:]
-        if params.gain_structure == "full":  # 4×4 matrices: passed whole, the table's rows stay 0
+        if design.structure != "diagonal":  # 4×4 matrices: passed whole, the table's rows stay 0
             G, mats = np.zeros((6, 4)), np.stack([design.Kq, design.Kdq])
         else:
             G = gain_table(design)
@@ -359,7 +361,8 @@ def _simulate(run: StepRun, params: SimulateParams, conditions: list[Any], key: 
                "synergies": n, "synergy_key": key, "synergy_weighting": params.synergy_weighting,
                "synergy_drive": "the repetitions' average m'" if drive else "matched per-repetition synergies (mean W)",
                "synergy_source": sel.get("source"), "activation_source": params.activation_source,
-               "gains": {"mode": params.gains, "pos_mode": pos_mode, "structure": params.gain_structure if design else "table",
+               "gains": {"mode": params.gains, "pos_mode": pos_mode, "structure": design.structure if design else "table",
+                         "requested_structure": params.gain_structure if design else None,
                          "table": G.tolist(), "rows": list(GAIN_ROWS_STEP),
                          "matrices": None if mats is None else {"Kq": mats[0].tolist(), "Kdq": mats[1].tolist()}},
                "design": None if design is None else design.as_dict() | {
