@@ -1,109 +1,173 @@
-"""Speed of the posture-gain design (issue 12's chain bar): the ``simulate`` step and its gain
-design with the eigenproblems on 1 thread (the baseline) and on 2 threads, back to back.
+"""Speed of the posture-gain design (issue 21: < 10 s per body; issue 25): the baseline (a git
+revision, checked out in a temporary worktree) and this tree's design on the same inputs, in the
+same run, interleaved; the ratio per body.
 
-Data: a dataset the chain has already run on (``--dataset``, e.g. the output folder of
-``bench_chain.py``'s 2 × 150 s subject or of ``sitstand run``), or else ``sample_data/synth01`` run
-through the chain (no report) into a temporary folder first (about a minute).
+Data: datasets the chain has already run on (``--dataset``, one or more: e.g. ``sitstand run``'s
+output folders of issue 21's panel bodies), or else ``sample_data/synth01`` run through the chain
+(no report) into a temporary folder first (about a minute).
 
-Measured, alternating 1 and 2 threads ``--repeats`` times (best of each printed, and the ratio):
+1. The design's inputs are captured once per dataset by this tree's ``simulate`` step (the 22
+   linearisations and the options; the linearisation is the same code in both versions).
+2. For each dataset, ``--repeats`` times alternately (baseline, new): the design alone in a fresh
+   interpreter importing that version (``design_from_linearisation`` with the ``simulate`` step's
+   default structure of that version — ``diagonal`` before issue 21's coupled stage, ``auto``
+   after — on ``--threads`` threads): wall time, evaluations, worst root, structure. Printed: the
+   best time of each, the ratio new / baseline, and how far the designs are apart (the largest
+   gain difference relative to the largest gain; 0 where the same code path ran).
+3. This tree's design on 1 and 2 threads: bit-identical (gains, roots, evaluations).
 
-1. the gain design alone (``design_from_linearisation`` on the step's 22 linearisations,
-   captured from one run of the step): wall time and CPU time of the process (all threads);
-2. the whole step (``run_simulate(force=True)``) with the BLAS budget 1 and 2
-   (``threadpool_limits``, as ``sitstand run`` sets it): wall and CPU time.
+The load average is printed before and after (the machine is shared: compare the ratio, not the
+times).
 
-Each design is checked to be bit-identical across thread counts (gains, roots, evaluations). The
-load average is printed before and after: with other jobs on this 2-core machine the second core
-is not free and the 2-thread times approach the 1-thread ones.
-
-    python benchmarks/bench_gaindesign.py --dataset /path/to/out/subject
+    python benchmarks/bench_gaindesign.py --dataset /path/out/body12 /path/out/synth01
     python benchmarks/bench_gaindesign.py            # sample_data/synth01 run first
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
 import sys
 import tempfile
-import time
 import warnings
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sitstand_cli.simulate import gaindesign as gd  # noqa: E402
 
+#: The commit before issue 21's coupled stage and the design's speed work (the baseline).
+BASELINE = "9be2756"
 
-def _capture(dataset: Path):
-    """Run the step once, keeping the design's input (the linearisation and options)."""
+_CHILD = r"""
+import json, sys, time
+import numpy as np
+from sitstand_cli.simulate import gaindesign as gd
+z = np.load(sys.argv[1])
+kw = json.loads(sys.argv[2])
+lin = gd.Linearisation(A=z["A"], Bu=z["Bu"])
+t0 = time.perf_counter()
+d = gd.design_from_linearisation(lin, z["time_s"], delay_s=kw["delay_s"], pos_mode=kw["pos_mode"],
+                                 extra_start=(z["extra_kq"], z["extra_tau"]), structure=kw["structure"],
+                                 threads=kw["threads"])
+wall = time.perf_counter() - t0
+print("@@RESULT@@" + json.dumps({"wall_s": wall, "evaluations": d.evaluations, "worst_root": d.worst_root,
+                                 "structure": d.structure, "Kq": d.Kq.tolist(), "Kdq": d.Kdq.tolist()}))
+"""
+
+
+def _capture(dataset: Path, out: Path) -> dict:
+    """Run this tree's simulate step once up to the design, keeping the design's inputs in ``out`` (npz)."""
     from sitstand_cli.steps.simulate import run_simulate
 
-    seen = {}
+    class _Stop(Exception):
+        pass
+
+    seen: dict = {}
     real = gd.design_from_linearisation
 
     def spy(lin, time_s=None, **kw):
-        seen.update(lin=lin, time_s=time_s, kw={k: v for k, v in kw.items() if k not in ("t0", "threads")})
-        return real(lin, time_s, **kw)
+        np.savez(out, A=lin.A, Bu=lin.Bu, time_s=np.asarray(time_s), extra_kq=kw["extra_start"][0],
+                 extra_tau=kw["extra_start"][1])
+        seen.update(delay_s=float(kw.get("delay_s", 0.1)), pos_mode=str(kw.get("pos_mode", "generalised")))
+        raise _Stop
 
     gd.design_from_linearisation = spy
     try:
-        run_simulate(dataset, force=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            run_simulate(dataset, force=True)     # staged: the dataset's simulate output is kept
+    except _Stop:
+        pass
     finally:
         gd.design_from_linearisation = real
     return seen
 
 
-def _timed(fn):
-    c0, t0 = time.process_time(), time.perf_counter()
-    out = fn()
-    return out, time.perf_counter() - t0, time.process_time() - c0
+def _checkout(rev: str, where: Path) -> Path:
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(where), rev], check=True,
+                   capture_output=True, text=True)
+    return where
+
+
+def _design(root: Path, inputs: Path, kw: dict) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    proc = subprocess.run([sys.executable, "-c", _CHILD, str(inputs), json.dumps(kw)], capture_output=True,
+                          text=True, env=env)
+    line = next((ln for ln in proc.stdout.splitlines() if ln.startswith("@@RESULT@@")), None)
+    if proc.returncode or line is None:
+        sys.exit(f"design process ({root}) failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
+    return json.loads(line[len("@@RESULT@@"):])
+
+
+def _apart(a: dict, b: dict) -> float:
+    ga, gb = np.concatenate([np.ravel(a["Kq"]), np.ravel(a["Kdq"])]), np.concatenate([np.ravel(b["Kq"]), np.ravel(b["Kdq"])])
+    return float(np.abs(ga - gb).max() / np.abs(ga).max())
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--dataset", type=Path, help="a dataset folder the chain has run on (default: sample_data/synth01 run first)")
+    ap.add_argument("--dataset", type=Path, nargs="*", help="dataset folders the chain has run on (default: sample_data/synth01 run first)")
+    ap.add_argument("--baseline", default=BASELINE, metavar="REV", help=f"git revision of the baseline (default {BASELINE})")
+    ap.add_argument("--baseline-dir", type=Path, help="an existing checkout of the baseline instead of a temporary worktree")
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1, help="the design's threads in the timed runs (default 1)")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
-    from threadpoolctl import threadpool_limits
-
-    from sitstand_cli.steps.simulate import run_simulate
-
     print(f"load average before: {os.getloadavg()}")
     with tempfile.TemporaryDirectory(prefix="bench_gaindesign_") as tmp:
-        dataset = args.dataset
-        if dataset is None:
+        tmp = Path(tmp)
+        datasets = args.dataset
+        if not datasets:
             from sitstand_cli.chain import ChainOptions, run_subject
 
-            outcome = run_subject(ROOT / "sample_data" / "synth01", Path(tmp) / "out", ChainOptions(report=False))
-            dataset = Path(outcome.dataset)
-        cap = _capture(dataset)
-        print(f"dataset {dataset}: {cap['lin'].A.shape[0]} design linearisations")
-        design = {1: [], 2: []}
-        step = {1: [], 2: []}
-        ref, identical = None, True
-        for _ in range(args.repeats):
-            for n in (1, 2):
-                d, wall, cpu = _timed(lambda: gd.design_from_linearisation(cap["lin"], cap["time_s"], threads=n, **cap["kw"]))
-                key = (d.Kq.tobytes(), d.Kdq.tobytes(), d.roots.tobytes(), d.start_roots.tobytes(), d.evaluations)
-                ref = ref or key
-                if key != ref:
-                    identical = False
-                design[n].append((wall, cpu, d.evaluations))
-        for _ in range(args.repeats):
-            for n in (1, 2):
-                with threadpool_limits(n):
-                    _, wall, cpu = _timed(lambda: run_simulate(dataset, force=True))
-                step[n].append((wall, cpu))
-    for name, rows in (("gain design", design), ("simulate step", step)):
-        b1, b2 = min(rows[1]), min(rows[2])
-        print(f"{name:14s} 1 thread: wall {b1[0]:.2f} s cpu {b1[1]:.2f} s | 2 threads: wall {b2[0]:.2f} s "
-              f"cpu {b2[1]:.2f} s | wall ratio {b1[0] / b2[0]:.2f}x"
-              + (f" ({design[1][0][2]} evaluations)" if name == "gain design" else ""))
-    print(f"design bit-identical on 1 and 2 threads (gains, roots, evaluations): {identical}")
+            outcome = run_subject(ROOT / "sample_data" / "synth01", tmp / "out", ChainOptions(report=False))
+            datasets = [Path(outcome.dataset)]
+        base_root = args.baseline_dir.resolve() if args.baseline_dir else _checkout(args.baseline, tmp / "baseline")
+        print(f"baseline {args.baseline} in {base_root}; new {ROOT}")
+        try:
+            rows = []
+            for i, ds in enumerate(datasets):
+                inputs = tmp / f"design{i}.npz"
+                opts = _capture(ds, inputs)
+                runs: dict[str, list[dict]] = {"baseline": [], "new": []}
+                for _ in range(args.repeats):
+                    for name, root, structure in (("baseline", base_root, "diagonal"), ("new", ROOT, "auto")):
+                        runs[name].append(_design(root, inputs, {**opts, "structure": structure, "threads": args.threads}))
+                b = min(runs["baseline"], key=lambda r: r["wall_s"])
+                n = min(runs["new"], key=lambda r: r["wall_s"])
+                rows.append((f"{ds.parent.name}/{ds.name}", b, n, _apart(b, n)))
+                print(f"{ds}: baseline {b['wall_s']:.2f} s ({b['evaluations']} ev, {b['worst_root']:+.4f} 1/s) | new "
+                      f"{n['wall_s']:.2f} s ({n['evaluations']} ev, {n['worst_root']:+.4f} 1/s, {n['structure']}) | "
+                      f"new/base {n['wall_s'] / b['wall_s']:.2f} | gains apart {_apart(b, n):.1e}", flush=True)
+            z = np.load(tmp / "design0.npz")
+            lin = gd.Linearisation(A=z["A"], Bu=z["Bu"])
+            one, two = (gd.design_from_linearisation(lin, z["time_s"], threads=t, structure="auto",
+                                                     extra_start=(z["extra_kq"], z["extra_tau"]), **_capture_opts(opts))
+                        for t in (1, 2))
+            same = all(np.array_equal(getattr(one, k), getattr(two, k)) for k in ("Kq", "Kdq", "roots")) \
+                and one.evaluations == two.evaluations
+        finally:
+            if not args.baseline_dir:
+                subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base_root)],
+                               capture_output=True, text=True)
+    print()
+    print("| dataset | baseline s | new s | new/base | baseline ev | new ev | baseline worst 1/s | new worst 1/s | new structure | gains apart |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for name, b, n, apart in rows:
+        print(f"| {name} | {b['wall_s']:.2f} | {n['wall_s']:.2f} | {n['wall_s'] / b['wall_s']:.2f} | {b['evaluations']} | "
+              f"{n['evaluations']} | {b['worst_root']:+.4f} | {n['worst_root']:+.4f} | {n['structure']} | {apart:.1e} |")
+    print(f"\nnew design bit-identical on 1 and 2 threads ({datasets[0].name}): {same}")
     print(f"load average after: {os.getloadavg()}")
+
+
+def _capture_opts(opts: dict) -> dict:
+    return {"delay_s": opts["delay_s"], "pos_mode": opts["pos_mode"]}
 
 
 if __name__ == "__main__":

@@ -187,6 +187,11 @@ _TAU_BOUNDS = (MIN_VELOCITY_TIME_S, 1.0)
 _BETAS = (30.0, 30.0)
 _ITERS = (25, 40)
 
+#: Phase 1's starts from the axis guess: its gains × these factors (with its τ). × 2 was dropped
+#: (issue 21, design time): on the 10 bodies measured it never ended phase 1 best and cost the most
+#: evaluations (40–124 of 310–530); docs/simulate.md.
+_AXIS_FACTORS = (1.0, 0.5)
+
 
 def scalar_optimum(a2: np.ndarray, delay_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The delayed PD of one axis ẍ = a² x − k_p x(t − λ) − k_d ẋ(t − λ) (per unit input gain)
@@ -261,7 +266,7 @@ def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float
     Diagonal structure (8 numbers: log Kp^q and log τ, Kp^q̇ = τ Kp^q, τ ≥
     :data:`MIN_VELOCITY_TIME_S`), in three phases (the starts ranked by the worst root):
 
-    1. global: starts from the physically scaled guess (:func:`_axis_starts`) × 0.5, 1, 2, with
+    1. global: starts from the physically scaled guess (:func:`_axis_starts`) × 1, 0.5, with
        its τ and with τ = 0.1, 0.2 s, and ``extra_start``; each improved by a few L-BFGS-B steps
        on a soft maximum of all roots (β = 30 s);
     2. the best (by its worst root) sharpened (β = 30 s, L-BFGS-B with the exact gradient);
@@ -445,7 +450,7 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
     bounds = [tuple(np.log(_KQ_BOUNDS))] * 4 + [tuple(np.log(_TAU_BOUNDS))] * 4
     lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
     kq_a, tau_a = _axis_starts(lin, delay_s, pos_mode)
-    starts = [(kq_a * f, tau_a) for f in (1.0, 0.5, 2.0)] + [(kq_a, np.full(4, r)) for r in (0.1, 0.2)]
+    starts = [(kq_a * f, tau_a) for f in _AXIS_FACTORS] + [(kq_a, np.full(4, r)) for r in (0.1, 0.2)]
     if extra_start is not None:
         starts.append((np.asarray(extra_start[0], float), np.asarray(extra_start[1], float)))
     p_starts = [np.clip(np.log(np.concatenate([kq, tau])), lo, hi) for kq, tau in starts]
