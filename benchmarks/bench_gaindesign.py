@@ -11,8 +11,9 @@ output folders of issue 21's panel bodies), or else ``sample_data/synth01`` run 
 2. For each dataset, ``--repeats`` times alternately (baseline, new): the design alone in a fresh
    interpreter importing that version (``design_from_linearisation`` with the ``simulate`` step's
    default structure of that version — ``diagonal`` before issue 21's coupled stage, ``auto``
-   after — on ``--threads`` threads): wall time, evaluations, worst root, structure. Printed: the
-   best time of each, the ratio new / baseline, and how far the designs are apart (the largest
+   after — on ``--threads`` threads): wall and CPU time (the process's; less disturbed by other
+   jobs than the wall time), evaluations, worst root, structure. Printed: the best (by wall time)
+   of each, the ratios new / baseline, and how far the designs are apart (the largest
    gain difference relative to the largest gain; 0 where the same code path ran).
 3. This tree's design on 1 and 2 threads: bit-identical (gains, roots, evaluations).
 
@@ -47,17 +48,19 @@ BASELINE = "9be2756"
 _CHILD = r"""
 import json, sys, time
 import numpy as np
+import sitstand_cli
 from sitstand_cli.simulate import gaindesign as gd
 z = np.load(sys.argv[1])
 kw = json.loads(sys.argv[2])
 lin = gd.Linearisation(A=z["A"], Bu=z["Bu"])
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 d = gd.design_from_linearisation(lin, z["time_s"], delay_s=kw["delay_s"], pos_mode=kw["pos_mode"],
                                  extra_start=(z["extra_kq"], z["extra_tau"]), structure=kw["structure"],
                                  threads=kw["threads"])
-wall = time.perf_counter() - t0
-print("@@RESULT@@" + json.dumps({"wall_s": wall, "evaluations": d.evaluations, "worst_root": d.worst_root,
-                                 "structure": d.structure, "Kq": d.Kq.tolist(), "Kdq": d.Kdq.tolist()}))
+wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+print("@@RESULT@@" + json.dumps({"wall_s": wall, "cpu_s": cpu, "evaluations": d.evaluations, "worst_root": d.worst_root,
+                                 "structure": d.structure, "Kq": d.Kq.tolist(), "Kdq": d.Kdq.tolist(),
+                                 "package": sitstand_cli.__file__}))
 """
 
 
@@ -96,13 +99,18 @@ def _checkout(rev: str, where: Path) -> Path:
 
 
 def _design(root: Path, inputs: Path, kw: dict) -> dict:
+    # run in the inputs' folder: ``python -c`` puts the working directory first on sys.path, so a
+    # checkout there would be imported instead of ``root``; the process checks which one it got
     env = {**os.environ, "PYTHONPATH": str(root)}
     proc = subprocess.run([sys.executable, "-c", _CHILD, str(inputs), json.dumps(kw)], capture_output=True,
-                          text=True, env=env)
+                          text=True, env=env, cwd=str(inputs.parent))
     line = next((ln for ln in proc.stdout.splitlines() if ln.startswith("@@RESULT@@")), None)
     if proc.returncode or line is None:
         sys.exit(f"design process ({root}) failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
-    return json.loads(line[len("@@RESULT@@"):])
+    res = json.loads(line[len("@@RESULT@@"):])
+    if not Path(res["package"]).resolve().is_relative_to(root.resolve()):
+        sys.exit(f"the design process imported {res['package']}, not the checkout {root}")
+    return res
 
 
 def _apart(a: dict, b: dict) -> float:
@@ -142,9 +150,10 @@ def main() -> None:
                 b = min(runs["baseline"], key=lambda r: r["wall_s"])
                 n = min(runs["new"], key=lambda r: r["wall_s"])
                 rows.append((f"{ds.parent.name}/{ds.name}", b, n, _apart(b, n)))
-                print(f"{ds}: baseline {b['wall_s']:.2f} s ({b['evaluations']} ev, {b['worst_root']:+.4f} 1/s) | new "
-                      f"{n['wall_s']:.2f} s ({n['evaluations']} ev, {n['worst_root']:+.4f} 1/s, {n['structure']}) | "
-                      f"new/base {n['wall_s'] / b['wall_s']:.2f} | gains apart {_apart(b, n):.1e}", flush=True)
+                print(f"{ds}: baseline {b['wall_s']:.2f} s wall, {b['cpu_s']:.2f} s CPU ({b['evaluations']} ev, "
+                      f"{b['worst_root']:+.4f} 1/s) | new {n['wall_s']:.2f} s, {n['cpu_s']:.2f} s ({n['evaluations']} ev, "
+                      f"{n['worst_root']:+.4f} 1/s, {n['structure']}) | new/base wall {n['wall_s'] / b['wall_s']:.2f} CPU "
+                      f"{n['cpu_s'] / b['cpu_s']:.2f} | gains apart {_apart(b, n):.1e}", flush=True)
             z = np.load(tmp / "design0.npz")
             lin = gd.Linearisation(A=z["A"], Bu=z["Bu"])
             one, two = (gd.design_from_linearisation(lin, z["time_s"], threads=t, structure="auto",
@@ -157,10 +166,12 @@ def main() -> None:
                 subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base_root)],
                                capture_output=True, text=True)
     print()
-    print("| dataset | baseline s | new s | new/base | baseline ev | new ev | baseline worst 1/s | new worst 1/s | new structure | gains apart |")
+    print("| dataset | baseline s (CPU s) | new s (CPU s) | new/base wall (CPU) | baseline ev | new ev | baseline worst 1/s "
+          "| new worst 1/s | new structure | gains apart |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name, b, n, apart in rows:
-        print(f"| {name} | {b['wall_s']:.2f} | {n['wall_s']:.2f} | {n['wall_s'] / b['wall_s']:.2f} | {b['evaluations']} | "
+        print(f"| {name} | {b['wall_s']:.2f} ({b['cpu_s']:.2f}) | {n['wall_s']:.2f} ({n['cpu_s']:.2f}) | "
+              f"{n['wall_s'] / b['wall_s']:.2f} ({n['cpu_s'] / b['cpu_s']:.2f}) | {b['evaluations']} | "
               f"{n['evaluations']} | {b['worst_root']:+.4f} | {n['worst_root']:+.4f} | {n['structure']} | {apart:.1e} |")
     print(f"\nnew design bit-identical on 1 and 2 threads ({datasets[0].name}): {same}")
     print(f"load average after: {os.getloadavg()}")

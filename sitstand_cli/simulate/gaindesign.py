@@ -10,18 +10,20 @@ posture (θ*, θ̇*) of the rise, with the muscles at their activation m* and th
 
 with q = L θ (L lower-triangular ones), U the map from generalised forces on q to joint torques
 (upper-triangular ones; the identity in joint mode) and K_q, K_q̇ the 4×4 gain matrices (diagonal
-for ``structure="diagonal"``). The rightmost characteristic root of this delay equation is
-computed by a pseudospectral (Chebyshev collocation) discretisation of the state on [−λ, 0]
-(Breda, Maset & Vermiglio 2005): the eigenvalues of an 8(N+1) matrix, of which the rightmost
-converge spectrally in N. :func:`sampled_abscissa` gives the exact growth rate of the sampled
-loop the simulator integrates (zero-order hold on the step grid, delay D steps) for checks.
+for ``structure="diagonal"``; K_q̇ tridiagonal for ``"coupled"``). The rightmost characteristic
+roots of this delay equation are computed by a pseudospectral (Chebyshev collocation)
+discretisation of the delay (Breda, Maset & Vermiglio 2005) in
+:mod:`sitstand_cli.simulate.delayroots` (the linearisation and the roots; their names are
+importable from here too).
 
 :func:`design_gains` chooses the gains that push the rightmost roots left over postures
 sampled from seat-off to standing: from several starts scaled to the body (each generalised
 coordinate as a delayed inverted pendulum with its closed-form optimum), a soft maximum of the
 roots minimised by L-BFGS-B with its exact gradient, then — so that the result is reproducible —
 the local minimum of a smooth stability measure, the smoothed spectral abscissa (Vanbiervliet et
-al. 2009), by a quasi-Newton method to a tight gradient (:func:`design_from_linearisation`). No integral or
+al. 2009), by a quasi-Newton method to a tight gradient (:func:`design_from_linearisation`); where
+the diagonal gains miss the margin (``structure="auto"``), the same smooth minimum with the
+neighbouring segments' velocity terms added. No integral or
 derivative-increment terms are designed (their rows are 0). Details and the numbers measured:
 ``docs/simulate.md``.
 """
