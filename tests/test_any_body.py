@@ -99,14 +99,16 @@ def child_40kg(tmp_path_factory):
     return row
 
 
-def test_child_40kg_needs_and_gets_the_coupled_design(child_40kg) -> None:
-    """Issue 21's bars on seed 12: its synergy-drive postures cannot be stabilised with diagonal
-    gains (+0.58 1/s, docs/simulate.md); the default design (``auto``) then designs the coupled
-    structure (K_q̇ tridiagonal) — measured -0.477 1/s, RMS 2.3 / 4.3 / 1.9 / 3.6 deg, PID share
-    0.297 — and every bar is met: stands (gains x0.8 and x1.2 too), worst root < -0.2 1/s, RMS < 5
-    deg, posture-PID share < 0.30, no reserve beyond 5 % of the peak joint torque."""
+def test_child_40kg_meets_every_bar(child_40kg) -> None:
+    """Issue 21's bars on seed 12 (40 kg child), whose drive postures could not be stabilised with
+    diagonal gains before the drive's weights and trapezoids were fitted together (+0.58 1/s,
+    docs/simulate.md). Since that fix its diagonal design reaches the margin (measured -0.296 1/s),
+    so ``auto`` keeps it; where it did not, ``auto`` designs the coupled structure (K_q̇
+    tridiagonal; tests/test_gaindesign_coupled.py) — measured on the old drive -0.477 1/s. Either
+    way every bar holds: stands (gains x0.8 and x1.2 too), worst root < -0.2 1/s, RMS < 5 deg,
+    posture-PID share < 0.30, no reserve beyond 5 % of the peak joint torque."""
     r = child_40kg
-    assert r["structure"] == "coupled", r
+    assert r["structure"] in ("diagonal", "coupled"), r
     assert r["stood"] and r["gains_0.8"] and r["gains_1.2"], r
     assert r["worst_root"] < -0.2, r
     assert max(r["rms_deg"].values()) < 5.0, r["rms_deg"]
