@@ -108,3 +108,16 @@ def test_auto_keeps_the_diagonal_design_where_it_meets_the_margin(body) -> None:
     assert auto.structure == "diagonal" and auto.evaluations == diag.evaluations
     assert np.array_equal(auto.Kq, diag.Kq) and np.array_equal(auto.Kdq, diag.Kdq)
     assert np.array_equal(gd.gain_table(auto), gd.gain_table(diag))
+
+
+def test_auto_designs_the_coupled_structure_where_the_diagonal_misses_the_margin(body) -> None:
+    """A body whose diagonal design misses the margin (Table 1's body, 5 % activation, the joint
+    viscosity lowered to 6 N·m·s/rad: its diagonal design's worst root is measured at +0.33 1/s):
+    ``auto`` then designs the coupled structure, which reaches the margin (measured -0.74 1/s)."""
+    seg, mp, act = body
+    diag = gd.design_gains(POSTURES, np.zeros((4, 4)), act, seg, mp, 6.0, structure="diagonal")
+    assert diag.worst_root > gd.DESIGN_MARGIN_PER_S
+    auto = gd.design_gains(POSTURES, np.zeros((4, 4)), act, seg, mp, 6.0, structure="auto")
+    assert auto.structure == "coupled"
+    assert auto.worst_root < gd.DESIGN_MARGIN_PER_S < diag.worst_root
+    assert np.count_nonzero(auto.Kdq - np.diag(np.diag(auto.Kdq))) > 0 and np.count_nonzero(auto.Kq) == 4
