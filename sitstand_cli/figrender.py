@@ -35,6 +35,18 @@ def render(fig: Figure, dpi: float, rc: dict[str, Any]) -> tuple[bytes, bytes, t
     return png.getvalue(), svg.getvalue(), (int(w), int(h))
 
 
+def render_spec(draw: str, args: tuple, dpi: float, rc: dict[str, Any]) -> tuple[bytes, bytes, tuple[int, int]]:
+    """Build the figure ``sitstand_cli.figdraw.<draw>(*args)`` under the rcParams ``rc`` and
+    :func:`render` it: a worker given a figure's spec (its drawing function and plain-data
+    arguments) builds it itself, so the report's process spends nothing on matplotlib for it.
+    The bytes are those of building the figure in the report's process and rendering it."""
+    from . import figdraw  # numpy and matplotlib only
+
+    with matplotlib.rc_context(rc):
+        fig = getattr(figdraw, draw)(*args)
+    return render(fig, dpi, rc)
+
+
 def render_workers() -> int:
     """How many processes may render: the compute threads this process was given (numba's
     thread count, which ``sitstand run`` sets per subject: 1 in a batch of single-threaded
@@ -64,6 +76,8 @@ def report_workers() -> int:
 def _init() -> None:
     import matplotlib.backends.backend_agg  # noqa: F401 - loaded once per worker, not per figure
     import matplotlib.backends.backend_svg  # noqa: F401
+
+    from . import figdraw  # noqa: F401 - the figure specs' drawing functions
 
 
 def _ready() -> None:
@@ -95,6 +109,11 @@ def render_pool(workers: int) -> contextlib.AbstractContextManager[ProcessPoolEx
     if started is not None:
         return contextlib.nullcontext(started)
     return _new_pool(workers)
+
+
+def started(workers: int) -> ProcessPoolExecutor | None:
+    """The pool of ``workers`` processes :func:`started_pool` started, if one is running."""
+    return _STARTED.get(workers)
 
 
 @contextlib.contextmanager

@@ -19,7 +19,8 @@ SECTIONS = {"synergies", "controller", "stick", "phases", "invdyn", "torque_shar
 
 #: module -> the report modules it may import (docs/CONVENTIONS.md).
 ALLOWED = {
-    "_common": set(),
+    "_common": {"_figcache"},
+    "_figcache": set(),
     "synergies": {"_common"},
     "simulation": {"_common"},
     "controller": {"_common"},

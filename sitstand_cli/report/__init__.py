@@ -37,6 +37,7 @@ The package holds one module per section or figure family (docs/CONVENTIONS.md "
 from __future__ import annotations
 
 import contextlib
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,9 +47,9 @@ import matplotlib
 
 from .. import __version__
 from ..errors import SitstandError
-from ..figrender import render_pool, report_workers
+from ..figrender import render_pool, report_workers, started
 from ..io.store import MANIFEST, check_no_links, load_manifest, refuse_link, write_json, write_text
-from ._common import _Context, _EXPECTED, _RC, _Skip, _clean, _e, _timestamp
+from ._common import _AHEAD, _KEYS_FILE, _Context, _EXPECTED, _RC, _Skip, _clean, _e, _timestamp
 from .controller import _sec_controller
 from .invdyn import _sec_invdyn
 from .phases import _sec_phases
@@ -56,11 +57,11 @@ from .provenance import _sec_provenance
 from .reference import _sec_reference
 from .simulation import _sec_simulation
 from .stick import _sec_stick
-from .synergies import _sec_synergies, _sec_synergy_count
+from .synergies import _sec_synergies, _sec_synergy_count, _synergies, _synergy_count
 from .torque_shares import _sec_torque_shares
 
 
-__all__ = ["ReportResult", "build_report", "SECTIONS", "FIGURE_FORMATS"]
+__all__ = ["ReportResult", "build_report", "prerender", "SECTIONS", "FIGURE_FORMATS"]
 
 #: (anchor id, title) of the page's sections, in order.
 SECTIONS: tuple[tuple[str, str], ...] = (
@@ -130,7 +131,7 @@ def _check_targets(dataset: Path, out_html: Path, fig_dir: Path) -> None:
         inside = None
     if inside is not None:
         check_no_links(dataset, inside)
-    for path in (out_html, out_html.parent / "summary.json", fig_dir):
+    for path in (out_html, out_html.parent / "summary.json", fig_dir, fig_dir / _KEYS_FILE):
         refuse_link(path)
     if fig_dir.is_dir():
         for path in sorted(fig_dir.iterdir()):
@@ -158,6 +159,37 @@ def _skipped_notes(manifest: Mapping[str, Any], html_parts: dict[str, str], avai
         if notes and key in html_parts:
             html_parts[key] = ('<p class="na">Skipped by <code>sitstand run</code> (inputs absent): '
                                + "; ".join(notes) + ".</p>\n" + html_parts[key])
+
+
+def prerender(dataset: Path, step: str) -> int:
+    """Hand the figures that chain step ``step``'s outputs decide to the render pool ``sitstand
+    run`` started ahead (:func:`sitstand_cli.figrender.started_pool`), to be drawn while the
+    chain's later steps run: ``extract-synergies:<source>`` → that source's figures of sections 1
+    and 2, ``invdyn`` → section 6's. The report then takes each figure whose content key it
+    computes again (the same arguments: unchanged inputs) instead of drawing it. Nothing is
+    written and nothing is shown: the section's warnings are the report's, raised when it is
+    built. Returns the number of figures handed over (0 without a started pool, for another
+    step, or when the section cannot be drawn yet)."""
+    pool = started(report_workers())
+    dataset = Path(dataset)
+    if step.startswith("extract-synergies:"):
+        source = step.split(":", 1)[1]
+        builders = [lambda ctx, fn=fn: fn(ctx, source) for fn in (_synergy_count, _synergies)]
+    else:
+        builders = [_sec_invdyn] if step == "invdyn" else []
+    if pool is None or not builders or not (dataset / MANIFEST).is_file():
+        return 0
+    ctx = _Context(dataset, None, load_manifest(dataset), ahead=True)
+    ctx.pool = pool
+    before = len(_AHEAD)
+    with warnings.catch_warnings():  # the report's own, raised (and stored) when it builds them
+        warnings.simplefilter("ignore")
+        for fn in builders:
+            try:
+                fn(ctx)
+            except (_Skip, *_EXPECTED):  # the report says why, when it builds the section
+                pass
+    return len(_AHEAD) - before
 
 
 def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
@@ -220,6 +252,7 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
                 html_parts[key] = f'<p class="na">Could not be built: {_e(exc)}</p>'
                 parts[key], available[key] = {}, False
         ctx.finish_figures(html_parts)
+        _AHEAD.clear()  # figures drawn ahead for another dataset (or inputs that changed since)
     _skipped_notes(manifest, html_parts, available)
     html_parts["provenance"], parts["provenance"] = _sec_provenance(ctx, generated, ctx.warnings)
     available["provenance"] = True
@@ -280,4 +313,5 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
         summary["reference_angles"] = parts["reference-angles"]
     write_text(out_html, "\n".join(page) + "\n")
     write_json(summary_path, _clean(summary))
+    ctx.write_keys()
     return ReportResult(out_html, tuple(ctx.figures), summary_path, tuple(ctx.warnings), available)

@@ -6,11 +6,14 @@ figure helpers (:func:`_new_figure`, :func:`_phase_lines`, ...)."""
 from __future__ import annotations
 
 import base64
+import functools
+import hashlib
 import html
 import json
 import math
 import os
 import warnings
+from concurrent.futures import Future
 from collections.abc import Iterable, Mapping, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
@@ -20,8 +23,14 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..errors import SitstandError, SitstandWarning
-from ..figrender import render
-from ..io.store import atomic_path, read_table
+from ..figdraw import PHASES as _PHASES
+from ..figdraw import figure_legend
+from ..figdraw import new_figure as _new_figure
+from ..figdraw import phase_lines as _phase_lines
+from .. import figrender
+from ..figrender import render, render_spec
+from ..io.store import atomic_path, read_table, write_json
+from ._figcache import _KEYS_FILE, _Panels, _done, _png_size, figure_key
 
 
 _DPI = 110
@@ -41,7 +50,9 @@ _RC = {
     "grid.alpha": 0.25,
     "lines.linewidth": 1.4,
 }
-_PHASES = ("phase1_s", "phase2_s", "phase3_s", "phase4_s")
+#: Figures submitted to the render pool before the report (:func:`sitstand_cli.report.prerender`),
+#: by content key: the report takes each one whose key it computes again.
+_AHEAD: dict[str, Future] = {}
 
 
 # --------------------------------------------------------------------------------------------
@@ -165,19 +176,27 @@ def _timestamp(value: str | None) -> str:
 
 
 class _Context:
-    def __init__(self, dataset: Path, fig_dir: Path, manifest: dict[str, Any]):
+    def __init__(self, dataset: Path, fig_dir: Path | None, manifest: dict[str, Any], *, ahead: bool = False):
         self.dataset = dataset
         self.fig_dir = fig_dir
         self.manifest = manifest
+        self.ahead = ahead  # prerender: figure specs go to the pool (``_AHEAD``), no page, no warnings
         self.figures: list[Path] = []
         self.figure_names: list[str] = []
         self.warnings: list[str] = []
         self._cache: dict[str, Any] = {}
         self.pool: Any = None  # a process pool rendering the figures (None: each at once, here)
-        self._pending: dict[str, tuple[Any, str, str, str]] = {}  # placeholder → (future, name, alt, caption)
-        self._figs: dict[str, Figure] = {}  # placeholder → the figure, until a worker has drawn it
+        self._pending: dict[str, tuple[Future, str, str, str]] = {}  # placeholder → (future, name, alt, caption)
+        self._figs: dict[str, Any] = {}  # placeholder → how to draw it here, until a worker has drawn it
+        self._keys: dict[str, str] = {}  # figure name → content key (figures made from a spec)
+        self._key_files: dict[str, dict[str, str]] = {}  # what goes into ``_KEYS_FILE``
+        self._old_keys: dict[str, Any] | None = None
+        self._html: dict[str, str] = {}  # placeholder → the <figure> of the last finish_figures
+        self.reused = 0  # figures taken from the cache or drawn ahead, not drawn for this report
 
     def warn(self, message: str) -> None:
+        if self.ahead:  # the report itself warns when it builds the same section
+            return
         if message not in self.warnings:
             self.warnings.append(message)
             warnings.warn(message, SitstandWarning, stacklevel=3)
@@ -209,16 +228,74 @@ class _Context:
                 return dict(entry)
         return None
 
-    def save(self, fig: Figure, name: str, alt: str, caption_html: str = "") -> str:
+    def save(self, fig: Figure | _Panels, name: str, alt: str, caption_html: str = "") -> str:
         """Write ``fig`` as PNG and SVG; return the HTML ``<figure>`` with the PNG embedded.
 
         With a render pool the figure is rendered by a worker process and a placeholder is
-        returned; :meth:`finish_figures` writes the files and puts the ``<figure>`` in."""
+        returned; :meth:`finish_figures` writes the files and puts the ``<figure>`` in. Panels
+        recorded as a spec (``_Panels``) go through :meth:`figure`."""
+        if isinstance(fig, _Panels):
+            return self.figure(name, alt, caption_html, "panels", *fig.spec())
         if self.pool is None:
             return self._store(name, alt, caption_html, *render(fig, _DPI, _RC))
-        key = f"\x00figure:{len(self._pending)}\x00"
-        future = self.pool.submit(render, fig, _DPI, _RC)
-        self._figs[key] = fig  # kept until drawn: a worker that fails leaves it to this process
+        return self._defer(self.pool.submit(render, fig, _DPI, _RC), lambda: render(fig, _DPI, _RC),
+                           name, alt, caption_html)
+
+    def figure(self, name: str, alt: str, caption_html: str, draw: str, *args: Any) -> str:
+        """Like :meth:`save` for the figure ``sitstand_cli.figdraw.<draw>(*args)`` (a spec: its
+        arguments plain data), which a worker builds itself. Its content key (``_figcache.figure_key``)
+        finds it drawn ahead (:func:`sitstand_cli.report.prerender`) or, unchanged, in the
+        figures of the last report (``_KEYS_FILE``): then it is not drawn again."""
+        key = figure_key(name, draw, args, _DPI, _RC)
+        if self.ahead:
+            if self.pool is not None and key not in _AHEAD:
+                _AHEAD[key] = self.pool.submit(figrender.render_spec, draw, args, _DPI, _RC)
+            return ""
+        self._keys[name] = key
+        here = functools.partial(render_spec, draw, args, _DPI, _RC)
+        future = _AHEAD.pop(key, None)
+        cached = self._from_cache(name, key) if future is None else None
+        if future is not None or cached is not None:
+            self.reused += 1
+            future = future if future is not None else _done(cached)
+        elif self.pool is not None:
+            future = self.pool.submit(figrender.render_spec, draw, args, _DPI, _RC)
+        else:
+            return self._store(name, alt, caption_html, *here())
+        placeholder = self._defer(future, here, name, alt, caption_html)
+        if self.pool is None:  # drawn ahead or cached, no pool: put it in now, in order
+            self.finish_figures({})
+            return self._html.pop(placeholder)
+        return placeholder
+
+    def _from_cache(self, name: str, key: str) -> tuple[bytes, bytes, tuple[int, int]] | None:
+        """The last report's files of figure ``name`` when they were made from the same key and
+        are unchanged since (their sha256 as recorded)."""
+        if self._old_keys is None:
+            self._old_keys = {}
+            path = self.fig_dir / _KEYS_FILE if self.fig_dir is not None else None
+            if path is not None and path.is_file() and not path.is_symlink():
+                try:
+                    doc = json.loads(path.read_text(encoding="utf-8"))
+                    self._old_keys = doc if isinstance(doc, dict) else {}
+                except (OSError, ValueError):
+                    self._old_keys = {}
+        entry = self._old_keys.get(name)
+        if not isinstance(entry, Mapping) or entry.get("key") != key:
+            return None
+        try:
+            png = (self.fig_dir / f"{name}.png").read_bytes()
+            svg = (self.fig_dir / f"{name}.svg").read_bytes()
+        except OSError:
+            return None
+        if (hashlib.sha256(png).hexdigest() != entry.get("png")
+                or hashlib.sha256(svg).hexdigest() != entry.get("svg")):
+            return None
+        return png, svg, _png_size(png)
+
+    def _defer(self, future: Future, here, name: str, alt: str, caption_html: str) -> str:
+        key = f"\x00figure:{len(self._pending)}:{len(self.figure_names)}\x00"
+        self._figs[key] = here  # kept until drawn: a worker that fails leaves it to this process
         future.add_done_callback(lambda f, k=key: f.exception() is None and self._figs.pop(k, None))
         self._pending[key] = (future, name, alt, caption_html)
         return key
@@ -230,6 +307,9 @@ class _Context:
                 tmp.write_bytes(data)
             self.figures.append(path)
         self.figure_names.append(name)
+        if name in self._keys:
+            self._key_files[name] = {"key": self._keys[name], "png": hashlib.sha256(png).hexdigest(),
+                                     "svg": hashlib.sha256(svg).hexdigest()}
         b64 = base64.b64encode(png).decode("ascii")
         w, h = size_px
         cap = f"<figcaption>{caption_html}</figcaption>" if caption_html else ""
@@ -246,18 +326,24 @@ class _Context:
             except Exception:  # noqa: BLE001 - e.g. a broken pool (a script without a main guard): draw it here
                 drawn = None
             try:
-                drawn = drawn or render(self._figs.pop(key), _DPI, _RC)
+                drawn = drawn or self._figs.pop(key)()
                 done[key] = self._store(name, alt, caption_html, *drawn)
             except _EXPECTED as exc:  # the page is still written, the figure noted
                 self.warn(f"report: figure {name} could not be drawn ({type(exc).__name__}: {exc})")
                 done[key] = f'<p class="na">Figure {_e(name)} could not be drawn: {_e(exc)}</p>'
         self._pending.clear()
         self._figs.clear()
+        self._html = done
         for section, text in parts.items():
             if "\x00figure:" in text:
                 for key, value in done.items():
                     text = text.replace(key, value)
                 parts[section] = text
+
+    def write_keys(self) -> None:
+        """Record the content keys of the figures made from specs (the next report's cache)."""
+        if self.fig_dir is not None and self.fig_dir.is_dir():
+            write_json(self.fig_dir / _KEYS_FILE, self._key_files)
 
     def phase_means(self) -> dict[str, float]:
         """Mean start of each phase over the kept repetitions (window time, s); {} when absent."""
@@ -275,37 +361,12 @@ class _Context:
         return out
 
 
-def _new_figure(w: float, h: float, *, grid: tuple[int, int] = (1, 1), left: float = 0.75, right: float = 0.2,
-                bottom: float = 0.5, top: float = 0.35, wspace: float = 0.8, hspace: float = 0.45) -> Figure:
-    """A figure of ``w`` × ``h`` inches whose panels (a ``grid`` of rows × columns) leave fixed
-    margins and gaps, in inches, for the tick labels, axis labels, titles and a legend on top.
-
-    A fixed layout, not matplotlib's constrained layout: measuring every text to place the axes
-    was half of the report's time, and these figures have known, short labels."""
-    rows, cols = grid
-    aw = (w - left - right - (cols - 1) * wspace) / cols
-    ah = (h - bottom - top - (rows - 1) * hspace) / rows
-    fig = Figure(figsize=(w, h))
-    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
-                        wspace=wspace / aw if cols > 1 else 0.0, hspace=hspace / ah if rows > 1 else 0.0)
-    return fig
-
-
-def _figure_legend(fig: Figure, ax) -> None:
-    """One legend for a grid of panels, above them (never over a curve)."""
-    handles, labels = ax.get_legend_handles_labels()
-    if handles:
-        fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1.0), ncol=len(handles), frameon=False)
-
-
-def _phase_lines(ax, phases: Mapping[str, float], label: bool = True) -> None:
-    for i, col in enumerate(_PHASES):
-        if col in phases:
-            ax.axvline(phases[col], color="0.45", linestyle=":", linewidth=1.0, zorder=0)
-            if label:  # just above the frame, clear of legends and curves
-                ax.annotate(f"P{i + 1}", (phases[col], 1.0), xycoords=("data", "axes fraction"),
-                            xytext=(0, 1.5), textcoords="offset points", ha="center", va="bottom",
-                            fontsize=7, color="0.35", annotation_clip=False)
+def _figure_legend(fig: Figure | _Panels, ax) -> None:
+    """One legend above a grid of panels (``figdraw.figure_legend``), recorded for ``_Panels``."""
+    if isinstance(fig, _Panels):
+        fig.legend_panel = ax.index
+    else:
+        figure_legend(fig, ax)
 
 
 def _cols(frame, prefix: str) -> list[int]:

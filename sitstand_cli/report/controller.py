@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..constants import JOINTS
-from ._common import _Context, _Skip, _e, _f, _figure_legend, _missing, _new_figure, _num, _table
+from ._common import _Context, _Skip, _e, _f, _figure_legend, _missing, _num, _Panels, _table
 
 
 def _sim_row(label: str, r: Mapping[str, Any] | None) -> list[str]:
@@ -54,8 +54,8 @@ def _sec_controller(ctx: _Context) -> tuple[str, dict[str, Any]]:
         r = np.asarray(design["roots_per_s"], float)
         r0 = np.asarray(design.get("start_roots_per_s") or [], float)
         half = t.size // 2 if design.get("drive_roots_per_s") else t.size
-        fig = _new_figure(7.0, 3.0, top=0.55)
-        ax = fig.subplots()
+        fig = _Panels(7.0, 3.0, top=0.55)
+        ax = fig.axes
         ax.axhline(0.0, color="0.5", linewidth=0.8)
         ax.plot(t[:half], r[:half], "o-", color="C0", label="designed, muscles at m′")
         if half < t.size:

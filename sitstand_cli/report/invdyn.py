@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from ..constants import JOINTS, MUSCLES
-from ._common import _Context, _Skip, _e, _f, _figure_legend, _find, _missing, _new_figure, _num, _phase_lines, _table
+from ._common import _Context, _Skip, _e, _f, _find, _missing, _num, _table
 
 
 # --------------------------------------------------------------------------------------------
@@ -137,26 +137,17 @@ def _sec_invdyn(ctx: _Context) -> tuple[str, dict[str, Any]]:
         out["peak_torque_nm"] = pk
     if avg is not None:
         t = avg["time"].to_numpy(float)
-        fig = _new_figure(10.0, 5.4, grid=(2, 2), top=0.8, hspace=0.55)
-        axes = fig.subplots(2, 2, sharex=True)
         styles = (("T_JNT", "joint torque T_JNT", "0.15", 1.0), ("T_MUS", "muscles T_MUS", "C0", 1.5),
                   ("T_VIS", "viscosity T_VIS", "C2", 1.3), ("reserve", "reserve", "C3", 1.3))
         phases = ctx.phase_means()
-        for k, ax in enumerate(axes.flat, start=1):
-            for c, lab, col, lw in styles:
-                if f"{c}_{k}" in avg:
-                    ax.plot(t, avg[f"{c}_{k}"].to_numpy(float), color=col, label=lab, linewidth=lw)
-            ax.axhline(0, color="0.5", linewidth=0.6)
-            _phase_lines(ax, phases)
-            ax.set_title(f"{JOINTS[k - 1]} (joint {k})", pad=13 if phases else 6)
-            ax.set_ylabel("torque (N·m)")
-        for ax in axes[1]:
-            ax.set_xlabel("window time (s)")
-        _figure_legend(fig, axes[0, 0])
-        body.append(ctx.save(fig, "invdyn_torques", "inverse dynamics torque breakdown",
-                             "Inverse dynamics of the repetitions' average (rep_id −1): joint torque, its muscle "
-                             "part T_MUS = T_JNT − T_VIS, the passive viscosity T_VIS and the reserve torque, N·m."
-                             + (" Dotted: mean phase starts." if phases else "")))
+        panels = [(f"{JOINTS[k - 1]} (joint {k})",
+                   [(lab, col, lw, avg[f"{c}_{k}"].to_numpy(float)) for c, lab, col, lw in styles if f"{c}_{k}" in avg])
+                  for k in range(1, 5)]
+        body.append(ctx.figure("invdyn_torques", "inverse dynamics torque breakdown",
+                               "Inverse dynamics of the repetitions' average (rep_id −1): joint torque, its muscle "
+                               "part T_MUS = T_JNT − T_VIS, the passive viscosity T_VIS and the reserve torque, N·m."
+                               + (" Dotted: mean phase starts." if phases else ""),
+                               "torque_panels", t, panels, phases, "torque (N·m)", "window time (s)"))
     else:
         body.append(_missing(["invdyn/torques.parquet"], "invdyn"))
     return "\n".join(body), out

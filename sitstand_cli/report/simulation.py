@@ -12,7 +12,7 @@ import numpy as np
 from ..constants import JOINTS
 from ..errors import SitstandError
 from ..io.store import dumps
-from ._common import _Context, _Skip, _clean, _compact, _e, _f, _figure_legend, _find, _missing, _new_figure, _num, _table
+from ._common import _Context, _Skip, _clean, _compact, _e, _f, _figure_legend, _find, _missing, _num, _Panels, _table
 
 
 _MEASURED = dict(color="0.15", linestyle="--", linewidth=1.2)
@@ -113,8 +113,8 @@ def _sec_simulation(ctx: _Context) -> tuple[str, dict[str, Any]]:
     verdict_html, verdict = _verdict_html(sim_summary)
     body.append(verdict_html)
 
-    fig = _new_figure(10.0, 5.4, grid=(2, 2), top=0.65, hspace=0.4)
-    axes = fig.subplots(2, 2, sharex=True)
+    fig = _Panels(10.0, 5.4, grid=(2, 2), sharex=True, top=0.65, hspace=0.4)
+    axes = fig.axes
     for k, ax in enumerate(axes.flat, start=1):
         if f"theta_target_{k}" in traj:
             ax.plot(t, np.rad2deg(traj[f"theta_target_{k}"].to_numpy(float)), label="measured (target)", **_MEASURED)
@@ -133,8 +133,8 @@ def _sec_simulation(ctx: _Context) -> tuple[str, dict[str, Any]]:
 
     seat_kind = "measured" if (_find(ctx.json("invdyn/summary.json") or {}, "seat_force_source")
                                or "measured") == "measured" else "estimated"
-    fig = _new_figure(10.0, 2.9, grid=(1, 2), top=0.6)
-    axes = fig.subplots(1, 2, sharex=True)
+    fig = _Panels(10.0, 2.9, grid=(1, 2), sharex=True, top=0.6)
+    axes = fig.axes
     for ax, c, name in zip(axes, ("x", "z"), ("horizontal", "vertical")):
         if f"seat_F{c}" in traj:
             ax.plot(t, traj[f"seat_F{c}"].to_numpy(float), label=f"{seat_kind} seat", **_MEASURED)

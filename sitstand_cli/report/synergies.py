@@ -10,7 +10,7 @@ import numpy as np
 
 from ..constants import MUSCLES
 from ..errors import SitstandError
-from ._common import _Context, _EXPECTED, _Skip, _cols, _e, _f, _g, _missing, _new_figure, _num, _phase_lines, _table
+from ._common import _Context, _EXPECTED, _Skip, _cols, _e, _f, _g, _missing, _num, _table
 
 
 _MEASURE_LABEL = {"r2": "R²", "vaf": "VAF", "r2_grand": "R² (grand mean)"}
@@ -105,44 +105,14 @@ def _synergy_count(ctx: _Context, source: str) -> tuple[str, dict[str, Any]]:
     anova = sel.get("anova") or None
     mlabel = _MEASURE_LABEL.get(measure, measure)
 
-    fig = _new_figure(7.0, 3.8, top=0.3)
-    ax = fig.add_subplot()
+    dots = None
     if fits is not None and measure in fits and "n" in fits:
-        rng = np.random.default_rng(0)
-        x = fits["n"].to_numpy(float)
-        ax.scatter(x + rng.uniform(-0.12, 0.12, x.size), fits[measure].to_numpy(float), s=6,
-                   color="0.6", alpha=0.6, zorder=1, label="repetitions", linewidths=0)
-    ax.errorbar(ns, mean, yerr=np.nan_to_num(sd), fmt="o-", color="C0", capsize=3, ms=4,
-                zorder=3, label=f"mean ± SD of {mlabel}")
-    if math.isfinite(threshold):
-        ax.axhline(threshold, color="C3", linestyle="--", linewidth=1.0, label=f"threshold {threshold:g}")
-    if chosen is not None and chosen in ns:
-        i = int(np.flatnonzero(ns == chosen)[0])
-        ax.plot([chosen], [mean[i]], "o", ms=13, mfc="none", mec="C3", mew=2.0, zorder=4,
-                label=f"chosen N = {chosen}")
-    top = np.nanmax(mean + np.nan_to_num(sd)) if np.isfinite(mean).any() else 1.0
-    bottom = np.nanmin(mean - np.nan_to_num(sd)) if np.isfinite(mean).any() else 0.0
-    span = max(top - bottom, 0.05)
+        dots = (fits["n"].to_numpy(float), fits[measure].to_numpy(float))
     sig_pairs = []
     for r in tukey:
         p = _num(r.get("p"))
-        if not (math.isfinite(p) and p < alpha):
-            continue
-        n0, n1 = int(r["n"]), int(r["n_next"])
-        sig_pairs.append((n0, n1, p))
-        sel_i = np.isin(ns, [n0, n1])
-        y = np.nanmax((mean + np.nan_to_num(sd))[sel_i]) + 0.04 * span
-        stars = "***" if p < 0.001 else "**" if p < 0.01 else "*"
-        ax.plot([n0 + 0.08, n0 + 0.08, n1 - 0.08, n1 - 0.08], [y - 0.015 * span, y, y, y - 0.015 * span],
-                color="0.25", linewidth=0.8)
-        ax.text((n0 + n1) / 2, y, stars, ha="center", va="bottom", fontsize=9,
-                bbox={"boxstyle": "square,pad=0.05", "facecolor": "white", "edgecolor": "none"})
-    ax.set_ylim(top=max(top + 0.14 * span, threshold + 0.05 * span if math.isfinite(threshold) else -np.inf))
-    ax.set_xticks(ns)
-    ax.set_xlabel("number of synergies N")
-    ax.set_ylabel(mlabel)
-    ax.set_title(f"Fit of the synergy model vs N ({mlabel}, {source})")
-    ax.legend(loc="lower right", frameon=False)
+        if math.isfinite(p) and p < alpha:
+            sig_pairs.append((int(r["n"]), int(r["n_next"]), p))
 
     n_rep = int(np.nanmax(count)) if count.size else 0
     cap = [f"Mean ± SD of {_e(mlabel)} over {n_rep} repetitions for N = {int(ns.min())}…{int(ns.max())} "
@@ -157,7 +127,8 @@ def _synergy_count(ctx: _Context, source: str) -> tuple[str, dict[str, Any]]:
         cap.append("No ANOVA was run.")
     if tukey:
         cap.append(f"Tukey–Kramer between neighbouring N: * p &lt; {alpha:g}, ** p &lt; 0.01, *** p &lt; 0.001.")
-    body = [ctx.save(fig, f"fit_vs_n_{_file_key(source)}", f"{mlabel} vs number of synergies ({source})", " ".join(cap))]
+    body = [ctx.figure(f"fit_vs_n_{_file_key(source)}", f"{mlabel} vs number of synergies ({source})", " ".join(cap),
+                       "fit_vs_n", source, mlabel, ns, mean, sd, dots, threshold, chosen, sig_pairs)]
     if chosen is not None:
         body.append(f'<p class="result">Chosen number of synergies: <strong>N = {chosen}</strong>. '
                     f"{_e(sel.get('reason', ''))}</p>")
@@ -210,52 +181,27 @@ def _synergies(ctx: _Context, source: str) -> tuple[str, dict[str, Any]]:
     for j in js:
         wm = W[f"W{j}_mean"].to_numpy(float)[order]
         ws = W[f"W{j}_sd"].to_numpy(float)[order] if f"W{j}_sd" in W else np.zeros_like(wm)
-        fig = _new_figure(10.0, 2.9, grid=(1, 2), left=0.6, bottom=0.45, top=0.5, wspace=0.75)
-        gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.25])
-        ax = fig.add_subplot(gs[0])
-        x = np.arange(len(labels))
-        ax.bar(x, wm, yerr=np.nan_to_num(ws), color=f"C{(j - 1) % 10}", alpha=0.85, capsize=2,
-               error_kw={"linewidth": 0.8})
-        ax.set_xticks(x, labels, rotation=90 if len(labels) > 16 else 0, fontsize=7.5)
-        ax.set_ylim(bottom=0)
-        ax.grid(axis="x", visible=False)
-        ax.set_ylabel("weight")
-        ax.set_title(f"Synergy {j} ({source}): muscle weights (mean ± SD)")
         entry: dict[str, Any] = {"synergy": j,
                                  "weights": {m: {"mean": a, "sd": b} for m, a, b in zip(labels, wm, ws)}}
         top_i = np.argsort(np.nan_to_num(wm))[::-1]
         dominant = [labels[i] for i in top_i[:4] if np.isfinite(wm[i]) and wm[i] >= 0.5 * wm[top_i[0]]]
         entry["dominant_muscles"] = dominant
-        ax2 = fig.add_subplot(gs[1])
-        trap_txt = ""
+        trap_txt, coefficient, trap_curve = "", None, None
         if C is not None and f"C{j}_mean" in C:
             t = C["time"].to_numpy(float)
             cm = C[f"C{j}_mean"].to_numpy(float)
             cs = C[f"C{j}_sd"].to_numpy(float) if f"C{j}_sd" in C else np.zeros_like(cm)
-            ax2.fill_between(t, cm - np.nan_to_num(cs), cm + np.nan_to_num(cs), color=f"C{(j - 1) % 10}",
-                             alpha=0.25, linewidth=0, label="± SD")
-            ax2.plot(t, cm, color=f"C{(j - 1) % 10}", label="mean")
+            coefficient = (t, cm, cs)
             if traps is not None and "synergy" in traps:
                 row = traps[traps["synergy"].astype(int) == j]
                 if len(row):
                     r = row.iloc[0]
                     pars = [float(r[k]) for k in ("onset", "plateau_start", "plateau_end", "offset", "height")]
-                    ax2.plot(t, trapezoid(t, *pars), color="0.1", linestyle="--", linewidth=1.1, label="trapezoid")
+                    trap_curve = trapezoid(t, *pars)
                     entry["trapezoid"] = {k: _num(r[k]) for k in r.index if k != "synergy"}
                     trap_txt = (f"trapezoid onset {pars[0]:.2f} s, plateau {pars[1]:.2f}–{pars[2]:.2f} s, "
                                 f"offset {pars[3]:.2f} s, height {pars[4]:.2f}"
                                 + (f", R² {_num(r['r2']):.2f}" if "r2" in r.index else ""))
-            _phase_lines(ax2, phases)
-            ax2.set_xlim(t.min(), t.max())
-            top = np.nanmax(cm + np.nan_to_num(cs)) if np.isfinite(cm).any() else 1.0
-            ax2.set_ylim(0, 1.3 * top if top > 0 else 1.0)
-            ax2.legend(loc="upper right", frameon=False, ncol=3)
-        else:
-            ax2.text(0.5, 0.5, "activation coefficients not available", ha="center", va="center",
-                     transform=ax2.transAxes, color="0.4")
-        ax2.set_xlabel("window time (s)")
-        ax2.set_ylabel("activation coefficient")
-        ax2.set_title(f"Synergy {j} ({source}): activation coefficient", pad=13 if phases else 6)
         if sim is not None and f"synergy_{j}" in sim:
             entry["mean_similarity"] = float(np.nanmean(sim[f"synergy_{j}"].to_numpy(float)))
         cap = f"Synergy {j}: dominant muscles {_e(', '.join(dominant) or '—')}"
@@ -263,7 +209,8 @@ def _synergies(ctx: _Context, source: str) -> tuple[str, dict[str, Any]]:
             cap += f"; {_e(trap_txt)}"
         if "mean_similarity" in entry:
             cap += f"; mean cosine similarity to the reference {entry['mean_similarity']:.2f}"
-        body.append(ctx.save(fig, f"synergy_{_file_key(source)}_{j}", f"synergy {j} ({source})", cap + "."))
+        body.append(ctx.figure(f"synergy_{_file_key(source)}_{j}", f"synergy {j} ({source})", cap + ".",
+                               "synergy", source, j, labels, wm, ws, coefficient, trap_curve, phases))
         out.append(entry)
     lines = (" Dotted lines: mean phase starts P1–P4 (phases/repetitions.parquet)." if phases
              else " Phase starts not available (run <code>sitstand segment-phases</code>).")

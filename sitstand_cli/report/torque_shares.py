@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..constants import JOINTS
-from ._common import _Context, _e, _f, _figure_legend, _new_figure, _num, _table
+from ._common import _Context, _e, _f, _figure_legend, _num, _Panels, _table
 from .simulation import _configured, _diverged_time, _masked, _trajectory
 
 
@@ -77,8 +77,8 @@ def _sec_torque_shares(ctx: _Context) -> tuple[str, dict[str, Any]]:
     body = [f"<p>Share of each joint's torque, ∫|T_source| / Σ ∫|T_sources| over the valid samples, in %. "
             f"Source: {_e(source)}. The chair is external and not a joint-torque source.</p>",
             _table(["joint", *(f"{_e(s)} (%)" for s in srcs)], rows, "num")]
-    fig = _new_figure(10.0, 5.4, grid=(2, 2), top=0.65, hspace=0.4)
-    axes = fig.subplots(2, 2, sharex=True)
+    fig = _Panels(10.0, 5.4, grid=(2, 2), sharex=True, top=0.65, hspace=0.4)
+    axes = fig.axes
     styles = {"T_MUS": ("muscles T_MUS", "C0"), "T_POS": ("posture PID T_POS", "C1"),
               "T_VIS": ("viscosity T_VIS", "C2"), "T_CHAIR": ("chair T_CHAIR", "C4")}
     for k, ax in enumerate(axes.flat, start=1):

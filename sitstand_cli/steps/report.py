@@ -41,6 +41,16 @@ def run_report(dataset: Path, out_html: Path | None = None, *, force: bool = Fal
     return StepResult("report", "written", [str(out_html)], list(result.warnings), {"html": str(out_html)})
 
 
+def prerender_figures(dataset: Path, step: str) -> int:
+    """The report's figures that chain step ``step`` decides (invdyn, a synergy source) handed to
+    the render workers ``sitstand run`` started, once that step is done
+    (:func:`sitstand_cli.report.prerender`): drawn while the later steps run, taken by the
+    report when their inputs are unchanged."""
+    from ..report import prerender
+
+    return prerender(Path(dataset), step)
+
+
 def _select(run: StepRun) -> list[str]:
     """What the report shows: every output of the other steps (exports are not shown), by the
     hashes their steps recorded (checked against the files before the report is built)."""

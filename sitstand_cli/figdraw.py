@@ -1,0 +1,184 @@
+"""The report's figures drawn from plain data (numpy arrays, numbers, strings), and the figure
+helpers every report section uses (fixed-margin layout, legend on top, phase lines).
+
+A figure made here is a *spec*: the name of a function of this module and its arguments. The
+report computes the arguments from the dataset, hashes them (the figure's content key: the same
+arguments and code give the same files, so a figure whose key is unchanged is reused instead of
+drawn again; docs/report.md "Figure cache") and lets a render worker build and draw the figure
+itself (:func:`sitstand_cli.figrender.render_spec`): the report's process then spends nothing on
+matplotlib for it. This module imports only numpy and matplotlib, so a worker loads it quickly
+(the report package pulls in every section and scipy).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+
+
+PHASES = ("phase1_s", "phase2_s", "phase3_s", "phase4_s")
+
+
+def new_figure(w: float, h: float, *, grid: tuple[int, int] = (1, 1), left: float = 0.75, right: float = 0.2,
+               bottom: float = 0.5, top: float = 0.35, wspace: float = 0.8, hspace: float = 0.45) -> Figure:
+    """A figure of ``w`` × ``h`` inches whose panels (a ``grid`` of rows × columns) leave fixed
+    margins and gaps, in inches, for the tick labels, axis labels, titles and a legend on top.
+
+    A fixed layout, not matplotlib's constrained layout: measuring every text to place the axes
+    was half of the report's time, and these figures have known, short labels."""
+    rows, cols = grid
+    aw = (w - left - right - (cols - 1) * wspace) / cols
+    ah = (h - bottom - top - (rows - 1) * hspace) / rows
+    fig = Figure(figsize=(w, h))
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
+                        wspace=wspace / aw if cols > 1 else 0.0, hspace=hspace / ah if rows > 1 else 0.0)
+    return fig
+
+
+def figure_legend(fig: Figure, ax) -> None:
+    """One legend for a grid of panels, above them (never over a curve)."""
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1.0), ncol=len(handles), frameon=False)
+
+
+def phase_lines(ax, phases: Mapping[str, float], label: bool = True) -> None:
+    for i, col in enumerate(PHASES):
+        if col in phases:
+            ax.axvline(phases[col], color="0.45", linestyle=":", linewidth=1.0, zorder=0)
+            if label:  # just above the frame, clear of legends and curves
+                ax.annotate(f"P{i + 1}", (phases[col], 1.0), xycoords=("data", "axes fraction"),
+                            xytext=(0, 1.5), textcoords="offset points", ha="center", va="bottom",
+                            fontsize=7, color="0.35", annotation_clip=False)
+
+
+# --------------------------------------------------------------------------------------------
+# report section 1: the fit of the synergy model vs N
+
+
+def fit_vs_n(source: str, mlabel: str, ns: np.ndarray, mean: np.ndarray, sd: np.ndarray,
+             dots: tuple[np.ndarray, np.ndarray] | None, threshold: float, chosen: int | None,
+             brackets: Sequence[tuple[int, int, float]]) -> Figure:
+    """Mean ± SD of the fit per N, the repetitions as jittered dots (``dots``: their N and fit),
+    the threshold, the chosen N ringed, and the Tukey–Kramer ``brackets`` (N, N', p) drawn."""
+    fig = new_figure(7.0, 3.8, top=0.3)
+    ax = fig.add_subplot()
+    if dots is not None:
+        rng = np.random.default_rng(0)
+        x, y = dots
+        ax.scatter(x + rng.uniform(-0.12, 0.12, x.size), y, s=6,
+                   color="0.6", alpha=0.6, zorder=1, label="repetitions", linewidths=0)
+    ax.errorbar(ns, mean, yerr=np.nan_to_num(sd), fmt="o-", color="C0", capsize=3, ms=4,
+                zorder=3, label=f"mean ± SD of {mlabel}")
+    if math.isfinite(threshold):
+        ax.axhline(threshold, color="C3", linestyle="--", linewidth=1.0, label=f"threshold {threshold:g}")
+    if chosen is not None and chosen in ns:
+        i = int(np.flatnonzero(ns == chosen)[0])
+        ax.plot([chosen], [mean[i]], "o", ms=13, mfc="none", mec="C3", mew=2.0, zorder=4,
+                label=f"chosen N = {chosen}")
+    top = np.nanmax(mean + np.nan_to_num(sd)) if np.isfinite(mean).any() else 1.0
+    bottom = np.nanmin(mean - np.nan_to_num(sd)) if np.isfinite(mean).any() else 0.0
+    span = max(top - bottom, 0.05)
+    for n0, n1, p in brackets:
+        sel_i = np.isin(ns, [n0, n1])
+        y = np.nanmax((mean + np.nan_to_num(sd))[sel_i]) + 0.04 * span
+        stars = "***" if p < 0.001 else "**" if p < 0.01 else "*"
+        ax.plot([n0 + 0.08, n0 + 0.08, n1 - 0.08, n1 - 0.08], [y - 0.015 * span, y, y, y - 0.015 * span],
+                color="0.25", linewidth=0.8)
+        ax.text((n0 + n1) / 2, y, stars, ha="center", va="bottom", fontsize=9,
+                bbox={"boxstyle": "square,pad=0.05", "facecolor": "white", "edgecolor": "none"})
+    ax.set_ylim(top=max(top + 0.14 * span, threshold + 0.05 * span if math.isfinite(threshold) else -np.inf))
+    ax.set_xticks(ns)
+    ax.set_xlabel("number of synergies N")
+    ax.set_ylabel(mlabel)
+    ax.set_title(f"Fit of the synergy model vs N ({mlabel}, {source})")
+    ax.legend(loc="lower right", frameon=False)
+    return fig
+
+
+# --------------------------------------------------------------------------------------------
+# report section 2: one synergy's weights and activation coefficient
+
+
+def synergy(source: str, j: int, labels: Sequence[str], wm: np.ndarray, ws: np.ndarray,
+            coefficient: tuple[np.ndarray, np.ndarray, np.ndarray] | None, trapezoid: np.ndarray | None,
+            phases: Mapping[str, float]) -> Figure:
+    """Synergy ``j``: the muscle weights (bars, mean ± SD) and, when ``coefficient`` = (time,
+    mean, SD) is given, its activation coefficient with the fitted ``trapezoid`` (its values at
+    those times) and the mean phase starts."""
+    color = f"C{(j - 1) % 10}"
+    fig = new_figure(10.0, 2.9, grid=(1, 2), left=0.6, bottom=0.45, top=0.5, wspace=0.75)
+    gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.25])
+    ax = fig.add_subplot(gs[0])
+    x = np.arange(len(labels))
+    ax.bar(x, wm, yerr=np.nan_to_num(ws), color=color, alpha=0.85, capsize=2, error_kw={"linewidth": 0.8})
+    ax.set_xticks(x, labels, rotation=90 if len(labels) > 16 else 0, fontsize=7.5)
+    ax.set_ylim(bottom=0)
+    ax.grid(axis="x", visible=False)
+    ax.set_ylabel("weight")
+    ax.set_title(f"Synergy {j} ({source}): muscle weights (mean ± SD)")
+    ax2 = fig.add_subplot(gs[1])
+    if coefficient is not None:
+        t, cm, cs = coefficient
+        ax2.fill_between(t, cm - np.nan_to_num(cs), cm + np.nan_to_num(cs), color=color,
+                         alpha=0.25, linewidth=0, label="± SD")
+        ax2.plot(t, cm, color=color, label="mean")
+        if trapezoid is not None:
+            ax2.plot(t, trapezoid, color="0.1", linestyle="--", linewidth=1.1, label="trapezoid")
+        phase_lines(ax2, phases)
+        ax2.set_xlim(t.min(), t.max())
+        top = np.nanmax(cm + np.nan_to_num(cs)) if np.isfinite(cm).any() else 1.0
+        ax2.set_ylim(0, 1.3 * top if top > 0 else 1.0)
+        ax2.legend(loc="upper right", frameon=False, ncol=3)
+    else:
+        ax2.text(0.5, 0.5, "activation coefficients not available", ha="center", va="center",
+                 transform=ax2.transAxes, color="0.4")
+    ax2.set_xlabel("window time (s)")
+    ax2.set_ylabel("activation coefficient")
+    ax2.set_title(f"Synergy {j} ({source}): activation coefficient", pad=13 if phases else 6)
+    return fig
+
+
+# --------------------------------------------------------------------------------------------
+# report section 6: the inverse-dynamics torque breakdown
+
+
+def torque_panels(t: np.ndarray, panels: Sequence[tuple[str, Sequence[tuple[str, str, float, np.ndarray]]]],
+                  phases: Mapping[str, float], ylabel: str, xlabel: str) -> Figure:
+    """A 2 × 2 grid of panels over ``t``, one per joint: ``panels`` = (title, curves), each
+    curve (label, colour, line width, values); a zero line, the mean phase starts, one legend
+    on top (the first panel's labels)."""
+    fig = new_figure(10.0, 5.4, grid=(2, 2), top=0.8, hspace=0.55)
+    axes = fig.subplots(2, 2, sharex=True)
+    for ax, (title, curves) in zip(axes.flat, panels):
+        for lab, col, lw, y in curves:
+            ax.plot(t, y, color=col, label=lab, linewidth=lw)
+        ax.axhline(0, color="0.5", linewidth=0.6)
+        phase_lines(ax, phases)
+        ax.set_title(title, pad=13 if phases else 6)
+        ax.set_ylabel(ylabel)
+    for ax in axes[1]:
+        ax.set_xlabel(xlabel)
+    figure_legend(fig, axes[0, 0])
+    return fig
+
+
+# --------------------------------------------------------------------------------------------
+# report sections 3, 3b and 7: panels recorded as a list of axes calls (report/_figcache.py _Panels)
+
+
+def panels(w: float, h: float, grid: tuple[int, int], sharex: bool, layout: Mapping[str, float],
+           ops: Sequence[tuple[int, str, tuple, dict]], legend_panel: int | None) -> Figure:
+    """A ``grid`` of panels (:func:`new_figure` with ``layout``; ``Figure.subplots``), the axes
+    calls ``ops`` = (panel, method, args, kwargs) made in order, one legend on top from the
+    panel ``legend_panel`` (:func:`figure_legend`)."""
+    fig = new_figure(w, h, grid=grid, **layout)
+    axes = fig.subplots(*grid, sharex=sharex, squeeze=False).ravel()
+    for i, method, args, kwargs in ops:
+        getattr(axes[i], method)(*args, **kwargs)
+    if legend_panel is not None:
+        figure_legend(fig, axes[legend_panel])
+    return fig
