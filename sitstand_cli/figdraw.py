@@ -182,3 +182,35 @@ def panels(w: float, h: float, grid: tuple[int, int], sharex: bool, layout: Mapp
     if legend_panel is not None:
         figure_legend(fig, axes[legend_panel])
     return fig
+
+
+# --------------------------------------------------------------------------------------------
+# report section 4: the stick figure
+
+
+def stick(w: float, poses: np.ndarray, targets: np.ndarray | None, labels: Sequence[str], spacing: float,
+          height: float, title: str) -> Figure:
+    """Poses (n, joints, 2: x, z in m) side by side ``spacing`` apart, the measured ``targets``
+    in grey behind them, each labelled below (``labels``: its time) on a ground line."""
+    fig = new_figure(w, 3.4, left=0.6, right=0.1, bottom=0.15, top=0.3)
+    ax = fig.add_subplot()
+    ax.grid(False)
+    x_lo = float(np.nanmin(poses[..., 0]))
+    for i, p in enumerate(poses):
+        off = i * spacing - x_lo
+        if targets is not None:
+            ax.plot(targets[i, :, 0] + off, targets[i, :, 1], color="0.7", linewidth=2.2, solid_capstyle="round",
+                    zorder=1)
+        ax.plot(p[:, 0] + off, p[:, 1], color="C0", linewidth=2.0, marker="o", ms=3.5, zorder=2,
+                solid_capstyle="round")
+        ax.text(off, -0.06 * height, labels[i], ha="center", va="top", fontsize=8.5)
+    ax.axhline(0.0, color="0.3", linewidth=0.8)
+    ax.set_aspect("equal")
+    ax.set_ylim(-0.16 * height, 1.08 * height)
+    ax.set_xticks([])
+    ax.set_yticks(np.arange(0.0, 1.08 * height, 0.5))
+    ax.set_ylabel("height (m)")
+    for side in ("bottom", "top", "right"):
+        ax.spines[side].set_visible(False)
+    ax.set_title(title)
+    return fig

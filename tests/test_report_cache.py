@@ -19,9 +19,9 @@ from sitstand_cli.report import build_report, prerender
 
 #: figures the chain hands to its workers ahead: fit vs N and each synergy, per source; invdyn's torques
 AHEAD_FIGURES = len(SOURCES) * (1 + N_SYN) + 1
-#: every figure made from a spec: those and the simulation's angles, seat force and torques
-#: (not the stick figure)
-SPEC_FIGURES = AHEAD_FIGURES + 3
+#: every figure (each made from a spec): those and the simulation's angles, seat force, stick
+#: figure and torques
+SPEC_FIGURES = AHEAD_FIGURES + 4
 
 
 @pytest.fixture()
@@ -201,3 +201,20 @@ def test_recorded_panels_draw_the_same_bytes_as_drawing_directly():
     assert render_spec("panels", rec.spec(), common._DPI, common._RC) == direct
     one = _Panels(7.0, 3.0, top=0.55)
     assert one.axes.index == 0 and _Panels(10.0, 2.9, grid=(1, 2)).axes.shape == (2,)
+
+
+def test_the_drawing_module_imports_only_numpy_and_matplotlib():
+    """A render worker loads ``figdraw`` to build specs: it must not pull in the report package
+    (every section, scipy) or anything else of sitstand."""
+    import ast
+    from pathlib import Path
+
+    from sitstand_cli import figdraw
+
+    names = set()
+    for node in ast.walk(ast.parse(Path(figdraw.__file__).read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            names.add("." if node.level else node.module.split(".")[0])
+    assert names <= {"__future__", "math", "collections", "numpy", "matplotlib"}, names

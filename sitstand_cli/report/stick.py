@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import SitstandError
-from ._common import _Context, _Skip, _e, _find, _new_figure, _num
+from ._common import _Context, _Skip, _e, _find, _num
 from .simulation import _trajectory
 
 
@@ -89,26 +89,6 @@ def _sec_stick(ctx: _Context) -> tuple[str, dict[str, Any]]:
     width = max(float(np.nanmax(xs) - np.nanmin(xs)), 0.3)
     spacing = width + 0.15
     height = max(float(np.nanmax(pts[..., 1])), 0.5)
-    fig = _new_figure(min(1.5 + 0.95 * len(idx), 11.0), 3.4, left=0.6, right=0.1, bottom=0.15, top=0.3)
-    ax = fig.add_subplot()
-    ax.grid(False)
-    x_lo = float(np.nanmin(xs))
-    for i, (ii, p) in enumerate(zip(idx, pts)):
-        off = i * spacing - x_lo
-        if tgt is not None:
-            ax.plot(tgt[i, :, 0] + off, tgt[i, :, 1], color="0.7", linewidth=2.2, solid_capstyle="round", zorder=1)
-        ax.plot(p[:, 0] + off, p[:, 1], color="C0", linewidth=2.0, marker="o", ms=3.5, zorder=2,
-                solid_capstyle="round")
-        ax.text(off, -0.06 * height, f"{t[ii]:.2f} s", ha="center", va="top", fontsize=8.5)
-    ax.axhline(0.0, color="0.3", linewidth=0.8)
-    ax.set_aspect("equal")
-    ax.set_ylim(-0.16 * height, 1.08 * height)
-    ax.set_xticks([])
-    ax.set_yticks(np.arange(0.0, 1.08 * height, 0.5))
-    ax.set_ylabel("height (m)")
-    for s in ("bottom", "top", "right"):
-        ax.spines[s].set_visible(False)
-    ax.set_title("Simulated motion (blue)" + (", measured average (grey)" if tgt is not None else ""))
     if mode == "segments":
         cap = (f"Ankle → knee → hip → lumbar → shoulder at {len(idx)} instants of the simulation (poses spread "
                f"left to right), segment lengths {_e(', '.join(f'{v:.3f}' for v in L))} m from {_e(source)}.")
@@ -116,5 +96,7 @@ def _sec_stick(ctx: _Context) -> tuple[str, dict[str, Any]]:
         cap = f"Ankle → hip → shoulder at {len(idx)} instants (stored paths; no segment parameters found)."
     if not valid.all():
         cap += f" Valid samples only: the simulation stops at {t[idx_valid[-1]]:.3f} s."
-    body = ctx.save(fig, "stick_figure", "stick figure of the simulated motion", cap)
+    body = ctx.figure("stick_figure", "stick figure of the simulated motion", cap, "stick",
+                      min(1.5 + 0.95 * len(idx), 11.0), pts, tgt, [f"{t[ii]:.2f} s" for ii in idx], spacing, height,
+                      "Simulated motion (blue)" + (", measured average (grey)" if tgt is not None else ""))
     return body, {"mode": mode, "instants_s": t[idx].tolist(), "segment_lengths_m": None if L is None else L.tolist()}
