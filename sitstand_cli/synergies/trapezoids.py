@@ -132,9 +132,10 @@ def _bin_edges(t: np.ndarray) -> np.ndarray:
     return np.concatenate([[t[0]], 0.5 * (t[1:] + t[:-1]), [t[-1]]])
 
 
-def _integral_and_derivatives(x: np.ndarray, a, b, c, d) -> tuple[np.ndarray, np.ndarray]:
+def _integral_and_derivatives(x: np.ndarray, a, b, c, d, *, derivatives: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """F(x) = ∫_{−∞}^x of unit-height trapezoids (n,) at points x (K,), (n, K), and ∂F/∂(a, b, c, d)
-    (4, n, K). F is continuously differentiable in the breakpoints (a zero-length ramp: the limit)."""
+    (4, n, K), or None without ``derivatives`` (F the same either way). F is continuously
+    differentiable in the breakpoints (a zero-length ramp: the limit)."""
     a, b, c, d = (np.asarray(v, float)[:, None] for v in (a, b, c, d))
     x = np.asarray(x, float)[None]
     rise, fall = b - a, d - c
@@ -147,6 +148,8 @@ def _integral_and_derivatives(x: np.ndarray, a, b, c, d) -> tuple[np.ndarray, np
         D = np.where(fall > 0, 0.5 * (fall - v * vr), 0.0)
     P = np.clip(x, b, c) - b
     F = R + P + D
+    if not derivatives:
+        return F, None
     dRa = -ur + 0.5 * ur * ur
     dRb = after_b * ur - 0.5 * ur * ur
     dD_c = after_c * (-0.5 - 0.5 * vr * vr)
@@ -156,13 +159,13 @@ def _integral_and_derivatives(x: np.ndarray, a, b, c, d) -> tuple[np.ndarray, np
     return F, dF
 
 
-def _bin_means(t: np.ndarray, a, b, c, d) -> tuple[np.ndarray, np.ndarray]:
+def _bin_means(t: np.ndarray, a, b, c, d, *, derivatives: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """Unit-height trapezoids averaged over each sample's interval, (n, T), and their derivatives
-    with respect to (a, b, c, d), (4, n, T)."""
+    with respect to (a, b, c, d), (4, n, T) (None without ``derivatives``)."""
     e = _bin_edges(t)
-    F, dF = _integral_and_derivatives(e, a, b, c, d)
+    F, dF = _integral_and_derivatives(e, a, b, c, d, derivatives=derivatives)
     width = np.diff(e)
-    return np.diff(F, axis=-1) / width, np.diff(dF, axis=-1) / width
+    return np.diff(F, axis=-1) / width, None if dF is None else np.diff(dF, axis=-1) / width
 
 
 def _breakpoints(q: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, ...]:
@@ -229,15 +232,19 @@ def fit_trapezoid_drive(M_s: np.ndarray, start: TrapezoidFit, time: np.ndarray, 
     q0 = np.stack([_to_fractions(start.onset[j], start.plateau_start[j], start.plateau_end[j], start.offset[j], t0, t1)
                    for j in range(n)])
 
-    def project(x: np.ndarray):
-        """Breakpoints x → the weights' NNLS solution W_s (m, n), the residual (m, t) and the
-        Jacobian of the residual at the optimal weights (Kaufman's variable projection: each
-        muscle's derivative projected off the span of its active synergies), (m t, 4 n)."""
+    def residual(x: np.ndarray) -> dict:
+        """Breakpoints x → the weights' NNLS solution W_s (m, n) and the residual (m, t)."""
         a, b, c, d, dq = _breakpoints(x.reshape(n, 4), t0, t1)
-        S, dS = _bin_means(t, a, b, c, d)
-        dSq = np.einsum("pjt,pjk->jkt", dS, dq)                      # ∂S_j/∂q_jk, (n, 4, t)
+        S, _ = _bin_means(t, a, b, c, d, derivatives=False)
         Ws = _nnls_rows(S, M_s)
-        R = M_s - Ws @ S
+        return {"breaks": (a, b, c, d), "dq": dq, "S": S, "Ws": Ws, "R": M_s - Ws @ S}
+
+    def jacobian(state: dict) -> np.ndarray:
+        """The Jacobian of the residual at the optimal weights (Kaufman's variable projection: each
+        muscle's derivative projected off the span of its active synergies), (m t, 4 n)."""
+        S, Ws = state["S"], state["Ws"]
+        dS = _bin_means(t, *state["breaks"])[1]
+        dSq = np.einsum("pjt,pjk->jkt", dS, state["dq"])              # ∂S_j/∂q_jk, (n, 4, t)
         J = np.zeros((m, T, n, 4))
         for i in range(m):  # 13 muscles: each a small projection
             P = np.flatnonzero(Ws[i] > 0)
@@ -247,22 +254,30 @@ def fit_trapezoid_drive(M_s: np.ndarray, start: TrapezoidFit, time: np.ndarray, 
             A = S[P]                                                   # (|P|, t)
             V = V - np.linalg.lstsq(A.T, V.T, rcond=None)[0].T @ A     # off the span of the active rows
             J[i][:, P, :] = -V.reshape(P.size, 4, T).transpose(2, 0, 1)
-        return Ws, R, J.reshape(m * T, n * 4), (a, b, c, d)
+        return J.reshape(m * T, n * 4)
 
-    cache: dict[bytes, tuple] = {}
+    # the last point's residual, and its Jacobian once asked for: least_squares evaluates the
+    # residual at every trial point, the Jacobian only at the accepted ones
+    last: dict = {}
 
-    def evaluate(x: np.ndarray):
+    def evaluate(x: np.ndarray) -> dict:
         key = x.tobytes()
-        if key not in cache:
-            cache.clear()
-            cache[key] = project(x)
-        return cache[key]
+        if last.get("key") != key:
+            last.clear()
+            last.update(residual(x), key=key)
+        return last
 
-    sol = optimize.least_squares(lambda x: evaluate(x)[1].ravel(), np.clip(q0, 0.0, 1.0).ravel(),
-                                 jac=lambda x: evaluate(x)[2], bounds=(0.0, 1.0), method="trf", tr_solver="lsmr",
+    def jac(x: np.ndarray) -> np.ndarray:
+        state = evaluate(x)
+        if "J" not in state:
+            state["J"] = jacobian(state)
+        return state["J"]
+
+    sol = optimize.least_squares(lambda x: evaluate(x)["R"].ravel(), np.clip(q0, 0.0, 1.0).ravel(),
+                                 jac=jac, bounds=(0.0, 1.0), method="trf", tr_solver="lsmr",
                                  xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev)
-    Ws, _, _, (a, b, c, d) = evaluate(sol.x)
-    Ws = Ws.copy()
+    state = evaluate(sol.x)
+    Ws, (a, b, c, d) = state["Ws"].copy(), state["breaks"]
     height = np.linalg.norm(Ws, axis=0)
     live = height > 0
     Ws[:, live] /= height[live]
