@@ -67,6 +67,16 @@ def _to_fractions(a, b, c, d, t0, t1) -> np.ndarray:
     return np.array([frac(a, t0), frac(b, a), frac(c, b), frac(d, c)])
 
 
+def _trapezoid_one(t: np.ndarray, a, b, c, d, h) -> np.ndarray:
+    """:func:`trapezoid` for one set of scalar parameters, the same arithmetic (bit for bit)
+    without the broadcasting: the row-by-row fit evaluates it a few hundred times per row."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rise = (t - a) / (b - a) if b > a else 1.0
+        fall = (d - t) / (d - c) if d > c else 1.0
+    shape = np.clip(np.minimum(rise, fall), 0.0, 1.0)
+    return h * np.where((t < a) | (t > d), 0.0, shape)
+
+
 def _fit_one(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
     t0, t1 = float(t[0]), float(t[-1])
     peak = float(y.max())
@@ -82,8 +92,7 @@ def _fit_one(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
         x0 = np.append(np.clip(_to_fractions(a, b, c, d, t0, t1), 0, 1), peak)
 
         def resid(x):
-            a_, b_, c_, d_ = _from_fractions(x[:4], t0, t1)
-            return trapezoid(t, a_, b_, c_, d_, x[4]) - y
+            return _trapezoid_one(t, *_from_fractions(x[:4], t0, t1), x[4]) - y
 
         sol = optimize.least_squares(resid, x0, bounds=([0, 0, 0, 0, 0], [1, 1, 1, 1, np.inf]),
                                      method="trf", x_scale=np.array([1, 1, 1, 1, peak]))
