@@ -120,3 +120,15 @@ def test_drive_count_adds_synergies_until_the_trapezoid_drive_meets_the_threshol
     # a threshold never met: up to n_max = 4 while each synergy more improves the trapezoid drive
     expect = 4 if fits[4] > fits[3] else 3
     assert an._drive_count(M, 2, 4, "r2", 1.0, s, **opt).W.shape[1] == expect
+
+
+def test_scalar_trapezoid_is_bit_for_bit_the_broadcast_one() -> None:
+    """The row-by-row fit's scalar path (``_trapezoid_one``, issue 25) has trapezoid()'s arithmetic
+    exactly, ramps of any length (zero: a step), breakpoints on and between samples, outside the grid."""
+    rng = np.random.default_rng(7)
+    cases = [np.sort(rng.uniform(-0.2, 2.2, 4)) for _ in range(200)]
+    cases += [np.array([0.5, 0.5, 1.0, 1.0]), np.array([0.0, 0.0, 0.0, 0.0]), np.array([T_S[3], T_S[3], T_S[9], T_S[20]]),
+              np.array([0.3, 0.7, 0.7, 0.7]), np.array([2.0, 2.0, 2.0, 2.0])]
+    for a, b, c, d in cases:
+        h = rng.uniform(0.0, 3.0)
+        np.testing.assert_array_equal(tz._trapezoid_one(T_S, a, b, c, d, h), trapezoid(T_S, a, b, c, d, h))
