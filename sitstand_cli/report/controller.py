@@ -90,11 +90,16 @@ def _sec_controller(ctx: _Context) -> tuple[str, dict[str, Any]]:
         sm = entry.get("summary") or {}
         drive = sm.get("drive") or {}
         syn_rows.append([_e(label), _e(sm.get("n")), _e(sm.get("measure")), _f(sm.get("mean_fit"), 4),
-                         _f(drive.get("r2"), 4), _f(drive.get("r2_weighted"), 4)])
+                         _e(drive.get("n", sm.get("n"))), _f(drive.get("r2"), 4), _f(drive.get("r2_weighted"), 4),
+                         _f(drive.get("trapezoid_drive_r2_weighted"), 4)])
     if syn_rows:
         body.append("<h3>Synergies of m′: the paper's analysis and the simulation's drive</h3>")
         body.append("<p>Count chosen per repetition by the same rule; mean fit over repetitions at that count "
-                    "(of the weighted matrices for the weighted analysis); the drive is the factorisation of the "
-                    "repetitions' average m′ at that count (R² of W′C to m′, and of W_sC to diag(s) m′).</p>")
-        body.append(_table(["analysis", "N", "measure", "mean fit", "drive R²", "drive R² (weighted)"], syn_rows, "num"))
+                    "(of the weighted matrices for the weighted analysis). The drive is fitted to the repetitions' "
+                    "average m′: its weights and trapezoids together, at the rule's count or more where the "
+                    "trapezoid drive's fit stays at or below the count threshold (drive N; docs/synergies.md, "
+                    "<i>The drive's trapezoids</i>). R² of W′C to m′ and of W_sC to diag(s) m′ with the drive's "
+                    "best non-negative C, and of the trapezoid drive to diag(s) m′.</p>")
+        body.append(_table(["analysis", "N", "measure", "mean fit", "drive N", "drive R²", "drive R² (weighted)",
+                            "trapezoid drive R² (weighted)"], syn_rows, "num"))
     return "\n".join(body), out
