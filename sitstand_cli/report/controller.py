@@ -90,7 +90,7 @@ def _sec_controller(ctx: _Context) -> tuple[str, dict[str, Any]]:
         sm = entry.get("summary") or {}
         drive = sm.get("drive") or {}
         syn_rows.append([_e(label), _e(sm.get("n")), _e(sm.get("measure")), _f(sm.get("mean_fit"), 4),
-                         _e(drive.get("n", sm.get("n"))), _f(drive.get("r2"), 4), _f(drive.get("r2_weighted"), 4),
+                         (_e(drive["n"]) if "n" in drive else "—"), _f(drive.get("r2"), 4), _f(drive.get("r2_weighted"), 4),
                          _f(drive.get("trapezoid_drive_r2_weighted"), 4)])
     if syn_rows:
         body.append("<h3>Synergies of m′: the paper's analysis and the simulation's drive</h3>")
