@@ -37,8 +37,21 @@ when the relative change of the fit is < 1e-6 over 10 iterations (docs/synergies
    ``--data FILE.npz`` uses the arrays in that file instead (one (R, m, t) array per source, e.g.
    the matrices of a chain run).
 
+5. ``--sweep``: the adaptive rank sweep (the default of ``extract_synergies``: N = 1, 2, … until
+   the count rule has decided, docs/synergies.md "The rank sweep") against the full sweep
+   N = 1..muscles (``n_max`` = the number of muscles), same process, interleaved ``--repeats``
+   times: wall and CPU of ``extract_synergies`` per source (best of the repeats), the ranks the
+   adaptive sweep factorised, the chosen N of both, the largest |ΔR²| over the ranks both
+   computed (must be 0: the same fits), and for each margin of ``--margins`` (default 1 2 3) the N
+   of the rejected margin rule (the ANOVA rule applied to N = 1..K alone, stopped once its N ≤
+   K − margin) — found on the full sweep's fit table of ranks 1..K for K = 2, 3, … (an adaptive
+   sweep's ranks are those of the full sweep, so this is what it would compute). Sources: ``--data FILE.npz`` or ``--dataset DIR …`` (a chain dataset's
+   three: the EMG windows, m′, and m′ × the strength weights of
+   ``synergies/invdyn_strength/weights.parquet``), else the planted three of section 4.
+
 Run: /work/venv/bin/python benchmarks/bench_nmf.py [--full-sklearn] [--subset-reps K] [--repeats R] [--profile]
      /work/venv/bin/python benchmarks/bench_nmf.py --baseline [REV] [--data FILE.npz] [--repeats R]
+     /work/venv/bin/python benchmarks/bench_nmf.py --sweep [--data FILE.npz | --dataset DIR ...] [--margins 1 2 3]
 """
 
 from __future__ import annotations
@@ -224,10 +237,74 @@ def baseline_vs_new(rev: str, cache: Path, data: str | None, repeats: int) -> No
         n = min((r[name] for r in runs["new"]), key=lambda r: r["wall"])
         bc = min(r[name]["cpu"] for r in runs["baseline"])
         nc = min(r[name]["cpu"] for r in runs["new"])
-        d = float(np.max(np.abs(np.array(b["r2"]) - np.array(n["r2"]))))
+        k = min(len(b["r2"][0]), len(n["r2"][0]))  # an adaptive sweep computes fewer ranks: compare those
+        d = float(np.max(np.abs(np.array(b["r2"])[:, :k] - np.array(n["r2"])[:, :k])))
         print(f"   {name:18} {b['wall']:8.2f}s {n['wall']:8.2f}s {n['wall'] / b['wall']:6.2f} {bc:8.2f}s {nc:7.2f}s "
               f"{nc / bc:6.2f} {b['n']:>5}/{n['n']:<4} {d:10.1e}")
     print(f"   load average at the end {os.getloadavg()[0]:.1f} (wall times on a shared machine: compare the CPU)")
+
+
+def dataset_sources(folders: list[str]) -> dict[str, np.ndarray]:
+    """The three synergy sources of chain datasets (section 5): EMG windows, m′, weighted m′."""
+    from sitstand_cli.io.store import read_arrays
+
+    out: dict[str, np.ndarray] = {}
+    for folder in map(Path, folders):
+        for key, rel, prefix in (("emg", "phases/windows_synergy.parquet", "emg_"),
+                                 ("invdyn", "invdyn/activations_synergy.parquet", "act_")):
+            cols, _ = read_arrays(folder / rel)
+            names = [c for c in cols if c.startswith(prefix) and np.isfinite(cols[c]).any()]
+            rep = cols["rep_id"]
+            X = np.stack([np.stack([cols[c][rep == i] for c in names]) for i in np.unique(rep[rep >= 0])])
+            out[f"{folder.name}:{key}"] = X
+            if key == "invdyn" and (folder / "synergies/invdyn_strength/weights.parquet").exists():
+                w, _ = read_arrays(folder / "synergies/invdyn_strength/weights.parquet")
+                order = [list(w["muscle"]).index(c[len(prefix):]) for c in names]
+                out[f"{folder.name}:invdyn_strength"] = np.asarray(w["weight"], float)[order][None, :, None] * X
+    return out
+
+
+def sweep_compare(srcs: dict[str, np.ndarray], repeats: int, margins: list[int]) -> None:
+    """Section 5 (see the module docstring)."""
+    from sitstand_cli.synergies.analysis import extract_synergies, select_count
+
+    first = next(iter(srcs.values()))
+    nmf_best(first[:2], 2, restarts=1, rng=0)  # warm-up: kernel load, threads
+    print(f"5. adaptive vs full rank sweep, {repeats} interleaved runs each (best kept); {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()[0]:.1f} at start")
+    print(f"   {'source':28} {'reps':>4} {'full wall':>9} {'cpu':>6} {'adapt wall':>10} {'cpu':>6} {'ratio':>6} "
+          f"{'ranks':>5} {'N full/adapt':>12} {'max |dR2|':>9}  margin rule " + " ".join(map(str, margins)))
+    for name, X in srcs.items():
+        tt = np.linspace(0, 1, X.shape[2])
+        m = X.shape[1]
+        runs: dict[str, list] = {"full": [], "adaptive": []}
+        for _ in range(repeats):
+            for mode, n_max in (("full", m), ("adaptive", None)):
+                t0, c0 = time.perf_counter(), time.process_time()
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    res = extract_synergies(list(X), n_max=n_max, time=tt)
+                runs[mode].append((time.perf_counter() - t0, time.process_time() - c0, res))
+        (fw, fc, full), (aw, ac, adap) = (min(runs[k], key=lambda r: r[0]) for k in ("full", "adaptive"))
+        fc, ac = min(r[1] for r in runs["full"]), min(r[1] for r in runs["adaptive"])
+        k = adap.factorisation.n_max
+        r2f = full.factorisation.fits.pivot(index="repetition", columns="n", values="r2").to_numpy()
+        r2a = adap.factorisation.fits.pivot(index="repetition", columns="n", values="r2").to_numpy()
+        d = float(np.max(np.abs(r2f[:, :k] - r2a)))
+        by_margin = []  # the rejected margin rule: the ANOVA rule over N = 1..K alone, stopped at N ≤ K − margin
+        table = full.factorisation.fits
+        for margin in margins:
+            for kk in range(2, m + 1):
+                part = table[table["n"] <= kk]
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    sel = select_count(part)
+                if kk == m or (not sel.fallback and sel.n <= kk - margin):
+                    by_margin.append(f"{sel.n}@{kk}")
+                    break
+        print(f"   {name:28} {X.shape[0]:>4} {fw:8.2f}s {fc:5.2f}s {aw:9.2f}s {ac:5.2f}s {aw / fw:6.2f} {k:>5} "
+              f"{full.n:>6}/{adap.n:<5} {d:9.1e}  " + " ".join(by_margin))
+    print(f"   (margin rule N@K: the N it chooses, the last rank it factorises) load average at the end {os.getloadavg()[0]:.1f}")
 
 
 def main() -> None:
@@ -241,8 +318,15 @@ def main() -> None:
     ap.add_argument("--data", default=None, help="section 4: an .npz of (R, m, t) arrays, one per source")
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "sitstand-bench",
                     help="where section 4 keeps the baseline worktree")
+    ap.add_argument("--sweep", action="store_true", help="section 5 only: adaptive vs full rank sweep")
+    ap.add_argument("--dataset", nargs="*", default=None, help="section 5: chain dataset folders (their three sources)")
+    ap.add_argument("--margins", type=int, nargs="*", default=[1, 2, 3], help="section 5: the margins compared")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.sweep:
+        srcs = dataset_sources(args.dataset) if args.dataset else chain_sources(args.data)
+        sweep_compare(srcs, args.repeats, args.margins)
+        return
     if args.worker:
         worker(args.data)
         return

@@ -150,7 +150,8 @@ def test_the_help_is_the_declarations() -> None:
             assert text.endswith(f"(default: {default_text(spec.params, name)}).")
             assert f"(default: {default_text(spec.params, name)})" in flat, (spec.command, option)
     assert "(default: 10 Hz)" in option_help(steps.FilterParams, "marker_cutoff_hz")
-    assert option_help(steps.SynergyParams, "n_max").endswith("(default: the number of muscles).")
+    assert option_help(steps.SynergyParams, "n_max").endswith(
+        "(default: auto: N = 1, 2, … until the fits decide the count rule as N = 1..muscles would (linear-fit: all)).")
     assert option_help(steps.InvdynParams, "per_repetition").endswith("(default: off).")
     assert "an integer 2…10000" in option_help(steps.PhaseParams, "synergy_points")
 

@@ -49,7 +49,9 @@ def planted(seed: int = 3, reps: int = 8, m: int = 13, t: int = 100, k: int = 4)
 
 
 def test_synergy_fits_equal_the_baseline_before_the_speed_work():
-    res = extract_synergies(planted(), time=np.linspace(0, 1, 100))
+    # the full sweep N = 1..13 of 67c8b7d (the default now stops once the rule has decided:
+    # tests/test_rank_sweep.py holds that one to these numbers)
+    res = extract_synergies(planted(), time=np.linspace(0, 1, 100), n_max=13)
     fits = res.factorisation.fits
     r2 = fits.pivot(index="repetition", columns="n", values="r2").to_numpy()
     assert res.n == BASELINE_N

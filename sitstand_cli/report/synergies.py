@@ -121,6 +121,9 @@ def _synergy_count(ctx: _Context, source: str) -> tuple[str, dict[str, Any]]:
         cap.append(f"Dashed: threshold {_e(f'{threshold:g}')}.")
     if chosen is not None:
         cap.append(f"Ring: chosen N = {chosen} (rule <code>{_e(sel.get('rule'))}</code>).")
+    sweep = sel.get("sweep") or {}
+    if sweep.get("mode") == "adaptive" and sweep.get("stop"):
+        cap.append(f"Adaptive rank sweep: {_e(sweep['stop'])}; the tests are over the N factorised.")
     if anova:
         cap.append(f"One-way ANOVA over N: F = {_e(_g(anova.get('F'), 4))}, p = {_e(_g(anova.get('p'), 3))}.")
     else:
@@ -143,7 +146,7 @@ def _synergy_count(ctx: _Context, source: str) -> tuple[str, dict[str, Any]]:
                        rows, "num"))
     summary = {
         "n": chosen, "rule": sel.get("rule"), "measure": measure, "threshold": sel.get("threshold"),
-        "reason": sel.get("reason"), "anova": anova, "alpha": alpha,
+        "reason": sel.get("reason"), "anova": anova, "alpha": alpha, "sweep": sweep or None,
         "fit": [{"n": int(k), "mean": m, "sd": s, "count": int(c)} for k, m, s, c in zip(ns, mean, sd, count)],
         "significant_steps": [{"n": a, "n_next": b, "p": p} for a, b, p in sig_pairs],
     }

@@ -33,8 +33,9 @@ class SynergyParams:
         choices=RULES, cli="--rule",
         help="count rule (SPEC §5): 'anova' (ANOVA + Tukey-Kramer), 'threshold' or 'linear-fit' (musclesyneRgies)"))
     n_max: int | None = field(default=None, metadata=param(
-        range=(1, 1000), cli="--n-max", none="the number of muscles",
-        help="largest number of synergies tried; at most the muscles, checked on the data"))
+        range=(1, 1000), cli="--n-max",
+        none="auto: N = 1, 2, … until the fits decide the count rule as N = 1..muscles would (linear-fit: all)",
+        help="factorise N = 1..n_max in full (at most the muscles, checked on the data); none: stop once the rule has decided"))
     restarts: int = field(default=5, metadata=param(
         range=(0, 1000), cli="--restarts",
         help="random restarts per fit besides the SVD start (0: the SVD start alone); 1000 × N fits is hours"))
@@ -109,12 +110,15 @@ def _synergy_outputs(stage: Any, res: Any, time: np.ndarray | None, muscles: tup
         stage.table(f"{base}/trapezoids.parquet", {c: tt[c].to_numpy() for c in tt.columns}, meta)
     sel_summary = sel.summary
     tukey = sel.tukey
+    sweep = {"mode": fac.settings["sweep"], "ranks": list(range(1, fac.n_max + 1)), "n_max": fac.settings["n_max"],
+             "stop": fac.settings["sweep_stop"]}
     selection = {
         "n": int(n), "rule": sel.rule, "measure": sel.measure, "threshold": sel.threshold,
         "reason": sel.reason, "anova": sel.anova,
         "summary": sel_summary.to_dict(orient="records"),
         "tukey": tukey.to_dict(orient="records") if len(tukey) else [],
         "linear_fit_mse": sel.linear_fit_mse.to_dict(orient="records") if len(sel.linear_fit_mse) else [],
+        "sweep": sweep,
     }
     stage.json(f"{base}/selection.json", meta | {"selection": selection})
     dominant = []
@@ -130,7 +134,7 @@ def _synergy_outputs(stage: Any, res: Any, time: np.ndarray | None, muscles: tup
             "weighting": "none" if res.weights is None else "strength",
             "weights": None if res.weights is None else dict(zip(muscles, res.weights.tolist())),
             "mean_fit": float(fac.fits.loc[fac.fits["n"] == n, sel.measure].mean()),
-            "drive": drive_summary}
+            "drive": drive_summary, "sweep": sweep}
 
 
 

@@ -36,7 +36,8 @@ import numpy as np
 
 from sitstand_cli.errors import SitstandError, check_option
 from sitstand_cli.synergies._common import MEASURES, REFERENCES, RULES, _warn, check_threshold
-from sitstand_cli.synergies.count import CountSelection, linear_fit_count, select_count, tukey_kramer_neighbours
+from sitstand_cli.synergies.count import (CountSelection, linear_fit_count, select_count, sweep_stop,
+                                          tukey_kramer_neighbours)
 from sitstand_cli.synergies.factorise import Factorisation, FitMeasures, factorise_repetitions, fit_measures
 from sitstand_cli.synergies.inputs import (PARQUET_SUFFIXES, TEXT_SUFFIXES, ActivationMatrices, CheckedMatrices,
                                            check_matrices, matrices_from_table, read_activation_table)
@@ -215,6 +216,14 @@ def extract_synergies(
     fitted when all repetitions share one time grid (otherwise None, with a warning). ``source``
     (e.g. the file name) is put in front of the messages about the data. ``threshold`` must be
     0 < threshold ≤ 1 (checked before anything is factorised).
+
+    The rank sweep: ``n_max=None`` (default) with the ``anova`` or ``threshold`` rule factorises
+    N = 1, 2, … and stops once the fits computed decide the rule as the full sweep N = 1..number
+    of muscles would (:func:`sweep_stop`; the ANOVA/Tukey tests are those of the full sweep,
+    bounded over the ranks not factorised: ``select_count(…, n_max=…)``), at the latest at the
+    number of muscles; the ``linear-fit`` rule, which needs the whole curve, sweeps N = 1..number
+    of muscles. An explicit ``n_max`` sweeps N = 1..n_max in full (the tests over all of them).
+    ``factorisation.settings`` records the ranks factorised and why the sweep stopped.
     """
     check_option("measure", measure, MEASURES)
     check_option("rule", rule, RULES)
@@ -225,10 +234,16 @@ def extract_synergies(
         if weights.shape != (mats[0].shape[0],) or not np.all(np.isfinite(weights)) or np.any(weights <= 0):
             raise SitstandError(f"weights must be {mats[0].shape[0]} positive numbers (one per muscle), got shape {weights.shape}")
         matrices = [weights[:, None] * M for M in mats]
+    stop = None
+    if n_max is None and rule != "linear-fit":
+        many = not isinstance(matrices, np.ndarray) or matrices.ndim == 3
+        n_rep = len(matrices) if many else 1
+        n_muscles = np.shape(matrices[0] if many else matrices)[0]
+        stop = sweep_stop(measure=measure, threshold=threshold, rule=rule, n_repetitions=n_rep, n_max=n_muscles)
     fac = factorise_repetitions(matrices, n_max, muscles=muscles, restarts=restarts, svd_start=svd_start,
                                 seed=seed, tol=tol, max_iter=max_iter, clip_negative=clip_negative,
-                                source=source)
-    sel = select_count(fac, measure=measure, threshold=threshold, rule=rule)
+                                source=source, stop=stop)
+    sel = select_count(fac, measure=measure, threshold=threshold, rule=rule, n_max=fac.settings["n_max"])
     n = sel.n
     fit_n = fac.fits.loc[fac.fits["n"] == n].sort_values("repetition")[measure].to_numpy()
     matched = match_synergies(fac.W[n - 1], fac.C[n - 1], reference=reference, fit=fit_n)
@@ -244,7 +259,7 @@ def extract_synergies(
                           W_sd=matched.W_sd / weights[:, None])
     drive = None
     if average is not None:
-        drive = _drive_count(average, n, fac.n_max, measure, threshold, weights, time=time, restarts=restarts,
+        drive = _drive_count(average, n, fac.settings["n_max"], measure, threshold, weights, time=time, restarts=restarts,
                              seed=seed if isinstance(seed, int) else 0, tol=tol, max_iter=max_iter)
     return SynergyResult(factorisation=fac, selection=sel, matched=matched, trapezoids=traps, warnings=notes,
                          weights=weights, drive=drive)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import functools
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +33,9 @@ class CountSelection:
         linear_fit_mse: per start n of the linear-fit rule, the MSE of the line through
             n..n_max (empty unless that rule ran).
         warnings: conditions warned about.
+        fallback: True when the rule's own criterion chose no N and n is its fallback (the
+            ANOVA rule's smallest N over the threshold, N_max when no N reaches the threshold,
+            the linear-fit rule's N_max − 1).
     """
 
     n: int
@@ -45,6 +48,7 @@ class CountSelection:
     tukey: pd.DataFrame
     linear_fit_mse: pd.DataFrame
     warnings: list[str]
+    fallback: bool = False
 
 
 def _threshold_choice(summary: pd.DataFrame, threshold: float, measure: str, notes: list[str]) -> tuple[int, str]:
@@ -56,6 +60,10 @@ def _threshold_choice(summary: pd.DataFrame, threshold: float, measure: str, not
     msg = f"no N reaches mean {measure} > {threshold:g} (best {summary['mean'].max():.4f}); chose N_max = {n}"
     _warn(msg, notes)
     return n, msg
+
+
+def _reaches(summary: pd.DataFrame, threshold: float) -> bool:
+    return bool((summary["mean"] > threshold).any())
 
 
 def linear_fit_count(curve: Sequence[float], mse_min: float = 1e-4) -> tuple[int, np.ndarray]:
@@ -121,6 +129,7 @@ def select_count(
     rule: str = "anova",
     alpha: float = 0.05,
     mse_min: float = 1e-4,
+    n_max: int | None = None,
 ) -> CountSelection:
     """Choose the number of synergies from a fit table (SPEC §5).
 
@@ -137,6 +146,13 @@ def select_count(
             With a single repetition the ANOVA is impossible: warned, and the threshold rule is
             used. In every rule, if no N reaches the threshold, N_max is chosen with a warning.
         alpha: significance level (default 0.05). mse_min: linear-fit rule's MSE bound (1e-4).
+        n_max: the N_max the ``anova`` rule is for (default: the table's largest N). Larger than
+            the table's N = 1..K (an adaptive sweep that stopped at K, :func:`sweep_stop`): the
+            ANOVA and the Tukey–Kramer tests are those of the sweep N = 1..n_max, bounded over
+            every value the ranks K+1..n_max could take (:func:`_bounded_decision`); the table
+            must decide the rule (else SitstandError). The Tukey table's ``p`` is then the
+            largest p-value those ranks allow and ``p_min`` the smallest; ``anova`` holds the
+            smallest F and the largest p (``"bounds": True``).
     """
     check_option("measure", measure, MEASURES)
     check_option("rule", rule, RULES)
@@ -163,7 +179,8 @@ def select_count(
                       f"{mse_min:g}; chose N_max − 1 = {n}")
             _warn(reason, notes)
         return CountSelection(n=n, rule=rule, measure=measure, threshold=threshold, reason=reason,
-                              summary=summary, anova=None, tukey=tukey, linear_fit_mse=lin, warnings=notes)
+                              summary=summary, anova=None, tukey=tukey, linear_fit_mse=lin, warnings=notes,
+                              fallback=not (np.isfinite(mse[n - 1]) and mse[n - 1] <= mse_min))
     if rule == "anova" and n_rep < 2:
         _warn("one repetition only: the ANOVA over N is impossible; used the threshold rule", notes)
         applied = "threshold"
@@ -174,8 +191,25 @@ def select_count(
         n, why = _threshold_choice(summary, threshold, measure, notes)
         reason = why if rule == "threshold" else "one repetition only (no ANOVA); " + why
         return CountSelection(n=n, rule=applied, measure=measure, threshold=threshold, reason=reason,
-                              summary=summary, anova=None, tukey=tukey, linear_fit_mse=lin, warnings=notes)
+                              summary=summary, anova=None, tukey=tukey, linear_fit_mse=lin, warnings=notes,
+                              fallback=not _reaches(summary, threshold))
     groups = [table.loc[table["n"] == k, measure].to_numpy(dtype=float) for k in ns]
+    if n_max is not None and n_max > ns.max():
+        if not np.array_equal(ns, np.arange(1, len(ns) + 1)):
+            raise SitstandError(f"select_count: n_max = {n_max} needs the fits of N = 1..K, got N = {ns.tolist()}")
+        bounded = _bounded_decision(groups, int(n_max), threshold, alpha, n_rep, pvalues=True)
+        if bounded is None:
+            raise SitstandError(f"select_count: the fits of N = 1..{ns.max()} do not decide the anova rule over "
+                                f"N = 1..{n_max}: factorise more ranks")
+        n, anova, tukey, anova_txt, step_p = bounded
+        tukey.insert(0, "n", ns[:-1])
+        tukey.insert(1, "n_next", ns[1:])
+        i = n - 1
+        reason = (f"{anova_txt}; N = {n} is the smallest N with mean {measure} {summary['mean'].iloc[i]:.4f} > "
+                  f"{threshold:g} and step {n}→{n + 1} not significant (p ≥ {step_p[i]:.3g} whatever the fits of "
+                  f"N = {ns.max() + 1}..{n_max})")
+        return CountSelection(n=n, rule="anova", measure=measure, threshold=threshold, reason=reason,
+                              summary=summary, anova=anova, tukey=tukey, linear_fit_mse=lin, warnings=notes)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # constant groups (e.g. N = muscles, fit 1) are handled below
         F, p = stats.f_oneway(*groups)
@@ -212,6 +246,115 @@ def select_count(
     else:
         msg = f"{anova_txt}; {why}"
     return CountSelection(n=n, rule="anova", measure=measure, threshold=threshold, reason=msg,
-                          summary=summary, anova=anova, tukey=tukey, linear_fit_mse=lin, warnings=notes)
+                          summary=summary, anova=anova, tukey=tukey, linear_fit_mse=lin, warnings=notes,
+                          fallback=True)
+
+
+def _bounded_decision(groups: Sequence[np.ndarray], n_max: int, threshold: float, alpha: float, n_rep: int,
+                      *, pvalues: bool):
+    """The ``anova`` rule over N = 1..n_max from the fits of N = 1..K only (K = len(groups) < n_max),
+    or None when those fits do not decide it.
+
+    What ranks K+1..n_max leave open is their within-group sum of squares: the Tukey–Kramer tests
+    of the full sweep use k = n_max groups, dof = (all fits) − n_max and the pooled within-group
+    variance MSE of all n_max groups; k and dof are known, MSE lies in [SSW_K / dof,
+    (SSW_K + (n_max − K)·R·(1 − lo)²/4) / dof] (SSW_K: the computed groups' sum of squares; each
+    higher group holds R fits in [lo, 1], lo = the worst fit at rank K — one more synergy does not
+    fit a repetition worse — so its sum of squares is at most R(1 − lo)²/4, Popoviciu). A step is
+    significant for sure when its studentized range q at the largest MSE exceeds the critical
+    value, not significant for sure when q at the smallest MSE does not. The ANOVA's F is at
+    least SSB_K/(n_max − 1)/MSE_max (the between-group sum of squares of all groups is at least
+    that of the computed ones about their own mean); the rule is decided when that F is
+    significant, and, going up from N = 1, every N over the threshold before the chosen one has a
+    step significant for sure and the chosen one a step not significant for sure.
+
+    Returns (n, anova, tukey, text, p_max) with the p-values (``pvalues``; else only n is set).
+    """
+    k = len(groups)
+    sizes = np.array([len(g) for g in groups], dtype=float)
+    means = np.array([np.mean(g) for g in groups])
+    dof = sizes.sum() + (n_max - k) * n_rep - n_max
+    if k < 2 or dof <= 0:
+        return None
+    ssw = sum(float(((np.asarray(g) - mu) ** 2).sum()) for g, mu in zip(groups, means))
+    lo = float(np.min(groups[-1]))
+    mse_lo = ssw / dof
+    mse_hi = (ssw + (n_max - k) * n_rep * (1.0 - lo) ** 2 / 4.0) / dof
+    grand = float((sizes * means).sum() / sizes.sum())
+    f_lo = float((sizes * (means - grand) ** 2).sum()) / (n_max - 1) / mse_hi if mse_hi > 0 else np.nan
+    p_anova = float(stats.f.sf(f_lo, n_max - 1, dof)) if np.isfinite(f_lo) else np.nan
+    if not p_anova < alpha:
+        return None
+    q_crit = _studentized_range_ppf(1 - alpha, n_max, dof)
+    diff = means[1:] - means[:-1]
+    inv = 1.0 / sizes[1:] + 1.0 / sizes[:-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q_big = np.abs(diff) / np.sqrt(mse_lo / 2.0 * inv)    # the largest q (smallest MSE)
+        q_small = np.abs(diff) / np.sqrt(mse_hi / 2.0 * inv)  # the smallest q (largest MSE)
+    sure_sig = np.nan_to_num(q_small, nan=0.0) > q_crit
+    sure_ns = ~(np.nan_to_num(q_big, nan=0.0) > q_crit)
+    n = None
+    for i in range(k - 1):
+        if means[i] > threshold:
+            if sure_ns[i]:
+                n = i + 1
+                break
+            if not sure_sig[i]:
+                return None
+    if n is None or not pvalues:
+        return None if n is None else (n, None, None, "", None)
+
+    def sf(q):
+        return np.where(np.isfinite(q), stats.studentized_range.sf(np.where(np.isfinite(q), q, 0.0), n_max, dof), np.nan)
+
+    p_max, p_min = sf(q_small), sf(q_big)
+    half = q_crit * np.sqrt(mse_hi / 2.0 * inv)
+    tukey = pd.DataFrame({"mean_difference": diff, "p": p_max, "p_min": p_min, "ci_low": diff - half,
+                          "ci_high": diff + half})
+    anova = {"F": f_lo, "p": p_anova, "bounds": True}
+    text = (f"ranks N = 1..{k} of N_max = {n_max} factorised (adaptive sweep); ANOVA over N = 1..{n_max} "
+            f"significant whatever the fits of N = {k + 1}..{n_max} (F ≥ {f_lo:.3g}, p ≤ {p_anova:.3g}); "
+            f"Tukey–Kramer between neighbours with k = {n_max} groups, p bounded")
+    return n, anova, tukey, text, p_max
+
+
+def sweep_stop(*, measure: str = "r2", threshold: float = 0.95, rule: str = "anova", alpha: float = 0.05,
+               n_repetitions: int, n_max: int) -> Callable[[pd.DataFrame, int], str | None]:
+    """The stop test of the adaptive rank sweep (``factorise_repetitions(stop=…)``): after rank K,
+    stop when the fits of N = 1..K decide the count rule as a full sweep N = 1..n_max would:
+
+    * ``rule="anova"`` (≥ 2 repetitions): the rule over N = 1..n_max is decided whatever the fits
+      of the ranks not factorised (:func:`_bounded_decision`); in practice one or two ranks past
+      the chosen N (docs/synergies.md, "The rank sweep");
+    * ``rule="threshold"``, or ``"anova"`` with one repetition (then the threshold rule): some
+      N ≤ K has a mean fit over the threshold — the smallest such N does not depend on higher ranks.
+
+    Otherwise the sweep goes on (to n_max; the ``linear-fit`` rule needs the whole curve: no
+    adaptive sweep). Returns the test; its non-empty answer is the recorded reason.
+    """
+    check_option("measure", measure, MEASURES)
+    check_option("rule", rule, RULES)
+    if rule == "linear-fit":
+        raise SitstandError("the linear-fit rule needs the fit curve up to N_max: no adaptive sweep")
+    exact = rule == "threshold" or n_repetitions < 2
+
+    def stop(fits: pd.DataFrame, k: int) -> str | None:
+        if k >= n_max:
+            return None
+        if exact:
+            means = fits.groupby("n")[measure].mean()
+            over = means.index[means.to_numpy() > threshold]
+            if len(over):
+                return (f"stopped after N = {k}: the threshold rule's N = {int(over[0])} (the smallest N over the "
+                        f"threshold) does not depend on higher N")
+            return None
+        groups = [g[measure].to_numpy(dtype=float) for _, g in fits.groupby("n")]  # N ascending
+        decided = _bounded_decision(groups, n_max, threshold, alpha, n_repetitions, pvalues=False)
+        if decided is None:
+            return None
+        return (f"stopped after N = {k}: the anova rule over N = 1..{n_max} chooses N = {decided[0]} whatever the "
+                f"fits of N = {k + 1}..{n_max}")
+
+    return stop
 
 

@@ -1,9 +1,10 @@
 """Fit measures (SPEC §5: ``vaf``, ``r2``, ``r2_grand``, also per muscle) and the best NMF of every
-repetition for N = 1..N_max (:func:`factorise_repetitions`)."""
+repetition for N = 1..N_max (:func:`factorise_repetitions`), or for N = 1, 2, … until a ``stop``
+test says the count is decided (the adaptive sweep of :func:`extract_synergies`)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -111,7 +112,10 @@ class Factorisation:
         fits: one row per (repetition, n): ``repetition``, ``n``, ``vaf``, ``r2``, ``r2_grand``,
             ``sse``, ``n_iter``, ``converged``, ``start`` (0 = SVD start when used).
         muscle_fits: one row per (repetition, n, muscle): ``r2``, ``vaf`` (NaN where undefined).
-        muscles: muscle names. settings: the options used. warnings: the conditions warned about.
+        muscles: muscle names. settings: the options used — ``n_max`` is the largest rank the
+            sweep was allowed (the bound), ``ranks`` the number of ranks factorised (1..ranks,
+            = ``n_max`` unless a ``stop`` test ended the sweep), ``sweep`` ``"full"`` or
+            ``"adaptive"`` and ``sweep_stop`` why the sweep ended. warnings: the conditions warned about.
     """
 
     W: list[np.ndarray]
@@ -124,6 +128,7 @@ class Factorisation:
 
     @property
     def n_max(self) -> int:
+        """The largest rank factorised (``settings["n_max"]`` is the largest one allowed)."""
         return len(self.W)
 
     @property
@@ -146,6 +151,7 @@ def factorise_repetitions(
     threads: int | None = None,
     engine: str = "auto",
     source: str | None = None,
+    stop: Callable[[pd.DataFrame, int], str | None] | None = None,
 ) -> Factorisation:
     """Factorise every repetition M_r ≈ W C for N = 1..n_max; keep the best start of each.
 
@@ -165,6 +171,11 @@ def factorise_repetitions(
         engine: ``"auto"`` (default: the compiled ANLS engine; the NumPy HALS one for single
             precision), ``"anls"`` or ``"hals"`` — see :func:`sitstand_cli.synergies.nmf.nmf_best`.
         source: a label (e.g. the file name) put in front of the messages about the data.
+        stop: the adaptive sweep: after each rank K < n_max, ``stop(fits, K)`` is called with the
+            fit table of ranks 1..K; a non-empty string ends the sweep there (it is recorded as
+            ``settings["sweep_stop"]``). The ranks computed are bit for bit those of the full
+            sweep (the random starts of rank K are drawn after those of ranks 1..K − 1 from the
+            one generator, whether or not higher ranks follow).
     """
     pre = _prefix(source)
     checked = check_matrices(matrices, muscles=muscles, clip_negative=clip_negative, source=source)
@@ -194,6 +205,7 @@ def factorise_repetitions(
     sse_rows = np.empty((n_max, R, m))          # per (n, repetition, muscle) residual sum of squares
     sse = np.empty((n_max, R))                  # ‖M − WC‖² (the table's ``sse``)
     info = np.empty((n_max, R, 3), dtype=np.int64)  # n_iter, converged, start
+    why = f"full sweep N = 1..{n_max}"
     for n in range(1, n_max + 1):
         W_n = np.empty((R, m, n))
         C_n: list[np.ndarray | None] = [None] * R
@@ -212,11 +224,21 @@ def factorise_repetitions(
             sse[n - 1, r] = np.sum(res * res)
         W_all.append(W_n)
         C_all.append(C_n)  # type: ignore[arg-type]
-    fits, muscle_fits = _fit_tables(sse_rows, sse, sums, info, names)
+        if stop is not None:
+            if n == n_max:
+                why = f"reached N_max = {n_max} (the rule had not decided with a margin before)"
+                break
+            said = stop(_fit_tables(sse_rows[:n], sse[:n], sums, info[:n], names)[0], n)
+            if said:
+                why = said
+                break
+    done = len(W_all)
+    fits, muscle_fits = _fit_tables(sse_rows[:done], sse[:done], sums, info[:done], names)
     not_conv = fits.loc[~fits["converged"]]
     if len(not_conv):
         _warn(f"{len(not_conv)} of {len(fits)} kept fits reached max_iter={max_iter} before tol={tol:g}", notes)
-    settings = dict(n_max=int(n_max), restarts=restarts, svd_start=svd_start,
+    settings = dict(n_max=int(n_max), ranks=done, sweep="full" if stop is None else "adaptive", sweep_stop=why,
+                    restarts=restarts, svd_start=svd_start,
                     seed=seed if isinstance(seed, int) else None, tol=tol, max_iter=max_iter,
                     clip_negative=clip_negative, precision=precision, engine=engine)
     return Factorisation(W=W_all, C=C_all, fits=fits, muscle_fits=muscle_fits,
