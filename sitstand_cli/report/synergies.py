@@ -123,8 +123,12 @@ def _synergy_count(ctx: _Context, source: str) -> tuple[str, dict[str, Any]]:
         cap.append(f"Ring: chosen N = {chosen} (rule <code>{_e(sel.get('rule'))}</code>).")
     sweep = sel.get("sweep") or {}
     if sweep.get("mode") == "adaptive" and sweep.get("stop"):
-        cap.append(f"Adaptive rank sweep: {_e(sweep['stop'])}; the tests are over the N factorised.")
-    if anova:
+        cap.append(f"Adaptive rank sweep: {_e(sweep['stop'])}; the tests are the full sweep's, bounded over the "
+                   "N not factorised (p: smallest…largest).")
+    if anova and anova.get("bounds"):  # an adaptive sweep: the full sweep's F and p, bounded
+        cap.append(f"One-way ANOVA over N = 1…{_e(sweep.get('n_max', '?'))}: F ≥ {_e(_g(anova.get('F'), 4))}, "
+                   f"p ≤ {_e(_g(anova.get('p'), 3))}.")
+    elif anova:
         cap.append(f"One-way ANOVA over N: F = {_e(_g(anova.get('F'), 4))}, p = {_e(_g(anova.get('p'), 3))}.")
     else:
         cap.append("No ANOVA was run.")
@@ -136,12 +140,20 @@ def _synergy_count(ctx: _Context, source: str) -> tuple[str, dict[str, Any]]:
         body.append(f'<p class="result">Chosen number of synergies: <strong>N = {chosen}</strong>. '
                     f"{_e(sel.get('reason', ''))}</p>")
     step_p = {int(r["n"]): _num(r.get("p")) for r in tukey}
+    # an adaptive sweep's p-values are intervals [p_min, p] over the fits of the ranks not factorised
+    step_p_min = {int(r["n"]): _num(r.get("p_min")) for r in tukey if "p_min" in r}
     rows = []
     for k, m, s, c in zip(ns, mean, sd, count):
         p = step_p.get(int(k), math.nan)
         mark = ("significant" if p < alpha else "n.s.") if math.isfinite(p) else "—"
+        p_txt = _g(p, 3)
+        if int(k) in step_p_min and math.isfinite(p):
+            lo = step_p_min[int(k)]
+            p_txt = f"{_g(lo, 3)}…{_g(p, 3)}"
+            if not p < alpha and not lo >= alpha:
+                mark = "open"
         rows.append([str(int(k)) + (" (chosen)" if chosen == int(k) else ""), _f(m, 4), _f(s, 4), str(int(c)),
-                     _g(p, 3), mark])
+                     p_txt, mark])
     body.append(_table(["N", f"mean {_e(mlabel)}", "SD", "repetitions", "Tukey p (N→N+1)", f"at α = {alpha:g}"],
                        rows, "num"))
     summary = {

@@ -201,12 +201,12 @@ def select_count(
         if bounded is None:
             raise SitstandError(f"select_count: the fits of N = 1..{ns.max()} do not decide the anova rule over "
                                 f"N = 1..{n_max}: factorise more ranks")
-        n, anova, tukey, anova_txt, step_p = bounded
+        n, anova, tukey, anova_txt = bounded
         tukey.insert(0, "n", ns[:-1])
         tukey.insert(1, "n_next", ns[1:])
         i = n - 1
         reason = (f"{anova_txt}; N = {n} is the smallest N with mean {measure} {summary['mean'].iloc[i]:.4f} > "
-                  f"{threshold:g} and step {n}→{n + 1} not significant (p ≥ {step_p[i]:.3g} whatever the fits of "
+                  f"{threshold:g} and step {n}→{n + 1} not significant (p ≥ {tukey['p_min'].iloc[i]:.3g} whatever the fits of "
                   f"N = {ns.max() + 1}..{n_max})")
         return CountSelection(n=n, rule="anova", measure=measure, threshold=threshold, reason=reason,
                               summary=summary, anova=anova, tukey=tukey, linear_fit_mse=lin, warnings=notes)
@@ -268,7 +268,7 @@ def _bounded_decision(groups: Sequence[np.ndarray], n_max: int, threshold: float
     significant, and, going up from N = 1, every N over the threshold before the chosen one has a
     step significant for sure and the chosen one a step not significant for sure.
 
-    Returns (n, anova, tukey, text, p_max) with the p-values (``pvalues``; else only n is set).
+    Returns (n, anova, tukey, text) with the p-values (``pvalues``; else only n is set).
     """
     k = len(groups)
     sizes = np.array([len(g) for g in groups], dtype=float)
@@ -302,7 +302,7 @@ def _bounded_decision(groups: Sequence[np.ndarray], n_max: int, threshold: float
             if not sure_sig[i]:
                 return None
     if n is None or not pvalues:
-        return None if n is None else (n, None, None, "", None)
+        return None if n is None else (n, None, None, "")
 
     def sf(q):
         return np.where(np.isfinite(q), stats.studentized_range.sf(np.where(np.isfinite(q), q, 0.0), n_max, dof), np.nan)
@@ -315,7 +315,7 @@ def _bounded_decision(groups: Sequence[np.ndarray], n_max: int, threshold: float
     text = (f"ranks N = 1..{k} of N_max = {n_max} factorised (adaptive sweep); ANOVA over N = 1..{n_max} "
             f"significant whatever the fits of N = {k + 1}..{n_max} (F ≥ {f_lo:.3g}, p ≤ {p_anova:.3g}); "
             f"Tukey–Kramer between neighbours with k = {n_max} groups, p bounded")
-    return n, anova, tukey, text, p_max
+    return n, anova, tukey, text
 
 
 def sweep_stop(*, measure: str = "r2", threshold: float = 0.95, rule: str = "anova", alpha: float = 0.05,
