@@ -252,6 +252,8 @@ def dataset_sources(folders: list[str]) -> dict[str, np.ndarray]:
     for folder in map(Path, folders):
         for key, rel, prefix in (("emg", "phases/windows_synergy.parquet", "emg_"),
                                  ("invdyn", "invdyn/activations_synergy.parquet", "act_")):
+            if not (folder / rel).exists():  # e.g. an EMG-only dataset: no invdyn
+                continue
             cols, _ = read_arrays(folder / rel)
             names = [c for c in cols if c.startswith(prefix) and np.isfinite(cols[c]).any()]
             rep = cols["rep_id"]
