@@ -143,3 +143,13 @@ def test_the_step_records_the_ranks_and_why_the_sweep_stopped(tmp_path):
     assert sel["n"] == 4 and sel["sweep"]["mode"] == "adaptive" and sel["sweep"]["ranks"] == [1, 2, 3, 4, 5]
     assert sel["sweep"]["n_max"] == 13 and sel["sweep"]["stop"].startswith("stopped after N = 5")
     assert result.summary["sweep"] == sel["sweep"]
+
+
+def test_a_rule_that_never_decides_early_sweeps_every_rank():
+    """Threshold 0.9999: only N = 13 (exact, R² = 1) reaches it, through the rule's fallback."""
+    with pytest.warns(Warning, match="fell back"):
+        res = extract_synergies(planted(), time=TIME, threshold=0.9999)
+    fac = res.factorisation
+    assert res.n == 13 and fac.n_max == 13 and fac.settings["sweep"] == "adaptive"
+    assert fac.settings["sweep_stop"] == "reached N_max = 13: the fits of fewer ranks did not decide the count rule"
+    assert "p_min" not in res.selection.tukey  # the tests over all 13 ranks, exact

@@ -226,7 +226,7 @@ def factorise_repetitions(
         C_all.append(C_n)  # type: ignore[arg-type]
         if stop is not None:
             if n == n_max:
-                why = f"reached N_max = {n_max} (the rule had not decided with a margin before)"
+                why = f"reached N_max = {n_max}: the fits of fewer ranks did not decide the count rule"
                 break
             said = stop(_fit_tables(sse_rows[:n], sse[:n], sums, info[:n], names)[0], n)
             if said:
