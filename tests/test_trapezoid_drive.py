@@ -132,3 +132,44 @@ def test_scalar_trapezoid_is_bit_for_bit_the_broadcast_one() -> None:
     for a, b, c, d in cases:
         h = rng.uniform(0.0, 3.0)
         np.testing.assert_array_equal(tz._trapezoid_one(T_S, a, b, c, d, h), trapezoid(T_S, a, b, c, d, h))
+
+
+def _reference_jacobian(S: np.ndarray, Ws: np.ndarray, dSq: np.ndarray) -> np.ndarray:
+    """The drive's Jacobian muscle by muscle (the loop before issue 25): what the batched one must equal."""
+    (m, n), T = Ws.shape, S.shape[1]
+    J = np.zeros((m, T, n, 4))
+    for i in range(m):
+        P = np.flatnonzero(Ws[i] > 0)
+        if P.size == 0:
+            continue
+        V = (Ws[i, P][:, None, None] * dSq[P]).reshape(P.size * 4, T)
+        A = S[P]
+        V = V - np.linalg.lstsq(A.T, V.T, rcond=None)[0].T @ A
+        J[i][:, P, :] = -V.reshape(P.size, 4, T).transpose(2, 0, 1)
+    return J.reshape(m * T, n * 4)
+
+
+def test_batched_jacobian_and_split_bin_means_are_bit_identical_to_the_plain_ones() -> None:
+    """The speed-ups of issue 25 change no bit: the drive fit stops in a flat valley, where a
+    rounding-level change of its arithmetic moves the breakpoints (docs/synergies.md)."""
+    rng = np.random.default_rng(7)
+    p = np.sort(rng.uniform(0.0, 2.0, (5, 4)), axis=1)
+    p[1, 1] = p[1, 0]                                     # a zero-length rise
+    S, dS = tz._bin_means(T_S, *p.T)
+    assert np.array_equal(tz._bin_means(T_S, *p.T, derivatives=False)[0], S)
+    assert tz._bin_means(T_S, *p.T, means=False)[0] is None
+    assert np.array_equal(tz._bin_means(T_S, *p.T, means=False)[1], dS)
+    dq = tz._breakpoints(rng.uniform(size=(5, 4)), 0.0, 2.0)[4]
+    dSq = np.einsum("pjt,pjk->jkt", dS, dq)
+    Ws = rng.uniform(0.0, 1.0, (13, 5)) * (rng.uniform(size=(13, 5)) < 0.6)   # 0..5 active per muscle
+    Ws[0] = 0.0
+    Ws[1] = 1.0
+    J = tz._projected_jacobian(S, Ws, dSq)
+    assert J.shape == (13 * 200, 20) and J.flags.c_contiguous
+    assert np.array_equal(J, _reference_jacobian(S, Ws, dSq))
+    assert not J[:200].any()                              # a muscle with no active synergy: no derivative
+    # and the projection is one: each muscle's derivative is orthogonal to its active rows of S
+    for i in (1, 5):
+        P = np.flatnonzero(Ws[i] > 0)
+        Ji = J[i * 200:(i + 1) * 200].reshape(200, 5, 4)[:, P].reshape(200, -1)
+        np.testing.assert_allclose(S[P] @ Ji, 0.0, atol=1e-12 * np.abs(Ji).max())

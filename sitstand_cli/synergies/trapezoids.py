@@ -24,7 +24,7 @@ def trapezoid(time: np.ndarray, onset, plateau_start, plateau_end, offset, heigh
     t = np.asarray(time, dtype=float)
     p = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (onset, plateau_start, plateau_end, offset, height)))
     a, b, c, d, h = (x[..., None] for x in p)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):   # a ramp of ~1e-308 s: a step
         rise = np.where(b > a, (t - a) / (b - a), 1.0)
         fall = np.where(d > c, (d - t) / (d - c), 1.0)
     shape = np.clip(np.minimum(rise, fall), 0.0, 1.0)
@@ -141,40 +141,45 @@ def _bin_edges(t: np.ndarray) -> np.ndarray:
     return np.concatenate([[t[0]], 0.5 * (t[1:] + t[:-1]), [t[-1]]])
 
 
-def _integral_and_derivatives(x: np.ndarray, a, b, c, d, *, derivatives: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+def _integral_and_derivatives(x: np.ndarray, a, b, c, d, *, derivatives: bool = True,
+                              integral: bool = True) -> tuple[np.ndarray | None, np.ndarray | None]:
     """F(x) = ∫_{−∞}^x of unit-height trapezoids (n,) at points x (K,), (n, K), and ∂F/∂(a, b, c, d)
-    (4, n, K), or None without ``derivatives`` (F the same either way). F is continuously
-    differentiable in the breakpoints (a zero-length ramp: the limit)."""
+    (4, n, K); either is None when not asked for (``integral``, ``derivatives``; each the same
+    either way). F is continuously differentiable in the breakpoints (a zero-length ramp: the limit)."""
     a, b, c, d = (np.asarray(v, float)[:, None] for v in (a, b, c, d))
     x = np.asarray(x, float)[None]
     rise, fall = b - a, d - c
     u = np.clip(x, a, b) - a               # into the rise
     v = d - np.clip(x, c, d)               # left of the fall's end
-    after_a, after_b, after_c = (x > a), (x > b), (x > c)
+    after_a = x > a
     with np.errstate(divide="ignore", invalid="ignore"):
         ur, vr = np.where(rise > 0, u / rise, after_a), np.where(fall > 0, v / fall, 0.0)
-        R = np.where(rise > 0, 0.5 * u * ur, 0.0)
-        D = np.where(fall > 0, 0.5 * (fall - v * vr), 0.0)
-    P = np.clip(x, b, c) - b
-    F = R + P + D
+        if integral:
+            R = np.where(rise > 0, 0.5 * u * ur, 0.0)
+            D = np.where(fall > 0, 0.5 * (fall - v * vr), 0.0)
+    F = R + (np.clip(x, b, c) - b) + D if integral else None
     if not derivatives:
         return F, None
+    after_b, after_c = (x > b), (x > c)
     dRa = -ur + 0.5 * ur * ur
     dRb = after_b * ur - 0.5 * ur * ur
     dD_c = after_c * (-0.5 - 0.5 * vr * vr)
     dD_d = after_c * (0.5 - vr + 0.5 * vr * vr)
-    dP_b, dP_c = -after_b.astype(float), (x > c).astype(float)
+    dP_b, dP_c = -after_b.astype(float), after_c.astype(float)
     dF = np.stack([dRa, dRb + dP_b, dP_c + dD_c, dD_d])
     return F, dF
 
 
-def _bin_means(t: np.ndarray, a, b, c, d, *, derivatives: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+def _bin_means(t: np.ndarray, a, b, c, d, *, derivatives: bool = True,
+               means: bool = True) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Unit-height trapezoids averaged over each sample's interval, (n, T), and their derivatives
-    with respect to (a, b, c, d), (4, n, T) (None without ``derivatives``)."""
+    with respect to (a, b, c, d), (4, n, T); either None when not asked for (``means``,
+    ``derivatives``)."""
     e = _bin_edges(t)
-    F, dF = _integral_and_derivatives(e, a, b, c, d, derivatives=derivatives)
+    F, dF = _integral_and_derivatives(e, a, b, c, d, derivatives=derivatives, integral=means)
     width = np.diff(e)
-    return np.diff(F, axis=-1) / width, None if dF is None else np.diff(dF, axis=-1) / width
+    return (None if F is None else np.diff(F, axis=-1) / width,
+            None if dF is None else np.diff(dF, axis=-1) / width)
 
 
 def _breakpoints(q: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, ...]:
@@ -194,7 +199,50 @@ def _breakpoints(q: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, ...]:
 
 def _nnls_rows(T: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """argmin_{X ≥ 0} ‖Y − X T‖ row by row: Y (m, t), T (n, t) → X (m, n)."""
-    return np.stack([optimize.nnls(T.T, y)[0] for y in Y])
+    A = np.ascontiguousarray(T.T)   # the layout nnls works in: copied once, not once per row
+    return np.stack([optimize.nnls(A, y)[0] for y in Y])
+
+
+def _lstsq(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``np.linalg.lstsq(A[g], B[g], rcond=None)[0]`` for every g of the stacks A (G, r, k), B (G, r,
+    p), in one call of numpy's least-squares kernel over the stack (what ``np.linalg.lstsq`` calls
+    for one pair): the same LAPACK call (gelsd, the same workspace) on each pair as one by one, so
+    bit-identical to the loop, without its per-call overhead (the drive's Jacobian makes ~15 000 of
+    them on a 2 × 150 s subject). Without that kernel (a numpy that moved it), the loop."""
+    try:
+        from numpy.linalg import _umath_linalg
+    except ImportError:  # pragma: no cover - numpy's private module, present in numpy 1.x and 2.x
+        return np.stack([np.linalg.lstsq(a, b, rcond=None)[0] for a, b in zip(A, B)])
+
+    def fail(*_):
+        raise np.linalg.LinAlgError("SVD did not converge in Linear Least Squares")
+
+    r, k = A.shape[-2:]
+    with np.errstate(call=fail, invalid="call", over="ignore", divide="ignore", under="ignore"):
+        return _umath_linalg.lstsq(A, B, np.finfo(float).eps * max(r, k), signature="ddd->ddid")[0]
+
+
+def _projected_jacobian(S: np.ndarray, Ws: np.ndarray, dSq: np.ndarray) -> np.ndarray:
+    """Kaufman's variable-projection Jacobian of the residual M_s − W_s S at the optimal weights
+    ``Ws`` (m, n) for the trapezoids' bin means S (n, t) and their derivatives ∂S_j/∂q_jk ``dSq``
+    (n, 4, t): each muscle's derivative at fixed weights, ∂(w S)/∂q of its active synergies (w > 0),
+    projected off the span of their rows of S; (m t, 4 n), zero for a muscle's inactive synergies.
+
+    The muscles with the same number of active synergies are projected together (:func:`_lstsq`
+    over the stack: each muscle's least-squares problem solved by the same LAPACK call as alone),
+    so the result is bit-identical to projecting them one by one."""
+    (m, n), T = Ws.shape, S.shape[1]
+    J = np.zeros((m, T, n, 4))
+    active = Ws > 0
+    count = active.sum(axis=1)
+    for k in np.unique(count[count > 0]):
+        rows = np.flatnonzero(count == k)
+        P = np.stack([np.flatnonzero(active[i]) for i in rows])       # (g, k) their active synergies
+        V = (Ws[rows[:, None], P][:, :, None, None] * dSq[P]).reshape(rows.size, k * 4, T)   # ∂(w S)/∂q
+        A = S[P]                                                       # (g, k, t)
+        V = V - np.swapaxes(_lstsq(np.swapaxes(A, 1, 2), np.swapaxes(V, 1, 2)), 1, 2) @ A   # off their span
+        J[rows[:, None], :, P, :] = -V.reshape(rows.size, k, 4, T).transpose(0, 1, 3, 2)
+    return J.reshape(m * T, n * 4)
 
 
 @dataclass(frozen=True)
@@ -249,21 +297,10 @@ def fit_trapezoid_drive(M_s: np.ndarray, start: TrapezoidFit, time: np.ndarray, 
         return {"breaks": (a, b, c, d), "dq": dq, "S": S, "Ws": Ws, "R": M_s - Ws @ S}
 
     def jacobian(state: dict) -> np.ndarray:
-        """The Jacobian of the residual at the optimal weights (Kaufman's variable projection: each
-        muscle's derivative projected off the span of its active synergies), (m t, 4 n)."""
-        S, Ws = state["S"], state["Ws"]
-        dS = _bin_means(t, *state["breaks"])[1]
+        """The Jacobian of the residual at the optimal weights, (m t, 4 n) (:func:`_projected_jacobian`)."""
+        dS = _bin_means(t, *state["breaks"], means=False)[1]
         dSq = np.einsum("pjt,pjk->jkt", dS, state["dq"])              # ∂S_j/∂q_jk, (n, 4, t)
-        J = np.zeros((m, T, n, 4))
-        for i in range(m):  # 13 muscles: each a small projection
-            P = np.flatnonzero(Ws[i] > 0)
-            if P.size == 0:
-                continue
-            V = (Ws[i, P][:, None, None] * dSq[P]).reshape(P.size * 4, T)   # ∂(w S)/∂q of the active synergies
-            A = S[P]                                                   # (|P|, t)
-            V = V - np.linalg.lstsq(A.T, V.T, rcond=None)[0].T @ A     # off the span of the active rows
-            J[i][:, P, :] = -V.reshape(P.size, 4, T).transpose(2, 0, 1)
-        return J.reshape(m * T, n * 4)
+        return _projected_jacobian(state["S"], state["Ws"], dSq)
 
     # the last point's residual, and its Jacobian once asked for: least_squares evaluates the
     # residual at every trial point, the Jacobian only at the accepted ones
