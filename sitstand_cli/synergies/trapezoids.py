@@ -209,17 +209,19 @@ def _lstsq(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     for one pair): the same LAPACK call (gelsd, the same workspace) on each pair as one by one, so
     bit-identical to the loop, without its per-call overhead (the drive's Jacobian makes ~15 000 of
     them on a 2 × 150 s subject). Without that kernel (a numpy that moved it), the loop."""
+    r, k = A.shape[-2:]
     try:
         from numpy.linalg import _umath_linalg
-    except ImportError:  # pragma: no cover - numpy's private module, present in numpy 1.x and 2.x
+        # numpy ≥ 2: one kernel; numpy 1.26: one per shape (as np.linalg.lstsq picks them)
+        kernel = getattr(_umath_linalg, "lstsq", None) or getattr(_umath_linalg, "lstsq_m" if r <= k else "lstsq_n")
+    except (ImportError, AttributeError):  # pragma: no cover - numpy's private module moved: the loop
         return np.stack([np.linalg.lstsq(a, b, rcond=None)[0] for a, b in zip(A, B)])
 
     def fail(*_):
         raise np.linalg.LinAlgError("SVD did not converge in Linear Least Squares")
 
-    r, k = A.shape[-2:]
     with np.errstate(call=fail, invalid="call", over="ignore", divide="ignore", under="ignore"):
-        return _umath_linalg.lstsq(A, B, np.finfo(float).eps * max(r, k), signature="ddd->ddid")[0]
+        return kernel(A, B, np.finfo(float).eps * max(r, k), signature="ddd->ddid")[0]
 
 
 def _projected_jacobian(S: np.ndarray, Ws: np.ndarray, dSq: np.ndarray) -> np.ndarray:
