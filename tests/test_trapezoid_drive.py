@@ -159,6 +159,9 @@ def test_batched_jacobian_and_split_bin_means_are_bit_identical_to_the_plain_one
     assert np.array_equal(tz._bin_means(T_S, *p.T, derivatives=False)[0], S)
     assert tz._bin_means(T_S, *p.T, means=False)[0] is None
     assert np.array_equal(tz._bin_means(T_S, *p.T, means=False)[1], dS)
+    pieces = tz._ramp_pieces(tz._bin_edges(T_S), *p.T)     # the residual's, reused by the Jacobian
+    assert np.array_equal(tz._bin_means(T_S, *p.T, derivatives=False, pieces=pieces)[0], S)
+    assert np.array_equal(tz._bin_means(T_S, *p.T, means=False, pieces=pieces)[1], dS)
     dq = tz._breakpoints(rng.uniform(size=(5, 4)), 0.0, 2.0)[4]
     dSq = np.einsum("pjt,pjk->jkt", dS, dq)
     Ws = rng.uniform(0.0, 1.0, (13, 5)) * (rng.uniform(size=(13, 5)) < 0.6)   # 0..5 active per muscle

@@ -141,23 +141,33 @@ def _bin_edges(t: np.ndarray) -> np.ndarray:
     return np.concatenate([[t[0]], 0.5 * (t[1:] + t[:-1]), [t[-1]]])
 
 
-def _integral_and_derivatives(x: np.ndarray, a, b, c, d, *, derivatives: bool = True,
-                              integral: bool = True) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """F(x) = ∫_{−∞}^x of unit-height trapezoids (n,) at points x (K,), (n, K), and ∂F/∂(a, b, c, d)
-    (4, n, K); either is None when not asked for (``integral``, ``derivatives``; each the same
-    either way). F is continuously differentiable in the breakpoints (a zero-length ramp: the limit)."""
+def _ramp_pieces(x: np.ndarray, a, b, c, d) -> tuple[np.ndarray, ...]:
+    """What F and its derivatives (:func:`_integral_and_derivatives`) are both made of, at points x
+    (K,) for trapezoids (n,): x (1, K), a, b, c, d (n, 1), the ramps' lengths, u = the way into the
+    rise, v = the way left of the fall's end, and u, v as fractions of their ramps (n, K)."""
     a, b, c, d = (np.asarray(v, float)[:, None] for v in (a, b, c, d))
     x = np.asarray(x, float)[None]
     rise, fall = b - a, d - c
     u = np.clip(x, a, b) - a               # into the rise
     v = d - np.clip(x, c, d)               # left of the fall's end
-    after_a = x > a
     with np.errstate(divide="ignore", invalid="ignore"):
-        ur, vr = np.where(rise > 0, u / rise, after_a), np.where(fall > 0, v / fall, 0.0)
-        if integral:
+        ur, vr = np.where(rise > 0, u / rise, x > a), np.where(fall > 0, v / fall, 0.0)
+    return x, a, b, c, d, rise, fall, u, v, ur, vr
+
+
+def _integral_and_derivatives(x: np.ndarray, a, b, c, d, *, derivatives: bool = True, integral: bool = True,
+                              pieces: tuple | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """F(x) = ∫_{−∞}^x of unit-height trapezoids (n,) at points x (K,), (n, K), and ∂F/∂(a, b, c, d)
+    (4, n, K); either is None when not asked for (``integral``, ``derivatives``; each the same
+    either way). F is continuously differentiable in the breakpoints (a zero-length ramp: the
+    limit). ``pieces``: :func:`_ramp_pieces` of the same arguments, if already computed."""
+    x, a, b, c, d, rise, fall, u, v, ur, vr = _ramp_pieces(x, a, b, c, d) if pieces is None else pieces
+    F = None
+    if integral:
+        with np.errstate(invalid="ignore"):
             R = np.where(rise > 0, 0.5 * u * ur, 0.0)
             D = np.where(fall > 0, 0.5 * (fall - v * vr), 0.0)
-    F = R + (np.clip(x, b, c) - b) + D if integral else None
+        F = R + (np.clip(x, b, c) - b) + D
     if not derivatives:
         return F, None
     after_b, after_c = (x > b), (x > c)
@@ -170,13 +180,14 @@ def _integral_and_derivatives(x: np.ndarray, a, b, c, d, *, derivatives: bool = 
     return F, dF
 
 
-def _bin_means(t: np.ndarray, a, b, c, d, *, derivatives: bool = True,
-               means: bool = True) -> tuple[np.ndarray | None, np.ndarray | None]:
+def _bin_means(t: np.ndarray, a, b, c, d, *, derivatives: bool = True, means: bool = True,
+               pieces: tuple | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Unit-height trapezoids averaged over each sample's interval, (n, T), and their derivatives
     with respect to (a, b, c, d), (4, n, T); either None when not asked for (``means``,
-    ``derivatives``)."""
+    ``derivatives``). ``pieces``: :func:`_ramp_pieces` at the intervals' edges (:func:`_bin_edges`),
+    if already computed (the drive's Jacobian reuses its residual's)."""
     e = _bin_edges(t)
-    F, dF = _integral_and_derivatives(e, a, b, c, d, derivatives=derivatives, integral=means)
+    F, dF = _integral_and_derivatives(e, a, b, c, d, derivatives=derivatives, integral=means, pieces=pieces)
     width = np.diff(e)
     return (None if F is None else np.diff(F, axis=-1) / width,
             None if dF is None else np.diff(dF, axis=-1) / width)
@@ -290,17 +301,19 @@ def fit_trapezoid_drive(M_s: np.ndarray, start: TrapezoidFit, time: np.ndarray, 
         raise SitstandError(f"fit_trapezoid_drive: time must be strictly increasing with {T} samples, got shape {t.shape}")
     q0 = np.stack([_to_fractions(start.onset[j], start.plateau_start[j], start.plateau_end[j], start.offset[j], t0, t1)
                    for j in range(n)])
+    edges = _bin_edges(t)
 
     def residual(x: np.ndarray) -> dict:
         """Breakpoints x → the weights' NNLS solution W_s (m, n) and the residual (m, t)."""
         a, b, c, d, dq = _breakpoints(x.reshape(n, 4), t0, t1)
-        S, _ = _bin_means(t, a, b, c, d, derivatives=False)
+        pieces = _ramp_pieces(edges, a, b, c, d)                       # kept for the Jacobian at x
+        S, _ = _bin_means(t, a, b, c, d, derivatives=False, pieces=pieces)
         Ws = _nnls_rows(S, M_s)
-        return {"breaks": (a, b, c, d), "dq": dq, "S": S, "Ws": Ws, "R": M_s - Ws @ S}
+        return {"breaks": (a, b, c, d), "dq": dq, "pieces": pieces, "S": S, "Ws": Ws, "R": M_s - Ws @ S}
 
     def jacobian(state: dict) -> np.ndarray:
         """The Jacobian of the residual at the optimal weights, (m t, 4 n) (:func:`_projected_jacobian`)."""
-        dS = _bin_means(t, *state["breaks"], means=False)[1]
+        dS = _bin_means(t, *state["breaks"], means=False, pieces=state["pieces"])[1]
         dSq = np.einsum("pjt,pjk->jkt", dS, state["dq"])              # ∂S_j/∂q_jk, (n, 4, t)
         return _projected_jacobian(state["S"], state["Ws"], dSq)
 
