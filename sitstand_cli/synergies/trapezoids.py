@@ -250,7 +250,7 @@ def _projected_jacobian(S: np.ndarray, Ws: np.ndarray, dSq: np.ndarray) -> np.nd
     count = active.sum(axis=1)
     for k in np.unique(count[count > 0]):
         rows = np.flatnonzero(count == k)
-        P = np.stack([np.flatnonzero(active[i]) for i in rows])       # (g, k) their active synergies
+        P = np.nonzero(active[rows])[1].reshape(rows.size, k)         # (g, k) their active synergies, in order
         V = (Ws[rows[:, None], P][:, :, None, None] * dSq[P]).reshape(rows.size, k * 4, T)   # ∂(w S)/∂q
         A = S[P]                                                       # (g, k, t)
         V = V - np.swapaxes(_lstsq(np.swapaxes(A, 1, 2), np.swapaxes(V, 1, 2)), 1, 2) @ A   # off their span
