@@ -11,7 +11,8 @@ output folders of issue 21's panel bodies), or else ``sample_data/synth01`` run 
 2. For each dataset, ``--repeats`` times alternately (baseline, new): the design alone in a fresh
    interpreter importing that version (``design_from_linearisation`` with the ``simulate`` step's
    default structure of that version — ``diagonal`` before issue 21's coupled stage, ``auto``
-   after — on ``--threads`` threads): wall and CPU time (the process's; less disturbed by other
+   after: ``--baseline-structure``, default ``diagonal`` for the default baseline — on
+   ``--threads`` threads): wall and CPU time (the process's; less disturbed by other
    jobs than the wall time), evaluations, worst root, structure. Printed: the best (by wall time)
    of each, the ratios new / baseline, and how far the designs are apart (the largest
    gain difference relative to the largest gain; 0 where the same code path ran).
@@ -123,6 +124,9 @@ def main() -> None:
     ap.add_argument("--dataset", type=Path, nargs="*", help="dataset folders the chain has run on (default: sample_data/synth01 run first)")
     ap.add_argument("--baseline", default=BASELINE, metavar="REV", help=f"git revision of the baseline (default {BASELINE})")
     ap.add_argument("--baseline-dir", type=Path, help="an existing checkout of the baseline instead of a temporary worktree")
+    ap.add_argument("--baseline-structure", default="diagonal", choices=gd.STRUCTURES,
+                    help="the baseline's structure (default diagonal: the default baseline predates issue 21's "
+                         "coupled stage; give auto for a baseline after it)")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--threads", type=int, default=1, help="the design's threads in the timed runs (default 1)")
     args = ap.parse_args()
@@ -145,7 +149,7 @@ def main() -> None:
                 opts = _capture(ds, inputs)
                 runs: dict[str, list[dict]] = {"baseline": [], "new": []}
                 for _ in range(args.repeats):
-                    for name, root, structure in (("baseline", base_root, "diagonal"), ("new", ROOT, "auto")):
+                    for name, root, structure in (("baseline", base_root, args.baseline_structure), ("new", ROOT, "auto")):
                         runs[name].append(_design(root, inputs, {**opts, "structure": structure, "threads": args.threads}))
                 b = min(runs["baseline"], key=lambda r: r["wall_s"])
                 n = min(runs["new"], key=lambda r: r["wall_s"])
