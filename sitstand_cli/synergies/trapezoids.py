@@ -232,7 +232,11 @@ def _lstsq(A: np.ndarray, B: np.ndarray) -> np.ndarray:
         raise np.linalg.LinAlgError("SVD did not converge in Linear Least Squares")
 
     with np.errstate(call=fail, invalid="call", over="ignore", divide="ignore", under="ignore"):
-        return kernel(A, B, np.finfo(float).eps * max(r, k), signature="ddd->ddid")[0]
+        try:
+            return kernel(A, B, np.finfo(float).eps * max(r, k), signature="ddd->ddid")[0]
+        except TypeError:  # pragma: no cover - the private kernel's signature changed: the loop
+            pass
+    return np.stack([np.linalg.lstsq(a, b, rcond=None)[0] for a, b in zip(A, B)])
 
 
 def _projected_jacobian(S: np.ndarray, Ws: np.ndarray, dSq: np.ndarray) -> np.ndarray:
