@@ -39,13 +39,65 @@ MANIFEST = "manifest.json"
 FORMAT_VERSION = 1
 
 
-def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
-    """Hex sha256 of a file's bytes."""
+def _sha256_bytes(path: Path, chunk: int = 1 << 20) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as fh:
         while block := fh.read(chunk):
             digest.update(block)
     return digest.hexdigest()
+
+
+# -- the digests of the files this process wrote (issue 25) ----------------------------------
+#
+# Each step hashes the files it reads (their provenance), which the step before it wrote and
+# hashed a moment earlier: in the chain every output was hashed two to four times. The digest
+# a step computed of an output it just wrote (:func:`written_sha256`, called by ``record_step``)
+# is remembered, keyed on the file's identity (device, inode) and stamped with its size,
+# modification and status-change times in nanoseconds; :func:`sha256_file` returns it while the
+# stamp is unchanged and hashes the file otherwise. Why that is the digest of the current bytes:
+# any write to the file (through any name) sets its mtime and ctime to the current time, and
+# user space cannot set a ctime (``utime`` sets it to now); replacing the file gives another
+# inode. The one change a stamp cannot show is a rewrite of the same size within the same tick
+# of the file-system clock (a few ms) as the step's own rename of it, which the code before
+# this cache did not see either (the step hashed the file after the rename, so a change in that
+# interval went into the manifest as the step's output); a process started later has no cache
+# and compares the bytes with the manifest. Only files this process wrote and hashed are
+# remembered, and only with a stamp unchanged across the hashing; files on a file system whose
+# times are whole seconds (FAT, old ext3) are not remembered (a second is too coarse a tick).
+
+_WRITTEN: dict[tuple[int, int], tuple[tuple[int, int, int], str]] = {}
+_WRITTEN_MAX = 4096  # entries kept (a batch of many subjects in one process)
+
+
+def _stamp(st: os.stat_result) -> tuple[tuple[int, int], tuple[int, int, int]]:
+    return (st.st_dev, st.st_ino), (st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+
+def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
+    """Hex sha256 of a file's bytes (remembered for a file this process wrote and hashed with
+    :func:`written_sha256` and that has not changed since; see above)."""
+    try:
+        key, stamp = _stamp(os.stat(path))
+    except OSError:
+        return _sha256_bytes(path, chunk)  # open() says what is wrong
+    found = _WRITTEN.get(key)
+    if found is not None and found[0] == stamp:
+        return found[1]
+    return _sha256_bytes(path, chunk)
+
+
+def written_sha256(path: Path) -> str:
+    """Hex sha256 of a file this process has just written (a step's output, in place), remembered
+    for :func:`sha256_file` while its stamp stays unchanged."""
+    before = os.stat(path)
+    digest = _sha256_bytes(path)
+    key, stamp = _stamp(os.stat(path))
+    if _stamp(before) == (key, stamp) and stamp[1] % 1_000_000_000 and stamp[2] % 1_000_000_000:
+        _WRITTEN.pop(key, None)
+        _WRITTEN[key] = (stamp, digest)
+        while len(_WRITTEN) > _WRITTEN_MAX:
+            del _WRITTEN[next(iter(_WRITTEN))]  # the oldest
+    return digest
 
 
 def sha256_json(obj: Any) -> str:
@@ -362,8 +414,9 @@ def save_manifest(dataset: Path, manifest: Mapping[str, Any]) -> None:
 
 
 def hash_outputs(dataset: Path, outputs: list[str]) -> dict[str, str]:
-    """sha256 of output files given relative to the dataset folder."""
-    return {rel: sha256_file(Path(dataset) / rel) for rel in outputs}
+    """sha256 of output files given relative to the dataset folder (files this process has just
+    written: their digests are remembered, :func:`written_sha256`)."""
+    return {rel: written_sha256(Path(dataset) / rel) for rel in outputs}
 
 
 def record_step(dataset: Path, manifest: dict[str, Any], step: str, parameters: Mapping[str, Any],

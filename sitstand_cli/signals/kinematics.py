@@ -446,8 +446,6 @@ def chain_fit_angles(
     L = L_all[ok]                                                                  # (n, 4)
     w = np.array([w for _, _, _, w in targets])[None, :] * np.isfinite(meas).all(axis=-1)  # (n, K)
     meas = np.nan_to_num(meas)
-    lever = np.where(np.arange(4)[None, None, :] < seg_k[None, :, None], L[:, None, :], 0.0)  # (n, K, 4): L_i for i < k
-    own = np.arange(4)[None, :] == seg_k[:, None]                                  # (K, 4): i == k
     sw_all = np.sqrt(w)[..., None]                                                 # (n, K, 1)
     q_all = q0[ok]
     anchor_ok = anchor[ok]
@@ -455,7 +453,7 @@ def chain_fit_angles(
     # recording small (same numbers; 50 000 samples ≈ 4 min at 200 Hz, ~25 MB per temporary)
     for a0 in range(0, q_all.shape[0], _FIT_BLOCK):
         blk = slice(a0, a0 + _FIT_BLOCK)
-        q, sw, mb, pl, Lb, lv = q_all[blk], sw_all[blk], meas[blk], place[blk], L[blk], lever[blk]
+        q, sw, mb, pl, Lb = q_all[blk], sw_all[blk], meas[blk], place[blk], L[blk]
         for _ in range(iterations):
             e = np.stack([np.cos(q), np.sin(q)], axis=-1)  # (n, 4, 2)
             n_ = np.stack([-e[..., 1], e[..., 0]], axis=-1)
@@ -463,12 +461,20 @@ def chain_fit_angles(
                                                                 np.cumsum(Lb[:, :, None] * e, axis=1)], axis=1)
             ek, nk = e[:, seg_k], n_[:, seg_k]                                         # (n, K, 2)
             r = mb - (base[:, seg_k] + pl[..., :1] * ek + pl[..., 1:] * nk)
-            # J[n, K, xz, i] = ∂(model point)/∂q_i: L_i n_i below the segment, c0 n_k − c1 e_k on it
-            J = (lv[:, :, None, :] * np.moveaxis(n_, 1, 2)[:, None]
-                 + own[None, :, None, :] * (pl[..., :1] * nk - pl[..., 1:] * ek)[..., None])
-            Jw = (sw[..., None] * J).reshape(q.shape[0], -1, 4)
-            A = np.matmul(np.swapaxes(Jw, 1, 2), Jw)
-            b = np.matmul(np.swapaxes(Jw, 1, 2), (sw * r).reshape(q.shape[0], -1, 1))
+            # J[n, K, xz, i] = ∂(model point)/∂q_i: L_i n_i below the segment, c0 n_k − c1 e_k on it,
+            # 0 above; filled per target (K of them) from the shared L_i n_i (the same products
+            # as a broadcast over (n, K, 2, 4), at a third of the time: issue 25)
+            Ln = Lb[:, None, :] * np.moveaxis(n_, 1, 2)                                  # (n, 2, 4)
+            on = pl[..., :1] * nk - pl[..., 1:] * ek                                   # (n, K, 2)
+            J = np.zeros((q.shape[0], len(seg_k), 2, 4))
+            for j, k in enumerate(seg_k):
+                J[:, j, :, :k] = Ln[:, :, :k]
+                J[:, j, :, k] = on[:, j]
+            J *= sw[..., None]
+            Jw = J.reshape(q.shape[0], -1, 4)
+            JwT = np.swapaxes(Jw, 1, 2)
+            A = np.matmul(JwT, Jw)
+            b = np.matmul(JwT, (sw * r).reshape(q.shape[0], -1, 1))
             q = q + np.linalg.solve(A, b)[..., 0]
         q_all[blk] = q
     out = np.full_like(q0, np.nan)
