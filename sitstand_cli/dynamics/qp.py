@@ -245,7 +245,10 @@ def _dual_newton(E, d, m, eps, mu, max_iter, ub):
         act = np.flatnonzero(~done)
         if act.size == 0:
             break
-        Ea, da, ma, mua, ea, ua = E[act], d[act], m[act], mu[act], eps[act], ub[act]
+        if act.size == n:  # every sample still active (the first iteration): no copies
+            Ea, da, ma, mua, ea, ua = E, d, m, mu.copy(), eps, ub
+        else:
+            Ea, da, ma, mua, ea, ua = E[act], d[act], m[act], mu[act], eps[act], ub[act]
         y = ma + np.einsum("npq,np->nq", Ea, mua)
         free = (y > 0) & (y < ua)
         x = np.clip(y, 0.0, ua)
@@ -492,16 +495,17 @@ def _solve(E, d, m, reserve_weight, tol, max_iter, upper_bound) -> QPResult:
     for k, id_eps in enumerate(passes):
         if todo.size == 0:
             break
-        e_id = np.full(todo.size, id_eps) if lexi else eps_true[todo]
-        mu, it, _ = _dual_newton(Es[todo], ds[todo], m[todo], e_id, mu_init[todo], max_iter, ub[todo])
-        iters[todo] += it
-        y = m[todo] + np.einsum("npq,np->nq", Es[todo], mu)
-        sol = _finish(Es[todo], ds[todo], m[todo], y <= 0, y >= ub[todo], eps_true[todo], lexi, sigma[todo],
-                      E[todo], d[todo], reserve_weight, tol, ub[todo])
+        at = slice(None) if todo.size == T else todo  # every sample (the first pass): views, not copies
+        e_id = np.full(todo.size, id_eps) if lexi else eps_true[at]
+        mu, it, _ = _dual_newton(Es[at], ds[at], m[at], e_id, mu_init[at], max_iter, ub[at])
+        iters[at] += it
+        y = m[at] + np.einsum("npq,np->nq", Es[at], mu)
+        sol = _finish(Es[at], ds[at], m[at], y <= 0, y >= ub[at], eps_true[at], lexi, sigma[at],
+                      E[at], d[at], reserve_weight, tol, ub[at])
         for arr, val in zip((x, r, lam, zl, zu, kkt), sol):
-            arr[todo] = val
+            arr[at] = val
         if lexi and k + 1 < len(passes):
-            mu_init[todo] = mu * (id_eps / passes[k + 1])  # μ ≈ r/eps grows with 1/eps
+            mu_init[at] = mu * (id_eps / passes[k + 1])  # μ ≈ r/eps grows with 1/eps
         todo = todo[kkt[todo] > 100 * tol]
 
     n_fallback = int(todo.size)

@@ -268,8 +268,10 @@ def _read_parquet(path: Path) -> pa.Table:
     path = Path(path)
     if not path.is_file():
         raise SitstandError(f"{path}: file not found")
-    try:
-        return pq.read_table(path)
+    try:  # the file's reader, not read_table's dataset scan: one chunk per row group (to_numpy
+        # without a copy) and less overhead; the same table (issue 25)
+        with pq.ParquetFile(path) as pf:
+            return pf.read()
     except _ARROW_ERRORS as exc:
         raise _unreadable(path, exc) from None
 

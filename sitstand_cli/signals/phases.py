@@ -407,9 +407,10 @@ def resample_window(time_s: np.ndarray, values: np.ndarray, t0: float | np.ndarr
     w = np.clip(w, 0.0, 1.0)
     extra = (1,) * (v.ndim - 1)
     wv = w.reshape(w.shape + extra)
-    out = v[i] * (1.0 - wv) + v[np.minimum(i + 1, t.size - 1)] * wv
+    lo, hi = v[i], v[np.minimum(i + 1, t.size - 1)]  # the neighbours, gathered once
+    out = lo * (1.0 - wv) + hi * wv
     # exact samples: avoid NaN * 0 from a NaN neighbour that has zero weight
-    out = np.where(wv == 0.0, v[i], np.where(wv == 1.0, v[np.minimum(i + 1, t.size - 1)], out))
+    out = np.where(wv == 0.0, lo, np.where(wv == 1.0, hi, out))
     out[outside] = np.nan
     return out[0] if scalar else out
 

@@ -141,7 +141,8 @@ def synergy_step(source: str) -> str:
 
 
 def _window_arrays(cols: dict[str, np.ndarray], rep: np.ndarray, prefix: str, names: list[str]) -> np.ndarray:
-    return np.stack([np.column_stack([cols[f"{prefix}{n}"][rep == r] for n in names]) for r in np.unique(rep)])
+    values = np.column_stack([cols[f"{prefix}{n}"] for n in names])  # once, then each window's rows
+    return np.stack([values[rep == r] for r in np.unique(rep)])
 
 
 # -- shared model parameters -----------------------------------------------------------------
