@@ -46,7 +46,7 @@ specs = {s.name: s for s in steps.STEPS}
 times = {}
 for name in json.loads(sys.argv[3]):
     spec = specs[name]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if name == "ingest":
         spec.run(subject, out, force=True)
     elif spec.params is None:
@@ -54,6 +54,7 @@ for name in json.loads(sys.argv[3]):
     else:
         spec.run(out, params[name], force=True)
     times[name] = time.perf_counter() - t0
+    times[name + " cpu"] = time.process_time() - c0
 print("@@RESULT@@" + json.dumps(times))
 """
 
@@ -135,11 +136,11 @@ def main() -> None:
             loads.append(load())
         print(f"subject {subject} ; baseline {args.baseline} ({base_root}) ; best of {args.rounds} rounds")
         print(f"load average (1, 5, 15 min) per round: {' | '.join(loads)}")
-        print(f"{'step':16s} {'baseline s':>10s} {'new s':>8s} {'ratio':>6s}")
+        print(f"{'step':16s} {'baseline s':>10s} {'new s':>8s} {'ratio':>6s}   {'CPU: baseline s':>15s} {'new s':>6s} {'ratio':>6s}")
         for step in (*STEPS, "total"):
-            b = sum(best["baseline"].values()) if step == "total" else best["baseline"][step]
-            n = sum(best["new"].values()) if step == "total" else best["new"][step]
-            print(f"{step:16s} {b:10.3f} {n:8.3f} {n / b:6.3f}")
+            b, n = ([sum(best[w][s + suffix] for s in STEPS) if step == "total" else best[w][step + suffix]
+                     for w in ("baseline", "new")] for suffix in ("", " cpu"))
+            print(f"{step:16s} {b[0]:10.3f} {b[1]:8.3f} {b[1] / b[0]:6.3f}   {n[0]:15.3f} {n[1]:6.3f} {n[1] / n[0]:6.3f}")
         for line in compare_tables(work / "baseline", work / "new") + compare_manifests(work / "baseline", work / "new"):
             print(line)
     finally:

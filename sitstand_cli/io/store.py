@@ -22,7 +22,7 @@ import hashlib
 import json
 import os
 import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Collection, Iterator, Mapping
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -264,14 +264,18 @@ def _sitstand_meta(path: Path, schema: pa.Schema, required: bool) -> dict[str, A
     return meta
 
 
-def _read_parquet(path: Path) -> pa.Table:
+def _read_parquet(path: Path, columns: Collection[str] | None = None) -> tuple[pa.Table, list[str]]:
+    """The table (only the file's columns named in ``columns``, when given) and the names of all
+    the file's columns."""
     path = Path(path)
     if not path.is_file():
         raise SitstandError(f"{path}: file not found")
     try:  # the file's reader, not read_table's dataset scan: one chunk per row group (to_numpy
         # without a copy) and less overhead; the same table (issue 25)
         with pq.ParquetFile(path) as pf:
-            return pf.read()
+            names = list(pf.schema_arrow.names)
+            pick = None if columns is None else [n for n in names if n in set(columns)]
+            return pf.read(columns=pick), names
     except _ARROW_ERRORS as exc:
         raise _unreadable(path, exc) from None
 
@@ -287,7 +291,7 @@ def read_meta(path: Path) -> dict[str, Any]:
 
 def read_table(path: Path) -> tuple[Any, dict[str, Any]]:
     """A Parquet file as (pandas DataFrame, sitstand metadata)."""
-    table = _read_parquet(path)
+    table, _ = _read_parquet(path)
     meta = _sitstand_meta(Path(path), table.schema, required=False)
     try:
         return table.to_pandas(), meta
@@ -295,16 +299,19 @@ def read_table(path: Path) -> tuple[Any, dict[str, Any]]:
         raise _unreadable(Path(path), exc) from None
 
 
-def read_arrays(path: Path, require: tuple[str, ...] = ()) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+def read_arrays(path: Path, require: tuple[str, ...] = (),
+                columns: Collection[str] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """A Parquet file as (column name -> numpy array, sitstand metadata), without pandas; a
     damaged file, or one without a column named in ``require`` (another table in its place), is a
-    SitstandError naming it (never a traceback)."""
-    table = _read_parquet(path)
+    SitstandError naming it (never a traceback). ``columns``: read only these (those the file
+    has; the others are absent from the result as they are from the file), e.g. a step that
+    uses 31 of the windows' 52 columns (issue 25)."""
+    table, names = _read_parquet(path, columns)
     meta = _sitstand_meta(Path(path), table.schema, required=False)
-    missing = [c for c in require if c not in table.column_names]
+    missing = [c for c in require if c not in names]
     if missing:
         raise SitstandError(f"{path}: not the table sitstand wrote there (no column {missing[0]!r}; it has "
-                            f"{', '.join(table.column_names[:6]) or 'none'}{' …' if table.num_columns > 6 else ''}); "
+                            f"{', '.join(names[:6]) or 'none'}{' …' if len(names) > 6 else ''}); "
                             f"re-run the step that writes it (--force)")
     try:
         return {n: table.column(n).to_numpy() for n in table.column_names}, meta

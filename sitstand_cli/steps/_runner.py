@@ -28,7 +28,7 @@ from __future__ import annotations
 import itertools
 import json
 import re
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Collection, Iterable, Mapping
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Any
@@ -203,8 +203,9 @@ class StepRun:
                                 f"writes it, or 'sitstand run')")
         return self.dataset / rel
 
-    def read_arrays(self, rel: str, require: tuple[str, ...] = ()) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        return read_arrays(self.path(rel), require)
+    def read_arrays(self, rel: str, require: tuple[str, ...] = (),
+                    columns: Collection[str] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        return read_arrays(self.path(rel), require, columns)
 
     def read_json(self, rel: str) -> Any:
         return json.loads(self.path(rel).read_text(encoding="utf-8"))
@@ -287,8 +288,9 @@ class DatasetFiles:
     def path(self, rel: str) -> Path:
         return self.dataset / rel
 
-    def read_arrays(self, rel: str, require: tuple[str, ...] = ()) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        return read_arrays(self.path(rel), require)
+    def read_arrays(self, rel: str, require: tuple[str, ...] = (),
+                    columns: Collection[str] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        return read_arrays(self.path(rel), require, columns)
 
     def read_json(self, rel: str) -> Any:
         return json.loads(self.path(rel).read_text(encoding="utf-8"))

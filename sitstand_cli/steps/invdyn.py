@@ -190,7 +190,11 @@ def _invdyn(run: StepRun, params: InvdynParams) -> StepResult:
     if run.is_current():
         return run.up_to_date()
     bucket = run.warnings
-    cols, fine_meta = run.read_arrays(fine)
+    # only the columns used (31 of the windows' 52: not the points, q, the recording's name; issue 25)
+    used = {"rep_id", "time", "seat_Fx", "seat_Fz", "foot_Fx", "foot_Fz",
+            *(f"{b}_{k}" for b in ("theta", "dtheta", "ddtheta") for k in "1234"),
+            *(f"emg_{m}" for m in emg_muscles(manifest))}
+    cols, fine_meta = run.read_arrays(fine, columns=used)
     if fine_meta.get("grid", "fine") != "fine":  # windows_synergy.parquet copied in its place
         raise SitstandError(f"{dataset / fine}: not the table sitstand wrote there (the windows of the "
                             f"{fine_meta.get('grid')!r} grid); re-run 'sitstand segment-phases' with --force")
@@ -271,7 +275,7 @@ def _invdyn(run: StepRun, params: InvdynParams) -> StepResult:
     tor: dict[str, list[np.ndarray]] = {}
     act: dict[str, list[np.ndarray]] = {}
     act_coarse: dict[str, list[np.ndarray]] = {}
-    ccols, _ = run.read_arrays(coarse)
+    ccols, _ = run.read_arrays(coarse, columns=("time", "rep_id"))
     grid = ccols["time"][ccols["rep_id"] == ccols["rep_id"][0]]
     for rid, j in series:
         r = results[rid]
