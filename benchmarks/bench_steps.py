@@ -8,9 +8,11 @@ alternating which goes first; the best time of each step over the rounds is repo
 ratio new / baseline and the load average. Then every Parquet table the two wrote is compared
 column by column (``identical``: the same values bit for bit, NaN where NaN; else the largest
 absolute difference) and so are the step entries of the two manifests (parameters, summaries,
-warnings; the outputs' sha256 too, which are equal when the files are byte for byte).
+warnings; the outputs' sha256 too, which are equal when the files are byte for byte; invdyn's
+differ: its outputs' metadata name the package's default muscle file by its path, which is the
+checkout's).
 
-Run (≈ 40 s with the default 2 rounds on the 2 × 150 s subject)::
+Run (≈ 1 min with the default 2 rounds on the 2 × 150 s subject)::
 
     python benchmarks/bench_steps.py --baseline 1bd8d0f --cache /tmp/h17cache
 """
@@ -55,22 +57,29 @@ for name in json.loads(sys.argv[3]):
         spec.run(out, params[name], force=True)
     times[name] = time.perf_counter() - t0
     times[name + " cpu"] = time.process_time() - c0
-print("@@RESULT@@" + json.dumps(times))
+import sitstand_cli
+print("@@RESULT@@" + json.dumps({"times": times, "code": str(Path(sitstand_cli.__file__).parent.parent)}))
 """
 
 
 def run(root: Path, subject: Path, out: Path) -> dict[str, float]:
     shutil.rmtree(out, ignore_errors=True)
     proc = subprocess.run([sys.executable, "-c", _CHILD, str(subject), str(out), json.dumps(STEPS)],
-                          capture_output=True, text=True, env=code_env(root))
+                          capture_output=True, text=True, env=code_env(root),
+                          cwd=str(out.parent))  # not a checkout: `-c` puts the cwd first on sys.path
     line = next((ln for ln in proc.stdout.splitlines() if ln.startswith("@@RESULT@@")), None)
     if proc.returncode or line is None:
         sys.exit(f"steps failed ({root}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
-    return json.loads(line[len("@@RESULT@@"):])
+    res = json.loads(line[len("@@RESULT@@"):])
+    if Path(res["code"]).resolve() != root.resolve():
+        sys.exit(f"the steps imported sitstand from {res['code']}, not {root}")
+    return res["times"]
 
 
-def compare_tables(base: Path, new: Path) -> list[str]:
-    """One line per Parquet table: identical bytes, identical values, or the largest difference."""
+def compare_tables(base: Path, new: Path, roots: tuple[Path, Path] | None = None) -> list[str]:
+    """One line per Parquet table: identical bytes, identical values, or the largest difference.
+    ``roots``: the two checkouts, whose paths the metadata may hold (invdyn's muscle file is the
+    package's own, named by its path): metadata equal once they are replaced is said so."""
     import pyarrow.parquet as pq
 
     lines = []
@@ -99,9 +108,15 @@ def compare_tables(base: Path, new: Path) -> list[str]:
                         worst, where = d, name
             elif not np.array_equal(x, y):
                 same, worst, where = False, np.inf, name
-        meta_same = a.schema.metadata == b.schema.metadata
-        lines.append(f"{rel}: " + ("identical values" if same else f"max |diff| {worst:.3g} (column {where})")
-                     + ("" if meta_same else ", metadata differs"))
+        ma, mb = (dict(t.schema.metadata or {}) for t in (a, b))
+        if ma == mb:
+            meta = ""
+        elif roots is not None and ({k: v.replace(str(roots[0]).encode(), b"<code>") for k, v in ma.items()}
+                                    == {k: v.replace(str(roots[1]).encode(), b"<code>") for k, v in mb.items()}):
+            meta = ", metadata equal but for the checkout's path"
+        else:
+            meta = ", metadata differs"
+        lines.append(f"{rel}: " + ("identical values" if same else f"max |diff| {worst:.3g} (column {where})") + meta)
     return lines
 
 
@@ -141,7 +156,8 @@ def main() -> None:
             b, n = ([sum(best[w][s + suffix] for s in STEPS) if step == "total" else best[w][step + suffix]
                      for w in ("baseline", "new")] for suffix in ("", " cpu"))
             print(f"{step:16s} {b[0]:10.3f} {b[1]:8.3f} {b[1] / b[0]:6.3f}   {n[0]:15.3f} {n[1]:6.3f} {n[1] / n[0]:6.3f}")
-        for line in compare_tables(work / "baseline", work / "new") + compare_manifests(work / "baseline", work / "new"):
+        for line in (compare_tables(work / "baseline", work / "new", (base_root, ROOT))
+                     + compare_manifests(work / "baseline", work / "new")):
             print(line)
     finally:
         shutil.rmtree(work, ignore_errors=True)

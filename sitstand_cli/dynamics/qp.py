@@ -195,37 +195,48 @@ def _line_search(y, u, g0, s1, ub):
     y = m + Eᵀμ, u = EᵀΔ (n, q); g0 = φ'(0)/2 < 0; s1 = eps ΔᵀΔ > 0; ub the upper bounds (n, q)
     (1 in the unweighted problem).
     """
-    nq = y.shape[1]
+    n, nq = y.shape
+    # the arrays are filled in place, not concatenated (issue 25: the same numbers, fewer copies)
+    b = np.empty((n, 2 * nq))
     with np.errstate(divide="ignore", invalid="ignore"):
-        b = np.concatenate([-y / u, (ub - y) / u], axis=1)
+        np.divide(-y, u, out=b[:, :nq])
+        np.divide(ub - y, u, out=b[:, nq:])
     u2 = u * u
-    change = np.concatenate([np.where(u > 0, u2, -u2), np.where(u > 0, -u2, u2)], axis=1)
+    up = u > 0
+    change = np.empty((n, 2 * nq))
+    change[:, :nq] = np.where(up, u2, -u2)
+    change[:, nq:] = np.where(up, -u2, u2)
     valid = np.isfinite(b) & (b > 0)
     b = np.where(valid, b, np.inf)
     change = np.where(valid, change, 0.0)
-    free0 = ((y > 0) & (y < ub)) | ((y == 0) & (u > 0)) | ((y == ub) & (u < 0))
+    free0 = ((y > 0) & (y < ub)) | ((y == 0) & up) | ((y == ub) & (u < 0))
     slope0 = s1 + (u2 * free0).sum(axis=1)
     order = np.argsort(b, axis=1)
     b = np.take_along_axis(b, order, axis=1)
     change = np.take_along_axis(change, order, axis=1)
-    last = np.max(np.where(np.isfinite(b), b, 0.0), axis=1)
-    b = np.where(np.isfinite(b), b, last[:, None])
+    finite = np.isfinite(b)
+    last = np.max(np.where(finite, b, 0.0), axis=1)
+    b = np.where(finite, b, last[:, None])
     # slope on the segment that starts at breakpoint k (k = -1: from 0)
-    slopes = np.concatenate([slope0[:, None], slope0[:, None] + np.cumsum(change, axis=1)], axis=1)
+    slopes = np.empty((n, 2 * nq + 1))
+    slopes[:, 0] = slope0
+    np.cumsum(change, axis=1, out=slopes[:, 1:])
+    slopes[:, 1:] += slope0[:, None]
     slopes = np.maximum(slopes, s1[:, None])
-    starts = np.concatenate([np.zeros((len(y), 1)), b], axis=1)  # (n, 2q+1)
+    starts = np.zeros((n, 2 * nq + 1))  # (n, 2q+1)
+    starts[:, 1:] = b
     lengths = np.diff(starts, axis=1)  # (n, 2q)
-    g_at = g0[:, None] + np.concatenate(
-        [np.zeros((len(y), 1)), np.cumsum(slopes[:, :-1] * lengths, axis=1)], axis=1
-    )  # g at each segment start, (n, 2q+1)
+    g_at = np.zeros((n, 2 * nq + 1))
+    np.cumsum(slopes[:, :-1] * lengths, axis=1, out=g_at[:, 1:])
+    g_at += g0[:, None]  # g at each segment start, (n, 2q+1)
     # the root lies on the last segment whose start has g < 0
     neg = g_at < 0
     k = (2 * nq) - np.argmax(neg[:, ::-1], axis=1)  # index of last negative start
-    rows = np.arange(len(y))
+    rows = np.arange(n)
     alpha = starts[rows, k] - g_at[rows, k] / slopes[rows, k]
     if k.size:
         # do not step past the next breakpoint unless the root is there
-        nxt = np.where(k < 2 * nq, np.concatenate([b, np.full((len(y), 1), np.inf)], axis=1)[rows, k], np.inf)
+        nxt = np.where(k < 2 * nq, b[rows, np.minimum(k, 2 * nq - 1)], np.inf)
         alpha = np.minimum(alpha, nxt)
     return np.where(g0 < 0, alpha, 0.0)
 
