@@ -141,8 +141,10 @@ def synergy_step(source: str) -> str:
 
 
 def _window_arrays(cols: dict[str, np.ndarray], rep: np.ndarray, prefix: str, names: list[str]) -> np.ndarray:
-    values = np.column_stack([cols[f"{prefix}{n}"] for n in names])  # once, then each window's rows
-    return np.stack([values[rep == r] for r in np.unique(rep)])
+    values = np.column_stack([cols[f"{prefix}{n}"] for n in names])  # once, then each window's rows:
+    _, counts = np.unique(rep, return_counts=True)  # by id, each in its order (a stable sort), as
+    order = np.argsort(rep, kind="stable")          # values[rep == r] for each id r
+    return np.stack(np.split(values[order], np.cumsum(counts)[:-1]))
 
 
 # -- shared model parameters -----------------------------------------------------------------
