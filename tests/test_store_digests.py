@@ -1,5 +1,5 @@
-"""The remembered digests of the files a step wrote (io/store.py, issue 25): a digest is always
-that of the file's current bytes."""
+"""The remembered digests (io/store.py, issue 25): of the files a step wrote, and of files that
+last changed well before they were hashed; a digest given back is always that of the current bytes."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def test_written_digest_is_remembered_and_is_the_files(tmp_path: Path) -> None:
     digest = written_sha256(path)
     assert digest == _digest(path)
     st = os.stat(path)
-    assert store._WRITTEN[(st.st_dev, st.st_ino)][1] == digest  # remembered…
+    assert store._DIGESTS[(st.st_dev, st.st_ino)][1] == digest  # remembered…
     assert sha256_file(path) == digest  # …and given back while the file is unchanged
 
 
@@ -55,12 +55,30 @@ def test_a_replaced_file_is_hashed_again(tmp_path: Path) -> None:
     assert sha256_file(path) == _digest(path) == hashlib.sha256(b"two").hexdigest()
 
 
-def test_a_file_sitstand_did_not_write_is_never_remembered(tmp_path: Path) -> None:
+def test_a_file_that_just_changed_is_not_remembered_by_sha256_file(tmp_path: Path) -> None:
     path = tmp_path / "d.bin"
-    path.write_bytes(b"input")
-    before = dict(store._WRITTEN)
+    path.write_bytes(b"input")  # changed a moment ago: not settled (_SETTLED_NS = 2 s)
     assert sha256_file(path) == _digest(path)
-    assert store._WRITTEN == before
+    st = os.stat(path)
+    assert (st.st_dev, st.st_ino) not in store._DIGESTS
+
+
+def test_a_settled_file_is_hashed_once_and_a_change_is_seen(tmp_path: Path, monkeypatch) -> None:
+    path = tmp_path / "s.bin"
+    path.write_bytes(b"S" * 4096)
+    _tick()
+    monkeypatch.setattr(store, "_SETTLED_NS", 10_000_000)  # settled 10 ms after its last change (test speed)
+    calls = []
+    real = store._sha256_bytes
+    monkeypatch.setattr(store, "_sha256_bytes", lambda p, chunk=1 << 20: calls.append(p) or real(p, chunk))
+    first = sha256_file(path)
+    assert sha256_file(path) == first == _digest(path) and len(calls) == 1  # the second one remembered
+    st = os.stat(path)
+    _tick()
+    with open(path, "r+b") as fh:
+        fh.write(b"T")
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))  # same size, the old mtime: the ctime shows it
+    assert sha256_file(path) == _digest(path) != first and len(calls) == 2
 
 
 def test_whole_second_times_are_not_trusted(tmp_path: Path) -> None:
@@ -69,4 +87,4 @@ def test_whole_second_times_are_not_trusted(tmp_path: Path) -> None:
     os.utime(path, ns=(1_700_000_000_000_000_000, 1_700_000_000_000_000_000))
     st = os.stat(path)  # an mtime in whole seconds, as FAT or old ext3 keep them: too coarse to trust
     assert written_sha256(path) == _digest(path)
-    assert (st.st_dev, st.st_ino) not in store._WRITTEN
+    assert (st.st_dev, st.st_ino) not in store._DIGESTS

@@ -22,6 +22,7 @@ import hashlib
 import json
 import os
 import tempfile
+import time
 from collections.abc import Collection, Iterator, Mapping
 from datetime import datetime, timezone
 from pathlib import Path
@@ -47,57 +48,80 @@ def _sha256_bytes(path: Path, chunk: int = 1 << 20) -> str:
     return digest.hexdigest()
 
 
-# -- the digests of the files this process wrote (issue 25) ----------------------------------
+# -- the digests this process computed (issue 25) --------------------------------------------
 #
 # Each step hashes the files it reads (their provenance), which the step before it wrote and
-# hashed a moment earlier: in the chain every output was hashed two to four times. The digest
-# a step computed of an output it just wrote (:func:`written_sha256`, called by ``record_step``)
-# is remembered, keyed on the file's identity (device, inode) and stamped with its size,
-# modification and status-change times in nanoseconds; :func:`sha256_file` returns it while the
-# stamp is unchanged and hashes the file otherwise. Why that is the digest of the current bytes:
-# any write to the file (through any name) sets its mtime and ctime to the current time, and
-# user space cannot set a ctime (``utime`` sets it to now); replacing the file gives another
-# inode. The one change a stamp cannot show is a rewrite of the same size within the same tick
-# of the file-system clock (a few ms) as the step's own rename of it, which the code before
-# this cache did not see either (the step hashed the file after the rename, so a change in that
-# interval went into the manifest as the step's output); a process started later has no cache
-# and compares the bytes with the manifest. Only files this process wrote and hashed are
-# remembered, and only with a stamp unchanged across the hashing; files on a file system whose
-# times are whole seconds (FAT, old ext3) are not remembered (a second is too coarse a tick).
+# hashed a moment earlier: in the chain every output was hashed two to four times, and in a
+# re-run on unchanged inputs every file twice (the reading step's inputs, the writing step's
+# outputs). A digest is remembered, keyed on the file's identity (device, inode) and stamped with
+# its size, modification and status-change times in nanoseconds, and :func:`sha256_file` returns
+# it while the stamp is unchanged (it hashes the file otherwise). Why that is the digest of the
+# current bytes: any write to the file (through any name) sets its mtime and ctime to the
+# current time of the file-system clock, and user space cannot set a ctime (``utime`` sets it to
+# now); replacing the file gives another inode. So a stamp shows every change made after the
+# clock has moved past the stamp's times. Two kinds of digest are remembered:
+#
+# * of a file this process has just written and moved into place (:func:`written_sha256`,
+#   called by ``record_step``): the one change its stamp cannot show is a rewrite of the same
+#   size within the same clock tick (a few ms) as the step's own rename of it, which the code
+#   before this cache did not see either (the step hashed the file after the rename, so a change
+#   in that interval went into the manifest as the step's output);
+# * of any other file whose mtime and ctime were both at least :data:`_SETTLED_NS` older than
+#   the moment its hashing began (a recording, a previous run's output): a later change carries
+#   a later time, so it shows.
+#
+# Both only when the stamp did not change while the file was hashed, and not on a file system
+# whose times are whole seconds (FAT, old ext3: a second is too coarse a tick). A process
+# started later has no cache and compares the bytes with the manifest.
 
-_WRITTEN: dict[tuple[int, int], tuple[tuple[int, int, int], str]] = {}
-_WRITTEN_MAX = 4096  # entries kept (a batch of many subjects in one process)
+_DIGESTS: dict[tuple[int, int], tuple[tuple[int, int, int], str]] = {}
+_DIGESTS_MAX = 4096  # entries kept (a batch of many subjects in one process)
+#: How long before its hashing a file not written by this process must have last changed for its
+#: digest to be remembered, ns: far beyond the file-system clock's tick (≤ 10 ms on Linux).
+_SETTLED_NS = 2_000_000_000
 
 
 def _stamp(st: os.stat_result) -> tuple[tuple[int, int], tuple[int, int, int]]:
     return (st.st_dev, st.st_ino), (st.st_size, st.st_mtime_ns, st.st_ctime_ns)
 
 
-def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
-    """Hex sha256 of a file's bytes (remembered for a file this process wrote and hashed with
-    :func:`written_sha256` and that has not changed since; see above)."""
+def _hash_and_remember(path: Path, chunk: int, before: os.stat_result, settled_before_ns: int | None) -> str:
+    """Hash ``path`` (stat'ed as ``before``); remember the digest when the stamp is unchanged after
+    the hashing, its times are not whole seconds and (``settled_before_ns`` given) both are older."""
+    digest = _sha256_bytes(path, chunk)
+    key, stamp = _stamp(before)
     try:
-        key, stamp = _stamp(os.stat(path))
+        after = _stamp(os.stat(path))
+    except OSError:
+        return digest
+    fine = stamp[1] % 1_000_000_000 and stamp[2] % 1_000_000_000
+    settled = settled_before_ns is None or max(stamp[1], stamp[2]) < settled_before_ns
+    if after == (key, stamp) and fine and settled:
+        _DIGESTS.pop(key, None)
+        _DIGESTS[key] = (stamp, digest)
+        while len(_DIGESTS) > _DIGESTS_MAX:
+            del _DIGESTS[next(iter(_DIGESTS))]  # the oldest
+    return digest
+
+
+def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
+    """Hex sha256 of a file's bytes (remembered while the file is unchanged; see above)."""
+    started = time.time_ns()
+    try:
+        before = os.stat(path)
     except OSError:
         return _sha256_bytes(path, chunk)  # open() says what is wrong
-    found = _WRITTEN.get(key)
+    key, stamp = _stamp(before)
+    found = _DIGESTS.get(key)
     if found is not None and found[0] == stamp:
         return found[1]
-    return _sha256_bytes(path, chunk)
+    return _hash_and_remember(path, chunk, before, started - _SETTLED_NS)
 
 
 def written_sha256(path: Path) -> str:
     """Hex sha256 of a file this process has just written (a step's output, in place), remembered
     for :func:`sha256_file` while its stamp stays unchanged."""
-    before = os.stat(path)
-    digest = _sha256_bytes(path)
-    key, stamp = _stamp(os.stat(path))
-    if _stamp(before) == (key, stamp) and stamp[1] % 1_000_000_000 and stamp[2] % 1_000_000_000:
-        _WRITTEN.pop(key, None)
-        _WRITTEN[key] = (stamp, digest)
-        while len(_WRITTEN) > _WRITTEN_MAX:
-            del _WRITTEN[next(iter(_WRITTEN))]  # the oldest
-    return digest
+    return _hash_and_remember(path, 1 << 20, os.stat(path), None)
 
 
 def sha256_json(obj: Any) -> str:
