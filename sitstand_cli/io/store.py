@@ -22,7 +22,8 @@ import hashlib
 import json
 import os
 import tempfile
-from collections.abc import Iterator, Mapping
+import time
+from collections.abc import Collection, Iterator, Mapping
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -39,13 +40,88 @@ MANIFEST = "manifest.json"
 FORMAT_VERSION = 1
 
 
-def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
-    """Hex sha256 of a file's bytes."""
+def _sha256_bytes(path: Path, chunk: int = 1 << 20) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as fh:
         while block := fh.read(chunk):
             digest.update(block)
     return digest.hexdigest()
+
+
+# -- the digests this process computed (issue 25) --------------------------------------------
+#
+# Each step hashes the files it reads (their provenance), which the step before it wrote and
+# hashed a moment earlier: in the chain every output was hashed two to four times, and in a
+# re-run on unchanged inputs every file twice (the reading step's inputs, the writing step's
+# outputs). A digest is remembered, keyed on the file's identity (device, inode) and stamped with
+# its size, modification and status-change times in nanoseconds, and :func:`sha256_file` returns
+# it while the stamp is unchanged (it hashes the file otherwise). Why that is the digest of the
+# current bytes: any write to the file (through any name) sets its mtime and ctime to the
+# current time of the file-system clock, and user space cannot set a ctime (``utime`` sets it to
+# now); replacing the file gives another inode. So a stamp shows every change made after the
+# clock has moved past the stamp's times. Two kinds of digest are remembered:
+#
+# * of a file this process has just written and moved into place (:func:`written_sha256`,
+#   called by ``record_step``): the one change its stamp cannot show is a rewrite of the same
+#   size within the same clock tick (a few ms) as the step's own rename of it, which the code
+#   before this cache did not see either (the step hashed the file after the rename, so a change
+#   in that interval went into the manifest as the step's output);
+# * of any other file whose mtime and ctime were both at least :data:`_SETTLED_NS` older than
+#   the moment its hashing began (a recording, a previous run's output): a later change carries
+#   a later time, so it shows.
+#
+# Both only when the stamp did not change while the file was hashed, and not on a file system
+# whose times are whole seconds (FAT, old ext3: a second is too coarse a tick). A process
+# started later has no cache and compares the bytes with the manifest.
+
+_DIGESTS: dict[tuple[int, int], tuple[tuple[int, int, int], str]] = {}
+_DIGESTS_MAX = 4096  # entries kept (a batch of many subjects in one process)
+#: How long before its hashing a file not written by this process must have last changed for its
+#: digest to be remembered, ns: far beyond the file-system clock's tick (≤ 10 ms on Linux).
+_SETTLED_NS = 2_000_000_000
+
+
+def _stamp(st: os.stat_result) -> tuple[tuple[int, int], tuple[int, int, int]]:
+    return (st.st_dev, st.st_ino), (st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+
+def _hash_and_remember(path: Path, chunk: int, before: os.stat_result, settled_before_ns: int | None) -> str:
+    """Hash ``path`` (stat'ed as ``before``); remember the digest when the stamp is unchanged after
+    the hashing, its times are not whole seconds and (``settled_before_ns`` given) both are older."""
+    digest = _sha256_bytes(path, chunk)
+    key, stamp = _stamp(before)
+    try:
+        after = _stamp(os.stat(path))
+    except OSError:
+        return digest
+    fine = stamp[1] % 1_000_000_000 and stamp[2] % 1_000_000_000
+    settled = settled_before_ns is None or max(stamp[1], stamp[2]) < settled_before_ns
+    if after == (key, stamp) and fine and settled:
+        _DIGESTS.pop(key, None)
+        _DIGESTS[key] = (stamp, digest)
+        while len(_DIGESTS) > _DIGESTS_MAX:
+            del _DIGESTS[next(iter(_DIGESTS))]  # the oldest
+    return digest
+
+
+def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
+    """Hex sha256 of a file's bytes (remembered while the file is unchanged; see above)."""
+    started = time.time_ns()
+    try:
+        before = os.stat(path)
+    except OSError:
+        return _sha256_bytes(path, chunk)  # open() says what is wrong
+    key, stamp = _stamp(before)
+    found = _DIGESTS.get(key)
+    if found is not None and found[0] == stamp:
+        return found[1]
+    return _hash_and_remember(path, chunk, before, started - _SETTLED_NS)
+
+
+def written_sha256(path: Path) -> str:
+    """Hex sha256 of a file this process has just written (a step's output, in place), remembered
+    for :func:`sha256_file` while its stamp stays unchanged."""
+    return _hash_and_remember(path, 1 << 20, os.stat(path), None)
 
 
 def sha256_json(obj: Any) -> str:
@@ -212,12 +288,18 @@ def _sitstand_meta(path: Path, schema: pa.Schema, required: bool) -> dict[str, A
     return meta
 
 
-def _read_parquet(path: Path) -> pa.Table:
+def _read_parquet(path: Path, columns: Collection[str] | None = None) -> tuple[pa.Table, list[str]]:
+    """The table (only the file's columns named in ``columns``, when given) and the names of all
+    the file's columns."""
     path = Path(path)
     if not path.is_file():
         raise SitstandError(f"{path}: file not found")
-    try:
-        return pq.read_table(path)
+    try:  # the file's reader, not read_table's dataset scan: one chunk per row group (to_numpy
+        # without a copy) and less overhead; the same table (issue 25)
+        with pq.ParquetFile(path) as pf:
+            names = list(pf.schema_arrow.names)
+            pick = None if columns is None else [n for n in names if n in set(columns)]
+            return pf.read(columns=pick), names
     except _ARROW_ERRORS as exc:
         raise _unreadable(path, exc) from None
 
@@ -233,7 +315,7 @@ def read_meta(path: Path) -> dict[str, Any]:
 
 def read_table(path: Path) -> tuple[Any, dict[str, Any]]:
     """A Parquet file as (pandas DataFrame, sitstand metadata)."""
-    table = _read_parquet(path)
+    table, _ = _read_parquet(path)
     meta = _sitstand_meta(Path(path), table.schema, required=False)
     try:
         return table.to_pandas(), meta
@@ -241,16 +323,19 @@ def read_table(path: Path) -> tuple[Any, dict[str, Any]]:
         raise _unreadable(Path(path), exc) from None
 
 
-def read_arrays(path: Path, require: tuple[str, ...] = ()) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+def read_arrays(path: Path, require: tuple[str, ...] = (),
+                columns: Collection[str] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """A Parquet file as (column name -> numpy array, sitstand metadata), without pandas; a
     damaged file, or one without a column named in ``require`` (another table in its place), is a
-    SitstandError naming it (never a traceback)."""
-    table = _read_parquet(path)
+    SitstandError naming it (never a traceback). ``columns``: read only these (those the file
+    has; the others are absent from the result as they are from the file), e.g. a step that
+    uses 31 of the windows' 52 columns (issue 25)."""
+    table, names = _read_parquet(path, columns)
     meta = _sitstand_meta(Path(path), table.schema, required=False)
-    missing = [c for c in require if c not in table.column_names]
+    missing = [c for c in require if c not in names]
     if missing:
         raise SitstandError(f"{path}: not the table sitstand wrote there (no column {missing[0]!r}; it has "
-                            f"{', '.join(table.column_names[:6]) or 'none'}{' …' if table.num_columns > 6 else ''}); "
+                            f"{', '.join(names[:6]) or 'none'}{' …' if len(names) > 6 else ''}); "
                             f"re-run the step that writes it (--force)")
     try:
         return {n: table.column(n).to_numpy() for n in table.column_names}, meta
@@ -362,8 +447,9 @@ def save_manifest(dataset: Path, manifest: Mapping[str, Any]) -> None:
 
 
 def hash_outputs(dataset: Path, outputs: list[str]) -> dict[str, str]:
-    """sha256 of output files given relative to the dataset folder."""
-    return {rel: sha256_file(Path(dataset) / rel) for rel in outputs}
+    """sha256 of output files given relative to the dataset folder (files this process has just
+    written: their digests are remembered, :func:`written_sha256`)."""
+    return {rel: written_sha256(Path(dataset) / rel) for rel in outputs}
 
 
 def record_step(dataset: Path, manifest: dict[str, Any], step: str, parameters: Mapping[str, Any],
