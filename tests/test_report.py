@@ -561,3 +561,34 @@ def test_a_pool_started_ahead_is_used_and_left_running(tmp_path, full_report):
     assert [p.name for p in res2.figures] == [p.name for p in res1.figures]
     for a, b in zip(res1.figures, res2.figures):
         assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_adaptive_sweep_shows_the_bounded_tests(tmp_path):
+    """A selection from an adaptive rank sweep (issue 25, docs/synergies.md "The rank sweep"): the
+    fit-vs-N section says where the sweep stopped (escaped), gives the ANOVA as bounds and each
+    Tukey p as the interval p_min…p, and marks a step whose interval straddles α as open."""
+    ds = make_dataset(tmp_path, steps=("extract-synergies:emg",))
+    path = ds / "synergies" / "emg" / "selection.json"
+    doc = json.loads(path.read_text())
+    sel = doc["selection"]
+    ns = list(range(1, 7))                                   # the ranks factorised: N = 1..6 of 13
+    sel["summary"] = [s for s in sel["summary"] if s["n"] in ns]
+    p_max = [2e-6, 4e-4, 0.031, 0.41, 0.08]                  # the largest p the missing ranks allow
+    p_min = [1e-6, 2e-4, 0.012, 0.36, 0.02]                  # the smallest; step 5→6 straddles 0.05
+    sel["tukey"] = [t | {"p": a, "p_min": b} for t, a, b in zip(sel["tukey"], p_max, p_min)]
+    sel["anova"] = {"F": 250.5, "p": 1e-20, "bounds": True}
+    stop = f"stopped after N = 6: the anova rule over N = 1..13 chooses N = 4 {XSS}"
+    sel["sweep"] = {"mode": "adaptive", "ranks": ns, "n_max": 13, "stop": stop}
+    path.write_text(json.dumps(doc))
+    res = build_report(ds, tmp_path / "r" / "report.html", timestamp=STAMP)
+    text = res.html.read_text(encoding="utf-8")
+    assert "<script" not in text.lower()
+    assert "Adaptive rank sweep: stopped after N = 6" in text and "&lt;script&gt;alert(1)&lt;/script&gt;" in text
+    assert "One-way ANOVA over N = 1…13: F ≥ 250.5, p ≤ 1e-20." in text
+    assert "<td>0.012…0.031</td><td>significant</td>" in text
+    assert "<td>0.36…0.41</td><td>n.s.</td>" in text
+    assert "<td>0.02…0.08</td><td>open</td>" in text
+    summary = json.loads(res.summary.read_text())
+    emg = summary["synergy_count"]["emg"]
+    assert emg["sweep"] == sel["sweep"] and emg["anova"] == {"F": 250.5, "p": 1e-20, "bounds": True}
+    assert [f["n"] for f in emg["fit"]] == ns
