@@ -47,7 +47,11 @@ the ratio new / baseline. The baseline is a git worktree of REV under ``--cache`
 warm like an installed package's); its processes import it through ``PYTHONPATH``. Before
 timing, each version's numba kernels are loaded once by an untimed warm-up process (the chain on
 a 2 × 20 s subject), so neither side pays a compile. ``--no-baseline`` measures the new code only.
-With ``--dask`` the batch is also run on a Dask ``LocalCluster`` of 2 single-threaded workers.
+With ``--dask`` the batch is also run on a Dask ``LocalCluster`` of 2 single-threaded workers
+(its time counted from the cluster's start, against the ``workers=2`` process's wall time);
+``--batch-repeats N`` runs the ``workers=2`` and Dask batches N times, interleaved, and compares
+the fastest of each; ``--no-workers1`` skips the (long) ``workers=1`` batch. Each batch prints its
+steps' mean times over the subjects, to compare where the time goes.
 
     /work/venv/bin/python benchmarks/bench_chain.py            # the issue's measurement
     /work/venv/bin/python benchmarks/bench_chain.py --skip-batch   # baseline vs new, one subject
@@ -230,6 +234,10 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=1,
                     help="single-subject runs per version, interleaved; the fastest (sum of steps) is kept")
     ap.add_argument("--dask", action="store_true", help="also run the batch on a Dask LocalCluster of 2 workers")
+    ap.add_argument("--no-workers1", action="store_true",
+                    help="skip the workers=1 batch (e.g. to compare only workers=2 with --dask)")
+    ap.add_argument("--batch-repeats", type=int, default=1,
+                    help="runs of the workers=2 (and --dask) batch, interleaved; the fastest of each is compared")
     ap.add_argument("--thread-baseline", action="store_true",
                     help="also run the batch in one process with all cores as threads (the old workers=1)")
     args = ap.parse_args()
@@ -296,29 +304,45 @@ def main() -> None:
         if not args.skip_batch:
             subjects = copies(subject, cache / "data" / f"batch_{subject.parent.name}", n_subj)
             print(f"\n3. batch of {n_subj} subjects, new code (copies of the same subject: identical data)")
-            times = {}
-            for w in (1, 2):
-                print(f"   workers={w} …   load {load()}", flush=True)
-                rb = child("batch", subjects, runs / f"batch_w{w}", workers=w)
-                times[w] = rb["wall_s"]
-                per = [sum(x["elapsed_s"].values()) for x in rb["outcomes"]]
-                peak = max(rb["maxrss_self_kib"], rb["maxrss_children_kib"]) * 1024
-                print(f"   workers={w}: {rb['wall_s']:7.1f} s wall ({rb['wall_s'] / n_subj:.1f} s/subject); "
-                      f"per-subject chain {min(per):.1f}–{max(per):.1f} s; peak RSS of a process {peak / 2**20:.0f} MiB")
-            ratio = times[1] / times[2]
-            print(f"   speed-up workers=2 vs 1: {ratio:.2f}×   (goal ≥ 1.8×: {'MET' if ratio >= 1.8 else 'NOT MET'})")
-            if args.dask:
-                print(f"   Dask LocalCluster, 2 workers × 1 thread …   load {load()}", flush=True)
-                rd = child("dask", subjects, runs / "batch_dask", workers=2)
-                rel = rd["run_s"] / times[2]
-                print(f"   dask: {rd['wall_s']:7.1f} s process wall, {rd['run_s']:.1f} s after the cluster started "
-                      f"until the last subject; {rel:.2f}× the workers=2 wall time (goal ≤ 1.10: "
-                      f"{'MET' if rel <= 1.10 else 'NOT MET'})")
+            times: dict[str, list[float]] = {}
+            kinds = ([] if args.no_workers1 else ["workers=1"]) + ["workers=2"] + (["dask"] if args.dask else [])
+            for rep in range(args.batch_repeats):  # the batches interleaved: workers=2, dask, workers=2, dask …
+                for kind in kinds:
+                    if kind == "workers=1" and rep:  # the long one runs once
+                        continue
+                    print(f"   {kind} …   load {load()}", flush=True)
+                    if kind == "dask":
+                        rb = child("dask", subjects, runs / f"batch_dask_{rep}", workers=2)
+                        t = rb["run_s"]  # after the cluster started
+                    else:
+                        w = int(kind.split("=")[1])
+                        rb = child("batch", subjects, runs / f"batch_w{w}_{rep}", workers=w)
+                        t = rb["wall_s"]
+                    times.setdefault(kind, []).append(t)
+                    per = [sum(x["elapsed_s"].values()) for x in rb["outcomes"]]
+                    peak = max(rb["maxrss_self_kib"], rb["maxrss_children_kib"]) * 1024
+                    what = "after the cluster started until the last subject" if kind == "dask" else "wall"
+                    print(f"   {kind}: {t:7.1f} s {what} ({t / n_subj:.1f} s/subject); per-subject chain "
+                          f"{min(per):.1f}–{max(per):.1f} s; CPU {rb['cpu_self_s'] + rb['cpu_children_s']:.0f} s; "
+                          f"peak RSS of a process {peak / 2**20:.0f} MiB   "
+                          f"load {load()}", flush=True)
+                    print("      mean step times: " + ", ".join(
+                        f"{step} {sum(x['elapsed_s'].get(step, 0.0) for x in rb['outcomes']) / n_subj:.2f}"
+                        for step in rb["outcomes"][0]["elapsed_s"]), flush=True)
+            best = {k: min(v) for k, v in times.items()}
+            if "workers=1" in best:
+                ratio = best["workers=1"] / best["workers=2"]
+                print(f"   speed-up workers=2 vs 1: {ratio:.2f}×   (goal ≥ 1.8×: {'MET' if ratio >= 1.8 else 'NOT MET'})")
+            if "dask" in best:
+                rels = [d / w for d, w in zip(times["dask"], times["workers=2"])]
+                rel = best["dask"] / best["workers=2"]
+                print(f"   dask / workers=2: {rel:.2f}× (fastest of each; pairwise "
+                      f"{', '.join(f'{r:.2f}' for r in rels)})   (goal ≤ 1.10: {'MET' if rel <= 1.10 else 'NOT MET'})")
             if args.thread_baseline:
                 print(f"   one process, {os.cpu_count()} threads …   load {load()}", flush=True)
                 rt = child("threads", subjects, runs / "batch_threads")
-                print(f"   one process, threads: {rt['wall_s']:7.1f} s wall; workers=2 is {rt['wall_s'] / times[2]:.2f}× "
-                      f"faster than that")
+                print(f"   one process, threads: {rt['wall_s']:7.1f} s wall; workers=2 is "
+                      f"{rt['wall_s'] / best['workers=2']:.2f}× faster than that")
     finally:
         shutil.rmtree(runs, ignore_errors=True)
     print(f"\nload average at the end: {load()}")

@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import threading
 import time
 import traceback
 import warnings
@@ -399,7 +400,7 @@ def _subject_task(args: tuple[str, str, dict[str, Any], Any]) -> dict[str, Any]:
         event = lambda s, st, status, el: queue.put((s, st, status, el))  # noqa: E731
     options = ChainOptions(**opts)
     threads = _dask_worker_threads()
-    with _threads(threads) if threads else contextlib.nullcontext():
+    with _threads(threads) if threads else contextlib.nullcontext(), _dask_profiler_paused():
         return asdict(run_subject(Path(subject), Path(out), options, event))
 
 
@@ -415,6 +416,89 @@ def _dask_worker_threads() -> int | None:
         return None
     n = getattr(getattr(worker, "state", None), "nthreads", None) or getattr(worker, "nthreads", None)
     return int(n) if n else None
+
+
+#: Per Dask worker in this process (``id``): the sitstand subjects running on it, and whether
+#: :func:`_dask_profiler_paused` stopped its profiler.
+_PAUSE_LOCK = threading.Lock()
+_PAUSED: dict[int, dict[str, Any]] = {}
+
+
+@contextlib.contextmanager
+def _dask_profiler_paused(timeout_s: float = 2.0) -> Iterator[None]:
+    """Stop the Dask worker's statistical profiler while a subject runs on it; restart it once no
+    subject runs there. Nothing when not on a Dask worker or when its profiler is off
+    (``distributed.worker.profile.enabled``).
+
+    The profiler (on by default) samples the stack of every task thread every 10 ms
+    (``distributed.worker.profile.interval``) on the worker's event loop, which takes the GIL
+    from the task each time and walks its deep stack twice: measured on the bench subject in a
+    2 × 1-thread ``LocalCluster``, 59–62 s of CPU per subject with it against 51 s without it and
+    51–54 s in a ``--workers 2`` process (docs/batch.md). Stop and start run on the worker's event
+    loop (tornado's callbacks are not thread-safe), in order; the stop is waited for (at most
+    ``timeout_s``) so that the chain starts unsampled."""
+    found = _dask_profile_callback()
+    if found is None:
+        yield
+        return
+    worker, callback = found
+    with _PAUSE_LOCK:
+        state = _PAUSED.setdefault(id(worker), {"tasks": 0, "stopped": False})
+        state["tasks"] += 1
+
+    def pause() -> None:
+        with _PAUSE_LOCK:
+            if state["tasks"] and callback.is_running():
+                callback.stop()
+                state["stopped"] = True
+
+    def resume() -> None:
+        with _PAUSE_LOCK:
+            if not state["tasks"] and state["stopped"]:
+                state["stopped"] = False
+                callback.start()
+
+    try:
+        _on_loop(worker, pause, timeout_s)
+        yield
+    finally:
+        with _PAUSE_LOCK:
+            state["tasks"] -= 1
+            last = not state["tasks"]
+        if last:
+            _on_loop(worker, resume, timeout_s)
+
+
+def _dask_profile_callback() -> tuple[Any, Any] | None:
+    """The Dask worker running this task and its profiler's periodic callback, or None."""
+    if "distributed" not in sys.modules:
+        return None
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+        callback = getattr(worker, "periodic_callbacks", {}).get("profile")
+    except Exception:  # noqa: BLE001 - not inside a Dask task, or a worker of another shape
+        return None
+    return (worker, callback) if callback is not None else None
+
+
+def _on_loop(worker: Any, fn: Callable[[], None], timeout_s: float) -> None:
+    """``fn()`` called on ``worker``'s event loop; waits for it at most ``timeout_s`` (a busy or
+    closing loop then runs it later, or never)."""
+    done = threading.Event()
+
+    def call() -> None:
+        try:
+            fn()
+        finally:
+            done.set()
+
+    try:
+        worker.loop.add_callback(call)
+    except Exception:  # noqa: BLE001 - a closed loop: nothing to pause
+        return
+    done.wait(timeout_s)
 
 
 def run_batch(subjects: list[Path], out_dir: Path, options: ChainOptions | None = None, *,
