@@ -393,7 +393,8 @@ def _threads(threads: int) -> Iterator[None]:
 def _subject_task(args: tuple[str, str, dict[str, Any], Any]) -> dict[str, Any]:
     """Picklable worker entry point: returns the outcome as a dict. On a Dask worker the subject
     runs on the worker's threads (its ``nthreads``, e.g. 1), as in a process pool, not on all the
-    machine's cores in every worker (issue 25: 2 workers × 2 threads on 2 cores were 16 % slower)."""
+    machine's cores in every worker (issue 25: 2 workers × 2 threads on 2 cores were 16 % slower),
+    with the worker's statistical profiler paused (:func:`_dask_profiler_paused`)."""
     subject, out, opts, queue = args
     event = None
     if queue is not None:
