@@ -78,8 +78,9 @@ def test_a_second_burst_is_taken_up_by_the_other_synergies_weights() -> None:
 
 def test_drive_is_continuous_in_the_data() -> None:
     """Inputs perturbed by 1e-12 (relative) move the drive's trapezoids and weights by < 5e-5
-    (measured 6e-6: the stopping tolerance, 1e-10; the row-by-row point-sampled fit moved by 0.012
-    for a 1e-15 change of C, docs/synergies.md)."""
+    (measured 5e-9 at the stopping tolerance ftol 1e-8, 6e-6 at 1e-10; up to 9e-6 at either over
+    8 seeds of this planted set: where the optimiser stops in the flat valley; the row-by-row
+    point-sampled fit moved by 0.012 for a 1e-15 change of C, docs/synergies.md)."""
     rng = np.random.default_rng(11)
     W, p, S = _planted(rng, bins=False)
     C = 0.5 * S

@@ -280,7 +280,7 @@ class TrapezoidDrive:
 
 
 def fit_trapezoid_drive(M_s: np.ndarray, start: TrapezoidFit, time: np.ndarray, *, tol: float = 1e-10,
-                        max_nfev: int = 2000) -> TrapezoidDrive:
+                        ftol: float = 1e-8, max_nfev: int = 2000) -> TrapezoidDrive:
     """Fit n synergies whose activations are trapezoids to the weighted matrix M_s (m, t) by least
     squares: min over W_s ≥ 0 and the breakpoints of ‖M_s − W_s T‖², T (n, t) the trapezoids.
 
@@ -289,13 +289,17 @@ def fit_trapezoid_drive(M_s: np.ndarray, start: TrapezoidFit, time: np.ndarray, 
     alone is lost; here another synergy's weights take it up). Variable projection: for given
     breakpoints W_s is the non-negative least-squares solution (and carries the heights), the
     breakpoints are found by ``least_squares`` (TRF with ``lsmr``, the nested fractions of
-    :func:`fit_trapezoids` in [0, 1], tolerances ``tol``) with Kaufman's Jacobian (each muscle's
-    derivative at fixed W_s projected off the span of its active synergies; its gradient is the
-    exact one at the optimal W_s). Each sample is
-    compared with the trapezoid's mean over the sample's interval (an exact integral), which is
-    continuously differentiable in the breakpoints — a point-sampled step jumps as its edge crosses
-    a sample, which made the row-by-row fit discontinuous in C. ``start``: the row-by-row
-    trapezoids of the factorisation's C (the starting breakpoints).
+    :func:`fit_trapezoids` in [0, 1], tolerances ``xtol = gtol = tol`` and ``ftol``) with
+    Kaufman's Jacobian (each muscle's derivative at fixed W_s projected off the span of its active
+    synergies; its gradient is the exact one at the optimal W_s). Each sample is compared with
+    the trapezoid's mean over the sample's interval (an exact integral), which is continuously
+    differentiable in the breakpoints — a point-sampled step jumps as its edge crosses a sample,
+    which made the row-by-row fit discontinuous in C. ``start``: the row-by-row trapezoids of the
+    factorisation's C (the starting breakpoints). ``ftol`` 1e-8 (the relative
+    fall of the SSE per step): on recorded data the fit crawls along a flat valley, and ftol 1e-10
+    took up to 10× longer for a weighted R² within 2e-7 and breakpoints within 1.4e-3 s — no
+    further than the 1e-10 fit itself stopped from the converged optimum; ``tol`` stays 1e-10, so
+    exact data are still fitted exactly (docs/synergies.md, *The drive's stopping tolerance*).
     """
     M_s = np.asarray(M_s, float)
     t = np.asarray(time, float)
@@ -340,7 +344,7 @@ def fit_trapezoid_drive(M_s: np.ndarray, start: TrapezoidFit, time: np.ndarray, 
 
     sol = optimize.least_squares(lambda x: evaluate(x)["R"].ravel(), np.clip(q0, 0.0, 1.0).ravel(),
                                  jac=jac, bounds=(0.0, 1.0), method="trf", tr_solver="lsmr",
-                                 xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev)
+                                 xtol=tol, ftol=ftol, gtol=tol, max_nfev=max_nfev)
     state = evaluate(sol.x)
     Ws, (a, b, c, d) = state["Ws"].copy(), state["breaks"]
     height = np.linalg.norm(Ws, axis=0)
