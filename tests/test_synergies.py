@@ -426,3 +426,21 @@ def test_neighbour_tukey_kramer_equals_scipy_tukey_hsd() -> None:
         assert ours["p"][i] == pytest.approx(ref.pvalue[i + 1, i], rel=1e-6, abs=1e-12)
         assert ours["ci_low"][i] == pytest.approx(ci.low[i + 1, i], rel=1e-6)
         assert ours["ci_high"][i] == pytest.approx(ci.high[i + 1, i], rel=1e-6)
+
+
+@pytest.mark.parametrize("k, dof", [(2, 4), (3, 10), (6, 30), (8, 113), (13, 585), (20, 3000)])
+def test_studentized_range_quadrature_equals_scipy(k: int, dof: int) -> None:
+    """The count rule's fixed-node studentized range (issue 25: all q at once instead of scipy's
+    adaptive integral per q) against scipy's sf and ppf, from p ≈ 1 down to p below scipy's floor."""
+    from scipy import stats
+
+    from sitstand_cli.synergies.count import _studentized_range_ppf, studentized_range_sf
+
+    q = np.array([0.0, 0.2, 0.7, 1.5, 2.5, 3.5, 4.5, 6.0, 8.0, 12.0, 40.0])
+    ours = studentized_range_sf(q, k, dof)
+    ref = stats.studentized_range.sf(q, k, dof)
+    np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-10)
+    assert ours[0] == pytest.approx(1.0, abs=1e-12)
+    assert np.all(np.diff(ours) <= 1e-15)  # non-increasing in q
+    assert _studentized_range_ppf(0.95, k, dof) == pytest.approx(stats.studentized_range.ppf(0.95, k, dof), rel=1e-10)
+    assert studentized_range_sf(np.array([[1.0, 2.0]]), k, dof).shape == (1, 2)

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy import stats
+from scipy import optimize, special, stats
 
 from sitstand_cli.errors import SitstandError, check_option
 from sitstand_cli.synergies._common import MEASURES, RULES, _warn, check_threshold
@@ -91,12 +91,68 @@ def linear_fit_count(curve: Sequence[float], mse_min: float = 1e-4) -> tuple[int
     return n_max - 1, mse
 
 
+#: Gauss–Legendre nodes of :func:`studentized_range_sf`: z (the inner integral over [−9, 9]) and log s
+#: (the outer one; more where the dof are few and the distribution of s is wide). Measured against
+#: an integration with 2× the nodes and against scipy: |Δp| ≤ 3e-13 for k = 2..20, dof ≥ 4.
+_SR_Z_NODES, _SR_S_NODES, _SR_S_NODES_FEW_DOF = 128, 48, 96
+
+#: Below this many degrees of freedom :func:`studentized_range_sf` is scipy's (heavy tails of s).
+_SR_MIN_DOF = 4
+
+
+@functools.lru_cache(maxsize=8)
+def _legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.polynomial.legendre.leggauss(n)
+
+
+def studentized_range_sf(q, k: int, dof: float) -> np.ndarray:
+    """P(Q > q) of the studentized range of k means with ``dof`` degrees of freedom, for an array
+    of q ≥ 0: the double integral of ``scipy.stats.studentized_range.sf`` by fixed Gauss–Legendre
+    rules, all q at once (scipy integrates each q adaptively: ~15 ms per value, the count rule's
+    largest cost outside the NMF). With s = S/σ (density of √(χ²_dof/dof)) and Φ, φ the normal
+    cdf and pdf: P(Q > q) = ∫ g(s) k ∫ φ(z) [Φ(z)^(k−1) − (Φ(z) − Φ(z − q s))^(k−1)] dz ds, the outer
+    integral over log s between the 1e-16 and 1 − 1e-16 quantiles, the inner over z ∈ [−9, 9]
+    (φ < 1e-18 outside). Agrees with scipy to ~1e-13 (scipy's own floor: it returns 1.4e-13
+    for p that are smaller; tests/test_synergies.py); dof < 4: scipy's."""
+    q = np.asarray(q, dtype=float)
+    if dof < _SR_MIN_DOF:
+        return np.asarray(stats.studentized_range.sf(q, k, dof), dtype=float)
+    qs = q.reshape(-1)
+    s_lo = np.sqrt(2.0 * special.gammaincinv(dof / 2.0, 1e-16) / dof)
+    s_hi = np.sqrt(2.0 * special.gammainccinv(dof / 2.0, 1e-16) / dof)
+    x, w = _legendre(_SR_S_NODES if dof >= 30 else _SR_S_NODES_FEW_DOF)
+    lo, hi = np.log(s_lo), np.log(s_hi)
+    t = 0.5 * (hi - lo) * x + 0.5 * (hi + lo)
+    s = np.exp(t)
+    # density of s in log s (the Jacobian s included), times the weights
+    log_g = (0.5 * dof * np.log(dof) - special.gammaln(0.5 * dof) - (0.5 * dof - 1.0) * np.log(2.0)
+             + dof * t - 0.5 * dof * s * s)
+    gw = np.exp(log_g) * (0.5 * (hi - lo) * w)
+    xz, wz = _legendre(_SR_Z_NODES)
+    z = 9.0 * xz
+    cdf_z = special.ndtr(z)
+    inner_w = k * 9.0 * wz * np.exp(-0.5 * z * z) / np.sqrt(2.0 * np.pi)
+    diff = cdf_z - special.ndtr(z - (qs[:, None] * s[None, :])[:, :, None])     # (q, s, z)
+    tail = cdf_z ** (k - 1) - diff ** (k - 1)
+    return np.clip((tail @ inner_w) @ gw, 0.0, 1.0).reshape(q.shape)
+
+
 @functools.lru_cache(maxsize=64)
 def _studentized_range_ppf(q: float, k: int, dof: float) -> float:
-    """``scipy.stats.studentized_range.ppf`` (a root search over numerical double integrals,
-    ~0.2 s), remembered: the chain's three synergy analyses have the same repetitions and N range,
-    so the same (q, k, dof)."""
-    return float(stats.studentized_range.ppf(q, k, dof))
+    """The q-quantile of the studentized range: the root of 1 − :func:`studentized_range_sf` = q
+    (``brentq`` to 1e-13 in the quantile; scipy's ppf is the same root search over its adaptive
+    integrals, ~0.2 s), remembered: the chain's three synergy analyses have the same
+    repetitions and N range, so the same (q, k, dof)."""
+    if dof < _SR_MIN_DOF:
+        return float(stats.studentized_range.ppf(q, k, dof))
+
+    def excess(x: float) -> float:
+        return float(studentized_range_sf(np.array([x]), k, dof)[0]) - (1.0 - q)
+
+    hi = 8.0
+    while excess(hi) > 0.0:
+        hi *= 2.0
+    return float(optimize.brentq(excess, 0.0, hi, xtol=1e-13, rtol=1e-14))
 
 
 def tukey_kramer_neighbours(groups: Sequence[np.ndarray], alpha: float = 0.05) -> pd.DataFrame:
@@ -116,7 +172,7 @@ def tukey_kramer_neighbours(groups: Sequence[np.ndarray], alpha: float = 0.05) -
     se = np.sqrt(mse / 2.0 * (1.0 / n[1:] + 1.0 / n[:-1]))
     with np.errstate(divide="ignore", invalid="ignore"):
         q = np.abs(diff) / se
-    pvals = np.where(np.isfinite(q), stats.studentized_range.sf(np.where(np.isfinite(q), q, 0.0), k, dof), np.nan)
+    pvals = np.where(np.isfinite(q), studentized_range_sf(np.where(np.isfinite(q), q, 0.0), k, dof), np.nan)
     half = _studentized_range_ppf(1 - alpha, k, dof) * se
     return pd.DataFrame({"mean_difference": diff, "p": pvals, "ci_low": diff - half, "ci_high": diff + half})
 
@@ -304,10 +360,9 @@ def _bounded_decision(groups: Sequence[np.ndarray], n_max: int, threshold: float
     if n is None or not pvalues:
         return None if n is None else (n, None, None, "")
 
-    def sf(q):
-        return np.where(np.isfinite(q), stats.studentized_range.sf(np.where(np.isfinite(q), q, 0.0), n_max, dof), np.nan)
-
-    p_max, p_min = sf(q_small), sf(q_big)
+    both = np.concatenate([q_small, q_big])   # one call: the integrals of all q share their nodes
+    p = np.where(np.isfinite(both), studentized_range_sf(np.where(np.isfinite(both), both, 0.0), n_max, dof), np.nan)
+    p_max, p_min = p[:k - 1], p[k - 1:]
     half = q_crit * np.sqrt(mse_hi / 2.0 * inv)
     tukey = pd.DataFrame({"mean_difference": diff, "p": p_max, "p_min": p_min, "ci_low": diff - half,
                           "ci_high": diff + half})
