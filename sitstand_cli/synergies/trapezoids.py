@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,6 +79,29 @@ def _trapezoid_one(t: np.ndarray, a, b, c, d, h) -> np.ndarray:
     return h * np.where((t < a) | (t > d), 0.0, shape)
 
 
+def _finite_difference_map(t: np.ndarray, y: np.ndarray, t0: float, t1: float) -> dict:
+    """``least_squares``' ``workers`` for :func:`_fit_one`: scipy's finite-difference Jacobian
+    evaluates the residual at the 5 shifted points through ``workers(fun, points)``; this map
+    evaluates them in one call of :func:`trapezoid` over the 5 parameter sets instead of 5 calls
+    of :func:`_trapezoid_one` (its arithmetic bit for bit; so scipy's own steps and differences
+    give the same Jacobian, the same path and the same fit: issue 25, ~half the row fit's time).
+    Empty (scipy's serial map) for a scipy without ``workers`` (< 1.16): the same numbers."""
+    if "workers" not in _least_squares_parameters():
+        return {}
+
+    def evaluate(_fun, points) -> list[np.ndarray]:
+        X = np.array(list(points), dtype=float)                            # (P, 5)
+        a, b, c, d = _from_fractions(X[:, :4].T, t0, t1)
+        return list(trapezoid(t, a, b, c, d, X[:, 4]) - y)
+
+    return {"workers": evaluate}
+
+
+@functools.cache
+def _least_squares_parameters() -> frozenset[str]:
+    return frozenset(inspect.signature(optimize.least_squares).parameters)
+
+
 def _fit_one(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
     t0, t1 = float(t[0]), float(t[-1])
     peak = float(y.max())
@@ -95,7 +120,8 @@ def _fit_one(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
             return _trapezoid_one(t, *_from_fractions(x[:4], t0, t1), x[4]) - y
 
         sol = optimize.least_squares(resid, x0, bounds=([0, 0, 0, 0, 0], [1, 1, 1, 1, np.inf]),
-                                     method="trf", x_scale=np.array([1, 1, 1, 1, peak]))
+                                     method="trf", x_scale=np.array([1, 1, 1, 1, peak]),
+                                     **_finite_difference_map(t, y, t0, t1))
         if best is None or sol.cost < best.cost:
             best = sol
     a, b, c, d = _from_fractions(best.x[:4], t0, t1)
