@@ -49,9 +49,21 @@ when the relative change of the fit is < 1e-6 over 10 iterations (docs/synergies
    three: the EMG windows, m′, and m′ × the strength weights of
    ``synergies/invdyn_strength/weights.parquet``), else the planted three of section 4.
 
+6. ``--steps DATASET [--baseline REV]``: the chain's three synergy steps as ``sitstand run`` runs
+   them (``run_extract_synergies`` of EMG, m′ and the strength-weighted m′ with its drive, in that
+   order, ``force=True``: reading the inputs, the sweep, the count, matching, trapezoids, writing)
+   on a copy of a chain dataset (one per process, under --cache), by REV (default 8225671, main
+   before this round) and this checkout, each a fresh process with the kernels loaded first (as
+   the chain's warm thread does) — so the first step pays what it pays in a chain (e.g. the
+   count's studentized-range quantile) — interleaved ``--repeats`` times: wall and CPU per step
+   (best of the repeats), the ratios new ÷ baseline, the load average, the chosen N and the
+   largest differences of the written results (R² of every (repetition, N), Tukey p, trapezoid
+   breakpoints, the drive's W′).
+
 Run: /work/venv/bin/python benchmarks/bench_nmf.py [--full-sklearn] [--subset-reps K] [--repeats R] [--profile]
      /work/venv/bin/python benchmarks/bench_nmf.py --baseline [REV] [--data FILE.npz] [--repeats R]
      /work/venv/bin/python benchmarks/bench_nmf.py --sweep [--data FILE.npz | --dataset DIR ...] [--margins 1 2 3]
+     /work/venv/bin/python benchmarks/bench_nmf.py --steps DATASET [--baseline REV] [--repeats R]
 """
 
 from __future__ import annotations
@@ -59,6 +71,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -244,6 +257,87 @@ def baseline_vs_new(rev: str, cache: Path, data: str | None, repeats: int) -> No
     print(f"   load average at the end {os.getloadavg()[0]:.1f} (wall times on a shared machine: compare the CPU)")
 
 
+def steps_worker(dataset: str, cache: Path) -> None:
+    """One process of section 6: the three synergy steps on this process's copy of ``dataset``."""
+    import pandas as pd
+
+    from sitstand_cli.steps.synergies import SynergyParams, run_extract_synergies
+
+    copy = Path(tempfile.mkdtemp(dir=cache, prefix="steps-"))
+    ds = copy / Path(dataset).name
+    shutil.copytree(dataset, ds, symlinks=True)
+    nmf_best(np.random.default_rng(0).random((2, 13, 50)), 2, restarts=1, rng=0)  # the kernels loaded (warm.py)
+    out: dict = {"file": __import__("sitstand_cli").__file__}
+    for params in (SynergyParams(source="emg"), SynergyParams(source="invdyn"),
+                   SynergyParams(source="invdyn", weighting="strength")):
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = run_extract_synergies(ds, params, force=True)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        base = ds / "synergies" / params.key
+        fits = pd.read_parquet(base / "fits.parquet")
+        sel = json.loads((base / "selection.json").read_text())["selection"]
+        traps = pd.read_parquet(base / "trapezoids.parquet")
+        rec = {"wall": wall, "cpu": cpu, "n": res.summary["n"],
+               "r2": fits.pivot(index="repetition", columns="n", values="r2").to_numpy().tolist(),
+               "p": [r["p"] for r in sel["tukey"]],
+               "traps": traps[["onset", "plateau_start", "plateau_end", "offset", "height"]].to_numpy().tolist()}
+        if (base / "drive_W.parquet").exists():
+            rec["drive_W"] = pd.read_parquet(base / "drive_W.parquet").drop(columns="muscle").to_numpy().tolist()
+        out[params.key] = rec
+    shutil.rmtree(copy)
+    print(json.dumps(out))
+
+
+def steps_compare(rev: str, cache: Path, dataset: str, repeats: int) -> None:
+    """Section 6 (see the module docstring)."""
+    where = _baseline_tree(rev, cache)
+
+    def run(checkout: Path) -> dict:
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(str(checkout / p) for p in
+                                                          (".", "plugins/sitstand-c3d", "plugins/sitstand-csv"))}
+        args = [sys.executable, str(Path(__file__).resolve()), "--steps-worker", str(Path(dataset).resolve()),
+                "--cache", str(cache)]
+        done = subprocess.run(args, env=env, capture_output=True, text=True, check=True, cwd=str(checkout))
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    print(f"6. the chain's synergy steps on {dataset}, baseline {rev} vs this checkout, {repeats} interleaved "
+          f"fresh processes each (best kept); {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
+    runs = {"baseline": [], "new": []}
+    for _ in range(repeats):
+        runs["baseline"].append(run(where))
+        runs["new"].append(run(ROOT))
+    print(f"   baseline imports {runs['baseline'][0]['file']}\n   new imports      {runs['new'][0]['file']}")
+    print(f"   {'step':16} {'base wall':>9} {'new wall':>9} {'ratio':>6} {'base cpu':>9} {'new cpu':>8} {'ratio':>6}"
+          f" {'N b/n':>6} {'|dR2|':>8} {'|dp|':>8} {'|dtrap|':>8} {'|dW drive|':>10}")
+    tot = np.zeros(4)
+    for name in [k for k in runs["new"][0] if k != "file"]:
+        bw, nw = min(r[name]["wall"] for r in runs["baseline"]), min(r[name]["wall"] for r in runs["new"])
+        bc, nc = min(r[name]["cpu"] for r in runs["baseline"]), min(r[name]["cpu"] for r in runs["new"])
+        tot += (bw, nw, bc, nc)
+        b, n = runs["baseline"][0][name], runs["new"][0][name]
+
+        def gap(key):
+            if key not in b or np.shape(b[key]) != np.shape(n[key]):
+                return float("nan") if key in b else 0.0
+            return float(np.max(np.abs(np.array(b[key], float) - np.array(n[key], float)), initial=0.0))
+
+        print(f"   {name:16} {bw:8.2f}s {nw:8.2f}s {nw / bw:6.2f} {bc:8.2f}s {nc:7.2f}s {nc / bc:6.2f}"
+              f" {b['n']:>3}/{n['n']:<2} {gap('r2'):8.1e} {gap('p'):8.1e} {gap('traps'):8.1e} {gap('drive_W'):10.1e}")
+    print(f"   {'three steps':16} {tot[0]:8.2f}s {tot[1]:8.2f}s {tot[1] / tot[0]:6.2f} {tot[2]:8.2f}s {tot[3]:7.2f}s "
+          f"{tot[3] / tot[2]:6.2f}")
+    print(f"   load average at the end {os.getloadavg()[0]:.1f} (wall times on a shared machine: compare the CPU)")
+
+
+def _baseline_tree(rev: str, cache: Path) -> Path:
+    """A detached worktree of REV under ``cache`` (kept between runs)."""
+    where = cache / f"nmf-baseline-{rev}"
+    if not where.exists():
+        cache.mkdir(parents=True, exist_ok=True)
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(where), rev], check=True,
+                       capture_output=True)
+    return where
+
+
 def dataset_sources(folders: list[str]) -> dict[str, np.ndarray]:
     """The three synergy sources of chain datasets (section 5): EMG windows, m′, weighted m′."""
     from sitstand_cli.io.store import read_arrays
@@ -324,7 +418,15 @@ def main() -> None:
     ap.add_argument("--dataset", nargs="*", default=None, help="section 5: chain dataset folders (their three sources)")
     ap.add_argument("--margins", type=int, nargs="*", default=[1, 2, 3], help="section 5: the margins compared")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--steps", default=None, metavar="DATASET", help="section 6 only: the chain's synergy steps")
+    ap.add_argument("--steps-worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.steps_worker:
+        steps_worker(args.steps_worker, args.cache)
+        return
+    if args.steps:
+        steps_compare(args.baseline or "8225671", args.cache, args.steps, args.repeats)
+        return
     if args.sweep:
         srcs = dataset_sources(args.dataset) if args.dataset else chain_sources(args.data)
         sweep_compare(srcs, args.repeats, args.margins)

@@ -444,3 +444,22 @@ def test_studentized_range_quadrature_equals_scipy(k: int, dof: int) -> None:
     assert np.all(np.diff(ours) <= 1e-15)  # non-increasing in q
     assert _studentized_range_ppf(0.95, k, dof) == pytest.approx(stats.studentized_range.ppf(0.95, k, dof), rel=1e-10)
     assert studentized_range_sf(np.array([[1.0, 2.0]]), k, dof).shape == (1, 2)
+
+
+def test_trapezoid_fit_with_the_vectorised_jacobian_points_is_bit_for_bit_the_serial_one(monkeypatch) -> None:
+    """The row fit hands scipy a map that evaluates the finite-difference points in one call
+    (issue 25): the same Jacobian, path and fit as scipy's own serial evaluation, to the bit."""
+    import sitstand_cli.synergies.trapezoids as tz
+
+    rng = np.random.default_rng(11)
+    t = np.linspace(0.0, 2.0, 150)
+    bumps = np.stack([np.exp(-0.5 * ((t - c) / w) ** 2) for c, w in ((0.4, 0.1), (1.0, 0.3), (1.6, 0.05))])
+    C = np.vstack([bumps + 0.05 * rng.random(bumps.shape), 0.3 * rng.random((2, t.size)), np.zeros((1, t.size))])
+    if "workers" not in tz._least_squares_parameters():
+        pytest.skip("this scipy's least_squares has no workers: the serial path is the only one")
+    fast = tz.fit_trapezoids(C, t)
+    monkeypatch.setattr(tz, "_finite_difference_map", lambda *a: {})
+    serial = tz.fit_trapezoids(C, t)
+    for name in ("onset", "plateau_start", "plateau_end", "offset", "height", "rms", "r2"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(serial, name), err_msg=name)
+    assert np.all(fast.r2[:3] > 0.9)  # real fits of the bumps, not a degenerate case
