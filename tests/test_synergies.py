@@ -426,3 +426,40 @@ def test_neighbour_tukey_kramer_equals_scipy_tukey_hsd() -> None:
         assert ours["p"][i] == pytest.approx(ref.pvalue[i + 1, i], rel=1e-6, abs=1e-12)
         assert ours["ci_low"][i] == pytest.approx(ci.low[i + 1, i], rel=1e-6)
         assert ours["ci_high"][i] == pytest.approx(ci.high[i + 1, i], rel=1e-6)
+
+
+@pytest.mark.parametrize("k, dof", [(2, 4), (3, 10), (6, 30), (8, 113), (13, 585), (20, 3000)])
+def test_studentized_range_quadrature_equals_scipy(k: int, dof: int) -> None:
+    """The count rule's fixed-node studentized range (issue 25: all q at once instead of scipy's
+    adaptive integral per q) against scipy's sf and ppf, from p ≈ 1 down to p below scipy's floor."""
+    from scipy import stats
+
+    from sitstand_cli.synergies.count import _studentized_range_ppf, studentized_range_sf
+
+    q = np.array([0.0, 0.2, 0.7, 1.5, 2.5, 3.5, 4.5, 6.0, 8.0, 12.0, 40.0])
+    ours = studentized_range_sf(q, k, dof)
+    ref = stats.studentized_range.sf(q, k, dof)
+    np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-10)
+    assert ours[0] == pytest.approx(1.0, abs=1e-12)
+    assert np.all(np.diff(ours) <= 1e-15)  # non-increasing in q
+    assert _studentized_range_ppf(0.95, k, dof) == pytest.approx(stats.studentized_range.ppf(0.95, k, dof), rel=1e-10)
+    assert studentized_range_sf(np.array([[1.0, 2.0]]), k, dof).shape == (1, 2)
+
+
+def test_trapezoid_fit_with_the_vectorised_jacobian_points_is_bit_for_bit_the_serial_one(monkeypatch) -> None:
+    """The row fit hands scipy a map that evaluates the finite-difference points in one call
+    (issue 25): the same Jacobian, path and fit as scipy's own serial evaluation, to the bit."""
+    import sitstand_cli.synergies.trapezoids as tz
+
+    rng = np.random.default_rng(11)
+    t = np.linspace(0.0, 2.0, 150)
+    bumps = np.stack([np.exp(-0.5 * ((t - c) / w) ** 2) for c, w in ((0.4, 0.1), (1.0, 0.3), (1.6, 0.05))])
+    C = np.vstack([bumps + 0.05 * rng.random(bumps.shape), 0.3 * rng.random((2, t.size)), np.zeros((1, t.size))])
+    if "workers" not in tz._least_squares_parameters():
+        pytest.skip("this scipy's least_squares has no workers: the serial path is the only one")
+    fast = tz.fit_trapezoids(C, t)
+    monkeypatch.setattr(tz, "_finite_difference_map", lambda *a: {})
+    serial = tz.fit_trapezoids(C, t)
+    for name in ("onset", "plateau_start", "plateau_end", "offset", "height", "rms", "r2"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(serial, name), err_msg=name)
+    assert np.all(fast.r2[:3] > 0.9)  # real fits of the bumps, not a degenerate case
