@@ -66,7 +66,7 @@ __all__ = [
 STRUCTURES = ("auto", "diagonal", "coupled", "full")
 
 
-#: How a per-matrix LAPACK routine (``np.linalg.eig``, ``eigvals``, ``inv``) is applied to a
+#: How a per-matrix LAPACK routine (:func:`_eig`, :func:`_eigvals`, :func:`_inv`) is applied to a
 #: stack (P, s, s): ``split(fn, stack)``. Serial by default; :func:`_splitter` spreads the stack
 #: over threads.
 Split = Callable[[Callable[[np.ndarray], Any], np.ndarray], Any]
@@ -96,6 +96,67 @@ def _splitter(pool: ThreadPoolExecutor, threads: int) -> Split:
     return split
 
 
+def _kernel(name: str):
+    """numpy's stacked LAPACK kernel behind ``np.linalg.<name>`` (its private ``_umath_linalg``),
+    None where a numpy moved it (the public call is used then)."""
+    try:
+        from numpy.linalg import _umath_linalg
+        return getattr(_umath_linalg, name)
+    except (ImportError, AttributeError):  # pragma: no cover - numpy's private module moved
+        return None
+
+
+_EIG, _EIGVALS, _INV = _kernel("eig"), _kernel("eigvals"), _kernel("inv")
+
+
+def _lapack_errors(message: str):
+    """The floating-point state numpy's ``np.linalg`` calls its kernels in: LAPACK's failure
+    (flagged as an invalid value) raises LinAlgError with ``message``."""
+    def fail(*_):
+        raise np.linalg.LinAlgError(message)
+    return np.errstate(call=fail, invalid="call", over="ignore", divide="ignore", under="ignore")
+
+
+def _eig(stack: np.ndarray):
+    """``np.linalg.eig(stack)`` of a real float stack (…, s, s), bit-identical (the same kernel,
+    the same LAPACK call per matrix; real results where every eigenvalue is real, as numpy
+    returns them) without the public wrapper's per-call overhead; the public call where the
+    private kernel is missing or refuses the arguments, or for other inputs (its checks and
+    errors: non-finite entries, other dtypes)."""
+    if _EIG is not None and stack.dtype == np.float64 and stack.ndim >= 2 and np.isfinite(stack).all():
+        try:
+            with _lapack_errors("Eigenvalues did not converge"):
+                w, v = _EIG(stack, signature="d->DD")
+        except TypeError:  # pragma: no cover - the private kernel's signature changed
+            return np.linalg.eig(stack)
+        return (w.real, v.real) if (w.imag == 0.0).all() else (w, v)
+    return np.linalg.eig(stack)
+
+
+def _eigvals(stack: np.ndarray) -> np.ndarray:
+    """``np.linalg.eigvals(stack)`` of a real float stack, bit-identical, as :func:`_eig`."""
+    if _EIGVALS is not None and stack.dtype == np.float64 and stack.ndim >= 2 and np.isfinite(stack).all():
+        try:
+            with _lapack_errors("Eigenvalues did not converge"):
+                w = _EIGVALS(stack, signature="d->D")
+        except TypeError:  # pragma: no cover - the private kernel's signature changed
+            return np.linalg.eigvals(stack)
+        return w.real if (w.imag == 0.0).all() else w
+    return np.linalg.eigvals(stack)
+
+
+def _inv(stack: np.ndarray) -> np.ndarray:
+    """``np.linalg.inv(stack)`` of a float or complex stack, bit-identical, as :func:`_eig`."""
+    sig = {np.dtype(np.float64): "d->d", np.dtype(np.complex128): "D->D"}.get(stack.dtype)
+    if _INV is not None and sig is not None and stack.ndim >= 2:
+        try:
+            with _lapack_errors("Singular matrix"):
+                return _INV(stack, signature=sig)
+        except TypeError:  # pragma: no cover - the private kernel's signature changed
+            pass
+    return np.linalg.inv(stack)
+
+
 def _eigen_decomposition(lin: Linearisation, Kq, Kdq, pos_mode: str, delay_s: float, n_nodes: int,
                          split: Split):
     """The delay-line matrices of every posture for the gains (Kq, Kdq), their eigenvalues λ (P,
@@ -103,8 +164,8 @@ def _eigen_decomposition(lin: Linearisation, Kq, Kdq, pos_mode: str, delay_s: fl
     matrix K: what the gradients of :func:`_softmax_grad` and :func:`_top_roots_grad` are made of."""
     K = feedback_matrix(Kq, Kdq, pos_mode)
     big, d0 = _line_matrix(lin.A, lin.Bu, K, delay_s, n_nodes)
-    lam, X = split(np.linalg.eig, big)
-    return lam, X, split(np.linalg.inv, X), d0, K
+    lam, X = split(_eig, big)
+    return lam, X, split(_inv, X), d0, K
 
 
 def _softmax_grad(lin: Linearisation, Kq, Kdq, pos_mode: str, delay_s: float, n_nodes: int, beta: float,
@@ -433,7 +494,7 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
     def roots_of(Kq, Kdq, nodes):
         K = feedback_matrix(Kq, Kdq, pos_mode)
         big, _ = _line_matrix(lin.A, lin.Bu, K, delay_s, nodes)    # as delay_line_roots
-        return split(np.linalg.eigvals, big).real.max(axis=-1)
+        return split(_eigvals, big).real.max(axis=-1)
 
     def worst_of(p):  # the optimiser's measure of a diagonal design: its worst root
         return float(roots_of(*_diag_gains(p), n_nodes).max())

@@ -42,16 +42,23 @@ def smoothed_abscissa(lam: np.ndarray, X: np.ndarray, Xi: np.ndarray, n: int, le
     XiE, EX = Xi[:, :, :n], X[:, :n, :]
     a = XiE @ np.conj(np.swapaxes(XiE, 1, 2))
     b = np.conj(np.swapaxes(EX, 1, 2)) @ EX
-    g = a * np.swapaxes(b, 1, 2)
-    pair = lam[:, :, None] + np.conj(lam[:, None, :])
+    # the terms (i, j) and (j, i) of f are complex conjugates (a, b Hermitian: g_ji = ḡ_ij, and
+    # λ_j + λ̄_i is the conjugate of λ_i + λ̄_j): f is summed over i ≤ j only, the off-diagonal
+    # terms doubled (half the work of the Newton steps below)
+    iu, ju = np.triu_indices(lam.shape[1], 1)
+    g_up = 2.0 * a[:, iu, ju] * b[:, ju, iu]                          # 2 g_ij, i < j
+    pair_up = lam[:, iu] + np.conj(lam[:, ju])
+    g_diag = (np.diagonal(a, axis1=1, axis2=2) * np.diagonal(b, axis1=1, axis2=2)).real
+    pair_diag = 2.0 * lam.real
     alpha = float(lam.real.max())
     F = float(level) * P
     lo = alpha                      # s stays right of every root, where f > 0 falls monotonically
     s = alpha + 1.0 if s_guess is None or not s_guess > alpha else float(s_guess)
     for _ in range(200):
-        q = 1.0 / (2.0 * s - pair)
-        f = float(np.sum(g * q).real)
-        tr = float(np.sum(g * q * q).real)       # tr(Q P) = −f′(s) / 2
+        q_up, q_diag = 1.0 / (2.0 * s - pair_up), 1.0 / (2.0 * s - pair_diag)
+        gq_up, gq_diag = g_up * q_up, g_diag * q_diag
+        f = float(gq_up.real.sum() + gq_diag.sum())
+        tr = float((gq_up * q_up).real.sum() + (gq_diag * q_diag).sum())       # tr(Q P) = −f′(s) / 2
         h = 1.0 / f - 1.0 / F
         if h < 0.0:
             lo = max(lo, s)
@@ -61,8 +68,9 @@ def smoothed_abscissa(lam: np.ndarray, X: np.ndarray, Xi: np.ndarray, n: int, le
         s = s_new
         if done:
             break
-    q = 1.0 / (2.0 * s - pair)
-    tr = float(np.sum(g * q * q).real)
+    q_up, q_diag = 1.0 / (2.0 * s - pair_up), 1.0 / (2.0 * s - pair_diag)
+    tr = float((g_up * q_up * q_up).real.sum() + (g_diag * q_diag * q_diag).sum())
+    q = 1.0 / (2.0 * s - (lam[:, :, None] + np.conj(lam[:, None, :])))
     # only the block [rows, cols] of Q P = X⁻ᴴ D C Xᴴ, multiplied from the right (the narrow side)
     right = np.conj(np.swapaxes(X[:, cols, :], 1, 2))                 # (Xᴴ)[:, :, cols]
     left = np.conj(np.swapaxes(Xi[:, :, rows], 1, 2))                 # (X⁻ᴴ)[:, rows, :]
@@ -78,8 +86,13 @@ def minimise(obj: Callable[[np.ndarray], tuple[float, np.ndarray]], p: np.ndarra
     gradient has fallen 100-fold since (Newton's rate near the minimum), BFGS updates in between;
     its eigenvalues floored at 1e-6 of the largest (a descent direction where it is not convex),
     steps of at most 1 unit, an Armijo backtracking line search; until the projected gradient
-    (the components pushing against an active bound dropped) is below ``gtol``. The fixed point
-    is set by the exact gradient alone; the Hessian only sets the rate. Returns (p, obj(p))."""
+    (the components pushing against an active bound dropped) is below ``gtol`` — at the current
+    point or at any point the line search tries: that point is returned even where its value is
+    not lower, since near the minimum the values differ by rounding only (~1e-13), which Armijo's
+    test cannot resolve (it then refused a step onto the minimum and refreshed the Hessian again
+    and again: 52 of the 2 × 150 s subject's 123 evaluations, the point moving by < 1e-9). The
+    fixed point is set by the exact gradient alone; the Hessian only sets the rate. Returns
+    (p, obj(p))."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     k = lo.size
 
@@ -114,6 +127,8 @@ def minimise(obj: Callable[[np.ndarray], tuple[float, np.ndarray]], p: np.ndarra
         while True:
             cand = np.clip(v + t * d, lo, hi)
             a_c, g_c = obj(cand)
+            if np.abs(projected(cand, g_c)).max() < gtol:   # a stationary point: done (see below)
+                return cand, float(a_c)
             if a_c <= a + 1e-4 * float(g @ (cand - v)) or t < 1e-4:   # Armijo
                 break
             t *= 0.25
