@@ -288,6 +288,57 @@ def test_thread_split_of_a_stack_is_bit_identical() -> None:
             assert np.array_equal(split(np.linalg.eigvals, stack[:4]), np.linalg.eigvals(stack[:4]))
 
 
+def test_private_lapack_kernels_equal_numpys_public_calls() -> None:
+    """The design's eig / eigvals / inv (numpy's kernels without the wrappers) return exactly what
+    np.linalg returns — dtype too: real where every eigenvalue is real — split over threads as
+    whole, and fail as it does (non-finite input, a singular matrix)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(4)
+    stack = rng.normal(size=(7, 9, 9))
+    stack[:3] = np.triu(stack[:3])                       # real eigenvalues only in these
+    for part in (stack, stack[:3], stack[5]):
+        lam, X = np.linalg.eig(part)
+        lam2, X2 = gd._eig(part)
+        assert lam2.dtype == lam.dtype and np.array_equal(lam2, lam) and np.array_equal(X2, X)
+        assert np.array_equal(gd._inv(X), np.linalg.inv(X)) and gd._inv(X).dtype == X.dtype
+        assert np.array_equal(gd._eigvals(part), np.linalg.eigvals(part))
+    with ThreadPoolExecutor(2) as pool:
+        split = gd._splitter(pool, 3)
+        lam, X = split(gd._eig, stack)
+        assert np.array_equal(lam, np.linalg.eig(stack)[0]) and np.array_equal(X, np.linalg.eig(stack)[1])
+        assert np.array_equal(split(gd._inv, X), np.linalg.inv(X))
+    bad = stack.copy()
+    bad[2, 1, 1] = np.nan
+    with pytest.raises(np.linalg.LinAlgError):
+        gd._eig(bad)
+    with pytest.raises(np.linalg.LinAlgError):
+        gd._eigvals(bad)
+    with pytest.raises(np.linalg.LinAlgError, match="Singular"):
+        gd._inv(np.zeros((2, 3, 3)))
+
+
+def test_minimise_stops_on_a_stationary_point_its_line_search_meets() -> None:
+    """Near the minimum the smoothed abscissa's values differ by rounding only, so a step onto the
+    minimum may look like no descent: here every point but the start reads 1e-11 higher (the
+    start is 1.5e-12 above the minimum). The
+    minimiser returns the point with a projected gradient below gtol (the minimum, to 1e-9) in a
+    few evaluations, instead of giving up at the start (|g| = 1e-6) after refreshing its Hessian."""
+    from sitstand_cli.simulate.smoothed import minimise
+
+    c = np.array([0.3, -0.2, 0.1])
+    start = c + 1e-6
+    calls = []
+
+    def obj(v):
+        calls.append(v)
+        return 0.5 * float((v - c) @ (v - c)) + (0.0 if np.array_equal(v, start) else 1e-11), v - c
+
+    p, a = minimise(obj, start, np.full(3, -1.0), np.full(3, 1.0))
+    np.testing.assert_allclose(p, c, atol=1e-9)
+    assert len(calls) <= 6                               # the start, its Hessian (3), one step
+
+
 def test_design_is_identical_on_one_and_more_threads(body) -> None:
     """The same gains, roots and number of evaluations with the eigenproblems on 1, 2 or 3
     threads (exact equality: each matrix gets the same LAPACK call)."""

@@ -85,7 +85,9 @@ def minimise(obj: Callable[[np.ndarray], tuple[float, np.ndarray]], p: np.ndarra
     exact gradient at the start, again after a failed line search and whenever the projected
     gradient has fallen 100-fold since (Newton's rate near the minimum), BFGS updates in between;
     its eigenvalues floored at 1e-6 of the largest (a descent direction where it is not convex),
-    steps of at most 1 unit, an Armijo backtracking line search; until the projected gradient
+    steps of at most 1 unit, an Armijo backtracking line search (× 0.25 per trial, each search
+    started at 4 × the previous one's step, at most 1, and at 1 with a new Hessian: far from the
+    minimum the quadratic model overshoots again and again); until the projected gradient
     (the components pushing against an active bound dropped) is below ``gtol`` — at the current
     point or at any point the line search tries: that point is returned even where its value is
     not lower, since near the minimum the values differ by rounding only (~1e-13), which Armijo's
@@ -111,19 +113,20 @@ def minimise(obj: Callable[[np.ndarray], tuple[float, np.ndarray]], p: np.ndarra
     a, g = obj(v)
     H = hessian(v, g)
     fresh, at_refresh = True, float(np.abs(projected(v, g)).max())
+    t_next = 1.0
     for _ in range(max_steps):
         pg = projected(v, g)
         if np.abs(pg).max() < gtol:
             break
         if np.abs(pg).max() < 1e-2 * at_refresh and not fresh:   # near the minimum: Newton's rate
-            H, fresh, at_refresh = hessian(v, g), True, float(np.abs(pg).max())
+            H, fresh, at_refresh, t_next = hessian(v, g), True, float(np.abs(pg).max()), 1.0
         free = np.flatnonzero(pg != 0.0)
         w, U = np.linalg.eigh(H[np.ix_(free, free)])
         w = np.maximum(np.abs(w), 1e-6 * np.abs(w).max())
         d = np.zeros(k)
         d[free] = -U @ ((U.T @ g[free]) / w)
         d *= min(1.0, 1.0 / np.abs(d).max())            # at most 1 unit (log gain) per step
-        t = 1.0
+        t = t_next
         while True:
             cand = np.clip(v + t * d, lo, hi)
             a_c, g_c = obj(cand)
@@ -132,10 +135,11 @@ def minimise(obj: Callable[[np.ndarray], tuple[float, np.ndarray]], p: np.ndarra
             if a_c <= a + 1e-4 * float(g @ (cand - v)) or t < 1e-4:   # Armijo
                 break
             t *= 0.25
+        t_next = min(1.0, 4.0 * t)                       # the next search from 4 × this one's step
         if a_c > a:                                      # no descent along d
             if fresh:
                 break
-            H, fresh, at_refresh = hessian(v, g), True, float(np.abs(pg).max())
+            H, fresh, at_refresh, t_next = hessian(v, g), True, float(np.abs(pg).max()), 1.0
             continue
         sv, y = cand - v, g_c - g
         v, a, g = cand, a_c, g_c
