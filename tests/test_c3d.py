@@ -136,3 +136,89 @@ def test_corrupt_c3d_through_ingest_says_what_is_wrong(tmp_path: Path) -> None:
         bad.write_bytes(data)
         with pytest.raises(SitstandError, match=rf"{name}: not a (readable )?C3D file"):
             ingest_file(bad, tmp_path / "ds")
+
+
+# -- the frames decoded with numpy, as ezc3d decodes them (issue 25) ---------------------------
+
+def _patch_offsets(raw: bytearray, values: list[int]) -> None:
+    """Set ANALOG:OFFSET (int16 values; ezc3d writes zeros) in a written file's bytes."""
+    import struct
+
+    i = raw.index(b"OFFSET")
+    assert abs(struct.unpack("b", raw[i - 2:i - 1])[0]) == 6 and raw[i + 8] == 2  # name length; int16 type
+    ndims = raw[i + 9]
+    at = i + 10 + ndims
+    struct.pack_into(f"<{len(values)}h", raw, at, *values)
+
+
+def _whole_file_read(path: Path, monkeypatch: pytest.MonkeyPatch):
+    import sitstand_c3d
+
+    with monkeypatch.context() as mp:
+        mp.setattr(sitstand_c3d, "_read_fast", lambda *a: None)
+        return C3DImporter().read(path, {})
+
+
+def test_fast_frames_equal_ezc3d_bit_for_bit(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Analog offsets (negative too: ezc3d takes |OFFSET|), scales, GEN_SCALE ≠ 1 and residual
+    words on which readers differ (NaN, −0.0, −inf as a float32) give, decoded with numpy, the
+    same arrays to the last bit as ezc3d's whole-file read."""
+    import ezc3d
+    import struct
+
+    import sitstand_c3d
+
+    rng = np.random.default_rng(3)
+    markers = rng.normal(0.0, 0.5, (40, 3, 3))
+    markers[4, 1] = np.nan
+    analogs = rng.normal(0.0, 1.0, (200, 4)) * 1e3
+    base = write_c3d(tmp_path / "base.c3d", markers_m=markers, marker_labels=["a", "b", "c"],
+                     analogs=analogs, analog_labels=list("wxyz"))
+    c3d = ezc3d.c3d(str(base))
+    c3d["parameters"]["ANALOG"]["SCALE"]["value"] = np.array([0.1, 0.00244140625, 3.3e-4, 1.7])
+    c3d["parameters"]["ANALOG"]["GEN_SCALE"]["value"] = np.array([0.7])
+    scaled = tmp_path / "scaled.c3d"
+    c3d.write(str(scaled))
+    start = (int(c3d["parameters"]["POINT"]["DATA_START"]["value"][0]) - 1) * 512
+    raw = bytearray(scaled.read_bytes())
+    _patch_offsets(raw, [-3, 5, 0, 2047])
+    frame = (4 * 3 + 4 * 5) * 4  # 3 points, 4 channels × 5 samples per frame, 4-byte words
+    patterns = sitstand_c3d._RESIDUAL_PROBES
+    for j, (mask, residual) in enumerate(patterns):
+        struct.pack_into("<hh", raw, start + (7 + 3 * j) * frame + 16 * (j % 3) + 12, mask, residual)
+    path = tmp_path / "patched.c3d"
+    path.write_bytes(bytes(raw))
+
+    assert sitstand_c3d._read_fast(path, len(raw), sitstand_c3d._check_structure(path, len(raw))[0]) is not None, \
+        "the installed ezc3d decodes the probe frames otherwise: the fast path is off"
+    fast = C3DImporter().read(path, {})
+    whole = _whole_file_read(path, monkeypatch)
+    assert np.array_equal(fast.markers.positions_m, whole.markers.positions_m, equal_nan=True)
+    j = patterns.index((0, -16512))  # the usual mark of a missing sample (−1.0): invalid for every reader
+    assert np.isnan(whole.markers.positions_m[7 + 3 * j, j % 3]).all()
+    assert np.isnan(whole.markers.positions_m[4, 1]).all()
+    assert fast.analogs.data.tobytes() == whole.analogs.data.tobytes()
+    assert not np.allclose(whole.analogs.data, analogs)  # the offsets, scales and GEN_SCALE did act
+    assert fast.warnings == whole.warnings and fast.metadata == whole.metadata
+    assert [e.time_s for e in fast.events] == [e.time_s for e in whole.events]
+
+
+@pytest.mark.skipif(not C3D_FILES, reason="shared data not available: ../shared/data/external has no C3D files")
+@pytest.mark.parametrize("path", C3D_FILES, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_fast_read_equals_whole_file_read(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every shared recording reads the same (arrays bit for bit, labels, metadata, platforms)
+    with or without the fast path; the files it does not take (DEC) are read whole as before."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        fast = C3DImporter().read(path, {})
+        whole = _whole_file_read(path, monkeypatch)
+    for a, b in ((fast.markers, whole.markers), (fast.analogs, whole.analogs), (fast.model_outputs, whole.model_outputs)):
+        assert (a is None) == (b is None)
+        if a is not None:
+            for name in a.__dataclass_fields__:
+                x, y = getattr(a, name), getattr(b, name)
+                assert np.array_equal(x, y, equal_nan=True) if isinstance(x, np.ndarray) else x == y, name
+    assert fast.warnings == whole.warnings
+    assert [(p.number, p.channels) for p in fast.platforms] == [(p.number, p.channels) for p in whole.platforms]
+    for p, q in zip(fast.platforms, whole.platforms):
+        assert np.array_equal(p.force_n, q.force_n, equal_nan=True) and np.array_equal(p.cop_m, q.cop_m, equal_nan=True)

@@ -18,6 +18,11 @@
 * time in seconds from the recording start: sample i of a file whose first frame is f (1-based
   in the C3D header) is at (f − 1 + i) / rate;
 * blank and duplicate labels are made unique, with a warning each.
+
+The frames of the common kind of file (Intel, floating point) are decoded here with numpy, as
+ezc3d decodes them, and ezc3d reads only the header, the parameters and a few probe frames
+(:func:`_read_fast`: 0.6 → 0.03 s for a 150 s recording; issue 25); other files are read by
+ezc3d whole.
 """
 
 from __future__ import annotations
@@ -564,6 +569,121 @@ def _read_frames(path: Path, lay: dict[str, Any], n_frames: int, n_analog: int,
     return xyz, invalid, values
 
 
+#: The fourth word of point 0 in the probe frames of :func:`_read_fast` (camera-mask half, residual
+#: half, int16): read as a float32 they are NaN, NaN, −0.0, −1.0, +NaN, a tiny positive number and
+#: −inf, the patterns on which readers of the residual differ.
+_RESIDUAL_PROBES = ((0, -1), (1, -128), (0, -32768), (0, -16512), (0, 0x7FC0), (5, 100), (0, -128))
+
+
+def _decode_frames(words: np.ndarray, n_frames: int, n_points: int, n_analog: int, per: int, scales: np.ndarray,
+                   offsets: np.ndarray, gen: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Floating-point Intel frames (``words``: their bytes) as ezc3d decodes them: coordinates
+    (F, P, 3) float32 widened to float64; invalid (F, P) where the fourth word, read as a float32,
+    is negative; analogs (F·per, C) = (raw − |OFFSET|) in float32, widened, × SCALE × GEN_SCALE."""
+    f4 = words.view("<f4").reshape(n_frames, -1)
+    pts = f4[:, :4 * n_points].reshape(n_frames, n_points, 4)
+    xyz = pts[..., :3].astype(np.float64)
+    invalid = pts[..., 3] < 0
+    values = np.empty((n_frames * per, n_analog))
+    if n_analog:
+        zero = np.abs(offsets[:n_analog].astype(np.int64)).astype(np.float32)
+        np.subtract(f4[:, 4 * n_points:4 * n_points + per * n_analog].reshape(n_frames * per, n_analog), zero,
+                    out=values, dtype=np.float32, casting="same_kind")
+        values *= scales[:n_analog]
+        values *= gen
+    return xyz, invalid, values
+
+
+def _read_fast(path: Path, size: int, raw: dict[tuple[str, str], tuple[int, list[int], bytes]]) -> \
+        tuple[Any, np.ndarray, np.ndarray | None, np.ndarray, int] | None:
+    """The file's header and parameters as ezc3d reads them, and its frames decoded here as ezc3d
+    decodes them; None when the file is not of the kind this reads or the check below fails (the
+    caller then has ezc3d read it whole, as before).
+
+    ezc3d builds one object per point and per analog sample of every frame (0.35 s for a 16 MB
+    file, 150 s of 17 markers and 13 EMG channels; issue 25) while the parameters are a few kB.
+    So ezc3d reads a copy of the header and the parameter section followed by the first frame
+    and :data:`_RESIDUAL_PROBES` copies of it that differ in point 0's residual word, and every
+    frame of the file is decoded with numpy (:func:`_decode_frames`). The copy decoded that way
+    must equal ezc3d's reading of it bit for bit (coordinates, invalid samples, analogs: so the
+    installed ezc3d's residual rule and analog arithmetic are the ones emulated), else None.
+    ezc3d sets POINT:FRAMES of the copy to its frame count, a parameter this importer does not use.
+
+    Only the common case: Intel processor, floating-point frames (header and POINT:SCALE < 0),
+    the header's frame count complete in the file (not the 65 535-frame cap), no SHADOW group and
+    no rotations (ROTATION:USED 0 or absent), a SCALE and an OFFSET for every analog channel.
+    """
+    import ezc3d
+
+    groups = {g for g, _ in raw}
+    rotations = _number_values(raw.get(("ROTATION", "USED"), (0, [], b"")), "<")
+    if "SHADOW" in groups or ("ROTATION" in groups and rotations != [0]):
+        return None
+    with path.open("rb") as fh:
+        head = fh.read(512)
+        if len(head) < 512 or head[0] < 2:
+            return None
+        fh.seek((head[0] - 1) * 512 + 3)
+        if fh.read(1) != bytes([84]):  # Intel (DEC floats and big-endian MIPS: ezc3d reads them)
+            return None
+        n_points, per_frame, first, last = struct.unpack("<HHHH", head[2:10])
+        (header_scale,) = struct.unpack("<f", head[12:16])
+        scale = _number_values(raw.get(("POINT", "SCALE"), (0, [], b"")), "<")
+        start = _number_values(raw.get(("POINT", "DATA_START"), (0, [], b"")), "<")
+        if not (header_scale < 0 and (not n_points or scale and all(v < 0 for v in scale)) and start and start[0] >= 2):
+            return None
+        n_frames = last - first + 1
+        offset = (int(start[0]) - 1) * 512
+        frame_bytes = (4 * n_points + per_frame) * 4
+        if last == 0xFFFF or n_frames < 1 or frame_bytes == 0 or offset + n_frames * frame_bytes > size:
+            return None  # the 65 535-frame cap, no frames or a truncated file: the whole-file path says what it is
+        fh.seek(512)
+        copy = bytearray(head) + fh.read(offset - 512)
+        frame0 = fh.read(frame_bytes)
+    probes = _RESIDUAL_PROBES if n_points else ()
+    for mask, residual in probes:
+        copy += frame0[:12] + struct.pack("<hh", mask, residual) + frame0[16:]
+    copy += frame0
+    n_copy = len(probes) + 1
+    struct.pack_into("<H", copy, 8, first + n_copy - 1)  # and no padding after the frames: ezc3d reads to the end
+    try:
+        with tempfile.TemporaryDirectory(prefix="sitstand-c3d-") as tmp:
+            name = os.path.join(tmp, "head.c3d")
+            with open(name, "wb") as out:
+                out.write(copy)
+            c3d = ezc3d.c3d(name)
+        params = c3d["parameters"]
+        points, analogs = c3d["data"]["points"], c3d["data"]["analogs"]
+        n_p, n_a = points.shape[1], analogs.shape[1]
+        per = analogs.shape[2] // n_copy if n_a else 0
+        if n_p != n_points or n_a * per != per_frame or points.shape[-1] != n_copy:
+            return None
+        if n_a:
+            scales = np.asarray(params["ANALOG"]["SCALE"]["value"], np.float64).ravel()
+            offsets = np.asarray(params["ANALOG"]["OFFSET"]["value"]).ravel()
+            gen = float(np.asarray(params["ANALOG"]["GEN_SCALE"]["value"], np.float64).ravel()[0])
+            if scales.size < n_a or offsets.size < n_a:
+                return None
+        else:
+            scales, offsets, gen = np.zeros(0), np.zeros(0, np.int64), 1.0
+        residuals = c3d["data"]["meta_points"]["residuals"]
+    except Exception:  # noqa: BLE001 - the whole-file read reports what is wrong with the file
+        return None
+    # the copy decoded here as ezc3d decoded it
+    cx, ci, cv = _decode_frames(np.frombuffer(bytes(copy[offset:]), np.uint8), n_copy, n_p, n_a, per, scales,
+                                offsets, gen)
+    if not (np.array_equal(np.where(ci[..., None], np.nan, cx), points[:3].transpose(2, 1, 0), equal_nan=True)
+            and (not n_p or np.array_equal(ci, residuals[0].T < 0))
+            and np.array_equal(cv, analogs[0].T, equal_nan=True)):
+        return None
+    with path.open("rb") as fh:  # a name that is not UTF-8 too
+        words = np.fromfile(fh, dtype=np.uint8, count=n_frames * frame_bytes, offset=offset)
+    if words.size != n_frames * frame_bytes:
+        return None
+    xyz, invalid, values = _decode_frames(words, n_frames, n_p, n_a, per, scales, offsets, gen)
+    return c3d, xyz, invalid if n_p else None, values, n_frames
+
+
 def _analog_range(params: Mapping[str, Any], labels: list[str], n_analog: int) -> dict[str, float]:
     """Largest |value| each analog channel's ADC can give (ANALOG:BITS, OFFSET, SCALE,
     GEN_SCALE), in the channel's units; empty when the file does not declare BITS."""
@@ -640,17 +760,22 @@ class C3DImporter(Importer):
             raise SitstandError(f"{path}: file not found")
         size = path.stat().st_size
         structure = _check_structure(path, size)
-        try:
-            with _ezc3d_name(path) as name:
-                c3d = ezc3d.c3d(name)
-        except Exception as exc:
-            raise SitstandError(f"{path}: not a readable C3D file ({one_line(exc)})") from None
+        fast = _read_fast(path, size, structure[0])  # None: the file is read by ezc3d whole
+        if fast is not None:
+            c3d, xyz, invalid, values, n_frames = fast
+        else:
+            try:
+                with _ezc3d_name(path) as name:
+                    c3d = ezc3d.c3d(name)
+            except Exception as exc:
+                raise SitstandError(f"{path}: not a readable C3D file ({one_line(exc)})") from None
         params, latin = _decoded_parameters(c3d["parameters"])
         header = c3d["header"]
         first = int(header["points"]["first_frame"])  # 0-based in ezc3d
         points = c3d["data"]["points"]
         analogs = c3d["data"]["analogs"]
-        n_frames = points.shape[-1] if points.shape[1] else analogs.shape[-1]
+        if fast is None:
+            n_frames = points.shape[-1] if points.shape[1] else analogs.shape[-1]
         n_file = _check_complete(path, size, params, n_frames)
         rec = Recording(path=path)
         if latin:
@@ -667,6 +792,8 @@ class C3DImporter(Importer):
                 f"can hold) but the file holds {n_file} ({n_file / rate:.3f} s); all {n_file} frames read")
         elif n_file < n_frames:
             raise SitstandError(f"{path}: ezc3d read {n_frames} frames but the file holds {n_file}")
+        elif fast is not None:  # decoded already, as ezc3d decodes them
+            del c3d, points, analogs
         else:
             xyz = np.ascontiguousarray(points[:3].transpose(2, 1, 0), dtype=np.float64)
             residuals = c3d["data"].get("meta_points", {}).get("residuals")
