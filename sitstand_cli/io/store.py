@@ -256,10 +256,13 @@ def write_table(path: Path, columns: Mapping[str, np.ndarray], meta: Mapping[str
     table = pa.Table.from_arrays(arrays, names=names)
     table = table.replace_schema_metadata({META_KEY: dumps(dict(meta)).encode()})
     # Dictionary encoding only where values repeat (labels, ids): for measured floats it costs
-    # ~5× the write time and makes the file larger.
+    # ~5× the write time and makes the file larger. No compression and no column statistics
+    # (issue 25): the measured floats hardly compress (Snappy: 215 → 189 MB for a 2 × 150 s
+    # subject's first four steps) and cost 40 % of the write and half of the read; the values are
+    # the same bits either way.
     keep = [n for n, a in zip(names, arrays) if not pa.types.is_floating(a.type)]
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, use_dictionary=keep)
+        pq.write_table(table, tmp, use_dictionary=keep, compression="none", write_statistics=False)
 
 
 #: What pyarrow raises on a damaged file (truncated, zeroed, random bytes): ArrowException
