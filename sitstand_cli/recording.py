@@ -208,11 +208,13 @@ def non_finite_notes(source: str, data: np.ndarray, labels: list[str], where: An
 
 def infinite_to_nan(source: str, positions: np.ndarray, labels: list[str]) -> list[str]:
     """Marker coordinates that are ±inf become NaN (missing), in place; one note per marker."""
-    inf = np.isinf(positions).any(axis=2)
+    where = np.isinf(positions)
+    inf = where.any(axis=2)
     notes = []
     for k in np.flatnonzero(inf.any(axis=0)):
         notes.append(f"{source}: marker {labels[k]!r}: {int(inf[:, k].sum())} infinite sample(s) read as missing")
-    positions[np.isinf(positions)] = np.nan
+    if notes:
+        positions[where] = np.nan
     return notes
 
 

@@ -253,8 +253,12 @@ def write_table(path: Path, columns: Mapping[str, np.ndarray], meta: Mapping[str
         arr = np.asarray(values)
         arrays.append(pa.array(arr) if arr.dtype.kind in "fiub" else pa.array(list(arr)))
         names.append(name)
-    table = pa.Table.from_arrays(arrays, names=names)
-    table = table.replace_schema_metadata({META_KEY: dumps(dict(meta)).encode()})
+    # a column without nulls (every numeric column: NaN is a value, not a null) is declared
+    # required, so no definition levels are encoded for it or decoded when it is read (issue 25:
+    # write -45 %, read -25 % for the first four steps' tables); its values are the same
+    schema = pa.schema([pa.field(n, a.type, nullable=a.null_count > 0) for n, a in zip(names, arrays)],
+                       metadata={META_KEY: dumps(dict(meta)).encode()})
+    table = pa.Table.from_arrays(arrays, schema=schema)
     # Dictionary encoding only where values repeat (labels, ids): for measured floats it costs
     # ~5× the write time and makes the file larger. No compression and no column statistics
     # (issue 25): the measured floats hardly compress (Snappy: 215 → 189 MB for a 2 × 150 s

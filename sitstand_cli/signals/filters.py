@@ -338,7 +338,8 @@ def filter_markers(
     sos = butter_sos(cutoff_hz, rate_hz, order, "lowpass", option="cutoff_hz", correct_cutoff=correct_cutoff)
     n_t, n_m, _ = x.shape
     missing = ~np.all(np.isfinite(x), axis=2)  # (T, M)
-    x[missing] = np.nan
+    if missing.any():
+        x[missing] = np.nan
     gaps: list[GapReport] = []
     max_gap_n = int(np.floor(max_gap_s * rate_hz + 1e-9))
     t_idx = np.arange(n_t)
