@@ -140,7 +140,26 @@ def synergy_step(source: str) -> str:
     return f"extract-synergies:{source}"
 
 
+def _marker_array(cols: dict[str, np.ndarray], labels: list[str]) -> np.ndarray:
+    """The columns ``<label>_x/_y/_z`` of a markers table as one (T, M, 3) array, each column
+    copied once (issue 25: not stacked twice)."""
+    pos = np.empty((cols["time"].shape[0], len(labels), 3))
+    for k, lab in enumerate(labels):
+        for a, axis in enumerate("xyz"):
+            pos[:, k, a] = cols[f"{lab}_{axis}"]
+    return pos
+
+
 def _window_arrays(cols: dict[str, np.ndarray], rep: np.ndarray, prefix: str, names: list[str]) -> np.ndarray:
+    ids, counts = np.unique(rep, return_counts=True)
+    if counts.size and (counts == counts[0]).all():  # windows of one length, as segment-phases writes
+        # them: each column copied once into (R, G, k) (issue 25), by id, each in its order
+        columns = [cols[f"{prefix}{n}"] for n in names]
+        order = None if (rep[1:] >= rep[:-1]).all() else np.argsort(rep, kind="stable")
+        out = np.empty((counts.size, int(counts[0]), len(names)), dtype=np.result_type(*columns))
+        for j, col in enumerate(columns):
+            out[..., j] = (col if order is None else col[order]).reshape(counts.size, -1)
+        return out
     values = np.column_stack([cols[f"{prefix}{n}"] for n in names])  # once, then each window's rows:
     _, counts = np.unique(rep, return_counts=True)  # by id, each in its order (a stable sort), as
     order = np.argsort(rep, kind="stable")          # values[rep == r] for each id r

@@ -18,7 +18,7 @@ from ..signals.filters import EmgFilterParams, filter_emg, filter_force, filter_
 from ..io.lock import locked
 from ..io.quality import fill_short_gaps
 from ..params import param
-from ._common import StepResult, StepSpec, _override, _stream_path
+from ._common import StepResult, StepSpec, _marker_array, _override, _stream_path
 from ._runner import StepRun
 from ..subject_view import Subject
 
@@ -147,7 +147,10 @@ def _filter(run: StepRun, params: FilterParams) -> StepResult:
         if "markers" in streams:
             cols, meta = run.read_arrays(_stream_path(name, "markers"))
             labels = meta["markers"]
-            pos = np.stack([np.column_stack([cols.pop(f"{lab}_{a}") for a in "xyz"]) for lab in labels], axis=1)
+            pos = _marker_array(cols, labels)
+            for lab in labels:  # memory: one copy of a long recording at a time
+                for a in "xyz":
+                    del cols[f"{lab}_{a}"]
             with warnings.catch_warnings(), _naming(_source_of(meta, name, "markers")):
                 warnings.simplefilter("ignore", SitstandWarning)  # reported below, per marker
                 out, gaps = filter_markers(pos, meta["rate_hz"], params.marker_cutoff_hz, params.marker_order,

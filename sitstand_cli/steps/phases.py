@@ -16,7 +16,7 @@ from ..signals.cycles import CYCLE_EVENTS, CycleSpec
 from ..params import check_params, check_value, param
 from ..signals.anatomical import ANATOMICAL_ZERO_MODES
 from ..signals.seatoff import DEFAULT_EVENT_PATTERN, SEAT_OFF_SOURCES
-from ._common import StepResult, StepSpec, _override, _stream_path, emg_muscles
+from ._common import StepResult, StepSpec, _marker_array, _override, _stream_path, emg_muscles
 from ._runner import DatasetFiles, StepRun, files_of
 from ..subject_view import DEFAULT_SEX
 
@@ -138,8 +138,8 @@ KIN_BLOCKS = ("theta", "dtheta", "ddtheta", "q", "dq")
 def _read_markers(files: Any, name: str) -> tuple[np.ndarray, np.ndarray, list[str], dict[str, Any]]:
     cols, meta = files.read_arrays(_stream_path(name, "markers", "filtered"))
     labels = meta["markers"]
-    pos = np.stack([np.column_stack([cols[f"{lab}_{a}"] for a in "xyz"]) for lab in labels], axis=1)
-    return cols["time"], pos, labels, meta
+    return cols["time"], _marker_array(cols, labels), labels, meta
+
 
 
 @locked()
