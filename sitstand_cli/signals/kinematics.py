@@ -454,11 +454,19 @@ def chain_fit_angles(
     for a0 in range(0, q_all.shape[0], _FIT_BLOCK):
         blk = slice(a0, a0 + _FIT_BLOCK)
         q, sw, mb, pl, Lb = q_all[blk], sw_all[blk], meas[blk], place[blk], L[blk]
+        # the iterations' arrays made once and filled in place (issue 25: the same numbers; J's
+        # entries above each target's segment stay 0, the others are all written every iteration)
+        nb = q.shape[0]
+        e, n_ = np.empty((nb, 4, 2)), np.empty((nb, 4, 2))
+        rel = np.zeros((nb, 5, 2))  # the joints from the root: 0, then the cumulative segments
+        J = np.zeros((nb, len(seg_k), 2, 4))
         for _ in range(iterations):
-            e = np.stack([np.cos(q), np.sin(q)], axis=-1)  # (n, 4, 2)
-            n_ = np.stack([-e[..., 1], e[..., 0]], axis=-1)
-            base = anchor_ok[blk][:, None, :] + np.concatenate([np.zeros((q.shape[0], 1, 2)),
-                                                                np.cumsum(Lb[:, :, None] * e, axis=1)], axis=1)
+            e[..., 0] = np.cos(q)  # (n, 4, 2); computed contiguous (the strided loop may round otherwise)
+            e[..., 1] = np.sin(q)
+            np.negative(e[..., 1], out=n_[..., 0])
+            n_[..., 1] = e[..., 0]
+            np.cumsum(Lb[:, :, None] * e, axis=1, out=rel[:, 1:])
+            base = anchor_ok[blk][:, None, :] + rel
             ek, nk = e[:, seg_k], n_[:, seg_k]                                         # (n, K, 2)
             r = mb - (base[:, seg_k] + pl[..., :1] * ek + pl[..., 1:] * nk)
             # J[n, K, xz, i] = ∂(model point)/∂q_i: L_i n_i below the segment, c0 n_k − c1 e_k on it,
@@ -466,7 +474,6 @@ def chain_fit_angles(
             # as a broadcast over (n, K, 2, 4), at a third of the time: issue 25)
             Ln = Lb[:, None, :] * np.moveaxis(n_, 1, 2)                                  # (n, 2, 4)
             on = pl[..., :1] * nk - pl[..., 1:] * ek                                   # (n, K, 2)
-            J = np.zeros((q.shape[0], len(seg_k), 2, 4))
             for j, k in enumerate(seg_k):
                 J[:, j, :, :k] = Ln[:, :, :k]
                 J[:, j, :, k] = on[:, j]
