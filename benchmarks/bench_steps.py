@@ -14,7 +14,7 @@ checkout's).
 
 Run (≈ 1 min with the default 2 rounds on the 2 × 150 s subject)::
 
-    python benchmarks/bench_steps.py --baseline 1bd8d0f --cache /tmp/h17cache
+    python benchmarks/bench_steps.py --baseline 8225671 --cache /tmp/h17cache
 """
 
 from __future__ import annotations
@@ -132,7 +132,7 @@ def compare_manifests(base: Path, new: Path) -> list[str]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--baseline", default="1bd8d0f", help="git revision of the baseline")
+    ap.add_argument("--baseline", default="8225671", help="git revision of the baseline")
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "sitstand-bench")
     ap.add_argument("--rounds", type=int, default=2)
     args = ap.parse_args()
