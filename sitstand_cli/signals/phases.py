@@ -408,9 +408,12 @@ def resample_window(time_s: np.ndarray, values: np.ndarray, t0: float | np.ndarr
     extra = (1,) * (v.ndim - 1)
     wv = w.reshape(w.shape + extra)
     lo, hi = v[i], v[np.minimum(i + 1, t.size - 1)]  # the neighbours, gathered once
-    out = lo * (1.0 - wv) + hi * wv
-    # exact samples: avoid NaN * 0 from a NaN neighbour that has zero weight
-    out = np.where(wv == 0.0, lo, np.where(wv == 1.0, hi, out))
+    out = lo * (1.0 - wv)
+    out += hi * wv
+    # exact samples: avoid NaN * 0 from a NaN neighbour that has zero weight (in place: the same
+    # values as two nested np.where, without their full-size temporaries; issue 25)
+    np.copyto(out, lo, where=wv == 0.0)
+    np.copyto(out, hi, where=wv == 1.0)
     out[outside] = np.nan
     return out[0] if scalar else out
 
