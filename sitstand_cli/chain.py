@@ -191,12 +191,12 @@ def _run_plan(plan: list[tuple[str, Callable[[], Any]]], outcome: SubjectOutcome
 
 def _start_render_workers(hold: contextlib.ExitStack) -> None:
     """Start the report's figure-drawing processes now (:func:`sitstand_cli.figrender.started_pool`,
-    as many as the report would start): their start-up then uses the core that the single-threaded
-    steps before the synergies leave idle, instead of the report's time."""
+    as many as the report would start: 1 on two compute threads): their start-up then uses the
+    core that the single-threaded steps before the synergies leave idle, instead of the report's time."""
     from .figrender import report_workers, started_pool
 
     workers = report_workers()
-    if workers > 1:
+    if workers > 0:
         try:
             hold.enter_context(started_pool(workers))
         except Exception:  # noqa: BLE001 - e.g. no process can be started: the report starts its own or draws here

@@ -20,15 +20,22 @@ from typing import Any
 import matplotlib
 from matplotlib.figure import Figure
 
+#: zlib level of the report's PNGs (Pillow's default is 6; 3 costs ~40 % less for ~2 % larger files).
+PNG_COMPRESS_LEVEL = 3
+
 
 def render(fig: Figure, dpi: float, rc: dict[str, Any]) -> tuple[bytes, bytes, tuple[int, int]]:
     """``fig`` as PNG (at ``dpi``) and SVG bytes, with no dates or software names in their
-    metadata, drawn under the rcParams ``rc``; and the PNG's size in pixels."""
+    metadata, drawn under the rcParams ``rc``; and the PNG's size in pixels.
+
+    The PNG is compressed at zlib level :data:`PNG_COMPRESS_LEVEL`, not Pillow's default 6: the
+    same pixels, files ~2 % larger, its encoding ~40 % cheaper (docs/report.md "Speed")."""
     import io
 
     with matplotlib.rc_context(rc):
         png = io.BytesIO()
-        fig.savefig(png, format="png", dpi=dpi, metadata={"Software": None})
+        fig.savefig(png, format="png", dpi=dpi, metadata={"Software": None},
+                    pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
         svg = io.BytesIO()
         fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
     w, h = (fig.get_size_inches() * dpi).round().astype(int)
@@ -64,13 +71,17 @@ def render_workers() -> int:
 
 
 def report_workers() -> int:
-    """How many render processes a report starts by default: :func:`render_workers`, at most 2
-    (the report builds figures faster than more could draw them; docs/report.md); 1 (draw here)
-    in a daemonic process, which may not start processes — e.g. a Dask worker of a
-    ``LocalCluster`` or ``dask worker`` (``distributed.worker.daemon``, on by default)."""
+    """How many render worker processes a report starts by default, besides this process, which
+    draws too (the figures no worker has started when the sections are built;
+    ``report._common._Context.finish_figures``): one process per compute thread
+    (:func:`render_workers`), at most 2 in all — so 1 worker on two threads, 0 (draw here) on
+    one thread and in a daemonic process, which may not start processes (e.g. a Dask worker of a
+    ``LocalCluster`` or ``dask worker``: ``distributed.worker.daemon``, on by default). Each
+    worker costs its start-up (an interpreter and matplotlib, ~0.7 s of CPU) and ~100 MiB; a
+    second one drew nothing faster beside a chain that keeps a core busy (docs/report.md)."""
     if multiprocessing.current_process().daemon:
-        return 1
-    return min(render_workers(), 2)
+        return 0
+    return min(render_workers(), 2) - 1
 
 
 def _init() -> None:

@@ -273,11 +273,11 @@ def test_the_report_workers_start_after_the_first_step_with_work(tmp_path, monke
         return lambda: StepResult("x", status)
 
     def report():
-        seen.append(figrender._STARTED.get(2))
+        seen.append(figrender._STARTED.get(1))
         return StepResult("report", "written")
 
     plan = [("ingest", step("up to date")), ("filter", step("written")),
-            ("invdyn", lambda: seen.append(figrender._STARTED.get(2)) or StepResult("invdyn", "written")),
+            ("invdyn", lambda: seen.append(figrender._STARTED.get(1)) or StepResult("invdyn", "written")),
             ("report", report)]
     out = chain._run_plan(plan, SubjectOutcome("s", str(tmp_path), False), tmp_path, lambda *a: None)
     assert out.steps == {"ingest": "up to date", "filter": "done", "invdyn": "done", "report": "done"}
@@ -285,7 +285,7 @@ def test_the_report_workers_start_after_the_first_step_with_work(tmp_path, monke
     assert seen[0]._shutdown_thread and figrender._STARTED == {}  # shut down when the chain ended
 
     seen.clear()
-    current = [("ingest", step("up to date")), ("invdyn", lambda: seen.append(figrender._STARTED.get(2))
+    current = [("ingest", step("up to date")), ("invdyn", lambda: seen.append(figrender._STARTED.get(1))
                                                  or StepResult("invdyn", "up to date")), ("report", report)]
     chain._run_plan(current, SubjectOutcome("s", str(tmp_path), False), tmp_path, lambda *a: None)
     assert seen == [None, None]

@@ -12,7 +12,7 @@ def _workers(queue) -> None:
     queue.put(report_workers())
 
 
-def test_report_workers_is_one_in_a_daemonic_process():
+def test_report_workers_is_none_in_a_daemonic_process():
     ctx = multiprocessing.get_context("spawn")
     queue = ctx.Queue()
     for daemon in (True, False):
@@ -21,6 +21,6 @@ def test_report_workers_is_one_in_a_daemonic_process():
         got = queue.get(timeout=120)
         p.join(timeout=60)
         if daemon:
-            assert got == 1
+            assert got == 0  # no worker: the report draws every figure itself
         else:
-            assert 1 <= got <= 2
+            assert 0 <= got <= 1

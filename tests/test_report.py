@@ -540,6 +540,38 @@ def test_a_broken_render_pool_leaves_the_figures_to_this_process(tmp_path, full_
         assert a.read_bytes() == b.read_bytes(), a.name
 
 
+def test_figures_no_worker_has_started_are_drawn_here(tmp_path, full_report, monkeypatch):
+    """This process draws too: once the sections are built, the figures still queued for a
+    worker (here: a pool that never runs one) are taken back (cancelled) and drawn here, in
+    the page's order, the same bytes."""
+    from concurrent.futures import Future
+
+    import sitstand_cli.report as report
+
+    queued: list[Future] = []
+
+    class Idle:
+        def submit(self, *args):
+            queued.append(Future())
+            return queued[-1]
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+    monkeypatch.setattr(report, "render_pool", lambda workers: Idle())
+    _, res1 = full_report
+    ds = make_dataset(tmp_path)
+    res2 = build_report(ds, tmp_path / "idle" / "report.html", timestamp=STAMP, figure_workers=2)
+    assert len(queued) == 15 and all(f.cancelled() for f in queued)
+    assert not res2.warnings
+    assert [p.name for p in res2.figures] == [p.name for p in res1.figures]
+    for a, b in zip(res1.figures, res2.figures):
+        assert a.read_bytes() == b.read_bytes(), a.name
+
+
 def test_a_pool_started_ahead_is_used_and_left_running(tmp_path, full_report):
     """``sitstand run`` starts the render workers after its first step (figrender.started_pool):
     the report draws with that pool (the same bytes), does not shut it down, and a report made
@@ -548,15 +580,15 @@ def test_a_pool_started_ahead_is_used_and_left_running(tmp_path, full_report):
 
     _, res1 = full_report
     ds = make_dataset(tmp_path)
-    with figrender.started_pool(2) as pool:
-        with figrender.render_pool(2) as given:
+    with figrender.started_pool(1) as pool:
+        with figrender.render_pool(1) as given:
             assert given is pool
-        with figrender.render_pool(1) as other:  # another size: a pool of its own
+        with figrender.render_pool(2) as other:  # another size: a pool of its own
             assert other is not pool
         res2 = build_report(ds, tmp_path / "early" / "report.html", timestamp=STAMP, figure_workers=2)
         assert pool.submit(int, "7").result(timeout=60) == 7  # still running after the report
     assert figrender._STARTED == {}
-    with figrender.render_pool(2) as after:
+    with figrender.render_pool(1) as after:
         assert after is not pool
     assert [p.name for p in res2.figures] == [p.name for p in res1.figures]
     for a, b in zip(res1.figures, res2.figures):

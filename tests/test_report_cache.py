@@ -112,26 +112,30 @@ def test_the_key_covers_every_argument():
 
 def test_figures_drawn_ahead_are_taken_by_the_report(tmp_path, drawn):
     """``sitstand run`` hands a synergy source's figures to its started render workers when the
-    source's step is done (report.prerender); the report takes them (nothing drawn here) and the
+    source's step is done (report.prerender); the report takes them (none drawn here) and the
     files are those of a report drawn in this process."""
     ds = make_dataset(tmp_path)
     serial = build_report(ds, tmp_path / "serial" / "report.html", timestamp=STAMP, figure_workers=1)
     assert prerender(ds, "extract-synergies:emg") == 0  # no started pool: nothing to do
     drawn.clear()
-    with figrender.started_pool(2):
+    with figrender.started_pool(1):
         assert prerender(ds, "extract-synergies:emg") == 1 + N_SYN
         assert prerender(ds, "extract-synergies:invdyn") == 1 + N_SYN
         assert prerender(ds, "extract-synergies:invdyn") == 0  # already in hand
         assert prerender(ds, "invdyn") == 1 and prerender(ds, "simulate") == 0
         assert len(common._AHEAD) == AHEAD_FIGURES
+        for future in common._AHEAD.values():  # drawn (the report would draw one not started itself)
+            future.result(timeout=120)
         ahead = build_report(ds, tmp_path / "ahead" / "report.html", timestamp=STAMP, figure_workers=2)
-    assert drawn == [] and common._AHEAD == {}
+    # none of those drawn here; the simulation's figures (not handed ahead) may be, by this process
+    # taking them back from the pool's queue
+    assert set(drawn) <= {"panels", "stick"} and common._AHEAD == {}
     _same_files(serial, ahead)
 
 
 def test_figures_drawn_ahead_from_other_inputs_are_not_used(tmp_path, drawn):
     ds = make_dataset(tmp_path)
-    with figrender.started_pool(2):
+    with figrender.started_pool(1):
         assert prerender(ds, "extract-synergies:emg") == 1 + N_SYN
         sel = json.loads((ds / "synergies/emg/selection.json").read_text())
         sel["selection"]["n"] = 3  # the chosen N changes after the figures went ahead

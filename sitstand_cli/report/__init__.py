@@ -201,9 +201,11 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
         out_html: the page to write; ``figures/`` and ``summary.json`` go in its folder.
         timestamp: the generation time shown and stored (default ``$SOURCE_DATE_EPOCH`` or now),
             fixed in golden-file tests.
-        figure_workers: processes that draw the figures while the next ones are built (default:
-            :func:`sitstand_cli.figrender.report_workers`: the compute threads, at most 2); 1
-            draws each in this process. The files are the same either way.
+        figure_workers: processes that draw the figures, this one included: ``n`` starts ``n - 1``
+            render workers, which draw while the next figures are built, and this process draws
+            those no worker has started once the sections are built; 1 draws each figure here
+            as it is made. Default: 1 + :func:`sitstand_cli.figrender.report_workers` (2 on
+            two compute threads). The files are the same either way.
 
     Returns:
         :class:`ReportResult`. Sections whose inputs are absent are noted on the page, not errors;
@@ -233,11 +235,11 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
     html_parts: dict[str, str] = {}
     parts: dict[str, dict[str, Any]] = {}
     available: dict[str, bool] = {}
-    # figures drawn by worker processes while the next ones are built; at most 2 workers: each
-    # holds its own matplotlib (~100 MiB) and the subject's chain must stay < 1 GiB
-    workers = report_workers() if figure_workers is None else int(figure_workers)
+    # figures drawn by worker processes while the next ones are built (and by this process once
+    # they are): at most 1 worker by default, each holds its own matplotlib (~100 MiB)
+    workers = report_workers() if figure_workers is None else int(figure_workers) - 1
     with contextlib.ExitStack() as stack, matplotlib.rc_context(_RC):
-        if workers > 1:
+        if workers > 0:
             ctx.pool = stack.enter_context(render_pool(workers))
         for key, fn in builders.items():
             try:
@@ -252,7 +254,9 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
                 html_parts[key] = f'<p class="na">Could not be built: {_e(exc)}</p>'
                 parts[key], available[key] = {}, False
         ctx.finish_figures(html_parts)
-        _AHEAD.clear()  # figures drawn ahead for another dataset (or inputs that changed since)
+        for future in _AHEAD.values():  # drawn ahead for another dataset (or inputs that changed since):
+            future.cancel()  # not drawn at all if no worker has started them yet
+        _AHEAD.clear()
     _skipped_notes(manifest, html_parts, available)
     html_parts["provenance"], parts["provenance"] = _sec_provenance(ctx, generated, ctx.warnings)
     available["provenance"] = True

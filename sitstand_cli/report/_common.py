@@ -49,6 +49,9 @@ _RC = {
     "axes.grid": True,
     "grid.alpha": 0.25,
     "lines.linewidth": 1.4,
+    # titles at the top of their axes, where matplotlib's automatic placement puts them without tick
+    # labels above the axes: the same pixels, without measuring every tick label (docs/report.md)
+    "axes.titley": 1.0,
 }
 #: Figures submitted to the render pool before the report (:func:`sitstand_cli.report.prerender`),
 #: by content key: the report takes each one whose key it computes again.
@@ -296,7 +299,8 @@ class _Context:
     def _defer(self, future: Future, here, name: str, alt: str, caption_html: str) -> str:
         key = f"\x00figure:{len(self._pending)}:{len(self.figure_names)}\x00"
         self._figs[key] = here  # kept until drawn: a worker that fails leaves it to this process
-        future.add_done_callback(lambda f, k=key: f.exception() is None and self._figs.pop(k, None))
+        future.add_done_callback(lambda f, k=key: not f.cancelled() and f.exception() is None
+                                 and self._figs.pop(k, None))
         self._pending[key] = (future, name, alt, caption_html)
         return key
 
@@ -318,19 +322,27 @@ class _Context:
 
     def finish_figures(self, parts: dict[str, str]) -> None:
         """Wait for the pool's figures (in the order they were made), write them, and replace
-        their placeholders in the HTML ``parts``; a figure that failed to render is a warning."""
+        their placeholders in the HTML ``parts``; a figure that failed to render is a warning.
+
+        This process draws too: the figures no worker has started are taken back (cancelled), last
+        first, while the workers go on from the first; no figure waits for a worker's queue."""
+        here: dict[str, Any] = {}
+        for key in reversed(list(self._pending)):
+            if self._pending[key][0].cancel():  # still queued: no worker will draw it
+                here[key] = self._draw_here(key)
         done: dict[str, str] = {}
         for key, (future, name, alt, caption_html) in self._pending.items():
-            try:
-                drawn = future.result()
-            except Exception:  # noqa: BLE001 - e.g. a broken pool (a script without a main guard): draw it here
-                drawn = None
-            try:
-                drawn = drawn or self._figs.pop(key)()
+            drawn = here.get(key)
+            if drawn is None:
+                try:
+                    drawn = future.result()
+                except Exception:  # noqa: BLE001 - e.g. a broken pool (a script without a main guard): draw it here
+                    drawn = self._draw_here(key)
+            if isinstance(drawn, _EXPECTED):  # the page is still written, the figure noted
+                self.warn(f"report: figure {name} could not be drawn ({type(drawn).__name__}: {drawn})")
+                done[key] = f'<p class="na">Figure {_e(name)} could not be drawn: {_e(drawn)}</p>'
+            else:
                 done[key] = self._store(name, alt, caption_html, *drawn)
-            except _EXPECTED as exc:  # the page is still written, the figure noted
-                self.warn(f"report: figure {name} could not be drawn ({type(exc).__name__}: {exc})")
-                done[key] = f'<p class="na">Figure {_e(name)} could not be drawn: {_e(exc)}</p>'
         self._pending.clear()
         self._figs.clear()
         self._html = done
@@ -339,6 +351,14 @@ class _Context:
                 for key, value in done.items():
                     text = text.replace(key, value)
                 parts[section] = text
+
+    def _draw_here(self, key: str) -> Any:
+        """The files of the pending figure ``key`` drawn in this process, or the error (one of
+        ``_EXPECTED``) that drawing it raised."""
+        try:
+            return self._figs.pop(key)()
+        except _EXPECTED as exc:
+            return exc
 
     def write_keys(self) -> None:
         """Record the content keys of the figures made from specs (the next report's cache)."""
