@@ -22,7 +22,7 @@ import matplotlib
 from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
 from matplotlib.figure import Figure
 
-#: zlib level of the report's PNGs (Pillow's default is 6; 3 costs ~40 % less for ~2 % larger files).
+#: zlib level of the report's PNGs (Pillow's default is 6; 3 costs ~35 % less for ~2 % larger files).
 PNG_COMPRESS_LEVEL = 3
 
 
@@ -31,7 +31,7 @@ def render(fig: Figure, dpi: float, rc: dict[str, Any]) -> tuple[bytes, bytes, t
     metadata, drawn under the rcParams ``rc``; and the PNG's size in pixels.
 
     The PNG is compressed at zlib level :data:`PNG_COMPRESS_LEVEL`, not Pillow's default 6: the
-    same pixels, files ~2 % larger, its encoding ~40 % cheaper (docs/report.md "Speed")."""
+    same pixels, files ~2 % larger, its encoding ~35 % cheaper (docs/report.md "The drawing's CPU")."""
     import io
 
     _SharedRendererCanvas(fig)

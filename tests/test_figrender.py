@@ -1,0 +1,81 @@
+"""The report's figure drawing (``sitstand_cli/figrender.py``, docs/report.md "The drawing's
+CPU"): what it does to save CPU keeps every pixel — a renderer shared by the figures of one size,
+the titles placed without measuring the tick labels, the PNG's zlib level."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+from matplotlib.figure import Figure
+from PIL import Image
+
+import sitstand_cli.report._common as common
+from sitstand_cli import figdraw, figrender
+
+
+def _synergy(j: int, n: int = 400) -> Figure:
+    t = np.linspace(0.0, 2.0, n)
+    cm = np.sin(np.pi * t / 2.0) ** 2 * j
+    labels = ["TA", "SOL", "GAS", "VL", "RF", "BF", "GMAX", "ES"]
+    wm = np.linspace(0.1, 1.0, len(labels))[::(-1) ** j]
+    return figdraw.synergy("emg", j, labels, wm, 0.1 * wm, (t, cm, 0.1 * cm), 0.9 * cm,
+                           {"phase1_s": 0.3, "phase2_s": 0.8, "phase3_s": 1.2, "phase4_s": 1.7})
+
+
+def _own_canvas(fig: Figure, rc: dict) -> tuple[bytes, bytes]:
+    """PNG and SVG of ``fig`` drawn by matplotlib as it is: a canvas and renderer of its own,
+    Pillow's default compression."""
+    import matplotlib
+
+    with matplotlib.rc_context(rc):
+        png, svg = io.BytesIO(), io.BytesIO()
+        fig.savefig(png, format="png", dpi=common._DPI, metadata={"Software": None})
+        fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
+    return png.getvalue(), svg.getvalue()
+
+
+def _pixels(png: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(png)))
+
+
+def test_the_shared_renderer_and_the_png_level_keep_every_pixel():
+    """Figures of two sizes drawn in turn through the shared renderers (each reused after the
+    other size drew) have the pixels and SVG bytes of each figure drawn on a canvas of its own
+    with Pillow's default compression; only the PNG's compressed bytes differ."""
+    import matplotlib
+
+    def build(j):
+        with matplotlib.rc_context(common._RC):
+            return _synergy(j) if j < 3 else figdraw.stick(
+                6.0, np.array([[[0.0, 0.0], [0.1, 0.5], [0.0, 1.0]]] * 3), None, ["0 s", "1 s", "2 s"],
+                0.5, 1.0, "stick")
+
+    figrender._RENDERERS.clear()
+    for j in (1, 3, 2, 1):
+        png, svg, size = figrender.render(build(j), common._DPI, common._RC)
+        ref_png, ref_svg = _own_canvas(build(j), common._RC)
+        assert svg == ref_svg, j
+        assert np.array_equal(_pixels(png), _pixels(ref_png)), j
+        assert _pixels(png).shape[:2] == size[::-1]
+    assert len(figrender._RENDERERS) == 2  # one per size, reused
+    assert figrender.PNG_COMPRESS_LEVEL == 3 and png != ref_png  # same pixels, other bytes
+
+
+def test_titles_at_the_top_are_where_matplotlib_would_place_them():
+    """The report's rcParams put titles at y = 1 (``axes.titley``) instead of matplotlib's
+    automatic placement: the same pixels for the report's figures, whose tick labels are below
+    their axes (a synergy's two panels, one with a raised title above the phase marks)."""
+    auto = {k: v for k, v in common._RC.items() if k != "axes.titley"}
+    assert common._RC["axes.titley"] == 1.0
+    import matplotlib
+
+    for j in (1, 2):
+        with matplotlib.rc_context(auto):
+            fig_auto = _synergy(j)
+        with matplotlib.rc_context(common._RC):
+            fig_fixed = _synergy(j)
+        png_auto, svg_auto = _own_canvas(fig_auto, auto)
+        png_fixed, svg_fixed = _own_canvas(fig_fixed, common._RC)
+        assert np.array_equal(_pixels(png_auto), _pixels(png_fixed)), j
+        assert svg_auto == svg_fixed, j
