@@ -13,6 +13,7 @@ import contextlib
 import multiprocessing
 import os
 import sys
+import threading
 from collections import OrderedDict
 from concurrent.futures import ProcessPoolExecutor
 from collections.abc import Iterator
@@ -45,26 +46,34 @@ def render(fig: Figure, dpi: float, rc: dict[str, Any]) -> tuple[bytes, bytes, t
     return png.getvalue(), svg.getvalue(), (int(w), int(h))
 
 
-#: Agg renderers by (width px, height px, dpi), the last few sizes: see :class:`_SharedRendererCanvas`.
-_RENDERERS: OrderedDict[tuple[int, int, float], Any] = OrderedDict()
+#: Per thread (two reports drawing in two threads of a process must not share one), Agg
+#: renderers by (width px, height px, dpi), the last few sizes: see :class:`_SharedRendererCanvas`.
+_THREAD = threading.local()
+
+
+def _renderers() -> OrderedDict[tuple[int, int, float], Any]:
+    if not hasattr(_THREAD, "renderers"):
+        _THREAD.renderers = OrderedDict()
+    return _THREAD.renderers
 
 
 class _SharedRendererCanvas(FigureCanvasAgg):
     """An Agg canvas that draws with one renderer per figure size, shared by the figures of that
-    size (cleared before each draw, as a canvas clears its own): matplotlib caches the measured
-    size of a text per renderer, and the report's figures repeat most of their texts (tick and
-    axis labels, legend entries: 929 measurements for the bench report's 25 figures, 229 with the
-    renderers shared). The pixels are those of a canvas of its own."""
+    size in this thread (cleared before each draw, as a canvas clears its own): matplotlib caches
+    the measured size of a text per renderer, and the report's figures repeat most of their texts
+    (tick and axis labels, legend entries: 929 measurements for the bench report's 25 figures,
+    229 with the renderers shared). The pixels are those of a canvas of its own."""
 
     def get_renderer(self):
         w, h = self.get_width_height(physical=True)
         key = (w, h, self.figure.dpi)
-        renderer = _RENDERERS.pop(key, None)
+        shared = _renderers()
+        renderer = shared.pop(key, None)
         if renderer is None:
             renderer = RendererAgg(w, h, self.figure.dpi)
-        _RENDERERS[key] = renderer  # the most recent last
-        while len(_RENDERERS) > 4:
-            _RENDERERS.popitem(last=False)
+        shared[key] = renderer  # the most recent last
+        while len(shared) > 4:
+            shared.popitem(last=False)
         self.renderer = renderer
         return renderer
 

@@ -51,14 +51,14 @@ def test_the_shared_renderer_and_the_png_level_keep_every_pixel():
                 6.0, np.array([[[0.0, 0.0], [0.1, 0.5], [0.0, 1.0]]] * 3), None, ["0 s", "1 s", "2 s"],
                 0.5, 1.0, "stick")
 
-    figrender._RENDERERS.clear()
+    figrender._renderers().clear()
     for j in (1, 3, 2, 1):
         png, svg, size = figrender.render(build(j), common._DPI, common._RC)
         ref_png, ref_svg = _own_canvas(build(j), common._RC)
         assert svg == ref_svg, j
         assert np.array_equal(_pixels(png), _pixels(ref_png)), j
         assert _pixels(png).shape[:2] == size[::-1]
-    assert len(figrender._RENDERERS) == 2  # one per size, reused
+    assert len(figrender._renderers()) == 2  # one per size, reused
     assert figrender.PNG_COMPRESS_LEVEL == 3 and png != ref_png  # same pixels, other bytes
 
 

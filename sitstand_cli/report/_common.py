@@ -326,10 +326,8 @@ class _Context:
 
         This process draws too: the figures no worker has started are taken back (cancelled), last
         first, while the workers go on from the first; no figure waits for a worker's queue."""
-        here: dict[str, Any] = {}
-        for key in reversed(list(self._pending)):
-            if self._pending[key][0].cancel():  # still queued: no worker will draw it
-                here[key] = self._draw_here(key)
+        here = {key: self._draw_here(key) for key in reversed(list(self._pending))
+                if self._pending[key][0].cancel()}  # still queued: no worker will draw it
         done: dict[str, str] = {}
         for key, (future, name, alt, caption_html) in self._pending.items():
             drawn = here.get(key)
@@ -338,11 +336,13 @@ class _Context:
                     drawn = future.result()
                 except Exception:  # noqa: BLE001 - e.g. a broken pool (a script without a main guard): draw it here
                     drawn = self._draw_here(key)
-            if isinstance(drawn, _EXPECTED):  # the page is still written, the figure noted
-                self.warn(f"report: figure {name} could not be drawn ({type(drawn).__name__}: {drawn})")
-                done[key] = f'<p class="na">Figure {_e(name)} could not be drawn: {_e(drawn)}</p>'
-            else:
+            try:
+                if isinstance(drawn, _EXPECTED):
+                    raise drawn
                 done[key] = self._store(name, alt, caption_html, *drawn)
+            except _EXPECTED as exc:  # the page is still written, the figure noted
+                self.warn(f"report: figure {name} could not be drawn ({type(exc).__name__}: {exc})")
+                done[key] = f'<p class="na">Figure {_e(name)} could not be drawn: {_e(exc)}</p>'
         self._pending.clear()
         self._figs.clear()
         self._html = done
@@ -353,8 +353,7 @@ class _Context:
                 parts[section] = text
 
     def _draw_here(self, key: str) -> Any:
-        """The files of the pending figure ``key`` drawn in this process, or the error (one of
-        ``_EXPECTED``) that drawing it raised."""
+        """The files of pending figure ``key`` drawn here, or the error (``_EXPECTED``) it raised."""
         try:
             return self._figs.pop(key)()
         except _EXPECTED as exc:
