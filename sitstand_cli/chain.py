@@ -293,7 +293,7 @@ def _run_steps(plan: list[tuple[str, Callable[[], Any]]], outcome: SubjectOutcom
         if early and status == "done" and step != "report":
             early = False
             _start_render_workers(hold)
-        if status == "done" and (step == "invdyn" or step.startswith("extract-synergies:")) \
+        if status == "done" and (step in ("invdyn", "simulate") or step.startswith("extract-synergies:")) \
                 and any(s == "report" for s, _ in plan):
             from .steps.report import prerender_figures  # its report figures drawn while the chain goes on
 

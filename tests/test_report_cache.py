@@ -17,7 +17,8 @@ from sitstand_cli import figrender
 from sitstand_cli.io.store import read_table, write_table
 from sitstand_cli.report import build_report, prerender
 
-#: figures the chain hands to its workers ahead: fit vs N and each synergy, per source; invdyn's torques
+#: figures the chain hands to its workers ahead after invdyn and the synergy steps: fit vs N and each
+#: synergy, per source; invdyn's torques (after simulate: the rest, below)
 AHEAD_FIGURES = len(SOURCES) * (1 + N_SYN) + 1
 #: every figure (each made from a spec): those and the simulation's angles, seat force, stick
 #: figure and torques
@@ -122,14 +123,13 @@ def test_figures_drawn_ahead_are_taken_by_the_report(tmp_path, drawn):
         assert prerender(ds, "extract-synergies:emg") == 1 + N_SYN
         assert prerender(ds, "extract-synergies:invdyn") == 1 + N_SYN
         assert prerender(ds, "extract-synergies:invdyn") == 0  # already in hand
-        assert prerender(ds, "invdyn") == 1 and prerender(ds, "simulate") == 0
-        assert len(common._AHEAD) == AHEAD_FIGURES
+        assert prerender(ds, "invdyn") == 1 and prerender(ds, "phases") == 0
+        assert prerender(ds, "simulate") == SPEC_FIGURES - AHEAD_FIGURES
+        assert len(common._AHEAD) == SPEC_FIGURES
         for future in common._AHEAD.values():  # drawn (the report would draw one not started itself)
             future.result(timeout=120)
         ahead = build_report(ds, tmp_path / "ahead" / "report.html", timestamp=STAMP, figure_workers=2)
-    # none of those drawn here; the simulation's figures (not handed ahead) may be, by this process
-    # taking them back from the pool's queue
-    assert set(drawn) <= {"panels", "stick"} and common._AHEAD == {}
+    assert drawn == [] and common._AHEAD == {}
     _same_files(serial, ahead)
 
 
@@ -164,9 +164,11 @@ def test_the_chain_hands_each_synergy_source_over_once_its_step_is_done(tmp_path
         return lambda: StepResult("x", status)
 
     plan = [("filter", step("written")), ("invdyn", step("written")), ("extract-synergies:emg", step("written")), ("extract-synergies:invdyn", step("up to date")),
-            ("extract-synergies:invdyn_strength", step("written")), ("report", step("written"))]
+            ("extract-synergies:invdyn_strength", step("written")), ("simulate", step("written")),
+            ("report", step("written"))]
     chain._run_plan(plan, SubjectOutcome("s", str(tmp_path), False), tmp_path, lambda *a: None)
-    assert calls == [(str(tmp_path), s) for s in ("invdyn", "extract-synergies:emg", "extract-synergies:invdyn_strength")]
+    assert calls == [(str(tmp_path), s) for s in ("invdyn", "extract-synergies:emg", "extract-synergies:invdyn_strength",
+                                                  "simulate")]
     calls.clear()
     chain._run_plan(plan[:-1], SubjectOutcome("s", str(tmp_path), False), tmp_path, lambda *a: None)
     assert calls == []

@@ -165,7 +165,8 @@ def prerender(dataset: Path, step: str) -> int:
     """Hand the figures that chain step ``step``'s outputs decide to the render pool ``sitstand
     run`` started ahead (:func:`sitstand_cli.figrender.started_pool`), to be drawn while the
     chain's later steps run: ``extract-synergies:<source>`` → that source's figures of sections 1
-    and 2, ``invdyn`` → section 6's. The report then takes each figure whose content key it
+    and 2, ``invdyn`` → section 6's, ``simulate`` → sections 3, 3b, 4 and 7's (drawn while the
+    report step reads the dataset). The report then takes each figure whose content key it
     computes again (the same arguments: unchanged inputs) instead of drawing it. Nothing is
     written and nothing is shown: the section's warnings are the report's, raised when it is
     built. Returns the number of figures handed over (0 without a started pool, for another
@@ -176,7 +177,8 @@ def prerender(dataset: Path, step: str) -> int:
         source = step.split(":", 1)[1]
         builders = [lambda ctx, fn=fn: fn(ctx, source) for fn in (_synergy_count, _synergies)]
     else:
-        builders = [_sec_invdyn] if step == "invdyn" else []
+        builders = ([_sec_invdyn] if step == "invdyn" else
+                    [_sec_simulation, _sec_controller, _sec_stick, _sec_torque_shares] if step == "simulate" else [])
     if pool is None or not builders or not (dataset / MANIFEST).is_file():
         return 0
     ctx = _Context(dataset, None, load_manifest(dataset), ahead=True)

@@ -234,11 +234,12 @@ class _Context:
     def save(self, fig: Figure | _Panels, name: str, alt: str, caption_html: str = "") -> str:
         """Write ``fig`` as PNG and SVG; return the HTML ``<figure>`` with the PNG embedded.
 
-        With a render pool the figure is rendered by a worker process and a placeholder is
-        returned; :meth:`finish_figures` writes the files and puts the ``<figure>`` in. Panels
-        recorded as a spec (``_Panels``) go through :meth:`figure`."""
+        With a render pool a worker renders it and a placeholder is returned, which
+        :meth:`finish_figures` replaces. Panels recorded as a spec (``_Panels``): :meth:`figure`."""
         if isinstance(fig, _Panels):
             return self.figure(name, alt, caption_html, "panels", *fig.spec())
+        if self.ahead:  # only specs are drawn ahead
+            return ""
         if self.pool is None:
             return self._store(name, alt, caption_html, *render(fig, _DPI, _RC))
         return self._defer(self.pool.submit(render, fig, _DPI, _RC), lambda: render(fig, _DPI, _RC),

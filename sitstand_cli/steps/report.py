@@ -42,7 +42,7 @@ def run_report(dataset: Path, out_html: Path | None = None, *, force: bool = Fal
 
 
 def prerender_figures(dataset: Path, step: str) -> int:
-    """The report's figures that chain step ``step`` decides (invdyn, a synergy source) handed to
+    """The report's figures that chain step ``step`` decides (invdyn, a synergy source, simulate) handed to
     the render workers ``sitstand run`` started, once that step is done
     (:func:`sitstand_cli.report.prerender`): drawn while the later steps run, taken by the
     report when their inputs are unchanged."""
