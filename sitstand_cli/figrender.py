@@ -2,9 +2,10 @@
 
 Drawing a figure twice (PNG and SVG) is most of the report's time, and matplotlib holds the GIL
 while it draws, so threads do not help; :func:`render_pool` gives worker processes that render
-figures pickled to them (:func:`render`), while the main process builds the next ones. The
-bytes are the same as rendering in the main process: the same figure, the same settings
-(``rc``), the same backends. This module imports only matplotlib, so a worker starts quickly.
+figures pickled to them (:func:`render`), while the main process builds the next ones (and
+then draws those no worker has started). The bytes are the same as rendering in the main
+process: the same figure, the same settings (``rc``), the same backends. This module imports
+only matplotlib, so a worker starts quickly.
 """
 
 from __future__ import annotations
