@@ -2,9 +2,10 @@
 
 Drawing a figure twice (PNG and SVG) is most of the report's time, and matplotlib holds the GIL
 while it draws, so threads do not help; :func:`render_pool` gives worker processes that render
-figures pickled to them (:func:`render`), while the main process builds the next ones. The
-bytes are the same as rendering in the main process: the same figure, the same settings
-(``rc``), the same backends. This module imports only matplotlib, so a worker starts quickly.
+figures pickled to them (:func:`render`), while the main process builds the next ones (and
+then draws those no worker has started). The bytes are the same as rendering in the main
+process: the same figure, the same settings (``rc``), the same backends. This module imports
+only matplotlib, so a worker starts quickly.
 """
 
 from __future__ import annotations
@@ -13,26 +14,69 @@ import contextlib
 import multiprocessing
 import os
 import sys
+import threading
+from collections import OrderedDict
 from concurrent.futures import ProcessPoolExecutor
 from collections.abc import Iterator
 from typing import Any
 
 import matplotlib
+from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
 from matplotlib.figure import Figure
+
+#: zlib level of the report's PNGs (Pillow's default is 6; 3 costs ~35 % less for ~2 % larger files).
+PNG_COMPRESS_LEVEL = 3
 
 
 def render(fig: Figure, dpi: float, rc: dict[str, Any]) -> tuple[bytes, bytes, tuple[int, int]]:
     """``fig`` as PNG (at ``dpi``) and SVG bytes, with no dates or software names in their
-    metadata, drawn under the rcParams ``rc``; and the PNG's size in pixels."""
+    metadata, drawn under the rcParams ``rc``; and the PNG's size in pixels.
+
+    The PNG is compressed at zlib level :data:`PNG_COMPRESS_LEVEL`, not Pillow's default 6: the
+    same pixels, files ~2 % larger, its encoding ~35 % cheaper (docs/report.md "The drawing's CPU")."""
     import io
 
+    _SharedRendererCanvas(fig)
     with matplotlib.rc_context(rc):
         png = io.BytesIO()
-        fig.savefig(png, format="png", dpi=dpi, metadata={"Software": None})
+        fig.savefig(png, format="png", dpi=dpi, metadata={"Software": None},
+                    pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
         svg = io.BytesIO()
         fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
     w, h = (fig.get_size_inches() * dpi).round().astype(int)
     return png.getvalue(), svg.getvalue(), (int(w), int(h))
+
+
+#: Per thread (two reports drawing in two threads of a process must not share one), Agg
+#: renderers by (width px, height px, dpi), the last few sizes: see :class:`_SharedRendererCanvas`.
+_THREAD = threading.local()
+
+
+def _renderers() -> OrderedDict[tuple[int, int, float], Any]:
+    if not hasattr(_THREAD, "renderers"):
+        _THREAD.renderers = OrderedDict()
+    return _THREAD.renderers
+
+
+class _SharedRendererCanvas(FigureCanvasAgg):
+    """An Agg canvas that draws with one renderer per figure size, shared by the figures of that
+    size in this thread (cleared before each draw, as a canvas clears its own): matplotlib caches
+    the measured size of a text per renderer, and the report's figures repeat most of their texts
+    (tick and axis labels, legend entries: 929 measurements for the bench report's 25 figures,
+    229 with the renderers shared). The pixels are those of a canvas of its own."""
+
+    def get_renderer(self):
+        w, h = self.get_width_height(physical=True)
+        key = (w, h, self.figure.dpi)
+        shared = _renderers()
+        renderer = shared.pop(key, None)
+        if renderer is None:
+            renderer = RendererAgg(w, h, self.figure.dpi)
+        shared[key] = renderer  # the most recent last
+        while len(shared) > 4:
+            shared.popitem(last=False)
+        self.renderer = renderer
+        return renderer
 
 
 def render_spec(draw: str, args: tuple, dpi: float, rc: dict[str, Any]) -> tuple[bytes, bytes, tuple[int, int]]:
@@ -64,13 +108,17 @@ def render_workers() -> int:
 
 
 def report_workers() -> int:
-    """How many render processes a report starts by default: :func:`render_workers`, at most 2
-    (the report builds figures faster than more could draw them; docs/report.md); 1 (draw here)
-    in a daemonic process, which may not start processes — e.g. a Dask worker of a
-    ``LocalCluster`` or ``dask worker`` (``distributed.worker.daemon``, on by default)."""
+    """How many render worker processes a report starts by default, besides this process, which
+    draws too (the figures no worker has started when the sections are built;
+    ``report._common._Context.finish_figures``): one process per compute thread
+    (:func:`render_workers`), at most 2 in all — so 1 worker on two threads, 0 (draw here) on
+    one thread and in a daemonic process, which may not start processes (e.g. a Dask worker of a
+    ``LocalCluster`` or ``dask worker``: ``distributed.worker.daemon``, on by default). Each
+    worker costs its start-up (an interpreter and matplotlib, ~0.7 s of CPU) and ~100 MiB; a
+    second one drew nothing faster beside a chain that keeps a core busy (docs/report.md)."""
     if multiprocessing.current_process().daemon:
-        return 1
-    return min(render_workers(), 2)
+        return 0
+    return min(render_workers(), 2) - 1
 
 
 def _init() -> None:

@@ -49,6 +49,9 @@ _RC = {
     "axes.grid": True,
     "grid.alpha": 0.25,
     "lines.linewidth": 1.4,
+    # titles at the top of their axes, where matplotlib's automatic placement puts them without tick
+    # labels above the axes: the same pixels, without measuring every tick label (docs/report.md)
+    "axes.titley": 1.0,
 }
 #: Figures submitted to the render pool before the report (:func:`sitstand_cli.report.prerender`),
 #: by content key: the report takes each one whose key it computes again.
@@ -231,11 +234,12 @@ class _Context:
     def save(self, fig: Figure | _Panels, name: str, alt: str, caption_html: str = "") -> str:
         """Write ``fig`` as PNG and SVG; return the HTML ``<figure>`` with the PNG embedded.
 
-        With a render pool the figure is rendered by a worker process and a placeholder is
-        returned; :meth:`finish_figures` writes the files and puts the ``<figure>`` in. Panels
-        recorded as a spec (``_Panels``) go through :meth:`figure`."""
+        With a render pool a worker renders it and a placeholder is returned, which
+        :meth:`finish_figures` replaces. Panels recorded as a spec (``_Panels``): :meth:`figure`."""
         if isinstance(fig, _Panels):
             return self.figure(name, alt, caption_html, "panels", *fig.spec())
+        if self.ahead:  # only specs are drawn ahead
+            return ""
         if self.pool is None:
             return self._store(name, alt, caption_html, *render(fig, _DPI, _RC))
         return self._defer(self.pool.submit(render, fig, _DPI, _RC), lambda: render(fig, _DPI, _RC),
@@ -296,7 +300,8 @@ class _Context:
     def _defer(self, future: Future, here, name: str, alt: str, caption_html: str) -> str:
         key = f"\x00figure:{len(self._pending)}:{len(self.figure_names)}\x00"
         self._figs[key] = here  # kept until drawn: a worker that fails leaves it to this process
-        future.add_done_callback(lambda f, k=key: f.exception() is None and self._figs.pop(k, None))
+        future.add_done_callback(lambda f, k=key: not f.cancelled() and f.exception() is None
+                                 and self._figs.pop(k, None))
         self._pending[key] = (future, name, alt, caption_html)
         return key
 
@@ -318,15 +323,23 @@ class _Context:
 
     def finish_figures(self, parts: dict[str, str]) -> None:
         """Wait for the pool's figures (in the order they were made), write them, and replace
-        their placeholders in the HTML ``parts``; a figure that failed to render is a warning."""
+        their placeholders in the HTML ``parts``; a figure that failed to render is a warning.
+
+        This process draws too: the figures no worker has started are taken back (cancelled), last
+        first, while the workers go on from the first; no figure waits for a worker's queue."""
+        here = {key: self._draw_here(key) for key in reversed(list(self._pending))
+                if self._pending[key][0].cancel()}  # still queued: no worker will draw it
         done: dict[str, str] = {}
         for key, (future, name, alt, caption_html) in self._pending.items():
+            drawn = here.get(key)
+            if drawn is None:
+                try:
+                    drawn = future.result()
+                except Exception:  # noqa: BLE001 - e.g. a broken pool (a script without a main guard): draw it here
+                    drawn = self._draw_here(key)
             try:
-                drawn = future.result()
-            except Exception:  # noqa: BLE001 - e.g. a broken pool (a script without a main guard): draw it here
-                drawn = None
-            try:
-                drawn = drawn or self._figs.pop(key)()
+                if isinstance(drawn, _EXPECTED):
+                    raise drawn
                 done[key] = self._store(name, alt, caption_html, *drawn)
             except _EXPECTED as exc:  # the page is still written, the figure noted
                 self.warn(f"report: figure {name} could not be drawn ({type(exc).__name__}: {exc})")
@@ -339,6 +352,13 @@ class _Context:
                 for key, value in done.items():
                     text = text.replace(key, value)
                 parts[section] = text
+
+    def _draw_here(self, key: str) -> Any:
+        """The files of pending figure ``key`` drawn here, or the error (``_EXPECTED``) it raised."""
+        try:
+            return self._figs.pop(key)()
+        except _EXPECTED as exc:
+            return exc
 
     def write_keys(self) -> None:
         """Record the content keys of the figures made from specs (the next report's cache)."""
