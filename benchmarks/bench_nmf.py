@@ -223,25 +223,10 @@ def worker(data: str | None) -> None:
 
 def baseline_vs_new(rev: str, cache: Path, data: str | None, repeats: int) -> None:
     """Section 4 (see the module docstring)."""
-    where = cache / f"nmf-baseline-{rev}"
-    if not where.exists():
-        cache.mkdir(parents=True, exist_ok=True)
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(where), rev], check=True,
-                       capture_output=True)
-
-    def run(checkout: Path) -> dict:
-        env = {**os.environ, "PYTHONPATH": str(checkout)}
-        args = [sys.executable, str(Path(__file__).resolve()), "--worker"] + (["--data", data] if data else [])
-        done = subprocess.run(args, env=env, capture_output=True, text=True, check=True, cwd=str(checkout))
-        return json.loads(done.stdout.strip().splitlines()[-1])
-
     print(f"4. count selection, baseline {rev} vs this checkout, {repeats} interleaved runs each "
           f"(best kept); {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
-    runs = {"baseline": [], "new": []}
-    for _ in range(repeats):
-        runs["baseline"].append(run(where))
-        runs["new"].append(run(ROOT))
-    print(f"   baseline imports {runs['baseline'][0]['file']}\n   new imports      {runs['new'][0]['file']}")
+    runs = _interleaved(_baseline_tree(rev, cache), ["--worker"] + (["--data", data] if data else []), repeats,
+                        paths=(".",))
     names = [k for k in runs["new"][0] if k != "file"]
     print(f"   {'source':18} {'base wall':>9} {'new wall':>9} {'ratio':>6} {'base cpu':>9} {'new cpu':>8} {'ratio':>6}"
           f" {'N base/new':>10} {'max |dR2|':>10}")
@@ -290,23 +275,11 @@ def steps_worker(dataset: str, cache: Path) -> None:
 
 def steps_compare(rev: str, cache: Path, dataset: str, repeats: int) -> None:
     """Section 6 (see the module docstring)."""
-    where = _baseline_tree(rev, cache)
-
-    def run(checkout: Path) -> dict:
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join(str(checkout / p) for p in
-                                                          (".", "plugins/sitstand-c3d", "plugins/sitstand-csv"))}
-        args = [sys.executable, str(Path(__file__).resolve()), "--steps-worker", str(Path(dataset).resolve()),
-                "--cache", str(cache)]
-        done = subprocess.run(args, env=env, capture_output=True, text=True, check=True, cwd=str(checkout))
-        return json.loads(done.stdout.strip().splitlines()[-1])
-
     print(f"6. the chain's synergy steps on {dataset}, baseline {rev} vs this checkout, {repeats} interleaved "
           f"fresh processes each (best kept); {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
-    runs = {"baseline": [], "new": []}
-    for _ in range(repeats):
-        runs["baseline"].append(run(where))
-        runs["new"].append(run(ROOT))
-    print(f"   baseline imports {runs['baseline'][0]['file']}\n   new imports      {runs['new'][0]['file']}")
+    runs = _interleaved(_baseline_tree(rev, cache),
+                        ["--steps-worker", str(Path(dataset).resolve()), "--cache", str(cache)], repeats,
+                        paths=(".", "plugins/sitstand-c3d", "plugins/sitstand-csv"))
     print(f"   {'step':16} {'base wall':>9} {'new wall':>9} {'ratio':>6} {'base cpu':>9} {'new cpu':>8} {'ratio':>6}"
           f" {'N b/n':>6} {'|dR2|':>8} {'|dp|':>8} {'|dtrap|':>8} {'|dW drive|':>10}")
     tot = np.zeros(4)
@@ -326,6 +299,24 @@ def steps_compare(rev: str, cache: Path, dataset: str, repeats: int) -> None:
     print(f"   {'three steps':16} {tot[0]:8.2f}s {tot[1]:8.2f}s {tot[1] / tot[0]:6.2f} {tot[2]:8.2f}s {tot[3]:7.2f}s "
           f"{tot[3] / tot[2]:6.2f}")
     print(f"   load average at the end {os.getloadavg()[0]:.1f} (wall times on a shared machine: compare the CPU)")
+
+
+def _interleaved(where: Path, args: list[str], repeats: int, paths: tuple[str, ...]) -> dict[str, list[dict]]:
+    """This script run with ``args`` in a fresh process importing the baseline checkout ``where``,
+    then this checkout, ``repeats`` times (interleaved: the machine's load falls on both alike);
+    each run's last stdout line as JSON, by "baseline" / "new"; prints which files they imported."""
+    def run(checkout: Path) -> dict:
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(str(checkout / p) for p in paths)}
+        done = subprocess.run([sys.executable, str(Path(__file__).resolve()), *args], env=env, capture_output=True,
+                              text=True, check=True, cwd=str(checkout))
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    runs: dict[str, list[dict]] = {"baseline": [], "new": []}
+    for _ in range(repeats):
+        runs["baseline"].append(run(where))
+        runs["new"].append(run(ROOT))
+    print(f"   baseline imports {runs['baseline'][0]['file']}\n   new imports      {runs['new'][0]['file']}")
+    return runs
 
 
 def _baseline_tree(rev: str, cache: Path) -> Path:

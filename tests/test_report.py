@@ -234,6 +234,16 @@ def full_report(tmp_path_factory):
 # the full report
 
 
+class _FakePool:
+    """A stand-in for the report's render pool (a context manager whose ``submit`` the test defines)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
 class _Tags(HTMLParser):
     def __init__(self):
         super().__init__()
@@ -518,17 +528,11 @@ def test_a_broken_render_pool_leaves_the_figures_to_this_process(tmp_path, full_
 
     import sitstand_cli.report as report
 
-    class Broken:
+    class Broken(_FakePool):
         def submit(self, *args):
             f = Future()
             f.set_exception(BrokenProcessPool("a child process terminated abruptly"))
             return f
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            return False
 
     monkeypatch.setattr(report, "render_pool", lambda workers: Broken())
     _, res1 = full_report
@@ -550,16 +554,10 @@ def test_figures_no_worker_has_started_are_drawn_here(tmp_path, full_report, mon
 
     queued: list[Future] = []
 
-    class Idle:
+    class Idle(_FakePool):
         def submit(self, *args):
             queued.append(Future())
             return queued[-1]
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            return False
 
     monkeypatch.setattr(report, "render_pool", lambda workers: Idle())
     _, res1 = full_report
