@@ -401,8 +401,20 @@ def _subject_task(args: tuple[str, str, dict[str, Any], Any]) -> dict[str, Any]:
         event = lambda s, st, status, el: queue.put((s, st, status, el))  # noqa: E731
     options = ChainOptions(**opts)
     threads = _dask_worker_threads()
-    with _threads(threads) if threads else contextlib.nullcontext(), _dask_profiler_paused():
+    relaxed = _relaxed_allocator() if threads else contextlib.nullcontext()
+    with _threads(threads) if threads else contextlib.nullcontext(), _dask_profiler_paused(), relaxed:
         return asdict(run_subject(Path(subject), Path(out), options, event))
+
+
+def _relaxed_allocator() -> contextlib.AbstractContextManager[Any]:
+    """On a Dask worker whose environment fixes glibc's trim threshold (a nanny sets
+    ``MALLOC_TRIM_THRESHOLD_``): the allocator's thresholds relaxed while the subject runs
+    (:func:`sitstand_cli.allocator.relaxed_thresholds`; invdyn 3.4 → 1.5 s on the bench subject)."""
+    if "MALLOC_TRIM_THRESHOLD_" not in os.environ and "MALLOC_MMAP_THRESHOLD_" not in os.environ:
+        return contextlib.nullcontext()
+    from .allocator import relaxed_thresholds
+
+    return relaxed_thresholds()
 
 
 def _dask_worker_threads() -> int | None:
