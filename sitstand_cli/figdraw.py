@@ -16,10 +16,71 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from matplotlib import axis as maxis
+from matplotlib.axes import Axes as _MplAxes
 from matplotlib.figure import Figure
 
 
 PHASES = ("phase1_s", "phase2_s", "phase3_s", "phase4_s")
+
+
+class _TicksOncePerDraw:
+    """An axis that places its ticks and measures their labels once per draw.
+
+    matplotlib's ``Axis.draw`` updates the ticks (locator, formatter, every tick's position and
+    text) and measures the tick labels, and then, to place the axis label clear of them, does both
+    again (``_get_tick_boxes_siblings``), and a third tick update for the spine's extent: the
+    same ticks and boxes each time, since nothing moves while the axis draws. Within one draw the
+    first results are kept and given to the later calls (the same objects, so the same pixels and
+    SVG); outside a draw, and for an axis aligned with others' (``Figure.align_labels``: other
+    axes' ticks), every call is matplotlib's."""
+
+    _in_draw: dict | None = None
+
+    def draw(self, renderer):
+        self._in_draw = {}
+        try:
+            super().draw(renderer)
+        finally:
+            self._in_draw = None
+
+    def _update_ticks(self):
+        memo = self._in_draw
+        if memo is None:
+            return super()._update_ticks()
+        if "ticks" not in memo:
+            memo["ticks"] = super()._update_ticks()
+        return memo["ticks"]
+
+    def _get_ticklabel_bboxes(self, ticks, renderer):
+        memo = self._in_draw
+        if memo is None or ticks is not memo.get("ticks"):
+            return super()._get_ticklabel_bboxes(ticks, renderer)
+        if memo.get("renderer") is not renderer:
+            memo["boxes"], memo["renderer"] = super()._get_ticklabel_bboxes(ticks, renderer), renderer
+        return memo["boxes"]
+
+
+class _XAxis(_TicksOncePerDraw, maxis.XAxis):
+    pass
+
+
+class _YAxis(_TicksOncePerDraw, maxis.YAxis):
+    pass
+
+
+class Axes(_MplAxes):
+    """matplotlib's rectilinear axes with axes that place their ticks once per draw
+    (:class:`_TicksOncePerDraw`): the report's figures are made of these
+    (``axes_class=Axes``); they draw the same pixels and SVG as matplotlib's own."""
+
+    def _init_axis(self):  # as matplotlib's Axes._init_axis, with the axis classes above
+        self.xaxis = _XAxis(self, clear=False)
+        self.spines.bottom.register_axis(self.xaxis)
+        self.spines.top.register_axis(self.xaxis)
+        self.yaxis = _YAxis(self, clear=False)
+        self.spines.left.register_axis(self.yaxis)
+        self.spines.right.register_axis(self.yaxis)
 
 
 def new_figure(w: float, h: float, *, grid: tuple[int, int] = (1, 1), left: float = 0.75, right: float = 0.2,
@@ -65,7 +126,7 @@ def fit_vs_n(source: str, mlabel: str, ns: np.ndarray, mean: np.ndarray, sd: np.
     """Mean ± SD of the fit per N, the repetitions as jittered dots (``dots``: their N and fit),
     the threshold, the chosen N ringed, and the Tukey–Kramer ``brackets`` (N, N', p) drawn."""
     fig = new_figure(7.0, 3.8, top=0.3)
-    ax = fig.add_subplot()
+    ax = fig.add_subplot(axes_class=Axes)
     if dots is not None:
         rng = np.random.default_rng(0)
         x, y = dots
@@ -112,7 +173,7 @@ def synergy(source: str, j: int, labels: Sequence[str], wm: np.ndarray, ws: np.n
     color = f"C{(j - 1) % 10}"
     fig = new_figure(10.0, 2.9, grid=(1, 2), left=0.6, bottom=0.45, top=0.5, wspace=0.75)
     gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.25])
-    ax = fig.add_subplot(gs[0])
+    ax = fig.add_subplot(gs[0], axes_class=Axes)
     x = np.arange(len(labels))
     ax.bar(x, wm, yerr=np.nan_to_num(ws), color=color, alpha=0.85, capsize=2, error_kw={"linewidth": 0.8})
     ax.set_xticks(x, labels, rotation=90 if len(labels) > 16 else 0, fontsize=7.5)
@@ -120,7 +181,7 @@ def synergy(source: str, j: int, labels: Sequence[str], wm: np.ndarray, ws: np.n
     ax.grid(axis="x", visible=False)
     ax.set_ylabel("weight")
     ax.set_title(f"Synergy {j} ({source}): muscle weights (mean ± SD)")
-    ax2 = fig.add_subplot(gs[1])
+    ax2 = fig.add_subplot(gs[1], axes_class=Axes)
     if coefficient is not None:
         t, cm, cs = coefficient
         ax2.fill_between(t, cm - np.nan_to_num(cs), cm + np.nan_to_num(cs), color=color,
@@ -152,7 +213,7 @@ def torque_panels(t: np.ndarray, panels: Sequence[tuple[str, Sequence[tuple[str,
     curve (label, colour, line width, values); a zero line, the mean phase starts, one legend
     on top (the first panel's labels)."""
     fig = new_figure(10.0, 5.4, grid=(2, 2), top=0.8, hspace=0.55)
-    axes = fig.subplots(2, 2, sharex=True)
+    axes = fig.subplots(2, 2, sharex=True, subplot_kw={"axes_class": Axes})
     for ax, (title, curves) in zip(axes.flat, panels):
         for lab, col, lw, y in curves:
             ax.plot(t, y, color=col, label=lab, linewidth=lw)
@@ -176,7 +237,7 @@ def panels(w: float, h: float, grid: tuple[int, int], sharex: bool, layout: Mapp
     calls ``ops`` = (panel, method, args, kwargs) made in order, one legend on top from the
     panel ``legend_panel`` (:func:`figure_legend`)."""
     fig = new_figure(w, h, grid=grid, **layout)
-    axes = fig.subplots(*grid, sharex=sharex, squeeze=False).ravel()
+    axes = fig.subplots(*grid, sharex=sharex, squeeze=False, subplot_kw={"axes_class": Axes}).ravel()
     for i, method, args, kwargs in ops:
         getattr(axes[i], method)(*args, **kwargs)
     if legend_panel is not None:
@@ -193,7 +254,7 @@ def stick(w: float, poses: np.ndarray, targets: np.ndarray | None, labels: Seque
     """Poses (n, joints, 2: x, z in m) side by side ``spacing`` apart, the measured ``targets``
     in grey behind them, each labelled below (``labels``: its time) on a ground line."""
     fig = new_figure(w, 3.4, left=0.6, right=0.1, bottom=0.15, top=0.3)
-    ax = fig.add_subplot()
+    ax = fig.add_subplot(axes_class=Axes)
     ax.grid(False)
     x_lo = float(np.nanmin(poses[..., 0]))
     for i, p in enumerate(poses):

@@ -10,6 +10,7 @@ only matplotlib, so a worker starts quickly.
 
 from __future__ import annotations
 
+import codecs
 import contextlib
 import multiprocessing
 import os
@@ -21,8 +22,12 @@ from collections.abc import Iterator
 from typing import Any
 
 import matplotlib
+from matplotlib import cbook
 from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
+from matplotlib.backends.backend_mixed import MixedModeRenderer
+from matplotlib.backends.backend_svg import FigureCanvasSVG, RendererSVG
 from matplotlib.figure import Figure
+from matplotlib.font_manager import fontManager, get_font
 
 #: zlib level of the report's PNGs (Pillow's default is 6; 3 costs ~35 % less for ~2 % larger files).
 PNG_COMPRESS_LEVEL = 3
@@ -42,6 +47,7 @@ def render(fig: Figure, dpi: float, rc: dict[str, Any]) -> tuple[bytes, bytes, t
         fig.savefig(png, format="png", dpi=dpi, metadata={"Software": None},
                     pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
         svg = io.BytesIO()
+        _SvgCanvas(fig)
         fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
     w, h = (fig.get_size_inches() * dpi).round().astype(int)
     return png.getvalue(), svg.getvalue(), (int(w), int(h))
@@ -71,12 +77,126 @@ class _SharedRendererCanvas(FigureCanvasAgg):
         shared = _renderers()
         renderer = shared.pop(key, None)
         if renderer is None:
-            renderer = RendererAgg(w, h, self.figure.dpi)
+            renderer = _RendererAgg(w, h, self.figure.dpi)
         shared[key] = renderer  # the most recent last
         while len(shared) > 4:
             shared.popitem(last=False)
         self.renderer = renderer
         return renderer
+
+
+# --------------------------------------------------------------------------------------------
+# Text measured once per draw: the same numbers as matplotlib's, fewer font look-ups
+
+
+def _font_heights(memo: dict, prop, dpi: float) -> tuple[float | None, float | None, float | None]:
+    """The ascent, descent and line gap (pixels at ``dpi``) of the font of ``prop``, as
+    ``matplotlib.text.Text._get_layout`` computes them from the font's OS/2 or hhea table (the
+    same arithmetic, so the same floats), kept in ``memo`` by the font properties; (None, None,
+    None) when the font has neither table (then matplotlib measures "lp" itself).
+
+    ``Text._get_layout`` asks a renderer that has ``_get_font_height_metrics`` for these numbers
+    instead of looking the font up and reading its tables again for every text it lays out (twice
+    per draw of a tick label: 11 804 table reads and 5 902 font look-ups for the bench report's 25
+    figures). The memo lives for one draw (the renderer clears it), inside which the rcParams that
+    choose the font do not change."""
+    key = prop.copy()  # FontProperties are mutable; a copy hashes their present values
+    got = memo.get(key)
+    if got is None:
+        font = get_font(fontManager._find_fonts_by_props(prop))
+        got = (None, None, None)
+        for table_name, linegap_key, ascent_key, descent_key in (
+                ("OS/2", "sTypoLineGap", "sTypoAscender", "sTypoDescender"),
+                ("hhea", "lineGap", "ascent", "descent")):
+            table = font.get_sfnt_table(table_name)
+            if table is None:
+                continue
+            fontsize = prop.get_size_in_points()
+            units_per_em = font.get_sfnt_table("head")["unitsPerEm"]
+            scale = 1 / units_per_em * fontsize * dpi / 72
+            got = (table[ascent_key] * scale, -table[descent_key] * scale, table[linegap_key] * scale)
+            break
+        memo[key] = got
+    return got
+
+
+class _RendererAgg(RendererAgg):
+    """The Agg renderer with the font heights of a draw kept (:func:`_font_heights`; cleared at
+    the start of each draw, which a canvas begins with :meth:`clear`). Text is laid out at the
+    figure's dpi, which is this renderer's (a canvas makes its renderer at the figure's dpi)."""
+
+    def __init__(self, width, height, dpi):
+        super().__init__(width, height, dpi)
+        self._heights: dict = {}
+
+    def clear(self):
+        super().clear()
+        self._heights = {}
+
+    def _get_font_height_metrics(self, prop):
+        return _font_heights(self._heights, prop, self.dpi)
+
+
+#: Per thread: the SVG text measurements (``RendererSVG.get_text_width_height_descent``, which
+#: matplotlib caches per renderer, and an SVG renderer lives for one file) by text, font files,
+#: size and the rcParams the font is loaded with.
+_SVG_TEXT = threading.local()
+
+
+class _RendererSVG(RendererSVG):
+    """The SVG renderer with the font heights of its draw kept (:func:`_font_heights`; the
+    figure's dpi is 72 while it draws an SVG) and its plain-text measurements shared by the SVG
+    renderers of this thread: the report's figures repeat most of their texts (929 measurements
+    for the bench report's 25 SVGs). A measurement depends only on the text, the font files
+    chosen for the properties, the size and the font's hinting and kerning factors (the
+    ``TextToPath`` measurement: unhinted, at a fixed scale); math text is measured as before."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._heights: dict = {}
+        self._files: dict = {}
+        self._rc = (matplotlib.rcParams["text.hinting_factor"], matplotlib.rcParams["text.kerning_factor"])
+
+    def _get_font_height_metrics(self, prop):
+        return _font_heights(self._heights, prop, 72)
+
+    def get_text_width_height_descent(self, s, prop, ismath):
+        if ismath:
+            return super().get_text_width_height_descent(s, prop, ismath)
+        files = self._files.get(key := prop.copy())
+        if files is None:
+            files = self._files[key] = tuple(fontManager._find_fonts_by_props(prop))
+        if not hasattr(_SVG_TEXT, "sizes"):
+            _SVG_TEXT.sizes = {}
+        sizes = _SVG_TEXT.sizes
+        mkey = (s, files, prop.get_size_in_points(), self._rc)
+        got = sizes.get(mkey)
+        if got is None:
+            got = sizes[mkey] = super().get_text_width_height_descent(s, prop, ismath)
+            if len(sizes) > 20000:  # a long-lived process: start again rather than grow
+                sizes.clear()
+        return got
+
+
+class _SvgCanvas(FigureCanvasSVG):
+    """matplotlib's SVG canvas drawing with :class:`_RendererSVG` (``print_svg`` is
+    ``FigureCanvasSVG.print_svg`` with that renderer; the figure's own canvas, so ``savefig``
+    uses it for the format "svg")."""
+
+    def print_svg(self, filename, *, bbox_inches_restore=None, metadata=None, **_print_figure_kwargs):
+        with cbook.open_file_cm(filename, "w", encoding="utf-8") as fh:
+            if not cbook.file_requires_unicode(fh):
+                fh = codecs.getwriter("utf-8")(fh)
+            dpi = self.figure.dpi
+            self.figure.dpi = 72
+            width, height = self.figure.get_size_inches()
+            w, h = width * 72, height * 72
+            renderer = MixedModeRenderer(
+                self.figure, width, height, dpi,
+                _RendererSVG(w, h, fh, image_dpi=dpi, metadata=metadata),
+                bbox_inches_restore=bbox_inches_restore)
+            self.figure.draw(renderer)
+            renderer.finalize()
 
 
 def render_spec(draw: str, args: tuple, dpi: float, rc: dict[str, Any]) -> tuple[bytes, bytes, tuple[int, int]]:

@@ -79,3 +79,74 @@ def test_titles_at_the_top_are_where_matplotlib_would_place_them():
         png_fixed, svg_fixed = _own_canvas(fig_fixed, common._RC)
         assert np.array_equal(_pixels(png_auto), _pixels(png_fixed)), j
         assert svg_auto == svg_fixed, j
+
+
+def _kinds(j: int) -> list[Figure]:
+    """One figure of every drawing function of ``figdraw`` (with ``j`` varying the data), built
+    with the report's rcParams."""
+    import matplotlib
+
+    t = np.linspace(0.0, 2.0, 300)
+    phases = {"phase1_s": 0.3, "phase2_s": 0.8, "phase3_s": 1.2, "phase4_s": 1.7}
+    ns = np.arange(1, 7)
+    mean = 1.0 - 0.5 ** ns * j
+    ops = [(i, "plot", (t, np.sin((i + 1) * t) * 10 ** j), {"color": "C0", "label": "θ"}) for i in range(4)]
+    ops += [(i, "set_ylabel", ("θ (°)",), {}) for i in range(4)] + [(3, "set_xlabel", ("time (s)",), {})]
+    with matplotlib.rc_context(common._RC):
+        return [
+            _synergy(j),
+            figdraw.fit_vs_n("emg", "VAF", ns, mean, 0.02 * ns, (np.repeat(ns, 3), np.repeat(mean, 3)), 0.9,
+                             3, [(1, 2, 0.0004), (2, 3, 0.02)]),
+            figdraw.torque_panels(t, [(f"joint {k}", [("T_MUS", "C0", 1.4, np.cos(t) * k * j),
+                                                     ("reserve", "C3", 0.8, 0.1 * t)]) for k in range(1, 5)],
+                                  phases, "torque (N·m)", "window time (s)"),
+            figdraw.panels(9.0, 6.0, (2, 2), True, {"top": 0.75}, ops, 0),
+            figdraw.stick(6.0, np.array([[[0.0, 0.0], [0.1, 0.5], [0.0, 1.0]]] * 3) * j, None,
+                          ["0 s", "1 s", "2 s"], 0.5, 1.0 * j, "stick"),
+        ]
+
+
+def test_the_report_axes_and_renderers_draw_what_matplotlib_draws(monkeypatch):
+    """The figures of every drawing function, built with the report's axes (ticks placed and
+    measured once per draw) and drawn by ``render`` (font heights kept per draw, SVG text sizes
+    shared between figures), against the same figures built with matplotlib's own ``Axes`` and
+    drawn by ``savefig`` on canvases of their own: every pixel and every SVG byte the same, for
+    two rounds (the second measured from what the first kept)."""
+    import matplotlib.axes
+
+    figrender._renderers().clear()
+    ours = [[figrender.render(fig, common._DPI, common._RC)[:2] for fig in _kinds(j)] for j in (1, 2)]
+    monkeypatch.setattr(figdraw, "Axes", matplotlib.axes.Axes)
+    theirs = [[_own_canvas(fig, common._RC) for fig in _kinds(j)] for j in (1, 2)]
+    assert isinstance(_kinds(1)[0].axes[0], matplotlib.axes.Axes)
+    for j, (row, ref_row) in enumerate(zip(ours, theirs)):
+        for k, ((png, svg), (ref_png, ref_svg)) in enumerate(zip(row, ref_row)):
+            assert svg == ref_svg, (j, k)
+            assert np.array_equal(_pixels(png), _pixels(ref_png)), (j, k)
+
+
+def test_aligned_labels_and_math_text_are_matplotlibs(monkeypatch):
+    """Where matplotlib measures other axes' ticks to align axis labels (``align_labels``) and
+    where a text is math text (measured by matplotlib's own path), the report's axes and
+    renderers still draw matplotlib's pixels and SVG."""
+    import matplotlib
+    import matplotlib.axes
+
+    rc = {**common._RC, "text.parse_math": True}
+
+    def build():
+        with matplotlib.rc_context(rc):
+            fig = figdraw.new_figure(6.0, 4.0, grid=(2, 1))
+            axes = fig.subplots(2, 1, subplot_kw={"axes_class": figdraw.Axes})
+            axes[0].plot([0, 1], [0, 12345.0])
+            axes[1].plot([0, 1], [0, 0.5])
+            axes[0].set_ylabel(r"$\tau^2$ (N·m)")
+            axes[1].set_ylabel("short")
+            fig.align_labels()
+        return fig
+
+    png, svg, _ = figrender.render(build(), common._DPI, rc)
+    monkeypatch.setattr(figdraw, "Axes", matplotlib.axes.Axes)
+    ref_png, ref_svg = _own_canvas(build(), rc)
+    assert svg == ref_svg
+    assert np.array_equal(_pixels(png), _pixels(ref_png))

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..constants import JOINTS
+from ..figdraw import Axes
 from ..io.store import read_table
 from ..signals.reference import compare, reference_theta
 from ._common import _Context, _e, _f, _figure_legend, _missing, _new_figure, _phase_lines, _Skip, _table
@@ -107,7 +108,7 @@ def _figure(ctx: _Context, time: np.ndarray, joints: list[str], ours: dict, thei
     fig = _new_figure(9.0, 2.3 * rows + 1.6, grid=(rows, 2), top=0.75, hspace=1.0)
     ax = None
     for i, joint in enumerate(joints):
-        ax = fig.add_subplot(rows, 2, i + 1)
+        ax = fig.add_subplot(rows, 2, i + 1, axes_class=Axes)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # instants without any repetition stay NaN
             a = np.degrees(np.nanmean(np.stack(ours[joint]), axis=0))
