@@ -23,7 +23,7 @@ from typing import Any
 
 import matplotlib
 from matplotlib import cbook
-from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
+from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg, get_hinting_flag
 from matplotlib.backends.backend_mixed import MixedModeRenderer
 from matplotlib.backends.backend_svg import FigureCanvasSVG, RendererSVG
 from matplotlib.figure import Figure
@@ -135,6 +135,40 @@ class _RendererAgg(RendererAgg):
 
     def _get_font_height_metrics(self, prop):
         return _font_heights(self._heights, prop, self.dpi)
+
+    def draw_text(self, gc, x, y, s, prop, angle, ismath=False, mtext=None):
+        """``RendererAgg.draw_text`` with the glyphs' layout of a plain text kept (per thread) and
+        reused: the report's figures draw the same tick labels, titles and legend entries again
+        and again (1 059 texts for the bench report's 25 PNGs, 188 different). A layout (each
+        glyph's font, index and offset from the text's origin) depends only on the text, the font
+        files chosen for the properties, the size, the dpi, the hinting flag, the font features and
+        language, and the font's hinting and kerning factors; the glyphs are rendered at the
+        text's position as matplotlib does (``_draw_text_glyphs_and_boxes``)."""
+        if ismath:
+            return super().draw_text(gc, x, y, s, prop, angle, ismath, mtext)
+        flags = get_hinting_flag()
+        features = mtext.get_fontfeatures() if mtext is not None else None
+        language = mtext.get_language() if mtext is not None else None
+        rc = matplotlib.rcParams
+        key = (s, tuple(fontManager._find_fonts_by_props(prop)), prop.get_size_in_points(), self.dpi, flags,
+               features, language, rc["text.hinting_factor"], rc["text.kerning_factor"])
+        try:
+            hash(key)
+        except TypeError:  # features or language given as a list: not kept
+            return super().draw_text(gc, x, y, s, prop, angle, ismath, mtext)
+        if not hasattr(_THREAD, "layouts"):
+            _THREAD.layouts = {}
+        layouts = _THREAD.layouts
+        items = layouts.get(key)
+        if items is None:
+            font = self._prepare_font(prop)
+            items = layouts[key] = tuple((item.ft_object, item.glyph_index, item.x, item.y) for item in
+                                         font._layout(s, flags=flags, features=features, language=language))
+            if len(layouts) > 20000:  # a long-lived process: start again rather than grow
+                layouts.clear()
+        size = key[2]
+        self._draw_text_glyphs_and_boxes(gc, x, y, angle, ((font, size, glyph, 0, 1, dx, dy)
+                                                           for font, glyph, dx, dy in items), [])
 
 
 #: Per thread: the SVG text measurements (``RendererSVG.get_text_width_height_descent``, which

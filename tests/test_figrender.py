@@ -1,6 +1,8 @@
 """The report's figure drawing (``sitstand_cli/figrender.py``, docs/report.md "The drawing's
 CPU"): what it does to save CPU keeps every pixel — a renderer shared by the figures of one size,
-the titles placed without measuring the tick labels, the PNG's zlib level."""
+the titles placed without measuring the tick labels, the PNG's zlib level, text measured and laid
+out once (font heights per draw, SVG text sizes and Agg glyph layouts per thread), the axes'
+ticks placed once per draw (``figdraw.Axes``)."""
 
 from __future__ import annotations
 
@@ -109,7 +111,7 @@ def _kinds(j: int) -> list[Figure]:
 def test_the_report_axes_and_renderers_draw_what_matplotlib_draws(monkeypatch):
     """The figures of every drawing function, built with the report's axes (ticks placed and
     measured once per draw) and drawn by ``render`` (font heights kept per draw, SVG text sizes
-    shared between figures), against the same figures built with matplotlib's own ``Axes`` and
+    and Agg glyph layouts shared between figures), against the same figures built with matplotlib's own ``Axes`` and
     drawn by ``savefig`` on canvases of their own: every pixel and every SVG byte the same, for
     two rounds (the second measured from what the first kept)."""
     import matplotlib.axes
