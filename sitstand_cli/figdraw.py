@@ -6,14 +6,16 @@ report computes the arguments from the dataset, hashes them (the figure's conten
 arguments and code give the same files, so a figure whose key is unchanged is reused instead of
 drawn again; docs/report.md "Figure cache") and lets a render worker build and draw the figure
 itself (:func:`sitstand_cli.figrender.render_spec`): the report's process then spends nothing on
-matplotlib for it. This module imports only numpy and matplotlib, so a worker loads it quickly
-(the report package pulls in every section and scipy).
+matplotlib for it. This module imports only numpy, matplotlib and the standard library, so a
+worker loads it quickly (the report package pulls in every section and scipy).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Mapping, Sequence
+import threading
+from collections.abc import Iterator, Mapping, Sequence
 
 import numpy as np
 from matplotlib import axis as maxis
@@ -36,6 +38,7 @@ class _TicksOncePerDraw:
     axes' ticks), every call is matplotlib's."""
 
     _in_draw: dict | None = None
+    _keep_ticks = False  # set while a recycled figure's axes are cleared (:func:`_recycled`)
 
     def draw(self, renderer):
         self._in_draw = {}
@@ -51,6 +54,10 @@ class _TicksOncePerDraw:
         if "ticks" not in memo:
             memo["ticks"] = super()._update_ticks()
         return memo["ticks"]
+
+    def reset_ticks(self):
+        if not self._keep_ticks:
+            super().reset_ticks()
 
     def _get_ticklabel_bboxes(self, ticks, renderer):
         memo = self._in_draw
@@ -97,6 +104,58 @@ def new_figure(w: float, h: float, *, grid: tuple[int, int] = (1, 1), left: floa
     fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
                         wspace=wspace / aw if cols > 1 else 0.0, hspace=hspace / ah if rows > 1 else 0.0)
     return fig
+
+
+#: Per thread: whether figures are recycled (:func:`recycled_figures`) and the figures kept.
+_RECYCLE = threading.local()
+
+
+@contextlib.contextmanager
+def recycled_figures() -> Iterator[None]:
+    """Inside this block a drawing function that supports it (:func:`synergy`) builds its figure
+    on the one it built last in this thread (:func:`_recycled`) instead of a new one, so the figure
+    it returns is only valid until the next such call: for a figure that is drawn at once and
+    dropped (``figrender.render_spec``), not for one kept."""
+    before = getattr(_RECYCLE, "on", False)
+    _RECYCLE.on = True
+    try:
+        yield
+    finally:
+        _RECYCLE.on = before
+
+
+def _recycled(kind: str, make):
+    """``make()`` — a new figure and its axes, ``(fig, *axes)`` — or, inside
+    :func:`recycled_figures`, the ones ``make`` gave last time in this thread, their axes cleared
+    (``Axes.clear``) but their ticks kept: making a figure's axes and ticks is most of building it,
+    and the 16 synergy figures of the bench report share one layout. A cleared axes is a new one
+    (limits, scales, locators, formatters, labels, titles, grid, artists, property cycles), and its
+    ticks are matplotlib's own once the caller re-applies what it set on them (``set_xticks``'
+    label size and rotation, the grid), as :func:`synergy` does on every call; the rcParams in
+    force must be those the figure was made under, else a new one is made. The pixels and SVG are
+    those of a new figure (tests/test_figrender.py)."""
+    import matplotlib
+
+    if not getattr(_RECYCLE, "on", False):
+        return make()
+    kept = getattr(_RECYCLE, "figures", None)
+    if kept is None:
+        kept = _RECYCLE.figures = {}
+    rc = matplotlib.rcParams.copy()
+    got = kept.get(kind)
+    if got is None or got[0] != rc:
+        got = kept[kind] = (rc, make())
+        return got[1]
+    parts = got[1]
+    for ax in parts[1:]:
+        for axis in (ax.xaxis, ax.yaxis):
+            axis._keep_ticks = True
+        try:
+            ax.clear()
+        finally:
+            for axis in (ax.xaxis, ax.yaxis):
+                axis._keep_ticks = False
+    return parts
 
 
 def figure_legend(fig: Figure, ax) -> None:
@@ -171,9 +230,13 @@ def synergy(source: str, j: int, labels: Sequence[str], wm: np.ndarray, ws: np.n
     mean, SD) is given, its activation coefficient with the fitted ``trapezoid`` (its values at
     those times) and the mean phase starts."""
     color = f"C{(j - 1) % 10}"
-    fig = new_figure(10.0, 2.9, grid=(1, 2), left=0.6, bottom=0.45, top=0.5, wspace=0.75)
-    gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.25])
-    ax = fig.add_subplot(gs[0], axes_class=Axes)
+
+    def make():
+        fig = new_figure(10.0, 2.9, grid=(1, 2), left=0.6, bottom=0.45, top=0.5, wspace=0.75)
+        gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.25])
+        return fig, fig.add_subplot(gs[0], axes_class=Axes), fig.add_subplot(gs[1], axes_class=Axes)
+
+    fig, ax, ax2 = _recycled("synergy", make)
     x = np.arange(len(labels))
     ax.bar(x, wm, yerr=np.nan_to_num(ws), color=color, alpha=0.85, capsize=2, error_kw={"linewidth": 0.8})
     ax.set_xticks(x, labels, rotation=90 if len(labels) > 16 else 0, fontsize=7.5)
@@ -181,7 +244,6 @@ def synergy(source: str, j: int, labels: Sequence[str], wm: np.ndarray, ws: np.n
     ax.grid(axis="x", visible=False)
     ax.set_ylabel("weight")
     ax.set_title(f"Synergy {j} ({source}): muscle weights (mean ± SD)")
-    ax2 = fig.add_subplot(gs[1], axes_class=Axes)
     if coefficient is not None:
         t, cm, cs = coefficient
         ax2.fill_between(t, cm - np.nan_to_num(cs), cm + np.nan_to_num(cs), color=color,

@@ -240,7 +240,7 @@ def render_spec(draw: str, args: tuple, dpi: float, rc: dict[str, Any]) -> tuple
     The bytes are those of building the figure in the report's process and rendering it."""
     from . import figdraw  # numpy and matplotlib only
 
-    with matplotlib.rc_context(rc):
+    with matplotlib.rc_context(rc), figdraw.recycled_figures():  # drawn at once, then dropped
         fig = getattr(figdraw, draw)(*args)
     return render(fig, dpi, rc)
 

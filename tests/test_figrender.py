@@ -152,3 +152,51 @@ def test_aligned_labels_and_math_text_are_matplotlibs(monkeypatch):
     ref_png, ref_svg = _own_canvas(build(), rc)
     assert svg == ref_svg
     assert np.array_equal(_pixels(png), _pixels(ref_png))
+
+
+def _synergy_args(n_labels: int, j: int, coefficient: bool, trapezoid: bool, phases: bool) -> tuple:
+    t = np.linspace(0.0, 1.5 + 0.1 * j, 200 + 10 * j)
+    cm = np.sin(np.pi * t / t[-1]) ** 2 * 10.0 ** (j - 2)
+    labels = [f"M{i}" for i in range(n_labels)]
+    wm = np.abs(np.sin(np.arange(n_labels) + j)) * 10.0 ** (1 - j)
+    ph = {"phase1_s": 0.2, "phase2_s": 0.6, "phase3_s": 0.9, "phase4_s": 1.3} if phases else {}
+    return ("src", j, labels, wm, 0.1 * wm, (t, cm, 0.2 * cm) if coefficient else None,
+            0.8 * cm if (coefficient and trapezoid) else None, ph)
+
+
+def test_recycled_synergy_figures_are_new_figures(monkeypatch):
+    """Synergy figures of different shapes drawn in turn by ``render_spec`` (each built on the
+    last one's axes, cleared, with their ticks kept: ``figdraw.recycled_figures``) have the pixels
+    and SVG bytes of each built anew with matplotlib's own ``Axes`` and drawn by ``savefig``:
+    more or fewer muscles (rotated labels past 16), no activation coefficient, no trapezoid, no
+    phases, other magnitudes (other ticks), and other rcParams (a figure made anew)."""
+    import matplotlib
+    import matplotlib.axes
+
+    shapes = [(8, 1, True, True, True), (20, 2, True, False, False), (8, 3, False, False, True),
+              (5, 4, True, True, True), (20, 1, True, True, True), (8, 2, True, True, True)]
+    big = {**common._RC, "ytick.labelsize": 11.0}
+    runs = [(_synergy_args(*shape), common._RC) for shape in shapes] + [(_synergy_args(8, 3, True, True, True), big),
+                                                                       (_synergy_args(8, 1, True, True, True), common._RC)]
+    figrender._renderers().clear()
+    ours = [figrender.render_spec("synergy", args, common._DPI, rc)[:2] for args, rc in runs]
+    monkeypatch.setattr(figdraw, "Axes", matplotlib.axes.Axes)
+    for k, ((png, svg), (args, rc)) in enumerate(zip(ours, runs)):
+        with matplotlib.rc_context(rc):
+            fig = figdraw.synergy(*args)  # outside recycled_figures: a new figure
+        ref_png, ref_svg = _own_canvas(fig, rc)
+        assert svg == ref_svg, k
+        assert np.array_equal(_pixels(png), _pixels(ref_png)), k
+
+
+def test_figures_are_recycled_only_inside_the_block():
+    """Outside ``recycled_figures`` every call makes a new figure; inside, the synergy figure is
+    the last one, rebuilt."""
+    args = _synergy_args(8, 1, True, True, True)
+    assert figdraw.synergy(*args) is not figdraw.synergy(*args)
+    with figdraw.recycled_figures():
+        first = figdraw.synergy(*args)
+        second = figdraw.synergy(*_synergy_args(5, 2, False, False, False))
+    assert second is first
+    assert [t.get_text() for t in second.axes[1].texts] == ["activation coefficients not available"]
+    assert len(second.axes[0].patches) == 5
