@@ -132,8 +132,9 @@ def _recycled(kind: str, make):
     (limits, scales, locators, formatters, labels, titles, grid, artists, property cycles), and its
     ticks are matplotlib's own once the caller re-applies what it set on them (``set_xticks``'
     label size and rotation, the grid), as :func:`synergy` does on every call; the rcParams in
-    force must be those the figure was made under, else a new one is made. The pixels and SVG are
-    those of a new figure (tests/test_figrender.py)."""
+    force must be those the figure was made under, else a new one is made. Only the axes are
+    cleared: a function built on this adds nothing to the figure itself (no figure legend or
+    text). The pixels and SVG are those of a new figure (tests/test_figrender.py)."""
     import matplotlib
 
     if not getattr(_RECYCLE, "on", False):

@@ -79,6 +79,7 @@ class _SharedRendererCanvas(FigureCanvasAgg):
         if renderer is None:
             renderer = _RendererAgg(w, h, self.figure.dpi)
         shared[key] = renderer  # the most recent last
+        renderer._heights = {}  # font heights are kept for one draw (or one use outside a draw)
         while len(shared) > 4:
             shared.popitem(last=False)
         self.renderer = renderer
