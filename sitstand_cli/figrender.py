@@ -46,11 +46,11 @@ def render(fig: Figure, dpi: float, rc: dict[str, Any]) -> tuple[bytes, bytes, t
         png = io.BytesIO()
         fig.savefig(png, format="png", dpi=dpi, metadata={"Software": None},
                     pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
-        svg = io.BytesIO()
+        svg = io.StringIO()  # text: written as it comes, encoded once (not piece by piece), the same bytes
         _SvgCanvas(fig)
         fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
     w, h = (fig.get_size_inches() * dpi).round().astype(int)
-    return png.getvalue(), svg.getvalue(), (int(w), int(h))
+    return png.getvalue(), svg.getvalue().encode("utf-8"), (int(w), int(h))
 
 
 #: Per thread (two reports drawing in two threads of a process must not share one), Agg
