@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import codecs
 import contextlib
+import math
 import multiprocessing
 import os
 import sys
@@ -22,12 +23,14 @@ from collections.abc import Iterator
 from typing import Any
 
 import matplotlib
+import numpy as np
 from matplotlib import cbook
 from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg, get_hinting_flag
 from matplotlib.backends.backend_mixed import MixedModeRenderer
 from matplotlib.backends.backend_svg import FigureCanvasSVG, RendererSVG
 from matplotlib.figure import Figure
 from matplotlib.font_manager import fontManager, get_font
+from matplotlib.ft2font import RenderMode
 
 #: zlib level of the report's PNGs (Pillow's default is 6; 3 costs ~35 % less for ~2 % larger files).
 PNG_COMPRESS_LEVEL = 3
@@ -170,6 +173,46 @@ class _RendererAgg(RendererAgg):
         size = key[2]
         self._draw_text_glyphs_and_boxes(gc, x, y, angle, ((font, size, glyph, 0, 1, dx, dy)
                                                            for font, glyph, dx, dy in items), [])
+
+    def _draw_text_glyphs_and_boxes(self, gc, x, y, angle, glyphs, boxes):
+        """``RendererAgg._draw_text_glyphs_and_boxes`` with each glyph's bitmap kept (per thread)
+        and reused: the glyph is placed as matplotlib places it (its origin rounded to 1/64 pixel,
+        FreeType's 26.6 units) and its bitmap depends only on the font (the object, which carries
+        its hinting factor), size, dpi, glyph, angle, slant, extent, hinting flag, antialiasing and
+        the origin's fraction of a pixel — a whole-pixel shift of the origin shifts the bitmap's
+        corner by as many pixels and leaves its coverage as it was. 6 144 glyphs in the bench
+        report's 25 PNGs, 1 762 different. The rectangles (math text) are matplotlib's."""
+        cos = math.cos(math.radians(angle))
+        sin = math.sin(math.radians(angle))
+        load_flags = get_hinting_flag()
+        antialiased = gc.get_antialiased()
+        if not hasattr(_THREAD, "glyphs"):
+            _THREAD.glyphs = {}
+        bitmaps = _THREAD.glyphs
+        for font, size, glyph_index, slant, extend, dx, dy in glyphs:  # dy is upwards
+            ox = round(0x40 * (x + dx * cos - dy * sin))
+            oy = round(0x40 * (self.height - y + dx * sin + dy * cos))  # FreeType's y is upwards
+            key = (font, size, self.dpi, glyph_index, angle, slant, extend, load_flags, antialiased, ox % 64, oy % 64)
+            got = bitmaps.get(key)
+            if got is None:
+                font.set_size(size, self.dpi)
+                font._set_transform(
+                    (0x10000 * np.array([[cos, -sin], [sin, cos]])
+                     @ [[extend, extend * slant], [0, 1]]).round().astype(int), [ox, oy])
+                bitmap = font._render_glyph(glyph_index, load_flags,
+                                            RenderMode.NORMAL if antialiased else RenderMode.MONO)
+                buffer = bitmap.buffer
+                if not antialiased:
+                    buffer *= 0xff
+                got = bitmaps[key] = (np.array(buffer), bitmap.left - ox // 64, bitmap.top - oy // 64)
+                if len(bitmaps) > 50000:  # a long-lived process: start again rather than grow
+                    bitmaps.clear()
+            buffer, left, top = got
+            # draw_text_image's y is downwards & the bitmap bottom side
+            self._renderer.draw_text_image(buffer, left + ox // 64,
+                                           int(self.height) - (top + oy // 64) + buffer.shape[0], 0, gc)
+        if boxes:
+            super()._draw_text_glyphs_and_boxes(gc, x, y, angle, (), boxes)
 
 
 #: Per thread: the SVG text measurements (``RendererSVG.get_text_width_height_descent``, which

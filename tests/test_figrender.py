@@ -200,3 +200,29 @@ def test_figures_are_recycled_only_inside_the_block():
     assert second is first
     assert [t.get_text() for t in second.axes[1].texts] == ["activation coefficients not available"]
     assert len(second.axes[0].patches) == 5
+
+
+def test_kept_glyph_bitmaps_are_matplotlibs_at_every_position():
+    """The same texts at many positions (every fraction of a pixel and whole pixels apart), turned
+    by 0°, 90° and 30°, antialiased or not, and math text with a fraction bar, drawn through
+    ``render`` twice (the second time from the glyph bitmaps and layouts kept) have the pixels of
+    matplotlib's own drawing."""
+    import matplotlib
+
+    rc = {**common._RC, "text.parse_math": True}
+
+    def build():
+        with matplotlib.rc_context(rc):
+            fig = figdraw.new_figure(6.0, 4.0)  # 660 × 440 pixels
+            for row, (angle, antialiased) in enumerate([(0, True), (0, False), (90, True), (30, True)]):
+                for k in range(12):  # one row: whole pixels (23 px) and fractions of one (0.37 px) apart
+                    fig.text((20 + 23 * k + 0.37 * (k % 5)) / 660, (40 + 90 * row) / 440, "Ag 0.5",
+                             rotation=angle, fontsize=8, antialiased=antialiased)
+            fig.text(0.6, 0.8, r"$\frac{a}{b} + \sqrt{x}$", fontsize=12)
+        return fig
+
+    for _ in range(2):
+        png, svg, _ = figrender.render(build(), common._DPI, rc)
+        ref_png, ref_svg = _own_canvas(build(), rc)
+        assert np.array_equal(_pixels(png), _pixels(ref_png))
+        assert svg == ref_svg
