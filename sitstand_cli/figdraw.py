@@ -6,20 +6,88 @@ report computes the arguments from the dataset, hashes them (the figure's conten
 arguments and code give the same files, so a figure whose key is unchanged is reused instead of
 drawn again; docs/report.md "Figure cache") and lets a render worker build and draw the figure
 itself (:func:`sitstand_cli.figrender.render_spec`): the report's process then spends nothing on
-matplotlib for it. This module imports only numpy and matplotlib, so a worker loads it quickly
-(the report package pulls in every section and scipy).
+matplotlib for it. This module imports only numpy, matplotlib and the standard library, so a
+worker loads it quickly (the report package pulls in every section and scipy).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Mapping, Sequence
+import threading
+from collections.abc import Iterator, Mapping, Sequence
 
 import numpy as np
+from matplotlib import axis as maxis
+from matplotlib.axes import Axes as _MplAxes
 from matplotlib.figure import Figure
 
 
 PHASES = ("phase1_s", "phase2_s", "phase3_s", "phase4_s")
+
+
+class _TicksOncePerDraw:
+    """An axis that places its ticks and measures their labels once per draw.
+
+    matplotlib's ``Axis.draw`` updates the ticks (locator, formatter, every tick's position and
+    text) and measures the tick labels, and then, to place the axis label clear of them, does both
+    again (``_get_tick_boxes_siblings``), and a third tick update for the spine's extent: the
+    same ticks and boxes each time, since nothing moves while the axis draws. Within one draw the
+    first results are kept and given to the later calls (the same objects, so the same pixels and
+    SVG); outside a draw, and for an axis aligned with others' (``Figure.align_labels``: other
+    axes' ticks), every call is matplotlib's."""
+
+    _in_draw: dict | None = None
+    _keep_ticks = False  # set while a recycled figure's axes are cleared (:func:`_recycled`)
+
+    def draw(self, renderer):
+        self._in_draw = {}
+        try:
+            super().draw(renderer)
+        finally:
+            self._in_draw = None
+
+    def _update_ticks(self):
+        memo = self._in_draw
+        if memo is None:
+            return super()._update_ticks()
+        if "ticks" not in memo:
+            memo["ticks"] = super()._update_ticks()
+        return memo["ticks"]
+
+    def reset_ticks(self):
+        if not self._keep_ticks:
+            super().reset_ticks()
+
+    def _get_ticklabel_bboxes(self, ticks, renderer):
+        memo = self._in_draw
+        if memo is None or ticks is not memo.get("ticks"):
+            return super()._get_ticklabel_bboxes(ticks, renderer)
+        if memo.get("renderer") is not renderer:
+            memo["boxes"], memo["renderer"] = super()._get_ticklabel_bboxes(ticks, renderer), renderer
+        return memo["boxes"]
+
+
+class _XAxis(_TicksOncePerDraw, maxis.XAxis):
+    pass
+
+
+class _YAxis(_TicksOncePerDraw, maxis.YAxis):
+    pass
+
+
+class Axes(_MplAxes):
+    """matplotlib's rectilinear axes with axes that place their ticks once per draw
+    (:class:`_TicksOncePerDraw`): the report's figures are made of these
+    (``axes_class=Axes``); they draw the same pixels and SVG as matplotlib's own."""
+
+    def _init_axis(self):  # as matplotlib's Axes._init_axis, with the axis classes above
+        self.xaxis = _XAxis(self, clear=False)
+        self.spines.bottom.register_axis(self.xaxis)
+        self.spines.top.register_axis(self.xaxis)
+        self.yaxis = _YAxis(self, clear=False)
+        self.spines.left.register_axis(self.yaxis)
+        self.spines.right.register_axis(self.yaxis)
 
 
 def new_figure(w: float, h: float, *, grid: tuple[int, int] = (1, 1), left: float = 0.75, right: float = 0.2,
@@ -36,6 +104,59 @@ def new_figure(w: float, h: float, *, grid: tuple[int, int] = (1, 1), left: floa
     fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
                         wspace=wspace / aw if cols > 1 else 0.0, hspace=hspace / ah if rows > 1 else 0.0)
     return fig
+
+
+#: Per thread: whether figures are recycled (:func:`recycled_figures`) and the figures kept.
+_RECYCLE = threading.local()
+
+
+@contextlib.contextmanager
+def recycled_figures() -> Iterator[None]:
+    """Inside this block a drawing function that supports it (:func:`synergy`) builds its figure
+    on the one it built last in this thread (:func:`_recycled`) instead of a new one, so the figure
+    it returns is only valid until the next such call: for a figure that is drawn at once and
+    dropped (``figrender.render_spec``), not for one kept."""
+    before = getattr(_RECYCLE, "on", False)
+    _RECYCLE.on = True
+    try:
+        yield
+    finally:
+        _RECYCLE.on = before
+
+
+def _recycled(kind: str, make):
+    """``make()`` — a new figure and its axes, ``(fig, *axes)`` — or, inside
+    :func:`recycled_figures`, the ones ``make`` gave last time in this thread, their axes cleared
+    (``Axes.clear``) but their ticks kept: making a figure's axes and ticks is most of building it,
+    and the 16 synergy figures of the bench report share one layout. A cleared axes is a new one
+    (limits, scales, locators, formatters, labels, titles, grid, artists, property cycles), and its
+    ticks are matplotlib's own once the caller re-applies what it set on them (``set_xticks``'
+    label size and rotation, the grid), as :func:`synergy` does on every call; the rcParams in
+    force must be those the figure was made under, else a new one is made. Only the axes are
+    cleared: a function built on this adds nothing to the figure itself (no figure legend or
+    text). The pixels and SVG are those of a new figure (tests/test_figrender.py)."""
+    import matplotlib
+
+    if not getattr(_RECYCLE, "on", False):
+        return make()
+    kept = getattr(_RECYCLE, "figures", None)
+    if kept is None:
+        kept = _RECYCLE.figures = {}
+    rc = matplotlib.rcParams.copy()
+    got = kept.get(kind)
+    if got is None or got[0] != rc:
+        got = kept[kind] = (rc, make())
+        return got[1]
+    parts = got[1]
+    for ax in parts[1:]:
+        for axis in (ax.xaxis, ax.yaxis):
+            axis._keep_ticks = True
+        try:
+            ax.clear()
+        finally:
+            for axis in (ax.xaxis, ax.yaxis):
+                axis._keep_ticks = False
+    return parts
 
 
 def figure_legend(fig: Figure, ax) -> None:
@@ -65,7 +186,7 @@ def fit_vs_n(source: str, mlabel: str, ns: np.ndarray, mean: np.ndarray, sd: np.
     """Mean ± SD of the fit per N, the repetitions as jittered dots (``dots``: their N and fit),
     the threshold, the chosen N ringed, and the Tukey–Kramer ``brackets`` (N, N', p) drawn."""
     fig = new_figure(7.0, 3.8, top=0.3)
-    ax = fig.add_subplot()
+    ax = fig.add_subplot(axes_class=Axes)
     if dots is not None:
         rng = np.random.default_rng(0)
         x, y = dots
@@ -110,9 +231,13 @@ def synergy(source: str, j: int, labels: Sequence[str], wm: np.ndarray, ws: np.n
     mean, SD) is given, its activation coefficient with the fitted ``trapezoid`` (its values at
     those times) and the mean phase starts."""
     color = f"C{(j - 1) % 10}"
-    fig = new_figure(10.0, 2.9, grid=(1, 2), left=0.6, bottom=0.45, top=0.5, wspace=0.75)
-    gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.25])
-    ax = fig.add_subplot(gs[0])
+
+    def make():
+        fig = new_figure(10.0, 2.9, grid=(1, 2), left=0.6, bottom=0.45, top=0.5, wspace=0.75)
+        gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.25])
+        return fig, fig.add_subplot(gs[0], axes_class=Axes), fig.add_subplot(gs[1], axes_class=Axes)
+
+    fig, ax, ax2 = _recycled("synergy", make)
     x = np.arange(len(labels))
     ax.bar(x, wm, yerr=np.nan_to_num(ws), color=color, alpha=0.85, capsize=2, error_kw={"linewidth": 0.8})
     ax.set_xticks(x, labels, rotation=90 if len(labels) > 16 else 0, fontsize=7.5)
@@ -120,7 +245,6 @@ def synergy(source: str, j: int, labels: Sequence[str], wm: np.ndarray, ws: np.n
     ax.grid(axis="x", visible=False)
     ax.set_ylabel("weight")
     ax.set_title(f"Synergy {j} ({source}): muscle weights (mean ± SD)")
-    ax2 = fig.add_subplot(gs[1])
     if coefficient is not None:
         t, cm, cs = coefficient
         ax2.fill_between(t, cm - np.nan_to_num(cs), cm + np.nan_to_num(cs), color=color,
@@ -152,7 +276,7 @@ def torque_panels(t: np.ndarray, panels: Sequence[tuple[str, Sequence[tuple[str,
     curve (label, colour, line width, values); a zero line, the mean phase starts, one legend
     on top (the first panel's labels)."""
     fig = new_figure(10.0, 5.4, grid=(2, 2), top=0.8, hspace=0.55)
-    axes = fig.subplots(2, 2, sharex=True)
+    axes = fig.subplots(2, 2, sharex=True, subplot_kw={"axes_class": Axes})
     for ax, (title, curves) in zip(axes.flat, panels):
         for lab, col, lw, y in curves:
             ax.plot(t, y, color=col, label=lab, linewidth=lw)
@@ -176,7 +300,7 @@ def panels(w: float, h: float, grid: tuple[int, int], sharex: bool, layout: Mapp
     calls ``ops`` = (panel, method, args, kwargs) made in order, one legend on top from the
     panel ``legend_panel`` (:func:`figure_legend`)."""
     fig = new_figure(w, h, grid=grid, **layout)
-    axes = fig.subplots(*grid, sharex=sharex, squeeze=False).ravel()
+    axes = fig.subplots(*grid, sharex=sharex, squeeze=False, subplot_kw={"axes_class": Axes}).ravel()
     for i, method, args, kwargs in ops:
         getattr(axes[i], method)(*args, **kwargs)
     if legend_panel is not None:
@@ -193,7 +317,7 @@ def stick(w: float, poses: np.ndarray, targets: np.ndarray | None, labels: Seque
     """Poses (n, joints, 2: x, z in m) side by side ``spacing`` apart, the measured ``targets``
     in grey behind them, each labelled below (``labels``: its time) on a ground line."""
     fig = new_figure(w, 3.4, left=0.6, right=0.1, bottom=0.15, top=0.3)
-    ax = fig.add_subplot()
+    ax = fig.add_subplot(axes_class=Axes)
     ax.grid(False)
     x_lo = float(np.nanmin(poses[..., 0]))
     for i, p in enumerate(poses):
