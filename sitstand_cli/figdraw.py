@@ -26,6 +26,38 @@ from matplotlib.figure import Figure
 PHASES = ("phase1_s", "phase2_s", "phase3_s", "phase4_s")
 
 
+def _fast_drawing_supported() -> bool:
+    """Whether this matplotlib is one the report's faster drawing was verified on, pixel for
+    pixel and SVG byte for byte (tests/test_figrender.py): matplotlib 3.11, with the private
+    internals it builds on (FT2Font's ``_layout``/``_render_glyph``/``_set_transform``, the
+    axis's ``_update_ticks``/``_get_ticklabel_bboxes``/``reset_ticks``, the text layout's
+    ``_get_font_height_metrics`` hook). Any other version draws with matplotlib's own axes,
+    renderers and a new figure per call (the same figures, at matplotlib's cost): private
+    internals change between releases without notice."""
+    import matplotlib
+    from matplotlib.ft2font import FT2Font
+    from matplotlib.text import Text
+
+    try:
+        version = tuple(int(p) for p in matplotlib.__version__.split(".")[:2])
+    except ValueError:  # not a release number: its internals are unknown
+        return False
+    import inspect
+
+    try:
+        hook = "_get_font_height_metrics" in inspect.getsource(Text._get_layout)
+    except (OSError, TypeError):  # no source to check (e.g. a frozen install)
+        hook = False
+    return (version == (3, 11) and hook
+            and all(hasattr(FT2Font, n) for n in ("_layout", "_render_glyph", "_set_transform"))
+            and all(hasattr(maxis.Axis, n) for n in ("_update_ticks", "_get_ticklabel_bboxes", "reset_ticks")))
+
+
+#: The report's faster drawing is on (:func:`_fast_drawing_supported`); off, :data:`Axes` is
+#: matplotlib's own, figures are not recycled and ``figrender`` uses matplotlib's renderers.
+FAST_DRAWING = _fast_drawing_supported()
+
+
 class _TicksOncePerDraw:
     """An axis that places its ticks and measures their labels once per draw.
 
@@ -90,6 +122,10 @@ class Axes(_MplAxes):
         self.spines.right.register_axis(self.yaxis)
 
 
+if not FAST_DRAWING:  # pragma: no cover - depends on the installed matplotlib
+    Axes = _MplAxes  # type: ignore[misc]  # noqa: F811
+
+
 def new_figure(w: float, h: float, *, grid: tuple[int, int] = (1, 1), left: float = 0.75, right: float = 0.2,
                bottom: float = 0.5, top: float = 0.35, wspace: float = 0.8, hspace: float = 0.45) -> Figure:
     """A figure of ``w`` × ``h`` inches whose panels (a ``grid`` of rows × columns) leave fixed
@@ -137,7 +173,7 @@ def _recycled(kind: str, make):
     text). The pixels and SVG are those of a new figure (tests/test_figrender.py)."""
     import matplotlib
 
-    if not getattr(_RECYCLE, "on", False):
+    if not FAST_DRAWING or not getattr(_RECYCLE, "on", False):
         return make()
     kept = getattr(_RECYCLE, "figures", None)
     if kept is None:

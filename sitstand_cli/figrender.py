@@ -30,7 +30,11 @@ from matplotlib.backends.backend_mixed import MixedModeRenderer
 from matplotlib.backends.backend_svg import FigureCanvasSVG, RendererSVG
 from matplotlib.figure import Figure
 from matplotlib.font_manager import fontManager, get_font
-from matplotlib.ft2font import RenderMode
+
+from .figdraw import FAST_DRAWING  # the faster drawing's matplotlib check (numpy and matplotlib only)
+
+if FAST_DRAWING:  # matplotlib 3.11's glyph render modes (figdraw._fast_drawing_supported)
+    from matplotlib.ft2font import RenderMode
 
 #: zlib level of the report's PNGs (Pillow's default is 6; 3 costs ~35 % less for ~2 % larger files).
 PNG_COMPRESS_LEVEL = 3
@@ -50,7 +54,8 @@ def render(fig: Figure, dpi: float, rc: dict[str, Any]) -> tuple[bytes, bytes, t
         fig.savefig(png, format="png", dpi=dpi, metadata={"Software": None},
                     pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
         svg = io.StringIO()  # text: written as it comes, encoded once (not piece by piece), the same bytes
-        _SvgCanvas(fig)
+        if FAST_DRAWING:  # matplotlib's own SVG canvas otherwise (figdraw.FAST_DRAWING)
+            _SvgCanvas(fig)
         fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
     w, h = (fig.get_size_inches() * dpi).round().astype(int)
     return png.getvalue(), svg.getvalue().encode("utf-8"), (int(w), int(h))
@@ -80,9 +85,10 @@ class _SharedRendererCanvas(FigureCanvasAgg):
         shared = _renderers()
         renderer = shared.pop(key, None)
         if renderer is None:
-            renderer = _RendererAgg(w, h, self.figure.dpi)
+            renderer = (_RendererAgg if FAST_DRAWING else RendererAgg)(w, h, self.figure.dpi)
         shared[key] = renderer  # the most recent last
-        renderer._heights = {}  # font heights are kept for one draw (or one use outside a draw)
+        if FAST_DRAWING:
+            renderer._heights = {}  # font heights are kept for one draw (or one use outside a draw)
         while len(shared) > 4:
             shared.popitem(last=False)
         self.renderer = renderer

@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 
 import numpy as np
+import pytest
 from matplotlib.figure import Figure
 from PIL import Image
 
@@ -189,6 +190,8 @@ def test_recycled_synergy_figures_are_new_figures(monkeypatch):
         assert np.array_equal(_pixels(png), _pixels(ref_png)), k
 
 
+@pytest.mark.skipif(not figdraw.FAST_DRAWING, reason="this matplotlib is not 3.11: the report draws with matplotlib's own "
+                                                    "axes and renderers, and recycles no figure")
 def test_figures_are_recycled_only_inside_the_block():
     """Outside ``recycled_figures`` every call makes a new figure; inside, the synergy figure is
     the last one, rebuilt."""
@@ -226,3 +229,43 @@ def test_kept_glyph_bitmaps_are_matplotlibs_at_every_position():
         ref_png, ref_svg = _own_canvas(build(), rc)
         assert np.array_equal(_pixels(png), _pixels(ref_png))
         assert svg == ref_svg
+
+
+def test_the_faster_drawing_is_used_only_on_the_matplotlib_it_was_verified_on(monkeypatch):
+    """The faster drawing builds on matplotlib 3.11's private text and tick internals: another
+    version gets matplotlib's own axes and renderers."""
+    import matplotlib
+
+    for version in ("3.10.8", "3.12.0", "3.12.0rc1", "4.0.0"):
+        monkeypatch.setattr(matplotlib, "__version__", version)
+        assert not figdraw._fast_drawing_supported(), version
+    monkeypatch.setattr(matplotlib, "__version__", "3.11.9")
+    from matplotlib.ft2font import FT2Font
+
+    if hasattr(FT2Font, "_layout"):  # this matplotlib is a 3.11
+        assert figdraw._fast_drawing_supported()
+        monkeypatch.delattr(FT2Font, "_layout")
+        assert not figdraw._fast_drawing_supported()
+
+
+def test_with_the_faster_drawing_off_the_figures_are_the_same(monkeypatch):
+    """With the faster drawing off (another matplotlib), a figure is made anew per call, drawn by
+    matplotlib's own Agg renderer and SVG canvas, and its files are those of the faster drawing."""
+    import matplotlib.axes
+    from matplotlib.backends.backend_agg import RendererAgg
+
+    runs = [_synergy_args(8, 1, True, True, True), _synergy_args(20, 2, True, False, False)]
+    figrender._renderers().clear()
+    fast = [figrender.render_spec("synergy", args, common._DPI, common._RC)[:2] for args in runs]
+    monkeypatch.setattr(figdraw, "FAST_DRAWING", False)
+    monkeypatch.setattr(figrender, "FAST_DRAWING", False)
+    monkeypatch.setattr(figdraw, "Axes", matplotlib.axes.Axes)
+    figrender._renderers().clear()
+    with figdraw.recycled_figures():
+        args = runs[0]
+        assert figdraw.synergy(*args) is not figdraw.synergy(*args)
+    plain = [figrender.render_spec("synergy", args, common._DPI, common._RC)[:2] for args in runs]
+    assert all(type(r) is RendererAgg for r in figrender._renderers().values())
+    for (png, svg), (ref_png, ref_svg) in zip(plain, fast):
+        assert svg == ref_svg
+        assert np.array_equal(_pixels(png), _pixels(ref_png))
