@@ -446,20 +446,64 @@ def test_studentized_range_quadrature_equals_scipy(k: int, dof: int) -> None:
     assert studentized_range_sf(np.array([[1.0, 2.0]]), k, dof).shape == (1, 2)
 
 
-def test_trapezoid_fit_with_the_vectorised_jacobian_points_is_bit_for_bit_the_serial_one(monkeypatch) -> None:
-    """The row fit hands scipy a map that evaluates the finite-difference points in one call
-    (issue 25): the same Jacobian, path and fit as scipy's own serial evaluation, to the bit."""
+def test_trapezoid_row_fit_is_bit_for_bit_scipys_least_squares() -> None:
+    """The row fit runs scipy's TRF through ``_trf.trf_exact`` (issue 25: without least_squares'
+    per-call wrappers, the Jacobian's points in one call): against ``least_squares`` itself on the
+    same residual and starts (its serial 2-point Jacobian), the same fit to the bit."""
+    from scipy import optimize
+
     import sitstand_cli.synergies.trapezoids as tz
 
     rng = np.random.default_rng(11)
     t = np.linspace(0.0, 2.0, 150)
     bumps = np.stack([np.exp(-0.5 * ((t - c) / w) ** 2) for c, w in ((0.4, 0.1), (1.0, 0.3), (1.6, 0.05))])
-    C = np.vstack([bumps + 0.05 * rng.random(bumps.shape), 0.3 * rng.random((2, t.size)), np.zeros((1, t.size))])
-    if "workers" not in tz._least_squares_parameters():
-        pytest.skip("this scipy's least_squares has no workers: the serial path is the only one")
+    C = np.vstack([bumps + 0.05 * rng.random(bumps.shape), 0.3 * rng.random((2, t.size)), np.zeros((1, t.size)),
+                   np.where(t > 1.2, 1.0, 0.0)])   # noisy bumps, noise, a zero row, a step at the window's end
     fast = tz.fit_trapezoids(C, t)
-    monkeypatch.setattr(tz, "_finite_difference_map", lambda *a: {})
-    serial = tz.fit_trapezoids(C, t)
-    for name in ("onset", "plateau_start", "plateau_end", "offset", "height", "rms", "r2"):
-        np.testing.assert_array_equal(getattr(fast, name), getattr(serial, name), err_msg=name)
-    assert np.all(fast.r2[:3] > 0.9)  # real fits of the bumps, not a degenerate case
+    for j, y in enumerate(C):
+        peak = float(y.max())
+        if peak <= 0:
+            assert fast.height[j] == 0.0 and fast.rms[j] == 0.0
+            continue
+
+        def resid(x, y=y):
+            return tz._trapezoid_one(t, *tz._from_fractions(x[:4], t[0], t[-1]), x[4]) - y
+
+        sols = [optimize.least_squares(resid, x0, bounds=(tz._ROW_LB, tz._ROW_UB), method="trf",
+                                       x_scale=np.array([1, 1, 1, 1, peak])) for x0 in tz._row_starts(t, y)]
+        best = min(sols, key=lambda s: s.cost)   # the first of equal costs, as the fit keeps
+        a, b, c, d = tz._from_fractions(best.x[:4], t[0], t[-1])
+        np.testing.assert_array_equal([fast.onset[j], fast.plateau_start[j], fast.plateau_end[j], fast.offset[j],
+                                       fast.height[j]], [a, b, c, d, best.x[4]], err_msg=f"row {j}")
+        assert fast.rms[j] == np.sqrt(2.0 * best.cost / t.size)
+    assert np.all(fast.r2[:3] > 0.9) and fast.r2[-1] > 0.95  # real fits, not a degenerate case
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_trf_exact_is_bit_for_bit_scipys_trf(seed: int) -> None:
+    """``_trf.trf_exact`` against ``least_squares(method="trf")`` on a bounded exponential-sum fit
+    (some bounds active at the optimum, one unbounded parameter, a non-unit x_scale, tight and
+    default tolerances): the same x, cost and number of evaluations, to the bit."""
+    from scipy import optimize
+
+    from sitstand_cli.synergies._trf import trf_exact
+
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 3.0, 80)
+    y = 2.0 * np.exp(-1.3 * t) + 0.5 * np.exp(-0.2 * t) + 0.02 * rng.standard_normal(t.size)
+
+    def fun(x):
+        return x[0] * np.exp(-x[1] * t) + x[2] * np.exp(-x[3] * t) - y
+
+    def points(X):
+        return np.stack([fun(x) for x in X])
+
+    lb, ub = np.array([0.0, 0.0, 0.0, 0.5]), np.array([np.inf, 0.15, 3.0, 1.0])   # the rates 0.2, 1.3 held
+    x0 = rng.uniform([0.1, 0.01, 0.1, 0.6], [3.0, 0.14, 2.0, 0.99])
+    scale = np.array([1.0, 0.5, 2.0, 1.0])
+    for tol in ({}, {"ftol": 1e-12, "xtol": 1e-12, "gtol": 1e-12}):
+        ref = optimize.least_squares(fun, x0, bounds=(lb, ub), method="trf", x_scale=scale, **tol)
+        x, cost, nfev = trf_exact(fun, points, x0, lb, ub, scale, **tol)
+        np.testing.assert_array_equal(x, ref.x)
+        assert cost == ref.cost and nfev == ref.nfev
+        assert np.count_nonzero(ref.active_mask) >= 1   # the bounds at work

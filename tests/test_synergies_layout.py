@@ -26,7 +26,8 @@ ALLOWED = {
     "factorise": {"_common", "inputs", "nmf"},
     "count": {"_common", "factorise"},
     "matching": {"_common"},
-    "trapezoids": {"factorise"},
+    "_trf": set(),  # scipy's TRF without least_squares' per-call wrappers (issue 25)
+    "trapezoids": {"factorise", "_trf"},
     "analysis": {"_common", "inputs", "factorise", "count", "matching", "trapezoids", "nmf"},
 }
 

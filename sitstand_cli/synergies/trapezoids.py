@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-import functools
-import inspect
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,6 +10,7 @@ import pandas as pd
 from scipy import optimize
 
 from sitstand_cli.errors import SitstandError
+from sitstand_cli.synergies._trf import trf_exact
 from sitstand_cli.synergies.factorise import _ratio
 
 
@@ -79,53 +78,60 @@ def _trapezoid_one(t: np.ndarray, a, b, c, d, h) -> np.ndarray:
     return h * np.where((t < a) | (t > d), 0.0, shape)
 
 
-def _finite_difference_map(t: np.ndarray, y: np.ndarray, t0: float, t1: float) -> dict:
-    """``least_squares``' ``workers`` for :func:`_fit_one`: scipy's finite-difference Jacobian
-    evaluates the residual at the 5 shifted points through ``workers(fun, points)``; this map
-    evaluates them in one call of :func:`trapezoid` over the 5 parameter sets instead of 5 calls
-    of :func:`_trapezoid_one` (its arithmetic bit for bit; so scipy's own steps and differences
-    give the same Jacobian, the same path and the same fit: issue 25, ~half the row fit's time).
-    Empty (scipy's serial map) for a scipy without ``workers`` (< 1.16): the same numbers."""
-    if "workers" not in _least_squares_parameters():
-        return {}
+def _shifted_points(t: np.ndarray, y: np.ndarray, t0: float, t1: float):
+    """The row fit's residuals at the finite-difference Jacobian's shifted points (rows of X, (P, 5))
+    in one call of :func:`trapezoid` over the P parameter sets instead of P calls of
+    :func:`_trapezoid_one` (its arithmetic bit for bit, so the Jacobian is scipy's serial one:
+    issue 25, ~half the row fit's time)."""
 
-    def evaluate(_fun, points) -> list[np.ndarray]:
-        X = np.array(list(points), dtype=float)                            # (P, 5)
+    def evaluate(X: np.ndarray) -> np.ndarray:
         a, b, c, d = _from_fractions(X[:, :4].T, t0, t1)
-        return list(trapezoid(t, a, b, c, d, X[:, 4]) - y)
+        return trapezoid(t, a, b, c, d, X[:, 4]) - y
 
-    return {"workers": evaluate}
-
-
-@functools.cache
-def _least_squares_parameters() -> frozenset[str]:
-    return frozenset(inspect.signature(optimize.least_squares).parameters)
+    return evaluate
 
 
-def _fit_one(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
+#: the row fit's bounds on the nested fractions and the height
+_ROW_LB, _ROW_UB = np.zeros(5), np.array([1.0, 1.0, 1.0, 1.0, np.inf])
+
+
+def _row_starts(t: np.ndarray, y: np.ndarray) -> list[np.ndarray]:
+    """The row fit's three starts (nested fractions and height) from the 20, 50 and 80 % crossings
+    of the row's peak (> 0)."""
     t0, t1 = float(t[0]), float(t[-1])
     peak = float(y.max())
-    if peak <= 0:
-        return np.array([t0, t0, t0, t0, 0.0]), 0.0
-    best = None
+    starts = []
     for level in (0.2, 0.5, 0.8):
         above = np.flatnonzero(y >= level * peak)
         first, last = t[above[0]], t[above[-1]]
         width = max(last - first, (t1 - t0) / len(t))
         a, b = max(t0, first - 0.25 * width), min(first + 0.25 * width, last)
         c, d = max(b, last - 0.25 * width), min(t1, last + 0.25 * width)
-        x0 = np.append(np.clip(_to_fractions(a, b, c, d, t0, t1), 0, 1), peak)
+        starts.append(np.append(np.clip(_to_fractions(a, b, c, d, t0, t1), 0, 1), peak))
+    return starts
 
-        def resid(x):
-            return _trapezoid_one(t, *_from_fractions(x[:4], t0, t1), x[4]) - y
 
-        sol = optimize.least_squares(resid, x0, bounds=([0, 0, 0, 0, 0], [1, 1, 1, 1, np.inf]),
-                                     method="trf", x_scale=np.array([1, 1, 1, 1, peak]),
-                                     **_finite_difference_map(t, y, t0, t1))
-        if best is None or sol.cost < best.cost:
-            best = sol
-    a, b, c, d = _from_fractions(best.x[:4], t0, t1)
-    return np.array([a, b, c, d, best.x[4]]), 2.0 * best.cost
+def _fit_one(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
+    """One row's trapezoid: the best of the three starts, each fitted by scipy's TRF
+    (``least_squares(resid, x0, bounds=(_ROW_LB, _ROW_UB), method="trf", x_scale=[1, 1, 1, 1, peak])``,
+    its 2-point Jacobian) through :func:`._trf.trf_exact`, which is that call bit for bit
+    without its per-call wrappers (issue 25: 66 calls per chain)."""
+    t0, t1 = float(t[0]), float(t[-1])
+    peak = float(y.max())
+    if peak <= 0:
+        return np.array([t0, t0, t0, t0, 0.0]), 0.0
+
+    def resid(x):
+        return _trapezoid_one(t, *_from_fractions(x[:4], t0, t1), x[4]) - y
+
+    points = _shifted_points(t, y, t0, t1)
+    best_x, best_cost = None, np.inf
+    for x0 in _row_starts(t, y):
+        x, cost, _ = trf_exact(resid, points, x0, _ROW_LB, _ROW_UB, np.array([1, 1, 1, 1, peak]))
+        if best_x is None or cost < best_cost:
+            best_x, best_cost = x, cost
+    a, b, c, d = _from_fractions(best_x[:4], t0, t1)
+    return np.array([a, b, c, d, best_x[4]]), 2.0 * best_cost
 
 
 def fit_trapezoids(C: np.ndarray, time: np.ndarray | None = None) -> TrapezoidFit:

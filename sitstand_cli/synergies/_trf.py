@@ -1,0 +1,162 @@
+"""scipy's Trust Region Reflective least squares with bounds, without its per-call wrappers
+(issue 25): the trapezoid fits (:mod:`.trapezoids`) call ``least_squares`` thousands of times
+per chain on problems of 5–24 parameters, where scipy's wrappers — the function and Jacobian
+objects, the finite-difference set-up, the argument checks — cost about as much as the
+iterations themselves.
+
+:func:`trf_exact` is ``scipy.optimize.least_squares(fun, x0, bounds=(lb, ub), method="trf",
+x_scale=x_scale, ftol=…, xtol=…, gtol=…)`` with the default linear loss, the ``"exact"``
+trust-region solver and scipy's 2-point finite-difference Jacobian: the same operations on the
+same numbers in the same order (``trf.trf_bounds``' loop, written out here for this one case; its
+step selection, Coleman–Li scaling, trust-region and termination helpers are scipy's own
+functions, called as ``trf_bounds`` calls them). So the path, the stopping point and the fit are
+scipy's bit for bit (``tests/test_trapezoid_fit.py`` compares them with ``least_squares`` itself
+on the captured and on random rows, with ``array_equal``). Written against scipy 1.17's
+``trf_bounds``/``approx_derivative``; a later scipy that changes its TRF changes
+``least_squares``' numbers, not these — the test then says so.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import functools
+
+import numpy as np
+from numpy.linalg import LinAlgError
+from scipy.linalg import get_lapack_funcs
+from scipy.linalg.lapack import _compute_lwork
+from scipy.optimize._lsq.common import (CL_scaling_vector, check_termination, make_strictly_feasible,
+                                        solve_lsq_trust_region, update_tr_radius)
+from scipy.optimize._lsq.trf import select_step
+
+#: scipy's relative step of the 2-point difference for float64 (``_numdiff._eps_for_method``)
+_RSTEP = np.finfo(np.float64).eps ** 0.5
+
+
+def forward_difference(points: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, f0: np.ndarray,
+                       lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+    """scipy's ``approx_derivative(fun, x0, method="2-point", f0=f0, bounds=(lb, ub))`` (m, n),
+    with ``points(X)`` the residuals (n, m) at the n shifted points (rows of X, the points scipy's
+    ``workers`` map is given): the same steps (sign, bounds: ``_adjust_scheme_to_bounds``,
+    one-sided, one step), differences and layout (the transpose of an (n, m) array, which decides
+    the BLAS call of ``J.T @ f`` downstream); the element-wise operations over all n at once."""
+    sign_x0 = (x0 >= 0).astype(float) * 2 - 1
+    h = _RSTEP * sign_x0 * np.maximum(1.0, np.abs(x0))
+    if not np.all((lb == -np.inf) & (ub == np.inf)):
+        lower_dist = x0 - lb
+        upper_dist = ub - x0
+        x = x0 + h
+        fitting = np.abs(h) <= np.maximum(lower_dist, upper_dist)
+        h = np.where(((x < lb) | (x > ub)) & fitting, -h, h)
+        h = np.where(~fitting & (upper_dist >= lower_dist), upper_dist, h)
+        h = np.where(~fitting & (upper_dist < lower_dist), -lower_dist, h)
+    n = x0.size
+    X = np.repeat(x0[None], n, axis=0)
+    shifted = x0 + h
+    X[np.arange(n), np.arange(n)] = shifted
+    return ((points(X) - f0) / (shifted - x0)[:, None]).T
+
+
+@functools.cache
+def _gesdd(m: int, n: int) -> tuple[Callable, int]:
+    """The LAPACK routine and work size ``scipy.linalg.svd`` picks for an (m, n) float64 matrix
+    (``lapack_driver="gesdd"``, ``full_matrices=False``)."""
+    a = np.empty((m, n))
+    gesdd, gesdd_lwork = get_lapack_funcs(("gesdd", "gesdd_lwork"), (a,), ilp64="preferred")
+    return gesdd, _compute_lwork(gesdd_lwork, m, n, compute_uv=True, full_matrices=False)
+
+
+def _svd(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``scipy.linalg.svd(a, full_matrices=False)`` for a finite float64 matrix: the same LAPACK
+    call with the same work size, without the wrapper's per-call set-up."""
+    if not np.isfinite(a).all():
+        raise ValueError("array must not contain infs or NaNs")
+    gesdd, lwork = _gesdd(*a.shape)
+    u, s, v, info = gesdd(a, compute_uv=True, lwork=lwork, full_matrices=False, overwrite_a=False)
+    if info != 0:
+        raise LinAlgError("SVD did not converge" if info > 0 else f"illegal value in {-info}th argument of internal gesdd")
+    return u, s, v
+
+
+def _norm(x: np.ndarray) -> float:
+    """``numpy.linalg.norm`` of a real vector (its own arithmetic: sqrt of the dot product)."""
+    return np.sqrt(x.dot(x))
+
+
+def trf_exact(fun: Callable[[np.ndarray], np.ndarray], points: Callable[[np.ndarray], np.ndarray],
+              x0: np.ndarray, lb: np.ndarray, ub: np.ndarray, x_scale: np.ndarray, *, ftol: float = 1e-8,
+              xtol: float = 1e-8, gtol: float = 1e-8, max_nfev: int | None = None) -> tuple[np.ndarray, float, int]:
+    """``least_squares(fun, x0, bounds=(lb, ub), method="trf", x_scale=x_scale, ftol, xtol, gtol,
+    max_nfev)`` (linear loss, exact trust-region solver, 2-point Jacobian through ``points``:
+    :func:`forward_difference`) → (x, cost, nfev), scipy's bit for bit. ``lb`` < ``ub`` and
+    ``x0`` within them (the caller's problem; not checked again here)."""
+    x0 = np.atleast_1d(x0).astype(float)
+    lb, ub = np.asarray(lb, dtype=float), np.asarray(ub, dtype=float)
+    scale = np.asarray(x_scale, dtype=float)
+    scale_inv = 1 / scale
+    x0 = make_strictly_feasible(x0, lb, ub)
+    x = x0.copy()
+    f = np.atleast_1d(fun(x.copy()))
+    J = forward_difference(points, x, f, lb, ub)
+    nfev = 1
+    m, n = J.shape
+    if max_nfev is None:
+        max_nfev = x0.size * 100
+    cost = 0.5 * np.dot(f, f)
+    g = J.T.dot(f)
+    v, dv = CL_scaling_vector(x, g, lb, ub)
+    v[dv != 0] *= scale_inv[dv != 0]
+    Delta = _norm(x0 * scale_inv / v**0.5)
+    if Delta == 0:
+        Delta = 1.0
+    f_augmented = np.zeros(m + n)
+    J_augmented = np.empty((m + n, n))
+    alpha = 0.0  # the Levenberg–Marquardt parameter
+    termination_status = None
+    while True:
+        v, dv = CL_scaling_vector(x, g, lb, ub)
+        g_norm = np.abs(g * v).max(initial=0)
+        if g_norm < gtol:
+            termination_status = 1
+        if termination_status is not None or nfev == max_nfev:
+            break
+        v[dv != 0] *= scale_inv[dv != 0]
+        d = v**0.5 * scale
+        diag_h = g * dv * scale
+        g_h = d * g
+        f_augmented[:m] = f
+        J_augmented[:m] = J * d
+        J_h = J_augmented[:m]
+        J_augmented[m:] = np.diag(diag_h**0.5)
+        U, s, V = _svd(J_augmented)
+        V = V.T
+        uf = U.T.dot(f_augmented)
+        theta = max(0.995, 1 - g_norm)
+        actual_reduction = -1
+        while actual_reduction <= 0 and nfev < max_nfev:
+            p_h, alpha, _ = solve_lsq_trust_region(n, m, uf, s, V, Delta, initial_alpha=alpha)
+            p = d * p_h
+            step, step_h, predicted_reduction = select_step(x, J_h, diag_h, g_h, p, p_h, d, Delta, lb, ub, theta)
+            x_new = make_strictly_feasible(x + step, lb, ub, rstep=0)
+            f_new = np.atleast_1d(fun(x_new.copy()))
+            nfev += 1
+            step_h_norm = _norm(step_h)
+            if not np.all(np.isfinite(f_new)):
+                Delta = 0.25 * step_h_norm
+                continue
+            cost_new = 0.5 * np.dot(f_new, f_new)
+            actual_reduction = cost - cost_new
+            Delta_new, ratio = update_tr_radius(Delta, actual_reduction, predicted_reduction, step_h_norm,
+                                                step_h_norm > 0.95 * Delta)
+            step_norm = _norm(step)
+            termination_status = check_termination(actual_reduction, cost, step_norm, _norm(x), ratio, ftol, xtol)
+            if termination_status is not None:
+                break
+            alpha *= Delta / Delta_new
+            Delta = Delta_new
+        if actual_reduction > 0:
+            x, f, cost = x_new, f_new, cost_new
+            J = forward_difference(points, x, f, lb, ub)
+            g = J.T.dot(f)
+    return x, float(cost), nfev
