@@ -177,3 +177,61 @@ def test_batched_jacobian_and_split_bin_means_are_bit_identical_to_the_plain_one
         P = np.flatnonzero(Ws[i] > 0)
         Ji = J[i * 200:(i + 1) * 200].reshape(200, 5, 4)[:, P].reshape(200, -1)
         np.testing.assert_allclose(S[P] @ Ji, 0.0, atol=1e-12 * np.abs(Ji).max())
+
+
+def test_drive_fit_is_bit_for_bit_scipys_least_squares(monkeypatch) -> None:
+    """The drive's breakpoints are found by scipy's TRF/lsmr through ``_trf.trf_lsmr`` (issue 25:
+    without the LinearOperator layers of each of lsmr's products): on noisy planted data with a
+    second burst (many iterations, bounds active), the whole fit against the one made by
+    ``least_squares`` itself is the same to the bit."""
+    from scipy import optimize
+
+    rng = np.random.default_rng(8)
+    W, p, S = _planted(rng, bins=True)
+    burst = np.exp(-0.5 * ((T_S - 0.3) / 0.08) ** 2)
+    M = W @ (np.array([0.4, 0.3, 0.7])[:, None] * S) + 0.05 * np.outer(rng.uniform(size=13), burst)
+    M = np.abs(M + 0.002 * rng.standard_normal(M.shape))
+    start = fit_trapezoids(trapezoid(T_S, *(np.clip(p + 0.12, 0.0, 2.0)).T, 0.5), T_S)   # 0.12 s late
+    ours = tz.fit_trapezoid_drive(M, start, T_S)
+
+    def scipys(fun, jac, x0, lb, ub, **tol):
+        sol = optimize.least_squares(fun, x0, jac=jac, bounds=(lb, ub), method="trf", tr_solver="lsmr", **tol)
+        return sol.x, sol.cost, sol.nfev
+
+    monkeypatch.setattr(tz, "trf_lsmr", scipys)
+    ref = tz.fit_trapezoid_drive(M, start, T_S)
+    assert ours.nfev == ref.nfev and ours.nfev > 20 and ours.sse == ref.sse
+    np.testing.assert_array_equal(ours.W_s, ref.W_s)
+    np.testing.assert_array_equal(ours.C, ref.C)
+    for name in ("onset", "plateau_start", "plateau_end", "offset", "height", "rms", "r2"):
+        np.testing.assert_array_equal(getattr(ours.trapezoids, name), getattr(ref.trapezoids, name), err_msg=name)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_trf_lsmr_is_bit_for_bit_scipys_trf_lsmr(seed: int) -> None:
+    """``_trf.trf_lsmr`` against ``least_squares(method="trf", tr_solver="lsmr")`` with an analytic
+    Jacobian on a bounded exponential-sum fit (bounds active at the optimum): the same x, cost and
+    evaluations, to the bit."""
+    from scipy import optimize
+
+    from sitstand_cli.synergies._trf import trf_lsmr
+
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 3.0, 90)
+    y = 2.0 * np.exp(-1.3 * t) + 0.5 * np.exp(-0.2 * t) + 0.02 * rng.standard_normal(t.size)
+
+    def fun(x):
+        return x[0] * np.exp(-x[1] * t) + x[2] * np.exp(-x[3] * t) - y
+
+    def jac(x):
+        e1, e2 = np.exp(-x[1] * t), np.exp(-x[3] * t)
+        return np.column_stack([e1, -x[0] * t * e1, e2, -x[2] * t * e2])
+
+    lb, ub = np.array([0.0, 0.0, 0.0, 0.5]), np.array([np.inf, 0.15, 3.0, 1.0])
+    x0 = rng.uniform([0.1, 0.01, 0.1, 0.6], [3.0, 0.14, 2.0, 0.99])
+    for tol in ({}, {"ftol": 1e-8, "xtol": 1e-10, "gtol": 1e-10}):
+        ref = optimize.least_squares(fun, x0, jac=jac, bounds=(lb, ub), method="trf", tr_solver="lsmr", **tol)
+        x, cost, nfev = trf_lsmr(fun, jac, x0, lb, ub, **tol)
+        np.testing.assert_array_equal(x, ref.x)
+        assert cost == ref.cost and nfev == ref.nfev
+        assert np.count_nonzero(ref.active_mask) >= 1

@@ -21,14 +21,17 @@ from __future__ import annotations
 from typing import Callable
 
 import functools
+from math import sqrt
 
 import numpy as np
 from numpy.linalg import LinAlgError
-from scipy.linalg import get_lapack_funcs
+from scipy.linalg import get_lapack_funcs, qr
 from scipy.linalg.lapack import _compute_lwork
-from scipy.optimize._lsq.common import (CL_scaling_vector, check_termination, make_strictly_feasible,
-                                        solve_lsq_trust_region, update_tr_radius)
+from scipy.optimize._lsq.common import (CL_scaling_vector, build_quadratic_1d, check_termination,
+                                        make_strictly_feasible, minimize_quadratic_1d, right_multiplied_operator,
+                                        solve_lsq_trust_region, solve_trust_region_2d, update_tr_radius)
 from scipy.optimize._lsq.trf import select_step
+from scipy.sparse.linalg._isolve.lsqr import _sym_ortho
 
 #: scipy's relative step of the 2-point difference for float64 (``_numdiff._eps_for_method``)
 _RSTEP = np.finfo(np.float64).eps ** 0.5
@@ -158,5 +161,233 @@ def trf_exact(fun: Callable[[np.ndarray], np.ndarray], points: Callable[[np.ndar
         if actual_reduction > 0:
             x, f, cost = x_new, f_new, cost_new
             J = forward_difference(points, x, f, lb, ub)
+            g = J.T.dot(f)
+    return x, float(cost), nfev
+
+
+def _lsmr(matvec: Callable[[np.ndarray], np.ndarray], rmatvec: Callable[[np.ndarray], np.ndarray], n: int,
+          b: np.ndarray, maxiter: int, atol: float = 1e-6, btol: float = 1e-6, conlim: float = 1e8) -> np.ndarray:
+    """``scipy.sparse.linalg.lsmr(A, b)[0]`` (damp 0, no x0) for the operator A given by its
+    products ``matvec`` and ``rmatvec`` (n columns): scipy's iteration line by line, without the
+    ``LinearOperator`` layers around each product (the drive's fit makes ~4 000 of them)."""
+    u = b
+    normb = _norm(b)
+    x = np.zeros(n)
+    beta = normb.copy()
+    if beta > 0:
+        u = (1 / beta) * u
+        v = rmatvec(u)
+        alpha = _norm(v)
+    else:
+        v = np.zeros(n)
+        alpha = 0
+    if alpha > 0:
+        v = (1 / alpha) * v
+    itn = 0
+    zetabar = alpha * beta
+    alphabar = alpha
+    rho = 1
+    rhobar = 1
+    cbar = 1
+    sbar = 0
+    h = v.copy()
+    hbar = np.zeros(n)
+    betadd = beta
+    betad = 0
+    rhodold = 1
+    tautildeold = 0
+    thetatilde = 0
+    zeta = 0
+    d = 0
+    normA2 = alpha * alpha
+    maxrbar = 0
+    minrbar = 1e+100
+    normA = sqrt(normA2)
+    condA = 1
+    normx = 0
+    istop = 0
+    ctol = 0
+    if conlim > 0:
+        ctol = 1 / conlim
+    normr = beta
+    normar = alpha * beta
+    if normar == 0:
+        return x
+    if normb == 0:
+        x[()] = 0
+        return x
+    while itn < maxiter:
+        itn = itn + 1
+        u *= -alpha
+        u += matvec(v)
+        beta = _norm(u)
+        if beta > 0:
+            u *= (1 / beta)
+            v *= -beta
+            v += rmatvec(u)
+            alpha = _norm(v)
+            if alpha > 0:
+                v *= (1 / alpha)
+        chat, shat, alphahat = _sym_ortho(alphabar, 0.0)
+        rhoold = rho
+        c, s, rho = _sym_ortho(alphahat, beta)
+        thetanew = s*alpha
+        alphabar = c*alpha
+        rhobarold = rhobar
+        zetaold = zeta
+        thetabar = sbar * rho
+        rhotemp = cbar * rho
+        cbar, sbar, rhobar = _sym_ortho(cbar * rho, thetanew)
+        zeta = cbar * zetabar
+        zetabar = - sbar * zetabar
+        hbar *= - (thetabar * rho / (rhoold * rhobarold))
+        hbar += h
+        x += (zeta / (rho * rhobar)) * hbar
+        h *= - (thetanew / rho)
+        h += v
+        betaacute = chat * betadd
+        betacheck = -shat * betadd
+        betahat = c * betaacute
+        betadd = -s * betaacute
+        thetatildeold = thetatilde
+        ctildeold, stildeold, rhotildeold = _sym_ortho(rhodold, thetabar)
+        thetatilde = stildeold * rhobar
+        rhodold = ctildeold * rhobar
+        betad = - stildeold * betad + ctildeold * betahat
+        tautildeold = (zetaold - thetatildeold * tautildeold) / rhotildeold
+        taud = (zeta - thetatilde * tautildeold) / rhodold
+        d = d + betacheck * betacheck
+        normr = sqrt(d + (betad - taud)**2 + betadd * betadd)
+        normA2 = normA2 + beta * beta
+        normA = sqrt(normA2)
+        normA2 = normA2 + alpha * alpha
+        maxrbar = max(maxrbar, rhobarold)
+        if itn > 1:
+            minrbar = min(minrbar, rhobarold)
+        condA = max(maxrbar, rhotemp) / min(minrbar, rhotemp)
+        normar = abs(zetabar)
+        normx = _norm(x)
+        test1 = normr / normb
+        if (normA * normr) != 0:
+            test2 = normar / (normA * normr)
+        else:
+            test2 = np.inf
+        test3 = 1 / condA
+        t1 = test1 / (1 + normA * normx / normb)
+        rtol = btol + atol * normA * normx / normb
+        if itn >= maxiter:
+            istop = 7
+        if 1 + test3 <= 1:
+            istop = 6
+        if 1 + test2 <= 1:
+            istop = 5
+        if 1 + t1 <= 1:
+            istop = 4
+        if test3 <= ctol:
+            istop = 3
+        if test2 <= atol:
+            istop = 2
+        if test1 <= rtol:
+            istop = 1
+        if istop > 0:
+            break
+    return x
+
+
+def trf_lsmr(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
+             lb: np.ndarray, ub: np.ndarray, *, ftol: float = 1e-8, xtol: float = 1e-8, gtol: float = 1e-8,
+             max_nfev: int | None = None) -> tuple[np.ndarray, float, int]:
+    """``least_squares(fun, x0, jac=jac, bounds=(lb, ub), method="trf", tr_solver="lsmr", ftol,
+    xtol, gtol, max_nfev)`` (linear loss, x_scale 1, a dense Jacobian from ``jac``) → (x, cost,
+    nfev), scipy's bit for bit: ``trf_bounds``' lsmr branch with its regularisation, the 2-D
+    subspace step and scipy's helpers on scipy's own operator J·diag(d); only the inner ``lsmr``
+    solve runs through :func:`_lsmr` with the operator's products written out (the same
+    ``dot`` calls on the same arrays as scipy's ``LinearOperator`` chain makes)."""
+    x0 = np.atleast_1d(x0).astype(float)
+    lb, ub = np.asarray(lb, dtype=float), np.asarray(ub, dtype=float)
+    if lb.ndim == 0:
+        lb = np.resize(lb, x0.shape[0])
+    if ub.ndim == 0:
+        ub = np.resize(ub, x0.shape[0])
+    scale = np.resize(np.asarray(1.0), x0.shape)
+    scale_inv = 1 / scale
+    x0 = make_strictly_feasible(x0, lb, ub)
+    x = x0.copy()
+    f = np.atleast_1d(fun(x.copy()))
+    J = np.atleast_2d(jac(x.copy()))
+    nfev = 1
+    m, n = J.shape
+    if max_nfev is None:
+        max_nfev = x0.size * 100
+    cost = 0.5 * np.dot(f, f)
+    g = J.T.dot(f)
+    v, dv = CL_scaling_vector(x, g, lb, ub)
+    v[dv != 0] *= scale_inv[dv != 0]
+    Delta = _norm(x0 * scale_inv / v**0.5)
+    if Delta == 0:
+        Delta = 1.0
+    f_augmented = np.zeros(m + n)
+    reg_term = 0.0
+    alpha = 0.0
+    termination_status = None
+    while True:
+        v, dv = CL_scaling_vector(x, g, lb, ub)
+        g_norm = np.abs(g * v).max(initial=0)
+        if g_norm < gtol:
+            termination_status = 1
+        if termination_status is not None or nfev == max_nfev:
+            break
+        v[dv != 0] *= scale_inv[dv != 0]
+        d = v**0.5 * scale
+        diag_h = g * dv * scale
+        g_h = d * g
+        f_augmented[:m] = f
+        J_h = right_multiplied_operator(J, d)
+        a, b = build_quadratic_1d(J_h, g_h, -g_h, diag=diag_h)
+        to_tr = Delta / _norm(g_h)
+        ag_value = minimize_quadratic_1d(a, b, 0, to_tr)[1]
+        reg_term = -ag_value / Delta**2
+        diag = (diag_h + reg_term)**0.5
+        JT = J.T
+
+        def matvec(z, J=J, d=d, diag=diag):       # [J·diag(d); diag(diag)] z
+            return np.concatenate((J.dot((z * d).reshape(-1, 1)).reshape(m), diag * z))
+
+        def rmatvec(y, JT=JT, d=d, diag=diag):    # its transpose
+            return d * JT.dot(y[:m].reshape(-1, 1)).reshape(n) + diag * y[m:]
+
+        gn_h = _lsmr(matvec, rmatvec, n, f_augmented, maxiter=min(m + n, n))
+        S = np.vstack((g_h, gn_h)).T
+        S, _ = qr(S, mode="economic")
+        JS = J_h.dot(S)
+        B_S = np.dot(JS.T, JS) + np.dot(S.T * diag_h, S)
+        g_S = S.T.dot(g_h)
+        theta = max(0.995, 1 - g_norm)
+        actual_reduction = -1
+        while actual_reduction <= 0 and nfev < max_nfev:
+            p_S, _ = solve_trust_region_2d(B_S, g_S, Delta)
+            p_h = S.dot(p_S)
+            p = d * p_h
+            step, step_h, predicted_reduction = select_step(x, J_h, diag_h, g_h, p, p_h, d, Delta, lb, ub, theta)
+            x_new = make_strictly_feasible(x + step, lb, ub, rstep=0)
+            f_new = np.atleast_1d(fun(x_new.copy()))
+            nfev += 1
+            step_h_norm = _norm(step_h)
+            if not np.all(np.isfinite(f_new)):
+                Delta = 0.25 * step_h_norm
+                continue
+            cost_new = 0.5 * np.dot(f_new, f_new)
+            actual_reduction = cost - cost_new
+            Delta_new, ratio = update_tr_radius(Delta, actual_reduction, predicted_reduction, step_h_norm,
+                                                step_h_norm > 0.95 * Delta)
+            step_norm = _norm(step)
+            termination_status = check_termination(actual_reduction, cost, step_norm, _norm(x), ratio, ftol, xtol)
+            if termination_status is not None:
+                break
+            alpha *= Delta / Delta_new
+            Delta = Delta_new
+        if actual_reduction > 0:
+            x, f, cost = x_new, f_new, cost_new
+            J = np.atleast_2d(jac(x.copy()))
             g = J.T.dot(f)
     return x, float(cost), nfev

@@ -10,7 +10,7 @@ import pandas as pd
 from scipy import optimize
 
 from sitstand_cli.errors import SitstandError
-from sitstand_cli.synergies._trf import trf_exact
+from sitstand_cli.synergies._trf import trf_exact, trf_lsmr
 from sitstand_cli.synergies.factorise import _ratio
 
 
@@ -374,10 +374,10 @@ def fit_trapezoid_drive(M_s: np.ndarray, start: TrapezoidFit, time: np.ndarray, 
             state["J"] = jacobian(state)
         return state["J"]
 
-    sol = optimize.least_squares(lambda x: evaluate(x)["R"].ravel(), np.clip(q0, 0.0, 1.0).ravel(),
-                                 jac=jac, bounds=(0.0, 1.0), method="trf", tr_solver="lsmr",
-                                 xtol=tol, ftol=ftol, gtol=tol, max_nfev=max_nfev)
-    state = evaluate(sol.x)
+    # least_squares(…, jac=jac, bounds=(0, 1), method="trf", tr_solver="lsmr", …) bit for bit (_trf)
+    x, cost, nfev = trf_lsmr(lambda x: evaluate(x)["R"].ravel(), jac, np.clip(q0, 0.0, 1.0).ravel(), 0.0, 1.0,
+                             xtol=tol, ftol=ftol, gtol=tol, max_nfev=max_nfev)
+    state = evaluate(x)
     Ws, (a, b, c, d) = state["Ws"].copy(), state["breaks"]
     height = np.linalg.norm(Ws, axis=0)
     live = height > 0
@@ -388,4 +388,4 @@ def fit_trapezoid_drive(M_s: np.ndarray, start: TrapezoidFit, time: np.ndarray, 
     ss = ((C - C.mean(axis=1, keepdims=True)) ** 2).sum(axis=1)
     fit = TrapezoidFit(onset=a, plateau_start=b, plateau_end=c, offset=d, height=height,
                        rms=np.sqrt(sse / T), r2=_ratio(sse, ss))
-    return TrapezoidDrive(W_s=Ws, C=C, trapezoids=fit, sse=float(2.0 * sol.cost), nfev=int(sol.nfev))
+    return TrapezoidDrive(W_s=Ws, C=C, trapezoids=fit, sse=float(2.0 * cost), nfev=int(nfev))
