@@ -43,21 +43,24 @@ def forward_difference(points: Callable[[np.ndarray], np.ndarray], x0: np.ndarra
     with ``points(X)`` the residuals (n, m) at the n shifted points (rows of X, the points scipy's
     ``workers`` map is given): the same steps (sign, bounds: ``_adjust_scheme_to_bounds``,
     one-sided, one step), differences and layout (the transpose of an (n, m) array, which decides
-    the BLAS call of ``J.T @ f`` downstream); the element-wise operations over all n at once."""
-    sign_x0 = (x0 >= 0).astype(float) * 2 - 1
-    h = _RSTEP * sign_x0 * np.maximum(1.0, np.abs(x0))
-    if not np.all((lb == -np.inf) & (ub == np.inf)):
-        lower_dist = x0 - lb
-        upper_dist = ub - x0
-        x = x0 + h
-        fitting = np.abs(h) <= np.maximum(lower_dist, upper_dist)
-        h = np.where(((x < lb) | (x > ub)) & fitting, -h, h)
-        h = np.where(~fitting & (upper_dist >= lower_dist), upper_dist, h)
-        h = np.where(~fitting & (upper_dist < lower_dist), -lower_dist, h)
+    the BLAS call of ``J.T @ f`` downstream). The steps of the few parameters are worked out in
+    Python floats: the same IEEE operations as scipy's element-wise arrays, without their
+    per-call overhead (~30 small numpy calls per Jacobian)."""
+    h = []
+    for x, lo, hi in zip(x0.tolist(), lb.tolist(), ub.tolist()):
+        step = _RSTEP * (1.0 if x >= 0 else -1.0) * max(1.0, abs(x))
+        if lo != -np.inf or hi != np.inf:   # scipy adjusts every step once any parameter is bounded;
+            lower, upper = x - lo, hi - x   # an unbounded one is left as it is by the same rules
+            fitting = abs(step) <= max(lower, upper)
+            if fitting and not lo <= x + step <= hi:
+                step = -step
+            elif not fitting:
+                step = upper if upper >= lower else -lower
+        h.append(step)
     n = x0.size
-    X = np.repeat(x0[None], n, axis=0)
-    shifted = x0 + h
-    X[np.arange(n), np.arange(n)] = shifted
+    shifted = x0 + np.array(h)
+    X = np.tile(x0, (n, 1))
+    X.flat[::n + 1] = shifted
     return ((points(X) - f0) / (shifted - x0)[:, None]).T
 
 
