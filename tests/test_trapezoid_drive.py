@@ -235,3 +235,24 @@ def test_trf_lsmr_is_bit_for_bit_scipys_trf_lsmr(seed: int) -> None:
         np.testing.assert_array_equal(x, ref.x)
         assert cost == ref.cost and nfev == ref.nfev
         assert np.count_nonzero(ref.active_mask) >= 1
+
+
+def test_without_scipys_private_helpers_the_fits_are_least_squares_itself(monkeypatch) -> None:
+    """A scipy that moved the TRF helpers ``_trf`` borrows: both fits call ``least_squares``
+    itself (``_trf._HELPERS`` False) and give the same numbers."""
+    from sitstand_cli.synergies import _trf
+
+    rng = np.random.default_rng(4)
+    W, p, S = _planted(rng, bins=True)
+    M = np.abs(W @ (np.array([0.4, 0.3, 0.7])[:, None] * S) + 0.002 * rng.standard_normal((13, T_S.size)))
+    C = np.linalg.lstsq(W, M, rcond=None)[0].clip(0.0)
+    rows = fit_trapezoids(C, T_S)
+    drive = tz.fit_trapezoid_drive(M, rows, T_S)
+    monkeypatch.setattr(_trf, "_HELPERS", False)
+    rows_ref = fit_trapezoids(C, T_S)
+    drive_ref = tz.fit_trapezoid_drive(M, rows_ref, T_S)
+    for name in ("onset", "plateau_start", "plateau_end", "offset", "height", "rms", "r2"):
+        np.testing.assert_array_equal(getattr(rows, name), getattr(rows_ref, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(drive.trapezoids, name), getattr(drive_ref.trapezoids, name), err_msg=name)
+    np.testing.assert_array_equal(drive.W_s, drive_ref.W_s)
+    assert drive.nfev == drive_ref.nfev

@@ -1,37 +1,44 @@
 """scipy's Trust Region Reflective least squares with bounds, without its per-call wrappers
-(issue 25): the trapezoid fits (:mod:`.trapezoids`) call ``least_squares`` thousands of times
-per chain on problems of 5–24 parameters, where scipy's wrappers — the function and Jacobian
-objects, the finite-difference set-up, the argument checks — cost about as much as the
-iterations themselves.
+(issue 25): the trapezoid fits (:mod:`.trapezoids`) make ~70 ``least_squares`` calls per chain on
+problems of 5–24 parameters, where scipy's wrappers — the function and Jacobian objects, the
+finite-difference set-up, the argument checks, the ``LinearOperator`` layers around lsmr's
+products — cost about as much as the iterations themselves.
 
 :func:`trf_exact` is ``scipy.optimize.least_squares(fun, x0, bounds=(lb, ub), method="trf",
 x_scale=x_scale, ftol=…, xtol=…, gtol=…)`` with the default linear loss, the ``"exact"``
-trust-region solver and scipy's 2-point finite-difference Jacobian: the same operations on the
-same numbers in the same order (``trf.trf_bounds``' loop, written out here for this one case; its
-step selection, Coleman–Li scaling, trust-region and termination helpers are scipy's own
-functions, called as ``trf_bounds`` calls them). So the path, the stopping point and the fit are
-scipy's bit for bit (``tests/test_trapezoid_fit.py`` compares them with ``least_squares`` itself
-on the captured and on random rows, with ``array_equal``). Written against scipy 1.17's
-``trf_bounds``/``approx_derivative``; a later scipy that changes its TRF changes
-``least_squares``' numbers, not these — the test then says so.
+trust-region solver and scipy's 2-point finite-difference Jacobian (the row fit);
+:func:`trf_lsmr` the same with ``jac=…`` and ``tr_solver="lsmr"`` (the drive). Both are
+``trf.trf_bounds``' loop written out for that one case — the same operations on the same numbers
+in the same order; its step selection, Coleman–Li scaling, trust-region and termination helpers
+are scipy's own functions, called as ``trf_bounds`` calls them — so the path, the stopping point
+and the fit are scipy's bit for bit (tests/test_synergies.py and tests/test_trapezoid_drive.py
+compare them with ``least_squares`` itself, with ``array_equal``). Written against scipy 1.17's
+``trf_bounds``/``approx_derivative``/``lsmr``; a later scipy that changes its TRF changes
+``least_squares``' numbers, not these (the tests then say so); a scipy without the private
+helpers used here gets ``least_squares`` itself (:data:`_HELPERS`).
 """
 
 from __future__ import annotations
 
-from typing import Callable
-
 import functools
 from math import sqrt
+from typing import Callable
 
 import numpy as np
 from numpy.linalg import LinAlgError
+from scipy import optimize
 from scipy.linalg import get_lapack_funcs, qr
-from scipy.linalg.lapack import _compute_lwork
-from scipy.optimize._lsq.common import (CL_scaling_vector, build_quadratic_1d, check_termination,
-                                        make_strictly_feasible, minimize_quadratic_1d, right_multiplied_operator,
-                                        solve_lsq_trust_region, solve_trust_region_2d, update_tr_radius)
-from scipy.optimize._lsq.trf import select_step
-from scipy.sparse.linalg._isolve.lsqr import _sym_ortho
+
+try:  # scipy's own TRF helpers (private names: a scipy that moves one gets least_squares itself below)
+    from scipy.linalg.lapack import _compute_lwork
+    from scipy.optimize._lsq.common import (CL_scaling_vector, build_quadratic_1d, check_termination,
+                                            make_strictly_feasible, minimize_quadratic_1d, right_multiplied_operator,
+                                            solve_lsq_trust_region, solve_trust_region_2d, update_tr_radius)
+    from scipy.optimize._lsq.trf import select_step
+    from scipy.sparse.linalg._isolve.lsqr import _sym_ortho
+    _HELPERS = True
+except ImportError:  # pragma: no cover - depends on the installed scipy
+    _HELPERS = False
 
 #: scipy's relative step of the 2-point difference for float64 (``_numdiff._eps_for_method``)
 _RSTEP = np.finfo(np.float64).eps ** 0.5
@@ -96,7 +103,12 @@ def trf_exact(fun: Callable[[np.ndarray], np.ndarray], points: Callable[[np.ndar
     """``least_squares(fun, x0, bounds=(lb, ub), method="trf", x_scale=x_scale, ftol, xtol, gtol,
     max_nfev)`` (linear loss, exact trust-region solver, 2-point Jacobian through ``points``:
     :func:`forward_difference`) → (x, cost, nfev), scipy's bit for bit. ``lb`` < ``ub`` and
-    ``x0`` within them (the caller's problem; not checked again here)."""
+    ``x0`` within them (the caller's problem; not checked again here). Without scipy's helpers
+    (:data:`_HELPERS`): ``least_squares`` itself, the same numbers more slowly."""
+    if not _HELPERS:
+        sol = optimize.least_squares(fun, x0, bounds=(lb, ub), method="trf", x_scale=x_scale, ftol=ftol, xtol=xtol,
+                                     gtol=gtol, max_nfev=max_nfev)
+        return sol.x, float(sol.cost), int(sol.nfev)
     x0 = np.atleast_1d(x0).astype(float)
     lb, ub = np.asarray(lb, dtype=float), np.asarray(ub, dtype=float)
     scale = np.asarray(x_scale, dtype=float)
@@ -305,7 +317,12 @@ def trf_lsmr(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[np.ndarray]
     nfev), scipy's bit for bit: ``trf_bounds``' lsmr branch with its regularisation, the 2-D
     subspace step and scipy's helpers on scipy's own operator J·diag(d); only the inner ``lsmr``
     solve runs through :func:`_lsmr` with the operator's products written out (the same
-    ``dot`` calls on the same arrays as scipy's ``LinearOperator`` chain makes)."""
+    ``dot`` calls on the same arrays as scipy's ``LinearOperator`` chain makes). Without scipy's
+    helpers (:data:`_HELPERS`): ``least_squares`` itself."""
+    if not _HELPERS:
+        sol = optimize.least_squares(fun, x0, jac=jac, bounds=(lb, ub), method="trf", tr_solver="lsmr", ftol=ftol,
+                                     xtol=xtol, gtol=gtol, max_nfev=max_nfev)
+        return sol.x, float(sol.cost), int(sol.nfev)
     x0 = np.atleast_1d(x0).astype(float)
     lb, ub = np.asarray(lb, dtype=float), np.asarray(ub, dtype=float)
     if lb.ndim == 0:
