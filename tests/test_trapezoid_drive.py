@@ -256,3 +256,23 @@ def test_without_scipys_private_helpers_the_fits_are_least_squares_itself(monkey
         np.testing.assert_array_equal(getattr(drive.trapezoids, name), getattr(drive_ref.trapezoids, name), err_msg=name)
     np.testing.assert_array_equal(drive.W_s, drive_ref.W_s)
     assert drive.nfev == drive_ref.nfev
+
+
+def test_trf_helpers_in_floats_equal_scipys() -> None:
+    """``_trf``'s Coleman–Li scaling and strict-feasibility shift (Python floats for the few
+    parameters) against scipy's ``CL_scaling_vector`` and ``make_strictly_feasible(rstep=0)`` on
+    points inside, on and beyond finite and infinite bounds, gradients of each sign and 0."""
+    from scipy.optimize._lsq.common import CL_scaling_vector, make_strictly_feasible
+
+    from sitstand_cli.synergies import _trf
+
+    lb = np.array([0.0, 0.0, -np.inf, -1.0, 0.0, 2.0, -np.inf])
+    ub = np.array([1.0, np.inf, 5.0, 1.0, 1.0, 2.0 + 1e-15, np.inf])
+    for x in (np.array([0.5, 3.0, -2.0, 0.0, 1e-300, 2.0, 7.0]),          # inside (a tiny one), on a tight pair
+              np.array([0.0, 0.0, 5.0, -1.0, 1.0, 2.0 + 1e-15, 0.0]),     # on bounds
+              np.array([-0.1, -1.0, 6.0, 1.5, 2.0, 3.0, 0.0])):           # beyond them
+        np.testing.assert_array_equal(_trf._strictly_feasible(x, lb, ub), make_strictly_feasible(x, lb, ub, rstep=0))
+        for g in (np.array([1.0, -1.0, 1.0, -1.0, 0.0, 1.0, -1.0]), np.array([-2.0, 3.0, -1.0, 1.0, -0.0, -1.0, 1.0])):
+            ours, ref = _trf._scaling_vector(x, g, lb.tolist(), ub.tolist()), CL_scaling_vector(x, g, lb, ub)
+            np.testing.assert_array_equal(ours[0], ref[0])
+            np.testing.assert_array_equal(ours[1], ref[1])

@@ -21,7 +21,7 @@ helpers used here gets ``least_squares`` itself (:data:`_HELPERS`).
 from __future__ import annotations
 
 import functools
-from math import sqrt
+from math import isfinite, nextafter, sqrt
 from typing import Callable
 
 import numpy as np
@@ -71,6 +71,41 @@ def forward_difference(points: Callable[[np.ndarray], np.ndarray], x0: np.ndarra
     return ((points(X) - f0) / (shifted - x0)[:, None]).T
 
 
+def _scaling_vector(x: np.ndarray, g: np.ndarray, lb: list[float], ub: list[float]) -> tuple[np.ndarray, np.ndarray]:
+    """scipy's ``CL_scaling_vector(x, g, lb, ub)`` (Coleman–Li: v and its derivative dv) for the
+    few parameters in Python floats: v = x − lb where g > 0 and lb is finite, ub − x where g < 0 and
+    ub is finite, else 1 (the same IEEE subtractions)."""
+    v, dv = [], []
+    for xi, gi, lo, hi in zip(x.tolist(), g.tolist(), lb, ub):
+        if gi > 0 and isfinite(lo):
+            v.append(xi - lo)
+            dv.append(1.0)
+        elif gi < 0 and isfinite(hi):
+            v.append(hi - xi)
+            dv.append(-1.0)
+        else:
+            v.append(1.0)
+            dv.append(0.0)
+    return np.array(v), np.array(dv)
+
+
+def _strictly_feasible(x: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+    """scipy's ``make_strictly_feasible(x, lb, ub, rstep=0)``: a point on or beyond a bound moved
+    to the next float inside it (the midpoint where the bounds are that tight); a copy."""
+    if np.all((x > lb) & (x < ub)):
+        return x.copy()
+    out = []
+    for xi, lo, hi in zip(x.tolist(), lb.tolist(), ub.tolist()):
+        if xi >= hi:
+            xi = nextafter(hi, lo)
+        elif xi <= lo:
+            xi = nextafter(lo, hi)
+        if xi < lo or xi > hi:
+            xi = 0.5 * (lo + hi)
+        out.append(xi)
+    return np.array(out)
+
+
 @functools.cache
 def _gesdd(m: int, n: int) -> tuple[Callable, int]:
     """The LAPACK routine and work size ``scipy.linalg.svd`` picks for an (m, n) float64 matrix
@@ -114,6 +149,7 @@ def trf_exact(fun: Callable[[np.ndarray], np.ndarray], points: Callable[[np.ndar
     scale = np.asarray(x_scale, dtype=float)
     scale_inv = 1 / scale
     x0 = make_strictly_feasible(x0, lb, ub)
+    lb_list, ub_list = lb.tolist(), ub.tolist()
     x = x0.copy()
     f = np.atleast_1d(fun(x.copy()))
     J = forward_difference(points, x, f, lb, ub)
@@ -133,7 +169,7 @@ def trf_exact(fun: Callable[[np.ndarray], np.ndarray], points: Callable[[np.ndar
     alpha = 0.0  # the Levenberg–Marquardt parameter
     termination_status = None
     while True:
-        v, dv = CL_scaling_vector(x, g, lb, ub)
+        v, dv = _scaling_vector(x, g, lb_list, ub_list)
         g_norm = np.abs(g * v).max(initial=0)
         if g_norm < gtol:
             termination_status = 1
@@ -156,7 +192,7 @@ def trf_exact(fun: Callable[[np.ndarray], np.ndarray], points: Callable[[np.ndar
             p_h, alpha, _ = solve_lsq_trust_region(n, m, uf, s, V, Delta, initial_alpha=alpha)
             p = d * p_h
             step, step_h, predicted_reduction = select_step(x, J_h, diag_h, g_h, p, p_h, d, Delta, lb, ub, theta)
-            x_new = make_strictly_feasible(x + step, lb, ub, rstep=0)
+            x_new = _strictly_feasible(x + step, lb, ub)
             f_new = np.atleast_1d(fun(x_new.copy()))
             nfev += 1
             step_h_norm = _norm(step_h)
@@ -332,6 +368,7 @@ def trf_lsmr(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[np.ndarray]
     scale = np.resize(np.asarray(1.0), x0.shape)
     scale_inv = 1 / scale
     x0 = make_strictly_feasible(x0, lb, ub)
+    lb_list, ub_list = lb.tolist(), ub.tolist()
     x = x0.copy()
     f = np.atleast_1d(fun(x.copy()))
     J = np.atleast_2d(jac(x.copy()))
@@ -351,7 +388,7 @@ def trf_lsmr(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[np.ndarray]
     alpha = 0.0
     termination_status = None
     while True:
-        v, dv = CL_scaling_vector(x, g, lb, ub)
+        v, dv = _scaling_vector(x, g, lb_list, ub_list)
         g_norm = np.abs(g * v).max(initial=0)
         if g_norm < gtol:
             termination_status = 1
@@ -389,7 +426,7 @@ def trf_lsmr(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[np.ndarray]
             p_h = S.dot(p_S)
             p = d * p_h
             step, step_h, predicted_reduction = select_step(x, J_h, diag_h, g_h, p, p_h, d, Delta, lb, ub, theta)
-            x_new = make_strictly_feasible(x + step, lb, ub, rstep=0)
+            x_new = _strictly_feasible(x + step, lb, ub)
             f_new = np.atleast_1d(fun(x_new.copy()))
             nfev += 1
             step_h_norm = _norm(step_h)
