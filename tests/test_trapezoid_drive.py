@@ -276,3 +276,11 @@ def test_trf_helpers_in_floats_equal_scipys() -> None:
             ours, ref = _trf._scaling_vector(x, g, lb.tolist(), ub.tolist()), CL_scaling_vector(x, g, lb, ub)
             np.testing.assert_array_equal(ours[0], ref[0])
             np.testing.assert_array_equal(ours[1], ref[1])
+
+
+def test_the_trf_helpers_are_used_only_on_the_scipy_they_were_verified_on():
+    """scipy's private TRF helpers may change in any release: only 1.17 uses them."""
+    from sitstand_cli.synergies import _trf
+
+    assert [_trf._verified_scipy(v) for v in ("1.17.0", "1.17.1", "1.16.3", "1.18.0", "1.18.0rc1", "2.0.0", "x.y")] \
+        == [True, True, False, False, False, False, False]

@@ -15,7 +15,7 @@ and the fit are scipy's bit for bit (tests/test_synergies.py and tests/test_trap
 compare them with ``least_squares`` itself, with ``array_equal``). Written against scipy 1.17's
 ``trf_bounds``/``approx_derivative``/``lsmr``; a later scipy that changes its TRF changes
 ``least_squares``' numbers, not these (the tests then say so); a scipy without the private
-helpers used here gets ``least_squares`` itself (:data:`_HELPERS`).
+helpers used here, or another version than 1.17, gets ``least_squares`` itself (:data:`_HELPERS`).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from math import isfinite, nextafter, sqrt
 from typing import Callable
 
 import numpy as np
+import scipy
 from numpy.linalg import LinAlgError
 from scipy import optimize
 from scipy.linalg import get_lapack_funcs, qr
@@ -39,6 +40,19 @@ try:  # scipy's own TRF helpers (private names: a scipy that moves one gets leas
     _HELPERS = True
 except ImportError:  # pragma: no cover - depends on the installed scipy
     _HELPERS = False
+
+
+def _verified_scipy(version: str) -> bool:
+    """Whether ``version`` is a scipy these functions were written against and tested on, bit
+    for bit, with ``least_squares`` (1.17): the private helpers above may change their arguments
+    or arithmetic in any release without notice, so another version gets ``least_squares``."""
+    try:
+        return tuple(int(p) for p in version.split(".")[:2]) == (1, 17)
+    except ValueError:  # not a release number
+        return False
+
+
+_HELPERS = _HELPERS and _verified_scipy(scipy.__version__)
 
 #: scipy's relative step of the 2-point difference for float64 (``_numdiff._eps_for_method``)
 _RSTEP = np.finfo(np.float64).eps ** 0.5
