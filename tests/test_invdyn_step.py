@@ -164,3 +164,30 @@ def test_finite_reserve_weight_is_the_penalised_problem(dataset: Path) -> None:
     assert np.nanmax(np.abs(act_pen[cols].to_numpy() - act_lex[cols].to_numpy())) < 1e-3
     summary = json.loads((dataset / "invdyn" / "summary.json").read_text())
     assert summary["parameters"]["reserve_weight"] == 1e4
+
+
+def test_the_repetitions_on_two_threads_are_the_loop_bit_for_bit(dataset: Path, tmp_path: Path, monkeypatch) -> None:
+    """The series' QPs run on the compute threads (issue 25, sitstand_cli/parallel.py): the same
+    tables bit for bit, the same summary, and the same warnings in the same order as one thread —
+    with a repetition left out (no kinematics) and one with NaN samples among them."""
+    import sitstand_cli.parallel as parallel
+
+    def edit(cols):
+        for k in range(1, 5):
+            cols[f"theta_{k}"][cols["rep_id"] == 2] = np.nan
+        cols["theta_2"][np.flatnonzero(cols["rep_id"] == 6)[100:300]] = np.nan
+    _edit_windows(dataset, edit)
+    out = {}
+    for threads in (1, 2):
+        monkeypatch.setattr(parallel, "compute_threads", lambda n=threads: n)
+        res, caught = _run(dataset, per_repetition=True, segments="table1")
+        tables = {p.name: p.read_bytes() for p in sorted((dataset / "invdyn").glob("*.parquet"))}
+        out[threads] = res, caught, tables
+    (r1, c1, t1), (r2, c2, t2) = out[1], out[2]
+    assert c1 == c2 and r1.warnings == r2.warnings
+    assert any("repetition 2 left out" in w for w in c1) and any("repetition 6): 200 of" in w for w in c1)
+    assert json.dumps(r1.summary, sort_keys=True) == json.dumps(r2.summary, sort_keys=True)
+    assert r1.summary["repetitions_left_out"] == [2]
+    assert sorted(t1) == sorted(t2) == ["activations.parquet", "activations_synergy.parquet", "torques.parquet"]
+    for name in t1:
+        assert t1[name] == t2[name], name  # the files byte for byte: values bit for bit, metadata too

@@ -15,6 +15,7 @@ from ..constants import MUSCLES
 from ..errors import SitstandError, warn
 from ..io.lock import locked
 from ..params import param
+from ..parallel import map_in_order
 from ..io.store import step_entry
 from ._common import (VISCOSITY_NMS_PER_RAD, StepResult, StepSpec, _muscles, _override, _segments, _viscosity_scale,
                       _window_arrays, emg_model_map, emg_muscles)
@@ -245,30 +246,44 @@ def _invdyn(run: StepRun, params: InvdynParams) -> StepResult:
         warn(bucket, f"invdyn: seat force {seat_source}")
         seat_check = _check_estimated_seat(seat, subject, seg, time, bucket)
     series: list[tuple[int, int]] = [(-1, -1)] + ([(int(r), j) for j, r in enumerate(ids)] if params.per_repetition else [])
-    results = {}
-    skipped: list[int] = []
-    skipped_why: dict[str, str] = {}
-    for rid, j in series:
-        label = "average" if rid == -1 else f"repetition {rid}"
+    # the series' inputs picked here, in this thread (the average's nanmean silences its all-NaN
+    # warning with catch_warnings, which threads must not enter); the QPs of the series then run
+    # on the compute threads (issue 25; parallel.map_in_order: the loop's numbers, results and
+    # warnings, in its order)
+    picked = {j: tuple(_pick(a, j) for a in (blocks["theta"], blocks["dtheta"], blocks["ddtheta"], seat, emg))
+              + ((None if foot is None or not has_seat else _pick(foot, j)),) for _, j in series}
+    viscosity = params.viscosity_nms_per_rad * _viscosity_scale(mp)
+    reserve_weight = math.inf if params.reserve_weight is None else float(params.reserve_weight)
+
+    def solve(item: tuple[int, int]) -> tuple[Any, list[str] | None]:
+        rid, j = item
+        th, dth, ddth, s, e, f = picked[j]
         try:
-            results[rid] = inverse_dynamics(
-                time, _pick(blocks["theta"], j), _pick(blocks["dtheta"], j), _pick(blocks["ddtheta"], j),
-                _pick(seat, j), _pick(emg, j), seg, mp, viscosity=params.viscosity_nms_per_rad * _viscosity_scale(mp),
-                body_mass_kg=subject.mass_kg, sex=subject.sex,
+            return inverse_dynamics(
+                time, th, dth, ddth, s, e, seg, mp, viscosity=viscosity, body_mass_kg=subject.mass_kg, sex=subject.sex,
                 # an estimated seat force is built from the foot force: checking the foot force
                 # against it would agree by construction, so there is no check then
-                foot_force=None if foot is None or not has_seat else _pick(foot, j), label=label,
-                reserve_weight=math.inf if params.reserve_weight is None else float(params.reserve_weight),
-                tracked=tracked, free_weight=params.free_muscle_weight)
+                foot_force=f, label="average" if rid == -1 else f"repetition {rid}",
+                reserve_weight=reserve_weight, tracked=tracked, free_weight=params.free_muscle_weight), None
         except SitstandError as exc:
             if rid == -1:
                 raise
             # one repetition without usable samples is left out, not the step
-            warn(bucket, f"{exc}; repetition {rid} left out")
+            notes: list[str] = []
+            warn(notes, f"{exc}; repetition {rid} left out")
+            return exc, notes
+
+    results = {}
+    skipped: list[int] = []
+    skipped_why: dict[str, str] = {}
+    for (rid, _), (res, notes) in zip(series, map_in_order(solve, series)):
+        if notes is not None:
+            bucket.extend(notes)
             skipped.append(rid)
-            skipped_why[str(rid)] = str(exc)
+            skipped_why[str(rid)] = str(res)
             continue
-        bucket.extend(w for w in results[rid].warnings if w not in bucket)
+        results[rid] = res
+        bucket.extend(w for w in res.warnings if w not in bucket)
     series = [(rid, j) for rid, j in series if rid in results]
     meta = run.meta(segment_params=seg.as_dict(), muscle_params=mp.as_dict(),
                     viscosity_nms_per_rad_used=params.viscosity_nms_per_rad * _viscosity_scale(mp))
