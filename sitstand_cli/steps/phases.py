@@ -12,6 +12,7 @@ import numpy as np
 from ..constants import FORCE_CHANNELS, LANDMARKS, MUSCLES
 from ..errors import SitstandError, warn
 from ..io.lock import locked
+from ..parallel import map_in_order
 from ..signals.cycles import CYCLE_EVENTS, CycleSpec
 from ..params import check_params, check_value, param
 from ..signals.anatomical import ANATOMICAL_ZERO_MODES
@@ -187,17 +188,26 @@ def _segment_phases(run: StepRun, params: PhaseParams) -> StepResult:
     failed: dict[str, str] = {}
     # kinematics first (every recording once): the anatomical zero pools their quiet standing
     kins: dict[str, Any] = {}
-    for name, rec in {**recordings, **static}.items():
-        if "markers" not in rec.get("streams", []):
-            continue
+    with_markers = [(name, rec) for name, rec in {**recordings, **static}.items() if "markers" in rec.get("streams", [])]
+
+    def kinematics(item: tuple[str, dict[str, Any]]) -> tuple[Any, list[str], str | None]:
+        name, rec = item
+        notes: list[str] = []
         try:
-            kins[name] = _kinematics(files, name, rec, params, landmark_map, bucket)
+            return _kinematics(files, name, rec, params, landmark_map, notes), notes, None
         except SitstandError as exc:
-            if name in static:
-                warn(bucket, f"segment-phases: static recording {name!r} left out: {exc}")
-            else:
-                failed[name] = str(exc)
-                warn(bucket, f"segment-phases: recording {name!r} left out: {exc}")
+            kind = "static recording" if name in static else "recording"
+            warn(notes, f"segment-phases: {kind} {name!r} left out: {exc}")
+            return None, notes, str(exc)
+
+    # the recordings on the compute threads (issue 25; parallel.map_in_order: the loop's
+    # numbers, results and warnings, in its order)
+    for (name, _), (kin, notes, error) in zip(with_markers, map_in_order(kinematics, with_markers)):
+        bucket.extend(notes)
+        if error is None:
+            kins[name] = kin
+        elif name not in static:
+            failed[name] = error
     zero = _anatomical_zero(kins, static, params)
     for msg in zero.warnings if kins else ():  # no markers anywhere (EMG only): no angles to re-zero
         warn(bucket, msg)
