@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -173,6 +175,12 @@ def test_filter_markers_edge_gap_and_short_run():
     assert (0, "at the recording edge") in notes
     assert (1, "valid run too short to filter") in notes
     assert np.all(np.isnan(out[:5, 0])) and np.all(np.isnan(out[700:705, 1]))
+    # warn_gaps=False (the filter step, which reports the gaps per marker): silent, the same result
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        quiet, quiet_gaps = filter_markers(y, rate, max_gap_s=0.1, warn_gaps=False)
+    np.testing.assert_array_equal(quiet, out)
+    assert quiet_gaps == gaps
 
 
 def test_filter_force_nan_runs():

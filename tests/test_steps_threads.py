@@ -72,3 +72,23 @@ def test_a_recording_left_out_on_two_threads_is_left_out_in_the_same_words(datas
     out = _run_both(dataset, "segment-phases", "phases/**/*.parquet", monkeypatch)
     _assert_same(out)
     assert any("recording 'sts01' left out" in m for _, m in out[2][1]), out[2][1]
+
+
+def test_filter_on_two_threads_is_one_thread_byte_for_byte(dataset: Path, monkeypatch) -> None:
+    """With marker gaps left as NaN and force gaps in both recordings: their warnings per
+    recording in the loop's order."""
+    def markers(cols):
+        for c in [c for c in cols if c.startswith(next(k for k in cols if k != "time")[:-2])]:
+            cols[c][:40] = np.nan  # a gap at the start: never filled
+    def force(cols):
+        cols["seat_Fz"][1000:1003] = np.nan  # a short gap: interpolated
+    for rec in ("sts01", "sts02"):
+        _edit(dataset, f"recordings/{rec}/markers.parquet", "ingest", markers)
+        _edit(dataset, f"recordings/{rec}/force.parquet", "ingest", force)
+    out = _run_both(dataset, "filter", "filtered/**/*.parquet", monkeypatch)
+    _assert_same(out)
+    said = [m for _, m in out[2][1]]
+    first = [i for i, m in enumerate(said) if m.startswith("sts01: marker")]
+    assert first and [i for i, m in enumerate(said) if m.startswith("sts02: force")][0] > first[-1]
+    assert any(m.startswith("sts01: force: 1 gap(s)") for m in said), said
+    assert not any("marker gap(s) left as NaN (markers" in m for m in said)  # reported per marker only

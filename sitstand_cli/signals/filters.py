@@ -306,6 +306,7 @@ def filter_markers(
     *,
     correct_cutoff: bool = False,
     t0_s: float = 0.0,
+    warn_gaps: bool = True,
 ) -> tuple[np.ndarray, list[GapReport]]:
     """Fill short gaps and low-pass marker trajectories (SPEC §2).
 
@@ -319,6 +320,9 @@ def filter_markers(
     max_gap_s : longest gap filled, s (default 0.1); duration = missing samples / rate.
     correct_cutoff : double-pass cut-off correction (default False).
     t0_s : time of the first sample, s, for the gap reports.
+    warn_gaps : warn when gaps are left as NaN (default True; the filter step reports them per
+        marker itself, and runs this on its compute threads, where ``warnings.catch_warnings``
+        must not be used to silence it).
 
     Returns
     -------
@@ -377,7 +381,7 @@ def filter_markers(
         for s, n in short:
             gaps.append(GapReport(m, t0_s + s / rate_hz, n / rate_hz, False, "valid run too short to filter"))
     unfilled = [g for g in gaps if not g.filled]
-    if unfilled:
+    if unfilled and warn_gaps:
         markers = sorted({g.marker for g in unfilled})
         warnings.warn(
             f"{len(unfilled)} marker gap(s) left as NaN (markers {markers}; longer than "
