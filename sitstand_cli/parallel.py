@@ -34,6 +34,18 @@ R = TypeVar("R")
 _local = threading.local()  # .sink: the warnings of the call this worker thread is running
 
 
+def _trim() -> None:
+    """The memory the worker threads freed given back to the system (glibc's ``malloc_trim``):
+    each thread allocates from its own arena, which keeps what it freed, so without this every
+    map would leave its threads' temporaries resident and the chain's later peak that much
+    higher."""
+    from .allocator import _glibc
+
+    libc = _glibc()
+    if libc is not None:
+        libc.malloc_trim(0)
+
+
 def compute_threads() -> int:
     """The compute threads this process was given: numba's thread count when numba is loaded
     (``sitstand run`` sets it per subject), else the CPUs this process may run on."""
@@ -87,6 +99,7 @@ def map_in_order(fn: Callable[[T], R], items: Iterable[T], threads: int | None =
     finally:
         if warnings.showwarning is show:
             warnings.showwarning = previous
+        _trim()
     results: list[R] = []
     for sink, (ok, value) in zip(sinks, outcomes):
         for w in sink:

@@ -259,3 +259,20 @@ def test_musclesynergies_filtemg_normemg_reproduced():
     y = _r_filtfilt(b, a, y)
     r_like = _norm_emg(t, _musclesynergies_post(y), cycles)
     np.testing.assert_allclose(r_like, ref, atol=1e-9)
+
+
+@pytest.mark.parametrize("channels", [2, 3, 5, 13])
+def test_filter_emg_on_threads_is_one_thread_bit_for_bit(channels, monkeypatch):
+    """A recording's channels in blocks on the compute threads (issue 25): the same numbers bit
+    for bit as all channels in one call (blocks of ≥ 2 channels; channel offsets differ, so the
+    mean removal matters)."""
+    from sitstand_cli import parallel
+
+    rng = np.random.default_rng(channels)
+    x = rng.normal(0, 1e-4, (6001, channels)) + rng.normal(0, 1e-3, channels)
+    monkeypatch.setattr(parallel, "compute_threads", lambda: 1)
+    one = filter_emg(x, 1000.0)
+    for threads in (2, 3):
+        monkeypatch.setattr(parallel, "compute_threads", lambda n=threads: n)
+        np.testing.assert_array_equal(filter_emg(x, 1000.0), one)
+    assert one.shape == x.shape and (one >= 0).all()

@@ -27,6 +27,7 @@ from scipy import signal
 from scipy.interpolate import CubicSpline
 
 from sitstand_cli.errors import SitstandError, SitstandWarning
+from sitstand_cli.parallel import compute_threads, map_in_order
 
 __all__ = [
     "EmgFilterParams",
@@ -184,12 +185,27 @@ def filter_emg(data: np.ndarray, rate_hz: float, params: EmgFilterParams | None 
         raise SitstandError(
             f"invalid highpass_hz = {p.highpass_hz} Hz: expected below lowpass_hz = {p.lowpass_hz} Hz"
         )
-    if x.shape[1] > _block_columns(x.shape[0]):  # a long recording: a few channels at a time
+    step = _block_columns(x.shape[0])
+    if x.shape[1] > step:  # a long recording: a few channels at a time (temporaries bounded)
         out = np.empty_like(x)
-        step = _block_columns(x.shape[0])
         for a in range(0, x.shape[1], step):
-            out[:, a:a + step] = filter_emg(x[:, a:a + step], rate_hz, p)
+            out[:, a:a + step] = _filter_emg_block(x[:, a:a + step], rate_hz, p)
         return out
+    # the channels in a few blocks on the compute threads (issue 25): together as large as the
+    # one block, so the temporaries stay within its budget, and none narrower than 2 channels
+    # (a single column's mean is summed pairwise: other last bits than in a wider block)
+    threads = min(compute_threads(), x.shape[1] // 2)
+    if threads <= 1:
+        return _filter_emg_block(x, rate_hz, p)
+    edges = np.linspace(0, x.shape[1], threads + 1).round().astype(int).tolist()
+    blocks = map_in_order(lambda ab: _filter_emg_block(x[:, ab[0]:ab[1]], rate_hz, p),
+                          list(zip(edges[:-1], edges[1:])), threads=threads)
+    return np.concatenate(blocks, axis=1)
+
+
+def _filter_emg_block(x: np.ndarray, rate_hz: float, p: EmgFilterParams) -> np.ndarray:
+    """:func:`filter_emg` of checked channels (T, C), all at once (the channels are
+    independent: a block of them gives their numbers bit for bit)."""
     x = x - x.mean(axis=0)
     # high-pass and low-pass as one cascade of sections in one zero-phase pass: the same
     # response |H_hp|²|H_lp|² as filtering twice (only the edge padding is shared), half the time

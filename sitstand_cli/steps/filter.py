@@ -114,19 +114,19 @@ def _filter(run: StepRun, params: FilterParams) -> StepResult:
             warn(bucket, f"{name}: the bare file's analog channels (recordings/{name}/analogs.parquet) are not filtered: "
                           f"only markers are; map EMG and force channels in a subject.toml to filter them")
 
-    # EMG: filter every recording first, then normalise with one MVC per muscle. The recordings
-    # on the compute threads (issue 25; parallel.map_in_order: the loop's numbers, results,
-    # errors and warnings, in its order), as many at a time as there are threads.
-    def emg_of(name: str) -> tuple[np.ndarray, np.ndarray, list[str], dict[str, Any]]:
+    # EMG: filter every recording first, then normalise with one MVC per muscle (filter_emg runs
+    # a recording's channels on the compute threads, issue 25).
+    filtered: dict[str, tuple[np.ndarray, np.ndarray, list[str], dict[str, Any]]] = {}
+    for name, rec in recordings.items():
+        if "emg" not in rec.get("streams", []):
+            continue
         cols, meta = run.read_arrays(_stream_path(name, "emg"))
         muscles = [m for m in cols if m != "time"]  # the recorded muscles, in the subject file's order
         raw = np.column_stack([cols.pop(m) for m in muscles])
         _check_finite_emg(raw, cols["time"], muscles, meta, name)
         with _naming(_source_of(meta, name, "EMG")):
-            return cols["time"], filter_emg(raw, meta["rate_hz"], emg_params), muscles, meta
-
-    emg_names = [name for name, rec in recordings.items() if "emg" in rec.get("streams", [])]
-    filtered = dict(zip(emg_names, map_in_order(emg_of, emg_names)))
+            filtered[name] = (cols["time"], filter_emg(raw, meta["rate_hz"], emg_params), muscles, meta)
+        del raw, cols  # memory: one copy of a long recording at a time
     mvc_values, mvc_source = _mvc(run.subject, recordings, filtered, bucket)
 
     for name in list(filtered):
