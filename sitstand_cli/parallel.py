@@ -66,6 +66,8 @@ def map_in_order(fn: Callable[[T], R], items: Iterable[T], threads: int | None =
     with the loop's results, first exception and warnings (module doc)."""
     items = list(items)
     n = min(len(items), compute_threads() if threads is None else max(1, int(threads)))
+    if getattr(_local, "sink", None) is not None:  # inside a map's call: the threads are taken
+        n = 1
     if n <= 1:
         return [fn(x) for x in items]
     sinks: list[list[tuple[Any, ...]]] = [[] for _ in items]

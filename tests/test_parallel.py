@@ -88,3 +88,12 @@ def test_compute_threads_follows_numbas_thread_count() -> None:
     finally:
         numba.set_num_threads(before)
     assert parallel.compute_threads() == before
+
+
+def test_a_map_inside_a_map_runs_in_its_callers_thread() -> None:
+    """The budget is taken by the outer map: an inner one is the plain loop (no oversubscription)."""
+    def outer(k: int) -> list[bool]:
+        me = threading.current_thread().name
+        return [me == name for name in parallel.map_in_order(lambda _: threading.current_thread().name, range(3),
+                                                              threads=2)]
+    assert parallel.map_in_order(outer, range(2), threads=2) == [[True] * 3] * 2
