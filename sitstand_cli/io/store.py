@@ -22,6 +22,7 @@ import hashlib
 import json
 import os
 import tempfile
+import threading
 import time
 from collections.abc import Collection, Iterator, Mapping
 from datetime import datetime, timezone
@@ -34,6 +35,7 @@ import pyarrow.parquet as pq
 
 from .. import __version__
 from ..errors import SitstandError, one_line
+from ..parallel import map_in_order
 
 META_KEY = b"sitstand"
 MANIFEST = "manifest.json"
@@ -76,6 +78,7 @@ def _sha256_bytes(path: Path, chunk: int = 1 << 20) -> str:
 
 _DIGESTS: dict[tuple[int, int], tuple[tuple[int, int, int], str]] = {}
 _DIGESTS_MAX = 4096  # entries kept (a batch of many subjects in one process)
+_DIGESTS_LOCK = threading.Lock()  # files are hashed on several threads (hash_outputs, issue 25)
 #: How long before its hashing a file not written by this process must have last changed for its
 #: digest to be remembered, ns: far beyond the file-system clock's tick (≤ 10 ms on Linux).
 _SETTLED_NS = 2_000_000_000
@@ -97,10 +100,11 @@ def _hash_and_remember(path: Path, chunk: int, before: os.stat_result, settled_b
     fine = stamp[1] % 1_000_000_000 and stamp[2] % 1_000_000_000
     settled = settled_before_ns is None or max(stamp[1], stamp[2]) < settled_before_ns
     if after == (key, stamp) and fine and settled:
-        _DIGESTS.pop(key, None)
-        _DIGESTS[key] = (stamp, digest)
-        while len(_DIGESTS) > _DIGESTS_MAX:
-            del _DIGESTS[next(iter(_DIGESTS))]  # the oldest
+        with _DIGESTS_LOCK:
+            _DIGESTS.pop(key, None)
+            _DIGESTS[key] = (stamp, digest)
+            while len(_DIGESTS) > _DIGESTS_MAX:
+                del _DIGESTS[next(iter(_DIGESTS))]  # the oldest
     return digest
 
 
@@ -455,8 +459,9 @@ def save_manifest(dataset: Path, manifest: Mapping[str, Any]) -> None:
 
 def hash_outputs(dataset: Path, outputs: list[str]) -> dict[str, str]:
     """sha256 of output files given relative to the dataset folder (files this process has just
-    written: their digests are remembered, :func:`written_sha256`)."""
-    return {rel: written_sha256(Path(dataset) / rel) for rel in outputs}
+    written: their digests are remembered, :func:`written_sha256`); a few at once on the compute
+    threads (hashlib releases the GIL; issue 25)."""
+    return dict(zip(outputs, map_in_order(lambda rel: written_sha256(Path(dataset) / rel), outputs)))
 
 
 def record_step(dataset: Path, manifest: dict[str, Any], step: str, parameters: Mapping[str, Any],

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import SitstandError
+from ..parallel import map_in_order
 from ..io.store import (Staging, load_manifest, producer, read_arrays, record_step, sha256_file, step_entry,
                         step_is_current, verify_inputs)
 from ..subject_view import Subject
@@ -147,7 +148,8 @@ class StepRun:
 
     def _hash_inputs(self) -> dict[str, str]:
         if self._sources is not None:  # files outside the dataset (ingest): labels as given
-            hashes = {label: sha256_file(Path(p)) for label, p in self._sources.items()}
+            # a few files at once on the compute threads (hashlib releases the GIL; issue 25)
+            hashes = dict(zip(self._sources, map_in_order(lambda p: sha256_file(Path(p)), self._sources.values())))
         else:
             chosen = list((self.spec.select or default_select)(self))
             for rel in chosen:
@@ -157,7 +159,8 @@ class StepRun:
             if self.spec.recorded_hashes:  # the digests the writing steps recorded (checked when it runs)
                 hashes = {rel: found[1] for rel in chosen if (found := producer(self.manifest, rel)) is not None}
             else:
-                hashes = {rel: sha256_file(self.dataset / rel) for rel in chosen if (self.dataset / rel).is_file()}
+                present = [rel for rel in chosen if (self.dataset / rel).is_file()]
+                hashes = dict(zip(present, map_in_order(lambda rel: sha256_file(self.dataset / rel), present)))
                 verify_inputs(self.dataset, self.manifest, hashes, f"'{self.step}'")
         for name in self.spec.param_files:  # a file a parameter names (a muscle file): by its path as given
             value = self.parameters.get(name)
