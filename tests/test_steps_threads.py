@@ -92,3 +92,26 @@ def test_filter_on_two_threads_is_one_thread_byte_for_byte(dataset: Path, monkey
     assert first and [i for i, m in enumerate(said) if m.startswith("sts02: force")][0] > first[-1]
     assert any(m.startswith("sts01: force: 1 gap(s)") for m in said), said
     assert not any("marker gap(s) left as NaN (markers" in m for m in said)  # reported per marker only
+
+
+def test_ingest_on_two_threads_is_one_thread_byte_for_byte(tmp_path: Path, monkeypatch) -> None:
+    """The tables staged and the files hashed a few at once: the same files, the same manifest."""
+    from conftest import SAMPLE_DATA
+    from sitstand_cli.io.store import load_manifest
+
+    spec = {s.name: s for s in STEPS}["ingest"]
+    got = {}
+    for threads in (1, 2):
+        monkeypatch.setattr(parallel, "compute_threads", lambda n=threads: n)
+        ds = tmp_path / f"ds{threads}"
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            spec.run(SAMPLE_DATA / "synth01", ds, force=True)
+        files = {p.relative_to(ds).as_posix(): p.read_bytes() for p in sorted(ds.rglob("*.parquet"))}
+        entry = load_manifest(ds)["steps"][0]
+        got[threads] = files, [str(w.message) for w in caught], {k: entry[k] for k in ("inputs", "outputs", "warnings")}
+    assert got[1][0] and sorted(got[1][0]) == sorted(got[2][0])
+    for rel in got[1][0]:
+        assert got[1][0][rel] == got[2][0][rel], rel
+    assert got[1][1:] == got[2][1:]
+    assert list(got[2][2]["outputs"]) == list(got[1][2]["outputs"])  # the manifest's order too
