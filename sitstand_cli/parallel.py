@@ -50,7 +50,10 @@ def compute_threads() -> int:
     """The compute threads this process was given: numba's thread count when numba is loaded
     (``sitstand run`` sets it per subject), else the CPUs this process may run on."""
     numba = sys.modules.get("numba")
-    if numba is not None:
+    # not while another thread is still importing it (the chain's warm-up thread): its thread
+    # count would wait for that import; then nothing has set it yet either (``sitstand run`` and
+    # a batch's workers import numba before the subject runs)
+    if numba is not None and not getattr(getattr(numba, "__spec__", None), "_initializing", False):
         try:
             return max(1, int(numba.get_num_threads()))
         except Exception:  # noqa: BLE001 - numba still importing (the warm-up thread) or odd: the CPUs
