@@ -95,7 +95,7 @@ def test_filter_on_two_threads_is_one_thread_byte_for_byte(dataset: Path, monkey
 
 
 def test_ingest_on_two_threads_is_one_thread_byte_for_byte(tmp_path: Path, monkeypatch) -> None:
-    """The tables staged and the files hashed a few at once: the same files, the same manifest."""
+    """The files hashed a few at once: the same files, the same manifest."""
     from conftest import SAMPLE_DATA
     from sitstand_cli.io.store import load_manifest
 
