@@ -370,18 +370,6 @@ class Staging:
             write_table(self.root / rel, columns, meta)
         self.outputs.append(rel)
 
-    def tables(self, items: list[tuple[str, dict[str, np.ndarray], dict[str, Any]]]) -> None:
-        """:meth:`table` of each ``(rel, columns, meta)``, a few at once on the compute threads
-        (pyarrow writes without the GIL; issue 25); the same files, recorded in the given order
-        (the first error in that order raised)."""
-        def one(item: tuple[str, dict[str, np.ndarray], dict[str, Any]]) -> None:
-            rel, columns, meta = item
-            with _writing(self.dataset / rel):
-                write_table(self.root / rel, columns, meta)
-
-        map_in_order(one, items)
-        self.outputs.extend(rel for rel, _, _ in items)
-
     def json(self, rel: str, obj: Any) -> None:
         self.text(rel, dumps(obj) + "\n")
 

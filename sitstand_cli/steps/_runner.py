@@ -243,10 +243,6 @@ class StepRun:
     def table(self, rel: str, columns: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
         self.stage.table(rel, columns, meta)
 
-    def tables(self, items: list[tuple[str, dict[str, np.ndarray], dict[str, Any]]]) -> None:
-        """Several tables, a few at once on the compute threads (``Staging.tables``)."""
-        self.stage.tables(items)
-
     def json(self, rel: str, obj: Any) -> None:
         self.stage.json(rel, obj)
 

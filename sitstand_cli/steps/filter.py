@@ -198,11 +198,11 @@ def _filter(run: StepRun, params: FilterParams) -> StepResult:
     step = max(1, compute_threads())
     for i in range(0, len(names), step):
         group = names[i:i + step]
-        done = map_in_order(markers_and_force, group, threads=step)
-        for _, notes in done:
+        for tables, notes in map_in_order(markers_and_force, group, threads=step):
             bucket.extend(notes)
-        run.tables([table for tables, _ in done for table in tables])
-        del done
+            for rel, columns, meta in tables:
+                run.table(rel, columns, meta)
+            del tables
     return run.commit({"recordings": len(recordings), "mvc_source": mvc_source},
                       result_summary={"mvc_source": mvc_source})
 

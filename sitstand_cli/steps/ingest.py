@@ -32,14 +32,11 @@ class IngestResult(StepResult):
 
 
 def _stage(run: StepRun, planned: list[_Planned]) -> None:
-    """Stage every planned file (moved into place together by the run's commit; written a few at
-    once on the compute threads, issue 25)."""
-    items = []
+    """Stage every planned file (moved into place together by the run's commit)."""
     for p in planned:
         meta = dict(p.meta)
         meta["warnings"] = [w for w in run.warnings if w.startswith(meta["source"]["path"] + ":")]
-        items.append((p.rel, p.columns, meta))
-    run.tables(items)
+        run.table(p.rel, p.columns, meta)
 
 
 def _result(run: StepRun, status: str, recordings: list[str], outputs: list[str] | None = None) -> IngestResult:

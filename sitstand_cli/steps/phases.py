@@ -12,7 +12,7 @@ import numpy as np
 from ..constants import FORCE_CHANNELS, LANDMARKS, MUSCLES
 from ..errors import SitstandError, warn
 from ..io.lock import locked
-from ..parallel import compute_threads, map_in_order
+from ..parallel import map_in_order
 from ..signals.cycles import CYCLE_EVENTS, CycleSpec
 from ..params import check_params, check_value, param
 from ..signals.anatomical import ANATOMICAL_ZERO_MODES
@@ -304,17 +304,13 @@ def kinematics_columns(kin: Any, offsets_rad: np.ndarray) -> dict[str, np.ndarra
 
 def _write_kinematics(stage: Any, kins: dict[str, Any], offsets_rad: np.ndarray, meta: dict[str, Any]) -> list[str]:
     out = []
-    step = max(1, compute_threads())  # as many recordings' tables at a time as threads (memory)
-    names = list(kins)
-    for i in range(0, len(names), step):
-        items = [(KINEMATICS_FILE.format(name=name), kinematics_columns(kins[name], offsets_rad),
-                  meta | {"recording": name, "angles": kins[name].angles, "chain_lengths": kins[name].chain_lengths,
-                          "forward_lab": [float(v) for v in kins[name].forward],
-                          "forward_method": kins[name].forward_method, "labels_used": kins[name].labels_used,
-                          "units": _KINEMATICS_UNITS}) for name in names[i:i + step]]
-        stage.tables(items)
-        out += [rel for rel, _, _ in items]
-        del items
+    for name, kin in kins.items():
+        rel = KINEMATICS_FILE.format(name=name)
+        stage.table(rel, kinematics_columns(kin, offsets_rad),
+                    meta | {"recording": name, "angles": kin.angles, "chain_lengths": kin.chain_lengths,
+                            "forward_lab": [float(v) for v in kin.forward], "forward_method": kin.forward_method,
+                            "labels_used": kin.labels_used, "units": _KINEMATICS_UNITS})
+        out.append(rel)
     return out
 
 
@@ -530,16 +526,13 @@ def _finish_phases(run: StepRun, params: PhaseParams, grids: dict[str, np.ndarra
     for c in ("notes", "cycles"):  # issue 20's cycle columns (absent only from an older caller's tables)
         if c in reps:
             cols[c] = reps[c].fillna("").astype(str).to_numpy()
-    out = [("phases/repetitions.parquet", cols, meta | {"units": {c: "s" for c in reps.columns if c.endswith("_s")}})]
+    run.table("phases/repetitions.parquet", cols, meta | {"units": {c: "s" for c in reps.columns if c.endswith("_s")}})
     for g, grid in grids.items():
         wcols = _window_columns(grid, windows[g], muscles)
         if "time" in wcols:  # the share of the window (of the cycle, time-normalised) at each grid point
             wcols["cycle_fraction"] = wcols["time"] / float(grid[-1])
-        out.append((f"phases/windows_{g}.parquet", wcols,
-                    meta | {"grid": g, "grid_s": [float(grid[0]), float(grid[-1]), int(grid.size)],
-                            "units": _WINDOW_UNITS}))
-    run.tables(out)  # a few at once on the compute threads (issue 25)
-    del out
+        run.table(f"phases/windows_{g}.parquet", wcols,
+                  meta | {"grid": g, "grid_s": [float(grid[0]), float(grid[-1]), int(grid.size)], "units": _WINDOW_UNITS})
     if kins:
         _write_kinematics(run, kins, np.zeros(4) if offsets is None else offsets, meta)
     return run.commit(summary)
