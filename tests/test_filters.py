@@ -276,3 +276,21 @@ def test_filter_emg_on_threads_is_one_thread_bit_for_bit(channels, monkeypatch):
         monkeypatch.setattr(parallel, "compute_threads", lambda n=threads: n)
         np.testing.assert_array_equal(filter_emg(x, 1000.0), one)
     assert one.shape == x.shape and (one >= 0).all()
+
+
+def test_filter_markers_on_threads_is_one_thread_bit_for_bit(monkeypatch):
+    """The gap-free markers' block split among the compute threads (issue 25): the same numbers
+    bit for bit, gaps and their reports too."""
+    from sitstand_cli import parallel
+
+    rng = np.random.default_rng(5)
+    pos = np.cumsum(rng.normal(0, 1e-3, (3000, 7, 3)), axis=0)
+    pos[100:110, 2] = np.nan  # one marker with a filled gap, filtered on its own
+    monkeypatch.setattr(parallel, "compute_threads", lambda: 1)
+    one, gaps = filter_markers(pos, 200.0)
+    for threads in (2, 3):
+        monkeypatch.setattr(parallel, "compute_threads", lambda n=threads: n)
+        out, g = filter_markers(pos, 200.0)
+        np.testing.assert_array_equal(out, one)
+        assert g == gaps
+    assert np.isfinite(one).all() and len(gaps) == 1 and gaps[0].filled

@@ -368,9 +368,19 @@ def filter_markers(
     out = np.full_like(x, np.nan)
     cols = np.flatnonzero(clean)
     step = max(1, _block_columns(n_t) // 3)  # markers a block at a time (see _BLOCK_SAMPLES)
-    for a in range(0, cols.size, step):
-        block = cols[a:a + step]
-        out[:, block] = _filtfilt(sos, x[:, block], "marker filter")
+    threads = min(compute_threads(), cols.size)
+    if cols.size <= step and threads > 1:
+        # one block: split among the compute threads (issue 25; together as large as the block,
+        # so the temporaries stay within its budget; every trajectory is filtered on its own)
+        edges = np.linspace(0, cols.size, threads + 1).round().astype(int).tolist()
+        parts = [cols[a:b] for a, b in zip(edges[:-1], edges[1:])]
+        for block, filt in zip(parts, map_in_order(lambda b: _filtfilt(sos, x[:, b], "marker filter"), parts,
+                                                  threads=threads)):
+            out[:, block] = filt
+    else:
+        for a in range(0, cols.size, step):
+            block = cols[a:a + step]
+            out[:, block] = _filtfilt(sos, x[:, block], "marker filter")
 
     for m in np.nonzero(~clean)[0].tolist():
         starts, lengths = find_nan_runs(missing[:, m])

@@ -16,7 +16,6 @@ from ..errors import SitstandError, warn
 from ..signals.filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
 from ..io.lock import locked
 from ..io.quality import fill_short_gaps
-from ..parallel import compute_threads, map_in_order
 from ..params import param
 from ._common import StepResult, StepSpec, _marker_array, _override, _stream_path
 from ._runner import StepRun
@@ -143,13 +142,8 @@ def _filter(run: StepRun, params: FilterParams) -> StepResult:
                                    mvc={m: mvc_values[m] for m in muscles},
                                    mvc_source={m: mvc_source[m] for m in muscles}))
         del norm
-    # markers and force: each recording filtered on the compute threads, the tables written here
-    # in the loop's order; as many recordings at a time as there are threads (memory: that many
-    # copies of a long recording)
-    def markers_and_force(name: str) -> tuple[list[tuple[str, dict[str, np.ndarray], dict[str, Any]]], list[str]]:
-        streams = recordings[name].get("streams", [])
-        tables: list[tuple[str, dict[str, np.ndarray], dict[str, Any]]] = []
-        notes: list[str] = []
+    for name, rec in recordings.items():
+        streams = rec.get("streams", [])
         if "markers" in streams:
             cols, meta = run.read_arrays(_stream_path(name, "markers"))
             labels = meta["markers"]
@@ -157,7 +151,9 @@ def _filter(run: StepRun, params: FilterParams) -> StepResult:
             for lab in labels:  # memory: one copy of a long recording at a time
                 for a in "xyz":
                     del cols[f"{lab}_{a}"]
-            with _naming(_source_of(meta, name, "markers")):  # the gaps left are reported below, per marker
+            # the gaps left are reported below, per marker (warn_gaps=False: filter_markers runs
+            # the trajectories on the compute threads, where catch_warnings must not be used)
+            with _naming(_source_of(meta, name, "markers")):
                 out, gaps = filter_markers(pos, meta["rate_hz"], params.marker_cutoff_hz, params.marker_order,
                                            params.max_gap_s, correct_cutoff=params.correct_cutoff,
                                            t0_s=float(cols["time"][0]), warn_gaps=False)
@@ -167,15 +163,15 @@ def _filter(run: StepRun, params: FilterParams) -> StepResult:
             for lab in sorted({g["marker"] for g in gap_rows if not g["filled"]}):
                 left = [g for g in gap_rows if g["marker"] == lab and not g["filled"]]
                 total = sum(g["duration_s"] for g in left)
-                warn(notes, f"{name}: marker {lab!r}: {len(left)} gap(s), {total:.3f} s in all, left as NaN "
-                            f"({left[0]['note']}; max_gap_s = {params.max_gap_s})")
+                warn(bucket, f"{name}: marker {lab!r}: {len(left)} gap(s), {total:.3f} s in all, left as NaN "
+                              f"({left[0]['note']}; max_gap_s = {params.max_gap_s})")
             filled = sum(g["filled"] for g in gap_rows)
             columns = {"time": cols["time"]}
             for k, lab in enumerate(labels):
                 for a, axis in enumerate("xyz"):
                     columns[f"{lab}_{axis}"] = out[:, k, a]
-            tables.append((_stream_path(name, "markers", "filtered"), columns,
-                           run.derived_meta(meta, gaps=gap_rows, gaps_filled=filled)))
+            run.table(_stream_path(name, "markers", "filtered"), columns,
+                      run.derived_meta(meta, gaps=gap_rows, gaps_filled=filled))
             del out, columns
         if "force" in streams:
             cols, meta = run.read_arrays(_stream_path(name, "force"))
@@ -183,26 +179,14 @@ def _filter(run: StepRun, params: FilterParams) -> StepResult:
             raw, n_filled, n_left = fill_short_gaps(np.column_stack([cols[c] for c in chans]), cols["time"],
                                                     params.max_gap_s)
             if n_filled or n_left:
-                warn(notes, f"{name}: force: {n_filled} gap(s) (counted per channel) of at most max_gap_s = {params.max_gap_s} s "
-                            f"interpolated linearly, {n_left} longer or at the edges left as NaN (the "
-                            f"repetitions whose window touches them are dropped)")
+                warn(bucket, f"{name}: force: {n_filled} gap(s) (counted per channel) of at most max_gap_s = {params.max_gap_s} s "
+                              f"interpolated linearly, {n_left} longer or at the edges left as NaN (the "
+                              f"repetitions whose window touches them are dropped)")
             with _naming(_source_of(meta, name, "force"), _slow_rate_hint(cols["time"], meta["rate_hz"])):
                 data = filter_force(raw, meta["rate_hz"],
                                     params.force_cutoff_hz, params.force_order, correct_cutoff=params.correct_cutoff)
-            tables.append((_stream_path(name, "force", "filtered"),
-                           {"time": cols["time"]} | {c: data[:, j] for j, c in enumerate(chans)},
-                           run.derived_meta(meta, gaps_filled=n_filled, gaps_left=n_left)))
-        return tables, notes
-
-    names = list(recordings)
-    step = max(1, compute_threads())
-    for i in range(0, len(names), step):
-        group = names[i:i + step]
-        for tables, notes in map_in_order(markers_and_force, group, threads=step):
-            bucket.extend(notes)
-            for rel, columns, meta in tables:
-                run.table(rel, columns, meta)
-            del tables
+            run.table(_stream_path(name, "force", "filtered"), {"time": cols["time"]} | {c: data[:, j] for j, c in enumerate(chans)},
+                      run.derived_meta(meta, gaps_filled=n_filled, gaps_left=n_left))
     return run.commit({"recordings": len(recordings), "mvc_source": mvc_source},
                       result_summary={"mvc_source": mvc_source})
 
