@@ -20,6 +20,7 @@ thread-safe): the step does that around the map, not inside the pieces.
 
 from __future__ import annotations
 
+import contextvars
 import os
 import sys
 import threading
@@ -74,11 +75,14 @@ def map_in_order(fn: Callable[[T], R], items: Iterable[T], threads: int | None =
     if n <= 1:
         return [fn(x) for x in items]
     sinks: list[list[tuple[Any, ...]]] = [[] for _ in items]
+    # each call in a copy of the caller's context: its context variables (numpy's errstate among
+    # them) as in the loop, not a new thread's defaults
+    contexts = [contextvars.copy_context() for _ in items]
 
     def call(k: int) -> R:
         _local.sink = sinks[k]
         try:
-            return fn(items[k])
+            return contexts[k].run(fn, items[k])
         finally:
             _local.sink = None
 

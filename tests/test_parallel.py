@@ -97,3 +97,19 @@ def test_a_map_inside_a_map_runs_in_its_callers_thread() -> None:
         return [me == name for name in parallel.map_in_order(lambda _: threading.current_thread().name, range(3),
                                                               threads=2)]
     assert parallel.map_in_order(outer, range(2), threads=2) == [[True] * 3] * 2
+
+
+def test_the_calls_see_the_callers_numpy_errstate() -> None:
+    """numpy's errstate is a context variable: a worker thread would start from the defaults
+    (a warning, not the caller's "raise" or "ignore")."""
+    import numpy as np
+
+    def divide(k: int) -> float:
+        return float(np.divide(np.float64(k), np.float64(0.0)))
+
+    with np.errstate(divide="raise"):
+        with pytest.raises(FloatingPointError):
+            parallel.map_in_order(divide, range(1, 4), threads=2)
+    with np.errstate(divide="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert parallel.map_in_order(divide, [1, 2], threads=2) == [np.inf, np.inf]
