@@ -100,11 +100,16 @@ def map_in_order(fn: Callable[[T], R], items: Iterable[T], threads: int | None =
         with ThreadPoolExecutor(max_workers=n, thread_name_prefix="sitstand-map") as pool:
             futures = [pool.submit(call, k) for k in range(len(items))]
             outcomes: list[tuple[bool, Any]] = []
-            for fut in futures:
-                try:
-                    outcomes.append((True, fut.result()))
-                except BaseException as exc:  # noqa: BLE001 - raised below, in the loop's order
-                    outcomes.append((False, exc))
+            try:
+                for fut in futures:
+                    try:
+                        outcomes.append((True, fut.result()))
+                    except Exception as exc:  # noqa: BLE001 - raised below, in the loop's order
+                        outcomes.append((False, exc))
+            except BaseException:  # Ctrl-C while waiting: the pieces not started are not run
+                for fut in futures:
+                    fut.cancel()
+                raise
     finally:
         if warnings.showwarning is show:
             warnings.showwarning = previous
