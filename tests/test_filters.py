@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -173,6 +175,12 @@ def test_filter_markers_edge_gap_and_short_run():
     assert (0, "at the recording edge") in notes
     assert (1, "valid run too short to filter") in notes
     assert np.all(np.isnan(out[:5, 0])) and np.all(np.isnan(out[700:705, 1]))
+    # warn_gaps=False (the filter step, which reports the gaps per marker): silent, the same result
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        quiet, quiet_gaps = filter_markers(y, rate, max_gap_s=0.1, warn_gaps=False)
+    np.testing.assert_array_equal(quiet, out)
+    assert quiet_gaps == gaps
 
 
 def test_filter_force_nan_runs():
@@ -251,3 +259,38 @@ def test_musclesynergies_filtemg_normemg_reproduced():
     y = _r_filtfilt(b, a, y)
     r_like = _norm_emg(t, _musclesynergies_post(y), cycles)
     np.testing.assert_allclose(r_like, ref, atol=1e-9)
+
+
+@pytest.mark.parametrize("channels", [2, 3, 5, 13])
+def test_filter_emg_on_threads_is_one_thread_bit_for_bit(channels, monkeypatch):
+    """A recording's channels in blocks on the compute threads (issue 25): the same numbers bit
+    for bit as all channels in one call (blocks of ≥ 2 channels; channel offsets differ, so the
+    mean removal matters)."""
+    from sitstand_cli import parallel
+
+    rng = np.random.default_rng(channels)
+    x = rng.normal(0, 1e-4, (6001, channels)) + rng.normal(0, 1e-3, channels)
+    monkeypatch.setattr(parallel, "compute_threads", lambda: 1)
+    one = filter_emg(x, 1000.0)
+    for threads in (2, 3):
+        monkeypatch.setattr(parallel, "compute_threads", lambda n=threads: n)
+        np.testing.assert_array_equal(filter_emg(x, 1000.0), one)
+    assert one.shape == x.shape and (one >= 0).all()
+
+
+def test_filter_markers_on_threads_is_one_thread_bit_for_bit(monkeypatch):
+    """The gap-free markers' block split among the compute threads (issue 25): the same numbers
+    bit for bit, gaps and their reports too."""
+    from sitstand_cli import parallel
+
+    rng = np.random.default_rng(5)
+    pos = np.cumsum(rng.normal(0, 1e-3, (3000, 7, 3)), axis=0)
+    pos[100:110, 2] = np.nan  # one marker with a filled gap, filtered on its own
+    monkeypatch.setattr(parallel, "compute_threads", lambda: 1)
+    one, gaps = filter_markers(pos, 200.0)
+    for threads in (2, 3):
+        monkeypatch.setattr(parallel, "compute_threads", lambda n=threads: n)
+        out, g = filter_markers(pos, 200.0)
+        np.testing.assert_array_equal(out, one)
+        assert g == gaps
+    assert np.isfinite(one).all() and len(gaps) == 1 and gaps[0].filled

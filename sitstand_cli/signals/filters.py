@@ -27,6 +27,7 @@ from scipy import signal
 from scipy.interpolate import CubicSpline
 
 from sitstand_cli.errors import SitstandError, SitstandWarning
+from sitstand_cli.parallel import compute_threads, map_in_order
 
 __all__ = [
     "EmgFilterParams",
@@ -184,12 +185,27 @@ def filter_emg(data: np.ndarray, rate_hz: float, params: EmgFilterParams | None 
         raise SitstandError(
             f"invalid highpass_hz = {p.highpass_hz} Hz: expected below lowpass_hz = {p.lowpass_hz} Hz"
         )
-    if x.shape[1] > _block_columns(x.shape[0]):  # a long recording: a few channels at a time
+    step = _block_columns(x.shape[0])
+    if x.shape[1] > step:  # a long recording: a few channels at a time (temporaries bounded)
         out = np.empty_like(x)
-        step = _block_columns(x.shape[0])
         for a in range(0, x.shape[1], step):
-            out[:, a:a + step] = filter_emg(x[:, a:a + step], rate_hz, p)
+            out[:, a:a + step] = _filter_emg_block(x[:, a:a + step], rate_hz, p)
         return out
+    # the channels in a few blocks on the compute threads (issue 25): together as large as the
+    # one block, so the temporaries stay within its budget, and none narrower than 2 channels
+    # (a single column's mean is summed pairwise: other last bits than in a wider block)
+    threads = min(compute_threads(), x.shape[1] // 2)
+    if threads <= 1:
+        return _filter_emg_block(x, rate_hz, p)
+    edges = np.linspace(0, x.shape[1], threads + 1).round().astype(int).tolist()
+    blocks = map_in_order(lambda ab: _filter_emg_block(x[:, ab[0]:ab[1]], rate_hz, p),
+                          list(zip(edges[:-1], edges[1:])), threads=threads)
+    return np.concatenate(blocks, axis=1)
+
+
+def _filter_emg_block(x: np.ndarray, rate_hz: float, p: EmgFilterParams) -> np.ndarray:
+    """:func:`filter_emg` of checked channels (T, C), all at once (the channels are
+    independent: a block of them gives their numbers bit for bit)."""
     x = x - x.mean(axis=0)
     # high-pass and low-pass as one cascade of sections in one zero-phase pass: the same
     # response |H_hp|²|H_lp|² as filtering twice (only the edge padding is shared), half the time
@@ -306,6 +322,7 @@ def filter_markers(
     *,
     correct_cutoff: bool = False,
     t0_s: float = 0.0,
+    warn_gaps: bool = True,
 ) -> tuple[np.ndarray, list[GapReport]]:
     """Fill short gaps and low-pass marker trajectories (SPEC §2).
 
@@ -319,6 +336,9 @@ def filter_markers(
     max_gap_s : longest gap filled, s (default 0.1); duration = missing samples / rate.
     correct_cutoff : double-pass cut-off correction (default False).
     t0_s : time of the first sample, s, for the gap reports.
+    warn_gaps : warn when gaps are left as NaN (default True; the filter step reports them per
+        marker itself, and runs this on its compute threads, where ``warnings.catch_warnings``
+        must not be used to silence it).
 
     Returns
     -------
@@ -348,9 +368,19 @@ def filter_markers(
     out = np.full_like(x, np.nan)
     cols = np.flatnonzero(clean)
     step = max(1, _block_columns(n_t) // 3)  # markers a block at a time (see _BLOCK_SAMPLES)
-    for a in range(0, cols.size, step):
-        block = cols[a:a + step]
-        out[:, block] = _filtfilt(sos, x[:, block], "marker filter")
+    threads = min(compute_threads(), cols.size)
+    if cols.size <= step and threads > 1:
+        # one block: split among the compute threads (issue 25; together as large as the block,
+        # so the temporaries stay within its budget; every trajectory is filtered on its own)
+        edges = np.linspace(0, cols.size, threads + 1).round().astype(int).tolist()
+        parts = [cols[a:b] for a, b in zip(edges[:-1], edges[1:])]
+        for block, filt in zip(parts, map_in_order(lambda b: _filtfilt(sos, x[:, b], "marker filter"), parts,
+                                                  threads=threads)):
+            out[:, block] = filt
+    else:
+        for a in range(0, cols.size, step):
+            block = cols[a:a + step]
+            out[:, block] = _filtfilt(sos, x[:, block], "marker filter")
 
     for m in np.nonzero(~clean)[0].tolist():
         starts, lengths = find_nan_runs(missing[:, m])
@@ -377,7 +407,7 @@ def filter_markers(
         for s, n in short:
             gaps.append(GapReport(m, t0_s + s / rate_hz, n / rate_hz, False, "valid run too short to filter"))
     unfilled = [g for g in gaps if not g.filled]
-    if unfilled:
+    if unfilled and warn_gaps:
         markers = sorted({g.marker for g in unfilled})
         warnings.warn(
             f"{len(unfilled)} marker gap(s) left as NaN (markers {markers}; longer than "

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import contextlib
-import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..constants import FORCE_CHANNELS
-from ..errors import SitstandError, SitstandWarning, warn
+from ..errors import SitstandError, warn
 from ..signals.filters import EmgFilterParams, filter_emg, filter_force, filter_markers, mvc_from_recordings, normalise_mvc
 from ..io.lock import locked
 from ..io.quality import fill_short_gaps
@@ -114,7 +113,8 @@ def _filter(run: StepRun, params: FilterParams) -> StepResult:
             warn(bucket, f"{name}: the bare file's analog channels (recordings/{name}/analogs.parquet) are not filtered: "
                           f"only markers are; map EMG and force channels in a subject.toml to filter them")
 
-    # EMG: filter every recording first, then normalise with one MVC per muscle.
+    # EMG: filter every recording first, then normalise with one MVC per muscle (filter_emg runs
+    # a recording's channels on the compute threads, issue 25).
     filtered: dict[str, tuple[np.ndarray, np.ndarray, list[str], dict[str, Any]]] = {}
     for name, rec in recordings.items():
         if "emg" not in rec.get("streams", []):
@@ -151,11 +151,12 @@ def _filter(run: StepRun, params: FilterParams) -> StepResult:
             for lab in labels:  # memory: one copy of a long recording at a time
                 for a in "xyz":
                     del cols[f"{lab}_{a}"]
-            with warnings.catch_warnings(), _naming(_source_of(meta, name, "markers")):
-                warnings.simplefilter("ignore", SitstandWarning)  # reported below, per marker
+            # the gaps left are reported below, per marker (warn_gaps=False: filter_markers runs
+            # the trajectories on the compute threads, where catch_warnings must not be used)
+            with _naming(_source_of(meta, name, "markers")):
                 out, gaps = filter_markers(pos, meta["rate_hz"], params.marker_cutoff_hz, params.marker_order,
                                            params.max_gap_s, correct_cutoff=params.correct_cutoff,
-                                           t0_s=float(cols["time"][0]))
+                                           t0_s=float(cols["time"][0]), warn_gaps=False)
             del pos
             gap_rows = [{"marker": labels[g.marker], "start_s": g.start_s, "duration_s": g.duration_s,
                          "filled": g.filled, "note": g.note} for g in gaps]
