@@ -38,6 +38,21 @@ def _paths(root: Path) -> str:
     return os.pathsep.join(str(p) for p in [root, *plugins])
 
 
+def interleaved(script: str, captures: list[str], roots: dict[str, Path], repeats: int) -> dict[str, list[dict]]:
+    """``script --child CAPTURES`` under each checkout of ``roots`` (its own process and imports),
+    ``repeats`` rounds with the order alternating; each child prints one JSON line per capture
+    (its ``"capture"`` key). Returns, per name of ``roots``, the rounds as {capture: record}."""
+    names = list(roots)
+    runs: dict[str, list[dict]] = {name: [] for name in names}
+    for r in range(repeats):
+        for name in (names if r % 2 == 0 else names[::-1]):
+            env = dict(os.environ, PYTHONPATH=_paths(roots[name]))
+            out = subprocess.run([sys.executable, script, "--child", *captures], env=env, check=True,
+                                 capture_output=True, text=True, cwd=roots[name]).stdout
+            runs[name].append({j["capture"]: j for j in map(json.loads, out.splitlines())})
+    return runs
+
+
 def capture(dataset: Path, cache: Path) -> Path:
     """The arguments of ``_drive_count`` for ``dataset``'s strength-weighted invdyn synergies."""
     key = hashlib.sha1(str(dataset.resolve()).encode()).hexdigest()[:12]
@@ -111,13 +126,7 @@ def main() -> None:
     cache.mkdir(parents=True, exist_ok=True)
     caps = [str(capture(d, cache)) for d in args.datasets]
     roots = {"old": args.baseline_root.resolve(), "new": HERE}
-    runs: dict[str, list[dict]] = {"old": [], "new": []}
-    for r in range(args.repeats):
-        for name in (("old", "new") if r % 2 == 0 else ("new", "old")):
-            env = dict(os.environ, PYTHONPATH=_paths(roots[name]))
-            out = subprocess.run([sys.executable, __file__, "--child", *caps], env=env, check=True,
-                                 capture_output=True, text=True, cwd=roots[name]).stdout
-            runs[name].append({j["capture"]: j for j in map(json.loads, out.splitlines())})
+    runs = interleaved(__file__, caps, roots, args.repeats)
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; {args.repeats} rounds, medians")
     print(f"{'dataset':<28} {'old s':>7} {'new s':>7} {'ratio':>6} {'N old/new':>9} {'Δbreak s':>9} {'Δheight':>9} {'ΔW′ rel':>9}")
     for d, c in zip(args.datasets, caps):

@@ -22,19 +22,14 @@ import json
 import os
 import pickle
 import shutil
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
+from bench_drive import interleaved  # the same interleaved child runs (benchmarks/ is this script's folder)
+
 HERE = Path(__file__).resolve().parents[1]
 FIELDS = ("onset", "plateau_start", "plateau_end", "offset", "height", "rms", "r2")
-
-
-def _paths(root: Path) -> str:
-    plugins = [root / "plugins" / p for p in ("sitstand-c3d", "sitstand-csv", "sitstand-opensim")]
-    return os.pathsep.join(str(p) for p in [root, *plugins])
 
 
 def capture(dataset: Path, cache: Path) -> Path:
@@ -116,14 +111,8 @@ def main() -> None:
     cache.mkdir(parents=True, exist_ok=True)
     caps = [str(capture(d, cache)) for d in args.datasets]
     roots = {"old": args.baseline_root.resolve(), "new": HERE}
-    runs: dict[str, list[dict]] = {"old": [], "new": []}
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    for r in range(args.repeats):
-        for name in (("old", "new") if r % 2 == 0 else ("new", "old")):
-            env = dict(os.environ, PYTHONPATH=_paths(roots[name]))
-            out = subprocess.run([sys.executable, __file__, "--child", *caps], env=env, check=True,
-                                 capture_output=True, text=True, cwd=roots[name]).stdout
-            runs[name].append({j["capture"]: j for j in map(json.loads, out.splitlines())})
+    runs = interleaved(__file__, caps, roots, args.repeats)
     print(f"{args.repeats} rounds, medians of CPU s")
     print(f"{'dataset':<28} {'calls':>6} {'rows old':>9} {'rows new':>9} {'ratio':>6} {'drive old':>9} "
           f"{'drive new':>9} {'ratio':>6} {'equal':>6}")

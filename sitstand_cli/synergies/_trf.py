@@ -173,26 +173,17 @@ def trf_exact(fun: Callable[[np.ndarray], np.ndarray], points: Callable[[np.ndar
         max_nfev = x0.size * 100
     cost = 0.5 * np.dot(f, f)
     g = J.T.dot(f)
-    v, dv = CL_scaling_vector(x, g, lb, ub)
-    v[dv != 0] *= scale_inv[dv != 0]
-    Delta = _norm(x0 * scale_inv / v**0.5)
-    if Delta == 0:
-        Delta = 1.0
+    Delta = _first_radius(x0, g, lb, ub, scale_inv)
     f_augmented = np.zeros(m + n)
     J_augmented = np.empty((m + n, n))
     alpha = 0.0  # the Levenberg–Marquardt parameter
     termination_status = None
     while True:
-        v, dv = _scaling_vector(x, g, lb_list, ub_list)
-        g_norm = np.abs(g * v).max(initial=0)
+        g_norm, d, diag_h, g_h = _scaled(x, g, lb_list, ub_list, scale, scale_inv)
         if g_norm < gtol:
             termination_status = 1
         if termination_status is not None or nfev == max_nfev:
             break
-        v[dv != 0] *= scale_inv[dv != 0]
-        d = v**0.5 * scale
-        diag_h = g * dv * scale
-        g_h = d * g
         f_augmented[:m] = f
         J_augmented[:m] = J * d
         J_h = J_augmented[:m]
@@ -200,34 +191,73 @@ def trf_exact(fun: Callable[[np.ndarray], np.ndarray], points: Callable[[np.ndar
         U, s, V = _svd(J_augmented)
         V = V.T
         uf = U.T.dot(f_augmented)
-        theta = max(0.995, 1 - g_norm)
-        actual_reduction = -1
-        while actual_reduction <= 0 and nfev < max_nfev:
-            p_h, alpha, _ = solve_lsq_trust_region(n, m, uf, s, V, Delta, initial_alpha=alpha)
-            p = d * p_h
-            step, step_h, predicted_reduction = select_step(x, J_h, diag_h, g_h, p, p_h, d, Delta, lb, ub, theta)
-            x_new = _strictly_feasible(x + step, lb, ub)
-            f_new = np.atleast_1d(fun(x_new.copy()))
-            nfev += 1
-            step_h_norm = _norm(step_h)
-            if not np.all(np.isfinite(f_new)):
-                Delta = 0.25 * step_h_norm
-                continue
-            cost_new = 0.5 * np.dot(f_new, f_new)
-            actual_reduction = cost - cost_new
-            Delta_new, ratio = update_tr_radius(Delta, actual_reduction, predicted_reduction, step_h_norm,
-                                                step_h_norm > 0.95 * Delta)
-            step_norm = _norm(step)
-            termination_status = check_termination(actual_reduction, cost, step_norm, _norm(x), ratio, ftol, xtol)
-            if termination_status is not None:
-                break
-            alpha *= Delta / Delta_new
-            Delta = Delta_new
+
+        def propose(Delta, alpha):  # the exact solver's step and its Levenberg–Marquardt parameter
+            return solve_lsq_trust_region(n, m, uf, s, V, Delta, initial_alpha=alpha)[:2]
+
+        x_new, f_new, cost_new, actual_reduction, Delta, alpha, nfev, termination_status = _reduce(
+            propose, fun, x, cost, J_h, diag_h, g_h, d, Delta, alpha, max(0.995, 1 - g_norm), lb, ub, nfev,
+            max_nfev, ftol, xtol)
         if actual_reduction > 0:
             x, f, cost = x_new, f_new, cost_new
             J = forward_difference(points, x, f, lb, ub)
             g = J.T.dot(f)
     return x, float(cost), nfev
+
+
+def _first_radius(x0: np.ndarray, g: np.ndarray, lb: np.ndarray, ub: np.ndarray, scale_inv: np.ndarray) -> float:
+    """scipy's first trust-region radius: ‖x0 / (scale · √v)‖, v the Coleman–Li vector at x0
+    (``CL_scaling_vector``), or 1 where that is 0."""
+    v, dv = CL_scaling_vector(x0, g, lb, ub)
+    v[dv != 0] *= scale_inv[dv != 0]
+    Delta = _norm(x0 * scale_inv / v**0.5)
+    return 1.0 if Delta == 0 else Delta
+
+
+def _scaled(x: np.ndarray, g: np.ndarray, lb: list[float], ub: list[float], scale: np.ndarray,
+            scale_inv: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """An iteration's scaling as ``trf_bounds`` makes it: the first-order optimality ‖g v‖∞ (the
+    gtol test) and d, diag_h, g_h of the scaled problem."""
+    v, dv = _scaling_vector(x, g, lb, ub)
+    g_norm = np.abs(g * v).max(initial=0)
+    v[dv != 0] *= scale_inv[dv != 0]
+    d = v**0.5 * scale
+    return g_norm, d, g * dv * scale, d * g
+
+
+def _reduce(propose: Callable[[float, float], tuple[np.ndarray, float]], fun: Callable[[np.ndarray], np.ndarray],
+            x: np.ndarray, cost: float, J_h, diag_h: np.ndarray, g_h: np.ndarray, d: np.ndarray, Delta: float,
+            alpha: float, theta: float, lb: np.ndarray, ub: np.ndarray, nfev: int, max_nfev: int, ftol: float,
+            xtol: float) -> tuple:
+    """The inner loop of an iteration of scipy's ``trf_bounds``: trust-region steps, each proposed
+    by ``propose(Delta, alpha)`` → (p_h, alpha) (the exact solver's or the 2-D subspace's), until
+    one lowers the cost, the termination test fires or the evaluations run out. Returns
+    (x_new, f_new, cost_new, actual_reduction, Delta, alpha, nfev, termination_status)."""
+    x_new = f_new = cost_new = None
+    termination_status = None
+    actual_reduction = -1
+    while actual_reduction <= 0 and nfev < max_nfev:
+        p_h, alpha = propose(Delta, alpha)
+        p = d * p_h
+        step, step_h, predicted_reduction = select_step(x, J_h, diag_h, g_h, p, p_h, d, Delta, lb, ub, theta)
+        x_new = _strictly_feasible(x + step, lb, ub)
+        f_new = np.atleast_1d(fun(x_new.copy()))
+        nfev += 1
+        step_h_norm = _norm(step_h)
+        if not np.all(np.isfinite(f_new)):
+            Delta = 0.25 * step_h_norm
+            continue
+        cost_new = 0.5 * np.dot(f_new, f_new)
+        actual_reduction = cost - cost_new
+        Delta_new, ratio = update_tr_radius(Delta, actual_reduction, predicted_reduction, step_h_norm,
+                                            step_h_norm > 0.95 * Delta)
+        step_norm = _norm(step)
+        termination_status = check_termination(actual_reduction, cost, step_norm, _norm(x), ratio, ftol, xtol)
+        if termination_status is not None:
+            break
+        alpha *= Delta / Delta_new
+        Delta = Delta_new
+    return x_new, f_new, cost_new, actual_reduction, Delta, alpha, nfev, termination_status
 
 
 def _lsmr(matvec: Callable[[np.ndarray], np.ndarray], rmatvec: Callable[[np.ndarray], np.ndarray], n: int,
@@ -392,26 +422,17 @@ def trf_lsmr(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[np.ndarray]
         max_nfev = x0.size * 100
     cost = 0.5 * np.dot(f, f)
     g = J.T.dot(f)
-    v, dv = CL_scaling_vector(x, g, lb, ub)
-    v[dv != 0] *= scale_inv[dv != 0]
-    Delta = _norm(x0 * scale_inv / v**0.5)
-    if Delta == 0:
-        Delta = 1.0
+    Delta = _first_radius(x0, g, lb, ub, scale_inv)
     f_augmented = np.zeros(m + n)
     reg_term = 0.0
     alpha = 0.0
     termination_status = None
     while True:
-        v, dv = _scaling_vector(x, g, lb_list, ub_list)
-        g_norm = np.abs(g * v).max(initial=0)
+        g_norm, d, diag_h, g_h = _scaled(x, g, lb_list, ub_list, scale, scale_inv)
         if g_norm < gtol:
             termination_status = 1
         if termination_status is not None or nfev == max_nfev:
             break
-        v[dv != 0] *= scale_inv[dv != 0]
-        d = v**0.5 * scale
-        diag_h = g * dv * scale
-        g_h = d * g
         f_augmented[:m] = f
         J_h = right_multiplied_operator(J, d)
         a, b = build_quadratic_1d(J_h, g_h, -g_h, diag=diag_h)
@@ -433,30 +454,12 @@ def trf_lsmr(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[np.ndarray]
         JS = J_h.dot(S)
         B_S = np.dot(JS.T, JS) + np.dot(S.T * diag_h, S)
         g_S = S.T.dot(g_h)
-        theta = max(0.995, 1 - g_norm)
-        actual_reduction = -1
-        while actual_reduction <= 0 and nfev < max_nfev:
-            p_S, _ = solve_trust_region_2d(B_S, g_S, Delta)
-            p_h = S.dot(p_S)
-            p = d * p_h
-            step, step_h, predicted_reduction = select_step(x, J_h, diag_h, g_h, p, p_h, d, Delta, lb, ub, theta)
-            x_new = _strictly_feasible(x + step, lb, ub)
-            f_new = np.atleast_1d(fun(x_new.copy()))
-            nfev += 1
-            step_h_norm = _norm(step_h)
-            if not np.all(np.isfinite(f_new)):
-                Delta = 0.25 * step_h_norm
-                continue
-            cost_new = 0.5 * np.dot(f_new, f_new)
-            actual_reduction = cost - cost_new
-            Delta_new, ratio = update_tr_radius(Delta, actual_reduction, predicted_reduction, step_h_norm,
-                                                step_h_norm > 0.95 * Delta)
-            step_norm = _norm(step)
-            termination_status = check_termination(actual_reduction, cost, step_norm, _norm(x), ratio, ftol, xtol)
-            if termination_status is not None:
-                break
-            alpha *= Delta / Delta_new
-            Delta = Delta_new
+        def propose(Delta, alpha):  # the 2-D subspace's step (alpha unused, carried as scipy does)
+            return S.dot(solve_trust_region_2d(B_S, g_S, Delta)[0]), alpha
+
+        x_new, f_new, cost_new, actual_reduction, Delta, alpha, nfev, termination_status = _reduce(
+            propose, fun, x, cost, J_h, diag_h, g_h, d, Delta, alpha, max(0.995, 1 - g_norm), lb, ub, nfev,
+            max_nfev, ftol, xtol)
         if actual_reduction > 0:
             x, f, cost = x_new, f_new, cost_new
             J = np.atleast_2d(jac(x.copy()))
