@@ -223,4 +223,4 @@ def test_the_drawing_module_imports_only_numpy_and_matplotlib():
             names |= {a.name.split(".")[0] for a in node.names}
         elif isinstance(node, ast.ImportFrom):
             names.add("." if node.level else node.module.split(".")[0])
-    assert names <= {"__future__", "contextlib", "math", "collections", "threading", "numpy", "matplotlib"}, names
+    assert names <= {"__future__", "contextlib", "inspect", "math", "collections", "threading", "numpy", "matplotlib"}, names
