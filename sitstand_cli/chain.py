@@ -190,10 +190,10 @@ def _run_plan(plan: list[tuple[str, Callable[[], Any]]], outcome: SubjectOutcome
 
 
 def _start_render_workers(hold: contextlib.ExitStack) -> None:
-    """Start the report's figure-drawing processes now (:func:`sitstand_cli.figrender.started_pool`,
+    """Start the report's figure-drawing processes now (:func:`sitstand_cli.figpool.started_pool`,
     as many as the report would start: 1 on two compute threads): their start-up then uses the
     core that the single-threaded steps before the synergies leave idle, instead of the report's time."""
-    from .figrender import report_workers, started_pool
+    from .figpool import report_workers, started_pool  # without matplotlib: the workers load it
 
     workers = report_workers()
     if workers > 0:
@@ -262,6 +262,10 @@ def _run_steps(plan: list[tuple[str, Callable[[], Any]]], outcome: SubjectOutcom
             continue
         notify(name, step, "running", 0.0)
         t0 = time.perf_counter()
+        if step == "simulate" and any(s == "report" for s, _ in plan):
+            from .figpool import load_drawing_soon
+
+            load_drawing_soon()  # for the report's last figures, while simulate's LAPACK runs
         caught: list[warnings.WarningMessage] = []
         try:
             with warnings.catch_warnings(record=True) as caught:

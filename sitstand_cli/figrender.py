@@ -11,15 +11,9 @@ only matplotlib, so a worker starts quickly.
 from __future__ import annotations
 
 import codecs
-import contextlib
 import math
-import multiprocessing
-import os
-import sys
 import threading
 from collections import OrderedDict
-from concurrent.futures import ProcessPoolExecutor
-from collections.abc import Iterator
 from typing import Any
 
 import matplotlib
@@ -32,6 +26,10 @@ from matplotlib.figure import Figure
 from matplotlib.font_manager import fontManager, get_font
 
 from .figdraw import FAST_DRAWING  # the faster drawing's matplotlib check (numpy and matplotlib only)
+# the render pool lives in figpool (no matplotlib: `sitstand run` starts it without loading the drawing);
+# its names stay importable from here
+from .figpool import (_STARTED, _init, _new_pool, _ready, render_pool, render_workers,  # noqa: F401
+                      report_workers, started, started_pool)
 
 if FAST_DRAWING:  # matplotlib 3.11's glyph render modes (figdraw._fast_drawing_supported)
     from matplotlib.ft2font import RenderMode
@@ -293,91 +291,3 @@ def render_spec(draw: str, args: tuple, dpi: float, rc: dict[str, Any]) -> tuple
     with matplotlib.rc_context(rc), figdraw.recycled_figures():  # drawn at once, then dropped
         fig = getattr(figdraw, draw)(*args)
     return render(fig, dpi, rc)
-
-
-def render_workers() -> int:
-    """How many processes may render: the compute threads this process was given (numba's
-    thread count, which ``sitstand run`` sets per subject: 1 in a batch of single-threaded
-    subjects), else the CPUs it may run on."""
-    numba = sys.modules.get("numba")
-    if numba is not None:
-        try:
-            return max(1, int(numba.get_num_threads()))
-        except Exception:  # noqa: BLE001 - an odd numba: fall back to the CPU count
-            pass
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
-
-
-def report_workers() -> int:
-    """How many render worker processes a report starts by default, besides this process, which
-    draws too (the figures no worker has started when the sections are built;
-    ``report._common._Context.finish_figures``): one process per compute thread
-    (:func:`render_workers`), at most 2 in all — so 1 worker on two threads, 0 (draw here) on
-    one thread and in a daemonic process, which may not start processes (e.g. a Dask worker of a
-    ``LocalCluster`` or ``dask worker``: ``distributed.worker.daemon``, on by default). Each
-    worker costs its start-up (an interpreter and matplotlib, ~0.7 s of CPU) and ~100 MiB; a
-    second one drew nothing faster beside a chain that keeps a core busy (docs/report.md)."""
-    if multiprocessing.current_process().daemon:
-        return 0
-    return min(render_workers(), 2) - 1
-
-
-def _init() -> None:
-    import matplotlib.backends.backend_agg  # noqa: F401 - loaded once per worker, not per figure
-    import matplotlib.backends.backend_svg  # noqa: F401
-
-    from . import figdraw  # noqa: F401 - the figure specs' drawing functions
-
-
-def _ready() -> None:
-    """A task that does nothing: submitted once per worker when the pool is made."""
-
-
-def _new_pool(workers: int) -> ProcessPoolExecutor:
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_init)
-    for _ in range(workers):  # a spawn pool starts a process per submitted task while none is idle
-        pool.submit(_ready)
-    return pool
-
-
-#: Pools started ahead of the report by :func:`started_pool`, by their number of workers.
-_STARTED: dict[int, ProcessPoolExecutor] = {}
-
-
-def render_pool(workers: int) -> contextlib.AbstractContextManager[ProcessPoolExecutor]:
-    """A pool of ``workers`` fresh ("spawn") processes for :func:`render` — not forked: the
-    parent may hold numba's and BLAS's threads — as a context manager that shuts it down.
-
-    Every worker is started at once (one no-op task each), not at the first figures: their
-    start-up (an interpreter and matplotlib, ~0.5 s each) then overlaps the reading of the
-    dataset and the building of the first figures instead of delaying their drawing. Inside
-    :func:`started_pool` of the same size, that pool (already started) is given instead, and
-    left running for its owner to shut down."""
-    started = _STARTED.get(workers)
-    if started is not None:
-        return contextlib.nullcontext(started)
-    return _new_pool(workers)
-
-
-def started(workers: int) -> ProcessPoolExecutor | None:
-    """The pool of ``workers`` processes :func:`started_pool` started, if one is running."""
-    return _STARTED.get(workers)
-
-
-@contextlib.contextmanager
-def started_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
-    """Start ``workers`` render processes now, for the :func:`render_pool` calls made inside
-    this block (``sitstand run`` starts them after its first step, so that their start-up uses
-    the core its single-threaded steps leave idle, not the report's time); shut down at the end."""
-    pool = _new_pool(workers)
-    _STARTED[workers] = pool
-    try:
-        yield pool
-    finally:
-        if _STARTED.get(workers) is pool:
-            del _STARTED[workers]
-        pool.shutdown(wait=True, cancel_futures=True)

@@ -12,7 +12,7 @@ warnings in the same order as the loop, whatever order the threads ran in.
 How many threads: :func:`compute_threads`, the compute-thread budget ``sitstand run`` gives a
 subject (numba's thread count, which ``chain._threads`` / ``_worker_init`` set: 1 for each
 subject of a batch of single-threaded subjects), else the CPUs this process may run on — the
-rule the report's render workers follow (``figrender.render_workers``).
+rule the report's render workers follow (``figpool.render_workers``).
 
 The calls must not enter ``warnings.catch_warnings`` (it swaps process-wide state, so it is not
 thread-safe): the step does that around the map, not inside the pieces.

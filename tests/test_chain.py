@@ -259,13 +259,13 @@ def test_the_report_workers_start_after_the_first_step_with_work(tmp_path, monke
     """The chain starts the report's render pool once a step before the report has done work
     (so the workers start while single-threaded steps run), hands it to the report, and shuts it
     down at the end; a chain whose steps are all up to date starts none."""
-    from sitstand_cli import chain, figrender
+    from sitstand_cli import chain, figpool
     from sitstand_cli.chain import SubjectOutcome
     from sitstand_cli.steps import StepResult
 
     from sitstand_cli.io.store import save_manifest
 
-    monkeypatch.setattr(figrender, "render_workers", lambda: 2)
+    monkeypatch.setattr(figpool, "render_workers", lambda: 2)
     save_manifest(tmp_path, {"format": 1, "steps": []})  # the chain reads its headline results at the end
     seen: list[object] = []
 
@@ -273,19 +273,19 @@ def test_the_report_workers_start_after_the_first_step_with_work(tmp_path, monke
         return lambda: StepResult("x", status)
 
     def report():
-        seen.append(figrender._STARTED.get(1))
+        seen.append(figpool._STARTED.get(1))
         return StepResult("report", "written")
 
     plan = [("ingest", step("up to date")), ("filter", step("written")),
-            ("invdyn", lambda: seen.append(figrender._STARTED.get(1)) or StepResult("invdyn", "written")),
+            ("invdyn", lambda: seen.append(figpool._STARTED.get(1)) or StepResult("invdyn", "written")),
             ("report", report)]
     out = chain._run_plan(plan, SubjectOutcome("s", str(tmp_path), False), tmp_path, lambda *a: None)
     assert out.steps == {"ingest": "up to date", "filter": "done", "invdyn": "done", "report": "done"}
     assert seen[0] is not None and seen[1] is seen[0]  # started after filter, the same pool in the report
-    assert seen[0]._shutdown_thread and figrender._STARTED == {}  # shut down when the chain ended
+    assert seen[0]._shutdown_thread and figpool._STARTED == {}  # shut down when the chain ended
 
     seen.clear()
-    current = [("ingest", step("up to date")), ("invdyn", lambda: seen.append(figrender._STARTED.get(1))
+    current = [("ingest", step("up to date")), ("invdyn", lambda: seen.append(figpool._STARTED.get(1))
                                                  or StepResult("invdyn", "up to date")), ("report", report)]
     chain._run_plan(current, SubjectOutcome("s", str(tmp_path), False), tmp_path, lambda *a: None)
     assert seen == [None, None]

@@ -84,7 +84,7 @@ def test_names_callers_use_import_from_the_package():
         assert hasattr(rp, name), name
     assert rp.build_report.__module__ == "sitstand_cli.report"
     # tests/test_report.py replaces the pool build_report looks up here
-    assert rp.render_pool.__module__ == "sitstand_cli.figrender"
+    assert rp.render_pool.__module__ == "sitstand_cli.figpool"
     assert [k for k, _ in rp.SECTIONS][-1] == "provenance" and rp.FIGURE_FORMATS == ("png", "svg")
 
 
@@ -95,3 +95,18 @@ def test_the_render_workers_need_no_report_module():
 
     assert figrender.render.__module__ == "sitstand_cli.figrender"
     assert not any(n.startswith("sitstand_cli.report") for n in _imports(Path(figrender.__file__), "sitstand_cli"))
+
+
+def test_the_render_pool_loads_no_drawing():
+    """``sitstand run`` starts the render workers and hands them specs through ``figpool``: at
+    its top level it must import neither matplotlib nor the drawing (figrender, figdraw) nor the
+    report (they are imported inside the functions that run in a worker or draw)."""
+    from sitstand_cli import figpool
+
+    tree = ast.parse(Path(figpool.__file__).read_text())
+    top = {a.name.split(".")[0] for node in tree.body if isinstance(node, ast.Import) for a in node.names}
+    top |= {node.module.split(".")[0] for node in tree.body if isinstance(node, ast.ImportFrom) and not node.level}
+    relative = [node.module for node in tree.body if isinstance(node, ast.ImportFrom) and node.level]
+    assert top <= {"__future__", "contextlib", "multiprocessing", "os", "sys", "threading", "collections",
+                   "concurrent", "typing"}, top
+    assert not relative, relative

@@ -47,7 +47,7 @@ import matplotlib
 
 from .. import __version__
 from ..errors import SitstandError
-from ..figrender import render_pool, report_workers, started
+from ..figpool import render_pool, report_workers, started
 from ..io.store import MANIFEST, check_no_links, load_manifest, refuse_link, write_json, write_text
 from ._common import _AHEAD, _KEYS_FILE, _Context, _EXPECTED, _RC, _Skip, _clean, _e, _timestamp
 from .controller import _sec_controller
@@ -163,7 +163,7 @@ def _skipped_notes(manifest: Mapping[str, Any], html_parts: dict[str, str], avai
 
 def prerender(dataset: Path, step: str) -> int:
     """Hand the figures that chain step ``step``'s outputs decide to the render pool ``sitstand
-    run`` started ahead (:func:`sitstand_cli.figrender.started_pool`), to be drawn while the
+    run`` started ahead (:func:`sitstand_cli.figpool.started_pool`), to be drawn while the
     chain's later steps run: ``extract-synergies:<source>`` → that source's figures of sections 1
     and 2, ``invdyn`` → section 6's, ``simulate`` → sections 3, 3b, 4 and 7's (drawn while the
     report step reads the dataset). The report then takes each figure whose content key it
@@ -206,7 +206,7 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
         figure_workers: processes that draw the figures, this one included: ``n`` starts ``n - 1``
             render workers, which draw while the next figures are built, and this process draws
             those no worker has started once the sections are built; 1 draws each figure here
-            as it is made. Default: 1 + :func:`sitstand_cli.figrender.report_workers` (2 on
+            as it is made. Default: 1 + :func:`sitstand_cli.figpool.report_workers` (2 on
             two compute threads). The files are the same either way.
 
     Returns:

@@ -1,7 +1,7 @@
 """What every report section uses (docs/CONVENTIONS.md "report/"): escaping and number
 formatting (:func:`_e`, :func:`_f`, ...), HTML tables and notes, :class:`_Skip`, the
 :class:`_Context` (the dataset's inputs read once, figures written as they are made) and the
-figure helpers (:func:`_new_figure`, :func:`_phase_lines`, ...)."""
+figure helpers (:func:`_figure_legend`, …)."""
 
 from __future__ import annotations
 
@@ -17,20 +17,19 @@ from concurrent.futures import Future
 from collections.abc import Iterable, Mapping, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from ..errors import SitstandError, SitstandWarning
-from ..figdraw import PHASES as _PHASES
-from ..figdraw import figure_legend
-from ..figdraw import new_figure as _new_figure
-from ..figdraw import phase_lines as _phase_lines
-from .. import figrender
-from ..figrender import render, render_spec
+from .. import figpool
+from ..figpool import render_spec  # a figure drawn here (the drawing loaded on first use)
 from ..io.store import atomic_path, read_table, write_json
-from ._figcache import _KEYS_FILE, _Panels, _done, _png_size, figure_key
+from ..signals.phases import PHASE_COLUMNS as _PHASES
+from ._figcache import _KEYS_FILE, _Panels, _done, _figure_legend, _png_size, figure_key  # noqa: F401
+
+if TYPE_CHECKING:  # the drawing (figdraw, figrender) is loaded only where a figure is built or drawn here
+    from matplotlib.figure import Figure
 
 
 _DPI = 110
@@ -53,6 +52,9 @@ _RC = {
     # labels above the axes: the same pixels, without measuring every tick label (docs/report.md)
     "axes.titley": 1.0,
 }
+#: Queued figures from which the report's process, without the drawing loaded, takes some back
+#: (:meth:`_Context.finish_figures`): loading it (~0.5 s of CPU) costs a worker's 3 figures.
+_DRAW_HERE_MIN = 6
 #: Figures submitted to the render pool before the report (:func:`sitstand_cli.report.prerender`),
 #: by content key: the report takes each one whose key it computes again.
 _AHEAD: dict[str, Future] = {}
@@ -241,8 +243,8 @@ class _Context:
         if self.ahead:  # only specs are drawn ahead
             return ""
         if self.pool is None:
-            return self._store(name, alt, caption_html, *render(fig, _DPI, _RC))
-        return self._defer(self.pool.submit(render, fig, _DPI, _RC), lambda: render(fig, _DPI, _RC),
+            return self._store(name, alt, caption_html, *figpool.render(fig, _DPI, _RC))
+        return self._defer(self.pool.submit(figpool.render, fig, _DPI, _RC), lambda: figpool.render(fig, _DPI, _RC),
                            name, alt, caption_html)
 
     def figure(self, name: str, alt: str, caption_html: str, draw: str, *args: Any) -> str:
@@ -253,7 +255,7 @@ class _Context:
         key = figure_key(name, draw, args, _DPI, _RC)
         if self.ahead:
             if self.pool is not None and key not in _AHEAD:
-                _AHEAD[key] = self.pool.submit(figrender.render_spec, draw, args, _DPI, _RC)
+                _AHEAD[key] = self.pool.submit(figpool.render_spec, draw, args, _DPI, _RC)
             return ""
         self._keys[name] = key
         here = functools.partial(render_spec, draw, args, _DPI, _RC)
@@ -263,7 +265,7 @@ class _Context:
             self.reused += 1
             future = future if future is not None else _done(cached)
         elif self.pool is not None:
-            future = self.pool.submit(figrender.render_spec, draw, args, _DPI, _RC)
+            future = self.pool.submit(figpool.render_spec, draw, args, _DPI, _RC)
         else:
             return self._store(name, alt, caption_html, *here())
         placeholder = self._defer(future, here, name, alt, caption_html)
@@ -326,9 +328,12 @@ class _Context:
         their placeholders in the HTML ``parts``; a figure that failed to render is a warning.
 
         This process draws too: the figures no worker has started are taken back (cancelled), last
-        first, while the workers go on from the first; no figure waits for a worker's queue."""
+        first, while the workers go on from the first — if this process has the drawing loaded, or
+        :data:`_DRAW_HERE_MIN` figures are still queued (fewer, the workers draw sooner)."""
+        take_back = (figpool.drawing_loaded()
+                     or sum(not f.running() and not f.done() for f, *_ in self._pending.values()) >= _DRAW_HERE_MIN)
         here = {key: self._draw_here(key) for key in reversed(list(self._pending))
-                if self._pending[key][0].cancel()}  # still queued: no worker will draw it
+                if take_back and self._pending[key][0].cancel()}  # still queued: no worker will draw it
         done: dict[str, str] = {}
         for key, (future, name, alt, caption_html) in self._pending.items():
             drawn = here.get(key)
@@ -379,14 +384,6 @@ class _Context:
                 if v.size:
                     out[col] = float(v.mean())
         return out
-
-
-def _figure_legend(fig: Figure | _Panels, ax) -> None:
-    """One legend above a grid of panels (``figdraw.figure_legend``), recorded for ``_Panels``."""
-    if isinstance(fig, _Panels):
-        fig.legend_panel = ax.index
-    else:
-        figure_legend(fig, ax)
 
 
 def _cols(frame, prefix: str) -> list[int]:

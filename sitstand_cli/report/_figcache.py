@@ -25,7 +25,10 @@ def _code_key(dpi: float, rc: tuple[tuple[str, Any], ...]) -> str:
 
     h = hashlib.sha256(f"{__version__}|{matplotlib.__version__}|{dpi}".encode())
     with matplotlib.rc_context(dict(rc)):
-        h.update(repr(sorted((k, repr(v)) for k, v in matplotlib.rcParams.items())).encode())
+        # every rcParam but the backend: the figures are drawn on explicit Agg and SVG canvases, and
+        # reading an unresolved "backend" makes matplotlib import pyplot to resolve it (~0.5 s)
+        params = matplotlib.rcParams
+        h.update(repr([(k, repr(params[k])) for k in sorted(params) if k != "backend"]).encode())
     top = Path(__file__).resolve().parent.parent
     for name in ("figdraw.py", "figrender.py"):
         h.update((top / name).read_bytes())
@@ -87,3 +90,13 @@ class _Panel:
         def record(*args: Any, **kwargs: Any) -> None:
             self._owner.ops.append((self.index, method, args, kwargs))
         return record
+
+
+def _figure_legend(fig: Any, ax) -> None:
+    """One legend above a grid of panels (``figdraw.figure_legend``), recorded for ``_Panels``."""
+    if isinstance(fig, _Panels):
+        fig.legend_panel = ax.index
+    else:
+        from ..figdraw import figure_legend
+
+        figure_legend(fig, ax)

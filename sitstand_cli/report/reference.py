@@ -15,10 +15,9 @@ from typing import Any
 import numpy as np
 
 from ..constants import JOINTS
-from ..figdraw import Axes
 from ..io.store import read_table
 from ..signals.reference import compare, reference_theta
-from ._common import _Context, _e, _f, _figure_legend, _missing, _new_figure, _phase_lines, _Skip, _table
+from ._common import _Context, _e, _f, _figure_legend, _missing, _Skip, _table
 
 _ROLE = "reference_angles"
 
@@ -104,8 +103,10 @@ def _figure(ctx: _Context, time: np.ndarray, joints: list[str], ours: dict, thei
     """Repetitions' mean of ours and of the reference per joint, over window time."""
     import warnings
 
+    from ..figdraw import Axes, new_figure, phase_lines  # loaded here: this figure is built in this process
+
     rows = math.ceil(len(joints) / 2)
-    fig = _new_figure(9.0, 2.3 * rows + 1.6, grid=(rows, 2), top=0.75, hspace=1.0)
+    fig = new_figure(9.0, 2.3 * rows + 1.6, grid=(rows, 2), top=0.75, hspace=1.0)
     ax = None
     for i, joint in enumerate(joints):
         ax = fig.add_subplot(rows, 2, i + 1, axes_class=Axes)
@@ -115,7 +116,7 @@ def _figure(ctx: _Context, time: np.ndarray, joints: list[str], ours: dict, thei
             b = np.degrees(np.nanmean(np.stack(theirs[joint]), axis=0))
         ax.plot(time, a, color="C0", label="ours (θ)")
         ax.plot(time, b, color="C3", linestyle="--", label="reference (IK, in θ)")
-        _phase_lines(ax, ctx.phase_means(), label=i < 2)
+        phase_lines(ax, ctx.phase_means(), label=i < 2)
         ax.set_title(joint, pad=14)
         ax.set_xlabel("window time (s)")
         ax.set_ylabel("θ (°)")
