@@ -117,3 +117,22 @@ def test_the_report_draws_queued_figures_itself_only_when_it_pays(tmp_path, monk
     assert sorted(p.name for p in fig_dir.iterdir()) == sorted(f"f{i}.{e}" for i in range(queued) for e in ("png", "svg"))
     assert all((fig_dir / f"f{i}.png").read_bytes() == files[0] for i in range(queued))
     assert parts["s"].count("<figure") == queued
+
+
+def test_a_report_of_its_own_loads_the_drawing_while_it_reads(tmp_path, monkeypatch):
+    """``build_report`` with workers but no pool started ahead loads the drawing in the background
+    (it will draw the last queued figures itself); inside ``sitstand run``'s started pool it does
+    not (the chain loaded it while simulate ran)."""
+    import sitstand_cli.report as report
+    from test_report import STAMP, make_dataset
+
+    ds = make_dataset(tmp_path / "ds")
+    calls: list[int] = []
+    monkeypatch.setattr(report, "load_drawing_soon", lambda: calls.append(1))
+    report.build_report(ds, tmp_path / "a" / "report.html", timestamp=STAMP, figure_workers=2)
+    assert calls == [1]
+    with figpool.started_pool(1):
+        report.build_report(ds, tmp_path / "b" / "report.html", timestamp=STAMP, figure_workers=2)
+    assert calls == [1]
+    assert sorted(p.name for p in (tmp_path / "a" / "figures").iterdir()) == \
+        sorted(p.name for p in (tmp_path / "b" / "figures").iterdir())

@@ -47,7 +47,7 @@ import matplotlib
 
 from .. import __version__
 from ..errors import SitstandError
-from ..figpool import render_pool, report_workers, started
+from ..figpool import load_drawing_soon, render_pool, report_workers, started
 from ..io.store import MANIFEST, check_no_links, load_manifest, refuse_link, write_json, write_text
 from ._common import _AHEAD, _KEYS_FILE, _Context, _EXPECTED, _RC, _Skip, _clean, _e, _timestamp
 from .controller import _sec_controller
@@ -242,6 +242,8 @@ def build_report(dataset: Path, out_html: Path, *, timestamp: str | None = None,
     workers = report_workers() if figure_workers is None else int(figure_workers) - 1
     with contextlib.ExitStack() as stack, matplotlib.rc_context(_RC):
         if workers > 0:
+            if started(workers) is None:  # a report of its own: this process will draw the workers'
+                load_drawing_soon()        # last queued figures (loaded while the dataset is read)
             ctx.pool = stack.enter_context(render_pool(workers))
         for key, fn in builders.items():
             try:
