@@ -31,8 +31,9 @@ derivative-increment terms are designed (their rows are 0). Details and the numb
 from __future__ import annotations
 
 import os
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -74,6 +75,38 @@ Split = Callable[[Callable[[np.ndarray], Any], np.ndarray], Any]
 
 def _serial(fn: Callable[[np.ndarray], Any], stack: np.ndarray) -> Any:
     return fn(stack)
+
+
+#: ``each(fn, items)``: ``[fn(x) for x in items]``, in order; :func:`_thread_map` runs the calls on threads.
+Each = Callable[[Callable[[Any], Any], Sequence[Any]], list[Any]]
+
+
+def _serial_map(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+    return [fn(x) for x in items]
+
+
+def _thread_map(pool: ThreadPoolExecutor, threads: int) -> Each:
+    """``each(fn, items)``: the calls of ``fn`` taken in turn by the calling thread and ``pool``'s
+    ``threads − 1`` threads (whoever is free takes the next item), the results in the items'
+    order — the same results as the serial loop when the calls are independent."""
+    def each(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+        out: list[Any] = [None] * len(items)
+        todo = iter(range(len(items)))
+        lock = threading.Lock()
+
+        def work() -> None:
+            while True:
+                with lock:
+                    i = next(todo, None)
+                if i is None:
+                    return
+                out[i] = fn(items[i])
+        helpers = [pool.submit(work) for _ in range(min(threads, len(items)) - 1)]
+        work()
+        for h in helpers:
+            h.result()  # its exception, if any
+        return out
+    return each
 
 
 def _splitter(pool: ThreadPoolExecutor, threads: int) -> Split:
@@ -374,8 +407,9 @@ def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float
         n = max(1, min(allowed, lin.A.shape[0]))
         with (ThreadPoolExecutor(max_workers=n - 1) if n > 1 else nullcontext()) as pool:
             split = _serial if pool is None else _splitter(pool, n)
+            each = _serial_map if pool is None else _thread_map(pool, n)
             return _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations,
-                           extra_start, t0, split)
+                           extra_start, t0, split, each)
 
 
 def _threads_allowed(info: list[dict[str, Any]]) -> int:
@@ -484,7 +518,7 @@ def _smooth_stage(lin, p, bounds, pos_mode, delay_s, n_nodes, evals, level: floa
 
 
 def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations, extra_start,
-            t0, split: Split = _serial) -> GainDesign:
+            t0, split: Split = _serial, each: Each = _serial_map) -> GainDesign:
     from scipy.optimize import minimize
 
     P = lin.A.shape[0]
@@ -501,12 +535,15 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
 
     iters = max_evaluations or 150  # L-BFGS-B iterations per step
 
-    def diag_obj(p, beta):
+    counting = threading.Lock()  # phase 1's starts run on the threads
+
+    def diag_obj(p, beta, how=split):
         # p = (log Kp^q, log τ) with Kp^q̇ = τ Kp^q: τ (s) is bounded below (MIN_VELOCITY_TIME_S)
-        evals[0] += 1
+        with counting:
+            evals[0] += 1
         kq = np.exp(p[:4])
         kdq = kq * np.exp(p[4:])
-        f, gq, gdq = _softmax_grad(lin, np.diag(kq), np.diag(kdq), pos_mode, delay_s, n_nodes, beta, split)
+        f, gq, gdq = _softmax_grad(lin, np.diag(kq), np.diag(kdq), pos_mode, delay_s, n_nodes, beta, how)
         gq, gdq = np.diag(gq), np.diag(gdq)
         return f, np.concatenate([gq * kq + gdq * kdq, gdq * kdq])
 
@@ -518,9 +555,10 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
         starts.append((np.asarray(extra_start[0], float), np.asarray(extra_start[1], float)))
     p_starts = [np.clip(np.log(np.concatenate([kq, tau])), lo, hi) for kq, tau in starts]
     start_p = p_starts[-1]
-    # 1. global: a few soft-maximum steps from every start
-    firsts = [minimize(diag_obj, p0, args=(_BETAS[0],), jac=True, method="L-BFGS-B", bounds=bounds,
-                       options={"maxiter": min(_ITERS[0], iters)}).x for p0 in p_starts]
+    # 1. global: a few soft-maximum steps from every start — the starts on the threads, each
+    # evaluation's eigenproblems in one call (the same LAPACK call per matrix as split: bit-identical)
+    firsts = each(lambda p0: minimize(diag_obj, p0, args=(_BETAS[0], _serial), jac=True, method="L-BFGS-B",
+                                      bounds=bounds, options={"maxiter": min(_ITERS[0], iters)}).x, p_starts)
     pool = [(worst_of(p), i, p) for i, p in enumerate(firsts + p_starts)]
     pool.sort(key=lambda c: c[:2])
     # 2. the best sharpened, 3. taken to the (smooth, well-defined) minimum of the smoothed abscissa
