@@ -210,13 +210,13 @@ def _synergies(ctx: _Context, source: str) -> tuple[str, dict[str, Any]]:
             if traps is not None and "synergy" in traps:
                 row = traps[traps["synergy"].astype(int) == j]
                 if len(row):
-                    r = row.iloc[0]
+                    r = row.iloc[0].to_dict()  # a dict: a pandas row's item access costs ~0.3 ms each
                     pars = [float(r[k]) for k in ("onset", "plateau_start", "plateau_end", "offset", "height")]
                     trap_curve = trapezoid(t, *pars)
-                    entry["trapezoid"] = {k: _num(r[k]) for k in r.index if k != "synergy"}
+                    entry["trapezoid"] = {k: _num(v) for k, v in r.items() if k != "synergy"}
                     trap_txt = (f"trapezoid onset {pars[0]:.2f} s, plateau {pars[1]:.2f}–{pars[2]:.2f} s, "
                                 f"offset {pars[3]:.2f} s, height {pars[4]:.2f}"
-                                + (f", R² {_num(r['r2']):.2f}" if "r2" in r.index else ""))
+                                + (f", R² {_num(r['r2']):.2f}" if "r2" in r else ""))
         if sim is not None and f"synergy_{j}" in sim:
             entry["mean_similarity"] = float(np.nanmean(sim[f"synergy_{j}"].to_numpy(float)))
         cap = f"Synergy {j}: dominant muscles {_e(', '.join(dominant) or '—')}"
