@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import time
 from pathlib import Path
 
 import numpy as np
@@ -459,25 +458,3 @@ def test_presets_stay_and_full_structure_runs(sample_chain: Path, tmp_path: Path
     assert full["design"]["worst_root_per_s"] < -0.2
     assert full["configured"]["stood_up"]["verdict"]
 
-
-def test_thread_map_keeps_the_order_and_raises_the_calls_error() -> None:
-    """Phase 1's starts on the threads (``_thread_map``): every item once, results in the items'
-    order whichever thread took it, and a call's exception raised to the caller."""
-    import threading
-    from concurrent.futures import ThreadPoolExecutor
-
-    seen: list[str] = []
-
-    def slow_square(x):
-        seen.append(threading.current_thread().name)
-        time.sleep(0.01 * (7 - x))  # the first items take longest: later ones are taken by the other thread
-        return x * x
-
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        each = gd._thread_map(pool, 3)
-        assert each(slow_square, list(range(7))) == [x * x for x in range(7)]
-        assert len(seen) == 7  # each item once (which thread takes which is the scheduler's)
-        assert each(slow_square, [2]) == [4] and each(slow_square, []) == []
-        with pytest.raises(ZeroDivisionError):
-            each(lambda x: 1 / x, [1, 0, 2])
-    assert gd._serial_map(lambda x: -x, [1, 2]) == [-1, -2]

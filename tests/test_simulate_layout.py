@@ -22,7 +22,7 @@ ALLOWED = {
     "api": {"problem", "result", "engine_numpy", "engine_numba"},
     "evaluation": {"problem", "result"},
     "sweeps": set(),
-    "gaindesign": {"smoothed", "delayroots"},
+    "gaindesign": {"smoothed", "delayroots", "sitstand_cli.parallel"},
     "delayroots": set(),
     "smoothed": set(),
     "_simkernel": set(),

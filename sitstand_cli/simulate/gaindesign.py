@@ -33,7 +33,7 @@ from __future__ import annotations
 import os
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from sitstand_cli.errors import SitstandError, check_option
+from sitstand_cli.parallel import map_in_order
 from sitstand_cli.model import muscles as mu
 from sitstand_cli.model import skeleton as sk
 from sitstand_cli.model.segments import SegmentParams
@@ -75,38 +76,6 @@ Split = Callable[[Callable[[np.ndarray], Any], np.ndarray], Any]
 
 def _serial(fn: Callable[[np.ndarray], Any], stack: np.ndarray) -> Any:
     return fn(stack)
-
-
-#: ``each(fn, items)``: ``[fn(x) for x in items]``, in order; :func:`_thread_map` runs the calls on threads.
-Each = Callable[[Callable[[Any], Any], Sequence[Any]], list[Any]]
-
-
-def _serial_map(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
-    return [fn(x) for x in items]
-
-
-def _thread_map(pool: ThreadPoolExecutor, threads: int) -> Each:
-    """``each(fn, items)``: the calls of ``fn`` taken in turn by the calling thread and ``pool``'s
-    ``threads − 1`` threads (whoever is free takes the next item), the results in the items'
-    order — the same results as the serial loop when the calls are independent."""
-    def each(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
-        out: list[Any] = [None] * len(items)
-        todo = iter(range(len(items)))
-        lock = threading.Lock()
-
-        def work() -> None:
-            while True:
-                with lock:
-                    i = next(todo, None)
-                if i is None:
-                    return
-                out[i] = fn(items[i])
-        helpers = [pool.submit(work) for _ in range(min(threads, len(items)) - 1)]
-        work()
-        for h in helpers:
-            h.result()  # its exception, if any
-        return out
-    return each
 
 
 def _splitter(pool: ThreadPoolExecutor, threads: int) -> Split:
@@ -407,9 +376,8 @@ def design_from_linearisation(lin: Linearisation, time_s=None, *, delay_s: float
         n = max(1, min(allowed, lin.A.shape[0]))
         with (ThreadPoolExecutor(max_workers=n - 1) if n > 1 else nullcontext()) as pool:
             split = _serial if pool is None else _splitter(pool, n)
-            each = _serial_map if pool is None else _thread_map(pool, n)
             return _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations,
-                           extra_start, t0, split, each)
+                           extra_start, t0, split, n)
 
 
 def _threads_allowed(info: list[dict[str, Any]]) -> int:
@@ -518,7 +486,7 @@ def _smooth_stage(lin, p, bounds, pos_mode, delay_s, n_nodes, evals, level: floa
 
 
 def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max_evaluations, extra_start,
-            t0, split: Split = _serial, each: Each = _serial_map) -> GainDesign:
+            t0, split: Split = _serial, threads: int = 1) -> GainDesign:
     from scipy.optimize import minimize
 
     P = lin.A.shape[0]
@@ -557,8 +525,9 @@ def _design(lin, time_s, delay_s, structure, pos_mode, n_nodes, check_nodes, max
     start_p = p_starts[-1]
     # 1. global: a few soft-maximum steps from every start — the starts on the threads, each
     # evaluation's eigenproblems in one call (the same LAPACK call per matrix as split: bit-identical)
-    firsts = each(lambda p0: minimize(diag_obj, p0, args=(_BETAS[0], _serial), jac=True, method="L-BFGS-B",
-                                      bounds=bounds, options={"maxiter": min(_ITERS[0], iters)}).x, p_starts)
+    firsts = map_in_order(lambda p0: minimize(diag_obj, p0, args=(_BETAS[0], _serial), jac=True, method="L-BFGS-B",
+                                              bounds=bounds, options={"maxiter": min(_ITERS[0], iters)}).x,
+                          p_starts, threads=threads)
     pool = [(worst_of(p), i, p) for i, p in enumerate(firsts + p_starts)]
     pool.sort(key=lambda c: c[:2])
     # 2. the best sharpened, 3. taken to the (smooth, well-defined) minimum of the smoothed abscissa
