@@ -53,6 +53,30 @@ def interleaved(script: str, captures: list[str], roots: dict[str, Path], repeat
     return runs
 
 
+def run_benchmark(doc: str, script: str, capture, child, repeats: int, prefix: str):
+    """The command line both benchmarks share: ``DATASETS --baseline-root ROOT [--repeats N]
+    [--cache DIR]`` captures each dataset's inputs with ``capture(dataset, cache)`` and runs
+    ``script``'s children (:func:`interleaved`); ``--child`` (the run inside a checkout) calls
+    ``child(captures)``. Returns (the arguments, the captures, the checkouts), or None after a child."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("datasets", nargs="*", type=Path)
+    ap.add_argument("--baseline-root", type=Path, help="checkout of the baseline's code")
+    ap.add_argument("--repeats", type=int, default=repeats)
+    ap.add_argument("--cache", type=Path, default=None, help="folder for the captured inputs (kept)")
+    ap.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        child(args.child)
+        return None
+    if not args.datasets or args.baseline_root is None:
+        ap.error("give one or more datasets and --baseline-root")
+    cache = args.cache or Path(tempfile.mkdtemp(prefix=prefix))
+    cache.mkdir(parents=True, exist_ok=True)
+    caps = [str(capture(d, cache)) for d in args.datasets]
+    roots = {"old": args.baseline_root.resolve(), "new": HERE}
+    return args, caps, roots
+
+
 def capture(dataset: Path, cache: Path) -> Path:
     """The arguments of ``_drive_count`` for ``dataset``'s strength-weighted invdyn synergies."""
     key = hashlib.sha1(str(dataset.resolve()).encode()).hexdigest()[:12]
@@ -108,24 +132,12 @@ def child(captures: list[str]) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("datasets", nargs="*", type=Path)
-    ap.add_argument("--baseline-root", type=Path, help="checkout of the baseline's code")
-    ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--cache", type=Path, default=None, help="folder for the captured inputs (kept)")
-    ap.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
-    args = ap.parse_args()
-    if args.child:
-        child(args.child)
+    given = run_benchmark(__doc__, __file__, capture, child, 2, "bench_drive_")
+    if given is None:
         return
-    if not args.datasets or args.baseline_root is None:
-        ap.error("give one or more datasets and --baseline-root")
+    args, caps, roots = given
     import numpy as np
 
-    cache = args.cache or Path(tempfile.mkdtemp(prefix="bench_drive_"))
-    cache.mkdir(parents=True, exist_ok=True)
-    caps = [str(capture(d, cache)) for d in args.datasets]
-    roots = {"old": args.baseline_root.resolve(), "new": HERE}
     runs = interleaved(__file__, caps, roots, args.repeats)
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; {args.repeats} rounds, medians")
     print(f"{'dataset':<28} {'old s':>7} {'new s':>7} {'ratio':>6} {'N old/new':>9} {'Δbreak s':>9} {'Δheight':>9} {'ΔW′ rel':>9}")

@@ -16,7 +16,6 @@ ratio and whether every output array of the two versions is equal (``array_equal
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import os
@@ -26,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench_drive import interleaved  # the same interleaved child runs (benchmarks/ is this script's folder)
+from bench_drive import interleaved, run_benchmark  # the same command line and child runs (benchmarks/ is this script's folder)
 
 HERE = Path(__file__).resolve().parents[1]
 FIELDS = ("onset", "plateau_start", "plateau_end", "offset", "height", "rms", "r2")
@@ -93,24 +92,12 @@ def child(captures: list[str]) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("datasets", nargs="*", type=Path)
-    ap.add_argument("--baseline-root", type=Path, help="checkout of the baseline's code")
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--cache", type=Path, default=None, help="folder for the captured inputs (kept)")
-    ap.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
-    args = ap.parse_args()
-    if args.child:
-        child(args.child)
+    given = run_benchmark(__doc__, __file__, capture, child, 3, "bench_trapezoids_")
+    if given is None:
         return
-    if not args.datasets or args.baseline_root is None:
-        ap.error("give one or more datasets and --baseline-root")
+    args, caps, roots = given
     import numpy as np
 
-    cache = args.cache or Path(tempfile.mkdtemp(prefix="bench_trapezoids_"))
-    cache.mkdir(parents=True, exist_ok=True)
-    caps = [str(capture(d, cache)) for d in args.datasets]
-    roots = {"old": args.baseline_root.resolve(), "new": HERE}
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     runs = interleaved(__file__, caps, roots, args.repeats)
     print(f"{args.repeats} rounds, medians of CPU s")
